@@ -1,0 +1,41 @@
+"""The ``langnav`` command: one entry point, one subcommand per module in `app.commands`.
+
+Each command module exposes ``register(subparsers)``, which adds its parser and sets
+``func(args) -> int``. Every command accepts ``--json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+
+from app.errors import run_reporting_errors
+
+COMMANDS = ("score", "eval", "prompt")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="langnav", description="LangNav Studio: replay, explain and fix language-based navigation agents.")
+    subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name in COMMANDS:
+        importlib.import_module(f"app.commands.{name.replace('-', '_')}").register(subparsers)
+    return parser
+
+
+def _offline_environment() -> None:
+    for key, value in (("HF_HUB_OFFLINE", "1"), ("HF_HUB_DISABLE_TELEMETRY", "1"),
+                       ("GRADIO_ANALYTICS_ENABLED", "False"), ("TRANSFORMERS_OFFLINE", "1")):
+        os.environ.setdefault(key, value)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse ``argv`` and run the command; user errors exit 2 with one ``error:`` line."""
+    _offline_environment()
+    args = build_parser().parse_args(argv)
+    return run_reporting_errors(lambda: args.func(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

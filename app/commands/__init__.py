@@ -1,0 +1,1 @@
+"""One module per ``langnav`` subcommand; each exposes ``register(subparsers)``."""

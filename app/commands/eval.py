@@ -1,0 +1,43 @@
+"""``langnav eval``: roll a policy out over a split, write the results file, print metrics."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from app.data import add_data_arguments, open_dataset
+from app.output import emit, metrics_table, progress
+from core.errors import ConfigError
+from core.eval import MAX_STEPS, rollout_entries, run_rollouts, score_rollouts, write_results
+from core.policy.factory import make_baseline
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("eval", help="run rollouts of a policy and print its metrics")
+    add_data_arguments(parser)
+    parser.add_argument("--policy", default="shortest", help="random | shortest (default shortest)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the random policy")
+    parser.add_argument("--limit", type=int, default=None, help="only the first N instructions")
+    parser.add_argument("--max-steps", type=int, default=MAX_STEPS, help=f"decisions per episode (default {MAX_STEPS})")
+    parser.add_argument("--out", type=Path, default=None, help="write the results file here")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.limit is not None and args.limit < 1:
+        raise ConfigError("--limit", args.limit, "a positive number of instructions")
+    if args.max_steps < 1:
+        raise ConfigError("--max-steps", args.max_steps, "at least 1")
+    dataset = open_dataset(args)
+    instructions = dataset.instructions(args.split)[: args.limit]
+    policy = make_baseline(args.policy, dataset, args.seed)
+    with progress(len(instructions), f"eval {policy.name}") as bar:
+        rollouts = run_rollouts(dataset, instructions, policy, max_steps=args.max_steps, on_done=lambda _: bar.update())
+    metrics, _ = score_rollouts(dataset, args.split, rollouts)
+    if args.out:
+        write_results(args.out, rollout_entries(rollouts))
+    payload = {"policy": policy.name, "split": args.split, "data": str(dataset.root),
+               "metrics": metrics, "out": str(args.out) if args.out else None}
+    emit(payload, args.json, f"{policy.name} on {args.split}\n{metrics_table(metrics)}" + (f"\nwrote {args.out}" if args.out else ""))
+    return 0

@@ -1,0 +1,27 @@
+"""``langnav score``: metrics of any leaderboard-format results file."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from app.data import add_data_arguments, open_dataset
+from app.output import emit, metrics_table
+from core.eval import read_results, score_entries
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("score", help="metrics (NE, SR, OSR, SPL, TL, nDTW, SDTW) of a results file")
+    add_data_arguments(parser)
+    parser.add_argument("results", type=Path, help="results JSON: [{instr_id, trajectory}, ...]")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    dataset = open_dataset(args)
+    entries = read_results(args.results, dataset, args.split)
+    metrics, _ = score_entries(dataset, args.split, entries)
+    payload = {"results": str(args.results), "split": args.split, "metrics": metrics}
+    emit(payload, args.json, f"{args.results} on {args.split}\n{metrics_table(metrics)}")
+    return 0

@@ -1,0 +1,30 @@
+"""Printing results: one JSON object with ``--json``, a readable table otherwise; progress bars."""
+
+from __future__ import annotations
+
+import json
+import sys
+from typing import Any, Mapping
+
+from tqdm import tqdm
+
+
+def emit(payload: Mapping[str, Any], as_json: bool, text: str) -> None:
+    """Print ``payload`` as one JSON line (scripts) or ``text`` (people)."""
+    print(json.dumps(payload, sort_keys=True) if as_json else text)
+
+
+def metrics_table(metrics: Mapping[str, float]) -> str:
+    """Metrics as aligned lines: ``count``, then NE/TL in metres and rates as percentages."""
+    lines = [f"{'instructions':>12}  {int(metrics.get('count', 0))}"]
+    for name in ("sr", "spl", "osr", "ne", "tl", "ndtw", "sdtw"):
+        if name in metrics:
+            value = metrics[name]
+            shown = f"{value:.2f} m" if name in ("ne", "tl") else f"{100 * value:.1f}"
+            lines.append(f"{name.upper():>12}  {shown}")
+    return "\n".join(lines)
+
+
+def progress(total: int, description: str, enabled: bool = True) -> tqdm:
+    """A progress bar on stderr (stdout stays clean for ``--json``)."""
+    return tqdm(total=total, desc=description, file=sys.stderr, disable=not enabled, dynamic_ncols=True, leave=False)

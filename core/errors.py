@@ -1,0 +1,42 @@
+"""The small exception hierarchy for failures a user can cause and fix.
+
+Every error carries a message that names *where* (file, key) and *what* went wrong, so the CLI
+and the studio can show it as one line. Anything that is not a `LangNavError` is a bug.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class LangNavError(Exception):
+    """Base of every user-facing error: bad files, unknown ids, bad settings, bad edits."""
+
+
+class DataError(LangNavError):
+    """A dataset file is missing or malformed.
+
+    The message reads ``{file}: {key}: {problem}`` (key omitted when the whole file is at fault),
+    e.g. ``connectivity/abc_connectivity.json: [3].pose: expected 16 numbers, got 12``.
+    """
+
+    def __init__(self, file: str | Path, problem: str, key: str | None = None):
+        self.file = str(file)
+        self.key = key
+        self.problem = problem
+        where = f"{self.file}: {key}" if key else self.file
+        super().__init__(f"{where}: {problem}")
+
+
+class UnknownIdError(LangNavError):
+    """An id (split, scan, instr_id, viewpoint, run…) that the data does not contain."""
+
+
+class ConfigError(LangNavError):
+    """An invalid setting: names the field, the value given and what would be valid."""
+
+    def __init__(self, field: str, value: object, expected: str):
+        self.field = field
+        self.value = value
+        self.expected = expected
+        super().__init__(f"{field}={value!r}: {expected}")

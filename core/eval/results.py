@@ -1,0 +1,121 @@
+"""Results files in leaderboard format (LANGNAV_FORMAT §10): write, read, validate, score.
+
+A results file is a JSON list of ``{"instr_id": "P_K", "trajectory": [[viewpoint, heading,
+elevation], ...]}``. We may add ``"steps"`` (per-step decisions); readers ignore other keys.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+from core.errors import DataError
+from core.eval.metrics import EpisodeMetrics, aggregate, score_path
+from core.eval.rollout import EpisodeRollout
+from core.world.dataset import Dataset
+from core.world.graph import read_json
+
+
+@dataclass(frozen=True)
+class ResultEntry:
+    """One validated results entry."""
+
+    instr_id: str
+    trajectory: tuple[tuple[str, float, float], ...]
+    steps: tuple[dict[str, Any], ...] = ()
+
+    @property
+    def path(self) -> list[str]:
+        return [entry[0] for entry in self.trajectory]
+
+
+def rollout_entries(rollouts: Iterable[EpisodeRollout], with_steps: bool = True) -> list[dict[str, Any]]:
+    """Leaderboard entries of rollouts (plus per-step decisions when ``with_steps``)."""
+    entries = []
+    for r in rollouts:
+        entry: dict[str, Any] = {"instr_id": r.instr_id, "trajectory": r.trajectory}
+        if with_steps:
+            entry["steps"] = [s.as_dict() for s in r.steps]
+        entries.append(entry)
+    return entries
+
+
+def write_results(path: Path, entries: Sequence[dict[str, Any]]) -> None:
+    """Write entries as JSON (atomically: a temporary file renamed into place)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    temporary = path.with_name(path.name + ".tmp")
+    temporary.write_text(json.dumps(list(entries), indent=1) + "\n", encoding="utf-8")
+    temporary.replace(path)
+
+
+def read_results(path: Path, dataset: Dataset, split: str) -> list[ResultEntry]:
+    """Read and validate a results file against a split.
+
+    Raises `DataError` naming the file and entry for: a non-list file, a missing or unknown
+    instr_id, a duplicate, a malformed trajectory entry, a trajectory that does not start at the
+    episode's start, and one that jumps between non-adjacent viewpoints.
+    """
+    data = read_json(Path(path))
+    if not isinstance(data, list):
+        raise DataError(path, f"expected a list of results, got {type(data).__name__}")
+    seen: dict[str, int] = {}
+    entries = []
+    for i, raw in enumerate(data):
+        entry = _entry(path, i, raw, dataset, split)
+        if entry.instr_id in seen:
+            raise DataError(path, f"duplicate instr_id {entry.instr_id!r} (also at [{seen[entry.instr_id]}])", f"[{i}].instr_id")
+        seen[entry.instr_id] = i
+        entries.append(entry)
+    return entries
+
+
+def _entry(path: Path, index: int, raw: Any, dataset: Dataset, split: str) -> ResultEntry:
+    where = f"[{index}]"
+    if not isinstance(raw, dict) or "instr_id" not in raw or "trajectory" not in raw:
+        raise DataError(path, "expected an object with instr_id and trajectory", where)
+    instr_id = str(raw["instr_id"])
+    try:
+        episode, _ = dataset.episode(split, instr_id)
+    except Exception as exc:  # UnknownIdError, re-raised with the file's location
+        raise DataError(path, str(exc), f"{where}.instr_id") from None
+    trajectory = raw["trajectory"]
+    if not isinstance(trajectory, list) or not trajectory:
+        raise DataError(path, "expected a non-empty list of [viewpoint, heading, elevation]", f"{where}.trajectory")
+    graph = dataset.graph(episode.scan)
+    points = []
+    for j, point in enumerate(trajectory):
+        key = f"{where}.trajectory[{j}]"
+        if not (isinstance(point, list) and len(point) == 3 and isinstance(point[0], str)
+                and all(isinstance(v, (int, float)) and math.isfinite(v) for v in point[1:])):
+            raise DataError(path, "expected [viewpoint, heading, elevation]", key)
+        if point[0] not in graph:
+            raise DataError(path, f"viewpoint {point[0]!r} is not in scan {episode.scan}", key)
+        if j == 0 and point[0] != episode.start:
+            raise DataError(path, f"trajectory starts at {point[0]} but episode {instr_id} starts at {episode.start}", key)
+        if j and point[0] != points[-1][0] and not graph.is_edge(points[-1][0], point[0]):
+            raise DataError(path, f"jump from {points[-1][0]} to non-adjacent {point[0]}", key)
+        points.append((point[0], float(point[1]), float(point[2])))
+    steps = raw.get("steps", [])
+    return ResultEntry(instr_id, tuple(points), tuple(steps) if isinstance(steps, list) else ())
+
+
+def score_entries(dataset: Dataset, split: str, entries: Iterable[ResultEntry]) -> tuple[dict[str, float], dict[str, EpisodeMetrics]]:
+    """Aggregate metrics and per-instruction metrics of validated entries."""
+    per_instr = {}
+    for entry in entries:
+        episode, _ = dataset.episode(split, entry.instr_id)
+        per_instr[entry.instr_id] = score_path(dataset.graph(episode.scan), entry.path, episode.path)
+    return aggregate(per_instr.values()), per_instr
+
+
+def score_rollouts(dataset: Dataset, split: str, rollouts: Iterable[EpisodeRollout]) -> tuple[dict[str, float], dict[str, EpisodeMetrics]]:
+    """Metrics of in-memory rollouts (same numbers as writing and scoring their results file)."""
+    per_instr = {}
+    for r in rollouts:
+        episode, _ = dataset.episode(split, r.instr_id)
+        per_instr[r.instr_id] = score_path(dataset.graph(episode.scan), r.path, episode.path)
+    return aggregate(per_instr.values()), per_instr

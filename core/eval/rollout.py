@@ -1,0 +1,107 @@
+"""Rollouts: drive any `Policy` through the `Simulator` with LangNav's step cap.
+
+The same loop serves evaluation, the studio's replays and re-rollouts after an edit, so what
+the studio shows is exactly what the model saw.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterable
+
+from core.policy.base import Action, Observation, Policy
+from core.prompting.template import PromptHistory, PromptOptions, answer_text, build_panorama
+from core.world.captions import CaptionSource
+from core.world.dataset import Dataset
+from core.world.episodes import Episode
+from core.world.simulator import Simulator
+from core.world.teacher import teacher_choice
+
+MAX_STEPS = 15  # LangNav's cap on decisions per episode
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """One decision: where it was taken, what was offered, what the policy and teacher chose."""
+
+    step: int
+    viewpoint: str
+    view: int
+    candidates: tuple[str, ...]
+    choice: int | None
+    teacher_choice: int | None
+    answer: str
+    details: dict[str, Any]
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"step": self.step, "viewpoint": self.viewpoint, "view": self.view,
+                "candidates": list(self.candidates), "choice": self.choice,
+                "teacher_choice": self.teacher_choice, "answer": self.answer, **self.details}
+
+
+@dataclass
+class EpisodeRollout:
+    """A finished episode: the trajectory (leaderboard format) and every step's decision."""
+
+    instr_id: str
+    scan: str
+    path: list[str]
+    trajectory: list[list]
+    steps: list[StepResult] = field(default_factory=list)
+
+    @property
+    def first_wrong_step(self) -> int | None:
+        """1-based step where the choice first differs from the teacher's, or None."""
+        return next((s.step for s in self.steps if s.choice != s.teacher_choice), None)
+
+
+def rollout(
+    simulator: Simulator, policy: Policy, episode: Episode, instruction_index: int,
+    max_steps: int = MAX_STEPS, options: PromptOptions = PromptOptions(),
+) -> EpisodeRollout:
+    """Run one instruction to a stop (or the step cap) and record every decision."""
+    state = simulator.reset(episode, instruction_index)
+    policy.reset(episode, instruction_index)
+    history = PromptHistory(episode.instructions[instruction_index])
+    graph = simulator.dataset.graph(episode.scan)
+    steps: list[StepResult] = []
+    for step in range(1, max_steps + 1):
+        candidates = simulator.candidates()
+        panorama = build_panorama(state.view, candidates, options)
+        observation = Observation(
+            episode, instruction_index, step, state.scan, state.viewpoint, state.view,
+            tuple(state.path), panorama, history.prompt(panorama),
+        )
+        action = _checked(policy.act(observation), len(candidates), policy)
+        teacher = teacher_choice(graph, state.viewpoint, episode.goal, [c.viewpoint for c in candidates])
+        answer = answer_text(panorama, action.choice)
+        steps.append(StepResult(step, state.viewpoint, state.view, tuple(c.viewpoint for c in candidates),
+                                action.choice, teacher, answer, dict(action.details)))
+        if action.is_stop:
+            break
+        history.commit(panorama, answer)
+        state = simulator.step(action.choice)  # type: ignore[arg-type]
+    simulator.stop()
+    return EpisodeRollout(episode.instr_id(instruction_index), episode.scan, list(state.path), state.trajectory(), steps)
+
+
+def _checked(action: Action, count: int, policy: Policy) -> Action:
+    if action.choice is not None and not 0 <= action.choice < count:
+        raise ValueError(f"policy {policy.name!r} chose candidate {action.choice} of {count}")
+    return action
+
+
+def run_rollouts(
+    dataset: Dataset, instructions: Iterable[tuple[Episode, int]], policy: Policy,
+    captions: CaptionSource | None = None, max_steps: int = MAX_STEPS,
+    options: PromptOptions = PromptOptions(), on_done: Callable[[EpisodeRollout], None] | None = None,
+) -> list[EpisodeRollout]:
+    """Roll out every (episode, instruction index); ``on_done`` is called after each (progress)."""
+    simulator = Simulator(dataset, captions)
+    results = []
+    for episode, index in instructions:
+        result = rollout(simulator, policy, episode, index, max_steps, options)
+        results.append(result)
+        if on_done:
+            on_done(result)
+    return results

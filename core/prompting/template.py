@@ -1,0 +1,150 @@
+"""The exact LangNav prompt (LANGNAV_FORMAT §6) as structured objects and as text.
+
+`build_panorama` turns the simulator's candidates into a `Panorama` (direction groups, view
+descriptions, ambiguity flags); `PromptHistory` accumulates finished steps and renders the prompt
+of the current step. By construction, prompt(t) + answer(t) is a prefix of prompt(t+1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+from core.prompting.directions import direction_phrase
+from core.world.captions import ViewCaption
+from core.world.simulator import Candidate
+
+HEAD = (
+    "You are a navigation agent who must navigate according to instructions given only "
+    "descriptions of your current position via natural language. The natural language "
+    "description is sometimes incorrect."
+)
+STOP_ANSWER = "Stop"
+OBJECT_FIELDS = ("coordinates", "obj_class", "caption")
+_MIN_BOX_AREA = 50.0
+_MIN_CONFIDENCE = 0.5
+
+
+@dataclass(frozen=True)
+class PromptOptions:
+    """How views are described: object details off by default (LangNav's released setting)."""
+
+    object_details: bool = False
+    object_fields: tuple[str, ...] = OBJECT_FIELDS
+
+    def __post_init__(self) -> None:
+        from core.errors import ConfigError
+
+        unknown = set(self.object_fields) - set(OBJECT_FIELDS)
+        if unknown or not self.object_fields:
+            raise ConfigError("object_fields", self.object_fields, f"a non-empty subset of {OBJECT_FIELDS}")
+
+
+def describe_view(caption: ViewCaption, options: PromptOptions = PromptOptions()) -> str:
+    """The text of one view: ``global_cap``, plus ``"\\nDetails:\\n"`` and one line per object
+    when object details are on (small *and* unconfident objects skipped, duplicates dropped)."""
+    if not options.object_details:
+        return caption.global_cap
+    lines: list[str] = []
+    for obj in caption.dense_cap:
+        if obj.area < _MIN_BOX_AREA and _confidence(obj.confidence) < _MIN_CONFIDENCE:
+            continue
+        line = " - ".join(getattr(obj, name) for name in options.object_fields)
+        if line not in lines:
+            lines.append(line)
+    return caption.global_cap + "\nDetails:\n" + "\n".join(lines)
+
+
+def _confidence(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        return 0.0
+
+
+@dataclass(frozen=True)
+class PanoramaCandidate:
+    """A candidate as written into the prompt, with the ambiguity the studio should show.
+
+    ``shares_view``: another candidate has the same view (so the same caption).
+    ``identical_caption``: another candidate with a *different* view has the same caption.
+    """
+
+    candidate: Candidate
+    direction: str
+    description: str
+    shares_view: bool
+    identical_caption: bool
+
+    @property
+    def answer(self) -> str:
+        """The answer text that selects this candidate: its global caption."""
+        return self.candidate.caption.global_cap
+
+
+@dataclass(frozen=True)
+class Panorama:
+    """One step's panorama: candidates in candidate order and the text the model reads."""
+
+    current_view: int
+    candidates: tuple[PanoramaCandidate, ...]
+    groups: tuple[tuple[str, tuple[str, ...]], ...]
+
+    @property
+    def text(self) -> str:
+        return "\n\n".join(phrase + "\n" + "\n".join(members) for phrase, members in self.groups)
+
+
+def build_panorama(current_view: int, candidates: Sequence[Candidate], options: PromptOptions = PromptOptions()) -> Panorama:
+    """Group candidates by direction phrase (groups in candidate order, descriptions deduplicated)."""
+    views = [c.view for c in candidates]
+    texts = [c.caption.global_cap for c in candidates]
+    entries = []
+    groups: dict[str, list[str]] = {}
+    for i, candidate in enumerate(candidates):
+        phrase = direction_phrase(current_view, candidate.view)
+        description = describe_view(candidate.caption, options)
+        shares = views.count(candidate.view) > 1
+        identical = any(t == texts[i] and views[j] != candidate.view for j, t in enumerate(texts))
+        entries.append(PanoramaCandidate(candidate, phrase, description, shares, identical))
+        members = groups.setdefault(phrase, [])
+        if description not in members:
+            members.append(description)
+    return Panorama(current_view, tuple(entries), tuple((p, tuple(m)) for p, m in groups.items()))
+
+
+def step_header(step: int) -> str:
+    return f"Step {step}:\n\n"
+
+
+@dataclass
+class PromptHistory:
+    """The growing prompt of one episode: instruction plus finished steps.
+
+    ``prompt(panorama)`` is the exact text the model reads at the next step; ``commit`` appends
+    the finished step with its answer (a candidate's global caption or ``Stop``).
+    """
+
+    instruction: str
+    finished: list[str] = field(default_factory=list)
+
+    @property
+    def step(self) -> int:
+        """1-based number of the step about to be decided."""
+        return len(self.finished) + 1
+
+    def prefix(self) -> str:
+        """Everything before ``Step {t}:`` of the current step."""
+        text = HEAD + "\n\n### Instruction:\n" + self.instruction + "\n\n### Trajectory:\n"
+        return text + "".join(s + "\n\n" for s in self.finished)
+
+    def prompt(self, panorama: Panorama) -> str:
+        return self.prefix() + step_header(self.step) + panorama.text + "\n" + "\nYou chose:\n"
+
+    def commit(self, panorama: Panorama, answer: str) -> None:
+        self.finished.append(step_header(self.step) + panorama.text + "\n\nYou chose:\n" + answer)
+
+
+def answer_text(panorama: Panorama, choice: int | None) -> str:
+    """The answer that selects candidate ``choice`` (its global caption), or ``Stop`` for None."""
+    return STOP_ANSWER if choice is None else panorama.candidates[choice].answer

@@ -1,0 +1,161 @@
+"""Perception text of every view (LANGNAV_FORMAT §4) and overlays of edited captions.
+
+A `CaptionSource` answers ``caption(scan, viewpoint, view)``. `CaptionStore` reads the caption
+files lazily, one scan at a time; `CaptionOverlay` layers replacement texts over any source
+without touching the files (how edits and counterfactual probes are applied).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping, Protocol
+
+from core.errors import DataError, UnknownIdError
+from core.world.graph import read_json
+from core.world.views import VIEWS_PER_VIEWPOINT
+
+ViewKey = tuple[str, str, int]  # (scan, viewpoint, view)
+_BOX = re.compile(r"^\s*-?\d+(\.\d+)?(\s+-?\d+(\.\d+)?){3}\s*$")
+_OBJECT_KEYS = {"obj_class", "coordinates", "confidence", "caption"}
+
+
+@dataclass(frozen=True)
+class DetectedObject:
+    """One detector region of a view: class, box ``"x1 y1 x2 y2"`` (640x480 px), confidence, caption."""
+
+    obj_class: str
+    coordinates: str
+    confidence: str
+    caption: str
+
+    @property
+    def box(self) -> tuple[float, float, float, float]:
+        x1, y1, x2, y2 = (float(v) for v in self.coordinates.split())
+        return (x1, y1, x2, y2)
+
+    @property
+    def area(self) -> float:
+        x1, y1, x2, y2 = self.box
+        return max(0.0, x2 - x1) * max(0.0, y2 - y1)
+
+    def to_json(self) -> dict[str, str]:
+        return {"obj_class": self.obj_class, "coordinates": self.coordinates,
+                "confidence": self.confidence, "caption": self.caption}
+
+
+@dataclass(frozen=True)
+class ViewCaption:
+    """The text of one view: the global caption and the detected objects."""
+
+    global_cap: str
+    dense_cap: tuple[DetectedObject, ...] = ()
+
+    def with_text(self, text: str) -> "ViewCaption":
+        """The same view with its global caption replaced (objects kept)."""
+        return replace(self, global_cap=text)
+
+    def to_json(self) -> dict[str, Any]:
+        return {"global_cap": self.global_cap, "dense_cap": [o.to_json() for o in self.dense_cap]}
+
+
+class CaptionSource(Protocol):
+    """Anything that answers the caption of a view."""
+
+    def caption(self, scan: str, viewpoint: str, view: int) -> ViewCaption: ...
+
+
+class CaptionStore:
+    """Caption files of a dataset, ``{root}/{scan}.json``, validated and cached per scan."""
+
+    def __init__(self, root: Path, expected_viewpoints: Callable[[str], Iterable[str]] | None = None):
+        """``expected_viewpoints(scan)``, when given, lists the viewpoints a scan's file must cover."""
+        self.root = Path(root)
+        self._expected = expected_viewpoints
+        self._scans: dict[str, dict[str, tuple[ViewCaption, ...]]] = {}
+
+    def caption(self, scan: str, viewpoint: str, view: int) -> ViewCaption:
+        views = self.viewpoint(scan, viewpoint)
+        if not 0 <= view < VIEWS_PER_VIEWPOINT:
+            raise UnknownIdError(f"view {view} is out of range 0..35")
+        return views[view]
+
+    def viewpoint(self, scan: str, viewpoint: str) -> tuple[ViewCaption, ...]:
+        """All 36 views of one viewpoint."""
+        captions = self.scan(scan)
+        if viewpoint not in captions:
+            raise DataError(self.root / f"{scan}.json", "viewpoint has no captions", viewpoint)
+        return captions[viewpoint]
+
+    def scan(self, scan: str) -> dict[str, tuple[ViewCaption, ...]]:
+        """All captions of one scan (loaded and validated on first use)."""
+        if scan not in self._scans:
+            path = self.root / f"{scan}.json"
+            captions = parse_caption_file(path, read_json(path))
+            for viewpoint in self._expected(scan) if self._expected else ():
+                if viewpoint not in captions:
+                    raise DataError(path, "missing viewpoint (every included viewpoint needs captions)", viewpoint)
+            self._scans[scan] = captions
+        return self._scans[scan]
+
+
+def parse_caption_file(path: Path, data: Any) -> dict[str, tuple[ViewCaption, ...]]:
+    """Validate a caption file: every viewpoint has views "0".."35", each with a string
+    ``global_cap`` and a list ``dense_cap`` of well-formed regions."""
+    if not isinstance(data, dict):
+        raise DataError(path, f"expected an object keyed by viewpoint, got {type(data).__name__}")
+    return {vp: _viewpoint_views(path, vp, views) for vp, views in data.items()}
+
+
+def _viewpoint_views(path: Path, vp: str, views: Any) -> tuple[ViewCaption, ...]:
+    if not isinstance(views, dict):
+        raise DataError(path, "expected an object keyed by view index", vp)
+    result = []
+    for view in range(VIEWS_PER_VIEWPOINT):
+        key = str(view)
+        if key not in views:
+            raise DataError(path, "missing view (every viewpoint needs views 0..35)", f"{vp}.{key}")
+        result.append(_view(path, f"{vp}.{key}", views[key]))
+    extra = set(views) - {str(v) for v in range(VIEWS_PER_VIEWPOINT)}
+    if extra:
+        raise DataError(path, f"unknown view key(s) {sorted(extra)}", vp)
+    return tuple(result)
+
+
+def _view(path: Path, where: str, entry: Any) -> ViewCaption:
+    if not isinstance(entry, dict) or not isinstance(entry.get("global_cap"), str):
+        raise DataError(path, "expected an object with a string global_cap", f"{where}.global_cap")
+    dense = entry.get("dense_cap", [])
+    if not isinstance(dense, list):
+        raise DataError(path, "expected a list", f"{where}.dense_cap")
+    objects = []
+    for i, obj in enumerate(dense):
+        key = f"{where}.dense_cap[{i}]"
+        if not isinstance(obj, dict) or set(obj) != _OBJECT_KEYS or not all(isinstance(v, str) for v in obj.values()):
+            raise DataError(path, f"expected string fields {sorted(_OBJECT_KEYS)}", key)
+        if not _BOX.match(obj["coordinates"]):
+            raise DataError(path, f"coordinates {obj['coordinates']!r} are not 'x1 y1 x2 y2'", key)
+        objects.append(DetectedObject(obj["obj_class"], obj["coordinates"], obj["confidence"], obj["caption"]))
+    return ViewCaption(entry["global_cap"], tuple(objects))
+
+
+class CaptionOverlay:
+    """A caption source with some global captions replaced, the base left untouched.
+
+    ``overrides`` maps (scan, viewpoint, view) to replacement text; lookups of other views fall
+    through to ``base``. Overlays stack: an overlay's base may be another overlay.
+    """
+
+    def __init__(self, base: CaptionSource, overrides: Mapping[ViewKey, str] | None = None):
+        self.base = base
+        self.overrides: dict[ViewKey, str] = dict(overrides or {})
+
+    def caption(self, scan: str, viewpoint: str, view: int) -> ViewCaption:
+        original = self.base.caption(scan, viewpoint, view)
+        text = self.overrides.get((scan, viewpoint, view))
+        return original if text is None else original.with_text(text)
+
+    def with_overrides(self, overrides: Mapping[ViewKey, str]) -> "CaptionOverlay":
+        """A new overlay with more replacements on top of this one's (this one unchanged)."""
+        return CaptionOverlay(self.base, {**self.overrides, **overrides})

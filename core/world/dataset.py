@@ -1,0 +1,96 @@
+"""A dataset directory in the R2R layout (LANGNAV_FORMAT §1): graphs, episodes, captions.
+
+Everything is loaded lazily and cached; every file is validated when first read, and episodes
+are checked against their scan's graph (known scan, path inside the graph, consecutive path
+viewpoints adjacent).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from core.errors import DataError, UnknownIdError
+from core.world.captions import CaptionStore
+from core.world.episodes import Episode, parse_episodes, parse_instr_id
+from core.world.graph import NavGraph, load_connectivity, read_json
+
+SPLITS = ("train", "val_seen", "val_unseen", "test")
+
+
+class Dataset:
+    """Read access to ``DATA/{connectivity,annotations,captions}``; see LANGNAV_FORMAT §1."""
+
+    def __init__(self, root: str | Path):
+        self.root = Path(root).expanduser()
+        if not self.root.is_dir():
+            raise DataError(self.root, "dataset directory not found")
+        for folder in ("connectivity", "annotations", "captions"):
+            if not (self.root / folder).is_dir():
+                raise DataError(self.root / folder, "missing folder (expected the R2R layout: connectivity/, annotations/, captions/)")
+        self.captions = CaptionStore(self.root / "captions", lambda scan: self.graph(scan).viewpoints())
+        self._graphs: dict[str, NavGraph] = {}
+        self._episodes: dict[str, list[Episode]] = {}
+        self._by_path_id: dict[str, dict[int, Episode]] = {}
+
+    def __repr__(self) -> str:
+        return f"Dataset({str(self.root)!r})"
+
+    def scans(self) -> list[str]:
+        """Scan ids: ``connectivity/scans.txt`` when present, else the connectivity file names."""
+        listing = self.root / "connectivity" / "scans.txt"
+        if listing.is_file():
+            return [line.strip() for line in listing.read_text(encoding="utf-8").splitlines() if line.strip()]
+        return sorted(p.name.removesuffix("_connectivity.json") for p in (self.root / "connectivity").glob("*_connectivity.json"))
+
+    def splits(self) -> list[str]:
+        """Splits that have an annotation file, in the conventional order."""
+        found = {p.stem.removeprefix("R2R_") for p in (self.root / "annotations").glob("R2R_*.json")}
+        return [s for s in SPLITS if s in found] + sorted(found - set(SPLITS))
+
+    def graph(self, scan: str) -> NavGraph:
+        """The navigation graph of a scan (validated on first load)."""
+        if scan not in self._graphs:
+            path = self.root / "connectivity" / f"{scan}_connectivity.json"
+            if not path.is_file():
+                raise DataError(path, f"no navigation graph for scan {scan!r}")
+            self._graphs[scan] = load_connectivity(path, scan)
+        return self._graphs[scan]
+
+    def episodes(self, split: str) -> list[Episode]:
+        """All episodes of a split, validated against the graphs."""
+        if split not in self._episodes:
+            path = self.root / "annotations" / f"R2R_{split}.json"
+            if not path.is_file():
+                known = ", ".join(self.splits()) or "none"
+                raise UnknownIdError(f"unknown split {split!r} in {self.root} (no {path.name}; available: {known})")
+            episodes = parse_episodes(path, read_json(path))
+            for i, episode in enumerate(episodes):
+                self._check_episode(path, i, episode)
+            self._episodes[split] = episodes
+            self._by_path_id[split] = {e.path_id: e for e in episodes}
+        return self._episodes[split]
+
+    def instructions(self, split: str) -> list[tuple[Episode, int]]:
+        """Every (episode, instruction index) of a split, in file order."""
+        return [(e, k) for e in self.episodes(split) for k in range(len(e.instructions))]
+
+    def episode(self, split: str, instr_id: str) -> tuple[Episode, int]:
+        """The episode and instruction index addressed by ``instr_id`` ("P_K")."""
+        path_id, index = parse_instr_id(instr_id)
+        self.episodes(split)
+        episode = self._by_path_id[split].get(path_id)
+        if episode is None or index >= len(episode.instructions):
+            raise UnknownIdError(f"unknown instr_id {instr_id!r} in split {split!r} of {self.root}")
+        return episode, index
+
+    def _check_episode(self, path: Path, index: int, episode: Episode) -> None:
+        where = f"[{index}]"
+        try:
+            graph = self.graph(episode.scan)
+        except DataError as exc:
+            raise DataError(path, f"scan {episode.scan!r} has no usable graph ({exc})", f"{where}.scan") from None
+        for j, viewpoint in enumerate(episode.path):
+            if viewpoint not in graph:
+                raise DataError(path, f"viewpoint {viewpoint!r} is not in the graph of scan {episode.scan}", f"{where}.path[{j}]")
+            if j and not graph.is_edge(episode.path[j - 1], viewpoint):
+                raise DataError(path, f"{episode.path[j - 1]} -> {viewpoint} is not an edge of scan {episode.scan}", f"{where}.path[{j}]")

@@ -1,0 +1,91 @@
+"""Episodes of an R2R split (LANGNAV_FORMAT §10) and their instruction ids."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from core.errors import DataError, UnknownIdError
+
+_EPISODE_KEYS = {"path_id": int, "scan": str, "path": list, "heading": (int, float), "instructions": list}
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One R2R path with its instructions. ``path[0]`` is the start, ``path[-1]`` the goal."""
+
+    path_id: int
+    scan: str
+    path: tuple[str, ...]
+    heading: float
+    instructions: tuple[str, ...]
+    distance: float | None = None
+
+    @property
+    def start(self) -> str:
+        return self.path[0]
+
+    @property
+    def goal(self) -> str:
+        return self.path[-1]
+
+    def instr_id(self, index: int) -> str:
+        """The id ``"{path_id}_{index}"`` of one instruction."""
+        if not 0 <= index < len(self.instructions):
+            raise UnknownIdError(f"path {self.path_id} has no instruction {index} (it has {len(self.instructions)})")
+        return f"{self.path_id}_{index}"
+
+    def instr_ids(self) -> list[str]:
+        return [f"{self.path_id}_{k}" for k in range(len(self.instructions))]
+
+
+def parse_instr_id(instr_id: str) -> tuple[int, int]:
+    """Split ``"P_K"`` into (path_id, instruction index); raises `UnknownIdError` if malformed."""
+    head, sep, tail = str(instr_id).rpartition("_")
+    if not sep or not head.lstrip("-").isdigit() or not tail.isdigit():
+        raise UnknownIdError(f"instr_id {instr_id!r} is not of the form PATHID_K (e.g. 6488_0)")
+    return int(head), int(tail)
+
+
+def parse_episodes(path: Path, data: Any) -> list[Episode]:
+    """Validate the content of ``annotations/R2R_{split}.json``.
+
+    Required keys are checked for presence and type; extra keys (as in R4R/RxR variants) are
+    ignored. Raises `DataError` naming the file, the entry and the problem.
+    """
+    if not isinstance(data, list):
+        raise DataError(path, f"expected a list of episodes, got {type(data).__name__}")
+    episodes, seen = [], {}
+    for i, entry in enumerate(data):
+        episode = _episode(path, i, entry)
+        if episode.path_id in seen:
+            raise DataError(path, f"duplicate path_id {episode.path_id} (also at [{seen[episode.path_id]}])", f"[{i}].path_id")
+        seen[episode.path_id] = i
+        episodes.append(episode)
+    return episodes
+
+
+def _episode(path: Path, index: int, entry: Any) -> Episode:
+    where = f"[{index}]"
+    if not isinstance(entry, dict):
+        raise DataError(path, f"expected an object, got {type(entry).__name__}", where)
+    for key, kind in _EPISODE_KEYS.items():
+        if key not in entry:
+            raise DataError(path, "missing key", f"{where}.{key}")
+        if not isinstance(entry[key], kind) or isinstance(entry[key], bool):
+            raise DataError(path, f"wrong type {type(entry[key]).__name__}", f"{where}.{key}")
+    if not entry["path"] or not all(isinstance(v, str) for v in entry["path"]):
+        raise DataError(path, "expected a non-empty list of viewpoint ids", f"{where}.path")
+    if not entry["instructions"] or not all(isinstance(v, str) for v in entry["instructions"]):
+        raise DataError(path, "expected a non-empty list of strings", f"{where}.instructions")
+    if not math.isfinite(entry["heading"]):
+        raise DataError(path, "expected a finite number (radians)", f"{where}.heading")
+    distance = entry.get("distance")
+    if distance is not None and (not isinstance(distance, (int, float)) or isinstance(distance, bool)):
+        raise DataError(path, f"wrong type {type(distance).__name__}", f"{where}.distance")
+    return Episode(
+        entry["path_id"], entry["scan"], tuple(entry["path"]), float(entry["heading"]),
+        tuple(entry["instructions"]), None if distance is None else float(distance),
+    )

@@ -1,0 +1,220 @@
+"""The navigation graph of one scan (LANGNAV_FORMAT §2), loaded from its connectivity file.
+
+networkx is used inside; callers see viewpoint ids, positions and distances only.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterator
+
+import networkx as nx
+
+from core.errors import DataError, UnknownIdError
+from core.world.views import NeighbourBearing, candidate_order, elevation_of, heading_of
+
+Position = tuple[float, float, float]
+_CONNECTIVITY_KEYS = {"image_id", "pose", "included", "unobstructed", "visible", "height"}
+
+
+@dataclass(frozen=True)
+class ViewpointRecord:
+    """One validated entry of a connectivity file."""
+
+    image_id: str
+    pose: tuple[float, ...]
+    included: bool
+    unobstructed: tuple[bool, ...]
+    visible: tuple[bool, ...]
+    height: float
+
+    @property
+    def position(self) -> Position:
+        """The viewpoint's position ``(pose[3], pose[7], pose[11])`` in metres (z up)."""
+        return (self.pose[3], self.pose[7], self.pose[11])
+
+
+class NavGraph:
+    """Undirected navigation graph of one scan with 3-D positions and shortest paths.
+
+    Edges join included viewpoints whose ``unobstructed`` flag is set; weights are Euclidean
+    distances. Shortest-path lengths from a source are computed once and cached.
+    """
+
+    def __init__(self, scan: str, records: list[ViewpointRecord]):
+        self.scan = scan
+        self._graph = nx.Graph()
+        self._positions: dict[str, Position] = {}
+        self._heights: dict[str, float] = {}
+        for record in records:
+            if record.included:
+                self._graph.add_node(record.image_id)
+                self._positions[record.image_id] = record.position
+                self._heights[record.image_id] = record.height
+        for i, record in enumerate(records):
+            if not record.included:
+                continue
+            for j, open_ in enumerate(record.unobstructed):
+                other = records[j]
+                if open_ and j > i and other.included:
+                    length = math.dist(record.position, other.position)
+                    self._graph.add_edge(record.image_id, other.image_id, weight=length)
+        self._lengths: dict[str, dict[str, float]] = {}
+        self._paths: dict[str, dict[str, list[str]]] = {}
+        self._candidates: dict[str, list[NeighbourBearing]] = {}
+
+    def __contains__(self, viewpoint: object) -> bool:
+        return viewpoint in self._positions
+
+    def __len__(self) -> int:
+        return len(self._positions)
+
+    def viewpoints(self) -> Iterator[str]:
+        """Included viewpoint ids, in file order."""
+        return iter(self._positions)
+
+    def position(self, viewpoint: str) -> Position:
+        """Position (x, y, z) of an included viewpoint."""
+        self._require(viewpoint)
+        return self._positions[viewpoint]
+
+    def camera_height(self, viewpoint: str) -> float:
+        """Camera height above the floor at a viewpoint (metres)."""
+        self._require(viewpoint)
+        return self._heights[viewpoint]
+
+    def neighbours(self, viewpoint: str) -> list[str]:
+        """Navigable neighbours of a viewpoint (adjacency order, not candidate order)."""
+        self._require(viewpoint)
+        return list(self._graph.neighbors(viewpoint))
+
+    def is_edge(self, a: str, b: str) -> bool:
+        """Whether a single move goes from ``a`` to ``b``."""
+        return self._graph.has_edge(a, b)
+
+    def edge_length(self, a: str, b: str) -> float:
+        """Length of the edge a–b (metres); 0 for a == b."""
+        if a == b:
+            return 0.0
+        return float(self._graph.edges[a, b]["weight"])
+
+    def distance(self, a: str, b: str) -> float:
+        """Shortest-path length from a to b (metres); ``inf`` if b is unreachable."""
+        return self._single_source(a)[0].get(b, math.inf)
+
+    def shortest_path(self, a: str, b: str) -> list[str]:
+        """Dijkstra shortest path from a to b (both included); raises if unreachable."""
+        paths = self._single_source(a)[1]
+        if b not in paths:
+            self._require(b)
+            raise UnknownIdError(f"scan {self.scan}: viewpoint {b} is unreachable from {a}")
+        return list(paths[b])
+
+    def bearings(self, viewpoint: str) -> list[NeighbourBearing]:
+        """Neighbours as seen from a viewpoint, in the simulator's candidate order (cached)."""
+        if viewpoint not in self._candidates:
+            x, y, z = self.position(viewpoint)
+            raw = []
+            for other in self._graph.neighbors(viewpoint):
+                ox, oy, oz = self._positions[other]
+                dx, dy, dz = ox - x, oy - y, oz - z
+                raw.append(NeighbourBearing(
+                    other, heading_of(dx, dy), elevation_of(dx, dy, dz), math.dist((x, y, z), (ox, oy, oz))
+                ))
+            self._candidates[viewpoint] = candidate_order(raw)
+        return list(self._candidates[viewpoint])
+
+    def _single_source(self, source: str) -> tuple[dict[str, float], dict[str, list[str]]]:
+        self._require(source)
+        if source not in self._lengths:
+            lengths, paths = nx.single_source_dijkstra(self._graph, source, weight="weight")
+            self._lengths[source], self._paths[source] = lengths, paths
+        return self._lengths[source], self._paths[source]
+
+    def _require(self, viewpoint: str) -> None:
+        if viewpoint not in self._positions:
+            raise UnknownIdError(f"scan {self.scan}: unknown or excluded viewpoint {viewpoint!r}")
+
+
+def load_connectivity(path: Path, scan: str) -> NavGraph:
+    """Load and validate ``connectivity/{scan}_connectivity.json``.
+
+    Raises `DataError` naming the file, the entry and the problem for: unreadable JSON, a
+    non-list top level, unknown or missing keys, a pose that is not 16 finite numbers, flag lists
+    of the wrong length, duplicate ids and an asymmetric ``unobstructed`` relation.
+    """
+    entries = read_json(path)
+    if not isinstance(entries, list):
+        raise DataError(path, f"expected a list of viewpoints, got {type(entries).__name__}")
+    records = [_record(path, i, entry, len(entries)) for i, entry in enumerate(entries)]
+    _check_unique(path, records)
+    _check_symmetric(path, records)
+    return NavGraph(scan, records)
+
+
+def read_json(path: Path) -> Any:
+    """Parse a JSON file, turning a missing file or bad JSON into a `DataError`."""
+    try:
+        with open(path, encoding="utf-8") as handle:
+            return json.load(handle)
+    except FileNotFoundError:
+        raise DataError(path, "file not found") from None
+    except json.JSONDecodeError as exc:
+        raise DataError(path, f"invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from None
+
+
+def _record(path: Path, index: int, entry: Any, count: int) -> ViewpointRecord:
+    where = f"[{index}]"
+    if not isinstance(entry, dict):
+        raise DataError(path, f"expected an object, got {type(entry).__name__}", where)
+    missing = _CONNECTIVITY_KEYS - entry.keys()
+    unknown = entry.keys() - _CONNECTIVITY_KEYS
+    if missing:
+        raise DataError(path, f"missing key(s) {sorted(missing)}", where)
+    if unknown:
+        raise DataError(path, f"unknown key(s) {sorted(unknown)}", where)
+    if not isinstance(entry["image_id"], str) or not entry["image_id"]:
+        raise DataError(path, "expected a non-empty string", f"{where}.image_id")
+    pose = entry["pose"]
+    if not (isinstance(pose, list) and len(pose) == 16 and all(_is_number(v) for v in pose)):
+        got = f"{len(pose)} items" if isinstance(pose, list) else type(pose).__name__
+        raise DataError(path, f"expected 16 finite numbers (a row-major 4x4 matrix), got {got}", f"{where}.pose")
+    if not isinstance(entry["included"], bool):
+        raise DataError(path, "expected true or false", f"{where}.included")
+    for key in ("unobstructed", "visible"):
+        flags = entry[key]
+        if not (isinstance(flags, list) and len(flags) == count and all(isinstance(f, bool) for f in flags)):
+            raise DataError(path, f"expected a list of {count} booleans (one per entry)", f"{where}.{key}")
+    if not _is_number(entry["height"]):
+        raise DataError(path, "expected a number", f"{where}.height")
+    return ViewpointRecord(
+        entry["image_id"], tuple(float(v) for v in pose), entry["included"],
+        tuple(entry["unobstructed"]), tuple(entry["visible"]), float(entry["height"]),
+    )
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _check_unique(path: Path, records: list[ViewpointRecord]) -> None:
+    seen: dict[str, int] = {}
+    for i, record in enumerate(records):
+        if record.image_id in seen:
+            raise DataError(path, f"duplicate viewpoint id (also at [{seen[record.image_id]}])", f"[{i}].image_id")
+        seen[record.image_id] = i
+
+
+def _check_symmetric(path: Path, records: list[ViewpointRecord]) -> None:
+    for i, record in enumerate(records):
+        for j, flag in enumerate(record.unobstructed):
+            if flag != records[j].unobstructed[i]:
+                raise DataError(
+                    path,
+                    f"asymmetric: {record.image_id} -> {records[j].image_id} is {flag} "
+                    f"but the reverse is {records[j].unobstructed[i]}",
+                    f"[{i}].unobstructed[{j}]",
+                )
