@@ -1,0 +1,148 @@
+"""Episode browsing: one row per evaluated instruction with derived columns, filters and slices.
+
+Rows are built from what a run stores per episode (the visited path and the per-step decision
+records in `StepResult.as_dict` form) plus the dataset's episode; every derived column (success,
+NE, SPL, first wrong step, smallest margin, unmatched answers) is computed here, so the studio
+and any script filter on the same definitions. Torch-free and storage-free.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any, Iterable, Mapping, Sequence
+
+from core.errors import ConfigError
+from core.eval.metrics import score_path
+from core.world.dataset import Dataset
+
+OUTCOMES = ("all", "success", "failure")
+SORT_COLUMNS = ("instr_id", "success", "ne", "spl", "first_wrong_step", "steps", "scan", "min_margin", "has_edits")
+
+
+@dataclass(frozen=True)
+class EpisodeRow:
+    """One instruction of a run, as the browse table shows it."""
+
+    instr_id: str
+    split: str
+    scan: str
+    success: bool
+    ne: float
+    spl: float
+    first_wrong_step: int | None
+    steps: int
+    instruction: str
+    has_edits: bool = False
+    min_margin: float | None = None
+    unmatched: int = 0
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def first_wrong_step(steps: Sequence[Mapping[str, Any]]) -> int | None:
+    """1-based step of the first decision that differs from the teacher's, or None."""
+    for position, step in enumerate(steps, start=1):
+        if step.get("choice") != step.get("teacher_choice"):
+            return int(step.get("step", position))
+    return None
+
+
+def _min_margin(steps: Sequence[Mapping[str, Any]]) -> float | None:
+    margins = [float(s["margin"]) for s in steps if isinstance(s.get("margin"), (int, float))]
+    return min(margins) if margins else None
+
+
+def _unmatched(steps: Sequence[Mapping[str, Any]]) -> int:
+    count = 0
+    for step in steps:
+        parse = step.get("greedy_parse")
+        if isinstance(parse, Mapping) and parse.get("kind") == "unmatched":
+            count += 1
+    return count
+
+
+def episode_row(dataset: Dataset, split: str, instr_id: str, path: Sequence[str],
+                steps: Sequence[Mapping[str, Any]], has_edits: bool = False) -> EpisodeRow:
+    """The row of one evaluated instruction (metrics recomputed from the path)."""
+    episode, index = dataset.episode(split, instr_id)
+    metrics = score_path(dataset.graph(episode.scan), list(path), episode.path)
+    return EpisodeRow(
+        instr_id=instr_id, split=split, scan=episode.scan, success=bool(metrics.sr), ne=metrics.ne,
+        spl=metrics.spl, first_wrong_step=first_wrong_step(steps), steps=len(steps),
+        instruction=episode.instructions[index], has_edits=has_edits,
+        min_margin=_min_margin(steps), unmatched=_unmatched(steps),
+    )
+
+
+@dataclass(frozen=True)
+class RowFilter:
+    """Which rows to show: outcome, a case-insensitive instruction search, a scan, edits only.
+
+    A `RowFilter` with a name is a saved slice; it round-trips through ``as_dict``/``from_dict``.
+    """
+
+    outcome: str = "all"
+    text: str = ""
+    scan: str = ""
+    edited_only: bool = False
+
+    def __post_init__(self) -> None:
+        if self.outcome not in OUTCOMES:
+            raise ConfigError("outcome", self.outcome, f"one of {', '.join(OUTCOMES)}")
+
+    def matches(self, row: EpisodeRow) -> bool:
+        if self.outcome == "success" and not row.success:
+            return False
+        if self.outcome == "failure" and row.success:
+            return False
+        if self.text and self.text.strip().lower() not in row.instruction.lower():
+            return False
+        if self.scan and row.scan != self.scan:
+            return False
+        return not self.edited_only or row.has_edits
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "RowFilter":
+        known = {f.name for f in fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise ConfigError("slice", sorted(unknown), f"only the keys {sorted(known)}")
+        return cls(**dict(data))
+
+
+def filter_rows(rows: Iterable[EpisodeRow], row_filter: RowFilter) -> list[EpisodeRow]:
+    """The rows that match a filter, in input order."""
+    return [row for row in rows if row_filter.matches(row)]
+
+
+def sort_rows(rows: Iterable[EpisodeRow], column: str = "instr_id", descending: bool = False) -> list[EpisodeRow]:
+    """Rows sorted by a column; rows whose value is None go last either way."""
+    if column not in SORT_COLUMNS:
+        raise ConfigError("sort", column, f"one of {', '.join(SORT_COLUMNS)}")
+    items = list(rows)
+    present = [r for r in items if getattr(r, column) is not None]
+    missing = [r for r in items if getattr(r, column) is None]
+    key = _instr_key if column == "instr_id" else (lambda r: getattr(r, column))
+    return sorted(present, key=key, reverse=descending) + missing
+
+
+def _instr_key(row: EpisodeRow) -> tuple[int, int, str]:
+    head, _, tail = row.instr_id.rpartition("_")
+    if head.lstrip("-").isdigit() and tail.isdigit():
+        return (int(head), int(tail), "")
+    return (math.inf, 0, row.instr_id)  # type: ignore[return-value]
+
+
+def slice_metrics(rows: Sequence[EpisodeRow]) -> dict[str, float]:
+    """Count, SR, SPL and mean NE of a set of rows (count 0 and no means when empty)."""
+    summary: dict[str, float] = {"count": len(rows)}
+    if rows:
+        summary["sr"] = sum(r.success for r in rows) / len(rows)
+        summary["spl"] = sum(r.spl for r in rows) / len(rows)
+        summary["ne"] = sum(r.ne for r in rows) / len(rows)
+    return summary
