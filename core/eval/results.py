@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
-from core.errors import DataError
+from core.errors import DataError, UnknownIdError
 from core.eval.metrics import EpisodeMetrics, aggregate, score_path
 from core.eval.rollout import EpisodeRollout
 from core.world.dataset import Dataset
@@ -59,6 +59,7 @@ def read_results(path: Path, dataset: Dataset, split: str) -> list[ResultEntry]:
     instr_id, a duplicate, a malformed trajectory entry, a trajectory that does not start at the
     episode's start, and one that jumps between non-adjacent viewpoints.
     """
+    dataset.episodes(split)  # an unknown split is reported as such, not per entry
     data = read_json(Path(path))
     if not isinstance(data, list):
         raise DataError(path, f"expected a list of results, got {type(data).__name__}")
@@ -80,7 +81,7 @@ def _entry(path: Path, index: int, raw: Any, dataset: Dataset, split: str) -> Re
     instr_id = str(raw["instr_id"])
     try:
         episode, _ = dataset.episode(split, instr_id)
-    except Exception as exc:  # UnknownIdError, re-raised with the file's location
+    except UnknownIdError as exc:  # re-raised with the results file's location
         raise DataError(path, str(exc), f"{where}.instr_id") from None
     trajectory = raw["trajectory"]
     if not isinstance(trajectory, list) or not trajectory:
@@ -90,7 +91,7 @@ def _entry(path: Path, index: int, raw: Any, dataset: Dataset, split: str) -> Re
     for j, point in enumerate(trajectory):
         key = f"{where}.trajectory[{j}]"
         if not (isinstance(point, list) and len(point) == 3 and isinstance(point[0], str)
-                and all(isinstance(v, (int, float)) and math.isfinite(v) for v in point[1:])):
+                and all(_is_number(v) for v in point[1:])):
             raise DataError(path, "expected [viewpoint, heading, elevation]", key)
         if point[0] not in graph:
             raise DataError(path, f"viewpoint {point[0]!r} is not in scan {episode.scan}", key)
@@ -101,6 +102,10 @@ def _entry(path: Path, index: int, raw: Any, dataset: Dataset, split: str) -> Re
         points.append((point[0], float(point[1]), float(point[2])))
     steps = raw.get("steps", [])
     return ResultEntry(instr_id, tuple(points), tuple(steps) if isinstance(steps, list) else ())
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def score_entries(dataset: Dataset, split: str, entries: Iterable[ResultEntry]) -> tuple[dict[str, float], dict[str, EpisodeMetrics]]:

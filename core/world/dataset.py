@@ -50,11 +50,14 @@ class Dataset:
     def graph(self, scan: str) -> NavGraph:
         """The navigation graph of a scan (validated on first load)."""
         if scan not in self._graphs:
-            path = self.root / "connectivity" / f"{scan}_connectivity.json"
+            path = self._graph_path(scan)
             if not path.is_file():
                 raise DataError(path, f"no navigation graph for scan {scan!r}")
             self._graphs[scan] = load_connectivity(path, scan)
         return self._graphs[scan]
+
+    def _graph_path(self, scan: str) -> Path:
+        return self.root / "connectivity" / f"{scan}_connectivity.json"
 
     def episodes(self, split: str) -> list[Episode]:
         """All episodes of a split, validated against the graphs."""
@@ -79,16 +82,22 @@ class Dataset:
         path_id, index = parse_instr_id(instr_id)
         self.episodes(split)
         episode = self._by_path_id[split].get(path_id)
-        if episode is None or index >= len(episode.instructions):
-            raise UnknownIdError(f"unknown instr_id {instr_id!r} in split {split!r} of {self.root}")
+        file = self.root / "annotations" / f"R2R_{split}.json"
+        if episode is None:
+            raise UnknownIdError(f"unknown instr_id {instr_id!r}: {file} has no path_id {path_id}")
+        if index >= len(episode.instructions):
+            raise UnknownIdError(
+                f"unknown instr_id {instr_id!r}: path_id {path_id} in {file} has only "
+                f"{len(episode.instructions)} instructions (0..{len(episode.instructions) - 1})"
+            )
         return episode, index
 
     def _check_episode(self, path: Path, index: int, episode: Episode) -> None:
         where = f"[{index}]"
-        try:
-            graph = self.graph(episode.scan)
-        except DataError as exc:
-            raise DataError(path, f"scan {episode.scan!r} has no usable graph ({exc})", f"{where}.scan") from None
+        if not self._graph_path(episode.scan).is_file():
+            missing = self._graph_path(episode.scan).relative_to(self.root)
+            raise DataError(path, f"scan {episode.scan!r} has no navigation graph (no {missing})", f"{where}.scan")
+        graph = self.graph(episode.scan)  # a malformed graph file reports its own file and key
         for j, viewpoint in enumerate(episode.path):
             if viewpoint not in graph:
                 raise DataError(path, f"viewpoint {viewpoint!r} is not in the graph of scan {episode.scan}", f"{where}.path[{j}]")
