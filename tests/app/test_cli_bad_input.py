@@ -1,0 +1,47 @@
+"""Every bad-input case of issue 2 through the CLI: exit code 2, exactly one ``error:`` line on
+stderr naming file, key and problem, no traceback (cases in tests/bad_inputs.py)."""
+
+from __future__ import annotations
+
+import pytest
+
+from app.cli import main
+from tests.bad_inputs import CASES, assert_names
+
+
+def run_cli(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str, str]:
+    code = main(argv)
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
+def test_bad_input_exits_2_with_one_error_line(synthetic_world, capsys, case):
+    case.breaks(synthetic_world)
+    code, out, err = run_cli(case.argv(synthetic_world), capsys)
+    assert code == 2
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: "), err
+    assert "Traceback" not in err and out == ""
+    assert_names(lines[0], case, synthetic_world.root)
+
+
+@pytest.mark.parametrize("argv, problem", [
+    (["prompt", "--split", "val_seen", "--instr-id", "1_0", "--step", "9"], "the teacher stops at step 4; there is no step 9"),
+    (["prompt", "--split", "val_seen", "--instr-id", "1_0", "--step", "0"], "--step=0: a step number from 1"),
+    (["eval", "--split", "val_seen", "--policy", "greedy"], "policy='greedy': one of random, shortest"),
+    (["eval", "--split", "val_seen", "--limit", "0"], "--limit=0"),
+    (["score", "--split", "val_unseen", "RESULTS"], "unknown split 'val_unseen'"),
+])
+def test_bad_arguments_exit_2(synthetic_world, capsys, argv, problem):
+    argv = [str(synthetic_world.root.parent / "r.json") if a == "RESULTS" else a for a in argv]
+    code, out, err = run_cli([argv[0], "--data", str(synthetic_world.root), *argv[1:]], capsys)
+    assert code == 2 and out == ""
+    assert err.count("\n") == 1 and err.startswith("error: ") and problem in err, err
+
+
+def test_no_dataset_is_a_clear_error(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("LANGNAV_HOME", str(tmp_path / "home"))
+    monkeypatch.delenv("LANGNAV_DATA", raising=False)
+    code, _, err = run_cli(["eval", "--split", "val_seen"], capsys)
+    assert code == 2 and err.startswith("error: no dataset: pass --data DIR") and err.count("\n") == 1

@@ -1,0 +1,186 @@
+"""The bad-input cases of issue 2, each as: how to break a `SyntheticWorld`, how core meets it,
+how the CLI meets it, and what the one-line message must name (file, key, problem).
+
+Shared by tests/world/test_world_bad_input.py (core level) and tests/app/test_cli_bad_input.py
+(through ``app.cli.main``), so both levels are held to the same messages.
+"""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+SCAN = "synth01"
+CONNECTIVITY = f"connectivity/{SCAN}_connectivity.json"
+CAPTIONS = f"captions/{SCAN}.json"
+VAL_SEEN = "annotations/R2R_val_seen.json"
+RESULTS = "results.json"  # written beside the dataset, under the world's parent
+
+
+@dataclass(frozen=True)
+class BadInput:
+    """``breaks(world)`` damages the files; ``core(world)`` must then raise a `LangNavError` and
+    ``argv(world)`` must exit 2; both messages contain ``file`` (a path suffix, or None when no
+    file is at fault), ``key`` and every fragment of ``problem``."""
+
+    name: str
+    breaks: Callable[[Any], None]
+    core: Callable[[Any], object]
+    argv: Callable[[Any], list[str]]
+    file: str | None
+    key: str | None
+    problem: tuple[str, ...]
+
+
+def _edit(relative: str, change: Callable[[Any], None]) -> Callable[[Any], None]:
+    def breaks(world: Any) -> None:
+        data = world.load(relative)
+        change(data)
+        world.save(relative, data)
+    return breaks
+
+
+def _results(entries: list[dict[str, Any]]) -> Callable[[Any], None]:
+    def breaks(world: Any) -> None:
+        import json
+
+        (world.root.parent / RESULTS).write_text(json.dumps(entries), encoding="utf-8")
+    return breaks
+
+
+def _remove(relative: str) -> Callable[[Any], None]:
+    def breaks(world: Any) -> None:
+        target = world.root / relative
+        shutil.rmtree(target) if target.is_dir() else target.unlink()
+    return breaks
+
+
+def _set_episode(index: int, **fields: Any) -> Callable[[Any], None]:
+    return _edit(VAL_SEEN, lambda episodes: episodes[index].update(fields))
+
+
+def _asymmetric(entries: list[dict[str, Any]]) -> None:
+    entries[0]["unobstructed"][1] = False  # a -> b closed, b -> a still open
+
+
+def _short_pose(entries: list[dict[str, Any]]) -> None:
+    entries[2]["pose"] = entries[2]["pose"][:12]
+
+
+def _text_pose(entries: list[dict[str, Any]]) -> None:
+    entries[2]["pose"][3] = "2.5"
+
+
+def _data(world: Any) -> list[str]:
+    return ["--data", str(world.root)]
+
+
+def _eval(world: Any, split: str = "val_seen") -> list[str]:
+    return ["eval", *_data(world), "--split", split, "--policy", "shortest", "--limit", "1"]
+
+
+def _prompt(world: Any, instr_id: str = "1_0", step: int = 1) -> list[str]:
+    return ["prompt", *_data(world), "--split", "val_seen", "--instr-id", instr_id, "--step", str(step)]
+
+
+def _score(world: Any) -> list[str]:
+    return ["score", *_data(world), "--split", "val_seen", str(world.root.parent / RESULTS)]
+
+
+def _first_caption(world: Any) -> object:
+    return world.dataset().captions.caption(SCAN, "a", 0)
+
+
+def _read_results(world: Any) -> object:
+    from core.eval import read_results
+
+    return read_results(world.root.parent / RESULTS, world.dataset(), "val_seen")
+
+
+CASES = [
+    BadInput("missing dataset folder", _remove(""), lambda w: w.dataset(), _eval,
+             "r2r", None, ("dataset directory not found",)),
+    BadInput("missing captions folder", _remove("captions"), lambda w: w.dataset(), _eval,
+             "r2r/captions", None, ("missing folder", "connectivity/, annotations/, captions/")),
+    BadInput("missing connectivity folder", _remove("connectivity"), lambda w: w.dataset(), _eval,
+             "r2r/connectivity", None, ("missing folder",)),
+    BadInput("missing annotation file (unknown split)", lambda w: None,
+             lambda w: w.dataset().episodes("val_unseen"), lambda w: _eval(w, "val_unseen"),
+             "R2R_val_unseen.json", "'val_unseen'", ("unknown split", "available: train, val_seen")),
+    BadInput("invalid JSON", lambda w: (w.root / VAL_SEEN).write_text("[{", encoding="utf-8"),
+             lambda w: w.dataset().episodes("val_seen"), _eval,
+             VAL_SEEN, None, ("invalid JSON at line 1",)),
+    BadInput("episode whose scan has no graph", _set_episode(0, scan="nosuchscan"),
+             lambda w: w.dataset().episodes("val_seen"), _eval,
+             VAL_SEEN, "[0].scan", ("'nosuchscan' has no navigation graph", "nosuchscan_connectivity.json")),
+    BadInput("episode whose path leaves the graph", _set_episode(1, path=["b", "c", "nowhere"]),
+             lambda w: w.dataset().episodes("val_seen"), _eval,
+             VAL_SEEN, "[1].path[2]", ("'nowhere' is not in the graph of scan synth01",)),
+    BadInput("episode through an excluded viewpoint", _set_episode(1, path=["b", "x"]),
+             lambda w: w.dataset().episodes("val_seen"), _eval,
+             VAL_SEEN, "[1].path[1]", ("'x' is not in the graph",)),
+    BadInput("episode path with a non-adjacent step", _set_episode(0, path=["e", "c", "d"]),
+             lambda w: w.dataset().episodes("val_seen"), _eval,
+             VAL_SEEN, "[0].path[1]", ("e -> c is not an edge of scan synth01",)),
+    BadInput("episode with a missing key", _edit(VAL_SEEN, lambda eps: eps[1].pop("heading")),
+             lambda w: w.dataset().episodes("val_seen"), _eval,
+             VAL_SEEN, "[1].heading", ("missing key",)),
+    BadInput("asymmetric unobstructed", _edit(CONNECTIVITY, _asymmetric),
+             lambda w: w.dataset().graph(SCAN), _eval,
+             CONNECTIVITY, "[0].unobstructed[1]", ("asymmetric", "a -> b is False but the reverse is True")),
+    BadInput("pose with 12 numbers", _edit(CONNECTIVITY, _short_pose),
+             lambda w: w.dataset().graph(SCAN), _eval,
+             CONNECTIVITY, "[2].pose", ("expected 16 finite numbers", "got 12 items")),
+    BadInput("pose with a string", _edit(CONNECTIVITY, _text_pose),
+             lambda w: w.dataset().graph(SCAN), _eval,
+             CONNECTIVITY, "[2].pose", ("expected 16 finite numbers",)),
+    BadInput("unobstructed list of the wrong length", _edit(CONNECTIVITY, lambda es: es[3]["unobstructed"].pop()),
+             lambda w: w.dataset().graph(SCAN), _eval,
+             CONNECTIVITY, "[3].unobstructed", ("expected a list of 7 booleans",)),
+    BadInput("caption file missing", _remove(CAPTIONS), _first_caption, _prompt,
+             CAPTIONS, None, ("file not found",)),
+    BadInput("caption file missing a viewpoint", _edit(CAPTIONS, lambda caps: caps.pop("c")), _first_caption, _prompt,
+             CAPTIONS, ": c: ", ("missing viewpoint",)),
+    BadInput("caption file missing a view", _edit(CAPTIONS, lambda caps: caps["b"].pop("7")), _first_caption, _prompt,
+             CAPTIONS, "b.7", ("missing view", "views 0..35")),
+    BadInput("caption without global_cap", _edit(CAPTIONS, lambda caps: caps["e"]["3"].pop("global_cap")),
+             _first_caption, _prompt, CAPTIONS, "e.3.global_cap", ("string global_cap",)),
+    BadInput("unknown instr_id (no such path)", lambda w: None,
+             lambda w: w.dataset().episode("val_seen", "9_0"), lambda w: _prompt(w, "9_0"),
+             VAL_SEEN, "'9_0'", ("unknown instr_id", "no path_id 9")),
+    BadInput("unknown instr_id (no such instruction)", lambda w: None,
+             lambda w: w.dataset().episode("val_seen", "1_3"), lambda w: _prompt(w, "1_3"),
+             VAL_SEEN, "'1_3'", ("unknown instr_id", "only 3 instructions")),
+    BadInput("malformed instr_id", lambda w: None,
+             lambda w: w.dataset().episode("val_seen", "first"), lambda w: _prompt(w, "first"),
+             None, "'first'", ("not of the form PATHID_K",)),
+    BadInput("results trajectory that jumps", _results([{"instr_id": "1_0", "trajectory": [["e", 0, 0], ["c", 0, 0]]}]),
+             _read_results, _score, RESULTS, "[0].trajectory[1]", ("jump from e to non-adjacent c",)),
+    BadInput("results trajectory not at the start", _results([
+                 {"instr_id": "2_0", "trajectory": [["b", 0, 0], ["c", 0, 0]]},
+                 {"instr_id": "1_0", "trajectory": [["a", 0, 0], ["c", 0, 0]]}]),
+             _read_results, _score, RESULTS, "[1].trajectory[0]", ("starts at a but episode 1_0 starts at e",)),
+    BadInput("results with an unknown instr_id", _results([{"instr_id": "7_0", "trajectory": [["e", 0, 0]]}]),
+             _read_results, _score, RESULTS, "[0].instr_id", ("unknown instr_id '7_0'",)),
+    BadInput("results with an unknown viewpoint", _results([{"instr_id": "1_0", "trajectory": [["e", 0, 0], ["zz", 0, 0]]}]),
+             _read_results, _score, RESULTS, "[0].trajectory[1]", ("'zz' is not in scan synth01",)),
+    BadInput("results with a malformed entry", _results([{"instr_id": "1_0", "trajectory": [["e", 0]]}]),
+             _read_results, _score, RESULTS, "[0].trajectory[0]", ("expected [viewpoint, heading, elevation]",)),
+    BadInput("results with a duplicate", _results([{"instr_id": "1_0", "trajectory": [["e", 0, 0]]}] * 2),
+             _read_results, _score, RESULTS, "[1].instr_id", ("duplicate instr_id '1_0' (also at [0])",)),
+    BadInput("results that are not a list", _results({"1_0": []}),  # type: ignore[arg-type]
+             _read_results, _score, RESULTS, None, ("expected a list of results, got dict",)),
+]
+
+
+def assert_names(message: str, case: BadInput, root: Path) -> None:
+    """The message names the file (as a path under the world's parent), the key and the problem."""
+    if case.file is not None:
+        assert case.file in message, f"{case.name}: file {case.file!r} not named in {message!r}"
+        assert str(root.parent) in message, f"{case.name}: no full path in {message!r}"
+    if case.key is not None:
+        assert case.key in message, f"{case.name}: key {case.key!r} not named in {message!r}"
+    for fragment in case.problem:
+        assert fragment in message, f"{case.name}: problem {fragment!r} not in {message!r}"
