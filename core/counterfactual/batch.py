@@ -1,0 +1,123 @@
+"""Batch blame over the failures of a run, and its summary.
+
+Summary shares are over the *blamed* failures (failed rollouts that have a first wrong step).
+With a `CaptionTruth` (the embedded world's ledger), blame is scored against the truly corrupted
+captions of each first wrong step: precision = blamed ∩ corrupted / blamed, recall = blamed ∩
+corrupted / corrupted (micro-averaged over views).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterable, Sequence
+
+from core.counterfactual.blame import EpisodeBlame, blame_episode, first_wrong_step
+from core.counterfactual.decisions import Decider
+from core.counterfactual.edits import EDIT_KINDS
+from core.counterfactual.occlusion import NEUTRAL_CAPTION
+from core.counterfactual.rules import Rule
+from core.counterfactual.truth import CaptionTruth
+from core.errors import DataError, LangNavError
+from core.eval.metrics import score_path
+from core.eval.rollout import EpisodeRollout
+from core.policy.base import Policy
+from core.prompting.template import PromptOptions
+from core.world.captions import CaptionSource
+from core.world.dataset import Dataset
+
+
+class NoFailuresError(LangNavError):
+    """The run has no failed episode to blame."""
+
+
+@dataclass
+class BlameReport:
+    """Blames of a run's failures plus the failures that could not be blamed (with why)."""
+
+    blames: list[EpisodeBlame] = field(default_factory=list)
+    skipped: dict[str, str] = field(default_factory=dict)
+    failures: int = 0
+    with_truth: bool = False
+
+    def summary(self, top: int = 10) -> dict[str, Any]:
+        return blame_summary(self.blames, self.failures, self.with_truth, top) | {"skipped": len(self.skipped)}
+
+
+def failed_rollouts(dataset: Dataset, split: str, rollouts: Iterable[EpisodeRollout]) -> list[EpisodeRollout]:
+    """The rollouts of ``split`` that did not succeed (SR = 0)."""
+    failed = []
+    for r in rollouts:
+        episode, _ = dataset.episode(split, r.instr_id)
+        if score_path(dataset.graph(episode.scan), r.path, episode.path).sr == 0:
+            failed.append(r)
+    return failed
+
+
+def blame_run(
+    dataset: Dataset, split: str, rollouts: Sequence[EpisodeRollout], decider: Decider, policy: Policy | None,
+    truth: CaptionTruth | None = None, rules: Sequence[Rule] = (), captions: CaptionSource | None = None,
+    options: PromptOptions = PromptOptions(), limit: int | None = None, kinds: Sequence[str] = EDIT_KINDS,
+    neutral: str = NEUTRAL_CAPTION, on_done: Callable[[str], None] | None = None,
+) -> BlameReport:
+    """Blame every failed rollout (the first ``limit`` failures, in run order).
+
+    Raises `NoFailuresError` when no rollout failed; `UnknownIdError`/`DataError` (before any work)
+    when a rollout is not an episode of ``split`` in ``dataset`` (a run of another dataset).
+    """
+    for r in rollouts:  # validate first: nothing is computed for a run of another dataset
+        episode, k = dataset.episode(split, r.instr_id)
+        if r.scan != episode.scan or not r.path or r.path[0] != episode.start:
+            raise DataError(f"rollout {r.instr_id}", f"does not match episode {r.instr_id} of split {split!r} in "
+                            f"{dataset.root} (scan {r.scan!r}, start {r.path[:1]}): a run of another dataset?")
+    failed = failed_rollouts(dataset, split, rollouts)
+    if not failed:
+        raise NoFailuresError(f"no failed episode among the {len(rollouts)} rollouts: nothing to blame")
+    report = BlameReport(failures=len(failed), with_truth=truth is not None)
+    for r in failed[:limit]:
+        episode, k = dataset.episode(split, r.instr_id)
+        if first_wrong_step(dataset, episode, r) is None:
+            report.skipped[r.instr_id] = "failed without leaving the teacher's path (step cap)"
+        else:
+            report.blames.append(blame_episode(dataset, decider, policy, episode, k, r, truth, rules,
+                                               captions, options, kinds, neutral))
+        if on_done:
+            on_done(r.instr_id)
+    return report
+
+
+def blame_summary(blames: Sequence[EpisodeBlame], failures: int, with_truth: bool, top: int = 10) -> dict[str, Any]:
+    """Shares fixable by one edit and re-rollout successes, top blamed words and rooms, and (with
+    truth) ledger precision/recall of blame."""
+    n = len(blames)
+    share = (lambda count: count / n) if n else (lambda count: None)
+    words = Counter(w for b in blames for w in b.blamed_words())
+    rooms = Counter(room for b in blames for room in b.blamed_rooms if room)
+    fixable = sum(b.fixable for b in blames)
+    summary: dict[str, Any] = {
+        "failures": failures, "blamed": n,
+        "fixable": fixable, "fixable_share": share(fixable),
+        "fixable_without_truth": sum(b.search.best_without_truth is not None for b in blames),
+        "fixable_without_truth_share": share(sum(b.search.best_without_truth is not None for b in blames)),
+        "rerollout_success": sum(b.rerollout_success for b in blames),
+        "rerollout_success_share": share(sum(b.rerollout_success for b in blames)),
+        "edits_tried": sum(len(b.search.outcomes) for b in blames),
+        "fix_kinds": dict(Counter(b.search.best.edit.kind for b in blames if b.search.best)),
+        "top_words": words.most_common(top), "top_rooms": rooms.most_common(top),
+    }
+    if with_truth:
+        summary["ledger"] = ledger_scores(blames)
+    return summary
+
+
+def ledger_scores(blames: Sequence[EpisodeBlame]) -> dict[str, Any]:
+    """Blame against truth: precision, recall, and how many first wrong steps show a corruption."""
+    blamed = sum(len(b.blamed) for b in blames)
+    corrupted = sum(len(b.corrupted) for b in blames)
+    hits = sum(len(set(b.blamed) & set(b.corrupted)) for b in blames)
+    with_corruption = [b for b in blames if b.corrupted]
+    return {"blamed_views": blamed, "corrupted_views": corrupted, "hits": hits,
+            "precision": hits / blamed if blamed else None, "recall": hits / corrupted if corrupted else None,
+            "steps_with_corruption": len(with_corruption),
+            "restore_fixes": sum(any(o.fixed and o.edit.kind == "restore" for o in b.search.outcomes) for b in blames)}
+

@@ -1,0 +1,143 @@
+"""Caption blame of one failed episode.
+
+At the first step where the recorded choice leaves the teacher's path: occlusion of every
+caption, a flip search over candidate edits, and — for the best fix — a re-rollout from that
+step under the edit. *Blamed* captions are chosen without ground truth: the views edited by the
+best truth-free fix, else the caption whose occlusion most lowers the (wrong) choice.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+from core.counterfactual.context import StepContext, context_summary, step_context
+from core.counterfactual.decisions import Decider, option_probability
+from core.counterfactual.edits import EDIT_KINDS, candidate_edits, room_mentions
+from core.counterfactual.occlusion import NEUTRAL_CAPTION, Occlusion, occlusion
+from core.counterfactual.redecision import Rerollout, rerollout_from
+from core.counterfactual.rules import Rule
+from core.counterfactual.search import FlipSearch, flip_search
+from core.counterfactual.truth import CaptionTruth
+from core.errors import LangNavError
+from core.eval.metrics import score_path
+from core.eval.rollout import EpisodeRollout
+from core.policy.base import Policy
+from core.prompting.template import PromptOptions
+from core.world.captions import CaptionSource, ViewKey
+from core.world.dataset import Dataset
+from core.world.episodes import Episode
+
+_STOPWORDS = frozenset("a an the of with and in on to at by for from is are there it its this that some two three "
+                       "near next into over under up down".split())
+
+
+class NothingToBlameError(LangNavError):
+    """The episode never leaves the teacher's path (or succeeded): there is no wrong step."""
+
+
+@dataclass(frozen=True)
+class EpisodeBlame:
+    """Blame of one failed episode at its first wrong step."""
+
+    context: StepContext
+    occlusion: Occlusion
+    search: FlipSearch
+    rerollout: Rerollout | None
+    blamed: tuple[ViewKey, ...]
+    blame_source: str  # "flip" (a truth-free fix edits these views) or "occlusion"
+    corrupted: tuple[ViewKey, ...]  # truly corrupted views of the step (empty without truth)
+    blamed_rooms: tuple[str | None, ...]  # true room type of each blamed view, else the room its caption names
+
+    @property
+    def instr_id(self) -> str:
+        return self.context.instr_id
+
+    @property
+    def step(self) -> int:
+        return self.context.step
+
+    @property
+    def fixable(self) -> bool:
+        """Some single edit makes the decider take the teacher's choice at the first wrong step."""
+        return self.search.best is not None
+
+    @property
+    def rerollout_success(self) -> bool:
+        return bool(self.rerollout and self.rerollout.success)
+
+    def blamed_captions(self) -> list[str]:
+        return [self.context.caption_text(key) for key in self.blamed]
+
+    def blamed_words(self) -> list[str]:
+        """Content words of the blamed captions (lower-case, stopwords dropped)."""
+        words = []
+        for text in self.blamed_captions():
+            words += [w for w in re.findall(r"[a-z]+", text.lower()) if w not in _STOPWORDS and len(w) > 2]
+        return words
+
+    def as_dict(self) -> dict[str, Any]:
+        best = self.search.best
+        return {
+            "instr_id": self.instr_id, "scan": self.context.episode.scan, "step": self.step,
+            "context": context_summary(self.context),
+            "choice": self.search.before.choice, "teacher_choice": self.context.teacher_choice,
+            "p_teacher_before": option_probability(self.search.before, self.context.teacher_choice),
+            "p_teacher_after": best.p_teacher_after if best else None,
+            "fixable": self.fixable, "best_edit": best.edit.as_dict() if best else None,
+            "rerollout_success": self.rerollout_success,
+            "rerollout": self.rerollout.as_dict() if self.rerollout else None,
+            "occlusion": self.occlusion.as_dict(), "search": self.search.as_dict(),
+            "blamed": [{"scan": k[0], "viewpoint": k[1], "view": k[2], "caption": c}
+                       for k, c in zip(self.blamed, self.blamed_captions())],
+            "blame_source": self.blame_source, "blamed_rooms": list(self.blamed_rooms),
+            "corrupted": [{"scan": k[0], "viewpoint": k[1], "view": k[2]} for k in self.corrupted],
+        }
+
+
+def first_wrong_step(dataset: Dataset, episode: Episode, recorded: EpisodeRollout) -> int | None:
+    """The first wrong step of a *failed* rollout, or None when it succeeded or never left the path."""
+    if score_path(dataset.graph(episode.scan), recorded.path, episode.path).sr > 0:
+        return None
+    return recorded.first_wrong_step
+
+
+def blame_episode(
+    dataset: Dataset, decider: Decider, policy: Policy | None, episode: Episode, instruction_index: int,
+    recorded: EpisodeRollout, truth: CaptionTruth | None = None, rules: Sequence[Rule] = (),
+    captions: CaptionSource | None = None, options: PromptOptions = PromptOptions(),
+    kinds: Sequence[str] = EDIT_KINDS, neutral: str = NEUTRAL_CAPTION,
+) -> EpisodeBlame:
+    """Blame one failed rollout (see the module docstring).
+
+    ``policy`` re-rolls the episode from the first wrong step under the best fix (None: skip).
+    Raises `NothingToBlameError` for a successful rollout or one that never left the path.
+    """
+    step = first_wrong_step(dataset, episode, recorded)
+    if step is None:
+        raise NothingToBlameError(f"episode {recorded.instr_id} succeeded or never left the teacher's path: nothing to blame")
+    context = step_context(dataset, episode, instruction_index, recorded, step, captions, options)
+    before = decider.decide(context.prompt, context.panorama)
+    occluded = occlusion(decider, context, neutral, "episode", before=before)
+    edits = candidate_edits(context, truth, rules, kinds, neutral)
+    search = flip_search(decider, context, edits, before=before)
+    best = search.best
+    again = rerollout_from(context, policy, best.edit.mapping()) if best and policy is not None else None
+    blamed, source = _blamed(search, occluded)
+    corrupted = tuple(k for k in context.view_keys() if truth.corruption(k)) if truth else ()
+    rooms = tuple(_room(context, truth, key) for key in blamed)
+    return EpisodeBlame(context, occluded, search, again, blamed, source, corrupted, rooms)
+
+
+def _room(context: StepContext, truth: CaptionTruth | None, key: ViewKey) -> str | None:
+    known = truth.room_type(key) if truth else None
+    return known or next(iter(room_mentions(context.caption_text(key))), None)
+
+
+def _blamed(search: FlipSearch, occluded: Occlusion) -> tuple[tuple[ViewKey, ...], str]:
+    fix = search.best_without_truth
+    if fix is not None:
+        return tuple(fix.edit.keys()), "flip"
+    ranked = occluded.ranked()
+    return ((ranked[0].key,), "occlusion") if ranked else ((), "occlusion")

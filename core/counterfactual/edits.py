@@ -1,0 +1,152 @@
+"""Candidate caption edits of one step, for the flip search.
+
+Each `CandidateEdit` is a small set of global-caption overrides at the step's viewpoint:
+
+* ``restore`` — put back the true caption of a corrupted view (needs a `CaptionTruth`: the
+  embedded world's ledger); the only kind that reads ground truth (``uses_truth``);
+* ``neutralise`` — replace one caption by a neutral text (removes what it says);
+* ``swap`` — exchange the captions of two views;
+* ``rule`` — a user replacement rule (``hallway -> staircase``) applied to one caption;
+* ``rewrite`` — generic rewrites of one caption: keep its head phrase (``truncate``), or put a
+  room named in the instruction in place of the room it names (``room``).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from itertools import combinations
+from typing import Any, Iterable, Sequence
+
+from core.counterfactual.context import StepContext
+from core.counterfactual.occlusion import NEUTRAL_CAPTION
+from core.counterfactual.rules import ReplacementRule, Rule, Truncate
+from core.counterfactual.truth import CaptionTruth
+from core.errors import ConfigError
+from core.world.captions import ViewKey
+
+EDIT_KINDS = ("restore", "neutralise", "swap", "rule", "rewrite")
+#: room names the ``room`` rewrite recognises (longest first so "living room" beats "room")
+ROOM_WORDS = tuple(sorted((
+    "bedroom", "bathroom", "kitchen", "living room", "dining room", "hallway", "hall", "staircase",
+    "stairs", "office", "closet", "laundry room", "garage", "lobby", "porch", "patio", "balcony",
+    "entryway", "foyer", "family room", "library", "gym", "lounge", "corridor", "study", "den",
+    "basement", "attic", "pantry", "nursery", "playroom", "toilet", "spa", "terrace", "garden",
+), key=len, reverse=True))
+_ROOM_PATTERN = re.compile(r"(?<!\w)(" + "|".join(re.escape(w) for w in ROOM_WORDS) + r")(?!\w)", re.IGNORECASE)
+
+
+@dataclass(frozen=True)
+class CandidateEdit:
+    """A proposed edit: ``overrides`` (view key → new global caption) with a readable description."""
+
+    kind: str
+    overrides: tuple[tuple[ViewKey, str], ...]
+    description: str
+    uses_truth: bool = False
+
+    def mapping(self) -> dict[ViewKey, str]:
+        return dict(self.overrides)
+
+    def keys(self) -> list[ViewKey]:
+        return [key for key, _ in self.overrides]
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"kind": self.kind, "description": self.description, "uses_truth": self.uses_truth,
+                "overrides": [{"scan": k[0], "viewpoint": k[1], "view": k[2], "text": t} for k, t in self.overrides]}
+
+
+def room_mentions(text: str) -> list[str]:
+    """Room names in a text, lower-case, in order of first mention."""
+    found: list[str] = []
+    for match in _ROOM_PATTERN.finditer(text):
+        word = match.group(1).lower()
+        if word not in found:
+            found.append(word)
+    return found
+
+
+def restore_edits(context: StepContext, truth: CaptionTruth | None) -> list[CandidateEdit]:
+    """One edit per corrupted view of the step whose shown text differs from the truth."""
+    if truth is None:
+        return []
+    edits = []
+    for key in context.view_keys():
+        corruption = truth.corruption(key)
+        if corruption and corruption.true_text != context.caption_text(key):
+            edits.append(CandidateEdit("restore", ((key, corruption.true_text),),
+                                       f"restore view {key[2]}: {context.caption_text(key)!r} -> {corruption.true_text!r} ({corruption.kind})", True))
+    return edits
+
+
+def neutralise_edits(context: StepContext, neutral: str = NEUTRAL_CAPTION) -> list[CandidateEdit]:
+    """One edit per distinct caption of the step, replaced by ``neutral``."""
+    return [CandidateEdit("neutralise", ((key, neutral),), f"neutralise view {key[2]}: {context.caption_text(key)!r} -> {neutral!r}")
+            for key in context.view_keys() if context.caption_text(key) != neutral]
+
+
+def swap_edits(context: StepContext) -> list[CandidateEdit]:
+    """One edit per pair of views with different captions, their texts exchanged."""
+    edits = []
+    for a, b in combinations(context.view_keys(), 2):
+        ta, tb = context.caption_text(a), context.caption_text(b)
+        if ta != tb:
+            edits.append(CandidateEdit("swap", ((a, tb), (b, ta)), f"swap views {a[2]} and {b[2]}: {ta!r} <-> {tb!r}"))
+    return edits
+
+
+def rule_edits(context: StepContext, rules: Sequence[Rule]) -> list[CandidateEdit]:
+    """Each text rule applied to each caption it changes, one caption at a time."""
+    edits = []
+    for rule in rules:
+        if not isinstance(rule, (ReplacementRule, Truncate)):
+            continue  # drop-details changes objects, not the global caption: a sweep rule only
+        for key in context.view_keys():
+            old = context.caption_text(key)
+            new = rule.rewrite(old)
+            if new != old:
+                edits.append(CandidateEdit("rule", ((key, new),), f"rule '{rule.text}' on view {key[2]}: {old!r} -> {new!r}"))
+    return edits
+
+
+def rewrite_edits(context: StepContext) -> list[CandidateEdit]:
+    """Generic rewrites of one caption: its head phrase, and each room of the instruction put in
+    place of the room the caption names."""
+    edits = []
+    truncate = Truncate()
+    rooms = room_mentions(context.observation.instruction)
+    for key in context.view_keys():
+        old = context.caption_text(key)
+        head = truncate.rewrite(old)
+        if head != old:
+            edits.append(CandidateEdit("rewrite", ((key, head),), f"truncate view {key[2]}: {old!r} -> {head!r}"))
+        named = room_mentions(old)
+        for room in rooms:
+            if named and room not in named:
+                new = ReplacementRule(named[0], room).rewrite(old)
+                edits.append(CandidateEdit("rewrite", ((key, new),), f"room '{named[0]} -> {room}' on view {key[2]}: {old!r} -> {new!r}"))
+    return edits
+
+
+def candidate_edits(
+    context: StepContext, truth: CaptionTruth | None = None, rules: Sequence[Rule] = (),
+    kinds: Iterable[str] = EDIT_KINDS, neutral: str = NEUTRAL_CAPTION,
+) -> list[CandidateEdit]:
+    """All candidate edits of the step for the given kinds, in kind order, duplicates removed."""
+    kinds = tuple(kinds)
+    unknown = set(kinds) - set(EDIT_KINDS)
+    if unknown:
+        raise ConfigError("kinds", sorted(unknown), f"a subset of {', '.join(EDIT_KINDS)}")
+    makers = {"restore": lambda: restore_edits(context, truth), "neutralise": lambda: neutralise_edits(context, neutral),
+              "swap": lambda: swap_edits(context), "rule": lambda: rule_edits(context, rules),
+              "rewrite": lambda: rewrite_edits(context)}
+    seen: set[tuple] = set()
+    edits = []
+    for kind in EDIT_KINDS:
+        if kind in kinds:
+            for edit in makers[kind]():
+                signature = tuple(sorted(edit.overrides))
+                if signature not in seen:
+                    seen.add(signature)
+                    edits.append(edit)
+    return edits

@@ -1,0 +1,140 @@
+"""Re-deciding one step and re-rolling an episode from a step under caption overrides.
+
+``overrides`` always maps caption keys ``(scan, viewpoint, view)`` to replacement global
+captions, layered over the context's own caption source with a `CaptionOverlay`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Any, Literal, Mapping, NamedTuple
+
+from core.counterfactual.context import StepContext, step_context
+from core.counterfactual.decisions import Decider, DecisionLike, brief, option_probability
+from core.errors import ConfigError
+from core.eval.metrics import EpisodeMetrics, score_path
+from core.eval.rollout import MAX_STEPS, EpisodeRollout, StepResult, rollout
+from core.policy.base import Action, Observation, Policy
+from core.prompting.template import build_panorama
+from core.world.captions import CaptionOverlay, ViewKey
+from core.world.episodes import Episode
+from core.world.simulator import Simulator
+
+Scope = Literal["episode", "decision"]
+SCOPES = ("episode", "decision")
+
+
+class Redecision(NamedTuple):
+    """Before/after decisions of one step; unpacks as ``before, after, flipped``."""
+
+    before: DecisionLike
+    after: DecisionLike
+    flipped: bool
+
+    def as_dict(self, teacher_choice: int | None | str = "unknown") -> dict[str, Any]:
+        """JSON view; with ``teacher_choice`` given (None = stop), the teacher's probabilities too."""
+        data: dict[str, Any] = {"before": brief(self.before), "after": brief(self.after), "flipped": self.flipped}
+        if teacher_choice != "unknown":
+            data["teacher_choice"] = teacher_choice
+            data["p_teacher_before"] = option_probability(self.before, teacher_choice)
+            data["p_teacher_after"] = option_probability(self.after, teacher_choice)
+        return data
+
+
+def edited_context(context: StepContext, overrides: Mapping[ViewKey, str], scope: Scope = "episode") -> StepContext:
+    """The step's context with ``overrides`` applied.
+
+    ``scope="episode"``: the overlay applies to the whole replay, so an edited view that also
+    appeared in earlier steps changes the history text too (a correction of that view, and what
+    `rerollout_from` sees); when no edited view lies at an earlier viewpoint the history cannot
+    change and only the panorama is rebuilt (same result, no replay). ``scope="decision"``: only
+    this step's panorama changes (a probe).
+    """
+    if scope not in SCOPES:
+        raise ConfigError("scope", scope, f"one of {', '.join(SCOPES)}")
+    if not overrides:
+        return context
+    overlay = CaptionOverlay(context.captions, overrides)
+    earlier = set(context.observation.path[:-1])
+    if scope == "episode" and any(key[1] in earlier for key in overrides):
+        return step_context(context.dataset, context.episode, context.instruction_index, context.rollout,
+                            context.step, overlay, context.options)
+    obs = context.observation
+    recaptioned = [replace(c.candidate, caption=overlay.caption(obs.scan, obs.viewpoint, c.candidate.view))
+                   for c in obs.panorama.candidates]
+    return context.with_panorama(build_panorama(obs.view, recaptioned, context.options))
+
+
+def redecide(
+    decider: Decider, context: StepContext, overrides: Mapping[ViewKey, str], scope: Scope = "episode",
+    before: DecisionLike | None = None,
+) -> Redecision:
+    """Decide the step as it was and with ``overrides``; ``flipped`` = the choice changed.
+
+    Pass ``before`` (a decision of the unedited context) to save one decision.
+    """
+    first = before if before is not None else decider.decide(context.prompt, context.panorama)
+    changed = edited_context(context, overrides, scope)
+    after = decider.decide(changed.prompt, changed.panorama)
+    return Redecision(first, after, after.choice != first.choice)
+
+
+@dataclass(frozen=True)
+class Rerollout:
+    """An episode re-run from ``step`` under an overlay, with metrics before and after."""
+
+    step: int
+    rollout: EpisodeRollout
+    metrics: EpisodeMetrics
+    original_metrics: EpisodeMetrics
+
+    @property
+    def success(self) -> bool:
+        return self.metrics.sr > 0
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"step": self.step, "instr_id": self.rollout.instr_id, "path": self.rollout.path,
+                "trajectory": self.rollout.trajectory, "steps": [s.as_dict() for s in self.rollout.steps],
+                "metrics": self.metrics.as_dict(), "original_metrics": self.original_metrics.as_dict(),
+                "success": self.success}
+
+
+class _ResumePolicy:
+    """Replays recorded choices before ``step``, then lets the real policy decide."""
+
+    def __init__(self, policy: Policy, recorded: EpisodeRollout, step: int):
+        self.policy, self.recorded, self.step = policy, recorded, step
+        self.name = getattr(policy, "name", "policy")
+
+    def reset(self, episode: Episode, instruction_index: int) -> None:
+        self.policy.reset(episode, instruction_index)
+
+    def act(self, observation: Observation) -> Action:
+        if observation.step < self.step:
+            kept = self.recorded.steps[observation.step - 1]
+            return Action(kept.choice, {**kept.details, "replayed": True})
+        return self.policy.act(observation)
+
+
+def rerollout_from(
+    context: StepContext, policy: Policy, overrides: Mapping[ViewKey, str] | None = None,
+    max_steps: int = MAX_STEPS,
+) -> Rerollout:
+    """Keep the recorded steps before ``context.step`` and run ``policy`` from there on, with
+    ``overrides`` layered over the context's captions (history text included).
+
+    The kept steps are re-rendered under the overlay (their ``details`` carry ``replayed``);
+    the returned rollout is a complete `EpisodeRollout`, scored against the episode's path.
+    """
+    source = CaptionOverlay(context.captions, overrides or {})
+    resume = _ResumePolicy(policy, context.rollout, context.step)
+    result = rollout(Simulator(context.dataset, source), resume, context.episode, context.instruction_index,
+                     max_steps, context.options)
+    graph = context.dataset.graph(context.episode.scan)
+    return Rerollout(context.step, result, score_path(graph, result.path, context.episode.path),
+                     score_path(graph, context.rollout.path, context.episode.path))
+
+
+def kept_steps(result: EpisodeRollout, step: int) -> list[StepResult]:
+    """The steps of a re-rollout that were replayed rather than decided (those before ``step``)."""
+    return [s for s in result.steps if s.step < step]

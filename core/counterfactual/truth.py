@@ -1,0 +1,46 @@
+"""Ground truth about captions, where a world has it (the embedded world's ledger).
+
+Policies never read this; the counterfactual core uses it for the "restore the true caption"
+edit and to score blame (precision/recall against the truly corrupted captions).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Mapping, Protocol
+
+from core.world.captions import ViewKey
+
+
+@dataclass(frozen=True)
+class Corruption:
+    """One corrupted caption: where, how (``kind``), the true text and what the world shows."""
+
+    key: ViewKey
+    kind: str
+    true_text: str
+    corrupted_text: str
+
+
+class CaptionTruth(Protocol):
+    """What is known to be true about captions of a world."""
+
+    def corruption(self, key: ViewKey) -> Corruption | None:
+        """The corruption of a view, or None when its caption is truthful (or unknown)."""
+
+    def room_type(self, key: ViewKey) -> str | None:
+        """The true room type seen in a view, when known."""
+
+
+@dataclass
+class MappingTruth:
+    """Truth held in plain mappings (the ledger adapter builds one per scan; tests build their own)."""
+
+    corruptions: Mapping[ViewKey, Corruption] = field(default_factory=dict)
+    rooms: Mapping[ViewKey, str] = field(default_factory=dict)
+
+    def corruption(self, key: ViewKey) -> Corruption | None:
+        return self.corruptions.get(key)
+
+    def room_type(self, key: ViewKey) -> str | None:
+        return self.rooms.get(key)
