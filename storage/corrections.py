@@ -1,0 +1,199 @@
+"""Correction sets: named, curated lists of caption edits with a status and a review per item.
+
+Following Argilla / Label Studio: an item's ``status`` is the author's (draft → submitted, or
+discarded; a submitted item can be withdrawn to draft), its ``review`` the reviewer's (pending →
+accepted or rejected; only a submitted item can be reviewed). Exports and the accepted-caption
+overlay take submitted + accepted items by default. Item rows change state; the edits they point
+to never do.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from datetime import datetime
+from typing import Iterable
+
+from sqlalchemy import select
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from core.errors import UnknownIdError
+from storage.database import Database
+from storage.edits import EditError, EditEvent, check_name, event_of
+from storage.schema import ITEM_STATUSES, REVIEWS, CaptionEditRow, CorrectionItemRow, CorrectionSetRow, utcnow
+
+_STATUS_MOVES = {("draft", "submitted"), ("draft", "discarded"), ("submitted", "draft"), ("submitted", "discarded"),
+                 ("discarded", "draft")}
+
+
+@dataclass(frozen=True)
+class CorrectionItem:
+    """One edit in a set, with its curation state."""
+
+    set_name: str
+    edit: EditEvent
+    status: str
+    review: str
+    reviewer: str | None
+    notes: str
+    updated_at: datetime
+
+
+@dataclass(frozen=True)
+class CorrectionSet:
+    id: int
+    name: str
+    author: str
+    notes: str
+    created_at: datetime
+
+
+def _set_row(session: Session, name: str) -> CorrectionSetRow:
+    row = session.scalar(select(CorrectionSetRow).where(CorrectionSetRow.name == name))
+    if row is None:
+        known = ", ".join(session.scalars(select(CorrectionSetRow.name).order_by(CorrectionSetRow.name).limit(20))) or "none"
+        raise UnknownIdError(f"unknown correction set {name!r} (known: {known})")
+    return row
+
+
+def create_set(db: Database, name: str, author: str, notes: str = "") -> CorrectionSet:
+    """Create an empty set; `EditError` if the name is taken."""
+    check_name(name, "set name")
+    check_name(author, "author")
+
+    def write(session: Session) -> CorrectionSet:
+        if session.scalar(select(CorrectionSetRow.id).where(CorrectionSetRow.name == name)) is not None:
+            raise EditError(f"a correction set named {name!r} already exists")
+        row = CorrectionSetRow(name=name, author=author, notes=notes)
+        session.add(row)
+        session.flush()
+        return CorrectionSet(row.id, row.name, row.author, row.notes, row.created_at)
+
+    try:
+        return db.write(write)
+    except IntegrityError:
+        raise EditError(f"a correction set named {name!r} already exists") from None
+
+
+def ensure_set(db: Database, name: str, author: str, notes: str = "") -> CorrectionSet:
+    """The set called ``name``, created if missing."""
+    try:
+        return create_set(db, name, author, notes)
+    except EditError:
+        with db.read() as session:
+            row = _set_row(session, name)
+            return CorrectionSet(row.id, row.name, row.author, row.notes, row.created_at)
+
+
+def add_items(db: Database, name: str, edit_ids: Iterable[int], status: str = "draft") -> int:
+    """Add edits to a set (edits already in it are left as they are); returns how many were added."""
+    _check_value("status", status, ITEM_STATUSES)
+    ids = list(dict.fromkeys(edit_ids))
+
+    def write(session: Session) -> int:
+        row = _set_row(session, name)
+        known = set(session.scalars(select(CaptionEditRow.id).where(CaptionEditRow.id.in_(ids))))
+        missing = [i for i in ids if i not in known]
+        if missing:
+            raise UnknownIdError(f"unknown caption edit(s) {missing[:10]}")
+        present = set(session.scalars(select(CorrectionItemRow.edit_id).where(
+            CorrectionItemRow.set_id == row.id, CorrectionItemRow.edit_id.in_(ids))))
+        new = [i for i in ids if i not in present]
+        session.add_all(CorrectionItemRow(set_id=row.id, edit_id=i, status=status) for i in new)
+        return len(new)
+
+    return db.write(write)
+
+
+def _check_value(field: str, value: str, allowed: tuple[str, ...]) -> None:
+    if value not in allowed:
+        raise EditError(f"{field} {value!r}: expected one of {', '.join(allowed)}")
+
+
+def _item(session: Session, name: str, edit_id: int) -> CorrectionItemRow:
+    set_row = _set_row(session, name)
+    item = session.scalar(select(CorrectionItemRow).where(CorrectionItemRow.set_id == set_row.id, CorrectionItemRow.edit_id == edit_id))
+    if item is None:
+        raise UnknownIdError(f"correction set {name!r} has no edit {edit_id}")
+    return item
+
+
+def set_status(db: Database, name: str, edit_id: int, status: str) -> None:
+    """Move an item to ``status`` (draft/submitted/discarded); back to draft resets its review."""
+    _check_value("status", status, ITEM_STATUSES)
+
+    def write(session: Session) -> None:
+        item = _item(session, name, edit_id)
+        if item.status == status:
+            return
+        if (item.status, status) not in _STATUS_MOVES:
+            raise EditError(f"edit {edit_id} in {name!r} is {item.status}; it cannot become {status}")
+        if status != "submitted":
+            item.review, item.reviewer = "pending", None
+        item.status, item.updated_at = status, utcnow()
+
+    db.write(write)
+
+
+def submit_set(db: Database, name: str) -> int:
+    """Submit every draft item of a set; returns how many were submitted."""
+    def write(session: Session) -> int:
+        set_row = _set_row(session, name)
+        items = session.scalars(select(CorrectionItemRow).where(
+            CorrectionItemRow.set_id == set_row.id, CorrectionItemRow.status == "draft")).all()
+        for item in items:
+            item.status, item.updated_at = "submitted", utcnow()
+        return len(items)
+
+    return db.write(write)
+
+
+def review_item(db: Database, name: str, edit_id: int, review: str, reviewer: str, notes: str = "") -> None:
+    """Record a reviewer's verdict (accepted/rejected/pending) on a submitted item."""
+    _check_value("review", review, REVIEWS)
+    check_name(reviewer, "reviewer")
+
+    def write(session: Session) -> None:
+        item = _item(session, name, edit_id)
+        if item.status != "submitted":
+            raise EditError(f"edit {edit_id} in {name!r} is {item.status}; only submitted items can be reviewed")
+        item.review, item.reviewer, item.updated_at = review, reviewer, utcnow()
+        if notes:
+            item.notes = notes
+
+    db.write(write)
+
+
+def set_items(db: Database, name: str, statuses: Iterable[str] | None = None,
+              reviews: Iterable[str] | None = None) -> list[CorrectionItem]:
+    """Items of a set (optionally filtered by status and review), in edit order."""
+    with db.read() as session:
+        set_row = _set_row(session, name)
+        query = (select(CorrectionItemRow, CaptionEditRow).join(CaptionEditRow, CorrectionItemRow.edit_id == CaptionEditRow.id)
+                 .where(CorrectionItemRow.set_id == set_row.id))
+        if statuses is not None:
+            query = query.where(CorrectionItemRow.status.in_(list(statuses)))
+        if reviews is not None:
+            query = query.where(CorrectionItemRow.review.in_(list(reviews)))
+        return [CorrectionItem(name, event_of(edit), item.status, item.review, item.reviewer, item.notes, item.updated_at)
+                for item, edit in session.execute(query.order_by(CaptionEditRow.id))]
+
+
+def list_items(db: Database, *, status: str | None = None, review: str | None = None, author: str | None = None,
+               limit: int = 100, before_edit_id: int | None = None) -> list[CorrectionItem]:
+    """The studio's curation filter: items of every set by status/review/author, newest edit first."""
+    query = (select(CorrectionItemRow, CaptionEditRow, CorrectionSetRow.name)
+             .join(CaptionEditRow, CorrectionItemRow.edit_id == CaptionEditRow.id)
+             .join(CorrectionSetRow, CorrectionItemRow.set_id == CorrectionSetRow.id))
+    if status is not None:
+        query = query.where(CorrectionItemRow.status == status)
+    if review is not None:
+        query = query.where(CorrectionItemRow.review == review)
+    if author is not None:
+        query = query.where(CaptionEditRow.author == author)
+    if before_edit_id is not None:
+        query = query.where(CorrectionItemRow.edit_id < before_edit_id)
+    with db.read() as session:
+        rows = session.execute(query.order_by(CorrectionItemRow.edit_id.desc()).limit(limit))
+        return [CorrectionItem(name, event_of(edit), item.status, item.review, item.reviewer, item.notes, item.updated_at)
+                for item, edit, name in rows]

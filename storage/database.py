@@ -1,0 +1,209 @@
+"""Opening a database: engine setup, automatic migrations, sessions and the retried write path.
+
+`open_database(url)` accepts any SQLAlchemy URL; the default is SQLite at
+``$LANGNAV_HOME/studio.db`` (``~/.langnav`` when unset; never inside the installed package).
+Every open upgrades the schema to the newest Alembic revision (``storage/migrations``).
+
+SQLite connections run in WAL mode with ``synchronous=FULL`` (a committed edit survives a
+killed process and a power cut), a busy timeout, and foreign keys on. Transactions are real
+SQLite transactions (SQLAlchemy's recipe: the driver's implicit BEGIN is switched off and the
+engine emits ``BEGIN``): writes take ``BEGIN IMMEDIATE`` so two writers never deadlock on a lock
+upgrade, and `Database.write` retries a write that still meets a busy database, with exponential
+backoff, so "database is locked" does not reach the caller while another writer holds the lock.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import time
+import uuid
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Callable, Iterator, TypeVar
+
+from sqlalchemy import create_engine, event, select
+from sqlalchemy.engine import Engine, make_url
+from sqlalchemy.exc import ArgumentError, DBAPIError, OperationalError
+from sqlalchemy.orm import Session, sessionmaker
+
+from core.errors import ConfigError, LangNavError
+from storage.schema import StorageMeta
+
+T = TypeVar("T")
+HOME_ENV = "LANGNAV_HOME"
+DEFAULT_HOME = "~/.langnav"
+DB_FILE = "studio.db"
+BUSY_TIMEOUT_MS = 30_000
+WRITE_ATTEMPTS = 8
+MIGRATIONS_DIR = Path(__file__).resolve().parent / "migrations"
+
+
+class StorageError(LangNavError):
+    """A database could not be opened or written (the message names the database and the cause)."""
+
+
+def default_url() -> str:
+    """SQLite at ``$LANGNAV_HOME/studio.db`` (the folder is created)."""
+    home = Path(os.environ.get(HOME_ENV) or DEFAULT_HOME).expanduser()
+    home.mkdir(parents=True, exist_ok=True)
+    return f"sqlite:///{home / DB_FILE}"
+
+
+class Database:
+    """An open database: the engine, sessions, and the retried write path.
+
+    ``read()`` yields a session for queries; ``write(fn)`` runs ``fn(session)`` in one
+    transaction (retried on a busy/locked database or a serialization failure) and commits.
+    """
+
+    def __init__(self, engine: Engine):
+        self.engine = engine
+        self.url = engine.url.render_as_string(hide_password=True)
+        self._sessions = sessionmaker(engine, expire_on_commit=False)
+        self._writer = sessionmaker(engine.execution_options(langnav_write=True), expire_on_commit=False)
+        self._instance_id: str | None = None
+
+    def __repr__(self) -> str:
+        return f"Database({self.url!r})"
+
+    @property
+    def dialect(self) -> str:
+        return self.engine.dialect.name
+
+    @contextmanager
+    def read(self) -> Iterator[Session]:
+        """A session for queries (rolled back at the end; nothing is written)."""
+        with self._sessions() as session:
+            yield session
+            session.rollback()
+
+    def write(self, fn: Callable[[Session], T]) -> T:
+        """Run ``fn(session)`` in one write transaction and commit; retried when the database is
+        busy. ``fn`` must be safe to run again (it sees a fresh transaction each attempt)."""
+        for attempt in range(WRITE_ATTEMPTS):
+            try:
+                with self._writer() as session:
+                    with session.begin():
+                        return fn(session)
+            except (OperationalError, DBAPIError) as exc:
+                if not _is_transient(exc) or attempt == WRITE_ATTEMPTS - 1:
+                    raise
+                time.sleep(min(2.0, 0.02 * 2 ** attempt) * (0.5 + random.random()))
+        raise AssertionError("unreachable")
+
+    @property
+    def instance_id(self) -> str:
+        """A random id of this database, made when it was first opened (used for import origins)."""
+        if self._instance_id is None:
+            with self.read() as session:
+                self._instance_id = session.scalar(select(StorageMeta.value).where(StorageMeta.key == "instance_id"))
+        return self._instance_id or ""
+
+    def caption_overlay(self, dataset: Any, base: Any = None, **options: Any) -> Any:
+        """`storage.overlay.accepted_overlay` of this database (see there)."""
+        from storage.overlay import accepted_overlay
+
+        return accepted_overlay(self, dataset, base, **options)
+
+    def close(self) -> None:
+        self.engine.dispose()
+
+
+def _is_transient(exc: DBAPIError) -> bool:
+    text = str(exc.orig).lower() if exc.orig is not None else str(exc).lower()
+    code = getattr(exc.orig, "sqlstate", None) or getattr(exc.orig, "pgcode", None)
+    return "locked" in text or "busy" in text or code in ("40001", "40P01")
+
+
+def make_engine(url: str) -> Engine:
+    """An engine for ``url`` with the SQLite settings above (other backends as given)."""
+    try:
+        parsed = make_url(url)
+    except ArgumentError as exc:
+        raise ConfigError("--db", url, f"a SQLAlchemy database URL, e.g. sqlite:///studio.db ({exc})") from None
+    if parsed.get_backend_name() != "sqlite":
+        return create_engine(parsed, pool_pre_ping=True)
+    if parsed.database and parsed.database != ":memory:":
+        Path(parsed.database).expanduser().parent.mkdir(parents=True, exist_ok=True)
+    engine = create_engine(parsed, connect_args={"timeout": BUSY_TIMEOUT_MS / 1000})
+    event.listen(engine, "connect", _sqlite_connect)
+    event.listen(engine, "begin", _sqlite_begin)
+    return engine
+
+
+def _sqlite_connect(dbapi_connection: Any, _record: Any) -> None:
+    dbapi_connection.isolation_level = None  # the engine emits BEGIN itself
+    cursor = dbapi_connection.cursor()
+    for pragma in (f"busy_timeout = {BUSY_TIMEOUT_MS}", "journal_mode = WAL", "synchronous = FULL", "foreign_keys = ON"):
+        cursor.execute(f"PRAGMA {pragma}")
+    cursor.close()
+
+
+def _sqlite_begin(connection: Any) -> None:
+    write = connection.get_execution_options().get("langnav_write", False)
+    connection.exec_driver_sql("BEGIN IMMEDIATE" if write else "BEGIN")
+
+
+def open_database(url: str | None = None, migrate: bool = True) -> Database:
+    """Open (creating if needed) the database at ``url`` and upgrade it to the newest schema.
+
+    Raises `StorageError` naming the database when it cannot be reached or migrated.
+    """
+    engine = make_engine(url or default_url())
+    database = Database(engine)
+    try:
+        if migrate:
+            upgrade(database)
+        database.write(_ensure_instance_id)
+    except OperationalError as exc:
+        engine.dispose()
+        raise StorageError(f"{database.url}: cannot open the database ({exc.orig})") from None
+    return database
+
+
+def _ensure_instance_id(session: Session) -> None:
+    if session.get(StorageMeta, "instance_id") is None:
+        session.add(StorageMeta(key="instance_id", value=uuid.uuid4().hex))
+
+
+def alembic_config(database: Database | None = None) -> Any:
+    """An Alembic `Config` pointing at the shipped migrations (no alembic.ini needed)."""
+    from alembic.config import Config
+
+    config = Config()
+    config.set_main_option("script_location", str(MIGRATIONS_DIR))
+    if database is not None:
+        config.set_main_option("sqlalchemy.url", database.engine.url.render_as_string(hide_password=False).replace("%", "%%"))
+    return config
+
+
+def head_revision() -> str:
+    from alembic.script import ScriptDirectory
+
+    return ScriptDirectory.from_config(alembic_config()).get_current_head() or ""
+
+
+def current_revision(database: Database) -> str | None:
+    from alembic.runtime.migration import MigrationContext
+
+    with database.engine.connect() as connection:
+        return MigrationContext.configure(connection).get_current_revision()
+
+
+def upgrade(database: Database, revision: str = "head") -> None:
+    """Apply the Alembic revisions up to ``revision`` (a no-op when already there).
+
+    Concurrent openers are serialised: SQLite by the write lock of ``BEGIN IMMEDIATE``, PostgreSQL
+    by a transaction-level advisory lock, so two processes never migrate at once.
+    """
+    if revision == "head" and current_revision(database) == head_revision():
+        return
+    from alembic import command
+
+    config = alembic_config(database)
+    with database.engine.execution_options(langnav_write=True).begin() as connection:
+        if database.dialect == "postgresql":
+            connection.exec_driver_sql("SELECT pg_advisory_xact_lock(7431001)")
+        config.attributes["connection"] = connection
+        command.upgrade(config, revision)

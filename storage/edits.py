@@ -1,0 +1,272 @@
+"""Caption edits: an append-only event log with parent links.
+
+An edit replaces the global caption of one view (scan, viewpoint, view) in one of two scopes:
+
+* ``probe``: this decision only (a counterfactual probe; ``decision_id`` required);
+* ``correction``: this view everywhere (a caption correction; ``decision_id`` optional: the
+  decision it was made from).
+
+Events of one view and scope form a *chain*: the first has no parent, every later one names the
+event it follows (the chain's head when the author loaded it). An edit whose parent is no longer
+the head is rejected with `StaleEditError`, so two people editing the same view never overwrite
+each other silently. Rows are never updated: an undo is a new event (``action='undo'``) that
+restores the undone event's old text. Texts are stored verbatim (unicode and HTML untouched;
+escaping is the UI's job).
+
+Caption rules (`check_caption`): not empty or blank, at most `MAX_CAPTION_CHARS` characters
+(500: real BLIP captions are under 100, dense object lists under 400), one line (a line break
+would end the model's answer early, LANGNAV_FORMAT §7), no NUL characters (PostgreSQL cannot
+store them).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from datetime import datetime
+from typing import Any
+
+from sqlalchemy import select
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from core.errors import DataError, LangNavError, UnknownIdError
+from core.world.dataset import Dataset
+from core.world.views import VIEWS_PER_VIEWPOINT
+from storage.database import Database
+from storage.provenance import ensure_dataset, fingerprints
+from storage.schema import (
+    CORRECTION_CHAIN, SCOPES, CaptionEditRow, EpisodeResultRow, RunRow, StepDecisionRow, probe_chain,
+)
+
+MAX_CAPTION_CHARS = 500
+MAX_NAME_CHARS = 200
+
+
+class EditError(LangNavError):
+    """An edit that cannot be recorded (bad text, unknown view, wrong scope…)."""
+
+
+class StaleEditError(EditError):
+    """An edit whose parent is no longer the latest event of its view: reload and retry."""
+
+
+@dataclass(frozen=True)
+class EditEvent:
+    """One stored caption-edit event (see the module docstring)."""
+
+    id: int
+    scan: str
+    viewpoint: str
+    view: int
+    scope: str
+    action: str
+    old_text: str
+    new_text: str
+    author: str
+    reason: str | None
+    created_at: datetime
+    parent_id: int | None
+    decision_id: int | None
+    dataset_id: int
+    origin: str | None = None
+
+    @property
+    def key(self) -> tuple[str, str, int]:
+        return (self.scan, self.viewpoint, self.view)
+
+
+def event_of(row: CaptionEditRow) -> EditEvent:
+    return EditEvent(row.id, row.scan, row.viewpoint, row.view, row.scope, row.action, row.old_text, row.new_text,
+                     row.author, row.reason, row.created_at, row.parent_id, row.decision_id, row.dataset_id, row.origin)
+
+
+def check_caption(text: Any, field: str = "caption") -> str:
+    """``text`` unchanged if it is a valid caption, else an `EditError` saying why."""
+    if not isinstance(text, str):
+        raise EditError(f"{field}: expected text, got {type(text).__name__}")
+    if not text.strip():
+        raise EditError(f"{field}: a caption cannot be empty")
+    if len(text) > MAX_CAPTION_CHARS:
+        raise EditError(f"{field}: {len(text)} characters is over the limit of {MAX_CAPTION_CHARS}")
+    if "\n" in text or "\r" in text:
+        raise EditError(f"{field}: a caption is one line (the model's answer ends at a line break)")
+    if "\x00" in text:
+        raise EditError(f"{field}: contains a NUL character")
+    return text
+
+
+def check_name(text: Any, field: str) -> str:
+    if not isinstance(text, str) or not text.strip() or len(text) > MAX_NAME_CHARS:
+        raise EditError(f"{field}: expected a non-empty name of at most {MAX_NAME_CHARS} characters, got {text!r}")
+    return text
+
+
+def check_view(dataset: Dataset, scan: str, viewpoint: str, view: int) -> str:
+    """The base caption of a view; `UnknownIdError` for an unknown scan, viewpoint or view."""
+    if not isinstance(view, int) or isinstance(view, bool) or not 0 <= view < VIEWS_PER_VIEWPOINT:
+        raise UnknownIdError(f"view {view!r} is out of range 0..{VIEWS_PER_VIEWPOINT - 1}")
+    try:
+        graph = dataset.graph(scan)
+    except DataError:
+        raise UnknownIdError(f"unknown scan {scan!r} in {dataset.root}") from None
+    if viewpoint not in graph:
+        raise UnknownIdError(f"scan {scan}: unknown viewpoint {viewpoint!r}")
+    return dataset.captions.caption(scan, viewpoint, view).global_cap
+
+
+def chain_head(session: Session, dataset_id: int, scan: str, viewpoint: str, view: int, chain: str) -> CaptionEditRow | None:
+    """The latest event of one chain (None when the view was never edited in it)."""
+    return session.scalar(select(CaptionEditRow).where(
+        CaptionEditRow.dataset_id == dataset_id, CaptionEditRow.scan == scan, CaptionEditRow.viewpoint == viewpoint,
+        CaptionEditRow.view == view, CaptionEditRow.chain == chain).order_by(CaptionEditRow.id.desc()).limit(1))
+
+
+def _check_decision(session: Session, dataset_id: int, decision_id: int, scan: str, viewpoint: str, view: int) -> None:
+    found = session.execute(
+        select(StepDecisionRow, EpisodeResultRow.scan, RunRow.dataset_id)
+        .join(EpisodeResultRow, StepDecisionRow.episode_id == EpisodeResultRow.id)
+        .join(RunRow, EpisodeResultRow.run_id == RunRow.id).where(StepDecisionRow.id == decision_id)).first()
+    if found is None:
+        raise UnknownIdError(f"unknown step decision {decision_id}")
+    decision, decision_scan, decision_dataset = found
+    if decision_dataset != dataset_id or decision_scan != scan or decision.viewpoint != viewpoint:
+        raise EditError(f"decision {decision_id} was taken at {decision_scan}/{decision.viewpoint}, not {scan}/{viewpoint}")
+    views = sorted({c["view"] for c in decision.candidates})
+    if view not in views:
+        raise EditError(f"view {view} is not a candidate's view at decision {decision_id} (views {views})")
+
+
+def _current_text(session: Session, dataset_id: int, scan: str, viewpoint: str, view: int, base: str) -> str:
+    head = chain_head(session, dataset_id, scan, viewpoint, view, CORRECTION_CHAIN)
+    return head.new_text if head is not None else base
+
+
+def record_edit(db: Database, dataset: Dataset, scan: str, viewpoint: str, view: int, new_text: str, *,
+                scope: str, author: str, parent_id: int | None = None, reason: str | None = None,
+                decision_id: int | None = None) -> EditEvent:
+    """Append an edit event and return it.
+
+    ``parent_id`` must be the current head of the view's chain (None for its first edit); the old
+    text is the head's new text (or, for a first edit, the current corrected caption, else the
+    base caption). Raises `EditError` (bad text, scope or decision), `UnknownIdError` (unknown
+    scan/viewpoint/view/decision) and `StaleEditError` (parent is not the head).
+    """
+    if scope not in SCOPES:
+        raise EditError(f"scope {scope!r}: expected one of {', '.join(SCOPES)}")
+    if scope == "probe" and decision_id is None:
+        raise EditError("a probe edit applies to one decision: decision_id is required")
+    check_caption(new_text, "new caption")
+    check_name(author, "author")
+    if reason is not None:
+        check_name(reason, "reason")
+    base = check_view(dataset, scan, viewpoint, view)
+    chain = probe_chain(decision_id) if scope == "probe" else CORRECTION_CHAIN  # type: ignore[arg-type]
+    fingerprints(dataset)  # hash the files before taking the write lock
+
+    def write(session: Session) -> EditEvent:
+        dataset_id = ensure_dataset(session, dataset).id
+        if decision_id is not None:
+            _check_decision(session, dataset_id, decision_id, scan, viewpoint, view)
+        head = chain_head(session, dataset_id, scan, viewpoint, view, chain)
+        _check_parent(head, parent_id, scan, viewpoint, view)
+        old = head.new_text if head is not None else _current_text(session, dataset_id, scan, viewpoint, view, base)
+        if old == new_text:
+            raise EditError(f"{scan}/{viewpoint} view {view}: the new caption equals the current one; nothing to record")
+        row = CaptionEditRow(dataset_id=dataset_id, scan=scan, viewpoint=viewpoint, view=view, scope=scope, chain=chain,
+                             action="edit", old_text=old, new_text=new_text, author=author, reason=reason,
+                             parent_id=parent_id, decision_id=decision_id)
+        session.add(row)
+        session.flush()
+        return event_of(row)
+
+    return _appending(db, write, scan, viewpoint, view)
+
+
+def undo_edit(db: Database, edit_id: int, *, author: str, reason: str | None = "undo") -> EditEvent:
+    """Append an event that undoes ``edit_id`` (which must be its chain's head): the view's text
+    goes back to the undone event's old text. Undoing an undo redoes."""
+    check_name(author, "author")
+
+    def write(session: Session) -> EditEvent:
+        target = session.get(CaptionEditRow, edit_id)
+        if target is None:
+            raise UnknownIdError(f"unknown caption edit {edit_id}")
+        head = chain_head(session, target.dataset_id, target.scan, target.viewpoint, target.view, target.chain)
+        _check_parent(head, edit_id, target.scan, target.viewpoint, target.view)
+        row = CaptionEditRow(dataset_id=target.dataset_id, scan=target.scan, viewpoint=target.viewpoint, view=target.view,
+                             scope=target.scope, chain=target.chain, action="undo", old_text=target.new_text,
+                             new_text=target.old_text, author=author, reason=reason, parent_id=edit_id,
+                             decision_id=target.decision_id)
+        session.add(row)
+        session.flush()
+        return event_of(row)
+
+    with db.read() as session:
+        target = session.get(CaptionEditRow, edit_id)
+        where = (target.scan, target.viewpoint, target.view) if target else ("?", "?", -1)
+    return _appending(db, write, *where)
+
+
+def _check_parent(head: CaptionEditRow | None, parent_id: int | None, scan: str, viewpoint: str, view: int) -> None:
+    head_id = head.id if head is not None else None
+    if parent_id != head_id:
+        latest = f"its latest edit is {head.id} by {head.author}" if head is not None else "it has no edits yet"
+        raise StaleEditError(f"{scan}/{viewpoint} view {view}: parent edit {parent_id} is stale ({latest}); reload and edit again")
+
+
+def _appending(db: Database, write: Any, scan: str, viewpoint: str, view: int) -> EditEvent:
+    try:
+        return db.write(write)
+    except IntegrityError as exc:  # a concurrent writer appended to the same chain first
+        if "caption_edits" in str(exc.orig):
+            raise StaleEditError(f"{scan}/{viewpoint} view {view}: another edit was recorded at the same time; reload and edit again") from None
+        raise
+
+
+def get_edit(db: Database, edit_id: int) -> EditEvent:
+    with db.read() as session:
+        row = session.get(CaptionEditRow, edit_id)
+        if row is None:
+            raise UnknownIdError(f"unknown caption edit {edit_id}")
+        return event_of(row)
+
+
+def view_history(db: Database, dataset: Dataset, scan: str, viewpoint: str, view: int,
+                 scope: str = "correction", decision_id: int | None = None) -> list[EditEvent]:
+    """Every event of one view's chain, oldest first (the head is the last)."""
+    chain = probe_chain(decision_id) if scope == "probe" and decision_id is not None else CORRECTION_CHAIN
+    with db.read() as session:
+        from storage.provenance import find_dataset
+
+        row = find_dataset(session, dataset)
+        if row is None:
+            return []
+        rows = session.scalars(select(CaptionEditRow).where(
+            CaptionEditRow.dataset_id == row.id, CaptionEditRow.scan == scan, CaptionEditRow.viewpoint == viewpoint,
+            CaptionEditRow.view == view, CaptionEditRow.chain == chain).order_by(CaptionEditRow.id)).all()
+        return [event_of(r) for r in rows]
+
+
+def list_edits(db: Database, *, author: str | None = None, scope: str | None = None, limit: int = 100,
+               before_id: int | None = None) -> list[EditEvent]:
+    """One page of edit events, newest first (``before_id`` = the last id of the previous page)."""
+    query = select(CaptionEditRow)
+    if author is not None:
+        query = query.where(CaptionEditRow.author == author)
+    if scope is not None:
+        query = query.where(CaptionEditRow.scope == scope)
+    if before_id is not None:
+        query = query.where(CaptionEditRow.id < before_id)
+    with db.read() as session:
+        return [event_of(r) for r in session.scalars(query.order_by(CaptionEditRow.id.desc()).limit(limit))]
+
+
+def episode_edits(db: Database, run_id: int, instr_id: str) -> list[EditEvent]:
+    """Edits made on the decisions of one episode of a run, oldest first."""
+    from storage.runs import episode_row
+
+    with db.read() as session:
+        episode = episode_row(session, run_id, instr_id)
+        rows = session.scalars(select(CaptionEditRow).join(StepDecisionRow, CaptionEditRow.decision_id == StepDecisionRow.id)
+                               .where(StepDecisionRow.episode_id == episode.id).order_by(CaptionEditRow.id)).all()
+        return [event_of(r) for r in rows]

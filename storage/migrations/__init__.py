@@ -1,0 +1,1 @@
+"""Alembic migrations of the storage schema (applied by `storage.database.upgrade` on open)."""

@@ -1,0 +1,1 @@
+"""Named Alembic revisions, oldest first (``{number}_{name}.py``)."""

@@ -1,0 +1,57 @@
+"""What a policy sees: base caption files + accepted corrections (+ one decision's probes).
+
+The base files are never modified; the result is a core `CaptionOverlay` over them.
+"""
+
+from __future__ import annotations
+
+from typing import Iterable
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from core.world.captions import CaptionOverlay, CaptionSource, ViewKey
+from core.world.dataset import Dataset
+from storage.database import Database
+from storage.provenance import find_dataset
+from storage.schema import CaptionEditRow, CorrectionItemRow, CorrectionSetRow, probe_chain
+
+
+def accepted_corrections(session: Session, dataset_id: int, include_pending: bool = False,
+                         set_names: Iterable[str] | None = None) -> dict[ViewKey, str]:
+    """(scan, viewpoint, view) → text of the latest correction-scope edit that is an item with
+    status submitted and review accepted (or pending too, with ``include_pending``)."""
+    reviews = ["accepted", "pending"] if include_pending else ["accepted"]
+    query = (select(CaptionEditRow.scan, CaptionEditRow.viewpoint, CaptionEditRow.view, CaptionEditRow.new_text)
+             .join(CorrectionItemRow, CorrectionItemRow.edit_id == CaptionEditRow.id)
+             .where(CaptionEditRow.dataset_id == dataset_id, CaptionEditRow.scope == "correction",
+                    CorrectionItemRow.status == "submitted", CorrectionItemRow.review.in_(reviews)))
+    if set_names is not None:
+        query = query.join(CorrectionSetRow, CorrectionItemRow.set_id == CorrectionSetRow.id).where(
+            CorrectionSetRow.name.in_(list(set_names)))
+    overrides: dict[ViewKey, str] = {}
+    for scan, viewpoint, view, text in session.execute(query.order_by(CaptionEditRow.id)):
+        overrides[(scan, viewpoint, view)] = text  # later edits win
+    return overrides
+
+
+def probe_overrides(session: Session, decision_id: int) -> dict[ViewKey, str]:
+    """The heads of one decision's probe chains: its counterfactual captions."""
+    query = (select(CaptionEditRow.scan, CaptionEditRow.viewpoint, CaptionEditRow.view, CaptionEditRow.new_text)
+             .where(CaptionEditRow.chain == probe_chain(decision_id)).order_by(CaptionEditRow.id))
+    return {(scan, viewpoint, view): text for scan, viewpoint, view, text in session.execute(query)}
+
+
+def accepted_overlay(db: Database, dataset: Dataset, base: CaptionSource | None = None, *,
+                     include_pending: bool = False, set_names: Iterable[str] | None = None,
+                     probe_decision: int | None = None) -> CaptionOverlay:
+    """A `CaptionOverlay` over ``base`` (default the dataset's files) with the accepted corrections
+    of ``dataset`` and, when ``probe_decision`` is given, that decision's probe edits on top."""
+    overrides: dict[ViewKey, str] = {}
+    with db.read() as session:
+        row = find_dataset(session, dataset)
+        if row is not None:
+            overrides = accepted_corrections(session, row.id, include_pending, set_names)
+        if probe_decision is not None:
+            overrides.update(probe_overrides(session, probe_decision))
+    return CaptionOverlay(base or dataset.captions, overrides)

@@ -1,0 +1,98 @@
+"""Where a run's inputs came from: dataset fingerprints, model identity, template revision.
+
+A dataset is identified by the sha256 of its files (connectivity, annotations, captions), so
+edits made against one copy of the data apply to any byte-identical copy; the captions alone get
+their own fingerprint (the "captioner revision" of exports). Fingerprints are cached per
+`Dataset` object (hashing the real R2R files takes a fraction of a second).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import weakref
+from dataclasses import dataclass
+from pathlib import Path
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from core.prompting.template import HEAD, PromptOptions
+from core.world.dataset import Dataset
+from storage.schema import DatasetRow, ModelRow
+
+_FOLDERS = ("connectivity", "annotations", "captions")
+_cache: "weakref.WeakKeyDictionary[Dataset, tuple[str, str]]" = weakref.WeakKeyDictionary()
+
+
+@dataclass(frozen=True)
+class ModelInfo:
+    """A policy's identity: checkpoint directory (or a baseline's name), optional adapter, and a
+    revision hash (e.g. sha256 of the weights file; any stable string)."""
+
+    name: str
+    path: str = ""
+    adapter: str = ""
+    revision: str = ""
+
+
+def _hash_folder(digest: "hashlib._Hash", root: Path, folder: str) -> None:
+    for path in sorted((root / folder).rglob("*")):
+        if path.is_file():
+            digest.update(str(path.relative_to(root)).encode("utf-8") + b"\0")
+            with open(path, "rb") as handle:
+                for block in iter(lambda: handle.read(1 << 20), b""):
+                    digest.update(block)
+            digest.update(b"\0")
+
+
+def fingerprints(dataset: Dataset) -> tuple[str, str]:
+    """(dataset fingerprint, captions fingerprint): sha256 hex digests of the files' content."""
+    if dataset not in _cache:
+        everything, captions = hashlib.sha256(), hashlib.sha256()
+        for folder in _FOLDERS:
+            _hash_folder(everything, dataset.root, folder)
+        _hash_folder(captions, dataset.root, "captions")
+        _cache[dataset] = (everything.hexdigest(), captions.hexdigest())
+    return _cache[dataset]
+
+
+def dataset_kind(dataset: Dataset) -> str:
+    """``embedded`` for a generated world (it has ``world.json``), else ``real``."""
+    return "embedded" if (dataset.root / "world.json").is_file() else "real"
+
+
+def ensure_dataset(session: Session, dataset: Dataset) -> DatasetRow:
+    """The row of ``dataset`` (created on first sight; its path follows the latest copy seen)."""
+    fingerprint, captions = fingerprints(dataset)
+    row = session.scalar(select(DatasetRow).where(DatasetRow.fingerprint == fingerprint))
+    if row is None:
+        row = DatasetRow(path=str(dataset.root.resolve()), kind=dataset_kind(dataset),
+                         fingerprint=fingerprint, captions_fingerprint=captions)
+        session.add(row)
+        session.flush()
+    elif row.path != str(dataset.root.resolve()):
+        row.path = str(dataset.root.resolve())
+    return row
+
+
+def find_dataset(session: Session, dataset: Dataset) -> DatasetRow | None:
+    """The row of ``dataset`` if this database has seen it (nothing is written)."""
+    return session.scalar(select(DatasetRow).where(DatasetRow.fingerprint == fingerprints(dataset)[0]))
+
+
+def ensure_model(session: Session, model: ModelInfo) -> ModelRow:
+    """The row of ``model`` keyed by (path, adapter, revision)."""
+    path = model.path or model.name
+    row = session.scalar(select(ModelRow).where(
+        ModelRow.path == path, ModelRow.adapter == model.adapter, ModelRow.revision == model.revision))
+    if row is None:
+        row = ModelRow(name=model.name, path=path, adapter=model.adapter, revision=model.revision)
+        session.add(row)
+        session.flush()
+    return row
+
+
+def template_revision(options: PromptOptions = PromptOptions()) -> str:
+    """A short hash naming the prompt template in use (HEAD text + view-description options)."""
+    spec = f"{HEAD}|history-first|details={options.object_details}|fields={','.join(options.object_fields)}"
+    return "langnav-" + hashlib.sha256(spec.encode("utf-8")).hexdigest()[:12]
