@@ -1,0 +1,102 @@
+"""redecide / rerollout_from / occlusion with the deterministic overlap decider."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from core.counterfactual import edited_context, occlusion, redecide, rerollout_from, step_context
+from core.counterfactual.decisions import option_probability
+from core.errors import ConfigError
+from core.eval import rollout
+from core.policy import ShortestPathPolicy
+from core.world import Simulator
+from tests.counterfactual.overlap_decider import OverlapDecider, overlap
+from tests.counterfactual.world import TRUE_TEXT, story_world
+
+
+@pytest.fixture
+def story(synthetic_world):
+    world = story_world(synthetic_world.dataset())
+    episode, k = world.dataset.episode("val_seen", "1_0")
+    recorded = rollout(Simulator(world.dataset, world.captions), OverlapDecider(), episode, k)
+    return world, episode, k, recorded
+
+
+def test_restoring_the_true_caption_flips_the_stop(story):
+    world, episode, k, recorded = story
+    assert [s.choice for s in recorded.steps] == [None]  # stops at e: nothing matches
+    context = step_context(world.dataset, episode, k, recorded, 1, world.captions)
+    before, after, flipped = redecide(OverlapDecider(), context, {world.corrupted_key: TRUE_TEXT})
+    assert (before.choice, after.choice, flipped) == (None, 0, True)
+    assert after.choice == context.teacher_choice
+    # probabilities follow the scoring rule exactly: softmax over (3 shared words, Stop 0.5)
+    expected = math.exp(3) / (math.exp(3) + math.exp(0.5))
+    assert overlap(context.prompt, TRUE_TEXT) == 3
+    assert option_probability(after, 0) == pytest.approx(expected)
+
+
+def test_no_overrides_changes_nothing(story):
+    world, episode, k, recorded = story
+    context = step_context(world.dataset, episode, k, recorded, 1, world.captions)
+    result = redecide(OverlapDecider(), context, {})
+    assert not result.flipped and result.before.scores == result.after.scores
+    with pytest.raises(ConfigError, match="scope"):
+        edited_context(context, {world.corrupted_key: "x"}, scope="everything")
+
+
+def test_episode_scope_rewrites_history_decision_scope_does_not(synthetic_world):
+    dataset = synthetic_world.dataset()
+    episode, k = dataset.episode("val_seen", "1_0")
+    recorded = rollout(Simulator(dataset), ShortestPathPolicy(dataset), episode, k)  # e, a, c, d
+    context = step_context(dataset, episode, k, recorded, 3)  # at c; e and a are in the history
+    key = step_context(dataset, episode, k, recorded, 1).view_keys()[0]  # e's view of a
+    overrides = {key: "a brand new caption"}
+    assert "a brand new caption" in edited_context(context, overrides, "episode").prompt
+    assert edited_context(context, overrides, "decision").prompt == context.prompt
+
+
+def test_rerollout_without_edits_reproduces_the_recorded_episode(story):
+    world, episode, k, recorded = story
+    instr = world.dataset.episode("val_seen", "1_2")
+    again = rollout(Simulator(world.dataset, world.captions), OverlapDecider(), *instr)
+    context = step_context(world.dataset, instr[0], instr[1], again, len(again.steps), world.captions)
+    result = rerollout_from(context, OverlapDecider())
+    assert result.rollout.path == again.path
+    assert [s.choice for s in result.rollout.steps] == [s.choice for s in again.steps]
+    assert result.metrics == result.original_metrics
+
+
+def test_rerollout_with_the_fix_succeeds_and_keeps_earlier_steps(story):
+    world, episode, k, recorded = story
+    context = step_context(world.dataset, episode, k, recorded, 1, world.captions)
+    result = rerollout_from(context, OverlapDecider(), {world.corrupted_key: TRUE_TEXT})
+    assert result.rollout.path == list(episode.path)
+    assert result.success and not result.original_metrics.sr
+    # from a later step: the kept steps are replayed, not re-decided
+    oracle = rollout(Simulator(world.dataset, world.captions), ShortestPathPolicy(world.dataset), episode, k)
+    later = step_context(world.dataset, episode, k, oracle, 3, world.captions)
+    resumed = rerollout_from(later, OverlapDecider())
+    assert resumed.rollout.path[:3] == oracle.path[:3]
+    assert [s.details.get("replayed") for s in resumed.rollout.steps[:2]] == [True, True]
+    assert "replayed" not in resumed.rollout.steps[2].details
+
+
+def test_occlusion_costs_n_plus_one_decisions_and_measures_support(synthetic_world):
+    world = story_world(synthetic_world.dataset())
+    episode, k = world.dataset.episode("val_seen", "1_0")
+    oracle = rollout(Simulator(world.dataset, world.captions), ShortestPathPolicy(world.dataset), episode, k)
+    context = step_context(world.dataset, episode, k, oracle, 2, world.captions)  # at a
+    decider = OverlapDecider()
+    result = occlusion(decider, context)
+    assert decider.calls == len(context.view_keys()) + 1 == 4
+    chosen = result.of_candidate(result.choice)
+    assert chosen.caption == "walk to the stairs" and chosen.delta_logp < 0
+    assert result.ranked()[0] == chosen
+    others = [i for i in result.influences if i is not chosen]
+    # rivals share no word with the instruction, exactly like the neutral text: no effect at all
+    assert [i.delta_logp for i in others] == [pytest.approx(0.0)] * 2
+    assert result.as_dict()["influences"][0]["candidates"] == list(result.influences[0].candidates)
+    with pytest.raises(ConfigError, match="neutral"):
+        occlusion(decider, context, neutral="  ")

@@ -1,0 +1,127 @@
+"""Candidate edits, flip search, blame of one episode, batch blame and sweeps (overlap decider)."""
+
+from __future__ import annotations
+
+import pytest
+
+from core.counterfactual import (
+    NoFailuresError, NothingToBlameError, blame_episode, blame_run, candidate_edits, flip_search, parse_rules,
+    step_context, sweep_run,
+)
+from core.counterfactual.rules import RewrittenCaptions
+from core.errors import ConfigError, DataError, UnknownIdError
+from core.eval import rollout, run_rollouts, score_rollouts
+from core.policy import ShortestPathPolicy
+from core.world import Simulator
+from tests.counterfactual.overlap_decider import OverlapDecider
+from tests.counterfactual.world import TRUE_TEXT, story_world
+
+
+@pytest.fixture
+def story(synthetic_world):
+    world = story_world(synthetic_world.dataset())
+    instructions = world.dataset.instructions("val_seen")
+    rollouts = run_rollouts(world.dataset, instructions, OverlapDecider(), captions=world.captions)
+    return world, instructions, rollouts
+
+
+def test_edit_kinds_at_a_step_with_shared_views(story):
+    world, _, _ = story
+    episode, k = world.dataset.episode("val_seen", "1_0")
+    oracle = rollout(Simulator(world.dataset, world.captions), ShortestPathPolicy(world.dataset), episode, k)
+    context = step_context(world.dataset, episode, k, oracle, 2, world.captions)  # at a: 3 distinct views
+    edits = candidate_edits(context, rules=parse_rules(["stairs -> hallway", "drop-details"]))
+    kinds = [e.kind for e in edits]
+    assert kinds.count("neutralise") == 3 and kinds.count("swap") == 3 and kinds.count("restore") == 0
+    assert [e.description for e in edits if e.kind == "rule"] == [
+        "rule 'stairs -> hallway' on view 14: 'walk to the stairs' -> 'walk to the hallway'"]
+    assert any(e.kind == "rewrite" and e.mapping()[e.keys()[0]] == "a hallway" for e in edits)  # truncate
+    assert len({tuple(sorted(e.overrides)) for e in edits}) == len(edits)
+    with pytest.raises(ConfigError, match="kinds"):
+        candidate_edits(context, kinds=["restore", "teleport"])
+
+
+def test_flip_search_finds_the_restore_and_a_truth_free_rule(story):
+    world, _, rollouts = story
+    episode, k = world.dataset.episode("val_seen", "1_0")
+    context = step_context(world.dataset, episode, k, rollouts[0], 1, world.captions)
+    decider = OverlapDecider()
+    edits = candidate_edits(context, world.truth, parse_rules(["view -> stairs"]))
+    assert [e.kind for e in edits] == ["restore", "neutralise", "rule"]
+    search = flip_search(decider, context, edits)
+    assert decider.calls == 1 + len(edits)
+    assert [o.fixed for o in search.outcomes] == [True, False, True]
+    assert search.best.edit.kind == "restore"  # 3 shared words beat the rule's 1
+    assert search.best_without_truth.edit.kind == "rule"
+    assert search.best.p_teacher_after > search.best.p_teacher_before
+    first = flip_search(OverlapDecider(), context, edits, stop_at_first=True)
+    assert len(first.outcomes) == 1
+    assert flip_search(OverlapDecider(), context, candidate_edits(context)).best is None
+
+
+def test_blame_of_the_story_failure(story):
+    world, _, rollouts = story
+    episode, k = world.dataset.episode("val_seen", "1_0")
+    decider = OverlapDecider()
+    blame = blame_episode(world.dataset, decider, decider, episode, k, rollouts[0], world.truth,
+                          parse_rules(["view -> stairs"]), world.captions)
+    assert blame.step == 1 and blame.fixable and blame.rerollout_success
+    assert blame.blamed == (world.corrupted_key,) and blame.blame_source == "flip"
+    assert blame.corrupted == (world.corrupted_key,) and blame.blamed_rooms == ("hallway",)
+    data = blame.as_dict()
+    assert data["best_edit"]["overrides"][0]["text"] == TRUE_TEXT
+    assert data["rerollout"]["path"] == list(episode.path)
+    success = world.dataset.episode("val_seen", "2_0")
+    assert score_rollouts(world.dataset, "val_seen", [rollouts[3]])[0]["sr"] == 1.0
+    with pytest.raises(NothingToBlameError, match="2_0"):
+        blame_episode(world.dataset, decider, decider, *success, rollouts[3], captions=world.captions)
+
+
+def test_batch_blame_summary_and_ledger_scores(story):
+    world, _, rollouts = story
+    decider = OverlapDecider()
+    report = blame_run(world.dataset, "val_seen", rollouts, decider, decider, world.truth,
+                       parse_rules(["view -> stairs"]), world.captions)
+    failed = [r.instr_id for r in rollouts if r.path[-1] != "c" and r.instr_id.startswith("1_")]
+    assert report.failures == len(failed) == 3  # path 1 fails for all three instructions; path 2 succeeds
+    summary = report.summary()
+    # only 1_0 ("Walk north and climb the stairs.") shares words with the true caption; "Go up."
+    # and "Climb past the hallway." stop at e whatever it says, so blame falls back to occlusion
+    assert summary["blamed"] == 3 and summary["fixable_share"] == pytest.approx(1 / 3)
+    assert summary["fix_kinds"] == {"restore": 1} and summary["rerollout_success"] == 1
+    assert [b.blame_source for b in report.blames] == ["flip", "occlusion", "occlusion"]
+    ledger = summary["ledger"]
+    assert ledger["corrupted_views"] == 3 and ledger["precision"] == 1.0 and ledger["recall"] == 1.0
+    assert dict(summary["top_rooms"]) == {"hallway": 3}
+    limited = blame_run(world.dataset, "val_seen", rollouts, decider, None, limit=1, captions=world.captions)
+    assert len(limited.blames) == 1 and limited.blames[0].rerollout is None and "ledger" not in limited.summary()
+
+
+def test_batch_blame_bad_runs(story, r2r_dataset):
+    world, instructions, rollouts = story
+    oracle = run_rollouts(world.dataset, instructions, ShortestPathPolicy(world.dataset), captions=world.captions)
+    with pytest.raises(NoFailuresError, match="no failed episode among the 6 rollouts"):
+        blame_run(world.dataset, "val_seen", oracle, OverlapDecider(), None)
+    with pytest.raises(UnknownIdError):
+        blame_run(world.dataset, "train", rollouts, OverlapDecider(), None)  # instr_ids of another split
+    foreign = run_rollouts(r2r_dataset, r2r_dataset.instructions("val_seen")[:1], OverlapDecider())
+    foreign[0].instr_id = "1_0"
+    with pytest.raises(DataError, match="a run of another dataset"):
+        blame_run(world.dataset, "val_seen", foreign, OverlapDecider(), None)
+
+
+def test_sweep_counts_flips_and_rerolls_under_the_rules(story):
+    world, instructions, rollouts = story
+    rules = parse_rules(["view -> stairs"])
+    report = sweep_run(world.dataset, "val_seen", rollouts, OverlapDecider(), rules, OverlapDecider(), world.captions)
+    fresh = run_rollouts(world.dataset, instructions, OverlapDecider(), captions=RewrittenCaptions(world.captions, rules))
+    assert [list(e.path_after) for e in report.episodes] == [r.path for r in fresh]
+    slices = report.slices()
+    assert list(slices)[0] == "all" and slices["all"]["episodes"] == 6
+    assert slices["all"]["after"] == score_rollouts(world.dataset, "val_seen", fresh)[0]
+    assert slices["outcome=failure"]["episodes"] == 3
+    first = report.episodes[0]
+    assert first.flips[:1] == (1,)  # at e the rule gives the caption a shared word: move instead of stop
+    assert slices["all"]["flips"] == sum(len(e.flips) for e in report.episodes) > 0
+    with pytest.raises(ConfigError, match="at least one rule"):
+        sweep_run(world.dataset, "val_seen", rollouts, OverlapDecider(), [])
