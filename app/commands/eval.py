@@ -9,13 +9,17 @@ from app.data import add_data_arguments, open_dataset
 from app.output import emit, metrics_table, progress
 from core.errors import ConfigError
 from core.eval import MAX_STEPS, rollout_entries, run_rollouts, score_rollouts, write_results
-from core.policy.factory import make_baseline
+from core.policy.factory import POLICIES, make_policy
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("eval", help="run rollouts of a policy and print its metrics")
     add_data_arguments(parser)
-    parser.add_argument("--policy", default="shortest", help="random | shortest (default shortest)")
+    parser.add_argument("--policy", default="shortest", help=f"{' | '.join(POLICIES)} (default shortest)")
+    parser.add_argument("--model", type=Path, default=None, help="--policy lm: a Hugging Face causal LM directory (default: the shipped assets/default_model)")
+    parser.add_argument("--adapter", type=Path, default=None, help="--policy lm: a PEFT adapter directory for --model")
+    parser.add_argument("--decode", choices=("greedy", "score"), default=None,
+                        help="--policy lm (default greedy): greedy = generate and parse the caption (LangNav); score = most probable option")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random policy")
     parser.add_argument("--limit", type=int, default=None, help="only the first N instructions")
     parser.add_argument("--max-steps", type=int, default=MAX_STEPS, help=f"decisions per episode (default {MAX_STEPS})")
@@ -31,13 +35,14 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--max-steps", args.max_steps, "at least 1")
     dataset = open_dataset(args)
     instructions = dataset.instructions(args.split)[: args.limit]
-    policy = make_baseline(args.policy, dataset, args.seed)
+    policy = make_policy(args.policy, dataset, args.seed, args.model, args.adapter, args.decode)
     with progress(len(instructions), f"eval {policy.name}") as bar:
         rollouts = run_rollouts(dataset, instructions, policy, max_steps=args.max_steps, on_done=lambda _: bar.update())
     metrics, _ = score_rollouts(dataset, args.split, rollouts)
     if args.out:
         write_results(args.out, rollout_entries(rollouts))
-    payload = {"policy": policy.name, "split": args.split, "data": str(dataset.root),
+    described = policy.describe() if hasattr(policy, "describe") else {"policy": policy.name}
+    payload = {"policy": policy.name, "policy_config": described, "split": args.split, "data": str(dataset.root),
                "metrics": metrics, "out": str(args.out) if args.out else None}
     emit(payload, args.json, f"{policy.name} on {args.split}\n{metrics_table(metrics)}" + (f"\nwrote {args.out}" if args.out else ""))
     return 0

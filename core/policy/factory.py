@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from core.errors import ConfigError
 from core.policy.base import Policy
 from core.policy.baselines import RandomPolicy, ShortestPathPolicy
 from core.world.dataset import Dataset
 
 BASELINES = ("random", "shortest")
+POLICIES = BASELINES + ("lm",)
 
 
 def make_baseline(name: str, dataset: Dataset, seed: int = 0) -> Policy:
@@ -17,3 +20,21 @@ def make_baseline(name: str, dataset: Dataset, seed: int = 0) -> Policy:
     if name == "shortest":
         return ShortestPathPolicy(dataset)
     raise ConfigError("policy", name, f"one of {', '.join(BASELINES)}")
+
+
+def make_policy(name: str, dataset: Dataset, seed: int = 0, model_dir: str | Path | None = None,
+                adapter_dir: str | Path | None = None, decode: str | None = None) -> Policy:
+    """A baseline, or ``lm``: the causal LM at ``model_dir`` (default: the shipped checkpoint)
+    with an optional PEFT adapter, decoding ``greedy`` (LangNav, the default) or ``score``.
+
+    LM options (``model_dir``, ``adapter_dir``, ``decode``) given with a baseline are a
+    `ConfigError` (nothing silently ignored)."""
+    if name == "lm":
+        from core.policy.lm import load_lm_policy
+
+        return load_lm_policy(model_dir, adapter_dir, decode or "greedy")
+    if name not in BASELINES:
+        raise ConfigError("policy", name, f"one of {', '.join(POLICIES)}")
+    if model_dir is not None or adapter_dir is not None or decode is not None:
+        raise ConfigError("policy", name, "--model, --adapter and --decode apply to --policy lm only")
+    return make_baseline(name, dataset, seed)

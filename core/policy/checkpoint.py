@@ -1,0 +1,135 @@
+"""Loading a Hugging Face causal LM directory (+ an optional PEFT adapter), safely and offline.
+
+Every load uses ``local_files_only=True, use_safetensors=True, trust_remote_code=False``: a
+checkpoint is read from disk, never executes code it ships, and is never unpickled. Bad
+directories fail with a `CheckpointError` that names the directory and what is wrong:
+
+* not a directory / no ``config.json``;
+* no weights, or pickle-only weights (``*.bin``, ``*.pt``, ``*.pth``, ``*.ckpt``) — with the
+  one-line conversion recipe;
+* no tokenizer files;
+* an adapter directory without ``adapter_config.json``, or one trained for another base (shape
+  mismatch, or our manifest's base fingerprint differs).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Any
+
+from core.errors import LangNavError
+
+SAFE_WEIGHTS = ("model.safetensors", "model.safetensors.index.json")
+PICKLE_SUFFIXES = (".bin", ".pt", ".pth", ".ckpt", ".pkl")
+TOKENIZER_FILES = ("tokenizer.json", "tokenizer.model", "vocab.json", "spiece.model", "sentencepiece.bpe.model")
+MANIFEST = "manifest.json"
+
+
+class CheckpointError(LangNavError):
+    """A model or adapter directory that cannot be loaded; the message names it and the fix."""
+
+    def __init__(self, path: str | Path, problem: str):
+        self.path = str(path)
+        super().__init__(f"{path}: {problem}")
+
+
+def check_model_dir(path: str | Path) -> Path:
+    """Validate a model directory's files before any loading; returns the resolved path."""
+    root = Path(path).expanduser()
+    if not root.is_dir():
+        raise CheckpointError(root, "model directory not found")
+    if not (root / "config.json").is_file():
+        raise CheckpointError(root, "no config.json: not a Hugging Face model directory")
+    names = {p.name for p in root.iterdir()}
+    has_safe = any(n in names for n in SAFE_WEIGHTS) or any(n.endswith(".safetensors") for n in names)
+    if not has_safe:
+        pickled = sorted(n for n in names if n.endswith(PICKLE_SUFFIXES))
+        if pickled:
+            raise CheckpointError(root, (
+                f"only pickle weights ({', '.join(pickled)}); pickle files can run code, so only safetensors "
+                "are loaded. Convert once, where you trust the file: "
+                "AutoModelForCausalLM.from_pretrained(DIR).save_pretrained(DIR, safe_serialization=True)"))
+        raise CheckpointError(root, "no weights (expected model.safetensors or a sharded model.safetensors.index.json)")
+    if not any(n in names for n in TOKENIZER_FILES):
+        raise CheckpointError(root, f"no tokenizer (expected one of {', '.join(TOKENIZER_FILES)})")
+    return root
+
+
+def base_fingerprint(model_dir: str | Path) -> str:
+    """A cheap identity of a model's weights: sha256 over config.json and, per safetensors file,
+    its size and first and last MiB (distinguishes retrained weights without reading 27 GB)."""
+    root = Path(model_dir)
+    digest = hashlib.sha256((root / "config.json").read_bytes())
+    for weights in sorted(root.glob("*.safetensors")):
+        size = weights.stat().st_size
+        digest.update(f"{weights.name}:{size}".encode())
+        with weights.open("rb") as handle:
+            digest.update(handle.read(1 << 20))
+            handle.seek(max(0, size - (1 << 20)))
+            digest.update(handle.read(1 << 20))
+    return digest.hexdigest()
+
+
+def read_manifest(path: str | Path) -> dict[str, Any]:
+    """The ``manifest.json`` of a checkpoint or adapter directory ({} when there is none)."""
+    file = Path(path) / MANIFEST
+    if not file.is_file():
+        return {}
+    try:
+        data = json.loads(file.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise CheckpointError(file, f"invalid JSON ({exc.msg} at line {exc.lineno})") from None
+    if not isinstance(data, dict):
+        raise CheckpointError(file, "expected a JSON object")
+    return data
+
+
+def load_tokenizer(model_dir: str | Path) -> Any:
+    """The directory's tokenizer (fast when available), with a pad token set."""
+    from transformers import AutoTokenizer
+
+    root = check_model_dir(model_dir)
+    try:
+        tokenizer = AutoTokenizer.from_pretrained(str(root), local_files_only=True, trust_remote_code=False)
+    except (OSError, ValueError) as exc:
+        raise CheckpointError(root, f"cannot load the tokenizer: {exc}") from None
+    if tokenizer.pad_token is None and tokenizer.eos_token is not None:
+        tokenizer.pad_token = tokenizer.eos_token
+    return tokenizer
+
+
+def load_model(model_dir: str | Path, adapter_dir: str | Path | None = None, merge: bool = True) -> tuple[Any, Any]:
+    """(model in eval mode, tokenizer) from a causal LM directory, with a PEFT adapter applied
+    when ``adapter_dir`` is given (merged into the weights when ``merge``, for speed)."""
+    from transformers import AutoModelForCausalLM
+
+    root = check_model_dir(model_dir)
+    tokenizer = load_tokenizer(root)
+    try:
+        model = AutoModelForCausalLM.from_pretrained(
+            str(root), local_files_only=True, use_safetensors=True, trust_remote_code=False)
+    except (OSError, ValueError, KeyError) as exc:
+        raise CheckpointError(root, f"cannot load the model: {exc}") from None
+    if adapter_dir is not None:
+        model = apply_adapter(model, root, adapter_dir, merge)
+    return model.eval(), tokenizer
+
+
+def apply_adapter(model: Any, base_dir: Path, adapter_dir: str | Path, merge: bool = True) -> Any:
+    """Load a PEFT adapter onto ``model``; refuses an adapter made for another base."""
+    from peft import PeftModel
+
+    adapter = Path(adapter_dir).expanduser()
+    if not (adapter / "adapter_config.json").is_file():
+        raise CheckpointError(adapter, "no adapter_config.json: not a PEFT adapter directory")
+    expected = read_manifest(adapter).get("base_fingerprint")
+    if expected and expected != base_fingerprint(base_dir):
+        raise CheckpointError(adapter, f"adapter was trained for another base model, not {base_dir} (manifest base_fingerprint differs)")
+    try:
+        model = PeftModel.from_pretrained(model, str(adapter), is_trainable=False, local_files_only=True)
+    except (RuntimeError, ValueError, KeyError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise CheckpointError(adapter, f"adapter does not fit the base model {base_dir}: {first}") from None
+    return model.merge_and_unload() if merge else model

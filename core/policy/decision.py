@@ -1,0 +1,120 @@
+"""What one LM decision says: both readings (greedy text and scored options) in one object.
+
+Torch-free, so the counterfactual area, storage and the studio can build, read and compare
+decisions without importing the model. `Decision.as_dict()` is what `Action.details` and the
+results file's per-step records carry.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Literal, Sequence
+
+from core.errors import ConfigError
+from core.prompting.answers import ParsedAnswer
+
+DecodeMode = Literal["greedy", "score"]
+DECODE_MODES = ("greedy", "score")
+
+
+def check_decode(mode: str) -> str:
+    """``mode`` if it is a decode mode, else a `ConfigError` naming the options."""
+    if mode not in DECODE_MODES:
+        raise ConfigError("decode", mode, f"one of {', '.join(DECODE_MODES)}")
+    return mode
+
+
+@dataclass(frozen=True)
+class OptionScore:
+    """One option of a step: candidate ``index`` (None = ``Stop``), the answer text that selects
+    it, log p(answer tokens + end of answer | prompt) summed and per token, and its probability
+    (softmax of ``logp_sum`` over all options of the step)."""
+
+    index: int | None
+    answer: str
+    logp_sum: float
+    logp_mean: float
+    n_tokens: int
+    probability: float
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"index": self.index, "answer": self.answer, "logp_sum": self.logp_sum,
+                "logp_mean": self.logp_mean, "n_tokens": self.n_tokens, "probability": self.probability}
+
+
+def option_scores(answers: Sequence[tuple[int | None, str]], logps: Sequence[tuple[float, int]]) -> tuple[OptionScore, ...]:
+    """Options with probabilities: ``answers[i]`` = (index, text), ``logps[i]`` = (sum, n_tokens).
+
+    Candidates that share a caption get equal scores and each keeps its own share of the mass.
+    """
+    top = max(s for s, _ in logps)
+    weights = [math.exp(s - top) for s, _ in logps]
+    total = sum(weights)
+    return tuple(
+        OptionScore(index, text, float(s), float(s) / n, n, w / total)
+        for (index, text), (s, n), w in zip(answers, logps, weights)
+    )
+
+
+@dataclass(frozen=True)
+class Decision:
+    """One decision with both readings.
+
+    * greedy (LangNav-faithful): ``greedy_text`` generated up to 100 new tokens (stopping at the
+      end-of-sequence token or a newline), read per LANGNAV_FORMAT §7 into ``greedy_parse``;
+    * scored: ``scores``, one per candidate in candidate order and then ``Stop``.
+
+    ``choice`` is the candidate index (None = stop) of the reading that ``mode`` selects.
+    ``truncated_tokens`` > 0 means the prompt was longer than the model's context and that many
+    of the oldest trajectory tokens were dropped (see `core.policy.engine`).
+    """
+
+    mode: str
+    scores: tuple[OptionScore, ...]
+    greedy_text: str
+    greedy_parse: ParsedAnswer
+    prompt_tokens: int
+    truncated_tokens: int = 0
+
+    @property
+    def ranked(self) -> list[OptionScore]:
+        """Options best first (ties keep candidate order, so the first duplicate wins)."""
+        return sorted(self.scores, key=lambda s: -s.logp_sum)
+
+    @property
+    def scored_choice(self) -> int | None:
+        """Candidate index of the most probable option (None = ``Stop``)."""
+        return self.ranked[0].index
+
+    @property
+    def runner_up(self) -> OptionScore | None:
+        """The second most probable option, None when there is only ``Stop``."""
+        ranked = self.ranked
+        return ranked[1] if len(ranked) > 1 else None
+
+    @property
+    def margin(self) -> float:
+        """Probability of the scored choice minus that of the runner-up (1.0 with one option)."""
+        ranked = self.ranked
+        return ranked[0].probability - (ranked[1].probability if len(ranked) > 1 else 0.0)
+
+    @property
+    def choice(self) -> int | None:
+        return self.greedy_parse.candidate if self.mode == "greedy" else self.scored_choice
+
+    def probability_of(self, index: int | None) -> float:
+        """Probability of the option with candidate ``index`` (None = ``Stop``)."""
+        return next(s.probability for s in self.scores if s.index == index)
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-serialisable form (what rollouts and results files keep per step)."""
+        runner = self.runner_up
+        return {
+            "mode": self.mode, "choice": self.choice, "scored_choice": self.scored_choice,
+            "runner_up": runner.index if runner else None, "margin": self.margin,
+            "greedy_text": self.greedy_text, "greedy_kind": self.greedy_parse.kind,
+            "greedy_choice": self.greedy_parse.candidate,
+            "scores": [s.as_dict() for s in self.scores],
+            "prompt_tokens": self.prompt_tokens, "truncated_tokens": self.truncated_tokens,
+        }

@@ -1,0 +1,292 @@
+"""The KV-cached decision engine: scores every option and greedy-decodes, reusing computation.
+
+Reuse, all exact (the same token ids go through the same model; only work is skipped):
+
+* **shared prefix across steps and re-decisions**: the engine keeps the key/value cache of the
+  last prompt it read. A new prompt is tokenised in full, compared token by token with the cached
+  ids, the cache is cropped to the first differing token, and only the rest is computed. Within
+  an episode the prompt only grows, so each step computes just its new tokens; a re-decision
+  after a caption edit at step t recomputes from the first changed token.
+* **candidates in one batched pass**: the options' continuations (answer tokens + end of
+  sequence) form a token trie; all trie nodes go through the model in one forward pass over the
+  cached prompt, each attending to the prompt and its own ancestors only (a tree attention
+  mask with explicit positions), so shared answer prefixes are computed once.
+* **greedy decoding mostly for free**: greedy decoding follows the argmax; while the argmax stays
+  on the trie, its logits are already known. Only when it leaves every option (an unmatched
+  answer) does the engine decode token by token, from the cache.
+
+Context overflow rule (visible, never silent): when prompt + reserve (the longest option, or
+``max_new_tokens`` for greedy decoding, whichever is larger) exceeds the model's context, the
+oldest trajectory tokens are dropped — the tokens up to and including ``### Trajectory:\\n`` (head
+and instruction) are kept, then the most recent tokens that fit. The number dropped is reported
+as ``truncated_tokens`` in every `Decision`. If even the head does not fit, `ContextError`.
+
+Scores equal those of plain full-sequence forward passes (tests check 1e-4).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+from core.errors import LangNavError
+
+TRAJECTORY_MARK = "### Trajectory:\n"
+ANSWER_TAIL = "You chose:\n"  # what every prompt ends with; answers are tokenised after it
+
+
+class ContextError(LangNavError):
+    """A prompt that cannot fit the model's context even after truncation."""
+
+
+@dataclass
+class _Trie:
+    """Continuations as a token trie. Node ``i`` has ``tokens[i]``, ``parents[i]`` (-1 = the prompt)
+    and ``depths[i]`` (1 = first answer token). ``paths[k]`` lists the nodes of continuation k."""
+
+    tokens: list[int] = field(default_factory=list)
+    parents: list[int] = field(default_factory=list)
+    depths: list[int] = field(default_factory=list)
+    children: list[dict[int, int]] = field(default_factory=list)
+    root: dict[int, int] = field(default_factory=dict)
+    paths: list[list[int]] = field(default_factory=list)
+
+    def add(self, ids: Sequence[int]) -> None:
+        level, parent, path = self.root, -1, []
+        for depth, token in enumerate(ids, start=1):
+            if token not in level:
+                level[token] = len(self.tokens)
+                self.tokens.append(token)
+                self.parents.append(parent)
+                self.depths.append(depth)
+                self.children.append({})
+            parent = level[token]
+            path.append(parent)
+            level = self.children[parent]
+        self.paths.append(path)
+
+
+@dataclass(frozen=True)
+class EngineResult:
+    """Raw result of one evaluation: per answer (sum log p, n tokens), the greedy text, how many
+    prompt tokens were read, how many were dropped, and how many were computed (not reused)."""
+
+    logps: list[tuple[float, int]]
+    greedy_text: str
+    prompt_tokens: int
+    truncated_tokens: int
+    computed_tokens: int
+
+
+class DecisionEngine:
+    """Scores answers and greedy-decodes for one (model, tokenizer) pair, keeping one KV cache.
+
+    Not thread-safe: one engine serves one caller at a time (the studio puts model work on one
+    queue). ``model`` is any Hugging Face causal LM in eval mode; ``tokenizer`` its tokenizer,
+    which must define an end-of-sequence token.
+    """
+
+    def __init__(self, model: Any, tokenizer: Any, max_new_tokens: int = 100):
+        import torch
+
+        if tokenizer.eos_token_id is None:
+            raise LangNavError("the tokenizer defines no end-of-sequence token (eos_token); set one in its tokenizer_config.json")
+        self.torch = torch
+        self.model = model.eval()
+        self.tokenizer = tokenizer
+        self.eos_id = int(tokenizer.eos_token_id)
+        self.max_new_tokens = max_new_tokens
+        self.context = context_length(model, tokenizer)
+        self._ids: list[int] = []
+        self._cache: Any = None
+        self._last_logits: Any = None
+        self._answers: dict[str, list[int]] = {}
+        self._tail = self._encode(ANSWER_TAIL)
+        self._head_cache: tuple[str, int] = ("", 0)
+
+    # -- tokenisation -------------------------------------------------------------------------
+
+    def _encode(self, text: str, special: bool = False) -> list[int]:
+        return list(self.tokenizer(text, add_special_tokens=special)["input_ids"])
+
+    def encode_prompt(self, prompt: str) -> list[int]:
+        """The prompt's token ids, with the tokenizer's special tokens (e.g. BOS)."""
+        return self._encode(prompt, special=True)
+
+    def answer_ids(self, answer: str) -> list[int]:
+        """Token ids of ``answer`` as it follows a prompt (tokenised after ``You chose:\\n``), plus
+        the end-of-sequence token: the continuation whose log-probability scores the option."""
+        if answer not in self._answers:
+            joint = self._encode(ANSWER_TAIL + answer)
+            if joint[: len(self._tail)] == self._tail:
+                ids = joint[len(self._tail):]
+            else:  # the tokenizer merges across the boundary: fall back to the answer alone
+                ids = self._encode(answer)
+            self._answers[answer] = ids + [self.eos_id]
+        return self._answers[answer]
+
+    # -- the cache ----------------------------------------------------------------------------
+
+    def _forward(self, ids: Sequence[int], **kwargs: Any) -> Any:
+        torch = self.torch
+        tensor = torch.tensor([list(ids)], dtype=torch.long)
+        return self.model(input_ids=tensor, cache=self._cache, use_cache=True, **kwargs)
+
+    def _crop(self, length: int) -> None:
+        cached = self._cache.get_seq_length() if self._cache is not None else 0
+        if cached > length:
+            self._cache.crop(-(cached - length))
+
+    def _prefill(self, ids: list[int]) -> int:
+        """Make the cache hold ``ids`` and ``_last_logits`` the next-token logits after them.
+        Returns how many tokens had to be computed."""
+        from transformers import DynamicCache
+
+        common = 0
+        for a, b in zip(self._ids, ids):
+            if a != b:
+                break
+            common += 1
+        keep = min(common, len(ids) - 1)
+        if self._cache is None or keep == 0:
+            self._cache, keep = DynamicCache(config=self.model.config), 0
+        self._crop(keep)
+        with self.torch.inference_mode():
+            out = self._forward(ids[keep:], logits_to_keep=1)
+        self._last_logits = out.logits[0, -1].float()
+        self._ids = list(ids)
+        return len(ids) - keep
+
+    def reset(self) -> None:
+        """Forget the cached prompt (frees its memory)."""
+        self._ids, self._cache, self._last_logits = [], None, None
+
+    # -- evaluation ---------------------------------------------------------------------------
+
+    def fit(self, prompt: str, ids: list[int], reserve: int) -> tuple[list[int], int]:
+        """Apply the overflow rule: (ids that fit with ``reserve`` tokens to spare, dropped count)."""
+        budget = self.context - reserve
+        if len(ids) <= budget:
+            return ids, 0
+        head = self._head_length(prompt)
+        if head >= budget:
+            raise ContextError(
+                f"prompt of {len(ids)} tokens does not fit the model's context of {self.context} tokens "
+                f"(the head and instruction alone take {head}, {reserve} more are reserved for the answer)"
+            )
+        dropped = len(ids) - budget
+        return ids[:head] + ids[head + dropped:], dropped
+
+    def _head_length(self, prompt: str) -> int:
+        at = prompt.find(TRAJECTORY_MARK)
+        head = prompt[: at + len(TRAJECTORY_MARK)] if at >= 0 else ""
+        if self._head_cache[0] != head:
+            self._head_cache = (head, len(self.encode_prompt(head)) if head else 0)
+        return self._head_cache[1]
+
+    def evaluate(self, prompt: str, answers: Sequence[str], greedy: bool = True) -> EngineResult:
+        """Sum log p(answer + EOS | prompt) for every answer, and the greedy text (if ``greedy``)."""
+        if not answers:
+            raise LangNavError("nothing to score: a decision needs at least one answer")
+        unique = list(dict.fromkeys(answers))
+        continuations = [self.answer_ids(a) for a in unique]
+        reserve = max(max(len(c) for c in continuations), self.max_new_tokens if greedy else 0)
+        ids, dropped = self.fit(prompt, self.encode_prompt(prompt), reserve)
+        computed = self._prefill(ids)
+        trie = _Trie()
+        for c in continuations:
+            trie.add(c)
+        node_logp = self._score_trie(trie, len(ids))
+        sums = {a: (sum(node_logp[n] for n in path), len(path)) for a, path in zip(unique, trie.paths)}
+        text = self._greedy(trie, len(ids)) if greedy else ""
+        return EngineResult([sums[a] for a in answers], text, len(ids), dropped, computed)
+
+    def _score_trie(self, trie: _Trie, length: int) -> list[float]:
+        """log p of every trie node's token given the prompt and its ancestors; leaves the cache
+        holding the prompt only. Also stores ``_node_logits`` for greedy decoding."""
+        torch = self.torch
+        inner = [i for i, kids in enumerate(trie.children) if kids]  # nodes whose next-token logits we need
+        row = {node: r for r, node in enumerate(inner)}
+        self._node_logits, self._node_row = None, row
+        if inner:
+            n = len(inner)
+            dtype = next(self.model.parameters()).dtype
+            mask = torch.full((n, length + n), torch.finfo(dtype).min, dtype=dtype)
+            mask[:, :length] = 0.0
+            for r, node in enumerate(inner):
+                ancestor = node
+                while ancestor >= 0:
+                    mask[r, length + row[ancestor]] = 0.0
+                    ancestor = trie.parents[ancestor]
+            positions = torch.tensor([[length + trie.depths[node] - 1 for node in inner]])
+            with torch.inference_mode():
+                out = self._forward([trie.tokens[node] for node in inner], attention_mask=mask[None, None],
+                                    position_ids=positions)
+            self._crop(length)
+            self._node_logits = torch.log_softmax(out.logits[0].float(), dim=-1)  # (n, vocab)
+        first = torch.log_softmax(self._last_logits, dim=-1)
+        logps = []
+        for node, token in enumerate(trie.tokens):
+            parent = trie.parents[node]
+            source = first if parent < 0 else self._node_logits[row[parent]]
+            logps.append(float(source[token]))
+        return logps
+
+    def _greedy(self, trie: _Trie, length: int) -> str:
+        """Greedy decoding: along the trie from the known logits, then token by token if needed.
+        Stops at EOS, at a newline (§7 reads the first line only) or after ``max_new_tokens``."""
+        torch = self.torch
+        generated: list[int] = []
+        logits, level = self._last_logits, trie.root
+        while len(generated) < self.max_new_tokens:
+            token = int(torch.argmax(logits))
+            if token == self.eos_id:
+                break
+            generated.append(token)
+            if "\n" in self.tokenizer.decode(generated[-1:]):
+                break
+            node = level.get(token)
+            if node is not None and node in self._node_row:
+                logits, level = self._node_logits[self._node_row[node]], trie.children[node]
+                continue
+            logits = self._step_logits(generated, length)
+            level = {}
+        return self.tokenizer.decode(generated, skip_special_tokens=True)
+
+    def _step_logits(self, generated: list[int], length: int) -> Any:
+        """Next-token logits after prompt + ``generated`` (cache grows past the prompt; it is
+        cropped back lazily by the next `_prefill`, and ``_ids`` tracks what it holds)."""
+        cached = self._cache.get_seq_length()
+        done = cached - length  # generated tokens already in the cache
+        if done < 0 or self._ids[length:cached] != generated[:done]:
+            self._crop(length)
+            done = 0
+        with self.torch.inference_mode():
+            out = self._forward(generated[done:], logits_to_keep=1)
+        self._ids = self._ids[:length] + list(generated)
+        return out.logits[0, -1].float()
+
+
+def context_length(model: Any, tokenizer: Any) -> int:
+    """The model's context in tokens: ``max_position_embeddings`` (or ``n_positions``), else the
+    tokenizer's ``model_max_length`` when that is a real number."""
+    config = model.config
+    for name in ("max_position_embeddings", "n_positions", "max_sequence_length"):
+        value = getattr(config, name, None)
+        if isinstance(value, int) and value > 0:
+            return value
+    limit = getattr(tokenizer, "model_max_length", None)
+    if isinstance(limit, int) and 0 < limit < 10**9:
+        return limit
+    raise LangNavError("cannot tell the model's context length: its config has no max_position_embeddings")
+
+
+def log_softmax_sum(logits: Any, targets: Sequence[int]) -> float:
+    """Sum of log softmax(logits[i])[targets[i]] (used by tests' plain reference passes)."""
+    import torch
+
+    logp = torch.log_softmax(logits.float(), dim=-1)
+    return float(sum(logp[i, t] for i, t in enumerate(targets)))
+
+
+__all__ = ["ContextError", "DecisionEngine", "EngineResult", "context_length", "log_softmax_sum"]

@@ -1,0 +1,95 @@
+"""The LM policy: any Hugging Face causal LM (+ optional PEFT adapter) as the LangNav agent.
+
+`load_lm_policy(model_dir, adapter_dir, decode)` → `LMPolicy`, a `Policy` whose every step is a
+`Decision` with both readings (greedy text parsed per LANGNAV_FORMAT §7, and per-option scores
+with probabilities). ``decode`` picks which reading moves the agent. `LMPolicy.decide(prompt,
+panorama)` is a pure re-decision for any prompt (e.g. after caption edits); all decisions go
+through one KV-cached `DecisionEngine`. Torch is imported lazily (inside functions).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from core.errors import LangNavError
+from core.policy.base import Action, Observation
+from core.policy.decision import Decision, check_decode, option_scores
+from core.prompting.answers import parse_panorama_answer
+from core.prompting.template import STOP_ANSWER, Panorama
+from core.world.episodes import Episode
+
+DEFAULT_MODEL_COMMAND = (
+    "langnav world build --out WORLD && langnav train --data WORLD --out assets/default_model "
+    "--preset small --seed 0"
+)
+
+
+def default_model_dir() -> Path:
+    """The shipped checkpoint: ``assets/default_model/`` beside the ``core`` package."""
+    return Path(__file__).resolve().parents[2] / "assets" / "default_model"
+
+
+def resolve_model_dir(model_dir: str | Path | None) -> Path:
+    """``model_dir``, or the shipped default (a clear error saying how to train it if missing)."""
+    if model_dir is not None:
+        return Path(model_dir).expanduser()
+    default = default_model_dir()
+    if not (default / "config.json").is_file():
+        raise LangNavError(f"no default model at {default}: pass --model DIR, or train it with: {DEFAULT_MODEL_COMMAND}")
+    return default
+
+
+class LMPolicy:
+    """A causal LM driving the agent. ``name`` is ``lm``; ``decode`` is ``greedy`` (LangNav's
+    reading) or ``score`` (the most probable option)."""
+
+    name = "lm"
+
+    def __init__(self, model: Any, tokenizer: Any, decode: str = "greedy", max_new_tokens: int = 100,
+                 model_dir: str | Path | None = None, adapter_dir: str | Path | None = None):
+        from core.policy.engine import DecisionEngine
+
+        self.decode = check_decode(decode)
+        self.model, self.tokenizer = model, tokenizer
+        self.engine = DecisionEngine(model, tokenizer, max_new_tokens)
+        self.model_dir = str(model_dir) if model_dir else None
+        self.adapter_dir = str(adapter_dir) if adapter_dir else None
+
+    def describe(self) -> dict[str, Any]:
+        """Provenance for results and runs: model, adapter, decode mode, context."""
+        return {"policy": self.name, "model": self.model_dir, "adapter": self.adapter_dir,
+                "decode": self.decode, "context": self.engine.context}
+
+    def reset(self, episode: Episode, instruction_index: int) -> None:
+        """Nothing to forget: the engine's cache is keyed by tokens, not by episode."""
+
+    def act(self, observation: Observation) -> Action:
+        decision = self.decide(observation.prompt, observation.panorama)
+        return Action(decision.choice, decision.as_dict())
+
+    def decide(self, prompt: str, panorama: Panorama, mode: str | None = None) -> Decision:
+        """Both readings for ``prompt`` with ``panorama``'s (current, possibly edited) captions.
+        ``mode`` overrides the policy's decode mode for this decision only."""
+        options = [(i, c.answer) for i, c in enumerate(panorama.candidates)] + [(None, STOP_ANSWER)]
+        result = self.engine.evaluate(prompt, [text for _, text in options])
+        return Decision(
+            mode=check_decode(mode or self.decode), scores=option_scores(options, result.logps),
+            greedy_text=result.greedy_text, greedy_parse=parse_panorama_answer(result.greedy_text, panorama),
+            prompt_tokens=result.prompt_tokens, truncated_tokens=result.truncated_tokens,
+        )
+
+
+def load_lm_policy(model_dir: str | Path | None = None, adapter_dir: str | Path | None = None,
+                   decode: str = "greedy", max_new_tokens: int = 100) -> LMPolicy:
+    """Load a causal LM directory (default: the shipped checkpoint) and optional PEFT adapter.
+
+    Loads with ``local_files_only=True, use_safetensors=True, trust_remote_code=False``; raises
+    `core.policy.checkpoint.CheckpointError` (a `LangNavError`) for unusable directories.
+    """
+    from core.policy.checkpoint import load_model
+
+    check_decode(decode)
+    root = resolve_model_dir(model_dir)
+    model, tokenizer = load_model(root, adapter_dir)
+    return LMPolicy(model, tokenizer, decode, max_new_tokens, root, adapter_dir)

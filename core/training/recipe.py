@@ -1,0 +1,126 @@
+"""The whole training recipe: demonstrations → tokenizer → sequences → model → fit → checkpoint.
+
+`train_from_records` is what ``langnav train`` runs. From scratch it trains a tokenizer on the
+demonstration corpus and builds a `LlamaForCausalLM` preset; with ``config.base`` and
+``config.lora_rank`` it loads that base (safely, `core.policy.checkpoint`) and trains a LoRA
+adapter. The output directory then holds a Hugging Face model (``config.json``,
+``model.safetensors``, ``tokenizer.json``) or a PEFT adapter (``adapter_config.json``,
+``adapter_model.safetensors``), plus ``manifest.json``: config, data fingerprint, seed, figures.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import platform
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Sequence
+
+from core.errors import LangNavError
+from core.training.demonstrations import DemoRecord
+from core.training.presets import CONTEXT, PRESETS, build_model
+from core.training.sequences import build_sequences
+from core.training.trainer import Progress, TrainConfig, config_dict, fit, sequence_stats, split_validation
+
+MANIFEST_FORMAT = "langnav-checkpoint/1"
+
+
+def records_fingerprint(records: Sequence[DemoRecord]) -> str:
+    """sha256 over the records' JSON lines (order matters): identifies the training data."""
+    digest = hashlib.sha256()
+    for record in records:
+        digest.update(json.dumps(record.as_dict(), sort_keys=True, ensure_ascii=False).encode())
+        digest.update(b"\n")
+    return digest.hexdigest()
+
+
+def tokenizer_corpus(records: Sequence[DemoRecord]) -> list[str]:
+    """The text a tokenizer learns from: each run's last prompt + answer (it contains the run's
+    earlier prompts), without repeating texts."""
+    last: dict[str, DemoRecord] = {}
+    for record in records:
+        last[record.instr_id] = record
+    return list(dict.fromkeys(r.prompt + r.answer for r in last.values()))
+
+
+def _scratch(records: Sequence[DemoRecord], config: TrainConfig) -> tuple[Any, Any]:
+    from core.training.tokenizer import train_tokenizer
+
+    tokenizer = train_tokenizer(tokenizer_corpus(records), config.vocab_size)
+    return build_model(config.preset, tokenizer, config.seed), tokenizer
+
+
+def _lora(config: TrainConfig) -> tuple[Any, Any]:
+    import torch
+    from peft import LoraConfig, get_peft_model
+
+    from core.policy.checkpoint import load_model
+
+    torch.manual_seed(config.seed)
+    model, tokenizer = load_model(config.base)
+    lora = LoraConfig(r=config.lora_rank, lora_alpha=config.lora_alpha, lora_dropout=0.0,
+                      target_modules="all-linear", task_type="CAUSAL_LM")
+    return get_peft_model(model, lora), tokenizer
+
+
+def train_from_records(records: Sequence[DemoRecord], out_dir: str | Path, config: TrainConfig,
+                       data: dict[str, Any] | None = None, progress: Progress | None = None,
+                       command: str | None = None) -> dict[str, Any]:
+    """Train on ``records`` and save to ``out_dir``; returns the manifest (also written)."""
+    import torch
+
+    if not records:
+        raise LangNavError("no demonstration records to train on")
+    out = Path(out_dir).expanduser()
+    started = time.monotonic()
+    torch.manual_seed(config.seed)
+    train_records, val_records = split_validation(records, config.val_fraction, config.seed)
+    if not train_records:
+        raise LangNavError(f"all {len(records)} records went to validation: lower --val-fraction")
+    model, tokenizer = _lora(config) if config.lora_rank else _scratch(train_records, config)
+    context = getattr(model.config, "max_position_embeddings", CONTEXT)
+    train, train_counts = build_sequences(train_records, tokenizer, config.pack, context)
+    val, _ = build_sequences(val_records, tokenizer, config.pack, context)
+    if not train:
+        raise LangNavError(f"every training example is longer than the model's context ({context} tokens)")
+    figures = fit(model, train, val, tokenizer.pad_token_id, config, progress)
+    manifest = {
+        "format": MANIFEST_FORMAT, "kind": "lora" if config.lora_rank else "scratch",
+        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"), "command": command,
+        "seed": config.seed, "config": config_dict(config),
+        "model": {"architecture": type(model).__name__, "parameters": sum(p.numel() for p in model.parameters()),
+                  "trainable": sum(p.numel() for p in model.parameters() if p.requires_grad),
+                  "preset": None if config.lora_rank else PRESETS[config.preset], "context": context,
+                  "vocab_size": len(tokenizer)},
+        "data": {**(data or {}), "records": len(records), "fingerprint": records_fingerprint(records),
+                 "train_records": len(train_records), "val_records": len(val_records),
+                 "packing": train_counts, "train": sequence_stats(train), "val": sequence_stats(val)},
+        "training": {k: v for k, v in figures.items() if k != "metrics"},
+        "metrics": figures["metrics"],
+        "machine": {"python": platform.python_version(), "torch": torch.__version__, "threads": torch.get_num_threads()},
+    }
+    save_checkpoint(model, tokenizer, out, manifest, config)
+    manifest["total_wall_s"] = time.monotonic() - started
+    write_manifest(out, manifest)
+    return manifest
+
+
+def save_checkpoint(model: Any, tokenizer: Any, out: Path, manifest: dict[str, Any], config: TrainConfig) -> None:
+    """HF format with safetensors: the full model and tokenizer, or only the LoRA adapter."""
+    out.mkdir(parents=True, exist_ok=True)
+    if config.lora_rank:
+        from core.policy.checkpoint import base_fingerprint
+
+        manifest["base"] = str(Path(config.base).expanduser().resolve())
+        manifest["base_fingerprint"] = base_fingerprint(Path(config.base).expanduser())
+        model.save_pretrained(str(out), safe_serialization=True)
+    else:
+        model.save_pretrained(str(out), safe_serialization=True)
+        tokenizer.save_pretrained(str(out))
+    write_manifest(out, manifest)
+
+
+def write_manifest(out: Path, manifest: dict[str, Any]) -> None:
+    (out / "manifest.json").write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n", encoding="utf-8")

@@ -1,0 +1,44 @@
+"""A byte-level BPE tokenizer trained on the demonstration corpus (HF ``tokenizers``).
+
+Saved as ``tokenizer.json`` plus ``tokenizer_config.json`` so that
+``AutoTokenizer.from_pretrained(dir)`` returns a transformers fast tokenizer. Special tokens:
+``<pad>`` (0), ``<s>`` (1, prepended to every encoded prompt), ``</s>`` (2, end of an answer).
+Byte-level pre-tokenisation splits at spaces and newlines, so a prompt's tokens followed by an
+answer's tokens equal the tokens of the joined text (what the packed training sequences rely on).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Iterable
+
+from core.errors import ConfigError
+
+PAD, BOS, EOS = "<pad>", "<s>", "</s>"
+SPECIAL_TOKENS = (PAD, BOS, EOS)
+
+
+def train_tokenizer(texts: Iterable[str], vocab_size: int = 2048, min_frequency: int = 2) -> Any:
+    """Train a byte-level BPE on ``texts``; returns a transformers fast tokenizer."""
+    from tokenizers import Tokenizer, decoders, models, pre_tokenizers, processors, trainers
+
+    if vocab_size < 256 + len(SPECIAL_TOKENS):
+        raise ConfigError("vocab_size", vocab_size, f"at least {256 + len(SPECIAL_TOKENS)} (the 256 bytes + special tokens)")
+    tokenizer = Tokenizer(models.BPE())
+    tokenizer.pre_tokenizer = pre_tokenizers.ByteLevel(add_prefix_space=False)
+    tokenizer.decoder = decoders.ByteLevel()
+    trainer = trainers.BpeTrainer(
+        vocab_size=vocab_size, min_frequency=min_frequency, special_tokens=list(SPECIAL_TOKENS),
+        initial_alphabet=pre_tokenizers.ByteLevel.alphabet(), show_progress=False,
+    )
+    tokenizer.train_from_iterator(texts, trainer=trainer)
+    bos = tokenizer.token_to_id(BOS)
+    tokenizer.post_processor = processors.TemplateProcessing(single=f"{BOS} $A", pair=f"{BOS} $A $B", special_tokens=[(BOS, bos)])
+    return wrap_tokenizer(tokenizer)
+
+
+def wrap_tokenizer(tokenizer: Any) -> Any:
+    """A `tokenizers.Tokenizer` as a transformers fast tokenizer with our special tokens."""
+    from transformers import PreTrainedTokenizerFast
+
+    return PreTrainedTokenizerFast(tokenizer_object=tokenizer, bos_token=BOS, eos_token=EOS, pad_token=PAD,
+                                   clean_up_tokenization_spaces=False)

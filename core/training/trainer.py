@@ -1,0 +1,205 @@
+"""Training a LangNav LM on demonstrations: from scratch (tokenizer + LlamaForCausalLM preset) or
+LoRA on any base; loss on answer tokens + end of answer only; held-out validation; checkpoint
+in Hugging Face format (safetensors) with ``manifest.json``.
+
+The loss is the mean cross-entropy over supervised tokens (`core.training.sequences`); logits are
+computed only at supervised positions (the LM head is applied to those hidden states alone),
+which is the same loss as a full forward with masked labels at a fraction of the cost.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import time
+from dataclasses import asdict, dataclass
+from typing import Any, Callable, Sequence
+
+from core.errors import ConfigError
+from core.training.demonstrations import DemoRecord
+from core.training.sequences import IGNORE, TrainingSequence, build_sequences
+
+Progress = Callable[[int, int, float], None]  # (batches done, total batches, running loss)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Hyperparameters, validated at construction. ``lora_rank`` set ⇒ LoRA on ``base``."""
+
+    preset: str = "small"
+    vocab_size: int = 2048
+    epochs: float = 2.0
+    lr: float = 2e-3
+    batch_tokens: int = 16384
+    warmup: float = 0.05
+    weight_decay: float = 0.01
+    val_fraction: float = 0.05
+    seed: int = 0
+    max_minutes: float | None = None
+    pack: bool = True
+    base: str | None = None
+    lora_rank: int | None = None
+    lora_alpha: float = 16.0
+
+    def __post_init__(self) -> None:
+        if self.epochs <= 0:
+            raise ConfigError("epochs", self.epochs, "a positive number of passes over the data")
+        if not 0 < self.lr < 1:
+            raise ConfigError("lr", self.lr, "a learning rate in (0, 1)")
+        if self.batch_tokens < 64:
+            raise ConfigError("batch_tokens", self.batch_tokens, "at least 64 tokens per batch")
+        if not 0 <= self.val_fraction < 0.5:
+            raise ConfigError("val_fraction", self.val_fraction, "a fraction in [0, 0.5)")
+        if (self.lora_rank is None) != (self.base is None):
+            raise ConfigError("lora", self.lora_rank, "LoRA needs both --base MODEL_DIR and --lora RANK")
+        if self.lora_rank is not None and self.lora_rank < 1:
+            raise ConfigError("lora", self.lora_rank, "a rank of at least 1")
+        if self.max_minutes is not None and self.max_minutes <= 0:
+            raise ConfigError("max_minutes", self.max_minutes, "a positive number of minutes")
+
+
+def split_validation(records: Sequence[DemoRecord], fraction: float, seed: int) -> tuple[list[DemoRecord], list[DemoRecord]]:
+    """(train, validation): a seeded ``fraction`` of the paths (all instructions of a path
+    together, so validation instructions describe unseen paths) is held out."""
+    paths = sorted({r.instr_id.rpartition("_")[0] for r in records})
+    held = set(random.Random(seed).sample(paths, round(len(paths) * fraction))) if fraction else set()
+    train = [r for r in records if r.instr_id.rpartition("_")[0] not in held]
+    return train, [r for r in records if r.instr_id.rpartition("_")[0] in held]
+
+
+def batches(sequences: Sequence[TrainingSequence], batch_tokens: int) -> list[list[int]]:
+    """Indices grouped by length so that rows × longest row ≤ ``batch_tokens`` (≥ 1 row)."""
+    order = sorted(range(len(sequences)), key=lambda i: len(sequences[i].ids))
+    groups, current = [], []
+    for i in order:
+        if current and (len(current) + 1) * len(sequences[i].ids) > batch_tokens:
+            groups.append(current)
+            current = []
+        current.append(i)
+    if current:
+        groups.append(current)
+    return groups
+
+
+def collate(sequences: Sequence[TrainingSequence], pad_id: int) -> tuple[Any, Any]:
+    """(ids, labels) tensors, right-padded (causal attention never looks right, so no mask)."""
+    import torch
+
+    width = max(len(s.ids) for s in sequences)
+    ids = torch.full((len(sequences), width), pad_id, dtype=torch.long)
+    labels = torch.full((len(sequences), width), IGNORE, dtype=torch.long)
+    for row, s in enumerate(sequences):
+        ids[row, : len(s.ids)] = torch.tensor(s.ids)
+        labels[row, : len(s.labels)] = torch.tensor(s.labels)
+    return ids, labels
+
+
+def answer_logits(model: Any, ids: Any, labels: Any) -> tuple[Any, Any]:
+    """(logits at supervised positions (N, vocab), their targets (N,)): the LM head is applied
+    only where ``labels != -100``."""
+    hidden = model.get_decoder()(input_ids=ids).last_hidden_state  # (B, T, H)
+    keep = labels != IGNORE
+    return model.get_output_embeddings()(hidden[keep]), labels[keep]
+
+
+def evaluate(model: Any, sequences: Sequence[TrainingSequence], pad_id: int, batch_tokens: int) -> dict[str, float]:
+    """Validation loss per supervised token and answer accuracy (share of steps whose answer
+    tokens and end of answer are all the argmax)."""
+    import torch
+
+    if not sequences:
+        return {}
+    model.eval()
+    total, count, steps, exact = 0.0, 0, 0, 0
+    with torch.inference_mode():
+        for group in batches(sequences, batch_tokens):
+            ids, labels = collate([sequences[i] for i in group], pad_id)
+            logits, targets = answer_logits(model, ids, labels)
+            total += float(torch.nn.functional.cross_entropy(logits.float(), targets, reduction="sum"))
+            count += len(targets)
+            correct = (logits.argmax(-1) == targets).tolist()
+            for row in labels.tolist():
+                ok, spans = _span_correct(row, correct)
+                correct = correct[spans:]
+                steps += len(ok)
+                exact += sum(ok)
+    model.train()
+    return {"val_loss": total / count, "val_answer_accuracy": exact / steps, "val_steps": steps}
+
+
+def _span_correct(labels: list[int], correct: list[bool]) -> tuple[list[bool], int]:
+    """Per answer span of one row (contiguous supervised positions): all correct? Returns the
+    list and how many supervised positions the row used."""
+    spans, used, inside = [], 0, False
+    for label in labels:
+        if label == IGNORE:
+            inside = False
+            continue
+        if not inside:
+            spans.append(True)
+            inside = True
+        spans[-1] = spans[-1] and correct[used]
+        used += 1
+    return spans, used
+
+
+def learning_rate(step: int, total: int, config: TrainConfig) -> float:
+    """Linear warmup then cosine decay to 10% of ``lr``."""
+    warm = max(1, int(total * config.warmup))
+    if step < warm:
+        return config.lr * (step + 1) / warm
+    progress = (step - warm) / max(1, total - warm)
+    return config.lr * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(1.0, progress))))
+
+
+def fit(model: Any, train: Sequence[TrainingSequence], val: Sequence[TrainingSequence], pad_id: int,
+        config: TrainConfig, progress: Progress | None = None) -> dict[str, Any]:
+    """Optimise ``model`` on ``train`` (AdamW, clipped gradients); returns training figures."""
+    import torch
+
+    rng = random.Random(config.seed)
+    groups = batches(train, config.batch_tokens)
+    total = max(1, round(len(groups) * config.epochs))
+    params = [p for p in model.parameters() if p.requires_grad]
+    optimiser = torch.optim.AdamW(params, lr=config.lr, weight_decay=config.weight_decay, betas=(0.9, 0.95))
+    model.train()
+    started, tokens, running, done, stopped_early = time.monotonic(), 0, None, 0, False
+    order: list[list[int]] = []
+    while done < total:
+        if not order:
+            order = groups[:]
+            rng.shuffle(order)
+        rows = [train[i] for i in order.pop()]
+        ids, labels = collate(rows, pad_id)
+        for group in optimiser.param_groups:
+            group["lr"] = learning_rate(done, total, config)
+        logits, targets = answer_logits(model, ids, labels)
+        loss = torch.nn.functional.cross_entropy(logits.float(), targets)
+        optimiser.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(params, 1.0)
+        optimiser.step()
+        done += 1
+        tokens += sum(len(r.ids) for r in rows)
+        running = float(loss) if running is None else 0.95 * running + 0.05 * float(loss)
+        if progress:
+            progress(done, total, running)
+        if config.max_minutes and time.monotonic() - started > 60 * config.max_minutes:
+            stopped_early = True
+            break
+    wall = time.monotonic() - started
+    metrics = {"train_loss": running, **evaluate(model, val, pad_id, config.batch_tokens)}
+    return {"steps": done, "planned_steps": total, "stopped_early": stopped_early, "wall_s": wall,
+            "tokens": tokens, "tokens_per_s": tokens / wall if wall else 0.0, "metrics": metrics}
+
+
+def sequence_stats(sequences: Sequence[TrainingSequence]) -> dict[str, int]:
+    return {"rows": len(sequences), "tokens": sum(len(s.ids) for s in sequences),
+            "supervised": sum(s.supervised for s in sequences), "steps": sum(s.steps for s in sequences)}
+
+
+def config_dict(config: TrainConfig) -> dict[str, Any]:
+    return asdict(config)
+
+
+__all__ = ["TrainConfig", "batches", "build_sequences", "collate", "evaluate", "fit", "split_validation"]
