@@ -1,0 +1,59 @@
+"""``langnav demos``: write ρ demonstrations (LANGNAV_FORMAT §8) as JSONL records."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Iterator
+
+from app.data import add_data_arguments, open_dataset
+from app.output import emit, progress
+from core.errors import ConfigError
+from core.eval import MAX_STEPS
+from core.prompting import PromptOptions
+from core.training.demonstrations import DemoRecord, check_rho, demonstrations, write_demos
+from core.world import Dataset
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("demos", help="write teacher demonstrations with randomness rho (JSONL)")
+    add_data_arguments(parser, split_default="train")
+    add_demo_arguments(parser)
+    parser.add_argument("--out", type=Path, required=True, help="JSONL file to write")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.set_defaults(func=run)
+
+
+def add_demo_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options shared by ``demos`` and ``train``."""
+    parser.add_argument("--rho", type=float, default=0.0, help="probability of a random action per step (default 0)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the random actions (and of training)")
+    parser.add_argument("--limit", type=int, default=None, help="only the first N instructions")
+    parser.add_argument("--max-steps", type=int, default=MAX_STEPS, help=f"step cap per episode (default {MAX_STEPS})")
+    parser.add_argument("--objects", action="store_true", help="include object details in view descriptions")
+    parser.add_argument("--exclude-scans", default="", help="comma-separated scans to leave out (your own unseen split)")
+
+
+def generate(dataset: Dataset, args: argparse.Namespace, show: bool = True) -> Iterator[DemoRecord]:
+    """Records of ``args.split`` per the shared options, with a progress bar per instruction."""
+    check_rho(args.rho)
+    if args.limit is not None and args.limit < 1:
+        raise ConfigError("--limit", args.limit, "a positive number of instructions")
+    excluded = {s.strip() for s in args.exclude_scans.split(",") if s.strip()}
+    unknown = excluded - set(dataset.scans())
+    if unknown:
+        raise ConfigError("--exclude-scans", ",".join(sorted(unknown)), f"scans of {dataset.root}")
+    instructions = [(e, k) for e, k in dataset.instructions(args.split) if e.scan not in excluded][: args.limit]
+    options = PromptOptions(object_details=args.objects)
+    with progress(len(instructions), f"demos {args.split}", enabled=show) as bar:
+        for item in instructions:
+            yield from demonstrations(dataset, args.split, args.rho, args.seed, args.max_steps, options, [item])
+            bar.update()
+
+
+def run(args: argparse.Namespace) -> int:
+    dataset = open_dataset(args)
+    count = write_demos(args.out, generate(dataset, args))
+    emit({"records": count, "out": str(args.out), "split": args.split, "rho": args.rho, "seed": args.seed},
+         args.json, f"wrote {count} records to {args.out}")
+    return 0

@@ -1,0 +1,85 @@
+"""``langnav train``: train the LangNav LM (from scratch, or LoRA on a base) on demonstrations."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+from pathlib import Path
+from typing import Any
+
+from app.commands.demos import add_demo_arguments, generate
+from app.data import add_data_arguments, open_dataset
+from app.output import emit, progress
+from core.training.demonstrations import read_demos
+from core.training.presets import PRESETS
+from core.training.trainer import TrainConfig
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("train", help="train the LM policy on teacher demonstrations")
+    add_data_arguments(parser, split_default="train")
+    add_demo_arguments(parser)
+    parser.add_argument("--demos", type=Path, default=None, help="train on this JSONL file instead of generating demonstrations")
+    parser.add_argument("--out", type=Path, required=True, help="model (or adapter) directory to write")
+    parser.add_argument("--preset", default="small", choices=sorted(PRESETS), help="model size when training from scratch (default small)")
+    parser.add_argument("--vocab-size", type=int, default=TrainConfig.vocab_size, help=f"tokenizer size from scratch (default {TrainConfig.vocab_size})")
+    parser.add_argument("--epochs", type=float, default=TrainConfig.epochs, help=f"passes over the data (default {TrainConfig.epochs})")
+    parser.add_argument("--lr", type=float, default=TrainConfig.lr, help=f"peak learning rate (default {TrainConfig.lr})")
+    parser.add_argument("--batch-tokens", type=int, default=TrainConfig.batch_tokens, help=f"padded tokens per batch (default {TrainConfig.batch_tokens})")
+    parser.add_argument("--val-fraction", type=float, default=TrainConfig.val_fraction, help=f"share of paths held out for validation (default {TrainConfig.val_fraction})")
+    parser.add_argument("--max-minutes", type=float, default=None, help="stop training after this many minutes")
+    parser.add_argument("--no-pack", action="store_true", help="one sequence per step instead of packed runs (slower, same loss)")
+    parser.add_argument("--base", type=Path, default=None, help="LoRA: the base model directory")
+    parser.add_argument("--lora", type=int, default=None, metavar="RANK", help="LoRA: adapter rank (with --base)")
+    parser.add_argument("--lora-alpha", type=float, default=16.0, help="LoRA: alpha (default 16)")
+    parser.add_argument("--json", action="store_true", help="print the manifest as one JSON object")
+    parser.set_defaults(func=run)
+
+
+def _config(args: argparse.Namespace) -> TrainConfig:
+    return TrainConfig(
+        preset=args.preset, vocab_size=args.vocab_size, epochs=args.epochs, lr=args.lr, batch_tokens=args.batch_tokens,
+        val_fraction=args.val_fraction, seed=args.seed, max_minutes=args.max_minutes, pack=not args.no_pack,
+        base=str(args.base) if args.base else None, lora_rank=args.lora, lora_alpha=args.lora_alpha,
+    )
+
+
+def _data_info(args: argparse.Namespace) -> tuple[list, dict[str, Any]]:
+    if args.demos:
+        return read_demos(args.demos), {"demos": str(args.demos)}
+    dataset = open_dataset(args)
+    records = list(generate(dataset, args))
+    info: dict[str, Any] = {"root": str(dataset.root), "split": args.split, "rho": args.rho, "limit": args.limit,
+                            "max_steps": args.max_steps, "objects": args.objects, "exclude_scans": args.exclude_scans}
+    world = dataset.root / "world.json"
+    if world.is_file():
+        info["world"] = json.loads(world.read_text(encoding="utf-8"))
+    return records, info
+
+
+def _command_line() -> str | None:
+    """The command as typed, when run as the ``langnav`` program (not from tests)."""
+    return shlex.join(["langnav"] + sys.argv[1:]) if Path(sys.argv[0]).name == "langnav" else None
+
+
+def run(args: argparse.Namespace) -> int:
+    from core.training.recipe import train_from_records
+
+    config = _config(args)
+    records, info = _data_info(args)
+    bar = progress(1, "train")
+    with bar:
+        def report(done: int, total: int, loss: float) -> None:
+            bar.total = total
+            bar.set_postfix(loss=f"{loss:.3f}", refresh=False)
+            bar.update(done - bar.n)
+
+        manifest = train_from_records(records, args.out, config, info, report, command=_command_line())
+    metrics = manifest["metrics"]
+    text = (f"wrote {args.out} ({manifest['model']['parameters']:,} parameters, {manifest['training']['steps']} steps, "
+            f"{manifest['training']['tokens_per_s']:.0f} tokens/s, {manifest['training']['wall_s']:.0f} s)\n"
+            + "  ".join(f"{k}={v:.4f}" if isinstance(v, float) else f"{k}={v}" for k, v in metrics.items()))
+    emit(manifest, args.json, text)
+    return 0
