@@ -1,0 +1,74 @@
+"""``langnav eval`` and ``langnav score`` on the real val_seen split, through ``app.cli.main``
+with ``--json``: the shortest-path oracle is perfect on all 1,021 instructions, and scoring its
+results file gives the same numbers; the random walk is reproducible per seed."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+
+import pytest
+
+from app.cli import main
+
+pytestmark = pytest.mark.real_data
+
+
+def run_json(argv, capsys) -> dict:
+    assert main([*argv, "--json"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("\n") == 1, "--json prints exactly one line"
+    return json.loads(out)
+
+
+@pytest.fixture(scope="module")
+def shortest_run(r2r_dir, tmp_path_factory):
+    """One oracle rollout over val_seen (the slow part, shared by the tests below)."""
+    out = tmp_path_factory.mktemp("eval") / "shortest.json"
+    stdout = io.StringIO()
+    with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(io.StringIO()):
+        code = main(["eval", "--data", str(r2r_dir), "--split", "val_seen", "--policy", "shortest", "--out", str(out), "--json"])
+    assert code == 0
+    return json.loads(stdout.getvalue()), out
+
+
+def test_shortest_is_perfect_on_val_seen(shortest_run):
+    payload, out = shortest_run
+    metrics = payload["metrics"]
+    assert metrics["count"] == 1021
+    assert metrics["sr"] == metrics["osr"] == metrics["spl"] == 1.0
+    assert metrics["ne"] == 0.0 and metrics["ndtw"] == metrics["sdtw"] == 1.0
+    assert 5.0 < metrics["tl"] < 20.0  # R2R paths are 4-6 edges of about 2 m
+    assert (payload["policy"], payload["split"], payload["out"]) == ("shortest", "val_seen", str(out))
+
+
+def test_score_of_the_results_file_agrees(shortest_run, r2r_dir, capsys):
+    payload, out = shortest_run
+    entries = json.loads(out.read_text())
+    assert len(entries) == 1021 and len({e["instr_id"] for e in entries}) == 1021
+    scored = run_json(["score", "--data", str(r2r_dir), "--split", "val_seen", str(out)], capsys)
+    assert scored["metrics"] == payload["metrics"]
+
+
+def test_score_prints_a_table(shortest_run, r2r_dir, capsys, tmp_path):
+    _, out = shortest_run
+    head = tmp_path / "head.json"
+    head.write_text(json.dumps(json.loads(out.read_text())[:9]))
+    assert main(["score", "--data", str(r2r_dir), "--split", "val_seen", str(head)]) == 0
+    text = capsys.readouterr().out
+    assert "instructions  9" in text and "SR  100.0" in text and "NE  0.00 m" in text
+
+
+def test_random_is_reproducible_per_seed(r2r_dir, tmp_path, capsys):
+    def run(seed, name):
+        out = tmp_path / name
+        payload = run_json(["eval", "--data", str(r2r_dir), "--split", "val_seen", "--policy", "random",
+                            "--seed", str(seed), "--limit", "30", "--out", str(out)], capsys)
+        return payload["metrics"], [e["trajectory"] for e in json.loads(out.read_text())]
+
+    first, again, other = run(4, "a.json"), run(4, "b.json"), run(5, "c.json")
+    assert first == again
+    assert first[1] != other[1]
+    assert first[0]["count"] == 30 and first[0]["sr"] < 0.5
+    assert max(len(t) for t in first[1]) <= 16
