@@ -13,7 +13,7 @@ import sys
 
 from app.errors import run_reporting_errors
 
-COMMANDS = ("score", "eval", "prompt", "demos", "train")
+COMMANDS = ("score", "eval", "prompt", "demos", "train", "world")
 
 
 def build_parser() -> argparse.ArgumentParser:
