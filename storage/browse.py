@@ -5,12 +5,14 @@ replay). Read-only; depends on core's plain types only.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from sqlalchemy import select
 
 from core.eval.rollout import EpisodeRollout, StepResult
 from storage.database import Database
 from storage.runs import EpisodeSummary, episode_row, get_run
-from storage.schema import CaptionEditRow, EpisodeResultRow, StepDecisionRow
+from storage.schema import CaptionEditRow, CorrectionSetRow, EpisodeResultRow, StepDecisionRow
 
 
 def run_episodes(db: Database, run_id: int) -> list[EpisodeSummary]:
@@ -33,10 +35,51 @@ def edited_instr_ids(db: Database, run_id: int) -> set[str]:
         return set(session.scalars(query))
 
 
-def stored_rollout(db: Database, run_id: int, instr_id: str) -> tuple[EpisodeRollout, list[int]]:
-    """The stored episode as an `EpisodeRollout` (steps with their decision details) and the
+def live_edit_ids(db: Database) -> list[int]:
+    """Ids of edit events (``action='edit'``) still in effect: not undone by a later undo event
+    (an undo names the event it undoes as its parent; undoing an undo redoes). Oldest first."""
+    with db.read() as session:
+        rows = session.execute(select(CaptionEditRow.id, CaptionEditRow.action, CaptionEditRow.parent_id)
+                               .order_by(CaptionEditRow.id)).all()
+    live: set[int] = set()
+    undone_by: dict[int, int] = {}
+    for id_, action, parent in rows:
+        if action == "edit":
+            live.add(id_)
+        elif parent is not None:
+            target = undone_by.get(parent, parent)  # an undo of an undo re-applies the original edit
+            if target in live:
+                live.discard(target)
+            else:
+                live.add(target)
+            undone_by[id_] = target
+    return sorted(live)
+
+
+def set_names(db: Database) -> list[str]:
+    """Names of every correction set, alphabetically."""
+    with db.read() as session:
+        return list(session.scalars(select(CorrectionSetRow.name).order_by(CorrectionSetRow.name)))
+
+
+@dataclass(frozen=True)
+class StoredEpisode:
+    """One stored episode: the run's split, the rollout, and its step decisions' database ids."""
+
+    run_id: int
+    split: str
+    rollout: EpisodeRollout
+    decision_ids: tuple[int, ...]
+
+    def decision_id(self, step: int) -> int:
+        return self.decision_ids[step - 1]
+
+
+def stored_episode(db: Database, run_id: int, instr_id: str) -> StoredEpisode:
+    """The stored episode as an `EpisodeRollout` (steps with their decision details) with the
     database ids of its step decisions, in step order. `UnknownIdError` for an unknown run/episode."""
     with db.read() as session:
+        split = get_run(session, run_id).split
         episode = episode_row(session, run_id, instr_id)
         rows = session.scalars(select(StepDecisionRow).where(StepDecisionRow.episode_id == episode.id)
                                .order_by(StepDecisionRow.step)).all()
@@ -44,4 +87,5 @@ def stored_rollout(db: Database, run_id: int, instr_id: str) -> tuple[EpisodeRol
                             r.teacher_choice, r.answer, dict(r.details or {})) for r in rows]
         trajectory = [list(entry) for entry in episode.trajectory]
         path = [entry[0] for entry in trajectory]
-        return EpisodeRollout(instr_id, episode.scan, path, trajectory, steps), [r.id for r in rows]
+        rollout = EpisodeRollout(instr_id, episode.scan, path, trajectory, steps)
+        return StoredEpisode(run_id, split, rollout, tuple(r.id for r in rows))

@@ -1,0 +1,266 @@
+"""The studio's callbacks: convert UI values, call one core/storage function, format the result.
+
+`Studio` is created by `build_app(config)` (never at module level) and holds only read-mostly
+things shared by every session: the config, the loaded policy and per-scan map caches. Each
+person's state is a `Session` passed in and returned through ``gr.State``; every edit and
+result is written to the database as it happens. Methods raise `LangNavError` for user errors;
+the layout wraps them with `shown_as_gr_error`.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any, Sequence
+
+from app.studio.config import StudioConfig
+from app.studio.episode import StepScreen, step_screen
+from app.studio.figures import comparison_figure, map_figure
+from app.studio.session import EditError, PendingEdit, Session, check_caption
+from app.studio.views import flip_badge, metrics_table
+from core.counterfactual.context import StepContext, step_context
+from core.counterfactual.decisions import Decider, choice_label, probabilities
+from core.counterfactual.occlusion import occlusion
+from core.counterfactual.redecision import redecide, rerollout_from
+from core.errors import UnknownIdError
+from core.eval.browse import EpisodeRow, RowFilter, filter_rows, slice_metrics, sort_rows
+from core.world.topdown import TopDownMap, topdown_map
+from storage.browse import StoredEpisode, edited_instr_ids, run_episodes, stored_episode
+from storage.counterfactuals import record_counterfactual
+from storage.edits import EditEvent, episode_edits, list_edits, record_edit, undo_edit, view_history
+from storage.runs import RunSummary, list_runs
+
+BROWSE_COLUMNS = ["instr_id", "outcome", "NE (m)", "SPL", "first wrong step", "steps", "scan", "split", "edits", "instruction"]
+HISTORY_COLUMNS = ["edit", "time (UTC)", "action", "scope", "view", "old caption", "new caption", "author"]
+
+
+def run_label(run: RunSummary) -> str:
+    sr = run.metrics.get("sr")
+    score = f" · SR {100 * sr:.1f}%" if isinstance(sr, (int, float)) else ""
+    return f"run {run.id} · {run.model} · {run.split} · {run.decode}{score}"
+
+
+def browse_table(rows: Sequence[EpisodeRow]) -> list[list[Any]]:
+    """Rows of the browse table (plain values; Gradio escapes cell text)."""
+    return [[r.instr_id, "success" if r.success else "failure", round(r.ne, 2), round(r.spl, 3),
+             r.first_wrong_step if r.first_wrong_step is not None else "", r.steps, r.scan, r.split,
+             "yes" if r.has_edits else "", r.instruction] for r in rows]
+
+
+def history_table(events: Sequence[EditEvent]) -> list[list[Any]]:
+    return [[e.id, e.created_at.strftime("%Y-%m-%d %H:%M:%S"), e.action, e.scope, f"{e.viewpoint} view {e.view}",
+             e.old_text, e.new_text, e.author] for e in events]
+
+
+class Studio:
+    """Callbacks over one dataset, one database and one policy (see the module docstring)."""
+
+    def __init__(self, config: StudioConfig):
+        self.config = config
+        self.dataset = config.dataset
+        self.db = config.database
+        self.policy = config.policy_factory()
+        self._maps = functools.lru_cache(maxsize=64)(self._map)
+
+    # ------------------------------------------------------------------ browse
+    def runs(self) -> list[tuple[str, int]]:
+        """Dropdown choices (label, run id), newest run first."""
+        return [(run_label(r), r.id) for r in list_runs(self.db)]
+
+    def episode_rows(self, run_id: int | None) -> list[EpisodeRow]:
+        """Every episode of a run as a browse row (instruction text and "has edits" added)."""
+        if run_id is None:
+            return []
+        split = self._run(run_id).split
+        edited = edited_instr_ids(self.db, run_id)
+        rows = []
+        for summary in run_episodes(self.db, run_id):
+            episode, index = self.dataset.episode(split, summary.instr_id)
+            rows.append(EpisodeRow(summary.instr_id, split, summary.scan, summary.success, summary.ne, summary.spl,
+                                   summary.first_wrong_step, summary.n_steps, episode.instructions[index],
+                                   summary.instr_id in edited))
+        return rows
+
+    def browse(self, run_id: int | None, outcome: str, text: str, scan: str, edited_only: bool,
+               sort: str, descending: bool) -> tuple[list[list[Any]], str, list[str]]:
+        """(table rows, metrics of the filtered slice as HTML, scans of the run)."""
+        rows = self.episode_rows(run_id)
+        row_filter = RowFilter(outcome or "all", text or "", scan or "", bool(edited_only))
+        shown = sort_rows(filter_rows(rows, row_filter), sort or "instr_id", bool(descending))
+        scans = sorted({r.scan for r in rows})
+        return browse_table(shown), metrics_table_of_slice(slice_metrics(shown), len(rows)), scans
+
+    def slice_table(self, run_id: int | None, slices: Sequence[dict[str, Any]]) -> list[list[Any]]:
+        """One row per saved slice with its metrics on the given run."""
+        rows = self.episode_rows(run_id)
+        table = []
+        for saved in slices:
+            chosen = filter_rows(rows, RowFilter.from_dict(saved["filter"]))
+            m = slice_metrics(chosen)
+            table.append([saved["name"], describe_filter(saved["filter"]), int(m["count"]),
+                          round(100 * m.get("sr", 0.0), 1), round(m.get("spl", 0.0), 3), round(m.get("ne", 0.0), 2)])
+        return table
+
+    # ------------------------------------------------------------------ replay
+    def open(self, session: Session, run_id: int | None, instr_id: str | None, step: int | None = 1) -> Session:
+        """Open an episode at a step (validated: unknown run, episode or step → `UnknownIdError`)."""
+        if run_id is None or not instr_id:
+            raise UnknownIdError("choose a run and an episode")
+        stored = self._stored(int(run_id), str(instr_id))
+        count = len(stored.rollout.steps)
+        number = int(step or 1)
+        if not 1 <= number <= count:
+            raise UnknownIdError(f"episode {instr_id} has steps 1..{count}, not {number}")
+        session.open(int(run_id), str(instr_id), number)
+        return session
+
+    def goto(self, session: Session, step: int) -> Session:
+        """Move the open episode to ``step`` (clamped to the episode's steps)."""
+        run_id, instr_id = session.require_episode()
+        count = len(self._stored(run_id, instr_id).rollout.steps)
+        session.step = max(1, min(count, int(step)))
+        return session
+
+    def screen(self, session: Session, occlusion_deltas: dict[int, float] | None = None) -> StepScreen:
+        """What the replay view shows for the session's episode and step."""
+        context, stored = self._context(session)
+        paths = {"reference": context.episode.path, "predicted": stored.rollout.path}
+        if session.rerollout_path:
+            paths["re-rollout"] = session.rerollout_path
+        return step_screen(context, len(stored.rollout.steps), self._maps(context.episode.scan), paths,
+                           session.edits, self.config.images, occlusion_deltas)
+
+    def history(self, session: Session) -> list[list[Any]]:
+        """The open episode's edit events, oldest first."""
+        if session.instr_id is None or session.run_id is None:
+            return []
+        return history_table(episode_edits(self.db, session.run_id, session.instr_id))
+
+    # ------------------------------------------------------------------ edits
+    def apply_edit(self, session: Session, candidate: int | None, text: str, scope: str, author: str) -> Session:
+        """Log an edit of a candidate's caption at the current step and make it pending."""
+        run_id, instr_id = session.require_episode()
+        if candidate is None:
+            raise EditError("choose the candidate whose caption you want to edit")
+        context, stored = self._context(session)
+        if not 0 <= int(candidate) < len(context.panorama.candidates):
+            raise EditError(f"candidate {candidate} is not offered at step {session.step}")
+        new_text = check_caption(text)
+        scan, viewpoint, view = context.view_key(int(candidate))
+        kind = "probe" if scope == "probe" else "correction"
+        decision = stored.decision_id(session.step)
+        chain = view_history(self.db, self.dataset, scan, viewpoint, view, kind, decision)
+        event = record_edit(self.db, self.dataset, scan, viewpoint, view, new_text, scope=kind, author=author,
+                            parent_id=chain[-1].id if chain else None, decision_id=decision)
+        session.add(PendingEdit(scan, viewpoint, view, context.caption_text((scan, viewpoint, view)), new_text,
+                                kind, session.step, event.id))
+        return session
+
+    def undo(self, session: Session, author: str) -> Session:
+        """Take back the newest pending edit (an undo event is logged)."""
+        session.require_episode()
+        edit = session.undo()
+        if edit.event_id is not None:
+            undo_edit(self.db, edit.event_id, author=author)
+        return session
+
+    def rerun_decision(self, session: Session) -> tuple[str, Any, dict[str, Any]]:
+        """Re-decide the current step with the pending edits: (badge HTML, before/after figure, result)."""
+        decider = self._decider()
+        context, stored = self._context(session)
+        if not session.edits:
+            raise EditError("there are no pending edits: edit a caption first")
+        result = redecide(decider, context, session.overrides(), session.scope())
+        record_counterfactual(self.db, stored.decision_id(session.step), self._edit_ids(session), result.after)
+        before, after = probabilities(result.before), probabilities(result.after)
+        badge = flip_badge(result.flipped, self._choice_text(context, result.before.choice),
+                           self._choice_text(context, result.after.choice))
+        figure = comparison_figure([c.answer for c in context.panorama.candidates], before, after,
+                                   f"Step {session.step}: before / after the edit")
+        return badge, figure, {"flipped": result.flipped, "before": before, "after": after,
+                               "choice_before": result.before.choice, "choice_after": result.after.choice}
+
+    def rerun_from_here(self, session: Session) -> tuple[Session, str, Any]:
+        """Roll the episode out again from the current step with the pending edits (logged)."""
+        context, stored = self._context(session)
+        result = rerollout_from(context, self.policy, session.overrides())
+        decided = result.rollout.steps[session.step - 1] if len(result.rollout.steps) >= session.step else None
+        after = {"choice": decided.choice, **decided.details} if decided else {"choice": None}
+        record_counterfactual(self.db, stored.decision_id(session.step), self._edit_ids(session), after,
+                              trajectory=result.rollout.trajectory, metrics=result.metrics.as_dict())
+        session.rerollout_path = list(result.rollout.path)
+        session.rerollout_metrics = result.metrics.as_dict()
+        table = metrics_table({"original": result.original_metrics.as_dict(),
+                               f"re-run from step {session.step}": result.metrics.as_dict()})
+        paths = {"reference": context.episode.path, "predicted": stored.rollout.path, "re-rollout": result.rollout.path}
+        figure = map_figure(self._maps(context.episode.scan), paths, context.episode.start, context.episode.goal,
+                            context.observation.viewpoint)
+        return session, table, figure
+
+    def explain(self, session: Session) -> dict[int, float]:
+        """Caption occlusion at the current step: candidate index → Δ log p(choice)."""
+        decider = self._decider()
+        context, _ = self._context(session)
+        result = occlusion(decider, context)
+        return {i: influence.delta_logp for influence in result.influences for i in influence.candidates}
+
+    # ------------------------------------------------------------------ curation
+    def edits_table(self, limit: int = 200) -> list[list[Any]]:
+        return history_table(list_edits(self.db, limit=limit))
+
+    # ------------------------------------------------------------------ helpers
+    def _decider(self) -> Decider:
+        if not hasattr(self.policy, "decide"):
+            raise EditError(f"policy {getattr(self.policy, 'name', '?')!r} gives no scores, so it cannot re-decide; "
+                            "start the studio with an LM (--model DIR)")
+        return self.policy
+
+    def _run(self, run_id: int) -> RunSummary:
+        for run in list_runs(self.db):
+            if run.id == int(run_id):
+                return run
+        raise UnknownIdError(f"unknown run {run_id} in this database")
+
+    def _stored(self, run_id: int, instr_id: str) -> StoredEpisode:
+        return stored_episode(self.db, run_id, instr_id)
+
+    def _context(self, session: Session) -> tuple[StepContext, StoredEpisode]:
+        run_id, instr_id = session.require_episode()
+        stored = self._stored(run_id, instr_id)
+        episode, index = self.dataset.episode(stored.split, instr_id)
+        context = step_context(self.dataset, episode, index, stored.rollout, session.step, options=self.config.options)
+        return context, stored
+
+    def _map(self, scan: str) -> TopDownMap:
+        return topdown_map(self.dataset.graph(scan))
+
+    @staticmethod
+    def _edit_ids(session: Session) -> list[int]:
+        return [e.event_id for e in session.edits if e.event_id is not None]
+
+    @staticmethod
+    def _choice_text(context: StepContext, choice: int | None) -> str:
+        if choice is None:
+            return "Stop"
+        return f"#{choice} {context.panorama.candidates[choice].answer}"
+
+
+def describe_filter(data: dict[str, Any]) -> str:
+    parts = [data.get("outcome", "all")]
+    if data.get("text"):
+        parts.append(f"text~{data['text']!r}")
+    if data.get("scan"):
+        parts.append(f"scan={data['scan']}")
+    if data.get("edited_only"):
+        parts.append("edited")
+    return ", ".join(parts)
+
+
+def metrics_table_of_slice(metrics: dict[str, float], total: int) -> str:
+    count = int(metrics["count"])
+    if not count:
+        return f"<p>0 of {total} episodes match.</p>"
+    return (f"<p><b>{count}</b> of {total} episodes · SR <b>{100 * metrics['sr']:.1f}%</b> · "
+            f"SPL <b>{metrics['spl']:.3f}</b> · NE <b>{metrics['ne']:.2f} m</b></p>")
+
+
+__all__ = ["Studio", "choice_label"]

@@ -1,0 +1,185 @@
+"""The Corrections tab: the edit log with curation status, correction sets, review, export.
+
+`Curation` holds the callbacks (direct-callable in tests); `build_curation_tab` lays out the tab
+and wires it. Storage does the work: sets and items (`storage.corrections`), the export bundle
+(`storage.export.export_set`: records.jsonl, train.jsonl, captions/, manifest.json), offered
+here as one zip download.
+"""
+
+from __future__ import annotations
+
+import shutil
+import time
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import gradio as gr
+
+from app.studio.config import StudioConfig
+from app.studio.errors import shown_as_gr_error
+from app.studio.session import EditError
+from app.studio.views import esc
+from storage.browse import live_edit_ids, set_names
+from storage.corrections import CorrectionItem, add_items, ensure_set, review_item, set_items, set_status, submit_set
+from storage.edits import check_name, list_edits
+from storage.export import export_set
+from storage.schema import ITEM_STATUSES, REVIEWS
+
+CURATION_COLUMNS = ["edit", "time (UTC)", "action", "scope", "view", "old caption", "new caption", "author", "in sets"]
+SET_COLUMNS = ["edit", "status", "review", "reviewer", "scope", "view", "old caption", "new caption", "author"]
+
+
+def parse_ids(text: str | None) -> list[int]:
+    """Edit ids from ``"3, 5 7"``; an empty text gives ``[]``; anything else is an `EditError`."""
+    ids = []
+    for part in (text or "").replace(",", " ").split():
+        if not part.isdigit():
+            raise EditError(f"edit ids are numbers separated by commas; {part!r} is not one")
+        ids.append(int(part))
+    return ids
+
+
+def items_table(items: Sequence[CorrectionItem]) -> list[list[Any]]:
+    return [[i.edit.id, i.status, i.review, i.reviewer or "", i.edit.scope, f"{i.edit.viewpoint} view {i.edit.view}",
+             i.edit.old_text, i.edit.new_text, i.edit.author] for i in items]
+
+
+class Curation:
+    """Callbacks of the Corrections tab over the config's database and dataset."""
+
+    def __init__(self, config: StudioConfig):
+        self.config = config
+        self.db = config.database
+
+    def log_table(self, limit: int = 500) -> list[list[Any]]:
+        """Every edit event (newest first) with the sets it is in and its status/review there."""
+        memberships: dict[int, list[str]] = {}
+        for name in set_names(self.db):
+            for item in set_items(self.db, name):
+                memberships.setdefault(item.edit.id, []).append(f"{name}: {item.status}/{item.review}")
+        return [[e.id, e.created_at.strftime("%Y-%m-%d %H:%M:%S"), e.action, e.scope, f"{e.viewpoint} view {e.view}",
+                 e.old_text, e.new_text, e.author, "; ".join(memberships.get(e.id, []))]
+                for e in list_edits(self.db, limit=limit)]
+
+    def sets(self) -> list[str]:
+        return set_names(self.db)
+
+    def build_set(self, name: str, ids_text: str, author: str) -> tuple[str, int]:
+        """Create (or extend) a named set with the given edit ids, or with every edit still in
+        effect when none are given. Returns (set name, number of items added)."""
+        name = check_name((name or "").strip(), "set name")
+        ids = parse_ids(ids_text) or live_edit_ids(self.db)
+        if not ids:
+            raise EditError("there are no edits to put in a set yet: edit a caption in the Replay tab")
+        ensure_set(self.db, name, author)
+        return name, add_items(self.db, name, ids)
+
+    def items(self, name: str | None) -> list[list[Any]]:
+        return items_table(set_items(self.db, name)) if name else []
+
+    def submit(self, name: str | None) -> int:
+        if not name:
+            raise EditError("choose a correction set")
+        return submit_set(self.db, name)
+
+    def update_item(self, name: str | None, edit_id: float | int | None, status: str | None, review: str | None,
+                    reviewer: str) -> None:
+        """Set an item's status and/or review (review only applies to submitted items)."""
+        if not name or edit_id in (None, ""):
+            raise EditError("choose a correction set and the edit id of one of its items")
+        if status:
+            set_status(self.db, name, int(edit_id), status)
+        if review:
+            review_item(self.db, name, int(edit_id), review, reviewer)
+
+    def export(self, name: str | None, include_pending: bool) -> tuple[str, dict[str, Any]]:
+        """Export a set (storage's bundle) and zip it; returns (zip path, manifest)."""
+        if not name:
+            raise EditError("choose a correction set to export")
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        folder = Path(self.config.export_dir) / f"{_safe(name)}-{stamp}-{time.monotonic_ns() % 10**6}"
+        manifest = export_set(self.db, name, folder, include_pending=bool(include_pending), data=self.config.dataset)
+        archive = shutil.make_archive(str(folder), "zip", root_dir=folder)
+        return archive, manifest
+
+
+def _safe(name: str) -> str:
+    return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in name)[:60] or "set"
+
+
+def build_curation_tab(studio: Any, author_of: Callable[[gr.Request | None, str], str]) -> dict[str, Any]:
+    """Lay out and wire the Corrections tab; returns its components plus ``refresh_on(demo)``."""
+    curation = Curation(studio.config)
+    default_author = studio.config.author
+    c: dict[str, Any] = {}
+    c["log"] = gr.Dataframe(headers=CURATION_COLUMNS, interactive=False, wrap=True, max_height=360,
+                            label="edit log (newest first)", elem_id="edit-log")
+    c["refresh"] = gr.Button("refresh", size="sm")
+    with gr.Row():
+        c["set_name"] = gr.Textbox(label="correction set name", scale=2, elem_id="set-name")
+        c["ids"] = gr.Textbox(label="edit ids (comma separated; empty = every edit still in effect)", scale=3, elem_id="set-ids")
+        c["build"] = gr.Button("build set", variant="primary", scale=1, elem_id="build-set")
+    c["status_line"] = gr.HTML(elem_id="curation-status")
+    with gr.Row():
+        c["chosen"] = gr.Dropdown(curation.sets(), label="set", scale=2, elem_id="chosen-set", allow_custom_value=True)
+        c["submit"] = gr.Button("submit all drafts", scale=1, elem_id="submit-set")
+    c["items"] = gr.Dataframe(headers=SET_COLUMNS, interactive=False, wrap=True, label="items of the set", elem_id="set-items")
+    with gr.Row():
+        c["edit_id"] = gr.Number(label="edit id", precision=0, scale=1, elem_id="item-edit-id")
+        c["status"] = gr.Dropdown([""] + list(ITEM_STATUSES), value="", label="status", scale=1)
+        c["review"] = gr.Dropdown([""] + list(REVIEWS), value="", label="review", scale=1)
+        c["update"] = gr.Button("update item", scale=1, elem_id="update-item")
+        c["accept_all"] = gr.Button("accept all submitted", scale=1, elem_id="accept-all")
+    with gr.Row():
+        c["pending"] = gr.Checkbox(label="include submitted items still pending review", value=False)
+        c["export"] = gr.Button("export set", variant="primary", elem_id="export-set")
+    c["file"] = gr.File(label="export bundle (zip)", elem_id="export-file")
+    c["manifest"] = gr.JSON(label="manifest", elem_id="export-manifest")
+
+    @shown_as_gr_error
+    def refresh(chosen):
+        return curation.log_table(), gr.update(choices=curation.sets()), curation.items(chosen)
+
+    @shown_as_gr_error
+    def build(name, ids, request: gr.Request):
+        name, added = curation.build_set(name, ids, author_of(request, default_author))
+        return (curation.log_table(), gr.update(choices=curation.sets(), value=name), curation.items(name),
+                f"<p>added {added} edit(s) to <b>{esc(name)}</b></p>")
+
+    @shown_as_gr_error
+    def submit(name):
+        count = curation.submit(name)
+        return curation.log_table(), curation.items(name), f"<p>submitted {count} item(s)</p>"
+
+    @shown_as_gr_error
+    def update(name, edit_id, status, review, request: gr.Request):
+        curation.update_item(name, edit_id, status or None, review or None, author_of(request, default_author))
+        return curation.log_table(), curation.items(name), f"<p>updated edit {int(edit_id)}</p>"
+
+    @shown_as_gr_error
+    def accept_all(name, request: gr.Request):
+        reviewer = author_of(request, default_author)
+        rows = curation.items(name)
+        count = 0
+        for row in rows:
+            if row[1] == "submitted" and row[2] != "accepted":
+                curation.update_item(name, row[0], None, "accepted", reviewer)
+                count += 1
+        return curation.log_table(), curation.items(name), f"<p>accepted {count} item(s)</p>"
+
+    @shown_as_gr_error
+    def export(name, pending):
+        archive, manifest = curation.export(name, pending)
+        return archive, manifest
+
+    tables = [c["log"], c["items"], c["status_line"]]
+    c["refresh"].click(refresh, [c["chosen"]], [c["log"], c["chosen"], c["items"]])
+    c["build"].click(build, [c["set_name"], c["ids"]], [c["log"], c["chosen"], c["items"], c["status_line"]])
+    c["chosen"].change(lambda name: curation.items(name), [c["chosen"]], [c["items"]])
+    c["submit"].click(submit, [c["chosen"]], tables)
+    c["update"].click(update, [c["chosen"], c["edit_id"], c["status"], c["review"]], tables)
+    c["accept_all"].click(accept_all, [c["chosen"]], tables)
+    c["export"].click(export, [c["chosen"], c["pending"]], [c["file"], c["manifest"]])
+    c["refresh_on"] = lambda demo: demo.load(refresh, [c["chosen"]], [c["log"], c["chosen"], c["items"]])
+    c["curation"] = curation
+    return c

@@ -1,0 +1,85 @@
+"""Formatting one step of an open episode: candidate cards, probability chart, greedy line, map.
+
+`StepScreen` is everything the replay view shows for (run, episode, step, pending edits); it is
+computed from the stored episode and a `StepContext` (core's exact replay of that step) and has
+no Gradio in it, so callback tests can assert on it directly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+import plotly.graph_objects as go
+
+from app.studio.figures import map_figure, probability_figure
+from app.studio.session import PendingEdit
+from app.studio.views import CandidateCard, candidate_cards, greedy_line, image_bytes, instruction_block
+from core.counterfactual.context import StepContext
+from core.world.topdown import TopDownMap
+
+
+@dataclass(frozen=True)
+class StepScreen:
+    """The replay view of one step (HTML strings and Plotly figures)."""
+
+    instruction_html: str
+    cards_html: str
+    probabilities: go.Figure | None
+    greedy_html: str
+    map: go.Figure
+    candidate_labels: list[tuple[str, int]]
+    steps: int
+    step: int
+
+
+def stored_probabilities(details: Mapping[str, Any]) -> list[float] | None:
+    """Per-option probabilities (candidates, then Stop) of a stored decision, or None."""
+    scores = details.get("scores")
+    if not isinstance(scores, list) or not scores:
+        return None
+    return [float(s["probability"]) for s in scores]
+
+
+def candidate_label(index: int, direction: str, caption: str) -> str:
+    cut = caption if len(caption) <= 60 else caption[:59] + "…"
+    return f"#{index} · {direction.strip().rstrip(',')} · {cut}"
+
+
+def step_screen(context: StepContext, steps: int, world_map: TopDownMap, paths: Mapping[str, Sequence[str]],
+                edits: Sequence[PendingEdit], images: Any = None, occlusion: Mapping[int, float] | None = None) -> StepScreen:
+    """The screen of ``context``'s step: cards show pending edits (old text struck through), the
+    recorded choice and the teacher's, ambiguity flags, stored probabilities, occlusion deltas."""
+    recorded = context.recorded
+    details = recorded.details if recorded else {}
+    probabilities = stored_probabilities(details)
+    choice = context.recorded_choice
+    pending = {e.key: e.text for e in edits}
+    cards, labels = [], []
+    obs = context.observation
+    for i, item in enumerate(context.panorama.candidates):
+        key = context.view_key(i)
+        image = images.view_image(obs.scan, obs.viewpoint, item.candidate.view) if images is not None else None
+        edited = pending.get(key)
+        cards.append(CandidateCard(
+            index=i, direction=item.direction, caption=edited if edited is not None else item.answer,
+            original_caption=item.answer if edited is not None else None, image_png=image_bytes(image),
+            chosen=choice == i, teacher=context.teacher_choice == i, shares_view=item.shares_view,
+            identical_caption=item.identical_caption,
+            probability=probabilities[i] if probabilities else None,
+            occlusion_delta=(occlusion or {}).get(i)))
+        labels.append((candidate_label(i, item.direction, edited if edited is not None else item.answer), i))
+    cards_html = candidate_cards(cards, stop_chosen=choice is None, stop_teacher=context.teacher_choice is None,
+                                 stop_probability=probabilities[-1] if probabilities else None)
+    figure = None
+    if probabilities:
+        figure = probability_figure([c.answer for c in context.panorama.candidates], probabilities, choice,
+                                    context.teacher_choice, f"Step {context.step}: scored probabilities")
+    greedy = details.get("greedy_text")
+    scored = details.get("scored_choice", "missing")
+    agree = None if scored == "missing" or greedy is None else details.get("greedy_choice") == scored
+    episode = context.episode
+    world = map_figure(world_map, paths, episode.start, episode.goal, obs.viewpoint)
+    instruction = instruction_block(context.instr_id, obs.instruction, context.step, steps, obs.viewpoint)
+    return StepScreen(instruction, cards_html, figure, greedy_line(greedy, details.get("greedy_kind"), agree),
+                      world, labels, steps, context.step)

@@ -1,0 +1,138 @@
+"""Plotly figures of the studio: probability bars, before/after bars, the top-down map.
+
+Pure presentation: each function takes plain values (labels, probabilities, a `TopDownMap`,
+paths) and returns a ``plotly.graph_objects.Figure``. Every text that came from data (captions,
+viewpoint ids) is HTML-escaped first, because Plotly interprets a few tags in labels.
+"""
+
+from __future__ import annotations
+
+import html
+from typing import Mapping, Sequence
+
+import plotly.graph_objects as go
+
+from core.world.topdown import TopDownMap
+
+CHOSEN = "#d62728"
+TEACHER = "#2ca02c"
+OTHER = "#9aa5b1"
+PATH_STYLES = {
+    "reference": dict(color=TEACHER, width=5, dash="solid"),
+    "predicted": dict(color=CHOSEN, width=3, dash="solid"),
+    "re-rollout": dict(color="#ff7f0e", width=3, dash="dash"),
+}
+_LABEL_CHARS = 48
+
+
+def short_label(text: str, limit: int = _LABEL_CHARS) -> str:
+    """An escaped label, cut to ``limit`` characters with an ellipsis."""
+    cut = text if len(text) <= limit else text[: limit - 1] + "…"
+    return html.escape(cut)
+
+
+def _layout(fig: go.Figure, title: str, height: int) -> go.Figure:
+    fig.update_layout(title=dict(text=html.escape(title), x=0.01), height=height,
+                      margin=dict(l=10, r=10, t=40, b=10), template="plotly_white")
+    return fig
+
+
+def option_labels(captions: Sequence[str]) -> list[str]:
+    """Bar labels ``#i caption`` for candidates in order, then ``Stop`` (unique and escaped)."""
+    return [f"#{i} {short_label(c)}" for i, c in enumerate(captions)] + ["Stop"]
+
+
+def probability_figure(captions: Sequence[str], probabilities: Sequence[float], chosen: int | None,
+                       teacher: int | None, title: str = "Scored probabilities") -> go.Figure:
+    """Horizontal bars, one per candidate then Stop; the model's choice red, the teacher's green.
+
+    ``chosen``/``teacher`` are candidate indices, or None for Stop.
+    """
+    labels = option_labels(captions)
+    stop = len(captions)
+    colours = []
+    for i in range(len(labels)):
+        if i == (stop if chosen is None else chosen):
+            colours.append(CHOSEN)
+        elif i == (stop if teacher is None else teacher):
+            colours.append(TEACHER)
+        else:
+            colours.append(OTHER)
+    fig = go.Figure(go.Bar(x=list(probabilities), y=labels, orientation="h", marker_color=colours,
+                           text=[f"{p:.3f}" for p in probabilities], textposition="auto",
+                           hovertemplate="%{y}: %{x:.4f}<extra></extra>"))
+    fig.update_yaxes(autorange="reversed")
+    fig.update_xaxes(range=[0, 1], title="probability")
+    return _layout(fig, title, 80 + 34 * len(labels))
+
+
+def comparison_figure(captions_before: Sequence[str], before: Sequence[float], after: Sequence[float],
+                      title: str = "Before / after the edit") -> go.Figure:
+    """Grouped bars of the probabilities before and after an edit (labels: the original captions)."""
+    labels = option_labels(captions_before)
+    fig = go.Figure([
+        go.Bar(name="before", x=list(before), y=labels, orientation="h", marker_color=OTHER,
+               hovertemplate="before %{y}: %{x:.4f}<extra></extra>"),
+        go.Bar(name="after", x=list(after), y=labels, orientation="h", marker_color=CHOSEN,
+               hovertemplate="after %{y}: %{x:.4f}<extra></extra>"),
+    ])
+    fig.update_layout(barmode="group", legend=dict(orientation="h", y=-0.15))
+    fig.update_yaxes(autorange="reversed")
+    fig.update_xaxes(range=[0, 1], title="probability")
+    return _layout(fig, title, 110 + 48 * len(labels))
+
+
+def map_figure(world_map: TopDownMap, paths: Mapping[str, Sequence[str]], start: str, goal: str,
+               current: str | None = None, title: str | None = None) -> go.Figure:
+    """The scan from above: edges and viewpoints per floor (a legend group and a floor menu
+    each), the named paths (``reference``, ``predicted``, ``re-rollout``…), start, goal, current.
+    """
+    fig = go.Figure()
+    floor_traces: list[int] = []
+    for floor in world_map.floors:
+        xs: list[float | None] = []
+        ys: list[float | None] = []
+        for a, b in world_map.edges:
+            na, nb = world_map.nodes[a], world_map.nodes[b]
+            if na.floor == floor.index or nb.floor == floor.index:
+                xs += [na.x, nb.x, None]
+                ys += [na.y, nb.y, None]
+        members = [n for n in world_map.nodes.values() if n.floor == floor.index]
+        group = f"floor{floor.index}"
+        fig.add_trace(go.Scatter(x=xs, y=ys, mode="lines", line=dict(color="#d0d7de", width=1),
+                                 legendgroup=group, showlegend=False, hoverinfo="skip"))
+        fig.add_trace(go.Scatter(x=[n.x for n in members], y=[n.y for n in members], mode="markers",
+                                 marker=dict(size=6, color="#8c959f"), name=floor.label, legendgroup=group,
+                                 text=[html.escape(n.viewpoint) for n in members],
+                                 hovertemplate="%{text}<extra></extra>"))
+        floor_traces += [len(fig.data) - 2, len(fig.data) - 1]
+    for name, path in paths.items():
+        points = world_map.path_points(path)
+        style = PATH_STYLES.get(name, dict(color="#9467bd", width=3, dash="dot"))
+        fig.add_trace(go.Scatter(x=[p.x for p in points], y=[p.y for p in points], mode="lines+markers",
+                                 line=style, marker=dict(size=7), name=html.escape(name)))
+    for label, viewpoint, symbol, colour, size in (("start", start, "star", "#1f77b4", 16),
+                                                   ("goal", goal, "x", TEACHER, 16),
+                                                   ("current", current, "circle-open", "#111111", 20)):
+        if viewpoint is None:
+            continue
+        node = world_map.nodes[viewpoint]
+        fig.add_trace(go.Scatter(x=[node.x], y=[node.y], mode="markers", name=label,
+                                 marker=dict(symbol=symbol, size=size, color=colour, line=dict(width=2, color=colour))))
+    if len(world_map.floors) > 1:
+        fig.update_layout(updatemenus=[_floor_menu(world_map, floor_traces, len(fig.data))])
+    fig.update_yaxes(scaleanchor="x", scaleratio=1, showgrid=False, zeroline=False)
+    fig.update_xaxes(showgrid=False, zeroline=False)
+    fig.update_layout(legend=dict(orientation="h", y=-0.08))
+    return _layout(fig, title or f"Top-down map of {world_map.scan}", 460)
+
+
+def _floor_menu(world_map: TopDownMap, floor_traces: list[int], total: int) -> dict:
+    """A dropdown that shows all floors or one floor's edges and viewpoints (paths stay)."""
+    buttons = [dict(label="all floors", method="restyle", args=[{"visible": [True] * total}])]
+    for floor in world_map.floors:
+        visible = [True] * total
+        for position, trace in enumerate(floor_traces):
+            visible[trace] = position // 2 == floor.index
+        buttons.append(dict(label=html.escape(floor.label), method="restyle", args=[{"visible": visible}]))
+    return dict(buttons=buttons, direction="down", x=1.0, xanchor="right", y=1.12, yanchor="top")

@@ -1,0 +1,279 @@
+"""`build_app(config)`: the studio's Gradio Blocks (Browse, Replay, Corrections) and its wiring.
+
+Nothing here holds state across sessions: `build_app` creates one `Studio` (callbacks over the
+config's dataset, database and policy) and the components; each browser session gets its own
+``gr.State(Session())``; saved slices live in the browser (``gr.BrowserState``). Every event
+handler is wrapped with `shown_as_gr_error`; handlers that run the model share one
+``concurrency_id`` so decisions queue instead of running in parallel on the CPU.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gradio as gr
+
+from app.studio.callbacks import BROWSE_COLUMNS, HISTORY_COLUMNS, Studio
+from app.studio.config import StudioConfig
+from app.studio.curation import CURATION_COLUMNS, SET_COLUMNS, build_curation_tab
+from app.studio.errors import shown_as_gr_error
+from app.studio.session import SCOPE_LABELS, Session
+from app.studio.views import STYLE, esc
+from core.eval.browse import OUTCOMES, SORT_COLUMNS, RowFilter
+
+MODEL = "model"  # concurrency id of every handler that runs the policy
+SLICE_COLUMNS = ["slice", "filter", "episodes", "SR %", "SPL", "NE (m)"]
+
+
+def author_of(request: gr.Request | None, default: str) -> str:
+    """Who an edit is logged under: the logged-in user, else the configured author."""
+    name = getattr(request, "username", None) if request is not None else None
+    return name or default
+
+
+def build_app(config: StudioConfig) -> gr.Blocks:
+    """The studio for one dataset, database and policy (see `StudioConfig`)."""
+    studio = Studio(config)
+    with gr.Blocks(title=config.title) as demo:
+        session = gr.State(Session())
+        slices = gr.BrowserState([], storage_key="langnav-slices")
+        gr.HTML(f"<style>{STYLE}</style><h2>{esc(config.title)}</h2>"
+                f"<p>dataset <code>{esc(config.dataset.root)}</code></p>")
+        with gr.Tabs() as tabs:
+            with gr.Tab("Browse", id="browse"):
+                browse = _browse_tab(studio)
+            with gr.Tab("Replay", id="replay"):
+                replay = _replay_tab()
+            with gr.Tab("Corrections", id="corrections"):
+                curation = build_curation_tab(studio, author_of)
+        _wire(demo, studio, config, session, slices, tabs, browse, replay, curation)
+    return demo
+
+
+def _browse_tab(studio: Studio) -> dict[str, Any]:
+    runs = studio.runs()
+    c: dict[str, Any] = {}
+    with gr.Row():
+        c["run"] = gr.Dropdown(runs, value=runs[0][1] if runs else None, label="run", scale=3)
+        c["outcome"] = gr.Radio(list(OUTCOMES), value="all", label="outcome", scale=2, elem_id="outcome")
+        c["scan"] = gr.Dropdown([""], value="", label="scan", scale=2, allow_custom_value=True)
+    with gr.Row():
+        c["text"] = gr.Textbox(label="instruction contains", scale=3, elem_id="search")
+        c["edited"] = gr.Checkbox(label="has edits only", value=False, scale=1)
+        c["sort"] = gr.Dropdown(list(SORT_COLUMNS), value="instr_id", label="sort by", scale=1)
+        c["descending"] = gr.Checkbox(label="descending", value=False, scale=1)
+    c["summary"] = gr.HTML(elem_id="slice-summary")
+    c["table"] = gr.Dataframe(headers=BROWSE_COLUMNS, interactive=False, wrap=True, max_height=420,
+                              label="episodes (click a row to open it)", elem_id="episodes")
+    with gr.Accordion("saved slices", open=False):
+        with gr.Row():
+            c["slice_name"] = gr.Textbox(label="slice name", scale=3)
+            c["save_slice"] = gr.Button("save current filter as a slice", scale=1)
+        c["slices"] = gr.Dataframe(headers=SLICE_COLUMNS, interactive=False, label="slices on this run")
+    return c
+
+
+def _replay_tab() -> dict[str, Any]:
+    c: dict[str, Any] = {}
+    c["link"] = gr.Markdown(elem_id="deep-link")
+    c["instruction"] = gr.HTML(elem_id="instruction")
+    with gr.Row():
+        c["prev"] = gr.Button("◀", scale=0, min_width=60, elem_id="prev-step")
+        c["slider"] = gr.Slider(1, 2, value=1, step=1, label="step", scale=6, elem_id="step-slider")
+        c["next"] = gr.Button("▶", scale=0, min_width=60, elem_id="next-step")
+        c["play"] = gr.Button("play", scale=0, min_width=80, elem_id="play")
+    c["timer"] = gr.Timer(1.5, active=False)
+    c["cards"] = gr.HTML(elem_id="cards")
+    with gr.Row():
+        with gr.Column(scale=1):
+            c["probabilities"] = gr.Plot(label="scored probabilities", elem_id="probabilities")
+            c["greedy"] = gr.HTML(elem_id="greedy")
+        with gr.Column(scale=1):
+            c["map"] = gr.Plot(label="top-down map", elem_id="map")
+    with gr.Group():
+        gr.Markdown("### Edit a caption and re-run")
+        with gr.Row():
+            c["candidate"] = gr.Dropdown([], label="candidate", scale=3, elem_id="edit-candidate")
+            c["scope"] = gr.Radio([(label, key) for key, label in SCOPE_LABELS.items()], value="probe",
+                                  label="scope", scale=2, elem_id="edit-scope")
+        c["new_text"] = gr.Textbox(label="new caption", elem_id="new-caption")
+        with gr.Row():
+            c["apply"] = gr.Button("apply edit", variant="secondary", elem_id="apply-edit")
+            c["rerun"] = gr.Button("re-run decision", variant="primary", elem_id="rerun-decision")
+            c["rerollout"] = gr.Button("re-run from here", elem_id="rerun-from-here")
+            c["undo"] = gr.Button("undo", elem_id="undo")
+            c["explain"] = gr.Button("explain (caption occlusion)", elem_id="explain")
+        c["pending"] = gr.HTML(elem_id="pending")
+    with gr.Row():
+        with gr.Column(scale=1):
+            c["badge"] = gr.HTML(elem_id="badge")
+            c["comparison"] = gr.Plot(label="before / after", elem_id="comparison")
+        with gr.Column(scale=1):
+            c["rerollout_metrics"] = gr.HTML(elem_id="rerollout-metrics")
+    c["history"] = gr.Dataframe(headers=HISTORY_COLUMNS, interactive=False, wrap=True,
+                                label="edit history of this episode", elem_id="history")
+    return c
+
+
+def _pending_html(session: Session) -> str:
+    if not session.edits:
+        return "<p><i>no pending edits</i></p>"
+    items = "".join(f"<li>step {e.step} · {esc(e.viewpoint)} view {e.view} · {esc(e.scope)}: "
+                    f"<span class='ln-old'>{esc(e.original)}</span> → <b>{esc(e.text)}</b></li>" for e in session.edits)
+    return f"<ul>{items}</ul>"
+
+
+def _wire(demo: gr.Blocks, studio: Studio, config: StudioConfig, session: gr.State, slices: gr.BrowserState,
+          tabs: gr.Tabs, b: dict[str, Any], r: dict[str, Any], curation: dict[str, Any]) -> None:
+    screen_outputs = [r["link"], r["instruction"], r["cards"], r["probabilities"], r["greedy"], r["map"],
+                      r["slider"], r["candidate"], r["pending"], r["history"]]
+
+    def render(state: Session, deltas: dict[int, float] | None = None) -> list[Any]:
+        if state.instr_id is None:
+            return [gr.update()] * len(screen_outputs)
+        screen = studio.screen(state, deltas)
+        link = f"deep link: [`?run={state.run_id}&episode={state.instr_id}&step={state.step}`]" \
+               f"(?run={state.run_id}&episode={state.instr_id}&step={state.step})"
+        return [link, screen.instruction_html, screen.cards_html, screen.probabilities, screen.greedy_html, screen.map,
+                gr.update(minimum=1, maximum=max(2, screen.steps), value=screen.step, interactive=screen.steps > 1),
+                gr.update(choices=screen.candidate_labels, value=None), _pending_html(state), studio.history(state)]
+
+    # -- browse
+    filters = [b["run"], b["outcome"], b["text"], b["scan"], b["edited"], b["sort"], b["descending"]]
+
+    @shown_as_gr_error
+    def do_browse(run_id, outcome, text, scan, edited, sort, descending):
+        table, summary, scans = studio.browse(run_id, outcome, text, scan, edited, sort, descending)
+        return table, summary, gr.update(choices=[""] + scans)
+
+    for component in (b["run"], b["outcome"], b["scan"], b["edited"], b["sort"], b["descending"]):
+        component.change(do_browse, filters, [b["table"], b["summary"], b["scan"]])
+    b["text"].submit(do_browse, filters, [b["table"], b["summary"], b["scan"]])
+
+    @shown_as_gr_error
+    def do_save_slice(saved, name, run_id, outcome, text, scan, edited):
+        name = (name or "").strip()
+        if not name:
+            raise gr.Error("name the slice first")
+        entry = {"name": name, "filter": RowFilter(outcome or "all", text or "", scan or "", bool(edited)).as_dict()}
+        saved = [s for s in (saved or []) if s.get("name") != name] + [entry]
+        return saved, studio.slice_table(run_id, saved)
+
+    b["save_slice"].click(do_save_slice, [slices, b["slice_name"], b["run"], b["outcome"], b["text"], b["scan"], b["edited"]],
+                          [slices, b["slices"]])
+
+    @shown_as_gr_error
+    def do_open_row(state: Session, run_id, evt: gr.SelectData):
+        instr_id = evt.row_value[0] if evt.row_value else None
+        state = studio.open(state, run_id, instr_id, 1)
+        return [state, gr.Tabs(selected="replay")] + render(state)
+
+    b["table"].select(do_open_row, [session, b["run"]], [session, tabs] + screen_outputs)
+
+    @shown_as_gr_error
+    def do_load(state: Session, saved, request: gr.Request):
+        params = dict(request.query_params) if request is not None else {}
+        table, summary, scans = studio.browse(studio.runs()[0][1] if studio.runs() else None,
+                                              "all", "", "", False, "instr_id", False)
+        first = [table, summary, gr.update(choices=[""] + scans), studio.slice_table(_first_run(studio), saved or [])]
+        if params.get("episode"):
+            run_id = int(params.get("run") or _first_run(studio) or 0)
+            state = studio.open(state, run_id, params["episode"], _int(params.get("step"), "step"))
+            return [state, gr.Tabs(selected="replay"), gr.update(value=run_id)] + first + render(state)
+        return [state, gr.update(), gr.update()] + first + render(state)
+
+    demo.load(do_load, [session, slices],
+              [session, tabs, b["run"], b["table"], b["summary"], b["scan"], b["slices"]] + screen_outputs)
+
+    # -- step navigation
+    @shown_as_gr_error
+    def do_goto(state: Session, step):
+        state = studio.goto(state, int(step))
+        return [state] + render(state)
+
+    @shown_as_gr_error
+    def do_step(state: Session, delta: int):
+        state.require_episode()
+        return do_goto(state, state.step + delta)
+
+    r["prev"].click(lambda s: do_step(s, -1), [session], [session] + screen_outputs)
+    r["next"].click(lambda s: do_step(s, +1), [session], [session] + screen_outputs)
+    r["slider"].release(do_goto, [session, r["slider"]], [session] + screen_outputs)
+
+    def do_play(state: Session):
+        state.require_episode() if state.instr_id else None
+        return gr.Timer(active=state.instr_id is not None)
+
+    def do_tick(state: Session):
+        if state.instr_id is None:
+            return [state, gr.Timer(active=False)] + render(state)
+        steps = studio.screen(state).steps
+        if state.step >= steps:
+            return [state, gr.Timer(active=False)] + [gr.update()] * len(screen_outputs)
+        state = studio.goto(state, state.step + 1)
+        return [state, gr.Timer(active=state.step < steps)] + render(state)
+
+    r["play"].click(do_play, [session], [r["timer"]])
+    r["timer"].tick(do_tick, [session], [session, r["timer"]] + screen_outputs)
+
+    # -- edits and re-runs
+    edit_outputs = [session] + screen_outputs
+
+    @shown_as_gr_error
+    def do_apply(state: Session, candidate, text, scope, request: gr.Request):
+        state = studio.apply_edit(state, candidate, text, scope, author_of(request, config.author))
+        return [state] + render(state)
+
+    @shown_as_gr_error
+    def do_rerun(state: Session, candidate, text, scope, request: gr.Request):
+        if (text or "").strip() and candidate is not None:
+            state = studio.apply_edit(state, candidate, text, scope, author_of(request, config.author))
+        badge, figure, _ = studio.rerun_decision(state)
+        return [state] + render(state) + [badge, figure, ""]
+
+    @shown_as_gr_error
+    def do_rerollout(state: Session, candidate, text, scope, request: gr.Request):
+        if (text or "").strip() and candidate is not None:
+            state = studio.apply_edit(state, candidate, text, scope, author_of(request, config.author))
+        state, table, figure = studio.rerun_from_here(state)
+        outputs = render(state)
+        outputs[screen_outputs.index(r["map"])] = figure
+        return [state] + outputs + [table, ""]
+
+    @shown_as_gr_error
+    def do_undo(state: Session, request: gr.Request):
+        state = studio.undo(state, author_of(request, config.author))
+        return [state] + render(state)
+
+    @shown_as_gr_error
+    def do_explain(state: Session):
+        return [state] + render(state, studio.explain(state))
+
+    edit_inputs = [session, r["candidate"], r["new_text"], r["scope"]]
+    r["apply"].click(do_apply, edit_inputs, edit_outputs).then(lambda: "", None, r["new_text"])
+    r["rerun"].click(do_rerun, edit_inputs, edit_outputs + [r["badge"], r["comparison"], r["new_text"]],
+                     concurrency_id=MODEL, concurrency_limit=1)
+    r["rerollout"].click(do_rerollout, edit_inputs, edit_outputs + [r["rerollout_metrics"], r["new_text"]],
+                         concurrency_id=MODEL, concurrency_limit=1)
+    r["undo"].click(do_undo, [session], edit_outputs)
+    r["explain"].click(do_explain, [session], edit_outputs, concurrency_id=MODEL, concurrency_limit=1)
+    curation["refresh_on"](demo)
+
+
+def _first_run(studio: Studio) -> int | None:
+    runs = studio.runs()
+    return runs[0][1] if runs else None
+
+
+def _int(value: str | None, name: str) -> int:
+    if value in (None, ""):
+        return 1
+    try:
+        return int(value)  # type: ignore[arg-type]
+    except ValueError:
+        from core.errors import ConfigError
+
+        raise ConfigError(name, value, "a step number from 1") from None
+
+
+__all__ = ["build_app", "CURATION_COLUMNS", "SET_COLUMNS"]

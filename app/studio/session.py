@@ -1,0 +1,97 @@
+"""Per-browser-session state of the studio (kept in a ``gr.State``, never in a global).
+
+`Session` holds what one person is looking at (run, episode, step) and their *pending* edits:
+the caption replacements they are trying on the open episode. Pending edits are also written to
+the database's edit log the moment they are made (by the callbacks), so nothing lives only here;
+this object only decides which edits the next re-run applies. Plain data, deep-copyable.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from core.errors import LangNavError
+
+SCOPE_LABELS = {"probe": "probe: this decision only", "correction": "correction: this view everywhere"}
+MAX_CAPTION_CHARS = 500
+
+
+class EditError(LangNavError):
+    """An edit the user asked for that cannot be applied (empty caption, no episode open…)."""
+
+
+def check_caption(text: str | None) -> str:
+    """A replacement caption, stripped; empty or multi-line text is an `EditError`."""
+    cleaned = (text or "").strip()
+    if not cleaned:
+        raise EditError("the new caption is empty: type the text that should replace the caption")
+    if "\n" in cleaned:
+        raise EditError("a caption is one line: remove the line breaks")
+    if len(cleaned) > MAX_CAPTION_CHARS:
+        raise EditError(f"the new caption has {len(cleaned)} characters; at most {MAX_CAPTION_CHARS}")
+    return cleaned
+
+
+@dataclass(frozen=True)
+class PendingEdit:
+    """One caption replacement on the open episode: the view, texts, scope and step it was made at.
+
+    ``event_id`` is the id of the edit event in the database's log (None if not logged).
+    """
+
+    scan: str
+    viewpoint: str
+    view: int
+    original: str
+    text: str
+    scope: str
+    step: int
+    event_id: int | None = None
+
+    @property
+    def key(self) -> tuple[str, str, int]:
+        return (self.scan, self.viewpoint, self.view)
+
+
+@dataclass
+class Session:
+    """What one browser session has open and its pending edits (newest last)."""
+
+    run_id: int | None = None
+    instr_id: str | None = None
+    step: int = 1
+    edits: list[PendingEdit] = field(default_factory=list)
+    rerollout_path: list[str] | None = None
+    rerollout_metrics: dict[str, Any] | None = None
+
+    def require_episode(self) -> tuple[int, str]:
+        if self.run_id is None or self.instr_id is None:
+            raise EditError("no episode is open: pick one in the Browse tab first")
+        return self.run_id, self.instr_id
+
+    def open(self, run_id: int, instr_id: str, step: int = 1) -> None:
+        """Open an episode; pending edits and re-rollouts of another episode are dropped."""
+        if (run_id, instr_id) != (self.run_id, self.instr_id):
+            self.edits = []
+            self.rerollout_path = None
+            self.rerollout_metrics = None
+        self.run_id, self.instr_id, self.step = run_id, instr_id, step
+
+    def add(self, edit: PendingEdit) -> None:
+        """Add an edit; a newer edit of the same view (and scope) replaces the older one's text."""
+        self.edits.append(edit)
+
+    def undo(self) -> PendingEdit:
+        if not self.edits:
+            raise EditError("there is no pending edit to undo")
+        return self.edits.pop()
+
+    def overrides(self) -> dict[tuple[str, str, int], str]:
+        """The caption replacements the next re-run applies (later edits of a view win)."""
+        return {edit.key: edit.text for edit in self.edits}
+
+    def scope(self) -> str:
+        """``decision`` (a probe: history text untouched) if any pending edit is a probe, else
+        ``episode`` (the corrected views change every step that shows them)."""
+        return "decision" if any(e.scope == "probe" for e in self.edits) else "episode"

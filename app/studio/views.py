@@ -1,0 +1,151 @@
+"""HTML fragments of the studio: candidate cards, instruction, badges, metrics lines.
+
+Every text that came from data or from a user (captions, instructions, edit texts, viewpoint
+ids) passes through `esc` before it is put into markup, so a caption such as
+``<img src=x onerror=alert(1)>`` shows as text. Images are embedded as base64 data URLs.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+STYLE = """
+.ln-cards{display:flex;flex-wrap:wrap;gap:10px}
+.ln-card{width:200px;border:2px solid #d0d7de;border-radius:8px;padding:6px;background:#fff;font-size:13px}
+.ln-card.ln-chosen{border-color:#d62728}.ln-card.ln-teacher{border-color:#2ca02c}
+.ln-card.ln-chosen.ln-teacher{border-color:#6f42c1}
+.ln-crop{width:100%;height:135px;object-fit:cover;border-radius:4px;background:#eef1f4}
+.ln-textcard{width:100%;height:135px;border-radius:4px;background:#eef1f4;display:flex;align-items:center;
+ justify-content:center;text-align:center;padding:6px;box-sizing:border-box;font-style:italic;color:#444;overflow:hidden}
+.ln-dir{color:#57606a;font-size:12px}.ln-cap{font-weight:600;margin:2px 0}
+.ln-old{text-decoration:line-through;color:#8c959f;font-weight:400}
+.ln-tag{display:inline-block;border-radius:10px;padding:0 7px;margin:2px 2px 0 0;font-size:11px;color:#fff}
+.ln-t-model{background:#d62728}.ln-t-teacher{background:#2ca02c}.ln-t-amb{background:#bf8700}
+.ln-t-edit{background:#0969da}.ln-t-occ{background:#57606a}
+.ln-badge{display:inline-block;padding:6px 14px;border-radius:6px;font-weight:700;font-size:16px;color:#fff}
+.ln-flipped{background:#d62728}.ln-unchanged{background:#57606a}
+.ln-instruction{font-size:15px;padding:8px;border-left:4px solid #0969da;background:#f6f8fa}
+.ln-metrics td,.ln-metrics th{padding:2px 10px;text-align:right}
+"""
+
+
+def esc(text: object) -> str:
+    """Text made safe for HTML content and attribute values."""
+    return html.escape(str(text), quote=True)
+
+
+@dataclass(frozen=True)
+class CandidateCard:
+    """What one candidate card shows (all plain values; the view renders them escaped)."""
+
+    index: int
+    direction: str
+    caption: str
+    original_caption: str | None = None  # set when a pending edit replaced the caption
+    image_png: bytes | None = None
+    chosen: bool = False
+    teacher: bool = False
+    shares_view: bool = False
+    identical_caption: bool = False
+    probability: float | None = None
+    occlusion_delta: float | None = None
+
+
+def image_bytes(image: Any, size: tuple[int, int] = (320, 240)) -> bytes | None:
+    """A PIL image as JPEG bytes, downscaled to fit ``size`` (None passes through)."""
+    if image is None:
+        return None
+    copy = image.convert("RGB")
+    copy.thumbnail(size)
+    buffer = io.BytesIO()
+    copy.save(buffer, format="JPEG", quality=85)
+    return buffer.getvalue()
+
+
+def _crop(card: CandidateCard) -> str:
+    if card.image_png is None:
+        return f'<div class="ln-textcard">{esc(card.caption)}</div>'
+    data = base64.b64encode(card.image_png).decode("ascii")
+    return f'<img class="ln-crop" alt="view of candidate {card.index}" src="data:image/jpeg;base64,{data}">'
+
+
+def candidate_card(card: CandidateCard) -> str:
+    """One card: crop (or caption card), index and direction, caption, tags."""
+    classes = "ln-card" + (" ln-chosen" if card.chosen else "") + (" ln-teacher" if card.teacher else "")
+    tags = []
+    if card.chosen:
+        tags.append('<span class="ln-tag ln-t-model">model</span>')
+    if card.teacher:
+        tags.append('<span class="ln-tag ln-t-teacher">teacher</span>')
+    if card.shares_view:
+        tags.append('<span class="ln-tag ln-t-amb" title="another candidate has the same view">shared view</span>')
+    if card.identical_caption:
+        tags.append('<span class="ln-tag ln-t-amb" title="another view has the same caption">identical caption</span>')
+    if card.original_caption is not None:
+        tags.append('<span class="ln-tag ln-t-edit">edited</span>')
+    if card.probability is not None:
+        tags.append(f'<span class="ln-tag ln-t-occ">p={card.probability:.3f}</span>')
+    if card.occlusion_delta is not None:
+        tags.append(f'<span class="ln-tag ln-t-occ" title="change of log p(choice) when this caption is '
+                    f'replaced by a neutral text">Δlog p {card.occlusion_delta:+.2f}</span>')
+    old = f'<div class="ln-cap ln-old">{esc(card.original_caption)}</div>' if card.original_caption is not None else ""
+    return (f'<div class="{classes}" data-candidate="{card.index}">{_crop(card)}'
+            f'<div class="ln-dir">#{card.index} · {esc(card.direction.strip().rstrip(","))}</div>'
+            f'{old}<div class="ln-cap">{esc(card.caption)}</div><div>{"".join(tags)}</div></div>')
+
+
+def candidate_cards(cards: Sequence[CandidateCard], stop_chosen: bool, stop_teacher: bool,
+                    stop_probability: float | None = None) -> str:
+    """All candidate cards of a step, then the Stop option as a card of its own."""
+    parts = [candidate_card(c) for c in cards]
+    tags = ""
+    if stop_chosen:
+        tags += '<span class="ln-tag ln-t-model">model</span>'
+    if stop_teacher:
+        tags += '<span class="ln-tag ln-t-teacher">teacher</span>'
+    if stop_probability is not None:
+        tags += f'<span class="ln-tag ln-t-occ">p={stop_probability:.3f}</span>'
+    classes = "ln-card" + (" ln-chosen" if stop_chosen else "") + (" ln-teacher" if stop_teacher else "")
+    parts.append(f'<div class="{classes}" data-candidate="stop"><div class="ln-textcard">Stop</div>'
+                 f'<div class="ln-cap">Stop</div><div>{tags}</div></div>')
+    return f'<div class="ln-cards">{"".join(parts)}</div>'
+
+
+def instruction_block(instr_id: str, instruction: str, step: int, steps: int, viewpoint: str) -> str:
+    return (f'<div class="ln-instruction"><b>{esc(instr_id)}</b> · step {step} of {steps} · at '
+            f'<code>{esc(viewpoint)}</code><br>{esc(instruction)}</div>')
+
+
+def greedy_line(text: str | None, kind: str | None, matched_choice: bool | None) -> str:
+    """The greedy generation and whether it matched a candidate / the scored choice."""
+    if text is None:
+        return "<i>no generated text (this policy does not generate)</i>"
+    verdict = {"move": "matched a candidate", "stop": "read as Stop", "unmatched": "UNMATCHED (executed as Stop)"}
+    agree = "" if matched_choice is None else (" · agrees with the scored choice" if matched_choice
+                                               else " · differs from the scored choice")
+    return f'greedy text: <code>{esc(text)}</code> — {esc(verdict.get(kind or "", kind or ""))}{agree}'
+
+
+def flip_badge(flipped: bool, before: str, after: str) -> str:
+    """FLIPPED / unchanged badge with the choice before and after."""
+    label, css = ("FLIPPED", "ln-flipped") if flipped else ("unchanged", "ln-unchanged")
+    return (f'<span class="ln-badge {css}" data-testid="flip-badge">{label}</span> '
+            f'choice before: <b>{esc(before)}</b> → after: <b>{esc(after)}</b>')
+
+
+def metrics_table(rows: Mapping[str, Mapping[str, float]]) -> str:
+    """A small table: one row per named trajectory (original, re-rollout…), NE/SR/SPL/steps."""
+    head = "<tr><th></th><th>success</th><th>NE (m)</th><th>SPL</th><th>nDTW</th><th>TL (m)</th></tr>"
+    body = "".join(
+        f"<tr><th>{esc(name)}</th><td>{'yes' if m.get('sr') else 'no'}</td><td>{m.get('ne', 0):.2f}</td>"
+        f"<td>{m.get('spl', 0):.2f}</td><td>{m.get('ndtw', 0):.2f}</td><td>{m.get('tl', 0):.2f}</td></tr>"
+        for name, m in rows.items())
+    return f'<table class="ln-metrics">{head}{body}</table>'
+
+
+def message(text: str) -> str:
+    return f"<p>{esc(text)}</p>"

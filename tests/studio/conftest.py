@@ -1,0 +1,87 @@
+"""Fixtures of the studio tests: a small world, a tiny real LM, a real SQLite file with a run.
+
+* ``studio_world``: the synthetic six-viewpoint scan (tests/conftest.py) written once per module,
+  with one caption made hostile (``<img src=x onerror=alert(1)>``) so every view is checked for
+  escaping.
+* ``tiny_lm``: a `LlamaForCausalLM` of the ``tiny`` preset built from a config with a BPE
+  tokenizer trained in-process on the world's prompts (untrained weights: its choices are
+  arbitrary but deterministic; tests compute every expectation independently).
+* ``studio_config``: a real SQLite database under ``tmp_path`` holding one evaluated run of the
+  tiny LM on ``val_seen``, and a `StudioConfig` around them (policy factory = the tiny LM).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import SyntheticWorld
+
+HOSTILE = "<img src=x onerror=alert(1)>"
+
+
+@pytest.fixture(scope="module")
+def studio_world(tmp_path_factory) -> SyntheticWorld:
+    world = SyntheticWorld(tmp_path_factory.mktemp("world") / "r2r").write()
+    captions = world.load(world.captions_file)
+    captions["e"]["12"]["global_cap"] = HOSTILE  # the first view of episode 1 (from e, a is straight ahead)
+    world.save(world.captions_file, captions)
+    return world
+
+
+@pytest.fixture(scope="module")
+def tiny_lm(studio_world):
+    pytest.importorskip("torch")
+    from core.eval import run_rollouts
+    from core.policy import ShortestPathPolicy
+    from core.policy.lm import LMPolicy
+    from core.training.presets import build_model
+    from core.training.tokenizer import train_tokenizer
+
+    dataset = studio_world.dataset()
+    prompts: list[str] = []
+
+    class Recorder:
+        name = "recorder"
+
+        def __init__(self):
+            self.inner = ShortestPathPolicy(dataset)
+
+        def reset(self, episode, index):
+            self.inner.reset(episode, index)
+
+        def act(self, observation):
+            prompts.append(observation.prompt)
+            return self.inner.act(observation)
+
+    run_rollouts(dataset, dataset.instructions("val_seen"), Recorder())
+    tokenizer = train_tokenizer(prompts * 2, vocab_size=400)
+    model = build_model("tiny", tokenizer, seed=0)
+    return LMPolicy(model, tokenizer, decode="score")
+
+
+def record_lm_run(db, dataset, policy, split="val_seen"):
+    """Evaluate ``policy`` on ``split`` and store the run; returns its id."""
+    from core.eval import run_rollouts, score_rollouts
+    from storage.provenance import ModelInfo
+    from storage.runs import record_run
+
+    rollouts = run_rollouts(dataset, dataset.instructions(split), policy)
+    metrics, _ = score_rollouts(dataset, split, rollouts)
+    return record_run(db, dataset, ModelInfo("tiny-lm", revision="test"), split, policy.decode, rollouts, metrics)
+
+
+@pytest.fixture
+def studio_config(studio_world, tiny_lm, tmp_path: Path):
+    from app.studio import StudioConfig
+    from storage.database import open_database
+
+    dataset = studio_world.dataset()
+    db = open_database(f"sqlite:///{tmp_path / 'studio.db'}")
+    run_id = record_lm_run(db, dataset, tiny_lm)
+    config = StudioConfig(dataset=dataset, database=db, policy_factory=lambda: tiny_lm, author="tester",
+                          export_dir=tmp_path / "exports")
+    config.run_id = run_id  # type: ignore[attr-defined]  (for the tests' convenience)
+    yield config
+    db.close()
