@@ -4,6 +4,10 @@ correction sets (SQLAlchemy 2 + Alembic; SQLite by default, any SQLAlchemy URL s
 Depends only on core's plain types; core never imports storage. Torch-free.
 """
 
+from storage.blames import (
+    RunSource, StoredBlameReport, StoredSweep, blame_report, blame_reports, check_run_dataset, episode_blame,
+    record_blame, record_sweep, run_rollouts, run_source, sweep_reports,
+)
 from storage.corrections import (
     CorrectionItem, CorrectionSet, add_items, create_set, ensure_set, list_items, review_item, set_items,
     set_status, submit_set,
@@ -21,6 +25,8 @@ from storage.runs import (
 )
 
 __all__ = [
+    "RunSource", "StoredBlameReport", "StoredSweep", "blame_report", "blame_reports", "check_run_dataset",
+    "episode_blame", "record_blame", "record_sweep", "run_rollouts", "run_source", "sweep_reports",
     "MAX_CAPTION_CHARS", "CorrectionItem", "CorrectionSet", "CounterfactualResult", "Database", "EditError",
     "EditEvent", "EpisodeSummary", "ModelInfo", "RunSummary", "StaleEditError", "StorageError", "accepted_overlay",
     "add_items", "check_caption", "create_set", "decision_counterfactuals", "decision_id", "default_url",

@@ -1,0 +1,231 @@
+"""Blame and sweep results of the counterfactual tools, and reading a stored run back for them.
+
+Tables (Alembic revision ``0002_blame_and_sweep_results``):
+
+* ``blame_reports``: one batch blame of a run (configuration: rules, edit kinds, neutral text,
+  limit; the summary of `core.counterfactual.BlameReport.summary`);
+* ``episode_blames``: one blamed episode of a report (first wrong step, its stored decision,
+  fixable, re-rollout success, blame source and the full JSON of ``EpisodeBlame.as_dict()``);
+* ``sweep_reports``: one rule sweep over a run (rules, per-slice summary, per-episode results).
+
+Rows are written once and never updated. Torch-free; depends on core's plain types only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from datetime import datetime
+from typing import Any, Mapping, Sequence
+
+from sqlalchemy import JSON, Boolean, ForeignKey, Integer, String, select
+from sqlalchemy.dialects.postgresql import JSONB
+from sqlalchemy.orm import Mapped, Session, mapped_column
+
+from core.errors import DataError, UnknownIdError
+from core.eval.rollout import EpisodeRollout, StepResult
+from core.world.dataset import Dataset
+from storage.database import Database
+from storage.provenance import fingerprints
+from storage.runs import get_run
+from storage.schema import Base, EpisodeResultRow, StepDecisionRow, UtcDateTime, utcnow
+
+JsonType = JSON().with_variant(JSONB(), "postgresql")
+
+
+class BlameReportRow(Base):
+    __tablename__ = "blame_reports"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), index=True)
+    config: Mapped[dict[str, Any]] = mapped_column(JsonType, default=dict)
+    summary: Mapped[dict[str, Any]] = mapped_column(JsonType, default=dict)
+    created_at: Mapped[datetime] = mapped_column(UtcDateTime, default=utcnow)
+
+
+class EpisodeBlameRow(Base):
+    __tablename__ = "episode_blames"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    report_id: Mapped[int] = mapped_column(ForeignKey("blame_reports.id", ondelete="CASCADE"), index=True)
+    episode_id: Mapped[int] = mapped_column(ForeignKey("episode_results.id", ondelete="CASCADE"), index=True)
+    decision_id: Mapped[int | None] = mapped_column(ForeignKey("step_decisions.id", ondelete="CASCADE"))
+    instr_id: Mapped[str] = mapped_column(String(64))
+    step: Mapped[int] = mapped_column(Integer)
+    fixable: Mapped[bool] = mapped_column(Boolean)
+    rerollout_success: Mapped[bool] = mapped_column(Boolean)
+    blame_source: Mapped[str] = mapped_column(String(16))
+    result: Mapped[dict[str, Any]] = mapped_column(JsonType)
+
+
+class SweepReportRow(Base):
+    __tablename__ = "sweep_reports"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), index=True)
+    rules: Mapped[list[str]] = mapped_column(JsonType)
+    slices: Mapped[dict[str, Any]] = mapped_column(JsonType)
+    episodes: Mapped[list[dict[str, Any]]] = mapped_column(JsonType)
+    created_at: Mapped[datetime] = mapped_column(UtcDateTime, default=utcnow)
+
+
+@dataclass(frozen=True)
+class RunSource:
+    """What a stored run was made from: split, dataset (path, fingerprint), model, decode mode."""
+
+    run_id: int
+    split: str
+    dataset_path: str
+    dataset_fingerprint: str
+    model_path: str
+    adapter: str
+    decode: str
+    config: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class StoredBlameReport:
+    id: int
+    run_id: int
+    config: dict[str, Any]
+    summary: dict[str, Any]
+    created_at: datetime
+    episodes: tuple[dict[str, Any], ...]
+
+
+@dataclass(frozen=True)
+class StoredSweep:
+    id: int
+    run_id: int
+    rules: tuple[str, ...]
+    slices: dict[str, Any]
+    episodes: tuple[dict[str, Any], ...]
+    created_at: datetime
+
+
+def run_source(db: Database, run_id: int) -> RunSource:
+    """Provenance of a run (`UnknownIdError` for an unknown run)."""
+    with db.read() as session:
+        run = get_run(session, run_id)
+        return RunSource(run.id, run.split, run.dataset.path, run.dataset.fingerprint, run.model.path,
+                         run.model.adapter, run.decode, dict(run.config))
+
+
+def check_run_dataset(db: Database, run_id: int, dataset: Dataset) -> RunSource:
+    """The run's provenance, after checking it was made on ``dataset`` (same file fingerprint);
+    a `DataError` naming both otherwise (nothing is written)."""
+    source = run_source(db, run_id)
+    if fingerprints(dataset)[0] != source.dataset_fingerprint:
+        raise DataError(dataset.root, f"run {run_id} was made on another dataset ({source.dataset_path}); "
+                        f"pass --data {source.dataset_path}")
+    return source
+
+
+def run_rollouts(db: Database, run_id: int, failed_only: bool = False) -> list[EpisodeRollout]:
+    """Every stored episode of a run (or only its failures) as core `EpisodeRollout`s (steps with
+    their decision details), in storage order; two queries for the whole run."""
+    with db.read() as session:
+        get_run(session, run_id)
+        query = select(EpisodeResultRow).where(EpisodeResultRow.run_id == run_id)
+        if failed_only:
+            query = query.where(EpisodeResultRow.success.is_(False))
+        episodes = session.scalars(query.order_by(EpisodeResultRow.id)).all()
+        steps: dict[int, list[StepResult]] = {e.id: [] for e in episodes}
+        rows = session.scalars(select(StepDecisionRow).join(EpisodeResultRow, EpisodeResultRow.id == StepDecisionRow.episode_id)
+                               .where(EpisodeResultRow.run_id == run_id)
+                               .order_by(StepDecisionRow.episode_id, StepDecisionRow.step)).all()
+        for r in rows:
+            if r.episode_id in steps:
+                steps[r.episode_id].append(StepResult(r.step, r.viewpoint, r.view, tuple(c["viewpoint"] for c in r.candidates),
+                                                      r.choice, r.teacher_choice, r.answer, dict(r.details or {})))
+        result = []
+        for e in episodes:
+            trajectory = [list(entry) for entry in e.trajectory]
+            result.append(EpisodeRollout(e.instr_id, e.scan, [t[0] for t in trajectory], trajectory, steps[e.id]))
+        return result
+
+
+def _episode_ids(session: Session, run_id: int) -> dict[str, int]:
+    rows = session.execute(select(EpisodeResultRow.instr_id, EpisodeResultRow.id).where(EpisodeResultRow.run_id == run_id))
+    return dict(rows.all())
+
+
+def _decision_id(session: Session, episode_id: int, step: int) -> int | None:
+    return session.scalar(select(StepDecisionRow.id).where(StepDecisionRow.episode_id == episode_id,
+                                                           StepDecisionRow.step == step))
+
+
+def record_blame(db: Database, run_id: int, summary: Mapping[str, Any], blames: Sequence[Mapping[str, Any]],
+                 config: Mapping[str, Any] | None = None) -> int:
+    """Store a batch blame (``blames`` = ``EpisodeBlame.as_dict()`` each) in one transaction; its id.
+
+    `UnknownIdError` for an unknown run or an episode the run does not have.
+    """
+    def write(session: Session) -> int:
+        get_run(session, run_id)
+        episodes = _episode_ids(session, run_id)
+        report = BlameReportRow(run_id=run_id, config=dict(config or {}), summary=dict(summary))
+        session.add(report)
+        session.flush()
+        for blame in blames:
+            instr = blame["instr_id"]
+            if instr not in episodes:
+                raise UnknownIdError(f"run {run_id} has no episode {instr!r}")
+            session.add(EpisodeBlameRow(
+                report_id=report.id, episode_id=episodes[instr], decision_id=_decision_id(session, episodes[instr], blame["step"]),
+                instr_id=instr, step=blame["step"], fixable=bool(blame["fixable"]),
+                rerollout_success=bool(blame["rerollout_success"]), blame_source=blame["blame_source"], result=dict(blame)))
+        return report.id
+
+    return db.write(write)
+
+
+def blame_reports(db: Database, run_id: int | None = None) -> list[StoredBlameReport]:
+    """Blame reports (of one run, or all), newest first, without their episodes."""
+    query = select(BlameReportRow).order_by(BlameReportRow.id.desc())
+    if run_id is not None:
+        query = query.where(BlameReportRow.run_id == run_id)
+    with db.read() as session:
+        return [StoredBlameReport(r.id, r.run_id, dict(r.config), dict(r.summary), r.created_at, ())
+                for r in session.scalars(query)]
+
+
+def blame_report(db: Database, report_id: int) -> StoredBlameReport:
+    """One blame report with every blamed episode (``EpisodeBlame.as_dict()``), in run order."""
+    with db.read() as session:
+        row = session.get(BlameReportRow, report_id)
+        if row is None:
+            raise UnknownIdError(f"unknown blame report {report_id} in this database")
+        episodes = session.scalars(select(EpisodeBlameRow.result).where(EpisodeBlameRow.report_id == report_id)
+                                   .order_by(EpisodeBlameRow.id)).all()
+        return StoredBlameReport(row.id, row.run_id, dict(row.config), dict(row.summary), row.created_at,
+                                 tuple(dict(e) for e in episodes))
+
+
+def episode_blame(db: Database, run_id: int, instr_id: str) -> dict[str, Any] | None:
+    """The newest stored blame of one episode of a run (``EpisodeBlame.as_dict()``), or None."""
+    query = (select(EpisodeBlameRow.result).join(BlameReportRow, BlameReportRow.id == EpisodeBlameRow.report_id)
+             .where(BlameReportRow.run_id == run_id, EpisodeBlameRow.instr_id == instr_id)
+             .order_by(EpisodeBlameRow.id.desc()).limit(1))
+    with db.read() as session:
+        result = session.scalar(query)
+        return dict(result) if result is not None else None
+
+
+def record_sweep(db: Database, run_id: int, rules: Sequence[str], slices: Mapping[str, Any],
+                 episodes: Sequence[Mapping[str, Any]]) -> int:
+    """Store a sweep (``SweepReport.as_dict()`` parts); returns its id."""
+    def write(session: Session) -> int:
+        get_run(session, run_id)
+        row = SweepReportRow(run_id=run_id, rules=list(rules), slices=dict(slices), episodes=[dict(e) for e in episodes])
+        session.add(row)
+        session.flush()
+        return row.id
+
+    return db.write(write)
+
+
+def sweep_reports(db: Database, run_id: int | None = None) -> list[StoredSweep]:
+    """Stored sweeps (of one run, or all), newest first."""
+    query = select(SweepReportRow).order_by(SweepReportRow.id.desc())
+    if run_id is not None:
+        query = query.where(SweepReportRow.run_id == run_id)
+    with db.read() as session:
+        return [StoredSweep(r.id, r.run_id, tuple(r.rules), dict(r.slices), tuple(r.episodes), r.created_at)
+                for r in session.scalars(query)]

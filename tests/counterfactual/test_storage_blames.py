@@ -1,0 +1,71 @@
+"""Blame and sweep results in a real SQLite database (storage/blames.py, revision 0002)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from core.counterfactual import blame_run, parse_rules, sweep_run
+from core.errors import DataError, UnknownIdError
+from core.eval import run_rollouts, score_rollouts
+from storage import (
+    ModelInfo, blame_report, blame_reports, check_run_dataset, episode_blame, open_database, record_blame,
+    record_run, record_sweep, run_rollouts as stored_rollouts, sweep_reports,
+)
+from storage.database import current_revision
+from tests.counterfactual.overlap_decider import OverlapDecider
+from tests.counterfactual.world import story_world
+
+
+@pytest.fixture
+def stored(synthetic_world, tmp_path):
+    world = story_world(synthetic_world.dataset())
+    rollouts = run_rollouts(world.dataset, world.dataset.instructions("val_seen"), OverlapDecider(), captions=world.captions)
+    db = open_database(f"sqlite:///{tmp_path / 'studio.db'}")
+    metrics, _ = score_rollouts(world.dataset, "val_seen", rollouts)
+    run = record_run(db, world.dataset, ModelInfo("overlap"), "val_seen", "score", rollouts, metrics, captions=world.captions)
+    yield world, rollouts, db, run
+    db.close()
+
+
+def test_the_revision_is_applied_and_runs_come_back_as_rollouts(stored):
+    world, rollouts, db, run = stored
+    assert current_revision(db) == "0002_blame_and_sweep_results"
+    back = stored_rollouts(db, run)
+    assert [(r.instr_id, r.path, r.trajectory) for r in back] == [(r.instr_id, r.path, r.trajectory) for r in rollouts]
+    assert [r.steps for r in back] == [r.steps for r in rollouts]
+    assert [r.instr_id for r in stored_rollouts(db, run, failed_only=True)] == ["1_0", "1_1", "1_2"]
+    with pytest.raises(UnknownIdError, match="unknown run 99"):
+        stored_rollouts(db, 99)
+
+
+def test_blame_reports_round_trip(stored):
+    world, rollouts, db, run = stored
+    decider = OverlapDecider()
+    report = blame_run(world.dataset, "val_seen", stored_rollouts(db, run), decider, decider, world.truth,
+                       parse_rules(["view -> stairs"]), world.captions)
+    blames = [json.loads(json.dumps(b.as_dict())) for b in report.blames]
+    report_id = record_blame(db, run, report.summary(), blames, {"rules": ["view -> stairs"]})
+    stored_report = blame_report(db, report_id)
+    assert stored_report.summary == json.loads(json.dumps(report.summary()))
+    assert [e["instr_id"] for e in stored_report.episodes] == ["1_0", "1_1", "1_2"]
+    assert [r.id for r in blame_reports(db, run)] == [report_id]
+    assert episode_blame(db, run, "1_0")["best_edit"]["kind"] == "restore"
+    assert episode_blame(db, run, "2_0") is None
+    with pytest.raises(UnknownIdError, match="no episode '9_0'"):
+        record_blame(db, run, {}, [{**blames[0], "instr_id": "9_0"}])
+    assert [r.id for r in blame_reports(db, run)] == [report_id]  # nothing written by the failed call
+
+
+def test_sweeps_round_trip_and_foreign_datasets_are_refused(stored, r2r_dataset):
+    world, rollouts, db, run = stored
+    sweep = sweep_run(world.dataset, "val_seen", rollouts, OverlapDecider(), parse_rules(["view -> stairs"]),
+                      OverlapDecider(), world.captions).as_dict()
+    sweep_id = record_sweep(db, run, sweep["rules"], sweep["slices"], sweep["episodes"])
+    (back,) = sweep_reports(db, run)
+    assert back.id == sweep_id and back.rules == ("view -> stairs",)
+    assert back.slices["all"]["flips"] == sweep["slices"]["all"]["flips"]
+    assert check_run_dataset(db, run, world.dataset).split == "val_seen"
+    with pytest.raises(DataError, match=f"run {run} was made on another dataset"):
+        check_run_dataset(db, run, r2r_dataset)
