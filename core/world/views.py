@@ -21,7 +21,13 @@ ROW_THRESHOLD = math.radians(15.0)
 
 def heading_of(dx: float, dy: float) -> float:
     """Heading of a displacement: ``atan2(dx, dy)`` in [0, 2π) (0 = +y, clockwise)."""
-    return math.atan2(dx, dy) % (2 * math.pi)
+    return _full_turn_modulo(math.atan2(dx, dy))
+
+
+def _full_turn_modulo(angle: float) -> float:
+    """``angle mod 2π`` strictly below 2π (a tiny negative angle would otherwise round up to 2π)."""
+    turned = angle % (2 * math.pi)
+    return 0.0 if turned >= 2 * math.pi else turned
 
 
 def elevation_of(dx: float, dy: float, dz: float) -> float:
@@ -65,7 +71,7 @@ def view_elevation(view: int) -> float:
 
 def wrap_angle(angle: float) -> float:
     """An angle wrapped into [−π, π)."""
-    return (angle + math.pi) % (2 * math.pi) - math.pi
+    return _full_turn_modulo(angle + math.pi) - math.pi
 
 
 @dataclass(frozen=True)

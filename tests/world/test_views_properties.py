@@ -63,3 +63,9 @@ def test_candidate_order_is_a_permutation_met_view_by_view(points):
         met = [b for b, f in zip(ordered, firsts) if f == view]
         keys = [math.hypot(wrap_angle(b.heading - view_heading(view)), b.elevation - view_elevation(view)) for b in met]
         assert keys == sorted(keys)
+
+
+def test_tiny_negative_angles_stay_in_range():
+    """Regression: ``atan2(-1e-219, 1) % 2π`` rounds up to exactly 2π."""
+    assert heading_of(-2.8e-219, 1.0) == 0.0
+    assert wrap_angle(math.nextafter(-math.pi, -math.inf)) == -math.pi  # was +π, outside [−π, π)
