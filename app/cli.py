@@ -8,19 +8,27 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import keyword
 import os
 import sys
 
 from app.errors import run_reporting_errors
 
-COMMANDS = ("score", "eval", "prompt", "demos", "train", "world")
+COMMANDS = ("score", "eval", "prompt", "demos", "train", "world", "export", "import")
+
+
+def command_module(name: str) -> str:
+    """Module of a command in `app.commands`: '-' becomes '_', a Python keyword gets a trailing
+    '_' (``import`` lives in ``import_.py``)."""
+    module = name.replace("-", "_")
+    return module + "_" if keyword.iskeyword(module) else module
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="langnav", description="LangNav Studio: replay, explain and fix language-based navigation agents.")
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMANDS:
-        importlib.import_module(f"app.commands.{name.replace('-', '_')}").register(subparsers)
+        importlib.import_module(f"app.commands.{command_module(name)}").register(subparsers)
     return parser
 
 

@@ -34,6 +34,10 @@ class ReplayedStep:
         """This step's prompt with another panorama (same history)."""
         return PromptHistory(instruction, list(self.finished)).prompt(panorama)
 
+    def prompt_hash_matches(self, digest: str) -> bool:
+        """Whether this replayed prompt is the one whose hash was stored."""
+        return prompt_hash(self.prompt) == digest
+
 
 def prompt_hash(prompt: str) -> str:
     """sha256 hex digest of a prompt's UTF-8 text."""

@@ -1,0 +1,41 @@
+"""``langnav export``: write a correction set as records.jsonl, train.jsonl, captions/ and a manifest."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from app.output import emit, progress
+from core.world import Dataset
+from storage import open_database
+from storage.export import export_set
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("export", help="export a correction set for retraining and captioner fixes")
+    parser.add_argument("--db", default=None, help="SQLAlchemy database URL (default sqlite:///$LANGNAV_HOME/studio.db)")
+    parser.add_argument("--set", dest="set_name", required=True, help="name of the correction set")
+    parser.add_argument("--out", type=Path, required=True, help="directory to write (must not already hold an export)")
+    parser.add_argument("--include-pending", action="store_true", help="also export submitted items still pending review")
+    parser.add_argument("--allow-eval-splits", action="store_true", help="let train.jsonl use val/test splits too")
+    parser.add_argument("--data", default=None, help="the dataset directory, if it moved since the edits were made")
+    parser.add_argument("--overwrite", action="store_true", help="replace an earlier export in --out")
+    parser.add_argument("--json", action="store_true", help="print the manifest as one JSON object")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    db = open_database(args.db)
+    try:
+        data = Dataset(args.data) if args.data else None
+        with progress(0, f"export {args.set_name}") as bar:
+            manifest = export_set(db, args.set_name, args.out, include_pending=args.include_pending,
+                                  allow_eval_splits=args.allow_eval_splits, data=data, overwrite=args.overwrite,
+                                  progress=lambda n: bar.update())
+    finally:
+        db.close()
+    counts = manifest["counts"]
+    text = (f"exported {counts['records']} record(s), {counts['train_examples']} training example(s) and "
+            f"{counts['caption_files']} caption file(s) of set {args.set_name!r} to {args.out}")
+    emit(manifest, args.json, text)
+    return 0

@@ -1,0 +1,64 @@
+"""Demonstrations rebuilt with corrected captions (the trainer's record format, ρ = 0).
+
+Each record is ``{"instr_id", "step" (1-based), "prompt", "answer", "scan", "split"}`` along the
+shortest-path teacher (as `core.prompting.teacher_prompts.teacher_prompt` builds them), with the
+captions read from an overlay of the corrections. Only instructions whose teacher path shows a
+corrected view are written: the others are unchanged by the corrections.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Iterable, Iterator, Mapping
+
+from core.prompting.template import Panorama, PromptHistory, PromptOptions, answer_text, build_panorama
+from core.world.captions import CaptionOverlay, ViewKey
+from core.world.dataset import Dataset
+from core.world.episodes import Episode
+from core.world.simulator import Simulator
+from core.world.teacher import teacher_choice
+
+EVAL_SPLITS = ("val_seen", "val_unseen", "test")
+_STEP_GUARD = 200
+
+
+def training_splits(dataset: Dataset, allow_eval_splits: bool = False) -> list[str]:
+    """The dataset's splits that may feed training (all of them with ``allow_eval_splits``)."""
+    return [s for s in dataset.splits() if allow_eval_splits or s not in EVAL_SPLITS]
+
+
+def teacher_walk(simulator: Simulator, episode: Episode, options: PromptOptions) -> list[tuple[Panorama, int | None, str]]:
+    """(panorama, teacher choice, viewpoint) of every step of the teacher's path to its stop."""
+    state = simulator.reset(episode, 0)
+    graph = simulator.dataset.graph(episode.scan)
+    walk = []
+    for _ in range(_STEP_GUARD):
+        candidates = simulator.candidates()
+        choice = teacher_choice(graph, state.viewpoint, episode.goal, [c.viewpoint for c in candidates])
+        walk.append((build_panorama(state.view, candidates, options), choice, state.viewpoint))
+        if choice is None:
+            break
+        state = simulator.step(choice)
+    return walk
+
+
+def corrected_demonstrations(dataset: Dataset, overrides: Mapping[ViewKey, str], splits: Iterable[str],
+                             options: PromptOptions = PromptOptions()) -> Iterator[dict[str, Any]]:
+    """Teacher demonstrations of every instruction whose path sees an overridden view."""
+    keys = set(overrides)
+    scans = {key[0] for key in keys}
+    simulator = Simulator(dataset, CaptionOverlay(dataset.captions, overrides))
+    for split in splits:
+        for episode in dataset.episodes(split):
+            if episode.scan not in scans:
+                continue
+            walk = teacher_walk(simulator, episode, options)
+            if not any((episode.scan, viewpoint, p.candidate.view) in keys for panorama, _, viewpoint in walk
+                       for p in panorama.candidates):
+                continue
+            for index, instruction in enumerate(episode.instructions):
+                history = PromptHistory(instruction)
+                for step, (panorama, choice, _) in enumerate(walk, start=1):
+                    answer = answer_text(panorama, choice)
+                    yield {"instr_id": episode.instr_id(index), "step": step, "prompt": history.prompt(panorama),
+                           "answer": answer, "scan": episode.scan, "split": split}
+                    history.commit(panorama, answer)

@@ -1,0 +1,184 @@
+"""Exporting a correction set into a directory that retraining and captioner fixes can consume.
+
+``{out}/records.jsonl``   one self-contained record per corrected decision point (`storage.records`)
+``{out}/train.jsonl``     demonstrations rebuilt with the corrected captions (caption fixes only,
+                          training splits only unless ``allow_eval_splits``; `storage.demonstrations`)
+``{out}/captions/{scan}.json``  corrected caption files in LangNav format (a drop-in replacement)
+``{out}/manifest.json``   counts by type/status/review/split, sha256 and size of every file, versions
+
+Only submitted + accepted items by default (``include_pending`` adds submitted + pending). Every
+path written is checked to lie inside ``out`` (scan names come from the database and are
+untrusted). Files are written to temporary names and renamed into place.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import platform
+from collections import Counter
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+from core.errors import DataError, LangNavError
+from core.prompting.template import PromptOptions
+from core.world.captions import ViewKey
+from core.world.dataset import Dataset
+from core.world.graph import read_json
+from storage.database import Database, head_revision
+from storage.demonstrations import corrected_demonstrations, training_splits
+from storage.provenance import fingerprints
+from storage.records import SCHEMA_VERSION, RecordBuilder, load_groups, write_jsonl
+from storage.schema import DatasetRow
+
+FILES = ("records.jsonl", "train.jsonl", "manifest.json")
+
+
+class ExportError(LangNavError):
+    """An export that cannot be written (unsafe path, non-empty directory, several datasets…)."""
+
+
+def confined(out: Path, relative: str) -> Path:
+    """``out / relative`` if it stays inside ``out``, else an `ExportError`."""
+    parts = Path(relative).parts
+    target = (out / relative).resolve()
+    if Path(relative).is_absolute() or ".." in parts or not target.is_relative_to(out.resolve()):
+        raise ExportError(f"{relative!r}: refusing to write outside the export directory {out}")
+    return target
+
+
+def _dataset_opener(data: Dataset | None) -> Callable[[DatasetRow], Dataset]:
+    def open_row(row: DatasetRow) -> Dataset:
+        if data is not None and fingerprints(data)[0] == row.fingerprint:
+            return data
+        if not Path(row.path).is_dir():
+            raise DataError(row.path, "the dataset these edits were made on is not there; pass --data DIR (an identical copy)")
+        dataset = Dataset(row.path)
+        if fingerprints(dataset)[0] != row.fingerprint:
+            raise DataError(row.path, f"its files changed since the edits were made (fingerprint {row.fingerprint[:12]}…); pass --data with the original copy")
+        return dataset
+    return open_row
+
+
+def _prepare(out: Path, overwrite: bool) -> Path:
+    out = Path(out).expanduser()
+    out.mkdir(parents=True, exist_ok=True)
+    clashes = [name for name in (*FILES, "captions") if (out / name).exists()]
+    if clashes and not overwrite:
+        raise ExportError(f"{out}: already holds {', '.join(clashes)} (choose an empty directory or overwrite)")
+    return out
+
+
+def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool = False, allow_eval_splits: bool = False,
+               data: Dataset | None = None, overwrite: bool = False, options: PromptOptions = PromptOptions(),
+               progress: Callable[[int], None] | None = None) -> dict[str, Any]:
+    """Write the export of ``set_name`` into ``out`` and return its manifest."""
+    out = _prepare(out, overwrite)
+    reviews = ["accepted", "pending"] if include_pending else ["accepted"]
+    counts: dict[str, Counter] = {"edit_type": Counter(), "status": Counter(), "review": Counter(), "split": Counter()}
+    revisions: dict[str, set] = {"template": set(), "captioner": set(), "model": set()}
+    with db.read() as session:
+        groups = load_groups(session, set_name_checked(session, set_name), ["submitted"], reviews)
+        builder = RecordBuilder(session, _dataset_opener(data), db.instance_id, options)
+        overrides: dict[ViewKey, str] = {}
+        dataset_ids = {item["dataset_id"] for g in groups for item in g.items}
+        if len(dataset_ids) > 1:
+            raise ExportError(f"correction set {set_name!r} mixes edits of {len(dataset_ids)} datasets; export one dataset per set")
+
+        def counted() -> Iterator[dict[str, Any]]:
+            for n, record in enumerate(builder.records(set_name, groups), start=1):
+                for key in counts:
+                    counts[key][str(record[key])] += 1
+                revisions["template"].add(record["template_revision"])
+                revisions["captioner"].add(record["captioner_revision"])
+                if record["model"]:
+                    revisions["model"].add(json.dumps(record["model"], sort_keys=True))
+                for item in record["edits"]:
+                    if item["scope"] == "correction":
+                        overrides[(item["scan"], item["viewpoint"], item["view"])] = item["new_text"]
+                if progress:
+                    progress(n)
+                yield record
+
+        n_records = _atomic(confined(out, "records.jsonl"), lambda path: write_jsonl(path, counted()))
+        dataset = builder.dataset(dataset_ids.pop())[1] if dataset_ids else None
+    splits = training_splits(dataset, allow_eval_splits) if dataset else []
+    n_train = _atomic(confined(out, "train.jsonl"),
+                      lambda path: write_jsonl(path, corrected_demonstrations(dataset, overrides, splits, options) if dataset else iter(())))
+    caption_files = write_caption_files(dataset, overrides, out) if dataset else []
+    manifest = {
+        "schema_version": SCHEMA_VERSION, "kind": "langnav-correction-export", "set": set_name,
+        "exported_at": datetime.now(timezone.utc).isoformat(), "source_database": db.instance_id,
+        "filters": {"status": ["submitted"], "review": reviews, "allow_eval_splits": allow_eval_splits, "train_splits": splits},
+        "counts": {"records": n_records, "train_examples": n_train, "caption_files": len(caption_files),
+                   "corrected_views": len(overrides), **{f"by_{k}": dict(sorted(v.items())) for k, v in counts.items()}},
+        "files": {name: _file_entry(out / name) for name in ["records.jsonl", "train.jsonl", *caption_files]},
+        "versions": {"storage_schema": head_revision(), "record_schema": SCHEMA_VERSION, "python": platform.python_version(),
+                     "template_revisions": sorted(revisions["template"] - {None}),
+                     "captioner_revisions": sorted(revisions["captioner"] - {None}),
+                     "models": [json.loads(m) for m in sorted(revisions["model"])]},
+    }
+    _atomic(confined(out, "manifest.json"),
+            lambda path: path.write_text(json.dumps(manifest, indent=1, ensure_ascii=False) + "\n", encoding="utf-8"))
+    return manifest
+
+
+def set_name_checked(session: Any, set_name: str) -> str:
+    from storage.corrections import _set_row
+
+    return _set_row(session, set_name).name
+
+
+def write_caption_files(dataset: Dataset, overrides: dict[ViewKey, str], out: Path) -> list[str]:
+    """``captions/{scan}.json`` for every corrected scan: the base file with the corrected global
+    captions swapped in (everything else kept); returns the relative paths written."""
+    written = []
+    for scan in sorted({key[0] for key in overrides}):
+        relative = f"captions/{scan}.json"
+        target = confined(out, relative)
+        if target.parent != (out / "captions").resolve():
+            raise ExportError(f"scan name {scan!r} is not a plain file name; refusing to write {relative!r}")
+        source = dataset.root / "captions" / f"{scan}.json"
+        data = read_json(source)
+        for (s, viewpoint, view), text in overrides.items():
+            if s != scan:
+                continue
+            try:
+                data[viewpoint][str(view)]["global_cap"] = text
+            except (KeyError, TypeError):
+                raise DataError(source, "the corrected view is not in the base caption file", f"{viewpoint}.{view}") from None
+        target.parent.mkdir(parents=True, exist_ok=True)
+        _atomic(target, lambda path: path.write_text(json.dumps(data, ensure_ascii=False), encoding="utf-8"))
+        written.append(relative)
+    return written
+
+
+def _atomic(target: Path, write: Callable[[Path], Any]) -> Any:
+    temporary = target.with_name(target.name + ".tmp")
+    try:
+        result = write(temporary)
+        temporary.replace(target)
+    finally:
+        temporary.unlink(missing_ok=True)
+    return result
+
+
+def _file_entry(path: Path) -> dict[str, Any]:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return {"sha256": digest.hexdigest(), "bytes": path.stat().st_size}
+
+
+def verify_manifest(out: Path) -> dict[str, Any]:
+    """Re-hash every file listed in ``out/manifest.json``; `DataError` on any mismatch."""
+    manifest_path = Path(out) / "manifest.json"
+    manifest = read_json(manifest_path)
+    for name, entry in manifest.get("files", {}).items():
+        path = confined(Path(out), name)
+        if not path.is_file() or _file_entry(path)["sha256"] != entry["sha256"]:
+            raise DataError(manifest_path, "file missing or its sha256 differs from the manifest", f"files.{name}")
+    return manifest
+

@@ -1,0 +1,240 @@
+"""Importing an export's ``records.jsonl`` into another database (the round trip of `export_set`).
+
+Each record becomes, in the target database: its dataset and model rows, a run (one per source
+run, remembered by ``config.imported_from``), the episode result and the step decision, the edit
+events (appended to the target's chains: parent = the chain's head at import time; texts,
+authors, reasons and times kept verbatim; ``origin`` = source database id + source edit id), the
+correction-set items with their status and review, and the counterfactual result. Importing the
+same file twice adds nothing the second time. Records are validated strictly; a bad one raises
+`DataError` naming the file, the line and the key, and nothing of that record is written.
+"""
+
+from __future__ import annotations
+
+import json
+from datetime import datetime
+from pathlib import Path
+from typing import Any, Callable
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from core.errors import DataError
+from core.world.dataset import Dataset
+from storage.database import Database
+from storage.edits import EditError, chain_head, check_caption, check_name, check_view
+from storage.provenance import ModelInfo, ensure_dataset, ensure_model, fingerprints
+from storage.records import EDIT_TYPES, SCHEMA_VERSION
+from storage.schema import (
+    CORRECTION_CHAIN, CaptionEditRow, CorrectionItemRow, CorrectionSetRow, CounterfactualEditRow, CounterfactualRow,
+    EpisodeResultRow, RunRow, StepDecisionRow, probe_chain,
+)
+
+_REQUIRED = {"schema_version": int, "record_id": str, "set": str, "edit_type": str, "scan": str, "viewpoint": str,
+             "edits": list, "dataset": dict, "candidates": list}
+_EDIT_KEYS = {"id": int, "scan": str, "viewpoint": str, "view": int, "scope": str, "action": str, "old_text": str,
+              "new_text": str, "author": str, "created_at": str, "status": str, "review": str, "updated_at": str}
+_SCOPES = {v: k for k, v in EDIT_TYPES.items()}
+
+
+def _check(path: Path, where: str, data: Any, spec: dict[str, type]) -> None:
+    if not isinstance(data, dict):
+        raise DataError(path, f"expected an object, got {type(data).__name__}", where)
+    for key, kind in spec.items():
+        if key not in data:
+            raise DataError(path, "missing key", f"{where}.{key}")
+        if not isinstance(data[key], kind) or (kind is int and isinstance(data[key], bool)):
+            raise DataError(path, f"expected {kind.__name__}, got {type(data[key]).__name__}", f"{where}.{key}")
+
+
+def read_records(path: Path) -> list[dict[str, Any]]:
+    """Parse and structurally validate every line of a records file."""
+    path = Path(path)
+    records = []
+    with open(path, encoding="utf-8") as handle:
+        for number, line in enumerate(handle, start=1):
+            if not line.strip():
+                continue
+            where = f"line {number}"
+            try:
+                record = json.loads(line)
+            except json.JSONDecodeError as exc:
+                raise DataError(path, f"invalid JSON: {exc.msg}", where) from None
+            _check(path, where, record, _REQUIRED)
+            if record["schema_version"] != SCHEMA_VERSION:
+                raise DataError(path, f"schema version {record['schema_version']} is not {SCHEMA_VERSION}", f"{where}.schema_version")
+            if record["edit_type"] not in _SCOPES:
+                raise DataError(path, f"expected one of {sorted(_SCOPES)}", f"{where}.edit_type")
+            if not record["edits"]:
+                raise DataError(path, "a record needs at least one edit", f"{where}.edits")
+            for i, edit in enumerate(record["edits"]):
+                _check(path, f"{where}.edits[{i}]", edit, _EDIT_KEYS)
+            if record.get("decision") is not None:
+                _check(path, where, record, {"split": str, "instr_id": str, "step": int, "view": int, "decision": dict,
+                                             "episode": dict, "run": dict, "model": dict})
+            records.append(record)
+    return records
+
+
+class Importer:
+    """Writes validated records into ``db`` (one transaction per record)."""
+
+    def __init__(self, db: Database, open_dataset: Callable[[dict[str, Any]], Dataset], set_name: str | None = None):
+        self.db = db
+        self.open_dataset = open_dataset
+        self.set_name = set_name
+
+    def run(self, path: Path, records: list[dict[str, Any]]) -> dict[str, int]:
+        totals = {"records": 0, "edits": 0, "skipped_edits": 0}
+        for number, record in enumerate(records, start=1):
+            try:
+                dataset = self.open_dataset(record["dataset"])
+                added, skipped = self.db.write(lambda session: self._record(session, dataset, record))
+            except DataError:
+                raise
+            except Exception as exc:  # a LangNavError from validation: re-raised with the file's location
+                from core.errors import LangNavError
+
+                if not isinstance(exc, LangNavError):
+                    raise
+                raise DataError(path, str(exc), f"line {number}") from None
+            totals["records"] += 1
+            totals["edits"] += added
+            totals["skipped_edits"] += skipped
+        return totals
+
+    def _record(self, session: Session, dataset: Dataset, record: dict[str, Any]) -> tuple[int, int]:
+        source = record["record_id"].split(":", 1)[0]
+        dataset_id = ensure_dataset(session, dataset).id
+        decision_id = self._decision(session, dataset_id, record) if record.get("decision") else None
+        set_row = self._set(session, self.set_name or record["set"], record["author"])
+        added = skipped = 0
+        edit_ids = []
+        for edit in record["edits"]:
+            origin = edit.get("origin") or f"{source}:{edit['id']}"
+            existing = session.scalar(select(CaptionEditRow).where(CaptionEditRow.origin == origin))
+            if existing is None:
+                existing = self._edit(session, dataset, dataset_id, decision_id, edit, origin)
+                added += 1
+            else:
+                skipped += 1
+            edit_ids.append(existing.id)
+            self._item(session, set_row.id, existing.id, edit)
+        if decision_id is not None and record.get("flipped") is not None:
+            self._counterfactual(session, decision_id, edit_ids, record, added)
+        return added, skipped
+
+    def _decision(self, session: Session, dataset_id: int, record: dict[str, Any]) -> int:
+        run_info, model = record["run"], record["model"]
+        origin = f"{record['record_id'].split(':', 1)[0]}:{run_info['id']}"
+        run = next((r for r in session.scalars(select(RunRow).where(RunRow.dataset_id == dataset_id, RunRow.split == run_info["split"]))
+                    if r.config.get("imported_from") == origin), None)
+        if run is None:
+            model_row = ensure_model(session, ModelInfo(model["name"], model["path"], model["adapter"], model["revision"]))
+            run = RunRow(dataset_id=dataset_id, model_id=model_row.id, split=run_info["split"], decode=run_info["decode"],
+                         template_revision=record["template_revision"], created_at=datetime.fromisoformat(run_info["created_at"]),
+                         config={**json.loads(run_info["config_json"]), "imported_from": origin},
+                         metrics=json.loads(run_info["metrics_json"]))
+            session.add(run)
+            session.flush()
+        episode = session.scalar(select(EpisodeResultRow).where(EpisodeResultRow.run_id == run.id,
+                                                                EpisodeResultRow.instr_id == record["instr_id"]))
+        if episode is None:
+            e = record["episode"]
+            episode = EpisodeResultRow(
+                run_id=run.id, instr_id=record["instr_id"], scan=record["scan"],
+                trajectory=[[p["viewpoint"], p["heading"], p["elevation"]] for p in e["trajectory"]], ne=e["ne"],
+                success=e["success"], oracle_success=e["oracle_success"], spl=e["spl"], tl=e["tl"], ndtw=e["ndtw"],
+                sdtw=e["sdtw"], first_wrong_step=e["first_wrong_step"], n_steps=e["n_steps"])
+            session.add(episode)
+            session.flush()
+        decision = session.scalar(select(StepDecisionRow).where(StepDecisionRow.episode_id == episode.id,
+                                                                StepDecisionRow.step == record["step"]))
+        if decision is None:
+            decision = StepDecisionRow(
+                episode_id=episode.id, step=record["step"], viewpoint=record["viewpoint"], view=record["view"],
+                candidates=[{"viewpoint": c["viewpoint"], "view": c["view"], "direction": c["direction"],
+                             "caption": c["original_caption"]} for c in record["candidates"]],
+                probabilities=record["probabilities_before"], generated_text=record["generated_text_before"],
+                choice=record["choice_before"], teacher_choice=record["teacher_action"]["choice"],
+                answer=record["answer_before"], prompt_hash=record["prompt_hash"],
+                details=json.loads(record["decision"]["details_json"]))
+            session.add(decision)
+            session.flush()
+        return decision.id
+
+    def _edit(self, session: Session, dataset: Dataset, dataset_id: int, decision_id: int | None,
+              edit: dict[str, Any], origin: str) -> CaptionEditRow:
+        check_caption(edit["new_text"], "new_text")
+        check_name(edit["author"], "author")
+        check_view(dataset, edit["scan"], edit["viewpoint"], edit["view"])
+        if edit["scope"] not in ("correction", "probe") or edit["action"] not in ("edit", "undo"):
+            raise EditError(f"edit {edit['id']}: unknown scope/action {edit['scope']!r}/{edit['action']!r}")
+        chain = probe_chain(decision_id) if edit["scope"] == "probe" and decision_id is not None else CORRECTION_CHAIN
+        head = chain_head(session, dataset_id, edit["scan"], edit["viewpoint"], edit["view"], chain)
+        row = CaptionEditRow(dataset_id=dataset_id, scan=edit["scan"], viewpoint=edit["viewpoint"], view=edit["view"],
+                             scope=edit["scope"] if decision_id is not None else "correction", chain=chain,
+                             action=edit["action"], old_text=edit["old_text"], new_text=edit["new_text"], author=edit["author"],
+                             reason=edit.get("reason"), created_at=datetime.fromisoformat(edit["created_at"]),
+                             parent_id=head.id if head else None, decision_id=decision_id, origin=origin)
+        session.add(row)
+        session.flush()
+        return row
+
+    def _set(self, session: Session, name: str, author: str) -> CorrectionSetRow:
+        row = session.scalar(select(CorrectionSetRow).where(CorrectionSetRow.name == name))
+        if row is None:
+            row = CorrectionSetRow(name=check_name(name, "set"), author=author, notes="imported")
+            session.add(row)
+            session.flush()
+        return row
+
+    def _item(self, session: Session, set_id: int, edit_id: int, edit: dict[str, Any]) -> None:
+        item = session.scalar(select(CorrectionItemRow).where(CorrectionItemRow.set_id == set_id, CorrectionItemRow.edit_id == edit_id))
+        if item is None:
+            session.add(CorrectionItemRow(set_id=set_id, edit_id=edit_id, status=edit["status"], review=edit["review"],
+                                          reviewer=edit.get("reviewer"), notes=edit.get("notes") or "",
+                                          updated_at=datetime.fromisoformat(edit["updated_at"])))
+
+    def _counterfactual(self, session: Session, decision_id: int, edit_ids: list[int], record: dict[str, Any], added: int) -> None:
+        if not added:
+            return  # already imported with its edits
+        probabilities = record.get("probabilities_after")
+        rerollout = record.get("rerollout") or {}
+        row = CounterfactualRow(
+            decision_id=decision_id, choice=record.get("choice_after"), probabilities=probabilities,
+            details={"choice": record.get("choice_after"), "imported_from": record["record_id"]},
+            flipped=bool(record.get("flipped")),
+            trajectory=[[p["viewpoint"], p["heading"], p["elevation"]] for p in rerollout["trajectory"]] if rerollout else None,
+            metrics=json.loads(rerollout["metrics_json"]) if rerollout else None)
+        session.add(row)
+        session.flush()
+        session.add_all(CounterfactualEditRow(counterfactual_id=row.id, edit_id=i) for i in sorted(set(edit_ids)))
+
+
+def import_records(db: Database, path: Path, *, data: Dataset | None = None, set_name: str | None = None) -> dict[str, int]:
+    """Import ``records.jsonl`` into ``db``; returns counts (records, edits added, edits skipped).
+
+    The dataset of each record is ``data`` when its fingerprint matches, else the record's
+    dataset path (which must hold byte-identical files).
+    """
+    path = Path(path)
+    records = read_records(path)
+    cache: dict[str, Dataset] = {}
+
+    def open_dataset(info: dict[str, Any]) -> Dataset:
+        fingerprint = info.get("fingerprint", "")
+        if fingerprint not in cache:
+            if data is not None and fingerprints(data)[0] == fingerprint:
+                cache[fingerprint] = data
+            else:
+                root = Path(str(info.get("path", "")))
+                if not root.is_dir():
+                    raise DataError(path, f"dataset {root} not found; pass --data with an identical copy", "dataset.path")
+                dataset = Dataset(root)
+                if fingerprints(dataset)[0] != fingerprint:
+                    raise DataError(path, f"dataset at {root} differs from the one the records were made on", "dataset.fingerprint")
+                cache[fingerprint] = dataset
+        return cache[fingerprint]
+
+    return Importer(db, open_dataset, set_name).run(path, records)
