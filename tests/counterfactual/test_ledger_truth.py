@@ -1,0 +1,80 @@
+"""Blame in a small generated world, scored against its ledger (read back independently)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from core.counterfactual import blame_run, candidate_edits, step_contexts, truth_for
+from core.counterfactual.edits import restore_edits
+from core.eval import run_rollouts
+from core.procgen.world import WorldConfig, build_world
+from core.world import Dataset
+from tests.counterfactual.overlap_decider import OverlapDecider
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory):
+    root = tmp_path_factory.mktemp("world") / "w"
+    build_world(root, WorldConfig(scans=2, train_paths=2, val_seen_paths=1, val_unseen_paths=6, caption_error_rate=0.3))
+    return Dataset(root)
+
+
+def raw_corruptions(dataset: Dataset) -> dict[tuple[str, str, int], dict]:
+    """Every corruption of the world, read straight from the ledger files."""
+    found = {}
+    for path in sorted((dataset.root / "ledger").glob("*.json")):
+        data = json.loads(path.read_text(encoding="utf-8"))
+        for c in data["corruptions"]:
+            found[(data["scan"], c["viewpoint"], int(c["view"]))] = c
+    return found
+
+
+def test_ledger_truth_matches_the_files(world, r2r_dataset):
+    truth = truth_for(world)
+    raw = raw_corruptions(world)
+    assert raw, "a 30% error rate must corrupt some captions"
+    for key, c in list(raw.items())[:50]:
+        found = truth.corruption(key)
+        assert (found.kind, found.true_text, found.corrupted_text) == (c["kind"], c["true_text"], c["corrupted_text"])
+        assert world.captions.caption(*key).global_cap == c["corrupted_text"]  # what the agent sees
+    assert truth_for(r2r_dataset) is None
+
+
+def test_restore_edits_are_exactly_the_corrupted_views(world):
+    truth, raw = truth_for(world), raw_corruptions(world)
+    decider = OverlapDecider()
+    rollouts = run_rollouts(world, world.instructions("val_unseen")[:6], decider)
+    checked = 0
+    for r in rollouts:
+        episode, k = world.episode("val_unseen", r.instr_id)
+        for context in step_contexts(world, episode, k, r):
+            expected = {key: raw[key]["true_text"] for key in context.view_keys() if key in raw}
+            edits = restore_edits(context, truth)
+            assert {e.keys()[0]: e.overrides[0][1] for e in edits} == expected
+            assert all(e.uses_truth for e in edits)
+            assert not any(e.uses_truth for e in candidate_edits(context, None))
+            checked += len(expected)
+    assert checked > 0
+
+
+def test_blame_precision_and_recall_against_the_ledger(world):
+    raw = raw_corruptions(world)
+    decider = OverlapDecider()
+    rollouts = run_rollouts(world, world.instructions("val_unseen"), decider)
+    report = blame_run(world, "val_unseen", rollouts, decider, decider, truth_for(world))
+    blamed = [(b, set(b.blamed)) for b in report.blames]
+    corrupted = [{k for k in b.context.view_keys() if k in raw} for b in report.blames]
+    hits = sum(len(keys & c) for (_, keys), c in zip(blamed, corrupted))
+    ledger = report.summary()["ledger"]
+    assert ledger["hits"] == hits
+    assert ledger["corrupted_views"] == sum(len(c) for c in corrupted)
+    assert ledger["precision"] == pytest.approx(hits / sum(len(k) for _, k in blamed))
+    if ledger["corrupted_views"]:
+        assert ledger["recall"] == pytest.approx(hits / ledger["corrupted_views"])
+    # a restore fix is only ever proposed where the ledger has a corruption
+    for b in report.blames:
+        for o in b.search.outcomes:
+            if o.edit.kind == "restore":
+                assert all(key in raw for key in o.edit.keys())
