@@ -18,7 +18,7 @@ from app.studio.config import StudioConfig
 from app.studio.curation import CURATION_COLUMNS, SET_COLUMNS, build_curation_tab
 from app.studio.errors import shown_as_gr_error
 from app.studio.session import SCOPE_LABELS, Session
-from app.studio.views import STYLE, esc
+from app.studio.views import esc
 from core.eval.browse import OUTCOMES, SORT_COLUMNS, RowFilter
 
 MODEL = "model"  # concurrency id of every handler that runs the policy
@@ -37,7 +37,7 @@ def build_app(config: StudioConfig) -> gr.Blocks:
     with gr.Blocks(title=config.title) as demo:
         session = gr.State(Session())
         slices = gr.BrowserState([], storage_key="langnav-slices")
-        gr.HTML(f"<style>{STYLE}</style><h2>{esc(config.title)}</h2>"
+        gr.HTML(f"<h2>{esc(config.title)}</h2>"
                 f"<p>dataset <code>{esc(config.dataset.root)}</code></p>")
         with gr.Tabs() as tabs:
             with gr.Tab("Browse", id="browse"):

@@ -1,0 +1,133 @@
+"""``langnav studio``: serve the studio web app (http://127.0.0.1:7860 by default).
+
+With no arguments, on a fresh machine: builds the embedded world under ``$LANGNAV_HOME/world``
+(progress shown), loads the shipped default model, evaluates it on the world's ``val_unseen``
+once (stored in ``$LANGNAV_HOME/studio.db``; later launches reuse the run), then serves.
+``--data`` points at any dataset in the R2R layout instead (without images, views show as
+caption cards).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from app.data import DATA
+from app.output import progress
+from app.settings import embedded_world_dir, home_dir
+from core.errors import ConfigError, LangNavError
+from core.world.dataset import Dataset
+
+DEFAULT_SPLIT = "val_unseen"
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("studio", help="serve the studio: browse failures, replay, edit captions, re-run, curate")
+    parser.add_argument("--data", default=None, help=DATA.help + f" [env {DATA.env}]")
+    parser.add_argument("--model", type=Path, default=None, help="a Hugging Face causal LM directory (default: assets/default_model)")
+    parser.add_argument("--adapter", type=Path, default=None, help="a PEFT adapter directory for --model")
+    parser.add_argument("--db", default=None, help="database URL (default sqlite:///$LANGNAV_HOME/studio.db)")
+    parser.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
+    parser.add_argument("--port", type=int, default=7860, help="port (default 7860)")
+    parser.add_argument("--auth", default=None, help="require a login, given as USER:PASS")
+    parser.add_argument("--split", default=None, help=f"split to evaluate on launch (default {DEFAULT_SPLIT}, else the dataset's last split)")
+    parser.add_argument("--limit", type=int, default=None, help="evaluate only the first N instructions of the split")
+    parser.add_argument("--decode", default="greedy", help="greedy (LangNav: generate and parse) or score (most probable option)")
+    parser.set_defaults(func=run)
+
+
+def parse_auth(text: str | None) -> tuple[str, str] | None:
+    """``USER:PASS`` → (user, password); `ConfigError` when either part is missing."""
+    if text is None:
+        return None
+    user, sep, password = text.partition(":")
+    if not sep or not user or not password:
+        raise ConfigError("--auth", "***", "USER:PASS with both parts non-empty")
+    return user, password
+
+
+def resolve_dataset(data: str | None) -> Dataset:
+    """``--data``/``$LANGNAV_DATA``, else the embedded world (built on first use, with progress)."""
+    root = data or DATA.value()
+    if root:
+        return Dataset(root)
+    from core.procgen.world import ensure_default_world
+
+    target = embedded_world_dir()
+    with progress(1, "building the embedded world") as bar:
+        def report(done: int, total: int) -> None:
+            bar.total = total
+            bar.update(done - bar.n)
+
+        path = ensure_default_world(target, progress=report)
+    return Dataset(path)
+
+
+def choose_split(dataset: Dataset, split: str | None) -> str:
+    splits = dataset.splits()
+    if split is not None:
+        if split not in splits:
+            raise ConfigError("--split", split, f"one of the dataset's splits: {', '.join(splits) or 'none'}")
+        return split
+    if DEFAULT_SPLIT in splits:
+        return DEFAULT_SPLIT
+    if not splits:
+        raise LangNavError(f"{dataset.root}: no annotation files (annotations/R2R_<split>.json)")
+    return splits[-1]
+
+
+def image_source(dataset: Dataset) -> Any:
+    """Rendered views for the embedded world, else None (caption cards)."""
+    try:
+        from core.world.images import open_image_source
+    except ImportError:  # the renderer is not part of this installation
+        return None
+    return open_image_source(dataset.root, home_dir() / "cache" / "images")
+
+
+def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
+    """Everything before serving: dataset, database, model, the evaluated run. Returns the
+    `StudioConfig` and the keyword arguments of ``launch``."""
+    if args.limit is not None and args.limit < 1:
+        raise ConfigError("--limit", args.limit, "a positive number of instructions")
+    if not 0 < args.port < 65536:
+        raise ConfigError("--port", args.port, "a port number from 1 to 65535")
+    auth = parse_auth(args.auth)
+    from app.studio import StudioConfig
+    from core.policy.checkpoint import base_fingerprint
+    from core.policy.lm import load_lm_policy
+    from storage.database import open_database
+    from storage.evaluated import ensure_run
+    from storage.provenance import ModelInfo
+
+    dataset = resolve_dataset(args.data)
+    split = choose_split(dataset, args.split)
+    database = open_database(args.db)
+    print(f"studio: loading the model{' ' + str(args.model) if args.model else ' (default)'}", file=sys.stderr)
+    policy = load_lm_policy(args.model, args.adapter, args.decode)
+    model_dir = Path(policy.model_dir or "")
+    model = ModelInfo(model_dir.name or "model", str(model_dir.resolve()), str(args.adapter.resolve()) if args.adapter else "",
+                      base_fingerprint(model_dir))
+    total = len(dataset.instructions(split)[: args.limit])
+    with progress(total, f"evaluating on {split} (once)") as bar:
+        run_id, created = ensure_run(database, dataset, policy, model, split, args.decode, args.limit,
+                                     on_done=lambda _: bar.update(), config={"source": "studio"})
+    print(f"studio: run {run_id} ({'evaluated now' if created else 'reused'}) · database {database.url}", file=sys.stderr)
+    config = StudioConfig(dataset=dataset, database=database, policy_factory=lambda: policy,
+                          images=image_source(dataset), author=auth[0] if auth else "local",
+                          export_dir=home_dir() / "exports")
+    launch = {"server_name": args.host, "server_port": args.port, "auth": auth, "show_error": True}
+    return config, launch
+
+
+def run(args: argparse.Namespace) -> int:
+    from app.studio import build_app
+    from app.studio.launch import launch_kwargs
+
+    config, launch = prepare(args)
+    demo = build_app(config)
+    print(f"studio: serving at http://{args.host}:{args.port}", file=sys.stderr)
+    demo.queue(default_concurrency_limit=4).launch(**launch_kwargs(launch, config.export_dir))
+    return 0

@@ -1,0 +1,53 @@
+"""Evaluate a policy on a split once and keep the run: later calls with the same dataset, model,
+split, decode mode and limit return the stored run instead of evaluating again.
+
+What the studio does on launch ("evaluate the default model on val_unseen once"). The policy is
+any `Policy`; its identity is the `ModelInfo` passed in (checkpoint path, adapter, revision).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+from sqlalchemy import select
+
+from core.eval.rollout import EpisodeRollout, run_rollouts
+from core.eval.results import score_rollouts
+from core.world.dataset import Dataset
+from storage.database import Database
+from storage.provenance import ModelInfo, find_dataset
+from storage.runs import record_run
+from storage.schema import ModelRow, RunRow
+
+
+def find_run(db: Database, dataset: Dataset, model: ModelInfo, split: str, decode: str, limit: int | None) -> int | None:
+    """The newest stored run of exactly this dataset (by content), model identity, split,
+    decode mode and instruction limit, or None."""
+    with db.read() as session:
+        row = find_dataset(session, dataset)
+        if row is None:
+            return None
+        runs = session.scalars(
+            select(RunRow).join(ModelRow, RunRow.model_id == ModelRow.id).where(
+                RunRow.dataset_id == row.id, RunRow.split == split, RunRow.decode == decode,
+                ModelRow.path == model.path, ModelRow.adapter == model.adapter, ModelRow.revision == model.revision,
+            ).order_by(RunRow.id.desc())).all()
+        for run in runs:
+            if (run.config or {}).get("limit") == limit:
+                return run.id
+    return None
+
+
+def ensure_run(db: Database, dataset: Dataset, policy: Any, model: ModelInfo, split: str, decode: str,
+               limit: int | None = None, on_done: Callable[[EpisodeRollout], None] | None = None,
+               config: dict[str, Any] | None = None) -> tuple[int, bool]:
+    """(run id, whether it was evaluated now). Evaluates ``policy`` on the first ``limit``
+    instructions of ``split`` (all when None) only when no matching run is stored."""
+    found = find_run(db, dataset, model, split, decode, limit)
+    if found is not None:
+        return found, False
+    instructions = dataset.instructions(split)[:limit]
+    rollouts = run_rollouts(dataset, instructions, policy, on_done=on_done)
+    metrics, _ = score_rollouts(dataset, split, rollouts)
+    settings = {**(config or {}), "limit": limit}
+    return record_run(db, dataset, model, split, decode, rollouts, metrics, config=settings), True
