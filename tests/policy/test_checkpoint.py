@@ -1,0 +1,135 @@
+"""Loading model and adapter directories: round trip, bad directories, adapters, the default."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from core.errors import LangNavError  # noqa: E402
+from core.policy import lm as lm_module  # noqa: E402
+from core.policy.checkpoint import CheckpointError, base_fingerprint  # noqa: E402
+from core.policy.factory import make_policy  # noqa: E402
+from core.policy.lm import LMPolicy, load_lm_policy  # noqa: E402
+from core.prompting import STOP_ANSWER  # noqa: E402
+from tests import lm_fixtures  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def saved(tmp_path_factory):
+    """The trained tiny model saved in HF format (safetensors + tokenizer.json)."""
+    root = tmp_path_factory.mktemp("model")
+    lm_fixtures.trained().save_pretrained(root, safe_serialization=True)
+    lm_fixtures.tokenizer().save_pretrained(root)
+    return root
+
+
+def _scores(policy, record):
+    return policy.engine.evaluate(record.prompt, [record.answer, STOP_ANSWER]).logps
+
+
+def test_save_load_round_trip_gives_the_same_scores(saved):
+    assert (saved / "model.safetensors").is_file() and (saved / "tokenizer.json").is_file()
+    loaded = load_lm_policy(saved, decode="score")
+    memory = LMPolicy(lm_fixtures.trained(), lm_fixtures.tokenizer())
+    for record in lm_fixtures.records()[:6]:
+        for (a, _), (b, _) in zip(_scores(loaded, record), _scores(memory, record)):
+            assert a == pytest.approx(b, abs=1e-5)
+    assert loaded.describe()["decode"] == "score" and loaded.describe()["context"] == 4096
+
+
+def _copy_without(saved, tmp_path, *names):
+    target = tmp_path / "broken"
+    shutil.copytree(saved, target)
+    for name in names:
+        (target / name).unlink()
+    return target
+
+
+def test_missing_weights_tokenizer_or_config_are_clear_errors(saved, tmp_path):
+    with pytest.raises(CheckpointError, match="model directory not found"):
+        load_lm_policy(tmp_path / "nowhere")
+    no_weights = _copy_without(saved, tmp_path, "model.safetensors")
+    with pytest.raises(CheckpointError, match="no weights"):
+        load_lm_policy(no_weights)
+    shutil.rmtree(no_weights)
+    no_tokenizer = _copy_without(saved, tmp_path, "tokenizer.json")
+    with pytest.raises(CheckpointError, match="no tokenizer"):
+        load_lm_policy(no_tokenizer)
+    shutil.rmtree(no_tokenizer)
+    with pytest.raises(CheckpointError, match="no config.json"):
+        load_lm_policy(_copy_without(saved, tmp_path, "config.json"))
+
+
+def test_pickle_only_checkpoint_is_refused_with_the_conversion_recipe(saved, tmp_path):
+    target = _copy_without(saved, tmp_path, "model.safetensors")
+    torch.save(lm_fixtures.trained().state_dict(), target / "pytorch_model.bin")
+    with pytest.raises(CheckpointError, match=r"only pickle weights \(pytorch_model.bin\).*safe_serialization=True"):
+        load_lm_policy(target)
+
+
+def _adapter(base_model, out, seed=0):
+    """A LoRA adapter with non-zero (random) weights so that it changes the model."""
+    from peft import LoraConfig, get_peft_model
+
+    torch.manual_seed(seed)
+    peft_model = get_peft_model(base_model, LoraConfig(r=4, lora_alpha=8, target_modules="all-linear", task_type="CAUSAL_LM"))
+    with torch.no_grad():
+        for name, parameter in peft_model.named_parameters():
+            if "lora_B" in name:
+                parameter.normal_(0, 0.2)
+    peft_model.save_pretrained(out)
+    return peft_model
+
+
+def test_adapter_loads_onto_its_base_and_changes_the_scores(saved, tmp_path):
+    from transformers import AutoModelForCausalLM
+
+    reference = _adapter(AutoModelForCausalLM.from_pretrained(saved), tmp_path / "adapter").eval()
+    adapted = load_lm_policy(saved, tmp_path / "adapter")
+    plain = load_lm_policy(saved)
+    record = lm_fixtures.records()[3]
+    with_adapter, without = _scores(adapted, record), _scores(plain, record)
+    assert abs(with_adapter[0][0] - without[0][0]) > 1e-3
+    expected = LMPolicy(reference, lm_fixtures.tokenizer()).engine.evaluate(record.prompt, [record.answer, STOP_ANSWER]).logps
+    for (a, _), (b, _) in zip(with_adapter, expected):
+        assert a == pytest.approx(b, abs=1e-4)
+
+
+def test_adapter_for_another_base_is_refused(saved, tmp_path):
+    other = lm_fixtures.untrained(seed=5, preset="small")  # hidden 128, not 32: shapes differ
+    _adapter(other, tmp_path / "foreign")
+    with pytest.raises(CheckpointError, match="adapter does not fit the base model"):
+        load_lm_policy(saved, tmp_path / "foreign")
+    with pytest.raises(CheckpointError, match="no adapter_config.json"):
+        load_lm_policy(saved, tmp_path)
+    # same shapes, but our manifest says it was trained on other weights
+    from transformers import AutoModelForCausalLM
+
+    _adapter(AutoModelForCausalLM.from_pretrained(saved), tmp_path / "stale")
+    (tmp_path / "stale" / "manifest.json").write_text(json.dumps({"base_fingerprint": "0" * 64}))
+    with pytest.raises(CheckpointError, match="trained for another base model"):
+        load_lm_policy(saved, tmp_path / "stale")
+    (tmp_path / "stale" / "manifest.json").write_text(json.dumps({"base_fingerprint": base_fingerprint(saved)}))
+    assert load_lm_policy(saved, tmp_path / "stale").name == "lm"
+
+
+def test_default_model_dir_missing_says_how_to_train_it(monkeypatch, tmp_path):
+    monkeypatch.setattr(lm_module, "default_model_dir", lambda: tmp_path / "default_model")
+    with pytest.raises(LangNavError, match="no default model at .*langnav train"):
+        load_lm_policy()
+    with pytest.raises(LangNavError, match="no default model"):
+        make_policy("lm", dataset=None)
+
+
+def test_factory_builds_lm_and_rejects_lm_options_for_baselines(saved):
+    dataset = lm_fixtures.world().dataset()
+    assert make_policy("lm", dataset, model_dir=saved, decode="score").decode == "score"
+    assert make_policy("random", dataset).name == "random"
+    with pytest.raises(LangNavError, match="apply to --policy lm only"):
+        make_policy("shortest", dataset, model_dir=saved)
+    with pytest.raises(LangNavError, match="decode='beam'"):
+        make_policy("lm", dataset, model_dir=saved, decode="beam")

@@ -1,0 +1,167 @@
+"""The KV-cached decision engine against plain full-sequence forward passes and HF `generate`.
+
+Models: tiny `LlamaForCausalLM`s built from a config with a tokenizer trained in-process
+(tests/lm_fixtures.py); prompts: the exact LangNav prompts of the synthetic world.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from core.policy.engine import ContextError, DecisionEngine  # noqa: E402
+from core.policy.lm import LMPolicy  # noqa: E402
+from core.prompting import STOP_ANSWER  # noqa: E402
+from tests import lm_fixtures  # noqa: E402
+
+TOLERANCE = 1e-4
+
+
+def plain_logp(model, engine, prompt_ids, answer):
+    """Sum log p(answer + EOS | prompt) from one uncached forward pass over prompt + answer."""
+    continuation = engine.answer_ids(answer)
+    with torch.no_grad():
+        logits = model(input_ids=torch.tensor([list(prompt_ids) + continuation])).logits[0]
+    logp = torch.log_softmax(logits.float(), dim=-1)
+    start = len(prompt_ids) - 1
+    return sum(float(logp[start + j, t]) for j, t in enumerate(continuation)), len(continuation)
+
+
+def plain_greedy(model, tokenizer, prompt_ids, max_new_tokens=100):
+    """HF greedy generation, cut like the engine: at EOS or after the first newline."""
+    with torch.no_grad():
+        out = model.generate(torch.tensor([list(prompt_ids)]), max_new_tokens=max_new_tokens, do_sample=False,
+                             eos_token_id=tokenizer.eos_token_id, pad_token_id=tokenizer.pad_token_id)
+    tokens = out[0, len(prompt_ids):].tolist()
+    kept = []
+    for token in tokens:
+        if token == tokenizer.eos_token_id:
+            break
+        kept.append(token)
+        if "\n" in tokenizer.decode([token]):
+            break
+    return tokenizer.decode(kept, skip_special_tokens=True)
+
+
+def episode_prompts():
+    """The step prompts (and answers offered) of every teacher demonstration, grouped by instr."""
+    groups = {}
+    for record in lm_fixtures.records():
+        groups.setdefault(record.instr_id, []).append(record)
+    return list(groups.values())
+
+
+ANSWERS = ["a hallway with a door", "a view 12", "a view", "a hallway with a door", "e view 15", STOP_ANSWER]
+
+
+@pytest.mark.parametrize("which", ["untrained", "trained"])
+def test_scores_equal_plain_forward_passes_across_the_steps_of_episodes(which):
+    model = lm_fixtures.untrained(seed=1) if which == "untrained" else lm_fixtures.trained()
+    tokenizer = lm_fixtures.tokenizer()
+    engine = DecisionEngine(model, tokenizer)
+    for run in episode_prompts()[:4]:
+        for record in run:
+            result = engine.evaluate(record.prompt, ANSWERS + [record.answer])
+            ids = engine.encode_prompt(record.prompt)
+            for answer, (logp, n) in zip(ANSWERS + [record.answer], result.logps):
+                expected, count = plain_logp(model, engine, ids, answer)
+                assert n == count
+                assert abs(logp - expected) < TOLERANCE, (answer, logp, expected)
+            assert result.greedy_text == plain_greedy(model, tokenizer, ids)
+
+
+def test_each_step_computes_only_its_new_tokens():
+    engine = DecisionEngine(lm_fixtures.untrained(), lm_fixtures.tokenizer())
+    run = max(episode_prompts(), key=len)
+    assert len(run) >= 3
+    previous = None
+    for record in run:
+        result = engine.evaluate(record.prompt, [record.answer, STOP_ANSWER], greedy=False)
+        ids = engine.encode_prompt(record.prompt)
+        if previous is None:
+            assert result.computed_tokens == len(ids)
+        else:
+            shared = next(i for i, (a, b) in enumerate(zip(previous + [None], ids)) if a != b)
+            assert shared == len(previous)  # the prompt only grew
+            assert result.computed_tokens == len(ids) - len(previous)
+        previous = ids
+
+
+def test_redecision_after_an_edit_recomputes_from_the_first_changed_token():
+    model, tokenizer = lm_fixtures.untrained(seed=2), lm_fixtures.tokenizer()
+    engine = DecisionEngine(model, tokenizer)
+    record = max(episode_prompts(), key=len)[-1]
+    engine.evaluate(record.prompt, [STOP_ANSWER])
+    original = engine.encode_prompt(record.prompt)
+    cut = record.prompt.index("### Trajectory:") + 30
+    edited = record.prompt[:cut] + "a freshly edited caption" + record.prompt[cut:]
+    result = engine.evaluate(edited, [record.answer, STOP_ANSWER])
+    ids = engine.encode_prompt(edited)
+    first_change = next(i for i, (a, b) in enumerate(zip(original, ids)) if a != b)
+    assert result.computed_tokens == len(ids) - first_change
+    for answer, (logp, _) in zip([record.answer, STOP_ANSWER], result.logps):
+        assert abs(logp - plain_logp(model, engine, ids, answer)[0]) < TOLERANCE
+    # deciding the very same prompt again reuses everything but the last token
+    assert engine.evaluate(edited, [STOP_ANSWER]).computed_tokens == 1
+
+
+def test_truncation_rule_keeps_head_and_recent_tokens_and_is_reported():
+    tokenizer = lm_fixtures.tokenizer()
+    record = max(episode_prompts(), key=len)[-1]
+    model = lm_fixtures.untrained(seed=3)
+    full = DecisionEngine(model, tokenizer).encode_prompt(record.prompt)
+    head = len(DecisionEngine(model, tokenizer).encode_prompt(record.prompt[: record.prompt.index("### Trajectory:\n") + 16]))
+    context = len(full) + 20 - 60  # 60 tokens too many with a 20-token reserve
+    model.config.max_position_embeddings = context
+    engine = DecisionEngine(model, tokenizer, max_new_tokens=20)
+    result = engine.evaluate(record.prompt, [STOP_ANSWER])
+    assert result.truncated_tokens == 60
+    kept = full[:head] + full[head + 60:]
+    assert result.prompt_tokens == len(kept) == context - 20
+    assert abs(result.logps[0][0] - plain_logp(model, engine, kept, STOP_ANSWER)[0]) < TOLERANCE
+    decision = LMPolicy(model, tokenizer, max_new_tokens=20).decide(record.prompt, _panorama_of(record))
+    assert decision.truncated_tokens == 60 and decision.as_dict()["truncated_tokens"] == 60
+    model.config.max_position_embeddings = head + 10
+    with pytest.raises(ContextError, match="does not fit the model's context"):
+        DecisionEngine(model, tokenizer, max_new_tokens=20).evaluate(record.prompt, [STOP_ANSWER])
+
+
+def _panorama_of(record):
+    """The panorama of a demonstration step, rebuilt by following the teacher."""
+    from core.prompting.teacher_prompts import teacher_prompt  # noqa: F401 (same rules as demos)
+    from core.prompting.template import build_panorama
+    from core.world import Simulator
+    from core.world.teacher import teacher_choice
+
+    dataset = lm_fixtures.world().dataset()
+    episode, k = dataset.episode(record.split, record.instr_id)
+    simulator = Simulator(dataset)
+    state = simulator.reset(episode, k)
+    for _ in range(record.step - 1):
+        candidates = simulator.candidates()
+        state = simulator.step(teacher_choice(dataset.graph(episode.scan), state.viewpoint, episode.goal,
+                                              [c.viewpoint for c in candidates]))
+    return build_panorama(state.view, simulator.candidates())
+
+
+def test_decision_readings_probabilities_and_json():
+    policy = LMPolicy(lm_fixtures.trained(), lm_fixtures.tokenizer(), decode="score")
+    for run in episode_prompts():
+        for record in run:
+            panorama = _panorama_of(record)
+            decision = policy.decide(record.prompt, panorama)
+            assert len(decision.scores) == len(panorama.candidates) + 1
+            assert [s.index for s in decision.scores] == list(range(len(panorama.candidates))) + [None]
+            assert decision.scores[-1].answer == STOP_ANSWER
+            assert abs(sum(s.probability for s in decision.scores) - 1) < 1e-9
+            best = max(decision.scores, key=lambda s: s.logp_sum)
+            assert decision.scored_choice == best.index == decision.choice
+            assert decision.margin == pytest.approx(best.probability - decision.runner_up.probability)
+            for s in decision.scores:
+                assert s.logp_mean == pytest.approx(s.logp_sum / s.n_tokens)
+            greedy = policy.decide(record.prompt, panorama, mode="greedy")
+            assert greedy.choice == greedy.greedy_parse.candidate
+            json.dumps(decision.as_dict())
