@@ -1,0 +1,72 @@
+"""``langnav blame``: caption blame over every failure of a stored run; results stored."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any, Mapping
+
+from app.output import emit, progress
+from app.run_inputs import add_run_arguments, load_policy, open_run, parse_rule_arguments
+from core.counterfactual import EDIT_KINDS, NEUTRAL_CAPTION, blame_run, truth_for
+from core.errors import ConfigError
+from storage import open_database, record_blame
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("blame", help="blame captions for every failure of a run (occlusion, flip search, re-rollout)")
+    add_run_arguments(parser)
+    parser.add_argument("--kinds", default=",".join(EDIT_KINDS),
+                        help=f"edit kinds the flip search tries, comma-separated (default {','.join(EDIT_KINDS)})")
+    parser.add_argument("--neutral", default=NEUTRAL_CAPTION, help=f"the neutral caption (default {NEUTRAL_CAPTION!r})")
+    parser.set_defaults(func=run)
+
+
+def _kinds(text: str) -> list[str]:
+    kinds = [k.strip() for k in text.split(",") if k.strip()]
+    unknown = sorted(set(kinds) - set(EDIT_KINDS))
+    if not kinds or unknown:
+        raise ConfigError("--kinds", text, f"a comma-separated subset of {','.join(EDIT_KINDS)}")
+    return kinds
+
+
+def run(args: argparse.Namespace) -> int:
+    rules = parse_rule_arguments(args)
+    kinds = _kinds(args.kinds)
+    db = open_database(args.db)
+    try:
+        inputs = open_run(db, args, need_failures=True)
+        policy = load_policy(inputs.source, args)
+        failures = inputs.failures()[: args.limit]
+        with progress(len(failures), f"blame run {args.run}") as bar:
+            report = blame_run(inputs.dataset, inputs.split, failures, policy, policy, truth_for(inputs.dataset),
+                               rules, kinds=kinds, neutral=args.neutral, on_done=lambda _: bar.update())
+        summary = report.summary()
+        config = {"rules": [r.text for r in rules], "kinds": kinds, "neutral": args.neutral, "limit": args.limit,
+                  "model": str(args.model or inputs.source.model_path), "adapter": str(args.adapter or inputs.source.adapter)}
+        report_id = record_blame(db, args.run, summary, [b.as_dict() for b in report.blames], config)
+    finally:
+        db.close()
+    payload = {"run": args.run, "report": report_id, "summary": summary, "skipped": report.skipped}
+    emit(payload, args.json, summary_text(args.run, report_id, summary))
+    return 0
+
+
+def _share(value: Any) -> str:
+    return "n/a" if value is None else f"{100 * value:.1f}%"
+
+
+def summary_text(run: int, report_id: int, summary: Mapping[str, Any]) -> str:
+    """The blame summary for people."""
+    lines = [f"blame of run {run} (report {report_id}): {summary['blamed']} of {summary['failures']} failure(s) blamed",
+             f"  fixable by one caption edit at the first wrong step: {summary['fixable']} ({_share(summary['fixable_share'])})"
+             f"; without ground truth: {summary['fixable_without_truth']} ({_share(summary['fixable_without_truth_share'])})",
+             f"  re-rollout with the edit succeeds: {summary['rerollout_success']} ({_share(summary['rerollout_success_share'])})",
+             f"  edits tried: {summary['edits_tried']}; fixes by kind: {summary['fix_kinds'] or 'none'}",
+             "  most blamed words: " + (", ".join(f"{w} ({n})" for w, n in summary["top_words"]) or "none"),
+             "  most blamed rooms: " + (", ".join(f"{w} ({n})" for w, n in summary["top_rooms"]) or "none")]
+    ledger = summary.get("ledger")
+    if ledger:
+        lines.append(f"  ledger: precision {_share(ledger['precision'])}, recall {_share(ledger['recall'])} "
+                     f"({ledger['hits']} of {ledger['blamed_views']} blamed view(s) truly corrupted; "
+                     f"{ledger['corrupted_views']} corrupted view(s) at first wrong steps)")
+    return "\n".join(lines)

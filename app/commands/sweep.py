@@ -1,0 +1,53 @@
+"""``langnav sweep``: apply a rule set to every caption of a stored run; flips and metric changes per slice."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any, Mapping
+
+from app.output import emit, progress
+from app.run_inputs import add_run_arguments, load_policy, open_run, parse_rule_arguments
+from core.counterfactual import sweep_run
+from core.errors import ConfigError
+from storage import open_database, record_sweep
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("sweep", help="apply caption rewrite rules to a whole run: flips and metric changes per slice")
+    add_run_arguments(parser)
+    parser.add_argument("--no-rerollout", action="store_true", help="only count flipped decisions (no new rollouts)")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    rules = parse_rule_arguments(args)
+    if not rules:
+        raise ConfigError("--rule", None, "at least one rule, e.g. --rule 'hallway -> staircase' or --rule drop-details")
+    db = open_database(args.db)
+    try:
+        inputs = open_run(db, args)
+        policy = load_policy(inputs.source, args)
+        rollouts = inputs.rollouts[: args.limit]
+        with progress(len(rollouts), f"sweep run {args.run}") as bar:
+            report = sweep_run(inputs.dataset, inputs.split, rollouts, policy, rules,
+                               None if args.no_rerollout else policy, on_done=lambda _: bar.update())
+        data = report.as_dict()
+        sweep_id = record_sweep(db, args.run, data["rules"], data["slices"], data["episodes"])
+    finally:
+        db.close()
+    emit({"run": args.run, "sweep": sweep_id, "rules": data["rules"], "slices": data["slices"]}, args.json,
+         slices_text(args.run, sweep_id, data["rules"], data["slices"]))
+    return 0
+
+
+def slices_text(run: int, sweep_id: int, rules: list[str], slices: Mapping[str, Mapping[str, Any]]) -> str:
+    """One line per slice: episodes, flipped decisions, SR/SPL before → after."""
+    lines = [f"sweep {sweep_id} of run {run} with rules: {'; '.join(rules)}",
+             f"{'slice':<28} {'episodes':>8} {'flips':>11} {'SR before':>9} {'SR after':>9} {'SPL Δ':>7}"]
+    for label, s in slices.items():
+        before, after = s["before"], s.get("after")
+        rate = f"{s['flips']}/{s['decisions']}"
+        sr_after = f"{100 * after['sr']:.1f}" if after else "-"
+        spl = f"{100 * s['change']['spl']:+.1f}" if after else "-"
+        lines.append(f"{label:<28} {s['episodes']:>8} {rate:>11} {100 * before.get('sr', 0):>9.1f} {sr_after:>9} {spl:>7}")
+    return "\n".join(lines)

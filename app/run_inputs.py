@@ -1,0 +1,83 @@
+"""What the counterfactual commands work on: a stored run, its dataset, rollouts and model.
+
+Everything that can be wrong with the input is checked before the model is loaded and before
+anything is written: an unknown run, a dataset other than the run's, malformed rules, a run
+without failures, a run of a policy that cannot re-decide (a baseline).
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from core.counterfactual import NoFailuresError, Rule, failed_rollouts, parse_rules, read_rules
+from core.errors import ConfigError, LangNavError
+from core.eval.rollout import EpisodeRollout
+from core.world import Dataset
+from storage import Database, RunSource, check_run_dataset, run_rollouts, run_source
+
+BASELINE_NAMES = ("random", "shortest")
+
+
+def add_run_arguments(parser: argparse.ArgumentParser, rules: bool = True) -> None:
+    parser.add_argument("--run", type=int, required=True, help="id of a stored run (see the studio's run list)")
+    parser.add_argument("--db", default=None, help="SQLAlchemy database URL (default sqlite:///$LANGNAV_HOME/studio.db)")
+    parser.add_argument("--data", default=None, help="the run's dataset directory, if it moved since the run")
+    parser.add_argument("--model", type=Path, default=None, help="model directory (default: the run's model)")
+    parser.add_argument("--adapter", type=Path, default=None, help="PEFT adapter directory (default: the run's adapter)")
+    parser.add_argument("--limit", type=int, default=None, help="only the first N episodes (failures for blame)")
+    if rules:
+        parser.add_argument("--rule", action="append", default=[], metavar="RULE",
+                            help="a rewrite rule: 'OLD -> NEW', 'drop-details' or 'truncate' (repeatable)")
+        parser.add_argument("--rules", type=Path, default=None, help="a file of rules, one per line (# comments)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def parse_rule_arguments(args: argparse.Namespace) -> list[Rule]:
+    """Rules from ``--rule`` and ``--rules`` (a `RuleError` names the bad one)."""
+    rules = parse_rules(args.rule)
+    if args.rules is not None:
+        rules += read_rules(args.rules)
+    return rules
+
+
+@dataclass
+class RunInputs:
+    source: RunSource
+    dataset: Dataset
+    rollouts: list[EpisodeRollout]
+
+    @property
+    def split(self) -> str:
+        return self.source.split
+
+    def failures(self) -> list[EpisodeRollout]:
+        return failed_rollouts(self.dataset, self.split, self.rollouts)
+
+
+def open_run(db: Database, args: argparse.Namespace, need_failures: bool = False) -> RunInputs:
+    """The run's provenance, its dataset (checked to be the run's) and its stored rollouts."""
+    if args.limit is not None and args.limit < 1:
+        raise ConfigError("--limit", args.limit, "a positive number of episodes")
+    source = run_source(db, args.run)
+    dataset = Dataset(args.data or source.dataset_path)
+    check_run_dataset(db, args.run, dataset)
+    inputs = RunInputs(source, dataset, run_rollouts(db, args.run))
+    if need_failures and not inputs.failures():
+        raise NoFailuresError(f"run {args.run} has no failed episode among its {len(inputs.rollouts)}: nothing to blame")
+    return inputs
+
+
+def load_policy(source: RunSource, args: argparse.Namespace) -> Any:
+    """The run's LM policy (or ``--model``/``--adapter``), decoding as the run did."""
+    from core.policy.lm import load_lm_policy
+
+    model = args.model or source.model_path
+    if args.model is None and (source.model_path in BASELINE_NAMES or not Path(source.model_path).is_dir()):
+        raise LangNavError(f"run {source.run_id} was made by {source.model_path!r}, which cannot re-decide a step; "
+                           "pass --model DIR (a causal LM directory) or blame an LM run")
+    adapter = args.adapter or (source.adapter or None)
+    decode = source.decode if source.decode in ("greedy", "score") else "greedy"
+    return load_lm_policy(model, adapter, decode=decode)
