@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from app.data import add_data_arguments, open_dataset
@@ -33,10 +34,13 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--limit", args.limit, "a positive number of instructions")
     if args.max_steps < 1:
         raise ConfigError("--max-steps", args.max_steps, "at least 1")
+    if args.out is not None and args.out.is_dir():
+        raise ConfigError("--out", str(args.out), "a results file path, not a directory")
     dataset = open_dataset(args)
     instructions = dataset.instructions(args.split)[: args.limit]
     policy = make_policy(args.policy, dataset, args.seed, args.model, args.adapter, args.decode)
-    with progress(len(instructions), f"eval {policy.name}") as bar:
+    # the bar only on a terminal: a log or a pipe then gets just the result or one error line
+    with progress(len(instructions), f"eval {policy.name}", enabled=sys.stderr.isatty()) as bar:
         rollouts = run_rollouts(dataset, instructions, policy, max_steps=args.max_steps, on_done=lambda _: bar.update())
     metrics, _ = score_rollouts(dataset, args.split, rollouts)
     if args.out:
