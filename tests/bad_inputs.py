@@ -145,6 +145,8 @@ CASES = [
              CAPTIONS, ": c: ", ("missing viewpoint",)),
     BadInput("caption file missing a view", _edit(CAPTIONS, lambda caps: caps["b"].pop("7")), _first_caption, _prompt,
              CAPTIONS, "b.7", ("missing view", "views 0..35")),
+    BadInput("caption file missing a view (met during eval)", _edit(CAPTIONS, lambda caps: caps["b"].pop("7")),
+             _first_caption, _eval, CAPTIONS, "b.7", ("missing view",)),
     BadInput("caption without global_cap", _edit(CAPTIONS, lambda caps: caps["e"]["3"].pop("global_cap")),
              _first_caption, _prompt, CAPTIONS, "e.3.global_cap", ("string global_cap",)),
     BadInput("unknown instr_id (no such path)", lambda w: None,

@@ -45,3 +45,18 @@ def test_no_dataset_is_a_clear_error(tmp_path, capsys, monkeypatch):
     monkeypatch.delenv("LANGNAV_DATA", raising=False)
     code, _, err = run_cli(["eval", "--split", "val_seen"], capsys)
     assert code == 2 and err.startswith("error: no dataset: pass --data DIR") and err.count("\n") == 1
+
+
+def test_out_must_not_be_a_directory(synthetic_world, capsys):
+    code, out, err = run_cli(["eval", "--data", str(synthetic_world.root), "--out", str(synthetic_world.root)], capsys)
+    assert code == 2 and out == "" and err.startswith("error: --out=") and "not a directory" in err
+
+
+def test_max_steps_caps_cli_rollouts(synthetic_world, capsys, tmp_path):
+    import json
+
+    out = tmp_path / "r.json"
+    code, stdout, _ = run_cli(["eval", "--data", str(synthetic_world.root), "--policy", "random", "--seed", "1",
+                               "--max-steps", "1", "--out", str(out), "--json"], capsys)
+    assert code == 0 and json.loads(stdout)["metrics"]["count"] == 6
+    assert all(len(e["trajectory"]) <= 2 and len(e["steps"]) == 1 for e in json.loads(out.read_text()))
