@@ -1,0 +1,72 @@
+"""Concurrent writers and a killed writer on one SQLite file (real processes, real files)."""
+
+from __future__ import annotations
+
+import multiprocessing
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from sqlalchemy import func, select
+
+from storage import open_database
+from storage.schema import CaptionEditRow
+from tests.storage.writers import write_many
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.slow
+def test_four_processes_500_edits_each_all_rows_present(tmp_path, synthetic_world):
+    url = f"sqlite:///{tmp_path / 'studio.db'}"
+    open_database(url).close()  # schema in place before the writers race
+    context = multiprocessing.get_context("spawn")
+    with context.Pool(4) as pool:
+        results = pool.starmap(write_many, [(url, str(synthetic_world.root), w, 500) for w in range(4)])
+    ids = [i for worker in results for i in worker]
+    assert len(ids) == len(set(ids)) == 2000  # every call returned its own committed event (no error surfaced)
+    db = open_database(url)
+    with db.read() as session:
+        assert session.scalar(select(func.count()).select_from(CaptionEditRow)) == 2000
+        per_author = dict(session.execute(select(CaptionEditRow.author, func.count()).group_by(CaptionEditRow.author)).all())
+        assert per_author == {f"worker-{w}": 500 for w in range(4)}
+        # every chain is a line: each worker's view has 500/36 edits linked parent to child
+        rows = session.execute(select(CaptionEditRow.id, CaptionEditRow.parent_id, CaptionEditRow.new_text)
+                               .where(CaptionEditRow.viewpoint == "b", CaptionEditRow.view == 0).order_by(CaptionEditRow.id)).all()
+    assert [r.parent_id for r in rows] == [None] + [r.id for r in rows[:-1]]
+    assert rows[-1].new_text == f"worker 1 edit {36 * (len(rows) - 1)}"
+
+
+def test_writer_killed_mid_transaction_loses_nothing_committed(tmp_path, synthetic_world):
+    url = f"sqlite:///{tmp_path / 'studio.db'}"
+    open_database(url).close()
+    child = subprocess.Popen([sys.executable, "-m", "tests.storage.writers", "hold", url, str(synthetic_world.root), "25"],
+                             cwd=REPO, stdout=subprocess.PIPE, text=True)
+    committed = []
+    try:
+        for line in child.stdout:
+            if line.strip() == "HOLDING":
+                break
+            committed.append(int(line))
+        assert len(committed) == 25
+        child.send_signal(signal.SIGKILL)
+        child.wait(timeout=30)
+    finally:
+        if child.poll() is None:
+            child.kill()
+    assert child.returncode == -signal.SIGKILL
+    db = open_database(url)
+    with db.engine.connect() as connection:
+        assert connection.exec_driver_sql("PRAGMA integrity_check").scalar() == "ok"
+    with db.read() as session:
+        stored = session.scalars(select(CaptionEditRow.id).order_by(CaptionEditRow.id)).all()
+        texts = session.scalars(select(CaptionEditRow.new_text)).all()
+    assert stored == committed
+    assert "uncommitted" not in texts
+    from storage import record_edit
+
+    event = record_edit(db, synthetic_world.dataset(), "synth01", "e", 0, "after the crash", scope="correction",
+                        author="next", parent_id=committed[-1])  # the killed writer's lock is gone
+    assert event.old_text == "committed 24"

@@ -1,0 +1,67 @@
+"""Opening databases: migrations on open, schema = models, SQLite settings, bad URLs."""
+
+from __future__ import annotations
+
+import pytest
+from alembic.autogenerate import compare_metadata
+from alembic.runtime.migration import MigrationContext
+from sqlalchemy import inspect
+
+import storage  # noqa: F401  (registers every model module's tables)
+from core.errors import ConfigError
+from storage import StorageError, open_database
+from storage.database import current_revision, default_url, head_revision
+from storage.schema import Base
+
+
+def test_open_applies_every_named_revision(db):
+    assert head_revision() and current_revision(db) == head_revision()
+    tables = set(inspect(db.engine).get_table_names())
+    assert {"datasets", "models", "runs", "episode_results", "step_decisions", "caption_edits",
+            "counterfactual_results", "counterfactual_edits", "correction_sets", "correction_items",
+            "alembic_version"} <= tables
+
+
+def test_migrated_schema_matches_the_models(db):
+    with db.engine.connect() as connection:
+        diff = compare_metadata(MigrationContext.configure(connection, opts={"compare_type": False}), Base.metadata)
+    assert diff == []
+
+
+def test_reopen_is_a_no_op_and_keeps_the_instance_id(db_url):
+    first = open_database(db_url)
+    instance = first.instance_id
+    first.close()
+    again = open_database(db_url)
+    assert again.instance_id == instance and len(instance) == 32
+    again.close()
+
+
+def test_sqlite_runs_wal_with_foreign_keys_and_busy_timeout(tmp_path):
+    db = open_database(f"sqlite:///{tmp_path / 'x.db'}")
+    with db.engine.connect() as connection:
+        assert connection.exec_driver_sql("PRAGMA journal_mode").scalar() == "wal"
+        assert connection.exec_driver_sql("PRAGMA foreign_keys").scalar() == 1
+        assert connection.exec_driver_sql("PRAGMA busy_timeout").scalar() >= 5000
+        assert connection.exec_driver_sql("PRAGMA synchronous").scalar() == 2  # FULL
+    db.close()
+
+
+def test_default_database_lives_under_langnav_home(tmp_path, monkeypatch):
+    monkeypatch.setenv("LANGNAV_HOME", str(tmp_path / "home"))
+    assert default_url() == f"sqlite:///{tmp_path / 'home' / 'studio.db'}"
+    db = open_database()
+    assert (tmp_path / "home" / "studio.db").is_file()
+    db.close()
+
+
+def test_a_malformed_url_names_the_setting():
+    with pytest.raises(ConfigError, match="--db"):
+        open_database("not a url")
+
+
+def test_an_unreachable_database_is_a_clear_error(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with pytest.raises(StorageError, match="cannot open"):
+        open_database(f"sqlite:///{blocker}/inside/studio.db")

@@ -1,0 +1,150 @@
+"""The append-only caption-edit log: chains, stale parents, undo, scopes, bad input, verbatim text."""
+
+from __future__ import annotations
+
+import pytest
+from sqlalchemy import select
+
+from core.errors import UnknownIdError
+from storage import (
+    MAX_CAPTION_CHARS, EditError, StaleEditError, decision_id, episode_edits, get_edit, list_edits, record_edit,
+    undo_edit, view_history,
+)
+from storage.schema import CaptionEditRow
+
+
+def _first_decision(db, run_id):
+    from storage import episode_steps
+
+    return episode_steps(db, run_id, "1_1")[1]  # step 2 of 1_1: at viewpoint a, four candidates
+
+
+def test_edits_chain_through_parents_and_old_text_follows(recorded):
+    db, dataset, _ = recorded
+    first = record_edit(db, dataset, "synth01", "a", 12, "a wooden table by a window", scope="correction", author="ann")
+    assert (first.old_text, first.parent_id, first.action) == ("a view 12", None, "edit")
+    second = record_edit(db, dataset, "synth01", "a", 12, "a table", scope="correction", author="bob", parent_id=first.id)
+    assert second.old_text == "a wooden table by a window" and second.parent_id == first.id
+    assert [e.id for e in view_history(db, dataset, "synth01", "a", 12)] == [first.id, second.id]
+
+
+def test_a_stale_parent_is_rejected_with_the_latest_edit_named(recorded):
+    db, dataset, _ = recorded
+    first = record_edit(db, dataset, "synth01", "a", 12, "one", scope="correction", author="ann")
+    record_edit(db, dataset, "synth01", "a", 12, "two", scope="correction", author="bob", parent_id=first.id)
+    with pytest.raises(StaleEditError, match=r"parent edit \d+ is stale \(its latest edit is \d+ by bob\)"):
+        record_edit(db, dataset, "synth01", "a", 12, "three", scope="correction", author="cat", parent_id=first.id)
+    with pytest.raises(StaleEditError, match="stale"):
+        record_edit(db, dataset, "synth01", "a", 12, "root again", scope="correction", author="cat")
+
+
+def test_undo_is_a_new_event_and_rows_are_never_rewritten(recorded):
+    db, dataset, _ = recorded
+    first = record_edit(db, dataset, "synth01", "a", 12, "one", scope="correction", author="ann")
+    second = record_edit(db, dataset, "synth01", "a", 12, "two", scope="correction", author="ann", parent_id=first.id)
+    undo = undo_edit(db, second.id, author="ann")
+    assert (undo.action, undo.parent_id, undo.old_text, undo.new_text) == ("undo", second.id, "two", "one")
+    assert get_edit(db, first.id) == first and get_edit(db, second.id) == second
+    redo = undo_edit(db, undo.id, author="ann")
+    assert redo.new_text == "two"
+    with pytest.raises(StaleEditError):
+        undo_edit(db, first.id, author="ann")  # not the head any more
+    with pytest.raises(UnknownIdError):
+        undo_edit(db, 99999, author="ann")
+
+
+def test_probe_edits_belong_to_one_decision_and_need_it(recorded):
+    db, dataset, run_id = recorded
+    decision = _first_decision(db, run_id)
+    assert decision["viewpoint"] == "a"
+    probe = record_edit(db, dataset, "synth01", "a", 14, "a staircase", scope="probe", author="ann", decision_id=decision["id"])
+    assert probe.scope == "probe" and probe.decision_id == decision["id"]
+    # a correction of the same view is another chain (no parent needed)
+    fix = record_edit(db, dataset, "synth01", "a", 14, "a corridor", scope="correction", author="ann")
+    assert fix.parent_id is None
+    with pytest.raises(EditError, match="decision_id is required"):
+        record_edit(db, dataset, "synth01", "a", 14, "x", scope="probe", author="ann")
+    with pytest.raises(EditError, match="not a candidate's view"):
+        record_edit(db, dataset, "synth01", "a", 3, "x", scope="probe", author="ann", decision_id=decision["id"])
+    with pytest.raises(EditError, match="was taken at synth01/a"):
+        record_edit(db, dataset, "synth01", "b", 14, "x", scope="probe", author="ann", decision_id=decision["id"])
+    with pytest.raises(UnknownIdError, match="unknown step decision"):
+        record_edit(db, dataset, "synth01", "a", 14, "x", scope="probe", author="ann", decision_id=424242)
+    assert [e.id for e in episode_edits(db, run_id, "1_1")] == [probe.id]
+
+
+@pytest.mark.parametrize("text, problem", [
+    ("", "cannot be empty"), ("   ", "cannot be empty"), ("x" * (MAX_CAPTION_CHARS + 1), "over the limit of 500"),
+    ("two\nlines", "one line"), ("nul\x00", "NUL"), (None, "expected text"),
+])
+def test_bad_caption_text_is_refused(recorded, text, problem):
+    db, dataset, _ = recorded
+    with pytest.raises(EditError, match=problem):
+        record_edit(db, dataset, "synth01", "a", 12, text, scope="correction", author="ann")
+
+
+def test_unknown_scan_viewpoint_view_scope_and_no_change_are_refused(recorded):
+    db, dataset, _ = recorded
+    with pytest.raises(UnknownIdError, match="unknown scan 'nope'"):
+        record_edit(db, dataset, "nope", "a", 12, "x", scope="correction", author="ann")
+    with pytest.raises(UnknownIdError, match="unknown viewpoint 'zz'"):
+        record_edit(db, dataset, "synth01", "zz", 12, "x", scope="correction", author="ann")
+    with pytest.raises(UnknownIdError, match="out of range"):
+        record_edit(db, dataset, "synth01", "a", 36, "x", scope="correction", author="ann")
+    with pytest.raises(EditError, match="scope 'everywhere'"):
+        record_edit(db, dataset, "synth01", "a", 12, "x", scope="everywhere", author="ann")
+    with pytest.raises(EditError, match="equals the current one"):
+        record_edit(db, dataset, "synth01", "a", 12, "a view 12", scope="correction", author="ann")
+    with pytest.raises(EditError, match="author"):
+        record_edit(db, dataset, "synth01", "a", 12, "x", scope="correction", author=" ")
+
+
+def test_unicode_and_html_are_kept_verbatim(recorded):
+    db, dataset, _ = recorded
+    text = "<script>alert('x')</script> a café — 台所 🙂 &amp; \"quotes\""
+    event = record_edit(db, dataset, "synth01", "a", 12, text, scope="correction", author="Zoë <z@x>")
+    assert get_edit(db, event.id).new_text == text and get_edit(db, event.id).author == "Zoë <z@x>"
+    longest = "é" * MAX_CAPTION_CHARS
+    assert record_edit(db, dataset, "synth01", "a", 13, longest, scope="correction", author="ann").new_text == longest
+
+
+def test_list_edits_pages_newest_first_by_author(recorded):
+    db, dataset, _ = recorded
+    ids = [record_edit(db, dataset, "synth01", "b", v, f"b {v}", scope="correction", author="ann" if v % 2 else "bob").id
+           for v in range(6)]
+    assert [e.id for e in list_edits(db, author="ann")] == [ids[5], ids[3], ids[1]]
+    page = list_edits(db, limit=2)
+    assert [e.id for e in page] == ids[:-3:-1]
+    assert [e.id for e in list_edits(db, limit=2, before_id=page[-1].id)] == [ids[3], ids[2]]
+
+
+def test_concurrent_children_of_one_parent_cannot_both_land(recorded):
+    """The unique-parent index is the last line of defence: a second child of the same parent is
+    refused even when it bypasses the head check (as a racing writer would)."""
+    db, dataset, _ = recorded
+    first = record_edit(db, dataset, "synth01", "a", 12, "one", scope="correction", author="ann")
+    record_edit(db, dataset, "synth01", "a", 12, "two", scope="correction", author="ann", parent_id=first.id)
+    from sqlalchemy.exc import IntegrityError
+
+    def racing(session):
+        row = session.get(CaptionEditRow, first.id)
+        session.add(CaptionEditRow(dataset_id=row.dataset_id, scan="synth01", viewpoint="a", view=12, scope="correction",
+                                   chain="correction", action="edit", old_text="one", new_text="racer", author="x",
+                                   parent_id=first.id))
+        session.flush()
+
+    with pytest.raises(IntegrityError):
+        db.write(racing)
+    with db.read() as session:
+        assert session.scalar(select(CaptionEditRow.id).where(CaptionEditRow.new_text == "racer")) is None
+
+
+def test_decision_id_names_the_unknown_part(recorded):
+    db, _, run_id = recorded
+    assert decision_id(db, run_id, "1_1", 2) > 0
+    with pytest.raises(UnknownIdError, match="no episode '9_9'"):
+        decision_id(db, run_id, "9_9", 1)
+    with pytest.raises(UnknownIdError, match="no step 40"):
+        decision_id(db, run_id, "1_1", 40)
+    with pytest.raises(UnknownIdError, match="unknown run 77"):
+        decision_id(db, 77, "1_1", 1)

@@ -1,0 +1,89 @@
+"""Recording runs from core objects and the studio's run queries."""
+
+from __future__ import annotations
+
+import hashlib
+
+import pytest
+
+from core.errors import DataError, UnknownIdError
+from core.eval import rollout, run_rollouts, score_rollouts
+from core.policy import Action, Observation, ShortestPathPolicy
+from core.policy.decision import Decision, option_scores
+from core.prompting import parse_panorama_answer
+from core.world import Simulator
+from storage import ModelInfo, episode_steps, failures, list_runs, record_run
+
+
+class ScoringTeacher:
+    """Follows the teacher and explains each step with a real `Decision` (scores favour the
+    teacher's option), keeping every prompt it read."""
+
+    name = "scoring-teacher"
+
+    def __init__(self, dataset):
+        self.teacher = ShortestPathPolicy(dataset)
+        self.prompts: dict[tuple[str, int], str] = {}
+
+    def reset(self, episode, instruction_index):
+        self.teacher.reset(episode, instruction_index)
+
+    def act(self, observation: Observation) -> Action:
+        self.prompts[(observation.instr_id, observation.step)] = observation.prompt
+        choice = self.teacher.act(observation).choice
+        options = [(c.candidate.index, c.answer) for c in observation.panorama.candidates] + [(None, "Stop")]
+        logps = [(-1.0 if index == choice else -3.0 - i, 2) for i, (index, _) in enumerate(options)]
+        answer = "Stop" if choice is None else observation.panorama.candidates[choice].answer
+        decision = Decision("score", option_scores(options, logps), answer, parse_panorama_answer(answer, observation.panorama),
+                            prompt_tokens=len(observation.prompt.split()))
+        return Action(decision.choice, decision.as_dict())
+
+
+def test_record_run_keeps_metrics_decisions_probabilities_and_prompt_hashes(db, synthetic_world):
+    dataset = synthetic_world.dataset()
+    policy = ScoringTeacher(dataset)
+    rollouts = run_rollouts(dataset, dataset.instructions("val_seen"), policy)
+    metrics, per_instr = score_rollouts(dataset, "val_seen", rollouts)
+    run_id = record_run(db, dataset, ModelInfo("tiny", "/models/tiny", "", "abc123"), "val_seen", "score", rollouts, metrics,
+                        config={"max_steps": 15})
+    [run] = list_runs(db)
+    assert (run.id, run.split, run.decode, run.model, run.metrics, run.config) == (run_id, "val_seen", "score", "tiny", metrics, {"max_steps": 15})
+    for r in rollouts:
+        steps = episode_steps(db, run_id, r.instr_id)
+        assert [s["choice"] for s in steps] == [s.choice for s in r.steps]
+        for stored, original in zip(steps, r.steps):
+            assert stored["teacher_choice"] == original.teacher_choice
+            assert stored["details"] == original.details
+            assert stored["probabilities"] == [s["probability"] for s in original.details["scores"]]
+            assert abs(sum(stored["probabilities"]) - 1.0) < 1e-9
+            assert stored["generated_text"] == original.details["greedy_text"]
+            assert [c["viewpoint"] for c in stored["candidates"]] == list(original.candidates)
+            prompt = policy.prompts[(r.instr_id, original.step)]
+            assert stored["prompt_hash"] == hashlib.sha256(prompt.encode()).hexdigest()
+            assert all(c["direction"] in prompt and c["caption"] in prompt for c in stored["candidates"])
+    assert failures(db, run_id) == []  # the teacher succeeds everywhere
+    assert per_instr["1_0"].sr == 1.0
+
+
+def test_failures_by_scan_and_pages(recorded):
+    db, dataset, run_id = recorded
+    failed = failures(db, run_id)
+    assert failed and all(not f.success and f.ne >= 3.0 for f in failed)
+    assert failures(db, run_id, scan="synth01") == failed
+    assert failures(db, run_id, scan="other") == []
+    assert failures(db, run_id, limit=1, offset=1) == failed[1:2]
+    with pytest.raises(UnknownIdError, match="unknown run"):
+        failures(db, run_id + 100)
+
+
+def test_a_rollout_for_an_unknown_instruction_or_other_graph_is_refused(db, synthetic_world):
+    dataset = synthetic_world.dataset()
+    episode, _ = dataset.episode("val_seen", "1_0")
+    result = rollout(Simulator(dataset), ShortestPathPolicy(dataset), episode, 0)
+    with pytest.raises(UnknownIdError, match="1_0"):
+        record_run(db, dataset, ModelInfo("x"), "train", "greedy", [result])
+    tampered = type(result)(result.instr_id, result.scan, result.path, result.trajectory,
+                            [type(result.steps[0])(**{**result.steps[0].__dict__, "candidates": ("zz",)})] + result.steps[1:])
+    with pytest.raises(DataError, match="stored candidates do not match"):
+        record_run(db, dataset, ModelInfo("x"), "val_seen", "greedy", [tampered])
+    assert list_runs(db) == []  # nothing half-written
