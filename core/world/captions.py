@@ -18,6 +18,7 @@ from core.world.views import VIEWS_PER_VIEWPOINT
 
 ViewKey = tuple[str, str, int]  # (scan, viewpoint, view)
 _BOX = re.compile(r"^\s*-?\d+(\.\d+)?(\s+-?\d+(\.\d+)?){3}\s*$")
+_NUMBER = re.compile(r"^\s*\d+(\.\d*)?([eE][-+]?\d+)?\s*$")
 _OBJECT_KEYS = {"obj_class", "coordinates", "confidence", "caption"}
 
 
@@ -136,6 +137,8 @@ def _view(path: Path, where: str, entry: Any) -> ViewCaption:
             raise DataError(path, f"expected string fields {sorted(_OBJECT_KEYS)}", key)
         if not _BOX.match(obj["coordinates"]):
             raise DataError(path, f"coordinates {obj['coordinates']!r} are not 'x1 y1 x2 y2'", key)
+        if not _NUMBER.match(obj["confidence"]):
+            raise DataError(path, f"confidence {obj['confidence']!r} is not a number such as '0.87'", f"{key}.confidence")
         objects.append(DetectedObject(obj["obj_class"], obj["coordinates"], obj["confidence"], obj["caption"]))
     return ViewCaption(entry["global_cap"], tuple(objects))
 
