@@ -36,10 +36,10 @@ def run(args: argparse.Namespace) -> int:
     try:
         inputs = open_run(db, args, need_failures=True)
         policy = load_policy(inputs.source, args)
-        failures = inputs.failures()[: args.limit]
-        with progress(len(failures), f"blame run {args.run}") as bar:
+        failures = inputs.failures()
+        with progress(len(failures[: args.limit]), f"blame run {args.run}") as bar:
             report = blame_run(inputs.dataset, inputs.split, failures, policy, policy, truth_for(inputs.dataset),
-                               rules, kinds=kinds, neutral=args.neutral, on_done=lambda _: bar.update())
+                               rules, limit=args.limit, kinds=kinds, neutral=args.neutral, on_done=lambda _: bar.update())
         summary = report.summary()
         config = {"rules": [r.text for r in rules], "kinds": kinds, "neutral": args.neutral, "limit": args.limit,
                   "model": str(args.model or inputs.source.model_path), "adapter": str(args.adapter or inputs.source.adapter)}

@@ -1,0 +1,114 @@
+"""``langnav blame`` / ``sweep`` / ``compare`` end to end: a generated world, a tiny real LM saved
+as a checkpoint directory, its run stored in a real SQLite file; bad input → one error line,
+exit 2, nothing written."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from app.cli import main
+from core.eval import run_rollouts, score_rollouts
+from core.policy import ShortestPathPolicy
+from core.procgen.world import WorldConfig, build_world
+from core.world import Dataset
+from storage import ModelInfo, blame_reports, open_database, record_run, sweep_reports
+from tests.counterfactual.test_context import RecordingPolicy
+
+pytest.importorskip("torch")
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    from core.policy.lm import load_lm_policy
+    from core.training.presets import build_model
+    from core.training.tokenizer import train_tokenizer
+
+    root = tmp_path_factory.mktemp("cli")
+    build_world(root / "world", WorldConfig(scans=2, train_paths=2, val_seen_paths=1, val_unseen_paths=6,
+                                            caption_error_rate=0.3))
+    dataset = Dataset(root / "world")
+    oracle = RecordingPolicy(ShortestPathPolicy(dataset))
+    run_rollouts(dataset, dataset.instructions("val_unseen"), oracle)
+    tokenizer = train_tokenizer([o.prompt for o in oracle.seen] * 2, vocab_size=400)
+    model_dir = root / "model"
+    build_model("tiny", tokenizer, seed=0).save_pretrained(model_dir, safe_serialization=True)
+    tokenizer.save_pretrained(model_dir)
+    lm = load_lm_policy(model_dir, decode="score")
+    url = f"sqlite:///{root / 'studio.db'}"
+    db = open_database(url)
+    rollouts = run_rollouts(dataset, dataset.instructions("val_unseen"), lm)
+    metrics, _ = score_rollouts(dataset, "val_unseen", rollouts)
+    lm_run = record_run(db, dataset, ModelInfo("tiny", str(model_dir)), "val_unseen", "score", rollouts, metrics)
+    oracle_rollouts = run_rollouts(dataset, dataset.instructions("val_unseen"), ShortestPathPolicy(dataset))
+    oracle_run = record_run(db, dataset, ModelInfo("shortest"), "val_unseen", "shortest", oracle_rollouts,
+                            score_rollouts(dataset, "val_unseen", oracle_rollouts)[0])
+    db.close()
+    return {"url": url, "lm_run": lm_run, "oracle_run": oracle_run, "root": root, "failures": sum(m == 0 for m in
+            [score_rollouts(dataset, "val_unseen", [r])[0]["sr"] for r in rollouts])}
+
+
+def _reports(url):
+    db = open_database(url)
+    try:
+        return blame_reports(db), sweep_reports(db)
+    finally:
+        db.close()
+
+
+def test_blame_stores_a_report_and_prints_the_summary(setup, capsys):
+    assert setup["failures"] >= 1
+    code = main(["blame", "--run", str(setup["lm_run"]), "--db", setup["url"], "--limit", "2", "--json",
+                 "--rule", "hallway -> staircase"])
+    assert code == 0
+    out = json.loads(capsys.readouterr().out)
+    summary = out["summary"]
+    assert summary["failures"] == setup["failures"] and summary["blamed"] + len(out["skipped"]) == min(2, setup["failures"])
+    assert "ledger" in summary  # a generated world: blame is scored against the ledger
+    (report,), _ = _reports(setup["url"])
+    assert report.id == out["report"] and report.config["rules"] == ["hallway -> staircase"]
+    assert main(["blame", "--run", str(setup["lm_run"]), "--db", setup["url"], "--limit", "1"]) == 0
+    assert "fixable by one caption edit" in capsys.readouterr().out
+
+
+def test_sweep_and_compare(setup, capsys):
+    assert main(["sweep", "--run", str(setup["lm_run"]), "--db", setup["url"], "--rule", "truncate", "--limit", "4",
+                 "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["slices"]["all"]["episodes"] == 4 and "after" in out["slices"]["all"]
+    assert any(s.id == out["sweep"] for s in _reports(setup["url"])[1])
+    assert main(["compare", "--run", str(setup["lm_run"]), "--run", str(setup["oracle_run"]), "--db", setup["url"], "--json"]) == 0
+    comparison = json.loads(capsys.readouterr().out)
+    assert comparison["shared"] == 18 and comparison["means_b"]["sr"] == 1.0
+    assert comparison["rows"][0]["delta"]["sr"] >= comparison["rows"][-1]["delta"]["sr"]
+
+
+@pytest.mark.parametrize(("extra", "message"), [
+    (["--rule", "hallway ->"], "nothing after '->'"),
+    (["--kinds", "restore,teleport"], "--kinds"),
+    (["--limit", "0"], "--limit"),
+])
+def test_bad_blame_input_is_one_error_line_and_writes_nothing(setup, capsys, extra, message):
+    before = len(_reports(setup["url"])[0])
+    assert main(["blame", "--run", str(setup["lm_run"]), "--db", setup["url"], *extra]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and message in err[0]
+    assert len(_reports(setup["url"])[0]) == before
+
+
+def test_runs_without_failures_other_datasets_and_unknown_runs(setup, capsys, r2r_dir):
+    before = len(_reports(setup["url"])[0])
+    cases = [
+        (["blame", "--run", str(setup["oracle_run"])], "has no failed episode"),
+        (["blame", "--run", str(setup["lm_run"]), "--data", str(r2r_dir)], "was made on another dataset"),
+        (["blame", "--run", "999"], "unknown run 999"),
+        (["sweep", "--run", str(setup["lm_run"])], "at least one rule"),
+        (["sweep", "--run", str(setup["oracle_run"]), "--rule", "truncate"], "cannot re-decide"),
+        (["compare", "--run", str(setup["lm_run"])], "exactly two runs"),
+    ]
+    for argv, message in cases:
+        assert main([*argv, "--db", setup["url"]]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("error: ") and message in err, (argv, err)
+    assert len(_reports(setup["url"])[0]) == before
