@@ -1,0 +1,110 @@
+"""Correction sets (status/review per item) and the caption overlay a policy sees."""
+
+from __future__ import annotations
+
+import hashlib
+
+import pytest
+
+from core.errors import UnknownIdError
+from core.eval import run_rollouts
+from core.policy import ShortestPathPolicy
+from storage import (
+    EditError, accepted_overlay, add_items, create_set, decision_counterfactuals, episode_steps, list_items,
+    record_counterfactual, record_edit, review_item, set_items, set_status, submit_set,
+)
+
+
+def _edits(db, dataset):
+    fix = record_edit(db, dataset, "synth01", "a", 12, "a dining table", scope="correction", author="ann")
+    other = record_edit(db, dataset, "synth01", "c", 0, "a blue sofa", scope="correction", author="bob")
+    return fix, other
+
+
+def test_items_move_through_status_and_review(recorded):
+    db, dataset, _ = recorded
+    fix, other = _edits(db, dataset)
+    create_set(db, "kitchen", "ann", notes="wrong rooms")
+    assert add_items(db, "kitchen", [fix.id, other.id, fix.id]) == 2
+    assert add_items(db, "kitchen", [fix.id]) == 0
+    with pytest.raises(EditError, match="only submitted items can be reviewed"):
+        review_item(db, "kitchen", fix.id, "accepted", "rev")
+    assert submit_set(db, "kitchen") == 2
+    review_item(db, "kitchen", fix.id, "accepted", "rev", notes="good")
+    review_item(db, "kitchen", other.id, "rejected", "rev")
+    items = {i.edit.id: i for i in set_items(db, "kitchen")}
+    assert (items[fix.id].status, items[fix.id].review, items[fix.id].reviewer, items[fix.id].notes) == ("submitted", "accepted", "rev", "good")
+    assert items[other.id].review == "rejected"
+    set_status(db, "kitchen", other.id, "draft")  # withdrawn: its review resets
+    assert {i.edit.id: i.review for i in set_items(db, "kitchen")}[other.id] == "pending"
+    set_status(db, "kitchen", other.id, "discarded")
+    with pytest.raises(EditError, match="cannot become submitted"):
+        set_status(db, "kitchen", other.id, "submitted")
+    assert [i.edit.id for i in list_items(db, status="submitted", review="accepted", author="ann")] == [fix.id]
+    assert list_items(db, status="submitted", author="bob") == []
+
+
+def test_bad_set_operations_are_clear_errors(recorded):
+    db, dataset, _ = recorded
+    fix, _ = _edits(db, dataset)
+    create_set(db, "one", "ann")
+    with pytest.raises(EditError, match="already exists"):
+        create_set(db, "one", "bob")
+    with pytest.raises(UnknownIdError, match="unknown correction set 'two' \\(known: one\\)"):
+        add_items(db, "two", [fix.id])
+    with pytest.raises(UnknownIdError, match="unknown caption edit"):
+        add_items(db, "one", [fix.id, 4242])
+    with pytest.raises(EditError, match="status 'done'"):
+        add_items(db, "one", [fix.id], status="done")
+    with pytest.raises(UnknownIdError, match="has no edit"):
+        set_status(db, "one", fix.id, "submitted")
+
+
+def test_overlay_has_accepted_corrections_only_and_never_touches_the_files(recorded, synthetic_world):
+    db, dataset, run_id = recorded
+    caption_file = synthetic_world.root / synthetic_world.captions_file
+    before = hashlib.sha256(caption_file.read_bytes()).hexdigest()
+    fix, other = _edits(db, dataset)
+    create_set(db, "s", "ann")
+    add_items(db, "s", [fix.id, other.id])
+    assert accepted_overlay(db, dataset).overrides == {}  # drafts are not seen
+    submit_set(db, "s")
+    assert accepted_overlay(db, dataset).overrides == {}  # submitted but pending
+    assert set(accepted_overlay(db, dataset, include_pending=True).overrides) == {("synth01", "a", 12), ("synth01", "c", 0)}
+    review_item(db, "s", fix.id, "accepted", "rev")
+    review_item(db, "s", other.id, "rejected", "rev")
+    overlay = db.caption_overlay(dataset)
+    assert overlay.overrides == {("synth01", "a", 12): "a dining table"}
+    assert overlay.caption("synth01", "a", 12).global_cap == "a dining table"
+    assert overlay.caption("synth01", "a", 12).dense_cap == dataset.captions.caption("synth01", "a", 12).dense_cap
+    assert overlay.caption("synth01", "c", 0).global_cap == "c view 0"
+    # a later accepted edit of the same view wins
+    newer = record_edit(db, dataset, "synth01", "a", 12, "a dining table with chairs", scope="correction", author="ann", parent_id=fix.id)
+    add_items(db, "s", [newer.id], status="submitted")
+    review_item(db, "s", newer.id, "accepted", "rev")
+    assert accepted_overlay(db, dataset).overrides[("synth01", "a", 12)] == "a dining table with chairs"
+    # probes of one decision layer on top, for that re-run only
+    decision = episode_steps(db, run_id, "1_1")[1]
+    probe = record_edit(db, dataset, "synth01", "a", 14, "stairs going up", scope="probe", author="ann", decision_id=decision["id"])
+    assert accepted_overlay(db, dataset).caption("synth01", "a", 14).global_cap == "a hallway with a door"
+    probed = accepted_overlay(db, dataset, probe_decision=decision["id"])
+    assert probed.caption("synth01", "a", 14).global_cap == probe.new_text
+    assert probed.caption("synth01", "a", 12).global_cap == "a dining table with chairs"
+    # the policy sees the overlay through core's simulator
+    rollouts = run_rollouts(dataset, [dataset.episode("val_seen", "1_0")], ShortestPathPolicy(dataset), captions=overlay)
+    assert rollouts[0].steps
+    assert hashlib.sha256(caption_file.read_bytes()).hexdigest() == before
+
+
+def test_counterfactual_results_keep_the_edit_set_and_flip(recorded):
+    db, dataset, run_id = recorded
+    decision = episode_steps(db, run_id, "1_1")[1]
+    probe = record_edit(db, dataset, "synth01", "a", 14, "stairs", scope="probe", author="ann", decision_id=decision["id"])
+    other = 0 if decision["choice"] != 0 else 1
+    after = {"choice": other, "scores": [{"probability": 0.1}] * len(decision["candidates"]) + [{"probability": 0.6}]}
+    cf = record_counterfactual(db, decision["id"], [probe.id], after, trajectory=[["a", 0.0, 0.0]], metrics={"sr": 1.0})
+    [stored] = decision_counterfactuals(db, decision["id"])
+    assert (stored.id, stored.edit_ids, stored.choice, stored.flipped) == (cf, (probe.id,), other, True)
+    assert stored.probabilities[-1] == 0.6 and stored.metrics == {"sr": 1.0}
+    with pytest.raises(UnknownIdError):
+        record_counterfactual(db, decision["id"], [999999], after)

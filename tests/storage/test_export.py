@@ -1,0 +1,201 @@
+"""Exports of correction sets (records, demonstrations, caption files, manifest) and imports."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import datasets
+import pytest
+from sqlalchemy import select
+
+from app.cli import main
+from core.errors import DataError
+from core.prompting.teacher_prompts import teacher_prompt
+from core.world import Dataset
+from storage import (
+    add_items, create_set, episode_steps, open_database, record_counterfactual, record_edit, review_item, submit_set,
+)
+from storage.export import ExportError, confined, export_set, verify_manifest
+from storage.ingest import import_records
+from storage.schema import CaptionEditRow
+
+FIX_TEXT = "a dining table <b>with</b> chairs — café"
+
+
+@pytest.fixture
+def curated(recorded):
+    """A set with an accepted caption fix + counterfactual, an accepted probe, a pending fix and a draft."""
+    db, dataset, run_id = recorded
+    decision = episode_steps(db, run_id, "1_1")[1]  # at a, candidates b/f (view 12), c (14), e (18)
+    fix = record_edit(db, dataset, "synth01", "a", 12, FIX_TEXT, scope="correction", author="ann", decision_id=decision["id"],
+                      reason="wrong room")
+    probe = record_edit(db, dataset, "synth01", "a", 14, "stairs going up", scope="probe", author="bob", decision_id=decision["id"])
+    pending = record_edit(db, dataset, "synth01", "c", 0, "a blue sofa", scope="correction", author="cat")
+    draft = record_edit(db, dataset, "synth01", "c", 1, "a lamp", scope="correction", author="cat")
+    flipped_to = 2 if decision["choice"] != 2 else 0
+    record_counterfactual(db, decision["id"], [fix.id], {"choice": flipped_to, "scores": [{"probability": 0.1}] * 4 + [{"probability": 0.6}]},
+                          trajectory=[["a", 0.0, 0.0], ["c", 1.0, 0.0]], metrics={"sr": 1.0})
+    create_set(db, "fixes", "ann")
+    add_items(db, "fixes", [fix.id, probe.id, pending.id])
+    submit_set(db, "fixes")
+    add_items(db, "fixes", [draft.id])
+    review_item(db, "fixes", fix.id, "accepted", "rev")
+    review_item(db, "fixes", probe.id, "accepted", "rev")
+    return db, dataset, decision, {"fix": fix, "probe": probe, "pending": pending, "draft": draft, "flipped_to": flipped_to}
+
+
+def _records(out):
+    return [json.loads(line) for line in (out / "records.jsonl").read_text(encoding="utf-8").splitlines()]
+
+
+def test_export_writes_records_demonstrations_captions_and_manifest(curated, tmp_path):
+    db, dataset, decision, edits = curated
+    out = tmp_path / "export"
+    manifest = export_set(db, "fixes", out)
+    assert sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()) == [
+        "captions/synth01.json", "manifest.json", "records.jsonl", "train.jsonl"]
+    assert manifest["counts"]["records"] == 2 and manifest["counts"]["by_edit_type"] == {"caption_fix": 1, "counterfactual_probe": 1}
+    assert manifest["counts"]["by_review"] == {"accepted": 2} and manifest["counts"]["by_split"] == {"val_seen": 2}
+    assert verify_manifest(out) == json.loads((out / "manifest.json").read_text())
+    fix, probe = _records(out)
+    assert (fix["edit_type"], fix["instr_id"], fix["step"], fix["viewpoint"], fix["split"]) == ("caption_fix", "1_1", 2, "a", "val_seen")
+    assert fix["instruction"] == "Go up." and fix["author"] == "ann" and fix["edits"][0]["reason"] == "wrong room"
+    edited = [c for c in fix["candidates"] if c["edited"]]
+    assert [c["viewpoint"] for c in edited] == ["b", "f"] and all(c["edited_caption"] == FIX_TEXT for c in edited)
+    assert all(c["original_caption"] == "a view 12" for c in edited)
+    assert FIX_TEXT in fix["prompt_after"] and FIX_TEXT not in fix["prompt_before"] and fix["prompt_before_matches_run"]
+    assert (fix["choice_after"], fix["flipped"]) == (edits["flipped_to"], edits["flipped_to"] != decision["choice"])
+    assert fix["probabilities_after"][-1] == 0.6 and fix["rerollout"]["trajectory"][1]["viewpoint"] == "c"
+    assert fix["teacher_action"]["choice"] == decision["teacher_choice"]
+    assert fix["model"]["name"] == "random" and fix["template_revision"].startswith("langnav-") and fix["captioner_revision"]
+    # a probe changes this decision's panorama only; its history is the original
+    assert probe["prompt_after"].count("stairs going up") == 1 and probe["flipped"] is None
+    assert probe["prompt_after"].split("Step 2:")[0] == probe["prompt_before"].split("Step 2:")[0]
+    # the corrected caption file is the base file with only the accepted fix swapped in
+    base = json.loads((dataset.root / "captions" / "synth01.json").read_text())
+    corrected = json.loads((out / "captions" / "synth01.json").read_text(encoding="utf-8"))
+    base["a"]["12"]["global_cap"] = FIX_TEXT
+    assert corrected == base
+
+
+def test_datasets_library_reads_records_and_train(curated, tmp_path):
+    db, _, _, _ = curated
+    out = tmp_path / "export"
+    export_set(db, "fixes", out)
+    records = datasets.load_dataset("json", data_files=str(out / "records.jsonl"), split="train")
+    train = datasets.load_dataset("json", data_files=str(out / "train.jsonl"), split="train")
+    assert records.num_rows == 2 and records[0]["candidates"][0]["edited_caption"]
+    assert set(train.column_names) == {"instr_id", "step", "prompt", "answer", "scan", "split"} and train.num_rows > 0
+
+
+def test_train_jsonl_equals_teacher_prompts_on_the_corrected_caption_files(curated, tmp_path):
+    db, dataset, _, _ = curated
+    out = tmp_path / "export"
+    export_set(db, "fixes", out)
+    train = [json.loads(line) for line in (out / "train.jsonl").read_text(encoding="utf-8").splitlines()]
+    assert {r["split"] for r in train} == {"train"}  # eval splits stay out by default
+    assert {r["instr_id"] for r in train} == {"3_0", "3_1", "3_2"}  # path a -> f sees view 12 of a
+    copy = tmp_path / "corrected-world"
+    shutil.copytree(dataset.root, copy)
+    shutil.copy(out / "captions" / "synth01.json", copy / "captions" / "synth01.json")
+    corrected = Dataset(copy)
+    for record in train:
+        assert (record["prompt"], record["answer"]) == teacher_prompt(corrected, record["split"], record["instr_id"], record["step"])
+    assert any(FIX_TEXT in r["prompt"] for r in train)
+    wider = export_set(db, "fixes", tmp_path / "wider", allow_eval_splits=True)
+    assert wider["filters"]["train_splits"] == ["train", "val_seen"]
+    assert wider["counts"]["train_examples"] > len(train)
+
+
+def test_pending_items_only_with_include_pending(curated, tmp_path):
+    db, _, _, edits = curated
+    manifest = export_set(db, "fixes", tmp_path / "p", include_pending=True)
+    assert manifest["counts"]["records"] == 3 and manifest["counts"]["by_review"] == {"accepted": 2, "pending": 1}
+    pending = [r for r in _records(tmp_path / "p") if r["review"] == "pending"][0]
+    assert pending["edits"][0]["id"] == edits["pending"].id and pending["instr_id"] is None and pending["candidates"] == []
+    assert edits["draft"].id not in [e["id"] for r in _records(tmp_path / "p") for e in r["edits"]]
+
+
+def test_export_paths_stay_inside_the_chosen_directory(curated, tmp_path):
+    db, _, _, edits = curated
+    with pytest.raises(ExportError, match="outside the export directory"):
+        confined(tmp_path, "../escape.json")
+    with pytest.raises(ExportError, match="outside"):
+        confined(tmp_path, "/etc/passwd")
+
+    def smuggle(session):  # a scan name from an untrusted database
+        row = session.get(CaptionEditRow, edits["fix"].id)
+        session.add(CaptionEditRow(dataset_id=row.dataset_id, scan="../../escape", viewpoint="a", view=1, scope="correction",
+                                   chain="correction", action="edit", old_text="x", new_text="y", author="mallory"))
+        session.flush()
+        return session.scalar(select(CaptionEditRow.id).where(CaptionEditRow.author == "mallory"))
+
+    bad = db.write(smuggle)
+    create_set(db, "evil", "mallory")
+    add_items(db, "evil", [bad], status="submitted")
+    review_item(db, "evil", bad, "accepted", "rev")
+    with pytest.raises(ExportError, match="outside the export directory"):
+        export_set(db, "evil", tmp_path / "evil")
+    assert not (tmp_path / "escape.json").exists() and not (tmp_path.parent / "escape.json").exists()
+
+
+def test_export_refuses_to_mix_with_an_existing_export(curated, tmp_path):
+    db, _, _, _ = curated
+    export_set(db, "fixes", tmp_path / "x")
+    with pytest.raises(ExportError, match="already holds"):
+        export_set(db, "fixes", tmp_path / "x")
+    assert export_set(db, "fixes", tmp_path / "x", overwrite=True)["counts"]["records"] == 2
+
+
+def _comparable(record):
+    record = json.loads(json.dumps(record))
+    record.pop("record_id")
+    if record["decision"]:
+        record["decision"].pop("id")
+        record["run"].pop("id")
+        record["run"]["config_json"] = json.loads(record["run"]["config_json"])
+        record["run"]["config_json"].pop("imported_from", None)
+    for edit in record["edits"]:
+        for key in ("id", "origin", "parent_id"):
+            edit.pop(key)
+    return record
+
+
+def test_import_round_trip_is_lossless_and_idempotent(curated, tmp_path, request):
+    db, dataset, _, _ = curated
+    export_set(db, "fixes", tmp_path / "a", include_pending=True)
+    target_url = (request.getfixturevalue("pg_server").create_database() if db.dialect == "postgresql"
+                  else f"sqlite:///{tmp_path / 'other.db'}")
+    other = open_database(target_url)
+    assert import_records(other, tmp_path / "a" / "records.jsonl") == {"records": 3, "edits": 3, "skipped_edits": 0}
+    assert import_records(other, tmp_path / "a" / "records.jsonl") == {"records": 3, "edits": 0, "skipped_edits": 3}
+    export_set(other, "fixes", tmp_path / "b", include_pending=True)
+    assert [_comparable(r) for r in _records(tmp_path / "b")] == [_comparable(r) for r in _records(tmp_path / "a")]
+    assert (tmp_path / "b" / "train.jsonl").read_bytes() == (tmp_path / "a" / "train.jsonl").read_bytes()
+    assert (tmp_path / "b" / "captions" / "synth01.json").read_bytes() == (tmp_path / "a" / "captions" / "synth01.json").read_bytes()
+    other.close()
+
+
+def test_import_rejects_malformed_records_naming_line_and_key(db, tmp_path):
+    path = tmp_path / "records.jsonl"
+    path.write_text('{"schema_version": 1}\n', encoding="utf-8")
+    with pytest.raises(DataError, match=r"records.jsonl: line 1.record_id: missing key"):
+        import_records(db, path)
+    path.write_text("not json\n", encoding="utf-8")
+    with pytest.raises(DataError, match="line 1: invalid JSON"):
+        import_records(db, path)
+
+
+def test_cli_export_and_import(curated, tmp_path, capsys):
+    db, dataset, _, _ = curated
+    url = db.url if db.dialect == "sqlite" else db.engine.url.render_as_string(hide_password=False)
+    assert main(["export", "--db", url, "--set", "fixes", "--out", str(tmp_path / "cli"), "--json"]) == 0
+    manifest = json.loads(capsys.readouterr().out)
+    assert manifest["counts"]["records"] == 2 and (tmp_path / "cli" / "records.jsonl").is_file()
+    target = f"sqlite:///{tmp_path / 'imported.db'}"
+    assert main(["import", str(tmp_path / "cli"), "--db", target, "--set", "copied", "--data", str(dataset.root)]) == 0
+    assert "imported 2 record(s)" in capsys.readouterr().out
+    assert main(["export", "--db", url, "--set", "nope", "--out", str(tmp_path / "none")]) == 2
+    last = capsys.readouterr().err.strip().split("\r")[-1]
+    assert last == "error: unknown correction set 'nope' (known: fixes)"
