@@ -11,26 +11,15 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from core.errors import LangNavError
+from storage.edits import EditError, check_caption as check_stored_caption
 
 SCOPE_LABELS = {"probe": "probe: this decision only", "correction": "correction: this view everywhere"}
-MAX_CAPTION_CHARS = 500
-
-
-class EditError(LangNavError):
-    """An edit the user asked for that cannot be applied (empty caption, no episode open…)."""
 
 
 def check_caption(text: str | None) -> str:
-    """A replacement caption, stripped; empty or multi-line text is an `EditError`."""
-    cleaned = (text or "").strip()
-    if not cleaned:
-        raise EditError("the new caption is empty: type the text that should replace the caption")
-    if "\n" in cleaned:
-        raise EditError("a caption is one line: remove the line breaks")
-    if len(cleaned) > MAX_CAPTION_CHARS:
-        raise EditError(f"the new caption has {len(cleaned)} characters; at most {MAX_CAPTION_CHARS}")
-    return cleaned
+    """A replacement caption typed in the UI: surrounding spaces stripped, then storage's rules
+    (not empty, one line, at most 500 characters); `EditError` says what is wrong."""
+    return check_stored_caption((text or "").strip(), "new caption")
 
 
 @dataclass(frozen=True)

@@ -85,3 +85,27 @@ def studio_config(studio_world, tiny_lm, tmp_path: Path):
     config.run_id = run_id  # type: ignore[attr-defined]  (for the tests' convenience)
     yield config
     db.close()
+
+
+def free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@pytest.fixture
+def launched_studio(studio_config):
+    """The studio of ``studio_config`` served on a free port of 127.0.0.1; yields (url, config)."""
+    from app.studio import build_app
+    from app.studio.launch import launch_kwargs
+
+    demo = build_app(studio_config)
+    port = free_port()
+    demo.queue(default_concurrency_limit=4).launch(
+        **launch_kwargs({"server_port": port, "prevent_thread_lock": True, "quiet": True}, studio_config.export_dir))
+    try:
+        yield f"http://127.0.0.1:{port}/", studio_config
+    finally:
+        demo.close()

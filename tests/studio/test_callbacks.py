@@ -1,0 +1,189 @@
+"""Studio callbacks called directly, on a real SQLite file with a run of a tiny real LM.
+
+Expectations are computed independently of the studio: failures from the stored rollouts'
+metrics, edited prompts rebuilt with a `CaptionOverlay` and the templater, decisions by calling
+the LM on them, edit events read back from storage.
+"""
+
+from __future__ import annotations
+
+import gradio as gr
+import pytest
+
+from app.studio.callbacks import Studio
+from app.studio.errors import shown_as_gr_error
+from app.studio.session import EditError, Session
+from core.errors import UnknownIdError
+from core.eval.metrics import score_path
+from core.prompting import PromptHistory, build_panorama
+from core.world import CaptionOverlay, Simulator
+from storage.counterfactuals import decision_counterfactuals
+from storage.edits import episode_edits, list_edits
+from tests.studio.conftest import HOSTILE, record_lm_run
+
+RUN_COLUMNS = {"instr_id": 0, "outcome": 1, "edits": 8}
+
+
+@pytest.fixture
+def studio(studio_config):
+    return Studio(studio_config)
+
+
+def _first_prompt(dataset, instr_id, overrides):
+    """The step-1 prompt and panorama of ``instr_id`` under ``overrides``, built from scratch."""
+    episode, k = dataset.episode("val_seen", instr_id)
+    simulator = Simulator(dataset, CaptionOverlay(dataset.captions, overrides))
+    state = simulator.reset(episode, k)
+    panorama = build_panorama(state.view, simulator.candidates())
+    return PromptHistory(episode.instructions[k]).prompt(panorama), panorama
+
+
+def test_browse_filters_failures_and_search(studio, studio_config, studio_world):
+    dataset = studio_world.dataset()
+    run_id = studio_config.run_id
+    table, summary, scans = studio.browse(run_id, "failure", "", "", False, "instr_id", False)
+    stored = {row[0]: row for row in studio.browse(run_id, "all", "", "", False, "instr_id", False)[0]}
+    expected_failures = []
+    for instr_id in stored:
+        rollout = studio._stored(run_id, instr_id).rollout  # noqa: SLF001 (read back what storage holds)
+        episode, _ = dataset.episode("val_seen", instr_id)
+        if score_path(dataset.graph(episode.scan), rollout.path, episode.path).sr == 0:
+            expected_failures.append(instr_id)
+    assert [row[0] for row in table] == sorted(expected_failures, key=lambda i: tuple(map(int, i.split("_"))))
+    assert all(row[1] == "failure" for row in table)
+    assert f"<b>{len(expected_failures)}</b> of {len(stored)}" in summary and scans == ["synth01"]
+    found, _, _ = studio.browse(run_id, "all", "stairs", "", False, "instr_id", False)
+    assert [row[0] for row in found] == ["1_0"]
+
+
+def test_open_unknown_episode_is_a_user_error(studio, studio_config):
+    with pytest.raises(UnknownIdError, match="9_9"):
+        studio.open(Session(), studio_config.run_id, "9_9")
+    with pytest.raises(UnknownIdError, match="steps 1..1"):
+        studio.open(Session(), studio_config.run_id, "1_0", 5)
+    wrapped = shown_as_gr_error(studio.open)
+    with pytest.raises(gr.Error, match="unknown run 999"):
+        wrapped(Session(), 999, "1_0")
+
+
+def test_screen_marks_choices_and_escapes_captions(studio, studio_config):
+    session = studio.open(Session(), studio_config.run_id, "1_0")
+    screen = studio.screen(session)
+    stored = studio._stored(studio_config.run_id, "1_0").rollout.steps[0]  # noqa: SLF001
+    assert HOSTILE not in screen.cards_html and "&lt;img src=x onerror=alert(1)&gt;" in screen.cards_html
+    assert screen.candidate_labels[0][1] == 0 and HOSTILE in screen.candidate_labels[0][0]  # dropdowns show text
+    teacher_card = f'data-candidate="{stored.teacher_choice}"' if stored.teacher_choice is not None else 'data-candidate="stop"'
+    assert "ln-teacher" in screen.cards_html.split(teacher_card)[0].rsplit("<div", 1)[-1]
+    probabilities = list(screen.probabilities.data[0].x)
+    assert probabilities == pytest.approx([s["probability"] for s in stored.details["scores"]])
+    assert sum(probabilities) == pytest.approx(1.0)
+    labels = list(screen.probabilities.data[0].y)
+    assert all("<img" not in label for label in labels) and labels[-1] == "Stop"
+    assert {trace.name for trace in screen.map.data} >= {"reference", "predicted", "start", "goal", "current"}
+
+
+def test_empty_caption_and_missing_candidate_are_user_errors(studio, studio_config):
+    session = studio.open(Session(), studio_config.run_id, "1_0")
+    with pytest.raises(EditError, match="empty"):
+        studio.apply_edit(session, 0, "   ", "probe", "tester")
+    with pytest.raises(EditError, match="choose the candidate"):
+        studio.apply_edit(session, None, "a kitchen", "probe", "tester")
+    with pytest.raises(gr.Error, match="no episode is open"):
+        shown_as_gr_error(studio.rerun_decision)(Session())
+    with pytest.raises(EditError, match="no pending edits"):
+        studio.rerun_decision(session)
+
+
+def test_rerun_decision_equals_the_lm_on_the_edited_prompt(studio, studio_config, studio_world, tiny_lm):
+    dataset = studio_world.dataset()
+    session = studio.open(Session(), studio_config.run_id, "1_0")
+    session = studio.apply_edit(session, 0, "a staircase going up", "probe", "tester")
+    badge, figure, result = studio.rerun_decision(session)
+    key = session.edits[0].key
+    prompt, panorama = _first_prompt(dataset, "1_0", {key: "a staircase going up"})
+    direct = tiny_lm.decide(prompt, panorama)
+    assert result["after"] == pytest.approx([s.probability for s in direct.scores])
+    original_prompt, original_panorama = _first_prompt(dataset, "1_0", {})
+    before = tiny_lm.decide(original_prompt, original_panorama)
+    assert result["before"] == pytest.approx([s.probability for s in before.scores])
+    assert result["flipped"] == (direct.choice != before.choice)
+    assert ("FLIPPED" in badge) == result["flipped"] and ("unchanged" in badge) != result["flipped"]
+    assert [trace.name for trace in figure.data] == ["before", "after"]
+    decision_id = studio._stored(studio_config.run_id, "1_0").decision_id(1)  # noqa: SLF001
+    stored = decision_counterfactuals(studio_config.database, decision_id)
+    assert len(stored) == 1 and stored[0].edit_ids == (session.edits[0].event_id,)
+    assert stored[0].probabilities == pytest.approx(result["after"])
+
+
+def test_edits_are_logged_undo_appends_and_history_lists_them(studio, studio_config):
+    db = studio_config.database
+    session = studio.open(Session(), studio_config.run_id, "1_0")
+    session = studio.apply_edit(session, 0, "a wooden staircase", "correction", "tester")
+    event = episode_edits(db, studio_config.run_id, "1_0")[-1]
+    assert (event.action, event.scope, event.old_text, event.new_text) == ("edit", "correction", HOSTILE, "a wooden staircase")
+    session = studio.undo(session, "tester")
+    assert session.edits == []
+    events = episode_edits(db, studio_config.run_id, "1_0")
+    assert [e.action for e in events] == ["edit", "undo"] and events[1].parent_id == events[0].id
+    history = studio.history(session)
+    assert [row[2] for row in history] == ["edit", "undo"] and history[0][6] == "a wooden staircase"
+    with pytest.raises(EditError, match="no pending edit"):
+        studio.undo(session, "tester")
+
+
+def test_two_sessions_keep_separate_pending_edits(studio, studio_config):
+    first = studio.open(Session(), studio_config.run_id, "1_0")
+    second = studio.open(Session(), studio_config.run_id, "1_1")
+    studio.apply_edit(first, 0, "first person's caption", "probe", "alice")
+    studio.apply_edit(second, 0, "second person's caption", "probe", "bob")
+    assert [e.text for e in first.edits] == ["first person's caption"]
+    assert [e.text for e in second.edits] == ["second person's caption"]
+    assert "second person" not in studio.screen(first).cards_html
+    logged = {(e.author, e.new_text) for e in list_edits(studio_config.database)}
+    assert {("alice", "first person's caption"), ("bob", "second person's caption")} <= logged
+
+
+def test_rerun_from_here_stores_the_new_trajectory(studio, studio_config, studio_world, tiny_lm):
+    db, dataset = studio_config.database, studio_world.dataset()
+    oracle_run = record_lm_run(db, dataset, _Oracle(dataset))
+    session = studio.open(Session(), oracle_run, "1_0", 2)
+    session = studio.apply_edit(session, 0, "the top of the stairs", "correction", "tester")
+    session, table, figure = studio.rerun_from_here(session)
+    assert session.rerollout_path[:2] == ["e", "a"]  # step 1 replayed, then the LM decides from a
+    assert "original" in table and "re-run from step 2" in table
+    assert "re-rollout" in {trace.name for trace in figure.data}
+    decision_id = studio._stored(oracle_run, "1_0").decision_id(2)  # noqa: SLF001
+    stored = decision_counterfactuals(db, decision_id)[-1]
+    assert [entry[0] for entry in stored.trajectory] == session.rerollout_path
+    assert "re-rollout" in {trace.name for trace in studio.screen(session).map.data}
+
+
+def test_step_navigation_and_explain(studio, studio_config, studio_world):
+    db, dataset = studio_config.database, studio_world.dataset()
+    oracle_run = record_lm_run(db, dataset, _Oracle(dataset))
+    session = studio.open(Session(), oracle_run, "1_0")
+    assert studio.screen(session).steps == 4  # e -> a -> c -> d, then stop
+    assert studio.goto(session, 99).step == 4 and studio.goto(session, 0).step == 1
+    session = studio.goto(session, 2)
+    deltas = studio.explain(session)
+    context, _ = studio._context(session)  # noqa: SLF001
+    assert set(deltas) == set(range(len(context.panorama.candidates)))
+    assert "Δlog p" in studio.screen(session, deltas).cards_html
+
+
+class _Oracle:
+    """The shortest-path policy, labelled with a decode mode so it can be stored as a run."""
+
+    decode = "oracle"
+    name = "shortest"
+
+    def __init__(self, dataset):
+        from core.policy import ShortestPathPolicy
+
+        self.inner = ShortestPathPolicy(dataset)
+
+    def reset(self, episode, index):
+        self.inner.reset(episode, index)
+
+    def act(self, observation):
+        return self.inner.act(observation)

@@ -1,0 +1,64 @@
+"""Corrections tab callbacks: the log with set membership, building a set, review, export zip."""
+
+from __future__ import annotations
+
+import json
+import zipfile
+
+import pytest
+
+from app.studio.callbacks import Studio
+from app.studio.curation import Curation, parse_ids
+from app.studio.session import EditError, Session
+from core.errors import UnknownIdError
+
+
+def _edited(studio_config, texts):
+    studio = Studio(studio_config)
+    session = studio.open(Session(), studio_config.run_id, "1_0")
+    for text in texts:
+        studio.apply_edit(session, 0, text, "correction", "tester")
+    return studio, session
+
+
+def test_build_set_review_and_export(studio_config):
+    studio, session = _edited(studio_config, ["a flight of stairs", "a flight of wooden stairs"])
+    studio.undo(session, "tester")  # the second edit is taken back: only the first is in effect
+    curation = Curation(studio_config)
+    name, added = curation.build_set("fixes", "", "tester")
+    assert (name, added) == ("fixes", 1)
+    items = curation.items("fixes")
+    assert [(row[1], row[2], row[7]) for row in items] == [("draft", "pending", "a flight of stairs")]
+    log = curation.log_table()
+    assert [row[2] for row in log] == ["undo", "edit", "edit"]  # newest first
+    assert log[-1][8] == "fixes: draft/pending" and log[0][8] == ""
+    assert curation.submit("fixes") == 1
+    curation.update_item("fixes", items[0][0], None, "accepted", "reviewer")
+    assert curation.items("fixes")[0][1:4] == ["submitted", "accepted", "reviewer"]
+    archive, manifest = curation.export("fixes", False)
+    with zipfile.ZipFile(archive) as bundle:
+        names = set(bundle.namelist())
+        assert {"records.jsonl", "train.jsonl", "manifest.json"} <= names
+        assert "captions/synth01.json" in names
+        captions = json.loads(bundle.read("captions/synth01.json"))
+        assert captions["e"]["12"]["global_cap"] == "a flight of stairs"
+        records = [json.loads(line) for line in bundle.read("records.jsonl").decode().splitlines()]
+    assert manifest["counts"]["records"] == len(records) == 1
+    assert manifest["set"] == "fixes"
+
+
+def test_curation_user_errors(studio_config):
+    curation = Curation(studio_config)
+    with pytest.raises(EditError, match="no edits"):  # storage's EditError, re-used by the studio
+        curation.build_set("empty", "", "tester")
+    with pytest.raises(EditError, match="not one"):
+        parse_ids("3, x")
+    assert parse_ids("3, 5 7") == [3, 5, 7]
+    with pytest.raises(UnknownIdError, match="unknown caption edit"):
+        curation.build_set("bogus", "12345", "tester")
+    with pytest.raises(EditError, match="choose a correction set"):
+        curation.export(None, False)
+    _edited(studio_config, ["a flight of stairs"])
+    curation.build_set("fixes", "", "tester")
+    with pytest.raises(EditError, match="only submitted"):
+        curation.update_item("fixes", curation.items("fixes")[0][0], None, "accepted", "reviewer")
