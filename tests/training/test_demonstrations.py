@@ -1,0 +1,93 @@
+"""ρ demonstrations (LANGNAV_FORMAT §8), the JSONL record format and ``langnav demos``."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from app.cli import main
+from core.errors import ConfigError, DataError
+from core.prompting.teacher_prompts import teacher_prompt
+from core.training.demonstrations import DemoRecord, demonstrations, read_demos, write_demos
+
+
+def test_rho_zero_records_are_the_teacher_prompts_and_answers(synthetic_world):
+    dataset = synthetic_world.dataset()
+    records = list(demonstrations(dataset, "val_seen", rho=0.0))
+    assert {r.instr_id for r in records} == {f"{p}_{k}" for p in (1, 2) for k in range(3)}
+    for record in records:
+        assert (record.prompt, record.answer) == teacher_prompt(dataset, "val_seen", record.instr_id, record.step)
+        assert record.scan == "synth01" and record.split == "val_seen"
+    by_instr = {}
+    for record in records:
+        by_instr.setdefault(record.instr_id, []).append(record)
+    for run in by_instr.values():
+        assert [r.step for r in run] == list(range(1, len(run) + 1))
+        assert run[-1].answer == "Stop" and all(r.answer != "Stop" for r in run[:-1])
+        for before, after in zip(run, run[1:]):
+            assert after.prompt.startswith(before.prompt + before.answer)
+
+
+def test_random_actions_are_seeded_and_supervision_stays_the_teacher(synthetic_world):
+    dataset = synthetic_world.dataset()
+    explored = list(demonstrations(dataset, "val_seen", rho=1.0, seed=3, max_steps=6))
+    assert explored == list(demonstrations(dataset, "val_seen", rho=1.0, seed=3, max_steps=6))
+    assert explored != list(demonstrations(dataset, "val_seen", rho=1.0, seed=4, max_steps=6))
+    # with rho = 1 the teacher's stop is never executed: every episode runs to the cap
+    assert all(sum(r.instr_id == i for r in explored) == 6 for i in {r.instr_id for r in explored})
+    # some executed action was not the teacher's: a prompt that is not on the teacher's path
+    teacher = {(r.instr_id, r.step): r for r in demonstrations(dataset, "val_seen", rho=0.0)}
+    assert any(teacher.get((r.instr_id, r.step)) is None or teacher[(r.instr_id, r.step)].prompt != r.prompt for r in explored)
+    for record in explored:  # the answer selects one of the offered views (or stops)
+        assert record.answer == "Stop" or f"\n{record.answer}\n" in record.prompt
+
+
+def test_bad_rho_and_step_cap():
+    with pytest.raises(ConfigError, match="rho=1.5"):
+        list(demonstrations(None, "train", rho=1.5))
+    with pytest.raises(ConfigError, match="max_steps=0"):
+        list(demonstrations(None, "train", max_steps=0))
+
+
+def test_jsonl_round_trip(tmp_path, synthetic_world):
+    records = list(demonstrations(synthetic_world.dataset(), "val_seen", rho=0.2, seed=1))
+    assert write_demos(tmp_path / "d.jsonl", records) == len(records)
+    assert read_demos(tmp_path / "d.jsonl") == records
+    first = json.loads((tmp_path / "d.jsonl").read_text().splitlines()[0])
+    assert set(first) == {"instr_id", "step", "prompt", "answer", "scan", "split"}
+
+
+@pytest.mark.parametrize("line, key, problem", [
+    ("{not json", "line 2", "invalid JSON"),
+    ("[1, 2]", "line 2", "expected an object"),
+    ('{"instr_id": "1_0", "step": 1, "prompt": "p", "answer": "a", "scan": "s"}', "line 2.split", "missing key"),
+    ('{"instr_id": "1_0", "step": "1", "prompt": "p", "answer": "a", "scan": "s", "split": "t"}', "line 2.step", "expected int"),
+    ('{"instr_id": "1_0", "step": 0, "prompt": "p", "answer": "a", "scan": "s", "split": "t"}', "line 2.step", "steps are 1-based"),
+])
+def test_bad_records_name_file_line_and_key(tmp_path, line, key, problem):
+    good = json.dumps(DemoRecord("1_0", 1, "p", "a", "s", "t").as_dict())
+    path = tmp_path / "bad.jsonl"
+    path.write_text(good + "\n" + line + "\n")
+    with pytest.raises(DataError, match=f"bad.jsonl: {key}: {problem}"):
+        read_demos(path)
+
+
+def test_empty_and_missing_files(tmp_path):
+    (tmp_path / "empty.jsonl").write_text("\n")
+    with pytest.raises(DataError, match="no demonstration records"):
+        read_demos(tmp_path / "empty.jsonl")
+    with pytest.raises(DataError, match="not found"):
+        read_demos(tmp_path / "none.jsonl")
+
+
+def test_cli_demos_writes_the_same_records(tmp_path, synthetic_world, capsys):
+    out = tmp_path / "demos.jsonl"
+    code = main(["demos", "--data", str(synthetic_world.root), "--split", "val_seen", "--rho", "0.3", "--seed", "2",
+                 "--out", str(out), "--json"])
+    assert code == 0
+    expected = list(demonstrations(synthetic_world.dataset(), "val_seen", rho=0.3, seed=2))
+    assert read_demos(out) == expected
+    assert json.loads(capsys.readouterr().out)["records"] == len(expected)
+    assert main(["demos", "--data", str(synthetic_world.root), "--rho", "2", "--out", str(out)]) == 2
+    assert "rho=2.0" in capsys.readouterr().err

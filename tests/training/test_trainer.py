@@ -1,0 +1,104 @@
+"""The trainer and recipe: from scratch and LoRA, manifest, checkpoints that load, the CLI."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from app.cli import main  # noqa: E402
+from core.errors import ConfigError  # noqa: E402
+from core.policy.lm import load_lm_policy  # noqa: E402
+from core.training.recipe import train_from_records  # noqa: E402
+from core.training.sequences import build_sequences  # noqa: E402
+from core.training.trainer import TrainConfig, batches, evaluate, fit, learning_rate, split_validation  # noqa: E402
+from tests import lm_fixtures  # noqa: E402
+
+
+def test_config_is_validated():
+    for kwargs, field in [({"epochs": 0}, "epochs"), ({"lr": 2.0}, "lr"), ({"val_fraction": 0.7}, "val_fraction"),
+                          ({"lora_rank": 4}, "lora"), ({"base": "x", "lora_rank": 0}, "lora"), ({"batch_tokens": 8}, "batch_tokens")]:
+        with pytest.raises(ConfigError, match=field):
+            TrainConfig(**kwargs)
+
+
+def test_validation_holds_out_whole_paths_and_schedule_warms_then_decays():
+    records = lm_fixtures.records()
+    train, val = split_validation(records, 0.34, seed=0)
+    assert len(train) + len(val) == len(records) and val
+    assert not {r.instr_id.split("_")[0] for r in train} & {r.instr_id.split("_")[0] for r in val}
+    config = TrainConfig(lr=1e-2, warmup=0.1)
+    rates = [learning_rate(step, 100, config) for step in range(100)]
+    assert rates[0] < rates[9] == pytest.approx(1e-2) and rates[-1] < 2e-3 and min(rates[10:]) >= 1e-3 - 1e-12
+
+
+def test_batches_respect_the_token_budget():
+    sequences, _ = build_sequences(lm_fixtures.records(), lm_fixtures.tokenizer(), pack=False)
+    groups = batches(sequences, 1024)
+    assert sorted(i for g in groups for i in g) == list(range(len(sequences)))
+    for group in groups:
+        assert len(group) == 1 or len(group) * max(len(sequences[i].ids) for i in group) <= 1024
+
+
+def test_fit_lowers_the_answer_loss():
+    tokenizer = lm_fixtures.tokenizer()
+    sequences, _ = build_sequences(lm_fixtures.records(), tokenizer)
+    model = lm_fixtures.untrained(seed=6)
+    before = evaluate(model, sequences, tokenizer.pad_token_id, 8192)
+    figures = fit(model, sequences, sequences, tokenizer.pad_token_id,
+                  TrainConfig(preset="tiny", epochs=10, lr=2e-2, val_fraction=0.0))
+    assert figures["steps"] == figures["planned_steps"] == 10 and figures["tokens_per_s"] > 0
+    assert figures["metrics"]["val_loss"] < before["val_loss"] - 1.0
+
+
+def test_scratch_checkpoint_has_hf_files_and_manifest_and_loads(tmp_path):
+    records = list(lm_fixtures.records())
+    manifest = train_from_records(records, tmp_path / "m", TrainConfig(preset="tiny", vocab_size=300, epochs=3, val_fraction=0.34),
+                                  data={"root": "synthetic"})
+    for name in ("config.json", "model.safetensors", "tokenizer.json", "tokenizer_config.json", "manifest.json"):
+        assert (tmp_path / "m" / name).is_file(), name
+    on_disk = json.loads((tmp_path / "m" / "manifest.json").read_text())
+    assert on_disk["seed"] == 0 and on_disk["kind"] == "scratch" and on_disk["data"]["root"] == "synthetic"
+    assert len(on_disk["data"]["fingerprint"]) == 64 and on_disk["data"]["records"] == len(records)
+    assert {"train_loss", "val_loss", "val_answer_accuracy"} <= set(on_disk["metrics"])
+    assert on_disk["training"]["tokens_per_s"] > 0 and manifest["model"]["vocab_size"] == 300
+    policy = load_lm_policy(tmp_path / "m")
+    assert policy.engine.context == 4096
+    # same data and seed: the same weights
+    again = train_from_records(records, tmp_path / "m2", TrainConfig(preset="tiny", vocab_size=300, epochs=3, val_fraction=0.34))
+    assert again["metrics"] == on_disk["metrics"]
+    assert (tmp_path / "m" / "model.safetensors").read_bytes() == (tmp_path / "m2" / "model.safetensors").read_bytes()
+
+
+def test_lora_on_a_base_writes_an_adapter_that_loads(tmp_path):
+    base = tmp_path / "base"
+    lm_fixtures.trained().save_pretrained(base)
+    lm_fixtures.tokenizer().save_pretrained(base)
+    manifest = train_from_records(list(lm_fixtures.records()), tmp_path / "adapter",
+                                  TrainConfig(base=str(base), lora_rank=4, epochs=2, lr=1e-2, val_fraction=0.0))
+    assert manifest["kind"] == "lora" and manifest["base_fingerprint"]
+    assert manifest["model"]["trainable"] < manifest["model"]["parameters"] / 2
+    assert (tmp_path / "adapter" / "adapter_config.json").is_file()
+    assert (tmp_path / "adapter" / "adapter_model.safetensors").is_file()
+    assert load_lm_policy(base, tmp_path / "adapter").name == "lm"
+
+
+def test_cli_train_then_eval_with_the_lm(tmp_path, synthetic_world, capsys):
+    out = tmp_path / "model"
+    data = str(synthetic_world.root)
+    assert main(["train", "--data", data, "--split", "val_seen", "--out", str(out), "--preset", "tiny",
+                 "--vocab-size", "300", "--epochs", "2", "--json"]) == 0
+    manifest = json.loads(capsys.readouterr().out)
+    assert manifest["data"]["split"] == "val_seen" and manifest["data"]["rho"] == 0.0
+    results = tmp_path / "results.json"
+    assert main(["eval", "--data", data, "--split", "val_seen", "--policy", "lm", "--model", str(out),
+                 "--decode", "score", "--out", str(results), "--json"]) == 0
+    payload = json.loads(capsys.readouterr().out)
+    assert payload["policy_config"]["decode"] == "score" and payload["metrics"]["count"] == 6
+    step = json.loads(results.read_text())[0]["steps"][0]
+    assert {"scores", "greedy_text", "teacher_choice", "margin", "runner_up"} <= set(step)
+    assert step["choice"] == step["scored_choice"]
+    assert main(["train", "--data", data, "--out", str(out), "--lora", "4"]) == 2
+    assert "needs both --base" in capsys.readouterr().err
