@@ -11,6 +11,8 @@ import json
 import pytest
 
 from app.cli import main
+from core.eval import run_rollouts
+from core.policy import RandomPolicy
 
 pytestmark = pytest.mark.real_data
 
@@ -60,15 +62,17 @@ def test_score_prints_a_table(shortest_run, r2r_dir, capsys, tmp_path):
     assert "instructions  9" in text and "SR  100.0" in text and "NE  0.00 m" in text
 
 
-def test_random_is_reproducible_per_seed(r2r_dir, tmp_path, capsys):
-    def run(seed, name):
-        out = tmp_path / name
-        payload = run_json(["eval", "--data", str(r2r_dir), "--split", "val_seen", "--policy", "random",
-                            "--seed", str(seed), "--limit", "30", "--out", str(out)], capsys)
-        return payload["metrics"], [e["trajectory"] for e in json.loads(out.read_text())]
-
-    first, again, other = run(4, "a.json"), run(4, "b.json"), run(5, "c.json")
-    assert first == again
-    assert first[1] != other[1]
-    assert first[0]["count"] == 30 and first[0]["sr"] < 0.5
-    assert max(len(t) for t in first[1]) <= 16
+def test_random_is_reproducible_per_seed(r2r_dir, r2r_dataset, tmp_path, capsys):
+    """The CLI's random walk equals the core's for the same seed (whatever the episode order);
+    another seed walks elsewhere."""
+    out = tmp_path / "random.json"
+    payload = run_json(["eval", "--data", str(r2r_dir), "--split", "val_seen", "--policy", "random",
+                        "--seed", "4", "--limit", "30", "--out", str(out)], capsys)
+    from_cli = {e["instr_id"]: e["trajectory"] for e in json.loads(out.read_text())}
+    instructions = r2r_dataset.instructions("val_seen")[:30]
+    again = {r.instr_id: r.trajectory for r in run_rollouts(r2r_dataset, instructions[::-1], RandomPolicy(4))}
+    other = {r.instr_id: r.trajectory for r in run_rollouts(r2r_dataset, instructions, RandomPolicy(5))}
+    assert json.loads(json.dumps(again)) == from_cli
+    assert other != again
+    assert payload["metrics"]["count"] == 30 and payload["metrics"]["sr"] < 0.5
+    assert max(len(t) for t in from_cli.values()) <= 16
