@@ -178,6 +178,7 @@ CASES = [
              _read_results, _score, RESULTS, "[0].trajectory[0]", ("expected [viewpoint, heading, elevation]",)),
     BadInput("results with a duplicate", _results([{"instr_id": "1_0", "trajectory": [["e", 0, 0]]}] * 2),
              _read_results, _score, RESULTS, "[1].instr_id", ("duplicate instr_id '1_0' (also at [0])",)),
+    BadInput("results file missing", lambda w: None, _read_results, _score, RESULTS, None, ("file not found",)),
     BadInput("results that are not a list", _results({"1_0": []}),  # type: ignore[arg-type]
              _read_results, _score, RESULTS, None, ("expected a list of results, got dict",)),
 ]

@@ -1,0 +1,30 @@
+"""The three foundation commands on the `SyntheticWorld`, in their human-readable form."""
+
+from __future__ import annotations
+
+import json
+
+from app.cli import main
+
+
+def test_eval_then_score_text(synthetic_world, capsys, tmp_path):
+    out = tmp_path / "runs" / "shortest.json"
+    assert main(["eval", "--data", str(synthetic_world.root), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert text.startswith("shortest on val_seen\n") and "instructions  6" in text and "SR  100.0" in text
+    assert text.rstrip().endswith(f"wrote {out}")
+    assert [e["instr_id"] for e in json.loads(out.read_text())] == ["1_0", "1_1", "1_2", "2_0", "2_1", "2_2"]
+    assert main(["score", "--data", str(synthetic_world.root), str(out), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["metrics"]["spl"] == 1.0
+
+
+def test_prompt_text_with_answer_and_objects(synthetic_world, capsys):
+    argv = ["prompt", "--data", str(synthetic_world.root), "--split", "train", "--instr-id", "3_0", "--answer"]
+    assert main(argv) == 0
+    plain = capsys.readouterr().out
+    assert plain.endswith("To your back is, \na hallway with a door\n\nYou chose:\na view 12\n")
+    assert main([*argv, "--objects"]) == 0
+    detailed = capsys.readouterr().out
+    assert "a view 12\nDetails:\n10 10 110 60 - table - a wooden table\n0 0 5 5 - lamp - a bright lamp\n\n" in detailed
+    assert main([*argv, "--step", "2"]) == 0
+    assert capsys.readouterr().out.endswith("Step 2:\n\nTo your back is, \nf view 18\n\nYou chose:\nStop\n")
