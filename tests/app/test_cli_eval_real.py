@@ -14,7 +14,7 @@ from app.cli import main
 from core.eval import run_rollouts
 from core.policy import RandomPolicy
 
-pytestmark = pytest.mark.real_data
+pytestmark = [pytest.mark.real_data, pytest.mark.slow]
 
 
 def run_json(argv, capsys) -> dict:

@@ -27,7 +27,7 @@ from core.prompting.teacher_prompts import teacher_prompt
 from core.world import Simulator
 from core.world.teacher import teacher_choice
 
-pytestmark = pytest.mark.real_data
+pytestmark = [pytest.mark.real_data, pytest.mark.slow]
 
 FORMAT_DOC = Path(__file__).resolve().parents[2].parent / "shared" / "docs" / "LANGNAV_FORMAT.md"
 GOLDEN = Path(__file__).resolve().parents[1] / "golden" / "prompts.json"
