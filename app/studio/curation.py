@@ -8,6 +8,7 @@ here as one zip download.
 
 from __future__ import annotations
 
+import json
 import shutil
 import time
 from pathlib import Path
@@ -134,7 +135,7 @@ def build_curation_tab(studio: Any, author_of: Callable[[gr.Request | None, str]
         c["pending"] = gr.Checkbox(label="include submitted items still pending review", value=False)
         c["export"] = gr.Button("export set", variant="primary", elem_id="export-set")
     c["file"] = gr.File(label="export bundle (zip)", elem_id="export-file")
-    c["manifest"] = gr.JSON(label="manifest", elem_id="export-manifest")
+    c["manifest"] = gr.Code(label="manifest.json", language="json", elem_id="export-manifest")
 
     @shown_as_gr_error
     def refresh(chosen):
@@ -170,16 +171,17 @@ def build_curation_tab(studio: Any, author_of: Callable[[gr.Request | None, str]
     @shown_as_gr_error
     def export(name, pending):
         archive, manifest = curation.export(name, pending)
-        return archive, manifest
+        return archive, json.dumps(manifest, indent=1, ensure_ascii=False)
 
     tables = [c["log"], c["items"], c["status_line"]]
     c["refresh"].click(refresh, [c["chosen"]], [c["log"], c["chosen"], c["items"]])
-    c["build"].click(build, [c["set_name"], c["ids"]], [c["log"], c["chosen"], c["items"], c["status_line"]])
+    c["build"].click(build, [c["set_name"], c["ids"]], [c["log"], c["chosen"], c["items"], c["status_line"]],
+                     api_name="build_set")
     c["chosen"].change(lambda name: curation.items(name), [c["chosen"]], [c["items"]])
-    c["submit"].click(submit, [c["chosen"]], tables)
-    c["update"].click(update, [c["chosen"], c["edit_id"], c["status"], c["review"]], tables)
-    c["accept_all"].click(accept_all, [c["chosen"]], tables)
-    c["export"].click(export, [c["chosen"], c["pending"]], [c["file"], c["manifest"]])
+    c["submit"].click(submit, [c["chosen"]], tables, api_name="submit_set")
+    c["update"].click(update, [c["chosen"], c["edit_id"], c["status"], c["review"]], tables, api_name="update_item")
+    c["accept_all"].click(accept_all, [c["chosen"]], tables, api_name="accept_all")
+    c["export"].click(export, [c["chosen"], c["pending"]], [c["file"], c["manifest"]], api_name="export_set")
     c["refresh_on"] = lambda demo: demo.load(refresh, [c["chosen"]], [c["log"], c["chosen"], c["items"]])
     c["curation"] = curation
     return c

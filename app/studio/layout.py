@@ -62,6 +62,9 @@ def _browse_tab(studio: Studio) -> dict[str, Any]:
         c["edited"] = gr.Checkbox(label="has edits only", value=False, scale=1)
         c["sort"] = gr.Dropdown(list(SORT_COLUMNS), value="instr_id", label="sort by", scale=1)
         c["descending"] = gr.Checkbox(label="descending", value=False, scale=1)
+    with gr.Row():
+        c["open_id"] = gr.Textbox(label="open an episode by instr_id", placeholder="e.g. 6488_0", scale=3, elem_id="open-id")
+        c["open"] = gr.Button("open", scale=1, elem_id="open-episode")
     c["summary"] = gr.HTML(elem_id="slice-summary")
     c["table"] = gr.Dataframe(headers=BROWSE_COLUMNS, interactive=False, wrap=True, max_height=420,
                               label="episodes (click a row to open it)", elem_id="episodes")
@@ -147,8 +150,8 @@ def _wire(demo: gr.Blocks, studio: Studio, config: StudioConfig, session: gr.Sta
         return table, summary, gr.update(choices=[""] + scans)
 
     for component in (b["run"], b["outcome"], b["scan"], b["edited"], b["sort"], b["descending"]):
-        component.change(do_browse, filters, [b["table"], b["summary"], b["scan"]])
-    b["text"].submit(do_browse, filters, [b["table"], b["summary"], b["scan"]])
+        component.change(do_browse, filters, [b["table"], b["summary"], b["scan"]], api_visibility="private")
+    b["text"].submit(do_browse, filters, [b["table"], b["summary"], b["scan"]], api_name="browse")
 
     @shown_as_gr_error
     def do_save_slice(saved, name, run_id, outcome, text, scan, edited):
@@ -169,6 +172,15 @@ def _wire(demo: gr.Blocks, studio: Studio, config: StudioConfig, session: gr.Sta
         return [state, gr.Tabs(selected="replay")] + render(state)
 
     b["table"].select(do_open_row, [session, b["run"]], [session, tabs] + screen_outputs)
+
+    @shown_as_gr_error
+    def do_open_id(state: Session, run_id, instr_id):
+        state = studio.open(state, run_id, (instr_id or "").strip(), 1)
+        return [state, gr.Tabs(selected="replay")] + render(state)
+
+    b["open"].click(do_open_id, [session, b["run"], b["open_id"]], [session, tabs] + screen_outputs, api_name="open_episode")
+    b["open_id"].submit(do_open_id, [session, b["run"], b["open_id"]], [session, tabs] + screen_outputs,
+                        api_visibility="private")
 
     @shown_as_gr_error
     def do_load(state: Session, saved, request: gr.Request):
@@ -196,9 +208,9 @@ def _wire(demo: gr.Blocks, studio: Studio, config: StudioConfig, session: gr.Sta
         state.require_episode()
         return do_goto(state, state.step + delta)
 
-    r["prev"].click(lambda s: do_step(s, -1), [session], [session] + screen_outputs)
-    r["next"].click(lambda s: do_step(s, +1), [session], [session] + screen_outputs)
-    r["slider"].release(do_goto, [session, r["slider"]], [session] + screen_outputs)
+    r["prev"].click(lambda s: do_step(s, -1), [session], [session] + screen_outputs, api_name="previous_step")
+    r["next"].click(lambda s: do_step(s, +1), [session], [session] + screen_outputs, api_name="next_step")
+    r["slider"].release(do_goto, [session, r["slider"]], [session] + screen_outputs, api_name="goto_step")
 
     def do_play(state: Session):
         state.require_episode() if state.instr_id else None
@@ -250,13 +262,15 @@ def _wire(demo: gr.Blocks, studio: Studio, config: StudioConfig, session: gr.Sta
         return [state] + render(state, studio.explain(state))
 
     edit_inputs = [session, r["candidate"], r["new_text"], r["scope"]]
-    r["apply"].click(do_apply, edit_inputs, edit_outputs).then(lambda: "", None, r["new_text"])
+    r["apply"].click(do_apply, edit_inputs, edit_outputs, api_name="apply_edit").then(
+        lambda: "", None, r["new_text"], api_visibility="private")
     r["rerun"].click(do_rerun, edit_inputs, edit_outputs + [r["badge"], r["comparison"], r["new_text"]],
-                     concurrency_id=MODEL, concurrency_limit=1)
+                     concurrency_id=MODEL, concurrency_limit=1, api_name="rerun_decision")
     r["rerollout"].click(do_rerollout, edit_inputs, edit_outputs + [r["rerollout_metrics"], r["new_text"]],
-                         concurrency_id=MODEL, concurrency_limit=1)
-    r["undo"].click(do_undo, [session], edit_outputs)
-    r["explain"].click(do_explain, [session], edit_outputs, concurrency_id=MODEL, concurrency_limit=1)
+                         concurrency_id=MODEL, concurrency_limit=1, api_name="rerun_from_here")
+    r["undo"].click(do_undo, [session], edit_outputs, api_name="undo")
+    r["explain"].click(do_explain, [session], edit_outputs, concurrency_id=MODEL, concurrency_limit=1,
+                       api_name="explain")
     curation["refresh_on"](demo)
 
 

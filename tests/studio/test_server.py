@@ -1,0 +1,60 @@
+"""The studio served on a free port of 127.0.0.1 and driven through its API with gradio_client."""
+
+from __future__ import annotations
+
+import json
+import zipfile
+
+import pytest
+from gradio_client import Client
+
+from storage.edits import list_edits
+from tests.studio.conftest import HOSTILE
+
+
+def _html_with(outputs, marker):
+    """The one HTML output that contains ``marker`` (outputs are positional; states are left out)."""
+    found = [o for o in outputs if isinstance(o, str) and marker in o]
+    assert len(found) == 1, f"{len(found)} outputs contain {marker!r}"
+    return found[0]
+
+
+@pytest.fixture
+def client(launched_studio):
+    url, config = launched_studio
+    return Client(url, analytics_enabled=False, verbose=False), config
+
+
+def test_browse_open_edit_rerun_and_export_through_the_api(client):
+    api, config = client
+    table, summary, _scan = api.predict(config.run_id, "failure", "", "", False, "instr_id", False, api_name="/browse")
+    failures = [row[0] for row in table["data"]]
+    assert failures and all(row[1] == "failure" for row in table["data"])
+    assert f"<b>{len(failures)}</b>" in summary
+    opened = api.predict(config.run_id, failures[0], api_name="/open_episode")
+    assert failures[0] in _html_with(opened, "ln-instruction")
+    html_outputs = [o for o in opened if isinstance(o, str)]
+    assert any("&lt;img src=x onerror=alert(1)&gt;" in o for o in html_outputs)
+    assert not any(HOSTILE in o for o in html_outputs)  # HTML carries the hostile caption escaped only
+    rerun = api.predict(0, "a hallway leading to stairs", "probe", api_name="/rerun_decision")
+    badge = _html_with(rerun, "flip-badge")
+    assert "FLIPPED" in badge or "unchanged" in badge
+    assert "a hallway leading to stairs" in _html_with(rerun, "<li>step 1")  # the pending-edits list
+    logged = list_edits(config.database)
+    assert logged and logged[0].new_text == "a hallway leading to stairs" and logged[0].scope == "probe"
+    api.predict("api set", "", api_name="/build_set")
+    api.predict("api set", api_name="/submit_set")
+    api.predict("api set", api_name="/accept_all")
+    archive, manifest = api.predict("api set", False, api_name="/export_set")
+    with zipfile.ZipFile(archive) as bundle:
+        assert {"records.jsonl", "train.jsonl", "manifest.json"} <= set(bundle.namelist())
+    assert json.loads(manifest)["set"] == "api set"
+
+
+def test_user_errors_come_back_as_messages(client):
+    api, config = client
+    with pytest.raises(Exception, match="unknown instr_id|no episode"):
+        api.predict(config.run_id, "424242_0", api_name="/open_episode")
+    api.predict(config.run_id, "1_0", api_name="/open_episode")
+    with pytest.raises(Exception, match="empty"):
+        api.predict(0, "   ", "probe", api_name="/apply_edit")
