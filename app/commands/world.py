@@ -8,7 +8,7 @@ from pathlib import Path
 
 from app.output import emit, progress
 from core.errors import ConfigError
-from core.procgen.world import WorldConfig, build_world, read_manifest
+from core.procgen.world import WorldConfig, build_world, check_target, read_manifest
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -42,6 +42,7 @@ def _number(flag: str, text: str) -> float:
 
 def run_build(args: argparse.Namespace) -> int:
     config = _config(args)
+    check_target(args.out.expanduser(), config, args.force)
     started = time.perf_counter()
     with progress(config.scans, "world build") as bar:
         out = build_world(args.out, config, progress=lambda done, total: bar.update(done - bar.n), force=args.force)
@@ -55,8 +56,9 @@ def run_build(args: argparse.Namespace) -> int:
 
 
 def _config(args: argparse.Namespace) -> WorldConfig:
+    seed, scans = _integer("--seed", args.seed), _integer("--scans", args.scans)
+    rate = _number("--caption-error-rate", args.caption_error_rate)
     try:
-        return WorldConfig(seed=_integer("--seed", args.seed), scans=_integer("--scans", args.scans),
-                           caption_error_rate=_number("--caption-error-rate", args.caption_error_rate))
+        return WorldConfig(seed=seed, scans=scans, caption_error_rate=rate)
     except ConfigError as exc:
         raise ConfigError("--" + exc.field.replace("_", "-"), exc.value, exc.expected) from None

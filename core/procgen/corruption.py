@@ -79,17 +79,21 @@ def _apply(kind: str, spec: CaptionSpec, visible: set[str], rng: random.Random) 
     if kind == "room_confusion":
         return replace(spec, room=rng.choice(CONFUSABLE[spec.room])).text()
     if kind == "dropped_object":
-        rest = spec.objects[1:]
-        if rest:
-            return CaptionSpec("a {room} with a {o1}", spec.room, rest[:1]).text()
-        return CaptionSpec(rng.choice(("a {room} with white walls", "an empty {room}")), spec.room).text()
+        if len(spec.objects) > 1:
+            pattern = rng.choice(("a {room} with a {o1}", "a {room} with a {c1} {o1}"))
+            return replace(spec, pattern=pattern, objects=spec.objects[1:2], colours=spec.colours[1:2]).text()
+        pattern = rng.choice(("a {room} with {wall} walls", "an empty {room}", "an empty {room} with a {finish} floor"))
+        return replace(spec, pattern=pattern, objects=(), colours=()).text()
     if kind == "hallucinated_object":
         ghost = _ghost(spec, visible, rng)
         if ghost is None:
             return None
+        colour = CATALOGUE[ghost].palette[0]
         if spec.objects:
-            return CaptionSpec("a {room} with a {o1} and a {o2}", spec.room, (ghost, spec.objects[0])).text()
-        return CaptionSpec(rng.choice(("a {room} with a {o1}", "a {a1} {o1} sitting in a {room}")), spec.room, (ghost,)).text()
+            return replace(spec, pattern="a {room} with a {o1} and a {o2}", objects=(ghost, spec.objects[0]),
+                           colours=(colour, spec.colours[0] if spec.colours else "")).text()
+        pattern = rng.choice(("a {room} with a {o1}", "a {c1} {o1} sitting in a {room}"))
+        return replace(spec, pattern=pattern, objects=(ghost,), colours=(colour,)).text()
     return rng.choice(VAGUE)
 
 

@@ -22,6 +22,7 @@ GRID_STEP = (2.0, 2.6)
 ROOM_EDGE_MAX = 3.5
 DOOR_LINKS = 3
 EDGE_RANGE = (1.0, 3.5)
+FLIGHT_MOVES = 3  # a flight is walked in three moves of about 1.5 m (41° up or down)
 
 
 @dataclass(frozen=True)
@@ -107,11 +108,12 @@ def _viewpoints(rng: random.Random, plan: Plan) -> list[tuple]:
         points.append((door.floor, door.a, round(x, 3), round(y, 3), door.floor * FLOOR_HEIGHT, _height(rng), "door"))
     for flight in plan.flights:
         base = flight.floor * FLOOR_HEIGHT
-        mid = (flight.y_bottom + flight.y_top) / 2
-        for y, ground, floor, room in ((flight.y_bottom, base, flight.floor, flight.room),
-                                        (mid, base + FLOOR_HEIGHT / 2, flight.floor, flight.room),
-                                        (flight.y_top, base + FLOOR_HEIGHT, flight.floor + 1, flight.upper_room)):
-            points.append((floor, room, flight.x, round(y, 3), ground, _height(rng), "stairs"))
+        for k in range(FLIGHT_MOVES + 1):
+            share = k / FLIGHT_MOVES
+            y = flight.y_bottom + share * (flight.y_top - flight.y_bottom)
+            top = k == FLIGHT_MOVES
+            points.append((flight.floor + top, flight.upper_room if top else flight.room, flight.x, round(y, 3),
+                           round(base + share * FLOOR_HEIGHT, 4), _height(rng), "stairs"))
     return points
 
 
@@ -163,11 +165,10 @@ def _edges(plan: Plan, points: list[tuple]) -> list[tuple[int, int]]:
                 if length <= EDGE_RANGE[1] or j == near[0][1]:
                     edges.add(tuple(sorted((i, j))))
     stairs = [i for i, p in enumerate(points) if p[6] == "stairs"]
-    for k in range(0, len(stairs), 3):
-        bottom, mid, top = stairs[k:k + 3]
-        edges.add((min(bottom, mid), max(bottom, mid)))
-        edges.add((min(mid, top), max(mid, top)))
-        for end in (bottom, top):
+    for k in range(0, len(stairs), FLIGHT_MOVES + 1):
+        flight = stairs[k:k + FLIGHT_MOVES + 1]
+        edges.update(zip(flight, flight[1:]))
+        for end in (flight[0], flight[-1]):
             room = points[end][1]
             near = sorted((_dist(points, end, j), j) for j in by_room.get(room, []) + _doors_of(points, plan, room))
             for length, j in near[:2]:

@@ -13,7 +13,9 @@ import math
 import random
 from dataclasses import dataclass
 
+from core.procgen.captions import ORDINALS
 from core.procgen.houses import House, Viewpoint
+from core.procgen.layout import FLOOR_HEIGHT
 from core.procgen.objects import footprint
 from core.world.views import wrap_angle
 
@@ -49,35 +51,54 @@ def turn_of(before: float, after: float) -> str | None:
     return None
 
 
+def path_turns(house: House, path: list[str], heading: float) -> list[tuple[int, str]]:
+    """The true turns of a path as (move index, direction): the first move is compared with the
+    start heading, every later move with the one before it. Moves are measured between
+    consecutive viewpoints that are not doorways (a doorway is walked through, not turned in),
+    and a turn is attributed to the move that leaves the viewpoint where it happens."""
+    vps = [house.viewpoint(v) for v in path]
+    keep = [i for i, v in enumerate(vps) if v.role != "door" or i in (0, len(vps) - 1)]
+    turns, facing = [], heading
+    for a, b in zip(keep, keep[1:]):
+        direction = move_heading(vps[a], vps[b])
+        turn = turn_of(facing, direction)
+        if turn:
+            turns.append((a, turn))
+        facing = direction
+    return turns
+
+
 def path_events(house: House, path: list[str], heading: float) -> list[Event]:
     """The events of a path walked from ``path[0]`` facing ``heading``."""
     vps = [house.viewpoint(v) for v in path]
     rooms = {r.id: r for r in house.plan.rooms}
     events: list[Event] = []
-    facing = heading
+    turns = dict(path_turns(house, path, heading))
     here = rooms[vps[0].room].kind
     start = here
+    stop_landmark = _landmark(house, vps[-1], set(), reach=1.4)
     for i in range(len(vps) - 1):
         a, b = vps[i], vps[i + 1]
-        direction = turn_of(facing, move_heading(a, b))
-        if direction:
-            events.append(Event("turn", direction, i))
-        facing = move_heading(a, b)
+        if i in turns:
+            events.append(Event("turn", turns[i], i))
         rise = b.ground - a.ground
         if abs(rise) > 0.5:
+            level = ORDINALS[int(round(vps[-1].ground / FLOOR_HEIGHT))] if vps[-1].role != "stairs" else ""
             if not events or events[-1].kind != "stairs":
-                events.append(Event("stairs", "up" if rise > 0 else "down", i))
+                events.append(Event("stairs", ("up" if rise > 0 else "down") + (f":{level}" if level else ""), i))
             here = "stairs"
             continue
         if b.role == "door":
             continue
         kind = rooms[b.room].kind
+        if kind == here and kind != "hallway" and (not events or events[-1].kind == "turn") and i < len(vps) - 2:
+            events.append(Event("forward", kind, i))
         if kind != here:
             if here == start and i <= 2 and start not in ("hallway", "stairs") and not any(e.kind == "exit" for e in events):
                 events.append(Event("exit", start, i))
             events.append(Event("hall" if kind == "hallway" else "enter", kind, i))
             here = kind
-        landmark = _landmark(house, b, exclude={e.value for e in events if e.kind == "pass"})
+        landmark = _landmark(house, b, exclude={e.value for e in events if e.kind == "pass"} | {stop_landmark})
         if landmark and i < len(vps) - 2 and kind != "hallway":
             events.append(Event("pass", landmark, i))
     events.append(Event("stop", _stop_phrase(house, vps, rooms), len(vps) - 1))
@@ -128,6 +149,7 @@ _ENTER = ("walk into the {room}", "enter the {room}", "go into the {room}", "hea
 _HALL = ("walk down the hallway", "go down the hall", "continue down the hallway", "head down the hallway")
 _STAIRS = {"up": ("walk up the stairs", "go up the stairs", "climb the stairs", "head up the staircase"),
            "down": ("walk down the stairs", "go down the stairs", "take the stairs down", "head down the staircase")}
+_FORWARD = ("walk straight ahead", "walk forward", "walk across the {room}", "go straight", "continue forward")
 _PASS = ("walk past the {obj}", "go past the {obj}", "pass the {obj}", "walk by the {obj}")
 _STOP = ("stop {where}", "wait {where}", "stop once you are {where}", "stand {where}")
 _JOIN = (" and ", ", then ", ", ", " and then ")
@@ -172,9 +194,13 @@ def _clause(event: Event, rng: random.Random) -> str:
     if event.kind == "hall":
         return rng.choice(_HALL)
     if event.kind == "stairs":
-        return rng.choice(_STAIRS[event.value])
+        direction, _, level = event.value.partition(":")
+        clause = rng.choice(_STAIRS[direction])
+        return clause + (f" to the {level} floor" if level and rng.random() < 0.5 else "")
     if event.kind == "pass":
         return rng.choice(_PASS).format(obj=event.value)
+    if event.kind == "forward":
+        return rng.choice(_FORWARD).format(room=room)
     where, _, kind = event.value.partition("|")
     if kind and rng.random() < 0.4:
         where = f"{where} in the {_ROOM.get(kind, kind)}"

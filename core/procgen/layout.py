@@ -56,6 +56,23 @@ class Room:
     kind: str
     floor: int
     rect: Rect
+    wall: str = "white"
+    finish: str = "wooden"
+
+
+WALL_COLOURS = {"bathroom": ("white", "blue", "grey"), "kitchen": ("white", "yellow", "grey"),
+                "bedroom": ("white", "beige", "blue", "grey"), "porch": ("brick",), "garage": ("grey", "white")}
+FINISHES = {"bathroom": ("tiled",), "laundry room": ("tiled",), "kitchen": ("tiled", "wooden", "marble"),
+            "bedroom": ("carpeted", "wooden"), "living room": ("wooden", "carpeted", "marble"), "dining room": ("wooden", "marble"),
+            "hallway": ("wooden", "tiled", "carpeted"), "office": ("wooden", "carpeted"), "garage": ("concrete",),
+            "porch": ("stone",), "stairs": ("wooden", "carpeted"), "closet": ("carpeted", "wooden")}
+
+
+def finished(rng: random.Random, room: Room) -> Room:
+    """The room with a wall colour and a floor finish drawn for its type (white walls half the time)."""
+    walls = WALL_COLOURS.get(room.kind, ("white", "beige", "grey"))
+    wall = walls[0] if rng.random() < 0.5 else rng.choice(walls)
+    return Room(room.id, room.kind, room.floor, room.rect, wall, rng.choice(FINISHES.get(room.kind, ("wooden",))))
 
 
 @dataclass(frozen=True)
@@ -176,7 +193,7 @@ def _floor(rng, floor, floors, footprint, hall_y0, hall_y1, stair_width, south_c
         rooms.append(porch)
         mid = (hall_y0 + hall_y1) / 2
         doors.append(Door(0, hall.id, porch.id, footprint.x1, mid - 0.55, footprint.x1, mid + 0.55, front=True))
-    return rooms, doors
+    return [finished(rng, room) for room in rooms], doors
 
 
 def _room_kinds(rng: random.Random, rects: list[Rect], floor: int) -> list[str]:

@@ -42,7 +42,8 @@ def ledger_payload(house: House, truths: dict[str, list[ViewTruth]], corruptions
         "plan": {
             "floors": plan.floors,
             "footprint": _rect(plan.footprint),
-            "rooms": [{"id": r.id, "kind": r.kind, "floor": r.floor, "rect": _rect(r.rect)} for r in plan.rooms],
+            "rooms": [{"id": r.id, "kind": r.kind, "floor": r.floor, "rect": _rect(r.rect), "wall": r.wall, "finish": r.finish}
+                      for r in plan.rooms],
             "doors": [{"floor": d.floor, "a": d.a, "b": d.b, "segment": [d.x0, d.y0, d.x1, d.y1], "front": d.front}
                       for d in plan.doors],
             "walls": [list(w) for w in plan.walls],
@@ -50,7 +51,7 @@ def ledger_payload(house: House, truths: dict[str, list[ViewTruth]], corruptions
                          "y_bottom": f.y_bottom, "y_top": f.y_top, "width": f.width} for f in plan.flights],
         },
         "objects": [{"id": o.id, "kind": o.kind, "floor": o.floor, "room": o.room, "x": o.x, "y": o.y,
-                     "size": [o.w, o.d, o.h], "base": o.base, "yaw": o.yaw} for o in house.objects],
+                     "size": [o.w, o.d, o.h], "base": o.base, "yaw": o.yaw, "colour": o.colour} for o in house.objects],
         "viewpoints": {
             v.id: {"floor": v.floor, "room": v.room, "x": v.x, "y": v.y, "ground": v.ground, "height": v.height,
                    "role": v.role,
@@ -123,13 +124,13 @@ def _parse(data: dict, scan: str) -> Ledger:
     p = data["plan"]
     plan = Plan(
         int(p["floors"]), Rect(*p["footprint"]),
-        tuple(Room(r["id"], r["kind"], int(r["floor"]), Rect(*r["rect"])) for r in p["rooms"]),
+        tuple(Room(r["id"], r["kind"], int(r["floor"]), Rect(*r["rect"]), r["wall"], r["finish"]) for r in p["rooms"]),
         tuple(Door(int(d["floor"]), d["a"], d["b"], *d["segment"], front=bool(d["front"])) for d in p["doors"]),
         tuple((int(w[0]), *map(float, w[1:])) for w in p["walls"]),
         tuple(Flight(int(f["floor"]), f["room"], f["upper_room"], f["x"], f["y_bottom"], f["y_top"], f["width"])
               for f in p["flights"]),
     )
-    objects = tuple(SceneObject(o["id"], o["kind"], int(o["floor"]), o["room"], o["x"], o["y"], *o["size"], o["base"], o["yaw"])
+    objects = tuple(SceneObject(o["id"], o["kind"], int(o["floor"]), o["room"], o["x"], o["y"], *o["size"], o["base"], o["yaw"], o["colour"])
                     for o in data["objects"])
     viewpoints, truths = [], {}
     for vp_id, v in data["viewpoints"].items():

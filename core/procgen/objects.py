@@ -18,51 +18,51 @@ from core.procgen.layout import Door, Plan, Rect, Room
 
 @dataclass(frozen=True)
 class Kind:
-    """One object kind: caption noun, detector class, mounting, size (w, d, h), base height, colour."""
+    """One object kind: caption noun, detector class, mounting, size (w, d, h), base height and
+    the colour/material words an instance can have (the first is the most common)."""
 
     name: str
     coco: str | None
     mount: str
     size: tuple[float, float, float]
     base: float
-    colour: tuple[int, int, int]
-    adjective: str
+    palette: tuple[str, ...]
 
 
 K = Kind
 CATALOGUE: dict[str, Kind] = {k.name: k for k in (
-    K("bed", "bed", "floor", (1.6, 2.0, 0.6), 0.0, (236, 232, 222), "white"),
-    K("couch", "couch", "floor", (2.0, 0.9, 0.85), 0.0, (70, 96, 150), "blue"),
-    K("chair", "chair", "floor", (0.55, 0.55, 0.95), 0.0, (150, 96, 52), "wooden"),
-    K("dining table", "dining table", "centre", (1.6, 0.9, 0.75), 0.0, (122, 78, 40), "wooden"),
-    K("coffee table", "dining table", "centre", (1.0, 0.6, 0.45), 0.0, (92, 60, 36), "wooden"),
-    K("desk", "dining table", "floor", (1.3, 0.65, 0.75), 0.0, (60, 60, 64), "black"),
-    K("dresser", None, "floor", (1.2, 0.5, 0.9), 0.0, (140, 100, 66), "wooden"),
-    K("night stand", None, "floor", (0.5, 0.45, 0.6), 0.0, (150, 110, 72), "wooden"),
-    K("rug", None, "centre", (2.0, 1.5, 0.02), 0.0, (160, 44, 44), "red"),
-    K("potted plant", "potted plant", "floor", (0.5, 0.5, 1.1), 0.0, (52, 140, 60), "green"),
-    K("toilet", "toilet", "floor", (0.45, 0.7, 0.8), 0.0, (246, 246, 246), "white"),
-    K("sink", "sink", "floor", (0.8, 0.55, 0.9), 0.0, (220, 224, 228), "white"),
-    K("bathtub", None, "floor", (1.6, 0.75, 0.6), 0.0, (250, 250, 250), "white"),
-    K("shower", None, "floor", (0.9, 0.9, 2.1), 0.0, (180, 210, 225), "glass"),
-    K("refrigerator", "refrigerator", "floor", (0.8, 0.7, 1.8), 0.0, (200, 204, 210), "stainless steel"),
-    K("oven", "oven", "floor", (0.75, 0.65, 0.9), 0.0, (44, 44, 48), "black"),
-    K("counter", None, "floor", (2.2, 0.65, 0.92), 0.0, (236, 236, 230), "white"),
-    K("washer", None, "floor", (0.65, 0.65, 0.9), 0.0, (240, 240, 244), "white"),
-    K("dryer", None, "floor", (0.65, 0.65, 0.9), 0.0, (232, 232, 238), "white"),
-    K("piano", None, "floor", (1.5, 0.6, 1.2), 0.0, (24, 22, 22), "black"),
-    K("bookshelf", "book", "floor", (1.0, 0.35, 1.9), 0.0, (118, 80, 48), "wooden"),
-    K("fireplace", None, "floor", (1.5, 0.5, 1.2), 0.0, (150, 70, 50), "brick"),
-    K("tv", "tv", "hang", (1.2, 0.08, 0.7), 1.0, (20, 20, 24), "flat screen"),
-    K("painting", None, "hang", (0.9, 0.04, 0.7), 1.3, (206, 150, 60), "framed"),
-    K("mirror", None, "hang", (0.8, 0.04, 1.0), 1.1, (196, 220, 232), "large"),
-    K("window", None, "hang", (1.3, 0.04, 1.2), 0.9, (150, 200, 240), "large"),
-    K("clock", "clock", "hang", (0.4, 0.05, 0.4), 1.8, (240, 236, 210), "white"),
-    K("chandelier", None, "ceiling", (0.8, 0.8, 0.6), 2.2, (236, 200, 90), "gold"),
-    K("ceiling fan", None, "ceiling", (1.2, 1.2, 0.3), 2.5, (220, 220, 220), "white"),
-    K("car", "car", "centre", (1.8, 4.2, 1.4), 0.0, (180, 30, 36), "red"),
-    K("bench", "bench", "floor", (1.4, 0.45, 0.5), 0.0, (120, 84, 52), "wooden"),
-    K("vase", "vase", "floor", (0.3, 0.3, 0.5), 0.0, (70, 110, 190), "blue"),
+    K("bed", "bed", "floor", (1.6, 2.0, 0.6), 0.0, ('white', 'blue', 'grey')),
+    K("couch", "couch", "floor", (2.0, 0.9, 0.85), 0.0, ('blue', 'grey', 'brown', 'white', 'black', 'red')),
+    K("chair", "chair", "floor", (0.55, 0.55, 0.95), 0.0, ('wooden', 'black', 'white', 'blue', 'red')),
+    K("dining table", "dining table", "centre", (1.6, 0.9, 0.75), 0.0, ('wooden', 'white', 'black')),
+    K("coffee table", "dining table", "centre", (1.0, 0.6, 0.45), 0.0, ('wooden', 'glass', 'black')),
+    K("desk", "dining table", "floor", (1.3, 0.65, 0.75), 0.0, ('black', 'wooden', 'white')),
+    K("dresser", None, "floor", (1.2, 0.5, 0.9), 0.0, ('wooden', 'white')),
+    K("night stand", None, "floor", (0.5, 0.45, 0.6), 0.0, ('wooden', 'white')),
+    K("rug", None, "centre", (2.0, 1.5, 0.02), 0.0, ('red', 'blue', 'brown', 'grey')),
+    K("potted plant", "potted plant", "floor", (0.5, 0.5, 1.1), 0.0, ('green',)),
+    K("toilet", "toilet", "floor", (0.45, 0.7, 0.8), 0.0, ('white',)),
+    K("sink", "sink", "floor", (0.8, 0.55, 0.9), 0.0, ('white',)),
+    K("bathtub", None, "floor", (1.6, 0.75, 0.6), 0.0, ('white',)),
+    K("shower", None, "floor", (0.9, 0.9, 2.1), 0.0, ('glass',)),
+    K("refrigerator", "refrigerator", "floor", (0.8, 0.7, 1.8), 0.0, ('stainless steel', 'white', 'black')),
+    K("oven", "oven", "floor", (0.75, 0.65, 0.9), 0.0, ('black', 'stainless steel')),
+    K("counter", None, "floor", (2.2, 0.65, 0.92), 0.0, ('white', 'wooden', 'marble')),
+    K("washer", None, "floor", (0.65, 0.65, 0.9), 0.0, ('white',)),
+    K("dryer", None, "floor", (0.65, 0.65, 0.9), 0.0, ('white',)),
+    K("piano", None, "floor", (1.5, 0.6, 1.2), 0.0, ('black', 'wooden')),
+    K("bookshelf", "book", "floor", (1.0, 0.35, 1.9), 0.0, ('wooden', 'white')),
+    K("fireplace", None, "floor", (1.5, 0.5, 1.2), 0.0, ('brick', 'stone')),
+    K("tv", "tv", "hang", (1.2, 0.08, 0.7), 1.0, ('black',)),
+    K("painting", None, "hang", (0.9, 0.04, 0.7), 1.3, ('framed', 'colorful')),
+    K("mirror", None, "hang", (0.8, 0.04, 1.0), 1.1, ('large', 'round')),
+    K("window", None, "hang", (1.3, 0.04, 1.2), 0.9, ('large', 'small')),
+    K("clock", "clock", "hang", (0.4, 0.05, 0.4), 1.8, ('white', 'black')),
+    K("chandelier", None, "ceiling", (0.8, 0.8, 0.6), 2.2, ('gold', 'crystal')),
+    K("ceiling fan", None, "ceiling", (1.2, 1.2, 0.3), 2.5, ('white', 'wooden')),
+    K("car", "car", "centre", (1.8, 4.2, 1.4), 0.0, ('red', 'blue', 'black', 'white')),
+    K("bench", "bench", "floor", (1.4, 0.45, 0.5), 0.0, ('wooden', 'black')),
+    K("vase", "vase", "floor", (0.3, 0.3, 0.5), 0.0, ('blue', 'white', 'green')),
 )}
 
 #: room type -> [(kind, probability of at least one, max count)]
@@ -103,6 +103,7 @@ class SceneObject:
     h: float
     base: float
     yaw: float
+    colour: str = ""
 
     @property
     def info(self) -> Kind:
@@ -161,7 +162,8 @@ def _try_place(rng, room: Room, kind: Kind, placed, doors, flights, keep_clear, 
             x += rng.uniform(-0.5, 0.5)
             y += rng.uniform(-0.5, 0.5)
             yaw = 0.0
-        obj = SceneObject(oid, kind.name, room.floor, room.id, round(x, 3), round(y, 3), w, d, h, kind.base, round(yaw, 4))
+        obj = SceneObject(oid, kind.name, room.floor, room.id, round(x, 3), round(y, 3), w, d, h, kind.base, round(yaw, 4),
+                          _colour(rng, kind))
         if _fits(obj, placed, doors, flights, keep_clear):
             return obj
     return None
@@ -189,7 +191,13 @@ def _chair_at_table(rng, room, kind, table, placed, oid):
     y = table.y + sign * (table.d / 2 + 0.35)
     yaw = math.pi if sign > 0 else 0.0
     w, d, h = kind.size
-    return SceneObject(oid, kind.name, room.floor, room.id, round(x, 3), round(y, 3), w, d, h, kind.base, yaw)
+    colour = next((p.colour for p in placed if p.kind == "chair"), None) or _colour(rng, kind)
+    return SceneObject(oid, kind.name, room.floor, room.id, round(x, 3), round(y, 3), w, d, h, kind.base, yaw, colour)
+
+
+def _colour(rng: random.Random, kind: Kind) -> str:
+    """A colour word for a new instance: the kind's first (most common) word half the time."""
+    return kind.palette[0] if rng.random() < 0.5 else rng.choice(kind.palette)
 
 
 def footprint(obj: SceneObject) -> Rect:

@@ -35,6 +35,8 @@ class SeenObject:
     distance: float
     box: tuple[int, int, int, int]
     share: float
+    colour: str = ""
+    room: str = ""
 
 
 @dataclass(frozen=True)
@@ -50,6 +52,8 @@ class ViewContent:
     doorway: bool
     stairs: bool
     wall_distance: float
+    wall: str = "white"
+    finish: str = "wooden"
 
 
 def wall_array(house: House, floor: int) -> np.ndarray:
@@ -115,28 +119,34 @@ class SightModel:
         flights = self._flight_bearings(vp, floor)
         cam_z = vp.ground + vp.height - floor * FLOOR_HEIGHT
         rooms = self._rooms[floor]
+        per_bin = [self._heading_facts(hbin, headings, hits, room_weights, rooms, objects, doors, flights) for hbin in range(12)]
         views = []
         for row in range(3):
             elevation = math.radians(30.0 * (row - 1))
-            for hbin in range(12):
+            for hbin, (main, beyond, candidates, doorway, stairs, ahead) in enumerate(per_bin):
                 centre = math.radians(30.0 * hbin)
-                rel = np.abs((headings - centre + math.pi) % (2 * math.pi) - math.pi)
-                in_view = rel <= HFOV_HALF
-                weights = room_weights[in_view].sum(axis=0)
-                order = np.argsort(-weights, kind="stable")
-                main = rooms[int(order[0])]
-                beyond = tuple(dict.fromkeys(rooms[int(i)].kind for i in order[1:] if weights[i] > 0.12 * weights.sum()
-                                             and rooms[int(i)].kind != main.kind))
-                seen = tuple(sorted((o for o in (_project(obj, centre, elevation, cam_z) for obj in objects) if o),
+                seen = tuple(sorted((o for o in (_project(obj, centre, elevation, cam_z) for obj in candidates) if o),
                                     key=lambda o: (-o.share, o.id)))
-                ahead = float(hits[(hbin * 30) // _RAY_STEP_DEG])
-                views.append(ViewContent(
-                    main.kind, main.id, beyond, seen,
-                    any(abs(_wrap(b - centre)) < HFOV_HALF * 0.8 for b in doors) and row < 2,
-                    any(abs(_wrap(b - centre)) < HFOV_HALF for b in flights) and row < 2,
-                    round(ahead, 2),
-                ))
+                views.append(ViewContent(main.kind, main.id, beyond, seen, doorway and row < 2, stairs and row < 2,
+                                         ahead, main.wall, main.finish))
         return views  # built row by row: index = heading bin + 12 * row
+
+    @staticmethod
+    def _heading_facts(hbin, headings, hits, room_weights, rooms, objects, doors, flights):
+        """What does not depend on the elevation row: main room, rooms beyond, objects within
+        the horizontal field of view, doorway / stairs in view, wall distance ahead."""
+        centre = math.radians(30.0 * hbin)
+        rel = np.abs((headings - centre + math.pi) % (2 * math.pi) - math.pi)
+        weights = room_weights[rel <= HFOV_HALF].sum(axis=0)
+        order = np.argsort(-weights, kind="stable")
+        main = rooms[int(order[0])]
+        total = weights.sum()
+        beyond = tuple(dict.fromkeys(rooms[int(i)].kind for i in order[1:]
+                                     if weights[i] > 0.12 * total and rooms[int(i)].kind != main.kind))
+        candidates = [item for item in objects if abs(_wrap(item[2] - centre)) <= HFOV_HALF + math.atan2(item[0].radius, item[1])]
+        doorway = any(abs(_wrap(b - centre)) < HFOV_HALF * 0.8 for b in doors)
+        stairs = any(abs(_wrap(b - centre)) < HFOV_HALF for b in flights)
+        return main, beyond, candidates, doorway, stairs, round(float(hits[(hbin * 30) // _RAY_STEP_DEG]), 2)
 
     def _room_weights(self, vp, floor, headings, hits) -> np.ndarray:
         """(rays, rooms): how many samples along each ray fall in each room of the floor."""
@@ -159,7 +169,9 @@ class SightModel:
         dist = np.hypot(centres[:, 0] - vp.x, centres[:, 1] - vp.y)
         blocked = segment_blocked((vp.x, vp.y), centres, walls)
         keep = (~blocked) & (dist < MAX_RANGE) & (dist > 0.2)
-        return [(o, float(dist[i]), math.atan2(o.x - vp.x, o.y - vp.y) % (2 * math.pi)) for i, o in enumerate(objs) if keep[i]]
+        kinds = {r.id: r.kind for r in self._rooms[floor]}
+        return [(o, float(dist[i]), math.atan2(o.x - vp.x, o.y - vp.y) % (2 * math.pi), kinds.get(o.room, ""))
+                for i, o in enumerate(objs) if keep[i]]
 
     def _door_bearings(self, vp, floor, walls) -> list[float]:
         doors = [d for d in self.house.plan.doors if d.floor == floor]
@@ -188,7 +200,7 @@ def _wrap(angle: float) -> float:
 
 def _project(item, centre: float, elevation: float, cam_z: float) -> SeenObject | None:
     """The object's box in a 640x480 view looking at (centre heading, elevation), or None."""
-    obj, dist, bearing = item
+    obj, dist, bearing, room_kind = item
     rel = _wrap(bearing - centre)
     half = math.atan2(obj.radius, dist)
     if abs(rel) - half > HFOV_HALF:
@@ -208,4 +220,4 @@ def _project(item, centre: float, elevation: float, cam_z: float) -> SeenObject 
     share = (box[2] - box[0]) * (box[3] - box[1]) / (FRAME_W * FRAME_H)
     if share < 0.004:
         return None
-    return SeenObject(obj.id, obj.kind, round(dist, 2), box, round(share, 4))
+    return SeenObject(obj.id, obj.kind, round(dist, 2), box, round(share, 4), obj.colour, room_kind)

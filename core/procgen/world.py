@@ -94,7 +94,7 @@ def build_world(out_dir: str | Path, config: WorldConfig = WorldConfig(), progre
     ``progress(done, total)`` is called after each house.
     """
     out = Path(out_dir).expanduser()
-    _check_target(out, config, force)
+    check_target(out, config, force)
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = out.parent / f".{out.name}.building"
     if staging.exists():
@@ -147,7 +147,8 @@ def _episodes(house: House, config: WorldConfig, unseen: bool, first_id: int) ->
     return out
 
 
-def _check_target(out: Path, config: WorldConfig, force: bool) -> None:
+def check_target(out: Path, config: WorldConfig, force: bool) -> None:
+    """Refuse (`LangNavError`) an ``out`` that holds anything but nothing or this very world."""
     if force or not out.exists():
         return
     if not out.is_dir():

@@ -1,0 +1,116 @@
+"""Pictures of views behind one interface: rendered (generated worlds), a directory, or none.
+
+An `ImageSource` answers ``view_image(scan, viewpoint, view)`` (one of the 36 views) and
+``panorama(scan, viewpoint)`` (a 360° strip of the horizon views), either as a PIL image or None
+when it has no picture. Real R2R data ships without images: users with Matterport skybox crops
+plug them in as a directory ``{root}/{scan}/{viewpoint}_{view}.{jpg,png}``. Torch-free; Pillow
+is imported here, the renderer only when a generated world asks for it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Protocol
+
+from PIL import Image
+
+from core.errors import DataError, UnknownIdError
+from core.world.views import HEADING_BINS, VIEWS_PER_VIEWPOINT
+
+IMAGE_SUFFIXES = (".jpg", ".png", ".jpeg")
+PANORAMA_ROW = 1  # the horizon row
+
+
+class ImageSource(Protocol):
+    """Anything that can show a view (and a viewpoint's panorama) as a picture."""
+
+    def view_image(self, scan: str, viewpoint: str, view: int) -> Image.Image | None: ...
+
+    def panorama(self, scan: str, viewpoint: str) -> Image.Image | None: ...
+
+
+def check_view(view: int) -> int:
+    """A view index, validated to 0..35."""
+    if not isinstance(view, int) or isinstance(view, bool) or not 0 <= view < VIEWS_PER_VIEWPOINT:
+        raise UnknownIdError(f"view {view!r} is out of range 0..35")
+    return view
+
+
+class NoImages:
+    """The source of a dataset without pictures: always None."""
+
+    def view_image(self, scan: str, viewpoint: str, view: int) -> Image.Image | None:
+        check_view(view)
+        return None
+
+    def panorama(self, scan: str, viewpoint: str) -> Image.Image | None:
+        return None
+
+
+class DirectoryImages:
+    """Per-view image files ``{root}/{scan}/{viewpoint}_{view}.{jpg,png}``; a missing file → None.
+
+    The panorama joins the 12 horizon views side by side (heading order, left to right) when all
+    of them exist, each scaled to the height of the first.
+    """
+
+    def __init__(self, root: str | Path):
+        self.root = Path(root).expanduser()
+        if not self.root.is_dir():
+            raise DataError(self.root, "image directory not found (expected {root}/{scan}/{viewpoint}_{view}.jpg or .png)")
+
+    def __repr__(self) -> str:
+        return f"DirectoryImages({str(self.root)!r})"
+
+    def path(self, scan: str, viewpoint: str, view: int) -> Path | None:
+        """The file of a view, or None when there is none."""
+        check_view(view)
+        if any(sep in part for part in (scan, viewpoint) for sep in ("/", "\\", "..")):
+            raise UnknownIdError(f"invalid scan or viewpoint id {scan!r}/{viewpoint!r}")
+        for suffix in IMAGE_SUFFIXES:
+            candidate = self.root / scan / f"{viewpoint}_{view}{suffix}"
+            if candidate.is_file():
+                return candidate
+        return None
+
+    def view_image(self, scan: str, viewpoint: str, view: int) -> Image.Image | None:
+        path = self.path(scan, viewpoint, view)
+        if path is None:
+            return None
+        try:
+            with Image.open(path) as image:
+                return image.convert("RGB")
+        except OSError as exc:
+            raise DataError(path, f"not a readable image ({exc})") from None
+
+    def panorama(self, scan: str, viewpoint: str) -> Image.Image | None:
+        views = [self.view_image(scan, viewpoint, h + HEADING_BINS * PANORAMA_ROW) for h in range(HEADING_BINS)]
+        if any(v is None for v in views):
+            return None
+        return join_strip(views)  # type: ignore[arg-type]
+
+
+def join_strip(images: list[Image.Image]) -> Image.Image:
+    """Images side by side, each scaled to the first one's height."""
+    height = images[0].height
+    scaled = [im if im.height == height else im.resize((max(1, round(im.width * height / im.height)), height)) for im in images]
+    strip = Image.new("RGB", (sum(im.width for im in scaled), height))
+    x = 0
+    for im in scaled:
+        strip.paste(im, (x, 0))
+        x += im.width
+    return strip
+
+
+def open_image_source(dataset_root: str | Path, cache_dir: str | Path | None = None,
+                      images_dir: str | Path | None = None) -> ImageSource:
+    """The source for a dataset: a directory of images when ``images_dir`` is given, the renderer
+    when the dataset is a generated world (it has ``ledger/``), else `NoImages`."""
+    if images_dir is not None:
+        return DirectoryImages(images_dir)
+    root = Path(dataset_root).expanduser()
+    if (root / "ledger").is_dir():
+        from core.procgen.render import RenderedImages
+
+        return RenderedImages(root, cache_dir)
+    return NoImages()

@@ -1,0 +1,157 @@
+"""The built world: R2R layout read by the real loader, determinism, splits, the shortest-path
+round trip through ``langnav eval``, the manifest, and refusing to overwrite other worlds."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from app.cli import main
+from core.errors import ConfigError, LangNavError
+from core.procgen.world import GENERATOR_VERSION, WorldConfig, build_world, ensure_default_world, read_manifest
+from core.world import Dataset
+from core.world.views import VIEWS_PER_VIEWPOINT
+from tests.procgen.conftest import SMALL
+
+
+def _tree(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def test_same_seed_gives_identical_bytes(small_world, tmp_path):
+    again = build_world(tmp_path / "again", SMALL)
+    first, second = _tree(small_world), _tree(again)
+    assert sorted(first) == sorted(second)
+    assert all(first[name] == second[name] for name in first), [n for n in first if first[n] != second[n]]
+
+
+def test_other_seed_gives_another_world(small_world, tmp_path):
+    other = build_world(tmp_path / "other", WorldConfig(seed=2, scans=3, train_paths=2, val_seen_paths=1, val_unseen_paths=2))
+    assert set(Dataset(other).scans()).isdisjoint(Dataset(small_world).scans())
+
+
+def test_layout_loads_with_the_real_loader(small_dataset, small_world):
+    assert sorted(p.name for p in small_world.iterdir()) == ["annotations", "captions", "connectivity", "ledger", "world.json"]
+    assert small_dataset.splits() == ["train", "val_seen", "val_unseen"]
+    scans = small_dataset.scans()
+    assert len(scans) == 3 and all(len(s) == 11 for s in scans)
+    for scan in scans:
+        graph = small_dataset.graph(scan)
+        captions = small_dataset.captions.scan(scan)
+        assert set(captions) == set(graph.viewpoints())
+        for views in captions.values():
+            assert len(views) == VIEWS_PER_VIEWPOINT
+            for view in views:
+                assert view.global_cap and view.global_cap == view.global_cap.lower()
+                for obj in view.dense_cap:
+                    x1, y1, x2, y2 = obj.box
+                    assert 0 <= x1 <= x2 <= 639 and 0 <= y1 <= y2 <= 479
+                    assert 0.3 <= float(obj.confidence) <= 0.97 and len(obj.confidence) == 4
+
+
+def test_connectivity_entries_have_real_poses(small_world, small_dataset):
+    scan = small_dataset.scans()[0]
+    entries = json.loads((small_world / "connectivity" / f"{scan}_connectivity.json").read_text())
+    for entry in entries:
+        pose = entry["pose"]
+        rotation = [pose[0:3], pose[4:7], pose[8:11]]
+        for i in range(3):
+            for j in range(3):
+                dot = sum(rotation[i][k] * rotation[j][k] for k in range(3))
+                assert dot == pytest.approx(1.0 if i == j else 0.0, abs=1e-5)
+        assert pose[12:] == [0.0, 0.0, 0.0, 1.0]
+        assert entry["included"] is True and 1.4 < entry["height"] < 1.7
+        assert sum(entry["unobstructed"]) >= 1
+        assert all(v for u, v in zip(entry["unobstructed"], entry["visible"]) if u)
+
+
+def test_splits_and_unseen_houses(small_dataset):
+    train = small_dataset.episodes("train")
+    seen = small_dataset.episodes("val_seen")
+    unseen = small_dataset.episodes("val_unseen")
+    assert {e.scan for e in unseen}.isdisjoint({e.scan for e in train})
+    assert {e.scan for e in seen} <= {e.scan for e in train}
+    ends = lambda episodes: {(e.start, e.goal) for e in episodes}  # noqa: E731
+    assert ends(train).isdisjoint(ends(seen))
+    for episode in train + seen + unseen:
+        graph = small_dataset.graph(episode.scan)
+        assert 4 <= len(episode.path) <= 7 and len(episode.instructions) == 3
+        assert list(episode.path) == graph.shortest_path(episode.start, episode.goal)
+        assert graph.distance(episode.start, episode.goal) >= 5.0
+        assert episode.distance == pytest.approx(graph.distance(episode.start, episode.goal), abs=0.01)
+
+
+def test_shortest_policy_round_trip_through_the_cli(small_world, capsys):
+    for split in ("val_unseen", "val_seen"):
+        assert main(["eval", "--data", str(small_world), "--split", split, "--policy", "shortest", "--json"]) == 0
+        metrics = json.loads(capsys.readouterr().out)["metrics"]
+        assert metrics["sr"] == 1.0 and metrics["spl"] == 1.0 and metrics["count"] > 0
+
+
+def test_manifest_records_generator_config_and_counts(small_world, small_dataset):
+    manifest = read_manifest(small_world)
+    assert manifest["version"] == GENERATOR_VERSION and manifest["seed"] == SMALL.seed
+    assert manifest["config"] == SMALL.to_json()
+    assert manifest["scans"] == small_dataset.scans()
+    assert manifest["splits"] == {s: len(small_dataset.episodes(s)) for s in ("train", "val_seen", "val_unseen")}
+
+
+def test_existing_other_world_is_never_silently_overwritten(small_world, tmp_path):
+    target = tmp_path / "w"
+    tiny = WorldConfig(seed=5, scans=2, train_paths=1, val_seen_paths=1, val_unseen_paths=1)
+    build_world(target, tiny)
+    before = _tree(target)
+    with pytest.raises(LangNavError, match=r"already holds a different generated world.*--force"):
+        build_world(target, WorldConfig(seed=6, scans=2, train_paths=1, val_seen_paths=1, val_unseen_paths=1))
+    assert _tree(target) == before
+    build_world(target, tiny)  # the same world again is fine
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("mine")
+    with pytest.raises(LangNavError, match=f"{foreign}.*other files"):
+        build_world(foreign, tiny)
+    assert (foreign / "notes.txt").read_text() == "mine"
+    build_world(foreign, tiny, force=True)
+    assert not (foreign / "notes.txt").exists() and read_manifest(foreign)["config"] == tiny.to_json()
+
+
+def test_cli_refuses_and_validates(tmp_path, capsys):
+    out = tmp_path / "cli"
+    assert main(["world", "build", "--out", str(out), "--scans", "2", "--seed", "9", "--json"]) == 0
+    payload = json.loads(capsys.readouterr().out)
+    assert payload["out"] == str(out) and payload["splits"]["val_unseen"] > 0
+    assert main(["world", "build", "--out", str(out), "--scans", "2", "--seed", "10"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and str(out) in err and "--force" in err
+    for flag, value, expected in (("--scans", "1", "--scans=1"), ("--scans", "many", "--scans='many'"),
+                                  ("--seed", "-3", "--seed=-3"), ("--caption-error-rate", "1.5", "--caption-error-rate=1.5"),
+                                  ("--caption-error-rate", "nan", "--caption-error-rate=nan")):
+        assert main(["world", "build", "--out", str(tmp_path / "bad"), flag, value]) == 2
+        assert capsys.readouterr().err.startswith(f"error: {expected}")
+    assert not (tmp_path / "bad").exists()
+
+
+@pytest.mark.parametrize("field, value", [("scans", 1), ("scans", 401), ("scans", 2.5), ("seed", -1), ("seed", True),
+                                          ("caption_error_rate", -0.1), ("caption_error_rate", "0.1"), ("train_paths", 0)])
+def test_config_rejects_bad_values(field, value):
+    with pytest.raises(ConfigError) as info:
+        WorldConfig(**{field: value})
+    assert info.value.field == field
+
+
+def test_ensure_default_world_reuses_and_protects(tmp_path, monkeypatch):
+    import core.procgen.world as world
+
+    tiny = WorldConfig(seed=4, scans=2, train_paths=1, val_seen_paths=1, val_unseen_paths=1)
+    monkeypatch.setattr(world, "WorldConfig", lambda: tiny)
+    calls = []
+    root = ensure_default_world(tmp_path / "default", progress=lambda done, total: calls.append((done, total)))
+    assert calls == [(1, 2), (2, 2)] and read_manifest(root)["default"] is True
+    stamp = (root / "world.json").stat().st_mtime_ns
+    assert ensure_default_world(root) == root and (root / "world.json").stat().st_mtime_ns == stamp
+    custom = build_world(tmp_path / "custom", WorldConfig(seed=8, scans=2, train_paths=1, val_seen_paths=1, val_unseen_paths=1))
+    with pytest.raises(LangNavError, match="different generated world"):
+        ensure_default_world(custom)
+    assert read_manifest(custom)["seed"] == 8
