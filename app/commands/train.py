@@ -34,6 +34,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--base", type=Path, default=None, help="LoRA: the base model directory")
     parser.add_argument("--lora", type=int, default=None, metavar="RANK", help="LoRA: adapter rank (with --base)")
     parser.add_argument("--lora-alpha", type=float, default=16.0, help="LoRA: alpha (default 16)")
+    parser.add_argument("--threads", type=int, default=1, help="CPU threads for torch (default 1: fastest for small models on a shared CPU)")
     parser.add_argument("--json", action="store_true", help="print the manifest as one JSON object")
     parser.set_defaults(func=run)
 
@@ -42,7 +43,7 @@ def _config(args: argparse.Namespace) -> TrainConfig:
     return TrainConfig(
         preset=args.preset, vocab_size=args.vocab_size, epochs=args.epochs, lr=args.lr, batch_tokens=args.batch_tokens,
         val_fraction=args.val_fraction, seed=args.seed, max_minutes=args.max_minutes, pack=not args.no_pack,
-        base=str(args.base) if args.base else None, lora_rank=args.lora, lora_alpha=args.lora_alpha,
+        base=str(args.base) if args.base else None, lora_rank=args.lora, lora_alpha=args.lora_alpha, threads=args.threads,
     )
 
 

@@ -103,6 +103,7 @@ class DecisionEngine:
         self._answers: dict[str, list[int]] = {}
         self._tail = self._encode(ANSWER_TAIL)
         self._head_cache: tuple[str, int] = ("", 0)
+        self.last_result: EngineResult | None = None  # the latest evaluation (benchmarks read it)
 
     # -- tokenisation -------------------------------------------------------------------------
 
@@ -199,7 +200,8 @@ class DecisionEngine:
         node_logp = self._score_trie(trie, len(ids))
         sums = {a: (sum(node_logp[n] for n in path), len(path)) for a, path in zip(unique, trie.paths)}
         text = self._greedy(trie, len(ids)) if greedy else ""
-        return EngineResult([sums[a] for a in answers], text, len(ids), dropped, computed)
+        self.last_result = EngineResult([sums[a] for a in answers], text, len(ids), dropped, computed)
+        return self.last_result
 
     def _score_trie(self, trie: _Trie, length: int) -> list[float]:
         """log p of every trie node's token given the prompt and its ancestors; leaves the cache

@@ -47,9 +47,10 @@ class LMPolicy:
     name = "lm"
 
     def __init__(self, model: Any, tokenizer: Any, decode: str = "greedy", max_new_tokens: int = 100,
-                 model_dir: str | Path | None = None, adapter_dir: str | Path | None = None):
+                 model_dir: str | Path | None = None, adapter_dir: str | Path | None = None, threads: int | None = None):
         from core.policy.engine import DecisionEngine
 
+        set_threads(model, threads)
         self.decode = check_decode(decode)
         self.model, self.tokenizer = model, tokenizer
         self.engine = DecisionEngine(model, tokenizer, max_new_tokens)
@@ -80,8 +81,24 @@ class LMPolicy:
         )
 
 
+SMALL_MODEL = 100_000_000  # parameters: below this, one CPU thread is fastest
+
+
+def set_threads(model: Any, threads: int | None) -> None:
+    """Set torch's CPU threads (process-wide): ``threads`` if given; else one thread for models
+    under 100M parameters — their matrices are too small to split, and on a shared CPU extra
+    threads spin and wait (measured 10-20x slower with two threads on a busy 2-core machine).
+    Larger models keep torch's default."""
+    import torch
+
+    if threads is not None:
+        torch.set_num_threads(max(1, threads))
+    elif sum(p.numel() for p in model.parameters()) < SMALL_MODEL:
+        torch.set_num_threads(1)
+
+
 def load_lm_policy(model_dir: str | Path | None = None, adapter_dir: str | Path | None = None,
-                   decode: str = "greedy", max_new_tokens: int = 100) -> LMPolicy:
+                   decode: str = "greedy", max_new_tokens: int = 100, threads: int | None = None) -> LMPolicy:
     """Load a causal LM directory (default: the shipped checkpoint) and optional PEFT adapter.
 
     Loads with ``local_files_only=True, use_safetensors=True, trust_remote_code=False``; raises
@@ -92,4 +109,4 @@ def load_lm_policy(model_dir: str | Path | None = None, adapter_dir: str | Path 
     check_decode(decode)
     root = resolve_model_dir(model_dir)
     model, tokenizer = load_model(root, adapter_dir)
-    return LMPolicy(model, tokenizer, decode, max_new_tokens, root, adapter_dir)
+    return LMPolicy(model, tokenizer, decode, max_new_tokens, root, adapter_dir, threads)

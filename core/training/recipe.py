@@ -75,6 +75,7 @@ def train_from_records(records: Sequence[DemoRecord], out_dir: str | Path, confi
         raise LangNavError("no demonstration records to train on")
     out = Path(out_dir).expanduser()
     started = time.monotonic()
+    torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
     train_records, val_records = split_validation(records, config.val_fraction, config.seed)
     if not train_records:

@@ -40,6 +40,7 @@ class TrainConfig:
     base: str | None = None
     lora_rank: int | None = None
     lora_alpha: float = 16.0
+    threads: int = 1
 
     def __post_init__(self) -> None:
         if self.epochs <= 0:
@@ -54,6 +55,8 @@ class TrainConfig:
             raise ConfigError("lora", self.lora_rank, "LoRA needs both --base MODEL_DIR and --lora RANK")
         if self.lora_rank is not None and self.lora_rank < 1:
             raise ConfigError("lora", self.lora_rank, "a rank of at least 1")
+        if self.threads < 1:
+            raise ConfigError("threads", self.threads, "at least 1 CPU thread")
         if self.max_minutes is not None and self.max_minutes <= 0:
             raise ConfigError("max_minutes", self.max_minutes, "a positive number of minutes")
 
@@ -181,7 +184,8 @@ def fit(model: Any, train: Sequence[TrainingSequence], val: Sequence[TrainingSeq
         optimiser.step()
         done += 1
         tokens += sum(len(r.ids) for r in rows)
-        running = float(loss) if running is None else 0.95 * running + 0.05 * float(loss)
+        value = loss.item()
+        running = value if running is None else 0.95 * running + 0.05 * value
         if progress:
             progress(done, total, running)
         if config.max_minutes and time.monotonic() - started > 60 * config.max_minutes:

@@ -1,0 +1,216 @@
+"""Decision benchmark: the KV-cached engine vs the naive LangNav loop, same model, same episodes.
+
+    .venv/bin/python bench/bench_decision.py [--data DIR] [--split val_unseen] [--model DIR]
+        [--episodes 30] [--edit-step 3] [--threads N]
+
+Defaults: the embedded default world (built under $LANGNAV_HOME/world if missing) and the
+shipped default model (assets/default_model). In one run it measures:
+
+1. **decision latency**, per step, over the same instructions:
+   * naive LangNav loop: at every step the full prompt is tokenised and re-encoded and
+     ``model.generate`` decodes greedily (up to 100 new tokens, stop at EOS), then §7 parsing;
+   * engine (`LMPolicy`, decode greedy): KV cache reused across steps, all options scored in
+     one batched pass, greedy decoding along the options' trie — it returns *both* readings;
+   p50/p95/mean in ms and the ratio naive/engine, plus whether both loops took the same actions;
+2. **re-decision after an edit** at step ``--edit-step``: one caption of the current panorama,
+   then one caption of step 1, changed, re-decided through the warm engine (vs a cold decision);
+3. **rollout throughput** (episodes/s, engine) in greedy and score modes, and the process's
+   peak resident memory (ru_maxrss).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import resource
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from core.eval import rollout, run_rollouts, score_rollouts  # noqa: E402
+from core.policy.base import Action  # noqa: E402
+from core.prompting import parse_panorama_answer  # noqa: E402
+from core.world import Dataset, Simulator  # noqa: E402
+
+
+def default_world() -> Path:
+    from core.procgen.world import ensure_default_world
+
+    home = Path(os.environ.get("LANGNAV_HOME") or "~/.langnav").expanduser()
+    return ensure_default_world(home / "world")
+
+
+class NaivePolicy:
+    """LangNav's released loop: re-encode the whole prompt and ``generate`` at every step."""
+
+    name = "naive"
+
+    def __init__(self, model, tokenizer, max_new_tokens=100):
+        self.model, self.tokenizer, self.max_new_tokens = model, tokenizer, max_new_tokens
+        self.latencies: list[float] = []
+
+    def reset(self, episode, index):
+        pass
+
+    def act(self, observation):
+        import torch
+
+        started = time.perf_counter()
+        ids = self.tokenizer(observation.prompt, return_tensors="pt")["input_ids"]
+        with torch.inference_mode():
+            out = self.model.generate(ids, max_new_tokens=self.max_new_tokens, do_sample=False,
+                                      eos_token_id=self.tokenizer.eos_token_id, pad_token_id=self.tokenizer.pad_token_id)
+        text = self.tokenizer.decode(out[0, ids.shape[1]:], skip_special_tokens=True)
+        parsed = parse_panorama_answer(text, observation.panorama)
+        self.latencies.append(time.perf_counter() - started)
+        return Action(parsed.candidate, {"greedy_text": text})
+
+
+class TimedPolicy:
+    """Wraps a policy and records the wall time of each ``act``."""
+
+    def __init__(self, policy):
+        self.policy, self.name, self.latencies = policy, policy.name, []
+
+    def reset(self, episode, index):
+        self.policy.reset(episode, index)
+
+    def act(self, observation):
+        started = time.perf_counter()
+        action = self.policy.act(observation)
+        self.latencies.append(time.perf_counter() - started)
+        return action
+
+
+def percentiles(values):
+    ms = sorted(v * 1000 for v in values)
+    pick = lambda q: ms[min(len(ms) - 1, int(q * len(ms)))]  # noqa: E731
+    return {"p50": statistics.median(ms), "p95": pick(0.95), "mean": statistics.fmean(ms), "n": len(ms)}
+
+
+def show(name, stats):
+    print(f"  {name:<28} p50 {stats['p50']:8.2f} ms   p95 {stats['p95']:8.2f} ms   mean {stats['mean']:8.2f} ms   ({stats['n']} decisions)")
+
+
+def edit_benchmark(dataset, policy, instructions, step):
+    """Re-decision times after editing a caption at the current step and at step 1."""
+    current, first, cold, computed = [], [], [], {"current": [], "first": []}
+    for episode, k in instructions:
+        recorder = []
+        simulator = Simulator(dataset)
+        result = rollout(simulator, _Recorder(policy, recorder), episode, k)
+        if len(result.steps) < step:
+            continue
+        prompt, panorama = recorder[step - 1]
+        captions = [c.answer for c in panorama.candidates]
+        if not captions:
+            continue
+        policy.decide(prompt, panorama)  # warm: the cache holds this prompt
+        # 1) the first candidate's caption of the current step changes
+        marker = prompt.rindex(captions[0])
+        edited = prompt[:marker] + "an edited caption" + prompt[marker + len(captions[0]):]
+        current.append(_timed(lambda: policy.decide(edited, panorama)))
+        computed["current"].append(policy.engine.last_result.computed_tokens)
+        policy.decide(prompt, panorama)
+        # 2) a caption of step 1 changes (everything after it is recomputed)
+        first_step = prompt.index("Step 1:\n\n")
+        at = prompt.index("\n", prompt.index("is, \n", first_step) + 5)
+        edited_early = prompt[: at - 1] + "X" + prompt[at:]
+        first.append(_timed(lambda: policy.decide(edited_early, panorama)))
+        computed["first"].append(policy.engine.last_result.computed_tokens)
+        policy.engine.reset()
+        cold.append(_timed(lambda: policy.decide(prompt, panorama)))
+    return current, first, cold, computed
+
+
+class _Recorder:
+    def __init__(self, policy, seen):
+        self.policy, self.seen, self.name = policy, seen, policy.name
+
+    def reset(self, episode, index):
+        self.policy.reset(episode, index)
+
+    def act(self, observation):
+        self.seen.append((observation.prompt, observation.panorama))
+        return self.policy.act(observation)
+
+
+def _timed(call):
+    started = time.perf_counter()
+    call()
+    return time.perf_counter() - started
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, default=None)
+    parser.add_argument("--split", default="val_unseen")
+    parser.add_argument("--model", type=Path, default=None)
+    parser.add_argument("--episodes", type=int, default=30)
+    parser.add_argument("--edit-step", type=int, default=3)
+    parser.add_argument("--threads", type=int, default=None)
+    args = parser.parse_args()
+
+    import torch
+
+    from core.policy.lm import load_lm_policy
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    dataset = Dataset(args.data or default_world())
+    instructions = dataset.instructions(args.split)[: args.episodes]
+    policy = load_lm_policy(args.model, decode="greedy")
+    parameters = sum(p.numel() for p in policy.model.parameters())
+    print(f"model {policy.model_dir} ({parameters:,} parameters, context {policy.engine.context}); data {dataset.root} {args.split}; "
+          f"{len(instructions)} instructions; torch {torch.__version__}, {torch.get_num_threads()} threads, "
+          f"{platform.processor() or platform.machine()}")
+
+    naive = NaivePolicy(policy.model, policy.tokenizer)
+    started = time.perf_counter()
+    naive_runs = run_rollouts(dataset, instructions, naive)
+    naive_wall = time.perf_counter() - started
+    engine = TimedPolicy(policy)
+    policy.engine.reset()
+    started = time.perf_counter()
+    engine_runs = run_rollouts(dataset, instructions, engine)
+    engine_wall = time.perf_counter() - started
+    same = sum(a.path == b.path for a, b in zip(naive_runs, engine_runs))
+    naive_stats, engine_stats = percentiles(naive.latencies), percentiles(engine.latencies)
+    print("1. decision latency (greedy, same episodes)")
+    show("naive LangNav loop", naive_stats)
+    show("engine (both readings)", engine_stats)
+    print(f"  ratio naive/engine: p50 {naive_stats['p50'] / engine_stats['p50']:.1f}x, mean "
+          f"{naive_stats['mean'] / engine_stats['mean']:.1f}x; identical trajectories {same}/{len(instructions)}")
+    print(f"  wall: naive {naive_wall:.1f} s, engine {engine_wall:.1f} s")
+
+    current, first, cold, computed = edit_benchmark(dataset, policy, instructions, args.edit_step)
+    print(f"2. re-decision after an edit at step {args.edit_step} ({len(current)} episodes long enough)")
+    if current:
+        show("edit at the current step", percentiles(current))
+        show("edit at step 1", percentiles(first))
+        show("cold decision (empty cache)", percentiles(cold))
+        print(f"  tokens recomputed: current-step edit median {statistics.median(computed['current'])}, "
+              f"step-1 edit median {statistics.median(computed['first'])}")
+
+    print("3. rollout throughput (engine)")
+    for mode in ("greedy", "score"):
+        policy.decode = mode
+        policy.engine.reset()
+        started = time.perf_counter()
+        runs = run_rollouts(dataset, instructions, policy)
+        wall = time.perf_counter() - started
+        metrics, _ = score_rollouts(dataset, args.split, runs)
+        steps = sum(len(r.steps) for r in runs)
+        print(f"  {mode:<6} {len(runs) / wall:6.1f} episodes/s  ({steps / wall:.1f} decisions/s; SR {100 * metrics['sr']:.1f}, "
+              f"SPL {100 * metrics['spl']:.1f} on these {len(runs)})")
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"  peak resident memory of this process: {peak:.0f} MiB")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
