@@ -1,0 +1,109 @@
+"""Real-browser tests: Playwright driving Debian's Chromium against a launched studio.
+
+The full scenario of the issue: filter to failures, open one, edit a caption, re-run (badge and
+changed probabilities), see the edit in the history, re-run from here, build and export a set
+and check the downloaded files; plus two browser contexts editing at once, deep links, and the
+hostile caption rendering as text.
+"""
+
+from __future__ import annotations
+
+import zipfile
+
+import pytest
+
+from storage.edits import list_edits
+from tests.studio.browser import chromium, chromium_missing, choose, new_page, open_episode_by_row, plot_series, table_column
+from tests.studio.conftest import HOSTILE
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
+
+@pytest.fixture(autouse=True)
+def _needs_chromium():
+    reason = chromium_missing()
+    if reason:
+        pytest.skip(reason)
+
+
+def test_full_scenario_in_chromium(launched_studio, tmp_path):
+    url, config = launched_studio
+    dialogs: list[str] = []
+    with chromium() as browser:
+        page = new_page(browser, url, dialogs)
+        page.locator("#outcome").get_by_text("failure", exact=True).click()
+        page.wait_for_function("() => !document.querySelector('#episodes').innerText.includes('success')")
+        outcomes = table_column(page, "episodes", 1)
+        assert outcomes and set(outcomes) == {"failure"}
+        first = table_column(page, "episodes", 0)[0]
+
+        open_episode_by_row(page, 0)
+        assert first in page.locator("#instruction").inner_text()
+        cards = page.locator("#cards").inner_text()
+        if first.startswith("1_"):
+            assert HOSTILE in cards  # shown as text, never as an element
+        assert page.locator("#cards img[src='x']").count() == 0
+        page.locator("#map .js-plotly-plot .main-svg").first.wait_for()
+
+        choose(page, "edit-candidate", "#0")
+        page.locator("#new-caption textarea").fill("a staircase going up to the landing")
+        page.locator("#rerun-decision").click()
+        badge = page.get_by_test_id("flip-badge")
+        badge.wait_for()
+        assert badge.inner_text() in ("FLIPPED", "unchanged")
+        before, after = plot_series(page, "comparison")
+        assert len(before) == len(after) and before != after
+        page.wait_for_function("() => document.querySelector('#history').innerText.includes('a staircase going up')")
+        assert "a staircase going up to the landing" in page.locator("#pending").inner_text()
+
+        page.locator("#rerun-from-here").click()
+        page.locator("#rerollout-metrics table").wait_for()
+        assert "re-run from step 1" in page.locator("#rerollout-metrics").inner_text()
+
+        page.get_by_role("tab", name="Corrections").click()
+        page.locator("#set-name textarea").fill("browser set")
+        page.locator("#build-set").click()
+        page.wait_for_function("() => document.querySelector('#set-items').innerText.includes('draft')")
+        page.locator("#submit-set").click()
+        page.wait_for_function("() => document.querySelector('#set-items').innerText.includes('submitted')")
+        page.locator("#accept-all").click()
+        page.wait_for_function("() => document.querySelector('#set-items').innerText.includes('accepted')")
+        page.locator("#export-set").click()
+        link = page.locator("#export-file a").first
+        link.wait_for()
+        with page.expect_download() as download:
+            link.click()
+        saved = tmp_path / "bundle.zip"
+        download.value.save_as(saved)
+        with zipfile.ZipFile(saved) as bundle:
+            names = set(bundle.namelist())
+            assert {"records.jsonl", "train.jsonl", "manifest.json"} <= names
+            assert bundle.read("records.jsonl").strip()
+        assert "browser set" in page.locator("#export-manifest").inner_text()
+    assert dialogs == []
+
+
+def test_two_browser_contexts_keep_separate_pending_edits(launched_studio):
+    url, config = launched_studio
+    with chromium() as browser:
+        alice, bob = new_page(browser, url), new_page(browser, url)
+        open_episode_by_row(alice, 0)
+        open_episode_by_row(bob, 1)
+        for page, text in ((alice, "alice sees a red door"), (bob, "bob sees a blue door")):
+            choose(page, "edit-candidate", "#0")
+            page.locator("#new-caption textarea").fill(text)
+            page.locator("#apply-edit").click()
+        for page, mine, theirs in ((alice, "alice sees", "bob sees"), (bob, "bob sees", "alice sees")):
+            page.wait_for_function(f"() => document.querySelector('#pending').innerText.includes('{mine}')")
+            assert theirs not in page.locator("#pending").inner_text()
+            assert theirs not in page.locator("#cards").inner_text()
+    texts = {e.new_text for e in list_edits(config.database)}
+    assert {"alice sees a red door", "bob sees a blue door"} <= texts
+
+
+def test_deep_link_opens_the_step(launched_studio):
+    url, config = launched_studio
+    with chromium() as browser:
+        page = new_page(browser, f"{url}?run={config.run_id}&episode=2_1&step=1", ready="#instruction .ln-instruction")
+        assert "2_1" in page.locator("#instruction").inner_text()
+        assert "Step right." in page.locator("#instruction").inner_text()
