@@ -152,7 +152,10 @@ def _up_spec(view: ViewContent, named: list[tuple[str, str]], rng: random.Random
 
 
 def _pick(rng: random.Random, view: ViewContent, named, options) -> CaptionSpec:
+    """A spec with a pattern drawn by weight, keeping only the objects the pattern names."""
     pattern = rng.choices([p for _, p in options], weights=[w for w, _ in options])[0]
+    used = sum(f"{{o{i}}}" in pattern for i in (1, 2, 3))
+    named = named[:used]
     return CaptionSpec(pattern, view.room, tuple(k for k, _ in named), tuple(c for _, c in named), view.wall, view.finish)
 
 

@@ -116,7 +116,7 @@ class SightModel:
         room_weights = self._room_weights(vp, floor, headings, hits)
         objects = self._visible_objects(vp, floor, walls)
         doors = self._door_bearings(vp, floor, walls)
-        flights = self._flight_bearings(vp, floor)
+        flights = self._flight_bearings(vp, floor, walls)
         cam_z = vp.ground + vp.height - floor * FLOOR_HEIGHT
         rooms = self._rooms[floor]
         per_bin = [self._heading_facts(hbin, headings, hits, room_weights, rooms, objects, doors, flights) for hbin in range(12)]
@@ -183,13 +183,14 @@ class SightModel:
                 out.append(math.atan2(cx - vp.x, cy - vp.y) % (2 * math.pi))
         return out
 
-    def _flight_bearings(self, vp, floor) -> list[float]:
+    def _flight_bearings(self, vp, floor, walls) -> list[float]:
+        """Bearings of the visible parts of staircases (bottom, middle, top) within 6 m."""
         out = []
         for f in self.house.plan.flights:
             if floor in (f.floor, f.floor + 1):
                 for y in (f.y_bottom, (f.y_bottom + f.y_top) / 2, f.y_top):
                     dist = math.hypot(f.x - vp.x, y - vp.y)
-                    if 0.5 < dist < 6.0:
+                    if 0.5 < dist < 6.0 and not segment_blocked((vp.x, vp.y), np.array([[f.x, y]]), walls)[0]:
                         out.append(math.atan2(f.x - vp.x, y - vp.y) % (2 * math.pi))
         return out
 
