@@ -79,12 +79,13 @@ def choose_split(dataset: Dataset, split: str | None) -> str:
 
 
 def image_source(dataset: Dataset) -> Any:
-    """Rendered views for the embedded world, else None (caption cards)."""
+    """Rendered views for a generated world, pictures from ``--images DIR``, else None (caption cards)."""
+    from core.world.images import open_image_source
+
     try:
-        from core.world.images import open_image_source
-    except ImportError:  # the renderer is not part of this installation
+        return open_image_source(dataset.root, home_dir() / "cache" / "images")
+    except ModuleNotFoundError:  # an installation without the renderer: views show as caption cards
         return None
-    return open_image_source(dataset.root, home_dir() / "cache" / "images")
 
 
 def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:

@@ -1,0 +1,143 @@
+"""``langnav studio``: evaluate once and reuse, bad arguments as one ``error:`` line, and a real
+served process (127.0.0.1 only, basic auth) started from the command line."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+from app.cli import main
+from app.commands.studio import parse_auth, prepare
+from core.errors import ConfigError
+from storage.database import open_database
+from storage.runs import list_runs
+from tests.studio.conftest import free_port
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def model_dir(tiny_lm, tmp_path_factory) -> Path:
+    """The tiny LM saved as a Hugging Face directory (safetensors + tokenizer)."""
+    root = tmp_path_factory.mktemp("tiny-model")
+    tiny_lm.model.save_pretrained(root, safe_serialization=True)
+    tiny_lm.tokenizer.save_pretrained(root)
+    return root
+
+
+def _args(**overrides) -> argparse.Namespace:
+    values = dict(data=None, model=None, adapter=None, db=None, host="127.0.0.1", port=7860, auth=None,
+                  split=None, limit=None, decode="score")
+    values.update(overrides)
+    return argparse.Namespace(**values)
+
+
+def test_prepare_evaluates_once_then_reuses_the_run(studio_world, model_dir, tmp_path, capsys):
+    url = f"sqlite:///{tmp_path / 'cli.db'}"
+    args = _args(data=str(studio_world.root), model=model_dir, db=url, split="val_seen")
+    config, launch = prepare(args)
+    assert "evaluated now" in capsys.readouterr().err
+    assert launch["server_name"] == "127.0.0.1" and launch["auth"] is None
+    again, _ = prepare(args)
+    assert "reused" in capsys.readouterr().err
+    runs = list_runs(open_database(url))
+    assert len(runs) == 1 and runs[0].split == "val_seen" and runs[0].decode == "score"
+    assert runs[0].metrics["count"] == len(studio_world.dataset().instructions("val_seen"))
+    limited, _ = prepare(_args(data=str(studio_world.root), model=model_dir, db=url, split="val_seen", limit=2))
+    assert len(list_runs(open_database(url))) == 2  # another limit is another run
+    for built in (config, again, limited):
+        built.database.close()
+
+
+def test_bad_arguments_are_one_error_line(studio_world, model_dir, tmp_path, capsys):
+    db = f"sqlite:///{tmp_path / 'bad.db'}"
+    cases = [
+        (["studio", "--data", str(tmp_path / "nowhere"), "--db", db], "dataset directory not found"),
+        (["studio", "--data", str(studio_world.root), "--db", db, "--auth", "alice"], "--auth"),
+        (["studio", "--data", str(studio_world.root), "--db", db, "--split", "val_unseen", "--model", str(model_dir)],
+         "--split='val_unseen'"),
+        (["studio", "--data", str(studio_world.root), "--db", db, "--model", str(tmp_path)], "config.json"),
+        (["studio", "--data", str(studio_world.root), "--db", db, "--limit", "0"], "--limit"),
+    ]
+    for argv, expected in cases:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert err[-1].startswith("error: ") and expected in err[-1], (argv, err[-1])
+    assert parse_auth("alice:s3cret:x") == ("alice", "s3cret:x")
+    with pytest.raises(ConfigError):
+        parse_auth(":pw")
+
+
+def _wait_for(url: str, process: subprocess.Popen, seconds: float = 240.0) -> int:
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            raise AssertionError(f"studio exited early:\n{process.stderr.read()}")
+        try:
+            with urllib.request.urlopen(url, timeout=5) as response:
+                return response.status
+        except urllib.error.HTTPError as exc:
+            return exc.code
+        except OSError:
+            time.sleep(1.0)
+    raise AssertionError(f"studio did not answer at {url} within {seconds} s")
+
+
+@pytest.mark.slow
+def test_served_process_with_auth_on_localhost(studio_world, model_dir, tmp_path):
+    from gradio_client import Client
+
+    port = free_port()
+    env = {**os.environ, "LANGNAV_HOME": str(tmp_path / "home"), "GRADIO_ANALYTICS_ENABLED": "False",
+           "HF_HUB_OFFLINE": "1", "NO_PROXY": "localhost,127.0.0.1"}
+    command = [sys.executable, "-m", "app.cli", "studio", "--data", str(studio_world.root), "--model", str(model_dir),
+               "--split", "val_seen", "--decode", "score", "--port", str(port), "--auth", "alice:s3cret"]
+    process = subprocess.Popen(command, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        _wait_for(f"http://127.0.0.1:{port}/", process)
+        assert (tmp_path / "home" / "studio.db").is_file()  # the default database lives under LANGNAV_HOME
+        with pytest.raises(Exception):
+            Client(f"http://127.0.0.1:{port}/", analytics_enabled=False, verbose=False)  # no login, no API
+        api = Client(f"http://127.0.0.1:{port}/", auth=("alice", "s3cret"), analytics_enabled=False, verbose=False)
+        table, _, _ = api.predict(None, "all", "", "", False, "instr_id", False, api_name="/browse")
+        assert table["data"] == []  # no run chosen in the call: nothing listed
+        run_id = list_runs(open_database(f"sqlite:///{tmp_path / 'home' / 'studio.db'}"))[0].id
+        table, _, _ = api.predict(run_id, "all", "", "", False, "instr_id", False, api_name="/browse")
+        assert len(table["data"]) == len(studio_world.dataset().instructions("val_seen"))
+        api.predict(run_id, "1_0", api_name="/open_episode")
+        api.predict(0, "logged in edit", "correction", api_name="/apply_edit")
+        from storage.edits import list_edits
+
+        edits = list_edits(open_database(f"sqlite:///{tmp_path / 'home' / 'studio.db'}"))
+        assert edits[0].author == "alice"  # edits are logged under the login name
+    finally:
+        process.terminate()
+        process.wait(timeout=30)
+
+
+@pytest.mark.slow
+def test_fresh_home_builds_the_embedded_world_then_reuses_it(model_dir, tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("LANGNAV_HOME", str(tmp_path / "home"))
+    monkeypatch.delenv("LANGNAV_DATA", raising=False)
+    args = _args(model=model_dir, limit=3)
+    config, _ = prepare(args)
+    world = tmp_path / "home" / "world"
+    assert config.dataset.root == world and (world / "world.json").is_file()
+    assert "val_unseen" in config.dataset.splits()
+    runs = list_runs(config.database)
+    assert [(r.split, r.metrics["count"]) for r in runs] == [("val_unseen", 3)]
+    assert "evaluated now" in capsys.readouterr().err
+    stamp = (world / "world.json").stat().st_mtime_ns
+    again, _ = prepare(args)
+    assert (world / "world.json").stat().st_mtime_ns == stamp  # the world is reused, not rebuilt
+    assert "reused" in capsys.readouterr().err and len(list_runs(again.database)) == 1
+    config.database.close()
+    again.database.close()
