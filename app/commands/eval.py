@@ -23,6 +23,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="--policy lm (default greedy): greedy = generate and parse the caption (LangNav); score = most probable option")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random policy")
     parser.add_argument("--limit", type=int, default=None, help="only the first N instructions")
+    parser.add_argument("--scans", default="", help="only instructions in these comma-separated scans (e.g. your held-out houses)")
     parser.add_argument("--max-steps", type=int, default=MAX_STEPS, help=f"decisions per episode (default {MAX_STEPS})")
     parser.add_argument("--out", type=Path, default=None, help="write the results file here")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -37,7 +38,14 @@ def run(args: argparse.Namespace) -> int:
     if args.out is not None and args.out.is_dir():
         raise ConfigError("--out", str(args.out), "a results file path, not a directory")
     dataset = open_dataset(args)
-    instructions = dataset.instructions(args.split)[: args.limit]
+    instructions = dataset.instructions(args.split)
+    scans = {s.strip() for s in args.scans.split(",") if s.strip()}
+    if scans:
+        unknown = scans - set(dataset.scans())
+        if unknown:
+            raise ConfigError("--scans", ",".join(sorted(unknown)), f"scans of {dataset.root}")
+        instructions = [(e, k) for e, k in instructions if e.scan in scans]
+    instructions = instructions[: args.limit]
     policy = make_policy(args.policy, dataset, args.seed, args.model, args.adapter, args.decode)
     # the bar only on a terminal: a log or a pipe then gets just the result or one error line
     with progress(len(instructions), f"eval {policy.name}", enabled=sys.stderr.isatty()) as bar:

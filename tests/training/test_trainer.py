@@ -100,5 +100,10 @@ def test_cli_train_then_eval_with_the_lm(tmp_path, synthetic_world, capsys):
     step = json.loads(results.read_text())[0]["steps"][0]
     assert {"scores", "greedy_text", "teacher_choice", "margin", "runner_up"} <= set(step)
     assert step["choice"] == step["scored_choice"]
+    assert main(["eval", "--data", data, "--split", "val_seen", "--policy", "lm", "--model", str(out),
+                 "--scans", "synth01", "--limit", "2", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["metrics"]["count"] == 2
+    assert main(["eval", "--data", data, "--policy", "lm", "--model", str(out), "--scans", "elsewhere"]) == 2
+    assert "--scans='elsewhere'" in capsys.readouterr().err
     assert main(["train", "--data", data, "--out", str(out), "--lora", "4"]) == 2
     assert "needs both --base" in capsys.readouterr().err
