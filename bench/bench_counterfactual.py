@@ -1,0 +1,101 @@
+"""Counterfactual benchmark: flip-search throughput and blame figures on a split's failures.
+
+    .venv/bin/python bench/bench_counterfactual.py [--data DIR] [--model DIR] [--split val_unseen]
+        [--decode greedy] [--limit N] [--failures N] [--rule 'OLD -> NEW' ...]
+
+Defaults: the embedded default world (built under $LANGNAV_HOME/world if missing) and the
+shipped default model (assets/default_model). Steps:
+
+1. roll the model out over the first ``--limit`` instructions of the split (KV-cached engine);
+2. blame the first ``--failures`` failures (`core.counterfactual.blame_run`): occlusion, flip
+   search over every candidate edit at the first wrong step, re-rollout under the best fix;
+3. print: candidate edits evaluated per second by the flip search (edits / search seconds, each
+   edit one re-decision through the engine; the unedited decision is not counted), the share of
+   failures fixed by one caption edit (with and without the ledger's restore edit), re-rollout
+   success, and — in a generated world — ledger precision/recall of blame.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from core.counterfactual import blame_run, failed_rollouts, parse_rules, truth_for  # noqa: E402
+from core.eval import run_rollouts, score_rollouts  # noqa: E402
+from core.world import Dataset  # noqa: E402
+
+
+def default_world() -> Path:
+    from core.procgen.world import ensure_default_world
+
+    home = Path(os.environ.get("LANGNAV_HOME") or "~/.langnav").expanduser()
+    return ensure_default_world(home / "world")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--data", type=Path, default=None)
+    parser.add_argument("--model", type=Path, default=None, help="default: assets/default_model")
+    parser.add_argument("--adapter", type=Path, default=None)
+    parser.add_argument("--split", default="val_unseen")
+    parser.add_argument("--decode", default="greedy", choices=("greedy", "score"))
+    parser.add_argument("--limit", type=int, default=None, help="instructions to roll out (default all)")
+    parser.add_argument("--failures", type=int, default=None, help="failures to blame (default all)")
+    parser.add_argument("--rule", action="append", default=[], help="user replacement rules for the flip search")
+    parser.add_argument("--json", type=Path, default=None, help="also write the figures here")
+    args = parser.parse_args()
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+    from core.policy.lm import load_lm_policy
+
+    dataset = Dataset(args.data or default_world())
+    policy = load_lm_policy(args.model, args.adapter, decode=args.decode)
+    instructions = dataset.instructions(args.split)[: args.limit]
+    started = time.perf_counter()
+    rollouts = run_rollouts(dataset, instructions, policy)
+    rollout_seconds = time.perf_counter() - started
+    metrics, _ = score_rollouts(dataset, args.split, rollouts)
+    failures = failed_rollouts(dataset, args.split, rollouts)
+    started = time.perf_counter()
+    report = blame_run(dataset, args.split, failures, policy, policy, truth_for(dataset), parse_rules(args.rule),
+                       limit=args.failures)
+    blame_seconds = time.perf_counter() - started
+    summary = report.summary()
+    edits = sum(len(b.search.outcomes) for b in report.blames)
+    search_seconds = sum(b.search.seconds for b in report.blames)
+    figures = {
+        "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, {platform.python_version()}",
+        "data": str(dataset.root), "model": str(policy.model_dir), "decode": args.decode, "split": args.split,
+        "instructions": len(instructions), "rollout_seconds": rollout_seconds, "metrics": metrics,
+        "failures": len(failures), "blamed": summary["blamed"], "blame_seconds": blame_seconds,
+        "edits_evaluated": edits, "search_seconds": search_seconds,
+        "edits_per_second": edits / search_seconds if search_seconds else None,
+        "summary": summary,
+    }
+    print(f"data {figures['data']} split {args.split}: {len(instructions)} instructions rolled out in "
+          f"{rollout_seconds:.1f} s; SR {100 * metrics.get('sr', 0):.1f}%; {len(failures)} failures")
+    print(f"blame of {summary['blamed']} failures in {blame_seconds:.1f} s; flip search: {edits} candidate edits in "
+          f"{search_seconds:.1f} s = {figures['edits_per_second'] or 0:.1f} edits/s")
+    print(f"fixed by one caption edit: {summary['fixable']}/{summary['blamed']} ({100 * (summary['fixable_share'] or 0):.1f}%); "
+          f"without the ledger: {summary['fixable_without_truth']} ({100 * (summary['fixable_without_truth_share'] or 0):.1f}%); "
+          f"re-rollout succeeds: {summary['rerollout_success']} ({100 * (summary['rerollout_success_share'] or 0):.1f}%)")
+    print(f"fixes by kind: {summary['fix_kinds']}")
+    ledger = summary.get("ledger")
+    if ledger:
+        p, r = ledger["precision"], ledger["recall"]
+        print(f"ledger: precision {p if p is None else round(100 * p, 1)}%, recall {r if r is None else round(100 * r, 1)}% "
+              f"({ledger['hits']} hits, {ledger['blamed_views']} blamed, {ledger['corrupted_views']} corrupted views at "
+              f"{ledger['steps_with_corruption']} first wrong steps; restore fixes {ledger['restore_fixes']})")
+    if args.json:
+        args.json.write_text(json.dumps(figures, indent=1, default=str) + "\n", encoding="utf-8")
+
+
+if __name__ == "__main__":
+    main()
