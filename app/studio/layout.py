@@ -19,9 +19,13 @@ from app.studio.curation import CURATION_COLUMNS, SET_COLUMNS, build_curation_ta
 from app.studio.errors import shown_as_gr_error
 from app.studio.session import SCOPE_LABELS, Session
 from app.studio.views import esc
+from core.errors import ConfigError
 from core.eval.browse import OUTCOMES, SORT_COLUMNS, RowFilter
 
 MODEL = "model"  # concurrency id of every handler that runs the policy
+#: keeps the address bar on the open episode (?run=…&episode=…&step=…) so it can be shared or reloaded
+_URL_SYNC = """(link) => { const m = /[?]run=[^&`)]*&episode=[^&`)]*&step=[0-9]+/.exec(link || "");
+  if (m) { window.history.replaceState(null, "", window.location.pathname + m[0]); } }"""
 SLICE_COLUMNS = ["slice", "filter", "episodes", "SR %", "SPL", "NE (m)"]
 
 
@@ -185,17 +189,20 @@ def _wire(demo: gr.Blocks, studio: Studio, config: StudioConfig, session: gr.Sta
     @shown_as_gr_error
     def do_load(state: Session, saved, request: gr.Request):
         params = dict(request.query_params) if request is not None else {}
-        table, summary, scans = studio.browse(studio.runs()[0][1] if studio.runs() else None,
-                                              "all", "", "", False, "instr_id", False)
-        first = [table, summary, gr.update(choices=[""] + scans), studio.slice_table(_first_run(studio), saved or [])]
+        runs = studio.runs()
+        run_id = _int(params.get("run"), "run", None) if params.get("run") else (runs[0][1] if runs else None)
+        table, summary, scans = studio.browse(run_id, "all", "", "", False, "instr_id", False)
+        first = [table, summary, gr.update(choices=[""] + scans), studio.slice_table(run_id, saved or [])]
+        run_choice = gr.update(choices=runs, value=run_id)
         if params.get("episode"):
-            run_id = int(params.get("run") or _first_run(studio) or 0)
             state = studio.open(state, run_id, params["episode"], _int(params.get("step"), "step"))
-            return [state, gr.Tabs(selected="replay"), gr.update(value=run_id)] + first + render(state)
-        return [state, gr.update(), gr.update()] + first + render(state)
+            return [state, gr.Tabs(selected="replay"), run_choice] + first + render(state)
+        return [state, gr.update(), run_choice] + first + render(state)
 
     demo.load(do_load, [session, slices],
               [session, tabs, b["run"], b["table"], b["summary"], b["scan"], b["slices"]] + screen_outputs)
+
+    r["link"].change(None, [r["link"]], None, js=_URL_SYNC)
 
     # -- step navigation
     @shown_as_gr_error
@@ -274,20 +281,14 @@ def _wire(demo: gr.Blocks, studio: Studio, config: StudioConfig, session: gr.Sta
     curation["refresh_on"](demo)
 
 
-def _first_run(studio: Studio) -> int | None:
-    runs = studio.runs()
-    return runs[0][1] if runs else None
-
-
-def _int(value: str | None, name: str) -> int:
+def _int(value: str | None, name: str, default: int | None = 1) -> int | None:
+    """A number from the URL's query (``?run=…&step=…``); `ConfigError` names a bad one."""
     if value in (None, ""):
-        return 1
+        return default
     try:
         return int(value)  # type: ignore[arg-type]
     except ValueError:
-        from core.errors import ConfigError
-
-        raise ConfigError(name, value, "a step number from 1") from None
+        raise ConfigError(name, value, "a whole number (from the link ?run=…&episode=…&step=…)") from None
 
 
 __all__ = ["build_app", "CURATION_COLUMNS", "SET_COLUMNS"]

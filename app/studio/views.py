@@ -127,7 +127,8 @@ def greedy_line(text: str | None, kind: str | None, matched_choice: bool | None)
     verdict = {"move": "matched a candidate", "stop": "read as Stop", "unmatched": "UNMATCHED (executed as Stop)"}
     agree = "" if matched_choice is None else (" · agrees with the scored choice" if matched_choice
                                                else " · differs from the scored choice")
-    return f'greedy text: <code>{esc(text)}</code> — {esc(verdict.get(kind or "", kind or ""))}{agree}'
+    shown = f"<code>{esc(text)}</code>" if text.strip() else "<i>(empty)</i>"
+    return f'greedy text: {shown} — {esc(verdict.get(kind or "", kind or ""))}{agree}'
 
 
 def flip_badge(flipped: bool, before: str, after: str) -> str:

@@ -72,6 +72,25 @@ def record_lm_run(db, dataset, policy, split="val_seen"):
     return record_run(db, dataset, ModelInfo("tiny-lm", revision="test"), split, policy.decode, rollouts, metrics)
 
 
+class OraclePolicy:
+    """The shortest-path policy with a decode label, so its rollouts can be stored as a run
+    (multi-step episodes for navigation tests: 1_0 goes e -> a -> c -> d and stops)."""
+
+    decode = "oracle"
+    name = "shortest"
+
+    def __init__(self, dataset):
+        from core.policy import ShortestPathPolicy
+
+        self.inner = ShortestPathPolicy(dataset)
+
+    def reset(self, episode, index):
+        self.inner.reset(episode, index)
+
+    def act(self, observation):
+        return self.inner.act(observation)
+
+
 @pytest.fixture
 def studio_config(studio_world, tiny_lm, tmp_path: Path):
     from app.studio import StudioConfig
@@ -85,6 +104,12 @@ def studio_config(studio_world, tiny_lm, tmp_path: Path):
     config.run_id = run_id  # type: ignore[attr-defined]  (for the tests' convenience)
     yield config
     db.close()
+
+
+@pytest.fixture
+def oracle_run(studio_config) -> int:
+    """A second run in the studio's database: the oracle on val_seen (newest, so listed first)."""
+    return record_lm_run(studio_config.database, studio_config.dataset, OraclePolicy(studio_config.dataset))
 
 
 def free_port() -> int:

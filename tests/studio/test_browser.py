@@ -107,3 +107,19 @@ def test_deep_link_opens_the_step(launched_studio):
         page = new_page(browser, f"{url}?run={config.run_id}&episode=2_1&step=1", ready="#instruction .ln-instruction")
         assert "2_1" in page.locator("#instruction").inner_text()
         assert "Step right." in page.locator("#instruction").inner_text()
+
+
+def test_step_scrubber_and_play(oracle_run, launched_studio):
+    url, config = launched_studio
+    with chromium() as browser:
+        page = new_page(browser, f"{url}?run={oracle_run}&episode=1_0&step=1", ready="#instruction .ln-instruction")
+        assert "step 1 of 4" in page.locator("#instruction").inner_text()
+        page.locator("#next-step").click()
+        page.wait_for_function("() => document.querySelector('#instruction').innerText.includes('step 2 of 4')")
+        assert "step=2" in page.url  # the address bar follows the open step
+        page.locator("#prev-step").click()
+        page.wait_for_function("() => document.querySelector('#instruction').innerText.includes('step 1 of 4')")
+        page.locator("#play").click()
+        page.wait_for_function("() => document.querySelector('#instruction').innerText.includes('step 4 of 4')",
+                               timeout=30_000)
+        assert page.locator("#cards .ln-card.ln-teacher").count() >= 1

@@ -19,7 +19,7 @@ from core.prompting import PromptHistory, build_panorama
 from core.world import CaptionOverlay, Simulator
 from storage.counterfactuals import decision_counterfactuals
 from storage.edits import episode_edits, list_edits
-from tests.studio.conftest import HOSTILE, record_lm_run
+from tests.studio.conftest import HOSTILE, OraclePolicy, record_lm_run
 
 RUN_COLUMNS = {"instr_id": 0, "outcome": 1, "edits": 8}
 
@@ -145,7 +145,7 @@ def test_two_sessions_keep_separate_pending_edits(studio, studio_config):
 
 def test_rerun_from_here_stores_the_new_trajectory(studio, studio_config, studio_world, tiny_lm):
     db, dataset = studio_config.database, studio_world.dataset()
-    oracle_run = record_lm_run(db, dataset, _Oracle(dataset))
+    oracle_run = record_lm_run(db, dataset, OraclePolicy(dataset))
     session = studio.open(Session(), oracle_run, "1_0", 2)
     session = studio.apply_edit(session, 0, "the top of the stairs", "correction", "tester")
     session, table, figure = studio.rerun_from_here(session)
@@ -160,7 +160,7 @@ def test_rerun_from_here_stores_the_new_trajectory(studio, studio_config, studio
 
 def test_step_navigation_and_explain(studio, studio_config, studio_world):
     db, dataset = studio_config.database, studio_world.dataset()
-    oracle_run = record_lm_run(db, dataset, _Oracle(dataset))
+    oracle_run = record_lm_run(db, dataset, OraclePolicy(dataset))
     session = studio.open(Session(), oracle_run, "1_0")
     assert studio.screen(session).steps == 4  # e -> a -> c -> d, then stop
     assert studio.goto(session, 99).step == 4 and studio.goto(session, 0).step == 1
@@ -169,21 +169,3 @@ def test_step_navigation_and_explain(studio, studio_config, studio_world):
     context, _ = studio._context(session)  # noqa: SLF001
     assert set(deltas) == set(range(len(context.panorama.candidates)))
     assert "Δlog p" in studio.screen(session, deltas).cards_html
-
-
-class _Oracle:
-    """The shortest-path policy, labelled with a decode mode so it can be stored as a run."""
-
-    decode = "oracle"
-    name = "shortest"
-
-    def __init__(self, dataset):
-        from core.policy import ShortestPathPolicy
-
-        self.inner = ShortestPathPolicy(dataset)
-
-    def reset(self, episode, index):
-        self.inner.reset(episode, index)
-
-    def act(self, observation):
-        return self.inner.act(observation)

@@ -1,0 +1,48 @@
+"""Plotly figures and HTML views: colours of choice/teacher, escaped labels, floors menu."""
+
+from __future__ import annotations
+
+from app.studio.figures import comparison_figure, map_figure, option_labels, probability_figure
+from app.studio.views import CandidateCard, candidate_cards, flip_badge, greedy_line
+from core.world.topdown import topdown_map
+from tests.studio.conftest import HOSTILE
+
+
+def test_probability_bars_colour_choice_and_teacher_and_escape_labels():
+    fig = probability_figure([HOSTILE, "a hallway"], [0.2, 0.5, 0.3], chosen=1, teacher=None)
+    bar = fig.data[0]
+    assert list(bar.y) == ["#0 &lt;img src=x onerror=alert(1)&gt;", "#1 a hallway", "Stop"]
+    assert list(bar.marker.color) == ["#9aa5b1", "#d62728", "#2ca02c"]  # other, model's choice, teacher's Stop
+    assert option_labels(["x" * 100])[0].endswith("…")
+
+
+def test_comparison_has_before_and_after_traces():
+    fig = comparison_figure(["a", "b"], [0.1, 0.6, 0.3], [0.7, 0.1, 0.2])
+    assert [t.name for t in fig.data] == ["before", "after"]
+    assert list(fig.data[1].x) == [0.7, 0.1, 0.2] and fig.layout.barmode == "group"
+
+
+def test_map_has_one_group_per_floor_a_floor_menu_and_the_paths(synthetic_world):
+    world_map = topdown_map(synthetic_world.dataset().graph(synthetic_world.SCAN))
+    fig = map_figure(world_map, {"reference": ["e", "a", "c", "d"], "predicted": ["e", "a"]}, "e", "d", "a")
+    names = [t.name for t in fig.data]
+    assert names.count("reference") == 1 and "predicted" in names and {"start", "goal", "current"} <= set(names)
+    assert sum(1 for n in names if n and n.startswith("floor ")) == 2
+    menu = fig.layout.updatemenus[0]
+    assert [b.label for b in menu.buttons][0] == "all floors" and len(menu.buttons) == 3
+    upstairs = menu.buttons[2].args[0]["visible"]
+    floor_traces = [i for i, t in enumerate(fig.data) if t.legendgroup in ("floor0", "floor1")]
+    assert [upstairs[i] for i in floor_traces] == [fig.data[i].legendgroup == "floor1" for i in floor_traces]
+    current = fig.data[names.index("current")]
+    assert (current.x[0], current.y[0]) == (0.0, 0.0)  # viewpoint a
+
+
+def test_cards_badge_and_greedy_line_escape_everything():
+    html = candidate_cards([CandidateCard(0, "To your back is, ", HOSTILE, original_caption=HOSTILE + "!", chosen=True,
+                                          shares_view=True, identical_caption=True, probability=0.5, occlusion_delta=-1.25)],
+                           stop_chosen=False, stop_teacher=True)
+    assert HOSTILE not in html and html.count("&lt;img src=x onerror=alert(1)&gt;") == 3
+    for tag in ("model", "teacher", "shared view", "identical caption", "edited", "p=0.500", "Δlog p -1.25"):
+        assert tag in html
+    assert "FLIPPED" in flip_badge(True, HOSTILE, "Stop") and HOSTILE not in flip_badge(True, HOSTILE, "Stop")
+    assert "(empty)" in greedy_line("\n", "unmatched", None) and HOSTILE not in greedy_line(HOSTILE, "unmatched", False)
