@@ -6,7 +6,7 @@ Depends only on core's plain types; core never imports storage. Torch-free.
 
 from storage.blames import (
     RunSource, StoredBlameReport, StoredSweep, blame_report, blame_reports, check_run_dataset, episode_blame,
-    record_blame, record_sweep, run_rollouts, run_source, sweep_reports,
+    propose_fixes, record_blame, record_sweep, run_rollouts, run_source, sweep_reports,
 )
 from storage.corrections import (
     CorrectionItem, CorrectionSet, add_items, create_set, ensure_set, list_items, review_item, set_items,
@@ -26,7 +26,7 @@ from storage.runs import (
 
 __all__ = [
     "RunSource", "StoredBlameReport", "StoredSweep", "blame_report", "blame_reports", "check_run_dataset",
-    "episode_blame", "record_blame", "record_sweep", "run_rollouts", "run_source", "sweep_reports",
+    "episode_blame", "propose_fixes", "record_blame", "record_sweep", "run_rollouts", "run_source", "sweep_reports",
     "MAX_CAPTION_CHARS", "CorrectionItem", "CorrectionSet", "CounterfactualResult", "Database", "EditError",
     "EditEvent", "EpisodeSummary", "ModelInfo", "RunSummary", "StaleEditError", "StorageError", "accepted_overlay",
     "add_items", "check_caption", "create_set", "decision_counterfactuals", "decision_id", "default_url",

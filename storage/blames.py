@@ -229,3 +229,31 @@ def sweep_reports(db: Database, run_id: int | None = None) -> list[StoredSweep]:
     with db.read() as session:
         return [StoredSweep(r.id, r.run_id, tuple(r.rules), dict(r.slices), tuple(r.episodes), r.created_at)
                 for r in session.scalars(query)]
+
+
+def propose_fixes(db: Database, dataset: Dataset, fixes: Sequence[tuple[tuple[str, str, int], str, str]],
+                  set_name: str, author: str) -> list[int]:
+    """Record suggested caption fixes as *correction* edit events and add them, as drafts, to the
+    correction set ``set_name`` (created if new) for review. ``fixes`` = (view key, new text,
+    reason). A view whose current corrected text already equals the fix is skipped; a view fixed
+    twice keeps the first. Returns the new edit ids."""
+    from storage.corrections import add_items, ensure_set
+    from storage.edits import record_edit, view_history
+
+    ensure_set(db, set_name, author, notes="suggested by langnav blame")
+    ids: list[int] = []
+    seen: set[tuple[str, str, int]] = set()
+    for key, text, reason in fixes:
+        if key in seen:
+            continue
+        seen.add(key)
+        chain = view_history(db, dataset, *key, scope="correction")
+        current = chain[-1].new_text if chain else dataset.captions.caption(*key).global_cap
+        if current == text:
+            continue
+        event = record_edit(db, dataset, *key, text, scope="correction", author=author, reason=reason[:200],
+                            parent_id=chain[-1].id if chain else None)
+        ids.append(event.id)
+    if ids:
+        add_items(db, set_name, ids)
+    return ids

@@ -9,7 +9,7 @@ from app.output import emit, progress
 from app.run_inputs import add_run_arguments, load_policy, open_run, parse_rule_arguments
 from core.counterfactual import EDIT_KINDS, NEUTRAL_CAPTION, blame_run, truth_for
 from core.errors import ConfigError
-from storage import open_database, record_blame
+from storage import open_database, propose_fixes, record_blame
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -18,6 +18,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--kinds", default=",".join(EDIT_KINDS),
                         help=f"edit kinds the flip search tries, comma-separated (default {','.join(EDIT_KINDS)})")
     parser.add_argument("--neutral", default=NEUTRAL_CAPTION, help=f"the neutral caption (default {NEUTRAL_CAPTION!r})")
+    parser.add_argument("--propose", default=None, metavar="SET",
+                        help="record each failure's best fix as a correction edit, as a draft item of correction set SET")
+    parser.add_argument("--author", default="langnav-blame", help="--propose: author of the proposed edits")
     parser.set_defaults(func=run)
 
 
@@ -44,11 +47,26 @@ def run(args: argparse.Namespace) -> int:
         config = {"rules": [r.text for r in rules], "kinds": kinds, "neutral": args.neutral, "limit": args.limit,
                   "model": str(args.model or inputs.source.model_path), "adapter": str(args.adapter or inputs.source.adapter)}
         report_id = record_blame(db, args.run, summary, [b.as_dict() for b in report.blames], config)
+        proposed = propose_fixes(db, inputs.dataset, _fixes(report.blames), args.propose, args.author) if args.propose else []
     finally:
         db.close()
-    payload = {"run": args.run, "report": report_id, "summary": summary, "skipped": report.skipped}
-    emit(payload, args.json, summary_text(args.run, report_id, summary))
+    payload = {"run": args.run, "report": report_id, "summary": summary, "skipped": report.skipped, "proposed": proposed}
+    text = summary_text(args.run, report_id, summary)
+    if args.propose:
+        text += f"\n  proposed {len(proposed)} correction edit(s) as drafts in set {args.propose!r}"
+    emit(payload, args.json, text)
     return 0
+
+
+def _fixes(blames) -> list[tuple[tuple[str, str, int], str, str]]:
+    """(view, new text, reason) of every failure's best fix (restore and swap edits included)."""
+    fixes = []
+    for blame in blames:
+        best = blame.search.best
+        if best is not None:
+            reason = f"blame {blame.instr_id} step {blame.step}: {best.edit.kind}"
+            fixes += [(key, text, reason) for key, text in best.edit.overrides]
+    return fixes
 
 
 def _share(value: Any) -> str:

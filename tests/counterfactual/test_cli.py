@@ -112,3 +112,35 @@ def test_runs_without_failures_other_datasets_and_unknown_runs(setup, capsys, r2
         err = capsys.readouterr().err.strip()
         assert err.startswith("error: ") and message in err, (argv, err)
     assert len(_reports(setup["url"])[0]) == before
+
+
+def test_propose_then_the_loop_finetunes_re_evaluates_and_compares(setup, capsys, tmp_path):
+    from storage import list_runs, review_item, set_items, submit_set
+
+    url, run = setup["url"], str(setup["lm_run"])
+    assert main(["blame", "--run", run, "--db", url, "--propose", "fixes", "--json"]) == 0
+    proposed = json.loads(capsys.readouterr().out)["proposed"]
+    if not proposed:
+        pytest.skip("the untrained tiny LM found no single-edit fix to propose in this world")
+    db = open_database(url)
+    try:
+        submit_set(db, "fixes")
+        for item in set_items(db, "fixes"):
+            review_item(db, "fixes", item.edit.id, "accepted", "tester")
+        runs_before = len(list_runs(db))
+    finally:
+        db.close()
+    out = tmp_path / "loop"
+    assert main(["loop", "--set", "fixes", "--run", run, "--db", url, "--out", str(out)]) == 2
+    assert "--allow-eval-splits" in capsys.readouterr().err  # the fixes lie on val_unseen paths only
+    assert main(["loop", "--set", "fixes", "--run", run, "--db", url, "--out", str(tmp_path / "loop2"),
+                 "--allow-eval-splits", "--epochs", "1", "--disjoint-split", "val_seen", "--limit", "3", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert (tmp_path / "loop2" / "adapter" / "adapter_config.json").is_file()
+    assert result["same_split"]["shared"] == 18 and result["disjoint"]["shared"] == 3
+    db = open_database(url)
+    try:
+        runs = {r.id: r for r in list_runs(db)}
+    finally:
+        db.close()
+    assert len(runs) == runs_before + 3 and runs[result["run_b"]].split == "val_unseen"

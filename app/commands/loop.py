@@ -1,0 +1,119 @@
+"""``langnav loop``: accepted corrections → LoRA finetune → re-evaluate → compare (A vs B).
+
+1. export the correction set (`storage.export.export_set`: submitted + accepted items) to
+   ``OUT/export`` — its ``train.jsonl`` holds teacher demonstrations rebuilt with the corrected
+   captions;
+2. train a LoRA adapter on it over run A's model (`core.training.recipe.train_from_records`)
+   into ``OUT/adapter``;
+3. re-evaluate run A's instructions with base + adapter (run A's decode mode) and store run B;
+4. compare A vs B (sorted by difference); with ``--disjoint-split``, evaluate base and adapter on
+   that split too (first ``--limit`` instructions), store both runs and compare them.
+
+With ``--allow-eval-splits`` the demonstrations may come from evaluation splits: then the same-split
+figure measures training on those very paths, and only the disjoint split is held out.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from app.output import emit, progress
+from core.counterfactual.comparison import compare_runs
+from core.errors import ConfigError, LangNavError
+from core.eval import run_rollouts, score_rollouts
+from core.training.demonstrations import read_demos
+from core.training.trainer import TrainConfig
+from core.world import Dataset
+from storage import ModelInfo, check_run_dataset, open_database, record_run, run_source
+from storage.browse import run_episodes
+from storage.export import export_set
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("loop", help="corrections -> LoRA finetune -> re-evaluate -> compare with the original run")
+    parser.add_argument("--set", dest="set_name", required=True, help="correction set to learn from (submitted + accepted items)")
+    parser.add_argument("--run", type=int, required=True, help="run A: the model and split to re-evaluate")
+    parser.add_argument("--out", type=Path, required=True, help="directory for the export and the adapter (must be new or empty)")
+    parser.add_argument("--db", default=None, help="SQLAlchemy database URL (default sqlite:///$LANGNAV_HOME/studio.db)")
+    parser.add_argument("--data", default=None, help="run A's dataset directory, if it moved")
+    parser.add_argument("--lora", type=int, default=8, metavar="RANK", help="LoRA rank (default 8)")
+    parser.add_argument("--epochs", type=float, default=2.0, help="passes over the corrected demonstrations (default 2)")
+    parser.add_argument("--lr", type=float, default=1e-3, help="learning rate (default 0.001)")
+    parser.add_argument("--max-minutes", type=float, default=None, help="stop training after this many minutes")
+    parser.add_argument("--allow-eval-splits", action="store_true", help="let the demonstrations come from val/test splits")
+    parser.add_argument("--disjoint-split", default=None, help="also compare base vs adapter on this split")
+    parser.add_argument("--limit", type=int, default=None, help="--disjoint-split: only its first N instructions")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.set_defaults(func=run)
+
+
+def _evaluate(db, dataset: Dataset, split: str, instructions, model: str, adapter: str | None, decode: str, label: str) -> int:
+    from core.policy.lm import load_lm_policy
+
+    policy = load_lm_policy(model, adapter, decode=decode)
+    with progress(len(instructions), label) as bar:
+        rollouts = run_rollouts(dataset, instructions, policy, on_done=lambda _: bar.update())
+    metrics, _ = score_rollouts(dataset, split, rollouts)
+    info = ModelInfo(Path(model).name + ("+lora" if adapter else ""), str(model), str(adapter or ""), "")
+    return record_run(db, dataset, info, split, decode, rollouts, metrics, config={"loop": label})
+
+
+def _per_episode(db, run_id: int) -> dict[str, dict[str, float]]:
+    return {e.instr_id: {"sr": float(e.success), "spl": e.spl, "ne": e.ne, "ndtw": e.ndtw} for e in run_episodes(db, run_id)}
+
+
+def run(args: argparse.Namespace) -> int:
+    from core.training.recipe import train_from_records
+
+    if args.limit is not None and args.limit < 1:
+        raise ConfigError("--limit", args.limit, "a positive number of instructions")
+    config = TrainConfig(epochs=args.epochs, lr=args.lr, base="?", lora_rank=args.lora, val_fraction=0.0,
+                         max_minutes=args.max_minutes)  # validated before any work
+    db = open_database(args.db)
+    try:
+        source = run_source(db, args.run)
+        dataset = Dataset(args.data or source.dataset_path)
+        check_run_dataset(db, args.run, dataset)
+        if not Path(source.model_path).is_dir():
+            raise LangNavError(f"run {args.run} was made by {source.model_path!r}, not a model directory: the loop finetunes an LM run")
+        if args.disjoint_split == source.split:
+            raise ConfigError("--disjoint-split", args.disjoint_split, f"a split other than run {args.run}'s ({source.split})")
+        disjoint = dataset.instructions(args.disjoint_split)[: args.limit] if args.disjoint_split else []
+        manifest = export_set(db, args.set_name, args.out / "export", allow_eval_splits=args.allow_eval_splits, data=dataset)
+        if not manifest["counts"]["train_examples"]:
+            raise LangNavError(f"correction set {args.set_name!r} gives no training examples (its corrected views lie on no path of "
+                               f"the splits {manifest['filters']['train_splits']}); pass --allow-eval-splits to use val/test paths")
+        records = read_demos(args.out / "export" / "train.jsonl")
+        config = replace(config, base=source.model_path)
+        trained = train_from_records(records, args.out / "adapter", config, data={"correction_set": args.set_name})
+        adapter = str(args.out / "adapter")
+        instructions = [dataset.episode(source.split, e.instr_id) for e in run_episodes(db, args.run)]
+        run_b = _evaluate(db, dataset, source.split, instructions, source.model_path, adapter, source.decode, f"loop {source.split}")
+        result: dict[str, Any] = {"set": args.set_name, "train_examples": len(records), "adapter": adapter,
+                                  "train_metrics": trained.get("metrics"), "run_a": args.run, "run_b": run_b,
+                                  "same_split": compare_runs(_per_episode(db, args.run), _per_episode(db, run_b)).as_dict(10)}
+        if disjoint:
+            base = _evaluate(db, dataset, args.disjoint_split, disjoint, source.model_path, None, source.decode, "base disjoint")
+            tuned = _evaluate(db, dataset, args.disjoint_split, disjoint, source.model_path, adapter, source.decode, "loop disjoint")
+            result |= {"disjoint_runs": [base, tuned],
+                       "disjoint": compare_runs(_per_episode(db, base), _per_episode(db, tuned)).as_dict(10)}
+    finally:
+        db.close()
+    emit(result, args.json, _text(result, source.split, args.disjoint_split))
+    return 0
+
+
+def _text(result: dict[str, Any], split: str, disjoint: str | None) -> str:
+    def line(label: str, c: dict[str, Any]) -> str:
+        return (f"  {label}: SR {100 * c['means_a']['sr']:.1f} -> {100 * c['means_b']['sr']:.1f} "
+                f"({100 * c['delta']['sr']:+.1f}), SPL {100 * c['means_a']['spl']:.1f} -> {100 * c['means_b']['spl']:.1f}; "
+                f"{c['improved']} improved, {c['worsened']} worsened of {c['shared']}")
+    lines = [f"loop on set {result['set']!r}: {result['train_examples']} training example(s), adapter {result['adapter']}",
+             line(f"run {result['run_a']} vs run {result['run_b']} ({split})", result["same_split"])]
+    if disjoint and "disjoint" in result:
+        a, b = result["disjoint_runs"]
+        lines.append(line(f"run {a} vs run {b} ({disjoint}, disjoint)", result["disjoint"]))
+    return "\n".join(lines)
