@@ -1,9 +1,10 @@
 """Counterfactual analysis: decision contexts of recorded steps, re-decision and re-rollout under
 caption overrides, caption occlusion, flip search over candidate edits, blame of failures
-(one and batch), and rule sweeps. Torch-free: it drives any *decider* (an object with
+(one and batch), rule sweeps, and token attributions (integrated gradients on the LM's embeddings). Torch-free: it drives any *decider* (an object with
 ``decide(prompt, panorama) -> Decision``, e.g. ``core.policy.lm.LMPolicy``) and any `Policy`.
 """
 
+from core.counterfactual.attribution import TokenAttribution, token_attributions
 from core.counterfactual.batch import BlameReport, NoFailuresError, blame_run, blame_summary, failed_rollouts
 from core.counterfactual.blame import EpisodeBlame, NothingToBlameError, blame_episode, first_wrong_step
 from core.counterfactual.context import StepContext, context_summary, step_context, step_contexts
@@ -21,8 +22,8 @@ __all__ = [
     "EDIT_KINDS", "NEUTRAL_CAPTION", "BlameReport", "CandidateEdit", "CaptionInfluence", "CaptionTruth",
     "Corruption", "Decider", "DecisionLike", "EditOutcome", "EpisodeBlame", "LedgerTruth", "EpisodeSweep", "FlipSearch",
     "MappingTruth", "NoFailuresError", "NothingToBlameError", "Occlusion", "Redecision", "Rerollout",
-    "RewrittenCaptions", "Rule", "RuleError", "StepContext", "SweepReport", "blame_episode", "blame_run",
+    "RewrittenCaptions", "Rule", "RuleError", "StepContext", "SweepReport", "TokenAttribution", "blame_episode", "blame_run",
     "blame_summary", "candidate_edits", "context_summary", "edited_context", "failed_rollouts",
     "first_wrong_step", "flip_search", "occlusion", "option_logp", "option_probability", "parse_rule",
-    "parse_rules", "read_rules", "redecide", "rerollout_from", "step_context", "step_contexts", "sweep_run", "truth_for",
+    "parse_rules", "read_rules", "redecide", "rerollout_from", "step_context", "step_contexts", "sweep_run", "token_attributions", "truth_for",
 ]
