@@ -1,0 +1,73 @@
+"""Image sources: none, a directory of per-view files, and the choice between them and the
+renderer (`open_image_source`)."""
+
+from __future__ import annotations
+
+import pytest
+from PIL import Image
+
+from core.errors import DataError, UnknownIdError
+from core.world.images import DirectoryImages, NoImages, join_strip, open_image_source
+
+
+def _write(root, scan, vp, view, colour, suffix="png", size=(64, 48)):
+    folder = root / scan
+    folder.mkdir(parents=True, exist_ok=True)
+    Image.new("RGB", size, colour).save(folder / f"{vp}_{view}.{suffix}")
+
+
+def test_no_images_answers_none_but_checks_the_view():
+    source = NoImages()
+    assert source.view_image("s", "v", 0) is None and source.panorama("s", "v") is None
+    with pytest.raises(UnknownIdError, match="out of range"):
+        source.view_image("s", "v", 36)
+
+
+def test_directory_images_reads_png_and_jpg_and_misses_are_none(tmp_path):
+    _write(tmp_path, "scanA", "vp1", 3, (200, 10, 10))
+    _write(tmp_path, "scanA", "vp1", 4, (10, 200, 10), suffix="jpg")
+    source = DirectoryImages(tmp_path)
+    red = source.view_image("scanA", "vp1", 3)
+    assert red.mode == "RGB" and red.getpixel((5, 5)) == (200, 10, 10)
+    green = source.view_image("scanA", "vp1", 4)
+    assert abs(green.getpixel((5, 5))[1] - 200) < 8
+    assert source.view_image("scanA", "vp1", 5) is None and source.view_image("other", "vp1", 3) is None
+    assert source.panorama("scanA", "vp1") is None  # not all 12 horizon views exist
+    with pytest.raises(UnknownIdError):
+        source.view_image("../etc", "vp1", 3)
+
+
+def test_directory_panorama_joins_the_horizon_views_in_heading_order(tmp_path):
+    for h in range(12):
+        _write(tmp_path, "s", "v", 12 + h, (h * 20, 0, 0), size=(40 if h else 80, 30 if h else 60))
+    strip = DirectoryImages(tmp_path).panorama("s", "v")
+    assert strip.size == (80 * 12, 60)  # every view scaled to the first one's height
+    assert [strip.getpixel((80 * h + 5, 5))[0] for h in range(12)] == [h * 20 for h in range(12)]
+
+
+def test_directory_errors_name_the_path(tmp_path):
+    with pytest.raises(DataError, match="image directory not found"):
+        DirectoryImages(tmp_path / "missing")
+    (tmp_path / "s").mkdir()
+    (tmp_path / "s" / "v_0.png").write_bytes(b"not a png")
+    with pytest.raises(DataError, match=r"v_0\.png: not a readable image"):
+        DirectoryImages(tmp_path).view_image("s", "v", 0)
+
+
+def test_open_image_source_picks_directory_renderer_or_none(tmp_path):
+    plain = tmp_path / "r2r"
+    plain.mkdir()
+    assert isinstance(open_image_source(plain), NoImages)
+    images = tmp_path / "images"
+    images.mkdir()
+    assert isinstance(open_image_source(plain, images_dir=images), DirectoryImages)
+    generated = tmp_path / "world"
+    (generated / "ledger").mkdir(parents=True)
+    source = open_image_source(generated, tmp_path / "cache")
+    assert type(source).__name__ == "RenderedImages" and source.root == generated
+    assert isinstance(open_image_source(generated, images_dir=images), DirectoryImages)
+
+
+def test_join_strip_scales_to_the_first_height():
+    strip = join_strip([Image.new("RGB", (10, 20)), Image.new("RGB", (20, 40))])
+    assert strip.size == (20, 20)
