@@ -7,8 +7,9 @@ Each `CandidateEdit` is a small set of global-caption overrides at the step's vi
 * ``neutralise`` — replace one caption by a neutral text (removes what it says);
 * ``swap`` — exchange the captions of two views;
 * ``rule`` — a user replacement rule (``hallway -> staircase``) applied to one caption;
-* ``rewrite`` — generic rewrites of one caption: keep its head phrase (``truncate``), or put a
-  room named in the instruction in place of the room it names (``room``).
+* ``rewrite`` — generic rewrites of one caption: keep its head phrase (``truncate``); put a room
+  named in the instruction in place of the room it names, or name that room when it names none
+  (``room``); add an object the instruction names to its head phrase (``object``).
 """
 
 from __future__ import annotations
@@ -33,6 +34,15 @@ ROOM_WORDS = tuple(sorted((
     "entryway", "foyer", "family room", "library", "gym", "lounge", "corridor", "study", "den",
     "basement", "attic", "pantry", "nursery", "playroom", "toilet", "spa", "terrace", "garden",
 ), key=len, reverse=True))
+#: household objects the ``object`` rewrite recognises in instructions (room names excluded)
+OBJECT_WORDS = tuple(sorted((
+    "bed", "couch", "sofa", "table", "chair", "sink", "toilet", "bathtub", "tub", "shower", "mirror", "desk",
+    "piano", "fireplace", "fire place", "refrigerator", "fridge", "stove", "oven", "washer", "dryer", "painting",
+    "picture", "window", "door", "rug", "lamp", "plant", "potted plant", "bookshelf", "book shelf", "dresser",
+    "clock", "vase", "chandelier", "ceiling fan", "bench", "car", "tv", "television", "counter", "cabinet",
+    "night stand", "coffee table", "dining table", "island", "railing", "banister", "column", "statue",
+), key=len, reverse=True))
+_OBJECT_PATTERN = re.compile(r"(?<!\w)(" + "|".join(re.escape(w) for w in OBJECT_WORDS) + r")s?(?!\w)", re.IGNORECASE)
 _ROOM_PATTERN = re.compile(r"(?<!\w)(" + "|".join(re.escape(w) for w in ROOM_WORDS) + r")(?!\w)", re.IGNORECASE)
 
 
@@ -60,6 +70,16 @@ def room_mentions(text: str) -> list[str]:
     """Room names in a text, lower-case, in order of first mention."""
     found: list[str] = []
     for match in _ROOM_PATTERN.finditer(text):
+        word = match.group(1).lower()
+        if word not in found:
+            found.append(word)
+    return found
+
+
+def object_mentions(text: str) -> list[str]:
+    """Household objects in a text (singular, lower-case), in order of first mention."""
+    found: list[str] = []
+    for match in _OBJECT_PATTERN.finditer(text):
         word = match.group(1).lower()
         if word not in found:
             found.append(word)
@@ -110,21 +130,29 @@ def rule_edits(context: StepContext, rules: Sequence[Rule]) -> list[CandidateEdi
 
 
 def rewrite_edits(context: StepContext) -> list[CandidateEdit]:
-    """Generic rewrites of one caption: its head phrase, and each room of the instruction put in
-    place of the room the caption names."""
+    """Generic rewrites of one caption (module docstring): ``truncate``, ``room``, ``object``."""
     edits = []
     truncate = Truncate()
-    rooms = room_mentions(context.observation.instruction)
+    instruction = context.observation.instruction
+    rooms, objects = room_mentions(instruction), object_mentions(instruction)
     for key in context.view_keys():
         old = context.caption_text(key)
         head = truncate.rewrite(old)
+        view = key[2]
         if head != old:
-            edits.append(CandidateEdit("rewrite", ((key, head),), f"truncate view {key[2]}: {old!r} -> {head!r}"))
+            edits.append(CandidateEdit("rewrite", ((key, head),), f"truncate view {view}: {old!r} -> {head!r}"))
         named = room_mentions(old)
         for room in rooms:
-            if named and room not in named:
-                new = ReplacementRule(named[0], room).rewrite(old)
-                edits.append(CandidateEdit("rewrite", ((key, new),), f"room '{named[0]} -> {room}' on view {key[2]}: {old!r} -> {new!r}"))
+            if room in named:
+                continue
+            new = ReplacementRule(named[0], room).rewrite(old) if named else f"a {room}"
+            label = f"{named[0]} -> {room}" if named else f"name {room}"
+            edits.append(CandidateEdit("rewrite", ((key, new),), f"room '{label}' on view {view}: {old!r} -> {new!r}"))
+        present = object_mentions(old)
+        for thing in objects:
+            if thing not in present:
+                new = f"{head} with a {thing}"
+                edits.append(CandidateEdit("rewrite", ((key, new),), f"object '+{thing}' on view {view}: {old!r} -> {new!r}"))
     return edits
 
 

@@ -47,16 +47,17 @@ def test_flip_search_finds_the_restore_and_a_truth_free_rule(story):
     context = step_context(world.dataset, episode, k, rollouts[0], 1, world.captions)
     decider = OverlapDecider()
     edits = candidate_edits(context, world.truth, parse_rules(["view -> stairs"]))
-    assert [e.kind for e in edits] == ["restore", "neutralise", "rule"]
+    assert [e.kind for e in edits] == ["restore", "neutralise", "rule", "rewrite"]
+    assert edits[-1].description.startswith("room 'name stairs'")  # the caption names no room
     search = flip_search(decider, context, edits)
     assert decider.calls == 1 + len(edits)
-    assert [o.fixed for o in search.outcomes] == [True, False, True]
+    assert [o.fixed for o in search.outcomes] == [True, False, True, True]
     assert search.best.edit.kind == "restore"  # 3 shared words beat the rule's 1
-    assert search.best_without_truth.edit.kind == "rule"
+    assert search.best_without_truth.edit.kind == "rule"  # ties with the rewrite: kind order decides
     assert search.best.p_teacher_after > search.best.p_teacher_before
     first = flip_search(OverlapDecider(), context, edits, stop_at_first=True)
     assert len(first.outcomes) == 1
-    assert flip_search(OverlapDecider(), context, candidate_edits(context)).best is None
+    assert flip_search(OverlapDecider(), context, candidate_edits(context, kinds=["neutralise", "swap"])).best is None
 
 
 def test_blame_of_the_story_failure(story):
@@ -85,11 +86,12 @@ def test_batch_blame_summary_and_ledger_scores(story):
     failed = [r.instr_id for r in rollouts if r.path[-1] != "c" and r.instr_id.startswith("1_")]
     assert report.failures == len(failed) == 3  # path 1 fails for all three instructions; path 2 succeeds
     summary = report.summary()
-    # only 1_0 ("Walk north and climb the stairs.") shares words with the true caption; "Go up."
-    # and "Climb past the hallway." stop at e whatever it says, so blame falls back to occlusion
-    assert summary["blamed"] == 3 and summary["fixable_share"] == pytest.approx(1 / 3)
-    assert summary["fix_kinds"] == {"restore": 1} and summary["rerollout_success"] == 1
-    assert [b.blame_source for b in report.blames] == ["flip", "occlusion", "occlusion"]
+    # 1_0 ("Walk north and climb the stairs.") is fixed by the true caption; 1_2 ("Climb past the
+    # hallway.") by the generic rewrite naming the instruction's room ("a hallway"), though its
+    # re-rollout then loops back; "Go up." names nothing, so its blame falls back to occlusion
+    assert summary["blamed"] == 3 and summary["fixable_share"] == pytest.approx(2 / 3)
+    assert summary["fix_kinds"] == {"restore": 1, "rewrite": 1} and summary["rerollout_success"] == 1
+    assert [b.blame_source for b in report.blames] == ["flip", "occlusion", "flip"]
     ledger = summary["ledger"]
     assert ledger["corrupted_views"] == 3 and ledger["precision"] == 1.0 and ledger["recall"] == 1.0
     assert dict(summary["top_rooms"]) == {"hallway": 3}
@@ -125,3 +127,11 @@ def test_sweep_counts_flips_and_rerolls_under_the_rules(story):
     assert slices["all"]["flips"] == sum(len(e.flips) for e in report.episodes) > 0
     with pytest.raises(ConfigError, match="at least one rule"):
         sweep_run(world.dataset, "val_seen", rollouts, OverlapDecider(), [])
+
+
+def test_room_and_object_mentions():
+    from core.counterfactual.edits import object_mentions, room_mentions
+
+    assert object_mentions("Walk past the couches, then stop at the Fire Place by the door.") == ["couch", "fire place", "door"]
+    assert room_mentions("Leave the living room for the hallway, not the room.") == ["living room", "hallway"]
+    assert object_mentions("a bedroom with a bed") == ["bed"]  # "bedroom" is not a bed
