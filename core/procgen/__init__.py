@@ -6,6 +6,9 @@ the ground-truth ledger (`ledger`), the world builder (`world`) and the view ren
 Importable without torch.
 """
 
-from core.procgen.world import GENERATOR_VERSION, WorldConfig, build_world, ensure_default_world, read_manifest
+from core.procgen.world import (
+    DEFAULT_FINGERPRINT, GENERATOR_VERSION, WorldConfig, build_world, dataset_fingerprint, ensure_default_world, read_manifest,
+)
 
-__all__ = ["GENERATOR_VERSION", "WorldConfig", "build_world", "ensure_default_world", "read_manifest"]
+__all__ = ["DEFAULT_FINGERPRINT", "GENERATOR_VERSION", "WorldConfig", "build_world", "dataset_fingerprint",
+           "ensure_default_world", "read_manifest"]

@@ -11,6 +11,7 @@ so an interrupted build never leaves a half world behind.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import random
@@ -27,6 +28,9 @@ from core.procgen.corruption import DEFAULT_RATE
 
 GENERATOR = "langnav-procgen"
 GENERATOR_VERSION = 1
+#: `dataset_fingerprint` of the default world (WorldConfig()): frozen, the shipped model is trained on it
+DEFAULT_FINGERPRINT = "b058863ede829c2de5ecd734648d14f0fabfeeb67da72272fe04a1e2e7d6340e"
+DATASET_FOLDERS = ("annotations", "captions", "connectivity")
 MAX_SCANS = 400
 Progress = Callable[[int, int], None]
 
@@ -69,10 +73,22 @@ class WorldConfig:
         return asdict(self)
 
 
-def manifest(config: WorldConfig, scans: list[str], counts: dict[str, int], default: bool = False) -> dict:
-    """The ``world.json`` manifest: generator, version, config, seed, scans, split sizes."""
+def manifest(config: WorldConfig, scans: list[str], counts: dict[str, int], fingerprint: str, default: bool = False) -> dict:
+    """The ``world.json`` manifest: generator, version, config, seed, scans, split sizes and the
+    fingerprint of the dataset files."""
     return {"generator": GENERATOR, "version": GENERATOR_VERSION, "config": config.to_json(), "seed": config.seed,
-            "scans": scans, "splits": counts, "default": default}
+            "scans": scans, "splits": counts, "fingerprint": fingerprint, "default": default}
+
+
+def dataset_fingerprint(root: str | Path) -> str:
+    """sha256 over the lines ``"{sha256 of file}  {relative path}\n"`` of every file under
+    ``annotations/``, ``captions/`` and ``connectivity/`` sorted by path (what
+    ``find annotations captions connectivity -type f | sort | xargs sha256sum | sha256sum`` prints
+    in the C locale). The ledger and manifest are not part of it."""
+    base = Path(root)
+    files = sorted(str(p.relative_to(base)) for folder in DATASET_FOLDERS for p in (base / folder).rglob("*") if p.is_file())
+    lines = "".join(f"{hashlib.sha256((base / name).read_bytes()).hexdigest()}  {name}\n" for name in files)
+    return hashlib.sha256(lines.encode()).hexdigest()
 
 
 def read_manifest(root: str | Path) -> dict | None:
@@ -121,7 +137,7 @@ def build_world(out_dir: str | Path, config: WorldConfig = WorldConfig(), progre
     for split, items in splits.items():
         _write_json(staging / "annotations" / f"R2R_{split}.json", items)
     counts = {split: len(items) for split, items in splits.items()}
-    _write_json(staging / "world.json", manifest(config, scans, counts, default))
+    _write_json(staging / "world.json", manifest(config, scans, counts, dataset_fingerprint(staging), default))
     if out.exists():
         shutil.rmtree(out)
     staging.rename(out)
