@@ -42,7 +42,7 @@ OBJECT_WORDS = tuple(sorted((
     "clock", "vase", "chandelier", "ceiling fan", "bench", "car", "tv", "television", "counter", "cabinet",
     "night stand", "coffee table", "dining table", "island", "railing", "banister", "column", "statue",
 ), key=len, reverse=True))
-_OBJECT_PATTERN = re.compile(r"(?<!\w)(" + "|".join(re.escape(w) for w in OBJECT_WORDS) + r")s?(?!\w)", re.IGNORECASE)
+_OBJECT_PATTERN = re.compile(r"(?<!\w)(" + "|".join(re.escape(w) for w in OBJECT_WORDS) + r")(?:es|s)?(?!\w)", re.IGNORECASE)
 _ROOM_PATTERN = re.compile(r"(?<!\w)(" + "|".join(re.escape(w) for w in ROOM_WORDS) + r")(?!\w)", re.IGNORECASE)
 
 
