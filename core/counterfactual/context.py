@@ -14,7 +14,7 @@ from typing import Any
 
 from core.errors import DataError, UnknownIdError
 from core.eval.rollout import EpisodeRollout, StepResult, rollout
-from core.policy.base import Action, Observation, Policy
+from core.policy.base import Action, Observation
 from core.prompting.template import Panorama, PromptOptions
 from core.world.captions import CaptionSource, ViewKey
 from core.world.dataset import Dataset
