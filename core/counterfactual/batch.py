@@ -95,14 +95,14 @@ def blame_summary(blames: Sequence[EpisodeBlame], failures: int, with_truth: boo
     rooms = Counter(room for b in blames for room in b.blamed_rooms if room)
     fixable = sum(b.fixable for b in blames)
     summary: dict[str, Any] = {
-        "failures": failures, "blamed": n,
+        "failures": failures, "blamed": n, "not_reproduced": sum(not b.reproduced for b in blames),
         "fixable": fixable, "fixable_share": share(fixable),
-        "fixable_without_truth": sum(b.search.best_without_truth is not None for b in blames),
-        "fixable_without_truth_share": share(sum(b.search.best_without_truth is not None for b in blames)),
+        "fixable_without_truth": sum(b.fixable and b.search.best_without_truth is not None for b in blames),
+        "fixable_without_truth_share": share(sum(b.fixable and b.search.best_without_truth is not None for b in blames)),
         "rerollout_success": sum(b.rerollout_success for b in blames),
         "rerollout_success_share": share(sum(b.rerollout_success for b in blames)),
         "edits_tried": sum(len(b.search.outcomes) for b in blames),
-        "fix_kinds": dict(Counter(b.search.best.edit.kind for b in blames if b.search.best)),
+        "fix_kinds": dict(Counter(b.search.best.edit.kind for b in blames if b.fixable and b.search.best)),
         "top_words": words.most_common(top), "top_rooms": rooms.most_common(top),
     }
     if with_truth:

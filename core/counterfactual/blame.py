@@ -59,9 +59,15 @@ class EpisodeBlame:
         return self.context.step
 
     @property
+    def reproduced(self) -> bool:
+        """The decider, re-run on the unedited step, makes the recorded (wrong) choice again."""
+        return self.search.before.choice == self.context.recorded_choice
+
+    @property
     def fixable(self) -> bool:
-        """Some single edit makes the decider take the teacher's choice at the first wrong step."""
-        return self.search.best is not None
+        """Some single edit makes the decider take the teacher's choice at the first wrong step
+        (which it did not take unedited)."""
+        return self.search.best is not None and self.search.before.choice != self.context.teacher_choice
 
     @property
     def rerollout_success(self) -> bool:
@@ -85,7 +91,7 @@ class EpisodeBlame:
             "choice": self.search.before.choice, "teacher_choice": self.context.teacher_choice,
             "p_teacher_before": option_probability(self.search.before, self.context.teacher_choice),
             "p_teacher_after": best.p_teacher_after if best else None,
-            "fixable": self.fixable, "best_edit": best.edit.as_dict() if best else None,
+            "reproduced": self.reproduced, "fixable": self.fixable, "best_edit": best.edit.as_dict() if best else None,
             "rerollout_success": self.rerollout_success,
             "rerollout": self.rerollout.as_dict() if self.rerollout else None,
             "occlusion": self.occlusion.as_dict(), "search": self.search.as_dict(),
@@ -122,9 +128,10 @@ def blame_episode(
     occluded = occlusion(decider, context, neutral, "episode", before=before)
     edits = candidate_edits(context, truth, rules, kinds, neutral)
     search = flip_search(decider, context, edits, before=before)
-    best = search.best
+    wrong = before.choice != context.teacher_choice  # else every edit "fixes" it: nothing to search
+    best = search.best if wrong else None
     again = rerollout_from(context, policy, best.edit.mapping()) if best and policy is not None else None
-    blamed, source = _blamed(search, occluded)
+    blamed, source = _blamed(search, occluded, wrong)
     corrupted = tuple(k for k in context.view_keys() if truth.corruption(k)) if truth else ()
     rooms = tuple(_room(context, truth, key) for key in blamed)
     return EpisodeBlame(context, occluded, search, again, blamed, source, corrupted, rooms)
@@ -135,8 +142,8 @@ def _room(context: StepContext, truth: CaptionTruth | None, key: ViewKey) -> str
     return known or next(iter(room_mentions(context.caption_text(key))), None)
 
 
-def _blamed(search: FlipSearch, occluded: Occlusion) -> tuple[tuple[ViewKey, ...], str]:
-    fix = search.best_without_truth
+def _blamed(search: FlipSearch, occluded: Occlusion, wrong: bool) -> tuple[tuple[ViewKey, ...], str]:
+    fix = search.best_without_truth if wrong else None
     if fix is not None:
         return tuple(fix.edit.keys()), "flip"
     ranked = occluded.ranked()

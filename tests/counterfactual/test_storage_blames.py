@@ -13,7 +13,9 @@ from storage import (
     ModelInfo, blame_report, blame_reports, check_run_dataset, episode_blame, open_database, record_blame,
     record_run, record_sweep, run_rollouts as stored_rollouts, sweep_reports,
 )
-from storage.database import current_revision
+from sqlalchemy import inspect
+
+from storage.database import current_revision, head_revision
 from tests.counterfactual.overlap_decider import OverlapDecider
 from tests.counterfactual.world import story_world
 
@@ -31,7 +33,8 @@ def stored(synthetic_world, tmp_path):
 
 def test_the_revision_is_applied_and_runs_come_back_as_rollouts(stored):
     world, rollouts, db, run = stored
-    assert current_revision(db) == "0002_blame_and_sweep_results"
+    assert current_revision(db) == head_revision()
+    assert {"blame_reports", "episode_blames", "sweep_reports"} <= set(inspect(db.engine).get_table_names())
     back = stored_rollouts(db, run)
     assert [(r.instr_id, r.path, r.trajectory) for r in back] == [(r.instr_id, r.path, r.trajectory) for r in rollouts]
     assert [r.steps for r in back] == [r.steps for r in rollouts]
