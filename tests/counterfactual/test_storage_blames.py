@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
+from sqlalchemy import inspect
 
 from core.counterfactual import blame_run, parse_rules, sweep_run
 from core.errors import DataError, UnknownIdError
@@ -13,8 +14,6 @@ from storage import (
     ModelInfo, blame_report, blame_reports, check_run_dataset, episode_blame, open_database, record_blame,
     record_run, record_sweep, run_rollouts as stored_rollouts, sweep_reports,
 )
-from sqlalchemy import inspect
-
 from storage.database import current_revision, head_revision
 from tests.counterfactual.overlap_decider import OverlapDecider
 from tests.counterfactual.world import story_world
