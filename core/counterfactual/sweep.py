@@ -2,7 +2,8 @@
 
 For each rollout of the run: every recorded step is re-decided with the original captions and
 with the rewritten ones (the recorded choices replayed, so both read the same trajectory) —
-a *flip* is a step whose decision changes; then, with a policy, the episode is rolled out afresh
+a *flip* is a step whose decision changes (steps whose prompt the rules leave unchanged are not
+re-decided); then, with a policy, the episode is rolled out afresh
 under the rewritten captions and scored. Results are grouped into slices (all, outcome, scan,
 or any labelling function).
 """
@@ -103,8 +104,8 @@ def sweep_run(
         episode, k = dataset.episode(split, recorded.instr_id)
         originals = step_contexts(dataset, episode, k, recorded, None, base, options)
         edited = step_contexts(dataset, episode, k, recorded, None, rewritten, options)
-        flips = tuple(a.step for a, b in zip(originals, edited)
-                      if decider.decide(a.prompt, a.panorama).choice != decider.decide(b.prompt, b.panorama).choice)
+        flips = tuple(a.step for a, b in zip(originals, edited) if a.prompt != b.prompt  # unchanged text: same decision
+                      and decider.decide(a.prompt, a.panorama).choice != decider.decide(b.prompt, b.panorama).choice)
         graph = dataset.graph(episode.scan)
         before = score_path(graph, recorded.path, episode.path)
         after, path = None, ()
