@@ -92,14 +92,14 @@ def add_items(db: Database, name: str, edit_ids: Iterable[int], status: str = "d
 
     def write(session: Session) -> int:
         row = _set_row(session, name)
-        known = set(session.scalars(select(CaptionEditRow.id).where(CaptionEditRow.id.in_(ids))))
+        known = dict(session.execute(select(CaptionEditRow.id, CaptionEditRow.author).where(CaptionEditRow.id.in_(ids))).all())
         missing = [i for i in ids if i not in known]
         if missing:
             raise UnknownIdError(f"unknown caption edit(s) {missing[:10]}")
         present = set(session.scalars(select(CorrectionItemRow.edit_id).where(
             CorrectionItemRow.set_id == row.id, CorrectionItemRow.edit_id.in_(ids))))
         new = [i for i in ids if i not in present]
-        session.add_all(CorrectionItemRow(set_id=row.id, edit_id=i, status=status) for i in new)
+        session.add_all(CorrectionItemRow(set_id=row.id, edit_id=i, author=known[i], status=status) for i in new)
         return len(new)
 
     return db.write(write)
@@ -182,18 +182,18 @@ def set_items(db: Database, name: str, statuses: Iterable[str] | None = None,
 def list_items(db: Database, *, status: str | None = None, review: str | None = None, author: str | None = None,
                limit: int = 100, before_edit_id: int | None = None) -> list[CorrectionItem]:
     """The studio's curation filter: items of every set by status/review/author, newest edit first."""
-    query = (select(CorrectionItemRow, CaptionEditRow, CorrectionSetRow.name)
-             .join(CaptionEditRow, CorrectionItemRow.edit_id == CaptionEditRow.id)
-             .join(CorrectionSetRow, CorrectionItemRow.set_id == CorrectionSetRow.id))
-    if status is not None:
-        query = query.where(CorrectionItemRow.status == status)
-    if review is not None:
-        query = query.where(CorrectionItemRow.review == review)
-    if author is not None:
-        query = query.where(CaptionEditRow.author == author)
+    items = CorrectionItemRow.__table__.c
+    page = select(items.edit_id, items.set_id, items.status, items.review, items.reviewer, items.notes, items.updated_at)
+    for column, value in ((items.status, status), (items.review, review), (items.author, author)):
+        if value is not None:
+            page = page.where(column == value)
     if before_edit_id is not None:
-        query = query.where(CorrectionItemRow.edit_id < before_edit_id)
+        page = page.where(items.edit_id < before_edit_id)
+    page = page.order_by(items.edit_id.desc()).limit(limit).subquery()
+    query = (select(page, CorrectionSetRow.__table__.c.name.label("set_name"), *CaptionEditRow.__table__.c)
+             .join(CaptionEditRow.__table__, CaptionEditRow.__table__.c.id == page.c.edit_id)
+             .join(CorrectionSetRow.__table__, CorrectionSetRow.__table__.c.id == page.c.set_id)
+             .order_by(page.c.edit_id.desc()))
     with db.read() as session:
-        rows = session.execute(query.order_by(CorrectionItemRow.edit_id.desc()).limit(limit))
-        return [CorrectionItem(name, event_of(edit), item.status, item.review, item.reviewer, item.notes, item.updated_at)
-                for item, edit, name in rows]
+        rows = session.connection().execute(query).all()
+        return [CorrectionItem(r.set_name, event_of(r), r.status, r.review, r.reviewer, r.notes, r.updated_at) for r in rows]

@@ -5,7 +5,7 @@
 Every open upgrades the schema to the newest Alembic revision (``storage/migrations``).
 
 SQLite connections run in WAL mode with ``synchronous=FULL`` (a committed edit survives a
-killed process and a power cut), a busy timeout, and foreign keys on. Transactions are real
+killed process and a power cut), a busy timeout, foreign keys on and a 64 MiB page cache. Transactions are real
 SQLite transactions (SQLAlchemy's recipe: the driver's implicit BEGIN is switched off and the
 engine emits ``BEGIN``): writes take ``BEGIN IMMEDIATE`` so two writers never deadlock on a lock
 upgrade, and `Database.write` retries a write that still meets a busy database, with exponential
@@ -36,6 +36,7 @@ DEFAULT_HOME = "~/.langnav"
 DB_FILE = "studio.db"
 BUSY_TIMEOUT_MS = 30_000
 WRITE_ATTEMPTS = 8
+CACHE_KIB = 65_536  # SQLite page cache per connection (64 MiB; the default 2 MiB thrashes on a 1M-edit log)
 MIGRATIONS_DIR = Path(__file__).resolve().parent / "migrations"
 
 
@@ -139,7 +140,8 @@ def make_engine(url: str) -> Engine:
 def _sqlite_connect(dbapi_connection: Any, _record: Any) -> None:
     dbapi_connection.isolation_level = None  # the engine emits BEGIN itself
     cursor = dbapi_connection.cursor()
-    for pragma in (f"busy_timeout = {BUSY_TIMEOUT_MS}", "journal_mode = WAL", "synchronous = FULL", "foreign_keys = ON"):
+    for pragma in (f"busy_timeout = {BUSY_TIMEOUT_MS}", "journal_mode = WAL", "synchronous = FULL", "foreign_keys = ON",
+                   f"cache_size = -{CACHE_KIB}"):
         cursor.execute(f"PRAGMA {pragma}")
     cursor.close()
 

@@ -75,7 +75,8 @@ class EditEvent:
         return (self.scan, self.viewpoint, self.view)
 
 
-def event_of(row: CaptionEditRow) -> EditEvent:
+def event_of(row: Any) -> EditEvent:
+    """The event of a `CaptionEditRow` (or of a Core row with the same column names)."""
     return EditEvent(row.id, row.scan, row.viewpoint, row.view, row.scope, row.action, row.old_text, row.new_text,
                      row.author, row.reason, row.created_at, row.parent_id, row.decision_id, row.dataset_id, row.origin)
 
@@ -250,15 +251,16 @@ def view_history(db: Database, dataset: Dataset, scan: str, viewpoint: str, view
 def list_edits(db: Database, *, author: str | None = None, scope: str | None = None, limit: int = 100,
                before_id: int | None = None) -> list[EditEvent]:
     """One page of edit events, newest first (``before_id`` = the last id of the previous page)."""
-    query = select(CaptionEditRow)
+    edits = CaptionEditRow.__table__.c
+    query = select(*edits)
     if author is not None:
-        query = query.where(CaptionEditRow.author == author)
+        query = query.where(edits.author == author)
     if scope is not None:
-        query = query.where(CaptionEditRow.scope == scope)
+        query = query.where(edits.scope == scope)
     if before_id is not None:
-        query = query.where(CaptionEditRow.id < before_id)
+        query = query.where(edits.id < before_id)
     with db.read() as session:
-        return [event_of(r) for r in session.scalars(query.order_by(CaptionEditRow.id.desc()).limit(limit))]
+        return [event_of(r) for r in session.connection().execute(query.order_by(edits.id.desc()).limit(limit))]
 
 
 def episode_edits(db: Database, run_id: int, instr_id: str) -> list[EditEvent]:
@@ -267,6 +269,7 @@ def episode_edits(db: Database, run_id: int, instr_id: str) -> list[EditEvent]:
 
     with db.read() as session:
         episode = episode_row(session, run_id, instr_id)
-        rows = session.scalars(select(CaptionEditRow).join(StepDecisionRow, CaptionEditRow.decision_id == StepDecisionRow.id)
-                               .where(StepDecisionRow.episode_id == episode.id).order_by(CaptionEditRow.id)).all()
-        return [event_of(r) for r in rows]
+        edits = CaptionEditRow.__table__.c
+        query = (select(*edits).join(StepDecisionRow.__table__, edits.decision_id == StepDecisionRow.__table__.c.id)
+                 .where(StepDecisionRow.__table__.c.episode_id == episode.id).order_by(edits.id))
+        return [event_of(r) for r in session.connection().execute(query)]

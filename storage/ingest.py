@@ -192,7 +192,7 @@ class Importer:
     def _item(self, session: Session, set_id: int, edit_id: int, edit: dict[str, Any]) -> None:
         item = session.scalar(select(CorrectionItemRow).where(CorrectionItemRow.set_id == set_id, CorrectionItemRow.edit_id == edit_id))
         if item is None:
-            session.add(CorrectionItemRow(set_id=set_id, edit_id=edit_id, status=edit["status"], review=edit["review"],
+            session.add(CorrectionItemRow(set_id=set_id, edit_id=edit_id, author=edit["author"], status=edit["status"], review=edit["review"],
                                           reviewer=edit.get("reviewer"), notes=edit.get("notes") or "",
                                           updated_at=datetime.fromisoformat(edit["updated_at"])))
 

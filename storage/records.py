@@ -17,17 +17,20 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Callable, Iterator, Mapping
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from core.errors import DataError
-from core.prompting.template import PromptOptions, answer_text
-from core.world.captions import CaptionOverlay
+from core.prompting.template import Panorama, PromptHistory, PromptOptions, answer_text, build_panorama
+from core.world.captions import ViewCaption, ViewKey
 from core.world.dataset import Dataset
+from core.world.episodes import parse_episodes, parse_instr_id
+from core.world.graph import read_json
+from core.world.simulator import Candidate
 from storage.counterfactuals import counterfactuals_of
-from storage.replay import ReplayedStep, panorama_with, replay
+from storage.replay import prompt_hash, replay
 from storage.schema import (
     CaptionEditRow, CorrectionItemRow, CorrectionSetRow, DatasetRow, EpisodeResultRow, ModelRow, RunRow, StepDecisionRow,
 )
@@ -48,24 +51,24 @@ class RecordGroup:
 
 def load_groups(session: Session, set_name: str, statuses: list[str], reviews: list[str]) -> list[RecordGroup]:
     """Items of a set passing the filters, grouped into records, in order of first edit."""
-    query = (select(CaptionEditRow, CorrectionItemRow).join(CorrectionItemRow, CorrectionItemRow.edit_id == CaptionEditRow.id)
-             .join(CorrectionSetRow, CorrectionItemRow.set_id == CorrectionSetRow.id)
-             .where(CorrectionSetRow.name == set_name, CorrectionItemRow.status.in_(statuses),
-                    CorrectionItemRow.review.in_(reviews)).order_by(CaptionEditRow.id))
+    edits, items, sets = CaptionEditRow.__table__.c, CorrectionItemRow.__table__.c, CorrectionSetRow.__table__.c
+    query = (select(*edits, items.status, items.review, items.reviewer, items.notes, items.updated_at.label("item_updated_at"))
+             .join(CorrectionItemRow.__table__, items.edit_id == edits.id).join(CorrectionSetRow.__table__, items.set_id == sets.id)
+             .where(sets.name == set_name, items.status.in_(statuses), items.review.in_(reviews)).order_by(edits.id))
     groups: dict[tuple[Any, ...], RecordGroup] = {}
-    for edit, item in session.execute(query):
-        key = (edit.decision_id, edit.scope) if edit.decision_id is not None else ("edit", edit.id)
-        group = groups.setdefault(key, RecordGroup(edit.decision_id, edit.scope))
-        group.items.append(_edit_entry(edit, item))
+    for row in session.connection().execute(query):
+        key = (row.decision_id, row.scope) if row.decision_id is not None else ("edit", row.id)
+        group = groups.setdefault(key, RecordGroup(row.decision_id, row.scope))
+        group.items.append(_edit_entry(row))
     return list(groups.values())
 
 
-def _edit_entry(edit: CaptionEditRow, item: CorrectionItemRow) -> dict[str, Any]:
-    return {"id": edit.id, "origin": edit.origin, "parent_id": edit.parent_id, "scan": edit.scan, "viewpoint": edit.viewpoint,
-            "view": edit.view, "scope": edit.scope, "action": edit.action, "old_text": edit.old_text, "new_text": edit.new_text,
-            "author": edit.author, "reason": edit.reason, "created_at": edit.created_at.isoformat(), "status": item.status,
-            "review": item.review, "reviewer": item.reviewer, "notes": item.notes, "updated_at": item.updated_at.isoformat(),
-            "dataset_id": edit.dataset_id}
+def _edit_entry(row: Any) -> dict[str, Any]:
+    return {"id": row.id, "origin": row.origin, "parent_id": row.parent_id, "scan": row.scan, "viewpoint": row.viewpoint,
+            "view": row.view, "scope": row.scope, "action": row.action, "old_text": row.old_text, "new_text": row.new_text,
+            "author": row.author, "reason": row.reason, "created_at": row.created_at.isoformat(), "status": row.status,
+            "review": row.review, "reviewer": row.reviewer, "notes": row.notes, "updated_at": row.item_updated_at.isoformat(),
+            "dataset_id": row.dataset_id}
 
 
 def _chunks(values: list[int]) -> Iterator[list[int]]:
@@ -73,29 +76,61 @@ def _chunks(values: list[int]) -> Iterator[list[int]]:
         yield values[start:start + _CHUNK]
 
 
+_STEP_COLUMNS = (StepDecisionRow.id, StepDecisionRow.episode_id, StepDecisionRow.step, StepDecisionRow.viewpoint,
+                 StepDecisionRow.view, StepDecisionRow.candidates, StepDecisionRow.probabilities, StepDecisionRow.generated_text,
+                 StepDecisionRow.choice, StepDecisionRow.teacher_choice, StepDecisionRow.answer, StepDecisionRow.prompt_hash,
+                 StepDecisionRow.details)
+_EPISODE_COLUMNS = (EpisodeResultRow.id, EpisodeResultRow.run_id, EpisodeResultRow.instr_id, EpisodeResultRow.scan,
+                    EpisodeResultRow.trajectory, EpisodeResultRow.ne, EpisodeResultRow.success, EpisodeResultRow.oracle_success,
+                    EpisodeResultRow.spl, EpisodeResultRow.tl, EpisodeResultRow.ndtw, EpisodeResultRow.sdtw,
+                    EpisodeResultRow.first_wrong_step, EpisodeResultRow.n_steps)
+_EPISODES_PER_CHUNK = 1000
+
+
+def stored_panorama(step: Any, scan: str, overrides: Mapping[ViewKey, str], options: PromptOptions) -> Panorama:
+    """The panorama of a stored step rebuilt by core's templater from the stored candidates,
+    with ``overrides`` replacing captions (no caption files needed; object details off)."""
+    candidates = [Candidate(i, c["viewpoint"], c["view"], 0.0, 0.0, 0.0,
+                            ViewCaption(overrides.get((scan, step.viewpoint, c["view"]), c["caption"])))
+                  for i, c in enumerate(step.candidates)]
+    return build_panorama(step.view, candidates, options)
+
+
 @dataclass
-class DecisionContext:
-    decision: StepDecisionRow
-    episode: EpisodeResultRow
-    run: RunRow
-    model: ModelRow
+class EpisodeHistory:
+    """The base-caption prompts of one stored episode, step by step (from the stored steps)."""
 
+    instruction: str
+    steps: list[Any]
+    panoramas: list[Panorama]
+    finished: list[str]
 
-def load_contexts(session: Session, decision_ids: list[int]) -> dict[int, DecisionContext]:
-    """Decisions with their episode, run and model."""
-    contexts: dict[int, DecisionContext] = {}
-    for chunk in _chunks(decision_ids):
-        query = (select(StepDecisionRow, EpisodeResultRow, RunRow, ModelRow)
-                 .join(EpisodeResultRow, StepDecisionRow.episode_id == EpisodeResultRow.id)
-                 .join(RunRow, EpisodeResultRow.run_id == RunRow.id).join(ModelRow, RunRow.model_id == ModelRow.id)
-                 .where(StepDecisionRow.id.in_(chunk)))
-        for decision, episode, run, model in session.execute(query):
-            contexts[decision.id] = DecisionContext(decision, episode, run, model)
-    return contexts
+    @classmethod
+    def build(cls, instruction: str, scan: str, steps: list[Any], options: PromptOptions) -> "EpisodeHistory":
+        history = PromptHistory(instruction)
+        panoramas = []
+        for step in steps:
+            panorama = stored_panorama(step, scan, {}, options)
+            panoramas.append(panorama)
+            history.commit(panorama, answer_text(panorama, step.choice))
+        return cls(instruction, steps, panoramas, history.finished)
+
+    def prompt(self, step: int, panorama: Panorama | None = None) -> str:
+        """The prompt of 1-based ``step`` (with another panorama for that step, if given)."""
+        return PromptHistory(self.instruction, self.finished[: step - 1]).prompt(panorama or self.panoramas[step - 1])
+
+    def prompt_with(self, step: int, scan: str, overrides: Mapping[ViewKey, str], options: PromptOptions) -> str:
+        """The prompt of ``step`` with ``overrides`` applied everywhere (history answers included)."""
+        history = PromptHistory(self.instruction)
+        for stored in self.steps[: step - 1]:
+            panorama = stored_panorama(stored, scan, overrides, options)
+            history.commit(panorama, answer_text(panorama, stored.choice))
+        return history.prompt(stored_panorama(self.steps[step - 1], scan, overrides, options))
 
 
 class RecordBuilder:
-    """Builds records; caches datasets and each episode's replay with the base captions."""
+    """Builds records from stored decisions, one episode at a time (Core queries, no ORM objects
+    per row, so 100,000 records take seconds)."""
 
     def __init__(self, session: Session, open_dataset: Callable[[DatasetRow], Dataset], source: str,
                  options: PromptOptions = PromptOptions()):
@@ -104,7 +139,15 @@ class RecordBuilder:
         self.source = source
         self.options = options
         self._datasets: dict[int, tuple[DatasetRow, Dataset]] = {}
-        self._replays: dict[int, list[ReplayedStep]] = {}
+        self._instructions: dict[tuple[int, str], dict[int, Any]] = {}
+        self._runs: dict[int, dict[str, Any]] = {}
+
+    def _run_part(self, run: RunRow) -> dict[str, Any]:
+        if run.id not in self._runs:
+            self._runs[run.id] = {"id": run.id, "split": run.split, "decode": run.decode, "created_at": run.created_at.isoformat(),
+                                  "config_json": json.dumps(run.config, sort_keys=True),
+                                  "metrics_json": json.dumps(run.metrics, sort_keys=True)}
+        return dict(self._runs[run.id])
 
     def dataset(self, dataset_id: int) -> tuple[DatasetRow, Dataset]:
         if dataset_id not in self._datasets:
@@ -112,19 +155,89 @@ class RecordBuilder:
             self._datasets[dataset_id] = (row, self.open_dataset(row))
         return self._datasets[dataset_id]
 
-    def records(self, set_name: str, groups: list[RecordGroup]) -> Iterator[dict[str, Any]]:
-        """One record per group, in the groups' order."""
-        ids = [g.decision_id for g in groups if g.decision_id is not None]
-        contexts = load_contexts(self.session, ids)
-        counterfactuals = counterfactuals_of(self.session, ids)
-        for group in groups:
-            context = contexts.get(group.decision_id) if group.decision_id is not None else None
-            yield self.record(set_name, group, context, counterfactuals.get(group.decision_id or -1, []))
+    def instruction(self, dataset: Dataset, dataset_id: int, split: str, instr_id: str) -> str:
+        """An instruction's text, read with core's annotation parser (no graph loading)."""
+        if (dataset_id, split) not in self._instructions:
+            path = dataset.root / "annotations" / f"R2R_{split}.json"
+            self._instructions[(dataset_id, split)] = {e.path_id: e for e in parse_episodes(path, read_json(path))}
+        path_id, index = parse_instr_id(instr_id)
+        episode = self._instructions[(dataset_id, split)].get(path_id)
+        if episode is None or index >= len(episode.instructions):
+            raise DataError(dataset.root / "annotations" / f"R2R_{split}.json", "instruction not found", instr_id)
+        return episode.instructions[index]
 
-    def record(self, set_name: str, group: RecordGroup, context: DecisionContext | None, cfs: list[Any]) -> dict[str, Any]:
+    def records(self, set_name: str, groups: list[RecordGroup]) -> Iterator[dict[str, Any]]:
+        """One record per group: decision records ordered by (episode, step), then edit-only ones."""
+        where = self._decision_places([g.decision_id for g in groups if g.decision_id is not None])
+        by_episode: dict[int, list[RecordGroup]] = {}
+        for group in groups:
+            if group.decision_id is not None:
+                by_episode.setdefault(where[group.decision_id][0], []).append(group)
+        runs = {r.id: r for r in self.session.scalars(select(RunRow))}
+        models = {m.id: m for m in self.session.scalars(select(ModelRow))}
+        episode_ids = sorted(by_episode)
+        for start in range(0, len(episode_ids), _EPISODES_PER_CHUNK):
+            chunk = episode_ids[start:start + _EPISODES_PER_CHUNK]
+            connection = self.session.connection()
+            episodes = {e.id: e for e in connection.execute(select(*_EPISODE_COLUMNS).where(EpisodeResultRow.id.in_(chunk)))}
+            steps: dict[int, list[Any]] = {}
+            for row in connection.execute(select(*_STEP_COLUMNS).where(StepDecisionRow.episode_id.in_(chunk))
+                                            .order_by(StepDecisionRow.episode_id, StepDecisionRow.step)):
+                steps.setdefault(row.episode_id, []).append(row)
+            decision_ids = [g.decision_id for e in chunk for g in by_episode[e]]
+            counterfactuals = counterfactuals_of(self.session, decision_ids)
+            for episode_id in chunk:
+                episode = episodes[episode_id]
+                run = runs[episode.run_id]
+                context = (episode, run, models[run.model_id])
+                history = None
+                ordered = sorted(by_episode[episode_id], key=lambda g: (where[g.decision_id][1], g.scope))
+                last = where[ordered[-1].decision_id][1]
+                for group in ordered:
+                    if history is None:
+                        history = self._history(group, episode, run, steps.get(episode_id, []), last)
+                    yield self.record(set_name, group, context, history, counterfactuals.get(group.decision_id, []))
+        for group in groups:
+            if group.decision_id is None:
+                yield self.record(set_name, group, None, None, [])
+
+    def _decision_places(self, decision_ids: list[int]) -> dict[int, tuple[int, int]]:
+        places = {}
+        for chunk in _chunks(decision_ids):
+            query = select(StepDecisionRow.id, StepDecisionRow.episode_id, StepDecisionRow.step).where(StepDecisionRow.id.in_(chunk))
+            places.update({i: (e, s) for i, e, s in self.session.connection().execute(query)})
+        return places
+
+    def _history(self, group: RecordGroup, episode: Any, run: RunRow, steps: list[Any], last: int) -> EpisodeHistory:
+        """The episode's prompts up to step ``last`` (the latest step any of its records needs)."""
+        _, dataset = self.dataset(group.items[0]["dataset_id"])
+        instruction = self.instruction(dataset, run.dataset_id, run.split, episode.instr_id)
+        steps = steps[:last]
+        if [s.step for s in steps] != list(range(1, last + 1)):
+            steps = self._replayed_steps(dataset, run.split, episode, steps)[:last]
+        return EpisodeHistory.build(instruction, episode.scan, steps, self.options)
+
+    def _replayed_steps(self, dataset: Dataset, split: str, episode: Any, stored: list[Any]) -> list[Any]:
+        """Steps not stored (an imported episode keeps only its corrected decisions): rebuilt by
+        replaying the trajectory through core's simulator; stored steps are kept as they are."""
+        ep, index = dataset.episode(split, episode.instr_id)
+        replayed = replay(dataset, ep, index, choices_of(dataset, episode))
+        kept = {s.step: s for s in stored}
+        result = []
+        for r, choice in zip(replayed, choices_of(dataset, episode)):
+            if r.step in kept:
+                result.append(kept[r.step])
+                continue
+            result.append(_ReplayedRow(r.step, r.viewpoint, r.view, choice, [
+                {"viewpoint": p.candidate.viewpoint, "view": p.candidate.view, "direction": p.direction, "caption": p.answer}
+                for p in r.panorama.candidates]))
+        return result
+
+    def record(self, set_name: str, group: RecordGroup, context: tuple | None, history: EpisodeHistory | None,
+               cfs: list[Any]) -> dict[str, Any]:
         items = group.items
         first = items[0]
-        row, dataset = self.dataset(first["dataset_id"])
+        row, _ = self.dataset(first["dataset_id"])
         edits = [{k: v for k, v in item.items() if k != "dataset_id"} for item in items]
         reviews = {i["review"] for i in items}
         record: dict[str, Any] = {
@@ -137,38 +250,35 @@ class RecordBuilder:
             "dataset": {"path": row.path, "kind": row.kind, "fingerprint": row.fingerprint},
             "captioner_revision": row.captions_fingerprint,
         }
-        record.update(self._decision_part(dataset, group, context, cfs))
+        if context is None or history is None:
+            record.update(_empty_decision())
+        else:
+            record.update(self._decision_part(group, context, history, cfs))
         return record
 
-    def _decision_part(self, dataset: Dataset, group: RecordGroup, context: DecisionContext | None, cfs: list[Any]) -> dict[str, Any]:
-        if context is None:
-            return _empty_decision()
-        decision, episode, run, model = context.decision, context.episode, context.run, context.model
-        try:
-            ep, index = dataset.episode(run.split, episode.instr_id)
-        except Exception as exc:
-            raise DataError(dataset.root, f"cannot rebuild the prompt ({exc})", f"{run.split}/{episode.instr_id}") from None
-        choices = choices_of(dataset, episode)
-        replayed = self._replay(dataset, episode.id, ep, index, choices)
-        at = replayed[decision.step - 1]
+    def _decision_part(self, group: RecordGroup, context: tuple, history: EpisodeHistory, cfs: list[Any]) -> dict[str, Any]:
+        episode, run, model = context
+        number = next(s.step for s in history.steps if getattr(s, "id", None) == group.decision_id)
+        decision = history.steps[number - 1]
+        scan = episode.scan
         latest = {(i["scan"], i["viewpoint"], i["view"]): i["new_text"] for i in group.items}
-        overlay = CaptionOverlay(dataset.captions, latest)
-        after_panorama = panorama_with(dataset, ep.scan, at, overlay, self.options)
-        if group.scope == "probe" or not _touches_history(replayed[: decision.step - 1], ep.scan, latest):
-            prompt_after = at.prompt_with(after_panorama, ep.instructions[index])
+        after_panorama = stored_panorama(decision, scan, latest, self.options)
+        prompt_before = history.prompt(number)
+        if group.scope == "probe" or not _touches_history(history.steps[: number - 1], scan, latest):
+            prompt_after = history.prompt(number, after_panorama)
         else:
-            prompt_after = replay(dataset, ep, index, choices[: decision.step], overlay, self.options)[-1].prompt
-        edited = {k[2] for k in latest if k[:2] == (ep.scan, decision.viewpoint)}
+            prompt_after = history.prompt_with(number, scan, latest, self.options)
+        edited = {k[2] for k in latest if k[:2] == (scan, decision.viewpoint)}
         after = _after(cfs, {i["id"] for i in group.items})
         teacher = decision.teacher_choice
         return {
-            "split": run.split, "instr_id": episode.instr_id, "step": decision.step, "view": decision.view,
-            "instruction": ep.instructions[index],
+            "split": run.split, "instr_id": episode.instr_id, "step": number, "view": decision.view,
+            "instruction": history.instruction,
             "candidates": [{"index": i, "viewpoint": c["viewpoint"], "view": c["view"], "direction": c["direction"],
                             "original_caption": c["caption"], "edited_caption": after_panorama.candidates[i].answer,
                             "edited": c["view"] in edited} for i, c in enumerate(decision.candidates)],
-            "prompt_before": at.prompt, "prompt_after": prompt_after, "prompt_hash": decision.prompt_hash,
-            "prompt_before_matches_run": at.prompt_hash_matches(decision.prompt_hash),
+            "prompt_before": prompt_before, "prompt_after": prompt_after, "prompt_hash": decision.prompt_hash,
+            "prompt_before_matches_run": prompt_hash(prompt_before) == decision.prompt_hash,
             "probabilities_before": decision.probabilities, "choice_before": decision.choice,
             "generated_text_before": decision.generated_text, "answer_before": decision.answer,
             "probabilities_after": after.probabilities if after else None, "choice_after": after.choice if after else None,
@@ -180,19 +290,25 @@ class RecordBuilder:
                         "oracle_success": episode.oracle_success, "spl": episode.spl, "tl": episode.tl, "ndtw": episode.ndtw,
                         "sdtw": episode.sdtw, "first_wrong_step": episode.first_wrong_step, "n_steps": episode.n_steps},
             "decision": {"id": decision.id, "details_json": json.dumps(decision.details, sort_keys=True)},
-            "run": {"id": run.id, "split": run.split, "decode": run.decode, "created_at": run.created_at.isoformat(),
-                    "config_json": json.dumps(run.config, sort_keys=True), "metrics_json": json.dumps(run.metrics, sort_keys=True)},
+            "run": self._run_part(run),
             "model": {"name": model.name, "path": model.path, "adapter": model.adapter, "revision": model.revision},
             "template_revision": run.template_revision,
         }
 
-    def _replay(self, dataset: Dataset, episode_id: int, episode: Any, index: int, choices: list[int | None]) -> list[ReplayedStep]:
-        if episode_id not in self._replays:
-            self._replays[episode_id] = replay(dataset, episode, index, choices, None, self.options)
-        return self._replays[episode_id]
+
+@dataclass
+class _ReplayedRow:
+    """A step rebuilt by replay where the database does not hold it (same fields the builder reads)."""
+
+    step: int
+    viewpoint: str
+    view: int
+    choice: int | None
+    candidates: list[dict[str, Any]]
+    id: int | None = None
 
 
-def choices_of(dataset: Dataset, episode: EpisodeResultRow) -> list[int | None]:
+def choices_of(dataset: Dataset, episode: Any) -> list[int | None]:
     """The candidate index of every step of a stored episode, recovered from its trajectory
     (candidate order depends on the graph only), then None for a final stop."""
     graph = dataset.graph(episode.scan)
@@ -208,8 +324,8 @@ def choices_of(dataset: Dataset, episode: EpisodeResultRow) -> list[int | None]:
     return choices
 
 
-def _touches_history(steps: list[ReplayedStep], scan: str, keys: dict[tuple[str, str, int], str]) -> bool:
-    return any((scan, s.viewpoint, p.candidate.view) in keys for s in steps for p in s.panorama.candidates)
+def _touches_history(steps: list[Any], scan: str, keys: Mapping[ViewKey, str]) -> bool:
+    return any((scan, s.viewpoint, c["view"]) in keys for s in steps for c in s.candidates)
 
 
 def _after(cfs: list[Any], edit_ids: set[int]) -> Any:

@@ -143,20 +143,20 @@ def get_run(session: Session, run_id: int) -> RunRow:
     return run
 
 
-def _summary(row: EpisodeResultRow) -> EpisodeSummary:
-    return EpisodeSummary(row.id, row.run_id, row.instr_id, row.scan, row.success, row.ne, row.spl, row.ndtw,
-                          row.first_wrong_step, row.n_steps)
+_SUMMARY_COLUMNS = (EpisodeResultRow.id, EpisodeResultRow.run_id, EpisodeResultRow.instr_id, EpisodeResultRow.scan,
+                    EpisodeResultRow.success, EpisodeResultRow.ne, EpisodeResultRow.spl, EpisodeResultRow.ndtw,
+                    EpisodeResultRow.first_wrong_step, EpisodeResultRow.n_steps)
 
 
 def failures(db: Database, run_id: int, scan: str | None = None, limit: int = 100, offset: int = 0) -> list[EpisodeSummary]:
-    """Failed episodes (SR = 0) of a run, optionally of one scan, by instr_id (one page)."""
-    query = select(EpisodeResultRow).where(EpisodeResultRow.run_id == run_id, EpisodeResultRow.success.is_(False))
+    """Failed episodes (SR = 0) of a run, optionally of one scan, in storage order (one page)."""
+    query = select(*_SUMMARY_COLUMNS).where(EpisodeResultRow.run_id == run_id, EpisodeResultRow.success.is_(False))
     if scan is not None:
         query = query.where(EpisodeResultRow.scan == scan)
     with db.read() as session:
         get_run(session, run_id)
-        rows = session.scalars(query.order_by(EpisodeResultRow.id).limit(limit).offset(offset)).all()
-        return [_summary(r) for r in rows]
+        rows = session.execute(query.order_by(EpisodeResultRow.id).limit(limit).offset(offset)).all()
+        return [EpisodeSummary(*row) for row in rows]
 
 
 def episode_row(session: Session, run_id: int, instr_id: str) -> EpisodeResultRow:

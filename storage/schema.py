@@ -236,11 +236,14 @@ class CorrectionItemRow(Base):
         _one_of("correction_items", "review", REVIEWS),
         UniqueConstraint("set_id", "edit_id", name="uq_correction_items_set_edit"),
         Index("ix_correction_items_status_review_edit", "status", "review", "edit_id"),
+        Index("ix_correction_items_author_status_review_edit", "author", "status", "review", "edit_id"),
         Index("ix_correction_items_edit", "edit_id"),
     )
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     set_id: Mapped[int] = mapped_column(ForeignKey("correction_sets.id", ondelete="CASCADE"))
     edit_id: Mapped[int] = mapped_column(ForeignKey("caption_edits.id"))
+    #: the edit's author, copied (edits never change) so curation filters need no join
+    author: Mapped[str] = mapped_column(String(200))
     status: Mapped[str] = mapped_column(String(16), default="draft")
     review: Mapped[str] = mapped_column(String(16), default="pending")
     reviewer: Mapped[str | None] = mapped_column(String(200))

@@ -65,3 +65,29 @@ def test_an_unreachable_database_is_a_clear_error(tmp_path):
     blocker.write_text("x")
     with pytest.raises(StorageError, match="cannot open"):
         open_database(f"sqlite:///{blocker}/inside/studio.db")
+
+
+def test_upgrading_a_populated_database_backfills_item_authors(recorded):
+    """0003 copies each item's edit author; run it over rows written at revision 0002."""
+    from sqlalchemy import text
+
+    from storage import add_items, create_set, record_edit
+    from storage.database import upgrade
+
+    db, dataset, _ = recorded
+    edit = record_edit(db, dataset, "synth01", "a", 12, "a table", scope="correction", author="ann")
+    create_set(db, "s", "ann")
+    add_items(db, "s", [edit.id])
+    from alembic import command
+
+    from storage.database import alembic_config
+
+    config = alembic_config(db)
+    with db.engine.execution_options(langnav_write=True).begin() as connection:
+        config.attributes["connection"] = connection
+        command.downgrade(config, "0002_blame_and_sweep_results")
+    assert current_revision(db) == "0002_blame_and_sweep_results"
+    upgrade(db)
+    assert current_revision(db) == head_revision()
+    with db.engine.connect() as connection:
+        assert connection.execute(text("SELECT author FROM correction_items")).scalar() == "ann"
