@@ -120,14 +120,16 @@ class Studio:
         session.step = max(1, min(count, int(step)))
         return session
 
-    def screen(self, session: Session, occlusion_deltas: dict[int, float] | None = None) -> StepScreen:
-        """What the replay view shows for the session's episode and step."""
+    def screen(self, session: Session, occlusion_deltas: dict[int, float] | None = None,
+               figures: bool = True) -> StepScreen:
+        """What the replay view shows for the session's episode and step (``figures=False``:
+        without the probability chart and the map, for updates that do not change them)."""
         context, stored = self._context(session)
         paths = {"reference": context.episode.path, "predicted": stored.rollout.path}
         if session.rerollout_path:
             paths["re-rollout"] = session.rerollout_path
         return step_screen(context, len(stored.rollout.steps), self._maps(context.episode.scan), paths,
-                           session.edits, self.config.images, occlusion_deltas)
+                           session.edits, self.config.images, occlusion_deltas, figures)
 
     def history(self, session: Session) -> list[list[Any]]:
         """The open episode's edit events, oldest first."""

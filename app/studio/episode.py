@@ -27,7 +27,7 @@ class StepScreen:
     cards_html: str
     probabilities: go.Figure | None
     greedy_html: str
-    map: go.Figure
+    map: go.Figure | None
     candidate_labels: list[tuple[str, int]]
     steps: int
     step: int
@@ -47,9 +47,11 @@ def candidate_label(index: int, direction: str, caption: str) -> str:
 
 
 def step_screen(context: StepContext, steps: int, world_map: TopDownMap, paths: Mapping[str, Sequence[str]],
-                edits: Sequence[PendingEdit], images: Any = None, occlusion: Mapping[int, float] | None = None) -> StepScreen:
+                edits: Sequence[PendingEdit], images: Any = None, occlusion: Mapping[int, float] | None = None,
+                figures: bool = True) -> StepScreen:
     """The screen of ``context``'s step: cards show pending edits (old text struck through), the
-    recorded choice and the teacher's, ambiguity flags, stored probabilities, occlusion deltas."""
+    recorded choice and the teacher's, ambiguity flags, stored probabilities, occlusion deltas.
+    With ``figures=False`` the probability chart and the map are left out (None)."""
     recorded = context.recorded
     details = recorded.details if recorded else {}
     probabilities = stored_probabilities(details)
@@ -72,14 +74,14 @@ def step_screen(context: StepContext, steps: int, world_map: TopDownMap, paths: 
     cards_html = candidate_cards(cards, stop_chosen=choice is None, stop_teacher=context.teacher_choice is None,
                                  stop_probability=probabilities[-1] if probabilities else None)
     figure = None
-    if probabilities:
+    if probabilities and figures:
         figure = probability_figure([c.answer for c in context.panorama.candidates], probabilities, choice,
                                     context.teacher_choice, f"Step {context.step}: scored probabilities")
     greedy = details.get("greedy_text")
     scored = details.get("scored_choice", "missing")
     agree = None if scored == "missing" or greedy is None else details.get("greedy_choice") == scored
     episode = context.episode
-    world = map_figure(world_map, paths, episode.start, episode.goal, obs.viewpoint)
+    world = map_figure(world_map, paths, episode.start, episode.goal, obs.viewpoint) if figures else None
     instruction = instruction_block(context.instr_id, obs.instruction, context.step, steps, obs.viewpoint)
     return StepScreen(instruction, cards_html, figure, greedy_line(greedy, details.get("greedy_kind"), agree),
                       world, labels, steps, context.step)

@@ -32,8 +32,12 @@ def short_label(text: str, limit: int = _LABEL_CHARS) -> str:
 
 
 def _layout(fig: go.Figure, title: str, height: int) -> go.Figure:
-    fig.update_layout(title=dict(text=html.escape(title), x=0.01), height=height,
-                      margin=dict(l=10, r=10, t=40, b=10), template="plotly_white")
+    """Title, size and a light style (set directly: a named template costs ~60 ms per figure)."""
+    fig.update_layout(title=dict(text=html.escape(title), x=0.01), height=height, template="none",
+                      margin=dict(l=10, r=10, t=40, b=10), plot_bgcolor="white", paper_bgcolor="white",
+                      font=dict(family="sans-serif", size=12, color="#24292f"))
+    fig.update_xaxes(gridcolor="#eaeef2", linecolor="#d0d7de", automargin=True)
+    fig.update_yaxes(gridcolor="#eaeef2", linecolor="#d0d7de", automargin=True)
     return fig
 
 

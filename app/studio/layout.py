@@ -135,13 +135,16 @@ def _wire(demo: gr.Blocks, studio: Studio, config: StudioConfig, session: gr.Sta
     screen_outputs = [r["link"], r["instruction"], r["cards"], r["probabilities"], r["greedy"], r["map"],
                       r["slider"], r["candidate"], r["pending"], r["history"]]
 
-    def render(state: Session, deltas: dict[int, float] | None = None) -> list[Any]:
+    def render(state: Session, deltas: dict[int, float] | None = None, figures: bool = True) -> list[Any]:
+        """Updates of the replay view; ``figures=False`` keeps the charts and the map as they are."""
         if state.instr_id is None:
             return [gr.update()] * len(screen_outputs)
-        screen = studio.screen(state, deltas)
+        screen = studio.screen(state, deltas, figures)
         link = f"deep link: [`?run={state.run_id}&episode={state.instr_id}&step={state.step}`]" \
                f"(?run={state.run_id}&episode={state.instr_id}&step={state.step})"
-        return [link, screen.instruction_html, screen.cards_html, screen.probabilities, screen.greedy_html, screen.map,
+        keep = gr.update()
+        return [link, screen.instruction_html, screen.cards_html, screen.probabilities if figures else keep,
+                screen.greedy_html, screen.map if figures else keep,
                 gr.update(minimum=1, maximum=max(2, screen.steps), value=screen.step, interactive=screen.steps > 1),
                 gr.update(choices=screen.candidate_labels, value=None), _pending_html(state), studio.history(state)]
 
@@ -235,45 +238,50 @@ def _wire(demo: gr.Blocks, studio: Studio, config: StudioConfig, session: gr.Sta
     r["play"].click(do_play, [session], [r["timer"]])
     r["timer"].tick(do_tick, [session], [session, r["timer"]] + screen_outputs)
 
-    # -- edits and re-runs
-    edit_outputs = [session] + screen_outputs
+    # -- edits and re-runs: only the parts an edit changes are sent back (fewer outputs, faster)
+    edit_outputs = [session, r["cards"], r["candidate"], r["pending"], r["history"]]
+
+    def render_edits(state: Session, deltas: dict[int, float] | None = None) -> list[Any]:
+        screen = studio.screen(state, deltas, figures=False)
+        return [screen.cards_html, gr.update(choices=screen.candidate_labels, value=None), _pending_html(state),
+                studio.history(state)]
+
+    def author(request: gr.Request | None) -> str:
+        return author_of(request, config.author)
 
     @shown_as_gr_error
     def do_apply(state: Session, candidate, text, scope, request: gr.Request):
-        state = studio.apply_edit(state, candidate, text, scope, author_of(request, config.author))
-        return [state] + render(state)
+        state = studio.apply_edit(state, candidate, text, scope, author(request))
+        return [state] + render_edits(state) + [""]
 
     @shown_as_gr_error
     def do_rerun(state: Session, candidate, text, scope, request: gr.Request):
         if (text or "").strip() and candidate is not None:
-            state = studio.apply_edit(state, candidate, text, scope, author_of(request, config.author))
+            state = studio.apply_edit(state, candidate, text, scope, author(request))
         badge, figure, _ = studio.rerun_decision(state)
-        return [state] + render(state) + [badge, figure, ""]
+        return [state] + render_edits(state) + ["", badge, figure]
 
     @shown_as_gr_error
     def do_rerollout(state: Session, candidate, text, scope, request: gr.Request):
         if (text or "").strip() and candidate is not None:
-            state = studio.apply_edit(state, candidate, text, scope, author_of(request, config.author))
+            state = studio.apply_edit(state, candidate, text, scope, author(request))
         state, table, figure = studio.rerun_from_here(state)
-        outputs = render(state)
-        outputs[screen_outputs.index(r["map"])] = figure
-        return [state] + outputs + [table, ""]
+        return [state] + render_edits(state) + ["", table, figure]
 
     @shown_as_gr_error
     def do_undo(state: Session, request: gr.Request):
-        state = studio.undo(state, author_of(request, config.author))
-        return [state] + render(state)
+        state = studio.undo(state, author(request))
+        return [state] + render_edits(state)
 
     @shown_as_gr_error
     def do_explain(state: Session):
-        return [state] + render(state, studio.explain(state))
+        return [state] + render_edits(state, studio.explain(state))
 
     edit_inputs = [session, r["candidate"], r["new_text"], r["scope"]]
-    r["apply"].click(do_apply, edit_inputs, edit_outputs, api_name="apply_edit").then(
-        lambda: "", None, r["new_text"], api_visibility="private")
-    r["rerun"].click(do_rerun, edit_inputs, edit_outputs + [r["badge"], r["comparison"], r["new_text"]],
-                     concurrency_id=MODEL, concurrency_limit=1, api_name="rerun_decision")
-    r["rerollout"].click(do_rerollout, edit_inputs, edit_outputs + [r["rerollout_metrics"], r["new_text"]],
+    r["apply"].click(do_apply, edit_inputs, edit_outputs + [r["new_text"]], api_name="apply_edit")
+    r["rerun"].click(do_rerun, edit_inputs, edit_outputs + [r["new_text"], r["badge"], r["comparison"]],
+                     concurrency_id=MODEL, concurrency_limit=1, api_name="rerun_decision", show_progress="minimal")
+    r["rerollout"].click(do_rerollout, edit_inputs, edit_outputs + [r["new_text"], r["rerollout_metrics"], r["map"]],
                          concurrency_id=MODEL, concurrency_limit=1, api_name="rerun_from_here")
     r["undo"].click(do_undo, [session], edit_outputs, api_name="undo")
     r["explain"].click(do_explain, [session], edit_outputs, concurrency_id=MODEL, concurrency_limit=1,
