@@ -79,7 +79,8 @@ def summary_text(run: int, report_id: int, summary: Mapping[str, Any]) -> str:
              f"  fixable by one caption edit at the first wrong step: {summary['fixable']} ({_share(summary['fixable_share'])})"
              f"; without ground truth: {summary['fixable_without_truth']} ({_share(summary['fixable_without_truth_share'])})",
              f"  re-rollout with the edit succeeds: {summary['rerollout_success']} ({_share(summary['rerollout_success_share'])})",
-             f"  edits tried: {summary['edits_tried']}; fixes by kind: {summary['fix_kinds'] or 'none'}",
+             f"  edits tried: {summary['edits_tried']} in {summary['search_seconds']:.1f} s of flip search; "
+             f"fixes by kind: {summary['fix_kinds'] or 'none'}",
              "  most blamed words: " + (", ".join(f"{w} ({n})" for w, n in summary["top_words"]) or "none"),
              "  most blamed rooms: " + (", ".join(f"{w} ({n})" for w, n in summary["top_rooms"]) or "none")]
     ledger = summary.get("ledger")

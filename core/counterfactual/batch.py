@@ -102,6 +102,7 @@ def blame_summary(blames: Sequence[EpisodeBlame], failures: int, with_truth: boo
         "rerollout_success": sum(b.rerollout_success for b in blames),
         "rerollout_success_share": share(sum(b.rerollout_success for b in blames)),
         "edits_tried": sum(len(b.search.outcomes) for b in blames),
+        "search_seconds": sum(b.search.seconds for b in blames),
         "fix_kinds": dict(Counter(b.search.best.edit.kind for b in blames if b.fixable and b.search.best)),
         "top_words": words.most_common(top), "top_rooms": rooms.most_common(top),
     }
