@@ -79,13 +79,11 @@ def choose_split(dataset: Dataset, split: str | None) -> str:
 
 
 def image_source(dataset: Dataset) -> Any:
-    """Rendered views for a generated world, pictures from ``--images DIR``, else None (caption cards)."""
+    """Rendered views for a generated world (cached under ``$LANGNAV_HOME/cache/images``), else
+    a source without pictures (the studio shows caption cards)."""
     from core.world.images import open_image_source
 
-    try:
-        return open_image_source(dataset.root, home_dir() / "cache" / "images")
-    except ModuleNotFoundError:  # an installation without the renderer: views show as caption cards
-        return None
+    return open_image_source(dataset.root, home_dir() / "cache" / "images")
 
 
 def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:

@@ -17,6 +17,7 @@ from app.studio.episode import StepScreen, step_screen
 from app.studio.figures import comparison_figure, map_figure
 from app.studio.session import EditError, PendingEdit, Session, check_caption
 from app.studio.views import flip_badge, metrics_table
+from core.counterfactual.attribution import token_attributions
 from core.counterfactual.context import StepContext, step_context
 from core.counterfactual.decisions import Decider, choice_label, probabilities
 from core.counterfactual.occlusion import occlusion
@@ -204,6 +205,16 @@ class Studio:
         context, _ = self._context(session)
         result = occlusion(decider, context)
         return {i: influence.delta_logp for influence in result.influences for i in influence.candidates}
+
+    def attributions(self, session: Session) -> list[tuple[str, float]]:
+        """Integrated-gradients token attributions of the current step's choice, as
+        (token text, score scaled to [-1, 1]) for a highlighted-text view."""
+        if not hasattr(self.policy, "model") or not hasattr(self.policy, "engine"):
+            raise EditError("token attributions need a language model policy (start the studio with --model DIR)")
+        context, _ = self._context(session)
+        pieces = token_attributions(self.policy, context).pieces
+        scale = max((abs(score) for _, score in pieces), default=0.0) or 1.0
+        return [(text, score / scale) for text, score in pieces]
 
     # ------------------------------------------------------------------ curation
     def edits_table(self, limit: int = 200) -> list[list[Any]]:

@@ -110,7 +110,11 @@ def _replay_tab() -> dict[str, Any]:
             c["rerollout"] = gr.Button("re-run from here", elem_id="rerun-from-here")
             c["undo"] = gr.Button("undo", elem_id="undo")
             c["explain"] = gr.Button("explain (caption occlusion)", elem_id="explain")
+            c["attribute"] = gr.Button("token attributions", elem_id="attribute")
         c["pending"] = gr.HTML(elem_id="pending")
+    c["attributions"] = gr.HighlightedText(label="token attributions of the choice (integrated gradients; "
+                                           "red supports it, blue speaks against it)", combine_adjacent=False,
+                                           show_legend=False, elem_id="attributions", visible=False)
     with gr.Row():
         with gr.Column(scale=1):
             c["badge"] = gr.HTML(elem_id="badge")
@@ -276,6 +280,13 @@ def _wire(demo: gr.Blocks, studio: Studio, config: StudioConfig, session: gr.Sta
     @shown_as_gr_error
     def do_explain(state: Session):
         return [state] + render_edits(state, studio.explain(state))
+
+    @shown_as_gr_error
+    def do_attribute(state: Session):
+        return gr.HighlightedText(value=studio.attributions(state), visible=True)
+
+    r["attribute"].click(do_attribute, [session], [r["attributions"]], concurrency_id=MODEL, concurrency_limit=1,
+                         api_name="token_attributions")
 
     edit_inputs = [session, r["candidate"], r["new_text"], r["scope"]]
     r["apply"].click(do_apply, edit_inputs, edit_outputs + [r["new_text"]], api_name="apply_edit")

@@ -56,6 +56,12 @@ def test_full_scenario_in_chromium(launched_studio, tmp_path):
         page.wait_for_function("() => document.querySelector('#history').innerText.includes('a staircase going up')")
         assert "a staircase going up to the landing" in page.locator("#pending").inner_text()
 
+        page.locator("#explain").click()
+        page.wait_for_function("() => document.querySelector('#cards').innerText.includes('Δlog p')")
+        page.locator("#attribute").click()
+        page.wait_for_function("() => { const a = document.querySelector('#attributions'); "
+                               "return a && a.innerText.includes('You chose'); }")
+
         page.locator("#rerun-from-here").click()
         page.locator("#rerollout-metrics table").wait_for()
         assert "re-run from step 1" in page.locator("#rerollout-metrics").inner_text()

@@ -169,3 +169,22 @@ def test_step_navigation_and_explain(studio, studio_config, studio_world):
     context, _ = studio._context(session)  # noqa: SLF001
     assert set(deltas) == set(range(len(context.panorama.candidates)))
     assert "Δlog p" in studio.screen(session, deltas).cards_html
+
+
+def test_token_attributions_cover_the_step_text(studio, studio_config):
+    session = studio.open(Session(), studio_config.run_id, "1_0")
+    pieces = studio.attributions(session)
+    text = "".join(piece for piece, _ in pieces)
+    context, _ = studio._context(session)  # noqa: SLF001
+    assert text and context.prompt.endswith(text.lstrip())  # the step section, token by token
+    assert max(abs(score) for _, score in pieces) == pytest.approx(1.0)
+
+
+def test_saved_slices_report_metrics_on_the_run(studio, studio_config):
+    rows = studio.episode_rows(studio_config.run_id)
+    slices = [{"name": "failures", "filter": {"outcome": "failure", "text": "", "scan": "", "edited_only": False}},
+              {"name": "stairs", "filter": {"outcome": "all", "text": "stairs", "scan": "", "edited_only": False}}]
+    table = studio.slice_table(studio_config.run_id, slices)
+    failures = [r for r in rows if not r.success]
+    assert table[0][:3] == ["failures", "failure", len(failures)] and table[0][3] == 0.0
+    assert table[1][0] == "stairs" and table[1][2] == 1 and "text~'stairs'" in table[1][1]
