@@ -1,0 +1,67 @@
+"""The studio on the two kinds of data it serves: a generated world (rendered view crops) and
+the real R2R layout (no images: caption cards)."""
+
+from __future__ import annotations
+
+import base64
+import io
+
+import pytest
+from PIL import Image
+
+from app.studio import StudioConfig
+from app.studio.callbacks import Studio
+from app.studio.session import Session
+from core.world import Dataset
+from core.world.images import open_image_source
+from storage.database import open_database
+from tests.studio.conftest import OraclePolicy, record_lm_run
+
+
+def _first_image(html: str) -> Image.Image:
+    data = html.split('src="data:image/jpeg;base64,', 1)[1].split('"', 1)[0]
+    return Image.open(io.BytesIO(base64.b64decode(data)))
+
+
+def test_generated_world_shows_rendered_crops(tmp_path, tiny_lm):
+    from core.procgen.world import WorldConfig, build_world
+
+    root = build_world(tmp_path / "world", WorldConfig(seed=3, scans=2, train_paths=1, val_seen_paths=1, val_unseen_paths=2))
+    dataset = Dataset(root)
+    db = open_database(f"sqlite:///{tmp_path / 'studio.db'}")
+    run_id = record_lm_run(db, dataset, OraclePolicy(dataset), split="val_unseen")
+    images = open_image_source(root, tmp_path / "cache")
+    studio = Studio(StudioConfig(dataset, db, lambda: tiny_lm, images=images, export_dir=tmp_path / "exports"))
+    instr_id = studio.browse(run_id, "all", "", "", False, "instr_id", False)[0][0][0]
+    screen = studio.screen(studio.open(Session(), run_id, instr_id))
+    context, _ = studio._context(studio.open(Session(), run_id, instr_id))  # noqa: SLF001
+    crops = screen.cards_html.count('src="data:image/jpeg;base64,')
+    assert crops == len(context.panorama.candidates) > 0  # one crop per candidate, Stop has none
+    crop = _first_image(screen.cards_html)
+    assert crop.size[0] <= 320 and crop.size[1] <= 240 and len(set(crop.getdata())) > 20  # a real picture
+    db.close()
+
+
+@pytest.mark.real_data
+def test_real_r2r_layout_shows_caption_cards(r2r_dir, tmp_path, tiny_lm):
+    dataset = Dataset(r2r_dir)
+    db = open_database(f"sqlite:///{tmp_path / 'studio.db'}")
+    from core.eval import run_rollouts, score_rollouts
+    from storage.provenance import ModelInfo
+    from storage.runs import record_run
+
+    instructions = dataset.instructions("val_seen")[:3]
+    rollouts = run_rollouts(dataset, instructions, OraclePolicy(dataset))
+    metrics, _ = score_rollouts(dataset, "val_seen", rollouts)
+    run_id = record_run(db, dataset, ModelInfo("oracle"), "val_seen", "oracle", rollouts, metrics)
+    studio = Studio(StudioConfig(dataset, db, lambda: tiny_lm, images=open_image_source(r2r_dir),
+                                 export_dir=tmp_path / "exports"))
+    table = studio.browse(run_id, "all", "", "", False, "instr_id", False)[0]
+    assert len(table) == 3 and {row[1] for row in table} == {"success"}  # the oracle reaches every goal
+    session = studio.open(Session(), run_id, table[0][0], 2)
+    screen = studio.screen(session)
+    assert "data:image" not in screen.cards_html and "ln-textcard" in screen.cards_html
+    context, _ = studio._context(session)  # noqa: SLF001
+    for candidate in context.panorama.candidates:
+        assert candidate.answer.replace("'", "&#x27;") in screen.cards_html
+    db.close()
