@@ -27,10 +27,10 @@ class TrainConfig:
     """Hyperparameters, validated at construction. ``lora_rank`` set ⇒ LoRA on ``base``."""
 
     preset: str = "small"
-    vocab_size: int = 2048
+    vocab_size: int = 4096
     epochs: float = 2.0
-    lr: float = 2e-3
-    batch_tokens: int = 16384
+    lr: float = 3e-3
+    batch_tokens: int = 4096
     warmup: float = 0.05
     weight_decay: float = 0.01
     val_fraction: float = 0.05
