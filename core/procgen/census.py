@@ -3,6 +3,7 @@ generator can be compared with R2R side by side (docs/benchmarks/world.md)."""
 
 from __future__ import annotations
 
+import re
 import statistics
 from collections import Counter
 from typing import Iterable
@@ -85,6 +86,38 @@ def _caption_census(dataset: Dataset, scans: list[str]) -> dict:
             "top_first_words": [w for w, _ in Counter(" ".join(t.split()[:3]) for t in texts.elements()).most_common(12)]}
 
 
+_ROOM_WORDS = ("living room", "kitchen", "bathroom", "bedroom", "hallway", "dining room", "office", "laundry", "garage", "closet")
+#: things an empty scanned house does not contain: a caption naming one is a hallucination
+_IMPOSSIBLE = re.compile(r"\b(person|man|woman|people|cat|dog|skateboard|horse|bird|boat|train|bus|sheep|cow|elephant|"
+                         r"giraffe|airplane|motorcycle|pizza|cake|umbrella)\b")
+_VAGUE = re.compile(r"^(a room with|a view of|a close up|a blurry|an empty room|a white room|a room that|a corner of|a picture of|a white wall)")
+
+
+def caption_error_proxies(dataset: Dataset, scans: Iterable[str]) -> dict[str, float]:
+    """Lower-bound proxies of how often horizon captions are wrong, measurable without ground truth.
+
+    ``impossible_object``: share naming something an empty house cannot hold (people, animals,
+    vehicles, food); ``isolated_room_flip``: among horizon views whose two neighbouring headings
+    name the same room type, the share naming another one; ``vague_opening``: share opening with a
+    content-free phrase ("a view of", "a room with", "a close up", …).
+    """
+    texts, flips, agreeing = [], 0, 0
+    for scan in scans:
+        for views in dataset.captions.scan(scan).values():
+            horizon = [views[12 + h].global_cap for h in range(12)]
+            texts += horizon
+            rooms = [next((r for r in _ROOM_WORDS if r in t), None) for t in horizon]
+            for h in range(12):
+                before, here, after = rooms[h - 1], rooms[h], rooms[(h + 1) % 12]
+                if before and here and before == after:
+                    agreeing += 1
+                    flips += here != before
+    count = max(1, len(texts))
+    return {"views": len(texts), "impossible_object": round(sum(bool(_IMPOSSIBLE.search(t)) for t in texts) / count, 4),
+            "isolated_room_flip": round(flips / max(1, agreeing), 4),
+            "vague_opening": round(sum(bool(_VAGUE.search(t)) for t in texts) / count, 4)}
+
+
 def format_side_by_side(left: dict, right: dict, names: tuple[str, str]) -> str:
     """A markdown table of the headline figures of two censuses."""
     rows = [("scans", lambda c: c["scans"]),
@@ -122,4 +155,4 @@ def _safe(get, census: dict) -> str:
         return "—"
 
 
-__all__ = ["format_side_by_side", "summary", "world_census"]
+__all__ = ["caption_error_proxies", "format_side_by_side", "summary", "world_census"]

@@ -24,7 +24,7 @@ from core.errors import UnknownIdError
 from core.procgen.houses import House, Viewpoint
 from core.procgen.layout import FLOOR_HEIGHT
 from core.procgen.sight import HFOV_HALF, VFOV, SightModel, wall_array
-from core.procgen.raster import FloorRaster
+from core.procgen.raster import RAIL_RGB, FloorRaster
 from core.procgen.sprites import COLOURS, SHAPES, palette, rgb
 from core.world.images import HEADING_BINS, PANORAMA_ROW, check_view, join_strip
 
@@ -97,7 +97,7 @@ class Renderer:
                 "doors": np.array([[d.x0, d.y0, d.x1, d.y1] for d in doors], dtype=np.float64).reshape(-1, 4),
                 "raster": FloorRaster(house, floor),
                 "wall_rgb": np.array([rgb(r.wall) for r in rooms] + [(120, 120, 120)], dtype=np.float32),
-                "objects": [o for o in house.objects if o.floor == floor and o.kind != "rug"],
+                "objects": [o for o in house.objects if o.floor == floor and o.kind != "rug"] + _railing_posts(house, floor),
             }
 
     def view(self, vp: Viewpoint, view: int) -> Image.Image:
@@ -185,6 +185,9 @@ class Renderer:
         centre = cam.column_of(heading)
         if not math.isfinite(centre):
             return
+        if isinstance(obj, Post):
+            self._post(cam, image, perp, obj, depth, centre)
+            return
         if obj.info.mount == "hang":
             depth = depth - 0.03
         half = cam.width / 2 / math.tan(HFOV_HALF) * obj.radius / depth
@@ -205,6 +208,46 @@ class Renderer:
         colours = palette(obj.kind, obj.colour) * (0.6 + 0.4 / (1.0 + 0.06 * depth))
         region = image[y0:y1, x0:x1]
         region[visible] = colours[paint[visible]]
+
+
+    @staticmethod
+    def _post(cam: Camera, image, perp, post: "Post", depth: float, centre: float) -> None:
+        """A staircase railing post: a dark vertical bar, depth-tested per column."""
+        half = max(1.0, cam.width / 2 / math.tan(HFOV_HALF) * 0.03 / depth)
+        top = float(cam.row_of((post.base + post.h - cam.z) / depth))
+        bottom = float(cam.row_of((post.base - cam.z) / depth))
+        x0, x1 = int(max(0, centre - half)), int(min(cam.width, centre + half + 1))
+        y0, y1 = int(max(0, top)), int(min(cam.height, bottom))
+        if x1 > x0 and y1 > y0:
+            front = depth < perp[x0:x1]
+            image[y0:y1, x0:x1][:, front] = RAIL_RGB
+
+
+class Post:
+    """A railing post of a staircase (drawn by the renderer; not an object of the scene)."""
+
+    kind = "post"
+
+    def __init__(self, x: float, y: float, base: float, h: float = 0.95):
+        self.x, self.y, self.base, self.h = x, y, base, h
+
+
+def _railing_posts(house: House, floor: int) -> list[Post]:
+    """Posts every 0.4 m along both sides of each flight, rising with the steps on the flight's
+    lower floor and standing around the stairwell on its upper floor."""
+    posts = []
+    for flight in house.plan.flights:
+        if floor not in (flight.floor, flight.floor + 1):
+            continue
+        box = flight.footprint
+        count = max(2, int((box.y1 - box.y0) / 0.4) + 1)
+        for k in range(count):
+            share = k / (count - 1)
+            y = flight.y_bottom + share * (flight.y_top - flight.y_bottom)
+            base = share * FLOOR_HEIGHT if floor == flight.floor else 0.0
+            for x in (box.x0, box.x1):
+                posts.append(Post(x, y, min(base, CEILING - 1.0)))
+    return posts
 
 
 class RenderedImages:
