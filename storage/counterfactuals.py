@@ -67,14 +67,15 @@ def record_counterfactual(db: Database, decision_id: int, edit_ids: Iterable[int
 def counterfactuals_of(session: Session, decision_ids: Iterable[int]) -> dict[int, list[CounterfactualResult]]:
     """Counterfactual results per decision id, oldest first."""
     ids = list(decision_ids)
-    rows: list[CounterfactualRow] = []
+    table = CounterfactualRow.__table__
+    rows: list[Any] = []
     for start in range(0, len(ids), _CHUNK):
-        rows += session.scalars(select(CounterfactualRow).where(CounterfactualRow.decision_id.in_(ids[start:start + _CHUNK]))).all()
+        rows += session.connection().execute(select(table).where(table.c.decision_id.in_(ids[start:start + _CHUNK]))).all()
     rows.sort(key=lambda r: r.id)
     edits: dict[int, list[int]] = {}
     cf_ids = [r.id for r in rows]
     for start in range(0, len(cf_ids), _CHUNK):
-        for cf, edit in session.execute(select(CounterfactualEditRow.counterfactual_id, CounterfactualEditRow.edit_id)
+        for cf, edit in session.connection().execute(select(CounterfactualEditRow.counterfactual_id, CounterfactualEditRow.edit_id)
                                         .where(CounterfactualEditRow.counterfactual_id.in_(cf_ids[start:start + _CHUNK]))):
             edits.setdefault(cf, []).append(edit)
     result: dict[int, list[CounterfactualResult]] = {}

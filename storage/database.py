@@ -14,6 +14,7 @@ backoff, so "database is locked" does not reach the caller while another writer 
 
 from __future__ import annotations
 
+import json
 import os
 import random
 import time
@@ -29,6 +30,11 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from core.errors import ConfigError, LangNavError
 from storage.schema import StorageMeta
+
+try:  # optional speed-up for JSON columns
+    import orjson
+except ImportError:  # pragma: no cover
+    orjson = None
 
 T = TypeVar("T")
 HOME_ENV = "LANGNAV_HOME"
@@ -117,6 +123,17 @@ def _is_transient(exc: DBAPIError) -> bool:
     return "locked" in text or "busy" in text or code in ("40001", "40P01")
 
 
+def json_loads(text: str | bytes) -> Any:
+    """Parse a JSON column: orjson when installed (several times faster), the standard library
+    for what orjson refuses (NaN/Infinity, which Python's json writes)."""
+    if orjson is not None:
+        try:
+            return orjson.loads(text)
+        except orjson.JSONDecodeError:
+            pass
+    return json.loads(text)
+
+
 def make_engine(url: str) -> Engine:
     """An engine for ``url`` with the SQLite settings above (other backends as given)."""
     try:
@@ -124,14 +141,14 @@ def make_engine(url: str) -> Engine:
     except ArgumentError as exc:
         raise ConfigError("--db", url, f"a SQLAlchemy database URL, e.g. sqlite:///studio.db ({exc})") from None
     if parsed.get_backend_name() != "sqlite":
-        return create_engine(parsed, pool_pre_ping=True)
+        return create_engine(parsed, pool_pre_ping=True, json_deserializer=json_loads)
     if parsed.database and parsed.database != ":memory:":
         folder = Path(parsed.database).expanduser().parent
         try:
             folder.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise StorageError(f"{url}: cannot open the database (cannot create {folder}: {exc.strerror})") from None
-    engine = create_engine(parsed, connect_args={"timeout": BUSY_TIMEOUT_MS / 1000})
+    engine = create_engine(parsed, connect_args={"timeout": BUSY_TIMEOUT_MS / 1000}, json_deserializer=json_loads)
     event.listen(engine, "connect", _sqlite_connect)
     event.listen(engine, "begin", _sqlite_begin)
     return engine
