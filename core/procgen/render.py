@@ -282,6 +282,11 @@ class RenderedImages:
 
         return self._cached(scan, f"{viewpoint}_panorama", build)
 
+    def render_view(self, scan: str, viewpoint: str, view: int) -> Image.Image:
+        """A freshly rendered crop of one view (bypasses the disk cache)."""
+        check_view(view)
+        return self._render(scan, viewpoint, view)
+
     def _render(self, scan: str, viewpoint: str, view: int) -> Image.Image:
         renderer = self.renderer(scan)
         index = renderer.house.index.get(viewpoint)

@@ -109,7 +109,7 @@ def build_world(out_dir: str | Path, config: WorldConfig = WorldConfig(), progre
     version and config), unless ``force`` is set; otherwise a `LangNavError` says so.
     ``progress(done, total)`` is called after each house.
     """
-    out = Path(out_dir).expanduser()
+    out = Path(out_dir).expanduser().resolve()
     check_target(out, config, force)
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = out.parent / f".{out.name}.building"

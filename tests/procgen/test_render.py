@@ -114,6 +114,7 @@ def test_rendered_images_cache_and_panorama(small_world, small_dataset, tmp_path
         expected = np.asarray(source.view_image(scan, vp, view).resize(half))
         assert np.array_equal(np.asarray(strip)[:, tile * half[0]:(tile + 1) * half[0]], expected)
     assert RenderedImages(small_world).view_image(scan, vp, 14).tobytes() == first.tobytes()  # no cache
+    assert source.render_view(scan, vp, 14).tobytes() == first.tobytes()
     with pytest.raises(UnknownIdError):
         source.view_image(scan, "nope", 3)
     with pytest.raises(UnknownIdError):
