@@ -8,7 +8,7 @@ from pathlib import Path
 
 from app.output import emit, progress
 from core.errors import ConfigError
-from core.procgen.world import WorldConfig, build_world, check_target, read_manifest
+from core.procgen.world import WorldConfig, build_world, check_target, is_built, read_manifest
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -42,14 +42,19 @@ def _number(flag: str, text: str) -> float:
 
 def run_build(args: argparse.Namespace) -> int:
     config = _config(args)
-    check_target(args.out.expanduser(), config, args.force)
+    out = args.out.expanduser().resolve()
+    check_target(out, config, args.force)
+    reused = not args.force and is_built(out, config)
     started = time.perf_counter()
-    with progress(config.scans, "world build") as bar:
-        out = build_world(args.out, config, progress=lambda done, total: bar.update(done - bar.n), force=args.force)
+    with progress(config.scans, "world build", enabled=not reused) as bar:
+        build_world(out, config, progress=lambda done, total: bar.update(done - bar.n), force=args.force)
     seconds = time.perf_counter() - started
-    splits = (read_manifest(out) or {}).get("splits", {})
-    payload = {"out": str(out), "config": config.to_json(), "splits": splits, "seconds": round(seconds, 2)}
-    lines = [f"built {config.scans} houses in {seconds:.1f} s: {out}"]
+    manifest = read_manifest(out) or {}
+    splits = manifest.get("splits", {})
+    payload = {"out": str(out), "config": config.to_json(), "splits": splits, "seconds": round(seconds, 2),
+               "reused": reused, "fingerprint": manifest.get("fingerprint")}
+    head = f"already built (same version and config): {out}" if reused else f"built {config.scans} houses in {seconds:.1f} s: {out}"
+    lines = [head]
     lines += [f"{split:>12}  {count} paths ({3 * count} instructions)" for split, count in splits.items()]
     emit(payload, args.json, "\n".join(lines))
     return 0

@@ -106,11 +106,14 @@ def build_world(out_dir: str | Path, config: WorldConfig = WorldConfig(), progre
     """Generate a world into ``out_dir`` and return its path.
 
     ``out_dir`` must be absent, empty, or already hold the identical world (same generator
-    version and config), unless ``force`` is set; otherwise a `LangNavError` says so.
+    version and config), unless ``force`` is set; otherwise a `LangNavError` says so. An
+    identical, complete world is left as it is (no rebuild) unless ``force`` is set.
     ``progress(done, total)`` is called after each house.
     """
     out = Path(out_dir).expanduser().resolve()
     check_target(out, config, force)
+    if not force and is_built(out, config):
+        return out
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = out.parent / f".{out.name}.building"
     if staging.exists():
@@ -161,6 +164,15 @@ def _episodes(house: House, config: WorldConfig, unseen: bool, first_id: int) ->
             first_id += 1
         cursor += take
     return out
+
+
+def is_built(root: Path, config: WorldConfig) -> bool:
+    """Whether ``root`` already holds this world, complete (manifest of this version and config,
+    a ledger, and dataset files matching the manifest's fingerprint)."""
+    existing = read_manifest(root)
+    if not existing or existing.get("version") != GENERATOR_VERSION or existing.get("config") != config.to_json():
+        return False
+    return (root / "ledger").is_dir() and existing.get("fingerprint") == dataset_fingerprint(root)
 
 
 def check_target(out: Path, config: WorldConfig, force: bool) -> None:

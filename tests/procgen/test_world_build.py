@@ -121,7 +121,12 @@ def test_cli_refuses_and_validates(tmp_path, capsys):
     out = tmp_path / "cli"
     assert main(["world", "build", "--out", str(out), "--scans", "2", "--seed", "9", "--json"]) == 0
     payload = json.loads(capsys.readouterr().out)
-    assert payload["out"] == str(out) and payload["splits"]["val_unseen"] > 0
+    assert payload["out"] == str(out) and payload["splits"]["val_unseen"] > 0 and payload["reused"] is False
+    stamp = (out / "world.json").stat().st_mtime_ns
+    assert main(["world", "build", "--out", str(out), "--scans", "2", "--seed", "9", "--json"]) == 0
+    again = json.loads(capsys.readouterr().out)
+    assert again["reused"] is True and again["fingerprint"] == payload["fingerprint"]
+    assert (out / "world.json").stat().st_mtime_ns == stamp
     assert main(["world", "build", "--out", str(out), "--scans", "2", "--seed", "10"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and str(out) in err and "--force" in err
