@@ -1,4 +1,5 @@
-"""``langnav world build``: generate the embedded world (or any seed/size of it) in the R2R layout."""
+"""``langnav world build``: generate the embedded world (or any seed/size of it) in the R2R layout;
+``langnav world render``: write the picture of one view or a viewpoint's panorama strip."""
 
 from __future__ import annotations
 
@@ -6,8 +7,11 @@ import argparse
 import time
 from pathlib import Path
 
+from app.data import add_data_arguments, open_dataset
 from app.output import emit, progress
-from core.errors import ConfigError
+from app.settings import home_dir
+from core.errors import ConfigError, LangNavError
+from core.world.images import open_image_source
 from core.procgen.world import WorldConfig, build_world, check_target, is_built, read_manifest
 
 
@@ -24,6 +28,42 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     build.add_argument("--force", action="store_true", help="replace whatever --out holds")
     build.add_argument("--json", action="store_true", help="print one JSON object")
     build.set_defaults(func=run_build)
+    render = actions.add_parser("render", help="write the picture of one view (or a viewpoint's panorama strip) as PNG")
+    add_data_arguments(render)
+    render.add_argument("--instr-id", default=None, help="take scan and viewpoint from this instruction's start (PATHID_K)")
+    render.add_argument("--scan", default=None, help="scan id (with --viewpoint)")
+    render.add_argument("--viewpoint", default=None, help="viewpoint id (with --scan)")
+    render.add_argument("--view", type=str, default=None, help="view 0..35 (default: the panorama strip)")
+    render.add_argument("--images", type=Path, default=None, help="a directory of per-view images instead of the renderer")
+    render.add_argument("--out", type=Path, required=True, help="PNG file to write")
+    render.add_argument("--json", action="store_true", help="print one JSON object")
+    render.set_defaults(func=run_render)
+
+
+def run_render(args: argparse.Namespace) -> int:
+    """Write one view crop (``--view``) or the panorama strip of a viewpoint."""
+    dataset = open_dataset(args)
+    if args.instr_id:
+        episode, _ = dataset.episode(args.split, args.instr_id)
+        scan, viewpoint = episode.scan, episode.start
+    elif args.scan and args.viewpoint:
+        scan, viewpoint = args.scan, args.viewpoint
+    else:
+        raise ConfigError("--scan/--viewpoint", None, "give --instr-id, or both --scan and --viewpoint")
+    dataset.graph(scan).position(viewpoint)  # unknown scan or viewpoint: a clear error
+    view = None if args.view is None else _integer("--view", args.view)
+    if view is not None and not 0 <= view < 36:
+        raise ConfigError("--view", view, "a view index from 0 to 35")
+    source = open_image_source(dataset.root, home_dir() / "cache" / "views", args.images)
+    image = source.panorama(scan, viewpoint) if view is None else source.view_image(scan, viewpoint, view)
+    if image is None:
+        raise LangNavError(f"no picture for scan {scan} viewpoint {viewpoint}"
+                           f"{'' if view is None else f' view {view}'}: this dataset has no images (pass --images DIR)")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    image.save(args.out, format="PNG")
+    payload = {"out": str(args.out), "scan": scan, "viewpoint": viewpoint, "view": view, "size": list(image.size)}
+    emit(payload, args.json, f"wrote {args.out} ({image.size[0]}x{image.size[1]})")
+    return 0
 
 
 def _integer(flag: str, text: str) -> int:

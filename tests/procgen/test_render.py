@@ -119,3 +119,27 @@ def test_rendered_images_cache_and_panorama(small_world, small_dataset, tmp_path
         source.view_image(scan, "nope", 3)
     with pytest.raises(UnknownIdError):
         source.view_image(scan, vp, -1)
+
+
+def test_world_render_cli(small_world, small_dataset, tmp_path, monkeypatch, capsys):
+    from PIL import Image
+
+    from app.cli import main
+
+    monkeypatch.setenv("LANGNAV_HOME", str(tmp_path / "home"))
+    episode = small_dataset.episodes("val_unseen")[0]
+    crop, strip = tmp_path / "crop.png", tmp_path / "strip.png"
+    assert main(["world", "render", "--data", str(small_world), "--split", "val_unseen",
+                 "--instr-id", episode.instr_id(0), "--view", "13", "--out", str(crop)]) == 0
+    expected = RenderedImages(small_world).view_image(episode.scan, episode.start, 13)
+    assert Image.open(crop).convert("RGB").tobytes() == expected.tobytes()
+    assert list((tmp_path / "home" / "cache" / "views").rglob("*.png"))  # cached under LANGNAV_HOME
+    assert main(["world", "render", "--data", str(small_world), "--scan", episode.scan, "--viewpoint", episode.start,
+                 "--out", str(strip), "--json"]) == 0
+    assert '"size": [1920, 120]' in capsys.readouterr().out
+    for extra, message in ((["--view", "36"], "--view=36"), (["--view", "x"], "--view='x'"), ([], "--scan/--viewpoint")):
+        base = ["world", "render", "--data", str(small_world), "--out", str(tmp_path / "bad.png")]
+        where = ["--scan", episode.scan, "--viewpoint", episode.start] if extra else []
+        assert main(base + where + extra) == 2
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "bad.png").exists()
