@@ -248,7 +248,7 @@ class Studio:
 
     @staticmethod
     def _edit_ids(session: Session) -> list[int]:
-        return [e.event_id for e in session.edits if e.event_id is not None]
+        return [e.event_id for e in session.effective() if e.event_id is not None]
 
     @staticmethod
     def _choice_text(context: StepContext, choice: int | None) -> str:

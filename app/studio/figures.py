@@ -80,7 +80,7 @@ def comparison_figure(captions_before: Sequence[str], before: Sequence[float], a
         go.Bar(name="after", x=list(after), y=labels, orientation="h", marker_color=CHOSEN,
                hovertemplate="after %{y}: %{x:.4f}<extra></extra>"),
     ])
-    fig.update_layout(barmode="group", legend=dict(orientation="h", y=-0.15))
+    fig.update_layout(barmode="group", legend=dict(orientation="h", x=1.0, xanchor="right", y=1.0, yanchor="bottom"))
     fig.update_yaxes(autorange="reversed")
     fig.update_xaxes(range=[0, 1], title="probability")
     return _layout(fig, title, 110 + 48 * len(labels))

@@ -129,8 +129,13 @@ def _replay_tab() -> dict[str, Any]:
 def _pending_html(session: Session) -> str:
     if not session.edits:
         return "<p><i>no pending edits</i></p>"
+    counts: dict[tuple[str, str, int], int] = {}
+    for edit in session.edits:
+        counts[edit.key] = counts.get(edit.key, 0) + 1
     items = "".join(f"<li>step {e.step} · {esc(e.viewpoint)} view {e.view} · {esc(e.scope)}: "
-                    f"<span class='ln-old'>{esc(e.original)}</span> → <b>{esc(e.text)}</b></li>" for e in session.edits)
+                    f"<span class='ln-old'>{esc(e.original)}</span> → <b>{esc(e.text)}</b>"
+                    f"{f' <i>(newest of {counts[e.key]} edits; undo steps back)</i>' if counts[e.key] > 1 else ''}</li>"
+                    for e in session.effective())
     return f"<ul>{items}</ul>"
 
 

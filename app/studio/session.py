@@ -68,8 +68,16 @@ class Session:
         self.run_id, self.instr_id, self.step = run_id, instr_id, step
 
     def add(self, edit: PendingEdit) -> None:
-        """Add an edit; a newer edit of the same view (and scope) replaces the older one's text."""
+        """Add an edit on top of the stack (a newer edit of a view wins over older ones)."""
         self.edits.append(edit)
+
+    def effective(self) -> list[PendingEdit]:
+        """The newest pending edit of each view, in the order the views were first edited."""
+        newest: dict[tuple[str, str, int], PendingEdit] = {}
+        for edit in self.edits:
+            newest.pop(edit.key, None)
+            newest[edit.key] = edit
+        return list(newest.values())
 
     def undo(self) -> PendingEdit:
         if not self.edits:
@@ -78,9 +86,9 @@ class Session:
 
     def overrides(self) -> dict[tuple[str, str, int], str]:
         """The caption replacements the next re-run applies (later edits of a view win)."""
-        return {edit.key: edit.text for edit in self.edits}
+        return {edit.key: edit.text for edit in self.effective()}
 
     def scope(self) -> str:
         """``decision`` (a probe: history text untouched) if any pending edit is a probe, else
         ``episode`` (the corrected views change every step that shows them)."""
-        return "decision" if any(e.scope == "probe" for e in self.edits) else "episode"
+        return "decision" if any(e.scope == "probe" for e in self.effective()) else "episode"

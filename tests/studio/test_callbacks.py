@@ -59,8 +59,9 @@ def test_browse_filters_failures_and_search(studio, studio_config, studio_world)
 def test_open_unknown_episode_is_a_user_error(studio, studio_config):
     with pytest.raises(UnknownIdError, match="9_9"):
         studio.open(Session(), studio_config.run_id, "9_9")
-    with pytest.raises(UnknownIdError, match="steps 1..1"):
-        studio.open(Session(), studio_config.run_id, "1_0", 5)
+    count = len(studio._stored(studio_config.run_id, "1_0").rollout.steps)  # noqa: SLF001
+    with pytest.raises(UnknownIdError, match=f"steps 1..{count}, not {count + 1}"):
+        studio.open(Session(), studio_config.run_id, "1_0", count + 1)
     wrapped = shown_as_gr_error(studio.open)
     with pytest.raises(gr.Error, match="unknown run 999"):
         wrapped(Session(), 999, "1_0")
@@ -188,3 +189,16 @@ def test_saved_slices_report_metrics_on_the_run(studio, studio_config):
     failures = [r for r in rows if not r.success]
     assert table[0][:3] == ["failures", "failure", len(failures)] and table[0][3] == 0.0
     assert table[1][0] == "stairs" and table[1][2] == 1 and "text~'stairs'" in table[1][1]
+
+
+def test_repeated_edits_of_a_view_count_once_and_undo_steps_back(studio, studio_config, studio_world, tiny_lm):
+    session = studio.open(Session(), studio_config.run_id, "1_0")
+    for text in ("a first try", "a second try"):
+        session = studio.apply_edit(session, 0, text, "probe", "tester")
+    assert [e.text for e in session.effective()] == ["a second try"]
+    assert session.overrides() == {session.edits[0].key: "a second try"}
+    _, _, result = studio.rerun_decision(session)
+    prompt, panorama = _first_prompt(studio_world.dataset(), "1_0", {session.edits[0].key: "a second try"})
+    assert result["after"] == pytest.approx([s.probability for s in tiny_lm.decide(prompt, panorama).scores])
+    session = studio.undo(session, "tester")
+    assert session.overrides() == {session.edits[0].key: "a first try"}
