@@ -8,8 +8,8 @@ model, with ``$LANGNAV_HOME`` = ``--home``), waits until it serves, then measure
 
 1. **first page load**: ``page.goto`` until the episodes table's first cell is rendered, in a
    fresh browser context (median of 3 loads);
-2. **re-run latency**: from clicking "re-run decision" (a new caption each time, on the first
-   failed episode's first step) until the before/after probabilities are rendered in the Plotly
+2. **re-run latency**: from clicking "re-run decision" (a new caption each time, at the first wrong
+   step of the longest failed episode) until the before/after probabilities are rendered in the Plotly
    chart (its data changed and the pending list shows the new caption): p50 / p95 / mean;
 3. **resident memory** of the studio process (VmRSS and VmHWM from /proc) with the model loaded,
    after the re-runs.
@@ -37,7 +37,13 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from tests.studio.browser import chromium, choose, new_page, open_episode_by_row  # noqa: E402
+from tests.studio.browser import chromium, choose, new_page, table_column  # noqa: E402
+
+
+def run_of(page) -> str:
+    """The run id chosen in the Browse tab's run dropdown (its label reads ``run N · …``)."""
+    label = page.locator("#run-choice input").input_value()
+    return label.split("·", 1)[0].replace("run", "").strip()
 
 
 def start_studio(args: argparse.Namespace, home: Path) -> subprocess.Popen:
@@ -100,7 +106,12 @@ def measure(url: str, reruns: int, shots: Path | None) -> dict[str, object]:
         page.wait_for_function("() => !document.querySelector('#episodes').innerText.includes('success')")
         if shots:
             page.screenshot(path=str(shots / "studio-browse.png"), full_page=True)
-        open_episode_by_row(page, 0)
+        choose(page, "sort-by", "steps")
+        page.locator("#descending input").check()
+        page.wait_for_timeout(1500)
+        instr_id, wrong = (table_column(page, "episodes", c)[0] for c in (0, 4))
+        page.goto(f"{url}?run={run_of(page)}&episode={instr_id}&step={wrong or 1}")
+        page.locator("#instruction .ln-instruction").wait_for()
         page.locator("#map .js-plotly-plot .main-svg").first.wait_for()
         page.locator("#probabilities .js-plotly-plot .main-svg").first.wait_for()
         if shots:

@@ -30,8 +30,10 @@ from storage.counterfactuals import record_counterfactual
 from storage.edits import EditEvent, episode_edits, list_edits, record_edit, undo_edit, view_history
 from storage.runs import RunSummary, list_runs
 
-BROWSE_COLUMNS = ["instr_id", "outcome", "NE (m)", "SPL", "first wrong step", "steps", "scan", "split", "edits", "instruction"]
+BROWSE_COLUMNS = ["instr_id", "outcome", "NE m", "SPL", "1st wrong", "steps", "scan", "split", "edits", "instruction"]
+BROWSE_WIDTHS = ["90px", "85px", "70px", "60px", "85px", "65px", "130px", "95px", "60px", "800px"]
 HISTORY_COLUMNS = ["edit", "time (UTC)", "action", "scope", "view", "old caption", "new caption", "author"]
+HISTORY_WIDTHS = ["55px", "150px", "65px", "85px", "200px", "300px", "300px", "90px"]
 
 
 def run_label(run: RunSummary) -> str:

@@ -13,7 +13,7 @@ from typing import Any
 
 import gradio as gr
 
-from app.studio.callbacks import BROWSE_COLUMNS, HISTORY_COLUMNS, Studio
+from app.studio.callbacks import BROWSE_COLUMNS, BROWSE_WIDTHS, HISTORY_COLUMNS, HISTORY_WIDTHS, Studio
 from app.studio.config import StudioConfig
 from app.studio.curation import CURATION_COLUMNS, SET_COLUMNS, build_curation_tab
 from app.studio.errors import shown_as_gr_error
@@ -58,20 +58,20 @@ def _browse_tab(studio: Studio) -> dict[str, Any]:
     runs = studio.runs()
     c: dict[str, Any] = {}
     with gr.Row():
-        c["run"] = gr.Dropdown(runs, value=runs[0][1] if runs else None, label="run", scale=3)
+        c["run"] = gr.Dropdown(runs, value=runs[0][1] if runs else None, label="run", scale=3, elem_id="run-choice")
         c["outcome"] = gr.Radio(list(OUTCOMES), value="all", label="outcome", scale=2, elem_id="outcome")
         c["scan"] = gr.Dropdown([""], value="", label="scan", scale=2, allow_custom_value=True)
     with gr.Row():
         c["text"] = gr.Textbox(label="instruction contains", scale=3, elem_id="search")
         c["edited"] = gr.Checkbox(label="has edits only", value=False, scale=1)
-        c["sort"] = gr.Dropdown(list(SORT_COLUMNS), value="instr_id", label="sort by", scale=1)
-        c["descending"] = gr.Checkbox(label="descending", value=False, scale=1)
+        c["sort"] = gr.Dropdown(list(SORT_COLUMNS), value="instr_id", label="sort by", scale=1, elem_id="sort-by")
+        c["descending"] = gr.Checkbox(label="descending", value=False, scale=1, elem_id="descending")
     with gr.Row():
         c["open_id"] = gr.Textbox(label="open an episode by instr_id", placeholder="e.g. 6488_0", scale=3, elem_id="open-id")
         c["open"] = gr.Button("open", scale=1, elem_id="open-episode")
     c["summary"] = gr.HTML(elem_id="slice-summary")
-    c["table"] = gr.Dataframe(headers=BROWSE_COLUMNS, interactive=False, wrap=True, max_height=420,
-                              label="episodes (click a row to open it)", elem_id="episodes")
+    c["table"] = gr.Dataframe(headers=BROWSE_COLUMNS, interactive=False, wrap=False, max_height=560,
+                              column_widths=BROWSE_WIDTHS, label="episodes (click a row to open it)", elem_id="episodes")
     with gr.Accordion("saved slices", open=False):
         with gr.Row():
             c["slice_name"] = gr.Textbox(label="slice name", scale=3)
@@ -121,7 +121,7 @@ def _replay_tab() -> dict[str, Any]:
             c["comparison"] = gr.Plot(label="before / after", elem_id="comparison")
         with gr.Column(scale=1):
             c["rerollout_metrics"] = gr.HTML(elem_id="rerollout-metrics")
-    c["history"] = gr.Dataframe(headers=HISTORY_COLUMNS, interactive=False, wrap=True,
+    c["history"] = gr.Dataframe(headers=HISTORY_COLUMNS, interactive=False, wrap=True, column_widths=HISTORY_WIDTHS,
                                 label="edit history of this episode", elem_id="history")
     return c
 
