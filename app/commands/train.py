@@ -25,6 +25,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--out", type=Path, required=True, help="model (or adapter) directory to write")
     parser.add_argument("--preset", default="small", choices=sorted(PRESETS), help="model size when training from scratch (default small)")
     parser.add_argument("--vocab-size", type=int, default=TrainConfig.vocab_size, help=f"tokenizer size from scratch (default {TrainConfig.vocab_size})")
+    parser.add_argument("--max-token-length", type=int, default=TrainConfig.max_token_length,
+                        help=f"longest token in characters, from scratch (default {TrainConfig.max_token_length})")
     parser.add_argument("--epochs", type=float, default=TrainConfig.epochs, help=f"passes over the data (default {TrainConfig.epochs})")
     parser.add_argument("--lr", type=float, default=TrainConfig.lr, help=f"peak learning rate (default {TrainConfig.lr})")
     parser.add_argument("--batch-tokens", type=int, default=TrainConfig.batch_tokens, help=f"padded tokens per batch (default {TrainConfig.batch_tokens})")
@@ -41,7 +43,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def _config(args: argparse.Namespace) -> TrainConfig:
     return TrainConfig(
-        preset=args.preset, vocab_size=args.vocab_size, epochs=args.epochs, lr=args.lr, batch_tokens=args.batch_tokens,
+        preset=args.preset, vocab_size=args.vocab_size, max_token_length=args.max_token_length, epochs=args.epochs, lr=args.lr, batch_tokens=args.batch_tokens,
         val_fraction=args.val_fraction, seed=args.seed, max_minutes=args.max_minutes, pack=not args.no_pack,
         base=str(args.base) if args.base else None, lora_rank=args.lora, lora_alpha=args.lora_alpha, threads=args.threads,
     )

@@ -48,7 +48,7 @@ def tokenizer_corpus(records: Sequence[DemoRecord]) -> list[str]:
 def _scratch(records: Sequence[DemoRecord], config: TrainConfig) -> tuple[Any, Any]:
     from core.training.tokenizer import train_tokenizer
 
-    tokenizer = train_tokenizer(tokenizer_corpus(records), config.vocab_size)
+    tokenizer = train_tokenizer(tokenizer_corpus(records), config.vocab_size, max_token_length=config.max_token_length)
     return build_model(config.preset, tokenizer, config.seed), tokenizer
 
 

@@ -28,6 +28,7 @@ class TrainConfig:
 
     preset: str = "small"
     vocab_size: int = 4096
+    max_token_length: int = 16
     epochs: float = 2.0
     lr: float = 3e-3
     batch_tokens: int = 4096
