@@ -84,10 +84,12 @@ def decisions(db) -> list[tuple[int, str, str, list[int], list[str]]]:
     return [(i, scan, vp, [c["view"] for c in cands], [c["caption"] for c in cands]) for i, scan, vp, cands in rows]
 
 
-def insert_edits(db, dataset_id: int, pool: list, count: int, rng: random.Random) -> dict[tuple[int, str], int]:
-    """Append ``count`` events; returns the last event id of each (decision, scope) group."""
+def insert_edits(db, dataset_id: int, pool: list, count: int, rng: random.Random) -> tuple[dict[tuple[int, str], int], list[str]]:
+    """Append ``count`` events; returns the last event id of each (decision, scope) group and
+    the author of every event (index = id)."""
     heads: dict[tuple, tuple[int, str]] = {}  # chain key -> (id, text)
     groups: dict[tuple[int, str], int] = {}
+    authors = [""]
     start = datetime(2026, 1, 1, tzinfo=timezone.utc)
     rows: list[dict[str, Any]] = []
     for edit_id in range(1, count + 1):
@@ -100,9 +102,10 @@ def insert_edits(db, dataset_id: int, pool: list, count: int, rng: random.Random
         parent, old = heads.get(key, (None, captions[slot]))
         undo = parent is not None and rng.random() < 0.05
         new = caption(rng) if not undo else old + " (undone)"
+        authors.append(f"author{rng.randrange(50):02d}")
         rows.append({"id": edit_id, "dataset_id": dataset_id, "scan": scan, "viewpoint": viewpoint, "view": view,
                      "scope": scope, "chain": chain, "action": "undo" if undo else "edit", "old_text": old, "new_text": new,
-                     "author": f"author{rng.randrange(50):02d}", "reason": rng.choice(REASONS),
+                     "author": authors[-1], "reason": rng.choice(REASONS),
                      "created_at": start + timedelta(milliseconds=edit_id), "parent_id": parent, "decision_id": decision,
                      "origin": None})
         heads[key] = (edit_id, new)
@@ -112,10 +115,11 @@ def insert_edits(db, dataset_id: int, pool: list, count: int, rng: random.Random
             rows = []
     if rows:
         db.write(lambda session: session.connection().execute(CaptionEditRow.__table__.insert(), rows))
-    return groups
+    return groups, authors
 
 
-def insert_curation(db, groups: dict[tuple[int, str], int], count: int, records: int, rng: random.Random) -> None:
+def insert_curation(db, groups: dict[tuple[int, str], int], authors: list[str], count: int, records: int,
+                    rng: random.Random) -> None:
     """An export set with one accepted item per record group; other sets with mixed states."""
     chosen = rng.sample(sorted(groups), records)
     export_ids = [groups[g] for g in chosen]
@@ -126,12 +130,12 @@ def insert_curation(db, groups: dict[tuple[int, str], int], count: int, records:
     def write(session) -> None:
         session.execute(insert(CorrectionSetRow), [{"id": 1, "name": "bench-export", "author": "bench", "notes": "", "created_at": now}]
                         + [{"id": 2 + k, "name": f"curation-{k}", "author": f"author{k:02d}", "notes": "", "created_at": now} for k in range(10)])
-        items = [{"set_id": 1, "edit_id": e, "status": "submitted", "review": "accepted", "reviewer": "rev", "notes": "",
+        items = [{"set_id": 1, "edit_id": e, "author": authors[e], "status": "submitted", "review": "accepted", "reviewer": "rev", "notes": "",
                   "created_at": now, "updated_at": now} for e in export_ids]
         for e in others:
             status = rng.choices(("draft", "submitted", "discarded"), (3, 6, 1))[0]
             review = rng.choices(("pending", "accepted", "rejected"), (2, 6, 2))[0] if status == "submitted" else "pending"
-            items.append({"set_id": 2 + e % 10, "edit_id": e, "status": status, "review": review,
+            items.append({"set_id": 2 + e % 10, "edit_id": e, "author": authors[e], "status": status, "review": review,
                           "reviewer": "rev" if review != "pending" else None, "notes": "", "created_at": now, "updated_at": now})
         for start in range(0, len(items), BATCH):
             session.connection().execute(CorrectionItemRow.__table__.insert(), items[start:start + BATCH])
@@ -208,9 +212,9 @@ def main() -> int:
     with db.read() as session:
         dataset_id = session.scalar(select(RunRow.dataset_id).where(RunRow.id == runs[0]))
     size_before = sqlite_size(db)
-    groups = timed("insert_edits", lambda: insert_edits(db, dataset_id, pool, args.edits, rng), log)
+    groups, authors = timed("insert_edits", lambda: insert_edits(db, dataset_id, pool, args.edits, rng), log)
     size_after = sqlite_size(db)
-    timed("insert_items_and_counterfactuals", lambda: insert_curation(db, groups, args.edits, args.records, rng), log)
+    timed("insert_items_and_counterfactuals", lambda: insert_curation(db, groups, authors, args.edits, args.records, rng), log)
     with db.read() as session:
         counts = {"decisions": len(pool), "edits": session.scalar(select(func.count()).select_from(CaptionEditRow)),
                   "items": session.scalar(select(func.count()).select_from(CorrectionItemRow)),
