@@ -74,9 +74,9 @@ def _browse_tab(studio: Studio) -> dict[str, Any]:
                               column_widths=BROWSE_WIDTHS, label="episodes (click a row to open it)", elem_id="episodes")
     with gr.Accordion("saved slices", open=False):
         with gr.Row():
-            c["slice_name"] = gr.Textbox(label="slice name", scale=3)
-            c["save_slice"] = gr.Button("save current filter as a slice", scale=1)
-        c["slices"] = gr.Dataframe(headers=SLICE_COLUMNS, interactive=False, label="slices on this run")
+            c["slice_name"] = gr.Textbox(label="slice name", scale=3, elem_id="slice-name")
+            c["save_slice"] = gr.Button("save current filter as a slice", scale=1, elem_id="save-slice")
+        c["slices"] = gr.Dataframe(headers=SLICE_COLUMNS, interactive=False, label="slices on this run", elem_id="slices")
     return c
 
 
@@ -231,9 +231,10 @@ def _wire(demo: gr.Blocks, studio: Studio, config: StudioConfig, session: gr.Sta
     r["next"].click(lambda s: do_step(s, +1), [session], [session] + screen_outputs, api_name="next_step")
     r["slider"].release(do_goto, [session, r["slider"]], [session] + screen_outputs, api_name="goto_step")
 
+    @shown_as_gr_error
     def do_play(state: Session):
-        state.require_episode() if state.instr_id else None
-        return gr.Timer(active=state.instr_id is not None)
+        state.require_episode()
+        return gr.Timer(active=True)
 
     def do_tick(state: Session):
         if state.instr_id is None:

@@ -55,6 +55,7 @@ def test_full_scenario_in_chromium(launched_studio, tmp_path):
         assert len(before) == len(after) and before != after
         page.wait_for_function("() => document.querySelector('#history').innerText.includes('a staircase going up')")
         assert "a staircase going up to the landing" in page.locator("#pending").inner_text()
+        assert page.locator("#history img, #episodes img, #pending img").count() == 0
 
         page.locator("#explain").click()
         page.wait_for_function("() => document.querySelector('#cards').innerText.includes('Δlog p')")
@@ -107,12 +108,29 @@ def test_two_browser_contexts_keep_separate_pending_edits(launched_studio):
     assert {"alice sees a red door", "bob sees a blue door"} <= texts
 
 
-def test_deep_link_opens_the_step(launched_studio):
+def test_deep_link_user_errors_and_saved_slices(launched_studio):
     url, config = launched_studio
     with chromium() as browser:
         page = new_page(browser, f"{url}?run={config.run_id}&episode=2_1&step=1", ready="#instruction .ln-instruction")
         assert "2_1" in page.locator("#instruction").inner_text()
         assert "Step right." in page.locator("#instruction").inner_text()
+        page.locator("#rerun-decision").click()  # nothing edited yet: a message, not a crash
+        page.get_by_text("there are no pending edits").first.wait_for()
+
+        page = new_page(browser, f"{url}?run={config.run_id}&episode=77_7", ready=None)
+        page.get_by_text("has no episode '77_7'").first.wait_for()
+
+        page = new_page(browser, url)
+        page.locator("#outcome").get_by_text("failure", exact=True).click()
+        page.wait_for_function("() => !document.querySelector('#episodes').innerText.includes('success')")
+        page.get_by_text("saved slices").click()
+        page.locator("#slice-name textarea").fill("my failures")
+        page.locator("#save-slice").click()
+        page.wait_for_function("() => document.querySelector('#slices').innerText.includes('my failures')")
+        page.reload()  # slices are kept in this browser's storage
+        page.get_by_test_id("cell-0-0").first.wait_for()
+        page.get_by_text("saved slices").click()
+        page.wait_for_function("() => document.querySelector('#slices').innerText.includes('my failures')")
 
 
 def test_step_scrubber_and_play(oracle_run, launched_studio):
