@@ -18,6 +18,8 @@ from app.studio.figures import comparison_figure, map_figure
 from app.studio.session import EditError, PendingEdit, Session, check_caption
 from app.studio.views import flip_badge, metrics_table
 from core.counterfactual.attribution import token_attributions
+from core.counterfactual.blame import blame_episode
+from core.counterfactual.ledger_truth import truth_for
 from core.counterfactual.context import StepContext, step_context
 from core.counterfactual.decisions import Decider, choice_label, probabilities
 from core.counterfactual.occlusion import occlusion
@@ -25,6 +27,7 @@ from core.counterfactual.redecision import redecide, rerollout_from
 from core.errors import UnknownIdError
 from core.eval.browse import EpisodeRow, RowFilter, filter_rows, slice_metrics, sort_rows
 from core.world.topdown import TopDownMap, topdown_map
+from storage.blames import episode_blame
 from storage.browse import StoredEpisode, edited_instr_ids, run_episodes, stored_episode
 from storage.counterfactuals import record_counterfactual
 from storage.edits import EditEvent, episode_edits, list_edits, record_edit, undo_edit, view_history
@@ -149,15 +152,47 @@ class Studio:
         context, stored = self._context(session)
         if not 0 <= int(candidate) < len(context.panorama.candidates):
             raise EditError(f"candidate {candidate} is not offered at step {session.step}")
-        new_text = check_caption(text)
-        scan, viewpoint, view = context.view_key(int(candidate))
+        return self._edit_view(session, context, stored, context.view_key(int(candidate)), check_caption(text), scope, author)
+
+    def _edit_view(self, session: Session, context: StepContext, stored: StoredEpisode, key: tuple[str, str, int],
+                   new_text: str, scope: str, author: str) -> Session:
+        """Log an edit of one view at the current step (parent = the view's chain head); make it pending."""
+        scan, viewpoint, view = key
         kind = "probe" if scope == "probe" else "correction"
         decision = stored.decision_id(session.step)
         chain = view_history(self.db, self.dataset, scan, viewpoint, view, kind, decision)
         event = record_edit(self.db, self.dataset, scan, viewpoint, view, new_text, scope=kind, author=author,
                             parent_id=chain[-1].id if chain else None, decision_id=decision)
-        session.add(PendingEdit(scan, viewpoint, view, context.caption_text((scan, viewpoint, view)), new_text,
-                                kind, session.step, event.id))
+        session.add(PendingEdit(scan, viewpoint, view, context.caption_text(key), new_text, kind, session.step, event.id))
+        return session
+
+    # ------------------------------------------------------------------ blame
+    def blame(self, session: Session) -> dict[str, Any]:
+        """The blame of the open (failed) episode: the newest stored one (``langnav blame``), else
+        computed now (flip search at the first wrong step, re-rollout under the best fix)."""
+        run_id, instr_id = session.require_episode()
+        found = episode_blame(self.db, run_id, instr_id)
+        if found is not None:
+            return {**found, "stored": True}
+        decider = self._decider()
+        stored = self._stored(run_id, instr_id)
+        episode, index = self.dataset.episode(stored.split, instr_id)
+        result = blame_episode(self.dataset, decider, self.policy, episode, index, stored.rollout,
+                               truth_for(self.dataset), options=self.config.options)
+        return {**result.as_dict(), "stored": False}
+
+    def apply_blame_fix(self, session: Session, blame: dict[str, Any], author: str) -> Session:
+        """Go to the blamed step and make the best fix's caption replacements pending probes there."""
+        best = (blame or {}).get("best_edit")
+        if not best:
+            raise EditError("no blame with a fixing edit yet: click 'blame this failure' first")
+        session = self.goto(session, int(blame["step"]))
+        context, stored = self._context(session)
+        for item in best["overrides"]:
+            key = (item["scan"], item["viewpoint"], int(item["view"]))
+            if key not in context.view_keys():
+                raise EditError(f"the fix edits {key[1]} view {key[2]}, which step {session.step} does not show")
+            self._edit_view(session, context, stored, key, check_caption(item["text"]), "probe", author)
         return session
 
     def undo(self, session: Session, author: str) -> Session:

@@ -18,7 +18,7 @@ from app.studio.config import StudioConfig
 from app.studio.curation import CURATION_COLUMNS, SET_COLUMNS, build_curation_tab
 from app.studio.errors import shown_as_gr_error
 from app.studio.session import SCOPE_LABELS, Session
-from app.studio.views import esc
+from app.studio.views import blame_summary, esc
 from core.errors import ConfigError
 from core.eval.browse import OUTCOMES, SORT_COLUMNS, RowFilter
 
@@ -121,6 +121,12 @@ def _replay_tab() -> dict[str, Any]:
             c["comparison"] = gr.Plot(label="before / after", elem_id="comparison")
         with gr.Column(scale=1):
             c["rerollout_metrics"] = gr.HTML(elem_id="rerollout-metrics")
+    with gr.Accordion("blame: which caption caused this failure?", open=False):
+        with gr.Row():
+            c["blame"] = gr.Button("blame this failure", elem_id="blame")
+            c["apply_fix"] = gr.Button("go to the step and apply the best fix", elem_id="apply-fix")
+        c["blame_html"] = gr.HTML(elem_id="blame-summary")
+    c["blame_state"] = gr.State(None)
     c["history"] = gr.Dataframe(headers=HISTORY_COLUMNS, interactive=False, wrap=True, column_widths=HISTORY_WIDTHS,
                                 label="edit history of this episode", elem_id="history")
     return c
@@ -293,6 +299,20 @@ def _wire(demo: gr.Blocks, studio: Studio, config: StudioConfig, session: gr.Sta
 
     r["attribute"].click(do_attribute, [session], [r["attributions"]], concurrency_id=MODEL, concurrency_limit=1,
                          api_name="token_attributions")
+
+    @shown_as_gr_error
+    def do_blame(state: Session):
+        blame = studio.blame(state)
+        return blame, blame_summary(blame)
+
+    @shown_as_gr_error
+    def do_apply_fix(state: Session, blame, request: gr.Request):
+        state = studio.apply_blame_fix(state, blame, author(request))
+        return [state] + render(state)
+
+    r["blame"].click(do_blame, [session], [r["blame_state"], r["blame_html"]], concurrency_id=MODEL,
+                     concurrency_limit=1, api_name="blame")
+    r["apply_fix"].click(do_apply_fix, [session, r["blame_state"]], [session] + screen_outputs, api_name="apply_fix")
 
     edit_inputs = [session, r["candidate"], r["new_text"], r["scope"]]
     r["apply"].click(do_apply, edit_inputs, edit_outputs + [r["new_text"]], api_name="apply_edit")

@@ -150,3 +150,31 @@ def metrics_table(rows: Mapping[str, Mapping[str, float]]) -> str:
 
 def message(text: str) -> str:
     return f"<p>{esc(text)}</p>"
+
+
+def blame_summary(blame: Mapping[str, Any]) -> str:
+    """The blame of a failed episode: where it went wrong, what fixes it, what the fix does."""
+    def option(index: Any) -> str:
+        return "Stop" if index is None else f"#{index}"
+
+    source = "stored by langnav blame" if blame.get("stored") else "computed now"
+    lines = [f"<b>first wrong step {esc(blame.get('step'))}</b> ({esc(source)}): the model chose "
+             f"{esc(option(blame.get('choice')))}, the teacher {esc(option(blame.get('teacher_choice')))}; "
+             f"p(teacher) {float(blame.get('p_teacher_before') or 0):.3f}"]
+    best = blame.get("best_edit")
+    if best:
+        after = blame.get("p_teacher_after")
+        lines.append(f"best fix ({esc(best.get('kind'))}: {esc(best.get('description'))}) → p(teacher) "
+                     f"{float(after or 0):.3f}; re-rolled from there it "
+                     f"{'succeeds' if blame.get('rerollout_success') else 'still fails'}")
+        for item in best.get("overrides", []):
+            lines.append(f"&nbsp;&nbsp;{esc(item.get('viewpoint'))} view {esc(item.get('view'))} → "
+                         f"<b>{esc(item.get('text'))}</b>")
+    else:
+        lines.append("no single caption edit tried here makes the teacher's choice win")
+    for item in blame.get("blamed", []):
+        lines.append(f"blamed caption: {esc(item.get('viewpoint'))} view {esc(item.get('view'))}: "
+                     f"<i>{esc(item.get('caption'))}</i>")
+    if blame.get("corrupted"):
+        lines.append(f"{len(blame['corrupted'])} caption(s) of this step are corrupted in the world's ledger")
+    return '<div class="ln-blame">' + "<br>".join(lines) + "</div>"

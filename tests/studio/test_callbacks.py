@@ -202,3 +202,29 @@ def test_repeated_edits_of_a_view_count_once_and_undo_steps_back(studio, studio_
     assert result["after"] == pytest.approx([s.probability for s in tiny_lm.decide(prompt, panorama).scores])
     session = studio.undo(session, "tester")
     assert session.overrides() == {session.edits[0].key: "a first try"}
+
+
+def test_blame_of_a_failure_and_applying_its_fix(studio, studio_config):
+    failed = [r for r in studio.episode_rows(studio_config.run_id) if not r.success][0]
+    session = studio.open(Session(), studio_config.run_id, failed.instr_id)
+    blame = studio.blame(session)
+    assert blame["stored"] is False and blame["instr_id"] == failed.instr_id
+    assert blame["step"] == failed.first_wrong_step
+    stored = studio._stored(studio_config.run_id, failed.instr_id).rollout.steps[blame["step"] - 1]  # noqa: SLF001
+    assert (blame["choice"], blame["teacher_choice"]) == (stored.choice, stored.teacher_choice)
+    if blame["best_edit"] is None:
+        with pytest.raises(EditError, match="no blame with a fixing edit"):
+            studio.apply_blame_fix(session, blame, "tester")
+        return
+    session = studio.apply_blame_fix(session, blame, "tester")
+    expected = {(o["scan"], o["viewpoint"], o["view"]): o["text"] for o in blame["best_edit"]["overrides"]}
+    assert session.step == blame["step"] and session.overrides() == expected
+    _, _, result = studio.rerun_decision(session)
+    assert result["choice_after"] == blame["teacher_choice"]  # the fix makes the teacher's choice win
+
+
+def test_blame_of_a_success_is_a_user_error(studio, studio_config, studio_world):
+    oracle_run = record_lm_run(studio_config.database, studio_world.dataset(), OraclePolicy(studio_world.dataset()))
+    session = studio.open(Session(), oracle_run, "1_0")
+    with pytest.raises(gr.Error, match="nothing to blame"):
+        shown_as_gr_error(studio.blame)(session)
