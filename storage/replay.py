@@ -8,7 +8,7 @@ prompt can be rebuilt with edited captions without storing prompt text.
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Sequence
 
 from core.errors import DataError
@@ -29,14 +29,6 @@ class ReplayedStep:
     panorama: Panorama
     finished: tuple[str, ...]
     prompt: str
-
-    def prompt_with(self, panorama: Panorama, instruction: str) -> str:
-        """This step's prompt with another panorama (same history)."""
-        return PromptHistory(instruction, list(self.finished)).prompt(panorama)
-
-    def prompt_hash_matches(self, digest: str) -> bool:
-        """Whether this replayed prompt is the one whose hash was stored."""
-        return prompt_hash(self.prompt) == digest
 
 
 def prompt_hash(prompt: str) -> str:
@@ -71,10 +63,3 @@ def replay(dataset: Dataset, episode: Episode, index: int, choices: Sequence[int
         state = simulator.step(choice)
     return steps
 
-
-def panorama_with(dataset: Dataset, scan: str, step: ReplayedStep, captions: CaptionSource,
-                  options: PromptOptions = PromptOptions()) -> Panorama:
-    """The panorama of a replayed step with its candidates' captions read from ``captions``."""
-    candidates = [replace(p.candidate, caption=captions.caption(scan, step.viewpoint, p.candidate.view))
-                  for p in step.panorama.candidates]
-    return build_panorama(step.view, candidates, options)
