@@ -33,10 +33,10 @@ from storage.counterfactuals import record_counterfactual
 from storage.edits import EditEvent, episode_edits, list_edits, record_edit, undo_edit, view_history
 from storage.runs import RunSummary, list_runs
 
-BROWSE_COLUMNS = ["instr_id", "outcome", "NE m", "SPL", "1st wrong", "steps", "scan", "split", "edits", "instruction"]
-BROWSE_WIDTHS = ["90px", "85px", "70px", "60px", "85px", "65px", "130px", "95px", "60px", "800px"]
-HISTORY_COLUMNS = ["edit", "time (UTC)", "action", "scope", "view", "old caption", "new caption", "author"]
-HISTORY_WIDTHS = ["55px", "150px", "65px", "85px", "200px", "300px", "300px", "90px"]
+BROWSE_COLUMNS = ("instr_id", "outcome", "NE m", "SPL", "1st wrong", "steps", "scan", "split", "edits", "instruction")
+BROWSE_WIDTHS = ("90px", "85px", "70px", "60px", "85px", "65px", "130px", "95px", "60px", "800px")
+HISTORY_COLUMNS = ("edit", "time (UTC)", "action", "scope", "view", "old caption", "new caption", "author")
+HISTORY_WIDTHS = ("55px", "150px", "65px", "85px", "200px", "300px", "300px", "90px")
 
 
 def run_label(run: RunSummary) -> str:
@@ -118,6 +118,11 @@ class Studio:
             raise UnknownIdError(f"episode {instr_id} has steps 1..{count}, not {number}")
         session.open(int(run_id), str(instr_id), number)
         return session
+
+    def step_count(self, session: Session) -> int:
+        """How many steps the open episode has."""
+        run_id, instr_id = session.require_episode()
+        return len(self._stored(run_id, instr_id).rollout.steps)
 
     def goto(self, session: Session, step: int) -> Session:
         """Move the open episode to ``step`` (clamped to the episode's steps)."""

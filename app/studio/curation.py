@@ -26,10 +26,10 @@ from storage.edits import check_name, list_edits
 from storage.export import export_set
 from storage.schema import ITEM_STATUSES, REVIEWS
 
-CURATION_COLUMNS = ["edit", "time (UTC)", "action", "scope", "view", "old caption", "new caption", "author", "in sets"]
-SET_COLUMNS = ["edit", "status", "review", "reviewer", "scope", "view", "old caption", "new caption", "author"]
-LOG_WIDTHS = ["55px", "150px", "65px", "85px", "200px", "260px", "260px", "90px", "200px"]
-SET_WIDTHS = ["55px", "90px", "85px", "90px", "85px", "200px", "260px", "260px", "90px"]
+CURATION_COLUMNS = ("edit", "time (UTC)", "action", "scope", "view", "old caption", "new caption", "author", "in sets")
+SET_COLUMNS = ("edit", "status", "review", "reviewer", "scope", "view", "old caption", "new caption", "author")
+LOG_WIDTHS = ("55px", "150px", "65px", "85px", "200px", "260px", "260px", "90px", "200px")
+SET_WIDTHS = ("55px", "90px", "85px", "90px", "85px", "200px", "260px", "260px", "90px")
 
 
 def parse_ids(text: str | None) -> list[int]:
@@ -115,7 +115,7 @@ def build_curation_tab(studio: Any, author_of: Callable[[gr.Request | None, str]
     curation = Curation(studio.config)
     default_author = studio.config.author
     c: dict[str, Any] = {}
-    c["log"] = gr.Dataframe(headers=CURATION_COLUMNS, interactive=False, wrap=True, max_height=360, column_widths=LOG_WIDTHS,
+    c["log"] = gr.Dataframe(headers=list(CURATION_COLUMNS), interactive=False, wrap=True, max_height=360, column_widths=list(LOG_WIDTHS),
                             label="edit log (newest first)", elem_id="edit-log")
     c["refresh"] = gr.Button("refresh", size="sm")
     with gr.Row():
@@ -126,7 +126,7 @@ def build_curation_tab(studio: Any, author_of: Callable[[gr.Request | None, str]
     with gr.Row():
         c["chosen"] = gr.Dropdown(curation.sets(), label="set", scale=2, elem_id="chosen-set", allow_custom_value=True)
         c["submit"] = gr.Button("submit all drafts", scale=1, elem_id="submit-set")
-    c["items"] = gr.Dataframe(headers=SET_COLUMNS, interactive=False, wrap=True, column_widths=SET_WIDTHS, max_height=360,
+    c["items"] = gr.Dataframe(headers=list(SET_COLUMNS), interactive=False, wrap=True, column_widths=list(SET_WIDTHS), max_height=360,
                               label="items of the set", elem_id="set-items")
     with gr.Row():
         c["edit_id"] = gr.Number(label="edit id", precision=0, scale=1, elem_id="item-edit-id")

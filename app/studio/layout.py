@@ -15,7 +15,7 @@ import gradio as gr
 
 from app.studio.callbacks import BROWSE_COLUMNS, BROWSE_WIDTHS, HISTORY_COLUMNS, HISTORY_WIDTHS, Studio
 from app.studio.config import StudioConfig
-from app.studio.curation import CURATION_COLUMNS, SET_COLUMNS, build_curation_tab
+from app.studio.curation import build_curation_tab
 from app.studio.errors import shown_as_gr_error
 from app.studio.session import SCOPE_LABELS, Session
 from app.studio.views import blame_summary, esc
@@ -26,7 +26,7 @@ MODEL = "model"  # concurrency id of every handler that runs the policy
 #: keeps the address bar on the open episode (?run=…&episode=…&step=…) so it can be shared or reloaded
 _URL_SYNC = """(link) => { const m = /[?]run=[^&`)]*&episode=[^&`)]*&step=[0-9]+/.exec(link || "");
   if (m) { window.history.replaceState(null, "", window.location.pathname + m[0]); } }"""
-SLICE_COLUMNS = ["slice", "filter", "episodes", "SR %", "SPL", "NE (m)"]
+SLICE_COLUMNS = ("slice", "filter", "episodes", "SR %", "SPL", "NE (m)")
 
 
 def author_of(request: gr.Request | None, default: str) -> str:
@@ -70,13 +70,13 @@ def _browse_tab(studio: Studio) -> dict[str, Any]:
         c["open_id"] = gr.Textbox(label="open an episode by instr_id", placeholder="e.g. 6488_0", scale=3, elem_id="open-id")
         c["open"] = gr.Button("open", scale=1, elem_id="open-episode")
     c["summary"] = gr.HTML(elem_id="slice-summary")
-    c["table"] = gr.Dataframe(headers=BROWSE_COLUMNS, interactive=False, wrap=False, max_height=560,
-                              column_widths=BROWSE_WIDTHS, label="episodes (click a row to open it)", elem_id="episodes")
+    c["table"] = gr.Dataframe(headers=list(BROWSE_COLUMNS), interactive=False, wrap=False, max_height=560,
+                              column_widths=list(BROWSE_WIDTHS), label="episodes (click a row to open it)", elem_id="episodes")
     with gr.Accordion("saved slices", open=False):
         with gr.Row():
             c["slice_name"] = gr.Textbox(label="slice name", scale=3, elem_id="slice-name")
             c["save_slice"] = gr.Button("save current filter as a slice", scale=1, elem_id="save-slice")
-        c["slices"] = gr.Dataframe(headers=SLICE_COLUMNS, interactive=False, label="slices on this run", elem_id="slices")
+        c["slices"] = gr.Dataframe(headers=list(SLICE_COLUMNS), interactive=False, label="slices on this run", elem_id="slices")
     return c
 
 
@@ -127,7 +127,7 @@ def _replay_tab() -> dict[str, Any]:
             c["apply_fix"] = gr.Button("go to the step and apply the best fix", elem_id="apply-fix")
         c["blame_html"] = gr.HTML(elem_id="blame-summary")
     c["blame_state"] = gr.State(None)
-    c["history"] = gr.Dataframe(headers=HISTORY_COLUMNS, interactive=False, wrap=True, column_widths=HISTORY_WIDTHS,
+    c["history"] = gr.Dataframe(headers=list(HISTORY_COLUMNS), interactive=False, wrap=True, column_widths=list(HISTORY_WIDTHS),
                                 label="edit history of this episode", elem_id="history")
     return c
 
@@ -145,25 +145,41 @@ def _pending_html(session: Session) -> str:
     return f"<ul>{items}</ul>"
 
 
-def _wire(demo: gr.Blocks, studio: Studio, config: StudioConfig, session: gr.State, slices: gr.BrowserState,
-          tabs: gr.Tabs, b: dict[str, Any], r: dict[str, Any], curation: dict[str, Any]) -> None:
-    screen_outputs = [r["link"], r["instruction"], r["cards"], r["probabilities"], r["greedy"], r["map"],
-                      r["slider"], r["candidate"], r["pending"], r["history"]]
+class _ReplayScreen:
+    """The replay view's outputs and how to fill them for a session (shared by the handlers)."""
 
-    def render(state: Session, deltas: dict[int, float] | None = None, figures: bool = True) -> list[Any]:
+    def __init__(self, studio: Studio, r: dict[str, Any]):
+        self.studio = studio
+        self.outputs = [r["link"], r["instruction"], r["cards"], r["probabilities"], r["greedy"], r["map"],
+                        r["slider"], r["candidate"], r["pending"], r["history"]]
+        self.map_index = self.outputs.index(r["map"])
+
+    def render(self, state: Session, deltas: dict[int, float] | None = None, figures: bool = True) -> list[Any]:
         """Updates of the replay view; ``figures=False`` keeps the charts and the map as they are."""
         if state.instr_id is None:
-            return [gr.update()] * len(screen_outputs)
-        screen = studio.screen(state, deltas, figures)
-        link = f"deep link: [`?run={state.run_id}&episode={state.instr_id}&step={state.step}`]" \
-               f"(?run={state.run_id}&episode={state.instr_id}&step={state.step})"
+            return [gr.update()] * len(self.outputs)
+        screen = self.studio.screen(state, deltas, figures)
+        query = f"?run={state.run_id}&episode={state.instr_id}&step={state.step}"
         keep = gr.update()
-        return [link, screen.instruction_html, screen.cards_html, screen.probabilities if figures else keep,
-                screen.greedy_html, screen.map if figures else keep,
+        return [f"deep link: [`{query}`]({query})", screen.instruction_html, screen.cards_html,
+                screen.probabilities if figures else keep, screen.greedy_html, screen.map if figures else keep,
                 gr.update(minimum=1, maximum=max(2, screen.steps), value=screen.step, interactive=screen.steps > 1),
-                gr.update(choices=screen.candidate_labels, value=None), _pending_html(state), studio.history(state)]
+                gr.update(choices=screen.candidate_labels, value=None), _pending_html(state), self.studio.history(state)]
 
-    # -- browse
+
+def _wire(demo: gr.Blocks, studio: Studio, config: StudioConfig, session: gr.State, slices: gr.BrowserState,
+          tabs: gr.Tabs, b: dict[str, Any], r: dict[str, Any], curation: dict[str, Any]) -> None:
+    screen = _ReplayScreen(studio, r)
+    _wire_browse(demo, studio, session, slices, tabs, b, screen)
+    _wire_navigation(studio, session, r, screen)
+    _wire_edits(studio, config, session, r, screen)
+    curation["refresh_on"](demo)
+
+
+def _wire_browse(demo: gr.Blocks, studio: Studio, session: gr.State, slices: gr.BrowserState, tabs: gr.Tabs,
+                 b: dict[str, Any], screen: _ReplayScreen) -> None:
+    """Filters, the episodes table, saved slices, opening an episode (row click, id, deep link)."""
+    render, screen_outputs = screen.render, screen.outputs
     filters = [b["run"], b["outcome"], b["text"], b["scan"], b["edited"], b["sort"], b["descending"]]
 
     @shown_as_gr_error
@@ -220,9 +236,12 @@ def _wire(demo: gr.Blocks, studio: Studio, config: StudioConfig, session: gr.Sta
     demo.load(do_load, [session, slices],
               [session, tabs, b["run"], b["table"], b["summary"], b["scan"], b["slices"]] + screen_outputs)
 
+
+def _wire_navigation(studio: Studio, session: gr.State, r: dict[str, Any], screen: _ReplayScreen) -> None:
+    """Step scrubber: ◀ ▶, slider, play (a timer), and the address bar following the open step."""
+    render, screen_outputs = screen.render, screen.outputs
     r["link"].change(None, [r["link"]], None, js=_URL_SYNC)
 
-    # -- step navigation
     @shown_as_gr_error
     def do_goto(state: Session, step):
         state = studio.goto(state, int(step))
@@ -245,7 +264,7 @@ def _wire(demo: gr.Blocks, studio: Studio, config: StudioConfig, session: gr.Sta
     def do_tick(state: Session):
         if state.instr_id is None:
             return [state, gr.Timer(active=False)] + render(state)
-        steps = studio.screen(state).steps
+        steps = studio.step_count(state)
         if state.step >= steps:
             return [state, gr.Timer(active=False)] + [gr.update()] * len(screen_outputs)
         state = studio.goto(state, state.step + 1)
@@ -254,12 +273,17 @@ def _wire(demo: gr.Blocks, studio: Studio, config: StudioConfig, session: gr.Sta
     r["play"].click(do_play, [session], [r["timer"]])
     r["timer"].tick(do_tick, [session], [session, r["timer"]] + screen_outputs)
 
-    # -- edits and re-runs: only the parts an edit changes are sent back (fewer outputs, faster)
+
+def _wire_edits(studio: Studio, config: StudioConfig, session: gr.State, r: dict[str, Any],
+                screen: _ReplayScreen) -> None:
+    """Edits, re-runs, undo, explanations and blame; model work shares one concurrency id."""
+    render, screen_outputs = screen.render, screen.outputs
+    # only the parts an edit changes are sent back (fewer outputs render faster)
     edit_outputs = [session, r["cards"], r["candidate"], r["pending"], r["history"]]
 
     def render_edits(state: Session, deltas: dict[int, float] | None = None) -> list[Any]:
-        screen = studio.screen(state, deltas, figures=False)
-        return [screen.cards_html, gr.update(choices=screen.candidate_labels, value=None), _pending_html(state),
+        view = studio.screen(state, deltas, figures=False)
+        return [view.cards_html, gr.update(choices=view.candidate_labels, value=None), _pending_html(state),
                 studio.history(state)]
 
     def author(request: gr.Request | None) -> str:
@@ -323,7 +347,6 @@ def _wire(demo: gr.Blocks, studio: Studio, config: StudioConfig, session: gr.Sta
     r["undo"].click(do_undo, [session], edit_outputs, api_name="undo")
     r["explain"].click(do_explain, [session], edit_outputs, concurrency_id=MODEL, concurrency_limit=1,
                        api_name="explain")
-    curation["refresh_on"](demo)
 
 
 def _int(value: str | None, name: str, default: int | None = 1) -> int | None:
@@ -336,4 +359,4 @@ def _int(value: str | None, name: str, default: int | None = 1) -> int | None:
         raise ConfigError(name, value, "a whole number (from the link ?run=…&episode=…&step=…)") from None
 
 
-__all__ = ["build_app", "CURATION_COLUMNS", "SET_COLUMNS"]
+__all__ = ["build_app"]
