@@ -40,7 +40,8 @@ def build_app(config: StudioConfig) -> gr.Blocks:
     studio = Studio(config)
     with gr.Blocks(title=config.title) as demo:
         session = gr.State(Session())
-        slices = gr.BrowserState([], storage_key="langnav-slices")
+        # saved slices live in each browser; the secret is per database, so they survive restarts
+        slices = gr.BrowserState([], storage_key="langnav-slices", secret=f"langnav-{config.database.instance_id}")
         gr.HTML(f"<h2>{esc(config.title)}</h2>"
                 f"<p>dataset <code>{esc(config.dataset.root)}</code></p>")
         with gr.Tabs() as tabs:
