@@ -33,6 +33,13 @@ def model_dir(tiny_lm, tmp_path_factory) -> Path:
     return root
 
 
+@pytest.fixture(autouse=True)
+def _home(tmp_path, monkeypatch):
+    """Every test gets its own LANGNAV_HOME (caches and exports are written there)."""
+    monkeypatch.setenv("LANGNAV_HOME", str(tmp_path / "home"))
+    monkeypatch.delenv("LANGNAV_DATA", raising=False)
+
+
 def _args(**overrides) -> argparse.Namespace:
     values = dict(data=None, model=None, adapter=None, db=None, host="127.0.0.1", port=7860, auth=None,
                   split=None, limit=None, decode="score")
@@ -124,9 +131,7 @@ def test_served_process_with_auth_on_localhost(studio_world, model_dir, tmp_path
 
 
 @pytest.mark.slow
-def test_fresh_home_builds_the_embedded_world_then_reuses_it(model_dir, tmp_path, monkeypatch, capsys):
-    monkeypatch.setenv("LANGNAV_HOME", str(tmp_path / "home"))
-    monkeypatch.delenv("LANGNAV_DATA", raising=False)
+def test_fresh_home_builds_the_embedded_world_then_reuses_it(model_dir, tmp_path, capsys):
     args = _args(model=model_dir, limit=3)
     config, _ = prepare(args)
     world = tmp_path / "home" / "world"
