@@ -93,6 +93,9 @@ def main() -> None:
         print(f"ledger: precision {p if p is None else round(100 * p, 1)}%, recall {r if r is None else round(100 * r, 1)}% "
               f"({ledger['hits']} hits, {ledger['blamed_views']} blamed, {ledger['corrupted_views']} corrupted views at "
               f"{ledger['steps_with_corruption']} first wrong steps; restore fixes {ledger['restore_fixes']})")
+        pc = ledger["precision_where_corrupted"]
+        print(f"at the {ledger['steps_with_corruption']} first wrong steps showing a corrupted caption: blame precision "
+              f"{pc if pc is None else round(100 * pc, 1)}%, fixable by one edit {ledger['fixable_where_corrupted']}")
     if args.json:
         args.json.write_text(json.dumps(figures, indent=1, default=str) + "\n", encoding="utf-8")
 

@@ -3,7 +3,8 @@
 Summary shares are over the *blamed* failures (failed rollouts that have a first wrong step).
 With a `CaptionTruth` (the embedded world's ledger), blame is scored against the truly corrupted
 captions of each first wrong step: precision = blamed ∩ corrupted / blamed, recall = blamed ∩
-corrupted / corrupted (micro-averaged over views).
+corrupted / corrupted (micro-averaged over views); ``precision_where_corrupted`` counts only the
+steps that show at least one corrupted caption (elsewhere no blame can be right).
 """
 
 from __future__ import annotations
@@ -117,8 +118,12 @@ def ledger_scores(blames: Sequence[EpisodeBlame]) -> dict[str, Any]:
     corrupted = sum(len(b.corrupted) for b in blames)
     hits = sum(len(set(b.blamed) & set(b.corrupted)) for b in blames)
     with_corruption = [b for b in blames if b.corrupted]
+    blamed_there = sum(len(b.blamed) for b in with_corruption)
     return {"blamed_views": blamed, "corrupted_views": corrupted, "hits": hits,
             "precision": hits / blamed if blamed else None, "recall": hits / corrupted if corrupted else None,
             "steps_with_corruption": len(with_corruption),
-            "restore_fixes": sum(any(o.fixed and o.edit.kind == "restore" for o in b.search.outcomes) for b in blames)}
+            "precision_where_corrupted": hits / blamed_there if blamed_there else None,
+            "fixable_where_corrupted": sum(b.fixable for b in with_corruption),
+            "restore_fixes": sum(b.fixable and any(o.fixed and o.edit.kind == "restore" for o in b.search.outcomes)
+                                 for b in blames)}
 
