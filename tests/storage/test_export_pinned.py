@@ -1,0 +1,107 @@
+"""The export's bytes are pinned: a deterministic database on the real R2R data (two scans, random
+runs on train and val_seen, probe and correction chains with undos, multi-edit records, edits
+without a decision, counterfactuals with and without a re-rollout, pending items) must export
+exactly the ``records.jsonl`` / ``train.jsonl`` it exported before the export was optimised.
+
+The digests were taken from the straightforward implementation (one full prompt rebuild per
+record); the database's instance id and the dataset path are replaced by placeholders first.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import random
+from datetime import datetime, timedelta, timezone
+
+import pytest
+from sqlalchemy import select, update
+
+from core.eval import run_rollouts, score_rollouts
+from core.policy import RandomPolicy
+from storage import ModelInfo, record_run
+from storage.export import export_set
+from storage.schema import (
+    CaptionEditRow, CorrectionItemRow, CorrectionSetRow, CounterfactualEditRow, CounterfactualRow, EpisodeResultRow,
+    RunRow, StepDecisionRow,
+)
+
+pytestmark = pytest.mark.real_data
+
+PINNED = {
+    "records.jsonl": "d31e3b9557e48de4aed35fa4ab0c18691d2794906b194a93e9b0ac24d64e722f",
+    "train.jsonl": "9eb09814e2d464e4a44c0eec55b3376156140cafd1d4ac40796032d1ea4e4417",
+}
+T0 = datetime(2026, 3, 1, tzinfo=timezone.utc)
+WORDS = ("a", "kitchen", "hallway", "with", "white", "table", "stairs", "door", "café", "<b>rug</b>", "🙂")
+
+
+def _runs(db, dataset) -> None:
+    scans = sorted({e.scan for e in dataset.episodes("val_seen")})[:2]
+    for split, seed in (("train", 0), ("val_seen", 1)):
+        instructions = [(e, k) for e, k in dataset.instructions(split) if e.scan in scans][:25]
+        rollouts = run_rollouts(dataset, instructions, RandomPolicy(seed))
+        metrics, _ = score_rollouts(dataset, split, rollouts)
+        record_run(db, dataset, ModelInfo("random", revision=str(seed)), split, "greedy", rollouts, metrics)
+    db.write(lambda session: session.execute(update(RunRow).values(created_at=T0)))
+
+
+def _edits(db, rng: random.Random) -> list[dict]:
+    with db.read() as session:
+        dataset_id = session.scalar(select(RunRow.dataset_id))
+        pool = session.execute(select(StepDecisionRow.id, EpisodeResultRow.scan, StepDecisionRow.viewpoint, StepDecisionRow.candidates)
+                               .join(EpisodeResultRow, StepDecisionRow.episode_id == EpisodeResultRow.id)
+                               .order_by(StepDecisionRow.id)).all()
+    heads, rows = {}, []
+    for edit_id in range(1, 601):
+        decision, scan, viewpoint, candidates = rng.choice(pool)
+        candidate = rng.choice(candidates)
+        scope = "probe" if rng.random() < 0.5 else "correction"
+        chain = f"probe:{decision}" if scope == "probe" else "correction"
+        key = (scan, viewpoint, candidate["view"], chain)
+        parent, old = heads.get(key, (None, candidate["caption"]))
+        undo = parent is not None and rng.random() < 0.2
+        new = old + " (undone)" if undo else " ".join(rng.choice(WORDS) for _ in range(rng.randint(3, 9)))
+        rows.append({"id": edit_id, "dataset_id": dataset_id, "scan": scan, "viewpoint": viewpoint, "view": candidate["view"],
+                     "scope": scope, "chain": chain, "action": "undo" if undo else "edit", "old_text": old, "new_text": new,
+                     "author": f"author{rng.randrange(5)}", "reason": rng.choice(("wrong room", None)),
+                     "created_at": T0 + timedelta(seconds=edit_id), "parent_id": parent,
+                     "decision_id": None if edit_id % 50 == 0 else decision, "origin": None})
+        heads[key] = (edit_id, new)
+    db.write(lambda session: session.connection().execute(CaptionEditRow.__table__.insert(), rows))
+    return rows
+
+
+def _curation(db, rows: list[dict], rng: random.Random) -> None:
+    chosen = rng.sample(rows, 300)
+    items = [{"set_id": 1, "edit_id": r["id"], "author": r["author"], "status": "submitted",
+              "review": "pending" if n % 7 == 0 else "accepted", "reviewer": "rev", "notes": "n" * (n % 3),
+              "created_at": T0, "updated_at": T0 + timedelta(minutes=n)} for n, r in enumerate(chosen)]
+    with_decision = [r for r in chosen if r["decision_id"] is not None]
+    cfs = [{"id": n, "decision_id": r["decision_id"], "choice": rng.choice((None, 0, 1)), "probabilities": [0.25, 0.75],
+            "details": {}, "flipped": n % 2 == 0, "trajectory": [["x", 0.5, 0.0]] if n % 3 == 0 else None,
+            "metrics": {"sr": 1.0} if n % 3 == 0 else None, "created_at": T0}
+           for n, r in enumerate(with_decision[:120], start=1)]
+    links = [{"counterfactual_id": n, "edit_id": r["id"]} for n, r in enumerate(with_decision[:120], start=1)]
+
+    def write(session) -> None:
+        session.execute(CorrectionSetRow.__table__.insert(), [{"id": 1, "name": "pinned", "author": "a", "notes": "", "created_at": T0}])
+        session.connection().execute(CorrectionItemRow.__table__.insert(), items)
+        session.connection().execute(CounterfactualRow.__table__.insert(), cfs)
+        session.connection().execute(CounterfactualEditRow.__table__.insert(), links)
+
+    db.write(write)
+
+
+def _digest(path, db, dataset) -> str:
+    data = path.read_bytes().replace(db.instance_id.encode(), b"<db>").replace(str(dataset.root).encode(), b"<data>")
+    return hashlib.sha256(data).hexdigest()
+
+
+@pytest.mark.slow
+def test_export_bytes_are_pinned(db, r2r_dataset, tmp_path):
+    rng = random.Random(11)
+    _runs(db, r2r_dataset)
+    _curation(db, _edits(db, rng), rng)
+    manifest = export_set(db, "pinned", tmp_path / "out", include_pending=True, data=r2r_dataset)
+    assert manifest["counts"]["records"] > 200 and manifest["counts"]["train_examples"] > 0
+    assert {name: _digest(tmp_path / "out" / name, db, r2r_dataset) for name in PINNED} == PINNED
