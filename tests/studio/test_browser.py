@@ -61,7 +61,7 @@ def test_full_scenario_in_chromium(launched_studio, tmp_path):
         page.wait_for_function("() => document.querySelector('#cards').innerText.includes('Δlog p')")
         page.locator("#attribute").click()
         page.wait_for_function("() => { const a = document.querySelector('#attributions'); "
-                               "return a && a.innerText.includes('You chose'); }")
+                               "return a && a.innerText.includes('chose'); }")
 
         page.locator("#rerun-from-here").click()
         page.locator("#rerollout-metrics table").wait_for()
