@@ -90,7 +90,9 @@ def main() -> None:
     ledger = summary.get("ledger")
     if ledger:
         p, r = ledger["precision"], ledger["recall"]
-        print(f"ledger: precision {p if p is None else round(100 * p, 1)}%, recall {r if r is None else round(100 * r, 1)}% "
+        base = ledger["base_rate"]
+        print(f"ledger: precision {p if p is None else round(100 * p, 1)}% (a caption picked at random: "
+              f"{base if base is None else round(100 * base, 1)}%), recall {r if r is None else round(100 * r, 1)}% "
               f"({ledger['hits']} hits, {ledger['blamed_views']} blamed, {ledger['corrupted_views']} corrupted views at "
               f"{ledger['steps_with_corruption']} first wrong steps; restore fixes {ledger['restore_fixes']})")
         pc = ledger["precision_where_corrupted"]

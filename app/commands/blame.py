@@ -85,7 +85,8 @@ def summary_text(run: int, report_id: int, summary: Mapping[str, Any]) -> str:
              "  most blamed rooms: " + (", ".join(f"{w} ({n})" for w, n in summary["top_rooms"]) or "none")]
     ledger = summary.get("ledger")
     if ledger:
-        lines.append(f"  ledger: precision {_share(ledger['precision'])}, recall {_share(ledger['recall'])} "
+        lines.append(f"  ledger: precision {_share(ledger['precision'])} (a caption picked at random: "
+                     f"{_share(ledger['base_rate'])}), recall {_share(ledger['recall'])} "
                      f"({ledger['hits']} of {ledger['blamed_views']} blamed view(s) truly corrupted; "
                      f"{ledger['corrupted_views']} corrupted view(s) at first wrong steps)")
     return "\n".join(lines)

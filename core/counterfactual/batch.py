@@ -4,7 +4,8 @@ Summary shares are over the *blamed* failures (failed rollouts that have a first
 With a `CaptionTruth` (the embedded world's ledger), blame is scored against the truly corrupted
 captions of each first wrong step: precision = blamed ∩ corrupted / blamed, recall = blamed ∩
 corrupted / corrupted (micro-averaged over views); ``precision_where_corrupted`` counts only the
-steps that show at least one corrupted caption (elsewhere no blame can be right).
+steps that show at least one corrupted caption (elsewhere no blame can be right); ``base_rate`` is
+the precision of blaming a caption at random (corrupted / all distinct captions at those steps).
 """
 
 from __future__ import annotations
@@ -121,6 +122,7 @@ def ledger_scores(blames: Sequence[EpisodeBlame]) -> dict[str, Any]:
     blamed_there = sum(len(b.blamed) for b in with_corruption)
     return {"blamed_views": blamed, "corrupted_views": corrupted, "hits": hits,
             "precision": hits / blamed if blamed else None, "recall": hits / corrupted if corrupted else None,
+            "base_rate": corrupted / views if (views := sum(len(b.context.view_keys()) for b in blames)) else None,
             "steps_with_corruption": len(with_corruption),
             "precision_where_corrupted": hits / blamed_there if blamed_there else None,
             "fixable_where_corrupted": sum(b.fixable for b in with_corruption),

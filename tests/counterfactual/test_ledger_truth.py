@@ -71,6 +71,8 @@ def test_blame_precision_and_recall_against_the_ledger(world):
     assert ledger["hits"] == hits
     assert ledger["corrupted_views"] == sum(len(c) for c in corrupted)
     assert ledger["precision"] == pytest.approx(hits / sum(len(k) for _, k in blamed))
+    views = sum(len(b.context.view_keys()) for b in report.blames)
+    assert ledger["base_rate"] == pytest.approx(sum(len(c) for c in corrupted) / views)
     if ledger["corrupted_views"]:
         assert ledger["recall"] == pytest.approx(hits / ledger["corrupted_views"])
     # a restore fix is only ever proposed where the ledger has a corruption
