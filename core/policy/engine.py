@@ -186,7 +186,15 @@ class DecisionEngine:
         return self._head_cache[1]
 
     def evaluate(self, prompt: str, answers: Sequence[str], greedy: bool = True) -> EngineResult:
-        """Sum log p(answer + EOS | prompt) for every answer, and the greedy text (if ``greedy``)."""
+        """Sum log p(answer + EOS | prompt) for every answer, and the greedy text (if ``greedy``).
+        If anything fails midway the cache is dropped, so it never disagrees with its ids."""
+        try:
+            return self._evaluate(prompt, answers, greedy)
+        except BaseException:
+            self.reset()
+            raise
+
+    def _evaluate(self, prompt: str, answers: Sequence[str], greedy: bool) -> EngineResult:
         if not answers:
             raise LangNavError("nothing to score: a decision needs at least one answer")
         unique = list(dict.fromkeys(answers))

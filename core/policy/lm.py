@@ -20,8 +20,8 @@ from core.prompting.template import STOP_ANSWER, Panorama
 from core.world.episodes import Episode
 
 DEFAULT_MODEL_COMMAND = (
-    "langnav world build --out WORLD && langnav train --data WORLD --out assets/default_model "
-    "--preset small --seed 0"
+    "langnav world build --out WORLD && langnav train --data WORLD --split train "
+    "--out assets/default_model --preset small --epochs 2.5 --seed 0 --max-minutes 15"
 )
 
 
