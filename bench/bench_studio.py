@@ -1,6 +1,6 @@
 """Studio benchmark (Playwright driving Debian's Chromium against a real `langnav studio` process).
 
-    .venv/bin/python bench/bench_studio.py [--data DIR] [--model DIR] [--home DIR] [--limit 40]
+    .venv/bin/python bench/bench_studio.py [--data DIR] [--model DIR] [--home DIR] [--limit N]
         [--reruns 20] [--port 7870] [--screenshots docs/images]
 
 Starts ``langnav studio`` as a subprocess (defaults: the embedded world and the shipped default
@@ -155,7 +155,7 @@ def main() -> int:
     parser.add_argument("--data", default=None, help="dataset directory (default: the embedded world)")
     parser.add_argument("--model", default=None, help="model directory (default: assets/default_model)")
     parser.add_argument("--home", type=Path, default=None, help="LANGNAV_HOME for the studio (default: a new temporary one)")
-    parser.add_argument("--limit", type=int, default=40, help="instructions evaluated on launch (default 40)")
+    parser.add_argument("--limit", type=int, default=None, help="instructions evaluated on launch (default: all, as a plain launch)")
     parser.add_argument("--reruns", type=int, default=20, help="re-run clicks measured (default 20)")
     parser.add_argument("--port", type=int, default=7870)
     parser.add_argument("--screenshots", type=Path, default=None, help="save screenshots of the main views here")

@@ -55,14 +55,14 @@ class CandidateCard:
     occlusion_delta: float | None = None
 
 
-def image_bytes(image: Any, size: tuple[int, int] = (320, 240)) -> bytes | None:
-    """A PIL image as JPEG bytes, downscaled to fit ``size`` (None passes through)."""
+def image_bytes(image: Any, size: tuple[int, int] = (240, 180)) -> bytes | None:
+    """A PIL image as JPEG bytes, downscaled to fit ``size`` (cards show 188x135 px; None passes through)."""
     if image is None:
         return None
     copy = image.convert("RGB")
     copy.thumbnail(size)
     buffer = io.BytesIO()
-    copy.save(buffer, format="JPEG", quality=85)
+    copy.save(buffer, format="JPEG", quality=75)
     return buffer.getvalue()
 
 
