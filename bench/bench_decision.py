@@ -12,6 +12,8 @@ shipped default model (assets/default_model). In one run it measures:
    * engine (`LMPolicy`, decode greedy): KV cache reused across steps, all options scored in
      one batched pass, greedy decoding along the options' trie — it returns *both* readings;
    p50/p95/mean in ms and the ratio naive/engine, plus whether both loops took the same actions;
+   and the same comparison along the teacher's path (every step of each instruction's
+   demonstration, ρ = 0), where episodes run their full length whatever the model chooses;
 2. **re-decision after an edit** at step ``--edit-step``: one caption of the current panorama,
    then one caption of step 1, changed, re-decided through the warm engine (vs a cold decision);
 3. **rollout throughput** (episodes/s, engine) in greedy and score modes, and the process's
@@ -145,6 +147,37 @@ def _timed(call):
     return time.perf_counter() - started
 
 
+def teacher_path(dataset, split, instructions, policy, naive):
+    """Latency of both loops on every step of the teacher's path (prompts up to the last step)."""
+    from core.training.demonstrations import demonstrations
+
+    records = list(demonstrations(dataset, split, rho=0.0, instructions=instructions))
+    naive_times, engine_times = [], []
+    options = ["Stop"]
+    for record in records:
+        ids = policy.tokenizer(record.prompt, return_tensors="pt")["input_ids"]
+        started = time.perf_counter()
+        import torch
+
+        with torch.inference_mode():
+            naive.model.generate(ids, max_new_tokens=100, do_sample=False, eos_token_id=policy.tokenizer.eos_token_id,
+                                 pad_token_id=policy.tokenizer.pad_token_id)
+        naive_times.append(time.perf_counter() - started)
+    policy.engine.reset()
+    for record in records:
+        answers = [line for line in record.prompt.rsplit("Step ", 1)[1].split("\n") if line and not line.startswith(("To your", "You chose"))]
+        started = time.perf_counter()
+        policy.engine.evaluate(record.prompt, answers[1:] + options)
+        engine_times.append(time.perf_counter() - started)
+    steps = statistics.fmean(r.step for r in records)
+    print(f"1b. along the teacher's path ({len(records)} steps, mean step {steps:.1f}, prompts up to "
+          f"{max(len(policy.engine.encode_prompt(r.prompt)) for r in records)} tokens)")
+    naive_stats, engine_stats = percentiles(naive_times), percentiles(engine_times)
+    show("naive LangNav loop", naive_stats)
+    show("engine (both readings)", engine_stats)
+    print(f"  ratio naive/engine: p50 {naive_stats['p50'] / engine_stats['p50']:.1f}x, mean {naive_stats['mean'] / engine_stats['mean']:.1f}x")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=None)
@@ -186,6 +219,8 @@ def main() -> int:
     print(f"  ratio naive/engine: p50 {naive_stats['p50'] / engine_stats['p50']:.1f}x, mean "
           f"{naive_stats['mean'] / engine_stats['mean']:.1f}x; identical trajectories {same}/{len(instructions)}")
     print(f"  wall: naive {naive_wall:.1f} s, engine {engine_wall:.1f} s")
+
+    teacher_path(dataset, args.split, instructions, policy, naive)
 
     current, first, cold, computed = edit_benchmark(dataset, policy, instructions, args.edit_step)
     print(f"2. re-decision after an edit at step {args.edit_step} ({len(current)} episodes long enough)")

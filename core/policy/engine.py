@@ -8,9 +8,9 @@ Reuse, all exact (the same token ids go through the same model; only work is ski
   an episode the prompt only grows, so each step computes just its new tokens; a re-decision
   after a caption edit at step t recomputes from the first changed token.
 * **candidates in one batched pass**: the options' continuations (answer tokens + end of
-  sequence) form a token trie; all trie nodes go through the model in one forward pass over the
-  cached prompt, each attending to the prompt and its own ancestors only (a tree attention
-  mask with explicit positions), so shared answer prefixes are computed once.
+  sequence) form a token trie; the prompt's new tokens and all trie nodes go through the model
+  in *one* forward pass, each node attending to the prompt and its own ancestors only (a tree
+  attention mask with explicit positions), so shared answer prefixes are computed once.
 * **greedy decoding mostly for free**: greedy decoding follows the argmax; while the argmax stays
   on the trie, its logits are already known. Only when it leaves every option (an unmatched
   answer) does the engine decode token by token, from the cache.
@@ -138,9 +138,9 @@ class DecisionEngine:
         if cached > length:
             self._cache.crop(-(cached - length))
 
-    def _prefill(self, ids: list[int]) -> int:
-        """Make the cache hold ``ids`` and ``_last_logits`` the next-token logits after them.
-        Returns how many tokens had to be computed."""
+    def _reuse(self, ids: list[int]) -> int:
+        """Crop the cache to the longest prefix it shares with ``ids`` (at most all but the last
+        token, whose logits are needed); returns that prefix length."""
         from transformers import DynamicCache
 
         common = 0
@@ -152,11 +152,8 @@ class DecisionEngine:
         if self._cache is None or keep == 0:
             self._cache, keep = DynamicCache(config=self.model.config), 0
         self._crop(keep)
-        with self.torch.inference_mode():
-            out = self._forward(ids[keep:], logits_to_keep=1)
-        self._last_logits = out.logits[0, -1].float()
-        self._ids = list(ids)
-        return len(ids) - keep
+        self._ids = list(ids[:keep])
+        return keep
 
     def reset(self) -> None:
         """Forget the cached prompt (frees its memory)."""
@@ -201,39 +198,46 @@ class DecisionEngine:
         continuations = [self.answer_ids(a) for a in unique]
         reserve = max(max(len(c) for c in continuations), self.max_new_tokens if greedy else 0)
         ids, dropped = self.fit(prompt, self.encode_prompt(prompt), reserve)
-        computed = self._prefill(ids)
+        keep = self._reuse(ids)
         trie = _Trie()
         for c in continuations:
             trie.add(c)
-        node_logp = self._score_trie(trie, len(ids))
+        node_logp = self._score_trie(trie, ids, keep)
+        computed = len(ids) - keep
         sums = {a: (sum(node_logp[n] for n in path), len(path)) for a, path in zip(unique, trie.paths)}
         text = self._greedy(trie, len(ids)) if greedy else ""
         self.last_result = EngineResult([sums[a] for a in answers], text, len(ids), dropped, computed)
         return self.last_result
 
-    def _score_trie(self, trie: _Trie, length: int) -> list[float]:
-        """log p of every trie node's token given the prompt and its ancestors; leaves the cache
-        holding the prompt only. Also stores ``_node_logits`` for greedy decoding."""
+    def _score_trie(self, trie: _Trie, ids: list[int], keep: int) -> list[float]:
+        """One forward pass over the prompt's uncached tokens ``ids[keep:]`` followed by the trie's
+        inner nodes: prompt tokens attend causally, each node to the whole prompt and its own
+        ancestors (positions = prompt length + depth − 1). Returns log p of every node's token;
+        leaves the cache holding exactly ``ids`` and stores the logits greedy decoding needs."""
         torch = self.torch
         inner = [i for i, kids in enumerate(trie.children) if kids]  # nodes whose next-token logits we need
         row = {node: r for r, node in enumerate(inner)}
-        self._node_logits, self._node_row = None, row
-        if inner:
-            n = len(inner)
-            dtype = next(self.model.parameters()).dtype
-            mask = torch.full((n, length + n), torch.finfo(dtype).min, dtype=dtype)
-            mask[:, :length] = 0.0
-            for r, node in enumerate(inner):
-                ancestor = node
-                while ancestor >= 0:
-                    mask[r, length + row[ancestor]] = 0.0
-                    ancestor = trie.parents[ancestor]
-            positions = torch.tensor([[length + trie.depths[node] - 1 for node in inner]])
-            with torch.inference_mode():
-                out = self._forward([trie.tokens[node] for node in inner], attention_mask=mask[None, None],
-                                    position_ids=positions)
-            self._crop(length)
-            self._node_logits = torch.log_softmax(out.logits[0].float(), dim=-1)  # (n, vocab)
+        length, new, n = len(ids), len(ids) - keep, len(inner)
+        dtype = next(self.model.parameters()).dtype
+        low = torch.finfo(dtype).min
+        mask = torch.full((new + n, length + n), low, dtype=dtype)  # (queries, keys)
+        mask[:, :keep] = 0.0
+        mask[:new, keep:length] = torch.triu(torch.full((new, new), low, dtype=dtype), diagonal=1)
+        mask[new:, keep:length] = 0.0
+        for r, node in enumerate(inner):
+            ancestor = node
+            while ancestor >= 0:
+                mask[new + r, length + row[ancestor]] = 0.0
+                ancestor = trie.parents[ancestor]
+        positions = list(range(keep, length)) + [length + trie.depths[node] - 1 for node in inner]
+        with torch.inference_mode():
+            out = self._forward(ids[keep:] + [trie.tokens[node] for node in inner], attention_mask=mask[None, None],
+                                position_ids=torch.tensor([positions]), logits_to_keep=n + 1)
+        self._crop(length)
+        self._ids = list(ids)
+        logits = out.logits[0].float()  # (n + 1, vocab): the last prompt token, then the nodes
+        self._last_logits = logits[0]
+        self._node_logits, self._node_row = torch.log_softmax(logits[1:], dim=-1), row
         first = torch.log_softmax(self._last_logits, dim=-1)
         logps = []
         for node, token in enumerate(trie.tokens):
@@ -265,7 +269,7 @@ class DecisionEngine:
 
     def _step_logits(self, generated: list[int], length: int) -> Any:
         """Next-token logits after prompt + ``generated`` (cache grows past the prompt; it is
-        cropped back lazily by the next `_prefill`, and ``_ids`` tracks what it holds)."""
+        cropped back lazily by the next evaluation, and ``_ids`` tracks what it holds)."""
         cached = self._cache.get_seq_length()
         done = cached - length  # generated tokens already in the cache
         if done < 0 or self._ids[length:cached] != generated[:done]:
