@@ -262,6 +262,7 @@ def _wire_navigation(studio: Studio, session: gr.State, r: dict[str, Any], scree
         state.require_episode()
         return gr.Timer(active=True)
 
+    @shown_as_gr_error
     def do_tick(state: Session):
         if state.instr_id is None:
             return [state, gr.Timer(active=False)] + render(state)
