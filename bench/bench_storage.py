@@ -14,6 +14,8 @@ Usage::
 
     .venv/bin/python bench/bench_storage.py [--data DIR] [--edits 1000000] [--records 100000]
         [--url sqlite:///…  (default: a fresh SQLite file in a temp dir)] [--json]
+        [--keep]  (keep the temp dir: the database and the export)
+        [--only export --url URL]  (export only, from a database an earlier --keep run built)
 
 Needs the real R2R data (``--data`` or ``$LANGNAV_R2R_DIR``, default ``../shared/data/r2r``).
 Bulk rows go in through SQLAlchemy Core ``executemany`` (the write path for interactive edits,
@@ -26,6 +28,7 @@ import argparse
 import json
 import os
 import random
+import shutil
 import statistics
 import sys
 import tempfile
@@ -191,6 +194,42 @@ def sqlite_size(db) -> int | None:
     return os.path.getsize(db.engine.url.database)
 
 
+def measure_export(db, out: Path, records: int) -> dict[str, Any]:
+    """Export the ``bench-export`` set into ``out``: wall and CPU seconds of records.jsonl alone
+    (taken when the last record is handed to the writer) and of the whole export."""
+    marks: dict[str, float] = {}
+    start, cpu_start = time.perf_counter(), time.process_time()
+
+    def mark(n: int) -> None:
+        if n == records:
+            marks["records"] = time.perf_counter() - start
+            marks["records_cpu"] = time.process_time() - cpu_start
+
+    manifest = export_set(db, "bench-export", out, progress=mark)
+    whole, whole_cpu = time.perf_counter() - start, time.process_time() - cpu_start
+    return {"records": manifest["counts"]["records"], "records_jsonl_s": round(marks.get("records", whole), 2),
+            "records_jsonl_cpu_s": round(marks.get("records_cpu", whole_cpu), 2), "whole_export_cpu_s": round(whole_cpu, 2),
+            "records_jsonl_bytes": manifest["files"]["records.jsonl"]["bytes"], "whole_export_s": round(whole, 2),
+            "train_examples": manifest["counts"]["train_examples"], "caption_files": manifest["counts"]["caption_files"],
+            "load_average_1min": round(os.getloadavg()[0], 2)}
+
+
+def export_only(url: str, records: int, as_json: bool) -> int:
+    """``--only export``: re-measure the export on an existing benchmark database."""
+    db = open_database(url)
+    out = Path(tempfile.mkdtemp(prefix="langnav-bench-export-"))
+    try:
+        result = measure_export(db, out / "export", records)
+    finally:
+        db.close()
+        shutil.rmtree(out)
+    print(json.dumps(result, indent=1) if as_json else
+          f"export of {result['records']:,} records: records.jsonl in {result['records_jsonl_s']:.2f} s wall / "
+          f"{result['records_jsonl_cpu_s']:.2f} s CPU; whole export {result['whole_export_s']:.2f} s wall / "
+          f"{result['whole_export_cpu_s']:.2f} s CPU (load average {result['load_average_1min']})")
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--data", default=os.environ.get("LANGNAV_R2R_DIR") or str(REPO.parent / "shared" / "data" / "r2r"))
@@ -199,7 +238,14 @@ def main() -> int:
     parser.add_argument("--repeats", type=int, default=200, help="samples per query")
     parser.add_argument("--url", default=None, help="database URL (default: a new SQLite file in a temp dir)")
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--keep", action="store_true", help="keep the temp dir (database and export) and print its path")
+    parser.add_argument("--only", choices=("export",), help="measure only this part, on the database at --url")
     args = parser.parse_args()
+    if args.only:
+        if not args.url:
+            print("error: --only export needs --url of a database built by an earlier run (--keep)", file=sys.stderr)
+            return 2
+        return export_only(args.url, args.records, args.json)
     if not (Path(args.data) / "connectivity").is_dir():
         print(f"error: R2R data not found at {args.data} (pass --data or set LANGNAV_R2R_DIR)", file=sys.stderr)
         return 2
@@ -220,25 +266,12 @@ def main() -> int:
                   "items": session.scalar(select(func.count()).select_from(CorrectionItemRow)),
                   "record_groups": len(groups)}
     latencies = timed("queries", lambda: query_latencies(db, runs, rng, args.repeats), log)
-    marks: dict[str, float] = {}
-    start, cpu_start = time.perf_counter(), time.process_time()
-
-    def mark(n: int) -> None:
-        if n == args.records:
-            marks["records"] = time.perf_counter() - start
-            marks["records_cpu"] = time.process_time() - cpu_start
-
-    manifest = export_set(db, "bench-export", work / "export", progress=mark)
-    whole, whole_cpu = time.perf_counter() - start, time.process_time() - cpu_start
+    export = measure_export(db, work / "export", args.records)
     result = {
         "edits": counts["edits"], "decisions": counts["decisions"], "correction_items": counts["items"],
         "db_bytes_total": sqlite_size(db), "edit_bytes_per_million": round((size_after - size_before) * 1e6 / args.edits),
         "queries": latencies,
-        "load_average_1min": round(os.getloadavg()[0], 2), "cpus": os.cpu_count(),
-        "export": {"records": manifest["counts"]["records"], "records_jsonl_s": round(marks.get("records", whole), 2),
-                   "records_jsonl_cpu_s": round(marks.get("records_cpu", whole_cpu), 2), "whole_export_cpu_s": round(whole_cpu, 2),
-                   "records_jsonl_bytes": manifest["files"]["records.jsonl"]["bytes"], "whole_export_s": round(whole, 2),
-                   "train_examples": manifest["counts"]["train_examples"], "caption_files": manifest["counts"]["caption_files"]},
+        "load_average_1min": round(os.getloadavg()[0], 2), "cpus": os.cpu_count(), "export": export,
         "timings_s": log, "database": db.dialect,
     }
     if args.json:
@@ -255,6 +288,10 @@ def main() -> int:
         print(f"machine: {result['cpus']} CPUs, 1-min load average at the end {result['load_average_1min']}")
         print("timings: " + ", ".join(f"{k} {v:.1f} s" for k, v in log.items()))
     db.close()
+    if args.keep:
+        print(f"kept: {work} (re-measure with --only export --url sqlite:///{work / 'bench.db'})", file=sys.stderr)
+    else:
+        shutil.rmtree(work)
     return 0
 
 

@@ -90,3 +90,35 @@ def decision_counterfactuals(db: Database, decision_id: int) -> list[Counterfact
     """Counterfactual results of one stored decision, oldest first."""
     with db.read() as session:
         return counterfactuals_of(session, [decision_id]).get(decision_id, [])
+
+
+@dataclass(frozen=True)
+class CounterfactualOutcome:
+    """What an export reads of a counterfactual result: its edit set and outcome (no details)."""
+
+    edit_ids: frozenset[int]
+    choice: int | None
+    probabilities: list[float] | None
+    flipped: bool
+    trajectory: list[Any] | None
+    metrics: dict[str, Any] | None
+
+
+def outcomes_of(session: Session, decision_ids: Iterable[int]) -> dict[int, list[CounterfactualOutcome]]:
+    """Counterfactual outcomes per decision id, oldest first (results without edits left out:
+    they cover no edit set). One joined query per 5,000 decisions."""
+    ids = list(decision_ids)
+    cf, links = CounterfactualRow.__table__.c, CounterfactualEditRow.__table__.c
+    rows: dict[int, tuple[Any, set[int]]] = {}
+    for start in range(0, len(ids), _CHUNK):
+        query = (select(cf.id, cf.decision_id, cf.choice, cf.probabilities, cf.flipped, cf.trajectory, cf.metrics, links.edit_id)
+                 .join(CounterfactualEditRow.__table__, links.counterfactual_id == cf.id)
+                 .where(cf.decision_id.in_(ids[start:start + _CHUNK])))
+        for row in session.connection().execute(query):
+            rows.setdefault(row.id, (row, set()))[1].add(row.edit_id)
+    result: dict[int, list[CounterfactualOutcome]] = {}
+    for cf_id in sorted(rows):
+        r, edits = rows[cf_id]
+        result.setdefault(r.decision_id, []).append(
+            CounterfactualOutcome(frozenset(edits), r.choice, r.probabilities, r.flipped, r.trajectory, r.metrics))
+    return result

@@ -77,12 +77,13 @@ def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool 
     out = _prepare(out, overwrite)
     reviews = ["accepted", "pending"] if include_pending else ["accepted"]
     counts: dict[str, Counter] = {"edit_type": Counter(), "status": Counter(), "review": Counter(), "split": Counter()}
-    revisions: dict[str, set] = {"template": set(), "captioner": set(), "model": set()}
+    revisions: dict[str, set] = {"template": set(), "captioner": set()}
+    models: dict[tuple, str] = {}
     with db.read() as session:
         groups = load_groups(session, set_name_checked(session, set_name), ["submitted"], reviews)
         builder = RecordBuilder(session, _dataset_opener(data), db.instance_id, options)
         overrides: dict[ViewKey, str] = {}
-        dataset_ids = {item["dataset_id"] for g in groups for item in g.items}
+        dataset_ids = {i for g in groups for i in g.dataset_ids}
         if len(dataset_ids) > 1:
             raise ExportError(f"correction set {set_name!r} mixes edits of {len(dataset_ids)} datasets; export one dataset per set")
 
@@ -93,7 +94,9 @@ def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool 
                 revisions["template"].add(record["template_revision"])
                 revisions["captioner"].add(record["captioner_revision"])
                 if record["model"]:
-                    revisions["model"].add(json.dumps(record["model"], sort_keys=True))
+                    key = tuple(record["model"].items())
+                    if key not in models:
+                        models[key] = json.dumps(record["model"], sort_keys=True)
                 for item in record["edits"]:
                     if item["scope"] == "correction":
                         overrides[(item["scan"], item["viewpoint"], item["view"])] = item["new_text"]
@@ -117,7 +120,7 @@ def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool 
         "versions": {"storage_schema": head_revision(), "record_schema": SCHEMA_VERSION, "python": platform.python_version(),
                      "template_revisions": sorted(revisions["template"] - {None}),
                      "captioner_revisions": sorted(revisions["captioner"] - {None}),
-                     "models": [json.loads(m) for m in sorted(revisions["model"])]},
+                     "models": [json.loads(m) for m in sorted(set(models.values()))]},
     }
     _atomic(confined(out, "manifest.json"),
             lambda path: path.write_text(json.dumps(manifest, indent=1, ensure_ascii=False) + "\n", encoding="utf-8"))

@@ -4,8 +4,9 @@ Items of a correction set are grouped by (decision, edit type): a caption fix (s
 ``correction``) or a counterfactual probe (scope ``probe``); an edit made without a decision
 forms a record of its own with the decision fields null. Every record carries what retraining or
 a captioner fix needs without the database: the instruction, the candidates with original and
-edited captions, the prompt before and after the edits (rebuilt with core's templater: a caption
-fix changes the view everywhere, history included; a probe only this decision's panorama), the
+edited captions, the prompt before and after the edits (rebuilt from the stored candidates by
+`storage.histories`, once per episode: a caption fix changes the view everywhere, history
+included; a probe only this decision's panorama), the
 probabilities and choice before and after (the latest counterfactual result whose edit set
 covers the record's edits), the teacher's action, the edits with their status and review, and
 the provenance (model, template, captioner revisions). Nested values are typed uniformly (e.g.
@@ -17,32 +18,31 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator, Mapping
+from typing import Any, Callable, Iterator
 
+import orjson
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from core.errors import DataError
-from core.prompting.template import Panorama, PromptHistory, PromptOptions, answer_text, build_panorama
-from core.world.captions import ViewCaption, ViewKey
+from core.prompting.template import PromptOptions
 from core.world.dataset import Dataset
 from core.world.episodes import parse_episodes, parse_instr_id
 from core.world.graph import read_json
-from core.world.simulator import Candidate
-from storage.counterfactuals import counterfactuals_of
+from storage.counterfactuals import outcomes_of
+from storage.histories import EpisodeHistory, answer_of
 from storage.replay import prompt_hash, replay
 from storage.schema import (
     CaptionEditRow, CorrectionItemRow, CorrectionSetRow, DatasetRow, EpisodeResultRow, ModelRow, RunRow, StepDecisionRow,
 )
 
-try:  # optional speed-up, see _dumps
-    import orjson
-except ImportError:  # pragma: no cover
-    orjson = None
-
 SCHEMA_VERSION = 1
 EDIT_TYPES = {"correction": "caption_fix", "probe": "counterfactual_probe"}
 _CHUNK = 5000
+_WRITE_BUFFER = 1 << 22
+#: a record's ``edits`` entry: the edit event's columns (13), then its item's (``updated_at`` is the item's)
+_EDIT_KEYS = ("id", "origin", "parent_id", "scan", "viewpoint", "view", "scope", "action", "old_text", "new_text", "author",
+              "reason", "created_at", "status", "review", "reviewer", "notes", "updated_at")
 
 
 @dataclass
@@ -51,29 +51,31 @@ class RecordGroup:
 
     decision_id: int | None
     scope: str
+    dataset_id: int
     items: list[dict[str, Any]] = field(default_factory=list)
+    dataset_ids: set[int] = field(default_factory=set)
 
 
 def load_groups(session: Session, set_name: str, statuses: list[str], reviews: list[str]) -> list[RecordGroup]:
     """Items of a set passing the filters, grouped into records, in order of first edit."""
     edits, items, sets = CaptionEditRow.__table__.c, CorrectionItemRow.__table__.c, CorrectionSetRow.__table__.c
-    query = (select(*edits, items.status, items.review, items.reviewer, items.notes, items.updated_at.label("item_updated_at"))
+    columns = [edits[k] for k in _EDIT_KEYS[:13]] + [items[k] for k in _EDIT_KEYS[13:]] + [edits.dataset_id, edits.decision_id]
+    query = (select(*columns)
              .join(CorrectionItemRow.__table__, items.edit_id == edits.id).join(CorrectionSetRow.__table__, items.set_id == sets.id)
              .where(sets.name == set_name, items.status.in_(statuses), items.review.in_(reviews)).order_by(edits.id))
     groups: dict[tuple[Any, ...], RecordGroup] = {}
     for row in session.connection().execute(query):
-        key = (row.decision_id, row.scope) if row.decision_id is not None else ("edit", row.id)
-        group = groups.setdefault(key, RecordGroup(row.decision_id, row.scope))
-        group.items.append(_edit_entry(row))
+        *values, dataset_id, decision_id = row
+        entry = dict(zip(_EDIT_KEYS, values))
+        entry["created_at"] = entry["created_at"].isoformat()
+        entry["updated_at"] = entry["updated_at"].isoformat()
+        key = (decision_id, entry["scope"]) if decision_id is not None else ("edit", entry["id"])
+        group = groups.get(key)
+        if group is None:
+            group = groups[key] = RecordGroup(decision_id, entry["scope"], dataset_id)
+        group.items.append(entry)
+        group.dataset_ids.add(dataset_id)
     return list(groups.values())
-
-
-def _edit_entry(row: Any) -> dict[str, Any]:
-    return {"id": row.id, "origin": row.origin, "parent_id": row.parent_id, "scan": row.scan, "viewpoint": row.viewpoint,
-            "view": row.view, "scope": row.scope, "action": row.action, "old_text": row.old_text, "new_text": row.new_text,
-            "author": row.author, "reason": row.reason, "created_at": row.created_at.isoformat(), "status": row.status,
-            "review": row.review, "reviewer": row.reviewer, "notes": row.notes, "updated_at": row.item_updated_at.isoformat(),
-            "dataset_id": row.dataset_id}
 
 
 def _chunks(values: list[int]) -> Iterator[list[int]]:
@@ -89,47 +91,6 @@ _EPISODE_COLUMNS = (EpisodeResultRow.id, EpisodeResultRow.run_id, EpisodeResultR
                     EpisodeResultRow.spl, EpisodeResultRow.tl, EpisodeResultRow.ndtw, EpisodeResultRow.sdtw,
                     EpisodeResultRow.first_wrong_step, EpisodeResultRow.n_steps)
 _EPISODES_PER_CHUNK = 1000
-
-
-def stored_panorama(step: Any, scan: str, overrides: Mapping[ViewKey, str], options: PromptOptions) -> Panorama:
-    """The panorama of a stored step rebuilt by core's templater from the stored candidates,
-    with ``overrides`` replacing captions (no caption files needed; object details off)."""
-    candidates = [Candidate(i, c["viewpoint"], c["view"], 0.0, 0.0, 0.0,
-                            ViewCaption(overrides.get((scan, step.viewpoint, c["view"]), c["caption"])))
-                  for i, c in enumerate(step.candidates)]
-    return build_panorama(step.view, candidates, options)
-
-
-@dataclass
-class EpisodeHistory:
-    """The base-caption prompts of one stored episode, step by step (from the stored steps)."""
-
-    instruction: str
-    steps: list[Any]
-    panoramas: list[Panorama]
-    finished: list[str]
-
-    @classmethod
-    def build(cls, instruction: str, scan: str, steps: list[Any], options: PromptOptions) -> "EpisodeHistory":
-        history = PromptHistory(instruction)
-        panoramas = []
-        for step in steps:
-            panorama = stored_panorama(step, scan, {}, options)
-            panoramas.append(panorama)
-            history.commit(panorama, answer_text(panorama, step.choice))
-        return cls(instruction, steps, panoramas, history.finished)
-
-    def prompt(self, step: int, panorama: Panorama | None = None) -> str:
-        """The prompt of 1-based ``step`` (with another panorama for that step, if given)."""
-        return PromptHistory(self.instruction, self.finished[: step - 1]).prompt(panorama or self.panoramas[step - 1])
-
-    def prompt_with(self, step: int, scan: str, overrides: Mapping[ViewKey, str], options: PromptOptions) -> str:
-        """The prompt of ``step`` with ``overrides`` applied everywhere (history answers included)."""
-        history = PromptHistory(self.instruction)
-        for stored in self.steps[: step - 1]:
-            panorama = stored_panorama(stored, scan, overrides, options)
-            history.commit(panorama, answer_text(panorama, stored.choice))
-        return history.prompt(stored_panorama(self.steps[step - 1], scan, overrides, options))
 
 
 class RecordBuilder:
@@ -148,11 +109,21 @@ class RecordBuilder:
         self._details: dict[int, str] = {}
 
     def _run_part(self, run: RunRow) -> dict[str, Any]:
+        """The record's ``run`` object (one per run, shared by its records: never mutated)."""
         if run.id not in self._runs:
             self._runs[run.id] = {"id": run.id, "split": run.split, "decode": run.decode, "created_at": run.created_at.isoformat(),
                                   "config_json": json.dumps(run.config, sort_keys=True),
                                   "metrics_json": json.dumps(run.metrics, sort_keys=True)}
-        return dict(self._runs[run.id])
+        return self._runs[run.id]
+
+    def _context(self, episode: Any, run: RunRow, model: ModelRow) -> tuple:
+        """What every record of one episode shares: (episode, run, its ``episode``/``run``/``model`` objects)."""
+        return (episode, run, {
+            "episode": {"trajectory": _points(episode.trajectory), "ne": episode.ne, "success": episode.success,
+                        "oracle_success": episode.oracle_success, "spl": episode.spl, "tl": episode.tl, "ndtw": episode.ndtw,
+                        "sdtw": episode.sdtw, "first_wrong_step": episode.first_wrong_step, "n_steps": episode.n_steps},
+            "run": self._run_part(run),
+            "model": {"name": model.name, "path": model.path, "adapter": model.adapter, "revision": model.revision}})
 
     def dataset(self, dataset_id: int) -> tuple[DatasetRow, Dataset]:
         if dataset_id not in self._datasets:
@@ -190,13 +161,13 @@ class RecordBuilder:
                                             .order_by(StepDecisionRow.episode_id, StepDecisionRow.step)):
                 steps.setdefault(row.episode_id, []).append(row)
             decision_ids = [g.decision_id for e in chunk for g in by_episode[e]]
-            counterfactuals = counterfactuals_of(self.session, decision_ids)
-            self._details = {i: _dumps(d, sort_keys=True) for i, d in connection.execute(
+            counterfactuals = outcomes_of(self.session, decision_ids)
+            self._details = {i: orjson.dumps(d, option=orjson.OPT_SORT_KEYS).decode() for i, d in connection.execute(
                 select(StepDecisionRow.id, StepDecisionRow.details).where(StepDecisionRow.id.in_(decision_ids)))}
             for episode_id in chunk:
                 episode = episodes[episode_id]
                 run = runs[episode.run_id]
-                context = (episode, run, models[run.model_id])
+                context = self._context(episode, run, models[run.model_id])
                 history = None
                 ordered = sorted(by_episode[episode_id], key=lambda g: (where[g.decision_id][1], g.scope))
                 last = where[ordered[-1].decision_id][1]
@@ -217,7 +188,7 @@ class RecordBuilder:
 
     def _history(self, group: RecordGroup, episode: Any, run: RunRow, steps: list[Any], last: int) -> EpisodeHistory:
         """The episode's prompts up to step ``last`` (the latest step any of its records needs)."""
-        _, dataset = self.dataset(group.items[0]["dataset_id"])
+        _, dataset = self.dataset(group.dataset_id)
         instruction = self.instruction(dataset, run.dataset_id, run.split, episode.instr_id)
         steps = steps[:last]
         if [s.step for s in steps] != list(range(1, last + 1)):
@@ -244,8 +215,7 @@ class RecordBuilder:
                cfs: list[Any]) -> dict[str, Any]:
         items = group.items
         first = items[0]
-        row, _ = self.dataset(first["dataset_id"])
-        edits = [{k: v for k, v in item.items() if k != "dataset_id"} for item in items]
+        row, _ = self.dataset(group.dataset_id)
         reviews = {i["review"] for i in items}
         record: dict[str, Any] = {
             "schema_version": SCHEMA_VERSION, "record_id": f"{self.source}:{set_name}:{first['id']}",
@@ -253,7 +223,7 @@ class RecordBuilder:
             "status": "submitted" if all(i["status"] == "submitted" for i in items) else "draft",
             "review": reviews.pop() if len(reviews) == 1 else "pending",
             "author": first["author"], "authors": sorted({i["author"] for i in items}),
-            "created_at": first["created_at"], "updated_at": max(i["updated_at"] for i in items), "edits": edits,
+            "created_at": first["created_at"], "updated_at": max(i["updated_at"] for i in items), "edits": items,
             "dataset": {"path": row.path, "kind": row.kind, "fingerprint": row.fingerprint},
             "captioner_revision": row.captions_fingerprint,
         }
@@ -264,17 +234,17 @@ class RecordBuilder:
         return record
 
     def _decision_part(self, group: RecordGroup, context: tuple, history: EpisodeHistory, cfs: list[Any]) -> dict[str, Any]:
-        episode, run, model = context
-        number = next(s.step for s in history.steps if getattr(s, "id", None) == group.decision_id)
+        episode, run, shared = context
+        number = history.numbers[group.decision_id]
         decision = history.steps[number - 1]
         scan = episode.scan
         latest = {(i["scan"], i["viewpoint"], i["view"]): i["new_text"] for i in group.items}
-        after_panorama = stored_panorama(decision, scan, latest, self.options)
+        after_panorama, after_captions = history.with_edits(number, latest)
         prompt_before = history.prompt(number)
-        if group.scope == "probe" or not _touches_history(history.steps[: number - 1], scan, latest):
+        if group.scope == "probe" or not history.touches_history(number, latest):
             prompt_after = history.prompt(number, after_panorama)
         else:
-            prompt_after = history.prompt_with(number, scan, latest, self.options)
+            prompt_after = history.prompt_with(number, latest)
         edited = {k[2] for k in latest if k[:2] == (scan, decision.viewpoint)}
         after = _after(cfs, {i["id"] for i in group.items})
         teacher = decision.teacher_choice
@@ -282,7 +252,7 @@ class RecordBuilder:
             "split": run.split, "instr_id": episode.instr_id, "step": number, "view": decision.view,
             "instruction": history.instruction,
             "candidates": [{"index": i, "viewpoint": c["viewpoint"], "view": c["view"], "direction": c["direction"],
-                            "original_caption": c["caption"], "edited_caption": after_panorama.candidates[i].answer,
+                            "original_caption": c["caption"], "edited_caption": after_captions[i],
                             "edited": c["view"] in edited} for i, c in enumerate(decision.candidates)],
             "prompt_before": prompt_before, "prompt_after": prompt_after, "prompt_hash": decision.prompt_hash,
             "prompt_before_matches_run": prompt_hash(prompt_before) == decision.prompt_hash,
@@ -292,14 +262,10 @@ class RecordBuilder:
             "flipped": after.flipped if after else None,
             "rerollout": _rerollout(after),
             "teacher_action": {"choice": teacher, "viewpoint": None if teacher is None else decision.candidates[teacher]["viewpoint"],
-                               "answer": answer_text(after_panorama, teacher)},
-            "episode": {"trajectory": _points(episode.trajectory), "ne": episode.ne, "success": episode.success,
-                        "oracle_success": episode.oracle_success, "spl": episode.spl, "tl": episode.tl, "ndtw": episode.ndtw,
-                        "sdtw": episode.sdtw, "first_wrong_step": episode.first_wrong_step, "n_steps": episode.n_steps},
+                               "answer": answer_of(after_captions, teacher)},
+            "episode": shared["episode"],
             "decision": {"id": decision.id, "details_json": self._details.get(decision.id, "{}")},
-            "run": self._run_part(run),
-            "model": {"name": model.name, "path": model.path, "adapter": model.adapter, "revision": model.revision},
-            "template_revision": run.template_revision,
+            "run": shared["run"], "model": shared["model"], "template_revision": run.template_revision,
         }
 
 
@@ -331,12 +297,8 @@ def choices_of(dataset: Dataset, episode: Any) -> list[int | None]:
     return choices
 
 
-def _touches_history(steps: list[Any], scan: str, keys: Mapping[ViewKey, str]) -> bool:
-    return any((scan, s.viewpoint, c["view"]) in keys for s in steps for c in s.candidates)
-
-
 def _after(cfs: list[Any], edit_ids: set[int]) -> Any:
-    covering = [cf for cf in cfs if edit_ids <= set(cf.edit_ids)]
+    covering = [cf for cf in cfs if edit_ids <= cf.edit_ids]
     return covering[-1] if covering else None
 
 
@@ -360,19 +322,12 @@ def _empty_decision() -> dict[str, Any]:
     return {"candidates": [], **{k: None for k in keys}}
 
 
-def _dumps(value: Any, sort_keys: bool = False) -> str:
-    """JSON text (orjson when installed: same output for our values, several times faster;
-    unicode verbatim either way; non-finite floats become null rather than invalid JSON)."""
-    if orjson is not None:
-        return orjson.dumps(value, option=orjson.OPT_SORT_KEYS if sort_keys else 0).decode("utf-8")
-    return json.dumps(value, ensure_ascii=False, sort_keys=sort_keys)
-
-
 def write_jsonl(path: Path, records: Iterator[dict[str, Any]]) -> int:
-    """Write records one per line (UTF-8, unicode kept verbatim); returns how many."""
+    """Write records one per line (compact JSON by orjson, UTF-8, unicode kept verbatim,
+    non-finite floats as null); returns how many."""
     count = 0
-    with open(path, "w", encoding="utf-8") as handle:
+    with open(path, "wb", buffering=_WRITE_BUFFER) as handle:
         for record in records:
-            handle.write(_dumps(record) + "\n")
+            handle.write(orjson.dumps(record, option=orjson.OPT_APPEND_NEWLINE))
             count += 1
     return count

@@ -1,0 +1,124 @@
+"""The prompts of a stored episode, rebuilt once per episode and reused by every record.
+
+An export writes, per corrected decision, the prompt before and after the edits (LANGNAV_FORMAT
+§6). Both come from one `EpisodeHistory` per episode, built from the stored candidates: the
+base panorama of each step and the finished steps once; a prompt with edited captions re-renders
+only the panoramas that show an edited view (every other step's text is the base text by
+construction). Panoramas are rendered at the text level by `step_panorama` (core's direction
+phrases and view descriptions, core's `Panorama` and `PromptHistory` for the text), which is
+several times cheaper than building core's full candidate objects per record;
+``tests/storage/test_histories.py`` checks it against `core.prompting.build_panorama`, and every
+record's ``prompt_before_matches_run`` checks the result against the run's own prompt hash.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any, Callable, Mapping, Sequence
+
+from core.prompting.directions import direction_phrase
+from core.prompting.template import STOP_ANSWER, Panorama, PromptHistory, PromptOptions, describe_view
+from core.world.captions import ViewCaption, ViewKey
+
+
+@lru_cache(maxsize=None)
+def _phrase(current_view: int, view: int) -> str:
+    return direction_phrase(current_view, view)
+
+
+@lru_cache(maxsize=8)
+def describer(options: PromptOptions) -> Callable[[str], str]:
+    """core's `describe_view` of a caption without detected objects, memoised per caption."""
+    return lru_cache(maxsize=1 << 16)(lambda caption: describe_view(ViewCaption(caption), options))
+
+
+def step_panorama(current_view: int, views: Sequence[int], captions: Sequence[str], options: PromptOptions) -> Panorama:
+    """The panorama text of one step as core's `build_panorama` writes it for candidates with
+    these views and global captions (no detected objects), as a `Panorama` whose ``groups``
+    are filled and whose ``candidates`` are left empty (answers are the captions themselves):
+    candidates grouped under their direction phrase in candidate order, a description repeated
+    within a group written once."""
+    groups: dict[str, list[str]] = {}
+    describe = describer(options)
+    for view, caption in zip(views, captions):
+        members = groups.setdefault(_phrase(current_view, view), [])
+        description = describe(caption)
+        if description not in members:
+            members.append(description)
+    return Panorama(current_view, (), tuple((phrase, tuple(members)) for phrase, members in groups.items()))
+
+
+def answer_of(captions: Sequence[str], choice: int | None) -> str:
+    """The answer that selects candidate ``choice`` (its global caption), or ``Stop`` for None."""
+    return STOP_ANSWER if choice is None else captions[choice]
+
+
+@dataclass
+class EpisodeHistory:
+    """The base-caption prompts of one stored episode, step by step (from the stored steps).
+
+    ``steps[t - 1]`` is step ``t``, ``views[t - 1]`` its candidates' views;
+    ``first_seen[(viewpoint, view)]`` is the first step whose panorama shows that view;
+    ``numbers`` maps a stored decision id to its step number.
+    """
+
+    instruction: str
+    scan: str
+    options: PromptOptions
+    steps: list[Any]
+    panoramas: list[Panorama]
+    views: list[list[int]]
+    finished: list[str]
+    first_seen: dict[tuple[str, int], int]
+    numbers: dict[int, int]
+
+    @classmethod
+    def build(cls, instruction: str, scan: str, steps: list[Any], options: PromptOptions) -> "EpisodeHistory":
+        history = PromptHistory(instruction)
+        panoramas, all_views, first_seen, numbers = [], [], {}, {}
+        for number, step in enumerate(steps, start=1):
+            captions = [c["caption"] for c in step.candidates]
+            views = [c["view"] for c in step.candidates]
+            panorama = step_panorama(step.view, views, captions, options)
+            panoramas.append(panorama)
+            all_views.append(views)
+            history.commit(panorama, answer_of(captions, step.choice))
+            for c in step.candidates:
+                first_seen.setdefault((step.viewpoint, c["view"]), number)
+            if getattr(step, "id", None) is not None:
+                numbers[step.id] = step.step
+        return cls(instruction, scan, options, steps, panoramas, all_views, history.finished, first_seen, numbers)
+
+    def prompt(self, step: int, panorama: Panorama | None = None) -> str:
+        """The prompt of 1-based ``step`` (with another panorama for that step, if given)."""
+        return PromptHistory(self.instruction, self.finished[: step - 1]).prompt(panorama or self.panoramas[step - 1])
+
+    def shows(self, step: int, overrides: Mapping[ViewKey, str]) -> bool:
+        """Whether step ``step``'s panorama shows an overridden view."""
+        viewpoint, views = self.steps[step - 1].viewpoint, self.views[step - 1]
+        return any(key[0] == self.scan and key[1] == viewpoint and key[2] in views for key in overrides)
+
+    def with_edits(self, step: int, overrides: Mapping[ViewKey, str]) -> tuple[Panorama, list[str]]:
+        """Step ``step``'s panorama and candidate captions with ``overrides`` applied (the base
+        panorama object itself if it shows none of them)."""
+        stored = self.steps[step - 1]
+        captions = [overrides.get((self.scan, stored.viewpoint, c["view"]), c["caption"]) for c in stored.candidates]
+        if not self.shows(step, overrides):
+            return self.panoramas[step - 1], captions
+        return step_panorama(stored.view, self.views[step - 1], captions, self.options), captions
+
+    def touches_history(self, step: int, overrides: Mapping[ViewKey, str]) -> bool:
+        """Whether a step before ``step`` shows an overridden view of this episode's scan."""
+        return any(self.first_seen.get(key[1:], step) < step for key in overrides if key[0] == self.scan)
+
+    def prompt_with(self, step: int, overrides: Mapping[ViewKey, str]) -> str:
+        """The prompt of ``step`` with ``overrides`` applied everywhere (history answers included)."""
+        history = PromptHistory(self.instruction)
+        for number, stored in enumerate(self.steps[: step - 1], start=1):
+            if self.shows(number, overrides):
+                panorama, captions = self.with_edits(number, overrides)
+                history.commit(panorama, answer_of(captions, stored.choice))
+            else:
+                history.finished.append(self.finished[number - 1])
+        return history.prompt(self.with_edits(step, overrides)[0])
