@@ -26,6 +26,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--scans", default="", help="only instructions in these comma-separated scans (e.g. your held-out houses)")
     parser.add_argument("--max-steps", type=int, default=MAX_STEPS, help=f"decisions per episode (default {MAX_STEPS})")
     parser.add_argument("--out", type=Path, default=None, help="write the results file here")
+    parser.add_argument("--record", action="store_true", help="store the run (every step's decision) in the database, for the studio and `langnav blame`")
+    parser.add_argument("--db", default=None, help="--record: SQLAlchemy database URL (default sqlite:///$LANGNAV_HOME/studio.db)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.set_defaults(func=run)
 
@@ -53,8 +55,23 @@ def run(args: argparse.Namespace) -> int:
     metrics, _ = score_rollouts(dataset, args.split, rollouts)
     if args.out:
         write_results(args.out, rollout_entries(rollouts))
+    run_id = _record(args, dataset, policy, rollouts, metrics) if args.record else None
     described = policy.describe() if hasattr(policy, "describe") else {"policy": policy.name}
     payload = {"policy": policy.name, "policy_config": described, "split": args.split, "data": str(dataset.root),
-               "metrics": metrics, "out": str(args.out) if args.out else None}
-    emit(payload, args.json, f"{policy.name} on {args.split}\n{metrics_table(metrics)}" + (f"\nwrote {args.out}" if args.out else ""))
+               "metrics": metrics, "out": str(args.out) if args.out else None, "run": run_id}
+    text = f"{policy.name} on {args.split}\n{metrics_table(metrics)}"
+    text += (f"\nwrote {args.out}" if args.out else "") + (f"\nstored as run {run_id}" if run_id else "")
+    emit(payload, args.json, text)
     return 0
+
+
+def _record(args: argparse.Namespace, dataset, policy, rollouts, metrics) -> int:
+    """Store the run with `storage.runs.record_run`; returns its id."""
+    from app.identity import policy_identity
+    from storage.database import open_database
+    from storage.runs import record_run
+
+    decode = getattr(policy, "decode", None) or args.decode or "greedy"
+    config = {"source": "eval", "limit": args.limit, "scans": args.scans, "max_steps": args.max_steps, "seed": args.seed}
+    return record_run(open_database(args.db), dataset, policy_identity(policy, args.adapter, args.seed),
+                      args.split, decode, rollouts, metrics, config=config)

@@ -94,21 +94,18 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     if not 0 < args.port < 65536:
         raise ConfigError("--port", args.port, "a port number from 1 to 65535")
     auth = parse_auth(args.auth)
+    from app.identity import policy_identity
     from app.studio import StudioConfig
-    from core.policy.checkpoint import base_fingerprint
     from core.policy.lm import load_lm_policy
     from storage.database import open_database
     from storage.evaluated import ensure_run
-    from storage.provenance import ModelInfo
 
     dataset = resolve_dataset(args.data)
     split = choose_split(dataset, args.split)
     database = open_database(args.db)
     print(f"studio: loading the model{' ' + str(args.model) if args.model else ' (default)'}", file=sys.stderr)
     policy = load_lm_policy(args.model, args.adapter, args.decode)
-    model_dir = Path(policy.model_dir or "")
-    model = ModelInfo(model_dir.name or "model", str(model_dir.resolve()), str(args.adapter.resolve()) if args.adapter else "",
-                      base_fingerprint(model_dir))
+    model = policy_identity(policy, args.adapter)
     total = len(dataset.instructions(split)[: args.limit])
     with progress(total, f"evaluating on {split} (once)") as bar:
         run_id, created = ensure_run(database, dataset, policy, model, split, args.decode, args.limit,

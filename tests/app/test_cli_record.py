@@ -1,0 +1,41 @@
+"""``langnav eval --record`` stores the run (with every step's decision) where `langnav blame`,
+`langnav compare` and the studio find it."""
+
+from __future__ import annotations
+
+import json
+
+from app.cli import main
+from storage.database import open_database
+from storage.runs import episode_steps, list_runs
+
+
+def test_eval_record_stores_the_run_and_its_decisions(synthetic_world, capsys, tmp_path):
+    url = f"sqlite:///{tmp_path / 'studio.db'}"
+    argv = ["eval", "--data", str(synthetic_world.root), "--policy", "random", "--seed", "3", "--record", "--db", url, "--json"]
+    assert main(argv) == 0
+    payload = json.loads(capsys.readouterr().out)
+    db = open_database(url)
+    runs = list_runs(db)
+    assert [r.id for r in runs] == [payload["run"]]
+    steps = episode_steps(db, payload["run"], "1_0")
+    assert steps and all("teacher_choice" in s for s in steps)
+
+
+def test_eval_without_record_writes_no_database(synthetic_world, capsys, tmp_path, monkeypatch):
+    monkeypatch.setenv("LANGNAV_HOME", str(tmp_path / "home"))
+    assert main(["eval", "--data", str(synthetic_world.root), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["run"] is None
+    assert not (tmp_path / "home" / "studio.db").exists()
+
+
+def test_compare_two_recorded_runs(synthetic_world, capsys, tmp_path):
+    url = f"sqlite:///{tmp_path / 'studio.db'}"
+    ids = []
+    for policy in ("random", "shortest"):
+        assert main(["eval", "--data", str(synthetic_world.root), "--policy", policy, "--record", "--db", url, "--json"]) == 0
+        ids.append(json.loads(capsys.readouterr().out)["run"])
+    assert main(["compare", "--run", str(ids[0]), "--run", str(ids[1]), "--db", url, "--json"]) == 0
+    comparison = json.loads(capsys.readouterr().out)
+    assert comparison["means_b"]["sr"] == 1.0 and comparison["delta"]["sr"] == 1.0 - comparison["means_a"]["sr"]
+    assert comparison["improved"] == sum(1 for row in comparison["rows"] if row["delta"]["sr"] > 0)
