@@ -38,7 +38,6 @@ from storage.schema import (
 
 SCHEMA_VERSION = 1
 EDIT_TYPES = {"correction": "caption_fix", "probe": "counterfactual_probe"}
-_CHUNK = 5000
 _WRITE_BUFFER = 1 << 22
 #: a record's ``edits`` entry: the edit event's columns (13), then its item's (``updated_at`` is the item's)
 _EDIT_KEYS = ("id", "origin", "parent_id", "scan", "viewpoint", "view", "scope", "action", "old_text", "new_text", "author",
@@ -52,6 +51,8 @@ class RecordGroup:
     decision_id: int | None
     scope: str
     dataset_id: int
+    #: where the decision is: (episode id, 1-based step), None without a decision
+    place: tuple[int, int] | None = None
     items: list[dict[str, Any]] = field(default_factory=list)
     dataset_ids: set[int] = field(default_factory=set)
 
@@ -59,28 +60,27 @@ class RecordGroup:
 def load_groups(session: Session, set_name: str, statuses: list[str], reviews: list[str]) -> list[RecordGroup]:
     """Items of a set passing the filters, grouped into records, in order of first edit."""
     edits, items, sets = CaptionEditRow.__table__.c, CorrectionItemRow.__table__.c, CorrectionSetRow.__table__.c
-    columns = [edits[k] for k in _EDIT_KEYS[:13]] + [items[k] for k in _EDIT_KEYS[13:]] + [edits.dataset_id, edits.decision_id]
+    steps = StepDecisionRow.__table__.c
+    columns = ([edits[k] for k in _EDIT_KEYS[:13]] + [items[k] for k in _EDIT_KEYS[13:]]
+               + [edits.dataset_id, edits.decision_id, steps.episode_id, steps.step])
     query = (select(*columns)
              .join(CorrectionItemRow.__table__, items.edit_id == edits.id).join(CorrectionSetRow.__table__, items.set_id == sets.id)
+             .outerjoin(StepDecisionRow.__table__, steps.id == edits.decision_id)
              .where(sets.name == set_name, items.status.in_(statuses), items.review.in_(reviews)).order_by(edits.id))
     groups: dict[tuple[Any, ...], RecordGroup] = {}
     for row in session.connection().execute(query):
-        *values, dataset_id, decision_id = row
+        *values, dataset_id, decision_id, episode_id, step = row
         entry = dict(zip(_EDIT_KEYS, values))
         entry["created_at"] = entry["created_at"].isoformat()
         entry["updated_at"] = entry["updated_at"].isoformat()
         key = (decision_id, entry["scope"]) if decision_id is not None else ("edit", entry["id"])
         group = groups.get(key)
         if group is None:
-            group = groups[key] = RecordGroup(decision_id, entry["scope"], dataset_id)
+            place = None if decision_id is None else (episode_id, step)
+            group = groups[key] = RecordGroup(decision_id, entry["scope"], dataset_id, place)
         group.items.append(entry)
         group.dataset_ids.add(dataset_id)
     return list(groups.values())
-
-
-def _chunks(values: list[int]) -> Iterator[list[int]]:
-    for start in range(0, len(values), _CHUNK):
-        yield values[start:start + _CHUNK]
 
 
 _STEP_COLUMNS = (StepDecisionRow.id, StepDecisionRow.episode_id, StepDecisionRow.step, StepDecisionRow.viewpoint,
@@ -144,11 +144,10 @@ class RecordBuilder:
 
     def records(self, set_name: str, groups: list[RecordGroup]) -> Iterator[dict[str, Any]]:
         """One record per group: decision records ordered by (episode, step), then edit-only ones."""
-        where = self._decision_places([g.decision_id for g in groups if g.decision_id is not None])
         by_episode: dict[int, list[RecordGroup]] = {}
         for group in groups:
-            if group.decision_id is not None:
-                by_episode.setdefault(where[group.decision_id][0], []).append(group)
+            if group.place is not None:
+                by_episode.setdefault(group.place[0], []).append(group)
         runs = {r.id: r for r in self.session.scalars(select(RunRow))}
         models = {m.id: m for m in self.session.scalars(select(ModelRow))}
         episode_ids = sorted(by_episode)
@@ -169,8 +168,8 @@ class RecordBuilder:
                 run = runs[episode.run_id]
                 context = self._context(episode, run, models[run.model_id])
                 history = None
-                ordered = sorted(by_episode[episode_id], key=lambda g: (where[g.decision_id][1], g.scope))
-                last = where[ordered[-1].decision_id][1]
+                ordered = sorted(by_episode[episode_id], key=lambda g: (g.place[1], g.scope))
+                last = ordered[-1].place[1]
                 for group in ordered:
                     if history is None:
                         history = self._history(group, episode, run, steps.get(episode_id, []), last)
@@ -178,13 +177,6 @@ class RecordBuilder:
         for group in groups:
             if group.decision_id is None:
                 yield self.record(set_name, group, None, None, [])
-
-    def _decision_places(self, decision_ids: list[int]) -> dict[int, tuple[int, int]]:
-        places = {}
-        for chunk in _chunks(decision_ids):
-            query = select(StepDecisionRow.id, StepDecisionRow.episode_id, StepDecisionRow.step).where(StepDecisionRow.id.in_(chunk))
-            places.update({i: (e, s) for i, e, s in self.session.connection().execute(query)})
-        return places
 
     def _history(self, group: RecordGroup, episode: Any, run: RunRow, steps: list[Any], last: int) -> EpisodeHistory:
         """The episode's prompts up to step ``last`` (the latest step any of its records needs)."""
