@@ -140,3 +140,24 @@ def _floor_menu(world_map: TopDownMap, floor_traces: list[int], total: int) -> d
             visible[trace] = position // 2 == floor.index
         buttons.append(dict(label=html.escape(floor.label), method="restyle", args=[{"visible": visible}]))
     return dict(buttons=buttons, direction="down", x=1.0, xanchor="right", y=1.12, yanchor="top")
+
+
+def sweep_figure(slices: Mapping[str, Mapping], title: str = "Sweep") -> go.Figure:
+    """Bars of a sweep's per-slice SR change in percentage points (``SweepReport.slices()``:
+    ``change["sr"]``); for a sweep without re-rollouts (no ``change``), the flip rate in %."""
+    labels = [short_label(label, 32) for label in slices]
+    rerolled = bool(slices) and all("change" in s for s in slices.values())
+    if rerolled:
+        values = [100 * s["change"]["sr"] for s in slices.values()]
+        colours = [TEACHER if v > 0 else CHOSEN if v < 0 else OTHER for v in values]
+        axis, heading = "SR change (percentage points)", f"{title}: SR change per slice"
+    else:
+        values = [100 * (s["flip_rate"] or 0.0) for s in slices.values()]
+        colours = [OTHER] * len(values)
+        axis, heading = "flipped decisions (%)", f"{title}: flip rate per slice (no re-rollout)"
+    fig = go.Figure(go.Bar(x=values, y=labels, orientation="h", marker_color=colours,
+                           text=[f"{v:+.1f}" if rerolled else f"{v:.1f}" for v in values], textposition="auto",
+                           hovertemplate="%{y}: %{x:.1f}<extra></extra>"))
+    fig.update_yaxes(autorange="reversed")
+    fig.update_xaxes(title=axis, zeroline=True, zerolinecolor="#57606a")
+    return _layout(fig, heading, 90 + 30 * max(1, len(labels)))

@@ -1,4 +1,4 @@
-"""`build_app(config)`: the studio's Gradio Blocks (Browse, Replay, Corrections) and its wiring.
+"""`build_app(config)`: the studio's Gradio Blocks (Browse, Replay, Corrections, Sweeps) and its wiring.
 
 Nothing here holds state across sessions: `build_app` creates one `Studio` (callbacks over the
 config's dataset, database and policy) and the components; each browser session gets its own
@@ -18,6 +18,7 @@ from app.studio.config import StudioConfig
 from app.studio.curation import build_curation_tab
 from app.studio.errors import shown_as_gr_error
 from app.studio.session import SCOPE_LABELS, Session
+from app.studio.sweeps import build_sweeps_tab
 from app.studio.views import blame_summary, esc
 from core.errors import ConfigError
 from core.eval.browse import OUTCOMES, SORT_COLUMNS, RowFilter
@@ -51,7 +52,10 @@ def build_app(config: StudioConfig) -> gr.Blocks:
                 replay = _replay_tab()
             with gr.Tab("Corrections", id="corrections"):
                 curation = build_curation_tab(studio, author_of)
+            with gr.Tab("Sweeps", id="sweeps"):
+                sweeps = build_sweeps_tab(studio, MODEL)
         _wire(demo, studio, config, session, slices, tabs, browse, replay, curation)
+        sweeps["refresh_on"](demo)
     return demo
 
 

@@ -1,0 +1,260 @@
+"""The Sweeps tab: apply caption rewrite rules to a whole stored run; flips and metric changes per slice.
+
+`Sweeps` holds the callbacks (direct-callable in tests); `build_sweeps_tab` lays out the tab and
+wires it. The work is core's and storage's, exactly as ``langnav sweep`` does it: `parse_rules`
+on the typed lines (a malformed one is a `RuleError` naming it), `check_run_dataset` and
+`run_rollouts` for the run, `sweep_run` with the studio's model (fresh re-rollouts with the same
+policy unless turned off), `record_sweep` to store the result; earlier sweeps of a run come back
+from `sweep_reports`. Nothing here computes a metric: the tables only format ``slices``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import gradio as gr
+
+from app.run_inputs import BASELINE_NAMES
+from app.studio.errors import shown_as_gr_error
+from app.studio.figures import sweep_figure
+from app.studio.views import esc
+from core.counterfactual import parse_rules, sweep_run
+from core.errors import ConfigError, LangNavError, UnknownIdError
+from storage.blames import RunSource, StoredSweep, check_run_dataset, record_sweep, run_rollouts, sweep_reports
+
+SWEEP_COLUMNS = ("slice", "episodes", "decisions", "flips", "flip rate %", "episodes with flips",
+                 "SR before %", "SR after %", "ΔSR (pp)", "SPL before", "SPL after", "ΔSPL", "ΔNE (m)")
+EPISODE_COLUMNS = ("instr_id", "scan", "decisions", "flipped steps", "success before", "success after", "NE before", "NE after")
+RULES_HELP = "one rule per line: OLD -> NEW (whole words, any case), drop-details, truncate; # starts a comment"
+
+
+def _pct(value: float | None) -> float | str:
+    return "" if value is None else round(100 * value, 1)
+
+
+def _num(value: float | None, digits: int = 3) -> float | str:
+    return "" if value is None else round(value, digits)
+
+
+def slice_rows(slices: Mapping[str, Mapping[str, Any]]) -> list[list[Any]]:
+    """One table row per slice of a sweep (``SweepReport.slices()``); after/change cells are
+    empty for a sweep without re-rollouts. Plain values: the Dataframe shows them as text."""
+    rows = []
+    for label, s in slices.items():
+        before, after, change = s["before"], s.get("after") or {}, s.get("change") or {}
+        rows.append([label, s["episodes"], s["decisions"], s["flips"], _pct(s["flip_rate"]), s["episodes_with_flips"],
+                     _pct(before.get("sr")), _pct(after.get("sr")), _pct(change.get("sr")),
+                     _num(before.get("spl")), _num(after.get("spl")), _num(change.get("spl")),
+                     _num(change.get("ne"), 2)])
+    return rows
+
+
+def episode_rows(episodes: Sequence[Mapping[str, Any]]) -> list[list[Any]]:
+    """One row per swept episode (``EpisodeSweep.as_dict()``), episodes with flips first."""
+    ordered = sorted(episodes, key=lambda e: not e["flips"])
+    rows = []
+    for e in ordered:
+        before, after = e["metrics_before"], e.get("metrics_after")
+        rows.append([e["instr_id"], e["scan"], e["decisions"], ", ".join(str(s) for s in e["flips"]),
+                     "yes" if before["sr"] > 0 else "no", "" if after is None else ("yes" if after["sr"] > 0 else "no"),
+                     round(before["ne"], 2), "" if after is None else round(after["ne"], 2)])
+    return rows
+
+
+@dataclass(frozen=True)
+class SweepView:
+    """What the Sweeps tab shows for one stored sweep."""
+
+    sweep_id: int
+    run_id: int
+    rules: tuple[str, ...]
+    slices: dict[str, Any]
+    episodes: tuple[dict[str, Any], ...]
+    note: str = ""
+
+    @property
+    def rerolled(self) -> bool:
+        return bool(self.episodes) and all(e.get("metrics_after") is not None for e in self.episodes)
+
+    def table(self) -> list[list[Any]]:
+        return slice_rows(self.slices)
+
+    def episode_table(self) -> list[list[Any]]:
+        return episode_rows(self.episodes)
+
+    def figure(self) -> Any:
+        return sweep_figure(self.slices, f"Sweep {self.sweep_id} of run {self.run_id}")
+
+    def summary_html(self) -> str:
+        rules = "".join(f"<li><code>{esc(r)}</code></li>" for r in self.rules)
+        overall = self.slices.get("all", {})
+        flips = f"{overall.get('flips', 0)} of {overall.get('decisions', 0)} decisions flipped"
+        mode = "re-rolled out under the rules" if self.rerolled else "decisions only (no re-rollout)"
+        note = f"<p><i>{esc(self.note)}</i></p>" if self.note else ""
+        return (f"<p><b>sweep {self.sweep_id}</b> of run {self.run_id} · {len(self.episodes)} episode(s) · "
+                f"{esc(flips)} · {esc(mode)}</p><ul>{rules}</ul>{note}")
+
+
+def _view(stored: StoredSweep, note: str = "") -> SweepView:
+    return SweepView(stored.id, stored.run_id, tuple(stored.rules), dict(stored.slices), tuple(stored.episodes), note)
+
+
+def sweep_label(stored: StoredSweep) -> str:
+    """Dropdown label of a stored sweep: id, time, rules, episodes."""
+    when = stored.created_at.strftime("%Y-%m-%d %H:%M")
+    return f"sweep {stored.id} · {when} · {'; '.join(stored.rules)} · {len(stored.episodes)} episode(s)"
+
+
+def parse_limit(value: float | int | str | None) -> int | None:
+    """The episode limit typed in the UI: empty (or 0) = every episode; else a positive whole number."""
+    if value in (None, "", 0):
+        return None
+    try:
+        number = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ConfigError("episode limit", value, "a positive whole number of episodes (empty = all)") from None
+    if number < 1 or number != int(number):
+        raise ConfigError("episode limit", value, "a positive whole number of episodes (empty = all)")
+    return int(number)
+
+
+class Sweeps:
+    """Callbacks of the Sweeps tab over a `Studio`'s database, dataset and policy."""
+
+    def __init__(self, studio: Any):
+        self.studio = studio
+        self.db = studio.db
+        self.dataset = studio.dataset
+
+    def stored(self, run_id: int | None) -> list[tuple[str, int]]:
+        """Dropdown choices (label, sweep id) of the run's stored sweeps, newest first."""
+        if run_id is None:
+            return []
+        return [(sweep_label(s), s.id) for s in sweep_reports(self.db, int(run_id))]
+
+    def reopen(self, sweep_id: int | None) -> SweepView:
+        """A stored sweep, as it was stored (`UnknownIdError` for an unknown id)."""
+        if sweep_id in (None, ""):
+            raise UnknownIdError("choose a stored sweep to reopen")
+        for stored in sweep_reports(self.db):
+            if stored.id == int(sweep_id):  # type: ignore[arg-type]
+                return _view(stored)
+        raise UnknownIdError(f"unknown sweep {sweep_id} in this database")
+
+    def run(self, run_id: int | None, rules_text: str | None, rerollout: bool, limit: Any,
+            on_done: Callable[[int, int], None] | None = None) -> SweepView:
+        """Sweep the typed rules over the run (first ``limit`` episodes), store it, show it.
+
+        Checked before any model work: a run is chosen, every rule parses, the limit, the run was
+        made on the studio's dataset and by a model (not a baseline), the studio has a scoring LM.
+        ``on_done(done, total)`` is called after each episode (progress)."""
+        if run_id is None:
+            raise UnknownIdError("choose a run first")
+        rules = parse_rules((rules_text or "").splitlines())
+        if not rules:
+            raise ConfigError("rules", (rules_text or "").strip(), f"at least one rule; {RULES_HELP}")
+        count = parse_limit(limit)
+        source = check_run_dataset(self.db, int(run_id), self.dataset)
+        if source.model_path in BASELINE_NAMES:
+            raise LangNavError(f"run {run_id} was made by the {source.model_path!r} baseline, not a model: "
+                               "sweep a run of a language model")
+        decider = self.studio._decider()  # noqa: SLF001 (the studio's one "can this policy score?" check)
+        rollouts = run_rollouts(self.db, int(run_id))[:count]
+        if not rollouts:
+            raise LangNavError(f"run {run_id} has no stored episodes to sweep")
+        done = [0]
+
+        def step(_: str) -> None:
+            done[0] += 1
+            if on_done:
+                on_done(done[0], len(rollouts))
+
+        report = sweep_run(self.dataset, source.split, rollouts, decider, rules,
+                           self.studio.policy if rerollout else None, options=self.studio.config.options, on_done=step)
+        data = report.as_dict()
+        sweep_id = record_sweep(self.db, int(run_id), data["rules"], data["slices"], data["episodes"])
+        return SweepView(sweep_id, int(run_id), tuple(data["rules"]), data["slices"], tuple(data["episodes"]),
+                         self._model_note(source))
+
+    def _model_note(self, source: RunSource) -> str:
+        """A warning when the studio's model is not the one that made the run (then "after" mixes
+        the model change with the rules' effect); empty when they agree or cannot be compared."""
+        model_dir = getattr(self.studio.policy, "model_dir", None)
+        if not model_dir or not source.model_path:
+            return ""
+        same = Path(model_dir).resolve() == Path(source.model_path).resolve()
+        same_adapter = (source.adapter or "") == (str(Path(a).resolve()) if (a := getattr(self.studio.policy, "adapter_dir", None)) else "")
+        if same and same_adapter:
+            return ""
+        return (f"run {source.run_id} was made by {source.model_path}{' + ' + source.adapter if source.adapter else ''}; "
+                f"this sweep decided with the studio's model {model_dir}: differences mix the model change "
+                f"with the rules (use `langnav sweep --run {source.run_id}` for the run's own model)")
+
+
+def build_sweeps_tab(studio: Any, model_queue: str) -> dict[str, Any]:
+    """Lay out and wire the Sweeps tab; returns its components plus ``refresh_on(demo)`` (the run
+    list and stored sweeps re-read on page load). The sweep runs on ``model_queue``, the
+    concurrency id every handler that runs the policy shares."""
+    sweeps = Sweeps(studio)
+    runs = studio.runs()
+    c: dict[str, Any] = {}
+    with gr.Row():
+        c["run"] = gr.Dropdown(runs, value=runs[0][1] if runs else None, label="run", scale=3, elem_id="sweep-run")
+        c["rerollout"] = gr.Checkbox(label="re-roll every episode out under the rules (SR/SPL after)", value=True,
+                                     scale=2, elem_id="sweep-rerollout")
+        c["limit"] = gr.Number(label="episode limit (empty = all)", value=None, precision=0, minimum=0, scale=1,
+                               elem_id="sweep-limit")
+    c["rules"] = gr.Textbox(label=f"rules ({RULES_HELP})", lines=4, placeholder="hallway -> staircase\ndrop-details",
+                            elem_id="sweep-rules")
+    c["start"] = gr.Button("run sweep", variant="primary", elem_id="run-sweep")
+    with gr.Row():
+        c["stored"] = gr.Dropdown(sweeps.stored(runs[0][1]) if runs else [], label="stored sweeps of this run",
+                                  scale=4, elem_id="stored-sweeps")
+        c["reopen"] = gr.Button("reopen", scale=1, elem_id="reopen-sweep")
+    c["summary"] = gr.HTML(elem_id="sweep-summary")
+    with gr.Row():
+        with gr.Column(scale=3):
+            c["table"] = gr.Dataframe(headers=list(SWEEP_COLUMNS), interactive=False, wrap=True,
+                                      label="flips and metric changes per slice", elem_id="sweep-slices")
+        with gr.Column(scale=2):
+            c["chart"] = gr.Plot(label="SR change per slice", elem_id="sweep-chart")
+    with gr.Accordion("episodes of the sweep", open=False):
+        c["episodes"] = gr.Dataframe(headers=list(EPISODE_COLUMNS), interactive=False, wrap=True, max_height=400,
+                                     label="episodes (those with flipped decisions first)", elem_id="sweep-episodes")
+    shown = [c["summary"], c["table"], c["chart"], c["episodes"]]
+
+    def show(view: SweepView) -> list[Any]:
+        return [view.summary_html(), view.table(), view.figure(), view.episode_table()]
+
+    @shown_as_gr_error
+    def do_sweep(run_id, rules, rerollout, limit, progress=gr.Progress()):
+        progress(0, desc="sweeping")
+        view = sweeps.run(run_id, rules, bool(rerollout), limit,
+                          on_done=lambda done, total: progress((done, total), desc="episodes swept"))
+        return show(view) + [gr.update(choices=sweeps.stored(run_id), value=view.sweep_id)]
+
+    @shown_as_gr_error
+    def do_reopen(sweep_id):
+        return show(sweeps.reopen(sweep_id))
+
+    @shown_as_gr_error
+    def do_choose_run(run_id):
+        return gr.update(choices=sweeps.stored(run_id), value=None)
+
+    c["start"].click(do_sweep, [c["run"], c["rules"], c["rerollout"], c["limit"]], shown + [c["stored"]],
+                     concurrency_id=model_queue, concurrency_limit=1, api_name="sweep")
+    c["reopen"].click(do_reopen, [c["stored"]], shown, api_name="reopen_sweep")
+    c["run"].change(do_choose_run, [c["run"]], [c["stored"]], api_visibility="private")
+
+    @shown_as_gr_error
+    def do_refresh(run_id):
+        runs_now = studio.runs()
+        if run_id not in [value for _, value in runs_now]:
+            run_id = runs_now[0][1] if runs_now else None
+        return gr.update(choices=runs_now, value=run_id), gr.update(choices=sweeps.stored(run_id), value=None)
+
+    c["refresh_on"] = lambda demo: demo.load(do_refresh, [c["run"]], [c["run"], c["stored"]], api_visibility="private")
+    c["sweeps"] = sweeps
+    return c
