@@ -58,3 +58,19 @@ def test_user_errors_come_back_as_messages(client):
     api.predict(config.run_id, "1_0", api_name="/open_episode")
     with pytest.raises(Exception, match="empty"):
         api.predict(0, "   ", "probe", api_name="/apply_edit")
+
+
+def test_sweep_and_reopen_through_the_api(client):
+    from storage.blames import sweep_reports
+
+    api, config = client
+    summary, table, _chart, _episodes, _stored = api.predict(config.run_id, "hallway -> staircase\ndrop-details", False, 1,
+                                                             api_name="/sweep")
+    stored = sweep_reports(config.database, config.run_id)
+    assert len(stored) == 1 and f"sweep {stored[0].id}" in summary and "hallway -&gt; staircase" in summary
+    assert [row[0] for row in table["data"]] == list(stored[0].slices)
+    assert [row[3] for row in table["data"]] == [s["flips"] for s in stored[0].slices.values()]
+    again = api.predict(stored[0].id, api_name="/reopen_sweep")
+    assert again[1]["data"] == table["data"]
+    with pytest.raises(Exception, match="nothing after '->'"):
+        api.predict(config.run_id, "hallway ->", False, 1, api_name="/sweep")
