@@ -24,8 +24,9 @@ from core.counterfactual import parse_rules, sweep_run
 from core.errors import ConfigError, LangNavError, UnknownIdError
 from storage.blames import RunSource, StoredSweep, check_run_dataset, record_sweep, run_rollouts, sweep_reports
 
-SWEEP_COLUMNS = ("slice", "episodes", "decisions", "flips", "flip rate %", "episodes with flips",
-                 "SR before %", "SR after %", "ΔSR (pp)", "SPL before", "SPL after", "ΔSPL", "ΔNE (m)")
+SWEEP_COLUMNS = ("slice", "episodes", "decisions", "flips", "flip %", "episodes w/ flips",
+                 "SR before %", "SR after %", "ΔSR pp", "SPL before", "SPL after", "ΔSPL", "ΔNE m")
+SWEEP_WIDTHS = ("190px",) + ("80px",) * 12
 EPISODE_COLUMNS = ("instr_id", "scan", "decisions", "flipped steps", "success before", "success after", "NE before", "NE after")
 RULES_HELP = "one rule per line: OLD -> NEW (whole words, any case), drop-details, truncate; # starts a comment"
 
@@ -108,15 +109,15 @@ def sweep_label(stored: StoredSweep) -> str:
 
 
 def parse_limit(value: float | int | str | None) -> int | None:
-    """The episode limit typed in the UI: empty (or 0) = every episode; else a positive whole number."""
+    """The episode limit typed in the UI: 0 (or empty) = every episode; else a positive whole number."""
     if value in (None, "", 0):
         return None
     try:
         number = float(value)  # type: ignore[arg-type]
     except (TypeError, ValueError):
-        raise ConfigError("episode limit", value, "a positive whole number of episodes (empty = all)") from None
+        raise ConfigError("episode limit", value, "a positive whole number of episodes (0 = all)") from None
     if number < 1 or number != int(number):
-        raise ConfigError("episode limit", value, "a positive whole number of episodes (empty = all)")
+        raise ConfigError("episode limit", value, "a positive whole number of episodes (0 = all)")
     return int(number)
 
 
@@ -204,7 +205,7 @@ def build_sweeps_tab(studio: Any, model_queue: str) -> dict[str, Any]:
         c["run"] = gr.Dropdown(runs, value=runs[0][1] if runs else None, label="run", scale=3, elem_id="sweep-run")
         c["rerollout"] = gr.Checkbox(label="re-roll every episode out under the rules (SR/SPL after)", value=True,
                                      scale=2, elem_id="sweep-rerollout")
-        c["limit"] = gr.Number(label="episode limit (empty = all)", value=None, precision=0, minimum=0, scale=1,
+        c["limit"] = gr.Number(label="episode limit (0 = all)", value=0, precision=0, minimum=0, scale=1,
                                elem_id="sweep-limit")
     c["rules"] = gr.Textbox(label=f"rules ({RULES_HELP})", lines=4, placeholder="hallway -> staircase\ndrop-details",
                             elem_id="sweep-rules")
@@ -214,12 +215,9 @@ def build_sweeps_tab(studio: Any, model_queue: str) -> dict[str, Any]:
                                   scale=4, elem_id="stored-sweeps")
         c["reopen"] = gr.Button("reopen", scale=1, elem_id="reopen-sweep")
     c["summary"] = gr.HTML(elem_id="sweep-summary")
-    with gr.Row():
-        with gr.Column(scale=3):
-            c["table"] = gr.Dataframe(headers=list(SWEEP_COLUMNS), interactive=False, wrap=True,
-                                      label="flips and metric changes per slice", elem_id="sweep-slices")
-        with gr.Column(scale=2):
-            c["chart"] = gr.Plot(label="SR change per slice", elem_id="sweep-chart")
+    c["table"] = gr.Dataframe(headers=list(SWEEP_COLUMNS), interactive=False, wrap=True, column_widths=list(SWEEP_WIDTHS),
+                              label="flips and metric changes per slice", elem_id="sweep-slices")
+    c["chart"] = gr.Plot(label="SR change per slice", elem_id="sweep-chart")
     with gr.Accordion("episodes of the sweep", open=False):
         c["episodes"] = gr.Dataframe(headers=list(EPISODE_COLUMNS), interactive=False, wrap=True, max_height=400,
                                      label="episodes (those with flipped decisions first)", elem_id="sweep-episodes")

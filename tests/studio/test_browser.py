@@ -147,3 +147,34 @@ def test_step_scrubber_and_play(oracle_run, launched_studio):
         page.wait_for_function("() => document.querySelector('#instruction').innerText.includes('step 4 of 4')",
                                timeout=30_000)
         assert page.locator("#cards .ln-card.ln-teacher").count() >= 1
+
+
+def test_sweeps_tab_runs_reopens_and_reports_a_malformed_rule(launched_studio):
+    from storage.blames import sweep_reports
+
+    url, config = launched_studio
+    with chromium() as browser:
+        page = new_page(browser, url)
+        page.get_by_role("tab", name="Sweeps").click()
+        page.locator("#sweep-rules textarea").fill("drop-details\nhallway ->")
+        page.locator("#run-sweep").click()
+        page.get_by_text("rule 2 'hallway ->': nothing after '->'").first.wait_for()
+        assert sweep_reports(config.database) == []
+        page.locator("#sweep-rules textarea").fill("hallway -> staircase\ndrop-details")
+        page.locator("#sweep-limit input").fill("2")
+        page.locator("#run-sweep").click()
+        page.locator("#sweep-summary b").first.wait_for()
+        stored = sweep_reports(config.database, config.run_id)
+        assert len(stored) == 1 and len(stored[0].episodes) == 2
+        assert table_column(page, "sweep-slices", 0) == list(stored[0].slices)
+        assert table_column(page, "sweep-slices", 3) == [str(s["flips"]) for s in stored[0].slices.values()]
+        bars = plot_series(page, "sweep-chart")[0]
+        assert bars == pytest.approx([100 * s["change"]["sr"] for s in stored[0].slices.values()])
+        assert f"sweep {stored[0].id}" in page.locator("#stored-sweeps input").input_value()
+        page.reload()  # a fresh page lists the stored sweep and reopens it
+        page.get_by_test_id("cell-0-0").first.wait_for()
+        page.get_by_role("tab", name="Sweeps").click()
+        choose(page, "stored-sweeps", f"sweep {stored[0].id}")
+        page.locator("#reopen-sweep").click()
+        page.locator("#sweep-summary b").first.wait_for()
+        assert table_column(page, "sweep-slices", 3) == [str(s["flips"]) for s in stored[0].slices.values()]

@@ -53,7 +53,7 @@ def test_sweep_shown_equals_core_sweep_and_is_stored(sweeps, studio_config, tiny
         assert row[COLUMN["flips"]] == summary["flips"] and row[COLUMN["decisions"]] == summary["decisions"]
         assert row[COLUMN["SR before %"]] == round(100 * summary["before"]["sr"], 1)
         assert row[COLUMN["SR after %"]] == round(100 * summary["after"]["sr"], 1)
-        assert row[COLUMN["ΔSR (pp)"]] == round(100 * summary["change"]["sr"], 1)
+        assert row[COLUMN["ΔSR pp"]] == round(100 * summary["change"]["sr"], 1)
     bars = view.figure().data[0]
     assert list(bars.x) == pytest.approx([100 * s["change"]["sr"] for s in expected["slices"].values()])
     assert len(bars.y) == len(expected["slices"])
