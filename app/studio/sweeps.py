@@ -185,9 +185,9 @@ class Sweeps:
         model_dir = getattr(self.studio.policy, "model_dir", None)
         if not model_dir or not source.model_path:
             return ""
-        same = Path(model_dir).resolve() == Path(source.model_path).resolve()
-        same_adapter = (source.adapter or "") == (str(Path(a).resolve()) if (a := getattr(self.studio.policy, "adapter_dir", None)) else "")
-        if same and same_adapter:
+        adapter_dir = getattr(self.studio.policy, "adapter_dir", None)
+        adapter = str(Path(adapter_dir).resolve()) if adapter_dir else ""
+        if Path(model_dir).resolve() == Path(source.model_path).resolve() and adapter == (source.adapter or ""):
             return ""
         return (f"run {source.run_id} was made by {source.model_path}{' + ' + source.adapter if source.adapter else ''}; "
                 f"this sweep decided with the studio's model {model_dir}: differences mix the model change "

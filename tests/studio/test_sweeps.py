@@ -118,3 +118,11 @@ def test_parse_limit():
     for bad in (-1, 2.5, "many"):
         with pytest.raises(ConfigError, match="episode limit"):
             parse_limit(bad)
+
+
+def test_a_note_says_when_the_studio_model_is_not_the_runs(sweeps, studio_config, tiny_lm, tmp_path, monkeypatch):
+    monkeypatch.setattr(tiny_lm, "model_dir", "tiny-lm")  # the path the fixture's run records
+    assert sweeps.run(studio_config.run_id, "drop-details", False, 1).note == ""
+    monkeypatch.setattr(tiny_lm, "model_dir", str(tmp_path / "other-model"))
+    view = sweeps.run(studio_config.run_id, "drop-details", False, 1)
+    assert "was made by tiny-lm" in view.note and "other-model" in view.note and "other-model" in view.summary_html()
