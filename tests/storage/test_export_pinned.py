@@ -93,7 +93,9 @@ def _curation(db, rows: list[dict], rng: random.Random) -> None:
 
 
 def _digest(path, db, dataset) -> str:
-    data = path.read_bytes().replace(db.instance_id.encode(), b"<db>").replace(str(dataset.root).encode(), b"<data>")
+    data = path.read_bytes().replace(db.instance_id.encode(), b"<db>")
+    for root in sorted({str(dataset.root.resolve()), str(dataset.root)}, key=len, reverse=True):  # stored resolved
+        data = data.replace(root.encode(), b"<data>")
     return hashlib.sha256(data).hexdigest()
 
 
