@@ -300,17 +300,21 @@ def _wire_edits(studio: Studio, config: StudioConfig, session: gr.State, r: dict
         state = studio.apply_edit(state, candidate, text, scope, author(request))
         return [state] + render_edits(state) + [""]
 
+    def with_typed_edit(state: Session, candidate, text, scope, request: gr.Request) -> Session:
+        """The session with the caption typed in the box applied first, if there is one."""
+        if (text or "").strip() and candidate is not None:
+            return studio.apply_edit(state, candidate, text, scope, author(request))
+        return state
+
     @shown_as_gr_error
     def do_rerun(state: Session, candidate, text, scope, request: gr.Request):
-        if (text or "").strip() and candidate is not None:
-            state = studio.apply_edit(state, candidate, text, scope, author(request))
+        state = with_typed_edit(state, candidate, text, scope, request)
         badge, figure, _ = studio.rerun_decision(state)
         return [state] + render_edits(state) + ["", badge, figure]
 
     @shown_as_gr_error
     def do_rerollout(state: Session, candidate, text, scope, request: gr.Request):
-        if (text or "").strip() and candidate is not None:
-            state = studio.apply_edit(state, candidate, text, scope, author(request))
+        state = with_typed_edit(state, candidate, text, scope, request)
         state, table, figure = studio.rerun_from_here(state)
         return [state] + render_edits(state) + ["", table, figure]
 
