@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from core.errors import LangNavError
+from core.training.augmentation import augment_runs
 from core.training.demonstrations import DemoRecord
 from core.training.presets import CONTEXT, PRESETS, build_model
 from core.training.sequences import build_sequences
@@ -81,6 +82,7 @@ def train_from_records(records: Sequence[DemoRecord], out_dir: str | Path, confi
     if not train_records:
         raise LangNavError(f"all {len(records)} records went to validation: lower --val-fraction")
     model, tokenizer = _lora(config) if config.lora_rank else _scratch(train_records, config)
+    train_records = augment_runs(train_records, config.augment, config.seed)  # validation stays as is
     context = getattr(model.config, "max_position_embeddings", CONTEXT)
     train, train_counts = build_sequences(train_records, tokenizer, config.pack, context)
     val, _ = build_sequences(val_records, tokenizer, config.pack, context)

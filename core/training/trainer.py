@@ -42,6 +42,7 @@ class TrainConfig:
     lora_rank: int | None = None
     lora_alpha: float = 16.0
     threads: int = 1
+    augment: int = 0  # renamed copies of every training run (core.training.augmentation)
 
     def __post_init__(self) -> None:
         if self.epochs <= 0:
@@ -56,6 +57,8 @@ class TrainConfig:
             raise ConfigError("lora", self.lora_rank, "LoRA needs both --base MODEL_DIR and --lora RANK")
         if self.lora_rank is not None and self.lora_rank < 1:
             raise ConfigError("lora", self.lora_rank, "a rank of at least 1")
+        if not 0 <= self.augment <= 16:
+            raise ConfigError("augment", self.augment, "0 to 16 renamed copies of each training run")
         if self.threads < 1:
             raise ConfigError("threads", self.threads, "at least 1 CPU thread")
         if self.max_minutes is not None and self.max_minutes <= 0:
