@@ -16,10 +16,9 @@ from __future__ import annotations
 import hashlib
 import json
 import platform
-from collections import Counter
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Callable
 
 from core.errors import DataError, LangNavError
 from core.prompting.template import PromptOptions
@@ -29,7 +28,8 @@ from core.world.graph import read_json
 from storage.database import Database, head_revision
 from storage.demonstrations import corrected_demonstrations, training_splits
 from storage.provenance import fingerprints
-from storage.records import SCHEMA_VERSION, RecordBuilder, load_groups, write_jsonl
+from storage.record_parts import Selection, Tally, survey, write_records
+from storage.records import SCHEMA_VERSION, RecordBuilder, write_jsonl
 from storage.schema import DatasetRow
 
 FILES = ("records.jsonl", "train.jsonl", "manifest.json")
@@ -72,40 +72,22 @@ def _prepare(out: Path, overwrite: bool) -> Path:
 
 def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool = False, allow_eval_splits: bool = False,
                data: Dataset | None = None, overwrite: bool = False, options: PromptOptions = PromptOptions(),
-               progress: Callable[[int], None] | None = None) -> dict[str, Any]:
-    """Write the export of ``set_name`` into ``out`` and return its manifest."""
+               progress: Callable[[int], None] | None = None, workers: int | None = None) -> dict[str, Any]:
+    """Write the export of ``set_name`` into ``out`` and return its manifest. ``records.jsonl`` is
+    written by ``workers`` processes (None: automatic, see `storage.record_parts`), always with
+    the same bytes; ``progress(n)`` is called as the first n records reach it."""
     out = _prepare(out, overwrite)
     reviews = ["accepted", "pending"] if include_pending else ["accepted"]
-    counts: dict[str, Counter] = {"edit_type": Counter(), "status": Counter(), "review": Counter(), "split": Counter()}
-    revisions: dict[str, set] = {"template": set(), "captioner": set()}
-    models: dict[tuple, str] = {}
     with db.read() as session:
-        groups = load_groups(session, set_name_checked(session, set_name), ["submitted"], reviews)
+        selection = Selection(set_name_checked(session, set_name), ("submitted",), tuple(reviews))
+        found = survey(session, selection)
+        if len(found.dataset_ids) > 1:
+            raise ExportError(f"correction set {set_name!r} mixes edits of {len(found.dataset_ids)} datasets; export one dataset per set")
         builder = RecordBuilder(session, _dataset_opener(data), db.instance_id, options)
-        overrides: dict[ViewKey, str] = {}
-        dataset_ids = {i for g in groups for i in g.dataset_ids}
-        if len(dataset_ids) > 1:
-            raise ExportError(f"correction set {set_name!r} mixes edits of {len(dataset_ids)} datasets; export one dataset per set")
-
-        def counted() -> Iterator[dict[str, Any]]:
-            for n, record in enumerate(builder.records(set_name, groups), start=1):
-                for key in counts:
-                    counts[key][str(record[key])] += 1
-                revisions["template"].add(record["template_revision"])
-                revisions["captioner"].add(record["captioner_revision"])
-                if record["model"]:
-                    key = tuple(record["model"].items())
-                    if key not in models:
-                        models[key] = json.dumps(record["model"], sort_keys=True)
-                for item in record["edits"]:
-                    if item["scope"] == "correction":
-                        overrides[(item["scan"], item["viewpoint"], item["view"])] = item["new_text"]
-                if progress:
-                    progress(n)
-                yield record
-
-        n_records = _atomic(confined(out, "records.jsonl"), lambda path: write_jsonl(path, counted()))
-        dataset = builder.dataset(dataset_ids.pop())[1] if dataset_ids else None
+        tally = _atomic(confined(out, "records.jsonl"), lambda path: write_records(
+            path, db, session, selection, found, builder, workers, progress))
+        dataset = builder.dataset(found.dataset_ids[0])[1] if found.dataset_ids else None
+    overrides = tally.overrides
     splits = training_splits(dataset, allow_eval_splits) if dataset else []
     n_train = _atomic(confined(out, "train.jsonl"),
                       lambda path: write_jsonl(path, corrected_demonstrations(dataset, overrides, splits, options) if dataset else iter(())))
@@ -114,17 +96,23 @@ def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool 
         "schema_version": SCHEMA_VERSION, "kind": "langnav-correction-export", "set": set_name,
         "exported_at": datetime.now(timezone.utc).isoformat(), "source_database": db.instance_id,
         "filters": {"status": ["submitted"], "review": reviews, "allow_eval_splits": allow_eval_splits, "train_splits": splits},
-        "counts": {"records": n_records, "train_examples": n_train, "caption_files": len(caption_files),
-                   "corrected_views": len(overrides), **{f"by_{k}": dict(sorted(v.items())) for k, v in counts.items()}},
+        "counts": {"records": tally.records, "train_examples": n_train, "caption_files": len(caption_files),
+                   "corrected_views": len(overrides), **{f"by_{k}": dict(sorted(v.items())) for k, v in tally.counts.items()}},
         "files": {name: _file_entry(out / name) for name in ["records.jsonl", "train.jsonl", *caption_files]},
         "versions": {"storage_schema": head_revision(), "record_schema": SCHEMA_VERSION, "python": platform.python_version(),
-                     "template_revisions": sorted(revisions["template"] - {None}),
-                     "captioner_revisions": sorted(revisions["captioner"] - {None}),
-                     "models": [json.loads(m) for m in sorted(set(models.values()))]},
+                     "template_revisions": sorted(tally.revisions["template"] - {None}),
+                     "captioner_revisions": sorted(tally.revisions["captioner"] - {None}),
+                     "models": _models(tally)},
     }
     _atomic(confined(out, "manifest.json"),
             lambda path: path.write_text(json.dumps(manifest, indent=1, ensure_ascii=False) + "\n", encoding="utf-8"))
     return manifest
+
+
+def _models(tally: Tally) -> list[dict[str, Any]]:
+    """The distinct models of the records, in a stable order."""
+    texts = {json.dumps(model, sort_keys=True) for model in tally.models.values()}
+    return [json.loads(text) for text in sorted(texts)]
 
 
 def set_name_checked(session: Any, set_name: str) -> str:

@@ -18,10 +18,10 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, BinaryIO, Callable, Iterable, Iterator
 
 import orjson
-from sqlalchemy import select
+from sqlalchemy import or_, select
 from sqlalchemy.orm import Session
 
 from core.errors import DataError
@@ -38,7 +38,7 @@ from storage.schema import (
 
 SCHEMA_VERSION = 1
 EDIT_TYPES = {"correction": "caption_fix", "probe": "counterfactual_probe"}
-_WRITE_BUFFER = 1 << 22
+WRITE_BUFFER = 1 << 22
 #: a record's ``edits`` entry: the edit event's columns (13), then its item's (``updated_at`` is the item's)
 _EDIT_KEYS = ("id", "origin", "parent_id", "scan", "viewpoint", "view", "scope", "action", "old_text", "new_text", "author",
               "reason", "created_at", "status", "review", "reviewer", "notes", "updated_at")
@@ -57,16 +57,45 @@ class RecordGroup:
     dataset_ids: set[int] = field(default_factory=set)
 
 
-def load_groups(session: Session, set_name: str, statuses: list[str], reviews: list[str]) -> list[RecordGroup]:
-    """Items of a set passing the filters, grouped into records, in order of first edit."""
+@dataclass(frozen=True)
+class Part:
+    """A contiguous slice of a set's records in export order: the decision records of the episodes
+    with ids ``first``..``last`` (inclusive), or, with ``first`` None, the records of edits made
+    without a decision (which come last in an export)."""
+
+    first: int | None
+    last: int | None = None
+
+    def where(self, edits: Any, steps: Any) -> Any:
+        """The SQL condition selecting this part's items (``edits``/``steps``: table columns)."""
+        if self.first is None:
+            return edits.decision_id.is_(None)
+        return steps.episode_id.between(self.first, self.last)
+
+
+def item_selection(columns: list[Any], set_name: str, statuses: list[str], reviews: list[str]) -> Any:
+    """``select(*columns)`` over a set's items passing the filters, joined to their edit events
+    and (outer) to the edited step decisions."""
     edits, items, sets = CaptionEditRow.__table__.c, CorrectionItemRow.__table__.c, CorrectionSetRow.__table__.c
+    steps = StepDecisionRow.__table__.c
+    return (select(*columns)
+            .select_from(CaptionEditRow.__table__)
+            .join(CorrectionItemRow.__table__, items.edit_id == edits.id).join(CorrectionSetRow.__table__, items.set_id == sets.id)
+            .outerjoin(StepDecisionRow.__table__, steps.id == edits.decision_id)
+            .where(sets.name == set_name, items.status.in_(statuses), items.review.in_(reviews)))
+
+
+def load_groups(session: Session, set_name: str, statuses: list[str], reviews: list[str],
+                parts: tuple[Part, ...] | None = None) -> list[RecordGroup]:
+    """Items of a set passing the filters, grouped into records, in order of first edit (only
+    the items of ``parts`` when given)."""
+    edits, items = CaptionEditRow.__table__.c, CorrectionItemRow.__table__.c
     steps = StepDecisionRow.__table__.c
     columns = ([edits[k] for k in _EDIT_KEYS[:13]] + [items[k] for k in _EDIT_KEYS[13:]]
                + [edits.dataset_id, edits.decision_id, steps.episode_id, steps.step])
-    query = (select(*columns)
-             .join(CorrectionItemRow.__table__, items.edit_id == edits.id).join(CorrectionSetRow.__table__, items.set_id == sets.id)
-             .outerjoin(StepDecisionRow.__table__, steps.id == edits.decision_id)
-             .where(sets.name == set_name, items.status.in_(statuses), items.review.in_(reviews)).order_by(edits.id))
+    query = item_selection(columns, set_name, statuses, reviews).order_by(edits.id)
+    if parts is not None:
+        query = query.where(or_(*(part.where(edits, steps) for part in parts)))
     groups: dict[tuple[Any, ...], RecordGroup] = {}
     for row in session.connection().execute(query):
         *values, dataset_id, decision_id, episode_id, step = row
@@ -317,9 +346,14 @@ def _empty_decision() -> dict[str, Any]:
 def write_jsonl(path: Path, records: Iterator[dict[str, Any]]) -> int:
     """Write records one per line (compact JSON by orjson, UTF-8, unicode kept verbatim,
     non-finite floats as null); returns how many."""
+    with open(path, "wb", buffering=WRITE_BUFFER) as handle:
+        return write_lines(handle, records)
+
+
+def write_lines(handle: BinaryIO, records: Iterable[dict[str, Any]]) -> int:
+    """`write_jsonl` into an open binary file; returns how many records."""
     count = 0
-    with open(path, "wb", buffering=_WRITE_BUFFER) as handle:
-        for record in records:
-            handle.write(orjson.dumps(record, option=orjson.OPT_APPEND_NEWLINE))
-            count += 1
+    for record in records:
+        handle.write(orjson.dumps(record, option=orjson.OPT_APPEND_NEWLINE))
+        count += 1
     return count

@@ -20,6 +20,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--allow-eval-splits", action="store_true", help="let train.jsonl use val/test splits too")
     parser.add_argument("--data", default=None, help="the dataset directory, if it moved since the edits were made")
     parser.add_argument("--overwrite", action="store_true", help="replace an earlier export in --out")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="processes writing records.jsonl (default: one per CPU, up to 4, for sets of 20,000+ items; "
+                             "the output is the same either way)")
     parser.add_argument("--json", action="store_true", help="print the manifest as one JSON object")
     parser.set_defaults(func=run)
 
@@ -31,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
         with progress(0, f"export {args.set_name}") as bar:
             manifest = export_set(db, args.set_name, args.out, include_pending=args.include_pending,
                                   allow_eval_splits=args.allow_eval_splits, data=data, overwrite=args.overwrite,
-                                  progress=lambda n: bar.update())
+                                  progress=lambda n: bar.update(n - bar.n), workers=args.workers)
     finally:
         db.close()
     counts = manifest["counts"]

@@ -5,6 +5,7 @@ exactly the ``records.jsonl`` / ``train.jsonl`` it exported before the export wa
 
 The digests were taken from the straightforward implementation (one full prompt rebuild per
 record); the database's instance id and the dataset path are replaced by placeholders first.
+The same bytes must come out when worker processes write parts of ``records.jsonl``.
 """
 
 from __future__ import annotations
@@ -107,3 +108,8 @@ def test_export_bytes_are_pinned(db, r2r_dataset, tmp_path):
     manifest = export_set(db, "pinned", tmp_path / "out", include_pending=True, data=r2r_dataset)
     assert manifest["counts"]["records"] > 200 and manifest["counts"]["train_examples"] > 0
     assert {name: _digest(tmp_path / "out" / name, db, r2r_dataset) for name in PINNED} == PINNED
+    # the same bytes from three processes (two worker processes write parts of records.jsonl)
+    parallel = export_set(db, "pinned", tmp_path / "parallel", include_pending=True, data=r2r_dataset, workers=3)
+    assert {name: _digest(tmp_path / "parallel" / name, db, r2r_dataset) for name in PINNED} == PINNED
+    assert parallel["counts"] == manifest["counts"] and parallel["versions"] == manifest["versions"]
+    assert sorted(p.name for p in (tmp_path / "parallel").iterdir()) == ["captions", "manifest.json", "records.jsonl", "train.jsonl"]

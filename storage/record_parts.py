@@ -1,0 +1,313 @@
+"""Writing ``records.jsonl`` from several processes, byte-identical to one process.
+
+An export's records come in a fixed order: decision records by episode id (then step and edit
+type), then the records of edits made without a decision. `plan_parts` cuts the episode ids
+into contiguous ranges (`Part`) of about equal item counts, one per worker. The calling process
+writes the first range straight into the target file; each other range is written by a worker
+process (``python -m storage.record_parts``: a fresh interpreter that opens its own connection,
+never an inherited one, and needs no ``__main__`` guard in the caller's script) into a part
+file next to the target; the parts are then appended in order and the records
+without a decision written last. Every record depends only on its own episode's rows, so the
+file is the one a single process writes (``tests/storage/test_export_pinned.py`` checks it).
+
+Workers trust the dataset directory the caller has verified against the stored fingerprint
+(they do not hash it again). Each process reads in its own transaction: an export taken while
+others curate the same set reflects each part's moment of reading (the parts start within a
+second of each other).
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import shutil
+import subprocess
+import sys
+import traceback
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, BinaryIO, Callable, Iterable, Iterator
+
+from sqlalchemy import func
+from sqlalchemy.engine import make_url
+from sqlalchemy.orm import Session
+
+from core.errors import ConfigError, LangNavError
+from core.prompting.template import PromptOptions
+from core.world.captions import ViewKey
+from core.world.dataset import Dataset
+from storage.database import Database, make_engine
+from storage.records import WRITE_BUFFER, Part, RecordBuilder, item_selection, load_groups, write_lines
+from storage.schema import CaptionEditRow, StepDecisionRow
+
+#: below this many items an automatic export stays in one process (starting a worker costs ~1 s)
+PARALLEL_MIN_ITEMS = 20_000
+#: the most worker processes an automatic export starts (one per CPU up to this)
+MAX_WORKERS = 4
+COUNTED = ("edit_type", "status", "review", "split")
+
+
+@dataclass(frozen=True)
+class Selection:
+    """Which items of which set an export writes."""
+
+    set_name: str
+    statuses: tuple[str, ...]
+    reviews: tuple[str, ...]
+
+    def query(self, columns: list[Any]) -> Any:
+        return item_selection(columns, self.set_name, list(self.statuses), list(self.reviews))
+
+
+@dataclass
+class Tally:
+    """What the manifest needs from the records written: how many, counts by type/status/review/
+    split, template and captioner revisions, models, and the corrected views (latest text wins)."""
+
+    records: int = 0
+    counts: dict[str, Counter] = field(default_factory=lambda: {key: Counter() for key in COUNTED})
+    revisions: dict[str, set] = field(default_factory=lambda: {"template": set(), "captioner": set()})
+    models: dict[tuple, dict[str, Any]] = field(default_factory=dict)
+    overrides: dict[ViewKey, str] = field(default_factory=dict)
+
+    def counted(self, records: Iterable[dict[str, Any]]) -> Iterator[dict[str, Any]]:
+        """``records`` passed through, each one tallied."""
+        for record in records:
+            self.records += 1
+            for key in COUNTED:
+                self.counts[key][str(record[key])] += 1
+            self.revisions["template"].add(record["template_revision"])
+            self.revisions["captioner"].add(record["captioner_revision"])
+            if record["model"]:
+                self.models.setdefault(tuple(record["model"].items()), record["model"])
+            for item in record["edits"]:
+                if item["scope"] == "correction":
+                    self.overrides[(item["scan"], item["viewpoint"], item["view"])] = item["new_text"]
+            yield record
+
+    def merge(self, later: "Tally") -> None:
+        """Add the tally of records written after this one's."""
+        self.records += later.records
+        for key in COUNTED:
+            self.counts[key].update(later.counts[key])
+        for key in self.revisions:
+            self.revisions[key] |= later.revisions[key]
+        for key, model in later.models.items():
+            self.models.setdefault(key, model)
+        self.overrides.update(later.overrides)
+
+
+@dataclass(frozen=True)
+class Survey:
+    """One pass over the selected items: the datasets their edits were made on, the episodes of
+    their decisions with how many items each (in id order), and how many items there are."""
+
+    dataset_ids: list[int]
+    episodes: list[tuple[int, int]]
+    items: int
+
+
+def survey(session: Session, selection: Selection) -> Survey:
+    """The `Survey` of ``selection`` (one grouped query)."""
+    edits, steps = CaptionEditRow.__table__.c, StepDecisionRow.__table__.c
+    rows = session.execute(selection.query([edits.dataset_id, steps.episode_id, func.count()])
+                           .group_by(edits.dataset_id, steps.episode_id)).all()
+    per_episode: Counter = Counter()
+    for _, episode_id, n in rows:
+        if episode_id is not None:
+            per_episode[episode_id] += n
+    return Survey(sorted({r[0] for r in rows}), sorted(per_episode.items()), sum(r[2] for r in rows))
+
+
+def plan_parts(found: Survey, workers: int) -> list[Part]:
+    """Up to ``workers`` contiguous episode ranges covering every selected decision, cut where the
+    running item count crosses a multiple of total/workers (an empty list for no decisions)."""
+    total = sum(n for _, n in found.episodes)
+    parts, first, running = [], None, 0
+    for k, (episode_id, n) in enumerate(found.episodes):
+        first = episode_id if first is None else first
+        running += n
+        if running * workers >= total * (len(parts) + 1) or k == len(found.episodes) - 1:
+            parts.append(Part(first, episode_id))
+            first = None
+    return parts
+
+
+def worker_count(db: Database, found: Survey, workers: int | None) -> int:
+    """``workers`` as given, or automatically: one per CPU (at most `MAX_WORKERS`) for a set of at
+    least `PARALLEL_MIN_ITEMS` items in a database other processes can open, else 1."""
+    if workers is not None:
+        if workers < 1:
+            raise ConfigError("workers", workers, "a positive number of processes")
+        return workers
+    cpus = min(os.cpu_count() or 1, MAX_WORKERS)
+    return cpus if cpus > 1 and found.items >= PARALLEL_MIN_ITEMS and _shared(db) else 1
+
+
+def _shared(db: Database) -> bool:
+    """Whether another process can open the same database (not an in-memory SQLite one)."""
+    if db.dialect != "sqlite":
+        return True
+    database = make_url(db.engine.url).database
+    return bool(database) and database != ":memory:" and not database.startswith("file::memory:")
+
+
+@dataclass(frozen=True)
+class PartJob:
+    """Everything a worker process needs to write one part (picklable)."""
+
+    url: str
+    selection: Selection
+    part: Part
+    dataset_root: str
+    source: str
+    options: PromptOptions
+    path: str
+
+
+def write_part(job: PartJob) -> Tally:
+    """Write the records of ``job.part`` to ``job.path`` (in a worker); return their tally."""
+    engine = make_engine(job.url)
+    try:
+        with Database(engine).read() as session:
+            groups = load_groups(session, job.selection.set_name, list(job.selection.statuses), list(job.selection.reviews),
+                                 (job.part,))
+            builder = RecordBuilder(session, lambda row: Dataset(job.dataset_root), job.source, job.options)
+            tally = Tally()
+            with open(job.path, "wb", buffering=WRITE_BUFFER) as handle:
+                write_lines(handle, tally.counted(builder.records(job.selection.set_name, groups)))
+    finally:
+        engine.dispose()
+    return tally
+
+
+def worker_main() -> int:
+    """``python -m storage.record_parts``: read a pickled `PartJob` from stdin, write the part and
+    answer on stdout with a pickled ``("ok", Tally)`` or ``("error", exception)``."""
+    job = pickle.loads(sys.stdin.buffer.read())
+    try:
+        answer: tuple[str, Any] = ("ok", write_part(job))
+    except Exception as exc:  # handed to the caller, which raises it
+        answer = ("error", _portable(exc))
+    sys.stdout.buffer.write(pickle.dumps(answer))
+    sys.stdout.flush()
+    return 0
+
+
+def _portable(exc: Exception) -> Exception:
+    """``exc`` if it survives pickling, else an equivalent the caller can raise."""
+    try:
+        pickle.loads(pickle.dumps(exc))
+        return exc
+    except Exception:
+        kind = LangNavError if isinstance(exc, LangNavError) else RuntimeError
+        return kind(str(exc) if kind is LangNavError else "".join(traceback.format_exception(exc)))
+
+
+def write_records(path: Path, db: Database, session: Session, selection: Selection, found: Survey,
+                  builder: RecordBuilder, workers: int | None = None,
+                  progress: Callable[[int], None] | None = None) -> Tally:
+    """Write the records of ``selection`` (of one dataset: ``found``, its survey) to ``path`` in order,
+    with ``workers`` processes (None: automatic, see `worker_count`), and return their tally;
+    ``progress(n)`` is called as records reach the file."""
+    parts = plan_parts(found, worker_count(db, found, workers)) if found.dataset_ids else []
+    tally = Tally()
+    reported = _reporter(tally, progress)
+    with open(path, "wb", buffering=WRITE_BUFFER) as handle, _Workers(path, db, selection, builder, found, parts[1:]) as remote:
+        groups = load_groups(session, selection.set_name, list(selection.statuses), list(selection.reviews),
+                             (parts[0], Part(None)) if parts else None)
+        decided = [g for g in groups if g.decision_id is not None]
+        write_lines(handle, reported(builder.records(selection.set_name, decided)))
+        for part_path, later in remote.results():
+            _append(handle, part_path)
+            tally.merge(later)
+            if progress:
+                progress(tally.records)
+        undecided = [g for g in groups if g.decision_id is None]
+        write_lines(handle, reported(builder.records(selection.set_name, undecided)))
+    return tally
+
+
+def _reporter(tally: Tally, progress: Callable[[int], None] | None) -> Callable[[Iterable[dict]], Iterator[dict]]:
+    def reported(records: Iterable[dict[str, Any]]) -> Iterator[dict[str, Any]]:
+        for record in tally.counted(records):
+            if progress:
+                progress(tally.records)
+            yield record
+    return reported
+
+
+class _Workers:
+    """The worker processes of the parts after the first, started on entry (``python -m
+    storage.record_parts``, the job on stdin); `results` gives each part file with its tally, in
+    order. On exit the workers are gone and the part files removed."""
+
+    def __init__(self, path: Path, db: Database, selection: Selection, builder: RecordBuilder, found: Survey,
+                 parts: list[Part]):
+        self.jobs = []
+        if parts:
+            dataset = builder.dataset(found.dataset_ids[0])[1]  # verified against the stored fingerprint here, once
+            url = db.engine.url.render_as_string(hide_password=False)
+            self.jobs = [PartJob(url, selection, part, str(dataset.root), builder.source, builder.options,
+                                 str(path.with_name(f"{path.name}.part{k}"))) for k, part in enumerate(parts, start=1)]
+        self.processes: list[subprocess.Popen] = []
+
+    def __enter__(self) -> "_Workers":
+        source_root = str(Path(__file__).resolve().parents[1])  # the workers import this same source tree
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [source_root, os.environ.get("PYTHONPATH")]))}
+        for job in self.jobs:
+            process = subprocess.Popen([sys.executable, "-m", "storage.record_parts"], stdin=subprocess.PIPE,
+                                       stdout=subprocess.PIPE, env=env)
+            self.processes.append(process)
+            process.stdin.write(pickle.dumps(job))
+            process.stdin.close()
+        return self
+
+    def results(self) -> Iterator[tuple[str, Tally]]:
+        for job, process in zip(self.jobs, self.processes):
+            answer = process.stdout.read()
+            process.wait()
+            try:
+                status, value = pickle.loads(answer)
+            except Exception:
+                raise LangNavError(f"the export worker for episodes {job.part.first}-{job.part.last} failed "
+                                   f"(exit status {process.returncode}; its error is on stderr above)") from None
+            if status != "ok":
+                raise value
+            yield job.path, value
+
+    def __exit__(self, *exc: Any) -> None:
+        for process in self.processes:
+            if process.poll() is None:
+                process.kill()
+            process.wait()
+            process.stdout.close()
+        for job in self.jobs:
+            Path(job.path).unlink(missing_ok=True)
+
+
+def _append(handle: BinaryIO, part_path: str) -> None:
+    """Append the file at ``part_path`` to ``handle`` (in the kernel where it can)."""
+    handle.flush()
+    start = handle.tell()
+    with open(part_path, "rb") as source:
+        size, offset = os.fstat(source.fileno()).st_size, 0
+        try:
+            while offset < size:
+                sent = os.sendfile(handle.fileno(), source.fileno(), offset, size - offset)
+                if sent == 0:
+                    raise OSError("sendfile wrote nothing")
+                offset += sent
+            handle.seek(start + size)
+        except OSError:  # e.g. a file system without sendfile: copy through user space
+            handle.seek(start)
+            handle.truncate()
+            source.seek(0)
+            shutil.copyfileobj(source, handle, WRITE_BUFFER)
+
+
+if __name__ == "__main__":  # run as a worker: use the importable module, so the tally pickles by its real name
+    from storage.record_parts import worker_main as _worker_main
+
+    sys.exit(_worker_main())
