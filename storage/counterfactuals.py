@@ -15,6 +15,7 @@ from sqlalchemy.orm import Session
 
 from core.errors import UnknownIdError
 from storage.database import Database
+from storage.idranges import among
 from storage.runs import probabilities_of
 from storage.schema import CaptionEditRow, CounterfactualEditRow, CounterfactualRow, StepDecisionRow
 
@@ -106,16 +107,18 @@ class CounterfactualOutcome:
 
 def outcomes_of(session: Session, decision_ids: Iterable[int]) -> dict[int, list[CounterfactualOutcome]]:
     """Counterfactual outcomes per decision id, oldest first (results without edits left out:
-    they cover no edit set). One joined query per 5,000 decisions."""
-    ids = list(decision_ids)
+    they cover no edit set). One joined query per 5,000 decisions (a range where they are dense)."""
+    ids = sorted(set(decision_ids))
     cf, links = CounterfactualRow.__table__.c, CounterfactualEditRow.__table__.c
     rows: dict[int, tuple[Any, set[int]]] = {}
     for start in range(0, len(ids), _CHUNK):
+        chunk = ids[start:start + _CHUNK]
+        wanted = set(chunk)
         query = (select(cf.id, cf.decision_id, cf.choice, cf.probabilities, cf.flipped, cf.trajectory, cf.metrics, links.edit_id)
-                 .join(CounterfactualEditRow.__table__, links.counterfactual_id == cf.id)
-                 .where(cf.decision_id.in_(ids[start:start + _CHUNK])))
+                 .join(CounterfactualEditRow.__table__, links.counterfactual_id == cf.id).where(among(cf.decision_id, chunk)))
         for row in session.connection().execute(query):
-            rows.setdefault(row.id, (row, set()))[1].add(row.edit_id)
+            if row.decision_id in wanted:
+                rows.setdefault(row.id, (row, set()))[1].add(row.edit_id)
     result: dict[int, list[CounterfactualOutcome]] = {}
     for cf_id in sorted(rows):
         r, edits = rows[cf_id]

@@ -31,6 +31,7 @@ from core.world.episodes import parse_episodes, parse_instr_id
 from core.world.graph import read_json
 from storage.counterfactuals import outcomes_of
 from storage.histories import EpisodeHistory, answer_of
+from storage.idranges import among
 from storage.replay import prompt_hash, replay
 from storage.schema import (
     CaptionEditRow, CorrectionItemRow, CorrectionSetRow, DatasetRow, EpisodeResultRow, ModelRow, RunRow, StepDecisionRow,
@@ -75,14 +76,17 @@ class Part:
 
 def item_selection(columns: list[Any], set_name: str, statuses: list[str], reviews: list[str]) -> Any:
     """``select(*columns)`` over a set's items passing the filters, joined to their edit events
-    and (outer) to the edited step decisions."""
+    and (outer) to the edited step decisions. The status/review filters are written as
+    expressions (``status || ''``) so the planner walks the set's own index ``(set_id, edit_id)``
+    instead of the (status, review) index over every set (SQLite, without statistics, otherwise
+    picks the latter: 0.9 s instead of 0.5 s for 100,000 items among 370,000)."""
     edits, items, sets = CaptionEditRow.__table__.c, CorrectionItemRow.__table__.c, CorrectionSetRow.__table__.c
     steps = StepDecisionRow.__table__.c
     return (select(*columns)
             .select_from(CaptionEditRow.__table__)
             .join(CorrectionItemRow.__table__, items.edit_id == edits.id).join(CorrectionSetRow.__table__, items.set_id == sets.id)
             .outerjoin(StepDecisionRow.__table__, steps.id == edits.decision_id)
-            .where(sets.name == set_name, items.status.in_(statuses), items.review.in_(reviews)))
+            .where(sets.name == set_name, items.status.concat("").in_(statuses), items.review.concat("").in_(reviews)))
 
 
 def load_groups(session: Session, set_name: str, statuses: list[str], reviews: list[str],
@@ -183,15 +187,19 @@ class RecordBuilder:
         for start in range(0, len(episode_ids), _EPISODES_PER_CHUNK):
             chunk = episode_ids[start:start + _EPISODES_PER_CHUNK]
             connection = self.session.connection()
-            episodes = {e.id: e for e in connection.execute(select(*_EPISODE_COLUMNS).where(EpisodeResultRow.id.in_(chunk)))}
+            wanted = set(chunk)
+            episodes = {e.id: e for e in connection.execute(select(*_EPISODE_COLUMNS).where(among(EpisodeResultRow.id, chunk)))
+                        if e.id in wanted}
             steps: dict[int, list[Any]] = {}
-            for row in connection.execute(select(*_STEP_COLUMNS).where(StepDecisionRow.episode_id.in_(chunk))
+            for row in connection.execute(select(*_STEP_COLUMNS).where(among(StepDecisionRow.episode_id, chunk))
                                             .order_by(StepDecisionRow.episode_id, StepDecisionRow.step)):
-                steps.setdefault(row.episode_id, []).append(row)
+                if row.episode_id in wanted:
+                    steps.setdefault(row.episode_id, []).append(row)
             decision_ids = [g.decision_id for e in chunk for g in by_episode[e]]
             counterfactuals = outcomes_of(self.session, decision_ids)
+            decided = set(decision_ids)
             self._details = {i: orjson.dumps(d, option=orjson.OPT_SORT_KEYS).decode() for i, d in connection.execute(
-                select(StepDecisionRow.id, StepDecisionRow.details).where(StepDecisionRow.id.in_(decision_ids)))}
+                select(StepDecisionRow.id, StepDecisionRow.details).where(among(StepDecisionRow.id, decided))) if i in decided}
             for episode_id in chunk:
                 episode = episodes[episode_id]
                 run = runs[episode.run_id]
