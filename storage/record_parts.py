@@ -45,6 +45,8 @@ from storage.schema import CaptionEditRow, StepDecisionRow
 PARALLEL_MIN_ITEMS = 20_000
 #: the most worker processes an automatic export starts (one per CPU up to this)
 MAX_WORKERS = 4
+#: how much larger the calling process's part is than a worker's (a worker needs ~1 s to start)
+FIRST_PART_LEAD = 0.1
 COUNTED = ("edit_type", "status", "review", "split")
 
 
@@ -120,15 +122,16 @@ def survey(session: Session, selection: Selection) -> Survey:
     return Survey(sorted({r[0] for r in rows}), sorted(per_episode.items()), sum(r[2] for r in rows))
 
 
-def plan_parts(found: Survey, workers: int) -> list[Part]:
-    """Up to ``workers`` contiguous episode ranges covering every selected decision, cut where the
-    running item count crosses a multiple of total/workers (an empty list for no decisions)."""
+def plan_parts(found: Survey, workers: int, lead: float = FIRST_PART_LEAD) -> list[Part]:
+    """Up to ``workers`` contiguous episode ranges covering every selected decision, of about equal
+    item counts except the first, ``1 + lead`` times as large (the calling process writes it and
+    starts on it while the workers are still starting up); an empty list for no decisions."""
     total = sum(n for _, n in found.episodes)
     parts, first, running = [], None, 0
     for k, (episode_id, n) in enumerate(found.episodes):
         first = episode_id if first is None else first
         running += n
-        if running * workers >= total * (len(parts) + 1) or k == len(found.episodes) - 1:
+        if running * (workers + lead) >= total * (len(parts) + 1 + lead) or k == len(found.episodes) - 1:
             parts.append(Part(first, episode_id))
             first = None
     return parts

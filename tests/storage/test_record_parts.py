@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from core.errors import ConfigError, LangNavError
 from storage import add_items, create_set, episode_steps, open_database, record_edit, review_item, submit_set
 from storage.export import export_set
-from storage.record_parts import Selection, Survey, _Workers, plan_parts, survey, worker_count
+from storage.record_parts import FIRST_PART_LEAD, Selection, Survey, _Workers, plan_parts, survey, worker_count
 from storage.records import RecordBuilder
 
 
@@ -28,7 +28,8 @@ def test_parts_cover_the_episodes_in_order_without_overlap(counts, workers):
     assert all(a.last < b.first for a, b in zip(parts, parts[1:]))
     assert len(parts) <= workers and (parts or not episodes)
     sizes = [sum(n for e, n in episodes if p.first <= e <= p.last) for p in parts]
-    assert all(size < sum(counts) / workers + max(counts) for size in sizes)  # balanced up to one episode
+    share = sum(counts) / (workers + FIRST_PART_LEAD)  # balanced up to one episode, the first part a bit larger
+    assert all(size < share * (1 + FIRST_PART_LEAD * (k == 0)) + max(counts) for k, size in enumerate(sizes))
 
 
 def test_worker_count_is_one_for_small_sets_and_in_memory_databases(tmp_path):
@@ -67,8 +68,10 @@ def accepted(recorded):
 
 def test_parallel_export_of_a_small_set_equals_the_serial_one(accepted, tmp_path):
     db, dataset = accepted
+    with db.read() as session:
+        assert len(plan_parts(survey(session, Selection("s", ("submitted",), ("accepted",))), 3)) == 2  # one worker
     serial = export_set(db, "s", tmp_path / "one", data=dataset)
-    parallel = export_set(db, "s", tmp_path / "two", data=dataset, workers=2)
+    parallel = export_set(db, "s", tmp_path / "two", data=dataset, workers=3)
     assert serial["counts"]["records"] == 2
     assert (tmp_path / "one" / "records.jsonl").read_bytes() == (tmp_path / "two" / "records.jsonl").read_bytes()
     assert parallel["files"]["records.jsonl"] == serial["files"]["records.jsonl"]
@@ -81,7 +84,7 @@ def test_a_failing_worker_raises_its_error_in_the_caller_and_leaves_no_part_file
     empty.mkdir()
     with db.read() as session:
         found = survey(session, selection)
-        parts = plan_parts(found, 2)
+        parts = plan_parts(found, 2, lead=0)
         assert len(parts) == 2
         builder = RecordBuilder(session, lambda row: dataset, db.instance_id)
         workers = _Workers(tmp_path / "records.jsonl", db, selection, builder, found, parts[1:])
