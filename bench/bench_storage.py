@@ -16,6 +16,7 @@ Usage::
         [--url sqlite:///…  (default: a fresh SQLite file in a temp dir)] [--json]
         [--keep]  (keep the temp dir: the database and the export)
         [--only export --url URL]  (export only, from a database an earlier --keep run built)
+        [--workers N]  (export processes; default automatic, as ``langnav export``)
 
 Needs the real R2R data (``--data`` or ``$LANGNAV_R2R_DIR``, default ``../shared/data/r2r``).
 Bulk rows go in through SQLAlchemy Core ``executemany`` (the write path for interactive edits,
@@ -28,6 +29,7 @@ import argparse
 import json
 import os
 import random
+import resource
 import shutil
 import statistics
 import sys
@@ -194,32 +196,42 @@ def sqlite_size(db) -> int | None:
     return os.path.getsize(db.engine.url.database)
 
 
-def measure_export(db, out: Path, records: int) -> dict[str, Any]:
-    """Export the ``bench-export`` set into ``out``: wall and CPU seconds of records.jsonl alone
-    (taken when the last record is handed to the writer) and of the whole export."""
+def cpu_seconds() -> float:
+    """User + system CPU seconds of this process and of its finished child processes (the export's
+    worker processes are waited for before records.jsonl is complete, so they are counted)."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+def measure_export(db, out: Path, records: int, workers: int | None = None) -> dict[str, Any]:
+    """Export the ``bench-export`` set into ``out``: wall and CPU seconds (workers included) of
+    records.jsonl alone (taken when its last record has reached the file) and of the whole export."""
     marks: dict[str, float] = {}
-    start, cpu_start = time.perf_counter(), time.process_time()
+    start, cpu_start = time.perf_counter(), cpu_seconds()
 
     def mark(n: int) -> None:
         if n == records:
             marks["records"] = time.perf_counter() - start
-            marks["records_cpu"] = time.process_time() - cpu_start
+            marks["records_cpu"] = cpu_seconds() - cpu_start
+            marks["records_load"] = os.getloadavg()[0]
 
-    manifest = export_set(db, "bench-export", out, progress=mark)
-    whole, whole_cpu = time.perf_counter() - start, time.process_time() - cpu_start
+    manifest = export_set(db, "bench-export", out, progress=mark, workers=workers)
+    whole, whole_cpu = time.perf_counter() - start, cpu_seconds() - cpu_start
     return {"records": manifest["counts"]["records"], "records_jsonl_s": round(marks.get("records", whole), 2),
             "records_jsonl_cpu_s": round(marks.get("records_cpu", whole_cpu), 2), "whole_export_cpu_s": round(whole_cpu, 2),
             "records_jsonl_bytes": manifest["files"]["records.jsonl"]["bytes"], "whole_export_s": round(whole, 2),
             "train_examples": manifest["counts"]["train_examples"], "caption_files": manifest["counts"]["caption_files"],
+            "workers": "auto" if workers is None else workers,
+            "load_average_1min_at_records": round(marks.get("records_load", os.getloadavg()[0]), 2),
             "load_average_1min": round(os.getloadavg()[0], 2)}
 
 
-def export_only(url: str, records: int, as_json: bool) -> int:
+def export_only(url: str, records: int, as_json: bool, workers: int | None) -> int:
     """``--only export``: re-measure the export on an existing benchmark database."""
     db = open_database(url)
     out = Path(tempfile.mkdtemp(prefix="langnav-bench-export-"))
     try:
-        result = measure_export(db, out / "export", records)
+        result = measure_export(db, out / "export", records, workers)
     finally:
         db.close()
         shutil.rmtree(out)
@@ -240,12 +252,13 @@ def main() -> int:
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--keep", action="store_true", help="keep the temp dir (database and export) and print its path")
     parser.add_argument("--only", choices=("export",), help="measure only this part, on the database at --url")
+    parser.add_argument("--workers", type=int, default=None, help="export processes (default: automatic, as langnav export)")
     args = parser.parse_args()
     if args.only:
         if not args.url:
             print("error: --only export needs --url of a database built by an earlier run (--keep)", file=sys.stderr)
             return 2
-        return export_only(args.url, args.records, args.json)
+        return export_only(args.url, args.records, args.json, args.workers)
     if not (Path(args.data) / "connectivity").is_dir():
         print(f"error: R2R data not found at {args.data} (pass --data or set LANGNAV_R2R_DIR)", file=sys.stderr)
         return 2
@@ -266,7 +279,7 @@ def main() -> int:
                   "items": session.scalar(select(func.count()).select_from(CorrectionItemRow)),
                   "record_groups": len(groups)}
     latencies = timed("queries", lambda: query_latencies(db, runs, rng, args.repeats), log)
-    export = measure_export(db, work / "export", args.records)
+    export = measure_export(db, work / "export", args.records, args.workers)
     result = {
         "edits": counts["edits"], "decisions": counts["decisions"], "correction_items": counts["items"],
         "db_bytes_total": sqlite_size(db), "edit_bytes_per_million": round((size_after - size_before) * 1e6 / args.edits),

@@ -28,7 +28,7 @@ from core.world.graph import read_json
 from storage.database import Database, head_revision
 from storage.demonstrations import corrected_demonstrations, training_splits
 from storage.provenance import fingerprints
-from storage.record_parts import Selection, Tally, survey, write_records
+from storage.record_parts import Selection, Tally, WorkerPool, survey, worker_count, write_records
 from storage.records import SCHEMA_VERSION, RecordBuilder, write_jsonl
 from storage.schema import DatasetRow
 
@@ -80,12 +80,13 @@ def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool 
     reviews = ["accepted", "pending"] if include_pending else ["accepted"]
     with db.read() as session:
         selection = Selection(set_name_checked(session, set_name), ("submitted",), tuple(reviews))
-        found = survey(session, selection)
-        if len(found.dataset_ids) > 1:
-            raise ExportError(f"correction set {set_name!r} mixes edits of {len(found.dataset_ids)} datasets; export one dataset per set")
-        builder = RecordBuilder(session, _dataset_opener(data), db.instance_id, options)
-        tally = _atomic(confined(out, "records.jsonl"), lambda path: write_records(
-            path, db, session, selection, found, builder, workers, progress))
+        with WorkerPool(worker_count(db, session, selection, workers) - 1) as pool:
+            found = survey(session, selection)
+            if len(found.dataset_ids) > 1:
+                raise ExportError(f"correction set {set_name!r} mixes edits of {len(found.dataset_ids)} datasets; export one dataset per set")
+            builder = RecordBuilder(session, _dataset_opener(data), db.instance_id, options)
+            tally = _atomic(confined(out, "records.jsonl"), lambda path: write_records(
+                path, db, session, selection, found, builder, pool, progress))
         dataset = builder.dataset(found.dataset_ids[0])[1] if found.dataset_ids else None
     overrides = tally.overrides
     splits = training_splits(dataset, allow_eval_splits) if dataset else []

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO, Callable, Iterable, Iterator
 
-from sqlalchemy import func
+from sqlalchemy import func, select
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session
 
@@ -39,7 +39,7 @@ from core.world.captions import ViewKey
 from core.world.dataset import Dataset
 from storage.database import Database, make_engine
 from storage.records import WRITE_BUFFER, Part, RecordBuilder, item_selection, load_groups, write_lines
-from storage.schema import CaptionEditRow, StepDecisionRow
+from storage.schema import CaptionEditRow, CorrectionItemRow, CorrectionSetRow, StepDecisionRow
 
 #: below this many items an automatic export stays in one process (starting a worker costs ~1 s)
 PARALLEL_MIN_ITEMS = 20_000
@@ -102,12 +102,11 @@ class Tally:
 
 @dataclass(frozen=True)
 class Survey:
-    """One pass over the selected items: the datasets their edits were made on, the episodes of
-    their decisions with how many items each (in id order), and how many items there are."""
+    """One pass over the selected items: the datasets their edits were made on and the episodes of
+    their decisions with how many items each (in id order)."""
 
     dataset_ids: list[int]
     episodes: list[tuple[int, int]]
-    items: int
 
 
 def survey(session: Session, selection: Selection) -> Survey:
@@ -119,7 +118,7 @@ def survey(session: Session, selection: Selection) -> Survey:
     for _, episode_id, n in rows:
         if episode_id is not None:
             per_episode[episode_id] += n
-    return Survey(sorted({r[0] for r in rows}), sorted(per_episode.items()), sum(r[2] for r in rows))
+    return Survey(sorted({r[0] for r in rows}), sorted(per_episode.items()))
 
 
 def plan_parts(found: Survey, workers: int, lead: float = FIRST_PART_LEAD) -> list[Part]:
@@ -137,15 +136,23 @@ def plan_parts(found: Survey, workers: int, lead: float = FIRST_PART_LEAD) -> li
     return parts
 
 
-def worker_count(db: Database, found: Survey, workers: int | None) -> int:
+def worker_count(db: Database, session: Session, selection: Selection, workers: int | None) -> int:
     """``workers`` as given, or automatically: one per CPU (at most `MAX_WORKERS`) for a set of at
-    least `PARALLEL_MIN_ITEMS` items in a database other processes can open, else 1."""
+    least `PARALLEL_MIN_ITEMS` selected items in a database other processes can open, else 1."""
     if workers is not None:
         if workers < 1:
             raise ConfigError("workers", workers, "a positive number of processes")
         return workers
     cpus = min(os.cpu_count() or 1, MAX_WORKERS)
-    return cpus if cpus > 1 and found.items >= PARALLEL_MIN_ITEMS and _shared(db) else 1
+    return cpus if cpus > 1 and _shared(db) and item_count(session, selection) >= PARALLEL_MIN_ITEMS else 1
+
+
+def item_count(session: Session, selection: Selection) -> int:
+    """How many items ``selection`` selects (the set's own rows only: milliseconds)."""
+    items, sets = CorrectionItemRow.__table__.c, CorrectionSetRow.__table__.c
+    query = (select(func.count()).select_from(CorrectionItemRow.__table__).join(CorrectionSetRow.__table__, items.set_id == sets.id)
+             .where(sets.name == selection.set_name, items.status.in_(selection.statuses), items.review.in_(selection.reviews)))
+    return session.execute(query).scalar_one()
 
 
 def _shared(db: Database) -> bool:
@@ -186,9 +193,12 @@ def write_part(job: PartJob) -> Tally:
 
 
 def worker_main() -> int:
-    """``python -m storage.record_parts``: read a pickled `PartJob` from stdin, write the part and
-    answer on stdout with a pickled ``("ok", Tally)`` or ``("error", exception)``."""
-    job = pickle.loads(sys.stdin.buffer.read())
+    """``python -m storage.record_parts``: read a pickled `PartJob` from stdin (None: nothing to
+    do), write the part and answer on stdout with a pickled ``("ok", Tally)`` or ``("error", exception)``."""
+    data = sys.stdin.buffer.read()
+    job = pickle.loads(data) if data else None
+    if job is None:  # started early, then not needed (or the caller gave up before sending a job)
+        return 0
     try:
         answer: tuple[str, Any] = ("ok", write_part(job))
     except Exception as exc:  # handed to the caller, which raises it
@@ -209,20 +219,20 @@ def _portable(exc: Exception) -> Exception:
 
 
 def write_records(path: Path, db: Database, session: Session, selection: Selection, found: Survey,
-                  builder: RecordBuilder, workers: int | None = None,
-                  progress: Callable[[int], None] | None = None) -> Tally:
+                  builder: RecordBuilder, pool: "WorkerPool", progress: Callable[[int], None] | None = None) -> Tally:
     """Write the records of ``selection`` (of one dataset: ``found``, its survey) to ``path`` in order,
-    with ``workers`` processes (None: automatic, see `worker_count`), and return their tally;
-    ``progress(n)`` is called as records reach the file."""
-    parts = plan_parts(found, worker_count(db, found, workers)) if found.dataset_ids else []
+    with this process and the processes of ``pool``, and return their tally; ``progress(n)`` is
+    called as records reach the file."""
+    parts = plan_parts(found, pool.size + 1) if found.dataset_ids else []
+    pool.submit(_jobs(path, db, selection, builder, found, parts[1:]))
     tally = Tally()
     reported = _reporter(tally, progress)
-    with open(path, "wb", buffering=WRITE_BUFFER) as handle, _Workers(path, db, selection, builder, found, parts[1:]) as remote:
+    with open(path, "wb", buffering=WRITE_BUFFER) as handle:
         groups = load_groups(session, selection.set_name, list(selection.statuses), list(selection.reviews),
                              (parts[0], Part(None)) if parts else None)
         decided = [g for g in groups if g.decision_id is not None]
         write_lines(handle, reported(builder.records(selection.set_name, decided)))
-        for part_path, later in remote.results():
+        for part_path, later in pool.results():
             _append(handle, part_path)
             tally.merge(later)
             if progress:
@@ -230,6 +240,16 @@ def write_records(path: Path, db: Database, session: Session, selection: Selecti
         undecided = [g for g in groups if g.decision_id is None]
         write_lines(handle, reported(builder.records(selection.set_name, undecided)))
     return tally
+
+
+def _jobs(path: Path, db: Database, selection: Selection, builder: RecordBuilder, found: Survey,
+          parts: list[Part]) -> list[PartJob]:
+    if not parts:
+        return []
+    dataset = builder.dataset(found.dataset_ids[0])[1]  # verified against the stored fingerprint here, once
+    url = db.engine.url.render_as_string(hide_password=False)
+    return [PartJob(url, selection, part, str(dataset.root), builder.source, builder.options,
+                    str(path.with_name(f"{path.name}.part{k}"))) for k, part in enumerate(parts, start=1)]
 
 
 def _reporter(tally: Tally, progress: Callable[[int], None] | None) -> Callable[[Iterable[dict]], Iterator[dict]]:
@@ -241,31 +261,33 @@ def _reporter(tally: Tally, progress: Callable[[int], None] | None) -> Callable[
     return reported
 
 
-class _Workers:
-    """The worker processes of the parts after the first, started on entry (``python -m
-    storage.record_parts``, the job on stdin); `results` gives each part file with its tally, in
-    order. On exit the workers are gone and the part files removed."""
+class WorkerPool:
+    """``size`` worker processes (``python -m storage.record_parts``), started on entry so they
+    import while the caller surveys the set; `submit` hands each a job on stdin (or None: exit),
+    `results` gives each job's part file with its tally, in order. On exit the workers are gone
+    and the part files removed."""
 
-    def __init__(self, path: Path, db: Database, selection: Selection, builder: RecordBuilder, found: Survey,
-                 parts: list[Part]):
-        self.jobs = []
-        if parts:
-            dataset = builder.dataset(found.dataset_ids[0])[1]  # verified against the stored fingerprint here, once
-            url = db.engine.url.render_as_string(hide_password=False)
-            self.jobs = [PartJob(url, selection, part, str(dataset.root), builder.source, builder.options,
-                                 str(path.with_name(f"{path.name}.part{k}"))) for k, part in enumerate(parts, start=1)]
+    def __init__(self, size: int):
+        self.size = size
         self.processes: list[subprocess.Popen] = []
+        self.jobs: list[PartJob] = []
 
-    def __enter__(self) -> "_Workers":
+    def __enter__(self) -> "WorkerPool":
         source_root = str(Path(__file__).resolve().parents[1])  # the workers import this same source tree
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [source_root, os.environ.get("PYTHONPATH")]))}
-        for job in self.jobs:
-            process = subprocess.Popen([sys.executable, "-m", "storage.record_parts"], stdin=subprocess.PIPE,
-                                       stdout=subprocess.PIPE, env=env)
-            self.processes.append(process)
-            process.stdin.write(pickle.dumps(job))
-            process.stdin.close()
+        for _ in range(self.size):
+            self.processes.append(subprocess.Popen([sys.executable, "-m", "storage.record_parts"], stdin=subprocess.PIPE,
+                                                   stdout=subprocess.PIPE, env=env))
         return self
+
+    def submit(self, jobs: list[PartJob]) -> None:
+        """Send ``jobs`` to the first workers (at most one each) and None to the rest."""
+        if len(jobs) > self.size:
+            raise ValueError(f"{len(jobs)} jobs for {self.size} workers")
+        self.jobs = jobs
+        for k, process in enumerate(self.processes):
+            process.stdin.write(pickle.dumps(jobs[k] if k < len(jobs) else None))
+            process.stdin.close()
 
     def results(self) -> Iterator[tuple[str, Tally]]:
         for job, process in zip(self.jobs, self.processes):
@@ -282,7 +304,9 @@ class _Workers:
 
     def __exit__(self, *exc: Any) -> None:
         for process in self.processes:
-            if process.poll() is None:
+            if not process.stdin.closed:
+                process.stdin.close()
+            if process.poll() is None and self.jobs:
                 process.kill()
             process.wait()
             process.stdout.close()

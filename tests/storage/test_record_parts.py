@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from core.errors import ConfigError, LangNavError
 from storage import add_items, create_set, episode_steps, open_database, record_edit, review_item, submit_set
 from storage.export import export_set
-from storage.record_parts import FIRST_PART_LEAD, Selection, Survey, _Workers, plan_parts, survey, worker_count
+from storage.record_parts import FIRST_PART_LEAD, Selection, Survey, WorkerPool, _jobs, plan_parts, survey, worker_count
 from storage.records import RecordBuilder
 
 
@@ -22,7 +22,7 @@ from storage.records import RecordBuilder
 @given(st.lists(st.integers(1, 50), max_size=40), st.integers(1, 6))
 def test_parts_cover_the_episodes_in_order_without_overlap(counts, workers):
     episodes = [(3 * k + 1, n) for k, n in enumerate(counts)]  # ids with gaps
-    parts = plan_parts(Survey([1], episodes, sum(counts)), workers)
+    parts = plan_parts(Survey([1], episodes), workers)
     covered = [e for e, _ in episodes if any(p.first <= e <= p.last for p in parts)]
     assert covered == [e for e, _ in episodes]
     assert all(a.last < b.first for a, b in zip(parts, parts[1:]))
@@ -32,19 +32,19 @@ def test_parts_cover_the_episodes_in_order_without_overlap(counts, workers):
     assert all(size < share * (1 + FIRST_PART_LEAD * (k == 0)) + max(counts) for k, size in enumerate(sizes))
 
 
-def test_worker_count_is_one_for_small_sets_and_in_memory_databases(tmp_path):
-    small = Survey([1], [(1, 5)], 5)
-    big = Survey([1], [(1, 10**6)], 10**6)
-    on_disk = open_database(f"sqlite:///{tmp_path / 'a.db'}")
+def test_worker_count_is_one_for_small_sets_and_in_memory_databases(recorded):
+    db, _, _ = recorded
+    selection = Selection("s", ("submitted",), ("accepted",))
     in_memory = open_database("sqlite://")
     try:
-        assert worker_count(on_disk, small, None) == 1
-        assert worker_count(in_memory, big, None) == 1
-        assert worker_count(on_disk, small, 3) == 3
-        with pytest.raises(ConfigError, match="workers"):
-            worker_count(on_disk, small, 0)
+        with db.read() as session:
+            assert worker_count(db, session, selection, None) == 1  # 0 items
+            assert worker_count(db, session, selection, 3) == 3
+            with pytest.raises(ConfigError, match="workers"):
+                worker_count(db, session, selection, 0)
+        with in_memory.read() as session:
+            assert worker_count(in_memory, session, selection, None) == 1
     finally:
-        on_disk.close()
         in_memory.close()
 
 
@@ -87,9 +87,18 @@ def test_a_failing_worker_raises_its_error_in_the_caller_and_leaves_no_part_file
         parts = plan_parts(found, 2, lead=0)
         assert len(parts) == 2
         builder = RecordBuilder(session, lambda row: dataset, db.instance_id)
-        workers = _Workers(tmp_path / "records.jsonl", db, selection, builder, found, parts[1:])
-        workers.jobs = [dataclasses.replace(job, dataset_root=str(empty)) for job in workers.jobs]
+        jobs = _jobs(tmp_path / "records.jsonl", db, selection, builder, found, parts[1:])
         with pytest.raises(LangNavError, match="not-the-dataset"):
-            with workers:
-                list(workers.results())
+            with WorkerPool(1) as pool:
+                pool.submit([dataclasses.replace(job, dataset_root=str(empty)) for job in jobs])
+                list(pool.results())
     assert not list(tmp_path.glob("records.jsonl.part*"))
+
+
+def test_workers_started_but_not_needed_exit_quietly(capfd):
+    with WorkerPool(2) as pool:
+        pool.submit([])
+    assert all(process.returncode == 0 for process in pool.processes)
+    with WorkerPool(1):
+        pass  # the caller gave up before sending a job
+    assert capfd.readouterr().err == ""
