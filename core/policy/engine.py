@@ -12,8 +12,11 @@ Reuse, all exact (the same token ids go through the same model; only work is ski
   in *one* forward pass, each node attending to the prompt and its own ancestors only (a tree
   attention mask with explicit positions), so shared answer prefixes are computed once.
 * **greedy decoding mostly for free**: greedy decoding follows the argmax; while the argmax stays
-  on the trie, its logits are already known. Only when it leaves every option (an unmatched
-  answer) does the engine decode token by token, from the cache.
+  on the trie, its logits are already known. When it leaves every option (an unmatched answer)
+  the engine decodes speculatively from the cache: it drafts the tokens that follow the latest
+  occurrence of the text just generated in the prompt (prompt-lookup decoding; answers mostly
+  copy prompt lines) and verifies the whole draft in one forward pass, keeping the longest
+  prefix that greedy decoding itself would have produced — the same text, fewer passes.
 
 Context overflow rule (visible, never silent): when prompt + reserve (the longest option, or
 ``max_new_tokens`` for greedy decoding, whichever is larger) exceeds the model's context, the
@@ -33,6 +36,7 @@ from core.errors import LangNavError
 
 TRAJECTORY_MARK = "### Trajectory:\n"
 ANSWER_TAIL = "You chose:\n"  # what every prompt ends with; answers are tokenised after it
+DRAFT_TOKENS = 24  # longest prompt-lookup draft verified in one pass (captions are shorter)
 
 
 class ContextError(LangNavError):
@@ -103,6 +107,7 @@ class DecisionEngine:
         self._answers: dict[str, list[int]] = {}
         self._tail = self._encode(ANSWER_TAIL)
         self._head_cache: tuple[str, int] = ("", 0)
+        self._newline: dict[int, bool] = {}
         self.last_result: EngineResult | None = None  # the latest evaluation (benchmarks read it)
 
     # -- tokenisation -------------------------------------------------------------------------
@@ -224,11 +229,15 @@ class DecisionEngine:
         mask[:, :keep] = 0.0
         mask[:new, keep:length] = torch.triu(torch.full((new, new), low, dtype=dtype), diagonal=1)
         mask[new:, keep:length] = 0.0
+        queries, keys = [], []
         for r, node in enumerate(inner):
             ancestor = node
             while ancestor >= 0:
-                mask[new + r, length + row[ancestor]] = 0.0
+                queries.append(new + r)
+                keys.append(length + row[ancestor])
                 ancestor = trie.parents[ancestor]
+        if queries:  # one indexed write instead of one per (node, ancestor) pair
+            mask[torch.tensor(queries), torch.tensor(keys)] = 0.0
         positions = list(range(keep, length)) + [length + trie.depths[node] - 1 for node in inner]
         with torch.inference_mode():
             out = self._forward(ids[keep:] + [trie.tokens[node] for node in inner], attention_mask=mask[None, None],
@@ -247,38 +256,76 @@ class DecisionEngine:
         return logps
 
     def _greedy(self, trie: _Trie, length: int) -> str:
-        """Greedy decoding: along the trie from the known logits, then token by token if needed.
+        """Greedy decoding: along the trie from the known logits; off the trie, speculatively
+        (a draft copied from the prompt, verified in one forward pass, see `_verify`).
         Stops at EOS, at a newline (§7 reads the first line only) or after ``max_new_tokens``."""
         torch = self.torch
         generated: list[int] = []
         logits, level = self._last_logits, trie.root
+        draft: list[int] = []
+        rows: Any = None  # logits after each draft token, from the last verification pass
         while len(generated) < self.max_new_tokens:
             token = int(torch.argmax(logits))
             if token == self.eos_id:
                 break
             generated.append(token)
-            if "\n" in self.tokenizer.decode(generated[-1:]):
+            if self._is_newline(token):
                 break
             node = level.get(token)
             if node is not None and node in self._node_row:
                 logits, level = self._node_logits[self._node_row[node]], trie.children[node]
                 continue
-            logits = self._step_logits(generated, length)
             level = {}
+            if draft and draft[0] == token:  # the draft's next token was right: its logits are known
+                draft, logits, rows = draft[1:], rows[0], rows[1:]
+                continue
+            draft = self._draft(generated, length)
+            verified = self._verify(generated, length, draft)
+            logits, rows = verified[0], verified[1:]
         return self.tokenizer.decode(generated, skip_special_tokens=True)
 
-    def _step_logits(self, generated: list[int], length: int) -> Any:
-        """Next-token logits after prompt + ``generated`` (cache grows past the prompt; it is
-        cropped back lazily by the next evaluation, and ``_ids`` tracks what it holds)."""
-        cached = self._cache.get_seq_length()
-        done = cached - length  # generated tokens already in the cache
-        if done < 0 or self._ids[length:cached] != generated[:done]:
-            self._crop(length)
-            done = 0
+    def _is_newline(self, token: int) -> bool:
+        known = self._newline.get(token)
+        if known is None:
+            known = self._newline[token] = "\n" in self.tokenizer.decode([token])
+        return known
+
+    def _draft(self, generated: list[int], length: int, most: int = DRAFT_TOKENS) -> list[int]:
+        """Prompt-lookup draft: the tokens that followed the latest occurrence in the prompt of
+        the longest suffix (≤ 3 tokens) of ``generated``, up to a newline or ``most`` tokens.
+        Answers are mostly copies of prompt lines, so drafts are mostly right; a wrong draft
+        only costs its share of one forward pass (verification keeps greedy decoding exact)."""
+        prompt = self._ids[:length]
+        for n in range(min(3, len(generated)), 0, -1):
+            tail = generated[-n:]
+            for start in range(length - n - 1, -1, -1):
+                if prompt[start:start + n] == tail:
+                    draft = []
+                    for token in prompt[start + n:start + n + most]:
+                        draft.append(token)
+                        if self._is_newline(token):
+                            break
+                    return draft
+        return []
+
+    def _verify(self, generated: list[int], length: int, draft: list[int]) -> Any:
+        """One forward pass over what the cache lacks of prompt + ``generated``, then ``draft``:
+        returns the next-token logits after the last generated token and after each draft token
+        (``len(draft) + 1`` rows). The cache then holds prompt + generated + draft; ``_ids`` tracks
+        it, and the next call (or the next evaluation) crops whatever the draft got wrong."""
+        held = self._ids[length:]
+        common = 0
+        for a, b in zip(held, generated):
+            if a != b:
+                break
+            common += 1
+        keep = min(common, len(generated) - 1)  # the last generated token's logits are needed
+        self._crop(length + keep)
+        feed = generated[keep:] + draft
         with self.torch.inference_mode():
-            out = self._forward(generated[done:], logits_to_keep=1)
-        self._ids = self._ids[:length] + list(generated)
-        return out.logits[0, -1].float()
+            out = self._forward(feed, logits_to_keep=len(draft) + 1)
+        self._ids = self._ids[:length] + list(generated) + list(draft)
+        return out.logits[0].float()
 
 
 def context_length(model: Any, tokenizer: Any) -> int:
