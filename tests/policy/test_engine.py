@@ -165,3 +165,40 @@ def test_decision_readings_probabilities_and_json():
             greedy = policy.decide(record.prompt, panorama, mode="greedy")
             assert greedy.choice == greedy.greedy_parse.candidate
             json.dumps(decision.as_dict())
+
+
+def plain_next_logits(model, ids):
+    with torch.no_grad():
+        return torch.log_softmax(model(input_ids=torch.tensor([list(ids)])).logits[0].float(), dim=-1)
+
+
+def test_draft_verification_equals_plain_passes_whatever_the_cache_holds():
+    """`_verify` (speculative greedy decoding off the trie) returns the next-token logits after
+    the generated tokens and after each draft token, equal to a plain pass, both when the cache
+    already holds a longer wrong draft (cropped) and when it holds a right one (reused)."""
+    model, tokenizer = lm_fixtures.trained(), lm_fixtures.tokenizer()
+    engine = DecisionEngine(model, tokenizer)
+    record = episode_prompts()[0][-1]
+    engine.evaluate(record.prompt, [STOP_ANSWER], greedy=False)
+    ids = engine.encode_prompt(record.prompt)
+    length = len(ids)
+    cases = [([11], [12, 13, 14]), ([11, 12], [20, 21]), ([11, 12, 20, 21, 5], []), ([30], [31])]
+    for generated, draft in cases:
+        rows = torch.log_softmax(engine._verify(generated, length, draft), dim=-1)
+        full = plain_next_logits(model, ids + generated + draft)
+        expected = full[length + len(generated) - 1:]
+        assert rows.shape == expected.shape
+        assert float((rows - expected).abs().max()) < TOLERANCE
+        assert engine._ids == ids + generated + draft
+        assert engine._cache.get_seq_length() == len(engine._ids)
+
+
+def test_drafts_copy_what_followed_the_latest_match_up_to_a_newline():
+    engine = DecisionEngine(lm_fixtures.untrained(), lm_fixtures.tokenizer())
+    newline = engine._encode("\n")[-1]
+    prompt = [5, 6, 7, 8, newline, 9, 5, 6, 10, 11, newline, 12, 13]
+    engine._ids = list(prompt)
+    assert engine._draft([5, 6], len(prompt)) == [10, 11, newline]  # latest occurrence of the 2-gram
+    assert engine._draft([99, 6, 7], len(prompt)) == [8, newline]  # longest suffix that occurs
+    assert engine._draft([42], len(prompt)) == []
+    assert engine._draft([5, 6], len(prompt), most=1) == [10]
