@@ -5,7 +5,7 @@ A LangNav model must write the caption of the view it picks. A small model train
 dozen houses tends to *memorise* those houses' captions instead of learning to copy the offered
 one, and on unseen houses it then writes captions that are not on offer (an unmatched answer,
 executed as a stop). An augmented copy of a run applies one random permutation of room names
-(among room names) and one of object names (among object names), and one of colours and materials, to every prompt and answer of
+(among room names) and one of object names (among object names) to every prompt and answer of
 that run: instruction, history, views and answer alike. Grounding is preserved (the instruction's
 "the chair" and the caption's "chair" become the same new word), house-specific memories are not,
 so the cheapest way to predict the answer is to read it off the candidate list.
@@ -30,8 +30,6 @@ ROOM_NAMES = ("living room", "kitchen", "dining room", "bedroom", "bathroom", "o
 OBJECT_NAMES = ("bathtub", "bed", "bench", "car", "ceiling fan", "chair", "chandelier", "clock", "coffee table",
                 "couch", "desk", "dining table", "dresser", "dryer", "mirror", "night stand", "painting", "piano",
                 "potted plant", "refrigerator", "rug", "shower", "sink", "toilet", "vase", "washer", "window")
-COLOUR_NAMES = ("white", "black", "grey", "blue", "green", "beige", "red", "yellow", "brown", "wooden", "glass",
-                "stone", "brick", "colorful")  # instructions never name them: renamed to stop caption memorisation
 AUGMENT_MARK = "~aug"  # augmented instr_ids are "<instr_id>~aug<copy>": same path, so same validation side
 
 
@@ -40,10 +38,10 @@ def _pattern(names: Iterable[str]) -> re.Pattern[str]:
     return re.compile(r"\b(?:(a|an|A|An) )?(" + "|".join(re.escape(w) for w in words) + r")\b")
 
 
-_NAMES = _pattern(ROOM_NAMES + OBJECT_NAMES + COLOUR_NAMES)
+_NAMES = _pattern(ROOM_NAMES + OBJECT_NAMES)
 
 
-def renaming(rng: random.Random, groups: Sequence[Sequence[str]] = (ROOM_NAMES, OBJECT_NAMES, COLOUR_NAMES)) -> dict[str, str]:
+def renaming(rng: random.Random, groups: Sequence[Sequence[str]] = (ROOM_NAMES, OBJECT_NAMES)) -> dict[str, str]:
     """A random permutation within each group of names, as old → new."""
     mapping: dict[str, str] = {}
     for group in groups:
@@ -87,4 +85,4 @@ def augment_runs(records: Sequence[DemoRecord], copies: int, seed: int) -> list[
     return out
 
 
-__all__ = ["AUGMENT_MARK", "COLOUR_NAMES", "OBJECT_NAMES", "ROOM_NAMES", "augment_runs", "renamer", "renaming"]
+__all__ = ["AUGMENT_MARK", "OBJECT_NAMES", "ROOM_NAMES", "augment_runs", "renamer", "renaming"]

@@ -8,7 +8,7 @@ import random
 import pytest
 
 from core.errors import ConfigError
-from core.training.augmentation import AUGMENT_MARK, COLOUR_NAMES, OBJECT_NAMES, ROOM_NAMES, augment_runs, renamer, renaming
+from core.training.augmentation import AUGMENT_MARK, OBJECT_NAMES, ROOM_NAMES, augment_runs, renamer, renaming
 from core.training.demonstrations import DemoRecord
 from core.training.sequences import chains
 from core.training.trainer import TrainConfig
@@ -49,7 +49,6 @@ def test_renaming_is_a_seeded_permutation_within_each_group():
     mapping = renaming(random.Random(1))
     assert sorted(mapping[r] for r in ROOM_NAMES) == sorted(ROOM_NAMES)
     assert sorted(mapping[o] for o in OBJECT_NAMES) == sorted(OBJECT_NAMES)
-    assert sorted(mapping[c] for c in COLOUR_NAMES) == sorted(COLOUR_NAMES)
     assert mapping == renaming(random.Random(1))
     assert augment_runs(run(), 1, seed=3) == augment_runs(run(), 1, seed=3)
     assert augment_runs(run(), 1, seed=3) != augment_runs(run(), 1, seed=4)
