@@ -116,7 +116,7 @@ def outcomes_of(session: Session, decision_ids: Iterable[int]) -> dict[int, list
         wanted = set(chunk)
         query = (select(cf.id, cf.decision_id, cf.choice, cf.probabilities, cf.flipped, cf.trajectory, cf.metrics, links.edit_id)
                  .join(CounterfactualEditRow.__table__, links.counterfactual_id == cf.id).where(among(cf.decision_id, chunk)))
-        for row in session.connection().execute(query):
+        for row in session.connection().execute(query).all():
             if row.decision_id in wanted:
                 rows.setdefault(row.id, (row, set()))[1].add(row.edit_id)
     result: dict[int, list[CounterfactualOutcome]] = {}

@@ -13,8 +13,8 @@ record's ``prompt_before_matches_run`` checks the result against the run's own p
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from functools import lru_cache
+from dataclasses import dataclass, field
+from functools import cached_property, lru_cache
 from typing import Any, Callable, Mapping, Sequence
 
 from core.prompting.directions import direction_phrase
@@ -33,6 +33,28 @@ def describer(options: PromptOptions) -> Callable[[str], str]:
     return lru_cache(maxsize=1 << 16)(lambda caption: describe_view(ViewCaption(caption), options))
 
 
+@dataclass(frozen=True)
+class RenderedPanorama(Panorama):
+    """A `Panorama` that renders its text (core's `Panorama.text`) once: an export reads the text
+    of one panorama several times (history, prompt before, prompt after)."""
+
+    @cached_property
+    def text(self) -> str:
+        return Panorama.text.fget(self)
+
+
+class _PrefixedHistory(PromptHistory):
+    """core's `PromptHistory` with its prefix text given (core's own ``prefix()``, computed once
+    per step by `EpisodeHistory`)."""
+
+    def __init__(self, instruction: str, finished: list[str], prefix: str):
+        super().__init__(instruction, finished)
+        self._prefix = prefix
+
+    def prefix(self) -> str:
+        return self._prefix
+
+
 def step_panorama(current_view: int, views: Sequence[int], captions: Sequence[str], options: PromptOptions) -> Panorama:
     """The panorama text of one step as core's `build_panorama` writes it for candidates with
     these views and global captions (no detected objects), as a `Panorama` whose ``groups``
@@ -46,7 +68,7 @@ def step_panorama(current_view: int, views: Sequence[int], captions: Sequence[st
         description = describe(caption)
         if description not in members:
             members.append(description)
-    return Panorama(current_view, (), tuple((phrase, tuple(members)) for phrase, members in groups.items()))
+    return RenderedPanorama(current_view, (), tuple((phrase, tuple(members)) for phrase, members in groups.items()))
 
 
 def answer_of(captions: Sequence[str], choice: int | None) -> str:
@@ -72,6 +94,8 @@ class EpisodeHistory:
     finished: list[str]
     first_seen: dict[tuple[str, int], int]
     numbers: dict[int, int]
+    #: core's prompt prefix of each step asked for so far (the history is fixed once built)
+    prefixes: dict[int, str] = field(default_factory=dict)
 
     @classmethod
     def build(cls, instruction: str, scan: str, steps: list[Any], options: PromptOptions) -> "EpisodeHistory":
@@ -92,7 +116,11 @@ class EpisodeHistory:
 
     def prompt(self, step: int, panorama: Panorama | None = None) -> str:
         """The prompt of 1-based ``step`` (with another panorama for that step, if given)."""
-        return PromptHistory(self.instruction, self.finished[: step - 1]).prompt(panorama or self.panoramas[step - 1])
+        finished = self.finished[: step - 1]
+        prefix = self.prefixes.get(step)
+        if prefix is None:
+            prefix = self.prefixes[step] = PromptHistory(self.instruction, finished).prefix()
+        return _PrefixedHistory(self.instruction, finished, prefix).prompt(panorama or self.panoramas[step - 1])
 
     def shows(self, step: int, overrides: Mapping[ViewKey, str]) -> bool:
         """Whether step ``step``'s panorama shows an overridden view."""

@@ -101,7 +101,7 @@ def load_groups(session: Session, set_name: str, statuses: list[str], reviews: l
     if parts is not None:
         query = query.where(or_(*(part.where(edits, steps) for part in parts)))
     groups: dict[tuple[Any, ...], RecordGroup] = {}
-    for row in session.connection().execute(query):
+    for row in session.connection().execute(query).all():  # one fetchall: far cheaper than row by row
         *values, dataset_id, decision_id, episode_id, step = row
         entry = dict(zip(_EDIT_KEYS, values))
         entry["created_at"] = entry["created_at"].isoformat()
@@ -188,18 +188,18 @@ class RecordBuilder:
             chunk = episode_ids[start:start + _EPISODES_PER_CHUNK]
             connection = self.session.connection()
             wanted = set(chunk)
-            episodes = {e.id: e for e in connection.execute(select(*_EPISODE_COLUMNS).where(among(EpisodeResultRow.id, chunk)))
+            episodes = {e.id: e for e in connection.execute(select(*_EPISODE_COLUMNS).where(among(EpisodeResultRow.id, chunk))).all()
                         if e.id in wanted}
             steps: dict[int, list[Any]] = {}
             for row in connection.execute(select(*_STEP_COLUMNS).where(among(StepDecisionRow.episode_id, chunk))
-                                            .order_by(StepDecisionRow.episode_id, StepDecisionRow.step)):
+                                            .order_by(StepDecisionRow.episode_id, StepDecisionRow.step)).all():
                 if row.episode_id in wanted:
                     steps.setdefault(row.episode_id, []).append(row)
             decision_ids = [g.decision_id for e in chunk for g in by_episode[e]]
             counterfactuals = outcomes_of(self.session, decision_ids)
             decided = set(decision_ids)
             self._details = {i: orjson.dumps(d, option=orjson.OPT_SORT_KEYS).decode() for i, d in connection.execute(
-                select(StepDecisionRow.id, StepDecisionRow.details).where(among(StepDecisionRow.id, decided))) if i in decided}
+                select(StepDecisionRow.id, StepDecisionRow.details).where(among(StepDecisionRow.id, decided))).all() if i in decided}
             for episode_id in chunk:
                 episode = episodes[episode_id]
                 run = runs[episode.run_id]
