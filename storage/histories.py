@@ -55,18 +55,21 @@ class _PrefixedHistory(PromptHistory):
         return self._prefix
 
 
-def step_panorama(current_view: int, views: Sequence[int], captions: Sequence[str], options: PromptOptions) -> Panorama:
+def step_panorama(current_view: int, views: Sequence[int], captions: Sequence[str], options: PromptOptions,
+                  phrases: Sequence[str] | None = None) -> Panorama:
     """The panorama text of one step as core's `build_panorama` writes it for candidates with
     these views and global captions (no detected objects), as a `Panorama` whose ``groups``
     are filled and whose ``candidates`` are left empty (answers are the captions themselves):
     candidates grouped under their direction phrase in candidate order, a description repeated
-    within a group written once."""
+    within a group written once. ``phrases``: the candidates' direction phrases, if known."""
     groups: dict[str, list[str]] = {}
     describe = describer(options)
-    for view, caption in zip(views, captions):
-        members = groups.setdefault(_phrase(current_view, view), [])
+    for phrase, caption in zip(phrases or [_phrase(current_view, view) for view in views], captions):
         description = describe(caption)
-        if description not in members:
+        members = groups.get(phrase)
+        if members is None:
+            groups[phrase] = [description]
+        elif description not in members:
             members.append(description)
     return RenderedPanorama(current_view, (), tuple((phrase, tuple(members)) for phrase, members in groups.items()))
 
@@ -80,7 +83,8 @@ def answer_of(captions: Sequence[str], choice: int | None) -> str:
 class EpisodeHistory:
     """The base-caption prompts of one stored episode, step by step (from the stored steps).
 
-    ``steps[t - 1]`` is step ``t``, ``views[t - 1]`` its candidates' views;
+    ``steps[t - 1]`` is step ``t``, ``views[t - 1]`` its candidates' views, ``captions[t - 1]``
+    their stored captions and ``phrases[t - 1]`` their direction phrases;
     ``first_seen[(viewpoint, view)]`` is the first step whose panorama shows that view;
     ``numbers`` maps a stored decision id to its step number.
     """
@@ -91,6 +95,8 @@ class EpisodeHistory:
     steps: list[Any]
     panoramas: list[Panorama]
     views: list[list[int]]
+    captions: list[list[str]]
+    phrases: list[list[str]]
     finished: list[str]
     first_seen: dict[tuple[str, int], int]
     numbers: dict[int, int]
@@ -100,19 +106,23 @@ class EpisodeHistory:
     @classmethod
     def build(cls, instruction: str, scan: str, steps: list[Any], options: PromptOptions) -> "EpisodeHistory":
         history = PromptHistory(instruction)
-        panoramas, all_views, first_seen, numbers = [], [], {}, {}
+        panoramas, all_views, all_captions, all_phrases, first_seen, numbers = [], [], [], [], {}, {}
         for number, step in enumerate(steps, start=1):
             captions = [c["caption"] for c in step.candidates]
             views = [c["view"] for c in step.candidates]
-            panorama = step_panorama(step.view, views, captions, options)
+            phrases = [_phrase(step.view, view) for view in views]
+            panorama = step_panorama(step.view, views, captions, options, phrases)
             panoramas.append(panorama)
             all_views.append(views)
+            all_captions.append(captions)
+            all_phrases.append(phrases)
             history.commit(panorama, answer_of(captions, step.choice))
-            for c in step.candidates:
-                first_seen.setdefault((step.viewpoint, c["view"]), number)
+            for view in views:
+                first_seen.setdefault((step.viewpoint, view), number)
             if getattr(step, "id", None) is not None:
                 numbers[step.id] = step.step
-        return cls(instruction, scan, options, steps, panoramas, all_views, history.finished, first_seen, numbers)
+        return cls(instruction, scan, options, steps, panoramas, all_views, all_captions, all_phrases, history.finished,
+                   first_seen, numbers)
 
     def prompt(self, step: int, panorama: Panorama | None = None) -> str:
         """The prompt of 1-based ``step`` (with another panorama for that step, if given)."""
@@ -129,12 +139,13 @@ class EpisodeHistory:
 
     def with_edits(self, step: int, overrides: Mapping[ViewKey, str]) -> tuple[Panorama, list[str]]:
         """Step ``step``'s panorama and candidate captions with ``overrides`` applied (the base
-        panorama object itself if it shows none of them)."""
-        stored = self.steps[step - 1]
-        captions = [overrides.get((self.scan, stored.viewpoint, c["view"]), c["caption"]) for c in stored.candidates]
+        panorama and caption list themselves, not copies, if it shows none of them: read only)."""
         if not self.shows(step, overrides):
-            return self.panoramas[step - 1], captions
-        return step_panorama(stored.view, self.views[step - 1], captions, self.options), captions
+            return self.panoramas[step - 1], self.captions[step - 1]
+        stored, views = self.steps[step - 1], self.views[step - 1]
+        captions = [overrides.get((self.scan, stored.viewpoint, view), caption)
+                    for view, caption in zip(views, self.captions[step - 1])]
+        return step_panorama(stored.view, views, captions, self.options, self.phrases[step - 1]), captions
 
     def touches_history(self, step: int, overrides: Mapping[ViewKey, str]) -> bool:
         """Whether a step before ``step`` shows an overridden view of this episode's scan."""
