@@ -36,7 +36,9 @@ from core.errors import LangNavError
 
 TRAJECTORY_MARK = "### Trajectory:\n"
 ANSWER_TAIL = "You chose:\n"  # what every prompt ends with; answers are tokenised after it
-DRAFT_TOKENS = 24  # longest prompt-lookup draft verified in one pass (captions are shorter)
+DRAFT_TOKENS = 24  # longest draft verified in one pass (captions are shorter)
+NGRAM = 6  # longest answer n-gram a draft is looked up by
+ANSWER_NGRAMS_MAX = 50_000  # n-gram index of earlier off-option answers, cleared when it grows past this
 
 
 class ContextError(LangNavError):
@@ -108,6 +110,7 @@ class DecisionEngine:
         self._tail = self._encode(ANSWER_TAIL)
         self._head_cache: tuple[str, int] = ("", 0)
         self._newline: dict[int, bool] = {}
+        self._answer_ngrams: dict[tuple[int, ...], list[int]] = {}  # draft source, never affects results
         self.last_result: EngineResult | None = None  # the latest evaluation (benchmarks read it)
 
     # -- tokenisation -------------------------------------------------------------------------
@@ -282,6 +285,8 @@ class DecisionEngine:
             draft = self._draft(generated, length)
             verified = self._verify(generated, length, draft)
             logits, rows = verified[0], verified[1:]
+        if not level and generated:  # it left the options: remember it as a draft source
+            self._remember(generated + [self.eos_id])
         return self.tokenizer.decode(generated, skip_special_tokens=True)
 
     def _is_newline(self, token: int) -> bool:
@@ -291,22 +296,37 @@ class DecisionEngine:
         return known
 
     def _draft(self, generated: list[int], length: int, most: int = DRAFT_TOKENS) -> list[int]:
-        """Prompt-lookup draft: the tokens that followed the latest occurrence in the prompt of
-        the longest suffix (≤ 3 tokens) of ``generated``, up to a newline or ``most`` tokens.
-        Answers are mostly copies of prompt lines, so drafts are mostly right; a wrong draft
-        only costs its share of one forward pass (verification keeps greedy decoding exact)."""
+        """Draft for the next tokens after ``generated``: what followed the longest suffix (≤ 3
+        tokens, ≤ 6 for answers) of ``generated`` in the engine's earlier off-option answers (a small model repeats
+        the captions it invents) or, failing that, at its latest occurrence in the prompt
+        (answers mostly copy prompt lines), up to a newline or ``most`` tokens. A wrong draft only
+        costs its share of one forward pass: verification keeps greedy decoding exact."""
+        for n in range(min(NGRAM, len(generated)), 0, -1):
+            known = self._answer_ngrams.get(tuple(generated[-n:]))
+            if known:
+                return known[:most]
         prompt = self._ids[:length]
         for n in range(min(3, len(generated)), 0, -1):
             tail = generated[-n:]
             for start in range(length - n - 1, -1, -1):
                 if prompt[start:start + n] == tail:
-                    draft = []
-                    for token in prompt[start + n:start + n + most]:
-                        draft.append(token)
-                        if self._is_newline(token):
-                            break
-                    return draft
+                    return self._line(prompt[start + n:start + n + most])
         return []
+
+    def _line(self, tokens: list[int]) -> list[int]:
+        """``tokens`` up to and including the first newline token."""
+        for i, token in enumerate(tokens):
+            if self._is_newline(token):
+                return tokens[: i + 1]
+        return tokens
+
+    def _remember(self, answer: list[int]) -> None:
+        """Index an off-option greedy answer by its 1- to 6-token n-grams (latest wins), bounded."""
+        if len(self._answer_ngrams) > ANSWER_NGRAMS_MAX:
+            self._answer_ngrams.clear()
+        for i in range(len(answer) - 1):
+            for n in range(1, min(NGRAM, i + 1) + 1):
+                self._answer_ngrams[tuple(answer[i - n + 1:i + 1])] = answer[i + 1:i + 1 + DRAFT_TOKENS]
 
     def _verify(self, generated: list[int], length: int, draft: list[int]) -> Any:
         """One forward pass over what the cache lacks of prompt + ``generated``, then ``draft``:

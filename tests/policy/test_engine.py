@@ -202,3 +202,13 @@ def test_drafts_copy_what_followed_the_latest_match_up_to_a_newline():
     assert engine._draft([99, 6, 7], len(prompt)) == [8, newline]  # longest suffix that occurs
     assert engine._draft([42], len(prompt)) == []
     assert engine._draft([5, 6], len(prompt), most=1) == [10]
+
+
+def test_drafts_prefer_earlier_off_option_answers():
+    engine = DecisionEngine(lm_fixtures.untrained(), lm_fixtures.tokenizer())
+    prompt = [5, 6, 7, 8, 9]
+    engine._ids = list(prompt)
+    engine._remember([40, 6, 41, 42, engine.eos_id])
+    assert engine._draft([6], len(prompt)) == [41, 42, engine.eos_id]  # the earlier answer, not the prompt's 6 → 7
+    assert engine._draft([40, 6, 41], len(prompt)) == [42, engine.eos_id]
+    assert engine._draft([7], len(prompt)) == [8, 9]  # unknown to the answers: the prompt
