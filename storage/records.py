@@ -140,6 +140,7 @@ class RecordBuilder:
         self._instructions: dict[tuple[int, str], dict[int, Any]] = {}
         self._runs: dict[int, dict[str, Any]] = {}
         self._details: dict[int, str] = {}
+        self._dataset_parts: dict[int, tuple[dict[str, Any], str]] = {}
 
     def _run_part(self, run: RunRow) -> dict[str, Any]:
         """The record's ``run`` object (one per run, shared by its records: never mutated)."""
@@ -157,6 +158,14 @@ class RecordBuilder:
                         "sdtw": episode.sdtw, "first_wrong_step": episode.first_wrong_step, "n_steps": episode.n_steps},
             "run": self._run_part(run),
             "model": {"name": model.name, "path": model.path, "adapter": model.adapter, "revision": model.revision}})
+
+    def _dataset_part(self, dataset_id: int) -> tuple[dict[str, Any], str]:
+        """The record's ``dataset`` object and captioner revision (one per dataset, shared: never mutated)."""
+        if dataset_id not in self._dataset_parts:
+            row, _ = self.dataset(dataset_id)
+            self._dataset_parts[dataset_id] = ({"path": row.path, "kind": row.kind, "fingerprint": row.fingerprint},
+                                               row.captions_fingerprint)
+        return self._dataset_parts[dataset_id]
 
     def dataset(self, dataset_id: int) -> tuple[DatasetRow, Dataset]:
         if dataset_id not in self._datasets:
@@ -244,7 +253,7 @@ class RecordBuilder:
                cfs: list[Any]) -> dict[str, Any]:
         items = group.items
         first = items[0]
-        row, _ = self.dataset(group.dataset_id)
+        dataset_part, captioner = self._dataset_part(group.dataset_id)
         reviews = {i["review"] for i in items}
         record: dict[str, Any] = {
             "schema_version": SCHEMA_VERSION, "record_id": f"{self.source}:{set_name}:{first['id']}",
@@ -253,8 +262,7 @@ class RecordBuilder:
             "review": reviews.pop() if len(reviews) == 1 else "pending",
             "author": first["author"], "authors": sorted({i["author"] for i in items}),
             "created_at": first["created_at"], "updated_at": max(i["updated_at"] for i in items), "edits": items,
-            "dataset": {"path": row.path, "kind": row.kind, "fingerprint": row.fingerprint},
-            "captioner_revision": row.captions_fingerprint,
+            "dataset": dataset_part, "captioner_revision": captioner,
         }
         if context is None or history is None:
             record.update(_empty_decision())
