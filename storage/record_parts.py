@@ -48,6 +48,8 @@ MAX_WORKERS = 4
 #: how much larger the calling process's part is than a worker's (a worker needs ~1 s to start)
 FIRST_PART_LEAD = 0.1
 COUNTED = ("edit_type", "status", "review", "split")
+#: what precedes a worker's answer on its stdout (whatever a library printed before is skipped)
+ANSWER_MARK = b"\0langnav-record-part-answer\0"
 
 
 @dataclass(frozen=True)
@@ -194,17 +196,19 @@ def write_part(job: PartJob) -> Tally:
 
 def worker_main() -> int:
     """``python -m storage.record_parts``: read a pickled `PartJob` from stdin (None: nothing to
-    do), write the part and answer on stdout with a pickled ``("ok", Tally)`` or ``("error", exception)``."""
+    do), write the part and answer on stdout, after `ANSWER_MARK`, with a pickled ``("ok", Tally)``
+    or ``("error", exception)`` (anything else printed goes to stderr)."""
     data = sys.stdin.buffer.read()
     job = pickle.loads(data) if data else None
     if job is None:  # started early, then not needed (or the caller gave up before sending a job)
         return 0
+    answer_to, sys.stdout = sys.stdout, sys.stderr
     try:
         answer: tuple[str, Any] = ("ok", write_part(job))
     except Exception as exc:  # handed to the caller, which raises it
         answer = ("error", _portable(exc))
-    sys.stdout.buffer.write(pickle.dumps(answer))
-    sys.stdout.flush()
+    answer_to.buffer.write(ANSWER_MARK + pickle.dumps(answer))
+    answer_to.flush()
     return 0
 
 
@@ -294,7 +298,7 @@ class WorkerPool:
             answer = process.stdout.read()
             process.wait()
             try:
-                status, value = pickle.loads(answer)
+                status, value = pickle.loads(answer[answer.index(ANSWER_MARK) + len(ANSWER_MARK):])
             except Exception:
                 raise LangNavError(f"the export worker for episodes {job.part.first}-{job.part.last} failed "
                                    f"(exit status {process.returncode}; its error is on stderr above)") from None
