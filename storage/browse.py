@@ -9,6 +9,8 @@ from dataclasses import dataclass
 
 from sqlalchemy import select
 
+from core.counterfactual.comparison import RunComparison, compare_runs
+from core.errors import LangNavError
 from core.eval.rollout import EpisodeRollout, StepResult
 from storage.database import Database
 from storage.runs import EpisodeSummary, episode_row, get_run
@@ -23,6 +25,26 @@ def run_episodes(db: Database, run_id: int) -> list[EpisodeSummary]:
                                .order_by(EpisodeResultRow.id)).all()
         return [EpisodeSummary(r.id, r.run_id, r.instr_id, r.scan, r.success, r.ne, r.spl, r.ndtw,
                                r.first_wrong_step, r.n_steps) for r in rows]
+
+
+def run_metrics(db: Database, run_id: int) -> dict[str, dict[str, float]]:
+    """Per-episode metrics of a run as `compare_runs` reads them: ``{instr_id: {sr, spl, ne, ndtw}}``."""
+    return {e.instr_id: {"sr": float(e.success), "spl": e.spl, "ne": e.ne, "ndtw": e.ndtw} for e in run_episodes(db, run_id)}
+
+
+def compare_stored_runs(db: Database, run_a: int, run_b: int, metric: str = "sr") -> tuple[RunComparison, str]:
+    """Runs A and B compared episode by episode (``core.counterfactual.compare_runs``) and their
+    split. `UnknownIdError` for an unknown run; `LangNavError` when the runs are of different
+    splits or datasets (nothing to compare); `ConfigError` for an unknown metric."""
+    with db.read() as session:
+        a, b = get_run(session, run_a), get_run(session, run_b)
+        split_a, split_b = a.split, b.split
+        same_dataset = a.dataset.fingerprint == b.dataset.fingerprint
+    if split_a != split_b:
+        raise LangNavError(f"run {run_a} is on split {split_a!r} and run {run_b} on {split_b!r}: compare runs of one split")
+    if not same_dataset:
+        raise LangNavError(f"runs {run_a} and {run_b} were made on different datasets: compare runs of one dataset")
+    return compare_runs(run_metrics(db, run_a), run_metrics(db, run_b), metric), split_a
 
 
 def edited_instr_ids(db: Database, run_id: int) -> set[str]:

@@ -5,10 +5,10 @@ from __future__ import annotations
 import argparse
 
 from app.output import emit
-from core.counterfactual.comparison import COMPARED, compare_runs
-from core.errors import ConfigError, LangNavError
-from storage import open_database, run_source
-from storage.browse import run_episodes
+from core.counterfactual.comparison import COMPARED
+from core.errors import ConfigError
+from storage import open_database
+from storage.browse import compare_stored_runs
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -21,23 +21,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def _metrics(db, run_id: int) -> dict[str, dict[str, float]]:
-    return {e.instr_id: {"sr": float(e.success), "spl": e.spl, "ne": e.ne, "ndtw": e.ndtw} for e in run_episodes(db, run_id)}
-
-
 def run(args: argparse.Namespace) -> int:
     if len(args.run) != 2:
         raise ConfigError("--run", args.run, "exactly two runs: --run A --run B")
     db = open_database(args.db)
     try:
-        a, b = (run_source(db, r) for r in args.run)
-        if a.split != b.split:
-            raise LangNavError(f"run {a.run_id} is on split {a.split!r} and run {b.run_id} on {b.split!r}: compare runs of one split")
-        comparison = compare_runs(_metrics(db, a.run_id), _metrics(db, b.run_id), args.metric)
+        comparison, split = compare_stored_runs(db, args.run[0], args.run[1], args.metric)
     finally:
         db.close()
-    data = comparison.as_dict(args.limit) | {"run_a": a.run_id, "run_b": b.run_id, "split": a.split}
-    lines = [f"run {a.run_id} (A) vs run {b.run_id} (B) on {a.split}: {data['shared']} shared episode(s)",
+    run_a, run_b = args.run
+    data = comparison.as_dict(args.limit) | {"run_a": run_a, "run_b": run_b, "split": split}
+    lines = [f"run {run_a} (A) vs run {run_b} (B) on {split}: {data['shared']} shared episode(s)",
              "  " + "  ".join(f"{m.upper()} {comparison.means_a[m]:.3f} -> {comparison.means_b[m]:.3f} ({data['delta'][m]:+.3f})"
                               for m in COMPARED),
              f"  {data['improved']} improved, {data['worsened']} worsened by {args.metric.upper()}"]

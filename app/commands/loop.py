@@ -21,14 +21,13 @@ from pathlib import Path
 from typing import Any
 
 from app.output import emit, progress
-from core.counterfactual.comparison import compare_runs
 from core.errors import ConfigError, LangNavError
 from core.eval import run_rollouts, score_rollouts
 from core.training.demonstrations import read_demos
 from core.training.trainer import TrainConfig
 from core.world import Dataset
 from storage import ModelInfo, check_run_dataset, open_database, record_run, run_source
-from storage.browse import run_episodes
+from storage.browse import compare_stored_runs, run_episodes
 from storage.export import export_set
 
 
@@ -61,10 +60,6 @@ def _evaluate(db, dataset: Dataset, split: str, instructions, model: str, adapte
     return record_run(db, dataset, info, split, decode, rollouts, metrics, config={"loop": label})
 
 
-def _per_episode(db, run_id: int) -> dict[str, dict[str, float]]:
-    return {e.instr_id: {"sr": float(e.success), "spl": e.spl, "ne": e.ne, "ndtw": e.ndtw} for e in run_episodes(db, run_id)}
-
-
 def run(args: argparse.Namespace) -> int:
     from core.training.recipe import train_from_records
 
@@ -94,12 +89,12 @@ def run(args: argparse.Namespace) -> int:
         run_b = _evaluate(db, dataset, source.split, instructions, source.model_path, adapter, source.decode, f"loop {source.split}")
         result: dict[str, Any] = {"set": args.set_name, "train_examples": len(records), "adapter": adapter,
                                   "train_metrics": trained.get("metrics"), "run_a": args.run, "run_b": run_b,
-                                  "same_split": compare_runs(_per_episode(db, args.run), _per_episode(db, run_b)).as_dict(10)}
+                                  "same_split": compare_stored_runs(db, args.run, run_b)[0].as_dict(10)}
         if disjoint:
             base = _evaluate(db, dataset, args.disjoint_split, disjoint, source.model_path, None, source.decode, "base disjoint")
             tuned = _evaluate(db, dataset, args.disjoint_split, disjoint, source.model_path, adapter, source.decode, "loop disjoint")
             result |= {"disjoint_runs": [base, tuned],
-                       "disjoint": compare_runs(_per_episode(db, base), _per_episode(db, tuned)).as_dict(10)}
+                       "disjoint": compare_stored_runs(db, base, tuned)[0].as_dict(10)}
     finally:
         db.close()
     emit(result, args.json, _text(result, source.split, args.disjoint_split))

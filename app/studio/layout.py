@@ -13,6 +13,7 @@ from typing import Any
 
 import gradio as gr
 
+from app.studio.compare import build_compare_tab
 from app.studio.callbacks import BROWSE_COLUMNS, BROWSE_WIDTHS, HISTORY_COLUMNS, HISTORY_WIDTHS, Studio
 from app.studio.config import StudioConfig
 from app.studio.curation import build_curation_tab
@@ -54,8 +55,11 @@ def build_app(config: StudioConfig) -> gr.Blocks:
                 curation = build_curation_tab(studio, author_of)
             with gr.Tab("Sweeps", id="sweeps"):
                 sweeps = build_sweeps_tab(studio, MODEL)
+            with gr.Tab("Compare", id="compare"):
+                compare = build_compare_tab(studio)
         _wire(demo, studio, config, session, slices, tabs, browse, replay, curation)
         sweeps["refresh_on"](demo)
+        compare["refresh_on"](demo)
     return demo
 
 

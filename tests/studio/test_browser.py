@@ -178,3 +178,18 @@ def test_sweeps_tab_runs_reopens_and_reports_a_malformed_rule(launched_studio):
         page.locator("#reopen-sweep").click()
         page.locator("#sweep-summary b").first.wait_for()
         assert table_column(page, "sweep-slices", 3) == [str(s["flips"]) for s in stored[0].slices.values()]
+
+
+def test_compare_tab_lists_the_episodes_that_changed_between_two_runs(oracle_run, launched_studio):
+    from storage.browse import run_episodes
+
+    url, config = launched_studio
+    failed = sorted(e.instr_id for e in run_episodes(config.database, config.run_id) if not e.success)
+    with chromium() as browser:
+        page = new_page(browser, url)
+        page.get_by_role("tab", name="Compare").click()
+        page.locator("#run-compare").click()  # defaults: A = the older run (the LM), B = the newest (the oracle)
+        page.locator("#compare-summary b").first.wait_for()
+        assert f"run {config.run_id} (A) vs run {oracle_run} (B)" in page.locator("#compare-summary").inner_text()
+        assert sorted(table_column(page, "compare-rows", 0)[: len(failed)]) == failed
+        assert set(table_column(page, "compare-rows", 3)[: len(failed)]) == {"1"}

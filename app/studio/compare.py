@@ -1,0 +1,104 @@
+"""The Compare tab: two stored runs of one split side by side, episodes sorted by the difference.
+
+This is ``langnav compare`` in the studio (run A, e.g. the original model, against run B, e.g.
+the model after ``langnav loop``): `storage.browse.compare_stored_runs` does the work, exactly
+as the CLI calls it; this module only formats its `RunComparison`. `Compare` holds the callback
+(direct-callable in tests); `build_compare_tab` lays the tab out and wires it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import gradio as gr
+
+from app.studio.errors import shown_as_gr_error
+from app.studio.views import esc
+from core.counterfactual.comparison import COMPARED, RunComparison
+from core.errors import UnknownIdError
+from storage.browse import compare_stored_runs
+
+COMPARE_COLUMNS = ("instr_id", "A", "B", "Δ", "SR A", "SR B", "SPL A", "SPL B", "NE A (m)", "NE B (m)")
+#: at most this many episodes are listed (the summary counts all of them)
+SHOWN_ROWS = 500
+
+
+@dataclass(frozen=True)
+class CompareView:
+    """What the tab shows for one comparison."""
+
+    run_a: int
+    run_b: int
+    split: str
+    comparison: RunComparison
+
+    def summary_html(self) -> str:
+        data = self.comparison.as_dict(0)
+        metric = self.comparison.metric
+        means = " · ".join(f"{m.upper()} {self.comparison.means_a[m]:.3f} → {self.comparison.means_b[m]:.3f} "
+                           f"({data['delta'][m]:+.3f})" for m in COMPARED)
+        unshared = (f"; {data['only_a']} episode(s) only in A, {data['only_b']} only in B"
+                    if data["only_a"] or data["only_b"] else "")
+        return (f"<p>run {self.run_a} (A) vs run {self.run_b} (B) on <code>{esc(self.split)}</code>: "
+                f"{data['shared']} shared episode(s){unshared}</p><p>{means}</p>"
+                f"<p><b>{data['improved']}</b> improved, <b>{data['worsened']}</b> worsened by {esc(metric.upper())}</p>")
+
+    def table(self) -> list[list[Any]]:
+        """Changed episodes first (largest |Δ metric|), at most `SHOWN_ROWS`."""
+        metric = self.comparison.metric
+        return [[r.instr_id, round(r.a[metric], 3), round(r.b[metric], 3), round(r.delta(metric), 3),
+                 int(r.a["sr"]), int(r.b["sr"]), round(r.a["spl"], 3), round(r.b["spl"], 3),
+                 round(r.a["ne"], 2), round(r.b["ne"], 2)] for r in self.comparison.rows[:SHOWN_ROWS]]
+
+
+class Compare:
+    """The Compare tab's callback over a `Studio`'s database."""
+
+    def __init__(self, studio: Any):
+        self.db = studio.db
+
+    def compare(self, run_a: int | None, run_b: int | None, metric: str | None) -> CompareView:
+        """Runs A and B compared by ``metric`` (default SR); user errors as `LangNavError`s."""
+        if run_a in (None, "") or run_b in (None, ""):
+            raise UnknownIdError("choose two runs to compare (A and B)")
+        comparison, split = compare_stored_runs(self.db, int(run_a), int(run_b), metric or "sr")
+        return CompareView(int(run_a), int(run_b), split, comparison)
+
+
+def build_compare_tab(studio: Any) -> dict[str, Any]:
+    """Lay out and wire the Compare tab; returns its components plus ``refresh_on(demo)`` (the
+    run lists re-read on page load, e.g. after ``langnav loop`` stored run B)."""
+    compare = Compare(studio)
+    runs = studio.runs()
+    c: dict[str, Any] = {}
+    with gr.Row():
+        c["run_a"] = gr.Dropdown(runs, value=runs[1][1] if len(runs) > 1 else None, label="run A", scale=3,
+                                 elem_id="compare-a")
+        c["run_b"] = gr.Dropdown(runs, value=runs[0][1] if runs else None, label="run B", scale=3, elem_id="compare-b")
+        c["metric"] = gr.Dropdown(list(COMPARED), value="sr", label="sort by the difference of", scale=1,
+                                  elem_id="compare-metric")
+    c["start"] = gr.Button("compare", variant="primary", elem_id="run-compare")
+    c["summary"] = gr.HTML(elem_id="compare-summary")
+    c["table"] = gr.Dataframe(headers=list(COMPARE_COLUMNS), interactive=False, wrap=True, max_height=500,
+                              label=f"episodes, largest difference first (at most {SHOWN_ROWS})", elem_id="compare-rows")
+
+    @shown_as_gr_error
+    def do_compare(run_a, run_b, metric):
+        view = compare.compare(run_a, run_b, metric)
+        return view.summary_html(), view.table()
+
+    c["start"].click(do_compare, [c["run_a"], c["run_b"], c["metric"]], [c["summary"], c["table"]], api_name="compare")
+
+    @shown_as_gr_error
+    def do_refresh(run_a, run_b):
+        runs_now = studio.runs()
+        ids = [value for _, value in runs_now]
+        keep = lambda chosen, fallback: chosen if chosen in ids else fallback  # noqa: E731
+        return (gr.update(choices=runs_now, value=keep(run_a, ids[1] if len(ids) > 1 else None)),
+                gr.update(choices=runs_now, value=keep(run_b, ids[0] if ids else None)))
+
+    c["refresh_on"] = lambda demo: demo.load(do_refresh, [c["run_a"], c["run_b"]], [c["run_a"], c["run_b"]],
+                                             api_visibility="private")
+    c["compare"] = compare
+    return c

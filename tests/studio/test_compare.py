@@ -1,0 +1,61 @@
+"""The Compare tab's callback on a real SQLite file: the tiny LM's run (A) against the oracle (B).
+
+Expectations come from what was stored, read back through `storage.runs.failures` and
+`storage.browse.run_episodes`, and from the oracle's definition (it succeeds everywhere), not
+from the comparison code under test.
+"""
+
+from __future__ import annotations
+
+import gradio as gr
+import pytest
+
+from app.studio.callbacks import Studio
+from app.studio.compare import COMPARE_COLUMNS, Compare
+from app.studio.errors import shown_as_gr_error
+from storage.browse import run_episodes
+from tests.studio.conftest import OraclePolicy, record_lm_run
+
+COLUMN = {name: i for i, name in enumerate(COMPARE_COLUMNS)}
+
+
+@pytest.fixture
+def compare(studio_config):
+    return Compare(Studio(studio_config))
+
+
+def test_lm_run_against_the_oracle_lists_its_failures_first(compare, studio_config, oracle_run):
+    episodes = run_episodes(studio_config.database, studio_config.run_id)
+    failed = sorted(e.instr_id for e in episodes if not e.success)
+    assert failed, "the tiny LM fails some val_seen episodes of the synthetic world"
+    view = compare.compare(studio_config.run_id, oracle_run, "sr")
+    rows = view.table()
+    assert len(rows) == len(episodes)
+    assert sorted(r[COLUMN["instr_id"]] for r in rows[: len(failed)]) == failed
+    assert all(r[COLUMN["Δ"]] == 1 and r[COLUMN["SR A"]] == 0 and r[COLUMN["SR B"]] == 1 for r in rows[: len(failed)])
+    assert all(r[COLUMN["Δ"]] == 0 for r in rows[len(failed):])
+    html = view.summary_html()
+    assert f"<b>{len(failed)}</b> improved, <b>0</b> worsened by SR" in html
+    sr_a = sum(e.success for e in episodes) / len(episodes)
+    assert f"SR {sr_a:.3f} → 1.000" in html and "val_seen" in html
+
+
+def test_sorting_by_ne_puts_the_largest_error_change_first(compare, studio_config, oracle_run):
+    rows = compare.compare(studio_config.run_id, oracle_run, "ne").table()
+    deltas = [abs(r[COLUMN["Δ"]]) for r in rows]
+    assert deltas == sorted(deltas, reverse=True)
+    assert all(r[COLUMN["NE B (m)"]] == 0 for r in rows)  # the oracle stops on the goal
+
+
+def test_user_errors_reach_the_browser_as_messages(compare, studio_config, oracle_run):
+    call = shown_as_gr_error(compare.compare)
+    with pytest.raises(gr.Error, match="choose two runs"):
+        call(studio_config.run_id, None, "sr")
+    with pytest.raises(gr.Error, match="unknown run 999"):
+        call(studio_config.run_id, 999, "sr")
+    with pytest.raises(gr.Error, match="metric"):
+        call(studio_config.run_id, oracle_run, "accuracy")
+    other_split = record_lm_run(studio_config.database, studio_config.dataset, OraclePolicy(studio_config.dataset),
+                                split="train")
+    with pytest.raises(gr.Error, match="compare runs of one split"):
+        call(studio_config.run_id, other_split, "sr")
