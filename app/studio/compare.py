@@ -18,6 +18,7 @@ from app.studio.views import esc
 from core.counterfactual.comparison import COMPARED, RunComparison
 from core.errors import UnknownIdError
 from storage.browse import compare_stored_runs
+from storage.runs import RunSummary, list_runs
 
 COMPARE_COLUMNS = ("instr_id", "A", "B", "Δ", "SR A", "SR B", "SPL A", "SPL B", "NE A (m)", "NE B (m)")
 #: at most this many episodes are listed (the summary counts all of them)
@@ -52,11 +53,27 @@ class CompareView:
                  round(r.a["ne"], 2), round(r.b["ne"], 2)] for r in self.comparison.rows[:SHOWN_ROWS]]
 
 
+def default_pair(runs: list[RunSummary]) -> tuple[int | None, int | None]:
+    """The runs the tab proposes, from ``runs`` newest first: B = the newest run, A = the newest
+    earlier run of the same split and dataset (e.g. the run a ``langnav loop`` started from);
+    A is None when there is none."""
+    if not runs:
+        return None, None
+    newest = runs[0]
+    for run in runs[1:]:
+        if run.split == newest.split and run.dataset_path == newest.dataset_path:
+            return run.id, newest.id
+    return None, newest.id
+
+
 class Compare:
     """The Compare tab's callback over a `Studio`'s database."""
 
     def __init__(self, studio: Any):
         self.db = studio.db
+
+    def default_pair(self) -> tuple[int | None, int | None]:
+        return default_pair(list_runs(self.db))
 
     def compare(self, run_a: int | None, run_b: int | None, metric: str | None) -> CompareView:
         """Runs A and B compared by ``metric`` (default SR); user errors as `LangNavError`s."""
@@ -71,11 +88,11 @@ def build_compare_tab(studio: Any) -> dict[str, Any]:
     run lists re-read on page load, e.g. after ``langnav loop`` stored run B)."""
     compare = Compare(studio)
     runs = studio.runs()
+    run_a, run_b = compare.default_pair()
     c: dict[str, Any] = {}
     with gr.Row():
-        c["run_a"] = gr.Dropdown(runs, value=runs[1][1] if len(runs) > 1 else None, label="run A", scale=3,
-                                 elem_id="compare-a")
-        c["run_b"] = gr.Dropdown(runs, value=runs[0][1] if runs else None, label="run B", scale=3, elem_id="compare-b")
+        c["run_a"] = gr.Dropdown(runs, value=run_a, label="run A", scale=3, elem_id="compare-a")
+        c["run_b"] = gr.Dropdown(runs, value=run_b, label="run B", scale=3, elem_id="compare-b")
         c["metric"] = gr.Dropdown(list(COMPARED), value="sr", label="sort by the difference of", scale=1,
                                   elem_id="compare-metric")
     c["start"] = gr.Button("compare", variant="primary", elem_id="run-compare")
@@ -94,9 +111,10 @@ def build_compare_tab(studio: Any) -> dict[str, Any]:
     def do_refresh(run_a, run_b):
         runs_now = studio.runs()
         ids = [value for _, value in runs_now]
+        default_a, default_b = compare.default_pair()
         keep = lambda chosen, fallback: chosen if chosen in ids else fallback  # noqa: E731
-        return (gr.update(choices=runs_now, value=keep(run_a, ids[1] if len(ids) > 1 else None)),
-                gr.update(choices=runs_now, value=keep(run_b, ids[0] if ids else None)))
+        return (gr.update(choices=runs_now, value=keep(run_a, default_a)),
+                gr.update(choices=runs_now, value=keep(run_b, default_b)))
 
     c["refresh_on"] = lambda demo: demo.load(do_refresh, [c["run_a"], c["run_b"]], [c["run_a"], c["run_b"]],
                                              api_visibility="private")
