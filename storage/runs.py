@@ -41,6 +41,7 @@ class RunSummary:
     created_at: datetime
     metrics: dict[str, Any]
     config: dict[str, Any]
+    dataset_fingerprint: str = ""
 
 
 @dataclass(frozen=True)
@@ -132,7 +133,8 @@ def list_runs(db: Database) -> list[RunSummary]:
     """Every run, newest first."""
     with db.read() as session:
         runs = session.scalars(select(RunRow).order_by(RunRow.id.desc())).all()
-        return [RunSummary(r.id, r.split, r.decode, r.model.name, r.dataset.path, r.created_at, dict(r.metrics), dict(r.config))
+        return [RunSummary(r.id, r.split, r.decode, r.model.name, r.dataset.path, r.created_at, dict(r.metrics), dict(r.config),
+                           r.dataset.fingerprint)
                 for r in runs]
 
 

@@ -13,6 +13,7 @@ from typing import Any
 
 import gradio as gr
 
+from app.studio.callbacks import run_label
 from app.studio.errors import shown_as_gr_error
 from app.studio.views import esc
 from core.counterfactual.comparison import COMPARED, RunComparison
@@ -55,13 +56,13 @@ class CompareView:
 
 def default_pair(runs: list[RunSummary]) -> tuple[int | None, int | None]:
     """The runs the tab proposes, from ``runs`` newest first: B = the newest run, A = the newest
-    earlier run of the same split and dataset (e.g. the run a ``langnav loop`` started from);
-    A is None when there is none."""
+    earlier run of the same split and dataset (same fingerprint: the pair `compare_stored_runs`
+    accepts; e.g. the run a ``langnav loop`` started from); A is None when there is none."""
     if not runs:
         return None, None
     newest = runs[0]
     for run in runs[1:]:
-        if run.split == newest.split and run.dataset_path == newest.dataset_path:
+        if run.split == newest.split and run.dataset_fingerprint == newest.dataset_fingerprint:
             return run.id, newest.id
     return None, newest.id
 
@@ -72,8 +73,13 @@ class Compare:
     def __init__(self, studio: Any):
         self.db = studio.db
 
+    def choices(self) -> tuple[list[tuple[str, int]], int | None, int | None]:
+        """The run dropdowns' choices (label, id; newest first) and the proposed (A, B), from one query."""
+        runs = list_runs(self.db)
+        return [(run_label(r), r.id) for r in runs], *default_pair(runs)
+
     def default_pair(self) -> tuple[int | None, int | None]:
-        return default_pair(list_runs(self.db))
+        return self.choices()[1:]
 
     def compare(self, run_a: int | None, run_b: int | None, metric: str | None) -> CompareView:
         """Runs A and B compared by ``metric`` (default SR); user errors as `LangNavError`s."""
@@ -87,8 +93,7 @@ def build_compare_tab(studio: Any) -> dict[str, Any]:
     """Lay out and wire the Compare tab; returns its components plus ``refresh_on(demo)`` (the
     run lists re-read on page load, e.g. after ``langnav loop`` stored run B)."""
     compare = Compare(studio)
-    runs = studio.runs()
-    run_a, run_b = compare.default_pair()
+    runs, run_a, run_b = compare.choices()
     c: dict[str, Any] = {}
     with gr.Row():
         c["run_a"] = gr.Dropdown(runs, value=run_a, label="run A", scale=3, elem_id="compare-a")
@@ -109,9 +114,8 @@ def build_compare_tab(studio: Any) -> dict[str, Any]:
 
     @shown_as_gr_error
     def do_refresh(run_a, run_b):
-        runs_now = studio.runs()
+        runs_now, default_a, default_b = compare.choices()
         ids = [value for _, value in runs_now]
-        default_a, default_b = compare.default_pair()
         keep = lambda chosen, fallback: chosen if chosen in ids else fallback  # noqa: E731
         return (gr.update(choices=runs_now, value=keep(run_a, default_a)),
                 gr.update(choices=runs_now, value=keep(run_b, default_b)))

@@ -13,8 +13,8 @@ from typing import Any
 
 import gradio as gr
 
-from app.studio.compare import build_compare_tab
 from app.studio.callbacks import BROWSE_COLUMNS, BROWSE_WIDTHS, HISTORY_COLUMNS, HISTORY_WIDTHS, Studio
+from app.studio.compare import build_compare_tab
 from app.studio.config import StudioConfig
 from app.studio.curation import build_curation_tab
 from app.studio.errors import shown_as_gr_error

@@ -1,7 +1,7 @@
 """The Compare tab's callback on a real SQLite file: the tiny LM's run (A) against the oracle (B).
 
-Expectations come from what was stored, read back through `storage.runs.failures` and
-`storage.browse.run_episodes`, and from the oracle's definition (it succeeds everywhere), not
+Expectations come from what was stored, read back through `storage.browse.run_episodes`, and
+from the oracle's definition (it succeeds everywhere), not
 from the comparison code under test.
 """
 
