@@ -29,14 +29,12 @@ from storage.database import Database, head_revision
 from storage.demonstrations import corrected_demonstrations, training_splits
 from storage.provenance import fingerprints
 from storage.record_parts import Selection, Tally, WorkerPool, survey, worker_count, write_records
-from storage.records import SCHEMA_VERSION, RecordBuilder, write_jsonl
+from storage.records import SCHEMA_VERSION, ExportError, RecordBuilder, write_jsonl
 from storage.schema import DatasetRow
 
 FILES = ("records.jsonl", "train.jsonl", "manifest.json")
 
 
-class ExportError(LangNavError):
-    """An export that cannot be written (unsafe path, non-empty directory, several datasets…)."""
 
 
 def confined(out: Path, relative: str) -> Path:
@@ -82,12 +80,10 @@ def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool 
         selection = Selection(set_name_checked(session, set_name), ("submitted",), tuple(reviews))
         with WorkerPool(worker_count(db, session, selection, workers) - 1) as pool:
             found = survey(session, selection)
-            if len(found.dataset_ids) > 1:
-                raise ExportError(f"correction set {set_name!r} mixes edits of {len(found.dataset_ids)} datasets; export one dataset per set")
             builder = RecordBuilder(session, _dataset_opener(data), db.instance_id, options)
             tally = _atomic(confined(out, "records.jsonl"), lambda path: write_records(
                 path, db, session, selection, found, builder, pool, progress))
-        dataset = builder.dataset(found.dataset_ids[0])[1] if found.dataset_ids else None
+        dataset = builder.dataset(min(tally.dataset_ids))[1] if tally.dataset_ids else None
     overrides = tally.overrides
     splits = training_splits(dataset, allow_eval_splits) if dataset else []
     n_train = _atomic(confined(out, "train.jsonl"),

@@ -38,7 +38,7 @@ from core.prompting.template import PromptOptions
 from core.world.captions import ViewKey
 from core.world.dataset import Dataset
 from storage.database import Database, make_engine
-from storage.records import WRITE_BUFFER, Part, RecordBuilder, item_selection, load_groups, write_lines
+from storage.records import UNDECIDED, WRITE_BUFFER, Part, RecordBuilder, item_selection, load_groups, one_dataset, write_lines
 from storage.schema import CaptionEditRow, CorrectionItemRow, CorrectionSetRow, StepDecisionRow
 
 #: below this many items an automatic export stays in one process (starting a worker costs ~1 s)
@@ -48,6 +48,10 @@ MAX_WORKERS = 4
 #: how much larger the calling process's part is than a worker's (a worker needs ~1 s to start)
 FIRST_PART_LEAD = 0.1
 COUNTED = ("edit_type", "status", "review", "split")
+#: the survey reads the items whose edit id is a multiple of this (its counts only balance the parts)
+SURVEY_SAMPLE = 16
+#: a sample smaller than this is not trusted for balancing: the survey then reads every item (a small set: milliseconds)
+SURVEY_MIN_SAMPLED = 1000
 #: what precedes a worker's answer on its stdout (whatever a library printed before is skipped)
 ANSWER_MARK = b"\0langnav-record-part-answer\0"
 
@@ -74,6 +78,7 @@ class Tally:
     revisions: dict[str, set] = field(default_factory=lambda: {"template": set(), "captioner": set()})
     models: dict[tuple, dict[str, Any]] = field(default_factory=dict)
     overrides: dict[ViewKey, str] = field(default_factory=dict)
+    dataset_ids: set[int] = field(default_factory=set)
 
     def counted(self, records: Iterable[dict[str, Any]]) -> Iterator[dict[str, Any]]:
         """``records`` passed through, each one tallied."""
@@ -100,22 +105,27 @@ class Tally:
         for key, model in later.models.items():
             self.models.setdefault(key, model)
         self.overrides.update(later.overrides)
+        self.dataset_ids |= later.dataset_ids
 
 
 @dataclass(frozen=True)
 class Survey:
-    """One pass over the selected items: the datasets their edits were made on and the episodes of
-    their decisions with how many items each (in id order)."""
+    """A look at the selected items: the datasets of the edits it met and, in id order, the
+    episodes of their decisions with (estimated) item counts, which only balance the parts."""
 
     dataset_ids: list[int]
     episodes: list[tuple[int, int]]
 
 
-def survey(session: Session, selection: Selection) -> Survey:
-    """The `Survey` of ``selection`` (one grouped query)."""
-    edits, steps = CaptionEditRow.__table__.c, StepDecisionRow.__table__.c
-    rows = session.execute(selection.query([edits.dataset_id, steps.episode_id, func.count()])
-                           .group_by(edits.dataset_id, steps.episode_id)).all()
+def survey(session: Session, selection: Selection, sample: int = SURVEY_SAMPLE, min_sampled: int = SURVEY_MIN_SAMPLED) -> Survey:
+    """The `Survey` of ``selection`` from the items whose edit id is a multiple of ``sample`` (one
+    grouped query over that share of the set: 0.05 s instead of 0.6 s for 100,000 items), or from
+    every item where that finds fewer than ``min_sampled``. A sample may miss episodes and
+    datasets: `plan_parts` covers every episode id whatever the sample, and every process checks
+    the datasets of the records it writes (`one_dataset`)."""
+    rows = _survey_rows(session, selection, sample) if sample > 1 else []
+    if sum(n for *_, n in rows) < min_sampled:
+        rows = _survey_rows(session, selection, 1)
     per_episode: Counter = Counter()
     for _, episode_id, n in rows:
         if episode_id is not None:
@@ -123,18 +133,31 @@ def survey(session: Session, selection: Selection) -> Survey:
     return Survey(sorted({r[0] for r in rows}), sorted(per_episode.items()))
 
 
+def _survey_rows(session: Session, selection: Selection, sample: int) -> list[Any]:
+    """(dataset id, episode id or None, item count) of the items whose edit id ``% sample == 0``."""
+    edits, steps, items = CaptionEditRow.__table__.c, StepDecisionRow.__table__.c, CorrectionItemRow.__table__.c
+    query = selection.query([edits.dataset_id, steps.episode_id, func.count()]).group_by(edits.dataset_id, steps.episode_id)
+    if sample > 1:
+        query = query.where(items.edit_id % sample == 0)
+    return session.execute(query).all()
+
+
 def plan_parts(found: Survey, workers: int, lead: float = FIRST_PART_LEAD) -> list[Part]:
-    """Up to ``workers`` contiguous episode ranges covering every selected decision, of about equal
-    item counts except the first, ``1 + lead`` times as large (the calling process writes it and
-    starts on it while the workers are still starting up); an empty list for no decisions."""
+    """Up to ``workers`` contiguous episode ranges that tile every episode id (the first unbounded
+    below, the last above, so episodes the survey missed are covered too), cut where the surveyed
+    item counts are about equal except the first part's, ``1 + lead`` times as large (the calling
+    process writes it and starts on it while the workers are still starting up); an empty list
+    for a survey without decisions."""
     total = sum(n for _, n in found.episodes)
-    parts, first, running = [], None, 0
+    parts: list[Part] = []
+    first, running = None, 0
     for k, (episode_id, n) in enumerate(found.episodes):
-        first = episode_id if first is None else first
         running += n
         if running * (workers + lead) >= total * (len(parts) + 1 + lead) or k == len(found.episodes) - 1:
             parts.append(Part(first, episode_id))
-            first = None
+            first = episode_id + 1
+    if parts:
+        parts[-1] = Part(parts[-1].first, None)
     return parts
 
 
@@ -172,6 +195,7 @@ class PartJob:
     url: str
     selection: Selection
     part: Part
+    dataset_id: int
     dataset_root: str
     source: str
     options: PromptOptions
@@ -185,8 +209,9 @@ def write_part(job: PartJob) -> Tally:
         with Database(engine).read() as session:
             groups = load_groups(session, job.selection.set_name, list(job.selection.statuses), list(job.selection.reviews),
                                  (job.part,))
+            tally = Tally(dataset_ids={job.dataset_id}.union(*(g.dataset_ids for g in groups)))
+            one_dataset(job.selection.set_name, tally.dataset_ids)
             builder = RecordBuilder(session, lambda row: Dataset(job.dataset_root), job.source, job.options)
-            tally = Tally()
             with open(job.path, "wb", buffering=WRITE_BUFFER) as handle:
                 write_lines(handle, tally.counted(builder.records(job.selection.set_name, groups)))
     finally:
@@ -233,7 +258,9 @@ def write_records(path: Path, db: Database, session: Session, selection: Selecti
     reported = _reporter(tally, progress)
     with open(path, "wb", buffering=WRITE_BUFFER) as handle:
         groups = load_groups(session, selection.set_name, list(selection.statuses), list(selection.reviews),
-                             (parts[0], Part(None)) if parts else None)
+                             (parts[0], UNDECIDED) if parts else None)
+        tally.dataset_ids = set(found.dataset_ids).union(*(g.dataset_ids for g in groups))
+        one_dataset(selection.set_name, tally.dataset_ids)
         decided = [g for g in groups if g.decision_id is not None]
         write_lines(handle, reported(builder.records(selection.set_name, decided)))
         for part_path, later in pool.results():
@@ -252,7 +279,7 @@ def _jobs(path: Path, db: Database, selection: Selection, builder: RecordBuilder
         return []
     dataset = builder.dataset(found.dataset_ids[0])[1]  # verified against the stored fingerprint here, once
     url = db.engine.url.render_as_string(hide_password=False)
-    return [PartJob(url, selection, part, str(dataset.root), builder.source, builder.options,
+    return [PartJob(url, selection, part, found.dataset_ids[0], str(dataset.root), builder.source, builder.options,
                     str(path.with_name(f"{path.name}.part{k}"))) for k, part in enumerate(parts, start=1)]
 
 

@@ -21,10 +21,10 @@ from pathlib import Path
 from typing import Any, BinaryIO, Callable, Iterable, Iterator
 
 import orjson
-from sqlalchemy import or_, select
+from sqlalchemy import and_, or_, select
 from sqlalchemy.orm import Session
 
-from core.errors import DataError
+from core.errors import DataError, LangNavError
 from core.prompting.template import PromptOptions
 from core.world.dataset import Dataset
 from core.world.episodes import parse_episodes, parse_instr_id
@@ -35,7 +35,18 @@ from storage.idranges import among
 from storage.replay import prompt_hash, replay
 from storage.schema import (
     CaptionEditRow, CorrectionItemRow, CorrectionSetRow, DatasetRow, EpisodeResultRow, ModelRow, RunRow, StepDecisionRow,
+    unprocessed, utc_iso,
 )
+
+class ExportError(LangNavError):
+    """An export that cannot be written (unsafe path, non-empty directory, several datasets…)."""
+
+
+def one_dataset(set_name: str, dataset_ids: set[int]) -> None:
+    """An `ExportError` unless the edits of a set's records (``dataset_ids``) are of one dataset."""
+    if len(dataset_ids) > 1:
+        raise ExportError(f"correction set {set_name!r} mixes edits of {len(dataset_ids)} datasets; export one dataset per set")
+
 
 SCHEMA_VERSION = 1
 EDIT_TYPES = {"correction": "caption_fix", "probe": "counterfactual_probe"}
@@ -61,17 +72,30 @@ class RecordGroup:
 @dataclass(frozen=True)
 class Part:
     """A contiguous slice of a set's records in export order: the decision records of the episodes
-    with ids ``first``..``last`` (inclusive), or, with ``first`` None, the records of edits made
-    without a decision (which come last in an export)."""
+    with ids ``first``..``last`` (inclusive; None: unbounded on that side), or, with ``decided``
+    False, the records of edits made without a decision (which come last in an export)."""
 
     first: int | None
     last: int | None = None
+    decided: bool = True
+
+    def covers(self, episode_id: int) -> bool:
+        """Whether the decision records of episode ``episode_id`` belong to this part."""
+        return self.decided and (self.first is None or self.first <= episode_id) and (self.last is None or episode_id <= self.last)
 
     def where(self, edits: Any, steps: Any) -> Any:
         """The SQL condition selecting this part's items (``edits``/``steps``: table columns)."""
-        if self.first is None:
+        if not self.decided:
             return edits.decision_id.is_(None)
-        return steps.episode_id.between(self.first, self.last)
+        bounds = [edits.decision_id.is_not(None)]
+        if self.first is not None:
+            bounds.append(steps.episode_id >= self.first)
+        if self.last is not None:
+            bounds.append(steps.episode_id <= self.last)
+        return and_(*bounds)
+
+
+UNDECIDED = Part(None, None, decided=False)
 
 
 def item_selection(columns: list[Any], set_name: str, statuses: list[str], reviews: list[str]) -> Any:
@@ -95,8 +119,8 @@ def load_groups(session: Session, set_name: str, statuses: list[str], reviews: l
     the items of ``parts`` when given)."""
     edits, items = CaptionEditRow.__table__.c, CorrectionItemRow.__table__.c
     steps = StepDecisionRow.__table__.c
-    columns = ([edits[k] for k in _EDIT_KEYS[:13]] + [items[k] for k in _EDIT_KEYS[13:]]
-               + [edits.dataset_id, edits.decision_id, steps.episode_id, steps.step])
+    columns = ([edits[k] for k in _EDIT_KEYS[:12]] + [unprocessed(edits.created_at)] + [items[k] for k in _EDIT_KEYS[13:17]]
+               + [unprocessed(items.updated_at), edits.dataset_id, edits.decision_id, steps.episode_id, steps.step])
     query = item_selection(columns, set_name, statuses, reviews).order_by(edits.id)
     if parts is not None:
         query = query.where(or_(*(part.where(edits, steps) for part in parts)))
@@ -104,8 +128,8 @@ def load_groups(session: Session, set_name: str, statuses: list[str], reviews: l
     for row in session.connection().execute(query).all():  # one fetchall: far cheaper than row by row
         *values, dataset_id, decision_id, episode_id, step = row
         entry = dict(zip(_EDIT_KEYS, values))
-        entry["created_at"] = entry["created_at"].isoformat()
-        entry["updated_at"] = entry["updated_at"].isoformat()
+        entry["created_at"] = utc_iso(entry["created_at"])  # timestamps read as stored: 0.4 s less per 100,000 items
+        entry["updated_at"] = utc_iso(entry["updated_at"])
         key = (decision_id, entry["scope"]) if decision_id is not None else ("edit", entry["id"])
         group = groups.get(key)
         if group is None:

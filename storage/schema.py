@@ -27,8 +27,9 @@ from typing import Any
 
 from sqlalchemy import (
     JSON, Boolean, CheckConstraint, DateTime, Float, ForeignKey, Index, Integer, String, Text,
-    TypeDecorator, UniqueConstraint, text,
+    TypeDecorator, UniqueConstraint, text, type_coerce,
 )
+from sqlalchemy.types import NullType
 from sqlalchemy.dialects.postgresql import JSONB
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
 
@@ -67,6 +68,23 @@ class UtcDateTime(TypeDecorator):
         if value is None:
             return None
         return value.replace(tzinfo=timezone.utc) if value.tzinfo is None else value.astimezone(timezone.utc)
+
+
+def unprocessed(column: Any) -> Any:
+    """``column`` selected as the driver returns it, without its type's result processing (for
+    bulk reads: a `UtcDateTime` is then SQLite's stored text or the driver's datetime; read it
+    with `utc_iso`). Labelled with the column's name."""
+    return type_coerce(column, NullType()).label(column.name)
+
+
+def utc_iso(value: str | datetime | None) -> str | None:
+    """The ISO text of a `UtcDateTime` read `unprocessed`: exactly what
+    ``process_result_value(...).isoformat()`` gives (SQLite's naive UTC text or a datetime)."""
+    if value is None:
+        return None
+    if isinstance(value, str):
+        value = datetime.fromisoformat(value)
+    return (value.replace(tzinfo=timezone.utc) if value.tzinfo is None else value.astimezone(timezone.utc)).isoformat()
 
 
 JsonType = JSON().with_variant(JSONB(), "postgresql")

@@ -10,6 +10,7 @@ The same bytes must come out when worker processes write parts of ``records.json
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import random
 from datetime import datetime, timedelta, timezone
@@ -19,7 +20,8 @@ from sqlalchemy import select, update
 
 from core.eval import run_rollouts, score_rollouts
 from core.policy import RandomPolicy
-from storage import ModelInfo, record_run
+import storage.export
+from storage import ModelInfo, record_parts, record_run
 from storage.export import export_set
 from storage.schema import (
     CaptionEditRow, CorrectionItemRow, CorrectionSetRow, CounterfactualEditRow, CounterfactualRow, EpisodeResultRow,
@@ -101,7 +103,7 @@ def _digest(path, db, dataset) -> str:
 
 
 @pytest.mark.slow
-def test_export_bytes_are_pinned(db, r2r_dataset, tmp_path):
+def test_export_bytes_are_pinned(db, r2r_dataset, tmp_path, monkeypatch):
     rng = random.Random(11)
     _runs(db, r2r_dataset)
     _curation(db, _edits(db, rng), rng)
@@ -113,3 +115,10 @@ def test_export_bytes_are_pinned(db, r2r_dataset, tmp_path):
     assert {name: _digest(tmp_path / "parallel" / name, db, r2r_dataset) for name in PINNED} == PINNED
     assert parallel["counts"] == manifest["counts"] and parallel["versions"] == manifest["versions"]
     assert sorted(p.name for p in (tmp_path / "parallel").iterdir()) == ["captions", "manifest.json", "records.jsonl", "train.jsonl"]
+    # and when the survey that balances the parts sees only every 4th item (as for large sets)
+    monkeypatch.setattr(storage.export, "survey", functools.partial(record_parts.survey, sample=4, min_sampled=1))
+    with db.read() as session:
+        sampled = record_parts.survey(session, record_parts.Selection("pinned", ("submitted",), ("accepted", "pending")), 4, 1)
+    assert 0 < sum(n for _, n in sampled.episodes) < manifest["counts"]["records"] / 2
+    export_set(db, "pinned", tmp_path / "sampled", include_pending=True, data=r2r_dataset, workers=3)
+    assert {name: _digest(tmp_path / "sampled" / name, db, r2r_dataset) for name in PINNED} == PINNED

@@ -12,10 +12,19 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from core.errors import ConfigError, LangNavError
-from storage import add_items, create_set, episode_steps, open_database, record_edit, review_item, submit_set
-from storage.export import export_set
-from storage.record_parts import FIRST_PART_LEAD, Selection, Survey, WorkerPool, _jobs, plan_parts, survey, worker_count
-from storage.records import RecordBuilder
+from sqlalchemy import select
+
+from core.eval import run_rollouts, score_rollouts
+from core.policy import RandomPolicy
+from core.prompting.template import PromptOptions
+from storage import ModelInfo, add_items, create_set, episode_steps, open_database, record_edit, record_run, review_item, submit_set
+from storage.export import ExportError, export_set
+from storage.record_parts import (
+    FIRST_PART_LEAD, PartJob, Selection, Survey, WorkerPool, _jobs, plan_parts, survey, worker_count, write_part, write_records,
+)
+from storage.records import Part, RecordBuilder
+from storage.schema import RunRow
+from tests.conftest import SyntheticWorld
 
 
 @settings(max_examples=200, deadline=None)
@@ -23,11 +32,12 @@ from storage.records import RecordBuilder
 def test_parts_cover_the_episodes_in_order_without_overlap(counts, workers):
     episodes = [(3 * k + 1, n) for k, n in enumerate(counts)]  # ids with gaps
     parts = plan_parts(Survey([1], episodes), workers)
-    covered = [e for e, _ in episodes if any(p.first <= e <= p.last for p in parts)]
-    assert covered == [e for e, _ in episodes]
-    assert all(a.last < b.first for a, b in zip(parts, parts[1:]))
+    if parts:  # every episode id, surveyed or not, in exactly one part, the parts in id order
+        assert all(sum(p.covers(e) for p in parts) == 1 for e in range(0, 3 * len(counts) + 5))
+        assert parts[0].first is None and parts[-1].last is None
+        assert all(a.last + 1 == b.first for a, b in zip(parts, parts[1:]))
     assert len(parts) <= workers and (parts or not episodes)
-    sizes = [sum(n for e, n in episodes if p.first <= e <= p.last) for p in parts]
+    sizes = [sum(n for e, n in episodes if p.covers(e)) for p in parts]
     share = sum(counts) / (workers + FIRST_PART_LEAD)  # balanced up to one episode, the first part a bit larger
     assert all(size < share * (1 + FIRST_PART_LEAD * (k == 0)) + max(counts) for k, size in enumerate(sizes))
 
@@ -102,3 +112,76 @@ def test_workers_started_but_not_needed_exit_quietly(capfd):
     with WorkerPool(1):
         pass  # the caller gave up before sending a job
     assert capfd.readouterr().err == ""
+
+
+@pytest.fixture
+def mixed(accepted, tmp_path):
+    """(db, dataset, other): set "s" of `accepted` plus set "mixed" with a fix on a decision of
+    each of two datasets (``other``: a copy of the world with one caption changed, run later)."""
+    db, dataset = accepted
+    other_world = SyntheticWorld(tmp_path / "other").write()
+    captions = other_world.load(other_world.captions_file)
+    viewpoint = next(iter(captions))
+    captions[viewpoint]["0"]["global_cap"] = "a changed caption"
+    other_world.save(other_world.captions_file, captions)
+    other = other_world.dataset()
+    rollouts = run_rollouts(other, other.instructions("val_seen"), RandomPolicy(3))
+    other_run = record_run(db, other, ModelInfo("random"), "val_seen", "greedy", rollouts, score_rollouts(other, "val_seen", rollouts)[0])
+    with db.read() as session:
+        first_run = min(session.scalars(select(RunRow.id)))
+    ids = []
+    for data, run_id in ((dataset, first_run), (other, other_run)):
+        decision = episode_steps(db, run_id, "2_1")[0]  # at b, like 2_0: the other candidate (set "s" fixed the first)
+        ids.append(record_edit(db, data, "synth01", decision["viewpoint"], decision["candidates"][-1]["view"], "mixed fix",
+                               scope="correction", author="ann", decision_id=decision["id"]).id)
+    create_set(db, "mixed", "ann")
+    add_items(db, "mixed", ids)
+    submit_set(db, "mixed")
+    for edit_id in ids:
+        review_item(db, "mixed", edit_id, "accepted", "rev")
+    return db, dataset, other
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_an_export_of_a_set_mixing_datasets_is_refused(mixed, tmp_path, workers):
+    db, dataset, _ = mixed
+    with pytest.raises(ExportError, match="mixes edits of 2 datasets"):
+        export_set(db, "mixed", tmp_path / "out", data=dataset, workers=workers)
+    assert not (tmp_path / "out" / "records.jsonl").exists()
+
+
+def test_every_process_checks_the_datasets_of_its_own_records(mixed, tmp_path):
+    """A survey samples the items, so it may miss a dataset: the caller and each worker refuse
+    records of a dataset other than the one they were given."""
+    db, dataset, _ = mixed
+    selection = Selection("mixed", ("submitted",), ("accepted",))
+    with db.read() as session:
+        full = survey(session, selection)
+        assert len(full.dataset_ids) == 2
+        missed = Survey(full.dataset_ids[:1], full.episodes[:1])  # what a sample that missed the second edit finds
+        builder = RecordBuilder(session, lambda row: dataset, db.instance_id)
+        with WorkerPool(0) as pool, pytest.raises(ExportError, match="mixes edits of 2 datasets"):
+            write_records(tmp_path / "records.jsonl", db, session, selection, missed, builder, pool)
+    url = db.engine.url.render_as_string(hide_password=False)
+    job = PartJob(url, selection, Part(None, None), full.dataset_ids[0], str(dataset.root), db.instance_id,
+                  PromptOptions(), str(tmp_path / "part1"))
+    with pytest.raises(ExportError, match="mixes edits of 2 datasets"):
+        write_part(job)
+
+
+def test_a_sampled_survey_may_miss_episodes_but_the_parts_still_cover_them(accepted, tmp_path):
+    db, dataset = accepted
+    selection = Selection("s", ("submitted",), ("accepted",))
+    with db.read() as session:
+        full = survey(session, selection)
+        odd = survey(session, selection, sample=2, min_sampled=0)  # the items with even edit ids only
+        assert len(full.episodes) == 2 and len(odd.episodes) == 1
+        assert len(survey(session, selection, sample=2, min_sampled=3).episodes) == 2  # too small a sample: all items
+        parts = plan_parts(odd, 2)
+        assert all(sum(p.covers(e) for p in parts) == 1 for e, _ in full.episodes)
+        builder = RecordBuilder(session, lambda row: dataset, db.instance_id)
+        with WorkerPool(1) as pool:
+            tally = write_records(tmp_path / "records.jsonl", db, session, selection, odd, builder, pool)
+    assert tally.records == 2
+    export_set(db, "s", tmp_path / "serial", data=dataset)
+    assert (tmp_path / "records.jsonl").read_bytes() == (tmp_path / "serial" / "records.jsonl").read_bytes()
