@@ -20,6 +20,7 @@ from typing import Any, Callable, Mapping, Sequence
 from core.prompting.directions import direction_phrase
 from core.prompting.template import STOP_ANSWER, Panorama, PromptHistory, PromptOptions, describe_view
 from core.world.captions import ViewCaption, ViewKey
+from storage.replay import prompt_hash
 
 
 @lru_cache(maxsize=None)
@@ -102,6 +103,8 @@ class EpisodeHistory:
     numbers: dict[int, int]
     #: core's prompt prefix of each step asked for so far (the history is fixed once built)
     prefixes: dict[int, str] = field(default_factory=dict)
+    #: (base prompt, its `prompt_hash`) of each step asked for so far (a decision's records share them)
+    base_prompts: dict[int, tuple[str, str]] = field(default_factory=dict)
 
     @classmethod
     def build(cls, instruction: str, scan: str, steps: list[Any], options: PromptOptions) -> "EpisodeHistory":
@@ -131,6 +134,14 @@ class EpisodeHistory:
         if prefix is None:
             prefix = self.prefixes[step] = PromptHistory(self.instruction, finished).prefix()
         return _PrefixedHistory(self.instruction, finished, prefix).prompt(panorama or self.panoramas[step - 1])
+
+    def base_prompt(self, step: int) -> tuple[str, str]:
+        """The prompt of 1-based ``step`` with the base captions and its sha256 (`prompt_hash`)."""
+        known = self.base_prompts.get(step)
+        if known is None:
+            text = self.prompt(step)
+            known = self.base_prompts[step] = (text, prompt_hash(text))
+        return known
 
     def shows(self, step: int, overrides: Mapping[ViewKey, str]) -> bool:
         """Whether step ``step``'s panorama shows an overridden view."""

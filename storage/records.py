@@ -32,7 +32,7 @@ from core.world.graph import read_json
 from storage.counterfactuals import outcomes_of
 from storage.histories import EpisodeHistory, answer_of
 from storage.idranges import among
-from storage.replay import prompt_hash, replay
+from storage.replay import replay
 from storage.schema import (
     CaptionEditRow, CorrectionItemRow, CorrectionSetRow, DatasetRow, EpisodeResultRow, ModelRow, RunRow, StepDecisionRow,
     unprocessed, utc_iso,
@@ -301,7 +301,7 @@ class RecordBuilder:
         scan = episode.scan
         latest = {(i["scan"], i["viewpoint"], i["view"]): i["new_text"] for i in group.items}
         after_panorama, after_captions = history.with_edits(number, latest)
-        prompt_before = history.prompt(number)
+        prompt_before, before_hash = history.base_prompt(number)
         if group.scope == "probe" or not history.touches_history(number, latest):
             prompt_after = history.prompt(number, after_panorama)
         else:
@@ -316,7 +316,7 @@ class RecordBuilder:
                             "original_caption": c["caption"], "edited_caption": after_captions[i],
                             "edited": c["view"] in edited} for i, c in enumerate(decision.candidates)],
             "prompt_before": prompt_before, "prompt_after": prompt_after, "prompt_hash": decision.prompt_hash,
-            "prompt_before_matches_run": prompt_hash(prompt_before) == decision.prompt_hash,
+            "prompt_before_matches_run": before_hash == decision.prompt_hash,
             "probabilities_before": decision.probabilities, "choice_before": decision.choice,
             "generated_text_before": decision.generated_text, "answer_before": decision.answer,
             "probabilities_after": after.probabilities if after else None, "choice_after": after.choice if after else None,

@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
+from datetime import datetime, timedelta, timezone
+
 import pytest
 from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
-from sqlalchemy import inspect
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from sqlalchemy import inspect, select
 
 import storage  # noqa: F401  (registers every model module's tables)
 from core.errors import ConfigError
 from storage import StorageError, open_database
 from storage.database import current_revision, default_url, head_revision
-from storage.schema import Base
+from storage.schema import Base, RunRow, unprocessed, utc_iso
 
 
 def test_open_applies_every_named_revision(db):
@@ -91,3 +95,22 @@ def test_upgrading_a_populated_database_backfills_item_authors(recorded):
     assert current_revision(db) == head_revision()
     with db.engine.connect() as connection:
         assert connection.execute(text("SELECT author FROM correction_items")).scalar() == "ann"
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.datetimes(min_value=datetime(1970, 1, 1), max_value=datetime(2200, 1, 1)), st.integers(-12, 14))
+def test_utc_iso_equals_the_processed_timestamps_text(moment, offset_hours):
+    stored = moment.strftime("%Y-%m-%d %H:%M:%S.%f")  # how SQLite stores a UtcDateTime
+    assert utc_iso(stored) == moment.replace(tzinfo=timezone.utc).isoformat()
+    aware = moment.replace(tzinfo=timezone(timedelta(hours=offset_hours)))  # what a PostgreSQL driver returns
+    assert utc_iso(aware) == aware.astimezone(timezone.utc).isoformat()
+    assert utc_iso(None) is None
+
+
+def test_a_timestamp_read_unprocessed_gives_the_same_text(recorded):
+    db, _, run_id = recorded
+    column = RunRow.__table__.c.created_at
+    with db.read() as session:
+        processed = session.execute(select(column).where(RunRow.id == run_id)).scalar_one()
+        raw = session.execute(select(unprocessed(column)).where(RunRow.id == run_id)).scalar_one()
+    assert processed.tzinfo is not None and utc_iso(raw) == processed.isoformat()
