@@ -121,7 +121,7 @@ def load_groups(session: Session, set_name: str, statuses: list[str], reviews: l
     steps = StepDecisionRow.__table__.c
     columns = ([edits[k] for k in _EDIT_KEYS[:12]] + [unprocessed(edits.created_at)] + [items[k] for k in _EDIT_KEYS[13:17]]
                + [unprocessed(items.updated_at), edits.dataset_id, edits.decision_id, steps.episode_id, steps.step])
-    query = item_selection(columns, set_name, statuses, reviews).order_by(edits.id)
+    query = item_selection(columns, set_name, statuses, reviews).order_by(items.edit_id)  # = edits.id: the index order, no sort
     if parts is not None:
         query = query.where(or_(*(part.where(edits, steps) for part in parts)))
     groups: dict[tuple[Any, ...], RecordGroup] = {}
