@@ -207,6 +207,7 @@ def measure_export(db, out: Path, records: int, workers: int | None = None) -> d
     """Export the ``bench-export`` set into ``out``: wall and CPU seconds (workers included) of
     records.jsonl alone (taken when its last record has reached the file) and of the whole export."""
     marks: dict[str, float] = {}
+    os.sync()  # what earlier steps wrote is flushed first, so its write-back does not land inside the measurement
     start, cpu_start = time.perf_counter(), cpu_seconds()
 
     def mark(n: int) -> None:
