@@ -17,6 +17,7 @@ Usage::
         [--keep]  (keep the temp dir: the database and the export)
         [--only export --url URL]  (export only, from a database an earlier --keep run built)
         [--workers N]  (export processes; default automatic, as ``langnav export``)
+        [--export-repeats N]  (measure the export N times: the median run, every run listed)
 
 Needs the real R2R data (``--data`` or ``$LANGNAV_R2R_DIR``, default ``../shared/data/r2r``).
 Bulk rows go in through SQLAlchemy Core ``executemany`` (the write path for interactive edits,
@@ -227,19 +228,33 @@ def measure_export(db, out: Path, records: int, workers: int | None = None) -> d
             "load_average_1min": round(os.getloadavg()[0], 2)}
 
 
-def export_only(url: str, records: int, as_json: bool, workers: int | None) -> int:
+def measure_exports(db, out: Path, records: int, workers: int | None, repeats: int) -> dict[str, Any]:
+    """`measure_export` ``repeats`` times (each into a fresh directory, removed after): the run
+    with the median records.jsonl wall time, plus every run's wall and CPU seconds (this VM's
+    CPU speed drifts by ±20 % between identical runs, so one run says little)."""
+    runs = []
+    for k in range(repeats):
+        runs.append(measure_export(db, out / f"export{k}", records, workers))
+        shutil.rmtree(out / f"export{k}")
+    median = sorted(runs, key=lambda r: r["records_jsonl_s"])[(len(runs) - 1) // 2]
+    return {**median, "runs": len(runs), "records_jsonl_s_all": [r["records_jsonl_s"] for r in runs],
+            "records_jsonl_cpu_s_all": [r["records_jsonl_cpu_s"] for r in runs]}
+
+
+def export_only(url: str, records: int, as_json: bool, workers: int | None, repeats: int = 1) -> int:
     """``--only export``: re-measure the export on an existing benchmark database."""
     db = open_database(url)
     out = Path(tempfile.mkdtemp(prefix="langnav-bench-export-"))
     try:
-        result = measure_export(db, out / "export", records, workers)
+        result = measure_exports(db, out, records, workers, repeats)
     finally:
         db.close()
         shutil.rmtree(out)
     print(json.dumps(result, indent=1) if as_json else
           f"export of {result['records']:,} records: records.jsonl in {result['records_jsonl_s']:.2f} s wall / "
           f"{result['records_jsonl_cpu_s']:.2f} s CPU; whole export {result['whole_export_s']:.2f} s wall / "
-          f"{result['whole_export_cpu_s']:.2f} s CPU (load average {result['load_average_1min']})")
+          f"{result['whole_export_cpu_s']:.2f} s CPU (load average {result['load_average_1min']})"
+          + (f"; the median of {result['runs']} runs: {result['records_jsonl_s_all']} s" if "runs" in result else ""))
     return 0
 
 
@@ -254,12 +269,13 @@ def main() -> int:
     parser.add_argument("--keep", action="store_true", help="keep the temp dir (database and export) and print its path")
     parser.add_argument("--only", choices=("export",), help="measure only this part, on the database at --url")
     parser.add_argument("--workers", type=int, default=None, help="export processes (default: automatic, as langnav export)")
+    parser.add_argument("--export-repeats", type=int, default=1, help="exports measured (the median run is reported, all listed)")
     args = parser.parse_args()
     if args.only:
         if not args.url:
             print("error: --only export needs --url of a database built by an earlier run (--keep)", file=sys.stderr)
             return 2
-        return export_only(args.url, args.records, args.json, args.workers)
+        return export_only(args.url, args.records, args.json, args.workers, args.export_repeats)
     if not (Path(args.data) / "connectivity").is_dir():
         print(f"error: R2R data not found at {args.data} (pass --data or set LANGNAV_R2R_DIR)", file=sys.stderr)
         return 2
@@ -280,7 +296,8 @@ def main() -> int:
                   "items": session.scalar(select(func.count()).select_from(CorrectionItemRow)),
                   "record_groups": len(groups)}
     latencies = timed("queries", lambda: query_latencies(db, runs, rng, args.repeats), log)
-    export = measure_export(db, work / "export", args.records, args.workers)
+    export = measure_exports(db, work, args.records, args.workers, args.export_repeats) if args.export_repeats > 1 else \
+        measure_export(db, work / "export", args.records, args.workers)
     result = {
         "edits": counts["edits"], "decisions": counts["decisions"], "correction_items": counts["items"],
         "db_bytes_total": sqlite_size(db), "edit_bytes_per_million": round((size_after - size_before) * 1e6 / args.edits),
