@@ -68,12 +68,17 @@ def accepted(recorded):
         candidate = decision["candidates"][0]
         ids.append(record_edit(db, dataset, "synth01", decision["viewpoint"], candidate["view"], f"fixed {instr_id}",
                                scope="correction", author="ann", decision_id=decision["id"]).id)
-    create_set(db, "s", "ann")
-    add_items(db, "s", ids)
-    submit_set(db, "s")
-    for edit_id in ids:
-        review_item(db, "s", edit_id, "accepted", "rev")
+    _accepted_set(db, "s", ids)
     return db, dataset
+
+
+def _accepted_set(db, name: str, edit_ids: list[int]) -> None:
+    """Correction set ``name`` of ``edit_ids``, submitted, every item accepted."""
+    create_set(db, name, "ann")
+    add_items(db, name, edit_ids)
+    submit_set(db, name)
+    for edit_id in edit_ids:
+        review_item(db, name, edit_id, "accepted", "rev")
 
 
 def test_parallel_export_of_a_small_set_equals_the_serial_one(accepted, tmp_path):
@@ -134,11 +139,7 @@ def mixed(accepted, tmp_path):
         decision = episode_steps(db, run_id, "2_1")[0]  # at b, like 2_0: the other candidate (set "s" fixed the first)
         ids.append(record_edit(db, data, "synth01", decision["viewpoint"], decision["candidates"][-1]["view"], "mixed fix",
                                scope="correction", author="ann", decision_id=decision["id"]).id)
-    create_set(db, "mixed", "ann")
-    add_items(db, "mixed", ids)
-    submit_set(db, "mixed")
-    for edit_id in ids:
-        review_item(db, "mixed", edit_id, "accepted", "rev")
+    _accepted_set(db, "mixed", ids)
     return db, dataset, other
 
 
