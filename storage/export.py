@@ -28,7 +28,7 @@ from core.world.graph import read_json
 from storage.database import Database, head_revision
 from storage.demonstrations import corrected_demonstrations, training_splits
 from storage.provenance import fingerprints
-from storage.record_parts import Selection, Tally, WorkerPool, survey, worker_count, write_records
+from storage.record_parts import Selection, Tally, WorkerPool, pool_size, survey, use_workers, write_records
 from storage.records import SCHEMA_VERSION, ExportError, RecordBuilder, write_jsonl
 from storage.schema import DatasetRow
 
@@ -78,11 +78,12 @@ def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool 
     reviews = ["accepted", "pending"] if include_pending else ["accepted"]
     with db.read() as session:
         selection = Selection(set_name_checked(session, set_name), ("submitted",), tuple(reviews))
-        with WorkerPool(worker_count(db, session, selection, workers) - 1) as pool:
+        with WorkerPool(pool_size(db, workers)) as pool:  # started first: the workers import while the survey runs
             found = survey(session, selection)
             builder = RecordBuilder(session, _dataset_opener(data), db.instance_id, options)
+            used = use_workers(found, workers, pool.size)
             tally = _atomic(confined(out, "records.jsonl"), lambda path: write_records(
-                path, db, session, selection, found, builder, pool, progress))
+                path, db, session, selection, found, builder, pool, progress, used))
         dataset = builder.dataset(min(tally.dataset_ids))[1] if tally.dataset_ids else None
     overrides = tally.overrides
     splits = training_splits(dataset, allow_eval_splits) if dataset else []

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO, Callable, Iterable, Iterator
 
-from sqlalchemy import func, select
+from sqlalchemy import func
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session
 
@@ -39,7 +39,7 @@ from core.world.captions import ViewKey
 from core.world.dataset import Dataset
 from storage.database import Database, make_engine
 from storage.records import UNDECIDED, WRITE_BUFFER, Part, RecordBuilder, item_selection, load_groups, one_dataset, write_lines
-from storage.schema import CaptionEditRow, CorrectionItemRow, CorrectionSetRow, StepDecisionRow
+from storage.schema import CaptionEditRow, CorrectionItemRow, StepDecisionRow
 
 #: below this many items an automatic export stays in one process (starting a worker costs ~1 s)
 PARALLEL_MIN_ITEMS = 20_000
@@ -115,6 +115,8 @@ class Survey:
 
     dataset_ids: list[int]
     episodes: list[tuple[int, int]]
+    #: how many items are selected (estimated from the sample: sampled items × the sample step)
+    items: int = 0
 
 
 def survey(session: Session, selection: Selection, sample: int = SURVEY_SAMPLE, min_sampled: int = SURVEY_MIN_SAMPLED) -> Survey:
@@ -125,12 +127,12 @@ def survey(session: Session, selection: Selection, sample: int = SURVEY_SAMPLE, 
     the datasets of the records it writes (`one_dataset`)."""
     rows = _survey_rows(session, selection, sample) if sample > 1 else []
     if sum(n for *_, n in rows) < min_sampled:
-        rows = _survey_rows(session, selection, 1)
+        rows, sample = _survey_rows(session, selection, 1), 1
     per_episode: Counter = Counter()
     for _, episode_id, n in rows:
         if episode_id is not None:
             per_episode[episode_id] += n
-    return Survey(sorted({r[0] for r in rows}), sorted(per_episode.items()))
+    return Survey(sorted({r[0] for r in rows}), sorted(per_episode.items()), sample * sum(n for *_, n in rows))
 
 
 def _survey_rows(session: Session, selection: Selection, sample: int) -> list[Any]:
@@ -161,23 +163,26 @@ def plan_parts(found: Survey, workers: int, lead: float = FIRST_PART_LEAD) -> li
     return parts
 
 
-def worker_count(db: Database, session: Session, selection: Selection, workers: int | None) -> int:
-    """``workers`` as given, or automatically: one per CPU (at most `MAX_WORKERS`) for a set of at
-    least `PARALLEL_MIN_ITEMS` selected items in a database other processes can open, else 1."""
+def pool_size(db: Database, workers: int | None) -> int:
+    """How many worker processes an export starts before its survey (they import while it runs):
+    ``workers - 1`` as given, or automatically one per CPU after the first (at most
+    `MAX_WORKERS` processes in all) for a database other processes can open, else none. Whether
+    an automatic export then uses them is `use_workers`' call, once the survey has counted."""
     if workers is not None:
         if workers < 1:
             raise ConfigError("workers", workers, "a positive number of processes")
-        return workers
+        return workers - 1
     cpus = min(os.cpu_count() or 1, MAX_WORKERS)
-    return cpus if cpus > 1 and _shared(db) and item_count(session, selection) >= PARALLEL_MIN_ITEMS else 1
+    return cpus - 1 if cpus > 1 and _shared(db) else 0
 
 
-def item_count(session: Session, selection: Selection) -> int:
-    """How many items ``selection`` selects (the set's own rows only: milliseconds)."""
-    items, sets = CorrectionItemRow.__table__.c, CorrectionSetRow.__table__.c
-    query = (select(func.count()).select_from(CorrectionItemRow.__table__).join(CorrectionSetRow.__table__, items.set_id == sets.id)
-             .where(sets.name == selection.set_name, items.status.in_(selection.statuses), items.review.in_(selection.reviews)))
-    return session.execute(query).scalar_one()
+def use_workers(found: Survey, workers: int | None, started: int) -> int:
+    """How many of the ``started`` workers write a part: all of them when ``workers`` was given,
+    automatically all for at least `PARALLEL_MIN_ITEMS` selected items and none below (a worker
+    costs ~1 s of CPU to start; a small export is faster alone)."""
+    if workers is not None or found.items >= PARALLEL_MIN_ITEMS:
+        return started
+    return 0
 
 
 def _shared(db: Database) -> bool:
@@ -248,11 +253,13 @@ def _portable(exc: Exception) -> Exception:
 
 
 def write_records(path: Path, db: Database, session: Session, selection: Selection, found: Survey,
-                  builder: RecordBuilder, pool: "WorkerPool", progress: Callable[[int], None] | None = None) -> Tally:
+                  builder: RecordBuilder, pool: "WorkerPool", progress: Callable[[int], None] | None = None,
+                  workers: int | None = None) -> Tally:
     """Write the records of ``selection`` (of one dataset: ``found``, its survey) to ``path`` in order,
-    with this process and the processes of ``pool``, and return their tally; ``progress(n)`` is
-    called as records reach the file."""
-    parts = plan_parts(found, pool.size + 1) if found.dataset_ids else []
+    with this process and ``workers`` processes of ``pool`` (None: all of them), and return their
+    tally; ``progress(n)`` is called as records reach the file."""
+    used = pool.size if workers is None else workers
+    parts = plan_parts(found, used + 1) if found.dataset_ids else []
     pool.submit(_jobs(path, db, selection, builder, found, parts[1:]))
     tally = Tally()
     reported = _reporter(tally, progress)
@@ -337,7 +344,7 @@ class WorkerPool:
         for process in self.processes:
             if not process.stdin.closed:
                 process.stdin.close()
-            if process.poll() is None and self.jobs:
+            if process.poll() is None:  # an idle worker (no job: still importing, or it failed): nothing to wait for
                 process.kill()
             process.wait()
             process.stdout.close()

@@ -20,7 +20,8 @@ from core.prompting.template import PromptOptions
 from storage import ModelInfo, add_items, create_set, episode_steps, open_database, record_edit, record_run, review_item, submit_set
 from storage.export import ExportError, export_set
 from storage.record_parts import (
-    FIRST_PART_LEAD, PartJob, Selection, Survey, WorkerPool, _jobs, plan_parts, survey, worker_count, write_part, write_records,
+    FIRST_PART_LEAD, MAX_WORKERS, PARALLEL_MIN_ITEMS, PartJob, Selection, Survey, WorkerPool, _jobs, plan_parts, pool_size, survey,
+    use_workers, write_part, write_records,
 )
 from storage.records import Part, RecordBuilder
 from storage.schema import RunRow
@@ -42,20 +43,25 @@ def test_parts_cover_the_episodes_in_order_without_overlap(counts, workers):
     assert all(size < share * (1 + FIRST_PART_LEAD * (k == 0)) + max(counts) for k, size in enumerate(sizes))
 
 
-def test_worker_count_is_one_for_small_sets_and_in_memory_databases(recorded):
+def test_workers_start_for_shared_databases_and_work_for_large_sets(recorded, monkeypatch):
     db, _, _ = recorded
     selection = Selection("s", ("submitted",), ("accepted",))
     in_memory = open_database("sqlite://")
     try:
-        with db.read() as session:
-            assert worker_count(db, session, selection, None) == 1  # 0 items
-            assert worker_count(db, session, selection, 3) == 3
-            with pytest.raises(ConfigError, match="workers"):
-                worker_count(db, session, selection, 0)
-        with in_memory.read() as session:
-            assert worker_count(in_memory, session, selection, None) == 1
+        monkeypatch.setattr("os.cpu_count", lambda: 8)
+        assert pool_size(db, None) == MAX_WORKERS - 1 and pool_size(db, 3) == 2 and pool_size(db, 1) == 0
+        assert pool_size(in_memory, None) == 0  # no other process can open it
+        with pytest.raises(ConfigError, match="workers"):
+            pool_size(db, 0)
+        monkeypatch.setattr("os.cpu_count", lambda: 1)
+        assert pool_size(db, None) == 0
     finally:
         in_memory.close()
+    with db.read() as session:
+        empty = survey(session, selection)  # no such set: nothing selected
+    assert empty.items == 0 and use_workers(empty, None, 3) == 0 and use_workers(empty, 3, 2) == 2
+    large = Survey([1], [(1, PARALLEL_MIN_ITEMS)], PARALLEL_MIN_ITEMS)
+    assert use_workers(large, None, 3) == 3 and use_workers(dataclasses.replace(large, items=PARALLEL_MIN_ITEMS - 1), None, 3) == 0
 
 
 @pytest.fixture
@@ -110,12 +116,13 @@ def test_a_failing_worker_raises_its_error_in_the_caller_and_leaves_no_part_file
     assert not list(tmp_path.glob("records.jsonl.part*"))
 
 
-def test_workers_started_but_not_needed_exit_quietly(capfd):
+def test_workers_started_but_not_needed_go_away_quietly(capfd):
     with WorkerPool(2) as pool:
         pool.submit([])
-    assert all(process.returncode == 0 for process in pool.processes)
-    with WorkerPool(1):
+    assert all(process.returncode is not None for process in pool.processes)  # gone (exited, or stopped while importing)
+    with WorkerPool(1) as unused:
         pass  # the caller gave up before sending a job
+    assert unused.processes[0].returncode is not None
     assert capfd.readouterr().err == ""
 
 
