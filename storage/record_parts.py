@@ -45,8 +45,9 @@ from storage.schema import CaptionEditRow, CorrectionItemRow, StepDecisionRow
 PARALLEL_MIN_ITEMS = 20_000
 #: the most worker processes an automatic export starts (one per CPU up to this)
 MAX_WORKERS = 4
-#: how much larger the calling process's part is than a worker's (a worker needs ~1 s to start)
-FIRST_PART_LEAD = 0.1
+#: how much larger the calling process's part is than a worker's (measured: with it 10 % larger the worker, which
+#: starts ~0.3 s later and opens its own connection and dataset, finished 0.2–1.1 s after the caller)
+FIRST_PART_LEAD = 0.2
 COUNTED = ("edit_type", "status", "review", "split")
 #: the survey reads the items whose edit id is a multiple of this (its counts only balance the parts)
 SURVEY_SAMPLE = 16
