@@ -20,7 +20,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Callable
 
-from core.errors import DataError, LangNavError
+from core.errors import DataError
 from core.prompting.template import PromptOptions
 from core.world.captions import ViewKey
 from core.world.dataset import Dataset
@@ -33,8 +33,6 @@ from storage.records import SCHEMA_VERSION, ExportError, RecordBuilder, write_js
 from storage.schema import DatasetRow
 
 FILES = ("records.jsonl", "train.jsonl", "manifest.json")
-
-
 
 
 def confined(out: Path, relative: str) -> Path:

@@ -38,6 +38,7 @@ from storage.schema import (
     unprocessed, utc_iso,
 )
 
+
 class ExportError(LangNavError):
     """An export that cannot be written (unsafe path, non-empty directory, several datasets…)."""
 

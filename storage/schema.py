@@ -65,9 +65,12 @@ class UtcDateTime(TypeDecorator):
         return value.replace(tzinfo=None) if dialect.name == "sqlite" else value
 
     def process_result_value(self, value: datetime | None, dialect: Any) -> datetime | None:
-        if value is None:
-            return None
-        return value.replace(tzinfo=timezone.utc) if value.tzinfo is None else value.astimezone(timezone.utc)
+        return None if value is None else _as_utc(value)
+
+
+def _as_utc(value: datetime) -> datetime:
+    """A stored timestamp as an aware UTC datetime (SQLite's are naive UTC)."""
+    return value.replace(tzinfo=timezone.utc) if value.tzinfo is None else value.astimezone(timezone.utc)
 
 
 def unprocessed(column: Any) -> Any:
@@ -86,7 +89,7 @@ def utc_iso(value: str | datetime | None) -> str | None:
         if len(value) == 26 and value[10] == " " and value[19] == "." and not value.endswith("000000"):
             return f"{value[:10]}T{value[11:]}+00:00"  # SQLite's own text with microseconds: the same result, 4x faster
         value = datetime.fromisoformat(value)
-    return (value.replace(tzinfo=timezone.utc) if value.tzinfo is None else value.astimezone(timezone.utc)).isoformat()
+    return _as_utc(value).isoformat()
 
 
 JsonType = JSON().with_variant(JSONB(), "postgresql")

@@ -78,9 +78,6 @@ class Compare:
         runs = list_runs(self.db)
         return [(run_label(r), r.id) for r in runs], *default_pair(runs)
 
-    def default_pair(self) -> tuple[int | None, int | None]:
-        return self.choices()[1:]
-
     def compare(self, run_a: int | None, run_b: int | None, metric: str | None) -> CompareView:
         """Runs A and B compared by ``metric`` (default SR); user errors as `LangNavError`s."""
         if run_a in (None, "") or run_b in (None, ""):

@@ -62,6 +62,6 @@ def test_user_errors_reach_the_browser_as_messages(compare, studio_config, oracl
 
 
 def test_the_proposed_pair_is_the_newest_run_and_its_predecessor_on_the_same_split(compare, studio_config, oracle_run):
-    assert compare.default_pair() == (studio_config.run_id, oracle_run)
+    assert compare.choices()[1:] == (studio_config.run_id, oracle_run)
     newest = record_lm_run(studio_config.database, studio_config.dataset, OraclePolicy(studio_config.dataset), split="train")
-    assert compare.default_pair() == (None, newest)  # no earlier run on train
+    assert compare.choices()[1:] == (None, newest)  # no earlier run on train
