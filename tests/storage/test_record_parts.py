@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import dataclasses
+import signal
 
 import pytest
 from hypothesis import given, settings
@@ -119,10 +120,11 @@ def test_a_failing_worker_raises_its_error_in_the_caller_and_leaves_no_part_file
 def test_workers_started_but_not_needed_go_away_quietly(capfd):
     with WorkerPool(2) as pool:
         pool.submit([])
-    assert all(process.returncode is not None for process in pool.processes)  # gone (exited, or stopped while importing)
+    stopped = (0, -signal.SIGKILL)  # exited on its empty job, or stopped while still importing; never an error
+    assert all(process.returncode in stopped for process in pool.processes)
     with WorkerPool(1) as unused:
         pass  # the caller gave up before sending a job
-    assert unused.processes[0].returncode is not None
+    assert unused.processes[0].returncode in stopped
     assert capfd.readouterr().err == ""
 
 
