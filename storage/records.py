@@ -30,6 +30,7 @@ from core.world.dataset import Dataset
 from core.world.episodes import parse_episodes, parse_instr_id
 from core.world.graph import read_json
 from storage.counterfactuals import outcomes_of
+from storage.database import json_loads
 from storage.histories import EpisodeHistory, answer_of
 from storage.idranges import among
 from storage.replay import replay
@@ -142,8 +143,9 @@ def load_groups(session: Session, set_name: str, statuses: list[str], reviews: l
 
 
 _STEP_COLUMNS = (StepDecisionRow.id, StepDecisionRow.episode_id, StepDecisionRow.step, StepDecisionRow.viewpoint,
-                 StepDecisionRow.view, StepDecisionRow.candidates, StepDecisionRow.probabilities, StepDecisionRow.generated_text,
-                 StepDecisionRow.choice, StepDecisionRow.teacher_choice, StepDecisionRow.answer, StepDecisionRow.prompt_hash)
+                 StepDecisionRow.view, unprocessed(StepDecisionRow.candidates), unprocessed(StepDecisionRow.probabilities),
+                 StepDecisionRow.generated_text, StepDecisionRow.choice, StepDecisionRow.teacher_choice, StepDecisionRow.answer,
+                 StepDecisionRow.prompt_hash, unprocessed(StepDecisionRow.details))
 _EPISODE_COLUMNS = (EpisodeResultRow.id, EpisodeResultRow.run_id, EpisodeResultRow.instr_id, EpisodeResultRow.scan,
                     EpisodeResultRow.trajectory, EpisodeResultRow.ne, EpisodeResultRow.success, EpisodeResultRow.oracle_success,
                     EpisodeResultRow.spl, EpisodeResultRow.tl, EpisodeResultRow.ndtw, EpisodeResultRow.sdtw,
@@ -164,7 +166,6 @@ class RecordBuilder:
         self._datasets: dict[int, tuple[DatasetRow, Dataset]] = {}
         self._instructions: dict[tuple[int, str], dict[int, Any]] = {}
         self._runs: dict[int, dict[str, Any]] = {}
-        self._details: dict[int, str] = {}
         self._dataset_parts: dict[int, tuple[dict[str, Any], str]] = {}
 
     def _run_part(self, run: RunRow) -> dict[str, Any]:
@@ -224,16 +225,12 @@ class RecordBuilder:
             wanted = set(chunk)
             episodes = {e.id: e for e in connection.execute(select(*_EPISODE_COLUMNS).where(among(EpisodeResultRow.id, chunk))).all()
                         if e.id in wanted}
-            steps: dict[int, list[Any]] = {}
+            steps: dict[int, list[StoredStep]] = {}
             for row in connection.execute(select(*_STEP_COLUMNS).where(among(StepDecisionRow.episode_id, chunk))
                                             .order_by(StepDecisionRow.episode_id, StepDecisionRow.step)).all():
-                if row.episode_id in wanted:
-                    steps.setdefault(row.episode_id, []).append(row)
-            decision_ids = [g.decision_id for e in chunk for g in by_episode[e]]
-            counterfactuals = outcomes_of(self.session, decision_ids)
-            decided = set(decision_ids)
-            self._details = {i: orjson.dumps(d, option=orjson.OPT_SORT_KEYS).decode() for i, d in connection.execute(
-                select(StepDecisionRow.id, StepDecisionRow.details).where(among(StepDecisionRow.id, decided))).all() if i in decided}
+                if row[1] in wanted:
+                    steps.setdefault(row[1], []).append(StoredStep.read(row))
+            counterfactuals = outcomes_of(self.session, [g.decision_id for e in chunk for g in by_episode[e]])
             for episode_id in chunk:
                 episode = episodes[episode_id]
                 run = runs[episode.run_id]
@@ -249,7 +246,7 @@ class RecordBuilder:
             if group.decision_id is None:
                 yield self.record(set_name, group, None, None, [])
 
-    def _history(self, group: RecordGroup, episode: Any, run: RunRow, steps: list[Any], last: int) -> EpisodeHistory:
+    def _history(self, group: RecordGroup, episode: Any, run: RunRow, steps: list[StoredStep], last: int) -> EpisodeHistory:
         """The episode's prompts up to step ``last`` (the latest step any of its records needs)."""
         _, dataset = self.dataset(group.dataset_id)
         instruction = self.instruction(dataset, run.dataset_id, run.split, episode.instr_id)
@@ -258,7 +255,7 @@ class RecordBuilder:
             steps = self._replayed_steps(dataset, run.split, episode, steps)[:last]
         return EpisodeHistory.build(instruction, episode.scan, steps, self.options)
 
-    def _replayed_steps(self, dataset: Dataset, split: str, episode: Any, stored: list[Any]) -> list[Any]:
+    def _replayed_steps(self, dataset: Dataset, split: str, episode: Any, stored: list[StoredStep]) -> list[StoredStep]:
         """Steps not stored (an imported episode keeps only its corrected decisions): rebuilt by
         replaying the trajectory through core's simulator; stored steps are kept as they are."""
         ep, index = dataset.episode(split, episode.instr_id)
@@ -269,9 +266,9 @@ class RecordBuilder:
             if r.step in kept:
                 result.append(kept[r.step])
                 continue
-            result.append(_ReplayedRow(r.step, r.viewpoint, r.view, choice, [
+            result.append(StoredStep(None, None, r.step, r.viewpoint, r.view, [
                 {"viewpoint": p.candidate.viewpoint, "view": p.candidate.view, "direction": p.direction, "caption": p.answer}
-                for p in r.panorama.candidates]))
+                for p in r.panorama.candidates], choice=choice))
         return result
 
     def record(self, set_name: str, group: RecordGroup, context: tuple | None, history: EpisodeHistory | None,
@@ -326,21 +323,44 @@ class RecordBuilder:
             "teacher_action": {"choice": teacher, "viewpoint": None if teacher is None else decision.candidates[teacher]["viewpoint"],
                                "answer": answer_of(after_captions, teacher)},
             "episode": shared["episode"],
-            "decision": {"id": decision.id, "details_json": self._details.get(decision.id, "{}")},
+            "decision": {"id": decision.id, "details_json": decision.details_json},
             "run": shared["run"], "model": shared["model"], "template_revision": run.template_revision,
         }
 
 
-@dataclass
-class _ReplayedRow:
-    """A step rebuilt by replay where the database does not hold it (same fields the builder reads)."""
+@dataclass(slots=True)
+class StoredStep:
+    """A step decision as the builder reads it: the columns of `_STEP_COLUMNS`, the JSON ones
+    parsed, ``details`` as sorted compact JSON text (``details_json``). Read in bulk by `read`,
+    or rebuilt by replay where the database does not hold the step (then ``id`` is None and the
+    fields only the decision's own record reads are empty)."""
 
+    id: int | None
+    episode_id: int | None
     step: int
     viewpoint: str
     view: int
-    choice: int | None
     candidates: list[dict[str, Any]]
-    id: int | None = None
+    probabilities: list[float] | None = None
+    generated_text: str | None = None
+    choice: int | None = None
+    teacher_choice: int | None = None
+    answer: str | None = None
+    prompt_hash: str | None = None
+    details_json: str = "{}"
+
+    @classmethod
+    def read(cls, row: Any) -> "StoredStep":
+        """A row of `_STEP_COLUMNS` (JSON columns unprocessed: a stored ``{}`` costs no parsing)."""
+        details = row[12]
+        return cls(*row[:5], json_value(row[5]), json_value(row[6]), *row[7:12],
+                   details if details == "{}" else orjson.dumps(json_value(details), option=orjson.OPT_SORT_KEYS).decode())
+
+
+def json_value(value: Any) -> Any:
+    """A JSON column read `unprocessed`: SQLite's text parsed (`json_loads`), or the value the
+    driver already parsed (psycopg parses JSON and JSONB itself)."""
+    return json_loads(value) if isinstance(value, (str, bytes)) else value
 
 
 def choices_of(dataset: Dataset, episode: Any) -> list[int | None]:

@@ -7,7 +7,7 @@ import shutil
 
 import datasets
 import pytest
-from sqlalchemy import select
+from sqlalchemy import select, update
 
 from app.cli import main
 from core.errors import DataError
@@ -18,7 +18,7 @@ from storage import (
 )
 from storage.export import ExportError, confined, export_set, verify_manifest
 from storage.ingest import import_records
-from storage.schema import CaptionEditRow
+from storage.schema import CaptionEditRow, StepDecisionRow
 
 FIX_TEXT = "a dining table <b>with</b> chairs — café"
 
@@ -77,6 +77,16 @@ def test_export_writes_records_demonstrations_captions_and_manifest(curated, tmp
     corrected = json.loads((out / "captions" / "synth01.json").read_text(encoding="utf-8"))
     base["a"]["12"]["global_cap"] = FIX_TEXT
     assert corrected == base
+
+
+def test_decision_details_are_exported_as_sorted_compact_json(curated, tmp_path):
+    db, _, decision, _ = curated
+    details = {"scores": [{"probability": 0.75, "caption": "a café <b>hall</b>"}], "greedy_text": "Stop", "a": {"z": 1, "b": None}}
+    db.write(lambda session: session.execute(update(StepDecisionRow).where(StepDecisionRow.id == decision["id"]).values(details=details)))
+    export_set(db, "fixes", tmp_path / "export")
+    for record in _records(tmp_path / "export"):
+        text = record["decision"]["details_json"]
+        assert json.loads(text) == details and text == json.dumps(details, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
 
 
 def test_datasets_library_reads_records_and_train(curated, tmp_path):
