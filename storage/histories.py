@@ -18,7 +18,7 @@ from functools import cached_property, lru_cache
 from typing import Any, Callable, Mapping, Sequence
 
 from core.prompting.directions import direction_phrase
-from core.prompting.template import STOP_ANSWER, Panorama, PromptHistory, PromptOptions, describe_view
+from core.prompting.template import STOP_ANSWER, Panorama, PromptHistory, PromptOptions, describe_view, step_prompt
 from core.world.captions import ViewCaption, ViewKey
 from storage.replay import prompt_hash
 
@@ -42,18 +42,6 @@ class RenderedPanorama(Panorama):
     @cached_property
     def text(self) -> str:
         return Panorama.text.fget(self)
-
-
-class _PrefixedHistory(PromptHistory):
-    """core's `PromptHistory` with its prefix text given (core's own ``prefix()``, computed once
-    per step by `EpisodeHistory`)."""
-
-    def __init__(self, instruction: str, finished: list[str], prefix: str):
-        super().__init__(instruction, finished)
-        self._prefix = prefix
-
-    def prefix(self) -> str:
-        return self._prefix
 
 
 def step_panorama(current_view: int, views: Sequence[int], captions: Sequence[str], options: PromptOptions,
@@ -105,6 +93,8 @@ class EpisodeHistory:
     prefixes: dict[int, str] = field(default_factory=dict)
     #: (base prompt, its `prompt_hash`) of each step asked for so far (a decision's records share them)
     base_prompts: dict[int, tuple[str, str]] = field(default_factory=dict)
+    #: the (scan, viewpoint, view) keys each step's panorama shows, of the steps asked for so far
+    shown: dict[int, frozenset[ViewKey]] = field(default_factory=dict)
 
     @classmethod
     def build(cls, instruction: str, scan: str, steps: list[Any], options: PromptOptions) -> "EpisodeHistory":
@@ -129,11 +119,10 @@ class EpisodeHistory:
 
     def prompt(self, step: int, panorama: Panorama | None = None) -> str:
         """The prompt of 1-based ``step`` (with another panorama for that step, if given)."""
-        finished = self.finished[: step - 1]
         prefix = self.prefixes.get(step)
         if prefix is None:
-            prefix = self.prefixes[step] = PromptHistory(self.instruction, finished).prefix()
-        return _PrefixedHistory(self.instruction, finished, prefix).prompt(panorama or self.panoramas[step - 1])
+            prefix = self.prefixes[step] = PromptHistory(self.instruction, self.finished[: step - 1]).prefix()
+        return step_prompt(prefix, step, panorama or self.panoramas[step - 1])
 
     def base_prompt(self, step: int) -> tuple[str, str]:
         """The prompt of 1-based ``step`` with the base captions and its sha256 (`prompt_hash`)."""
@@ -145,8 +134,11 @@ class EpisodeHistory:
 
     def shows(self, step: int, overrides: Mapping[ViewKey, str]) -> bool:
         """Whether step ``step``'s panorama shows an overridden view."""
-        viewpoint, views = self.steps[step - 1].viewpoint, self.views[step - 1]
-        return any(key[0] == self.scan and key[1] == viewpoint and key[2] in views for key in overrides)
+        keys = self.shown.get(step)
+        if keys is None:
+            viewpoint = self.steps[step - 1].viewpoint
+            keys = self.shown[step] = frozenset((self.scan, viewpoint, view) for view in self.views[step - 1])
+        return not keys.isdisjoint(overrides)
 
     def with_edits(self, step: int, overrides: Mapping[ViewKey, str]) -> tuple[Panorama, list[str]]:
         """Step ``step``'s panorama and candidate captions with ``overrides`` applied (the base

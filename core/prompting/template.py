@@ -117,6 +117,12 @@ def step_header(step: int) -> str:
     return f"Step {step}:\n\n"
 
 
+def step_prompt(prefix: str, step: int, panorama: Panorama) -> str:
+    """The prompt at 1-based ``step``: the history's ``prefix`` (`PromptHistory.prefix`), then the
+    step's header and panorama, ending where the model writes its answer."""
+    return prefix + step_header(step) + panorama.text + "\n" + "\nYou chose:\n"
+
+
 @dataclass
 class PromptHistory:
     """The growing prompt of one episode: instruction plus finished steps.
@@ -139,7 +145,7 @@ class PromptHistory:
         return text + "".join(s + "\n\n" for s in self.finished)
 
     def prompt(self, panorama: Panorama) -> str:
-        return self.prefix() + step_header(self.step) + panorama.text + "\n" + "\nYou chose:\n"
+        return step_prompt(self.prefix(), self.step, panorama)
 
     def commit(self, panorama: Panorama, answer: str) -> None:
         self.finished.append(step_header(self.step) + panorama.text + "\n\nYou chose:\n" + answer)
