@@ -7,6 +7,7 @@ choice flipped, and optionally the re-rollout from that step (trajectory and met
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from datetime import datetime
 from typing import Any, Iterable, Mapping
 
@@ -14,10 +15,10 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from core.errors import UnknownIdError
-from storage.database import Database
+from storage.database import Database, json_value
 from storage.idranges import among
 from storage.runs import probabilities_of
-from storage.schema import CaptionEditRow, CounterfactualEditRow, CounterfactualRow, StepDecisionRow
+from storage.schema import CaptionEditRow, CounterfactualEditRow, CounterfactualRow, StepDecisionRow, unprocessed
 
 _CHUNK = 5000
 
@@ -95,14 +96,26 @@ def decision_counterfactuals(db: Database, decision_id: int) -> list[Counterfact
 
 @dataclass(frozen=True)
 class CounterfactualOutcome:
-    """What an export reads of a counterfactual result: its edit set and outcome (no details)."""
+    """What an export reads of a counterfactual result: its edit set and outcome (no details).
+    ``stored`` holds its probabilities, trajectory and metrics as read (`unprocessed`): an export
+    reads one result per record of the several a decision may have, so each is parsed on first use."""
 
     edit_ids: frozenset[int]
     choice: int | None
-    probabilities: list[float] | None
     flipped: bool
-    trajectory: list[Any] | None
-    metrics: dict[str, Any] | None
+    stored: tuple[Any, Any, Any]
+
+    @cached_property
+    def probabilities(self) -> list[float] | None:
+        return json_value(self.stored[0])
+
+    @cached_property
+    def trajectory(self) -> list[Any] | None:
+        return json_value(self.stored[1])
+
+    @cached_property
+    def metrics(self) -> dict[str, Any] | None:
+        return json_value(self.stored[2])
 
 
 def outcomes_of(session: Session, decision_ids: Iterable[int]) -> dict[int, list[CounterfactualOutcome]]:
@@ -114,7 +127,8 @@ def outcomes_of(session: Session, decision_ids: Iterable[int]) -> dict[int, list
     for start in range(0, len(ids), _CHUNK):
         chunk = ids[start:start + _CHUNK]
         wanted = set(chunk)
-        query = (select(cf.id, cf.decision_id, cf.choice, cf.probabilities, cf.flipped, cf.trajectory, cf.metrics, links.edit_id)
+        query = (select(cf.id, cf.decision_id, cf.choice, unprocessed(cf.probabilities), cf.flipped, unprocessed(cf.trajectory),
+                        unprocessed(cf.metrics), links.edit_id)
                  .join(CounterfactualEditRow.__table__, links.counterfactual_id == cf.id).where(among(cf.decision_id, chunk)))
         for row in session.connection().execute(query).all():
             if row.decision_id in wanted:
@@ -123,5 +137,5 @@ def outcomes_of(session: Session, decision_ids: Iterable[int]) -> dict[int, list
     for cf_id in sorted(rows):
         r, edits = rows[cf_id]
         result.setdefault(r.decision_id, []).append(
-            CounterfactualOutcome(frozenset(edits), r.choice, r.probabilities, r.flipped, r.trajectory, r.metrics))
+            CounterfactualOutcome(frozenset(edits), r.choice, r.flipped, (r.probabilities, r.trajectory, r.metrics)))
     return result

@@ -134,6 +134,12 @@ def json_loads(text: str | bytes) -> Any:
     return json.loads(text)
 
 
+def json_value(value: Any) -> Any:
+    """A JSON column read `storage.schema.unprocessed`: SQLite's text parsed (`json_loads`), or
+    the value as the driver gave it (psycopg parses JSON and JSONB itself)."""
+    return json_loads(value) if isinstance(value, (str, bytes)) else value
+
+
 def make_engine(url: str) -> Engine:
     """An engine for ``url`` with the SQLite settings above (other backends as given)."""
     try:

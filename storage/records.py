@@ -30,7 +30,7 @@ from core.world.dataset import Dataset
 from core.world.episodes import parse_episodes, parse_instr_id
 from core.world.graph import read_json
 from storage.counterfactuals import outcomes_of
-from storage.database import json_loads
+from storage.database import json_value
 from storage.histories import EpisodeHistory, answer_of
 from storage.idranges import among
 from storage.replay import replay
@@ -355,12 +355,6 @@ class StoredStep:
         details = row[12]
         return cls(*row[:5], json_value(row[5]), json_value(row[6]), *row[7:12],
                    details if details == "{}" else orjson.dumps(json_value(details), option=orjson.OPT_SORT_KEYS).decode())
-
-
-def json_value(value: Any) -> Any:
-    """A JSON column read `unprocessed`: SQLite's text parsed (`json_loads`), or the value the
-    driver already parsed (psycopg parses JSON and JSONB itself)."""
-    return json_loads(value) if isinstance(value, (str, bytes)) else value
 
 
 def choices_of(dataset: Dataset, episode: Any) -> list[int | None]:
