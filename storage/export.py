@@ -29,7 +29,7 @@ from storage.database import Database, head_revision
 from storage.demonstrations import corrected_demonstrations, training_splits
 from storage.provenance import fingerprints
 from storage.record_parts import Selection, Tally, WorkerPool, pool_size, survey, use_workers, write_records
-from storage.records import SCHEMA_VERSION, ExportError, RecordBuilder, write_jsonl
+from storage.records import SCHEMA_VERSION, ExportError, RecordBuilder, paused_gc, write_jsonl
 from storage.schema import DatasetRow
 
 FILES = ("records.jsonl", "train.jsonl", "manifest.json")
@@ -66,12 +66,14 @@ def _prepare(out: Path, overwrite: bool) -> Path:
     return out
 
 
+@paused_gc()
 def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool = False, allow_eval_splits: bool = False,
                data: Dataset | None = None, overwrite: bool = False, options: PromptOptions = PromptOptions(),
                progress: Callable[[int], None] | None = None, workers: int | None = None) -> dict[str, Any]:
     """Write the export of ``set_name`` into ``out`` and return its manifest. ``records.jsonl`` is
     written by ``workers`` processes (None: automatic, see `storage.record_parts`), always with
-    the same bytes; ``progress(n)`` is called as the first n records reach it."""
+    the same bytes; ``progress(n)`` is called as the first n records reach it. Python's cyclic
+    garbage collector is paused meanwhile (`storage.records.paused_gc`)."""
     out = _prepare(out, overwrite)
     reviews = ["accepted", "pending"] if include_pending else ["accepted"]
     with db.read() as session:

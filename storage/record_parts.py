@@ -38,7 +38,9 @@ from core.prompting.template import PromptOptions
 from core.world.captions import ViewKey
 from core.world.dataset import Dataset
 from storage.database import Database, make_engine
-from storage.records import UNDECIDED, WRITE_BUFFER, Part, RecordBuilder, item_selection, load_groups, one_dataset, write_lines
+from storage.records import (
+    UNDECIDED, WRITE_BUFFER, Part, RecordBuilder, item_selection, load_groups, one_dataset, paused_gc, write_lines,
+)
 from storage.schema import CaptionEditRow, CorrectionItemRow, StepDecisionRow
 
 #: below this many items an automatic export stays in one process (starting a worker costs ~1 s)
@@ -208,6 +210,7 @@ class PartJob:
     path: str
 
 
+@paused_gc()
 def write_part(job: PartJob) -> Tally:
     """Write the records of ``job.part`` to ``job.path`` (in a worker); return their tally."""
     engine = make_engine(job.url)

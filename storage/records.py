@@ -15,7 +15,9 @@ trajectory points are objects, free-form dicts are JSON strings) so `datasets` c
 
 from __future__ import annotations
 
+import gc
 import json
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO, Callable, Iterable, Iterator
@@ -396,6 +398,22 @@ def _empty_decision() -> dict[str, Any]:
             "probabilities_after", "choice_after", "flipped", "rerollout", "teacher_action", "episode", "decision", "run",
             "model", "template_revision")
     return {"candidates": [], **{k: None for k in keys}}
+
+
+@contextmanager
+def paused_gc() -> Iterator[None]:
+    """Python's cyclic garbage collector paused for the block (usable as a decorator), then
+    restored as it was. Building records allocates millions of acyclic containers, all freed by
+    reference counting, while the selection's items stay alive: the collector would otherwise
+    run ~30 full passes over that growing live set per 100,000 records (~20 % of an export's
+    CPU). Process-wide while it lasts; concurrent exports may restore it early (only slower)."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
 
 
 def write_jsonl(path: Path, records: Iterator[dict[str, Any]]) -> int:

@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import dataclasses
+import gc
 import signal
 
 import pytest
@@ -24,7 +25,7 @@ from storage.record_parts import (
     FIRST_PART_LEAD, MAX_WORKERS, PARALLEL_MIN_ITEMS, PartJob, Selection, Survey, WorkerPool, _jobs, plan_parts, pool_size, survey,
     use_workers, write_part, write_records,
 )
-from storage.records import Part, RecordBuilder
+from storage.records import Part, RecordBuilder, paused_gc
 from storage.schema import RunRow
 from tests.conftest import SyntheticWorld
 
@@ -195,3 +196,23 @@ def test_a_sampled_survey_may_miss_episodes_but_the_parts_still_cover_them(accep
     assert tally.records == 2
     export_set(db, "s", tmp_path / "serial", data=dataset)
     assert (tmp_path / "records.jsonl").read_bytes() == (tmp_path / "serial" / "records.jsonl").read_bytes()
+
+
+@pytest.mark.parametrize("enabled", [True, False])
+def test_paused_gc_restores_the_collector_as_it_was_even_after_an_error(enabled):
+    was = gc.isenabled()
+    (gc.enable if enabled else gc.disable)()
+    try:
+        with pytest.raises(RuntimeError):
+            with paused_gc():
+                assert not gc.isenabled()
+                raise RuntimeError("inside")
+        assert gc.isenabled() is enabled
+
+        @paused_gc()
+        def inside() -> bool:
+            return gc.isenabled()
+
+        assert inside() is False and gc.isenabled() is enabled
+    finally:
+        (gc.enable if was else gc.disable)()
