@@ -7,8 +7,8 @@ choice flipped, and optionally the re-rollout from that step (trajectory and met
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
 from datetime import datetime
+from functools import cached_property
 from typing import Any, Iterable, Mapping
 
 from sqlalchemy import select

@@ -130,8 +130,8 @@ def load_groups(session: Session, set_name: str, statuses: list[str], reviews: l
         query = query.where(or_(*(part.where(edits, steps) for part in parts)))
     groups: dict[tuple[Any, ...], RecordGroup] = {}
     for row in session.connection().execute(query).all():  # one fetchall: far cheaper than row by row
-        entry = dict(zip(_EDIT_KEYS, row))  # the first 18 columns
-        dataset_id, decision_id, episode_id, step = row[18:]
+        entry = dict(zip(_EDIT_KEYS, row))  # zip stops after the edit's columns
+        dataset_id, decision_id, episode_id, step = row[len(_EDIT_KEYS):]
         entry["created_at"] = utc_iso(entry["created_at"])  # timestamps read as stored: 0.4 s less per 100,000 items
         entry["updated_at"] = utc_iso(entry["updated_at"])
         key = (decision_id, entry["scope"]) if decision_id is not None else ("edit", entry["id"])
