@@ -38,7 +38,7 @@ def test_generated_world_shows_rendered_crops(tmp_path, tiny_lm):
     crops = screen.cards_html.count('src="data:image/jpeg;base64,')
     assert crops == len(context.panorama.candidates) > 0  # one crop per candidate, Stop has none
     crop = _first_image(screen.cards_html)
-    assert crop.size[0] <= 240 and crop.size[1] <= 180 and len(set(crop.getdata())) > 20  # a real picture
+    assert crop.size[0] <= 240 and crop.size[1] <= 180 and len(crop.getcolors(1 << 24)) > 20  # a real picture (distinct colours)
     db.close()
 
 
