@@ -14,6 +14,9 @@ shipped default model (assets/default_model). In one run it measures:
    p50/p95/mean in ms and the ratio naive/engine, plus whether both loops took the same actions;
    and the same comparison along the teacher's path (every step of each instruction's
    demonstration, ρ = 0), where episodes run their full length whatever the model chooses;
+   and, like for like on those steps, the naive loop made to return both readings as well
+   (``generate`` plus every option scored by uncached full-sequence passes, one padded batch
+   or one pass per option; scores checked against the engine's);
 2. **re-decision after an edit** at step ``--edit-step``: one caption of the current panorama,
    then one caption of step 1, changed, re-decided through the warm engine (vs a cold decision);
 3. **rollout throughput** (episodes/s, engine) in greedy and score modes, and the process's
@@ -153,7 +156,6 @@ def teacher_path(dataset, split, instructions, policy, naive):
 
     records = list(demonstrations(dataset, split, rho=0.0, instructions=instructions))
     naive_times, engine_times = [], []
-    options = ["Stop"]
     for record in records:
         ids = policy.tokenizer(record.prompt, return_tensors="pt")["input_ids"]
         started = time.perf_counter()
@@ -165,9 +167,8 @@ def teacher_path(dataset, split, instructions, policy, naive):
         naive_times.append(time.perf_counter() - started)
     policy.engine.reset()
     for record in records:
-        answers = [line for line in record.prompt.rsplit("Step ", 1)[1].split("\n") if line and not line.startswith(("To your", "You chose"))]
         started = time.perf_counter()
-        policy.engine.evaluate(record.prompt, answers[1:] + options)
+        policy.engine.evaluate(record.prompt, _options(record.prompt))
         engine_times.append(time.perf_counter() - started)
     steps = statistics.fmean(r.step for r in records)
     print(f"1b. along the teacher's path ({len(records)} steps, mean step {steps:.1f}, prompts up to "
@@ -176,6 +177,75 @@ def teacher_path(dataset, split, instructions, policy, naive):
     show("naive LangNav loop", naive_stats)
     show("engine (both readings)", engine_stats)
     print(f"  ratio naive/engine: p50 {naive_stats['p50'] / engine_stats['p50']:.1f}x, mean {naive_stats['mean'] / engine_stats['mean']:.1f}x")
+    both_readings(records, policy, naive, engine_stats)
+
+
+def _options(prompt):
+    """The answers a step's prompt offers (its candidates' captions) and Stop."""
+    lines = prompt.rsplit("Step ", 1)[1].split("\n")
+    return [line for line in lines if line and not line.startswith(("To your", "You chose"))][1:] + ["Stop"]
+
+
+def plain_scores(model, engine, prompt, options):
+    """Sum log p(option + EOS | prompt) for every option from one uncached, right-padded batch of
+    full sequences (prompt + option): the straightforward way to score options without a cache."""
+    import torch
+
+    prompt_ids = engine.encode_prompt(prompt)
+    continuations = [engine.answer_ids(o) for o in options]
+    width = len(prompt_ids) + max(len(c) for c in continuations)
+    batch = torch.zeros((len(options), width), dtype=torch.long)
+    mask = torch.zeros((len(options), width), dtype=torch.long)
+    for row, c in enumerate(continuations):
+        sequence = prompt_ids + c
+        batch[row, :len(sequence)] = torch.tensor(sequence)
+        mask[row, :len(sequence)] = 1
+    with torch.inference_mode():
+        logp = torch.log_softmax(model(input_ids=batch, attention_mask=mask).logits.float(), dim=-1)
+    start = len(prompt_ids) - 1
+    return [float(sum(logp[row, start + j, t] for j, t in enumerate(c))) for row, c in enumerate(continuations)]
+
+
+def plain_scores_each(model, engine, prompt, options):
+    """`plain_scores` with one uncached forward pass per option (no padding)."""
+    import torch
+
+    prompt_ids = engine.encode_prompt(prompt)
+    start, scores = len(prompt_ids) - 1, []
+    for option in options:
+        continuation = engine.answer_ids(option)
+        with torch.inference_mode():
+            logits = model(input_ids=torch.tensor([prompt_ids + continuation])).logits[0]
+        logp = torch.log_softmax(logits.float(), dim=-1)
+        scores.append(float(sum(logp[start + j, t] for j, t in enumerate(continuation))))
+    return scores
+
+
+def both_readings(records, policy, naive, engine_stats):
+    """1c. like for like: the naive loop made to return both readings too (greedy `generate` plus
+    every option scored by uncached full-sequence passes, batched or one by one), against the
+    engine's timings of 1b; the scores are checked against the engine's."""
+    import torch
+
+    policy.engine.reset()
+    print("1c. like for like: the naive loop also scoring every option with uncached passes, same steps")
+    for label, scorer in (("naive + padded batch", plain_scores), ("naive + pass per option", plain_scores_each)):
+        times, worst = [], 0.0
+        for record in records:
+            options = _options(record.prompt)
+            ids = torch.tensor([policy.engine.encode_prompt(record.prompt)])
+            started = time.perf_counter()
+            with torch.inference_mode():
+                naive.model.generate(ids, max_new_tokens=100, do_sample=False, eos_token_id=policy.tokenizer.eos_token_id,
+                                     pad_token_id=policy.tokenizer.pad_token_id)
+            scores = scorer(naive.model, policy.engine, record.prompt, options)
+            times.append(time.perf_counter() - started)
+            cached = policy.engine.evaluate(record.prompt, options).logps
+            worst = max(worst, max(abs(a - b) for a, (b, _) in zip(scores, cached)))
+        stats = percentiles(times)
+        show(label, stats)
+        print(f"    ratio to the engine (1b): p50 {stats['p50'] / engine_stats['p50']:.1f}x, mean "
+              f"{stats['mean'] / engine_stats['mean']:.1f}x; largest |log p| difference from the engine {worst:.2e}")
 
 
 def main() -> int:
