@@ -228,10 +228,11 @@ def both_readings(records, policy, naive, engine_stats):
     import torch
 
     policy.engine.reset()
+    cached = [policy.engine.evaluate(record.prompt, _options(record.prompt)).logps for record in records]
     print("1c. like for like: the naive loop also scoring every option with uncached passes, same steps")
     for label, scorer in (("naive + padded batch", plain_scores), ("naive + pass per option", plain_scores_each)):
         times, worst = [], 0.0
-        for record in records:
+        for record, engine_logps in zip(records, cached):
             options = _options(record.prompt)
             ids = torch.tensor([policy.engine.encode_prompt(record.prompt)])
             started = time.perf_counter()
@@ -240,8 +241,7 @@ def both_readings(records, policy, naive, engine_stats):
                                      pad_token_id=policy.tokenizer.pad_token_id)
             scores = scorer(naive.model, policy.engine, record.prompt, options)
             times.append(time.perf_counter() - started)
-            cached = policy.engine.evaluate(record.prompt, options).logps
-            worst = max(worst, max(abs(a - b) for a, (b, _) in zip(scores, cached)))
+            worst = max(worst, max(abs(a - b) for a, (b, _) in zip(scores, engine_logps)))
         stats = percentiles(times)
         show(label, stats)
         print(f"    ratio to the engine (1b): p50 {stats['p50'] / engine_stats['p50']:.1f}x, mean "
