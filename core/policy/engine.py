@@ -75,13 +75,16 @@ class _Trie:
 @dataclass(frozen=True)
 class EngineResult:
     """Raw result of one evaluation: per answer (sum log p, n tokens), the greedy text, how many
-    prompt tokens were read, how many were dropped, and how many were computed (not reused)."""
+    prompt tokens were read, how many were dropped, how many were computed (not reused), and how
+    many answer-trie nodes went through the same pass (the distinct proper prefixes of the
+    answers' continuations: the positions whose next-token logits scoring needs)."""
 
     logps: list[tuple[float, int]]
     greedy_text: str
     prompt_tokens: int
     truncated_tokens: int
     computed_tokens: int
+    trie_nodes: int
 
 
 class DecisionEngine:
@@ -214,7 +217,8 @@ class DecisionEngine:
         computed = len(ids) - keep
         sums = {a: (sum(node_logp[n] for n in path), len(path)) for a, path in zip(unique, trie.paths)}
         text = self._greedy(trie, len(ids)) if greedy else ""
-        self.last_result = EngineResult([sums[a] for a in answers], text, len(ids), dropped, computed)
+        inner = sum(1 for kids in trie.children if kids)
+        self.last_result = EngineResult([sums[a] for a in answers], text, len(ids), dropped, computed, inner)
         return self.last_result
 
     def _score_trie(self, trie: _Trie, ids: list[int], keep: int) -> list[float]:

@@ -87,6 +87,9 @@ def test_each_step_computes_only_its_new_tokens():
             shared = next(i for i, (a, b) in enumerate(zip(previous + [None], ids)) if a != b)
             assert shared == len(previous)  # the prompt only grew
             assert result.computed_tokens == len(ids) - len(previous)
+        continuations = [engine.answer_ids(a) for a in (record.answer, STOP_ANSWER)]
+        prefixes = {tuple(c[:k]) for c in continuations for k in range(1, len(c))}
+        assert result.trie_nodes == len(prefixes)  # shared answer prefixes are computed once
         previous = ids
 
 
