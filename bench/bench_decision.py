@@ -20,7 +20,11 @@ shipped default model (assets/default_model). In one run it measures:
 2. **re-decision after an edit** at step ``--edit-step``: one caption of the current panorama,
    then one caption of step 1, changed, re-decided through the warm engine (vs a cold decision);
 3. **rollout throughput** (episodes/s, engine) in greedy and score modes, and the process's
-   peak resident memory (ru_maxrss).
+   peak resident memory (ru_maxrss);
+4. **arithmetic floor** of the decisions of 1 (`decision_floor`): each one's matrix products and
+   attention alone, timed at its exact shapes with no framework around them — for the engine's
+   pass and for the naive loop's prefill + decoding steps — and so the largest ratio any exact
+   float32 engine could reach against the naive loop on this machine.
 """
 
 from __future__ import annotations
@@ -57,6 +61,7 @@ class NaivePolicy:
     def __init__(self, model, tokenizer, max_new_tokens=100):
         self.model, self.tokenizer, self.max_new_tokens = model, tokenizer, max_new_tokens
         self.latencies: list[float] = []
+        self.shapes: list[tuple[int, int]] = []  # (prompt tokens, generated tokens) per decision
 
     def reset(self, episode, index):
         pass
@@ -72,14 +77,15 @@ class NaivePolicy:
         text = self.tokenizer.decode(out[0, ids.shape[1]:], skip_special_tokens=True)
         parsed = parse_panorama_answer(text, observation.panorama)
         self.latencies.append(time.perf_counter() - started)
+        self.shapes.append((ids.shape[1], out.shape[1] - ids.shape[1]))
         return Action(parsed.candidate, {"greedy_text": text})
 
 
 class TimedPolicy:
-    """Wraps a policy and records the wall time of each ``act``."""
+    """Wraps an `LMPolicy` and records the wall time and the engine's result of each ``act``."""
 
     def __init__(self, policy):
-        self.policy, self.name, self.latencies = policy, policy.name, []
+        self.policy, self.name, self.latencies, self.results = policy, policy.name, [], []
 
     def reset(self, episode, index):
         self.policy.reset(episode, index)
@@ -88,6 +94,7 @@ class TimedPolicy:
         started = time.perf_counter()
         action = self.policy.act(observation)
         self.latencies.append(time.perf_counter() - started)
+        self.results.append(self.policy.engine.last_result)
         return action
 
 
@@ -262,11 +269,9 @@ def main() -> int:
 
     from core.policy.lm import load_lm_policy
 
-    if args.threads:
-        torch.set_num_threads(args.threads)
     dataset = Dataset(args.data or default_world())
     instructions = dataset.instructions(args.split)[: args.episodes]
-    policy = load_lm_policy(args.model, decode="greedy")
+    policy = load_lm_policy(args.model, decode="greedy", threads=args.threads)  # None: the policy's default
     parameters = sum(p.numel() for p in policy.model.parameters())
     print(f"model {policy.model_dir} ({parameters:,} parameters, context {policy.engine.context}); data {dataset.root} {args.split}; "
           f"{len(instructions)} instructions; torch {torch.__version__}, {torch.get_num_threads()} threads, "
@@ -314,7 +319,34 @@ def main() -> int:
               f"SPL {100 * metrics['spl']:.1f} on these {len(runs)})")
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"  peak resident memory of this process: {peak:.0f} MiB")
+    arithmetic_floor(policy.model, naive, engine, naive_stats, engine_stats)
     return 0
+
+
+def arithmetic_floor(model, naive, engine, naive_stats, engine_stats):
+    """4. the decisions of 1 reduced to their matrix products and attention (`decision_floor`)."""
+    import decision_floor
+
+    if not decision_floor.supported(model):
+        print("4. arithmetic floor: skipped (not a Llama-style decoder)")
+        return
+    engine_floor = [decision_floor.engine_floor_ms(model, r.computed_tokens, r.trie_nodes, r.prompt_tokens)
+                    for r in engine.results]
+    naive_floor = [decision_floor.naive_floor_ms(model, tokens, generated) for tokens, generated in naive.shapes]
+    computed = [r.computed_tokens + r.trie_nodes for r in engine.results]
+    print(f"4. arithmetic floor of the decisions of 1: matrix products and attention only, at their exact shapes, "
+          f"best of {decision_floor.REPEATS} (a lower bound)")
+    print(f"  engine pass: median {statistics.median(computed)} positions (new prompt tokens + answer trie)")
+    print(f"  naive: median prompt {statistics.median(t for t, _ in naive.shapes)} tokens, "
+          f"median {statistics.median(g for _, g in naive.shapes)} generated")
+    floors = {"naive LangNav loop": percentiles([v / 1000 for v in naive_floor]),
+              "engine (both readings)": percentiles([v / 1000 for v in engine_floor])}
+    for name, stats in floors.items():
+        show(name, stats)
+    best = naive_stats["p50"] / floors["engine (both readings)"]["p50"]
+    print(f"  measured naive p50 / engine floor p50 = {best:.1f}x: the most an exact float32 engine could reach against "
+          f"the naive loop here (measured engine: {naive_stats['p50'] / engine_stats['p50']:.1f}x; "
+          f"share of the engine's p50 that is arithmetic: {floors['engine (both readings)']['p50'] / engine_stats['p50']:.0%})")
 
 
 if __name__ == "__main__":
