@@ -53,8 +53,8 @@ def pass_floor_ms(model: Any, queries: int, keys: int, logit_rows: int, repeats:
                 if index == len(layers) - 1:  # the last layer's output is only needed where logits are
                     state, rows = state[:, -logit_rows:], logit_rows
                 q = F.linear(state, attention.q_proj.weight).view(1, rows, heads, dim).transpose(1, 2)
-                out = F.scaled_dot_product_attention(q, cached_k, cached_v, attn_mask=mask[:, :, -rows:] if mask is not None else None,
-                                                     enable_gqa=kv_heads != heads)
+                rows_mask = mask[:, :, -rows:] if mask is not None else None
+                out = F.scaled_dot_product_attention(q, cached_k, cached_v, attn_mask=rows_mask, enable_gqa=kv_heads != heads)
                 state = F.linear(out.transpose(1, 2).reshape(1, rows, heads * dim), attention.o_proj.weight)
                 gate = F.silu(F.linear(state, mlp.gate_proj.weight)) * F.linear(state, mlp.up_proj.weight)
                 state = F.linear(gate, mlp.down_proj.weight)
