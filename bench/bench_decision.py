@@ -42,6 +42,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from core.eval import rollout, run_rollouts, score_rollouts  # noqa: E402
 from core.policy.base import Action  # noqa: E402
+from core.policy.engine import log_softmax_sum  # noqa: E402
 from core.prompting import parse_panorama_answer  # noqa: E402
 from core.world import Dataset, Simulator  # noqa: E402
 
@@ -66,14 +67,18 @@ class NaivePolicy:
     def reset(self, episode, index):
         pass
 
-    def act(self, observation):
+    def generate(self, ids):
+        """``model.generate`` greedily from the (1, n) prompt ids: prompt + new token ids."""
         import torch
 
+        with torch.inference_mode():
+            return self.model.generate(ids, max_new_tokens=self.max_new_tokens, do_sample=False,
+                                       eos_token_id=self.tokenizer.eos_token_id, pad_token_id=self.tokenizer.pad_token_id)
+
+    def act(self, observation):
         started = time.perf_counter()
         ids = self.tokenizer(observation.prompt, return_tensors="pt")["input_ids"]
-        with torch.inference_mode():
-            out = self.model.generate(ids, max_new_tokens=self.max_new_tokens, do_sample=False,
-                                      eos_token_id=self.tokenizer.eos_token_id, pad_token_id=self.tokenizer.pad_token_id)
+        out = self.generate(ids)
         text = self.tokenizer.decode(out[0, ids.shape[1]:], skip_special_tokens=True)
         parsed = parse_panorama_answer(text, observation.panorama)
         self.latencies.append(time.perf_counter() - started)
@@ -166,11 +171,7 @@ def teacher_path(dataset, split, instructions, policy, naive):
     for record in records:
         ids = policy.tokenizer(record.prompt, return_tensors="pt")["input_ids"]
         started = time.perf_counter()
-        import torch
-
-        with torch.inference_mode():
-            naive.model.generate(ids, max_new_tokens=100, do_sample=False, eos_token_id=policy.tokenizer.eos_token_id,
-                                 pad_token_id=policy.tokenizer.pad_token_id)
+        naive.generate(ids)
         naive_times.append(time.perf_counter() - started)
     policy.engine.reset()
     for record in records:
@@ -208,9 +209,9 @@ def plain_scores(model, engine, prompt, options):
         batch[row, :len(sequence)] = torch.tensor(sequence)
         mask[row, :len(sequence)] = 1
     with torch.inference_mode():
-        logp = torch.log_softmax(model(input_ids=batch, attention_mask=mask).logits.float(), dim=-1)
+        logits = model(input_ids=batch, attention_mask=mask).logits
     start = len(prompt_ids) - 1
-    return [float(sum(logp[row, start + j, t] for j, t in enumerate(c))) for row, c in enumerate(continuations)]
+    return [log_softmax_sum(logits[row, start:start + len(c)], c) for row, c in enumerate(continuations)]
 
 
 def plain_scores_each(model, engine, prompt, options):
@@ -223,8 +224,7 @@ def plain_scores_each(model, engine, prompt, options):
         continuation = engine.answer_ids(option)
         with torch.inference_mode():
             logits = model(input_ids=torch.tensor([prompt_ids + continuation])).logits[0]
-        logp = torch.log_softmax(logits.float(), dim=-1)
-        scores.append(float(sum(logp[start + j, t] for j, t in enumerate(continuation))))
+        scores.append(log_softmax_sum(logits[start:start + len(continuation)], continuation))
     return scores
 
 
@@ -243,9 +243,7 @@ def both_readings(records, policy, naive, engine_stats):
             options = _options(record.prompt)
             ids = torch.tensor([policy.engine.encode_prompt(record.prompt)])
             started = time.perf_counter()
-            with torch.inference_mode():
-                naive.model.generate(ids, max_new_tokens=100, do_sample=False, eos_token_id=policy.tokenizer.eos_token_id,
-                                     pad_token_id=policy.tokenizer.pad_token_id)
+            naive.generate(ids)
             scores = scorer(naive.model, policy.engine, record.prompt, options)
             times.append(time.perf_counter() - started)
             worst = max(worst, max(abs(a - b) for a, (b, _) in zip(scores, engine_logps)))
