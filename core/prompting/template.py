@@ -120,7 +120,7 @@ def step_header(step: int) -> str:
 def step_prompt(prefix: str, step: int, panorama: Panorama) -> str:
     """The prompt at 1-based ``step``: the history's ``prefix`` (`PromptHistory.prefix`), then the
     step's header and panorama, ending where the model writes its answer."""
-    return prefix + step_header(step) + panorama.text + "\n" + "\nYou chose:\n"
+    return prefix + step_header(step) + panorama.text + "\n\nYou chose:\n"
 
 
 @dataclass
@@ -148,7 +148,7 @@ class PromptHistory:
         return step_prompt(self.prefix(), self.step, panorama)
 
     def commit(self, panorama: Panorama, answer: str) -> None:
-        self.finished.append(step_header(self.step) + panorama.text + "\n\nYou chose:\n" + answer)
+        self.finished.append(step_prompt("", self.step, panorama) + answer)
 
 
 def answer_text(panorama: Panorama, choice: int | None) -> str:
