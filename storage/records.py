@@ -58,6 +58,14 @@ WRITE_BUFFER = 1 << 22
 #: a record's ``edits`` entry: the edit event's columns (13), then its item's (``updated_at`` is the item's)
 _EDIT_KEYS = ("id", "origin", "parent_id", "scan", "viewpoint", "view", "scope", "action", "old_text", "new_text", "author",
               "reason", "created_at", "status", "review", "reviewer", "notes", "updated_at")
+_ITEM_KEYS = frozenset(("status", "review", "reviewer", "notes", "updated_at"))  # of the correction item, not the edit
+_TIMESTAMP_KEYS = ("created_at", "updated_at")  # read `unprocessed`, written as `utc_iso` text
+
+
+def _edit_column(key: str, edits: Any, items: Any) -> Any:
+    """The column that ``key`` of an exported edit is read from (timestamps as stored)."""
+    column = (items if key in _ITEM_KEYS else edits)[key]
+    return unprocessed(column) if key in _TIMESTAMP_KEYS else column
 
 
 @dataclass
@@ -123,8 +131,7 @@ def load_groups(session: Session, set_name: str, statuses: list[str], reviews: l
     the items of ``parts`` when given)."""
     edits, items = CaptionEditRow.__table__.c, CorrectionItemRow.__table__.c
     steps = StepDecisionRow.__table__.c
-    columns = ([edits[k] for k in _EDIT_KEYS[:12]] + [unprocessed(edits.created_at)] + [items[k] for k in _EDIT_KEYS[13:17]]
-               + [unprocessed(items.updated_at), edits.dataset_id, edits.decision_id, steps.episode_id, steps.step])
+    columns = [_edit_column(k, edits, items) for k in _EDIT_KEYS] + [edits.dataset_id, edits.decision_id, steps.episode_id, steps.step]
     query = item_selection(columns, set_name, statuses, reviews).order_by(items.edit_id)  # = edits.id: the index order, no sort
     if parts is not None:
         query = query.where(or_(*(part.where(edits, steps) for part in parts)))
@@ -132,8 +139,8 @@ def load_groups(session: Session, set_name: str, statuses: list[str], reviews: l
     for row in session.connection().execute(query).all():  # one fetchall: far cheaper than row by row
         entry = dict(zip(_EDIT_KEYS, row))  # zip stops after the edit's columns
         dataset_id, decision_id, episode_id, step = row[len(_EDIT_KEYS):]
-        entry["created_at"] = utc_iso(entry["created_at"])  # timestamps read as stored: 0.4 s less per 100,000 items
-        entry["updated_at"] = utc_iso(entry["updated_at"])
+        entry["created_at"] = utc_iso(entry["created_at"])  # the `_TIMESTAMP_KEYS`, read as stored: 0.4 s less
+        entry["updated_at"] = utc_iso(entry["updated_at"])  # per 100,000 items than the type's processing
         key = (decision_id, entry["scope"]) if decision_id is not None else ("edit", entry["id"])
         group = groups.get(key)
         if group is None:
