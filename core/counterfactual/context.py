@@ -15,13 +15,11 @@ from typing import Any
 from core.errors import DataError, UnknownIdError
 from core.eval.rollout import EpisodeRollout, StepResult, rollout
 from core.policy.base import Action, Observation
-from core.prompting.template import Panorama, PromptOptions
+from core.prompting.template import Panorama, PromptOptions, step_prompt
 from core.world.captions import CaptionSource, ViewKey
 from core.world.dataset import Dataset
 from core.world.episodes import Episode
 from core.world.simulator import Simulator
-
-_SUFFIX = "\n\nYou chose:\n"
 
 
 @dataclass(frozen=True)
@@ -70,7 +68,7 @@ class StepContext:
     @property
     def prefix(self) -> str:
         """The prompt before ``Step {t}:`` (instruction and finished steps)."""
-        tail = f"Step {self.step}:\n\n" + self.panorama.text + _SUFFIX
+        tail = step_prompt("", self.step, self.panorama)
         return self.prompt[: len(self.prompt) - len(tail)]
 
     def view_key(self, candidate: int) -> ViewKey:
@@ -96,7 +94,7 @@ class StepContext:
 
     def with_panorama(self, panorama: Panorama) -> "StepContext":
         """This step with only its own panorama replaced (history untouched): a one-decision probe."""
-        prompt = self.prefix + f"Step {self.step}:\n\n" + panorama.text + _SUFFIX
+        prompt = step_prompt(self.prefix, self.step, panorama)
         obs = self.observation
         observation = Observation(obs.episode, obs.instruction_index, obs.step, obs.scan, obs.viewpoint,
                                   obs.view, obs.path, panorama, prompt)

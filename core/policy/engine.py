@@ -33,9 +33,9 @@ from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 from core.errors import LangNavError
+from core.prompting.template import ANSWER_TAIL
 
 TRAJECTORY_MARK = "### Trajectory:\n"
-ANSWER_TAIL = "You chose:\n"  # what every prompt ends with; answers are tokenised after it
 DRAFT_TOKENS = 24  # longest draft verified in one pass (captions are shorter)
 NGRAM = 6  # longest answer n-gram a draft is looked up by
 ANSWER_NGRAMS_MAX = 50_000  # n-gram index of earlier off-option answers, cleared when it grows past this

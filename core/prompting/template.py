@@ -20,6 +20,7 @@ HEAD = (
     "description is sometimes incorrect."
 )
 STOP_ANSWER = "Stop"
+ANSWER_TAIL = "You chose:\n"  # every prompt ends with it; the model writes its answer after it
 OBJECT_FIELDS = ("coordinates", "obj_class", "caption")
 _MIN_BOX_AREA = 50.0
 _MIN_CONFIDENCE = 0.5
@@ -120,7 +121,7 @@ def step_header(step: int) -> str:
 def step_prompt(prefix: str, step: int, panorama: Panorama) -> str:
     """The prompt at 1-based ``step``: the history's ``prefix`` (`PromptHistory.prefix`), then the
     step's header and panorama, ending where the model writes its answer."""
-    return prefix + step_header(step) + panorama.text + "\n\nYou chose:\n"
+    return prefix + step_header(step) + panorama.text + "\n\n" + ANSWER_TAIL
 
 
 @dataclass

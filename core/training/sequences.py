@@ -18,10 +18,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Sequence
 
+from core.prompting.template import ANSWER_TAIL
 from core.training.demonstrations import DemoRecord
 
 IGNORE = -100
-ANSWER_TAIL = "You chose:\n"
 
 
 @dataclass(frozen=True)
