@@ -139,8 +139,8 @@ def load_groups(session: Session, set_name: str, statuses: list[str], reviews: l
     for row in session.connection().execute(query).all():  # one fetchall: far cheaper than row by row
         entry = dict(zip(_EDIT_KEYS, row))  # zip stops after the edit's columns
         dataset_id, decision_id, episode_id, step = row[len(_EDIT_KEYS):]
-        entry["created_at"] = utc_iso(entry["created_at"])  # the `_TIMESTAMP_KEYS`, read as stored: 0.4 s less
-        entry["updated_at"] = utc_iso(entry["updated_at"])  # per 100,000 items than the type's processing
+        for key in _TIMESTAMP_KEYS:  # read as stored: 0.4 s less per 100,000 items than the type's processing
+            entry[key] = utc_iso(entry[key])
         key = (decision_id, entry["scope"]) if decision_id is not None else ("edit", entry["id"])
         group = groups.get(key)
         if group is None:

@@ -217,7 +217,7 @@ class DecisionEngine:
         computed = len(ids) - keep
         sums = {a: (sum(node_logp[n] for n in path), len(path)) for a, path in zip(unique, trie.paths)}
         text = self._greedy(trie, len(ids)) if greedy else ""
-        inner = sum(1 for kids in trie.children if kids)
+        inner = len(self._node_row)  # the trie nodes `_score_trie` computed logits for
         self.last_result = EngineResult([sums[a] for a in answers], text, len(ids), dropped, computed, inner)
         return self.last_result
 
