@@ -28,6 +28,7 @@ MODEL = "model"  # concurrency id of every handler that runs the policy
 #: keeps the address bar on the open episode (?run=…&episode=…&step=…) so it can be shared or reloaded
 _URL_SYNC = """(link) => { const m = /[?]run=[^&`)]*&episode=[^&`)]*&step=[0-9]+/.exec(link || "");
   if (m) { window.history.replaceState(null, "", window.location.pathname + m[0]); } }"""
+NO_EPISODE_HINT = "*No episode is open: click a row of the episodes table on **Browse**, or open one there by its instr_id.*"
 SLICE_COLUMNS = ("slice", "filter", "episodes", "SR %", "SPL", "NE (m)")
 
 
@@ -91,7 +92,7 @@ def _browse_tab(studio: Studio) -> dict[str, Any]:
 
 def _replay_tab() -> dict[str, Any]:
     c: dict[str, Any] = {}
-    c["link"] = gr.Markdown(elem_id="deep-link")
+    c["link"] = gr.Markdown(NO_EPISODE_HINT, elem_id="deep-link")
     c["instruction"] = gr.HTML(elem_id="instruction")
     with gr.Row():
         c["prev"] = gr.Button("◀", scale=0, min_width=60, elem_id="prev-step")

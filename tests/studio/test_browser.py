@@ -121,6 +121,11 @@ def test_deep_link_user_errors_and_saved_slices(launched_studio):
         page.get_by_text("has no episode '77_7'").first.wait_for()
 
         page = new_page(browser, url)
+        page.get_by_role("tab", name="Replay").click()  # nothing open yet: says how to open an episode
+        assert "No episode is open" in page.locator("#deep-link").inner_text()
+        page.locator("#rerun-decision").click()
+        page.get_by_text("no episode is open: pick one in the Browse tab first").first.wait_for()
+        page.get_by_role("tab", name="Browse").click()
         page.locator("#outcome").get_by_text("failure", exact=True).click()
         page.wait_for_function("() => !document.querySelector('#episodes').innerText.includes('success')")
         page.get_by_text("saved slices").click()
