@@ -98,6 +98,8 @@ def main() -> None:
         pc = ledger["precision_where_corrupted"]
         print(f"at the {ledger['steps_with_corruption']} first wrong steps showing a corrupted caption: blame precision "
               f"{pc if pc is None else round(100 * pc, 1)}%, fixable by one edit {ledger['fixable_where_corrupted']}")
+        print("precision by what chose the blamed views: " + ", ".join(
+            f"{basis} {v['hits']}/{v['blamed_views']}" for basis, v in ledger["by_basis"].items()))
     if args.json:
         args.json.write_text(json.dumps(figures, indent=1, default=str) + "\n", encoding="utf-8")
 

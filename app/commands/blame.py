@@ -89,4 +89,6 @@ def summary_text(run: int, report_id: int, summary: Mapping[str, Any]) -> str:
                      f"{_share(ledger['base_rate'])}), recall {_share(ledger['recall'])} "
                      f"({ledger['hits']} of {ledger['blamed_views']} blamed view(s) truly corrupted; "
                      f"{ledger['corrupted_views']} corrupted view(s) at first wrong steps)")
+        lines.append("  ledger precision by what chose the blamed views: " + ", ".join(
+            f"{basis} {_share(v['precision'])} ({v['hits']} of {v['blamed_views']})" for basis, v in ledger["by_basis"].items()))
     return "\n".join(lines)

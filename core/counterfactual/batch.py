@@ -6,6 +6,7 @@ captions of each first wrong step: precision = blamed ∩ corrupted / blamed, re
 corrupted / corrupted (micro-averaged over views); ``precision_where_corrupted`` counts only the
 steps that show at least one corrupted caption (elsewhere no blame can be right); ``base_rate`` is
 the precision of blaming a caption at random (corrupted / all distinct captions at those steps).
+``by_basis`` splits precision by what chose the blamed views (a fix's kind, or occlusion).
 """
 
 from __future__ import annotations
@@ -127,5 +128,17 @@ def ledger_scores(blames: Sequence[EpisodeBlame]) -> dict[str, Any]:
             "precision_where_corrupted": hits / blamed_there if blamed_there else None,
             "fixable_where_corrupted": sum(b.fixable for b in with_corruption),
             "restore_fixes": sum(b.fixable and any(o.fixed and o.edit.kind == "restore" for o in b.search.outcomes)
-                                 for b in blames)}
+                                 for b in blames),
+            "by_basis": _precision_by_basis(blames)}
+
+
+def _precision_by_basis(blames: Sequence[EpisodeBlame]) -> dict[str, dict[str, Any]]:
+    """Ledger precision split by what chose the blamed views (`EpisodeBlame.blame_basis`)."""
+    counts: dict[str, list[int]] = {}
+    for b in blames:
+        entry = counts.setdefault(b.blame_basis, [0, 0])
+        entry[0] += len(set(b.blamed) & set(b.corrupted))
+        entry[1] += len(b.blamed)
+    return {basis: {"hits": hits, "blamed_views": blamed, "precision": hits / blamed if blamed else None}
+            for basis, (hits, blamed) in sorted(counts.items())}
 

@@ -73,6 +73,13 @@ class EpisodeBlame:
     def rerollout_success(self) -> bool:
         return bool(self.rerollout and self.rerollout.success)
 
+    @property
+    def blame_basis(self) -> str:
+        """What chose the blamed views: the kind of the truth-free fix that edits them
+        (``neutralise``, ``swap``, ``rule``, ``rewrite``), or ``occlusion``."""
+        fix = self.search.best_without_truth if self.blame_source == "flip" else None
+        return fix.edit.kind if fix is not None else "occlusion"
+
     def blamed_captions(self) -> list[str]:
         return [self.context.caption_text(key) for key in self.blamed]
 

@@ -69,7 +69,8 @@ def test_blame_stores_a_report_and_prints_the_summary(setup, capsys):
     (report,), _ = _reports(setup["url"])
     assert report.id == out["report"] and report.config["rules"] == ["hallway -> staircase"]
     assert main(["blame", "--run", str(setup["lm_run"]), "--db", setup["url"], "--limit", "1"]) == 0
-    assert "fixable by one caption edit" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "fixable by one caption edit" in printed and "ledger precision by what chose the blamed views: " in printed
 
 
 def test_sweep_and_compare(setup, capsys):

@@ -75,6 +75,10 @@ def test_blame_precision_and_recall_against_the_ledger(world):
     assert ledger["base_rate"] == pytest.approx(sum(len(c) for c in corrupted) / views)
     if ledger["corrupted_views"]:
         assert ledger["recall"] == pytest.approx(hits / ledger["corrupted_views"])
+    by_basis = ledger["by_basis"]
+    assert set(by_basis) == {b.blame_basis for b in report.blames}
+    assert sum(v["hits"] for v in by_basis.values()) == hits
+    assert sum(v["blamed_views"] for v in by_basis.values()) == sum(len(k) for _, k in blamed)
     # a restore fix is only ever proposed where the ledger has a corruption
     for b in report.blames:
         for o in b.search.outcomes:

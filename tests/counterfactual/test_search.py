@@ -92,8 +92,11 @@ def test_batch_blame_summary_and_ledger_scores(story):
     assert summary["blamed"] == 3 and summary["fixable_share"] == pytest.approx(2 / 3)
     assert summary["fix_kinds"] == {"restore": 1, "rewrite": 1} and summary["rerollout_success"] == 1
     assert [b.blame_source for b in report.blames] == ["flip", "occlusion", "flip"]
+    assert [b.blame_basis for b in report.blames] == ["rule", "occlusion", "rewrite"]  # 1_0: restore reads truth; the rule fixes it too
     ledger = summary["ledger"]
     assert ledger["corrupted_views"] == 3 and ledger["precision"] == 1.0 and ledger["recall"] == 1.0
+    assert ledger["by_basis"] == {basis: {"hits": 1, "blamed_views": 1, "precision": 1.0}
+                                  for basis in ("occlusion", "rewrite", "rule")}
     assert dict(summary["top_rooms"]) == {"hallway": 3}
     limited = blame_run(world.dataset, "val_seen", rollouts, decider, None, limit=1, captions=world.captions)
     assert len(limited.blames) == 1 and limited.blames[0].rerollout is None and "ledger" not in limited.summary()
