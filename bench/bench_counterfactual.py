@@ -12,15 +12,20 @@ shipped default model (assets/default_model). Steps:
 3. print: candidate edits evaluated per second by the flip search (edits / search seconds, each
    edit one re-decision through the engine; the unedited decision is not counted), the share of
    failures fixed by one caption edit (with and without the ledger's restore edit), re-rollout
-   success, and — in a generated world — ledger precision/recall of blame.
+   success, and — in a generated world — ledger precision/recall of blame, and where the
+   corrupted captions of the first wrong steps sit: per corruption kind, how many views, their
+   median occlusion influence (|Δ log p| of the decision when the caption is neutralised) against
+   clean captions', and whether the view is the model's choice, the teacher's, or another.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -64,7 +69,8 @@ def main() -> None:
     metrics, _ = score_rollouts(dataset, args.split, rollouts)
     failures = failed_rollouts(dataset, args.split, rollouts)
     started = time.perf_counter()
-    report = blame_run(dataset, args.split, failures, policy, policy, truth_for(dataset), parse_rules(args.rule),
+    truth = truth_for(dataset)
+    report = blame_run(dataset, args.split, failures, policy, policy, truth, parse_rules(args.rule),
                        limit=args.failures)
     blame_seconds = time.perf_counter() - started
     summary = report.summary()
@@ -100,8 +106,31 @@ def main() -> None:
               f"{pc if pc is None else round(100 * pc, 1)}%, fixable by one edit {ledger['fixable_where_corrupted']}")
         print("precision by what chose the blamed views: " + ", ".join(
             f"{basis} {v['hits']}/{v['blamed_views']}" for basis, v in ledger["by_basis"].items()))
+        figures["corruptions"] = corruption_roles(report.blames, truth)
+        for kind, row in figures["corruptions"].items():
+            print(f"  {kind:>20}: {row['views']:4d} views, median |dlog p| when occluded {row['median_influence']:.3f}, "
+                  f"chosen {row['chosen']}, teacher's {row['teacher']}, other {row['other']}")
     if args.json:
         args.json.write_text(json.dumps(figures, indent=1, default=str) + "\n", encoding="utf-8")
+
+
+def corruption_roles(blames, truth) -> dict[str, dict]:
+    """Per corruption kind ("clean" for the rest) at the blamed first wrong steps: views, median
+    occlusion influence, and how many are the model's chosen view, the teacher's, or another."""
+    rows: dict[str, dict] = {}
+    for blame in blames:
+        chosen, teacher = blame.context.recorded_choice, blame.context.teacher_choice
+        for influence in blame.occlusion.influences:
+            corruption = truth.corruption(influence.key)
+            row = rows.setdefault(corruption.kind if corruption else "clean",
+                                  {"views": 0, "influences": [], "chosen": 0, "teacher": 0, "other": 0})
+            row["views"] += 1
+            row["influences"].append(abs(influence.delta_logp) if math.isfinite(influence.delta_logp) else math.inf)
+            role = "chosen" if chosen in influence.candidates else "teacher" if teacher in influence.candidates else "other"
+            row[role] += 1
+    for row in rows.values():
+        row["median_influence"] = statistics.median(row.pop("influences"))
+    return dict(sorted(rows.items()))
 
 
 if __name__ == "__main__":

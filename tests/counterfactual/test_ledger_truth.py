@@ -84,3 +84,27 @@ def test_blame_precision_and_recall_against_the_ledger(world):
         for o in b.search.outcomes:
             if o.edit.kind == "restore":
                 assert all(key in raw for key in o.edit.keys())
+
+
+def test_the_benchmark_places_every_view_of_the_blamed_steps_by_corruption_kind_and_role(world):
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+    from bench_counterfactual import corruption_roles
+
+    raw = raw_corruptions(world)
+    decider = OverlapDecider()
+    rollouts = run_rollouts(world, world.instructions("val_unseen"), decider)
+    report = blame_run(world, "val_unseen", rollouts, decider, None, truth_for(world))
+    rows = corruption_roles(report.blames, truth_for(world))
+    influences = [i for b in report.blames for i in b.occlusion.influences]
+    assert sum(r["views"] for r in rows.values()) == len(influences)
+    assert sum(r["views"] for kind, r in rows.items() if kind != "clean") == sum(i.key in raw for i in influences)
+    assert "clean" in rows and len(rows) > 1  # this world shows corrupted captions at first wrong steps
+    for kind, row in rows.items():
+        assert row["chosen"] + row["teacher"] + row["other"] == row["views"]
+        if kind != "clean":
+            assert row["views"] == sum(i.key in raw and raw[i.key]["kind"] == kind for i in influences)
+    chosen = sum(i.candidates and b.context.recorded_choice in i.candidates for b in report.blames for i in b.occlusion.influences)
+    assert sum(r["chosen"] for r in rows.values()) == chosen
