@@ -10,13 +10,12 @@ from __future__ import annotations
 
 import pytest
 
+from core.eval.rollout import run_rollouts
+from core.policy.baselines import ShortestPathPolicy
 from core.policy.checkpoint import check_model_dir, read_manifest
 from core.policy.lm import LMPolicy, default_model_dir, load_lm_policy
 from core.procgen.world import DEFAULT_FINGERPRINT, WorldConfig, build_world
-from core.prompting.template import PromptHistory, PromptOptions, answer_text, build_panorama
 from core.world.dataset import Dataset
-from core.world.simulator import Simulator
-from core.world.teacher import teacher_choice
 
 SIZE_LIMIT = 30 * 1024 * 1024  # the issue's cap on what ships in assets/
 
@@ -35,26 +34,31 @@ def test_shipped_model_matches_its_manifest_and_the_frozen_world():
     assert policy.model.config.num_hidden_layers == manifest["model"]["preset"]["num_hidden_layers"]
 
 
+class TeacherForced:
+    """Walks the teacher's path (`ShortestPathPolicy`) and counts the steps at which ``lm``'s
+    scored choice is the teacher's: a rollout policy, so `run_rollouts` drives the episodes."""
+
+    name = "teacher-forced"
+
+    def __init__(self, dataset: Dataset, lm: LMPolicy):
+        self.teacher, self.lm, self.agreed, self.steps = ShortestPathPolicy(dataset), lm, 0, 0
+
+    def reset(self, episode, instruction_index: int) -> None:
+        self.teacher.reset(episode, instruction_index)
+
+    def act(self, observation):
+        action = self.teacher.act(observation)
+        decision = self.lm.decide(observation.prompt, observation.panorama, mode="score")
+        self.agreed, self.steps = self.agreed + (decision.scored_choice == action.choice), self.steps + 1
+        return action
+
+
 def teacher_agreement(dataset: Dataset, split: str, policy: LMPolicy, limit: int) -> tuple[int, int]:
     """(steps whose scored choice is the teacher's, steps) along the teacher's path of the first
-    ``limit`` instructions of ``split``; the teacher's action is executed at every step."""
-    simulator, agreed, steps = Simulator(dataset), 0, 0
-    for episode, index in dataset.instructions(split)[:limit]:
-        state = simulator.reset(episode, index)
-        history = PromptHistory(episode.instructions[index])
-        graph = dataset.graph(episode.scan)
-        for _ in range(15):
-            candidates = simulator.candidates()
-            panorama = build_panorama(state.view, candidates, PromptOptions())
-            teacher = teacher_choice(graph, state.viewpoint, episode.goal, [c.viewpoint for c in candidates])
-            decision = policy.decide(history.prompt(panorama), panorama, mode="score")
-            agreed, steps = agreed + (decision.scored_choice == teacher), steps + 1
-            if teacher is None:
-                break
-            history.commit(panorama, answer_text(panorama, teacher))
-            state = simulator.step(teacher)
-        simulator.stop()
-    return agreed, steps
+    ``limit`` instructions of ``split``."""
+    forced = TeacherForced(dataset, policy)
+    run_rollouts(dataset, dataset.instructions(split)[:limit], forced)
+    return forced.agreed, forced.steps
 
 
 @pytest.mark.slow
