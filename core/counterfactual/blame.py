@@ -77,8 +77,7 @@ class EpisodeBlame:
     def blame_basis(self) -> str:
         """What chose the blamed views: the kind of the truth-free fix that edits them
         (``neutralise``, ``swap``, ``rule``, ``rewrite``), or ``occlusion``."""
-        fix = self.search.best_without_truth if self.blame_source == "flip" else None
-        return fix.edit.kind if fix is not None else "occlusion"
+        return self.search.best_without_truth.edit.kind if self.blame_source == "flip" else "occlusion"
 
     def blamed_captions(self) -> list[str]:
         return [self.context.caption_text(key) for key in self.blamed]
