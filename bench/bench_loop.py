@@ -2,7 +2,7 @@
 re-evaluate on the same split and on a disjoint one.
 
     .venv/bin/python bench/bench_loop.py --data WORLD --model MODEL [--split val_unseen]
-        [--disjoint val_seen] [--limit N] [--epochs 2] [--lora 8] --work DIR
+        [--disjoint val_seen] [--limit N] [--epochs 2] [--lora 8] [--replay N] --work DIR
 
 1. evaluate MODEL on the first ``--limit`` instructions of ``--split`` and store run A
    (`storage.evaluated.ensure_run`, a SQLite database under DIR);
@@ -12,7 +12,8 @@ re-evaluate on the same split and on a disjoint one.
    would write); blamed captions that are not corrupted are left alone (a reviewer rejects them).
    The corrections are recorded as correction edits in set ``reviewed``, submitted and accepted;
 4. ``langnav loop --set reviewed --run A --allow-eval-splits --disjoint-split DISJOINT``:
-   LoRA on the corrected demonstrations, run B on the same instructions, base vs adapter on the
+   LoRA on the corrected demonstrations (plus ``--replay`` N rehearsal records of the train
+   split), run B on the same instructions, base vs adapter on the
    disjoint split; prints both comparisons.
 
 With ``--allow-eval-splits`` the demonstrations come from the evaluated split's own paths, so the
@@ -59,6 +60,7 @@ def main() -> None:
     parser.add_argument("--limit", type=int, default=None)
     parser.add_argument("--epochs", default="2")
     parser.add_argument("--lora", default="8")
+    parser.add_argument("--replay", default="0", help="langnav loop --replay N: rehearsal records mixed in")
     parser.add_argument("--work", type=Path, required=True, help="a new directory for the database, export and adapter")
     args = parser.parse_args()
     os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -89,10 +91,11 @@ def main() -> None:
     db.close()
     loop = run_cli(["loop", "--set", "reviewed", "--run", str(run_a), "--db", url, "--out", str(args.work / "loop"),
                     "--allow-eval-splits", "--disjoint-split", args.disjoint, "--epochs", args.epochs, "--lora", args.lora,
+                    "--replay", args.replay,
                     *(["--limit", str(args.limit)] if args.limit else []), "--json"])
     summary = blame["summary"]
     print(f"run A {run_a}: {args.split}, {summary['failures']} failures blamed; {len(fixes)} blamed captions truly corrupted "
-          f"-> {len(ids)} accepted corrections; {loop['train_examples']} training examples")
+          f"-> {len(ids)} accepted corrections; {loop['train_examples']} training examples + {loop['replay_examples']} replayed")
     for label, key in ((args.split + " (same split)", "same_split"), (args.disjoint + " (disjoint)", "disjoint")):
         c = loop[key]
         print(f"{label}: SR {100 * c['means_a']['sr']:.1f} -> {100 * c['means_b']['sr']:.1f} ({100 * c['delta']['sr']:+.1f}); "

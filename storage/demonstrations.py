@@ -4,13 +4,19 @@ Each record is ``{"instr_id", "step" (1-based), "prompt", "answer", "scan", "spl
 shortest-path teacher (as `core.prompting.teacher_prompts.teacher_prompt` builds them), with the
 captions read from an overlay of the corrections. Only instructions whose teacher path shows a
 corrected view are written: the others are unchanged by the corrections.
+
+`replay_demonstrations` draws the *other* instructions of the training splits (rehearsal): mixed
+into a finetune on the corrected records, they keep the model close to what it already did well.
 """
 
 from __future__ import annotations
 
+import random
 from typing import Any, Iterable, Iterator, Mapping
 
+from core.errors import ConfigError
 from core.prompting.template import Panorama, PromptHistory, PromptOptions, answer_text, build_panorama
+from core.training.demonstrations import demonstrations
 from core.world.captions import CaptionOverlay, ViewKey
 from core.world.dataset import Dataset
 from core.world.episodes import Episode
@@ -62,3 +68,31 @@ def corrected_demonstrations(dataset: Dataset, overrides: Mapping[ViewKey, str],
                     yield {"instr_id": episode.instr_id(index), "step": step, "prompt": history.prompt(panorama),
                            "answer": answer, "scan": episode.scan, "split": split}
                     history.commit(panorama, answer)
+
+
+def replay_demonstrations(dataset: Dataset, overrides: Mapping[ViewKey, str], count: int, seed: int = 0,
+                          exclude: Iterable[str] = (), options: PromptOptions = PromptOptions()) -> Iterator[dict[str, Any]]:
+    """Up to ``count`` teacher demonstrations (ρ = 0) of the dataset's non-evaluation splits, in
+    the order of a ``seed``-shuffled list of their instructions, skipping the instruction ids in
+    ``exclude`` (those already in the corrected records); whole episodes, the last one cut at
+    ``count``. Captions are read through the corrections, so no replayed prompt contradicts one.
+    Fewer records come out when the splits hold fewer; none when ``count`` is 0."""
+    if count < 0:
+        raise ConfigError("replay", count, "a number of records, 0 or more")
+    if not count:
+        return
+    splits = training_splits(dataset)
+    if not splits:
+        raise ConfigError("replay", count, f"a dataset with a training split to replay from ({dataset.root} has only {dataset.splits()})")
+    skip = set(exclude)
+    pool = [(split, episode, index) for split in splits for episode, index in dataset.instructions(split)
+            if episode.instr_id(index) not in skip]
+    random.Random(f"replay:{seed}").shuffle(pool)
+    captions = CaptionOverlay(dataset.captions, overrides)
+    written = 0
+    for split, episode, index in pool:
+        for record in demonstrations(dataset, split, options=options, instructions=[(episode, index)], captions=captions):
+            if written == count:
+                return
+            written += 1
+            yield record.as_dict()

@@ -20,19 +20,19 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Callable
 
-from core.errors import DataError
+from core.errors import ConfigError, DataError
 from core.prompting.template import PromptOptions
 from core.world.captions import ViewKey
 from core.world.dataset import Dataset
 from core.world.graph import read_json
 from storage.database import Database, head_revision
-from storage.demonstrations import corrected_demonstrations, training_splits
+from storage.demonstrations import corrected_demonstrations, replay_demonstrations, training_splits
 from storage.provenance import fingerprints
 from storage.record_parts import Selection, Tally, WorkerPool, pool_size, survey, use_workers, write_records
 from storage.records import SCHEMA_VERSION, ExportError, RecordBuilder, paused_gc, write_jsonl
 from storage.schema import DatasetRow
 
-FILES = ("records.jsonl", "train.jsonl", "manifest.json")
+FILES = ("records.jsonl", "train.jsonl", "replay.jsonl", "manifest.json")
 
 
 def confined(out: Path, relative: str) -> Path:
@@ -69,11 +69,17 @@ def _prepare(out: Path, overwrite: bool) -> Path:
 @paused_gc()
 def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool = False, allow_eval_splits: bool = False,
                data: Dataset | None = None, overwrite: bool = False, options: PromptOptions = PromptOptions(),
-               progress: Callable[[int], None] | None = None, workers: int | None = None) -> dict[str, Any]:
-    """Write the export of ``set_name`` into ``out`` and return its manifest. ``records.jsonl`` is
+               progress: Callable[[int], None] | None = None, workers: int | None = None,
+               replay: int = 0, replay_seed: int = 0) -> dict[str, Any]:
+    """Write the export of ``set_name`` into ``out`` and return its manifest. With ``replay`` > 0
+    it also writes ``replay.jsonl``: that many teacher demonstrations of other training-split
+    instructions, seen through the corrections (`storage.demonstrations.replay_demonstrations`),
+    to mix into a finetune so it does not forget the rest. ``records.jsonl`` is
     written by ``workers`` processes (None: automatic, see `storage.record_parts`), always with
     the same bytes; ``progress(n)`` is called as the first n records reach it. Python's cyclic
     garbage collector is paused meanwhile (`storage.records.paused_gc`)."""
+    if replay < 0:
+        raise ConfigError("replay", replay, "a number of records, 0 or more")
     out = _prepare(out, overwrite)
     reviews = ["accepted", "pending"] if include_pending else ["accepted"]
     with db.read() as session:
@@ -89,14 +95,18 @@ def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool 
     splits = training_splits(dataset, allow_eval_splits) if dataset else []
     n_train = _atomic(confined(out, "train.jsonl"),
                       lambda path: write_jsonl(path, corrected_demonstrations(dataset, overrides, splits, options) if dataset else iter(())))
+    replay_splits = training_splits(dataset) if dataset and replay else []  # none: 0 records, and the manifest says why
+    n_replay = _write_replay(out, dataset, overrides, replay, replay_seed, options) if replay_splits else 0
     caption_files = write_caption_files(dataset, overrides, out) if dataset else []
     manifest = {
         "schema_version": SCHEMA_VERSION, "kind": "langnav-correction-export", "set": set_name,
         "exported_at": datetime.now(timezone.utc).isoformat(), "source_database": db.instance_id,
-        "filters": {"status": ["submitted"], "review": reviews, "allow_eval_splits": allow_eval_splits, "train_splits": splits},
-        "counts": {"records": tally.records, "train_examples": n_train, "caption_files": len(caption_files),
+        "filters": {"status": ["submitted"], "review": reviews, "allow_eval_splits": allow_eval_splits, "train_splits": splits,
+                    "replay": {"requested": replay, "seed": replay_seed, "splits": replay_splits}},
+        "counts": {"records": tally.records, "train_examples": n_train, "replay_examples": n_replay, "caption_files": len(caption_files),
                    "corrected_views": len(overrides), **{f"by_{k}": dict(sorted(v.items())) for k, v in tally.counts.items()}},
-        "files": {name: _file_entry(out / name) for name in ["records.jsonl", "train.jsonl", *caption_files]},
+        "files": {name: _file_entry(out / name) for name in ["records.jsonl", "train.jsonl", *(["replay.jsonl"] if replay_splits else []),
+                                                            *caption_files]},
         "versions": {"storage_schema": head_revision(), "record_schema": SCHEMA_VERSION, "python": platform.python_version(),
                      "template_revisions": sorted(tally.revisions["template"] - {None}),
                      "captioner_revisions": sorted(tally.revisions["captioner"] - {None}),
@@ -105,6 +115,14 @@ def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool 
     _atomic(confined(out, "manifest.json"),
             lambda path: path.write_text(json.dumps(manifest, indent=1, ensure_ascii=False) + "\n", encoding="utf-8"))
     return manifest
+
+
+def _write_replay(out: Path, dataset: Dataset, overrides: dict[ViewKey, str], count: int, seed: int,
+                  options: PromptOptions) -> int:
+    """``replay.jsonl``, skipping the instructions already in ``train.jsonl``; returns its records."""
+    corrected = {json.loads(line)["instr_id"] for line in (out / "train.jsonl").read_text(encoding="utf-8").splitlines() if line}
+    return _atomic(confined(out, "replay.jsonl"), lambda path: write_jsonl(
+        path, replay_demonstrations(dataset, overrides, count, seed, corrected, options)))
 
 
 def _models(tally: Tally) -> list[dict[str, Any]]:

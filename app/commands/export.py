@@ -19,6 +19,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--include-pending", action="store_true", help="also export submitted items still pending review")
     parser.add_argument("--allow-eval-splits", action="store_true", help="let train.jsonl use val/test splits too")
     parser.add_argument("--data", default=None, help="the dataset directory, if it moved since the edits were made")
+    parser.add_argument("--replay", type=int, default=0, metavar="N",
+                        help="also write replay.jsonl: N teacher demonstrations of other training-split instructions, "
+                             "to mix into a finetune (rehearsal; default 0)")
+    parser.add_argument("--replay-seed", type=int, default=0, help="which instructions --replay draws (default 0)")
     parser.add_argument("--overwrite", action="store_true", help="replace an earlier export in --out")
     parser.add_argument("--workers", type=int, default=None,
                         help="processes writing records.jsonl (default: one per CPU, up to 4, for sets of 20,000+ items; "
@@ -34,11 +38,13 @@ def run(args: argparse.Namespace) -> int:
         with progress(0, f"export {args.set_name}") as bar:
             manifest = export_set(db, args.set_name, args.out, include_pending=args.include_pending,
                                   allow_eval_splits=args.allow_eval_splits, data=data, overwrite=args.overwrite,
-                                  progress=lambda n: bar.update(n - bar.n), workers=args.workers)
+                                  progress=lambda n: bar.update(n - bar.n), workers=args.workers,
+                                  replay=args.replay, replay_seed=args.replay_seed)
     finally:
         db.close()
     counts = manifest["counts"]
     text = (f"exported {counts['records']} record(s), {counts['train_examples']} training example(s) and "
-            f"{counts['caption_files']} caption file(s) of set {args.set_name!r} to {args.out}")
+            f"{counts['caption_files']} caption file(s) of set {args.set_name!r} to {args.out}"
+            + (f"; replay.jsonl holds {counts['replay_examples']} of {args.replay} replay record(s) asked" if args.replay else ""))
     emit(manifest, args.json, text)
     return 0

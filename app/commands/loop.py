@@ -4,7 +4,9 @@
    ``OUT/export`` — its ``train.jsonl`` holds teacher demonstrations rebuilt with the corrected
    captions;
 2. train a LoRA adapter on it over run A's model (`core.training.recipe.train_from_records`)
-   into ``OUT/adapter``;
+   into ``OUT/adapter`` — with ``--replay N``, on the corrected records plus N teacher
+   demonstrations of other training-split instructions (the export's ``replay.jsonl``) so the
+   finetune rehearses what the model already did rather than only the corrected paths;
 3. re-evaluate run A's instructions with base + adapter (run A's decode mode) and store run B;
 4. compare A vs B (sorted by difference); with ``--disjoint-split``, evaluate base and adapter on
    that split too (first ``--limit`` instructions), store both runs and compare them.
@@ -42,6 +44,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--epochs", type=float, default=2.0, help="passes over the corrected demonstrations (default 2)")
     parser.add_argument("--lr", type=float, default=1e-3, help="learning rate (default 0.001)")
     parser.add_argument("--max-minutes", type=float, default=None, help="stop training after this many minutes")
+    parser.add_argument("--replay", type=int, default=0, metavar="N",
+                        help="also train on N teacher demonstrations of other training-split instructions (rehearsal; default 0)")
     parser.add_argument("--allow-eval-splits", action="store_true", help="let the demonstrations come from val/test splits")
     parser.add_argument("--disjoint-split", default=None, help="also compare base vs adapter on this split")
     parser.add_argument("--limit", type=int, default=None, help="--disjoint-split: only its first N instructions")
@@ -77,17 +81,21 @@ def run(args: argparse.Namespace) -> int:
         if args.disjoint_split == source.split:
             raise ConfigError("--disjoint-split", args.disjoint_split, f"a split other than run {args.run}'s ({source.split})")
         disjoint = dataset.instructions(args.disjoint_split)[: args.limit] if args.disjoint_split else []
-        manifest = export_set(db, args.set_name, args.out / "export", allow_eval_splits=args.allow_eval_splits, data=dataset)
+        manifest = export_set(db, args.set_name, args.out / "export", allow_eval_splits=args.allow_eval_splits, data=dataset,
+                              replay=args.replay)
         if not manifest["counts"]["train_examples"]:
             raise LangNavError(f"correction set {args.set_name!r} gives no training examples (its corrected views lie on no path of "
                                f"the splits {manifest['filters']['train_splits']}); pass --allow-eval-splits to use val/test paths")
         records = read_demos(args.out / "export" / "train.jsonl")
+        replayed = read_demos(args.out / "export" / "replay.jsonl") if args.replay else []
         config = replace(config, base=source.model_path)
-        trained = train_from_records(records, args.out / "adapter", config, data={"correction_set": args.set_name})
+        trained = train_from_records([*records, *replayed], args.out / "adapter", config,
+                                     data={"correction_set": args.set_name, "corrected_records": len(records), "replay_records": len(replayed)})
         adapter = str(args.out / "adapter")
         instructions = [dataset.episode(source.split, e.instr_id) for e in run_episodes(db, args.run)]
         run_b = _evaluate(db, dataset, source.split, instructions, source.model_path, adapter, source.decode, f"loop {source.split}")
         result: dict[str, Any] = {"set": args.set_name, "train_examples": len(records), "adapter": adapter,
+                                  "replay_examples": len(replayed), "replay_requested": args.replay,
                                   "train_metrics": trained.get("metrics"), "run_a": args.run, "run_b": run_b,
                                   "same_split": compare_stored_runs(db, args.run, run_b)[0].as_dict(10)}
         if disjoint:
@@ -106,7 +114,10 @@ def _text(result: dict[str, Any], split: str, disjoint: str | None) -> str:
         return (f"  {label}: SR {100 * c['means_a']['sr']:.1f} -> {100 * c['means_b']['sr']:.1f} "
                 f"({100 * c['delta']['sr']:+.1f}), SPL {100 * c['means_a']['spl']:.1f} -> {100 * c['means_b']['spl']:.1f}; "
                 f"{c['improved']} improved, {c['worsened']} worsened of {c['shared']}")
-    lines = [f"loop on set {result['set']!r}: {result['train_examples']} training example(s), adapter {result['adapter']}",
+    replay = (f" + {result['replay_examples']} replayed" + (f" (of {result['replay_requested']} asked: the training splits hold no more)"
+                                                           if result["replay_examples"] < result["replay_requested"] else "")
+              if result["replay_requested"] else "")
+    lines = [f"loop on set {result['set']!r}: {result['train_examples']} training example(s){replay}, adapter {result['adapter']}",
              line(f"run {result['run_a']} vs run {result['run_b']} ({split})", result["same_split"])]
     if disjoint and "disjoint" in result:
         a, b = result["disjoint_runs"]

@@ -19,6 +19,7 @@ from typing import Any, Iterable, Iterator
 from core.errors import ConfigError, DataError
 from core.eval.rollout import MAX_STEPS
 from core.prompting.template import PromptHistory, PromptOptions, answer_text, build_panorama
+from core.world.captions import CaptionSource
 from core.world.dataset import Dataset
 from core.world.episodes import Episode
 from core.world.simulator import Simulator
@@ -51,12 +52,14 @@ def check_rho(rho: float) -> float:
 def demonstrations(
     dataset: Dataset, split: str, rho: float = 0.0, seed: int = 0, max_steps: int = MAX_STEPS,
     options: PromptOptions = PromptOptions(), instructions: Iterable[tuple[Episode, int]] | None = None,
+    captions: CaptionSource | None = None,
 ) -> Iterator[DemoRecord]:
-    """Yield the records of every instruction of ``split`` (or of ``instructions``), in order."""
+    """Yield the records of every instruction of ``split`` (or of ``instructions``), in order,
+    with the captions of ``captions`` (default: the dataset's own)."""
     check_rho(rho)
     if max_steps < 1:
         raise ConfigError("max_steps", max_steps, "at least 1")
-    simulator = Simulator(dataset)
+    simulator = Simulator(dataset, captions)
     for episode, index in dataset.instructions(split) if instructions is None else instructions:
         yield from _episode_records(simulator, episode, index, split, rho, seed, max_steps, options)
 

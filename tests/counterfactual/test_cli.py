@@ -135,9 +135,15 @@ def test_propose_then_the_loop_finetunes_re_evaluates_and_compares(setup, capsys
     assert main(["loop", "--set", "fixes", "--run", run, "--db", url, "--out", str(out)]) == 2
     assert "--allow-eval-splits" in capsys.readouterr().err  # the fixes lie on val_unseen paths only
     assert main(["loop", "--set", "fixes", "--run", run, "--db", url, "--out", str(tmp_path / "loop2"),
-                 "--allow-eval-splits", "--epochs", "1", "--disjoint-split", "val_seen", "--limit", "3", "--json"]) == 0
+                 "--allow-eval-splits", "--epochs", "1", "--disjoint-split", "val_seen", "--limit", "3", "--replay", "4",
+                 "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert (tmp_path / "loop2" / "adapter" / "adapter_config.json").is_file()
+    trained = json.loads((tmp_path / "loop2" / "adapter" / "manifest.json").read_text())["data"]
+    assert (result["replay_examples"], trained["replay_records"]) == (4, 4)
+    assert trained["records"] == result["train_examples"] + 4 == trained["corrected_records"] + 4
+    replayed = [json.loads(line) for line in (tmp_path / "loop2" / "export" / "replay.jsonl").read_text().splitlines()]
+    assert {r["split"] for r in replayed} == {"train"}
     assert result["same_split"]["shared"] == 18 and result["disjoint"]["shared"] == 3
     db = open_database(url)
     try:
