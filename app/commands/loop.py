@@ -8,8 +8,11 @@
    demonstrations of other training-split instructions (the export's ``replay.jsonl``) so the
    finetune rehearses what the model already did rather than only the corrected paths;
 3. re-evaluate run A's instructions with base + adapter (run A's decode mode) and store run B;
-4. compare A vs B (sorted by difference); with ``--disjoint-split``, evaluate base and adapter on
-   that split too (first ``--limit`` instructions), store both runs and compare them.
+4. compare A vs B (sorted by difference); with ``--corrected-captions``, also run A's
+   instructions read through the set's accepted corrections — what a fixed captioner would show —
+   with the base model (run C) and with the adapter (run D), each compared with A; with
+   ``--disjoint-split``, evaluate base and adapter on that split too (first ``--limit``
+   instructions), store both runs and compare them.
 
 With ``--allow-eval-splits`` the demonstrations may come from evaluation splits: then the same-split
 figure measures training on those very paths, and only the disjoint split is held out.
@@ -28,7 +31,8 @@ from core.eval import run_rollouts, score_rollouts
 from core.training.demonstrations import read_demos
 from core.training.trainer import TrainConfig
 from core.world import Dataset
-from storage import ModelInfo, check_run_dataset, open_database, record_run, run_source
+from core.world.captions import CaptionSource
+from storage import ModelInfo, accepted_overlay, check_run_dataset, open_database, record_run, run_source
 from storage.browse import compare_stored_runs, run_episodes
 from storage.export import export_set
 
@@ -46,6 +50,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--max-minutes", type=float, default=None, help="stop training after this many minutes")
     parser.add_argument("--replay", type=int, default=0, metavar="N",
                         help="also train on N teacher demonstrations of other training-split instructions (rehearsal; default 0)")
+    parser.add_argument("--corrected-captions", action="store_true",
+                        help="also re-evaluate run A's instructions on the corrected captions (a fixed captioner): "
+                             "base model and base + adapter")
     parser.add_argument("--allow-eval-splits", action="store_true", help="let the demonstrations come from val/test splits")
     parser.add_argument("--disjoint-split", default=None, help="also compare base vs adapter on this split")
     parser.add_argument("--limit", type=int, default=None, help="--disjoint-split: only its first N instructions")
@@ -53,15 +60,28 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def _evaluate(db, dataset: Dataset, split: str, instructions, model: str, adapter: str | None, decode: str, label: str) -> int:
+def _evaluate(db, dataset: Dataset, split: str, instructions, model: str, adapter: str | None, decode: str, label: str,
+              captions: CaptionSource | None = None) -> int:
     from core.policy.lm import load_lm_policy
 
     policy = load_lm_policy(model, adapter, decode=decode)
     with progress(len(instructions), label) as bar:
-        rollouts = run_rollouts(dataset, instructions, policy, on_done=lambda _: bar.update())
+        rollouts = run_rollouts(dataset, instructions, policy, captions, on_done=lambda _: bar.update())
     metrics, _ = score_rollouts(dataset, split, rollouts)
     info = ModelInfo(Path(model).name + ("+lora" if adapter else ""), str(model), str(adapter or ""), "")
-    return record_run(db, dataset, info, split, decode, rollouts, metrics, config={"loop": label})
+    return record_run(db, dataset, info, split, decode, rollouts, metrics, captions=captions, config={"loop": label})
+
+
+def _caption_arms(db, dataset: Dataset, source, instructions, adapter: str, set_name: str, run_a: int) -> dict[str, Any]:
+    """Run A's instructions read through the set's accepted corrections (what a fixed captioner
+    would show): base model (run C) and base + adapter (run D), each compared with run A."""
+    overlay = accepted_overlay(db, dataset, set_names=[set_name])
+    run_c = _evaluate(db, dataset, source.split, instructions, source.model_path, None, source.decode, "captions fixed", overlay)
+    run_d = _evaluate(db, dataset, source.split, instructions, source.model_path, adapter, source.decode,
+                      "captions fixed + adapter", overlay)
+    return {"corrected_captions_runs": [run_c, run_d],
+            "captions_fixed": compare_stored_runs(db, run_a, run_c)[0].as_dict(10),
+            "captions_fixed_adapter": compare_stored_runs(db, run_a, run_d)[0].as_dict(10)}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -98,6 +118,8 @@ def run(args: argparse.Namespace) -> int:
                                   "replay_examples": len(replayed), "replay_requested": args.replay,
                                   "train_metrics": trained.get("metrics"), "run_a": args.run, "run_b": run_b,
                                   "same_split": compare_stored_runs(db, args.run, run_b)[0].as_dict(10)}
+        if args.corrected_captions:
+            result |= _caption_arms(db, dataset, source, instructions, adapter, args.set_name, args.run)
         if disjoint:
             base = _evaluate(db, dataset, args.disjoint_split, disjoint, source.model_path, None, source.decode, "base disjoint")
             tuned = _evaluate(db, dataset, args.disjoint_split, disjoint, source.model_path, adapter, source.decode, "loop disjoint")
@@ -119,6 +141,10 @@ def _text(result: dict[str, Any], split: str, disjoint: str | None) -> str:
               if result["replay_requested"] else "")
     lines = [f"loop on set {result['set']!r}: {result['train_examples']} training example(s){replay}, adapter {result['adapter']}",
              line(f"run {result['run_a']} vs run {result['run_b']} ({split})", result["same_split"])]
+    if "captions_fixed" in result:
+        c, d = result["corrected_captions_runs"]
+        lines.append(line(f"run {result['run_a']} vs run {c} ({split}, corrected captions, base model)", result["captions_fixed"]))
+        lines.append(line(f"run {result['run_a']} vs run {d} ({split}, corrected captions + adapter)", result["captions_fixed_adapter"]))
     if disjoint and "disjoint" in result:
         a, b = result["disjoint_runs"]
         lines.append(line(f"run {a} vs run {b} ({disjoint}, disjoint)", result["disjoint"]))

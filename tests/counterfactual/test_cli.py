@@ -136,7 +136,7 @@ def test_propose_then_the_loop_finetunes_re_evaluates_and_compares(setup, capsys
     assert "--allow-eval-splits" in capsys.readouterr().err  # the fixes lie on val_unseen paths only
     assert main(["loop", "--set", "fixes", "--run", run, "--db", url, "--out", str(tmp_path / "loop2"),
                  "--allow-eval-splits", "--epochs", "1", "--disjoint-split", "val_seen", "--limit", "3", "--replay", "4",
-                 "--json"]) == 0
+                 "--corrected-captions", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert (tmp_path / "loop2" / "adapter" / "adapter_config.json").is_file()
     trained = json.loads((tmp_path / "loop2" / "adapter" / "manifest.json").read_text())["data"]
@@ -150,4 +150,29 @@ def test_propose_then_the_loop_finetunes_re_evaluates_and_compares(setup, capsys
         runs = {r.id: r for r in list_runs(db)}
     finally:
         db.close()
-    assert len(runs) == runs_before + 3 and runs[result["run_b"]].split == "val_unseen"
+    assert len(runs) == runs_before + 5 and runs[result["run_b"]].split == "val_unseen"
+    assert result["captions_fixed"]["shared"] == result["captions_fixed_adapter"]["shared"] == 18
+    _assert_runs_read_the_corrections(url, Dataset(setup["root"] / "world"), result)
+
+
+def _assert_runs_read_the_corrections(url, dataset, result):
+    """Runs C and D show every corrected view with its corrected caption; runs A and B with the original."""
+    from storage import episode_steps, set_items
+    from storage.browse import run_episodes
+
+    db = open_database(url)
+    try:
+        corrected = {(i.edit.scan, i.edit.viewpoint, i.edit.view): i.edit.new_text for i in set_items(db, "fixes")}
+        shown = {}
+        for run in (result["run_a"], result["run_b"], *result["corrected_captions_runs"]):
+            texts = []
+            for episode in run_episodes(db, run):
+                scan = dataset.episode("val_unseen", episode.instr_id)[0].scan
+                texts += [(c["caption"], corrected[key]) for s in episode_steps(db, run, episode.instr_id)
+                          for c in s["candidates"] if (key := (scan, s["viewpoint"], c["view"])) in corrected]
+            shown[run] = texts
+    finally:
+        db.close()
+    c, d = result["corrected_captions_runs"]
+    assert shown[c] and all(caption == fixed for caption, fixed in shown[c] + shown[d])
+    assert shown[result["run_a"]] and not any(caption == fixed for caption, fixed in shown[result["run_a"]] + shown[result["run_b"]])
