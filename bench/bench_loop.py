@@ -13,8 +13,11 @@ re-evaluate on the same split and on a disjoint one.
    The corrections are recorded as correction edits in set ``reviewed``, submitted and accepted;
 4. ``langnav loop --set reviewed --run A --allow-eval-splits --disjoint-split DISJOINT``:
    LoRA on the corrected demonstrations (plus ``--replay`` N rehearsal records of the train
-   split), run B on the same instructions, base vs adapter on the
-   disjoint split; prints both comparisons.
+   split), run B on the same instructions; with ``--corrected-captions``, the same instructions
+   read through the corrections (base model: run C; adapter: run D); base vs adapter on the
+   disjoint split; prints the four comparisons with run A;
+5. the ceiling: the base model on the split with *every* ledger corruption of its houses restored
+   (a perfect captioner), against the world's captions.
 
 With ``--allow-eval-splits`` the demonstrations come from the evaluated split's own paths, so the
 same-split change measures training on those paths with corrected captions; the disjoint split is
@@ -36,7 +39,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from app.cli import main as cli  # noqa: E402
 from core.counterfactual import truth_for  # noqa: E402
+from core.eval import run_rollouts, score_rollouts  # noqa: E402
 from core.world import Dataset  # noqa: E402
+from core.world.captions import CaptionOverlay  # noqa: E402
 from storage import ModelInfo, blame_report, open_database, propose_fixes, review_item, set_items, submit_set  # noqa: E402
 from storage.evaluated import ensure_run  # noqa: E402
 
@@ -48,6 +53,16 @@ def run_cli(argv: list[str]) -> dict:
     if code != 0:
         raise SystemExit(f"langnav {' '.join(argv)} failed with exit code {code}")
     return json.loads(out.getvalue())
+
+
+def perfect_captioner(dataset: Dataset, truth, policy, split: str, limit: int | None) -> dict:
+    """SR/SPL of ``policy`` on the split's first ``limit`` instructions, first with the world's
+    captions and then with every ledger corruption of their houses restored to its true text."""
+    instructions = dataset.instructions(split)[:limit]
+    restored = {c.key: c.true_text for scan in sorted({e.scan for e, _ in instructions}) for c in truth.corruptions(scan)}
+    before, _ = score_rollouts(dataset, split, run_rollouts(dataset, instructions, policy))
+    after, _ = score_rollouts(dataset, split, run_rollouts(dataset, instructions, policy, CaptionOverlay(dataset.captions, restored)))
+    return {"restored": len(restored), "sr_a": before["sr"], "spl_a": before["spl"], "sr": after["sr"], "spl": after["spl"]}
 
 
 def main() -> None:
@@ -91,18 +106,27 @@ def main() -> None:
     db.close()
     loop = run_cli(["loop", "--set", "reviewed", "--run", str(run_a), "--db", url, "--out", str(args.work / "loop"),
                     "--allow-eval-splits", "--disjoint-split", args.disjoint, "--epochs", args.epochs, "--lora", args.lora,
-                    "--replay", args.replay,
+                    "--replay", args.replay, "--corrected-captions",
                     *(["--limit", str(args.limit)] if args.limit else []), "--json"])
     summary = blame["summary"]
     print(f"run A {run_a}: {args.split}, {summary['failures']} failures blamed; {len(fixes)} blamed captions truly corrupted "
           f"-> {len(ids)} accepted corrections; {loop['train_examples']} training examples + {loop['replay_examples']} replayed")
-    for label, key in ((args.split + " (same split)", "same_split"), (args.disjoint + " (disjoint)", "disjoint")):
+    arms = ((args.split + " (same split, adapter)", "same_split"),
+            (args.split + " (corrected captions, base model)", "captions_fixed"),
+            (args.split + " (corrected captions + adapter)", "captions_fixed_adapter"),
+            (args.disjoint + " (disjoint, adapter)", "disjoint"))
+    for label, key in arms:
         c = loop[key]
         print(f"{label}: SR {100 * c['means_a']['sr']:.1f} -> {100 * c['means_b']['sr']:.1f} ({100 * c['delta']['sr']:+.1f}); "
               f"SPL {100 * c['means_a']['spl']:.1f} -> {100 * c['means_b']['spl']:.1f}; {c['improved']} improved, "
               f"{c['worsened']} worsened of {c['shared']}")
+    ceiling = perfect_captioner(dataset, truth, policy, args.split, args.limit)
+    print(f"{args.split} (every corrupted caption of its houses restored, base model: a perfect captioner): "
+          f"SR {100 * ceiling['sr_a']:.1f} -> {100 * ceiling['sr']:.1f}; SPL {100 * ceiling['spl_a']:.1f} -> "
+          f"{100 * ceiling['spl']:.1f}; {ceiling['restored']} captions restored")
     print(f"total {time.perf_counter() - started:.0f} s")
-    (args.work / "figures.json").write_text(json.dumps({"blame": summary, "corrections": len(ids), "loop": loop}, indent=1) + "\n")
+    (args.work / "figures.json").write_text(json.dumps({"blame": summary, "corrections": len(ids), "loop": loop,
+                                                        "perfect_captioner": ceiling}, indent=1) + "\n")
 
 
 if __name__ == "__main__":
