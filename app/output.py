@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 from tqdm import tqdm
 
@@ -28,3 +28,12 @@ def metrics_table(metrics: Mapping[str, float]) -> str:
 def progress(total: int, description: str, enabled: bool = True) -> tqdm:
     """A progress bar on stderr (stdout stays clean for ``--json``)."""
     return tqdm(total=total, desc=description, file=sys.stderr, disable=not enabled, dynamic_ncols=True, leave=False)
+
+
+def training_reporter(bar: tqdm) -> Callable[[int, int, float], None]:
+    """The trainer's ``progress(done, total, loss)`` callback drawing on ``bar`` (batches, running loss)."""
+    def report(done: int, total: int, loss: float) -> None:
+        bar.total = total
+        bar.set_postfix(loss=f"{loss:.3f}", refresh=False)
+        bar.update(done - bar.n)
+    return report

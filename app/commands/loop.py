@@ -25,7 +25,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from app.output import emit, progress
+from app.output import emit, progress, training_reporter
 from core.errors import ConfigError, LangNavError
 from core.eval import run_rollouts, score_rollouts
 from core.training.demonstrations import read_demos
@@ -109,8 +109,10 @@ def run(args: argparse.Namespace) -> int:
         records = read_demos(args.out / "export" / "train.jsonl")
         replayed = read_demos(args.out / "export" / "replay.jsonl") if args.replay else []
         config = replace(config, base=source.model_path)
-        trained = train_from_records([*records, *replayed], args.out / "adapter", config,
-                                     data={"correction_set": args.set_name, "corrected_records": len(records), "replay_records": len(replayed)})
+        with progress(1, "loop: LoRA") as bar:
+            trained = train_from_records([*records, *replayed], args.out / "adapter", config, progress=training_reporter(bar),
+                                         data={"correction_set": args.set_name, "corrected_records": len(records),
+                                               "replay_records": len(replayed)})
         adapter = str(args.out / "adapter")
         instructions = [dataset.episode(source.split, e.instr_id) for e in run_episodes(db, args.run)]
         run_b = _evaluate(db, dataset, source.split, instructions, source.model_path, adapter, source.decode, f"loop {source.split}")

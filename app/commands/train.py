@@ -11,7 +11,7 @@ from typing import Any
 
 from app.commands.demos import add_demo_arguments, generate
 from app.data import add_data_arguments, open_dataset
-from app.output import emit, progress
+from app.output import emit, progress, training_reporter
 from core.training.demonstrations import read_demos
 from core.training.presets import PRESETS
 from core.training.trainer import TrainConfig
@@ -75,14 +75,8 @@ def run(args: argparse.Namespace) -> int:
 
     config = _config(args)
     records, info = _data_info(args)
-    bar = progress(1, "train")
-    with bar:
-        def report(done: int, total: int, loss: float) -> None:
-            bar.total = total
-            bar.set_postfix(loss=f"{loss:.3f}", refresh=False)
-            bar.update(done - bar.n)
-
-        manifest = train_from_records(records, args.out, config, info, report, command=_command_line())
+    with progress(1, "train") as bar:
+        manifest = train_from_records(records, args.out, config, info, training_reporter(bar), command=_command_line())
     metrics = manifest["metrics"]
     text = (f"wrote {args.out} ({manifest['model']['parameters']:,} parameters, {manifest['training']['steps']} steps, "
             f"{manifest['training']['tokens_per_s']:.0f} tokens/s, {manifest['training']['wall_s']:.0f} s)\n"

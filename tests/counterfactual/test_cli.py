@@ -137,7 +137,9 @@ def test_propose_then_the_loop_finetunes_re_evaluates_and_compares(setup, capsys
     assert main(["loop", "--set", "fixes", "--run", run, "--db", url, "--out", str(tmp_path / "loop2"),
                  "--allow-eval-splits", "--epochs", "1", "--disjoint-split", "val_seen", "--limit", "3", "--replay", "4",
                  "--corrected-captions", "--json"]) == 0
-    result = json.loads(capsys.readouterr().out)
+    captured = capsys.readouterr()
+    result = json.loads(captured.out)
+    assert "loop: LoRA" in captured.err and "captions fixed + adapter" in captured.err  # progress of training and each evaluation
     assert (tmp_path / "loop2" / "adapter" / "adapter_config.json").is_file()
     trained = json.loads((tmp_path / "loop2" / "adapter" / "manifest.json").read_text())["data"]
     assert (result["replay_examples"], trained["replay_records"]) == (4, 4)
