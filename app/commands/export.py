@@ -45,6 +45,15 @@ def run(args: argparse.Namespace) -> int:
     counts = manifest["counts"]
     text = (f"exported {counts['records']} record(s), {counts['train_examples']} training example(s) and "
             f"{counts['caption_files']} caption file(s) of set {args.set_name!r} to {args.out}"
-            + (f"; replay.jsonl holds {counts['replay_examples']} of {args.replay} replay record(s) asked" if args.replay else ""))
+            + _replay_text(manifest, args.replay))
     emit(manifest, args.json, text)
     return 0
+
+
+def _replay_text(manifest: dict, asked: int) -> str:
+    """What ``--replay`` gave, and why it gave fewer than asked."""
+    if not asked:
+        return ""
+    if not manifest["filters"]["replay"]["splits"]:
+        return f"; no replay records: the dataset has no training split to replay from (asked {asked})"
+    return f"; replay.jsonl holds {manifest['counts']['replay_examples']} of {asked} replay record(s) asked"

@@ -118,6 +118,7 @@ def run(args: argparse.Namespace) -> int:
         run_b = _evaluate(db, dataset, source.split, instructions, source.model_path, adapter, source.decode, f"loop {source.split}")
         result: dict[str, Any] = {"set": args.set_name, "train_examples": len(records), "adapter": adapter,
                                   "replay_examples": len(replayed), "replay_requested": args.replay,
+                                  "replay_splits": manifest["filters"]["replay"]["splits"],
                                   "train_metrics": trained.get("metrics"), "run_a": args.run, "run_b": run_b,
                                   "same_split": compare_stored_runs(db, args.run, run_b)[0].as_dict(10)}
         if args.corrected_captions:
@@ -138,9 +139,7 @@ def _text(result: dict[str, Any], split: str, disjoint: str | None) -> str:
         return (f"  {label}: SR {100 * c['means_a']['sr']:.1f} -> {100 * c['means_b']['sr']:.1f} "
                 f"({100 * c['delta']['sr']:+.1f}), SPL {100 * c['means_a']['spl']:.1f} -> {100 * c['means_b']['spl']:.1f}; "
                 f"{c['improved']} improved, {c['worsened']} worsened of {c['shared']}")
-    replay = (f" + {result['replay_examples']} replayed" + (f" (of {result['replay_requested']} asked: the training splits hold no more)"
-                                                           if result["replay_examples"] < result["replay_requested"] else "")
-              if result["replay_requested"] else "")
+    replay = _replay_text(result)
     lines = [f"loop on set {result['set']!r}: {result['train_examples']} training example(s){replay}, adapter {result['adapter']}",
              line(f"run {result['run_a']} vs run {result['run_b']} ({split})", result["same_split"])]
     if "captions_fixed" in result:
@@ -151,3 +150,13 @@ def _text(result: dict[str, Any], split: str, disjoint: str | None) -> str:
         a, b = result["disjoint_runs"]
         lines.append(line(f"run {a} vs run {b} ({disjoint}, disjoint)", result["disjoint"]))
     return "\n".join(lines)
+
+
+def _replay_text(result: dict[str, Any]) -> str:
+    """`` + N replayed`` and, when fewer than asked, why."""
+    asked, got = result["replay_requested"], result["replay_examples"]
+    if not asked:
+        return ""
+    if not result["replay_splits"]:
+        return f" + 0 replayed (asked {asked}: the dataset has no training split to replay from)"
+    return f" + {got} replayed" + (f" (of {asked} asked: the training splits hold no more)" if got < asked else "")

@@ -97,3 +97,16 @@ def test_export_without_a_training_split_writes_no_replay_and_says_so(db, tmp_pa
     manifest = export_set(db, "at-c", tmp_path / "out", replay=5)
     assert manifest["counts"]["replay_examples"] == 0 and manifest["filters"]["replay"]["splits"] == []
     assert "replay.jsonl" not in manifest["files"]
+
+
+def test_cli_export_says_when_there_is_no_training_split_to_replay(db_url, tmp_path, capsys):
+    from storage import open_database
+
+    dataset = _NoTrainWorld(tmp_path / "r2r").write().dataset()
+    db = open_database(db_url)
+    try:
+        _accepted_set(db, dataset, "at-c", "c", 0)
+    finally:
+        db.close()
+    assert main(["export", "--db", db_url, "--set", "at-c", "--out", str(tmp_path / "out"), "--replay", "8"]) == 0
+    assert "no replay records: the dataset has no training split to replay from (asked 8)" in capsys.readouterr().out
