@@ -17,7 +17,8 @@ re-evaluate on the same split and on a disjoint one.
    read through the corrections (base model: run C; adapter: run D); base vs adapter on the
    disjoint split; prints the four comparisons with run A;
 5. the ceiling: the base model on the split with *every* ledger corruption of its houses restored
-   (a perfect captioner), against the world's captions.
+   (a perfect captioner, `core.counterfactual.true_captions`; ``langnav eval --true-captions``),
+   against the world's captions.
 
 With ``--allow-eval-splits`` the demonstrations come from the evaluated split's own paths, so the
 same-split change measures training on those paths with corrected captions; the disjoint split is
@@ -38,10 +39,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from app.cli import main as cli  # noqa: E402
-from core.counterfactual import truth_for  # noqa: E402
+from core.counterfactual import true_captions, truth_for  # noqa: E402
 from core.eval import run_rollouts, score_rollouts  # noqa: E402
 from core.world import Dataset  # noqa: E402
-from core.world.captions import CaptionOverlay  # noqa: E402
 from storage import ModelInfo, blame_report, open_database, propose_fixes, review_item, set_items, submit_set  # noqa: E402
 from storage.evaluated import ensure_run  # noqa: E402
 
@@ -55,14 +55,14 @@ def run_cli(argv: list[str]) -> dict:
     return json.loads(out.getvalue())
 
 
-def perfect_captioner(dataset: Dataset, truth, policy, split: str, limit: int | None) -> dict:
+def perfect_captioner(dataset: Dataset, policy, split: str, limit: int | None) -> dict:
     """SR/SPL of ``policy`` on the split's first ``limit`` instructions, first with the world's
     captions and then with every ledger corruption of their houses restored to its true text."""
     instructions = dataset.instructions(split)[:limit]
-    restored = {c.key: c.true_text for scan in sorted({e.scan for e, _ in instructions}) for c in truth.corruptions(scan)}
+    restored = true_captions(dataset, {e.scan for e, _ in instructions})
     before, _ = score_rollouts(dataset, split, run_rollouts(dataset, instructions, policy))
-    after, _ = score_rollouts(dataset, split, run_rollouts(dataset, instructions, policy, CaptionOverlay(dataset.captions, restored)))
-    return {"restored": len(restored), "sr_a": before["sr"], "spl_a": before["spl"], "sr": after["sr"], "spl": after["spl"]}
+    after, _ = score_rollouts(dataset, split, run_rollouts(dataset, instructions, policy, restored))
+    return {"restored": len(restored.overrides), "sr_a": before["sr"], "spl_a": before["spl"], "sr": after["sr"], "spl": after["spl"]}
 
 
 def main() -> None:
@@ -120,7 +120,7 @@ def main() -> None:
         print(f"{label}: SR {100 * c['means_a']['sr']:.1f} -> {100 * c['means_b']['sr']:.1f} ({100 * c['delta']['sr']:+.1f}); "
               f"SPL {100 * c['means_a']['spl']:.1f} -> {100 * c['means_b']['spl']:.1f}; {c['improved']} improved, "
               f"{c['worsened']} worsened of {c['shared']}")
-    ceiling = perfect_captioner(dataset, truth, policy, args.split, args.limit)
+    ceiling = perfect_captioner(dataset, policy, args.split, args.limit)
     print(f"{args.split} (every corrupted caption of its houses restored, base model: a perfect captioner): "
           f"SR {100 * ceiling['sr_a']:.1f} -> {100 * ceiling['sr']:.1f}; SPL {100 * ceiling['spl_a']:.1f} -> "
           f"{100 * ceiling['spl']:.1f}; {ceiling['restored']} captions restored")

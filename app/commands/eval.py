@@ -25,6 +25,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--limit", type=int, default=None, help="only the first N instructions")
     parser.add_argument("--scans", default="", help="only instructions in these comma-separated scans (e.g. your held-out houses)")
     parser.add_argument("--max-steps", type=int, default=MAX_STEPS, help=f"decisions per episode (default {MAX_STEPS})")
+    parser.add_argument("--true-captions", action="store_true",
+                        help="generated worlds only: restore every caption the ledger marks as corrupted (a perfect captioner)")
     parser.add_argument("--out", type=Path, default=None, help="write the results file here")
     parser.add_argument("--record", action="store_true", help="store the run (every step's decision) in the database, for the studio and `langnav blame`")
     parser.add_argument("--db", default=None, help="--record: SQLAlchemy database URL (default sqlite:///$LANGNAV_HOME/studio.db)")
@@ -48,30 +50,41 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError("--scans", ",".join(sorted(unknown)), f"scans of {dataset.root}")
         instructions = [(e, k) for e, k in instructions if e.scan in scans]
     instructions = instructions[: args.limit]
+    captions = _true_captions(dataset, instructions) if args.true_captions else None
     policy = make_policy(args.policy, dataset, args.seed, args.model, args.adapter, args.decode)
     # the bar only on a terminal: a log or a pipe then gets just the result or one error line
     with progress(len(instructions), f"eval {policy.name}", enabled=sys.stderr.isatty()) as bar:
-        rollouts = run_rollouts(dataset, instructions, policy, max_steps=args.max_steps, on_done=lambda _: bar.update())
+        rollouts = run_rollouts(dataset, instructions, policy, captions, max_steps=args.max_steps, on_done=lambda _: bar.update())
     metrics, _ = score_rollouts(dataset, args.split, rollouts)
     if args.out:
         write_results(args.out, rollout_entries(rollouts))
-    run_id = _record(args, dataset, policy, rollouts, metrics) if args.record else None
+    run_id = _record(args, dataset, policy, rollouts, metrics, captions) if args.record else None
     described = policy.describe() if hasattr(policy, "describe") else {"policy": policy.name}
     payload = {"policy": policy.name, "policy_config": described, "split": args.split, "data": str(dataset.root),
-               "metrics": metrics, "out": str(args.out) if args.out else None, "run": run_id}
-    text = f"{policy.name} on {args.split}\n{metrics_table(metrics)}"
+               "metrics": metrics, "out": str(args.out) if args.out else None, "run": run_id,
+               "true_captions": len(captions.overrides) if captions else None}
+    text = f"{policy.name} on {args.split}" + (f" ({len(captions.overrides)} corrupted captions restored)" if captions else "")
+    text += f"\n{metrics_table(metrics)}"
     text += (f"\nwrote {args.out}" if args.out else "") + (f"\nstored as run {run_id}" if run_id else "")
     emit(payload, args.json, text)
     return 0
 
 
-def _record(args: argparse.Namespace, dataset, policy, rollouts, metrics) -> int:
+def _true_captions(dataset, instructions):
+    """The instructions' houses with their ledger corruptions restored (`core.counterfactual.true_captions`)."""
+    from core.counterfactual.ledger_truth import true_captions
+
+    return true_captions(dataset, {e.scan for e, _ in instructions})
+
+
+def _record(args: argparse.Namespace, dataset, policy, rollouts, metrics, captions) -> int:
     """Store the run with `storage.runs.record_run`; returns its id."""
     from app.identity import policy_identity
     from storage.database import open_database
     from storage.runs import record_run
 
     decode = getattr(policy, "decode", None) or args.decode or "greedy"
-    config = {"source": "eval", "limit": args.limit, "scans": args.scans, "max_steps": args.max_steps, "seed": args.seed}
+    config = {"source": "eval", "limit": args.limit, "scans": args.scans, "max_steps": args.max_steps, "seed": args.seed,
+              "true_captions": args.true_captions}
     return record_run(open_database(args.db), dataset, policy_identity(policy, args.adapter, args.seed),
-                      args.split, decode, rollouts, metrics, config=config)
+                      args.split, decode, rollouts, metrics, captions=captions, config=config)

@@ -32,7 +32,7 @@ from core.training.demonstrations import read_demos
 from core.training.trainer import TrainConfig
 from core.world import Dataset
 from core.world.captions import CaptionSource
-from storage import ModelInfo, accepted_overlay, check_run_dataset, open_database, record_run, run_source
+from storage import ModelInfo, accepted_overlay, check_run_dataset, open_database, record_run, run_source, set_items
 from storage.browse import compare_stored_runs, run_episodes
 from storage.export import export_set
 
@@ -101,6 +101,9 @@ def run(args: argparse.Namespace) -> int:
         if args.disjoint_split == source.split:
             raise ConfigError("--disjoint-split", args.disjoint_split, f"a split other than run {args.run}'s ({source.split})")
         disjoint = dataset.instructions(args.disjoint_split)[: args.limit] if args.disjoint_split else []
+        if not set_items(db, args.set_name, ["submitted"], ["accepted"]):
+            raise LangNavError(f"correction set {args.set_name!r} has no submitted and accepted items to learn from "
+                               "(submit the set and accept its items in the studio's Corrections view)")
         manifest = export_set(db, args.set_name, args.out / "export", allow_eval_splits=args.allow_eval_splits, data=dataset,
                               replay=args.replay)
         if not manifest["counts"]["train_examples"]:

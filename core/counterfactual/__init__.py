@@ -10,7 +10,7 @@ from core.counterfactual.blame import EpisodeBlame, NothingToBlameError, blame_e
 from core.counterfactual.context import StepContext, context_summary, step_context, step_contexts
 from core.counterfactual.decisions import Decider, DecisionLike, option_logp, option_probability
 from core.counterfactual.edits import EDIT_KINDS, CandidateEdit, candidate_edits
-from core.counterfactual.ledger_truth import LedgerTruth, truth_for
+from core.counterfactual.ledger_truth import LedgerTruth, true_captions, truth_for
 from core.counterfactual.occlusion import NEUTRAL_CAPTION, CaptionInfluence, Occlusion, occlusion
 from core.counterfactual.redecision import Redecision, Rerollout, edited_context, redecide, rerollout_from
 from core.counterfactual.rules import RewrittenCaptions, Rule, RuleError, parse_rule, parse_rules, read_rules
@@ -25,5 +25,5 @@ __all__ = [
     "RewrittenCaptions", "Rule", "RuleError", "StepContext", "SweepReport", "TokenAttribution", "blame_episode", "blame_run",
     "blame_summary", "candidate_edits", "context_summary", "edited_context", "failed_rollouts",
     "first_wrong_step", "flip_search", "occlusion", "option_logp", "option_probability", "parse_rule",
-    "parse_rules", "read_rules", "redecide", "rerollout_from", "step_context", "step_contexts", "sweep_run", "token_attributions", "truth_for",
+    "parse_rules", "read_rules", "redecide", "rerollout_from", "step_context", "step_contexts", "sweep_run", "token_attributions", "true_captions", "truth_for",
 ]

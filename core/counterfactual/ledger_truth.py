@@ -1,16 +1,18 @@
 """`CaptionTruth` from the embedded world's ledger (``ledger/{scan}.json``, core.procgen.ledger).
 
-Only the counterfactual tools read the ledger (never a policy): for the "restore the true
-caption" edit and to score blame against the truly corrupted captions.
+Only the counterfactual tools and evaluation ablations read the ledger (never a policy): for the
+"restore the true caption" edit, to score blame against the truly corrupted captions, and for
+`true_captions` (``langnav eval --true-captions``: a perfect captioner).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterable
 
 from core.counterfactual.truth import Corruption
-from core.world.captions import ViewKey
+from core.errors import DataError
+from core.world.captions import CaptionOverlay, ViewKey
 from core.world.dataset import Dataset
 
 
@@ -41,6 +43,19 @@ class LedgerTruth:
         """Every corruption of a scan."""
         return [Corruption((scan, c.viewpoint, c.view), c.kind, c.true_text, c.corrupted_text)
                 for c in self._ledger(scan).corruptions]
+
+
+def true_captions(dataset: Dataset, scans: Iterable[str] | None = None) -> CaptionOverlay:
+    """The dataset's captions with every ledger corruption of ``scans`` (default: all of its
+    scans) restored to its true text: what a perfect captioner would show. Raises `DataError`
+    for a dataset without a ledger (real R2R has no truth to restore)."""
+    truth = truth_for(dataset)
+    if truth is None:
+        raise DataError(dataset.root / "ledger", "missing: true captions need a generated world's ledger of corrupted "
+                        "captions (real R2R has none)")
+    restored = {c.key: c.true_text for scan in sorted(set(dataset.scans() if scans is None else scans))
+                for c in truth.corruptions(scan)}
+    return CaptionOverlay(dataset.captions, restored)
 
 
 def truth_for(dataset: Dataset) -> LedgerTruth | None:

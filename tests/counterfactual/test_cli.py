@@ -116,7 +116,7 @@ def test_runs_without_failures_other_datasets_and_unknown_runs(setup, capsys, r2
 
 
 def test_propose_then_the_loop_finetunes_re_evaluates_and_compares(setup, capsys, tmp_path):
-    from storage import list_runs, review_item, set_items, submit_set
+    from storage import create_set, list_runs, review_item, set_items, submit_set
 
     url, run = setup["url"], str(setup["lm_run"])
     assert main(["blame", "--run", run, "--db", url, "--propose", "fixes", "--json"]) == 0
@@ -131,6 +131,14 @@ def test_propose_then_the_loop_finetunes_re_evaluates_and_compares(setup, capsys
         runs_before = len(list_runs(db))
     finally:
         db.close()
+    db = open_database(url)
+    try:
+        create_set(db, "nothing-accepted", "tester")
+    finally:
+        db.close()
+    empty = tmp_path / "empty"
+    assert main(["loop", "--set", "nothing-accepted", "--run", run, "--db", url, "--out", str(empty)]) == 2
+    assert "has no submitted and accepted items" in capsys.readouterr().err and not empty.exists()
     out = tmp_path / "loop"
     assert main(["loop", "--set", "fixes", "--run", run, "--db", url, "--out", str(out)]) == 2
     assert "--allow-eval-splits" in capsys.readouterr().err  # the fixes lie on val_unseen paths only
