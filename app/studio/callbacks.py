@@ -65,6 +65,7 @@ class Studio:
         self.dataset = config.dataset
         self.db = config.database
         self.policy = config.policy_factory()
+        self.ledger = truth_for(self.dataset)  # None for real R2R: no ground truth to show
         self._maps = functools.lru_cache(maxsize=64)(self._map)
 
     # ------------------------------------------------------------------ browse
@@ -140,7 +141,16 @@ class Studio:
         if session.rerollout_path:
             paths["re-rollout"] = session.rerollout_path
         return step_screen(context, len(stored.rollout.steps), self._maps(context.episode.scan), paths,
-                           session.edits, self.config.images, occlusion_deltas, figures)
+                           session.edits, self.config.images, occlusion_deltas, figures,
+                           self.ledger if session.show_ledger else None)
+
+    def show_ledger(self, session: Session, shown: bool) -> Session:
+        """Show (or hide) the world's ledger on the cards: which captions are truly corrupted and
+        their true text. `EditError` on a dataset without a ledger (real R2R)."""
+        if shown and self.ledger is None:
+            raise EditError(f"{self.dataset.root} has no ledger/ of true captions (only generated worlds do)")
+        session.show_ledger = bool(shown)
+        return session
 
     def history(self, session: Session) -> list[list[Any]]:
         """The open episode's edit events, oldest first."""
@@ -183,7 +193,7 @@ class Studio:
         stored = self._stored(run_id, instr_id)
         episode, index = self.dataset.episode(stored.split, instr_id)
         result = blame_episode(self.dataset, decider, self.policy, episode, index, stored.rollout,
-                               truth_for(self.dataset), options=self.config.options)
+                               self.ledger, options=self.config.options)
         return {**result.as_dict(), "stored": False}
 
     def apply_blame_fix(self, session: Session, blame: dict[str, Any], author: str) -> Session:

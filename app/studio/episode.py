@@ -16,6 +16,7 @@ from app.studio.figures import map_figure, probability_figure
 from app.studio.session import PendingEdit
 from app.studio.views import CandidateCard, candidate_cards, greedy_line, image_bytes, instruction_block
 from core.counterfactual.context import StepContext
+from core.counterfactual.truth import CaptionTruth
 from core.world.topdown import TopDownMap
 
 
@@ -48,10 +49,11 @@ def candidate_label(index: int, direction: str, caption: str) -> str:
 
 def step_screen(context: StepContext, steps: int, world_map: TopDownMap, paths: Mapping[str, Sequence[str]],
                 edits: Sequence[PendingEdit], images: Any = None, occlusion: Mapping[int, float] | None = None,
-                figures: bool = True) -> StepScreen:
+                figures: bool = True, truth: CaptionTruth | None = None) -> StepScreen:
     """The screen of ``context``'s step: cards show pending edits (old text struck through), the
-    recorded choice and the teacher's, ambiguity flags, stored probabilities, occlusion deltas.
-    With ``figures=False`` the probability chart and the map are left out (None)."""
+    recorded choice and the teacher's, ambiguity flags, stored probabilities, occlusion deltas,
+    and with ``truth`` (a generated world's ledger) which captions are truly corrupted and their
+    true text. With ``figures=False`` the probability chart and the map are left out (None)."""
     recorded = context.recorded
     details = recorded.details if recorded else {}
     probabilities = stored_probabilities(details)
@@ -63,13 +65,15 @@ def step_screen(context: StepContext, steps: int, world_map: TopDownMap, paths: 
         key = context.view_key(i)
         image = images.view_image(obs.scan, obs.viewpoint, item.candidate.view) if images is not None else None
         edited = pending.get(key)
+        corruption = truth.corruption(key) if truth is not None else None
         cards.append(CandidateCard(
             index=i, direction=item.direction, caption=edited if edited is not None else item.answer,
             original_caption=item.answer if edited is not None else None, image_png=image_bytes(image),
             chosen=choice == i, teacher=context.teacher_choice == i, shares_view=item.shares_view,
             identical_caption=item.identical_caption,
             probability=probabilities[i] if probabilities else None,
-            occlusion_delta=(occlusion or {}).get(i)))
+            occlusion_delta=(occlusion or {}).get(i), ledger_shown=truth is not None,
+            corruption_kind=corruption.kind if corruption else None, true_caption=corruption.true_text if corruption else None))
         labels.append((candidate_label(i, item.direction, edited if edited is not None else item.answer), i))
     cards_html = candidate_cards(cards, stop_chosen=choice is None, stop_teacher=context.teacher_choice is None,
                                  stop_probability=probabilities[-1] if probabilities else None)

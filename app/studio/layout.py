@@ -51,7 +51,7 @@ def build_app(config: StudioConfig) -> gr.Blocks:
             with gr.Tab("Browse", id="browse"):
                 browse = _browse_tab(studio)
             with gr.Tab("Replay", id="replay"):
-                replay = _replay_tab()
+                replay = _replay_tab(studio.ledger is not None)
             with gr.Tab("Corrections", id="corrections"):
                 curation = build_curation_tab(studio, author_of)
             with gr.Tab("Sweeps", id="sweeps"):
@@ -90,10 +90,13 @@ def _browse_tab(studio: Studio) -> dict[str, Any]:
     return c
 
 
-def _replay_tab() -> dict[str, Any]:
+def _replay_tab(has_ledger: bool) -> dict[str, Any]:
     c: dict[str, Any] = {}
     c["link"] = gr.Markdown(NO_EPISODE_HINT, elem_id="deep-link")
     c["instruction"] = gr.HTML(elem_id="instruction")
+    # generated worlds only: the ledger knows which captions are wrong (off by default, to review blind)
+    c["ledger"] = gr.Checkbox(label="show the world's ledger: which captions are truly corrupted, and their true text",
+                              value=False, visible=has_ledger, elem_id="show-ledger")
     with gr.Row():
         c["prev"] = gr.Button("◀", scale=0, min_width=60, elem_id="prev-step")
         c["slider"] = gr.Slider(1, 2, value=1, step=1, label="step", scale=6, elem_id="step-slider")
@@ -360,6 +363,13 @@ def _wire_edits(studio: Studio, config: StudioConfig, session: gr.State, r: dict
     r["rerollout"].click(do_rerollout, edit_inputs, edit_outputs + [r["new_text"], r["rerollout_metrics"], r["map"]],
                          concurrency_id=MODEL, concurrency_limit=1, api_name="rerun_from_here")
     r["undo"].click(do_undo, [session], edit_outputs, api_name="undo")
+
+    @shown_as_gr_error
+    def do_show_ledger(state: Session, shown: bool):
+        state = studio.show_ledger(state, shown)
+        return [state] + (render_edits(state) if state.instr_id is not None else [gr.update()] * (len(edit_outputs) - 1))
+
+    r["ledger"].change(do_show_ledger, [session, r["ledger"]], edit_outputs, api_name="show_ledger")
     r["explain"].click(do_explain, [session], edit_outputs, concurrency_id=MODEL, concurrency_limit=1,
                        api_name="explain")
 

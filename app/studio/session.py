@@ -53,6 +53,7 @@ class Session:
     edits: list[PendingEdit] = field(default_factory=list)
     rerollout_path: list[str] | None = None
     rerollout_metrics: dict[str, Any] | None = None
+    show_ledger: bool = False  # cards mark the captions the world's ledger says are corrupted
 
     def require_episode(self) -> tuple[int, str]:
         if self.run_id is None or self.instr_id is None:

@@ -25,7 +25,8 @@ STYLE = """
 .ln-old{text-decoration:line-through;color:#8c959f;font-weight:400}
 .ln-tag{display:inline-block;border-radius:10px;padding:0 7px;margin:2px 2px 0 0;font-size:11px;color:#fff}
 .ln-t-model{background:#d62728}.ln-t-teacher{background:#2ca02c}.ln-t-amb{background:#bf8700}
-.ln-t-edit{background:#0969da}.ln-t-occ{background:#57606a}
+.ln-t-edit{background:#0969da}.ln-t-occ{background:#57606a}.ln-t-wrong{background:#8250df}.ln-t-ok{background:#8c959f}
+.ln-true{font-weight:400;color:#8250df}
 .ln-badge{display:inline-block;padding:6px 14px;border-radius:6px;font-weight:700;font-size:16px;color:#fff}
 .ln-flipped{background:#d62728}.ln-unchanged{background:#57606a}
 .ln-instruction{font-size:15px;padding:8px;border-left:4px solid #0969da;background:#f6f8fa}
@@ -53,6 +54,9 @@ class CandidateCard:
     identical_caption: bool = False
     probability: float | None = None
     occlusion_delta: float | None = None
+    ledger_shown: bool = False  # the world's ledger is being shown (generated worlds only)
+    corruption_kind: str | None = None  # set (with true_caption) when the ledger marks this caption corrupted
+    true_caption: str | None = None
 
 
 def image_bytes(image: Any, size: tuple[int, int] = (240, 180)) -> bytes | None:
@@ -92,10 +96,23 @@ def candidate_card(card: CandidateCard) -> str:
     if card.occlusion_delta is not None:
         tags.append(f'<span class="ln-tag ln-t-occ" title="change of log p(choice) when this caption is '
                     f'replaced by a neutral text">Δlog p {card.occlusion_delta:+.2f}</span>')
+    tags += _ledger_tags(card)
     old = f'<div class="ln-cap ln-old">{esc(card.original_caption)}</div>' if card.original_caption is not None else ""
+    true = (f'<div class="ln-cap ln-true" data-testid="true-caption">true: {esc(card.true_caption)}</div>'
+            if card.corruption_kind is not None else "")
     return (f'<div class="{classes}" data-candidate="{card.index}">{_crop(card)}'
             f'<div class="ln-dir">#{card.index} · {esc(card.direction.strip().rstrip(","))}</div>'
-            f'{old}<div class="ln-cap">{esc(card.caption)}</div><div>{"".join(tags)}</div></div>')
+            f'{old}<div class="ln-cap">{esc(card.caption)}</div>{true}<div>{"".join(tags)}</div></div>')
+
+
+def _ledger_tags(card: CandidateCard) -> list[str]:
+    """With the ledger shown: 'ledger: KIND' on a corrupted caption, 'ledger: correct' otherwise."""
+    if not card.ledger_shown:
+        return []
+    if card.corruption_kind is None:
+        return ['<span class="ln-tag ln-t-ok" title="the world\'s ledger has this caption as true">ledger: correct</span>']
+    return [f'<span class="ln-tag ln-t-wrong" data-testid="ledger-wrong" title="the world\'s ledger marks this caption '
+            f'corrupted ({esc(card.corruption_kind)})">ledger: {esc(card.corruption_kind)}</span>']
 
 
 def candidate_cards(cards: Sequence[CandidateCard], stop_chosen: bool, stop_teacher: bool,

@@ -12,7 +12,9 @@
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
+from typing import Iterator
 
 import pytest
 
@@ -120,17 +122,24 @@ def free_port() -> int:
         return sock.getsockname()[1]
 
 
-@pytest.fixture
-def launched_studio(studio_config):
-    """The studio of ``studio_config`` served on a free port of 127.0.0.1; yields (url, config)."""
+@contextlib.contextmanager
+def serve(config) -> Iterator[str]:
+    """The studio of ``config`` served on a free port of 127.0.0.1 while the block runs; yields its URL."""
     from app.studio import build_app
     from app.studio.launch import launch_kwargs
 
-    demo = build_app(studio_config)
+    demo = build_app(config)
     port = free_port()
     demo.queue(default_concurrency_limit=4).launch(
-        **launch_kwargs({"server_port": port, "prevent_thread_lock": True, "quiet": True}, studio_config.export_dir))
+        **launch_kwargs({"server_port": port, "prevent_thread_lock": True, "quiet": True}, config.export_dir))
     try:
-        yield f"http://127.0.0.1:{port}/", studio_config
+        yield f"http://127.0.0.1:{port}/"
     finally:
         demo.close()
+
+
+@pytest.fixture
+def launched_studio(studio_config):
+    """The studio of ``studio_config`` served on a free port of 127.0.0.1; yields (url, config)."""
+    with serve(studio_config) as url:
+        yield url, studio_config

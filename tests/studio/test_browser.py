@@ -198,3 +198,43 @@ def test_compare_tab_lists_the_episodes_that_changed_between_two_runs(oracle_run
         assert f"run {config.run_id} (A) vs run {oracle_run} (B)" in page.locator("#compare-summary").inner_text()
         assert sorted(table_column(page, "compare-rows", 0)[: len(failed)]) == failed
         assert set(table_column(page, "compare-rows", 3)[: len(failed)]) == {"1"}
+
+
+def test_ledger_checkbox_marks_the_truly_corrupted_captions_of_a_generated_world(tmp_path, tiny_lm, launched_studio):
+    from app.studio import StudioConfig
+    from app.studio.callbacks import Studio
+    from app.studio.session import Session
+    from core.procgen.world import WorldConfig, build_world
+    from core.world import Dataset
+    from storage.database import open_database
+    from tests.studio.conftest import OraclePolicy, record_lm_run, serve
+
+    synthetic_url, _ = launched_studio  # no ledger there: the checkbox is not offered
+    root = build_world(tmp_path / "world", WorldConfig(seed=3, scans=2, train_paths=1, val_seen_paths=1, val_unseen_paths=3,
+                                                       caption_error_rate=0.5))
+    dataset = Dataset(root)
+    db = open_database(f"sqlite:///{tmp_path / 'world.db'}")
+    run_id = record_lm_run(db, dataset, OraclePolicy(dataset), split="val_unseen")
+    config = StudioConfig(dataset, db, lambda: tiny_lm, export_dir=tmp_path / "exports")
+    studio = Studio(config)
+    instr_id = studio.browse(run_id, "all", "", "", False, "instr_id", False)[0][0][0]
+    context, _ = studio._context(studio.open(Session(), run_id, instr_id))  # noqa: SLF001
+    wrong = [c for c in (studio.ledger.corruption(context.view_key(i)) for i in range(len(context.panorama.candidates))) if c]
+    assert wrong
+    try:
+        with serve(config) as url, chromium() as browser:
+            page = new_page(browser, f"{url}?run={run_id}&episode={instr_id}&step=1", ready="#cards .ln-card")
+            assert page.get_by_test_id("ledger-wrong").count() == 0
+            page.locator("#show-ledger input").check()
+            page.get_by_test_id("ledger-wrong").first.wait_for()
+            assert page.get_by_test_id("ledger-wrong").count() == len(wrong)
+            shown = page.locator("#cards").inner_text()
+            assert all(f"true: {c.true_text}" in shown for c in wrong)
+            page.locator("#show-ledger input").uncheck()
+            page.wait_for_function("() => !document.querySelector('#cards').innerText.includes('ledger:')")
+            other = new_page(browser, synthetic_url)
+            other.get_by_role("tab", name="Replay").click()
+            other.locator("#deep-link").wait_for()
+            assert page.locator("#show-ledger").is_visible() and not other.locator("#show-ledger").is_visible()
+    finally:
+        db.close()

@@ -4,6 +4,7 @@ the real R2R layout (no images: caption cards)."""
 from __future__ import annotations
 
 import base64
+import html
 import io
 
 import pytest
@@ -65,3 +66,40 @@ def test_real_r2r_layout_shows_caption_cards(r2r_dir, tmp_path, tiny_lm):
     for candidate in context.panorama.candidates:
         assert candidate.answer.replace("'", "&#x27;") in screen.cards_html
     db.close()
+
+
+def test_generated_world_shows_its_ledger_on_request(tmp_path, tiny_lm):
+    from core.procgen.world import WorldConfig, build_world
+
+    root = build_world(tmp_path / "world", WorldConfig(seed=3, scans=2, train_paths=1, val_seen_paths=1, val_unseen_paths=3,
+                                                       caption_error_rate=0.5))
+    dataset = Dataset(root)
+    db = open_database(f"sqlite:///{tmp_path / 'studio.db'}")
+    run_id = record_lm_run(db, dataset, OraclePolicy(dataset), split="val_unseen")
+    studio = Studio(StudioConfig(dataset, db, lambda: tiny_lm, export_dir=tmp_path / "exports"))
+    assert studio.ledger is not None
+    instr_id = studio.browse(run_id, "all", "", "", False, "instr_id", False)[0][0][0]
+    session = studio.open(Session(), run_id, instr_id)
+    context, _ = studio._context(session)  # noqa: SLF001
+    corrupted = [studio.ledger.corruption(context.view_key(i)) for i in range(len(context.panorama.candidates))]
+    wrong = [c for c in corrupted if c is not None]
+    assert wrong and len(wrong) < len(corrupted)  # this step shows both kinds (error rate 0.5)
+    hidden = studio.screen(session).cards_html
+    assert "ledger:" not in hidden and "true: " not in hidden
+    shown = studio.screen(studio.show_ledger(session, True)).cards_html
+    assert shown.count('data-testid="ledger-wrong"') == len(wrong)
+    assert shown.count("ledger: correct") == len(corrupted) - len(wrong)
+    for c in wrong:
+        assert f"true: {html.escape(c.true_text)}" in shown and f"ledger: {c.kind}" in shown
+    assert "ledger:" not in studio.screen(studio.show_ledger(session, False)).cards_html
+    db.close()
+
+
+def test_a_dataset_without_a_ledger_refuses_to_show_one(studio_config):
+    from app.studio.session import EditError
+
+    studio = Studio(studio_config)
+    assert studio.ledger is None
+    with pytest.raises(EditError, match="no ledger"):
+        studio.show_ledger(Session(), True)
+    assert studio.show_ledger(Session(), False).show_ledger is False
