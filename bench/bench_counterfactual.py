@@ -15,7 +15,9 @@ shipped default model (assets/default_model). Steps:
    success, and — in a generated world — ledger precision/recall of blame, and where the
    corrupted captions of the first wrong steps sit: per corruption kind, how many views, their
    median occlusion influence (|Δ log p| of the decision when the caption is neutralised) against
-   clean captions', and whether the view is the model's choice, the teacher's, or another.
+   clean captions', and whether the view is the model's choice, the teacher's, or another; and
+   the paper's experiment: every corrupted caption of each first wrong step restored to its true
+   text, how many decisions then become the teacher's.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from core.counterfactual import blame_run, failed_rollouts, parse_rules, truth_for  # noqa: E402
+from core.counterfactual import blame_run, failed_rollouts, parse_rules, redecide, truth_for  # noqa: E402
 from core.eval import run_rollouts, score_rollouts  # noqa: E402
 from core.world import Dataset  # noqa: E402
 
@@ -110,8 +112,38 @@ def main() -> None:
         for kind, row in figures["corruptions"].items():
             print(f"  {kind:>20}: {row['views']:4d} views, median |dlog p| when occluded {row['median_influence']:.3f}, "
                   f"chosen {row['chosen']}, teacher's {row['teacher']}, other {row['other']}")
+        figures["restore_all"] = restore_all(blames=report.blames, truth=truth, decider=policy)
+        ra = figures["restore_all"]
+        print(f"restoring every corrupted caption of the first wrong step (the paper's 'fix the wrong captions'): "
+              f"{ra['steps']} steps, the decision changes at {ra['changed']}, becomes the teacher's at {ra['teacher']} "
+              f"({ra['teacher_share'] if ra['teacher_share'] is None else round(100 * ra['teacher_share'], 1)}%); where a "
+              f"corrupted caption is the chosen or the teacher's view: {ra['teacher_on_path']}/{ra['steps_on_path']}")
     if args.json:
         args.json.write_text(json.dumps(figures, indent=1, default=str) + "\n", encoding="utf-8")
+
+
+def restore_all(blames, truth, decider) -> dict:
+    """At every blamed first wrong step that shows a corrupted caption: re-decide with all of them
+    restored to their true text (`core.counterfactual.redecide`, episode scope, so the history
+    reads them too) and count the decisions that change and those that become the teacher's;
+    also for the steps where a corrupted caption is the chosen or the teacher's view."""
+    counts = {"steps": 0, "changed": 0, "teacher": 0, "steps_on_path": 0, "teacher_on_path": 0}
+    for blame in blames:
+        if not blame.corrupted:
+            continue
+        context = blame.context
+        result = redecide(decider, context, {key: truth.corruption(key).true_text for key in blame.corrupted},
+                          before=blame.search.before)
+        keys = {context.view_key(i) for i in (context.recorded_choice, context.teacher_choice) if i is not None}
+        on_path = bool(keys & set(blame.corrupted))
+        to_teacher = result.after.choice == context.teacher_choice
+        counts["steps"] += 1
+        counts["changed"] += result.flipped
+        counts["teacher"] += to_teacher
+        counts["steps_on_path"] += on_path
+        counts["teacher_on_path"] += on_path and to_teacher
+    counts["teacher_share"] = counts["teacher"] / counts["steps"] if counts["steps"] else None
+    return counts
 
 
 def corruption_roles(blames, truth) -> dict[str, dict]:

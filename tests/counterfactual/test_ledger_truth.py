@@ -108,3 +108,36 @@ def test_the_benchmark_places_every_view_of_the_blamed_steps_by_corruption_kind_
             assert row["views"] == sum(i.key in raw and raw[i.key]["kind"] == kind for i in influences)
     chosen = sum(i.candidates and b.context.recorded_choice in i.candidates for b in report.blames for i in b.occlusion.influences)
     assert sum(r["chosen"] for r in rows.values()) == chosen
+
+
+def test_the_benchmark_restores_every_corrupted_caption_of_each_first_wrong_step(world):
+    import sys
+    from pathlib import Path
+
+    from core.world.captions import CaptionOverlay
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+    from bench_counterfactual import restore_all
+
+    raw = raw_corruptions(world)
+    decider = OverlapDecider()
+    rollouts = {r.instr_id: r for r in run_rollouts(world, world.instructions("val_unseen"), decider)}
+    report = blame_run(world, "val_unseen", list(rollouts.values()), decider, None, truth_for(world))
+    counts = restore_all(report.blames, truth_for(world), decider)
+    expected = {"steps": 0, "changed": 0, "teacher": 0, "steps_on_path": 0, "teacher_on_path": 0}
+    for b in report.blames:  # independently: the step rebuilt from the raw ledger's true texts, then decided
+        keys = [k for k in b.context.view_keys() if k in raw]
+        if not keys:
+            continue
+        episode, k = world.episode("val_unseen", b.instr_id)
+        overlay = CaptionOverlay(world.captions, {key: raw[key]["true_text"] for key in keys})
+        fixed = step_contexts(world, episode, k, rollouts[b.instr_id], [b.step], overlay)[0]
+        after = decider.decide(fixed.prompt, fixed.panorama).choice
+        roles = {b.context.view_key(i) for i in (b.context.recorded_choice, b.context.teacher_choice) if i is not None}
+        expected["steps"] += 1
+        expected["changed"] += after != decider.decide(b.context.prompt, b.context.panorama).choice
+        expected["teacher"] += after == b.context.teacher_choice
+        expected["steps_on_path"] += bool(roles & set(keys))
+        expected["teacher_on_path"] += bool(roles & set(keys)) and after == b.context.teacher_choice
+    assert expected["steps"] > 0 and expected["changed"] > 0 and {k: counts[k] for k in expected} == expected
+    assert counts["teacher_share"] == pytest.approx(expected["teacher"] / expected["steps"])
