@@ -210,6 +210,21 @@ class Studio:
             self._edit_view(session, context, stored, key, check_caption(item["text"]), "probe", author)
         return session
 
+    def apply_true_captions(self, session: Session, author: str) -> Session:
+        """Make the ledger's true caption of every corrupted view of the current step a pending
+        probe there (each logged as an edit), ready for 're-run decision'. `EditError` without a
+        ledger, or when the step shows no corrupted caption."""
+        session.require_episode()
+        if self.ledger is None:
+            raise EditError(f"{self.dataset.root} has no ledger/ of true captions (only generated worlds do)")
+        context, stored = self._context(session)
+        fixes = [(key, c.true_text) for key in context.view_keys() if (c := self.ledger.corruption(key)) is not None]
+        if not fixes:
+            raise EditError(f"the ledger has every caption of step {session.step} as correct: nothing to restore")
+        for key, text in fixes:
+            self._edit_view(session, context, stored, key, check_caption(text), "probe", author)
+        return session
+
     def undo(self, session: Session, author: str) -> Session:
         """Take back the newest pending edit (an undo event is logged)."""
         session.require_episode()

@@ -95,8 +95,10 @@ def _replay_tab(has_ledger: bool) -> dict[str, Any]:
     c["link"] = gr.Markdown(NO_EPISODE_HINT, elem_id="deep-link")
     c["instruction"] = gr.HTML(elem_id="instruction")
     # generated worlds only: the ledger knows which captions are wrong (off by default, to review blind)
-    c["ledger"] = gr.Checkbox(label="show the world's ledger: which captions are truly corrupted, and their true text",
-                              value=False, visible=has_ledger, elem_id="show-ledger")
+    with gr.Row(visible=has_ledger):
+        c["ledger"] = gr.Checkbox(label="show the world's ledger: which captions are truly corrupted, and their true text",
+                                  value=False, scale=3, elem_id="show-ledger")
+        c["restore"] = gr.Button("restore this step's true captions (probes)", scale=1, elem_id="restore-true")
     with gr.Row():
         c["prev"] = gr.Button("◀", scale=0, min_width=60, elem_id="prev-step")
         c["slider"] = gr.Slider(1, 2, value=1, step=1, label="step", scale=6, elem_id="step-slider")
@@ -370,6 +372,13 @@ def _wire_edits(studio: Studio, config: StudioConfig, session: gr.State, r: dict
         return [state] + (render_edits(state) if state.instr_id is not None else [gr.update()] * (len(edit_outputs) - 1))
 
     r["ledger"].change(do_show_ledger, [session, r["ledger"]], edit_outputs, api_name="show_ledger")
+
+    @shown_as_gr_error
+    def do_restore(state: Session, request: gr.Request):
+        state = studio.apply_true_captions(state, author(request))
+        return [state] + render_edits(state)
+
+    r["restore"].click(do_restore, [session], edit_outputs, api_name="restore_true_captions")
     r["explain"].click(do_explain, [session], edit_outputs, concurrency_id=MODEL, concurrency_limit=1,
                        api_name="explain")
 

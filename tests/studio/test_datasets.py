@@ -12,7 +12,8 @@ from PIL import Image
 
 from app.studio import StudioConfig
 from app.studio.callbacks import Studio
-from app.studio.session import Session
+from app.studio.session import EditError, Session
+from core.counterfactual.truth import MappingTruth
 from core.world import Dataset
 from core.world.images import open_image_source
 from storage.database import open_database
@@ -92,14 +93,22 @@ def test_generated_world_shows_its_ledger_on_request(tmp_path, tiny_lm):
     for c in wrong:
         assert f"true: {html.escape(c.true_text)}" in shown and f"ledger: {c.kind}" in shown
     assert "ledger:" not in studio.screen(studio.show_ledger(session, False)).cards_html
+
+    session = studio.apply_true_captions(session, "tester")  # one click: the true captions as probes of this step
+    assert {(e.key, e.text, e.scope) for e in session.edits} == {(c.key, c.true_text, "probe") for c in wrong}
+    badge, _, _ = studio.rerun_decision(session)
+    assert "flip-badge" in badge
+    studio.ledger = MappingTruth()  # a ledger that has every caption as true
+    with pytest.raises(EditError, match="nothing to restore"):
+        studio.apply_true_captions(session, "tester")
     db.close()
 
 
 def test_a_dataset_without_a_ledger_refuses_to_show_one(studio_config):
-    from app.studio.session import EditError
-
     studio = Studio(studio_config)
     assert studio.ledger is None
     with pytest.raises(EditError, match="no ledger"):
         studio.show_ledger(Session(), True)
+    with pytest.raises(EditError, match="no ledger"):
+        studio.apply_true_captions(studio.open(Session(), studio_config.run_id, "1_0"), "tester")
     assert studio.show_ledger(Session(), False).show_ledger is False
