@@ -84,6 +84,29 @@ def _caption_arms(db, dataset: Dataset, source, instructions, adapter: str, set_
             "captions_fixed_adapter": compare_stored_runs(db, run_a, run_d)[0].as_dict(10)}
 
 
+def _disjoint_arm(db, dataset: Dataset, split: str, instructions, source, adapter: str) -> dict[str, Any]:
+    """Base model vs base + adapter on a split the corrections did not come from (both stored)."""
+    base = _evaluate(db, dataset, split, instructions, source.model_path, None, source.decode, "base disjoint")
+    tuned = _evaluate(db, dataset, split, instructions, source.model_path, adapter, source.decode, "loop disjoint")
+    return {"disjoint_runs": [base, tuned], "disjoint": compare_stored_runs(db, base, tuned)[0].as_dict(10)}
+
+
+def _export(db, args: argparse.Namespace, dataset: Dataset) -> tuple[dict[str, Any], list, list]:
+    """Export the set into ``OUT/export``: (manifest, corrected records, replay records). Refuses a
+    set with nothing accepted (before writing anything) and one whose corrections feed no record."""
+    if not set_items(db, args.set_name, ["submitted"], ["accepted"]):
+        raise LangNavError(f"correction set {args.set_name!r} has no submitted and accepted items to learn from "
+                           "(submit the set and accept its items in the studio's Corrections view)")
+    manifest = export_set(db, args.set_name, args.out / "export", allow_eval_splits=args.allow_eval_splits, data=dataset,
+                          replay=args.replay)
+    if not manifest["counts"]["train_examples"]:
+        raise LangNavError(f"correction set {args.set_name!r} gives no training examples (its corrected views lie on no path of "
+                           f"the splits {manifest['filters']['train_splits']}); pass --allow-eval-splits to use val/test paths")
+    records = read_demos(args.out / "export" / "train.jsonl")
+    replayed = read_demos(args.out / "export" / "replay.jsonl") if manifest["counts"]["replay_examples"] else []
+    return manifest, records, replayed
+
+
 def run(args: argparse.Namespace) -> int:
     from core.training.recipe import train_from_records
 
@@ -101,19 +124,10 @@ def run(args: argparse.Namespace) -> int:
         if args.disjoint_split == source.split:
             raise ConfigError("--disjoint-split", args.disjoint_split, f"a split other than run {args.run}'s ({source.split})")
         disjoint = dataset.instructions(args.disjoint_split)[: args.limit] if args.disjoint_split else []
-        if not set_items(db, args.set_name, ["submitted"], ["accepted"]):
-            raise LangNavError(f"correction set {args.set_name!r} has no submitted and accepted items to learn from "
-                               "(submit the set and accept its items in the studio's Corrections view)")
-        manifest = export_set(db, args.set_name, args.out / "export", allow_eval_splits=args.allow_eval_splits, data=dataset,
-                              replay=args.replay)
-        if not manifest["counts"]["train_examples"]:
-            raise LangNavError(f"correction set {args.set_name!r} gives no training examples (its corrected views lie on no path of "
-                               f"the splits {manifest['filters']['train_splits']}); pass --allow-eval-splits to use val/test paths")
-        records = read_demos(args.out / "export" / "train.jsonl")
-        replayed = read_demos(args.out / "export" / "replay.jsonl") if args.replay else []
-        config = replace(config, base=source.model_path)
+        manifest, records, replayed = _export(db, args, dataset)
         with progress(1, "loop: LoRA") as bar:
-            trained = train_from_records([*records, *replayed], args.out / "adapter", config, progress=training_reporter(bar),
+            trained = train_from_records([*records, *replayed], args.out / "adapter", replace(config, base=source.model_path),
+                                         progress=training_reporter(bar),
                                          data={"correction_set": args.set_name, "corrected_records": len(records),
                                                "replay_records": len(replayed)})
         adapter = str(args.out / "adapter")
@@ -127,10 +141,7 @@ def run(args: argparse.Namespace) -> int:
         if args.corrected_captions:
             result |= _caption_arms(db, dataset, source, instructions, adapter, args.set_name, args.run)
         if disjoint:
-            base = _evaluate(db, dataset, args.disjoint_split, disjoint, source.model_path, None, source.decode, "base disjoint")
-            tuned = _evaluate(db, dataset, args.disjoint_split, disjoint, source.model_path, adapter, source.decode, "loop disjoint")
-            result |= {"disjoint_runs": [base, tuned],
-                       "disjoint": compare_stored_runs(db, base, tuned)[0].as_dict(10)}
+            result |= _disjoint_arm(db, dataset, args.disjoint_split, disjoint, source, adapter)
     finally:
         db.close()
     emit(result, args.json, _text(result, source.split, args.disjoint_split))
