@@ -25,6 +25,8 @@ from core.prompting.template import PromptOptions
 from core.world.captions import ViewKey
 from core.world.dataset import Dataset
 from core.world.graph import read_json
+from core.world.images import ImageSource, open_image_source
+from storage.captioner import CAPTIONER_FILE, IMAGES_DIR, captioner_pairs
 from storage.database import Database, head_revision
 from storage.demonstrations import corrected_demonstrations, replay_demonstrations, training_splits
 from storage.provenance import fingerprints
@@ -32,7 +34,7 @@ from storage.record_parts import Selection, Tally, WorkerPool, pool_size, survey
 from storage.records import SCHEMA_VERSION, ExportError, RecordBuilder, paused_gc, write_jsonl
 from storage.schema import DatasetRow
 
-FILES = ("records.jsonl", "train.jsonl", "replay.jsonl", "manifest.json")
+FILES = ("records.jsonl", "train.jsonl", "replay.jsonl", CAPTIONER_FILE, "manifest.json")
 
 
 def confined(out: Path, relative: str) -> Path:
@@ -60,7 +62,7 @@ def _dataset_opener(data: Dataset | None) -> Callable[[DatasetRow], Dataset]:
 def _prepare(out: Path, overwrite: bool) -> Path:
     out = Path(out).expanduser()
     out.mkdir(parents=True, exist_ok=True)
-    clashes = [name for name in (*FILES, "captions") if (out / name).exists()]
+    clashes = [name for name in (*FILES, "captions", IMAGES_DIR) if (out / name).exists()]
     if clashes and not overwrite:
         raise ExportError(f"{out}: already holds {', '.join(clashes)} (choose an empty directory or overwrite)")
     return out
@@ -70,11 +72,15 @@ def _prepare(out: Path, overwrite: bool) -> Path:
 def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool = False, allow_eval_splits: bool = False,
                data: Dataset | None = None, overwrite: bool = False, options: PromptOptions = PromptOptions(),
                progress: Callable[[int], None] | None = None, workers: int | None = None,
-               replay: int = 0, replay_seed: int = 0) -> dict[str, Any]:
+               replay: int = 0, replay_seed: int = 0, captioner: bool = False,
+               images: ImageSource | None = None) -> dict[str, Any]:
     """Write the export of ``set_name`` into ``out`` and return its manifest. With ``replay`` > 0
     it also writes ``replay.jsonl``: that many teacher demonstrations of other training-split
     instructions, seen through the corrections (`storage.demonstrations.replay_demonstrations`),
-    to mix into a finetune so it does not forget the rest. ``records.jsonl`` is
+    to mix into a finetune so it does not forget the rest. With ``captioner`` it also writes
+    ``captioner.jsonl`` and ``images/`` (`storage.captioner`): each corrected view's picture, from
+    ``images`` (default: the dataset's own source, the renderer of a generated world), with its
+    caption before and after. ``records.jsonl`` is
     written by ``workers`` processes (None: automatic, see `storage.record_parts`), always with
     the same bytes; ``progress(n)`` is called as the first n records reach it. Python's cyclic
     garbage collector is paused meanwhile (`storage.records.paused_gc`)."""
@@ -98,15 +104,18 @@ def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool 
     replay_splits = training_splits(dataset) if dataset and replay else []  # none: 0 records, and the manifest says why
     n_replay = _write_replay(out, dataset, overrides, replay, replay_seed, options) if replay_splits else 0
     caption_files = write_caption_files(dataset, overrides, out) if dataset else []
+    pairs, pictures = _write_captioner(out, dataset, overrides, images) if captioner and dataset else (0, [])
     manifest = {
         "schema_version": SCHEMA_VERSION, "kind": "langnav-correction-export", "set": set_name,
         "exported_at": datetime.now(timezone.utc).isoformat(), "source_database": db.instance_id,
         "filters": {"status": ["submitted"], "review": reviews, "allow_eval_splits": allow_eval_splits, "train_splits": splits,
                     "replay": {"requested": replay, "seed": replay_seed, "splits": replay_splits}},
-        "counts": {"records": tally.records, "train_examples": n_train, "replay_examples": n_replay, "caption_files": len(caption_files),
+        "counts": {"records": tally.records, "train_examples": n_train, "replay_examples": n_replay,
+                   "captioner_pairs": pairs, "captioner_images": len(pictures), "caption_files": len(caption_files),
                    "corrected_views": len(overrides), **{f"by_{k}": dict(sorted(v.items())) for k, v in tally.counts.items()}},
         "files": {name: _file_entry(out / name) for name in ["records.jsonl", "train.jsonl", *(["replay.jsonl"] if replay_splits else []),
-                                                            *caption_files]},
+                                                            *caption_files, *([CAPTIONER_FILE] if captioner and dataset else []),
+                                                            *pictures]},
         "versions": {"storage_schema": head_revision(), "record_schema": SCHEMA_VERSION, "python": platform.python_version(),
                      "template_revisions": sorted(tally.revisions["template"] - {None}),
                      "captioner_revisions": sorted(tally.revisions["captioner"] - {None}),
@@ -115,6 +124,20 @@ def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool 
     _atomic(confined(out, "manifest.json"),
             lambda path: path.write_text(json.dumps(manifest, indent=1, ensure_ascii=False) + "\n", encoding="utf-8"))
     return manifest
+
+
+def _write_captioner(out: Path, dataset: Dataset, overrides: dict[ViewKey, str], images: ImageSource | None) -> tuple[int, list[str]]:
+    """``captioner.jsonl`` and the pictures under ``images/``; returns (pairs, pictures written)."""
+    source = images if images is not None else open_image_source(dataset.root)
+
+    def save(relative: str, picture: Any) -> None:
+        target = confined(out, relative)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        _atomic(target, lambda path: picture.save(path, format="PNG"))
+
+    pairs, pictures = captioner_pairs(dataset, overrides, source, save)
+    _atomic(confined(out, CAPTIONER_FILE), lambda path: write_jsonl(path, iter(pairs)))
+    return len(pairs), pictures
 
 
 def _write_replay(out: Path, dataset: Dataset, overrides: dict[ViewKey, str], count: int, seed: int,

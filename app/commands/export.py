@@ -6,7 +6,9 @@ import argparse
 from pathlib import Path
 
 from app.output import emit, progress
+from core.errors import ConfigError
 from core.world import Dataset
+from core.world.images import DirectoryImages
 from storage import open_database
 from storage.export import export_set
 
@@ -23,6 +25,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="also write replay.jsonl: N teacher demonstrations of other training-split instructions, "
                              "to mix into a finetune (rehearsal; default 0)")
     parser.add_argument("--replay-seed", type=int, default=0, help="which instructions --replay draws (default 0)")
+    parser.add_argument("--captioner", action="store_true",
+                        help="also write captioner.jsonl and images/: each corrected view's picture with its caption "
+                             "before and after (pictures: the generated world's renderer, or --images-dir)")
+    parser.add_argument("--images-dir", type=Path, default=None,
+                        help="--captioner: view pictures as {DIR}/{scan}/{viewpoint}_{view}.jpg|png (real R2R ships none)")
     parser.add_argument("--overwrite", action="store_true", help="replace an earlier export in --out")
     parser.add_argument("--workers", type=int, default=None,
                         help="processes writing records.jsonl (default: one per CPU, up to 4, for sets of 20,000+ items; "
@@ -32,6 +39,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.images_dir is not None and not args.captioner:
+        raise ConfigError("--images-dir", str(args.images_dir), "used with --captioner (the pictures go into its pairs)")
     db = open_database(args.db)
     try:
         data = Dataset(args.data) if args.data else None
@@ -39,13 +48,16 @@ def run(args: argparse.Namespace) -> int:
             manifest = export_set(db, args.set_name, args.out, include_pending=args.include_pending,
                                   allow_eval_splits=args.allow_eval_splits, data=data, overwrite=args.overwrite,
                                   progress=lambda n: bar.update(n - bar.n), workers=args.workers,
-                                  replay=args.replay, replay_seed=args.replay_seed)
+                                  replay=args.replay, replay_seed=args.replay_seed, captioner=args.captioner,
+                                  images=DirectoryImages(args.images_dir) if args.images_dir else None)
     finally:
         db.close()
     counts = manifest["counts"]
     text = (f"exported {counts['records']} record(s), {counts['train_examples']} training example(s) and "
             f"{counts['caption_files']} caption file(s) of set {args.set_name!r} to {args.out}"
-            + _replay_text(manifest, args.replay))
+            + _replay_text(manifest, args.replay)
+            + (f"; captioner.jsonl holds {counts['captioner_pairs']} corrected view(s), {counts['captioner_images']} with "
+               "a picture" if args.captioner else ""))
     emit(manifest, args.json, text)
     return 0
 

@@ -2,7 +2,8 @@
 
 `Curation` holds the callbacks (direct-callable in tests); `build_curation_tab` lays out the tab
 and wires it. Storage does the work: sets and items (`storage.corrections`), the export bundle
-(`storage.export.export_set`: records.jsonl, train.jsonl, captions/, manifest.json), offered
+(`storage.export.export_set`: records.jsonl, train.jsonl, captions/, captioner.jsonl with the
+corrected views' pictures under images/, manifest.json), offered
 here as one zip download.
 """
 
@@ -101,7 +102,8 @@ class Curation:
             raise EditError("choose a correction set to export")
         stamp = time.strftime("%Y%m%d-%H%M%S")
         folder = Path(self.config.export_dir) / f"{_safe(name)}-{stamp}-{time.monotonic_ns() % 10**6}"
-        manifest = export_set(self.db, name, folder, include_pending=bool(include_pending), data=self.config.dataset)
+        manifest = export_set(self.db, name, folder, include_pending=bool(include_pending), data=self.config.dataset,
+                              captioner=True, images=self.config.images)
         archive = shutil.make_archive(str(folder), "zip", root_dir=folder)
         return archive, manifest
 

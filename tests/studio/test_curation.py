@@ -11,6 +11,7 @@ from app.studio.callbacks import Studio
 from app.studio.curation import Curation, parse_ids
 from app.studio.session import EditError, Session
 from core.errors import UnknownIdError
+from tests.studio.conftest import HOSTILE
 
 
 def _edited(studio_config, texts):
@@ -42,6 +43,9 @@ def test_build_set_review_and_export(studio_config):
         assert "captions/synth01.json" in names
         captions = json.loads(bundle.read("captions/synth01.json"))
         assert captions["e"]["12"]["global_cap"] == "a flight of stairs"
+        pairs = [json.loads(line) for line in bundle.read("captioner.jsonl").decode().splitlines()]
+        assert [(p["viewpoint"], p["view"], p["caption_before"], p["caption_after"]) for p in pairs] == [
+            ("e", 12, HOSTILE, "a flight of stairs")]  # the captioner's (hostile) text, kept verbatim
         records = [json.loads(line) for line in bundle.read("records.jsonl").decode().splitlines()]
     assert manifest["counts"]["records"] == len(records) == 1
     assert manifest["set"] == "fixes"
