@@ -4,7 +4,7 @@ With no arguments, on a fresh machine: builds the embedded world under ``$LANGNA
 (progress shown), loads the shipped default model, evaluates it on the world's ``val_unseen``
 once (stored in ``$LANGNAV_HOME/studio.db``; later launches reuse the run), then serves.
 ``--data`` points at any dataset in the R2R layout instead (without images, views show as
-caption cards).
+caption cards; ``--images-dir`` plugs in pictures, e.g. Matterport skybox crops).
 """
 
 from __future__ import annotations
@@ -34,6 +34,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--auth", default=None, help="require a login, given as USER:PASS")
     parser.add_argument("--split", default=None, help=f"split to evaluate on launch (default {DEFAULT_SPLIT}, else the dataset's last split)")
     parser.add_argument("--limit", type=int, default=None, help="evaluate only the first N instructions of the split")
+    parser.add_argument("--images-dir", type=Path, default=None,
+                        help="view pictures as DIR/{scan}/{viewpoint}_{view}.jpg|png (e.g. Matterport skybox crops for real R2R; "
+                             "default: rendered views in a generated world, else caption cards)")
     parser.add_argument("--decode", default="greedy", help="greedy (LangNav: generate and parse) or score (most probable option)")
     parser.set_defaults(func=run)
 
@@ -78,12 +81,13 @@ def choose_split(dataset: Dataset, split: str | None) -> str:
     return splits[-1]
 
 
-def image_source(dataset: Dataset) -> Any:
-    """Rendered views for a generated world (cached under ``$LANGNAV_HOME/cache/images``), else
-    a source without pictures (the studio shows caption cards)."""
+def image_source(dataset: Dataset, images_dir: Path | None = None) -> Any:
+    """The pictures of ``images_dir`` when given, else rendered views for a generated world
+    (cached under ``$LANGNAV_HOME/cache/images``), else a source without pictures (the studio
+    shows caption cards). A missing ``images_dir`` is a `DataError`."""
     from core.world.images import open_image_source
 
-    return open_image_source(dataset.root, home_dir() / "cache" / "images")
+    return open_image_source(dataset.root, home_dir() / "cache" / "images", images_dir)
 
 
 def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
@@ -101,6 +105,7 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     from storage.evaluated import ensure_run
 
     dataset = resolve_dataset(args.data)
+    images = image_source(dataset, getattr(args, "images_dir", None))  # checked before the model loads
     split = choose_split(dataset, args.split)
     database = open_database(args.db)
     print(f"studio: loading the model{' ' + str(args.model) if args.model else ' (default)'}", file=sys.stderr)
@@ -112,7 +117,7 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
                                      on_done=lambda _: bar.update(), config={"source": "studio"})
     print(f"studio: run {run_id} ({'evaluated now' if created else 'reused'}) · database {database.url}", file=sys.stderr)
     config = StudioConfig(dataset=dataset, database=database, policy_factory=lambda: policy,
-                          images=image_source(dataset), author=auth[0] if auth else "local",
+                          images=images, author=auth[0] if auth else "local",
                           export_dir=home_dir() / "exports")
     launch = {"server_name": args.host, "server_port": args.port, "auth": auth, "show_error": True}
     return config, launch

@@ -42,7 +42,7 @@ def _home(tmp_path, monkeypatch):
 
 def _args(**overrides) -> argparse.Namespace:
     values = dict(data=None, model=None, adapter=None, db=None, host="127.0.0.1", port=7860, auth=None,
-                  split=None, limit=None, decode="score")
+                  split=None, limit=None, decode="score", images_dir=None)
     values.update(overrides)
     return argparse.Namespace(**values)
 
@@ -73,6 +73,8 @@ def test_bad_arguments_are_one_error_line(studio_world, model_dir, tmp_path, cap
          "--split='val_unseen'"),
         (["studio", "--data", str(studio_world.root), "--db", db, "--model", str(tmp_path)], "config.json"),
         (["studio", "--data", str(studio_world.root), "--db", db, "--limit", "0"], "--limit"),
+        (["studio", "--data", str(studio_world.root), "--db", db, "--images-dir", str(tmp_path / "no-pics")],
+         "image directory not found"),
     ]
     for argv, expected in cases:
         assert main(argv) == 2, argv
@@ -146,3 +148,29 @@ def test_fresh_home_builds_the_embedded_world_then_reuses_it(model_dir, tmp_path
     assert "reused" in capsys.readouterr().err and len(list_runs(again.database)) == 1
     config.database.close()
     again.database.close()
+
+
+def test_images_dir_puts_pictures_on_the_cards(studio_world, model_dir, tmp_path):
+    from PIL import Image
+
+    from app.studio.callbacks import Studio
+    from app.studio.session import Session
+    from core.world.images import DirectoryImages
+
+    pictures = tmp_path / "pics" / studio_world.SCAN
+    pictures.mkdir(parents=True)
+    for view in range(36):  # every view of the start viewpoint "e" of episode 1 (step 1 shows e's candidates)
+        Image.new("RGB", (64, 48), (view * 7, 90, 200)).save(pictures / f"e_{view}.png")
+    config, _ = prepare(_args(data=str(studio_world.root), model=model_dir, db=f"sqlite:///{tmp_path / 'cli.db'}",
+                              split="val_seen", images_dir=tmp_path / "pics"))
+    try:
+        assert isinstance(config.images, DirectoryImages)
+        studio = Studio(config)
+        run_id = studio.runs()[0][1]
+        session = studio.open(Session(), run_id, "1_0")
+        context, _ = studio._context(session)  # noqa: SLF001
+        html = studio.screen(session).cards_html
+        assert context.observation.viewpoint == "e"
+        assert html.count('src="data:image/jpeg;base64,') == len(context.panorama.candidates) > 0
+    finally:
+        config.database.close()
