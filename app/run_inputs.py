@@ -16,6 +16,7 @@ from core.counterfactual import NoFailuresError, Rule, failed_rollouts, parse_ru
 from core.errors import ConfigError, LangNavError
 from core.eval.rollout import EpisodeRollout
 from core.world import Dataset
+from core.world.captions import CaptionSource
 from storage import Database, RunSource, check_run_dataset, run_rollouts, run_source
 
 BASELINE_NAMES = ("random", "shortest")
@@ -52,6 +53,11 @@ class RunInputs:
     @property
     def split(self) -> str:
         return self.source.split
+
+    @property
+    def captions(self) -> CaptionSource | None:
+        """The captions the run read (None: the dataset's own)."""
+        return self.source.captions(self.dataset)
 
     def failures(self) -> list[EpisodeRollout]:
         return failed_rollouts(self.dataset, self.split, self.rollouts)

@@ -23,6 +23,7 @@ from sqlalchemy.orm import Mapped, Session, mapped_column
 
 from core.errors import DataError, UnknownIdError
 from core.eval.rollout import EpisodeRollout, StepResult
+from core.world.captions import CaptionOverlay
 from core.world.dataset import Dataset
 from storage.database import Database
 from storage.provenance import fingerprints
@@ -77,6 +78,14 @@ class RunSource:
     adapter: str
     decode: str
     config: dict[str, Any]
+
+    def captions(self, dataset: Dataset) -> CaptionOverlay | None:
+        """The captions the run read (`record_run`'s ``caption_overrides`` over ``dataset``'s), or
+        None when it read the dataset's own."""
+        overrides = self.config.get("caption_overrides")
+        if not overrides:
+            return None
+        return CaptionOverlay(dataset.captions, {(scan, viewpoint, int(view)): text for scan, viewpoint, view, text in overrides})
 
 
 @dataclass(frozen=True)

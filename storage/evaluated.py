@@ -22,7 +22,7 @@ from storage.schema import ModelRow, RunRow
 
 def find_run(db: Database, dataset: Dataset, model: ModelInfo, split: str, decode: str, limit: int | None) -> int | None:
     """The newest stored run of exactly this dataset (by content), model identity, split,
-    decode mode and instruction limit, or None."""
+    decode mode and instruction limit that read the dataset's own captions, or None."""
     with db.read() as session:
         row = find_dataset(session, dataset)
         if row is None:
@@ -33,7 +33,8 @@ def find_run(db: Database, dataset: Dataset, model: ModelInfo, split: str, decod
                 ModelRow.path == model.path, ModelRow.adapter == model.adapter, ModelRow.revision == model.revision,
             ).order_by(RunRow.id.desc())).all()
         for run in runs:
-            if (run.config or {}).get("limit") == limit:
+            config = run.config or {}
+            if config.get("limit") == limit and "caption_overrides" not in config:  # not a run under other captions
                 return run.id
     return None
 

@@ -74,17 +74,22 @@ def record_run(db: Database, dataset: Dataset, model: ModelInfo, split: str, dec
                config: Mapping[str, Any] | None = None) -> int:
     """Store a finished run and return its id (one transaction: all of it or nothing).
 
-    ``captions`` is the source the rollouts saw (default: the dataset's files). Raises
-    `UnknownIdError` for an instr_id not in ``split`` and `DataError` when a rollout's stored
-    candidates disagree with the dataset.
+    ``captions`` is the source the rollouts saw (default: the dataset's files); the global
+    captions where it differs from the dataset's, on every view the run showed, are kept in the
+    run's config as ``caption_overrides`` (`RunSource.captions` rebuilds the overlay, so replay,
+    blame and sweeps read what the run read). Raises `UnknownIdError` for an instr_id not in
+    ``split`` and `DataError` when a rollout's stored candidates disagree with the dataset.
     """
     episodes, steps = _rows(dataset, split, rollouts, captions, options)
+    config = dict(config or {})
+    if captions is not None:
+        config["caption_overrides"] = _caption_overrides(dataset, captions, episodes, steps)
     fingerprints(dataset)  # hash the files before taking the write lock
 
     def write(session: Session) -> int:
         run = RunRow(dataset_id=ensure_dataset(session, dataset).id, model_id=ensure_model(session, model).id,
                      split=split, decode=decode, template_revision=template_revision(options),
-                     config=dict(config or {}), metrics=dict(metrics or {}))
+                     config=config, metrics=dict(metrics or {}))
         session.add(run)
         session.flush()
         ids: dict[str, int] = {}
@@ -124,6 +129,20 @@ def _rows(dataset: Dataset, split: str, rollouts: Iterable[EpisodeRollout], capt
                 "prompt_hash": prompt_hash(again.prompt), "details": dict(s.details),
             })
     return episodes, steps
+
+
+def _caption_overrides(dataset: Dataset, captions: CaptionSource, episodes: Sequence[dict[str, Any]],
+                       steps: Sequence[dict[str, Any]]) -> list[list[Any]]:
+    """``[scan, viewpoint, view, text]`` of every view the run showed whose global caption under
+    ``captions`` differs from the dataset's, sorted."""
+    scans = {e["instr_id"]: e["scan"] for e in episodes}
+    keys = {(scans[s["instr_id"]], s["viewpoint"], c["view"]) for s in steps for c in s["candidates"]}
+    found = []
+    for key in sorted(keys):
+        text = captions.caption(*key).global_cap
+        if text != dataset.captions.caption(*key).global_cap:
+            found.append([*key, text])
+    return found
 
 
 # --------------------------------------------------------------------------- queries

@@ -26,8 +26,9 @@ from core.counterfactual.occlusion import occlusion
 from core.counterfactual.redecision import redecide, rerollout_from
 from core.errors import UnknownIdError
 from core.eval.browse import EpisodeRow, RowFilter, filter_rows, slice_metrics, sort_rows
+from core.world.captions import CaptionSource
 from core.world.topdown import TopDownMap, topdown_map
-from storage.blames import episode_blame
+from storage.blames import episode_blame, run_source
 from storage.browse import StoredEpisode, edited_instr_ids, run_episodes, stored_episode
 from storage.counterfactuals import record_counterfactual
 from storage.edits import EditEvent, episode_edits, list_edits, record_edit, undo_edit, view_history
@@ -67,6 +68,7 @@ class Studio:
         self.policy = config.policy_factory()
         self.ledger = truth_for(self.dataset)  # None for real R2R: no ground truth to show
         self._maps = functools.lru_cache(maxsize=64)(self._map)
+        self._run_captions = functools.lru_cache(maxsize=16)(self._captions_of_run)
 
     # ------------------------------------------------------------------ browse
     def runs(self) -> list[tuple[str, int]]:
@@ -193,7 +195,7 @@ class Studio:
         stored = self._stored(run_id, instr_id)
         episode, index = self.dataset.episode(stored.split, instr_id)
         result = blame_episode(self.dataset, decider, self.policy, episode, index, stored.rollout,
-                               self.ledger, options=self.config.options)
+                               self.ledger, captions=self._run_captions(run_id), options=self.config.options)
         return {**result.as_dict(), "stored": False}
 
     def apply_blame_fix(self, session: Session, blame: dict[str, Any], author: str) -> Session:
@@ -307,8 +309,13 @@ class Studio:
         run_id, instr_id = session.require_episode()
         stored = self._stored(run_id, instr_id)
         episode, index = self.dataset.episode(stored.split, instr_id)
-        context = step_context(self.dataset, episode, index, stored.rollout, session.step, options=self.config.options)
+        context = step_context(self.dataset, episode, index, stored.rollout, session.step, self._run_captions(run_id),
+                               options=self.config.options)
         return context, stored
+
+    def _captions_of_run(self, run_id: int) -> CaptionSource | None:
+        """The captions a stored run read (None: the dataset's own; see `RunSource.captions`)."""
+        return run_source(self.db, run_id).captions(self.dataset)
 
     def _map(self, scan: str) -> TopDownMap:
         return topdown_map(self.dataset.graph(scan))

@@ -173,7 +173,8 @@ class Sweeps:
                 on_done(done[0], len(rollouts))
 
         report = sweep_run(self.dataset, source.split, rollouts, decider, rules,
-                           self.studio.policy if rerollout else None, options=self.studio.config.options, on_done=step)
+                           self.studio.policy if rerollout else None, source.captions(self.dataset),
+                           options=self.studio.config.options, on_done=step)
         data = report.as_dict()
         sweep_id = record_sweep(self.db, int(run_id), data["rules"], data["slices"], data["episodes"])
         return SweepView(sweep_id, int(run_id), tuple(data["rules"]), data["slices"], tuple(data["episodes"]),

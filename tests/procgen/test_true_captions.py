@@ -59,6 +59,21 @@ def test_eval_true_captions_runs_and_stores_the_restored_views(small_world, smal
     original = _shown(url, runs[False]["run"], small_dataset, corrupted)
     assert restored and all(caption == c.true_text for caption, c in restored)
     assert original and all(caption == c.corrupted_text for caption, c in original)
+    # blame and sweeps read the run's own captions back (app.run_inputs.RunInputs.captions)
+    import argparse
+
+    from app.run_inputs import open_run
+
+    db = open_database(url)
+    try:
+        inputs = {flag: open_run(db, argparse.Namespace(run=runs[flag]["run"], data=None, limit=None)) for flag in runs}
+    finally:
+        db.close()
+    assert inputs[False].captions is None
+    assert inputs[True].captions.overrides == {(scan, viewpoint, view): corrupted[(scan, viewpoint, view)].true_text
+                                               for scan, viewpoint, view in inputs[True].captions.overrides}
+    shown = {key for key in corrupted if any(caption == corrupted[key].true_text for caption, c in restored if c.key == key)}
+    assert set(inputs[True].captions.overrides) == shown  # exactly the corrupted views the run showed
 
 
 def test_eval_true_captions_on_data_without_a_ledger_is_one_error_line(synthetic_world, capsys):

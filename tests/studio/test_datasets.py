@@ -112,3 +112,39 @@ def test_a_dataset_without_a_ledger_refuses_to_show_one(studio_config):
     with pytest.raises(EditError, match="no ledger"):
         studio.apply_true_captions(studio.open(Session(), studio_config.run_id, "1_0"), "tester")
     assert studio.show_ledger(Session(), False).show_ledger is False
+
+
+def test_a_run_made_under_other_captions_is_replayed_and_blamed_with_them(tmp_path, tiny_lm):
+    from core.counterfactual import true_captions
+    from core.eval import run_rollouts, score_rollouts
+    from core.procgen.world import WorldConfig, build_world
+    from storage.blames import run_source
+    from storage.evaluated import find_run
+    from storage.provenance import ModelInfo
+    from storage.replay import prompt_hash
+    from storage.runs import episode_steps, record_run
+
+    dataset = Dataset(build_world(tmp_path / "world", WorldConfig(seed=3, scans=2, train_paths=1, val_seen_paths=1,
+                                                                  val_unseen_paths=3, caption_error_rate=0.5)))
+    captions = true_captions(dataset)
+    instructions = dataset.instructions("val_unseen")
+    rollouts = run_rollouts(dataset, instructions, tiny_lm, captions)
+    db = open_database(f"sqlite:///{tmp_path / 'studio.db'}")
+    model = ModelInfo("tiny-lm", revision="test")
+    run_id = record_run(db, dataset, model, "val_unseen", tiny_lm.decode, rollouts,
+                        score_rollouts(dataset, "val_unseen", rollouts)[0], captions=captions, config={"limit": None})
+    overlay = run_source(db, run_id).captions(dataset)
+    assert overlay is not None and overlay.overrides and set(overlay.overrides.items()) <= set(captions.overrides.items())
+    studio = Studio(StudioConfig(dataset, db, lambda: tiny_lm, export_dir=tmp_path / "exports"))
+    checked = 0
+    for rollout in rollouts:
+        session = studio.open(Session(), run_id, rollout.instr_id)
+        for stored in episode_steps(db, run_id, rollout.instr_id):
+            context, _ = studio._context(studio.goto(session, stored["step"]))  # noqa: SLF001
+            assert prompt_hash(context.prompt) == stored["prompt_hash"]  # the studio shows what the model read
+            checked += 1
+    assert checked == sum(len(r.steps) for r in rollouts)
+    failed = next(row.instr_id for row in studio.episode_rows(run_id) if not row.success)
+    assert studio.blame(studio.open(Session(), run_id, failed))["reproduced"]
+    assert find_run(db, dataset, model, "val_unseen", tiny_lm.decode, None) is None  # never reused as the plain run
+    db.close()
