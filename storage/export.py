@@ -16,6 +16,7 @@ from __future__ import annotations
 import hashlib
 import json
 import platform
+import shutil
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Callable
@@ -65,6 +66,11 @@ def _prepare(out: Path, overwrite: bool) -> Path:
     clashes = [name for name in (*FILES, "captions", IMAGES_DIR) if (out / name).exists()]
     if clashes and not overwrite:
         raise ExportError(f"{out}: already holds {', '.join(clashes)} (choose an empty directory or overwrite)")
+    for name in clashes:  # overwrite: the earlier export's own files go, so none of them outlives its manifest
+        if (out / name).is_dir():
+            shutil.rmtree(out / name)
+        else:
+            (out / name).unlink()
     return out
 
 

@@ -156,6 +156,12 @@ def test_export_refuses_to_mix_with_an_existing_export(curated, tmp_path):
     with pytest.raises(ExportError, match="already holds"):
         export_set(db, "fixes", tmp_path / "x")
     assert export_set(db, "fixes", tmp_path / "x", overwrite=True)["counts"]["records"] == 2
+    (tmp_path / "x" / "notes.txt").write_text("mine")
+    export_set(db, "fixes", tmp_path / "x", overwrite=True, replay=3, captioner=True)
+    assert (tmp_path / "x" / "replay.jsonl").exists() and (tmp_path / "x" / "captioner.jsonl").exists()
+    manifest = export_set(db, "fixes", tmp_path / "x", overwrite=True)  # a plainer export leaves no stale file behind
+    assert not (tmp_path / "x" / "replay.jsonl").exists() and not (tmp_path / "x" / "captioner.jsonl").exists()
+    assert verify_manifest(tmp_path / "x") == manifest and (tmp_path / "x" / "notes.txt").read_text() == "mine"
 
 
 def _comparable(record):
