@@ -1,4 +1,5 @@
-"""``langnav train``: train the LangNav LM (from scratch, or LoRA on a base) on demonstrations."""
+"""``langnav train``: train the LangNav LM on demonstrations: from scratch, LoRA on a base, or a
+full finetune of a base."""
 
 from __future__ import annotations
 
@@ -35,7 +36,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="add N copies of every training run with room and object names consistently permuted (default 0)")
     parser.add_argument("--max-minutes", type=float, default=None, help="stop training after this many minutes")
     parser.add_argument("--no-pack", action="store_true", help="one sequence per step instead of packed runs (slower, same loss)")
-    parser.add_argument("--base", type=Path, default=None, help="LoRA: the base model directory")
+    parser.add_argument("--base", type=Path, default=None,
+                        help="start from this model directory: with --lora, train an adapter on it; alone, finetune all of its "
+                             "weights (its tokenizer kept)")
     parser.add_argument("--lora", type=int, default=None, metavar="RANK", help="LoRA: adapter rank (with --base)")
     parser.add_argument("--lora-alpha", type=float, default=16.0, help="LoRA: alpha (default 16)")
     parser.add_argument("--threads", type=int, default=1, help="CPU threads for torch (default 1: fastest for small models on a shared CPU)")

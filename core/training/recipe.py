@@ -53,6 +53,26 @@ def _scratch(records: Sequence[DemoRecord], config: TrainConfig) -> tuple[Any, A
     return build_model(config.preset, tokenizer, config.seed), tokenizer
 
 
+def _finetune(config: TrainConfig) -> tuple[Any, Any]:
+    """The base model with every weight trainable, and its own tokenizer."""
+    import torch
+
+    from core.policy.checkpoint import load_model
+
+    torch.manual_seed(config.seed)
+    model, tokenizer = load_model(config.base)
+    for parameter in model.parameters():
+        parameter.requires_grad_(True)
+    return model, tokenizer
+
+
+def _model_for(records: Sequence[DemoRecord], config: TrainConfig) -> tuple[Any, Any]:
+    """LoRA on the base, a full finetune of the base, or a fresh model and tokenizer."""
+    if config.lora_rank:
+        return _lora(config)
+    return _finetune(config) if config.base else _scratch(records, config)
+
+
 def _lora(config: TrainConfig) -> tuple[Any, Any]:
     import torch
     from peft import LoraConfig, get_peft_model
@@ -81,7 +101,7 @@ def train_from_records(records: Sequence[DemoRecord], out_dir: str | Path, confi
     train_records, val_records = split_validation(records, config.val_fraction, config.seed)
     if not train_records:
         raise LangNavError(f"all {len(records)} records went to validation: lower --val-fraction")
-    model, tokenizer = _lora(config) if config.lora_rank else _scratch(train_records, config)
+    model, tokenizer = _model_for(train_records, config)
     train_records = augment_runs(train_records, config.augment, config.seed)  # validation stays as is
     context = getattr(model.config, "max_position_embeddings", CONTEXT)
     train, train_counts = build_sequences(train_records, tokenizer, config.pack, context)
@@ -90,12 +110,12 @@ def train_from_records(records: Sequence[DemoRecord], out_dir: str | Path, confi
         raise LangNavError(f"every training example is longer than the model's context ({context} tokens)")
     figures = fit(model, train, val, tokenizer.pad_token_id, config, progress)
     manifest = {
-        "format": MANIFEST_FORMAT, "kind": "lora" if config.lora_rank else "scratch",
+        "format": MANIFEST_FORMAT, "kind": "lora" if config.lora_rank else "finetune" if config.base else "scratch",
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"), "command": command,
         "seed": config.seed, "config": config_dict(config),
         "model": {"architecture": type(model).__name__, "parameters": sum(p.numel() for p in model.parameters()),
                   "trainable": sum(p.numel() for p in model.parameters() if p.requires_grad),
-                  "preset": None if config.lora_rank else PRESETS[config.preset], "context": context,
+                  "preset": None if config.base else PRESETS[config.preset], "context": context,
                   "vocab_size": len(tokenizer)},
         "data": {**(data or {}), "records": len(records), "fingerprint": records_fingerprint(records),
                  "train_records": len(train_records), "val_records": len(val_records),
@@ -111,13 +131,15 @@ def train_from_records(records: Sequence[DemoRecord], out_dir: str | Path, confi
 
 
 def save_checkpoint(model: Any, tokenizer: Any, out: Path, manifest: dict[str, Any], config: TrainConfig) -> None:
-    """HF format with safetensors: the full model and tokenizer, or only the LoRA adapter."""
+    """HF format with safetensors: the full model and tokenizer, or only the LoRA adapter; a model
+    made from a base (LoRA or finetune) records the base and its fingerprint."""
     out.mkdir(parents=True, exist_ok=True)
-    if config.lora_rank:
+    if config.base:
         from core.policy.checkpoint import base_fingerprint
 
         manifest["base"] = str(Path(config.base).expanduser().resolve())
         manifest["base_fingerprint"] = base_fingerprint(Path(config.base).expanduser())
+    if config.lora_rank:
         model.save_pretrained(str(out), safe_serialization=True)
     else:
         model.save_pretrained(str(out), safe_serialization=True)

@@ -24,7 +24,9 @@ Progress = Callable[[int, int, float], None]  # (batches done, total batches, ru
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Hyperparameters, validated at construction. ``lora_rank`` set ⇒ LoRA on ``base``."""
+    """Hyperparameters, validated at construction. ``base`` and ``lora_rank`` set ⇒ LoRA on
+    ``base``; ``base`` alone ⇒ every weight of ``base`` finetuned (its tokenizer kept); neither ⇒
+    from scratch."""
 
     preset: str = "small"
     vocab_size: int = 4096
@@ -53,7 +55,7 @@ class TrainConfig:
             raise ConfigError("batch_tokens", self.batch_tokens, "at least 64 tokens per batch")
         if not 0 <= self.val_fraction < 0.5:
             raise ConfigError("val_fraction", self.val_fraction, "a fraction in [0, 0.5)")
-        if (self.lora_rank is None) != (self.base is None):
+        if self.lora_rank is not None and self.base is None:
             raise ConfigError("lora", self.lora_rank, "LoRA needs both --base MODEL_DIR and --lora RANK")
         if self.lora_rank is not None and self.lora_rank < 1:
             raise ConfigError("lora", self.lora_rank, "a rank of at least 1")

@@ -85,6 +85,26 @@ def test_lora_on_a_base_writes_an_adapter_that_loads(tmp_path):
     assert load_lm_policy(base, tmp_path / "adapter").name == "lm"
 
 
+def test_a_full_finetune_of_a_base_changes_every_layer_and_keeps_its_tokenizer(tmp_path):
+    import torch
+    from safetensors.torch import load_file
+
+    base = tmp_path / "base"
+    lm_fixtures.trained().save_pretrained(base)
+    lm_fixtures.tokenizer().save_pretrained(base)
+    manifest = train_from_records(list(lm_fixtures.records()), tmp_path / "tuned",
+                                  TrainConfig(base=str(base), epochs=2, lr=1e-2, val_fraction=0.0))
+    assert manifest["kind"] == "finetune" and manifest["base_fingerprint"] and manifest["model"]["preset"] is None
+    assert manifest["model"]["trainable"] == manifest["model"]["parameters"]
+    assert (tmp_path / "tuned" / "tokenizer.json").read_bytes() == (base / "tokenizer.json").read_bytes()
+    before, after = load_file(base / "model.safetensors"), load_file(tmp_path / "tuned" / "model.safetensors")
+    assert before.keys() == after.keys()
+    changed = {name.split(".layers.")[1].split(".")[0] for name in before if ".layers." in name
+               and not torch.equal(before[name], after[name])}
+    assert changed == {name.split(".layers.")[1].split(".")[0] for name in before if ".layers." in name}  # every layer moved
+    assert load_lm_policy(tmp_path / "tuned").name == "lm"
+
+
 def test_cli_train_then_eval_with_the_lm(tmp_path, synthetic_world, capsys):
     out = tmp_path / "model"
     data = str(synthetic_world.root)
