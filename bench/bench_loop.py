@@ -55,14 +55,15 @@ def run_cli(argv: list[str]) -> dict:
     return json.loads(out.getvalue())
 
 
-def perfect_captioner(dataset: Dataset, policy, split: str, limit: int | None) -> dict:
-    """SR/SPL of ``policy`` on the split's first ``limit`` instructions, first with the world's
-    captions and then with every ledger corruption of their houses restored to its true text."""
+def perfect_captioner(dataset: Dataset, policy, split: str, limit: int | None, run_a_means: dict) -> dict:
+    """SR/SPL of ``policy`` on the split's first ``limit`` instructions with every ledger
+    corruption of their houses restored to its true text, beside run A's (the same instructions
+    with the world's captions, already evaluated)."""
     instructions = dataset.instructions(split)[:limit]
     restored = true_captions(dataset, {e.scan for e, _ in instructions})
-    before, _ = score_rollouts(dataset, split, run_rollouts(dataset, instructions, policy))
     after, _ = score_rollouts(dataset, split, run_rollouts(dataset, instructions, policy, restored))
-    return {"restored": len(restored.overrides), "sr_a": before["sr"], "spl_a": before["spl"], "sr": after["sr"], "spl": after["spl"]}
+    return {"restored": len(restored.overrides), "sr_a": run_a_means["sr"], "spl_a": run_a_means["spl"],
+            "sr": after["sr"], "spl": after["spl"]}
 
 
 def main() -> None:
@@ -120,7 +121,7 @@ def main() -> None:
         print(f"{label}: SR {100 * c['means_a']['sr']:.1f} -> {100 * c['means_b']['sr']:.1f} ({100 * c['delta']['sr']:+.1f}); "
               f"SPL {100 * c['means_a']['spl']:.1f} -> {100 * c['means_b']['spl']:.1f}; {c['improved']} improved, "
               f"{c['worsened']} worsened of {c['shared']}")
-    ceiling = perfect_captioner(dataset, policy, args.split, args.limit)
+    ceiling = perfect_captioner(dataset, policy, args.split, args.limit, loop["same_split"]["means_a"])
     print(f"{args.split} (every corrupted caption of its houses restored, base model: a perfect captioner): "
           f"SR {100 * ceiling['sr_a']:.1f} -> {100 * ceiling['sr']:.1f}; SPL {100 * ceiling['spl_a']:.1f} -> "
           f"{100 * ceiling['spl']:.1f}; {ceiling['restored']} captions restored")

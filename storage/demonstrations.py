@@ -11,6 +11,7 @@ into a finetune on the corrected records, they keep the model close to what it a
 
 from __future__ import annotations
 
+import itertools
 import random
 from typing import Any, Iterable, Iterator, Mapping
 
@@ -89,10 +90,6 @@ def replay_demonstrations(dataset: Dataset, overrides: Mapping[ViewKey, str], co
             if episode.instr_id(index) not in skip]
     random.Random(f"replay:{seed}").shuffle(pool)
     captions = CaptionOverlay(dataset.captions, overrides)
-    written = 0
-    for split, episode, index in pool:
-        for record in demonstrations(dataset, split, options=options, instructions=[(episode, index)], captions=captions):
-            if written == count:
-                return
-            written += 1
-            yield record.as_dict()
+    records = (record.as_dict() for split, episode, index in pool
+               for record in demonstrations(dataset, split, options=options, instructions=[(episode, index)], captions=captions))
+    yield from itertools.islice(records, count)

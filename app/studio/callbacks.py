@@ -19,11 +19,13 @@ from app.studio.session import EditError, PendingEdit, Session, check_caption
 from app.studio.views import flip_badge, metrics_table
 from core.counterfactual.attribution import token_attributions
 from core.counterfactual.blame import blame_episode
-from core.counterfactual.ledger_truth import truth_for
 from core.counterfactual.context import StepContext, step_context
 from core.counterfactual.decisions import Decider, choice_label, probabilities
+from core.counterfactual.edits import restore_edits
+from core.counterfactual.ledger_truth import truth_for
 from core.counterfactual.occlusion import occlusion
 from core.counterfactual.redecision import redecide, rerollout_from
+from core.counterfactual.truth import CaptionTruth
 from core.errors import UnknownIdError
 from core.eval.browse import EpisodeRow, RowFilter, filter_rows, slice_metrics, sort_rows
 from core.world.captions import CaptionSource
@@ -149,8 +151,8 @@ class Studio:
     def show_ledger(self, session: Session, shown: bool) -> Session:
         """Show (or hide) the world's ledger on the cards: which captions are truly corrupted and
         their true text. `EditError` on a dataset without a ledger (real R2R)."""
-        if shown and self.ledger is None:
-            raise EditError(f"{self.dataset.root} has no ledger/ of true captions (only generated worlds do)")
+        if shown:
+            self._require_ledger()
         session.show_ledger = bool(shown)
         return session
 
@@ -217,15 +219,19 @@ class Studio:
         probe there (each logged as an edit), ready for 're-run decision'. `EditError` without a
         ledger, or when the step shows no corrupted caption."""
         session.require_episode()
-        if self.ledger is None:
-            raise EditError(f"{self.dataset.root} has no ledger/ of true captions (only generated worlds do)")
         context, stored = self._context(session)
-        fixes = [(key, c.true_text) for key in context.view_keys() if (c := self.ledger.corruption(key)) is not None]
+        fixes = restore_edits(context, self._require_ledger())
         if not fixes:
             raise EditError(f"the ledger has every caption of step {session.step} as correct: nothing to restore")
-        for key, text in fixes:
+        for key, text in (pair for edit in fixes for pair in edit.overrides):
             self._edit_view(session, context, stored, key, check_caption(text), "probe", author)
         return session
+
+    def _require_ledger(self) -> CaptionTruth:
+        """The world's ledger; `EditError` on a dataset without one (real R2R)."""
+        if self.ledger is None:
+            raise EditError(f"{self.dataset.root} has no ledger/ of true captions (only generated worlds do)")
+        return self.ledger
 
     def undo(self, session: Session, author: str) -> Session:
         """Take back the newest pending edit (an undo event is logged)."""

@@ -53,24 +53,14 @@ def _scratch(records: Sequence[DemoRecord], config: TrainConfig) -> tuple[Any, A
     return build_model(config.preset, tokenizer, config.seed), tokenizer
 
 
-def _finetune(config: TrainConfig) -> tuple[Any, Any]:
-    """The base model with every weight trainable, and its own tokenizer."""
-    import torch
-
+def _model_for(records: Sequence[DemoRecord], config: TrainConfig) -> tuple[Any, Any]:
+    """LoRA on the base, the base itself (a full finetune: all its weights train, its tokenizer
+    kept), or a fresh model and tokenizer."""
     from core.policy.checkpoint import load_model
 
-    torch.manual_seed(config.seed)
-    model, tokenizer = load_model(config.base)
-    for parameter in model.parameters():
-        parameter.requires_grad_(True)
-    return model, tokenizer
-
-
-def _model_for(records: Sequence[DemoRecord], config: TrainConfig) -> tuple[Any, Any]:
-    """LoRA on the base, a full finetune of the base, or a fresh model and tokenizer."""
     if config.lora_rank:
         return _lora(config)
-    return _finetune(config) if config.base else _scratch(records, config)
+    return load_model(config.base) if config.base else _scratch(records, config)
 
 
 def _lora(config: TrainConfig) -> tuple[Any, Any]:
@@ -139,10 +129,8 @@ def save_checkpoint(model: Any, tokenizer: Any, out: Path, manifest: dict[str, A
 
         manifest["base"] = str(Path(config.base).expanduser().resolve())
         manifest["base_fingerprint"] = base_fingerprint(Path(config.base).expanduser())
-    if config.lora_rank:
-        model.save_pretrained(str(out), safe_serialization=True)
-    else:
-        model.save_pretrained(str(out), safe_serialization=True)
+    model.save_pretrained(str(out), safe_serialization=True)
+    if not config.lora_rank:  # an adapter reads its base's tokenizer
         tokenizer.save_pretrained(str(out))
     write_manifest(out, manifest)
 
