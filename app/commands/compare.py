@@ -7,6 +7,7 @@ import argparse
 from app.output import emit
 from core.counterfactual.comparison import COMPARED
 from core.errors import ConfigError
+from core.eval.significance import CONFIDENCE
 from storage import open_database
 from storage.browse import compare_stored_runs
 
@@ -32,8 +33,9 @@ def run(args: argparse.Namespace) -> int:
     run_a, run_b = args.run
     data = comparison.as_dict(args.limit) | {"run_a": run_a, "run_b": run_b, "split": split}
     lines = [f"run {run_a} (A) vs run {run_b} (B) on {split}: {data['shared']} shared episode(s)",
-             "  " + "  ".join(f"{m.upper()} {comparison.means_a[m]:.3f} -> {comparison.means_b[m]:.3f} ({data['delta'][m]:+.3f})"
-                              for m in COMPARED),
+             f"  metric  A -> B, B - A, paired {100 * CONFIDENCE:.0f} % CI and two-sided p (is the difference more than noise?)",
+             *(f"  {m.upper():<5} {comparison.means_a[m]:.3f} -> {comparison.means_b[m]:.3f}, {comparison.differences[m].describe()}"
+               for m in COMPARED),
              f"  {data['improved']} improved, {data['worsened']} worsened by {args.metric.upper()}"]
     for row in comparison.rows[: args.limit]:
         if row.delta(args.metric) == 0:

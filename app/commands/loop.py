@@ -28,6 +28,7 @@ from typing import Any
 from app.output import emit, progress, training_reporter
 from core.errors import ConfigError, LangNavError
 from core.eval import run_rollouts, score_rollouts
+from core.eval.significance import PairedDifference
 from core.training.demonstrations import read_demos
 from core.training.trainer import TrainConfig
 from core.world import Dataset
@@ -150,8 +151,9 @@ def run(args: argparse.Namespace) -> int:
 
 def _text(result: dict[str, Any], split: str, disjoint: str | None) -> str:
     def line(label: str, c: dict[str, Any]) -> str:
+        sr = PairedDifference.from_dict(c["significance"]["sr"])
         return (f"  {label}: SR {100 * c['means_a']['sr']:.1f} -> {100 * c['means_b']['sr']:.1f} "
-                f"({100 * c['delta']['sr']:+.1f}), SPL {100 * c['means_a']['spl']:.1f} -> {100 * c['means_b']['spl']:.1f}; "
+                f"({sr.describe(100, 1)}), SPL {100 * c['means_a']['spl']:.1f} -> {100 * c['means_b']['spl']:.1f}; "
                 f"{c['improved']} improved, {c['worsened']} worsened of {c['shared']}")
     replay = _replay_text(result)
     lines = [f"loop on set {result['set']!r}: {result['train_examples']} training example(s){replay}, adapter {result['adapter']}",

@@ -38,12 +38,14 @@ class CompareView:
     def summary_html(self) -> str:
         data = self.comparison.as_dict(0)
         metric = self.comparison.metric
-        means = " · ".join(f"{m.upper()} {self.comparison.means_a[m]:.3f} → {self.comparison.means_b[m]:.3f} "
-                           f"({data['delta'][m]:+.3f})" for m in COMPARED)
+        means = "".join(f"<li>{m.upper()} {self.comparison.means_a[m]:.3f} → {self.comparison.means_b[m]:.3f}: "
+                        f"{esc(self.comparison.differences[m].describe())}</li>" for m in COMPARED)
         unshared = (f"; {data['only_a']} episode(s) only in A, {data['only_b']} only in B"
                     if data["only_a"] or data["only_b"] else "")
         return (f"<p>run {self.run_a} (A) vs run {self.run_b} (B) on <code>{esc(self.split)}</code>: "
-                f"{data['shared']} shared episode(s){unshared}</p><p>{means}</p>"
+                f"{data['shared']} shared episode(s){unshared}</p>"
+                f"<p>B − A per metric, with its paired 95 % confidence interval and two-sided p-value:</p>"
+                f"<ul class='compare-means'>{means}</ul>"
                 f"<p><b>{data['improved']}</b> improved, <b>{data['worsened']}</b> worsened by {esc(metric.upper())}</p>")
 
     def table(self) -> list[list[Any]]:

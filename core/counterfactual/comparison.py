@@ -1,7 +1,8 @@
 """Two runs side by side: per-episode metric differences sorted by size (Zeno's "compare").
 
 Input per run: ``{instr_id: {metric: value}}`` (SR as 0/1). Only episodes in both runs are
-compared; the others are counted.
+compared; the others are counted. Every metric's mean difference comes with a paired confidence
+interval and p-value (`core.eval.significance`): is the change more than the episodes' noise?
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 from core.errors import ConfigError, LangNavError
+from core.eval.significance import PairedDifference, paired_difference
 
 COMPARED = ("sr", "spl", "ne", "ndtw")
 
@@ -30,7 +32,8 @@ class EpisodeDifference:
 
 @dataclass(frozen=True)
 class RunComparison:
-    """Means of both runs on their shared episodes and the per-episode differences."""
+    """Means of both runs on their shared episodes, the per-episode differences, and per metric
+    the paired significance of B − A."""
 
     metric: str
     means_a: dict[str, float]
@@ -38,6 +41,7 @@ class RunComparison:
     rows: tuple[EpisodeDifference, ...]  # sorted: largest |Δ metric| first, then instr_id
     only_a: int
     only_b: int
+    differences: dict[str, PairedDifference]
 
     @property
     def changed(self) -> list[EpisodeDifference]:
@@ -47,6 +51,7 @@ class RunComparison:
         return {"metric": self.metric, "shared": len(self.rows), "only_a": self.only_a, "only_b": self.only_b,
                 "means_a": self.means_a, "means_b": self.means_b,
                 "delta": {m: self.means_b[m] - self.means_a[m] for m in self.means_a},
+                "significance": {m: d.as_dict() for m, d in self.differences.items()},
                 "improved": sum(r.delta(self.metric) > 0 for r in self.rows) if self.metric != "ne" else
                 sum(r.delta(self.metric) < 0 for r in self.rows),
                 "worsened": sum(r.delta(self.metric) < 0 for r in self.rows) if self.metric != "ne" else
@@ -64,4 +69,6 @@ def compare_runs(a: Mapping[str, Mapping[str, float]], b: Mapping[str, Mapping[s
     rows = [EpisodeDifference(i, {m: float(a[i][m]) for m in COMPARED}, {m: float(b[i][m]) for m in COMPARED}) for i in shared]
     rows.sort(key=lambda r: (-abs(r.delta(metric)), r.instr_id))
     means = lambda side: {m: sum(getattr(r, side)[m] for r in rows) / len(rows) for m in COMPARED}  # noqa: E731
-    return RunComparison(metric, means("a"), means("b"), tuple(rows), len(set(a) - set(b)), len(set(b) - set(a)))
+    differences = {m: paired_difference(m, [r.a[m] for r in rows], [r.b[m] for r in rows]) for m in COMPARED}
+    return RunComparison(metric, means("a"), means("b"), tuple(rows), len(set(a) - set(b)), len(set(b) - set(a)),
+                         differences)

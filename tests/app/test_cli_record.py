@@ -39,3 +39,4 @@ def test_compare_two_recorded_runs(synthetic_world, capsys, tmp_path):
     comparison = json.loads(capsys.readouterr().out)
     assert comparison["means_b"]["sr"] == 1.0 and comparison["delta"]["sr"] == 1.0 - comparison["means_a"]["sr"]
     assert comparison["improved"] == sum(1 for row in comparison["rows"] if row["delta"]["sr"] > 0)
+    assert comparison["significance"]["sr"]["discordant"] == [0, comparison["improved"]]  # shortest never fails

@@ -10,6 +10,7 @@ import pytest
 
 from app.cli import main
 from core.eval import run_rollouts, score_rollouts
+from core.eval.significance import format_p
 from core.policy import ShortestPathPolicy
 from core.procgen.world import WorldConfig, build_world
 from core.world import Dataset
@@ -83,6 +84,13 @@ def test_sweep_and_compare(setup, capsys):
     comparison = json.loads(capsys.readouterr().out)
     assert comparison["shared"] == 18 and comparison["means_b"]["sr"] == 1.0
     assert comparison["rows"][0]["delta"]["sr"] >= comparison["rows"][-1]["delta"]["sr"]
+    sr = comparison["significance"]["sr"]
+    assert sr["discordant"] == [0, comparison["improved"]] and sr["ci"][0] <= sr["delta"] <= sr["ci"][1]
+    assert main(["compare", "--run", str(setup["lm_run"]), "--run", str(setup["oracle_run"]), "--db", setup["url"]]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    sr_line = next(line for line in lines if line.strip().startswith("SR "))
+    assert f"-> 1.000, {sr['delta']:+.3f}, 95 % CI [{sr['ci'][0]:+.3f}, {sr['ci'][1]:+.3f}], McNemar {format_p(sr['p_value'])}" in sr_line
+    assert any(line.strip().startswith("SPL ") and "sign-flip p" in line for line in lines)
 
 
 @pytest.mark.parametrize(("extra", "message"), [

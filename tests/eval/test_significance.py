@@ -1,0 +1,108 @@
+"""Paired significance of B − A: exact values computed by hand (binomial sums, sign-flip
+enumerations), not read back from scipy."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from core.counterfactual.comparison import compare_runs
+from core.eval.significance import PairedDifference, format_p, paired_difference
+
+
+def mcnemar_by_hand(better: int, worse: int) -> float:
+    """Two-sided exact McNemar: twice the smaller binomial tail at 1/2, at most 1."""
+    n, k = better + worse, min(better, worse)
+    return min(1.0, 2 * sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n)
+
+
+@pytest.mark.parametrize("better, worse", [(4, 1), (1, 4), (10, 2), (7, 7), (12, 0)])
+def test_success_rate_uses_mcnemars_exact_test_on_the_changed_episodes(better, worse):
+    a = [0] * better + [1] * worse + [1] * 30 + [0] * 50  # 80 episodes that did not change
+    b = [1] * better + [0] * worse + [1] * 30 + [0] * 50
+    result = paired_difference("sr", a, b)
+    assert result.test == "McNemar exact"
+    assert result.discordant == (worse, better)
+    assert result.delta == pytest.approx((better - worse) / len(a))
+    assert result.p_value == pytest.approx(mcnemar_by_hand(better, worse))
+
+
+def test_continuous_metrics_use_an_exact_sign_flip_test_when_it_is_small():
+    # 4 positive differences: of the 2^4 sign patterns only all-plus and all-minus reach |mean| >= observed
+    result = paired_difference("spl", [0.1, 0.2, 0.0, 0.5], [0.4, 0.6, 0.3, 0.9])
+    assert result.test == "sign-flip permutation"
+    assert result.p_value == pytest.approx(2 / 16)
+    assert result.discordant is None
+
+
+def test_identical_runs_differ_by_nothing():
+    values = [0.0, 0.3, 0.7, 1.0]
+    for metric in ("sr", "spl"):
+        result = paired_difference(metric, values, values)
+        assert (result.delta, result.ci, result.p_value) == (0.0, (0.0, 0.0), 1.0)
+
+
+def test_a_consistent_shift_is_significant_and_its_interval_excludes_zero():
+    rng = random.Random(3)
+    a = [rng.uniform(0, 1) for _ in range(200)]
+    b = [x + 0.05 + rng.gauss(0, 0.05) for x in a]
+    result = paired_difference("ndtw", a, b)
+    low, high = result.ci
+    assert 0 < low < result.delta < high
+    assert result.p_value < 0.001
+    assert format_p(result.p_value) == "p < 0.001" and result.describe().endswith("sign-flip p < 0.001")
+
+
+def test_the_interval_matches_the_normal_approximation_on_a_large_sample():
+    rng = random.Random(5)
+    diff = [rng.gauss(0.2, 1.0) for _ in range(2000)]
+    result = paired_difference("ne", [0.0] * len(diff), diff)
+    mean = sum(diff) / len(diff)
+    sd = math.sqrt(sum((d - mean) ** 2 for d in diff) / (len(diff) - 1))
+    half = 1.96 * sd / math.sqrt(len(diff))
+    assert result.ci[0] == pytest.approx(mean - half, abs=0.15 * half)
+    assert result.ci[1] == pytest.approx(mean + half, abs=0.15 * half)
+
+
+def test_results_are_seeded_and_round_trip_through_json_form():
+    rng = random.Random(0)
+    a, b = [rng.random() for _ in range(60)], [rng.random() for _ in range(60)]
+    first, second = paired_difference("spl", a, b), paired_difference("spl", a, b)
+    assert first == second
+    assert PairedDifference.from_dict(first.as_dict()) == first
+
+
+def test_degenerate_samples():
+    assert paired_difference("sr", [], []).p_value is None
+    one = paired_difference("spl", [0.2], [0.5])
+    assert one.ci is None and one.delta == pytest.approx(0.3)
+    assert "CI" not in one.describe()
+    with pytest.raises(ValueError, match="spl: 2 vs 1"):
+        paired_difference("spl", [0.1, 0.2], [0.3])
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.tuples(st.booleans(), st.booleans()), min_size=2, max_size=40))
+def test_any_pair_of_success_vectors_gives_a_valid_test(pairs):
+    a, b = [int(x) for x, _ in pairs], [int(y) for _, y in pairs]
+    result = paired_difference("sr", a, b)
+    worse, better = result.discordant
+    assert (worse, better) == (sum(x > y for x, y in zip(a, b)), sum(y > x for x, y in zip(a, b)))
+    assert 0 < result.p_value <= 1 and result.ci[0] <= result.ci[1]
+    if worse + better == 0:
+        assert (result.p_value, result.ci) == (1.0, (0.0, 0.0))
+
+
+def test_run_comparison_carries_every_metrics_test():
+    metrics = lambda sr, spl: {"sr": sr, "spl": spl, "ne": 3.0 - 3 * sr, "ndtw": spl}  # noqa: E731
+    a = {f"{i}_0": metrics(0, 0.0) for i in range(6)}
+    b = {f"{i}_0": metrics(1, 0.8) for i in range(6)} | {"extra_0": metrics(1, 1.0)}
+    comparison = compare_runs(a, b, "sr")
+    assert set(comparison.differences) == {"sr", "spl", "ne", "ndtw"}
+    assert comparison.differences["sr"].p_value == pytest.approx(mcnemar_by_hand(6, 0))  # 2 / 64
+    assert comparison.differences["ne"].delta == pytest.approx(-3.0)
+    assert comparison.as_dict()["significance"]["spl"]["n"] == 6
