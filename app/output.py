@@ -8,6 +8,8 @@ from typing import Any, Callable, Mapping
 
 from tqdm import tqdm
 
+from core.eval.significance import BINARY_METRICS, rate_interval
+
 
 def emit(payload: Mapping[str, Any], as_json: bool, text: str) -> None:
     """Print ``payload`` as one JSON line (scripts) or ``text`` (people)."""
@@ -15,12 +17,17 @@ def emit(payload: Mapping[str, Any], as_json: bool, text: str) -> None:
 
 
 def metrics_table(metrics: Mapping[str, float]) -> str:
-    """Metrics as aligned lines: ``count``, then NE/TL in metres and rates as percentages."""
-    lines = [f"{'instructions':>12}  {int(metrics.get('count', 0))}"]
+    """Metrics as aligned lines: ``count``, then NE/TL in metres and rates as percentages; SR and
+    OSR with their 95 % Wilson interval over the instructions."""
+    count = int(metrics.get("count", 0))
+    lines = [f"{'instructions':>12}  {count}"]
     for name in ("sr", "spl", "osr", "ne", "tl", "ndtw", "sdtw"):
         if name in metrics:
             value = metrics[name]
             shown = f"{value:.2f} m" if name in ("ne", "tl") else f"{100 * value:.1f}"
+            interval = rate_interval(value, count) if name in BINARY_METRICS else None
+            if interval is not None:
+                shown += f"  (95 % CI {100 * interval[0]:.1f}-{100 * interval[1]:.1f})"
             lines.append(f"{name.upper():>12}  {shown}")
     return "\n".join(lines)
 

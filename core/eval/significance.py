@@ -12,7 +12,9 @@ the agent, not the episodes. For each metric the difference of means, B − A, g
   - the others (SPL, NE, nDTW, ...): a **paired sign-flip permutation test** of the mean
     difference (`scipy.stats.permutation_test`, 9,999 resamples; exact when 2ⁿ is fewer).
 
-Everything is seeded, so the same two runs always print the same interval and p-value.
+Everything is seeded, so the same two runs always print the same interval and p-value. scipy is
+imported on first use (``scipy.stats`` takes about a second to import; every CLI command imports
+this module).
 Episodes are treated as independent; R2R's three instructions per path are not clustered, which
 makes the interval a little narrow for path-level effects (stated here, not corrected).
 """
@@ -23,7 +25,6 @@ from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
-from scipy import stats
 
 BINARY_METRICS = frozenset({"sr", "osr"})
 CONFIDENCE = 0.95
@@ -69,6 +70,17 @@ class PairedDifference:
         return ", ".join(parts)
 
 
+def rate_interval(rate: float, n: int) -> tuple[float, float] | None:
+    """The 95 % Wilson interval of a success rate (SR, OSR) measured on ``n`` episodes: how far
+    the rate of the same agent could lie on another draw of episodes. None for no episodes."""
+    from scipy import stats
+
+    if n <= 0:
+        return None
+    interval = stats.binomtest(round(rate * n), n).proportion_ci(confidence_level=CONFIDENCE, method="wilson")
+    return float(interval.low), float(interval.high)
+
+
 def format_p(p: float) -> str:
     """``"p = 0.38"`` (two significant digits), ``"p < 0.001"`` below that."""
     return "p < 0.001" if p < 0.001 else f"p = {p:.2g}"
@@ -78,6 +90,8 @@ def paired_difference(metric: str, a: Sequence[float], b: Sequence[float], seed:
     """B − A for one metric measured on the same episodes (``a[i]`` and ``b[i]`` are episode i)."""
     if len(a) != len(b):
         raise ValueError(f"paired samples differ in length for {metric}: {len(a)} vs {len(b)}")
+    from scipy import stats
+
     diff = np.asarray(b, dtype=float) - np.asarray(a, dtype=float)
     binary = metric in BINARY_METRICS
     test = "McNemar exact" if binary else "sign-flip permutation"
@@ -97,6 +111,8 @@ def _mean(x: np.ndarray, axis: int = -1) -> np.ndarray:
 
 
 def _interval(diff: np.ndarray, seed: int) -> tuple[float, float]:
+    from scipy import stats
+
     if np.all(diff == diff[0]):  # no spread: every resample is the same mean
         return float(diff[0]), float(diff[0])
     result = stats.bootstrap((diff,), _mean, vectorized=True, method="percentile", confidence_level=CONFIDENCE,
@@ -105,6 +121,8 @@ def _interval(diff: np.ndarray, seed: int) -> tuple[float, float]:
 
 
 def _sign_flip_p(diff: np.ndarray, seed: int) -> float:
+    from scipy import stats
+
     if not np.any(diff) or diff.size < 2:  # one episode: both of its two sign patterns are as extreme
         return 1.0
     result = stats.permutation_test((diff,), _mean, permutation_type="samples", vectorized=True,

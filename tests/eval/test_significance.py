@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from core.counterfactual.comparison import compare_runs
-from core.eval.significance import PairedDifference, format_p, paired_difference
+from core.eval.significance import PairedDifference, format_p, paired_difference, rate_interval
 
 
 def mcnemar_by_hand(better: int, worse: int) -> float:
@@ -106,3 +106,15 @@ def test_run_comparison_carries_every_metrics_test():
     assert comparison.differences["sr"].p_value == pytest.approx(mcnemar_by_hand(6, 0))  # 2 / 64
     assert comparison.differences["ne"].delta == pytest.approx(-3.0)
     assert comparison.as_dict()["significance"]["spl"]["n"] == 6
+
+
+@pytest.mark.parametrize("successes, n", [(53, 360), (0, 40), (9, 9), (1, 2)])
+def test_rate_interval_is_wilsons(successes, n):
+    z = 1.959963984540054
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    low, high = rate_interval(p, n)
+    assert low == pytest.approx(max(0.0, centre - half), abs=1e-9)
+    assert high == pytest.approx(min(1.0, centre + half), abs=1e-9)
+    assert rate_interval(0.5, 0) is None
