@@ -13,6 +13,7 @@ from typing import Any
 from app.commands.demos import add_demo_arguments, generate
 from app.data import add_data_arguments, open_dataset
 from app.output import emit, progress, training_reporter
+from core.errors import ConfigError
 from core.training.demonstrations import read_demos
 from core.training.presets import PRESETS
 from core.training.trainer import TrainConfig
@@ -23,6 +24,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_data_arguments(parser, split_default="train")
     add_demo_arguments(parser)
     parser.add_argument("--demos", type=Path, default=None, help="train on this JSONL file instead of generating demonstrations")
+    parser.add_argument("--tokenizer-demos", type=Path, action="append", default=[], metavar="JSONL",
+                        help="from scratch: the tokenizer also learns from these demonstrations' text (not trained on), "
+                             "e.g. the domain you will finetune on; repeatable")
     parser.add_argument("--out", type=Path, required=True, help="model (or adapter) directory to write")
     parser.add_argument("--preset", default="small", choices=sorted(PRESETS), help="model size when training from scratch (default small)")
     parser.add_argument("--vocab-size", type=int, default=TrainConfig.vocab_size, help=f"tokenizer size from scratch (default {TrainConfig.vocab_size})")
@@ -77,9 +81,16 @@ def run(args: argparse.Namespace) -> int:
     from core.training.recipe import train_from_records
 
     config = _config(args)
+    if args.tokenizer_demos and config.base:
+        raise ConfigError("--tokenizer-demos", [str(p) for p in args.tokenizer_demos],
+                          "only when training from scratch: --base keeps the base model's tokenizer")
+    tokenizer_records = [record for path in args.tokenizer_demos for record in read_demos(path)]
     records, info = _data_info(args)
+    if args.tokenizer_demos:
+        info["tokenizer_demos"] = [str(p) for p in args.tokenizer_demos]
     with progress(1, "train") as bar:
-        manifest = train_from_records(records, args.out, config, info, training_reporter(bar), command=_command_line())
+        manifest = train_from_records(records, args.out, config, info, training_reporter(bar), command=_command_line(),
+                                      tokenizer_records=tokenizer_records)
     metrics = manifest["metrics"]
     text = (f"wrote {args.out} ({manifest['model']['parameters']:,} parameters, {manifest['training']['steps']} steps, "
             f"{manifest['training']['tokens_per_s']:.0f} tokens/s, {manifest['training']['wall_s']:.0f} s)\n"

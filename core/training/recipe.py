@@ -18,7 +18,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Sequence
 
-from core.errors import LangNavError
+from core.errors import ConfigError, LangNavError
 from core.training.augmentation import augment_runs
 from core.training.demonstrations import DemoRecord
 from core.training.presets import CONTEXT, PRESETS, build_model
@@ -46,21 +46,22 @@ def tokenizer_corpus(records: Sequence[DemoRecord]) -> list[str]:
     return list(dict.fromkeys(r.prompt + r.answer for r in last.values()))
 
 
-def _scratch(records: Sequence[DemoRecord], config: TrainConfig) -> tuple[Any, Any]:
+def _scratch(records: Sequence[DemoRecord], config: TrainConfig, tokenizer_records: Sequence[DemoRecord]) -> tuple[Any, Any]:
     from core.training.tokenizer import train_tokenizer
 
-    tokenizer = train_tokenizer(tokenizer_corpus(records), config.vocab_size, max_token_length=config.max_token_length)
+    corpus = list(dict.fromkeys(tokenizer_corpus(records) + tokenizer_corpus(tokenizer_records)))
+    tokenizer = train_tokenizer(corpus, config.vocab_size, max_token_length=config.max_token_length)
     return build_model(config.preset, tokenizer, config.seed), tokenizer
 
 
-def _model_for(records: Sequence[DemoRecord], config: TrainConfig) -> tuple[Any, Any]:
+def _model_for(records: Sequence[DemoRecord], config: TrainConfig, tokenizer_records: Sequence[DemoRecord]) -> tuple[Any, Any]:
     """LoRA on the base, the base itself (a full finetune: all its weights train, its tokenizer
-    kept), or a fresh model and tokenizer."""
+    kept), or a fresh model and a tokenizer learnt from the training records (+ ``tokenizer_records``)."""
     from core.policy.checkpoint import load_model
 
     if config.lora_rank:
         return _lora(config)
-    return load_model(config.base) if config.base else _scratch(records, config)
+    return load_model(config.base) if config.base else _scratch(records, config, tokenizer_records)
 
 
 def _lora(config: TrainConfig) -> tuple[Any, Any]:
@@ -78,12 +79,18 @@ def _lora(config: TrainConfig) -> tuple[Any, Any]:
 
 def train_from_records(records: Sequence[DemoRecord], out_dir: str | Path, config: TrainConfig,
                        data: dict[str, Any] | None = None, progress: Progress | None = None,
-                       command: str | None = None) -> dict[str, Any]:
-    """Train on ``records`` and save to ``out_dir``; returns the manifest (also written)."""
+                       command: str | None = None, tokenizer_records: Sequence[DemoRecord] = ()) -> dict[str, Any]:
+    """Train on ``records`` and save to ``out_dir``; returns the manifest (also written).
+
+    ``tokenizer_records`` (from scratch only) are demonstrations whose text the new tokenizer also
+    learns from, but the model never trains on: e.g. the target domain's, so that a model
+    trained on one corpus and finetuned on another reads both with one compact vocabulary."""
     import torch
 
     if not records:
         raise LangNavError("no demonstration records to train on")
+    if tokenizer_records and config.base:
+        raise ConfigError("--tokenizer-demos", len(tokenizer_records), "only from scratch: a base model keeps its tokenizer")
     out = Path(out_dir).expanduser()
     started = time.monotonic()
     torch.set_num_threads(config.threads)
@@ -91,7 +98,7 @@ def train_from_records(records: Sequence[DemoRecord], out_dir: str | Path, confi
     train_records, val_records = split_validation(records, config.val_fraction, config.seed)
     if not train_records:
         raise LangNavError(f"all {len(records)} records went to validation: lower --val-fraction")
-    model, tokenizer = _model_for(train_records, config)
+    model, tokenizer = _model_for(train_records, config, tokenizer_records)
     train_records = augment_runs(train_records, config.augment, config.seed)  # validation stays as is
     context = getattr(model.config, "max_position_embeddings", CONTEXT)
     train, train_counts = build_sequences(train_records, tokenizer, config.pack, context)
@@ -109,7 +116,9 @@ def train_from_records(records: Sequence[DemoRecord], out_dir: str | Path, confi
                   "vocab_size": len(tokenizer)},
         "data": {**(data or {}), "records": len(records), "fingerprint": records_fingerprint(records),
                  "train_records": len(train_records), "val_records": len(val_records),
-                 "packing": train_counts, "train": sequence_stats(train), "val": sequence_stats(val)},
+                 "packing": train_counts, "train": sequence_stats(train), "val": sequence_stats(val),
+                 **({"tokenizer_records": len(tokenizer_records), "tokenizer_fingerprint": records_fingerprint(tokenizer_records)}
+                    if tokenizer_records else {})},
         "training": {k: v for k, v in figures.items() if k != "metrics"},
         "metrics": figures["metrics"],
         "machine": {"python": platform.python_version(), "torch": torch.__version__, "threads": torch.get_num_threads()},

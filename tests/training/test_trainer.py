@@ -127,3 +127,30 @@ def test_cli_train_then_eval_with_the_lm(tmp_path, synthetic_world, capsys):
     assert "--scans='elsewhere'" in capsys.readouterr().err
     assert main(["train", "--data", data, "--out", str(out), "--lora", "4"]) == 2
     assert "needs both --base" in capsys.readouterr().err
+
+
+@pytest.mark.real_data
+def test_tokenizer_demos_teach_a_scratch_tokenizer_the_other_domain(tmp_path, synthetic_world, r2r_dir, capsys):
+    """A model trained on the synthetic world whose tokenizer also read 30 real R2R runs cuts real
+    R2R prompts into fewer tokens than one that did not; a base model's tokenizer cannot change."""
+    from transformers import AutoTokenizer
+
+    from core.training.demonstrations import read_demos
+
+    r2r = tmp_path / "r2r.jsonl"
+    assert main(["demos", "--data", str(r2r_dir), "--split", "train", "--limit", "30", "--out", str(r2r)]) == 0
+    train = ["train", "--data", str(synthetic_world.root), "--split", "val_seen", "--preset", "tiny", "--vocab-size", "600",
+             "--epochs", "1", "--json"]
+    assert main([*train, "--out", str(tmp_path / "world")]) == 0
+    capsys.readouterr()
+    assert main([*train, "--out", str(tmp_path / "joint"), "--tokenizer-demos", str(r2r)]) == 0
+    manifest = json.loads(capsys.readouterr().out)
+    assert manifest["data"]["tokenizer_records"] == len(read_demos(r2r)) and len(manifest["data"]["tokenizer_fingerprint"]) == 64
+    assert manifest["data"]["tokenizer_demos"] == [str(r2r)]
+    prompts = [record.prompt for record in read_demos(r2r)]
+    count = lambda name: sum(len(AutoTokenizer.from_pretrained(tmp_path / name)(p)["input_ids"]) for p in prompts)  # noqa: E731
+    assert count("joint") < 0.8 * count("world")
+    assert main(["train", "--data", str(synthetic_world.root), "--out", str(tmp_path / "ft"), "--base", str(tmp_path / "world"),
+                 "--tokenizer-demos", str(r2r)]) == 2
+    assert "only when training from scratch" in capsys.readouterr().err
+    assert not (tmp_path / "ft").exists()
