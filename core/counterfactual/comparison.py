@@ -2,7 +2,8 @@
 
 Input per run: ``{instr_id: {metric: value}}`` (SR as 0/1). Only episodes in both runs are
 compared; the others are counted. Every metric's mean difference comes with a paired confidence
-interval and p-value (`core.eval.significance`): is the change more than the episodes' noise?
+interval and p-value over paths (`core.eval.significance`): is the change more than the
+episodes' noise?
 """
 
 from __future__ import annotations
@@ -59,6 +60,13 @@ class RunComparison:
                 "rows": [r.as_dict() for r in self.rows[:limit]]}
 
 
+def path_of(instr_id: str) -> str:
+    """The path an instruction belongs to (``"6488"`` of ``"6488_0"``): the cluster its
+    significance test resamples; an id of another form is its own cluster."""
+    head, sep, tail = instr_id.rpartition("_")
+    return head if sep and tail.isdigit() else instr_id
+
+
 def compare_runs(a: Mapping[str, Mapping[str, float]], b: Mapping[str, Mapping[str, float]], metric: str = "sr") -> RunComparison:
     """Compare two runs' per-episode metrics on their shared episodes, sorted by |Δ metric|."""
     if metric not in COMPARED:
@@ -69,6 +77,7 @@ def compare_runs(a: Mapping[str, Mapping[str, float]], b: Mapping[str, Mapping[s
     rows = [EpisodeDifference(i, {m: float(a[i][m]) for m in COMPARED}, {m: float(b[i][m]) for m in COMPARED}) for i in shared]
     rows.sort(key=lambda r: (-abs(r.delta(metric)), r.instr_id))
     means = lambda side: {m: sum(getattr(r, side)[m] for r in rows) / len(rows) for m in COMPARED}  # noqa: E731
-    differences = {m: paired_difference(m, [r.a[m] for r in rows], [r.b[m] for r in rows]) for m in COMPARED}
+    paths = [path_of(r.instr_id) for r in rows]
+    differences = {m: paired_difference(m, [r.a[m] for r in rows], [r.b[m] for r in rows], paths) for m in COMPARED}
     return RunComparison(metric, means("a"), means("b"), tuple(rows), len(set(a) - set(b)), len(set(b) - set(a)),
                          differences)

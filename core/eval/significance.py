@@ -2,31 +2,40 @@
 
 Two runs of one split (before and after ``langnav loop``, two checkpoints, two caption sets) are
 paired by instruction: every shared episode is measured under A and under B, so what varies is
-the agent, not the episodes. For each metric the difference of means, B − A, gets
+the agent, not the episodes. For each metric the difference of means, B − A, gets a **95 %
+confidence interval** and a **two-sided p-value** for "A and B are equally good".
 
-* a **95 % paired bootstrap confidence interval** (`scipy.stats.bootstrap`, percentile method,
-  9,999 resamples of the per-episode differences);
-* a **two-sided p-value** for "A and B are equally good":
-  - 0/1 metrics (SR, OSR): **McNemar's exact test** — only the episodes whose outcome changed
-    count, and under the null each change is a fair coin (`scipy.stats.binomtest`);
-  - the others (SPL, NE, nDTW, ...): a **paired sign-flip permutation test** of the mean
-    difference (`scipy.stats.permutation_test`, 9,999 resamples; exact when 2ⁿ is fewer).
+Instructions of one path are not independent (R2R gives each path three; an agent that fails one
+mostly fails all three), so when episodes come in clusters (``clusters[i]``: episode i's path)
+both are computed over paths:
+
+* interval: a **cluster bootstrap** (`scipy.stats.bootstrap`, percentile, 9,999 resamples of whole
+  paths; the statistic is the resampled paths' summed difference over their episode count);
+* p-value: a **path-level sign-flip permutation test** (`scipy.stats.permutation_test`): under
+  the null, swapping A and B on a whole path changes nothing, so each path's summed difference
+  is as likely negated.
+
+Without clusters (every episode its own), the interval is the plain paired bootstrap, and the
+p-value is **McNemar's exact test** for 0/1 metrics (SR, OSR: only the episodes whose outcome
+changed count, each a fair coin under the null; `scipy.stats.binomtest`) and the sign-flip
+permutation test for the others (exact when 2ⁿ ≤ 9,999). On R2R val_seen the path-level p-value
+of a 4-point SR gain is about 20 times the instruction-level one (docs/benchmarks/lm.md).
 
 Everything is seeded, so the same two runs always print the same interval and p-value. scipy is
 imported on first use (``scipy.stats`` takes about a second to import; every CLI command imports
 this module).
-Episodes are treated as independent; R2R's three instructions per path are not clustered, which
-makes the interval a little narrow for path-level effects (stated here, not corrected).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, Hashable, Sequence
 
 import numpy as np
 
 BINARY_METRICS = frozenset({"sr", "osr"})
+MCNEMAR, SIGN_FLIP, CLUSTERED = "McNemar exact", "sign-flip permutation", "path sign-flip permutation"
+SHORT_NAMES = {MCNEMAR: "McNemar", SIGN_FLIP: "sign-flip", CLUSTERED: "path sign-flip"}
 CONFIDENCE = 0.95
 RESAMPLES = 9_999
 SEED = 0
@@ -34,12 +43,14 @@ SEED = 0
 
 @dataclass(frozen=True)
 class PairedDifference:
-    """One metric's B − A over ``n`` paired episodes: the mean difference, its confidence
-    interval (None for fewer than two episodes), a two-sided p-value (None without episodes), the
-    test's name, and for 0/1 metrics how many episodes only A / only B got right."""
+    """One metric's B − A over ``n`` paired episodes in ``clusters`` paths (= ``n`` when not
+    clustered): the mean difference, its confidence interval (None for fewer than two clusters),
+    a two-sided p-value (None without episodes), the test's name, and for 0/1 metrics how many
+    episodes only A / only B got right."""
 
     metric: str
     n: int
+    clusters: int
     delta: float
     ci: tuple[float, float] | None
     p_value: float | None
@@ -47,7 +58,7 @@ class PairedDifference:
     discordant: tuple[int, int] | None = None
 
     def as_dict(self) -> dict[str, Any]:
-        return {"metric": self.metric, "n": self.n, "delta": self.delta,
+        return {"metric": self.metric, "n": self.n, "clusters": self.clusters, "delta": self.delta,
                 "ci": list(self.ci) if self.ci is not None else None, "confidence": CONFIDENCE,
                 "p_value": self.p_value, "test": self.test,
                 "discordant": list(self.discordant) if self.discordant is not None else None}
@@ -56,7 +67,7 @@ class PairedDifference:
     def from_dict(cls, data: dict[str, Any]) -> PairedDifference:
         """The inverse of `as_dict` (for results read back from JSON)."""
         ci, discordant = data["ci"], data["discordant"]
-        return cls(data["metric"], data["n"], data["delta"], tuple(ci) if ci is not None else None,
+        return cls(data["metric"], data["n"], data["clusters"], data["delta"], tuple(ci) if ci is not None else None,
                    data["p_value"], data["test"], tuple(discordant) if discordant is not None else None)
 
     def describe(self, scale: float = 1.0, digits: int = 3) -> str:
@@ -66,7 +77,7 @@ class PairedDifference:
         if self.ci is not None:
             parts.append(f"{100 * CONFIDENCE:.0f} % CI [{scale * self.ci[0]:+.{digits}f}, {scale * self.ci[1]:+.{digits}f}]")
         if self.p_value is not None:
-            parts.append(f"{self.test.split()[0]} {format_p(self.p_value)}")
+            parts.append(f"{SHORT_NAMES.get(self.test, self.test)} {format_p(self.p_value)}")
         return ", ".join(parts)
 
 
@@ -86,45 +97,65 @@ def format_p(p: float) -> str:
     return "p < 0.001" if p < 0.001 else f"p = {p:.2g}"
 
 
-def paired_difference(metric: str, a: Sequence[float], b: Sequence[float], seed: int = SEED) -> PairedDifference:
-    """B − A for one metric measured on the same episodes (``a[i]`` and ``b[i]`` are episode i)."""
-    if len(a) != len(b):
-        raise ValueError(f"paired samples differ in length for {metric}: {len(a)} vs {len(b)}")
-    from scipy import stats
-
+def paired_difference(metric: str, a: Sequence[float], b: Sequence[float], clusters: Sequence[Hashable] | None = None,
+                      seed: int = SEED) -> PairedDifference:
+    """B − A for one metric measured on the same episodes (``a[i]`` and ``b[i]`` are episode i;
+    ``clusters[i]`` its path, when episodes share paths)."""
+    if len(a) != len(b) or (clusters is not None and len(clusters) != len(a)):
+        raise ValueError(f"paired samples differ in length for {metric}: {len(a)} vs {len(b)}"
+                         + (f" ({len(clusters)} clusters)" if clusters is not None else ""))
     diff = np.asarray(b, dtype=float) - np.asarray(a, dtype=float)
     binary = metric in BINARY_METRICS
-    test = "McNemar exact" if binary else "sign-flip permutation"
+    discordant = (int((diff < 0).sum()), int((diff > 0).sum())) if binary else None
+    sums, sizes = _cluster_sums(diff, clusters)
+    clustered = sizes.size < diff.size
+    test = CLUSTERED if clustered else MCNEMAR if binary else SIGN_FLIP
     if diff.size == 0:
-        return PairedDifference(metric, 0, 0.0, None, None, test, (0, 0) if binary else None)
+        return PairedDifference(metric, 0, 0, 0.0, None, None, test, discordant)
     delta = float(diff.mean())
-    ci = _interval(diff, seed) if diff.size > 1 else None
-    if binary:
-        worse, better = int((diff < 0).sum()), int((diff > 0).sum())
-        p = float(stats.binomtest(better, worse + better).pvalue) if worse + better else 1.0
-        return PairedDifference(metric, int(diff.size), delta, ci, p, test, (worse, better))
-    return PairedDifference(metric, int(diff.size), delta, ci, _sign_flip_p(diff, seed), test)
+    ci = _interval(sums, sizes, seed) if sizes.size > 1 else None
+    if test == MCNEMAR:
+        p = _mcnemar(*discordant)
+    else:
+        p = _sign_flip_p(sums, float(diff.size), seed)
+    return PairedDifference(metric, int(diff.size), int(sizes.size), delta, ci, p, test, discordant)
 
 
-def _mean(x: np.ndarray, axis: int = -1) -> np.ndarray:
-    return np.mean(x, axis=axis)
+def _cluster_sums(diff: np.ndarray, clusters: Sequence[Hashable] | None) -> tuple[np.ndarray, np.ndarray]:
+    """Per cluster (first-appearance order): the summed difference and the episode count."""
+    if clusters is None:
+        return diff, np.ones_like(diff)
+    index: dict[Hashable, int] = {}
+    ids = np.array([index.setdefault(c, len(index)) for c in clusters], dtype=int)
+    return np.bincount(ids, weights=diff, minlength=len(index)), np.bincount(ids, minlength=len(index)).astype(float)
 
 
-def _interval(diff: np.ndarray, seed: int) -> tuple[float, float]:
+def _mcnemar(worse: int, better: int) -> float:
     from scipy import stats
 
-    if np.all(diff == diff[0]):  # no spread: every resample is the same mean
-        return float(diff[0]), float(diff[0])
-    result = stats.bootstrap((diff,), _mean, vectorized=True, method="percentile", confidence_level=CONFIDENCE,
-                             n_resamples=RESAMPLES, rng=np.random.default_rng(seed))
+    return float(stats.binomtest(better, worse + better).pvalue) if worse + better else 1.0
+
+
+def _interval(sums: np.ndarray, sizes: np.ndarray, seed: int) -> tuple[float, float]:
+    from scipy import stats
+
+    means = sums / sizes
+    if np.all(means == means[0]):  # no spread: every resample has the same mean
+        return float(means[0]), float(means[0])
+    result = stats.bootstrap((sums, sizes), _ratio, paired=True, vectorized=True, method="percentile",
+                             confidence_level=CONFIDENCE, n_resamples=RESAMPLES, rng=np.random.default_rng(seed))
     return float(result.confidence_interval.low), float(result.confidence_interval.high)
 
 
-def _sign_flip_p(diff: np.ndarray, seed: int) -> float:
+def _ratio(sums: np.ndarray, sizes: np.ndarray, axis: int = -1) -> np.ndarray:
+    return np.sum(sums, axis=axis) / np.sum(sizes, axis=axis)
+
+
+def _sign_flip_p(sums: np.ndarray, episodes: float, seed: int) -> float:
     from scipy import stats
 
-    if not np.any(diff) or diff.size < 2:  # one episode: both of its two sign patterns are as extreme
+    if not np.any(sums) or sums.size < 2:  # one cluster: both of its two sign patterns are as extreme
         return 1.0
-    result = stats.permutation_test((diff,), _mean, permutation_type="samples", vectorized=True,
-                                    n_resamples=RESAMPLES, rng=np.random.default_rng(seed))
+    result = stats.permutation_test((sums,), lambda x, axis=-1: np.sum(x, axis=axis) / episodes, permutation_type="samples",
+                                    vectorized=True, n_resamples=RESAMPLES, rng=np.random.default_rng(seed))
     return float(result.pvalue)

@@ -80,18 +80,22 @@ def test_random_is_reproducible_per_seed(r2r_dir, r2r_dataset, tmp_path, capsys)
 
 def test_compare_two_results_files_pairs_them_by_instruction(shortest_run, r2r_dir, tmp_path, capsys):
     """A random walk on 30 instructions against the oracle's file of all 1,021: the 30 shared ones
-    are compared; every random failure is an oracle success, so McNemar's p is 2 / 2^failures."""
+    are compared, by path; every random failure is an oracle success, so of the 2^paths sign
+    patterns only all-plus and all-minus are as extreme: p = 2 / 2^(paths with a failure)."""
     _, oracle = shortest_run
     walk = tmp_path / "random.json"
     run_json(["eval", "--data", str(r2r_dir), "--split", "val_seen", "--policy", "random", "--seed", "4",
               "--limit", "30", "--out", str(walk)], capsys)
     scored = run_json(["score", "--data", str(r2r_dir), "--split", "val_seen", str(walk)], capsys)["metrics"]
     out = run_json(["compare", "--data", str(r2r_dir), "--split", "val_seen", "--results", str(walk),
-                    "--results", str(oracle)], capsys)
+                    "--results", str(oracle), "--limit", "30"], capsys)
     failures = round(30 * (1 - scored["sr"]))
+    paths_failed = {row["instr_id"].rsplit("_", 1)[0] for row in out["rows"] if row["delta"]["sr"] > 0}
     assert (out["shared"], out["only_a"], out["only_b"]) == (30, 0, 1021 - 30)
     assert out["means_a"]["spl"] == pytest.approx(scored["spl"]) and out["means_b"]["sr"] == 1.0
     sr = out["significance"]["sr"]
-    assert sr["discordant"] == [0, failures] and sr["p_value"] == pytest.approx(min(1.0, 2.0 ** (1 - failures)))
+    assert sr["discordant"] == [0, failures] and sr["test"] == "path sign-flip permutation"
+    assert sr["clusters"] == len({row["instr_id"].rsplit("_", 1)[0] for row in out["rows"]}) < 30
+    assert sr["p_value"] == pytest.approx(min(1.0, 2.0 ** (1 - len(paths_failed))))
     assert main(["compare", "--data", str(r2r_dir), "--split", "val_seen", "--results", str(walk)]) == 2
     assert "exactly two files" in capsys.readouterr().err

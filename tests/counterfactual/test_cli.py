@@ -10,7 +10,7 @@ import pytest
 
 from app.cli import main
 from core.eval import run_rollouts, score_rollouts
-from core.eval.significance import format_p
+from core.eval.significance import SHORT_NAMES, format_p
 from core.policy import ShortestPathPolicy
 from core.procgen.world import WorldConfig, build_world
 from core.world import Dataset
@@ -89,7 +89,8 @@ def test_sweep_and_compare(setup, capsys):
     assert main(["compare", "--run", str(setup["lm_run"]), "--run", str(setup["oracle_run"]), "--db", setup["url"]]) == 0
     lines = capsys.readouterr().out.splitlines()
     sr_line = next(line for line in lines if line.strip().startswith("SR "))
-    assert f"-> 1.000, {sr['delta']:+.3f}, 95 % CI [{sr['ci'][0]:+.3f}, {sr['ci'][1]:+.3f}], McNemar {format_p(sr['p_value'])}" in sr_line
+    assert (f"-> 1.000, {sr['delta']:+.3f}, 95 % CI [{sr['ci'][0]:+.3f}, {sr['ci'][1]:+.3f}], "
+            f"{SHORT_NAMES[sr['test']]} {format_p(sr['p_value'])}") in sr_line
     assert any(line.strip().startswith("SPL ") and "sign-flip p" in line for line in lines)
 
 

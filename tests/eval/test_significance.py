@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from core.counterfactual.comparison import compare_runs
-from core.eval.significance import PairedDifference, format_p, paired_difference, rate_interval
+from core.eval.significance import CLUSTERED, MCNEMAR, PairedDifference, format_p, paired_difference, rate_interval
 
 
 def mcnemar_by_hand(better: int, worse: int) -> float:
@@ -97,6 +97,38 @@ def test_any_pair_of_success_vectors_gives_a_valid_test(pairs):
         assert (result.p_value, result.ci) == (1.0, (0.0, 0.0))
 
 
+def test_paths_are_resampled_whole_when_instructions_share_them():
+    # three paths of three instructions; summed SR changes +3, +2, +1. Of the 2^3 path sign patterns
+    # only all-plus and all-minus reach |sum| >= 6: p = 2/8, where McNemar on 6 instructions gives 2/64
+    a, b = [0] * 9, [1, 1, 1, 1, 1, 0, 1, 0, 0]
+    paths = ["p1"] * 3 + ["p2"] * 3 + ["p3"] * 3
+    clustered, flat = paired_difference("sr", a, b, paths), paired_difference("sr", a, b)
+    assert (clustered.test, clustered.clusters, clustered.n) == (CLUSTERED, 3, 9)
+    assert clustered.p_value == pytest.approx(2 / 8) and clustered.discordant == (0, 6)
+    assert (flat.test, flat.clusters) == (MCNEMAR, 9) and flat.p_value == pytest.approx(mcnemar_by_hand(6, 0))
+    assert clustered.describe().endswith("path sign-flip p = 0.25")
+
+
+def test_singleton_clusters_are_no_clusters():
+    rng = random.Random(2)
+    a, b = [rng.random() for _ in range(40)], [rng.random() for _ in range(40)]
+    alone = paired_difference("spl", a, b, [f"{i}" for i in range(40)])
+    assert alone == paired_difference("spl", a, b)
+
+
+def test_correlated_paths_widen_the_interval_by_about_root_cluster_size():
+    rng = random.Random(4)
+    per_path = [rng.gauss(0.1, 1.0) for _ in range(60)]
+    diff = [d for d in per_path for _ in range(3)]  # every path's three instructions agree
+    paths = [i for i in range(60) for _ in range(3)]
+    width = lambda r: r.ci[1] - r.ci[0]  # noqa: E731
+    clustered = paired_difference("ndtw", [0.0] * len(diff), diff, paths)
+    flat = paired_difference("ndtw", [0.0] * len(diff), diff)
+    assert clustered.delta == pytest.approx(flat.delta)
+    assert 1.4 < width(clustered) / width(flat) < 2.1  # sqrt(3) = 1.73
+    assert clustered.p_value > flat.p_value
+
+
 def test_run_comparison_carries_every_metrics_test():
     metrics = lambda sr, spl: {"sr": sr, "spl": spl, "ne": 3.0 - 3 * sr, "ndtw": spl}  # noqa: E731
     a = {f"{i}_0": metrics(0, 0.0) for i in range(6)}
@@ -118,3 +150,11 @@ def test_rate_interval_is_wilsons(successes, n):
     assert low == pytest.approx(max(0.0, centre - half), abs=1e-9)
     assert high == pytest.approx(min(1.0, centre + half), abs=1e-9)
     assert rate_interval(0.5, 0) is None
+
+
+def test_run_comparison_clusters_instructions_by_path():
+    a = {f"{path}_{k}": {"sr": 0, "spl": 0.0, "ne": 5.0, "ndtw": 0.2} for path in (10, 11, 12, 13) for k in range(3)}
+    b = {i: {"sr": 1, "spl": 0.9, "ne": 1.0, "ndtw": 0.8} for i in a}
+    sr = compare_runs(a, b).differences["sr"]
+    assert (sr.n, sr.clusters, sr.test) == (12, 4, CLUSTERED)
+    assert sr.p_value == pytest.approx(2 / 16)  # 4 paths, all the same way: 2 of 2^4 sign patterns

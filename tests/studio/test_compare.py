@@ -13,6 +13,7 @@ import pytest
 from app.studio.callbacks import Studio
 from app.studio.compare import COMPARE_COLUMNS, Compare
 from app.studio.errors import shown_as_gr_error
+from core.counterfactual.comparison import path_of
 from core.eval.significance import format_p
 from storage.browse import run_episodes
 from tests.studio.conftest import OraclePolicy, record_lm_run
@@ -39,8 +40,10 @@ def test_lm_run_against_the_oracle_lists_its_failures_first(compare, studio_conf
     assert f"<b>{len(failed)}</b> improved, <b>0</b> worsened by SR" in html
     sr_a = sum(e.success for e in episodes) / len(episodes)
     assert f"SR {sr_a:.3f} → 1.000" in html and "val_seen" in html
-    # every failure became a success, none the other way: McNemar's exact p is 2 / 2^failures
-    assert f"McNemar {format_p(min(1.0, 2.0 ** (1 - len(failed))))}" in html
+    # every failure became a success, none the other way: of the paths' 2^n sign patterns only all-plus
+    # and all-minus are as extreme, so p = 2 / 2^(paths with a failure)
+    paths_failed = {path_of(i) for i in failed}
+    assert f"sign-flip {format_p(min(1.0, 2.0 ** (1 - len(paths_failed))))}" in html
 
 
 def test_sorting_by_ne_puts_the_largest_error_change_first(compare, studio_config, oracle_run):
