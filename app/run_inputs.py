@@ -15,6 +15,7 @@ from typing import Any
 from core.counterfactual import NoFailuresError, Rule, failed_rollouts, parse_rules, read_rules
 from core.errors import ConfigError, LangNavError
 from core.eval.rollout import EpisodeRollout
+from core.prompting.template import PromptOptions
 from core.world import Dataset
 from core.world.captions import CaptionSource
 from storage import Database, RunSource, check_run_dataset, run_rollouts, run_source
@@ -58,6 +59,11 @@ class RunInputs:
     def captions(self) -> CaptionSource | None:
         """The captions the run read (None: the dataset's own)."""
         return self.source.captions(self.dataset)
+
+    @property
+    def options(self) -> PromptOptions:
+        """The prompt layout the run was made with (object details or not)."""
+        return self.source.options()
 
     def failures(self) -> list[EpisodeRollout]:
         return failed_rollouts(self.dataset, self.split, self.rollouts)

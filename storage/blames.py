@@ -23,6 +23,7 @@ from sqlalchemy.orm import Mapped, Session, mapped_column
 
 from core.errors import DataError, UnknownIdError
 from core.eval.rollout import EpisodeRollout, StepResult
+from core.prompting.template import PromptOptions
 from core.world.captions import CaptionOverlay
 from core.world.dataset import Dataset
 from storage.database import Database
@@ -86,6 +87,11 @@ class RunSource:
         if not overrides:
             return None
         return CaptionOverlay(dataset.captions, {(scan, viewpoint, int(view)): text for scan, viewpoint, view, text in overrides})
+
+    def options(self) -> PromptOptions:
+        """The prompt layout the run was made with (`record_run`'s ``prompt_options``; the
+        default, no object details, for runs that stored none)."""
+        return PromptOptions.from_dict(self.config.get("prompt_options"))
 
 
 @dataclass(frozen=True)

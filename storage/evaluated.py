@@ -1,5 +1,5 @@
 """Evaluate a policy on a split once and keep the run: later calls with the same dataset, model,
-split, decode mode and limit return the stored run instead of evaluating again.
+split, decode mode, prompt layout and limit return the stored run instead of evaluating again.
 
 What the studio does on launch ("evaluate the default model on val_unseen once"). The policy is
 any `Policy`; its identity is the `ModelInfo` passed in (checkpoint path, adapter, revision).
@@ -13,16 +13,19 @@ from sqlalchemy import select
 
 from core.eval.rollout import EpisodeRollout, run_rollouts
 from core.eval.results import score_rollouts
+from core.prompting.template import PromptOptions
 from core.world.dataset import Dataset
 from storage.database import Database
-from storage.provenance import ModelInfo, find_dataset
+from storage.provenance import ModelInfo, find_dataset, template_revision
 from storage.runs import record_run
 from storage.schema import ModelRow, RunRow
 
 
-def find_run(db: Database, dataset: Dataset, model: ModelInfo, split: str, decode: str, limit: int | None) -> int | None:
+def find_run(db: Database, dataset: Dataset, model: ModelInfo, split: str, decode: str, limit: int | None,
+             options: PromptOptions = PromptOptions()) -> int | None:
     """The newest stored run of exactly this dataset (by content), model identity, split,
-    decode mode and instruction limit that read the dataset's own captions, or None."""
+    decode mode, prompt layout (``options``) and instruction limit that read the dataset's own
+    captions, or None."""
     with db.read() as session:
         row = find_dataset(session, dataset)
         if row is None:
@@ -30,7 +33,9 @@ def find_run(db: Database, dataset: Dataset, model: ModelInfo, split: str, decod
         runs = session.scalars(
             select(RunRow).join(ModelRow, RunRow.model_id == ModelRow.id).where(
                 RunRow.dataset_id == row.id, RunRow.split == split, RunRow.decode == decode,
-                ModelRow.path == model.path, ModelRow.adapter == model.adapter, ModelRow.revision == model.revision,
+                RunRow.template_revision == template_revision(options),
+                ModelRow.path == (model.path or model.name), ModelRow.adapter == model.adapter,
+                ModelRow.revision == model.revision,  # keyed as `ensure_model` stores it
             ).order_by(RunRow.id.desc())).all()
         for run in runs:
             config = run.config or {}
@@ -41,14 +46,15 @@ def find_run(db: Database, dataset: Dataset, model: ModelInfo, split: str, decod
 
 def ensure_run(db: Database, dataset: Dataset, policy: Any, model: ModelInfo, split: str, decode: str,
                limit: int | None = None, on_done: Callable[[EpisodeRollout], None] | None = None,
-               config: dict[str, Any] | None = None) -> tuple[int, bool]:
+               config: dict[str, Any] | None = None, options: PromptOptions = PromptOptions()) -> tuple[int, bool]:
     """(run id, whether it was evaluated now). Evaluates ``policy`` on the first ``limit``
-    instructions of ``split`` (all when None) only when no matching run is stored."""
-    found = find_run(db, dataset, model, split, decode, limit)
+    instructions of ``split`` (all when None), prompts laid out with ``options``, only when no
+    matching run is stored."""
+    found = find_run(db, dataset, model, split, decode, limit, options)
     if found is not None:
         return found, False
     instructions = dataset.instructions(split)[:limit]
-    rollouts = run_rollouts(dataset, instructions, policy, on_done=on_done)
+    rollouts = run_rollouts(dataset, instructions, policy, options=options, on_done=on_done)
     metrics, _ = score_rollouts(dataset, split, rollouts)
     settings = {**(config or {}), "limit": limit}
-    return record_run(db, dataset, model, split, decode, rollouts, metrics, config=settings), True
+    return record_run(db, dataset, model, split, decode, rollouts, metrics, options=options, config=settings), True

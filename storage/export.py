@@ -21,6 +21,8 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Callable
 
+from sqlalchemy import select
+
 from core.errors import ConfigError, DataError
 from core.prompting.template import PromptOptions
 from core.world.captions import ViewKey
@@ -33,7 +35,7 @@ from storage.demonstrations import corrected_demonstrations, replay_demonstratio
 from storage.provenance import fingerprints
 from storage.record_parts import Selection, Tally, WorkerPool, pool_size, survey, use_workers, write_records
 from storage.records import SCHEMA_VERSION, ExportError, RecordBuilder, paused_gc, write_jsonl
-from storage.schema import DatasetRow
+from storage.schema import DatasetRow, EpisodeResultRow, RunRow, StepDecisionRow
 
 FILES = ("records.jsonl", "train.jsonl", "replay.jsonl", CAPTIONER_FILE, "manifest.json")
 
@@ -76,7 +78,7 @@ def _prepare(out: Path, overwrite: bool) -> Path:
 
 @paused_gc()
 def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool = False, allow_eval_splits: bool = False,
-               data: Dataset | None = None, overwrite: bool = False, options: PromptOptions = PromptOptions(),
+               data: Dataset | None = None, overwrite: bool = False, options: PromptOptions | None = None,
                progress: Callable[[int], None] | None = None, workers: int | None = None,
                replay: int = 0, replay_seed: int = 0, captioner: bool = False,
                images: ImageSource | None = None) -> dict[str, Any]:
@@ -86,16 +88,20 @@ def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool 
     to mix into a finetune so it does not forget the rest. With ``captioner`` it also writes
     ``captioner.jsonl`` and ``images/`` (`storage.captioner`): each corrected view's picture, from
     ``images`` (default: the dataset's own source, the renderer of a generated world), with its
-    caption before and after. ``records.jsonl`` is
+    caption before and after. Prompts are laid out with ``options`` (default: as the runs the
+    set's decisions come from were made; a set mixing runs with and without object details is an
+    `ExportError` naming them, before anything is written). ``records.jsonl`` is
     written by ``workers`` processes (None: automatic, see `storage.record_parts`), always with
     the same bytes; ``progress(n)`` is called as the first n records reach it. Python's cyclic
     garbage collector is paused meanwhile (`storage.records.paused_gc`)."""
     if replay < 0:
         raise ConfigError("replay", replay, "a number of records, 0 or more")
-    out = _prepare(out, overwrite)
     reviews = ["accepted", "pending"] if include_pending else ["accepted"]
     with db.read() as session:
         selection = Selection(set_name_checked(session, set_name), ("submitted",), tuple(reviews))
+        options = options if options is not None else runs_prompt_options(session, selection)
+    out = _prepare(out, overwrite)
+    with db.read() as session:
         with WorkerPool(pool_size(db, workers)) as pool:  # started first: the workers import while the survey runs
             found = survey(session, selection)
             builder = RecordBuilder(session, _dataset_opener(data), db.instance_id, options)
@@ -152,6 +158,22 @@ def _write_replay(out: Path, dataset: Dataset, overrides: dict[ViewKey, str], co
     corrected = {json.loads(line)["instr_id"] for line in (out / "train.jsonl").read_text(encoding="utf-8").splitlines() if line}
     return _atomic(confined(out, "replay.jsonl"), lambda path: write_jsonl(
         path, replay_demonstrations(dataset, overrides, count, seed, corrected, options)))
+
+
+def runs_prompt_options(session: Any, selection: Selection) -> PromptOptions:
+    """The prompt layout of the runs the selected items' decisions come from (the default when
+    none records one); an `ExportError` when they differ."""
+    steps, episodes = StepDecisionRow.__table__.c, EpisodeResultRow.__table__.c
+    run_ids = session.scalars(selection.query([episodes.run_id]).join(EpisodeResultRow.__table__, episodes.id == steps.episode_id)
+                              .distinct()).all()
+    layouts: dict[PromptOptions, list[int]] = {}
+    for run in session.scalars(select(RunRow).where(RunRow.id.in_(run_ids)).order_by(RunRow.id)):
+        layouts.setdefault(PromptOptions.from_dict((run.config or {}).get("prompt_options")), []).append(run.id)
+    if len(layouts) > 1:
+        described = "; ".join(f"runs {', '.join(map(str, ids))} with object details {'on' if o.object_details else 'off'}"
+                              for o, ids in layouts.items())
+        raise ExportError(f"set {selection.set_name!r} mixes prompt layouts ({described}): export them as separate sets")
+    return next(iter(layouts), PromptOptions())
 
 
 def _models(tally: Tally) -> list[dict[str, Any]]:

@@ -19,7 +19,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 from core.prompting.directions import direction_phrase
 from core.prompting.template import STOP_ANSWER, Panorama, PromptHistory, PromptOptions, describe_view, step_prompt
-from core.world.captions import ViewCaption, ViewKey
+from core.world.captions import DetectedObject, ViewCaption, ViewKey
 from storage.replay import prompt_hash
 
 
@@ -45,16 +45,18 @@ class RenderedPanorama(Panorama):
 
 
 def step_panorama(current_view: int, views: Sequence[int], captions: Sequence[str], options: PromptOptions,
-                  phrases: Sequence[str] | None = None) -> Panorama:
+                  phrases: Sequence[str] | None = None, objects: Sequence[tuple[DetectedObject, ...]] | None = None) -> Panorama:
     """The panorama text of one step as core's `build_panorama` writes it for candidates with
-    these views and global captions (no detected objects), as a `Panorama` whose ``groups``
-    are filled and whose ``candidates`` are left empty (answers are the captions themselves):
-    candidates grouped under their direction phrase in candidate order, a description repeated
-    within a group written once. ``phrases``: the candidates' direction phrases, if known."""
+    these views and global captions, as a `Panorama` whose ``groups`` are filled and whose
+    ``candidates`` are left empty (answers are the captions themselves): candidates grouped under
+    their direction phrase in candidate order, a description repeated within a group written
+    once. ``phrases``: the candidates' direction phrases, if known; ``objects``: each candidate's
+    detected objects (used when ``options`` has object details on; none without)."""
     groups: dict[str, list[str]] = {}
     describe = describer(options)
-    for phrase, caption in zip(phrases or [_phrase(current_view, view) for view in views], captions):
-        description = describe(caption)
+    details = objects if options.object_details and objects is not None else None
+    for i, (phrase, caption) in enumerate(zip(phrases or [_phrase(current_view, view) for view in views], captions)):
+        description = describe_view(ViewCaption(caption, details[i]), options) if details else describe(caption)
         members = groups.get(phrase)
         if members is None:
             groups[phrase] = [description]
@@ -89,6 +91,8 @@ class EpisodeHistory:
     finished: list[str]
     first_seen: dict[tuple[str, int], int]
     numbers: dict[int, int]
+    #: each step's candidates' detected objects (None: object details off)
+    objects: list[list[tuple[DetectedObject, ...]] | None] = field(default_factory=list)
     #: core's prompt prefix of each step asked for so far (the history is fixed once built)
     prefixes: dict[int, str] = field(default_factory=dict)
     #: (base prompt, its `prompt_hash`) of each step asked for so far (a decision's records share them)
@@ -97,14 +101,20 @@ class EpisodeHistory:
     shown: dict[int, frozenset[ViewKey]] = field(default_factory=dict)
 
     @classmethod
-    def build(cls, instruction: str, scan: str, steps: list[Any], options: PromptOptions) -> "EpisodeHistory":
+    def build(cls, instruction: str, scan: str, steps: list[Any], options: PromptOptions,
+              objects_of: Callable[[str, int], tuple[DetectedObject, ...]] | None = None) -> "EpisodeHistory":
+        """``objects_of(viewpoint, view)``: the view's detected objects (needed when ``options``
+        has object details on: stored steps keep only the global captions)."""
         history = PromptHistory(instruction)
         panoramas, all_views, all_captions, all_phrases, first_seen, numbers = [], [], [], [], {}, {}
+        all_objects: list[list[tuple[DetectedObject, ...]] | None] = []
         for number, step in enumerate(steps, start=1):
             captions = [c["caption"] for c in step.candidates]
             views = [c["view"] for c in step.candidates]
             phrases = [_phrase(step.view, view) for view in views]
-            panorama = step_panorama(step.view, views, captions, options, phrases)
+            objects = [objects_of(step.viewpoint, view) for view in views] if options.object_details and objects_of else None
+            all_objects.append(objects)
+            panorama = step_panorama(step.view, views, captions, options, phrases, objects)
             panoramas.append(panorama)
             all_views.append(views)
             all_captions.append(captions)
@@ -115,7 +125,7 @@ class EpisodeHistory:
             if getattr(step, "id", None) is not None:
                 numbers[step.id] = step.step
         return cls(instruction, scan, options, steps, panoramas, all_views, all_captions, all_phrases, history.finished,
-                   first_seen, numbers)
+                   first_seen, numbers, all_objects)
 
     def prompt(self, step: int, panorama: Panorama | None = None) -> str:
         """The prompt of 1-based ``step`` (with another panorama for that step, if given)."""
@@ -148,7 +158,8 @@ class EpisodeHistory:
         stored, views = self.steps[step - 1], self.views[step - 1]
         captions = [overrides.get((self.scan, stored.viewpoint, view), caption)
                     for view, caption in zip(views, self.captions[step - 1])]
-        return step_panorama(stored.view, views, captions, self.options, self.phrases[step - 1]), captions
+        objects = self.objects[step - 1] if self.objects else None
+        return step_panorama(stored.view, views, captions, self.options, self.phrases[step - 1], objects), captions
 
     def touches_history(self, step: int, overrides: Mapping[ViewKey, str]) -> bool:
         """Whether a step before ``step`` shows an overridden view of this episode's scan."""

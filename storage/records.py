@@ -262,7 +262,9 @@ class RecordBuilder:
         steps = steps[:last]
         if [s.step for s in steps] != list(range(1, last + 1)):
             steps = self._replayed_steps(dataset, run.split, episode, steps)[:last]
-        return EpisodeHistory.build(instruction, episode.scan, steps, self.options)
+        objects_of = (lambda viewpoint, view: dataset.captions.caption(episode.scan, viewpoint, view).dense_cap) \
+            if self.options.object_details else None
+        return EpisodeHistory.build(instruction, episode.scan, steps, self.options, objects_of)
 
     def _replayed_steps(self, dataset: Dataset, split: str, episode: Any, stored: list[StoredStep]) -> list[StoredStep]:
         """Steps not stored (an imported episode keeps only its corrected decisions): rebuilt by

@@ -77,13 +77,17 @@ def record_run(db: Database, dataset: Dataset, model: ModelInfo, split: str, dec
     ``captions`` is the source the rollouts saw (default: the dataset's files); the global
     captions where it differs from the dataset's, on every view the run showed, are kept in the
     run's config as ``caption_overrides`` (`RunSource.captions` rebuilds the overlay, so replay,
-    blame and sweeps read what the run read). Raises `UnknownIdError` for an instr_id not in
-    ``split`` and `DataError` when a rollout's stored candidates disagree with the dataset.
+    blame and sweeps read what the run read). ``options`` (the prompt layout) other than the
+    default are kept as ``prompt_options`` (`RunSource.options`). Raises `UnknownIdError` for an
+    instr_id not in ``split`` and `DataError` when a rollout's stored candidates disagree with
+    the dataset.
     """
     episodes, steps = _rows(dataset, split, rollouts, captions, options)
     config = dict(config or {})
     if captions is not None:
         config["caption_overrides"] = _caption_overrides(dataset, captions, episodes, steps)
+    if options != PromptOptions():
+        config["prompt_options"] = options.as_dict()
     fingerprints(dataset)  # hash the files before taking the write lock
 
     def write(session: Session) -> int:

@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
         failures = inputs.failures()
         with progress(len(failures[: args.limit]), f"blame run {args.run}") as bar:
             report = blame_run(inputs.dataset, inputs.split, failures, policy, policy, truth_for(inputs.dataset),
-                               rules, inputs.captions, limit=args.limit, kinds=kinds, neutral=args.neutral, on_done=lambda _: bar.update())
+                               rules, inputs.captions, inputs.options, limit=args.limit, kinds=kinds, neutral=args.neutral, on_done=lambda _: bar.update())
         summary = report.summary()
         config = {"rules": [r.text for r in rules], "kinds": kinds, "neutral": args.neutral, "limit": args.limit,
                   "model": str(args.model or inputs.source.model_path), "adapter": str(args.adapter or inputs.source.adapter)}

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from app.data import add_data_arguments, open_dataset
 from app.output import emit, metrics_table, progress
+from app.prompt_settings import add_objects_argument, prompt_options
 from core.errors import ConfigError
 from core.eval import MAX_STEPS, rollout_entries, run_rollouts, score_rollouts, write_results
 from core.policy.factory import POLICIES, make_policy
@@ -25,6 +26,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--limit", type=int, default=None, help="only the first N instructions")
     parser.add_argument("--scans", default="", help="only instructions in these comma-separated scans (e.g. your held-out houses)")
     parser.add_argument("--max-steps", type=int, default=MAX_STEPS, help=f"decisions per episode (default {MAX_STEPS})")
+    add_objects_argument(parser)
     parser.add_argument("--true-captions", action="store_true",
                         help="generated worlds only: restore every caption the ledger marks as corrupted (a perfect captioner)")
     parser.add_argument("--out", type=Path, default=None, help="write the results file here")
@@ -51,19 +53,24 @@ def run(args: argparse.Namespace) -> int:
         instructions = [(e, k) for e, k in instructions if e.scan in scans]
     instructions = instructions[: args.limit]
     captions = _true_captions(dataset, instructions) if args.true_captions else None
+    options, options_from = prompt_options(args.objects, args.model, args.adapter, lm=args.policy == "lm")
     policy = make_policy(args.policy, dataset, args.seed, args.model, args.adapter, args.decode)
     # the bar only on a terminal: a log or a pipe then gets just the result or one error line
     with progress(len(instructions), f"eval {policy.name}", enabled=sys.stderr.isatty()) as bar:
-        rollouts = run_rollouts(dataset, instructions, policy, captions, max_steps=args.max_steps, on_done=lambda _: bar.update())
+        rollouts = run_rollouts(dataset, instructions, policy, captions, max_steps=args.max_steps, options=options,
+                                on_done=lambda _: bar.update())
     metrics, _ = score_rollouts(dataset, args.split, rollouts)
     if args.out:
         write_results(args.out, rollout_entries(rollouts))
-    run_id = _record(args, dataset, policy, rollouts, metrics, captions) if args.record else None
+    run_id = _record(args, dataset, policy, rollouts, metrics, captions, options) if args.record else None
     described = policy.describe() if hasattr(policy, "describe") else {"policy": policy.name}
     payload = {"policy": policy.name, "policy_config": described, "split": args.split, "data": str(dataset.root),
                "metrics": metrics, "out": str(args.out) if args.out else None, "run": run_id,
-               "true_captions": len(captions.overrides) if captions else None}
+               "true_captions": len(captions.overrides) if captions else None,
+               "prompt_options": options.as_dict(), "prompt_options_from": options_from}
     text = f"{policy.name} on {args.split}" + (f" ({len(captions.overrides)} corrupted captions restored)" if captions else "")
+    if args.policy == "lm" or options.object_details:  # what the model read; a baseline's default says nothing
+        text += f", object details {'on' if options.object_details else 'off'} ({options_from})"
     text += f"\n{metrics_table(metrics)}"
     text += (f"\nwrote {args.out}" if args.out else "") + (f"\nstored as run {run_id}" if run_id else "")
     emit(payload, args.json, text)
@@ -77,7 +84,7 @@ def _true_captions(dataset, instructions):
     return true_captions(dataset, {e.scan for e, _ in instructions})
 
 
-def _record(args: argparse.Namespace, dataset, policy, rollouts, metrics, captions) -> int:
+def _record(args: argparse.Namespace, dataset, policy, rollouts, metrics, captions, options) -> int:
     """Store the run with `storage.runs.record_run`; returns its id."""
     from app.identity import policy_identity
     from storage.database import open_database
@@ -87,4 +94,4 @@ def _record(args: argparse.Namespace, dataset, policy, rollouts, metrics, captio
     config = {"source": "eval", "limit": args.limit, "scans": args.scans, "max_steps": args.max_steps, "seed": args.seed,
               "true_captions": args.true_captions}
     return record_run(open_database(args.db), dataset, policy_identity(policy, args.adapter, args.seed),
-                      args.split, decode, rollouts, metrics, captions=captions, config=config)
+                      args.split, decode, rollouts, metrics, captions=captions, options=options, config=config)

@@ -33,7 +33,7 @@ from core.training.demonstrations import read_demos
 from core.training.trainer import TrainConfig
 from core.world import Dataset
 from core.world.captions import CaptionSource
-from storage import ModelInfo, accepted_overlay, check_run_dataset, open_database, record_run, run_source, set_items
+from storage import ModelInfo, RunSource, accepted_overlay, check_run_dataset, open_database, record_run, run_source, set_items
 from storage.browse import compare_stored_runs, run_episodes
 from storage.export import export_set
 
@@ -61,25 +61,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def _evaluate(db, dataset: Dataset, split: str, instructions, model: str, adapter: str | None, decode: str, label: str,
+def _evaluate(db, dataset: Dataset, split: str, instructions, source: RunSource, adapter: str | None, label: str,
               captions: CaptionSource | None = None) -> int:
+    """Evaluate run A's model (+ ``adapter``) as run A was made (decode mode, prompt layout); store it."""
     from core.policy.lm import load_lm_policy
 
-    policy = load_lm_policy(model, adapter, decode=decode)
+    policy = load_lm_policy(source.model_path, adapter, decode=source.decode)
+    options = source.options()
     with progress(len(instructions), label) as bar:
-        rollouts = run_rollouts(dataset, instructions, policy, captions, on_done=lambda _: bar.update())
+        rollouts = run_rollouts(dataset, instructions, policy, captions, options=options, on_done=lambda _: bar.update())
     metrics, _ = score_rollouts(dataset, split, rollouts)
-    info = ModelInfo(Path(model).name + ("+lora" if adapter else ""), str(model), str(adapter or ""), "")
-    return record_run(db, dataset, info, split, decode, rollouts, metrics, captions=captions, config={"loop": label})
+    info = ModelInfo(Path(source.model_path).name + ("+lora" if adapter else ""), str(source.model_path), str(adapter or ""), "")
+    return record_run(db, dataset, info, split, source.decode, rollouts, metrics, captions=captions, options=options,
+                      config={"loop": label})
 
 
 def _caption_arms(db, dataset: Dataset, source, instructions, adapter: str, set_name: str, run_a: int) -> dict[str, Any]:
     """Run A's instructions read through the set's accepted corrections (what a fixed captioner
     would show): base model (run C) and base + adapter (run D), each compared with run A."""
     overlay = accepted_overlay(db, dataset, set_names=[set_name])
-    run_c = _evaluate(db, dataset, source.split, instructions, source.model_path, None, source.decode, "captions fixed", overlay)
-    run_d = _evaluate(db, dataset, source.split, instructions, source.model_path, adapter, source.decode,
-                      "captions fixed + adapter", overlay)
+    run_c = _evaluate(db, dataset, source.split, instructions, source, None, "captions fixed", overlay)
+    run_d = _evaluate(db, dataset, source.split, instructions, source, adapter, "captions fixed + adapter", overlay)
     return {"corrected_captions_runs": [run_c, run_d],
             "captions_fixed": compare_stored_runs(db, run_a, run_c)[0].as_dict(10),
             "captions_fixed_adapter": compare_stored_runs(db, run_a, run_d)[0].as_dict(10)}
@@ -87,19 +89,19 @@ def _caption_arms(db, dataset: Dataset, source, instructions, adapter: str, set_
 
 def _disjoint_arm(db, dataset: Dataset, split: str, instructions, source, adapter: str) -> dict[str, Any]:
     """Base model vs base + adapter on a split the corrections did not come from (both stored)."""
-    base = _evaluate(db, dataset, split, instructions, source.model_path, None, source.decode, "base disjoint")
-    tuned = _evaluate(db, dataset, split, instructions, source.model_path, adapter, source.decode, "loop disjoint")
+    base = _evaluate(db, dataset, split, instructions, source, None, "base disjoint")
+    tuned = _evaluate(db, dataset, split, instructions, source, adapter, "loop disjoint")
     return {"disjoint_runs": [base, tuned], "disjoint": compare_stored_runs(db, base, tuned)[0].as_dict(10)}
 
 
-def _export(db, args: argparse.Namespace, dataset: Dataset) -> tuple[dict[str, Any], list, list]:
+def _export(db, args: argparse.Namespace, dataset: Dataset, source: RunSource) -> tuple[dict[str, Any], list, list]:
     """Export the set into ``OUT/export``: (manifest, corrected records, replay records). Refuses a
     set with nothing accepted (before writing anything) and one whose corrections feed no record."""
     if not set_items(db, args.set_name, ["submitted"], ["accepted"]):
         raise LangNavError(f"correction set {args.set_name!r} has no submitted and accepted items to learn from "
                            "(submit the set and accept its items in the studio's Corrections view)")
     manifest = export_set(db, args.set_name, args.out / "export", allow_eval_splits=args.allow_eval_splits, data=dataset,
-                          replay=args.replay)
+                          replay=args.replay, options=source.options())
     if not manifest["counts"]["train_examples"]:
         raise LangNavError(f"correction set {args.set_name!r} gives no training examples (its corrected views lie on no path of "
                            f"the splits {manifest['filters']['train_splits']}); pass --allow-eval-splits to use val/test paths")
@@ -125,15 +127,15 @@ def run(args: argparse.Namespace) -> int:
         if args.disjoint_split == source.split:
             raise ConfigError("--disjoint-split", args.disjoint_split, f"a split other than run {args.run}'s ({source.split})")
         disjoint = dataset.instructions(args.disjoint_split)[: args.limit] if args.disjoint_split else []
-        manifest, records, replayed = _export(db, args, dataset)
+        manifest, records, replayed = _export(db, args, dataset, source)
         with progress(1, "loop: LoRA") as bar:
             trained = train_from_records([*records, *replayed], args.out / "adapter", replace(config, base=source.model_path),
                                          progress=training_reporter(bar),
                                          data={"correction_set": args.set_name, "corrected_records": len(records),
-                                               "replay_records": len(replayed)})
+                                               "replay_records": len(replayed), "objects": source.options().object_details})
         adapter = str(args.out / "adapter")
         instructions = [dataset.episode(source.split, e.instr_id) for e in run_episodes(db, args.run)]
-        run_b = _evaluate(db, dataset, source.split, instructions, source.model_path, adapter, source.decode, f"loop {source.split}")
+        run_b = _evaluate(db, dataset, source.split, instructions, source, adapter, f"loop {source.split}")
         result: dict[str, Any] = {"set": args.set_name, "train_examples": len(records), "adapter": adapter,
                                   "replay_examples": len(replayed), "replay_requested": args.replay,
                                   "replay_splits": manifest["filters"]["replay"]["splits"],

@@ -16,6 +16,7 @@ from typing import Any
 
 from app.data import DATA
 from app.output import progress
+from app.prompt_settings import add_objects_argument, prompt_options
 from app.settings import embedded_world_dir, home_dir
 from core.errors import ConfigError, LangNavError
 from core.world.dataset import Dataset
@@ -37,6 +38,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--images-dir", type=Path, default=None,
                         help="view pictures as DIR/{scan}/{viewpoint}_{view}.jpg|png (e.g. Matterport skybox crops for real R2R; "
                              "default: rendered views in a generated world, else caption cards)")
+    add_objects_argument(parser)
     parser.add_argument("--decode", default="greedy", help="greedy (LangNav: generate and parse) or score (most probable option)")
     parser.set_defaults(func=run)
 
@@ -111,11 +113,13 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     print(f"studio: loading the model{' ' + str(args.model) if args.model else ' (default)'}", file=sys.stderr)
     policy = load_lm_policy(args.model, args.adapter, args.decode)
     model = policy_identity(policy, args.adapter)
+    options, options_from = prompt_options(getattr(args, "objects", None), args.model, args.adapter)
     total = len(dataset.instructions(split)[: args.limit])
     with progress(total, f"evaluating on {split} (once)") as bar:
         run_id, created = ensure_run(database, dataset, policy, model, split, args.decode, args.limit,
-                                     on_done=lambda _: bar.update(), config={"source": "studio"})
-    print(f"studio: run {run_id} ({'evaluated now' if created else 'reused'}) · database {database.url}", file=sys.stderr)
+                                     on_done=lambda _: bar.update(), config={"source": "studio"}, options=options)
+    print(f"studio: run {run_id} ({'evaluated now' if created else 'reused'}; object details "
+          f"{'on' if options.object_details else 'off'}, {options_from}) · database {database.url}", file=sys.stderr)
     config = StudioConfig(dataset=dataset, database=database, policy_factory=lambda: policy,
                           images=images, author=auth[0] if auth else "local",
                           export_dir=home_dir() / "exports")

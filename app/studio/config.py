@@ -12,7 +12,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from core.prompting.template import PromptOptions
 from core.world.dataset import Dataset
 
 
@@ -34,5 +33,4 @@ class StudioConfig:
     images: Any = None
     author: str = "studio"
     export_dir: Path = field(default_factory=lambda: Path(tempfile.mkdtemp(prefix="langnav-exports-")))
-    options: PromptOptions = PromptOptions()
     title: str = "LangNav Studio"

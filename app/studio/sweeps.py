@@ -174,7 +174,7 @@ class Sweeps:
 
         report = sweep_run(self.dataset, source.split, rollouts, decider, rules,
                            self.studio.policy if rerollout else None, source.captions(self.dataset),
-                           options=self.studio.config.options, on_done=step)
+                           options=source.options(), on_done=step)
         data = report.as_dict()
         sweep_id = record_sweep(self.db, int(run_id), data["rules"], data["slices"], data["episodes"])
         return SweepView(sweep_id, int(run_id), tuple(data["rules"]), data["slices"], tuple(data["episodes"]),

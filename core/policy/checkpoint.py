@@ -86,6 +86,17 @@ def read_manifest(path: str | Path) -> dict[str, Any]:
     return data
 
 
+def trained_object_details(model_dir: str | Path, adapter_dir: str | Path | None = None) -> bool | None:
+    """Whether the checkpoint was trained on prompts with object details (its manifest's
+    ``data.objects``; an adapter's manifest first, then its base's), or None when no manifest says
+    (a checkpoint from elsewhere, or one trained on a ``--demos`` file)."""
+    for root in ([adapter_dir] if adapter_dir else []) + [model_dir]:
+        objects = read_manifest(root).get("data", {}).get("objects")
+        if isinstance(objects, bool):
+            return objects
+    return None
+
+
 def load_tokenizer(model_dir: str | Path) -> Any:
     """The directory's tokenizer (fast when available), with a pad token set."""
     from transformers import AutoTokenizer

@@ -8,7 +8,7 @@ of the current step. By construction, prompt(t) + answer(t) is a prefix of promp
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Any, Mapping, Sequence
 
 from core.prompting.directions import direction_phrase
 from core.world.captions import ViewCaption
@@ -39,6 +39,15 @@ class PromptOptions:
         unknown = set(self.object_fields) - set(OBJECT_FIELDS)
         if unknown or not self.object_fields:
             raise ConfigError("object_fields", self.object_fields, f"a non-empty subset of {OBJECT_FIELDS}")
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"object_details": self.object_details, "object_fields": list(self.object_fields)}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any] | None) -> PromptOptions:
+        """The inverse of `as_dict`; missing keys (or None) take the defaults."""
+        data = data or {}
+        return cls(bool(data.get("object_details", False)), tuple(data.get("object_fields", OBJECT_FIELDS)))
 
 
 def describe_view(caption: ViewCaption, options: PromptOptions = PromptOptions()) -> str:

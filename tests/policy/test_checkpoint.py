@@ -133,3 +133,21 @@ def test_factory_builds_lm_and_rejects_lm_options_for_baselines(saved):
         make_policy("shortest", dataset, model_dir=saved)
     with pytest.raises(LangNavError, match="decode='beam'"):
         make_policy("lm", dataset, model_dir=saved, decode="beam")
+
+
+def test_trained_object_details_reads_the_adapter_manifest_first_then_the_base(tmp_path):
+    from core.policy.checkpoint import trained_object_details
+    from core.prompting.template import PromptOptions
+
+    base, adapter, bare = tmp_path / "base", tmp_path / "adapter", tmp_path / "bare"
+    for root, data in ((base, {"objects": True}), (adapter, {"correction_set": "x"}), (bare, None)):
+        root.mkdir()
+        if data is not None:
+            (root / "manifest.json").write_text(json.dumps({"data": data}))
+    assert trained_object_details(base) is True
+    assert trained_object_details(base, adapter) is True  # the adapter does not say: its base does
+    (adapter / "manifest.json").write_text(json.dumps({"data": {"objects": False}}))
+    assert trained_object_details(base, adapter) is False
+    assert trained_object_details(bare) is None
+    options = PromptOptions(object_details=True, object_fields=("obj_class",))
+    assert PromptOptions.from_dict(options.as_dict()) == options and PromptOptions.from_dict(None) == PromptOptions()

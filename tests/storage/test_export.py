@@ -215,3 +215,41 @@ def test_cli_export_and_import(curated, tmp_path, capsys):
     assert main(["export", "--db", url, "--set", "nope", "--out", str(tmp_path / "none")]) == 2
     last = capsys.readouterr().err.strip().split("\r")[-1]
     assert last == "error: unknown correction set 'nope' (known: fixes)"
+
+
+def test_export_lays_prompts_out_as_the_sets_runs_did_and_refuses_a_mix(recorded, tmp_path):
+    from core.eval import run_rollouts, score_rollouts
+    from core.policy import RandomPolicy
+    from core.prompting.template import PromptOptions
+    from storage.provenance import ModelInfo
+    from storage.runs import record_run
+
+    db, dataset, plain_run = recorded
+    objects = PromptOptions(object_details=True)
+    rollouts = run_rollouts(dataset, dataset.instructions("val_seen"), RandomPolicy(3), options=objects)
+    detail_run = record_run(db, dataset, ModelInfo("random"), "val_seen", "greedy", rollouts,
+                            score_rollouts(dataset, "val_seen", rollouts)[0], options=objects)
+
+    def accepted_set(name, run_id, text):
+        decision = episode_steps(db, run_id, "1_1")[1]  # at a: view 12 carries detected objects
+        edit = record_edit(db, dataset, "synth01", "a", 14, text, scope="probe", author="ann", decision_id=decision["id"])
+        create_set(db, name, "ann")
+        add_items(db, name, [edit.id])
+        submit_set(db, name)
+        review_item(db, name, edit.id, "accepted", "rev")
+        return edit.id
+
+    accepted_set("details", detail_run, "stairs going up")
+    export_set(db, "details", tmp_path / "details")
+    (record,) = _records(tmp_path / "details")
+    assert "\nDetails:\n" in record["prompt_before"] and record["prompt_before_matches_run"]
+    mixed = accepted_set("mixed", plain_run, "a hallway")
+    edit = record_edit(db, dataset, "synth01", "a", 18, "a door", scope="probe", author="ann",
+                       decision_id=episode_steps(db, detail_run, "1_1")[1]["id"])
+    assert mixed != edit.id
+    add_items(db, "mixed", [edit.id])
+    submit_set(db, "mixed")
+    review_item(db, "mixed", edit.id, "accepted", "rev")
+    with pytest.raises(ExportError, match=f"runs {plain_run} with object details off; runs {detail_run} with object details on"):
+        export_set(db, "mixed", tmp_path / "mixed")
+    assert not (tmp_path / "mixed").exists()

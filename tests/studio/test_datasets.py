@@ -148,3 +148,38 @@ def test_a_run_made_under_other_captions_is_replayed_and_blamed_with_them(tmp_pa
     assert studio.blame(studio.open(Session(), run_id, failed))["reproduced"]
     assert find_run(db, dataset, model, "val_unseen", tiny_lm.decode, None) is None  # never reused as the plain run
     db.close()
+
+
+def test_a_run_made_with_object_details_is_replayed_and_blamed_with_them(tmp_path, tiny_lm):
+    from core.eval import run_rollouts, score_rollouts
+    from core.procgen.world import WorldConfig, build_world
+    from core.prompting.template import PromptOptions
+    from storage.blames import run_source
+    from storage.evaluated import find_run
+    from storage.provenance import ModelInfo
+    from storage.replay import prompt_hash
+    from storage.runs import episode_steps, record_run
+
+    dataset = Dataset(build_world(tmp_path / "world", WorldConfig(seed=4, scans=2, train_paths=1, val_seen_paths=1,
+                                                                  val_unseen_paths=3, caption_error_rate=0.3)))
+    objects = PromptOptions(object_details=True)
+    rollouts = run_rollouts(dataset, dataset.instructions("val_unseen"), tiny_lm, options=objects)
+    db = open_database(f"sqlite:///{tmp_path / 'studio.db'}")
+    model = ModelInfo("tiny-lm", revision="test")
+    run_id = record_run(db, dataset, model, "val_unseen", tiny_lm.decode, rollouts,
+                        score_rollouts(dataset, "val_unseen", rollouts)[0], options=objects, config={"limit": None})
+    assert run_source(db, run_id).options() == objects
+    studio = Studio(StudioConfig(dataset, db, lambda: tiny_lm, export_dir=tmp_path / "exports"))
+    with_details = 0
+    for rollout in rollouts:
+        session = studio.open(Session(), run_id, rollout.instr_id)
+        for stored in episode_steps(db, run_id, rollout.instr_id):
+            context, _ = studio._context(studio.goto(session, stored["step"]))  # noqa: SLF001
+            assert prompt_hash(context.prompt) == stored["prompt_hash"]  # the studio shows what the model read
+            with_details += "\nDetails:\n" in context.prompt
+    assert with_details > 0
+    failed = next(row.instr_id for row in studio.episode_rows(run_id) if not row.success)
+    assert studio.blame(studio.open(Session(), run_id, failed))["reproduced"]
+    assert find_run(db, dataset, model, "val_unseen", tiny_lm.decode, None) is None  # not the run of plain prompts
+    assert find_run(db, dataset, model, "val_unseen", tiny_lm.decode, None, objects) == run_id
+    db.close()

@@ -154,3 +154,31 @@ def test_tokenizer_demos_teach_a_scratch_tokenizer_the_other_domain(tmp_path, sy
                  "--tokenizer-demos", str(r2r)]) == 2
     assert "only when training from scratch" in capsys.readouterr().err
     assert not (tmp_path / "ft").exists()
+
+
+def test_a_model_trained_with_object_details_is_evaluated_with_them(tmp_path, synthetic_world, capsys):
+    """The manifest of `train --objects` says how its prompts were laid out; `eval` follows it
+    (and says so) unless told otherwise, and a recorded run keeps the layout for its replays."""
+    from storage import open_database, run_source
+
+    out, data = tmp_path / "model", str(synthetic_world.root)
+    assert main(["train", "--data", data, "--split", "val_seen", "--out", str(out), "--preset", "tiny", "--vocab-size", "300",
+                 "--epochs", "1", "--objects", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["data"]["objects"] is True
+    url = f"sqlite:///{tmp_path / 'studio.db'}"
+    evaluate = ["eval", "--data", data, "--split", "val_seen", "--policy", "lm", "--model", str(out), "--limit", "2"]
+    assert main([*evaluate, "--record", "--db", url, "--json"]) == 0
+    payload = json.loads(capsys.readouterr().out)
+    assert payload["prompt_options"]["object_details"] is True and payload["prompt_options_from"] == "model manifest"
+    db = open_database(url)
+    assert run_source(db, payload["run"]).options().object_details is True
+    db.close()
+    assert main([*evaluate, "--no-objects", "--json"]) == 0
+    payload = json.loads(capsys.readouterr().out)
+    assert payload["prompt_options"]["object_details"] is False and payload["prompt_options_from"] == "--no-objects"
+    assert main(evaluate) == 0
+    assert "object details on (model manifest)" in capsys.readouterr().out
+    assert main(["eval", "--data", data, "--split", "val_seen", "--limit", "2"]) == 0  # a baseline: the default layout
+    assert "object details" not in capsys.readouterr().out
+    assert main(["eval", "--data", data, "--split", "val_seen", "--limit", "2", "--objects", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["prompt_options_from"] == "--objects"
