@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from core.prompting.template import PromptHistory, PromptOptions, answer_text, build_panorama
-from core.world.captions import ViewCaption
+from core.world.captions import DetectedObject, ViewCaption
 from core.world.simulator import Candidate
 from storage.histories import EpisodeHistory, step_panorama
 
@@ -63,3 +63,19 @@ def test_prompts_with_edits_equal_a_full_rebuild_by_core(raw_steps, edits):
         assert history.prompt_with(number, overrides) == expected["after"]
         assert history.touches_history(number, overrides) == any(
             ("scan", s.viewpoint, c["view"]) in overrides for s in steps[: number - 1] for c in s.candidates)
+
+
+OBJECT = st.builds(lambda cls, x, side, conf, text: DetectedObject(cls, f"{x} 0 {x + side} {side}", conf, text),  # small
+                   st.sampled_from(["chair", "bed"]), st.integers(0, 600), st.sampled_from([3, 40]),  # and unconfident: skipped
+                   st.sampled_from(["0.30", "0.71"]), st.sampled_from(["a chair", "a <i>bed</i>"]))
+WITH_OBJECTS = st.lists(st.tuples(st.integers(0, 35), CAPTIONS, st.lists(OBJECT, max_size=3).map(tuple)), min_size=1, max_size=8)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 35), WITH_OBJECTS, OPTIONS)
+def test_step_panorama_with_detected_objects_equals_build_panorama(current_view, candidates, options):
+    ours = step_panorama(current_view, [v for v, _, _ in candidates], [t for _, t, _ in candidates], options,
+                         objects=[objects for _, _, objects in candidates])
+    core = build_panorama(current_view, [Candidate(i, f"v{i}", view, 0.0, 0.0, 0.0, ViewCaption(text, objects))
+                                         for i, (view, text, objects) in enumerate(candidates)], options)
+    assert ours.text == core.text
