@@ -114,6 +114,22 @@ def test_a_dataset_without_a_ledger_refuses_to_show_one(studio_config):
     assert studio.show_ledger(Session(), False).show_ledger is False
 
 
+def replayed_prompts(studio, db, run_id, rollouts) -> list[str]:
+    """Every step's prompt as the studio rebuilds it, each checked against the run's stored hash
+    (the studio shows what the model read)."""
+    from storage.replay import prompt_hash
+    from storage.runs import episode_steps
+
+    prompts = []
+    for rollout in rollouts:
+        session = studio.open(Session(), run_id, rollout.instr_id)
+        for stored in episode_steps(db, run_id, rollout.instr_id):
+            context, _ = studio._context(studio.goto(session, stored["step"]))  # noqa: SLF001
+            assert prompt_hash(context.prompt) == stored["prompt_hash"]
+            prompts.append(context.prompt)
+    return prompts
+
+
 def test_a_run_made_under_other_captions_is_replayed_and_blamed_with_them(tmp_path, tiny_lm):
     from core.counterfactual import true_captions
     from core.eval import run_rollouts, score_rollouts
@@ -121,8 +137,7 @@ def test_a_run_made_under_other_captions_is_replayed_and_blamed_with_them(tmp_pa
     from storage.blames import run_source
     from storage.evaluated import find_run
     from storage.provenance import ModelInfo
-    from storage.replay import prompt_hash
-    from storage.runs import episode_steps, record_run
+    from storage.runs import record_run
 
     dataset = Dataset(build_world(tmp_path / "world", WorldConfig(seed=3, scans=2, train_paths=1, val_seen_paths=1,
                                                                   val_unseen_paths=3, caption_error_rate=0.5)))
@@ -136,14 +151,7 @@ def test_a_run_made_under_other_captions_is_replayed_and_blamed_with_them(tmp_pa
     overlay = run_source(db, run_id).captions(dataset)
     assert overlay is not None and overlay.overrides and set(overlay.overrides.items()) <= set(captions.overrides.items())
     studio = Studio(StudioConfig(dataset, db, lambda: tiny_lm, export_dir=tmp_path / "exports"))
-    checked = 0
-    for rollout in rollouts:
-        session = studio.open(Session(), run_id, rollout.instr_id)
-        for stored in episode_steps(db, run_id, rollout.instr_id):
-            context, _ = studio._context(studio.goto(session, stored["step"]))  # noqa: SLF001
-            assert prompt_hash(context.prompt) == stored["prompt_hash"]  # the studio shows what the model read
-            checked += 1
-    assert checked == sum(len(r.steps) for r in rollouts)
+    assert len(replayed_prompts(studio, db, run_id, rollouts)) == sum(len(r.steps) for r in rollouts)
     failed = next(row.instr_id for row in studio.episode_rows(run_id) if not row.success)
     assert studio.blame(studio.open(Session(), run_id, failed))["reproduced"]
     assert find_run(db, dataset, model, "val_unseen", tiny_lm.decode, None) is None  # never reused as the plain run
@@ -157,8 +165,7 @@ def test_a_run_made_with_object_details_is_replayed_and_blamed_with_them(tmp_pat
     from storage.blames import run_source
     from storage.evaluated import find_run
     from storage.provenance import ModelInfo
-    from storage.replay import prompt_hash
-    from storage.runs import episode_steps, record_run
+    from storage.runs import record_run
 
     dataset = Dataset(build_world(tmp_path / "world", WorldConfig(seed=4, scans=2, train_paths=1, val_seen_paths=1,
                                                                   val_unseen_paths=3, caption_error_rate=0.3)))
@@ -170,14 +177,7 @@ def test_a_run_made_with_object_details_is_replayed_and_blamed_with_them(tmp_pat
                         score_rollouts(dataset, "val_unseen", rollouts)[0], options=objects, config={"limit": None})
     assert run_source(db, run_id).options() == objects
     studio = Studio(StudioConfig(dataset, db, lambda: tiny_lm, export_dir=tmp_path / "exports"))
-    with_details = 0
-    for rollout in rollouts:
-        session = studio.open(Session(), run_id, rollout.instr_id)
-        for stored in episode_steps(db, run_id, rollout.instr_id):
-            context, _ = studio._context(studio.goto(session, stored["step"]))  # noqa: SLF001
-            assert prompt_hash(context.prompt) == stored["prompt_hash"]  # the studio shows what the model read
-            with_details += "\nDetails:\n" in context.prompt
-    assert with_details > 0
+    assert any("\nDetails:\n" in prompt for prompt in replayed_prompts(studio, db, run_id, rollouts))
     failed = next(row.instr_id for row in studio.episode_rows(run_id) if not row.success)
     assert studio.blame(studio.open(Session(), run_id, failed))["reproduced"]
     assert find_run(db, dataset, model, "val_unseen", tiny_lm.decode, None) is None  # not the run of plain prompts
