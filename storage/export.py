@@ -162,12 +162,20 @@ def _write_replay(out: Path, dataset: Dataset, overrides: dict[ViewKey, str], co
 
 def runs_prompt_options(session: Any, selection: Selection) -> PromptOptions:
     """The prompt layout of the runs the selected items' decisions come from (the default when
-    none records one); an `ExportError` when they differ."""
-    steps, episodes = StepDecisionRow.__table__.c, EpisodeResultRow.__table__.c
-    run_ids = session.scalars(selection.query([episodes.run_id]).join(EpisodeResultRow.__table__, episodes.id == steps.episode_id)
-                              .distinct()).all()
+    none records one); an `ExportError` when they differ. When every run of the database has one
+    template revision (the usual case) that is the answer, without reading the set's items."""
+    revisions = session.scalars(select(RunRow.template_revision).distinct()).all()
+    if len(revisions) <= 1:
+        run = session.scalars(select(RunRow).limit(1)).first()
+        return PromptOptions.from_dict((run.config or {}).get("prompt_options")) if run else PromptOptions()
+    steps = StepDecisionRow.__table__.c
+    episode_ids = [e for e in session.scalars(selection.query([steps.episode_id]).distinct()).all() if e is not None]
+    run_ids: set[int] = set()
+    for start in range(0, len(episode_ids), 500):
+        run_ids.update(session.scalars(select(EpisodeResultRow.run_id).where(
+            EpisodeResultRow.id.in_(episode_ids[start:start + 500])).distinct()))
     layouts: dict[PromptOptions, list[int]] = {}
-    for run in session.scalars(select(RunRow).where(RunRow.id.in_(run_ids)).order_by(RunRow.id)):
+    for run in session.scalars(select(RunRow).where(RunRow.id.in_(sorted(run_ids))).order_by(RunRow.id)):
         layouts.setdefault(PromptOptions.from_dict((run.config or {}).get("prompt_options")), []).append(run.id)
     if len(layouts) > 1:
         described = "; ".join(f"runs {', '.join(map(str, ids))} with object details {'on' if o.object_details else 'off'}"
