@@ -8,7 +8,7 @@ from typing import Any, Callable, Mapping
 
 from tqdm import tqdm
 
-from core.eval.significance import BINARY_METRICS, rate_interval
+from core.eval.significance import mean_interval, path_of
 
 
 def emit(payload: Mapping[str, Any], as_json: bool, text: str) -> None:
@@ -16,20 +16,29 @@ def emit(payload: Mapping[str, Any], as_json: bool, text: str) -> None:
     print(json.dumps(payload, sort_keys=True) if as_json else text)
 
 
-def metrics_table(metrics: Mapping[str, float]) -> str:
-    """Metrics as aligned lines: ``count``, then NE/TL in metres and rates as percentages; SR and
-    OSR with their 95 % Wilson interval over the instructions."""
-    count = int(metrics.get("count", 0))
-    lines = [f"{'instructions':>12}  {count}"]
+def metrics_table(metrics: Mapping[str, float], intervals: Mapping[str, tuple[float, float] | None] | None = None) -> str:
+    """Metrics as aligned lines: ``count``, then NE/TL in metres and rates as percentages; a
+    metric with an entry in ``intervals`` (see `metric_intervals`) shows its 95 % interval."""
+    lines = [f"{'instructions':>12}  {int(metrics.get('count', 0))}"]
     for name in ("sr", "spl", "osr", "ne", "tl", "ndtw", "sdtw"):
         if name in metrics:
             value = metrics[name]
-            shown = f"{value:.2f} m" if name in ("ne", "tl") else f"{100 * value:.1f}"
-            interval = rate_interval(value, count) if name in BINARY_METRICS else None
+            scale, unit = (1, " m") if name in ("ne", "tl") else (100, "")
+            shown = f"{value:.2f} m" if unit else f"{100 * value:.1f}"
+            interval = (intervals or {}).get(name)
             if interval is not None:
-                shown += f"  (95 % CI {100 * interval[0]:.1f}-{100 * interval[1]:.1f})"
+                digits = 2 if unit else 1
+                shown += f"  (95 % CI {scale * interval[0]:.{digits}f}-{scale * interval[1]:.{digits}f}{unit})"
             lines.append(f"{name.upper():>12}  {shown}")
     return "\n".join(lines)
+
+
+def metric_intervals(per_episode: Mapping[str, Any], names: tuple[str, ...] = ("sr", "spl")) -> dict[str, tuple[float, float] | None]:
+    """95 % intervals of the means of ``names`` over the episodes of ``{instr_id: EpisodeMetrics}``,
+    paths resampled whole (`core.eval.significance.mean_interval`)."""
+    ids = sorted(per_episode)
+    paths = [path_of(i) for i in ids]
+    return {name: mean_interval([getattr(per_episode[i], name) for i in ids], paths) for name in names}
 
 
 def progress(total: int, description: str, enabled: bool = True) -> tqdm:

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from app.data import add_data_arguments, open_dataset
-from app.output import emit, metrics_table, progress
+from app.output import emit, metric_intervals, metrics_table, progress
 from app.prompt_settings import add_objects_argument, prompt_options
 from core.errors import ConfigError
 from core.eval import MAX_STEPS, rollout_entries, run_rollouts, score_rollouts, write_results
@@ -59,19 +59,20 @@ def run(args: argparse.Namespace) -> int:
     with progress(len(instructions), f"eval {policy.name}", enabled=sys.stderr.isatty()) as bar:
         rollouts = run_rollouts(dataset, instructions, policy, captions, max_steps=args.max_steps, options=options,
                                 on_done=lambda _: bar.update())
-    metrics, _ = score_rollouts(dataset, args.split, rollouts)
+    metrics, per_episode = score_rollouts(dataset, args.split, rollouts)
+    intervals = metric_intervals(per_episode)
     if args.out:
         write_results(args.out, rollout_entries(rollouts))
     run_id = _record(args, dataset, policy, rollouts, metrics, captions, options) if args.record else None
     described = policy.describe() if hasattr(policy, "describe") else {"policy": policy.name}
     payload = {"policy": policy.name, "policy_config": described, "split": args.split, "data": str(dataset.root),
-               "metrics": metrics, "out": str(args.out) if args.out else None, "run": run_id,
+               "metrics": metrics, "intervals": intervals, "out": str(args.out) if args.out else None, "run": run_id,
                "true_captions": len(captions.overrides) if captions else None,
                "prompt_options": options.as_dict(), "prompt_options_from": options_from}
     text = f"{policy.name} on {args.split}" + (f" ({len(captions.overrides)} corrupted captions restored)" if captions else "")
     if args.policy == "lm" or options.object_details:  # what the model read; a baseline's default says nothing
         text += f", object details {'on' if options.object_details else 'off'} ({options_from})"
-    text += f"\n{metrics_table(metrics)}"
+    text += f"\n{metrics_table(metrics, intervals)}"
     text += (f"\nwrote {args.out}" if args.out else "") + (f"\nstored as run {run_id}" if run_id else "")
     emit(payload, args.json, text)
     return 0

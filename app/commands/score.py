@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 
 from app.data import add_data_arguments, open_dataset
-from app.output import emit, metrics_table
+from app.output import emit, metric_intervals, metrics_table
 from core.eval import read_results, score_entries
 
 
@@ -21,7 +21,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     dataset = open_dataset(args)
     entries = read_results(args.results, dataset, args.split)
-    metrics, _ = score_entries(dataset, args.split, entries)
-    payload = {"results": str(args.results), "split": args.split, "metrics": metrics}
-    emit(payload, args.json, f"{args.results} on {args.split}\n{metrics_table(metrics)}")
+    metrics, per_episode = score_entries(dataset, args.split, entries)
+    intervals = metric_intervals(per_episode)
+    payload = {"results": str(args.results), "split": args.split, "metrics": metrics, "intervals": intervals}
+    emit(payload, args.json, f"{args.results} on {args.split}\n{metrics_table(metrics, intervals)}")
     return 0

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 from core.errors import ConfigError, LangNavError
-from core.eval.significance import PairedDifference, paired_difference
+from core.eval.significance import PairedDifference, paired_difference, path_of
 
 COMPARED = ("sr", "spl", "ne", "ndtw")
 
@@ -58,13 +58,6 @@ class RunComparison:
                 "worsened": sum(r.delta(self.metric) < 0 for r in self.rows) if self.metric != "ne" else
                 sum(r.delta(self.metric) > 0 for r in self.rows),
                 "rows": [r.as_dict() for r in self.rows[:limit]]}
-
-
-def path_of(instr_id: str) -> str:
-    """The path an instruction belongs to (``"6488"`` of ``"6488_0"``): the cluster its
-    significance test resamples; an id of another form is its own cluster."""
-    head, sep, tail = instr_id.rpartition("_")
-    return head if sep and tail.isdigit() else instr_id
 
 
 def compare_runs(a: Mapping[str, Mapping[str, float]], b: Mapping[str, Mapping[str, float]], metric: str = "sr") -> RunComparison:

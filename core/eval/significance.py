@@ -81,15 +81,19 @@ class PairedDifference:
         return ", ".join(parts)
 
 
-def rate_interval(rate: float, n: int) -> tuple[float, float] | None:
-    """The 95 % Wilson interval of a success rate (SR, OSR) measured on ``n`` episodes: how far
-    the rate of the same agent could lie on another draw of episodes. None for no episodes."""
-    from scipy import stats
+def path_of(instr_id: str) -> str:
+    """The path an instruction belongs to (``"6488"`` of ``"6488_0"``): the cluster the tests
+    resample; an id of another form is its own cluster."""
+    head, sep, tail = instr_id.rpartition("_")
+    return head if sep and tail.isdigit() else instr_id
 
-    if n <= 0:
-        return None
-    interval = stats.binomtest(round(rate * n), n).proportion_ci(confidence_level=CONFIDENCE, method="wilson")
-    return float(interval.low), float(interval.high)
+
+def mean_interval(values: Sequence[float], clusters: Sequence[Hashable] | None = None, seed: int = SEED) -> tuple[float, float] | None:
+    """The 95 % bootstrap interval of a metric's mean over episodes (``clusters[i]``: episode i's
+    path, resampled whole): how far the same agent's figure could lie on another draw of paths.
+    None for fewer than two clusters."""
+    sums, sizes = _cluster_sums(np.asarray(values, dtype=float), clusters)
+    return _interval(sums, sizes, seed) if sizes.size > 1 else None
 
 
 def format_p(p: float) -> str:

@@ -59,7 +59,7 @@ def test_score_prints_a_table(shortest_run, r2r_dir, capsys, tmp_path):
     head.write_text(json.dumps(json.loads(out.read_text())[:9]))
     assert main(["score", "--data", str(r2r_dir), "--split", "val_seen", str(head)]) == 0
     text = capsys.readouterr().out
-    assert "instructions  9" in text and "SR  100.0" in text and "NE  0.00 m" in text
+    assert "instructions  9" in text and "SR  100.0  (95 % CI 100.0-100.0)" in text and "NE  0.00 m" in text
 
 
 def test_random_is_reproducible_per_seed(r2r_dir, r2r_dataset, tmp_path, capsys):
@@ -75,6 +75,8 @@ def test_random_is_reproducible_per_seed(r2r_dir, r2r_dataset, tmp_path, capsys)
     assert json.loads(json.dumps(again)) == from_cli
     assert other != again
     assert payload["metrics"]["count"] == 30 and payload["metrics"]["sr"] < 0.5
+    low, high = payload["intervals"]["sr"]  # resampled over the 30 instructions' paths
+    assert low <= payload["metrics"]["sr"] <= high
     assert max(len(t) for t in from_cli.values()) <= 16
 
 

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from core.counterfactual.comparison import compare_runs
-from core.eval.significance import CLUSTERED, MCNEMAR, PairedDifference, format_p, paired_difference, rate_interval
+from core.eval.significance import CLUSTERED, MCNEMAR, PairedDifference, format_p, mean_interval, paired_difference, path_of
 
 
 def mcnemar_by_hand(better: int, worse: int) -> float:
@@ -140,16 +140,18 @@ def test_run_comparison_carries_every_metrics_test():
     assert comparison.as_dict()["significance"]["spl"]["n"] == 6
 
 
-@pytest.mark.parametrize("successes, n", [(53, 360), (0, 40), (9, 9), (1, 2)])
-def test_rate_interval_is_wilsons(successes, n):
-    z = 1.959963984540054
-    p = successes / n
-    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
-    half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-    low, high = rate_interval(p, n)
-    assert low == pytest.approx(max(0.0, centre - half), abs=1e-9)
-    assert high == pytest.approx(min(1.0, centre + half), abs=1e-9)
-    assert rate_interval(0.5, 0) is None
+def test_mean_interval_resamples_paths_and_brackets_the_mean():
+    rng = random.Random(7)
+    per_path = [float(rng.random() < 0.3) for _ in range(80)]
+    values = [v for v in per_path for _ in range(3)]  # a path's three instructions agree
+    paths = [f"{i}" for i in range(80) for _ in range(3)]
+    clustered, flat = mean_interval(values, paths), mean_interval(values)
+    mean = sum(values) / len(values)
+    assert clustered[0] < mean < clustered[1] and flat[0] < mean < flat[1]
+    assert 1.4 < (clustered[1] - clustered[0]) / (flat[1] - flat[0]) < 2.1  # about sqrt(3) wider
+    assert mean_interval([0.25] * 9, paths[:9]) == (0.25, 0.25)
+    assert mean_interval([1.0, 0.0], ["p", "p"]) is None  # one path: no spread to resample
+    assert path_of("6488_2") == "6488" and path_of("odd-id") == "odd-id"
 
 
 def test_run_comparison_clusters_instructions_by_path():

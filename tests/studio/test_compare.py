@@ -13,8 +13,7 @@ import pytest
 from app.studio.callbacks import Studio
 from app.studio.compare import COMPARE_COLUMNS, Compare
 from app.studio.errors import shown_as_gr_error
-from core.counterfactual.comparison import path_of
-from core.eval.significance import format_p
+from core.eval.significance import format_p, path_of
 from storage.browse import run_episodes
 from tests.studio.conftest import OraclePolicy, record_lm_run
 
