@@ -18,8 +18,9 @@ both are computed over paths:
 Without clusters (every episode its own), the interval is the plain paired bootstrap, and the
 p-value is **McNemar's exact test** for 0/1 metrics (SR, OSR: only the episodes whose outcome
 changed count, each a fair coin under the null; `scipy.stats.binomtest`) and the sign-flip
-permutation test for the others (exact when 2ⁿ ≤ 9,999). On R2R val_seen the path-level p-value
-of a 4-point SR gain is about 20 times the instruction-level one (docs/benchmarks/lm.md).
+permutation test for the others (exact when 2ⁿ ≤ 9,999). It matters: on R2R val_seen a 4-point
+SR gain with p < 0.001 per instruction has p = 0.021 per path (docs/benchmarks/lm.md).
+`mean_interval` gives one run's figure the same path-resampled interval.
 
 Everything is seeded, so the same two runs always print the same interval and p-value. scipy is
 imported on first use (``scipy.stats`` takes about a second to import; every CLI command imports
