@@ -22,12 +22,10 @@ def metrics_table(metrics: Mapping[str, float], intervals: Mapping[str, tuple[fl
     lines = [f"{'instructions':>12}  {int(metrics.get('count', 0))}"]
     for name in ("sr", "spl", "osr", "ne", "tl", "ndtw", "sdtw"):
         if name in metrics:
-            value = metrics[name]
-            scale, unit = (1, " m") if name in ("ne", "tl") else (100, "")
-            shown = f"{value:.2f} m" if unit else f"{100 * value:.1f}"
+            scale, digits, unit = (1, 2, " m") if name in ("ne", "tl") else (100, 1, "")
+            shown = f"{scale * metrics[name]:.{digits}f}{unit}"
             interval = (intervals or {}).get(name)
             if interval is not None:
-                digits = 2 if unit else 1
                 shown += f"  (95 % CI {scale * interval[0]:.{digits}f}-{scale * interval[1]:.{digits}f}{unit})"
             lines.append(f"{name.upper():>12}  {shown}")
     return "\n".join(lines)

@@ -39,9 +39,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from app.cli import main as cli  # noqa: E402
+from app.commands.loop import comparison_line  # noqa: E402
 from core.counterfactual import true_captions, truth_for  # noqa: E402
 from core.eval import run_rollouts, score_rollouts  # noqa: E402
-from core.eval.significance import PairedDifference  # noqa: E402
 from core.world import Dataset  # noqa: E402
 from storage import ModelInfo, blame_report, open_database, propose_fixes, review_item, set_items, submit_set  # noqa: E402
 from storage.evaluated import ensure_run  # noqa: E402
@@ -118,11 +118,7 @@ def main() -> None:
             (args.split + " (corrected captions + adapter)", "captions_fixed_adapter"),
             (args.disjoint + " (disjoint, adapter)", "disjoint"))
     for label, key in arms:
-        c = loop[key]
-        sr = PairedDifference.from_dict(c["significance"]["sr"])
-        print(f"{label}: SR {100 * c['means_a']['sr']:.1f} -> {100 * c['means_b']['sr']:.1f} ({sr.describe(100, 1)}); "
-              f"SPL {100 * c['means_a']['spl']:.1f} -> {100 * c['means_b']['spl']:.1f}; {c['improved']} improved, "
-              f"{c['worsened']} worsened of {c['shared']}")
+        print(comparison_line(label, loop[key]).strip())
     ceiling = perfect_captioner(dataset, policy, args.split, args.limit, loop["same_split"]["means_a"])
     print(f"{args.split} (every corrupted caption of its houses restored, base model: a perfect captioner): "
           f"SR {100 * ceiling['sr_a']:.1f} -> {100 * ceiling['sr']:.1f}; SPL {100 * ceiling['spl_a']:.1f} -> "

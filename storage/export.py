@@ -100,8 +100,7 @@ def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool 
     with db.read() as session:
         selection = Selection(set_name_checked(session, set_name), ("submitted",), tuple(reviews))
         options = options if options is not None else runs_prompt_options(session, selection)
-    out = _prepare(out, overwrite)
-    with db.read() as session:
+        out = _prepare(out, overwrite)  # after every check: a refused export writes nothing
         with WorkerPool(pool_size(db, workers)) as pool:  # started first: the workers import while the survey runs
             found = survey(session, selection)
             builder = RecordBuilder(session, _dataset_opener(data), db.instance_id, options)

@@ -151,22 +151,27 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def comparison_line(label: str, c: dict[str, Any]) -> str:
+    """One comparison (`RunComparison.as_dict`) as a line: SR with its paired test, SPL, and how
+    many episodes improved and worsened."""
+    sr = PairedDifference.from_dict(c["significance"]["sr"])
+    return (f"  {label}: SR {100 * c['means_a']['sr']:.1f} -> {100 * c['means_b']['sr']:.1f} "
+            f"({sr.describe(100, 1)}), SPL {100 * c['means_a']['spl']:.1f} -> {100 * c['means_b']['spl']:.1f}; "
+            f"{c['improved']} improved, {c['worsened']} worsened of {c['shared']}")
+
+
 def _text(result: dict[str, Any], split: str, disjoint: str | None) -> str:
-    def line(label: str, c: dict[str, Any]) -> str:
-        sr = PairedDifference.from_dict(c["significance"]["sr"])
-        return (f"  {label}: SR {100 * c['means_a']['sr']:.1f} -> {100 * c['means_b']['sr']:.1f} "
-                f"({sr.describe(100, 1)}), SPL {100 * c['means_a']['spl']:.1f} -> {100 * c['means_b']['spl']:.1f}; "
-                f"{c['improved']} improved, {c['worsened']} worsened of {c['shared']}")
     replay = _replay_text(result)
     lines = [f"loop on set {result['set']!r}: {result['train_examples']} training example(s){replay}, adapter {result['adapter']}",
-             line(f"run {result['run_a']} vs run {result['run_b']} ({split})", result["same_split"])]
+             comparison_line(f"run {result['run_a']} vs run {result['run_b']} ({split})", result["same_split"])]
     if "captions_fixed" in result:
         c, d = result["corrected_captions_runs"]
-        lines.append(line(f"run {result['run_a']} vs run {c} ({split}, corrected captions, base model)", result["captions_fixed"]))
-        lines.append(line(f"run {result['run_a']} vs run {d} ({split}, corrected captions + adapter)", result["captions_fixed_adapter"]))
+        lines += [comparison_line(f"run {result['run_a']} vs run {c} ({split}, corrected captions, base model)", result["captions_fixed"]),
+                  comparison_line(f"run {result['run_a']} vs run {d} ({split}, corrected captions + adapter)",
+                                  result["captions_fixed_adapter"])]
     if disjoint and "disjoint" in result:
         a, b = result["disjoint_runs"]
-        lines.append(line(f"run {a} vs run {b} ({disjoint}, disjoint)", result["disjoint"]))
+        lines.append(comparison_line(f"run {a} vs run {b} ({disjoint}, disjoint)", result["disjoint"]))
     return "\n".join(lines)
 
 

@@ -70,8 +70,8 @@ class Studio:
         self.policy = config.policy_factory()
         self.ledger = truth_for(self.dataset)  # None for real R2R: no ground truth to show
         self._maps = functools.lru_cache(maxsize=64)(self._map)
+        self._run_source = functools.lru_cache(maxsize=16)(functools.partial(run_source, self.db))
         self._run_captions = functools.lru_cache(maxsize=16)(self._captions_of_run)
-        self._run_options = functools.lru_cache(maxsize=16)(self._options_of_run)
 
     # ------------------------------------------------------------------ browse
     def runs(self) -> list[tuple[str, int]]:
@@ -198,7 +198,7 @@ class Studio:
         stored = self._stored(run_id, instr_id)
         episode, index = self.dataset.episode(stored.split, instr_id)
         result = blame_episode(self.dataset, decider, self.policy, episode, index, stored.rollout,
-                               self.ledger, captions=self._run_captions(run_id), options=self._run_options(run_id))
+                               self.ledger, captions=self._run_captions(run_id), options=self._run_source(run_id).options())
         return {**result.as_dict(), "stored": False}
 
     def apply_blame_fix(self, session: Session, blame: dict[str, Any], author: str) -> Session:
@@ -317,16 +317,12 @@ class Studio:
         stored = self._stored(run_id, instr_id)
         episode, index = self.dataset.episode(stored.split, instr_id)
         context = step_context(self.dataset, episode, index, stored.rollout, session.step, self._run_captions(run_id),
-                               options=self._run_options(run_id))
+                               options=self._run_source(run_id).options())
         return context, stored
 
     def _captions_of_run(self, run_id: int) -> CaptionSource | None:
         """The captions a stored run read (None: the dataset's own; see `RunSource.captions`)."""
-        return run_source(self.db, run_id).captions(self.dataset)
-
-    def _options_of_run(self, run_id: int) -> PromptOptions:
-        """The prompt layout a stored run was made with (see `RunSource.options`)."""
-        return run_source(self.db, run_id).options()
+        return self._run_source(run_id).captions(self.dataset)
 
     def _map(self, scan: str) -> TopDownMap:
         return topdown_map(self.dataset.graph(scan))
