@@ -27,7 +27,7 @@ from core.counterfactual.occlusion import occlusion
 from core.counterfactual.redecision import redecide, rerollout_from
 from core.counterfactual.truth import CaptionTruth
 from core.errors import UnknownIdError
-from core.eval.browse import EpisodeRow, RowFilter, filter_rows, slice_metrics, sort_rows
+from core.eval.browse import EpisodeRow, RowFilter, filter_rows, slice_metrics, slice_sr_interval, sort_rows
 from core.world.captions import CaptionSource
 from core.world.topdown import TopDownMap, topdown_map
 from storage.blames import episode_blame, run_source
@@ -99,17 +99,20 @@ class Studio:
         row_filter = RowFilter(outcome or "all", text or "", scan or "", bool(edited_only))
         shown = sort_rows(filter_rows(rows, row_filter), sort or "instr_id", bool(descending))
         scans = sorted({r.scan for r in rows})
-        return browse_table(shown), metrics_table_of_slice(slice_metrics(shown), len(rows)), scans
+        summary = metrics_table_of_slice(slice_metrics(shown), len(rows), slice_sr_interval(shown))
+        return browse_table(shown), summary, scans
 
     def slice_table(self, run_id: int | None, slices: Sequence[dict[str, Any]]) -> list[list[Any]]:
-        """One row per saved slice with its metrics on the given run."""
+        """One row per saved slice with its metrics on the given run (columns: `app.studio.layout.SLICE_COLUMNS`;
+        the SR interval is "" for a slice of fewer than two paths)."""
         rows = self.episode_rows(run_id)
         table = []
         for saved in slices:
             chosen = filter_rows(rows, RowFilter.from_dict(saved["filter"]))
             m = slice_metrics(chosen)
             table.append([saved["name"], describe_filter(saved["filter"]), int(m["count"]),
-                          round(100 * m.get("sr", 0.0), 1), round(m.get("spl", 0.0), 3), round(m.get("ne", 0.0), 2)])
+                          round(100 * m.get("sr", 0.0), 1), interval_text(slice_sr_interval(chosen)),
+                          round(m.get("spl", 0.0), 3), round(m.get("ne", 0.0), 2)])
         return table
 
     # ------------------------------------------------------------------ replay
@@ -349,11 +352,19 @@ def describe_filter(data: dict[str, Any]) -> str:
     return ", ".join(parts)
 
 
-def metrics_table_of_slice(metrics: dict[str, float], total: int) -> str:
+def interval_text(interval: tuple[float, float] | None) -> str:
+    """An SR interval in percent, ``"5.0–40.0"``; "" without one."""
+    return "" if interval is None else f"{100 * interval[0]:.1f}–{100 * interval[1]:.1f}"
+
+
+def metrics_table_of_slice(metrics: dict[str, float], total: int, sr_interval: tuple[float, float] | None = None) -> str:
+    """The slice line: how many of the run's episodes match, their SR (with its 95 % path-bootstrap
+    interval when given), SPL and NE."""
     count = int(metrics["count"])
     if not count:
         return f"<p>0 of {total} episodes match.</p>"
-    return (f"<p><b>{count}</b> of {total} episodes · SR <b>{100 * metrics['sr']:.1f}%</b> · "
+    interval = f" (95 % CI {interval_text(sr_interval)})" if sr_interval is not None else ""
+    return (f"<p><b>{count}</b> of {total} episodes · SR <b>{100 * metrics['sr']:.1f}%</b>{interval} · "
             f"SPL <b>{metrics['spl']:.3f}</b> · NE <b>{metrics['ne']:.2f} m</b></p>")
 
 

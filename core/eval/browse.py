@@ -146,3 +146,12 @@ def slice_metrics(rows: Sequence[EpisodeRow]) -> dict[str, float]:
         summary["spl"] = sum(r.spl for r in rows) / len(rows)
         summary["ne"] = sum(r.ne for r in rows) / len(rows)
     return summary
+
+
+def slice_sr_interval(rows: Sequence[EpisodeRow]) -> tuple[float, float] | None:
+    """The 95 % interval of a slice's SR, resampled by path (`core.eval.significance.mean_interval`):
+    how far the same agent's SR on such a slice could lie on another draw of paths. None when
+    the slice spans fewer than two paths."""
+    from core.eval.significance import mean_interval, path_of
+
+    return mean_interval([float(r.success) for r in rows], [path_of(r.instr_id) for r in rows])

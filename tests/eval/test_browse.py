@@ -6,7 +6,7 @@ import pytest
 
 from core.errors import ConfigError
 from core.eval.browse import (
-    RowFilter, episode_row, filter_rows, first_wrong_step, slice_metrics, sort_rows,
+    RowFilter, episode_row, filter_rows, first_wrong_step, slice_metrics, slice_sr_interval, sort_rows,
 )
 
 
@@ -50,6 +50,9 @@ def test_filters_sorting_and_slice_metrics(synthetic_world):
     summary = slice_metrics(failures)
     assert summary["count"] == 2 and summary["sr"] == 0.0
     assert slice_metrics([]) == {"count": 0}
+    assert slice_sr_interval(failures) is None  # both instructions of path 1: one cluster, no interval
+    low, high = slice_sr_interval(rows)  # paths 1 and 2 resampled whole
+    assert 0.0 <= low <= slice_metrics(rows)["sr"] <= high <= 1.0 and low < high
     assert RowFilter.from_dict(RowFilter(outcome="failure", text="x").as_dict()) == RowFilter("failure", "x")
 
 

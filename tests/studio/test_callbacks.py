@@ -12,8 +12,10 @@ import pytest
 
 from app.studio.callbacks import Studio
 from app.studio.errors import shown_as_gr_error
+from app.studio.layout import SLICE_COLUMNS
 from app.studio.session import EditError, Session
 from core.errors import UnknownIdError
+from core.eval.browse import slice_sr_interval
 from core.eval.metrics import score_path
 from core.prompting import PromptHistory, build_panorama
 from core.world import CaptionOverlay, Simulator
@@ -52,6 +54,9 @@ def test_browse_filters_failures_and_search(studio, studio_config, studio_world)
     assert [row[0] for row in table] == sorted(expected_failures, key=lambda i: tuple(map(int, i.split("_"))))
     assert all(row[1] == "failure" for row in table)
     assert f"<b>{len(expected_failures)}</b> of {len(stored)}" in summary and scans == ["synth01"]
+    everything = studio.browse(run_id, "all", "", "", False, "instr_id", False)[1]
+    low, high = slice_sr_interval(studio.episode_rows(run_id))
+    assert f"(95 % CI {100 * low:.1f}–{100 * high:.1f})" in everything
     found, _, _ = studio.browse(run_id, "all", "stairs", "", False, "instr_id", False)
     assert [row[0] for row in found] == ["1_0"]
 
@@ -188,7 +193,9 @@ def test_saved_slices_report_metrics_on_the_run(studio, studio_config):
     table = studio.slice_table(studio_config.run_id, slices)
     failures = [r for r in rows if not r.success]
     assert table[0][:3] == ["failures", "failure", len(failures)] and table[0][3] == 0.0
+    assert table[0][4] == "0.0–0.0" and len(table[0]) == len(SLICE_COLUMNS)  # every failure fails on any draw
     assert table[1][0] == "stairs" and table[1][2] == 1 and "text~'stairs'" in table[1][1]
+    assert table[1][4] == ""  # one episode, one path: no interval
 
 
 def test_repeated_edits_of_a_view_count_once_and_undo_steps_back(studio, studio_config, studio_world, tiny_lm):
