@@ -91,4 +91,8 @@ def summary_text(run: int, report_id: int, summary: Mapping[str, Any]) -> str:
                      f"{ledger['corrupted_views']} corrupted view(s) at first wrong steps)")
         lines.append("  ledger precision by what chose the blamed views: " + ", ".join(
             f"{basis} {_share(v['precision'])} ({v['hits']} of {v['blamed_views']})" for basis, v in ledger["by_basis"].items()))
+        c = ledger["culprits"]
+        lines.append(f"  culprits (corrupted captions whose restoration alone gives the teacher's choice): {c['views']} at "
+                     f"{c['steps']} step(s); blame names {c['hits']} (recall {_share(c['recall'])}), precision there "
+                     f"{_share(c['precision'])} (a caption picked at random: {_share(c['base_rate'])})")
     return "\n".join(lines)

@@ -7,6 +7,10 @@ corrupted / corrupted (micro-averaged over views); ``precision_where_corrupted``
 steps that show at least one corrupted caption (elsewhere no blame can be right); ``base_rate`` is
 the precision of blaming a caption at random (corrupted / all distinct captions at those steps).
 ``by_basis`` splits precision by what chose the blamed views (a fix's kind, or occlusion).
+``culprits`` scores blame against causal truth instead: a culprit is a corrupted view whose true
+caption alone, restored, makes the decider take the teacher's choice (`EpisodeBlame.culprits`;
+most corruptions change nothing); its recall is the share of culprits blame names, its precision
+counts only the steps that have a culprit, and its base rate is a random caption's chance there.
 """
 
 from __future__ import annotations
@@ -129,7 +133,21 @@ def ledger_scores(blames: Sequence[EpisodeBlame]) -> dict[str, Any]:
             "fixable_where_corrupted": sum(b.fixable for b in with_corruption),
             "restore_fixes": sum(b.fixable and any(o.fixed and o.edit.kind == "restore" for o in b.search.outcomes)
                                  for b in blames),
-            "by_basis": _precision_by_basis(blames)}
+            "by_basis": _precision_by_basis(blames), "culprits": culprit_scores(blames)}
+
+
+def culprit_scores(blames: Sequence[EpisodeBlame]) -> dict[str, Any]:
+    """Blame against the culprits (corrupted captions whose restoration alone fixes the step):
+    how many, how many blame names, recall, precision and a random caption's rate at the steps
+    that have one."""
+    with_culprit = [b for b in blames if b.culprits]
+    culprits = sum(len(b.culprits) for b in with_culprit)
+    hits = sum(len(set(b.blamed) & set(b.culprits)) for b in with_culprit)
+    blamed = sum(len(b.blamed) for b in with_culprit)
+    views = sum(len(b.context.view_keys()) for b in with_culprit)
+    return {"steps": len(with_culprit), "views": culprits, "hits": hits,
+            "recall": hits / culprits if culprits else None, "precision": hits / blamed if blamed else None,
+            "base_rate": culprits / views if views else None}
 
 
 def _precision_by_basis(blames: Sequence[EpisodeBlame]) -> dict[str, dict[str, Any]]:

@@ -74,6 +74,13 @@ class EpisodeBlame:
         return bool(self.rerollout and self.rerollout.success)
 
     @property
+    def culprits(self) -> tuple[ViewKey, ...]:
+        """The corrupted views whose true caption alone, restored, makes the decider take the
+        teacher's choice (the causal ground truth of the step; empty without truth)."""
+        found = {key for o in self.search.outcomes if o.fixed and o.edit.kind == "restore" for key in o.edit.keys()}
+        return tuple(key for key in self.corrupted if key in found)
+
+    @property
     def blame_basis(self) -> str:
         """What chose the blamed views: the kind of the truth-free fix that edits them
         (``neutralise``, ``swap``, ``rule``, ``rewrite``), or ``occlusion``."""

@@ -72,6 +72,7 @@ def test_blame_stores_a_report_and_prints_the_summary(setup, capsys):
     assert main(["blame", "--run", str(setup["lm_run"]), "--db", setup["url"], "--limit", "1"]) == 0
     printed = capsys.readouterr().out
     assert "fixable by one caption edit" in printed and "ledger precision by what chose the blamed views: " in printed
+    assert "culprits (corrupted captions whose restoration alone gives the teacher's choice): " in printed
 
 
 def test_sweep_and_compare(setup, capsys):

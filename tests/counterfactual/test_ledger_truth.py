@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from core.counterfactual import blame_run, candidate_edits, step_contexts, truth_for
+from core.counterfactual import blame_run, candidate_edits, redecide, step_contexts, truth_for
 from core.counterfactual.edits import restore_edits
 from core.eval import run_rollouts
 from core.procgen.world import WorldConfig, build_world
@@ -17,7 +17,8 @@ from tests.counterfactual.overlap_decider import OverlapDecider
 @pytest.fixture(scope="module")
 def world(tmp_path_factory):
     root = tmp_path_factory.mktemp("world") / "w"
-    build_world(root, WorldConfig(scans=2, train_paths=2, val_seen_paths=1, val_unseen_paths=6, caption_error_rate=0.3))
+    # seed 3: among its blamed failures, six have a culprit (a corruption whose restoration fixes the step)
+    build_world(root, WorldConfig(seed=3, scans=2, train_paths=2, val_seen_paths=1, val_unseen_paths=6, caption_error_rate=0.3))
     return Dataset(root)
 
 
@@ -79,6 +80,15 @@ def test_blame_precision_and_recall_against_the_ledger(world):
     assert set(by_basis) == {b.blame_basis for b in report.blames}
     assert sum(v["hits"] for v in by_basis.values()) == hits
     assert sum(v["blamed_views"] for v in by_basis.values()) == sum(len(k) for _, k in blamed)
+    # culprits, re-derived by restoring each corrupted caption of the step alone
+    culprits = [{k for k in c if redecide(decider, b.context, {k: raw[k]["true_text"]}).after.choice
+                 == b.context.teacher_choice} for b, c in zip(report.blames, corrupted)]
+    assert [set(b.culprits) for b in report.blames] == culprits
+    scores = ledger["culprits"]
+    assert scores["views"] == sum(map(len, culprits)) and scores["steps"] == sum(map(bool, culprits))
+    assert scores["hits"] == sum(len(keys & c) for (_, keys), c in zip(blamed, culprits))
+    assert scores["views"] > 0 and scores["recall"] == pytest.approx(scores["hits"] / scores["views"])
+    assert 0 < scores["base_rate"] <= 1
     # a restore fix is only ever proposed where the ledger has a corruption
     for b in report.blames:
         for o in b.search.outcomes:

@@ -97,6 +97,11 @@ def test_batch_blame_summary_and_ledger_scores(story):
     assert ledger["corrupted_views"] == 3 and ledger["precision"] == 1.0 and ledger["recall"] == 1.0
     assert ledger["by_basis"] == {basis: {"hits": 1, "blamed_views": 1, "precision": 1.0}
                                   for basis in ("occlusion", "rewrite", "rule")}
+    # only 1_0's corrupted caption, restored alone, gives the teacher's choice: the one culprit, blamed
+    assert [len(b.culprits) for b in report.blames] == [1, 0, 0]
+    culprits = ledger["culprits"]
+    assert (culprits["steps"], culprits["views"], culprits["hits"], culprits["recall"], culprits["precision"]) == (1, 1, 1, 1.0, 1.0)
+    assert culprits["base_rate"] == pytest.approx(1 / len(report.blames[0].context.view_keys()))
     assert dict(summary["top_rooms"]) == {"hallway": 3}
     limited = blame_run(world.dataset, "val_seen", rollouts, decider, None, limit=1, captions=world.captions)
     assert len(limited.blames) == 1 and limited.blames[0].rerollout is None and "ledger" not in limited.summary()
