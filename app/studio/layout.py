@@ -9,6 +9,8 @@ handler is wrapped with `shown_as_gr_error`; handlers that run the model share o
 
 from __future__ import annotations
 
+import importlib
+import threading
 from typing import Any
 
 import gradio as gr
@@ -38,8 +40,15 @@ def author_of(request: gr.Request | None, default: str) -> str:
     return name or default
 
 
+def _warm_statistics() -> None:
+    """Import scipy.stats (about a second) in the background while the studio starts, so the
+    first page's slice interval (and the first run comparison) does not wait for it."""
+    threading.Thread(target=importlib.import_module, args=("scipy.stats",), name="import-scipy-stats", daemon=True).start()
+
+
 def build_app(config: StudioConfig) -> gr.Blocks:
     """The studio for one dataset, database and policy (see `StudioConfig`)."""
+    _warm_statistics()
     studio = Studio(config)
     with gr.Blocks(title=config.title) as demo:
         session = gr.State(Session())
