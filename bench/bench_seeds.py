@@ -10,8 +10,9 @@ Train the models first, one command per seed (the shipped recipe, e.g.
 
 1. per model: its training seed, held-out answer accuracy (from the manifest; each seed holds out
    its own paths), SR / SPL / NE on the split with the 95 % path-bootstrap interval of SR;
-2. across models: mean, sample standard deviation, min and max of SR, SPL and NE — the spread a
-   retrain alone produces — against the mean half-width of one run's SR interval (episode noise);
+2. across models: mean (with its 95 % t-interval over seeds: the recipe's expected figure),
+   sample standard deviation, min and max of SR, SPL and NE — the spread a retrain alone
+   produces — against the mean half-width of one run's SR interval (episode noise);
 3. every pair of models, paired over the split's paths (`core.eval.significance`): B − A in SR
    and its p-value, and how many pairs of one recipe an episode-level test calls different at
    p < 0.05. A paired test on two fixed checkpoints says nothing about training noise: this
@@ -66,12 +67,18 @@ def evaluate(dataset: Dataset, split: str, model: Path, decode: str) -> dict:
 
 
 def spread(runs: list[dict]) -> dict:
-    """Mean, sample sd, min and max of each metric across runs, and one run's mean SR half-width."""
+    """Mean, sample sd, min and max of each metric across runs, the 95 % t-interval of the mean
+    (the recipe's expected figure, seeds as the sample), and one run's mean SR half-width."""
+    from scipy import stats
+
     out = {}
     for m in METRICS:
         values = [r["metrics"][m] for r in runs]
-        out[m] = {"mean": statistics.fmean(values), "sd": statistics.stdev(values) if len(values) > 1 else None,
-                  "min": min(values), "max": max(values)}
+        mean, n = statistics.fmean(values), len(values)
+        sd = statistics.stdev(values) if n > 1 else None
+        half = float(stats.t.ppf(0.975, n - 1)) * sd / n ** 0.5 if sd is not None else None
+        out[m] = {"mean": mean, "sd": sd, "min": min(values), "max": max(values),
+                  "mean_ci": (mean - half, mean + half) if half is not None else None}
     widths = [(r["sr_interval"][1] - r["sr_interval"][0]) / 2 for r in runs if r["sr_interval"]]
     out["sr_half_width"] = statistics.fmean(widths) if widths else None
     return out
@@ -100,7 +107,10 @@ def report(decode: str, runs: list[dict]) -> dict:
               f"{r['metrics']['ne']:5.2f} {r['seconds']:5.1f}")
     s = spread(runs)
     sd = s["sr"]["sd"]
-    print(f"  across {len(runs)} models: SR mean {100 * s['sr']['mean']:.1f}, sd {'n/a' if sd is None else f'{100 * sd:.1f}'}, "
+    ci = s["sr"]["mean_ci"]
+    print(f"  across {len(runs)} models: SR mean {100 * s['sr']['mean']:.1f} "
+          f"(95 % t-interval over seeds {'n/a' if ci is None else f'{100 * ci[0]:.1f} to {100 * ci[1]:.1f}'}), "
+          f"sd {'n/a' if sd is None else f'{100 * sd:.1f}'}, "
           f"range {100 * s['sr']['min']:.1f}-{100 * s['sr']['max']:.1f}; SPL mean {s['spl']['mean']:.3f} "
           f"(range {s['spl']['min']:.3f}-{s['spl']['max']:.3f}); NE mean {s['ne']['mean']:.2f} m; "
           f"one run's SR interval: +/- {100 * (s['sr_half_width'] or 0):.1f} points on average")

@@ -24,8 +24,10 @@ def test_spread_is_mean_sd_range_and_one_runs_half_width():
     s = bench_seeds.spread(runs)
     assert s["sr"]["mean"] == pytest.approx(0.2) and s["sr"]["sd"] == pytest.approx(0.1)
     assert (s["sr"]["min"], s["sr"]["max"]) == (0.1, 0.3)
+    low, high = s["sr"]["mean_ci"]  # t(2) quantile 4.3027: 0.2 -/+ 4.3027 * 0.1 / sqrt(3)
+    assert low == pytest.approx(0.2 - 0.24841, abs=1e-5) and high == pytest.approx(0.2 + 0.24841, abs=1e-5)
     assert s["sr_half_width"] == pytest.approx(0.15)  # runs without an interval are left out
-    assert bench_seeds.spread(runs[:1])["sr"]["sd"] is None
+    assert bench_seeds.spread(runs[:1])["sr"]["sd"] is None and bench_seeds.spread(runs[:1])["sr"]["mean_ci"] is None
 
 
 def test_pairs_follow_the_given_order_and_count_the_flagged(capsys):
