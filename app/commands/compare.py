@@ -16,7 +16,7 @@ from app.output import emit
 from core.counterfactual.comparison import COMPARED, RunComparison, compare_runs
 from core.errors import ConfigError
 from core.eval import read_results, score_entries
-from core.eval.significance import CONFIDENCE
+from core.eval.significance import CONFIDENCE, SCOPE_NOTE
 from storage import open_database
 from storage.browse import compare_stored_runs
 
@@ -75,7 +75,8 @@ def _text(comparison: RunComparison, data: dict, labels: tuple[str, str], split:
              f"  metric  A -> B, B - A, paired {100 * CONFIDENCE:.0f} % CI and two-sided p (is the difference more than noise?)",
              *(f"  {m.upper():<5} {comparison.means_a[m]:.3f} -> {comparison.means_b[m]:.3f}, {comparison.differences[m].describe()}"
                for m in COMPARED),
-             f"  {data['improved']} improved, {data['worsened']} worsened by {args.metric.upper()}"]
+             f"  {data['improved']} improved, {data['worsened']} worsened by {args.metric.upper()}",
+             f"  ({SCOPE_NOTE})"]
     for row in comparison.rows[: args.limit]:
         if row.delta(args.metric) == 0:
             break

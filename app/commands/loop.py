@@ -28,7 +28,7 @@ from typing import Any
 from app.output import emit, progress, training_reporter
 from core.errors import ConfigError, LangNavError
 from core.eval import run_rollouts, score_rollouts
-from core.eval.significance import PairedDifference
+from core.eval.significance import SCOPE_NOTE, PairedDifference
 from core.training.demonstrations import read_demos
 from core.training.trainer import TrainConfig
 from core.world import Dataset
@@ -147,7 +147,7 @@ def run(args: argparse.Namespace) -> int:
             result |= _disjoint_arm(db, dataset, args.disjoint_split, disjoint, source, adapter)
     finally:
         db.close()
-    emit(result, args.json, _text(result, source.split, args.disjoint_split))
+    emit(result, args.json, summary_text(result, source.split, args.disjoint_split))
     return 0
 
 
@@ -160,7 +160,9 @@ def comparison_line(label: str, c: dict[str, Any]) -> str:
             f"{c['improved']} improved, {c['worsened']} worsened of {c['shared']}")
 
 
-def _text(result: dict[str, Any], split: str, disjoint: str | None) -> str:
+def summary_text(result: dict[str, Any], split: str, disjoint: str | None) -> str:
+    """What `langnav loop` prints without --json: one comparison line per evaluated arm, then
+    what the paired tests do not cover."""
     replay = _replay_text(result)
     lines = [f"loop on set {result['set']!r}: {result['train_examples']} training example(s){replay}, adapter {result['adapter']}",
              comparison_line(f"run {result['run_a']} vs run {result['run_b']} ({split})", result["same_split"])]
@@ -172,6 +174,7 @@ def _text(result: dict[str, Any], split: str, disjoint: str | None) -> str:
     if disjoint and "disjoint" in result:
         a, b = result["disjoint_runs"]
         lines.append(comparison_line(f"run {a} vs run {b} ({disjoint}, disjoint)", result["disjoint"]))
+    lines.append(f"  ({SCOPE_NOTE}; the adapter is one training run)")
     return "\n".join(lines)
 
 

@@ -18,6 +18,7 @@ from app.studio.errors import shown_as_gr_error
 from app.studio.views import esc
 from core.counterfactual.comparison import COMPARED, RunComparison
 from core.errors import UnknownIdError
+from core.eval.significance import SCOPE_NOTE
 from storage.browse import compare_stored_runs
 from storage.runs import RunSummary, list_runs
 
@@ -46,7 +47,8 @@ class CompareView:
                 f"{data['shared']} shared episode(s){unshared}</p>"
                 f"<p>B − A per metric, with its paired 95 % confidence interval and two-sided p-value:</p>"
                 f"<ul class='compare-means'>{means}</ul>"
-                f"<p><b>{data['improved']}</b> improved, <b>{data['worsened']}</b> worsened by {esc(metric.upper())}</p>")
+                f"<p><b>{data['improved']}</b> improved, <b>{data['worsened']}</b> worsened by {esc(metric.upper())}</p>"
+                f"<p class='compare-scope'><small>{esc(SCOPE_NOTE.capitalize())}.</small></p>")
 
     def table(self) -> list[list[Any]]:
         """Changed episodes first (largest |Δ metric|), at most `SHOWN_ROWS`."""

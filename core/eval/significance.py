@@ -41,6 +41,9 @@ CONFIDENCE = 0.95
 RESAMPLES = 9_999
 BATCH = 500  # resamples drawn at once: memory bounded (and 15x faster than all at once at 10,000 episodes)
 SEED = 0
+#: what the tests do not cover, said wherever their p-values are shown (docs/benchmarks/lm.md, "Training seeds")
+SCOPE_NOTE = ("the noise tested is which episodes were drawn; two separately trained models also differ by training "
+              "seed, which comes on top: compare training recipes over several seeds each")
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,7 @@ import json
 import pytest
 
 from app.cli import main
+from app.commands.loop import summary_text as loop_text
 from core.eval import run_rollouts, score_rollouts
 from core.eval.significance import SHORT_NAMES, format_p
 from core.policy import ShortestPathPolicy
@@ -93,6 +94,7 @@ def test_sweep_and_compare(setup, capsys):
     assert (f"-> 1.000, {sr['delta']:+.3f}, 95 % CI [{sr['ci'][0]:+.3f}, {sr['ci'][1]:+.3f}], "
             f"{SHORT_NAMES[sr['test']]} {format_p(sr['p_value'])}") in sr_line
     assert any(line.strip().startswith("SPL ") and "sign-flip p" in line for line in lines)
+    assert any("differ by training seed" in line for line in lines)  # what the test does not cover, said
 
 
 @pytest.mark.parametrize(("extra", "message"), [
@@ -172,6 +174,9 @@ def test_propose_then_the_loop_finetunes_re_evaluates_and_compares(setup, capsys
         db.close()
     assert len(runs) == runs_before + 5 and runs[result["run_b"]].split == "val_unseen"
     assert result["captions_fixed"]["shared"] == result["captions_fixed_adapter"]["shared"] == 18
+    text = loop_text(result, "val_unseen", "val_seen").splitlines()  # what the command prints without --json
+    assert sum(" SR " in line and " improved, " in line for line in text) == 4  # same split, two caption arms, disjoint
+    assert "the adapter is one training run" in text[-1]
     _assert_runs_read_the_corrections(url, Dataset(setup["root"] / "world"), result)
 
 
