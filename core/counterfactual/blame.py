@@ -76,7 +76,10 @@ class EpisodeBlame:
     @property
     def culprits(self) -> tuple[ViewKey, ...]:
         """The corrupted views whose true caption alone, restored, makes the decider take the
-        teacher's choice (the causal ground truth of the step; empty without truth)."""
+        teacher's choice it did not take unedited (the causal ground truth of the step), as found
+        by the flip search's restore edits: empty without truth or when the search tried none."""
+        if self.search.before.choice == self.context.teacher_choice:
+            return ()
         found = {key for o in self.search.outcomes if o.fixed and o.edit.kind == "restore" for key in o.edit.keys()}
         return tuple(key for key in self.corrupted if key in found)
 
