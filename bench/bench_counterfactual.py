@@ -34,6 +34,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from app.commands.blame import culprit_line  # noqa: E402
 from core.counterfactual import blame_run, failed_rollouts, parse_rules, redecide, truth_for  # noqa: E402
 from core.eval import run_rollouts, score_rollouts  # noqa: E402
 from core.world import Dataset  # noqa: E402
@@ -108,10 +109,7 @@ def main() -> None:
               f"{pc if pc is None else round(100 * pc, 1)}%, fixable by one edit {ledger['fixable_where_corrupted']}")
         print("precision by what chose the blamed views: " + ", ".join(
             f"{basis} {v['hits']}/{v['blamed_views']}" for basis, v in ledger["by_basis"].items()))
-        c = ledger["culprits"]
-        print(f"culprits (corrupted captions whose restoration alone gives the teacher's choice): {c['views']} at "
-              f"{c['steps']} steps; blame names {c['hits']} (recall {_percent(c['recall'])}), precision there "
-              f"{_percent(c['precision'])} (a caption picked at random: {_percent(c['base_rate'])})")
+        print(culprit_line(ledger["culprits"]).strip())
         figures["corruptions"] = corruption_roles(report.blames, truth)
         for kind, row in figures["corruptions"].items():
             print(f"  {kind:>20}: {row['views']:4d} views, median |dlog p| when occluded {row['median_influence']:.3f}, "
@@ -124,10 +122,6 @@ def main() -> None:
               f"corrupted caption is the chosen or the teacher's view: {ra['teacher_on_path']}/{ra['steps_on_path']}")
     if args.json:
         args.json.write_text(json.dumps(figures, indent=1, default=str) + "\n", encoding="utf-8")
-
-
-def _percent(share: float | None) -> str:
-    return "n/a" if share is None else f"{100 * share:.1f}%"
 
 
 def restore_all(blames, truth, decider) -> dict:

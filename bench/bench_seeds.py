@@ -37,8 +37,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench_counterfactual import default_world  # noqa: E402
 
+from app.output import metric_intervals  # noqa: E402
+from app.prompt_settings import prompt_options  # noqa: E402
 from core.eval import run_rollouts, score_rollouts  # noqa: E402
-from core.eval.significance import format_p, mean_interval, paired_difference, path_of  # noqa: E402
+from core.eval.significance import format_p, paired_difference, path_of  # noqa: E402
 from core.world import Dataset  # noqa: E402
 
 METRICS = ("sr", "spl", "ne")
@@ -46,11 +48,10 @@ METRICS = ("sr", "spl", "ne")
 
 def evaluate(dataset: Dataset, split: str, model: Path, decode: str) -> dict:
     """One model's rollout of the split: metrics, SR interval and per-episode SR/SPL/NE."""
-    from core.policy.checkpoint import read_manifest, trained_object_details
+    from core.policy.checkpoint import read_manifest
     from core.policy.lm import load_lm_policy
-    from core.prompting.template import PromptOptions
 
-    options = PromptOptions(object_details=bool(trained_object_details(model)))
+    options, _ = prompt_options(None, model)  # as `langnav eval` does: the layout the manifest says
     policy = load_lm_policy(model, decode=decode)
     instructions = dataset.instructions(split)
     started = time.perf_counter()
@@ -62,7 +63,7 @@ def evaluate(dataset: Dataset, split: str, model: Path, decode: str) -> dict:
     return {"model": str(model), "decode": decode, "seed": manifest.get("seed"),
             "val_answer_accuracy": manifest.get("metrics", {}).get("val_answer_accuracy"),
             "seconds": time.perf_counter() - started, "metrics": {m: metrics[m] for m in METRICS},
-            "sr_interval": mean_interval([per_episode[i].sr for i in ids], [path_of(i) for i in ids]),
+            "sr_interval": metric_intervals(per_episode, ("sr",))["sr"],
             "episodes": {i: {m: getattr(per_episode[i], m) for m in METRICS} for i in ids}}
 
 

@@ -28,7 +28,7 @@ from core.world.captions import CaptionOverlay
 from core.world.dataset import Dataset
 from storage.database import Database
 from storage.provenance import fingerprints
-from storage.runs import get_run
+from storage.runs import get_run, stored_prompt_options
 from storage.schema import Base, EpisodeResultRow, StepDecisionRow, UtcDateTime, utcnow
 
 JsonType = JSON().with_variant(JSONB(), "postgresql")
@@ -91,7 +91,7 @@ class RunSource:
     def options(self) -> PromptOptions:
         """The prompt layout the run was made with (`record_run`'s ``prompt_options``; the
         default, no object details, for runs that stored none)."""
-        return PromptOptions.from_dict(self.config.get("prompt_options"))
+        return stored_prompt_options(self.config)
 
 
 @dataclass(frozen=True)

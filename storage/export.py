@@ -35,6 +35,7 @@ from storage.demonstrations import corrected_demonstrations, replay_demonstratio
 from storage.provenance import fingerprints
 from storage.record_parts import Selection, Tally, WorkerPool, pool_size, survey, use_workers, write_records
 from storage.records import SCHEMA_VERSION, ExportError, RecordBuilder, paused_gc, write_jsonl
+from storage.runs import stored_prompt_options
 from storage.schema import DatasetRow, EpisodeResultRow, RunRow, StepDecisionRow
 
 FILES = ("records.jsonl", "train.jsonl", "replay.jsonl", CAPTIONER_FILE, "manifest.json")
@@ -166,7 +167,7 @@ def runs_prompt_options(session: Any, selection: Selection) -> PromptOptions:
     revisions = session.scalars(select(RunRow.template_revision).distinct()).all()
     if len(revisions) <= 1:
         run = session.scalars(select(RunRow).limit(1)).first()
-        return PromptOptions.from_dict((run.config or {}).get("prompt_options")) if run else PromptOptions()
+        return stored_prompt_options(run.config if run else None)
     steps = StepDecisionRow.__table__.c
     episode_ids = [e for e in session.scalars(selection.query([steps.episode_id]).distinct()).all() if e is not None]
     run_ids: set[int] = set()
@@ -175,7 +176,7 @@ def runs_prompt_options(session: Any, selection: Selection) -> PromptOptions:
             EpisodeResultRow.id.in_(episode_ids[start:start + 500])).distinct()))
     layouts: dict[PromptOptions, list[int]] = {}
     for run in session.scalars(select(RunRow).where(RunRow.id.in_(sorted(run_ids))).order_by(RunRow.id)):
-        layouts.setdefault(PromptOptions.from_dict((run.config or {}).get("prompt_options")), []).append(run.id)
+        layouts.setdefault(stored_prompt_options(run.config), []).append(run.id)
     if len(layouts) > 1:
         described = "; ".join(f"runs {', '.join(map(str, ids))} with object details {'on' if o.object_details else 'off'}"
                               for o, ids in layouts.items())

@@ -217,3 +217,9 @@ def episode_steps(db: Database, run_id: int, instr_id: str) -> list[dict[str, An
                  "probabilities": r.probabilities, "generated_text": r.generated_text, "choice": r.choice,
                  "teacher_choice": r.teacher_choice, "answer": r.answer, "prompt_hash": r.prompt_hash,
                  "details": r.details} for r in rows]
+
+
+def stored_prompt_options(config: Mapping[str, Any] | None) -> PromptOptions:
+    """The prompt layout a run's stored ``config`` records (`record_run` keeps it as
+    ``prompt_options`` when not the default; the default, no object details, otherwise)."""
+    return PromptOptions.from_dict((config or {}).get("prompt_options"))

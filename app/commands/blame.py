@@ -69,30 +69,35 @@ def _fixes(blames) -> list[tuple[tuple[str, str, int], str, str]]:
     return fixes
 
 
-def _share(value: Any) -> str:
+def share_text(value: Any) -> str:
+    """A share as ``"12.3%"``; ``"n/a"`` for None."""
     return "n/a" if value is None else f"{100 * value:.1f}%"
 
 
 def summary_text(run: int, report_id: int, summary: Mapping[str, Any]) -> str:
     """The blame summary for people."""
     lines = [f"blame of run {run} (report {report_id}): {summary['blamed']} of {summary['failures']} failure(s) blamed",
-             f"  fixable by one caption edit at the first wrong step: {summary['fixable']} ({_share(summary['fixable_share'])})"
-             f"; without ground truth: {summary['fixable_without_truth']} ({_share(summary['fixable_without_truth_share'])})",
-             f"  re-rollout with the edit succeeds: {summary['rerollout_success']} ({_share(summary['rerollout_success_share'])})",
+             f"  fixable by one caption edit at the first wrong step: {summary['fixable']} ({share_text(summary['fixable_share'])})"
+             f"; without ground truth: {summary['fixable_without_truth']} ({share_text(summary['fixable_without_truth_share'])})",
+             f"  re-rollout with the edit succeeds: {summary['rerollout_success']} ({share_text(summary['rerollout_success_share'])})",
              f"  edits tried: {summary['edits_tried']} in {summary['search_seconds']:.1f} s of flip search; "
              f"fixes by kind: {summary['fix_kinds'] or 'none'}",
              "  most blamed words: " + (", ".join(f"{w} ({n})" for w, n in summary["top_words"]) or "none"),
              "  most blamed rooms: " + (", ".join(f"{w} ({n})" for w, n in summary["top_rooms"]) or "none")]
     ledger = summary.get("ledger")
     if ledger:
-        lines.append(f"  ledger: precision {_share(ledger['precision'])} (a caption picked at random: "
-                     f"{_share(ledger['base_rate'])}), recall {_share(ledger['recall'])} "
+        lines.append(f"  ledger: precision {share_text(ledger['precision'])} (a caption picked at random: "
+                     f"{share_text(ledger['base_rate'])}), recall {share_text(ledger['recall'])} "
                      f"({ledger['hits']} of {ledger['blamed_views']} blamed view(s) truly corrupted; "
                      f"{ledger['corrupted_views']} corrupted view(s) at first wrong steps)")
         lines.append("  ledger precision by what chose the blamed views: " + ", ".join(
-            f"{basis} {_share(v['precision'])} ({v['hits']} of {v['blamed_views']})" for basis, v in ledger["by_basis"].items()))
-        c = ledger["culprits"]
-        lines.append(f"  culprits (corrupted captions whose restoration alone gives the teacher's choice): {c['views']} at "
-                     f"{c['steps']} step(s); blame names {c['hits']} (recall {_share(c['recall'])}), precision there "
-                     f"{_share(c['precision'])} (a caption picked at random: {_share(c['base_rate'])})")
+            f"{basis} {share_text(v['precision'])} ({v['hits']} of {v['blamed_views']})" for basis, v in ledger["by_basis"].items()))
+        lines.append(culprit_line(ledger["culprits"]))
     return "\n".join(lines)
+
+
+def culprit_line(c: Mapping[str, Any]) -> str:
+    """Blame against culprits (`core.counterfactual.batch.culprit_scores`) as one line."""
+    return (f"  culprits (corrupted captions whose restoration alone gives the teacher's choice): {c['views']} at "
+            f"{c['steps']} step(s); blame names {c['hits']} (recall {share_text(c['recall'])}), precision there "
+            f"{share_text(c['precision'])} (a caption picked at random: {share_text(c['base_rate'])})")

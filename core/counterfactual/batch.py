@@ -140,11 +140,11 @@ def culprit_scores(blames: Sequence[EpisodeBlame]) -> dict[str, Any]:
     """Blame against the culprits (corrupted captions whose restoration alone fixes the step):
     how many, how many blame names, recall, precision and a random caption's rate at the steps
     that have one."""
-    with_culprit = [b for b in blames if b.culprits]
-    culprits = sum(len(b.culprits) for b in with_culprit)
-    hits = sum(len(set(b.blamed) & set(b.culprits)) for b in with_culprit)
-    blamed = sum(len(b.blamed) for b in with_culprit)
-    views = sum(len(b.context.view_keys()) for b in with_culprit)
+    with_culprit = [(b, set(culprits)) for b in blames if (culprits := b.culprits)]
+    culprits = sum(len(c) for _, c in with_culprit)
+    hits = sum(len(set(b.blamed) & c) for b, c in with_culprit)
+    blamed = sum(len(b.blamed) for b, _ in with_culprit)
+    views = sum(len(b.context.view_keys()) for b, _ in with_culprit)
     return {"steps": len(with_culprit), "views": culprits, "hits": hits,
             "recall": hits / culprits if culprits else None, "precision": hits / blamed if blamed else None,
             "base_rate": culprits / views if views else None}
