@@ -8,8 +8,8 @@ Train the models first, one command per seed (the shipped recipe, e.g.
 --epochs 3.0 --seed S --threads 2``); then, for every model and decoding, this rolls the split out
 (KV-cached engine, each model's prompt layout from its manifest) and prints:
 
-1. per model: its training seed, held-out answer accuracy (from the manifest; each seed holds out
-   its own paths), SR / SPL / NE on the split with the 95 % path-bootstrap interval of SR;
+1. per model: its training seed, held-out answer accuracy (from the manifest; whether the models
+   held out the same paths, i.e. were trained with one ``--val-seed``, is said under the table), SR / SPL / NE on the split with the 95 % path-bootstrap interval of SR;
 2. across models: mean (with its 95 % t-interval over seeds: the recipe's expected figure),
    sample standard deviation, min and max of SR, SPL and NE — the spread a retrain alone
    produces — against the mean half-width of one run's SR interval (episode noise);
@@ -62,6 +62,7 @@ def evaluate(dataset: Dataset, split: str, model: Path, decode: str) -> dict:
     manifest = read_manifest(model)
     return {"model": str(model), "decode": decode, "seed": manifest.get("seed"),
             "val_answer_accuracy": manifest.get("metrics", {}).get("val_answer_accuracy"),
+            "val_fingerprint": manifest.get("data", {}).get("val_fingerprint"),
             "seconds": time.perf_counter() - started, "metrics": {m: metrics[m] for m in METRICS},
             "sr_interval": metric_intervals(per_episode, ("sr",))["sr"],
             "episodes": {i: {m: getattr(per_episode[i], m) for m in METRICS} for i in ids}}
@@ -96,6 +97,16 @@ def pairs(runs: list[dict]) -> list[dict]:
     return found
 
 
+def validation_note(runs: list[dict]) -> str:
+    """Whether the models' held-out answer accuracies were measured on one validation set."""
+    prints = {r.get("val_fingerprint") for r in runs}
+    if None in prints:
+        return "some manifests predate val_fingerprint: whether the validation sets match is unknown"
+    if len(prints) == 1:
+        return "one validation set for every model (comparable across rows)"
+    return f"{len(prints)} different validation sets (each seed held out its own paths; train with --val-seed to share one)"
+
+
 def report(decode: str, runs: list[dict]) -> dict:
     """Print one decoding's table, spread and pairs; return them."""
     print(f"\n--decode {decode}")
@@ -106,6 +117,7 @@ def report(decode: str, runs: list[dict]) -> dict:
         print(f"  {Path(r['model']).name[-28:]:<28} {str(r['seed']):>4} {'' if acc is None else f'{100 * acc:.1f}':>7} "
               f"{100 * r['metrics']['sr']:5.1f} {f'{100 * low:.1f}-{100 * high:.1f}':>11} {r['metrics']['spl']:6.3f} "
               f"{r['metrics']['ne']:5.2f} {r['seconds']:5.1f}")
+    print(f"  val acc: {validation_note(runs)}")
     s = spread(runs)
     sd = s["sr"]["sd"]
     ci = s["sr"]["mean_ci"]

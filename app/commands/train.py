@@ -36,6 +36,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--lr", type=float, default=TrainConfig.lr, help=f"peak learning rate (default {TrainConfig.lr})")
     parser.add_argument("--batch-tokens", type=int, default=TrainConfig.batch_tokens, help=f"padded tokens per batch (default {TrainConfig.batch_tokens})")
     parser.add_argument("--val-fraction", type=float, default=TrainConfig.val_fraction, help=f"share of paths held out for validation (default {TrainConfig.val_fraction})")
+    parser.add_argument("--val-seed", type=int, default=None, metavar="S",
+                        help="seed of the held-out validation paths (default: --seed); fix it to compare training seeds on one validation set")
     parser.add_argument("--augment", type=int, default=0, metavar="N",
                         help="add N copies of every training run with room and object names consistently permuted (default 0)")
     parser.add_argument("--max-minutes", type=float, default=None, help="stop training after this many minutes")
@@ -53,7 +55,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _config(args: argparse.Namespace) -> TrainConfig:
     return TrainConfig(
         preset=args.preset, vocab_size=args.vocab_size, max_token_length=args.max_token_length, epochs=args.epochs, lr=args.lr, batch_tokens=args.batch_tokens,
-        val_fraction=args.val_fraction, seed=args.seed, max_minutes=args.max_minutes, pack=not args.no_pack,
+        val_fraction=args.val_fraction, seed=args.seed, val_seed=args.val_seed, max_minutes=args.max_minutes, pack=not args.no_pack,
         base=str(args.base) if args.base else None, lora_rank=args.lora, lora_alpha=args.lora_alpha, threads=args.threads,
         augment=args.augment,
     )

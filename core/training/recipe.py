@@ -95,7 +95,7 @@ def train_from_records(records: Sequence[DemoRecord], out_dir: str | Path, confi
     started = time.monotonic()
     torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
-    train_records, val_records = split_validation(records, config.val_fraction, config.seed)
+    train_records, val_records = split_validation(records, config.val_fraction, config.validation_seed)
     if not train_records:
         raise LangNavError(f"all {len(records)} records went to validation: lower --val-fraction")
     model, tokenizer = _model_for(train_records, config, tokenizer_records)
@@ -116,6 +116,7 @@ def train_from_records(records: Sequence[DemoRecord], out_dir: str | Path, confi
                   "vocab_size": len(tokenizer)},
         "data": {**(data or {}), "records": len(records), "fingerprint": records_fingerprint(records),
                  "train_records": len(train_records), "val_records": len(val_records),
+                 "val_fingerprint": records_fingerprint(val_records),
                  "packing": train_counts, "train": sequence_stats(train), "val": sequence_stats(val),
                  **({"tokenizer_records": len(tokenizer_records), "tokenizer_fingerprint": records_fingerprint(tokenizer_records)}
                     if tokenizer_records else {})},

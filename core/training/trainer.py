@@ -26,7 +26,7 @@ Progress = Callable[[int, int, float], None]  # (batches done, total batches, ru
 class TrainConfig:
     """Hyperparameters, validated at construction. ``base`` and ``lora_rank`` set ⇒ LoRA on
     ``base``; ``base`` alone ⇒ every weight of ``base`` finetuned (its tokenizer kept); neither ⇒
-    from scratch."""
+    from scratch. The held-out validation paths follow `validation_seed`."""
 
     preset: str = "small"
     vocab_size: int = 4096
@@ -38,6 +38,7 @@ class TrainConfig:
     weight_decay: float = 0.01
     val_fraction: float = 0.05
     seed: int = 0
+    val_seed: int | None = None  # which paths are held out; None: ``seed`` (so a seed sweep can fix the validation set)
     max_minutes: float | None = None
     pack: bool = True
     base: str | None = None
@@ -65,6 +66,11 @@ class TrainConfig:
             raise ConfigError("threads", self.threads, "at least 1 CPU thread")
         if self.max_minutes is not None and self.max_minutes <= 0:
             raise ConfigError("max_minutes", self.max_minutes, "a positive number of minutes")
+
+    @property
+    def validation_seed(self) -> int:
+        """The seed of `split_validation`: ``val_seed`` if given, else the training ``seed``."""
+        return self.seed if self.val_seed is None else self.val_seed
 
 
 def split_validation(records: Sequence[DemoRecord], fraction: float, seed: int) -> tuple[list[DemoRecord], list[DemoRecord]]:

@@ -40,3 +40,12 @@ def test_pairs_follow_the_given_order_and_count_the_flagged(capsys):
     summary = bench_seeds.report("score", runs)
     assert summary["flagged_pairs"] == 2 and "episodes" not in summary["runs"][0]
     assert "called different at p < 0.05 by the per-checkpoint paired test: 2 of 3" in capsys.readouterr().out
+
+
+def test_validation_note_says_whether_the_held_out_sets_match():
+    runs = [_run("a", 0.1, None, []), _run("b", 0.2, None, [])]
+    assert "unknown" in bench_seeds.validation_note(runs)
+    runs[0]["val_fingerprint"] = runs[1]["val_fingerprint"] = "f1"
+    assert bench_seeds.validation_note(runs).startswith("one validation set")
+    runs[1]["val_fingerprint"] = "f2"
+    assert bench_seeds.validation_note(runs).startswith("2 different validation sets")

@@ -11,7 +11,7 @@ torch = pytest.importorskip("torch")
 from app.cli import main  # noqa: E402
 from core.errors import ConfigError  # noqa: E402
 from core.policy.lm import load_lm_policy  # noqa: E402
-from core.training.recipe import train_from_records  # noqa: E402
+from core.training.recipe import records_fingerprint, train_from_records  # noqa: E402
 from core.training.sequences import build_sequences  # noqa: E402
 from core.training.trainer import TrainConfig, batches, evaluate, fit, learning_rate, split_validation  # noqa: E402
 from tests import lm_fixtures  # noqa: E402
@@ -32,6 +32,14 @@ def test_validation_holds_out_whole_paths_and_schedule_warms_then_decays():
     config = TrainConfig(lr=1e-2, warmup=0.1)
     rates = [learning_rate(step, 100, config) for step in range(100)]
     assert rates[0] < rates[9] == pytest.approx(1e-2) and rates[-1] < 2e-3 and min(rates[10:]) >= 1e-3 - 1e-12
+
+
+def test_val_seed_fixes_the_held_out_paths_across_training_seeds():
+    records = lm_fixtures.records()
+    held = {seed: split_validation(records, 0.34, TrainConfig(seed=seed, val_seed=7).validation_seed)[1] for seed in (0, 1, 2)}
+    assert held[0] == held[1] == held[2] and held[0]
+    own = [split_validation(records, 0.34, TrainConfig(seed=seed).validation_seed)[1] for seed in range(6)]
+    assert len({tuple(r.instr_id for r in val) for val in own}) > 1  # by default each seed draws its own
 
 
 def test_batches_respect_the_token_budget():
@@ -62,6 +70,8 @@ def test_scratch_checkpoint_has_hf_files_and_manifest_and_loads(tmp_path):
     on_disk = json.loads((tmp_path / "m" / "manifest.json").read_text())
     assert on_disk["seed"] == 0 and on_disk["kind"] == "scratch" and on_disk["data"]["root"] == "synthetic"
     assert len(on_disk["data"]["fingerprint"]) == 64 and on_disk["data"]["records"] == len(records)
+    held_out = split_validation(records, 0.34, 0)[1]
+    assert on_disk["data"]["val_fingerprint"] == records_fingerprint(held_out) and on_disk["config"]["val_seed"] is None
     assert {"train_loss", "val_loss", "val_answer_accuracy"} <= set(on_disk["metrics"])
     assert on_disk["training"]["tokens_per_s"] > 0 and manifest["model"]["vocab_size"] == 300
     policy = load_lm_policy(tmp_path / "m")
@@ -109,9 +119,10 @@ def test_cli_train_then_eval_with_the_lm(tmp_path, synthetic_world, capsys):
     out = tmp_path / "model"
     data = str(synthetic_world.root)
     assert main(["train", "--data", data, "--split", "val_seen", "--out", str(out), "--preset", "tiny",
-                 "--vocab-size", "300", "--epochs", "2", "--json"]) == 0
+                 "--vocab-size", "300", "--epochs", "2", "--val-seed", "5", "--json"]) == 0
     manifest = json.loads(capsys.readouterr().out)
     assert manifest["data"]["split"] == "val_seen" and manifest["data"]["rho"] == 0.0
+    assert manifest["config"]["val_seed"] == 5 and manifest["seed"] == 0
     results = tmp_path / "results.json"
     assert main(["eval", "--data", data, "--split", "val_seen", "--policy", "lm", "--model", str(out),
                  "--decode", "score", "--out", str(results), "--json"]) == 0
