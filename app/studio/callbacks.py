@@ -197,10 +197,10 @@ class Studio:
         found = episode_blame(self.db, run_id, instr_id)
         if found is not None:
             return {**found, "stored": True}
-        decider = self._decider()
+        decider = self._decider(run_id)
         stored = self._stored(run_id, instr_id)
         episode, index = self.dataset.episode(stored.split, instr_id)
-        result = blame_episode(self.dataset, decider, self.policy, episode, index, stored.rollout,
+        result = blame_episode(self.dataset, decider, decider, episode, index, stored.rollout,
                                self.ledger, captions=self._run_captions(run_id), options=self._run_source(run_id).options())
         return {**result.as_dict(), "stored": False}
 
@@ -247,7 +247,7 @@ class Studio:
 
     def rerun_decision(self, session: Session) -> tuple[str, Any, dict[str, Any]]:
         """Re-decide the current step with the pending edits: (badge HTML, before/after figure, result)."""
-        decider = self._decider()
+        decider = self._decider(session.require_episode()[0])
         context, stored = self._context(session)
         if not session.edits:
             raise EditError("there are no pending edits: edit a caption first")
@@ -264,7 +264,7 @@ class Studio:
     def rerun_from_here(self, session: Session) -> tuple[Session, str, Any]:
         """Roll the episode out again from the current step with the pending edits (logged)."""
         context, stored = self._context(session)
-        result = rerollout_from(context, self.policy, session.overrides())
+        result = rerollout_from(context, self.run_policy(session.require_episode()[0]), session.overrides())
         decided = result.rollout.steps[session.step - 1] if len(result.rollout.steps) >= session.step else None
         after = {"choice": decided.choice, **decided.details} if decided else {"choice": None}
         record_counterfactual(self.db, stored.decision_id(session.step), self._edit_ids(session), after,
@@ -280,7 +280,7 @@ class Studio:
 
     def explain(self, session: Session) -> dict[int, float]:
         """Caption occlusion at the current step: candidate index → Δ log p(choice)."""
-        decider = self._decider()
+        decider = self._decider(session.require_episode()[0])
         context, _ = self._context(session)
         result = occlusion(decider, context)
         return {i: influence.delta_logp for influence in result.influences for i in influence.candidates}
@@ -291,7 +291,7 @@ class Studio:
         if not hasattr(self.policy, "model") or not hasattr(self.policy, "engine"):
             raise EditError("token attributions need a language model policy (start the studio with --model DIR)")
         context, _ = self._context(session)
-        pieces = token_attributions(self.policy, context).pieces
+        pieces = token_attributions(self.run_policy(session.require_episode()[0]), context).pieces
         scale = max((abs(score) for _, score in pieces), default=0.0) or 1.0
         return [(text, score / scale) for text, score in pieces]
 
@@ -300,11 +300,20 @@ class Studio:
         return history_table(list_edits(self.db, limit=limit))
 
     # ------------------------------------------------------------------ helpers
-    def _decider(self) -> Decider:
+    def run_policy(self, run_id: int) -> Any:
+        """The studio's policy deciding as run ``run_id`` did: an LM moves the agent by the run's
+        reading (``greedy`` or ``score``), so re-decisions, re-rollouts and sweeps of a scored run
+        follow the scores even when the studio was started with ``--decode greedy``."""
+        decode = self._run_source(int(run_id)).decode
+        with_decode = getattr(self.policy, "with_decode", None)
+        return with_decode(decode) if with_decode is not None and decode in ("greedy", "score") else self.policy
+
+    def _decider(self, run_id: int) -> Decider:
+        """`run_policy`, checked to be able to re-decide a step (an LM, not a baseline)."""
         if not hasattr(self.policy, "decide"):
             raise EditError(f"policy {getattr(self.policy, 'name', '?')!r} gives no scores, so it cannot re-decide; "
                             "start the studio with an LM (--model DIR)")
-        return self.policy
+        return self.run_policy(run_id)
 
     def _run(self, run_id: int) -> RunSummary:
         for run in list_runs(self.db):

@@ -161,7 +161,7 @@ class Sweeps:
         if source.model_path in BASELINE_NAMES:
             raise LangNavError(f"run {run_id} was made by the {source.model_path!r} baseline, not a model: "
                                "sweep a run of a language model")
-        decider = self.studio._decider()  # noqa: SLF001 (the studio's one "can this policy score?" check)
+        decider = self.studio._decider(int(run_id))  # noqa: SLF001 (the studio's one "can this policy score?" check)
         rollouts = run_rollouts(self.db, int(run_id))[:count]
         if not rollouts:
             raise LangNavError(f"run {run_id} has no stored episodes to sweep")
@@ -173,7 +173,7 @@ class Sweeps:
                 on_done(done[0], len(rollouts))
 
         report = sweep_run(self.dataset, source.split, rollouts, decider, rules,
-                           self.studio.policy if rerollout else None, source.captions(self.dataset),
+                           decider if rerollout else None, source.captions(self.dataset),
                            options=source.options(), on_done=step)
         data = report.as_dict()
         sweep_id = record_sweep(self.db, int(run_id), data["rules"], data["slices"], data["episodes"])

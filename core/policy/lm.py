@@ -9,6 +9,7 @@ through one KV-cached `DecisionEngine`. Torch is imported lazily (inside functio
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 from typing import Any
 
@@ -61,6 +62,15 @@ class LMPolicy:
         """Provenance for results and runs: model, adapter, decode mode, context."""
         return {"policy": self.name, "model": self.model_dir, "adapter": self.adapter_dir,
                 "decode": self.decode, "context": self.engine.context}
+
+    def with_decode(self, decode: str) -> "LMPolicy":
+        """This policy moving the agent by the ``decode`` reading instead: the same model,
+        tokenizer and engine (its cache shared); ``self`` when the mode is already ``decode``."""
+        if check_decode(decode) == self.decode:
+            return self
+        twin = copy.copy(self)
+        twin.decode = decode
+        return twin
 
     def reset(self, episode: Episode, instruction_index: int) -> None:
         """Nothing to forget: the engine's cache is keyed by tokens, not by episode."""

@@ -7,6 +7,8 @@ the LM on them, edit events read back from storage.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import gradio as gr
 import pytest
 
@@ -20,6 +22,7 @@ from core.eval.metrics import score_path
 from core.prompting import PromptHistory, build_panorama
 from core.world import CaptionOverlay, Simulator
 from storage.counterfactuals import decision_counterfactuals
+from storage.browse import run_episodes
 from storage.edits import episode_edits, list_edits
 from tests.studio.conftest import HOSTILE, OraclePolicy, record_lm_run
 
@@ -235,3 +238,27 @@ def test_blame_of_a_success_is_a_user_error(studio, studio_config, studio_world)
     session = studio.open(Session(), oracle_run, "1_0")
     with pytest.raises(gr.Error, match="nothing to blame"):
         shown_as_gr_error(studio.blame)(session)
+
+
+@pytest.mark.parametrize("studio_decode", ["greedy", "score"])
+def test_rerun_without_edits_gives_back_the_run_whatever_the_studio_decodes(studio_config, studio_world, tiny_lm,
+                                                                             studio_decode):
+    """A run is re-decided and re-rolled by its own reading (greedy or score), not the studio's
+    ``--decode``: with nothing edited, every episode re-rolled from step 1 retraces its stored path."""
+    dataset, db = studio_world.dataset(), studio_config.database
+    runs = {"score": studio_config.run_id, "greedy": record_lm_run(db, dataset, tiny_lm.with_decode("greedy"))}
+    studio = Studio(replace(studio_config, policy_factory=lambda: tiny_lm.with_decode(studio_decode)))
+    for decode, run_id in runs.items():
+        stored_paths = {e.instr_id: studio._stored(run_id, e.instr_id).rollout.path for e in run_episodes(db, run_id)}  # noqa: SLF001
+        for instr_id, path in stored_paths.items():
+            session, _, _ = studio.rerun_from_here(studio.open(Session(), run_id, instr_id, 1))
+            assert session.rerollout_path == path, (decode, instr_id)
+    greedy_paths = [studio._stored(runs["greedy"], i).rollout.path for i in stored_paths]  # noqa: SLF001
+    score_paths = [studio._stored(runs["score"], i).rollout.path for i in stored_paths]  # noqa: SLF001
+    assert greedy_paths != score_paths  # the two readings differ here, so a mixed-up mode would show
+
+
+def test_lm_policy_with_decode_shares_the_model_and_engine(tiny_lm):
+    greedy = tiny_lm.with_decode("greedy")
+    assert greedy.decode == "greedy" and tiny_lm.decode == "score" and tiny_lm.with_decode("score") is tiny_lm
+    assert greedy.model is tiny_lm.model and greedy.engine is tiny_lm.engine

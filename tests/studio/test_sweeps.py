@@ -6,6 +6,8 @@ stored rollouts with the same LM and rules, ``sweep_reports`` read back from the
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import gradio as gr
 import pytest
 
@@ -126,3 +128,14 @@ def test_a_note_says_when_the_studio_model_is_not_the_runs(sweeps, studio_config
     monkeypatch.setattr(tiny_lm, "model_dir", str(tmp_path / "other-model"))
     view = sweeps.run(studio_config.run_id, "drop-details", False, 1)
     assert "was made by tiny-lm" in view.note and "other-model" in view.note and "other-model" in view.summary_html()
+
+
+def test_a_rule_that_matches_nothing_changes_nothing_whatever_the_studio_decodes(studio_config, tiny_lm):
+    """The run (decoded by score) is swept by its own reading though the studio decodes greedily."""
+    greedy_studio = Sweeps(Studio(replace(studio_config, policy_factory=lambda: tiny_lm.with_decode("greedy"))))
+    view = greedy_studio.run(studio_config.run_id, "zzzz -> yyyy", True, None)
+    whole = view.slices["all"]
+    assert whole["flips"] == 0 and whole["after"] == whole["before"]
+    stored = {r.instr_id: r.path for r in run_rollouts(studio_config.database, studio_config.run_id)}
+    assert {e["instr_id"]: e["path_after"] for e in view.episodes} == stored
+    assert all(e["metrics_after"] == e["metrics_before"] for e in view.episodes)
