@@ -15,8 +15,8 @@ from storage.corrections import (
 from storage.counterfactuals import CounterfactualResult, decision_counterfactuals, record_counterfactual
 from storage.database import Database, StorageError, default_url, open_database
 from storage.edits import (
-    MAX_CAPTION_CHARS, EditError, EditEvent, StaleEditError, check_caption, episode_edits, get_edit, list_edits,
-    record_edit, undo_edit, view_history,
+    MAX_CAPTION_CHARS, EditError, EditEvent, EditInEffect, StaleEditError, check_caption, edits_in_effect, episode_edits,
+    get_edit, list_edits, record_edit, undo_edit, view_history,
 )
 from storage.overlay import accepted_overlay
 from storage.provenance import ModelInfo, fingerprints

@@ -273,3 +273,43 @@ def episode_edits(db: Database, run_id: int, instr_id: str) -> list[EditEvent]:
         query = (select(*edits).join(StepDecisionRow.__table__, edits.decision_id == StepDecisionRow.__table__.c.id)
                  .where(StepDecisionRow.__table__.c.episode_id == episode.id).order_by(edits.id))
         return [event_of(r) for r in session.connection().execute(query)]
+
+
+@dataclass(frozen=True)
+class EditInEffect:
+    """The head of one caption chain that bears on a stored episode, and the first step of the
+    episode that offers its view (`edits_in_effect`)."""
+
+    step: int
+    event: EditEvent
+
+
+def edits_in_effect(db: Database, run_id: int, instr_id: str) -> list[EditInEffect]:
+    """What the log says the views of one stored episode read now, oldest event first: the head of
+    the correction chain of every view a step of the episode offers as a candidate, and the head
+    of every probe chain of its decisions (each with the first step offering its view; a head that
+    undid its chain's last edit is included too: compare its text with what the run read)."""
+    from storage.runs import episode_row
+
+    with db.read() as session:
+        episode = episode_row(session, run_id, instr_id)
+        dataset_id = session.get(RunRow, run_id).dataset_id
+        decisions = session.scalars(select(StepDecisionRow).where(StepDecisionRow.episode_id == episode.id)
+                                    .order_by(StepDecisionRow.step)).all()
+        first_step: dict[tuple[str, int], int] = {}
+        for d in decisions:
+            for c in d.candidates:
+                first_step.setdefault((d.viewpoint, int(c["view"])), d.step)
+        step_of_chain = {probe_chain(d.id): d.step for d in decisions}
+        rows = session.scalars(select(CaptionEditRow).where(
+            CaptionEditRow.dataset_id == dataset_id, CaptionEditRow.scan == episode.scan,
+            CaptionEditRow.viewpoint.in_({d.viewpoint for d in decisions}),
+            CaptionEditRow.chain.in_([CORRECTION_CHAIN, *step_of_chain])).order_by(CaptionEditRow.id)).all()
+        heads: dict[tuple[str, str, int], EditEvent] = {}
+        chains: dict[int, str] = {}
+        for row in rows:  # ascending ids: the last row of a chain and view is its head
+            heads[(row.chain, row.viewpoint, row.view)] = event_of(row)
+            chains[row.id] = row.chain
+    found = [EditInEffect(step_of_chain.get(chains[e.id], first_step.get((e.viewpoint, e.view), 0)), e)
+             for e in heads.values() if (e.viewpoint, e.view) in first_step]
+    return sorted(found, key=lambda e: e.event.id)

@@ -33,7 +33,7 @@ from core.world.topdown import TopDownMap, topdown_map
 from storage.blames import episode_blame, run_source
 from storage.browse import StoredEpisode, edited_instr_ids, run_episodes, stored_episode
 from storage.counterfactuals import record_counterfactual
-from storage.edits import EditEvent, episode_edits, list_edits, record_edit, undo_edit, view_history
+from storage.edits import EditEvent, edits_in_effect, episode_edits, list_edits, record_edit, undo_edit, view_history
 from storage.runs import RunSummary, list_runs
 
 BROWSE_COLUMNS = ("instr_id", "outcome", "NE m", "SPL", "1st wrong", "steps", "scan", "split", "edits", "instruction")
@@ -125,8 +125,25 @@ class Studio:
         number = int(step or 1)
         if not 1 <= number <= count:
             raise UnknownIdError(f"episode {instr_id} has steps 1..{count}, not {number}")
+        fresh = (int(run_id), str(instr_id)) != (session.run_id, session.instr_id)
         session.open(int(run_id), str(instr_id), number)
+        if fresh:
+            session.edits = self._logged_edits(int(run_id), str(instr_id), stored.rollout.scan)
         return session
+
+    def _logged_edits(self, run_id: int, instr_id: str, scan: str) -> list[PendingEdit]:
+        """The edits the log has in effect on an episode's views (`storage.edits.edits_in_effect`)
+        whose text differs from what the run read, as pending edits: a reopened episode shows,
+        re-runs and undoes what the log holds, so what the reviewer sees is what the next edit's
+        old text will be."""
+        captions = self._run_captions(run_id) or self.dataset.captions
+        pending = []
+        for found in edits_in_effect(self.db, run_id, instr_id):
+            e = found.event
+            read = captions.caption(scan, e.viewpoint, e.view).global_cap
+            if e.new_text != read:
+                pending.append(PendingEdit(scan, e.viewpoint, e.view, read, e.new_text, e.scope, found.step, e.id, logged=True))
+        return pending
 
     def step_count(self, session: Session) -> int:
         """How many steps the open episode has."""
@@ -186,7 +203,7 @@ class Studio:
         chain = view_history(self.db, self.dataset, scan, viewpoint, view, kind, decision)
         event = record_edit(self.db, self.dataset, scan, viewpoint, view, new_text, scope=kind, author=author,
                             parent_id=chain[-1].id if chain else None, decision_id=decision)
-        session.add(PendingEdit(scan, viewpoint, view, context.caption_text(key), new_text, kind, session.step, event.id))
+        session.add(PendingEdit(scan, viewpoint, view, event.old_text, new_text, kind, session.step, event.id))
         return session
 
     # ------------------------------------------------------------------ blame

@@ -164,6 +164,7 @@ def _pending_html(session: Session) -> str:
         counts[edit.key] = counts.get(edit.key, 0) + 1
     items = "".join(f"<li>step {e.step} · {esc(e.viewpoint)} view {e.view} · {esc(e.scope)}: "
                     f"<span class='ln-old'>{esc(e.original)}</span> → <b>{esc(e.text)}</b>"
+                    f"{' <i>(from the edit log)</i>' if e.logged else ''}"
                     f"{f' <i>(newest of {counts[e.key]} edits; undo steps back)</i>' if counts[e.key] > 1 else ''}</li>"
                     for e in session.effective())
     return f"<ul>{items}</ul>"

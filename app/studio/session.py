@@ -2,8 +2,10 @@
 
 `Session` holds what one person is looking at (run, episode, step) and their *pending* edits:
 the caption replacements they are trying on the open episode. Pending edits are also written to
-the database's edit log the moment they are made (by the callbacks), so nothing lives only here;
-this object only decides which edits the next re-run applies. Plain data, deep-copyable.
+the database's edit log the moment they are made (by the callbacks), so nothing lives only here,
+and an episode opened again gets back, as pending edits, what the log has in effect on its views
+(`Studio.open`); this object only decides which edits the next re-run applies. Plain data,
+deep-copyable.
 """
 
 from __future__ import annotations
@@ -26,7 +28,9 @@ def check_caption(text: str | None) -> str:
 class PendingEdit:
     """One caption replacement on the open episode: the view, texts, scope and step it was made at.
 
-    ``event_id`` is the id of the edit event in the database's log (None if not logged).
+    ``original`` is the text the edit replaced (the event's old text); ``event_id`` is the id of
+    the edit event in the database's log (None if not logged); ``logged`` marks an edit restored
+    from the log when the episode was opened (made earlier, or by someone else).
     """
 
     scan: str
@@ -37,6 +41,7 @@ class PendingEdit:
     scope: str
     step: int
     event_id: int | None = None
+    logged: bool = False
 
     @property
     def key(self) -> tuple[str, str, int]:

@@ -7,8 +7,8 @@ from sqlalchemy import select
 
 from core.errors import UnknownIdError
 from storage import (
-    MAX_CAPTION_CHARS, EditError, StaleEditError, decision_id, episode_edits, get_edit, list_edits, record_edit,
-    undo_edit, view_history,
+    MAX_CAPTION_CHARS, EditError, StaleEditError, decision_id, edits_in_effect, episode_edits, episode_steps, get_edit,
+    list_edits, record_edit, undo_edit, view_history,
 )
 from storage.schema import CaptionEditRow
 
@@ -148,3 +148,23 @@ def test_decision_id_names_the_unknown_part(recorded):
         decision_id(db, run_id, "1_1", 40)
     with pytest.raises(UnknownIdError, match="unknown run 77"):
         decision_id(db, 77, "1_1", 1)
+
+
+def test_edits_in_effect_are_the_chain_heads_on_the_episodes_views(recorded):
+    db, dataset, run_id = recorded
+    steps = episode_steps(db, run_id, "1_1")
+    offered = {(s["viewpoint"], c["view"]): s["step"] for s in reversed(steps) for c in s["candidates"]}
+    decision = _first_decision(db, run_id)
+    views = [c["view"] for c in decision["candidates"]]
+    fix = record_edit(db, dataset, "synth01", "a", views[1], "a corridor", scope="correction", author="ann")
+    better = record_edit(db, dataset, "synth01", "a", views[1], "a long corridor", scope="correction", author="bob",
+                         parent_id=fix.id)
+    probe = record_edit(db, dataset, "synth01", "a", views[0], "a staircase", scope="probe", author="ann",
+                        decision_id=decision["id"])
+    undone = record_edit(db, dataset, "synth01", "a", views[2], "a lamp", scope="correction", author="ann")
+    back = undo_edit(db, undone.id, author="ann")
+    elsewhere = next(v for v in range(36) if ("a", v) not in offered)
+    record_edit(db, dataset, "synth01", "a", elsewhere, "not offered", scope="correction", author="ann")
+    found = {e.event.id: e.step for e in edits_in_effect(db, run_id, "1_1")}
+    assert found == {better.id: offered[("a", views[1])], probe.id: decision["step"], back.id: offered[("a", views[2])]}
+    assert [e.event.id for e in edits_in_effect(db, run_id, "1_1")] == sorted(found)

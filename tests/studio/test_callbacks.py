@@ -14,7 +14,7 @@ import pytest
 
 from app.studio.callbacks import Studio
 from app.studio.errors import shown_as_gr_error
-from app.studio.layout import SLICE_COLUMNS
+from app.studio.layout import SLICE_COLUMNS, _pending_html
 from app.studio.session import EditError, Session
 from core.errors import UnknownIdError
 from core.eval.browse import slice_sr_interval
@@ -262,3 +262,29 @@ def test_lm_policy_with_decode_shares_the_model_and_engine(tiny_lm):
     greedy = tiny_lm.with_decode("greedy")
     assert greedy.decode == "greedy" and tiny_lm.decode == "score" and tiny_lm.with_decode("score") is tiny_lm
     assert greedy.model is tiny_lm.model and greedy.engine is tiny_lm.engine
+
+
+def test_a_reopened_episode_shows_the_logged_edits_and_edits_from_what_it_shows(studio, studio_config):
+    """After a reload (a new session) the corrections and probes the log has in effect on the
+    episode's views are pending again: shown, re-run, undoable; the next edit's old text is the
+    text shown, and an episode sharing the corrected view shows the correction too."""
+    db, run_id = studio_config.database, studio_config.run_id
+    before = studio.open(Session(), run_id, "1_0")
+    studio.apply_edit(before, 0, "a wooden staircase", "correction", "tester")
+    studio.apply_edit(studio.goto(before, 2), 0, "a red door", "probe", "tester")
+    reopened = studio.open(Session(), run_id, "1_0")
+    assert [(e.text, e.scope, e.logged, e.original) for e in reopened.edits] == [
+        ("a wooden staircase", "correction", True, HOSTILE), ("a red door", "probe", True, before.edits[1].original)]
+    assert "a wooden staircase" in studio.screen(reopened).cards_html and "(from the edit log)" in _pending_html(reopened)
+    with pytest.raises(EditError, match="equals the current one"):
+        studio.apply_edit(reopened, 0, "a wooden staircase", "correction", "tester")
+    studio.apply_edit(reopened, 0, HOSTILE, "correction", "tester")
+    event = episode_edits(db, run_id, "1_0")[-1]
+    assert (event.old_text, event.new_text) == ("a wooden staircase", HOSTILE)
+    assert reopened.edits[-1].original == "a wooden staircase"
+    shared = studio.open(Session(), run_id, "1_1")  # same path: its step 1 offers the same views
+    assert [e.text for e in shared.edits] == []  # the correction is back to what the run read; the probe was 1_0's
+    studio.undo(reopened, "tester")  # the correction is "a wooden staircase" again
+    assert [e.text for e in studio.open(Session(), run_id, "1_1").edits] == ["a wooden staircase"]
+    assert studio.undo(studio.open(Session(), run_id, "1_1"), "tester").edits == []
+    assert studio.open(Session(), run_id, "1_0").edits[0].text == "a red door"  # the probe stays with its decision
