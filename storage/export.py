@@ -68,7 +68,7 @@ def _prepare(out: Path, overwrite: bool) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     clashes = [name for name in (*FILES, "captions", IMAGES_DIR) if (out / name).exists()]
     if clashes and not overwrite:
-        raise ExportError(f"{out}: already holds {', '.join(clashes)} (choose an empty directory or overwrite)")
+        raise ExportError(f"{out}: already holds {', '.join(clashes)} (choose an empty directory, or replace that export: overwrite=True, `langnav export --overwrite`)")
     for name in clashes:  # overwrite: the earlier export's own files go, so none of them outlives its manifest
         if (out / name).is_dir():
             shutil.rmtree(out / name)

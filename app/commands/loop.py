@@ -21,10 +21,12 @@ figure measures training on those very paths, and only the disjoint split is hel
 from __future__ import annotations
 
 import argparse
+import shutil
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from app.identity import policy_identity
 from app.output import emit, progress, training_reporter
 from core.errors import ConfigError, LangNavError
 from core.eval import run_rollouts, score_rollouts
@@ -33,7 +35,7 @@ from core.training.demonstrations import read_demos
 from core.training.trainer import TrainConfig
 from core.world import Dataset
 from core.world.captions import CaptionSource
-from storage import ModelInfo, RunSource, accepted_overlay, check_run_dataset, open_database, record_run, run_source, set_items
+from storage import RunSource, accepted_overlay, check_run_dataset, open_database, record_run, run_source, set_items
 from storage.browse import compare_stored_runs, run_episodes
 from storage.export import export_set
 
@@ -71,7 +73,8 @@ def _evaluate(db, dataset: Dataset, split: str, instructions, source: RunSource,
     with progress(len(instructions), label) as bar:
         rollouts = run_rollouts(dataset, instructions, policy, captions, options=options, on_done=lambda _: bar.update())
     metrics, _ = score_rollouts(dataset, split, rollouts)
-    info = ModelInfo(Path(source.model_path).name + ("+lora" if adapter else ""), str(source.model_path), str(adapter or ""), "")
+    identity = policy_identity(policy, Path(adapter) if adapter else None)
+    info = replace(identity, name=identity.name + ("+lora" if adapter else ""))
     return record_run(db, dataset, info, split, source.decode, rollouts, metrics, captions=captions, options=options,
                       config={"loop": label})
 
@@ -103,6 +106,7 @@ def _export(db, args: argparse.Namespace, dataset: Dataset, source: RunSource) -
     manifest = export_set(db, args.set_name, args.out / "export", allow_eval_splits=args.allow_eval_splits, data=dataset,
                           replay=args.replay, options=source.options())
     if not manifest["counts"]["train_examples"]:
+        shutil.rmtree(args.out / "export")  # nothing to learn from: leave --out as it was, so a retry can use it
         raise LangNavError(f"correction set {args.set_name!r} gives no training examples (its corrected views lie on no path of "
                            f"the splits {manifest['filters']['train_splits']}); pass --allow-eval-splits to use val/test paths")
     records = read_demos(args.out / "export" / "train.jsonl")
@@ -115,6 +119,9 @@ def run(args: argparse.Namespace) -> int:
 
     if args.limit is not None and args.limit < 1:
         raise ConfigError("--limit", args.limit, "a positive number of instructions")
+    args.out = args.out.expanduser().resolve()  # the runs store the adapter's path: absolute, valid from anywhere
+    if args.out.exists() and (not args.out.is_dir() or any(args.out.iterdir())):
+        raise ConfigError("--out", str(args.out), "a new or empty directory (the loop writes export/ and adapter/ into it)")
     config = TrainConfig(epochs=args.epochs, lr=args.lr, base="?", lora_rank=args.lora, val_fraction=0.0,
                          max_minutes=args.max_minutes)  # validated before any work
     db = open_database(args.db)

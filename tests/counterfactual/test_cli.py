@@ -5,6 +5,7 @@ exit 2, nothing written."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -15,7 +16,7 @@ from core.eval.significance import SHORT_NAMES, format_p
 from core.policy import ShortestPathPolicy
 from core.procgen.world import WorldConfig, build_world
 from core.world import Dataset
-from storage import ModelInfo, blame_reports, open_database, record_run, sweep_reports
+from storage import ModelInfo, blame_reports, open_database, record_run, run_source, sweep_reports
 from tests.counterfactual.test_context import RecordingPolicy
 
 pytest.importorskip("torch")
@@ -127,7 +128,7 @@ def test_runs_without_failures_other_datasets_and_unknown_runs(setup, capsys, r2
     assert len(_reports(setup["url"])[0]) == before
 
 
-def test_propose_then_the_loop_finetunes_re_evaluates_and_compares(setup, capsys, tmp_path):
+def test_propose_then_the_loop_finetunes_re_evaluates_and_compares(setup, capsys, tmp_path, monkeypatch):
     from storage import create_set, list_runs, review_item, set_items, submit_set
 
     url, run = setup["url"], str(setup["lm_run"])
@@ -151,10 +152,16 @@ def test_propose_then_the_loop_finetunes_re_evaluates_and_compares(setup, capsys
     empty = tmp_path / "empty"
     assert main(["loop", "--set", "nothing-accepted", "--run", run, "--db", url, "--out", str(empty)]) == 2
     assert "has no submitted and accepted items" in capsys.readouterr().err and not empty.exists()
-    out = tmp_path / "loop"
+    out = tmp_path / "loop2"
     assert main(["loop", "--set", "fixes", "--run", run, "--db", url, "--out", str(out)]) == 2
     assert "--allow-eval-splits" in capsys.readouterr().err  # the fixes lie on val_unseen paths only
-    assert main(["loop", "--set", "fixes", "--run", run, "--db", url, "--out", str(tmp_path / "loop2"),
+    assert not any(out.iterdir())  # the refused loop leaves no half-made export behind
+    (tmp_path / "taken").mkdir()
+    (tmp_path / "taken" / "notes.txt").write_text("mine")
+    assert main(["loop", "--set", "fixes", "--run", run, "--db", url, "--out", str(tmp_path / "taken")]) == 2
+    assert "a new or empty directory" in capsys.readouterr().err and (tmp_path / "taken" / "notes.txt").is_file()
+    monkeypatch.chdir(tmp_path)  # a relative --out: the runs still store the adapter's absolute path
+    assert main(["loop", "--set", "fixes", "--run", run, "--db", url, "--out", "loop2",
                  "--allow-eval-splits", "--epochs", "1", "--disjoint-split", "val_seen", "--limit", "3", "--replay", "4",
                  "--corrected-captions", "--json"]) == 0
     captured = capsys.readouterr()
@@ -173,6 +180,13 @@ def test_propose_then_the_loop_finetunes_re_evaluates_and_compares(setup, capsys
     finally:
         db.close()
     assert len(runs) == runs_before + 5 and runs[result["run_b"]].split == "val_unseen"
+    assert result["adapter"] == str(out / "adapter")
+    db = open_database(url)
+    try:
+        assert run_source(db, result["run_b"]).adapter == str(out / "adapter")
+        assert run_source(db, result["run_b"]).model_path == str(Path(run_source(db, int(run)).model_path).resolve())
+    finally:
+        db.close()
     assert result["captions_fixed"]["shared"] == result["captions_fixed_adapter"]["shared"] == 18
     text = loop_text(result, "val_unseen", "val_seen").splitlines()  # what the command prints without --json
     assert sum(" SR " in line and " improved, " in line for line in text) == 4  # same split, two caption arms, disjoint
