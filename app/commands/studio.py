@@ -99,6 +99,7 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
         raise ConfigError("--limit", args.limit, "a positive number of instructions")
     if not 0 < args.port < 65536:
         raise ConfigError("--port", args.port, "a port number from 1 to 65535")
+    check_port_free(args.host, args.port)  # before minutes of world building and evaluation
     auth = parse_auth(args.auth)
     from app.identity import policy_identity
     from app.studio import StudioConfig
@@ -125,6 +126,19 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
                           export_dir=home_dir() / "exports")
     launch = {"server_name": args.host, "server_port": args.port, "auth": auth, "show_error": True}
     return config, launch
+
+
+def check_port_free(host: str, port: int) -> None:
+    """`ConfigError` naming ``--port`` when ``host:port`` cannot be bound (another studio or
+    server holds it, or the host is not an address of this machine)."""
+    import socket
+
+    try:
+        with socket.create_server((host, port)):
+            pass
+    except OSError as exc:
+        raise ConfigError("--port", port, f"a free port on {host} ({exc.strerror or exc}; another studio may be "
+                          "running there: pick another --port)") from None
 
 
 def run(args: argparse.Namespace) -> int:

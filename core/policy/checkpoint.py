@@ -4,7 +4,9 @@ Every load uses ``local_files_only=True, use_safetensors=True, trust_remote_code
 checkpoint is read from disk, never executes code it ships, and is never unpickled. Bad
 directories fail with a `CheckpointError` that names the directory and what is wrong:
 
-* not a directory / no ``config.json``;
+* not a directory / no ``config.json`` / a ``config.json`` that is not JSON;
+* weights that cannot be read (a truncated ``.safetensors``), or whose tensor shapes differ from
+  what ``config.json`` describes (the first such tensor named);
 * no weights, or pickle-only weights (``*.bin``, ``*.pt``, ``*.pth``, ``*.ckpt``) — with the
   one-line conversion recipe;
 * no tokenizer files;
@@ -42,6 +44,10 @@ def check_model_dir(path: str | Path) -> Path:
         raise CheckpointError(root, "model directory not found")
     if not (root / "config.json").is_file():
         raise CheckpointError(root, "no config.json: not a Hugging Face model directory")
+    try:
+        json.loads((root / "config.json").read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise CheckpointError(root / "config.json", f"not valid JSON ({getattr(exc, 'msg', exc)})") from None
     names = {p.name for p in root.iterdir()}
     has_safe = any(n in names for n in SAFE_WEIGHTS) or any(n.endswith(".safetensors") for n in names)
     if not has_safe:
@@ -118,9 +124,17 @@ def load_model(model_dir: str | Path, adapter_dir: str | Path | None = None, mer
 
     root = check_model_dir(model_dir)
     tokenizer = load_tokenizer(root)
+    from safetensors import SafetensorError
+
     try:
         model = AutoModelForCausalLM.from_pretrained(
             str(root), local_files_only=True, use_safetensors=True, trust_remote_code=False)
+    except SafetensorError as exc:
+        raise CheckpointError(root, f"the weights cannot be read ({exc}): a truncated or corrupt .safetensors file") from None
+    except RuntimeError as exc:
+        mismatch = weight_shape_mismatch(root)
+        raise CheckpointError(root, f"config.json does not match the weights: {mismatch}" if mismatch
+                              else f"cannot load the model: {str(exc).strip().splitlines()[0]}") from None
     except (OSError, ValueError, KeyError) as exc:
         raise CheckpointError(root, f"cannot load the model: {exc}") from None
     if adapter_dir is not None:
@@ -128,11 +142,34 @@ def load_model(model_dir: str | Path, adapter_dir: str | Path | None = None, mer
     return model.eval(), tokenizer
 
 
+def weight_shape_mismatch(root: Path) -> str | None:
+    """The first tensor whose shape in the weights files differs from the one ``config.json``
+    implies (the model built on the meta device: no memory), as a sentence; None if all agree."""
+    import torch
+    from safetensors import safe_open
+    from transformers import AutoConfig, AutoModelForCausalLM
+
+    config = AutoConfig.from_pretrained(str(root), local_files_only=True, trust_remote_code=False)
+    with torch.device("meta"):
+        expected = {k: list(v.shape) for k, v in AutoModelForCausalLM.from_config(config).state_dict().items()}
+    for weights in sorted(root.glob("*.safetensors")):
+        with safe_open(str(weights), "pt") as handle:
+            for key in handle.keys():
+                shape = list(handle.get_slice(key).get_shape())
+                if key in expected and expected[key] != shape:
+                    return f"{key} is {shape} in {weights.name} but {expected[key]} by config.json"
+    return None
+
+
 def apply_adapter(model: Any, base_dir: Path, adapter_dir: str | Path, merge: bool = True) -> Any:
     """Load a PEFT adapter onto ``model``; refuses an adapter made for another base."""
     from peft import PeftModel
 
+    from safetensors import SafetensorError
+
     adapter = Path(adapter_dir).expanduser()
+    if not adapter.is_dir():
+        raise CheckpointError(adapter, "adapter directory not found")
     if not (adapter / "adapter_config.json").is_file():
         raise CheckpointError(adapter, "no adapter_config.json: not a PEFT adapter directory")
     expected = read_manifest(adapter).get("base_fingerprint")
@@ -140,7 +177,7 @@ def apply_adapter(model: Any, base_dir: Path, adapter_dir: str | Path, merge: bo
         raise CheckpointError(adapter, f"adapter was trained for another base model, not {base_dir} (manifest base_fingerprint differs)")
     try:
         model = PeftModel.from_pretrained(model, str(adapter), is_trainable=False, local_files_only=True)
-    except (RuntimeError, ValueError, KeyError) as exc:
+    except (RuntimeError, ValueError, KeyError, SafetensorError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise CheckpointError(adapter, f"adapter does not fit the base model {base_dir}: {first}") from None
     return model.merge_and_unload() if merge else model

@@ -64,6 +64,27 @@ def test_missing_weights_tokenizer_or_config_are_clear_errors(saved, tmp_path):
         load_lm_policy(_copy_without(saved, tmp_path, "config.json"))
 
 
+def test_corrupt_weights_a_config_that_does_not_fit_and_broken_json_are_clear_errors(saved, tmp_path):
+    truncated = _copy_without(saved, tmp_path)
+    weights = (truncated / "model.safetensors").read_bytes()
+    (truncated / "model.safetensors").write_bytes(weights[:1000])
+    with pytest.raises(CheckpointError, match=r"broken: the weights cannot be read \(.*\): a truncated or corrupt"):
+        load_lm_policy(truncated)
+    (truncated / "model.safetensors").write_bytes(weights)
+    config = json.loads((truncated / "config.json").read_text())
+    (truncated / "config.json").write_text(json.dumps({**config, "intermediate_size": 2 * config["intermediate_size"]}))
+    wider = [2 * config["intermediate_size"], config["hidden_size"]]
+    with pytest.raises(CheckpointError, match=(r"config.json does not match the weights: model.layers.0.mlp.\w+_proj.weight "
+                                               r"is \[.*\] in model.safetensors but \[.*\] by config.json")) as found:
+        load_lm_policy(truncated)
+    assert str(wider) in str(found.value) or str(wider[::-1]) in str(found.value)
+    (truncated / "config.json").write_text('{"model_type": "llama",')
+    with pytest.raises(CheckpointError, match=r"broken/config.json: not valid JSON"):
+        load_lm_policy(truncated)
+    with pytest.raises(CheckpointError, match="adapter directory not found"):
+        load_lm_policy(saved, tmp_path / "no-adapter")
+
+
 def test_pickle_only_checkpoint_is_refused_with_the_conversion_recipe(saved, tmp_path):
     target = _copy_without(saved, tmp_path, "model.safetensors")
     torch.save(lm_fixtures.trained().state_dict(), target / "pytorch_model.bin")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import socket
 import subprocess
 import sys
 import time
@@ -76,10 +77,16 @@ def test_bad_arguments_are_one_error_line(studio_world, model_dir, tmp_path, cap
         (["studio", "--data", str(studio_world.root), "--db", db, "--images-dir", str(tmp_path / "no-pics")],
          "image directory not found"),
     ]
-    for argv, expected in cases:
-        assert main(argv) == 2, argv
-        err = capsys.readouterr().err.strip().splitlines()
-        assert err[-1].startswith("error: ") and expected in err[-1], (argv, err[-1])
+    held = socket.create_server(("127.0.0.1", 0))  # a port another server holds
+    busy = held.getsockname()[1]
+    cases.append((["studio", "--data", str(studio_world.root), "--db", db, "--port", str(busy)], f"--port={busy}: a free port"))
+    try:
+        for argv, expected in cases:
+            assert main(argv) == 2, argv
+            err = capsys.readouterr().err.strip().splitlines()
+            assert err[-1].startswith("error: ") and expected in err[-1], (argv, err[-1])
+    finally:
+        held.close()
     assert parse_auth("alice:s3cret:x") == ("alice", "s3cret:x")
     with pytest.raises(ConfigError):
         parse_auth(":pw")
