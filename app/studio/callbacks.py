@@ -34,6 +34,7 @@ from storage.blames import episode_blame, run_source
 from storage.browse import StoredEpisode, edited_instr_ids, run_episodes, stored_episode
 from storage.counterfactuals import record_counterfactual
 from storage.edits import EditEvent, edits_in_effect, episode_edits, list_edits, record_edit, undo_edit, view_history
+from storage.provenance import fingerprints
 from storage.runs import RunSummary, list_runs
 
 BROWSE_COLUMNS = ("instr_id", "outcome", "NE m", "SPL", "1st wrong", "steps", "scan", "split", "edits", "instruction")
@@ -75,8 +76,10 @@ class Studio:
 
     # ------------------------------------------------------------------ browse
     def runs(self) -> list[tuple[str, int]]:
-        """Dropdown choices (label, run id), newest run first."""
-        return [(run_label(r), r.id) for r in list_runs(self.db)]
+        """Dropdown choices (label, run id) of the runs made on the studio's dataset, newest
+        first (a database may also hold runs of other datasets: `_run` says where they belong)."""
+        own = fingerprints(self.dataset)[0]
+        return [(run_label(r), r.id) for r in list_runs(self.db) if r.dataset_fingerprint == own]
 
     def episode_rows(self, run_id: int | None) -> list[EpisodeRow]:
         """Every episode of a run as a browse row (instruction text and "has edits" added)."""
@@ -120,6 +123,7 @@ class Studio:
         """Open an episode at a step (validated: unknown run, episode or step → `UnknownIdError`)."""
         if run_id is None or not instr_id:
             raise UnknownIdError("choose a run and an episode")
+        self._run(int(run_id))
         stored = self._stored(int(run_id), str(instr_id))
         count = len(stored.rollout.steps)
         number = int(step or 1)
@@ -333,10 +337,19 @@ class Studio:
         return self.run_policy(run_id)
 
     def _run(self, run_id: int) -> RunSummary:
+        """The run, if it was made on the studio's dataset; else an `UnknownIdError` saying so
+        (and how to open it)."""
         for run in list_runs(self.db):
             if run.id == int(run_id):
+                if run.dataset_fingerprint != fingerprints(self.dataset)[0]:
+                    raise UnknownIdError(f"run {run_id} was made on another dataset ({run.dataset_path}), not this studio's "
+                                         f"{self.dataset.root}: open it with `langnav studio --data {run.dataset_path}`")
                 return run
         raise UnknownIdError(f"unknown run {run_id} in this database")
+
+    def check_run(self, run_id: int) -> int:
+        """``run_id`` if the studio can open it (a run of its dataset), else `UnknownIdError`."""
+        return self._run(run_id).id
 
     def _stored(self, run_id: int, instr_id: str) -> StoredEpisode:
         return stored_episode(self.db, run_id, instr_id)

@@ -23,7 +23,7 @@ from app.studio.errors import shown_as_gr_error
 from app.studio.session import SCOPE_LABELS, Session
 from app.studio.sweeps import build_sweeps_tab
 from app.studio.views import blame_summary, esc
-from core.errors import ConfigError
+from core.errors import ConfigError, LangNavError
 from core.eval.browse import OUTCOMES, SORT_COLUMNS, RowFilter
 
 MODEL = "model"  # concurrency id of every handler that runs the policy
@@ -247,15 +247,21 @@ def _wire_browse(demo: gr.Blocks, studio: Studio, session: gr.State, slices: gr.
 
     @shown_as_gr_error
     def do_load(state: Session, saved, request: gr.Request):
+        """The page as its link asks (``?run=…&episode=…&step=…``); a link the studio cannot
+        follow (unknown run or episode, a step past the end, another dataset's run) is a warning,
+        and Browse still lists the newest run's episodes."""
         params = dict(request.query_params) if request is not None else {}
         runs = studio.runs()
-        run_id = _int(params.get("run"), "run", None) if params.get("run") else (runs[0][1] if runs else None)
+        run_id, episode = _linked_run(studio, params, runs[0][1] if runs else None)
         table, summary, scans = studio.browse(run_id, "all", "", "", False, "instr_id", False)
         first = [table, summary, gr.update(choices=[""] + scans), studio.slice_table(run_id, saved or [])]
         run_choice = gr.update(choices=runs, value=run_id)
-        if params.get("episode"):
-            state = studio.open(state, run_id, params["episode"], _int(params.get("step"), "step"))
-            return [state, gr.Tabs(selected="replay"), run_choice] + first + render(state)
+        if episode:
+            try:
+                state = studio.open(state, run_id, episode, _int(params.get("step"), "step"))
+                return [state, gr.Tabs(selected="replay"), run_choice] + first + render(state)
+            except LangNavError as exc:
+                gr.Warning(f"the link's episode cannot be opened: {exc}")
         return [state, gr.update(), run_choice] + first + render(state)
 
     demo.load(do_load, [session, slices],
@@ -391,6 +397,18 @@ def _wire_edits(studio: Studio, config: StudioConfig, session: gr.State, r: dict
     r["restore"].click(do_restore, [session], edit_outputs, api_name="restore_true_captions")
     r["explain"].click(do_explain, [session], edit_outputs, concurrency_id=MODEL, concurrency_limit=1,
                        api_name="explain")
+
+
+def _linked_run(studio: Studio, params: dict[str, str], newest: int | None) -> tuple[int | None, str | None]:
+    """(run, episode) a page link asks for: the link's run if the studio can open it, else (with
+    a warning saying why) the newest run and no episode."""
+    if not params.get("run"):
+        return newest, params.get("episode") or None
+    try:
+        return studio.check_run(_int(params["run"], "run", None)), params.get("episode") or None
+    except LangNavError as exc:
+        gr.Warning(f"the link's run cannot be opened: {exc}; showing the newest run instead")
+        return newest, None
 
 
 def _int(value: str | None, name: str, default: int | None = 1) -> int | None:

@@ -24,6 +24,7 @@ from core.world import CaptionOverlay, Simulator
 from storage.counterfactuals import decision_counterfactuals
 from storage.browse import run_episodes
 from storage.edits import episode_edits, list_edits
+from tests.conftest import SyntheticWorld
 from tests.studio.conftest import HOSTILE, OraclePolicy, record_lm_run
 
 RUN_COLUMNS = {"instr_id": 0, "outcome": 1, "edits": 8}
@@ -288,3 +289,16 @@ def test_a_reopened_episode_shows_the_logged_edits_and_edits_from_what_it_shows(
     assert [e.text for e in studio.open(Session(), run_id, "1_1").edits] == ["a wooden staircase"]
     assert studio.undo(studio.open(Session(), run_id, "1_1"), "tester").edits == []
     assert studio.open(Session(), run_id, "1_0").edits[0].text == "a red door"  # the probe stays with its decision
+
+
+def test_runs_of_another_dataset_are_not_listed_and_say_where_they_belong(studio, studio_config, tmp_path):
+    other = SyntheticWorld(tmp_path / "other" / "r2r").write()
+    captions = other.load(other.captions_file)
+    captions["e"]["12"]["global_cap"] = "another world's caption"
+    other.save(other.captions_file, captions)
+    foreign = record_lm_run(studio_config.database, other.dataset(), OraclePolicy(other.dataset()))
+    assert foreign not in [run_id for _, run_id in studio.runs()] and studio_config.run_id in [r for _, r in studio.runs()]
+    for call in (lambda: studio.open(Session(), foreign, "1_0"), lambda: studio.episode_rows(foreign),
+                 lambda: studio.check_run(foreign)):
+        with pytest.raises(UnknownIdError, match=f"run {foreign} was made on another dataset .*--data {other.root}"):
+            call()
