@@ -19,7 +19,7 @@ from app.studio.callbacks import BROWSE_COLUMNS, BROWSE_WIDTHS, HISTORY_COLUMNS,
 from app.studio.compare import build_compare_tab
 from app.studio.config import StudioConfig
 from app.studio.curation import build_curation_tab
-from app.studio.errors import shown_as_gr_error
+from app.studio.errors import shown_as_gr_error, shown_as_warning
 from app.studio.session import SCOPE_LABELS, Session
 from app.studio.sweeps import build_sweeps_tab
 from app.studio.views import blame_summary, esc
@@ -321,7 +321,7 @@ def _wire_edits(studio: Studio, config: StudioConfig, session: gr.State, r: dict
     def author(request: gr.Request | None) -> str:
         return author_of(request, config.author)
 
-    @shown_as_gr_error
+    @shown_as_warning
     def do_apply(state: Session, candidate, text, scope, request: gr.Request):
         state = studio.apply_edit(state, candidate, text, scope, author(request))
         return [state] + render_edits(state) + [""]
@@ -332,25 +332,25 @@ def _wire_edits(studio: Studio, config: StudioConfig, session: gr.State, r: dict
             return studio.apply_edit(state, candidate, text, scope, author(request))
         return state
 
-    @shown_as_gr_error
+    @shown_as_warning
     def do_rerun(state: Session, candidate, text, scope, request: gr.Request):
         state = with_typed_edit(state, candidate, text, scope, request)
         badge, figure, _ = studio.rerun_decision(state)
         return [state] + render_edits(state) + ["", badge, figure]
 
-    @shown_as_gr_error
+    @shown_as_warning
     def do_rerollout(state: Session, candidate, text, scope, request: gr.Request):
         state = with_typed_edit(state, candidate, text, scope, request)
         state, table, figure = studio.rerun_from_here(state)
         return [state] + render_edits(state) + ["", table, figure]
 
-    @shown_as_gr_error
+    @shown_as_warning
     def do_undo(state: Session, request: gr.Request):
         state = studio.undo(state, author(request))
         return [state] + render_edits(state)
 
-    @shown_as_gr_error
-    def do_explain(state: Session):
+    @shown_as_warning
+    def do_explain(state: Session, request: gr.Request):
         return [state] + render_edits(state, studio.explain(state))
 
     @shown_as_gr_error
@@ -365,7 +365,7 @@ def _wire_edits(studio: Studio, config: StudioConfig, session: gr.State, r: dict
         blame = studio.blame(state)
         return blame, blame_summary(blame)
 
-    @shown_as_gr_error
+    @shown_as_warning
     def do_apply_fix(state: Session, blame, request: gr.Request):
         state = studio.apply_blame_fix(state, blame, author(request))
         return [state] + render(state)
@@ -382,14 +382,14 @@ def _wire_edits(studio: Studio, config: StudioConfig, session: gr.State, r: dict
                          concurrency_id=MODEL, concurrency_limit=1, api_name="rerun_from_here")
     r["undo"].click(do_undo, [session], edit_outputs, api_name="undo")
 
-    @shown_as_gr_error
-    def do_show_ledger(state: Session, shown: bool):
+    @shown_as_warning
+    def do_show_ledger(state: Session, shown: bool, request: gr.Request):
         state = studio.show_ledger(state, shown)
         return [state] + (render_edits(state) if state.instr_id is not None else [gr.update()] * (len(edit_outputs) - 1))
 
     r["ledger"].change(do_show_ledger, [session, r["ledger"]], edit_outputs, api_name="show_ledger")
 
-    @shown_as_gr_error
+    @shown_as_warning
     def do_restore(state: Session, request: gr.Request):
         state = studio.apply_true_captions(state, author(request))
         return [state] + render_edits(state)

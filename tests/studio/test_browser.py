@@ -116,6 +116,11 @@ def test_deep_link_user_errors_and_saved_slices(launched_studio):
         assert "Step right." in page.locator("#instruction").inner_text()
         page.locator("#rerun-decision").click()  # nothing edited yet: a message, not a crash
         page.get_by_text("there are no pending edits").first.wait_for()
+        page.locator("#undo").click()
+        page.get_by_text("there is no pending edit to undo").first.wait_for()
+        assert page.locator("span.error").count() == 0  # a warning: the edit panel's inputs are not marked failed
+        page.locator("#new-caption textarea").fill("still usable", timeout=5000)
+        page.locator("#edit-candidate input").click(timeout=5000)
 
         page = new_page(browser, f"{url}?run={config.run_id}&episode=77_7", ready=None)
         page.get_by_text("has no episode '77_7'").first.wait_for()
