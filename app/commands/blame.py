@@ -8,6 +8,7 @@ from typing import Any, Mapping
 from app.output import emit, progress
 from app.run_inputs import add_run_arguments, load_policy, open_run, parse_rule_arguments
 from core.counterfactual import EDIT_KINDS, NEUTRAL_CAPTION, blame_run, truth_for
+from core.counterfactual.edits import CORRECTION_KINDS
 from core.errors import ConfigError
 from storage import open_database, propose_fixes, record_blame
 
@@ -19,7 +20,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help=f"edit kinds the flip search tries, comma-separated (default {','.join(EDIT_KINDS)})")
     parser.add_argument("--neutral", default=NEUTRAL_CAPTION, help=f"the neutral caption (default {NEUTRAL_CAPTION!r})")
     parser.add_argument("--propose", default=None, metavar="SET",
-                        help="record each failure's best fix as a correction edit, as a draft item of correction set SET")
+                        help="record each failure's best fix that can be a caption correction (restore, rule or rewrite; "
+                             "not swap or neutralise) as a correction edit, as a draft item of correction set SET")
     parser.add_argument("--author", default="langnav-blame", help="--propose: author of the proposed edits")
     parser.set_defaults(func=run)
 
@@ -59,10 +61,12 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _fixes(blames) -> list[tuple[tuple[str, str, int], str, str]]:
-    """(view, new text, reason) of every failure's best fix (restore and swap edits included)."""
+    """(view, new text, reason) of every failure's best fix among the kinds that can be a caption
+    correction (`CORRECTION_KINDS`: a swap or a neutral caption fixes a decision without saying
+    what the view shows, so it is never proposed as "this view everywhere")."""
     fixes = []
     for blame in blames:
-        best = blame.search.best
+        best = next((o for o in blame.search.fixes if o.edit.kind in CORRECTION_KINDS), None)
         if best is not None:
             reason = f"blame {blame.instr_id} step {blame.step}: {best.edit.kind}"
             fixes += [(key, text, reason) for key, text in best.edit.overrides]

@@ -27,6 +27,9 @@ from core.errors import ConfigError
 from core.world.captions import ViewKey
 
 EDIT_KINDS = ("restore", "neutralise", "swap", "rule", "rewrite")
+#: the kinds whose text could be a view's caption everywhere (a ledger's true text, a rule, a
+#: rewrite to the instruction's words); ``neutralise`` and ``swap`` only probe what the model reads
+CORRECTION_KINDS = ("restore", "rule", "rewrite")
 #: room names the ``room`` rewrite recognises (longest first so "living room" beats "room")
 ROOM_WORDS = tuple(sorted((
     "bedroom", "bathroom", "kitchen", "living room", "dining room", "hallway", "hall", "staircase",

@@ -138,6 +138,8 @@ def test_propose_then_the_loop_finetunes_re_evaluates_and_compares(setup, capsys
         pytest.skip("the untrained tiny LM found no single-edit fix to propose in this world")
     db = open_database(url)
     try:
+        kinds = {item.edit.reason.rsplit(": ", 1)[-1] for item in set_items(db, "fixes")}
+        assert kinds and kinds <= {"restore", "rule", "rewrite"}  # never a swap or a neutral caption
         submit_set(db, "fixes")
         for item in set_items(db, "fixes"):
             review_item(db, "fixes", item.edit.id, "accepted", "tester")
@@ -215,3 +217,17 @@ def _assert_runs_read_the_corrections(url, dataset, result):
     c, d = result["corrected_captions_runs"]
     assert shown[c] and all(caption == fixed for caption, fixed in shown[c] + shown[d])
     assert shown[result["run_a"]] and not any(caption == fixed for caption, fixed in shown[result["run_a"]] + shown[result["run_b"]])
+
+
+def test_propose_skips_swaps_and_neutral_captions_for_the_best_correction_like_fix():
+    from types import SimpleNamespace as NS
+
+    from app.commands.blame import _fixes
+
+    def outcome(kind, text):
+        return NS(edit=NS(kind=kind, overrides=((("s", "v", 3), text),)))
+
+    ranked = [outcome("swap", "the other view's caption"), outcome("neutralise", "a view"), outcome("rewrite", "a kitchen")]
+    blames = [NS(instr_id="1_0", step=2, search=NS(fixes=ranked)),
+              NS(instr_id="2_0", step=1, search=NS(fixes=ranked[:2]))]  # only probes fix it: nothing proposed
+    assert _fixes(blames) == [(("s", "v", 3), "a kitchen", "blame 1_0 step 2: rewrite")]
