@@ -14,7 +14,8 @@ import sys
 
 from app.errors import run_reporting_errors
 
-COMMANDS = ("score", "eval", "prompt", "demos", "train", "world", "export", "import", "studio", "blame", "sweep", "compare", "loop")
+COMMANDS = ("score", "eval", "prompt", "demos", "train", "world", "export", "import", "review", "studio", "blame", "sweep", "compare",
+            "loop")
 
 
 def command_module(name: str) -> str:

@@ -9,7 +9,7 @@ from app.output import emit, progress
 from core.errors import ConfigError
 from core.world import Dataset
 from core.world.images import DirectoryImages
-from storage import open_database
+from storage import open_database, set_items
 from storage.export import export_set
 
 
@@ -50,6 +50,7 @@ def run(args: argparse.Namespace) -> int:
                                   progress=lambda n: bar.update(n - bar.n), workers=args.workers,
                                   replay=args.replay, replay_seed=args.replay_seed, captioner=args.captioner,
                                   images=DirectoryImages(args.images_dir) if args.images_dir else None)
+        left_out = left_out_text(set_items(db, args.set_name), args.include_pending)
     finally:
         db.close()
     counts = manifest["counts"]
@@ -57,9 +58,21 @@ def run(args: argparse.Namespace) -> int:
             f"{counts['caption_files']} caption file(s) of set {args.set_name!r} to {args.out}"
             + _replay_text(manifest, args.replay)
             + (f"; captioner.jsonl holds {counts['captioner_pairs']} corrected view(s), {counts['captioner_images']} with "
-               "a picture" if args.captioner else ""))
+               "a picture" if args.captioner else "") + left_out)
     emit(manifest, args.json, text)
     return 0
+
+
+def left_out_text(items: list, include_pending: bool) -> str:
+    """Which of the set's items the export did not take, and why ("" when it took them all)."""
+    drafts = sum(i.status == "draft" for i in items)
+    waiting = sum(i.status == "submitted" and i.review == "pending" for i in items) if not include_pending else 0
+    rejected = sum(i.status == "submitted" and i.review == "rejected" for i in items)
+    discarded = sum(i.status == "discarded" for i in items)
+    parts = ([f"{drafts} draft(s) not submitted (`langnav review --set NAME --submit`, or the studio's Corrections tab)"]
+             if drafts else []) + ([f"{waiting} submitted item(s) awaiting review (--include-pending takes them)"] if waiting else [])
+    parts += [f"{rejected} rejected"] * bool(rejected) + [f"{discarded} discarded"] * bool(discarded)
+    return f"; left out: {', '.join(parts)}" if parts else ""
 
 
 def _replay_text(manifest: dict, asked: int) -> str:

@@ -14,7 +14,8 @@ from core.errors import DataError
 from core.prompting.teacher_prompts import teacher_prompt
 from core.world import Dataset
 from storage import (
-    add_items, create_set, episode_steps, open_database, record_counterfactual, record_edit, review_item, submit_set,
+    add_items, create_set, episode_steps, open_database, record_counterfactual, record_edit, review_item, set_items,
+    submit_set,
 )
 from storage.export import ExportError, confined, export_set, verify_manifest
 from storage.ingest import import_records
@@ -253,3 +254,30 @@ def test_export_lays_prompts_out_as_the_sets_runs_did_and_refuses_a_mix(recorded
     with pytest.raises(ExportError, match=f"runs {plain_run} with object details off; runs {detail_run} with object details on"):
         export_set(db, "mixed", tmp_path / "mixed")
     assert not (tmp_path / "mixed").exists()
+
+
+def test_cli_export_says_what_it_left_out_and_review_curates_without_the_studio(curated, tmp_path, capsys):
+    db, _, _, edits = curated
+    url = db.url if db.dialect == "sqlite" else db.engine.url.render_as_string(hide_password=False)
+    assert main(["export", "--db", url, "--set", "fixes", "--out", str(tmp_path / "first")]) == 0
+    said = capsys.readouterr().out
+    assert "exported 2 record(s)" in said
+    assert "left out: 1 draft(s) not submitted" in said and "1 submitted item(s) awaiting review" in said
+    draft, pending = str(edits["draft"].id), str(edits["pending"].id)
+    assert main(["review", "--db", url, "--set", "fixes", "--accept", draft]) == 2  # a draft cannot be reviewed yet
+    assert "only submitted items can be reviewed" in capsys.readouterr().err
+    assert main(["review", "--db", url, "--set", "fixes", "--accept", "x1"]) == 2
+    assert "--accept=['x1']: edit ids" in capsys.readouterr().err
+    assert main(["review", "--db", url, "--set", "fixes", "--submit", "--accept", "all", "--reject", pending,
+                 "--reviewer", "dora", "--json"]) == 0  # the listed rejection first, then every other pending item
+    result = json.loads(capsys.readouterr().out)
+    assert (result["submitted_now"], result["accepted_now"], result["rejected_now"]) == (1, 1, 1)
+    states = {i.edit.id: (i.status, i.review, i.reviewer) for i in set_items(db, "fixes")}
+    assert states[edits["draft"].id] == ("submitted", "accepted", "dora")
+    assert states[edits["pending"].id] == ("submitted", "rejected", "dora")
+    assert main(["export", "--db", url, "--set", "fixes", "--out", str(tmp_path / "second")]) == 0
+    said = capsys.readouterr().out
+    assert "exported 3 record(s)" in said and "left out: 1 rejected" in said
+    assert main(["review", "--db", url, "--set", "fixes"]) == 0  # no change: the list
+    listing = capsys.readouterr().out.splitlines()
+    assert listing[0].startswith("set 'fixes': 4 item(s); now submitted 0, accepted 0, rejected 0") and len(listing) == 5

@@ -1,0 +1,87 @@
+"""``langnav review``: curate a correction set without the studio (list, submit, accept, reject).
+
+What the studio's Corrections tab does, for scripts and headless machines: ``blame --propose``
+writes draft items; ``review --submit`` submits them; ``--accept``/``--reject`` record a
+reviewer's verdict on submitted items (``all``: every submitted item still pending, after the
+other verdict's listed ids); the items' states are then printed. ``export`` and ``loop`` take the submitted, accepted items.
+Every change goes through `storage.corrections` (submitted items only can be reviewed; unknown
+edits are errors naming them).
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from app.output import emit
+from core.errors import ConfigError
+from storage import open_database, review_item, set_items, submit_set
+from storage.corrections import CorrectionItem
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("review", help="list, submit, accept or reject the items of a correction set")
+    parser.add_argument("--set", dest="set_name", required=True, help="the correction set")
+    parser.add_argument("--db", default=None, help="SQLAlchemy database URL (default sqlite:///$LANGNAV_HOME/studio.db)")
+    parser.add_argument("--submit", action="store_true", help="submit every draft item first")
+    parser.add_argument("--accept", action="append", default=[], metavar="EDIT_ID|all",
+                        help="accept these submitted items (repeatable; 'all': every submitted item pending review)")
+    parser.add_argument("--reject", action="append", default=[], metavar="EDIT_ID|all", help="reject these submitted items")
+    parser.add_argument("--reviewer", default="langnav-review", help="name recorded with each verdict")
+    parser.add_argument("--notes", default="", help="a note recorded with each verdict")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.set_defaults(func=run)
+
+
+def verdict_ids(values: list[str], flag: str) -> list[int] | str:
+    """``"all"`` or the edit ids given to ``flag`` (a `ConfigError` names a value that is neither)."""
+    if "all" in values:
+        return "all"
+    try:
+        return [int(v) for v in values]
+    except ValueError:
+        raise ConfigError(flag, values, "edit ids (whole numbers, see the list this command prints) or 'all'") from None
+
+
+def run(args: argparse.Namespace) -> int:
+    accept, reject = verdict_ids(args.accept, "--accept"), verdict_ids(args.reject, "--reject")
+    if accept == reject == "all":
+        raise ConfigError("--accept/--reject", "all", "'all' for one verdict only; list the other verdict's edit ids")
+    db = open_database(args.db)
+    try:
+        set_items(db, args.set_name)  # an unknown set is an error before anything changes
+        submitted = submit_set(db, args.set_name) if args.submit else 0
+        verdicts = sorted((("accepted", accept), ("rejected", reject)), key=lambda v: v[1] == "all")  # ids before 'all'
+        reviewed = {verdict: _review(db, args, ids, verdict) for verdict, ids in verdicts}
+        items = set_items(db, args.set_name)
+    finally:
+        db.close()
+    result = {"set": args.set_name, "submitted_now": submitted, "accepted_now": reviewed["accepted"],
+              "rejected_now": reviewed["rejected"], "items": [_item_dict(i) for i in items]}
+    emit(result, args.json, review_text(result))
+    return 0
+
+
+def _review(db: Any, args: argparse.Namespace, ids: list[int] | str, verdict: str) -> int:
+    """Record ``verdict`` on the given items (``all``: every submitted item pending review)."""
+    if ids == "all":
+        ids = [i.edit.id for i in set_items(db, args.set_name, ["submitted"], ["pending"])]
+    for edit_id in ids:
+        review_item(db, args.set_name, edit_id, verdict, args.reviewer, args.notes)
+    return len(ids)
+
+
+def _item_dict(item: CorrectionItem) -> dict[str, Any]:
+    e = item.edit
+    return {"edit": e.id, "status": item.status, "review": item.review, "reviewer": item.reviewer, "scan": e.scan,
+            "viewpoint": e.viewpoint, "view": e.view, "old_text": e.old_text, "new_text": e.new_text,
+            "reason": e.reason}
+
+
+def review_text(result: dict[str, Any]) -> str:
+    """The set's items, one line each, under a line saying what this call changed."""
+    lines = [f"set {result['set']!r}: {len(result['items'])} item(s); now submitted {result['submitted_now']}, "
+             f"accepted {result['accepted_now']}, rejected {result['rejected_now']}"]
+    lines += [f"  edit {i['edit']:>5} · {i['status']:<9} · {i['review']:<8} · {i['viewpoint']} view {i['view']}: "
+              f"{i['old_text']!r} -> {i['new_text']!r}" for i in result["items"]]
+    return "\n".join(lines)
