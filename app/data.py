@@ -23,3 +23,9 @@ def open_dataset(args: argparse.Namespace) -> Dataset:
     if (world / "connectivity").is_dir():
         return Dataset(world)
     raise LangNavError(f"no dataset: pass --data DIR (R2R layout) or build the embedded world with 'langnav world build --out {world}'")
+
+
+def scan_list(scans: list[str], shown: int = 3) -> str:
+    """``"2 scans: a, b"`` / ``"36 scans: a, b, c, …"``: what a dataset has, for error messages."""
+    more = ", …" if len(scans) > shown else ""
+    return f"{len(scans)} scan(s): {', '.join(scans[:shown])}{more}"

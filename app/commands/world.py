@@ -11,7 +11,8 @@ from app.data import add_data_arguments, open_dataset
 from app.output import emit, progress
 from app.settings import home_dir
 from core.errors import ConfigError, LangNavError
-from core.world.images import open_image_source
+from core.world.images import PANORAMA_ROW, open_image_source
+from core.world.views import HEADING_BINS
 from core.procgen.world import WorldConfig, build_world, check_target, is_built, read_manifest
 
 
@@ -34,7 +35,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     render.add_argument("--scan", default=None, help="scan id (with --viewpoint)")
     render.add_argument("--viewpoint", default=None, help="viewpoint id (with --scan)")
     render.add_argument("--view", type=str, default=None, help="view 0..35 (default: the panorama strip)")
-    render.add_argument("--images", type=Path, default=None, help="a directory of per-view images instead of the renderer")
+    render.add_argument("--images-dir", "--images", dest="images_dir", type=Path, default=None,
+                        help="a directory of per-view images, {scan}/{viewpoint}_{view}.jpg|png, instead of the renderer")
     render.add_argument("--out", type=Path, required=True, help="PNG file to write")
     render.add_argument("--json", action="store_true", help="print one JSON object")
     render.set_defaults(func=run_render)
@@ -54,11 +56,18 @@ def run_render(args: argparse.Namespace) -> int:
     view = None if args.view is None else _integer("--view", args.view)
     if view is not None and not 0 <= view < 36:
         raise ConfigError("--view", view, "a view index from 0 to 35")
-    source = open_image_source(dataset.root, home_dir() / "cache" / "views", args.images)
+    source = open_image_source(dataset.root, home_dir() / "cache" / "views", args.images_dir)
     image = source.panorama(scan, viewpoint) if view is None else source.view_image(scan, viewpoint, view)
     if image is None:
-        raise LangNavError(f"no picture for scan {scan} viewpoint {viewpoint}"
-                           f"{'' if view is None else f' view {view}'}: this dataset has no images (pass --images DIR)")
+        if not args.images_dir:
+            where = "this dataset has no images (pass --images-dir DIR)"
+        elif view is None:
+            first = HEADING_BINS * PANORAMA_ROW
+            where = (f"{args.images_dir} lacks some of the strip's views {scan}/{viewpoint}_{first}..{first + HEADING_BINS - 1}.jpg|png "
+                     "(pass --view N for one view)")
+        else:
+            where = f"{args.images_dir} has no {scan}/{viewpoint}_{view}.jpg or .png"
+        raise LangNavError(f"no picture for scan {scan} viewpoint {viewpoint}{'' if view is None else f' view {view}'}: {where}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     image.save(args.out, format="PNG")
     payload = {"out": str(args.out), "scan": scan, "viewpoint": viewpoint, "view": view, "size": list(image.size)}

@@ -142,4 +142,15 @@ def test_world_render_cli(small_world, small_dataset, tmp_path, monkeypatch, cap
         where = ["--scan", episode.scan, "--viewpoint", episode.start] if extra else []
         assert main(base + where + extra) == 2
         assert message in capsys.readouterr().err
+    pictures = tmp_path / "pictures" / episode.scan
+    pictures.mkdir(parents=True)
+    expected.save(pictures / f"{episode.start}_13.png")  # one view only
+    with_pictures = ["world", "render", "--data", str(small_world), "--scan", episode.scan, "--viewpoint", episode.start,
+                     "--images-dir", str(tmp_path / "pictures"), "--out", str(tmp_path / "bad.png")]
+    assert main([*with_pictures, "--view", "13"]) == 0
+    (tmp_path / "bad.png").unlink()
+    assert main([*with_pictures, "--view", "14"]) == 2
+    assert f"pictures has no {episode.scan}/{episode.start}_14.jpg or .png" in capsys.readouterr().err
+    assert main(with_pictures) == 2
+    assert f"lacks some of the strip's views {episode.scan}/{episode.start}_12..23.jpg|png" in capsys.readouterr().err
     assert not (tmp_path / "bad.png").exists()

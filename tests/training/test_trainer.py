@@ -135,7 +135,7 @@ def test_cli_train_then_eval_with_the_lm(tmp_path, synthetic_world, capsys):
                  "--scans", "synth01", "--limit", "2", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["metrics"]["count"] == 2
     assert main(["eval", "--data", data, "--policy", "lm", "--model", str(out), "--scans", "elsewhere"]) == 2
-    assert "--scans='elsewhere'" in capsys.readouterr().err
+    assert "--scans='elsewhere': scans of" in (err := capsys.readouterr().err) and "has no such scan (1 scan(s): synth01)" in err
     assert main(["train", "--data", data, "--out", str(out), "--lora", "4"]) == 2
     assert "needs both --base" in capsys.readouterr().err
 
