@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from core.counterfactual import NoFailuresError, Rule, failed_rollouts, parse_rules, read_rules
+from core.counterfactual import NoFailuresError, Rule, RuleError, failed_rollouts, parse_rules, read_rules
 from core.errors import ConfigError, LangNavError
 from core.eval.rollout import EpisodeRollout
 from core.prompting.template import PromptOptions
@@ -38,7 +38,11 @@ def add_run_arguments(parser: argparse.ArgumentParser, rules: bool = True) -> No
 
 
 def parse_rule_arguments(args: argparse.Namespace) -> list[Rule]:
-    """Rules from ``--rule`` and ``--rules`` (a `RuleError` names the bad one)."""
+    """Rules from ``--rule`` and ``--rules`` (a `RuleError` names the bad one; an empty ``--rule``
+    is one: on the command line it is a mistake, not a blank line to skip)."""
+    empty = [i for i, text in enumerate(args.rule, 1) if not text.strip()]
+    if empty:
+        raise RuleError(f"rule {empty[0]} '': an empty --rule; give 'OLD -> NEW', drop-details or truncate")
     rules = parse_rules(args.rule)
     if args.rules is not None:
         rules += read_rules(args.rules)

@@ -100,6 +100,7 @@ def test_sweep_and_compare(setup, capsys):
 
 @pytest.mark.parametrize(("extra", "message"), [
     (["--rule", "hallway ->"], "nothing after '->'"),
+    (["--rule", "drop-details", "--rule", " "], "rule 2 '': an empty --rule"),
     (["--kinds", "restore,teleport"], "--kinds"),
     (["--limit", "0"], "--limit"),
 ])
