@@ -31,6 +31,14 @@ def metrics_table(metrics: Mapping[str, float], intervals: Mapping[str, tuple[fl
     return "\n".join(lines)
 
 
+def change_text(name: str, a: float, b: float, difference: Any, arrow: str = "->") -> str:
+    """``"4.4 -> 5.3, +0.8, 95 % CI [...], McNemar p = 0.5"``: a metric of runs A and B and its
+    paired difference (`PairedDifference`), rates in percent (the difference in points) and NE/TL
+    in metres, as `metrics_table` prints them."""
+    scale, digits = (1, 2) if name in ("ne", "tl") else (100, 1)
+    return f"{scale * a:.{digits}f} {arrow} {scale * b:.{digits}f}, {difference.describe(scale, digits)}"
+
+
 def metric_intervals(per_episode: Mapping[str, Any], names: tuple[str, ...] = ("sr", "spl")) -> dict[str, tuple[float, float] | None]:
     """95 % intervals of the means of ``names`` over the episodes of ``{instr_id: EpisodeMetrics}``,
     paths resampled whole (`core.eval.significance.mean_interval`)."""

@@ -12,7 +12,7 @@ import argparse
 from pathlib import Path
 
 from app.data import add_data_arguments, open_dataset
-from app.output import emit
+from app.output import change_text, emit
 from core.counterfactual.comparison import COMPARED, RunComparison, compare_runs
 from core.errors import ConfigError
 from core.eval import read_results, score_entries
@@ -68,13 +68,19 @@ def _compare_results(args: argparse.Namespace) -> tuple[RunComparison, str, tupl
     return compare_runs(per_episode[0], per_episode[1], args.metric), args.split, (str(args.results[0]), str(args.results[1]))
 
 
+def metric_line(name: str, comparison: RunComparison) -> str:
+    """One metric's line of the comparison (`app.output.change_text`)."""
+    return (f"  {name.upper():<5} "
+            f"{change_text(name, comparison.means_a[name], comparison.means_b[name], comparison.differences[name])}")
+
+
 def _text(comparison: RunComparison, data: dict, labels: tuple[str, str], split: str, args: argparse.Namespace) -> str:
     unshared = (f" ({data['only_a']} only in A, {data['only_b']} only in B, left out)"
                 if data["only_a"] or data["only_b"] else "")
     lines = [f"{labels[0]} (A) vs {labels[1]} (B) on {split}: {data['shared']} shared episode(s){unshared}",
-             f"  metric  A -> B, B - A, paired {100 * CONFIDENCE:.0f} % CI and two-sided p (is the difference more than noise?)",
-             *(f"  {m.upper():<5} {comparison.means_a[m]:.3f} -> {comparison.means_b[m]:.3f}, {comparison.differences[m].describe()}"
-               for m in COMPARED),
+             f"  metric  A -> B, B - A, paired {100 * CONFIDENCE:.0f} % CI and two-sided p (is the difference more than noise?);"
+             " rates in % (differences in points), NE in metres, as `langnav eval` prints them",
+             *(metric_line(m, comparison) for m in COMPARED),
              f"  {data['improved']} improved, {data['worsened']} worsened by {args.metric.upper()}",
              f"  ({SCOPE_NOTE})"]
     for row in comparison.rows[: args.limit]:

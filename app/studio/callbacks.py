@@ -115,7 +115,7 @@ class Studio:
             m = slice_metrics(chosen)
             table.append([saved["name"], describe_filter(saved["filter"]), int(m["count"]),
                           round(100 * m.get("sr", 0.0), 1), interval_text(slice_sr_interval(chosen)),
-                          round(m.get("spl", 0.0), 3), round(m.get("ne", 0.0), 2)])
+                          round(100 * m.get("spl", 0.0), 1), round(m.get("ne", 0.0), 2)])
         return table
 
     # ------------------------------------------------------------------ replay
@@ -404,7 +404,7 @@ def metrics_table_of_slice(metrics: dict[str, float], total: int, sr_interval: t
         return f"<p>0 of {total} episodes match.</p>"
     interval = f" (95 % CI {interval_text(sr_interval)})" if sr_interval is not None else ""
     return (f"<p><b>{count}</b> of {total} episodes · SR <b>{100 * metrics['sr']:.1f}%</b>{interval} · "
-            f"SPL <b>{metrics['spl']:.3f}</b> · NE <b>{metrics['ne']:.2f} m</b></p>")
+            f"SPL <b>{100 * metrics['spl']:.1f}%</b> · NE <b>{metrics['ne']:.2f} m</b></p>")
 
 
 __all__ = ["Studio", "choice_label"]

@@ -13,6 +13,7 @@ from typing import Any
 
 import gradio as gr
 
+from app.output import change_text
 from app.studio.callbacks import run_label
 from app.studio.errors import shown_as_gr_error
 from app.studio.views import esc
@@ -39,8 +40,9 @@ class CompareView:
     def summary_html(self) -> str:
         data = self.comparison.as_dict(0)
         metric = self.comparison.metric
-        means = "".join(f"<li>{m.upper()} {self.comparison.means_a[m]:.3f} → {self.comparison.means_b[m]:.3f}: "
-                        f"{esc(self.comparison.differences[m].describe())}</li>" for m in COMPARED)
+        c = self.comparison
+        means = "".join(f"<li>{m.upper()} {esc(change_text(m, c.means_a[m], c.means_b[m], c.differences[m], '→'))}</li>"
+                        for m in COMPARED)
         unshared = (f"; {data['only_a']} episode(s) only in A, {data['only_b']} only in B"
                     if data["only_a"] or data["only_b"] else "")
         return (f"<p>run {self.run_a} (A) vs run {self.run_b} (B) on <code>{esc(self.split)}</code>: "

@@ -31,7 +31,7 @@ MODEL = "model"  # concurrency id of every handler that runs the policy
 _URL_SYNC = """(link) => { const m = /[?]run=[^&`)]*&episode=[^&`)]*&step=[0-9]+/.exec(link || "");
   if (m) { window.history.replaceState(null, "", window.location.pathname + m[0]); } }"""
 NO_EPISODE_HINT = "*No episode is open: click a row of the episodes table on **Browse**, or open one there by its instr_id.*"
-SLICE_COLUMNS = ("slice", "filter", "episodes", "SR %", "SR 95 % CI", "SPL", "NE (m)")
+SLICE_COLUMNS = ("slice", "filter", "episodes", "SR %", "SR 95 % CI", "SPL %", "NE (m)")
 
 
 def author_of(request: gr.Request | None, default: str) -> str:

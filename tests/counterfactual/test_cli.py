@@ -92,8 +92,10 @@ def test_sweep_and_compare(setup, capsys):
     assert main(["compare", "--run", str(setup["lm_run"]), "--run", str(setup["oracle_run"]), "--db", setup["url"]]) == 0
     lines = capsys.readouterr().out.splitlines()
     sr_line = next(line for line in lines if line.strip().startswith("SR "))
-    assert (f"-> 1.000, {sr['delta']:+.3f}, 95 % CI [{sr['ci'][0]:+.3f}, {sr['ci'][1]:+.3f}], "
+    assert (f"-> 100.0, {100 * sr['delta']:+.1f}, 95 % CI [{100 * sr['ci'][0]:+.1f}, {100 * sr['ci'][1]:+.1f}], "
             f"{SHORT_NAMES[sr['test']]} {format_p(sr['p_value'])}") in sr_line
+    ne_line = next(line for line in lines if line.strip().startswith("NE "))
+    assert f"-> {comparison['means_b']['ne']:.2f}, {comparison['significance']['ne']['delta']:+.2f}" in ne_line
     assert any(line.strip().startswith("SPL ") and "sign-flip p" in line for line in lines)
     assert any("differ by training seed" in line for line in lines)  # what the test does not cover, said
 

@@ -200,6 +200,8 @@ def test_saved_slices_report_metrics_on_the_run(studio, studio_config):
     assert table[0][4] == "0.0–0.0" and len(table[0]) == len(SLICE_COLUMNS)  # every failure fails on any draw
     assert table[1][0] == "stairs" and table[1][2] == 1 and "text~'stairs'" in table[1][1]
     assert table[1][4] == ""  # one episode, one path: no interval
+    stairs = [r for r in rows if "stairs" in r.instruction.lower()]
+    assert table[1][5] == round(100 * stairs[0].spl, 1)  # SPL in percent, as SR
 
 
 def test_repeated_edits_of_a_view_count_once_and_undo_steps_back(studio, studio_config, studio_world, tiny_lm):

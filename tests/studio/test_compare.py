@@ -38,7 +38,7 @@ def test_lm_run_against_the_oracle_lists_its_failures_first(compare, studio_conf
     html = view.summary_html()
     assert f"<b>{len(failed)}</b> improved, <b>0</b> worsened by SR" in html
     sr_a = sum(e.success for e in episodes) / len(episodes)
-    assert f"SR {sr_a:.3f} → 1.000" in html and "val_seen" in html
+    assert f"SR {100 * sr_a:.1f} → 100.0, {100 * (1 - sr_a):+.1f}" in html and "val_seen" in html
     assert "also differ by training seed" in html  # what the paired test does not cover
     # every failure became a success, none the other way: of the paths' 2^n sign patterns only all-plus
     # and all-minus are as extreme, so p = 2 / 2^(paths with a failure)
