@@ -27,7 +27,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--tokenizer-demos", type=Path, action="append", default=[], metavar="JSONL",
                         help="from scratch: the tokenizer also learns from these demonstrations' text (not trained on), "
                              "e.g. the domain you will finetune on; repeatable")
-    parser.add_argument("--out", type=Path, required=True, help="model (or adapter) directory to write")
+    parser.add_argument("--out", type=Path, required=True, help="model (or adapter) directory to write (new or empty)")
+    parser.add_argument("--overwrite", action="store_true", help="replace whatever --out holds (default: refuse a non-empty --out)")
     parser.add_argument("--preset", default="small", choices=sorted(PRESETS), help="model size when training from scratch (default small)")
     parser.add_argument("--vocab-size", type=int, default=TrainConfig.vocab_size, help=f"tokenizer size from scratch (default {TrainConfig.vocab_size})")
     parser.add_argument("--max-token-length", type=int, default=TrainConfig.max_token_length,
@@ -79,10 +80,22 @@ def _command_line() -> str | None:
     return shlex.join(["langnav"] + sys.argv[1:]) if Path(sys.argv[0]).name == "langnav" else None
 
 
+def _check_out(out: Path, overwrite: bool) -> None:
+    """Refuse (before any work) an ``--out`` that holds files, unless ``--overwrite``."""
+    out = out.expanduser()
+    if out.exists() and not out.is_dir():
+        raise ConfigError("--out", str(out), "a directory (this is a file)")
+    held = sorted(p.name for p in out.iterdir()) if out.is_dir() else []
+    if held and not overwrite:
+        raise ConfigError("--out", str(out), f"a new or empty directory (it holds {', '.join(held[:4])}"
+                          f"{', …' if len(held) > 4 else ''}); pass --overwrite to replace the model there")
+
+
 def run(args: argparse.Namespace) -> int:
     from core.training.recipe import train_from_records
 
     config = _config(args)
+    _check_out(args.out, args.overwrite)
     if args.tokenizer_demos and config.base:
         raise ConfigError("--tokenizer-demos", [str(p) for p in args.tokenizer_demos],
                           "only when training from scratch: --base keeps the base model's tokenizer")
@@ -94,7 +107,9 @@ def run(args: argparse.Namespace) -> int:
         manifest = train_from_records(records, args.out, config, info, training_reporter(bar), command=_command_line(),
                                       tokenizer_records=tokenizer_records)
     metrics = manifest["metrics"]
-    text = (f"wrote {args.out} ({manifest['model']['parameters']:,} parameters, {manifest['training']['steps']} steps, "
+    sizes = manifest["model"]
+    trained = f", {sizes['trainable']:,} trained" if sizes["trainable"] != sizes["parameters"] else ""
+    text = (f"wrote {args.out} ({sizes['parameters']:,} parameters{trained}, {manifest['training']['steps']} steps, "
             f"{manifest['training']['tokens_per_s']:.0f} tokens/s, {manifest['training']['wall_s']:.0f} s)\n"
             + "  ".join(f"{k}={v:.4f}" if isinstance(v, float) else f"{k}={v}" for k, v in metrics.items()))
     emit(manifest, args.json, text)

@@ -138,6 +138,11 @@ def test_cli_train_then_eval_with_the_lm(tmp_path, synthetic_world, capsys):
     assert "--scans='elsewhere': scans of" in (err := capsys.readouterr().err) and "has no such scan (1 scan(s): synth01)" in err
     assert main(["train", "--data", data, "--out", str(out), "--lora", "4"]) == 2
     assert "needs both --base" in capsys.readouterr().err
+    weights = (out / "model.safetensors").read_bytes()
+    assert main(["train", "--data", data, "--split", "val_seen", "--out", str(out), "--preset", "tiny"]) == 2
+    err = capsys.readouterr().err
+    assert "a new or empty directory (it holds config.json" in err and "pass --overwrite" in err
+    assert (out / "model.safetensors").read_bytes() == weights  # nothing replaced
 
 
 @pytest.mark.real_data
