@@ -47,9 +47,11 @@ def metric_intervals(per_episode: Mapping[str, Any], names: tuple[str, ...] = ("
     return {name: mean_interval([getattr(per_episode[i], name) for i in ids], paths) for name in names}
 
 
-def progress(total: int, description: str, enabled: bool = True) -> tqdm:
-    """A progress bar on stderr (stdout stays clean for ``--json``)."""
-    return tqdm(total=total, desc=description, file=sys.stderr, disable=not enabled, dynamic_ncols=True, leave=False)
+def progress(total: int, description: str, enabled: bool = True, delay: float = 0.0) -> tqdm:
+    """A progress bar on stderr (stdout stays clean for ``--json``); with ``delay`` it appears
+    only once the work has run that many seconds (work that may be a no-op: a reused world or run)."""
+    return tqdm(total=total, desc=description, file=sys.stderr, disable=not enabled, dynamic_ncols=True, leave=False,
+                delay=delay)
 
 
 def training_reporter(bar: tqdm) -> Callable[[int, int, float], None]:

@@ -44,6 +44,7 @@ def run(args: argparse.Namespace) -> int:
     db = open_database(args.db)
     try:
         data = Dataset(args.data) if args.data else None
+        set_items(db, args.set_name)  # an unknown set: its error before any progress bar
         with progress(0, f"export {args.set_name}") as bar:
             manifest = export_set(db, args.set_name, args.out, include_pending=args.include_pending,
                                   allow_eval_splits=args.allow_eval_splits, data=data, overwrite=args.overwrite,

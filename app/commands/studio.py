@@ -61,7 +61,7 @@ def resolve_dataset(data: str | None) -> Dataset:
     from core.procgen.world import ensure_default_world
 
     target = embedded_world_dir()
-    with progress(1, "building the embedded world") as bar:
+    with progress(1, "building the embedded world", delay=1.0) as bar:
         def report(done: int, total: int) -> None:
             bar.total = total
             bar.update(done - bar.n)
@@ -116,7 +116,7 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     model = policy_identity(policy, args.adapter)
     options, options_from = prompt_options(getattr(args, "objects", None), args.model, args.adapter)
     total = len(dataset.instructions(split)[: args.limit])
-    with progress(total, f"evaluating on {split} (once)") as bar:
+    with progress(total, f"evaluating on {split} (once)", delay=1.0) as bar:
         run_id, created = ensure_run(database, dataset, policy, model, split, args.decode, args.limit,
                                      on_done=lambda _: bar.update(), config={"source": "studio"}, options=options)
     print(f"studio: run {run_id} ({'evaluated now' if created else 'reused'}; object details "

@@ -214,8 +214,7 @@ def test_cli_export_and_import(curated, tmp_path, capsys):
     assert main(["import", str(tmp_path / "cli"), "--db", target, "--set", "copied", "--data", str(dataset.root)]) == 0
     assert "imported 2 record(s)" in capsys.readouterr().out
     assert main(["export", "--db", url, "--set", "nope", "--out", str(tmp_path / "none")]) == 2
-    last = capsys.readouterr().err.strip().split("\r")[-1]
-    assert last == "error: unknown correction set 'nope' (known: fixes)"
+    assert capsys.readouterr().err == "error: unknown correction set 'nope' (known: fixes)\n"  # no progress bar first
 
 
 def test_export_lays_prompts_out_as_the_sets_runs_did_and_refuses_a_mix(recorded, tmp_path):
