@@ -14,7 +14,7 @@ from core.errors import LangNavError
 from core.eval.rollout import EpisodeRollout, StepResult
 from storage.database import Database
 from storage.runs import EpisodeSummary, episode_row, get_run
-from storage.schema import CaptionEditRow, CorrectionSetRow, EpisodeResultRow, StepDecisionRow
+from storage.schema import CORRECTION_CHAIN, CaptionEditRow, CorrectionSetRow, EpisodeResultRow, StepDecisionRow
 
 
 def run_episodes(db: Database, run_id: int) -> list[EpisodeSummary]:
@@ -55,6 +55,33 @@ def edited_instr_ids(db: Database, run_id: int) -> set[str]:
              .where(EpisodeResultRow.run_id == run_id))
     with db.read() as session:
         return set(session.scalars(query))
+
+
+def corrected_instr_ids(db: Database, run_id: int) -> set[str]:
+    """instr_ids of the run's episodes that offer, at some step, a view whose correction is in
+    effect (its correction chain's head reads other than the chain's first old text), wherever
+    the correction was made: the episodes a correction changes besides the one it came from."""
+    with db.read() as session:
+        run = get_run(session, run_id)
+        chains = session.execute(select(CaptionEditRow.scan, CaptionEditRow.viewpoint, CaptionEditRow.view,
+                                        CaptionEditRow.old_text, CaptionEditRow.new_text)
+                                 .where(CaptionEditRow.dataset_id == run.dataset_id, CaptionEditRow.chain == CORRECTION_CHAIN)
+                                 .order_by(CaptionEditRow.id)).all()
+        first_old: dict[tuple[str, str, int], str] = {}
+        head_new: dict[tuple[str, str, int], str] = {}
+        for scan, viewpoint, view, old, new in chains:
+            first_old.setdefault((scan, viewpoint, view), old)
+            head_new[(scan, viewpoint, view)] = new
+        corrected = {key for key, new in head_new.items() if new != first_old[key]}
+        if not corrected:
+            return set()
+        decisions = session.execute(
+            select(EpisodeResultRow.instr_id, EpisodeResultRow.scan, StepDecisionRow.viewpoint, StepDecisionRow.candidates)
+            .join(StepDecisionRow, StepDecisionRow.episode_id == EpisodeResultRow.id)
+            .where(EpisodeResultRow.run_id == run_id, EpisodeResultRow.scan.in_({k[0] for k in corrected}),
+                   StepDecisionRow.viewpoint.in_({k[1] for k in corrected}))).all()
+    return {instr_id for instr_id, scan, viewpoint, candidates in decisions
+            if any((scan, viewpoint, int(c["view"])) in corrected for c in candidates)}
 
 
 def live_edit_ids(db: Database) -> list[int]:

@@ -31,7 +31,7 @@ from core.eval.browse import EpisodeRow, RowFilter, filter_rows, slice_metrics, 
 from core.world.captions import CaptionSource
 from core.world.topdown import TopDownMap, topdown_map
 from storage.blames import episode_blame, run_source
-from storage.browse import StoredEpisode, edited_instr_ids, run_episodes, stored_episode
+from storage.browse import StoredEpisode, corrected_instr_ids, edited_instr_ids, run_episodes, stored_episode
 from storage.counterfactuals import record_counterfactual
 from storage.edits import EditEvent, edits_in_effect, episode_edits, list_edits, record_edit, undo_edit, view_history
 from storage.provenance import fingerprints
@@ -53,7 +53,13 @@ def browse_table(rows: Sequence[EpisodeRow]) -> list[list[Any]]:
     """Rows of the browse table (plain values; Gradio escapes cell text)."""
     return [[r.instr_id, "success" if r.success else "failure", round(r.ne, 2), round(r.spl, 3),
              r.first_wrong_step if r.first_wrong_step is not None else "", r.steps, r.scan, r.split,
-             "yes" if r.has_edits else "", r.instruction] for r in rows]
+             edits_cell(r), r.instruction] for r in rows]
+
+
+def edits_cell(row: EpisodeRow) -> str:
+    """The browse table's "edits" cell: ``yes`` (edited here), ``view`` (only a view corrected
+    elsewhere), or ""."""
+    return "yes" if row.has_edits else "view" if row.corrected_view else ""
 
 
 def history_table(events: Sequence[EditEvent]) -> list[list[Any]]:
@@ -86,13 +92,13 @@ class Studio:
         if run_id is None:
             return []
         split = self._run(run_id).split
-        edited = edited_instr_ids(self.db, run_id)
+        edited, corrected = edited_instr_ids(self.db, run_id), corrected_instr_ids(self.db, run_id)
         rows = []
         for summary in run_episodes(self.db, run_id):
             episode, index = self.dataset.episode(split, summary.instr_id)
             rows.append(EpisodeRow(summary.instr_id, split, summary.scan, summary.success, summary.ne, summary.spl,
                                    summary.first_wrong_step, summary.n_steps, episode.instructions[index],
-                                   summary.instr_id in edited))
+                                   summary.instr_id in edited, corrected_view=summary.instr_id in corrected))
         return rows
 
     def browse(self, run_id: int | None, outcome: str, text: str, scan: str, edited_only: bool,

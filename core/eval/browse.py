@@ -33,9 +33,10 @@ class EpisodeRow:
     first_wrong_step: int | None
     steps: int
     instruction: str
-    has_edits: bool = False
+    has_edits: bool = False  # caption edits were made on this episode's decisions
     min_margin: float | None = None
     unmatched: int = 0
+    corrected_view: bool = False  # it offers a view corrected elsewhere (the correction is in effect)
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -101,7 +102,7 @@ class RowFilter:
             return False
         if self.scan and row.scan != self.scan:
             return False
-        return not self.edited_only or row.has_edits
+        return not self.edited_only or row.has_edits or row.corrected_view
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -24,6 +24,7 @@ from core.world import CaptionOverlay, Simulator
 from storage.counterfactuals import decision_counterfactuals
 from storage.browse import run_episodes
 from storage.edits import episode_edits, list_edits
+from storage.runs import episode_steps
 from tests.conftest import SyntheticWorld
 from tests.studio.conftest import HOSTILE, OraclePolicy, record_lm_run
 
@@ -304,3 +305,22 @@ def test_runs_of_another_dataset_are_not_listed_and_say_where_they_belong(studio
                  lambda: studio.check_run(foreign)):
         with pytest.raises(UnknownIdError, match=f"run {foreign} was made on another dataset .*--data {other.root}"):
             call()
+
+
+def test_browse_marks_episodes_offering_a_view_corrected_elsewhere(studio, studio_config):
+    db, run_id = studio_config.database, studio_config.run_id
+    session = studio.open(Session(), run_id, "1_0")
+    context, _ = studio._context(session)  # noqa: SLF001
+    scan, viewpoint, view = context.view_key(0)
+    studio.apply_edit(session, 0, "a wooden staircase", "correction", "tester")
+    offering = {e.instr_id for e in run_episodes(db, run_id)
+                if any(s["viewpoint"] == viewpoint and any(c["view"] == view for c in s["candidates"])
+                       for s in episode_steps(db, run_id, e.instr_id))}
+    assert {"1_0", "1_1"} <= offering  # the same path: its first step offers the same views
+    cells = {row[0]: row[RUN_COLUMNS["edits"]] for row in studio.browse(run_id, "all", "", "", False, "instr_id", False)[0]}
+    assert cells == {i: "yes" if i == "1_0" else "view" if i in offering else "" for i in cells}
+    only = studio.browse(run_id, "all", "", "", True, "instr_id", False)[0]
+    assert {row[0] for row in only} == offering
+    studio.undo(session, "tester")  # the correction no longer in effect: only 1_0 (edited there) stays marked
+    cells = {row[0]: row[RUN_COLUMNS["edits"]] for row in studio.browse(run_id, "all", "", "", False, "instr_id", False)[0]}
+    assert {i for i, cell in cells.items() if cell} == {"1_0"} and cells["1_0"] == "yes"
