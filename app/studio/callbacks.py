@@ -10,13 +10,14 @@ the layout wraps them with `shown_as_gr_error`.
 from __future__ import annotations
 
 import functools
+from pathlib import Path
 from typing import Any, Sequence
 
 from app.studio.config import StudioConfig
 from app.studio.episode import StepScreen, step_screen
 from app.studio.figures import comparison_figure, map_figure
 from app.studio.session import EditError, PendingEdit, Session, check_caption
-from app.studio.views import flip_badge, metrics_table
+from app.studio.views import flip_badge, metrics_table, note_html
 from core.counterfactual.attribution import token_attributions
 from core.counterfactual.blame import blame_episode
 from core.counterfactual.context import StepContext, step_context
@@ -282,7 +283,7 @@ class Studio:
         record_counterfactual(self.db, stored.decision_id(session.step), self._edit_ids(session), result.after)
         before, after = probabilities(result.before), probabilities(result.after)
         badge = flip_badge(result.flipped, self._choice_text(context, result.before.choice),
-                           self._choice_text(context, result.after.choice))
+                           self._choice_text(context, result.after.choice)) + note_html(self.model_note(stored.run_id))
         figure = comparison_figure([c.answer for c in context.panorama.candidates], before, after,
                                    f"Step {session.step}: before / after the edit")
         return badge, figure, {"flipped": result.flipped, "before": before, "after": after,
@@ -299,7 +300,7 @@ class Studio:
         session.rerollout_path = list(result.rollout.path)
         session.rerollout_metrics = result.metrics.as_dict()
         table = metrics_table({"original": result.original_metrics.as_dict(),
-                               f"re-run from step {session.step}": result.metrics.as_dict()})
+                               f"re-run from step {session.step}": result.metrics.as_dict()}) + note_html(self.model_note(stored.run_id))
         paths = {"reference": context.episode.path, "predicted": stored.rollout.path, "re-rollout": result.rollout.path}
         figure = map_figure(self._maps(context.episode.scan), paths, context.episode.start, context.episode.goal,
                             context.observation.viewpoint)
@@ -334,6 +335,22 @@ class Studio:
         decode = self._run_source(int(run_id)).decode
         with_decode = getattr(self.policy, "with_decode", None)
         return with_decode(decode) if with_decode is not None and decode in ("greedy", "score") else self.policy
+
+    def model_note(self, run_id: int, what: str = "this re-run", command: str | None = None) -> str:
+        """A warning when the studio's model is not the one that made the run (then a re-decision
+        mixes the model change with the edit's effect); "" when they agree or cannot be compared."""
+        source = self._run_source(int(run_id))
+        model_dir = getattr(self.policy, "model_dir", None)
+        if not model_dir or not source.model_path:
+            return ""
+        adapter_dir = getattr(self.policy, "adapter_dir", None)
+        adapter = str(Path(adapter_dir).resolve()) if adapter_dir else ""
+        if Path(model_dir).resolve() == Path(source.model_path).resolve() and adapter == (source.adapter or ""):
+            return ""
+        own = f" (use `{command}` for the run's own model)" if command else \
+            f" (start the studio with --model {source.model_path} for the run's own model)"
+        return (f"run {run_id} was made by {source.model_path}{' + ' + source.adapter if source.adapter else ''}; "
+                f"{what} decided with the studio's model {model_dir}: differences mix the model change with the edits{own}")
 
     def _decider(self, run_id: int) -> Decider:
         """`run_policy`, checked to be able to re-decide a step (an LM, not a baseline)."""

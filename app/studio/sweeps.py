@@ -11,7 +11,6 @@ from `sweep_reports`. Nothing here computes a metric: the tables only format ``s
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 import gradio as gr
@@ -22,7 +21,7 @@ from app.studio.figures import sweep_figure
 from app.studio.views import esc
 from core.counterfactual import parse_rules, sweep_run
 from core.errors import ConfigError, LangNavError, UnknownIdError
-from storage.blames import RunSource, StoredSweep, check_run_dataset, record_sweep, run_rollouts, sweep_reports
+from storage.blames import StoredSweep, check_run_dataset, record_sweep, run_rollouts, sweep_reports
 
 SWEEP_COLUMNS = ("slice", "episodes", "decisions", "flips", "flip %", "episodes w/ flips",
                  "SR before %", "SR after %", "ΔSR pp", "SPL before", "SPL after", "ΔSPL", "ΔNE m")
@@ -178,21 +177,7 @@ class Sweeps:
         data = report.as_dict()
         sweep_id = record_sweep(self.db, int(run_id), data["rules"], data["slices"], data["episodes"])
         return SweepView(sweep_id, int(run_id), tuple(data["rules"]), data["slices"], tuple(data["episodes"]),
-                         self._model_note(source))
-
-    def _model_note(self, source: RunSource) -> str:
-        """A warning when the studio's model is not the one that made the run (then "after" mixes
-        the model change with the rules' effect); empty when they agree or cannot be compared."""
-        model_dir = getattr(self.studio.policy, "model_dir", None)
-        if not model_dir or not source.model_path:
-            return ""
-        adapter_dir = getattr(self.studio.policy, "adapter_dir", None)
-        adapter = str(Path(adapter_dir).resolve()) if adapter_dir else ""
-        if Path(model_dir).resolve() == Path(source.model_path).resolve() and adapter == (source.adapter or ""):
-            return ""
-        return (f"run {source.run_id} was made by {source.model_path}{' + ' + source.adapter if source.adapter else ''}; "
-                f"this sweep decided with the studio's model {model_dir}: differences mix the model change "
-                f"with the rules (use `langnav sweep --run {source.run_id}` for the run's own model)")
+                         self.studio.model_note(int(run_id), "this sweep", f"langnav sweep --run {run_id}"))
 
 
 def build_sweeps_tab(studio: Any, model_queue: str) -> dict[str, Any]:

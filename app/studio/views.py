@@ -155,6 +155,11 @@ def flip_badge(flipped: bool, before: str, after: str) -> str:
             f'choice before: <b>{esc(before)}</b> → after: <b>{esc(after)}</b>')
 
 
+def note_html(note: str) -> str:
+    """A note under a result, escaped, in italics; "" for no note."""
+    return f'<p class="ln-note"><i>{esc(note)}</i></p>' if note else ""
+
+
 def metrics_table(rows: Mapping[str, Mapping[str, float]]) -> str:
     """A small table: one row per named trajectory (original, re-rollout…), NE/SR/SPL/steps."""
     head = "<tr><th></th><th>success</th><th>NE (m)</th><th>SPL</th><th>nDTW</th><th>TL (m)</th></tr>"

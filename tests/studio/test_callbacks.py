@@ -324,3 +324,15 @@ def test_browse_marks_episodes_offering_a_view_corrected_elsewhere(studio, studi
     studio.undo(session, "tester")  # the correction no longer in effect: only 1_0 (edited there) stays marked
     cells = {row[0]: row[RUN_COLUMNS["edits"]] for row in studio.browse(run_id, "all", "", "", False, "instr_id", False)[0]}
     assert {i for i, cell in cells.items() if cell} == {"1_0"} and cells["1_0"] == "yes"
+
+
+def test_replay_re_runs_say_when_the_studio_model_is_not_the_runs(studio, studio_config, tiny_lm, tmp_path, monkeypatch):
+    monkeypatch.setattr(tiny_lm, "model_dir", "tiny-lm")  # the path the fixture's run records
+    session = studio.apply_edit(studio.open(Session(), studio_config.run_id, "1_0"), 0, "a kitchen", "probe", "tester")
+    assert "was made by" not in studio.rerun_decision(session)[0]
+    monkeypatch.setattr(tiny_lm, "model_dir", str(tmp_path / "other-model"))
+    badge = studio.rerun_decision(session)[0]
+    _, table, _ = studio.rerun_from_here(session)
+    for html in (badge, table):
+        assert "run 1 was made by tiny-lm" in html.replace(f"run {studio_config.run_id} ", "run 1 ")
+        assert "other-model" in html and "--model tiny-lm" in html
