@@ -28,9 +28,9 @@ __all__ = [
     "RunSource", "StoredBlameReport", "StoredSweep", "blame_report", "blame_reports", "check_run_dataset",
     "episode_blame", "propose_fixes", "record_blame", "record_sweep", "run_rollouts", "run_source", "sweep_reports",
     "MAX_CAPTION_CHARS", "CorrectionItem", "CorrectionSet", "CounterfactualResult", "Database", "EditError",
-    "EditEvent", "EpisodeSummary", "ModelInfo", "RunSummary", "StaleEditError", "StorageError", "accepted_overlay",
+    "EditEvent", "EditInEffect", "EpisodeSummary", "ModelInfo", "RunSummary", "StaleEditError", "StorageError", "accepted_overlay",
     "add_items", "check_caption", "create_set", "decision_counterfactuals", "decision_id", "default_url",
-    "ensure_set", "episode_edits", "episode_steps", "failures", "fingerprints", "get_edit", "list_edits",
+    "edits_in_effect", "ensure_set", "episode_edits", "episode_steps", "failures", "fingerprints", "get_edit", "list_edits",
     "list_items", "list_runs", "open_database", "record_counterfactual", "record_edit", "record_run",
     "review_item", "set_items", "set_status", "submit_set", "undo_edit", "view_history",
 ]
