@@ -85,24 +85,37 @@ def corrected_instr_ids(db: Database, run_id: int) -> set[str]:
 
 
 def live_edit_ids(db: Database) -> list[int]:
-    """Ids of edit events (``action='edit'``) still in effect: not undone by a later undo event
-    (an undo names the event it undoes as its parent; undoing an undo redoes). Oldest first."""
+    """Ids of the edit events (``action='edit'``) in effect, oldest first: per caption chain (one
+    view's corrections, or its probes at one decision), the newest edit not undone by a later
+    undo event (an undo names the event it undoes as its parent; undoing an undo redoes); older
+    edits of the chain are superseded by it, and a chain that reads its original text again
+    contributes none."""
+    edits = CaptionEditRow
     with db.read() as session:
-        rows = session.execute(select(CaptionEditRow.id, CaptionEditRow.action, CaptionEditRow.parent_id)
-                               .order_by(CaptionEditRow.id)).all()
+        rows = session.execute(select(edits.id, edits.action, edits.parent_id, edits.dataset_id, edits.scan, edits.viewpoint,
+                                      edits.view, edits.chain, edits.old_text, edits.new_text).order_by(edits.id)).all()
     live: set[int] = set()
     undone_by: dict[int, int] = {}
-    for id_, action, parent in rows:
-        if action == "edit":
-            live.add(id_)
-        elif parent is not None:
-            target = undone_by.get(parent, parent)  # an undo of an undo re-applies the original edit
+    chain_rows: dict[tuple, list] = {}
+    for row in rows:
+        chain_rows.setdefault((row.dataset_id, row.scan, row.viewpoint, row.view, row.chain), []).append(row)
+        if row.action == "edit":
+            live.add(row.id)
+        elif row.parent_id is not None:
+            target = undone_by.get(row.parent_id, row.parent_id)  # an undo of an undo re-applies the original edit
             if target in live:
                 live.discard(target)
             else:
                 live.add(target)
-            undone_by[id_] = target
-    return sorted(live)
+            undone_by[row.id] = target
+    effective = []
+    for chain in chain_rows.values():
+        if chain[-1].new_text == chain[0].old_text:
+            continue  # back to the original text: nothing in effect
+        newest = max((r.id for r in chain if r.id in live), default=None)
+        if newest is not None:
+            effective.append(newest)
+    return sorted(effective)
 
 
 def set_names(db: Database) -> list[str]:

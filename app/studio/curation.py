@@ -86,6 +86,15 @@ class Curation:
             raise EditError("choose a correction set")
         return submit_set(self.db, name)
 
+    def accept_pending(self, name: str | None, reviewer: str) -> int:
+        """Accept every submitted item still pending review (a rejection stands); returns how many."""
+        if not name:
+            raise EditError("choose a correction set first")
+        pending = [i.edit.id for i in set_items(self.db, name, ["submitted"], ["pending"])]
+        for edit_id in pending:
+            review_item(self.db, name, edit_id, "accepted", reviewer)
+        return len(pending)
+
     def update_item(self, name: str | None, edit_id: float | int | None, status: str | None, review: str | None,
                     reviewer: str) -> None:
         """Set an item's status and/or review (review only applies to submitted items)."""
@@ -135,7 +144,7 @@ def build_curation_tab(studio: Any, author_of: Callable[[gr.Request | None, str]
         c["status"] = gr.Dropdown([""] + list(ITEM_STATUSES), value="", label="status", scale=1)
         c["review"] = gr.Dropdown([""] + list(REVIEWS), value="", label="review", scale=1)
         c["update"] = gr.Button("update item", scale=1, elem_id="update-item")
-        c["accept_all"] = gr.Button("accept all submitted", scale=1, elem_id="accept-all")
+        c["accept_all"] = gr.Button("accept all pending review", scale=1, elem_id="accept-all")
     with gr.Row():
         c["pending"] = gr.Checkbox(label="include submitted items still pending review", value=False)
         c["export"] = gr.Button("export set", variant="primary", elem_id="export-set")
@@ -164,13 +173,7 @@ def build_curation_tab(studio: Any, author_of: Callable[[gr.Request | None, str]
 
     @shown_as_gr_error
     def accept_all(name, request: gr.Request):
-        reviewer = author_of(request, default_author)
-        rows = curation.items(name)
-        count = 0
-        for row in rows:
-            if row[1] == "submitted" and row[2] != "accepted":
-                curation.update_item(name, row[0], None, "accepted", reviewer)
-                count += 1
+        count = curation.accept_pending(name, author_of(request, default_author))
         return curation.log_table(), curation.items(name), f"<p>accepted {count} item(s)</p>"
 
     @shown_as_gr_error

@@ -66,3 +66,20 @@ def test_curation_user_errors(studio_config):
     curation.build_set("fixes", "", "tester")
     with pytest.raises(EditError, match="only submitted"):
         curation.update_item("fixes", curation.items("fixes")[0][0], None, "accepted", "reviewer")
+
+
+def test_every_edit_in_effect_is_the_newest_of_each_chain_and_accept_all_keeps_rejections(studio_config):
+    studio, session = _edited(studio_config, ["a flight of stairs", "a flight of wooden stairs"])  # the second supersedes
+    studio.apply_edit(studio.goto(session, 1), 0, "a staircase", "probe", "tester")
+    studio.undo(session, "tester")  # the probe taken back: its chain reads the original text again
+    other = studio.open(Session(), studio_config.run_id, "2_0")
+    studio.apply_edit(other, 0, "a red door", "correction", "tester")
+    curation = Curation(studio_config)
+    name, added = curation.build_set("fixes", "", "tester")
+    assert sorted(row[7] for row in curation.items("fixes")) == ["a flight of wooden stairs", "a red door"]
+    curation.submit("fixes")
+    rejected = next(row[0] for row in curation.items("fixes") if row[7] == "a red door")
+    curation.update_item("fixes", rejected, None, "rejected", "reviewer")
+    assert curation.accept_pending("fixes", "reviewer") == 1
+    reviews = {row[7]: row[2] for row in curation.items("fixes")}
+    assert reviews == {"a flight of wooden stairs": "accepted", "a red door": "rejected"}  # the rejection stands
