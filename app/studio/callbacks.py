@@ -34,7 +34,8 @@ from core.world.topdown import TopDownMap, topdown_map
 from storage.blames import episode_blame, run_source
 from storage.browse import StoredEpisode, corrected_instr_ids, edited_instr_ids, run_episodes, stored_episode
 from storage.counterfactuals import record_counterfactual
-from storage.edits import EditEvent, edits_in_effect, episode_edits, list_edits, record_edit, undo_edit, view_history
+from storage.edits import EditEvent, edits_in_effect, episode_edits, list_edits, record_edit, undo_edit
+from storage.schema import CORRECTION_CHAIN, probe_chain
 from storage.provenance import fingerprints
 from storage.runs import RunSummary, list_runs
 
@@ -140,6 +141,7 @@ class Studio:
         session.open(int(run_id), str(instr_id), number)
         if fresh:
             session.edits = self._logged_edits(int(run_id), str(instr_id), stored.rollout.scan)
+            session.heads = self._seen_heads(int(run_id), str(instr_id))
         return session
 
     def _logged_edits(self, run_id: int, instr_id: str, scan: str) -> list[PendingEdit]:
@@ -153,8 +155,14 @@ class Studio:
             e = found.event
             read = captions.caption(scan, e.viewpoint, e.view).global_cap
             if e.new_text != read:
-                pending.append(PendingEdit(scan, e.viewpoint, e.view, read, e.new_text, e.scope, found.step, e.id, logged=True))
+                original = e.old_text if e.action == "edit" else read  # what undoing it goes back to
+                pending.append(PendingEdit(scan, e.viewpoint, e.view, original, e.new_text, e.scope, found.step, e.id,
+                                           logged=True, action=e.action))
         return pending
+
+    def _seen_heads(self, run_id: int, instr_id: str) -> dict[tuple[str, str, str, int], int | None]:
+        """The chain heads bearing on an episode as the log has them now (`Session.heads`)."""
+        return {(chain_of(f.event), *f.event.key): f.event.id for f in edits_in_effect(self.db, run_id, instr_id)}
 
     def step_count(self, session: Session) -> int:
         """How many steps the open episode has."""
@@ -211,9 +219,10 @@ class Studio:
         scan, viewpoint, view = key
         kind = "probe" if scope == "probe" else "correction"
         decision = stored.decision_id(session.step)
-        chain = view_history(self.db, self.dataset, scan, viewpoint, view, kind, decision)
+        chain = (probe_chain(decision) if kind == "probe" else CORRECTION_CHAIN, scan, viewpoint, view)
         event = record_edit(self.db, self.dataset, scan, viewpoint, view, new_text, scope=kind, author=author,
-                            parent_id=chain[-1].id if chain else None, decision_id=decision)
+                            parent_id=session.heads.get(chain), decision_id=decision)  # stale if someone edited since
+        session.heads[chain] = event.id
         session.add(PendingEdit(scan, viewpoint, view, event.old_text, new_text, kind, session.step, event.id))
         return session
 
@@ -266,11 +275,31 @@ class Studio:
         return self.ledger
 
     def undo(self, session: Session, author: str) -> Session:
-        """Take back the newest pending edit (an undo event is logged)."""
-        session.require_episode()
-        edit = session.undo()
-        if edit.event_id is not None:
-            undo_edit(self.db, edit.event_id, author=author)
+        """Take back the newest pending edit, so its view reads what the edit replaced: an undo
+        event when the edit is its chain's latest event, else (a later undo sits on top) a new edit
+        back to that text; `StaleEditError` when someone else edited the view meanwhile. When the
+        view then still differs from what the run read and no pending edit of it is left, the
+        log's state of the view comes back as a pending edit (what Replay shows is what the log holds)."""
+        run_id, instr_id = session.require_episode()
+        edit = session.edits[-1] if session.edits else session.undo()
+        if edit.event_id is None:
+            session.undo()
+            return session
+        stored = self._stored(run_id, instr_id)
+        decision = stored.decision_id(edit.step) if edit.scope == "probe" else None
+        chain = (probe_chain(decision) if decision is not None else CORRECTION_CHAIN, *edit.key)
+        head = session.heads.get(chain)
+        if head == edit.event_id and edit.action == "edit":
+            event = undo_edit(self.db, edit.event_id, author=author)
+        else:
+            event = record_edit(self.db, self.dataset, *edit.key, edit.original, scope=edit.scope, author=author,
+                                parent_id=head, reason="undo", decision_id=decision)
+        session.undo()
+        session.heads[chain] = event.id
+        read = (self._run_captions(run_id) or self.dataset.captions).caption(*edit.key).global_cap
+        if event.new_text != read and all(e.key != edit.key for e in session.edits):
+            session.add(PendingEdit(*edit.key, read, event.new_text, edit.scope, edit.step, event.id, logged=True,
+                                    action=event.action))
         return session
 
     def rerun_decision(self, session: Session) -> tuple[str, Any, dict[str, Any]]:
@@ -401,6 +430,11 @@ class Studio:
         if choice is None:
             return "Stop"
         return f"#{choice} {context.panorama.candidates[choice].answer}"
+
+
+def chain_of(event: EditEvent) -> str:
+    """The caption chain an event belongs to: its decision's probes, or the view's corrections."""
+    return probe_chain(event.decision_id) if event.scope == "probe" and event.decision_id is not None else CORRECTION_CHAIN
 
 
 def describe_filter(data: dict[str, Any]) -> str:

@@ -42,6 +42,7 @@ class PendingEdit:
     step: int
     event_id: int | None = None
     logged: bool = False
+    action: str = "edit"  # the logged event's action: an "undo" head restored from the log is never undone again
 
     @property
     def key(self) -> tuple[str, str, int]:
@@ -59,6 +60,10 @@ class Session:
     rerollout_path: list[str] | None = None
     rerollout_metrics: dict[str, Any] | None = None
     show_ledger: bool = False  # cards mark the captions the world's ledger says are corrupted
+    #: (chain, scan, viewpoint, view) → the id of that chain's latest event this session has seen
+    #: (None: none): the parent of its next edit there, so an edit made meanwhile by someone else
+    #: is a stale-edit error instead of being silently built upon
+    heads: dict[tuple[str, str, str, int], int | None] = field(default_factory=dict)
 
     def require_episode(self) -> tuple[int, str]:
         if self.run_id is None or self.instr_id is None:
@@ -69,6 +74,7 @@ class Session:
         """Open an episode; pending edits and re-rollouts of another episode are dropped."""
         if (run_id, instr_id) != (self.run_id, self.instr_id):
             self.edits = []
+            self.heads = {}
             self.rerollout_path = None
             self.rerollout_metrics = None
         self.run_id, self.instr_id, self.step = run_id, instr_id, step

@@ -23,7 +23,7 @@ from core.prompting import PromptHistory, build_panorama
 from core.world import CaptionOverlay, Simulator
 from storage.counterfactuals import decision_counterfactuals
 from storage.browse import run_episodes
-from storage.edits import episode_edits, list_edits
+from storage.edits import StaleEditError, episode_edits, list_edits
 from storage.runs import episode_steps
 from tests.conftest import SyntheticWorld
 from tests.studio.conftest import HOSTILE, OraclePolicy, record_lm_run
@@ -336,3 +336,42 @@ def test_replay_re_runs_say_when_the_studio_model_is_not_the_runs(studio, studio
     for html in (badge, table):
         assert "run 1 was made by tiny-lm" in html.replace(f"run {studio_config.run_id} ", "run 1 ")
         assert "other-model" in html and "--model tiny-lm" in html
+
+
+def test_an_edit_made_meanwhile_by_someone_else_is_a_stale_edit_not_overwritten(studio, studio_config):
+    run_id = studio_config.run_id
+    alice, bob = studio.open(Session(), run_id, "1_0"), studio.open(Session(), run_id, "1_1")  # both see view e/12
+    studio.apply_edit(alice, 0, "alice's caption", "correction", "alice")
+    with pytest.raises(StaleEditError, match="stale .*by alice.*reload"):
+        studio.apply_edit(bob, 0, "bob's caption", "correction", "bob")
+    assert [e.new_text for e in list_edits(studio_config.database)] == ["alice's caption"]
+    bob = studio.open(Session(), run_id, "1_1")  # a reload shows alice's correction, and bob edits from it
+    assert [e.text for e in bob.edits] == ["alice's caption"]
+    studio.apply_edit(bob, 0, "bob's caption", "correction", "bob")
+    assert list_edits(studio_config.database)[0].old_text == "alice's caption"
+
+
+def test_undo_steps_back_through_a_chain_to_what_the_run_read(studio, studio_config):
+    db, run_id = studio_config.database, studio_config.run_id
+    session = studio.open(Session(), run_id, "1_0")
+    for text in ("first", "second", "third"):
+        studio.apply_edit(session, 0, text, "correction", "tester")
+    shown = []
+    for _ in range(3):
+        studio.undo(session, "tester")
+        shown.append([e.text for e in session.effective()])
+    assert shown == [["second"], ["first"], []]
+    assert studio.open(Session(), run_id, "1_0").edits == []  # the log agrees: nothing in effect
+    # a chain made in an earlier session: a reload shows its head, undo goes back step by step
+    for text in ("fourth", "fifth"):
+        studio.apply_edit(session, 0, text, "correction", "tester")
+    later = studio.open(Session(), run_id, "1_0")
+    assert [e.text for e in later.edits] == ["fifth"]
+    studio.undo(later, "tester")
+    assert [e.text for e in later.edits] == ["fourth"] and "fourth" in studio.screen(later).cards_html
+    studio.undo(later, "tester")
+    assert later.edits == [] and studio.open(Session(), run_id, "1_0").edits == []
+    with pytest.raises(EditError, match="no pending edit"):
+        studio.undo(later, "tester")
+    texts = [e.new_text for e in reversed(list_edits(db))]
+    assert texts[-1] == HOSTILE  # the view reads what the run read again
