@@ -24,7 +24,7 @@ from core.errors import ConfigError, LangNavError, UnknownIdError
 from storage.blames import StoredSweep, check_run_dataset, record_sweep, run_rollouts, sweep_reports
 
 SWEEP_COLUMNS = ("slice", "episodes", "decisions", "flips", "flip %", "episodes w/ flips",
-                 "SR before %", "SR after %", "ΔSR pp", "SPL before", "SPL after", "ΔSPL", "ΔNE m")
+                 "SR before %", "SR after %", "ΔSR pp", "SPL before %", "SPL after %", "ΔSPL pp", "ΔNE m")
 SWEEP_WIDTHS = ("190px",) + ("80px",) * 12
 EPISODE_COLUMNS = ("instr_id", "scan", "decisions", "flipped steps", "success before", "success after", "NE before", "NE after")
 RULES_HELP = "one rule per line: OLD -> NEW (whole words, any case), drop-details, truncate; # starts a comment"
@@ -46,7 +46,7 @@ def slice_rows(slices: Mapping[str, Mapping[str, Any]]) -> list[list[Any]]:
         before, after, change = s["before"], s.get("after") or {}, s.get("change") or {}
         rows.append([label, s["episodes"], s["decisions"], s["flips"], _pct(s["flip_rate"]), s["episodes_with_flips"],
                      _pct(before.get("sr")), _pct(after.get("sr")), _pct(change.get("sr")),
-                     _num(before.get("spl")), _num(after.get("spl")), _num(change.get("spl")),
+                     _pct(before.get("spl")), _pct(after.get("spl")), _pct(change.get("spl")),
                      _num(change.get("ne"), 2)])
     return rows
 

@@ -86,10 +86,15 @@ class Truncate:
         return caption if new == caption.global_cap else caption.with_text(new)
 
 
+MAX_RULE_CHARS = 500  #: as long as a caption may be (storage.edits.MAX_CAPTION_CHARS)
+
+
 def parse_rule(text: str, where: str = "rule") -> Rule:
     """Parse one rule (grammar in the module docstring); ``where`` prefixes error messages."""
     raw = text.strip()
-    shown = f"{where} {text!r}"
+    shown = f"{where} {text[:60] + '…' if len(text) > 60 else text!r}"
+    if len(raw) > MAX_RULE_CHARS:
+        raise RuleError(f"{shown}: {len(raw)} characters is over the limit of {MAX_RULE_CHARS} (a caption's own limit)")
     if "\n" in raw or "\r" in raw:
         raise RuleError(f"{shown}: a rule is one line; {_EXAMPLE}")
     if raw in NAMED_RULES:

@@ -55,3 +55,9 @@ def test_rewritten_captions_apply_every_rule_in_order():
     caption = source.caption("s", "v", 3)
     assert caption == ViewCaption("a living room", ())
     assert RewrittenCaptions(Base(), [parse_rule("sofa -> couch")]).caption("s", "v", 3).global_cap == "a living room with a couch"
+
+
+def test_a_rule_longer_than_a_caption_may_be_is_refused_with_its_start_shown():
+    assert parse_rule("a -> " + "b" * 495) == ReplacementRule("a", "b" * 495)  # 500 characters: allowed
+    with pytest.raises(RuleError, match=r"rule 'a -> b+…': 501 characters is over the limit of 500"):
+        parse_rule("a -> " + "b" * 496)
