@@ -251,11 +251,10 @@ def propose_fixes(db: Database, dataset: Dataset, fixes: Sequence[tuple[tuple[st
     """Record suggested caption fixes as *correction* edit events and add them, as drafts, to the
     correction set ``set_name`` (created if new) for review. ``fixes`` = (view key, new text,
     reason). A view whose current corrected text already equals the fix is skipped; a view fixed
-    twice keeps the first. Returns the new edit ids."""
+    twice keeps the first; no set is created when nothing is proposed. Returns the new edit ids."""
     from storage.corrections import add_items, ensure_set
     from storage.edits import record_edit, view_history
 
-    ensure_set(db, set_name, author, notes="suggested by langnav blame")
     ids: list[int] = []
     seen: set[tuple[str, str, int]] = set()
     for key, text, reason in fixes:
@@ -269,6 +268,7 @@ def propose_fixes(db: Database, dataset: Dataset, fixes: Sequence[tuple[tuple[st
         event = record_edit(db, dataset, *key, text, scope="correction", author=author, reason=reason[:200],
                             parent_id=chain[-1].id if chain else None)
         ids.append(event.id)
-    if ids:
+    if ids:  # no set is made for nothing to review
+        ensure_set(db, set_name, author, notes="suggested by langnav blame")
         add_items(db, set_name, ids)
     return ids

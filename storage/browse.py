@@ -36,6 +36,8 @@ def compare_stored_runs(db: Database, run_a: int, run_b: int, metric: str = "sr"
     """Runs A and B compared episode by episode (``core.counterfactual.compare_runs``) and their
     split. `UnknownIdError` for an unknown run; `LangNavError` when the runs are of different
     splits or datasets (nothing to compare); `ConfigError` for an unknown metric."""
+    if int(run_a) == int(run_b):
+        raise LangNavError(f"run {run_a} compared with itself: choose two different runs")
     with db.read() as session:
         a, b = get_run(session, run_a), get_run(session, run_b)
         split_a, split_b = a.split, b.split

@@ -181,6 +181,8 @@ CASES = [
     BadInput("results file missing", lambda w: None, _read_results, _score, RESULTS, None, ("file not found",)),
     BadInput("results that are not a list", _results({"1_0": []}),  # type: ignore[arg-type]
              _read_results, _score, RESULTS, None, ("expected a list of results, got dict",)),
+    BadInput("results that are an empty list", _results([]),
+             _read_results, _score, RESULTS, None, ("holds no results (an empty list)",)),
 ]
 
 

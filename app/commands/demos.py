@@ -19,7 +19,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("demos", help="write teacher demonstrations with randomness rho (JSONL)")
     add_data_arguments(parser, split_default="train")
     add_demo_arguments(parser)
-    parser.add_argument("--out", type=Path, required=True, help="JSONL file to write")
+    parser.add_argument("--out", type=Path, required=True, help="JSONL file to write (a new file)")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.set_defaults(func=run)
 
@@ -52,6 +53,8 @@ def generate(dataset: Dataset, args: argparse.Namespace, show: bool = True) -> I
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.out.expanduser().exists() and not args.overwrite:
+        raise ConfigError("--out", str(args.out), "a new file (it exists; pass --overwrite to replace it)")
     dataset = open_dataset(args)
     count = write_demos(args.out, generate(dataset, args))
     emit({"records": count, "out": str(args.out), "split": args.split, "rho": args.rho, "seed": args.seed},

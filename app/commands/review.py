@@ -82,6 +82,9 @@ def review_text(result: dict[str, Any]) -> str:
     """The set's items, one line each, under a line saying what this call changed."""
     lines = [f"set {result['set']!r}: {len(result['items'])} item(s); now submitted {result['submitted_now']}, "
              f"accepted {result['accepted_now']}, rejected {result['rejected_now']}"]
+    drafts = sum(i["status"] == "draft" for i in result["items"])
+    if drafts:
+        lines.append(f"  {drafts} draft(s) cannot be reviewed until submitted: pass --submit")
     lines += [f"  edit {i['edit']:>5} · {i['status']:<9} · {i['review']:<8} · {i['viewpoint']} view {i['view']}: "
               f"{i['old_text']!r} -> {i['new_text']!r}" for i in result["items"]]
     return "\n".join(lines)

@@ -98,7 +98,8 @@ class RowFilter:
             return False
         if self.outcome == "failure" and row.success:
             return False
-        if self.text and self.text.strip().lower() not in row.instruction.lower():
+        needle = self.text.strip().lower() if self.text else ""
+        if needle and needle not in row.instruction.lower() and needle not in row.instr_id.lower():
             return False
         if self.scan and row.scan != self.scan:
             return False

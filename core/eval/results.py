@@ -55,7 +55,7 @@ def write_results(path: Path, entries: Sequence[dict[str, Any]]) -> None:
 def read_results(path: Path, dataset: Dataset, split: str) -> list[ResultEntry]:
     """Read and validate a results file against a split.
 
-    Raises `DataError` naming the file and entry for: a non-list file, a missing or unknown
+    Raises `DataError` naming the file and entry for: a non-list or empty file, a missing or unknown
     instr_id, a duplicate, a malformed trajectory entry, a trajectory that does not start at the
     episode's start, and one that jumps between non-adjacent viewpoints.
     """
@@ -63,6 +63,8 @@ def read_results(path: Path, dataset: Dataset, split: str) -> list[ResultEntry]:
     data = read_json(Path(path))
     if not isinstance(data, list):
         raise DataError(path, f"expected a list of results, got {type(data).__name__}")
+    if not data:
+        raise DataError(path, "holds no results (an empty list): nothing to score")
     seen: dict[str, int] = {}
     entries = []
     for i, raw in enumerate(data):

@@ -123,6 +123,7 @@ def test_runs_without_failures_other_datasets_and_unknown_runs(setup, capsys, r2
         (["sweep", "--run", str(setup["lm_run"])], "at least one rule"),
         (["sweep", "--run", str(setup["oracle_run"]), "--rule", "truncate"], "cannot re-decide"),
         (["compare", "--run", str(setup["lm_run"])], "exactly two runs"),
+        (["compare", "--run", str(setup["lm_run"]), "--run", str(setup["lm_run"])], "compared with itself"),
     ]
     for argv, message in cases:
         assert main([*argv, "--db", setup["url"]]) == 2

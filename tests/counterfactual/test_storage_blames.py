@@ -71,3 +71,15 @@ def test_sweeps_round_trip_and_foreign_datasets_are_refused(stored, r2r_dataset)
     assert check_run_dataset(db, run, world.dataset).split == "val_seen"
     with pytest.raises(DataError, match=f"run {run} was made on another dataset"):
         check_run_dataset(db, run, r2r_dataset)
+
+
+def test_proposing_nothing_creates_no_set(tmp_path, synthetic_world):
+    from storage import open_database, propose_fixes
+    from storage.browse import set_names
+
+    db = open_database(f"sqlite:///{tmp_path / 'x.db'}")
+    try:
+        assert propose_fixes(db, synthetic_world.dataset(), [], "empty-proposal", "tester") == []
+        assert "empty-proposal" not in set_names(db)
+    finally:
+        db.close()

@@ -43,6 +43,7 @@ def test_filters_sorting_and_slice_metrics(synthetic_world):
     failures = filter_rows(rows, RowFilter(outcome="failure"))
     assert [r.instr_id for r in failures] == ["1_1", "1_0"]
     assert [r.instr_id for r in filter_rows(rows, RowFilter(text="CLIMB"))] == ["1_0"]
+    assert [r.instr_id for r in filter_rows(rows, RowFilter(text="2_"))] == ["2_0"]  # the search also reads instr_ids
     assert [r.instr_id for r in filter_rows(rows, RowFilter(edited_only=True))] == ["1_1"]
     assert [r.instr_id for r in sort_rows(rows)] == ["1_0", "1_1", "2_0"]
     by_wrong = sort_rows(rows, "first_wrong_step", descending=True)

@@ -263,6 +263,8 @@ def test_cli_export_says_what_it_left_out_and_review_curates_without_the_studio(
     assert "exported 2 record(s)" in said
     assert "left out: 1 draft(s) not submitted" in said and "1 submitted item(s) awaiting review" in said
     draft, pending = str(edits["draft"].id), str(edits["pending"].id)
+    assert main(["review", "--db", url, "--set", "fixes", "--accept", "all"]) == 0  # the draft is not reviewable yet
+    assert "1 draft(s) cannot be reviewed until submitted: pass --submit" in capsys.readouterr().out
     assert main(["review", "--db", url, "--set", "fixes", "--accept", draft]) == 2  # a draft cannot be reviewed yet
     assert "only submitted items can be reviewed" in capsys.readouterr().err
     assert main(["review", "--db", url, "--set", "fixes", "--accept", "x1"]) == 2

@@ -89,5 +89,10 @@ def test_cli_demos_writes_the_same_records(tmp_path, synthetic_world, capsys):
     expected = list(demonstrations(synthetic_world.dataset(), "val_seen", rho=0.3, seed=2))
     assert read_demos(out) == expected
     assert json.loads(capsys.readouterr().out)["records"] == len(expected)
-    assert main(["demos", "--data", str(synthetic_world.root), "--rho", "2", "--out", str(out)]) == 2
+    assert main(["demos", "--data", str(synthetic_world.root), "--rho", "2", "--out", str(tmp_path / "other.jsonl")]) == 2
     assert "rho=2.0" in capsys.readouterr().err
+    written = out.read_bytes()
+    assert main(["demos", "--data", str(synthetic_world.root), "--split", "val_seen", "--out", str(out)]) == 2
+    assert "it exists; pass --overwrite" in capsys.readouterr().err and out.read_bytes() == written
+    assert main(["demos", "--data", str(synthetic_world.root), "--split", "val_seen", "--out", str(out), "--overwrite"]) == 0
+    assert read_demos(out) == list(demonstrations(synthetic_world.dataset(), "val_seen"))
