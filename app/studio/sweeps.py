@@ -120,6 +120,29 @@ def parse_limit(value: float | int | str | None) -> int | None:
     return int(number)
 
 
+@dataclass
+class SweepControl:
+    """One browser session's switch over its running sweep (kept in a ``gr.State``): the stop
+    button sets ``stop_requested``; the sweep checks it after every episode (`checked_progress`)."""
+
+    stop_requested: bool = False
+
+
+class SweepStopped(LangNavError):
+    """A sweep stopped on request before it finished (nothing was stored)."""
+
+
+def checked_progress(control: SweepControl, report: Callable[[int, int], None] | None = None) -> Callable[[int, int], None]:
+    """An ``on_done(done, total)`` that reports progress and raises `SweepStopped` once the
+    session asked to stop: the sweep ends after the episode in hand and stores nothing."""
+    def on_done(done: int, total: int) -> None:
+        if control.stop_requested:
+            raise SweepStopped(f"sweep stopped after {done} of {total} episode(s); nothing was stored")
+        if report is not None:
+            report(done, total)
+    return on_done
+
+
 class Sweeps:
     """Callbacks of the Sweeps tab over a `Studio`'s database, dataset and policy."""
 
@@ -195,7 +218,10 @@ def build_sweeps_tab(studio: Any, model_queue: str) -> dict[str, Any]:
                                elem_id="sweep-limit")
     c["rules"] = gr.Textbox(label=f"rules ({RULES_HELP})", lines=4, placeholder="hallway -> staircase\ndrop-details",
                             elem_id="sweep-rules")
-    c["start"] = gr.Button("run sweep", variant="primary", elem_id="run-sweep")
+    with gr.Row():
+        c["start"] = gr.Button("run sweep", variant="primary", elem_id="run-sweep", scale=4)
+        c["stop"] = gr.Button("stop", elem_id="stop-sweep", scale=1)
+    c["control"] = gr.State(SweepControl())  # deep-copied per session
     with gr.Row():
         c["stored"] = gr.Dropdown(sweeps.stored(runs[0][1]) if runs else [], label="stored sweeps of this run",
                                   scale=4, elem_id="stored-sweeps")
@@ -213,11 +239,16 @@ def build_sweeps_tab(studio: Any, model_queue: str) -> dict[str, Any]:
         return [view.summary_html(), view.table(), view.figure(), view.episode_table()]
 
     @shown_as_gr_error
-    def do_sweep(run_id, rules, rerollout, limit, progress=gr.Progress()):
+    def do_sweep(run_id, rules, rerollout, limit, control: SweepControl, progress=gr.Progress()):
+        control.stop_requested = False
         progress(0, desc="sweeping")
         view = sweeps.run(run_id, rules, bool(rerollout), limit,
-                          on_done=lambda done, total: progress((done, total), desc="episodes swept"))
+                          on_done=checked_progress(control, lambda done, total: progress((done, total), desc="episodes swept")))
         return show(view) + [gr.update(choices=sweeps.stored(run_id), value=view.sweep_id)]
+
+    def do_stop(control: SweepControl):
+        control.stop_requested = True  # the running sweep sees it after its current episode
+        gr.Info("stopping the sweep after the current episode")
 
     @shown_as_gr_error
     def do_reopen(sweep_id):
@@ -227,8 +258,9 @@ def build_sweeps_tab(studio: Any, model_queue: str) -> dict[str, Any]:
     def do_choose_run(run_id):
         return gr.update(choices=sweeps.stored(run_id), value=None)
 
-    c["start"].click(do_sweep, [c["run"], c["rules"], c["rerollout"], c["limit"]], shown + [c["stored"]],
+    c["start"].click(do_sweep, [c["run"], c["rules"], c["rerollout"], c["limit"], c["control"]], shown + [c["stored"]],
                      concurrency_id=model_queue, concurrency_limit=1, api_name="sweep")
+    c["stop"].click(do_stop, [c["control"]], None, api_name="stop_sweep")
     c["reopen"].click(do_reopen, [c["stored"]], shown, api_name="reopen_sweep")
     c["run"].change(do_choose_run, [c["run"]], [c["stored"]], api_visibility="private")
 

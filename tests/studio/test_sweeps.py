@@ -13,7 +13,7 @@ import pytest
 
 from app.studio.callbacks import Studio
 from app.studio.errors import shown_as_gr_error
-from app.studio.sweeps import SWEEP_COLUMNS, Sweeps, parse_limit
+from app.studio.sweeps import SWEEP_COLUMNS, SweepControl, Sweeps, SweepStopped, checked_progress, parse_limit
 from core.counterfactual import parse_rules, sweep_run
 from core.errors import ConfigError, LangNavError
 from core.policy import ShortestPathPolicy
@@ -139,3 +139,17 @@ def test_a_rule_that_matches_nothing_changes_nothing_whatever_the_studio_decodes
     stored = {r.instr_id: r.path for r in run_rollouts(studio_config.database, studio_config.run_id)}
     assert {e["instr_id"]: e["path_after"] for e in view.episodes} == stored
     assert all(e["metrics_after"] == e["metrics_before"] for e in view.episodes)
+
+
+def test_a_stopped_sweep_ends_after_the_episode_in_hand_and_stores_nothing(sweeps, studio_config):
+    control, seen = SweepControl(), []
+
+    def report(done, total):
+        seen.append(done)
+        control.stop_requested = True  # as the stop button does, while the sweep runs
+
+    with pytest.raises(SweepStopped, match=r"stopped after 2 of \d+ episode\(s\); nothing was stored"):
+        sweeps.run(studio_config.run_id, "drop-details", True, None, on_done=checked_progress(control, report))
+    assert seen == [1] and sweep_reports(studio_config.database, studio_config.run_id) == []
+    control.stop_requested = False  # a new sweep starts with the switch reset (the tab's start button does)
+    assert sweeps.run(studio_config.run_id, "drop-details", False, 1, on_done=checked_progress(control)).sweep_id
