@@ -34,7 +34,7 @@ from core.world.topdown import TopDownMap, topdown_map
 from storage.blames import episode_blame, run_source
 from storage.browse import StoredEpisode, corrected_instr_ids, edited_instr_ids, run_episodes, stored_episode
 from storage.counterfactuals import record_counterfactual
-from storage.edits import EditEvent, edits_in_effect, episode_edits, list_edits, record_edit, undo_edit
+from storage.edits import EditEvent, EditInEffect, edits_in_effect, episode_edits, list_edits, record_edit, undo_edit
 from storage.schema import CORRECTION_CHAIN, probe_chain
 from storage.provenance import fingerprints
 from storage.runs import RunSummary, list_runs
@@ -140,29 +140,26 @@ class Studio:
         fresh = (int(run_id), str(instr_id)) != (session.run_id, session.instr_id)
         session.open(int(run_id), str(instr_id), number)
         if fresh:
-            session.edits = self._logged_edits(int(run_id), str(instr_id), stored.rollout.scan)
-            session.heads = self._seen_heads(int(run_id), str(instr_id))
+            found = edits_in_effect(self.db, int(run_id), str(instr_id))
+            session.edits = self._logged_edits(int(run_id), stored.rollout.scan, found)
+            session.heads = {(chain_of(f.event), *f.event.key): f.event.id for f in found}
         return session
 
-    def _logged_edits(self, run_id: int, instr_id: str, scan: str) -> list[PendingEdit]:
-        """The edits the log has in effect on an episode's views (`storage.edits.edits_in_effect`)
-        whose text differs from what the run read, as pending edits: a reopened episode shows,
-        re-runs and undoes what the log holds, so what the reviewer sees is what the next edit's
-        old text will be."""
+    def _logged_edits(self, run_id: int, scan: str, found: Sequence[EditInEffect]) -> list[PendingEdit]:
+        """The edits the log has in effect on an episode's views (``found``, from
+        `storage.edits.edits_in_effect`) whose text differs from what the run read, as pending
+        edits: a reopened episode shows, re-runs and undoes what the log holds, so what the
+        reviewer sees is what the next edit's old text will be."""
         captions = self._run_captions(run_id) or self.dataset.captions
         pending = []
-        for found in edits_in_effect(self.db, run_id, instr_id):
-            e = found.event
+        for item in found:
+            e = item.event
             read = captions.caption(scan, e.viewpoint, e.view).global_cap
             if e.new_text != read:
                 original = e.old_text if e.action == "edit" else read  # what undoing it goes back to
-                pending.append(PendingEdit(scan, e.viewpoint, e.view, original, e.new_text, e.scope, found.step, e.id,
+                pending.append(PendingEdit(scan, e.viewpoint, e.view, original, e.new_text, e.scope, item.step, e.id,
                                            logged=True, action=e.action))
         return pending
-
-    def _seen_heads(self, run_id: int, instr_id: str) -> dict[tuple[str, str, str, int], int | None]:
-        """The chain heads bearing on an episode as the log has them now (`Session.heads`)."""
-        return {(chain_of(f.event), *f.event.key): f.event.id for f in edits_in_effect(self.db, run_id, instr_id)}
 
     def step_count(self, session: Session) -> int:
         """How many steps the open episode has."""
