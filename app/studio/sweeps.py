@@ -16,7 +16,7 @@ from typing import Any, Callable, Mapping, Sequence
 import gradio as gr
 
 from app.run_inputs import BASELINE_NAMES
-from app.studio.errors import shown_as_gr_error
+from app.studio.errors import shown_as_gr_error, shown_as_warning
 from app.studio.figures import sweep_figure
 from app.studio.views import esc
 from core.counterfactual import parse_rules, sweep_run
@@ -238,8 +238,8 @@ def build_sweeps_tab(studio: Any, model_queue: str) -> dict[str, Any]:
     def show(view: SweepView) -> list[Any]:
         return [view.summary_html(), view.table(), view.figure(), view.episode_table()]
 
-    @shown_as_gr_error
-    def do_sweep(run_id, rules, rerollout, limit, control: SweepControl, progress=gr.Progress()):
+    @shown_as_warning  # a bad rule or a stopped sweep: a toast, the tables stay as they were
+    def do_sweep(run_id, rules, rerollout, limit, control: SweepControl, request: gr.Request, progress=gr.Progress()):
         control.stop_requested = False
         progress(0, desc="sweeping")
         view = sweeps.run(run_id, rules, bool(rerollout), limit,
