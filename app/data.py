@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from app.settings import DATA, embedded_world_dir
-from core.errors import LangNavError
+from core.errors import ConfigError, LangNavError
 from core.world import Dataset
 
 
@@ -29,3 +30,23 @@ def scan_list(scans: list[str], shown: int = 3) -> str:
     """``"2 scans: a, b"`` / ``"36 scans: a, b, c, …"``: what a dataset has, for error messages."""
     more = ", …" if len(scans) > shown else ""
     return f"{len(scans)} scan(s): {', '.join(scans[:shown])}{more}"
+
+
+def check_scans(dataset: Dataset, scans: set[str], flag: str) -> None:
+    """`ConfigError` naming ``flag`` when a scan of ``scans`` is not in ``dataset``."""
+    unknown = scans - set(dataset.scans())
+    if unknown:
+        raise ConfigError(flag, ",".join(sorted(unknown)),
+                          f"scans of {dataset.root}, which has no such scan ({scan_list(dataset.scans())})")
+
+
+def require_empty_dir(path: Path, flag: str, hint: str, overwrite: bool = False) -> None:
+    """`ConfigError` naming ``flag`` unless ``path`` is missing or an empty directory (with
+    ``overwrite``: any directory); checked before any work, ``hint`` says what to do instead."""
+    path = path.expanduser()
+    if path.exists() and not path.is_dir():
+        raise ConfigError(flag, str(path), "a directory (this is a file)")
+    held = sorted(p.name for p in path.iterdir()) if path.is_dir() and not overwrite else []
+    if held:
+        raise ConfigError(flag, str(path), f"a new or empty directory (it holds {', '.join(held[:4])}"
+                          f"{', …' if len(held) > 4 else ''}); {hint}")

@@ -22,7 +22,7 @@ def metrics_table(metrics: Mapping[str, float], intervals: Mapping[str, tuple[fl
     lines = [f"{'instructions':>12}  {int(metrics.get('count', 0))}"]
     for name in ("sr", "spl", "osr", "ne", "tl", "ndtw", "sdtw"):
         if name in metrics:
-            scale, digits, unit = (1, 2, " m") if name in ("ne", "tl") else (100, 1, "")
+            scale, digits, unit = metric_scale(name)
             shown = f"{scale * metrics[name]:.{digits}f}{unit}"
             interval = (intervals or {}).get(name)
             if interval is not None:
@@ -31,11 +31,16 @@ def metrics_table(metrics: Mapping[str, float], intervals: Mapping[str, tuple[fl
     return "\n".join(lines)
 
 
+def metric_scale(name: str) -> tuple[int, int, str]:
+    """(scale, digits, unit) a metric prints with: NE/TL in metres, rates in percent."""
+    return (1, 2, " m") if name in ("ne", "tl") else (100, 1, "")
+
+
 def change_text(name: str, a: float, b: float, difference: Any, arrow: str = "->") -> str:
     """``"4.4 -> 5.3, +0.8, 95 % CI [...], McNemar p = 0.5"``: a metric of runs A and B and its
     paired difference (`PairedDifference`), rates in percent (the difference in points) and NE/TL
     in metres, as `metrics_table` prints them."""
-    scale, digits = (1, 2) if name in ("ne", "tl") else (100, 1)
+    scale, digits, _ = metric_scale(name)
     return f"{scale * a:.{digits}f} {arrow} {scale * b:.{digits}f}, {difference.describe(scale, digits)}"
 
 

@@ -164,6 +164,15 @@ def review_item(db: Database, name: str, edit_id: int, review: str, reviewer: st
     db.write(write)
 
 
+def review_pending(db: Database, name: str, review: str, reviewer: str, notes: str = "") -> int:
+    """Record ``review`` on every submitted item still pending review (an earlier verdict stands);
+    returns how many."""
+    pending = [i.edit.id for i in set_items(db, name, ["submitted"], ["pending"])]
+    for edit_id in pending:
+        review_item(db, name, edit_id, review, reviewer, notes)
+    return len(pending)
+
+
 def set_items(db: Database, name: str, statuses: Iterable[str] | None = None,
               reviews: Iterable[str] | None = None) -> list[CorrectionItem]:
     """Items of a set (optionally filtered by status and review), in edit order."""

@@ -35,7 +35,7 @@ from core.world.views import VIEWS_PER_VIEWPOINT
 from storage.database import Database
 from storage.provenance import ensure_dataset, fingerprints
 from storage.schema import (
-    CORRECTION_CHAIN, SCOPES, CaptionEditRow, EpisodeResultRow, RunRow, StepDecisionRow, probe_chain,
+    CORRECTION_CHAIN, SCOPES, CaptionEditRow, EpisodeResultRow, RunRow, StepDecisionRow, chain_name, probe_chain,
 )
 
 MAX_CAPTION_CHARS = 500
@@ -73,6 +73,11 @@ class EditEvent:
     @property
     def key(self) -> tuple[str, str, int]:
         return (self.scan, self.viewpoint, self.view)
+
+    @property
+    def chain(self) -> str:
+        """The chain the event belongs to (`storage.schema.chain_name`)."""
+        return chain_name(self.scope, self.decision_id)
 
 
 def event_of(row: Any) -> EditEvent:
@@ -161,7 +166,7 @@ def record_edit(db: Database, dataset: Dataset, scan: str, viewpoint: str, view:
     if reason is not None:
         check_name(reason, "reason")
     base = check_view(dataset, scan, viewpoint, view)
-    chain = probe_chain(decision_id) if scope == "probe" else CORRECTION_CHAIN  # type: ignore[arg-type]
+    chain = chain_name(scope, decision_id)
     fingerprints(dataset)  # hash the files before taking the write lock
 
     def write(session: Session) -> EditEvent:
@@ -235,7 +240,7 @@ def get_edit(db: Database, edit_id: int) -> EditEvent:
 def view_history(db: Database, dataset: Dataset, scan: str, viewpoint: str, view: int,
                  scope: str = "correction", decision_id: int | None = None) -> list[EditEvent]:
     """Every event of one view's chain, oldest first (the head is the last)."""
-    chain = probe_chain(decision_id) if scope == "probe" and decision_id is not None else CORRECTION_CHAIN
+    chain = chain_name(scope, decision_id)
     with db.read() as session:
         from storage.provenance import find_dataset
 
@@ -306,10 +311,8 @@ def edits_in_effect(db: Database, run_id: int, instr_id: str) -> list[EditInEffe
             CaptionEditRow.viewpoint.in_({d.viewpoint for d in decisions}),
             CaptionEditRow.chain.in_([CORRECTION_CHAIN, *step_of_chain])).order_by(CaptionEditRow.id)).all()
         heads: dict[tuple[str, str, int], EditEvent] = {}
-        chains: dict[int, str] = {}
         for row in rows:  # ascending ids: the last row of a chain and view is its head
             heads[(row.chain, row.viewpoint, row.view)] = event_of(row)
-            chains[row.id] = row.chain
-    found = [EditInEffect(step_of_chain.get(chains[e.id], first_step.get((e.viewpoint, e.view), 0)), e)
+    found = [EditInEffect(step_of_chain.get(e.chain, first_step.get((e.viewpoint, e.view), 0)), e)
              for e in heads.values() if (e.viewpoint, e.view) in first_step]
     return sorted(found, key=lambda e: e.event.id)

@@ -46,6 +46,11 @@ def probe_chain(decision_id: int) -> str:
     return f"probe:{decision_id}"
 
 
+def chain_name(scope: str, decision_id: int | None) -> str:
+    """The chain an edit of ``scope`` belongs to: its decision's probes, or the view's corrections."""
+    return probe_chain(decision_id) if scope == "probe" and decision_id is not None else CORRECTION_CHAIN
+
+
 def utcnow() -> datetime:
     return datetime.now(timezone.utc)
 

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Iterator
 
-from app.data import add_data_arguments, open_dataset, scan_list
+from app.data import add_data_arguments, check_scans, open_dataset
 from app.output import emit, progress
 from core.errors import ConfigError
 from core.eval import MAX_STEPS
@@ -41,9 +41,7 @@ def generate(dataset: Dataset, args: argparse.Namespace, show: bool = True) -> I
     if args.limit is not None and args.limit < 1:
         raise ConfigError("--limit", args.limit, "a positive number of instructions")
     excluded = {s.strip() for s in args.exclude_scans.split(",") if s.strip()}
-    unknown = excluded - set(dataset.scans())
-    if unknown:
-        raise ConfigError("--exclude-scans", ",".join(sorted(unknown)), f"scans of {dataset.root}, which has no such scan ({scan_list(dataset.scans())})")
+    check_scans(dataset, excluded, "--exclude-scans")
     instructions = [(e, k) for e, k in dataset.instructions(args.split) if e.scan not in excluded][: args.limit]
     options = PromptOptions(object_details=args.objects)
     with progress(len(instructions), f"demos {args.split}", enabled=show) as bar:

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from app.data import add_data_arguments, open_dataset, scan_list
+from app.data import add_data_arguments, check_scans, open_dataset
 from app.output import emit, metric_intervals, metrics_table, progress
 from app.prompt_settings import add_objects_argument, prompt_options
 from core.errors import ConfigError
@@ -47,9 +47,7 @@ def run(args: argparse.Namespace) -> int:
     instructions = dataset.instructions(args.split)
     scans = {s.strip() for s in args.scans.split(",") if s.strip()}
     if scans:
-        unknown = scans - set(dataset.scans())
-        if unknown:
-            raise ConfigError("--scans", ",".join(sorted(unknown)), f"scans of {dataset.root}, which has no such scan ({scan_list(dataset.scans())})")
+        check_scans(dataset, scans, "--scans")
         instructions = [(e, k) for e, k in instructions if e.scan in scans]
     instructions = instructions[: args.limit]
     captions = _true_captions(dataset, instructions) if args.true_captions else None

@@ -26,6 +26,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from app.data import require_empty_dir
 from app.identity import policy_identity
 from app.output import emit, progress, training_reporter
 from core.errors import ConfigError, LangNavError
@@ -120,8 +121,7 @@ def run(args: argparse.Namespace) -> int:
     if args.limit is not None and args.limit < 1:
         raise ConfigError("--limit", args.limit, "a positive number of instructions")
     args.out = args.out.expanduser().resolve()  # the runs store the adapter's path: absolute, valid from anywhere
-    if args.out.exists() and (not args.out.is_dir() or any(args.out.iterdir())):
-        raise ConfigError("--out", str(args.out), "a new or empty directory (the loop writes export/ and adapter/ into it)")
+    require_empty_dir(args.out, "--out", "the loop writes export/ and adapter/ into it")
     config = TrainConfig(epochs=args.epochs, lr=args.lr, base="?", lora_rank=args.lora, val_fraction=0.0,
                          max_minutes=args.max_minutes)  # validated before any work
     db = open_database(args.db)

@@ -16,7 +16,7 @@ from typing import Any
 from app.output import emit
 from core.errors import ConfigError
 from storage import open_database, review_item, set_items, submit_set
-from storage.corrections import CorrectionItem
+from storage.corrections import CorrectionItem, review_pending
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -65,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
 def _review(db: Any, args: argparse.Namespace, ids: list[int] | str, verdict: str) -> int:
     """Record ``verdict`` on the given items (``all``: every submitted item pending review)."""
     if ids == "all":
-        ids = [i.edit.id for i in set_items(db, args.set_name, ["submitted"], ["pending"])]
+        return review_pending(db, args.set_name, verdict, args.reviewer, args.notes)
     for edit_id in ids:
         review_item(db, args.set_name, edit_id, verdict, args.reviewer, args.notes)
     return len(ids)

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from app.commands.demos import add_demo_arguments, generate
-from app.data import add_data_arguments, open_dataset
+from app.data import add_data_arguments, open_dataset, require_empty_dir
 from app.output import emit, progress, training_reporter
 from core.errors import ConfigError
 from core.training.demonstrations import read_demos
@@ -80,22 +80,11 @@ def _command_line() -> str | None:
     return shlex.join(["langnav"] + sys.argv[1:]) if Path(sys.argv[0]).name == "langnav" else None
 
 
-def _check_out(out: Path, overwrite: bool) -> None:
-    """Refuse (before any work) an ``--out`` that holds files, unless ``--overwrite``."""
-    out = out.expanduser()
-    if out.exists() and not out.is_dir():
-        raise ConfigError("--out", str(out), "a directory (this is a file)")
-    held = sorted(p.name for p in out.iterdir()) if out.is_dir() else []
-    if held and not overwrite:
-        raise ConfigError("--out", str(out), f"a new or empty directory (it holds {', '.join(held[:4])}"
-                          f"{', …' if len(held) > 4 else ''}); pass --overwrite to replace the model there")
-
-
 def run(args: argparse.Namespace) -> int:
     from core.training.recipe import train_from_records
 
     config = _config(args)
-    _check_out(args.out, args.overwrite)
+    require_empty_dir(args.out, "--out", "pass --overwrite to replace the model there", args.overwrite)
     if args.tokenizer_demos and config.base:
         raise ConfigError("--tokenizer-demos", [str(p) for p in args.tokenizer_demos],
                           "only when training from scratch: --base keeps the base model's tokenizer")

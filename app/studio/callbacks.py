@@ -35,7 +35,7 @@ from storage.blames import episode_blame, run_source
 from storage.browse import StoredEpisode, corrected_instr_ids, edited_instr_ids, run_episodes, stored_episode
 from storage.counterfactuals import record_counterfactual
 from storage.edits import EditEvent, EditInEffect, edits_in_effect, episode_edits, list_edits, record_edit, undo_edit
-from storage.schema import CORRECTION_CHAIN, probe_chain
+from storage.schema import chain_name
 from storage.provenance import fingerprints
 from storage.runs import RunSummary, list_runs
 
@@ -141,24 +141,23 @@ class Studio:
         session.open(int(run_id), str(instr_id), number)
         if fresh:
             found = edits_in_effect(self.db, int(run_id), str(instr_id))
-            session.edits = self._logged_edits(int(run_id), stored.rollout.scan, found)
-            session.heads = {(chain_of(f.event), *f.event.key): f.event.id for f in found}
+            session.edits = self._logged_edits(int(run_id), found)
+            session.heads = {(f.event.chain, *f.event.key): f.event.id for f in found}
         return session
 
-    def _logged_edits(self, run_id: int, scan: str, found: Sequence[EditInEffect]) -> list[PendingEdit]:
+    def _logged_edits(self, run_id: int, found: Sequence[EditInEffect]) -> list[PendingEdit]:
         """The edits the log has in effect on an episode's views (``found``, from
         `storage.edits.edits_in_effect`) whose text differs from what the run read, as pending
         edits: a reopened episode shows, re-runs and undoes what the log holds, so what the
         reviewer sees is what the next edit's old text will be."""
-        captions = self._run_captions(run_id) or self.dataset.captions
         pending = []
         for item in found:
             e = item.event
-            read = captions.caption(scan, e.viewpoint, e.view).global_cap
+            read = self._read_text(run_id, e.key)
             if e.new_text != read:
                 original = e.old_text if e.action == "edit" else read  # what undoing it goes back to
-                pending.append(PendingEdit(scan, e.viewpoint, e.view, original, e.new_text, e.scope, item.step, e.id,
-                                           logged=True, action=e.action))
+                pending.append(PendingEdit(*e.key, original, e.new_text, e.scope, item.step, e.id, logged=True,
+                                           action=e.action))
         return pending
 
     def step_count(self, session: Session) -> int:
@@ -216,7 +215,7 @@ class Studio:
         scan, viewpoint, view = key
         kind = "probe" if scope == "probe" else "correction"
         decision = stored.decision_id(session.step)
-        chain = (probe_chain(decision) if kind == "probe" else CORRECTION_CHAIN, scan, viewpoint, view)
+        chain = (chain_name(kind, decision), scan, viewpoint, view)
         event = record_edit(self.db, self.dataset, scan, viewpoint, view, new_text, scope=kind, author=author,
                             parent_id=session.heads.get(chain), decision_id=decision)  # stale if someone edited since
         session.heads[chain] = event.id
@@ -284,7 +283,7 @@ class Studio:
             return session
         stored = self._stored(run_id, instr_id)
         decision = stored.decision_id(edit.step) if edit.scope == "probe" else None
-        chain = (probe_chain(decision) if decision is not None else CORRECTION_CHAIN, *edit.key)
+        chain = (chain_name(edit.scope, decision), *edit.key)
         head = session.heads.get(chain)
         if head == edit.event_id and edit.action == "edit":
             event = undo_edit(self.db, edit.event_id, author=author)
@@ -293,7 +292,7 @@ class Studio:
                                 parent_id=head, reason="undo", decision_id=decision)
         session.undo()
         session.heads[chain] = event.id
-        read = (self._run_captions(run_id) or self.dataset.captions).caption(*edit.key).global_cap
+        read = self._read_text(run_id, edit.key)
         if event.new_text != read and all(e.key != edit.key for e in session.edits):
             session.add(PendingEdit(*edit.key, read, event.new_text, edit.scope, edit.step, event.id, logged=True,
                                     action=event.action))
@@ -415,6 +414,10 @@ class Studio:
         """The captions a stored run read (None: the dataset's own; see `RunSource.captions`)."""
         return self._run_source(run_id).captions(self.dataset)
 
+    def _read_text(self, run_id: int, key: tuple[str, str, int]) -> str:
+        """The caption run ``run_id`` read for a view (its own captions, else the dataset's)."""
+        return (self._run_captions(run_id) or self.dataset.captions).caption(*key).global_cap
+
     def _map(self, scan: str) -> TopDownMap:
         return topdown_map(self.dataset.graph(scan))
 
@@ -427,11 +430,6 @@ class Studio:
         if choice is None:
             return "Stop"
         return f"#{choice} {context.panorama.candidates[choice].answer}"
-
-
-def chain_of(event: EditEvent) -> str:
-    """The caption chain an event belongs to: its decision's probes, or the view's corrections."""
-    return probe_chain(event.decision_id) if event.scope == "probe" and event.decision_id is not None else CORRECTION_CHAIN
 
 
 def describe_filter(data: dict[str, Any]) -> str:

@@ -22,7 +22,9 @@ from app.studio.errors import shown_as_gr_error
 from app.studio.session import EditError
 from app.studio.views import esc
 from storage.browse import live_edit_ids, set_names
-from storage.corrections import CorrectionItem, add_items, ensure_set, review_item, set_items, set_status, submit_set
+from storage.corrections import (
+    CorrectionItem, add_items, ensure_set, review_item, review_pending, set_items, set_status, submit_set,
+)
 from storage.edits import check_name, list_edits
 from storage.export import export_set
 from storage.schema import ITEM_STATUSES, REVIEWS
@@ -90,10 +92,7 @@ class Curation:
         """Accept every submitted item still pending review (a rejection stands); returns how many."""
         if not name:
             raise EditError("choose a correction set first")
-        pending = [i.edit.id for i in set_items(self.db, name, ["submitted"], ["pending"])]
-        for edit_id in pending:
-            review_item(self.db, name, edit_id, "accepted", reviewer)
-        return len(pending)
+        return review_pending(self.db, name, "accepted", reviewer)
 
     def update_item(self, name: str | None, edit_id: float | int | None, status: str | None, review: str | None,
                     reviewer: str) -> None:

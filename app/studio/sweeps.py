@@ -18,7 +18,7 @@ import gradio as gr
 from app.run_inputs import BASELINE_NAMES
 from app.studio.errors import shown_as_gr_error, shown_as_warning
 from app.studio.figures import sweep_figure
-from app.studio.views import esc
+from app.studio.views import esc, note_html
 from core.counterfactual import parse_rules, sweep_run
 from core.errors import ConfigError, LangNavError, UnknownIdError
 from storage.blames import StoredSweep, check_run_dataset, record_sweep, run_rollouts, sweep_reports
@@ -92,9 +92,8 @@ class SweepView:
         overall = self.slices.get("all", {})
         flips = f"{overall.get('flips', 0)} of {overall.get('decisions', 0)} decisions flipped"
         mode = "re-rolled out under the rules" if self.rerolled else "decisions only (no re-rollout)"
-        note = f"<p><i>{esc(self.note)}</i></p>" if self.note else ""
         return (f"<p><b>sweep {self.sweep_id}</b> of run {self.run_id} · {len(self.episodes)} episode(s) · "
-                f"{esc(flips)} · {esc(mode)}</p><ul>{rules}</ul>{note}")
+                f"{esc(flips)} · {esc(mode)}</p><ul>{rules}</ul>{note_html(self.note)}")
 
 
 def _view(stored: StoredSweep, note: str = "") -> SweepView:
