@@ -10,6 +10,7 @@ from `sweep_reports`. Nothing here computes a metric: the tables only format ``s
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Sequence
 
@@ -121,10 +122,55 @@ def parse_limit(value: float | int | str | None) -> int | None:
 
 @dataclass
 class SweepControl:
-    """One browser session's switch over its running sweep (kept in a ``gr.State``): the stop
-    button sets ``stop_requested``; the sweep checks it after every episode (`checked_progress`)."""
+    """One browser session's switch over its running sweep: the stop button, or the session
+    ending (its tab closed or reloaded), sets ``stop_requested``; the sweep checks it after every
+    episode (`checked_progress`)."""
 
     stop_requested: bool = False
+
+
+class RunningSweeps:
+    """The switches of the sweeps running now, one per Gradio session (its ``session_hash``).
+
+    One per studio app (not module state). `start` gives a session a fresh switch for the sweep
+    it starts; `stop` flips it, from the stop button or from the app's ``unload`` event, so a
+    sweep whose browser tab was closed ends after its current episode instead of holding the
+    model queue to the end; `finish` forgets it. Thread-safe: Gradio runs handlers in threads."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._controls: dict[str, SweepControl] = {}
+
+    def start(self, session: str) -> SweepControl:
+        """A fresh switch for the sweep ``session`` starts now (replacing an older one)."""
+        with self._lock:
+            control = self._controls[session] = SweepControl()
+        return control
+
+    def stop(self, session: str) -> bool:
+        """Ask ``session``'s running sweep to stop; False when it has none running."""
+        with self._lock:
+            control = self._controls.get(session)
+        if control is None:
+            return False
+        control.stop_requested = True
+        return True
+
+    def finish(self, session: str, control: SweepControl) -> None:
+        """Forget ``control`` once its sweep ended (kept if the session started a newer one)."""
+        with self._lock:
+            if self._controls.get(session) is control:
+                del self._controls[session]
+
+    def running(self) -> int:
+        """How many sweeps are running now."""
+        with self._lock:
+            return len(self._controls)
+
+
+def session_of(request: gr.Request | None) -> str:
+    """The Gradio session a request belongs to ("" for a direct call without one)."""
+    return str(getattr(request, "session_hash", None) or "")
 
 
 class SweepStopped(LangNavError):
@@ -204,7 +250,8 @@ class Sweeps:
 
 def build_sweeps_tab(studio: Any, model_queue: str) -> dict[str, Any]:
     """Lay out and wire the Sweeps tab; returns its components plus ``refresh_on(demo)`` (the run
-    list and stored sweeps re-read on page load). The sweep runs on ``model_queue``, the
+    list and stored sweeps re-read on page load; a page's running sweep stopped when the page
+    goes) and ``running`` (its `RunningSweeps`). The sweep runs on ``model_queue``, the
     concurrency id every handler that runs the policy shares."""
     sweeps = Sweeps(studio)
     runs = studio.runs()
@@ -220,7 +267,7 @@ def build_sweeps_tab(studio: Any, model_queue: str) -> dict[str, Any]:
     with gr.Row():
         c["start"] = gr.Button("run sweep", variant="primary", elem_id="run-sweep", scale=4)
         c["stop"] = gr.Button("stop", elem_id="stop-sweep", scale=1)
-    c["control"] = gr.State(SweepControl())  # deep-copied per session
+    running = RunningSweeps()
     with gr.Row():
         c["stored"] = gr.Dropdown(sweeps.stored(runs[0][1]) if runs else [], label="stored sweeps of this run",
                                   scale=4, elem_id="stored-sweeps")
@@ -238,16 +285,25 @@ def build_sweeps_tab(studio: Any, model_queue: str) -> dict[str, Any]:
         return [view.summary_html(), view.table(), view.figure(), view.episode_table()]
 
     @shown_as_warning  # a bad rule or a stopped sweep: a toast, the tables stay as they were
-    def do_sweep(run_id, rules, rerollout, limit, control: SweepControl, request: gr.Request, progress=gr.Progress()):
-        control.stop_requested = False
-        progress(0, desc="sweeping")
-        view = sweeps.run(run_id, rules, bool(rerollout), limit,
-                          on_done=checked_progress(control, lambda done, total: progress((done, total), desc="episodes swept")))
+    def do_sweep(run_id, rules, rerollout, limit, request: gr.Request, progress=gr.Progress()):
+        session = session_of(request)
+        control = running.start(session)
+        try:
+            progress(0, desc="sweeping")
+            view = sweeps.run(run_id, rules, bool(rerollout), limit,
+                              on_done=checked_progress(control, lambda done, total: progress((done, total), desc="episodes swept")))
+        finally:
+            running.finish(session, control)
         return show(view) + [gr.update(choices=sweeps.stored(run_id), value=view.sweep_id)]
 
-    def do_stop(control: SweepControl):
-        control.stop_requested = True  # the running sweep sees it after its current episode
-        gr.Info("stopping the sweep after the current episode")
+    def do_stop(request: gr.Request):
+        if running.stop(session_of(request)):  # the running sweep sees it after its current episode
+            gr.Info("stopping the sweep after the current episode")
+        else:
+            gr.Info("no sweep of this page is running")
+
+    def stop_when_session_ends(request: gr.Request):
+        running.stop(session_of(request))  # the tab was closed or reloaded: nobody waits for the result
 
     @shown_as_gr_error
     def do_reopen(sweep_id):
@@ -257,9 +313,9 @@ def build_sweeps_tab(studio: Any, model_queue: str) -> dict[str, Any]:
     def do_choose_run(run_id):
         return gr.update(choices=sweeps.stored(run_id), value=None)
 
-    c["start"].click(do_sweep, [c["run"], c["rules"], c["rerollout"], c["limit"], c["control"]], shown + [c["stored"]],
+    c["start"].click(do_sweep, [c["run"], c["rules"], c["rerollout"], c["limit"]], shown + [c["stored"]],
                      concurrency_id=model_queue, concurrency_limit=1, api_name="sweep")
-    c["stop"].click(do_stop, [c["control"]], None, api_name="stop_sweep")
+    c["stop"].click(do_stop, None, None, api_name="stop_sweep")
     c["reopen"].click(do_reopen, [c["stored"]], shown, api_name="reopen_sweep")
     c["run"].change(do_choose_run, [c["run"]], [c["stored"]], api_visibility="private")
 
@@ -270,6 +326,11 @@ def build_sweeps_tab(studio: Any, model_queue: str) -> dict[str, Any]:
             run_id = runs_now[0][1] if runs_now else None
         return gr.update(choices=runs_now, value=run_id), gr.update(choices=sweeps.stored(run_id), value=None)
 
-    c["refresh_on"] = lambda demo: demo.load(do_refresh, [c["run"]], [c["run"], c["stored"]], api_visibility="private")
+    def wire_page_events(demo: gr.Blocks) -> None:
+        demo.load(do_refresh, [c["run"]], [c["run"], c["stored"]], api_visibility="private")
+        demo.unload(stop_when_session_ends)
+
+    c["refresh_on"] = wire_page_events
+    c["running"] = running
     c["sweeps"] = sweeps
     return c

@@ -8,13 +8,16 @@ hostile caption rendering as text.
 
 from __future__ import annotations
 
+import copy
+import dataclasses
+import time
 import zipfile
 
 import pytest
 
 from storage.edits import list_edits
 from tests.studio.browser import chromium, chromium_missing, choose, new_page, open_episode_by_row, plot_series, table_column
-from tests.studio.conftest import HOSTILE
+from tests.studio.conftest import HOSTILE, serve
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -252,3 +255,49 @@ def test_ledger_checkbox_marks_the_truly_corrupted_captions_of_a_generated_world
             assert page.locator("#show-ledger").is_visible() and not other.locator("#show-ledger").is_visible()
     finally:
         db.close()
+
+
+@pytest.fixture
+def slow_studio(studio_config, tiny_lm):
+    """The studio of ``studio_config`` served with a policy that takes 0.3 s more per decision, so
+    a sweep of the run lasts long enough to be stopped half-way; yields (url, config)."""
+    class SlowDecisions(type(tiny_lm)):
+        def decide(self, *args, **kwargs):
+            time.sleep(0.3)
+            return super().decide(*args, **kwargs)
+
+    slow = copy.copy(tiny_lm)
+    slow.__class__ = SlowDecisions
+    config = dataclasses.replace(studio_config, policy_factory=lambda: slow)
+    config.run_id = studio_config.run_id  # type: ignore[attr-defined]
+    with serve(config) as url:
+        yield url, config
+
+
+def _start_sweep(page, limit: int = 0) -> None:
+    page.get_by_role("tab", name="Sweeps").click()
+    page.locator("#sweep-rules textarea").fill("drop-details")
+    page.locator("#sweep-limit input").fill(str(limit))
+    page.locator("#run-sweep").click()
+
+
+def test_a_sweep_stops_on_the_button_and_when_its_tab_is_closed(slow_studio):
+    from storage.blames import sweep_reports
+
+    url, config = slow_studio
+    with chromium() as browser:
+        page = new_page(browser, url)
+        _start_sweep(page)
+        page.get_by_text("episodes swept").first.wait_for()
+        page.locator("#stop-sweep").click()
+        page.get_by_text("sweep stopped after").first.wait_for()
+        assert sweep_reports(config.database) == []
+
+        _start_sweep(page)
+        page.get_by_text("episodes swept").first.wait_for()
+        page.context.close()  # the tab goes while its sweep runs: nobody waits for the result
+        other = new_page(browser, url)  # a sweep of another page queues behind it on the model
+        _start_sweep(other, limit=1)
+        other.locator("#sweep-summary b").first.wait_for()
+        stored = sweep_reports(config.database)
+        assert [len(sweep.episodes) for sweep in stored] == [1]  # the closed tab's sweep stopped, storing nothing

@@ -13,7 +13,8 @@ import pytest
 
 from app.studio.callbacks import Studio
 from app.studio.errors import shown_as_gr_error
-from app.studio.sweeps import SWEEP_COLUMNS, SweepControl, Sweeps, SweepStopped, checked_progress, parse_limit
+from app.studio.sweeps import (SWEEP_COLUMNS, RunningSweeps, SweepControl, Sweeps, SweepStopped, checked_progress,
+                               parse_limit)
 from core.counterfactual import parse_rules, sweep_run
 from core.errors import ConfigError, LangNavError
 from core.policy import ShortestPathPolicy
@@ -153,3 +154,18 @@ def test_a_stopped_sweep_ends_after_the_episode_in_hand_and_stores_nothing(sweep
     assert seen == [1] and sweep_reports(studio_config.database, studio_config.run_id) == []
     control.stop_requested = False  # a new sweep starts with the switch reset (the tab's start button does)
     assert sweeps.run(studio_config.run_id, "drop-details", False, 1, on_done=checked_progress(control)).sweep_id
+
+
+def test_running_sweeps_keep_one_switch_per_session():
+    running = RunningSweeps()
+    assert running.stop("a") is False  # nothing running: nothing to stop
+    first = running.start("a")
+    other = running.start("b")
+    assert running.stop("a") is True and first.stop_requested and not other.stop_requested
+    newer = running.start("a")  # the session starts another sweep: a fresh switch
+    assert not newer.stop_requested
+    running.finish("a", first)  # the old sweep ending does not forget the newer one
+    assert running.stop("a") is True and newer.stop_requested
+    running.finish("a", newer)
+    running.finish("b", other)
+    assert running.running() == 0 and running.stop("a") is False
