@@ -160,6 +160,14 @@ def test_step_scrubber_and_play(oracle_run, launched_studio):
         assert "step=2" in page.url  # the address bar follows the open step
         page.locator("#prev-step").click()
         page.wait_for_function("() => document.querySelector('#instruction').innerText.includes('step 1 of 4')")
+        box = page.locator("#step-slider input[type=number]")
+        box.fill("3")
+        box.press("Enter")  # the typed step opens on Enter, the keyboard staying in the box
+        page.wait_for_function("() => document.querySelector('#instruction').innerText.includes('step 3 of 4')")
+        assert "step=3" in page.url
+        box.fill("2")
+        box.press("Enter")
+        page.wait_for_function("() => document.querySelector('#instruction').innerText.includes('step 2 of 4')")
         page.locator("#play").click()
         page.wait_for_function("() => document.querySelector('#instruction').innerText.includes('step 4 of 4')",
                                timeout=30_000)
