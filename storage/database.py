@@ -25,7 +25,7 @@ from typing import Any, Callable, Iterator, TypeVar
 
 from sqlalchemy import create_engine, event, select
 from sqlalchemy.engine import Engine, make_url
-from sqlalchemy.exc import ArgumentError, DBAPIError, OperationalError
+from sqlalchemy.exc import ArgumentError, DatabaseError, DBAPIError, OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
 from core.errors import ConfigError, LangNavError
@@ -177,7 +177,8 @@ def _sqlite_begin(connection: Any) -> None:
 def open_database(url: str | None = None, migrate: bool = True) -> Database:
     """Open (creating if needed) the database at ``url`` and upgrade it to the newest schema.
 
-    Raises `StorageError` naming the database when it cannot be reached or migrated.
+    Raises `StorageError` naming the database when it cannot be reached, is not a database (e.g.
+    a text file given as a SQLite path), or holds a schema newer than this langnav knows.
     """
     engine = make_engine(url or default_url())
     database = Database(engine)
@@ -185,9 +186,12 @@ def open_database(url: str | None = None, migrate: bool = True) -> Database:
         if migrate:
             upgrade(database)
         database.write(_ensure_instance_id)
-    except OperationalError as exc:
+    except DatabaseError as exc:  # OperationalError ("unable to open") and "file is not a database" alike
         engine.dispose()
         raise StorageError(f"{database.url}: cannot open the database ({exc.orig})") from None
+    except StorageError:
+        engine.dispose()
+        raise
     return database
 
 
@@ -213,6 +217,13 @@ def head_revision() -> str:
     return ScriptDirectory.from_config(alembic_config()).get_current_head() or ""
 
 
+def known_revisions() -> set[str]:
+    """Every schema revision the shipped migrations define."""
+    from alembic.script import ScriptDirectory
+
+    return {script.revision for script in ScriptDirectory.from_config(alembic_config()).walk_revisions()}
+
+
 def current_revision(database: Database) -> str | None:
     from alembic.runtime.migration import MigrationContext
 
@@ -226,8 +237,12 @@ def upgrade(database: Database, revision: str = "head") -> None:
     Concurrent openers are serialised: SQLite by the write lock of ``BEGIN IMMEDIATE``, PostgreSQL
     by a transaction-level advisory lock, so two processes never migrate at once.
     """
-    if revision == "head" and current_revision(database) == head_revision():
+    current = current_revision(database)
+    if revision == "head" and current == head_revision():
         return
+    if current is not None and current not in known_revisions():
+        raise StorageError(f"{database.url}: its schema revision {current!r} is newer than this langnav knows "
+                           f"(newest here: {head_revision()!r}); upgrade langnav to open it")
     from alembic import command
 
     config = alembic_config(database)

@@ -8,7 +8,9 @@
 
 Only submitted + accepted items by default (``include_pending`` adds submitted + pending). Every
 path written is checked to lie inside ``out`` (scan names come from the database and are
-untrusted). Files are written to temporary names and renamed into place.
+untrusted). The export is written into a staging directory inside ``out`` and moved into place
+only once its manifest is written: a failed export (even with ``overwrite``) leaves ``out`` as it
+was, and an earlier export is replaced whole.
 """
 
 from __future__ import annotations
@@ -17,9 +19,11 @@ import hashlib
 import json
 import platform
 import shutil
+import tempfile
+from contextlib import ExitStack, contextmanager, suppress
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 from sqlalchemy import select
 
@@ -27,7 +31,7 @@ from core.errors import ConfigError, DataError
 from core.prompting.template import PromptOptions
 from core.world.captions import ViewKey
 from core.world.dataset import Dataset
-from core.world.graph import read_json
+from core.textfiles import read_json
 from core.world.images import ImageSource, open_image_source
 from storage.captioner import CAPTIONER_FILE, IMAGES_DIR, captioner_pairs
 from storage.database import Database, head_revision
@@ -63,18 +67,47 @@ def _dataset_opener(data: Dataset | None) -> Callable[[DatasetRow], Dataset]:
     return open_row
 
 
-def _prepare(out: Path, overwrite: bool) -> Path:
+def _export_files(out: Path) -> list[str]:
+    """The names in ``out`` an export writes (an earlier export's files)."""
+    return [name for name in (*FILES, "captions", IMAGES_DIR) if (out / name).exists()]
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir():
+        shutil.rmtree(path)
+    else:
+        path.unlink()
+
+
+@contextmanager
+def _staged(out: Path, overwrite: bool) -> Iterator[Path]:
+    """A fresh staging directory inside ``out`` that the export is written into.
+
+    An earlier export in ``out`` is an `ExportError` unless ``overwrite``. When the block ends
+    normally the staged files replace the earlier export's (all of them go, so none outlives its
+    manifest; other files in ``out`` stay); when it raises, the staging directory goes and ``out``
+    is exactly as it was (removed again if this export created it): a failed export, even one
+    asked to overwrite, loses nothing."""
     out = Path(out).expanduser()
-    out.mkdir(parents=True, exist_ok=True)
-    clashes = [name for name in (*FILES, "captions", IMAGES_DIR) if (out / name).exists()]
+    clashes = _export_files(out) if out.is_dir() else []
     if clashes and not overwrite:
         raise ExportError(f"{out}: already holds {', '.join(clashes)} (choose an empty directory, or replace that export: overwrite=True, `langnav export --overwrite`)")
-    for name in clashes:  # overwrite: the earlier export's own files go, so none of them outlives its manifest
-        if (out / name).is_dir():
-            shutil.rmtree(out / name)
-        else:
-            (out / name).unlink()
-    return out
+    created = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=".export-partial-", dir=out))
+    try:
+        yield stage
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        if created:
+            with suppress(OSError):
+                out.rmdir()
+        raise
+    for name in _export_files(out):
+        _remove(out / name)
+    for entry in sorted(stage.iterdir()):
+        entry.replace(out / entry.name)
+    stage.rmdir()
 
 
 @paused_gc()
@@ -98,43 +131,44 @@ def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool 
     if replay < 0:
         raise ConfigError("replay", replay, "a number of records, 0 or more")
     reviews = ["accepted", "pending"] if include_pending else ["accepted"]
-    with db.read() as session:
-        selection = Selection(set_name_checked(session, set_name), ("submitted",), tuple(reviews))
-        options = options if options is not None else runs_prompt_options(session, selection)
-        out = _prepare(out, overwrite)  # after every check: a refused export writes nothing
-        with WorkerPool(pool_size(db, workers)) as pool:  # started first: the workers import while the survey runs
-            found = survey(session, selection)
-            builder = RecordBuilder(session, _dataset_opener(data), db.instance_id, options)
-            used = use_workers(found, workers, pool.size)
-            tally = _atomic(confined(out, "records.jsonl"), lambda path: write_records(
-                path, db, session, selection, found, builder, pool, progress, used))
-        dataset = builder.dataset(min(tally.dataset_ids))[1] if tally.dataset_ids else None
-    overrides = tally.overrides
-    splits = training_splits(dataset, allow_eval_splits) if dataset else []
-    n_train = _atomic(confined(out, "train.jsonl"),
-                      lambda path: write_jsonl(path, corrected_demonstrations(dataset, overrides, splits, options) if dataset else iter(())))
-    replay_splits = training_splits(dataset) if dataset and replay else []  # none: 0 records, and the manifest says why
-    n_replay = _write_replay(out, dataset, overrides, replay, replay_seed, options) if replay_splits else 0
-    caption_files = write_caption_files(dataset, overrides, out) if dataset else []
-    pairs, pictures = _write_captioner(out, dataset, overrides, images) if captioner and dataset else (0, [])
-    manifest = {
-        "schema_version": SCHEMA_VERSION, "kind": "langnav-correction-export", "set": set_name,
-        "exported_at": datetime.now(timezone.utc).isoformat(), "source_database": db.instance_id,
-        "filters": {"status": ["submitted"], "review": reviews, "allow_eval_splits": allow_eval_splits, "train_splits": splits,
-                    "replay": {"requested": replay, "seed": replay_seed, "splits": replay_splits}},
-        "counts": {"records": tally.records, "train_examples": n_train, "replay_examples": n_replay,
-                   "captioner_pairs": pairs, "captioner_images": len(pictures), "caption_files": len(caption_files),
-                   "corrected_views": len(overrides), **{f"by_{k}": dict(sorted(v.items())) for k, v in tally.counts.items()}},
-        "files": {name: _file_entry(out / name) for name in ["records.jsonl", "train.jsonl", *(["replay.jsonl"] if replay_splits else []),
-                                                            *caption_files, *([CAPTIONER_FILE] if captioner and dataset else []),
-                                                            *pictures]},
-        "versions": {"storage_schema": head_revision(), "record_schema": SCHEMA_VERSION, "python": platform.python_version(),
-                     "template_revisions": sorted(tally.revisions["template"] - {None}),
-                     "captioner_revisions": sorted(tally.revisions["captioner"] - {None}),
-                     "models": _models(tally)},
-    }
-    _atomic(confined(out, "manifest.json"),
-            lambda path: path.write_text(json.dumps(manifest, indent=1, ensure_ascii=False) + "\n", encoding="utf-8"))
+    with ExitStack() as staging:  # the export is written into a staging directory, moved into out at the end
+        with db.read() as session:
+            selection = Selection(set_name_checked(session, set_name), ("submitted",), tuple(reviews))
+            options = options if options is not None else runs_prompt_options(session, selection)
+            stage = staging.enter_context(_staged(out, overwrite))  # after every check: a refused export writes nothing
+            with WorkerPool(pool_size(db, workers)) as pool:  # started first: the workers import while the survey runs
+                found = survey(session, selection)
+                builder = RecordBuilder(session, _dataset_opener(data), db.instance_id, options)
+                used = use_workers(found, workers, pool.size)
+                tally = _atomic(confined(stage, "records.jsonl"), lambda path: write_records(
+                    path, db, session, selection, found, builder, pool, progress, used))
+            dataset = builder.dataset(min(tally.dataset_ids))[1] if tally.dataset_ids else None
+        overrides = tally.overrides
+        splits = training_splits(dataset, allow_eval_splits) if dataset else []
+        n_train = _atomic(confined(stage, "train.jsonl"),
+                          lambda path: write_jsonl(path, corrected_demonstrations(dataset, overrides, splits, options) if dataset else iter(())))
+        replay_splits = training_splits(dataset) if dataset and replay else []  # none: 0 records, and the manifest says why
+        n_replay = _write_replay(stage, dataset, overrides, replay, replay_seed, options) if replay_splits else 0
+        caption_files = write_caption_files(dataset, overrides, stage) if dataset else []
+        pairs, pictures = _write_captioner(stage, dataset, overrides, images) if captioner and dataset else (0, [])
+        manifest = {
+            "schema_version": SCHEMA_VERSION, "kind": "langnav-correction-export", "set": set_name,
+            "exported_at": datetime.now(timezone.utc).isoformat(), "source_database": db.instance_id,
+            "filters": {"status": ["submitted"], "review": reviews, "allow_eval_splits": allow_eval_splits, "train_splits": splits,
+                        "replay": {"requested": replay, "seed": replay_seed, "splits": replay_splits}},
+            "counts": {"records": tally.records, "train_examples": n_train, "replay_examples": n_replay,
+                       "captioner_pairs": pairs, "captioner_images": len(pictures), "caption_files": len(caption_files),
+                       "corrected_views": len(overrides), **{f"by_{k}": dict(sorted(v.items())) for k, v in tally.counts.items()}},
+            "files": {name: _file_entry(stage / name) for name in ["records.jsonl", "train.jsonl", *(["replay.jsonl"] if replay_splits else []),
+                                                                *caption_files, *([CAPTIONER_FILE] if captioner and dataset else []),
+                                                                *pictures]},
+            "versions": {"storage_schema": head_revision(), "record_schema": SCHEMA_VERSION, "python": platform.python_version(),
+                         "template_revisions": sorted(tally.revisions["template"] - {None}),
+                         "captioner_revisions": sorted(tally.revisions["captioner"] - {None}),
+                         "models": _models(tally)},
+        }
+        _atomic(confined(stage, "manifest.json"),
+                lambda path: path.write_text(json.dumps(manifest, indent=1, ensure_ascii=False) + "\n", encoding="utf-8"))
     return manifest
 
 

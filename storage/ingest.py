@@ -20,59 +20,43 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from core.errors import DataError
+from core.textfiles import text_lines
 from core.world.dataset import Dataset
 from storage.database import Database
 from storage.edits import EditError, chain_head, check_caption, check_name, check_view
 from storage.provenance import ModelInfo, ensure_dataset, ensure_model, fingerprints
+from storage.record_schema import check_record
 from storage.records import EDIT_TYPES, SCHEMA_VERSION
 from storage.schema import (
     CORRECTION_CHAIN, CaptionEditRow, CorrectionItemRow, CorrectionSetRow, CounterfactualEditRow, CounterfactualRow,
     EpisodeResultRow, RunRow, StepDecisionRow, probe_chain,
 )
 
-_REQUIRED = {"schema_version": int, "record_id": str, "set": str, "edit_type": str, "scan": str, "viewpoint": str,
-             "edits": list, "dataset": dict, "candidates": list}
-_EDIT_KEYS = {"id": int, "scan": str, "viewpoint": str, "view": int, "scope": str, "action": str, "old_text": str,
-              "new_text": str, "author": str, "created_at": str, "status": str, "review": str, "updated_at": str}
 _SCOPES = {v: k for k, v in EDIT_TYPES.items()}
 
 
-def _check(path: Path, where: str, data: Any, spec: dict[str, type]) -> None:
-    if not isinstance(data, dict):
-        raise DataError(path, f"expected an object, got {type(data).__name__}", where)
-    for key, kind in spec.items():
-        if key not in data:
-            raise DataError(path, "missing key", f"{where}.{key}")
-        if not isinstance(data[key], kind) or (kind is int and isinstance(data[key], bool)):
-            raise DataError(path, f"expected {kind.__name__}, got {type(data[key]).__name__}", f"{where}.{key}")
-
-
 def read_records(path: Path) -> list[dict[str, Any]]:
-    """Parse and structurally validate every line of a records file."""
+    """Parse and validate every line of a records file (`check_record`: every key the importer
+    reads, nested ones included); a `DataError` names the file, the line and the key."""
     path = Path(path)
     records = []
-    with open(path, encoding="utf-8") as handle:
-        for number, line in enumerate(handle, start=1):
-            if not line.strip():
-                continue
-            where = f"line {number}"
-            try:
-                record = json.loads(line)
-            except json.JSONDecodeError as exc:
-                raise DataError(path, f"invalid JSON: {exc.msg}", where) from None
-            _check(path, where, record, _REQUIRED)
-            if record["schema_version"] != SCHEMA_VERSION:
-                raise DataError(path, f"schema version {record['schema_version']} is not {SCHEMA_VERSION}", f"{where}.schema_version")
-            if record["edit_type"] not in _SCOPES:
-                raise DataError(path, f"expected one of {sorted(_SCOPES)}", f"{where}.edit_type")
-            if not record["edits"]:
-                raise DataError(path, "a record needs at least one edit", f"{where}.edits")
-            for i, edit in enumerate(record["edits"]):
-                _check(path, f"{where}.edits[{i}]", edit, _EDIT_KEYS)
-            if record.get("decision") is not None:
-                _check(path, where, record, {"split": str, "instr_id": str, "step": int, "view": int, "decision": dict,
-                                             "episode": dict, "run": dict, "model": dict})
-            records.append(record)
+    for number, line in text_lines(path, missing="records file not found"):
+        if not line.strip():
+            continue
+        where = f"line {number}"
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError as exc:
+            raise DataError(path, f"invalid JSON: {exc.msg}", where) from None
+        version = record.get("schema_version") if isinstance(record, dict) else None
+        if isinstance(version, int) and version != SCHEMA_VERSION:
+            raise DataError(path, f"schema version {version} is not {SCHEMA_VERSION}", f"{where}.schema_version")
+        check_record(path, where, record)
+        if record["edit_type"] not in _SCOPES:
+            raise DataError(path, f"expected one of {sorted(_SCOPES)}", f"{where}.edit_type")
+        if not record["edits"]:
+            raise DataError(path, "a record needs at least one edit", f"{where}.edits")
+        records.append(record)
     return records
 
 

@@ -30,7 +30,7 @@ from core.errors import DataError, LangNavError
 from core.prompting.template import PromptOptions
 from core.world.dataset import Dataset
 from core.world.episodes import parse_episodes, parse_instr_id
-from core.world.graph import read_json
+from core.textfiles import read_json
 from storage.counterfactuals import outcomes_of
 from storage.database import json_value
 from storage.histories import EpisodeHistory, answer_of

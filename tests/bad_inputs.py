@@ -57,6 +57,15 @@ def _remove(relative: str) -> Callable[[Any], None]:
     return breaks
 
 
+def _latin1(relative: str) -> Callable[[Any], None]:
+    """Re-save a file as Latin-1 with an accented caption (bytes that are not UTF-8)."""
+    def breaks(world: Any) -> None:
+        target = world.root / relative
+        text = target.read_text(encoding="utf-8").replace('"global_cap": "', '"global_cap": "caf\u00e9 ', 1)
+        target.write_bytes(text.encode("latin-1"))
+    return breaks
+
+
 def _set_episode(index: int, **fields: Any) -> Callable[[Any], None]:
     return _edit(VAL_SEEN, lambda episodes: episodes[index].update(fields))
 
@@ -147,6 +156,8 @@ CASES = [
              CAPTIONS, "b.7", ("missing view", "views 0..35")),
     BadInput("caption file missing a view (met during eval)", _edit(CAPTIONS, lambda caps: caps["b"].pop("7")),
              _first_caption, _eval, CAPTIONS, "b.7", ("missing view",)),
+    BadInput("caption file that is not UTF-8", _latin1(CAPTIONS), _first_caption, _prompt,
+             CAPTIONS, None, ("not UTF-8 text (byte 0xe9", "save the file as UTF-8")),
     BadInput("caption without global_cap", _edit(CAPTIONS, lambda caps: caps["e"]["3"].pop("global_cap")),
              _first_caption, _prompt, CAPTIONS, "e.3.global_cap", ("string global_cap",)),
     BadInput("detected object with a bad confidence",
@@ -172,6 +183,8 @@ CASES = [
              _read_results, _score, RESULTS, "[1].trajectory[0]", ("starts at a but episode 1_0 starts at e",)),
     BadInput("results with an unknown instr_id", _results([{"instr_id": "7_0", "trajectory": [["e", 0, 0]]}]),
              _read_results, _score, RESULTS, "[0].instr_id", ("unknown instr_id '7_0'",)),
+    BadInput("results with an instr_id of non-ASCII digits", _results([{"instr_id": "\u00b2_0", "trajectory": [["e", 0, 0]]}]),
+             _read_results, _score, RESULTS, "[0].instr_id", ("not of the form PATHID_K",)),
     BadInput("results with an unknown viewpoint", _results([{"instr_id": "1_0", "trajectory": [["e", 0, 0], ["zz", 0, 0]]}]),
              _read_results, _score, RESULTS, "[0].trajectory[1]", ("'zz' is not in scan synth01",)),
     BadInput("results with a malformed entry", _results([{"instr_id": "1_0", "trajectory": [["e", 0]]}]),

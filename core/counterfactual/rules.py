@@ -18,6 +18,9 @@ from pathlib import Path
 from typing import Iterable, Protocol, Sequence
 
 from core.errors import LangNavError
+from core.textfiles import text_lines
+from core.prompting.answers import normalise_answer
+from core.prompting.template import STOP_ANSWER
 from core.world.captions import CaptionSource, ViewCaption
 
 ARROW = "->"
@@ -54,7 +57,9 @@ class ReplacementRule:
         return re.compile(r"(?<!\w)" + re.escape(self.old) + r"(?!\w)", re.IGNORECASE)
 
     def rewrite(self, text: str) -> str:
-        return self.pattern.sub(self.new, text)
+        """``text`` with every whole-word ``old`` replaced by ``new``, taken literally (a
+        backslash in ``new`` is a backslash, not a regex group reference)."""
+        return self.pattern.sub(lambda _match: self.new, text)
 
     def apply(self, caption: ViewCaption) -> ViewCaption:
         new = self.rewrite(caption.global_cap)
@@ -112,6 +117,9 @@ def parse_rule(text: str, where: str = "rule") -> Rule:
         raise RuleError(f"{shown}: the phrase before '{ARROW}' has no word characters; {_EXAMPLE}")
     if old.lower() == new.lower():
         raise RuleError(f"{shown}: replaces {old!r} by itself; {_EXAMPLE}")
+    if normalise_answer(new) == STOP_ANSWER.lower():
+        raise RuleError(f"{shown}: the replacement {new!r} is the Stop answer (LANGNAV_FORMAT §7): a caption rewritten "
+                        f"to it could never be chosen as a move; {_EXAMPLE}")
     return ReplacementRule(old, new)
 
 
@@ -123,11 +131,8 @@ def parse_rules(texts: Iterable[str]) -> list[Rule]:
 def read_rules(path: str | Path) -> list[Rule]:
     """Rules from a file, one per line (``#`` comments and blank lines skipped)."""
     path = Path(path)
-    rules = []
-    for number, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
-        if line.strip() and not line.strip().startswith("#"):
-            rules.append(parse_rule(line, f"{path}:{number}:"))
-    return rules
+    return [parse_rule(line.rstrip("\r\n"), f"{path}:{number}:") for number, line in text_lines(path, missing="rules file not found")
+            if line.strip() and not line.strip().startswith("#")]
 
 
 def apply_rules(caption: ViewCaption, rules: Sequence[Rule]) -> ViewCaption:

@@ -15,6 +15,7 @@ from typing import Any, Iterable, Mapping, Sequence
 from core.errors import ConfigError
 from core.eval.metrics import score_path
 from core.world.dataset import Dataset
+from core.world.episodes import split_instr_id
 
 OUTCOMES = ("all", "success", "failure")
 SORT_COLUMNS = ("instr_id", "success", "ne", "spl", "first_wrong_step", "steps", "scan", "min_margin", "has_edits")
@@ -133,11 +134,9 @@ def sort_rows(rows: Iterable[EpisodeRow], column: str = "instr_id", descending: 
     return sorted(present, key=key, reverse=descending) + missing
 
 
-def _instr_key(row: EpisodeRow) -> tuple[int, int, str]:
-    head, _, tail = row.instr_id.rpartition("_")
-    if head.lstrip("-").isdigit() and tail.isdigit():
-        return (int(head), int(tail), "")
-    return (math.inf, 0, row.instr_id)  # type: ignore[return-value]
+def _instr_key(row: EpisodeRow) -> tuple[float, int, str]:
+    parts = split_instr_id(row.instr_id)
+    return (parts[0], parts[1], "") if parts else (math.inf, 0, row.instr_id)
 
 
 def slice_metrics(rows: Sequence[EpisodeRow]) -> dict[str, float]:

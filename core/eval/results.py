@@ -16,7 +16,7 @@ from core.errors import DataError, UnknownIdError
 from core.eval.metrics import EpisodeMetrics, aggregate, score_path
 from core.eval.rollout import EpisodeRollout
 from core.world.dataset import Dataset
-from core.world.graph import read_json
+from core.textfiles import read_json
 
 
 @dataclass(frozen=True)

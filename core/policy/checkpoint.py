@@ -87,6 +87,8 @@ def read_manifest(path: str | Path) -> dict[str, Any]:
         data = json.loads(file.read_text(encoding="utf-8"))
     except json.JSONDecodeError as exc:
         raise CheckpointError(file, f"invalid JSON ({exc.msg} at line {exc.lineno})") from None
+    except UnicodeDecodeError as exc:
+        raise CheckpointError(file, f"not UTF-8 text ({exc.reason})") from None
     if not isinstance(data, dict):
         raise CheckpointError(file, "expected a JSON object")
     return data

@@ -17,7 +17,7 @@ from core.procgen.corruption import Corruption
 from core.procgen.houses import House, Viewpoint
 from core.procgen.layout import Door, Flight, Plan, Rect, Room
 from core.procgen.objects import SceneObject
-from core.world.graph import read_json
+from core.textfiles import read_json
 
 LEDGER_VERSION = 1
 

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any, Iterable, Iterator
 
 from core.errors import ConfigError, DataError
+from core.textfiles import text_lines
 from core.eval.rollout import MAX_STEPS
 from core.prompting.template import PromptHistory, PromptOptions, answer_text, build_panorama
 from core.world.captions import CaptionSource
@@ -106,13 +107,8 @@ def read_demos(path: str | Path) -> list[DemoRecord]:
     a missing key, a wrong type, a step below 1. Extra keys are ignored.
     """
     path = Path(path)
-    if not path.is_file():
-        raise DataError(path, "demonstrations file not found")
-    records = []
-    with path.open(encoding="utf-8") as handle:
-        for number, line in enumerate(handle, start=1):
-            if line.strip():
-                records.append(_record(path, number, line))
+    records = [_record(path, number, line)
+               for number, line in text_lines(path, missing="demonstrations file not found") if line.strip()]
     if not records:
         raise DataError(path, "no demonstration records")
     return records

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Protocol
 
 from core.errors import DataError, UnknownIdError
-from core.world.graph import read_json
+from core.textfiles import read_json
 from core.world.views import VIEWS_PER_VIEWPOINT
 
 ViewKey = tuple[str, str, int]  # (scan, viewpoint, view)

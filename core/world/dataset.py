@@ -12,7 +12,8 @@ from pathlib import Path
 from core.errors import DataError, UnknownIdError
 from core.world.captions import CaptionStore
 from core.world.episodes import Episode, parse_episodes, parse_instr_id
-from core.world.graph import NavGraph, load_connectivity, read_json
+from core.textfiles import read_json, text_lines
+from core.world.graph import NavGraph, load_connectivity
 
 SPLITS = ("train", "val_seen", "val_unseen", "test")
 
@@ -39,7 +40,7 @@ class Dataset:
         """Scan ids: ``connectivity/scans.txt`` when present, else the connectivity file names."""
         listing = self.root / "connectivity" / "scans.txt"
         if listing.is_file():
-            return [line.strip() for line in listing.read_text(encoding="utf-8").splitlines() if line.strip()]
+            return [line.strip() for _, line in text_lines(listing) if line.strip()]
         return sorted(p.name.removesuffix("_connectivity.json") for p in (self.root / "connectivity").glob("*_connectivity.json"))
 
     def splits(self) -> list[str]:

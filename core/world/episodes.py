@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -41,12 +42,22 @@ class Episode:
         return [f"{self.path_id}_{k}" for k in range(len(self.instructions))]
 
 
+#: an instruction id: the (possibly negative) path id, "_", the instruction index; ASCII digits only
+INSTR_ID = re.compile(r"(-?[0-9]+)_([0-9]+)")
+
+
+def split_instr_id(instr_id: str) -> tuple[int, int] | None:
+    """(path_id, instruction index) of ``"P_K"``, or None when it is not of that form."""
+    match = INSTR_ID.fullmatch(str(instr_id))
+    return (int(match[1]), int(match[2])) if match else None
+
+
 def parse_instr_id(instr_id: str) -> tuple[int, int]:
     """Split ``"P_K"`` into (path_id, instruction index); raises `UnknownIdError` if malformed."""
-    head, sep, tail = str(instr_id).rpartition("_")
-    if not sep or not head.lstrip("-").isdigit() or not tail.isdigit():
+    parts = split_instr_id(instr_id)
+    if parts is None:
         raise UnknownIdError(f"instr_id {instr_id!r} is not of the form PATHID_K (e.g. 6488_0)")
-    return int(head), int(tail)
+    return parts
 
 
 def parse_episodes(path: Path, data: Any) -> list[Episode]:

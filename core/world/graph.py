@@ -5,7 +5,6 @@ networkx is used inside; callers see viewpoint ids, positions and distances only
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -14,6 +13,7 @@ from typing import Any, Iterator
 import networkx as nx
 
 from core.errors import DataError, UnknownIdError
+from core.textfiles import read_json
 from core.world.views import NeighbourBearing, candidate_order, elevation_of, heading_of
 
 Position = tuple[float, float, float]
@@ -153,17 +153,6 @@ def load_connectivity(path: Path, scan: str) -> NavGraph:
     _check_unique(path, records)
     _check_symmetric(path, records)
     return NavGraph(scan, records)
-
-
-def read_json(path: Path) -> Any:
-    """Parse a JSON file, turning a missing file or bad JSON into a `DataError`."""
-    try:
-        with open(path, encoding="utf-8") as handle:
-            return json.load(handle)
-    except FileNotFoundError:
-        raise DataError(path, "file not found") from None
-    except json.JSONDecodeError as exc:
-        raise DataError(path, f"invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from None
 
 
 def _record(path: Path, index: int, entry: Any, count: int) -> ViewpointRecord:

@@ -71,6 +71,28 @@ def test_an_unreachable_database_is_a_clear_error(tmp_path):
         open_database(f"sqlite:///{blocker}/inside/studio.db")
 
 
+def test_a_file_that_is_not_a_database_is_a_clear_error_and_stays_as_it_was(tmp_path):
+    path = tmp_path / "notes.db"
+    path.write_text("my notes, not a database\n" * 100, encoding="utf-8")
+    with pytest.raises(StorageError, match=r"notes\.db: cannot open the database \(file is not a database\)"):
+        open_database(f"sqlite:///{path}")
+    assert path.read_text(encoding="utf-8") == "my notes, not a database\n" * 100
+
+
+def test_a_database_with_a_newer_schema_is_refused_and_left_alone(db_url):
+    database = open_database(db_url)
+    with database.engine.begin() as connection:
+        connection.exec_driver_sql("UPDATE alembic_version SET version_num = '0099_from_the_future'")
+    database.close()
+    with pytest.raises(StorageError, match=r"schema revision '0099_from_the_future' is newer than this langnav knows "
+                                           r"\(newest here: '.+'\); upgrade langnav"):
+        open_database(db_url)
+    untouched = open_database(db_url, migrate=False)
+    with untouched.engine.connect() as connection:
+        assert connection.exec_driver_sql("SELECT version_num FROM alembic_version").scalar() == "0099_from_the_future"
+    untouched.close()
+
+
 def test_upgrading_a_populated_database_backfills_item_authors(recorded):
     """0003 copies each item's edit author; run it over rows written at revision 0002."""
     from sqlalchemy import text

@@ -14,7 +14,8 @@ from core.errors import DataError
 from core.prompting.teacher_prompts import teacher_prompt
 from core.world import Dataset
 from storage import (
-    add_items, create_set, episode_steps, open_database, record_counterfactual, record_edit, review_item, set_items,
+    add_items, create_set, episode_steps, list_edits, list_runs, open_database, record_counterfactual, record_edit,
+    review_item, set_items,
     submit_set,
 )
 from storage.export import ExportError, confined, export_set, verify_manifest
@@ -165,6 +166,33 @@ def test_export_refuses_to_mix_with_an_existing_export(curated, tmp_path):
     assert verify_manifest(tmp_path / "x") == manifest and (tmp_path / "x" / "notes.txt").read_text() == "mine"
 
 
+class UnreadablePictures:
+    """An image source whose pictures cannot be read (a damaged images directory)."""
+
+    def view_image(self, scan, viewpoint, view):
+        raise DataError(f"images/{scan}/{viewpoint}_{view}.jpg", "cannot identify image file")
+
+
+def _files(root):
+    return {p.relative_to(root).as_posix(): p.read_bytes() for p in root.rglob("*") if p.is_file()}
+
+
+def test_a_failed_export_loses_nothing_even_when_asked_to_overwrite(curated, tmp_path):
+    db, _, _, _ = curated
+    out = tmp_path / "x"
+    export_set(db, "fixes", out)
+    (out / "notes.txt").write_text("mine")
+    before = _files(out)
+    with pytest.raises(DataError, match="cannot identify image file"):  # fails after records and demonstrations
+        export_set(db, "fixes", out, overwrite=True, captioner=True, images=UnreadablePictures())
+    assert _files(out) == before and sorted(p.name for p in out.iterdir()) == sorted({*before} - {"captions/synth01.json"} | {"captions"})
+    verify_manifest(out)  # the earlier export is whole
+    fresh = tmp_path / "new" / "y"
+    with pytest.raises(DataError, match="cannot identify image file"):
+        export_set(db, "fixes", fresh, captioner=True, images=UnreadablePictures())
+    assert not fresh.exists()  # a directory the failed export made goes again
+
+
 def _comparable(record):
     record = json.loads(json.dumps(record))
     record.pop("record_id")
@@ -201,6 +229,53 @@ def test_import_rejects_malformed_records_naming_line_and_key(db, tmp_path):
         import_records(db, path)
     path.write_text("not json\n", encoding="utf-8")
     with pytest.raises(DataError, match="line 1: invalid JSON"):
+        import_records(db, path)
+
+
+NESTED_DAMAGE = [
+    ("a record without its author", lambda r: r.pop("author"), "line 1.author: missing key"),
+    ("an edit time that is not ISO", lambda r: r["edits"][0].update(created_at="yesterday"),
+     "line 1.edits[0].created_at: Invalid isoformat string: 'yesterday'"),
+    ("an unknown item status", lambda r: r["edits"][0].update(status="<b>weird</b>"),
+     "line 1.edits[0].status: Input should be 'draft', 'submitted' or 'discarded'"),
+    ("an unknown edit scope", lambda r: r["edits"][0].update(scope="both"),
+     "line 1.edits[0].scope: Input should be 'correction' or 'probe'"),
+    ("a view given as text", lambda r: r["edits"][0].update(view="12"), "line 1.edits[0].view: Input should be a valid integer"),
+    ("a step given as a boolean", lambda r: r.update(step=True), "line 1.step: Input should be a valid integer"),
+    ("no template revision", lambda r: r.pop("template_revision"), "line 1.template_revision: missing key"),
+    ("no teacher action", lambda r: r.pop("teacher_action"), "line 1.teacher_action: missing key"),
+    ("a run config that is not JSON", lambda r: r["run"].update(config_json="{"),
+     "line 1.run.config_json: not JSON text"),
+    ("a run metrics list", lambda r: r["run"].update(metrics_json="[1]"),
+     "line 1.run.metrics_json: JSON text of a list, expected an object"),
+    ("an episode point without a heading", lambda r: r["episode"]["trajectory"][0].pop("heading"),
+     "line 1.episode.trajectory[0].heading: missing key"),
+    ("a candidate without its caption", lambda r: r["candidates"][0].pop("original_caption"),
+     "line 1.candidates[0].original_caption: missing key"),
+]
+
+
+@pytest.mark.parametrize(("damage", "change", "message"), NESTED_DAMAGE, ids=[case[0] for case in NESTED_DAMAGE])
+def test_import_names_the_nested_key_of_a_damaged_record_and_writes_nothing(curated, tmp_path, damage, change, message):
+    db, dataset, _, _ = curated
+    export_set(db, "fixes", tmp_path / "out")
+    records = [json.loads(line) for line in (tmp_path / "out" / "records.jsonl").read_text(encoding="utf-8").splitlines()]
+    first = next(r for r in records if r.get("decision") is not None)
+    change(first)
+    path = tmp_path / "damaged.jsonl"
+    path.write_text(json.dumps(first) + "\n", encoding="utf-8")
+    target = open_database(f"sqlite:///{tmp_path / 'target.db'}")
+    with pytest.raises(DataError) as error:
+        import_records(target, path, data=dataset)
+    assert str(error.value).startswith(f"{path}: ") and message in str(error.value)
+    assert list_edits(target) == [] and list_runs(target) == []  # nothing of the file was written
+    target.close()
+
+
+def test_import_of_a_file_that_is_not_utf8_names_it(db, tmp_path):
+    path = tmp_path / "records.jsonl"
+    path.write_bytes(b'{"schema_version": 1, "record_id": "caf\xe9"}\n')
+    with pytest.raises(DataError, match=r"records.jsonl: not UTF-8 text \(byte 0xe9"):
         import_records(db, path)
 
 

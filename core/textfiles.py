@@ -1,0 +1,53 @@
+"""Reading the project's text inputs (JSON files, JSON-lines files, rule files) with errors that
+name the file: a missing file, bytes that are not UTF-8 text, and (for JSON) invalid JSON each
+become a `DataError` instead of a raw ``OSError`` / ``UnicodeDecodeError`` / ``JSONDecodeError``.
+
+A UTF-8 byte-order mark (as Windows editors write) is accepted and dropped.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Iterator
+
+from core.errors import DataError
+
+ENCODING = "utf-8-sig"  # UTF-8, a leading byte-order mark dropped
+
+
+def not_utf8(path: str | Path, exc: UnicodeDecodeError, after_line: int | None = None) -> DataError:
+    """The `DataError` for a file whose bytes are not UTF-8 text (``after_line``: the last line
+    read whole before them; text is decoded in blocks, so the bad byte may lie a few lines on)."""
+    where = f" after line {after_line}" if after_line else ""
+    return DataError(path, f"not UTF-8 text (byte 0x{exc.object[exc.start]:02x}{where}: {exc.reason}); "
+                           "save the file as UTF-8")
+
+
+def read_json(path: Path) -> Any:
+    """Parse a JSON file, turning a missing file, non-UTF-8 bytes or bad JSON into a `DataError`."""
+    try:
+        with open(path, encoding=ENCODING) as handle:
+            return json.load(handle)
+    except FileNotFoundError:
+        raise DataError(path, "file not found") from None
+    except UnicodeDecodeError as exc:
+        raise not_utf8(path, exc) from None
+    except json.JSONDecodeError as exc:
+        raise DataError(path, f"invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from None
+
+
+def text_lines(path: Path, missing: str = "file not found") -> Iterator[tuple[int, str]]:
+    """(line number from 1, line) of a UTF-8 text file, lazily; a missing file is a `DataError`
+    saying ``missing``, bytes that are not UTF-8 one naming the line where they were met."""
+    number = 0
+    try:
+        with open(path, encoding=ENCODING) as handle:
+            for number, line in enumerate(handle, start=1):
+                yield number, line
+    except FileNotFoundError:
+        raise DataError(path, missing) from None
+    except IsADirectoryError:
+        raise DataError(path, "is a directory, not a file") from None
+    except UnicodeDecodeError as exc:
+        raise not_utf8(path, exc, number) from None

@@ -1,0 +1,188 @@
+"""The shape of one ``records.jsonl`` line, as `langnav import` reads it (pydantic models).
+
+`check_record(path, number, record)` validates a parsed line completely before anything is
+written: every key the importer reads, nested ones included (the run, model, episode, decision
+and teacher parts of a record about a decision; every edit), with strict types (no ``"1"`` for 1,
+no ``true`` for 1), timestamps that `datetime.fromisoformat` reads, statuses and reviews the
+database allows, and the ``*_json`` fields holding JSON objects. The first problem becomes a
+`DataError` naming the file, ``line N.key.path`` and what was wrong. Keys the importer does not
+read are ignored (records carry more for people and training, e.g. prompts).
+"""
+
+from __future__ import annotations
+
+import json
+from datetime import datetime
+from pathlib import Path
+from typing import Annotated, Any, Literal, Optional
+
+from pydantic import AfterValidator, BaseModel, ConfigDict, ValidationError
+
+from core.errors import DataError
+from storage.schema import ITEM_STATUSES, REVIEWS
+
+
+def _iso_time(text: str) -> str:
+    datetime.fromisoformat(text)  # a ValueError names the text: "Invalid isoformat string: ..."
+    return text
+
+
+def _json_object(text: str) -> str:
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"not JSON text ({exc.msg} at column {exc.colno})") from None
+    if not isinstance(value, dict):
+        raise ValueError(f"JSON text of a {type(value).__name__}, expected an object")
+    return text
+
+
+IsoTime = Annotated[str, AfterValidator(_iso_time)]
+JsonObject = Annotated[str, AfterValidator(_json_object)]
+
+
+class _Part(BaseModel):
+    model_config = ConfigDict(strict=True, extra="ignore")
+
+
+class EditPart(_Part):
+    id: int
+    scan: str
+    viewpoint: str
+    view: int
+    scope: Literal["correction", "probe"]
+    action: Literal["edit", "undo"]
+    old_text: str
+    new_text: str
+    author: str
+    created_at: IsoTime
+    status: Literal[ITEM_STATUSES]  # type: ignore[valid-type]
+    review: Literal[REVIEWS]  # type: ignore[valid-type]
+    updated_at: IsoTime
+    reason: Optional[str] = None
+    reviewer: Optional[str] = None
+    notes: Optional[str] = None
+    origin: Optional[str] = None
+
+
+class DatasetPart(_Part):
+    fingerprint: str
+    path: str
+
+
+class Point(_Part):
+    viewpoint: str
+    heading: float
+    elevation: float
+
+
+class RunPart(_Part):
+    id: int
+    split: str
+    decode: str
+    created_at: IsoTime
+    config_json: JsonObject
+    metrics_json: JsonObject
+
+
+class ModelPart(_Part):
+    name: str
+    path: str
+    adapter: Optional[str]
+    revision: str
+
+
+class EpisodePart(_Part):
+    trajectory: list[Point]
+    ne: float
+    success: bool
+    oracle_success: bool
+    spl: float
+    tl: float
+    ndtw: float
+    sdtw: float
+    first_wrong_step: Optional[int]
+    n_steps: int
+
+
+class CandidatePart(_Part):
+    viewpoint: str
+    view: int
+    direction: str
+    original_caption: str
+
+
+class TeacherPart(_Part):
+    choice: Optional[int]
+
+
+class DecisionRef(_Part):
+    details_json: JsonObject
+
+
+class RerolloutPart(_Part):
+    trajectory: list[Point]
+    metrics_json: JsonObject
+
+
+class Record(_Part):
+    """A record of a correction or probe (its decision part may be empty)."""
+
+    schema_version: int
+    record_id: str
+    set: str
+    edit_type: str
+    scan: str
+    viewpoint: str
+    author: str
+    edits: list[EditPart]
+    dataset: DatasetPart
+    candidates: list[Any]
+
+
+class DecisionRecord(Record):
+    """A record about one stored step decision: what the importer needs to rebuild its run,
+    episode, decision and counterfactual."""
+
+    split: str
+    instr_id: str
+    step: int
+    view: int
+    template_revision: str
+    run: RunPart
+    model: ModelPart
+    episode: EpisodePart
+    decision: DecisionRef
+    teacher_action: TeacherPart
+    candidates: list[CandidatePart]  # type: ignore[assignment]
+    probabilities_before: Optional[list[float]]
+    choice_before: Optional[int]
+    generated_text_before: Optional[str]
+    answer_before: str
+    prompt_hash: str
+    flipped: Optional[bool] = None
+    probabilities_after: Optional[list[float]] = None
+    choice_after: Optional[int] = None
+    rerollout: Optional[RerolloutPart] = None
+
+
+def _key(where: str, location: tuple[Any, ...]) -> str:
+    key = where
+    for part in location:
+        key += f"[{part}]" if isinstance(part, int) else f".{part}"
+    return key
+
+
+def check_record(path: Path, where: str, record: Any) -> None:
+    """Raise a `DataError` at ``where`` (``line N``) for the first problem of a parsed record."""
+    if not isinstance(record, dict):
+        raise DataError(path, f"expected an object, got {type(record).__name__}", where)
+    model = DecisionRecord if record.get("decision") is not None else Record
+    try:
+        model.model_validate(record)
+    except ValidationError as exc:
+        error = exc.errors(include_url=False)[0]
+        problem = error["msg"].removeprefix("Value error, ")
+        if error["type"] == "missing":
+            problem = "missing key"
+        raise DataError(path, problem, _key(where, tuple(error["loc"]))) from None
