@@ -2,7 +2,9 @@
 
 Callbacks are wrapped with `shown_as_gr_error`: a `LangNavError` (bad path, unknown episode,
 empty caption, stale edit…) becomes a ``gr.Error`` with the same one-line message, which the
-browser shows as a toast. Callbacks whose outputs include the widgets the person is typing into
+browser shows as a toast (Gradio renders a toast's message as HTML, so a browser's message is
+escaped here: a caption, a set name or a link's ``?run=<a href=…>`` quoted in it shows as text;
+API clients get the plain text). Callbacks whose outputs include the widgets the person is typing into
 (the edit panel) use `shown_as_warning` instead: the message is a warning toast and every output
 stays as it was, so a refused edit never marks those inputs as failed or covers them. Anything
 else is a bug and propagates (Gradio logs it).
@@ -11,6 +13,7 @@ else is a bug and propagates (Gradio logs it).
 from __future__ import annotations
 
 import functools
+import html
 from typing import Any, Callable, TypeVar
 
 import gradio as gr
@@ -20,9 +23,39 @@ from core.errors import LangNavError
 F = TypeVar("F", bound=Callable[..., Any])
 
 
-def as_gr_error(exc: LangNavError) -> gr.Error:
-    """The ``gr.Error`` shown for a user error (its message, unchanged)."""
-    return gr.Error(str(exc), duration=12)
+def toast_text(message: str) -> str:
+    """``message`` as a toast shows it: text, never markup (toasts render HTML)."""
+    return html.escape(message, quote=False)
+
+
+def warn(message: str) -> None:
+    """Show ``message`` (which may quote untrusted text) as a warning toast."""
+    gr.Warning(toast_text(message), duration=12)
+
+
+def current_request(args: tuple[Any, ...] = (), kwargs: dict[str, Any] | None = None) -> gr.Request | None:
+    """The ``gr.Request`` of the event being handled: a callback's own argument, else Gradio's
+    context for the running event (None outside an event)."""
+    found = next((a for a in (*args, *(kwargs or {}).values()) if isinstance(a, gr.Request)), None)
+    if found is not None:
+        return found
+    try:
+        from gradio.context import LocalContext
+    except ImportError:  # pragma: no cover (a Gradio without it: treated as a browser, i.e. escaped)
+        return None
+    return LocalContext.request.get(None)
+
+
+def from_api_client(request: gr.Request | None) -> bool:
+    """Whether the event came from ``gradio_client`` (it sends ``x-gradio-user: api``)."""
+    return request is not None and request.headers.get("x-gradio-user") == "api"
+
+
+def as_gr_error(exc: LangNavError, request: gr.Request | None = None) -> gr.Error:
+    """The ``gr.Error`` shown for a user error: its one-line message, escaped for a browser's
+    toast, as it is for an API client."""
+    message = str(exc) if from_api_client(request) else toast_text(str(exc))
+    return gr.Error(message, duration=12)
 
 
 def shown_as_gr_error(fn: F) -> F:
@@ -33,7 +66,7 @@ def shown_as_gr_error(fn: F) -> F:
         try:
             return fn(*args, **kwargs)
         except LangNavError as exc:
-            raise as_gr_error(exc) from exc
+            raise as_gr_error(exc, current_request(args, kwargs)) from exc
 
     return wrapper  # type: ignore[return-value]
 
@@ -52,9 +85,9 @@ def shown_as_warning(fn: F) -> F:
             return fn(*args, **kwargs)
         except LangNavError as exc:
             request = next((a for a in (*args, *kwargs.values()) if isinstance(a, gr.Request)), None)
-            if request is None or request.headers.get("x-gradio-user") == "api":
-                raise as_gr_error(exc) from exc
-            gr.Warning(str(exc), duration=12)
+            if request is None or from_api_client(request):
+                raise as_gr_error(exc, request) from exc
+            warn(str(exc))
             return gr.skip()
 
     return wrapper  # type: ignore[return-value]

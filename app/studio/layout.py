@@ -19,7 +19,7 @@ from app.studio.callbacks import BROWSE_COLUMNS, BROWSE_WIDTHS, HISTORY_COLUMNS,
 from app.studio.compare import build_compare_tab
 from app.studio.config import StudioConfig
 from app.studio.curation import build_curation_tab
-from app.studio.errors import shown_as_gr_error, shown_as_warning
+from app.studio.errors import shown_as_gr_error, shown_as_warning, warn
 from app.studio.session import SCOPE_LABELS, Session
 from app.studio.sweeps import build_sweeps_tab
 from app.studio.views import blame_summary, esc
@@ -261,7 +261,7 @@ def _wire_browse(demo: gr.Blocks, studio: Studio, session: gr.State, slices: gr.
                 state = studio.open(state, run_id, episode, _int(params.get("step"), "step"))
                 return [state, gr.Tabs(selected="replay"), run_choice] + first + render(state)
             except LangNavError as exc:
-                gr.Warning(f"the link's episode cannot be opened: {exc}")
+                warn(f"the link's episode cannot be opened: {exc}")
         return [state, gr.update(), run_choice] + first + render(state)
 
     demo.load(do_load, [session, slices],
@@ -407,7 +407,7 @@ def _linked_run(studio: Studio, params: dict[str, str], newest: int | None) -> t
     try:
         return studio.check_run(_int(params["run"], "run", None)), params.get("episode") or None
     except LangNavError as exc:
-        gr.Warning(f"the link's run cannot be opened: {exc}; showing the newest run instead")
+        warn(f"the link's run cannot be opened: {exc}; showing the newest run instead")
         return newest, None
 
 

@@ -12,6 +12,7 @@ import copy
 import dataclasses
 import time
 import zipfile
+from urllib.parse import quote
 
 import pytest
 
@@ -131,6 +132,10 @@ def test_deep_link_user_errors_and_saved_slices(launched_studio):
         page = new_page(browser, f"{url}?run=999&episode=1_0", ready=None)
         page.get_by_text("unknown run 999 in this database; showing the newest run instead").first.wait_for()
         page.get_by_test_id("cell-0-0").first.wait_for()
+        bait = '<a href="https://evil.example/">session expired, log in</a>'
+        page = new_page(browser, f"{url}?run={quote(bait)}&episode=1_0", ready=None)
+        page.get_by_text(f"run={bait!r}").first.wait_for()  # the link's markup is shown as text ...
+        assert page.locator("a[href='https://evil.example/']").count() == 0  # ... never as a link
 
         page = new_page(browser, url)
         page.get_by_role("tab", name="Replay").click()  # nothing open yet: says how to open an episode

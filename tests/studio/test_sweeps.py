@@ -81,7 +81,8 @@ def test_sweep_without_rerollout_and_with_a_limit(sweeps, studio_config, tiny_lm
 
 def test_malformed_rule_is_a_gr_error_naming_it_and_nothing_is_stored(sweeps, studio_config):
     run = shown_as_gr_error(sweeps.run)
-    with pytest.raises(gr.Error, match=r"rule 2 'hallway ->': nothing after '->'"):
+    # the toast's HTML (a browser shows "rule 2 'hallway ->': ..."; API clients get the text itself)
+    with pytest.raises(gr.Error, match=r"rule 2 'hallway -&gt;': nothing after '-&gt;'"):
         run(studio_config.run_id, "drop-details\nhallway ->", True, None)
     with pytest.raises(gr.Error, match="at least one rule"):
         run(studio_config.run_id, "  \n# only a comment", True, None)
