@@ -21,6 +21,7 @@ from app.studio.config import StudioConfig
 from app.studio.errors import shown_as_gr_error
 from app.studio.session import EditError
 from app.studio.views import esc
+from core.errors import UnknownIdError
 from storage.browse import live_edit_ids, set_names
 from storage.corrections import (
     CorrectionItem, add_items, ensure_set, review_item, review_pending, set_items, set_status, submit_set,
@@ -82,6 +83,15 @@ class Curation:
 
     def items(self, name: str | None) -> list[list[Any]]:
         return items_table(set_items(self.db, name)) if name else []
+
+    def show_set(self, name: str | None) -> tuple[list[list[Any]], str]:
+        """(items table, status line) for the set chosen or typed in the set box: a name that is no
+        set gives an empty table and a line saying so, not an error."""
+        try:
+            return self.items(name), ""
+        except UnknownIdError:
+            return [], (f"<p>no correction set is named <b>{esc(name or '')}</b>: build one under that name above "
+                        "(or <i>refresh</i> for sets made elsewhere)</p>")
 
     def submit(self, name: str | None) -> int:
         if not name:
@@ -184,7 +194,8 @@ def build_curation_tab(studio: Any, author_of: Callable[[gr.Request | None, str]
     c["refresh"].click(refresh, [c["chosen"]], [c["log"], c["chosen"], c["items"]])
     c["build"].click(build, [c["set_name"], c["ids"]], [c["log"], c["chosen"], c["items"], c["status_line"]],
                      api_name="build_set")
-    c["chosen"].change(lambda name: curation.items(name), [c["chosen"]], [c["items"]])
+    c["chosen"].change(shown_as_gr_error(curation.show_set), [c["chosen"]], [c["items"], c["status_line"]],
+                       api_visibility="private")
     c["submit"].click(submit, [c["chosen"]], tables, api_name="submit_set")
     c["update"].click(update, [c["chosen"], c["edit_id"], c["status"], c["review"]], tables, api_name="update_item")
     c["accept_all"].click(accept_all, [c["chosen"]], tables, api_name="accept_all")

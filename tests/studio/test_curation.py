@@ -66,6 +66,9 @@ def test_curation_user_errors(studio_config):
     curation.build_set("fixes", "", "tester")
     with pytest.raises(EditError, match="only submitted"):
         curation.update_item("fixes", curation.items("fixes")[0][0], None, "accepted", "reviewer")
+    assert curation.show_set("fixes") == (curation.items("fixes"), "")
+    rows, note = curation.show_set("<b>fixe</b>")  # typed into the set box: no set of that name, not an error
+    assert rows == [] and "no correction set is named <b>&lt;b&gt;fixe&lt;/b&gt;</b>" in note
 
 
 def test_every_edit_in_effect_is_the_newest_of_each_chain_and_accept_all_keeps_rejections(studio_config):
