@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from sqlalchemy import select
+from sqlalchemy import case, func, select
 
 from core.counterfactual.comparison import RunComparison, compare_runs
 from core.errors import LangNavError
@@ -47,6 +47,30 @@ def compare_stored_runs(db: Database, run_a: int, run_b: int, metric: str = "sr"
     if not same_dataset:
         raise LangNavError(f"runs {run_a} and {run_b} were made on different datasets: compare runs of one dataset")
     return compare_runs(run_metrics(db, run_a), run_metrics(db, run_b), metric), split_a
+
+
+@dataclass(frozen=True)
+class DecisionStats:
+    """What an episode's stored decisions say about the agent's certainty: the smallest margin
+    between its chosen option's probability and the runner-up's (None: no scores, e.g. a
+    baseline), and how many greedy answers matched no offered caption (LANGNAV_FORMAT §7's
+    "unmatched", executed as a stop)."""
+
+    min_margin: float | None
+    unmatched: int
+
+
+def decision_stats(db: Database, run_id: int) -> dict[str, DecisionStats]:
+    """`DecisionStats` of every episode of the run that has stored decisions, by instr_id (one
+    grouped query over the decisions' ``details``: ``margin`` and ``greedy_kind``)."""
+    margin = StepDecisionRow.details["margin"].as_float()
+    unmatched = case((StepDecisionRow.details["greedy_kind"].as_string() == "unmatched", 1), else_=0)
+    query = (select(EpisodeResultRow.instr_id, func.min(margin), func.sum(unmatched))
+             .join(StepDecisionRow, StepDecisionRow.episode_id == EpisodeResultRow.id)
+             .where(EpisodeResultRow.run_id == run_id).group_by(EpisodeResultRow.instr_id))
+    with db.read() as session:
+        return {instr_id: DecisionStats(None if low is None else float(low), int(count or 0))
+                for instr_id, low, count in session.execute(query)}
 
 
 def edited_instr_ids(db: Database, run_id: int) -> set[str]:

@@ -32,15 +32,19 @@ from core.eval.browse import EpisodeRow, RowFilter, filter_rows, slice_metrics, 
 from core.world.captions import CaptionSource
 from core.world.topdown import TopDownMap, topdown_map
 from storage.blames import episode_blame, run_source
-from storage.browse import StoredEpisode, corrected_instr_ids, edited_instr_ids, run_episodes, stored_episode
+from storage.browse import (
+    DecisionStats, StoredEpisode, corrected_instr_ids, decision_stats, edited_instr_ids, run_episodes, stored_episode,
+)
 from storage.counterfactuals import record_counterfactual
 from storage.edits import EditEvent, EditInEffect, edits_in_effect, episode_edits, list_edits, record_edit, undo_edit
 from storage.schema import chain_name
 from storage.provenance import fingerprints
 from storage.runs import RunSummary, list_runs
 
-BROWSE_COLUMNS = ("instr_id", "outcome", "NE m", "SPL", "1st wrong", "steps", "scan", "split", "edits", "instruction")
-BROWSE_WIDTHS = ("90px", "85px", "70px", "60px", "85px", "65px", "130px", "95px", "60px", "800px")
+BROWSE_COLUMNS = ("instr_id", "outcome", "NE m", "SPL", "1st wrong", "steps", "min margin", "unmatched", "scan", "split",
+                  "edits", "instruction")
+BROWSE_WIDTHS = ("90px", "85px", "70px", "60px", "85px", "65px", "95px", "90px", "130px", "95px", "60px", "800px")
+NO_DECISIONS = DecisionStats(None, 0)  # an episode without stored decisions
 HISTORY_COLUMNS = ("edit", "time (UTC)", "action", "scope", "view", "old caption", "new caption", "author")
 HISTORY_WIDTHS = ("55px", "150px", "65px", "85px", "200px", "300px", "300px", "90px")
 
@@ -54,7 +58,8 @@ def run_label(run: RunSummary) -> str:
 def browse_table(rows: Sequence[EpisodeRow]) -> list[list[Any]]:
     """Rows of the browse table (plain values; Gradio escapes cell text)."""
     return [[r.instr_id, "success" if r.success else "failure", round(r.ne, 2), round(r.spl, 3),
-             r.first_wrong_step if r.first_wrong_step is not None else "", r.steps, r.scan, r.split,
+             r.first_wrong_step if r.first_wrong_step is not None else "", r.steps,
+             round(r.min_margin, 3) if r.min_margin is not None else "", r.unmatched, r.scan, r.split,
              edits_cell(r), r.instruction] for r in rows]
 
 
@@ -90,17 +95,21 @@ class Studio:
         return [(run_label(r), r.id) for r in list_runs(self.db) if r.dataset_fingerprint == own]
 
     def episode_rows(self, run_id: int | None) -> list[EpisodeRow]:
-        """Every episode of a run as a browse row (instruction text and "has edits" added)."""
+        """Every episode of a run as a browse row (instruction text, "has edits", and the smallest
+        decision margin and unmatched greedy answers of its stored decisions added)."""
         if run_id is None:
             return []
         split = self._run(run_id).split
         edited, corrected = edited_instr_ids(self.db, run_id), corrected_instr_ids(self.db, run_id)
+        stats = decision_stats(self.db, run_id)
         rows = []
         for summary in run_episodes(self.db, run_id):
             episode, index = self.dataset.episode(split, summary.instr_id)
+            decided = stats.get(summary.instr_id, NO_DECISIONS)
             rows.append(EpisodeRow(summary.instr_id, split, summary.scan, summary.success, summary.ne, summary.spl,
                                    summary.first_wrong_step, summary.n_steps, episode.instructions[index],
-                                   summary.instr_id in edited, corrected_view=summary.instr_id in corrected))
+                                   summary.instr_id in edited, min_margin=decided.min_margin, unmatched=decided.unmatched,
+                                   corrected_view=summary.instr_id in corrected))
         return rows
 
     def browse(self, run_id: int | None, outcome: str, text: str, scan: str, edited_only: bool,

@@ -1,9 +1,9 @@
-"""Episode browsing: one row per evaluated instruction with derived columns, filters and slices.
+"""Episode browsing: one row per evaluated instruction, filters, sorting and slice metrics.
 
-Rows are built from what a run stores per episode (the visited path and the per-step decision
-records in `StepResult.as_dict` form) plus the dataset's episode; every derived column (success,
-NE, SPL, first wrong step, smallest margin, unmatched answers) is computed here, so the studio
-and any script filter on the same definitions. Torch-free and storage-free.
+An `EpisodeRow` holds what the studio's Browse table shows of one stored episode (its metrics
+as the run stored them; the smallest decision margin and the unmatched greedy answers from its
+stored decisions, `storage.browse.decision_stats`); filtering, sorting and slice metrics are
+defined here once, so the studio and any script agree. Torch-free and storage-free.
 """
 
 from __future__ import annotations
@@ -13,12 +13,10 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any, Iterable, Mapping, Sequence
 
 from core.errors import ConfigError
-from core.eval.metrics import score_path
-from core.world.dataset import Dataset
 from core.world.episodes import split_instr_id
 
 OUTCOMES = ("all", "success", "failure")
-SORT_COLUMNS = ("instr_id", "success", "ne", "spl", "first_wrong_step", "steps", "scan", "min_margin", "has_edits")
+SORT_COLUMNS = ("instr_id", "success", "ne", "spl", "first_wrong_step", "steps", "scan", "min_margin", "unmatched", "has_edits")
 
 
 @dataclass(frozen=True)
@@ -35,47 +33,12 @@ class EpisodeRow:
     steps: int
     instruction: str
     has_edits: bool = False  # caption edits were made on this episode's decisions
-    min_margin: float | None = None
-    unmatched: int = 0
+    min_margin: float | None = None  # smallest probability margin of the choice over the runner-up (None: no scores)
+    unmatched: int = 0  # greedy answers that matched no offered caption (executed as stops)
     corrected_view: bool = False  # it offers a view corrected elsewhere (the correction is in effect)
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
-
-
-def first_wrong_step(steps: Sequence[Mapping[str, Any]]) -> int | None:
-    """1-based step of the first decision that differs from the teacher's, or None."""
-    for position, step in enumerate(steps, start=1):
-        if step.get("choice") != step.get("teacher_choice"):
-            return int(step.get("step", position))
-    return None
-
-
-def _min_margin(steps: Sequence[Mapping[str, Any]]) -> float | None:
-    margins = [float(s["margin"]) for s in steps if isinstance(s.get("margin"), (int, float))]
-    return min(margins) if margins else None
-
-
-def _unmatched(steps: Sequence[Mapping[str, Any]]) -> int:
-    count = 0
-    for step in steps:
-        parse = step.get("greedy_parse")
-        if isinstance(parse, Mapping) and parse.get("kind") == "unmatched":
-            count += 1
-    return count
-
-
-def episode_row(dataset: Dataset, split: str, instr_id: str, path: Sequence[str],
-                steps: Sequence[Mapping[str, Any]], has_edits: bool = False) -> EpisodeRow:
-    """The row of one evaluated instruction (metrics recomputed from the path)."""
-    episode, index = dataset.episode(split, instr_id)
-    metrics = score_path(dataset.graph(episode.scan), list(path), episode.path)
-    return EpisodeRow(
-        instr_id=instr_id, split=split, scan=episode.scan, success=bool(metrics.sr), ne=metrics.ne,
-        spl=metrics.spl, first_wrong_step=first_wrong_step(steps), steps=len(steps),
-        instruction=episode.instructions[index], has_edits=has_edits,
-        min_margin=_min_margin(steps), unmatched=_unmatched(steps),
-    )
 
 
 @dataclass(frozen=True)

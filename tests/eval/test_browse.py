@@ -5,40 +5,20 @@ from __future__ import annotations
 import pytest
 
 from core.errors import ConfigError
-from core.eval.browse import (
-    RowFilter, episode_row, filter_rows, first_wrong_step, slice_metrics, slice_sr_interval, sort_rows,
-)
+from core.eval.browse import EpisodeRow, RowFilter, filter_rows, slice_metrics, slice_sr_interval, sort_rows
 
 
-def _step(step, choice, teacher, **extra):
-    return {"step": step, "choice": choice, "teacher_choice": teacher, **extra}
+def _row(instr_id, success, first_wrong, has_edits=False, min_margin=None, unmatched=0):
+    instruction = {"2_0": "Go east.", "1_1": "Go up.", "1_0": "Walk north and climb the stairs."}[instr_id]
+    return EpisodeRow(instr_id, "val_seen", "synth01", success, 0.0 if success else 4.0, 1.0 if success else 0.0,
+                      first_wrong, 2, instruction, has_edits, min_margin=min_margin, unmatched=unmatched)
 
 
-def test_first_wrong_step_is_first_disagreement_with_teacher():
-    assert first_wrong_step([_step(1, 0, 0), _step(2, 1, 2), _step(3, None, 1)]) == 2
-    assert first_wrong_step([_step(1, 0, 0), _step(2, None, None)]) is None
-
-
-def test_row_of_failed_and_successful_episodes(synthetic_world):
-    dataset = synthetic_world.dataset()
-    # 1_0 goes e -> a -> c -> d; stopping at a fails (a->d is 2 edges away, > 3 m)
-    failed = episode_row(dataset, "val_seen", "1_0", ["e", "a"],
-                         [_step(1, 0, 0, margin=0.4), _step(2, None, 1, margin=0.1,
-                                                             greedy_parse={"kind": "unmatched"})])
-    assert not failed.success and failed.first_wrong_step == 2 and failed.steps == 2
-    assert failed.ne == pytest.approx(dataset.graph("synth01").distance("a", "d"))
-    assert failed.min_margin == pytest.approx(0.1) and failed.unmatched == 1
-    assert failed.instruction.startswith("Walk north")
-    ok = episode_row(dataset, "val_seen", "2_0", ["b", "c"], [_step(1, 1, 1), _step(2, None, None)], has_edits=True)
-    assert ok.success and ok.spl == pytest.approx(1.0) and ok.first_wrong_step is None and ok.has_edits
-
-
-def test_filters_sorting_and_slice_metrics(synthetic_world):
-    dataset = synthetic_world.dataset()
+def test_filters_sorting_and_slice_metrics():
     rows = [
-        episode_row(dataset, "val_seen", "2_0", ["b", "c"], [_step(1, 1, 1), _step(2, None, None)]),
-        episode_row(dataset, "val_seen", "1_1", ["e"], [_step(1, None, 0)], has_edits=True),
-        episode_row(dataset, "val_seen", "1_0", ["e", "a"], [_step(1, 0, 0), _step(2, None, 1)]),
+        _row("2_0", True, None, min_margin=0.5),
+        _row("1_1", False, 1, has_edits=True, min_margin=0.05, unmatched=1),
+        _row("1_0", False, 2),
     ]
     failures = filter_rows(rows, RowFilter(outcome="failure"))
     assert [r.instr_id for r in failures] == ["1_1", "1_0"]
@@ -48,6 +28,8 @@ def test_filters_sorting_and_slice_metrics(synthetic_world):
     assert [r.instr_id for r in sort_rows(rows)] == ["1_0", "1_1", "2_0"]
     by_wrong = sort_rows(rows, "first_wrong_step", descending=True)
     assert [r.instr_id for r in by_wrong] == ["1_0", "1_1", "2_0"]  # None last
+    assert [r.instr_id for r in sort_rows(rows, "min_margin")] == ["1_1", "2_0", "1_0"]  # least certain first; no scores last
+    assert [r.instr_id for r in sort_rows(rows, "unmatched", descending=True)][0] == "1_1"
     summary = slice_metrics(failures)
     assert summary["count"] == 2 and summary["sr"] == 0.0
     assert slice_metrics([]) == {"count": 0}

@@ -87,3 +87,40 @@ def test_a_rollout_for_an_unknown_instruction_or_other_graph_is_refused(db, synt
     with pytest.raises(DataError, match="stored candidates do not match"):
         record_run(db, dataset, ModelInfo("x"), "val_seen", "greedy", [tampered])
     assert list_runs(db) == []  # nothing half-written
+
+
+class MumblingTeacher(ScoringTeacher):
+    """`ScoringTeacher` whose greedy text at every second step is no offered caption (unmatched),
+    with the margins of its scores varying by step."""
+
+    name = "mumbling-teacher"
+
+    def act(self, observation: Observation) -> Action:
+        choice = self.teacher.act(observation).choice
+        options = [(c.candidate.index, c.answer) for c in observation.panorama.candidates] + [(None, "Stop")]
+        gap = 0.25 * observation.step
+        logps = [(-1.0 if index == choice else -1.0 - gap - i, 2) for i, (index, _) in enumerate(options)]
+        text = "a purple elephant" if observation.step % 2 == 0 else \
+            ("Stop" if choice is None else observation.panorama.candidates[choice].answer)
+        decision = Decision("score", option_scores(options, logps), text, parse_panorama_answer(text, observation.panorama),
+                            prompt_tokens=len(observation.prompt.split()))
+        return Action(decision.choice, decision.as_dict())
+
+
+def test_decision_stats_are_each_episodes_smallest_margin_and_unmatched_answers(db, synthetic_world):
+    from storage.browse import DecisionStats, decision_stats
+
+    dataset = synthetic_world.dataset()
+    rollouts = run_rollouts(dataset, dataset.instructions("val_seen"), MumblingTeacher(dataset))
+    metrics, _ = score_rollouts(dataset, "val_seen", rollouts)
+    run_id = record_run(db, dataset, ModelInfo("mumbler"), "val_seen", "score", rollouts, metrics)
+    expected = {r.instr_id: DecisionStats(min(s.details["margin"] for s in r.steps),
+                                          sum(s.details["greedy_kind"] == "unmatched" for s in r.steps)) for r in rollouts}
+    stats = decision_stats(db, run_id)
+    assert stats.keys() == expected.keys()
+    for instr_id, want in expected.items():
+        assert stats[instr_id].min_margin == pytest.approx(want.min_margin) and stats[instr_id].unmatched == want.unmatched
+    assert any(s.unmatched for s in stats.values()) and len({round(s.min_margin, 6) for s in stats.values()}) > 1
+    baseline = record_run(db, dataset, ModelInfo("shortest"), "val_seen", "greedy",
+                          run_rollouts(dataset, dataset.instructions("val_seen"), ShortestPathPolicy(dataset)), metrics)
+    assert set(decision_stats(db, baseline).values()) == {DecisionStats(None, 0)}  # no scores: no margin

@@ -12,7 +12,7 @@ from dataclasses import replace
 import gradio as gr
 import pytest
 
-from app.studio.callbacks import Studio
+from app.studio.callbacks import BROWSE_COLUMNS, Studio
 from app.studio.errors import shown_as_gr_error
 from app.studio.layout import SLICE_COLUMNS, _pending_html
 from app.studio.session import EditError, Session
@@ -28,7 +28,7 @@ from storage.runs import episode_steps
 from tests.conftest import SyntheticWorld
 from tests.studio.conftest import HOSTILE, OraclePolicy, record_lm_run
 
-RUN_COLUMNS = {"instr_id": 0, "outcome": 1, "edits": 8}
+RUN_COLUMNS = {name: i for i, name in enumerate(BROWSE_COLUMNS)}
 
 
 @pytest.fixture
@@ -189,6 +189,20 @@ def test_token_attributions_cover_the_step_text(studio, studio_config):
     context, _ = studio._context(session)  # noqa: SLF001
     assert text and context.prompt.endswith(text.lstrip())  # the step section, token by token
     assert max(abs(score) for _, score in pieces) == pytest.approx(1.0)
+
+
+def test_browse_shows_and_sorts_by_each_episodes_smallest_margin_and_unmatched_answers(studio, studio_config):
+    steps = {e.instr_id: episode_steps(studio_config.database, studio_config.run_id, e.instr_id)
+             for e in run_episodes(studio_config.database, studio_config.run_id)}
+    margins = {i: min(s["details"]["margin"] for s in ss) for i, ss in steps.items()}
+    unmatched = {i: sum(s["details"]["greedy_kind"] == "unmatched" for s in ss) for i, ss in steps.items()}
+    table, _, _ = studio.browse(studio_config.run_id, "all", "", "", False, "min_margin", False)
+    # least certain first (the sort itself, on varied margins: tests/eval/test_browse.py)
+    assert [row[RUN_COLUMNS["instr_id"]] for row in table] == sorted(margins, key=margins.get)
+    for row in table:
+        assert row[RUN_COLUMNS["min margin"]] == round(margins[row[0]], 3) and row[RUN_COLUMNS["unmatched"]] == unmatched[row[0]]
+    by_unmatched, _, _ = studio.browse(studio_config.run_id, "all", "", "", False, "unmatched", True)
+    assert [row[RUN_COLUMNS["unmatched"]] for row in by_unmatched] == sorted(unmatched.values(), reverse=True)
 
 
 def test_saved_slices_report_metrics_on_the_run(studio, studio_config):
