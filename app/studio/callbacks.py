@@ -36,7 +36,7 @@ from storage.browse import (
     DecisionStats, StoredEpisode, corrected_instr_ids, decision_stats, edited_instr_ids, run_episodes, stored_episode,
 )
 from storage.counterfactuals import record_counterfactual
-from storage.edits import EditEvent, EditInEffect, edits_in_effect, episode_edits, list_edits, record_edit, undo_edit
+from storage.edits import EditEvent, EditInEffect, edits_in_effect, episode_edits, record_edit, undo_edit
 from storage.schema import chain_name
 from storage.provenance import fingerprints
 from storage.runs import RunSummary, list_runs
@@ -332,7 +332,6 @@ class Studio:
         record_counterfactual(self.db, stored.decision_id(session.step), self._edit_ids(session), after,
                               trajectory=result.rollout.trajectory, metrics=result.metrics.as_dict())
         session.rerollout_path = list(result.rollout.path)
-        session.rerollout_metrics = result.metrics.as_dict()
         table = metrics_table({"original": result.original_metrics.as_dict(),
                                f"re-run from step {session.step}": result.metrics.as_dict()}) + note_html(self.model_note(stored.run_id))
         paths = {"reference": context.episode.path, "predicted": stored.rollout.path, "re-rollout": result.rollout.path}
@@ -356,10 +355,6 @@ class Studio:
         pieces = token_attributions(self.run_policy(session.require_episode()[0]), context).pieces
         scale = max((abs(score) for _, score in pieces), default=0.0) or 1.0
         return [(text, score / scale) for text, score in pieces]
-
-    # ------------------------------------------------------------------ curation
-    def edits_table(self, limit: int = 200) -> list[list[Any]]:
-        return history_table(list_edits(self.db, limit=limit))
 
     # ------------------------------------------------------------------ helpers
     def run_policy(self, run_id: int) -> Any:

@@ -115,14 +115,18 @@ class Curation:
             review_item(self.db, name, int(edit_id), review, reviewer)
 
     def export(self, name: str | None, include_pending: bool) -> tuple[str, dict[str, Any]]:
-        """Export a set (storage's bundle) and zip it; returns (zip path, manifest)."""
+        """Export a set (storage's bundle) and zip it; returns (zip path, manifest). Only the zip is
+        kept in the export directory (the folder it was made from goes)."""
         if not name:
             raise EditError("choose a correction set to export")
         stamp = time.strftime("%Y%m%d-%H%M%S")
         folder = Path(self.config.export_dir) / f"{_safe(name)}-{stamp}-{time.monotonic_ns() % 10**6}"
         manifest = export_set(self.db, name, folder, include_pending=bool(include_pending), data=self.config.dataset,
                               captioner=True, images=self.config.images)
-        archive = shutil.make_archive(str(folder), "zip", root_dir=folder)
+        try:
+            archive = shutil.make_archive(str(folder), "zip", root_dir=folder)
+        finally:
+            shutil.rmtree(folder, ignore_errors=True)
         return archive, manifest
 
 

@@ -177,7 +177,6 @@ class _ReplayScreen:
         self.studio = studio
         self.outputs = [r["link"], r["instruction"], r["cards"], r["probabilities"], r["greedy"], r["map"],
                         r["slider"], r["candidate"], r["pending"], r["history"]]
-        self.map_index = self.outputs.index(r["map"])
 
     def render(self, state: Session, deltas: dict[int, float] | None = None, figures: bool = True) -> list[Any]:
         """Updates of the replay view; ``figures=False`` keeps the charts and the map as they are."""

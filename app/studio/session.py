@@ -11,7 +11,6 @@ deep-copyable.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
 
 from storage.edits import EditError, check_caption as check_stored_caption
 
@@ -58,7 +57,6 @@ class Session:
     step: int = 1
     edits: list[PendingEdit] = field(default_factory=list)
     rerollout_path: list[str] | None = None
-    rerollout_metrics: dict[str, Any] | None = None
     show_ledger: bool = False  # cards mark the captions the world's ledger says are corrupted
     #: (chain, scan, viewpoint, view) → the id of that chain's latest event this session has seen
     #: (None: none): the parent of its next edit there, so an edit made meanwhile by someone else
@@ -76,7 +74,6 @@ class Session:
             self.edits = []
             self.heads = {}
             self.rerollout_path = None
-            self.rerollout_metrics = None
         self.run_id, self.instr_id, self.step = run_id, instr_id, step
 
     def add(self, edit: PendingEdit) -> None:
@@ -84,7 +81,7 @@ class Session:
         self.edits.append(edit)
 
     def effective(self) -> list[PendingEdit]:
-        """The newest pending edit of each view, in the order the views were first edited."""
+        """The newest pending edit of each view, ordered by when each view was last edited."""
         newest: dict[tuple[str, str, int], PendingEdit] = {}
         for edit in self.edits:
             newest.pop(edit.key, None)

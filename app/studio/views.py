@@ -170,10 +170,6 @@ def metrics_table(rows: Mapping[str, Mapping[str, float]]) -> str:
     return f'<table class="ln-metrics">{head}{body}</table>'
 
 
-def message(text: str) -> str:
-    return f"<p>{esc(text)}</p>"
-
-
 def blame_summary(blame: Mapping[str, Any]) -> str:
     """The blame of a failed episode: where it went wrong, what fixes it, what the fix does."""
     def option(index: Any) -> str:

@@ -13,7 +13,7 @@ from core.counterfactual.context import StepContext, step_context
 from core.counterfactual.decisions import Decider, DecisionLike, brief, option_probability
 from core.errors import ConfigError
 from core.eval.metrics import EpisodeMetrics, score_path
-from core.eval.rollout import MAX_STEPS, EpisodeRollout, StepResult, rollout
+from core.eval.rollout import MAX_STEPS, EpisodeRollout, rollout
 from core.policy.base import Action, Observation, Policy
 from core.prompting.template import build_panorama
 from core.world.captions import CaptionOverlay, ViewKey
@@ -134,7 +134,3 @@ def rerollout_from(
     return Rerollout(context.step, result, score_path(graph, result.path, context.episode.path),
                      score_path(graph, context.rollout.path, context.episode.path))
 
-
-def kept_steps(result: EpisodeRollout, step: int) -> list[StepResult]:
-    """The steps of a re-rollout that were replayed rather than decided (those before ``step``)."""
-    return [s for s in result.steps if s.step < step]

@@ -9,12 +9,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Literal, Sequence
+from typing import Any, Sequence
 
 from core.errors import ConfigError
 from core.prompting.answers import ParsedAnswer
 
-DecodeMode = Literal["greedy", "score"]
 DECODE_MODES = ("greedy", "score")
 
 

@@ -120,8 +120,12 @@ def test_served_process_with_auth_on_localhost(studio_world, model_dir, tmp_path
     try:
         _wait_for(f"http://127.0.0.1:{port}/", process)
         assert (tmp_path / "home" / "studio.db").is_file()  # the default database lives under LANGNAV_HOME
-        with pytest.raises(Exception):
+        from gradio_client.exceptions import AuthenticationError
+
+        with pytest.raises(AuthenticationError, match="credentials were not provided"):
             Client(f"http://127.0.0.1:{port}/", analytics_enabled=False, verbose=False)  # no login, no API
+        with pytest.raises(ValueError, match="Could not login"):  # a wrong password is refused
+            Client(f"http://127.0.0.1:{port}/", auth=("alice", "guess"), analytics_enabled=False, verbose=False)
         api = Client(f"http://127.0.0.1:{port}/", auth=("alice", "s3cret"), analytics_enabled=False, verbose=False)
         table, _, _ = api.predict(None, "all", "", "", False, "instr_id", False, api_name="/browse")
         assert table["data"] == []  # no run chosen in the call: nothing listed

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import zipfile
+from pathlib import Path
 
 import pytest
 
@@ -49,6 +50,7 @@ def test_build_set_review_and_export(studio_config):
         records = [json.loads(line) for line in bundle.read("records.jsonl").decode().splitlines()]
     assert manifest["counts"]["records"] == len(records) == 1
     assert manifest["set"] == "fixes"
+    assert [p.name for p in Path(studio_config.export_dir).iterdir()] == [Path(archive).name]  # the zip only
 
 
 def test_curation_user_errors(studio_config):
