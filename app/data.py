@@ -26,6 +26,13 @@ def open_dataset(args: argparse.Namespace) -> Dataset:
     raise LangNavError(f"no dataset: pass --data DIR (R2R layout) or build the embedded world with 'langnav world build --out {world}'")
 
 
+def default_world() -> Path:
+    """The embedded default world, built under ``$LANGNAV_HOME`` on first use (benchmarks, scripts)."""
+    from core.procgen.world import ensure_default_world
+
+    return ensure_default_world(embedded_world_dir())
+
+
 def scan_list(scans: list[str], shown: int = 3) -> str:
     """``"2 scans: a, b"`` / ``"36 scans: a, b, c, …"``: what a dataset has, for error messages."""
     more = ", …" if len(scans) > shown else ""

@@ -35,16 +35,10 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from app.commands.blame import culprit_line  # noqa: E402
+from app.data import default_world  # noqa: E402
 from core.counterfactual import blame_run, failed_rollouts, parse_rules, redecide, truth_for  # noqa: E402
 from core.eval import run_rollouts, score_rollouts  # noqa: E402
 from core.world import Dataset  # noqa: E402
-
-
-def default_world() -> Path:
-    from core.procgen.world import ensure_default_world
-
-    home = Path(os.environ.get("LANGNAV_HOME") or "~/.langnav").expanduser()
-    return ensure_default_world(home / "world")
 
 
 def main() -> None:

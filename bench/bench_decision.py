@@ -30,7 +30,6 @@ shipped default model (assets/default_model). In one run it measures:
 from __future__ import annotations
 
 import argparse
-import os
 import platform
 import resource
 import statistics
@@ -40,18 +39,12 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from app.data import default_world  # noqa: E402
 from core.eval import rollout, run_rollouts, score_rollouts  # noqa: E402
 from core.policy.base import Action  # noqa: E402
 from core.policy.engine import log_softmax_sum  # noqa: E402
 from core.prompting import parse_panorama_answer  # noqa: E402
 from core.world import Dataset, Simulator  # noqa: E402
-
-
-def default_world() -> Path:
-    from core.procgen.world import ensure_default_world
-
-    home = Path(os.environ.get("LANGNAV_HOME") or "~/.langnav").expanduser()
-    return ensure_default_world(home / "world")
 
 
 class NaivePolicy:

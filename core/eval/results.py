@@ -7,7 +7,6 @@ elevation], ...]}``. We may add ``"steps"`` (per-step decisions); readers ignore
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Sequence
@@ -16,6 +15,7 @@ from core.errors import DataError, UnknownIdError
 from core.eval.metrics import EpisodeMetrics, aggregate, score_path
 from core.eval.rollout import EpisodeRollout
 from core.world.dataset import Dataset
+from core.world.graph import is_finite_number
 from core.textfiles import read_json
 
 
@@ -93,7 +93,7 @@ def _entry(path: Path, index: int, raw: Any, dataset: Dataset, split: str) -> Re
     for j, point in enumerate(trajectory):
         key = f"{where}.trajectory[{j}]"
         if not (isinstance(point, list) and len(point) == 3 and isinstance(point[0], str)
-                and all(_is_number(v) for v in point[1:])):
+                and all(is_finite_number(v) for v in point[1:])):
             raise DataError(path, "expected [viewpoint, heading, elevation]", key)
         if point[0] not in graph:
             raise DataError(path, f"viewpoint {point[0]!r} is not in scan {episode.scan}", key)
@@ -104,10 +104,6 @@ def _entry(path: Path, index: int, raw: Any, dataset: Dataset, split: str) -> Re
         points.append((point[0], float(point[1]), float(point[2])))
     steps = raw.get("steps", [])
     return ResultEntry(instr_id, tuple(points), tuple(steps) if isinstance(steps, list) else ())
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def score_entries(dataset: Dataset, split: str, entries: Iterable[ResultEntry]) -> tuple[dict[str, float], dict[str, EpisodeMetrics]]:

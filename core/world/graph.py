@@ -168,7 +168,7 @@ def _record(path: Path, index: int, entry: Any, count: int) -> ViewpointRecord:
     if not isinstance(entry["image_id"], str) or not entry["image_id"]:
         raise DataError(path, "expected a non-empty string", f"{where}.image_id")
     pose = entry["pose"]
-    if not (isinstance(pose, list) and len(pose) == 16 and all(_is_number(v) for v in pose)):
+    if not (isinstance(pose, list) and len(pose) == 16 and all(is_finite_number(v) for v in pose)):
         got = f"{len(pose)} items" if isinstance(pose, list) else type(pose).__name__
         raise DataError(path, f"expected 16 finite numbers (a row-major 4x4 matrix), got {got}", f"{where}.pose")
     if not isinstance(entry["included"], bool):
@@ -177,7 +177,7 @@ def _record(path: Path, index: int, entry: Any, count: int) -> ViewpointRecord:
         flags = entry[key]
         if not (isinstance(flags, list) and len(flags) == count and all(isinstance(f, bool) for f in flags)):
             raise DataError(path, f"expected a list of {count} booleans (one per entry)", f"{where}.{key}")
-    if not _is_number(entry["height"]):
+    if not is_finite_number(entry["height"]):
         raise DataError(path, "expected a number", f"{where}.height")
     return ViewpointRecord(
         entry["image_id"], tuple(float(v) for v in pose), entry["included"],
@@ -185,7 +185,8 @@ def _record(path: Path, index: int, entry: Any, count: int) -> ViewpointRecord:
     )
 
 
-def _is_number(value: Any) -> bool:
+def is_finite_number(value: Any) -> bool:
+    """A JSON number that is finite (``true``/``false`` are not numbers here)."""
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
