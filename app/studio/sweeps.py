@@ -254,7 +254,17 @@ def build_sweeps_tab(studio: Any, model_queue: str) -> dict[str, Any]:
     goes) and ``running`` (its `RunningSweeps`). The sweep runs on ``model_queue``, the
     concurrency id every handler that runs the policy shares."""
     sweeps = Sweeps(studio)
-    runs = studio.runs()
+    c = _layout(sweeps, studio.runs())
+    handlers = _SweepHandlers(studio, sweeps, c)
+    handlers.wire(model_queue)
+    c["refresh_on"] = handlers.wire_page_events
+    c["running"] = handlers.running
+    c["sweeps"] = sweeps
+    return c
+
+
+def _layout(sweeps: Sweeps, runs: list[tuple[str, int]]) -> dict[str, Any]:
+    """The tab's components (no wiring)."""
     c: dict[str, Any] = {}
     with gr.Row():
         c["run"] = gr.Dropdown(runs, value=runs[0][1] if runs else None, label="run", scale=3, elem_id="sweep-run")
@@ -267,7 +277,6 @@ def build_sweeps_tab(studio: Any, model_queue: str) -> dict[str, Any]:
     with gr.Row():
         c["start"] = gr.Button("run sweep", variant="primary", elem_id="run-sweep", scale=4)
         c["stop"] = gr.Button("stop", elem_id="stop-sweep", scale=1)
-    running = RunningSweeps()
     with gr.Row():
         c["stored"] = gr.Dropdown(sweeps.stored(runs[0][1]) if runs else [], label="stored sweeps of this run",
                                   scale=4, elem_id="stored-sweeps")
@@ -279,58 +288,67 @@ def build_sweeps_tab(studio: Any, model_queue: str) -> dict[str, Any]:
     with gr.Accordion("episodes of the sweep", open=False):
         c["episodes"] = gr.Dataframe(headers=list(EPISODE_COLUMNS), interactive=False, wrap=True, max_height=400,
                                      label="episodes (those with flipped decisions first)", elem_id="sweep-episodes")
-    shown = [c["summary"], c["table"], c["chart"], c["episodes"]]
+    return c
 
+
+class _SweepHandlers:
+    """The tab's event handlers over one app's `Sweeps` and `RunningSweeps` (no per-session state:
+    a session's running sweep is found by its session hash)."""
+
+    def __init__(self, studio: Any, sweeps: Sweeps, c: dict[str, Any]):
+        self.studio, self.sweeps, self.c = studio, sweeps, c
+        self.running = RunningSweeps()
+        self.shown = [c["summary"], c["table"], c["chart"], c["episodes"]]
+
+    def wire(self, model_queue: str) -> None:
+        c = self.c
+        c["start"].click(self.do_sweep, [c["run"], c["rules"], c["rerollout"], c["limit"]], self.shown + [c["stored"]],
+                         concurrency_id=model_queue, concurrency_limit=1, api_name="sweep")
+        c["stop"].click(self.do_stop, None, None, api_name="stop_sweep")
+        c["reopen"].click(self.do_reopen, [c["stored"]], self.shown, api_name="reopen_sweep")
+        c["run"].change(self.do_choose_run, [c["run"]], [c["stored"]], api_visibility="private")
+
+    def wire_page_events(self, demo: gr.Blocks) -> None:
+        """Page load re-reads the runs and stored sweeps; the page going stops its sweep."""
+        demo.load(self.do_refresh, [self.c["run"]], [self.c["run"], self.c["stored"]], api_visibility="private")
+        demo.unload(self.stop_when_session_ends)
+
+    @staticmethod
     def show(view: SweepView) -> list[Any]:
         return [view.summary_html(), view.table(), view.figure(), view.episode_table()]
 
     @shown_as_warning  # a bad rule or a stopped sweep: a toast, the tables stay as they were
-    def do_sweep(run_id, rules, rerollout, limit, request: gr.Request, progress=gr.Progress()):
+    def do_sweep(self, run_id, rules, rerollout, limit, request: gr.Request, progress=gr.Progress()):
         session = session_of(request)
-        control = running.start(session)
+        control = self.running.start(session)
         try:
             progress(0, desc="sweeping")
-            view = sweeps.run(run_id, rules, bool(rerollout), limit,
-                              on_done=checked_progress(control, lambda done, total: progress((done, total), desc="episodes swept")))
+            view = self.sweeps.run(run_id, rules, bool(rerollout), limit, on_done=checked_progress(
+                control, lambda done, total: progress((done, total), desc="episodes swept")))
         finally:
-            running.finish(session, control)
-        return show(view) + [gr.update(choices=sweeps.stored(run_id), value=view.sweep_id)]
+            self.running.finish(session, control)
+        return self.show(view) + [gr.update(choices=self.sweeps.stored(run_id), value=view.sweep_id)]
 
-    def do_stop(request: gr.Request):
-        if running.stop(session_of(request)):  # the running sweep sees it after its current episode
+    def do_stop(self, request: gr.Request):
+        if self.running.stop(session_of(request)):  # the running sweep sees it after its current episode
             gr.Info("stopping the sweep after the current episode")
         else:
             gr.Info("no sweep of this page is running")
 
-    def stop_when_session_ends(request: gr.Request):
-        running.stop(session_of(request))  # the tab was closed or reloaded: nobody waits for the result
+    def stop_when_session_ends(self, request: gr.Request):
+        self.running.stop(session_of(request))  # the tab was closed or reloaded: nobody waits for the result
 
     @shown_as_gr_error
-    def do_reopen(sweep_id):
-        return show(sweeps.reopen(sweep_id))
+    def do_reopen(self, sweep_id):
+        return self.show(self.sweeps.reopen(sweep_id))
 
     @shown_as_gr_error
-    def do_choose_run(run_id):
-        return gr.update(choices=sweeps.stored(run_id), value=None)
-
-    c["start"].click(do_sweep, [c["run"], c["rules"], c["rerollout"], c["limit"]], shown + [c["stored"]],
-                     concurrency_id=model_queue, concurrency_limit=1, api_name="sweep")
-    c["stop"].click(do_stop, None, None, api_name="stop_sweep")
-    c["reopen"].click(do_reopen, [c["stored"]], shown, api_name="reopen_sweep")
-    c["run"].change(do_choose_run, [c["run"]], [c["stored"]], api_visibility="private")
+    def do_choose_run(self, run_id):
+        return gr.update(choices=self.sweeps.stored(run_id), value=None)
 
     @shown_as_gr_error
-    def do_refresh(run_id):
-        runs_now = studio.runs()
+    def do_refresh(self, run_id):
+        runs_now = self.studio.runs()
         if run_id not in [value for _, value in runs_now]:
             run_id = runs_now[0][1] if runs_now else None
-        return gr.update(choices=runs_now, value=run_id), gr.update(choices=sweeps.stored(run_id), value=None)
-
-    def wire_page_events(demo: gr.Blocks) -> None:
-        demo.load(do_refresh, [c["run"]], [c["run"], c["stored"]], api_visibility="private")
-        demo.unload(stop_when_session_ends)
-
-    c["refresh_on"] = wire_page_events
-    c["running"] = running
-    c["sweeps"] = sweeps
-    return c
+        return gr.update(choices=runs_now, value=run_id), gr.update(choices=self.sweeps.stored(run_id), value=None)
