@@ -25,7 +25,7 @@ from typing import Any, Callable, Iterator, TypeVar
 
 from sqlalchemy import create_engine, event, select
 from sqlalchemy.engine import Engine, make_url
-from sqlalchemy.exc import ArgumentError, DatabaseError, DBAPIError, OperationalError
+from sqlalchemy.exc import ArgumentError, DatabaseError, DBAPIError, NoSuchModuleError, OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
 from core.errors import ConfigError, LangNavError
@@ -146,8 +146,14 @@ def make_engine(url: str) -> Engine:
         parsed = make_url(url)
     except ArgumentError as exc:
         raise ConfigError("--db", url, f"a SQLAlchemy database URL, e.g. sqlite:///studio.db ({exc})") from None
+    if parsed.drivername in ("postgres", "postgresql"):  # psql's and DATABASE_URL's spelling: psycopg 3
+        parsed = parsed.set(drivername="postgresql+psycopg")
     if parsed.get_backend_name() != "sqlite":
-        return create_engine(parsed, pool_pre_ping=True, json_deserializer=json_loads)
+        try:
+            return create_engine(parsed, pool_pre_ping=True, json_deserializer=json_loads)
+        except (NoSuchModuleError, ImportError) as exc:
+            raise ConfigError("--db", parsed.render_as_string(), f"a database this install can reach ({exc}; for PostgreSQL: "
+                              "pip install 'psycopg[binary]' and use postgresql+psycopg://user@host/db)") from None
     if parsed.database and parsed.database != ":memory:":
         folder = Path(parsed.database).expanduser().parent
         try:

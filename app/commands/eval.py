@@ -52,6 +52,7 @@ def run(args: argparse.Namespace) -> int:
     instructions = instructions[: args.limit]
     captions = _true_captions(dataset, instructions) if args.true_captions else None
     options, options_from = prompt_options(args.objects, args.model, args.adapter, lm=args.policy == "lm")
+    database = _open_record_database(args.db) if args.record else None  # a bad --db fails before the evaluation
     policy = make_policy(args.policy, dataset, args.seed, args.model, args.adapter, args.decode)
     # the bar only on a terminal: a log or a pipe then gets just the result or one error line
     with progress(len(instructions), f"eval {policy.name}", enabled=sys.stderr.isatty()) as bar:
@@ -61,16 +62,17 @@ def run(args: argparse.Namespace) -> int:
     intervals = metric_intervals(per_episode)
     if args.out:
         write_results(args.out, rollout_entries(rollouts))
-    run_id = _record(args, dataset, policy, rollouts, metrics, captions, options) if args.record else None
+    run_id = _record(args, database, dataset, policy, rollouts, metrics, captions, options) if database else None
+    reading = reading_summary(rollouts)
     described = policy.describe() if hasattr(policy, "describe") else {"policy": policy.name}
     payload = {"policy": policy.name, "policy_config": described, "split": args.split, "data": str(dataset.root),
                "metrics": metrics, "intervals": intervals, "out": str(args.out) if args.out else None, "run": run_id,
                "true_captions": len(captions.overrides) if captions else None,
-               "prompt_options": options.as_dict(), "prompt_options_from": options_from}
+               "prompt_options": options.as_dict(), "prompt_options_from": options_from, "reading": reading}
     text = f"{policy.name} on {args.split}" + (f" ({len(captions.overrides)} corrupted captions restored)" if captions else "")
     if args.policy == "lm" or options.object_details:  # what the model read; a baseline's default says nothing
         text += f", object details {'on' if options.object_details else 'off'} ({options_from})"
-    text += f"\n{metrics_table(metrics, intervals)}"
+    text += f"\n{metrics_table(metrics, intervals)}" + reading_text(reading)
     text += (f"\nwrote {args.out}" if args.out else "") + (f"\nstored as run {run_id}" if run_id else "")
     emit(payload, args.json, text)
     return 0
@@ -83,14 +85,42 @@ def _true_captions(dataset, instructions):
     return true_captions(dataset, {e.scan for e, _ in instructions})
 
 
-def _record(args: argparse.Namespace, dataset, policy, rollouts, metrics, captions, options) -> int:
+def _open_record_database(url: str | None):
+    """The ``--record`` database, opened (and migrated) before any model work."""
+    from storage.database import open_database
+
+    return open_database(url)
+
+
+def reading_summary(rollouts) -> dict[str, int]:
+    """How the model's answers read over a run: ``decisions``, ``unmatched`` greedy answers (no
+    offered caption; executed as stops, LANGNAV_FORMAT §7) and ``truncated`` prompts (longer than
+    the model's context; their oldest history tokens were dropped). Zero for a baseline."""
+    steps = [s.details for r in rollouts for s in r.steps]
+    return {"decisions": len(steps), "unmatched": sum(d.get("greedy_kind") == "unmatched" for d in steps),
+            "truncated": sum((d.get("truncated_tokens") or 0) > 0 for d in steps),
+            "truncated_tokens_max": max((d.get("truncated_tokens") or 0 for d in steps), default=0)}
+
+
+def reading_text(reading: dict[str, int]) -> str:
+    """The lines `eval` prints about unmatched answers and cut prompts ("" when there were none)."""
+    lines = ""
+    if reading["unmatched"]:
+        lines += (f"\nunmatched: {reading['unmatched']} of {reading['decisions']} greedy answers matched no offered caption "
+                  "(executed as Stop, LANGNAV_FORMAT §7)")
+    if reading["truncated"]:
+        lines += (f"\nwarning: {reading['truncated']} of {reading['decisions']} prompts were longer than the model's context: "
+                  f"their oldest history tokens were dropped (up to {reading['truncated_tokens_max']} tokens)")
+    return lines
+
+
+def _record(args: argparse.Namespace, database, dataset, policy, rollouts, metrics, captions, options) -> int:
     """Store the run with `storage.runs.record_run`; returns its id."""
     from app.identity import policy_identity
-    from storage.database import open_database
     from storage.runs import record_run
 
     decode = getattr(policy, "decode", None) or args.decode or "greedy"
     config = {"source": "eval", "limit": args.limit, "scans": args.scans, "max_steps": args.max_steps, "seed": args.seed,
               "true_captions": args.true_captions}
-    return record_run(open_database(args.db), dataset, policy_identity(policy, args.adapter, args.seed),
+    return record_run(database, dataset, policy_identity(policy, args.adapter, args.seed),
                       args.split, decode, rollouts, metrics, captions=captions, options=options, config=config)

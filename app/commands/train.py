@@ -80,6 +80,16 @@ def _command_line() -> str | None:
     return shlex.join(["langnav"] + sys.argv[1:]) if Path(sys.argv[0]).name == "langnav" else None
 
 
+def dropped_text(manifest: dict) -> str:
+    """A warning line when training steps were left out for not fitting the model's context."""
+    packing = manifest["data"]["packing"]
+    if not packing.get("dropped"):
+        return ""
+    total = packing["dropped"] + packing["steps"]
+    return (f"\nwarning: {packing['dropped']} of {total} training steps were left out: longer than the model's context "
+            f"({manifest['model']['context']} tokens); manifest data.packing counts them")
+
+
 def run(args: argparse.Namespace) -> int:
     from core.training.recipe import train_from_records
 
@@ -100,6 +110,7 @@ def run(args: argparse.Namespace) -> int:
     trained = f", {sizes['trainable']:,} trained" if sizes["trainable"] != sizes["parameters"] else ""
     text = (f"wrote {args.out} ({sizes['parameters']:,} parameters{trained}, {manifest['training']['steps']} steps, "
             f"{manifest['training']['tokens_per_s']:.0f} tokens/s, {manifest['training']['wall_s']:.0f} s)\n"
-            + "  ".join(f"{k}={v:.4f}" if isinstance(v, float) else f"{k}={v}" for k, v in metrics.items()))
+            + "  ".join(f"{k}={v:.4f}" if isinstance(v, float) else f"{k}={v}" for k, v in metrics.items())
+            + dropped_text(manifest))
     emit(manifest, args.json, text)
     return 0

@@ -40,3 +40,34 @@ def test_compare_two_recorded_runs(synthetic_world, capsys, tmp_path):
     assert comparison["means_b"]["sr"] == 1.0 and comparison["delta"]["sr"] == 1.0 - comparison["means_a"]["sr"]
     assert comparison["improved"] == sum(1 for row in comparison["rows"] if row["delta"]["sr"] > 0)
     assert comparison["significance"]["sr"]["discordant"] == [0, comparison["improved"]]  # shortest never fails
+
+
+def test_a_bad_record_database_fails_before_the_evaluation(synthetic_world, capsys, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x", encoding="utf-8")
+    out = tmp_path / "results.json"
+    argv = ["eval", "--data", str(synthetic_world.root), "--policy", "random", "--out", str(out), "--record",
+            "--db", f"sqlite:///{blocker}/inside/studio.db"]
+    assert main(argv) == 2
+    assert "cannot open the database" in capsys.readouterr().err
+    assert not out.exists()  # refused before any rollout, not after the whole evaluation
+    assert main([*argv[:-1], "mysql://someone@host/db"]) == 2
+    assert "a database this install can reach" in capsys.readouterr().err
+
+
+def test_eval_says_how_many_answers_matched_nothing_and_how_many_prompts_were_cut():
+    from types import SimpleNamespace
+
+    from app.commands.eval import reading_summary, reading_text
+
+    def rollout(*details):
+        return SimpleNamespace(steps=[SimpleNamespace(details=d) for d in details])
+
+    rollouts = [rollout({"greedy_kind": "move", "truncated_tokens": 0}, {"greedy_kind": "unmatched", "truncated_tokens": 12}),
+                rollout({"greedy_kind": "unmatched", "truncated_tokens": 40}, {"greedy_kind": "stop"})]
+    reading = reading_summary(rollouts)
+    assert reading == {"decisions": 4, "unmatched": 2, "truncated": 2, "truncated_tokens_max": 40}
+    text = reading_text(reading)
+    assert "unmatched: 2 of 4 greedy answers matched no offered caption" in text
+    assert "warning: 2 of 4 prompts were longer than the model's context" in text and "up to 40 tokens" in text
+    assert reading_text(reading_summary([rollout({}, {})])) == ""  # a baseline: nothing to say

@@ -130,6 +130,9 @@ def test_cli_train_then_eval_with_the_lm(tmp_path, synthetic_world, capsys):
     assert payload["policy_config"]["decode"] == "score" and payload["metrics"]["count"] == 6
     step = json.loads(results.read_text())[0]["steps"][0]
     assert {"scores", "greedy_text", "teacher_choice", "margin", "runner_up"} <= set(step)
+    steps = [s for entry in json.loads(results.read_text()) for s in entry["steps"]]
+    assert payload["reading"] == {"decisions": len(steps), "unmatched": sum(s["greedy_kind"] == "unmatched" for s in steps),
+                                  "truncated": 0, "truncated_tokens_max": 0}
     assert step["choice"] == step["scored_choice"]
     assert main(["eval", "--data", data, "--split", "val_seen", "--policy", "lm", "--model", str(out),
                  "--scans", "synth01", "--limit", "2", "--json"]) == 0
@@ -198,3 +201,13 @@ def test_a_model_trained_with_object_details_is_evaluated_with_them(tmp_path, sy
     assert "object details" not in capsys.readouterr().out
     assert main(["eval", "--data", data, "--split", "val_seen", "--limit", "2", "--objects", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["prompt_options_from"] == "--objects"
+
+
+def test_train_warns_when_steps_did_not_fit_the_context():
+    from app.commands.train import dropped_text
+
+    manifest = {"data": {"packing": {"sequences": 20, "steps": 55, "unpacked": 0, "dropped": 57}}, "model": {"context": 330}}
+    assert dropped_text(manifest) == ("\nwarning: 57 of 112 training steps were left out: longer than the model's context "
+                                      "(330 tokens); manifest data.packing counts them")
+    manifest["data"]["packing"]["dropped"] = 0
+    assert dropped_text(manifest) == ""
