@@ -93,6 +93,9 @@ def _episode(path: Path, index: int, entry: Any) -> Episode:
         raise DataError(path, "expected a non-empty list of strings", f"{where}.instructions")
     if not math.isfinite(entry["heading"]):
         raise DataError(path, "expected a finite number (radians)", f"{where}.heading")
+    if abs(entry["heading"]) > 2 * math.pi + 1e-6:
+        raise DataError(path, f"{entry['heading']} is outside [-2π, 2π]: headings are radians (was it written in degrees?)",
+                        f"{where}.heading")
     distance = entry.get("distance")
     if distance is not None and (not isinstance(distance, (int, float)) or isinstance(distance, bool)):
         raise DataError(path, f"wrong type {type(distance).__name__}", f"{where}.distance")
