@@ -16,6 +16,7 @@ from app.studio.figures import map_figure, probability_figure
 from app.studio.session import PendingEdit
 from app.studio.views import CandidateCard, candidate_cards, greedy_line, image_bytes, instruction_block
 from core.counterfactual.context import StepContext
+from core.errors import DataError
 from core.counterfactual.truth import CaptionTruth
 from core.world.topdown import TopDownMap
 
@@ -47,6 +48,17 @@ def candidate_label(index: int, direction: str, caption: str) -> str:
     return f"#{index} · {direction.strip().rstrip(',')} · {cut}"
 
 
+def _picture(images: Any, scan: str, viewpoint: str, view: int) -> tuple[Any, str | None]:
+    """(picture or None, why it could not be read or None): one unreadable picture makes its card
+    a caption card saying so, not the whole step an error."""
+    if images is None:
+        return None, None
+    try:
+        return images.view_image(scan, viewpoint, view), None
+    except DataError as exc:
+        return None, str(exc)
+
+
 def step_screen(context: StepContext, steps: int, world_map: TopDownMap, paths: Mapping[str, Sequence[str]],
                 edits: Sequence[PendingEdit], images: Any = None, occlusion: Mapping[int, float] | None = None,
                 figures: bool = True, truth: CaptionTruth | None = None) -> StepScreen:
@@ -63,12 +75,13 @@ def step_screen(context: StepContext, steps: int, world_map: TopDownMap, paths: 
     obs = context.observation
     for i, item in enumerate(context.panorama.candidates):
         key = context.view_key(i)
-        image = images.view_image(obs.scan, obs.viewpoint, item.candidate.view) if images is not None else None
+        image, picture_problem = _picture(images, obs.scan, obs.viewpoint, item.candidate.view)
         edited = pending.get(key)
         corruption = truth.corruption(key) if truth is not None else None
         cards.append(CandidateCard(
             index=i, direction=item.direction, caption=edited if edited is not None else item.answer,
             original_caption=item.answer if edited is not None else None, image_png=image_bytes(image),
+            picture_problem=picture_problem,
             chosen=choice == i, teacher=context.teacher_choice == i, shares_view=item.shares_view,
             identical_caption=item.identical_caption,
             probability=probabilities[i] if probabilities else None,

@@ -10,9 +10,11 @@ from typing import Any
 
 from app.studio.views import STYLE
 
-#: Enter in the step box goes to the typed step, as Tab (leaving the box) does; the focus stays
-#: in the box (Gradio's slider commits its number only when the box loses focus)
-STEP_BOX_ENTER = """<script>
+#: The step scrubber by keyboard. Gradio's slider commits a step (its ``release`` event) only
+#: when the mouse lets go of the bar or the number box loses focus: here Enter in the number box
+#: goes to the typed step (focus kept in the box), and arrow/Home/End/Page keys on the bar go to
+#: the step they moved it to once the key is let go.
+STEP_KEYS = """<script>
 document.addEventListener("keydown", (event) => {
   const box = event.target;
   if (event.key === "Enter" && box instanceof HTMLInputElement && box.matches("#step-slider input[type=number]")) {
@@ -21,13 +23,20 @@ document.addEventListener("keydown", (event) => {
     box.focus();
   }
 });
+document.addEventListener("keyup", (event) => {
+  const bar = event.target;
+  const moves = ["ArrowLeft", "ArrowRight", "ArrowUp", "ArrowDown", "Home", "End", "PageUp", "PageDown"];
+  if (moves.includes(event.key) && bar instanceof HTMLInputElement && bar.matches("#step-slider input[type=range]")) {
+    bar.dispatchEvent(new PointerEvent("pointerup", {bubbles: true}));
+  }
+});
 </script>"""
 
 
 def launch_kwargs(extra: dict[str, Any] | None = None, export_dir: Any = None) -> dict[str, Any]:
     """Keyword arguments of ``Blocks.launch``: studio CSS, no sharing, no server-side rendering,
     127.0.0.1 by default; ``export_dir`` is allowed for downloads."""
-    settings: dict[str, Any] = {"css": STYLE, "head": STEP_BOX_ENTER, "share": False, "server_name": "127.0.0.1", "ssr_mode": False,
+    settings: dict[str, Any] = {"css": STYLE, "head": STEP_KEYS, "share": False, "server_name": "127.0.0.1", "ssr_mode": False,
                                 "footer_links": ["gradio"], "allowed_paths": [str(export_dir)] if export_dir else []}
     settings.update(extra or {})
     return settings

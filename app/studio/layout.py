@@ -109,9 +109,9 @@ def _replay_tab(has_ledger: bool) -> dict[str, Any]:
                                   value=False, scale=3, elem_id="show-ledger")
         c["restore"] = gr.Button("restore this step's true captions (probes)", scale=1, elem_id="restore-true")
     with gr.Row():
-        c["prev"] = gr.Button("◀", scale=0, min_width=60, elem_id="prev-step")
+        c["prev"] = gr.Button("◀ previous", scale=0, min_width=110, elem_id="prev-step")
         c["slider"] = gr.Slider(1, 2, value=1, step=1, label="step", scale=6, elem_id="step-slider")
-        c["next"] = gr.Button("▶", scale=0, min_width=60, elem_id="next-step")
+        c["next"] = gr.Button("next ▶", scale=0, min_width=90, elem_id="next-step")
         c["play"] = gr.Button("play", scale=0, min_width=80, elem_id="play")
     c["timer"] = gr.Timer(1.5, active=False)
     c["cards"] = gr.HTML(elem_id="cards")
@@ -284,7 +284,8 @@ def _wire_navigation(studio: Studio, session: gr.State, r: dict[str, Any], scree
 
     r["prev"].click(lambda s: do_step(s, -1), [session], [session] + screen_outputs, api_name="previous_step")
     r["next"].click(lambda s: do_step(s, +1), [session], [session] + screen_outputs, api_name="next_step")
-    r["slider"].release(do_goto, [session, r["slider"]], [session] + screen_outputs, api_name="goto_step")
+    r["slider"].release(do_goto, [session, r["slider"]], [session] + screen_outputs, api_name="goto_step",
+                         trigger_mode="always_last")  # a step chosen while one opens is opened next, not dropped
 
     @shown_as_gr_error
     def do_play(state: Session):

@@ -57,6 +57,7 @@ class CandidateCard:
     ledger_shown: bool = False  # the world's ledger is being shown (generated worlds only)
     corruption_kind: str | None = None  # set (with true_caption) when the ledger marks this caption corrupted
     true_caption: str | None = None
+    picture_problem: str | None = None  # why the view's picture could not be read (the card shows the caption)
 
 
 def image_bytes(image: Any, size: tuple[int, int] = (240, 180)) -> bytes | None:
@@ -74,7 +75,8 @@ def _crop(card: CandidateCard) -> str:
     if card.image_png is None:
         return f'<div class="ln-textcard">{esc(card.caption)}</div>'
     data = base64.b64encode(card.image_png).decode("ascii")
-    return f'<img class="ln-crop" alt="view of candidate {card.index}" src="data:image/jpeg;base64,{data}">'
+    alt = f"picture of candidate {card.index}: {card.direction.strip().rstrip(',')}"
+    return f'<img class="ln-crop" alt="{esc(alt)}" src="data:image/jpeg;base64,{data}">'
 
 
 def candidate_card(card: CandidateCard) -> str:
@@ -91,6 +93,8 @@ def candidate_card(card: CandidateCard) -> str:
         tags.append('<span class="ln-tag ln-t-amb" title="another view has the same caption">identical caption</span>')
     if card.original_caption is not None:
         tags.append('<span class="ln-tag ln-t-edit">edited</span>')
+    if card.picture_problem is not None:
+        tags.append(f'<span class="ln-tag ln-t-wrong" title="{esc(card.picture_problem)}">picture unreadable</span>')
     if card.probability is not None:
         tags.append(f'<span class="ln-tag ln-t-occ">p={card.probability:.3f}</span>')
     if card.occlusion_delta is not None:

@@ -173,6 +173,12 @@ def test_step_scrubber_and_play(oracle_run, launched_studio):
         box.fill("2")
         box.press("Enter")
         page.wait_for_function("() => document.querySelector('#instruction').innerText.includes('step 2 of 4')")
+        bar = page.locator("#step-slider input[type=range]")
+        bar.focus()
+        bar.press("ArrowRight")  # the bar by keyboard opens the step it moved to
+        page.wait_for_function("() => document.querySelector('#instruction').innerText.includes('step 3 of 4')")
+        bar.press("Home")
+        page.wait_for_function("() => document.querySelector('#instruction').innerText.includes('step 1 of 4')")
         page.locator("#play").click()
         page.wait_for_function("() => document.querySelector('#instruction').innerText.includes('step 4 of 4')",
                                timeout=30_000)

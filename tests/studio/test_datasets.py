@@ -41,6 +41,20 @@ def test_generated_world_shows_rendered_crops(tmp_path, tiny_lm):
     assert crops == len(context.panorama.candidates) > 0  # one crop per candidate, Stop has none
     crop = _first_image(screen.cards_html)
     assert crop.size[0] <= 240 and crop.size[1] <= 180 and len(crop.getcolors(1 << 24)) > 20  # a real picture (distinct colours)
+    assert 'alt="picture of candidate 0: ' in screen.cards_html
+
+    from core.world.images import DirectoryImages  # one damaged picture: its card shows the caption, the rest stay pictures
+    obs, first = context.observation, context.panorama.candidates[0]
+    pictures = tmp_path / "pictures" / obs.scan
+    pictures.mkdir(parents=True)
+    for item in context.panorama.candidates:
+        images.view_image(obs.scan, obs.viewpoint, item.candidate.view).save(pictures / f"{obs.viewpoint}_{item.candidate.view}.png")
+    (pictures / f"{obs.viewpoint}_{first.candidate.view}.png").write_bytes(b"not a png")
+    damaged = Studio(StudioConfig(dataset, db, lambda: tiny_lm, images=DirectoryImages(tmp_path / "pictures"),
+                                  export_dir=tmp_path / "exports"))
+    screen = damaged.screen(damaged.open(Session(), run_id, instr_id))
+    assert screen.cards_html.count('src="data:image/jpeg;base64,') == len(context.panorama.candidates) - 1
+    assert "picture unreadable" in screen.cards_html and "not a readable image" in screen.cards_html
     db.close()
 
 
