@@ -22,7 +22,7 @@ from app.studio.curation import build_curation_tab
 from app.studio.errors import shown_as_gr_error, shown_as_warning, warn
 from app.studio.session import SCOPE_LABELS, Session
 from app.studio.sweeps import build_sweeps_tab
-from app.studio.views import blame_summary, esc
+from app.studio.views import blame_summary, esc, note_html
 from core.errors import ConfigError, LangNavError
 from core.eval.browse import OUTCOMES, SORT_COLUMNS, RowFilter
 
@@ -30,6 +30,7 @@ MODEL = "model"  # concurrency id of every handler that runs the policy
 #: keeps the address bar on the open episode (?run=…&episode=…&step=…) so it can be shared or reloaded
 _URL_SYNC = """(link) => { const m = /[?]run=[^&`)]*&episode=[^&`)]*&step=[0-9]+/.exec(link || "");
   if (m) { window.history.replaceState(null, "", window.location.pathname + m[0]); } }"""
+UNDONE_NOTE = "an edit was undone: re-run the decision to see it under the pending edits now"
 NO_EPISODE_HINT = "*No episode is open: click a row of the episodes table on **Browse**, or open one there by its instr_id.*"
 SLICE_COLUMNS = ("slice", "filter", "episodes", "SR %", "SR 95 % CI", "SPL %", "NE (m)")
 
@@ -347,7 +348,8 @@ def _wire_edits(studio: Studio, config: StudioConfig, session: gr.State, r: dict
     @shown_as_warning
     def do_undo(state: Session, request: gr.Request):
         state = studio.undo(state, author(request))
-        return [state] + render_edits(state)
+        # the last re-run's verdict and chart were for the edits before this undo: not shown as current
+        return [state] + render_edits(state) + [note_html(UNDONE_NOTE), None]
 
     @shown_as_warning
     def do_explain(state: Session, request: gr.Request):
@@ -380,7 +382,7 @@ def _wire_edits(studio: Studio, config: StudioConfig, session: gr.State, r: dict
                      concurrency_id=MODEL, concurrency_limit=1, api_name="rerun_decision", show_progress="minimal")
     r["rerollout"].click(do_rerollout, edit_inputs, edit_outputs + [r["new_text"], r["rerollout_metrics"], r["map"]],
                          concurrency_id=MODEL, concurrency_limit=1, api_name="rerun_from_here")
-    r["undo"].click(do_undo, [session], edit_outputs, api_name="undo")
+    r["undo"].click(do_undo, [session], edit_outputs + [r["badge"], r["comparison"]], api_name="undo")
 
     @shown_as_warning
     def do_show_ledger(state: Session, shown: bool, request: gr.Request):

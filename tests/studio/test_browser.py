@@ -108,6 +108,11 @@ def test_two_browser_contexts_keep_separate_pending_edits(launched_studio):
             page.wait_for_function(f"() => document.querySelector('#pending').innerText.includes('{mine}')")
             assert theirs not in page.locator("#pending").inner_text()
             assert theirs not in page.locator("#cards").inner_text()
+        alice.locator("#rerun-decision").click()
+        alice.get_by_test_id("flip-badge").wait_for()
+        alice.locator("#undo").click()  # the verdict was for the undone edit: it goes, and says why
+        alice.get_by_text("an edit was undone: re-run the decision").first.wait_for()
+        assert alice.get_by_test_id("flip-badge").count() == 0
     texts = {e.new_text for e in list_edits(config.database)}
     assert {"alice sees a red door", "bob sees a blue door"} <= texts
 
