@@ -18,8 +18,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 from core.errors import LangNavError
 
@@ -122,14 +123,53 @@ def load_tokenizer(model_dir: str | Path) -> Any:
 def load_model(model_dir: str | Path, adapter_dir: str | Path | None = None, merge: bool = True) -> tuple[Any, Any]:
     """(model in eval mode, tokenizer) from a causal LM directory, with a PEFT adapter applied
     when ``adapter_dir`` is given (merged into the weights when ``merge``, for speed)."""
+    root = check_model_dir(model_dir)
+    check_architecture(root)
+    with quiet_transformers():
+        tokenizer = load_tokenizer(root)
+        model = _load_weights(root)
+    if adapter_dir is not None:
+        with quiet_transformers():
+            model = apply_adapter(model, root, adapter_dir, merge)
+    return model.eval(), tokenizer
+
+
+def check_architecture(root: Path) -> None:
+    """``config.json``'s ``model_type`` must be a causal LM this transformers knows (no remote
+    code is run, so an unknown one cannot load): a one-line `CheckpointError` naming it."""
+    import transformers
+    from transformers.models.auto.modeling_auto import MODEL_FOR_CAUSAL_LM_MAPPING_NAMES
+
+    model_type = json.loads((root / "config.json").read_text(encoding="utf-8")).get("model_type")
+    if model_type not in MODEL_FOR_CAUSAL_LM_MAPPING_NAMES:
+        raise CheckpointError(root / "config.json", f"model_type {model_type!r} is not a causal LM architecture "
+                              f"transformers {transformers.__version__} knows (e.g. llama, mistral, qwen2, gpt2)")
+
+
+@contextmanager
+def quiet_transformers() -> Iterator[None]:
+    """transformers' own warnings and progress bars off while a model loads (the command's own
+    progress and errors say what matters), restored afterwards."""
+    from transformers.utils import logging as hf_logging
+
+    verbosity, bars = hf_logging.get_verbosity(), hf_logging.is_progress_bar_enabled()
+    hf_logging.set_verbosity_error()
+    hf_logging.disable_progress_bar()
+    try:
+        yield
+    finally:
+        hf_logging.set_verbosity(verbosity)
+        if bars:
+            hf_logging.enable_progress_bar()
+
+
+def _load_weights(root: Path) -> Any:
+    """The causal LM of ``root`` (safetensors only); one-line `CheckpointError` on failure."""
+    from safetensors import SafetensorError
     from transformers import AutoModelForCausalLM
 
-    root = check_model_dir(model_dir)
-    tokenizer = load_tokenizer(root)
-    from safetensors import SafetensorError
-
     try:
-        model = AutoModelForCausalLM.from_pretrained(
+        return AutoModelForCausalLM.from_pretrained(
             str(root), local_files_only=True, use_safetensors=True, trust_remote_code=False)
     except SafetensorError as exc:
         raise CheckpointError(root, f"the weights cannot be read ({exc}): a truncated or corrupt .safetensors file") from None
@@ -138,10 +178,7 @@ def load_model(model_dir: str | Path, adapter_dir: str | Path | None = None, mer
         raise CheckpointError(root, f"config.json does not match the weights: {mismatch}" if mismatch
                               else f"cannot load the model: {str(exc).strip().splitlines()[0]}") from None
     except (OSError, ValueError, KeyError) as exc:
-        raise CheckpointError(root, f"cannot load the model: {exc}") from None
-    if adapter_dir is not None:
-        model = apply_adapter(model, root, adapter_dir, merge)
-    return model.eval(), tokenizer
+        raise CheckpointError(root, f"cannot load the model: {_load_failure(exc)}") from None
 
 
 def weight_shape_mismatch(root: Path) -> str | None:
@@ -177,9 +214,36 @@ def apply_adapter(model: Any, base_dir: Path, adapter_dir: str | Path, merge: bo
     expected = read_manifest(adapter).get("base_fingerprint")
     if expected and expected != base_fingerprint(base_dir):
         raise CheckpointError(adapter, f"adapter was trained for another base model, not {base_dir} (manifest base_fingerprint differs)")
+    _check_named_base(adapter, base_dir)
     try:
         model = PeftModel.from_pretrained(model, str(adapter), is_trainable=False, local_files_only=True)
     except (RuntimeError, ValueError, KeyError, SafetensorError) as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise CheckpointError(adapter, f"adapter does not fit the base model {base_dir}: {first}") from None
+        raise CheckpointError(adapter, f"adapter does not fit the base model {base_dir}: {_load_failure(exc)}") from None
     return model.merge_and_unload() if merge else model
+
+
+def _check_named_base(adapter: Path, base_dir: Path) -> None:
+    """An adapter without our manifest (made by another tool) names its base in
+    ``adapter_config.json`` (``base_model_name_or_path``): when that is a local model directory
+    whose weights differ from ``base_dir``'s, the adapter was made for another model, an error.
+    A hub name, or a directory not on this machine, cannot be checked and is accepted."""
+    try:
+        named = json.loads((adapter / "adapter_config.json").read_text(encoding="utf-8")).get("base_model_name_or_path")
+    except (json.JSONDecodeError, UnicodeDecodeError, AttributeError) as exc:
+        raise CheckpointError(adapter / "adapter_config.json", f"not a JSON object ({exc})") from None
+    if not named or not (Path(named).expanduser() / "config.json").is_file():
+        return
+    other = Path(named).expanduser()
+    if other.resolve() != Path(base_dir).resolve() and base_fingerprint(other) != base_fingerprint(base_dir):
+        raise CheckpointError(adapter, f"adapter_config.json names its base model {named}, whose weights differ from "
+                                       f"{base_dir}'s: the adapter was made for another model")
+
+
+def _load_failure(exc: BaseException) -> str:
+    """What a failed state-dict load says, in one line: its first line plus the first size
+    mismatch it lists (the part that names a tensor and both shapes)."""
+    lines = [line.strip() for line in str(exc).strip().splitlines() if line.strip()]
+    if not lines:
+        return type(exc).__name__
+    detail = next((line for line in lines[1:] if "size mismatch" in line), None)
+    return f"{lines[0]} {detail}" if detail else lines[0]

@@ -78,6 +78,11 @@ def test_corrupt_weights_a_config_that_does_not_fit_and_broken_json_are_clear_er
                                                r"is \[.*\] in model.safetensors but \[.*\] by config.json")) as found:
         load_lm_policy(truncated)
     assert str(wider) in str(found.value) or str(wider[::-1]) in str(found.value)
+    (truncated / "config.json").write_text(json.dumps({**config, "model_type": "foobar", "architectures": ["FooBarForCausalLM"]}))
+    with pytest.raises(CheckpointError, match=r"broken/config.json: model_type 'foobar' is not a causal LM architecture "
+                                              r"transformers [0-9.]+ knows") as unknown:
+        load_lm_policy(truncated)
+    assert "\n" not in str(unknown.value) and "pip install" not in str(unknown.value)  # one line, no upgrade advice
     (truncated / "config.json").write_text('{"model_type": "llama",')
     with pytest.raises(CheckpointError, match=r"broken/config.json: not valid JSON"):
         load_lm_policy(truncated)
@@ -123,8 +128,9 @@ def test_adapter_loads_onto_its_base_and_changes_the_scores(saved, tmp_path):
 def test_adapter_for_another_base_is_refused(saved, tmp_path):
     other = lm_fixtures.untrained(seed=5, preset="small")  # hidden 128, not 32: shapes differ
     _adapter(other, tmp_path / "foreign")
-    with pytest.raises(CheckpointError, match="adapter does not fit the base model"):
-        load_lm_policy(saved, tmp_path / "foreign")
+    with pytest.raises(CheckpointError, match=r"adapter does not fit the base model .*: Error\(s\) in loading state_dict "
+                                              r"for PeftModelForCausalLM: size mismatch for .*lora_A.*torch.Size"):
+        load_lm_policy(saved, tmp_path / "foreign")  # one line, naming the first tensor whose shape differs
     with pytest.raises(CheckpointError, match="no adapter_config.json"):
         load_lm_policy(saved, tmp_path)
     # same shapes, but our manifest says it was trained on other weights
@@ -136,6 +142,20 @@ def test_adapter_for_another_base_is_refused(saved, tmp_path):
         load_lm_policy(saved, tmp_path / "stale")
     (tmp_path / "stale" / "manifest.json").write_text(json.dumps({"base_fingerprint": base_fingerprint(saved)}))
     assert load_lm_policy(saved, tmp_path / "stale").name == "lm"
+    # another tool's adapter (no manifest) made on a same-shaped twin with other weights: its config names the twin
+    import torch
+
+    twin = AutoModelForCausalLM.from_pretrained(saved)
+    with torch.no_grad():
+        next(twin.parameters()).add_(0.5)
+    twin.save_pretrained(tmp_path / "twin")
+    for name in ("tokenizer.json", "tokenizer_config.json", "special_tokens_map.json"):
+        if (saved / name).is_file():
+            shutil.copy(saved / name, tmp_path / "twin" / name)
+    _adapter(AutoModelForCausalLM.from_pretrained(tmp_path / "twin"), tmp_path / "twins")
+    with pytest.raises(CheckpointError, match=r"names its base model .*twin, whose weights differ from .*: the adapter was made"):
+        load_lm_policy(saved, tmp_path / "twins")
+    assert load_lm_policy(tmp_path / "twin", tmp_path / "twins").name == "lm"  # on its own base it loads
 
 
 def test_default_model_dir_missing_says_how_to_train_it(monkeypatch, tmp_path):
