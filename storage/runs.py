@@ -42,6 +42,7 @@ class RunSummary:
     metrics: dict[str, Any]
     config: dict[str, Any]
     dataset_fingerprint: str = ""
+    adapter: str = ""  # the PEFT adapter directory applied to the model ("" for none)
 
 
 @dataclass(frozen=True)
@@ -157,7 +158,7 @@ def list_runs(db: Database) -> list[RunSummary]:
     with db.read() as session:
         runs = session.scalars(select(RunRow).order_by(RunRow.id.desc())).all()
         return [RunSummary(r.id, r.split, r.decode, r.model.name, r.dataset.path, r.created_at, dict(r.metrics), dict(r.config),
-                           r.dataset.fingerprint)
+                           r.dataset.fingerprint, r.model.adapter or "")
                 for r in runs]
 
 

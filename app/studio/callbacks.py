@@ -50,9 +50,11 @@ HISTORY_WIDTHS = ("55px", "150px", "65px", "85px", "200px", "300px", "300px", "9
 
 
 def run_label(run: RunSummary) -> str:
+    """``run 3 · MODEL [+ ADAPTER] · split · decode · SR x%``: enough to tell runs apart in a list."""
     sr = run.metrics.get("sr")
     score = f" · SR {100 * sr:.1f}%" if isinstance(sr, (int, float)) else ""
-    return f"run {run.id} · {run.model} · {run.split} · {run.decode}{score}"
+    adapter = f" + {Path(run.adapter).name}" if run.adapter else ""
+    return f"run {run.id} · {run.model}{adapter} · {run.split} · {run.decode}{score}"
 
 
 def browse_table(rows: Sequence[EpisodeRow]) -> list[list[Any]]:

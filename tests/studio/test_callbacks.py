@@ -389,3 +389,18 @@ def test_undo_steps_back_through_a_chain_to_what_the_run_read(studio, studio_con
         studio.undo(later, "tester")
     texts = [e.new_text for e in reversed(list_edits(db))]
     assert texts[-1] == HOSTILE  # the view reads what the run read again
+
+
+def test_run_labels_tell_a_run_with_an_adapter_from_one_without(studio, studio_config, tiny_lm):
+    from core.eval import run_rollouts, score_rollouts
+    from storage.provenance import ModelInfo
+    from storage.runs import record_run
+
+    dataset = studio_config.dataset
+    rollouts = run_rollouts(dataset, dataset.instructions("val_seen")[:1], tiny_lm)
+    metrics, _ = score_rollouts(dataset, "val_seen", rollouts)
+    adapted = record_run(studio_config.database, dataset, ModelInfo("tiny-lm", "/models/tiny", "/adapters/fix-stairs", "test"),
+                         "val_seen", "greedy", rollouts, metrics)
+    labels = dict((run_id, label) for label, run_id in studio.runs())
+    assert labels[adapted].startswith(f"run {adapted} · tiny-lm + fix-stairs · val_seen · greedy")
+    assert "+" not in labels[studio_config.run_id]
