@@ -32,7 +32,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--db", default=None, help="database URL (default sqlite:///$LANGNAV_HOME/studio.db)")
     parser.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
     parser.add_argument("--port", type=int, default=7860, help="port (default 7860)")
-    parser.add_argument("--auth", default=None, help="require a login, given as USER:PASS")
+    parser.add_argument("--auth", action="append", default=None,
+                        help="require a login, given as USER:PASS; repeat for each member of a team (edits are logged "
+                             "under the user who made them)")
+    parser.add_argument("--author", default="local",
+                        help="without --auth: the name edits are logged under (default 'local')")
     parser.add_argument("--split", default=None, help=f"split to evaluate on launch (default {DEFAULT_SPLIT}, else the dataset's last split)")
     parser.add_argument("--limit", type=int, default=None, help="evaluate only the first N instructions of the split")
     parser.add_argument("--images-dir", type=Path, default=None,
@@ -51,6 +55,18 @@ def parse_auth(text: str | None) -> tuple[str, str] | None:
     if not sep or not user or not password:
         raise ConfigError("--auth", "***", "USER:PASS with both parts non-empty")
     return user, password
+
+
+def parse_logins(texts: list[str] | None) -> list[tuple[str, str]] | None:
+    """Every ``--auth USER:PASS`` (None: no login); a user named twice is a `ConfigError`."""
+    if not texts:
+        return None
+    logins = [parse_auth(text) for text in texts]
+    users = [user for user, _ in logins]  # type: ignore[misc]
+    repeated = sorted({user for user in users if users.count(user) > 1})
+    if repeated:
+        raise ConfigError("--auth", ", ".join(repeated), "each user once")
+    return logins  # type: ignore[return-value]
 
 
 def resolve_dataset(data: str | None) -> Dataset:
@@ -100,7 +116,9 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     if not 0 < args.port < 65536:
         raise ConfigError("--port", args.port, "a port number from 1 to 65535")
     check_port_free(args.host, args.port)  # before minutes of world building and evaluation
-    auth = parse_auth(args.auth)
+    auth = parse_logins(args.auth)
+    if not args.author.strip():
+        raise ConfigError("--author", args.author, "a name to log edits under")
     from app.identity import policy_identity
     from app.studio import StudioConfig
     from core.policy.lm import load_lm_policy
@@ -122,7 +140,7 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     print(f"studio: run {run_id} ({'evaluated now' if created else 'reused'}; object details "
           f"{'on' if options.object_details else 'off'}, {options_from}) · database {database.url}", file=sys.stderr)
     config = StudioConfig(dataset=dataset, database=database, policy_factory=lambda: policy,
-                          images=images, author=auth[0] if auth else "local",
+                          images=images, author=auth[0][0] if auth else args.author.strip(),
                           export_dir=home_dir() / "exports")
     launch = {"server_name": args.host, "server_port": args.port, "auth": auth, "show_error": True}
     return config, launch

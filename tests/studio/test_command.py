@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from app.cli import main
-from app.commands.studio import parse_auth, prepare
+from app.commands.studio import parse_auth, parse_logins, prepare
 from core.errors import ConfigError
 from storage.database import open_database
 from storage.runs import list_runs
@@ -43,7 +43,7 @@ def _home(tmp_path, monkeypatch):
 
 def _args(**overrides) -> argparse.Namespace:
     values = dict(data=None, model=None, adapter=None, db=None, host="127.0.0.1", port=7860, auth=None,
-                  split=None, limit=None, decode="score", images_dir=None)
+                  split=None, limit=None, decode="score", images_dir=None, author="local")
     values.update(overrides)
     return argparse.Namespace(**values)
 
@@ -59,7 +59,9 @@ def test_prepare_evaluates_once_then_reuses_the_run(studio_world, model_dir, tmp
     runs = list_runs(open_database(url))
     assert len(runs) == 1 and runs[0].split == "val_seen" and runs[0].decode == "score"
     assert runs[0].metrics["count"] == len(studio_world.dataset().instructions("val_seen"))
-    limited, _ = prepare(_args(data=str(studio_world.root), model=model_dir, db=url, split="val_seen", limit=2))
+    assert config.author == "local"
+    limited, _ = prepare(_args(data=str(studio_world.root), model=model_dir, db=url, split="val_seen", limit=2, author=" ann "))
+    assert limited.author == "ann"  # without logins, edits are logged under --author
     assert len(list_runs(open_database(url))) == 2  # another limit is another run
     for built in (config, again, limited):
         built.database.close()
@@ -90,6 +92,9 @@ def test_bad_arguments_are_one_error_line(studio_world, model_dir, tmp_path, cap
     assert parse_auth("alice:s3cret:x") == ("alice", "s3cret:x")
     with pytest.raises(ConfigError):
         parse_auth(":pw")
+    assert parse_logins(["alice:a", "bob:b"]) == [("alice", "a"), ("bob", "b")] and parse_logins(None) is None
+    with pytest.raises(ConfigError, match="--auth='alice': each user once"):
+        parse_logins(["alice:a", "alice:b"])
 
 
 def _wait_for(url: str, process: subprocess.Popen, seconds: float = 240.0) -> int:
@@ -115,7 +120,8 @@ def test_served_process_with_auth_on_localhost(studio_world, model_dir, tmp_path
     env = {**os.environ, "LANGNAV_HOME": str(tmp_path / "home"), "GRADIO_ANALYTICS_ENABLED": "False",
            "HF_HUB_OFFLINE": "1", "NO_PROXY": "localhost,127.0.0.1"}
     command = [sys.executable, "-m", "app.cli", "studio", "--data", str(studio_world.root), "--model", str(model_dir),
-               "--split", "val_seen", "--decode", "score", "--port", str(port), "--auth", "alice:s3cret"]
+               "--split", "val_seen", "--decode", "score", "--port", str(port), "--auth", "alice:s3cret",
+               "--auth", "bob:hunter2"]
     process = subprocess.Popen(command, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         _wait_for(f"http://127.0.0.1:{port}/", process)
@@ -136,8 +142,11 @@ def test_served_process_with_auth_on_localhost(studio_world, model_dir, tmp_path
         api.predict(0, "logged in edit", "correction", api_name="/apply_edit")
         from storage.edits import list_edits
 
+        bob = Client(f"http://127.0.0.1:{port}/", auth=("bob", "hunter2"), analytics_enabled=False, verbose=False)
+        bob.predict(run_id, "1_0", api_name="/open_episode")
+        bob.predict(0, "bob's edit", "probe", api_name="/apply_edit")  # a probe of the same view: its own chain
         edits = list_edits(open_database(f"sqlite:///{tmp_path / 'home' / 'studio.db'}"))
-        assert edits[0].author == "alice"  # edits are logged under the login name
+        assert {e.new_text: e.author for e in edits} == {"logged in edit": "alice", "bob's edit": "bob"}  # each under their login
     finally:
         process.terminate()
         process.wait(timeout=30)
