@@ -91,7 +91,7 @@ def _staged(out: Path, overwrite: bool) -> Iterator[Path]:
     out = Path(out).expanduser()
     clashes = _export_files(out) if out.is_dir() else []
     if clashes and not overwrite:
-        raise ExportError(f"{out}: already holds {', '.join(clashes)} (choose an empty directory, or replace that export: overwrite=True, `langnav export --overwrite`)")
+        raise ExportError(f"{out}: already holds {', '.join(clashes)} (choose an empty directory, or replace that export with --overwrite)")
     created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     stage = Path(tempfile.mkdtemp(prefix=".export-partial-", dir=out))

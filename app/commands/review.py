@@ -80,8 +80,14 @@ def _item_dict(item: CorrectionItem) -> dict[str, Any]:
 
 def review_text(result: dict[str, Any]) -> str:
     """The set's items, one line each, under a line saying what this call changed."""
-    lines = [f"set {result['set']!r}: {len(result['items'])} item(s); now submitted {result['submitted_now']}, "
-             f"accepted {result['accepted_now']}, rejected {result['rejected_now']}"]
+    items = result["items"]
+    changed = [f"{verb} {result[key]}" for verb, key in (("submitted", "submitted_now"), ("accepted", "accepted_now"),
+                                                         ("rejected", "rejected_now")) if result[key]]
+    states = {}
+    for i in items:
+        states[f"{i['status']}/{i['review']}"] = states.get(f"{i['status']}/{i['review']}", 0) + 1
+    lines = [f"set {result['set']!r}: {len(items)} item(s) ({', '.join(f'{n} {s}' for s, n in sorted(states.items())) or 'none'}); "
+             f"this call {', '.join(changed) if changed else 'changed nothing'}"]
     drafts = sum(i["status"] == "draft" for i in result["items"])
     if drafts:
         lines.append(f"  {drafts} draft(s) cannot be reviewed until submitted: pass --submit")

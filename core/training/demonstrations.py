@@ -87,15 +87,20 @@ def _episode_records(simulator: Simulator, episode: Episode, index: int, split: 
 
 
 def write_demos(path: str | Path, records: Iterable[DemoRecord]) -> int:
-    """Write records as JSONL (one object per line, atomically); returns how many."""
+    """Write records as JSONL (one object per line, atomically: a failure while the records are
+    made leaves ``path`` as it was and no temporary file behind); returns how many."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     temporary = path.with_name(path.name + ".tmp")
     count = 0
-    with temporary.open("w", encoding="utf-8") as handle:
-        for record in records:
-            handle.write(json.dumps(record.as_dict(), ensure_ascii=False) + "\n")
-            count += 1
+    try:
+        with temporary.open("w", encoding="utf-8") as handle:
+            for record in records:
+                handle.write(json.dumps(record.as_dict(), ensure_ascii=False) + "\n")
+                count += 1
+    except BaseException:
+        temporary.unlink(missing_ok=True)
+        raise
     temporary.replace(path)
     return count
 

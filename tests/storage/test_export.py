@@ -356,4 +356,5 @@ def test_cli_export_says_what_it_left_out_and_review_curates_without_the_studio(
     assert "exported 3 record(s)" in said and "left out: 1 rejected" in said
     assert main(["review", "--db", url, "--set", "fixes"]) == 0  # no change: the list
     listing = capsys.readouterr().out.splitlines()
-    assert listing[0].startswith("set 'fixes': 4 item(s); now submitted 0, accepted 0, rejected 0") and len(listing) == 5
+    assert listing[0] == "set 'fixes': 4 item(s) (3 submitted/accepted, 1 submitted/rejected); this call changed nothing"
+    assert len(listing) == 5

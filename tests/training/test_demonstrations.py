@@ -57,6 +57,14 @@ def test_jsonl_round_trip(tmp_path, synthetic_world):
     first = json.loads((tmp_path / "d.jsonl").read_text().splitlines()[0])
     assert set(first) == {"instr_id", "step", "prompt", "answer", "scan", "split"}
 
+    def failing():
+        yield records[0]
+        raise DataError("captions/x.json", "missing view")  # met half-way through the records
+
+    with pytest.raises(DataError, match="missing view"):
+        write_demos(tmp_path / "d.jsonl", failing())
+    assert read_demos(tmp_path / "d.jsonl") == records and not (tmp_path / "d.jsonl.tmp").exists()
+
 
 @pytest.mark.parametrize("line, key, problem", [
     ("{not json", "line 2", "invalid JSON"),
