@@ -34,7 +34,7 @@ def read_json(path: Path) -> Any:
     except UnicodeDecodeError as exc:
         raise not_utf8(path, exc) from None
     except json.JSONDecodeError as exc:
-        raise DataError(path, f"invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from None
+        raise DataError(path, f"invalid JSON ({exc.msg}: line {exc.lineno} column {exc.colno})") from None
 
 
 def text_lines(path: Path, missing: str = "file not found") -> Iterator[tuple[int, str]]:

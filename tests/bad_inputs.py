@@ -120,7 +120,7 @@ CASES = [
              "R2R_val_unseen.json", "'val_unseen'", ("unknown split", "available: train, val_seen")),
     BadInput("invalid JSON", lambda w: (w.root / VAL_SEEN).write_text("[{", encoding="utf-8"),
              lambda w: w.dataset().episodes("val_seen"), _eval,
-             VAL_SEEN, None, ("invalid JSON at line 1",)),
+             VAL_SEEN, None, ("invalid JSON (", ": line 1 column ")),
     BadInput("episode whose scan has no graph", _set_episode(0, scan="nosuchscan"),
              lambda w: w.dataset().episodes("val_seen"), _eval,
              VAL_SEEN, "[0].scan", ("'nosuchscan' has no navigation graph", "nosuchscan_connectivity.json")),

@@ -180,8 +180,9 @@ class DecisionEngine:
         head = self._head_length(prompt)
         if head >= budget:
             raise ContextError(
-                f"prompt of {len(ids)} tokens does not fit the model's context of {self.context} tokens "
-                f"(the head and instruction alone take {head}, {reserve} more are reserved for the answer)"
+                f"prompt of {len(ids)} tokens does not fit the model's context of {self.context} tokens: the head and "
+                f"instruction alone take {head} and {reserve} more are reserved for the answer ({head + reserve} > "
+                f"{self.context}); use a model with a longer context or shorter instructions"
             )
         dropped = len(ids) - budget
         return ids[:head] + ids[head + dropped:], dropped

@@ -76,7 +76,12 @@ class LMPolicy:
         """Nothing to forget: the engine's cache is keyed by tokens, not by episode."""
 
     def act(self, observation: Observation) -> Action:
-        decision = self.decide(observation.prompt, observation.panorama)
+        from core.policy.engine import ContextError
+
+        try:
+            decision = self.decide(observation.prompt, observation.panorama)
+        except ContextError as exc:  # say which model and which step
+            raise ContextError(f"{self.model_dir or 'model'}: {observation.instr_id} step {observation.step}: {exc}") from None
         return Action(decision.choice, decision.as_dict())
 
     def decide(self, prompt: str, panorama: Panorama, mode: str | None = None) -> Decision:

@@ -128,8 +128,20 @@ def test_truncation_rule_keeps_head_and_recent_tokens_and_is_reported():
     decision = LMPolicy(model, tokenizer, max_new_tokens=20).decide(record.prompt, _panorama_of(record))
     assert decision.truncated_tokens == 60 and decision.as_dict()["truncated_tokens"] == 60
     model.config.max_position_embeddings = head + 10
-    with pytest.raises(ContextError, match="does not fit the model's context"):
+    with pytest.raises(ContextError, match=rf"does not fit the model's context of {head + 10} tokens: the head and instruction "
+                                           rf"alone take {head} and 20 more are reserved for the answer \({head + 20} > {head + 10}\)"):
         DecisionEngine(model, tokenizer, max_new_tokens=20).evaluate(record.prompt, [STOP_ANSWER])
+
+
+def test_a_prompt_that_cannot_fit_names_the_model_and_the_step(synthetic_world):
+    from core.eval import run_rollouts
+
+    model, tokenizer = lm_fixtures.untrained(), lm_fixtures.tokenizer()
+    model.config.max_position_embeddings = 24
+    dataset = synthetic_world.dataset()
+    policy = LMPolicy(model, tokenizer, max_new_tokens=4, model_dir="models/tiny-ctx")
+    with pytest.raises(ContextError, match=r"^models/tiny-ctx: 1_0 step 1: prompt of \d+ tokens does not fit"):
+        run_rollouts(dataset, dataset.instructions("val_seen")[:1], policy)
 
 
 def _panorama_of(record):
