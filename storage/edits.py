@@ -23,7 +23,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from datetime import datetime
-from typing import Any
+from typing import Any, Mapping
 
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
@@ -35,7 +35,7 @@ from core.prompting.template import STOP_ANSWER
 from core.world.dataset import Dataset
 from core.world.views import VIEWS_PER_VIEWPOINT
 from storage.database import Database
-from storage.provenance import ensure_dataset, fingerprints
+from storage.provenance import ensure_dataset, find_dataset, fingerprints
 from storage.schema import (
     CORRECTION_CHAIN, SCOPES, CaptionEditRow, EpisodeResultRow, RunRow, StepDecisionRow, chain_name, probe_chain,
 )
@@ -223,6 +223,22 @@ def _check_parent(head: CaptionEditRow | None, parent_id: int | None, scan: str,
     if parent_id != head_id:
         latest = f"its latest edit is {head.id} by {head.author}" if head is not None else "it has no edits yet"
         raise StaleEditError(f"{scan}/{viewpoint} view {view}: parent edit {parent_id} is stale ({latest}); reload and edit again")
+
+
+def check_heads_unmoved(db: Database, dataset: Dataset, seen: Mapping[tuple[str, str, str, int], int | None]) -> None:
+    """`StaleEditError` naming the first chain (``(chain, scan, viewpoint, view)`` → the id of
+    the latest event the caller has seen) whose latest event is another one now: someone else
+    edited or undid that view since, so the caller's pending edits are not what the log holds."""
+    with db.read() as session:
+        row = find_dataset(session, dataset)
+        if row is None:
+            return
+        for (chain, scan, viewpoint, view), seen_id in seen.items():
+            head = chain_head(session, row.id, scan, viewpoint, view, chain)
+            if (head.id if head is not None else None) != seen_id:
+                latest = f"edit {head.id} by {head.author}, {head.action}" if head is not None else "no edit"
+                raise StaleEditError(f"{scan}/{viewpoint} view {view} changed since this page loaded it (its latest "
+                                     f"event is now {latest}): reload the episode to re-run with what the log holds")
 
 
 def _appending(db: Database, write: Any, scan: str, viewpoint: str, view: int) -> EditEvent:

@@ -36,7 +36,9 @@ from storage.browse import (
     DecisionStats, StoredEpisode, corrected_instr_ids, decision_stats, edited_instr_ids, run_episodes, stored_episode,
 )
 from storage.counterfactuals import record_counterfactual
-from storage.edits import EditEvent, EditInEffect, edits_in_effect, episode_edits, record_edit, undo_edit
+from storage.edits import (
+    EditEvent, EditInEffect, check_heads_unmoved, edits_in_effect, episode_edits, record_edit, undo_edit,
+)
 from storage.schema import chain_name
 from storage.provenance import fingerprints
 from storage.runs import RunSummary, list_runs
@@ -315,6 +317,7 @@ class Studio:
         context, stored = self._context(session)
         if not session.edits:
             raise EditError("there are no pending edits: edit a caption first")
+        check_heads_unmoved(self.db, self.dataset, session.heads)  # another page changed a view: re-run what the log holds
         result = redecide(decider, context, session.overrides(), session.scope())
         record_counterfactual(self.db, stored.decision_id(session.step), self._edit_ids(session), result.after)
         before, after = probabilities(result.before), probabilities(result.after)
@@ -328,6 +331,7 @@ class Studio:
     def rerun_from_here(self, session: Session) -> tuple[Session, str, Any]:
         """Roll the episode out again from the current step with the pending edits (logged)."""
         context, stored = self._context(session)
+        check_heads_unmoved(self.db, self.dataset, session.heads)
         result = rerollout_from(context, self.run_policy(session.require_episode()[0]), session.overrides())
         decided = result.rollout.steps[session.step - 1] if len(result.rollout.steps) >= session.step else None
         after = {"choice": decided.choice, **decided.details} if decided else {"choice": None}

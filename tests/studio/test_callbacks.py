@@ -365,6 +365,22 @@ def test_an_edit_made_meanwhile_by_someone_else_is_a_stale_edit_not_overwritten(
     assert list_edits(studio_config.database)[0].old_text == "alice's caption"
 
 
+def test_a_rerun_with_an_edit_someone_else_undid_meanwhile_is_refused(studio, studio_config):
+    run_id = studio_config.run_id
+    alice = studio.apply_edit(studio.open(Session(), run_id, "1_0"), 0, "alice's caption", "correction", "alice")
+    bob = studio.open(Session(), run_id, "1_1")  # bob's page holds alice's correction as pending, from the log
+    assert [e.text for e in bob.edits] == ["alice's caption"]
+    studio.undo(alice, "alice")  # alice takes it back
+    for rerun in (studio.rerun_decision, studio.rerun_from_here):
+        with pytest.raises(StaleEditError, match=r"synth01/e view 12 changed since this page loaded it \(its latest event is now "
+                                                 r"edit \d+ by alice, undo\): reload the episode"):
+            rerun(bob)
+    bob = studio.open(Session(), run_id, "1_1")
+    assert bob.edits == []  # reloaded: nothing pending, and a re-run is refused only for having no edits
+    with pytest.raises(EditError, match="no pending edits"):
+        studio.rerun_decision(bob)
+
+
 def test_undo_steps_back_through_a_chain_to_what_the_run_read(studio, studio_config):
     db, run_id = studio_config.database, studio_config.run_id
     session = studio.open(Session(), run_id, "1_0")
