@@ -46,3 +46,5 @@ def test_cards_badge_and_greedy_line_escape_everything():
         assert tag in html
     assert "FLIPPED" in flip_badge(True, HOSTILE, "Stop") and HOSTILE not in flip_badge(True, HOSTILE, "Stop")
     assert "(empty)" in greedy_line("\n", "unmatched", None) and HOSTILE not in greedy_line(HOSTILE, "unmatched", False)
+    assert "prompt-cut" not in greedy_line("a kitchen", "move", True)
+    assert "its 42 oldest history tokens were dropped" in greedy_line("a kitchen", "move", True, truncated_tokens=42)
