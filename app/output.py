@@ -52,14 +52,13 @@ def metric_intervals(per_episode: Mapping[str, Any], names: tuple[str, ...] = ("
     return {name: mean_interval([getattr(per_episode[i], name) for i in ids], paths) for name in names}
 
 
-def progress(total: int, description: str, enabled: bool | None = None, delay: float = 0.0) -> tqdm:
-    """A progress bar on stderr (stdout stays clean for ``--json``), drawn only when stderr is a
-    terminal unless ``enabled`` says otherwise (a log or a pipe then gets the result or one error
-    line, not bar frames); with ``delay`` it appears only once the work has run that many seconds
-    (work that may be a no-op: a reused world or run)."""
-    shown = sys.stderr.isatty() if enabled is None else enabled
-    return tqdm(total=total, desc=description, file=sys.stderr, disable=not shown, dynamic_ncols=True, leave=False,
-                delay=delay)
+def progress(total: int, description: str, enabled: bool = True, delay: float = 0.0) -> tqdm:
+    """A progress bar on stderr (stdout stays clean for ``--json``); with ``delay`` it appears
+    only once the work has run that many seconds (work that may be a no-op: a reused world or run).
+    On a terminal the bar is erased when done; in a log or a pipe its last state stays on a line of
+    its own, so a following ``error:`` line starts a line."""
+    return tqdm(total=total, desc=description, file=sys.stderr, disable=not enabled, dynamic_ncols=True,
+                leave=not sys.stderr.isatty(), delay=delay)
 
 
 def training_reporter(bar: tqdm) -> Callable[[int, int, float], None]:

@@ -35,7 +35,7 @@ def add_demo_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--exclude-scans", default="", help="comma-separated scans to leave out (your own unseen split)")
 
 
-def generate(dataset: Dataset, args: argparse.Namespace, show: bool | None = None) -> Iterator[DemoRecord]:
+def generate(dataset: Dataset, args: argparse.Namespace, show: bool = True) -> Iterator[DemoRecord]:
     """Records of ``args.split`` per the shared options, with a progress bar per instruction."""
     check_rho(args.rho)
     if args.limit is not None and args.limit < 1:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from app.data import add_data_arguments, check_scans, open_dataset
@@ -54,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     database = _open_record_database(args.db) if args.record else None  # a bad --db fails before the evaluation
     policy = make_policy(args.policy, dataset, args.seed, args.model, args.adapter, args.decode)
     # the bar only on a terminal: a log or a pipe then gets just the result or one error line
-    with progress(len(instructions), f"eval {policy.name}") as bar:
+    with progress(len(instructions), f"eval {policy.name}", enabled=sys.stderr.isatty()) as bar:
         rollouts = run_rollouts(dataset, instructions, policy, captions, max_steps=args.max_steps, options=options,
                                 on_done=lambda _: bar.update())
     metrics, per_episode = score_rollouts(dataset, args.split, rollouts)

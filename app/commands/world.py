@@ -95,7 +95,7 @@ def run_build(args: argparse.Namespace) -> int:
     check_target(out, config, args.force)
     reused = not args.force and is_built(out, config)
     started = time.perf_counter()
-    with progress(config.scans, "world build", enabled=False if reused else None) as bar:
+    with progress(config.scans, "world build", enabled=not reused) as bar:
         build_world(out, config, progress=lambda done, total: bar.update(done - bar.n), force=args.force)
     seconds = time.perf_counter() - started
     manifest = read_manifest(out) or {}

@@ -17,7 +17,7 @@ from app.studio.config import StudioConfig
 from app.studio.episode import StepScreen, step_screen
 from app.studio.figures import comparison_figure, map_figure
 from app.studio.session import EditError, PendingEdit, Session, check_caption
-from app.studio.views import flip_badge, metrics_table, note_html
+from app.studio.views import announced, flip_badge, metrics_table, note_html
 from core.counterfactual.attribution import token_attributions
 from core.counterfactual.blame import blame_episode
 from core.counterfactual.context import StepContext, step_context
@@ -325,7 +325,7 @@ class Studio:
                            self._choice_text(context, result.after.choice)) + note_html(self.model_note(stored.run_id))
         figure = comparison_figure([c.answer for c in context.panorama.candidates], before, after,
                                    f"Step {session.step}: before / after the edit")
-        return badge, figure, {"flipped": result.flipped, "before": before, "after": after,
+        return announced(badge), figure, {"flipped": result.flipped, "before": before, "after": after,
                                "choice_before": result.before.choice, "choice_after": result.after.choice}
 
     def rerun_from_here(self, session: Session) -> tuple[Session, str, Any]:
@@ -343,7 +343,7 @@ class Studio:
         paths = {"reference": context.episode.path, "predicted": stored.rollout.path, "re-rollout": result.rollout.path}
         figure = map_figure(self._maps(context.episode.scan), paths, context.episode.start, context.episode.goal,
                             context.observation.viewpoint)
-        return session, table, figure
+        return session, announced(table), figure
 
     def explain(self, session: Session) -> dict[int, float]:
         """Caption occlusion at the current step: candidate index → Δ log p(choice)."""

@@ -22,7 +22,7 @@ from app.studio.curation import build_curation_tab
 from app.studio.errors import shown_as_gr_error, shown_as_warning, warn
 from app.studio.session import SCOPE_LABELS, Session
 from app.studio.sweeps import build_sweeps_tab
-from app.studio.views import blame_summary, esc, note_html
+from app.studio.views import announced, blame_summary, esc, note_html
 from core.errors import ConfigError, LangNavError
 from core.eval.browse import OUTCOMES, SORT_COLUMNS, RowFilter
 
@@ -349,7 +349,7 @@ def _wire_edits(studio: Studio, config: StudioConfig, session: gr.State, r: dict
     def do_undo(state: Session, request: gr.Request):
         state = studio.undo(state, author(request))
         # the last re-run's verdict and chart were for the edits before this undo: not shown as current
-        return [state] + render_edits(state) + [note_html(UNDONE_NOTE), None]
+        return [state] + render_edits(state) + [announced(note_html(UNDONE_NOTE)), None]
 
     @shown_as_warning
     def do_explain(state: Session, request: gr.Request):

@@ -162,6 +162,12 @@ def flip_badge(flipped: bool, before: str, after: str) -> str:
             f'choice before: <b>{esc(before)}</b> → after: <b>{esc(after)}</b>')
 
 
+def announced(html_text: str) -> str:
+    """``html_text`` in a polite live region: a screen reader reads a re-run's result out when it
+    arrives, without moving the focus."""
+    return f'<div role="status" aria-live="polite">{html_text}</div>'
+
+
 def note_html(note: str) -> str:
     """A note under a result, escaped, in italics; "" for no note."""
     return f'<p class="ln-note"><i>{esc(note)}</i></p>' if note else ""

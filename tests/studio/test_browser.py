@@ -55,6 +55,7 @@ def test_full_scenario_in_chromium(launched_studio, tmp_path):
         badge = page.get_by_test_id("flip-badge")
         badge.wait_for()
         assert badge.inner_text() in ("FLIPPED", "unchanged")
+        assert page.locator("#badge [role=status][aria-live=polite] [data-testid=flip-badge]").count() == 1  # read out
         before, after = plot_series(page, "comparison")
         assert len(before) == len(after) and before != after
         page.wait_for_function("() => document.querySelector('#history').innerText.includes('a staircase going up')")
