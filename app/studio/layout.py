@@ -279,13 +279,21 @@ def _wire_navigation(studio: Studio, session: gr.State, r: dict[str, Any], scree
         return [state] + render(state)
 
     @shown_as_gr_error
+    def do_slide(state: Session, step):
+        """The bar let go (or its box left) at a step: opened, unless it is the open one (then
+        nothing is sent back, so a reply cannot move the bar back under a key pressed meanwhile)."""
+        if state.instr_id is not None and step is not None and int(step) == state.step:
+            return [gr.skip()] * (1 + len(screen_outputs))
+        return do_goto(state, step)
+
+    @shown_as_gr_error
     def do_step(state: Session, delta: int):
         state.require_episode()
         return do_goto(state, state.step + delta)
 
     r["prev"].click(lambda s: do_step(s, -1), [session], [session] + screen_outputs, api_name="previous_step")
     r["next"].click(lambda s: do_step(s, +1), [session], [session] + screen_outputs, api_name="next_step")
-    r["slider"].release(do_goto, [session, r["slider"]], [session] + screen_outputs, api_name="goto_step",
+    r["slider"].release(do_slide, [session, r["slider"]], [session] + screen_outputs, api_name="goto_step",
                          trigger_mode="always_last")  # a step chosen while one opens is opened next, not dropped
 
     @shown_as_gr_error
