@@ -318,95 +318,97 @@ def _wire_navigation(studio: Studio, session: gr.State, r: dict[str, Any], scree
 def _wire_edits(studio: Studio, config: StudioConfig, session: gr.State, r: dict[str, Any],
                 screen: _ReplayScreen) -> None:
     """Edits, re-runs, undo, explanations and blame; model work shares one concurrency id."""
-    render, screen_outputs = screen.render, screen.outputs
+    handlers = _EditHandlers(studio, config, screen)
+    model = {"concurrency_id": MODEL, "concurrency_limit": 1}
     # only the parts an edit changes are sent back (fewer outputs render faster)
     edit_outputs = [session, r["cards"], r["candidate"], r["pending"], r["history"]]
+    edit_inputs = [session, r["candidate"], r["new_text"], r["scope"]]
+    r["apply"].click(handlers.do_apply, edit_inputs, edit_outputs + [r["new_text"]], api_name="apply_edit")
+    r["rerun"].click(handlers.do_rerun, edit_inputs, edit_outputs + [r["new_text"], r["badge"], r["comparison"]],
+                     api_name="rerun_decision", show_progress="minimal", **model)
+    r["rerollout"].click(handlers.do_rerollout, edit_inputs, edit_outputs + [r["new_text"], r["rerollout_metrics"], r["map"]],
+                         api_name="rerun_from_here", **model)
+    r["undo"].click(handlers.do_undo, [session], edit_outputs + [r["badge"], r["comparison"]], api_name="undo")
+    r["ledger"].change(handlers.do_show_ledger, [session, r["ledger"]], edit_outputs, api_name="show_ledger")
+    r["restore"].click(handlers.do_restore, [session], edit_outputs, api_name="restore_true_captions")
+    r["explain"].click(handlers.do_explain, [session], edit_outputs, api_name="explain", **model)
+    r["attribute"].click(handlers.do_attribute, [session], [r["attributions"]], api_name="token_attributions", **model)
+    r["blame"].click(handlers.do_blame, [session], [r["blame_state"], r["blame_html"]], api_name="blame", **model)
+    r["apply_fix"].click(handlers.do_apply_fix, [session, r["blame_state"]], [session] + screen.outputs, api_name="apply_fix")
 
-    def render_edits(state: Session, deltas: dict[int, float] | None = None) -> list[Any]:
-        view = studio.screen(state, deltas, figures=False)
+
+class _EditHandlers:
+    """The edit panel's handlers over the app's `Studio` (per-person state only in the `Session`
+    each receives). Each returns the session, then the parts of the screen it changed."""
+
+    def __init__(self, studio: Studio, config: StudioConfig, screen: _ReplayScreen):
+        self.studio, self.config, self.screen = studio, config, screen
+
+    def render_edits(self, state: Session, deltas: dict[int, float] | None = None) -> list[Any]:
+        """Cards, candidate choices, pending list and edit history (what an edit changes)."""
+        view = self.studio.screen(state, deltas, figures=False)
         return [view.cards_html, gr.update(choices=view.candidate_labels, value=None), _pending_html(state),
-                studio.history(state)]
+                self.studio.history(state)]
 
-    def author(request: gr.Request | None) -> str:
-        return author_of(request, config.author)
+    def author(self, request: gr.Request | None) -> str:
+        return author_of(request, self.config.author)
 
-    @shown_as_warning
-    def do_apply(state: Session, candidate, text, scope, request: gr.Request):
-        state = studio.apply_edit(state, candidate, text, scope, author(request))
-        return [state] + render_edits(state) + [""]
-
-    def with_typed_edit(state: Session, candidate, text, scope, request: gr.Request) -> Session:
+    def with_typed_edit(self, state: Session, candidate, text, scope, request: gr.Request) -> Session:
         """The session with the caption typed in the box applied first, if there is one."""
         if (text or "").strip() and candidate is not None:
-            return studio.apply_edit(state, candidate, text, scope, author(request))
+            return self.studio.apply_edit(state, candidate, text, scope, self.author(request))
         return state
 
     @shown_as_warning
-    def do_rerun(state: Session, candidate, text, scope, request: gr.Request):
-        state = with_typed_edit(state, candidate, text, scope, request)
-        badge, figure, _ = studio.rerun_decision(state)
-        return [state] + render_edits(state) + ["", badge, figure]
+    def do_apply(self, state: Session, candidate, text, scope, request: gr.Request):
+        state = self.studio.apply_edit(state, candidate, text, scope, self.author(request))
+        return [state] + self.render_edits(state) + [""]
 
     @shown_as_warning
-    def do_rerollout(state: Session, candidate, text, scope, request: gr.Request):
-        state = with_typed_edit(state, candidate, text, scope, request)
-        state, table, figure = studio.rerun_from_here(state)
-        return [state] + render_edits(state) + ["", table, figure]
+    def do_rerun(self, state: Session, candidate, text, scope, request: gr.Request):
+        state = self.with_typed_edit(state, candidate, text, scope, request)
+        badge, figure, _ = self.studio.rerun_decision(state)
+        return [state] + self.render_edits(state) + ["", badge, figure]
 
     @shown_as_warning
-    def do_undo(state: Session, request: gr.Request):
-        state = studio.undo(state, author(request))
+    def do_rerollout(self, state: Session, candidate, text, scope, request: gr.Request):
+        state = self.with_typed_edit(state, candidate, text, scope, request)
+        state, table, figure = self.studio.rerun_from_here(state)
+        return [state] + self.render_edits(state) + ["", table, figure]
+
+    @shown_as_warning
+    def do_undo(self, state: Session, request: gr.Request):
+        state = self.studio.undo(state, self.author(request))
         # the last re-run's verdict and chart were for the edits before this undo: not shown as current
-        return [state] + render_edits(state) + [announced(note_html(UNDONE_NOTE)), None]
+        return [state] + self.render_edits(state) + [announced(note_html(UNDONE_NOTE)), None]
 
     @shown_as_warning
-    def do_explain(state: Session, request: gr.Request):
-        return [state] + render_edits(state, studio.explain(state))
+    def do_show_ledger(self, state: Session, shown: bool, request: gr.Request):
+        state = self.studio.show_ledger(state, shown)
+        return [state] + (self.render_edits(state) if state.instr_id is not None else [gr.update()] * 4)
+
+    @shown_as_warning
+    def do_restore(self, state: Session, request: gr.Request):
+        state = self.studio.apply_true_captions(state, self.author(request))
+        return [state] + self.render_edits(state)
+
+    @shown_as_warning
+    def do_explain(self, state: Session, request: gr.Request):
+        return [state] + self.render_edits(state, self.studio.explain(state))
 
     @shown_as_gr_error
-    def do_attribute(state: Session):
-        return gr.HighlightedText(value=studio.attributions(state), visible=True)
-
-    r["attribute"].click(do_attribute, [session], [r["attributions"]], concurrency_id=MODEL, concurrency_limit=1,
-                         api_name="token_attributions")
+    def do_attribute(self, state: Session):
+        return gr.HighlightedText(value=self.studio.attributions(state), visible=True)
 
     @shown_as_gr_error
-    def do_blame(state: Session):
-        blame = studio.blame(state)
+    def do_blame(self, state: Session):
+        blame = self.studio.blame(state)
         return blame, blame_summary(blame)
 
     @shown_as_warning
-    def do_apply_fix(state: Session, blame, request: gr.Request):
-        state = studio.apply_blame_fix(state, blame, author(request))
-        return [state] + render(state)
-
-    r["blame"].click(do_blame, [session], [r["blame_state"], r["blame_html"]], concurrency_id=MODEL,
-                     concurrency_limit=1, api_name="blame")
-    r["apply_fix"].click(do_apply_fix, [session, r["blame_state"]], [session] + screen_outputs, api_name="apply_fix")
-
-    edit_inputs = [session, r["candidate"], r["new_text"], r["scope"]]
-    r["apply"].click(do_apply, edit_inputs, edit_outputs + [r["new_text"]], api_name="apply_edit")
-    r["rerun"].click(do_rerun, edit_inputs, edit_outputs + [r["new_text"], r["badge"], r["comparison"]],
-                     concurrency_id=MODEL, concurrency_limit=1, api_name="rerun_decision", show_progress="minimal")
-    r["rerollout"].click(do_rerollout, edit_inputs, edit_outputs + [r["new_text"], r["rerollout_metrics"], r["map"]],
-                         concurrency_id=MODEL, concurrency_limit=1, api_name="rerun_from_here")
-    r["undo"].click(do_undo, [session], edit_outputs + [r["badge"], r["comparison"]], api_name="undo")
-
-    @shown_as_warning
-    def do_show_ledger(state: Session, shown: bool, request: gr.Request):
-        state = studio.show_ledger(state, shown)
-        return [state] + (render_edits(state) if state.instr_id is not None else [gr.update()] * (len(edit_outputs) - 1))
-
-    r["ledger"].change(do_show_ledger, [session, r["ledger"]], edit_outputs, api_name="show_ledger")
-
-    @shown_as_warning
-    def do_restore(state: Session, request: gr.Request):
-        state = studio.apply_true_captions(state, author(request))
-        return [state] + render_edits(state)
-
-    r["restore"].click(do_restore, [session], edit_outputs, api_name="restore_true_captions")
-    r["explain"].click(do_explain, [session], edit_outputs, concurrency_id=MODEL, concurrency_limit=1,
-                       api_name="explain")
+    def do_apply_fix(self, state: Session, blame, request: gr.Request):
+        state = self.studio.apply_blame_fix(state, blame, self.author(request))
+        return [state] + self.screen.render(state)
 
 
 def _linked_run(studio: Studio, params: dict[str, str], newest: int | None) -> tuple[int | None, str | None]:
