@@ -159,6 +159,8 @@ CASES = [
              CAPTIONS, "b.7", ("missing view", "views 0..35")),
     BadInput("caption file missing a view (met during eval)", _edit(CAPTIONS, lambda caps: caps["b"].pop("7")),
              _first_caption, _eval, CAPTIONS, "b.7", ("missing view",)),
+    BadInput("an empty caption", _edit(CAPTIONS, lambda caps: caps["a"]["0"].update(global_cap="  ")), _first_caption, _prompt,
+             CAPTIONS, "a.0.global_cap", ("an empty caption",)),
     BadInput("caption file that is not UTF-8", _latin1(CAPTIONS), _first_caption, _prompt,
              CAPTIONS, None, ("not UTF-8 text (byte 0xe9", "save the file as UTF-8")),
     BadInput("caption without global_cap", _edit(CAPTIONS, lambda caps: caps["e"]["3"].pop("global_cap")),

@@ -127,6 +127,9 @@ def _viewpoint_views(path: Path, vp: str, views: Any) -> tuple[ViewCaption, ...]
 def _view(path: Path, where: str, entry: Any) -> ViewCaption:
     if not isinstance(entry, dict) or not isinstance(entry.get("global_cap"), str):
         raise DataError(path, "expected an object with a string global_cap", f"{where}.global_cap")
+    if not entry["global_cap"].strip():
+        raise DataError(path, "an empty caption (the agent answers with a view's caption, so every view needs one)",
+                        f"{where}.global_cap")
     dense = entry.get("dense_cap", [])
     if not isinstance(dense, list):
         raise DataError(path, "expected a list", f"{where}.dense_cap")
