@@ -43,7 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     """Parse ``argv`` and run the command; user errors exit 2 with one ``error:`` line."""
     _offline_environment()
     args = build_parser().parse_args(argv)
-    return run_reporting_errors(lambda: args.func(args))
+    return run_reporting_errors(lambda: args.func(args), as_json=bool(getattr(args, "json", False)))
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import sys
 from typing import Callable
 
@@ -10,14 +11,19 @@ from core.errors import LangNavError
 EXIT_USER_ERROR = 2
 
 
-def run_reporting_errors(command: Callable[[], int]) -> int:
-    """Run a command; a `LangNavError` (or a missing file) prints ``error: …`` and exits 2."""
+def run_reporting_errors(command: Callable[[], int], as_json: bool = False) -> int:
+    """Run a command; a `LangNavError` (or a missing file) prints ``error: …`` on stderr and
+    exits 2. With ``as_json`` (the command's ``--json``) stdout also gets ``{"error": …}``, so a
+    script reading stdout sees one JSON object either way."""
     try:
         return command()
     except LangNavError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        message = str(exc)
     except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
-        print(f"error: {exc.filename}: {exc.strerror}", file=sys.stderr)
+        message = f"{exc.filename}: {exc.strerror}"
     except KeyboardInterrupt:
-        print("error: interrupted", file=sys.stderr)
+        message = "interrupted"
+    print(f"error: {message}", file=sys.stderr)
+    if as_json:
+        print(json.dumps({"error": message, "exit": EXIT_USER_ERROR}, ensure_ascii=False))
     return EXIT_USER_ERROR

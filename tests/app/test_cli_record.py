@@ -71,3 +71,11 @@ def test_eval_says_how_many_answers_matched_nothing_and_how_many_prompts_were_cu
     assert "unmatched: 2 of 4 greedy answers matched no offered caption" in text
     assert "warning: 2 of 4 prompts were longer than the model's context" in text and "up to 40 tokens" in text
     assert reading_text(reading_summary([rollout({}, {})])) == ""  # a baseline: nothing to say
+
+
+def test_an_error_with_json_is_also_one_json_object_on_stdout(synthetic_world, capsys):
+    assert main(["eval", "--data", str(synthetic_world.root), "--split", "nope", "--json"]) == 2
+    captured = capsys.readouterr()
+    assert captured.err.startswith("error: ") and json.loads(captured.out) == {"error": captured.err[7:].strip(), "exit": 2}
+    assert main(["eval", "--data", str(synthetic_world.root), "--split", "nope"]) == 2
+    assert capsys.readouterr().out == ""  # without --json stdout stays empty
