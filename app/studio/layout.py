@@ -31,6 +31,13 @@ MODEL = "model"  # concurrency id of every handler that runs the policy
 _URL_SYNC = """(link) => { const m = /[?]run=[^&`)]*&episode=[^&`)]*&step=[0-9]+/.exec(link || "");
   if (m) { window.history.replaceState(null, "", window.location.pathname + m[0]); } }"""
 UNDONE_NOTE = "an edit was undone: re-run the decision to see it under the pending edits now"
+#: after an episode opens, the keyboard focus goes to its heading on Replay (not back to the page top);
+#: retried for a second while the page re-renders, as long as nothing else took the focus
+_FOCUS_EPISODE = """() => { let tries = 0; const focus = () => {
+  const heading = document.querySelector('#instruction .ln-instruction');
+  const free = !document.activeElement || document.activeElement === document.body;
+  if (heading && (free || document.activeElement === heading)) { heading.focus(); }
+  if (++tries < 10) { setTimeout(focus, 100); } }; focus(); }"""
 NO_EPISODE_HINT = "*No episode is open: click a row of the episodes table on **Browse**, or open one there by its instr_id.*"
 SLICE_COLUMNS = ("slice", "filter", "episodes", "SR %", "SR 95 % CI", "SPL %", "NE (m)")
 
@@ -234,14 +241,15 @@ def _wire_browse(demo: gr.Blocks, studio: Studio, session: gr.State, slices: gr.
         state = studio.open(state, run_id, instr_id, 1)
         return [state, gr.Tabs(selected="replay")] + render(state)
 
-    b["table"].select(do_open_row, [session, b["run"]], [session, tabs] + screen_outputs)
+    b["table"].select(do_open_row, [session, b["run"]], [session, tabs] + screen_outputs).then(None, js=_FOCUS_EPISODE)
 
     @shown_as_gr_error
     def do_open_id(state: Session, run_id, instr_id):
         state = studio.open(state, run_id, (instr_id or "").strip(), 1)
         return [state, gr.Tabs(selected="replay")] + render(state)
 
-    b["open"].click(do_open_id, [session, b["run"], b["open_id"]], [session, tabs] + screen_outputs, api_name="open_episode")
+    b["open"].click(do_open_id, [session, b["run"], b["open_id"]], [session, tabs] + screen_outputs,
+                    api_name="open_episode").then(None, js=_FOCUS_EPISODE)
     b["open_id"].submit(do_open_id, [session, b["run"], b["open_id"]], [session, tabs] + screen_outputs,
                         api_visibility="private")
 

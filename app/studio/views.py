@@ -137,7 +137,8 @@ def candidate_cards(cards: Sequence[CandidateCard], stop_chosen: bool, stop_teac
 
 
 def instruction_block(instr_id: str, instruction: str, step: int, steps: int, viewpoint: str) -> str:
-    return (f'<div class="ln-instruction"><b>{esc(instr_id)}</b> · step {step} of {steps} · at '
+    """The open episode's heading (focusable, so opening an episode can move the focus to it)."""
+    return (f'<div class="ln-instruction" tabindex="-1"><b>{esc(instr_id)}</b> · step {step} of {steps} · at '
             f'<code>{esc(viewpoint)}</code><br>{esc(instruction)}</div>')
 
 

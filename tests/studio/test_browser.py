@@ -43,6 +43,7 @@ def test_full_scenario_in_chromium(launched_studio, tmp_path):
 
         open_episode_by_row(page, 0)
         assert first in page.locator("#instruction").inner_text()
+        page.wait_for_function("() => document.activeElement && document.activeElement.classList.contains('ln-instruction')")
         cards = page.locator("#cards").inner_text()
         if first.startswith("1_"):
             assert HOSTILE in cards  # shown as text, never as an element
