@@ -6,7 +6,7 @@ caption overrides, caption occlusion, flip search over candidate edits, blame of
 
 from core.counterfactual.attribution import TokenAttribution, token_attributions
 from core.counterfactual.batch import BlameReport, NoFailuresError, blame_run, blame_summary, failed_rollouts
-from core.counterfactual.blame import EpisodeBlame, NothingToBlameError, blame_episode, first_wrong_step
+from core.counterfactual.blame import EpisodeBlame, NothingToBlameError, blame_episode, failed_at_step
 from core.counterfactual.context import StepContext, context_summary, step_context, step_contexts
 from core.counterfactual.decisions import Decider, DecisionLike, option_logp, option_probability
 from core.counterfactual.edits import EDIT_KINDS, CandidateEdit, candidate_edits
@@ -23,7 +23,7 @@ __all__ = [
     "Corruption", "Decider", "DecisionLike", "EditOutcome", "EpisodeBlame", "LedgerTruth", "EpisodeSweep", "FlipSearch",
     "MappingTruth", "NoFailuresError", "NothingToBlameError", "Occlusion", "Redecision", "Rerollout",
     "RewrittenCaptions", "Rule", "RuleError", "StepContext", "SweepReport", "TokenAttribution", "blame_episode", "blame_run",
-    "blame_summary", "candidate_edits", "context_summary", "edited_context", "failed_rollouts",
-    "first_wrong_step", "flip_search", "occlusion", "option_logp", "option_probability", "parse_rule",
+    "blame_summary", "candidate_edits", "context_summary", "edited_context", "failed_at_step",
+    "failed_rollouts", "flip_search", "occlusion", "option_logp", "option_probability", "parse_rule",
     "parse_rules", "read_rules", "redecide", "rerollout_from", "step_context", "step_contexts", "sweep_run", "token_attributions", "true_captions", "truth_for",
 ]

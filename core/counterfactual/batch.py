@@ -19,7 +19,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Sequence
 
-from core.counterfactual.blame import EpisodeBlame, blame_episode, first_wrong_step
+from core.counterfactual.blame import EpisodeBlame, blame_episode, failed_at_step
 from core.counterfactual.decisions import Decider
 from core.counterfactual.edits import EDIT_KINDS
 from core.counterfactual.occlusion import NEUTRAL_CAPTION
@@ -83,7 +83,7 @@ def blame_run(
     report = BlameReport(failures=len(failed), with_truth=truth is not None)
     for r in failed[:limit]:
         episode, k = dataset.episode(split, r.instr_id)
-        if first_wrong_step(dataset, episode, r) is None:
+        if failed_at_step(dataset, episode, r) is None:
             report.skipped[r.instr_id] = "failed without leaving the teacher's path (step cap)"
         else:
             report.blames.append(blame_episode(dataset, decider, policy, episode, k, r, truth, rules,

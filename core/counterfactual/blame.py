@@ -118,7 +118,7 @@ class EpisodeBlame:
         }
 
 
-def first_wrong_step(dataset: Dataset, episode: Episode, recorded: EpisodeRollout) -> int | None:
+def failed_at_step(dataset: Dataset, episode: Episode, recorded: EpisodeRollout) -> int | None:
     """The first wrong step of a *failed* rollout, or None when it succeeded or never left the path."""
     if score_path(dataset.graph(episode.scan), recorded.path, episode.path).sr > 0:
         return None
@@ -136,7 +136,7 @@ def blame_episode(
     ``policy`` re-rolls the episode from the first wrong step under the best fix (None: skip).
     Raises `NothingToBlameError` for a successful rollout or one that never left the path.
     """
-    step = first_wrong_step(dataset, episode, recorded)
+    step = failed_at_step(dataset, episode, recorded)
     if step is None:
         raise NothingToBlameError(f"episode {recorded.instr_id} succeeded or never left the teacher's path: nothing to blame")
     context = step_context(dataset, episode, instruction_index, recorded, step, captions, options)
