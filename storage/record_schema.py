@@ -1,6 +1,6 @@
 """The shape of one ``records.jsonl`` line, as `langnav import` reads it (pydantic models).
 
-`check_record(path, number, record)` validates a parsed line completely before anything is
+`check_record(path, where, record)` validates a parsed line completely before anything is
 written: every key the importer reads, nested ones included (the run, model, episode, decision
 and teacher parts of a record about a decision; every edit), with strict types (no ``"1"`` for 1,
 no ``true`` for 1), timestamps that `datetime.fromisoformat` reads, statuses and reviews the
