@@ -164,13 +164,15 @@ def quiet_transformers() -> Iterator[None]:
 
 
 def _load_weights(root: Path) -> Any:
-    """The causal LM of ``root`` (safetensors only); one-line `CheckpointError` on failure."""
+    """The causal LM of ``root`` (safetensors only); one-line `CheckpointError` on failure, and
+    when the weights files do not hold every tensor the config's architecture has (or hold others):
+    transformers would initialise the missing ones at random and only log it."""
     from safetensors import SafetensorError
     from transformers import AutoModelForCausalLM
 
     try:
-        return AutoModelForCausalLM.from_pretrained(
-            str(root), local_files_only=True, use_safetensors=True, trust_remote_code=False)
+        model, info = AutoModelForCausalLM.from_pretrained(
+            str(root), local_files_only=True, use_safetensors=True, trust_remote_code=False, output_loading_info=True)
     except SafetensorError as exc:
         raise CheckpointError(root, f"the weights cannot be read ({exc}): a truncated or corrupt .safetensors file") from None
     except RuntimeError as exc:
@@ -179,6 +181,14 @@ def _load_weights(root: Path) -> Any:
                               else f"cannot load the model: {str(exc).strip().splitlines()[0]}") from None
     except (OSError, ValueError, KeyError) as exc:
         raise CheckpointError(root, f"cannot load the model: {_load_failure(exc)}") from None
+    missing, unexpected = sorted(info.get("missing_keys") or ()), sorted(info.get("unexpected_keys") or ())
+    if missing or unexpected:
+        found = [f"{len(missing)} tensor(s) of the architecture missing (e.g. {missing[0]})" if missing else "",
+                 f"{len(unexpected)} tensor(s) in the files unused (e.g. {unexpected[0]})" if unexpected else ""]
+        model_type = getattr(model.config, "model_type", "?")
+        raise CheckpointError(root, f"config.json (model_type {model_type!r}) does not match the weights: "
+                                    f"{'; '.join(f for f in found if f)}; a model loaded so would be partly random")
+    return model
 
 
 def weight_shape_mismatch(root: Path) -> str | None:

@@ -83,6 +83,11 @@ def test_corrupt_weights_a_config_that_does_not_fit_and_broken_json_are_clear_er
                                               r"transformers [0-9.]+ knows") as unknown:
         load_lm_policy(truncated)
     assert "\n" not in str(unknown.value) and "pip install" not in str(unknown.value)  # one line, no upgrade advice
+    (truncated / "config.json").write_text(json.dumps({**config, "model_type": "gpt2", "architectures": ["GPT2LMHeadModel"],
+                                                      "n_embd": config["hidden_size"], "n_layer": 1, "n_head": 2}))
+    with pytest.raises(CheckpointError, match=r"config.json \(model_type 'gpt2'\) does not match the weights: \d+ tensor\(s\) "
+                                              r"of the architecture missing .*unused .*partly random"):
+        load_lm_policy(truncated)  # another known architecture: not loaded half random
     (truncated / "config.json").write_text('{"model_type": "llama",')
     with pytest.raises(CheckpointError, match=r"broken/config.json: not valid JSON"):
         load_lm_policy(truncated)
