@@ -51,7 +51,7 @@ class StorageError(LangNavError):
 
 
 def default_url() -> str:
-    """SQLite at ``$LANGNAV_HOME/studio.db`` (the folder is created)."""
+    """SQLite at ``$LANGNAV_HOME/studio.db`` (the folder is created; an explicit URL's folder must exist)."""
     home = Path(os.environ.get(HOME_ENV) or DEFAULT_HOME).expanduser()
     home.mkdir(parents=True, exist_ok=True)
     return f"sqlite:///{home / DB_FILE}"
@@ -156,10 +156,9 @@ def make_engine(url: str) -> Engine:
                               "pip install 'psycopg[binary]' and use postgresql+psycopg://user@host/db)") from None
     if parsed.database and parsed.database != ":memory:":
         folder = Path(parsed.database).expanduser().parent
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise StorageError(f"{url}: cannot open the database (cannot create {folder}: {exc.strerror})") from None
+        if not folder.is_dir():  # a typo'd path would silently start a new, empty database elsewhere
+            problem = "is a file, not a folder" if folder.exists() else "does not exist (create it first, or check the path)"
+            raise StorageError(f"{url}: cannot open the database: its folder {folder} {problem}")
     engine = create_engine(parsed, connect_args={"timeout": BUSY_TIMEOUT_MS / 1000}, json_deserializer=json_loads)
     event.listen(engine, "connect", _sqlite_connect)
     event.listen(engine, "begin", _sqlite_begin)
@@ -194,7 +193,8 @@ def open_database(url: str | None = None, migrate: bool = True) -> Database:
         database.write(_ensure_instance_id)
     except DatabaseError as exc:  # OperationalError ("unable to open") and "file is not a database" alike
         engine.dispose()
-        raise StorageError(f"{database.url}: cannot open the database ({exc.orig})") from None
+        reason = " ".join(str(exc.orig).split())  # drivers' hints come on further lines: one line here
+        raise StorageError(f"{database.url}: cannot open the database ({reason})") from None
     except StorageError:
         engine.dispose()
         raise

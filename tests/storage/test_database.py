@@ -69,6 +69,9 @@ def test_an_unreachable_database_is_a_clear_error(tmp_path):
     blocker.write_text("x")
     with pytest.raises(StorageError, match="cannot open"):
         open_database(f"sqlite:///{blocker}/inside/studio.db")
+    with pytest.raises(StorageError, match=r"its folder .*/typo/dir does not exist \(create it first, or check the path\)"):
+        open_database(f"sqlite:///{tmp_path / 'typo' / 'dir' / 'studio.db'}")
+    assert not (tmp_path / "typo").exists()  # nothing made on the way
 
 
 def test_a_file_that_is_not_a_database_is_a_clear_error_and_stays_as_it_was(tmp_path):
