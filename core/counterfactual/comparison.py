@@ -68,9 +68,9 @@ def compare_runs(a: Mapping[str, Mapping[str, float]], b: Mapping[str, Mapping[s
     if not shared:
         raise LangNavError("the two runs share no episode (different splits or datasets?)")
     rows = [EpisodeDifference(i, {m: float(a[i][m]) for m in COMPARED}, {m: float(b[i][m]) for m in COMPARED}) for i in shared]
-    rows.sort(key=lambda r: (-abs(r.delta(metric)), r.instr_id))
     means = lambda side: {m: sum(getattr(r, side)[m] for r in rows) / len(rows) for m in COMPARED}  # noqa: E731
-    paths = [path_of(r.instr_id) for r in rows]
+    paths = [path_of(r.instr_id) for r in rows]  # in instr_id order: the intervals do not depend on --metric
     differences = {m: paired_difference(m, [r.a[m] for r in rows], [r.b[m] for r in rows], paths) for m in COMPARED}
+    rows.sort(key=lambda r: (-abs(r.delta(metric)), r.instr_id))
     return RunComparison(metric, means("a"), means("b"), tuple(rows), len(set(a) - set(b)), len(set(b) - set(a)),
                          differences)

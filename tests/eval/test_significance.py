@@ -160,3 +160,14 @@ def test_run_comparison_clusters_instructions_by_path():
     sr = compare_runs(a, b).differences["sr"]
     assert (sr.n, sr.clusters, sr.test) == (12, 4, CLUSTERED)
     assert sr.p_value == pytest.approx(2 / 16)  # 4 paths, all the same way: 2 of 2^4 sign patterns
+
+
+def test_the_intervals_of_a_comparison_do_not_depend_on_the_sort_metric():
+    rng = random.Random(3)
+    ids = [f"{p}_{k}" for p in range(40) for k in range(3)]
+    a = {i: {"sr": float(rng.random() < 0.3), "spl": rng.random(), "ne": 5 * rng.random(), "ndtw": rng.random()} for i in ids}
+    b = {i: {"sr": float(rng.random() < 0.4), "spl": rng.random(), "ne": 5 * rng.random(), "ndtw": rng.random()} for i in ids}
+    by_metric = {m: compare_runs(a, b, m) for m in ("sr", "spl", "ne", "ndtw")}
+    first = by_metric["sr"].as_dict()["significance"]
+    assert all(c.as_dict()["significance"] == first for c in by_metric.values())  # the sort is only the rows' order
+    assert [r.instr_id for r in by_metric["ne"].rows] != [r.instr_id for r in by_metric["spl"].rows]
