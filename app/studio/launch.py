@@ -12,12 +12,21 @@ from app.studio.views import STYLE
 
 #: The step scrubber by keyboard. Gradio's slider commits a step (its ``release`` event) only
 #: when the mouse lets go of the bar or the number box loses focus: here Enter in the number box
-#: goes to the typed step (focus kept in the box), and arrow/Home/End/Page keys on the bar go to
-#: the step they moved it to once the key is let go.
+#: goes to the typed step (focus kept in the box), a typed step past either end is taken as that
+#: end (Gradio refused it with an error over the whole screen), and arrow/Home/End/Page keys on
+#: the bar go to the step they moved it to once the key is let go.
 STEP_KEYS = """<script>
 document.addEventListener("keydown", (event) => {
   const box = event.target;
-  if (event.key === "Enter" && box instanceof HTMLInputElement && box.matches("#step-slider input[type=number]")) {
+  if (!(box instanceof HTMLInputElement && box.matches("#step-slider input[type=number]"))) { return; }
+  if (event.key !== "Enter" && event.key !== "Tab") { return; }
+  const bar = box.closest("#step-slider").querySelector("input[type=range]");
+  const low = Number(bar ? bar.min : box.min), high = Number(bar ? bar.max : box.max), typed = Number(box.value);
+  if (box.value !== "" && Number.isFinite(typed) && Number.isFinite(low) && Number.isFinite(high)) {
+    const kept = Math.min(Math.max(Math.round(typed), low), high);
+    if (kept !== typed) { box.value = String(kept); box.dispatchEvent(new Event("input", {bubbles: true})); }
+  }
+  if (event.key === "Enter") {
     event.preventDefault();
     box.blur();
     box.focus();

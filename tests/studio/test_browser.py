@@ -177,6 +177,10 @@ def test_step_scrubber_and_play(oracle_run, launched_studio):
         box.press("Enter")  # the typed step opens on Enter, the keyboard staying in the box
         page.wait_for_function("() => document.querySelector('#instruction').innerText.includes('step 3 of 4')")
         assert "step=3" in page.url
+        box.fill("99")
+        box.press("Enter")  # past the end: the last step, not an error over the screen
+        page.wait_for_function("() => document.querySelector('#instruction').innerText.includes('step 4 of 4')")
+        assert page.locator(".error").count() == 0
         box.fill("2")
         box.press("Enter")
         page.wait_for_function("() => document.querySelector('#instruction').innerText.includes('step 2 of 4')")
