@@ -31,7 +31,7 @@ from app.identity import policy_identity
 from app.output import emit, progress, training_reporter
 from core.errors import ConfigError, LangNavError
 from core.eval import run_rollouts, score_rollouts
-from core.eval.significance import SCOPE_NOTE, PairedDifference
+from core.eval.significance import SCOPE_NOTE, PairedDifference, path_of
 from core.training.demonstrations import read_demos
 from core.training.trainer import TrainConfig
 from core.world import Dataset
@@ -65,8 +65,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _evaluate(db, dataset: Dataset, split: str, instructions, source: RunSource, adapter: str | None, label: str,
-              captions: CaptionSource | None = None) -> int:
-    """Evaluate run A's model (+ ``adapter``) as run A was made (decode mode, prompt layout); store it."""
+              captions: CaptionSource | None = None, trained_paths: int = 0) -> int:
+    """Evaluate run A's model (+ ``adapter``) as run A was made (decode mode, prompt layout); store
+    it, its config saying which arm it is (``loop``) and, for an adapter, how many of ``split``'s
+    paths it was trained on (``trained_on_split``: not a held-out result there)."""
     from core.policy.lm import load_lm_policy
 
     policy = load_lm_policy(source.model_path, adapter, decode=source.decode)
@@ -75,26 +77,34 @@ def _evaluate(db, dataset: Dataset, split: str, instructions, source: RunSource,
         rollouts = run_rollouts(dataset, instructions, policy, captions, options=options, on_done=lambda _: bar.update())
     metrics, _ = score_rollouts(dataset, split, rollouts)
     identity = policy_identity(policy, Path(adapter) if adapter else None)
-    info = replace(identity, name=identity.name + ("+lora" if adapter else ""))
-    return record_run(db, dataset, info, split, source.decode, rollouts, metrics, captions=captions, options=options,
-                      config={"loop": label})
+    config: dict[str, Any] = {"loop": label, **({"trained_on_split": trained_paths} if adapter and trained_paths else {})}
+    return record_run(db, dataset, identity, split, source.decode, rollouts, metrics, captions=captions, options=options,
+                      config=config)
 
 
-def _caption_arms(db, dataset: Dataset, source, instructions, adapter: str, set_name: str, run_a: int) -> dict[str, Any]:
+def trained_paths_on(records, split: str) -> int:
+    """How many paths of ``split`` the training examples (demonstration records) come from."""
+    return len({path_of(r.instr_id) for r in records if r.split == split})
+
+
+def _caption_arms(db, dataset: Dataset, source, instructions, adapter: str, set_name: str, run_a: int,
+                  trained_paths: int = 0) -> dict[str, Any]:
     """Run A's instructions read through the set's accepted corrections (what a fixed captioner
     would show): base model (run C) and base + adapter (run D), each compared with run A."""
     overlay = accepted_overlay(db, dataset, set_names=[set_name])
     run_c = _evaluate(db, dataset, source.split, instructions, source, None, "captions fixed", overlay)
-    run_d = _evaluate(db, dataset, source.split, instructions, source, adapter, "captions fixed + adapter", overlay)
+    run_d = _evaluate(db, dataset, source.split, instructions, source, adapter, "captions fixed + adapter", overlay,
+                      trained_paths)
     return {"corrected_captions_runs": [run_c, run_d],
             "captions_fixed": compare_stored_runs(db, run_a, run_c)[0].as_dict(10),
             "captions_fixed_adapter": compare_stored_runs(db, run_a, run_d)[0].as_dict(10)}
 
 
-def _disjoint_arm(db, dataset: Dataset, split: str, instructions, source, adapter: str) -> dict[str, Any]:
-    """Base model vs base + adapter on a split the corrections did not come from (both stored)."""
+def _disjoint_arm(db, dataset: Dataset, split: str, instructions, source, adapter: str, trained_paths: int = 0) -> dict[str, Any]:
+    """Base model vs base + adapter on another split (both stored); ``trained_paths`` says how
+    many of its paths the training examples came from all the same (0 for a held-out split)."""
     base = _evaluate(db, dataset, split, instructions, source, None, "base disjoint")
-    tuned = _evaluate(db, dataset, split, instructions, source, adapter, "loop disjoint")
+    tuned = _evaluate(db, dataset, split, instructions, source, adapter, "loop disjoint", trained_paths=trained_paths)
     return {"disjoint_runs": [base, tuned], "disjoint": compare_stored_runs(db, base, tuned)[0].as_dict(10)}
 
 
@@ -142,16 +152,22 @@ def run(args: argparse.Namespace) -> int:
                                                "replay_records": len(replayed), "objects": source.options().object_details})
         adapter = str(args.out / "adapter")
         instructions = [dataset.episode(source.split, e.instr_id) for e in run_episodes(db, args.run)]
-        run_b = _evaluate(db, dataset, source.split, instructions, source, adapter, f"loop {source.split}")
+        trained = {**trained, "paths_on": {s: trained_paths_on([*records, *replayed], s)
+                                           for s in {source.split, args.disjoint_split} if s}}
+        run_b = _evaluate(db, dataset, source.split, instructions, source, adapter, f"loop {source.split}",
+                          trained_paths=trained["paths_on"][source.split])
         result: dict[str, Any] = {"set": args.set_name, "train_examples": len(records), "adapter": adapter,
+                                  "train_steps": trained["training"]["steps"], "trained_paths_on": trained["paths_on"],
                                   "replay_examples": len(replayed), "replay_requested": args.replay,
                                   "replay_splits": manifest["filters"]["replay"]["splits"],
                                   "train_metrics": trained.get("metrics"), "run_a": args.run, "run_b": run_b,
                                   "same_split": compare_stored_runs(db, args.run, run_b)[0].as_dict(10)}
         if args.corrected_captions:
-            result |= _caption_arms(db, dataset, source, instructions, adapter, args.set_name, args.run)
+            result |= _caption_arms(db, dataset, source, instructions, adapter, args.set_name, args.run,
+                                    trained["paths_on"][source.split])
         if disjoint:
-            result |= _disjoint_arm(db, dataset, args.disjoint_split, disjoint, source, adapter)
+            result |= _disjoint_arm(db, dataset, args.disjoint_split, disjoint, source, adapter,
+                                    trained["paths_on"][args.disjoint_split])
     finally:
         db.close()
     emit(result, args.json, summary_text(result, source.split, args.disjoint_split))
@@ -171,7 +187,9 @@ def summary_text(result: dict[str, Any], split: str, disjoint: str | None) -> st
     """What `langnav loop` prints without --json: one comparison line per evaluated arm, then
     what the paired tests do not cover."""
     replay = _replay_text(result)
-    lines = [f"loop on set {result['set']!r}: {result['train_examples']} training example(s){replay}, adapter {result['adapter']}",
+    steps = f", {result['train_steps']} optimizer step(s)" if "train_steps" in result else ""
+    lines = [f"loop on set {result['set']!r}: {result['train_examples']} training example(s){replay}{steps}, "
+             f"adapter {result['adapter']}",
              comparison_line(f"run {result['run_a']} vs run {result['run_b']} ({split})", result["same_split"])]
     if "captions_fixed" in result:
         c, d = result["corrected_captions_runs"]
@@ -182,7 +200,27 @@ def summary_text(result: dict[str, Any], split: str, disjoint: str | None) -> st
         a, b = result["disjoint_runs"]
         lines.append(comparison_line(f"run {a} vs run {b} ({disjoint}, disjoint)", result["disjoint"]))
     lines.append(f"  ({SCOPE_NOTE}; the adapter is one training run)")
-    return "\n".join(lines)
+    return "\n".join(lines + loop_warnings(result, split, disjoint))
+
+
+#: fewer optimizer steps than this and a LoRA adapter has barely left its zero start
+FEW_STEPS = 20
+
+
+def loop_warnings(result: dict[str, Any], split: str, disjoint: str | None) -> list[str]:
+    """What would make the loop's comparisons misleading: an adapter trained on the evaluated
+    split's own paths (not a held-out result), or one trained for too few steps to move."""
+    warnings = []
+    for name in (split, disjoint):
+        paths = result.get("trained_paths_on", {}).get(name) if name else 0
+        if paths:
+            warnings.append(f"warning: the adapter was trained on {paths} path(s) of {name}, the split compared on: "
+                            f"its gains there are not held-out results (compare on another split with --disjoint-split)")
+    steps = result.get("train_steps")
+    if steps is not None and steps < FEW_STEPS:
+        warnings.append(f"warning: only {steps} optimizer step(s): the adapter has barely moved from the base model, "
+                        "so the comparisons say little; raise --epochs")
+    return warnings
 
 
 def _replay_text(result: dict[str, Any]) -> str:

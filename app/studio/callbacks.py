@@ -52,11 +52,15 @@ HISTORY_WIDTHS = ("55px", "150px", "65px", "85px", "200px", "300px", "300px", "9
 
 
 def run_label(run: RunSummary) -> str:
-    """``run 3 · MODEL [+ ADAPTER] · split · decode · SR x%``: enough to tell runs apart in a list."""
+    """``run 3 · MODEL [+ ADAPTER] · split · decode · SR x% [· loop arm] [· trained on N of its
+    paths]``: enough to tell runs apart in a list, and to see a result that is not held out."""
     sr = run.metrics.get("sr")
     score = f" · SR {100 * sr:.1f}%" if isinstance(sr, (int, float)) else ""
     adapter = f" + {Path(run.adapter).name}" if run.adapter else ""
-    return f"run {run.id} · {run.model}{adapter} · {run.split} · {run.decode}{score}"
+    arm = f" · {run.config['loop']}" if run.config.get("loop") else ""
+    trained = run.config.get("trained_on_split")
+    leak = f" · adapter trained on {trained} of its paths" if trained else ""
+    return f"run {run.id} · {run.model}{adapter} · {run.split} · {run.decode}{score}{arm}{leak}"
 
 
 def browse_table(rows: Sequence[EpisodeRow]) -> list[list[Any]]:

@@ -196,7 +196,17 @@ def test_propose_then_the_loop_finetunes_re_evaluates_and_compares(setup, capsys
     assert result["captions_fixed"]["shared"] == result["captions_fixed_adapter"]["shared"] == 18
     text = loop_text(result, "val_unseen", "val_seen").splitlines()  # what the command prints without --json
     assert sum(" SR " in line and " improved, " in line for line in text) == 4  # same split, two caption arms, disjoint
-    assert "the adapter is one training run" in text[-1]
+    assert f", {result['train_steps']} optimizer step(s), " in text[0]
+    notes = [line for line in text if not line.startswith("warning: ")]
+    assert "the adapter is one training run" in notes[-1]
+    paths = result["trained_paths_on"]
+    assert paths["val_unseen"] > 0 and paths["val_seen"] == 0  # the fixes lie on val_unseen paths (hence --allow-eval-splits)
+    assert any(line.startswith(f"warning: the adapter was trained on {paths['val_unseen']} path(s) of val_unseen, "
+                               "the split compared on") for line in text)
+    assert ("warning: only" in " ".join(text)) == (result["train_steps"] < 20)
+    from app.studio.callbacks import run_label
+
+    assert run_label(runs[result["run_b"]]).endswith(f"· loop val_unseen · adapter trained on {paths['val_unseen']} of its paths")
     _assert_runs_read_the_corrections(url, Dataset(setup["root"] / "world"), result)
 
 
