@@ -135,6 +135,7 @@ def run(args: argparse.Namespace) -> int:
     config = TrainConfig(epochs=args.epochs, lr=args.lr, base="?", lora_rank=args.lora, val_fraction=0.0,
                          max_minutes=args.max_minutes)  # validated before any work
     db = open_database(args.db)
+    created_out = not args.out.exists()
     try:
         source = run_source(db, args.run)
         dataset = Dataset(args.data or source.dataset_path)
@@ -168,6 +169,10 @@ def run(args: argparse.Namespace) -> int:
         if disjoint:
             result |= _disjoint_arm(db, dataset, args.disjoint_split, disjoint, source, adapter,
                                     trained["paths_on"][args.disjoint_split])
+    except LangNavError:
+        if created_out and args.out.is_dir() and not any(args.out.iterdir()):
+            args.out.rmdir()  # a refused loop leaves no empty --out behind
+        raise
     finally:
         db.close()
     emit(result, args.json, summary_text(result, source.split, args.disjoint_split))

@@ -68,8 +68,12 @@ def run_render(args: argparse.Namespace) -> int:
         else:
             where = f"{args.images_dir} has no {scan}/{viewpoint}_{view}.jpg or .png"
         raise LangNavError(f"no picture for scan {scan} viewpoint {viewpoint}{'' if view is None else f' view {view}'}: {where}")
+    formats = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG", ".webp": "WEBP"}
+    kind = formats.get(args.out.suffix.lower())
+    if kind is None:
+        raise ConfigError("--out", str(args.out), f"a picture file ending in {', '.join(formats)}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    image.save(args.out, format="PNG")
+    image.convert("RGB").save(args.out, format=kind) if kind == "JPEG" else image.save(args.out, format=kind)
     payload = {"out": str(args.out), "scan": scan, "viewpoint": viewpoint, "view": view, "size": list(image.size)}
     emit(payload, args.json, f"wrote {args.out} ({image.size[0]}x{image.size[1]})")
     return 0

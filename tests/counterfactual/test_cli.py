@@ -161,7 +161,7 @@ def test_propose_then_the_loop_finetunes_re_evaluates_and_compares(setup, capsys
     out = tmp_path / "loop2"
     assert main(["loop", "--set", "fixes", "--run", run, "--db", url, "--out", str(out)]) == 2
     assert "--allow-eval-splits" in capsys.readouterr().err  # the fixes lie on val_unseen paths only
-    assert not any(out.iterdir())  # the refused loop leaves no half-made export behind
+    assert not out.exists()  # the refused loop leaves no half-made export, nor an empty --out, behind
     (tmp_path / "taken").mkdir()
     (tmp_path / "taken" / "notes.txt").write_text("mine")
     assert main(["loop", "--set", "fixes", "--run", run, "--db", url, "--out", str(tmp_path / "taken")]) == 2

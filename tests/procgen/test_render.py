@@ -137,6 +137,13 @@ def test_world_render_cli(small_world, small_dataset, tmp_path, monkeypatch, cap
     assert main(["world", "render", "--data", str(small_world), "--scan", episode.scan, "--viewpoint", episode.start,
                  "--out", str(strip), "--json"]) == 0
     assert '"size": [1920, 120]' in capsys.readouterr().out
+    jpeg = tmp_path / "crop.jpg"  # the file's format follows its name
+    assert main(["world", "render", "--data", str(small_world), "--scan", episode.scan, "--viewpoint", episode.start,
+                 "--view", "13", "--out", str(jpeg)]) == 0
+    assert Image.open(jpeg).format == "JPEG" and Image.open(crop).format == "PNG"
+    assert main(["world", "render", "--data", str(small_world), "--scan", episode.scan, "--viewpoint", episode.start,
+                 "--view", "13", "--out", str(tmp_path / "crop.txt")]) == 2
+    assert "a picture file ending in .png, .jpg, .jpeg, .webp" in capsys.readouterr().err
     for extra, message in ((["--view", "36"], "--view=36"), (["--view", "x"], "--view='x'"), ([], "--scan/--viewpoint")):
         base = ["world", "render", "--data", str(small_world), "--out", str(tmp_path / "bad.png")]
         where = ["--scan", episode.scan, "--viewpoint", episode.start] if extra else []
