@@ -31,6 +31,7 @@ MODEL = "model"  # concurrency id of every handler that runs the policy
 _URL_SYNC = """(link) => { const m = /[?]run=[^&`)]*&episode=[^&`)]*&step=[0-9]+/.exec(link || "");
   if (m) { window.history.replaceState(null, "", window.location.pathname + m[0]); } }"""
 UNDONE_NOTE = "an edit was undone: re-run the decision to see it under the pending edits now"
+EDITED_NOTE = "the pending edits changed since the last re-run: re-run the decision to see it under them"
 #: after an episode opens, the keyboard focus goes to its heading on Replay (not back to the page top);
 #: retried for a second while the page re-renders, as long as nothing else took the focus
 _FOCUS_EPISODE = """() => { let tries = 0; const focus = () => {
@@ -266,7 +267,7 @@ def _wire_browse(demo: gr.Blocks, studio: Studio, session: gr.State, slices: gr.
         run_choice = gr.update(choices=runs, value=run_id)
         if episode:
             try:
-                state = studio.open(state, run_id, episode, _int(params.get("step"), "step"))
+                state = studio.open(state, run_id, episode, _linked_step(params))
                 return [state, gr.Tabs(selected="replay"), run_choice] + first + render(state)
             except LangNavError as exc:
                 warn(f"the link's episode cannot be opened: {exc}")
@@ -331,7 +332,8 @@ def _wire_edits(studio: Studio, config: StudioConfig, session: gr.State, r: dict
     # only the parts an edit changes are sent back (fewer outputs render faster)
     edit_outputs = [session, r["cards"], r["candidate"], r["pending"], r["history"]]
     edit_inputs = [session, r["candidate"], r["new_text"], r["scope"]]
-    r["apply"].click(handlers.do_apply, edit_inputs, edit_outputs + [r["new_text"]], api_name="apply_edit")
+    r["apply"].click(handlers.do_apply, edit_inputs, edit_outputs + [r["new_text"], r["badge"], r["comparison"]],
+                     api_name="apply_edit")
     r["rerun"].click(handlers.do_rerun, edit_inputs, edit_outputs + [r["new_text"], r["badge"], r["comparison"]],
                      api_name="rerun_decision", show_progress="minimal", **model)
     r["rerollout"].click(handlers.do_rerollout, edit_inputs, edit_outputs + [r["new_text"], r["rerollout_metrics"], r["map"]],
@@ -370,7 +372,8 @@ class _EditHandlers:
     @shown_as_warning
     def do_apply(self, state: Session, candidate, text, scope, request: gr.Request):
         state = self.studio.apply_edit(state, candidate, text, scope, self.author(request))
-        return [state] + self.render_edits(state) + [""]
+        # a verdict on screen was for the edits before this one: not shown as current
+        return [state] + self.render_edits(state) + ["", announced(note_html(EDITED_NOTE)), None]
 
     @shown_as_warning
     def do_rerun(self, state: Session, candidate, text, scope, request: gr.Request):
@@ -429,6 +432,15 @@ def _linked_run(studio: Studio, params: dict[str, str], newest: int | None) -> t
     except LangNavError as exc:
         warn(f"the link's run cannot be opened: {exc}; showing the newest run instead")
         return newest, None
+
+
+def _linked_step(params: dict[str, str]) -> int:
+    """The link's ``step``; a malformed one is a warning and step 1 (the episode still opens)."""
+    try:
+        return _int(params.get("step"), "step") or 1
+    except ConfigError as exc:
+        warn(f"the link's step cannot be used: {exc}; showing step 1")
+        return 1
 
 
 def _int(value: str | None, name: str, default: int | None = 1) -> int | None:

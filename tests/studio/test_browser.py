@@ -115,6 +115,11 @@ def test_two_browser_contexts_keep_separate_pending_edits(launched_studio):
         alice.locator("#undo").click()  # the verdict was for the undone edit: it goes, and says why
         alice.get_by_text("an edit was undone: re-run the decision").first.wait_for()
         assert alice.get_by_test_id("flip-badge").count() == 0
+        choose(alice, "edit-candidate", "#0")
+        alice.locator("#new-caption textarea").fill("alice sees a green door")
+        alice.locator("#apply-edit").click()  # a new edit: the undo note is not left standing as if current
+        alice.get_by_text("the pending edits changed since the last re-run").first.wait_for()
+        assert alice.get_by_text("an edit was undone").count() == 0
     texts = {e.new_text for e in list_edits(config.database)}
     assert {"alice sees a red door", "bob sees a blue door"} <= texts
 
@@ -132,6 +137,10 @@ def test_deep_link_user_errors_and_saved_slices(launched_studio):
         assert page.locator("span.error").count() == 0  # a warning: the edit panel's inputs are not marked failed
         page.locator("#new-caption textarea").fill("still usable", timeout=5000)
         page.locator("#edit-candidate input").click(timeout=5000)
+
+        page = new_page(browser, f"{url}?run={config.run_id}&episode=2_1&step=two", ready="#instruction .ln-instruction")
+        page.get_by_text("the link's step cannot be used: step='two'").first.wait_for()  # the episode opens at step 1
+        assert "step 1 of" in page.locator("#instruction").inner_text()
 
         page = new_page(browser, f"{url}?run={config.run_id}&episode=77_7", ready=None)
         page.get_by_text("has no episode '77_7'").first.wait_for()
