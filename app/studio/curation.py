@@ -198,8 +198,12 @@ def build_curation_tab(studio: Any, author_of: Callable[[gr.Request | None, str]
     c["refresh"].click(refresh, [c["chosen"]], [c["log"], c["chosen"], c["items"]])
     c["build"].click(build, [c["set_name"], c["ids"]], [c["log"], c["chosen"], c["items"], c["status_line"]],
                      api_name="build_set")
-    c["chosen"].change(shown_as_gr_error(curation.show_set), [c["chosen"]], [c["items"], c["status_line"]],
-                       api_visibility="private")
+    @shown_as_gr_error
+    def choose(name):
+        rows, note = curation.show_set(name)
+        return rows, note or gr.skip()  # an existing set leaves the status line (e.g. what "build" just did) as it is
+
+    c["chosen"].change(choose, [c["chosen"]], [c["items"], c["status_line"]], api_visibility="private")
     c["submit"].click(submit, [c["chosen"]], tables, api_name="submit_set")
     c["update"].click(update, [c["chosen"], c["edit_id"], c["status"], c["review"]], tables, api_name="update_item")
     c["accept_all"].click(accept_all, [c["chosen"]], tables, api_name="accept_all")

@@ -77,6 +77,8 @@ def test_full_scenario_in_chromium(launched_studio, tmp_path):
         page.locator("#set-name textarea").fill("browser set")
         page.locator("#build-set").click()
         page.wait_for_function("() => document.querySelector('#set-items').innerText.includes('draft')")
+        page.wait_for_timeout(500)  # the set box's own change event has run: the build's status line stays
+        assert "added" in page.locator("#curation-status").inner_text() and "browser set" in page.locator("#curation-status").inner_text()
         page.locator("#submit-set").click()
         page.wait_for_function("() => document.querySelector('#set-items').innerText.includes('submitted')")
         page.locator("#accept-all").click()
