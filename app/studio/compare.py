@@ -15,10 +15,10 @@ import gradio as gr
 
 from app.output import change_text
 from app.studio.callbacks import run_label
-from app.studio.errors import shown_as_gr_error
-from app.studio.views import esc
+from app.studio.errors import as_gr_error, from_api_client, shown_as_gr_error, warn
+from app.studio.views import esc, note_html
 from core.counterfactual.comparison import COMPARED, RunComparison
-from core.errors import UnknownIdError
+from core.errors import LangNavError, UnknownIdError
 from core.eval.significance import SCOPE_NOTE
 from storage.browse import compare_stored_runs
 from storage.runs import RunSummary, list_runs
@@ -108,9 +108,14 @@ def build_compare_tab(studio: Any) -> dict[str, Any]:
     c["table"] = gr.Dataframe(headers=list(COMPARE_COLUMNS), interactive=False, wrap=True, max_height=500,
                               label=f"episodes, largest difference first (at most {SHOWN_ROWS})", elem_id="compare-rows")
 
-    @shown_as_gr_error
-    def do_compare(run_a, run_b, metric):
-        view = compare.compare(run_a, run_b, metric)
+    def do_compare(run_a, run_b, metric, request: gr.Request):
+        try:
+            view = compare.compare(run_a, run_b, metric)
+        except LangNavError as exc:  # runs of two splits, a run with itself…: the old result does not stand under them
+            if from_api_client(request):
+                raise as_gr_error(exc, request) from exc
+            warn(str(exc))
+            return note_html(f"no comparison: {exc}"), []
         return view.summary_html(), view.table()
 
     c["start"].click(do_compare, [c["run_a"], c["run_b"], c["metric"]], [c["summary"], c["table"]], api_name="compare")

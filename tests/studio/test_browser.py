@@ -251,6 +251,10 @@ def test_compare_tab_lists_the_episodes_that_changed_between_two_runs(oracle_run
         assert f"run {config.run_id} (A) vs run {oracle_run} (B)" in page.locator("#compare-summary").inner_text()
         assert sorted(table_column(page, "compare-rows", 0)[: len(failed)]) == failed
         assert set(table_column(page, "compare-rows", 3)[: len(failed)]) == {"1"}
+        choose(page, "compare-b", f"run {config.run_id} ")  # the same run twice: refused, and the old result goes
+        page.locator("#run-compare").click()
+        page.get_by_text(f"no comparison: run {config.run_id} compared with itself").first.wait_for()
+        assert table_column(page, "compare-rows", 0) == [] and page.locator("#compare-summary .error").count() == 0
 
 
 def test_ledger_checkbox_marks_the_truly_corrupted_captions_of_a_generated_world(tmp_path, tiny_lm, launched_studio):
