@@ -43,7 +43,8 @@ def run(args: argparse.Namespace) -> int:
         policy = load_policy(inputs.source, args)
         failures = inputs.failures()
         with progress(len(failures[: args.limit]), f"blame run {args.run}") as bar:
-            report = blame_run(inputs.dataset, inputs.split, failures, policy, policy, truth_for(inputs.dataset),
+            truth = truth_for(inputs.dataset)
+        report = blame_run(inputs.dataset, inputs.split, failures, policy, policy, truth,
                                rules, inputs.captions, inputs.options, limit=args.limit, kinds=kinds, neutral=args.neutral, on_done=lambda _: bar.update())
         summary = report.summary()
         config = {"rules": [r.text for r in rules], "kinds": kinds, "neutral": args.neutral, "limit": args.limit,
@@ -55,22 +56,44 @@ def run(args: argparse.Namespace) -> int:
     payload = {"run": args.run, "report": report_id, "summary": summary, "skipped": report.skipped, "proposed": proposed}
     text = summary_text(args.run, report_id, summary)
     if args.propose:
-        text += f"\n  proposed {len(proposed)} correction edit(s) as drafts in set {args.propose!r}"
+        fixes = _fixes(report.blames)
+        unverified = sum(1 for _, _, reason in fixes if reason.endswith(UNVERIFIED))
+        text += (f"\n  proposed {len(proposed)} correction edit(s) as drafts in set {args.propose!r}"
+                 + (f"; {unverified} of the fixes found are rewrites fitted to the teacher's choice, marked "
+                    f"'{UNVERIFIED.strip()}' in their reason: check each against the view before accepting it" if unverified else ""))
+        contradicted = _contradicted(truth, fixes)
+        if contradicted is not None:
+            payload["ledger_contradicts"] = contradicted
+            text += f"\n  the world's ledger marks {contradicted} of those views' captions as correct (a fix there would be wrong)"
     emit(payload, args.json, text)
     return 0
+
+
+#: marks a proposed fix that only restores no known truth: a rule's or a rewrite's text that flipped
+#: the decision to the teacher's, not a caption anyone checked against the view
+UNVERIFIED = " (unverified)"
 
 
 def _fixes(blames) -> list[tuple[tuple[str, str, int], str, str]]:
     """(view, new text, reason) of every failure's best fix among the kinds that can be a caption
     correction (`CORRECTION_KINDS`: a swap or a neutral caption fixes a decision without saying
-    what the view shows, so it is never proposed as "this view everywhere")."""
+    what the view shows, so it is never proposed as "this view everywhere"). A fix that is not a
+    restored true caption has `UNVERIFIED` at the end of its reason."""
     fixes = []
     for blame in blames:
         best = next((o for o in blame.search.fixes if o.edit.kind in CORRECTION_KINDS), None)
         if best is not None:
-            reason = f"blame {blame.instr_id} step {blame.step}: {best.edit.kind}"
+            checked = "" if best.edit.kind == "restore" else UNVERIFIED
+            reason = f"blame {blame.instr_id} step {blame.step}: {best.edit.kind}{checked}"
             fixes += [(key, text, reason) for key, text in best.edit.overrides]
     return fixes
+
+
+def _contradicted(truth: Any, fixes: list[tuple[tuple[str, str, int], str, str]]) -> int | None:
+    """How many fixed views the world's ledger says were captioned correctly (None: no ledger)."""
+    if truth is None:
+        return None
+    return sum(1 for key in {key for key, _, _ in fixes} if truth.corruption(key) is None)
 
 
 def share_text(value: Any) -> str:

@@ -137,13 +137,18 @@ def test_propose_then_the_loop_finetunes_re_evaluates_and_compares(setup, capsys
 
     url, run = setup["url"], str(setup["lm_run"])
     assert main(["blame", "--run", run, "--db", url, "--propose", "fixes", "--json"]) == 0
-    proposed = json.loads(capsys.readouterr().out)["proposed"]
+    payload = json.loads(capsys.readouterr().out)
+    proposed = payload["proposed"]
+    if proposed:  # a generated world: the ledger says how many of the fixed views were captioned correctly
+        assert 0 <= payload["ledger_contradicts"] <= len(proposed)
     if not proposed:
         pytest.skip("the untrained tiny LM found no single-edit fix to propose in this world")
     db = open_database(url)
     try:
-        kinds = {item.edit.reason.rsplit(": ", 1)[-1] for item in set_items(db, "fixes")}
+        reasons = [item.edit.reason.rsplit(": ", 1)[-1] for item in set_items(db, "fixes")]
+        kinds = {reason.removesuffix(" (unverified)") for reason in reasons}
         assert kinds and kinds <= {"restore", "rule", "rewrite"}  # never a swap or a neutral caption
+        assert all(reason.endswith(" (unverified)") == (not reason.startswith("restore")) for reason in reasons)
         submit_set(db, "fixes")
         for item in set_items(db, "fixes"):
             review_item(db, "fixes", item.edit.id, "accepted", "tester")
@@ -244,4 +249,6 @@ def test_propose_skips_swaps_and_neutral_captions_for_the_best_correction_like_f
     ranked = [outcome("swap", "the other view's caption"), outcome("neutralise", "a view"), outcome("rewrite", "a kitchen")]
     blames = [NS(instr_id="1_0", step=2, search=NS(fixes=ranked)),
               NS(instr_id="2_0", step=1, search=NS(fixes=ranked[:2]))]  # only probes fix it: nothing proposed
-    assert _fixes(blames) == [(("s", "v", 3), "a kitchen", "blame 1_0 step 2: rewrite")]
+    assert _fixes(blames) == [(("s", "v", 3), "a kitchen", "blame 1_0 step 2: rewrite (unverified)")]
+    restored = [NS(instr_id="3_0", step=1, search=NS(fixes=[outcome("restore", "the true caption")]))]
+    assert _fixes(restored) == [(("s", "v", 3), "the true caption", "blame 3_0 step 1: restore")]  # the ledger's truth
