@@ -37,13 +37,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     render.add_argument("--view", type=str, default=None, help="view 0..35 (default: the panorama strip)")
     render.add_argument("--images-dir", "--images", dest="images_dir", type=Path, default=None,
                         help="a directory of per-view images, {scan}/{viewpoint}_{view}.jpg|png, instead of the renderer")
-    render.add_argument("--out", type=Path, required=True, help="PNG file to write")
+    render.add_argument("--out", type=Path, required=True, help="picture file to write (.png, .jpg/.jpeg or .webp: the format follows)")
     render.add_argument("--json", action="store_true", help="print one JSON object")
     render.set_defaults(func=run_render)
 
 
+PICTURE_FORMATS = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG", ".webp": "WEBP"}
+
+
 def run_render(args: argparse.Namespace) -> int:
     """Write one view crop (``--view``) or the panorama strip of a viewpoint."""
+    kind = PICTURE_FORMATS.get(args.out.suffix.lower())
+    if kind is None:
+        raise ConfigError("--out", str(args.out), f"a picture file ending in {', '.join(PICTURE_FORMATS)}")
     dataset = open_dataset(args)
     if args.instr_id:
         episode, _ = dataset.episode(args.split, args.instr_id)
@@ -68,10 +74,6 @@ def run_render(args: argparse.Namespace) -> int:
         else:
             where = f"{args.images_dir} has no {scan}/{viewpoint}_{view}.jpg or .png"
         raise LangNavError(f"no picture for scan {scan} viewpoint {viewpoint}{'' if view is None else f' view {view}'}: {where}")
-    formats = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG", ".webp": "WEBP"}
-    kind = formats.get(args.out.suffix.lower())
-    if kind is None:
-        raise ConfigError("--out", str(args.out), f"a picture file ending in {', '.join(formats)}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     image.convert("RGB").save(args.out, format=kind) if kind == "JPEG" else image.save(args.out, format=kind)
     payload = {"out": str(args.out), "scan": scan, "viewpoint": viewpoint, "view": view, "size": list(image.size)}
