@@ -137,7 +137,15 @@ def _safe(name: str) -> str:
 def build_curation_tab(studio: Any, author_of: Callable[[gr.Request | None, str], str]) -> dict[str, Any]:
     """Lay out and wire the Corrections tab; returns its components plus ``refresh_on(demo)``."""
     curation = Curation(studio.config)
-    default_author = studio.config.author
+    c = _layout(curation)
+    _wire(c, curation, lambda request: author_of(request, studio.config.author))
+    c["refresh_on"] = lambda demo: demo.load(c["handlers"]["refresh"], [c["chosen"]], [c["log"], c["chosen"], c["items"]])
+    c["curation"] = curation
+    return c
+
+
+def _layout(curation: Curation) -> dict[str, Any]:
+    """The tab's components (no wiring)."""
     c: dict[str, Any] = {}
     c["log"] = gr.Dataframe(headers=list(CURATION_COLUMNS), interactive=False, wrap=True, max_height=360, column_widths=list(LOG_WIDTHS),
                             label="edit log (newest first)", elem_id="edit-log")
@@ -164,13 +172,18 @@ def build_curation_tab(studio: Any, author_of: Callable[[gr.Request | None, str]
     c["file"] = gr.File(label="export bundle (zip)", elem_id="export-file")
     c["manifest"] = gr.Code(label="manifest.json", language="json", elem_id="export-manifest")
 
+    return c
+
+
+def _wire(c: dict[str, Any], curation: Curation, author: Callable[[gr.Request | None], str]) -> None:
+    """The tab's handlers; ``c["handlers"]`` keeps the page-load refresh for `build_curation_tab`."""
     @shown_as_gr_error
     def refresh(chosen):
         return curation.log_table(), gr.update(choices=curation.sets()), curation.items(chosen)
 
     @shown_as_gr_error
     def build(name, ids, request: gr.Request):
-        name, added = curation.build_set(name, ids, author_of(request, default_author))
+        name, added = curation.build_set(name, ids, author(request))
         return (curation.log_table(), gr.update(choices=curation.sets(), value=name), curation.items(name),
                 f"<p>added {added} edit(s) to <b>{esc(name)}</b></p>")
 
@@ -181,12 +194,12 @@ def build_curation_tab(studio: Any, author_of: Callable[[gr.Request | None, str]
 
     @shown_as_gr_error
     def update(name, edit_id, status, review, request: gr.Request):
-        curation.update_item(name, edit_id, status or None, review or None, author_of(request, default_author))
+        curation.update_item(name, edit_id, status or None, review or None, author(request))
         return curation.log_table(), curation.items(name), f"<p>updated edit {int(edit_id)}</p>"
 
     @shown_as_gr_error
     def accept_all(name, request: gr.Request):
-        count = curation.accept_pending(name, author_of(request, default_author))
+        count = curation.accept_pending(name, author(request))
         return curation.log_table(), curation.items(name), f"<p>accepted {count} item(s)</p>"
 
     @shown_as_gr_error
@@ -194,20 +207,18 @@ def build_curation_tab(studio: Any, author_of: Callable[[gr.Request | None, str]
         archive, manifest = curation.export(name, pending)
         return archive, json.dumps(manifest, indent=1, ensure_ascii=False)
 
-    tables = [c["log"], c["items"], c["status_line"]]
-    c["refresh"].click(refresh, [c["chosen"]], [c["log"], c["chosen"], c["items"]])
-    c["build"].click(build, [c["set_name"], c["ids"]], [c["log"], c["chosen"], c["items"], c["status_line"]],
-                     api_name="build_set")
     @shown_as_gr_error
     def choose(name):
         rows, note = curation.show_set(name)
         return rows, note or gr.skip()  # an existing set leaves the status line (e.g. what "build" just did) as it is
 
+    tables = [c["log"], c["items"], c["status_line"]]
+    c["refresh"].click(refresh, [c["chosen"]], [c["log"], c["chosen"], c["items"]])
+    c["build"].click(build, [c["set_name"], c["ids"]], [c["log"], c["chosen"], c["items"], c["status_line"]],
+                     api_name="build_set")
     c["chosen"].change(choose, [c["chosen"]], [c["items"], c["status_line"]], api_visibility="private")
     c["submit"].click(submit, [c["chosen"]], tables, api_name="submit_set")
     c["update"].click(update, [c["chosen"], c["edit_id"], c["status"], c["review"]], tables, api_name="update_item")
     c["accept_all"].click(accept_all, [c["chosen"]], tables, api_name="accept_all")
     c["export"].click(export, [c["chosen"], c["pending"]], [c["file"], c["manifest"]], api_name="export_set")
-    c["refresh_on"] = lambda demo: demo.load(refresh, [c["chosen"]], [c["log"], c["chosen"], c["items"]])
-    c["curation"] = curation
-    return c
+    c["handlers"] = {"refresh": refresh}
