@@ -140,7 +140,7 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     print(f"studio: run {run_id} ({'evaluated now' if created else 'reused'}; object details "
           f"{'on' if options.object_details else 'off'}, {options_from}) · database {database.url}", file=sys.stderr)
     config = StudioConfig(dataset=dataset, database=database, policy_factory=lambda: policy,
-                          images=images, author=auth[0][0] if auth else args.author.strip(),
+                          images=images, author=auth[0][0] if auth else args.author.strip(), launch_run=run_id,
                           export_dir=home_dir() / "exports")
     launch = {"server_name": args.host, "server_port": args.port, "auth": auth, "show_error": True}
     return config, launch

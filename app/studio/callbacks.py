@@ -102,6 +102,13 @@ class Studio:
         own = fingerprints(self.dataset)[0]
         return [(run_label(r), r.id) for r in list_runs(self.db) if r.dataset_fingerprint == own]
 
+    def default_run(self) -> int | None:
+        """The run a fresh page shows: the one the studio was launched on (if the database still
+        has it), else the newest of the dataset's runs, else None."""
+        ids = [run_id for _, run_id in self.runs()]
+        launched = self.config.launch_run
+        return launched if launched in ids else (ids[0] if ids else None)
+
     def episode_rows(self, run_id: int | None) -> list[EpisodeRow]:
         """Every episode of a run as a browse row (instruction text, "has edits", and the smallest
         decision margin and unmatched greedy answers of its stored decisions added)."""

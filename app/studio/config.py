@@ -25,6 +25,7 @@ class StudioConfig:
     * ``images``: an ``ImageSource`` (``view_image(scan, viewpoint, view)``) or None for caption cards.
     * ``author``: the name edits are logged under when no login names the user.
     * ``export_dir``: where export bundles are written before they are offered as downloads.
+    * ``launch_run``: the run Browse opens on (None: the newest run of the dataset).
     """
 
     dataset: Dataset
@@ -34,3 +35,4 @@ class StudioConfig:
     author: str = "studio"
     export_dir: Path = field(default_factory=lambda: Path(tempfile.mkdtemp(prefix="langnav-exports-")))
     title: str = "LangNav Studio"
+    launch_run: int | None = None  # the run `langnav studio` evaluated or reused: Browse opens on it

@@ -86,7 +86,7 @@ def _browse_tab(studio: Studio) -> dict[str, Any]:
     runs = studio.runs()
     c: dict[str, Any] = {}
     with gr.Row():
-        c["run"] = gr.Dropdown(runs, value=runs[0][1] if runs else None, label="run", scale=3, elem_id="run-choice")
+        c["run"] = gr.Dropdown(runs, value=studio.default_run(), label="run", scale=3, elem_id="run-choice")
         c["outcome"] = gr.Radio(list(OUTCOMES), value="all", label="outcome", scale=2, elem_id="outcome")
         c["scan"] = gr.Dropdown([""], value="", label="scan", scale=2, allow_custom_value=True)
     with gr.Row():
@@ -258,10 +258,10 @@ def _wire_browse(demo: gr.Blocks, studio: Studio, session: gr.State, slices: gr.
     def do_load(state: Session, saved, request: gr.Request):
         """The page as its link asks (``?run=…&episode=…&step=…``); a link the studio cannot
         follow (unknown run or episode, a step past the end, another dataset's run) is a warning,
-        and Browse still lists the newest run's episodes."""
+        and Browse still lists the default run's episodes (the launch run, else the newest)."""
         params = dict(request.query_params) if request is not None else {}
         runs = studio.runs()
-        run_id, episode = _linked_run(studio, params, runs[0][1] if runs else None)
+        run_id, episode = _linked_run(studio, params, studio.default_run())
         table, summary, scans = studio.browse(run_id, "all", "", "", False, "instr_id", False)
         first = [table, summary, gr.update(choices=[""] + scans), studio.slice_table(run_id, saved or [])]
         run_choice = gr.update(choices=runs, value=run_id)
@@ -422,16 +422,17 @@ class _EditHandlers:
         return [state] + self.screen.render(state)
 
 
-def _linked_run(studio: Studio, params: dict[str, str], newest: int | None) -> tuple[int | None, str | None]:
+def _linked_run(studio: Studio, params: dict[str, str], fallback: int | None) -> tuple[int | None, str | None]:
     """(run, episode) a page link asks for: the link's run if the studio can open it, else (with
-    a warning saying why) the newest run and no episode."""
+    a warning saying why) the ``fallback`` run (the studio's default) and no episode."""
     if not params.get("run"):
-        return newest, params.get("episode") or None
+        return fallback, params.get("episode") or None
     try:
         return studio.check_run(_int(params["run"], "run", None)), params.get("episode") or None
     except LangNavError as exc:
-        warn(f"the link's run cannot be opened: {exc}; showing the newest run instead")
-        return newest, None
+        warn(f"the link's run cannot be opened: {exc}; showing run {fallback} instead" if fallback is not None
+             else f"the link's run cannot be opened: {exc}")
+        return fallback, None
 
 
 def _linked_step(params: dict[str, str]) -> int:

@@ -148,7 +148,7 @@ def test_deep_link_user_errors_and_saved_slices(launched_studio):
         page.get_by_text("has no episode '77_7'").first.wait_for()
         page.get_by_test_id("cell-0-0").first.wait_for()  # a warning: Browse still lists the run's episodes
         page = new_page(browser, f"{url}?run=999&episode=1_0", ready=None)
-        page.get_by_text("unknown run 999 in this database; showing the newest run instead").first.wait_for()
+        page.get_by_text(f"unknown run 999 in this database; showing run {config.run_id} instead").first.wait_for()
         page.get_by_test_id("cell-0-0").first.wait_for()
         bait = '<a href="https://evil.example/">session expired, log in</a>'
         page = new_page(browser, f"{url}?run={quote(bait)}&episode=1_0", ready=None)

@@ -407,6 +407,13 @@ def test_undo_steps_back_through_a_chain_to_what_the_run_read(studio, studio_con
     assert texts[-1] == HOSTILE  # the view reads what the run read again
 
 
+def test_a_fresh_page_shows_the_launch_run_while_the_database_has_it(studio_config, oracle_run):
+    assert Studio(studio_config).default_run() == oracle_run  # no launch run: the newest
+    launched = Studio(replace(studio_config, launch_run=studio_config.run_id))
+    assert launched.default_run() == studio_config.run_id  # e.g. after a loop stored newer runs
+    assert Studio(replace(studio_config, launch_run=424242)).default_run() == oracle_run
+
+
 def test_run_labels_tell_a_run_with_an_adapter_from_one_without(studio, studio_config, tiny_lm):
     from core.eval import run_rollouts, score_rollouts
     from storage.provenance import ModelInfo

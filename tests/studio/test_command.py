@@ -59,7 +59,7 @@ def test_prepare_evaluates_once_then_reuses_the_run(studio_world, model_dir, tmp
     runs = list_runs(open_database(url))
     assert len(runs) == 1 and runs[0].split == "val_seen" and runs[0].decode == "score"
     assert runs[0].metrics["count"] == len(studio_world.dataset().instructions("val_seen"))
-    assert config.author == "local"
+    assert config.author == "local" and config.launch_run == runs[0].id  # Browse opens on the run the studio reported
     limited, _ = prepare(_args(data=str(studio_world.root), model=model_dir, db=url, split="val_seen", limit=2, author=" ann "))
     assert limited.author == "ann"  # without logins, edits are logged under --author
     assert len(list_runs(open_database(url))) == 2  # another limit is another run
