@@ -23,7 +23,7 @@ from core.errors import DataError
 from core.textfiles import text_lines
 from core.world.dataset import Dataset
 from storage.database import Database
-from storage.edits import EditError, chain_head, check_caption, check_name, check_view
+from storage.edits import chain_head, check_caption, check_name, check_view
 from storage.provenance import ModelInfo, ensure_dataset, ensure_model, fingerprints
 from storage.record_schema import check_record
 from storage.records import EDIT_TYPES, SCHEMA_VERSION
@@ -152,8 +152,6 @@ class Importer:
         check_caption(edit["new_text"], "new_text")
         check_name(edit["author"], "author")
         check_view(dataset, edit["scan"], edit["viewpoint"], edit["view"])
-        if edit["scope"] not in ("correction", "probe") or edit["action"] not in ("edit", "undo"):
-            raise EditError(f"edit {edit['id']}: unknown scope/action {edit['scope']!r}/{edit['action']!r}")
         chain = probe_chain(decision_id) if edit["scope"] == "probe" and decision_id is not None else CORRECTION_CHAIN
         head = chain_head(session, dataset_id, edit["scan"], edit["viewpoint"], edit["view"], chain)
         row = CaptionEditRow(dataset_id=dataset_id, scan=edit["scan"], viewpoint=edit["viewpoint"], view=edit["view"],

@@ -50,13 +50,13 @@ def run(args: argparse.Namespace) -> int:
         config = {"rules": [r.text for r in rules], "kinds": kinds, "neutral": args.neutral, "limit": args.limit,
                   "model": str(args.model or inputs.source.model_path), "adapter": str(args.adapter or inputs.source.adapter)}
         report_id = record_blame(db, args.run, summary, [b.as_dict() for b in report.blames], config)
-        proposed = propose_fixes(db, inputs.dataset, _fixes(report.blames), args.propose, args.author) if args.propose else []
+        fixes = _fixes(report.blames)
+        proposed = propose_fixes(db, inputs.dataset, fixes, args.propose, args.author) if args.propose else []
     finally:
         db.close()
     payload = {"run": args.run, "report": report_id, "summary": summary, "skipped": report.skipped, "proposed": proposed}
     text = summary_text(args.run, report_id, summary)
     if args.propose:
-        fixes = _fixes(report.blames)
         unverified = sum(1 for _, _, reason in fixes if reason.endswith(UNVERIFIED))
         text += (f"\n  proposed {len(proposed)} correction edit(s) as drafts in set {args.propose!r}"
                  + (f"; {unverified} of the fixes found are rewrites fitted to the teacher's choice, marked "

@@ -153,22 +153,21 @@ def run(args: argparse.Namespace) -> int:
                                                "replay_records": len(replayed), "objects": source.options().object_details})
         adapter = str(args.out / "adapter")
         instructions = [dataset.episode(source.split, e.instr_id) for e in run_episodes(db, args.run)]
-        trained = {**trained, "paths_on": {s: trained_paths_on([*records, *replayed], s)
-                                           for s in {source.split, args.disjoint_split} if s}}
+        paths_on = {s: trained_paths_on([*records, *replayed], s) for s in {source.split, args.disjoint_split} if s}
         run_b = _evaluate(db, dataset, source.split, instructions, source, adapter, f"loop {source.split}",
-                          trained_paths=trained["paths_on"][source.split])
+                          trained_paths=paths_on[source.split])
         result: dict[str, Any] = {"set": args.set_name, "train_examples": len(records), "adapter": adapter,
-                                  "train_steps": trained["training"]["steps"], "trained_paths_on": trained["paths_on"],
+                                  "train_steps": trained["training"]["steps"], "trained_paths_on": paths_on,
                                   "replay_examples": len(replayed), "replay_requested": args.replay,
                                   "replay_splits": manifest["filters"]["replay"]["splits"],
                                   "train_metrics": trained.get("metrics"), "run_a": args.run, "run_b": run_b,
                                   "same_split": compare_stored_runs(db, args.run, run_b)[0].as_dict(10)}
         if args.corrected_captions:
             result |= _caption_arms(db, dataset, source, instructions, adapter, args.set_name, args.run,
-                                    trained["paths_on"][source.split])
+                                    paths_on[source.split])
         if disjoint:
             result |= _disjoint_arm(db, dataset, args.disjoint_split, disjoint, source, adapter,
-                                    trained["paths_on"][args.disjoint_split])
+                                    paths_on[args.disjoint_split])
     except LangNavError:
         if created_out and args.out.is_dir() and not any(args.out.iterdir()):
             args.out.rmdir()  # a refused loop leaves no empty --out behind

@@ -75,7 +75,7 @@ def run_render(args: argparse.Namespace) -> int:
             where = f"{args.images_dir} has no {scan}/{viewpoint}_{view}.jpg or .png"
         raise LangNavError(f"no picture for scan {scan} viewpoint {viewpoint}{'' if view is None else f' view {view}'}: {where}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    image.convert("RGB").save(args.out, format=kind) if kind == "JPEG" else image.save(args.out, format=kind)
+    (image.convert("RGB") if kind == "JPEG" else image).save(args.out, format=kind)  # JPEG has no alpha
     payload = {"out": str(args.out), "scan": scan, "viewpoint": viewpoint, "view": view, "size": list(image.size)}
     emit(payload, args.json, f"wrote {args.out} ({image.size[0]}x{image.size[1]})")
     return 0

@@ -102,10 +102,10 @@ class Studio:
         own = fingerprints(self.dataset)[0]
         return [(run_label(r), r.id) for r in list_runs(self.db) if r.dataset_fingerprint == own]
 
-    def default_run(self) -> int | None:
+    def default_run(self, runs: Sequence[tuple[str, int]] | None = None) -> int | None:
         """The run a fresh page shows: the one the studio was launched on (if the database still
-        has it), else the newest of the dataset's runs, else None."""
-        ids = [run_id for _, run_id in self.runs()]
+        has it), else the newest of the dataset's runs (``runs``, as `runs` gives them), else None."""
+        ids = [run_id for _, run_id in (self.runs() if runs is None else runs)]
         launched = self.config.launch_run
         return launched if launched in ids else (ids[0] if ids else None)
 
@@ -128,19 +128,21 @@ class Studio:
         return rows
 
     def browse(self, run_id: int | None, outcome: str, text: str, scan: str, edited_only: bool,
-               sort: str, descending: bool) -> tuple[list[list[Any]], str, list[str]]:
-        """(table rows, metrics of the filtered slice as HTML, scans of the run)."""
-        rows = self.episode_rows(run_id)
+               sort: str, descending: bool, rows: Sequence[EpisodeRow] | None = None) -> tuple[list[list[Any]], str, list[str]]:
+        """(table rows, metrics of the filtered slice as HTML, scans of the run); ``rows``: the
+        run's `episode_rows` when the caller has them already."""
+        rows = self.episode_rows(run_id) if rows is None else rows
         row_filter = RowFilter(outcome or "all", text or "", scan or "", bool(edited_only))
         shown = sort_rows(filter_rows(rows, row_filter), sort or "instr_id", bool(descending))
         scans = sorted({r.scan for r in rows})
         summary = metrics_table_of_slice(slice_metrics(shown), len(rows), slice_sr_interval(shown))
         return browse_table(shown), summary, scans
 
-    def slice_table(self, run_id: int | None, slices: Sequence[dict[str, Any]]) -> list[list[Any]]:
+    def slice_table(self, run_id: int | None, slices: Sequence[dict[str, Any]],
+                    rows: Sequence[EpisodeRow] | None = None) -> list[list[Any]]:
         """One row per saved slice with its metrics on the given run (columns: `app.studio.layout.SLICE_COLUMNS`;
-        the SR interval is "" for a slice of fewer than two paths)."""
-        rows = self.episode_rows(run_id)
+        the SR interval is "" for a slice of fewer than two paths); ``rows`` as for `browse`."""
+        rows = self.episode_rows(run_id) if rows is None else rows
         table = []
         for saved in slices:
             chosen = filter_rows(rows, RowFilter.from_dict(saved["filter"]))

@@ -15,7 +15,7 @@ import gradio as gr
 
 from app.output import change_text
 from app.studio.callbacks import run_label
-from app.studio.errors import as_gr_error, from_api_client, shown_as_gr_error, warn
+from app.studio.errors import shown_as_gr_error, warn_or_raise
 from app.studio.views import esc, note_html
 from core.counterfactual.comparison import COMPARED, RunComparison
 from core.errors import LangNavError, UnknownIdError
@@ -112,9 +112,7 @@ def build_compare_tab(studio: Any) -> dict[str, Any]:
         try:
             view = compare.compare(run_a, run_b, metric)
         except LangNavError as exc:  # runs of two splits, a run with itself…: the old result does not stand under them
-            if from_api_client(request):
-                raise as_gr_error(exc, request) from exc
-            warn(str(exc))
+            warn_or_raise(exc, request)
             return note_html(f"no comparison: {exc}"), []
         return view.summary_html(), view.table()
 

@@ -33,10 +33,15 @@ def warn(message: str) -> None:
     gr.Warning(toast_text(message), duration=12)
 
 
+def request_argument(args: tuple[Any, ...] = (), kwargs: dict[str, Any] | None = None) -> gr.Request | None:
+    """The ``gr.Request`` among a callback's arguments (None when it takes none)."""
+    return next((a for a in (*args, *(kwargs or {}).values()) if isinstance(a, gr.Request)), None)
+
+
 def current_request(args: tuple[Any, ...] = (), kwargs: dict[str, Any] | None = None) -> gr.Request | None:
     """The ``gr.Request`` of the event being handled: a callback's own argument, else Gradio's
     context for the running event (None outside an event)."""
-    found = next((a for a in (*args, *(kwargs or {}).values()) if isinstance(a, gr.Request)), None)
+    found = request_argument(args, kwargs)
     if found is not None:
         return found
     try:
@@ -56,6 +61,14 @@ def as_gr_error(exc: LangNavError, request: gr.Request | None = None) -> gr.Erro
     toast, as it is for an API client."""
     message = str(exc) if from_api_client(request) else toast_text(str(exc))
     return gr.Error(message, duration=12)
+
+
+def warn_or_raise(exc: LangNavError, request: gr.Request | None) -> None:
+    """A user error as a browser should see it, a warning toast; raised as `as_gr_error` for an
+    API client (``gradio_client``) or a call without a ``gr.Request``."""
+    if request is None or from_api_client(request):
+        raise as_gr_error(exc, request) from exc
+    warn(str(exc))
 
 
 def shown_as_gr_error(fn: F) -> F:
@@ -84,10 +97,7 @@ def shown_as_warning(fn: F) -> F:
         try:
             return fn(*args, **kwargs)
         except LangNavError as exc:
-            request = next((a for a in (*args, *kwargs.values()) if isinstance(a, gr.Request)), None)
-            if request is None or from_api_client(request):
-                raise as_gr_error(exc, request) from exc
-            warn(str(exc))
+            warn_or_raise(exc, request_argument(args, kwargs))
             return gr.skip()
 
     return wrapper  # type: ignore[return-value]

@@ -86,7 +86,7 @@ def _browse_tab(studio: Studio) -> dict[str, Any]:
     runs = studio.runs()
     c: dict[str, Any] = {}
     with gr.Row():
-        c["run"] = gr.Dropdown(runs, value=studio.default_run(), label="run", scale=3, elem_id="run-choice")
+        c["run"] = gr.Dropdown(runs, value=studio.default_run(runs), label="run", scale=3, elem_id="run-choice")
         c["outcome"] = gr.Radio(list(OUTCOMES), value="all", label="outcome", scale=2, elem_id="outcome")
         c["scan"] = gr.Dropdown([""], value="", label="scan", scale=2, allow_custom_value=True)
     with gr.Row():
@@ -261,9 +261,10 @@ def _wire_browse(demo: gr.Blocks, studio: Studio, session: gr.State, slices: gr.
         and Browse still lists the default run's episodes (the launch run, else the newest)."""
         params = dict(request.query_params) if request is not None else {}
         runs = studio.runs()
-        run_id, episode = _linked_run(studio, params, studio.default_run())
-        table, summary, scans = studio.browse(run_id, "all", "", "", False, "instr_id", False)
-        first = [table, summary, gr.update(choices=[""] + scans), studio.slice_table(run_id, saved or [])]
+        run_id, episode = _linked_run(studio, params, studio.default_run(runs))
+        rows = studio.episode_rows(run_id)  # read once for the table and the saved slices
+        table, summary, scans = studio.browse(run_id, "all", "", "", False, "instr_id", False, rows=rows)
+        first = [table, summary, gr.update(choices=[""] + scans), studio.slice_table(run_id, saved or [], rows=rows)]
         run_choice = gr.update(choices=runs, value=run_id)
         if episode:
             try:

@@ -19,8 +19,7 @@ from typing import Iterable, Protocol, Sequence
 
 from core.errors import LangNavError
 from core.textfiles import text_lines
-from core.prompting.answers import normalise_answer
-from core.prompting.template import STOP_ANSWER
+from core.prompting.answers import reads_as_stop
 from core.world.captions import CaptionSource, ViewCaption
 
 ARROW = "->"
@@ -117,7 +116,7 @@ def parse_rule(text: str, where: str = "rule") -> Rule:
         raise RuleError(f"{shown}: the phrase before '{ARROW}' has no word characters; {_EXAMPLE}")
     if old.lower() == new.lower():
         raise RuleError(f"{shown}: replaces {old!r} by itself; {_EXAMPLE}")
-    if normalise_answer(new) == STOP_ANSWER.lower():
+    if reads_as_stop(new):
         raise RuleError(f"{shown}: the replacement {new!r} is the Stop answer (LANGNAV_FORMAT §7): a caption rewritten "
                         f"to it could never be chosen as a move; {_EXAMPLE}")
     return ReplacementRule(old, new)

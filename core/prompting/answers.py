@@ -29,11 +29,17 @@ def normalise_answer(generated: str) -> str:
     return generated.split("\n", 1)[0].strip().lower().replace("</s>", "")
 
 
+def reads_as_stop(text: str) -> bool:
+    """Whether ``text``, read as the model's answer, is the Stop answer (so a caption reading so
+    could never be chosen as a move)."""
+    return normalise_answer(text) == "stop"
+
+
 def parse_answer(generated: str, captions: Sequence[str]) -> ParsedAnswer:
     """Match generated text to the first candidate whose caption equals it (case-insensitive,
     surrounding spaces ignored); ``stop`` → stop; anything else → unmatched."""
     text = normalise_answer(generated)
-    if text == "stop":
+    if reads_as_stop(text):
         return ParsedAnswer("stop", text)
     for index, caption in enumerate(captions):
         if caption.strip().lower() == text:
