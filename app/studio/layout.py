@@ -212,7 +212,13 @@ def _wire(demo: gr.Blocks, studio: Studio, config: StudioConfig, session: gr.Sta
 def _wire_browse(demo: gr.Blocks, studio: Studio, session: gr.State, slices: gr.BrowserState, tabs: gr.Tabs,
                  b: dict[str, Any], screen: _ReplayScreen) -> None:
     """Filters, the episodes table, saved slices, opening an episode (row click, id, deep link)."""
-    render, screen_outputs = screen.render, screen.outputs
+    _wire_browse_filters(studio, slices, b)
+    _wire_open_episode(studio, session, tabs, b, screen)
+    _wire_page_load(demo, studio, session, slices, tabs, b, screen)
+
+
+def _wire_browse_filters(studio: Studio, slices: gr.BrowserState, b: dict[str, Any]) -> None:
+    """Any filter change re-lists the episodes table; "save slice" keeps the filter in the browser."""
     filters = [b["run"], b["outcome"], b["text"], b["scan"], b["edited"], b["sort"], b["descending"]]
 
     @shown_as_gr_error
@@ -236,6 +242,12 @@ def _wire_browse(demo: gr.Blocks, studio: Studio, session: gr.State, slices: gr.
     b["save_slice"].click(do_save_slice, [slices, b["slice_name"], b["run"], b["outcome"], b["text"], b["scan"], b["edited"]],
                           [slices, b["slices"]])
 
+
+def _wire_open_episode(studio: Studio, session: gr.State, tabs: gr.Tabs, b: dict[str, Any],
+                       screen: _ReplayScreen) -> None:
+    """A table row click or a typed id opens the episode at step 1 on the Replay tab."""
+    render, screen_outputs = screen.render, screen.outputs
+
     @shown_as_gr_error
     def do_open_row(state: Session, run_id, evt: gr.SelectData):
         instr_id = evt.row_value[0] if evt.row_value else None
@@ -253,6 +265,12 @@ def _wire_browse(demo: gr.Blocks, studio: Studio, session: gr.State, slices: gr.
                     api_name="open_episode").then(None, js=_FOCUS_EPISODE)
     b["open_id"].submit(do_open_id, [session, b["run"], b["open_id"]], [session, tabs] + screen_outputs,
                         api_visibility="private")
+
+
+def _wire_page_load(demo: gr.Blocks, studio: Studio, session: gr.State, slices: gr.BrowserState, tabs: gr.Tabs,
+                    b: dict[str, Any], screen: _ReplayScreen) -> None:
+    """Every page load lists the default (or linked) run's episodes and follows a deep link."""
+    render, screen_outputs = screen.render, screen.outputs
 
     @shown_as_gr_error
     def do_load(state: Session, saved, request: gr.Request):
