@@ -151,25 +151,34 @@ def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool 
         n_replay = _write_replay(stage, dataset, overrides, replay, replay_seed, options) if replay_splits else 0
         caption_files = write_caption_files(dataset, overrides, stage) if dataset else []
         pairs, pictures = _write_captioner(stage, dataset, overrides, images) if captioner and dataset else (0, [])
-        manifest = {
-            "schema_version": SCHEMA_VERSION, "kind": "langnav-correction-export", "set": set_name,
-            "exported_at": datetime.now(timezone.utc).isoformat(), "source_database": db.instance_id,
-            "filters": {"status": ["submitted"], "review": reviews, "allow_eval_splits": allow_eval_splits, "train_splits": splits,
-                        "replay": {"requested": replay, "seed": replay_seed, "splits": replay_splits}},
-            "counts": {"records": tally.records, "train_examples": n_train, "replay_examples": n_replay,
-                       "captioner_pairs": pairs, "captioner_images": len(pictures), "caption_files": len(caption_files),
-                       "corrected_views": len(overrides), **{f"by_{k}": dict(sorted(v.items())) for k, v in tally.counts.items()}},
-            "files": {name: _file_entry(stage / name) for name in ["records.jsonl", "train.jsonl", *(["replay.jsonl"] if replay_splits else []),
-                                                                *caption_files, *([CAPTIONER_FILE] if captioner and dataset else []),
-                                                                *pictures]},
-            "versions": {"storage_schema": head_revision(), "record_schema": SCHEMA_VERSION, "python": platform.python_version(),
-                         "template_revisions": sorted(tally.revisions["template"] - {None}),
-                         "captioner_revisions": sorted(tally.revisions["captioner"] - {None}),
-                         "models": _models(tally)},
-        }
+        files = ["records.jsonl", "train.jsonl", *(["replay.jsonl"] if replay_splits else []), *caption_files,
+                 *([CAPTIONER_FILE] if captioner and dataset else []), *pictures]
+        manifest = _manifest(db, set_name, stage, files, tally, filters={
+            "status": ["submitted"], "review": reviews, "allow_eval_splits": allow_eval_splits, "train_splits": splits,
+            "replay": {"requested": replay, "seed": replay_seed, "splits": replay_splits}}, counts={
+            "records": tally.records, "train_examples": n_train, "replay_examples": n_replay, "captioner_pairs": pairs,
+            "captioner_images": len(pictures), "caption_files": len(caption_files), "corrected_views": len(overrides)})
         _atomic(confined(stage, "manifest.json"),
                 lambda path: path.write_text(json.dumps(manifest, indent=1, ensure_ascii=False) + "\n", encoding="utf-8"))
     return manifest
+
+
+def _manifest(db: Database, set_name: str, stage: Path, files: list[str], tally: Tally,
+              filters: dict[str, Any], counts: dict[str, Any]) -> dict[str, Any]:
+    """The export's ``manifest.json``: what was selected (``filters``), how much was written
+    (``counts`` plus the records' tallies by kind), every file's size and digest, and the versions
+    (storage and record schemas, Python, templates, captioners, models) the records come from."""
+    return {
+        "schema_version": SCHEMA_VERSION, "kind": "langnav-correction-export", "set": set_name,
+        "exported_at": datetime.now(timezone.utc).isoformat(), "source_database": db.instance_id,
+        "filters": filters,
+        "counts": {**counts, **{f"by_{k}": dict(sorted(v.items())) for k, v in tally.counts.items()}},
+        "files": {name: _file_entry(stage / name) for name in files},
+        "versions": {"storage_schema": head_revision(), "record_schema": SCHEMA_VERSION, "python": platform.python_version(),
+                     "template_revisions": sorted(tally.revisions["template"] - {None}),
+                     "captioner_revisions": sorted(tally.revisions["captioner"] - {None}),
+                     "models": _models(tally)},
+    }
 
 
 def _write_captioner(out: Path, dataset: Dataset, overrides: dict[ViewKey, str], images: ImageSource | None) -> tuple[int, list[str]]:
