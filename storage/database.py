@@ -140,8 +140,9 @@ def json_value(value: Any) -> Any:
     return json_loads(value) if isinstance(value, (str, bytes)) else value
 
 
-def make_engine(url: str) -> Engine:
-    """An engine for ``url`` with the SQLite settings above (other backends as given)."""
+def make_engine(url: str, must_exist: bool = False) -> Engine:
+    """An engine for ``url`` with the SQLite settings above (other backends as given). With
+    ``must_exist``, a SQLite file that is not there is a `StorageError` (nothing is created)."""
     try:
         parsed = make_url(url)
     except ArgumentError as exc:
@@ -159,6 +160,9 @@ def make_engine(url: str) -> Engine:
         if not folder.is_dir():  # a typo'd path would silently start a new, empty database elsewhere
             problem = "is a file, not a folder" if folder.exists() else "does not exist (create it first, or check the path)"
             raise StorageError(f"{url}: cannot open the database: its folder {folder} {problem}")
+        if must_exist and not Path(parsed.database).expanduser().exists():  # a typo'd file name: say so, create nothing
+            raise StorageError(f"{url}: no database there ({Path(parsed.database).expanduser()} does not exist; check the "
+                               "path — `langnav eval --record` and `langnav studio` create one)")
     engine = create_engine(parsed, connect_args={"timeout": BUSY_TIMEOUT_MS / 1000}, json_deserializer=json_loads)
     event.listen(engine, "connect", _sqlite_connect)
     event.listen(engine, "begin", _sqlite_begin)
@@ -179,13 +183,16 @@ def _sqlite_begin(connection: Any) -> None:
     connection.exec_driver_sql("BEGIN IMMEDIATE" if write else "BEGIN")
 
 
-def open_database(url: str | None = None, migrate: bool = True) -> Database:
+def open_database(url: str | None = None, migrate: bool = True, must_exist: bool = False) -> Database:
     """Open (creating if needed) the database at ``url`` and upgrade it to the newest schema.
+    Commands that only work on what is recorded already (export, review, compare, blame, sweep,
+    loop) pass ``must_exist``: a SQLite path to no file is then an error instead of a new, empty
+    database (see `make_engine`).
 
     Raises `StorageError` naming the database when it cannot be reached, is not a database (e.g.
     a text file given as a SQLite path), or holds a schema newer than this langnav knows.
     """
-    engine = make_engine(url or default_url())
+    engine = make_engine(url or default_url(), must_exist)
     database = Database(engine)
     try:
         if migrate:

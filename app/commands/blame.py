@@ -37,7 +37,7 @@ def _kinds(text: str) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     rules = parse_rule_arguments(args)
     kinds = _kinds(args.kinds)
-    db = open_database(args.db)
+    db = open_database(args.db, must_exist=True)
     try:
         inputs = open_run(db, args, need_failures=True)
         policy = load_policy(inputs.source, args)

@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
 def _compare_stored(args: argparse.Namespace) -> tuple[RunComparison, str]:
     if len(args.run) != 2:
         raise ConfigError("--run", args.run, "exactly two runs: --run A --run B")
-    db = open_database(args.db)
+    db = open_database(args.db, must_exist=True)
     try:
         return compare_stored_runs(db, args.run[0], args.run[1], args.metric)
     finally:

@@ -41,7 +41,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.images_dir is not None and not args.captioner:
         raise ConfigError("--images-dir", str(args.images_dir), "used with --captioner (the pictures go into its pairs)")
-    db = open_database(args.db)
+    db = open_database(args.db, must_exist=True)
     try:
         data = Dataset(args.data) if args.data else None
         items = set_items(db, args.set_name)  # an unknown set: its error before any progress bar

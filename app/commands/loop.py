@@ -134,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
     require_empty_dir(args.out, "--out", "the loop writes export/ and adapter/ into it")
     config = TrainConfig(epochs=args.epochs, lr=args.lr, base="?", lora_rank=args.lora, val_fraction=0.0,
                          max_minutes=args.max_minutes)  # validated before any work
-    db = open_database(args.db)
+    db = open_database(args.db, must_exist=True)
     created_out = not args.out.exists()
     try:
         source = run_source(db, args.run)

@@ -47,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
     accept, reject = verdict_ids(args.accept, "--accept"), verdict_ids(args.reject, "--reject")
     if accept == reject == "all":
         raise ConfigError("--accept/--reject", "all", "'all' for one verdict only; list the other verdict's edit ids")
-    db = open_database(args.db)
+    db = open_database(args.db, must_exist=True)
     try:
         set_items(db, args.set_name)  # an unknown set is an error before anything changes
         submitted = submit_set(db, args.set_name) if args.submit else 0

@@ -23,7 +23,7 @@ def run(args: argparse.Namespace) -> int:
     rules = parse_rule_arguments(args)
     if not rules:
         raise ConfigError("--rule", None, "at least one rule, e.g. --rule 'hallway -> staircase' or --rule drop-details")
-    db = open_database(args.db)
+    db = open_database(args.db, must_exist=True)
     try:
         inputs = open_run(db, args)
         policy = load_policy(inputs.source, args)

@@ -79,3 +79,20 @@ def test_an_error_with_json_is_also_one_json_object_on_stdout(synthetic_world, c
     assert captured.err.startswith("error: ") and json.loads(captured.out) == {"error": captured.err[7:].strip(), "exit": 2}
     assert main(["eval", "--data", str(synthetic_world.root), "--split", "nope"]) == 2
     assert capsys.readouterr().out == ""  # without --json stdout stays empty
+
+
+def test_commands_that_read_recorded_work_refuse_a_database_file_that_is_not_there(synthetic_world, capsys, tmp_path):
+    """A typo'd file name in an existing folder names the path and creates no empty database
+    (which then reported "unknown run 1"); writers such as ``eval --record`` still create one."""
+    url = f"sqlite:///{tmp_path / 'stuido.db'}"
+    data = ["--data", str(synthetic_world.root)]
+    for argv in (["export", "--set", "fixes", "--out", str(tmp_path / "out")], ["review", "--set", "fixes", "--submit"],
+                 ["compare", "--run", "1", "--run", "2"], ["blame", "--run", "1", *data], ["sweep", "--run", "1", *data, "--rule", "hallway -> staircase"]):
+        assert main([*argv, "--db", url]) == 2, argv
+        err = capsys.readouterr().err
+        assert f"{tmp_path / 'stuido.db'} does not exist; check the path" in err and "unknown" not in err, (argv, err)
+        assert not (tmp_path / "stuido.db").exists() and not (tmp_path / "out").exists(), argv
+    assert main(["eval", *data, "--policy", "random", "--record", "--db", url, "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["run"] == 1
+    assert main(["review", "--set", "fixes", "--db", url]) == 2  # the database is there now: the set is what is missing
+    assert "unknown correction set 'fixes'" in capsys.readouterr().err
