@@ -146,7 +146,6 @@ def test_a_prompt_that_cannot_fit_names_the_model_and_the_step(synthetic_world):
 
 def _panorama_of(record):
     """The panorama of a demonstration step, rebuilt by following the teacher."""
-    from core.prompting.teacher_prompts import teacher_prompt  # noqa: F401 (same rules as demos)
     from core.prompting.template import build_panorama
     from core.world import Simulator
     from core.world.teacher import teacher_choice
