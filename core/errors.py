@@ -32,6 +32,11 @@ class UnknownIdError(LangNavError):
     """An id (split, scan, instr_id, viewpoint, run…) that the data does not contain."""
 
 
+class NoGoalError(LangNavError):
+    """Something that needs an episode's goal (metrics, the teacher, demonstrations) met an
+    episode without one: its path holds only the start, as in R2R's test split (LANGNAV_FORMAT §1)."""
+
+
 class ConfigError(LangNavError):
     """An invalid setting: names the field, the value given and what would be valid."""
 

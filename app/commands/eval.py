@@ -52,14 +52,18 @@ def run(args: argparse.Namespace) -> int:
     instructions = instructions[: args.limit]
     captions = _true_captions(dataset, instructions) if args.true_captions else None
     options, options_from = prompt_options(args.objects, args.model, args.adapter, lm=args.policy == "lm")
+    goals = dataset.has_goals(args.split)
+    if not goals and args.record:
+        raise ConfigError("--record", True, f"a split with goals: {args.split} has none (LANGNAV_FORMAT §1), and the studio, "
+                          "blame and compare judge a run against them")
     database = _open_record_database(args.db) if args.record else None  # a bad --db fails before the evaluation
     policy = make_policy(args.policy, dataset, args.seed, args.model, args.adapter, args.decode)
     # the bar only on a terminal: a log or a pipe then gets just the result or one error line
     with progress(len(instructions), f"eval {policy.name}", enabled=sys.stderr.isatty()) as bar:
         rollouts = run_rollouts(dataset, instructions, policy, captions, max_steps=args.max_steps, options=options,
                                 on_done=lambda _: bar.update())
-    metrics, per_episode = score_rollouts(dataset, args.split, rollouts)
-    intervals = metric_intervals(per_episode)
+    metrics, per_episode = score_rollouts(dataset, args.split, rollouts) if goals else (None, {})
+    intervals = metric_intervals(per_episode) if goals else None
     if args.out:
         write_results(args.out, rollout_entries(rollouts))
     run_id = _record(args, database, dataset, policy, rollouts, metrics, captions, options) if database else None
@@ -68,14 +72,21 @@ def run(args: argparse.Namespace) -> int:
     payload = {"policy": policy.name, "policy_config": described, "split": args.split, "data": str(dataset.root),
                "metrics": metrics, "intervals": intervals, "out": str(args.out) if args.out else None, "run": run_id,
                "true_captions": len(captions.overrides) if captions else None,
-               "prompt_options": options.as_dict(), "prompt_options_from": options_from, "reading": reading}
+               "prompt_options": options.as_dict(), "prompt_options_from": options_from, "reading": reading,
+               "has_goals": goals}
     text = f"{policy.name} on {args.split}" + (f" ({len(captions.overrides)} corrupted captions restored)" if captions else "")
     if args.policy == "lm" or options.object_details:  # what the model read; a baseline's default says nothing
         text += f", object details {'on' if options.object_details else 'off'} ({options_from})"
-    text += f"\n{metrics_table(metrics, intervals)}" + reading_text(reading)
+    text += f"\n{metrics_table(metrics, intervals) if goals else _no_metrics(args)}" + reading_text(reading)
     text += (f"\nwrote {args.out}" if args.out else "") + (f"\nstored as run {run_id}" if run_id else "")
     emit(payload, args.json, text)
     return 0
+
+
+def _no_metrics(args: argparse.Namespace) -> str:
+    """What eval prints instead of metrics on a split without goals."""
+    return (f"no metrics: {args.split} has no goals (LANGNAV_FORMAT §1); the results file holds the trajectories "
+            "for a leaderboard submission" + ("" if args.out else " (write it with --out FILE)"))
 
 
 def _true_captions(dataset, instructions):

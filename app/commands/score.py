@@ -7,6 +7,7 @@ from pathlib import Path
 
 from app.data import add_data_arguments, open_dataset
 from app.output import emit, metric_intervals, metrics_table
+from core.errors import NoGoalError
 from core.eval import read_results, score_entries
 
 
@@ -20,6 +21,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     dataset = open_dataset(args)
+    if not dataset.has_goals(args.split):
+        raise NoGoalError(f"{args.results}: nothing to score against: split {args.split} of {dataset.root} has no goals "
+                          "(LANGNAV_FORMAT §1; its results file is a submission for the leaderboard's server)")
     entries = read_results(args.results, dataset, args.split)
     metrics, per_episode = score_entries(dataset, args.split, entries)
     intervals = metric_intervals(per_episode)

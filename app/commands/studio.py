@@ -87,16 +87,22 @@ def resolve_dataset(data: str | None) -> Dataset:
 
 
 def choose_split(dataset: Dataset, split: str | None) -> str:
+    """``split`` when the dataset has it with goals, else the default split, else the last split
+    with goals (a test split without goals cannot be judged, so the studio does not open it)."""
     splits = dataset.splits()
     if split is not None:
         if split not in splits:
             raise ConfigError("--split", split, f"one of the dataset's splits: {', '.join(splits) or 'none'}")
+        if not dataset.has_goals(split):
+            raise ConfigError("--split", split, "a split with goals (the studio marks failures against them; this one has "
+                              "none, LANGNAV_FORMAT §1: `langnav eval` rolls it out for a submission)")
         return split
-    if DEFAULT_SPLIT in splits:
+    if DEFAULT_SPLIT in splits and dataset.has_goals(DEFAULT_SPLIT):
         return DEFAULT_SPLIT
-    if not splits:
-        raise LangNavError(f"{dataset.root}: no annotation files (annotations/R2R_<split>.json)")
-    return splits[-1]
+    chosen = next((s for s in reversed(splits) if dataset.has_goals(s)), None)
+    if chosen is None:
+        raise LangNavError(f"{dataset.root}: no annotation files with goals (annotations/R2R_<split>.json)")
+    return chosen
 
 
 def image_source(dataset: Dataset, images_dir: Path | None = None) -> Any:

@@ -12,6 +12,7 @@ import math
 from dataclasses import asdict, dataclass
 from typing import Iterable, Sequence
 
+from core.errors import NoGoalError
 from core.world.graph import NavGraph
 
 SUCCESS_DISTANCE = 3.0
@@ -86,7 +87,11 @@ class EpisodeMetrics:
 
 
 def score_path(graph: NavGraph, path: Sequence[str], reference: Sequence[str]) -> EpisodeMetrics:
-    """Metrics of a visited viewpoint sequence ``path`` against the reference path."""
+    """Metrics of a visited viewpoint sequence ``path`` against the reference path; a reference
+    of the start alone (no goal: R2R's test split) is a `NoGoalError`, not a perfect score."""
+    if len(reference) < 2:
+        raise NoGoalError(f"the reference path {list(reference)} holds only the start viewpoint: no goal to score against "
+                          "(LANGNAV_FORMAT §1: test has no goals)")
     goal = reference[-1]
     error = navigation_error(graph, path[-1], goal)
     success = is_success(error)

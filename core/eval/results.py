@@ -111,6 +111,7 @@ def score_entries(dataset: Dataset, split: str, entries: Iterable[ResultEntry]) 
     per_instr = {}
     for entry in entries:
         episode, _ = dataset.episode(split, entry.instr_id)
+        episode.goal  # no goal (a test split): its NoGoalError names the path
         per_instr[entry.instr_id] = score_path(dataset.graph(episode.scan), entry.path, episode.path)
     return aggregate(per_instr.values()), per_instr
 
@@ -120,5 +121,6 @@ def score_rollouts(dataset: Dataset, split: str, rollouts: Iterable[EpisodeRollo
     per_instr = {}
     for r in rollouts:
         episode, _ = dataset.episode(split, r.instr_id)
+        episode.goal  # no goal (a test split): its NoGoalError names the path
         per_instr[r.instr_id] = score_path(dataset.graph(episode.scan), r.path, episode.path)
     return aggregate(per_instr.values()), per_instr

@@ -22,7 +22,9 @@ MAX_STEPS = 15  # LangNav's cap on decisions per episode
 
 @dataclass(frozen=True)
 class StepResult:
-    """One decision: where it was taken, what was offered, what the policy and teacher chose."""
+    """One decision: where it was taken, what was offered, what the policy and teacher chose
+    (``teacher_choice`` None: the teacher stops; ``has_teacher`` False: an episode without a
+    goal, where there is no teacher and the dict form has no ``teacher_choice``)."""
 
     step: int
     viewpoint: str
@@ -32,11 +34,13 @@ class StepResult:
     teacher_choice: int | None
     answer: str
     details: dict[str, Any]
+    has_teacher: bool = True
 
     def as_dict(self) -> dict[str, Any]:
+        teacher = {"teacher_choice": self.teacher_choice} if self.has_teacher else {}
         return {"step": self.step, "viewpoint": self.viewpoint, "view": self.view,
                 "candidates": list(self.candidates), "choice": self.choice,
-                "teacher_choice": self.teacher_choice, "answer": self.answer, **self.details}
+                **teacher, "answer": self.answer, **self.details}
 
 
 @dataclass
@@ -51,8 +55,9 @@ class EpisodeRollout:
 
     @property
     def first_wrong_step(self) -> int | None:
-        """1-based step where the choice first differs from the teacher's, or None."""
-        return next((s.step for s in self.steps if s.choice != s.teacher_choice), None)
+        """1-based step where the choice first differs from the teacher's, or None (also when
+        there is no teacher: an episode without a goal)."""
+        return next((s.step for s in self.steps if s.has_teacher and s.choice != s.teacher_choice), None)
 
 
 def rollout(
@@ -73,10 +78,11 @@ def rollout(
             tuple(state.path), panorama, history.prompt(panorama),
         )
         action = _checked(policy.act(observation), len(candidates), policy)
-        teacher = teacher_choice(graph, state.viewpoint, episode.goal, [c.viewpoint for c in candidates])
+        teacher = (teacher_choice(graph, state.viewpoint, episode.goal, [c.viewpoint for c in candidates])
+                   if episode.has_goal else None)  # a test split: no goal, no teacher
         answer = answer_text(panorama, action.choice)
         steps.append(StepResult(step, state.viewpoint, state.view, tuple(c.viewpoint for c in candidates),
-                                action.choice, teacher, answer, dict(action.details)))
+                                action.choice, teacher, answer, dict(action.details), episode.has_goal))
         if action.is_stop:
             break
         history.commit(panorama, answer)

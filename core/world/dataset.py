@@ -70,9 +70,15 @@ class Dataset:
             episodes = parse_episodes(path, read_json(path))
             for i, episode in enumerate(episodes):
                 self._check_episode(path, i, episode)
+            _check_goals_all_or_none(path, episodes)
             self._episodes[split] = episodes
             self._by_path_id[split] = {e.path_id: e for e in episodes}
         return self._episodes[split]
+
+    def has_goals(self, split: str) -> bool:
+        """Whether the split's episodes have goals (False for R2R's test split, whose paths hold
+        only the start: it can be rolled out for a submission, not scored or taught)."""
+        return all(e.has_goal for e in self.episodes(split))
 
     def instructions(self, split: str) -> list[tuple[Episode, int]]:
         """Every (episode, instruction index) of a split, in file order."""
@@ -104,3 +110,13 @@ class Dataset:
                 raise DataError(path, f"viewpoint {viewpoint!r} is not in the graph of scan {episode.scan}", f"{where}.path[{j}]")
             if j and not graph.is_edge(episode.path[j - 1], viewpoint):
                 raise DataError(path, f"{episode.path[j - 1]} -> {viewpoint} is not an edge of scan {episode.scan}", f"{where}.path[{j}]")
+
+
+def _check_goals_all_or_none(path: Path, episodes: list[Episode]) -> None:
+    """A split has goals for every episode or for none (a lone one-viewpoint path among full
+    ones is a truncated entry, not a test episode)."""
+    with_goal = [e.has_goal for e in episodes]
+    if any(with_goal) and not all(with_goal):
+        index = with_goal.index(False)
+        raise DataError(path, "the path holds only the start viewpoint while other entries of this file have goals "
+                        "(a split has goals for all its episodes, or for none like R2R's test split)", f"[{index}].path")

@@ -8,14 +8,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from core.errors import DataError, UnknownIdError
+from core.errors import DataError, NoGoalError, UnknownIdError
 
 _EPISODE_KEYS = {"path_id": int, "scan": str, "path": list, "heading": (int, float), "instructions": list}
 
 
 @dataclass(frozen=True)
 class Episode:
-    """One R2R path with its instructions. ``path[0]`` is the start, ``path[-1]`` the goal."""
+    """One R2R path with its instructions. ``path[0]`` is the start, ``path[-1]`` the goal; a
+    path of the start alone has no goal (R2R's test split, LANGNAV_FORMAT §1: "test has no
+    goals"): such an episode can be rolled out, but `goal` raises `NoGoalError`."""
 
     path_id: int
     scan: str
@@ -29,7 +31,14 @@ class Episode:
         return self.path[0]
 
     @property
+    def has_goal(self) -> bool:
+        return len(self.path) > 1
+
+    @property
     def goal(self) -> str:
+        if not self.has_goal:
+            raise NoGoalError(f"path_id {self.path_id} has no goal: its path holds only the start viewpoint, as in R2R's "
+                              "test split (LANGNAV_FORMAT §1); metrics, the teacher and demonstrations need one")
         return self.path[-1]
 
     def instr_id(self, index: int) -> str:
