@@ -30,7 +30,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from core.errors import DataError, LangNavError, UnknownIdError
-from core.prompting.answers import reads_as_stop
+from core.prompting.answers import unmatchable
 from core.world.dataset import Dataset
 from core.world.views import VIEWS_PER_VIEWPOINT
 from storage.database import Database
@@ -99,9 +99,9 @@ def check_caption(text: Any, field: str = "caption") -> str:
         raise EditError(f"{field}: a caption is one line (the model's answer ends at a line break)")
     if "\x00" in text:
         raise EditError(f"{field}: contains a NUL character")
-    if reads_as_stop(text):
-        raise EditError(f"{field}: {text.strip()!r} reads as the Stop answer (LANGNAV_FORMAT §7): the agent could "
-                        "never move to a view captioned so, and training on it would teach Stop for a move")
+    reason = unmatchable(text)
+    if reason:
+        raise EditError(f"{field}: {text!r} {reason}")
     return text
 
 

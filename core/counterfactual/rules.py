@@ -19,7 +19,7 @@ from typing import Iterable, Protocol, Sequence
 
 from core.errors import LangNavError
 from core.textfiles import text_lines
-from core.prompting.answers import reads_as_stop
+from core.prompting.answers import unmatchable
 from core.world.captions import CaptionSource, ViewCaption
 
 ARROW = "->"
@@ -116,9 +116,9 @@ def parse_rule(text: str, where: str = "rule") -> Rule:
         raise RuleError(f"{shown}: the phrase before '{ARROW}' has no word characters; {_EXAMPLE}")
     if old.lower() == new.lower():
         raise RuleError(f"{shown}: replaces {old!r} by itself; {_EXAMPLE}")
-    if reads_as_stop(new):
-        raise RuleError(f"{shown}: the replacement {new!r} is the Stop answer (LANGNAV_FORMAT §7): a caption rewritten "
-                        f"to it could never be chosen as a move; {_EXAMPLE}")
+    reason = unmatchable(new)
+    if reason:
+        raise RuleError(f"{shown}: the replacement {new!r} {reason}; {_EXAMPLE}")
     return ReplacementRule(old, new)
 
 

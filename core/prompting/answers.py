@@ -35,14 +35,31 @@ def reads_as_stop(text: str) -> bool:
     return normalise_answer(text) == "stop"
 
 
+def unmatchable(caption: str) -> str | None:
+    """Why the greedy reading could never choose a view captioned ``caption`` (None: it can).
+    The answer is lower-cased, stripped and loses ``</s>`` before it is compared with the caption
+    as written (LANGNAV_FORMAT §7), so a caption must already read so, and must not read as Stop."""
+    never = "so the agent could never move to a view captioned so"
+    if reads_as_stop(caption):
+        return f"reads as the Stop answer (LANGNAV_FORMAT §7): {never}, and training on it would teach Stop for a move"
+    if caption != caption.lower():
+        return f"has capital letters: the model's answer is lower-cased before it is matched (LANGNAV_FORMAT §7), {never} (write it in lower case)"
+    if caption != caption.strip():
+        return f"starts or ends with a space: the model's answer is stripped before it is matched (LANGNAV_FORMAT §7), {never}"
+    if "</s>" in caption:
+        return f"contains '</s>', which is removed from the model's answer before it is matched (LANGNAV_FORMAT §7), {never}"
+    return None
+
+
 def parse_answer(generated: str, captions: Sequence[str]) -> ParsedAnswer:
-    """Match generated text to the first candidate whose caption equals it (case-insensitive,
-    surrounding spaces ignored); ``stop`` → stop; anything else → unmatched."""
+    """LangNav's rule, exactly: the first candidate whose caption, as written, equals the
+    normalised answer (`normalise_answer`) → that move; ``stop`` → stop; anything else →
+    unmatched (a caption with capitals or surrounding spaces is never matched: `unmatchable`)."""
     text = normalise_answer(generated)
-    if reads_as_stop(text):
+    if text == "stop":
         return ParsedAnswer("stop", text)
     for index, caption in enumerate(captions):
-        if caption.strip().lower() == text:
+        if caption == text:
             return ParsedAnswer("move", text, index)
     return ParsedAnswer("unmatched", text)
 

@@ -18,7 +18,7 @@ def test_replacement_rules_parse_and_apply_to_whole_words():
     assert parse_rule("drop-details") == DropDetails() and parse_rule("truncate") == Truncate()
 
 
-@pytest.mark.parametrize("new", [r"C:\stairs", r"room \1", r"[\g<0>]", "a $1 sign"])
+@pytest.mark.parametrize("new", [r"c:\stairs", r"room \1", r"[\g<0>]", "a $1 sign"])
 def test_the_replacement_is_taken_literally(new):
     assert parse_rule(f"kitchen -> {new}").rewrite("a kitchen with a sink") == f"a {new} with a sink"
 
@@ -31,7 +31,9 @@ def test_the_replacement_is_taken_literally(new):
     ("hallway\n-> stairs", "a rule is one line"),
     ("!! -> stairs", "no word characters"),
     ("Hall -> hall", "by itself"),
-    ("kitchen -> Stop", "is the Stop answer"),
+    ("kitchen -> Stop", "reads as the Stop answer"),
+    ("hallway -> Staircase", "has capital letters: the model's answer is lower-cased"),
+    ("hallway -> stairs</s>", "contains '</s>'"),
 ])
 def test_malformed_rules_name_the_rule_and_the_problem(text, problem):
     with pytest.raises(RuleError) as error:

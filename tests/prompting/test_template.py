@@ -93,6 +93,15 @@ def test_parse_answer_rules(at_a):
     assert parse_answer("", captions).kind == "unmatched"
 
 
+def test_parse_answer_compares_with_the_caption_as_written():
+    """LANGNAV_FORMAT §7 normalises the answer only: a caption with capitals or surrounding
+    spaces is never matched (edits and rules refuse such captions for that reason)."""
+    assert parse_answer("a hallway", ["A Hallway", " a hallway", "a hallway"]).candidate == 2
+    assert parse_answer("A Hallway", ["A Hallway"]).kind == "unmatched"
+    assert parse_answer("stop </s>", ["a hallway"]).kind == "unmatched"  # stripped before '</s>' goes: "stop "
+    assert parse_answer("a hallway </s>", ["a hallway"]).kind == "unmatched"
+
+
 def test_parse_uses_current_captions(synthetic_world, at_a):
     dataset = synthetic_world.dataset()
     overlay = CaptionOverlay(dataset.captions, {(SCAN, "a", 18): "a staircase going down"})
