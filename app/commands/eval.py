@@ -105,10 +105,12 @@ def _open_record_database(url: str | None):
 
 def reading_summary(rollouts) -> dict[str, int]:
     """How the model's answers read over a run: ``decisions``, ``unmatched`` greedy answers (no
-    offered caption; executed as stops, LANGNAV_FORMAT §7) and ``truncated`` prompts (longer than
+    offered caption; executed as stops, LANGNAV_FORMAT §7, where the greedy reading drives the agent:
+    ``unmatched_drove``; a score-decoded run moves by its scores) and ``truncated`` prompts (longer than
     the model's context; their oldest history tokens were dropped). Zero for a baseline."""
     steps = [s.details for r in rollouts for s in r.steps]
     return {"decisions": len(steps), "unmatched": sum(d.get("greedy_kind") == "unmatched" for d in steps),
+            "unmatched_drove": sum(d.get("greedy_kind") == "unmatched" and d.get("mode") != "score" for d in steps),
             "truncated": sum((d.get("truncated_tokens") or 0) > 0 for d in steps),
             "truncated_tokens_max": max((d.get("truncated_tokens") or 0 for d in steps), default=0)}
 
@@ -117,8 +119,11 @@ def reading_text(reading: dict[str, int]) -> str:
     """The lines `eval` prints about unmatched answers and cut prompts ("" when there were none)."""
     lines = ""
     if reading["unmatched"]:
+        executed = ("executed as Stop, LANGNAV_FORMAT §7" if reading["unmatched_drove"] == reading["unmatched"] else
+                    "not used: this run decides by the scored reading; under --decode greedy they would be stops"
+                    if not reading["unmatched_drove"] else f"{reading['unmatched_drove']} of them executed as Stop")
         lines += (f"\nunmatched: {reading['unmatched']} of {reading['decisions']} greedy answers matched no offered caption "
-                  "(executed as Stop, LANGNAV_FORMAT §7)")
+                  f"({executed})")
     if reading["truncated"]:
         lines += (f"\nwarning: {reading['truncated']} of {reading['decisions']} prompts were longer than the model's context: "
                   f"their oldest history tokens were dropped (up to {reading['truncated_tokens_max']} tokens)")

@@ -101,5 +101,6 @@ def step_screen(context: StepContext, steps: int, world_map: TopDownMap, paths: 
     world = map_figure(world_map, paths, episode.start, episode.goal, obs.viewpoint) if figures else None
     instruction = instruction_block(context.instr_id, obs.instruction, context.step, steps, obs.viewpoint)
     return StepScreen(instruction, cards_html, figure, greedy_line(greedy, details.get("greedy_kind"), agree,
-                                                                 int(details.get("truncated_tokens") or 0)),
+                                                                 int(details.get("truncated_tokens") or 0),
+                                                                 details.get("mode")),
                       world, labels, steps, context.step)

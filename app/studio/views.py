@@ -142,16 +142,21 @@ def instruction_block(instr_id: str, instruction: str, step: int, steps: int, vi
             f'<code>{esc(viewpoint)}</code><br>{esc(instruction)}</div>')
 
 
-def greedy_line(text: str | None, kind: str | None, matched_choice: bool | None, truncated_tokens: int = 0) -> str:
+def greedy_line(text: str | None, kind: str | None, matched_choice: bool | None, truncated_tokens: int = 0,
+                mode: str | None = None) -> str:
     """The greedy generation and whether it matched a candidate / the scored choice; a warning
-    when the step's prompt was longer than the model's context (its oldest history was cut)."""
+    when the step's prompt was longer than the model's context (its oldest history was cut). With
+    ``mode`` "score" (a score-decoded run) it says the greedy reading did not move the agent."""
     cut = (f'<br><span class="ln-tag ln-t-wrong" data-testid="prompt-cut">prompt cut</span> the prompt was longer than '
            f"the model's context: its {truncated_tokens} oldest history tokens were dropped" if truncated_tokens else "")
     if text is None:
         return "<i>no generated text (this policy does not generate)</i>" + cut
-    verdict = {"move": "matched a candidate", "stop": "read as Stop", "unmatched": "UNMATCHED (executed as Stop)"}
+    by_score = mode == "score"
+    verdict = {"move": "matched a candidate", "stop": "read as Stop",
+               "unmatched": "UNMATCHED" + ("" if by_score else " (executed as Stop)")}
     agree = "" if matched_choice is None else (" · agrees with the scored choice" if matched_choice
                                                else " · differs from the scored choice")
+    agree += " · not used: this run decides by the scored reading" if by_score else ""
     shown = f"<code>{esc(text)}</code>" if text.strip() else "<i>(empty)</i>"
     return f'greedy text: {shown} — {esc(verdict.get(kind or "", kind or ""))}{agree}{cut}'
 

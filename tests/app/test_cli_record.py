@@ -66,9 +66,12 @@ def test_eval_says_how_many_answers_matched_nothing_and_how_many_prompts_were_cu
     rollouts = [rollout({"greedy_kind": "move", "truncated_tokens": 0}, {"greedy_kind": "unmatched", "truncated_tokens": 12}),
                 rollout({"greedy_kind": "unmatched", "truncated_tokens": 40}, {"greedy_kind": "stop"})]
     reading = reading_summary(rollouts)
-    assert reading == {"decisions": 4, "unmatched": 2, "truncated": 2, "truncated_tokens_max": 40}
+    assert reading == {"decisions": 4, "unmatched": 2, "unmatched_drove": 2, "truncated": 2, "truncated_tokens_max": 40}
     text = reading_text(reading)
-    assert "unmatched: 2 of 4 greedy answers matched no offered caption" in text
+    assert "unmatched: 2 of 4 greedy answers matched no offered caption (executed as Stop" in text
+    scored = reading_text(reading_summary([rollout({"greedy_kind": "unmatched", "mode": "score"}, {"greedy_kind": "move"})]))
+    assert "unmatched: 1 of 2 greedy answers matched no offered caption (not used: this run decides by the scored" in scored
+    assert "executed as Stop" not in scored  # a score-decoded run moved by its scores
     assert "warning: 2 of 4 prompts were longer than the model's context" in text and "up to 40 tokens" in text
     assert reading_text(reading_summary([rollout({}, {})])) == ""  # a baseline: nothing to say
 

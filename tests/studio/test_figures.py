@@ -47,4 +47,7 @@ def test_cards_badge_and_greedy_line_escape_everything():
     assert "FLIPPED" in flip_badge(True, HOSTILE, "Stop") and HOSTILE not in flip_badge(True, HOSTILE, "Stop")
     assert "(empty)" in greedy_line("\n", "unmatched", None) and HOSTILE not in greedy_line(HOSTILE, "unmatched", False)
     assert "prompt-cut" not in greedy_line("a kitchen", "move", True)
+    assert "UNMATCHED (executed as Stop)" in greedy_line("a kitchen", "unmatched", False, mode="greedy")
+    scored = greedy_line("a kitchen", "unmatched", False, mode="score")  # the agent moved by its scores
+    assert "executed as Stop" not in scored and "not used: this run decides by the scored reading" in scored
     assert "its 42 oldest history tokens were dropped" in greedy_line("a kitchen", "move", True, truncated_tokens=42)
