@@ -14,10 +14,10 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from app.studio.config import StudioConfig
-from app.studio.episode import StepScreen, step_screen
+from app.studio.episode import StepScreen, shown_captions, step_screen
 from app.studio.figures import comparison_figure, map_figure
 from app.studio.session import EditError, PendingEdit, Session, check_caption
-from app.studio.views import announced, flip_badge, metrics_table, note_html
+from app.studio.views import announced, choice_text, flip_badge, metrics_table, note_html, rerun_greedy_line
 from core.counterfactual.attribution import token_attributions
 from core.counterfactual.blame import blame_episode
 from core.counterfactual.context import StepContext, step_context
@@ -28,6 +28,7 @@ from core.counterfactual.occlusion import occlusion
 from core.counterfactual.redecision import redecide, rerollout_from
 from core.counterfactual.truth import CaptionTruth
 from core.errors import UnknownIdError
+from core.policy.factory import BASELINES
 from core.eval.browse import EpisodeRow, RowFilter, filter_rows, slice_metrics, slice_sr_interval, sort_rows
 from core.world.captions import CaptionSource
 from core.world.topdown import TopDownMap, topdown_map
@@ -60,7 +61,8 @@ def run_label(run: RunSummary) -> str:
     arm = f" · {run.config['loop']}" if run.config.get("loop") else ""
     trained = run.config.get("trained_on_split")
     leak = f" · adapter trained on {trained} of its paths" if trained else ""
-    return f"run {run.id} · {run.model}{adapter} · {run.split} · {run.decode}{score}{arm}{leak}"
+    decode = "" if run.model in BASELINES else f" · {run.decode}"  # a baseline has no reading to name
+    return f"run {run.id} · {run.model}{adapter} · {run.split}{decode}{score}{arm}{leak}"
 
 
 def browse_table(rows: Sequence[EpisodeRow]) -> list[list[Any]]:
@@ -334,10 +336,10 @@ class Studio:
         result = redecide(decider, context, session.overrides(), session.scope())
         record_counterfactual(self.db, stored.decision_id(session.step), self._edit_ids(session), result.after)
         before, after = probabilities(result.before), probabilities(result.after)
-        badge = flip_badge(result.flipped, self._choice_text(context, result.before.choice),
-                           self._choice_text(context, result.after.choice)) + note_html(self.model_note(stored.run_id))
-        figure = comparison_figure([c.answer for c in context.panorama.candidates], before, after,
-                                   f"Step {session.step}: before / after the edit")
+        read, edited = [c.answer for c in context.panorama.candidates], shown_captions(context, session.overrides())
+        badge = flip_badge(result.flipped, choice_text(read, result.before.choice), choice_text(edited, result.after.choice))
+        badge += rerun_greedy_line(result.after.as_dict()) + note_html(self.model_note(stored.run_id))
+        figure = comparison_figure(edited, before, after, f"Step {session.step}: before / after the edit")
         return announced(badge), figure, {"flipped": result.flipped, "before": before, "after": after,
                                "choice_before": result.before.choice, "choice_after": result.after.choice}
 
@@ -391,6 +393,9 @@ class Studio:
         model_dir = getattr(self.policy, "model_dir", None)
         if not model_dir or not source.model_path:
             return ""
+        if source.model_path in BASELINES:  # no model of its own: "before" is the studio model's, not the run's choice
+            return (f"run {run_id} was made by the {source.model_path} policy, which has no model; {what} decided with the "
+                    f"studio's model {model_dir}, so its 'before' is that model's choice on the unedited step, not the run's")
         adapter_dir = getattr(self.policy, "adapter_dir", None)
         adapter = str(Path(adapter_dir).resolve()) if adapter_dir else ""
         if Path(model_dir).resolve() == Path(source.model_path).resolve() and adapter == (source.adapter or ""):
@@ -448,11 +453,6 @@ class Studio:
     def _edit_ids(session: Session) -> list[int]:
         return [e.event_id for e in session.effective() if e.event_id is not None]
 
-    @staticmethod
-    def _choice_text(context: StepContext, choice: int | None) -> str:
-        if choice is None:
-            return "Stop"
-        return f"#{choice} {context.panorama.candidates[choice].answer}"
 
 
 def describe_filter(data: dict[str, Any]) -> str:

@@ -59,6 +59,19 @@ def _picture(images: Any, scan: str, viewpoint: str, view: int) -> tuple[Any, st
         return None, str(exc)
 
 
+def shown_captions(context: StepContext, pending: Mapping[tuple[str, str, int], str]) -> list[str]:
+    """Each candidate's caption as the step shows it: the pending edit of its view, else the one read."""
+    return [pending.get(context.view_key(i), item.answer) for i, item in enumerate(context.panorama.candidates)]
+
+
+def _identical(context: StepContext, captions: Sequence[str], index: int) -> bool:
+    """Whether a candidate with another view shows the same caption (after the pending edits: an
+    edit can make a caption unique, or make two alike)."""
+    view = context.panorama.candidates[index].candidate.view
+    return any(captions[j] == captions[index] and c.candidate.view != view
+               for j, c in enumerate(context.panorama.candidates) if j != index)
+
+
 def step_screen(context: StepContext, steps: int, world_map: TopDownMap, paths: Mapping[str, Sequence[str]],
                 edits: Sequence[PendingEdit], images: Any = None, occlusion: Mapping[int, float] | None = None,
                 figures: bool = True, truth: CaptionTruth | None = None) -> StepScreen:
@@ -73,6 +86,7 @@ def step_screen(context: StepContext, steps: int, world_map: TopDownMap, paths: 
     pending = {e.key: e.text for e in edits}
     cards, labels = [], []
     obs = context.observation
+    shown = shown_captions(context, pending)
     for i, item in enumerate(context.panorama.candidates):
         key = context.view_key(i)
         image, picture_problem = _picture(images, obs.scan, obs.viewpoint, item.candidate.view)
@@ -83,7 +97,7 @@ def step_screen(context: StepContext, steps: int, world_map: TopDownMap, paths: 
             original_caption=item.answer if edited is not None else None, image_png=image_bytes(image),
             picture_problem=picture_problem,
             chosen=choice == i, teacher=context.teacher_choice == i, shares_view=item.shares_view,
-            identical_caption=item.identical_caption,
+            identical_caption=_identical(context, shown, i),
             probability=probabilities[i] if probabilities else None,
             occlusion_delta=(occlusion or {}).get(i), ledger_shown=truth is not None,
             corruption_kind=corruption.kind if corruption else None, true_caption=corruption.true_text if corruption else None))

@@ -70,10 +70,10 @@ def probability_figure(captions: Sequence[str], probabilities: Sequence[float], 
     return _layout(fig, title, 80 + 34 * len(labels))
 
 
-def comparison_figure(captions_before: Sequence[str], before: Sequence[float], after: Sequence[float],
+def comparison_figure(captions: Sequence[str], before: Sequence[float], after: Sequence[float],
                       title: str = "Before / after the edit") -> go.Figure:
-    """Grouped bars of the probabilities before and after an edit (labels: the original captions)."""
-    labels = option_labels(captions_before)
+    """Grouped bars of the probabilities before and after an edit (labels: the captions after the edit)."""
+    labels = option_labels(captions)
     fig = go.Figure([
         go.Bar(name="before", x=list(before), y=labels, orientation="h", marker_color=OTHER,
                hovertemplate="before %{y}: %{x:.4f}<extra></extra>"),

@@ -161,6 +161,23 @@ def greedy_line(text: str | None, kind: str | None, matched_choice: bool | None,
     return f'greedy text: {shown} — {esc(verdict.get(kind or "", kind or ""))}{agree}{cut}'
 
 
+def choice_text(captions: Sequence[str], choice: int | None) -> str:
+    """``Stop`` or ``#i caption`` (the caption as the decision read it: before or after an edit)."""
+    return "Stop" if choice is None else f"#{choice} {captions[choice]}"
+
+
+def rerun_greedy_line(after: Mapping[str, Any]) -> str:
+    """The re-decision's greedy text and how it reads (a ``Decision.as_dict()``), under the badge;
+    "" for a decision without generated text."""
+    if after.get("greedy_text") is None:
+        return ""
+    scored = after.get("scored_choice", "missing")
+    agree = None if scored == "missing" else after.get("greedy_choice") == scored
+    line = greedy_line(after["greedy_text"], after.get("greedy_kind"), agree, int(after.get("truncated_tokens") or 0),
+                       after.get("mode"))
+    return f'<br><span data-testid="rerun-greedy">after the edit, {line}</span>'
+
+
 def flip_badge(flipped: bool, before: str, after: str) -> str:
     """FLIPPED / unchanged badge with the choice before and after."""
     label, css = ("FLIPPED", "ln-flipped") if flipped else ("unchanged", "ln-unchanged")

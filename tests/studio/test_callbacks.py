@@ -8,6 +8,7 @@ the LM on them, edit events read back from storage.
 from __future__ import annotations
 
 from dataclasses import replace
+import html
 
 import gradio as gr
 import pytest
@@ -93,6 +94,25 @@ def test_screen_marks_choices_and_escapes_captions(studio, studio_config):
     assert {trace.name for trace in screen.map.data} >= {"reference", "predicted", "start", "goal", "current"}
 
 
+def test_the_identical_caption_tag_follows_the_pending_edits(studio, studio_config, studio_world):
+    """At ``a`` views 14 and 18 share "a hallway with a door": an edit that makes one unique
+    takes the tag off both cards; an edit that copies another caption puts it on."""
+    db, dataset = studio_config.database, studio_world.dataset()
+    session = studio.goto(studio.open(Session(), record_lm_run(db, dataset, OraclePolicy(dataset)), "1_0"), 2)
+    context, _ = studio._context(session)  # noqa: SLF001
+    views = [c.candidate.view for c in context.panorama.candidates]
+
+    def tagged(session):
+        cards = studio.screen(session).cards_html.split('data-candidate="')[1:len(views) + 1]
+        return {views[i] for i, card in enumerate(cards) if "identical caption" in card}
+
+    assert tagged(session) == {14, 18}
+    unique = studio.apply_edit(session, views.index(14), "a hallway with a red door", "probe", "tester")
+    assert tagged(unique) == set()
+    copied = studio.apply_edit(unique, views.index(14), context.panorama.candidates[views.index(12)].answer, "probe", "tester")
+    assert tagged(copied) == {12, 14}
+
+
 def test_empty_caption_and_missing_candidate_are_user_errors(studio, studio_config):
     session = studio.open(Session(), studio_config.run_id, "1_0")
     with pytest.raises(EditError, match="empty"):
@@ -120,6 +140,11 @@ def test_rerun_decision_equals_the_lm_on_the_edited_prompt(studio, studio_config
     assert result["flipped"] == (direct.choice != before.choice)
     assert ("FLIPPED" in badge) == result["flipped"] and ("unchanged" in badge) != result["flipped"]
     assert [trace.name for trace in figure.data] == ["before", "after"]
+    assert figure.data[1].y[0] == "#0 a staircase going up"  # the bars are labelled with what the re-run read
+    if direct.choice == 0:
+        assert "after: <b>#0 a staircase going up</b>" in badge
+    assert 'data-testid="rerun-greedy">after the edit, greedy text:' in badge  # the text that decides a greedy run
+    assert html.escape(direct.greedy_text.strip() or "(empty)") in badge.replace("<i>(empty)</i>", "(empty)")
     decision_id = studio._stored(studio_config.run_id, "1_0").decision_id(1)  # noqa: SLF001
     stored = decision_counterfactuals(studio_config.database, decision_id)
     assert len(stored) == 1 and stored[0].edit_ids == (session.edits[0].event_id,)
@@ -427,3 +452,26 @@ def test_run_labels_tell_a_run_with_an_adapter_from_one_without(studio, studio_c
     labels = dict((run_id, label) for label, run_id in studio.runs())
     assert labels[adapted].startswith(f"run {adapted} · tiny-lm + fix-stairs · val_seen · greedy")
     assert "+" not in labels[studio_config.run_id]
+
+
+def test_a_baseline_runs_label_and_re_run_note_say_it_has_no_model(studio, studio_config, tiny_lm, monkeypatch):
+    """A random-walk run has no reading ("greedy") to name and no model to start the studio
+    with: its re-run note says whose 'before' the badge shows instead of a --model hint."""
+    from core.eval import run_rollouts, score_rollouts
+    from core.policy.baselines import RandomPolicy
+    from storage.provenance import ModelInfo
+    from storage.runs import record_run
+
+    dataset = studio_config.dataset
+    rollouts = run_rollouts(dataset, dataset.instructions("val_seen"), RandomPolicy(3))
+    metrics, _ = score_rollouts(dataset, "val_seen", rollouts)
+    walk = record_run(studio_config.database, dataset, ModelInfo("random", revision="seed=3"), "val_seen", "greedy",
+                      rollouts, metrics)
+    label = dict((run_id, label) for label, run_id in studio.runs())[walk]
+    assert label.startswith(f"run {walk} · random · val_seen · SR ") and "greedy" not in label
+    monkeypatch.setattr(tiny_lm, "model_dir", "tiny-lm")  # as a studio started with --model has
+    session = studio.open(Session(), walk, "1_0")
+    session = studio.apply_edit(session, 0, "a kitchen", "probe", "tester")
+    badge = studio.rerun_decision(session)[0]
+    assert f"run {walk} was made by the random policy, which has no model" in badge
+    assert "--model random" not in badge and "not the run&#x27;s" in badge
