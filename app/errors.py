@@ -12,7 +12,7 @@ EXIT_USER_ERROR = 2
 
 
 def run_reporting_errors(command: Callable[[], int], as_json: bool = False) -> int:
-    """Run a command; a `LangNavError` (or a missing file) prints ``error: …`` on stderr and
+    """Run a command; a `LangNavError` (or an operating-system error: a missing file, a full disk) prints ``error: …`` on stderr and
     exits 2. With ``as_json`` (the command's ``--json``) stdout also gets ``{"error": …}``, so a
     script reading stdout sees one JSON object either way."""
     try:
@@ -21,6 +21,8 @@ def run_reporting_errors(command: Callable[[], int], as_json: bool = False) -> i
         message = str(exc)
     except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
         message = f"{exc.filename}: {exc.strerror}"
+    except OSError as exc:  # a full disk, a vanished mount: the system's words, the file when it is known
+        message = f"{exc.filename}: {exc.strerror}" if exc.filename else f"{exc.strerror or exc}"
     except KeyboardInterrupt:
         message = "interrupted"
     print(f"error: {message}", file=sys.stderr)

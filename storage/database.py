@@ -23,7 +23,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Callable, Iterator, TypeVar
 
-from sqlalchemy import create_engine, event, select
+from sqlalchemy import create_engine, event, select, update
 from sqlalchemy.engine import Engine, make_url
 from sqlalchemy.exc import ArgumentError, DatabaseError, DBAPIError, NoSuchModuleError, OperationalError
 from sqlalchemy.orm import Session, sessionmaker
@@ -70,6 +70,28 @@ class Database:
         self._sessions = sessionmaker(engine, expire_on_commit=False)
         self._writer = sessionmaker(engine.execution_options(langnav_write=True), expire_on_commit=False)
         self._instance_id: str | None = None
+        self._file = sqlite_file(engine)
+        self._identity: tuple[int, int] | None = None
+
+    def pin_file(self) -> None:
+        """Remember which file a SQLite database is (device, inode), so that a write after the file
+        was removed or replaced under this process is refused instead of going into the old,
+        unlinked file (where it would be lost when the process ends)."""
+        if self._file is not None:
+            info = self._file.stat()
+            self._identity = (info.st_dev, info.st_ino)
+
+    def _check_file(self) -> None:
+        if self._identity is None:
+            return
+        try:
+            info = self._file.stat()
+            same = (info.st_dev, info.st_ino) == self._identity
+        except OSError:
+            same = False
+        if not same:
+            raise StorageError(f"{self.url}: the database file was removed or replaced while open; nothing was saved "
+                               "(restart the command or the studio on the database you mean)")
 
     def __repr__(self) -> str:
         return f"Database({self.url!r})"
@@ -88,16 +110,26 @@ class Database:
     def write(self, fn: Callable[[Session], T]) -> T:
         """Run ``fn(session)`` in one write transaction and commit; retried when the database is
         busy. ``fn`` must be safe to run again (it sees a fresh transaction each attempt)."""
+        self._check_file()
         for attempt in range(WRITE_ATTEMPTS):
             try:
                 with self._writer() as session:
                     with session.begin():
                         return fn(session)
             except (OperationalError, DBAPIError) as exc:
-                if not _is_transient(exc) or attempt == WRITE_ATTEMPTS - 1:
-                    raise
-                time.sleep(min(2.0, 0.02 * 2 ** attempt) * (0.5 + random.random()))
+                if _is_transient(exc) and attempt < WRITE_ATTEMPTS - 1:
+                    time.sleep(min(2.0, 0.02 * 2 ** attempt) * (0.5 + random.random()))
+                    continue
+                if isinstance(exc, OperationalError):  # read-only file, full disk, server gone: one line, no SQL
+                    raise StorageError(f"{self.url}: cannot write to the database ({_reason(exc)}); nothing was saved") from None
+                raise
         raise AssertionError("unreachable")
+
+    def check_writable(self) -> None:
+        """A `StorageError` now, rather than after an hour's evaluation, when nothing can be
+        written (a read-only file or folder, a read-only server role): one no-op write."""
+        self.write(lambda session: session.execute(
+            update(StorageMeta).where(StorageMeta.key == "instance_id").values(value=StorageMeta.value)))
 
     @property
     def instance_id(self) -> str:
@@ -115,6 +147,19 @@ class Database:
 
     def close(self) -> None:
         self.engine.dispose()
+
+
+def sqlite_file(engine: Engine) -> Path | None:
+    """The file of a SQLite engine (None for other backends and in-memory databases)."""
+    database = engine.url.database
+    if engine.url.get_backend_name() != "sqlite" or not database or database == ":memory:":
+        return None
+    return Path(database).expanduser()
+
+
+def _reason(exc: DBAPIError) -> str:
+    """The driver's message of ``exc`` on one line (drivers put hints on further lines)."""
+    return " ".join(str(exc.orig).split())
 
 
 def _is_transient(exc: DBAPIError) -> bool:
@@ -200,11 +245,11 @@ def open_database(url: str | None = None, migrate: bool = True, must_exist: bool
         database.write(_ensure_instance_id)
     except DatabaseError as exc:  # OperationalError ("unable to open") and "file is not a database" alike
         engine.dispose()
-        reason = " ".join(str(exc.orig).split())  # drivers' hints come on further lines: one line here
-        raise StorageError(f"{database.url}: cannot open the database ({reason})") from None
+        raise StorageError(f"{database.url}: cannot open the database ({_reason(exc)})") from None
     except StorageError:
         engine.dispose()
         raise
+    database.pin_file()
     return database
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -43,6 +44,8 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--max-steps", args.max_steps, "at least 1")
     if args.out is not None and args.out.is_dir():
         raise ConfigError("--out", str(args.out), "a results file path, not a directory")
+    if args.out is not None:
+        _check_out_writable(args.out)  # before the evaluation, not after it
     dataset = open_dataset(args)
     instructions = dataset.instructions(args.split)
     scans = {s.strip() for s in args.scans.split(",") if s.strip()}
@@ -97,10 +100,25 @@ def _true_captions(dataset, instructions):
 
 
 def _open_record_database(url: str | None):
-    """The ``--record`` database, opened (and migrated) before any model work."""
+    """The ``--record`` database, opened (and migrated) and checked writable before any model work."""
     from storage.database import open_database
 
-    return open_database(url)
+    database = open_database(url)
+    try:
+        database.check_writable()
+    except Exception:
+        database.close()
+        raise
+    return database
+
+
+def _check_out_writable(out: Path) -> None:
+    """`ConfigError` naming ``--out`` before the evaluation when its folder cannot take the file."""
+    folder = out.expanduser().absolute().parent
+    existing = next(f for f in (folder, *folder.parents) if f.exists())
+    if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK) or (out.exists() and not os.access(out, os.W_OK)):
+        raise ConfigError("--out", str(out), f"a results file this user can write ({existing} is not a writable folder"
+                          + (" or the file is read-only)" if out.exists() else ")"))
 
 
 def reading_summary(rollouts) -> dict[str, int]:

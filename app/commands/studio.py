@@ -128,13 +128,17 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     from app.identity import policy_identity
     from app.studio import StudioConfig
     from core.policy.lm import load_lm_policy
-    from storage.database import open_database
+    from storage.database import StorageError, open_database
     from storage.evaluated import ensure_run
 
     dataset = resolve_dataset(args.data)
     images = image_source(dataset, getattr(args, "images_dir", None))  # checked before the model loads
     split = choose_split(dataset, args.split)
     database = open_database(args.db)
+    try:
+        database.check_writable()
+    except StorageError as exc:  # browsing a read-only copy is fine; say so before the first edit is refused
+        print(f"studio: warning: {exc}: browsing works, edits, re-runs and sets will be refused", file=sys.stderr)
     print(f"studio: loading the model{' ' + str(args.model) if args.model else ' (default)'}", file=sys.stderr)
     policy = load_lm_policy(args.model, args.adapter, args.decode)
     model = policy_identity(policy, args.adapter)

@@ -48,8 +48,15 @@ def write_results(path: Path, entries: Sequence[dict[str, Any]]) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     temporary = path.with_name(path.name + ".tmp")
-    temporary.write_text(json.dumps(list(entries), indent=1) + "\n", encoding="utf-8")
-    temporary.replace(path)
+    try:
+        temporary.write_text(json.dumps(list(entries), indent=1) + "\n", encoding="utf-8")
+        temporary.replace(path)
+    except OSError as exc:
+        temporary.unlink(missing_ok=True)  # a full disk leaves no half file beside it
+        raise DataError(path, f"cannot write the results file ({exc.strerror or exc})") from None
+    except BaseException:
+        temporary.unlink(missing_ok=True)
+        raise
 
 
 def read_results(path: Path, dataset: Dataset, split: str) -> list[ResultEntry]:

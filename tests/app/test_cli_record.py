@@ -99,3 +99,12 @@ def test_commands_that_read_recorded_work_refuse_a_database_file_that_is_not_the
     assert json.loads(capsys.readouterr().out)["run"] == 1
     assert main(["review", "--set", "fixes", "--db", url]) == 2  # the database is there now: the set is what is missing
     assert "unknown correction set 'fixes'" in capsys.readouterr().err
+
+
+def test_an_out_path_that_cannot_be_written_fails_before_the_evaluation(synthetic_world, capsys, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x", encoding="utf-8")
+    argv = ["eval", "--data", str(synthetic_world.root), "--policy", "random", "--out", str(blocker / "results.json")]
+    assert main(argv) == 2
+    assert f"--out='{blocker / 'results.json'}': a results file this user can write ({blocker} is not a writable folder)" \
+        in capsys.readouterr().err

@@ -139,3 +139,33 @@ def test_a_timestamp_read_unprocessed_gives_the_same_text(recorded):
         processed = session.execute(select(column).where(RunRow.id == run_id)).scalar_one()
         raw = session.execute(select(unprocessed(column)).where(RunRow.id == run_id)).scalar_one()
     assert processed.tzinfo is not None and utc_iso(raw) == processed.isoformat()
+
+
+def test_a_write_after_the_file_was_removed_or_replaced_is_refused(tmp_path):
+    """Writes would go into the unlinked file and vanish with the process: refused, naming the database."""
+    path = tmp_path / "studio.db"
+    database = open_database(f"sqlite:///{path}")
+    database.check_writable()
+    for suffix in ("", "-wal", "-shm"):
+        (tmp_path / f"studio.db{suffix}").unlink(missing_ok=True)
+    with pytest.raises(StorageError, match=r"studio\.db: the database file was removed or replaced while open; nothing was saved"):
+        database.check_writable()
+    open_database(f"sqlite:///{path}").close()  # another database made at the same path: still not this one's file
+    with pytest.raises(StorageError, match="removed or replaced"):
+        database.check_writable()
+    database.close()
+
+
+def test_a_database_that_cannot_be_written_is_one_line_naming_it(tmp_path):
+    from sqlalchemy import event
+
+    path = tmp_path / "studio.db"
+    database = open_database(f"sqlite:///{path}")
+    event.listen(database.engine, "connect", lambda connection, _: connection.execute("PRAGMA query_only = ON"))
+    database.engine.dispose()  # new connections: read-only, as a chmod 444 file or a read-only role would be
+    with pytest.raises(StorageError) as error:
+        database.check_writable()
+    message = str(error.value)
+    assert message.startswith(f"sqlite:///{path}: cannot write to the database (") and "nothing was saved" in message
+    assert "\n" not in message and "UPDATE" not in message  # no SQL statement, no parameters
+    database.close()
