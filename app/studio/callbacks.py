@@ -156,7 +156,9 @@ class Studio:
 
     # ------------------------------------------------------------------ replay
     def open(self, session: Session, run_id: int | None, instr_id: str | None, step: int | None = 1) -> Session:
-        """Open an episode at a step (validated: unknown run, episode or step → `UnknownIdError`)."""
+        """Open an episode at a step (validated: unknown run, episode or step → `UnknownIdError`),
+        with the edits the log holds on its views as pending edits; opening the open episode again
+        is the reload a stale-edit error asks for (it reads the log afresh)."""
         if run_id is None or not instr_id:
             raise UnknownIdError("choose a run and an episode")
         self._run(int(run_id))
@@ -165,12 +167,10 @@ class Studio:
         number = int(step or 1)
         if not 1 <= number <= count:
             raise UnknownIdError(f"episode {instr_id} has steps 1..{count}, not {number}")
-        fresh = (int(run_id), str(instr_id)) != (session.run_id, session.instr_id)
         session.open(int(run_id), str(instr_id), number)
-        if fresh:
-            found = edits_in_effect(self.db, int(run_id), str(instr_id))
-            session.edits = self._logged_edits(int(run_id), found)
-            session.heads = {(f.event.chain, *f.event.key): f.event.id for f in found}
+        found = edits_in_effect(self.db, int(run_id), str(instr_id))
+        session.edits = self._logged_edits(int(run_id), found)
+        session.heads = {(f.event.chain, *f.event.key): f.event.id for f in found}
         return session
 
     def _logged_edits(self, run_id: int, found: Sequence[EditInEffect]) -> list[PendingEdit]:

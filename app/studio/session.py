@@ -69,11 +69,11 @@ class Session:
         return self.run_id, self.instr_id
 
     def open(self, run_id: int, instr_id: str, step: int = 1) -> None:
-        """Open an episode; pending edits and re-rollouts of another episode are dropped."""
-        if (run_id, instr_id) != (self.run_id, self.instr_id):
-            self.edits = []
-            self.heads = {}
-            self.rerollout_path = None
+        """Open (or re-open) an episode: pending edits, heads and the re-rollout are dropped (every
+        applied edit is in the log, and the caller reads the episode's pending edits back from it)."""
+        self.edits = []
+        self.heads = {}
+        self.rerollout_path = None
         self.run_id, self.instr_id, self.step = run_id, instr_id, step
 
     def add(self, edit: PendingEdit) -> None:

@@ -400,7 +400,7 @@ def test_a_rerun_with_an_edit_someone_else_undid_meanwhile_is_refused(studio, st
         with pytest.raises(StaleEditError, match=r"synth01/e view 12 changed since this page loaded it \(its latest event is now "
                                                  r"edit \d+ by alice, undo\): reload the episode"):
             rerun(bob)
-    bob = studio.open(Session(), run_id, "1_1")
+    bob = studio.open(bob, run_id, "1_1")  # the same page opens the same episode again: that is the reload
     assert bob.edits == []  # reloaded: nothing pending, and a re-run is refused only for having no edits
     with pytest.raises(EditError, match="no pending edits"):
         studio.rerun_decision(bob)
