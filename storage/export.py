@@ -97,11 +97,15 @@ def _staged(out: Path, overwrite: bool) -> Iterator[Path]:
     stage = Path(tempfile.mkdtemp(prefix=".export-partial-", dir=out))
     try:
         yield stage
-    except BaseException:
+    except BaseException as exc:
         shutil.rmtree(stage, ignore_errors=True)
         if created:
             with suppress(OSError):
                 out.rmdir()
+        if isinstance(exc, OSError):  # a full disk, a read-only folder: the export named, one line
+            where = f" at {exc.filename}" if exc.filename else ""
+            raise ExportError(f"{out}: the export could not be written{where} ({exc.strerror or exc}); nothing was kept, "
+                              f"{'and the earlier export there is as it was' if clashes else 'the folder is as it was'}") from None
         raise
     for name in _export_files(out):
         _remove(out / name)

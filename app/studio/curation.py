@@ -28,6 +28,7 @@ from storage.corrections import (
 )
 from storage.edits import check_name, list_edits
 from storage.export import export_set
+from storage.records import ExportError
 from storage.schema import ITEM_STATUSES, REVIEWS
 
 CURATION_COLUMNS = ("edit", "time (UTC)", "action", "scope", "view", "old caption", "new caption", "author", "in sets")
@@ -124,10 +125,24 @@ class Curation:
         manifest = export_set(self.db, name, folder, include_pending=bool(include_pending), data=self.config.dataset,
                               captioner=True, images=self.config.images)
         try:
-            archive = shutil.make_archive(str(folder), "zip", root_dir=folder)
+            archive = zip_folder(folder)
         finally:
             shutil.rmtree(folder, ignore_errors=True)
         return archive, manifest
+
+
+def zip_folder(folder: Path) -> str:
+    """``folder``.zip, written under a partial name and renamed only when whole: a full disk or an
+    interrupt leaves no zip that opens cleanly with files missing (an `ExportError` naming it)."""
+    final = folder.with_name(folder.name + ".zip")
+    partial = folder.with_name(folder.name + ".partial")
+    try:
+        written = Path(shutil.make_archive(str(partial), "zip", root_dir=folder))
+        written.replace(final)
+    except OSError as exc:
+        partial.with_name(partial.name + ".zip").unlink(missing_ok=True)
+        raise ExportError(f"{final}: the export could not be zipped ({exc.strerror or exc}); nothing was kept") from None
+    return str(final)
 
 
 def _safe(name: str) -> str:

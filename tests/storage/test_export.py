@@ -193,6 +193,26 @@ def test_a_failed_export_loses_nothing_even_when_asked_to_overwrite(curated, tmp
     assert not fresh.exists()  # a directory the failed export made goes again
 
 
+class UnwritablePictures:
+    """Pictures PNG cannot hold (CMYK): saving one is an operating-system-level error, like a full disk."""
+
+    def view_image(self, scan, viewpoint, view):
+        from PIL import Image
+
+        return Image.new("CMYK", (4, 4))
+
+
+def test_an_export_that_cannot_be_written_is_an_export_error_and_keeps_the_earlier_one(curated, tmp_path):
+    db, _, _, _ = curated
+    out = tmp_path / "x"
+    export_set(db, "fixes", out)
+    before = _files(out)
+    with pytest.raises(ExportError, match=r"x: the export could not be written .*\(cannot write mode CMYK as PNG\); "
+                                          r"nothing was kept, and the earlier export there is as it was"):
+        export_set(db, "fixes", out, overwrite=True, captioner=True, images=UnwritablePictures())
+    assert _files(out) == before and not any(p.name.startswith(".export-partial-") for p in out.iterdir())
+
+
 def _comparable(record):
     record = json.loads(json.dumps(record))
     record.pop("record_id")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import zipfile
 from pathlib import Path
 
@@ -88,3 +89,24 @@ def test_every_edit_in_effect_is_the_newest_of_each_chain_and_accept_all_keeps_r
     assert curation.accept_pending("fixes", "reviewer") == 1
     reviews = {row[7]: row[2] for row in curation.items("fixes")}
     assert reviews == {"a flight of wooden stairs": "accepted", "a red door": "rejected"}  # the rejection stands
+
+
+def test_a_zip_that_cannot_be_finished_leaves_no_zip_behind(tmp_path):
+    """The studio's export zip is written under a partial name and renamed when whole: a failure
+    (here the final name is taken by a folder; a full disk alike) is an error naming it, and no
+    zip that opens cleanly with files missing is left."""
+    from app.studio.curation import zip_folder
+    from storage.records import ExportError
+
+    folder = tmp_path / "fixes-1"
+    (folder / "captions").mkdir(parents=True)
+    (folder / "manifest.json").write_text("{}", encoding="utf-8")
+    (folder / "captions" / "scan.json").write_text("{}", encoding="utf-8")
+    archive = zip_folder(folder)
+    assert sorted(zipfile.ZipFile(archive).namelist()) == ["captions/", "captions/scan.json", "manifest.json"]
+    blocked = tmp_path / "fixes-2"
+    shutil.copytree(folder, blocked)
+    (tmp_path / "fixes-2.zip").mkdir()
+    with pytest.raises(ExportError, match=r"fixes-2\.zip: the export could not be zipped \(.*\); nothing was kept"):
+        zip_folder(blocked)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fixes-1", "fixes-1.zip", "fixes-2", "fixes-2.zip"]
