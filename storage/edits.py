@@ -87,8 +87,10 @@ def event_of(row: Any) -> EditEvent:
                      row.author, row.reason, row.created_at, row.parent_id, row.decision_id, row.dataset_id, row.origin)
 
 
-def check_caption(text: Any, field: str = "caption") -> str:
-    """``text`` unchanged if it is a valid caption, else an `EditError` saying why."""
+def check_caption(text: Any, field: str = "caption", matchable: bool = True) -> str:
+    """``text`` unchanged if it is a valid caption, else an `EditError` saying why. With
+    ``matchable`` (new edits) it must also be one the greedy reading can match
+    (`core.prompting.answers.unmatchable`); an import of what a log already holds skips that."""
     if not isinstance(text, str):
         raise EditError(f"{field}: expected text, got {type(text).__name__}")
     if not text.strip():
@@ -99,7 +101,7 @@ def check_caption(text: Any, field: str = "caption") -> str:
         raise EditError(f"{field}: a caption is one line (the model's answer ends at a line break)")
     if "\x00" in text:
         raise EditError(f"{field}: contains a NUL character")
-    reason = unmatchable(text)
+    reason = unmatchable(text) if matchable else None
     if reason:
         raise EditError(f"{field}: {text!r} {reason}")
     return text

@@ -19,7 +19,7 @@ from typing import Any, Callable
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from core.errors import DataError
+from core.errors import DataError, LangNavError
 from core.textfiles import text_lines
 from core.world.dataset import Dataset
 from storage.database import Database
@@ -56,6 +56,12 @@ def read_records(path: Path) -> list[dict[str, Any]]:
             raise DataError(path, f"expected one of {sorted(_SCOPES)}", f"{where}.edit_type")
         if not record["edits"]:
             raise DataError(path, "a record needs at least one edit", f"{where}.edits")
+        for k, edit in enumerate(record["edits"]):  # checked for every line before the first is written
+            try:
+                check_caption(edit["new_text"], "new_text", matchable=False)  # logged before today's rules: kept
+                check_name(edit["author"], "author")
+            except LangNavError as exc:
+                raise DataError(path, str(exc), f"{where}.edits[{k}]") from None
         records.append(record)
     return records
 
@@ -74,14 +80,12 @@ class Importer:
             try:
                 dataset = self.open_dataset(record["dataset"])
                 added, skipped = self.db.write(lambda session: self._record(session, dataset, record))
-            except DataError:
-                raise
-            except Exception as exc:  # a LangNavError from validation: re-raised with the file's location
-                from core.errors import LangNavError
-
-                if not isinstance(exc, LangNavError):
-                    raise
-                raise DataError(path, str(exc), f"line {number}") from None
+            except LangNavError as exc:  # with the file's location, and what is in the database already
+                done = (f"; the {totals['records']} records before it were imported (importing the file again skips them)"
+                        if totals["records"] else "; nothing was imported")
+                if isinstance(exc, DataError):
+                    raise DataError(exc.file, exc.problem + done, exc.key) from None
+                raise DataError(path, f"{exc}{done}", f"line {number}") from None
             totals["records"] += 1
             totals["edits"] += added
             totals["skipped_edits"] += skipped
@@ -149,8 +153,6 @@ class Importer:
 
     def _edit(self, session: Session, dataset: Dataset, dataset_id: int, decision_id: int | None,
               edit: dict[str, Any], origin: str) -> CaptionEditRow:
-        check_caption(edit["new_text"], "new_text")
-        check_name(edit["author"], "author")
         check_view(dataset, edit["scan"], edit["viewpoint"], edit["view"])
         chain = probe_chain(decision_id) if edit["scope"] == "probe" and decision_id is not None else CORRECTION_CHAIN
         head = chain_head(session, dataset_id, edit["scan"], edit["viewpoint"], edit["view"], chain)

@@ -292,6 +292,27 @@ def test_import_names_the_nested_key_of_a_damaged_record_and_writes_nothing(cura
     target.close()
 
 
+def test_a_bad_caption_on_the_last_line_imports_nothing_and_an_old_logs_capitals_are_kept(curated, tmp_path):
+    """Every line's captions are checked before the first record is written (a refusal at line 3
+    left lines 1–2 imported); a caption logged before edits had to be matchable (capitals) imports."""
+    db, dataset, _, _ = curated
+    export_set(db, "fixes", tmp_path / "out", include_pending=True)
+    records = [json.loads(line) for line in (tmp_path / "out" / "records.jsonl").read_text(encoding="utf-8").splitlines()]
+    assert len(records) == 3
+    records[-1]["edits"][0]["new_text"] = "two\nlines"
+    path = tmp_path / "damaged.jsonl"
+    path.write_text("".join(json.dumps(r) + "\n" for r in records), encoding="utf-8")
+    target = open_database(f"sqlite:///{tmp_path / 'target.db'}")
+    with pytest.raises(DataError, match=r"damaged\.jsonl: line 3\.edits\[0\]: new_text: a caption is one line"):
+        import_records(target, path, data=dataset)
+    assert list_edits(target) == []
+    records[-1]["edits"][0]["new_text"] = "A Staircase Going Up"  # what an older studio let through
+    path.write_text("".join(json.dumps(r) + "\n" for r in records), encoding="utf-8")
+    assert import_records(target, path, data=dataset)["records"] == 3
+    assert "A Staircase Going Up" in {e.new_text for e in list_edits(target)}
+    target.close()
+
+
 def test_import_of_a_file_that_is_not_utf8_names_it(db, tmp_path):
     path = tmp_path / "records.jsonl"
     path.write_bytes(b'{"schema_version": 1, "record_id": "caf\xe9"}\n')
