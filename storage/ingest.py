@@ -11,6 +11,7 @@ same file twice adds nothing the second time. Records are validated strictly; a 
 
 from __future__ import annotations
 
+import hashlib
 import json
 from datetime import datetime
 from pathlib import Path
@@ -20,7 +21,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from core.errors import DataError, LangNavError
-from core.textfiles import text_lines
+from core.textfiles import read_json, text_lines
 from core.world.dataset import Dataset
 from storage.database import Database
 from storage.edits import chain_head, check_caption, check_name, check_view
@@ -196,6 +197,25 @@ class Importer:
         session.add_all(CounterfactualEditRow(counterfactual_id=row.id, edit_id=i) for i in sorted(set(edit_ids)))
 
 
+def check_against_manifest(path: Path) -> None:
+    """When ``path`` sits in an export folder whose ``manifest.json`` lists it, a `DataError`
+    unless its bytes are the listed ones (a copy cut at a line boundary parses, and would import
+    part of the set silently)."""
+    manifest_path = path.parent / "manifest.json"
+    if not manifest_path.is_file():
+        return
+    manifest = read_json(manifest_path)
+    files = manifest.get("files") if isinstance(manifest, dict) else None
+    entry = files.get(path.name) if isinstance(files, dict) else None
+    if not isinstance(entry, dict) or "sha256" not in entry:
+        return
+    digest = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
+    if digest is not None and digest != entry["sha256"]:
+        raise DataError(path, f"differs from what {manifest_path} lists ({entry.get('bytes', '?')} bytes listed, "
+                        f"{path.stat().st_size} here; sha256 differs): a cut or altered copy (import the export as "
+                        "written, or copy the file out of the export folder to import it as it is)")
+
+
 def import_records(db: Database, path: Path, *, data: Dataset | None = None, set_name: str | None = None) -> dict[str, int]:
     """Import ``records.jsonl`` into ``db``; returns counts (records, edits added, edits skipped).
 
@@ -203,6 +223,7 @@ def import_records(db: Database, path: Path, *, data: Dataset | None = None, set
     dataset path (which must hold byte-identical files).
     """
     path = Path(path)
+    check_against_manifest(path)
     records = read_records(path)
     cache: dict[str, Dataset] = {}
 

@@ -313,6 +313,23 @@ def test_a_bad_caption_on_the_last_line_imports_nothing_and_an_old_logs_capitals
     target.close()
 
 
+def test_a_records_file_cut_short_in_its_export_folder_is_refused(curated, tmp_path):
+    db, dataset, _, _ = curated
+    out = tmp_path / "out"
+    export_set(db, "fixes", out, include_pending=True)
+    lines = (out / "records.jsonl").read_text(encoding="utf-8").splitlines(keepends=True)
+    (out / "records.jsonl").write_text("".join(lines[:1]), encoding="utf-8")  # cut at a line boundary: it parses
+    target = open_database(f"sqlite:///{tmp_path / 'target.db'}")
+    with pytest.raises(DataError, match=r"records\.jsonl: differs from what .*manifest\.json lists \(\d+ bytes listed, "
+                                        r"\d+ here; sha256 differs\): a cut or altered copy"):
+        import_records(target, out / "records.jsonl", data=dataset)
+    assert list_edits(target) == []
+    alone = tmp_path / "first-record.jsonl"
+    alone.write_bytes((out / "records.jsonl").read_bytes())  # out of the folder: imported as it is
+    assert import_records(target, alone, data=dataset)["records"] == 1
+    target.close()
+
+
 def test_import_of_a_file_that_is_not_utf8_names_it(db, tmp_path):
     path = tmp_path / "records.jsonl"
     path.write_bytes(b'{"schema_version": 1, "record_id": "caf\xe9"}\n')
