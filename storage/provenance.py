@@ -12,13 +12,17 @@ import hashlib
 import weakref
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Callable, TypeVar
 
 from sqlalchemy import select
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from core.prompting.template import HEAD, PromptOptions
 from core.world.dataset import Dataset
 from storage.schema import DatasetRow, ModelRow
+
+T = TypeVar("T")
 
 _FOLDERS = ("connectivity", "annotations", "captions")
 _cache: "weakref.WeakKeyDictionary[Dataset, tuple[str, str]]" = weakref.WeakKeyDictionary()
@@ -64,13 +68,9 @@ def dataset_kind(dataset: Dataset) -> str:
 def ensure_dataset(session: Session, dataset: Dataset) -> DatasetRow:
     """The row of ``dataset`` (created on first sight; its path follows the latest copy seen)."""
     fingerprint, captions = fingerprints(dataset)
-    row = session.scalar(select(DatasetRow).where(DatasetRow.fingerprint == fingerprint))
-    if row is None:
-        row = DatasetRow(path=str(dataset.root.resolve()), kind=dataset_kind(dataset),
-                         fingerprint=fingerprint, captions_fingerprint=captions)
-        session.add(row)
-        session.flush()
-    elif row.path != str(dataset.root.resolve()):
+    row = get_or_create(session, select(DatasetRow).where(DatasetRow.fingerprint == fingerprint), lambda: DatasetRow(
+        path=str(dataset.root.resolve()), kind=dataset_kind(dataset), fingerprint=fingerprint, captions_fingerprint=captions))
+    if row.path != str(dataset.root.resolve()):
         row.path = str(dataset.root.resolve())
     return row
 
@@ -83,13 +83,28 @@ def find_dataset(session: Session, dataset: Dataset) -> DatasetRow | None:
 def ensure_model(session: Session, model: ModelInfo) -> ModelRow:
     """The row of ``model`` keyed by (path, adapter, revision)."""
     path = model.path or model.name
-    row = session.scalar(select(ModelRow).where(
-        ModelRow.path == path, ModelRow.adapter == model.adapter, ModelRow.revision == model.revision))
-    if row is None:
-        row = ModelRow(name=model.name, path=path, adapter=model.adapter, revision=model.revision)
-        session.add(row)
-        session.flush()
-    return row
+    query = select(ModelRow).where(ModelRow.path == path, ModelRow.adapter == model.adapter, ModelRow.revision == model.revision)
+    return get_or_create(session, query, lambda: ModelRow(name=model.name, path=path, adapter=model.adapter,
+                                                          revision=model.revision))
+
+
+def get_or_create(session: Session, query: Any, make: Callable[[], T]) -> T:
+    """The row ``query`` finds, else ``make()`` inserted. The insert runs in a savepoint: when a
+    concurrent writer inserted the same unique row first (PostgreSQL lets two transactions try),
+    its row is read back instead of the unique violation ending this transaction."""
+    row = session.scalar(query)
+    if row is not None:
+        return row
+    try:
+        with session.begin_nested():
+            row = make()
+            session.add(row)
+        return row
+    except IntegrityError:
+        found = session.scalar(query)
+        if found is None:
+            raise
+        return found
 
 
 def template_revision(options: PromptOptions = PromptOptions()) -> str:

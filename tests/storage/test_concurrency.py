@@ -70,3 +70,33 @@ def test_writer_killed_mid_transaction_loses_nothing_committed(tmp_path, synthet
     event = record_edit(db, synthetic_world.dataset(), "synth01", "e", 0, "after the crash", scope="correction",
                         author="next", parent_id=committed[-1])  # the killed writer's lock is gone
     assert event.old_text == "committed 24"
+
+
+def test_two_first_writers_of_one_dataset_row_both_succeed_on_postgresql(pg_server, synthetic_world):
+    """Forced race: right after this writer's SELECT finds no dataset row, another connection
+    inserts and commits it; the INSERT then meets a unique violation, which must come back as
+    the other writer's row, not end the transaction (two first `import`s crashed so)."""
+    from sqlalchemy import event, select
+
+    from storage.provenance import ensure_dataset, fingerprints
+    from storage.schema import DatasetRow
+
+    dataset = synthetic_world.dataset()
+    fingerprint, captions = fingerprints(dataset)
+    url = pg_server.create_database()
+    mine, other = open_database(url), open_database(url)
+    raced = []
+
+    def insert_theirs_after_my_select(connection, cursor, statement, *_):
+        if not raced and statement.lstrip().upper().startswith("SELECT") and "FROM datasets" in statement:
+            raced.append(True)
+            other.write(lambda session: session.add(DatasetRow(path="/elsewhere", kind="real", fingerprint=fingerprint,
+                                                               captions_fingerprint=captions)))
+
+    event.listen(mine.engine, "after_cursor_execute", insert_theirs_after_my_select)
+    row_id = mine.write(lambda session: ensure_dataset(session, dataset).id)
+    assert raced
+    with mine.read() as session:
+        rows = [(r.id, r.path) for r in session.scalars(select(DatasetRow))]
+    assert rows == [(row_id, str(dataset.root.resolve()))]  # their row, its path updated to this copy
+    mine.close(), other.close()
