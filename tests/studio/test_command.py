@@ -67,6 +67,15 @@ def test_prepare_evaluates_once_then_reuses_the_run(studio_world, model_dir, tmp
         built.database.close()
 
 
+def test_the_shipped_model_on_real_data_is_introduced_as_the_sim_to_real_gap(r2r_dir, studio_world, model_dir, tmp_path,
+                                                                              capsys):
+    url = f"sqlite:///{tmp_path / 'cli.db'}"
+    prepare(_args(data=str(r2r_dir), db=url, split="val_seen", limit=1))
+    assert "the shipped model knows only the procedural world; on real data it fails" in capsys.readouterr().err
+    prepare(_args(data=str(studio_world.root), model=model_dir, db=url, split="val_seen"))  # a model of one's own
+    assert "the shipped model" not in capsys.readouterr().err
+
+
 def test_bad_arguments_are_one_error_line(studio_world, model_dir, tmp_path, capsys):
     db = f"sqlite:///{tmp_path / 'bad.db'}"
     cases = [
