@@ -59,6 +59,13 @@ def _picture(images: Any, scan: str, viewpoint: str, view: int) -> tuple[Any, st
         return None, str(exc)
 
 
+def _object_details(description: str) -> str | None:
+    """The object lines of a view's prompt text (None when the run's prompts have no details);
+    a pending edit changes the caption, the details stay what the model read."""
+    head, marker, details = description.partition("\nDetails:\n")
+    return details if marker else None
+
+
 def shown_captions(context: StepContext, pending: Mapping[tuple[str, str, int], str]) -> list[str]:
     """Each candidate's caption as the step shows it: the pending edit of its view, else the one read."""
     return [pending.get(context.view_key(i), item.answer) for i, item in enumerate(context.panorama.candidates)]
@@ -100,7 +107,8 @@ def step_screen(context: StepContext, steps: int, world_map: TopDownMap, paths: 
             identical_caption=_identical(context, shown, i),
             probability=probabilities[i] if probabilities else None,
             occlusion_delta=(occlusion or {}).get(i), ledger_shown=truth is not None,
-            corruption_kind=corruption.kind if corruption else None, true_caption=corruption.true_text if corruption else None))
+            corruption_kind=corruption.kind if corruption else None, true_caption=corruption.true_text if corruption else None,
+            details=_object_details(item.description)))
         labels.append((candidate_label(i, item.direction, edited if edited is not None else item.answer), i))
     cards_html = candidate_cards(cards, stop_chosen=choice is None, stop_teacher=context.teacher_choice is None,
                                  stop_probability=probabilities[-1] if probabilities else None)

@@ -20,7 +20,9 @@ STYLE = """
 .ln-card.ln-chosen.ln-teacher{border-color:#6f42c1}
 .ln-crop{width:100%;height:135px;object-fit:cover;border-radius:4px;background:#eef1f4}
 .ln-textcard{width:100%;height:135px;border-radius:4px;background:#eef1f4;display:flex;align-items:center;
- justify-content:center;text-align:center;padding:6px;box-sizing:border-box;font-style:italic;color:#444;overflow:hidden}
+ justify-content:center;text-align:center;padding:6px;box-sizing:border-box;font-style:italic;color:#57606a;overflow:hidden}
+.ln-details summary{cursor:pointer;color:#57606a;font-size:12px}.ln-details div{font-size:12px;white-space:pre-line;
+ max-height:160px;overflow-y:auto;overflow-wrap:anywhere}.ln-cap{overflow-wrap:anywhere}
 .ln-dir{color:#57606a;font-size:12px}.ln-cap{font-weight:600;margin:2px 0}
 .ln-old{text-decoration:line-through;color:#8c959f;font-weight:400}
 .ln-tag{display:inline-block;border-radius:10px;padding:0 7px;margin:2px 2px 0 0;font-size:11px;color:#fff}
@@ -58,6 +60,7 @@ class CandidateCard:
     corruption_kind: str | None = None  # set (with true_caption) when the ledger marks this caption corrupted
     true_caption: str | None = None
     picture_problem: str | None = None  # why the view's picture could not be read (the card shows the caption)
+    details: str | None = None  # the view's object details as the prompt lists them (runs with object details)
 
 
 def image_bytes(image: Any, size: tuple[int, int] = (240, 180)) -> bytes | None:
@@ -72,8 +75,9 @@ def image_bytes(image: Any, size: tuple[int, int] = (240, 180)) -> bytes | None:
 
 
 def _crop(card: CandidateCard) -> str:
-    if card.image_png is None:
-        return f'<div class="ln-textcard">{esc(card.caption)}</div>'
+    if card.image_png is None:  # the caption is the card's text, under the placeholder (not repeated in it)
+        what = "picture unreadable" if card.picture_problem is not None else "no picture: the model reads the caption"
+        return f'<div class="ln-textcard">{what}</div>'
     data = base64.b64encode(card.image_png).decode("ascii")
     alt = f"picture of candidate {card.index}: {card.direction.strip().rstrip(',')}"
     return f'<img class="ln-crop" alt="{esc(alt)}" src="data:image/jpeg;base64,{data}">'
@@ -106,7 +110,16 @@ def candidate_card(card: CandidateCard) -> str:
             if card.corruption_kind is not None else "")
     return (f'<div class="{classes}" data-candidate="{card.index}">{_crop(card)}'
             f'<div class="ln-dir">#{card.index} · {esc(card.direction.strip().rstrip(","))}</div>'
-            f'{old}<div class="ln-cap">{esc(card.caption)}</div>{true}<div>{"".join(tags)}</div></div>')
+            f'{old}<div class="ln-cap">{esc(card.caption)}</div>{true}{_details(card.details)}<div>{"".join(tags)}</div></div>')
+
+
+def _details(details: str | None) -> str:
+    """The view's object details (what the prompt lists under ``Details:``), folded."""
+    if details is None:
+        return ""
+    lines = [line for line in details.split("\n") if line.strip()]
+    return (f'<details class="ln-details" data-testid="details"><summary>details the model read ({len(lines)})</summary>'
+            f'<div>{esc(chr(10).join(lines)) or "<i>none</i>"}</div></details>')
 
 
 def _ledger_tags(card: CandidateCard) -> list[str]:

@@ -475,3 +475,22 @@ def test_a_baseline_runs_label_and_re_run_note_say_it_has_no_model(studio, studi
     badge = studio.rerun_decision(session)[0]
     assert f"run {walk} was made by the random policy, which has no model" in badge
     assert "--model random" not in badge and "not the run&#x27;s" in badge
+
+
+def test_cards_of_a_run_with_object_details_show_the_details_it_read(studio, studio_config, studio_world):
+    from core.eval import run_rollouts, score_rollouts
+    from core.prompting import PromptOptions
+    from storage.provenance import ModelInfo
+    from storage.runs import record_run
+
+    db, dataset = studio_config.database, studio_world.dataset()
+    options = PromptOptions(object_details=True)
+    rollouts = run_rollouts(dataset, dataset.instructions("val_seen")[:1], OraclePolicy(dataset), options=options)
+    metrics, _ = score_rollouts(dataset, "val_seen", rollouts)
+    with_details = record_run(db, dataset, ModelInfo("oracle"), "val_seen", "oracle", rollouts, metrics, options=options)
+    cards = studio.screen(studio.goto(studio.open(Session(), with_details, "1_0"), 2)).cards_html  # at a: view 12 has objects
+    assert cards.count('data-testid="details"') == len(studio._context(studio.goto(studio.open(Session(), with_details, "1_0"), 2))[0]
+                                                        .panorama.candidates)  # noqa: SLF001
+    assert "a wooden table" in cards and "a small cup" not in cards  # the prompt's rule: small and unconfident dropped
+    plain = studio.screen(studio.goto(studio.open(Session(), record_lm_run(db, dataset, OraclePolicy(dataset)), "1_0"), 2))
+    assert 'data-testid="details"' not in plain.cards_html and "no picture: the model reads the caption" in plain.cards_html

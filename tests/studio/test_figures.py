@@ -39,9 +39,11 @@ def test_map_has_one_group_per_floor_a_floor_menu_and_the_paths(synthetic_world)
 
 def test_cards_badge_and_greedy_line_escape_everything():
     html = candidate_cards([CandidateCard(0, "To your back is, ", HOSTILE, original_caption=HOSTILE + "!", chosen=True,
-                                          shares_view=True, identical_caption=True, probability=0.5, occlusion_delta=-1.25)],
+                                          shares_view=True, identical_caption=True, probability=0.5, occlusion_delta=-1.25,
+                                          details=f"table - {HOSTILE}\nlamp - a lamp")],
                            stop_chosen=False, stop_teacher=True)
-    assert HOSTILE not in html and html.count("&lt;img src=x onerror=alert(1)&gt;") == 3
+    assert HOSTILE not in html and html.count("&lt;img src=x onerror=alert(1)&gt;") == 3  # caption, old caption, details
+    assert "details the model read (2)" in html
     for tag in ("model", "teacher", "shared view", "identical caption", "edited", "p=0.500", "Δlog p -1.25"):
         assert tag in html
     assert "FLIPPED" in flip_badge(True, HOSTILE, "Stop") and HOSTILE not in flip_badge(True, HOSTILE, "Stop")
