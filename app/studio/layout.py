@@ -39,6 +39,10 @@ _FOCUS_EPISODE = """() => { let tries = 0; const focus = () => {
   const free = !document.activeElement || document.activeElement === document.body;
   if (heading && (free || document.activeElement === heading)) { heading.focus(); }
   if (++tries < 10) { setTimeout(focus, 100); } }; focus(); }"""
+#: the caption the picked candidate's card shows (its pending edit, else what the run read)
+_CAPTION_OF_PICKED = """(picked) => { const card = document.querySelector(`#cards [data-candidate="${picked}"]`);
+  const caption = card && card.querySelector('.ln-cap:not(.ln-old):not(.ln-true)');
+  return caption ? caption.innerText : ''; }"""
 NO_EPISODE_HINT = "*No episode is open: click a row of the episodes table on **Browse**, or open one there by its instr_id.*"
 SLICE_COLUMNS = ("slice", "filter", "episodes", "SR %", "SR 95 % CI", "SPL %", "NE (m)")
 
@@ -357,6 +361,8 @@ def _wire_edits(studio: Studio, config: StudioConfig, session: gr.State, r: dict
                      api_name="rerun_decision", show_progress="minimal", **model)
     r["rerollout"].click(handlers.do_rerollout, edit_inputs, edit_outputs + [r["new_text"], r["rerollout_metrics"], r["map"]],
                          api_name="rerun_from_here", **model)
+    # picking a candidate puts its caption in the box, to be corrected rather than retyped (in the page: no race with typing)
+    r["candidate"].input(None, [r["candidate"]], [r["new_text"]], js=_CAPTION_OF_PICKED)
     r["undo"].click(handlers.do_undo, [session], edit_outputs + [r["badge"], r["comparison"]], api_name="undo")
     r["ledger"].change(handlers.do_show_ledger, [session, r["ledger"]], edit_outputs, api_name="show_ledger")
     r["restore"].click(handlers.do_restore, [session], edit_outputs, api_name="restore_true_captions")
@@ -383,8 +389,9 @@ class _EditHandlers:
         return author_of(request, self.config.author)
 
     def with_typed_edit(self, state: Session, candidate, text, scope, request: gr.Request) -> Session:
-        """The session with the caption typed in the box applied first, if there is one."""
-        if (text or "").strip() and candidate is not None:
+        """The session with the caption typed in the box applied first, if there is one (the
+        candidate's own caption, as picking it fills the box, is no edit)."""
+        if (text or "").strip() and candidate is not None and text != self.studio.shown_caption(state, candidate):
             return self.studio.apply_edit(state, candidate, text, scope, self.author(request))
         return state
 

@@ -51,6 +51,8 @@ def test_full_scenario_in_chromium(launched_studio, tmp_path):
         page.locator("#map .js-plotly-plot .main-svg").first.wait_for()
 
         choose(page, "edit-candidate", "#0")
+        shown = page.locator('#cards [data-candidate="0"] .ln-cap').inner_text()
+        page.wait_for_function("(shown) => document.querySelector('#new-caption textarea').value === shown", arg=shown)
         page.locator("#new-caption textarea").fill("a staircase going up to the landing")
         page.locator("#rerun-decision").click()
         badge = page.get_by_test_id("flip-badge")

@@ -494,3 +494,16 @@ def test_cards_of_a_run_with_object_details_show_the_details_it_read(studio, stu
     assert "a wooden table" in cards and "a small cup" not in cards  # the prompt's rule: small and unconfident dropped
     plain = studio.screen(studio.goto(studio.open(Session(), record_lm_run(db, dataset, OraclePolicy(dataset)), "1_0"), 2))
     assert 'data-testid="details"' not in plain.cards_html and "no picture: the model reads the caption" in plain.cards_html
+
+
+def test_the_edit_box_starts_from_the_caption_the_card_shows(studio, studio_config):
+    from app.studio.layout import _EditHandlers
+
+    session = studio.open(Session(), studio_config.run_id, "1_0")
+    context, _ = studio._context(session)  # noqa: SLF001
+    assert studio.shown_caption(session, 0) == context.panorama.candidates[0].answer and studio.shown_caption(session, None) == ""
+    session = studio.apply_edit(session, 0, "a kitchen with a sink", "probe", "tester")
+    assert studio.shown_caption(session, 0) == "a kitchen with a sink"  # the pending edit, as its card shows it
+    handlers = _EditHandlers(studio, studio_config, screen=None)
+    unchanged = handlers.with_typed_edit(session, 0, "a kitchen with a sink", "probe", None)  # picked, not retyped
+    assert [e.text for e in unchanged.edits] == ["a kitchen with a sink"]  # no second edit, no "equals" error
