@@ -8,6 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from sqlalchemy import case, func, select
+from sqlalchemy.orm import Session
 
 from core.counterfactual.comparison import RunComparison, compare_runs
 from core.errors import LangNavError
@@ -73,32 +74,28 @@ def decision_stats(db: Database, run_id: int) -> dict[str, DecisionStats]:
                 for instr_id, low, count in session.execute(query)}
 
 
-def edited_instr_ids(db: Database, run_id: int) -> set[str]:
-    """instr_ids of the run's episodes that have at least one caption-edit event on a decision."""
+def edited_instr_ids(db: Database, run_id: int, in_effect: bool = True) -> set[str]:
+    """instr_ids of the run's episodes where a caption edit was made (on one of their decisions)
+    whose chain still reads edited (`_chains_in_effect`), so an episode whose edits were all
+    undone is not listed; with ``in_effect=False``, every episode with an edit event at all."""
     query = (select(EpisodeResultRow.instr_id).distinct()
              .join(StepDecisionRow, StepDecisionRow.episode_id == EpisodeResultRow.id)
-             .join(CaptionEditRow, CaptionEditRow.decision_id == StepDecisionRow.id)
              .where(EpisodeResultRow.run_id == run_id))
     with db.read() as session:
-        return set(session.scalars(query))
+        if not in_effect:
+            return set(session.scalars(query.join(CaptionEditRow, CaptionEditRow.decision_id == StepDecisionRow.id)))
+        chains = _chains_in_effect(session, get_run(session, run_id).dataset_id)
+        decision_ids = set().union(*(deciding for _, deciding in chains.values()))
+        return set(session.scalars(query.where(StepDecisionRow.id.in_(decision_ids)))) if decision_ids else set()
 
 
 def corrected_instr_ids(db: Database, run_id: int) -> set[str]:
     """instr_ids of the run's episodes that offer, at some step, a view whose correction is in
-    effect (its correction chain's head reads other than the chain's first old text), wherever
-    the correction was made: the episodes a correction changes besides the one it came from."""
+    effect (`_chains_in_effect` of the view's correction chain), wherever the correction was
+    made: the episodes a correction changes besides the one it came from."""
     with db.read() as session:
         run = get_run(session, run_id)
-        chains = session.execute(select(CaptionEditRow.scan, CaptionEditRow.viewpoint, CaptionEditRow.view,
-                                        CaptionEditRow.old_text, CaptionEditRow.new_text)
-                                 .where(CaptionEditRow.dataset_id == run.dataset_id, CaptionEditRow.chain == CORRECTION_CHAIN)
-                                 .order_by(CaptionEditRow.id)).all()
-        first_old: dict[tuple[str, str, int], str] = {}
-        head_new: dict[tuple[str, str, int], str] = {}
-        for scan, viewpoint, view, old, new in chains:
-            first_old.setdefault((scan, viewpoint, view), old)
-            head_new[(scan, viewpoint, view)] = new
-        corrected = {key for key, new in head_new.items() if new != first_old[key]}
+        corrected = {key[:3] for key in _chains_in_effect(session, run.dataset_id) if key[3] == CORRECTION_CHAIN}
         if not corrected:
             return set()
         decisions = session.execute(
@@ -108,6 +105,25 @@ def corrected_instr_ids(db: Database, run_id: int) -> set[str]:
                    StepDecisionRow.viewpoint.in_({k[1] for k in corrected}))).all()
     return {instr_id for instr_id, scan, viewpoint, candidates in decisions
             if any((scan, viewpoint, int(c["view"])) in corrected for c in candidates)}
+
+
+def _chains_in_effect(session: Session, dataset_id: int) -> dict[tuple[str, str, int, str], tuple[str, set[int]]]:
+    """The dataset's caption chains ((scan, viewpoint, view, chain): a view's corrections, or its
+    probes at one decision) whose latest event leaves other text than the chain's first old
+    text, each with that text and the decisions its events were made on."""
+    rows = session.execute(select(CaptionEditRow.scan, CaptionEditRow.viewpoint, CaptionEditRow.view, CaptionEditRow.chain,
+                                  CaptionEditRow.old_text, CaptionEditRow.new_text, CaptionEditRow.decision_id)
+                           .where(CaptionEditRow.dataset_id == dataset_id).order_by(CaptionEditRow.id)).all()
+    first_old: dict[tuple[str, str, int, str], str] = {}
+    head: dict[tuple[str, str, int, str], tuple[str, set[int]]] = {}
+    for scan, viewpoint, view, chain, old, new, decision_id in rows:
+        key = (scan, viewpoint, view, chain)
+        first_old.setdefault(key, old)
+        deciding = head[key][1] if key in head else set()
+        if decision_id is not None:
+            deciding.add(decision_id)
+        head[key] = (new, deciding)
+    return {key: state for key, state in head.items() if state[0] != first_old[key]}
 
 
 def live_edit_ids(db: Database) -> list[int]:

@@ -74,9 +74,9 @@ def browse_table(rows: Sequence[EpisodeRow]) -> list[list[Any]]:
 
 
 def edits_cell(row: EpisodeRow) -> str:
-    """The browse table's "edits" cell: ``yes`` (edited here), ``view`` (only a view corrected
-    elsewhere), or ""."""
-    return "yes" if row.has_edits else "view" if row.corrected_view else ""
+    """The browse table's "edits" cell: ``yes`` (edited here, in effect), ``view`` (a view
+    corrected elsewhere), ``undone`` (edited here, every edit undone since), or ""."""
+    return "yes" if row.has_edits else "view" if row.corrected_view else "undone" if row.edits_undone else ""
 
 
 def history_table(events: Sequence[EditEvent]) -> list[list[Any]]:
@@ -118,6 +118,7 @@ class Studio:
             return []
         split = self._run(run_id).split
         edited, corrected = edited_instr_ids(self.db, run_id), corrected_instr_ids(self.db, run_id)
+        undone = edited_instr_ids(self.db, run_id, in_effect=False) - edited
         stats = decision_stats(self.db, run_id)
         rows = []
         for summary in run_episodes(self.db, run_id):
@@ -126,7 +127,7 @@ class Studio:
             rows.append(EpisodeRow(summary.instr_id, split, summary.scan, summary.success, summary.ne, summary.spl,
                                    summary.first_wrong_step, summary.n_steps, episode.instructions[index],
                                    summary.instr_id in edited, min_margin=decided.min_margin, unmatched=decided.unmatched,
-                                   corrected_view=summary.instr_id in corrected))
+                                   corrected_view=summary.instr_id in corrected, edits_undone=summary.instr_id in undone))
         return rows
 
     def browse(self, run_id: int | None, outcome: str, text: str, scan: str, edited_only: bool,

@@ -32,7 +32,8 @@ class EpisodeRow:
     first_wrong_step: int | None
     steps: int
     instruction: str
-    has_edits: bool = False  # caption edits were made on this episode's decisions
+    has_edits: bool = False  # caption edits made on this episode's decisions are in effect
+    edits_undone: bool = False  # edits were made here, and every one is undone now
     min_margin: float | None = None  # smallest probability margin of the choice over the runner-up (None: no scores)
     unmatched: int = 0  # greedy answers that matched no offered caption (executed as stops)
     corrected_view: bool = False  # it offers a view corrected elsewhere (the correction is in effect)

@@ -360,9 +360,10 @@ def test_browse_marks_episodes_offering_a_view_corrected_elsewhere(studio, studi
     assert cells == {i: "yes" if i == "1_0" else "view" if i in offering else "" for i in cells}
     only = studio.browse(run_id, "all", "", "", True, "instr_id", False)[0]
     assert {row[0] for row in only} == offering
-    studio.undo(session, "tester")  # the correction no longer in effect: only 1_0 (edited there) stays marked
+    studio.undo(session, "tester")  # the correction no longer in effect: 1_0 says its edit was undone, the rest nothing
     cells = {row[0]: row[RUN_COLUMNS["edits"]] for row in studio.browse(run_id, "all", "", "", False, "instr_id", False)[0]}
-    assert {i for i, cell in cells.items() if cell} == {"1_0"} and cells["1_0"] == "yes"
+    assert {i for i, cell in cells.items() if cell} == {"1_0"} and cells["1_0"] == "undone"
+    assert studio.browse(run_id, "all", "", "", True, "instr_id", False)[0] == []  # "has edits only": none in effect
 
 
 def test_replay_re_runs_say_when_the_studio_model_is_not_the_runs(studio, studio_config, tiny_lm, tmp_path, monkeypatch):
