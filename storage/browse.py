@@ -74,37 +74,44 @@ def decision_stats(db: Database, run_id: int) -> dict[str, DecisionStats]:
                 for instr_id, low, count in session.execute(query)}
 
 
-def edited_instr_ids(db: Database, run_id: int, in_effect: bool = True) -> set[str]:
-    """instr_ids of the run's episodes where a caption edit was made (on one of their decisions)
-    whose chain still reads edited (`_chains_in_effect`), so an episode whose edits were all
-    undone is not listed; with ``in_effect=False``, every episode with an edit event at all."""
-    query = (select(EpisodeResultRow.instr_id).distinct()
-             .join(StepDecisionRow, StepDecisionRow.episode_id == EpisodeResultRow.id)
-             .where(EpisodeResultRow.run_id == run_id))
-    with db.read() as session:
-        if not in_effect:
-            return set(session.scalars(query.join(CaptionEditRow, CaptionEditRow.decision_id == StepDecisionRow.id)))
-        chains = _chains_in_effect(session, get_run(session, run_id).dataset_id)
-        decision_ids = set().union(*(deciding for _, deciding in chains.values()))
-        return set(session.scalars(query.where(StepDecisionRow.id.in_(decision_ids)))) if decision_ids else set()
+@dataclass(frozen=True)
+class EditMarks:
+    """Which of a run's episodes Browse marks: ``edited`` (an edit made on one of its decisions
+    is in effect), ``undone`` (edits were made there, every one undone since), ``corrected``
+    (it offers a view whose correction, made anywhere, is in effect)."""
+
+    edited: set[str]
+    undone: set[str]
+    corrected: set[str]
 
 
-def corrected_instr_ids(db: Database, run_id: int) -> set[str]:
-    """instr_ids of the run's episodes that offer, at some step, a view whose correction is in
-    effect (`_chains_in_effect` of the view's correction chain), wherever the correction was
-    made: the episodes a correction changes besides the one it came from."""
+def edit_marks(db: Database, run_id: int) -> EditMarks:
+    """`EditMarks` of a run: one pass over the dataset's edit log (`_chains_in_effect`), one
+    query for the episodes edits were made on, one for the steps offering a corrected view."""
     with db.read() as session:
         run = get_run(session, run_id)
-        corrected = {key[:3] for key in _chains_in_effect(session, run.dataset_id) if key[3] == CORRECTION_CHAIN}
-        if not corrected:
-            return set()
-        decisions = session.execute(
-            select(EpisodeResultRow.instr_id, EpisodeResultRow.scan, StepDecisionRow.viewpoint, StepDecisionRow.candidates)
-            .join(StepDecisionRow, StepDecisionRow.episode_id == EpisodeResultRow.id)
-            .where(EpisodeResultRow.run_id == run_id, EpisodeResultRow.scan.in_({k[0] for k in corrected}),
-                   StepDecisionRow.viewpoint.in_({k[1] for k in corrected}))).all()
+        chains = _chains_in_effect(session, run.dataset_id)
+        live = set().union(*(deciding for _, deciding in chains.values()))
+        made = session.execute(select(EpisodeResultRow.instr_id, StepDecisionRow.id)
+                               .join(StepDecisionRow, StepDecisionRow.episode_id == EpisodeResultRow.id)
+                               .join(CaptionEditRow, CaptionEditRow.decision_id == StepDecisionRow.id)
+                               .where(EpisodeResultRow.run_id == run_id).distinct()).all()
+        edited = {instr_id for instr_id, decision_id in made if decision_id in live}
+        corrected = _offering(session, run_id, {key[:3] for key in chains if key[3] == CORRECTION_CHAIN})
+    return EditMarks(edited, {instr_id for instr_id, _ in made} - edited, corrected)
+
+
+def _offering(session: Session, run_id: int, views: set[tuple[str, str, int]]) -> set[str]:
+    """instr_ids of the run's episodes that offer one of ``views`` at some step."""
+    if not views:
+        return set()
+    decisions = session.execute(
+        select(EpisodeResultRow.instr_id, EpisodeResultRow.scan, StepDecisionRow.viewpoint, StepDecisionRow.candidates)
+        .join(StepDecisionRow, StepDecisionRow.episode_id == EpisodeResultRow.id)
+        .where(EpisodeResultRow.run_id == run_id, EpisodeResultRow.scan.in_({k[0] for k in views}),
+               StepDecisionRow.viewpoint.in_({k[1] for k in views}))).all()
     return {instr_id for instr_id, scan, viewpoint, candidates in decisions
-            if any((scan, viewpoint, int(c["view"])) in corrected for c in candidates)}
+            if any((scan, viewpoint, int(c["view"])) in views for c in candidates)}
 
 
 def _chains_in_effect(session: Session, dataset_id: int) -> dict[tuple[str, str, int, str], tuple[str, set[int]]]:

@@ -34,7 +34,7 @@ from core.world.captions import CaptionSource
 from core.world.topdown import TopDownMap, topdown_map
 from storage.blames import episode_blame, run_source
 from storage.browse import (
-    DecisionStats, StoredEpisode, corrected_instr_ids, decision_stats, edited_instr_ids, run_episodes, stored_episode,
+    DecisionStats, StoredEpisode, decision_stats, edit_marks, run_episodes, stored_episode,
 )
 from storage.counterfactuals import record_counterfactual
 from storage.edits import (
@@ -117,8 +117,7 @@ class Studio:
         if run_id is None:
             return []
         split = self._run(run_id).split
-        edited, corrected = edited_instr_ids(self.db, run_id), corrected_instr_ids(self.db, run_id)
-        undone = edited_instr_ids(self.db, run_id, in_effect=False) - edited
+        marks = edit_marks(self.db, run_id)
         stats = decision_stats(self.db, run_id)
         rows = []
         for summary in run_episodes(self.db, run_id):
@@ -126,8 +125,8 @@ class Studio:
             decided = stats.get(summary.instr_id, NO_DECISIONS)
             rows.append(EpisodeRow(summary.instr_id, split, summary.scan, summary.success, summary.ne, summary.spl,
                                    summary.first_wrong_step, summary.n_steps, episode.instructions[index],
-                                   summary.instr_id in edited, min_margin=decided.min_margin, unmatched=decided.unmatched,
-                                   corrected_view=summary.instr_id in corrected, edits_undone=summary.instr_id in undone))
+                                   summary.instr_id in marks.edited, min_margin=decided.min_margin, unmatched=decided.unmatched,
+                                   corrected_view=summary.instr_id in marks.corrected, edits_undone=summary.instr_id in marks.undone))
         return rows
 
     def browse(self, run_id: int | None, outcome: str, text: str, scan: str, edited_only: bool,
