@@ -200,7 +200,8 @@ class _ReplayScreen:
         keep = gr.update()
         return [f"deep link: [`{query}`]({query})", screen.instruction_html, screen.cards_html,
                 screen.probabilities if figures else keep, screen.greedy_html, screen.map if figures else keep,
-                gr.update(minimum=1, maximum=max(2, screen.steps), value=screen.step, interactive=screen.steps > 1),
+                gr.update(minimum=1, maximum=max(2, screen.steps), value=screen.step, interactive=screen.steps > 1,
+                          label="step" if screen.steps > 1 else "step (a one-step episode: nothing to scrub)"),
                 gr.update(choices=screen.candidate_labels, value=None), _pending_html(state), self.studio.history(state)]
 
 
