@@ -17,6 +17,7 @@ from typing import Any, Callable, Sequence
 
 import gradio as gr
 
+from app.commands.export import left_out_text
 from app.studio.config import StudioConfig
 from app.studio.errors import shown_as_gr_error
 from app.studio.session import EditError
@@ -28,6 +29,7 @@ from storage.corrections import (
 )
 from storage.edits import check_name, list_edits
 from storage.export import export_set
+from storage.provenance import dataset_kind
 from storage.records import ExportError
 from storage.schema import ITEM_STATUSES, REVIEWS
 
@@ -130,6 +132,16 @@ class Curation:
             shutil.rmtree(folder, ignore_errors=True)
         return archive, manifest
 
+    def export_summary(self, name: str, manifest: dict[str, Any], include_pending: bool) -> str:
+        """The status line after an export: what it holds, what of the set it left out and why, and
+        (for real data) that its caption files are full copies of the dataset's."""
+        counts = manifest["counts"]
+        terms = ("" if dataset_kind(self.config.dataset) == "embedded" else "; its captions/ are full copies of the "
+                 "dataset's caption files: the dataset's terms (e.g. Matterport3D's, for R2R) apply before you share it")
+        return (f"<p>exported {counts['records']} record(s), {counts['train_examples']} training example(s), "
+                f"{counts['caption_files']} caption file(s) and {counts['captioner_pairs']} captioner pair(s) of "
+                f"<b>{esc(name)}</b>{esc(left_out_text(set_items(self.db, name), include_pending) + terms)}</p>")
+
 
 def zip_folder(folder: Path) -> str:
     """``folder``.zip, written under a partial name and renamed only when whole: a full disk or an
@@ -220,7 +232,7 @@ def _wire(c: dict[str, Any], curation: Curation, author: Callable[[gr.Request | 
     @shown_as_gr_error
     def export(name, pending):
         archive, manifest = curation.export(name, pending)
-        return archive, json.dumps(manifest, indent=1, ensure_ascii=False)
+        return archive, json.dumps(manifest, indent=1, ensure_ascii=False), curation.export_summary(name, manifest, pending)
 
     @shown_as_gr_error
     def choose(name):
@@ -235,5 +247,5 @@ def _wire(c: dict[str, Any], curation: Curation, author: Callable[[gr.Request | 
     c["submit"].click(submit, [c["chosen"]], tables, api_name="submit_set")
     c["update"].click(update, [c["chosen"], c["edit_id"], c["status"], c["review"]], tables, api_name="update_item")
     c["accept_all"].click(accept_all, [c["chosen"]], tables, api_name="accept_all")
-    c["export"].click(export, [c["chosen"], c["pending"]], [c["file"], c["manifest"]], api_name="export_set")
+    c["export"].click(export, [c["chosen"], c["pending"]], [c["file"], c["manifest"], c["status_line"]], api_name="export_set")
     c["handlers"] = {"refresh": refresh}

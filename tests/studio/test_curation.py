@@ -52,6 +52,10 @@ def test_build_set_review_and_export(studio_config):
     assert manifest["counts"]["records"] == len(records) == 1
     assert manifest["set"] == "fixes"
     assert [p.name for p in Path(studio_config.export_dir).iterdir()] == [Path(archive).name]  # the zip only
+    summary = curation.export_summary("fixes", manifest, False)
+    assert summary.startswith("<p>exported 1 record(s), ") and "of <b>fixes</b>" in summary
+    assert "left out" not in summary  # the one item was accepted
+    assert "terms (e.g. Matterport3D&#x27;s, for R2R) apply" in summary  # a dataset without world.json: not ours to share
 
 
 def test_curation_user_errors(studio_config):

@@ -45,7 +45,8 @@ def test_browse_open_edit_rerun_and_export_through_the_api(client):
     api.predict("api set", "", api_name="/build_set")
     api.predict("api set", api_name="/submit_set")
     api.predict("api set", api_name="/accept_all")
-    archive, manifest = api.predict("api set", False, api_name="/export_set")
+    archive, manifest, status = api.predict("api set", False, api_name="/export_set")
+    assert status.startswith("<p>exported 1 record(s)") and "<b>api set</b>" in status
     with zipfile.ZipFile(archive) as bundle:
         assert {"records.jsonl", "train.jsonl", "manifest.json"} <= set(bundle.namelist())
     assert json.loads(manifest)["set"] == "api set"
