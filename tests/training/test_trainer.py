@@ -132,7 +132,7 @@ def test_cli_train_then_eval_with_the_lm(tmp_path, synthetic_world, capsys):
     assert {"scores", "greedy_text", "teacher_choice", "margin", "runner_up"} <= set(step)
     steps = [s for entry in json.loads(results.read_text()) for s in entry["steps"]]
     assert payload["reading"] == {"decisions": len(steps), "unmatched": sum(s["greedy_kind"] == "unmatched" for s in steps),
-                                  "truncated": 0, "truncated_tokens_max": 0}
+                                  "unmatched_drove": 0, "truncated": 0, "truncated_tokens_max": 0}  # scored: none drove
     assert step["choice"] == step["scored_choice"]
     assert main(["eval", "--data", data, "--split", "val_seen", "--policy", "lm", "--model", str(out),
                  "--scans", "synth01", "--limit", "2", "--json"]) == 0
