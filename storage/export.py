@@ -17,8 +17,10 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import platform
 import shutil
+import socket
 import tempfile
 from contextlib import ExitStack, contextmanager, suppress
 from datetime import datetime, timezone
@@ -42,6 +44,7 @@ from storage.records import SCHEMA_VERSION, ExportError, RecordBuilder, paused_g
 from storage.runs import stored_prompt_options
 from storage.schema import DatasetRow, EpisodeResultRow, RunRow, StepDecisionRow
 
+STAGE_PREFIX = ".export-partial-"  # + host-pid-random: the staging directory of an export being written
 FILES = ("records.jsonl", "train.jsonl", "replay.jsonl", CAPTIONER_FILE, "manifest.json")
 
 
@@ -72,6 +75,25 @@ def _export_files(out: Path) -> list[str]:
     return [name for name in (*FILES, "captions", IMAGES_DIR) if (out / name).exists()]
 
 
+def _remove_abandoned_stages(out: Path) -> None:
+    """Remove the staging directories in ``out`` of exports killed on this machine (their process
+    is gone); another machine's, or a live process's, are left alone."""
+    for stage in out.glob(f"{STAGE_PREFIX}*"):
+        host, _, rest = stage.name[len(STAGE_PREFIX):].rpartition("-")[0].rpartition("-")
+        if host == socket.gethostname() and rest.isdigit() and not _alive(int(rest)):
+            shutil.rmtree(stage, ignore_errors=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's live process
+        return True
+    return True
+
+
 def _remove(path: Path) -> None:
     if path.is_dir():
         shutil.rmtree(path)
@@ -94,7 +116,8 @@ def _staged(out: Path, overwrite: bool) -> Iterator[Path]:
         raise ExportError(f"{out}: already holds {', '.join(clashes)} (choose an empty directory, or replace that export with --overwrite)")
     created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=".export-partial-", dir=out))
+    _remove_abandoned_stages(out)
+    stage = Path(tempfile.mkdtemp(prefix=f"{STAGE_PREFIX}{socket.gethostname()}-{os.getpid()}-", dir=out))
     try:
         yield stage
     except BaseException as exc:

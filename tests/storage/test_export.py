@@ -416,3 +416,25 @@ def test_cli_export_says_what_it_left_out_and_review_curates_without_the_studio(
     listing = capsys.readouterr().out.splitlines()
     assert listing[0] == "set 'fixes': 4 item(s) (3 submitted/accepted, 1 submitted/rejected); this call changed nothing"
     assert len(listing) == 5
+
+
+def test_an_export_clears_the_staging_left_by_a_killed_export_but_not_a_live_ones(curated, tmp_path):
+    import os
+    import socket
+    import subprocess
+
+    db, _, _, _ = curated
+    out = tmp_path / "x"
+    out.mkdir()
+    child = subprocess.Popen(["true"])
+    child.wait()  # a finished, reaped child: no process has its pid now
+    dead_pid = child.pid
+    host = socket.gethostname()
+    killed = out / f".export-partial-{host}-{dead_pid}-abc123"
+    live = out / f".export-partial-{host}-{os.getpid()}-def456"
+    elsewhere = out / f".export-partial-other-machine-{dead_pid}-ghi789"
+    for stage in (killed, live, elsewhere):
+        (stage / "captions").mkdir(parents=True)
+    export_set(db, "fixes", out)
+    assert not killed.exists() and live.exists() and elsewhere.exists()
+    verify_manifest(out)
