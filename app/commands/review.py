@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--accept/--reject", "all", "'all' for one verdict only; list the other verdict's edit ids")
     db = open_database(args.db, must_exist=True)
     try:
-        set_items(db, args.set_name)  # an unknown set is an error before anything changes
+        before = {i.edit.id: (i.review, i.reviewer) for i in set_items(db, args.set_name)}  # unknown set: error first
         submitted = submit_set(db, args.set_name) if args.submit else 0
         verdicts = sorted((("accepted", accept), ("rejected", reject)), key=lambda v: v[1] == "all")  # ids before 'all'
         reviewed = {verdict: _review(db, args, ids, verdict) for verdict, ids in verdicts}
@@ -57,7 +57,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         db.close()
     result = {"set": args.set_name, "submitted_now": submitted, "accepted_now": reviewed["accepted"],
-              "rejected_now": reviewed["rejected"], "items": [_item_dict(i) for i in items]}
+              "rejected_now": reviewed["rejected"], "items": [_item_dict(i) for i in items],
+              "overridden": _overridden(before, items)}
     emit(result, args.json, review_text(result))
     return 0
 
@@ -69,6 +70,13 @@ def _review(db: Any, args: argparse.Namespace, ids: list[int] | str, verdict: st
     for edit_id in ids:
         review_item(db, args.set_name, edit_id, verdict, args.reviewer, args.notes)
     return len(ids)
+
+
+def _overridden(before: dict[int, tuple[str, str | None]], items: list[CorrectionItem]) -> list[dict[str, Any]]:
+    """The items whose verdict by one reviewer this call replaced by another's verdict."""
+    return [{"edit": i.edit.id, "was": before[i.edit.id][0], "by": before[i.edit.id][1], "now": i.review, "reviewer": i.reviewer}
+            for i in items if i.edit.id in before and before[i.edit.id][0] in ("accepted", "rejected")
+            and (i.review, i.reviewer) != before[i.edit.id] and before[i.edit.id][1] != i.reviewer]
 
 
 def _item_dict(item: CorrectionItem) -> dict[str, Any]:
@@ -91,6 +99,8 @@ def review_text(result: dict[str, Any]) -> str:
     drafts = sum(i["status"] == "draft" for i in result["items"])
     if drafts:
         lines.append(f"  {drafts} draft(s) cannot be reviewed until submitted: pass --submit")
-    lines += [f"  edit {i['edit']:>5} · {i['status']:<9} · {i['review']:<8} · {i['viewpoint']} view {i['view']}: "
-              f"{i['old_text']!r} -> {i['new_text']!r}" for i in result["items"]]
+    lines += [f"  note: edit {o['edit']} was {o['was']} by {o['by']}; now {o['now']} by {o['reviewer']}"
+              for o in result["overridden"]]
+    lines += [f"  edit {i['edit']:>5} · {i['status']:<9} · {i['review']:<8}{' by ' + i['reviewer'] if i['reviewer'] else ''} · "
+              f"{i['viewpoint']} view {i['view']}: {i['old_text']!r} -> {i['new_text']!r}" for i in result["items"]]
     return "\n".join(lines)

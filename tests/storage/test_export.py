@@ -415,7 +415,9 @@ def test_cli_export_says_what_it_left_out_and_review_curates_without_the_studio(
     assert main(["review", "--db", url, "--set", "fixes"]) == 0  # no change: the list
     listing = capsys.readouterr().out.splitlines()
     assert listing[0] == "set 'fixes': 4 item(s) (3 submitted/accepted, 1 submitted/rejected); this call changed nothing"
-    assert len(listing) == 5
+    assert len(listing) == 5 and sum(" · rejected by dora · " in line for line in listing) == 1  # who reviewed
+    assert main(["review", "--db", url, "--set", "fixes", "--accept", pending, "--reviewer", "eve"]) == 0
+    assert f"note: edit {pending} was rejected by dora; now accepted by eve" in capsys.readouterr().out
 
 
 def test_an_export_clears_the_staging_left_by_a_killed_export_but_not_a_live_ones(curated, tmp_path):
