@@ -377,13 +377,15 @@ class Studio:
 
     def attributions(self, session: Session) -> list[tuple[str, float]]:
         """Integrated-gradients token attributions of the current step's choice, as
-        (token text, score scaled to [-1, 1]) for a highlighted-text view."""
+        (token text, score scaled to [-1, 1]) for a highlighted-text view: the instruction's
+        tokens, then (after an unscored "…") the current step's; one scale for both."""
         if not hasattr(self.policy, "model") or not hasattr(self.policy, "engine"):
             raise EditError("token attributions need a language model policy (start the studio with --model DIR)")
         context, _ = self._context(session)
-        pieces = token_attributions(self.run_policy(session.require_episode()[0]), context).pieces
-        scale = max((abs(score) for _, score in pieces), default=0.0) or 1.0
-        return [(text, score / scale) for text, score in pieces]
+        found = token_attributions(self.run_policy(session.require_episode()[0]), context)
+        scale = max((abs(score) for _, score in found.instruction_pieces + found.pieces), default=0.0) or 1.0
+        told = [("Instruction: ", None)] + [(text, score / scale) for text, score in found.instruction_pieces]
+        return told + [("\n…\n", None)] + [(text, score / scale) for text, score in found.pieces]
 
     # ------------------------------------------------------------------ helpers
     def run_policy(self, run_id: int) -> Any:

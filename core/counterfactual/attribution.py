@@ -27,8 +27,10 @@ class TokenAttribution:
     """Per-token scores of the current step's text, and their sums per candidate caption.
 
     ``pieces``: (text, score) for every token of the step section (``Step t:`` to the end of the
-    prompt), ready for a highlighted-text view; ``captions``: candidate index → summed score of
-    the tokens of its description; ``total``: sum over the whole prompt; ``target``: f(input).
+    prompt), ready for a highlighted-text view; ``instruction_pieces``: the same for the tokens of
+    the instruction (what a VLN researcher checks first: did the choice follow the words?);
+    ``captions``: candidate index → summed score of the tokens of its description; ``total``: sum
+    over the whole prompt; ``target``: f(input).
     """
 
     method: str
@@ -38,9 +40,11 @@ class TokenAttribution:
     total: float
     target: float
     baseline_target: float | None = None
+    instruction_pieces: tuple[tuple[str, float], ...] = ()
 
     def as_dict(self) -> dict[str, Any]:
         return {"method": self.method, "answer": self.answer, "pieces": [list(p) for p in self.pieces],
+                "instruction_pieces": [list(p) for p in self.instruction_pieces],
                 "captions": {str(k): v for k, v in self.captions.items()}, "total": self.total,
                 "target": self.target, "baseline_target": self.baseline_target}
 
@@ -109,7 +113,10 @@ def _aggregate(method: str, answer: str, context: StepContext, scores: list[floa
     pieces = [(prompt[a:b], s) for (a, b), s in zip(offsets, scores) if b > section and b > a]
     spans = _description_spans(context, section)
     captions = {i: sum(s for (a, b), s in zip(offsets, scores) if b > start and a < end) for i, (start, end) in spans.items()}
-    return TokenAttribution(method, answer, tuple(pieces), captions, sum(scores), target, baseline)
+    begin = prompt.find(context.observation.instruction)
+    end = begin + len(context.observation.instruction)
+    told = [(prompt[a:b], s) for (a, b), s in zip(offsets, scores) if begin >= 0 and b > begin and a < end and b > a]
+    return TokenAttribution(method, answer, tuple(pieces), captions, sum(scores), target, baseline, tuple(told))
 
 
 def _description_spans(context: StepContext, section: int) -> dict[int, tuple[int, int]]:

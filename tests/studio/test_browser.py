@@ -69,7 +69,7 @@ def test_full_scenario_in_chromium(launched_studio, tmp_path):
         page.wait_for_function("() => document.querySelector('#cards').innerText.includes('Δlog p')")
         page.locator("#attribute").click()
         page.wait_for_function("() => { const a = document.querySelector('#attributions'); "
-                               "return a && a.innerText.includes('chose'); }")
+                               "return a && a.innerText.includes('chose') && a.innerText.includes('Instruction:'); }")
 
         page.locator("#rerun-from-here").click()
         page.locator("#rerollout-metrics table").wait_for()

@@ -210,10 +210,13 @@ def test_step_navigation_and_explain(studio, studio_config, studio_world):
 def test_token_attributions_cover_the_step_text(studio, studio_config):
     session = studio.open(Session(), studio_config.run_id, "1_0")
     pieces = studio.attributions(session)
-    text = "".join(piece for piece, _ in pieces)
     context, _ = studio._context(session)  # noqa: SLF001
-    assert text and context.prompt.endswith(text.lstrip())  # the step section, token by token
-    assert max(abs(score) for _, score in pieces) == pytest.approx(1.0)
+    cut = pieces.index(("\n…\n", None))
+    told, step = pieces[1:cut], pieces[cut + 1:]
+    assert pieces[0] == ("Instruction: ", None)
+    assert "".join(t for t, _ in told).strip() == context.observation.instruction.strip()  # the instruction, token by token
+    assert step and context.prompt.endswith("".join(t for t, _ in step).lstrip())  # the step section, token by token
+    assert max(abs(score) for _, score in told + step) == pytest.approx(1.0)
 
 
 def test_browse_shows_and_sorts_by_each_episodes_smallest_margin_and_unmatched_answers(studio, studio_config):
