@@ -167,6 +167,15 @@ def live_edit_ids(db: Database) -> list[int]:
     return sorted(effective)
 
 
+def probes_among(db: Database, edit_ids: list[int]) -> int:
+    """How many of ``edit_ids`` are probes (edits of one decision, not corrections of a view)."""
+    if not edit_ids:
+        return 0
+    with db.read() as session:
+        return int(session.scalar(select(func.count()).select_from(CaptionEditRow)
+                                  .where(CaptionEditRow.id.in_(edit_ids), CaptionEditRow.scope == "probe")) or 0)
+
+
 def set_names(db: Database) -> list[str]:
     """Names of every correction set, alphabetically."""
     with db.read() as session:

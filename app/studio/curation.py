@@ -23,7 +23,7 @@ from app.studio.errors import shown_as_gr_error
 from app.studio.session import EditError
 from app.studio.views import esc
 from core.errors import UnknownIdError
-from storage.browse import live_edit_ids, set_names
+from storage.browse import live_edit_ids, probes_among, set_names
 from storage.corrections import (
     CorrectionItem, add_items, ensure_set, review_item, review_pending, set_items, set_status, submit_set,
 )
@@ -83,6 +83,15 @@ class Curation:
             raise EditError("there are no edits to put in a set yet: edit a caption in the Replay tab")
         ensure_set(self.db, name, author)
         return name, add_items(self.db, name, ids)
+
+    def build_note(self, name: str, added: int, ids_text: str) -> str:
+        """The status line after "build set": how many edits went in, and how many of the edits it
+        took are probes (they test one decision and export as probe records, changing no caption
+        file or demonstration; a blame's swap is one)."""
+        probes = probes_among(self.db, parse_ids(ids_text) or live_edit_ids(self.db))
+        note = (f" ({probes} of the edits it took are probes: they test one decision and export as probe records, "
+                "not caption corrections; list ids to leave them out)" if probes else "")
+        return f"<p>added {added} edit(s) to <b>{esc(name)}</b>{esc(note)}</p>"
 
     def items(self, name: str | None) -> list[list[Any]]:
         return items_table(set_items(self.db, name)) if name else []
@@ -212,7 +221,7 @@ def _wire(c: dict[str, Any], curation: Curation, author: Callable[[gr.Request | 
     def build(name, ids, request: gr.Request):
         name, added = curation.build_set(name, ids, author(request))
         return (curation.log_table(), gr.update(choices=curation.sets(), value=name), curation.items(name),
-                f"<p>added {added} edit(s) to <b>{esc(name)}</b></p>")
+                curation.build_note(name, added, ids))
 
     @shown_as_gr_error
     def submit(name):

@@ -87,6 +87,9 @@ def test_every_edit_in_effect_is_the_newest_of_each_chain_and_accept_all_keeps_r
     curation = Curation(studio_config)
     name, added = curation.build_set("fixes", "", "tester")
     assert sorted(row[7] for row in curation.items("fixes")) == ["a flight of wooden stairs", "a red door"]
+    assert curation.build_note("fixes", added, "") == "<p>added 2 edit(s) to <b>fixes</b></p>"  # no probe among them
+    studio.apply_edit(studio.open(Session(), studio_config.run_id, "1_1"), 0, "a caption to probe", "probe", "tester")
+    assert "(1 of the edits it took are probes: they test one decision" in curation.build_note("more", 3, "")
     curation.submit("fixes")
     rejected = next(row[0] for row in curation.items("fixes") if row[7] == "a red door")
     curation.update_item("fixes", rejected, None, "rejected", "reviewer")
