@@ -29,8 +29,9 @@ _STEP_GUARD = 200
 
 
 def training_splits(dataset: Dataset, allow_eval_splits: bool = False) -> list[str]:
-    """The dataset's splits that may feed training (all of them with ``allow_eval_splits``)."""
-    return [s for s in dataset.splits() if allow_eval_splits or s not in EVAL_SPLITS]
+    """The dataset's splits that may feed training (all of them with ``allow_eval_splits``), less
+    any split without goals (R2R's test split: no teacher, so no demonstrations)."""
+    return [s for s in dataset.splits() if (allow_eval_splits or s not in EVAL_SPLITS) and dataset.has_goals(s)]
 
 
 def teacher_walk(simulator: Simulator, episode: Episode, options: PromptOptions) -> list[tuple[Panorama, int | None, str]]:

@@ -72,3 +72,14 @@ def test_a_lone_start_among_full_paths_is_a_truncated_entry(synthetic_world):
     synthetic_world.save("annotations/R2R_val_seen.json", episodes)
     with pytest.raises(DataError, match=r"R2R_val_seen\.json: \[1\]\.path: the path holds only the start viewpoint while"):
         synthetic_world.dataset().episodes("val_seen")
+
+
+def test_training_splits_leave_out_a_split_without_goals(synthetic_world):
+    """An export with --allow-eval-splits (and the loop) rebuilds demonstrations on every split
+    it may: a test split beside them has no teacher and is left out, not an error."""
+    from storage.demonstrations import training_splits
+
+    dataset = _with_test_split(synthetic_world).dataset()
+    assert dataset.splits() == ["train", "val_seen", "test"]
+    assert training_splits(dataset, allow_eval_splits=True) == ["train", "val_seen"]
+    assert training_splits(dataset) == ["train"]
