@@ -30,7 +30,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from core.errors import DataError, LangNavError, UnknownIdError
-from core.prompting.answers import unmatchable
+from core.prompting.answers import reads_as_stop, unmatchable
 from core.world.dataset import Dataset
 from core.world.views import VIEWS_PER_VIEWPOINT
 from storage.database import Database
@@ -90,7 +90,8 @@ def event_of(row: Any) -> EditEvent:
 def check_caption(text: Any, field: str = "caption", matchable: bool = True) -> str:
     """``text`` unchanged if it is a valid caption, else an `EditError` saying why. With
     ``matchable`` (new edits) it must also be one the greedy reading can match
-    (`core.prompting.answers.unmatchable`); an import of what a log already holds skips that."""
+    (`core.prompting.answers.unmatchable`); an import of what an older log holds (whose studio let
+    capitals and spaces through) is only refused a caption that reads as Stop, as it always was."""
     if not isinstance(text, str):
         raise EditError(f"{field}: expected text, got {type(text).__name__}")
     if not text.strip():
@@ -101,7 +102,7 @@ def check_caption(text: Any, field: str = "caption", matchable: bool = True) -> 
         raise EditError(f"{field}: a caption is one line (the model's answer ends at a line break)")
     if "\x00" in text:
         raise EditError(f"{field}: contains a NUL character")
-    reason = unmatchable(text) if matchable else None
+    reason = unmatchable(text) if matchable or reads_as_stop(text) else None
     if reason:
         raise EditError(f"{field}: {text!r} {reason}")
     return text

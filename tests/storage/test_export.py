@@ -310,6 +310,10 @@ def test_a_bad_caption_on_the_last_line_imports_nothing_and_an_old_logs_capitals
     path.write_text("".join(json.dumps(r) + "\n" for r in records), encoding="utf-8")
     assert import_records(target, path, data=dataset)["records"] == 3
     assert "A Staircase Going Up" in {e.new_text for e in list_edits(target)}
+    records[-1]["edits"][0]["new_text"] = "Stop"  # refused by every version: it would teach Stop for a move
+    path.write_text("".join(json.dumps(r) + "\n" for r in records), encoding="utf-8")
+    with pytest.raises(DataError, match=r"line 3\.edits\[0\]: new_text: 'Stop' reads as the Stop answer"):
+        import_records(target, path, data=dataset)
     target.close()
 
 
