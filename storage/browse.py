@@ -91,7 +91,7 @@ def edit_marks(db: Database, run_id: int) -> EditMarks:
     with db.read() as session:
         run = get_run(session, run_id)
         chains = _chains_in_effect(session, run.dataset_id)
-        live = set().union(*(deciding for _, deciding in chains.values()))
+        live = {decision for _, decision in chains.values() if decision is not None}
         made = session.execute(select(EpisodeResultRow.instr_id, StepDecisionRow.id)
                                .join(StepDecisionRow, StepDecisionRow.episode_id == EpisodeResultRow.id)
                                .join(CaptionEditRow, CaptionEditRow.decision_id == StepDecisionRow.id)
@@ -114,23 +114,25 @@ def _offering(session: Session, run_id: int, views: set[tuple[str, str, int]]) -
             if any((scan, viewpoint, int(c["view"])) in views for c in candidates)}
 
 
-def _chains_in_effect(session: Session, dataset_id: int) -> dict[tuple[str, str, int, str], tuple[str, set[int]]]:
+def _chains_in_effect(session: Session, dataset_id: int) -> dict[tuple[str, str, int, str], tuple[str, int | None]]:
     """The dataset's caption chains ((scan, viewpoint, view, chain): a view's corrections, or its
     probes at one decision) whose latest event leaves other text than the chain's first old
-    text, each with that text and the decisions its events were made on."""
+    text, each with that text and the decision of the newest edit that wrote it (the edit in
+    effect: None when it was made outside a decision)."""
     rows = session.execute(select(CaptionEditRow.scan, CaptionEditRow.viewpoint, CaptionEditRow.view, CaptionEditRow.chain,
-                                  CaptionEditRow.old_text, CaptionEditRow.new_text, CaptionEditRow.decision_id)
+                                  CaptionEditRow.action, CaptionEditRow.old_text, CaptionEditRow.new_text,
+                                  CaptionEditRow.decision_id)
                            .where(CaptionEditRow.dataset_id == dataset_id).order_by(CaptionEditRow.id)).all()
     first_old: dict[tuple[str, str, int, str], str] = {}
-    head: dict[tuple[str, str, int, str], tuple[str, set[int]]] = {}
-    for scan, viewpoint, view, chain, old, new, decision_id in rows:
+    head: dict[tuple[str, str, int, str], str] = {}
+    wrote: dict[tuple[tuple[str, str, int, str], str], int | None] = {}  # (chain, text) → decision of its newest edit
+    for scan, viewpoint, view, chain, action, old, new, decision_id in rows:
         key = (scan, viewpoint, view, chain)
         first_old.setdefault(key, old)
-        deciding = head[key][1] if key in head else set()
-        if decision_id is not None:
-            deciding.add(decision_id)
-        head[key] = (new, deciding)
-    return {key: state for key, state in head.items() if state[0] != first_old[key]}
+        head[key] = new
+        if action == "edit":
+            wrote[(key, new)] = decision_id
+    return {key: (text, wrote.get((key, text))) for key, text in head.items() if text != first_old[key]}
 
 
 def live_edit_ids(db: Database) -> list[int]:

@@ -367,6 +367,9 @@ def test_browse_marks_episodes_offering_a_view_corrected_elsewhere(studio, studi
     cells = {row[0]: row[RUN_COLUMNS["edits"]] for row in studio.browse(run_id, "all", "", "", False, "instr_id", False)[0]}
     assert {i for i, cell in cells.items() if cell} == {"1_0"} and cells["1_0"] == "undone"
     assert studio.browse(run_id, "all", "", "", True, "instr_id", False)[0] == []  # "has edits only": none in effect
+    studio.apply_edit(studio.open(Session(), run_id, "1_1"), 0, "a stone staircase", "correction", "tester")
+    cells = {row[0]: row[RUN_COLUMNS["edits"]] for row in studio.browse(run_id, "all", "", "", False, "instr_id", False)[0]}
+    assert cells["1_1"] == "yes" and cells["1_0"] == "view"  # the view's correction in effect was made on 1_1
 
 
 def test_replay_re_runs_say_when_the_studio_model_is_not_the_runs(studio, studio_config, tiny_lm, tmp_path, monkeypatch):
