@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from datetime import datetime
+from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from sqlalchemy import JSON, Boolean, ForeignKey, Integer, String, select
@@ -127,9 +128,18 @@ def check_run_dataset(db: Database, run_id: int, dataset: Dataset) -> RunSource:
     a `DataError` naming both otherwise (nothing is written)."""
     source = run_source(db, run_id)
     if fingerprints(dataset)[0] != source.dataset_fingerprint:
-        raise DataError(dataset.root, f"run {run_id} was made on another dataset ({source.dataset_path}); "
-                        f"pass --data {source.dataset_path}")
+        raise DataError(dataset.root, other_dataset(run_id, source.dataset_path, dataset, "pass --data"))
     return source
+
+
+def other_dataset(run_id: int, run_path: str, dataset: Dataset, how: str) -> str:
+    """Why a run cannot be read on ``dataset`` (its files' fingerprint differs): made on another
+    folder (``how`` it: e.g. "pass --data"), or on this folder before its files changed."""
+    if Path(run_path).resolve() == Path(dataset.root).resolve():
+        return (f"run {run_id} was made on {run_path} as its files were then: they have changed since (another "
+                "annotation, caption or graph file), so its episodes cannot be replayed; restore the files, or "
+                "evaluate a new run on them")
+    return f"run {run_id} was made on another dataset ({run_path}): {how} {run_path}"
 
 
 def run_rollouts(db: Database, run_id: int, failed_only: bool = False) -> list[EpisodeRollout]:

@@ -32,7 +32,7 @@ from core.policy.factory import BASELINES
 from core.eval.browse import EpisodeRow, RowFilter, filter_rows, slice_metrics, slice_sr_interval, sort_rows
 from core.world.captions import CaptionSource
 from core.world.topdown import TopDownMap, topdown_map
-from storage.blames import episode_blame, run_source
+from storage.blames import episode_blame, other_dataset, run_source
 from storage.browse import (
     DecisionStats, StoredEpisode, decision_stats, edit_marks, run_episodes, stored_episode,
 )
@@ -428,8 +428,7 @@ class Studio:
         for run in list_runs(self.db):
             if run.id == int(run_id):
                 if run.dataset_fingerprint != fingerprints(self.dataset)[0]:
-                    raise UnknownIdError(f"run {run_id} was made on another dataset ({run.dataset_path}), not this studio's "
-                                         f"{self.dataset.root}: open it with `langnav studio --data {run.dataset_path}`")
+                    raise UnknownIdError(other_dataset(run.id, run.dataset_path, self.dataset, "open it with langnav studio --data"))
                 return run
         raise UnknownIdError(f"unknown run {run_id} in this database")
 

@@ -73,6 +73,17 @@ def test_sweeps_round_trip_and_foreign_datasets_are_refused(stored, r2r_dataset)
         check_run_dataset(db, run, r2r_dataset)
 
 
+def test_a_run_on_the_same_folder_whose_files_changed_says_so(stored, synthetic_world):
+    """Not "another dataset (the same folder): pass --data the same folder"."""
+    _, _, db, run = stored
+    episodes = synthetic_world.load("annotations/R2R_train.json")
+    episodes[0]["instructions"].append("A fourth instruction.")
+    synthetic_world.save("annotations/R2R_train.json", episodes)
+    with pytest.raises(DataError, match=f"run {run} was made on {synthetic_world.root} as its files were then: "
+                                        "they have changed since"):
+        check_run_dataset(db, run, synthetic_world.dataset())
+
+
 def test_proposing_nothing_creates_no_set(tmp_path, synthetic_world):
     from storage import open_database, propose_fixes
     from storage.browse import set_names
