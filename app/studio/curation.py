@@ -19,10 +19,10 @@ import gradio as gr
 
 from app.commands.export import left_out_text
 from app.studio.config import StudioConfig
-from app.studio.errors import shown_as_gr_error
+from app.studio.errors import shown_as_gr_error, warn_or_raise
 from app.studio.session import EditError
 from app.studio.views import esc
-from core.errors import UnknownIdError
+from core.errors import LangNavError, UnknownIdError
 from storage.browse import live_edit_ids, probes_among, set_names
 from storage.corrections import (
     CorrectionItem, add_items, ensure_set, review_item, review_pending, set_items, set_status, submit_set,
@@ -238,9 +238,14 @@ def _wire(c: dict[str, Any], curation: Curation, author: Callable[[gr.Request | 
         count = curation.accept_pending(name, author(request))
         return curation.log_table(), curation.items(name), f"<p>accepted {count} item(s)</p>"
 
-    @shown_as_gr_error
-    def export(name, pending):
-        archive, manifest = curation.export(name, pending)
+    def export(name, pending, request: gr.Request):
+        """The bundle, its manifest and a summary; a refused export clears the earlier bundle from
+        the page (it could pass for this export's) and says why in the status line too."""
+        try:
+            archive, manifest = curation.export(name, pending)
+        except LangNavError as exc:
+            warn_or_raise(exc, request)
+            return None, "", f"<p>export failed: {esc(exc)}</p>"
         return archive, json.dumps(manifest, indent=1, ensure_ascii=False), curation.export_summary(name, manifest, pending)
 
     @shown_as_gr_error

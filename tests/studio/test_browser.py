@@ -97,6 +97,13 @@ def test_full_scenario_in_chromium(launched_studio, tmp_path):
             assert {"records.jsonl", "train.jsonl", "manifest.json"} <= names
             assert bundle.read("records.jsonl").strip()
         assert "browser set" in page.locator("#export-manifest").inner_text()
+        assert "exported 1 record(s)" in page.locator("#curation-status").inner_text()
+        chosen = page.locator("#chosen-set input")  # a set name typed that names no set: the export is refused
+        chosen.fill("no such set")
+        chosen.press("Enter")
+        page.locator("#export-set").click()
+        page.wait_for_function("() => document.querySelector('#curation-status').innerText.includes('export failed')")
+        assert page.locator("#export-file a").count() == 0  # the earlier bundle is gone: it could pass for this one
     assert dialogs == []
 
 
