@@ -19,3 +19,23 @@ def policy_identity(policy: Any, adapter: Path | None = None, seed: int = 0) -> 
     root = Path(model_dir)
     return ModelInfo(root.name or "model", str(root.resolve()), str(adapter.resolve()) if adapter else "",
                      base_fingerprint(root))
+
+
+SIM_TO_REAL_NOTE = ("note: the shipped model knows only the procedural world; on real data it fails almost every episode "
+                    "(the sim-to-real gap): pass --model with one trained on this data (README, Training)")
+
+
+def sim_to_real_note(policy: Any, adapter: Path | None, dataset: Any) -> str:
+    """`SIM_TO_REAL_NOTE` when ``policy`` is the shipped model (by its weights, wherever it was
+    loaded from) without an adapter, on a dataset that is not a generated world; else ""."""
+    model_dir = getattr(policy, "model_dir", None)
+    if not model_dir or adapter is not None or (Path(dataset.root) / "world.json").is_file():
+        return ""
+    from core.policy.checkpoint import base_fingerprint
+    from core.policy.lm import default_model_dir
+
+    try:
+        shipped = base_fingerprint(default_model_dir())
+    except Exception:  # no shipped model on this install: nothing to compare with
+        return ""
+    return SIM_TO_REAL_NOTE if base_fingerprint(Path(model_dir)) == shipped else ""

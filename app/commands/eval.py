@@ -61,6 +61,11 @@ def run(args: argparse.Namespace) -> int:
                           "blame and compare judge a run against them")
     database = _open_record_database(args.db) if args.record else None  # a bad --db fails before the evaluation
     policy = make_policy(args.policy, dataset, args.seed, args.model, args.adapter, args.decode)
+    from app.identity import sim_to_real_note
+
+    note = sim_to_real_note(policy, args.adapter, dataset)
+    if note and not args.json:
+        print(note, file=sys.stderr)
     # the bar only on a terminal: a log or a pipe then gets just the result or one error line
     with progress(len(instructions), f"eval {policy.name}", enabled=sys.stderr.isatty()) as bar:
         rollouts = run_rollouts(dataset, instructions, policy, captions, max_steps=args.max_steps, options=options,

@@ -125,7 +125,7 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     auth = parse_logins(args.auth)
     if not args.author.strip():
         raise ConfigError("--author", args.author, "a name to log edits under")
-    from app.identity import policy_identity
+    from app.identity import policy_identity, sim_to_real_note
     from app.studio import StudioConfig
     from core.policy.lm import load_lm_policy
     from storage.database import StorageError, open_database
@@ -140,11 +140,11 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     except StorageError as exc:  # browsing a read-only copy is fine; say so before the first edit is refused
         print(f"studio: warning: {exc}: browsing works, edits, re-runs and sets will be refused", file=sys.stderr)
     print(f"studio: loading the model{' ' + str(args.model) if args.model else ' (default)'}", file=sys.stderr)
-    if args.model is None and not (dataset.root / "world.json").is_file():
-        print("studio: note: the shipped model knows only the procedural world; on real data it fails almost every "
-              "episode (the sim-to-real gap): pass --model with one trained on this data (README, Training)", file=sys.stderr)
     policy = load_lm_policy(args.model, args.adapter, args.decode)
     model = policy_identity(policy, args.adapter)
+    note = sim_to_real_note(policy, args.adapter, dataset)
+    if note:
+        print(f"studio: {note}", file=sys.stderr)
     options, options_from = prompt_options(getattr(args, "objects", None), args.model, args.adapter)
     total = len(dataset.instructions(split)[: args.limit])
     with progress(total, f"evaluating on {split} (once)", delay=1.0) as bar:

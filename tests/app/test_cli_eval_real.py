@@ -101,3 +101,8 @@ def test_compare_two_results_files_pairs_them_by_instruction(shortest_run, r2r_d
     assert sr["p_value"] == pytest.approx(min(1.0, 2.0 ** (1 - len(paths_failed))))
     assert main(["compare", "--data", str(r2r_dir), "--split", "val_seen", "--results", str(walk)]) == 2
     assert "exactly two files" in capsys.readouterr().err
+
+
+def test_eval_of_the_shipped_model_on_real_data_says_it_knows_only_the_world(r2r_dir, capsys, tmp_path):
+    assert main(["eval", "--data", str(r2r_dir), "--split", "val_seen", "--policy", "lm", "--limit", "1"]) == 0
+    assert "note: the shipped model knows only the procedural world" in capsys.readouterr().err

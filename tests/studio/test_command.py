@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -74,6 +75,10 @@ def test_the_shipped_model_on_real_data_is_introduced_as_the_sim_to_real_gap(r2r
     assert "the shipped model knows only the procedural world; on real data it fails" in capsys.readouterr().err
     prepare(_args(data=str(studio_world.root), model=model_dir, db=url, split="val_seen"))  # a model of one's own
     assert "the shipped model" not in capsys.readouterr().err
+    copy = tmp_path / "copied-model"
+    shutil.copytree(REPO / "assets" / "default_model", copy)  # the shipped weights under another name: still told
+    prepare(_args(data=str(r2r_dir), model=copy, db=url, split="val_seen", limit=1))
+    assert "the shipped model knows only the procedural world" in capsys.readouterr().err
 
 
 def test_bad_arguments_are_one_error_line(studio_world, model_dir, tmp_path, capsys):
