@@ -216,15 +216,23 @@ def check_against_manifest(path: Path) -> None:
                         "written, or copy the file out of the export folder to import it as it is)")
 
 
-def import_records(db: Database, path: Path, *, data: Dataset | None = None, set_name: str | None = None) -> dict[str, int]:
-    """Import ``records.jsonl`` into ``db``; returns counts (records, edits added, edits skipped).
+def checked_records(path: Path) -> list[dict[str, Any]]:
+    """The records of ``path``, checked against its export manifest and line by line (nothing
+    written anywhere): what `import_records` imports, readable before a database is opened."""
+    check_against_manifest(Path(path))
+    return read_records(Path(path))
+
+
+def import_records(db: Database, path: Path, *, data: Dataset | None = None, set_name: str | None = None,
+                   records: list[dict[str, Any]] | None = None) -> dict[str, int]:
+    """Import ``records.jsonl`` (its `checked_records`, or ``records`` when given: read already)
+    into ``db``; returns counts (records, edits added, edits skipped).
 
     The dataset of each record is ``data`` when its fingerprint matches, else the record's
     dataset path (which must hold byte-identical files).
     """
     path = Path(path)
-    check_against_manifest(path)
-    records = read_records(path)
+    records = checked_records(path) if records is None else records
     cache: dict[str, Dataset] = {}
 
     def open_dataset(info: dict[str, Any]) -> Dataset:

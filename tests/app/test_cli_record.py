@@ -95,6 +95,12 @@ def test_commands_that_read_recorded_work_refuse_a_database_file_that_is_not_the
         err = capsys.readouterr().err
         assert f"{tmp_path / 'stuido.db'} does not exist; check the path" in err and "unknown" not in err, (argv, err)
         assert not (tmp_path / "stuido.db").exists() and not (tmp_path / "out").exists(), argv
+    (tmp_path / "empty.db").touch()  # an empty file is no database either (SQLite would quietly make it one)
+    assert main(["review", "--set", "fixes", "--db", f"sqlite:///{tmp_path / 'empty.db'}"]) == 2
+    assert "empty.db is an empty file; check the path" in capsys.readouterr().err
+    assert (tmp_path / "empty.db").stat().st_size == 0
+    assert main(["import", str(tmp_path / "nowhere" / "records.jsonl"), "--db", url]) == 2  # the file first, then the db
+    assert "records file not found" in capsys.readouterr().err and not (tmp_path / "stuido.db").exists()
     assert main(["eval", *data, "--policy", "random", "--record", "--db", url, "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["run"] == 1
     assert main(["review", "--set", "fixes", "--db", url]) == 2  # the database is there now: the set is what is missing
