@@ -151,10 +151,18 @@ class Database:
 
 def sqlite_file(engine: Engine) -> Path | None:
     """The file of a SQLite engine (None for other backends and in-memory databases)."""
-    database = engine.url.database
-    if engine.url.get_backend_name() != "sqlite" or not database or database == ":memory:":
-        return None
-    return Path(database).expanduser()
+    return _sqlite_path(engine.url) if engine.url.get_backend_name() == "sqlite" else None
+
+
+def _sqlite_path(url: Any) -> Path | None:
+    """The file a SQLite URL names: a path, or a ``file:`` URI (``sqlite:///file:PATH?mode=ro&uri=true``)
+    without its query; None for an in-memory database."""
+    database = url.database or ""
+    if database.startswith("file:"):
+        if "mode=memory" in database or url.query.get("mode") == "memory":
+            return None
+        database = database[len("file:"):].split("?", 1)[0]
+    return Path(database).expanduser() if database and database != ":memory:" else None
 
 
 def _reason(exc: DBAPIError) -> str:
@@ -200,12 +208,12 @@ def make_engine(url: str, must_exist: bool = False) -> Engine:
         except (NoSuchModuleError, ImportError) as exc:
             raise ConfigError("--db", parsed.render_as_string(), f"a database this install can reach ({exc}; for PostgreSQL: "
                               "pip install 'psycopg[binary]' and use postgresql+psycopg://user@host/db)") from None
-    if parsed.database and parsed.database != ":memory:":
-        folder = Path(parsed.database).expanduser().parent
+    file = _sqlite_path(parsed)
+    if file is not None:
+        folder = file.parent
         if not folder.is_dir():  # a typo'd path would silently start a new, empty database elsewhere
             problem = "is a file, not a folder" if folder.exists() else "does not exist (create it first, or check the path)"
             raise StorageError(f"{url}: cannot open the database: its folder {folder} {problem}")
-        file = Path(parsed.database).expanduser()
         if must_exist and (not file.exists() or (file.is_file() and file.stat().st_size == 0)):  # a typo'd name: create nothing
             problem = "is an empty file" if file.exists() else "does not exist"
             raise StorageError(f"{url}: no database there ({file} {problem}; check the path — `langnav eval --record` "

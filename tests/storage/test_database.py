@@ -169,3 +169,17 @@ def test_a_database_that_cannot_be_written_is_one_line_naming_it(tmp_path):
     assert message.startswith(f"sqlite:///{path}: cannot write to the database (") and "nothing was saved" in message
     assert "\n" not in message and "UPDATE" not in message  # no SQL statement, no parameters
     database.close()
+
+
+def test_a_sqlite_uri_opens_read_only_and_its_writes_are_one_line(tmp_path):
+    """``sqlite:///file:PATH?mode=ro&uri=true`` (SQLite's own read-only form) is a database path
+    like any other: its folder is checked as the file's, and a write names the database."""
+    path = tmp_path / "studio.db"
+    open_database(f"sqlite:///{path}").close()
+    url = f"sqlite:///file:{path}?mode=ro&uri=true"
+    database = open_database(url, migrate=False, must_exist=True)
+    with pytest.raises(StorageError, match=r"cannot write to the database \(attempt to write a readonly database\)"):
+        database.check_writable()
+    database.close()
+    with pytest.raises(StorageError, match=r"no database there \(.*typo\.db does not exist"):
+        open_database(f"sqlite:///file:{tmp_path / 'typo.db'}?mode=ro&uri=true", must_exist=True)
