@@ -57,8 +57,8 @@ def run(args: argparse.Namespace) -> int:
     options, options_from = prompt_options(args.objects, args.model, args.adapter, lm=args.policy == "lm")
     goals = dataset.has_goals(args.split)
     if not goals and args.record:
-        raise ConfigError("--record", True, f"a split with goals: {args.split} has none (LANGNAV_FORMAT §1), and the studio, "
-                          "blame and compare judge a run against them")
+        raise ConfigError("--split", args.split, "a split with goals to --record a run (this one has none, LANGNAV_FORMAT §1; "
+                          "the studio, blame and compare judge a run against them): drop --record to write a submission")
     database = _open_record_database(args.db) if args.record else None  # a bad --db fails before the evaluation
     policy = make_policy(args.policy, dataset, args.seed, args.model, args.adapter, args.decode)
     from app.identity import sim_to_real_note

@@ -47,7 +47,7 @@ def test_scoring_or_teaching_on_a_split_without_goals_is_refused(synthetic_world
         ("score", "--data", str(world.root), "--split", "test", str(out)): "nothing to score against: split test",
         ("eval", "--data", str(world.root), "--split", "test"): "path_id 1 has no goal",  # the oracle needs one
         ("eval", "--data", str(world.root), "--split", "test", "--policy", "random", "--record",
-         "--db", f"sqlite:///{tmp_path / 'studio.db'}"): "--record=True: a split with goals",
+         "--db", f"sqlite:///{tmp_path / 'studio.db'}"): "--split='test': a split with goals to --record a run",
         ("demos", "--data", str(world.root), "--split", "test", "--out", str(tmp_path / "demos.jsonl")): "has no goal",
     }
     for argv, message in refusals.items():
