@@ -380,10 +380,11 @@ class _EditHandlers:
     def __init__(self, studio: Studio, config: StudioConfig, screen: _ReplayScreen):
         self.studio, self.config, self.screen = studio, config, screen
 
-    def render_edits(self, state: Session, deltas: dict[int, float] | None = None) -> list[Any]:
-        """Cards, candidate choices, pending list and edit history (what an edit changes)."""
+    def render_edits(self, state: Session, deltas: dict[int, float] | None = None, picked: int | None = None) -> list[Any]:
+        """Cards, candidate choices (``picked`` stays chosen), pending list and edit history (what
+        an edit changes)."""
         view = self.studio.screen(state, deltas, figures=False)
-        return [view.cards_html, gr.update(choices=view.candidate_labels, value=None), _pending_html(state),
+        return [view.cards_html, gr.update(choices=view.candidate_labels, value=picked), _pending_html(state),
                 self.studio.history(state)]
 
     def author(self, request: gr.Request | None) -> str:
@@ -399,8 +400,8 @@ class _EditHandlers:
     @shown_as_warning
     def do_apply(self, state: Session, candidate, text, scope, request: gr.Request):
         state = self.studio.apply_edit(state, candidate, text, scope, self.author(request))
-        # a verdict on screen was for the edits before this one: not shown as current
-        return [state] + self.render_edits(state) + ["", announced(note_html(EDITED_NOTE)), None]
+        # a verdict on screen was for the edits before this one: not shown as current; the candidate stays picked
+        return [state] + self.render_edits(state, picked=candidate) + ["", announced(note_html(EDITED_NOTE)), None]
 
     @shown_as_warning
     def do_rerun(self, state: Session, candidate, text, scope, request: gr.Request):

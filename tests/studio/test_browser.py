@@ -121,6 +121,8 @@ def test_two_browser_contexts_keep_separate_pending_edits(launched_studio):
             page.wait_for_function(f"() => document.querySelector('#pending').innerText.includes('{mine}')")
             assert theirs not in page.locator("#pending").inner_text()
             assert theirs not in page.locator("#cards").inner_text()
+            assert page.locator("#edit-candidate input").input_value().startswith("#0 · ")  # still picked, new label
+            assert mine in page.locator("#edit-candidate input").input_value()
         alice.locator("#rerun-decision").click()
         alice.get_by_test_id("flip-badge").wait_for()
         alice.locator("#undo").click()  # the verdict was for the undone edit: it goes, and says why
