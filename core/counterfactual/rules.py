@@ -114,11 +114,11 @@ def parse_rule(text: str, where: str = "rule") -> Rule:
         raise RuleError(f"{shown}: nothing after '{ARROW}' (the replacement); {_EXAMPLE}")
     if not re.search(r"\w", old):
         raise RuleError(f"{shown}: the phrase before '{ARROW}' has no word characters; {_EXAMPLE}")
-    if old.lower() == new.lower():
-        raise RuleError(f"{shown}: replaces {old!r} by itself; {_EXAMPLE}")
     reason = unmatchable(new)
     if reason:
         raise RuleError(f"{shown}: the replacement {new!r} {reason}; {_EXAMPLE}")
+    if old.lower() == new.lower():
+        raise RuleError(f"{shown}: replaces {old!r} by itself; {_EXAMPLE}")
     return ReplacementRule(old, new)
 
 

@@ -33,6 +33,7 @@ def test_the_replacement_is_taken_literally(new):
     ("Hall -> hall", "by itself"),
     ("kitchen -> Stop", "reads as the Stop answer"),
     ("hallway -> Staircase", "has capital letters: the model's answer is lower-cased"),
+    ("hallway -> Hallway", "has capital letters"),  # the reason it could never be read, not "by itself"
     ("hallway -> stairs</s>", "contains '</s>'"),
 ])
 def test_malformed_rules_name_the_rule_and_the_problem(text, problem):
