@@ -224,30 +224,38 @@ def checked_records(path: Path) -> list[dict[str, Any]]:
 
 
 def import_records(db: Database, path: Path, *, data: Dataset | None = None, set_name: str | None = None,
-                   records: list[dict[str, Any]] | None = None) -> dict[str, int]:
-    """Import ``records.jsonl`` (its `checked_records`, or ``records`` when given: read already)
-    into ``db``; returns counts (records, edits added, edits skipped).
+                   records: list[dict[str, Any]] | None = None, datasets: dict[str, Dataset] | None = None) -> dict[str, int]:
+    """Import ``records.jsonl`` (its `checked_records`, or ``records`` when given: read already,
+    with their ``datasets`` when found already) into ``db``; returns counts (records, edits added,
+    edits skipped).
 
     The dataset of each record is ``data`` when its fingerprint matches, else the record's
-    dataset path (which must hold byte-identical files).
+    dataset path (which must hold byte-identical files): `record_datasets` finds them all, so a
+    missing or changed dataset is an error before anything is written.
     """
     path = Path(path)
     records = checked_records(path) if records is None else records
-    cache: dict[str, Dataset] = {}
+    datasets = record_datasets(path, records, data) if datasets is None else datasets
+    return Importer(db, lambda info: datasets[info.get("fingerprint", "")], set_name).run(path, records)
 
-    def open_dataset(info: dict[str, Any]) -> Dataset:
+
+def record_datasets(path: Path, records: list[dict[str, Any]], data: Dataset | None = None) -> dict[str, Dataset]:
+    """The dataset of every record, by fingerprint: ``data`` when it matches, else the folder the
+    record names, which must hold the same files; a `DataError` naming ``path`` otherwise."""
+    found: dict[str, Dataset] = {}
+    for record in records:
+        info = record["dataset"]
         fingerprint = info.get("fingerprint", "")
-        if fingerprint not in cache:
-            if data is not None and fingerprints(data)[0] == fingerprint:
-                cache[fingerprint] = data
-            else:
-                root = Path(str(info.get("path", "")))
-                if not root.is_dir():
-                    raise DataError(path, f"dataset {root} not found; pass --data with an identical copy", "dataset.path")
-                dataset = Dataset(root)
-                if fingerprints(dataset)[0] != fingerprint:
-                    raise DataError(path, f"dataset at {root} differs from the one the records were made on", "dataset.fingerprint")
-                cache[fingerprint] = dataset
-        return cache[fingerprint]
-
-    return Importer(db, open_dataset, set_name).run(path, records)
+        if fingerprint in found:
+            continue
+        if data is not None and fingerprints(data)[0] == fingerprint:
+            found[fingerprint] = data
+            continue
+        root = Path(str(info.get("path", "")))
+        if not root.is_dir():
+            raise DataError(path, f"dataset {root} not found; pass --data with an identical copy", "dataset.path")
+        dataset = Dataset(root)
+        if fingerprints(dataset)[0] != fingerprint:
+            raise DataError(path, f"dataset at {root} differs from the one the records were made on", "dataset.fingerprint")
+        found[fingerprint] = dataset
+    return found

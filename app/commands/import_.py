@@ -8,7 +8,7 @@ from pathlib import Path
 from app.output import emit
 from core.world import Dataset
 from storage import open_database
-from storage.ingest import checked_records, import_records
+from storage.ingest import checked_records, import_records, record_datasets
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -23,11 +23,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     path = args.records / "records.jsonl" if args.records.is_dir() else args.records
-    records = checked_records(path)  # a missing or damaged file: its error before a database is made
+    records = checked_records(path)  # a missing or damaged file, or a dataset not found: its error before a database is made
     data = Dataset(args.data) if args.data else None
+    datasets = record_datasets(path, records, data)
     db = open_database(args.db)
     try:
-        counts = import_records(db, path, data=data, set_name=args.set_name, records=records)
+        counts = import_records(db, path, data=data, set_name=args.set_name, records=records, datasets=datasets)
     finally:
         db.close()
     emit({**counts, "records_file": str(path)}, args.json,

@@ -352,6 +352,13 @@ def test_cli_export_and_import(curated, tmp_path, capsys):
     assert "imported 2 record(s)" in capsys.readouterr().out
     assert main(["export", "--db", url, "--set", "nope", "--out", str(tmp_path / "none")]) == 2
     assert capsys.readouterr().err == "error: unknown correction set 'nope' (known: fixes)\n"  # no progress bar first
+    moved = [json.loads(line) for line in (tmp_path / "cli" / "records.jsonl").read_text(encoding="utf-8").splitlines()]
+    for record in moved:  # records whose dataset is neither at their path nor given with --data
+        record["dataset"] = {**record["dataset"], "path": str(tmp_path / "gone"), "fingerprint": "0" * 64}
+    (tmp_path / "moved.jsonl").write_text("".join(json.dumps(r) + "\n" for r in moved), encoding="utf-8")
+    assert main(["import", str(tmp_path / "moved.jsonl"), "--db", f"sqlite:///{tmp_path / 'new.db'}"]) == 2
+    assert "gone not found; pass --data with an identical copy" in capsys.readouterr().err
+    assert not (tmp_path / "new.db").exists()  # refused before a database was made
 
 
 def test_export_lays_prompts_out_as_the_sets_runs_did_and_refuses_a_mix(recorded, tmp_path):
