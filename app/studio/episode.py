@@ -18,6 +18,7 @@ from app.studio.views import CandidateCard, candidate_cards, greedy_line, image_
 from core.counterfactual.context import StepContext
 from core.errors import DataError
 from core.counterfactual.truth import CaptionTruth
+from core.prompting.template import identical_captions, object_lines
 from core.world.topdown import TopDownMap
 
 
@@ -59,24 +60,17 @@ def _picture(images: Any, scan: str, viewpoint: str, view: int) -> tuple[Any, st
         return None, str(exc)
 
 
-def _object_details(description: str) -> str | None:
-    """The object lines of a view's prompt text (None when the run's prompts have no details);
-    a pending edit changes the caption, the details stay what the model read."""
-    head, marker, details = description.partition("\nDetails:\n")
-    return details if marker else None
-
-
 def shown_captions(context: StepContext, pending: Mapping[tuple[str, str, int], str]) -> list[str]:
     """Each candidate's caption as the step shows it: the pending edit of its view, else the one read."""
     return [pending.get(context.view_key(i), item.answer) for i, item in enumerate(context.panorama.candidates)]
 
 
-def _identical(context: StepContext, captions: Sequence[str], index: int) -> bool:
-    """Whether a candidate with another view shows the same caption (after the pending edits: an
-    edit can make a caption unique, or make two alike)."""
-    view = context.panorama.candidates[index].candidate.view
-    return any(captions[j] == captions[index] and c.candidate.view != view
-               for j, c in enumerate(context.panorama.candidates) if j != index)
+def _object_details(context: StepContext, index: int) -> str | None:
+    """The object lines the prompt gave a candidate's view (None when the run's prompts have no
+    details); a pending edit changes the caption, the details stay what the model read."""
+    if not context.options.object_details:
+        return None
+    return "\n".join(object_lines(context.panorama.candidates[index].candidate.caption, context.options))
 
 
 def step_screen(context: StepContext, steps: int, world_map: TopDownMap, paths: Mapping[str, Sequence[str]],
@@ -93,7 +87,7 @@ def step_screen(context: StepContext, steps: int, world_map: TopDownMap, paths: 
     pending = {e.key: e.text for e in edits}
     cards, labels = [], []
     obs = context.observation
-    shown = shown_captions(context, pending)
+    identical = identical_captions([c.candidate.view for c in context.panorama.candidates], shown_captions(context, pending))
     for i, item in enumerate(context.panorama.candidates):
         key = context.view_key(i)
         image, picture_problem = _picture(images, obs.scan, obs.viewpoint, item.candidate.view)
@@ -104,11 +98,11 @@ def step_screen(context: StepContext, steps: int, world_map: TopDownMap, paths: 
             original_caption=item.answer if edited is not None else None, image_png=image_bytes(image),
             picture_problem=picture_problem,
             chosen=choice == i, teacher=context.teacher_choice == i, shares_view=item.shares_view,
-            identical_caption=_identical(context, shown, i),
+            identical_caption=identical[i],
             probability=probabilities[i] if probabilities else None,
             occlusion_delta=(occlusion or {}).get(i), ledger_shown=truth is not None,
             corruption_kind=corruption.kind if corruption else None, true_caption=corruption.true_text if corruption else None,
-            details=_object_details(item.description)))
+            details=_object_details(context, i)))
         labels.append((candidate_label(i, item.direction, edited if edited is not None else item.answer), i))
     cards_html = candidate_cards(cards, stop_chosen=choice is None, stop_teacher=context.teacher_choice is None,
                                  stop_probability=probabilities[-1] if probabilities else None)

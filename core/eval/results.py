@@ -115,19 +115,19 @@ def _entry(path: Path, index: int, raw: Any, dataset: Dataset, split: str) -> Re
 
 def score_entries(dataset: Dataset, split: str, entries: Iterable[ResultEntry]) -> tuple[dict[str, float], dict[str, EpisodeMetrics]]:
     """Aggregate metrics and per-instruction metrics of validated entries."""
-    per_instr = {}
-    for entry in entries:
-        episode, _ = dataset.episode(split, entry.instr_id)
-        episode.goal  # no goal (a test split): its NoGoalError names the path
-        per_instr[entry.instr_id] = score_path(dataset.graph(episode.scan), entry.path, episode.path)
+    per_instr = {entry.instr_id: _scored(dataset, split, entry.instr_id, entry.path) for entry in entries}
     return aggregate(per_instr.values()), per_instr
 
 
 def score_rollouts(dataset: Dataset, split: str, rollouts: Iterable[EpisodeRollout]) -> tuple[dict[str, float], dict[str, EpisodeMetrics]]:
     """Metrics of in-memory rollouts (same numbers as writing and scoring their results file)."""
-    per_instr = {}
-    for r in rollouts:
-        episode, _ = dataset.episode(split, r.instr_id)
-        episode.goal  # no goal (a test split): its NoGoalError names the path
-        per_instr[r.instr_id] = score_path(dataset.graph(episode.scan), r.path, episode.path)
+    per_instr = {r.instr_id: _scored(dataset, split, r.instr_id, r.path) for r in rollouts}
     return aggregate(per_instr.values()), per_instr
+
+
+def _scored(dataset: Dataset, split: str, instr_id: str, path: Sequence[str]) -> EpisodeMetrics:
+    """Metrics of one visited path against its episode's reference (`NoGoalError` naming the
+    path_id for an episode without a goal: a test split)."""
+    episode, _ = dataset.episode(split, instr_id)
+    episode.goal  # noqa: B018 (raises for an episode without one)
+    return score_path(dataset.graph(episode.scan), path, episode.path)

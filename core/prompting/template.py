@@ -55,6 +55,12 @@ def describe_view(caption: ViewCaption, options: PromptOptions = PromptOptions()
     when object details are on (small *and* unconfident objects skipped, duplicates dropped)."""
     if not options.object_details:
         return caption.global_cap
+    return caption.global_cap + "\nDetails:\n" + "\n".join(object_lines(caption, options))
+
+
+def object_lines(caption: ViewCaption, options: PromptOptions) -> list[str]:
+    """The ``Details:`` lines of a view (`describe_view`): one per object, small *and*
+    unconfident ones skipped, duplicates dropped."""
     lines: list[str] = []
     for obj in caption.dense_cap:
         if obj.area < _MIN_BOX_AREA and _confidence(obj.confidence) < _MIN_CONFIDENCE:
@@ -62,7 +68,12 @@ def describe_view(caption: ViewCaption, options: PromptOptions = PromptOptions()
         line = " - ".join(getattr(obj, name) for name in options.object_fields)
         if line not in lines:
             lines.append(line)
-    return caption.global_cap + "\nDetails:\n" + "\n".join(lines)
+    return lines
+
+
+def identical_captions(views: Sequence[int], captions: Sequence[str]) -> list[bool]:
+    """Per candidate: does another candidate with a *different* view have the same caption?"""
+    return [any(t == text and views[j] != view for j, t in enumerate(captions)) for view, text in zip(views, captions)]
 
 
 def _confidence(text: str) -> float:
@@ -108,15 +119,14 @@ class Panorama:
 def build_panorama(current_view: int, candidates: Sequence[Candidate], options: PromptOptions = PromptOptions()) -> Panorama:
     """Group candidates by direction phrase (groups in candidate order, descriptions deduplicated)."""
     views = [c.view for c in candidates]
-    texts = [c.caption.global_cap for c in candidates]
+    identical = identical_captions(views, [c.caption.global_cap for c in candidates])
     entries = []
     groups: dict[str, list[str]] = {}
     for i, candidate in enumerate(candidates):
         phrase = direction_phrase(current_view, candidate.view)
         description = describe_view(candidate.caption, options)
         shares = views.count(candidate.view) > 1
-        identical = any(t == texts[i] and views[j] != candidate.view for j, t in enumerate(texts))
-        entries.append(PanoramaCandidate(candidate, phrase, description, shares, identical))
+        entries.append(PanoramaCandidate(candidate, phrase, description, shares, identical[i]))
         members = groups.setdefault(phrase, [])
         if description not in members:
             members.append(description)
