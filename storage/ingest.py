@@ -13,9 +13,10 @@ from __future__ import annotations
 
 import hashlib
 import json
+from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
@@ -70,16 +71,16 @@ def read_records(path: Path) -> list[dict[str, Any]]:
 class Importer:
     """Writes validated records into ``db`` (one transaction per record)."""
 
-    def __init__(self, db: Database, open_dataset: Callable[[dict[str, Any]], Dataset], set_name: str | None = None):
+    def __init__(self, db: Database, datasets: dict[str, Dataset], set_name: str | None = None):
         self.db = db
-        self.open_dataset = open_dataset
+        self.datasets = datasets  # by fingerprint (`record_datasets`)
         self.set_name = set_name
 
     def run(self, path: Path, records: list[dict[str, Any]]) -> dict[str, int]:
         totals = {"records": 0, "edits": 0, "skipped_edits": 0}
         for number, record in enumerate(records, start=1):
             try:
-                dataset = self.open_dataset(record["dataset"])
+                dataset = self.datasets[record["dataset"].get("fingerprint", "")]
                 added, skipped = self.db.write(lambda session: self._record(session, dataset, record))
             except LangNavError as exc:  # with the file's location, and what is in the database already
                 done = (f"; the {totals['records']} records before it were imported (importing the file again skips them)"
@@ -216,27 +217,35 @@ def check_against_manifest(path: Path) -> None:
                         "written, or copy the file out of the export folder to import it as it is)")
 
 
-def checked_records(path: Path) -> list[dict[str, Any]]:
-    """The records of ``path``, checked against its export manifest and line by line (nothing
-    written anywhere): what `import_records` imports, readable before a database is opened."""
-    check_against_manifest(Path(path))
-    return read_records(Path(path))
+@dataclass(frozen=True)
+class PreparedImport:
+    """A records file read, checked (its export manifest, every line) and with every record's
+    dataset found: all an import needs before a database is opened (`prepare_import`)."""
+
+    path: Path
+    records: list[dict[str, Any]]
+    datasets: dict[str, Dataset]
 
 
-def import_records(db: Database, path: Path, *, data: Dataset | None = None, set_name: str | None = None,
-                   records: list[dict[str, Any]] | None = None, datasets: dict[str, Dataset] | None = None) -> dict[str, int]:
-    """Import ``records.jsonl`` (its `checked_records`, or ``records`` when given: read already,
-    with their ``datasets`` when found already) into ``db``; returns counts (records, edits added,
-    edits skipped).
+def prepare_import(path: Path, data: Dataset | None = None) -> PreparedImport:
+    """Read and check ``path`` and find its records' datasets; nothing is written anywhere."""
+    path = Path(path)
+    check_against_manifest(path)
+    records = read_records(path)
+    return PreparedImport(path, records, record_datasets(path, records, data))
+
+
+def import_records(db: Database, path: Path | PreparedImport, *, data: Dataset | None = None,
+                   set_name: str | None = None) -> dict[str, int]:
+    """Import ``records.jsonl`` (or what `prepare_import` made of it) into ``db``; returns counts
+    (records, edits added, edits skipped).
 
     The dataset of each record is ``data`` when its fingerprint matches, else the record's
     dataset path (which must hold byte-identical files): `record_datasets` finds them all, so a
     missing or changed dataset is an error before anything is written.
     """
-    path = Path(path)
-    records = checked_records(path) if records is None else records
-    datasets = record_datasets(path, records, data) if datasets is None else datasets
-    return Importer(db, lambda info: datasets[info.get("fingerprint", "")], set_name).run(path, records)
+    prepared = path if isinstance(path, PreparedImport) else prepare_import(path, data)
+    return Importer(db, prepared.datasets, set_name).run(prepared.path, prepared.records)
 
 
 def record_datasets(path: Path, records: list[dict[str, Any]], data: Dataset | None = None) -> dict[str, Dataset]:

@@ -8,7 +8,7 @@ from pathlib import Path
 from app.output import emit
 from core.world import Dataset
 from storage import open_database
-from storage.ingest import checked_records, import_records, record_datasets
+from storage.ingest import import_records, prepare_import
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -23,12 +23,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     path = args.records / "records.jsonl" if args.records.is_dir() else args.records
-    records = checked_records(path)  # a missing or damaged file, or a dataset not found: its error before a database is made
-    data = Dataset(args.data) if args.data else None
-    datasets = record_datasets(path, records, data)
+    prepared = prepare_import(path, Dataset(args.data) if args.data else None)  # a bad file or dataset: before any database
     db = open_database(args.db)
     try:
-        counts = import_records(db, path, data=data, set_name=args.set_name, records=records, datasets=datasets)
+        counts = import_records(db, prepared, set_name=args.set_name)
     finally:
         db.close()
     emit({**counts, "records_file": str(path)}, args.json,
