@@ -76,7 +76,7 @@ def _overridden(before: dict[int, tuple[str, str | None]], items: list[Correctio
     """The items whose verdict by one reviewer this call replaced by another's verdict."""
     return [{"edit": i.edit.id, "was": before[i.edit.id][0], "by": before[i.edit.id][1], "now": i.review, "reviewer": i.reviewer}
             for i in items if i.edit.id in before and before[i.edit.id][0] in ("accepted", "rejected")
-            and (i.review, i.reviewer) != before[i.edit.id] and before[i.edit.id][1] != i.reviewer]
+            and before[i.edit.id][1] != i.reviewer]
 
 
 def _item_dict(item: CorrectionItem) -> dict[str, Any]:

@@ -463,7 +463,6 @@ class Studio:
         return [e.event_id for e in session.effective() if e.event_id is not None]
 
 
-
 def describe_filter(data: dict[str, Any]) -> str:
     parts = [data.get("outcome", "all")]
     if data.get("text"):

@@ -74,21 +74,22 @@ class Curation:
     def sets(self) -> list[str]:
         return set_names(self.db)
 
-    def build_set(self, name: str, ids_text: str, author: str) -> tuple[str, int]:
+    def build_set(self, name: str, ids_text: str, author: str) -> tuple[str, int, int]:
         """Create (or extend) a named set with the given edit ids, or with every edit still in
-        effect when none are given. Returns (set name, number of items added)."""
+        effect when none are given. Returns (set name, number of items added, how many of the
+        edits it took are probes)."""
         name = check_name((name or "").strip(), "set name")
         ids = parse_ids(ids_text) or live_edit_ids(self.db)
         if not ids:
             raise EditError("there are no edits to put in a set yet: edit a caption in the Replay tab")
         ensure_set(self.db, name, author)
-        return name, add_items(self.db, name, ids)
+        return name, add_items(self.db, name, ids), probes_among(self.db, ids)
 
-    def build_note(self, name: str, added: int, ids_text: str) -> str:
+    @staticmethod
+    def build_note(name: str, added: int, probes: int) -> str:
         """The status line after "build set": how many edits went in, and how many of the edits it
         took are probes (they test one decision and export as probe records, changing no caption
         file or demonstration; a blame's swap is one)."""
-        probes = probes_among(self.db, parse_ids(ids_text) or live_edit_ids(self.db))
         note = (f" ({probes} of the edits it took are probes: they test one decision and export as probe records, "
                 "not caption corrections; list ids to leave them out)" if probes else "")
         return f"<p>added {added} edit(s) to <b>{esc(name)}</b>{esc(note)}</p>"
@@ -219,9 +220,9 @@ def _wire(c: dict[str, Any], curation: Curation, author: Callable[[gr.Request | 
 
     @shown_as_gr_error
     def build(name, ids, request: gr.Request):
-        name, added = curation.build_set(name, ids, author(request))
+        name, added, probes = curation.build_set(name, ids, author(request))
         return (curation.log_table(), gr.update(choices=curation.sets(), value=name), curation.items(name),
-                curation.build_note(name, added, ids))
+                curation.build_note(name, added, probes))
 
     @shown_as_gr_error
     def submit(name):

@@ -28,7 +28,7 @@ def test_build_set_review_and_export(studio_config):
     studio, session = _edited(studio_config, ["a flight of stairs", "a flight of wooden stairs"])
     studio.undo(session, "tester")  # the second edit is taken back: only the first is in effect
     curation = Curation(studio_config)
-    name, added = curation.build_set("fixes", "", "tester")
+    name, added, _ = curation.build_set("fixes", "", "tester")
     assert (name, added) == ("fixes", 1)
     items = curation.items("fixes")
     assert [(row[1], row[2], row[7]) for row in items] == [("draft", "pending", "a flight of stairs")]
@@ -85,11 +85,12 @@ def test_every_edit_in_effect_is_the_newest_of_each_chain_and_accept_all_keeps_r
     other = studio.open(Session(), studio_config.run_id, "2_0")
     studio.apply_edit(other, 0, "a red door", "correction", "tester")
     curation = Curation(studio_config)
-    name, added = curation.build_set("fixes", "", "tester")
+    name, added, probes = curation.build_set("fixes", "", "tester")
     assert sorted(row[7] for row in curation.items("fixes")) == ["a flight of wooden stairs", "a red door"]
-    assert curation.build_note("fixes", added, "") == "<p>added 2 edit(s) to <b>fixes</b></p>"  # no probe among them
+    assert curation.build_note("fixes", added, probes) == "<p>added 2 edit(s) to <b>fixes</b></p>"  # no probe among them
     studio.apply_edit(studio.open(Session(), studio_config.run_id, "1_1"), 0, "a caption to probe", "probe", "tester")
-    assert "(1 of the edits it took are probes: they test one decision" in curation.build_note("more", 3, "")
+    _, more, probes = curation.build_set("more", "", "tester")
+    assert "(1 of the edits it took are probes: they test one decision" in curation.build_note("more", more, probes)
     curation.submit("fixes")
     rejected = next(row[0] for row in curation.items("fixes") if row[7] == "a red door")
     curation.update_item("fixes", rejected, None, "rejected", "reviewer")
