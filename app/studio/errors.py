@@ -7,7 +7,8 @@ escaped here: a caption, a set name or a link's ``?run=<a href=…>`` quoted in 
 API clients get the plain text). Callbacks whose outputs include the widgets the person is typing into
 (the edit panel) use `shown_as_warning` instead: the message is a warning toast and every output
 stays as it was, so a refused edit never marks those inputs as failed or covers them. Anything
-else is a bug and propagates (Gradio logs it).
+else is a bug and propagates (Gradio logs it with its traceback); a user error prints nothing on
+the studio's console (``print_exception=False``): it is the person's message, not a fault.
 """
 
 from __future__ import annotations
@@ -60,7 +61,7 @@ def as_gr_error(exc: LangNavError, request: gr.Request | None = None) -> gr.Erro
     """The ``gr.Error`` shown for a user error: its one-line message, escaped for a browser's
     toast, as it is for an API client."""
     message = str(exc) if from_api_client(request) else toast_text(str(exc))
-    return gr.Error(message, duration=12)
+    return gr.Error(message, duration=12, print_exception=False)
 
 
 def warn_or_raise(exc: LangNavError, request: gr.Request | None) -> None:

@@ -239,7 +239,7 @@ def _wire_browse_filters(studio: Studio, slices: gr.BrowserState, b: dict[str, A
     def do_save_slice(saved, name, run_id, outcome, text, scan, edited):
         name = (name or "").strip()
         if not name:
-            raise gr.Error("name the slice first")
+            raise gr.Error("name the slice first", print_exception=False)
         entry = {"name": name, "filter": RowFilter(outcome or "all", text or "", scan or "", bool(edited)).as_dict()}
         saved = [s for s in (saved or []) if s.get("name") != name] + [entry]
         return saved, studio.slice_table(run_id, saved)

@@ -74,8 +74,9 @@ def test_open_unknown_episode_is_a_user_error(studio, studio_config):
     with pytest.raises(UnknownIdError, match=f"steps 1..{count}, not {count + 1}"):
         studio.open(Session(), studio_config.run_id, "1_0", count + 1)
     wrapped = shown_as_gr_error(studio.open)
-    with pytest.raises(gr.Error, match="unknown run 999"):
+    with pytest.raises(gr.Error, match="unknown run 999") as shown:
         wrapped(Session(), 999, "1_0")
+    assert shown.value.print_exception is False  # the person's message, not a traceback on the console
 
 
 def test_screen_marks_choices_and_escapes_captions(studio, studio_config):
