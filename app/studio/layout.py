@@ -189,10 +189,12 @@ class _ReplayScreen:
     def __init__(self, studio: Studio, r: dict[str, Any]):
         self.studio = studio
         self.outputs = [r["link"], r["instruction"], r["cards"], r["probabilities"], r["greedy"], r["map"],
-                        r["slider"], r["candidate"], r["pending"], r["history"]]
+                        r["slider"], r["candidate"], r["new_text"], r["pending"], r["history"]]
 
     def render(self, state: Session, deltas: dict[int, float] | None = None, figures: bool = True) -> list[Any]:
-        """Updates of the replay view; ``figures=False`` keeps the charts and the map as they are."""
+        """Updates of the replay view; ``figures=False`` keeps the charts and the map as they are.
+        No candidate is picked and the edit box is emptied: text typed at another step (or
+        episode) was for a caption that is not on screen now."""
         if state.instr_id is None:
             return [gr.update()] * len(self.outputs)
         screen = self.studio.screen(state, deltas, figures)
@@ -202,7 +204,7 @@ class _ReplayScreen:
                 screen.probabilities if figures else keep, screen.greedy_html, screen.map if figures else keep,
                 gr.update(minimum=1, maximum=max(2, screen.steps), value=screen.step, interactive=screen.steps > 1,
                           label="step" if screen.steps > 1 else "step (a one-step episode: nothing to scrub)"),
-                gr.update(choices=screen.candidate_labels, value=None), _pending_html(state), self.studio.history(state)]
+                gr.update(choices=screen.candidate_labels, value=None), "", _pending_html(state), self.studio.history(state)]
 
 
 def _wire(demo: gr.Blocks, studio: Studio, config: StudioConfig, session: gr.State, slices: gr.BrowserState,
@@ -392,8 +394,9 @@ class _EditHandlers:
 
     def with_typed_edit(self, state: Session, candidate, text, scope, request: gr.Request) -> Session:
         """The session with the caption typed in the box applied first, if there is one (the
-        candidate's own caption, as picking it fills the box, is no edit)."""
-        if (text or "").strip() and candidate is not None and text != self.studio.shown_caption(state, candidate):
+        candidate's own caption, as picking it fills the box, is no edit); text typed with no
+        candidate picked is refused (`Studio.apply_edit`), not dropped."""
+        if (text or "").strip() and (candidate is None or text != self.studio.shown_caption(state, candidate)):
             return self.studio.apply_edit(state, candidate, text, scope, self.author(request))
         return state
 

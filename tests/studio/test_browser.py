@@ -189,9 +189,15 @@ def test_step_scrubber_and_play(oracle_run, launched_studio):
     with chromium() as browser:
         page = new_page(browser, f"{url}?run={oracle_run}&episode=1_0&step=1", ready="#instruction .ln-instruction")
         assert "step 1 of 4" in page.locator("#instruction").inner_text()
+        page.locator("#new-caption textarea").fill("typed for step 1, never applied")
         page.locator("#next-step").click()
         page.wait_for_function("() => document.querySelector('#instruction').innerText.includes('step 2 of 4')")
         assert "step=2" in page.url  # the address bar follows the open step
+        assert page.locator("#new-caption textarea").input_value() == ""  # it was for a caption of step 1
+        page.locator("#new-caption textarea").fill("typed with no candidate picked")
+        page.locator("#rerun-decision").click()  # refused with the reason, not re-run without the text
+        page.get_by_text("choose the candidate whose caption you want to edit").first.wait_for()
+        assert page.get_by_test_id("flip-badge").count() == 0
         page.locator("#prev-step").click()
         page.wait_for_function("() => document.querySelector('#instruction').innerText.includes('step 1 of 4')")
         box = page.locator("#step-slider input[type=number]")
