@@ -9,7 +9,10 @@ import pytest
 from app.cli import main
 from core.errors import ConfigError, DataError
 from core.prompting.teacher_prompts import teacher_prompt
+from core.prompting.template import PromptHistory, answer_text, build_panorama
 from core.training.demonstrations import DemoRecord, demonstrations, read_demos, write_demos
+from core.world.simulator import Simulator
+from core.world.teacher import teacher_choice
 
 
 def test_rho_zero_records_are_the_teacher_prompts_and_answers(synthetic_world):
@@ -104,3 +107,70 @@ def test_cli_demos_writes_the_same_records(tmp_path, synthetic_world, capsys):
     assert "it exists; pass --overwrite" in capsys.readouterr().err and out.read_bytes() == written
     assert main(["demos", "--data", str(synthetic_world.root), "--split", "val_seen", "--out", str(out), "--overwrite"]) == 0
     assert read_demos(out) == list(demonstrations(synthetic_world.dataset(), "val_seen"))
+
+
+def _replay(dataset, episode, index, moves):
+    """The simulator and prompt history after executing ``moves`` (candidate indices) from the start."""
+    simulator = Simulator(dataset)
+    state = simulator.reset(episode, index)
+    history = PromptHistory(episode.instructions[index])
+    for move in moves:
+        panorama = build_panorama(state.view, simulator.candidates())
+        history.commit(panorama, answer_text(panorama, move))
+        state = simulator.step(move)
+    return simulator, state, history
+
+
+def _walk(dataset, episode, index, records):
+    """Follow the moves a run of records executed (read from each next record's prompt) and
+    yield, per record, (panorama, teacher choice, executed choice or None at the run's end)."""
+    moves: list[int] = []
+    for record, following in zip(records, records[1:] + [None]):
+        simulator, state, history = _replay(dataset, episode, index, moves)
+        candidates = simulator.candidates()
+        panorama = build_panorama(state.view, candidates)
+        teacher = teacher_choice(dataset.graph(episode.scan), state.viewpoint, episode.goal, [c.viewpoint for c in candidates])
+        assert record.prompt == history.prompt(panorama)  # the prompt of where the agent really is
+        if following is None:
+            yield panorama, teacher, None
+            return
+        executed = _executed(dataset, episode, index, moves, panorama, following.prompt)
+        yield panorama, teacher, executed
+        moves.append(executed)
+
+
+def _executed(dataset, episode, index, moves, panorama, following_prompt):
+    """The move after ``moves`` whose next prompt is ``following_prompt`` (its answer text is in
+    that prompt; identical captions on different views are told apart by where they lead)."""
+    for move, candidate in enumerate(panorama.candidates):
+        if candidate.answer + "\n\n" not in following_prompt:
+            continue
+        simulator, state, history = _replay(dataset, episode, index, moves + [move])
+        if history.prompt(build_panorama(state.view, simulator.candidates())) == following_prompt:
+            return move
+    raise AssertionError(f"no move leads to the next record's prompt after {moves}")
+
+
+def test_each_answer_is_the_teachers_from_where_the_agent_is_and_random_moves_are_uniform(synthetic_world):
+    """§8 as a sampling process: the answer is the teacher's at the agent's real viewpoint; a
+    step explores with probability ρ, uniformly over all candidates (the last one included)."""
+    dataset = synthetic_world.dataset()
+    episodes = {episode.instr_id(index): (episode, index) for episode, index in dataset.instructions("val_seen")}
+    rho, steps, expected, variance, off_teacher, last_picked = 0.5, 0, 0.0, 0.0, 0, 0
+    for seed in range(25):
+        runs: dict[str, list[DemoRecord]] = {}
+        for record in demonstrations(dataset, "val_seen", rho=rho, seed=seed, max_steps=5):
+            runs.setdefault(record.instr_id, []).append(record)
+        for instr_id, run in runs.items():
+            for record, (panorama, teacher, executed) in zip(run, _walk(dataset, *episodes[instr_id], run)):
+                assert record.answer == answer_text(panorama, teacher)
+                if executed is None or teacher is None:  # at the goal only an explored step has a next record
+                    continue
+                k = len(panorama.candidates)
+                chance = rho * (1 - 1 / k)  # a random pick may be the teacher's
+                steps, expected, variance = steps + 1, expected + chance, variance + chance * (1 - chance)
+                off_teacher += executed != teacher
+                last_picked += executed == k - 1 and teacher != k - 1
+    assert steps > 300
+    assert abs(off_teacher - expected) < 4 * variance ** 0.5, (off_teacher, expected, steps)
+    assert last_picked > 0  # the last candidate is drawn too
