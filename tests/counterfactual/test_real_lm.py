@@ -101,3 +101,22 @@ def test_rerollout_and_batch_blame_with_the_lm_policy(synthetic_world, lm_factor
         assert blame.fixable == any(o.choice_after == blame.context.teacher_choice for o in blame.search.outcomes)
         if blame.rerollout:
             assert blame.rerollout.rollout.path[: blame.step] == blame.context.rollout.path[: blame.step]
+
+
+def test_a_greedy_decoded_run_flips_only_when_its_greedy_answer_changes(synthetic_world, lm_factory):
+    """LangNav's reading decides a greedy run: a re-decision is FLIPPED when the greedy answer's
+    candidate changes, whatever the scores do (the scored choice moves under many of these edits)."""
+    world = story_world(synthetic_world.dataset())
+    lm = lm_factory(world.dataset, decode="greedy")
+    episode, k = world.dataset.episode("val_seen", "1_2")
+    oracle = rollout(Simulator(world.dataset, world.captions), ShortestPathPolicy(world.dataset), episode, k)
+    scores_moved_alone = 0
+    for step in range(1, len(oracle.steps) + 1):
+        context = step_context(world.dataset, episode, k, oracle, step, world.captions)
+        for key in context.view_keys():
+            for text in ("a staircase going up", "a bathroom with a white sink", "a long hallway"):
+                before, after, flipped = redecide(lm, context, {key: text})
+                greedy_changed = after.greedy_parse.candidate != before.greedy_parse.candidate
+                assert flipped == greedy_changed, (step, key, text)
+                scores_moved_alone += after.scored_choice != before.scored_choice and not greedy_changed
+    assert scores_moved_alone > 0  # cases where reading the scores would have said FLIPPED
