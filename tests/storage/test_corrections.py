@@ -68,6 +68,7 @@ def test_overlay_has_accepted_corrections_only_and_never_touches_the_files(recor
     create_set(db, "s", "ann")
     add_items(db, "s", [fix.id, other.id])
     assert accepted_overlay(db, dataset).overrides == {}  # drafts are not seen
+    assert accepted_overlay(db, dataset, include_pending=True).overrides == {}  # a draft's review is pending too
     submit_set(db, "s")
     assert accepted_overlay(db, dataset).overrides == {}  # submitted but pending
     assert set(accepted_overlay(db, dataset, include_pending=True).overrides) == {("synth01", "a", 12), ("synth01", "c", 0)}
@@ -83,6 +84,14 @@ def test_overlay_has_accepted_corrections_only_and_never_touches_the_files(recor
     add_items(db, "s", [newer.id], status="submitted")
     review_item(db, "s", newer.id, "accepted", "rev")
     assert accepted_overlay(db, dataset).overrides[("synth01", "a", 12)] == "a dining table with chairs"
+    set_status(db, "s", newer.id, "discarded")  # an accepted item discarded: no longer seen, pending or not
+    assert [(i.review, i.reviewer) for i in set_items(db, "s") if i.edit.id == newer.id] == [("pending", None)]
+    for include_pending in (False, True):
+        assert accepted_overlay(db, dataset, include_pending=include_pending).overrides[("synth01", "a", 12)] == "a dining table"
+    set_status(db, "s", newer.id, "draft")
+    set_status(db, "s", newer.id, "submitted")  # back through review: its verdict was reset
+    assert accepted_overlay(db, dataset).overrides[("synth01", "a", 12)] == "a dining table"
+    review_item(db, "s", newer.id, "accepted", "rev")
     # probes of one decision layer on top, for that re-run only
     decision = episode_steps(db, run_id, "1_1")[1]
     probe = record_edit(db, dataset, "synth01", "a", 14, "stairs going up", scope="probe", author="ann", decision_id=decision["id"])
