@@ -120,6 +120,21 @@ def test_train_jsonl_equals_teacher_prompts_on_the_corrected_caption_files(curat
     assert wider["counts"]["train_examples"] > len(train)
 
 
+def test_verify_manifest_names_a_changed_or_missing_file(curated, tmp_path):
+    db, _, _, _ = curated
+    out = tmp_path / "export"
+    export_set(db, "fixes", out)
+    train = out / "train.jsonl"
+    whole = train.read_bytes()
+    train.write_bytes(whole[:-2] + bytes([whole[-2] ^ 1]) + whole[-1:])  # one bit, same size
+    with pytest.raises(DataError, match=r"manifest\.json: files\.train\.jsonl: file missing or its sha256 differs"):
+        verify_manifest(out)
+    train.write_bytes(whole)
+    (out / "captions" / "synth01.json").unlink()
+    with pytest.raises(DataError, match=r"files\.captions/synth01\.json"):
+        verify_manifest(out)
+
+
 def test_pending_items_only_with_include_pending(curated, tmp_path):
     db, _, _, edits = curated
     manifest = export_set(db, "fixes", tmp_path / "p", include_pending=True)
