@@ -71,11 +71,16 @@ def test_probe_edits_belong_to_one_decision_and_need_it(recorded):
     with pytest.raises(UnknownIdError, match="unknown step decision"):
         record_edit(db, dataset, "synth01", "a", 14, "x", scope="probe", author="ann", decision_id=424242)
     assert [e.id for e in episode_edits(db, run_id, "1_1")] == [probe.id]
+    # a first probe of a view corrected elsewhere starts from the correction in effect, and undoes to it
+    corrected = record_edit(db, dataset, "synth01", "a", 12, "a dining room", scope="correction", author="bob")
+    first_probe = record_edit(db, dataset, "synth01", "a", 12, "a sofa", scope="probe", author="ann", decision_id=decision["id"])
+    assert (first_probe.old_text, first_probe.parent_id) == (corrected.new_text, None)
+    assert undo_edit(db, first_probe.id, author="ann").new_text == "a dining room"
 
 
 @pytest.mark.parametrize("text, problem", [
     ("", "cannot be empty"), ("   ", "cannot be empty"), ("x" * (MAX_CAPTION_CHARS + 1), "over the limit of 500"),
-    ("two\nlines", "one line"), ("nul\x00", "NUL"), (None, "expected text"),
+    ("two\nlines", "one line"), ("two\rlines", "one line"), ("nul\x00", "NUL"), (None, "expected text"),
     ("Stop", "reads as the Stop answer"), (" stop ", "reads as the Stop answer"),
     ("A Kitchen", "has capital letters: the model's answer is lower-cased before it is matched"),
     ("a kitchen ", "starts or ends with a space"), ("a kitchen</s>", "contains '</s>'"),
