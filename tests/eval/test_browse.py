@@ -8,9 +8,11 @@ from core.errors import ConfigError
 from core.eval.browse import EpisodeRow, RowFilter, filter_rows, slice_metrics, slice_sr_interval, sort_rows
 
 
-def _row(instr_id, success, first_wrong, has_edits=False, min_margin=None, unmatched=0):
+def _row(instr_id, success, first_wrong, has_edits=False, min_margin=None, unmatched=0, scan="synth01", ne=None, spl=None):
     instruction = {"2_0": "Go east.", "1_1": "Go up.", "1_0": "Walk north and climb the stairs."}[instr_id]
-    return EpisodeRow(instr_id, "val_seen", "synth01", success, 0.0 if success else 4.0, 1.0 if success else 0.0,
+    ne = (0.0 if success else 4.0) if ne is None else ne
+    spl = (1.0 if success else 0.0) if spl is None else spl
+    return EpisodeRow(instr_id, "val_seen", scan, success, ne, spl,
                       first_wrong, 2, instruction, has_edits, min_margin=min_margin, unmatched=unmatched)
 
 
@@ -37,6 +39,16 @@ def test_filters_sorting_and_slice_metrics():
     low, high = slice_sr_interval(rows)  # paths 1 and 2 resampled whole
     assert 0.0 <= low <= slice_metrics(rows)["sr"] <= high <= 1.0 and low < high
     assert RowFilter.from_dict(RowFilter(outcome="failure", text="x").as_dict()) == RowFilter("failure", "x")
+
+
+def test_scan_filter_and_slice_spl_and_ne():
+    rows = [_row("2_0", True, None, scan="house_b", ne=1.0, spl=0.5), _row("1_1", True, None, ne=4.0, spl=0.75),
+            _row("1_0", False, 1, ne=7.0)]
+    assert [r.instr_id for r in filter_rows(rows, RowFilter(scan="house_b"))] == ["2_0"]
+    assert [r.instr_id for r in filter_rows(rows, RowFilter(scan="synth01"))] == ["1_1", "1_0"]
+    assert filter_rows(rows, RowFilter(scan="nowhere")) == []
+    assert slice_metrics(rows[:2]) == {"count": 2, "sr": 1.0, "spl": pytest.approx(0.625), "ne": pytest.approx(2.5)}
+    assert slice_metrics(rows) == {"count": 3, "sr": pytest.approx(2 / 3), "spl": pytest.approx(1.25 / 3), "ne": pytest.approx(4.0)}
 
 
 def test_bad_filter_and_sort_values_name_the_field():
