@@ -9,8 +9,8 @@ from storage.blames import (
     propose_fixes, record_blame, record_sweep, run_rollouts, run_source, sweep_reports,
 )
 from storage.corrections import (
-    CorrectionItem, CorrectionSet, add_items, create_set, ensure_set, list_items, review_item, set_items,
-    set_status, submit_set,
+    CorrectionItem, CorrectionSet, ReviewEvent, add_items, create_set, ensure_set, list_items, review_histories,
+    review_item, set_items, set_status, submit_set,
 )
 from storage.counterfactuals import CounterfactualResult, decision_counterfactuals, record_counterfactual
 from storage.database import Database, StorageError, default_url, open_database
@@ -32,5 +32,5 @@ __all__ = [
     "add_items", "check_caption", "create_set", "decision_counterfactuals", "decision_id", "default_url",
     "edits_in_effect", "ensure_set", "episode_edits", "episode_steps", "failures", "fingerprints", "get_edit", "list_edits",
     "list_items", "list_runs", "open_database", "record_counterfactual", "record_edit", "record_run",
-    "review_item", "set_items", "set_status", "submit_set", "undo_edit", "view_history",
+    "ReviewEvent", "review_histories", "review_item", "set_items", "set_status", "submit_set", "undo_edit", "view_history",
 ]

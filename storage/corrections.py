@@ -4,7 +4,9 @@ Following Argilla / Label Studio: an item's ``status`` is the author's (draft �
 discarded; a submitted item can be withdrawn to draft), its ``review`` the reviewer's (pending →
 accepted or rejected; only a submitted item can be reviewed). Exports and the accepted-caption
 overlay take submitted + accepted items by default. Item rows change state; the edits they point
-to never do.
+to never do, and neither do review events: every verdict, and every reset of one when an item
+leaves review, is appended (`review_histories`), so a verdict that replaced another reviewer's
+keeps the first.
 """
 
 from __future__ import annotations
@@ -20,7 +22,9 @@ from sqlalchemy.orm import Session
 from core.errors import UnknownIdError
 from storage.database import Database
 from storage.edits import EditError, EditEvent, check_name, event_of
-from storage.schema import ITEM_STATUSES, REVIEWS, CaptionEditRow, CorrectionItemRow, CorrectionSetRow, utcnow
+from storage.schema import (
+    ITEM_STATUSES, REVIEWS, CaptionEditRow, CorrectionItemRow, CorrectionSetRow, ReviewEventRow, utcnow,
+)
 
 _STATUS_MOVES = {("draft", "submitted"), ("draft", "discarded"), ("submitted", "draft"), ("submitted", "discarded"),
                  ("discarded", "draft")}
@@ -37,6 +41,27 @@ class CorrectionItem:
     reviewer: str | None
     notes: str
     updated_at: datetime
+
+
+@dataclass(frozen=True)
+class ReviewEvent:
+    """One verdict on an item, or (``reviewer`` None, ``review`` pending) its reset when the item
+    went back to draft or was discarded."""
+
+    review: str
+    reviewer: str | None
+    notes: str
+    at: datetime
+
+    @property
+    def label(self) -> str:
+        """``accepted by bob``, or for a reset ``reset (item draft)``."""
+        return f"{self.review} by {self.reviewer}" if self.reviewer else f"reset ({self.notes.removeprefix('reset: ')})"
+
+
+def verdict_trail(history: Iterable[ReviewEvent]) -> str:
+    """An item's verdicts in order: ``rejected by ann → accepted by bob → reset (item draft)``."""
+    return " → ".join(event.label for event in history)
 
 
 @dataclass(frozen=True)
@@ -128,6 +153,8 @@ def set_status(db: Database, name: str, edit_id: int, status: str) -> None:
             return
         if (item.status, status) not in _STATUS_MOVES:
             raise EditError(f"edit {edit_id} in {name!r} is {item.status}; it cannot become {status}")
+        if status != "submitted" and item.review != "pending":
+            session.add(ReviewEventRow(item_id=item.id, review="pending", reviewer=None, notes=f"reset: item {status}"))
         if status != "submitted":
             item.review, item.reviewer = "pending", None
         item.status, item.updated_at = status, utcnow()
@@ -160,6 +187,7 @@ def review_item(db: Database, name: str, edit_id: int, review: str, reviewer: st
         item.review, item.reviewer, item.updated_at = review, reviewer, utcnow()
         if notes:
             item.notes = notes
+        session.add(ReviewEventRow(item_id=item.id, review=review, reviewer=reviewer, notes=notes))
 
     db.write(write)
 
@@ -171,6 +199,20 @@ def review_pending(db: Database, name: str, review: str, reviewer: str, notes: s
     for edit_id in pending:
         review_item(db, name, edit_id, review, reviewer, notes)
     return len(pending)
+
+
+def review_histories(db: Database, name: str) -> dict[int, list[ReviewEvent]]:
+    """Edit id → the verdicts given on that item of set ``name``, oldest first (items never
+    reviewed are absent)."""
+    with db.read() as session:
+        set_row = _set_row(session, name)
+        rows = session.execute(
+            select(CorrectionItemRow.edit_id, ReviewEventRow).join(ReviewEventRow, ReviewEventRow.item_id == CorrectionItemRow.id)
+            .where(CorrectionItemRow.set_id == set_row.id).order_by(ReviewEventRow.id))
+        histories: dict[int, list[ReviewEvent]] = {}
+        for edit_id, event in rows:
+            histories.setdefault(edit_id, []).append(ReviewEvent(event.review, event.reviewer, event.notes, event.created_at))
+        return histories
 
 
 def set_items(db: Database, name: str, statuses: Iterable[str] | None = None,

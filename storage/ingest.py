@@ -31,7 +31,7 @@ from storage.record_schema import check_record
 from storage.records import EDIT_TYPES, SCHEMA_VERSION
 from storage.schema import (
     CORRECTION_CHAIN, CaptionEditRow, CorrectionItemRow, CorrectionSetRow, CounterfactualEditRow, CounterfactualRow,
-    EpisodeResultRow, RunRow, StepDecisionRow, probe_chain,
+    EpisodeResultRow, ReviewEventRow, RunRow, StepDecisionRow, probe_chain,
 )
 
 _SCOPES = {v: k for k, v in EDIT_TYPES.items()}
@@ -178,9 +178,14 @@ class Importer:
     def _item(self, session: Session, set_id: int, edit_id: int, edit: dict[str, Any]) -> None:
         item = session.scalar(select(CorrectionItemRow).where(CorrectionItemRow.set_id == set_id, CorrectionItemRow.edit_id == edit_id))
         if item is None:
-            session.add(CorrectionItemRow(set_id=set_id, edit_id=edit_id, author=edit["author"], status=edit["status"], review=edit["review"],
-                                          reviewer=edit.get("reviewer"), notes=edit.get("notes") or "",
-                                          updated_at=datetime.fromisoformat(edit["updated_at"])))
+            updated_at = datetime.fromisoformat(edit["updated_at"])
+            item = CorrectionItemRow(set_id=set_id, edit_id=edit_id, author=edit["author"], status=edit["status"], review=edit["review"],
+                                     reviewer=edit.get("reviewer"), notes=edit.get("notes") or "", updated_at=updated_at)
+            session.add(item)
+            if item.review != "pending":  # the verdict the record carries, as the history's one event
+                session.flush()
+                session.add(ReviewEventRow(item_id=item.id, review=item.review, reviewer=item.reviewer, notes=item.notes,
+                                           created_at=updated_at))
 
     def _counterfactual(self, session: Session, decision_id: int, edit_ids: list[int], record: dict[str, Any], added: int) -> None:
         if not added:

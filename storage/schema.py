@@ -14,7 +14,8 @@ Tables (names are the contract the Alembic revisions create; `storage/migrations
   what makes a stale parent detectable even under concurrent writers.
 * ``counterfactual_results`` (+ ``counterfactual_edits``): an edit set's new decision.
 * ``correction_sets`` → ``correction_items``: curated edits with status draft/submitted/discarded
-  and review pending/accepted/rejected (per item, as in Argilla).
+  and review pending/accepted/rejected (per item, as in Argilla); the item holds the verdict in
+  effect, ``review_events`` (**append-only**) every verdict given and every reset to pending.
 * ``storage_meta``: key/value facts about the database itself (its instance id).
 
 Times are stored as UTC and always read back timezone-aware.
@@ -278,3 +279,18 @@ class CorrectionItemRow(Base):
     notes: Mapped[str] = mapped_column(Text, default="")
     created_at: Mapped[datetime] = mapped_column(UtcDateTime, default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(UtcDateTime, default=utcnow)
+
+
+class ReviewEventRow(Base):
+    """One verdict on a correction item (or its reset to pending when the item left review):
+    **append-only**, so a verdict that replaced another reviewer's keeps the first one."""
+
+    __tablename__ = "review_events"
+    __table_args__ = (_one_of("review_events", "review", REVIEWS),)
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    item_id: Mapped[int] = mapped_column(ForeignKey("correction_items.id", ondelete="CASCADE"), index=True)
+    review: Mapped[str] = mapped_column(String(16))
+    #: None for a reset (the item went back to draft or was discarded)
+    reviewer: Mapped[str | None] = mapped_column(String(200))
+    notes: Mapped[str] = mapped_column(Text, default="")
+    created_at: Mapped[datetime] = mapped_column(UtcDateTime, default=utcnow)

@@ -15,8 +15,8 @@ from typing import Any
 
 from app.output import emit
 from core.errors import ConfigError
-from storage import open_database, review_item, set_items, submit_set
-from storage.corrections import CorrectionItem, review_pending
+from storage import open_database, review_histories, review_item, set_items, submit_set
+from storage.corrections import CorrectionItem, ReviewEvent, review_pending, verdict_trail
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -54,10 +54,11 @@ def run(args: argparse.Namespace) -> int:
         verdicts = sorted((("accepted", accept), ("rejected", reject)), key=lambda v: v[1] == "all")  # ids before 'all'
         reviewed = {verdict: _review(db, args, ids, verdict) for verdict, ids in verdicts}
         items = set_items(db, args.set_name)
+        histories = review_histories(db, args.set_name)
     finally:
         db.close()
     result = {"set": args.set_name, "submitted_now": submitted, "accepted_now": reviewed["accepted"],
-              "rejected_now": reviewed["rejected"], "items": [_item_dict(i) for i in items],
+              "rejected_now": reviewed["rejected"], "items": [_item_dict(i, histories.get(i.edit.id, [])) for i in items],
               "overridden": _overridden(before, items)}
     emit(result, args.json, review_text(result))
     return 0
@@ -79,11 +80,12 @@ def _overridden(before: dict[int, tuple[str, str | None]], items: list[Correctio
             and before[i.edit.id][1] != i.reviewer]
 
 
-def _item_dict(item: CorrectionItem) -> dict[str, Any]:
+def _item_dict(item: CorrectionItem, history: list[ReviewEvent]) -> dict[str, Any]:
     e = item.edit
     return {"edit": e.id, "status": item.status, "review": item.review, "reviewer": item.reviewer, "scan": e.scan,
             "viewpoint": e.viewpoint, "view": e.view, "old_text": e.old_text, "new_text": e.new_text,
-            "reason": e.reason}
+            "reason": e.reason, "verdicts": verdict_trail(history),
+            "history": [{"review": v.review, "reviewer": v.reviewer, "notes": v.notes, "at": v.at.isoformat()} for v in history]}
 
 
 def review_text(result: dict[str, Any]) -> str:
@@ -101,6 +103,7 @@ def review_text(result: dict[str, Any]) -> str:
         lines.append(f"  {drafts} draft(s) cannot be reviewed until submitted: pass --submit")
     lines += [f"  note: edit {o['edit']} was {o['was']} by {o['by']}; now {o['now']} by {o['reviewer']}"
               for o in result["overridden"]]
+    lines += [f"  edit {i['edit']} verdicts: {i['verdicts']}" for i in items if len(i["history"]) > 1]
     lines += [f"  edit {i['edit']:>5} · {i['status']:<9} · {i['review']:<8}{' by ' + i['reviewer'] if i['reviewer'] else ''} · "
               f"{i['viewpoint']} view {i['view']}: {i['old_text']!r} -> {i['new_text']!r}" for i in result["items"]]
     return "\n".join(lines)

@@ -13,7 +13,7 @@ import json
 import shutil
 import time
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import gradio as gr
 
@@ -25,7 +25,8 @@ from app.studio.views import esc
 from core.errors import LangNavError, UnknownIdError
 from storage.browse import live_edit_ids, probes_among, set_names
 from storage.corrections import (
-    CorrectionItem, add_items, ensure_set, review_item, review_pending, set_items, set_status, submit_set,
+    CorrectionItem, ReviewEvent, add_items, ensure_set, review_histories, review_item, review_pending, set_items, set_status,
+    submit_set, verdict_trail,
 )
 from storage.edits import check_name, list_edits
 from storage.export import export_set
@@ -34,9 +35,10 @@ from storage.records import ExportError
 from storage.schema import ITEM_STATUSES, REVIEWS
 
 CURATION_COLUMNS = ("edit", "time (UTC)", "action", "scope", "view", "old caption", "new caption", "author", "in sets")
-SET_COLUMNS = ("edit", "status", "review", "reviewer", "scope", "view", "old caption", "new caption", "author")
+SET_COLUMNS = ("edit", "status", "review", "reviewer", "earlier verdicts", "scope", "view", "old caption", "new caption",
+               "author")
 LOG_WIDTHS = ("55px", "150px", "65px", "85px", "200px", "260px", "260px", "90px", "200px")
-SET_WIDTHS = ("55px", "90px", "85px", "90px", "85px", "200px", "260px", "260px", "90px")
+SET_WIDTHS = ("55px", "90px", "85px", "90px", "160px", "85px", "200px", "260px", "260px", "90px")
 
 
 def parse_ids(text: str | None) -> list[int]:
@@ -49,9 +51,15 @@ def parse_ids(text: str | None) -> list[int]:
     return ids
 
 
-def items_table(items: Sequence[CorrectionItem]) -> list[list[Any]]:
-    return [[i.edit.id, i.status, i.review, i.reviewer or "", i.edit.scope, f"{i.edit.viewpoint} view {i.edit.view}",
-             i.edit.old_text, i.edit.new_text, i.edit.author] for i in items]
+def items_table(items: Sequence[CorrectionItem], histories: Mapping[int, Sequence[ReviewEvent]]) -> list[list[Any]]:
+    """The set's rows; "earlier verdicts" lists the verdicts (and resets) before the one in effect."""
+    return [[i.edit.id, i.status, i.review, i.reviewer or "", _earlier(i, histories.get(i.edit.id, ())), i.edit.scope,
+             f"{i.edit.viewpoint} view {i.edit.view}", i.edit.old_text, i.edit.new_text, i.edit.author] for i in items]
+
+
+def _earlier(item: CorrectionItem, history: Sequence[ReviewEvent]) -> str:
+    in_effect = history and history[-1].review == item.review and history[-1].reviewer == item.reviewer
+    return verdict_trail(history[:-1] if in_effect else history)
 
 
 class Curation:
@@ -95,7 +103,7 @@ class Curation:
         return f"<p>added {added} edit(s) to <b>{esc(name)}</b>{esc(note)}</p>"
 
     def items(self, name: str | None) -> list[list[Any]]:
-        return items_table(set_items(self.db, name)) if name else []
+        return items_table(set_items(self.db, name), review_histories(self.db, name)) if name else []
 
     def show_set(self, name: str | None) -> tuple[list[list[Any]], str]:
         """(items table, status line) for the set chosen or typed in the set box: a name that is no

@@ -11,7 +11,7 @@ from core.eval import run_rollouts
 from core.policy import ShortestPathPolicy
 from storage import (
     EditError, accepted_overlay, add_items, create_set, decision_counterfactuals, episode_steps, list_items,
-    record_counterfactual, record_edit, review_item, set_items, set_status, submit_set,
+    record_counterfactual, record_edit, review_histories, review_item, set_items, set_status, submit_set,
 )
 
 
@@ -58,6 +58,27 @@ def test_bad_set_operations_are_clear_errors(recorded):
         add_items(db, "one", [fix.id], status="done")
     with pytest.raises(UnknownIdError, match="has no edit"):
         set_status(db, "one", fix.id, "submitted")
+
+
+def test_every_verdict_is_kept_as_an_event_and_a_reset_is_one_too(recorded):
+    db, dataset, _ = recorded
+    fix, other = _edits(db, dataset)
+    create_set(db, "s", "ann")
+    add_items(db, "s", [fix.id, other.id])
+    submit_set(db, "s")
+    assert review_histories(db, "s") == {}
+    review_item(db, "s", fix.id, "rejected", "ann", "wrong room")
+    review_item(db, "s", fix.id, "accepted", "bob")  # replaces ann's verdict in effect, not in the history
+    set_status(db, "s", fix.id, "draft")
+    set_status(db, "s", other.id, "draft")  # never reviewed: nothing to reset
+    history = review_histories(db, "s")
+    assert [(e.review, e.reviewer, e.notes) for e in history[fix.id]] == [
+        ("rejected", "ann", "wrong room"), ("accepted", "bob", ""), ("pending", None, "reset: item draft")]
+    assert other.id not in history
+    times = [e.at for e in history[fix.id]]
+    assert times == sorted(times) and all(t.tzinfo is not None for t in times)
+    item = [i for i in set_items(db, "s") if i.edit.id == fix.id][0]
+    assert (item.review, item.reviewer) == ("pending", None)  # the item holds the verdict in effect
 
 
 def test_overlay_has_accepted_corrections_only_and_never_touches_the_files(recorded, synthetic_world):

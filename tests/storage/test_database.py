@@ -122,6 +122,32 @@ def test_upgrading_a_populated_database_backfills_item_authors(recorded):
         assert connection.execute(text("SELECT author FROM correction_items")).scalar() == "ann"
 
 
+def test_upgrading_a_populated_database_keeps_its_verdicts_as_review_events(recorded):
+    """0004 turns each item's verdict in effect into one review event; pending items get none."""
+    from alembic import command
+
+    from storage import add_items, create_set, record_edit, review_histories, review_item, submit_set
+    from storage.database import alembic_config, upgrade
+
+    db, dataset, _ = recorded
+    edits = [record_edit(db, dataset, "synth01", "a", view, f"a table {view}", scope="correction", author="ann")
+             for view in (12, 14)]
+    create_set(db, "s", "ann")
+    add_items(db, "s", [e.id for e in edits])
+    submit_set(db, "s")
+    review_item(db, "s", edits[0].id, "rejected", "bob", "wrong room")
+    config = alembic_config(db)
+    with db.engine.execution_options(langnav_write=True).begin() as connection:
+        config.attributes["connection"] = connection
+        command.downgrade(config, "0003_item_author")
+    assert current_revision(db) == "0003_item_author"
+    upgrade(db)
+    assert current_revision(db) == head_revision()
+    [event] = review_histories(db, "s")[edits[0].id]
+    assert (event.review, event.reviewer, event.notes) == ("rejected", "bob", "wrong room")
+    assert edits[1].id not in review_histories(db, "s")
+
+
 @settings(max_examples=300, deadline=None)
 @given(st.datetimes(min_value=datetime(1970, 1, 1), max_value=datetime(2200, 1, 1)), st.integers(-12, 14))
 def test_utc_iso_equals_the_processed_timestamps_text(moment, offset_hours):

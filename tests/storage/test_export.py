@@ -15,7 +15,7 @@ from core.prompting.teacher_prompts import teacher_prompt
 from core.world import Dataset
 from storage import (
     add_items, create_set, episode_steps, list_edits, list_runs, open_database, record_counterfactual, record_edit,
-    review_item, set_items,
+    review_histories, review_item, set_items,
     submit_set,
 )
 from storage.export import ExportError, confined, export_set, verify_manifest
@@ -254,6 +254,9 @@ def test_import_round_trip_is_lossless_and_idempotent(curated, tmp_path, request
     assert [_comparable(r) for r in _records(tmp_path / "b")] == [_comparable(r) for r in _records(tmp_path / "a")]
     assert (tmp_path / "b" / "train.jsonl").read_bytes() == (tmp_path / "a" / "train.jsonl").read_bytes()
     assert (tmp_path / "b" / "captions" / "synth01.json").read_bytes() == (tmp_path / "a" / "captions" / "synth01.json").read_bytes()
+    history = review_histories(other, "fixes")  # the verdicts the records carry, one event each
+    assert sorted((e.review, e.reviewer) for events in history.values() for e in events) == [("accepted", "rev")] * 2
+    assert set(history) == {e["id"] for r in _records(tmp_path / "b") if r["review"] == "accepted" for e in r["edits"]}
     other.close()
 
 
@@ -441,9 +444,16 @@ def test_cli_export_says_what_it_left_out_and_review_curates_without_the_studio(
     assert main(["review", "--db", url, "--set", "fixes"]) == 0  # no change: the list
     listing = capsys.readouterr().out.splitlines()
     assert listing[0] == "set 'fixes': 4 item(s) (3 submitted/accepted, 1 submitted/rejected); this call changed nothing"
-    assert len(listing) == 5 and sum(" · rejected by dora · " in line for line in listing) == 1  # who reviewed
+    assert len(listing) == 6 and sum(" · rejected by dora · " in line for line in listing) == 1  # who reviewed
+    assert f"  edit {pending} verdicts: accepted by langnav-review → rejected by dora" in listing  # the first 'all' took it
     assert main(["review", "--db", url, "--set", "fixes", "--accept", pending, "--reviewer", "eve"]) == 0
-    assert f"note: edit {pending} was rejected by dora; now accepted by eve" in capsys.readouterr().out
+    said = capsys.readouterr().out
+    assert f"note: edit {pending} was rejected by dora; now accepted by eve" in said
+    assert f"edit {pending} verdicts: accepted by langnav-review → rejected by dora → accepted by eve" in said  # all kept
+    assert main(["review", "--db", url, "--set", "fixes", "--json"]) == 0
+    [item] = [i for i in json.loads(capsys.readouterr().out)["items"] if i["edit"] == int(pending)]
+    assert [(v["review"], v["reviewer"]) for v in item["history"]] == [("accepted", "langnav-review"), ("rejected", "dora"),
+                                                                       ("accepted", "eve")]
 
 
 def test_an_export_clears_the_staging_left_by_a_killed_export_but_not_a_live_ones(curated, tmp_path):

@@ -31,13 +31,17 @@ def test_build_set_review_and_export(studio_config):
     name, added, _ = curation.build_set("fixes", "", "tester")
     assert (name, added) == ("fixes", 1)
     items = curation.items("fixes")
-    assert [(row[1], row[2], row[7]) for row in items] == [("draft", "pending", "a flight of stairs")]
+    assert [(row[1], row[2], row[8]) for row in items] == [("draft", "pending", "a flight of stairs")]
     log = curation.log_table()
     assert [row[2] for row in log] == ["undo", "edit", "edit"]  # newest first
     assert log[-1][8] == "fixes: draft/pending" and log[0][8] == ""
     assert curation.submit("fixes") == 1
     curation.update_item("fixes", items[0][0], None, "accepted", "reviewer")
-    assert curation.items("fixes")[0][1:4] == ["submitted", "accepted", "reviewer"]
+    assert curation.items("fixes")[0][1:5] == ["submitted", "accepted", "reviewer", ""]
+    curation.update_item("fixes", items[0][0], None, "rejected", "second reviewer")
+    assert curation.items("fixes")[0][1:5] == ["submitted", "rejected", "second reviewer", "accepted by reviewer"]
+    curation.update_item("fixes", items[0][0], None, "accepted", "reviewer")
+    assert curation.items("fixes")[0][4] == "accepted by reviewer → rejected by second reviewer"
     archive, manifest = curation.export("fixes", False)
     with zipfile.ZipFile(archive) as bundle:
         names = set(bundle.namelist())
@@ -86,16 +90,16 @@ def test_every_edit_in_effect_is_the_newest_of_each_chain_and_accept_all_keeps_r
     studio.apply_edit(other, 0, "a red door", "correction", "tester")
     curation = Curation(studio_config)
     name, added, probes = curation.build_set("fixes", "", "tester")
-    assert sorted(row[7] for row in curation.items("fixes")) == ["a flight of wooden stairs", "a red door"]
+    assert sorted(row[8] for row in curation.items("fixes")) == ["a flight of wooden stairs", "a red door"]
     assert curation.build_note("fixes", added, probes) == "<p>added 2 edit(s) to <b>fixes</b></p>"  # no probe among them
     studio.apply_edit(studio.open(Session(), studio_config.run_id, "1_1"), 0, "a caption to probe", "probe", "tester")
     _, more, probes = curation.build_set("more", "", "tester")
     assert "(1 of the edits it took are probes: they test one decision" in curation.build_note("more", more, probes)
     curation.submit("fixes")
-    rejected = next(row[0] for row in curation.items("fixes") if row[7] == "a red door")
+    rejected = next(row[0] for row in curation.items("fixes") if row[8] == "a red door")
     curation.update_item("fixes", rejected, None, "rejected", "reviewer")
     assert curation.accept_pending("fixes", "reviewer") == 1
-    reviews = {row[7]: row[2] for row in curation.items("fixes")}
+    reviews = {row[8]: row[2] for row in curation.items("fixes")}
     assert reviews == {"a flight of wooden stairs": "accepted", "a red door": "rejected"}  # the rejection stands
 
 
