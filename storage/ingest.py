@@ -5,8 +5,11 @@ run, remembered by ``config.imported_from``), the episode result and the step de
 events (appended to the target's chains: parent = the chain's head at import time; texts,
 authors, reasons and times kept verbatim; ``origin`` = source database id + source edit id), the
 correction-set items with their status and review, and the counterfactual result. Importing the
-same file twice adds nothing the second time. Records are validated strictly; a bad one raises
-`DataError` naming the file, the line and the key, and nothing of that record is written.
+same file twice adds nothing the second time, and an export imported into the database it came
+from finds its own edits and decisions (only the set items are added). An edit whose record says
+something else than the copy already imported (or than another line of the file) is refused: the
+records are checked, and the edits compared, before the first is written; a bad one raises
+`DataError` naming the file, the line and the key.
 """
 
 from __future__ import annotations
@@ -77,6 +80,8 @@ class Importer:
         self.set_name = set_name
 
     def run(self, path: Path, records: list[dict[str, Any]]) -> dict[str, int]:
+        with self.db.read() as session:
+            self._check_same_edits(session, path, records)  # before the first record is written
         totals = {"records": 0, "edits": 0, "skipped_edits": 0}
         for number, record in enumerate(records, start=1):
             try:
@@ -93,16 +98,40 @@ class Importer:
             totals["skipped_edits"] += skipped
         return totals
 
+    def _check_same_edits(self, session: Session, path: Path, records: list[dict[str, Any]]) -> None:
+        """A `DataError` naming the line and key when an edit is already in the database (or
+        earlier in the file) as the same edit, exported from the same place, with other content:
+        a record edited by hand would otherwise be skipped as "already present" and its change lost."""
+        seen: dict[str, tuple[str, dict[str, Any]]] = {}
+        for number, record in enumerate(records, start=1):
+            for k, edit in enumerate(record["edits"]):
+                where, origin = f"line {number}.edits[{k}]", _origin(record, edit)
+                if origin in seen:
+                    _check_same(path, where, edit, seen[origin][1], f"the same edit at {seen[origin][0]}")
+                    continue
+                seen[origin] = (where, edit)
+                stored = self._existing(session, origin)
+                if stored is not None:
+                    _check_same(path, where, edit, {key: getattr(stored, key) for key in _SAME_EDIT_KEYS},
+                                f"edit {stored.id} of this database, which it was exported as")
+
+    def _existing(self, session: Session, origin: str) -> CaptionEditRow | None:
+        """The edit ``origin`` names in this database: the edit itself when it was exported from
+        this database (its rows carry no origin), else the edit imported with that origin."""
+        source, _, number = origin.rpartition(":")
+        if source == self.db.instance_id and number.isdigit():
+            return session.get(CaptionEditRow, int(number))
+        return session.scalar(select(CaptionEditRow).where(CaptionEditRow.origin == origin))
+
     def _record(self, session: Session, dataset: Dataset, record: dict[str, Any]) -> tuple[int, int]:
-        source = record["record_id"].split(":", 1)[0]
         dataset_id = ensure_dataset(session, dataset).id
         decision_id = self._decision(session, dataset_id, record) if record.get("decision") else None
         set_row = self._set(session, self.set_name or record["set"], record["author"])
         added = skipped = 0
         edit_ids = []
         for edit in record["edits"]:
-            origin = edit.get("origin") or f"{source}:{edit['id']}"
-            existing = session.scalar(select(CaptionEditRow).where(CaptionEditRow.origin == origin))
+            origin = _origin(record, edit)
+            existing = self._existing(session, origin)
             if existing is None:
                 existing = self._edit(session, dataset, dataset_id, decision_id, edit, origin)
                 added += 1
@@ -115,8 +144,14 @@ class Importer:
         return added, skipped
 
     def _decision(self, session: Session, dataset_id: int, record: dict[str, Any]) -> int:
+        """The step decision of ``record`` in this database: its own when the record was exported
+        from here, else the imported copy of its run, episode and decision (made on first use)."""
+        source = record["record_id"].split(":", 1)[0]
+        own = session.get(StepDecisionRow, record["decision"].get("id")) if source == self.db.instance_id else None
+        if own is not None:
+            return own.id
         run_info, model = record["run"], record["model"]
-        origin = f"{record['record_id'].split(':', 1)[0]}:{run_info['id']}"
+        origin = f"{source}:{run_info['id']}"
         run = next((r for r in session.scalars(select(RunRow).where(RunRow.dataset_id == dataset_id, RunRow.split == run_info["split"]))
                     if r.config.get("imported_from") == origin), None)
         if run is None:
@@ -201,6 +236,23 @@ class Importer:
         session.add(row)
         session.flush()
         session.add_all(CounterfactualEditRow(counterfactual_id=row.id, edit_id=i) for i in sorted(set(edit_ids)))
+
+
+#: what makes two copies of an edit the same edit (kept verbatim by export and import)
+_SAME_EDIT_KEYS = ("scan", "viewpoint", "view", "action", "old_text", "new_text", "author", "reason")
+
+
+def _origin(record: dict[str, Any], edit: dict[str, Any]) -> str:
+    """An edit's identity across databases: where it was first written, and its id there."""
+    return edit.get("origin") or f"{record['record_id'].split(':', 1)[0]}:{edit['id']}"
+
+
+def _check_same(path: Path, where: str, edit: dict[str, Any], other: dict[str, Any], what: str) -> None:
+    for key in _SAME_EDIT_KEYS:
+        if edit.get(key) != other.get(key):
+            raise DataError(path, f"{edit.get(key)!r} differs from {what} ({other.get(key)!r}): an exported edit "
+                            "cannot be changed in its record (make the change as a new edit, in the studio or with a "
+                            "rule); nothing was imported", f"{where}.{key}")
 
 
 def check_against_manifest(path: Path) -> None:

@@ -335,6 +335,46 @@ def test_a_bad_caption_on_the_last_line_imports_nothing_and_an_old_logs_capitals
     target.close()
 
 
+def test_an_export_imported_into_its_own_database_adds_no_copies(curated, tmp_path):
+    db, _, _, _ = curated
+    export_set(db, "fixes", tmp_path / "out", include_pending=True)
+    before, runs = list_edits(db), list_runs(db)
+    counts = import_records(db, tmp_path / "out" / "records.jsonl", set_name="again")
+    assert counts == {"records": 3, "edits": 0, "skipped_edits": 3}  # they are this database's own edits
+    assert list_edits(db) == before and list_runs(db) == runs  # and its own runs: no imported copy
+    assert sorted(i.edit.id for i in set_items(db, "again")) == sorted(i.edit.id for i in set_items(db, "fixes")
+                                                                       if i.status == "submitted")
+
+
+def test_an_edited_record_is_refused_not_skipped_as_already_present(curated, tmp_path):
+    """An edit's record changed by hand (or two copies of one edit that disagree) is refused,
+    naming line and key, before anything is written: skipping it as "already present" lost the change."""
+    db, dataset, _, _ = curated
+    export_set(db, "fixes", tmp_path / "out", include_pending=True)
+    lines = (tmp_path / "out" / "records.jsonl").read_text(encoding="utf-8").splitlines()
+    target = open_database(f"sqlite:///{tmp_path / 'target.db'}")
+    assert import_records(target, tmp_path / "out" / "records.jsonl")["edits"] == 3
+    edited = [json.loads(line) for line in lines]
+    edited[1]["edits"][0]["new_text"] = "a hand corrected kitchen"
+    path = tmp_path / "edited.jsonl"
+    path.write_text("".join(json.dumps(r) + "\n" for r in edited), encoding="utf-8")
+    kept = list_edits(target)
+    with pytest.raises(DataError, match=r"edited\.jsonl: line 2\.edits\[0\]\.new_text: 'a hand corrected kitchen' differs "
+                                        r"from edit \d+ of this database, which it was exported as"):
+        import_records(target, path)
+    with pytest.raises(DataError, match=r"line 2\.edits\[0\]\.new_text: .* differs from edit \d+ of this database"):
+        import_records(db, path)  # into the database it came from: the same refusal
+    assert list_edits(target) == kept
+    fresh = open_database(f"sqlite:///{tmp_path / 'fresh.db'}")
+    path.write_text(lines[0] + "\n" + json.dumps(edited[0] | {"edits": [edited[0]["edits"][0] | {"view": 99}]}) + "\n",
+                    encoding="utf-8")
+    with pytest.raises(DataError, match=r"line 2\.edits\[0\]\.view: 99 differs from the same edit at line 1\.edits\[0\]"):
+        import_records(fresh, path)
+    assert list_edits(fresh) == []
+    target.close()
+    fresh.close()
+
+
 def test_a_records_file_cut_short_in_its_export_folder_is_refused(curated, tmp_path):
     db, dataset, _, _ = curated
     out = tmp_path / "out"
