@@ -299,6 +299,18 @@ def current_revision(database: Database) -> str | None:
         return MigrationContext.configure(connection).get_current_revision()
 
 
+def _refuse_foreign_tables(database: Database) -> None:
+    """A `StorageError` when a database without a langnav schema revision holds tables: it is
+    another application's, and creating langnav's tables beside them would change it."""
+    from sqlalchemy import inspect
+
+    tables = sorted(inspect(database.engine).get_table_names())
+    if tables:
+        shown = ", ".join(tables[:5]) + (f" and {len(tables) - 5} more" if len(tables) > 5 else "")
+        raise StorageError(f"{database.url}: holds tables that are not LangNav Studio's ({shown}) and no langnav "
+                           "schema revision; it was left as it was: use a new file (or database) or a langnav one")
+
+
 def upgrade(database: Database, revision: str = "head") -> None:
     """Apply the Alembic revisions up to ``revision`` (a no-op when already there).
 
@@ -308,6 +320,8 @@ def upgrade(database: Database, revision: str = "head") -> None:
     current = current_revision(database)
     if revision == "head" and current == head_revision():
         return
+    if current is None:
+        _refuse_foreign_tables(database)
     if current is not None and current not in known_revisions():
         raise StorageError(f"{database.url}: its schema revision {current!r} is newer than this langnav knows "
                            f"(newest here: {head_revision()!r}); upgrade langnav to open it")

@@ -82,6 +82,20 @@ def test_a_file_that_is_not_a_database_is_a_clear_error_and_stays_as_it_was(tmp_
     assert path.read_text(encoding="utf-8") == "my notes, not a database\n" * 100
 
 
+def test_another_applications_database_is_refused_and_left_alone(db_url):
+    from sqlalchemy import create_engine, inspect
+
+    engine = create_engine(db_url)
+    with engine.begin() as connection:
+        connection.exec_driver_sql("CREATE TABLE notes (t TEXT)")
+        connection.exec_driver_sql("INSERT INTO notes VALUES ('mine')")
+    with pytest.raises(StorageError, match=r"holds tables that are not LangNav Studio's \(notes\) and no langnav schema "
+                                           r"revision; it was left as it was"):
+        open_database(db_url)
+    assert inspect(engine).get_table_names() == ["notes"]
+    engine.dispose()
+
+
 def test_a_database_with_a_newer_schema_is_refused_and_left_alone(db_url):
     database = open_database(db_url)
     with database.engine.begin() as connection:
