@@ -19,13 +19,19 @@ def run_reporting_errors(command: Callable[[], int], as_json: bool = False) -> i
         return command()
     except LangNavError as exc:
         message = str(exc)
-    except (FileNotFoundError, IsADirectoryError, PermissionError) as exc:
-        message = f"{exc.filename}: {exc.strerror}"
-    except OSError as exc:  # a full disk, a vanished mount: the system's words, the file when it is known
-        message = f"{exc.filename}: {exc.strerror}" if exc.filename else f"{exc.strerror or exc}"
+    except OSError as exc:  # a missing file, a full disk, a vanished mount: the system's words, the file when known
+        message = os_error_text(exc)
     except KeyboardInterrupt:
         message = "interrupted"
     print(f"error: {message}", file=sys.stderr)
     if as_json:
         print(json.dumps({"error": message, "exit": EXIT_USER_ERROR}, ensure_ascii=False))
     return EXIT_USER_ERROR
+
+
+def os_error_text(exc: OSError) -> str:
+    """``file: reason`` for an operating-system error; its own text when a library raised it with
+    a message only (``FileNotFoundError("…")`` has no file name and no reason)."""
+    if exc.filename is not None and exc.strerror:
+        return f"{exc.filename}: {exc.strerror}"
+    return exc.strerror or str(exc) or type(exc).__name__

@@ -10,8 +10,10 @@ directories fail with a `CheckpointError` that names the directory and what is w
 * no weights, or pickle-only weights (``*.bin``, ``*.pt``, ``*.pth``, ``*.ckpt``) — with the
   one-line conversion recipe;
 * no tokenizer files;
-* an adapter directory without ``adapter_config.json``, or one trained for another base (shape
-  mismatch, or our manifest's base fingerprint differs).
+* a tokenizer with more tokens than the model's embedding has rows (another model's), or a
+  model that is not causal (an encoder such as BERT loaded through a causal-LM head);
+* an adapter directory without ``adapter_config.json`` or without safetensors weights, or one
+  trained for another base (shape mismatch, or our manifest's base fingerprint differs).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from typing import Any, Iterator
 from core.errors import LangNavError
 
 SAFE_WEIGHTS = ("model.safetensors", "model.safetensors.index.json")
+ADAPTER_WEIGHTS = "adapter_model.safetensors"
 PICKLE_SUFFIXES = (".bin", ".pt", ".pth", ".ckpt", ".pkl")
 TOKENIZER_FILES = ("tokenizer.json", "tokenizer.model", "vocab.json", "spiece.model", "sentencepiece.bpe.model")
 MANIFEST = "manifest.json"
@@ -128,10 +131,36 @@ def load_model(model_dir: str | Path, adapter_dir: str | Path | None = None, mer
     with quiet_transformers():
         tokenizer = load_tokenizer(root)
         model = _load_weights(root)
+    check_vocabulary(root, model, tokenizer)
+    check_causal(root, model.eval())
     if adapter_dir is not None:
         with quiet_transformers():
             model = apply_adapter(model, root, adapter_dir, merge)
     return model.eval(), tokenizer
+
+
+def check_vocabulary(root: Path, model: Any, tokenizer: Any) -> None:
+    """The tokenizer's ids must all have a row in the model's input embedding (a tokenizer of
+    another model would fail mid-prompt with an index error): a `CheckpointError` naming both sizes."""
+    rows = model.get_input_embeddings().num_embeddings
+    if len(tokenizer) > rows:
+        raise CheckpointError(root, f"the tokenizer has {len(tokenizer)} tokens but the model's embedding has {rows} "
+                                    "(config.json vocab_size): they are not one model's")
+
+
+def check_causal(root: Path, model: Any) -> None:
+    """The model must be causal: a position's logits may not depend on later tokens (an encoder
+    such as BERT loads as a "causal LM" head without ``is_decoder`` and attends both ways). Two
+    four-token inputs that differ in the last token must give the same first three logits."""
+    import torch
+
+    rows = model.get_input_embeddings().num_embeddings
+    ids = torch.tensor([[1, 2, 3, 4], [1, 2, 3, 5]]) % rows
+    with torch.no_grad():
+        logits = model(input_ids=ids).logits
+    if not torch.allclose(logits[0, :3], logits[1, :3], atol=1e-4):
+        raise CheckpointError(root / "config.json", "the model attends to later tokens: it is not a causal LM (an "
+                                                    "encoder such as BERT, without is_decoder), so it cannot write answers")
 
 
 def check_architecture(root: Path) -> None:
@@ -221,6 +250,10 @@ def apply_adapter(model: Any, base_dir: Path, adapter_dir: str | Path, merge: bo
         raise CheckpointError(adapter, "adapter directory not found")
     if not (adapter / "adapter_config.json").is_file():
         raise CheckpointError(adapter, "no adapter_config.json: not a PEFT adapter directory")
+    if not (adapter / ADAPTER_WEIGHTS).is_file():
+        pickled = (adapter / "adapter_model.bin").is_file()
+        raise CheckpointError(adapter, "only pickle weights (adapter_model.bin): pickle files can run code, so only "
+                                       f"{ADAPTER_WEIGHTS} is loaded" if pickled else f"no adapter weights ({ADAPTER_WEIGHTS})")
     expected = read_manifest(adapter).get("base_fingerprint")
     if expected and expected != base_fingerprint(base_dir):
         raise CheckpointError(adapter, f"adapter was trained for another base model, not {base_dir} (manifest base_fingerprint differs)")

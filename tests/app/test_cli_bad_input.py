@@ -60,3 +60,21 @@ def test_max_steps_caps_cli_rollouts(synthetic_world, capsys, tmp_path):
                                "--max-steps", "1", "--out", str(out), "--json"], capsys)
     assert code == 0 and json.loads(stdout)["metrics"]["count"] == 6
     assert all(len(e["trajectory"]) <= 2 and len(e["steps"]) == 1 for e in json.loads(out.read_text()))
+
+
+@pytest.mark.parametrize("raised, said", [
+    (FileNotFoundError(2, "No such file or directory", "/x/weights"), "error: /x/weights: No such file or directory"),
+    (FileNotFoundError("Can't find 'adapter_config.json' at '/x'"), "error: Can't find 'adapter_config.json' at '/x'"),
+    (OSError(28, "No space left on device"), "error: No space left on device"),
+    (PermissionError(), "error: PermissionError"),
+])
+def test_an_os_error_is_one_line_with_what_is_known_of_it(capsys, raised, said):
+    """A library's ``FileNotFoundError("message")`` has no file name or reason: its message is
+    shown (it read "None: None")."""
+    from app.errors import run_reporting_errors
+
+    def failing() -> int:
+        raise raised
+
+    assert run_reporting_errors(failing) == 2
+    assert capsys.readouterr().err.strip() == said

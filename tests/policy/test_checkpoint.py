@@ -163,6 +163,33 @@ def test_adapter_for_another_base_is_refused(saved, tmp_path):
     assert load_lm_policy(tmp_path / "twin", tmp_path / "twins").name == "lm"  # on its own base it loads
 
 
+def test_a_tokenizer_of_another_model_an_encoder_and_an_adapter_without_weights_are_refused(saved, tmp_path):
+    from transformers import BertConfig, BertLMHeadModel, GPT2Config, GPT2LMHeadModel
+
+    tokens = len(lm_fixtures.tokenizer())
+    small = tmp_path / "small_vocab"
+    GPT2LMHeadModel(GPT2Config(vocab_size=100, n_layer=1, n_head=2, n_embd=16)).save_pretrained(small)
+    lm_fixtures.tokenizer().save_pretrained(small)
+    with pytest.raises(CheckpointError, match=rf"small_vocab: the tokenizer has {tokens} tokens but the model's embedding "
+                                              r"has 100 \(config.json vocab_size\)"):
+        load_lm_policy(small)  # an index error mid-prompt before
+    encoder = tmp_path / "bert"
+    BertLMHeadModel(BertConfig(vocab_size=tokens, hidden_size=16, num_hidden_layers=1, num_attention_heads=2,
+                               intermediate_size=32)).save_pretrained(encoder)
+    lm_fixtures.tokenizer().save_pretrained(encoder)
+    with pytest.raises(CheckpointError, match=r"bert/config.json: the model attends to later tokens: it is not a causal LM"):
+        load_lm_policy(encoder)  # it "navigated" before, reading the prompt both ways
+    from transformers import AutoModelForCausalLM
+
+    _adapter(AutoModelForCausalLM.from_pretrained(saved), tmp_path / "adapter")
+    (tmp_path / "adapter" / "adapter_model.safetensors").rename(tmp_path / "adapter" / "kept.safetensors")
+    with pytest.raises(CheckpointError, match=r"adapter: no adapter weights \(adapter_model.safetensors\)"):
+        load_lm_policy(saved, tmp_path / "adapter")  # "None: None" before
+    (tmp_path / "adapter" / "adapter_model.bin").write_bytes(b"pickle")
+    with pytest.raises(CheckpointError, match=r"only pickle weights \(adapter_model.bin\)"):
+        load_lm_policy(saved, tmp_path / "adapter")
+
+
 def test_default_model_dir_missing_says_how_to_train_it(monkeypatch, tmp_path):
     monkeypatch.setattr(lm_module, "default_model_dir", lambda: tmp_path / "default_model")
     with pytest.raises(LangNavError, match="no default model at .*langnav train"):
