@@ -17,7 +17,10 @@ from app.studio.config import StudioConfig
 from app.studio.episode import StepScreen, shown_captions, step_screen
 from app.studio.figures import comparison_figure, map_figure
 from app.studio.session import EditError, PendingEdit, Session, check_caption
-from app.studio.views import announced, choice_text, flip_badge, metrics_table, note_html, rerun_greedy_line
+from app.studio.views import (
+    announced, choice_text, describe_filter, flip_badge, interval_text, metrics_table, metrics_table_of_slice, note_html,
+    rerun_greedy_line,
+)
 from core.counterfactual.attribution import token_attributions
 from core.counterfactual.blame import blame_episode
 from core.counterfactual.context import StepContext, step_context
@@ -25,7 +28,7 @@ from core.counterfactual.decisions import Decider, choice_label, probabilities
 from core.counterfactual.edits import restore_edits
 from core.counterfactual.ledger_truth import truth_for
 from core.counterfactual.occlusion import occlusion
-from core.counterfactual.redecision import redecide, rerollout_from
+from core.counterfactual.redecision import edited_context, redecide, rerollout_from
 from core.counterfactual.truth import CaptionTruth
 from core.errors import UnknownIdError
 from core.policy.factory import BASELINES
@@ -369,22 +372,24 @@ class Studio:
         return session, announced(table), figure
 
     def explain(self, session: Session) -> dict[int, float]:
-        """Caption occlusion at the current step: candidate index → Δ log p(choice)."""
+        """Caption occlusion at the current step, as the cards show it (pending edits applied):
+        candidate index → Δ log p(choice)."""
         decider = self._decider(session.require_episode()[0])
-        context, _ = self._context(session)
-        result = occlusion(decider, context)
+        result = occlusion(decider, self._shown_context(session))
         return {i: influence.delta_logp for influence in result.influences for i in influence.candidates}
 
     def attributions(self, session: Session) -> list[tuple[str, float]]:
-        """Integrated-gradients token attributions of the current step's choice, as
-        (token text, score scaled to [-1, 1]) for a highlighted-text view: the instruction's
-        tokens, then (after an unscored "…") the current step's; one scale for both."""
+        """Integrated-gradients token attributions of the current step's choice, as the cards
+        show the step (pending edits applied, and then said first), as (token text, score scaled
+        to [-1, 1]) for a highlighted-text view: the instruction's tokens, then (after an
+        unscored "…") the current step's; one scale for both."""
         if not hasattr(self.policy, "model") or not hasattr(self.policy, "engine"):
             raise EditError("token attributions need a language model policy (start the studio with --model DIR)")
-        context, _ = self._context(session)
-        found = token_attributions(self.run_policy(session.require_episode()[0]), context)
+        found = token_attributions(self.run_policy(session.require_episode()[0]), self._shown_context(session))
         scale = max((abs(score) for _, score in found.instruction_pieces + found.pieces), default=0.0) or 1.0
-        told = [("Instruction: ", None)] + [(text, score / scale) for text, score in found.instruction_pieces]
+        pending = len(session.overrides())
+        told = ([(f"With your {pending} pending edit(s). ", None)] if pending else []) + [("Instruction: ", None)]
+        told += [(text, score / scale) for text, score in found.instruction_pieces]
         return told + [("\n…\n", None)] + [(text, score / scale) for text, score in found.pieces]
 
     # ------------------------------------------------------------------ helpers
@@ -447,6 +452,12 @@ class Studio:
                                options=self._run_source(run_id).options())
         return context, stored
 
+    def _shown_context(self, session: Session) -> StepContext:
+        """The current step as its cards show it: the run's context with the pending edits applied."""
+        context, _ = self._context(session)
+        overrides = session.overrides()
+        return edited_context(context, overrides, session.scope()) if overrides else context
+
     def _captions_of_run(self, run_id: int) -> CaptionSource | None:
         """The captions a stored run read (None: the dataset's own; see `RunSource.captions`)."""
         return self._run_source(run_id).captions(self.dataset)
@@ -461,33 +472,6 @@ class Studio:
     @staticmethod
     def _edit_ids(session: Session) -> list[int]:
         return [e.event_id for e in session.effective() if e.event_id is not None]
-
-
-def describe_filter(data: dict[str, Any]) -> str:
-    parts = [data.get("outcome", "all")]
-    if data.get("text"):
-        parts.append(f"text~{data['text']!r}")
-    if data.get("scan"):
-        parts.append(f"scan={data['scan']}")
-    if data.get("edited_only"):
-        parts.append("edited")
-    return ", ".join(parts)
-
-
-def interval_text(interval: tuple[float, float] | None) -> str:
-    """An SR interval in percent, ``"5.0–40.0"``; "" without one."""
-    return "" if interval is None else f"{100 * interval[0]:.1f}–{100 * interval[1]:.1f}"
-
-
-def metrics_table_of_slice(metrics: dict[str, float], total: int, sr_interval: tuple[float, float] | None = None) -> str:
-    """The slice line: how many of the run's episodes match, their SR (with its 95 % path-bootstrap
-    interval when given), SPL and NE."""
-    count = int(metrics["count"])
-    if not count:
-        return f"<p>0 of {total} episodes match.</p>"
-    interval = f" (95 % CI {interval_text(sr_interval)})" if sr_interval is not None else ""
-    return (f"<p><b>{count}</b> of {total} episodes · SR <b>{100 * metrics['sr']:.1f}%</b>{interval} · "
-            f"SPL <b>{100 * metrics['spl']:.1f}%</b> · NE <b>{metrics['ne']:.2f} m</b></p>")
 
 
 __all__ = ["Studio", "choice_label"]

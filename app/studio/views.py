@@ -245,3 +245,30 @@ def blame_summary(blame: Mapping[str, Any]) -> str:
     if blame.get("corrupted"):
         lines.append(f"{len(blame['corrupted'])} caption(s) of this step are corrupted in the world's ledger")
     return '<div class="ln-blame">' + "<br>".join(lines) + "</div>"
+
+
+def describe_filter(data: dict[str, Any]) -> str:
+    parts = [data.get("outcome", "all")]
+    if data.get("text"):
+        parts.append(f"text~{data['text']!r}")
+    if data.get("scan"):
+        parts.append(f"scan={data['scan']}")
+    if data.get("edited_only"):
+        parts.append("edited")
+    return ", ".join(parts)
+
+
+def interval_text(interval: tuple[float, float] | None) -> str:
+    """An SR interval in percent, ``"5.0–40.0"``; "" without one."""
+    return "" if interval is None else f"{100 * interval[0]:.1f}–{100 * interval[1]:.1f}"
+
+
+def metrics_table_of_slice(metrics: dict[str, float], total: int, sr_interval: tuple[float, float] | None = None) -> str:
+    """The slice line: how many of the run's episodes match, their SR (with its 95 % path-bootstrap
+    interval when given), SPL and NE."""
+    count = int(metrics["count"])
+    if not count:
+        return f"<p>0 of {total} episodes match.</p>"
+    interval = f" (95 % CI {interval_text(sr_interval)})" if sr_interval is not None else ""
+    return (f"<p><b>{count}</b> of {total} episodes · SR <b>{100 * metrics['sr']:.1f}%</b>{interval} · "
+            f"SPL <b>{100 * metrics['spl']:.1f}%</b> · NE <b>{metrics['ne']:.2f} m</b></p>")

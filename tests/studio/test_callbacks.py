@@ -220,6 +220,32 @@ def test_token_attributions_cover_the_step_text(studio, studio_config):
     assert max(abs(score) for _, score in told + step) == pytest.approx(1.0)
 
 
+def test_explanations_explain_the_step_as_its_cards_show_it_with_pending_edits(studio, studio_config, studio_world, tiny_lm):
+    """Occlusion and token attributions read the pending edits, as the cards and a re-run do
+    (they explained the captions before the edit, unsaid)."""
+    from core.counterfactual.attribution import token_attributions
+
+    session = studio.open(Session(), studio_config.run_id, "1_0")
+    session = studio.apply_edit(session, 0, "a staircase going up to the landing", "probe", "tester")
+    pieces = studio.attributions(session)
+    assert pieces[:2] == [("With your 1 pending edit(s). ", None), ("Instruction: ", None)]
+    step = "".join(text for text, _ in pieces[pieces.index(("\n…\n", None)) + 1:])
+    assert "a staircase going up to the landing" in step
+    prompt, panorama = _first_prompt(studio_world.dataset(), "1_0", {session.edits[0].key: "a staircase going up to the landing"})
+    assert prompt.endswith(step.lstrip())  # the edited prompt, token by token
+    context, _ = studio._context(session)  # noqa: SLF001
+    unedited = token_attributions(tiny_lm, context)
+    assert "a staircase going up" not in "".join(text for text, _ in unedited.pieces)
+    deltas = studio.explain(session)
+    assert set(deltas) == set(range(len(panorama.candidates)))
+    from core.counterfactual.occlusion import occlusion
+    from core.counterfactual.redecision import edited_context
+
+    expected = occlusion(tiny_lm, edited_context(context, session.overrides(), session.scope()))
+    assert deltas == {i: inf.delta_logp for inf in expected.influences for i in inf.candidates}
+    assert deltas != {i: inf.delta_logp for inf in occlusion(tiny_lm, context).influences for i in inf.candidates}
+
+
 def test_browse_shows_and_sorts_by_each_episodes_smallest_margin_and_unmatched_answers(studio, studio_config):
     steps = {e.instr_id: episode_steps(studio_config.database, studio_config.run_id, e.instr_id)
              for e in run_episodes(studio_config.database, studio_config.run_id)}
