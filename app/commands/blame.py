@@ -10,7 +10,7 @@ from app.run_inputs import add_run_arguments, load_policy, open_run, parse_rule_
 from core.counterfactual import EDIT_KINDS, NEUTRAL_CAPTION, blame_run, truth_for
 from core.counterfactual.edits import CORRECTION_KINDS
 from core.errors import ConfigError
-from storage import open_database, propose_fixes, record_blame
+from storage import get_edit, open_database, propose_fixes, record_blame
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -52,21 +52,32 @@ def run(args: argparse.Namespace) -> int:
         report_id = record_blame(db, args.run, summary, [b.as_dict() for b in report.blames], config)
         fixes = _fixes(report.blames)
         proposed = propose_fixes(db, inputs.dataset, fixes, args.propose, args.author) if args.propose else []
+        events = [get_edit(db, edit_id) for edit_id in proposed]
     finally:
         db.close()
     payload = {"run": args.run, "report": report_id, "summary": summary, "skipped": report.skipped, "proposed": proposed}
     text = summary_text(args.run, report_id, summary)
     if args.propose:
-        unverified = sum(1 for _, _, reason in fixes if reason.endswith(UNVERIFIED))
-        text += (f"\n  proposed {len(proposed)} correction edit(s) as drafts in set {args.propose!r}"
-                 + (f"; {unverified} of the fixes found are rewrites fitted to the teacher's choice, marked "
-                    f"'{UNVERIFIED.strip()}' in their reason: check each against the view before accepting it" if unverified else ""))
-        contradicted = _contradicted(truth, fixes)
+        text += "\n" + proposal_text(args.propose, events, len(fixes))
+        contradicted = _contradicted(truth, [(e.scan, e.viewpoint, e.view) for e in events]) if events else None
         if contradicted is not None:
             payload["ledger_contradicts"] = contradicted
             text += f"\n  the world's ledger marks {contradicted} of those views' captions as correct (a fix there would be wrong)"
     emit(payload, args.json, text)
     return 0
+
+
+def proposal_text(set_name: str, events: list[Any], found: int) -> str:
+    """What ``--propose`` did: the drafts made (how many of them are unverified rewrites), or why
+    there are none and that no set was made."""
+    if not events:
+        why = ("no failure's best fix is a caption correction (a swap or a neutral caption is never proposed)" if not found
+               else f"the {found} fixed view(s) already read the proposed text")
+        return f"  proposed no edits: {why}; no set {set_name!r} was made"
+    unverified = sum(1 for e in events if (e.reason or "").endswith(UNVERIFIED))
+    return (f"  proposed {len(events)} correction edit(s) as drafts in set {set_name!r}"
+            + (f"; {unverified} of them are rewrites fitted to the teacher's choice, marked '{UNVERIFIED.strip()}' in "
+               "their reason: check each against the view before accepting it" if unverified else ""))
 
 
 #: marks a proposed fix that only restores no known truth: a rule's or a rewrite's text that flipped
@@ -89,11 +100,11 @@ def _fixes(blames) -> list[tuple[tuple[str, str, int], str, str]]:
     return fixes
 
 
-def _contradicted(truth: Any, fixes: list[tuple[tuple[str, str, int], str, str]]) -> int | None:
-    """How many fixed views the world's ledger says were captioned correctly (None: no ledger)."""
+def _contradicted(truth: Any, keys: list[tuple[str, str, int]]) -> int | None:
+    """How many of these views the world's ledger says were captioned correctly (None: no ledger)."""
     if truth is None:
         return None
-    return sum(1 for key in {key for key, _, _ in fixes} if truth.corruption(key) is None)
+    return sum(1 for key in set(keys) if truth.corruption(key) is None)
 
 
 def share_text(value: Any) -> str:

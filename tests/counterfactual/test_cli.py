@@ -252,3 +252,18 @@ def test_propose_skips_swaps_and_neutral_captions_for_the_best_correction_like_f
     assert _fixes(blames) == [(("s", "v", 3), "a kitchen", "blame 1_0 step 2: rewrite (unverified)")]
     restored = [NS(instr_id="3_0", step=1, search=NS(fixes=[outcome("restore", "the true caption")]))]
     assert _fixes(restored) == [(("s", "v", 3), "the true caption", "blame 3_0 step 1: restore")]  # the ledger's truth
+
+
+def test_the_proposal_line_counts_the_drafts_made_and_says_when_no_set_was_made():
+    from types import SimpleNamespace as NS
+
+    from app.commands.blame import proposal_text
+
+    made = [NS(reason="blame 1_0 step 2: rewrite (unverified)"), NS(reason="blame 3_0 step 1: restore")]
+    assert proposal_text("fixes", made, 5) == (
+        "  proposed 2 correction edit(s) as drafts in set 'fixes'; 1 of them are rewrites fitted to the teacher's "
+        "choice, marked '(unverified)' in their reason: check each against the view before accepting it")
+    assert proposal_text("fixes", made[1:], 1) == "  proposed 1 correction edit(s) as drafts in set 'fixes'"
+    assert proposal_text("set2", [], 0) == ("  proposed no edits: no failure's best fix is a caption correction (a swap "
+                                            "or a neutral caption is never proposed); no set 'set2' was made")
+    assert proposal_text("set2", [], 2) == "  proposed no edits: the 2 fixed view(s) already read the proposed text; no set 'set2' was made"
