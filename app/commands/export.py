@@ -59,9 +59,23 @@ def run(args: argparse.Namespace) -> int:
             f"{counts['caption_files']} caption file(s) of set {args.set_name!r} to {args.out}"
             + _replay_text(manifest, args.replay)
             + (f"; captioner.jsonl holds {counts['captioner_pairs']} corrected view(s), {counts['captioner_images']} with "
-               "a picture" if args.captioner else "") + left_out)
+               "a picture" if args.captioner else "") + no_training_text(manifest, "--allow-eval-splits") + left_out)
     emit(manifest, args.json, text)
     return 0
+
+
+def no_training_text(manifest: dict, hint: str) -> str:
+    """Why an export of records holds no training example ("" when it holds some, or has no
+    records): no path of the training splits passes a corrected view, e.g. corrections made on
+    val_unseen, whose houses no training path enters; ``hint`` names the option that also takes
+    the evaluation splits' paths."""
+    counts, filters = manifest["counts"], manifest["filters"]
+    if not counts["records"] or counts["train_examples"] or filters["allow_eval_splits"]:
+        return ""
+    splits = ", ".join(filters["train_splits"]) or "none"
+    edited = ", ".join(sorted(str(split) for split in counts.get("by_split", {}) if split)) or "no split"
+    return (f"; no training example: no path of the training split(s) ({splits}) passes a corrected view (the records "
+            f"are on {edited}); {hint} also takes the evaluation splits' paths")
 
 
 def left_out_text(items: list, include_pending: bool) -> str:

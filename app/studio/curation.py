@@ -17,7 +17,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import gradio as gr
 
-from app.commands.export import left_out_text
+from app.commands.export import left_out_text, no_training_text
 from app.studio.config import StudioConfig
 from app.studio.errors import shown_as_gr_error, warn_or_raise
 from app.studio.session import EditError
@@ -158,7 +158,8 @@ class Curation:
                  "dataset's caption files: the dataset's terms (e.g. Matterport3D's, for R2R) apply before you share it")
         return (f"<p>exported {counts['records']} record(s), {counts['train_examples']} training example(s), "
                 f"{counts['caption_files']} caption file(s) and {counts['captioner_pairs']} captioner pair(s) of "
-                f"<b>{esc(name)}</b>{esc(left_out_text(set_items(self.db, name), include_pending) + terms)}</p>")
+                f"<b>{esc(name)}</b>{esc(no_training_text(manifest, '`langnav export --allow-eval-splits`'))}"
+                f"{esc(left_out_text(set_items(self.db, name), include_pending) + terms)}</p>")
 
 
 def zip_folder(folder: Path) -> str:

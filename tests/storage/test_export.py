@@ -516,3 +516,19 @@ def test_an_export_clears_the_staging_left_by_a_killed_export_but_not_a_live_one
     export_set(db, "fixes", out)
     assert not killed.exists() and live.exists() and elsewhere.exists()
     verify_manifest(out)
+
+
+def test_an_export_without_training_examples_says_why(curated, tmp_path):
+    """Corrections on an evaluation split's houses give no training path to correct (the studio's
+    default run is val_unseen): the line says so and names the option, instead of a bare 0."""
+    from app.commands.export import no_training_text
+
+    db, _, _, _ = curated
+    manifest = export_set(db, "fixes", tmp_path / "a")
+    assert manifest["counts"]["train_examples"] > 0 and no_training_text(manifest, "--allow-eval-splits") == ""
+    unseen = {**manifest, "counts": {**manifest["counts"], "train_examples": 0, "by_split": {"val_unseen": 2}}}
+    assert no_training_text(unseen, "--allow-eval-splits") == (
+        "; no training example: no path of the training split(s) (train) passes a corrected view (the records are on "
+        "val_unseen); --allow-eval-splits also takes the evaluation splits' paths")
+    wider = {**unseen, "filters": {**unseen["filters"], "allow_eval_splits": True}}
+    assert no_training_text(wider, "--allow-eval-splits") == ""
