@@ -51,3 +51,19 @@ def text_lines(path: Path, missing: str = "file not found") -> Iterator[tuple[in
         raise DataError(path, "is a directory, not a file") from None
     except UnicodeDecodeError as exc:
         raise not_utf8(path, exc, number) from None
+
+
+#: invisible characters that reorder the text around them (embeddings, overrides, isolates): in a
+#: caption or an instruction they can make the text after it read backwards (CVE-2021-42574)
+BIDI_CONTROLS = frozenset("\u202a\u202b\u202c\u202d\u202e\u2066\u2067\u2068\u2069")
+
+
+def bidi_controls_in(text: str) -> list[str]:
+    """The bidirectional control characters of ``text``, as ``U+202E`` names, in order of first use."""
+    return list(dict.fromkeys(f"U+{ord(c):04X}" for c in text if c in BIDI_CONTROLS))
+
+
+def reveal_controls(text: str) -> str:
+    """``text`` with each bidirectional control shown as ``⟨U+202E⟩`` instead of acting on the
+    text around it (right-to-left letters themselves are kept)."""
+    return "".join(f"⟨U+{ord(c):04X}⟩" if c in BIDI_CONTROLS else c for c in text)

@@ -31,6 +31,7 @@ from sqlalchemy.orm import Session
 
 from core.errors import DataError, LangNavError, UnknownIdError
 from core.prompting.answers import reads_as_stop, unmatchable
+from core.textfiles import bidi_controls_in
 from core.world.dataset import Dataset
 from core.world.views import VIEWS_PER_VIEWPOINT
 from storage.database import Database
@@ -102,6 +103,10 @@ def check_caption(text: Any, field: str = "caption", matchable: bool = True) -> 
         raise EditError(f"{field}: a caption is one line (the model's answer ends at a line break)")
     if "\x00" in text:
         raise EditError(f"{field}: contains a NUL character")
+    controls = bidi_controls_in(text)
+    if controls:
+        raise EditError(f"{field}: contains an invisible bidirectional control ({', '.join(controls)}) that reorders "
+                        "the text around it")
     reason = unmatchable(text) if matchable or reads_as_stop(text) else None
     if reason:
         raise EditError(f"{field}: {text!r} {reason}")

@@ -33,6 +33,7 @@ from core.counterfactual.truth import CaptionTruth
 from core.errors import UnknownIdError
 from core.policy.factory import BASELINES
 from core.eval.browse import EpisodeRow, RowFilter, filter_rows, slice_metrics, slice_sr_interval, sort_rows
+from core.textfiles import reveal_controls
 from core.world.captions import CaptionSource
 from core.world.topdown import TopDownMap, topdown_map
 from storage.blames import episode_blame, other_dataset, run_source
@@ -389,8 +390,8 @@ class Studio:
         scale = max((abs(score) for _, score in found.instruction_pieces + found.pieces), default=0.0) or 1.0
         pending = len(session.overrides())
         told = ([(f"With your {pending} pending edit(s). ", None)] if pending else []) + [("Instruction: ", None)]
-        told += [(text, score / scale) for text, score in found.instruction_pieces]
-        return told + [("\n…\n", None)] + [(text, score / scale) for text, score in found.pieces]
+        told += [(reveal_controls(text), score / scale) for text, score in found.instruction_pieces]
+        return told + [("\n…\n", None)] + [(reveal_controls(text), score / scale) for text, score in found.pieces]
 
     # ------------------------------------------------------------------ helpers
     def run_policy(self, run_id: int) -> Any:

@@ -20,13 +20,14 @@ from typing import Any, Callable, TypeVar
 import gradio as gr
 
 from core.errors import LangNavError
+from core.textfiles import reveal_controls
 
 F = TypeVar("F", bound=Callable[..., Any])
 
 
 def toast_text(message: str) -> str:
     """``message`` as a toast shows it: text, never markup (toasts render HTML)."""
-    return html.escape(message, quote=False)
+    return html.escape(reveal_controls(message), quote=False)
 
 
 def warn(message: str) -> None:

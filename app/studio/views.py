@@ -13,6 +13,8 @@ import io
 from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
+from core.textfiles import reveal_controls
+
 STYLE = """
 .ln-cards{display:flex;flex-wrap:wrap;gap:10px}
 .ln-card{width:200px;border:2px solid #d0d7de;border-radius:8px;padding:6px;background:#fff;font-size:13px}
@@ -37,8 +39,10 @@ STYLE = """
 
 
 def esc(text: object) -> str:
-    """Text made safe for HTML content and attribute values."""
-    return html.escape(str(text), quote=True)
+    """Text made safe for HTML content and attribute values: markup escaped, and bidirectional
+    controls shown as ``⟨U+202E⟩`` (`core.textfiles.reveal_controls`), so untrusted text cannot
+    reorder the studio's own words after it."""
+    return html.escape(reveal_controls(str(text)), quote=True)
 
 
 @dataclass(frozen=True)

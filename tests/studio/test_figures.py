@@ -53,3 +53,19 @@ def test_cards_badge_and_greedy_line_escape_everything():
     scored = greedy_line("a kitchen", "unmatched", False, mode="score")  # the agent moved by its scores
     assert "executed as Stop" not in scored and "not used: this run decides by the scored reading" in scored
     assert "its 42 oldest history tokens were dropped" in greedy_line("a kitchen", "move", True, truncated_tokens=42)
+
+
+def test_bidirectional_controls_in_untrusted_text_are_shown_not_obeyed():
+    """A right-to-left override in a caption or instruction would reverse the studio's own words
+    after it (CVE-2021-42574): every view shows it as ⟨U+202E⟩; right-to-left letters stay."""
+    from app.studio.errors import toast_text
+    from app.studio.views import esc
+
+    spoof = "\u202ea kitchen"
+    assert esc(spoof + " (from the edit log)") == "⟨U+202E⟩a kitchen (from the edit log)"
+    assert esc("מטבח \u2067x\u2069") == "מטבח ⟨U+2067⟩x⟨U+2069⟩"
+    html = candidate_cards([CandidateCard(0, "ahead, ", spoof, chosen=True, probability=0.5)], stop_chosen=False,
+                           stop_teacher=False)
+    assert "\u202e" not in html and "⟨U+202E⟩a kitchen" in html
+    assert "\u202e" not in toast_text(f"caption {spoof!r}: refused")
+    assert list(probability_figure([spoof], [0.5, 0.5], chosen=0, teacher=None).data[0].y)[0] == "#0 ⟨U+202E⟩a kitchen"
