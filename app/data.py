@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
+from typing import Iterable
 
 from app.settings import DATA, embedded_world_dir
 from core.errors import ConfigError, LangNavError
@@ -57,3 +59,15 @@ def require_empty_dir(path: Path, flag: str, hint: str, overwrite: bool = False)
     if held:
         raise ConfigError(flag, str(path), f"a new or empty directory (it holds {', '.join(held[:4])}"
                           f"{', …' if len(held) > 4 else ''}); {hint}")
+
+
+def warn_unmatchable(dataset: Dataset, scans: Iterable[str], prefix: str = "") -> int:
+    """Print, on stderr, a note about the captions of ``scans`` the greedy reading can never
+    choose (capitals, surrounding spaces, ``</s>``, "stop": `core.prompting.answers.unmatchable`),
+    naming the first file and key; returns how many there are."""
+    from core.prompting.answers import unmatchable_captions, unmatchable_note
+
+    found = unmatchable_captions(dataset.captions, scans)
+    if found:
+        print(prefix + unmatchable_note(found), file=sys.stderr)
+    return len(found)

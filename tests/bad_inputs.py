@@ -161,6 +161,8 @@ CASES = [
              _first_caption, _eval, CAPTIONS, "b.7", ("missing view",)),
     BadInput("an empty caption", _edit(CAPTIONS, lambda caps: caps["a"]["0"].update(global_cap="  ")), _first_caption, _prompt,
              CAPTIONS, "a.0.global_cap", ("an empty caption",)),
+    BadInput("a caption of two lines", _edit(CAPTIONS, lambda caps: caps["a"]["0"].update(global_cap="a hall\nway")),
+             _first_caption, _prompt, CAPTIONS, "a.0.global_cap", ("a caption is one line",)),
     BadInput("caption file that is not UTF-8", _latin1(CAPTIONS), _first_caption, _prompt,
              CAPTIONS, None, ("not UTF-8 text (byte 0xe9", "save the file as UTF-8")),
     BadInput("caption without global_cap", _edit(CAPTIONS, lambda caps: caps["e"]["3"].pop("global_cap")),

@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Iterator
 
-from app.data import add_data_arguments, check_scans, open_dataset
+from app.data import add_data_arguments, check_scans, open_dataset, warn_unmatchable
 from app.output import emit, progress
 from core.errors import ConfigError
 from core.eval import MAX_STEPS
@@ -44,6 +44,7 @@ def generate(dataset: Dataset, args: argparse.Namespace, show: bool = True) -> I
     check_scans(dataset, excluded, "--exclude-scans")
     instructions = [(e, k) for e, k in dataset.instructions(args.split) if e.scan not in excluded][: args.limit]
     options = PromptOptions(object_details=args.objects)
+    warn_unmatchable(dataset, {e.scan for e, _ in instructions})  # they would teach answers no reading can match
     with progress(len(instructions), f"demos {args.split}", enabled=show) as bar:
         for item in instructions:
             yield from demonstrations(dataset, args.split, args.rho, args.seed, args.max_steps, options, [item])

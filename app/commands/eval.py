@@ -7,7 +7,7 @@ import os
 import sys
 from pathlib import Path
 
-from app.data import add_data_arguments, check_scans, open_dataset
+from app.data import add_data_arguments, check_scans, open_dataset, warn_unmatchable
 from app.output import emit, metric_intervals, metrics_table, progress
 from app.prompt_settings import add_objects_argument, prompt_options
 from core.errors import ConfigError
@@ -66,6 +66,7 @@ def run(args: argparse.Namespace) -> int:
     note = sim_to_real_note(policy, args.adapter, dataset)
     if note and not args.json:
         print(note, file=sys.stderr)
+    unmatchable = warn_unmatchable(dataset, {e.scan for e, _ in instructions}) if args.policy == "lm" else 0
     # the bar only on a terminal: a log or a pipe then gets just the result or one error line
     with progress(len(instructions), f"eval {policy.name}", enabled=sys.stderr.isatty()) as bar:
         rollouts = run_rollouts(dataset, instructions, policy, captions, max_steps=args.max_steps, options=options,
@@ -81,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
                "metrics": metrics, "intervals": intervals, "out": str(args.out) if args.out else None, "run": run_id,
                "true_captions": len(captions.overrides) if captions else None,
                "prompt_options": options.as_dict(), "prompt_options_from": options_from, "reading": reading,
-               "has_goals": goals}
+               "has_goals": goals, "unmatchable_captions": unmatchable}
     text = f"{policy.name} on {args.split}" + (f" ({len(captions.overrides)} corrupted captions restored)" if captions else "")
     if args.policy == "lm" or options.object_details:  # what the model read; a baseline's default says nothing
         text += f", object details {'on' if options.object_details else 'off'} ({options_from})"

@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from app.data import DATA
+from app.data import DATA, warn_unmatchable
 from app.output import progress
 from app.prompt_settings import add_objects_argument, prompt_options
 from app.settings import embedded_world_dir, home_dir
@@ -146,7 +146,9 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     if note:
         print(f"studio: {note}", file=sys.stderr)
     options, options_from = prompt_options(getattr(args, "objects", None), args.model, args.adapter)
-    total = len(dataset.instructions(split)[: args.limit])
+    shown = dataset.instructions(split)[: args.limit]
+    warn_unmatchable(dataset, {e.scan for e, _ in shown}, prefix="studio: ")
+    total = len(shown)
     with progress(total, f"evaluating on {split} (once)", delay=1.0) as bar:
         run_id, created = ensure_run(database, dataset, policy, model, split, args.decode, args.limit,
                                      on_done=lambda _: bar.update(), config={"source": "studio"}, options=options)

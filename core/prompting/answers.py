@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal, Sequence
+from typing import Any, Iterable, Literal, Sequence
 
 from core.prompting.template import Panorama
 
@@ -49,6 +49,40 @@ def unmatchable(caption: str) -> str | None:
     if "</s>" in caption:
         return f"contains '</s>', which is removed from the model's answer before it is matched (LANGNAV_FORMAT §7), {never}"
     return None
+
+
+@dataclass(frozen=True)
+class UnmatchableCaption:
+    """A dataset caption the greedy reading can never choose: where it is and why (`unmatchable`)."""
+
+    file: str
+    key: str
+    caption: str
+    reason: str
+
+
+def unmatchable_captions(captions: Any, scans: Iterable[str]) -> list[UnmatchableCaption]:
+    """Every view caption of ``scans`` in a `CaptionStore` (``captions.scan(scan)``, files under
+    ``captions.root``) that `unmatchable` refuses, in scan, viewpoint and view order."""
+    found = []
+    for scan in sorted(set(scans)):
+        for viewpoint, views in captions.scan(scan).items():
+            for view, caption in enumerate(views):
+                reason = unmatchable(caption.global_cap)
+                if reason:
+                    found.append(UnmatchableCaption(str(captions.root / f"{scan}.json"), f"{viewpoint}.{view}.global_cap",
+                                                    caption.global_cap, reason))
+    return found
+
+
+def unmatchable_note(found: Sequence[UnmatchableCaption]) -> str:
+    """One note for people about `unmatchable_captions` ("" when there are none): how many, in how
+    many files, and the first of them in full."""
+    if not found:
+        return ""
+    first = found[0]
+    return (f"note: {len(found)} caption(s) in {len({f.file for f in found})} caption file(s) of these houses can never be "
+            f"chosen by the greedy reading, e.g. {first.file}: {first.key}: {first.caption!r} {first.reason}")
 
 
 def parse_answer(generated: str, captions: Sequence[str]) -> ParsedAnswer:

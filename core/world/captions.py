@@ -130,6 +130,9 @@ def _view(path: Path, where: str, entry: Any) -> ViewCaption:
     if not entry["global_cap"].strip():
         raise DataError(path, "an empty caption (the agent answers with a view's caption, so every view needs one)",
                         f"{where}.global_cap")
+    if "\n" in entry["global_cap"] or "\r" in entry["global_cap"]:
+        raise DataError(path, "a caption is one line (the prompt lists one view per line and the model's answer ends "
+                              "at a line break)", f"{where}.global_cap")
     dense = entry.get("dense_cap", [])
     if not isinstance(dense, list):
         raise DataError(path, "expected a list", f"{where}.dense_cap")

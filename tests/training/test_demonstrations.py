@@ -109,6 +109,20 @@ def test_cli_demos_writes_the_same_records(tmp_path, synthetic_world, capsys):
     assert read_demos(out) == list(demonstrations(synthetic_world.dataset(), "val_seen"))
 
 
+def test_captions_no_reading_can_match_are_noted_with_file_and_key(tmp_path, synthetic_world, capsys):
+    """A captioner writing capitals (or "stop") gives captions the greedy reading can never choose,
+    and demonstrations teaching them: `demos` says so, naming the first (it was silent)."""
+    path = synthetic_world.root / synthetic_world.captions_file
+    captions = json.loads(path.read_text(encoding="utf-8"))
+    captions["a"]["12"]["global_cap"] = "A Dining Table"
+    captions["c"]["0"]["global_cap"] = "stop"
+    path.write_text(json.dumps(captions), encoding="utf-8")
+    assert main(["demos", "--data", str(synthetic_world.root), "--split", "val_seen", "--out", str(tmp_path / "d.jsonl")]) == 0
+    err = capsys.readouterr().err
+    assert (f"note: 2 caption(s) in 1 caption file(s) of these houses can never be chosen by the greedy reading, e.g. "
+            f"{path}: a.12.global_cap: 'A Dining Table' has capital letters") in err
+
+
 def _replay(dataset, episode, index, moves):
     """The simulator and prompt history after executing ``moves`` (candidate indices) from the start."""
     simulator = Simulator(dataset)
