@@ -172,17 +172,21 @@ class DecisionEngine:
 
     # -- evaluation ---------------------------------------------------------------------------
 
-    def fit(self, prompt: str, ids: list[int], reserve: int) -> tuple[list[int], int]:
-        """Apply the overflow rule: (ids that fit with ``reserve`` tokens to spare, dropped count)."""
+    def fit(self, prompt: str, ids: list[int], reserve: int, reserved_for: str = "") -> tuple[list[int], int]:
+        """Apply the overflow rule: (ids that fit with ``reserve`` tokens to spare, dropped count).
+        ``reserved_for`` says, in the error, what takes the reserve when it is not the greedy
+        answer's budget (e.g. a 100,000-character caption as an option)."""
         budget = self.context - reserve
         if len(ids) <= budget:
             return ids, 0
         head = self._head_length(prompt)
         if head >= budget:
+            cause = (f"{reserve} more are reserved for {reserved_for}" if reserved_for
+                     else f"{reserve} more are reserved for the answer")
             raise ContextError(
                 f"prompt of {len(ids)} tokens does not fit the model's context of {self.context} tokens: the head and "
-                f"instruction alone take {head} and {reserve} more are reserved for the answer ({head + reserve} > "
-                f"{self.context}); use a model with a longer context or shorter instructions"
+                f"instruction alone take {head} and {cause} ({head + reserve} > {self.context}); use a model with a "
+                f"longer context or {'a shorter caption' if reserved_for else 'shorter instructions'}"
             )
         dropped = len(ids) - budget
         return ids[:head] + ids[head + dropped:], dropped
@@ -208,8 +212,7 @@ class DecisionEngine:
             raise LangNavError("nothing to score: a decision needs at least one answer")
         unique = list(dict.fromkeys(answers))
         continuations = [self.answer_ids(a) for a in unique]
-        reserve = max(max(len(c) for c in continuations), self.max_new_tokens if greedy else 0)
-        ids, dropped = self.fit(prompt, self.encode_prompt(prompt), reserve)
+        ids, dropped = self.fit(prompt, self.encode_prompt(prompt), *self._reserve(unique, continuations, greedy))
         keep = self._reuse(ids)
         trie = _Trie()
         for c in continuations:
@@ -221,6 +224,17 @@ class DecisionEngine:
         inner = len(self._node_row)  # the trie nodes `_score_trie` computed logits for
         self.last_result = EngineResult([sums[a] for a in answers], text, len(ids), dropped, computed, inner)
         return self.last_result
+
+    def _reserve(self, answers: list[str], continuations: list[list[int]], greedy: bool) -> tuple[int, str]:
+        """(tokens kept free after the prompt, what takes them when it is an option rather than the
+        greedy answer's budget): the longest option's length, or the generation budget if longer."""
+        budget = self.max_new_tokens if greedy else 0
+        longest = max(range(len(answers)), key=lambda i: len(continuations[i]))
+        if len(continuations[longest]) <= budget:
+            return budget, ""
+        option = answers[longest]
+        shown = f"{option[:40]!r}…" if len(option) > 40 else repr(option)
+        return len(continuations[longest]), f"the longest option, the caption {shown} ({len(continuations[longest])} tokens)"
 
     def _score_trie(self, trie: _Trie, ids: list[int], keep: int) -> list[float]:
         """One forward pass over the prompt's uncached tokens ``ids[keep:]`` followed by the trie's

@@ -131,6 +131,10 @@ def test_truncation_rule_keeps_head_and_recent_tokens_and_is_reported():
     with pytest.raises(ContextError, match=rf"does not fit the model's context of {head + 10} tokens: the head and instruction "
                                            rf"alone take {head} and 20 more are reserved for the answer \({head + 20} > {head + 10}\)"):
         DecisionEngine(model, tokenizer, max_new_tokens=20).evaluate(record.prompt, [STOP_ANSWER])
+    huge = "a kitchen " * 200  # an option longer than the answer budget takes the reserve: the error names it
+    with pytest.raises(ContextError, match=r"more are reserved for the longest option, the caption 'a kitchen a kitchen a "
+                                           r"kitchen a kitchen '… \(\d+ tokens\) .*or a shorter caption"):
+        DecisionEngine(model, tokenizer, max_new_tokens=20).evaluate(record.prompt, [huge, STOP_ANSWER])
 
 
 def test_a_prompt_that_cannot_fit_names_the_model_and_the_step(synthetic_world):
