@@ -15,7 +15,7 @@ from core.prompting.teacher_prompts import teacher_prompt
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("prompt", help="print the prompt the agent sees at a step of the teacher path")
     add_data_arguments(parser)
-    parser.add_argument("--instr-id", required=True, help="instruction id PATHID_K, e.g. 6488_0")
+    parser.add_argument("--instr-id", required=True, help="instruction id PATHID_K, e.g. 1_0 (R2R: 6488_0)")
     parser.add_argument("--step", type=int, default=1, help="1-based step (default 1)")
     parser.add_argument("--answer", action="store_true", help="also print the teacher's answer")
     parser.add_argument("--objects", action="store_true", help="include object details in view descriptions")

@@ -99,7 +99,7 @@ def _browse_tab(studio: Studio) -> dict[str, Any]:
         c["sort"] = gr.Dropdown(list(SORT_COLUMNS), value="instr_id", label="sort by", scale=1, elem_id="sort-by")
         c["descending"] = gr.Checkbox(label="descending", value=False, scale=1, elem_id="descending")
     with gr.Row():
-        c["open_id"] = gr.Textbox(label="open an episode by instr_id", placeholder="e.g. 6488_0", scale=3, elem_id="open-id")
+        c["open_id"] = gr.Textbox(label="open an episode by instr_id", placeholder="e.g. 1_0 (PATHID_K)", scale=3, elem_id="open-id")
         c["open"] = gr.Button("open", scale=1, elem_id="open-episode")
     c["summary"] = gr.HTML(elem_id="slice-summary")
     c["table"] = gr.Dataframe(headers=list(BROWSE_COLUMNS), interactive=False, wrap=False, max_height=560,
