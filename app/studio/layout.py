@@ -358,7 +358,8 @@ def _wire_edits(studio: Studio, config: StudioConfig, session: gr.State, r: dict
     # only the parts an edit changes are sent back (fewer outputs render faster)
     edit_outputs = [session, r["cards"], r["candidate"], r["pending"], r["history"]]
     edit_inputs = [session, r["candidate"], r["new_text"], r["scope"]]
-    r["apply"].click(handlers.do_apply, edit_inputs, edit_outputs + [r["new_text"], r["badge"], r["comparison"]],
+    stale = [r["rerollout_metrics"], r["map"]]  # a re-rollout shown is for the edits before an apply or undo
+    r["apply"].click(handlers.do_apply, edit_inputs, edit_outputs + [r["new_text"], r["badge"], r["comparison"]] + stale,
                      api_name="apply_edit")
     r["rerun"].click(handlers.do_rerun, edit_inputs, edit_outputs + [r["new_text"], r["badge"], r["comparison"]],
                      api_name="rerun_decision", show_progress="minimal", **model)
@@ -366,7 +367,7 @@ def _wire_edits(studio: Studio, config: StudioConfig, session: gr.State, r: dict
                          api_name="rerun_from_here", **model)
     # picking a candidate puts its caption in the box, to be corrected rather than retyped (in the page: no race with typing)
     r["candidate"].input(None, [r["candidate"]], [r["new_text"]], js=_CAPTION_OF_PICKED)
-    r["undo"].click(handlers.do_undo, [session], edit_outputs + [r["badge"], r["comparison"]], api_name="undo")
+    r["undo"].click(handlers.do_undo, [session], edit_outputs + [r["badge"], r["comparison"]] + stale, api_name="undo")
     r["ledger"].change(handlers.do_show_ledger, [session, r["ledger"]], edit_outputs, api_name="show_ledger")
     r["restore"].click(handlers.do_restore, [session], edit_outputs, api_name="restore_true_captions")
     r["explain"].click(handlers.do_explain, [session], edit_outputs, api_name="explain", **model)
@@ -404,7 +405,8 @@ class _EditHandlers:
     def do_apply(self, state: Session, candidate, text, scope, request: gr.Request):
         state = self.studio.apply_edit(state, candidate, text, scope, self.author(request))
         # a verdict on screen was for the edits before this one: not shown as current; the candidate stays picked
-        return [state] + self.render_edits(state, picked=candidate) + ["", announced(note_html(EDITED_NOTE)), None]
+        return ([state] + self.render_edits(state, picked=candidate) + ["", announced(note_html(EDITED_NOTE)), None]
+                + self.without_rerollout(state))
 
     @shown_as_warning
     def do_rerun(self, state: Session, candidate, text, scope, request: gr.Request):
@@ -422,7 +424,15 @@ class _EditHandlers:
     def do_undo(self, state: Session, request: gr.Request):
         state = self.studio.undo(state, self.author(request))
         # the last re-run's verdict and chart were for the edits before this undo: not shown as current
-        return [state] + self.render_edits(state) + [announced(note_html(UNDONE_NOTE)), None]
+        return [state] + self.render_edits(state) + [announced(note_html(UNDONE_NOTE)), None] + self.without_rerollout(state)
+
+    def without_rerollout(self, state: Session) -> list[Any]:
+        """The re-rollout table and the map's re-rolled path dropped once the pending edits change
+        (they showed where the episode went under the edits before); nothing sent when none is shown."""
+        if state.rerollout_path is None:
+            return [gr.skip(), gr.skip()]
+        state.rerollout_path = None
+        return ["", self.studio.screen(state).map]
 
     @shown_as_warning
     def do_show_ledger(self, state: Session, shown: bool, request: gr.Request):

@@ -222,6 +222,16 @@ def test_step_scrubber_and_play(oracle_run, launched_studio):
         page.wait_for_function("() => document.querySelector('#instruction').innerText.includes('step 4 of 4')",
                                timeout=30_000)
         assert page.locator("#cards .ln-card.ln-teacher").count() >= 1
+        # a re-rollout on screen belongs to the edits it ran under: an undo takes it off the map and the table
+        choose(page, "edit-candidate", "#0")
+        page.locator("#new-caption textarea").fill("a staircase going up to the landing")
+        page.locator("#rerun-from-here").click()
+        page.locator("#rerollout-metrics table").wait_for()
+        traces = "() => Array.from(document.querySelector('#map .js-plotly-plot').data, t => t.name)"
+        page.wait_for_function(f"() => ({traces})().includes('re-rollout')")
+        page.locator("#undo").click()
+        page.wait_for_function("() => !document.querySelector('#rerollout-metrics table')")
+        page.wait_for_function(f"() => !({traces})().includes('re-rollout')")
 
 
 def test_sweeps_tab_runs_reopens_and_reports_a_malformed_rule(launched_studio):
