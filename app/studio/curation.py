@@ -185,7 +185,11 @@ def build_curation_tab(studio: Any, author_of: Callable[[gr.Request | None, str]
     curation = Curation(studio.config)
     c = _layout(curation)
     _wire(c, curation, lambda request: author_of(request, studio.config.author))
-    c["refresh_on"] = lambda demo: demo.load(c["handlers"]["refresh"], [c["chosen"]], [c["log"], c["chosen"], c["items"]])
+    refreshed = [c["log"], c["chosen"], c["items"]]
+    c["refresh_on"] = lambda demo: demo.load(c["handlers"]["refresh"], [c["chosen"]], refreshed)
+    # edits made in Replay since: the log and the sets as they are now, whenever the tab is opened
+    c["refresh_on_select"] = lambda tab: tab.select(c["handlers"]["refresh"], [c["chosen"]], refreshed,
+                                                    api_visibility="private")
     c["curation"] = curation
     return c
 
@@ -225,7 +229,11 @@ def _wire(c: dict[str, Any], curation: Curation, author: Callable[[gr.Request | 
     """The tab's handlers; ``c["handlers"]`` keeps the page-load refresh for `build_curation_tab`."""
     @shown_as_gr_error
     def refresh(chosen):
-        return curation.log_table(), gr.update(choices=curation.sets()), curation.items(chosen)
+        """The log, the set choices and the chosen set's items; with no set chosen (a page just
+        loaded), the first set, so its items show."""
+        names = curation.sets()
+        chosen = chosen or (names[0] if names else None)
+        return curation.log_table(), gr.update(choices=names, value=chosen), curation.items(chosen)
 
     @shown_as_gr_error
     def build(name, ids, request: gr.Request):

@@ -74,8 +74,9 @@ def build_app(config: StudioConfig) -> gr.Blocks:
                 browse = _browse_tab(studio)
             with gr.Tab("Replay", id="replay"):
                 replay = _replay_tab(studio.ledger is not None)
-            with gr.Tab("Corrections", id="corrections"):
+            with gr.Tab("Corrections", id="corrections") as corrections_tab:
                 curation = build_curation_tab(studio, author_of)
+            curation["refresh_on_select"](corrections_tab)
             with gr.Tab("Sweeps", id="sweeps"):
                 sweeps = build_sweeps_tab(studio, MODEL)
             with gr.Tab("Compare", id="compare"):

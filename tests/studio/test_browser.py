@@ -75,7 +75,8 @@ def test_full_scenario_in_chromium(launched_studio, tmp_path):
         page.locator("#rerollout-metrics table").wait_for()
         assert "re-run from step 1" in page.locator("#rerollout-metrics").inner_text()
 
-        page.get_by_role("tab", name="Corrections").click()
+        page.get_by_role("tab", name="Corrections").click()  # the log shows the Replay edits without a refresh
+        page.wait_for_function("() => document.querySelector('#edit-log').innerText.includes('a staircase going up to the landing')")
         page.locator("#set-name textarea").fill("browser set")
         page.locator("#build-set").click()
         page.wait_for_function("() => document.querySelector('#set-items').innerText.includes('draft')")
@@ -104,6 +105,10 @@ def test_full_scenario_in_chromium(launched_studio, tmp_path):
         page.locator("#export-set").click()
         page.wait_for_function("() => document.querySelector('#curation-status').innerText.includes('export failed')")
         assert page.locator("#export-file a").count() == 0  # the earlier bundle is gone: it could pass for this one
+        page.reload()
+        page.get_by_role("tab", name="Corrections").click()  # a reloaded page shows a set's items, not an empty box
+        page.wait_for_function("() => document.querySelector('#chosen-set input').value !== ''")
+        page.wait_for_function("() => document.querySelector('#set-items').innerText.includes('accepted')")
     assert dialogs == []
 
 
