@@ -68,6 +68,8 @@ def read_records(path: Path) -> list[dict[str, Any]]:
             except LangNavError as exc:
                 raise DataError(path, str(exc), f"{where}.edits[{k}]") from None
         records.append(record)
+    if not records:
+        raise DataError(path, "no records (an empty file): nothing to import")
     return records
 
 
@@ -289,7 +291,15 @@ def prepare_import(path: Path, data: Dataset | None = None) -> PreparedImport:
     path = Path(path)
     check_against_manifest(path)
     records = read_records(path)
-    return PreparedImport(path, records, record_datasets(path, records, data))
+    datasets = record_datasets(path, records, data)
+    for number, record in enumerate(records, start=1):  # every edit's view exists, before a database is opened
+        dataset = datasets[record["dataset"].get("fingerprint", "")]
+        for k, edit in enumerate(record["edits"]):
+            try:
+                check_view(dataset, edit["scan"], edit["viewpoint"], edit["view"])
+            except LangNavError as exc:
+                raise DataError(path, f"{exc}; nothing was imported", f"line {number}.edits[{k}]") from None
+    return PreparedImport(path, records, datasets)
 
 
 def import_records(db: Database, path: Path | PreparedImport, *, data: Dataset | None = None,

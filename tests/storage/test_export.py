@@ -366,9 +366,9 @@ def test_an_edited_record_is_refused_not_skipped_as_already_present(curated, tmp
         import_records(db, path)  # into the database it came from: the same refusal
     assert list_edits(target) == kept
     fresh = open_database(f"sqlite:///{tmp_path / 'fresh.db'}")
-    path.write_text(lines[0] + "\n" + json.dumps(edited[0] | {"edits": [edited[0]["edits"][0] | {"view": 99}]}) + "\n",
-                    encoding="utf-8")
-    with pytest.raises(DataError, match=r"line 2\.edits\[0\]\.view: 99 differs from the same edit at line 1\.edits\[0\]"):
+    path.write_text(lines[0] + "\n" + json.dumps(edited[0] | {"edits": [edited[0]["edits"][0] | {"author": "mallory"}]})
+                    + "\n", encoding="utf-8")
+    with pytest.raises(DataError, match=r"line 2\.edits\[0\]\.author: 'mallory' differs from the same edit at line 1\.edits\[0\]"):
         import_records(fresh, path)
     assert list_edits(fresh) == []
     target.close()
@@ -417,6 +417,15 @@ def test_cli_export_and_import(curated, tmp_path, capsys):
     assert main(["import", str(tmp_path / "moved.jsonl"), "--db", f"sqlite:///{tmp_path / 'new.db'}"]) == 2
     assert "gone not found; pass --data with an identical copy" in capsys.readouterr().err
     assert not (tmp_path / "new.db").exists()  # refused before a database was made
+    unknown_view = [json.loads(line) for line in (tmp_path / "cli" / "records.jsonl").read_text(encoding="utf-8").splitlines()]
+    unknown_view[-1]["edits"][0]["view"] = 99
+    (tmp_path / "view99.jsonl").write_text("".join(json.dumps(r) + "\n" for r in unknown_view), encoding="utf-8")
+    (tmp_path / "empty.jsonl").write_text("\n", encoding="utf-8")
+    for name, said in (("view99.jsonl", f"line {len(unknown_view)}.edits[0]: view 99 is out of range 0..35; nothing was imported"),
+                       ("empty.jsonl", "empty.jsonl: no records (an empty file): nothing to import")):
+        assert main(["import", str(tmp_path / name), "--db", f"sqlite:///{tmp_path / 'new.db'}", "--data", str(dataset.root)]) == 2
+        assert said in capsys.readouterr().err
+        assert not (tmp_path / "new.db").exists()  # no empty database left behind either
 
 
 def test_export_lays_prompts_out_as_the_sets_runs_did_and_refuses_a_mix(recorded, tmp_path):
