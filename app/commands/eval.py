@@ -49,9 +49,14 @@ def run(args: argparse.Namespace) -> int:
     dataset = open_dataset(args)
     instructions = dataset.instructions(args.split)
     scans = {s.strip() for s in args.scans.split(",") if s.strip()}
+    if args.scans.strip() and not scans:
+        raise ConfigError("--scans", args.scans, "scan names separated by commas")
     if scans:
         check_scans(dataset, scans, "--scans")
         instructions = [(e, k) for e, k in instructions if e.scan in scans]
+    if not instructions:
+        raise ConfigError("--split", args.split, f"a split with instructions{' in --scans' if scans else ''} "
+                          f"({dataset.root} has none)")
     instructions = instructions[: args.limit]
     captions = _true_captions(dataset, instructions) if args.true_captions else None
     options, options_from = prompt_options(args.objects, args.model, args.adapter, lm=args.policy == "lm")

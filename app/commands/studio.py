@@ -86,6 +86,11 @@ def resolve_dataset(data: str | None) -> Dataset:
     return Dataset(path)
 
 
+def _dataset_choices(dataset: Dataset, args: argparse.Namespace) -> tuple[Dataset, Any, str]:
+    """(dataset, its pictures source, the split to open), each checked."""
+    return dataset, image_source(dataset, getattr(args, "images_dir", None)), choose_split(dataset, args.split)
+
+
 def choose_split(dataset: Dataset, split: str | None) -> str:
     """``split`` when the dataset has it with goals, else the default split, else the last split
     with goals (a test split without goals cannot be judged, so the studio does not open it)."""
@@ -127,18 +132,25 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
         raise ConfigError("--author", args.author, "a name to log edits under")
     from app.identity import policy_identity, sim_to_real_note
     from app.studio import StudioConfig
+    from core.policy.checkpoint import check_model_dir
+    from core.policy.decision import check_decode
     from core.policy.lm import load_lm_policy
     from storage.database import StorageError, open_database
     from storage.evaluated import ensure_run
 
-    dataset = resolve_dataset(args.data)
-    images = image_source(dataset, getattr(args, "images_dir", None))  # checked before the model loads
-    split = choose_split(dataset, args.split)
+    check_decode(args.decode)  # before minutes of model loading
+    if args.model is not None:
+        check_model_dir(args.model)  # its files, before a database is made (the weights load later)
+    given = args.data or DATA.value()
+    # a bad --data, --split or --images-dir fails before a database is made; a bad --db before the embedded world is built
+    dataset, images, split = _dataset_choices(Dataset(given), args) if given else (None, None, None)
     database = open_database(args.db)
     try:
         database.check_writable()
     except StorageError as exc:  # browsing a read-only copy is fine; say so before the first edit is refused
         print(f"studio: warning: {exc}: browsing works, edits, re-runs and sets will be refused", file=sys.stderr)
+    if dataset is None:
+        dataset, images, split = _dataset_choices(resolve_dataset(None), args)
     print(f"studio: loading the model{' ' + str(args.model) if args.model else ' (default)'}", file=sys.stderr)
     policy = load_lm_policy(args.model, args.adapter, args.decode)
     model = policy_identity(policy, args.adapter)
@@ -147,6 +159,8 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
         print(f"studio: {note}", file=sys.stderr)
     options, options_from = prompt_options(getattr(args, "objects", None), args.model, args.adapter)
     shown = dataset.instructions(split)[: args.limit]
+    if not shown:
+        raise ConfigError("--split", split, f"a split with instructions ({dataset.root} has none in it)")
     warn_unmatchable(dataset, {e.scan for e, _ in shown}, prefix="studio: ")
     total = len(shown)
     with progress(total, f"evaluating on {split} (once)", delay=1.0) as bar:

@@ -32,12 +32,22 @@ def test_bad_input_exits_2_with_one_error_line(synthetic_world, capsys, case):
     (["eval", "--split", "val_seen", "--policy", "greedy"], "policy='greedy': one of random, shortest"),
     (["eval", "--split", "val_seen", "--limit", "0"], "--limit=0"),
     (["score", "--split", "val_unseen", "RESULTS"], "unknown split 'val_unseen'"),
+    (["eval", "--split", "val_seen", "--scans", " , "], "--scans=' , ': scan names separated by commas"),
 ])
 def test_bad_arguments_exit_2(synthetic_world, capsys, argv, problem):
     argv = [str(synthetic_world.root.parent / "r.json") if a == "RESULTS" else a for a in argv]
     code, out, err = run_cli([argv[0], "--data", str(synthetic_world.root), *argv[1:]], capsys)
     assert code == 2 and out == ""
     assert err.count("\n") == 1 and err.startswith("error: ") and problem in err, err
+
+
+@pytest.mark.parametrize("command", [["eval", "--policy", "random"], ["demos", "--out", "OUT"]])
+def test_a_split_without_instructions_is_refused(synthetic_world, capsys, tmp_path, command):
+    """An episodes file holding ``[]`` evaluated to "instructions 0" and wrote 0 records, exit 0."""
+    (synthetic_world.root / "annotations" / "R2R_empty.json").write_text("[]", encoding="utf-8")
+    argv = [str(tmp_path / "d.jsonl") if a == "OUT" else a for a in command]
+    code, out, err = run_cli([argv[0], "--data", str(synthetic_world.root), "--split", "empty", *argv[1:]], capsys)
+    assert code == 2 and out == "" and "error: --split='empty': a split with instructions" in err, err
 
 
 def test_no_dataset_is_a_clear_error(tmp_path, capsys, monkeypatch):

@@ -103,6 +103,22 @@ def test_bad_arguments_are_one_error_line(studio_world, model_dir, tmp_path, cap
             assert err[-1].startswith("error: ") and expected in err[-1], (argv, err[-1])
     finally:
         held.close()
+    assert not (tmp_path / "bad.db").exists()  # every refusal came before a database was made
+    assert main(["studio", "--data", str(studio_world.root), "--db", db, "--decode", "bogus"]) == 2
+    assert "decode='bogus'" in capsys.readouterr().err  # before the model loads
+
+
+def test_a_bad_database_is_refused_before_the_embedded_world_is_built(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("LANGNAV_HOME", str(tmp_path / "home"))
+    monkeypatch.delenv("LANGNAV_DATA", raising=False)
+    notes = tmp_path / "notes.db"
+    notes.write_text("not a database\n", encoding="utf-8")
+    assert main(["studio", "--db", f"sqlite:///{notes}"]) == 2
+    assert "cannot open the database" in capsys.readouterr().err
+    assert not (tmp_path / "home" / "world").exists()
+
+
+def test_parse_auth_and_logins():
     assert parse_auth("alice:s3cret:x") == ("alice", "s3cret:x")
     with pytest.raises(ConfigError):
         parse_auth(":pw")
