@@ -88,7 +88,8 @@ def run(args: argparse.Namespace) -> int:
                "true_captions": len(captions.overrides) if captions else None,
                "prompt_options": options.as_dict(), "prompt_options_from": options_from, "reading": reading,
                "has_goals": goals, "unmatchable_captions": unmatchable}
-    text = f"{policy.name} on {args.split}" + (f" ({len(captions.overrides)} corrupted captions restored)" if captions else "")
+    text = (f"{policy.name}{f' with adapter {args.adapter}' if args.adapter else ''} on {args.split}"
+            + (f" ({len(captions.overrides)} corrupted captions restored)" if captions else ""))
     if args.policy == "lm" or options.object_details:  # what the model read; a baseline's default says nothing
         text += f", object details {'on' if options.object_details else 'off'} ({options_from})"
     text += f"\n{metrics_table(metrics, intervals) if goals else _no_metrics(args)}" + reading_text(reading)
@@ -110,10 +111,16 @@ def _true_captions(dataset, instructions):
     return true_captions(dataset, {e.scan for e, _ in instructions})
 
 
+IN_MEMORY = ("sqlite://", "sqlite:///:memory:", "sqlite+pysqlite://", "sqlite+pysqlite:///:memory:")
+
+
 def _open_record_database(url: str | None):
     """The ``--record`` database, opened (and migrated) and checked writable before any model work."""
     from storage.database import open_database
 
+    if url is not None and url.strip() in IN_MEMORY:
+        raise ConfigError("--db", url, "a database file or server to --record into (an in-memory database is gone when "
+                          "this command exits)")
     database = open_database(url)
     try:
         database.check_writable()

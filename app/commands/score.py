@@ -27,6 +27,9 @@ def run(args: argparse.Namespace) -> int:
     entries = read_results(args.results, dataset, args.split)
     metrics, per_episode = score_entries(dataset, args.split, entries)
     intervals = metric_intervals(per_episode)
-    payload = {"results": str(args.results), "split": args.split, "metrics": metrics, "intervals": intervals}
-    emit(payload, args.json, f"{args.results} on {args.split}\n{metrics_table(metrics, intervals)}")
+    total = len(dataset.instructions(args.split))
+    payload = {"results": str(args.results), "split": args.split, "metrics": metrics, "intervals": intervals,
+               "instructions_in_split": total}
+    covered = "" if len(entries) == total else f" (covers {len(entries)} of the split's {total} instructions)"
+    emit(payload, args.json, f"{args.results} on {args.split}{covered}\n{metrics_table(metrics, intervals)}")
     return 0

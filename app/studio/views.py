@@ -35,6 +35,7 @@ STYLE = """
 .ln-flipped{background:#d62728}.ln-unchanged{background:#57606a}
 .ln-instruction{font-size:15px;padding:8px;border-left:4px solid #0969da;background:#f6f8fa}
 .ln-metrics td,.ln-metrics th{padding:2px 10px;text-align:right}
+code.ln-greedy{overflow-wrap:anywhere;white-space:pre-wrap}
 """
 
 
@@ -174,7 +175,7 @@ def greedy_line(text: str | None, kind: str | None, matched_choice: bool | None,
     agree = "" if matched_choice is None else (" · agrees with the scored choice" if matched_choice
                                                else " · differs from the scored choice")
     agree += " · not used: this run decides by the scored reading" if by_score else ""
-    shown = f"<code>{esc(text)}</code>" if text.strip() else "<i>(empty)</i>"
+    shown = f'<code class="ln-greedy">{esc(text)}</code>' if text.strip() else "<i>(empty)</i>"  # a long unbroken answer wraps
     return f'greedy text: {shown} — {esc(verdict.get(kind or "", kind or ""))}{agree}{cut}'
 
 

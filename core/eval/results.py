@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
-from core.errors import DataError, UnknownIdError
+from core.errors import DataError, LangNavError, UnknownIdError
 from core.eval.metrics import EpisodeMetrics, aggregate, score_path
 from core.eval.rollout import EpisodeRollout
 from core.world.dataset import Dataset
@@ -90,8 +90,10 @@ def _entry(path: Path, index: int, raw: Any, dataset: Dataset, split: str) -> Re
     instr_id = str(raw["instr_id"])
     try:
         episode, _ = dataset.episode(split, instr_id)
-    except UnknownIdError as exc:  # re-raised with the results file's location
-        raise DataError(path, str(exc), f"{where}.instr_id") from None
+    except UnknownIdError as exc:  # re-raised with the results file's location, and the split it was checked against
+        other = [s for s in dataset.splits() if s != split and _has_instruction(dataset, s, instr_id)]
+        hint = f" (it is an instruction of split {other[0]})" if other else ""
+        raise DataError(path, f"{exc}{hint}", f"{where}.instr_id") from None
     trajectory = raw["trajectory"]
     if not isinstance(trajectory, list) or not trajectory:
         raise DataError(path, "expected a non-empty list of [viewpoint, heading, elevation]", f"{where}.trajectory")
@@ -131,3 +133,12 @@ def _scored(dataset: Dataset, split: str, instr_id: str, path: Sequence[str]) ->
     episode, _ = dataset.episode(split, instr_id)
     episode.goal  # noqa: B018 (raises for an episode without one)
     return score_path(dataset.graph(episode.scan), path, episode.path)
+
+
+def _has_instruction(dataset: Dataset, split: str, instr_id: str) -> bool:
+    """Whether ``split`` of ``dataset`` holds ``instr_id`` (a split that cannot be read does not)."""
+    try:
+        dataset.episode(split, instr_id)
+    except LangNavError:
+        return False
+    return True

@@ -44,10 +44,13 @@ class CheckpointError(LangNavError):
 def check_model_dir(path: str | Path) -> Path:
     """Validate a model directory's files before any loading; returns the resolved path."""
     root = Path(path).expanduser()
+    if root.is_file():
+        raise CheckpointError(root, "a file, not a model directory (pass the folder that holds config.json)")
     if not root.is_dir():
         raise CheckpointError(root, "model directory not found")
     if not (root / "config.json").is_file():
-        raise CheckpointError(root, "no config.json: not a Hugging Face model directory")
+        hint = ": it is a PEFT adapter (pass it as --adapter, with its base as --model)" if (root / "adapter_config.json").is_file() else ""
+        raise CheckpointError(root, f"no config.json: not a Hugging Face model directory{hint}")
     try:
         json.loads((root / "config.json").read_text(encoding="utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:

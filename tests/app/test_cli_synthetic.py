@@ -16,6 +16,15 @@ def test_eval_then_score_text(synthetic_world, capsys, tmp_path):
     assert [e["instr_id"] for e in json.loads(out.read_text())] == ["1_0", "1_1", "1_2", "2_0", "2_1", "2_2"]
     assert main(["score", "--data", str(synthetic_world.root), str(out), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["metrics"]["spl"] == 1.0
+    part = tmp_path / "part.json"
+    part.write_text(json.dumps(json.loads(out.read_text())[:2]))
+    assert main(["score", "--data", str(synthetic_world.root), str(part)]) == 0
+    assert capsys.readouterr().out.startswith(f"{part} on val_seen (covers 2 of the split's 6 instructions)\n")
+    train = tmp_path / "train.json"
+    assert main(["eval", "--data", str(synthetic_world.root), "--split", "train", "--out", str(train)]) == 0
+    capsys.readouterr()
+    assert main(["score", "--data", str(synthetic_world.root), str(train)]) == 2  # --split left at val_seen
+    assert "(it is an instruction of split train)" in capsys.readouterr().err
 
 
 def test_prompt_text_with_answer_and_objects(synthetic_world, capsys):

@@ -188,6 +188,11 @@ def test_a_tokenizer_of_another_model_an_encoder_and_an_adapter_without_weights_
     (tmp_path / "adapter" / "adapter_model.bin").write_bytes(b"pickle")
     with pytest.raises(CheckpointError, match=r"only pickle weights \(adapter_model.bin\)"):
         load_lm_policy(saved, tmp_path / "adapter")
+    with pytest.raises(CheckpointError, match=r"no config.json: not a Hugging Face model directory: it is a PEFT adapter "
+                                              r"\(pass it as --adapter, with its base as --model\)"):
+        load_lm_policy(tmp_path / "adapter")
+    with pytest.raises(CheckpointError, match=r"model.safetensors: a file, not a model directory"):
+        load_lm_policy(saved / "model.safetensors")
 
 
 def test_default_model_dir_missing_says_how_to_train_it(monkeypatch, tmp_path):
