@@ -110,38 +110,39 @@ def test_a_database_with_a_newer_schema_is_refused_and_left_alone(db_url):
     untouched.close()
 
 
+def _downgrade_then_upgrade(db, revision: str) -> None:
+    """Take ``db`` back to ``revision`` (its rows kept), then up to the head again."""
+    from alembic import command
+
+    from storage.database import alembic_config, upgrade
+
+    config = alembic_config(db)
+    with db.engine.execution_options(langnav_write=True).begin() as connection:
+        config.attributes["connection"] = connection
+        command.downgrade(config, revision)
+    assert current_revision(db) == revision
+    upgrade(db)
+    assert current_revision(db) == head_revision()
+
+
 def test_upgrading_a_populated_database_backfills_item_authors(recorded):
     """0003 copies each item's edit author; run it over rows written at revision 0002."""
     from sqlalchemy import text
 
     from storage import add_items, create_set, record_edit
-    from storage.database import upgrade
 
     db, dataset, _ = recorded
     edit = record_edit(db, dataset, "synth01", "a", 12, "a table", scope="correction", author="ann")
     create_set(db, "s", "ann")
     add_items(db, "s", [edit.id])
-    from alembic import command
-
-    from storage.database import alembic_config
-
-    config = alembic_config(db)
-    with db.engine.execution_options(langnav_write=True).begin() as connection:
-        config.attributes["connection"] = connection
-        command.downgrade(config, "0002_blame_and_sweep_results")
-    assert current_revision(db) == "0002_blame_and_sweep_results"
-    upgrade(db)
-    assert current_revision(db) == head_revision()
+    _downgrade_then_upgrade(db, "0002_blame_and_sweep_results")
     with db.engine.connect() as connection:
         assert connection.execute(text("SELECT author FROM correction_items")).scalar() == "ann"
 
 
 def test_upgrading_a_populated_database_keeps_its_verdicts_as_review_events(recorded):
     """0004 turns each item's verdict in effect into one review event; pending items get none."""
-    from alembic import command
-
     from storage import add_items, create_set, record_edit, review_histories, review_item, submit_set
-    from storage.database import alembic_config, upgrade
 
     db, dataset, _ = recorded
     edits = [record_edit(db, dataset, "synth01", "a", view, f"a table {view}", scope="correction", author="ann")
@@ -150,13 +151,7 @@ def test_upgrading_a_populated_database_keeps_its_verdicts_as_review_events(reco
     add_items(db, "s", [e.id for e in edits])
     submit_set(db, "s")
     review_item(db, "s", edits[0].id, "rejected", "bob", "wrong room")
-    config = alembic_config(db)
-    with db.engine.execution_options(langnav_write=True).begin() as connection:
-        config.attributes["connection"] = connection
-        command.downgrade(config, "0003_item_author")
-    assert current_revision(db) == "0003_item_author"
-    upgrade(db)
-    assert current_revision(db) == head_revision()
+    _downgrade_then_upgrade(db, "0003_item_author")
     [event] = review_histories(db, "s")[edits[0].id]
     assert (event.review, event.reviewer, event.notes) == ("rejected", "bob", "wrong room")
     assert edits[1].id not in review_histories(db, "s")

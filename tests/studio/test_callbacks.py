@@ -406,9 +406,9 @@ def test_replay_re_runs_say_when_the_studio_model_is_not_the_runs(studio, studio
     monkeypatch.setattr(tiny_lm, "model_dir", str(tmp_path / "other-model"))
     badge = studio.rerun_decision(session)[0]
     _, table, _ = studio.rerun_from_here(session)
-    for html in (badge, table):
-        assert "run 1 was made by tiny-lm" in html.replace(f"run {studio_config.run_id} ", "run 1 ")
-        assert "other-model" in html and "--model tiny-lm" in html
+    for shown in (badge, table):
+        assert "run 1 was made by tiny-lm" in shown.replace(f"run {studio_config.run_id} ", "run 1 ")
+        assert "other-model" in shown and "--model tiny-lm" in shown
 
 
 def test_an_edit_made_meanwhile_by_someone_else_is_a_stale_edit_not_overwritten(studio, studio_config):
