@@ -19,7 +19,7 @@ import os
 import random
 import time
 import uuid
-from contextlib import contextmanager
+from contextlib import closing, contextmanager
 from pathlib import Path
 from typing import Any, Callable, Iterator, TypeVar
 
@@ -250,6 +250,7 @@ def open_database(url: str | None = None, migrate: bool = True, must_exist: bool
     engine = make_engine(url or default_url(), must_exist)
     database = Database(engine)
     try:
+        _refuse_foreign_sqlite_file(database)  # read-only, before the first connection turns WAL on
         if migrate:
             upgrade(database)
         database.write(_ensure_instance_id)
@@ -304,8 +305,29 @@ def _refuse_foreign_tables(database: Database) -> None:
     another application's, and creating langnav's tables beside them would change it."""
     from sqlalchemy import inspect
 
-    tables = sorted(inspect(database.engine).get_table_names())
+    _refuse_tables(database, inspect(database.engine).get_table_names())
+
+
+def _refuse_foreign_sqlite_file(database: Database) -> None:
+    """`_refuse_foreign_tables` for an existing SQLite file, read through a read-only connection
+    (the engine's own connections switch the file to WAL, which rewrites its header)."""
+    import sqlite3
+
+    file = database._file  # noqa: SLF001 (the same object's file)
+    if file is None or not file.is_file() or file.stat().st_size == 0:
+        return
+    try:
+        with closing(sqlite3.connect(f"{file.resolve().as_uri()}?mode=ro", uri=True)) as connection:
+            tables = [row[0] for row in connection.execute("SELECT name FROM sqlite_master WHERE type = 'table'")]
+    except sqlite3.DatabaseError:
+        return  # not a database at all: the engine's first connection says so, leaving it as it was
+    if "alembic_version" not in tables:
+        _refuse_tables(database, [t for t in tables if not t.startswith("sqlite_")])
+
+
+def _refuse_tables(database: Database, tables: list[str]) -> None:
     if tables:
+        tables = sorted(tables)
         shown = ", ".join(tables[:5]) + (f" and {len(tables) - 5} more" if len(tables) > 5 else "")
         raise StorageError(f"{database.url}: holds tables that are not LangNav Studio's ({shown}) and no langnav "
                            "schema revision; it was left as it was: use a new file (or database) or a langnav one")

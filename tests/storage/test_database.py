@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from datetime import datetime, timedelta, timezone
+from pathlib import Path
 
 import pytest
 from alembic.autogenerate import compare_metadata
@@ -89,11 +90,16 @@ def test_another_applications_database_is_refused_and_left_alone(db_url):
     with engine.begin() as connection:
         connection.exec_driver_sql("CREATE TABLE notes (t TEXT)")
         connection.exec_driver_sql("INSERT INTO notes VALUES ('mine')")
+    engine.dispose()
+    file = Path(db_url.removeprefix("sqlite:///")) if db_url.startswith("sqlite") else None
+    before = file.read_bytes() if file else None
     with pytest.raises(StorageError, match=r"holds tables that are not LangNav Studio's \(notes\) and no langnav schema "
                                            r"revision; it was left as it was"):
         open_database(db_url)
     assert inspect(engine).get_table_names() == ["notes"]
     engine.dispose()
+    if file:  # byte for byte: not even switched to WAL (that rewrites the header)
+        assert file.read_bytes() == before and not Path(f"{file}-wal").exists()
 
 
 def test_a_database_with_a_newer_schema_is_refused_and_left_alone(db_url):
