@@ -19,7 +19,7 @@ from app.studio.figures import comparison_figure, map_figure
 from app.studio.session import EditError, PendingEdit, Session, check_caption
 from app.studio.views import (
     announced, choice_text, describe_filter, flip_badge, interval_text, metrics_table, metrics_table_of_slice, note_html,
-    rerun_greedy_line,
+    rerun_greedy_line, shown_cells,
 )
 from core.counterfactual.attribution import token_attributions
 from core.counterfactual.blame import blame_episode
@@ -71,10 +71,10 @@ def run_label(run: RunSummary) -> str:
 
 def browse_table(rows: Sequence[EpisodeRow]) -> list[list[Any]]:
     """Rows of the browse table (plain values; Gradio escapes cell text)."""
-    return [[r.instr_id, "success" if r.success else "failure", round(r.ne, 2), round(r.spl, 3),
-             r.first_wrong_step if r.first_wrong_step is not None else "", r.steps,
-             round(r.min_margin, 3) if r.min_margin is not None else "", r.unmatched, r.scan, r.split,
-             edits_cell(r), r.instruction] for r in rows]
+    return shown_cells([[r.instr_id, "success" if r.success else "failure", round(r.ne, 2), round(r.spl, 3),
+                         r.first_wrong_step if r.first_wrong_step is not None else "", r.steps,
+                         round(r.min_margin, 3) if r.min_margin is not None else "", r.unmatched, r.scan, r.split,
+                         edits_cell(r), r.instruction] for r in rows])
 
 
 def edits_cell(row: EpisodeRow) -> str:
@@ -84,8 +84,8 @@ def edits_cell(row: EpisodeRow) -> str:
 
 
 def history_table(events: Sequence[EditEvent]) -> list[list[Any]]:
-    return [[e.id, e.created_at.strftime("%Y-%m-%d %H:%M:%S"), e.action, e.scope, f"{e.viewpoint} view {e.view}",
-             e.old_text, e.new_text, e.author] for e in events]
+    return shown_cells([[e.id, e.created_at.strftime("%Y-%m-%d %H:%M:%S"), e.action, e.scope, f"{e.viewpoint} view {e.view}",
+                         e.old_text, e.new_text, e.author] for e in events])
 
 
 class Studio:

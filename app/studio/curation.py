@@ -21,7 +21,7 @@ from app.commands.export import left_out_text, no_training_text
 from app.studio.config import StudioConfig
 from app.studio.errors import shown_as_gr_error, warn_or_raise
 from app.studio.session import EditError
-from app.studio.views import esc
+from app.studio.views import esc, shown_cells
 from core.errors import LangNavError, UnknownIdError
 from storage.browse import live_edit_ids, probes_among, set_names
 from storage.corrections import (
@@ -53,8 +53,9 @@ def parse_ids(text: str | None) -> list[int]:
 
 def items_table(items: Sequence[CorrectionItem], histories: Mapping[int, Sequence[ReviewEvent]]) -> list[list[Any]]:
     """The set's rows; "earlier verdicts" lists the verdicts (and resets) before the one in effect."""
-    return [[i.edit.id, i.status, i.review, i.reviewer or "", _earlier(i, histories.get(i.edit.id, ())), i.edit.scope,
-             f"{i.edit.viewpoint} view {i.edit.view}", i.edit.old_text, i.edit.new_text, i.edit.author] for i in items]
+    return shown_cells([[i.edit.id, i.status, i.review, i.reviewer or "", _earlier(i, histories.get(i.edit.id, ())),
+                         i.edit.scope, f"{i.edit.viewpoint} view {i.edit.view}", i.edit.old_text, i.edit.new_text,
+                         i.edit.author] for i in items])
 
 
 def _earlier(item: CorrectionItem, history: Sequence[ReviewEvent]) -> str:
@@ -75,9 +76,9 @@ class Curation:
         for name in set_names(self.db):
             for item in set_items(self.db, name):
                 memberships.setdefault(item.edit.id, []).append(f"{name}: {item.status}/{item.review}")
-        return [[e.id, e.created_at.strftime("%Y-%m-%d %H:%M:%S"), e.action, e.scope, f"{e.viewpoint} view {e.view}",
-                 e.old_text, e.new_text, e.author, "; ".join(memberships.get(e.id, []))]
-                for e in list_edits(self.db, limit=limit)]
+        return shown_cells([[e.id, e.created_at.strftime("%Y-%m-%d %H:%M:%S"), e.action, e.scope, f"{e.viewpoint} view {e.view}",
+                             e.old_text, e.new_text, e.author, "; ".join(memberships.get(e.id, []))]
+                            for e in list_edits(self.db, limit=limit)])
 
     def sets(self) -> list[str]:
         return set_names(self.db)

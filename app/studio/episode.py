@@ -19,6 +19,7 @@ from core.counterfactual.context import StepContext
 from core.errors import DataError
 from core.counterfactual.truth import CaptionTruth
 from core.prompting.template import identical_captions, object_lines
+from core.textfiles import reveal_controls
 from core.world.topdown import TopDownMap
 
 
@@ -46,7 +47,7 @@ def stored_probabilities(details: Mapping[str, Any]) -> list[float] | None:
 
 def candidate_label(index: int, direction: str, caption: str) -> str:
     cut = caption if len(caption) <= 60 else caption[:59] + "…"
-    return f"#{index} · {direction.strip().rstrip(',')} · {cut}"
+    return reveal_controls(f"#{index} · {direction.strip().rstrip(',')} · {cut}")
 
 
 def _picture(images: Any, scan: str, viewpoint: str, view: int) -> tuple[Any, str | None]:

@@ -19,7 +19,7 @@ import gradio as gr
 from app.run_inputs import BASELINE_NAMES
 from app.studio.errors import shown_as_gr_error, shown_as_warning
 from app.studio.figures import sweep_figure
-from app.studio.views import esc, note_html
+from app.studio.views import esc, note_html, shown_cells
 from core.counterfactual import parse_rules, sweep_run
 from core.errors import ConfigError, LangNavError, UnknownIdError
 from storage.blames import StoredSweep, check_run_dataset, record_sweep, run_rollouts, sweep_reports
@@ -49,7 +49,7 @@ def slice_rows(slices: Mapping[str, Mapping[str, Any]]) -> list[list[Any]]:
                      _pct(before.get("sr")), _pct(after.get("sr")), _pct(change.get("sr")),
                      _pct(before.get("spl")), _pct(after.get("spl")), _pct(change.get("spl")),
                      _num(change.get("ne"), 2)])
-    return rows
+    return shown_cells(rows)
 
 
 def episode_rows(episodes: Sequence[Mapping[str, Any]]) -> list[list[Any]]:

@@ -39,6 +39,12 @@ code.ln-greedy{overflow-wrap:anywhere;white-space:pre-wrap}
 """
 
 
+def shown_cells(rows: list[list[Any]]) -> list[list[Any]]:
+    """Table rows with every text cell's bidirectional controls shown as ``⟨U+202E⟩`` (Gradio
+    escapes cell markup, but a control would still reverse the rest of its cell)."""
+    return [[reveal_controls(cell) if isinstance(cell, str) else cell for cell in row] for row in rows]
+
+
 def esc(text: object) -> str:
     """Text made safe for HTML content and attribute values: markup escaped, and bidirectional
     controls shown as ``⟨U+202E⟩`` (`core.textfiles.reveal_controls`), so untrusted text cannot

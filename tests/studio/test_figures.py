@@ -69,3 +69,17 @@ def test_bidirectional_controls_in_untrusted_text_are_shown_not_obeyed():
     assert "\u202e" not in html and "⟨U+202E⟩a kitchen" in html
     assert "\u202e" not in toast_text(f"caption {spoof!r}: refused")
     assert list(probability_figure([spoof], [0.5, 0.5], chosen=0, teacher=None).data[0].y)[0] == "#0 ⟨U+202E⟩a kitchen"
+    from app.studio.callbacks import browse_table, history_table
+    from app.studio.episode import candidate_label
+    from core.eval.browse import EpisodeRow
+    from storage.edits import EditEvent
+
+    row = EpisodeRow("1_0", "val_seen", "s", False, 4.0, 0.0, 1, 2, spoof, False)
+    assert browse_table([row])[0][-1] == "⟨U+202E⟩a kitchen"  # table cells: Gradio escapes markup, not controls
+    assert candidate_label(0, "ahead, ", spoof) == "#0 · ahead · ⟨U+202E⟩a kitchen"
+    fields = {f: None for f in EditEvent.__dataclass_fields__}
+    from datetime import datetime, timezone
+
+    event = EditEvent(**{**fields, "id": 1, "created_at": datetime.now(timezone.utc), "action": "edit", "scope": "probe",
+                         "viewpoint": "a", "view": 0, "old_text": spoof, "new_text": "a hall", "author": "ann"})
+    assert history_table([event])[0][5] == "⟨U+202E⟩a kitchen"
