@@ -154,6 +154,40 @@ def sqlite_file(engine: Engine) -> Path | None:
     return _sqlite_path(engine.url) if engine.url.get_backend_name() == "sqlite" else None
 
 
+def sqlite_target(url: str | None) -> Path | None:
+    """The file a SQLite URL (None: the default database) names; None for other backends and
+    in-memory databases. A URL that does not parse is left to `open_database` to report."""
+    try:
+        parsed = make_url(url or default_url())
+    except Exception:
+        return None
+    return _sqlite_path(parsed) if parsed.get_backend_name() == "sqlite" else None
+
+
+def is_in_memory(url: str | None) -> bool:
+    """Whether ``url`` names an in-memory SQLite database (gone when its process exits)."""
+    try:
+        parsed = make_url(url or default_url())
+    except Exception:
+        return False
+    return parsed.get_backend_name() == "sqlite" and _sqlite_path(parsed) is None
+
+
+@contextmanager
+def new_sqlite_file_removed_on_error(url: str | None) -> Iterator[None]:
+    """Run the block; if it fails and the SQLite file ``url`` names did not exist before it, the
+    file (and its ``-wal``/``-shm`` companions) is removed: a failed start leaves no empty database."""
+    target = sqlite_target(url)
+    existed = target is None or target.exists()
+    try:
+        yield
+    except BaseException:
+        if not existed:
+            for path in (target, Path(f"{target}-wal"), Path(f"{target}-shm")):
+                path.unlink(missing_ok=True)
+        raise
+
+
 def _sqlite_path(url: Any) -> Path | None:
     """The file a SQLite URL names: a path, or a ``file:`` URI (``sqlite:///file:PATH?mode=ro&uri=true``)
     without its query; None for an in-memory database."""

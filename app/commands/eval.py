@@ -111,14 +111,11 @@ def _true_captions(dataset, instructions):
     return true_captions(dataset, {e.scan for e, _ in instructions})
 
 
-IN_MEMORY = ("sqlite://", "sqlite:///:memory:", "sqlite+pysqlite://", "sqlite+pysqlite:///:memory:")
-
-
 def _open_record_database(url: str | None):
     """The ``--record`` database, opened (and migrated) and checked writable before any model work."""
-    from storage.database import open_database
+    from storage.database import is_in_memory, open_database
 
-    if url is not None and url.strip() in IN_MEMORY:
+    if url is not None and is_in_memory(url.strip()):
         raise ConfigError("--db", url, "a database file or server to --record into (an in-memory database is gone when "
                           "this command exits)")
     database = open_database(url)

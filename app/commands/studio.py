@@ -87,8 +87,12 @@ def resolve_dataset(data: str | None) -> Dataset:
 
 
 def _dataset_choices(dataset: Dataset, args: argparse.Namespace) -> tuple[Dataset, Any, str]:
-    """(dataset, its pictures source, the split to open), each checked."""
-    return dataset, image_source(dataset, getattr(args, "images_dir", None)), choose_split(dataset, args.split)
+    """(dataset, its pictures source, the split to open), each checked (a split without
+    instructions is refused)."""
+    images, split = image_source(dataset, getattr(args, "images_dir", None)), choose_split(dataset, args.split)
+    if not dataset.instructions(split):
+        raise ConfigError("--split", split, f"a split with instructions ({dataset.root} has none in it)")
+    return dataset, images, split
 
 
 def choose_split(dataset: Dataset, split: str | None) -> str:
@@ -130,49 +134,57 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     auth = parse_logins(args.auth)
     if not args.author.strip():
         raise ConfigError("--author", args.author, "a name to log edits under")
-    from app.identity import policy_identity, sim_to_real_note
-    from app.studio import StudioConfig
-    from core.policy.checkpoint import check_model_dir
+    from core.policy.checkpoint import check_adapter_dir, check_model_dir
     from core.policy.decision import check_decode
-    from core.policy.lm import load_lm_policy
-    from storage.database import StorageError, open_database
-    from storage.evaluated import ensure_run
+    from storage.database import new_sqlite_file_removed_on_error, open_database
 
     check_decode(args.decode)  # before minutes of model loading
     if args.model is not None:
         check_model_dir(args.model)  # its files, before a database is made (the weights load later)
+    if args.adapter is not None:
+        check_adapter_dir(args.adapter)
     given = args.data or DATA.value()
     # a bad --data, --split or --images-dir fails before a database is made; a bad --db before the embedded world is built
-    dataset, images, split = _dataset_choices(Dataset(given), args) if given else (None, None, None)
-    database = open_database(args.db)
+    choices = _dataset_choices(Dataset(given), args) if given else None
+    with new_sqlite_file_removed_on_error(args.db):  # a launch that fails leaves no new, empty database behind
+        database = open_database(args.db)
+        try:
+            config = _config_over(database, choices or _dataset_choices(resolve_dataset(None), args), args, auth)
+        except BaseException:
+            database.close()
+            raise
+    launch = {"server_name": args.host, "server_port": args.port, "auth": auth, "show_error": True}
+    return config, launch
+
+
+def _config_over(database: Any, choices: tuple[Dataset, Any, str], args: argparse.Namespace, auth: Any) -> Any:
+    """The studio's config on an open database: the model loaded, its run on the split stored (once)."""
+    from app.identity import policy_identity, sim_to_real_note
+    from app.studio import StudioConfig
+    from core.policy.lm import load_lm_policy
+    from storage.database import StorageError
+    from storage.evaluated import ensure_run
+
+    dataset, images, split = choices
     try:
         database.check_writable()
     except StorageError as exc:  # browsing a read-only copy is fine; say so before the first edit is refused
         print(f"studio: warning: {exc}: browsing works, edits, re-runs and sets will be refused", file=sys.stderr)
-    if dataset is None:
-        dataset, images, split = _dataset_choices(resolve_dataset(None), args)
     print(f"studio: loading the model{' ' + str(args.model) if args.model else ' (default)'}", file=sys.stderr)
     policy = load_lm_policy(args.model, args.adapter, args.decode)
-    model = policy_identity(policy, args.adapter)
     note = sim_to_real_note(policy, args.adapter, dataset)
     if note:
         print(f"studio: {note}", file=sys.stderr)
     options, options_from = prompt_options(getattr(args, "objects", None), args.model, args.adapter)
     shown = dataset.instructions(split)[: args.limit]
-    if not shown:
-        raise ConfigError("--split", split, f"a split with instructions ({dataset.root} has none in it)")
     warn_unmatchable(dataset, {e.scan for e, _ in shown}, prefix="studio: ")
-    total = len(shown)
-    with progress(total, f"evaluating on {split} (once)", delay=1.0) as bar:
-        run_id, created = ensure_run(database, dataset, policy, model, split, args.decode, args.limit,
-                                     on_done=lambda _: bar.update(), config={"source": "studio"}, options=options)
+    with progress(len(shown), f"evaluating on {split} (once)", delay=1.0) as bar:
+        run_id, created = ensure_run(database, dataset, policy, policy_identity(policy, args.adapter), split, args.decode,
+                                     args.limit, on_done=lambda _: bar.update(), config={"source": "studio"}, options=options)
     print(f"studio: run {run_id} ({'evaluated now' if created else 'reused'}; object details "
           f"{'on' if options.object_details else 'off'}, {options_from}) · database {database.url}", file=sys.stderr)
-    config = StudioConfig(dataset=dataset, database=database, policy_factory=lambda: policy,
-                          images=images, author=auth[0][0] if auth else args.author.strip(), launch_run=run_id,
-                          export_dir=home_dir() / "exports")
-    launch = {"server_name": args.host, "server_port": args.port, "auth": auth, "show_error": True}
-    return config, launch
+    return StudioConfig(dataset=dataset, database=database, policy_factory=lambda: policy, images=images,
+                        author=auth[0][0] if auth else args.author.strip(), launch_run=run_id, export_dir=home_dir() / "exports")
 
 
 def check_port_free(host: str, port: int) -> None:

@@ -242,13 +242,11 @@ def weight_shape_mismatch(root: Path) -> str | None:
     return None
 
 
-def apply_adapter(model: Any, base_dir: Path, adapter_dir: str | Path, merge: bool = True) -> Any:
-    """Load a PEFT adapter onto ``model``; refuses an adapter made for another base."""
-    from peft import PeftModel
-
-    from safetensors import SafetensorError
-
+def check_adapter_dir(adapter_dir: str | Path) -> Path:
+    """Validate a PEFT adapter directory's files before any loading; returns its path."""
     adapter = Path(adapter_dir).expanduser()
+    if adapter.is_file():
+        raise CheckpointError(adapter, "a file, not an adapter directory (pass the folder that holds adapter_config.json)")
     if not adapter.is_dir():
         raise CheckpointError(adapter, "adapter directory not found")
     if not (adapter / "adapter_config.json").is_file():
@@ -257,6 +255,16 @@ def apply_adapter(model: Any, base_dir: Path, adapter_dir: str | Path, merge: bo
         pickled = (adapter / "adapter_model.bin").is_file()
         raise CheckpointError(adapter, "only pickle weights (adapter_model.bin): pickle files can run code, so only "
                                        f"{ADAPTER_WEIGHTS} is loaded" if pickled else f"no adapter weights ({ADAPTER_WEIGHTS})")
+    return adapter
+
+
+def apply_adapter(model: Any, base_dir: Path, adapter_dir: str | Path, merge: bool = True) -> Any:
+    """Load a PEFT adapter onto ``model``; refuses an adapter made for another base."""
+    from peft import PeftModel
+
+    from safetensors import SafetensorError
+
+    adapter = check_adapter_dir(adapter_dir)
     expected = read_manifest(adapter).get("base_fingerprint")
     if expected and expected != base_fingerprint(base_dir):
         raise CheckpointError(adapter, f"adapter was trained for another base model, not {base_dir} (manifest base_fingerprint differs)")

@@ -53,8 +53,9 @@ def test_a_bad_record_database_fails_before_the_evaluation(synthetic_world, caps
     assert not out.exists()  # refused before any rollout, not after the whole evaluation
     assert main([*argv[:-1], "mysql://someone@host/db"]) == 2
     assert "a database this install can reach" in capsys.readouterr().err
-    assert main([*argv[:-1], "sqlite://"]) == 2  # it printed "stored as run 1", and the run was gone at exit
-    assert "an in-memory database is gone when this command exits" in capsys.readouterr().err and not out.exists()
+    for memory in ("sqlite://", "sqlite:///:memory:", "sqlite:///file::memory:?uri=true"):
+        assert main([*argv[:-1], memory]) == 2  # it printed "stored as run 1", and the run was gone at exit
+        assert "an in-memory database is gone when this command exits" in capsys.readouterr().err and not out.exists()
 
 
 def test_eval_says_how_many_answers_matched_nothing_and_how_many_prompts_were_cut():

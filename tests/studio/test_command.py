@@ -4,6 +4,7 @@ served process (127.0.0.1 only, basic auth) started from the command line."""
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shutil
 import socket
@@ -103,7 +104,24 @@ def test_bad_arguments_are_one_error_line(studio_world, model_dir, tmp_path, cap
             assert err[-1].startswith("error: ") and expected in err[-1], (argv, err[-1])
     finally:
         held.close()
-    assert not (tmp_path / "bad.db").exists()  # every refusal came before a database was made
+    empty = tmp_path / "empty_split"
+    shutil.copytree(studio_world.root, empty)
+    (empty / "annotations" / "R2R_val_seen.json").write_text("[]", encoding="utf-8")
+    no_weights = tmp_path / "adapter"
+    no_weights.mkdir()
+    (no_weights / "adapter_config.json").write_text("{}", encoding="utf-8")
+    bigger = tmp_path / "bigger_vocab"
+    shutil.copytree(model_dir, bigger)
+    config = json.loads((bigger / "config.json").read_text())
+    (bigger / "config.json").write_text(json.dumps({**config, "vocab_size": 8}))
+    for argv, expected in [
+        (["studio", "--data", str(empty), "--db", db, "--split", "val_seen"], "--split='val_seen': a split with instructions"),
+        (["studio", "--data", str(studio_world.root), "--db", db, "--adapter", str(no_weights)], "no adapter weights"),
+        (["studio", "--data", str(studio_world.root), "--db", db, "--model", str(bigger)], "does not match the weights"),
+    ]:  # the last is found only when the weights load: the database made for it is removed again
+        assert main(argv) == 2, argv
+        assert expected in capsys.readouterr().err.strip().splitlines()[-1], argv
+    assert not (tmp_path / "bad.db").exists()  # every refusal left no database behind
     assert main(["studio", "--data", str(studio_world.root), "--db", db, "--decode", "bogus"]) == 2
     assert "decode='bogus'" in capsys.readouterr().err  # before the model loads
 
