@@ -104,14 +104,13 @@ class Importer:
         """A `DataError` naming the line and key when an edit is already in the database (or
         earlier in the file) as the same edit, exported from the same place, with other content:
         a record edited by hand would otherwise be skipped as "already present" and its change lost."""
-        seen: dict[str, tuple[str, dict[str, Any]]] = {}
+        seen: set[str] = set()
         for number, record in enumerate(records, start=1):
             for k, edit in enumerate(record["edits"]):
                 where, origin = f"line {number}.edits[{k}]", _origin(record, edit)
                 if origin in seen:
-                    _check_same(path, where, edit, seen[origin][1], f"the same edit at {seen[origin][0]}")
-                    continue
-                seen[origin] = (where, edit)
+                    continue  # its copies agree (`check_copies_agree`)
+                seen.add(origin)
                 stored = self._existing(session, origin)
                 if stored is not None:
                     _check_same(path, where, edit, {key: getattr(stored, key) for key in _SAME_EDIT_KEYS},
@@ -119,7 +118,9 @@ class Importer:
 
     def _existing(self, session: Session, origin: str) -> CaptionEditRow | None:
         """The edit ``origin`` names in this database: the edit itself when it was exported from
-        this database (its rows carry no origin), else the edit imported with that origin."""
+        this database (its rows carry no origin), else the edit imported with that origin. None
+        for an edit of this database it does not hold (restored from a backup older than the
+        export): it is imported again."""
         source, _, number = origin.rpartition(":")
         if source == self.db.instance_id and number.isdigit():
             return session.get(CaptionEditRow, int(number))
@@ -249,6 +250,18 @@ def _origin(record: dict[str, Any], edit: dict[str, Any]) -> str:
     return edit.get("origin") or f"{record['record_id'].split(':', 1)[0]}:{edit['id']}"
 
 
+def check_copies_agree(path: Path, records: list[dict[str, Any]]) -> None:
+    """A `DataError` naming line and key when two copies of one edit in the file disagree."""
+    seen: dict[str, tuple[str, dict[str, Any]]] = {}
+    for number, record in enumerate(records, start=1):
+        for k, edit in enumerate(record["edits"]):
+            where, origin = f"line {number}.edits[{k}]", _origin(record, edit)
+            if origin in seen:
+                _check_same(path, where, edit, seen[origin][1], f"the same edit at {seen[origin][0]}")
+            else:
+                seen[origin] = (where, edit)
+
+
 def _check_same(path: Path, where: str, edit: dict[str, Any], other: dict[str, Any], what: str) -> None:
     for key in _SAME_EDIT_KEYS:
         if edit.get(key) != other.get(key):
@@ -291,6 +304,7 @@ def prepare_import(path: Path, data: Dataset | None = None) -> PreparedImport:
     path = Path(path)
     check_against_manifest(path)
     records = read_records(path)
+    check_copies_agree(path, records)
     datasets = record_datasets(path, records, data)
     for number, record in enumerate(records, start=1):  # every edit's view exists, before a database is opened
         dataset = datasets[record["dataset"].get("fingerprint", "")]

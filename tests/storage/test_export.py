@@ -371,6 +371,10 @@ def test_an_edited_record_is_refused_not_skipped_as_already_present(curated, tmp
     with pytest.raises(DataError, match=r"line 2\.edits\[0\]\.author: 'mallory' differs from the same edit at line 1\.edits\[0\]"):
         import_records(fresh, path)
     assert list_edits(fresh) == []
+    from storage.ingest import prepare_import
+
+    with pytest.raises(DataError, match=r"differs from the same edit at line 1"):
+        prepare_import(path)  # found in the file alone: before any database is opened
     target.close()
     fresh.close()
 
@@ -541,3 +545,24 @@ def test_an_export_without_training_examples_says_why(curated, tmp_path):
         "val_unseen); --allow-eval-splits also takes the evaluation splits' paths")
     wider = {**unseen, "filters": {**unseen["filters"], "allow_eval_splits": True}}
     assert no_training_text(wider, "--allow-eval-splits") == ""
+
+
+def test_an_export_restores_edits_into_a_backup_of_its_own_database_made_before_them(curated, tmp_path):
+    """A backup keeps the database's identity; the edits made after it come back from an export."""
+    import sqlite3
+
+    db, dataset, _, _ = curated
+    if db.dialect != "sqlite":
+        pytest.skip("a file backup is SQLite's")
+    backup = tmp_path / "backup.db"
+    with sqlite3.connect(str(db.url.removeprefix("sqlite:///"))) as source, sqlite3.connect(str(backup)) as copy:
+        source.backup(copy)
+    later = record_edit(db, dataset, "synth01", "c", 2, "a reading lamp", scope="correction", author="ann")
+    add_items(db, "fixes", [later.id], status="submitted")
+    review_item(db, "fixes", later.id, "accepted", "rev")
+    export_set(db, "fixes", tmp_path / "out")
+    restored = open_database(f"sqlite:///{backup}")
+    assert restored.instance_id == db.instance_id
+    assert import_records(restored, tmp_path / "out" / "records.jsonl")["edits"] == 1  # the later edit, not the others
+    assert "a reading lamp" in {e.new_text for e in list_edits(restored)}
+    restored.close()
