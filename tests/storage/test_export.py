@@ -547,13 +547,12 @@ def test_an_export_without_training_examples_says_why(curated, tmp_path):
     assert no_training_text(wider, "--allow-eval-splits") == ""
 
 
+@pytest.mark.parametrize("db_url", ["sqlite"], indirect=True)  # a file backup is SQLite's
 def test_an_export_restores_edits_into_a_backup_of_its_own_database_made_before_them(curated, tmp_path):
     """A backup keeps the database's identity; the edits made after it come back from an export."""
     import sqlite3
 
     db, dataset, _, _ = curated
-    if db.dialect != "sqlite":
-        pytest.skip("a file backup is SQLite's")
     backup = tmp_path / "backup.db"
     with sqlite3.connect(str(db.url.removeprefix("sqlite:///"))) as source, sqlite3.connect(str(backup)) as copy:
         source.backup(copy)
