@@ -11,6 +11,7 @@ from core.counterfactual import EDIT_KINDS, NEUTRAL_CAPTION, blame_run, truth_fo
 from core.counterfactual.edits import CORRECTION_KINDS
 from core.errors import ConfigError
 from storage import get_edit, open_database, propose_fixes, record_blame
+from storage.browse import set_names
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -53,12 +54,13 @@ def run(args: argparse.Namespace) -> int:
         fixes = _fixes(report.blames)
         proposed = propose_fixes(db, inputs.dataset, fixes, args.propose, args.author) if args.propose else []
         events = [get_edit(db, edit_id) for edit_id in proposed]
+        set_exists = bool(args.propose) and args.propose in set_names(db)
     finally:
         db.close()
     payload = {"run": args.run, "report": report_id, "summary": summary, "skipped": report.skipped, "proposed": proposed}
     text = summary_text(args.run, report_id, summary)
     if args.propose:
-        text += "\n" + proposal_text(args.propose, events, len(fixes))
+        text += "\n" + proposal_text(args.propose, events, len({key for key, _, _ in fixes}), set_exists)
         contradicted = _contradicted(truth, [(e.scan, e.viewpoint, e.view) for e in events]) if events else None
         if contradicted is not None:
             payload["ledger_contradicts"] = contradicted
@@ -67,13 +69,13 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def proposal_text(set_name: str, events: list[Any], found: int) -> str:
+def proposal_text(set_name: str, events: list[Any], views: int, set_exists: bool = False) -> str:
     """What ``--propose`` did: the drafts made (how many of them are unverified rewrites), or why
-    there are none and that no set was made."""
+    there are none (``views``: how many views the fixes found touch) and what became of the set."""
     if not events:
-        why = ("no failure's best fix is a caption correction (a swap or a neutral caption is never proposed)" if not found
-               else f"the {found} fixed view(s) already read the proposed text")
-        return f"  proposed no edits: {why}; no set {set_name!r} was made"
+        why = ("no failure's best fix is a caption correction (a swap or a neutral caption is never proposed)" if not views
+               else f"the {views} view(s) the fixes touch already read the proposed text")
+        return f"  proposed no edits: {why}; " + (f"set {set_name!r} is unchanged" if set_exists else f"no set {set_name!r} was made")
     unverified = sum(1 for e in events if (e.reason or "").endswith(UNVERIFIED))
     return (f"  proposed {len(events)} correction edit(s) as drafts in set {set_name!r}"
             + (f"; {unverified} of them are rewrites fitted to the teacher's choice, marked '{UNVERIFIED.strip()}' in "

@@ -73,9 +73,10 @@ def no_training_text(manifest: dict, hint: str) -> str:
     if not counts["records"] or counts["train_examples"] or filters["allow_eval_splits"]:
         return ""
     splits = ", ".join(filters["train_splits"]) or "none"
-    edited = ", ".join(sorted(str(split) for split in counts.get("by_split", {}) if split)) or "no split"
-    return (f"; no training example: no path of the training split(s) ({splits}) passes a corrected view (the records "
-            f"are on {edited}); {hint} also takes the evaluation splits' paths")
+    known = sorted(str(split) for split in counts.get("by_split", {}) if split not in (None, "None", ""))
+    on = f" (the records are on {', '.join(known)})" if known else ""  # a correction made outside a step has no split
+    return (f"; no training example: no path of the training split(s) ({splits}) passes a corrected view{on}; "
+            f"{hint} also takes the evaluation splits' paths")
 
 
 def left_out_text(items: list, include_pending: bool) -> str:

@@ -266,4 +266,6 @@ def test_the_proposal_line_counts_the_drafts_made_and_says_when_no_set_was_made(
     assert proposal_text("fixes", made[1:], 1) == "  proposed 1 correction edit(s) as drafts in set 'fixes'"
     assert proposal_text("set2", [], 0) == ("  proposed no edits: no failure's best fix is a caption correction (a swap "
                                             "or a neutral caption is never proposed); no set 'set2' was made")
-    assert proposal_text("set2", [], 2) == "  proposed no edits: the 2 fixed view(s) already read the proposed text; no set 'set2' was made"
+    assert proposal_text("set2", [], 2) == ("  proposed no edits: the 2 view(s) the fixes touch already read the proposed "
+                                            "text; no set 'set2' was made")
+    assert proposal_text("S1", [], 7, set_exists=True).endswith("already read the proposed text; set 'S1' is unchanged")

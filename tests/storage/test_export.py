@@ -543,6 +543,8 @@ def test_an_export_without_training_examples_says_why(curated, tmp_path):
     assert no_training_text(unseen, "--allow-eval-splits") == (
         "; no training example: no path of the training split(s) (train) passes a corrected view (the records are on "
         "val_unseen); --allow-eval-splits also takes the evaluation splits' paths")
+    proposed = {**unseen, "counts": {**unseen["counts"], "by_split": {"None": 5}}}  # blame --propose: no step, no split
+    assert "passes a corrected view; --allow-eval-splits" in no_training_text(proposed, "--allow-eval-splits")
     wider = {**unseen, "filters": {**unseen["filters"], "allow_eval_splits": True}}
     assert no_training_text(wider, "--allow-eval-splits") == ""
 
