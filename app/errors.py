@@ -17,6 +17,9 @@ def run_reporting_errors(command: Callable[[], int], as_json: bool = False) -> i
     script reading stdout sees one JSON object either way."""
     try:
         return command()
+    except BrokenPipeError:  # the reader went away (``langnav review … | head``): nothing to say to it
+        _silence_stdout()
+        return 0
     except LangNavError as exc:
         message = str(exc)
     except OSError as exc:  # a missing file, a full disk, a vanished mount: the system's words, the file when known
@@ -35,3 +38,12 @@ def os_error_text(exc: OSError) -> str:
     if exc.filename is not None and exc.strerror:
         return f"{exc.filename}: {exc.strerror}"
     return exc.strerror or str(exc) or type(exc).__name__
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null, so that Python's flush at exit does not fail on the closed pipe
+    again (the recipe of Python's `signal` documentation)."""
+    import os
+
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())

@@ -88,3 +88,18 @@ def test_an_os_error_is_one_line_with_what_is_known_of_it(capsys, raised, said):
 
     assert run_reporting_errors(failing) == 2
     assert capsys.readouterr().err.strip() == said
+
+
+def test_a_reader_that_closes_the_pipe_early_gets_no_error_line():
+    """``langnav review … | head`` ended with "error: Broken pipe" on stderr."""
+    import subprocess
+    import sys
+
+    script = ("import sys\nfrom app.errors import run_reporting_errors\n"
+              "def command():\n    for _ in range(200000):\n        print('a line of output')\n    return 0\n"
+              "sys.exit(run_reporting_errors(command))\n")
+    writer = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    writer.stdout.readline()
+    writer.stdout.close()  # the reader leaves, as head does
+    _, err = writer.communicate(timeout=60)
+    assert writer.returncode == 0 and err == b"", err
