@@ -64,8 +64,11 @@ class Dataset:
         """All episodes of a split, validated against the graphs."""
         if split not in self._episodes:
             path = self.root / "annotations" / f"R2R_{split}.json"
+            known = ", ".join(self.splits()) or "none"
+            if "/" in split or "\\" in split:
+                raise UnknownIdError(f"unknown split {split!r} in {self.root}: a split is a name such as val_seen (its "
+                                     f"file is annotations/R2R_{{split}}.json), not a path; available: {known}")
             if not path.is_file():
-                known = ", ".join(self.splits()) or "none"
                 raise UnknownIdError(f"unknown split {split!r} in {self.root} (no {path.name}; available: {known})")
             episodes = parse_episodes(path, read_json(path))
             for i, episode in enumerate(episodes):

@@ -100,6 +100,9 @@ def _episode(path: Path, index: int, entry: Any) -> Episode:
         raise DataError(path, "expected a non-empty list of viewpoint ids", f"{where}.path")
     if not entry["instructions"] or not all(isinstance(v, str) for v in entry["instructions"]):
         raise DataError(path, "expected a non-empty list of strings", f"{where}.instructions")
+    empty = next((k for k, v in enumerate(entry["instructions"]) if not v.strip()), None)
+    if empty is not None:
+        raise DataError(path, "an empty instruction (the agent would navigate by nothing)", f"{where}.instructions[{empty}]")
     if not math.isfinite(entry["heading"]):
         raise DataError(path, "expected a finite number (radians)", f"{where}.heading")
     if abs(entry["heading"]) > 2 * math.pi + 1e-6:

@@ -149,6 +149,8 @@ def load_connectivity(path: Path, scan: str) -> NavGraph:
     entries = read_json(path)
     if not isinstance(entries, list):
         raise DataError(path, f"expected a list of viewpoints, got {type(entries).__name__}")
+    if not entries:
+        raise DataError(path, "holds no viewpoints (an empty list): a scan's graph needs its viewpoints")
     records = [_record(path, i, entry, len(entries)) for i, entry in enumerate(entries)]
     _check_unique(path, records)
     _check_symmetric(path, records)
@@ -169,7 +171,9 @@ def _record(path: Path, index: int, entry: Any, count: int) -> ViewpointRecord:
         raise DataError(path, "expected a non-empty string", f"{where}.image_id")
     pose = entry["pose"]
     if not (isinstance(pose, list) and len(pose) == 16 and all(is_finite_number(v) for v in pose)):
-        got = f"{len(pose)} items" if isinstance(pose, list) else type(pose).__name__
+        bad = next((i for i, v in enumerate(pose) if not is_finite_number(v)), None) if isinstance(pose, list) else None
+        got = (f"{len(pose)} items" if not isinstance(pose, list) or len(pose) != 16 or bad is None
+               else f"{pose[bad]!r} at [{bad}]") if isinstance(pose, list) else type(pose).__name__
         raise DataError(path, f"expected 16 finite numbers (a row-major 4x4 matrix), got {got}", f"{where}.pose")
     if not isinstance(entry["included"], bool):
         raise DataError(path, "expected true or false", f"{where}.included")
