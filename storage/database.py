@@ -184,7 +184,10 @@ def new_sqlite_file_removed_on_error(url: str | None) -> Iterator[None]:
     except BaseException:
         if not existed:
             for path in (target, Path(f"{target}-wal"), Path(f"{target}-shm")):
-                path.unlink(missing_ok=True)
+                try:
+                    path.unlink(missing_ok=True)
+                except OSError:  # never made (its folder is a file, or unwritable): nothing to remove
+                    pass
         raise
 
 

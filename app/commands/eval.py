@@ -38,6 +38,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """``langnav eval``; with ``--record`` into a new SQLite file, a failure leaves no file behind."""
+    if not args.record:
+        return _evaluate(args)
+    from storage.database import new_sqlite_file_removed_on_error
+
+    with new_sqlite_file_removed_on_error(args.db):
+        return _evaluate(args)
+
+
+def _evaluate(args: argparse.Namespace) -> int:
     if args.limit is not None and args.limit < 1:
         raise ConfigError("--limit", args.limit, "a positive number of instructions")
     if args.max_steps < 1:

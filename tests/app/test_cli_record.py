@@ -117,3 +117,24 @@ def test_an_out_path_that_cannot_be_written_fails_before_the_evaluation(syntheti
     assert main(argv) == 2
     assert f"--out='{blocker / 'results.json'}': a results file this user can write ({blocker} is not a writable folder)" \
         in capsys.readouterr().err
+
+
+def test_an_evaluation_that_fails_leaves_no_new_database_behind(synthetic_world, capsys, tmp_path):
+    """A caption file found broken half-way through ``eval --record``: the new, empty database it
+    made before the evaluation is removed again (an existing one is kept)."""
+    import json
+
+    path = synthetic_world.root / synthetic_world.captions_file
+    captions = json.loads(path.read_text(encoding="utf-8"))
+    captions["b"].pop("7")  # met only when an episode reaches b
+    path.write_text(json.dumps(captions), encoding="utf-8")
+    argv = ["eval", "--data", str(synthetic_world.root), "--split", "val_seen", "--record"]
+    folder = tmp_path / "dbs"
+    folder.mkdir()
+    assert main([*argv, "--db", f"sqlite:///{folder / 'new.db'}"]) == 2
+    assert "b.7: missing view" in capsys.readouterr().err
+    assert sorted(p.name for p in folder.iterdir()) == []  # nor its -wal and -shm
+    kept = open_database(f"sqlite:///{folder / 'kept.db'}")
+    kept.close()
+    assert main([*argv, "--db", f"sqlite:///{folder / 'kept.db'}"]) == 2
+    assert (folder / "kept.db").is_file()
