@@ -384,10 +384,11 @@ class _EditHandlers:
     def __init__(self, studio: Studio, config: StudioConfig, screen: _ReplayScreen):
         self.studio, self.config, self.screen = studio, config, screen
 
-    def render_edits(self, state: Session, deltas: dict[int, float] | None = None, picked: int | None = None) -> list[Any]:
-        """Cards, candidate choices (``picked`` stays chosen), pending list and edit history (what
-        an edit changes)."""
-        view = self.studio.screen(state, deltas, figures=False)
+    def render_edits(self, state: Session, deltas: dict[int, float] | None = None, picked: int | None = None,
+                     view: Any = None) -> list[Any]:
+        """Cards, candidate choices (``picked`` stays chosen), pending list and edit history (what an
+        edit changes), from ``view`` when the caller built the screen already."""
+        view = view if view is not None else self.studio.screen(state, deltas, figures=False)
         return [view.cards_html, gr.update(choices=view.candidate_labels, value=picked), _pending_html(state),
                 self.studio.history(state)]
 
@@ -405,9 +406,9 @@ class _EditHandlers:
     @shown_as_warning
     def do_apply(self, state: Session, candidate, text, scope, request: gr.Request):
         state = self.studio.apply_edit(state, candidate, text, scope, self.author(request))
+        view, stale = self.without_rerollout(state)
         # a verdict on screen was for the edits before this one: not shown as current; the candidate stays picked
-        return ([state] + self.render_edits(state, picked=candidate) + ["", announced(note_html(EDITED_NOTE)), None]
-                + self.without_rerollout(state))
+        return [state] + self.render_edits(state, picked=candidate, view=view) + ["", announced(note_html(EDITED_NOTE)), None] + stale
 
     @shown_as_warning
     def do_rerun(self, state: Session, candidate, text, scope, request: gr.Request):
@@ -424,16 +425,17 @@ class _EditHandlers:
     @shown_as_warning
     def do_undo(self, state: Session, request: gr.Request):
         state = self.studio.undo(state, self.author(request))
+        view, stale = self.without_rerollout(state)
         # the last re-run's verdict and chart were for the edits before this undo: not shown as current
-        return [state] + self.render_edits(state) + [announced(note_html(UNDONE_NOTE)), None] + self.without_rerollout(state)
+        return [state] + self.render_edits(state, view=view) + [announced(note_html(UNDONE_NOTE)), None] + stale
 
-    def without_rerollout(self, state: Session) -> list[Any]:
-        """The re-rollout table and the map's re-rolled path dropped once the pending edits change
-        (they showed where the episode went under the edits before); nothing sent when none is shown."""
-        if state.rerollout_path is None:
-            return [gr.skip(), gr.skip()]
+    def without_rerollout(self, state: Session) -> tuple[Any, list[Any]]:
+        """The screen after the pending edits changed (built once) and the re-rollout table's and
+        map's updates: a shown re-rollout, from the edits before, is dropped; else nothing is sent."""
+        shown = state.rerollout_path is not None
         state.rerollout_path = None
-        return ["", self.studio.screen(state).map]
+        view = self.studio.screen(state, figures=shown)
+        return view, (["", view.map] if shown else [gr.skip(), gr.skip()])
 
     @shown_as_warning
     def do_show_ledger(self, state: Session, shown: bool, request: gr.Request):
