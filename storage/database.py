@@ -154,23 +154,26 @@ def sqlite_file(engine: Engine) -> Path | None:
     return _sqlite_path(engine.url) if engine.url.get_backend_name() == "sqlite" else None
 
 
-def sqlite_target(url: str | None) -> Path | None:
-    """The file a SQLite URL (None: the default database) names; None for other backends and
-    in-memory databases. A URL that does not parse is left to `open_database` to report."""
+def _sqlite_url(url: str | None) -> Any:
+    """``url`` (None: the default database) parsed when it is a SQLite URL; else None (a URL that
+    does not parse is left to `open_database` to report)."""
     try:
         parsed = make_url(url or default_url())
     except Exception:
         return None
-    return _sqlite_path(parsed) if parsed.get_backend_name() == "sqlite" else None
+    return parsed if parsed.get_backend_name() == "sqlite" else None
+
+
+def sqlite_target(url: str | None) -> Path | None:
+    """The file a SQLite URL names; None for other backends and in-memory databases."""
+    parsed = _sqlite_url(url)
+    return _sqlite_path(parsed) if parsed is not None else None
 
 
 def is_in_memory(url: str | None) -> bool:
     """Whether ``url`` names an in-memory SQLite database (gone when its process exits)."""
-    try:
-        parsed = make_url(url or default_url())
-    except Exception:
-        return False
-    return parsed.get_backend_name() == "sqlite" and _sqlite_path(parsed) is None
+    parsed = _sqlite_url(url)
+    return parsed is not None and _sqlite_path(parsed) is None
 
 
 @contextmanager
