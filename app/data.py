@@ -71,3 +71,10 @@ def warn_unmatchable(dataset: Dataset, scans: Iterable[str], prefix: str = "") -
     if found:
         print(prefix + unmatchable_note(found), file=sys.stderr)
     return len(found)
+
+
+def require_instructions(split: str, instructions: list, dataset: Dataset, narrowed_by: str = "") -> None:
+    """A `ConfigError` naming ``--split`` when no instruction is left to work on (an episodes
+    file holding ``[]``, or every instruction filtered out by ``narrowed_by``'s option)."""
+    if not instructions:
+        raise ConfigError("--split", split, f"a split with instructions{narrowed_by} ({dataset.root} has none)")

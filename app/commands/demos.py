@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Iterator
 
-from app.data import add_data_arguments, check_scans, open_dataset, warn_unmatchable
+from app.data import add_data_arguments, check_scans, open_dataset, require_instructions, warn_unmatchable
 from app.output import emit, progress
 from core.errors import ConfigError
 from core.eval import MAX_STEPS
@@ -43,9 +43,7 @@ def generate(dataset: Dataset, args: argparse.Namespace, show: bool = True) -> I
     excluded = {s.strip() for s in args.exclude_scans.split(",") if s.strip()}
     check_scans(dataset, excluded, "--exclude-scans")
     instructions = [(e, k) for e, k in dataset.instructions(args.split) if e.scan not in excluded][: args.limit]
-    if not instructions:
-        raise ConfigError("--split", args.split, f"a split with instructions{' outside --exclude-scans' if excluded else ''} "
-                          f"({dataset.root} has none)")
+    require_instructions(args.split, instructions, dataset, " outside --exclude-scans" if excluded else "")
     options = PromptOptions(object_details=args.objects)
     warn_unmatchable(dataset, {e.scan for e, _ in instructions})  # they would teach answers no reading can match
     with progress(len(instructions), f"demos {args.split}", enabled=show) as bar:

@@ -7,7 +7,7 @@ import os
 import sys
 from pathlib import Path
 
-from app.data import add_data_arguments, check_scans, open_dataset, warn_unmatchable
+from app.data import add_data_arguments, check_scans, open_dataset, require_instructions, warn_unmatchable
 from app.output import emit, metric_intervals, metrics_table, progress
 from app.prompt_settings import add_objects_argument, prompt_options
 from core.errors import ConfigError
@@ -64,9 +64,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     if scans:
         check_scans(dataset, scans, "--scans")
         instructions = [(e, k) for e, k in instructions if e.scan in scans]
-    if not instructions:
-        raise ConfigError("--split", args.split, f"a split with instructions{' in --scans' if scans else ''} "
-                          f"({dataset.root} has none)")
+    require_instructions(args.split, instructions, dataset, " in --scans" if scans else "")
     instructions = instructions[: args.limit]
     captions = _true_captions(dataset, instructions) if args.true_captions else None
     options, options_from = prompt_options(args.objects, args.model, args.adapter, lm=args.policy == "lm")

@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from app.data import DATA, warn_unmatchable
+from app.data import DATA, require_instructions, warn_unmatchable
 from app.output import progress
 from app.prompt_settings import add_objects_argument, prompt_options
 from app.settings import embedded_world_dir, home_dir
@@ -90,8 +90,7 @@ def _dataset_choices(dataset: Dataset, args: argparse.Namespace) -> tuple[Datase
     """(dataset, its pictures source, the split to open), each checked (a split without
     instructions is refused)."""
     images, split = image_source(dataset, getattr(args, "images_dir", None)), choose_split(dataset, args.split)
-    if not dataset.instructions(split):
-        raise ConfigError("--split", split, f"a split with instructions ({dataset.root} has none in it)")
+    require_instructions(split, dataset.instructions(split), dataset)
     return dataset, images, split
 
 
