@@ -176,10 +176,11 @@ def _config_over(database: Any, choices: tuple[Dataset, Any, str], args: argpars
         print(f"studio: {note}", file=sys.stderr)
     options, options_from = prompt_options(getattr(args, "objects", None), args.model, args.adapter)
     shown = dataset.instructions(split)[: args.limit]
-    warn_unmatchable(dataset, {e.scan for e, _ in shown}, prefix="studio: ")
     with progress(len(shown), f"evaluating on {split} (once)", delay=1.0) as bar:
         run_id, created = ensure_run(database, dataset, policy, policy_identity(policy, args.adapter), split, args.decode,
                                      args.limit, on_done=lambda _: bar.update(), config={"source": "studio"}, options=options)
+    if created:  # the evaluation has just read these captions (a reused run's launch would read them all again)
+        warn_unmatchable(dataset, {e.scan for e, _ in shown}, prefix="studio: ")
     print(f"studio: run {run_id} ({'evaluated now' if created else 'reused'}; object details "
           f"{'on' if options.object_details else 'off'}, {options_from}) · database {database.url}", file=sys.stderr)
     return StudioConfig(dataset=dataset, database=database, policy_factory=lambda: policy, images=images,
