@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
         failures = inputs.failures()
         with progress(len(failures[: args.limit]), f"blame run {args.run}") as bar:
             truth = truth_for(inputs.dataset)
-        report = blame_run(inputs.dataset, inputs.split, failures, policy, policy, truth,
+            report = blame_run(inputs.dataset, inputs.split, failures, policy, policy, truth,
                                rules, inputs.captions, inputs.options, limit=args.limit, kinds=kinds, neutral=args.neutral, on_done=lambda _: bar.update())
         summary = report.summary()
         config = {"rules": [r.text for r in rules], "kinds": kinds, "neutral": args.neutral, "limit": args.limit,

@@ -65,9 +65,12 @@ def test_blame_stores_a_report_and_prints_the_summary(setup, capsys):
     code = main(["blame", "--run", str(setup["lm_run"]), "--db", setup["url"], "--limit", "2", "--json",
                  "--rule", "hallway -> staircase"])
     assert code == 0
-    out = json.loads(capsys.readouterr().out)
+    captured = capsys.readouterr()
+    out = json.loads(captured.out)
     summary = out["summary"]
-    assert summary["failures"] == setup["failures"] and summary["blamed"] + len(out["skipped"]) == min(2, setup["failures"])
+    done = min(2, setup["failures"])
+    assert summary["failures"] == setup["failures"] and summary["blamed"] + len(out["skipped"]) == done
+    assert f"{done}/{done}" in captured.err  # the progress bar counted every blamed failure (it was closed before)
     assert "ledger" in summary  # a generated world: blame is scored against the ledger
     (report,), _ = _reports(setup["url"])
     assert report.id == out["report"] and report.config["rules"] == ["hallway -> staircase"]
