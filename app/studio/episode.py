@@ -17,7 +17,7 @@ from app.studio.session import PendingEdit
 from app.studio.views import CandidateCard, candidate_cards, greedy_line, image_bytes, instruction_block
 from core.counterfactual.context import StepContext
 from core.errors import DataError
-from core.counterfactual.truth import CaptionTruth
+from core.counterfactual.truth import CaptionTruth, shown_corruption
 from core.prompting.template import identical_captions, object_lines
 from core.textfiles import reveal_controls
 from core.world.topdown import TopDownMap
@@ -93,7 +93,7 @@ def step_screen(context: StepContext, steps: int, world_map: TopDownMap, paths: 
         key = context.view_key(i)
         image, picture_problem = _picture(images, obs.scan, obs.viewpoint, item.candidate.view)
         edited = pending.get(key)
-        corruption = truth.corruption(key) if truth is not None else None
+        corruption = shown_corruption(truth, key, item.answer)  # None where the run read the true text
         cards.append(CandidateCard(
             index=i, direction=item.direction, caption=edited if edited is not None else item.answer,
             original_caption=item.answer if edited is not None else None, image_png=image_bytes(image),

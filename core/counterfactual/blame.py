@@ -19,7 +19,7 @@ from core.counterfactual.occlusion import NEUTRAL_CAPTION, Occlusion, occlusion
 from core.counterfactual.redecision import Rerollout, rerollout_from
 from core.counterfactual.rules import Rule
 from core.counterfactual.search import FlipSearch, flip_search
-from core.counterfactual.truth import CaptionTruth
+from core.counterfactual.truth import CaptionTruth, shown_corruption
 from core.errors import LangNavError
 from core.eval.metrics import score_path
 from core.eval.rollout import EpisodeRollout
@@ -47,7 +47,7 @@ class EpisodeBlame:
     rerollout: Rerollout | None
     blamed: tuple[ViewKey, ...]
     blame_source: str  # "flip" (a truth-free fix edits these views) or "occlusion"
-    corrupted: tuple[ViewKey, ...]  # truly corrupted views of the step (empty without truth)
+    corrupted: tuple[ViewKey, ...]  # views of the step that read a caption the truth marks wrong (empty without truth)
     blamed_rooms: tuple[str | None, ...]  # true room type of each blamed view, else the room its caption names
 
     @property
@@ -134,6 +134,9 @@ def blame_episode(
     """Blame one failed rollout (see the module docstring).
 
     ``policy`` re-rolls the episode from the first wrong step under the best fix (None: skip).
+    When the decider, re-run on the step, already takes the teacher's choice (the recorded wrong
+    choice is not reproduced: another model or decode mode), no edit is tried and there is no
+    best fix: every edit would "fix" a step that is not wrong.
     Raises `NothingToBlameError` for a successful rollout or one that never left the path.
     """
     step = failed_at_step(dataset, episode, recorded)
@@ -142,13 +145,13 @@ def blame_episode(
     context = step_context(dataset, episode, instruction_index, recorded, step, captions, options)
     before = decider.decide(context.prompt, context.panorama)
     occluded = occlusion(decider, context, neutral, "episode", before=before)
-    edits = candidate_edits(context, truth, rules, kinds, neutral)
-    search = flip_search(decider, context, edits, before=before)
     wrong = before.choice != context.teacher_choice  # else every edit "fixes" it: nothing to search
-    best = search.best if wrong else None
+    edits = candidate_edits(context, truth, rules, kinds, neutral)
+    search = flip_search(decider, context, edits if wrong else [], before=before)
+    best = search.best
     again = rerollout_from(context, policy, best.edit.mapping()) if best and policy is not None else None
     blamed, source = _blamed(search, occluded, wrong)
-    corrupted = tuple(k for k in context.view_keys() if truth.corruption(k)) if truth else ()
+    corrupted = tuple(k for k in context.view_keys() if shown_corruption(truth, k, context.caption_text(k)))
     rooms = tuple(_room(context, truth, key) for key in blamed)
     return EpisodeBlame(context, occluded, search, again, blamed, source, corrupted, rooms)
 

@@ -22,7 +22,7 @@ from typing import Any, Iterable, Sequence
 from core.counterfactual.context import StepContext
 from core.counterfactual.occlusion import NEUTRAL_CAPTION
 from core.counterfactual.rules import ReplacementRule, Rule, Truncate
-from core.counterfactual.truth import CaptionTruth
+from core.counterfactual.truth import CaptionTruth, shown_corruption
 from core.errors import ConfigError
 from core.world.captions import ViewKey
 
@@ -91,12 +91,10 @@ def object_mentions(text: str) -> list[str]:
 
 def restore_edits(context: StepContext, truth: CaptionTruth | None) -> list[CandidateEdit]:
     """One edit per corrupted view of the step whose shown text differs from the truth."""
-    if truth is None:
-        return []
     edits = []
     for key in context.view_keys():
-        corruption = truth.corruption(key)
-        if corruption and corruption.true_text != context.caption_text(key):
+        corruption = shown_corruption(truth, key, context.caption_text(key))
+        if corruption:
             edits.append(CandidateEdit("restore", ((key, corruption.true_text),),
                                        f"restore view {key[2]}: {context.caption_text(key)!r} -> {corruption.true_text!r} ({corruption.kind})", True))
     return edits

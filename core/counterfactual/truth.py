@@ -44,3 +44,11 @@ class MappingTruth:
 
     def room_type(self, key: ViewKey) -> str | None:
         return self.rooms.get(key)
+
+
+def shown_corruption(truth: CaptionTruth | None, key: ViewKey, shown: str) -> Corruption | None:
+    """The corruption of a view *as shown*: the truth's `Corruption` when the view reads other text
+    than its true caption, None when no truth is known, the view is truthful, or it already reads
+    its true text (a run under restored captions, ``eval --true-captions``, or a correction)."""
+    corruption = truth.corruption(key) if truth is not None else None
+    return corruption if corruption is not None and corruption.true_text != shown else None

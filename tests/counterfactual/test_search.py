@@ -9,10 +9,11 @@ from core.counterfactual import (
     step_context, sweep_run,
 )
 from core.counterfactual.rules import RewrittenCaptions
+from core.counterfactual.truth import Corruption, MappingTruth
 from core.errors import ConfigError, DataError, UnknownIdError
 from core.eval import rollout, run_rollouts, score_rollouts
 from core.policy import ShortestPathPolicy
-from core.world import Simulator
+from core.world import CaptionOverlay, Simulator
 from tests.counterfactual.overlap_decider import OverlapDecider
 from tests.counterfactual.world import TRUE_TEXT, story_world
 
@@ -76,6 +77,37 @@ def test_blame_of_the_story_failure(story):
     assert score_rollouts(world.dataset, "val_seen", [rollouts[3]])[0]["sr"] == 1.0
     with pytest.raises(NothingToBlameError, match="2_0"):
         blame_episode(world.dataset, decider, decider, *success, rollouts[3], captions=world.captions)
+
+
+def test_blame_counts_only_views_that_read_a_wrong_caption(story):
+    """A view the truth marks corrupted but that the run read with its true text (a run under
+    restored captions, ``eval --true-captions``) is not a corrupted view of the step."""
+    world, _, rollouts = story
+    episode, k = world.dataset.episode("val_seen", "1_0")
+    context = step_context(world.dataset, episode, k, rollouts[0], 1, world.captions)
+    key = world.corrupted_key
+    decider = OverlapDecider()
+    blame = blame_episode(world.dataset, decider, decider, episode, k, rollouts[0], world.truth, captions=world.captions)
+    assert blame.corrupted == (key,)
+    read_true = MappingTruth({key: Corruption(key, "room_swap", context.caption_text(key), "a wrong text")}, world.truth.rooms)
+    blame = blame_episode(world.dataset, decider, decider, episode, k, rollouts[0], read_true, captions=world.captions)
+    assert blame.corrupted == () and blame.culprits == ()
+    assert candidate_edits(context, read_true, kinds=["restore"]) == []
+
+
+def test_blame_of_a_step_the_decider_no_longer_gets_wrong_tries_no_fix(story):
+    """Re-run under other captions the first wrong step takes the teacher's choice (the recorded
+    choice is not reproduced): every edit would "fix" it, so none is tried and none is best."""
+    world, _, rollouts = story
+    episode, k = world.dataset.episode("val_seen", "1_0")
+    restored = CaptionOverlay(world.captions, {world.corrupted_key: TRUE_TEXT})
+    decider = OverlapDecider()
+    blame = blame_episode(world.dataset, decider, decider, episode, k, rollouts[0], world.truth,
+                          parse_rules(["view -> stairs"]), restored)
+    assert not blame.reproduced and not blame.fixable and blame.search.outcomes == ()
+    assert blame.search.best is None and blame.rerollout is None and blame.as_dict()["best_edit"] is None
+    assert decider.calls == 1 + len(blame.context.view_keys())  # the decision and its occlusions only
+    assert blame.corrupted == ()  # the corrupted view reads its true text here
 
 
 def test_batch_blame_summary_and_ledger_scores(story):

@@ -13,7 +13,7 @@ from PIL import Image
 from app.studio import StudioConfig
 from app.studio.callbacks import Studio
 from app.studio.session import EditError, Session
-from core.counterfactual.truth import MappingTruth
+from core.counterfactual.truth import Corruption, MappingTruth
 from core.world import Dataset
 from core.world.images import open_image_source
 from storage.database import open_database
@@ -115,6 +115,10 @@ def test_generated_world_shows_its_ledger_on_request(tmp_path, tiny_lm):
     studio.ledger = MappingTruth()  # a ledger that has every caption as true
     with pytest.raises(EditError, match="nothing to restore"):
         studio.apply_true_captions(session, "tester")
+    key, text = context.view_key(0), context.panorama.candidates[0].answer
+    studio.ledger = MappingTruth({key: Corruption(key, "room_swap", text, "a wrong text")})  # the run read its true text
+    shown = studio.screen(studio.show_ledger(studio.open(Session(), run_id, instr_id), True)).cards_html
+    assert 'data-testid="ledger-wrong"' not in shown and shown.count("ledger: correct") == len(corrupted)
     db.close()
 
 
