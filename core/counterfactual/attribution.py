@@ -86,24 +86,37 @@ def token_attributions(lm: Any, context: StepContext, candidate: int | None | st
     model = lm.model
     was_training = model.training
     model.eval()
-    embedding = model.get_input_embeddings()
+    try:
+        scores, target, baseline = _integrated(model, ids, answer_ids, method, steps)
+    finally:
+        model.train(was_training)
+    return _aggregate(method, answer, context, scores, offsets, target, baseline)
+
+
+def _integrated(model: Any, ids: list[int], answer_ids: list[int], method: str, steps: int
+                ) -> tuple[list[float], float, float | None]:
+    """Per prompt token: gradient × input of the answer's log-probability (averaged along the
+    straight path from zero embeddings for integrated gradients); plus the target and baseline
+    scores. Gradients are taken with respect to the embeddings only (``torch.autograd.grad``),
+    so the model's parameters gather no ``.grad`` (the studio's shared model stays as loaded)."""
+    import torch
+
     with torch.no_grad():
-        embeds = embedding(torch.tensor([ids + answer_ids]))  # [1, T, H]
+        embeds = model.get_input_embeddings()(torch.tensor([ids + answer_ids]))  # [1, T, H]
     n = len(ids)
     alphas = [1.0] if method == "input_x_gradient" else [(i + 0.5) / steps for i in range(steps)]
     prompt_part, answer_part = embeds[:, :n], embeds[:, n:]  # only the prompt is attributed; answers stay
     grads = torch.zeros_like(prompt_part)
     for alpha in alphas:
         scaled = (prompt_part * alpha).detach().requires_grad_(True)
-        _answer_logp(model, torch.cat([scaled, answer_part], 1), n, answer_ids).sum().backward()
-        grads += scaled.grad / len(alphas)
+        logp = _answer_logp(model, torch.cat([scaled, answer_part], 1), n, answer_ids).sum()
+        (grad,) = torch.autograd.grad(logp, scaled)
+        grads += grad / len(alphas)
     with torch.no_grad():
         target = float(_answer_logp(model, embeds, n, answer_ids)[0])
         baseline = (float(_answer_logp(model, torch.cat([torch.zeros_like(prompt_part), answer_part], 1), n, answer_ids)[0])
                     if len(alphas) > 1 else None)
-    model.train(was_training)
-    scores = (grads * prompt_part)[0].sum(-1).tolist()  # [n]
-    return _aggregate(method, answer, context, scores, offsets, target, baseline)
+    return (grads * prompt_part)[0].sum(-1).tolist(), target, baseline  # scores: [n]
 
 
 def _aggregate(method: str, answer: str, context: StepContext, scores: list[float], offsets: list[tuple[int, int]],

@@ -32,6 +32,8 @@ def test_integrated_gradients_are_complete_and_match_the_engine(context, lm_fact
     assert result.target == pytest.approx(next(s.logp_sum for s in decision.scores if s.index == 1), abs=1e-3)
     assert result.total == pytest.approx(result.target - result.baseline_target, rel=0.05, abs=0.05)
     assert result.answer == ctx.panorama.candidates[1].answer
+    # gradients are taken for the embeddings only: the (shared, studio-wide) model gathers no .grad
+    assert all(p.grad is None for p in lm.model.parameters()) and not lm.model.training
 
 
 def test_pieces_cover_the_step_and_captions_get_their_own_tokens(context, lm_factory):  # noqa: F811
