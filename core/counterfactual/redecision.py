@@ -54,6 +54,7 @@ def edited_context(context: StepContext, overrides: Mapping[ViewKey, str], scope
         raise ConfigError("scope", scope, f"one of {', '.join(SCOPES)}")
     if not overrides:
         return context
+    check_overrides(context, overrides)
     overlay = CaptionOverlay(context.captions, overrides)
     earlier = set(context.observation.path[:-1])
     if scope == "episode" and any(key[1] in earlier for key in overrides):
@@ -65,14 +66,45 @@ def edited_context(context: StepContext, overrides: Mapping[ViewKey, str], scope
     return context.with_panorama(build_panorama(obs.view, recaptioned, context.options))
 
 
+def check_overrides(context: StepContext, overrides: Mapping[ViewKey, str]) -> None:
+    """`ConfigError` unless every key is a ``(scan, viewpoint, view)`` of the context's scan and
+    every text one non-empty line (a line break would end the caption inside the prompt). Texts are
+    not checked further: a probe may try text the greedy reading cannot match (capitals, say),
+    which the scored reading still weighs; the edit log's rules are `storage.check_caption`'s."""
+    scan = context.episode.scan
+    for key, text in overrides.items():
+        if not (isinstance(key, tuple) and len(key) == 3 and key[0] == scan and isinstance(key[1], str)
+                and isinstance(key[2], int) and not isinstance(key[2], bool)):
+            raise ConfigError("overrides", key, f"a (scan, viewpoint, view) key of scan {scan!r}, the view a pointId number")
+        if not isinstance(text, str) or not text.strip() or "\n" in text or "\r" in text:
+            raise ConfigError(f"overrides[{key!r}]", text, "one non-empty line of text (a caption ends at a line break)")
+
+
+def _check_touches(context: StepContext, overrides: Mapping[ViewKey, str], scope: Scope) -> None:
+    """`ConfigError` when no override is offered at the step (or, for ``episode`` scope, lies at
+    a viewpoint the episode passed earlier, whose history text it may change): the re-decision
+    could not differ, which is almost always a wrong key (a candidate's index given for its view)."""
+    offered = context.view_keys()
+    earlier = set(context.observation.path[:-1]) if scope == "episode" else set()
+    if not any(key in offered or key[1] in earlier for key in overrides):
+        views = ", ".join(str(key[2]) for key in offered) or "none"
+        raise ConfigError("overrides", sorted(overrides), f"a view offered at step {context.step} (views {views})"
+                          + (" or seen before it" if scope == "episode" else "") + ": no edited view is, so the decision could not change")
+
+
 def redecide(
     decider: Decider, context: StepContext, overrides: Mapping[ViewKey, str], scope: Scope = "episode",
     before: DecisionLike | None = None,
 ) -> Redecision:
     """Decide the step as it was and with ``overrides``; ``flipped`` = the choice changed.
 
-    Pass ``before`` (a decision of the unedited context) to save one decision.
+    Pass ``before`` (a decision of the unedited context) to save one decision. A `ConfigError`
+    for malformed overrides (`check_overrides`) or when none of them can reach this step's prompt
+    (no edited view offered here, nor, for ``episode`` scope, passed earlier).
     """
+    if overrides:
+        check_overrides(context, overrides)
+        _check_touches(context, overrides, scope)
     first = before if before is not None else decider.decide(context.prompt, context.panorama)
     changed = edited_context(context, overrides, scope)
     after = decider.decide(changed.prompt, changed.panorama)
@@ -126,6 +158,8 @@ def rerollout_from(
     The kept steps are re-rendered under the overlay (their ``details`` carry ``replayed``);
     the returned rollout is a complete `EpisodeRollout`, scored against the episode's path.
     """
+    if overrides:
+        check_overrides(context, overrides)
     source = CaptionOverlay(context.captions, overrides or {})
     resume = _ResumePolicy(policy, context.rollout, context.step)
     result = rollout(Simulator(context.dataset, source), resume, context.episode, context.instruction_index,

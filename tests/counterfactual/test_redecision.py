@@ -46,6 +46,29 @@ def test_no_overrides_changes_nothing(story):
         edited_context(context, {world.corrupted_key: "x"}, scope="everything")
 
 
+def test_malformed_or_unreachable_overrides_are_refused(story):
+    """A key of another scan, a candidate's index where its view belongs, a text with a line break
+    (it would end the caption inside the prompt) or an empty one: a `ConfigError` naming it, not a
+    silent "not flipped" or a broken prompt."""
+    world, episode, k, recorded = story
+    context = step_context(world.dataset, episode, k, recorded, 1, world.captions)
+    scan, viewpoint, view = world.corrupted_key
+    decider = OverlapDecider()
+    with pytest.raises(ConfigError, match="of scan 'synth01'"):
+        redecide(decider, context, {("other", viewpoint, view): "a hallway"})
+    with pytest.raises(ConfigError, match=f"a view offered at step 1 \\(views {view}\\)"):
+        redecide(decider, context, {(scan, viewpoint, view + 1): "a hallway"})  # not a view of this step
+    with pytest.raises(ConfigError, match="of scan"):
+        redecide(decider, context, {(scan, viewpoint, str(view)): "a hallway"})
+    for text in ("a hallway\nYou chose:", "  ", None):
+        with pytest.raises(ConfigError, match="one non-empty line"):
+            edited_context(context, {world.corrupted_key: text})
+        with pytest.raises(ConfigError, match="one non-empty line"):
+            rerollout_from(context, decider, {world.corrupted_key: text})
+    assert decider.calls == 0  # refused before any decision
+    assert redecide(decider, context, {world.corrupted_key: "A HALLWAY"}).after is not None  # a probe may try it
+
+
 def test_episode_scope_rewrites_history_decision_scope_does_not(synthetic_world):
     dataset = synthetic_world.dataset()
     episode, k = dataset.episode("val_seen", "1_0")
