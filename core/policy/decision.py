@@ -88,15 +88,26 @@ class Decision:
 
     @property
     def runner_up(self) -> OptionScore | None:
-        """The second most probable option, None when there is only ``Stop``."""
+        """The most probable option whose answer text differs from the scored choice's (None when
+        there is none): candidates that read the same caption (a shared view, LANGNAV_FORMAT §3)
+        are one answer to the model, so the first of them is not the other's runner-up."""
         ranked = self.ranked
-        return ranked[1] if len(ranked) > 1 else None
+        return next((s for s in ranked[1:] if s.answer != ranked[0].answer), None)
 
     @property
     def margin(self) -> float:
-        """Probability of the scored choice minus that of the runner-up (1.0 with one option)."""
-        ranked = self.ranked
-        return ranked[0].probability - (ranked[1].probability if len(ranked) > 1 else 0.0)
+        """How much more probable the scored choice's answer text is than the runner-up's: the
+        probability mass of every option reading the choice's text minus that of every option
+        reading the runner-up's (1.0 with no runner-up). Duplicates of one caption split their
+        text's mass in ``probability``; the margin counts that text once, so a model sure of a
+        caption two candidates share has a margin near 1, not 0 (which of the two is then moved
+        to is candidate order's doing, §7, shown by the studio's identical-caption tag)."""
+        runner = self.runner_up
+        return self.text_probability(self.ranked[0].answer) - (self.text_probability(runner.answer) if runner else 0.0)
+
+    def text_probability(self, answer: str) -> float:
+        """Probability mass of every option whose answer text is ``answer``."""
+        return sum(s.probability for s in self.scores if s.answer == answer)
 
     @property
     def choice(self) -> int | None:

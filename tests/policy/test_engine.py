@@ -177,7 +177,10 @@ def test_decision_readings_probabilities_and_json():
             assert abs(sum(s.probability for s in decision.scores) - 1) < 1e-9
             best = max(decision.scores, key=lambda s: s.logp_sum)
             assert decision.scored_choice == best.index == decision.choice
-            assert decision.margin == pytest.approx(best.probability - decision.runner_up.probability)
+            runner = decision.runner_up
+            assert runner.answer != best.answer and all(s.answer == best.answer or s.probability <= runner.probability
+                                                        for s in decision.scores)
+            assert decision.margin == pytest.approx(decision.text_probability(best.answer) - decision.text_probability(runner.answer))
             for s in decision.scores:
                 assert s.logp_mean == pytest.approx(s.logp_sum / s.n_tokens)
             greedy = policy.decide(record.prompt, panorama, mode="greedy")

@@ -1,0 +1,37 @@
+"""`Decision`'s runner-up and margin when candidates share a caption (torch-free)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from core.policy.decision import Decision, option_scores
+from core.prompting.answers import ParsedAnswer
+from core.prompting.template import STOP_ANSWER
+
+
+def _decision(answers: list[tuple[int | None, str]], logps: list[float]) -> Decision:
+    scores = option_scores(answers, [(logp, 3) for logp in logps])
+    return Decision("score", scores, "", ParsedAnswer("stop", None), 10)
+
+
+def test_candidates_sharing_a_caption_are_one_answer_for_the_runner_up_and_the_margin():
+    """Two moves through one view read one caption: the model cannot tell them apart, so the
+    second is not the first's runner-up, and a model sure of that caption has a margin near 1
+    (it was 0: each duplicate held half of the text's mass)."""
+    decision = _decision([(0, "a hallway"), (1, "a hallway"), (2, "a kitchen"), (None, STOP_ANSWER)], [0.0, 0.0, -6.0, -7.0])
+    assert decision.scored_choice == 0 and decision.scores[0].probability == pytest.approx(decision.scores[1].probability)
+    assert decision.runner_up.index == 2
+    total = 2 + math.exp(-6) + math.exp(-7)
+    assert decision.text_probability("a hallway") == pytest.approx(2 / total)
+    assert decision.margin == pytest.approx((2 - math.exp(-6)) / total)
+    assert decision.as_dict()["runner_up"] == 2 and decision.as_dict()["margin"] == pytest.approx(decision.margin)
+
+
+def test_distinct_captions_keep_the_plain_margin_and_only_stop_has_none():
+    decision = _decision([(0, "a hallway"), (1, "a kitchen"), (None, STOP_ANSWER)], [-1.0, -2.0, -3.0])
+    p = [s.probability for s in decision.scores]
+    assert decision.runner_up.index == 1 and decision.margin == pytest.approx(p[0] - p[1])
+    alone = _decision([(None, STOP_ANSWER)], [-1.0])
+    assert alone.runner_up is None and alone.margin == pytest.approx(1.0)
