@@ -30,9 +30,11 @@ from core.counterfactual.ledger_truth import truth_for
 from core.counterfactual.occlusion import occlusion
 from core.counterfactual.redecision import edited_context, redecide, rerollout_from
 from core.counterfactual.truth import CaptionTruth
-from core.errors import UnknownIdError
+from core.errors import ConfigError, UnknownIdError
 from core.policy.factory import BASELINES
-from core.eval.browse import EpisodeRow, RowFilter, filter_rows, slice_metrics, slice_sr_interval, sort_rows
+from core.eval.browse import (
+    EpisodeRow, RowFilter, filter_rows, saved_slice, slice_metrics, slice_sr_interval, sort_rows,
+)
 from core.textfiles import reveal_controls
 from core.world.captions import CaptionSource
 from core.world.topdown import TopDownMap, topdown_map
@@ -150,13 +152,18 @@ class Studio:
         the SR interval is "" for a slice of fewer than two paths); ``rows`` as for `browse`."""
         rows = self.episode_rows(run_id) if rows is None else rows
         table = []
-        for saved in slices:
-            chosen = filter_rows(rows, RowFilter.from_dict(saved["filter"]))
+        for number, saved in enumerate(slices, 1):
+            try:
+                name, row_filter = saved_slice(saved)
+            except ConfigError as error:  # the browser's copy was altered: say so, keep the other slices
+                table.append([f"saved slice {number}: unreadable", str(error), "", "", "", "", ""])
+                continue
+            chosen = filter_rows(rows, row_filter)
             m = slice_metrics(chosen)
-            table.append([saved["name"], describe_filter(saved["filter"]), int(m["count"]),
+            table.append([name, describe_filter(row_filter.as_dict()), int(m["count"]),
                           round(100 * m.get("sr", 0.0), 1), interval_text(slice_sr_interval(chosen)),
                           round(100 * m.get("spl", 0.0), 1), round(m.get("ne", 0.0), 2)])
-        return table
+        return shown_cells(table)
 
     # ------------------------------------------------------------------ replay
     def open(self, session: Session, run_id: int | None, instr_id: str | None, step: int | None = 1) -> Session:

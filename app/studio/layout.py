@@ -244,7 +244,7 @@ def _wire_browse_filters(studio: Studio, slices: gr.BrowserState, b: dict[str, A
         if not name:
             raise gr.Error("name the slice first", print_exception=False)
         entry = {"name": name, "filter": RowFilter(outcome or "all", text or "", scan or "", bool(edited)).as_dict()}
-        saved = [s for s in (saved or []) if s.get("name") != name] + [entry]
+        saved = [s for s in (saved or []) if not isinstance(s, dict) or s.get("name") != name] + [entry]
         return saved, studio.slice_table(run_id, saved)
 
     b["save_slice"].click(do_save_slice, [slices, b["slice_name"], b["run"], b["outcome"], b["text"], b["scan"], b["edited"]],

@@ -55,8 +55,13 @@ class RowFilter:
     edited_only: bool = False
 
     def __post_init__(self) -> None:
-        if self.outcome not in OUTCOMES:
+        if not isinstance(self.outcome, str) or self.outcome not in OUTCOMES:
             raise ConfigError("outcome", self.outcome, f"one of {', '.join(OUTCOMES)}")
+        for name in ("text", "scan"):
+            if not isinstance(getattr(self, name), str):
+                raise ConfigError(name, getattr(self, name), "text")
+        if not isinstance(self.edited_only, bool):
+            raise ConfigError("edited_only", self.edited_only, "true or false")
 
     def matches(self, row: EpisodeRow) -> bool:
         if self.outcome == "success" and not row.success:
@@ -75,11 +80,25 @@ class RowFilter:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> "RowFilter":
+        """The filter ``as_dict`` wrote; a `ConfigError` for anything else (a saved slice comes
+        back from the browser, so it is untrusted: unknown keys, wrong types)."""
+        if not isinstance(data, Mapping):
+            raise ConfigError("slice", data, "a mapping of filter settings")
         known = {f.name for f in fields(cls)}
         unknown = set(data) - known
         if unknown:
             raise ConfigError("slice", sorted(unknown), f"only the keys {sorted(known)}")
         return cls(**dict(data))
+
+
+def saved_slice(entry: Any) -> tuple[str, RowFilter]:
+    """(name, filter) of a saved slice, ``{"name": text, "filter": RowFilter.as_dict()}``; a
+    `ConfigError` for anything else (saved slices come back from the browser: untrusted)."""
+    if not isinstance(entry, Mapping) or not isinstance(entry.get("name"), str) or not entry["name"].strip():
+        raise ConfigError("saved slice", type(entry).__name__, 'an object {"name": text, "filter": {...}} with a name')
+    if "filter" not in entry:
+        raise ConfigError("saved slice", entry["name"][:40], "a filter")
+    return entry["name"], RowFilter.from_dict(entry["filter"])
 
 
 def filter_rows(rows: Iterable[EpisodeRow], row_filter: RowFilter) -> list[EpisodeRow]:

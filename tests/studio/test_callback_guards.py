@@ -1,0 +1,40 @@
+"""Studio callbacks on input they cannot act on (real SQLite file, tiny real LM): a re-run whose
+pending edits cannot reach the open step says so (it showed "not flipped" as if an edit had been
+tried there); an altered saved slice from the browser is reported in its own row."""
+
+from __future__ import annotations
+
+import gradio as gr
+import pytest
+
+from app.studio.callbacks import Studio
+from app.studio.errors import shown_as_gr_error
+from app.studio.session import Session
+from tests.studio.conftest import OraclePolicy, record_lm_run
+
+
+def test_a_rerun_at_a_step_no_pending_edit_reaches_is_a_user_error(studio_config, studio_world):
+    studio = Studio(studio_config)
+    dataset = studio_world.dataset()
+    run_id = record_lm_run(studio_config.database, dataset, OraclePolicy(dataset))
+    session = studio.goto(studio.open(Session(), run_id, "1_0"), 3)  # e -> a -> c: at c
+    session = studio.apply_edit(session, 0, "a staircase going up", "correction", "tester")
+    studio.rerun_decision(session)  # at c the edit is offered: the re-run runs
+    at_start = studio.goto(session, 1)  # at e: c lies ahead, its view is neither offered nor in the history
+    assert at_start.edits == session.edits
+    with pytest.raises(gr.Error, match="no edited view is, so the decision could not change"):
+        shown_as_gr_error(studio.rerun_decision)(at_start)
+
+
+def test_an_altered_saved_slice_is_one_unreadable_row_and_the_others_still_show(studio_config):
+    """Saved slices come back from the browser (untrusted): a tampered entry is reported in its
+    own row instead of failing the whole table with an AttributeError or KeyError."""
+    studio = Studio(studio_config)
+    good = {"name": "failures", "filter": {"outcome": "failure", "text": "", "scan": "", "edited_only": False}}
+    altered = [{"name": "t", "filter": {"outcome": "all", "text": 3, "scan": "", "edited_only": False}},
+               {"name": "b", "filter": {"outcome": "all", "text": "", "scan": "", "edited_only": "yes"}},
+               {"name": "l", "filter": ["all"]}, {"filter": {}}, "failures", {"name": "n"}]
+    table = studio.slice_table(studio_config.run_id, altered + [good])
+    assert [row[0] for row in table[:-1]] == [f"saved slice {i}: unreadable" for i in range(1, len(altered) + 1)]
+    assert "text=3: text" in table[0][1] and "edited_only='yes'" in table[1][1] and "a mapping" in table[2][1]
+    assert table[-1][:2] == ["failures", "failure"]
