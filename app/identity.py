@@ -36,6 +36,6 @@ def sim_to_real_note(policy: Any, adapter: Path | None, dataset: Any) -> str:
 
     try:
         shipped = base_fingerprint(default_model_dir())
-    except Exception:  # no shipped model on this install: nothing to compare with
+    except OSError:  # no shipped model on this install (its files missing or unreadable): nothing to compare with
         return ""
     return SIM_TO_REAL_NOTE if base_fingerprint(Path(model_dir)) == shipped else ""

@@ -159,7 +159,7 @@ def _sqlite_url(url: str | None) -> Any:
     does not parse is left to `open_database` to report)."""
     try:
         parsed = make_url(url or default_url())
-    except Exception:
+    except (ArgumentError, ValueError):
         return None
     return parsed if parsed.get_backend_name() == "sqlite" else None
 
