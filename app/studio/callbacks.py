@@ -291,11 +291,13 @@ class Studio:
             raise EditError("no blame with a fixing edit yet: click 'blame this failure' first")
         session = self.goto(session, int(blame["step"]))
         context, stored = self._context(session)
-        for item in best["overrides"]:
-            key = (item["scan"], item["viewpoint"], int(item["view"]))
+        fixes = [((item["scan"], item["viewpoint"], int(item["view"])), item["text"]) for item in best["overrides"]]
+        for key, text in fixes:  # every key and text checked before the first is logged
             if key not in context.view_keys():
                 raise EditError(f"the fix edits {key[1]} view {key[2]}, which step {session.step} does not show")
-            self._edit_view(session, context, stored, key, check_caption(item["text"]), "probe", author)
+            check_caption(text)
+        for key, text in fixes:
+            self._edit_view(session, context, stored, key, text, "probe", author)
         return session
 
     def apply_true_captions(self, session: Session, author: str) -> Session:
@@ -307,8 +309,9 @@ class Studio:
         fixes = restore_edits(context, self._require_ledger())
         if not fixes:
             raise EditError(f"the ledger has every caption of step {session.step} as correct: nothing to restore")
-        for key, text in (pair for edit in fixes for pair in edit.overrides):
-            self._edit_view(session, context, stored, key, check_caption(text), "probe", author)
+        pairs = [(key, check_caption(text)) for edit in fixes for key, text in edit.overrides]  # all checked first
+        for key, text in pairs:
+            self._edit_view(session, context, stored, key, text, "probe", author)
         return session
 
     def _require_ledger(self) -> CaptionTruth:

@@ -9,7 +9,7 @@ import pytest
 
 from app.studio.callbacks import Studio
 from app.studio.errors import shown_as_gr_error
-from app.studio.session import Session
+from app.studio.session import EditError, Session
 from tests.studio.conftest import OraclePolicy, record_lm_run
 
 
@@ -38,3 +38,20 @@ def test_an_altered_saved_slice_is_one_unreadable_row_and_the_others_still_show(
     assert [row[0] for row in table[:-1]] == [f"saved slice {i}: unreadable" for i in range(1, len(altered) + 1)]
     assert "text=3: text" in table[0][1] and "edited_only='yes'" in table[1][1] and "a mapping" in table[2][1]
     assert table[-1][:2] == ["failures", "failure"]
+
+
+def test_a_fix_with_one_bad_replacement_logs_none_of_them(studio_config):
+    """Applying a blame fix checks every replacement before it logs the first: one view the step
+    does not show (or a text no caption may hold) leaves no half-applied fix behind."""
+    from storage.edits import list_edits
+
+    studio = Studio(studio_config)
+    session = studio.open(Session(), studio_config.run_id, "1_0")
+    context, _ = studio._context(session)  # noqa: SLF001
+    scan, viewpoint, view = context.view_key(0)
+    good = {"scan": scan, "viewpoint": viewpoint, "view": view, "text": "a staircase going up"}
+    for bad in ({**good, "view": view + 40}, {**good, "text": "A Kitchen"}):  # not shown here; capitals
+        blame = {"step": 1, "best_edit": {"overrides": [good, bad]}}
+        with pytest.raises(EditError):
+            studio.apply_blame_fix(session, blame, "tester")
+        assert session.edits == [] and list_edits(studio_config.database) == []
