@@ -1,6 +1,6 @@
 """What the counterfactual core needs from a decision, and nothing more.
 
-The LM area's ``Decision`` (``core.policy.lm``) carries ``scores`` (one per candidate in
+The LM area's ``Decision`` (``core.policy.decision``) carries ``scores`` (one per candidate in
 candidate order, then Stop, each with ``index`` (candidate index or None for Stop), ``answer``,
 ``logp_sum``, ``probability``), ``choice`` (candidate index or None = stop) and ``as_dict()``.
 Anything with those members works here: a tiny real LM in tests, the shipped model in the studio.

@@ -5,7 +5,8 @@ Grammar of one rule (strict; anything else is a `RuleError` naming the rule and 
 * ``OLD -> NEW`` — replace every whole-word occurrence of the phrase OLD by NEW
   (case-insensitive; both sides non-empty, one line, exactly one ``->``);
 * ``drop-details`` — remove the detected objects of every view (the "Details:" lines);
-* ``truncate`` — keep a caption's head phrase only (cut at `` with ``, `` and ``, `` that ``, ``,``).
+* ``truncate`` — keep a caption's head phrase only (cut at the first `` with ``, `` and ``, `` that ``,
+  `` which ``, `` where `` or ``,``).
 
 `RewrittenCaptions` applies a rule set to every caption of any source (sweeps).
 """

@@ -2,7 +2,9 @@
 teacher's choice.
 
 Every edit is one re-decision of the step (``scope="episode"``: the same text `rerollout_from`
-will see). An outcome *fixes* the step when the edited decision equals the teacher's choice.
+will see). An outcome *fixes* the step when the edited decision equals the teacher's choice — so
+on a step whose unedited decision already is the teacher's, nearly every edit "fixes" it: search
+only wrong steps (`core.counterfactual.blame` tries no edit on a step it does not reproduce).
 """
 
 from __future__ import annotations

@@ -114,6 +114,8 @@ class DecisionEngine:
         self._head_cache: tuple[str, int] = ("", 0)
         self._newline: dict[int, bool] = {}
         self._answer_ngrams: dict[tuple[int, ...], list[int]] = {}  # draft source, never affects results
+        self._node_logits: Any = None  # log-probabilities after each trie node of the latest scoring pass
+        self._node_row: dict[int, int] = {}  # trie node → its row in _node_logits
         self.last_result: EngineResult | None = None  # the latest evaluation (benchmarks read it)
 
     # -- tokenisation -------------------------------------------------------------------------
