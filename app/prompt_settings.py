@@ -26,11 +26,11 @@ def prompt_options(objects: bool | None, model_dir: Path | str | None = None, ad
     manifest"`` or ``"default"``): the flag when given, else the LM's manifest, else off."""
     if objects is not None:
         return PromptOptions(object_details=objects), "--objects" if objects else "--no-objects"
-    if lm:
-        from core.policy.checkpoint import trained_object_details
+    if lm:  # the layout `load_lm_policy` gives the policy (`LMPolicy.prompt_options`), read without loading it
+        from core.policy.checkpoint import trained_prompt_options
         from core.policy.lm import resolve_model_dir
 
-        trained = trained_object_details(resolve_model_dir(model_dir), adapter_dir)
+        trained = trained_prompt_options(resolve_model_dir(model_dir), adapter_dir)
         if trained is not None:
-            return PromptOptions(object_details=trained), "model manifest"
+            return trained, "model manifest"
     return PromptOptions(), "default"

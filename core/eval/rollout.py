@@ -60,11 +60,24 @@ class EpisodeRollout:
         return next((s.step for s in self.steps if s.has_teacher and s.choice != s.teacher_choice), None)
 
 
+def policy_prompt_options(policy: Policy, options: PromptOptions | None = None) -> PromptOptions:
+    """The prompt layout to show ``policy``: ``options`` when given; else the policy's own
+    ``prompt_options`` when it has one (an LM policy's: the layout its manifest says it was
+    trained with); else the default, no object details. Duck-typed, so core.eval imports no
+    policy module."""
+    if options is not None:
+        return options
+    own = getattr(policy, "prompt_options", None)
+    return own if isinstance(own, PromptOptions) else PromptOptions()
+
+
 def rollout(
     simulator: Simulator, policy: Policy, episode: Episode, instruction_index: int,
-    max_steps: int = MAX_STEPS, options: PromptOptions = PromptOptions(),
+    max_steps: int = MAX_STEPS, options: PromptOptions | None = None,
 ) -> EpisodeRollout:
-    """Run one instruction to a stop (or the step cap) and record every decision."""
+    """Run one instruction to a stop (or the step cap) and record every decision. Prompts are
+    laid out by ``options``, or when None by the policy's own layout (`policy_prompt_options`)."""
+    options = policy_prompt_options(policy, options)
     state = simulator.reset(episode, instruction_index)
     policy.reset(episode, instruction_index)
     history = PromptHistory(episode.instructions[instruction_index])
@@ -100,9 +113,10 @@ def _checked(action: Action, count: int, policy: Policy) -> Action:
 def run_rollouts(
     dataset: Dataset, instructions: Iterable[tuple[Episode, int]], policy: Policy,
     captions: CaptionSource | None = None, max_steps: int = MAX_STEPS,
-    options: PromptOptions = PromptOptions(), on_done: Callable[[EpisodeRollout], None] | None = None,
+    options: PromptOptions | None = None, on_done: Callable[[EpisodeRollout], None] | None = None,
 ) -> list[EpisodeRollout]:
-    """Roll out every (episode, instruction index); ``on_done`` is called after each (progress)."""
+    """Roll out every (episode, instruction index); ``on_done`` is called after each (progress).
+    ``options`` None: the policy's own prompt layout (`policy_prompt_options`)."""
     simulator = Simulator(dataset, captions)
     results = []
     for episode, index in instructions:

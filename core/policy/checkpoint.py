@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any, Iterator
 
 from core.errors import LangNavError
+from core.prompting.template import PromptOptions
 
 SAFE_WEIGHTS = ("model.safetensors", "model.safetensors.index.json")
 ADAPTER_WEIGHTS = "adapter_model.safetensors"
@@ -110,6 +111,13 @@ def trained_object_details(model_dir: str | Path, adapter_dir: str | Path | None
         if isinstance(objects, bool):
             return objects
     return None
+
+
+def trained_prompt_options(model_dir: str | Path, adapter_dir: str | Path | None = None) -> PromptOptions | None:
+    """The `PromptOptions` the checkpoint was trained with (object details as
+    `trained_object_details` reads them), or None when no manifest says."""
+    objects = trained_object_details(model_dir, adapter_dir)
+    return None if objects is None else PromptOptions(object_details=objects)
 
 
 def load_tokenizer(model_dir: str | Path) -> Any:

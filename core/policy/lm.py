@@ -17,7 +17,7 @@ from core.errors import LangNavError
 from core.policy.base import Action, Observation
 from core.policy.decision import Decision, check_decode, option_scores
 from core.prompting.answers import parse_panorama_answer
-from core.prompting.template import STOP_ANSWER, Panorama
+from core.prompting.template import STOP_ANSWER, Panorama, PromptOptions
 from core.world.episodes import Episode
 
 DEFAULT_MODEL_COMMAND = (
@@ -43,12 +43,15 @@ def resolve_model_dir(model_dir: str | Path | None) -> Path:
 
 class LMPolicy:
     """A causal LM driving the agent. ``name`` is ``lm``; ``decode`` is ``greedy`` (LangNav's
-    reading) or ``score`` (the most probable option)."""
+    reading) or ``score`` (the most probable option). ``prompt_options`` is the prompt layout
+    the model was trained with (`load_lm_policy` reads it from the manifest; default: no object
+    details): `core.eval.run_rollouts` lays prompts out so unless given other options."""
 
     name = "lm"
 
     def __init__(self, model: Any, tokenizer: Any, decode: str = "greedy", max_new_tokens: int = 100,
-                 model_dir: str | Path | None = None, adapter_dir: str | Path | None = None, threads: int | None = None):
+                 model_dir: str | Path | None = None, adapter_dir: str | Path | None = None, threads: int | None = None,
+                 prompt_options: PromptOptions | None = None):
         from core.policy.engine import DecisionEngine
 
         set_threads(model, threads)
@@ -57,11 +60,13 @@ class LMPolicy:
         self.engine = DecisionEngine(model, tokenizer, max_new_tokens)
         self.model_dir = str(model_dir) if model_dir else None
         self.adapter_dir = str(adapter_dir) if adapter_dir else None
+        self.prompt_options = prompt_options or PromptOptions()
 
     def describe(self) -> dict[str, Any]:
-        """Provenance for results and runs: model, adapter, decode mode, context."""
+        """Provenance for results and runs: model, adapter, decode mode, context, and the prompt
+        layout it was trained with (``prompt_options``)."""
         return {"policy": self.name, "model": self.model_dir, "adapter": self.adapter_dir,
-                "decode": self.decode, "context": self.engine.context}
+                "decode": self.decode, "context": self.engine.context, "prompt_options": self.prompt_options.as_dict()}
 
     def with_decode(self, decode: str) -> "LMPolicy":
         """This policy moving the agent by the ``decode`` reading instead: the same model,
@@ -117,11 +122,14 @@ def load_lm_policy(model_dir: str | Path | None = None, adapter_dir: str | Path 
     """Load a causal LM directory (default: the shipped checkpoint) and optional PEFT adapter.
 
     Loads with ``local_files_only=True, use_safetensors=True, trust_remote_code=False``; raises
-    `core.policy.checkpoint.CheckpointError` (a `LangNavError`) for unusable directories.
+    `core.policy.checkpoint.CheckpointError` (a `LangNavError`) for unusable directories. The
+    policy's ``prompt_options`` are those its manifest (the adapter's first) says it was trained
+    with (`core.policy.checkpoint.trained_prompt_options`), else the default.
     """
-    from core.policy.checkpoint import load_model
+    from core.policy.checkpoint import load_model, trained_prompt_options
 
     check_decode(decode)
     root = resolve_model_dir(model_dir)
     model, tokenizer = load_model(root, adapter_dir)
-    return LMPolicy(model, tokenizer, decode, max_new_tokens, root, adapter_dir, threads)
+    return LMPolicy(model, tokenizer, decode, max_new_tokens, root, adapter_dir, threads,
+                    trained_prompt_options(root, adapter_dir))

@@ -8,11 +8,12 @@ import json
 import pytest
 
 from core.eval import (
-    MAX_STEPS, read_results, rollout, rollout_entries, run_rollouts, score_entries, score_rollouts,
-    write_results,
+    MAX_STEPS, policy_prompt_options, read_results, rollout, rollout_entries, run_rollouts, score_entries,
+    score_rollouts, write_results,
 )
 from core.policy import Action, Observation, Policy, RandomPolicy, ShortestPathPolicy
 from core.policy.factory import make_baseline
+from core.prompting import PromptOptions
 from core.world import Simulator
 
 
@@ -122,3 +123,25 @@ def test_results_round_trip(dataset, tmp_path):
     in_memory, per_memory = score_rollouts(dataset, "val_seen", rollouts)
     assert from_file == in_memory and per_file == per_memory
     assert not (tmp_path / "deep" / "results.json.tmp").exists()
+
+
+class ObjectReader(Pacer):
+    """A pacer trained (so its ``prompt_options`` say) on prompts with object details."""
+
+    prompt_options = PromptOptions(object_details=True)
+
+
+def test_the_policy_s_own_prompt_layout_is_used_unless_options_are_given(dataset):
+    """A model trained with object details must read them in the library as in the CLI: without
+    ``options`` the rollout takes the policy's ``prompt_options``; explicit options win."""
+    episode, index = dataset.episode("val_seen", "1_0")
+    reader = ObjectReader()
+    rollout(Simulator(dataset), reader, episode, index, max_steps=2)
+    assert "\nDetails:\n" in reader.observations[1].prompt
+    run_rollouts(dataset, [(episode, index)], reader, max_steps=2, options=PromptOptions())
+    assert "Details:" not in reader.observations[1].prompt
+    pacer = Pacer()  # no prompt_options: the default layout
+    rollout(Simulator(dataset), pacer, episode, index, max_steps=2)
+    assert "Details:" not in pacer.observations[1].prompt
+    assert policy_prompt_options(reader) == PromptOptions(object_details=True)
+    assert policy_prompt_options(reader, PromptOptions()) == PromptOptions()

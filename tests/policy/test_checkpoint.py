@@ -229,3 +229,18 @@ def test_trained_object_details_reads_the_adapter_manifest_first_then_the_base(t
     assert trained_object_details(bare) is None
     options = PromptOptions(object_details=True, object_fields=("obj_class",))
     assert PromptOptions.from_dict(options.as_dict()) == options and PromptOptions.from_dict(None) == PromptOptions()
+
+
+def test_the_lm_policy_carries_the_prompt_layout_its_manifest_says_it_was_trained_with(saved, tmp_path):
+    """`load_lm_policy` reads ``data.objects`` (as `langnav eval` does), so `run_rollouts` lays
+    out prompts as the model was trained without being told; ``describe()`` says which."""
+    from core.prompting.template import PromptOptions
+
+    assert load_lm_policy(saved).prompt_options == PromptOptions()  # no manifest: the default
+    target = tmp_path / "objects"
+    shutil.copytree(saved, target)
+    (target / "manifest.json").write_text(json.dumps({"data": {"objects": True}}))
+    policy = load_lm_policy(target)
+    assert policy.prompt_options == PromptOptions(object_details=True)
+    assert policy.with_decode("score").prompt_options == policy.prompt_options
+    assert policy.describe()["prompt_options"]["object_details"] is True
