@@ -6,9 +6,10 @@ from core.prompting.template import (
     HEAD, STOP_ANSWER, Panorama, PanoramaCandidate, PromptHistory, PromptOptions, answer_text,
     build_panorama, describe_view,
 )
+from core.prompting.teacher_prompts import teacher_prompt
 
 __all__ = [
     "HEAD", "STOP_ANSWER", "Panorama", "PanoramaCandidate", "ParsedAnswer", "PromptHistory",
     "PromptOptions", "answer_text", "build_panorama", "describe_view", "direction_phrase",
-    "normalise_answer", "parse_answer", "parse_panorama_answer", "view_offset",
+    "normalise_answer", "parse_answer", "parse_panorama_answer", "teacher_prompt", "view_offset",
 ]
