@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+from itertools import count
+from typing import Iterator
+
 from core.errors import UnknownIdError
 from core.prompting.template import PromptHistory, PromptOptions, answer_text, build_panorama
 from core.world.dataset import Dataset
+from core.world.episodes import Episode
 from core.world.simulator import Simulator
 from core.world.teacher import teacher_choice
 
@@ -13,22 +17,32 @@ def teacher_prompt(dataset: Dataset, split: str, instr_id: str, step: int,
                    options: PromptOptions = PromptOptions()) -> tuple[str, str]:
     """(prompt, teacher answer) at 1-based ``step`` when following the teacher from the start.
 
-    Raises `UnknownIdError` for an unknown instr_id or a step past the teacher's stop.
+    Raises `UnknownIdError` for an unknown instr_id, or for a step outside 1..N where the
+    teacher stops at step N (the message names N); `NoGoalError` for an episode without a goal.
     """
     episode, index = dataset.episode(split, instr_id)
+    last = 0
+    for last, prompt, answer in teacher_steps(dataset, episode, index, options):
+        if last == step:
+            return prompt, answer
+    below = "steps count from 1 and " if step < 1 else ""
+    raise UnknownIdError(f"{instr_id}: {below}the teacher stops at step {last}; there is no step {step}")
+
+
+def teacher_steps(dataset: Dataset, episode: Episode, index: int,
+                  options: PromptOptions = PromptOptions()) -> Iterator[tuple[int, str, str]]:
+    """(1-based step, prompt, teacher answer) of each step along the teacher's path, its stop last."""
     simulator = Simulator(dataset)
     state = simulator.reset(episode, index)
     graph = dataset.graph(episode.scan)
     history = PromptHistory(episode.instructions[index])
-    for current in range(1, step + 1):
+    for current in count(1):  # a shortest path to the goal: it ends
         candidates = simulator.candidates()
         panorama = build_panorama(state.view, candidates, options)
         choice = teacher_choice(graph, state.viewpoint, episode.goal, [c.viewpoint for c in candidates])
         answer = answer_text(panorama, choice)
-        if current == step:
-            return history.prompt(panorama), answer
+        yield current, history.prompt(panorama), answer
         if choice is None:
-            raise UnknownIdError(f"{instr_id}: the teacher stops at step {current}; there is no step {step}")
+            return
         history.commit(panorama, answer)
         state = simulator.step(choice)
-    raise AssertionError("unreachable")

@@ -112,3 +112,15 @@ def test_parse_uses_current_captions(synthetic_world, at_a):
     assert [c.identical_caption for c in edited.candidates] == [False, False, False, False]
     original = build_panorama(at_a.state.view, at_a.candidates())
     assert parse_panorama_answer("a staircase going down", original).kind == "unmatched"
+
+
+@pytest.mark.parametrize("step", [0, -1, 5, 99])
+def test_a_step_outside_the_teacher_s_path_is_a_clear_error(synthetic_world, step):
+    """1_0's teacher stops at step 4: steps 1..4 have prompts, any other number says so."""
+    from core.errors import UnknownIdError
+    from core.prompting import teacher_prompt
+
+    dataset = synthetic_world.dataset()
+    assert teacher_prompt(dataset, "val_seen", "1_0", 4)[1] == "Stop"
+    with pytest.raises(UnknownIdError, match=f"1_0: .*the teacher stops at step 4; there is no step {step}$"):
+        teacher_prompt(dataset, "val_seen", "1_0", step)
