@@ -7,13 +7,16 @@ the navigable candidates in the simulator's order (LANGNAV_FORMAT §3) each with
 
 from __future__ import annotations
 
+import operator
 from dataclasses import dataclass, field
 
-from core.errors import LangNavError, UnknownIdError
+from core.errors import ConfigError, LangNavError, UnknownIdError
 from core.world.captions import CaptionSource, ViewCaption
 from core.world.dataset import Dataset
 from core.world.episodes import Episode
 from core.world.views import start_view, view_elevation, view_heading
+
+NO_EPISODE = "the simulator has no episode: call reset() first"
 
 
 @dataclass(frozen=True)
@@ -81,12 +84,15 @@ class Simulator:
     @property
     def state(self) -> SimState:
         if self._state is None:
-            raise LangNavError("the simulator has no episode: call reset() first")
+            raise LangNavError(NO_EPISODE)
         return self._state
 
     @property
     def instruction(self) -> str:
-        return self.episode.instructions[self.instruction_index]  # type: ignore[union-attr]
+        """The current instruction's text (a `LangNavError` before `reset`, as `state`)."""
+        if self.episode is None:
+            raise LangNavError(NO_EPISODE)
+        return self.episode.instructions[self.instruction_index]
 
     def candidates(self) -> list[Candidate]:
         """Navigable neighbours of the current viewpoint in candidate order, with captions."""
@@ -99,14 +105,16 @@ class Simulator:
         ]
 
     def step(self, candidate: Candidate | int) -> SimState:
-        """Move to a candidate (or its index); the current view becomes its pointId."""
+        """Move to a candidate (or its index, an int); the current view becomes its pointId.
+        To stop, call `stop`. Raises `ConfigError` for anything else (a bool, a string, None),
+        `UnknownIdError` for a candidate not navigable from here, `LangNavError` after a stop."""
         state = self.state
         if state.stopped:
             raise LangNavError("the episode has stopped: call reset() to start another")
+        index = _candidate_index(candidate)
         options = self.dataset.graph(state.scan).bearings(state.viewpoint)
-        index = candidate if isinstance(candidate, int) else candidate.index
         if not 0 <= index < len(options) or (
-            not isinstance(candidate, int) and options[index].viewpoint != candidate.viewpoint
+            isinstance(candidate, Candidate) and options[index].viewpoint != candidate.viewpoint
         ):
             raise UnknownIdError(f"candidate {candidate!r} is not navigable from {state.viewpoint}")
         chosen = options[index]
@@ -119,3 +127,14 @@ class Simulator:
         """End the episode where the agent stands."""
         self.state.stopped = True
         return self.state
+
+
+def _candidate_index(candidate: object) -> int:
+    """The index a `Simulator.step` argument names: a `Candidate`'s, or an integer (numpy's too;
+    not a bool, which Python counts as an int)."""
+    if isinstance(candidate, Candidate):
+        return candidate.index
+    if isinstance(candidate, bool) or not hasattr(type(candidate), "__index__"):
+        raise ConfigError("candidate", candidate, "a Candidate from candidates() or its index (an int); "
+                          "call stop() to stop")
+    return operator.index(candidate)  # type: ignore[call-overload]

@@ -126,3 +126,21 @@ def test_episode_lookup(dataset):
     assert (episode.path_id, index, episode.start, episode.goal) == (2, 1, "b", "c")
     assert episode.instr_ids() == ["2_0", "2_1", "2_2"]
     assert episode.distance == 2.5
+
+
+def test_simulator_refuses_what_is_not_a_candidate_and_questions_before_reset(dataset):
+    """`instruction` before `reset` says so as `candidates()` does; `step` takes a `Candidate` or
+    an int index, and a bool, a string or None is a `ConfigError` naming the argument, not a move."""
+    import numpy as np
+
+    from core.errors import ConfigError
+
+    simulator = Simulator(dataset)
+    with pytest.raises(LangNavError, match=r"no episode: call reset\(\) first"):
+        simulator.instruction  # noqa: B018
+    simulator.reset(*dataset.episode("val_seen", "1_0"))
+    for bad in (True, False, "0", None, 0.0):
+        with pytest.raises(ConfigError, match=r"candidate=.*: a Candidate from candidates\(\) or its index .*stop\(\)"):
+            simulator.step(bad)
+    assert simulator.state.path == ["e"]
+    assert simulator.step(np.int64(0)).viewpoint == "a"
