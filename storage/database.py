@@ -50,6 +50,15 @@ class StorageError(LangNavError):
     """A database could not be opened or written (the message names the database and the cause)."""
 
 
+class DatabaseUrlError(ConfigError):
+    """A database URL that cannot be used: reads ``database URL '{url}': {expected}``. A command
+    that took the URL from a flag re-raises it naming the flag (``value`` and ``expected`` kept)."""
+
+    def __init__(self, url: str, expected: str):
+        super().__init__("database URL", url, expected)
+        self.args = (f"database URL {url!r}: {expected}",)
+
+
 def default_url() -> str:
     """SQLite at ``$LANGNAV_HOME/studio.db`` (the folder is created; an explicit URL's folder must exist)."""
     home = Path(os.environ.get(HOME_ENV) or DEFAULT_HOME).expanduser()
@@ -146,7 +155,15 @@ class Database:
         return accepted_overlay(self, dataset, base, **options)
 
     def close(self) -> None:
+        """Release the engine's connections (the database stays as written)."""
         self.engine.dispose()
+
+    def __enter__(self) -> "Database":
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        """``with open_database(url) as db:`` closes it at the end of the block, raised or not."""
+        self.close()
 
 
 def sqlite_file(engine: Engine) -> Path | None:
@@ -239,15 +256,15 @@ def make_engine(url: str, must_exist: bool = False) -> Engine:
     try:
         parsed = make_url(url)
     except ArgumentError as exc:
-        raise ConfigError("--db", url, f"a SQLAlchemy database URL, e.g. sqlite:///studio.db ({exc})") from None
+        raise DatabaseUrlError(url, _url_expected(url, exc)) from None
     if parsed.drivername in ("postgres", "postgresql"):  # psql's and DATABASE_URL's spelling: psycopg 3
         parsed = parsed.set(drivername="postgresql+psycopg")
     if parsed.get_backend_name() != "sqlite":
         try:
             return create_engine(parsed, pool_pre_ping=True, json_deserializer=json_loads)
         except (NoSuchModuleError, ImportError) as exc:
-            raise ConfigError("--db", parsed.render_as_string(), f"a database this install can reach ({exc}; for PostgreSQL: "
-                              "pip install 'psycopg[binary]' and use postgresql+psycopg://user@host/db)") from None
+            raise DatabaseUrlError(parsed.render_as_string(), f"a database this install can reach ({exc}; for PostgreSQL: "
+                                   "pip install 'psycopg[binary]' and use postgresql+psycopg://user@host/db)") from None
     file = _sqlite_path(parsed)
     if file is not None:
         folder = file.parent
@@ -262,6 +279,15 @@ def make_engine(url: str, must_exist: bool = False) -> Engine:
     event.listen(engine, "connect", _sqlite_connect)
     event.listen(engine, "begin", _sqlite_begin)
     return engine
+
+
+def _url_expected(url: str, exc: ArgumentError) -> str:
+    """What to give instead of ``url``, which is not a SQLAlchemy URL: for a plain path, its
+    ``sqlite:///`` URL (a SQLite file at an absolute path takes four slashes)."""
+    path = url.strip()
+    if "://" not in path and ("/" in path or path.endswith((".db", ".sqlite", ".sqlite3"))):
+        return f"a SQLAlchemy URL, not a file path; give sqlite:///{Path(path).expanduser().absolute()}"
+    return f"a SQLAlchemy database URL, e.g. sqlite:////abs/path.db ({exc})"
 
 
 def _sqlite_connect(dbapi_connection: Any, _record: Any) -> None:

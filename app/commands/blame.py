@@ -5,12 +5,13 @@ from __future__ import annotations
 import argparse
 from typing import Any, Mapping
 
+from app.databases import open_db
 from app.output import emit, progress
 from app.run_inputs import add_run_arguments, load_policy, open_run, parse_rule_arguments
 from core.counterfactual import EDIT_KINDS, NEUTRAL_CAPTION, blame_run, truth_for
 from core.counterfactual.edits import CORRECTION_KINDS
 from core.errors import ConfigError
-from storage import get_edit, open_database, propose_fixes, record_blame
+from storage import get_edit, propose_fixes, record_blame
 from storage.browse import set_names
 
 
@@ -38,7 +39,7 @@ def _kinds(text: str) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     rules = parse_rule_arguments(args)
     kinds = _kinds(args.kinds)
-    db = open_database(args.db, must_exist=True)
+    db = open_db(args.db, must_exist=True)
     try:
         inputs = open_run(db, args, need_failures=True)
         policy = load_policy(inputs.source, args)

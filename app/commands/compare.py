@@ -12,12 +12,12 @@ import argparse
 from pathlib import Path
 
 from app.data import add_data_arguments, open_dataset
+from app.databases import open_db
 from app.output import change_text, emit
 from core.counterfactual.comparison import COMPARED, RunComparison, compare_runs
 from core.errors import ConfigError
 from core.eval import read_results, score_entries
 from core.eval.significance import CONFIDENCE, SCOPE_NOTE
-from storage import open_database
 from storage.browse import compare_stored_runs
 
 
@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
 def _compare_stored(args: argparse.Namespace) -> tuple[RunComparison, str]:
     if len(args.run) != 2:
         raise ConfigError("--run", args.run, "exactly two runs: --run A --run B")
-    db = open_database(args.db, must_exist=True)
+    db = open_db(args.db, must_exist=True)
     try:
         return compare_stored_runs(db, args.run[0], args.run[1], args.metric)
     finally:

@@ -121,12 +121,13 @@ def _true_captions(dataset, instructions):
 
 def _open_record_database(url: str | None):
     """The ``--record`` database, opened (and migrated) and checked writable before any model work."""
-    from storage.database import is_in_memory, open_database
+    from app.databases import open_db
+    from storage.database import is_in_memory
 
     if url is not None and is_in_memory(url.strip()):
         raise ConfigError("--db", url, "a database file or server to --record into (an in-memory database is gone when "
                           "this command exits)")
-    database = open_database(url)
+    database = open_db(url)
     try:
         database.check_writable()
     except Exception:

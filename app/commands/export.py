@@ -5,11 +5,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from app.databases import open_db
 from app.output import emit, progress
 from core.errors import ConfigError
 from core.world import Dataset
 from core.world.images import DirectoryImages
-from storage import open_database, set_items
+from storage import set_items
 from storage.export import export_set
 
 
@@ -41,7 +42,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.images_dir is not None and not args.captioner:
         raise ConfigError("--images-dir", str(args.images_dir), "used with --captioner (the pictures go into its pairs)")
-    db = open_database(args.db, must_exist=True)
+    db = open_db(args.db, must_exist=True)
     try:
         data = Dataset(args.data) if args.data else None
         items = set_items(db, args.set_name)  # an unknown set: its error before any progress bar

@@ -5,9 +5,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from app.databases import open_db
 from app.output import emit
 from core.world import Dataset
-from storage import open_database
 from storage.ingest import import_records, prepare_import
 
 
@@ -24,7 +24,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     path = args.records / "records.jsonl" if args.records.is_dir() else args.records
     prepared = prepare_import(path, Dataset(args.data) if args.data else None)  # a bad file or dataset: before any database
-    db = open_database(args.db)
+    db = open_db(args.db)
     try:
         counts = import_records(db, prepared, set_name=args.set_name)
     finally:

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from app.data import require_empty_dir
+from app.databases import open_db
 from app.identity import policy_identity
 from app.output import emit, progress, training_reporter
 from core.errors import ConfigError, LangNavError
@@ -36,7 +37,7 @@ from core.training.demonstrations import read_demos
 from core.training.trainer import TrainConfig
 from core.world import Dataset
 from core.world.captions import CaptionSource
-from storage import RunSource, accepted_overlay, check_run_dataset, open_database, record_run, run_source, set_items
+from storage import RunSource, accepted_overlay, check_run_dataset, record_run, run_source, set_items
 from storage.browse import compare_stored_runs, run_episodes
 from storage.export import export_set
 
@@ -134,7 +135,7 @@ def run(args: argparse.Namespace) -> int:
     require_empty_dir(args.out, "--out", "the loop writes export/ and adapter/ into it")
     config = TrainConfig(epochs=args.epochs, lr=args.lr, base="?", lora_rank=args.lora, val_fraction=0.0,
                          max_minutes=args.max_minutes)  # validated before any work
-    db = open_database(args.db, must_exist=True)
+    db = open_db(args.db, must_exist=True)
     created_out = not args.out.exists()
     try:
         source = run_source(db, args.run)

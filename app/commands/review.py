@@ -13,9 +13,10 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from app.databases import open_db
 from app.output import emit
 from core.errors import ConfigError
-from storage import open_database, review_histories, review_item, set_items, submit_set
+from storage import review_histories, review_item, set_items, submit_set
 from storage.corrections import CorrectionItem, ReviewEvent, review_pending, verdict_trail
 
 
@@ -47,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
     accept, reject = verdict_ids(args.accept, "--accept"), verdict_ids(args.reject, "--reject")
     if accept == reject == "all":
         raise ConfigError("--accept/--reject", "all", "'all' for one verdict only; list the other verdict's edit ids")
-    db = open_database(args.db, must_exist=True)
+    db = open_db(args.db, must_exist=True)
     try:
         before = {i.edit.id: (i.review, i.reviewer) for i in set_items(db, args.set_name)}  # unknown set: error first
         submitted = submit_set(db, args.set_name) if args.submit else 0

@@ -135,7 +135,8 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
         raise ConfigError("--author", args.author, "a name to log edits under")
     from core.policy.checkpoint import check_adapter_dir, check_model_dir
     from core.policy.decision import check_decode
-    from storage.database import new_sqlite_file_removed_on_error, open_database
+    from app.databases import open_db
+    from storage.database import new_sqlite_file_removed_on_error
 
     check_decode(args.decode)  # before minutes of model loading
     if args.model is not None:
@@ -146,7 +147,7 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     # a bad --data, --split or --images-dir fails before a database is made; a bad --db before the embedded world is built
     choices = _dataset_choices(Dataset(given), args) if given else None
     with new_sqlite_file_removed_on_error(args.db):  # a launch that fails leaves no new, empty database behind
-        database = open_database(args.db)
+        database = open_db(args.db)
         try:
             config = _config_over(database, choices or _dataset_choices(resolve_dataset(None), args), args, auth)
         except BaseException:

@@ -5,11 +5,12 @@ from __future__ import annotations
 import argparse
 from typing import Any, Mapping
 
+from app.databases import open_db
 from app.output import emit, progress
 from app.run_inputs import add_run_arguments, load_policy, open_run, parse_rule_arguments
 from core.counterfactual import sweep_run
 from core.errors import ConfigError
-from storage import open_database, record_sweep
+from storage import record_sweep
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -23,7 +24,7 @@ def run(args: argparse.Namespace) -> int:
     rules = parse_rule_arguments(args)
     if not rules:
         raise ConfigError("--rule", None, "at least one rule, e.g. --rule 'hallway -> staircase' or --rule drop-details")
-    db = open_database(args.db, must_exist=True)
+    db = open_db(args.db, must_exist=True)
     try:
         inputs = open_run(db, args)
         policy = load_policy(inputs.source, args)

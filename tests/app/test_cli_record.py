@@ -138,3 +138,13 @@ def test_an_evaluation_that_fails_leaves_no_new_database_behind(synthetic_world,
     kept.close()
     assert main([*argv, "--db", f"sqlite:///{folder / 'kept.db'}"]) == 2
     assert (folder / "kept.db").is_file()
+
+
+def test_a_db_that_is_a_plain_path_names_the_flag_and_the_url_to_give(synthetic_world, capsys, tmp_path):
+    """The library's "database URL" error reads as the flag the user typed, with the URL to use."""
+    plain = str(tmp_path / "x.db")
+    for argv in (["eval", "--data", str(synthetic_world.root), "--policy", "random", "--record"], ["review", "--set", "fixes"]):
+        assert main([*argv, "--db", plain]) == 2
+        err = capsys.readouterr().err
+        assert err == f"error: --db='{plain}': a SQLAlchemy URL, not a file path; give sqlite:///{plain}\n", (argv, err)
+    assert not (tmp_path / "x.db").exists()

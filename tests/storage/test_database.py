@@ -60,9 +60,24 @@ def test_default_database_lives_under_langnav_home(tmp_path, monkeypatch):
     db.close()
 
 
-def test_a_malformed_url_names_the_setting():
-    with pytest.raises(ConfigError, match="--db"):
+def test_a_malformed_url_names_the_argument_not_a_cli_flag(tmp_path):
+    """A library call names its ``url`` argument (the CLI names ``--db``: tests/app/test_cli_record.py);
+    a plain file path is answered with the URL to give instead."""
+    with pytest.raises(ConfigError, match=r"^database URL 'not a url': a SQLAlchemy database URL, e\.g\. sqlite:////abs") as caught:
         open_database("not a url")
+    assert "--db" not in str(caught.value) and caught.value.value == "not a url"
+    plain = str(tmp_path / "x.db")
+    with pytest.raises(ConfigError, match=f"^database URL '{plain}': a SQLAlchemy URL, not a file path; give sqlite:///{plain}$"):
+        open_database(plain)
+    assert not (tmp_path / "x.db").exists()
+
+
+def test_a_database_is_a_context_manager_that_closes_it(tmp_path):
+    closed = []
+    with open_database(f"sqlite:///{tmp_path / 'ctx.db'}") as db:
+        db.engine.dispose = lambda: closed.append(True)  # what close() does: the engine's pool released
+        assert db.instance_id
+    assert closed == [True]
 
 
 def test_an_unreachable_database_is_a_clear_error(tmp_path):
