@@ -13,7 +13,7 @@ import copy
 from pathlib import Path
 from typing import Any
 
-from core.errors import LangNavError
+from core.errors import ConfigError, LangNavError
 from core.policy.base import Action, Observation
 from core.policy.decision import Decision, check_decode, option_scores
 from core.prompting.answers import parse_panorama_answer
@@ -108,13 +108,22 @@ def set_threads(model: Any, threads: int | None) -> None:
     """Set torch's CPU threads (process-wide): ``threads`` if given; else one thread for models
     under 100M parameters — their matrices are too small to split, and on a shared CPU extra
     threads spin and wait (measured 10-20x slower with two threads on a busy 2-core machine).
-    Larger models keep torch's default."""
+    Larger models keep torch's default. A ``threads`` below 1 is a `ConfigError` (`check_threads`)."""
     import torch
 
-    if threads is not None:
-        torch.set_num_threads(max(1, threads))
+    if check_threads(threads) is not None:
+        torch.set_num_threads(threads)
     elif sum(p.numel() for p in model.parameters()) < SMALL_MODEL:
         torch.set_num_threads(1)
+
+
+def check_threads(threads: int | None) -> int | None:
+    """``threads`` when it is None (the size rule of `set_threads`) or an int ≥ 1; else a
+    `ConfigError` (0 and below have no meaning: refused rather than taken as 1)."""
+    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
+        raise ConfigError("threads", threads, "at least 1 CPU thread (None: one for a model under 100M parameters, "
+                          "else torch's default)")
+    return threads
 
 
 def load_lm_policy(model_dir: str | Path | None = None, adapter_dir: str | Path | None = None,
@@ -122,13 +131,15 @@ def load_lm_policy(model_dir: str | Path | None = None, adapter_dir: str | Path 
     """Load a causal LM directory (default: the shipped checkpoint) and optional PEFT adapter.
 
     Loads with ``local_files_only=True, use_safetensors=True, trust_remote_code=False``; raises
-    `core.policy.checkpoint.CheckpointError` (a `LangNavError`) for unusable directories. The
+    `core.policy.checkpoint.CheckpointError` (a `LangNavError`) for unusable directories and a
+    `ConfigError` for a bad ``decode`` or ``threads`` (see `set_threads`). The
     policy's ``prompt_options`` are those its manifest (the adapter's first) says it was trained
     with (`core.policy.checkpoint.trained_prompt_options`), else the default.
     """
     from core.policy.checkpoint import load_model, trained_prompt_options
 
     check_decode(decode)
+    check_threads(threads)  # before the weights load
     root = resolve_model_dir(model_dir)
     model, tokenizer = load_model(root, adapter_dir)
     return LMPolicy(model, tokenizer, decode, max_new_tokens, root, adapter_dir, threads,

@@ -244,3 +244,17 @@ def test_the_lm_policy_carries_the_prompt_layout_its_manifest_says_it_was_traine
     assert policy.prompt_options == PromptOptions(object_details=True)
     assert policy.with_decode("score").prompt_options == policy.prompt_options
     assert policy.describe()["prompt_options"]["object_details"] is True
+
+
+@pytest.mark.parametrize("threads", [0, -2, True, 1.5])
+def test_threads_below_one_or_not_a_number_are_refused_before_loading(saved, threads):
+    """``threads`` 0 has no meaning (torch's own count is ``None``, the size rule): a
+    `ConfigError` naming it, before any weights load, and torch's thread count left as it was."""
+    from core.errors import ConfigError
+
+    before = torch.get_num_threads()
+    with pytest.raises(ConfigError, match=r"^threads=.*: at least 1 CPU thread"):
+        load_lm_policy(saved, threads=threads)
+    with pytest.raises(ConfigError, match="at least 1 CPU thread"):
+        LMPolicy(lm_fixtures.trained(), lm_fixtures.tokenizer(), threads=threads)
+    assert torch.get_num_threads() == before
