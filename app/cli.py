@@ -26,11 +26,20 @@ def command_module(name: str) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="langnav", description="LangNav Studio: replay, explain and fix language-based navigation agents.")
+    parser = argparse.ArgumentParser(prog="langnav", description="LangNav Studio: replay, explain and fix language-based navigation agents.",
+                                     epilog=settings_epilog(), formatter_class=argparse.RawDescriptionHelpFormatter)
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMANDS:
         importlib.import_module(f"app.commands.{command_module(name)}").register(subparsers)
     return parser
+
+
+def settings_epilog() -> str:
+    """The environment settings (`app.settings.SETTINGS`) as the top-level help lists them."""
+    from app.settings import SETTINGS
+
+    lines = [f"  {s.env:<14} {s.help}" + (f" (default: {s.default})" if s.default else "") for s in SETTINGS]
+    return "environment:\n" + "\n".join(lines)
 
 
 def _offline_environment() -> None:
