@@ -16,6 +16,7 @@ from core.eval.rollout import EpisodeRollout, StepResult
 from storage.database import Database
 from storage.runs import EpisodeSummary, episode_row, get_run
 from storage.schema import CORRECTION_CHAIN, CaptionEditRow, CorrectionSetRow, EpisodeResultRow, StepDecisionRow
+from storage.undos import undoing
 
 
 def run_episodes(db: Database, run_id: int) -> list[EpisodeSummary]:
@@ -137,28 +138,19 @@ def _chains_in_effect(session: Session, dataset_id: int) -> dict[tuple[str, str,
 
 def live_edit_ids(db: Database) -> list[int]:
     """Ids of the edit events (``action='edit'``) in effect, oldest first: per caption chain (one
-    view's corrections, or its probes at one decision), the newest edit not undone by a later
-    undo event (an undo names the event it undoes as its parent; undoing an undo redoes); older
-    edits of the chain are superseded by it, and a chain that reads its original text again
-    contributes none."""
+    view's corrections, or its probes at one decision), the newest edit not undone
+    (`storage.undos.undoing`: an undo names the event it undoes as its parent; undoing an undo
+    redoes); older edits of the chain are superseded by it, and a chain that reads its original
+    text again contributes none."""
     edits = CaptionEditRow
     with db.read() as session:
         rows = session.execute(select(edits.id, edits.action, edits.parent_id, edits.dataset_id, edits.scan, edits.viewpoint,
                                       edits.view, edits.chain, edits.old_text, edits.new_text).order_by(edits.id)).all()
-    live: set[int] = set()
-    undone_by: dict[int, int] = {}
+    undone = undoing(rows)
+    live = {row.id for row in rows if row.action == "edit" and row.id not in undone}
     chain_rows: dict[tuple, list] = {}
     for row in rows:
         chain_rows.setdefault((row.dataset_id, row.scan, row.viewpoint, row.view, row.chain), []).append(row)
-        if row.action == "edit":
-            live.add(row.id)
-        elif row.parent_id is not None:
-            target = undone_by.get(row.parent_id, row.parent_id)  # an undo of an undo re-applies the original edit
-            if target in live:
-                live.discard(target)
-            else:
-                live.add(target)
-            undone_by[row.id] = target
     effective = []
     for chain in chain_rows.values():
         if chain[-1].new_text == chain[0].old_text:

@@ -15,23 +15,31 @@ from core.world.dataset import Dataset
 from storage.database import Database
 from storage.provenance import find_dataset
 from storage.schema import CaptionEditRow, CorrectionItemRow, CorrectionSetRow, probe_chain
+from storage.undos import undone_among
 
 
 def accepted_corrections(session: Session, dataset_id: int, include_pending: bool = False,
                          set_names: Iterable[str] | None = None) -> dict[ViewKey, str]:
     """(scan, viewpoint, view) → text of the latest correction-scope edit that is an item with
-    status submitted and review accepted (or pending too, with ``include_pending``)."""
+    status submitted and review accepted (or pending too, with ``include_pending``) and is in
+    effect: an item whose edit was undone since (and not redone) is left out, so an earlier item
+    of the view, if any, applies (`storage.undos`). An edit superseded by a later edit that is no
+    item stays in effect. Two queries: the items, and the undo chains hanging off them."""
     reviews = ["accepted", "pending"] if include_pending else ["accepted"]
-    query = (select(CaptionEditRow.scan, CaptionEditRow.viewpoint, CaptionEditRow.view, CaptionEditRow.new_text)
+    query = (select(CaptionEditRow.id, CaptionEditRow.scan, CaptionEditRow.viewpoint, CaptionEditRow.view,
+                    CaptionEditRow.new_text)
              .join(CorrectionItemRow, CorrectionItemRow.edit_id == CaptionEditRow.id)
              .where(CaptionEditRow.dataset_id == dataset_id, CaptionEditRow.scope == "correction",
                     CorrectionItemRow.status == "submitted", CorrectionItemRow.review.in_(reviews)))
     if set_names is not None:
         query = query.join(CorrectionSetRow, CorrectionItemRow.set_id == CorrectionSetRow.id).where(
             CorrectionSetRow.name.in_(list(set_names)))
+    rows = session.execute(query.order_by(CaptionEditRow.id)).all()
+    undone = undone_among(session, query.with_only_columns(CaptionEditRow.id)) if rows else {}
     overrides: dict[ViewKey, str] = {}
-    for scan, viewpoint, view, text in session.execute(query.order_by(CaptionEditRow.id)):
-        overrides[(scan, viewpoint, view)] = text  # later edits win
+    for edit_id, scan, viewpoint, view, text in rows:
+        if edit_id not in undone:
+            overrides[(scan, viewpoint, view)] = text  # later edits win
     return overrides
 
 
