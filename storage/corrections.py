@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from datetime import datetime
-from typing import Iterable
+from typing import Any, Iterable
 
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
@@ -25,6 +25,7 @@ from storage.edits import EditError, EditEvent, check_name, event_of
 from storage.schema import (
     ITEM_STATUSES, REVIEWS, CaptionEditRow, CorrectionItemRow, CorrectionSetRow, ReviewEventRow, utcnow,
 )
+from storage.undos import Undo, undone_among
 
 _STATUS_MOVES = {("draft", "submitted"), ("draft", "discarded"), ("submitted", "draft"), ("submitted", "discarded"),
                  ("discarded", "draft")}
@@ -32,7 +33,9 @@ _STATUS_MOVES = {("draft", "submitted"), ("draft", "discarded"), ("submitted", "
 
 @dataclass(frozen=True)
 class CorrectionItem:
-    """One edit in a set, with its curation state."""
+    """One edit in a set, with its curation state; ``undone_by`` names who undid the edit since
+    (None: it was not undone, or was redone): such an item is not in effect, and neither the
+    overlay nor an export takes it (`storage.undos`)."""
 
     set_name: str
     edit: EditEvent
@@ -41,6 +44,16 @@ class CorrectionItem:
     reviewer: str | None
     notes: str
     updated_at: datetime
+    undone_by: str | None = None
+
+    @property
+    def undone(self) -> bool:
+        return self.undone_by is not None
+
+    @property
+    def review_label(self) -> str:
+        """``accepted``, or for an undone item ``accepted (undone since by ann)``."""
+        return f"{self.review} (undone since by {self.undone_by})" if self.undone else self.review
 
 
 @dataclass(frozen=True)
@@ -226,8 +239,16 @@ def set_items(db: Database, name: str, statuses: Iterable[str] | None = None,
             query = query.where(CorrectionItemRow.status.in_(list(statuses)))
         if reviews is not None:
             query = query.where(CorrectionItemRow.review.in_(list(reviews)))
-        return [CorrectionItem(name, event_of(edit), item.status, item.review, item.reviewer, item.notes, item.updated_at)
-                for item, edit in session.execute(query.order_by(CaptionEditRow.id))]
+        rows = session.execute(query.order_by(CaptionEditRow.id)).all()
+        undone = undone_among(session, query.with_only_columns(CorrectionItemRow.edit_id)) if rows else {}
+        return [_item_of(name, event_of(edit), item, undone) for item, edit in rows]
+
+
+def _item_of(set_name: str, edit: EditEvent, item: Any, undone: dict[int, Undo]) -> CorrectionItem:
+    """The `CorrectionItem` of an item row (or a row with its columns), marked if ``undone``."""
+    undo = undone.get(edit.id)
+    return CorrectionItem(set_name, edit, item.status, item.review, item.reviewer, item.notes, item.updated_at,
+                          undo.author if undo else None)
 
 
 def list_items(db: Database, *, status: str | None = None, review: str | None = None, author: str | None = None,
@@ -247,4 +268,5 @@ def list_items(db: Database, *, status: str | None = None, review: str | None = 
              .order_by(page.c.edit_id.desc()))
     with db.read() as session:
         rows = session.connection().execute(query).all()
-        return [CorrectionItem(r.set_name, event_of(r), r.status, r.review, r.reviewer, r.notes, r.updated_at) for r in rows]
+        undone = undone_among(session, [r.edit_id for r in rows]) if rows else {}
+        return [_item_of(r.set_name, event_of(r), r, undone) for r in rows]

@@ -3,9 +3,10 @@
 An undo is an event (``action='undo'``) whose parent is the event it undoes, always its chain's
 head (`storage.edits.undo_edit`). Undoing an undo redoes: the original edit is back in effect.
 So an edit is *undone* when the undo events hanging off it, each the parent of the next, are odd
-in number. `undoing` is that rule over rows in id order (the one copy: `storage.browse` and the
-correction-set readers use it); `undone_among` fetches the undo chains of chosen edits in one
-recursive query (indexed by ``parent_id``) and applies it.
+in number; an undo event (one put in a correction set) is out of effect once it was undone
+itself. `undoing` is that rule over rows in id order (the one copy: `storage.browse` and the
+correction-set readers use it); `undone_among` fetches the undo chains of chosen events in one
+recursive query (through the ``parent_id`` index) and applies it.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Iterable
 
-from sqlalchemy import select
+from sqlalchemy import or_, select
 from sqlalchemy.orm import Session
 
 from storage.schema import CaptionEditRow
@@ -28,16 +29,19 @@ class Undo:
 
 
 def undoing(rows: Iterable[Any]) -> dict[int, Any]:
-    """Edit id → the row of the undo event that has that edit out of effect now, over ``rows``
-    (objects with ``id``, ``action``, ``parent_id``) in id order. Rows other than undo events are
-    ignored; an undo of an undo re-applies the edit the first one undid (it leaves the mapping),
-    and undoing that again takes it out once more. ``rows`` must hold each undo chain it touches
-    whole, from the first undo of an edit on."""
+    """Event id → the row of the undo event that has that event out of effect now, over ``rows``
+    (objects with ``id``, ``action``, ``parent_id``) in id order. An edit is out while the undo
+    events hanging off it are odd in number (an undo of an undo re-applies the edit the first
+    one undid, and undoing that takes it out once more); an undo event is out once it was itself
+    undone. Rows other than undo events only count as parents. The answer for an event is right
+    when ``rows`` hold every undo event that descends from it through undo events."""
     target_of: dict[int, int] = {}  # undo event id → the edit it toggles
     undone: dict[int, Any] = {}
     for row in rows:
         if row.action != "undo" or row.parent_id is None:
             continue
+        if row.parent_id in target_of:  # an undo undone: out of effect for good (a later one redoes, not it)
+            undone[row.parent_id] = row
         target = target_of.get(row.parent_id, row.parent_id)
         target_of[row.id] = target
         if undone.pop(target, None) is None:
@@ -46,18 +50,22 @@ def undoing(rows: Iterable[Any]) -> dict[int, Any]:
 
 
 def undone_among(session: Session, edit_ids: Any) -> dict[int, Undo]:
-    """Which of ``edit_ids`` (ids, or a SELECT of one id column) are undone, each with its
-    `Undo`: one recursive query that follows each edit's chain of undo events through the
-    ``parent_id`` index (it reads nothing of chains without undos)."""
+    """Which of the events ``edit_ids`` (ids, or a SELECT of one id column) are out of effect
+    (`undoing`), each with its `Undo`: one recursive query over the undo events among them and
+    those descending from them through undo events, followed through the ``parent_id`` index (it
+    reads nothing of chains without undos), and, when some are out, one over those ids to drop
+    the other keys of `undoing`'s answer (read from part of a chain, they mean nothing)."""
     edits = CaptionEditRow.__table__.c
     later = CaptionEditRow.__table__.alias("later")
     chains = (select(edits.id, edits.parent_id, edits.author)
-              .where(edits.action == "undo", edits.parent_id.in_(edit_ids)).cte("undo_chains", recursive=True))
-    chains = chains.union_all(select(later.c.id, later.c.parent_id, later.c.author)
-                              .join(chains, later.c.parent_id == chains.c.id).where(later.c.action == "undo"))
+              .where(edits.action == "undo", or_(edits.parent_id.in_(edit_ids), edits.id.in_(edit_ids)))
+              .cte("undo_chains", recursive=True))
+    chains = chains.union(select(later.c.id, later.c.parent_id, later.c.author)  # union: a row reached twice counts once
+                          .join(chains, later.c.parent_id == chains.c.id).where(later.c.action == "undo"))
     rows = session.execute(select(chains.c.id, chains.c.parent_id, chains.c.author).order_by(chains.c.id)).all()
-    undo_rows = [_UndoRow(r.id, r.parent_id, r.author) for r in rows]
-    return {edit_id: Undo(row.id, row.author) for edit_id, row in undoing(undo_rows).items()}
+    undone = undoing(_UndoRow(r.id, r.parent_id, r.author) for r in rows)
+    chosen = set(session.scalars(select(edits.id).where(edits.id.in_(list(undone)), edits.id.in_(edit_ids)))) if undone else set()
+    return {event_id: Undo(row.id, row.author) for event_id, row in undone.items() if event_id in chosen}
 
 
 @dataclass(frozen=True)
