@@ -6,7 +6,8 @@
 ``{out}/captions/{scan}.json``  corrected caption files in LangNav format (a drop-in replacement)
 ``{out}/manifest.json``   counts by type/status/review/split, sha256 and size of every file, versions
 
-Only submitted + accepted items by default (``include_pending`` adds submitted + pending). Every
+Only submitted + accepted items by default (``include_pending`` adds submitted + pending), less
+those whose edit was undone since (the manifest lists them under ``skipped.undone``). Every
 path written is checked to lie inside ``out`` (scan names come from the database and are
 untrusted). The export is written into a staging directory inside ``out`` and moved into place
 only once its manifest is written: a failed export (even with ``overwrite``) leaves ``out`` as it
@@ -23,6 +24,7 @@ import shutil
 import socket
 import tempfile
 from contextlib import ExitStack, contextmanager, suppress
+from dataclasses import replace
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Callable, Iterator
@@ -42,7 +44,8 @@ from storage.provenance import fingerprints
 from storage.record_parts import Selection, Tally, WorkerPool, pool_size, survey, use_workers, write_records
 from storage.records import SCHEMA_VERSION, ExportError, RecordBuilder, paused_gc, write_jsonl
 from storage.runs import stored_prompt_options
-from storage.schema import DatasetRow, EpisodeResultRow, RunRow, StepDecisionRow
+from storage.schema import CaptionEditRow, DatasetRow, EpisodeResultRow, RunRow, StepDecisionRow
+from storage.undos import undone_among
 
 STAGE_PREFIX = ".export-partial-"  # + host-pid-random: the staging directory of an export being written
 FILES = ("records.jsonl", "train.jsonl", "replay.jsonl", CAPTIONER_FILE, "manifest.json")
@@ -160,7 +163,7 @@ def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool 
     reviews = ["accepted", "pending"] if include_pending else ["accepted"]
     with ExitStack() as staging:  # the export is written into a staging directory, moved into out at the end
         with db.read() as session:
-            selection = Selection(set_name_checked(session, set_name), ("submitted",), tuple(reviews))
+            selection = in_effect(session, Selection(set_name_checked(session, set_name), ("submitted",), tuple(reviews)))
             options = options if options is not None else runs_prompt_options(session, selection)
             stage = staging.enter_context(_staged(out, overwrite))  # after every check: a refused export writes nothing
             with WorkerPool(pool_size(db, workers)) as pool:  # started first: the workers import while the survey runs
@@ -180,26 +183,37 @@ def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool 
         pairs, pictures = _write_captioner(stage, dataset, overrides, images) if captioner and dataset else (0, [])
         files = ["records.jsonl", "train.jsonl", *(["replay.jsonl"] if replay_splits else []), *caption_files,
                  *([CAPTIONER_FILE] if captioner and dataset else []), *pictures]
-        manifest = _manifest(db, set_name, stage, files, tally, filters={
+        manifest = _manifest(db, set_name, stage, files, tally, selection.skip, filters={
             "status": ["submitted"], "review": reviews, "allow_eval_splits": allow_eval_splits, "train_splits": splits,
             "replay": {"requested": replay, "seed": replay_seed, "splits": replay_splits}}, counts={
             "records": tally.records, "train_examples": n_train, "replay_examples": n_replay, "captioner_pairs": pairs,
-            "captioner_images": len(pictures), "caption_files": len(caption_files), "corrected_views": len(overrides)})
+            "captioner_images": len(pictures), "caption_files": len(caption_files), "corrected_views": len(overrides),
+            "undone_skipped": len(selection.skip)})
         _atomic(confined(stage, "manifest.json"),
                 lambda path: path.write_text(json.dumps(manifest, indent=1, ensure_ascii=False) + "\n", encoding="utf-8"))
     return manifest
 
 
-def _manifest(db: Database, set_name: str, stage: Path, files: list[str], tally: Tally,
+def in_effect(session: Any, selection: Selection) -> Selection:
+    """``selection`` less its items whose edit was undone since (and not redone): no longer in
+    effect, they are not exported (`storage.undos`); ``skip`` holds their edit ids, in order."""
+    undone = undone_among(session, selection.query([CaptionEditRow.__table__.c.id]))
+    return replace(selection, skip=tuple(sorted(undone)))
+
+
+def _manifest(db: Database, set_name: str, stage: Path, files: list[str], tally: Tally, undone: tuple[int, ...],
               filters: dict[str, Any], counts: dict[str, Any]) -> dict[str, Any]:
     """The export's ``manifest.json``: what was selected (``filters``), how much was written
-    (``counts`` plus the records' tallies by kind), every file's size and digest, and the versions
-    (storage and record schemas, Python, templates, captioners, models) the records come from."""
+    (``counts`` plus the records' tallies by kind), which selected items were skipped
+    (``skipped.undone``: the edit ids of items undone since), every file's size and digest, and
+    the versions (storage and record schemas, Python, templates, captioners, models) the records
+    come from."""
     return {
         "schema_version": SCHEMA_VERSION, "kind": "langnav-correction-export", "set": set_name,
         "exported_at": datetime.now(timezone.utc).isoformat(), "source_database": db.instance_id,
         "filters": filters,
         "counts": {**counts, **{f"by_{k}": dict(sorted(v.items())) for k, v in tally.counts.items()}},
+        "skipped": {"undone": list(undone)},
         "files": {name: _file_entry(stage / name) for name in files},
         "versions": {"storage_schema": head_revision(), "record_schema": SCHEMA_VERSION, "python": platform.python_version(),
                      "template_revisions": sorted(tally.revisions["template"] - {None}),

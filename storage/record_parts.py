@@ -61,14 +61,20 @@ ANSWER_MARK = b"\0langnav-record-part-answer\0"
 
 @dataclass(frozen=True)
 class Selection:
-    """Which items of which set an export writes."""
+    """Which items of which set an export writes: those passing the status and review filters,
+    less the items of the edits ``skip`` (the export's undone ones)."""
 
     set_name: str
     statuses: tuple[str, ...]
     reviews: tuple[str, ...]
+    skip: tuple[int, ...] = ()
 
     def query(self, columns: list[Any]) -> Any:
-        return item_selection(columns, self.set_name, list(self.statuses), list(self.reviews))
+        return item_selection(columns, self.set_name, list(self.statuses), list(self.reviews), self.skip)
+
+    def groups(self, session: Session, parts: tuple[Part, ...] | None = None) -> list[Any]:
+        """The selected items grouped into records (`storage.records.load_groups`)."""
+        return load_groups(session, self.set_name, list(self.statuses), list(self.reviews), parts, self.skip)
 
 
 @dataclass
@@ -216,8 +222,7 @@ def write_part(job: PartJob) -> Tally:
     engine = make_engine(job.url)
     try:
         with Database(engine).read() as session:
-            groups = load_groups(session, job.selection.set_name, list(job.selection.statuses), list(job.selection.reviews),
-                                 (job.part,))
+            groups = job.selection.groups(session, (job.part,))
             tally = Tally(dataset_ids={job.dataset_id}.union(*(g.dataset_ids for g in groups)))
             one_dataset(job.selection.set_name, tally.dataset_ids)
             builder = RecordBuilder(session, lambda row: Dataset(job.dataset_root), job.source, job.options)
@@ -268,8 +273,7 @@ def write_records(path: Path, db: Database, session: Session, selection: Selecti
     tally = Tally()
     reported = _reporter(tally, progress)
     with open(path, "wb", buffering=WRITE_BUFFER) as handle:
-        groups = load_groups(session, selection.set_name, list(selection.statuses), list(selection.reviews),
-                             (parts[0], UNDECIDED) if parts else None)
+        groups = selection.groups(session, (parts[0], UNDECIDED) if parts else None)
         tally.dataset_ids = set(found.dataset_ids).union(*(g.dataset_ids for g in groups))
         one_dataset(selection.set_name, tally.dataset_ids)
         decided = [g for g in groups if g.decision_id is not None]

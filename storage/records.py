@@ -110,29 +110,32 @@ class Part:
 UNDECIDED = Part(None, None, decided=False)
 
 
-def item_selection(columns: list[Any], set_name: str, statuses: list[str], reviews: list[str]) -> Any:
-    """``select(*columns)`` over a set's items passing the filters, joined to their edit events
-    and (outer) to the edited step decisions. The status/review filters are written as
-    expressions (``status || ''``) so the planner walks the set's own index ``(set_id, edit_id)``
-    instead of the (status, review) index over every set (SQLite, without statistics, otherwise
-    picks the latter: 0.9 s instead of 0.5 s for 100,000 items among 370,000)."""
+def item_selection(columns: list[Any], set_name: str, statuses: list[str], reviews: list[str],
+                   skip: tuple[int, ...] = ()) -> Any:
+    """``select(*columns)`` over a set's items passing the filters (less the items of the edits
+    ``skip``: undone ones), joined to their edit events and (outer) to the edited step
+    decisions. The status/review filters are written as expressions (``status || ''``) so the
+    planner walks the set's own index ``(set_id, edit_id)`` instead of the (status, review) index
+    over every set (SQLite, without statistics, otherwise picks the latter: 0.9 s instead of
+    0.5 s for 100,000 items among 370,000)."""
     edits, items, sets = CaptionEditRow.__table__.c, CorrectionItemRow.__table__.c, CorrectionSetRow.__table__.c
     steps = StepDecisionRow.__table__.c
-    return (select(*columns)
-            .select_from(CaptionEditRow.__table__)
-            .join(CorrectionItemRow.__table__, items.edit_id == edits.id).join(CorrectionSetRow.__table__, items.set_id == sets.id)
-            .outerjoin(StepDecisionRow.__table__, steps.id == edits.decision_id)
-            .where(sets.name == set_name, items.status.concat("").in_(statuses), items.review.concat("").in_(reviews)))
+    query = (select(*columns)
+             .select_from(CaptionEditRow.__table__)
+             .join(CorrectionItemRow.__table__, items.edit_id == edits.id).join(CorrectionSetRow.__table__, items.set_id == sets.id)
+             .outerjoin(StepDecisionRow.__table__, steps.id == edits.decision_id)
+             .where(sets.name == set_name, items.status.concat("").in_(statuses), items.review.concat("").in_(reviews)))
+    return query.where(items.edit_id.not_in(skip)) if skip else query
 
 
 def load_groups(session: Session, set_name: str, statuses: list[str], reviews: list[str],
-                parts: tuple[Part, ...] | None = None) -> list[RecordGroup]:
-    """Items of a set passing the filters, grouped into records, in order of first edit (only
-    the items of ``parts`` when given)."""
+                parts: tuple[Part, ...] | None = None, skip: tuple[int, ...] = ()) -> list[RecordGroup]:
+    """Items of a set passing the filters, less those of the edits ``skip``, grouped into
+    records, in order of first edit (only the items of ``parts`` when given)."""
     edits, items = CaptionEditRow.__table__.c, CorrectionItemRow.__table__.c
     steps = StepDecisionRow.__table__.c
     columns = [_edit_column(k, edits, items) for k in _EDIT_KEYS] + [edits.dataset_id, edits.decision_id, steps.episode_id, steps.step]
-    query = item_selection(columns, set_name, statuses, reviews).order_by(items.edit_id)  # = edits.id: the index order, no sort
+    query = item_selection(columns, set_name, statuses, reviews, skip).order_by(items.edit_id)  # = edits.id: the index order, no sort
     if parts is not None:
         query = query.where(or_(*(part.where(edits, steps) for part in parts)))
     groups: dict[tuple[Any, ...], RecordGroup] = {}

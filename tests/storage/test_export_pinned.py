@@ -1,7 +1,8 @@
 """The export's bytes are pinned: a deterministic database on the real R2R data (two scans, random
 runs on train and val_seen, probe and correction chains with undos, multi-edit records, edits
-without a decision, counterfactuals with and without a re-rollout, pending items) must export
-exactly the ``records.jsonl`` / ``train.jsonl`` it exported before the export was optimised.
+without a decision, counterfactuals with and without a re-rollout, pending items, items undone
+since) must export exactly the ``records.jsonl`` / ``train.jsonl`` it exported before the export
+was optimised (less the undone items, skipped since).
 
 The digests were taken from the straightforward implementation (one full prompt rebuild per
 record); the database's instance id and the dataset path are replaced by placeholders first.
@@ -30,9 +31,11 @@ from storage.schema import (
 
 pytestmark = pytest.mark.real_data
 
+#: since undone items are skipped (17 of this set's): the bytes the export before that change wrote for the set
+#: without those items (checked once; before, with them: records d31e3b95…, train 9eb09814…)
 PINNED = {
-    "records.jsonl": "d31e3b9557e48de4aed35fa4ab0c18691d2794906b194a93e9b0ac24d64e722f",
-    "train.jsonl": "9eb09814e2d464e4a44c0eec55b3376156140cafd1d4ac40796032d1ea4e4417",
+    "records.jsonl": "6739e1781bfee633d4974f789fd3d09c6f1563b7bdc3418358ffdf9ec4749ede",
+    "train.jsonl": "9b4bfedec7999a779210d0ee8c06c3733180cd06ffd435bc13cbb6a9832158b6",
 }
 T0 = datetime(2026, 3, 1, tzinfo=timezone.utc)
 WORDS = ("a", "kitchen", "hallway", "with", "white", "table", "stairs", "door", "café", "<b>rug</b>", "🙂")
@@ -109,6 +112,7 @@ def test_export_bytes_are_pinned(db, r2r_dataset, tmp_path, monkeypatch):
     _curation(db, _edits(db, rng), rng)
     manifest = export_set(db, "pinned", tmp_path / "out", include_pending=True, data=r2r_dataset)
     assert manifest["counts"]["records"] > 200 and manifest["counts"]["train_examples"] > 0
+    assert manifest["counts"]["undone_skipped"] == len(manifest["skipped"]["undone"]) == 17
     assert {name: _digest(tmp_path / "out" / name, db, r2r_dataset) for name in PINNED} == PINNED
     # the same bytes from three processes (two worker processes write parts of records.jsonl)
     parallel = export_set(db, "pinned", tmp_path / "parallel", include_pending=True, data=r2r_dataset, workers=3)
