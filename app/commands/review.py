@@ -3,7 +3,9 @@
 What the studio's Corrections tab does, for scripts and headless machines: ``blame --propose``
 writes draft items; ``review --submit`` submits them; ``--accept``/``--reject`` record a
 reviewer's verdict on submitted items (``all``: every submitted item still pending, after the
-other verdict's listed ids); the items' states are then printed. ``export`` and ``loop`` take the submitted, accepted items.
+other verdict's listed ids); the items' states are then printed, an item whose edit was undone
+since marked ``(undone since by NAME)`` (``undone`` in ``--json``). ``export`` and ``loop`` take
+the submitted, accepted items still in effect.
 Every change goes through `storage.corrections` (submitted items only can be reviewed; unknown
 edits are errors naming them).
 """
@@ -85,8 +87,13 @@ def _item_dict(item: CorrectionItem, history: list[ReviewEvent]) -> dict[str, An
     e = item.edit
     return {"edit": e.id, "status": item.status, "review": item.review, "reviewer": item.reviewer, "scan": e.scan,
             "viewpoint": e.viewpoint, "view": e.view, "old_text": e.old_text, "new_text": e.new_text,
-            "reason": e.reason, "verdicts": verdict_trail(history),
+            "reason": e.reason, "undone": item.undone, "undone_by": item.undone_by, "verdicts": verdict_trail(history),
             "history": [{"review": v.review, "reviewer": v.reviewer, "notes": v.notes, "at": v.at.isoformat()} for v in history]}
+
+
+def _undone_mark(item: dict[str, Any]) -> str:
+    """`` (undone since by ann)`` for an item whose edit was undone since, else ""."""
+    return f" (undone since by {item['undone_by']})" if item["undone"] else ""
 
 
 def review_text(result: dict[str, Any]) -> str:
@@ -102,9 +109,14 @@ def review_text(result: dict[str, Any]) -> str:
     drafts = sum(i["status"] == "draft" for i in result["items"])
     if drafts:
         lines.append(f"  {drafts} draft(s) cannot be reviewed until submitted: pass --submit")
+    undone = [str(i["edit"]) for i in items if i["undone"]]
+    if undone:
+        lines.append(f"  {len(undone)} item(s) undone since, no longer in effect (edit(s) {', '.join(undone)}): "
+                     "the overlay, export and loop leave them out")
     lines += [f"  note: edit {o['edit']} was {o['was']} by {o['by']}; now {o['now']} by {o['reviewer']}"
               for o in result["overridden"]]
     lines += [f"  edit {i['edit']} verdicts: {i['verdicts']}" for i in items if len(i["history"]) > 1]
-    lines += [f"  edit {i['edit']:>5} · {i['status']:<9} · {i['review']:<8}{' by ' + i['reviewer'] if i['reviewer'] else ''} · "
-              f"{i['viewpoint']} view {i['view']}: {i['old_text']!r} -> {i['new_text']!r}" for i in result["items"]]
+    lines += [f"  edit {i['edit']:>5} · {i['status']:<9} · {i['review']:<8}{' by ' + i['reviewer'] if i['reviewer'] else ''}"
+              f"{_undone_mark(i)} · {i['viewpoint']} view {i['view']}: {i['old_text']!r} -> {i['new_text']!r}"
+              for i in result["items"]]
     return "\n".join(lines)

@@ -52,8 +52,9 @@ def parse_ids(text: str | None) -> list[int]:
 
 
 def items_table(items: Sequence[CorrectionItem], histories: Mapping[int, Sequence[ReviewEvent]]) -> list[list[Any]]:
-    """The set's rows; "earlier verdicts" lists the verdicts (and resets) before the one in effect."""
-    return shown_cells([[i.edit.id, i.status, i.review, i.reviewer or "", _earlier(i, histories.get(i.edit.id, ())),
+    """The set's rows; "review" marks an item whose edit was undone since (``accepted (undone since
+    by ann)``: not in effect), "earlier verdicts" lists the verdicts (and resets) before the one in effect."""
+    return shown_cells([[i.edit.id, i.status, i.review_label, i.reviewer or "", _earlier(i, histories.get(i.edit.id, ())),
                          i.edit.scope, f"{i.edit.viewpoint} view {i.edit.view}", i.edit.old_text, i.edit.new_text,
                          i.edit.author] for i in items])
 

@@ -122,3 +122,17 @@ def test_a_zip_that_cannot_be_finished_leaves_no_zip_behind(tmp_path):
     with pytest.raises(ExportError, match=r"fixes-2\.zip: the export could not be zipped \(.*\); nothing was kept"):
         zip_folder(blocked)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["fixes-1", "fixes-1.zip", "fixes-2", "fixes-2.zip"]
+
+
+def test_an_item_undone_since_is_marked_and_not_exported(studio_config):
+    studio, session = _edited(studio_config, ["a flight of stairs"])
+    curation = Curation(studio_config)
+    curation.build_set("fixes", "", "tester")
+    curation.submit("fixes")
+    [row] = curation.items("fixes")
+    curation.update_item("fixes", row[0], None, "accepted", "reviewer")
+    studio.undo(session, "tester")
+    assert curation.items("fixes")[0][1:4] == ["submitted", "accepted (undone since by tester)", "reviewer"]
+    _, manifest = curation.export("fixes", False)
+    assert manifest["skipped"] == {"undone": [row[0]]} and manifest["counts"]["records"] == 0
+    assert f"1 undone since, no longer in effect (edit(s) {row[0]})" in curation.export_summary("fixes", manifest, False)
