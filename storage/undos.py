@@ -5,8 +5,8 @@ head (`storage.edits.undo_edit`). Undoing an undo redoes: the original edit is b
 So an edit is *undone* when the undo events hanging off it, each the parent of the next, are odd
 in number; an undo event (one put in a correction set) is out of effect once it was undone
 itself. `undoing` is that rule over rows in id order (the one copy: `storage.browse` and the
-correction-set readers use it); `undone_among` fetches the undo chains of chosen events in one
-recursive query (through the ``parent_id`` index) and applies it.
+correction-set readers use it); `undone_events` applies it to the whole log's undo events, read
+in one query.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Iterable
 
-from sqlalchemy import or_, select
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from storage.schema import CaptionEditRow
@@ -33,8 +33,8 @@ def undoing(rows: Iterable[Any]) -> dict[int, Any]:
     (objects with ``id``, ``action``, ``parent_id``) in id order. An edit is out while the undo
     events hanging off it are odd in number (an undo of an undo re-applies the edit the first
     one undid, and undoing that takes it out once more); an undo event is out once it was itself
-    undone. Rows other than undo events only count as parents. The answer for an event is right
-    when ``rows`` hold every undo event that descends from it through undo events."""
+    undone. Rows other than undo events only count as parents; ``rows`` must hold every undo event
+    that descends from an event through undo events for its answer to be right."""
     target_of: dict[int, int] = {}  # undo event id → the edit it toggles
     undone: dict[int, Any] = {}
     for row in rows:
@@ -49,28 +49,12 @@ def undoing(rows: Iterable[Any]) -> dict[int, Any]:
     return undone
 
 
-def undone_among(session: Session, edit_ids: Any) -> dict[int, Undo]:
-    """Which of the events ``edit_ids`` (ids, or a SELECT of one id column) are out of effect
-    (`undoing`), each with its `Undo`: one recursive query over the undo events among them and
-    those descending from them through undo events, followed through the ``parent_id`` index (it
-    reads nothing of chains without undos), and, when some are out, one over those ids to drop
-    the other keys of `undoing`'s answer (read from part of a chain, they mean nothing)."""
+def undone_events(session: Session) -> dict[int, Undo]:
+    """Every event of the log out of effect now (`undoing`), each with its `Undo`: one query over
+    the log's undo events only (no index holds ``action``: a scan that reads ~20 ms per 100,000
+    events on SQLite, where a walk from a large set's items through ``parent_id`` costs as much as
+    reading the items; undo events are few, so its answer is small). Callers look their ids up."""
     edits = CaptionEditRow.__table__.c
-    later = CaptionEditRow.__table__.alias("later")
-    chains = (select(edits.id, edits.parent_id, edits.author)
-              .where(edits.action == "undo", or_(edits.parent_id.in_(edit_ids), edits.id.in_(edit_ids)))
-              .cte("undo_chains", recursive=True))
-    chains = chains.union(select(later.c.id, later.c.parent_id, later.c.author)  # union: a row reached twice counts once
-                          .join(chains, later.c.parent_id == chains.c.id).where(later.c.action == "undo"))
-    rows = session.execute(select(chains.c.id, chains.c.parent_id, chains.c.author).order_by(chains.c.id)).all()
-    undone = undoing(_UndoRow(r.id, r.parent_id, r.author) for r in rows)
-    chosen = set(session.scalars(select(edits.id).where(edits.id.in_(list(undone)), edits.id.in_(edit_ids)))) if undone else set()
-    return {event_id: Undo(row.id, row.author) for event_id, row in undone.items() if event_id in chosen}
-
-
-@dataclass(frozen=True)
-class _UndoRow:
-    id: int
-    parent_id: int
-    author: str
-    action: str = "undo"
+    rows = session.execute(select(edits.id, edits.action, edits.parent_id, edits.author)
+                           .where(edits.action == "undo").order_by(edits.id)).all()
+    return {event_id: Undo(row.id, row.author) for event_id, row in undoing(rows).items()}
