@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from app.databases import open_db
+from app.export_notes import left_out_text, no_training_text
 from app.output import emit, progress
 from core.errors import ConfigError
 from core.world import Dataset
@@ -61,40 +62,10 @@ def run(args: argparse.Namespace) -> int:
             + _replay_text(manifest, args.replay)
             + (f"; captioner.jsonl holds {counts['captioner_pairs']} corrected view(s), {counts['captioner_images']} with "
                "a picture" if args.captioner else "") + no_training_text(manifest, "--allow-eval-splits") + left_out)
-    emit(manifest, args.json, text)
+    notes = {"no_training": no_training_text(manifest, "--allow-eval-splits").removeprefix("; "),
+             "left_out": left_out.removeprefix("; ")}
+    emit({**manifest, "notes": {key: note for key, note in notes.items() if note}}, args.json, text)
     return 0
-
-
-def no_training_text(manifest: dict, hint: str) -> str:
-    """Why an export of records holds no training example ("" when it holds some, or has no
-    records): no path of the training splits passes a corrected view, e.g. corrections made on
-    val_unseen, whose houses no training path enters; ``hint`` names the option that also takes
-    the evaluation splits' paths."""
-    counts, filters = manifest["counts"], manifest["filters"]
-    if not counts["records"] or counts["train_examples"] or filters["allow_eval_splits"]:
-        return ""
-    splits = ", ".join(filters["train_splits"]) or "none"
-    known = sorted(str(split) for split in counts.get("by_split", {}) if split not in (None, "None", ""))
-    on = f" (the records are on {', '.join(known)})" if known else ""  # a correction made outside a step has no split
-    return (f"; no training example: no path of the training split(s) ({splits}) passes a corrected view{on}; "
-            f"{hint} also takes the evaluation splits' paths")
-
-
-def left_out_text(items: list, include_pending: bool) -> str:
-    """Which of the set's items the export did not take, and why ("" when it took them all):
-    drafts, items awaiting review, rejected and discarded ones, and items it would have taken
-    whose edit was undone since (no longer in effect; the manifest's ``skipped.undone``)."""
-    reviews = ("accepted", "pending") if include_pending else ("accepted",)
-    drafts = sum(i.status == "draft" for i in items)
-    waiting = sum(i.status == "submitted" and i.review == "pending" for i in items) if not include_pending else 0
-    rejected = sum(i.status == "submitted" and i.review == "rejected" for i in items)
-    discarded = sum(i.status == "discarded" for i in items)
-    undone = [i.edit.id for i in items if i.status == "submitted" and i.review in reviews and i.undone]
-    parts = ([f"{drafts} draft(s) not submitted (`langnav review --set NAME --submit`, or the studio's Corrections tab)"]
-             if drafts else []) + ([f"{waiting} submitted item(s) awaiting review (--include-pending takes them)"] if waiting else [])
-    parts += [f"{rejected} rejected"] * bool(rejected) + [f"{discarded} discarded"] * bool(discarded)
-    parts += [f"{len(undone)} undone since, no longer in effect (edit(s) {', '.join(map(str, undone))})"] * bool(undone)
-    return f"; left out: {', '.join(parts)}" if parts else ""
 
 
 def _replay_text(manifest: dict, asked: int) -> str:

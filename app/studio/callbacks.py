@@ -277,7 +277,7 @@ class Studio:
         found = episode_blame(self.db, run_id, instr_id)
         if found is not None:
             return {**found, "stored": True}
-        decider = self._decider(run_id)
+        decider = self.decider(run_id)
         stored = self._stored(run_id, instr_id)
         episode, index = self.dataset.episode(stored.split, instr_id)
         result = blame_episode(self.dataset, decider, decider, episode, index, stored.rollout,
@@ -350,7 +350,7 @@ class Studio:
 
     def rerun_decision(self, session: Session) -> tuple[str, Any, dict[str, Any]]:
         """Re-decide the current step with the pending edits: (badge HTML, before/after figure, result)."""
-        decider = self._decider(session.require_episode()[0])
+        decider = self.decider(session.require_episode()[0])
         context, stored = self._context(session)
         if not session.edits:
             raise EditError("there are no pending edits: edit a caption first")
@@ -385,7 +385,7 @@ class Studio:
     def explain(self, session: Session) -> dict[int, float]:
         """Caption occlusion at the current step, as the cards show it (pending edits applied):
         candidate index → Δ log p(choice)."""
-        decider = self._decider(session.require_episode()[0])
+        decider = self.decider(session.require_episode()[0])
         result = occlusion(decider, self._shown_context(session))
         return {i: influence.delta_logp for influence in result.influences for i in influence.candidates}
 
@@ -431,7 +431,7 @@ class Studio:
         return (f"run {run_id} was made by {source.model_path}{' + ' + source.adapter if source.adapter else ''}; "
                 f"{what} decided with the studio's model {model_dir}: differences mix the model change with the edits{own}")
 
-    def _decider(self, run_id: int) -> Decider:
+    def decider(self, run_id: int) -> Decider:
         """`run_policy`, checked to be able to re-decide a step (an LM, not a baseline)."""
         if not hasattr(self.policy, "decide"):
             raise EditError(f"policy {getattr(self.policy, 'name', '?')!r} gives no scores, so it cannot re-decide; "

@@ -17,7 +17,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import gradio as gr
 
-from app.commands.export import left_out_text, no_training_text
+from app.export_notes import left_out_text, no_training_text
 from app.studio.config import StudioConfig
 from app.studio.errors import shown_as_gr_error, warn_or_raise
 from app.studio.session import EditError

@@ -228,7 +228,7 @@ class Sweeps:
         if source.model_path in BASELINE_NAMES:
             raise LangNavError(f"run {run_id} was made by the {source.model_path!r} baseline, not a model: "
                                "sweep a run of a language model")
-        decider = self.studio._decider(int(run_id))  # noqa: SLF001 (the studio's one "can this policy score?" check)
+        decider = self.studio.decider(int(run_id))  # the studio's one "can this policy score?" check
         rollouts = run_rollouts(self.db, int(run_id))[:count]
         if not rollouts:
             raise LangNavError(f"run {run_id} has no stored episodes to sweep")

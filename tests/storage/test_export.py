@@ -409,6 +409,9 @@ def test_cli_export_and_import(curated, tmp_path, capsys):
     assert main(["export", "--db", url, "--set", "fixes", "--out", str(tmp_path / "cli"), "--json"]) == 0
     manifest = json.loads(capsys.readouterr().out)
     assert manifest["counts"]["records"] == 2 and (tmp_path / "cli" / "records.jsonl").is_file()
+    notes = manifest.pop("notes")  # --json is the manifest written, plus the text output's notes
+    assert manifest == json.loads((tmp_path / "cli" / "manifest.json").read_text()) and "no_training" not in notes
+    assert notes["left_out"].startswith("left out: 1 draft(s) not submitted")
     target = f"sqlite:///{tmp_path / 'imported.db'}"
     assert main(["import", str(tmp_path / "cli"), "--db", target, "--set", "copied", "--data", str(dataset.root)]) == 0
     assert "imported 2 record(s)" in capsys.readouterr().out
@@ -534,7 +537,7 @@ def test_an_export_clears_the_staging_left_by_a_killed_export_but_not_a_live_one
 def test_an_export_without_training_examples_says_why(curated, tmp_path):
     """Corrections on an evaluation split's houses give no training path to correct (the studio's
     default run is val_unseen): the line says so and names the option, instead of a bare 0."""
-    from app.commands.export import no_training_text
+    from app.export_notes import no_training_text
 
     db, _, _, _ = curated
     manifest = export_set(db, "fixes", tmp_path / "a")

@@ -88,7 +88,9 @@ def test_the_export_skips_undone_items_and_says_which(recorded, tmp_path, capsys
     assert main(["export", "--db", url, "--set", "s", "--out", str(tmp_path / "pending"), "--include-pending"]) == 0
     assert f"left out: 1 undone since, no longer in effect (edit(s) {gone.id})" in capsys.readouterr().out
     assert main(["export", "--db", url, "--set", "s", "--out", str(tmp_path / "json"), "--include-pending", "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["skipped"] == {"undone": [gone.id]}
+    printed = json.loads(capsys.readouterr().out)
+    assert printed["skipped"] == {"undone": [gone.id]}
+    assert printed["notes"]["left_out"] == f"left out: 1 undone since, no longer in effect (edit(s) {gone.id})"
 
 
 def test_review_marks_an_undone_item_and_its_json_says_so(recorded, capsys):
