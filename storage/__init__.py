@@ -9,7 +9,7 @@ from storage.blames import (
     propose_fixes, record_blame, record_sweep, run_rollouts, run_source, sweep_reports,
 )
 from storage.corrections import (
-    CorrectionItem, CorrectionSet, ReviewEvent, add_items, create_set, ensure_set, list_items, review_histories,
+    CorrectionItem, CorrectionSet, ReviewEvent, SetExistsError, add_items, create_set, ensure_set, list_items, review_histories,
     review_item, set_items, set_status, submit_set,
 )
 from storage.counterfactuals import CounterfactualResult, decision_counterfactuals, record_counterfactual
@@ -30,7 +30,7 @@ __all__ = [
     "MAX_CAPTION_CHARS", "CorrectionItem", "CorrectionSet", "CounterfactualResult", "Database", "EditError",
     "EditEvent", "EditInEffect", "EpisodeSummary", "ModelInfo", "RunSummary", "StaleEditError", "StorageError", "accepted_overlay",
     "add_items", "check_caption", "create_set", "decision_counterfactuals", "decision_id", "default_url",
-    "edits_in_effect", "ensure_set", "episode_edits", "episode_steps", "failures", "fingerprints", "get_edit", "list_edits",
+    "SetExistsError", "edits_in_effect", "ensure_set", "episode_edits", "episode_steps", "failures", "fingerprints", "get_edit", "list_edits",
     "list_items", "list_runs", "open_database", "record_counterfactual", "record_edit", "record_run",
     "ReviewEvent", "review_histories", "review_item", "set_items", "set_status", "submit_set", "undo_edit", "view_history",
 ]

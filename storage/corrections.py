@@ -94,14 +94,19 @@ def _set_row(session: Session, name: str) -> CorrectionSetRow:
     return row
 
 
+class SetExistsError(EditError):
+    """A correction set of that name exists already (`create_set`)."""
+
+
 def create_set(db: Database, name: str, author: str, notes: str = "") -> CorrectionSet:
-    """Create an empty set; `EditError` if the name is taken."""
+    """Create an empty set; `SetExistsError` (an `EditError`) if the name is taken, `EditError`
+    for a name or author that is no valid name."""
     check_name(name, "set name")
     check_name(author, "author")
 
     def write(session: Session) -> CorrectionSet:
         if session.scalar(select(CorrectionSetRow.id).where(CorrectionSetRow.name == name)) is not None:
-            raise EditError(f"a correction set named {name!r} already exists")
+            raise SetExistsError(f"a correction set named {name!r} already exists")
         row = CorrectionSetRow(name=name, author=author, notes=notes)
         session.add(row)
         session.flush()
@@ -110,14 +115,15 @@ def create_set(db: Database, name: str, author: str, notes: str = "") -> Correct
     try:
         return db.write(write)
     except IntegrityError:
-        raise EditError(f"a correction set named {name!r} already exists") from None
+        raise SetExistsError(f"a correction set named {name!r} already exists") from None
 
 
 def ensure_set(db: Database, name: str, author: str, notes: str = "") -> CorrectionSet:
-    """The set called ``name``, created if missing."""
+    """The set called ``name``, created if missing (an invalid name or author is `create_set`'s
+    `EditError`, not "unknown set")."""
     try:
         return create_set(db, name, author, notes)
-    except EditError:
+    except SetExistsError:
         with db.read() as session:
             row = _set_row(session, name)
             return CorrectionSet(row.id, row.name, row.author, row.notes, row.created_at)
@@ -157,7 +163,8 @@ def _item(session: Session, name: str, edit_id: int) -> CorrectionItemRow:
 
 
 def set_status(db: Database, name: str, edit_id: int, status: str) -> None:
-    """Move an item to ``status`` (draft/submitted/discarded); back to draft resets its review."""
+    """Move an item to ``status`` (draft/submitted/discarded); back to draft, or to discarded,
+    resets its review to pending (a review event records the reset when it had a verdict)."""
     _check_value("status", status, ITEM_STATUSES)
 
     def write(session: Session) -> None:
@@ -206,12 +213,26 @@ def review_item(db: Database, name: str, edit_id: int, review: str, reviewer: st
 
 
 def review_pending(db: Database, name: str, review: str, reviewer: str, notes: str = "") -> int:
-    """Record ``review`` on every submitted item still pending review (an earlier verdict stands);
-    returns how many."""
-    pending = [i.edit.id for i in set_items(db, name, ["submitted"], ["pending"])]
-    for edit_id in pending:
-        review_item(db, name, edit_id, review, reviewer, notes)
-    return len(pending)
+    """Record ``review`` on every submitted item still pending review, in one transaction (a
+    verdict another reviewer gives meanwhile stands: only items pending when it writes are
+    reviewed; on PostgreSQL their rows are locked until it commits); returns how many."""
+    _check_value("review", review, REVIEWS)
+    check_name(reviewer, "reviewer")
+
+    def write(session: Session) -> int:
+        set_row = _set_row(session, name)
+        items = session.scalars(select(CorrectionItemRow).where(
+            CorrectionItemRow.set_id == set_row.id, CorrectionItemRow.status == "submitted",
+            CorrectionItemRow.review == "pending").order_by(CorrectionItemRow.edit_id).with_for_update()).all()
+        now = utcnow()
+        for item in items:
+            item.review, item.reviewer, item.updated_at = review, reviewer, now
+            if notes:
+                item.notes = notes
+            session.add(ReviewEventRow(item_id=item.id, review=review, reviewer=reviewer, notes=notes))
+        return len(items)
+
+    return db.write(write)
 
 
 def review_histories(db: Database, name: str) -> dict[int, list[ReviewEvent]]:

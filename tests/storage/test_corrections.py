@@ -11,8 +11,10 @@ from core.eval import run_rollouts
 from core.policy import ShortestPathPolicy
 from storage import (
     EditError, accepted_overlay, add_items, create_set, decision_counterfactuals, episode_steps, list_items,
-    record_counterfactual, record_edit, review_histories, review_item, set_items, set_status, submit_set,
+    SetExistsError, ensure_set, record_counterfactual, record_edit, review_histories, review_item,
+    set_items, set_status, submit_set,
 )
+from storage.corrections import review_pending
 
 
 def _edits(db, dataset):
@@ -58,6 +60,44 @@ def test_bad_set_operations_are_clear_errors(recorded):
         add_items(db, "one", [fix.id], status="done")
     with pytest.raises(UnknownIdError, match="has no edit"):
         set_status(db, "one", fix.id, "submitted")
+    with pytest.raises(SetExistsError):
+        create_set(db, "one", "bob")
+    assert ensure_set(db, "one", "bob").author == "ann"  # the existing set
+    for name, author in (("", "ann"), ("x" * 500, "ann"), ("three", "")):
+        with pytest.raises(EditError, match="expected a non-empty name") as raised:  # was "unknown correction set"
+            ensure_set(db, name, author)
+        assert not isinstance(raised.value, UnknownIdError)
+
+
+def test_reviewing_every_pending_item_is_one_transaction(recorded):
+    """`review_pending` gives its verdict to the items pending when it writes, in one
+    transaction (it read them first and then wrote one transaction per item, so a verdict given
+    meanwhile by someone else was overwritten); an earlier verdict stands."""
+    from sqlalchemy import event
+
+    db, dataset, _ = recorded
+    edits = [record_edit(db, dataset, "synth01", "a", 12 + k, f"a table {k}", scope="correction", author="ann")
+             for k in range(3)]
+    create_set(db, "many", "ann")
+    add_items(db, "many", [e.id for e in edits])
+    submit_set(db, "many")
+    review_item(db, "many", edits[0].id, "rejected", "bob")
+    commits = []
+
+    def count(connection):
+        commits.append(connection)
+
+    event.listen(db.engine, "commit", count)
+    try:
+        assert review_pending(db, "many", "accepted", "carol") == 2
+    finally:
+        event.remove(db.engine, "commit", count)
+    assert len(commits) == 1
+    reviews = {i.edit.id: (i.review, i.reviewer) for i in set_items(db, "many")}
+    assert reviews == {edits[0].id: ("rejected", "bob"), edits[1].id: ("accepted", "carol"), edits[2].id: ("accepted", "carol")}
+    assert review_pending(db, "many", "accepted", "carol") == 0
+    with pytest.raises(EditError, match="review 'maybe'"):
+        review_pending(db, "many", "maybe", "carol")
 
 
 def test_every_verdict_is_kept_as_an_event_and_a_reset_is_one_too(recorded):
