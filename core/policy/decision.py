@@ -96,18 +96,23 @@ class Decision:
 
     @property
     def margin(self) -> float:
-        """How much more probable the scored choice's answer text is than the runner-up's: the
-        probability mass of every option reading the choice's text minus that of every option
-        reading the runner-up's (1.0 with no runner-up). Duplicates of one caption split their
-        text's mass in ``probability``; the margin counts that text once, so a model sure of a
-        caption two candidates share has a margin near 1, not 0 (which of the two is then moved
-        to is candidate order's doing, §7, shown by the studio's identical-caption tag)."""
+        """How much more probable the scored choice's answer text is than the runner-up's, each
+        text counted once (`text_probability`; 1.0 with no runner-up). ``probability`` gives every
+        candidate its text's full weight, so candidates sharing a caption tie there; counting the
+        text once, a model sure of a caption two candidates share has a margin near 1, not 0
+        (which of the two is moved to is then candidate order's doing, LANGNAV_FORMAT §7, shown by
+        the studio's identical-caption tag)."""
         runner = self.runner_up
         return self.text_probability(self.ranked[0].answer) - (self.text_probability(runner.answer) if runner else 0.0)
 
     def text_probability(self, answer: str) -> float:
-        """Probability mass of every option whose answer text is ``answer``."""
-        return sum(s.probability for s in self.scores if s.answer == answer)
+        """Probability of the answer text ``answer`` in a softmax over the step's distinct answer
+        texts (a caption that several candidates share counted once); 0.0 for a text not offered."""
+        logps = {s.answer: s.logp_sum for s in self.scores}  # duplicates of a text carry one score
+        if answer not in logps:
+            return 0.0
+        top = max(logps.values())
+        return math.exp(logps[answer] - top) / sum(math.exp(v - top) for v in logps.values())
 
     @property
     def choice(self) -> int | None:

@@ -23,10 +23,20 @@ def test_candidates_sharing_a_caption_are_one_answer_for_the_runner_up_and_the_m
     decision = _decision([(0, "a hallway"), (1, "a hallway"), (2, "a kitchen"), (None, STOP_ANSWER)], [0.0, 0.0, -6.0, -7.0])
     assert decision.scored_choice == 0 and decision.scores[0].probability == pytest.approx(decision.scores[1].probability)
     assert decision.runner_up.index == 2
-    total = 2 + math.exp(-6) + math.exp(-7)
-    assert decision.text_probability("a hallway") == pytest.approx(2 / total)
-    assert decision.margin == pytest.approx((2 - math.exp(-6)) / total)
+    total = 1 + math.exp(-6) + math.exp(-7)  # the shared caption counted once
+    assert decision.text_probability("a hallway") == pytest.approx(1 / total)
+    assert decision.margin == pytest.approx((1 - math.exp(-6)) / total)
+    assert decision.text_probability("a garden") == 0.0
     assert decision.as_dict()["runner_up"] == 2 and decision.as_dict()["margin"] == pytest.approx(decision.margin)
+
+
+def test_a_shared_caption_does_not_weigh_double_against_a_distinct_one():
+    """"a kitchen" twice at log 0.3 against "a hallway" at 0.4: the hallway is the choice and its
+    margin is positive (the kitchen's mass, doubled, made it negative)."""
+    decision = _decision([(0, "a kitchen"), (1, "a kitchen"), (2, "a hallway"), (None, STOP_ANSWER)], [0.3, 0.3, 0.4, 0.01])
+    assert decision.scored_choice == 2 and decision.runner_up.index == 0
+    weights = [math.exp(0.4), math.exp(0.3), math.exp(0.01)]
+    assert decision.margin == pytest.approx((weights[0] - weights[1]) / sum(weights)) and decision.margin > 0
 
 
 def test_distinct_captions_keep_the_plain_margin_and_only_stop_has_none():
