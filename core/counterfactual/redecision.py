@@ -81,15 +81,27 @@ def check_overrides(context: StepContext, overrides: Mapping[ViewKey, str]) -> N
 
 
 def _check_touches(context: StepContext, overrides: Mapping[ViewKey, str], scope: Scope) -> None:
-    """`ConfigError` when no override is offered at the step (or, for ``episode`` scope, lies at
-    a viewpoint the episode passed earlier, whose history text it may change): the re-decision
-    could not differ, which is almost always a wrong key (a candidate's index given for its view)."""
+    """`ConfigError` when no override is offered at the step (or, for ``episode`` scope, was
+    offered at an earlier step, whose panorama the history repeats): the re-decision could not
+    differ, which is almost always a wrong key (a candidate's index given for its view)."""
     offered = context.view_keys()
-    earlier = set(context.observation.path[:-1]) if scope == "episode" else set()
-    if not any(key in offered or key[1] in earlier for key in overrides):
+    seen = _offered_before(context) if scope == "episode" else set()
+    if not any(key in offered or key in seen for key in overrides):
         views = ", ".join(str(key[2]) for key in offered) or "none"
         raise ConfigError("overrides", sorted(overrides), f"a view offered at step {context.step} (views {views})"
-                          + (" or seen before it" if scope == "episode" else "") + ": no edited view is, so the decision could not change")
+                          + (" or at an earlier step" if scope == "episode" else "") + ": no edited view is, so the decision could not change")
+
+
+def _offered_before(context: StepContext) -> set[ViewKey]:
+    """The caption keys of the candidates offered at the steps before ``context.step`` (a
+    neighbour's view is fixed by the geometry, `NavGraph.bearings`)."""
+    scan = context.episode.scan
+    graph = context.dataset.graph(scan)
+    keys: set[ViewKey] = set()
+    for step in context.rollout.steps[: context.step - 1]:
+        offered = set(step.candidates)
+        keys.update((scan, step.viewpoint, b.view) for b in graph.bearings(step.viewpoint) if b.viewpoint in offered)
+    return keys
 
 
 def redecide(
@@ -100,7 +112,7 @@ def redecide(
 
     Pass ``before`` (a decision of the unedited context) to save one decision. A `ConfigError`
     for malformed overrides (`check_overrides`) or when none of them can reach this step's prompt
-    (no edited view offered here, nor, for ``episode`` scope, passed earlier).
+    (no edited view offered here, nor, for ``episode`` scope, at an earlier step).
     """
     if overrides:
         check_overrides(context, overrides)

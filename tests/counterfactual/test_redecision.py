@@ -69,6 +69,21 @@ def test_malformed_or_unreachable_overrides_are_refused(story):
     assert redecide(decider, context, {world.corrupted_key: "A HALLWAY"}).after is not None  # a probe may try it
 
 
+def test_an_edit_at_an_earlier_viewpoint_reaches_the_step_only_if_that_step_offered_the_view(synthetic_world):
+    """The history repeats earlier steps' panoramas: an edit of a view they offered reaches the
+    step (episode scope); a view of an earlier viewpoint that was never offered does not."""
+    dataset = synthetic_world.dataset()
+    episode, k = dataset.episode("val_seen", "1_0")
+    recorded = rollout(Simulator(dataset), ShortestPathPolicy(dataset), episode, k)  # e, a, c, d
+    context = step_context(dataset, episode, k, recorded, 3)  # at c
+    shown = step_context(dataset, episode, k, recorded, 1).view_keys()  # what e offered
+    never = next(("synth01", "e", v) for v in range(36) if ("synth01", "e", v) not in shown)
+    decider = OverlapDecider()
+    assert redecide(decider, context, {shown[0]: "a brand new caption"}).after is not None
+    with pytest.raises(ConfigError, match="or at an earlier step: no edited view is"):
+        redecide(decider, context, {never: "a brand new caption"})
+
+
 def test_episode_scope_rewrites_history_decision_scope_does_not(synthetic_world):
     dataset = synthetic_world.dataset()
     episode, k = dataset.episode("val_seen", "1_0")
