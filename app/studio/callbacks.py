@@ -16,7 +16,7 @@ from typing import Any, Sequence
 from app.studio.config import StudioConfig
 from app.studio.episode import StepScreen, shown_captions, step_screen
 from app.studio.figures import comparison_figure, map_figure
-from app.studio.session import EditError, PendingEdit, Session, check_caption
+from app.studio.session import EditError, PendingEdit, Session, check_caption, checked_replacements
 from app.studio.views import (
     announced, choice_text, describe_filter, flip_badge, interval_text, metrics_table, metrics_table_of_slice, note_html,
     rerun_greedy_line, shown_cells,
@@ -30,7 +30,7 @@ from core.counterfactual.ledger_truth import truth_for
 from core.counterfactual.occlusion import occlusion
 from core.counterfactual.redecision import edited_context, redecide, rerollout_from
 from core.counterfactual.truth import CaptionTruth
-from core.errors import ConfigError, UnknownIdError
+from core.errors import ConfigError, LangNavError, UnknownIdError
 from core.policy.factory import BASELINES
 from core.eval.browse import (
     EpisodeRow, RowFilter, filter_rows, saved_slice, slice_metrics, slice_sr_interval, sort_rows,
@@ -285,32 +285,34 @@ class Studio:
         return {**result.as_dict(), "stored": False}
 
     def apply_blame_fix(self, session: Session, blame: dict[str, Any], author: str) -> Session:
-        """Go to the blamed step and make the best fix's caption replacements pending probes there."""
+        """Go to the blamed step and make the best fix's caption replacements pending probes there
+        (all checked first: a refused fix logs nothing and leaves the session where it was)."""
         best = (blame or {}).get("best_edit")
         if not best:
             raise EditError("no blame with a fixing edit yet: click 'blame this failure' first")
+        previous = session.step
         session = self.goto(session, int(blame["step"]))
-        context, stored = self._context(session)
-        fixes = [((item["scan"], item["viewpoint"], int(item["view"])), item["text"]) for item in best["overrides"]]
-        for key, text in fixes:  # every key and text checked before the first is logged
-            if key not in context.view_keys():
-                raise EditError(f"the fix edits {key[1]} view {key[2]}, which step {session.step} does not show")
-            check_caption(text)
-        for key, text in fixes:
+        try:
+            context, stored = self._context(session)
+            pairs = checked_replacements(session, context, [((item["scan"], item["viewpoint"], int(item["view"])), item["text"])
+                                                         for item in best["overrides"]])
+        except LangNavError:
+            session.step = previous
+            raise
+        for key, text in pairs:
             self._edit_view(session, context, stored, key, text, "probe", author)
         return session
 
     def apply_true_captions(self, session: Session, author: str) -> Session:
         """Make the ledger's true caption of every corrupted view of the current step a pending
         probe there (each logged as an edit), ready for 're-run decision'. `EditError` without a
-        ledger, or when the step shows no corrupted caption."""
+        ledger, or when the step shows no corrupted caption (or already shows every true one)."""
         session.require_episode()
         context, stored = self._context(session)
         fixes = restore_edits(context, self._require_ledger())
         if not fixes:
             raise EditError(f"the ledger has every caption of step {session.step} as correct: nothing to restore")
-        pairs = [(key, check_caption(text)) for edit in fixes for key, text in edit.overrides]  # all checked first
-        for key, text in pairs:
+        for key, text in checked_replacements(session, context, [pair for edit in fixes for pair in edit.overrides]):
             self._edit_view(session, context, stored, key, text, "probe", author)
         return session
 

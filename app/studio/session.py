@@ -11,7 +11,9 @@ deep-copyable.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Sequence
 
+from core.counterfactual.context import StepContext
 from storage.edits import EditError, check_caption as check_stored_caption
 
 SCOPE_LABELS = {"probe": "probe: this decision only", "correction": "correction: this view everywhere"}
@@ -101,3 +103,20 @@ class Session:
         """``decision`` (a probe: history text untouched) if any pending edit is a probe, else
         ``episode`` (the corrected views change every step that shows them)."""
         return "decision" if any(e.scope == "probe" for e in self.effective()) else "episode"
+
+
+def checked_replacements(session: Session, context: StepContext,
+                         pairs: Sequence[tuple[tuple[str, str, int], str]]) -> list[tuple[tuple[str, str, int], str]]:
+    """The (view key, text) replacements to log at the session's step, every one checked before
+    any is logged: an `EditError` for a view the step does not show or a text no caption may
+    hold; a view that already shows the text (a pending edit made it so) is left out, and an
+    `EditError` when that leaves none."""
+    shown, checked = session.overrides(), []
+    for key, text in pairs:
+        if key not in context.view_keys():
+            raise EditError(f"the fix edits {key[1]} view {key[2]}, which step {session.step} does not show")
+        checked.append((key, check_caption(text)))
+    wanted = [(key, text) for key, text in checked if shown.get(key, context.caption_text(key)) != text]
+    if not wanted:
+        raise EditError(f"step {session.step} already shows every one of these captions: nothing to apply")
+    return wanted

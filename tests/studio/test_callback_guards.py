@@ -55,3 +55,27 @@ def test_a_fix_with_one_bad_replacement_logs_none_of_them(studio_config):
         with pytest.raises(EditError):
             studio.apply_blame_fix(session, blame, "tester")
         assert session.edits == [] and list_edits(studio_config.database) == []
+
+
+def test_a_fix_whose_view_already_reads_its_text_skips_that_view_and_a_refused_fix_stays_put(studio_config, studio_world):
+    """A replacement whose view already shows its text (a pending edit made it so) is left out
+    instead of failing half-way ("the new caption equals the current one" after the first was
+    logged); a refused fix leaves the session at its step."""
+    from storage.edits import list_edits
+
+    studio = Studio(studio_config)
+    dataset = studio_world.dataset()
+    run_id = record_lm_run(studio_config.database, dataset, OraclePolicy(dataset))  # e -> a -> c -> d
+    session = studio.open(Session(), run_id, "1_0")
+    context, _ = studio._context(session)  # noqa: SLF001
+    key = context.view_key(0)
+    session = studio.apply_edit(session, 0, "a staircase going up", "probe", "tester")
+    logged = len(list_edits(studio_config.database))
+    item = {"scan": key[0], "viewpoint": key[1], "view": key[2], "text": "a staircase going up"}
+    with pytest.raises(EditError, match="already shows every one of these captions"):
+        studio.apply_blame_fix(session, {"step": 1, "best_edit": {"overrides": [item]}}, "tester")
+    assert len(list_edits(studio_config.database)) == logged
+    at_two = studio.goto(session, 2)
+    with pytest.raises(EditError, match="does not show"):
+        studio.apply_blame_fix(at_two, {"step": 1, "best_edit": {"overrides": [{**item, "view": key[2] + 40}]}}, "tester")
+    assert at_two.step == 2 and len(list_edits(studio_config.database)) == logged
