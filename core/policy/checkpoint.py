@@ -107,8 +107,13 @@ def trained_object_details(model_dir: str | Path, adapter_dir: str | Path | None
     ``data.objects``; an adapter's manifest first, then its base's), or None when no manifest says
     (a checkpoint from elsewhere, or one trained on a ``--demos`` file)."""
     for root in ([adapter_dir] if adapter_dir else []) + [model_dir]:
-        objects = read_manifest(root).get("data", {}).get("objects")
-        if isinstance(objects, bool):
+        data = read_manifest(root).get("data", {})
+        if not isinstance(data, dict):
+            raise CheckpointError(Path(root) / MANIFEST, f"key 'data': expected an object, got {json.dumps(data)}")
+        objects = data.get("objects")
+        if objects is not None and not isinstance(objects, bool):
+            raise CheckpointError(Path(root) / MANIFEST, f"key 'data.objects': expected true or false, got {json.dumps(objects)}")
+        if objects is not None:
             return objects
     return None
 

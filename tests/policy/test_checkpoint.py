@@ -227,6 +227,10 @@ def test_trained_object_details_reads_the_adapter_manifest_first_then_the_base(t
     (adapter / "manifest.json").write_text(json.dumps({"data": {"objects": False}}))
     assert trained_object_details(base, adapter) is False
     assert trained_object_details(bare) is None
+    for data, key in ((None, "key 'data': expected an object, got null"), ({"objects": "yes"}, "key 'data.objects'")):
+        (bare / "manifest.json").write_text(json.dumps({"data": data}))  # hand-edited: an error naming file and key
+        with pytest.raises(CheckpointError, match=f"manifest.json.*{key}"):
+            trained_object_details(bare)
     options = PromptOptions(object_details=True, object_fields=("obj_class",))
     assert PromptOptions.from_dict(options.as_dict()) == options and PromptOptions.from_dict(None) == PromptOptions()
 
