@@ -5,7 +5,7 @@ from __future__ import annotations
 from itertools import count
 from typing import Iterator
 
-from core.errors import UnknownIdError
+from core.errors import ConfigError, UnknownIdError
 from core.prompting.template import PromptHistory, PromptOptions, answer_text, build_panorama
 from core.world.dataset import Dataset
 from core.world.episodes import Episode
@@ -17,9 +17,11 @@ def teacher_prompt(dataset: Dataset, split: str, instr_id: str, step: int,
                    options: PromptOptions = PromptOptions()) -> tuple[str, str]:
     """(prompt, teacher answer) at 1-based ``step`` when following the teacher from the start.
 
-    Raises `UnknownIdError` for an unknown instr_id, or for a step outside 1..N where the
+    Raises `ConfigError` for a step that is no int, `UnknownIdError` for an unknown instr_id, or for a step outside 1..N where the
     teacher stops at step N (the message names N); `NoGoalError` for an episode without a goal.
     """
+    if not isinstance(step, int) or isinstance(step, bool):
+        raise ConfigError("step", step, "a step number (an int, counting from 1)")
     episode, index = dataset.episode(split, instr_id)
     last = 0
     for last, prompt, answer in teacher_steps(dataset, episode, index, options):

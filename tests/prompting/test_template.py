@@ -124,3 +124,13 @@ def test_a_step_outside_the_teacher_s_path_is_a_clear_error(synthetic_world, ste
     assert teacher_prompt(dataset, "val_seen", "1_0", 4)[1] == "Stop"
     with pytest.raises(UnknownIdError, match=f"1_0: .*the teacher stops at step 4; there is no step {step}$"):
         teacher_prompt(dataset, "val_seen", "1_0", step)
+
+
+@pytest.mark.parametrize("step", [True, 1.0, None, "1"])
+def test_a_step_that_is_no_int_is_a_config_error(synthetic_world, step):
+    """``True`` and ``1.0`` were read as step 1, ``None`` and ``"1"`` gave a raw TypeError."""
+    from core.errors import ConfigError
+    from core.prompting import teacher_prompt
+
+    with pytest.raises(ConfigError, match="step="):
+        teacher_prompt(synthetic_world.dataset(), "val_seen", "1_0", step)
