@@ -10,6 +10,7 @@ from app.output import emit, progress
 from app.run_inputs import add_run_arguments, load_policy, open_run, parse_rule_arguments
 from core.counterfactual import EDIT_KINDS, NEUTRAL_CAPTION, blame_run, truth_for
 from core.counterfactual.edits import CORRECTION_KINDS
+from core.counterfactual.truth import shown_corruption
 from core.errors import ConfigError
 from storage import get_edit, propose_fixes, record_blame
 from storage.browse import set_names
@@ -62,10 +63,10 @@ def run(args: argparse.Namespace) -> int:
     text = summary_text(args.run, report_id, summary)
     if args.propose:
         text += "\n" + proposal_text(args.propose, events, len({key for key, _, _ in fixes}), set_exists)
-        contradicted = _contradicted(truth, [(e.scan, e.viewpoint, e.view) for e in events]) if events else None
+        contradicted = _contradicted(truth, {(e.scan, e.viewpoint, e.view): e.old_text for e in events}) if events else None
         if contradicted is not None:
             payload["ledger_contradicts"] = contradicted
-            text += f"\n  the world's ledger marks {contradicted} of those views' captions as correct (a fix there would be wrong)"
+            text += f"\n  the world's ledger has {contradicted} of those views reading their true caption (a fix there would be wrong)"
     emit(payload, args.json, text)
     return 0
 
@@ -103,11 +104,12 @@ def _fixes(blames) -> list[tuple[tuple[str, str, int], str, str]]:
     return fixes
 
 
-def _contradicted(truth: Any, keys: list[tuple[str, str, int]]) -> int | None:
-    """How many of these views the world's ledger says were captioned correctly (None: no ledger)."""
+def _contradicted(truth: Any, replaced: dict[tuple[str, str, int], str]) -> int | None:
+    """How many of these views (key → the text a proposed fix replaces) the world's ledger says
+    already read their true caption (None: no ledger): a fix there would make them wrong."""
     if truth is None:
         return None
-    return sum(1 for key in set(keys) if truth.corruption(key) is None)
+    return sum(1 for key, text in replaced.items() if shown_corruption(truth, key, text) is None)
 
 
 def share_text(value: Any) -> str:
@@ -126,7 +128,10 @@ def summary_text(run: int, report_id: int, summary: Mapping[str, Any]) -> str:
              "  most blamed words: " + (", ".join(f"{w} ({n})" for w, n in summary["top_words"]) or "none"),
              "  most blamed rooms: " + (", ".join(f"{w} ({n})" for w, n in summary["top_rooms"]) or "none")]
     ledger = summary.get("ledger")
-    if ledger:
+    if ledger and not ledger["corrupted_views"]:
+        lines.append("  ledger: no first wrong step blamed shows a caption the ledger marks wrong (e.g. a run under "
+                     "--true-captions), so blame cannot be scored against it")
+    elif ledger:
         lines.append(f"  ledger: precision {share_text(ledger['precision'])} (a caption picked at random: "
                      f"{share_text(ledger['base_rate'])}), recall {share_text(ledger['recall'])} "
                      f"({ledger['hits']} of {ledger['blamed_views']} blamed view(s) truly corrupted; "

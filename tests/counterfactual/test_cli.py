@@ -74,7 +74,7 @@ def test_blame_stores_a_report_and_prints_the_summary(setup, capsys):
     assert "ledger" in summary  # a generated world: blame is scored against the ledger
     (report,), _ = _reports(setup["url"])
     assert report.id == out["report"] and report.config["rules"] == ["hallway -> staircase"]
-    assert main(["blame", "--run", str(setup["lm_run"]), "--db", setup["url"], "--limit", "1"]) == 0
+    assert main(["blame", "--run", str(setup["lm_run"]), "--db", setup["url"]]) == 0  # every failure
     printed = capsys.readouterr().out
     assert "fixable by one caption edit" in printed and "ledger precision by what chose the blamed views: " in printed
     assert "culprits (corrupted captions whose restoration alone gives the teacher's choice): " in printed
@@ -272,3 +272,24 @@ def test_the_proposal_line_counts_the_drafts_made_and_says_when_no_set_was_made(
     assert proposal_text("set2", [], 2) == ("  proposed no edits: the 2 view(s) the fixes touch already read the proposed "
                                             "text; no set 'set2' was made")
     assert proposal_text("S1", [], 7, set_exists=True).endswith("already read the proposed text; set 'S1' is unchanged")
+
+
+def test_ledger_lines_follow_what_the_views_read():
+    """A proposed fix contradicts the ledger where the view already reads its true caption (not
+    merely where the ledger lists no corruption); a blame with no view reading a wrong caption (a
+    run under --true-captions) says the ledger cannot score it instead of 'precision 0.0%'."""
+    from app.commands.blame import _contradicted, summary_text
+    from core.counterfactual.truth import Corruption, MappingTruth
+
+    key, other = ("s", "v", 3), ("s", "v", 4)
+    truth = MappingTruth({key: Corruption(key, "room_swap", "a kitchen", "a garage")})
+    assert _contradicted(truth, {key: "a garage", other: "a sofa"}) == 1  # other: truthful, a fix makes it wrong
+    assert _contradicted(truth, {key: "a kitchen"}) == 1  # already reads its true text (a correction, or true captions)
+    assert _contradicted(None, {key: "a garage"}) is None
+    summary = {"blamed": 1, "failures": 1, "fixable": 0, "fixable_share": 0.0, "fixable_without_truth": 0,
+               "fixable_without_truth_share": 0.0, "rerollout_success": 0, "rerollout_success_share": 0.0,
+               "edits_tried": 3, "search_seconds": 0.1, "fix_kinds": {}, "top_words": [], "top_rooms": [],
+               "ledger": {"corrupted_views": 0, "precision": 0.0, "base_rate": 0.0, "recall": None, "hits": 0,
+                          "blamed_views": 1, "by_basis": {}, "culprits": {}}}
+    text = summary_text(1, 1, summary)
+    assert "blame cannot be scored against it" in text and "precision" not in text
