@@ -211,11 +211,10 @@ def measure_export(db, out: Path, records: int, workers: int | None = None) -> d
     os.sync()  # what earlier steps wrote is flushed first, so its write-back does not land inside the measurement
     start, cpu_start = time.perf_counter(), cpu_seconds()
 
-    def mark(n: int) -> None:
-        if n == records:
-            marks["records"] = time.perf_counter() - start
-            marks["records_cpu"] = cpu_seconds() - cpu_start
-            marks["records_load"] = os.getloadavg()[0]
+    def mark(n: int) -> None:  # the last call is the last record's (fewer than ``records`` when items were undone)
+        marks["records"] = time.perf_counter() - start
+        marks["records_cpu"] = cpu_seconds() - cpu_start
+        marks["records_load"] = os.getloadavg()[0]
 
     manifest = export_set(db, "bench-export", out, progress=mark, workers=workers)
     whole, whole_cpu = time.perf_counter() - start, cpu_seconds() - cpu_start

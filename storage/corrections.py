@@ -25,7 +25,7 @@ from storage.edits import EditError, EditEvent, check_name, event_of
 from storage.schema import (
     ITEM_STATUSES, REVIEWS, CaptionEditRow, CorrectionItemRow, CorrectionSetRow, ReviewEventRow, utcnow,
 )
-from storage.undos import Undo, undone_events
+from storage.undos import Undo, undone_among
 
 _STATUS_MOVES = {("draft", "submitted"), ("draft", "discarded"), ("submitted", "draft"), ("submitted", "discarded"),
                  ("discarded", "draft")}
@@ -261,7 +261,7 @@ def set_items(db: Database, name: str, statuses: Iterable[str] | None = None,
         if reviews is not None:
             query = query.where(CorrectionItemRow.review.in_(list(reviews)))
         rows = session.execute(query.order_by(CaptionEditRow.id)).all()
-        undone = undone_events(session) if rows else {}
+        undone = undone_among(session, [edit.id for _, edit in rows]) if rows else {}
         return [_item_of(name, event_of(edit), item, undone) for item, edit in rows]
 
 
@@ -289,5 +289,5 @@ def list_items(db: Database, *, status: str | None = None, review: str | None = 
              .order_by(page.c.edit_id.desc()))
     with db.read() as session:
         rows = session.connection().execute(query).all()
-        undone = undone_events(session) if rows else {}
+        undone = undone_among(session, [r.edit_id for r in rows]) if rows else {}
         return [_item_of(r.set_name, event_of(r), r, undone) for r in rows]

@@ -45,7 +45,7 @@ from storage.record_parts import Selection, Tally, WorkerPool, pool_size, survey
 from storage.records import SCHEMA_VERSION, ExportError, RecordBuilder, paused_gc, write_jsonl
 from storage.runs import stored_prompt_options
 from storage.schema import CaptionEditRow, DatasetRow, EpisodeResultRow, RunRow, StepDecisionRow
-from storage.undos import undone_events
+from storage.undos import undone_among
 
 STAGE_PREFIX = ".export-partial-"  # + host-pid-random: the staging directory of an export being written
 FILES = ("records.jsonl", "train.jsonl", "replay.jsonl", CAPTIONER_FILE, "manifest.json")
@@ -197,10 +197,8 @@ def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool 
 def in_effect(session: Any, selection: Selection) -> Selection:
     """``selection`` less its items whose edit was undone since (and not redone): no longer in
     effect, they are not exported (`storage.undos`); ``skip`` holds their edit ids, in order."""
-    undone, ids = sorted(undone_events(session)), CaptionEditRow.__table__.c.id
-    skip = [i for start in range(0, len(undone), 5000)
-            for i in session.scalars(selection.query([ids]).where(ids.in_(undone[start:start + 5000])))]
-    return replace(selection, skip=tuple(sorted(skip)))
+    undone = undone_among(session, selection.query([CaptionEditRow.__table__.c.id]))
+    return replace(selection, skip=tuple(sorted(undone)))
 
 
 def _manifest(db: Database, set_name: str, stage: Path, files: list[str], tally: Tally, undone: tuple[int, ...],

@@ -15,7 +15,7 @@ from core.world.dataset import Dataset
 from storage.database import Database
 from storage.provenance import find_dataset
 from storage.schema import CaptionEditRow, CorrectionItemRow, CorrectionSetRow, probe_chain
-from storage.undos import undone_events
+from storage.undos import undone_among
 
 
 def accepted_corrections(session: Session, dataset_id: int, include_pending: bool = False,
@@ -24,7 +24,7 @@ def accepted_corrections(session: Session, dataset_id: int, include_pending: boo
     status submitted and review accepted (or pending too, with ``include_pending``) and is in
     effect: an item whose edit was undone since (and not redone) is left out, so an earlier item
     of the view, if any, applies (`storage.undos`). An edit superseded by a later edit that is no
-    item stays in effect. Two queries: the items, and the log's undo events."""
+    item stays in effect. One query for the items, then their undo events by index (`undone_among`)."""
     reviews = ["accepted", "pending"] if include_pending else ["accepted"]
     query = (select(CaptionEditRow.id, CaptionEditRow.scan, CaptionEditRow.viewpoint, CaptionEditRow.view,
                     CaptionEditRow.new_text)
@@ -35,7 +35,7 @@ def accepted_corrections(session: Session, dataset_id: int, include_pending: boo
         query = query.join(CorrectionSetRow, CorrectionItemRow.set_id == CorrectionSetRow.id).where(
             CorrectionSetRow.name.in_(list(set_names)))
     rows = session.execute(query.order_by(CaptionEditRow.id)).all()
-    undone = undone_events(session) if rows else {}
+    undone = undone_among(session, [row.id for row in rows]) if rows else {}
     overrides: dict[ViewKey, str] = {}
     for edit_id, scan, viewpoint, view, text in rows:
         if edit_id not in undone:

@@ -121,3 +121,36 @@ def test_an_undo_put_in_a_set_is_out_of_effect_once_undone_itself(recorded):
     assert accepted_overlay(db, dataset).overrides == {VIEW: "a staircase"} and _undone(db, "s") == {back.id: None}
     undo_edit(db, back.id, author="bob")  # "stairs" again: the item's undo is taken back
     assert accepted_overlay(db, dataset).overrides == {} and _undone(db, "s") == {back.id: "bob"}
+
+
+def test_the_index_walk_agrees_with_the_whole_log_rule_on_a_random_log(recorded):
+    """`undone_among` (each event's undo children, by index) gives what `undoing` (the rule over
+    the whole log in id order) gives, for every event of a random log of edits, undos, redos and
+    edits after undos on a few views."""
+    import random
+
+    from sqlalchemy import select
+
+    from storage.schema import CaptionEditRow
+    from storage.undos import undone_among, undoing
+
+    db, dataset, _ = recorded
+    rng = random.Random(7)
+    heads = {}
+    for n in range(120):
+        view = ("synth01", "a", rng.choice((12, 13, 14)))
+        head = heads.get(view)
+        if head is not None and rng.random() < 0.5:
+            heads[view] = undo_edit(db, head.id, author=f"u{n % 3}")
+        else:
+            heads[view] = record_edit(db, dataset, *view, f"a table {n}", scope="correction", author="ann",
+                                      parent_id=head.id if head else None)
+    with db.read() as session:
+        rows = session.execute(select(CaptionEditRow.id, CaptionEditRow.action, CaptionEditRow.parent_id, CaptionEditRow.author)
+                               .order_by(CaptionEditRow.id)).all()
+        expected = {event: (row.id, row.author) for event, row in undoing(rows).items()}
+        walked = undone_among(session, [row.id for row in rows])
+        assert {event: (u.id, u.author) for event, u in walked.items()} == expected
+        assert len(expected) > 10  # the log holds undone edits, redone ones and undone undos
+        everything = select(CaptionEditRow.__table__.c.id)
+        assert undone_among(session, everything) == walked  # a select of ids reads the same
