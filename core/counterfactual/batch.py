@@ -64,10 +64,11 @@ def failed_rollouts(dataset: Dataset, split: str, rollouts: Iterable[EpisodeRoll
 def blame_run(
     dataset: Dataset, split: str, rollouts: Sequence[EpisodeRollout], decider: Decider, policy: Policy | None,
     truth: CaptionTruth | None = None, rules: Sequence[Rule] = (), captions: CaptionSource | None = None,
-    options: PromptOptions = PromptOptions(), limit: int | None = None, kinds: Sequence[str] = EDIT_KINDS,
+    options: PromptOptions | None = None, limit: int | None = None, kinds: Sequence[str] = EDIT_KINDS,
     neutral: str = NEUTRAL_CAPTION, on_done: Callable[[str], None] | None = None,
 ) -> BlameReport:
-    """Blame every failed rollout (the first ``limit`` failures, in run order).
+    """Blame every failed rollout (the first ``limit`` failures, in run order); ``options`` as for
+    `blame_episode` (None: the decider's own prompt layout).
 
     Raises `NoFailuresError` when no rollout failed; `UnknownIdError`/`DataError` (before any work)
     when a rollout is not an episode of ``split`` in ``dataset`` (a run of another dataset).

@@ -22,7 +22,7 @@ from core.counterfactual.search import FlipSearch, flip_search
 from core.counterfactual.truth import CaptionTruth, shown_corruption
 from core.errors import LangNavError
 from core.eval.metrics import score_path
-from core.eval.rollout import EpisodeRollout
+from core.eval.rollout import EpisodeRollout, policy_prompt_options
 from core.policy.base import Policy
 from core.prompting.template import PromptOptions
 from core.world.captions import CaptionSource, ViewKey
@@ -128,12 +128,14 @@ def failed_at_step(dataset: Dataset, episode: Episode, recorded: EpisodeRollout)
 def blame_episode(
     dataset: Dataset, decider: Decider, policy: Policy | None, episode: Episode, instruction_index: int,
     recorded: EpisodeRollout, truth: CaptionTruth | None = None, rules: Sequence[Rule] = (),
-    captions: CaptionSource | None = None, options: PromptOptions = PromptOptions(),
+    captions: CaptionSource | None = None, options: PromptOptions | None = None,
     kinds: Sequence[str] = EDIT_KINDS, neutral: str = NEUTRAL_CAPTION,
 ) -> EpisodeBlame:
     """Blame one failed rollout (see the module docstring).
 
     ``policy`` re-rolls the episode from the first wrong step under the best fix (None: skip).
+    ``options`` (the prompt layout the run was made with) None: the decider's own layout
+    (`core.eval.rollout.policy_prompt_options`: an LM policy's is the one it was trained with).
     When the decider, re-run on the step, already takes the teacher's choice (the recorded wrong
     choice is not reproduced: another model or decode mode), no edit is tried and there is no
     best fix: every edit would "fix" a step that is not wrong.
@@ -142,6 +144,7 @@ def blame_episode(
     step = failed_at_step(dataset, episode, recorded)
     if step is None:
         raise NothingToBlameError(f"episode {recorded.instr_id} succeeded or never left the teacher's path: nothing to blame")
+    options = policy_prompt_options(decider, options)
     context = step_context(dataset, episode, instruction_index, recorded, step, captions, options)
     before = decider.decide(context.prompt, context.panorama)
     occluded = occlusion(decider, context, neutral, "episode", before=before)

@@ -20,7 +20,7 @@ from core.counterfactual.redecision import rerollout_from
 from core.counterfactual.rules import Rule, RewrittenCaptions
 from core.errors import ConfigError
 from core.eval.metrics import METRIC_NAMES, EpisodeMetrics, aggregate, score_path
-from core.eval.rollout import EpisodeRollout
+from core.eval.rollout import EpisodeRollout, policy_prompt_options
 from core.policy.base import Policy
 from core.prompting.template import PromptOptions
 from core.world.captions import CaptionSource
@@ -91,12 +91,14 @@ def slice_summary(items: Sequence[EpisodeSweep]) -> dict[str, Any]:
 
 def sweep_run(
     dataset: Dataset, split: str, rollouts: Sequence[EpisodeRollout], decider: Decider, rules: Sequence[Rule],
-    policy: Policy | None = None, captions: CaptionSource | None = None, options: PromptOptions = PromptOptions(),
+    policy: Policy | None = None, captions: CaptionSource | None = None, options: PromptOptions | None = None,
     on_done: Callable[[str], None] | None = None,
 ) -> SweepReport:
-    """Sweep ``rules`` over every rollout (module docstring). Needs at least one rule."""
+    """Sweep ``rules`` over every rollout (module docstring). Needs at least one rule. ``options``
+    (the run's prompt layout) None: the decider's own (`core.eval.rollout.policy_prompt_options`)."""
     if not rules:
         raise ConfigError("rules", [], "at least one rule, e.g. 'hallway -> staircase' or 'drop-details'")
+    options = policy_prompt_options(decider, options)  # None: the decider's own layout (an LM's trained one)
     base = captions or dataset.captions
     rewritten = RewrittenCaptions(base, rules)
     report = SweepReport(tuple(r.text for r in rules))

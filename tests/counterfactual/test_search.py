@@ -175,3 +175,19 @@ def test_room_and_object_mentions():
     assert object_mentions("Walk past the couches, then stop at the Fire Place by the door.") == ["couch", "fire place", "door"]
     assert room_mentions("Leave the living room for the hallway, not the room.") == ["living room", "hallway"]
     assert object_mentions("a bedroom with a bed") == ["bed"]  # "bedroom" is not a bed
+
+
+def test_blame_reads_the_deciders_prompt_layout_when_given_none(story):
+    """A decider that carries the layout it was trained with (an LM policy's ``prompt_options``)
+    is blamed on prompts of that layout unless the caller names one (the CLI and the
+    studio pass the run's)."""
+    from core.prompting.template import PromptOptions
+
+    world, _, rollouts = story
+    decider = OverlapDecider()
+    decider.prompt_options = PromptOptions(object_details=True)
+    episode, k = world.dataset.episode("val_seen", "1_0")
+    blame = blame_episode(world.dataset, decider, None, episode, k, rollouts[0], captions=world.captions)
+    assert blame.context.options == decider.prompt_options
+    named = blame_episode(world.dataset, decider, None, episode, k, rollouts[0], captions=world.captions, options=PromptOptions())
+    assert named.context.options == PromptOptions()
