@@ -173,12 +173,15 @@ def reading_text(reading: dict[str, int]) -> str:
 
 
 def _record(args: argparse.Namespace, database, dataset, policy, rollouts, metrics, captions, options) -> int:
-    """Store the run with `storage.runs.record_run`; returns its id."""
+    """Store the run with `storage.runs.record_run` and close ``database``; returns the run's id."""
     from app.identity import policy_identity
     from storage.runs import record_run
 
     decode = getattr(policy, "decode", None) or args.decode or "greedy"
     config = {"source": "eval", "limit": args.limit, "scans": args.scans, "max_steps": args.max_steps, "seed": args.seed,
               "true_captions": args.true_captions}
-    return record_run(database, dataset, policy_identity(policy, args.adapter, args.seed),
-                      args.split, decode, rollouts, metrics, captions=captions, options=options, config=config)
+    try:
+        return record_run(database, dataset, policy_identity(policy, args.adapter, args.seed),
+                          args.split, decode, rollouts, metrics, captions=captions, options=options, config=config)
+    finally:
+        database.close()  # its connections released now (a SQLite file's write-ahead log folded back in)

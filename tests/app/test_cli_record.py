@@ -15,6 +15,7 @@ def test_eval_record_stores_the_run_and_its_decisions(synthetic_world, capsys, t
     argv = ["eval", "--data", str(synthetic_world.root), "--policy", "random", "--seed", "3", "--record", "--db", url, "--json"]
     assert main(argv) == 0
     payload = json.loads(capsys.readouterr().out)
+    assert not (tmp_path / "studio.db-wal").exists()  # the database was closed: its write-ahead log folded back in
     db = open_database(url)
     runs = list_runs(db)
     assert [r.id for r in runs] == [payload["run"]]
