@@ -16,37 +16,20 @@ import random
 from typing import Any, Iterable, Iterator, Mapping
 
 from core.errors import ConfigError
-from core.prompting.template import Panorama, PromptHistory, PromptOptions, answer_text, build_panorama
+from core.prompting.teacher_prompts import teacher_walk
+from core.prompting.template import PromptHistory, PromptOptions, answer_text
 from core.training.demonstrations import demonstrations
 from core.world.captions import CaptionOverlay, ViewKey
 from core.world.dataset import Dataset
-from core.world.episodes import Episode
 from core.world.simulator import Simulator
-from core.world.teacher import teacher_choice
 
 EVAL_SPLITS = ("val_seen", "val_unseen", "test")
-_STEP_GUARD = 200
 
 
 def training_splits(dataset: Dataset, allow_eval_splits: bool = False) -> list[str]:
     """The dataset's splits that may feed training (all of them with ``allow_eval_splits``), less
     any split without goals (R2R's test split: no teacher, so no demonstrations)."""
     return [s for s in dataset.splits() if (allow_eval_splits or s not in EVAL_SPLITS) and dataset.has_goals(s)]
-
-
-def teacher_walk(simulator: Simulator, episode: Episode, options: PromptOptions) -> list[tuple[Panorama, int | None, str]]:
-    """(panorama, teacher choice, viewpoint) of every step of the teacher's path to its stop."""
-    state = simulator.reset(episode, 0)
-    graph = simulator.dataset.graph(episode.scan)
-    walk = []
-    for _ in range(_STEP_GUARD):
-        candidates = simulator.candidates()
-        choice = teacher_choice(graph, state.viewpoint, episode.goal, [c.viewpoint for c in candidates])
-        walk.append((build_panorama(state.view, candidates, options), choice, state.viewpoint))
-        if choice is None:
-            break
-        state = simulator.step(choice)
-    return walk
 
 
 def corrected_demonstrations(dataset: Dataset, overrides: Mapping[ViewKey, str], splits: Iterable[str],

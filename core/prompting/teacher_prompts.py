@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-from itertools import count
 from typing import Iterator
 
 from core.errors import ConfigError, UnknownIdError
-from core.prompting.template import PromptHistory, PromptOptions, answer_text, build_panorama
+from core.prompting.template import Panorama, PromptHistory, PromptOptions, answer_text, build_panorama
 from core.world.dataset import Dataset
 from core.world.episodes import Episode
 from core.world.simulator import Simulator
@@ -31,20 +30,28 @@ def teacher_prompt(dataset: Dataset, split: str, instr_id: str, step: int,
     raise UnknownIdError(f"{instr_id}: {below}the teacher stops at step {last}; there is no step {step}")
 
 
+def teacher_walk(simulator: Simulator, episode: Episode, options: PromptOptions = PromptOptions()
+                 ) -> list[tuple[Panorama, int | None, str]]:
+    """(panorama, teacher choice, viewpoint) of every step of the teacher's path to its stop,
+    under ``simulator``'s captions. It does not depend on the instruction, so one walk serves all
+    of an episode's instructions (`storage.demonstrations` writes them from one)."""
+    state = simulator.reset(episode, 0)
+    graph = simulator.dataset.graph(episode.scan)
+    walk = []
+    while True:  # a shortest path to the goal: it ends
+        candidates = simulator.candidates()
+        choice = teacher_choice(graph, state.viewpoint, episode.goal, [c.viewpoint for c in candidates])
+        walk.append((build_panorama(state.view, candidates, options), choice, state.viewpoint))
+        if choice is None:
+            return walk
+        state = simulator.step(choice)
+
+
 def teacher_steps(dataset: Dataset, episode: Episode, index: int,
                   options: PromptOptions = PromptOptions()) -> Iterator[tuple[int, str, str]]:
     """(1-based step, prompt, teacher answer) of each step along the teacher's path, its stop last."""
-    simulator = Simulator(dataset)
-    state = simulator.reset(episode, index)
-    graph = dataset.graph(episode.scan)
     history = PromptHistory(episode.instructions[index])
-    for current in count(1):  # a shortest path to the goal: it ends
-        candidates = simulator.candidates()
-        panorama = build_panorama(state.view, candidates, options)
-        choice = teacher_choice(graph, state.viewpoint, episode.goal, [c.viewpoint for c in candidates])
+    for step, (panorama, choice, _) in enumerate(teacher_walk(Simulator(dataset), episode, options), start=1):
         answer = answer_text(panorama, choice)
-        yield current, history.prompt(panorama), answer
-        if choice is None:
-            return
+        yield step, history.prompt(panorama), answer
         history.commit(panorama, answer)
-        state = simulator.step(choice)
