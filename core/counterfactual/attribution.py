@@ -67,8 +67,6 @@ def token_attributions(lm: Any, context: StepContext, candidate: int | None | st
     None for Stop, or ``"choice"`` for the LM's own choice. Prompts longer than the model's
     context are cut as the engine cuts them (oldest trajectory tokens dropped).
     """
-    import torch
-
     if method not in METHODS:
         raise ConfigError("method", method, f"one of {', '.join(METHODS)}")
     if steps < 1:

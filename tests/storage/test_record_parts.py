@@ -19,7 +19,7 @@ from sqlalchemy import select
 from core.eval import run_rollouts, score_rollouts
 from core.policy import RandomPolicy
 from core.prompting.template import PromptOptions
-from storage import ModelInfo, add_items, create_set, episode_steps, open_database, record_edit, record_run, review_item, submit_set
+from storage import ModelInfo, episode_steps, open_database, record_edit, record_run
 from storage.export import ExportError, export_set
 from storage.record_parts import (
     FIRST_PART_LEAD, MAX_WORKERS, PARALLEL_MIN_ITEMS, PartJob, Selection, Survey, WorkerPool, _jobs, plan_parts, pool_size, survey,
@@ -28,6 +28,7 @@ from storage.record_parts import (
 from storage.records import Part, RecordBuilder, paused_gc
 from storage.schema import RunRow
 from tests.conftest import SyntheticWorld
+from tests.storage.sets import accepted_set
 
 
 @settings(max_examples=200, deadline=None)
@@ -76,17 +77,8 @@ def accepted(recorded):
         candidate = decision["candidates"][0]
         ids.append(record_edit(db, dataset, "synth01", decision["viewpoint"], candidate["view"], f"fixed {instr_id}",
                                scope="correction", author="ann", decision_id=decision["id"]).id)
-    _accepted_set(db, "s", ids)
+    accepted_set(db, "s", ids)
     return db, dataset
-
-
-def _accepted_set(db, name: str, edit_ids: list[int]) -> None:
-    """Correction set ``name`` of ``edit_ids``, submitted, every item accepted."""
-    create_set(db, name, "ann")
-    add_items(db, name, edit_ids)
-    submit_set(db, name)
-    for edit_id in edit_ids:
-        review_item(db, name, edit_id, "accepted", "rev")
 
 
 def test_parallel_export_of_a_small_set_equals_the_serial_one(accepted, tmp_path):
@@ -149,7 +141,7 @@ def mixed(accepted, tmp_path):
         decision = episode_steps(db, run_id, "2_1")[0]  # at b, like 2_0: the other candidate (set "s" fixed the first)
         ids.append(record_edit(db, data, "synth01", decision["viewpoint"], decision["candidates"][-1]["view"], "mixed fix",
                                scope="correction", author="ann", decision_id=decision["id"]).id)
-    _accepted_set(db, "mixed", ids)
+    accepted_set(db, "mixed", ids)
     return db, dataset, other
 
 

@@ -6,21 +6,11 @@ from __future__ import annotations
 import json
 
 from app.cli import main
-from storage import (
-    accepted_overlay, add_items, create_set, record_edit, review_item, set_items, set_status, submit_set, undo_edit,
-)
+from storage import accepted_overlay, record_edit, set_items, set_status, undo_edit
 from storage.export import export_set
+from tests.storage.sets import accepted_set
 
 VIEW = ("synth01", "a", 12)
-
-
-def _accepted(db, name, edit_ids):
-    """A set ``name`` holding ``edit_ids``, submitted and accepted by rev."""
-    create_set(db, name, "ann")
-    add_items(db, name, edit_ids)
-    submit_set(db, name)
-    for edit_id in edit_ids:
-        review_item(db, name, edit_id, "accepted", "rev")
 
 
 def _undone(db, name):
@@ -31,7 +21,7 @@ def test_an_undone_item_leaves_the_overlay_and_a_redo_brings_it_back(recorded):
     db, dataset, _ = recorded
     first = record_edit(db, dataset, *VIEW, "a staircase", scope="correction", author="ann")
     second = record_edit(db, dataset, *VIEW, "stairs", scope="correction", author="ann", parent_id=first.id)
-    _accepted(db, "s", [second.id])
+    accepted_set(db, "s", [second.id])
     assert accepted_overlay(db, dataset).overrides == {VIEW: "stairs"}
     undo = undo_edit(db, second.id, author="me")
     for include_pending in (False, True):
@@ -48,7 +38,7 @@ def test_an_earlier_item_of_the_view_applies_again_once_the_later_one_is_undone(
     db, dataset, _ = recorded
     first = record_edit(db, dataset, *VIEW, "a staircase", scope="correction", author="ann")
     second = record_edit(db, dataset, *VIEW, "stairs", scope="correction", author="ann", parent_id=first.id)
-    _accepted(db, "s", [first.id, second.id])
+    accepted_set(db, "s", [first.id, second.id])
     undo_edit(db, second.id, author="me")
     assert accepted_overlay(db, dataset).overrides == {VIEW: "a staircase"}
     assert _undone(db, "s") == {first.id: None, second.id: "me"}
@@ -57,7 +47,7 @@ def test_an_earlier_item_of_the_view_applies_again_once_the_later_one_is_undone(
 def test_an_item_superseded_by_a_later_edit_that_is_no_item_stays_in_effect(recorded):
     db, dataset, _ = recorded
     first = record_edit(db, dataset, *VIEW, "a staircase", scope="correction", author="ann")
-    _accepted(db, "s", [first.id])
+    accepted_set(db, "s", [first.id])
     later = record_edit(db, dataset, *VIEW, "stairs", scope="correction", author="bob", parent_id=first.id)
     assert accepted_overlay(db, dataset).overrides == {VIEW: "a staircase"} and _undone(db, "s") == {first.id: None}
     undo_edit(db, later.id, author="bob")  # undoing the later edit leaves the item alone
@@ -68,7 +58,7 @@ def test_the_export_skips_undone_items_and_says_which(recorded, tmp_path, capsys
     db, dataset, _ = recorded
     kept = record_edit(db, dataset, "synth01", "c", 0, "a blue sofa", scope="correction", author="ann")
     gone = record_edit(db, dataset, *VIEW, "stairs", scope="correction", author="ann")
-    _accepted(db, "s", [kept.id, gone.id])
+    accepted_set(db, "s", [kept.id, gone.id])
     undo_edit(db, gone.id, author="me")
     manifest = export_set(db, "s", tmp_path / "undone")
     assert manifest["counts"]["records"] == 1 and manifest["counts"]["undone_skipped"] == 1
@@ -96,7 +86,7 @@ def test_the_export_skips_undone_items_and_says_which(recorded, tmp_path, capsys
 def test_review_marks_an_undone_item_and_its_json_says_so(recorded, capsys):
     db, dataset, _ = recorded
     edit = record_edit(db, dataset, *VIEW, "stairs", scope="correction", author="ann")
-    _accepted(db, "s", [edit.id])
+    accepted_set(db, "s", [edit.id])
     undo = undo_edit(db, edit.id, author="me")
     url = db.url if db.dialect == "sqlite" else db.engine.url.render_as_string(hide_password=False)
     assert main(["review", "--db", url, "--set", "s"]) == 0
@@ -117,7 +107,7 @@ def test_an_undo_put_in_a_set_is_out_of_effect_once_undone_itself(recorded):
     first = record_edit(db, dataset, *VIEW, "a staircase", scope="correction", author="ann")
     second = record_edit(db, dataset, *VIEW, "stairs", scope="correction", author="ann", parent_id=first.id)
     back = undo_edit(db, second.id, author="ann")  # the view reads "a staircase" again: that undo is the item
-    _accepted(db, "s", [back.id])
+    accepted_set(db, "s", [back.id])
     assert accepted_overlay(db, dataset).overrides == {VIEW: "a staircase"} and _undone(db, "s") == {back.id: None}
     undo_edit(db, back.id, author="bob")  # "stairs" again: the item's undo is taken back
     assert accepted_overlay(db, dataset).overrides == {} and _undone(db, "s") == {back.id: "bob"}
