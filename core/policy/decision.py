@@ -87,23 +87,31 @@ class Decision:
         return self.ranked[0].index
 
     @property
+    def chosen_answer(self) -> str:
+        """The answer text of `choice` (the reading ``mode`` selects): its candidate's caption, or
+        ``Stop`` (a greedy answer that matched no caption is executed as a stop, §7)."""
+        return next(s.answer for s in self.scores if s.index == self.choice)
+
+    @property
     def runner_up(self) -> OptionScore | None:
-        """The most probable option whose answer text differs from the scored choice's (None when
-        there is none): candidates that read the same caption (a shared view, LANGNAV_FORMAT §3)
-        are one answer to the model, so the first of them is not the other's runner-up."""
-        ranked = self.ranked
-        return next((s for s in ranked[1:] if s.answer != ranked[0].answer), None)
+        """The most probable option whose answer text differs from `choice`'s (None when there is
+        none): candidates that read the same caption (a shared view, LANGNAV_FORMAT §3) are one
+        answer to the model, so the first of them is not the other's runner-up. In greedy mode
+        the choice need not be the most probable option, so the runner-up may outscore it."""
+        chosen = self.chosen_answer
+        return next((s for s in self.ranked if s.answer != chosen), None)
 
     @property
     def margin(self) -> float:
-        """How much more probable the scored choice's answer text is than the runner-up's, each
-        text counted once (`text_probability`; 1.0 with no runner-up). ``probability`` gives every
-        candidate its text's full weight, so candidates sharing a caption tie there; counting the
-        text once, a model sure of a caption two candidates share has a margin near 1, not 0
+        """How much more probable `choice`'s answer text is than the runner-up's, each text counted
+        once (`text_probability`; 1.0 with no runner-up): in [-1, 1], negative when a greedy choice
+        is less probable than another option (the two readings disagree). ``probability`` gives
+        every candidate its text's full weight, so candidates sharing a caption tie there; counting
+        the text once, a model sure of a caption two candidates share has a margin near 1, not 0
         (which of the two is moved to is then candidate order's doing, LANGNAV_FORMAT §7, shown by
         the studio's identical-caption tag)."""
         runner = self.runner_up
-        return self.text_probability(self.ranked[0].answer) - (self.text_probability(runner.answer) if runner else 0.0)
+        return self.text_probability(self.chosen_answer) - (self.text_probability(runner.answer) if runner else 0.0)
 
     def text_probability(self, answer: str) -> float:
         """Probability of the answer text ``answer`` in a softmax over the step's distinct answer

@@ -13,7 +13,7 @@ from core.prompting.template import STOP_ANSWER
 
 def _decision(answers: list[tuple[int | None, str]], logps: list[float]) -> Decision:
     scores = option_scores(answers, [(logp, 3) for logp in logps])
-    return Decision("score", scores, "", ParsedAnswer("stop", None), 10)
+    return Decision("score", scores, "", ParsedAnswer("stop", "stop"), 10)
 
 
 def test_candidates_sharing_a_caption_are_one_answer_for_the_runner_up_and_the_margin():
@@ -45,3 +45,18 @@ def test_distinct_captions_keep_the_plain_margin_and_only_stop_has_none():
     assert decision.runner_up.index == 1 and decision.margin == pytest.approx(p[0] - p[1])
     alone = _decision([(None, STOP_ANSWER)], [-1.0])
     assert alone.runner_up is None and alone.margin == pytest.approx(1.0)
+
+
+def test_a_greedy_choice_is_measured_against_the_best_other_option_even_when_that_outscores_it():
+    """In greedy mode the choice is the greedy parse: its runner-up is the best option with
+    another caption (here the scored favourite) and the margin is negative, so Browse's
+    least-certain sort puts a choice the scores disagree with first (it was measured from the
+    scored choice, and the runner-up could be the option the agent took)."""
+    scores = option_scores([(0, "a hallway"), (1, "a kitchen"), (None, STOP_ANSWER)], [(-1.0, 3), (-0.5, 3), (-3.0, 3)])
+    greedy = Decision("greedy", scores, "a hallway", ParsedAnswer("move", "a hallway", 0), 10)
+    assert greedy.choice == 0 and greedy.scored_choice == 1 and greedy.chosen_answer == "a hallway"
+    assert greedy.runner_up.index == 1
+    assert greedy.margin == pytest.approx(greedy.text_probability("a hallway") - greedy.text_probability("a kitchen"))
+    assert greedy.margin < 0
+    stopped = Decision("greedy", scores, "a garden", ParsedAnswer("unmatched", "a garden", None), 10)  # executed as a stop
+    assert stopped.chosen_answer == STOP_ANSWER and stopped.runner_up.index == 1
