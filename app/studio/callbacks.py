@@ -357,7 +357,7 @@ class Studio:
         if not session.edits:
             raise EditError("there are no pending edits: edit a caption first")
         check_heads_unmoved(self.db, self.dataset, session.heads)  # another page changed a view: re-run what the log holds
-        result = redecide(decider, context, session.overrides(), session.scope())
+        result = redecide(decider, context, session.corrections(), "episode", probes=session.probes())
         record_counterfactual(self.db, stored.decision_id(session.step), self._edit_ids(session), result.after)
         before, after = probabilities(result.before), probabilities(result.after)
         read, edited = [c.answer for c in context.panorama.candidates], shown_captions(context, session.overrides())
@@ -468,8 +468,7 @@ class Studio:
     def _shown_context(self, session: Session) -> StepContext:
         """The current step as its cards show it: the run's context with the pending edits applied."""
         context, _ = self._context(session)
-        overrides = session.overrides()
-        return edited_context(context, overrides, session.scope()) if overrides else context
+        return edited_context(context, session.corrections(), "episode", session.probes()) if session.edits else context
 
     def _captions_of_run(self, run_id: int) -> CaptionSource | None:
         """The captions a stored run read (None: the dataset's own; see `RunSource.captions`)."""

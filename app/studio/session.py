@@ -99,10 +99,15 @@ class Session:
         """The caption replacements the next re-run applies (later edits of a view win)."""
         return {edit.key: edit.text for edit in self.effective()}
 
-    def scope(self) -> str:
-        """``decision`` (a probe: history text untouched) if any pending edit is a probe, else
-        ``episode`` (the corrected views change every step that shows them)."""
-        return "decision" if any(e.scope == "probe" for e in self.effective()) else "episode"
+    def corrections(self) -> dict[tuple[str, str, int], str]:
+        """The pending corrections (newest per view): a re-run applies them to every step that
+        shows their views, the history included (``episode`` scope)."""
+        return {edit.key: edit.text for edit in self.effective() if edit.scope != "probe"}
+
+    def probes(self) -> dict[tuple[str, str, int], str]:
+        """The pending probes (newest per view): a re-run applies them to its own step's panorama
+        only, the history untouched (``decision`` scope)."""
+        return {edit.key: edit.text for edit in self.effective() if edit.scope == "probe"}
 
 
 def checked_replacements(session: Session, context: StepContext,

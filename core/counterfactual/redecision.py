@@ -41,25 +41,39 @@ class Redecision(NamedTuple):
         return data
 
 
-def edited_context(context: StepContext, overrides: Mapping[ViewKey, str], scope: Scope = "episode") -> StepContext:
+def edited_context(context: StepContext, overrides: Mapping[ViewKey, str], scope: Scope = "episode",
+                   probes: Mapping[ViewKey, str] | None = None) -> StepContext:
     """The step's context with ``overrides`` applied.
 
     ``scope="episode"``: the overlay applies to the whole replay, so an edited view that also
     appeared in earlier steps changes the history text too (a correction of that view, and what
     `rerollout_from` sees); when no edited view lies at an earlier viewpoint the history cannot
     change and only the panorama is rebuilt (same result, no replay). ``scope="decision"``: only
-    this step's panorama changes (a probe).
+    this step's panorama changes (a probe). ``probes``: more overrides for this step's panorama
+    only, on top of ``overrides`` (a studio session's probes beside its corrections: the history
+    shows the corrections, the panorama both).
     """
     if scope not in SCOPES:
         raise ConfigError("scope", scope, f"one of {', '.join(SCOPES)}")
-    if not overrides:
-        return context
+    edited = _applied(context, overrides, scope) if overrides else context
+    if probes:
+        check_overrides(context, probes)
+        edited = _recaptioned(edited, CaptionOverlay(edited.captions, {**overrides, **probes}))
+    return edited
+
+
+def _applied(context: StepContext, overrides: Mapping[ViewKey, str], scope: Scope) -> StepContext:
     check_overrides(context, overrides)
     overlay = CaptionOverlay(context.captions, overrides)
     earlier = set(context.observation.path[:-1])
     if scope == "episode" and any(key[1] in earlier for key in overrides):
         return step_context(context.dataset, context.episode, context.instruction_index, context.rollout,
                             context.step, overlay, context.options)
+    return _recaptioned(context, overlay)
+
+
+def _recaptioned(context: StepContext, overlay: CaptionOverlay) -> StepContext:
+    """The context with this step's panorama re-read from ``overlay`` (the history unchanged)."""
     obs = context.observation
     recaptioned = [replace(c.candidate, caption=overlay.caption(obs.scan, obs.viewpoint, c.candidate.view))
                    for c in obs.panorama.candidates]
@@ -80,15 +94,17 @@ def check_overrides(context: StepContext, overrides: Mapping[ViewKey, str]) -> N
             raise ConfigError(f"overrides[{key!r}]", text, "one non-empty line of text (a caption ends at a line break)")
 
 
-def _check_touches(context: StepContext, overrides: Mapping[ViewKey, str], scope: Scope) -> None:
+def _check_touches(context: StepContext, overrides: Mapping[ViewKey, str], scope: Scope,
+                   probes: Mapping[ViewKey, str]) -> None:
     """`ConfigError` when no override is offered at the step (or, for ``episode`` scope, was
-    offered at an earlier step, whose panorama the history repeats): the re-decision could not
-    differ, which is almost always a wrong key (a candidate's index given for its view)."""
+    offered at an earlier step, whose panorama the history repeats) and no probe is offered
+    there: the re-decision could not differ, which is almost always a wrong key (a candidate's
+    index given for its view)."""
     offered = context.view_keys()
-    seen = _offered_before(context) if scope == "episode" else set()
-    if not any(key in offered or key in seen for key in overrides):
+    seen = _offered_before(context) if scope == "episode" and overrides else set()
+    if not any(key in offered or key in seen for key in overrides) and not any(key in offered for key in probes):
         views = ", ".join(str(key[2]) for key in offered) or "none"
-        raise ConfigError("overrides", sorted(overrides), f"a view offered at step {context.step} (views {views})"
+        raise ConfigError("overrides", sorted({**overrides, **probes}), f"a view offered at step {context.step} (views {views})"
                           + (" or at an earlier step" if scope == "episode" else "") + ": no edited view is, so the decision could not change")
 
 
@@ -106,19 +122,21 @@ def _offered_before(context: StepContext) -> set[ViewKey]:
 
 def redecide(
     decider: Decider, context: StepContext, overrides: Mapping[ViewKey, str], scope: Scope = "episode",
-    before: DecisionLike | None = None,
+    before: DecisionLike | None = None, probes: Mapping[ViewKey, str] | None = None,
 ) -> Redecision:
-    """Decide the step as it was and with ``overrides``; ``flipped`` = the choice changed.
+    """Decide the step as it was and with ``overrides`` (and ``probes``, this step's panorama
+    only: `edited_context`); ``flipped`` = the choice changed.
 
     Pass ``before`` (a decision of the unedited context) to save one decision. A `ConfigError`
     for malformed overrides (`check_overrides`) or when none of them can reach this step's prompt
     (no edited view offered here, nor, for ``episode`` scope, at an earlier step).
     """
-    if overrides:
-        check_overrides(context, overrides)
-        _check_touches(context, overrides, scope)
+    if overrides or probes:
+        for given in (overrides, probes or {}):
+            check_overrides(context, given)
+        _check_touches(context, overrides, scope, probes or {})
     first = before if before is not None else decider.decide(context.prompt, context.panorama)
-    changed = edited_context(context, overrides, scope)
+    changed = edited_context(context, overrides, scope, probes)
     after = decider.decide(changed.prompt, changed.panorama)
     return Redecision(first, after, after.choice != first.choice)
 

@@ -95,6 +95,25 @@ def test_episode_scope_rewrites_history_decision_scope_does_not(synthetic_world)
     assert edited_context(context, overrides, "decision").prompt == context.prompt
 
 
+def test_probes_beside_corrections_change_the_panorama_only(synthetic_world):
+    """``probes`` apply to the step's own panorama on top of the (episode-wide) overrides: the
+    history shows the corrections, the panorama both; probes alone must be offered at the step."""
+    dataset = synthetic_world.dataset()
+    episode, k = dataset.episode("val_seen", "1_0")
+    recorded = rollout(Simulator(dataset), ShortestPathPolicy(dataset), episode, k)  # e, a, c, d
+    context = step_context(dataset, episode, k, recorded, 3)  # at c
+    earlier = step_context(dataset, episode, k, recorded, 1).view_keys()[0]  # e's view of a
+    here = context.view_keys()[0]
+    edited = edited_context(context, {earlier: "a corrected view"}, "episode", probes={here: "a probed view"})
+    history, panorama = edited.prompt.rsplit("Step 3:", 1)
+    assert "a corrected view" in history and "a probed view" not in history and "a probed view" in panorama
+    assert edited_context(context, {}, "episode", probes={earlier: "a probed view"}).prompt == context.prompt
+    decider = OverlapDecider()
+    assert redecide(decider, context, {}, probes={here: "a probed view"}).after is not None
+    with pytest.raises(ConfigError, match="no edited view is"):
+        redecide(decider, context, {}, probes={earlier: "a probed view"})  # a probe of another step's view
+
+
 def test_rerollout_without_edits_reproduces_the_recorded_episode(story):
     world, episode, k, recorded = story
     instr = world.dataset.episode("val_seen", "1_2")

@@ -79,3 +79,22 @@ def test_a_fix_whose_view_already_reads_its_text_skips_that_view_and_a_refused_f
     with pytest.raises(EditError, match="does not show"):
         studio.apply_blame_fix(at_two, {"step": 1, "best_edit": {"overrides": [{**item, "view": key[2] + 40}]}}, "tester")
     assert at_two.step == 2 and len(list_edits(studio_config.database)) == logged
+
+
+def test_corrections_keep_their_history_effect_while_probes_are_pending(studio_config, studio_world):
+    """A correction changes every step that shows its view, history included; a probe only its
+    own step's panorama. With both pending, a re-run at a later step reads the correction in its
+    history and not the probe (the session took one scope for all: 'decision' as soon as any
+    probe was pending, so the correction was dropped, or the re-run refused as unreachable)."""
+    studio = Studio(studio_config)
+    dataset = studio_world.dataset()
+    run_id = record_lm_run(studio_config.database, dataset, OraclePolicy(dataset))  # e -> a -> c -> d
+    session = studio.apply_edit(studio.open(Session(), run_id, "1_0"), 0, "a staircase going up", "correction", "tester")
+    session = studio.apply_edit(studio.goto(session, 2), 0, "a small red kitchen", "probe", "tester")
+    reopened = studio.goto(studio.open(Session(), run_id, "1_0"), 3)  # both come back as pending edits
+    assert reopened.corrections() and reopened.probes()
+    shown = studio._shown_context(reopened).prompt  # noqa: SLF001
+    assert "a staircase going up" in shown and "a small red kitchen" not in shown
+    studio.rerun_decision(reopened)  # reaches the step through its history: runs (it was refused as unreachable)
+    at_two = studio._shown_context(studio.goto(reopened, 2)).prompt  # noqa: SLF001
+    assert "a staircase going up" in at_two and "a small red kitchen" in at_two  # history: correction; panorama: probe

@@ -241,7 +241,7 @@ def test_explanations_explain_the_step_as_its_cards_show_it_with_pending_edits(s
     from core.counterfactual.occlusion import occlusion
     from core.counterfactual.redecision import edited_context
 
-    expected = occlusion(tiny_lm, edited_context(context, session.overrides(), session.scope()))
+    expected = occlusion(tiny_lm, edited_context(context, session.corrections(), "episode", session.probes()))
     assert deltas == {i: inf.delta_logp for inf in expected.influences for i in inf.candidates}
     assert deltas != {i: inf.delta_logp for inf in occlusion(tiny_lm, context).influences for i in inf.candidates}
 
