@@ -5,8 +5,8 @@ head (`storage.edits.undo_edit`). Undoing an undo redoes: the original edit is b
 So an edit is *undone* when the undo events hanging off it, each the parent of the next, are odd
 in number; an undo event (one put in a correction set) is out of effect once it was undone
 itself. `undoing` is that rule over rows in id order (`storage.browse` reads the whole log
-anyway); `undone_among` applies the same rule to chosen events by walking their undo children
-(the overlay, correction sets, export).
+anyway); `undone_among` applies it to chosen events over their undo descendants only, found
+through the ``parent_id`` index (the overlay, correction sets, export).
 """
 
 from __future__ import annotations
@@ -53,36 +53,28 @@ def undoing(rows: Iterable[Any]) -> dict[int, Any]:
 
 def undone_among(session: Session, edit_ids: Iterable[int] | Select) -> dict[int, Undo]:
     """Which of ``edit_ids`` (ids, or a ``select`` of ids) are out of effect now, each with the
-    `Undo` that has it out — the rule of `undoing`, read by following each event's undo children
-    down the log's unique ``parent_id`` index (an event has at most one child: an undo names its
-    chain's head), so the cost grows with the ids asked about and their undo events, not with the
-    log (a page of 100 items: a few index lookups; the log's other undo events are never read)."""
-    table = CaptionEditRow.__table__
-    parent = table.alias("parent")
-    first = select(table.c.id, table.c.parent_id, table.c.author, parent.c.action).join_from(
-        table, parent, parent.c.id == table.c.parent_id)
-    rows = _undo_children(session, first, edit_ids)
-    runs = {row.parent_id: [row] for row in rows}  # asked-about event → its run of undo children, in order
-    is_undo = {row.parent_id: row.action == "undo" for row in rows}
-    frontier = {row.id: row.parent_id for row in rows}  # the last undo of each run → its asked-about event
-    while frontier:
-        below = _undo_children(session, select(table.c.id, table.c.parent_id, table.c.author), list(frontier))
-        frontier, reached = {}, frontier
-        for row in below:
-            event = frontier[row.id] = reached[row.parent_id]
-            runs[event].append(row)
-    # an undo event is out once undone; an edit while its run of undos is odd (undoing an undo redoes)
-    return {event: Undo(run[0].id, run[0].author) if is_undo[event] else Undo(run[-1].id, run[-1].author)
-            for event, run in runs.items() if is_undo[event] or len(run) % 2}
-
-
-def _undo_children(session: Session, query: Select, parent_ids: Iterable[int] | Select) -> list[Any]:
-    """The undo events among the children of ``parent_ids`` (``query`` picks their columns),
-    looked up through the unique ``parent_id`` index, in chunks for a list of ids."""
+    `Undo` that has it out: `undoing` over those of them that have undo children and all their
+    undo descendants, found by following undo children down the log's unique ``parent_id`` index
+    (an event has at most one child: an undo names its chain's head), so the cost grows with the
+    ids asked about and their undo events, not with the log (a page of 100 items: a few index
+    lookups)."""
     column = CaptionEditRow.__table__.c
-    query = query.where(column.action == "undo", column.parent_id.is_not(None))
-    if isinstance(parent_ids, Select):
-        return list(session.execute(query.where(column.parent_id.in_(parent_ids.scalar_subquery()))))
-    ids = list(parent_ids)
-    return [row for start in range(0, len(ids), CHUNK)
-            for row in session.execute(query.where(column.parent_id.in_(ids[start:start + CHUNK])))]
+    columns = select(column.id, column.action, column.parent_id, column.author)
+    undos = columns.where(column.action == "undo", column.parent_id.is_not(None))
+    level = _rows(session, undos, column.parent_id, edit_ids)
+    asked = {row.parent_id for row in level}  # an asked event without an undo child is in effect
+    found = {row.id: row for row in _rows(session, columns, column.id, list(asked))}  # an asked undo's own target first
+    while level:
+        found.update((row.id, row) for row in level)
+        level = [row for row in _rows(session, undos, column.parent_id, [row.id for row in level]) if row.id not in found]
+    undone = undoing(sorted(found.values(), key=lambda row: row.id))
+    return {event: Undo(row.id, row.author) for event, row in undone.items() if event in asked}
+
+
+def _rows(session: Session, query: Select, column: Any, ids: Iterable[int] | Select) -> list[Any]:
+    """``query``'s rows whose ``column`` is one of ``ids`` (a ``select`` of ids, or ids sent in
+    chunks of `CHUNK`)."""
+    if isinstance(ids, Select):
+        return list(session.execute(query.where(column.in_(ids.scalar_subquery()))))
+    ids = list(ids)
+    return [row for start in range(0, len(ids), CHUNK) for row in session.execute(query.where(column.in_(ids[start:start + CHUNK])))]

@@ -56,14 +56,13 @@ def run(args: argparse.Namespace) -> int:
         left_out = left_out_text(items, args.include_pending)  # an export changes no item
     finally:
         db.close()
-    counts = manifest["counts"]
+    counts, no_training = manifest["counts"], no_training_text(manifest, "--allow-eval-splits")
     text = (f"exported {counts['records']} record(s), {counts['train_examples']} training example(s) and "
             f"{counts['caption_files']} caption file(s) of set {args.set_name!r} to {args.out}"
             + _replay_text(manifest, args.replay)
             + (f"; captioner.jsonl holds {counts['captioner_pairs']} corrected view(s), {counts['captioner_images']} with "
-               "a picture" if args.captioner else "") + no_training_text(manifest, "--allow-eval-splits") + left_out)
-    notes = {"no_training": no_training_text(manifest, "--allow-eval-splits").removeprefix("; "),
-             "left_out": left_out.removeprefix("; ")}
+               "a picture" if args.captioner else "") + no_training + left_out)
+    notes = {"no_training": no_training.removeprefix("; "), "left_out": left_out.removeprefix("; ")}
     emit({**manifest, "notes": {key: note for key, note in notes.items() if note}}, args.json, text)
     return 0
 

@@ -131,12 +131,10 @@ def redecide(
     for malformed overrides (`check_overrides`) or when none of them can reach this step's prompt
     (no edited view offered here, nor, for ``episode`` scope, at an earlier step).
     """
+    changed = edited_context(context, overrides, scope, probes)  # checks the overrides (`check_overrides`)
     if overrides or probes:
-        for given in (overrides, probes or {}):
-            check_overrides(context, given)
         _check_touches(context, overrides, scope, probes or {})
     first = before if before is not None else decider.decide(context.prompt, context.panorama)
-    changed = edited_context(context, overrides, scope, probes)
     after = decider.decide(changed.prompt, changed.panorama)
     return Redecision(first, after, after.choice != first.choice)
 

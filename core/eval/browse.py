@@ -55,7 +55,7 @@ class RowFilter:
     edited_only: bool = False
 
     def __post_init__(self) -> None:
-        if not isinstance(self.outcome, str) or self.outcome not in OUTCOMES:
+        if self.outcome not in OUTCOMES:
             raise ConfigError("outcome", self.outcome, f"one of {', '.join(OUTCOMES)}")
         for name in ("text", "scan"):
             if not isinstance(getattr(self, name), str):

@@ -144,3 +144,5 @@ def test_the_index_walk_agrees_with_the_whole_log_rule_on_a_random_log(recorded)
         assert len(expected) > 10  # the log holds undone edits, redone ones and undone undos
         everything = select(CaptionEditRow.__table__.c.id)
         assert undone_among(session, everything) == walked  # a select of ids reads the same
+        for row in rows:  # asked about alone (an undo of an undo among them), each event gets the same answer
+            assert undone_among(session, [row.id]) == ({row.id: walked[row.id]} if row.id in walked else {})
