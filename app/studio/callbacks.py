@@ -358,7 +358,7 @@ class Studio:
             raise EditError("there are no pending edits: edit a caption first")
         check_heads_unmoved(self.db, self.dataset, session.heads)  # another page changed a view: re-run what the log holds
         result = redecide(decider, context, session.corrections(), "episode", probes=session.probes())
-        record_counterfactual(self.db, stored.decision_id(session.step), self._edit_ids(session), result.after)
+        record_counterfactual(self.db, stored.decision_id(session.step), session.applied_ids(context), result.after)
         before, after = probabilities(result.before), probabilities(result.after)
         read, edited = [c.answer for c in context.panorama.candidates], shown_captions(context, session.overrides())
         badge = flip_badge(result.flipped, choice_text(read, result.before.choice), choice_text(edited, result.after.choice))
@@ -371,14 +371,19 @@ class Studio:
         """Roll the episode out again from the current step with the pending edits (logged)."""
         context, stored = self._context(session)
         check_heads_unmoved(self.db, self.dataset, session.heads)
-        result = rerollout_from(context, self.run_policy(session.require_episode()[0]), session.overrides())
+        probes = session.probes_at(context)
+        result = rerollout_from(context, self.run_policy(session.require_episode()[0]), session.corrections(),
+                                probes=probes)
         decided = result.rollout.steps[session.step - 1] if len(result.rollout.steps) >= session.step else None
         after = {"choice": decided.choice, **decided.details} if decided else {"choice": None}
-        record_counterfactual(self.db, stored.decision_id(session.step), self._edit_ids(session), after,
+        record_counterfactual(self.db, stored.decision_id(session.step), session.applied_ids(context), after,
                               trajectory=result.rollout.trajectory, metrics=result.metrics.as_dict())
         session.rerollout_path = list(result.rollout.path)
         table = metrics_table({"original": result.original_metrics.as_dict(),
-                               f"re-run from step {session.step}": result.metrics.as_dict()}) + note_html(self.model_note(stored.run_id))
+                               f"re-run from step {session.step}": result.metrics.as_dict()})
+        if len(probes) < len(session.probes()):
+            table += note_html("Probes of other steps are not applied: a probe edits its own step's panorama only.")
+        table += note_html(self.model_note(stored.run_id))
         paths = {"reference": context.episode.path, "predicted": stored.rollout.path, "re-rollout": result.rollout.path}
         figure = map_figure(self._maps(context.episode.scan), paths, context.episode.start, context.episode.goal,
                             context.observation.viewpoint)
@@ -480,10 +485,6 @@ class Studio:
 
     def _map(self, scan: str) -> TopDownMap:
         return topdown_map(self.dataset.graph(scan))
-
-    @staticmethod
-    def _edit_ids(session: Session) -> list[int]:
-        return [e.event_id for e in session.effective() if e.event_id is not None]
 
 
 __all__ = ["Studio", "choice_label"]

@@ -109,6 +109,19 @@ class Session:
         only, the history untouched (``decision`` scope)."""
         return {edit.key: edit.text for edit in self.effective() if edit.scope == "probe"}
 
+    def probes_at(self, context: StepContext) -> dict[tuple[str, str, int], str]:
+        """The pending probes of the views ``context``'s step offers: what a re-run there (or a
+        re-rollout from there) shows on that step's panorama; the others are other steps' probes."""
+        offered = set(context.view_keys())
+        return {key: text for key, text in self.probes().items() if key in offered}
+
+    def applied_ids(self, context: StepContext) -> list[int]:
+        """The logged event ids of the pending edits a re-run at ``context``'s step applies:
+        every correction, and the probes of views that step offers."""
+        offered = set(context.view_keys())
+        return [e.event_id for e in self.effective()
+                if e.event_id is not None and (e.scope != "probe" or e.key in offered)]
+
 
 def checked_replacements(session: Session, context: StepContext,
                          pairs: Sequence[tuple[tuple[str, str, int], str]]) -> list[tuple[tuple[str, str, int], str]]:

@@ -16,9 +16,10 @@ from core.eval.metrics import EpisodeMetrics, score_path
 from core.eval.rollout import MAX_STEPS, EpisodeRollout, rollout
 from core.policy.base import Action, Observation, Policy
 from core.prompting.template import build_panorama
-from core.world.captions import CaptionOverlay, ViewKey
+from core.world.captions import CaptionOverlay, CaptionSource, ViewKey
+from core.world.dataset import Dataset
 from core.world.episodes import Episode
-from core.world.simulator import Simulator
+from core.world.simulator import Candidate, Simulator
 
 Scope = Literal["episode", "decision"]
 SCOPES = ("episode", "decision")
@@ -178,10 +179,16 @@ class _ResumePolicy:
 
 def rerollout_from(
     context: StepContext, policy: Policy, overrides: Mapping[ViewKey, str] | None = None,
-    max_steps: int = MAX_STEPS,
+    max_steps: int = MAX_STEPS, probes: Mapping[ViewKey, str] | None = None,
 ) -> Rerollout:
     """Keep the recorded steps before ``context.step`` and run ``policy`` from there on, with
     ``overrides`` layered over the context's captions (history text included).
+
+    ``probes``: more replacements for the panorama of ``context.step`` alone, as `redecide`'s
+    (the re-rolled step decides what ``redecide(..., probes=probes)`` decides there, and the
+    history of later steps remembers what the agent saw at it); a visit to that viewpoint at
+    any other step shows the captions without them. A `ConfigError` for malformed overrides or
+    probes, or a probe of a view the step does not offer (it could change nothing).
 
     The kept steps are re-rendered under the overlay (their ``details`` carry ``replayed``);
     the returned rollout is a complete `EpisodeRollout`, scored against the episode's path.
@@ -189,10 +196,37 @@ def rerollout_from(
     if overrides:
         check_overrides(context, overrides)
     source = CaptionOverlay(context.captions, overrides or {})
+    simulator = Simulator(context.dataset, source)
+    if probes:
+        check_overrides(context, probes)
+        _check_probes_offered(context, probes)
+        simulator = _ProbedSimulator(context.dataset, source, context.step, probes)
     resume = _ResumePolicy(policy, context.rollout, context.step)
-    result = rollout(Simulator(context.dataset, source), resume, context.episode, context.instruction_index,
-                     max_steps, context.options)
+    result = rollout(simulator, resume, context.episode, context.instruction_index, max_steps, context.options)
     graph = context.dataset.graph(context.episode.scan)
     return Rerollout(context.step, result, score_path(graph, result.path, context.episode.path),
                      score_path(graph, context.rollout.path, context.episode.path))
 
+
+def _check_probes_offered(context: StepContext, probes: Mapping[ViewKey, str]) -> None:
+    offered = context.view_keys()
+    stray = sorted(key for key in probes if key not in offered)
+    if stray:
+        views = ", ".join(str(key[2]) for key in offered) or "none"
+        raise ConfigError("probes", stray, f"views offered at step {context.step} (views {views}): a probe edits that step's panorama only")
+
+
+class _ProbedSimulator(Simulator):
+    """A simulator whose candidates at step ``step`` (the episode's ``step``-th viewpoint) also
+    show ``probes``; every other step reads ``captions`` alone."""
+
+    def __init__(self, dataset: Dataset, captions: CaptionSource, step: int, probes: Mapping[ViewKey, str]):
+        super().__init__(dataset, captions)
+        self.probed_step, self.probed = step, CaptionOverlay(captions, probes)
+
+    def candidates(self) -> list[Candidate]:
+        candidates = super().candidates()
+        state = self.state
+        if len(state.path) != self.probed_step:  # the path holds one viewpoint per step so far
+            return candidates
+        return [replace(c, caption=self.probed.caption(state.scan, state.viewpoint, c.view)) for c in candidates]

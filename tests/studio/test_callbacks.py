@@ -195,6 +195,27 @@ def test_rerun_from_here_stores_the_new_trajectory(studio, studio_config, studio
     assert "re-rollout" in {trace.name for trace in studio.screen(session).map.data}
 
 
+
+def test_rerun_from_here_applies_its_steps_probes_and_not_other_steps(studio, studio_config, studio_world, tiny_lm):
+    """A probe is its own step's: re-run from step 2 leaves out step 1's probe (and says so, and
+    does not log it as applied); step 2's probe and a correction decide step 2 as the re-run does."""
+    db, dataset = studio_config.database, studio_world.dataset()
+    oracle_run = record_lm_run(db, dataset, OraclePolicy(dataset))
+    session = studio.apply_edit(studio.open(Session(), oracle_run, "1_0", 1), 0, "a probe of step one", "probe", "tester")
+    session = studio.goto(session, 2)
+    context, _ = studio._context(session)  # noqa: SLF001
+    other = next(i for i in range(len(context.panorama.candidates)) if context.view_key(i) != context.view_key(0))
+    session = studio.apply_edit(session, 0, "a probe of step two", "probe", "tester")
+    session = studio.apply_edit(session, other, "the top of the stairs", "correction", "tester")
+    rerun = studio.rerun_decision(session)[2]
+    session, table, _ = studio.rerun_from_here(session)
+    assert "Probes of other steps are not applied" in table
+    decision_id = studio._stored(oracle_run, "1_0").decision_id(2)  # noqa: SLF001
+    stored = decision_counterfactuals(db, decision_id)
+    step_one_probe = session.edits[0].event_id
+    assert all(step_one_probe not in result.edit_ids and len(result.edit_ids) == 2 for result in stored)
+    assert stored[-1].choice == stored[0].choice == rerun["choice_after"]
+
 def test_step_navigation_and_explain(studio, studio_config, studio_world):
     db, dataset = studio_config.database, studio_world.dataset()
     oracle_run = record_lm_run(db, dataset, OraclePolicy(dataset))
