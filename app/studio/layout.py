@@ -19,19 +19,17 @@ from app.studio.callbacks import BROWSE_COLUMNS, BROWSE_WIDTHS, HISTORY_COLUMNS,
 from app.studio.compare import build_compare_tab
 from app.studio.config import StudioConfig
 from app.studio.curation import build_curation_tab
-from app.studio.errors import shown_as_gr_error, shown_as_warning, warn
+from app.studio.errors import shown_as_gr_error, warn
+from app.studio.replay_panel import MODEL, ReplayScreen, author_of, wire_edits
 from app.studio.session import SCOPE_LABELS, Session
 from app.studio.sweeps import build_sweeps_tab
-from app.studio.views import announced, blame_summary, esc, note_html
+from app.studio.views import esc
 from core.errors import ConfigError, LangNavError
 from core.eval.browse import OUTCOMES, SORT_COLUMNS, RowFilter
 
-MODEL = "model"  # concurrency id of every handler that runs the policy
 #: keeps the address bar on the open episode (?run=…&episode=…&step=…) so it can be shared or reloaded
 _URL_SYNC = """(link) => { const m = /[?]run=[^&`)]*&episode=[^&`)]*&step=[0-9]+/.exec(link || "");
   if (m) { window.history.replaceState(null, "", window.location.pathname + m[0]); } }"""
-UNDONE_NOTE = "an edit was undone: re-run the decision to see it under the pending edits now"
-EDITED_NOTE = "the pending edits changed since the last re-run: re-run the decision to see it under them"
 #: after an episode opens, the keyboard focus goes to its heading on Replay (not back to the page top);
 #: retried for a second while the page re-renders, as long as nothing else took the focus
 _FOCUS_EPISODE = """() => { let tries = 0; const focus = () => {
@@ -39,18 +37,8 @@ _FOCUS_EPISODE = """() => { let tries = 0; const focus = () => {
   const free = !document.activeElement || document.activeElement === document.body;
   if (heading && (free || document.activeElement === heading)) { heading.focus(); }
   if (++tries < 10) { setTimeout(focus, 100); } }; focus(); }"""
-#: the caption the picked candidate's card shows (its pending edit, else what the run read)
-_CAPTION_OF_PICKED = """(picked) => { const card = document.querySelector(`#cards [data-candidate="${picked}"]`);
-  const caption = card && card.querySelector('.ln-cap:not(.ln-old):not(.ln-true)');
-  return caption ? caption.innerText : ''; }"""
 NO_EPISODE_HINT = "*No episode is open: click a row of the episodes table on **Browse**, or open one there by its instr_id.*"
 SLICE_COLUMNS = ("slice", "filter", "episodes", "SR %", "SR 95 % CI", "SPL %", "NE (m)")
-
-
-def author_of(request: gr.Request | None, default: str) -> str:
-    """Who an edit is logged under: the logged-in user, else the configured author."""
-    name = getattr(request, "username", None) if request is not None else None
-    return name or default
 
 
 def _warm_statistics() -> None:
@@ -170,55 +158,17 @@ def _replay_tab(has_ledger: bool) -> dict[str, Any]:
     return c
 
 
-def _pending_html(session: Session) -> str:
-    if not session.edits:
-        return "<p><i>no pending edits</i></p>"
-    counts: dict[tuple[str, str, int], int] = {}
-    for edit in session.edits:
-        counts[edit.key] = counts.get(edit.key, 0) + 1
-    items = "".join(f"<li>step {e.step} · {esc(e.viewpoint)} view {e.view} · {esc(e.scope)}: "
-                    f"<span class='ln-old'>{esc(e.original)}</span> → <b>{esc(e.text)}</b>"
-                    f"{' <i>(from the edit log)</i>' if e.logged else ''}"
-                    f"{f' <i>(newest of {counts[e.key]} edits; undo steps back)</i>' if counts[e.key] > 1 else ''}</li>"
-                    for e in session.effective())
-    return f"<ul>{items}</ul>"
-
-
-class _ReplayScreen:
-    """The replay view's outputs and how to fill them for a session (shared by the handlers)."""
-
-    def __init__(self, studio: Studio, r: dict[str, Any]):
-        self.studio = studio
-        self.outputs = [r["link"], r["instruction"], r["cards"], r["probabilities"], r["greedy"], r["map"],
-                        r["slider"], r["candidate"], r["new_text"], r["pending"], r["history"]]
-
-    def render(self, state: Session, deltas: dict[int, float] | None = None, figures: bool = True) -> list[Any]:
-        """Updates of the replay view; ``figures=False`` keeps the charts and the map as they are.
-        No candidate is picked and the edit box is emptied: text typed at another step (or
-        episode) was for a caption that is not on screen now."""
-        if state.instr_id is None:
-            return [gr.update()] * len(self.outputs)
-        screen = self.studio.screen(state, deltas, figures)
-        query = f"?run={state.run_id}&episode={state.instr_id}&step={state.step}"
-        keep = gr.update()
-        return [f"deep link: [`{query}`]({query})", screen.instruction_html, screen.cards_html,
-                screen.probabilities if figures else keep, screen.greedy_html, screen.map if figures else keep,
-                gr.update(minimum=1, maximum=max(2, screen.steps), value=screen.step, interactive=screen.steps > 1,
-                          label="step" if screen.steps > 1 else "step (a one-step episode: nothing to scrub)"),
-                gr.update(choices=screen.candidate_labels, value=None), "", _pending_html(state), self.studio.history(state)]
-
-
 def _wire(demo: gr.Blocks, studio: Studio, config: StudioConfig, session: gr.State, slices: gr.BrowserState,
           tabs: gr.Tabs, b: dict[str, Any], r: dict[str, Any], curation: dict[str, Any]) -> None:
-    screen = _ReplayScreen(studio, r)
+    screen = ReplayScreen(studio, r)
     _wire_browse(demo, studio, session, slices, tabs, b, screen)
     _wire_navigation(studio, session, r, screen)
-    _wire_edits(studio, config, session, r, screen)
+    wire_edits(studio, config, session, r, screen)
     curation["refresh_on"](demo)
 
 
 def _wire_browse(demo: gr.Blocks, studio: Studio, session: gr.State, slices: gr.BrowserState, tabs: gr.Tabs,
-                 b: dict[str, Any], screen: _ReplayScreen) -> None:
+                 b: dict[str, Any], screen: ReplayScreen) -> None:
     """Filters, the episodes table, saved slices, opening an episode (row click, id, deep link)."""
     _wire_browse_filters(studio, slices, b)
     _wire_open_episode(studio, session, tabs, b, screen)
@@ -252,7 +202,7 @@ def _wire_browse_filters(studio: Studio, slices: gr.BrowserState, b: dict[str, A
 
 
 def _wire_open_episode(studio: Studio, session: gr.State, tabs: gr.Tabs, b: dict[str, Any],
-                       screen: _ReplayScreen) -> None:
+                       screen: ReplayScreen) -> None:
     """A table row click or a typed id opens the episode at step 1 on the Replay tab."""
     render, screen_outputs = screen.render, screen.outputs
 
@@ -276,7 +226,7 @@ def _wire_open_episode(studio: Studio, session: gr.State, tabs: gr.Tabs, b: dict
 
 
 def _wire_page_load(demo: gr.Blocks, studio: Studio, session: gr.State, slices: gr.BrowserState, tabs: gr.Tabs,
-                    b: dict[str, Any], screen: _ReplayScreen) -> None:
+                    b: dict[str, Any], screen: ReplayScreen) -> None:
     """Every page load lists the default (or linked) run's episodes and follows a deep link."""
     render, screen_outputs = screen.render, screen.outputs
 
@@ -304,7 +254,7 @@ def _wire_page_load(demo: gr.Blocks, studio: Studio, session: gr.State, slices: 
               [session, tabs, b["run"], b["table"], b["summary"], b["scan"], b["slices"]] + screen_outputs)
 
 
-def _wire_navigation(studio: Studio, session: gr.State, r: dict[str, Any], screen: _ReplayScreen) -> None:
+def _wire_navigation(studio: Studio, session: gr.State, r: dict[str, Any], screen: ReplayScreen) -> None:
     """Step scrubber: ◀ ▶, slider, play (a timer), and the address bar following the open step."""
     render, screen_outputs = screen.render, screen.outputs
     r["link"].change(None, [r["link"]], None, js=_URL_SYNC)
@@ -349,121 +299,6 @@ def _wire_navigation(studio: Studio, session: gr.State, r: dict[str, Any], scree
 
     r["play"].click(do_play, [session], [r["timer"]])
     r["timer"].tick(do_tick, [session], [session, r["timer"]] + screen_outputs)
-
-
-def _wire_edits(studio: Studio, config: StudioConfig, session: gr.State, r: dict[str, Any],
-                screen: _ReplayScreen) -> None:
-    """Edits, re-runs, undo, explanations and blame; model work shares one concurrency id."""
-    handlers = _EditHandlers(studio, config, screen)
-    model = {"concurrency_id": MODEL, "concurrency_limit": 1}
-    # only the parts an edit changes are sent back (fewer outputs render faster)
-    edit_outputs = [session, r["cards"], r["candidate"], r["pending"], r["history"]]
-    edit_inputs = [session, r["candidate"], r["new_text"], r["scope"]]
-    stale = [r["rerollout_metrics"], r["map"]]  # a re-rollout shown is for the edits before an apply or undo
-    r["apply"].click(handlers.do_apply, edit_inputs, edit_outputs + [r["new_text"], r["badge"], r["comparison"]] + stale,
-                     api_name="apply_edit")
-    r["rerun"].click(handlers.do_rerun, edit_inputs, edit_outputs + [r["new_text"], r["badge"], r["comparison"]],
-                     api_name="rerun_decision", show_progress="minimal", **model)
-    r["rerollout"].click(handlers.do_rerollout, edit_inputs, edit_outputs + [r["new_text"], r["rerollout_metrics"], r["map"]],
-                         api_name="rerun_from_here", **model)
-    # picking a candidate puts its caption in the box, to be corrected rather than retyped (in the page: no race with typing)
-    r["candidate"].input(None, [r["candidate"]], [r["new_text"]], js=_CAPTION_OF_PICKED)
-    r["undo"].click(handlers.do_undo, [session], edit_outputs + [r["badge"], r["comparison"]] + stale, api_name="undo")
-    r["ledger"].change(handlers.do_show_ledger, [session, r["ledger"]], edit_outputs, api_name="show_ledger")
-    r["restore"].click(handlers.do_restore, [session], edit_outputs, api_name="restore_true_captions")
-    r["explain"].click(handlers.do_explain, [session], edit_outputs, api_name="explain", **model)
-    r["attribute"].click(handlers.do_attribute, [session], [r["attributions"]], api_name="token_attributions", **model)
-    r["blame"].click(handlers.do_blame, [session], [r["blame_state"], r["blame_html"]], api_name="blame", **model)
-    r["apply_fix"].click(handlers.do_apply_fix, [session, r["blame_state"]], [session] + screen.outputs, api_name="apply_fix")
-
-
-class _EditHandlers:
-    """The edit panel's handlers over the app's `Studio` (per-person state only in the `Session`
-    each receives). Each returns the session, then the parts of the screen it changed."""
-
-    def __init__(self, studio: Studio, config: StudioConfig, screen: _ReplayScreen):
-        self.studio, self.config, self.screen = studio, config, screen
-
-    def render_edits(self, state: Session, deltas: dict[int, float] | None = None, picked: int | None = None,
-                     view: Any = None) -> list[Any]:
-        """Cards, candidate choices (``picked`` stays chosen), pending list and edit history (what an
-        edit changes), from ``view`` when the caller built the screen already."""
-        view = view if view is not None else self.studio.screen(state, deltas, figures=False)
-        return [view.cards_html, gr.update(choices=view.candidate_labels, value=picked), _pending_html(state),
-                self.studio.history(state)]
-
-    def author(self, request: gr.Request | None) -> str:
-        return author_of(request, self.config.author)
-
-    def with_typed_edit(self, state: Session, candidate, text, scope, request: gr.Request) -> Session:
-        """The session with the caption typed in the box applied first, if there is one (the
-        candidate's own caption, as picking it fills the box, is no edit); text typed with no
-        candidate picked is refused (`Studio.apply_edit`), not dropped."""
-        if (text or "").strip() and (candidate is None or text != self.studio.shown_caption(state, candidate)):
-            return self.studio.apply_edit(state, candidate, text, scope, self.author(request))
-        return state
-
-    @shown_as_warning
-    def do_apply(self, state: Session, candidate, text, scope, request: gr.Request):
-        state = self.studio.apply_edit(state, candidate, text, scope, self.author(request))
-        view, stale = self.without_rerollout(state)
-        # a verdict on screen was for the edits before this one: not shown as current; the candidate stays picked
-        return [state] + self.render_edits(state, picked=candidate, view=view) + ["", announced(note_html(EDITED_NOTE)), None] + stale
-
-    @shown_as_warning
-    def do_rerun(self, state: Session, candidate, text, scope, request: gr.Request):
-        state = self.with_typed_edit(state, candidate, text, scope, request)
-        badge, figure, _ = self.studio.rerun_decision(state)
-        return [state] + self.render_edits(state) + ["", badge, figure]
-
-    @shown_as_warning
-    def do_rerollout(self, state: Session, candidate, text, scope, request: gr.Request):
-        state = self.with_typed_edit(state, candidate, text, scope, request)
-        state, table, figure = self.studio.rerun_from_here(state)
-        return [state] + self.render_edits(state) + ["", table, figure]
-
-    @shown_as_warning
-    def do_undo(self, state: Session, request: gr.Request):
-        state = self.studio.undo(state, self.author(request))
-        view, stale = self.without_rerollout(state)
-        # the last re-run's verdict and chart were for the edits before this undo: not shown as current
-        return [state] + self.render_edits(state, view=view) + [announced(note_html(UNDONE_NOTE)), None] + stale
-
-    def without_rerollout(self, state: Session) -> tuple[Any, list[Any]]:
-        """The screen after the pending edits changed (built once) and the re-rollout table's and
-        map's updates: a shown re-rollout, from the edits before, is dropped; else nothing is sent."""
-        shown = state.rerollout_path is not None
-        state.rerollout_path = None
-        view = self.studio.screen(state, figures=shown)
-        return view, (["", view.map] if shown else [gr.skip(), gr.skip()])
-
-    @shown_as_warning
-    def do_show_ledger(self, state: Session, shown: bool, request: gr.Request):
-        state = self.studio.show_ledger(state, shown)
-        return [state] + (self.render_edits(state) if state.instr_id is not None else [gr.update()] * 4)
-
-    @shown_as_warning
-    def do_restore(self, state: Session, request: gr.Request):
-        state = self.studio.apply_true_captions(state, self.author(request))
-        return [state] + self.render_edits(state)
-
-    @shown_as_warning
-    def do_explain(self, state: Session, request: gr.Request):
-        return [state] + self.render_edits(state, self.studio.explain(state))
-
-    @shown_as_gr_error
-    def do_attribute(self, state: Session):
-        return gr.HighlightedText(value=self.studio.attributions(state), visible=True)
-
-    @shown_as_gr_error
-    def do_blame(self, state: Session):
-        blame = self.studio.blame(state)
-        return blame, blame_summary(blame)
-
-    @shown_as_warning
-    def do_apply_fix(self, state: Session, blame, request: gr.Request):
-        state = self.studio.apply_blame_fix(state, blame, self.author(request))
-        return [state] + self.screen.render(state)
 
 
 def _linked_run(studio: Studio, params: dict[str, str], fallback: int | None) -> tuple[int | None, str | None]:

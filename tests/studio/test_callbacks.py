@@ -15,7 +15,8 @@ import pytest
 
 from app.studio.callbacks import BROWSE_COLUMNS, Studio
 from app.studio.errors import shown_as_gr_error
-from app.studio.layout import SLICE_COLUMNS, _pending_html
+from app.studio.layout import SLICE_COLUMNS
+from app.studio.replay_panel import pending_html
 from app.studio.session import EditError, Session
 from core.errors import UnknownIdError
 from core.eval.browse import slice_sr_interval
@@ -369,7 +370,7 @@ def test_a_reopened_episode_shows_the_logged_edits_and_edits_from_what_it_shows(
     reopened = studio.open(Session(), run_id, "1_0")
     assert [(e.text, e.scope, e.logged, e.original) for e in reopened.edits] == [
         ("a wooden staircase", "correction", True, HOSTILE), ("a red door", "probe", True, before.edits[1].original)]
-    assert "a wooden staircase" in studio.screen(reopened).cards_html and "(from the edit log)" in _pending_html(reopened)
+    assert "a wooden staircase" in studio.screen(reopened).cards_html and "(from the edit log)" in pending_html(reopened)
     with pytest.raises(EditError, match="equals the current one"):
         studio.apply_edit(reopened, 0, "a wooden staircase", "correction", "tester")
     studio.apply_edit(reopened, 0, HOSTILE, "correction", "tester")
@@ -552,13 +553,13 @@ def test_cards_of_a_run_with_object_details_show_the_details_it_read(studio, stu
 
 
 def test_the_edit_box_starts_from_the_caption_the_card_shows(studio, studio_config):
-    from app.studio.layout import _EditHandlers
+    from app.studio.replay_panel import EditHandlers
 
     session = studio.open(Session(), studio_config.run_id, "1_0")
     context, _ = studio._context(session)  # noqa: SLF001
     assert studio.shown_caption(session, 0) == context.panorama.candidates[0].answer and studio.shown_caption(session, None) == ""
     session = studio.apply_edit(session, 0, "a kitchen with a sink", "probe", "tester")
     assert studio.shown_caption(session, 0) == "a kitchen with a sink"  # the pending edit, as its card shows it
-    handlers = _EditHandlers(studio, studio_config, screen=None)
+    handlers = EditHandlers(studio, studio_config, screen=None)
     unchanged = handlers.with_typed_edit(session, 0, "a kitchen with a sink", "probe", None)  # picked, not retyped
     assert [e.text for e in unchanged.edits] == ["a kitchen with a sink"]  # no second edit, no "equals" error

@@ -1,0 +1,185 @@
+"""The Replay tab's screen and its edit panel: what fills the replay view for a session, and the
+handlers of edits, re-runs, undo, explanations and blame (per-person state only in the `Session`
+each handler receives; model work shares the `MODEL` concurrency id, so decisions queue).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gradio as gr
+
+from app.studio.callbacks import Studio
+from app.studio.config import StudioConfig
+from app.studio.errors import shown_as_gr_error, shown_as_warning
+from app.studio.session import Session
+from app.studio.views import announced, blame_summary, esc, note_html
+
+MODEL = "model"  # concurrency id of every handler that runs the policy
+UNDONE_NOTE = "an edit was undone: re-run the decision to see it under the pending edits now"
+EDITED_NOTE = "the pending edits changed since the last re-run: re-run the decision to see it under them"
+#: the caption the picked candidate's card shows (its pending edit, else what the run read)
+_CAPTION_OF_PICKED = """(picked) => { const card = document.querySelector(`#cards [data-candidate="${picked}"]`);
+  const caption = card && card.querySelector('.ln-cap:not(.ln-old):not(.ln-true)');
+  return caption ? caption.innerText : ''; }"""
+
+
+def author_of(request: gr.Request | None, default: str) -> str:
+    """Who an edit is logged under: the logged-in user, else the configured author."""
+    name = getattr(request, "username", None) if request is not None else None
+    return name or default
+
+
+def pending_html(session: Session) -> str:
+    """The pending-edits list: each view's newest edit (old text → new, escaped), marked when it
+    came from the edit log or stacks on earlier edits of that view."""
+    if not session.edits:
+        return "<p><i>no pending edits</i></p>"
+    counts: dict[tuple[str, str, int], int] = {}
+    for edit in session.edits:
+        counts[edit.key] = counts.get(edit.key, 0) + 1
+    items = "".join(f"<li>step {e.step} · {esc(e.viewpoint)} view {e.view} · {esc(e.scope)}: "
+                    f"<span class='ln-old'>{esc(e.original)}</span> → <b>{esc(e.text)}</b>"
+                    f"{' <i>(from the edit log)</i>' if e.logged else ''}"
+                    f"{f' <i>(newest of {counts[e.key]} edits; undo steps back)</i>' if counts[e.key] > 1 else ''}</li>"
+                    for e in session.effective())
+    return f"<ul>{items}</ul>"
+
+
+class ReplayScreen:
+    """The replay view's outputs and how to fill them for a session (shared by the handlers)."""
+
+    def __init__(self, studio: Studio, r: dict[str, Any]):
+        self.studio = studio
+        self.outputs = [r["link"], r["instruction"], r["cards"], r["probabilities"], r["greedy"], r["map"],
+                        r["slider"], r["candidate"], r["new_text"], r["pending"], r["history"]]
+
+    def render(self, state: Session, deltas: dict[int, float] | None = None, figures: bool = True) -> list[Any]:
+        """Updates of the replay view; ``figures=False`` keeps the charts and the map as they are.
+        No candidate is picked and the edit box is emptied: text typed at another step (or
+        episode) was for a caption that is not on screen now."""
+        if state.instr_id is None:
+            return [gr.update()] * len(self.outputs)
+        screen = self.studio.screen(state, deltas, figures)
+        query = f"?run={state.run_id}&episode={state.instr_id}&step={state.step}"
+        keep = gr.update()
+        return [f"deep link: [`{query}`]({query})", screen.instruction_html, screen.cards_html,
+                screen.probabilities if figures else keep, screen.greedy_html, screen.map if figures else keep,
+                gr.update(minimum=1, maximum=max(2, screen.steps), value=screen.step, interactive=screen.steps > 1,
+                          label="step" if screen.steps > 1 else "step (a one-step episode: nothing to scrub)"),
+                gr.update(choices=screen.candidate_labels, value=None), "", pending_html(state), self.studio.history(state)]
+
+
+def wire_edits(studio: Studio, config: StudioConfig, session: gr.State, r: dict[str, Any],
+                screen: ReplayScreen) -> None:
+    """Edits, re-runs, undo, explanations and blame; model work shares one concurrency id."""
+    handlers = EditHandlers(studio, config, screen)
+    model = {"concurrency_id": MODEL, "concurrency_limit": 1}
+    # only the parts an edit changes are sent back (fewer outputs render faster)
+    edit_outputs = [session, r["cards"], r["candidate"], r["pending"], r["history"]]
+    edit_inputs = [session, r["candidate"], r["new_text"], r["scope"]]
+    stale = [r["rerollout_metrics"], r["map"]]  # a re-rollout shown is for the edits before an apply or undo
+    r["apply"].click(handlers.do_apply, edit_inputs, edit_outputs + [r["new_text"], r["badge"], r["comparison"]] + stale,
+                     api_name="apply_edit")
+    r["rerun"].click(handlers.do_rerun, edit_inputs, edit_outputs + [r["new_text"], r["badge"], r["comparison"]],
+                     api_name="rerun_decision", show_progress="minimal", **model)
+    r["rerollout"].click(handlers.do_rerollout, edit_inputs, edit_outputs + [r["new_text"], r["rerollout_metrics"], r["map"]],
+                         api_name="rerun_from_here", **model)
+    # picking a candidate puts its caption in the box, to be corrected rather than retyped (in the page: no race with typing)
+    r["candidate"].input(None, [r["candidate"]], [r["new_text"]], js=_CAPTION_OF_PICKED)
+    r["undo"].click(handlers.do_undo, [session], edit_outputs + [r["badge"], r["comparison"]] + stale, api_name="undo")
+    r["ledger"].change(handlers.do_show_ledger, [session, r["ledger"]], edit_outputs, api_name="show_ledger")
+    r["restore"].click(handlers.do_restore, [session], edit_outputs, api_name="restore_true_captions")
+    r["explain"].click(handlers.do_explain, [session], edit_outputs, api_name="explain", **model)
+    r["attribute"].click(handlers.do_attribute, [session], [r["attributions"]], api_name="token_attributions", **model)
+    r["blame"].click(handlers.do_blame, [session], [r["blame_state"], r["blame_html"]], api_name="blame", **model)
+    r["apply_fix"].click(handlers.do_apply_fix, [session, r["blame_state"]], [session] + screen.outputs, api_name="apply_fix")
+
+
+class EditHandlers:
+    """The edit panel's handlers over the app's `Studio` (per-person state only in the `Session`
+    each receives). Each returns the session, then the parts of the screen it changed."""
+
+    def __init__(self, studio: Studio, config: StudioConfig, screen: ReplayScreen):
+        self.studio, self.config, self.screen = studio, config, screen
+
+    def render_edits(self, state: Session, deltas: dict[int, float] | None = None, picked: int | None = None,
+                     view: Any = None) -> list[Any]:
+        """Cards, candidate choices (``picked`` stays chosen), pending list and edit history (what an
+        edit changes), from ``view`` when the caller built the screen already."""
+        view = view if view is not None else self.studio.screen(state, deltas, figures=False)
+        return [view.cards_html, gr.update(choices=view.candidate_labels, value=picked), pending_html(state),
+                self.studio.history(state)]
+
+    def author(self, request: gr.Request | None) -> str:
+        return author_of(request, self.config.author)
+
+    def with_typed_edit(self, state: Session, candidate, text, scope, request: gr.Request) -> Session:
+        """The session with the caption typed in the box applied first, if there is one (the
+        candidate's own caption, as picking it fills the box, is no edit); text typed with no
+        candidate picked is refused (`Studio.apply_edit`), not dropped."""
+        if (text or "").strip() and (candidate is None or text != self.studio.shown_caption(state, candidate)):
+            return self.studio.apply_edit(state, candidate, text, scope, self.author(request))
+        return state
+
+    @shown_as_warning
+    def do_apply(self, state: Session, candidate, text, scope, request: gr.Request):
+        state = self.studio.apply_edit(state, candidate, text, scope, self.author(request))
+        view, stale = self.without_rerollout(state)
+        # a verdict on screen was for the edits before this one: not shown as current; the candidate stays picked
+        return [state] + self.render_edits(state, picked=candidate, view=view) + ["", announced(note_html(EDITED_NOTE)), None] + stale
+
+    @shown_as_warning
+    def do_rerun(self, state: Session, candidate, text, scope, request: gr.Request):
+        state = self.with_typed_edit(state, candidate, text, scope, request)
+        badge, figure, _ = self.studio.rerun_decision(state)
+        return [state] + self.render_edits(state) + ["", badge, figure]
+
+    @shown_as_warning
+    def do_rerollout(self, state: Session, candidate, text, scope, request: gr.Request):
+        state = self.with_typed_edit(state, candidate, text, scope, request)
+        state, table, figure = self.studio.rerun_from_here(state)
+        return [state] + self.render_edits(state) + ["", table, figure]
+
+    @shown_as_warning
+    def do_undo(self, state: Session, request: gr.Request):
+        state = self.studio.undo(state, self.author(request))
+        view, stale = self.without_rerollout(state)
+        # the last re-run's verdict and chart were for the edits before this undo: not shown as current
+        return [state] + self.render_edits(state, view=view) + [announced(note_html(UNDONE_NOTE)), None] + stale
+
+    def without_rerollout(self, state: Session) -> tuple[Any, list[Any]]:
+        """The screen after the pending edits changed (built once) and the re-rollout table's and
+        map's updates: a shown re-rollout, from the edits before, is dropped; else nothing is sent."""
+        shown = state.rerollout_path is not None
+        state.rerollout_path = None
+        view = self.studio.screen(state, figures=shown)
+        return view, (["", view.map] if shown else [gr.skip(), gr.skip()])
+
+    @shown_as_warning
+    def do_show_ledger(self, state: Session, shown: bool, request: gr.Request):
+        state = self.studio.show_ledger(state, shown)
+        return [state] + (self.render_edits(state) if state.instr_id is not None else [gr.update()] * 4)
+
+    @shown_as_warning
+    def do_restore(self, state: Session, request: gr.Request):
+        state = self.studio.apply_true_captions(state, self.author(request))
+        return [state] + self.render_edits(state)
+
+    @shown_as_warning
+    def do_explain(self, state: Session, request: gr.Request):
+        return [state] + self.render_edits(state, self.studio.explain(state))
+
+    @shown_as_gr_error
+    def do_attribute(self, state: Session):
+        return gr.HighlightedText(value=self.studio.attributions(state), visible=True)
+
+    @shown_as_gr_error
+    def do_blame(self, state: Session):
+        blame = self.studio.blame(state)
+        return blame, blame_summary(blame)
+
+    @shown_as_warning
+    def do_apply_fix(self, state: Session, blame, request: gr.Request):
+        state = self.studio.apply_blame_fix(state, blame, self.author(request))
+        return [state] + self.screen.render(state)
