@@ -119,8 +119,9 @@ def _export(db, args: argparse.Namespace, dataset: Dataset, source: RunSource) -
                           replay=args.replay, options=source.options())
     if not manifest["counts"]["train_examples"]:
         shutil.rmtree(args.out / "export")  # nothing to learn from: leave --out as it was, so a retry can use it
+        hint = "" if args.allow_eval_splits else "; pass --allow-eval-splits to use val/test paths"
         raise LangNavError(f"correction set {args.set_name!r} gives no training examples (its corrected views lie on no path of "
-                           f"the splits {manifest['filters']['train_splits']}); pass --allow-eval-splits to use val/test paths")
+                           f"the splits {manifest['filters']['train_splits']}){hint}")
     records = read_demos(args.out / "export" / "train.jsonl")
     replayed = read_demos(args.out / "export" / "replay.jsonl") if manifest["counts"]["replay_examples"] else []
     return manifest, records, replayed
