@@ -20,9 +20,10 @@ from core.prompting.answers import parse_panorama_answer
 from core.prompting.template import STOP_ANSWER, Panorama, PromptOptions
 from core.world.episodes import Episode
 
+#: the recipe of the shipped checkpoint (its manifest.json's command), ``{out}`` where it must go
 DEFAULT_MODEL_COMMAND = (
     "langnav world build --out WORLD && langnav train --data WORLD --split train "
-    "--out assets/default_model --preset small --epochs 2.5 --seed 0 --max-minutes 15"
+    "--out {out} --preset small --augment 2 --epochs 3.0 --seed 0 --max-minutes 14 --threads 2"
 )
 
 
@@ -37,7 +38,8 @@ def resolve_model_dir(model_dir: str | Path | None) -> Path:
         return Path(model_dir).expanduser()
     default = default_model_dir()
     if not (default / "config.json").is_file():
-        raise LangNavError(f"no default model at {default}: pass --model DIR, or train it with: {DEFAULT_MODEL_COMMAND}")
+        raise LangNavError(f"no default model at {default}: pass --model DIR, or train it with: "
+                           f"{DEFAULT_MODEL_COMMAND.format(out=default)}")
     return default
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shlex
 import shutil
 
 import pytest
@@ -11,7 +12,7 @@ torch = pytest.importorskip("torch")
 
 from core.errors import LangNavError  # noqa: E402
 from core.policy import lm as lm_module  # noqa: E402
-from core.policy.checkpoint import CheckpointError, base_fingerprint  # noqa: E402
+from core.policy.checkpoint import CheckpointError, base_fingerprint, read_manifest  # noqa: E402
 from core.policy.factory import make_policy  # noqa: E402
 from core.policy.lm import LMPolicy, load_lm_policy  # noqa: E402
 from core.prompting import STOP_ANSWER  # noqa: E402
@@ -201,6 +202,24 @@ def test_default_model_dir_missing_says_how_to_train_it(monkeypatch, tmp_path):
         load_lm_policy()
     with pytest.raises(LangNavError, match="no default model"):
         make_policy("lm", dataset=None)
+
+
+def test_default_model_command_is_the_shipped_recipe_written_where_it_is_looked_for(monkeypatch, tmp_path):
+    """The command the missing-model error gives trains the shipped checkpoint (the flags of its
+    manifest's command, less where it ran) into the folder the default is read from."""
+    shipped = shlex.split(read_manifest(lm_module.default_model_dir())["command"])
+    monkeypatch.setattr(lm_module, "default_model_dir", lambda: tmp_path / "default_model")
+    with pytest.raises(LangNavError) as raised:
+        load_lm_policy()
+    told = shlex.split(str(raised.value).split("&& ", 1)[1])
+
+    def flags(argv: list[str]) -> dict[str, str]:
+        pairs = dict(zip(argv[2::2], argv[3::2]))
+        return {k: v for k, v in pairs.items() if k not in ("--data", "--out", "--json")}
+
+    assert told[:2] == shipped[:2] == ["langnav", "train"]
+    assert flags(told) == flags(shipped[:-1] if shipped[-1] == "--json" else shipped)
+    assert told[told.index("--out") + 1] == str(tmp_path / "default_model")
 
 
 def test_factory_builds_lm_and_rejects_lm_options_for_baselines(saved):
