@@ -1,5 +1,6 @@
 """Alembic environment: runs on the connection `storage.database.upgrade` hands over, or on
-``sqlalchemy.url`` when invoked from the ``alembic`` command line (``alembic -c storage/migrations/alembic.ini``)."""
+the ``-x url=...`` database (else ``sqlalchemy.url``) when invoked from the ``alembic`` command line
+(``alembic -c storage/migrations/alembic.ini -x url=sqlite:///path.db ...``)."""
 
 from __future__ import annotations
 
@@ -21,6 +22,11 @@ def _run(connection) -> None:
         context.run_migrations()
 
 
+def _url() -> str:
+    """The database of a command-line run: ``-x url=...`` (as alembic.ini documents), else ``sqlalchemy.url``."""
+    return context.get_x_argument(as_dictionary=True).get("url") or config.get_main_option("sqlalchemy.url")
+
+
 def run_migrations_online() -> None:
     connection = config.attributes.get("connection")
     if connection is not None:
@@ -28,14 +34,14 @@ def run_migrations_online() -> None:
         return
     from storage.database import make_engine
 
-    engine = make_engine(config.get_main_option("sqlalchemy.url"))
+    engine = make_engine(_url())
     with engine.execution_options(langnav_write=True).begin() as connection:
         _run(connection)
     engine.dispose()
 
 
 if context.is_offline_mode():
-    context.configure(url=config.get_main_option("sqlalchemy.url"), target_metadata=target_metadata, literal_binds=True)
+    context.configure(url=_url(), target_metadata=target_metadata, literal_binds=True)
     with context.begin_transaction():
         context.run_migrations()
 else:

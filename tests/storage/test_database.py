@@ -239,3 +239,25 @@ def test_a_sqlite_uri_opens_read_only_and_its_writes_are_one_line(tmp_path):
     database.close()
     with pytest.raises(StorageError, match=r"no database there \(.*typo\.db does not exist"):
         open_database(f"sqlite:///file:{tmp_path / 'typo.db'}?mode=ro&uri=true", must_exist=True)
+
+
+def test_the_alembic_command_line_works_on_the_database_its_x_url_names(tmp_path, monkeypatch):
+    """storage/migrations/alembic.ini documents ``-x url=...``; it must reach that database, not
+    a scratch.db made in the working directory."""
+    from alembic.config import main as alembic_main
+
+    target = tmp_path / "target.db"
+    open_database(f"sqlite:///{target}").close()
+    workdir = tmp_path / "cwd"
+    workdir.mkdir()
+    monkeypatch.chdir(workdir)
+    ini = str(Path(storage.__file__).parent / "migrations" / "alembic.ini")
+    alembic_main(argv=["-c", ini, "-x", f"url=sqlite:///{target}", "downgrade", "0003_item_author"])
+    assert not (workdir / "scratch.db").exists()
+    database = open_database(f"sqlite:///{target}", migrate=False)
+    assert current_revision(database) == "0003_item_author"
+    database.close()
+    alembic_main(argv=["-c", ini, "-x", f"url=sqlite:///{target}", "upgrade", "head"])
+    database = open_database(f"sqlite:///{target}", migrate=False)
+    assert current_revision(database) == head_revision()
+    database.close()
