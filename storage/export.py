@@ -168,12 +168,13 @@ def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool 
             stage = staging.enter_context(_staged(out, overwrite))  # after every check: a refused export writes nothing
             with WorkerPool(pool_size(db, workers)) as pool:  # started first: the workers import while the survey runs
                 found = survey(session, selection)
-                builder = RecordBuilder(session, _dataset_opener(data), db.instance_id, options)
+                corrections = selection.corrections(session)  # the fixes records, caption files and train.jsonl show
+                builder = RecordBuilder(session, _dataset_opener(data), db.instance_id, options, corrections)
                 used = use_workers(found, workers, pool.size)
                 tally = _atomic(confined(stage, "records.jsonl"), lambda path: write_records(
                     path, db, session, selection, found, builder, pool, progress, used))
             dataset = builder.dataset(min(tally.dataset_ids))[1] if tally.dataset_ids else None
-        overrides = tally.overrides
+        overrides = corrections.texts
         splits = training_splits(dataset, allow_eval_splits) if dataset else []
         n_train = _atomic(confined(stage, "train.jsonl"),
                           lambda path: write_jsonl(path, corrected_demonstrations(dataset, overrides, splits, options) if dataset else iter(())))

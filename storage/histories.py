@@ -165,13 +165,20 @@ class EpisodeHistory:
         """Whether a step before ``step`` shows an overridden view of this episode's scan."""
         return any(self.first_seen.get(key[1:], step) < step for key in overrides if key[0] == self.scan)
 
-    def prompt_with(self, step: int, overrides: Mapping[ViewKey, str]) -> str:
-        """The prompt of ``step`` with ``overrides`` applied everywhere (history answers included)."""
+    def shown_overrides(self, overrides: Mapping[ViewKey, str]) -> dict[ViewKey, str]:
+        """The entries of ``overrides`` whose view a step of this history shows (one lookup per
+        shown view, however many ``overrides`` holds)."""
+        keys = ((self.scan, viewpoint, view) for viewpoint, view in self.first_seen)
+        return {key: overrides[key] for key in keys if key in overrides}
+
+    def prompt_with(self, step: int, overrides: Mapping[ViewKey, str], panorama: Panorama | None = None) -> str:
+        """The prompt of ``step`` with ``overrides`` applied everywhere (history answers included),
+        or with ``panorama`` as that step's own panorama when given."""
         history = PromptHistory(self.instruction)
         for number, stored in enumerate(self.steps[: step - 1], start=1):
             if self.shows(number, overrides):
-                panorama, captions = self.with_edits(number, overrides)
-                history.commit(panorama, answer_of(captions, stored.choice))
+                shown, captions = self.with_edits(number, overrides)
+                history.commit(shown, answer_of(captions, stored.choice))
             else:
                 history.finished.append(self.finished[number - 1])
-        return history.prompt(self.with_edits(step, overrides)[0])
+        return history.prompt(panorama or self.with_edits(step, overrides)[0])

@@ -35,11 +35,11 @@ from sqlalchemy.orm import Session
 
 from core.errors import ConfigError, LangNavError
 from core.prompting.template import PromptOptions
-from core.world.captions import ViewKey
 from core.world.dataset import Dataset
 from storage.database import Database, make_engine
 from storage.records import (
-    UNDECIDED, WRITE_BUFFER, Part, RecordBuilder, item_selection, load_groups, one_dataset, paused_gc, write_lines,
+    UNDECIDED, WRITE_BUFFER, Part, RecordBuilder, SetCorrections, item_selection, load_corrections, load_groups, one_dataset,
+    paused_gc, write_lines,
 )
 from storage.schema import CaptionEditRow, CorrectionItemRow, StepDecisionRow
 
@@ -72,6 +72,10 @@ class Selection:
     def query(self, columns: list[Any]) -> Any:
         return item_selection(columns, self.set_name, list(self.statuses), list(self.reviews), self.skip)
 
+    def corrections(self, session: Session) -> SetCorrections:
+        """The selected caption fixes in effect, newest edit per view (`storage.records.load_corrections`)."""
+        return load_corrections(session, self.set_name, list(self.statuses), list(self.reviews), self.skip)
+
     def groups(self, session: Session, parts: tuple[Part, ...] | None = None) -> list[Any]:
         """The selected items grouped into records (`storage.records.load_groups`)."""
         return load_groups(session, self.set_name, list(self.statuses), list(self.reviews), parts, self.skip)
@@ -80,13 +84,12 @@ class Selection:
 @dataclass
 class Tally:
     """What the manifest needs from the records written: how many, counts by type/status/review/
-    split, template and captioner revisions, models, and the corrected views (latest text wins)."""
+    split, template and captioner revisions and models."""
 
     records: int = 0
     counts: dict[str, Counter] = field(default_factory=lambda: {key: Counter() for key in COUNTED})
     revisions: dict[str, set] = field(default_factory=lambda: {"template": set(), "captioner": set()})
     models: dict[tuple, dict[str, Any]] = field(default_factory=dict)
-    overrides: dict[ViewKey, str] = field(default_factory=dict)
     dataset_ids: set[int] = field(default_factory=set)
 
     def counted(self, records: Iterable[dict[str, Any]]) -> Iterator[dict[str, Any]]:
@@ -99,9 +102,6 @@ class Tally:
             self.revisions["captioner"].add(record["captioner_revision"])
             if record["model"]:
                 self.models.setdefault(tuple(record["model"].items()), record["model"])
-            for item in record["edits"]:
-                if item["scope"] == "correction":
-                    self.overrides[(item["scan"], item["viewpoint"], item["view"])] = item["new_text"]
             yield record
 
     def merge(self, later: "Tally") -> None:
@@ -113,7 +113,6 @@ class Tally:
             self.revisions[key] |= later.revisions[key]
         for key, model in later.models.items():
             self.models.setdefault(key, model)
-        self.overrides.update(later.overrides)
         self.dataset_ids |= later.dataset_ids
 
 
@@ -214,6 +213,7 @@ class PartJob:
     source: str
     options: PromptOptions
     path: str
+    corrections: SetCorrections = SetCorrections()
 
 
 @paused_gc()
@@ -225,7 +225,7 @@ def write_part(job: PartJob) -> Tally:
             groups = job.selection.groups(session, (job.part,))
             tally = Tally(dataset_ids={job.dataset_id}.union(*(g.dataset_ids for g in groups)))
             one_dataset(job.selection.set_name, tally.dataset_ids)
-            builder = RecordBuilder(session, lambda row: Dataset(job.dataset_root), job.source, job.options)
+            builder = RecordBuilder(session, lambda row: Dataset(job.dataset_root), job.source, job.options, job.corrections)
             with open(job.path, "wb", buffering=WRITE_BUFFER) as handle:
                 write_lines(handle, tally.counted(builder.records(job.selection.set_name, groups)))
     finally:
@@ -295,7 +295,7 @@ def _jobs(path: Path, db: Database, selection: Selection, builder: RecordBuilder
     dataset = builder.dataset(found.dataset_ids[0])[1]  # verified against the stored fingerprint here, once
     url = db.engine.url.render_as_string(hide_password=False)
     return [PartJob(url, selection, part, found.dataset_ids[0], str(dataset.root), builder.source, builder.options,
-                    str(path.with_name(f"{path.name}.part{k}"))) for k, part in enumerate(parts, start=1)]
+                    str(path.with_name(f"{path.name}.part{k}")), builder.corrections) for k, part in enumerate(parts, start=1)]
 
 
 def _reporter(tally: Tally, progress: Callable[[int], None] | None) -> Callable[[Iterable[dict]], Iterator[dict]]:

@@ -5,11 +5,12 @@ Items of a correction set are grouped by (decision, edit type): a caption fix (s
 forms a record of its own with the decision fields null. Every record carries what retraining or
 a captioner fix needs without the database: the instruction, the candidates with original and
 edited captions, the prompt before and after the edits (rebuilt from the stored candidates by
-`storage.histories`, once per episode: a caption fix changes the view everywhere, history
-included; a probe only this decision's panorama), the
-probabilities and choice before and after (the latest counterfactual result whose edit set
-covers the record's edits), the teacher's action, the edits with their status and review, and
-the provenance (model, template, captioner revisions). Nested values are typed uniformly (e.g.
+`storage.histories`, once per episode: every caption fix of the exported set changes its view
+everywhere, history included, the record's own fixes winning for their views; a probe changes
+only this decision's panorama, on top of the set's fixes), the probabilities and choice before
+and after (the latest counterfactual result that applied the record's edits and no edit but
+them and the set's fixes in effect; ``after_edit_ids`` lists its edits), the teacher's action,
+the edits with their status and review, and the provenance (model, template, captioner revisions). Nested values are typed uniformly (e.g.
 trajectory points are objects, free-form dicts are JSON strings) so `datasets` can read the file.
 """
 
@@ -28,6 +29,7 @@ from sqlalchemy.orm import Session
 
 from core.errors import DataError, LangNavError
 from core.prompting.template import PromptOptions
+from core.world.captions import ViewKey
 from core.world.dataset import Dataset
 from core.world.episodes import parse_episodes, parse_instr_id
 from core.textfiles import read_json
@@ -154,6 +156,27 @@ def load_groups(session: Session, set_name: str, statuses: list[str], reviews: l
     return list(groups.values())
 
 
+
+@dataclass(frozen=True)
+class SetCorrections:
+    """The caption fixes in effect in an export: per view, the text of the selected correction
+    item with the newest edit (``texts``), and those edits' ids (``edit_ids``)."""
+
+    texts: dict[ViewKey, str] = field(default_factory=dict)
+    edit_ids: frozenset[int] = frozenset()
+
+
+def load_corrections(session: Session, set_name: str, statuses: list[str], reviews: list[str],
+                     skip: tuple[int, ...] = ()) -> SetCorrections:
+    """The `SetCorrections` of a set's items passing the filters, less those of the edits ``skip``."""
+    edits = CaptionEditRow.__table__.c
+    columns = [edits.id, edits.scan, edits.viewpoint, edits.view, edits.new_text]
+    query = item_selection(columns, set_name, statuses, reviews, skip).where(edits.scope == "correction").order_by(edits.id)
+    newest: dict[ViewKey, tuple[int, str]] = {}
+    for edit_id, scan, viewpoint, view, text in session.connection().execute(query).all():
+        newest[(scan, viewpoint, view)] = (edit_id, text)
+    return SetCorrections({key: text for key, (_, text) in newest.items()}, frozenset(i for i, _ in newest.values()))
+
 _STEP_COLUMNS = (StepDecisionRow.id, StepDecisionRow.episode_id, StepDecisionRow.step, StepDecisionRow.viewpoint,
                  StepDecisionRow.view, unprocessed(StepDecisionRow.candidates), unprocessed(StepDecisionRow.probabilities),
                  StepDecisionRow.generated_text, StepDecisionRow.choice, StepDecisionRow.teacher_choice, StepDecisionRow.answer,
@@ -170,8 +193,9 @@ class RecordBuilder:
     per row, so 100,000 records take seconds)."""
 
     def __init__(self, session: Session, open_dataset: Callable[[DatasetRow], Dataset], source: str,
-                 options: PromptOptions = PromptOptions()):
+                 options: PromptOptions = PromptOptions(), corrections: SetCorrections = SetCorrections()):
         self.session = session
+        self.corrections = corrections
         self.open_dataset = open_dataset
         self.source = source
         self.options = options
@@ -247,13 +271,11 @@ class RecordBuilder:
                 episode = episodes[episode_id]
                 run = runs[episode.run_id]
                 context = self._context(episode, run, models[run.model_id])
-                history = None
                 ordered = sorted(by_episode[episode_id], key=lambda g: (g.place[1], g.scope))
-                last = ordered[-1].place[1]
+                history = self._history(ordered[0], episode, run, steps.get(episode_id, []), ordered[-1].place[1])
+                fixes = history.shown_overrides(self.corrections.texts)
                 for group in ordered:
-                    if history is None:
-                        history = self._history(group, episode, run, steps.get(episode_id, []), last)
-                    yield self.record(set_name, group, context, history, counterfactuals.get(group.decision_id, []))
+                    yield self.record(set_name, group, (context, fixes), history, counterfactuals.get(group.decision_id, []))
         for group in groups:
             if group.decision_id is None:
                 yield self.record(set_name, group, None, None, [])
@@ -307,19 +329,22 @@ class RecordBuilder:
         return record
 
     def _decision_part(self, group: RecordGroup, context: tuple, history: EpisodeHistory, cfs: list[Any]) -> dict[str, Any]:
-        episode, run, shared = context
+        """``context``: (the episode's `_context`, the set's fixes its steps show)."""
+        (episode, run, shared), fixes = context
         number = history.numbers[group.decision_id]
         decision = history.steps[number - 1]
         scan = episode.scan
-        latest = {(i["scan"], i["viewpoint"], i["view"]): i["new_text"] for i in group.items}
-        after_panorama, after_captions = history.with_edits(number, latest)
+        own = {(i["scan"], i["viewpoint"], i["view"]): i["new_text"] for i in group.items}
+        after_panorama, after_captions = history.with_edits(number, {**fixes, **own})
+        in_history = {**fixes, **own} if group.scope == "correction" else fixes  # a probe: this panorama only
         prompt_before, before_hash = history.base_prompt(number)
-        if group.scope == "probe" or not history.touches_history(number, latest):
-            prompt_after = history.prompt(number, after_panorama)
+        if history.touches_history(number, in_history):
+            prompt_after = history.prompt_with(number, in_history, after_panorama)
         else:
-            prompt_after = history.prompt_with(number, latest)
-        edited = {k[2] for k in latest if k[:2] == (scan, decision.viewpoint)}
-        after = _after(cfs, {i["id"] for i in group.items})
+            prompt_after = history.prompt(number, after_panorama)
+        edited = {k[2] for k in own if k[:2] == (scan, decision.viewpoint)}
+        own_ids = {i["id"] for i in group.items}
+        after = _after(cfs, own_ids, own_ids | self.corrections.edit_ids)
         teacher = decision.teacher_choice
         return {
             "split": run.split, "instr_id": episode.instr_id, "step": number, "view": decision.view,
@@ -332,7 +357,7 @@ class RecordBuilder:
             "probabilities_before": decision.probabilities, "choice_before": decision.choice,
             "generated_text_before": decision.generated_text, "answer_before": decision.answer,
             "probabilities_after": after.probabilities if after else None, "choice_after": after.choice if after else None,
-            "flipped": after.flipped if after else None,
+            "flipped": after.flipped if after else None, "after_edit_ids": sorted(after.edit_ids) if after else None,
             "rerollout": _rerollout(after),
             "teacher_action": {"choice": teacher, "viewpoint": None if teacher is None else decision.candidates[teacher]["viewpoint"],
                                "answer": answer_of(after_captions, teacher)},
@@ -387,8 +412,9 @@ def choices_of(dataset: Dataset, episode: Any) -> list[int | None]:
     return choices
 
 
-def _after(cfs: list[Any], edit_ids: set[int]) -> Any:
-    covering = [cf for cf in cfs if edit_ids <= cf.edit_ids]
+def _after(cfs: list[Any], edit_ids: set[int], allowed: set[int] | frozenset[int]) -> Any:
+    """The newest of ``cfs`` that applied every edit of ``edit_ids`` and none outside ``allowed``."""
+    covering = [cf for cf in cfs if edit_ids <= cf.edit_ids <= allowed]
     return covering[-1] if covering else None
 
 
@@ -407,7 +433,7 @@ def _rerollout(after: Any) -> dict[str, Any] | None:
 def _empty_decision() -> dict[str, Any]:
     keys = ("split", "instr_id", "step", "view", "instruction", "prompt_before", "prompt_after", "prompt_hash",
             "prompt_before_matches_run", "probabilities_before", "choice_before", "generated_text_before", "answer_before",
-            "probabilities_after", "choice_after", "flipped", "rerollout", "teacher_action", "episode", "decision", "run",
+            "probabilities_after", "choice_after", "flipped", "after_edit_ids", "rerollout", "teacher_action", "episode", "decision", "run",
             "model", "template_revision")
     return {"candidates": [], **{k: None for k in keys}}
 

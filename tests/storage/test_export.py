@@ -570,3 +570,24 @@ def test_an_export_restores_edits_into_a_backup_of_its_own_database_made_before_
     assert import_records(restored, tmp_path / "out" / "records.jsonl")["edits"] == 1  # the later edit, not the others
     assert "a reading lamp" in {e.new_text for e in list_edits(restored)}
     restored.close()
+
+
+def test_a_record_shows_the_sets_fixes_and_takes_its_after_from_a_re_run_within_them(curated, tmp_path):
+    """The probe record's prompt shows the set's fix beside its probe, and its "after" is the
+    re-run that applied both; the fix record's "after" is not a re-run that also applied that
+    probe or an edit outside the set (``after_edit_ids`` says which re-run it is)."""
+    db, dataset, decision, edits = curated
+    fix, probe = edits["fix"], edits["probe"]
+    outside = record_edit(db, dataset, "synth01", "a", 18, "a red door", scope="correction", author="dan", decision_id=decision["id"])
+    scores = {"scores": [{"probability": 0.2}] * 5}
+    record_counterfactual(db, decision["id"], [fix.id, outside.id], {"choice": 1, **scores})
+    record_counterfactual(db, decision["id"], [fix.id, probe.id], {"choice": 3, **scores})
+    export_set(db, "fixes", tmp_path / "out")
+    records = {r["edit_type"]: r for r in _records(tmp_path / "out")}
+    fixed, probed = records["caption_fix"], records["counterfactual_probe"]
+    assert (fixed["after_edit_ids"], fixed["choice_after"]) == ([fix.id], edits["flipped_to"])
+    assert (probed["after_edit_ids"], probed["choice_after"]) == (sorted([fix.id, probe.id]), 3)
+    panorama = probed["prompt_after"].rsplit("Step 2:", 1)[1]
+    assert FIX_TEXT in panorama and "stairs going up" in panorama and "a red door" not in probed["prompt_after"]
+    assert "stairs going up" not in fixed["prompt_after"]
+    assert {c["edited_caption"] for c in probed["candidates"]} >= {FIX_TEXT, "stairs going up"}

@@ -13,17 +13,21 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import json
 import random
 from datetime import datetime, timedelta, timezone
 
 import pytest
 from sqlalchemy import select, update
 
+from core.counterfactual import edited_context, step_context
 from core.eval import run_rollouts, score_rollouts
 from core.policy import RandomPolicy
 import storage.export
 from storage import ModelInfo, record_parts, record_run
+from storage.browse import stored_episode
 from storage.export import export_set
+from storage.overlay import accepted_corrections
 from storage.schema import (
     CaptionEditRow, CorrectionItemRow, CorrectionSetRow, CounterfactualEditRow, CounterfactualRow, EpisodeResultRow,
     RunRow, StepDecisionRow,
@@ -31,11 +35,14 @@ from storage.schema import (
 
 pytestmark = pytest.mark.real_data
 
-#: since undone items are skipped (17 of this set's): the bytes the export before that change wrote for the set
-#: without those items (checked once; before, with them: records d31e3b95…, train 9eb09814…)
+#: since 17 Dec (second change): a record's prompt_after shows every fix of the set in effect (its own winning), a
+#: probe record's probes on its panorama only, "after" comes from a re-run within those edits (after_edit_ids), and
+#: the caption files / train.jsonl take each view's newest fix, not the last exported record's; the next test checks
+#: every prompt against core's re-run prompt (before: records 6739e178…, train 9b4bfede…; before undone items were
+#: skipped: records d31e3b95…, train 9eb09814…)
 PINNED = {
-    "records.jsonl": "6739e1781bfee633d4974f789fd3d09c6f1563b7bdc3418358ffdf9ec4749ede",
-    "train.jsonl": "9b4bfedec7999a779210d0ee8c06c3733180cd06ffd435bc13cbb6a9832158b6",
+    "records.jsonl": "bad9365811952cf7e1aca2ee8eca2f6a2df88681e065c7c2505f1c1037d348cb",
+    "train.jsonl": "aaf4ee1f61e8554f7b45bbbd261024bda0b3aa6818a67146202d8a945bc99cde",
 }
 T0 = datetime(2026, 3, 1, tzinfo=timezone.utc)
 WORDS = ("a", "kitchen", "hallway", "with", "white", "table", "stairs", "door", "café", "<b>rug</b>", "🙂")
@@ -126,3 +133,42 @@ def test_export_bytes_are_pinned(db, r2r_dataset, tmp_path, monkeypatch):
     assert 0 < sum(n for _, n in sampled.episodes) < manifest["counts"]["records"] / 2
     export_set(db, "pinned", tmp_path / "sampled", include_pending=True, data=r2r_dataset, workers=3)
     assert {name: _digest(tmp_path / "sampled" / name, db, r2r_dataset) for name in PINNED} == PINNED
+
+
+@pytest.mark.slow
+def test_every_record_prompt_after_is_the_studios_re_run_prompt_under_the_sets_fixes(db, r2r_dataset, tmp_path):
+    """Each decision record's ``prompt_after`` is what core builds for a re-run of that step
+    (`edited_context` over the stored rollout): every fix of the set in effect (the overlay `loop`
+    sees, `accepted_corrections`) everywhere, the record's own fixes winning, and a probe
+    record's probes on its panorama only; the caption files hold the same fixes."""
+    rng = random.Random(11)
+    _runs(db, r2r_dataset)
+    _curation(db, _edits(db, rng), rng)
+    export_set(db, "pinned", tmp_path / "out", include_pending=True, data=r2r_dataset)
+    with db.read() as session:
+        fixes = accepted_corrections(session, session.scalar(select(RunRow.dataset_id)), include_pending=True, set_names=["pinned"])
+        runs = {run.split: run.id for run in session.scalars(select(RunRow))}
+    records = [json.loads(line) for line in (tmp_path / "out" / "records.jsonl").read_text(encoding="utf-8").splitlines()]
+    checked = 0
+    for record in records:
+        if record["step"] is None:
+            continue
+        episode, k = r2r_dataset.episode(record["split"], record["instr_id"])
+        context = step_context(r2r_dataset, episode, k, stored_episode(db, runs[record["split"]], record["instr_id"]).rollout,
+                               record["step"])
+        scan_fixes = {key: text for key, text in fixes.items() if key[0] == episode.scan}
+        own = {(e["scan"], e["viewpoint"], e["view"]): e["new_text"] for e in record["edits"]}
+        if record["edit_type"] == "caption_fix":
+            expected = edited_context(context, {**scan_fixes, **own}, "episode")
+        else:
+            expected = edited_context(context, scan_fixes, "episode", probes=own)
+        assert record["prompt_after"] == expected.prompt, (record["record_id"], record["edit_type"])
+        assert record["prompt_before"] == context.prompt
+        checked += 1
+    assert checked > 200
+    written = {}
+    for path in (tmp_path / "out" / "captions").glob("*.json"):
+        for viewpoint, views in json.loads(path.read_text(encoding="utf-8")).items():
+            for view, caption in views.items():
+                written[(path.stem, viewpoint, int(view))] = caption["global_cap"] if isinstance(caption, dict) else caption
+    assert all(written[key] == text for key, text in fixes.items())
