@@ -13,7 +13,7 @@ record's ``prompt_before_matches_run`` checks the result against the run's own p
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property, lru_cache
 from typing import Any, Callable, Mapping, Sequence
 
@@ -164,6 +164,21 @@ class EpisodeHistory:
     def touches_history(self, step: int, overrides: Mapping[ViewKey, str]) -> bool:
         """Whether a step before ``step`` shows an overridden view of this episode's scan."""
         return any(self.first_seen.get(key[1:], step) < step for key in overrides if key[0] == self.scan)
+
+    def overlaid(self, overrides: Mapping[ViewKey, str]) -> "EpisodeHistory":
+        """This history with ``overrides`` applied everywhere, as its base: the steps that show an
+        overridden view re-rendered once (this history itself when none does). Records that build
+        on the same fixes (an export's set) then re-render only the steps their own edits touch."""
+        overrides = self.shown_overrides(overrides)
+        if not overrides:
+            return self
+        panoramas, captions, finished = list(self.panoramas), list(self.captions), list(self.finished)
+        for number, stored in enumerate(self.steps, start=1):
+            if self.shows(number, overrides):
+                panoramas[number - 1], captions[number - 1] = self.with_edits(number, overrides)
+                finished[number - 1] = step_prompt("", number, panoramas[number - 1]) + answer_of(captions[number - 1], stored.choice)
+        return replace(self, panoramas=panoramas, captions=captions, finished=finished, prefixes={}, base_prompts={},
+                       shown=dict(self.shown))
 
     def shown_overrides(self, overrides: Mapping[ViewKey, str]) -> dict[ViewKey, str]:
         """The entries of ``overrides`` whose view a step of this history shows (one lookup per

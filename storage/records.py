@@ -273,9 +273,9 @@ class RecordBuilder:
                 context = self._context(episode, run, models[run.model_id])
                 ordered = sorted(by_episode[episode_id], key=lambda g: (g.place[1], g.scope))
                 history = self._history(ordered[0], episode, run, steps.get(episode_id, []), ordered[-1].place[1])
-                fixes = history.shown_overrides(self.corrections.texts)
+                fixed = history.overlaid(self.corrections.texts)  # the set's fixes, rendered once per episode
                 for group in ordered:
-                    yield self.record(set_name, group, (context, fixes), history, counterfactuals.get(group.decision_id, []))
+                    yield self.record(set_name, group, (context, fixed), history, counterfactuals.get(group.decision_id, []))
         for group in groups:
             if group.decision_id is None:
                 yield self.record(set_name, group, None, None, [])
@@ -329,22 +329,22 @@ class RecordBuilder:
         return record
 
     def _decision_part(self, group: RecordGroup, context: tuple, history: EpisodeHistory, cfs: list[Any]) -> dict[str, Any]:
-        """``context``: (the episode's `_context`, the set's fixes its steps show)."""
-        (episode, run, shared), fixes = context
+        """``context``: (the episode's `_context`, ``history`` with the set's fixes, `EpisodeHistory.overlaid`)."""
+        (episode, run, shared), fixed = context
         number = history.numbers[group.decision_id]
         decision = history.steps[number - 1]
         scan = episode.scan
         own = {(i["scan"], i["viewpoint"], i["view"]): i["new_text"] for i in group.items}
-        after_panorama, after_captions = history.with_edits(number, {**fixes, **own})
-        in_history = {**fixes, **own} if group.scope == "correction" else fixes  # a probe: this panorama only
+        after_panorama, after_captions = fixed.with_edits(number, own)
+        in_history = own if group.scope == "correction" else {}  # a probe: this panorama only
         prompt_before, before_hash = history.base_prompt(number)
-        if history.touches_history(number, in_history):
-            prompt_after = history.prompt_with(number, in_history, after_panorama)
+        if fixed.touches_history(number, in_history):
+            prompt_after = fixed.prompt_with(number, in_history, after_panorama)
         else:
-            prompt_after = history.prompt(number, after_panorama)
+            prompt_after = fixed.prompt(number, after_panorama)
         edited = {k[2] for k in own if k[:2] == (scan, decision.viewpoint)}
         own_ids = {i["id"] for i in group.items}
-        after = _after(cfs, own_ids, own_ids | self.corrections.edit_ids)
+        after = _after(cfs, own_ids, self.corrections.edit_ids)
         teacher = decision.teacher_choice
         return {
             "split": run.split, "instr_id": episode.instr_id, "step": number, "view": decision.view,
@@ -412,9 +412,9 @@ def choices_of(dataset: Dataset, episode: Any) -> list[int | None]:
     return choices
 
 
-def _after(cfs: list[Any], edit_ids: set[int], allowed: set[int] | frozenset[int]) -> Any:
-    """The newest of ``cfs`` that applied every edit of ``edit_ids`` and none outside ``allowed``."""
-    covering = [cf for cf in cfs if edit_ids <= cf.edit_ids <= allowed]
+def _after(cfs: list[Any], edit_ids: set[int], also_allowed: frozenset[int]) -> Any:
+    """The newest of ``cfs`` that applied every edit of ``edit_ids`` and none but those and ``also_allowed``."""
+    covering = [cf for cf in cfs if edit_ids <= cf.edit_ids and cf.edit_ids - edit_ids <= also_allowed]
     return covering[-1] if covering else None
 
 
