@@ -25,7 +25,7 @@ from core.counterfactual.attribution import token_attributions
 from core.counterfactual.blame import blame_episode
 from core.counterfactual.context import StepContext, step_context
 from core.counterfactual.decisions import Decider, choice_label, probabilities
-from core.counterfactual.edits import restore_edits
+from core.counterfactual.edits import CORRECTION_KINDS, restore_edits
 from core.counterfactual.ledger_truth import truth_for
 from core.counterfactual.occlusion import occlusion
 from core.counterfactual.redecision import edited_context, redecide, rerollout_from
@@ -285,8 +285,10 @@ class Studio:
         return {**result.as_dict(), "stored": False}
 
     def apply_blame_fix(self, session: Session, blame: dict[str, Any], author: str) -> Session:
-        """Go to the blamed step and make the best fix's caption replacements pending probes there
-        (all checked first: a refused fix logs nothing and leaves the session where it was)."""
+        """Go to the blamed step and make the best fix's caption replacements pending edits there:
+        corrections for a fix that could be the view's caption (restored, rule, rewrite), probes for a
+        neutral or swapped caption — as blame re-rolled it. All are checked first: a refused fix logs
+        nothing and leaves the session where it was."""
         best = (blame or {}).get("best_edit")
         if not best:
             raise EditError("no blame with a fixing edit yet: click 'blame this failure' first")
@@ -299,8 +301,9 @@ class Studio:
         except LangNavError:
             session.step = previous
             raise
+        scope = "correction" if best.get("kind") in CORRECTION_KINDS else "probe"
         for key, text in pairs:
-            self._edit_view(session, context, stored, key, text, "probe", author)
+            self._edit_view(session, context, stored, key, text, scope, author)
         return session
 
     def apply_true_captions(self, session: Session, author: str) -> Session:

@@ -14,7 +14,7 @@ from typing import Any, Sequence
 
 from core.counterfactual.context import StepContext, context_summary, step_context
 from core.counterfactual.decisions import Decider, option_probability
-from core.counterfactual.edits import EDIT_KINDS, candidate_edits, room_mentions
+from core.counterfactual.edits import EDIT_KINDS, CandidateEdit, candidate_edits, room_mentions
 from core.counterfactual.occlusion import NEUTRAL_CAPTION, Occlusion, occlusion
 from core.counterfactual.redecision import Rerollout, rerollout_from
 from core.counterfactual.rules import Rule
@@ -152,11 +152,20 @@ def blame_episode(
     edits = candidate_edits(context, truth, rules, kinds, neutral)
     search = flip_search(decider, context, edits if wrong else [], before=before)
     best = search.best
-    again = rerollout_from(context, policy, best.edit.mapping()) if best and policy is not None else None
+    again = _rerolled(context, policy, best.edit) if best and policy is not None else None
     blamed, source = _blamed(search, occluded, wrong)
     corrupted = tuple(k for k in context.view_keys() if shown_corruption(truth, k, context.caption_text(k)))
     rooms = tuple(_room(context, truth, key) for key in blamed)
     return EpisodeBlame(context, occluded, search, again, blamed, source, corrupted, rooms)
+
+
+def _rerolled(context: StepContext, policy: Policy, edit: CandidateEdit) -> Rerollout:
+    """The episode re-rolled from the blamed step under ``edit``: a caption correction's view
+    everywhere (later visits and the history included), a probe's (a neutral or swapped caption)
+    at that step only — as the studio's re-run from here applies the fix it makes of it."""
+    if edit.is_correction:
+        return rerollout_from(context, policy, edit.mapping())
+    return rerollout_from(context, policy, probes=edit.mapping())
 
 
 def _room(context: StepContext, truth: CaptionTruth | None, key: ViewKey) -> str | None:

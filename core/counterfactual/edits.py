@@ -64,6 +64,12 @@ class CandidateEdit:
     def keys(self) -> list[ViewKey]:
         return [key for key, _ in self.overrides]
 
+    @property
+    def is_correction(self) -> bool:
+        """Whether its text could be the view's caption everywhere (`CORRECTION_KINDS`); else it
+        only probes this decision (a re-rollout shows it at the edited step alone)."""
+        return self.kind in CORRECTION_KINDS
+
     def as_dict(self) -> dict[str, Any]:
         return {"kind": self.kind, "description": self.description, "uses_truth": self.uses_truth,
                 "overrides": [{"scan": k[0], "viewpoint": k[1], "view": k[2], "text": t} for k, t in self.overrides]}

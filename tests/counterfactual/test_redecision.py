@@ -11,9 +11,9 @@ from core.counterfactual.decisions import option_probability
 from core.errors import ConfigError
 from core.eval import rollout
 from core.policy import ShortestPathPolicy
-from core.policy.base import Action
 from core.world import Simulator
 from tests.counterfactual.overlap_decider import OverlapDecider, overlap
+from tests.counterfactual.scripted import ScriptedPolicy
 from tests.counterfactual.world import TRUE_TEXT, story_world, view_towards
 
 
@@ -160,25 +160,6 @@ def test_occlusion_costs_n_plus_one_decisions_and_measures_support(synthetic_wor
         occlusion(decider, context, neutral="  ")
 
 
-class _ScriptedPolicy:
-    """Walks a fixed list of viewpoints (then stops), keeping every observation it was given."""
-
-    name = "scripted"
-
-    def __init__(self, targets):
-        self.targets, self.seen = list(targets), []
-
-    def reset(self, episode, instruction_index):
-        self.seen = []
-
-    def act(self, observation):
-        self.seen.append(observation)
-        if observation.step > len(self.targets):
-            return Action(None)
-        target = self.targets[observation.step - 1]
-        return Action(next(i for i, c in enumerate(observation.panorama.candidates) if c.candidate.viewpoint == target))
-
-
 def test_a_probe_in_a_rerollout_shows_on_its_own_step_alone(synthetic_world):
     """The episode e → a → e → stop: a probe of e's view of a at step 3 shows there (and so in
     what step 4's history remembers of step 3), not at step 1's visit to e, whose history text
@@ -188,10 +169,10 @@ def test_a_probe_in_a_rerollout_shows_on_its_own_step_alone(synthetic_world):
     key = ("synth01", "e", view_towards(dataset, "synth01", "e", "a"))
     original = dataset.captions.caption(*key).global_cap
     walk = ["a", "e", "a"]
-    recorded = rollout(Simulator(dataset), _ScriptedPolicy(walk), episode, k)
+    recorded = rollout(Simulator(dataset), ScriptedPolicy(walk), episode, k)
     assert recorded.path == ["e", "a", "e", "a"]
     context = step_context(dataset, episode, k, recorded, 3)
-    policy = _ScriptedPolicy(walk)
+    policy = ScriptedPolicy(walk)
     result = rerollout_from(context, policy, probes={key: "a probed view"})
     assert [o.step for o in policy.seen] == [3, 4]  # steps 1-2 replayed
     at_three, at_four = policy.seen
@@ -202,9 +183,9 @@ def test_a_probe_in_a_rerollout_shows_on_its_own_step_alone(synthetic_world):
     assert at_three.prompt == edited_context(context, {}, probes={key: "a probed view"}).prompt
     assert result.rollout.path == recorded.path
     # from step 1: the probe is step 1's; the visit at step 3 shows the data's caption
-    first = _ScriptedPolicy(walk)
+    first = ScriptedPolicy(walk)
     rerollout_from(step_context(dataset, episode, k, recorded, 1), first, probes={key: "a probed view"})
     captions_at = [[c.candidate.caption.global_cap for c in o.panorama.candidates] for o in first.seen]
     assert "a probed view" in captions_at[0] and "a probed view" not in captions_at[2]
     with pytest.raises(ConfigError, match="a probe edits that step's panorama only"):
-        rerollout_from(step_context(dataset, episode, k, recorded, 2), _ScriptedPolicy(walk), probes={key: "x y"})
+        rerollout_from(step_context(dataset, episode, k, recorded, 2), ScriptedPolicy(walk), probes={key: "x y"})

@@ -8,6 +8,8 @@ from core.counterfactual import (
     NoFailuresError, NothingToBlameError, blame_episode, blame_run, candidate_edits, flip_search, parse_rules,
     step_context, sweep_run,
 )
+from core.counterfactual.blame import _rerolled
+from core.counterfactual.edits import CandidateEdit
 from core.counterfactual.rules import RewrittenCaptions
 from core.counterfactual.truth import Corruption, MappingTruth
 from core.errors import ConfigError, DataError, UnknownIdError
@@ -15,7 +17,8 @@ from core.eval import rollout, run_rollouts, score_rollouts
 from core.policy import ShortestPathPolicy
 from core.world import CaptionOverlay, Simulator
 from tests.counterfactual.overlap_decider import OverlapDecider
-from tests.counterfactual.world import TRUE_TEXT, story_world
+from tests.counterfactual.scripted import ScriptedPolicy
+from tests.counterfactual.world import TRUE_TEXT, story_world, view_towards
 
 
 @pytest.fixture
@@ -191,3 +194,20 @@ def test_blame_reads_the_deciders_prompt_layout_when_given_none(story):
     assert blame.context.options == decider.prompt_options
     named = blame_episode(world.dataset, decider, None, episode, k, rollouts[0], captions=world.captions, options=PromptOptions())
     assert named.context.options == PromptOptions()
+
+
+def test_blame_re_rolls_a_correction_everywhere_and_a_probe_at_its_step_alone(synthetic_world):
+    """The walk e → a → e → a, re-rolled from step 1: a caption-like fix of e's view of a is seen
+    again at step 3 (a correction), a neutral caption only at step 1 (a probe), as the studio's
+    apply-fix makes them."""
+    dataset = synthetic_world.dataset()
+    episode, k = dataset.episode("val_seen", "1_0")
+    walk = ["a", "e", "a"]
+    recorded = rollout(Simulator(dataset), ScriptedPolicy(walk), episode, k)
+    context = step_context(dataset, episode, k, recorded, 1)
+    key = ("synth01", "e", view_towards(dataset, "synth01", "e", "a"))
+    for kind, seen_again in (("rule", True), ("neutralise", False)):
+        policy = ScriptedPolicy(walk)
+        _rerolled(context, policy, CandidateEdit(kind, ((key, "a fixed view"),), kind))
+        shown = [[c.candidate.caption.global_cap for c in o.panorama.candidates] for o in policy.seen]
+        assert "a fixed view" in shown[0] and ("a fixed view" in shown[2]) is seen_again, kind

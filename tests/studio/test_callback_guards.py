@@ -98,3 +98,17 @@ def test_corrections_keep_their_history_effect_while_probes_are_pending(studio_c
     studio.rerun_decision(reopened)  # reaches the step through its history: runs (it was refused as unreachable)
     at_two = studio._shown_context(studio.goto(reopened, 2)).prompt  # noqa: SLF001
     assert "a staircase going up" in at_two and "a small red kitchen" in at_two  # history: correction; panorama: probe
+
+
+@pytest.mark.parametrize("kind, scope", [("rule", "correction"), ("restore", "correction"), ("swap", "probe"), ("neutralise", "probe")])
+def test_a_blame_fix_is_pending_as_blame_re_rolled_it(studio_config, studio_world, kind, scope):
+    """A fix that could be the view's caption becomes a pending correction, a neutral or swapped
+    caption a probe (blame's re-rollout applies them so: `core.counterfactual.blame._rerolled`)."""
+    studio = Studio(studio_config)
+    dataset = studio_world.dataset()
+    run_id = record_lm_run(studio_config.database, dataset, OraclePolicy(dataset))
+    session = studio.open(Session(), run_id, "1_0")
+    key = studio._context(session)[0].view_key(0)  # noqa: SLF001
+    item = {"scan": key[0], "viewpoint": key[1], "view": key[2], "text": "a staircase going up"}
+    session = studio.apply_blame_fix(session, {"step": 1, "best_edit": {"kind": kind, "overrides": [item]}}, "tester")
+    assert [(e.scope, e.text) for e in session.edits] == [(scope, "a staircase going up")]
