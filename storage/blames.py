@@ -80,6 +80,8 @@ class RunSource:
     adapter: str
     decode: str
     config: dict[str, Any]
+    #: the weights fingerprint of its model (`core.policy.checkpoint.base_fingerprint`; "" for a baseline)
+    model_revision: str = ""
 
     def captions(self, dataset: Dataset) -> CaptionOverlay | None:
         """The captions the run read (`record_run`'s ``caption_overrides`` over ``dataset``'s), or
@@ -120,7 +122,7 @@ def run_source(db: Database, run_id: int) -> RunSource:
     with db.read() as session:
         run = get_run(session, run_id)
         return RunSource(run.id, run.split, run.dataset.path, run.dataset.fingerprint, run.model.path,
-                         run.model.adapter, run.decode, dict(run.config))
+                         run.model.adapter, run.decode, dict(run.config), run.model.revision or "")
 
 
 def check_run_dataset(db: Database, run_id: int, dataset: Dataset) -> RunSource:

@@ -25,7 +25,9 @@ def find_run(db: Database, dataset: Dataset, model: ModelInfo, split: str, decod
              options: PromptOptions = PromptOptions()) -> int | None:
     """The newest stored run of exactly this dataset (by content), model identity, split,
     decode mode, prompt layout (``options``) and instruction limit that read the dataset's own
-    captions, or None."""
+    captions, or None. A model with a weights fingerprint (``revision``) is found by it and its
+    adapter wherever it was loaded from (the shipped model after a reinstall, a checkpoint copied
+    to another machine of the team); one without (a baseline) by its path or name."""
     with db.read() as session:
         row = find_dataset(session, dataset)
         if row is None:
@@ -34,8 +36,8 @@ def find_run(db: Database, dataset: Dataset, model: ModelInfo, split: str, decod
             select(RunRow).join(ModelRow, RunRow.model_id == ModelRow.id).where(
                 RunRow.dataset_id == row.id, RunRow.split == split, RunRow.decode == decode,
                 RunRow.template_revision == template_revision(options),
-                ModelRow.path == (model.path or model.name), ModelRow.adapter == model.adapter,
-                ModelRow.revision == model.revision,  # keyed as `ensure_model` stores it
+                ModelRow.adapter == model.adapter, ModelRow.revision == model.revision,
+                *([] if model.revision and model.path else [ModelRow.path == (model.path or model.name)]),
             ).order_by(RunRow.id.desc())).all()
         for run in runs:
             config = run.config or {}

@@ -15,6 +15,7 @@ from typing import Any, Sequence
 
 from app.studio.config import StudioConfig
 from app.studio.episode import StepScreen, shown_captions, step_screen
+from app.studio.model_notes import model_note, weights_fingerprint
 from app.studio.figures import comparison_figure, map_figure
 from app.studio.session import EditError, PendingEdit, Session, check_caption, checked_replacements
 from app.studio.views import (
@@ -102,6 +103,7 @@ class Studio:
         self._maps = functools.lru_cache(maxsize=64)(self._map)
         self._run_source = functools.lru_cache(maxsize=16)(functools.partial(run_source, self.db))
         self._run_captions = functools.lru_cache(maxsize=16)(self._captions_of_run)
+        self._policy_weights = functools.cache(functools.partial(weights_fingerprint, self.policy))
 
     # ------------------------------------------------------------------ browse
     def runs(self) -> list[tuple[str, int]]:
@@ -423,23 +425,8 @@ class Studio:
         return with_decode(decode) if with_decode is not None and decode in ("greedy", "score") else self.policy
 
     def model_note(self, run_id: int, what: str = "this re-run", command: str | None = None) -> str:
-        """A warning when the studio's model is not the one that made the run (then a re-decision
-        mixes the model change with the edit's effect); "" when they agree or cannot be compared."""
-        source = self._run_source(int(run_id))
-        model_dir = getattr(self.policy, "model_dir", None)
-        if not model_dir or not source.model_path:
-            return ""
-        if source.model_path in BASELINES:  # no model of its own: "before" is the studio model's, not the run's choice
-            return (f"run {run_id} was made by the {source.model_path} policy, which has no model; {what} decided with the "
-                    f"studio's model {model_dir}, so its 'before' is that model's choice on the unedited step, not the run's")
-        adapter_dir = getattr(self.policy, "adapter_dir", None)
-        adapter = str(Path(adapter_dir).resolve()) if adapter_dir else ""
-        if Path(model_dir).resolve() == Path(source.model_path).resolve() and adapter == (source.adapter or ""):
-            return ""
-        own = f" (use `{command}` for the run's own model)" if command else \
-            f" (start the studio with --model {source.model_path} for the run's own model)"
-        return (f"run {run_id} was made by {source.model_path}{' + ' + source.adapter if source.adapter else ''}; "
-                f"{what} decided with the studio's model {model_dir}: differences mix the model change with the edits{own}")
+        """`app.studio.model_notes.model_note` of the run against the studio's model."""
+        return model_note(run_id, self._run_source(int(run_id)), self.policy, self._policy_weights, what, command)
 
     def decider(self, run_id: int) -> Decider:
         """`run_policy`, checked to be able to re-decide a step (an LM, not a baseline)."""

@@ -124,3 +124,23 @@ def test_decision_stats_are_each_episodes_smallest_margin_and_unmatched_answers(
     baseline = record_run(db, dataset, ModelInfo("shortest"), "val_seen", "greedy",
                           run_rollouts(dataset, dataset.instructions("val_seen"), ShortestPathPolicy(dataset)), metrics)
     assert set(decision_stats(db, baseline).values()) == {DecisionStats(None, 0)}  # no scores: no margin
+
+
+def test_a_stored_run_is_found_by_its_models_weights_wherever_the_model_was_loaded_from(db, synthetic_world):
+    """The same weights (fingerprint) and adapter at another path (a reinstall, a teammate's copy)
+    find the run instead of evaluating again; other weights, another adapter, or a baseline of
+    another name do not."""
+    from core.policy import RandomPolicy
+    from storage.evaluated import ensure_run, find_run
+
+    dataset = synthetic_world.dataset()
+    made = ModelInfo("default_model", "/old/venv/assets/default_model", "", "fingerprint-a")
+    run_id, evaluated = ensure_run(db, dataset, RandomPolicy(0), made, "val_seen", "greedy")
+    assert evaluated
+    moved = ModelInfo("default_model", "/new/venv/assets/default_model", "", "fingerprint-a")
+    assert ensure_run(db, dataset, RandomPolicy(0), moved, "val_seen", "greedy") == (run_id, False)
+    assert find_run(db, dataset, ModelInfo("default_model", moved.path, "", "fingerprint-b"), "val_seen", "greedy", None) is None
+    assert find_run(db, dataset, ModelInfo("default_model", moved.path, "/an/adapter", "fingerprint-a"), "val_seen", "greedy", None) is None
+    baseline, _ = ensure_run(db, dataset, RandomPolicy(0), ModelInfo("random", revision="seed=0"), "val_seen", "greedy")
+    assert find_run(db, dataset, ModelInfo("shortest", revision="seed=0"), "val_seen", "greedy", None) is None
+    assert find_run(db, dataset, ModelInfo("random", revision="seed=0"), "val_seen", "greedy", None) == baseline

@@ -1,0 +1,43 @@
+"""Whether a run was made by the studio's model: the note a re-run shows when it was not."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Callable
+
+from app.identity import policy_identity
+from core.policy.factory import BASELINES
+from storage.blames import RunSource
+
+
+def weights_fingerprint(policy: Any) -> str:
+    """``policy``'s weights fingerprint as runs store it (`app.identity.policy_identity`), "" when
+    it has no model or its files cannot be read."""
+    try:
+        return policy_identity(policy).revision
+    except OSError:
+        return ""
+
+
+def model_note(run_id: int, source: RunSource, policy: Any, policy_weights: Callable[[], str],
+               what: str = "this re-run", command: str | None = None) -> str:
+    """A warning when ``policy`` is not the model that made run ``run_id`` (``source``): then a
+    re-decision mixes the model change with the edit's effect. "" when they agree — the same
+    folder, or the same weights fingerprint (``policy_weights()``) wherever they were loaded from,
+    and the same adapter — or cannot be compared (no model on either side)."""
+    model_dir = getattr(policy, "model_dir", None)
+    if not model_dir or not source.model_path:
+        return ""
+    if source.model_path in BASELINES:  # no model of its own: "before" is the studio model's, not the run's choice
+        return (f"run {run_id} was made by the {source.model_path} policy, which has no model; {what} decided with the "
+                f"studio's model {model_dir}, so its 'before' is that model's choice on the unedited step, not the run's")
+    adapter_dir = getattr(policy, "adapter_dir", None)
+    adapter = str(Path(adapter_dir).resolve()) if adapter_dir else ""
+    same_weights = Path(model_dir).resolve() == Path(source.model_path).resolve() or \
+        bool(source.model_revision) and policy_weights() == source.model_revision
+    if same_weights and adapter == (source.adapter or ""):
+        return ""
+    own = f" (use `{command}` for the run's own model)" if command else \
+        f" (start the studio with --model {source.model_path} for the run's own model)"
+    return (f"run {run_id} was made by {source.model_path}{' + ' + source.adapter if source.adapter else ''}; "
+            f"{what} decided with the studio's model {model_dir}: differences mix the model change with the edits{own}")

@@ -1,0 +1,24 @@
+"""The re-run note that says a run was made by another model than the studio's."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+from app.studio.model_notes import model_note
+from storage.blames import RunSource
+
+
+def _source(path: str, revision: str, adapter: str = "") -> RunSource:
+    return RunSource(1, "val_unseen", "/data", "data-fingerprint", path, adapter, "score", {}, revision)
+
+
+def test_the_same_weights_loaded_from_another_folder_need_no_note(tmp_path):
+    studio_model = SimpleNamespace(model_dir=str(tmp_path / "new" / "default_model"), adapter_dir=None)
+    same = _source(str(tmp_path / "old" / "default_model"), "fingerprint-a")
+    assert model_note(1, same, studio_model, lambda: "fingerprint-a") == ""
+    note = model_note(1, same, studio_model, lambda: "fingerprint-b")
+    assert "run 1 was made by" in note and "old" in note and "--model" in note
+    assert model_note(1, _source(str(tmp_path / "old" / "default_model"), ""), studio_model, lambda: "") != ""  # nothing to compare
+    with_adapter = _source(str(tmp_path / "old" / "default_model"), "fingerprint-a", str(tmp_path / "adapter"))
+    assert "+ " in model_note(1, with_adapter, studio_model, lambda: "fingerprint-a")
+    assert model_note(1, _source(studio_model.model_dir, ""), studio_model, lambda: "x") == ""  # the same folder
