@@ -19,7 +19,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("eval", help="run rollouts of a policy and print its metrics")
     add_data_arguments(parser)
     parser.add_argument("--policy", default="shortest", help=f"{' | '.join(POLICIES)} (default shortest)")
-    parser.add_argument("--model", type=Path, default=None, help="--policy lm: a Hugging Face causal LM directory (default: the shipped assets/default_model)")
+    parser.add_argument("--model", type=Path, default=None, help="--policy lm: a Hugging Face causal LM directory (default: the shipped model, assets/default_model of the installed package)")
     parser.add_argument("--adapter", type=Path, default=None, help="--policy lm: a PEFT adapter directory for --model")
     parser.add_argument("--decode", choices=("greedy", "score"), default=None,
                         help="--policy lm (default greedy): greedy = generate and parse the caption (LangNav); score = most probable option")

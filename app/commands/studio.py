@@ -27,7 +27,7 @@ DEFAULT_SPLIT = "val_unseen"
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("studio", help="serve the studio: browse failures, replay, edit captions, re-run, curate")
     parser.add_argument("--data", default=None, help=DATA.help + f" [env {DATA.env}]")
-    parser.add_argument("--model", type=Path, default=None, help="a Hugging Face causal LM directory (default: assets/default_model)")
+    parser.add_argument("--model", type=Path, default=None, help="a Hugging Face causal LM directory (default: the shipped model, assets/default_model of the installed package)")
     parser.add_argument("--adapter", type=Path, default=None, help="a PEFT adapter directory for --model")
     parser.add_argument("--db", default=None, help="database URL (default sqlite:///$LANGNAV_HOME/studio.db)")
     parser.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
