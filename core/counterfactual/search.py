@@ -1,10 +1,13 @@
 """Flip search: try candidate edits of one step and find those that make the decider take the
 teacher's choice.
 
-Every edit is one re-decision of the step (``scope="episode"``: the same text `rerollout_from`
-will see). An outcome *fixes* the step when the edited decision equals the teacher's choice — so
-on a step whose unedited decision already is the teacher's, nearly every edit "fixes" it: search
-only wrong steps (`core.counterfactual.blame` tries no edit on a step it does not reproduce).
+Every edit is one re-decision of the step on the text blame's re-rollout (`rerollout_from`) and
+the studio's re-run show it: a caption correction (`CandidateEdit.is_correction`) with
+``scope="episode"``, history included; a neutral or swapped caption as a probe of this step's
+panorama alone (``scope="decision"``), whatever ``scope`` says. An outcome *fixes* the step when
+the edited decision equals the teacher's choice — so on a step whose unedited decision already
+is the teacher's, nearly every edit "fixes" it: search only wrong steps (`core.counterfactual.blame`
+tries no edit on a step it does not reproduce).
 """
 
 from __future__ import annotations
@@ -85,7 +88,8 @@ def flip_search(
     decider: Decider, context: StepContext, edits: Sequence[CandidateEdit], before: DecisionLike | None = None,
     stop_at_first: bool = False, scope: Scope = "episode", on_edit: Callable[[EditOutcome], None] | None = None,
 ) -> FlipSearch:
-    """Re-decide the step under each edit (in order); ``stop_at_first`` ends at the first fix.
+    """Re-decide the step under each edit (in order; a probe kind with ``scope="decision"``, see the
+    module docstring); ``stop_at_first`` ends at the first fix.
 
     The target is the context's teacher choice (None = stop). ``on_edit`` sees each outcome.
     """
@@ -95,7 +99,8 @@ def flip_search(
     p_before = option_probability(first, teacher)
     outcomes = []
     for edit in edits:
-        after = redecide(decider, context, edit.mapping(), scope, before=first).after
+        edit_scope = scope if edit.is_correction else "decision"  # a probe: this panorama only, as `_rerolled` applies it
+        after = redecide(decider, context, edit.mapping(), edit_scope, before=first).after
         outcome = EditOutcome(edit, after.choice, p_before, option_probability(after, teacher),
                               after.choice != first.choice, after.choice == teacher, after)
         outcomes.append(outcome)

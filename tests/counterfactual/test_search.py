@@ -211,3 +211,35 @@ def test_blame_re_rolls_a_correction_everywhere_and_a_probe_at_its_step_alone(sy
         _rerolled(context, policy, CandidateEdit(kind, ((key, "a fixed view"),), kind))
         shown = [[c.candidate.caption.global_cap for c in o.panorama.candidates] for o in policy.seen]
         assert "a fixed view" in shown[0] and ("a fixed view" in shown[2]) is seen_again, kind
+
+
+class _PromptRecorder(OverlapDecider):
+    """The overlap decider, keeping every prompt it was asked to decide."""
+
+    def __init__(self):
+        super().__init__()
+        self.prompts = []
+
+    def decide(self, prompt, panorama):
+        self.prompts.append(prompt)
+        return super().decide(prompt, panorama)
+
+
+def test_flip_search_decides_a_probe_kind_on_the_prompt_blame_re_rolls_at_a_revisited_step(synthetic_world):
+    """The walk e → a → e → a, searched at step 3 (back at e): a neutral caption of e's view of a
+    is a probe of step 3 alone (`_rerolled`, the studio's apply-fix), so the search must decide it
+    on step 3's panorama with the history as recorded, the prompt the re-rollout shows at step 3;
+    a rule (a correction) changes the history's step 1 too."""
+    dataset = synthetic_world.dataset()
+    episode, k = dataset.episode("val_seen", "1_0")
+    walk = ["a", "e", "a"]
+    recorded = rollout(Simulator(dataset), ScriptedPolicy(walk), episode, k)
+    context = step_context(dataset, episode, k, recorded, 3)
+    key = ("synth01", "e", view_towards(dataset, "synth01", "e", "a"))
+    for kind in ("neutralise", "rule"):
+        edit = CandidateEdit(kind, ((key, "a fixed view"),), kind)
+        decider, policy = _PromptRecorder(), ScriptedPolicy(walk)
+        flip_search(decider, context, [edit])
+        _rerolled(context, policy, edit)
+        assert decider.prompts[-1] == policy.seen[0].prompt, kind
+        assert ("a fixed view" in policy.seen[0].prompt.split("Step 3:", 1)[0]) is (kind == "rule")
