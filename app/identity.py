@@ -9,16 +9,17 @@ from storage.provenance import ModelInfo
 
 
 def policy_identity(policy: Any, adapter: Path | None = None, seed: int = 0) -> ModelInfo:
-    """`ModelInfo` of an LM policy (checkpoint path, adapter, weights fingerprint) or of a
-    baseline (its name; the seed as revision for the random walk)."""
+    """`ModelInfo` of an LM policy (checkpoint path, adapter, `weights_digest` as revision, the
+    sampled `base_fingerprint` that runs stored before the digest carry as ``older_revision``)
+    or of a baseline (its name; the seed as revision for the random walk)."""
     model_dir = getattr(policy, "model_dir", None)
     if not model_dir:
         return ModelInfo(policy.name, revision=f"seed={seed}" if policy.name == "random" else "")
-    from core.policy.checkpoint import base_fingerprint
+    from core.policy.checkpoint import base_fingerprint, weights_digest
 
     root = Path(model_dir)
     return ModelInfo(root.name or "model", str(root.resolve()), str(adapter.resolve()) if adapter else "",
-                     base_fingerprint(root))
+                     weights_digest(root), base_fingerprint(root))
 
 
 SIM_TO_REAL_NOTE = ("note: the shipped model knows only the procedural world; on real data it fails almost every episode "

@@ -9,10 +9,11 @@ from __future__ import annotations
 
 from typing import Any, Callable
 
-from sqlalchemy import select
+from sqlalchemy import and_, or_, select
 
 from core.eval.rollout import EpisodeRollout, run_rollouts
 from core.eval.results import score_rollouts
+from core.policy.checkpoint import WEIGHTS_DIGEST_PREFIX
 from core.prompting.template import PromptOptions
 from core.world.dataset import Dataset
 from storage.database import Database
@@ -25,9 +26,11 @@ def find_run(db: Database, dataset: Dataset, model: ModelInfo, split: str, decod
              options: PromptOptions = PromptOptions()) -> int | None:
     """The newest stored run of exactly this dataset (by content), model identity, split,
     decode mode, prompt layout (``options``) and instruction limit that read the dataset's own
-    captions, or None. A model with a weights fingerprint (``revision``) is found by it and its
-    adapter wherever it was loaded from (the shipped model after a reinstall, a checkpoint copied
-    to another machine of the team); one without (a baseline) by its path or name."""
+    captions, or None. A model whose revision is a digest of its weights' whole content
+    (``sha256:…``, `core.policy.checkpoint.weights_digest`) is found by it and its adapter
+    wherever it was loaded from (the shipped model after a reinstall, a checkpoint copied to
+    another machine of the team); any other revision, and ``older_revision`` (a run an earlier
+    langnav stored under the sampled fingerprint), only at the same path (a baseline: its name)."""
     with db.read() as session:
         row = find_dataset(session, dataset)
         if row is None:
@@ -36,14 +39,23 @@ def find_run(db: Database, dataset: Dataset, model: ModelInfo, split: str, decod
             select(RunRow).join(ModelRow, RunRow.model_id == ModelRow.id).where(
                 RunRow.dataset_id == row.id, RunRow.split == split, RunRow.decode == decode,
                 RunRow.template_revision == template_revision(options),
-                ModelRow.adapter == model.adapter, ModelRow.revision == model.revision,
-                *([] if model.revision and model.path else [ModelRow.path == (model.path or model.name)]),
+                ModelRow.adapter == model.adapter, _same_weights(model),
             ).order_by(RunRow.id.desc())).all()
         for run in runs:
             config = run.config or {}
             if config.get("limit") == limit and "caption_overrides" not in config:  # not a run under other captions
                 return run.id
     return None
+
+
+def _same_weights(model: ModelInfo) -> Any:
+    """The SQL condition on `ModelRow` of a stored model with ``model``'s weights (`find_run`)."""
+    here = ModelRow.path == (model.path or model.name)
+    anywhere = model.revision.startswith(WEIGHTS_DIGEST_PREFIX) and bool(model.path)
+    same = [ModelRow.revision == model.revision if anywhere else and_(ModelRow.revision == model.revision, here)]
+    if model.older_revision:
+        same.append(and_(ModelRow.revision == model.older_revision, here))
+    return or_(*same)
 
 
 def ensure_run(db: Database, dataset: Dataset, policy: Any, model: ModelInfo, split: str, decode: str,

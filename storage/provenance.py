@@ -31,12 +31,16 @@ _cache: "weakref.WeakKeyDictionary[Dataset, tuple[str, str]]" = weakref.WeakKeyD
 @dataclass(frozen=True)
 class ModelInfo:
     """A policy's identity: checkpoint directory (or a baseline's name), optional adapter, and a
-    revision hash (e.g. sha256 of the weights file; any stable string)."""
+    revision (any stable string; a ``sha256:`` digest of the weights' whole content,
+    `core.policy.checkpoint.weights_digest`, identifies them wherever they were loaded from).
+    ``older_revision``: the revision runs of the same model stored by an earlier langnav carry
+    (the sampled `base_fingerprint`), matched at the same path only; it is never stored."""
 
     name: str
     path: str = ""
     adapter: str = ""
     revision: str = ""
+    older_revision: str = ""
 
 
 def _hash_folder(digest: "hashlib._Hash", root: Path, folder: str) -> None:

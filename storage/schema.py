@@ -134,7 +134,7 @@ class ModelRow(Base):
     name: Mapped[str] = mapped_column(String(200))
     path: Mapped[str] = mapped_column(Text)
     adapter: Mapped[str] = mapped_column(Text, default="")  # "" = no adapter
-    revision: Mapped[str] = mapped_column(String(64))
+    revision: Mapped[str] = mapped_column(String(128))  # a "sha256:" weights digest, a seed, a fingerprint
     created_at: Mapped[datetime] = mapped_column(UtcDateTime, default=utcnow)
 
 

@@ -11,7 +11,7 @@ from storage.blames import RunSource
 
 
 def weights_fingerprint(policy: Any) -> str:
-    """``policy``'s weights fingerprint as runs store it (`app.identity.policy_identity`), "" when
+    """``policy``'s weights digest as runs store it (`app.identity.policy_identity`), "" when
     it has no model or its files cannot be read."""
     try:
         return policy_identity(policy).revision
@@ -23,7 +23,7 @@ def model_note(run_id: int, source: RunSource, policy: Any, policy_weights: Call
                what: str = "this re-run", command: str | None = None) -> str:
     """A warning when ``policy`` is not the model that made run ``run_id`` (``source``): then a
     re-decision mixes the model change with the edit's effect. "" when they agree — the same
-    folder, or the same weights fingerprint (``policy_weights()``) wherever they were loaded from,
+    folder, or the same weights digest (``policy_weights()``) wherever they were loaded from,
     and the same adapter — or cannot be compared (no model on either side)."""
     model_dir = getattr(policy, "model_dir", None)
     if not model_dir or not source.model_path:

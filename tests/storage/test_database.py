@@ -14,7 +14,7 @@ from sqlalchemy import inspect, select
 
 import storage  # noqa: F401  (registers every model module's tables)
 from core.errors import ConfigError
-from storage import StorageError, open_database
+from storage import ModelInfo, StorageError, open_database
 from storage.database import current_revision, default_url, head_revision
 from storage.schema import Base, RunRow, unprocessed, utc_iso
 
@@ -176,6 +176,35 @@ def test_upgrading_a_populated_database_keeps_its_verdicts_as_review_events(reco
     [event] = review_histories(db, "s")[edits[0].id]
     assert (event.review, event.reviewer, event.notes) == ("rejected", "bob", "wrong room")
     assert edits[1].id not in review_histories(db, "s")
+
+
+def test_upgrading_a_populated_database_makes_room_for_weights_digests(recorded):
+    """0005 widens ``models.revision`` for a ``sha256:`` weights digest (71 characters; PostgreSQL
+    refused it at 64) and keeps the stored models; going back below it while such a revision is
+    stored is refused, naming the column, and leaves the database at 0005."""
+    from alembic import command
+
+    from core.eval import run_rollouts, score_rollouts
+    from core.policy import RandomPolicy
+    from storage import record_run
+    from storage.database import alembic_config
+    from storage.schema import ModelRow
+
+    db, dataset, run_id = recorded
+    _downgrade_then_upgrade(db, "0004_review_events")
+    digest = "sha256:" + "0123456789abcdef" * 4
+    rollouts = run_rollouts(dataset, dataset.instructions("val_seen")[:1], RandomPolicy(0))
+    record_run(db, dataset, ModelInfo("lm", "/m", "", digest), "val_seen", "greedy", rollouts, score_rollouts(dataset, "val_seen", rollouts)[0])
+    with db.read() as session:
+        assert sorted(session.scalars(select(ModelRow.revision))) == ["", digest]
+    if db.engine.dialect.name == "sqlite":
+        return  # SQLite stores any VARCHAR length: nothing to refuse
+    config = alembic_config(db)
+    with pytest.raises(RuntimeError, match=r"models\.revision: 1 model row\(s\) have a revision longer than 64"):
+        with db.engine.execution_options(langnav_write=True).begin() as connection:
+            config.attributes["connection"] = connection
+            command.downgrade(config, "0004_review_events")
+    assert current_revision(db) == head_revision()
 
 
 @settings(max_examples=300, deadline=None)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+from types import SimpleNamespace
 
 import pytest
 
@@ -127,20 +128,58 @@ def test_decision_stats_are_each_episodes_smallest_margin_and_unmatched_answers(
 
 
 def test_a_stored_run_is_found_by_its_models_weights_wherever_the_model_was_loaded_from(db, synthetic_world):
-    """The same weights (fingerprint) and adapter at another path (a reinstall, a teammate's copy)
-    find the run instead of evaluating again; other weights, another adapter, or a baseline of
-    another name do not."""
+    """The same weights digest and adapter at another path (a reinstall, a teammate's copy) find
+    the run instead of evaluating again; other weights, another adapter, a revision that is no
+    digest at another path, or a baseline of another name do not."""
     from core.policy import RandomPolicy
     from storage.evaluated import ensure_run, find_run
 
     dataset = synthetic_world.dataset()
-    made = ModelInfo("default_model", "/old/venv/assets/default_model", "", "fingerprint-a")
+    made = ModelInfo("default_model", "/old/venv/assets/default_model", "", "sha256:aaaa")
     run_id, evaluated = ensure_run(db, dataset, RandomPolicy(0), made, "val_seen", "greedy")
     assert evaluated
-    moved = ModelInfo("default_model", "/new/venv/assets/default_model", "", "fingerprint-a")
+    moved = ModelInfo("default_model", "/new/venv/assets/default_model", "", "sha256:aaaa")
     assert ensure_run(db, dataset, RandomPolicy(0), moved, "val_seen", "greedy") == (run_id, False)
-    assert find_run(db, dataset, ModelInfo("default_model", moved.path, "", "fingerprint-b"), "val_seen", "greedy", None) is None
-    assert find_run(db, dataset, ModelInfo("default_model", moved.path, "/an/adapter", "fingerprint-a"), "val_seen", "greedy", None) is None
+    assert find_run(db, dataset, ModelInfo("default_model", moved.path, "", "sha256:bbbb"), "val_seen", "greedy", None) is None
+    assert find_run(db, dataset, ModelInfo("default_model", moved.path, "/an/adapter", "sha256:aaaa"), "val_seen", "greedy", None) is None
+    sampled, _ = ensure_run(db, dataset, RandomPolicy(0), ModelInfo("m", "/old/m", "", "abc123"), "val_seen", "greedy")
+    assert find_run(db, dataset, ModelInfo("m", "/old/m", "", "abc123"), "val_seen", "greedy", None) == sampled
+    assert find_run(db, dataset, ModelInfo("m", "/new/m", "", "abc123"), "val_seen", "greedy", None) is None
     baseline, _ = ensure_run(db, dataset, RandomPolicy(0), ModelInfo("random", revision="seed=0"), "val_seen", "greedy")
     assert find_run(db, dataset, ModelInfo("shortest", revision="seed=0"), "val_seen", "greedy", None) is None
     assert find_run(db, dataset, ModelInfo("random", revision="seed=0"), "val_seen", "greedy", None) == baseline
+
+
+def _model_folder(path, weights: bytes):
+    path.mkdir()
+    (path / "config.json").write_text('{"model_type": "llama"}')
+    (path / "model.safetensors").write_bytes(weights)
+    return SimpleNamespace(name="lm", model_dir=str(path))
+
+
+def test_weights_that_differ_only_inside_are_another_model_and_runs_of_an_earlier_langnav_are_found_at_their_path(
+        db, synthetic_world, tmp_path):
+    """Runs are matched by the digest of the weights' whole content (`weights_digest`): a copy at
+    another path reuses the run; weights that differ only in the middle, which the sampled
+    `base_fingerprint` cannot tell apart, evaluate anew. A run stored under the sampled
+    fingerprint (by an earlier langnav) is found from its own path only."""
+    from app.identity import policy_identity
+    from core.policy import RandomPolicy
+    from core.policy.checkpoint import base_fingerprint
+    from storage.evaluated import ensure_run, find_run
+
+    dataset = synthetic_world.dataset()
+    weights = bytes(range(256)) * (3 << 12)  # 3 MiB: more than the first and last MiB base_fingerprint reads
+    middle = bytearray(weights)
+    middle[len(weights) // 2] ^= 0xFF
+    original, copy, changed = (_model_folder(tmp_path / name, data)
+                               for name, data in (("original", weights), ("copy", weights), ("changed", bytes(middle))))
+    assert base_fingerprint(original.model_dir) == base_fingerprint(changed.model_dir)
+    legacy = ModelInfo("original", policy_identity(original).path, "", base_fingerprint(original.model_dir))
+    older, _ = ensure_run(db, dataset, RandomPolicy(0), legacy, "val_seen", "greedy")
+    assert find_run(db, dataset, policy_identity(original), "val_seen", "greedy", None) == older
+    assert find_run(db, dataset, policy_identity(copy), "val_seen", "greedy", None) is None
+    run_id, evaluated = ensure_run(db, dataset, RandomPolicy(0), policy_identity(copy), "val_seen", "greedy")
+    assert evaluated and run_id != older
+    assert find_run(db, dataset, policy_identity(original), "val_seen", "greedy", None) == run_id  # the newest, by digest
+    assert find_run(db, dataset, policy_identity(changed), "val_seen", "greedy", None) is None

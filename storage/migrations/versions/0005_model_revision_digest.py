@@ -1,0 +1,40 @@
+"""A model's revision holds a ``sha256:`` digest of its weights' whole content (71 characters;
+`core.policy.checkpoint.weights_digest`), which runs are matched by wherever the model was
+loaded from: ``models.revision`` widens from 64 to 128 characters. Existing rows keep their
+(sampled-fingerprint) revisions.
+
+Revision ID: 0005_model_revision_digest
+Revises: 0004_review_events
+"""
+
+from __future__ import annotations
+
+import sqlalchemy as sa
+from alembic import op
+
+revision = "0005_model_revision_digest"
+down_revision = "0004_review_events"
+branch_labels = None
+depends_on = None
+
+
+def _enforces_lengths() -> bool:
+    """SQLite stores any length in a VARCHAR column (type affinity TEXT), so its declared type is
+    left alone there (a batch rebuild of ``models`` would drop a table the runs refer to)."""
+    return op.get_bind().dialect.name != "sqlite"
+
+
+def upgrade() -> None:
+    if _enforces_lengths():
+        op.alter_column("models", "revision", existing_type=sa.String(length=64), type_=sa.String(length=128),
+                        existing_nullable=False)
+
+
+def downgrade() -> None:
+    if _enforces_lengths():
+        longer = op.get_bind().execute(sa.text("SELECT count(*) FROM models WHERE length(revision) > 64")).scalar()
+        if longer:
+            raise RuntimeError(f"models.revision: {longer} model row(s) have a revision longer than 64 characters (a "
+                               "sha256: weights digest), which revision 0004 cannot hold; delete those models' runs first")
+        op.alter_column("models", "revision", existing_type=sa.String(length=128), type_=sa.String(length=64),
+                        existing_nullable=False)
