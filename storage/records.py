@@ -8,8 +8,8 @@ edited captions, the prompt before and after the edits (rebuilt from the stored 
 `storage.histories`, once per episode: every caption fix of the exported set changes its view
 everywhere, history included, the record's own fixes winning for their views; a probe changes
 only this decision's panorama, on top of the set's fixes), the probabilities and choice before
-and after (the latest counterfactual result that applied the record's edits and no edit but
-them and the set's fixes in effect; ``after_edit_ids`` lists its edits), the teacher's action,
+and after (the latest counterfactual result that applied the record's edits, the newest of a
+re-edited view, and no edit but them and the set's fixes in effect; ``after_edit_ids`` lists its edits), the teacher's action,
 the edits with their status and review, and the provenance (model, template, captioner revisions). Nested values are typed uniformly (e.g.
 trajectory points are objects, free-form dicts are JSON strings) so `datasets` can read the file.
 """
@@ -334,7 +334,8 @@ class RecordBuilder:
         number = history.numbers[group.decision_id]
         decision = history.steps[number - 1]
         scan = episode.scan
-        own = {(i["scan"], i["viewpoint"], i["view"]): i["new_text"] for i in group.items}
+        newest = {(i["scan"], i["viewpoint"], i["view"]): i for i in group.items}  # items in edit order: a re-edit wins
+        own = {key: item["new_text"] for key, item in newest.items()}
         after_panorama, after_captions = fixed.with_edits(number, own)
         in_history = own if group.scope == "correction" else {}  # a probe: this panorama only
         prompt_before, before_hash = history.base_prompt(number)
@@ -343,7 +344,7 @@ class RecordBuilder:
         else:
             prompt_after = fixed.prompt(number, after_panorama)
         edited = {k[2] for k in own if k[:2] == (scan, decision.viewpoint)}
-        own_ids = {i["id"] for i in group.items}
+        own_ids = {item["id"] for item in newest.values()}  # a superseded edit is no longer applied by a re-run
         after = _after(cfs, own_ids, self.corrections.edit_ids)
         teacher = decision.teacher_choice
         return {

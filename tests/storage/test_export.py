@@ -591,3 +591,23 @@ def test_a_record_shows_the_sets_fixes_and_takes_its_after_from_a_re_run_within_
     assert FIX_TEXT in panorama and "stairs going up" in panorama and "a red door" not in probed["prompt_after"]
     assert "stairs going up" not in fixed["prompt_after"]
     assert {c["edited_caption"] for c in probed["candidates"]} >= {FIX_TEXT, "stairs going up"}
+
+
+def test_a_re_edited_view_takes_its_after_from_the_re_run_of_the_newest_edit(curated, tmp_path):
+    """A record holding an edit and its re-edit of the same view shows the re-edit's text, and its
+    "after" is a re-run of the re-edit alone: the studio applies (and logs) only the newest edit
+    of a view, so demanding the superseded one too left every such record without an "after"."""
+    db, dataset, decision, edits = curated
+    fix = edits["fix"]
+    again = record_edit(db, dataset, "synth01", "a", 12, "a kitchen counter", scope="correction", author="ann",
+                        decision_id=decision["id"], parent_id=fix.id)
+    record_counterfactual(db, decision["id"], [again.id], {"choice": 3, "scores": [{"probability": 0.2}] * 5})
+    create_set(db, "again", "ann")
+    add_items(db, "again", [fix.id, again.id])
+    submit_set(db, "again")
+    for edit in (fix, again):
+        review_item(db, "again", edit.id, "accepted", "rev")
+    export_set(db, "again", tmp_path / "out")
+    [record] = _records(tmp_path / "out")
+    assert (record["after_edit_ids"], record["choice_after"]) == ([again.id], 3)
+    assert "a kitchen counter" in record["prompt_after"] and FIX_TEXT not in record["prompt_after"]

@@ -35,13 +35,15 @@ from storage.schema import (
 
 pytestmark = pytest.mark.real_data
 
+#: since 17 Dec (third change): a record holding an edit and its re-edit of one view takes its "after" from a re-run of
+#: the newest edit (5 of the 215 records had none; nothing else changed; before: records bad93658…)
 #: since 17 Dec (second change): a record's prompt_after shows every fix of the set in effect (its own winning), a
 #: probe record's probes on its panorama only, "after" comes from a re-run within those edits (after_edit_ids), and
 #: the caption files / train.jsonl take each view's newest fix, not the last exported record's; the next test checks
 #: every prompt against core's re-run prompt (before: records 6739e178…, train 9b4bfede…; before undone items were
 #: skipped: records d31e3b95…, train 9eb09814…)
 PINNED = {
-    "records.jsonl": "bad9365811952cf7e1aca2ee8eca2f6a2df88681e065c7c2505f1c1037d348cb",
+    "records.jsonl": "8ef6e54b2665a8ec99818aecfc2123f71e0deffe1e7dcb7c76be9cee37655441",
     "train.jsonl": "aaf4ee1f61e8554f7b45bbbd261024bda0b3aa6818a67146202d8a945bc99cde",
 }
 T0 = datetime(2026, 3, 1, tzinfo=timezone.utc)
