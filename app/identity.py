@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 from typing import Any
 
@@ -9,17 +10,23 @@ from storage.provenance import ModelInfo
 
 
 def policy_identity(policy: Any, adapter: Path | None = None, seed: int = 0) -> ModelInfo:
-    """`ModelInfo` of an LM policy (checkpoint path, adapter, `weights_digest` as revision, the
-    sampled `base_fingerprint` that runs stored before the digest carry as ``older_revision``)
-    or of a baseline (its name; the seed as revision for the random walk)."""
+    """`ModelInfo` of an LM policy (checkpoint path, adapter path, as revision the
+    `weights_digest` of the checkpoint — with an adapter, a digest of both, so an adapter
+    retrained in place is another model —, and as ``older_revision`` the sampled
+    `base_fingerprint` runs stored before the digest carry) or of a baseline (its name; the seed
+    as revision for the random walk)."""
     model_dir = getattr(policy, "model_dir", None)
     if not model_dir:
         return ModelInfo(policy.name, revision=f"seed={seed}" if policy.name == "random" else "")
-    from core.policy.checkpoint import base_fingerprint, weights_digest
+    from core.policy.checkpoint import WEIGHTS_DIGEST_PREFIX, base_fingerprint, weights_digest
 
     root = Path(model_dir)
+    revision = weights_digest(root)
+    if adapter:
+        both = f"{revision}+{weights_digest(adapter, 'adapter_config.json')}"
+        revision = WEIGHTS_DIGEST_PREFIX + hashlib.sha256(both.encode()).hexdigest()
     return ModelInfo(root.name or "model", str(root.resolve()), str(adapter.resolve()) if adapter else "",
-                     weights_digest(root), base_fingerprint(root))
+                     revision, base_fingerprint(root))
 
 
 SIM_TO_REAL_NOTE = ("note: the shipped model knows only the procedural world; on real data it fails almost every episode "

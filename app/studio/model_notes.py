@@ -11,10 +11,11 @@ from storage.blames import RunSource
 
 
 def weights_fingerprint(policy: Any) -> str:
-    """``policy``'s weights digest as runs store it (`app.identity.policy_identity`), "" when
-    it has no model or its files cannot be read."""
+    """``policy``'s weights digest (its adapter's included) as runs store it
+    (`app.identity.policy_identity`), "" when it has no model or its files cannot be read."""
+    adapter_dir = getattr(policy, "adapter_dir", None)
     try:
-        return policy_identity(policy).revision
+        return policy_identity(policy, Path(adapter_dir) if adapter_dir else None).revision
     except OSError:
         return ""
 

@@ -89,14 +89,15 @@ def base_fingerprint(model_dir: str | Path) -> str:
 WEIGHTS_DIGEST_PREFIX = "sha256:"
 
 
-def weights_digest(model_dir: str | Path) -> str:
+def weights_digest(model_dir: str | Path, config: str = "config.json") -> str:
     """The identity stored runs are matched by wherever the model was loaded from:
-    ``WEIGHTS_DIGEST_PREFIX`` and the sha256 of config.json and of every safetensors file's name
-    and whole content. It reads every weights file (about 1.5 GB/s here: milliseconds for the
-    shipped 4.5 MB model, seconds for a 13 GB LLaMA-2-7B already in the page cache), where
-    `base_fingerprint` samples them and so cannot tell weights apart that differ only inside."""
+    ``WEIGHTS_DIGEST_PREFIX`` and the sha256 of ``config`` (an adapter's: adapter_config.json)
+    and of every safetensors file's name and whole content. It reads every weights file (about
+    1.5 GB/s here: milliseconds for the shipped 4.5 MB model, seconds for a 13 GB LLaMA-2-7B
+    already in the page cache), where `base_fingerprint` samples them and so cannot tell weights
+    apart that differ only inside."""
     root = Path(model_dir)
-    digest = hashlib.sha256((root / "config.json").read_bytes())
+    digest = hashlib.sha256((root / config).read_bytes())
     for weights in sorted(root.glob("*.safetensors")):
         digest.update(f"\0{weights.name}\0".encode())
         with weights.open("rb") as handle:

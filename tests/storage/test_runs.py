@@ -183,3 +183,24 @@ def test_weights_that_differ_only_inside_are_another_model_and_runs_of_an_earlie
     assert evaluated and run_id != older
     assert find_run(db, dataset, policy_identity(original), "val_seen", "greedy", None) == run_id  # the newest, by digest
     assert find_run(db, dataset, policy_identity(changed), "val_seen", "greedy", None) is None
+
+
+def test_an_adapter_retrained_in_place_is_another_model(db, synthetic_world, tmp_path):
+    """With an adapter the revision digests base and adapter weights: a run made with the adapter
+    is found again while its files are unchanged, not once it was retrained into the same folder."""
+    from app.identity import policy_identity
+    from core.policy import RandomPolicy
+    from storage.evaluated import ensure_run, find_run
+
+    dataset = synthetic_world.dataset()
+    base = _model_folder(tmp_path / "base", b"\0" * 4096)
+    adapter = tmp_path / "adapter"
+    adapter.mkdir()
+    (adapter / "adapter_config.json").write_text('{"peft_type": "LORA"}')
+    (adapter / "adapter_model.safetensors").write_bytes(b"\1" * 4096)
+    tuned = policy_identity(base, adapter)
+    assert tuned.adapter == str(adapter.resolve()) and tuned.revision != policy_identity(base).revision
+    run_id, _ = ensure_run(db, dataset, RandomPolicy(0), tuned, "val_seen", "greedy")
+    assert find_run(db, dataset, policy_identity(base, adapter), "val_seen", "greedy", None) == run_id
+    (adapter / "adapter_model.safetensors").write_bytes(b"\2" * 4096)
+    assert find_run(db, dataset, policy_identity(base, adapter), "val_seen", "greedy", None) is None
