@@ -92,10 +92,10 @@ WEIGHTS_DIGEST_PREFIX = "sha256:"
 def weights_digest(model_dir: str | Path, config: str = "config.json") -> str:
     """The identity stored runs are matched by wherever the model was loaded from:
     ``WEIGHTS_DIGEST_PREFIX`` and the sha256 of ``config`` (an adapter's: adapter_config.json)
-    and of every safetensors file's name and whole content. It reads every weights file (about
-    1.5 GB/s here: milliseconds for the shipped 4.5 MB model, seconds for a 13 GB LLaMA-2-7B
-    already in the page cache), where `base_fingerprint` samples them and so cannot tell weights
-    apart that differ only inside."""
+    and of every safetensors file's name and whole content. It reads every weights file (on the
+    2-core dev machine: 5 ms for the shipped 4.5 MB model, 0.93 s per GiB from the page cache,
+    so about 12 s for a 13 GB LLaMA-2-7B), where `base_fingerprint` samples them and so cannot
+    tell weights apart that differ only inside."""
     root = Path(model_dir)
     digest = hashlib.sha256((root / config).read_bytes())
     for weights in sorted(root.glob("*.safetensors")):
