@@ -25,6 +25,7 @@ import pytest
 from core.eval import run_rollouts, score_rollouts
 from core.policy import RandomPolicy
 from storage import ModelInfo, open_database, record_run
+from tests.storage.curated import curated_set
 
 PG_ENV = "LANGNAV_TEST_POSTGRES_URL"
 _counter = itertools.count()
@@ -141,3 +142,10 @@ def recorded(db, synthetic_world):
     metrics, _ = score_rollouts(dataset, "val_seen", rollouts)
     run_id = record_run(db, dataset, ModelInfo("random"), "val_seen", "greedy", rollouts, metrics)
     return db, dataset, run_id
+
+
+@pytest.fixture
+def curated(recorded):
+    """A set with an accepted caption fix + counterfactual, an accepted probe, a pending fix and a
+    draft (`tests.storage.curated.curated_set`)."""
+    return curated_set(recorded)

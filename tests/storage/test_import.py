@@ -1,0 +1,189 @@
+"""Importing exported records (``langnav import``): round trips, idempotence, and damaged files
+refused with the line and key named, nothing written."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from core.errors import DataError
+from storage import list_edits, list_runs, open_database, review_histories, set_items
+from storage.export import export_set
+from storage.ingest import import_records
+from tests.storage.curated import records_of as _records
+
+
+def _comparable(record):
+    record = json.loads(json.dumps(record))
+    record.pop("record_id")
+    if record["decision"]:
+        record["decision"].pop("id")
+        record["run"].pop("id")
+        record["run"]["config_json"] = json.loads(record["run"]["config_json"])
+        record["run"]["config_json"].pop("imported_from", None)
+    for edit in record["edits"]:
+        for key in ("id", "origin", "parent_id"):
+            edit.pop(key)
+    return record
+
+
+def test_import_round_trip_is_lossless_and_idempotent(curated, tmp_path, request):
+    db, dataset, _, _ = curated
+    export_set(db, "fixes", tmp_path / "a", include_pending=True)
+    target_url = (request.getfixturevalue("pg_server").create_database() if db.dialect == "postgresql"
+                  else f"sqlite:///{tmp_path / 'other.db'}")
+    other = open_database(target_url)
+    assert import_records(other, tmp_path / "a" / "records.jsonl") == {"records": 3, "edits": 3, "skipped_edits": 0}
+    assert import_records(other, tmp_path / "a" / "records.jsonl") == {"records": 3, "edits": 0, "skipped_edits": 3}
+    export_set(other, "fixes", tmp_path / "b", include_pending=True)
+    assert [_comparable(r) for r in _records(tmp_path / "b")] == [_comparable(r) for r in _records(tmp_path / "a")]
+    assert (tmp_path / "b" / "train.jsonl").read_bytes() == (tmp_path / "a" / "train.jsonl").read_bytes()
+    assert (tmp_path / "b" / "captions" / "synth01.json").read_bytes() == (tmp_path / "a" / "captions" / "synth01.json").read_bytes()
+    history = review_histories(other, "fixes")  # the verdicts the records carry, one event each
+    assert sorted((e.review, e.reviewer) for events in history.values() for e in events) == [("accepted", "rev")] * 2
+    assert set(history) == {e["id"] for r in _records(tmp_path / "b") if r["review"] == "accepted" for e in r["edits"]}
+    other.close()
+
+
+def test_import_rejects_malformed_records_naming_line_and_key(db, tmp_path):
+    path = tmp_path / "records.jsonl"
+    path.write_text('{"schema_version": 1}\n', encoding="utf-8")
+    with pytest.raises(DataError, match=r"records.jsonl: line 1.record_id: missing key"):
+        import_records(db, path)
+    path.write_text("not json\n", encoding="utf-8")
+    with pytest.raises(DataError, match="line 1: invalid JSON"):
+        import_records(db, path)
+
+
+NESTED_DAMAGE = [
+    ("a record without its author", lambda r: r.pop("author"), "line 1.author: missing key"),
+    ("an edit time that is not ISO", lambda r: r["edits"][0].update(created_at="yesterday"),
+     "line 1.edits[0].created_at: Invalid isoformat string: 'yesterday'"),
+    ("an unknown item status", lambda r: r["edits"][0].update(status="<b>weird</b>"),
+     "line 1.edits[0].status: Input should be 'draft', 'submitted' or 'discarded'"),
+    ("an unknown edit scope", lambda r: r["edits"][0].update(scope="both"),
+     "line 1.edits[0].scope: Input should be 'correction' or 'probe'"),
+    ("a view given as text", lambda r: r["edits"][0].update(view="12"), "line 1.edits[0].view: Input should be a valid integer"),
+    ("a step given as a boolean", lambda r: r.update(step=True), "line 1.step: Input should be a valid integer"),
+    ("no template revision", lambda r: r.pop("template_revision"), "line 1.template_revision: missing key"),
+    ("no teacher action", lambda r: r.pop("teacher_action"), "line 1.teacher_action: missing key"),
+    ("a run config that is not JSON", lambda r: r["run"].update(config_json="{"),
+     "line 1.run.config_json: not JSON text"),
+    ("a run metrics list", lambda r: r["run"].update(metrics_json="[1]"),
+     "line 1.run.metrics_json: JSON text of a list, expected an object"),
+    ("an episode point without a heading", lambda r: r["episode"]["trajectory"][0].pop("heading"),
+     "line 1.episode.trajectory[0].heading: missing key"),
+    ("a candidate without its caption", lambda r: r["candidates"][0].pop("original_caption"),
+     "line 1.candidates[0].original_caption: missing key"),
+]
+
+
+@pytest.mark.parametrize(("damage", "change", "message"), NESTED_DAMAGE, ids=[case[0] for case in NESTED_DAMAGE])
+def test_import_names_the_nested_key_of_a_damaged_record_and_writes_nothing(curated, tmp_path, damage, change, message):
+    db, dataset, _, _ = curated
+    export_set(db, "fixes", tmp_path / "out")
+    records = [json.loads(line) for line in (tmp_path / "out" / "records.jsonl").read_text(encoding="utf-8").splitlines()]
+    first = next(r for r in records if r.get("decision") is not None)
+    change(first)
+    path = tmp_path / "damaged.jsonl"
+    path.write_text(json.dumps(first) + "\n", encoding="utf-8")
+    target = open_database(f"sqlite:///{tmp_path / 'target.db'}")
+    with pytest.raises(DataError) as error:
+        import_records(target, path, data=dataset)
+    assert str(error.value).startswith(f"{path}: ") and message in str(error.value)
+    assert list_edits(target) == [] and list_runs(target) == []  # nothing of the file was written
+    target.close()
+
+
+def test_a_bad_caption_on_the_last_line_imports_nothing_and_an_old_logs_capitals_are_kept(curated, tmp_path):
+    """Every line's captions are checked before the first record is written (a refusal at line 3
+    left lines 1–2 imported); a caption logged before edits had to be matchable (capitals) imports."""
+    db, dataset, _, _ = curated
+    export_set(db, "fixes", tmp_path / "out", include_pending=True)
+    records = [json.loads(line) for line in (tmp_path / "out" / "records.jsonl").read_text(encoding="utf-8").splitlines()]
+    assert len(records) == 3
+    records[-1]["edits"][0]["new_text"] = "two\nlines"
+    path = tmp_path / "damaged.jsonl"
+    path.write_text("".join(json.dumps(r) + "\n" for r in records), encoding="utf-8")
+    target = open_database(f"sqlite:///{tmp_path / 'target.db'}")
+    with pytest.raises(DataError, match=r"damaged\.jsonl: line 3\.edits\[0\]: new_text: a caption is one line"):
+        import_records(target, path, data=dataset)
+    assert list_edits(target) == []
+    records[-1]["edits"][0]["new_text"] = "A Staircase Going Up"  # what an older studio let through
+    path.write_text("".join(json.dumps(r) + "\n" for r in records), encoding="utf-8")
+    assert import_records(target, path, data=dataset)["records"] == 3
+    assert "A Staircase Going Up" in {e.new_text for e in list_edits(target)}
+    records[-1]["edits"][0]["new_text"] = "Stop"  # refused by every version: it would teach Stop for a move
+    path.write_text("".join(json.dumps(r) + "\n" for r in records), encoding="utf-8")
+    with pytest.raises(DataError, match=r"line 3\.edits\[0\]: new_text: 'Stop' reads as the Stop answer"):
+        import_records(target, path, data=dataset)
+    target.close()
+
+
+def test_an_export_imported_into_its_own_database_adds_no_copies(curated, tmp_path):
+    db, _, _, _ = curated
+    export_set(db, "fixes", tmp_path / "out", include_pending=True)
+    before, runs = list_edits(db), list_runs(db)
+    counts = import_records(db, tmp_path / "out" / "records.jsonl", set_name="again")
+    assert counts == {"records": 3, "edits": 0, "skipped_edits": 3}  # they are this database's own edits
+    assert list_edits(db) == before and list_runs(db) == runs  # and its own runs: no imported copy
+    assert sorted(i.edit.id for i in set_items(db, "again")) == sorted(i.edit.id for i in set_items(db, "fixes")
+                                                                       if i.status == "submitted")
+
+
+def test_an_edited_record_is_refused_not_skipped_as_already_present(curated, tmp_path):
+    """An edit's record changed by hand (or two copies of one edit that disagree) is refused,
+    naming line and key, before anything is written: skipping it as "already present" lost the change."""
+    db, dataset, _, _ = curated
+    export_set(db, "fixes", tmp_path / "out", include_pending=True)
+    lines = (tmp_path / "out" / "records.jsonl").read_text(encoding="utf-8").splitlines()
+    target = open_database(f"sqlite:///{tmp_path / 'target.db'}")
+    assert import_records(target, tmp_path / "out" / "records.jsonl")["edits"] == 3
+    edited = [json.loads(line) for line in lines]
+    edited[1]["edits"][0]["new_text"] = "a hand corrected kitchen"
+    path = tmp_path / "edited.jsonl"
+    path.write_text("".join(json.dumps(r) + "\n" for r in edited), encoding="utf-8")
+    kept = list_edits(target)
+    with pytest.raises(DataError, match=r"edited\.jsonl: line 2\.edits\[0\]\.new_text: 'a hand corrected kitchen' differs "
+                                        r"from edit \d+ of this database, which it was exported as"):
+        import_records(target, path)
+    with pytest.raises(DataError, match=r"line 2\.edits\[0\]\.new_text: .* differs from edit \d+ of this database"):
+        import_records(db, path)  # into the database it came from: the same refusal
+    assert list_edits(target) == kept
+    fresh = open_database(f"sqlite:///{tmp_path / 'fresh.db'}")
+    path.write_text(lines[0] + "\n" + json.dumps(edited[0] | {"edits": [edited[0]["edits"][0] | {"author": "mallory"}]})
+                    + "\n", encoding="utf-8")
+    with pytest.raises(DataError, match=r"line 2\.edits\[0\]\.author: 'mallory' differs from the same edit at line 1\.edits\[0\]"):
+        import_records(fresh, path)
+    assert list_edits(fresh) == []
+    from storage.ingest import prepare_import
+
+    with pytest.raises(DataError, match=r"differs from the same edit at line 1"):
+        prepare_import(path)  # found in the file alone: before any database is opened
+    target.close()
+    fresh.close()
+
+
+def test_a_records_file_cut_short_in_its_export_folder_is_refused(curated, tmp_path):
+    db, dataset, _, _ = curated
+    out = tmp_path / "out"
+    export_set(db, "fixes", out, include_pending=True)
+    lines = (out / "records.jsonl").read_text(encoding="utf-8").splitlines(keepends=True)
+    (out / "records.jsonl").write_text("".join(lines[:1]), encoding="utf-8")  # cut at a line boundary: it parses
+    target = open_database(f"sqlite:///{tmp_path / 'target.db'}")
+    with pytest.raises(DataError, match=r"records\.jsonl: differs from what .*manifest\.json lists \(\d+ bytes listed, "
+                                        r"\d+ here; sha256 differs\): a cut or altered copy"):
+        import_records(target, out / "records.jsonl", data=dataset)
+    assert list_edits(target) == []
+    alone = tmp_path / "first-record.jsonl"
+    alone.write_bytes((out / "records.jsonl").read_bytes())  # out of the folder: imported as it is
+    assert import_records(target, alone, data=dataset)["records"] == 1
+    target.close()
+
+
+def test_import_of_a_file_that_is_not_utf8_names_it(db, tmp_path):
+    path = tmp_path / "records.jsonl"
+    path.write_bytes(b'{"schema_version": 1, "record_id": "caf\xe9"}\n')
+    with pytest.raises(DataError, match=r"records.jsonl: not UTF-8 text \(byte 0xe9"):
+        import_records(db, path)
