@@ -109,6 +109,27 @@ def studio_config(studio_world, tiny_lm, tmp_path: Path):
 
 
 @pytest.fixture
+def studio(studio_config):
+    """The studio's callbacks on ``studio_config``."""
+    from app.studio.callbacks import Studio
+
+    return Studio(studio_config)
+
+
+def first_prompt(dataset, instr_id, overrides):
+    """The step-1 prompt and panorama of ``instr_id`` under ``overrides``, built from scratch
+    (core's simulator and templater, not the studio)."""
+    from core.prompting import PromptHistory, build_panorama
+    from core.world import CaptionOverlay, Simulator
+
+    episode, k = dataset.episode("val_seen", instr_id)
+    simulator = Simulator(dataset, CaptionOverlay(dataset.captions, overrides))
+    state = simulator.reset(episode, k)
+    panorama = build_panorama(state.view, simulator.candidates())
+    return PromptHistory(episode.instructions[k]).prompt(panorama), panorama
+
+
+@pytest.fixture
 def oracle_run(studio_config) -> int:
     """A second run in the studio's database: the oracle on val_seen (newest, so listed first)."""
     return record_lm_run(studio_config.database, studio_config.dataset, OraclePolicy(studio_config.dataset))

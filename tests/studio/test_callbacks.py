@@ -16,35 +16,17 @@ import pytest
 from app.studio.callbacks import BROWSE_COLUMNS, Studio
 from app.studio.errors import shown_as_gr_error
 from app.studio.layout import SLICE_COLUMNS
-from app.studio.replay_panel import pending_html
 from app.studio.session import EditError, Session
 from core.errors import UnknownIdError
 from core.eval.browse import slice_sr_interval
 from core.eval.metrics import score_path
-from core.prompting import PromptHistory, build_panorama
-from core.world import CaptionOverlay, Simulator
 from storage.counterfactuals import decision_counterfactuals
 from storage.browse import run_episodes
-from storage.edits import StaleEditError, episode_edits, list_edits
 from storage.runs import episode_steps
 from tests.conftest import SyntheticWorld
-from tests.studio.conftest import HOSTILE, OraclePolicy, record_lm_run
+from tests.studio.conftest import HOSTILE, OraclePolicy, first_prompt, record_lm_run
 
 RUN_COLUMNS = {name: i for i, name in enumerate(BROWSE_COLUMNS)}
-
-
-@pytest.fixture
-def studio(studio_config):
-    return Studio(studio_config)
-
-
-def _first_prompt(dataset, instr_id, overrides):
-    """The step-1 prompt and panorama of ``instr_id`` under ``overrides``, built from scratch."""
-    episode, k = dataset.episode("val_seen", instr_id)
-    simulator = Simulator(dataset, CaptionOverlay(dataset.captions, overrides))
-    state = simulator.reset(episode, k)
-    panorama = build_panorama(state.view, simulator.candidates())
-    return PromptHistory(episode.instructions[k]).prompt(panorama), panorama
 
 
 def test_browse_filters_failures_and_search(studio, studio_config, studio_world):
@@ -133,10 +115,10 @@ def test_rerun_decision_equals_the_lm_on_the_edited_prompt(studio, studio_config
     session = studio.apply_edit(session, 0, "a staircase going up", "probe", "tester")
     badge, figure, result = studio.rerun_decision(session)
     key = session.edits[0].key
-    prompt, panorama = _first_prompt(dataset, "1_0", {key: "a staircase going up"})
+    prompt, panorama = first_prompt(dataset, "1_0", {key: "a staircase going up"})
     direct = tiny_lm.decide(prompt, panorama)
     assert result["after"] == pytest.approx([s.probability for s in direct.scores])
-    original_prompt, original_panorama = _first_prompt(dataset, "1_0", {})
+    original_prompt, original_panorama = first_prompt(dataset, "1_0", {})
     before = tiny_lm.decide(original_prompt, original_panorama)
     assert result["before"] == pytest.approx([s.probability for s in before.scores])
     assert result["flipped"] == (direct.choice != before.choice)
@@ -151,34 +133,6 @@ def test_rerun_decision_equals_the_lm_on_the_edited_prompt(studio, studio_config
     stored = decision_counterfactuals(studio_config.database, decision_id)
     assert len(stored) == 1 and stored[0].edit_ids == (session.edits[0].event_id,)
     assert stored[0].probabilities == pytest.approx(result["after"])
-
-
-def test_edits_are_logged_undo_appends_and_history_lists_them(studio, studio_config):
-    db = studio_config.database
-    session = studio.open(Session(), studio_config.run_id, "1_0")
-    session = studio.apply_edit(session, 0, "a wooden staircase", "correction", "tester")
-    event = episode_edits(db, studio_config.run_id, "1_0")[-1]
-    assert (event.action, event.scope, event.old_text, event.new_text) == ("edit", "correction", HOSTILE, "a wooden staircase")
-    session = studio.undo(session, "tester")
-    assert session.edits == []
-    events = episode_edits(db, studio_config.run_id, "1_0")
-    assert [e.action for e in events] == ["edit", "undo"] and events[1].parent_id == events[0].id
-    history = studio.history(session)
-    assert [row[2] for row in history] == ["edit", "undo"] and history[0][6] == "a wooden staircase"
-    with pytest.raises(EditError, match="no pending edit"):
-        studio.undo(session, "tester")
-
-
-def test_two_sessions_keep_separate_pending_edits(studio, studio_config):
-    first = studio.open(Session(), studio_config.run_id, "1_0")
-    second = studio.open(Session(), studio_config.run_id, "1_1")
-    studio.apply_edit(first, 0, "first person's caption", "probe", "alice")
-    studio.apply_edit(second, 0, "second person's caption", "probe", "bob")
-    assert [e.text for e in first.edits] == ["first person's caption"]
-    assert [e.text for e in second.edits] == ["second person's caption"]
-    assert "second person" not in studio.screen(first).cards_html
-    logged = {(e.author, e.new_text) for e in list_edits(studio_config.database)}
-    assert {("alice", "first person's caption"), ("bob", "second person's caption")} <= logged
 
 
 def test_rerun_from_here_stores_the_new_trajectory(studio, studio_config, studio_world, tiny_lm):
@@ -253,7 +207,7 @@ def test_explanations_explain_the_step_as_its_cards_show_it_with_pending_edits(s
     assert pieces[:2] == [("With your 1 pending edit(s). ", None), ("Instruction: ", None)]
     step = "".join(text for text, _ in pieces[pieces.index(("\n…\n", None)) + 1:])
     assert "a staircase going up to the landing" in step
-    prompt, panorama = _first_prompt(studio_world.dataset(), "1_0", {session.edits[0].key: "a staircase going up to the landing"})
+    prompt, panorama = first_prompt(studio_world.dataset(), "1_0", {session.edits[0].key: "a staircase going up to the landing"})
     assert prompt.endswith(step.lstrip())  # the edited prompt, token by token
     context, _ = studio._context(session)  # noqa: SLF001
     unedited = token_attributions(tiny_lm, context)
@@ -294,19 +248,6 @@ def test_saved_slices_report_metrics_on_the_run(studio, studio_config):
     assert table[1][4] == ""  # one episode, one path: no interval
     stairs = [r for r in rows if "stairs" in r.instruction.lower()]
     assert table[1][5] == round(100 * stairs[0].spl, 1)  # SPL in percent, as SR
-
-
-def test_repeated_edits_of_a_view_count_once_and_undo_steps_back(studio, studio_config, studio_world, tiny_lm):
-    session = studio.open(Session(), studio_config.run_id, "1_0")
-    for text in ("a first try", "a second try"):
-        session = studio.apply_edit(session, 0, text, "probe", "tester")
-    assert [e.text for e in session.effective()] == ["a second try"]
-    assert session.overrides() == {session.edits[0].key: "a second try"}
-    _, _, result = studio.rerun_decision(session)
-    prompt, panorama = _first_prompt(studio_world.dataset(), "1_0", {session.edits[0].key: "a second try"})
-    assert result["after"] == pytest.approx([s.probability for s in tiny_lm.decide(prompt, panorama).scores])
-    session = studio.undo(session, "tester")
-    assert session.overrides() == {session.edits[0].key: "a first try"}
 
 
 def test_blame_of_a_failure_and_applying_its_fix(studio, studio_config):
@@ -359,32 +300,6 @@ def test_lm_policy_with_decode_shares_the_model_and_engine(tiny_lm):
     assert greedy.model is tiny_lm.model and greedy.engine is tiny_lm.engine
 
 
-def test_a_reopened_episode_shows_the_logged_edits_and_edits_from_what_it_shows(studio, studio_config):
-    """After a reload (a new session) the corrections and probes the log has in effect on the
-    episode's views are pending again: shown, re-run, undoable; the next edit's old text is the
-    text shown, and an episode sharing the corrected view shows the correction too."""
-    db, run_id = studio_config.database, studio_config.run_id
-    before = studio.open(Session(), run_id, "1_0")
-    studio.apply_edit(before, 0, "a wooden staircase", "correction", "tester")
-    studio.apply_edit(studio.goto(before, 2), 0, "a red door", "probe", "tester")
-    reopened = studio.open(Session(), run_id, "1_0")
-    assert [(e.text, e.scope, e.logged, e.original) for e in reopened.edits] == [
-        ("a wooden staircase", "correction", True, HOSTILE), ("a red door", "probe", True, before.edits[1].original)]
-    assert "a wooden staircase" in studio.screen(reopened).cards_html and "(from the edit log)" in pending_html(reopened)
-    with pytest.raises(EditError, match="equals the current one"):
-        studio.apply_edit(reopened, 0, "a wooden staircase", "correction", "tester")
-    studio.apply_edit(reopened, 0, HOSTILE, "correction", "tester")
-    event = episode_edits(db, run_id, "1_0")[-1]
-    assert (event.old_text, event.new_text) == ("a wooden staircase", HOSTILE)
-    assert reopened.edits[-1].original == "a wooden staircase"
-    shared = studio.open(Session(), run_id, "1_1")  # same path: its step 1 offers the same views
-    assert [e.text for e in shared.edits] == []  # the correction is back to what the run read; the probe was 1_0's
-    studio.undo(reopened, "tester")  # the correction is "a wooden staircase" again
-    assert [e.text for e in studio.open(Session(), run_id, "1_1").edits] == ["a wooden staircase"]
-    assert studio.undo(studio.open(Session(), run_id, "1_1"), "tester").edits == []
-    assert studio.open(Session(), run_id, "1_0").edits[0].text == "a red door"  # the probe stays with its decision
-
-
 def test_runs_of_another_dataset_are_not_listed_and_say_where_they_belong(studio, studio_config, tmp_path):
     other = SyntheticWorld(tmp_path / "other" / "r2r").write()
     captions = other.load(other.captions_file)
@@ -431,61 +346,6 @@ def test_replay_re_runs_say_when_the_studio_model_is_not_the_runs(studio, studio
     for shown in (badge, table):
         assert "run 1 was made by tiny-lm" in shown.replace(f"run {studio_config.run_id} ", "run 1 ")
         assert "other-model" in shown and "--model tiny-lm" in shown
-
-
-def test_an_edit_made_meanwhile_by_someone_else_is_a_stale_edit_not_overwritten(studio, studio_config):
-    run_id = studio_config.run_id
-    alice, bob = studio.open(Session(), run_id, "1_0"), studio.open(Session(), run_id, "1_1")  # both see view e/12
-    studio.apply_edit(alice, 0, "alice's caption", "correction", "alice")
-    with pytest.raises(StaleEditError, match="stale .*by alice.*reload"):
-        studio.apply_edit(bob, 0, "bob's caption", "correction", "bob")
-    assert [e.new_text for e in list_edits(studio_config.database)] == ["alice's caption"]
-    bob = studio.open(Session(), run_id, "1_1")  # a reload shows alice's correction, and bob edits from it
-    assert [e.text for e in bob.edits] == ["alice's caption"]
-    studio.apply_edit(bob, 0, "bob's caption", "correction", "bob")
-    assert list_edits(studio_config.database)[0].old_text == "alice's caption"
-
-
-def test_a_rerun_with_an_edit_someone_else_undid_meanwhile_is_refused(studio, studio_config):
-    run_id = studio_config.run_id
-    alice = studio.apply_edit(studio.open(Session(), run_id, "1_0"), 0, "alice's caption", "correction", "alice")
-    bob = studio.open(Session(), run_id, "1_1")  # bob's page holds alice's correction as pending, from the log
-    assert [e.text for e in bob.edits] == ["alice's caption"]
-    studio.undo(alice, "alice")  # alice takes it back
-    for rerun in (studio.rerun_decision, studio.rerun_from_here):
-        with pytest.raises(StaleEditError, match=r"synth01/e view 12 changed since this page loaded it \(its latest event is now "
-                                                 r"edit \d+ by alice, undo\): reload the episode"):
-            rerun(bob)
-    bob = studio.open(bob, run_id, "1_1")  # the same page opens the same episode again: that is the reload
-    assert bob.edits == []  # reloaded: nothing pending, and a re-run is refused only for having no edits
-    with pytest.raises(EditError, match="no pending edits"):
-        studio.rerun_decision(bob)
-
-
-def test_undo_steps_back_through_a_chain_to_what_the_run_read(studio, studio_config):
-    db, run_id = studio_config.database, studio_config.run_id
-    session = studio.open(Session(), run_id, "1_0")
-    for text in ("first", "second", "third"):
-        studio.apply_edit(session, 0, text, "correction", "tester")
-    shown = []
-    for _ in range(3):
-        studio.undo(session, "tester")
-        shown.append([e.text for e in session.effective()])
-    assert shown == [["second"], ["first"], []]
-    assert studio.open(Session(), run_id, "1_0").edits == []  # the log agrees: nothing in effect
-    # a chain made in an earlier session: a reload shows its head, undo goes back step by step
-    for text in ("fourth", "fifth"):
-        studio.apply_edit(session, 0, text, "correction", "tester")
-    later = studio.open(Session(), run_id, "1_0")
-    assert [e.text for e in later.edits] == ["fifth"]
-    studio.undo(later, "tester")
-    assert [e.text for e in later.edits] == ["fourth"] and "fourth" in studio.screen(later).cards_html
-    studio.undo(later, "tester")
-    assert later.edits == [] and studio.open(Session(), run_id, "1_0").edits == []
-    with pytest.raises(EditError, match="no pending edit"):
-        studio.undo(later, "tester")
-    texts = [e.new_text for e in reversed(list_edits(db))]
-    assert texts[-1] == HOSTILE  # the view reads what the run read again
 
 
 def test_a_fresh_page_shows_the_launch_run_while_the_database_has_it(studio_config, oracle_run):
@@ -550,16 +410,3 @@ def test_cards_of_a_run_with_object_details_show_the_details_it_read(studio, stu
     assert "a wooden table" in cards and "a small cup" not in cards  # the prompt's rule: small and unconfident dropped
     plain = studio.screen(studio.goto(studio.open(Session(), record_lm_run(db, dataset, OraclePolicy(dataset)), "1_0"), 2))
     assert 'data-testid="details"' not in plain.cards_html and "no picture: the model reads the caption" in plain.cards_html
-
-
-def test_the_edit_box_starts_from_the_caption_the_card_shows(studio, studio_config):
-    from app.studio.replay_panel import EditHandlers
-
-    session = studio.open(Session(), studio_config.run_id, "1_0")
-    context, _ = studio._context(session)  # noqa: SLF001
-    assert studio.shown_caption(session, 0) == context.panorama.candidates[0].answer and studio.shown_caption(session, None) == ""
-    session = studio.apply_edit(session, 0, "a kitchen with a sink", "probe", "tester")
-    assert studio.shown_caption(session, 0) == "a kitchen with a sink"  # the pending edit, as its card shows it
-    handlers = EditHandlers(studio, studio_config, screen=None)
-    unchanged = handlers.with_typed_edit(session, 0, "a kitchen with a sink", "probe", None)  # picked, not retyped
-    assert [e.text for e in unchanged.edits] == ["a kitchen with a sink"]  # no second edit, no "equals" error

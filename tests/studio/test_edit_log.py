@@ -1,0 +1,147 @@
+"""The studio's edit log through its callbacks: every edit and undo appended, sessions kept
+apart, a reopened episode showing what was logged, and edits made meanwhile by someone else
+refused as stale rather than overwritten — on a real SQLite file with a run of a tiny real LM."""
+
+from __future__ import annotations
+
+import pytest
+
+from app.studio.replay_panel import pending_html
+from app.studio.session import EditError, Session
+from storage.edits import StaleEditError, episode_edits, list_edits
+from tests.studio.conftest import HOSTILE, first_prompt
+
+
+def test_edits_are_logged_undo_appends_and_history_lists_them(studio, studio_config):
+    db = studio_config.database
+    session = studio.open(Session(), studio_config.run_id, "1_0")
+    session = studio.apply_edit(session, 0, "a wooden staircase", "correction", "tester")
+    event = episode_edits(db, studio_config.run_id, "1_0")[-1]
+    assert (event.action, event.scope, event.old_text, event.new_text) == ("edit", "correction", HOSTILE, "a wooden staircase")
+    session = studio.undo(session, "tester")
+    assert session.edits == []
+    events = episode_edits(db, studio_config.run_id, "1_0")
+    assert [e.action for e in events] == ["edit", "undo"] and events[1].parent_id == events[0].id
+    history = studio.history(session)
+    assert [row[2] for row in history] == ["edit", "undo"] and history[0][6] == "a wooden staircase"
+    with pytest.raises(EditError, match="no pending edit"):
+        studio.undo(session, "tester")
+
+
+def test_two_sessions_keep_separate_pending_edits(studio, studio_config):
+    first = studio.open(Session(), studio_config.run_id, "1_0")
+    second = studio.open(Session(), studio_config.run_id, "1_1")
+    studio.apply_edit(first, 0, "first person's caption", "probe", "alice")
+    studio.apply_edit(second, 0, "second person's caption", "probe", "bob")
+    assert [e.text for e in first.edits] == ["first person's caption"]
+    assert [e.text for e in second.edits] == ["second person's caption"]
+    assert "second person" not in studio.screen(first).cards_html
+    logged = {(e.author, e.new_text) for e in list_edits(studio_config.database)}
+    assert {("alice", "first person's caption"), ("bob", "second person's caption")} <= logged
+
+
+def test_repeated_edits_of_a_view_count_once_and_undo_steps_back(studio, studio_config, studio_world, tiny_lm):
+    session = studio.open(Session(), studio_config.run_id, "1_0")
+    for text in ("a first try", "a second try"):
+        session = studio.apply_edit(session, 0, text, "probe", "tester")
+    assert [e.text for e in session.effective()] == ["a second try"]
+    assert session.overrides() == {session.edits[0].key: "a second try"}
+    _, _, result = studio.rerun_decision(session)
+    prompt, panorama = first_prompt(studio_world.dataset(), "1_0", {session.edits[0].key: "a second try"})
+    assert result["after"] == pytest.approx([s.probability for s in tiny_lm.decide(prompt, panorama).scores])
+    session = studio.undo(session, "tester")
+    assert session.overrides() == {session.edits[0].key: "a first try"}
+
+
+def test_a_reopened_episode_shows_the_logged_edits_and_edits_from_what_it_shows(studio, studio_config):
+    """After a reload (a new session) the corrections and probes the log has in effect on the
+    episode's views are pending again: shown, re-run, undoable; the next edit's old text is the
+    text shown, and an episode sharing the corrected view shows the correction too."""
+    db, run_id = studio_config.database, studio_config.run_id
+    before = studio.open(Session(), run_id, "1_0")
+    studio.apply_edit(before, 0, "a wooden staircase", "correction", "tester")
+    studio.apply_edit(studio.goto(before, 2), 0, "a red door", "probe", "tester")
+    reopened = studio.open(Session(), run_id, "1_0")
+    assert [(e.text, e.scope, e.logged, e.original) for e in reopened.edits] == [
+        ("a wooden staircase", "correction", True, HOSTILE), ("a red door", "probe", True, before.edits[1].original)]
+    assert "a wooden staircase" in studio.screen(reopened).cards_html and "(from the edit log)" in pending_html(reopened)
+    with pytest.raises(EditError, match="equals the current one"):
+        studio.apply_edit(reopened, 0, "a wooden staircase", "correction", "tester")
+    studio.apply_edit(reopened, 0, HOSTILE, "correction", "tester")
+    event = episode_edits(db, run_id, "1_0")[-1]
+    assert (event.old_text, event.new_text) == ("a wooden staircase", HOSTILE)
+    assert reopened.edits[-1].original == "a wooden staircase"
+    shared = studio.open(Session(), run_id, "1_1")  # same path: its step 1 offers the same views
+    assert [e.text for e in shared.edits] == []  # the correction is back to what the run read; the probe was 1_0's
+    studio.undo(reopened, "tester")  # the correction is "a wooden staircase" again
+    assert [e.text for e in studio.open(Session(), run_id, "1_1").edits] == ["a wooden staircase"]
+    assert studio.undo(studio.open(Session(), run_id, "1_1"), "tester").edits == []
+    assert studio.open(Session(), run_id, "1_0").edits[0].text == "a red door"  # the probe stays with its decision
+
+
+def test_an_edit_made_meanwhile_by_someone_else_is_a_stale_edit_not_overwritten(studio, studio_config):
+    run_id = studio_config.run_id
+    alice, bob = studio.open(Session(), run_id, "1_0"), studio.open(Session(), run_id, "1_1")  # both see view e/12
+    studio.apply_edit(alice, 0, "alice's caption", "correction", "alice")
+    with pytest.raises(StaleEditError, match="stale .*by alice.*reload"):
+        studio.apply_edit(bob, 0, "bob's caption", "correction", "bob")
+    assert [e.new_text for e in list_edits(studio_config.database)] == ["alice's caption"]
+    bob = studio.open(Session(), run_id, "1_1")  # a reload shows alice's correction, and bob edits from it
+    assert [e.text for e in bob.edits] == ["alice's caption"]
+    studio.apply_edit(bob, 0, "bob's caption", "correction", "bob")
+    assert list_edits(studio_config.database)[0].old_text == "alice's caption"
+
+
+def test_a_rerun_with_an_edit_someone_else_undid_meanwhile_is_refused(studio, studio_config):
+    run_id = studio_config.run_id
+    alice = studio.apply_edit(studio.open(Session(), run_id, "1_0"), 0, "alice's caption", "correction", "alice")
+    bob = studio.open(Session(), run_id, "1_1")  # bob's page holds alice's correction as pending, from the log
+    assert [e.text for e in bob.edits] == ["alice's caption"]
+    studio.undo(alice, "alice")  # alice takes it back
+    for rerun in (studio.rerun_decision, studio.rerun_from_here):
+        with pytest.raises(StaleEditError, match=r"synth01/e view 12 changed since this page loaded it \(its latest event is now "
+                                                 r"edit \d+ by alice, undo\): reload the episode"):
+            rerun(bob)
+    bob = studio.open(bob, run_id, "1_1")  # the same page opens the same episode again: that is the reload
+    assert bob.edits == []  # reloaded: nothing pending, and a re-run is refused only for having no edits
+    with pytest.raises(EditError, match="no pending edits"):
+        studio.rerun_decision(bob)
+
+
+def test_undo_steps_back_through_a_chain_to_what_the_run_read(studio, studio_config):
+    db, run_id = studio_config.database, studio_config.run_id
+    session = studio.open(Session(), run_id, "1_0")
+    for text in ("first", "second", "third"):
+        studio.apply_edit(session, 0, text, "correction", "tester")
+    shown = []
+    for _ in range(3):
+        studio.undo(session, "tester")
+        shown.append([e.text for e in session.effective()])
+    assert shown == [["second"], ["first"], []]
+    assert studio.open(Session(), run_id, "1_0").edits == []  # the log agrees: nothing in effect
+    # a chain made in an earlier session: a reload shows its head, undo goes back step by step
+    for text in ("fourth", "fifth"):
+        studio.apply_edit(session, 0, text, "correction", "tester")
+    later = studio.open(Session(), run_id, "1_0")
+    assert [e.text for e in later.edits] == ["fifth"]
+    studio.undo(later, "tester")
+    assert [e.text for e in later.edits] == ["fourth"] and "fourth" in studio.screen(later).cards_html
+    studio.undo(later, "tester")
+    assert later.edits == [] and studio.open(Session(), run_id, "1_0").edits == []
+    with pytest.raises(EditError, match="no pending edit"):
+        studio.undo(later, "tester")
+    texts = [e.new_text for e in reversed(list_edits(db))]
+    assert texts[-1] == HOSTILE  # the view reads what the run read again
+
+
+def test_the_edit_box_starts_from_the_caption_the_card_shows(studio, studio_config):
+    from app.studio.replay_panel import EditHandlers
+
+    session = studio.open(Session(), studio_config.run_id, "1_0")
+    context, _ = studio._context(session)  # noqa: SLF001
+    assert studio.shown_caption(session, 0) == context.panorama.candidates[0].answer and studio.shown_caption(session, None) == ""
+    session = studio.apply_edit(session, 0, "a kitchen with a sink", "probe", "tester")
+    assert studio.shown_caption(session, 0) == "a kitchen with a sink"  # the pending edit, as its card shows it
+    handlers = EditHandlers(studio, studio_config, screen=None)
+    unchanged = handlers.with_typed_edit(session, 0, "a kitchen with a sink", "probe", None)  # picked, not retyped
+    assert [e.text for e in unchanged.edits] == ["a kitchen with a sink"]  # no second edit, no "equals" error
