@@ -395,6 +395,11 @@ def _refuse_tables(database: Database, tables: list[str]) -> None:
     if tables:
         tables = sorted(tables)
         shown = ", ".join(tables[:5]) + (f" and {len(tables) - 5} more" if len(tables) > 5 else "")
+        if "alembic_version" in tables:  # a schema revision table whose row is gone: whose tables they are is unknown
+            raise StorageError(f"{database.url}: its alembic_version table holds no schema revision (tables: {shown}); it "
+                               "was left as it was: if it is a langnav database whose revision you know, record it with "
+                               "'alembic -c storage/migrations/alembic.ini -x url=URL stamp REVISION', else use a new "
+                               "file (or database)")
         raise StorageError(f"{database.url}: holds tables that are not LangNav Studio's ({shown}) and no langnav "
                            "schema revision; it was left as it was: use a new file (or database) or a langnav one")
 

@@ -117,6 +117,22 @@ def test_another_applications_database_is_refused_and_left_alone(db_url):
         assert file.read_bytes() == before and not Path(f"{file}-wal").exists()
 
 
+def test_a_database_whose_schema_revision_row_is_gone_says_so_and_keeps_its_rows(recorded):
+    """An empty alembic_version table (its row deleted by hand, a half-done stamp) is named as
+    such, not as another application's tables, and nothing is changed."""
+    from storage import list_runs
+
+    db, _, run_id = recorded
+    with db.engine.execution_options(langnav_write=True).begin() as connection:
+        connection.exec_driver_sql("DELETE FROM alembic_version")
+    with pytest.raises(StorageError, match=r"its alembic_version table holds no schema revision \(tables: alembic_version, "
+                                           r".*\); it was left as it was: .* stamp REVISION"):
+        open_database(db.url)
+    untouched = open_database(db.url, migrate=False)
+    assert [run.id for run in list_runs(untouched)] == [run_id]
+    untouched.close()
+
+
 def test_a_database_with_a_newer_schema_is_refused_and_left_alone(db_url):
     database = open_database(db_url)
     with database.engine.begin() as connection:
