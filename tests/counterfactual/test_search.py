@@ -196,18 +196,25 @@ def test_blame_reads_the_deciders_prompt_layout_when_given_none(story):
     assert named.context.options == PromptOptions()
 
 
+#: the scripted walk e → a → e → a of instruction 1_0 (it comes back to e at step 3)
+REVISIT = ["a", "e", "a"]
+
+
+def _revisiting_walk(world, step: int):
+    """(the context of ``step`` of the `REVISIT` walk, the key of e's view of a)."""
+    dataset = world.dataset()
+    episode, k = dataset.episode("val_seen", "1_0")
+    recorded = rollout(Simulator(dataset), ScriptedPolicy(REVISIT), episode, k)
+    return step_context(dataset, episode, k, recorded, step), ("synth01", "e", view_towards(dataset, "synth01", "e", "a"))
+
+
 def test_blame_re_rolls_a_correction_everywhere_and_a_probe_at_its_step_alone(synthetic_world):
     """The walk e → a → e → a, re-rolled from step 1: a caption-like fix of e's view of a is seen
     again at step 3 (a correction), a neutral caption only at step 1 (a probe), as the studio's
     apply-fix makes them."""
-    dataset = synthetic_world.dataset()
-    episode, k = dataset.episode("val_seen", "1_0")
-    walk = ["a", "e", "a"]
-    recorded = rollout(Simulator(dataset), ScriptedPolicy(walk), episode, k)
-    context = step_context(dataset, episode, k, recorded, 1)
-    key = ("synth01", "e", view_towards(dataset, "synth01", "e", "a"))
+    context, key = _revisiting_walk(synthetic_world, 1)
     for kind, seen_again in (("rule", True), ("neutralise", False)):
-        policy = ScriptedPolicy(walk)
+        policy = ScriptedPolicy(REVISIT)
         _rerolled(context, policy, CandidateEdit(kind, ((key, "a fixed view"),), kind))
         shown = [[c.candidate.caption.global_cap for c in o.panorama.candidates] for o in policy.seen]
         assert "a fixed view" in shown[0] and ("a fixed view" in shown[2]) is seen_again, kind
@@ -230,15 +237,10 @@ def test_flip_search_decides_a_probe_kind_on_the_prompt_blame_re_rolls_at_a_revi
     is a probe of step 3 alone (`_rerolled`, the studio's apply-fix), so the search must decide it
     on step 3's panorama with the history as recorded, the prompt the re-rollout shows at step 3;
     a rule (a correction) changes the history's step 1 too."""
-    dataset = synthetic_world.dataset()
-    episode, k = dataset.episode("val_seen", "1_0")
-    walk = ["a", "e", "a"]
-    recorded = rollout(Simulator(dataset), ScriptedPolicy(walk), episode, k)
-    context = step_context(dataset, episode, k, recorded, 3)
-    key = ("synth01", "e", view_towards(dataset, "synth01", "e", "a"))
+    context, key = _revisiting_walk(synthetic_world, 3)
     for kind in ("neutralise", "rule"):
         edit = CandidateEdit(kind, ((key, "a fixed view"),), kind)
-        decider, policy = _PromptRecorder(), ScriptedPolicy(walk)
+        decider, policy = _PromptRecorder(), ScriptedPolicy(REVISIT)
         flip_search(decider, context, [edit])
         _rerolled(context, policy, edit)
         assert decider.prompts[-1] == policy.seen[0].prompt, kind
