@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from app.identity import policy_identity
+from core.policy.checkpoint import WEIGHTS_DIGEST_PREFIX
 from core.policy.factory import BASELINES
 from storage.blames import RunSource
 
@@ -24,8 +25,9 @@ def model_note(run_id: int, source: RunSource, policy: Any, policy_weights: Call
                what: str = "this re-run", command: str | None = None) -> str:
     """A warning when ``policy`` is not the model that made run ``run_id`` (``source``): then a
     re-decision mixes the model change with the edit's effect. "" when they agree — the same
-    folder, or the same weights digest (``policy_weights()``) wherever they were loaded from,
-    and the same adapter — or cannot be compared (no model on either side)."""
+    weights digest (``policy_weights()``) wherever they were loaded from, for a run that stored
+    one (weights replaced in the same folder are another model, as `find_run` sees them), else
+    the same folder; and the same adapter — or cannot be compared (no model on either side)."""
     model_dir = getattr(policy, "model_dir", None)
     if not model_dir or not source.model_path:
         return ""
@@ -34,8 +36,11 @@ def model_note(run_id: int, source: RunSource, policy: Any, policy_weights: Call
                 f"studio's model {model_dir}, so its 'before' is that model's choice on the unedited step, not the run's")
     adapter_dir = getattr(policy, "adapter_dir", None)
     adapter = str(Path(adapter_dir).resolve()) if adapter_dir else ""
-    same_weights = Path(model_dir).resolve() == Path(source.model_path).resolve() or \
-        bool(source.model_revision) and policy_weights() == source.model_revision
+    if source.model_revision.startswith(WEIGHTS_DIGEST_PREFIX):  # the run's exact weights: compare them, not folders
+        same_weights = policy_weights() == source.model_revision
+    else:  # a baseline seed, or an earlier langnav's sampled fingerprint: its own folder counts as the same model
+        same_weights = Path(model_dir).resolve() == Path(source.model_path).resolve() or \
+            bool(source.model_revision) and policy_weights() == source.model_revision
     if same_weights and adapter == (source.adapter or ""):
         return ""
     own = f" (use `{command}` for the run's own model)" if command else \

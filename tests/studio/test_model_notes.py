@@ -22,3 +22,16 @@ def test_the_same_weights_loaded_from_another_folder_need_no_note(tmp_path):
     with_adapter = _source(str(tmp_path / "old" / "default_model"), "fingerprint-a", str(tmp_path / "adapter"))
     assert "+ " in model_note(1, with_adapter, studio_model, lambda: "fingerprint-a")
     assert model_note(1, _source(studio_model.model_dir, ""), studio_model, lambda: "x") == ""  # the same folder
+
+
+def test_weights_replaced_in_the_same_folder_get_a_note_when_the_run_stored_a_digest(tmp_path):
+    """A run whose revision is a ``sha256:`` weights digest was made by exactly those weights: a
+    studio model loaded from the same folder but with other weights (retrained, re-merged in
+    place) is another model — the launch evaluates it anew (`find_run`), so the re-run's note
+    must say so instead of trusting the folder. A run of an earlier langnav (sampled fingerprint)
+    still counts as the same model from its own folder."""
+    studio_model = SimpleNamespace(model_dir=str(tmp_path / "default_model"), adapter_dir=None)
+    made = _source(studio_model.model_dir, "sha256:" + "a" * 64)
+    assert model_note(1, made, studio_model, lambda: "sha256:" + "a" * 64) == ""
+    assert "run 1 was made by" in model_note(1, made, studio_model, lambda: "sha256:" + "b" * 64)
+    assert model_note(1, _source(studio_model.model_dir, "b5fd63d4"), studio_model, lambda: "sha256:" + "b" * 64) == ""
