@@ -223,6 +223,43 @@ def test_upgrading_a_populated_database_makes_room_for_weights_digests(recorded)
     assert current_revision(db) == head_revision()
 
 
+def test_a_refused_downgrade_below_weights_digests_says_what_to_delete_for_it_to_work(recorded):
+    """Doing what 0005's refusal says (PostgreSQL) lets the downgrade through: deleting only the
+    runs leaves their model rows, whose digest revisions 0004 cannot hold, so the refusal names
+    the model rows and the statements that delete them with their runs; other rows are kept."""
+    from alembic import command
+    from sqlalchemy import text
+
+    from core.eval import run_rollouts, score_rollouts
+    from core.policy import RandomPolicy
+    from storage import record_run
+    from storage.database import alembic_config
+
+    db, dataset, run_id = recorded
+    if db.engine.dialect.name == "sqlite":
+        pytest.skip("SQLite stores any VARCHAR length: 0005 refuses nothing there")
+    rollouts = run_rollouts(dataset, dataset.instructions("val_seen")[:1], RandomPolicy(0))
+    record_run(db, dataset, ModelInfo("lm", "/m", "", "sha256:" + "ab" * 32), "val_seen", "greedy", rollouts,
+               score_rollouts(dataset, "val_seen", rollouts)[0])
+
+    def downgrade() -> None:
+        config = alembic_config(db)
+        with db.engine.execution_options(langnav_write=True).begin() as connection:
+            config.attributes["connection"] = connection
+            command.downgrade(config, "0004_review_events")
+
+    with pytest.raises(RuntimeError) as refused:
+        downgrade()
+    statements = str(refused.value).split("first: ", 1)[1]
+    with db.engine.execution_options(langnav_write=True).begin() as connection:
+        for statement in statements.split("; "):
+            connection.execute(text(statement))
+    downgrade()
+    assert current_revision(db) == "0004_review_events"
+    with db.read() as session:
+        assert [r.id for r in session.scalars(select(RunRow))] == [run_id]
+
+
 @settings(max_examples=300, deadline=None)
 @given(st.datetimes(min_value=datetime(1970, 1, 1), max_value=datetime(2200, 1, 1)), st.integers(-12, 14))
 def test_utc_iso_equals_the_processed_timestamps_text(moment, offset_hours):

@@ -32,9 +32,12 @@ def upgrade() -> None:
 
 def downgrade() -> None:
     if _enforces_lengths():
-        longer = op.get_bind().execute(sa.text("SELECT count(*) FROM models WHERE length(revision) > 64")).scalar()
-        if longer:
-            raise RuntimeError(f"models.revision: {longer} model row(s) have a revision longer than 64 characters (a "
-                               "sha256: weights digest), which revision 0004 cannot hold; delete those models' runs first")
+        longer = op.get_bind().execute(sa.text("SELECT id FROM models WHERE length(revision) > 64 ORDER BY id")).scalars().all()
+        if longer:  # the model rows themselves hold the revisions: deleting their runs alone does not let this through
+            ids = ", ".join(str(i) for i in longer)
+            raise RuntimeError(f"models.revision: {len(longer)} model row(s) have a revision longer than 64 characters (a "
+                               "sha256: weights digest), which revision 0004 cannot hold; delete those models (ids "
+                               f"{ids}) and their runs first: DELETE FROM runs WHERE model_id IN ({ids}); "
+                               f"DELETE FROM models WHERE id IN ({ids})")
         op.alter_column("models", "revision", existing_type=sa.String(length=128), type_=sa.String(length=64),
                         existing_nullable=False)
