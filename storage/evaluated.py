@@ -26,8 +26,9 @@ def find_run(db: Database, dataset: Dataset, model: ModelInfo, split: str, decod
              options: PromptOptions = PromptOptions()) -> int | None:
     """The newest stored run of exactly this dataset (by content), model identity, split,
     decode mode, prompt layout (``options``) and instruction limit that read the dataset's own
-    captions, or None. A model whose revision is a digest of its weights' whole content
-    (``sha256:…``, `core.policy.checkpoint.weights_digest`) is found by it and its adapter
+    captions and is no imported copy (`storage.ingest`: only the records' episodes), or None. A
+    model whose revision is a digest of its weights' whole content (``sha256:…``,
+    `core.policy.checkpoint.weights_digest`) is found by it and its adapter
     wherever it was loaded from (the shipped model after a reinstall, a checkpoint copied to
     another machine of the team); any other revision, and ``older_revision`` (a run an earlier
     langnav stored under the sampled fingerprint), only at the same path (a baseline: its name)."""
@@ -43,7 +44,8 @@ def find_run(db: Database, dataset: Dataset, model: ModelInfo, split: str, decod
             ).order_by(RunRow.id.desc())).all()
         for run in runs:
             config = run.config or {}
-            if config.get("limit") == limit and "caption_overrides" not in config:  # not a run under other captions
+            # not a run under other captions, nor an imported copy holding only the imported records' episodes
+            if config.get("limit") == limit and "caption_overrides" not in config and "imported_from" not in config:
                 return run.id
     return None
 
