@@ -187,3 +187,24 @@ def test_import_of_a_file_that_is_not_utf8_names_it(db, tmp_path):
     path.write_bytes(b'{"schema_version": 1, "record_id": "caf\xe9"}\n')
     with pytest.raises(DataError, match=r"records.jsonl: not UTF-8 text \(byte 0xe9"):
         import_records(db, path)
+
+
+def test_an_imported_copy_of_a_run_is_never_the_run_a_launch_reuses(curated, tmp_path, request):
+    """`import_records` makes a copy of the exported records' run holding only their episodes
+    (``config.imported_from``); `find_run` matches that copy's model anywhere (by digest, or a
+    baseline's name), so the studio's launch on the importing database reused the copy — an
+    evaluation of one episode instead of the split — rather than evaluating the model."""
+    from core.policy import RandomPolicy
+    from storage.evaluated import ensure_run, find_run
+    from storage.provenance import ModelInfo
+
+    db, dataset, _, _ = curated
+    export_set(db, "fixes", tmp_path / "a")
+    target_url = (request.getfixturevalue("pg_server").create_database() if db.dialect == "postgresql"
+                  else f"sqlite:///{tmp_path / 'other.db'}")
+    other = open_database(target_url)
+    import_records(other, tmp_path / "a" / "records.jsonl")
+    assert find_run(other, dataset, ModelInfo("random"), "val_seen", "greedy", None) is None
+    run_id, evaluated = ensure_run(other, dataset, RandomPolicy(3), ModelInfo("random"), "val_seen", "greedy")
+    assert evaluated and find_run(other, dataset, ModelInfo("random"), "val_seen", "greedy", None) == run_id
+    other.close()
