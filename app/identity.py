@@ -13,7 +13,8 @@ def policy_identity(policy: Any, adapter: Path | None = None, seed: int = 0) -> 
     """`ModelInfo` of an LM policy (checkpoint path, adapter path, as revision the
     `weights_digest` of the checkpoint — with an adapter, a digest of both, so an adapter
     retrained in place is another model —, and as ``older_revision`` the sampled
-    `base_fingerprint` runs stored before the digest carry) or of a baseline (its name; the seed
+    `base_fingerprint` runs stored before the digest carry, none with an adapter: those runs never
+    identified the adapter's weights, so they are not reused) or of a baseline (its name; the seed
     as revision for the random walk)."""
     model_dir = getattr(policy, "model_dir", None)
     if not model_dir:
@@ -25,8 +26,8 @@ def policy_identity(policy: Any, adapter: Path | None = None, seed: int = 0) -> 
     if adapter:
         both = f"{revision}+{weights_digest(adapter, 'adapter_config.json')}"
         revision = WEIGHTS_DIGEST_PREFIX + hashlib.sha256(both.encode()).hexdigest()
-    return ModelInfo(root.name or "model", str(root.resolve()), str(adapter.resolve()) if adapter else "",
-                     revision, base_fingerprint(root))
+    older = "" if adapter else base_fingerprint(root)  # the sampled fingerprint never covered an adapter's weights
+    return ModelInfo(root.name or "model", str(root.resolve()), str(adapter.resolve()) if adapter else "", revision, older)
 
 
 SIM_TO_REAL_NOTE = ("note: the shipped model knows only the procedural world; on real data it fails almost every episode "

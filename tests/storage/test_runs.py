@@ -187,7 +187,9 @@ def test_weights_that_differ_only_inside_are_another_model_and_runs_of_an_earlie
 
 def test_an_adapter_retrained_in_place_is_another_model(db, synthetic_world, tmp_path):
     """With an adapter the revision digests base and adapter weights: a run made with the adapter
-    is found again while its files are unchanged, not once it was retrained into the same folder."""
+    is found again while its files are unchanged, not once it was retrained into the same folder;
+    a run an earlier langnav stored with the adapter (base fingerprint and adapter path only) is
+    not reused."""
     from app.identity import policy_identity
     from core.policy import RandomPolicy
     from storage.evaluated import ensure_run, find_run
@@ -200,6 +202,9 @@ def test_an_adapter_retrained_in_place_is_another_model(db, synthetic_world, tmp
     (adapter / "adapter_model.safetensors").write_bytes(b"\1" * 4096)
     tuned = policy_identity(base, adapter)
     assert tuned.adapter == str(adapter.resolve()) and tuned.revision != policy_identity(base).revision
+    earlier = ModelInfo("base", tuned.path, tuned.adapter, policy_identity(base).older_revision)  # as langnav stored it before
+    ensure_run(db, dataset, RandomPolicy(0), earlier, "val_seen", "greedy")
+    assert find_run(db, dataset, tuned, "val_seen", "greedy", None) is None  # it never said which adapter weights it ran
     run_id, _ = ensure_run(db, dataset, RandomPolicy(0), tuned, "val_seen", "greedy")
     assert find_run(db, dataset, policy_identity(base, adapter), "val_seen", "greedy", None) == run_id
     (adapter / "adapter_model.safetensors").write_bytes(b"\2" * 4096)
