@@ -18,6 +18,7 @@ directories fail with a `CheckpointError` that names the directory and what is w
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 from contextlib import contextmanager
@@ -95,12 +96,21 @@ def weights_digest(model_dir: str | Path, config: str = "config.json") -> str:
     and of every safetensors file's name and whole content. It reads every weights file (on the
     2-core dev machine: 5 ms for the shipped 4.5 MB model, 0.93 s per GiB from the page cache,
     so about 12 s for a 13 GB LLaMA-2-7B), where `base_fingerprint` samples them and so cannot
-    tell weights apart that differ only inside."""
-    root = Path(model_dir)
+    tell weights apart that differ only inside. Within one process the files are read once while
+    their size, modification time and inode stay the same (the studio's launch and its model
+    notes ask for the same digest)."""
+    root = Path(model_dir).resolve()
+    files = [root / config, *sorted(root.glob("*.safetensors"))]
+    return _digest_of(root, config, tuple((f.name, f.stat().st_size, f.stat().st_mtime_ns, f.stat().st_ino) for f in files))
+
+
+@functools.lru_cache(maxsize=32)
+def _digest_of(root: Path, config: str, signature: tuple) -> str:
+    """`weights_digest` of ``root`` read from disk (``signature``: its files' stat, the cache key)."""
     digest = hashlib.sha256((root / config).read_bytes())
-    for weights in sorted(root.glob("*.safetensors")):
-        digest.update(f"\0{weights.name}\0".encode())
-        with weights.open("rb") as handle:
+    for name, *_ in signature[1:]:
+        digest.update(f"\0{name}\0".encode())
+        with (root / name).open("rb") as handle:
             for block in iter(lambda: handle.read(1 << 23), b""):
                 digest.update(block)
     return WEIGHTS_DIGEST_PREFIX + digest.hexdigest()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import os
 from types import SimpleNamespace
 
 import pytest
@@ -208,4 +209,20 @@ def test_an_adapter_retrained_in_place_is_another_model(db, synthetic_world, tmp
     run_id, _ = ensure_run(db, dataset, RandomPolicy(0), tuned, "val_seen", "greedy")
     assert find_run(db, dataset, policy_identity(base, adapter), "val_seen", "greedy", None) == run_id
     (adapter / "adapter_model.safetensors").write_bytes(b"\2" * 4096)
+    os.utime(adapter / "adapter_model.safetensors", ns=(1, 1))  # retrained later, however coarse the file system's clock
     assert find_run(db, dataset, policy_identity(base, adapter), "val_seen", "greedy", None) is None
+
+
+def test_a_weights_digest_is_read_once_while_the_files_are_unchanged(tmp_path):
+    """The studio's launch and its model notes ask for the same digest: the second read is the
+    first's, and a rewritten weights file is read again."""
+    from core.policy.checkpoint import _digest_of, weights_digest
+
+    model = _model_folder(tmp_path / "m", b"\0" * 4096)
+    first = weights_digest(model.model_dir)
+    hits = _digest_of.cache_info().hits
+    assert weights_digest(model.model_dir) == first and _digest_of.cache_info().hits == hits + 1
+    weights = tmp_path / "m" / "model.safetensors"
+    weights.write_bytes(b"\1" * 4096)
+    os.utime(weights, ns=(1, 1))  # a new modification time, however coarse the file system's clock
+    assert weights_digest(model.model_dir) != first
