@@ -43,7 +43,15 @@ def model_note(run_id: int, source: RunSource, policy: Any, policy_weights: Call
             bool(source.model_revision) and policy_weights() == source.model_revision
     if same_weights and adapter == (source.adapter or ""):
         return ""
+    run_model = f"{source.model_path}{' + ' + source.adapter if source.adapter else ''}"
+    studio_model = f"{model_dir}{' + ' + adapter if adapter else ''}"
+    in_place = Path(model_dir).resolve() == Path(source.model_path).resolve() and adapter == (source.adapter or "")
+    if in_place:  # the same folders, other weights: the run's own model is gone from there
+        return (f"run {run_id} was made by {run_model} with other weights than those there now (retrained or replaced "
+                f"in place since); {what} decided with the studio's model's current weights: differences mix the model "
+                f"change with the edits")
     own = f" (use `{command}` for the run's own model)" if command else \
-        f" (start the studio with --model {source.model_path} for the run's own model)"
-    return (f"run {run_id} was made by {source.model_path}{' + ' + source.adapter if source.adapter else ''}; "
-            f"{what} decided with the studio's model {model_dir}: differences mix the model change with the edits{own}")
+        f" (start the studio with --model {source.model_path}{' --adapter ' + source.adapter if source.adapter else ''} " \
+        f"for the run's own model)"
+    return (f"run {run_id} was made by {run_model}; "
+            f"{what} decided with the studio's model {studio_model}: differences mix the model change with the edits{own}")

@@ -35,3 +35,21 @@ def test_weights_replaced_in_the_same_folder_get_a_note_when_the_run_stored_a_di
     assert model_note(1, made, studio_model, lambda: "sha256:" + "a" * 64) == ""
     assert "run 1 was made by" in model_note(1, made, studio_model, lambda: "sha256:" + "b" * 64)
     assert model_note(1, _source(studio_model.model_dir, "b5fd63d4"), studio_model, lambda: "sha256:" + "b" * 64) == ""
+
+
+def test_the_note_names_the_studio_s_adapter_and_the_run_s_own_adapter(tmp_path):
+    """Found checking train --lora -> studio --adapter: with the studio on base + adapter, the
+    note on a run of the bare base read 'made by BASE; ... the studio's model BASE' (the same
+    name twice, the studio's adapter left out), and on a run of another adapter it told to start
+    the studio with --model BASE only, which is neither model. On a run of the same folders whose
+    weights were retrained in place it named the same model on both sides."""
+    base, adapter, other = str(tmp_path / "base"), str(tmp_path / "adapter"), str(tmp_path / "other")
+    studio_model = SimpleNamespace(model_dir=base, adapter_dir=adapter)
+    now, before = "sha256:" + "a" * 64, "sha256:" + "b" * 64
+    bare = model_note(1, _source(base, "sha256:" + "c" * 64), studio_model, lambda: now)
+    assert f"studio's model {base} + {adapter}" in bare and "--adapter" not in bare
+    another = model_note(1, _source(base, before, other), studio_model, lambda: now)
+    assert f"--model {base} --adapter {other}" in another and f"{base} + {adapter}" in another
+    in_place = model_note(1, _source(base, before, adapter), studio_model, lambda: now)
+    assert "other weights" in in_place and "--model" not in in_place
+    assert model_note(1, _source(base, now, adapter), studio_model, lambda: now) == ""
