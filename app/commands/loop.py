@@ -144,6 +144,11 @@ def run(args: argparse.Namespace) -> int:
         check_run_dataset(db, args.run, dataset)
         if not Path(source.model_path).is_dir():
             raise LangNavError(f"run {args.run} was made by {source.model_path!r}, not a model directory: the loop finetunes an LM run")
+        if source.adapter:  # the loop trains a new adapter over the bare base: run A's adapter would silently drop out
+            raise LangNavError(f"run {args.run} was made by {source.model_path} + adapter {source.adapter}: the loop trains a new "
+                               "adapter over a bare model, so its runs would leave that adapter out and the comparisons would "
+                               "mix dropping it with the corrections; loop a run of the base model (or of a model directory with "
+                               "the adapter merged into its weights: peft's merge_and_unload(), then save_pretrained)")
         if args.disjoint_split == source.split:
             raise ConfigError("--disjoint-split", args.disjoint_split, f"a split other than run {args.run}'s ({source.split})")
         disjoint = dataset.instructions(args.disjoint_split)[: args.limit] if args.disjoint_split else []

@@ -293,3 +293,28 @@ def test_ledger_lines_follow_what_the_views_read():
                           "blamed_views": 1, "by_basis": {}, "culprits": {}}}
     text = summary_text(1, 1, summary)
     assert "blame cannot be scored against it" in text and "precision" not in text
+
+
+def test_the_loop_refuses_a_run_made_with_an_adapter(setup, capsys, tmp_path):
+    """Found running train --lora -> eval/studio --adapter -> loop: on a run of BASE + ADAPTER the
+    loop trained a fresh adapter over the bare BASE and compared run A (with ADAPTER) against
+    BASE + the new adapter (and, with --corrected-captions, against the bare BASE), silently
+    dropping ADAPTER from every arm. It is refused before any export or training instead."""
+    import shutil
+
+    url = f"sqlite:///{tmp_path / 'studio.db'}"
+    shutil.copy(setup["root"] / "studio.db", tmp_path / "studio.db")
+    db = open_database(url)
+    try:
+        source = run_source(db, setup["lm_run"])
+        dataset = Dataset(source.dataset_path)
+        rollouts = run_rollouts(dataset, dataset.instructions("val_unseen"), ShortestPathPolicy(dataset))
+        run = record_run(db, dataset, ModelInfo("tiny", source.model_path, str(tmp_path / "adapter")), "val_unseen",
+                         "score", rollouts, score_rollouts(dataset, "val_unseen", rollouts)[0])
+    finally:
+        db.close()
+    out = tmp_path / "loop"
+    assert main(["loop", "--set", "any", "--run", str(run), "--out", str(out), "--db", url]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and "+ adapter" in err and "loop a run of the base model" in err
+    assert not out.exists() or not any(out.iterdir())
