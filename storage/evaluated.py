@@ -28,8 +28,8 @@ def find_run(db: Database, dataset: Dataset, model: ModelInfo, split: str, decod
     decode mode, prompt layout (``options``) and instruction limit that read the dataset's own
     captions and is no imported copy (`storage.ingest`: only the records' episodes), or None. A
     model whose revision is a digest of its weights' whole content (``sha256:…``,
-    `core.policy.checkpoint.weights_digest`) is found by it and its adapter
-    wherever it was loaded from (the shipped model after a reinstall, a checkpoint copied to
+    `core.policy.checkpoint.weights_digest`; with an adapter, of both) is found by it wherever
+    model and adapter were loaded from (the shipped model after a reinstall, a checkpoint copied to
     another machine of the team); any other revision, and ``older_revision`` (a run an earlier
     langnav stored under the sampled fingerprint), only at the same path (a baseline: its name)."""
     with db.read() as session:
@@ -40,7 +40,7 @@ def find_run(db: Database, dataset: Dataset, model: ModelInfo, split: str, decod
             select(RunRow).join(ModelRow, RunRow.model_id == ModelRow.id).where(
                 RunRow.dataset_id == row.id, RunRow.split == split, RunRow.decode == decode,
                 RunRow.template_revision == template_revision(options),
-                ModelRow.adapter == model.adapter, _same_weights(model),
+                _same_weights(model),
             ).order_by(RunRow.id.desc())).all()
         for run in runs:
             config = run.config or {}
@@ -51,8 +51,9 @@ def find_run(db: Database, dataset: Dataset, model: ModelInfo, split: str, decod
 
 
 def _same_weights(model: ModelInfo) -> Any:
-    """The SQL condition on `ModelRow` of a stored model with ``model``'s weights (`find_run`)."""
-    here = ModelRow.path == (model.path or model.name)
+    """The SQL condition on `ModelRow` of a stored model with ``model``'s weights (`find_run`): a
+    digest alone (it covers an adapter's weights too), else the revision, path and adapter path."""
+    here = and_(ModelRow.path == (model.path or model.name), ModelRow.adapter == model.adapter)
     anywhere = model.revision.startswith(WEIGHTS_DIGEST_PREFIX) and bool(model.path)
     same = [ModelRow.revision == model.revision if anywhere else and_(ModelRow.revision == model.revision, here)]
     if model.older_revision:

@@ -24,10 +24,11 @@ def weights_fingerprint(policy: Any) -> str:
 def model_note(run_id: int, source: RunSource, policy: Any, policy_weights: Callable[[], str],
                what: str = "this re-run", command: str | None = None) -> str:
     """A warning when ``policy`` is not the model that made run ``run_id`` (``source``): then a
-    re-decision mixes the model change with the edit's effect. "" when they agree — the same
-    weights digest (``policy_weights()``) wherever they were loaded from, for a run that stored
-    one (weights replaced in the same folder are another model, as `find_run` sees them), else
-    the same folder; and the same adapter — or cannot be compared (no model on either side)."""
+    re-decision mixes the model change with the edit's effect. "" when they agree — for a run
+    that stored a weights digest, the same digest (``policy_weights()``, which covers the adapter
+    too) wherever model and adapter were loaded from (weights replaced in the same folder are
+    another model, as `find_run` sees them); for other runs the same folder and adapter — or
+    cannot be compared (no model on either side)."""
     model_dir = getattr(policy, "model_dir", None)
     if not model_dir or not source.model_path:
         return ""
@@ -36,13 +37,12 @@ def model_note(run_id: int, source: RunSource, policy: Any, policy_weights: Call
                 f"studio's model {model_dir}, so its 'before' is that model's choice on the unedited step, not the run's")
     adapter_dir = getattr(policy, "adapter_dir", None)
     adapter = str(Path(adapter_dir).resolve()) if adapter_dir else ""
-    if source.model_revision.startswith(WEIGHTS_DIGEST_PREFIX):  # the run's exact weights: compare them, not folders
-        same_weights = policy_weights() == source.model_revision
-    else:  # a baseline seed, or an earlier langnav's sampled fingerprint: its own folder counts as the same model
-        same_weights = Path(model_dir).resolve() == Path(source.model_path).resolve() or \
-            bool(source.model_revision) and policy_weights() == source.model_revision
-    if same_weights and adapter == (source.adapter or ""):
-        return ""
+    if source.model_revision.startswith(WEIGHTS_DIGEST_PREFIX):  # the run's exact weights, its adapter's included
+        if policy_weights() == source.model_revision:
+            return ""
+    elif adapter == (source.adapter or "") and (Path(model_dir).resolve() == Path(source.model_path).resolve() or
+                                                bool(source.model_revision) and policy_weights() == source.model_revision):
+        return ""  # a baseline seed or an earlier langnav's sampled fingerprint: its own folders count as the same model
     run_model = f"{source.model_path}{' + ' + source.adapter if source.adapter else ''}"
     studio_model = f"{model_dir}{' + ' + adapter if adapter else ''}"
     in_place = Path(model_dir).resolve() == Path(source.model_path).resolve() and adapter == (source.adapter or "")

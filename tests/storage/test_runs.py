@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shutil
 from types import SimpleNamespace
 
 import pytest
@@ -142,7 +143,8 @@ def test_a_stored_run_is_found_by_its_models_weights_wherever_the_model_was_load
     moved = ModelInfo("default_model", "/new/venv/assets/default_model", "", "sha256:aaaa")
     assert ensure_run(db, dataset, RandomPolicy(0), moved, "val_seen", "greedy") == (run_id, False)
     assert find_run(db, dataset, ModelInfo("default_model", moved.path, "", "sha256:bbbb"), "val_seen", "greedy", None) is None
-    assert find_run(db, dataset, ModelInfo("default_model", moved.path, "/an/adapter", "sha256:aaaa"), "val_seen", "greedy", None) is None
+    with_adapter = ModelInfo("default_model", moved.path, "/an/adapter", "sha256:cccc")  # a digest of base + adapter
+    assert find_run(db, dataset, with_adapter, "val_seen", "greedy", None) is None
     sampled, _ = ensure_run(db, dataset, RandomPolicy(0), ModelInfo("m", "/old/m", "", "abc123"), "val_seen", "greedy")
     assert find_run(db, dataset, ModelInfo("m", "/old/m", "", "abc123"), "val_seen", "greedy", None) == sampled
     assert find_run(db, dataset, ModelInfo("m", "/new/m", "", "abc123"), "val_seen", "greedy", None) is None
@@ -188,7 +190,8 @@ def test_weights_that_differ_only_inside_are_another_model_and_runs_of_an_earlie
 
 def test_an_adapter_retrained_in_place_is_another_model(db, synthetic_world, tmp_path):
     """With an adapter the revision digests base and adapter weights: a run made with the adapter
-    is found again while its files are unchanged, not once it was retrained into the same folder;
+    is found again while its files are unchanged, wherever they were copied, not once it was
+    retrained into the same folder;
     a run an earlier langnav stored with the adapter (base fingerprint and adapter path only) is
     not reused."""
     from app.identity import policy_identity
@@ -208,6 +211,8 @@ def test_an_adapter_retrained_in_place_is_another_model(db, synthetic_world, tmp
     assert find_run(db, dataset, tuned, "val_seen", "greedy", None) is None  # it never said which adapter weights it ran
     run_id, _ = ensure_run(db, dataset, RandomPolicy(0), tuned, "val_seen", "greedy")
     assert find_run(db, dataset, policy_identity(base, adapter), "val_seen", "greedy", None) == run_id
+    copied = shutil.copytree(adapter, tmp_path / "teammate" / "adapter")  # the same adapter weights elsewhere
+    assert find_run(db, dataset, policy_identity(base, copied), "val_seen", "greedy", None) == run_id
     (adapter / "adapter_model.safetensors").write_bytes(b"\2" * 4096)
     os.utime(adapter / "adapter_model.safetensors", ns=(1, 1))  # retrained later, however coarse the file system's clock
     assert find_run(db, dataset, policy_identity(base, adapter), "val_seen", "greedy", None) is None

@@ -53,3 +53,4 @@ def test_the_note_names_the_studio_s_adapter_and_the_run_s_own_adapter(tmp_path)
     in_place = model_note(1, _source(base, before, adapter), studio_model, lambda: now)
     assert "other weights" in in_place and "--model" not in in_place
     assert model_note(1, _source(base, now, adapter), studio_model, lambda: now) == ""
+    assert model_note(1, _source(str(tmp_path / "copy"), now, other), studio_model, lambda: now) == ""  # copies of both
