@@ -223,6 +223,7 @@ def test_upgrading_a_populated_database_makes_room_for_weights_digests(recorded)
     assert current_revision(db) == head_revision()
 
 
+@pytest.mark.parametrize("db_url", ["postgresql"], indirect=True)  # SQLite stores any VARCHAR length: 0005 refuses nothing there
 def test_a_refused_downgrade_below_weights_digests_says_what_to_delete_for_it_to_work(recorded):
     """Doing what 0005's refusal says (PostgreSQL) lets the downgrade through: deleting only the
     runs leaves their model rows, whose digest revisions 0004 cannot hold, so the refusal names
@@ -236,8 +237,6 @@ def test_a_refused_downgrade_below_weights_digests_says_what_to_delete_for_it_to
     from storage.database import alembic_config
 
     db, dataset, run_id = recorded
-    if db.engine.dialect.name == "sqlite":
-        pytest.skip("SQLite stores any VARCHAR length: 0005 refuses nothing there")
     rollouts = run_rollouts(dataset, dataset.instructions("val_seen")[:1], RandomPolicy(0))
     record_run(db, dataset, ModelInfo("lm", "/m", "", "sha256:" + "ab" * 32), "val_seen", "greedy", rollouts,
                score_rollouts(dataset, "val_seen", rollouts)[0])
