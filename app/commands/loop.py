@@ -45,7 +45,7 @@ from storage.export import export_set
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("loop", help="corrections -> LoRA finetune -> re-evaluate -> compare with the original run")
     parser.add_argument("--set", dest="set_name", required=True, help="correction set to learn from (submitted + accepted items)")
-    parser.add_argument("--run", type=int, required=True, help="run A: the model and split to re-evaluate")
+    parser.add_argument("--run", type=int, required=True, help="run A: the model (without an adapter) and split to re-evaluate")
     parser.add_argument("--out", type=Path, required=True, help="directory for the export and the adapter (must be new or empty)")
     parser.add_argument("--db", default=None, help="SQLAlchemy database URL (default sqlite:///$LANGNAV_HOME/studio.db)")
     parser.add_argument("--data", default=None, help="run A's dataset directory, if it moved")

@@ -170,7 +170,8 @@ def _config_over(database: Any, choices: tuple[Dataset, Any, str], args: argpars
         database.check_writable()
     except StorageError as exc:  # browsing a read-only copy is fine; say so before the first edit is refused
         print(f"studio: warning: {exc}: browsing works, edits, re-runs and sets will be refused", file=sys.stderr)
-    print(f"studio: loading the model{' ' + str(args.model) if args.model else ' (default)'}", file=sys.stderr)
+    print(f"studio: loading the model{' ' + str(args.model) if args.model else ' (default)'}"
+          f"{' + adapter ' + str(args.adapter) if args.adapter else ''}", file=sys.stderr)
     policy = load_lm_policy(args.model, args.adapter, args.decode)
     note = sim_to_real_note(policy, args.adapter, dataset)
     if note:

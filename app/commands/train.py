@@ -108,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
     metrics = manifest["metrics"]
     sizes = manifest["model"]
     trained = f", {sizes['trainable']:,} trained" if sizes["trainable"] != sizes["parameters"] else ""
-    text = (f"wrote {args.out} ({sizes['parameters']:,} parameters{trained}, {manifest['training']['steps']} steps, "
+    text = (f"wrote {args.out} ({sizes['parameters']:,} parameters{trained}, {manifest['training']['steps']} step{'s' if manifest['training']['steps'] != 1 else ''}, "
             f"{manifest['training']['tokens_per_s']:.0f} tokens/s, {manifest['training']['wall_s']:.0f} s)\n"
             + "  ".join(f"{k}={v:.4f}" if isinstance(v, float) else f"{k}={v}" for k, v in metrics.items())
             + dropped_text(manifest))
