@@ -21,14 +21,25 @@ def weights_fingerprint(policy: Any) -> str:
         return ""
 
 
+def _sampled_fingerprint(model_dir: str) -> str:
+    """`base_fingerprint` of ``model_dir`` (what runs of an earlier langnav stored), "" when unreadable."""
+    from core.policy.checkpoint import base_fingerprint
+
+    try:
+        return base_fingerprint(model_dir)
+    except OSError:
+        return ""
+
+
 def model_note(run_id: int, source: RunSource, policy: Any, policy_weights: Callable[[], str],
                what: str = "this re-run", command: str | None = None) -> str:
     """A warning when ``policy`` is not the model that made run ``run_id`` (``source``): then a
     re-decision mixes the model change with the edit's effect. "" when they agree — for a run
     that stored a weights digest, the same digest (``policy_weights()``, which covers the adapter
     too) wherever model and adapter were loaded from (weights replaced in the same folder are
-    another model, as `find_run` sees them); for other runs the same folder and adapter — or
-    cannot be compared (no model on either side)."""
+    another model, as `find_run` sees them); for a run an earlier langnav stored under the sampled
+    `base_fingerprint`, the same folder without an adapter and the same fingerprint of the weights
+    there now (`find_run`'s ``older_revision``) — or cannot be compared (no model on either side)."""
     model_dir = getattr(policy, "model_dir", None)
     if not model_dir or not source.model_path:
         return ""
@@ -40,12 +51,18 @@ def model_note(run_id: int, source: RunSource, policy: Any, policy_weights: Call
     if source.model_revision.startswith(WEIGHTS_DIGEST_PREFIX):  # the run's exact weights, its adapter's included
         if policy_weights() == source.model_revision:
             return ""
-    elif adapter == (source.adapter or "") and (Path(model_dir).resolve() == Path(source.model_path).resolve() or
-                                                bool(source.model_revision) and policy_weights() == source.model_revision):
-        return ""  # a baseline seed or an earlier langnav's sampled fingerprint: its own folders count as the same model
+    elif adapter == (source.adapter or "") and bool(source.model_revision) and policy_weights() == source.model_revision:
+        return ""
+    elif (not adapter and not source.adapter and Path(model_dir).resolve() == Path(source.model_path).resolve()
+          and bool(source.model_revision) and source.model_revision == _sampled_fingerprint(model_dir)):
+        return ""  # an earlier langnav's sampled fingerprint of the weights in its own folder: `find_run`'s older_revision
     run_model = f"{source.model_path}{' + ' + source.adapter if source.adapter else ''}"
     studio_model = f"{model_dir}{' + ' + adapter if adapter else ''}"
     in_place = Path(model_dir).resolve() == Path(source.model_path).resolve() and adapter == (source.adapter or "")
+    if in_place and adapter and not source.model_revision.startswith(WEIGHTS_DIGEST_PREFIX):  # stored by an earlier langnav, whose revision never identified the adapter's weights
+        return (f"run {run_id} was made by {run_model} as an earlier langnav stored it, without the adapter's weights: "
+                f"they may differ from those there now (retrained in place since); {what} decided with the studio's "
+                f"model's current weights: differences may mix a model change with the edits")
     if in_place:  # the same folders, other weights: the run's own model is gone from there
         return (f"run {run_id} was made by {run_model} with other weights than those there now (retrained or replaced "
                 f"in place since); {what} decided with the studio's model's current weights: differences mix the model "

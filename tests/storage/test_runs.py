@@ -218,6 +218,48 @@ def test_an_adapter_retrained_in_place_is_another_model(db, synthetic_world, tmp
     assert find_run(db, dataset, policy_identity(base, adapter), "val_seen", "greedy", None) is None
 
 
+def test_a_run_of_an_earlier_langnav_is_the_model_s_only_where_find_run_reuses_it(db, synthetic_world, tmp_path):
+    """Found by a verifier tabulating find_run against model_note on real folders: a run an
+    earlier langnav stored under the sampled `base_fingerprint` is reused by `find_run` only from
+    its own folder, without an adapter, while that fingerprint still matches; the note said "the
+    same model" for its folder alone, so weights retrained there since (first MiB changed) and a
+    run stored with an adapter (never reused: its revision did not cover the adapter's weights)
+    were re-run without a warning although the launch evaluated them anew."""
+    from app.identity import policy_identity
+    from app.studio.model_notes import model_note
+    from core.policy import RandomPolicy
+    from core.policy.checkpoint import base_fingerprint
+    from storage.blames import run_source
+    from storage.evaluated import ensure_run, find_run
+    from storage.provenance import ModelInfo
+
+    dataset = synthetic_world.dataset()
+    model = _model_folder(tmp_path / "m", b"\0" * 4096)
+    model.adapter_dir = None
+    adapter = tmp_path / "adapter"
+    adapter.mkdir()
+    (adapter / "adapter_config.json").write_text('{"peft_type": "LORA"}')
+    (adapter / "adapter_model.safetensors").write_bytes(b"\1" * 4096)
+    path = policy_identity(model).path
+    legacy = ModelInfo("m", path, "", base_fingerprint(model.model_dir))
+    bare, _ = ensure_run(db, dataset, RandomPolicy(0), legacy, "val_seen", "greedy")
+    tuned, _ = ensure_run(db, dataset, RandomPolicy(0), ModelInfo("m", path, str(adapter.resolve()), legacy.revision),
+                          "val_seen", "greedy")
+
+    def note(run_id, studio):
+        return model_note(run_id, run_source(db, run_id), studio, lambda: policy_identity(
+            studio, adapter if studio.adapter_dir else None).revision)
+
+    assert find_run(db, dataset, policy_identity(model), "val_seen", "greedy", None) == bare and note(bare, model) == ""
+    with_adapter = SimpleNamespace(**{**vars(model), "adapter_dir": str(adapter)})
+    assert find_run(db, dataset, policy_identity(model, adapter), "val_seen", "greedy", None) is None
+    assert "without the adapter's weights" in note(tuned, with_adapter)
+    (tmp_path / "m" / "model.safetensors").write_bytes(b"\2" * 4096)  # retrained in place
+    os.utime(tmp_path / "m" / "model.safetensors", ns=(1, 1))
+    assert find_run(db, dataset, policy_identity(model), "val_seen", "greedy", None) is None
+    assert "other weights than those there now" in note(bare, model)
+
+
 def test_a_weights_digest_is_read_once_while_the_files_are_unchanged(tmp_path):
     """The studio's launch and its model notes ask for the same digest: the second read is the
     first's, and a rewritten weights file is read again."""
