@@ -11,7 +11,7 @@ from typing import Any, Callable
 
 from sqlalchemy import and_, or_, select
 
-from core.eval.rollout import EpisodeRollout, run_rollouts
+from core.eval.rollout import MAX_STEPS, EpisodeRollout, run_rollouts
 from core.eval.results import score_rollouts
 from core.policy.checkpoint import WEIGHTS_DIGEST_PREFIX
 from core.prompting.template import PromptOptions
@@ -44,8 +44,11 @@ def find_run(db: Database, dataset: Dataset, model: ModelInfo, split: str, decod
             ).order_by(RunRow.id.desc())).all()
         for run in runs:
             config = run.config or {}
-            # not a run under other captions, nor an imported copy holding only the imported records' episodes
-            if config.get("limit") == limit and "caption_overrides" not in config and "imported_from" not in config:
+            # not a run under other captions, nor an imported copy holding only the imported records' episodes, nor one
+            # of other instructions or another step cap (eval --scans/--max-steps; a loop arm stores no limit)
+            if ("limit" in config and config["limit"] == limit and "caption_overrides" not in config
+                    and "imported_from" not in config and not config.get("scans")
+                    and config.get("max_steps", MAX_STEPS) == MAX_STEPS):
                 return run.id
     return None
 

@@ -273,3 +273,27 @@ def test_a_weights_digest_is_read_once_while_the_files_are_unchanged(tmp_path):
     weights.write_bytes(b"\1" * 4096)
     os.utime(weights, ns=(1, 1))  # a new modification time, however coarse the file system's clock
     assert weights_digest(model.model_dir) != first
+
+
+def test_a_run_of_some_scans_another_step_cap_or_a_loop_arm_is_not_the_split_s_evaluation(db, synthetic_world):
+    """Found by a verifier: `langnav eval --record --scans S` (or --max-steps 2) stores
+    ``limit: None``, and a loop arm (run A's instructions, or a disjoint split's first --limit)
+    stores no limit at all, so the studio's launch reused such a run of the same weights as its
+    evaluation of the whole split."""
+    from core.policy import RandomPolicy
+    from storage.evaluated import ensure_run, find_run
+
+    dataset = synthetic_world.dataset()
+    model = ModelInfo("m", "/m", "", "sha256:aaaa")
+    some = dataset.instructions("val_seen")[:1]
+    rollouts = run_rollouts(dataset, some, RandomPolicy(0))
+    metrics, _ = score_rollouts(dataset, "val_seen", rollouts)
+    for config in ({"source": "eval", "limit": None, "scans": "s1", "max_steps": 15},
+                   {"source": "eval", "limit": None, "scans": "", "max_steps": 2}, {"loop": "base disjoint"}):
+        record_run(db, dataset, model, "val_seen", "greedy", rollouts, metrics, config=config)
+        assert find_run(db, dataset, model, "val_seen", "greedy", None) is None, config
+    run_id, evaluated = ensure_run(db, dataset, RandomPolicy(0), model, "val_seen", "greedy")
+    assert evaluated and find_run(db, dataset, model, "val_seen", "greedy", None) == run_id
+    eval_run = record_run(db, dataset, model, "val_seen", "greedy", rollouts, metrics,
+                          config={"source": "eval", "limit": None, "scans": "", "max_steps": 15})
+    assert find_run(db, dataset, model, "val_seen", "greedy", None) == eval_run  # a whole-split eval --record is reused
