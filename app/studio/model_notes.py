@@ -48,18 +48,31 @@ def model_note(run_id: int, source: RunSource, policy: Any, policy_weights: Call
                 f"studio's model {model_dir}, so its 'before' is that model's choice on the unedited step, not the run's")
     adapter_dir = getattr(policy, "adapter_dir", None)
     adapter = str(Path(adapter_dir).resolve()) if adapter_dir else ""
-    if source.model_revision.startswith(WEIGHTS_DIGEST_PREFIX):  # the run's exact weights, its adapter's included
-        if policy_weights() == source.model_revision:
-            return ""
-    elif adapter == (source.adapter or "") and bool(source.model_revision) and policy_weights() == source.model_revision:
+    if _made_the_run(source, model_dir, adapter, policy_weights):
         return ""
-    elif (not adapter and not source.adapter and Path(model_dir).resolve() == Path(source.model_path).resolve()
-          and bool(source.model_revision) and source.model_revision == _sampled_fingerprint(model_dir)):
-        return ""  # an earlier langnav's sampled fingerprint of the weights in its own folder: `find_run`'s older_revision
+    return _other_model_note(run_id, source, model_dir, adapter, what, command)
+
+
+def _made_the_run(source: RunSource, model_dir: str, adapter: str, policy_weights: Callable[[], str]) -> bool:
+    """Whether the studio's model (``model_dir`` + ``adapter``) made the run, as `find_run`
+    decides it: the same weights digest, or for a run an earlier langnav stored, its own folder
+    without an adapter whose sampled fingerprint still matches (or cannot be read: then the
+    folder is all there is to compare)."""
+    if source.model_revision.startswith(WEIGHTS_DIGEST_PREFIX):  # the run's exact weights, its adapter's included
+        return policy_weights() == source.model_revision
+    if adapter or source.adapter or Path(model_dir).resolve() != Path(source.model_path).resolve():
+        return False
+    sampled = _sampled_fingerprint(model_dir)
+    return not sampled or sampled == source.model_revision
+
+
+def _other_model_note(run_id: int, source: RunSource, model_dir: str, adapter: str, what: str, command: str | None) -> str:
+    """`model_note`'s warning for a run the studio's model did not make."""
     run_model = f"{source.model_path}{' + ' + source.adapter if source.adapter else ''}"
     studio_model = f"{model_dir}{' + ' + adapter if adapter else ''}"
     in_place = Path(model_dir).resolve() == Path(source.model_path).resolve() and adapter == (source.adapter or "")
-    if in_place and adapter and not source.model_revision.startswith(WEIGHTS_DIGEST_PREFIX):  # stored by an earlier langnav, whose revision never identified the adapter's weights
+    if in_place and adapter and not source.model_revision.startswith(WEIGHTS_DIGEST_PREFIX):
+        # stored by an earlier langnav, whose revision never identified the adapter's weights
         return (f"run {run_id} was made by {run_model} as an earlier langnav stored it, without the adapter's weights: "
                 f"they may differ from those there now (retrained in place since); {what} decided with the studio's "
                 f"model's current weights: differences may mix a model change with the edits")

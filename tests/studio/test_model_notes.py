@@ -14,15 +14,18 @@ def _source(path: str, revision: str, adapter: str = "") -> RunSource:
 
 def test_the_same_weights_loaded_from_another_folder_need_no_note(tmp_path):
     studio_model = SimpleNamespace(model_dir=str(tmp_path / "new" / "default_model"), adapter_dir=None)
-    same = _source(str(tmp_path / "old" / "default_model"), "fingerprint-a")
-    assert model_note(1, same, studio_model, lambda: "fingerprint-a") == ""
-    note = model_note(1, same, studio_model, lambda: "fingerprint-b")
+    a, b = "sha256:" + "a" * 64, "sha256:" + "b" * 64
+    same = _source(str(tmp_path / "old" / "default_model"), a)
+    assert model_note(1, same, studio_model, lambda: a) == ""
+    note = model_note(1, same, studio_model, lambda: b)
     assert "run 1 was made by" in note and "old" in note and "--model" in note
     assert model_note(1, _source(str(tmp_path / "old" / "default_model"), ""), studio_model, lambda: "") != ""  # nothing to compare
-    with_adapter = _source(str(tmp_path / "old" / "default_model"), "fingerprint-a", str(tmp_path / "adapter"))
-    assert "+ " in model_note(1, with_adapter, studio_model, lambda: "fingerprint-a")
-    # the same folder but no revision to compare: find_run never reuses such a run, so it is not called the same model
-    assert model_note(1, _source(studio_model.model_dir, ""), studio_model, lambda: "x") != ""
+    with_adapter = _source(str(tmp_path / "old" / "default_model"), b, str(tmp_path / "adapter"))
+    assert "+ " in model_note(1, with_adapter, studio_model, lambda: a)
+    # a run of an earlier langnav (no digest) from another folder: find_run does not reuse it either
+    assert model_note(1, _source(str(tmp_path / "old" / "default_model"), "0f" * 32), studio_model, lambda: a) != ""
+    # its own folder, whose files cannot be read (no sampled fingerprint to compare): the folder decides
+    assert model_note(1, _source(studio_model.model_dir, "0f" * 32), studio_model, lambda: "") == ""
 
 
 def test_weights_replaced_in_the_same_folder_get_a_note_when_the_run_stored_a_digest(tmp_path):
@@ -31,12 +34,14 @@ def test_weights_replaced_in_the_same_folder_get_a_note_when_the_run_stored_a_di
     place) is another model — the launch evaluates it anew (`find_run`), so the re-run's note
     must say so instead of trusting the folder. A run of an earlier langnav (sampled fingerprint)
     counts as the same model from its own folder only while that fingerprint matches the weights
-    there (tests/storage/test_runs.py; here the folder holds none)."""
+    there."""
     studio_model = SimpleNamespace(model_dir=str(tmp_path / "default_model"), adapter_dir=None)
     made = _source(studio_model.model_dir, "sha256:" + "a" * 64)
     assert model_note(1, made, studio_model, lambda: "sha256:" + "a" * 64) == ""
     assert "run 1 was made by" in model_note(1, made, studio_model, lambda: "sha256:" + "b" * 64)
-    assert "other weights" in model_note(1, _source(studio_model.model_dir, "b5fd63d4"), studio_model, lambda: "sha256:" + "b" * 64)
+    # the folder holds no files here, so only the folder can be compared (a fingerprint that no longer matches the
+    # weights there: tests/storage/test_runs.py)
+    assert model_note(1, _source(studio_model.model_dir, "b5fd63d4"), studio_model, lambda: "sha256:" + "b" * 64) == ""
 
 
 def test_the_note_names_the_studio_s_adapter_and_the_run_s_own_adapter(tmp_path):
