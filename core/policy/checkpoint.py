@@ -90,25 +90,32 @@ def base_fingerprint(model_dir: str | Path) -> str:
 WEIGHTS_DIGEST_PREFIX = "sha256:"
 
 
+#: files beside the weights that change what a model does with the same weights (its tokenizer, its generation defaults)
+BEHAVIOUR_FILES = ("generation_config.json", "special_tokens_map.json", "tokenizer.json", "tokenizer.model",
+                   "tokenizer_config.json")
+
+
 def weights_digest(model_dir: str | Path, config: str = "config.json") -> str:
     """The identity stored runs are matched by wherever the model was loaded from:
-    ``WEIGHTS_DIGEST_PREFIX`` and the sha256 of ``config`` (an adapter's: adapter_config.json)
-    and of every safetensors file's name and whole content. It reads every weights file (on the
-    2-core dev machine: 5 ms for the shipped 4.5 MB model, 0.93 s per GiB from the page cache,
-    so about 12 s for a 13 GB LLaMA-2-7B), where `base_fingerprint` samples them and so cannot
-    tell weights apart that differ only inside. Within one process the files are read once while
-    their size, modification time and inode stay the same (the studio's launch and its model
-    notes ask for the same digest)."""
+    ``WEIGHTS_DIGEST_PREFIX`` and the sha256 of the name and whole content of ``config`` (an
+    adapter's: adapter_config.json), of each of `BEHAVIOUR_FILES` present and of every
+    safetensors file. It reads every weights file (on the 2-core dev machine: 5 ms for the
+    shipped 4.5 MB model, 0.93 s per GiB from the page cache, so about 12 s for a 13 GB
+    LLaMA-2-7B), where `base_fingerprint` samples them and so cannot tell weights apart that
+    differ only inside. Within one process the files are read once while their size,
+    modification time and inode stay the same (the studio's launch and its model notes ask for
+    the same digest)."""
     root = Path(model_dir).resolve()
-    files = [root / config, *sorted(root.glob("*.safetensors"))]
-    return _digest_of(root, config, tuple((f.name, f.stat().st_size, f.stat().st_mtime_ns, f.stat().st_ino) for f in files))
+    beside = [root / name for name in BEHAVIOUR_FILES if (root / name).is_file()]
+    files = [root / config, *beside, *sorted(root.glob("*.safetensors"))]
+    return _digest_of(root, tuple((f.name, f.stat().st_size, f.stat().st_mtime_ns, f.stat().st_ino) for f in files))
 
 
 @functools.lru_cache(maxsize=32)
-def _digest_of(root: Path, config: str, signature: tuple) -> str:
-    """`weights_digest` of ``root`` read from disk (``signature``: its files' stat, the cache key)."""
-    digest = hashlib.sha256((root / config).read_bytes())
-    for name, *_ in signature[1:]:
+def _digest_of(root: Path, signature: tuple) -> str:
+    """`weights_digest` of ``root`` read from disk (``signature``: its files' names and stat, the cache key)."""
+    digest = hashlib.sha256()
+    for name, *_ in signature:
         digest.update(f"\0{name}\0".encode())
         with (root / name).open("rb") as handle:
             for block in iter(lambda: handle.read(1 << 23), b""):

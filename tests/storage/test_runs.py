@@ -297,3 +297,19 @@ def test_a_run_of_some_scans_another_step_cap_or_a_loop_arm_is_not_the_split_s_e
     eval_run = record_run(db, dataset, model, "val_seen", "greedy", rollouts, metrics,
                           config={"source": "eval", "limit": None, "scans": "", "max_steps": 15})
     assert find_run(db, dataset, model, "val_seen", "greedy", None) == eval_run  # a whole-split eval --record is reused
+
+
+def test_another_tokenizer_beside_the_same_weights_is_another_model(tmp_path):
+    """The digest covers the files that change what the weights are fed and how they generate
+    (`BEHAVIOUR_FILES`), not only the weights: a swapped tokenizer is another model."""
+    from core.policy.checkpoint import weights_digest
+
+    model = _model_folder(tmp_path / "m", b"\0" * 4096)
+    (tmp_path / "m" / "tokenizer.json").write_text('{"model": {"vocab": {"a": 0}}}')
+    before = weights_digest(model.model_dir)
+    (tmp_path / "m" / "tokenizer.json").write_text('{"model": {"vocab": {"b": 0}}}')
+    os.utime(tmp_path / "m" / "tokenizer.json", ns=(1, 1))
+    after = weights_digest(model.model_dir)
+    assert after != before
+    (tmp_path / "m" / "manifest.json").write_text("{}")  # training notes: the same model
+    assert weights_digest(model.model_dir) == after
