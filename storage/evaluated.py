@@ -25,8 +25,8 @@ from storage.schema import ModelRow, RunRow
 def find_run(db: Database, dataset: Dataset, model: ModelInfo, split: str, decode: str, limit: int | None,
              options: PromptOptions = PromptOptions()) -> int | None:
     """The newest stored run of exactly this dataset (by content), model identity, split,
-    decode mode, prompt layout (``options``) and instruction limit that read the dataset's own
-    captions and is no imported copy (`storage.ingest`: only the records' episodes), or None. A
+    decode mode and prompt layout (``options``) that evaluated the split's first ``limit``
+    instructions on the dataset's own captions (`_evaluates`), or None. A
     model whose revision is a digest of its weights' whole content (``sha256:…``,
     `core.policy.checkpoint.weights_digest`; with an adapter, of both) is found by it wherever
     model and adapter were loaded from (the shipped model after a reinstall, a checkpoint copied to
@@ -42,15 +42,16 @@ def find_run(db: Database, dataset: Dataset, model: ModelInfo, split: str, decod
                 RunRow.template_revision == template_revision(options),
                 _same_weights(model),
             ).order_by(RunRow.id.desc())).all()
-        for run in runs:
-            config = run.config or {}
-            # not a run under other captions, nor an imported copy holding only the imported records' episodes, nor one
-            # of other instructions or another step cap (eval --scans/--max-steps; a loop arm stores no limit)
-            if ("limit" in config and config["limit"] == limit and "caption_overrides" not in config
-                    and "imported_from" not in config and not config.get("scans")
-                    and config.get("max_steps", MAX_STEPS) == MAX_STEPS):
-                return run.id
-    return None
+        return next((run.id for run in runs if _evaluates(run.config or {}, limit)), None)
+
+
+def _evaluates(config: dict[str, Any], limit: int | None) -> bool:
+    """Whether a run of this ``config`` is the evaluation of the split's first ``limit``
+    instructions (all: None) under the dataset's captions: not a run under other captions, an
+    imported copy (only the imported records' episodes), a run of some scans or another step cap
+    (``eval --scans/--max-steps``) or a loop arm (it stores no limit)."""
+    return ("limit" in config and config["limit"] == limit and "caption_overrides" not in config
+            and "imported_from" not in config and not config.get("scans") and config.get("max_steps", MAX_STEPS) == MAX_STEPS)
 
 
 def _same_weights(model: ModelInfo) -> Any:
