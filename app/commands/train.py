@@ -105,12 +105,19 @@ def run(args: argparse.Namespace) -> int:
     with progress(1, "train") as bar:
         manifest = train_from_records(records, args.out, config, info, training_reporter(bar), command=_command_line(),
                                       tokenizer_records=tokenizer_records)
-    metrics = manifest["metrics"]
-    sizes = manifest["model"]
-    trained = f", {sizes['trainable']:,} trained" if sizes["trainable"] != sizes["parameters"] else ""
-    text = (f"wrote {args.out} ({sizes['parameters']:,} parameters{trained}, {manifest['training']['steps']} step{'s' if manifest['training']['steps'] != 1 else ''}, "
-            f"{manifest['training']['tokens_per_s']:.0f} tokens/s, {manifest['training']['wall_s']:.0f} s)\n"
-            + "  ".join(f"{k}={v:.4f}" if isinstance(v, float) else f"{k}={v}" for k, v in metrics.items())
-            + dropped_text(manifest))
+    text = trained_text(args.out, manifest)
     emit(manifest, args.json, text)
     return 0
+
+
+def trained_text(out: Path, manifest: dict[str, Any]) -> str:
+    """What `train` prints for the checkpoint written to ``out``: its size, the optimisation's
+    steps, speed and time, the whole training call's time (tokenizer, loading, packing,
+    validation, saving) and the final metrics."""
+    sizes, training = manifest["model"], manifest["training"]
+    trained = f", {sizes['trainable']:,} trained" if sizes["trainable"] != sizes["parameters"] else ""
+    steps = f"{training['steps']} step{'' if training['steps'] == 1 else 's'}"
+    return (f"wrote {out} ({sizes['parameters']:,} parameters{trained}, {steps}, {training['tokens_per_s']:.0f} tokens/s, "
+            f"{training['wall_s']:.0f} s of optimisation, {manifest['total_wall_s']:.0f} s with loading, validation and saving)\n"
+            + "  ".join(f"{k}={v:.4f}" if isinstance(v, float) else f"{k}={v}" for k, v in manifest["metrics"].items())
+            + dropped_text(manifest))

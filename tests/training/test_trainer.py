@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -211,3 +212,18 @@ def test_train_warns_when_steps_did_not_fit_the_context():
                                       "(330 tokens); manifest data.packing counts them")
     manifest["data"]["packing"]["dropped"] = 0
     assert dropped_text(manifest) == ""
+
+
+def test_the_train_line_tells_the_optimisation_from_the_whole_call():
+    """One step of 1 s inside a 14 s call (tokenizer, loading, validation, saving) read '1 steps, …
+    1 s' while the progress bar had shown 14 s for that step."""
+    from app.commands.train import trained_text
+
+    manifest = {"model": {"parameters": 1000, "trainable": 10, "context": 512}, "total_wall_s": 14.2,
+                "training": {"steps": 1, "tokens_per_s": 900.0, "wall_s": 1.1}, "metrics": {"val_loss": 0.25},
+                "data": {"packing": {"dropped": 0, "steps": 8}}}
+    text = trained_text(Path("/m"), manifest)
+    assert text.startswith("wrote /m (1,000 parameters, 10 trained, 1 step, 900 tokens/s, 1 s of optimisation, "
+                           "14 s with loading, validation and saving)\nval_loss=0.2500")
+    manifest["training"]["steps"] = 2
+    assert "2 steps" in trained_text(Path("/m"), manifest)
