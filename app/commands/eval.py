@@ -96,7 +96,8 @@ def _evaluate(args: argparse.Namespace) -> int:
                "true_captions": len(captions.overrides) if captions else None,
                "prompt_options": options.as_dict(), "prompt_options_from": options_from, "reading": reading,
                "has_goals": goals, "unmatchable_captions": unmatchable}
-    text = (f"{policy.name}{f' with adapter {args.adapter}' if args.adapter else ''} on {args.split}"
+    model = getattr(policy, "model_dir", None)  # an LM: name its model, the shipped one's path included
+    text = (f"{policy.name}{f' {model}' if model else ''}{f' + adapter {args.adapter}' if args.adapter else ''} on {args.split}"
             + (f" ({len(captions.overrides)} corrupted captions restored)" if captions else ""))
     if args.policy == "lm" or options.object_details:  # what the model read; a baseline's default says nothing
         text += f", object details {'on' if options.object_details else 'off'} ({options_from})"

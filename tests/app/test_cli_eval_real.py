@@ -104,5 +104,9 @@ def test_compare_two_results_files_pairs_them_by_instruction(shortest_run, r2r_d
 
 
 def test_eval_of_the_shipped_model_on_real_data_says_it_knows_only_the_world(r2r_dir, capsys, tmp_path):
+    from core.policy.lm import default_model_dir
+
     assert main(["eval", "--data", str(r2r_dir), "--split", "val_seen", "--policy", "lm", "--limit", "1"]) == 0
-    assert "note: the shipped model knows only the procedural world" in capsys.readouterr().err
+    printed = capsys.readouterr()
+    assert "note: the shipped model knows only the procedural world" in printed.err
+    assert printed.out.startswith(f"lm {default_model_dir()} on val_seen")  # the summary names the model it evaluated
