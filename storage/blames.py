@@ -80,7 +80,8 @@ class RunSource:
     adapter: str
     decode: str
     config: dict[str, Any]
-    #: the weights fingerprint of its model (`core.policy.checkpoint.base_fingerprint`; "" for a baseline)
+    #: its model's revision: a "sha256:" weights digest (`core.policy.checkpoint.weights_digest`), an earlier
+    #: langnav's sampled `base_fingerprint`, a random walk's seed, or ""
     model_revision: str = ""
 
     def captions(self, dataset: Dataset) -> CaptionOverlay | None:

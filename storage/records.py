@@ -9,9 +9,10 @@ edited captions, the prompt before and after the edits (rebuilt from the stored 
 everywhere, history included, the record's own fixes winning for their views; a probe changes
 only this decision's panorama, on top of the set's fixes), the probabilities and choice before
 and after (the latest counterfactual result that applied the record's edits, the newest of a
-re-edited view, and no edit but them and the set's fixes in effect; ``after_edit_ids`` lists its edits), the teacher's action,
-the edits with their status and review, and the provenance (model, template, captioner revisions). Nested values are typed uniformly (e.g.
-trajectory points are objects, free-form dicts are JSON strings) so `datasets` can read the file.
+re-edited view, and no edit but them and the set's fixes in effect; ``after_edit_ids`` lists its
+edits), the teacher's action, the edits with their status and review, and the provenance (model,
+template, captioner revisions). Nested values are typed uniformly (e.g. trajectory points are
+objects, free-form dicts are JSON strings) so `datasets` can read the file.
 """
 
 from __future__ import annotations

@@ -15,7 +15,7 @@ from typing import Any, Sequence
 
 from app.studio.config import StudioConfig
 from app.studio.episode import StepScreen, shown_captions, step_screen
-from app.studio.model_notes import model_note, weights_fingerprint
+from app.studio.model_notes import model_note, policy_digest
 from app.studio.figures import comparison_figure, map_figure
 from app.studio.session import EditError, PendingEdit, Session, check_caption, checked_replacements
 from app.studio.views import (
@@ -26,7 +26,7 @@ from core.counterfactual.attribution import token_attributions
 from core.counterfactual.blame import blame_episode
 from core.counterfactual.context import StepContext, step_context
 from core.counterfactual.decisions import Decider, choice_label, probabilities
-from core.counterfactual.edits import CORRECTION_KINDS, restore_edits
+from core.counterfactual.edits import edit_scope, restore_edits
 from core.counterfactual.ledger_truth import truth_for
 from core.counterfactual.occlusion import occlusion
 from core.counterfactual.redecision import edited_context, redecide, rerollout_from
@@ -103,7 +103,7 @@ class Studio:
         self._maps = functools.lru_cache(maxsize=64)(self._map)
         self._run_source = functools.lru_cache(maxsize=16)(functools.partial(run_source, self.db))
         self._run_captions = functools.lru_cache(maxsize=16)(self._captions_of_run)
-        self._policy_weights = functools.cache(functools.partial(weights_fingerprint, self.policy))
+        self._policy_weights = functools.cache(functools.partial(policy_digest, self.policy))
 
     # ------------------------------------------------------------------ browse
     def runs(self) -> list[tuple[str, int]]:
@@ -303,7 +303,7 @@ class Studio:
         except LangNavError:
             session.step = previous
             raise
-        scope = "correction" if best.get("kind") in CORRECTION_KINDS else "probe"
+        scope = edit_scope(best.get("kind", ""))
         for key, text in pairs:
             self._edit_view(session, context, stored, key, text, scope, author)
         return session

@@ -11,7 +11,7 @@ from core.policy.factory import BASELINES
 from storage.blames import RunSource
 
 
-def weights_fingerprint(policy: Any) -> str:
+def policy_digest(policy: Any) -> str:
     """``policy``'s weights digest (its adapter's included) as runs store it
     (`app.identity.policy_identity`), "" when it has no model or its files cannot be read."""
     adapter_dir = getattr(policy, "adapter_dir", None)

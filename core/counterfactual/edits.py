@@ -49,6 +49,13 @@ _OBJECT_PATTERN = re.compile(r"(?<!\w)(" + "|".join(re.escape(w) for w in OBJECT
 _ROOM_PATTERN = re.compile(r"(?<!\w)(" + "|".join(re.escape(w) for w in ROOM_WORDS) + r")(?!\w)", re.IGNORECASE)
 
 
+def edit_scope(kind: str) -> str:
+    """The edit scope a fix of ``kind`` is applied with (blame's re-rollout, the studio's apply-fix):
+    ``correction`` for a text that could be the view's caption (`CORRECTION_KINDS`), else
+    ``probe`` (a neutral or swapped caption: the blamed decision's panorama only)."""
+    return "correction" if kind in CORRECTION_KINDS else "probe"
+
+
 @dataclass(frozen=True)
 class CandidateEdit:
     """A proposed edit: ``overrides`` (view key → new global caption) with a readable description."""
@@ -68,7 +75,7 @@ class CandidateEdit:
     def is_correction(self) -> bool:
         """Whether its text could be the view's caption everywhere (`CORRECTION_KINDS`); else it
         only probes this decision (a re-rollout shows it at the edited step alone)."""
-        return self.kind in CORRECTION_KINDS
+        return edit_scope(self.kind) == "correction"
 
     def as_dict(self) -> dict[str, Any]:
         return {"kind": self.kind, "description": self.description, "uses_truth": self.uses_truth,
