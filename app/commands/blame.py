@@ -9,7 +9,6 @@ from app.databases import open_db
 from app.output import emit, progress
 from app.run_inputs import add_run_arguments, load_policy, open_run, parse_rule_arguments
 from core.counterfactual import EDIT_KINDS, NEUTRAL_CAPTION, blame_run, truth_for
-from core.counterfactual.edits import CORRECTION_KINDS
 from core.counterfactual.truth import shown_corruption
 from core.errors import ConfigError
 from storage import get_edit, propose_fixes, record_blame
@@ -90,13 +89,13 @@ UNVERIFIED = " (unverified)"
 
 
 def _fixes(blames) -> list[tuple[tuple[str, str, int], str, str]]:
-    """(view, new text, reason) of every failure's best fix among the kinds that can be a caption
-    correction (`CORRECTION_KINDS`: a swap or a neutral caption fixes a decision without saying
-    what the view shows, so it is never proposed as "this view everywhere"). A fix that is not a
-    restored true caption has `UNVERIFIED` at the end of its reason."""
+    """(view, new text, reason) of every failure's best fix among those that can be a caption
+    correction (`CandidateEdit.is_correction`: a swap or a neutral caption fixes a decision without
+    saying what the view shows, so it is never proposed as "this view everywhere"). A fix that is
+    not a restored true caption has `UNVERIFIED` at the end of its reason."""
     fixes = []
     for blame in blames:
-        best = next((o for o in blame.search.fixes if o.edit.kind in CORRECTION_KINDS), None)
+        best = next((o for o in blame.search.fixes if o.edit.is_correction), None)
         if best is not None:
             checked = "" if best.edit.kind == "restore" else UNVERIFIED
             reason = f"blame {blame.instr_id} step {blame.step}: {best.edit.kind}{checked}"

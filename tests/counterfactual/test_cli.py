@@ -245,9 +245,10 @@ def test_propose_skips_swaps_and_neutral_captions_for_the_best_correction_like_f
     from types import SimpleNamespace as NS
 
     from app.commands.blame import _fixes
+    from core.counterfactual.edits import CandidateEdit
 
     def outcome(kind, text):
-        return NS(edit=NS(kind=kind, overrides=((("s", "v", 3), text),)))
+        return NS(edit=CandidateEdit(kind, ((("s", "v", 3), text),), f"{kind}: {text}"))
 
     ranked = [outcome("swap", "the other view's caption"), outcome("neutralise", "a view"), outcome("rewrite", "a kitchen")]
     blames = [NS(instr_id="1_0", step=2, search=NS(fixes=ranked)),
