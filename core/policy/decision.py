@@ -131,11 +131,14 @@ class Decision:
         return next(s.probability for s in self.scores if s.index == index)
 
     def as_dict(self) -> dict[str, Any]:
-        """JSON-serialisable form (what rollouts and results files keep per step)."""
+        """JSON-serialisable form (what rollouts and results files keep per step). ``runner_up`` is
+        the runner-up's candidate index, None both for ``Stop`` and for no runner-up; its
+        ``runner_up_answer`` ("Stop", a caption, or None when there is none) tells them apart."""
         runner = self.runner_up
         return {
             "mode": self.mode, "choice": self.choice, "scored_choice": self.scored_choice,
-            "runner_up": runner.index if runner else None, "margin": self.margin,
+            "runner_up": runner.index if runner else None,
+            "runner_up_answer": runner.answer if runner else None, "margin": self.margin,
             "greedy_text": self.greedy_text, "greedy_kind": self.greedy_parse.kind,
             "greedy_choice": self.greedy_parse.candidate,
             "scores": [s.as_dict() for s in self.scores],

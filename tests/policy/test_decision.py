@@ -60,3 +60,14 @@ def test_a_greedy_choice_is_measured_against_the_best_other_option_even_when_tha
     assert greedy.margin < 0
     stopped = Decision("greedy", scores, "a garden", ParsedAnswer("unmatched", "a garden", None), 10)  # executed as a stop
     assert stopped.chosen_answer == STOP_ANSWER and stopped.runner_up.index == 1
+
+
+def test_the_results_form_tells_a_stop_runner_up_from_none():
+    """``runner_up`` is a candidate index, None for ``Stop``: with only one caption besides Stop
+    and no runner-up at all, both read None; ``runner_up_answer`` names which it is."""
+    second = _decision([(0, "a hallway"), (None, STOP_ANSWER)], [-1.0, -2.0]).as_dict()
+    assert second["runner_up"] is None and second["runner_up_answer"] == STOP_ANSWER
+    alone = _decision([(None, STOP_ANSWER)], [-1.0]).as_dict()
+    assert alone["runner_up"] is None and alone["runner_up_answer"] is None
+    third = _decision([(0, "a hallway"), (1, "a kitchen"), (None, STOP_ANSWER)], [-1.0, -2.0, -3.0]).as_dict()
+    assert third["runner_up"] == 1 and third["runner_up_answer"] == "a kitchen"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -116,6 +117,16 @@ def test_a_full_finetune_of_a_base_changes_every_layer_and_keeps_its_tokenizer(t
     assert load_lm_policy(tmp_path / "tuned").name == "lm"
 
 
+def _readme_step_fields() -> set[str]:
+    """The decision fields README.md says every `--policy lm` step of results.json keeps."""
+    text = (Path(__file__).resolve().parents[2] / "README.md").read_text(encoding="utf-8")
+    sentence = text.split("every step of `results.json` keeps its decision:", 1)[1].replace("\n", " ").split(". ", 1)[0]
+    sentence = re.sub(r"`scores` \([^)]*\)", "`scores`", sentence)
+    fields = set(re.findall(r"`([a-z_]+)`", sentence)) - {"logp_sum", "logp_mean", "n_tokens", "probability"}
+    assert {"choice", "runner_up_answer", "truncated_tokens"} <= fields, fields
+    return fields
+
+
 def test_cli_train_then_eval_with_the_lm(tmp_path, synthetic_world, capsys):
     out = tmp_path / "model"
     data = str(synthetic_world.root)
@@ -130,7 +141,7 @@ def test_cli_train_then_eval_with_the_lm(tmp_path, synthetic_world, capsys):
     payload = json.loads(capsys.readouterr().out)
     assert payload["policy_config"]["decode"] == "score" and payload["metrics"]["count"] == 6
     step = json.loads(results.read_text())[0]["steps"][0]
-    assert {"scores", "greedy_text", "teacher_choice", "margin", "runner_up"} <= set(step)
+    assert _readme_step_fields() <= set(step) and {"logp_sum", "logp_mean", "n_tokens", "probability"} <= set(step["scores"][0])
     steps = [s for entry in json.loads(results.read_text()) for s in entry["steps"]]
     assert payload["reading"] == {"decisions": len(steps), "unmatched": sum(s["greedy_kind"] == "unmatched" for s in steps),
                                   "unmatched_drove": 0, "truncated": 0, "truncated_tokens_max": 0}  # scored: none drove
