@@ -10,9 +10,14 @@ from __future__ import annotations
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Callable
 
 from core.world.dataset import Dataset
+
+if TYPE_CHECKING:  # annotations only: importing the config stays free of SQLAlchemy
+    from core.policy.base import Policy
+    from core.world.images import ImageSource
+    from storage.database import Database
 
 
 @dataclass
@@ -29,9 +34,9 @@ class StudioConfig:
     """
 
     dataset: Dataset
-    database: Any
-    policy_factory: Callable[[], Any]
-    images: Any = None
+    database: Database
+    policy_factory: Callable[[], Policy]
+    images: ImageSource | None = None
     author: str = "studio"
     export_dir: Path = field(default_factory=lambda: Path(tempfile.mkdtemp(prefix="langnav-exports-")))
     title: str = "LangNav Studio"
