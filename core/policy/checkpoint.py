@@ -176,9 +176,11 @@ def load_tokenizer(model_dir: str | Path) -> Any:
     return tokenizer
 
 
-def load_model(model_dir: str | Path, adapter_dir: str | Path | None = None, merge: bool = True) -> tuple[Any, Any]:
+def load_model(model_dir: str | Path, adapter_dir: str | Path | None = None, merge: bool = True,
+               trainable: bool = False) -> tuple[Any, Any]:
     """(model in eval mode, tokenizer) from a causal LM directory, with a PEFT adapter applied
-    when ``adapter_dir`` is given (merged into the weights when ``merge``, for speed)."""
+    when ``adapter_dir`` is given (merged into the weights when ``merge``, for speed; with
+    ``trainable`` and not ``merge``, its weights require gradients, to train it further)."""
     root = check_model_dir(model_dir)
     check_architecture(root)
     with quiet_transformers():
@@ -188,7 +190,7 @@ def load_model(model_dir: str | Path, adapter_dir: str | Path | None = None, mer
     check_causal(root, model.eval())
     if adapter_dir is not None:
         with quiet_transformers():
-            model = apply_adapter(model, root, adapter_dir, merge)
+            model = apply_adapter(model, root, adapter_dir, merge, trainable)
     return model.eval(), tokenizer
 
 
@@ -308,8 +310,11 @@ def check_adapter_dir(adapter_dir: str | Path) -> Path:
     return adapter
 
 
-def apply_adapter(model: Any, base_dir: Path, adapter_dir: str | Path, merge: bool = True) -> Any:
-    """Load a PEFT adapter onto ``model``; refuses an adapter made for another base."""
+def apply_adapter(model: Any, base_dir: Path, adapter_dir: str | Path, merge: bool = True, trainable: bool = False) -> Any:
+    """Load a PEFT adapter onto ``model``; refuses an adapter made for another base. With
+    ``trainable`` its weights require gradients (``merge`` must then be off)."""
+    if trainable and merge:
+        raise ValueError("a merged adapter cannot be trained further: pass merge=False")
     from peft import PeftModel
 
     from safetensors import SafetensorError
@@ -320,7 +325,7 @@ def apply_adapter(model: Any, base_dir: Path, adapter_dir: str | Path, merge: bo
         raise CheckpointError(adapter, f"adapter was trained for another base model, not {base_dir} (manifest base_fingerprint differs)")
     _check_named_base(adapter, base_dir)
     try:
-        model = PeftModel.from_pretrained(model, str(adapter), is_trainable=False, local_files_only=True)
+        model = PeftModel.from_pretrained(model, str(adapter), is_trainable=trainable, local_files_only=True)
     except (RuntimeError, ValueError, KeyError, SafetensorError) as exc:
         raise CheckpointError(adapter, f"adapter does not fit the base model {base_dir}: {_load_failure(exc)}") from None
     return model.merge_and_unload() if merge else model

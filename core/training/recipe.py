@@ -3,9 +3,10 @@
 `train_from_records` is what ``langnav train`` runs. From scratch it trains a tokenizer on the
 demonstration corpus and builds a `LlamaForCausalLM` preset; with ``config.base`` and
 ``config.lora_rank`` it loads that base (safely, `core.policy.checkpoint`) and trains a LoRA
-adapter. The output directory then holds a Hugging Face model (``config.json``,
-``model.safetensors``, ``tokenizer.json``) or a PEFT adapter (``adapter_config.json``,
-``adapter_model.safetensors``), plus ``manifest.json``: config, data fingerprint, seed, figures.
+adapter (with ``config.adapter``, that adapter further: the manifest's ``continued_from`` names
+it). The output directory then holds a Hugging Face model (``config.json``, ``model.safetensors``,
+``tokenizer.json``) or a PEFT adapter (``adapter_config.json``, ``adapter_model.safetensors``),
+plus ``manifest.json``: config, data fingerprint, seed, figures.
 """
 
 from __future__ import annotations
@@ -55,10 +56,13 @@ def _scratch(records: Sequence[DemoRecord], config: TrainConfig, tokenizer_recor
 
 
 def _model_for(records: Sequence[DemoRecord], config: TrainConfig, tokenizer_records: Sequence[DemoRecord]) -> tuple[Any, Any]:
-    """LoRA on the base, the base itself (a full finetune: all its weights train, its tokenizer
-    kept), or a fresh model and a tokenizer learnt from the training records (+ ``tokenizer_records``)."""
+    """LoRA on the base, an adapter of the base trained further, the base itself (a full
+    finetune: all its weights train, its tokenizer kept), or a fresh model and a tokenizer
+    learnt from the training records (+ ``tokenizer_records``)."""
     from core.policy.checkpoint import load_model
 
+    if config.adapter:
+        return load_model(config.base, config.adapter, merge=False, trainable=True)
     if config.lora_rank:
         return _lora(config)
     return load_model(config.base) if config.base else _scratch(records, config, tokenizer_records)
@@ -75,6 +79,16 @@ def _lora(config: TrainConfig) -> tuple[Any, Any]:
     lora = LoraConfig(r=config.lora_rank, lora_alpha=config.lora_alpha, lora_dropout=0.0,
                       target_modules="all-linear", task_type="CAUSAL_LM")
     return get_peft_model(model, lora), tokenizer
+
+
+def _continued_from(config: TrainConfig) -> dict[str, str] | None:
+    """The adapter trained further (its absolute path and `weights_digest`), or None."""
+    if not config.adapter:
+        return None
+    from core.policy.checkpoint import check_adapter_dir, weights_digest
+
+    adapter = check_adapter_dir(config.adapter)
+    return {"adapter": str(adapter.resolve()), "digest": weights_digest(adapter, "adapter_config.json")}
 
 
 def train_from_records(records: Sequence[DemoRecord], out_dir: str | Path, config: TrainConfig,
@@ -98,6 +112,7 @@ def train_from_records(records: Sequence[DemoRecord], out_dir: str | Path, confi
     train_records, val_records = split_validation(records, config.val_fraction, config.validation_seed)
     if not train_records:
         raise LangNavError(f"all {len(records)} records went to validation: lower --val-fraction")
+    continued = _continued_from(config)  # read before anything is saved: --out may be the adapter's own folder
     model, tokenizer = _model_for(train_records, config, tokenizer_records)
     train_records = augment_runs(train_records, config.augment, config.seed)  # validation stays as is
     context = getattr(model.config, "max_position_embeddings", CONTEXT)
@@ -107,7 +122,7 @@ def train_from_records(records: Sequence[DemoRecord], out_dir: str | Path, confi
         raise LangNavError(f"every training example is longer than the model's context ({context} tokens)")
     figures = fit(model, train, val, tokenizer.pad_token_id, config, progress)
     manifest = {
-        "format": MANIFEST_FORMAT, "kind": "lora" if config.lora_rank else "finetune" if config.base else "scratch",
+        "format": MANIFEST_FORMAT, "kind": "lora" if config.trains_adapter else "finetune" if config.base else "scratch",
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"), "command": command,
         "seed": config.seed, "config": config_dict(config),
         "model": {"architecture": type(model).__name__, "parameters": sum(p.numel() for p in model.parameters()),
@@ -120,6 +135,7 @@ def train_from_records(records: Sequence[DemoRecord], out_dir: str | Path, confi
                  "packing": train_counts, "train": sequence_stats(train), "val": sequence_stats(val),
                  **({"tokenizer_records": len(tokenizer_records), "tokenizer_fingerprint": records_fingerprint(tokenizer_records)}
                     if tokenizer_records else {})},
+        **({"continued_from": continued} if continued else {}),
         "training": {k: v for k, v in figures.items() if k != "metrics"},
         "metrics": figures["metrics"],
         "machine": {"python": platform.python_version(), "torch": torch.__version__, "threads": torch.get_num_threads()},
@@ -140,7 +156,7 @@ def save_checkpoint(model: Any, tokenizer: Any, out: Path, manifest: dict[str, A
         manifest["base"] = str(Path(config.base).expanduser().resolve())
         manifest["base_fingerprint"] = base_fingerprint(Path(config.base).expanduser())
     model.save_pretrained(str(out), safe_serialization=True)
-    if not config.lora_rank:  # an adapter reads its base's tokenizer
+    if not config.trains_adapter:  # an adapter reads its base's tokenizer
         tokenizer.save_pretrained(str(out))
     write_manifest(out, manifest)
 

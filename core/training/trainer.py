@@ -25,8 +25,9 @@ Progress = Callable[[int, int, float], None]  # (batches done, total batches, ru
 @dataclass(frozen=True)
 class TrainConfig:
     """Hyperparameters, validated at construction. ``base`` and ``lora_rank`` set ⇒ LoRA on
-    ``base``; ``base`` alone ⇒ every weight of ``base`` finetuned (its tokenizer kept); neither ⇒
-    from scratch. The held-out validation paths follow `validation_seed`."""
+    ``base``; ``base`` and ``adapter`` ⇒ that PEFT adapter of ``base`` trained further (its own
+    rank and alpha kept); ``base`` alone ⇒ every weight of ``base`` finetuned (its tokenizer
+    kept); neither ⇒ from scratch. The held-out validation paths follow `validation_seed`."""
 
     preset: str = "small"
     vocab_size: int = 4096
@@ -44,6 +45,7 @@ class TrainConfig:
     base: str | None = None
     lora_rank: int | None = None
     lora_alpha: float = 16.0
+    adapter: str | None = None  # an adapter of ``base`` to train further
     threads: int = 1
     augment: int = 0  # renamed copies of every training run (core.training.augmentation)
 
@@ -60,12 +62,21 @@ class TrainConfig:
             raise ConfigError("lora", self.lora_rank, "LoRA needs both --base MODEL_DIR and --lora RANK")
         if self.lora_rank is not None and self.lora_rank < 1:
             raise ConfigError("lora", self.lora_rank, "a rank of at least 1")
+        if self.adapter is not None and self.base is None:
+            raise ConfigError("adapter", self.adapter, "an adapter is trained further over its base: pass --base MODEL_DIR too")
+        if self.adapter is not None and self.lora_rank is not None:
+            raise ConfigError("lora", self.lora_rank, "no --lora with --adapter: the adapter keeps its own rank and alpha")
         if not 0 <= self.augment <= 16:
             raise ConfigError("augment", self.augment, "0 to 16 renamed copies of each training run")
         if self.threads < 1:
             raise ConfigError("threads", self.threads, "at least 1 CPU thread")
         if self.max_minutes is not None and self.max_minutes <= 0:
             raise ConfigError("max_minutes", self.max_minutes, "a positive number of minutes")
+
+    @property
+    def trains_adapter(self) -> bool:
+        """Whether the result is a PEFT adapter (a new LoRA, or ``adapter`` trained further)."""
+        return self.lora_rank is not None or self.adapter is not None
 
     @property
     def validation_seed(self) -> int:

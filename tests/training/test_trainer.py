@@ -21,7 +21,8 @@ from tests import lm_fixtures  # noqa: E402
 
 def test_config_is_validated():
     for kwargs, field in [({"epochs": 0}, "epochs"), ({"lr": 2.0}, "lr"), ({"val_fraction": 0.7}, "val_fraction"),
-                          ({"lora_rank": 4}, "lora"), ({"base": "x", "lora_rank": 0}, "lora"), ({"batch_tokens": 8}, "batch_tokens")]:
+                          ({"lora_rank": 4}, "lora"), ({"base": "x", "lora_rank": 0}, "lora"), ({"batch_tokens": 8}, "batch_tokens"),
+                          ({"adapter": "a"}, "adapter"), ({"base": "x", "adapter": "a", "lora_rank": 4}, "lora")]:
         with pytest.raises(ConfigError, match=field):
             TrainConfig(**kwargs)
 
@@ -97,6 +98,35 @@ def test_lora_on_a_base_writes_an_adapter_that_loads(tmp_path):
     assert load_lm_policy(base, tmp_path / "adapter").name == "lm"
 
 
+def test_an_adapter_is_trained_further_from_its_own_weights_and_names_them(tmp_path):
+    """``adapter=`` continues that LoRA (its rank kept) instead of starting a new one from zero;
+    the manifest's ``continued_from`` is the adapter as it was, even when --out is its folder."""
+    from safetensors.torch import load_file
+
+    from core.policy.checkpoint import weights_digest
+
+    base = tmp_path / "base"
+    lm_fixtures.trained().save_pretrained(base)
+    lm_fixtures.tokenizer().save_pretrained(base)
+    records = list(lm_fixtures.records())
+    first = tmp_path / "first"
+    train_from_records(records, first, TrainConfig(base=str(base), lora_rank=4, epochs=1, lr=1e-2, val_fraction=0.0))
+    before, digest = load_file(first / "adapter_model.safetensors"), weights_digest(first, "adapter_config.json")
+    manifest = train_from_records(records, tmp_path / "further",
+                                  TrainConfig(base=str(base), adapter=str(first), epochs=1, lr=1e-5, val_fraction=0.0))
+    assert manifest["kind"] == "lora" and manifest["continued_from"] == {"adapter": str(first.resolve()), "digest": digest}
+    assert json.loads((tmp_path / "further" / "adapter_config.json").read_text())["r"] == 4
+    after = load_file(tmp_path / "further" / "adapter_model.safetensors")
+    assert after.keys() == before.keys()
+    moved = [float((after[k] - before[k]).abs().max()) for k in before]
+    ups = [k for k in before if "lora_B" in k]
+    assert ups and all(float(before[k].abs().max()) > 1e-3 for k in ups)  # the first training moved them from zero
+    assert 0 < max(moved) < 1e-3  # trained on from there (a new adapter would start its lora_B at zero)
+    assert load_lm_policy(base, tmp_path / "further").name == "lm"
+    again = train_from_records(records, first, TrainConfig(base=str(base), adapter=str(first), epochs=1, lr=1e-2, val_fraction=0.0))
+    assert again["continued_from"]["digest"] == digest != weights_digest(first, "adapter_config.json")  # in place
+
+
 def test_a_full_finetune_of_a_base_changes_every_layer_and_keeps_its_tokenizer(tmp_path):
     import torch
     from safetensors.torch import load_file
@@ -153,6 +183,8 @@ def test_cli_train_then_eval_with_the_lm(tmp_path, synthetic_world, capsys):
     assert "--scans='elsewhere': scans of" in (err := capsys.readouterr().err) and "has no such scan (1 scan(s): synth01)" in err
     assert main(["train", "--data", data, "--out", str(out), "--lora", "4"]) == 2
     assert "needs both --base" in capsys.readouterr().err
+    assert main(["train", "--data", data, "--out", str(tmp_path / "further"), "--adapter", str(out)]) == 2
+    assert "error: adapter=" in (err := capsys.readouterr().err) and "pass --base MODEL_DIR too" in err
     weights = (out / "model.safetensors").read_bytes()
     assert main(["train", "--data", data, "--split", "val_seen", "--out", str(out), "--preset", "tiny"]) == 2
     err = capsys.readouterr().err
