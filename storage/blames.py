@@ -77,7 +77,7 @@ class RunSource:
     dataset_path: str
     dataset_fingerprint: str
     model_path: str
-    adapter: str
+    adapter: str  # "" without an adapter
     decode: str
     config: dict[str, Any]
     #: its model's revision: a "sha256:" weights digest (`core.policy.checkpoint.weights_digest`), an earlier

@@ -4,14 +4,14 @@
    ``OUT/export`` — its ``train.jsonl`` holds teacher demonstrations rebuilt with the corrected
    captions;
 2. train a LoRA adapter on it over run A's model (`core.training.recipe.train_from_records`)
-   into ``OUT/adapter`` — with ``--replay N``, on the corrected records plus N teacher
+   into ``OUT/adapter`` (run A made with an adapter: that adapter, trained further) — with ``--replay N``, on the corrected records plus N teacher
    demonstrations of other training-split instructions (the export's ``replay.jsonl``) so the
    finetune rehearses what the model already did rather than only the corrected paths;
 3. re-evaluate run A's instructions with base + adapter (run A's decode mode) and store run B;
 4. compare A vs B (sorted by difference); with ``--corrected-captions``, also run A's
    instructions read through the set's accepted corrections — what a fixed captioner would show —
-   with the base model (run C) and with the adapter (run D), each compared with A; with
-   ``--disjoint-split``, evaluate base and adapter on that split too (first ``--limit``
+   with run A's model (run C) and with the adapter (run D), each compared with A; with
+   ``--disjoint-split``, evaluate run A's model and the adapter on that split too (first ``--limit``
    instructions), store both runs and compare them.
 
 With ``--allow-eval-splits`` the demonstrations may come from evaluation splits: then the same-split
@@ -42,14 +42,20 @@ from storage.browse import compare_stored_runs, run_episodes
 from storage.export import export_set
 
 
+#: the LoRA rank of the adapter the loop trains over a model run without one
+DEFAULT_RANK = 8
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("loop", help="corrections -> LoRA finetune -> re-evaluate -> compare with the original run")
     parser.add_argument("--set", dest="set_name", required=True, help="correction set to learn from (submitted + accepted items)")
-    parser.add_argument("--run", type=int, required=True, help="run A: the model (without an adapter) and split to re-evaluate")
+    parser.add_argument("--run", type=int, required=True, help="run A: the model (and adapter) and split to re-evaluate")
     parser.add_argument("--out", type=Path, required=True, help="directory for the export and the adapter (must be new or empty)")
     parser.add_argument("--db", default=None, help="SQLAlchemy database URL (default sqlite:///$LANGNAV_HOME/studio.db)")
     parser.add_argument("--data", default=None, help="run A's dataset directory, if it moved")
-    parser.add_argument("--lora", type=int, default=8, metavar="RANK", help="LoRA rank (default 8)")
+    parser.add_argument("--lora", type=int, default=None, metavar="RANK",
+                        help=f"LoRA rank of the new adapter (default {DEFAULT_RANK}); a run made with an adapter trains "
+                             "that adapter further, at its own rank")
     parser.add_argument("--epochs", type=float, default=2.0, help="passes over the corrected demonstrations (default 2)")
     parser.add_argument("--lr", type=float, default=1e-3, help="learning rate (default 0.001)")
     parser.add_argument("--max-minutes", type=float, default=None, help="stop training after this many minutes")
@@ -57,9 +63,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="also train on N teacher demonstrations of other training-split instructions (rehearsal; default 0)")
     parser.add_argument("--corrected-captions", action="store_true",
                         help="also re-evaluate run A's instructions on the corrected captions (a fixed captioner): "
-                             "base model and base + adapter")
+                             "run A's model and the new adapter")
     parser.add_argument("--allow-eval-splits", action="store_true", help="let the demonstrations come from val/test splits")
-    parser.add_argument("--disjoint-split", default=None, help="also compare base vs adapter on this split")
+    parser.add_argument("--disjoint-split", default=None, help="also compare run A's model vs the new adapter on this split")
     parser.add_argument("--limit", type=int, default=None, help="--disjoint-split: only its first N instructions")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.set_defaults(func=run)
@@ -91,9 +97,9 @@ def trained_paths_on(records, split: str) -> int:
 def _caption_arms(db, dataset: Dataset, source, instructions, adapter: str, set_name: str, run_a: int,
                   trained_paths: int = 0) -> dict[str, Any]:
     """Run A's instructions read through the set's accepted corrections (what a fixed captioner
-    would show): base model (run C) and base + adapter (run D), each compared with run A."""
+    would show): run A's model (run C) and the new adapter (run D), each compared with run A."""
     overlay = accepted_overlay(db, dataset, set_names=[set_name])
-    run_c = _evaluate(db, dataset, source.split, instructions, source, None, "captions fixed", overlay)
+    run_c = _evaluate(db, dataset, source.split, instructions, source, source.adapter or None, "captions fixed", overlay)
     run_d = _evaluate(db, dataset, source.split, instructions, source, adapter, "captions fixed + adapter", overlay,
                       trained_paths)
     return {"corrected_captions_runs": [run_c, run_d],
@@ -102,9 +108,9 @@ def _caption_arms(db, dataset: Dataset, source, instructions, adapter: str, set_
 
 
 def _disjoint_arm(db, dataset: Dataset, split: str, instructions, source, adapter: str, trained_paths: int = 0) -> dict[str, Any]:
-    """Base model vs base + adapter on another split (both stored); ``trained_paths`` says how
-    many of its paths the training examples came from all the same (0 for a held-out split)."""
-    base = _evaluate(db, dataset, split, instructions, source, None, "base disjoint")
+    """Run A's model vs the new adapter on another split (both stored); ``trained_paths`` says
+    how many of its paths the training examples came from all the same (0 for a held-out split)."""
+    base = _evaluate(db, dataset, split, instructions, source, source.adapter or None, "base disjoint")
     tuned = _evaluate(db, dataset, split, instructions, source, adapter, "loop disjoint", trained_paths=trained_paths)
     return {"disjoint_runs": [base, tuned], "disjoint": compare_stored_runs(db, base, tuned)[0].as_dict(10)}
 
@@ -127,6 +133,18 @@ def _export(db, args: argparse.Namespace, dataset: Dataset, source: RunSource) -
     return manifest, records, replayed
 
 
+def _train_config(config: TrainConfig, args: argparse.Namespace, source: RunSource) -> TrainConfig:
+    """The finetune over run A's model: a new LoRA of ``--lora``'s rank, or, when run A was made
+    with an adapter, that adapter trained further (so every arm keeps it: a new adapter over the
+    bare base would drop it, mixing that loss with the corrections' effect)."""
+    if not source.adapter:
+        return replace(config, base=source.model_path)
+    if args.lora is not None:
+        raise ConfigError("--lora", args.lora, f"no rank for run {args.run}: it was made with adapter {source.adapter}, "
+                                               "which the loop trains further at its own rank")
+    return replace(config, base=source.model_path, adapter=source.adapter, lora_rank=None)
+
+
 def run(args: argparse.Namespace) -> int:
     from core.training.recipe import train_from_records
 
@@ -134,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--limit", args.limit, "a positive number of instructions")
     args.out = args.out.expanduser().resolve()  # the runs store the adapter's path: absolute, valid from anywhere
     require_empty_dir(args.out, "--out", "the loop writes export/ and adapter/ into it")
-    config = TrainConfig(epochs=args.epochs, lr=args.lr, base="?", lora_rank=args.lora, val_fraction=0.0,
+    config = TrainConfig(epochs=args.epochs, lr=args.lr, base="?", lora_rank=args.lora or DEFAULT_RANK, val_fraction=0.0,
                          max_minutes=args.max_minutes)  # validated before any work
     db = open_db(args.db, must_exist=True)
     created_out = not args.out.exists()
@@ -144,17 +162,13 @@ def run(args: argparse.Namespace) -> int:
         check_run_dataset(db, args.run, dataset)
         if not Path(source.model_path).is_dir():
             raise LangNavError(f"run {args.run} was made by {source.model_path!r}, not a model directory: the loop finetunes an LM run")
-        if source.adapter:  # the loop trains a new adapter over the bare base: run A's adapter would silently drop out
-            raise LangNavError(f"run {args.run} was made by {source.model_path} + adapter {source.adapter}: the loop trains a new "
-                               "adapter over a bare model, so its runs would leave that adapter out and the comparisons would "
-                               "mix dropping it with the corrections; loop a run of the base model (or of a model directory with "
-                               "the adapter merged into its weights: peft's merge_and_unload(), then save_pretrained)")
+        config = _train_config(config, args, source)
         if args.disjoint_split == source.split:
             raise ConfigError("--disjoint-split", args.disjoint_split, f"a split other than run {args.run}'s ({source.split})")
         disjoint = dataset.instructions(args.disjoint_split)[: args.limit] if args.disjoint_split else []
         manifest, records, replayed = _export(db, args, dataset, source)
         with progress(1, "loop: LoRA") as bar:
-            trained = train_from_records([*records, *replayed], args.out / "adapter", replace(config, base=source.model_path),
+            trained = train_from_records([*records, *replayed], args.out / "adapter", config,
                                          progress=training_reporter(bar),
                                          data={"correction_set": args.set_name, "corrected_records": len(records),
                                                "replay_records": len(replayed), "objects": source.options().object_details})
@@ -164,6 +178,7 @@ def run(args: argparse.Namespace) -> int:
         run_b = _evaluate(db, dataset, source.split, instructions, source, adapter, f"loop {source.split}",
                           trained_paths=paths_on[source.split])
         result: dict[str, Any] = {"set": args.set_name, "train_examples": len(records), "adapter": adapter,
+                                  "trained_further": source.adapter or None,
                                   "train_steps": trained["training"]["steps"], "trained_paths_on": paths_on,
                                   "replay_examples": len(replayed), "replay_requested": args.replay,
                                   "replay_splits": manifest["filters"]["replay"]["splits"],
@@ -200,11 +215,11 @@ def summary_text(result: dict[str, Any], split: str, disjoint: str | None) -> st
     replay = _replay_text(result)
     steps = f", {result['train_steps']} optimizer step(s)" if "train_steps" in result else ""
     lines = [f"loop on set {result['set']!r}: {result['train_examples']} training example(s){replay}{steps}, "
-             f"adapter {result['adapter']}",
+             f"adapter {result['adapter']}{_further_text(result)}",
              comparison_line(f"run {result['run_a']} vs run {result['run_b']} ({split})", result["same_split"])]
     if "captions_fixed" in result:
         c, d = result["corrected_captions_runs"]
-        lines += [comparison_line(f"run {result['run_a']} vs run {c} ({split}, corrected captions, base model)", result["captions_fixed"]),
+        lines += [comparison_line(f"run {result['run_a']} vs run {c} ({split}, corrected captions, run {result['run_a']}'s model)", result["captions_fixed"]),
                   comparison_line(f"run {result['run_a']} vs run {d} ({split}, corrected captions + adapter)",
                                   result["captions_fixed_adapter"])]
     if disjoint and "disjoint" in result:
@@ -229,9 +244,15 @@ def loop_warnings(result: dict[str, Any], split: str, disjoint: str | None) -> l
                             f"its gains there are not held-out results (compare on another split with --disjoint-split)")
     steps = result.get("train_steps")
     if steps is not None and steps < FEW_STEPS:
-        warnings.append(f"warning: only {steps} optimizer step(s): the adapter has barely moved from the base model, "
+        warnings.append(f"warning: only {steps} optimizer step(s): the adapter has barely moved from where it started, "
                         "so the comparisons say little; raise --epochs")
     return warnings
+
+
+def _further_text(result: dict[str, Any]) -> str:
+    """`` (run A's adapter …, trained further)`` when the loop continued run A's adapter."""
+    further = result.get("trained_further")
+    return f" (run {result['run_a']}'s adapter {further}, trained further)" if further else ""
 
 
 def _replay_text(result: dict[str, Any]) -> str:

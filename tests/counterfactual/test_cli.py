@@ -296,26 +296,55 @@ def test_ledger_lines_follow_what_the_views_read():
     assert "blame cannot be scored against it" in text and "precision" not in text
 
 
-def test_the_loop_refuses_a_run_made_with_an_adapter(setup, capsys, tmp_path):
-    """Found running train --lora -> eval/studio --adapter -> loop: on a run of BASE + ADAPTER the
-    loop trained a fresh adapter over the bare BASE and compared run A (with ADAPTER) against
-    BASE + the new adapter (and, with --corrected-captions, against the bare BASE), silently
-    dropping ADAPTER from every arm. It is refused before any export or training instead."""
+def test_the_loop_trains_a_run_s_adapter_further_and_keeps_it_in_every_arm(setup, capsys, tmp_path):
+    """Found running train --lora -> eval --adapter -> loop: on a run of BASE + ADAPTER the loop
+    trained a fresh adapter over the bare BASE and compared run A (with ADAPTER) against BASE +
+    the new adapter (and, with --corrected-captions, against the bare BASE), silently dropping
+    ADAPTER from every arm; then it refused such runs. Now it trains ADAPTER further (its rank
+    kept, so --lora is refused) and run A's model is BASE + ADAPTER in every arm."""
     import shutil
+
+    from core.training.demonstrations import demonstrations
+    from core.training.recipe import train_from_records
+    from core.training.trainer import TrainConfig
+    from core.world.simulator import Simulator
+    from storage import add_items, create_set, record_edit, review_item, submit_set
 
     url = f"sqlite:///{tmp_path / 'studio.db'}"
     shutil.copy(setup["root"] / "studio.db", tmp_path / "studio.db")
+    dataset, model, adapter = Dataset(setup["root"] / "world"), setup["root"] / "model", tmp_path / "adapter"
+    train_from_records(list(demonstrations(dataset, "train", rho=0.0)), adapter,
+                       TrainConfig(base=str(model), lora_rank=2, epochs=1, lr=1e-2, val_fraction=0.0))
+    assert main(["eval", "--data", str(dataset.root), "--split", "val_unseen", "--policy", "lm", "--model", str(model),
+                 "--adapter", str(adapter), "--decode", "score", "--record", "--db", url, "--json"]) == 0
+    run = str(json.loads(capsys.readouterr().out)["run"])
+    simulator = Simulator(dataset)
+    state = simulator.reset(dataset.episodes("train")[0])
     db = open_database(url)
     try:
-        source = run_source(db, setup["lm_run"])
-        dataset = Dataset(source.dataset_path)
-        rollouts = run_rollouts(dataset, dataset.instructions("val_unseen"), ShortestPathPolicy(dataset))
-        run = record_run(db, dataset, ModelInfo("tiny", source.model_path, str(tmp_path / "adapter")), "val_unseen",
-                         "score", rollouts, score_rollouts(dataset, "val_unseen", rollouts)[0])
+        edit = record_edit(db, dataset, state.scan, state.viewpoint, simulator.candidates()[0].view, "a red kitchen with a stove",
+                           scope="correction", author="ann")
+        create_set(db, "fix", "ann")
+        add_items(db, "fix", [edit.id])
+        submit_set(db, "fix")
+        review_item(db, "fix", edit.id, "accepted", "bob")
     finally:
         db.close()
     out = tmp_path / "loop"
-    assert main(["loop", "--set", "any", "--run", str(run), "--out", str(out), "--db", url]) == 2
+    assert main(["loop", "--set", "fix", "--run", run, "--out", str(out), "--db", url, "--lora", "4"]) == 2
     err = capsys.readouterr().err.strip()
-    assert err.startswith("error: ") and "+ adapter" in err and "loop a run of the base model" in err
-    assert not out.exists() or not any(out.iterdir())
+    assert err.startswith("error: --lora") and "trains further at its own rank" in err and not out.exists()
+    assert main(["loop", "--set", "fix", "--run", run, "--out", str(out), "--db", url, "--epochs", "1", "--corrected-captions",
+                 "--disjoint-split", "val_seen", "--limit", "1", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["trained_further"] == str(adapter) and result["train_examples"] > 0
+    assert json.loads((out / "adapter" / "manifest.json").read_text())["continued_from"]["adapter"] == str(adapter.resolve())
+    assert json.loads((out / "adapter" / "adapter_config.json").read_text())["r"] == 2
+    db = open_database(url)
+    try:
+        kept = [run_source(db, r).adapter for r in (result["corrected_captions_runs"][0], result["disjoint_runs"][0])]
+        tuned = [run_source(db, r).adapter for r in (result["run_b"], result["corrected_captions_runs"][1], result["disjoint_runs"][1])]
+    finally:
+        db.close()
+    assert kept == [str(adapter)] * 2 and tuned == [str(out / "adapter")] * 3
+    assert f"(run {run}'s adapter {adapter}, trained further)" in loop_text(result, "val_unseen", "val_seen")
