@@ -103,12 +103,19 @@ def weights_digest(model_dir: str | Path, config: str = "config.json") -> str:
     shipped 4.5 MB model, 0.93 s per GiB from the page cache, so about 12 s for a 13 GB
     LLaMA-2-7B), where `base_fingerprint` samples them and so cannot tell weights apart that
     differ only inside. Within one process the files are read once while their size,
-    modification time and inode stay the same (the studio's launch and its model notes ask for
-    the same digest)."""
+    modification and change times and inode stay the same (the studio's launch and its model
+    notes ask for the same digest)."""
     root = Path(model_dir).resolve()
     beside = [root / name for name in BEHAVIOUR_FILES if (root / name).is_file()]
     files = [root / config, *beside, *sorted(root.glob("*.safetensors"))]
-    return _digest_of(root, tuple((f.name, f.stat().st_size, f.stat().st_mtime_ns, f.stat().st_ino) for f in files))
+    return _digest_of(root, tuple(_signature(f) for f in files))
+
+
+def _signature(path: Path) -> tuple:
+    """What tells a file rewritten since: its name, size, modification time, change time (which
+    an edit that puts the modification time back still moves) and inode."""
+    stat = path.stat()
+    return path.name, stat.st_size, stat.st_mtime_ns, stat.st_ctime_ns, stat.st_ino
 
 
 @functools.lru_cache(maxsize=32)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import os
 import shutil
+import time
 from types import SimpleNamespace
 
 import pytest
@@ -272,7 +273,15 @@ def test_a_weights_digest_is_read_once_while_the_files_are_unchanged(tmp_path):
     weights = tmp_path / "m" / "model.safetensors"
     weights.write_bytes(b"\1" * 4096)
     os.utime(weights, ns=(1, 1))  # a new modification time, however coarse the file system's clock
-    assert weights_digest(model.model_dir) != first
+    second = weights_digest(model.model_dir)
+    assert second != first
+    stat = weights.stat()
+    while weights.stat().st_ctime_ns == stat.st_ctime_ns:  # until the file system's coarse clock ticks
+        time.sleep(0.001)
+        weights.write_bytes(b"\2" * 4096)  # rewritten in place, same size, its modification time put back
+        os.utime(weights, ns=(stat.st_atime_ns, stat.st_mtime_ns))
+    assert weights.stat().st_mtime_ns == stat.st_mtime_ns
+    assert weights_digest(model.model_dir) != second  # the change time, which utime cannot set, tells
 
 
 def test_a_run_of_some_scans_another_step_cap_or_a_loop_arm_is_not_the_split_s_evaluation(db, synthetic_world):
