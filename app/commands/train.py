@@ -50,17 +50,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--adapter", type=Path, default=None, metavar="ADAPTER_DIR",
                         help="with --base: train this PEFT adapter of the base further (its rank and alpha kept; "
                              "--out gets the new adapter)")
-    parser.add_argument("--lora-alpha", type=float, default=16.0, help="LoRA: alpha (default 16)")
+    parser.add_argument("--lora-alpha", type=float, default=None, help=f"LoRA: alpha (default {TrainConfig.lora_alpha:g})")
     parser.add_argument("--threads", type=int, default=1, help="CPU threads for torch (default 1: fastest for small models on a shared CPU)")
     parser.add_argument("--json", action="store_true", help="print the manifest as one JSON object")
     parser.set_defaults(func=run)
 
 
 def _config(args: argparse.Namespace) -> TrainConfig:
+    if args.adapter and args.lora_alpha is not None:
+        raise ConfigError("--lora-alpha", args.lora_alpha, "no alpha with --adapter: the adapter keeps its own")
     return TrainConfig(
         preset=args.preset, vocab_size=args.vocab_size, max_token_length=args.max_token_length, epochs=args.epochs, lr=args.lr, batch_tokens=args.batch_tokens,
         val_fraction=args.val_fraction, seed=args.seed, val_seed=args.val_seed, max_minutes=args.max_minutes, pack=not args.no_pack,
-        base=str(args.base) if args.base else None, lora_rank=args.lora, lora_alpha=args.lora_alpha, threads=args.threads,
+        base=str(args.base) if args.base else None, lora_rank=args.lora,
+        lora_alpha=TrainConfig.lora_alpha if args.lora_alpha is None else args.lora_alpha, threads=args.threads,
         augment=args.augment, adapter=str(args.adapter) if args.adapter else None,
     )
 

@@ -185,6 +185,9 @@ def test_cli_train_then_eval_with_the_lm(tmp_path, synthetic_world, capsys):
     assert "needs both --base" in capsys.readouterr().err
     assert main(["train", "--data", data, "--out", str(tmp_path / "further"), "--adapter", str(out)]) == 2
     assert "error: adapter=" in (err := capsys.readouterr().err) and "pass --base MODEL_DIR too" in err
+    assert main(["train", "--data", data, "--out", str(tmp_path / "further"), "--base", str(out), "--adapter", str(out),
+                 "--lora-alpha", "8"]) == 2
+    assert "error: --lora-alpha=8.0" in (err := capsys.readouterr().err) and "the adapter keeps its own" in err
     weights = (out / "model.safetensors").read_bytes()
     assert main(["train", "--data", data, "--split", "val_seen", "--out", str(out), "--preset", "tiny"]) == 2
     err = capsys.readouterr().err
