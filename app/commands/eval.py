@@ -6,6 +6,7 @@ import argparse
 import os
 import sys
 from pathlib import Path
+from typing import Any
 
 from app.data import add_data_arguments, check_scans, open_dataset, require_instructions, warn_unmatchable
 from app.output import emit, metric_intervals, metrics_table, progress
@@ -13,6 +14,7 @@ from app.prompt_settings import add_objects_argument, prompt_options
 from core.errors import ConfigError
 from core.eval import MAX_STEPS, rollout_entries, run_rollouts, score_rollouts, write_results
 from core.policy.factory import POLICIES, make_policy
+from core.world.dataset import Dataset
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -57,15 +59,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.out is not None:
         _check_out_writable(args.out)  # before the evaluation, not after it
     dataset = open_dataset(args)
-    instructions = dataset.instructions(args.split)
-    scans = {s.strip() for s in args.scans.split(",") if s.strip()}
-    if args.scans.strip() and not scans:
-        raise ConfigError("--scans", args.scans, "scan names separated by commas")
-    if scans:
-        check_scans(dataset, scans, "--scans")
-        instructions = [(e, k) for e, k in instructions if e.scan in scans]
-    require_instructions(args.split, instructions, dataset, " in --scans" if scans else "")
-    instructions = instructions[: args.limit]
+    instructions = _selected_instructions(args, dataset)
     captions = _true_captions(dataset, instructions) if args.true_captions else None
     options, options_from = prompt_options(args.objects, args.model, args.adapter, lm=args.policy == "lm")
     goals = dataset.has_goals(args.split)
@@ -96,15 +90,38 @@ def _evaluate(args: argparse.Namespace) -> int:
                "true_captions": len(captions.overrides) if captions else None,
                "prompt_options": options.as_dict(), "prompt_options_from": options_from, "reading": reading,
                "has_goals": goals, "unmatchable_captions": unmatchable}
+    emit(payload, args.json, _summary_text(args, policy, payload, captions, options))
+    return 0
+
+
+def _selected_instructions(args: argparse.Namespace, dataset: Dataset) -> list:
+    """The split's (episode, instruction index) pairs in ``--scans`` (all scans when empty), the
+    first ``--limit`` of them; a `ConfigError` names the flag when none are left."""
+    instructions = dataset.instructions(args.split)
+    scans = {s.strip() for s in args.scans.split(",") if s.strip()}
+    if args.scans.strip() and not scans:
+        raise ConfigError("--scans", args.scans, "scan names separated by commas")
+    if scans:
+        check_scans(dataset, scans, "--scans")
+        instructions = [(e, k) for e, k in instructions if e.scan in scans]
+    require_instructions(args.split, instructions, dataset, " in --scans" if scans else "")
+    return instructions[: args.limit]
+
+
+def _summary_text(args: argparse.Namespace, policy, payload: dict[str, Any], captions, options) -> str:
+    """What `eval` prints without --json: the policy (an LM's model and adapter), split and
+    prompt layout, the metrics table (or why there is none), the reading summary, and what
+    was written and stored."""
     model = getattr(policy, "model_dir", None)  # an LM: name its model, the shipped one's path included
     text = (f"{policy.name}{f' {model}' if model else ''}{f' + adapter {args.adapter}' if args.adapter else ''} on {args.split}"
             + (f" ({len(captions.overrides)} corrupted captions restored)" if captions else ""))
     if args.policy == "lm" or options.object_details:  # what the model read; a baseline's default says nothing
-        text += f", object details {'on' if options.object_details else 'off'} ({options_from})"
-    text += f"\n{metrics_table(metrics, intervals) if goals else _no_metrics(args)}" + reading_text(reading)
-    text += (f"\nwrote {args.out}" if args.out else "") + (f"\nstored as run {run_id}" if run_id else "")
-    emit(payload, args.json, text)
-    return 0
+        text += f", object details {'on' if options.object_details else 'off'} ({payload['prompt_options_from']})"
+    metrics = payload["metrics"]
+    text += f"\n{metrics_table(metrics, payload['intervals']) if payload['has_goals'] else _no_metrics(args)}"
+    text += reading_text(payload["reading"])
+    text += (f"\nwrote {args.out}" if args.out else "") + (f"\nstored as run {payload['run']}" if payload["run"] else "")
+    return text
 
 
 def _no_metrics(args: argparse.Namespace) -> str:
