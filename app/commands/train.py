@@ -119,11 +119,12 @@ def run(args: argparse.Namespace) -> int:
 def trained_text(out: Path, manifest: dict[str, Any]) -> str:
     """What `train` prints for the checkpoint written to ``out``: its size, the optimisation's
     steps, speed and time, the whole training call's time (tokenizer, loading, packing,
-    validation, saving) and the final metrics."""
+    validation, saving), the adapter it trained further (if any) and the final metrics."""
     sizes, training = manifest["model"], manifest["training"]
+    further = f": adapter {manifest['continued_from']['adapter']}, trained further" if manifest.get("continued_from") else ""
     trained = f", {sizes['trainable']:,} trained" if sizes["trainable"] != sizes["parameters"] else ""
     steps = f"{training['steps']} step{'' if training['steps'] == 1 else 's'}"
-    return (f"wrote {out} ({sizes['parameters']:,} parameters{trained}, {steps}, {training['tokens_per_s']:.0f} tokens/s, "
+    return (f"wrote {out}{further} ({sizes['parameters']:,} parameters{trained}, {steps}, {training['tokens_per_s']:.0f} tokens/s, "
             f"{training['wall_s']:.0f} s of optimisation, {manifest['total_wall_s']:.0f} s with loading, validation and saving)\n"
             + "  ".join(f"{k}={v:.4f}" if isinstance(v, float) else f"{k}={v}" for k, v in manifest["metrics"].items())
             + dropped_text(manifest))

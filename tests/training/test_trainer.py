@@ -273,3 +273,5 @@ def test_the_train_line_tells_the_optimisation_from_the_whole_call():
                            "14 s with loading, validation and saving)\nval_loss=0.2500")
     manifest["training"]["steps"] = 2
     assert "2 steps" in trained_text(Path("/m"), manifest)
+    manifest["continued_from"] = {"adapter": "/a1", "digest": "sha256:0"}
+    assert trained_text(Path("/a2"), manifest).startswith("wrote /a2: adapter /a1, trained further (1,000 parameters")
