@@ -155,10 +155,24 @@ def save_checkpoint(model: Any, tokenizer: Any, out: Path, manifest: dict[str, A
 
         manifest["base"] = str(Path(config.base).expanduser().resolve())
         manifest["base_fingerprint"] = base_fingerprint(Path(config.base).expanduser())
+    if config.lora_rank:
+        sort_adapter_sets(model)
     model.save_pretrained(str(out), safe_serialization=True)
     if not config.trains_adapter:  # an adapter reads its base's tokenizer
         tokenizer.save_pretrained(str(out))
     write_manifest(out, manifest)
+
+
+def sort_adapter_sets(model: Any) -> None:
+    """Turn every set in ``model``'s PEFT adapter configs (``target_modules``: ``all-linear``
+    expands to a set of module names) into a sorted list. PEFT writes a set to
+    ``adapter_config.json`` as ``list(set)``, whose order follows Python's per-process string hash
+    (PYTHONHASHSEED), so the same training gave a different file, and `weights_digest`, each run.
+    Only the order changes: PEFT reads the list back as a set."""
+    for adapter in model.peft_config.values():
+        for name, value in vars(adapter).items():
+            if isinstance(value, (set, frozenset)):
+                setattr(adapter, name, sorted(value))
 
 
 def write_manifest(out: Path, manifest: dict[str, Any]) -> None:

@@ -127,6 +127,19 @@ def test_an_adapter_is_trained_further_from_its_own_weights_and_names_them(tmp_p
     assert again["continued_from"]["digest"] == digest != weights_digest(first, "adapter_config.json")  # in place
 
 
+def test_an_adapter_config_does_not_depend_on_the_string_hash(tmp_path):
+    """PEFT expands ``all-linear`` to a set and writes it as ``list(set)``: in PYTHONHASHSEED's
+    order, so one training gave another adapter_config.json (and weights digest) each process.
+    Saved sorted, the file is the same for any hash seed."""
+    base = tmp_path / "base"
+    lm_fixtures.trained().save_pretrained(base)
+    lm_fixtures.tokenizer().save_pretrained(base)
+    train_from_records(list(lm_fixtures.records()), tmp_path / "adapter",
+                       TrainConfig(base=str(base), lora_rank=4, epochs=1, val_fraction=0.0))
+    targets = json.loads((tmp_path / "adapter" / "adapter_config.json").read_text())["target_modules"]
+    assert len(targets) > 2 and targets == sorted(targets)
+
+
 def test_a_full_finetune_of_a_base_changes_every_layer_and_keeps_its_tokenizer(tmp_path):
     import torch
     from safetensors.torch import load_file
