@@ -97,10 +97,11 @@ def dropped_text(manifest: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from core.training.recipe import train_from_records
+    from core.training.recipe import check_out_spares_base, train_from_records
 
     config = _config(args)
     require_empty_dir(args.out, "--out", "pass --overwrite to replace the model there", args.overwrite)
+    check_out_spares_base(args.out, config)
     if args.tokenizer_demos and config.base:
         raise ConfigError("--tokenizer-demos", [str(p) for p in args.tokenizer_demos],
                           "only when training from scratch: --base keeps the base model's tokenizer")

@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import json
 import platform
+import shutil
 import time
 from datetime import datetime, timezone
 from pathlib import Path
@@ -106,6 +107,7 @@ def train_from_records(records: Sequence[DemoRecord], out_dir: str | Path, confi
     if tokenizer_records and config.base:
         raise ConfigError("--tokenizer-demos", len(tokenizer_records), "only from scratch: a base model keeps its tokenizer")
     out = Path(out_dir).expanduser()
+    check_out_spares_base(out, config)
     started = time.monotonic()
     torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
@@ -146,21 +148,44 @@ def train_from_records(records: Sequence[DemoRecord], out_dir: str | Path, confi
     return manifest
 
 
+def check_out_spares_base(out: Path, config: TrainConfig) -> None:
+    """A `ConfigError` naming ``--out`` when it is, or holds, ``config.base``: saving replaces
+    ``out`` (`save_checkpoint`), which would delete the base model."""
+    if not config.base:
+        return
+    base, target = Path(config.base).expanduser().resolve(), out.expanduser().resolve()
+    if base == target or target in base.parents:
+        raise ConfigError("--out", str(out), f"a directory that does not hold --base {config.base} (the new "
+                                             "checkpoint replaces what --out holds)")
+
+
 def save_checkpoint(model: Any, tokenizer: Any, out: Path, manifest: dict[str, Any], config: TrainConfig) -> None:
     """HF format with safetensors: the full model and tokenizer, or only the LoRA adapter; a model
-    made from a base (LoRA or finetune) records the base and its fingerprint."""
-    out.mkdir(parents=True, exist_ok=True)
+    made from a base (LoRA or finetune) records the base and its fingerprint.
+
+    ``out`` ends up holding this checkpoint alone: it is written to a sibling folder that then
+    replaces ``out`` and whatever it held, since files left from an earlier model there (weights,
+    a tokenizer, a config.json beside an adapter) would be loaded, and digested by
+    `weights_digest`, as part of this one."""
+    out = out.resolve()  # a symlinked --out keeps pointing at it
+    staging = out.parent / f".{out.name}.saving"
+    if staging.exists():
+        shutil.rmtree(staging)
+    staging.mkdir(parents=True)
     if config.base:
         from core.policy.checkpoint import base_fingerprint
 
         manifest["base"] = str(Path(config.base).expanduser().resolve())
         manifest["base_fingerprint"] = base_fingerprint(Path(config.base).expanduser())
-    if config.lora_rank:
+    if config.trains_adapter:
         sort_adapter_sets(model)
-    model.save_pretrained(str(out), safe_serialization=True)
+    model.save_pretrained(str(staging), safe_serialization=True)
     if not config.trains_adapter:  # an adapter reads its base's tokenizer
-        tokenizer.save_pretrained(str(out))
-    write_manifest(out, manifest)
+        tokenizer.save_pretrained(str(staging))
+    write_manifest(staging, manifest)
+    if out.exists():
+        shutil.rmtree(out)
+    staging.rename(out)
 
 
 def sort_adapter_sets(model: Any) -> None:

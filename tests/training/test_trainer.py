@@ -132,12 +132,36 @@ def test_an_adapter_config_does_not_depend_on_the_string_hash(tmp_path):
     order, so one training gave another adapter_config.json (and weights digest) each process.
     Saved sorted, the file is the same for any hash seed."""
     base = tmp_path / "base"
-    lm_fixtures.trained().save_pretrained(base)
+    lm_fixtures.untrained().save_pretrained(base)
     lm_fixtures.tokenizer().save_pretrained(base)
     train_from_records(list(lm_fixtures.records()), tmp_path / "adapter",
                        TrainConfig(base=str(base), lora_rank=4, epochs=1, val_fraction=0.0))
     targets = json.loads((tmp_path / "adapter" / "adapter_config.json").read_text())["target_modules"]
     assert len(targets) > 2 and targets == sorted(targets)
+
+
+def test_retraining_into_a_folder_replaces_what_it_held(tmp_path):
+    """Training into a folder that holds an earlier model (``--overwrite``) gives the same folder,
+    and weights digest, as training into a new one: no file of the earlier model is left to be
+    loaded or digested with it. A folder that holds the base is refused before any work."""
+    import shutil
+
+    from core.policy.checkpoint import weights_digest
+
+    base = tmp_path / "base"
+    lm_fixtures.untrained().save_pretrained(base)
+    lm_fixtures.tokenizer().save_pretrained(base)
+    config = TrainConfig(base=str(base), lora_rank=4, epochs=1, val_fraction=0.0)
+    shutil.copytree(base, tmp_path / "reused")
+    for out in ("reused", "fresh"):
+        train_from_records(list(lm_fixtures.records()), tmp_path / out, config)
+    names = {out: sorted(p.name for p in (tmp_path / out).iterdir()) for out in ("reused", "fresh")}
+    assert names["reused"] == names["fresh"] and "config.json" not in names["reused"]
+    assert weights_digest(tmp_path / "reused", "adapter_config.json") == weights_digest(tmp_path / "fresh", "adapter_config.json")
+    for out in (base, tmp_path):
+        with pytest.raises(ConfigError, match="does not hold --base"):
+            train_from_records(list(lm_fixtures.records()), out, config)
+    assert (base / "model.safetensors").is_file()
 
 
 def test_a_full_finetune_of_a_base_changes_every_layer_and_keeps_its_tokenizer(tmp_path):
