@@ -28,7 +28,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="from scratch: the tokenizer also learns from these demonstrations' text (not trained on), "
                              "e.g. the domain you will finetune on; repeatable")
     parser.add_argument("--out", type=Path, required=True, help="model (or adapter) directory to write (new or empty)")
-    parser.add_argument("--overwrite", action="store_true", help="replace whatever --out holds (default: refuse a non-empty --out)")
+    parser.add_argument("--overwrite", action="store_true", help="replace the model or adapter folder --out, all its files (default: refuse a non-empty --out; a "
+                             "folder holding no config.json, adapter_config.json or manifest.json is always refused)")
     parser.add_argument("--preset", default="small", choices=sorted(PRESETS), help="model size when training from scratch (default small)")
     parser.add_argument("--vocab-size", type=int, default=TrainConfig.vocab_size, help=f"tokenizer size from scratch (default {TrainConfig.vocab_size})")
     parser.add_argument("--max-token-length", type=int, default=TrainConfig.max_token_length,
@@ -97,11 +98,11 @@ def dropped_text(manifest: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from core.training.recipe import check_out_spares_base, train_from_records
+    from core.training.recipe import check_out_replaceable, train_from_records
 
     config = _config(args)
     require_empty_dir(args.out, "--out", "pass --overwrite to replace the model there", args.overwrite)
-    check_out_spares_base(args.out, config)
+    check_out_replaceable(args.out, config)
     if args.tokenizer_demos and config.base:
         raise ConfigError("--tokenizer-demos", [str(p) for p in args.tokenizer_demos],
                           "only when training from scratch: --base keeps the base model's tokenizer")

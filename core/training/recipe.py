@@ -107,7 +107,7 @@ def train_from_records(records: Sequence[DemoRecord], out_dir: str | Path, confi
     if tokenizer_records and config.base:
         raise ConfigError("--tokenizer-demos", len(tokenizer_records), "only from scratch: a base model keeps its tokenizer")
     out = Path(out_dir).expanduser()
-    check_out_spares_base(out, config)
+    check_out_replaceable(out, config)
     started = time.monotonic()
     torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
@@ -148,15 +148,26 @@ def train_from_records(records: Sequence[DemoRecord], out_dir: str | Path, confi
     return manifest
 
 
-def check_out_spares_base(out: Path, config: TrainConfig) -> None:
-    """A `ConfigError` naming ``--out`` when it is, or holds, ``config.base``: saving replaces
-    ``out`` (`save_checkpoint`), which would delete the base model."""
-    if not config.base:
-        return
-    base, target = Path(config.base).expanduser().resolve(), out.expanduser().resolve()
-    if base == target or target in base.parents:
-        raise ConfigError("--out", str(out), f"a directory that does not hold --base {config.base} (the new "
-                                             "checkpoint replaces what --out holds)")
+#: files that mark a folder as a model or adapter checkpoint, which saving may replace whole
+CHECKPOINT_MARKERS = ("config.json", "adapter_config.json", "manifest.json")
+
+
+def check_out_replaceable(out: Path, config: TrainConfig) -> None:
+    """A `ConfigError` naming ``--out`` unless saving may replace it (`save_checkpoint` replaces
+    ``out`` and whatever it holds): it must be missing, empty or a checkpoint (one of
+    `CHECKPOINT_MARKERS` in it), and neither be nor hold ``config.base``, nor hold
+    ``config.adapter`` (it may be the adapter's own folder: the adapter is read before saving)."""
+    target = out.expanduser().resolve()
+    for flag, folder, itself in (("--base", config.base, True), ("--adapter", config.adapter, False)):
+        inside = Path(folder).expanduser().resolve() if folder else None
+        if inside is not None and ((itself and inside == target) or target in inside.parents):
+            raise ConfigError("--out", str(out), f"a directory that does not hold {flag} {folder} (the new "
+                                                 "checkpoint replaces what --out holds)")
+    if target.is_dir() and any(target.iterdir()) and not any((target / name).is_file() for name in CHECKPOINT_MARKERS):
+        held = sorted(p.name for p in target.iterdir())
+        raise ConfigError("--out", str(out), f"a new, empty or model folder: saving replaces what it holds, and it holds "
+                                             f"{', '.join(held[:4])}{', …' if len(held) > 4 else ''} but no "
+                                             f"{' or '.join(CHECKPOINT_MARKERS)}")
 
 
 def save_checkpoint(model: Any, tokenizer: Any, out: Path, manifest: dict[str, Any], config: TrainConfig) -> None:

@@ -162,6 +162,15 @@ def test_retraining_into_a_folder_replaces_what_it_held(tmp_path):
         with pytest.raises(ConfigError, match="does not hold --base"):
             train_from_records(list(lm_fixtures.records()), out, config)
     assert (base / "model.safetensors").is_file()
+    (tmp_path / "outer" / "inner").mkdir(parents=True)
+    with pytest.raises(ConfigError, match="does not hold --adapter"):  # its own folder is fine: read before saving
+        train_from_records(list(lm_fixtures.records()), tmp_path / "outer",
+                           TrainConfig(base=str(base), adapter=str(tmp_path / "outer" / "inner"), epochs=1))
+    (tmp_path / "notes").mkdir()
+    (tmp_path / "notes" / "todo.txt").write_text("mine")
+    with pytest.raises(ConfigError, match=r"it holds todo.txt but no config.json or adapter_config.json or manifest.json"):
+        train_from_records(list(lm_fixtures.records()), tmp_path / "notes", config)  # not a model folder: not replaced
+    assert (tmp_path / "notes" / "todo.txt").read_text() == "mine"
 
 
 def test_a_full_finetune_of_a_base_changes_every_layer_and_keeps_its_tokenizer(tmp_path):
