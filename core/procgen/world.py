@@ -176,17 +176,24 @@ def is_built(root: Path, config: WorldConfig) -> bool:
 
 
 def check_target(out: Path, config: WorldConfig, force: bool) -> None:
-    """Refuse (`LangNavError`) an ``out`` that holds anything but nothing or this very world."""
-    if force or not out.exists():
+    """Refuse (`LangNavError`) an ``out`` that holds anything but nothing or this very world;
+    with ``force``, anything but nothing or a generated world (a world.json): building replaces
+    ``out`` whole, so a folder of other files (a home directory, a repository) is never removed."""
+    if not out.exists():
         return
     if not out.is_dir():
         raise LangNavError(f"{out} exists and is not a directory: choose another --out path")
-    if not any(out.iterdir()):
+    held = sorted(p.name for p in out.iterdir())
+    if not held:
         return
     existing = read_manifest(out)
-    if existing and existing.get("version") == GENERATOR_VERSION and existing.get("config") == config.to_json():
+    if not existing and not (out / "world.json").is_file():
+        listed = ", ".join(held[:4]) + (", …" if len(held) > 4 else "")
+        raise LangNavError(f"{out} already holds other files ({listed}), not a generated world: --force replaces only a "
+                           "world; choose another --out path, or empty that folder yourself")
+    if force or (existing and existing.get("version") == GENERATOR_VERSION and existing.get("config") == config.to_json()):
         return
-    what = "a different generated world" if existing else "other files"
+    what = "a different generated world" if existing else "a world whose world.json cannot be read"
     raise LangNavError(f"{out} already holds {what}: pass --force to replace it, or choose another --out path")
 
 

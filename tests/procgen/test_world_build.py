@@ -110,11 +110,12 @@ def test_existing_other_world_is_never_silently_overwritten(small_world, tmp_pat
     foreign = tmp_path / "foreign"
     foreign.mkdir()
     (foreign / "notes.txt").write_text("mine")
-    with pytest.raises(LangNavError, match=f"{foreign}.*other files"):
-        build_world(foreign, tiny)
-    assert (foreign / "notes.txt").read_text() == "mine"
-    build_world(foreign, tiny, force=True)
-    assert not (foreign / "notes.txt").exists() and read_manifest(foreign)["config"] == tiny.to_json()
+    for force in (False, True):  # building replaces the folder whole: --force replaces only a world
+        with pytest.raises(LangNavError, match=f"{foreign} already holds other files \\(notes.txt\\), not a generated world"):
+            build_world(foreign, tiny, force=force)
+        assert (foreign / "notes.txt").read_text() == "mine"
+    build_world(target, WorldConfig(seed=6, scans=2, train_paths=1, val_seen_paths=1, val_unseen_paths=1), force=True)
+    assert read_manifest(target)["config"]["seed"] == 6  # a different world is replaced with --force
 
 
 def test_cli_refuses_and_validates(tmp_path, capsys):
