@@ -2,7 +2,7 @@
 
 Pure presentation: each function takes plain values (labels, probabilities, a `TopDownMap`,
 paths) and returns a ``plotly.graph_objects.Figure``. Every text that came from data (captions,
-viewpoint ids) is HTML-escaped first, because Plotly interprets a few tags in labels.
+viewpoint ids) is HTML-escaped first (`plot_text`), because Plotly interprets a few tags in labels.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from typing import Mapping, Sequence
 
 import plotly.graph_objects as go
 
-from app.studio.views import esc  # plotly renders labels as HTML: markup escaped, bidi controls revealed
+from app.studio.views import esc
 from core.world.topdown import TopDownMap
 
 CHOSEN = "#d62728"
@@ -25,15 +25,22 @@ PATH_STYLES = {
 _LABEL_CHARS = 48
 
 
+def plot_text(text: object) -> str:
+    """Untrusted text for a Plotly label, title or hover: `esc` (markup escaped, bidi controls
+    revealed), with ``"`` as ``&#34;``: Plotly decodes numeric entities and only a few named ones
+    (``&lt;``, ``&gt;``, ``&amp;``…), so ``&quot;`` would show as those six characters."""
+    return esc(text).replace("&quot;", "&#34;")
+
+
 def short_label(text: str, limit: int = _LABEL_CHARS) -> str:
     """An escaped label, cut to ``limit`` characters with an ellipsis."""
     cut = text if len(text) <= limit else text[: limit - 1] + "…"
-    return esc(cut)
+    return plot_text(cut)
 
 
 def _layout(fig: go.Figure, title: str, height: int) -> go.Figure:
     """Title, size and a light style (set directly: a named template costs ~60 ms per figure)."""
-    fig.update_layout(title=dict(text=esc(title), x=0.01), height=height, template="none",
+    fig.update_layout(title=dict(text=plot_text(title), x=0.01), height=height, template="none",
                       margin=dict(l=10, r=10, t=40, b=10), plot_bgcolor="white", paper_bgcolor="white",
                       font=dict(family="sans-serif", size=12, color="#24292f"))
     fig.update_xaxes(gridcolor="#eaeef2", linecolor="#d0d7de", automargin=True)
@@ -107,14 +114,14 @@ def map_figure(world_map: TopDownMap, paths: Mapping[str, Sequence[str]], start:
                                  legendgroup=group, showlegend=False, hoverinfo="skip"))
         fig.add_trace(go.Scatter(x=[n.x for n in members], y=[n.y for n in members], mode="markers",
                                  marker=dict(size=6, color="#8c959f"), name=floor.label, legendgroup=group,
-                                 text=[esc(n.viewpoint) for n in members],
+                                 text=[plot_text(n.viewpoint) for n in members],
                                  hovertemplate="%{text}<extra></extra>"))
         floor_traces += [len(fig.data) - 2, len(fig.data) - 1]
     for name, path in paths.items():
         points = world_map.path_points(path)
         style = PATH_STYLES.get(name, dict(color="#9467bd", width=3, dash="dot"))
         fig.add_trace(go.Scatter(x=[p.x for p in points], y=[p.y for p in points], mode="lines+markers",
-                                 line=style, marker=dict(size=7), name=esc(name)))
+                                 line=style, marker=dict(size=7), name=plot_text(name)))
     for label, viewpoint, symbol, colour, size in (("start", start, "star", "#1f77b4", 16),
                                                    ("goal", goal, "x", TEACHER, 16),
                                                    ("current", current, "circle-open", "#111111", 20)):
@@ -138,7 +145,7 @@ def _floor_menu(world_map: TopDownMap, floor_traces: list[int], total: int) -> d
         visible = [True] * total
         for position, trace in enumerate(floor_traces):
             visible[trace] = position // 2 == floor.index
-        buttons.append(dict(label=esc(floor.label), method="restyle", args=[{"visible": visible}]))
+        buttons.append(dict(label=plot_text(floor.label), method="restyle", args=[{"visible": visible}]))
     return dict(buttons=buttons, direction="down", x=1.0, xanchor="right", y=1.12, yanchor="top")
 
 

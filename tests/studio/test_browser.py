@@ -378,3 +378,55 @@ def test_a_sweep_stops_on_the_button_and_when_its_tab_is_closed(slow_studio):
         other.locator("#sweep-summary b").first.wait_for()
         stored = sweep_reports(config.database)
         assert [len(sweep.episodes) for sweep in stored] == [1]  # the closed tab's sweep stopped, storing nothing
+
+
+QUOTED = 'a "quoted" hallway'
+LONG_WORD = "z" * 300
+
+
+@pytest.fixture
+def awkward_text_studio(tmp_path, tiny_lm):
+    """The studio on a synthetic world whose viewpoint b reads QUOTED in every view and whose
+    instruction 2_0 holds a 300-letter word (episode 2 starts at b); yields (url, run id)."""
+    from app.studio import StudioConfig
+    from storage.database import open_database
+    from tests.conftest import SyntheticWorld
+    from tests.studio.conftest import record_lm_run
+
+    world = SyntheticWorld(tmp_path / "r2r").write()
+    captions = world.load(world.captions_file)
+    for entry in captions["b"].values():
+        entry["global_cap"] = QUOTED
+    world.save(world.captions_file, captions)
+    episodes = world.load("annotations/R2R_val_seen.json")
+    episodes[1]["instructions"][0] = f"Turn {LONG_WORD} right and stop."
+    world.save("annotations/R2R_val_seen.json", episodes)
+    dataset = world.dataset()
+    db = open_database(f"sqlite:///{tmp_path / 'awkward.db'}")
+    run_id = record_lm_run(db, dataset, tiny_lm)
+    try:
+        with serve(StudioConfig(dataset, db, lambda: tiny_lm, export_dir=tmp_path / "exports")) as url:
+            yield url, run_id
+    finally:
+        db.close()
+
+
+def _tick_labels(page, elem_id: str) -> list[str]:
+    page.locator(f"#{elem_id} .js-plotly-plot .ytick text").first.wait_for()
+    return page.evaluate(f"() => Array.from(document.querySelectorAll('#{elem_id} .ytick text'), t => t.textContent)")
+
+
+def test_plot_labels_show_a_caption_s_quotes_as_typed(awkward_text_studio):
+    """Plotly decodes &lt; but not &quot;: a caption with a quote showed as &quot; in the charts."""
+    url, run_id = awkward_text_studio
+    with chromium() as browser:
+        page = new_page(browser, f"{url}?run={run_id}&episode=2_0&step=1", ready="#cards .ln-card")
+        labels = _tick_labels(page, "probabilities")
+        assert any(QUOTED in label for label in labels) and not any("&quot;" in label for label in labels)
+        choose(page, "edit-candidate", "#0")
+        page.locator("#new-caption textarea").fill('a door marked "exit" <b>here</b>')
+        page.locator("#rerun-decision").click()
+        page.get_by_test_id("flip-badge").wait_for()
+        labels = _tick_labels(page, "comparison")
+        assert '#0 a door marked "exit" <b>here</b>' in labels and not any("&quot;" in label for label in labels)
+

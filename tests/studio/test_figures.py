@@ -83,3 +83,9 @@ def test_bidirectional_controls_in_untrusted_text_are_shown_not_obeyed():
     event = EditEvent(**{**fields, "id": 1, "created_at": datetime.now(timezone.utc), "action": "edit", "scope": "probe",
                          "viewpoint": "a", "view": 0, "old_text": spoof, "new_text": "a hall", "author": "ann"})
     assert history_table([event])[0][5] == "⟨U+202E⟩a kitchen"
+
+
+def test_plot_labels_keep_quotes_readable():
+    """Plotly decodes numeric entities but not &quot;: a quote goes in as &#34;, markup stays escaped."""
+    fig = probability_figure(['a "quoted" <b>hall</b>'], [0.4, 0.6], chosen=None, teacher=0)
+    assert list(fig.data[0].y)[0] == "#0 a &#34;quoted&#34; &lt;b&gt;hall&lt;/b&gt;"
