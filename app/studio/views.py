@@ -36,6 +36,7 @@ STYLE = """
 .ln-instruction{font-size:15px;padding:8px;border-left:4px solid #0969da;background:#f6f8fa}
 .ln-metrics td,.ln-metrics th{padding:2px 10px;text-align:right}
 code.ln-greedy{overflow-wrap:anywhere;white-space:pre-wrap}
+.ln-instruction,#pending,#badge,#blame-summary,#sweep-summary,#curation-status{overflow-wrap:anywhere}
 """
 
 

@@ -430,3 +430,16 @@ def test_plot_labels_show_a_caption_s_quotes_as_typed(awkward_text_studio):
         labels = _tick_labels(page, "comparison")
         assert '#0 a door marked "exit" <b>here</b>' in labels and not any("&quot;" in label for label in labels)
 
+
+def test_a_long_word_in_an_instruction_or_an_edit_wraps_inside_its_box(awkward_text_studio):
+    url, run_id = awkward_text_studio
+    overflow = "(sel) => { const e = document.querySelector(sel); return e.scrollWidth - e.clientWidth; }"
+    with chromium() as browser:
+        page = new_page(browser, f"{url}?run={run_id}&episode=2_0&step=1", ready="#cards .ln-card")
+        assert LONG_WORD in page.locator("#instruction").inner_text()
+        assert page.evaluate(overflow, "#instruction .ln-instruction") <= 1
+        choose(page, "edit-candidate", "#0")
+        page.locator("#new-caption textarea").fill(f"a {LONG_WORD} hall")
+        page.locator("#apply-edit").click()
+        page.wait_for_function(f"() => document.querySelector('#pending').innerText.includes('{LONG_WORD}')")
+        assert page.evaluate(overflow, "#pending li") <= 1
