@@ -40,7 +40,8 @@ class Floor:
 
     @property
     def label(self) -> str:
-        return f"floor {self.index} ({self.low:.1f} m)"
+        low = round(self.low, 1) or 0.0  # a floor a few cm below zero reads 0.0 m, not -0.0 m
+        return f"floor {self.index} ({low:.1f} m)"
 
 
 @dataclass(frozen=True)

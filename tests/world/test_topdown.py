@@ -27,3 +27,10 @@ def test_split_floors_gap_threshold():
     assert assignment == {"p": 0, "q": 0, "r": 0, "s": 1, "t": 1}
     assert [(f.low, f.high) for f in floors] == [(0.0, 0.9), (3.0, 3.2)]
     assert split_floors({}, gap=1.0) == ({}, ())
+
+
+def test_a_floor_just_below_zero_is_labelled_0_0_m_not_minus_0_0():
+    from core.world.topdown import Floor
+
+    assert Floor(0, -0.04, 0.2).label == "floor 0 (0.0 m)"  # real R2R scans have such floors (the map legend read -0.0 m)
+    assert Floor(1, -3.26, -3.0).label == "floor 1 (-3.3 m)" and Floor(2, 2.95, 3.1).label == "floor 2 (3.0 m)"
