@@ -8,6 +8,7 @@ A UTF-8 byte-order mark (as Windows editors write) is accepted and dropped.
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 from typing import Any, Iterator
 
@@ -56,11 +57,18 @@ def text_lines(path: Path, missing: str = "file not found") -> Iterator[tuple[in
 #: invisible characters that reorder the text around them (embeddings, overrides, isolates): in a
 #: caption or an instruction they can make the text after it read backwards (CVE-2021-42574)
 BIDI_CONTROLS = frozenset("\u202a\u202b\u202c\u202d\u202e\u2066\u2067\u2068\u2069")
+_REVEALED = re.compile(r"⟨U\+([0-9A-F]{4})⟩")
 
 
 def bidi_controls_in(text: str) -> list[str]:
     """The bidirectional control characters of ``text``, as ``U+202E`` names, in order of first use."""
     return list(dict.fromkeys(f"U+{ord(c):04X}" for c in text if c in BIDI_CONTROLS))
+
+
+def revealed_controls_in(text: str) -> list[str]:
+    """The ``⟨U+202E⟩`` marks of bidirectional controls in ``text`` (what `reveal_controls`
+    writes: a caption copied from the studio's screen holds them, not the controls), in order."""
+    return list(dict.fromkeys(m.group(0) for m in _REVEALED.finditer(text) if chr(int(m.group(1), 16)) in BIDI_CONTROLS))
 
 
 def reveal_controls(text: str) -> str:

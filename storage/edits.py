@@ -31,7 +31,7 @@ from sqlalchemy.orm import Session
 
 from core.errors import DataError, LangNavError, UnknownIdError
 from core.prompting.answers import reads_as_stop, unmatchable
-from core.textfiles import bidi_controls_in
+from core.textfiles import bidi_controls_in, revealed_controls_in
 from core.world.dataset import Dataset
 from core.world.views import VIEWS_PER_VIEWPOINT
 from storage.database import Database
@@ -107,6 +107,10 @@ def check_caption(text: Any, field: str = "caption", matchable: bool = True) -> 
     if controls:
         raise EditError(f"{field}: contains an invisible bidirectional control ({', '.join(controls)}) that reorders "
                         "the text around it")
+    marks = revealed_controls_in(text) if matchable else []
+    if marks:  # the studio prefills a caption with its controls shown so; "has capital letters" misled
+        raise EditError(f"{field}: {text!r} holds {', '.join(marks)}, the mark the studio shows in place of an invisible "
+                        "bidirectional control of the caption it replaces: delete the mark (a caption cannot hold such a control)")
     reason = unmatchable(text) if matchable or reads_as_stop(text) else None
     if reason:
         raise EditError(f"{field}: {text!r} {reason}")

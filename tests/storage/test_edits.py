@@ -82,6 +82,7 @@ def test_probe_edits_belong_to_one_decision_and_need_it(recorded):
     ("", "cannot be empty"), ("   ", "cannot be empty"), ("x" * (MAX_CAPTION_CHARS + 1), "over the limit of 500"),
     ("two\nlines", "one line"), ("two\rlines", "one line"), ("nul\x00", "NUL"), (None, "expected text"),
     ("\u202ea kitchen", r"invisible bidirectional control \(U\+202E\)"),
+    ("a door ⟨U+202E⟩ylno⟨U+202C⟩ hall", r"holds ⟨U\+202E⟩, ⟨U\+202C⟩, the mark the studio shows in place of an invisible"),
     ("Stop", "reads as the Stop answer"), (" stop ", "reads as the Stop answer"),
     ("A Kitchen", "has capital letters: the model's answer is lower-cased before it is matched"),
     ("a kitchen ", "starts or ends with a space"), ("a kitchen</s>", "contains '</s>'"),
