@@ -85,8 +85,11 @@ def read_results(path: Path, dataset: Dataset, split: str) -> list[ResultEntry]:
 
 def _entry(path: Path, index: int, raw: Any, dataset: Dataset, split: str) -> ResultEntry:
     where = f"[{index}]"
-    if not isinstance(raw, dict) or "instr_id" not in raw or "trajectory" not in raw:
-        raise DataError(path, "expected an object with instr_id and trajectory", where)
+    if not isinstance(raw, dict):
+        raise DataError(path, f"expected an object with instr_id and trajectory, got {type(raw).__name__}", where)
+    for key in ("instr_id", "trajectory"):
+        if key not in raw:
+            raise DataError(path, "missing key (a result is {instr_id, trajectory})", f"{where}.{key}")
     instr_id = str(raw["instr_id"])
     try:
         episode, _ = dataset.episode(split, instr_id)

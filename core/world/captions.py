@@ -20,6 +20,8 @@ ViewKey = tuple[str, str, int]  # (scan, viewpoint, view)
 _BOX = re.compile(r"^\s*-?\d+(\.\d+)?(\s+-?\d+(\.\d+)?){3}\s*$")
 _NUMBER = re.compile(r"^\s*\d+(\.\d*)?([eE][-+]?\d+)?\s*$")
 _OBJECT_KEYS = {"obj_class", "coordinates", "confidence", "caption"}
+_FIELD_EXAMPLES = {"obj_class": "'chair'", "coordinates": "'10 20 110 220'", "confidence": "'0.87'",
+                   "caption": "'a wooden chair'"}
 
 
 @dataclass(frozen=True)
@@ -125,8 +127,13 @@ def _viewpoint_views(path: Path, vp: str, views: Any) -> tuple[ViewCaption, ...]
 
 
 def _view(path: Path, where: str, entry: Any) -> ViewCaption:
-    if not isinstance(entry, dict) or not isinstance(entry.get("global_cap"), str):
-        raise DataError(path, "expected an object with a string global_cap", f"{where}.global_cap")
+    if not isinstance(entry, dict):
+        raise DataError(path, f"expected an object with a string global_cap, got {type(entry).__name__}", where)
+    if "global_cap" not in entry:
+        raise DataError(path, "missing key (every view needs a string global_cap)", f"{where}.global_cap")
+    if not isinstance(entry["global_cap"], str):
+        raise DataError(path, f"wrong type {type(entry['global_cap']).__name__} (expected a string)",
+                        f"{where}.global_cap")
     if not entry["global_cap"].strip():
         raise DataError(path, "an empty caption (the agent answers with a view's caption, so every view needs one)",
                         f"{where}.global_cap")
@@ -139,8 +146,17 @@ def _view(path: Path, where: str, entry: Any) -> ViewCaption:
     objects = []
     for i, obj in enumerate(dense):
         key = f"{where}.dense_cap[{i}]"
-        if not isinstance(obj, dict) or set(obj) != _OBJECT_KEYS or not all(isinstance(v, str) for v in obj.values()):
-            raise DataError(path, f"expected string fields {sorted(_OBJECT_KEYS)}", key)
+        if not isinstance(obj, dict):
+            raise DataError(path, f"expected an object with string fields {sorted(_OBJECT_KEYS)}, "
+                                  f"got {type(obj).__name__}", key)
+        missing, unknown = sorted(_OBJECT_KEYS - set(obj)), sorted(set(obj) - _OBJECT_KEYS)
+        if missing or unknown:
+            found = [f"missing key(s) {missing}"] * bool(missing) + [f"unknown key(s) {unknown}"] * bool(unknown)
+            raise DataError(path, f"{'; '.join(found)} (expected exactly the string fields {sorted(_OBJECT_KEYS)})", key)
+        for field in sorted(_OBJECT_KEYS):
+            if not isinstance(obj[field], str):
+                raise DataError(path, f"wrong type {type(obj[field]).__name__} (expected a string, e.g. "
+                                      f"{_FIELD_EXAMPLES[field]})", f"{key}.{field}")
         if not _BOX.match(obj["coordinates"]):
             raise DataError(path, f"coordinates {obj['coordinates']!r} are not 'x1 y1 x2 y2'", key)
         if not _NUMBER.match(obj["confidence"]):
