@@ -9,7 +9,7 @@ from app.databases import open_db
 from app.output import emit, progress
 from app.run_inputs import add_run_arguments, load_policy, open_run, parse_rule_arguments
 from core.counterfactual import sweep_run
-from core.errors import ConfigError
+from core.counterfactual.rules import RuleError
 from storage import record_sweep
 
 
@@ -23,7 +23,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     rules = parse_rule_arguments(args)
     if not rules:
-        raise ConfigError("--rule", None, "at least one rule, e.g. --rule 'hallway -> staircase' or --rule drop-details")
+        given = f"{args.rules} holds no rule and no --rule was given" if args.rules is not None else "no --rule or --rules given"
+        raise RuleError(f"{given}: a sweep needs at least one rule, e.g. --rule 'hallway -> staircase', "
+                        "--rule drop-details or --rules FILE (one rule per line)")
     db = open_db(args.db, must_exist=True)
     try:
         inputs = open_run(db, args)

@@ -37,3 +37,14 @@ def test_prompt_text_with_answer_and_objects(synthetic_world, capsys):
     assert "a view 12\nDetails:\n10 10 110 60 - table - a wooden table\n0 0 5 5 - lamp - a bright lamp\n\n" in detailed
     assert main([*argv, "--step", "2"]) == 0
     assert capsys.readouterr().out.endswith("Step 2:\n\nTo your back is, \nf view 18\n\nYou chose:\nStop\n")
+
+
+def test_sweep_without_rules_says_none_was_given(capsys, tmp_path):
+    db = f"sqlite:///{tmp_path / 'none.db'}"
+    assert main(["sweep", "--run", "1", "--db", db]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: no --rule or --rules given: ") and "at least one rule" in err and "None" not in err
+    rules = tmp_path / "rules.txt"
+    rules.write_text("# only a comment\n\n", encoding="utf-8")
+    assert main(["sweep", "--run", "1", "--db", db, "--rules", str(rules)]) == 2
+    assert capsys.readouterr().err.startswith(f"error: {rules} holds no rule and no --rule was given: ")
