@@ -61,7 +61,8 @@ def run(args: argparse.Namespace) -> int:
     payload = {"run": args.run, "report": report_id, "summary": summary, "skipped": report.skipped, "proposed": proposed}
     text = summary_text(args.run, report_id, summary)
     if args.propose:
-        text += "\n" + proposal_text(args.propose, events, len({key for key, _, _ in fixes}), set_exists)
+        text += "\n" + proposal_text(args.propose, events, len({key for key, _, _ in fixes}), set_exists,
+                                      fixable=summary["fixable"])
         contradicted = _contradicted(truth, {(e.scan, e.viewpoint, e.view): e.old_text for e in events}) if events else None
         if contradicted is not None:
             payload["ledger_contradicts"] = contradicted
@@ -70,12 +71,18 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def proposal_text(set_name: str, events: list[Any], views: int, set_exists: bool = False) -> str:
+def proposal_text(set_name: str, events: list[Any], views: int, set_exists: bool = False,
+                  fixable: int | None = None) -> str:
     """What ``--propose`` did: the drafts made (how many of them are unverified rewrites), or why
-    there are none (``views``: how many views the fixes found touch) and what became of the set."""
+    there are none (``views``: how many views the fixes found touch; ``fixable``: how many
+    failures the flip search found any fix for, 0 saying it found none) and what became of the set."""
     if not events:
-        why = ("no failure's best fix is a caption correction (a swap or a neutral caption is never proposed)" if not views
-               else f"the {views} view(s) the fixes touch already read the proposed text")
+        if fixable == 0:
+            why = "the flip search found no caption edit that flips any blamed failure's first wrong step"
+        elif not views:
+            why = "no failure's best fix is a caption correction (a swap or a neutral caption is never proposed)"
+        else:
+            why = f"the {views} view(s) the fixes touch already read the proposed text"
         return f"  proposed no edits: {why}; " + (f"set {set_name!r} is unchanged" if set_exists else f"no set {set_name!r} was made")
     unverified = sum(1 for e in events if (e.reason or "").endswith(UNVERIFIED))
     return (f"  proposed {len(events)} correction edit(s) as drafts in set {set_name!r}"

@@ -273,6 +273,9 @@ def test_the_proposal_line_counts_the_drafts_made_and_says_when_no_set_was_made(
     assert proposal_text("set2", [], 2) == ("  proposed no edits: the 2 view(s) the fixes touch already read the proposed "
                                             "text; no set 'set2' was made")
     assert proposal_text("S1", [], 7, set_exists=True).endswith("already read the proposed text; set 'S1' is unchanged")
+    assert proposal_text("set3", [], 0, fixable=0) == ("  proposed no edits: the flip search found no caption edit that "
+                                                       "flips any blamed failure's first wrong step; no set 'set3' was made")
+    assert proposal_text("set3", [], 0, fixable=2).startswith("  proposed no edits: no failure's best fix is a caption correction")
 
 
 def test_ledger_lines_follow_what_the_views_read():
