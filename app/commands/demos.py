@@ -44,6 +44,10 @@ def generate(dataset: Dataset, args: argparse.Namespace, show: bool = True) -> I
     check_scans(dataset, excluded, "--exclude-scans")
     instructions = [(e, k) for e, k in dataset.instructions(args.split) if e.scan not in excluded][: args.limit]
     require_instructions(args.split, instructions, dataset, " outside --exclude-scans" if excluded else "")
+    if not dataset.has_goals(args.split):
+        file = dataset.root / "annotations" / f"R2R_{args.split}.json"
+        raise ConfigError("--split", args.split, f"a split with goals: demonstrations follow the teacher to the goal, and {file} "
+                          "has none (its paths hold only the start, LANGNAV_FORMAT §1)")
     options = PromptOptions(object_details=args.objects)
     warn_unmatchable(dataset, {e.scan for e, _ in instructions})  # they would teach answers no reading can match
     with progress(len(instructions), f"demos {args.split}", enabled=show) as bar:

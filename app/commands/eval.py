@@ -66,6 +66,9 @@ def _evaluate(args: argparse.Namespace) -> int:
     if not goals and args.record:
         raise ConfigError("--split", args.split, "a split with goals to --record a run (this one has none, LANGNAV_FORMAT §1; "
                           "the studio, blame and compare judge a run against them): drop --record to write a submission")
+    if not goals and args.policy == "shortest":
+        raise ConfigError("--policy", args.policy, f"a policy that needs no goal on split {args.split} (it has none, "
+                          "LANGNAV_FORMAT §1; the shortest path runs to the goal): lm or random write a submission")
     database = _open_record_database(args.db) if args.record else None  # a bad --db fails before the evaluation
     policy = make_policy(args.policy, dataset, args.seed, args.model, args.adapter, args.decode)
     from app.identity import sim_to_real_note

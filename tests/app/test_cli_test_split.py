@@ -45,15 +45,20 @@ def test_scoring_or_teaching_on_a_split_without_goals_is_refused(synthetic_world
     capsys.readouterr()
     refusals = {
         ("score", "--data", str(world.root), "--split", "test", str(out)): "nothing to score against: split test",
-        ("eval", "--data", str(world.root), "--split", "test"): "path_id 1 has no goal",  # the oracle needs one
+        ("eval", "--data", str(world.root), "--split", "test"):  # the oracle needs one
+            "--policy='shortest': a policy that needs no goal on split test",
         ("eval", "--data", str(world.root), "--split", "test", "--policy", "random", "--record",
          "--db", f"sqlite:///{tmp_path / 'studio.db'}"): "--split='test': a split with goals to --record a run",
-        ("demos", "--data", str(world.root), "--split", "test", "--out", str(tmp_path / "demos.jsonl")): "has no goal",
+        ("demos", "--data", str(world.root), "--split", "test", "--out", str(tmp_path / "demos.jsonl")):
+            "--split='test': a split with goals: demonstrations follow the teacher to the goal, and "
+            f"{world.root / 'annotations' / 'R2R_test.json'} has none",
+        ("train", "--data", str(world.root), "--split", "test", "--out", str(tmp_path / "model")):
+            "--split='test': a split with goals: demonstrations follow",
     }
     for argv, message in refusals.items():
         assert main(list(argv)) == 2, argv
         assert message in capsys.readouterr().err, argv
-    assert not (tmp_path / "studio.db").exists() and not (tmp_path / "demos.jsonl").exists()
+    assert not (tmp_path / "studio.db").exists() and not (tmp_path / "demos.jsonl").exists() and not (tmp_path / "model").exists()
     with pytest.raises(NoGoalError, match="holds only the start viewpoint"):
         score_path(world.dataset().graph(world.SCAN), ["e", "a"], ["e"])
 
