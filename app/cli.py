@@ -34,6 +34,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _command_parser(parser: argparse.ArgumentParser, args: argparse.Namespace) -> argparse.ArgumentParser:
+    """The (sub)parser of the command ``args`` was parsed for: ``world build``'s for ``langnav world build``."""
+    while parser._subparsers is not None:
+        action = next(a for a in parser._subparsers._group_actions if isinstance(a, argparse._SubParsersAction))
+        chosen = action.choices.get(getattr(args, action.dest, None))
+        if chosen is None:
+            break
+        parser = chosen
+    return parser
+
+
 def settings_epilog() -> str:
     """The environment settings (`app.settings.SETTINGS`) as the top-level help lists them."""
     from app.settings import SETTINGS
@@ -51,7 +62,10 @@ def _offline_environment() -> None:
 def main(argv: list[str] | None = None) -> int:
     """Parse ``argv`` and run the command; user errors exit 2 with one ``error:`` line."""
     _offline_environment()
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
+    if extra:  # the subcommand's usage, not the top level's "langnav [-h] COMMAND ..."
+        _command_parser(parser, args).error(f"unrecognized arguments: {' '.join(extra)}")
     return run_reporting_errors(lambda: args.func(args), as_json=bool(getattr(args, "json", False)))
 
 
