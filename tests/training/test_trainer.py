@@ -321,3 +321,18 @@ def test_the_train_line_tells_the_optimisation_from_the_whole_call():
     assert "2 steps" in trained_text(Path("/m"), manifest)
     manifest["continued_from"] = {"adapter": "/a1", "digest": "sha256:0"}
     assert trained_text(Path("/a2"), manifest).startswith("wrote /a2: adapter /a1, trained further (1,000 parameters")
+
+
+def test_a_bad_base_is_refused_before_the_demonstrations_are_made(tmp_path, synthetic_world, capsys, monkeypatch):
+    import app.commands.train as train_command
+
+    monkeypatch.setattr(train_command, "_data_info", lambda args: pytest.fail("demonstrations made before --base was checked"))
+    argv = ["train", "--data", str(synthetic_world.root), "--out", str(tmp_path / "out"), "--lora", "8", "--base"]
+    assert main([*argv, str(tmp_path / "none")]) == 2
+    assert capsys.readouterr().err.strip() == f"error: {tmp_path / 'none'}: model directory not found"
+    adapter = tmp_path / "adapter"
+    adapter.mkdir()
+    (adapter / "adapter_config.json").write_text("{}", encoding="utf-8")
+    assert main([*argv, str(adapter)]) == 2
+    assert f"error: {adapter}: a PEFT adapter, not a model directory: --base takes" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
