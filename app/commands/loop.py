@@ -240,8 +240,14 @@ def loop_warnings(result: dict[str, Any], split: str, disjoint: str | None) -> l
     for name in (split, disjoint):
         paths = result.get("trained_paths_on", {}).get(name) if name else 0
         if paths:
+            if name == disjoint:
+                hint = "choose a --disjoint-split whose paths the corrections do not touch"
+            elif disjoint and not result.get("trained_paths_on", {}).get(disjoint):
+                hint = f"the {disjoint} comparison (--disjoint-split) is the held-out one"
+            else:
+                hint = "compare on another split with --disjoint-split"
             warnings.append(f"warning: the adapter was trained on {paths} path(s) of {name}, the split compared on: "
-                            f"its gains there are not held-out results (compare on another split with --disjoint-split)")
+                            f"its gains there are not held-out results ({hint})")
     steps = result.get("train_steps")
     if steps is not None and steps < FEW_STEPS:
         warnings.append(f"warning: only {steps} optimizer step(s): the adapter has barely moved from where it started, "

@@ -351,3 +351,17 @@ def test_the_loop_trains_a_run_s_adapter_further_and_keeps_it_in_every_arm(setup
         db.close()
     assert kept == [str(adapter)] * 2 and tuned == [str(out / "adapter")] * 3
     assert f"(run {run}'s adapter {adapter}, trained further)" in loop_text(result, "val_unseen", "val_seen")
+
+
+def test_the_held_out_warning_points_at_the_disjoint_split_when_one_was_given():
+    from app.commands.loop import loop_warnings
+
+    result = {"trained_paths_on": {"val_unseen": 2, "val_seen": 0}, "train_steps": 50}
+    assert loop_warnings(result, "val_unseen", None) == [
+        "warning: the adapter was trained on 2 path(s) of val_unseen, the split compared on: its gains there are not "
+        "held-out results (compare on another split with --disjoint-split)"]
+    assert loop_warnings(result, "val_unseen", "val_seen")[0].endswith(
+        "not held-out results (the val_seen comparison (--disjoint-split) is the held-out one)")
+    touched = {"trained_paths_on": {"val_unseen": 2, "val_seen": 1}, "train_steps": 50}
+    assert loop_warnings(touched, "val_unseen", "val_seen")[1].endswith(
+        "(choose a --disjoint-split whose paths the corrections do not touch)")
