@@ -12,7 +12,7 @@ from core.errors import ConfigError
 from core.world import Dataset
 from core.world.images import DirectoryImages
 from storage import set_items
-from storage.export import export_set
+from storage.export import check_export_out, export_set
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -47,6 +47,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         data = Dataset(args.data) if args.data else None
         items = set_items(db, args.set_name)  # an unknown set: its error before any progress bar
+        check_export_out(args.out, args.overwrite)  # so is an earlier export in --out
         with progress(0, f"export {args.set_name}") as bar:
             manifest = export_set(db, args.set_name, args.out, include_pending=args.include_pending,
                                   allow_eval_splits=args.allow_eval_splits, data=data, overwrite=args.overwrite,

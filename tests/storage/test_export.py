@@ -214,6 +214,8 @@ def test_cli_export_and_import(curated, tmp_path, capsys):
     assert "imported 2 record(s)" in capsys.readouterr().out
     assert main(["export", "--db", url, "--set", "nope", "--out", str(tmp_path / "none")]) == 2
     assert capsys.readouterr().err == "error: unknown correction set 'nope' (known: fixes)\n"  # no progress bar first
+    assert main(["export", "--db", url, "--set", "fixes", "--out", str(tmp_path / "cli")]) == 2  # an export is there
+    assert capsys.readouterr().err.startswith(f"error: {tmp_path / 'cli'}: already holds records.jsonl")  # no bar first
     moved = [json.loads(line) for line in (tmp_path / "cli" / "records.jsonl").read_text(encoding="utf-8").splitlines()]
     for record in moved:  # records whose dataset is neither at their path nor given with --data
         record["dataset"] = {**record["dataset"], "path": str(tmp_path / "gone"), "fingerprint": "0" * 64}
