@@ -135,4 +135,13 @@ def trained_text(out: Path, manifest: dict[str, Any]) -> str:
     return (f"wrote {out}{further} ({sizes['parameters']:,} parameters{trained}, {steps}, {training['tokens_per_s']:.0f} tokens/s, "
             f"{training['wall_s']:.0f} s of optimisation, {manifest['total_wall_s']:.0f} s with loading, validation and saving)\n"
             + "  ".join(f"{k}={v:.4f}" if isinstance(v, float) else f"{k}={v}" for k, v in manifest["metrics"].items())
-            + dropped_text(manifest))
+            + no_validation_text(manifest) + dropped_text(manifest))
+
+
+def no_validation_text(manifest: dict[str, Any]) -> str:
+    """Why the metrics hold no val_loss when no path was held out (too few paths for --val-fraction)."""
+    val, fraction = manifest["data"].get("val"), manifest.get("config", {}).get("val_fraction")
+    if not val or val.get("steps") or not fraction:
+        return ""
+    return (f"  (no validation: --val-fraction {fraction:g} of so few paths holds out none; give more instructions "
+            "or a larger --val-fraction to measure val_loss)")

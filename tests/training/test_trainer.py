@@ -321,6 +321,13 @@ def test_the_train_line_tells_the_optimisation_from_the_whole_call():
     assert "2 steps" in trained_text(Path("/m"), manifest)
     manifest["continued_from"] = {"adapter": "/a1", "digest": "sha256:0"}
     assert trained_text(Path("/a2"), manifest).startswith("wrote /a2: adapter /a1, trained further (1,000 parameters")
+    manifest.update(config={"val_fraction": 0.05}, metrics={"train_loss": 7.0})
+    manifest["data"]["val"] = {"rows": 0, "steps": 0}  # ten paths: 5 % of them holds out none
+    assert trained_text(Path("/m"), manifest).endswith("train_loss=7.0000  (no validation: --val-fraction 0.05 of so "
+                                                       "few paths holds out none; give more instructions or a larger "
+                                                       "--val-fraction to measure val_loss)")
+    manifest["config"]["val_fraction"] = 0.0  # asked for none: nothing to explain
+    assert trained_text(Path("/m"), manifest).endswith("train_loss=7.0000")
 
 
 def test_a_bad_base_is_refused_before_the_demonstrations_are_made(tmp_path, synthetic_world, capsys, monkeypatch):
