@@ -86,6 +86,12 @@ def _data(world: Any) -> list[str]:
     return ["--data", str(world.root)]
 
 
+def _dataset_at(path: Path) -> object:
+    from core.world import Dataset
+
+    return Dataset(path)
+
+
 def _eval(world: Any, split: str = "val_seen") -> list[str]:
     return ["eval", *_data(world), "--split", split, "--policy", "shortest", "--limit", "1"]
 
@@ -111,6 +117,9 @@ def _read_results(world: Any) -> object:
 CASES = [
     BadInput("missing dataset folder", _remove(""), lambda w: w.dataset(), _eval,
              "r2r", None, ("dataset directory not found",)),
+    BadInput("dataset path that is a file", lambda w: (w.root / "notes.txt").write_text("x", encoding="utf-8"),
+             lambda w: _dataset_at(w.root / "notes.txt"), lambda w: ["eval", "--data", str(w.root / "notes.txt")],
+             "r2r/notes.txt", None, ("a file, not a dataset directory", "connectivity/")),
     BadInput("missing captions folder", _remove("captions"), lambda w: w.dataset(), _eval,
              "r2r/captions", None, ("missing folder", "connectivity/, annotations/, captions/")),
     BadInput("missing connectivity folder", _remove("connectivity"), lambda w: w.dataset(), _eval,

@@ -23,6 +23,9 @@ class Dataset:
 
     def __init__(self, root: str | Path):
         self.root = Path(root).expanduser()
+        if self.root.is_file():
+            raise DataError(self.root, "a file, not a dataset directory (pass the folder that holds connectivity/, "
+                                       "annotations/ and captions/)")
         if not self.root.is_dir():
             raise DataError(self.root, "dataset directory not found")
         for folder in ("connectivity", "annotations", "captions"):
