@@ -52,7 +52,7 @@ def read_records(path: Path) -> list[dict[str, Any]]:
         try:
             record = json.loads(line)
         except json.JSONDecodeError as exc:
-            raise DataError(path, f"invalid JSON: {exc.msg}", where) from None
+            raise DataError(path, f"invalid JSON: {exc.msg} column {exc.colno}", where) from None
         version = record.get("schema_version") if isinstance(record, dict) else None
         if isinstance(version, int) and version != SCHEMA_VERSION:
             raise DataError(path, f"schema version {version} is not {SCHEMA_VERSION}", f"{where}.schema_version")

@@ -124,7 +124,7 @@ def _record(path: Path, number: int, line: str) -> DemoRecord:
     try:
         raw = json.loads(line)
     except json.JSONDecodeError as exc:
-        raise DataError(path, f"invalid JSON ({exc.msg})", where) from None
+        raise DataError(path, f"invalid JSON ({exc.msg} column {exc.colno})", where) from None
     if not isinstance(raw, dict):
         raise DataError(path, f"expected an object, got {type(raw).__name__}", where)
     for key, kind in RECORD_KEYS.items():

@@ -70,7 +70,7 @@ def test_jsonl_round_trip(tmp_path, synthetic_world):
 
 
 @pytest.mark.parametrize("line, key, problem", [
-    ("{not json", "line 2", "invalid JSON"),
+    ("{not json", "line 2", r"invalid JSON \(Expecting property name enclosed in double quotes column 2\)"),
     ("[1, 2]", "line 2", "expected an object"),
     ('{"instr_id": "1_0", "step": 1, "prompt": "p", "answer": "a", "scan": "s"}', "line 2.split", "missing key"),
     ('{"instr_id": "1_0", "step": "1", "prompt": "p", "answer": "a", "scan": "s", "split": "t"}', "line 2.step", "expected int"),
