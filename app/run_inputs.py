@@ -23,13 +23,13 @@ from storage import Database, RunSource, check_run_dataset, run_rollouts, run_so
 BASELINE_NAMES = ("random", "shortest")
 
 
-def add_run_arguments(parser: argparse.ArgumentParser, rules: bool = True) -> None:
+def add_run_arguments(parser: argparse.ArgumentParser, rules: bool = True, limited: str = "episodes") -> None:
     parser.add_argument("--run", type=int, required=True, help="id of a stored run (see the studio's run list)")
     parser.add_argument("--db", default=None, help="SQLAlchemy database URL (default sqlite:///$LANGNAV_HOME/studio.db)")
     parser.add_argument("--data", default=None, help="the run's dataset directory, if it moved since the run")
     parser.add_argument("--model", type=Path, default=None, help="model directory (default: the run's model)")
     parser.add_argument("--adapter", type=Path, default=None, help="PEFT adapter directory (default: the run's adapter)")
-    parser.add_argument("--limit", type=int, default=None, help="only the first N episodes (failures for blame)")
+    parser.add_argument("--limit", type=int, default=None, help=f"only the first N {limited} of the run")
     if rules:
         parser.add_argument("--rule", action="append", default=[], metavar="RULE",
                             help="a rewrite rule: 'OLD -> NEW', 'drop-details' or 'truncate' (repeatable)")

@@ -17,7 +17,7 @@ from storage.browse import set_names
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("blame", help="blame captions for every failure of a run (occlusion, flip search, re-rollout)")
-    add_run_arguments(parser)
+    add_run_arguments(parser, limited="failed episodes")
     parser.add_argument("--kinds", default=",".join(EDIT_KINDS),
                         help=f"edit kinds the flip search tries, comma-separated (default {','.join(EDIT_KINDS)})")
     parser.add_argument("--neutral", default=NEUTRAL_CAPTION, help=f"the neutral caption (default {NEUTRAL_CAPTION!r})")

@@ -43,7 +43,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="view pictures as DIR/{scan}/{viewpoint}_{view}.jpg|png (e.g. Matterport skybox crops for real R2R; "
                              "default: rendered views in a generated world, else caption cards)")
     add_objects_argument(parser)
-    parser.add_argument("--decode", default="greedy", help="greedy (LangNav: generate and parse) or score (most probable option)")
+    parser.add_argument("--decode", default="greedy", help="greedy (default; LangNav: generate and parse) or score (most probable option)")
     parser.set_defaults(func=run)
 
 
