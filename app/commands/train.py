@@ -14,7 +14,7 @@ from app.commands.demos import add_demo_arguments, generate
 from app.data import add_data_arguments, open_dataset, require_empty_dir
 from app.output import emit, progress, training_reporter
 from core.errors import ConfigError
-from core.policy.checkpoint import CheckpointError, check_model_dir
+from core.policy.checkpoint import CheckpointError, check_adapter_dir, check_model_dir
 from core.training.demonstrations import read_demos
 from core.training.presets import PRESETS
 from core.training.trainer import TrainConfig
@@ -98,6 +98,19 @@ def dropped_text(manifest: dict) -> str:
             f"({manifest['model']['context']} tokens); manifest data.packing counts them")
 
 
+def _check_starting_points(args: argparse.Namespace) -> None:
+    """`CheckpointError` for a ``--base`` that is no model directory (an adapter named so) or an
+    ``--adapter`` that is no adapter directory: before the demonstrations are made, not after."""
+    if args.base:
+        base = args.base.expanduser()
+        if (base / "adapter_config.json").is_file() and not (base / "config.json").is_file():
+            raise CheckpointError(args.base, "a PEFT adapter, not a model directory: --base takes a Hugging Face model "
+                                             "directory (e.g. the model this adapter was trained on)")
+        check_model_dir(base)
+    if args.adapter:
+        check_adapter_dir(args.adapter)
+
+
 def run(args: argparse.Namespace) -> int:
     from core.training.recipe import check_out_replaceable, train_from_records
 
@@ -107,11 +120,7 @@ def run(args: argparse.Namespace) -> int:
     if args.tokenizer_demos and config.base:
         raise ConfigError("--tokenizer-demos", [str(p) for p in args.tokenizer_demos],
                           "only when training from scratch: --base keeps the base model's tokenizer")
-    if config.base:  # before the demonstrations are made, not after
-        if (args.base.expanduser() / "adapter_config.json").is_file() and not (args.base.expanduser() / "config.json").is_file():
-            raise CheckpointError(args.base, "a PEFT adapter, not a model directory: --base takes a Hugging Face model "
-                                             "directory (e.g. the model this adapter was trained on)")
-        check_model_dir(config.base)
+    _check_starting_points(args)
     tokenizer_records = [record for path in args.tokenizer_demos for record in read_demos(path)]
     records, info = _data_info(args)
     if args.tokenizer_demos:

@@ -342,4 +342,11 @@ def test_a_bad_base_is_refused_before_the_demonstrations_are_made(tmp_path, synt
     (adapter / "adapter_config.json").write_text("{}", encoding="utf-8")
     assert main([*argv, str(adapter)]) == 2
     assert f"error: {adapter}: a PEFT adapter, not a model directory: --base takes" in capsys.readouterr().err
+    model = tmp_path / "model"
+    lm_fixtures.untrained().save_pretrained(model)
+    lm_fixtures.tokenizer().save_pretrained(model)
+    capsys.readouterr()  # transformers' saving bar
+    assert main(["train", "--data", str(synthetic_world.root), "--out", str(tmp_path / "out"), "--base", str(model),
+                 "--adapter", str(model)]) == 2
+    assert capsys.readouterr().err.strip() == f"error: {model}: no adapter_config.json: not a PEFT adapter directory"
     assert not (tmp_path / "out").exists()
