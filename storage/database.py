@@ -273,8 +273,8 @@ def make_engine(url: str, must_exist: bool = False) -> Engine:
             raise StorageError(f"{url}: cannot open the database: its folder {folder} {problem}")
         if must_exist and (not file.exists() or (file.is_file() and file.stat().st_size == 0)):  # a typo'd name: create nothing
             problem = "is an empty file" if file.exists() else "does not exist"
-            raise StorageError(f"{url}: no database there ({file} {problem}; check the path — `langnav eval --record` "
-                               "and `langnav studio` create one)")
+            raise StorageError(f"{url}: no database there ({file} {problem}; check the path — `langnav eval --record`, "
+                               "`langnav studio` and `langnav import` create one)")
     engine = create_engine(parsed, connect_args={"timeout": BUSY_TIMEOUT_MS / 1000}, json_deserializer=json_loads)
     event.listen(engine, "connect", _sqlite_connect)
     event.listen(engine, "begin", _sqlite_begin)
