@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import json
 import sys
-from typing import Callable
+from contextlib import contextmanager
+from typing import Callable, Iterator, Mapping
 
-from core.errors import LangNavError
+from core.errors import ConfigError, LangNavError
 
 EXIT_USER_ERROR = 2
 
@@ -47,3 +48,17 @@ def _silence_stdout() -> None:
 
     devnull = os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, sys.stdout.fileno())
+
+
+@contextmanager
+def settings_as_flags(flags: Mapping[str, str] | None = None) -> Iterator[None]:
+    """Within, a `ConfigError` naming a settings field (``max_minutes``, as the library's
+    `TrainConfig` does) names the command-line option instead (``--max-minutes``); ``flags``
+    maps the fields whose option is spelled otherwise. One naming an option already is kept."""
+    try:
+        yield
+    except ConfigError as exc:
+        if exc.field.startswith("-"):
+            raise
+        flag = (flags or {}).get(exc.field, "--" + exc.field.replace("_", "-"))
+        raise ConfigError(flag, exc.value, exc.expected) from None

@@ -28,6 +28,7 @@ from typing import Any
 
 from app.data import require_empty_dir
 from app.databases import open_db
+from app.errors import settings_as_flags
 from app.identity import policy_identity
 from app.output import emit, progress, training_reporter
 from core.errors import ConfigError, LangNavError
@@ -152,8 +153,9 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--limit", args.limit, "a positive number of instructions")
     args.out = args.out.expanduser().resolve()  # the runs store the adapter's path: absolute, valid from anywhere
     require_empty_dir(args.out, "--out", "the loop writes export/ and adapter/ into it")
-    config = TrainConfig(epochs=args.epochs, lr=args.lr, base="?", lora_rank=args.lora or DEFAULT_RANK, val_fraction=0.0,
-                         max_minutes=args.max_minutes)  # validated before any work
+    with settings_as_flags():  # validated before any work
+        config = TrainConfig(epochs=args.epochs, lr=args.lr, base="?", lora_rank=args.lora or DEFAULT_RANK, val_fraction=0.0,
+                             max_minutes=args.max_minutes)
     db = open_db(args.db, must_exist=True)
     created_out = not args.out.exists()
     try:

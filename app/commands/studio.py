@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from app.data import DATA, require_instructions, warn_unmatchable
+from app.errors import settings_as_flags
 from app.output import progress
 from app.prompt_settings import add_objects_argument, prompt_options
 from app.settings import embedded_world_dir, home_dir
@@ -138,7 +139,8 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     from app.databases import open_db
     from storage.database import new_sqlite_file_removed_on_error
 
-    check_decode(args.decode)  # before minutes of model loading
+    with settings_as_flags():
+        check_decode(args.decode)  # before minutes of model loading
     if args.model is not None:
         check_model_dir(args.model)  # its files, before a database is made (the weights load later)
     if args.adapter is not None:

@@ -12,6 +12,7 @@ from typing import Any
 
 from app.commands.demos import add_demo_arguments, generate
 from app.data import add_data_arguments, open_dataset, require_empty_dir
+from app.errors import settings_as_flags
 from app.output import emit, progress, training_reporter
 from core.errors import ConfigError
 from core.policy.checkpoint import CheckpointError, check_adapter_dir, check_model_dir
@@ -61,13 +62,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _config(args: argparse.Namespace) -> TrainConfig:
     if args.adapter and args.lora_alpha is not None:
         raise ConfigError("--lora-alpha", args.lora_alpha, "no alpha with --adapter: the adapter keeps its own")
-    return TrainConfig(
-        preset=args.preset, vocab_size=args.vocab_size, max_token_length=args.max_token_length, epochs=args.epochs, lr=args.lr, batch_tokens=args.batch_tokens,
-        val_fraction=args.val_fraction, seed=args.seed, val_seed=args.val_seed, max_minutes=args.max_minutes, pack=not args.no_pack,
-        base=str(args.base) if args.base else None, lora_rank=args.lora,
-        lora_alpha=TrainConfig.lora_alpha if args.lora_alpha is None else args.lora_alpha, threads=args.threads,
-        augment=args.augment, adapter=str(args.adapter) if args.adapter else None,
-    )
+    with settings_as_flags():
+        return TrainConfig(
+            preset=args.preset, vocab_size=args.vocab_size, max_token_length=args.max_token_length, epochs=args.epochs,
+            lr=args.lr, batch_tokens=args.batch_tokens, val_fraction=args.val_fraction, seed=args.seed,
+            val_seed=args.val_seed, max_minutes=args.max_minutes, pack=not args.no_pack,
+            base=str(args.base) if args.base else None, lora_rank=args.lora,
+            lora_alpha=TrainConfig.lora_alpha if args.lora_alpha is None else args.lora_alpha, threads=args.threads,
+            augment=args.augment, adapter=str(args.adapter) if args.adapter else None,
+        )
 
 
 def _data_info(args: argparse.Namespace) -> tuple[list, dict[str, Any]]:

@@ -334,6 +334,8 @@ def test_the_loop_trains_a_run_s_adapter_further_and_keeps_it_in_every_arm(setup
     finally:
         db.close()
     out = tmp_path / "loop"
+    assert main(["loop", "--set", "fix", "--run", run, "--out", str(out), "--db", url, "--epochs", "0"]) == 2
+    assert capsys.readouterr().err.startswith("error: --epochs=0.0: a positive number")
     assert main(["loop", "--set", "fix", "--run", run, "--out", str(out), "--db", url, "--lora", "4"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: --lora") and "trains further at its own rank" in err and not out.exists()

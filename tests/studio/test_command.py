@@ -123,7 +123,7 @@ def test_bad_arguments_are_one_error_line(studio_world, model_dir, tmp_path, cap
         assert expected in capsys.readouterr().err.strip().splitlines()[-1], argv
     assert not (tmp_path / "bad.db").exists()  # every refusal left no database behind
     assert main(["studio", "--data", str(studio_world.root), "--db", db, "--decode", "bogus"]) == 2
-    assert "decode='bogus'" in capsys.readouterr().err  # before the model loads
+    assert "error: --decode='bogus'" in capsys.readouterr().err  # before the model loads
 
 
 def test_a_bad_database_is_refused_before_the_embedded_world_is_built(tmp_path, capsys, monkeypatch):

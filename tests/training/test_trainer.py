@@ -230,7 +230,9 @@ def test_cli_train_then_eval_with_the_lm(tmp_path, synthetic_world, capsys):
     assert main(["train", "--data", data, "--out", str(out), "--lora", "4"]) == 2
     assert "needs both --base" in capsys.readouterr().err
     assert main(["train", "--data", data, "--out", str(tmp_path / "further"), "--adapter", str(out)]) == 2
-    assert "error: adapter=" in (err := capsys.readouterr().err) and "pass --base MODEL_DIR too" in err
+    assert "error: --adapter=" in (err := capsys.readouterr().err) and "pass --base MODEL_DIR too" in err
+    assert main(["train", "--data", data, "--out", str(tmp_path / "further"), "--max-minutes", "-1"]) == 2
+    assert "error: --max-minutes=-1.0: a positive number of minutes" in capsys.readouterr().err  # the option, not max_minutes
     assert main(["train", "--data", data, "--out", str(tmp_path / "further"), "--base", str(out), "--adapter", str(out),
                  "--lora-alpha", "8"]) == 2
     assert "error: --lora-alpha=8.0" in (err := capsys.readouterr().err) and "the adapter keeps its own" in err
