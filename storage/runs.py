@@ -163,10 +163,21 @@ def list_runs(db: Database) -> list[RunSummary]:
 
 
 def get_run(session: Session, run_id: int) -> RunRow:
+    """The run ``run_id``; an `UnknownIdError` saying which runs the database holds (not where it
+    is: the studio shows this message to its web users)."""
     run = session.get(RunRow, run_id)
     if run is None:
-        raise UnknownIdError(f"unknown run {run_id} in this database")
+        raise UnknownIdError(f"unknown run {run_id} in this database ({_runs_held(session)})")
     return run
+
+
+def _runs_held(session: Session, shown: int = 8) -> str:
+    """``"it holds runs 1, 2, 5"`` (the newest ``shown``, then how many more), or that it holds none."""
+    ids = session.scalars(select(RunRow.id).order_by(RunRow.id.desc())).all()
+    if not ids:
+        return "it holds no runs"
+    listed = ", ".join(str(i) for i in sorted(ids[:shown]))
+    return f"it holds runs {listed}" + (f" and {len(ids) - shown} older" if len(ids) > shown else "")
 
 
 _SUMMARY_COLUMNS = (EpisodeResultRow.id, EpisodeResultRow.run_id, EpisodeResultRow.instr_id, EpisodeResultRow.scan,

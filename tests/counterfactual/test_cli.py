@@ -122,7 +122,7 @@ def test_runs_without_failures_other_datasets_and_unknown_runs(setup, capsys, r2
     cases = [
         (["blame", "--run", str(setup["oracle_run"])], "has no failed episode"),
         (["blame", "--run", str(setup["lm_run"]), "--data", str(r2r_dir)], "was made on another dataset"),
-        (["blame", "--run", "999"], "unknown run 999"),
+        (["blame", "--run", "999"], "unknown run 999 in this database (it holds runs "),
         (["sweep", "--run", str(setup["lm_run"])], "at least one rule"),
         (["sweep", "--run", str(setup["oracle_run"]), "--rule", "truncate"], "cannot re-decide"),
         (["compare", "--run", str(setup["lm_run"])], "exactly two runs"),

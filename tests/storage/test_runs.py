@@ -76,7 +76,7 @@ def test_failures_by_scan_and_pages(recorded):
     assert failures(db, run_id, scan="synth01") == failed
     assert failures(db, run_id, scan="other") == []
     assert failures(db, run_id, limit=1, offset=1) == failed[1:2]
-    with pytest.raises(UnknownIdError, match="unknown run"):
+    with pytest.raises(UnknownIdError, match=rf"unknown run {run_id + 100} in this database \(it holds runs (\d+, )*{run_id}\)"):
         failures(db, run_id + 100)
 
 
@@ -322,3 +322,18 @@ def test_another_tokenizer_beside_the_same_weights_is_another_model(tmp_path):
     assert after != before
     (tmp_path / "m" / "manifest.json").write_text("{}")  # training notes: the same model
     assert weights_digest(model.model_dir) == after
+
+
+def test_an_unknown_run_says_which_runs_the_database_holds(db, synthetic_world):
+    from core.policy import RandomPolicy
+    from storage.runs import get_run
+
+    with db.read() as session, pytest.raises(UnknownIdError, match=r"unknown run 3 in this database \(it holds no runs\)"):
+        get_run(session, 3)
+    dataset = synthetic_world.dataset()
+    rollouts = run_rollouts(dataset, dataset.instructions("val_seen")[:1], RandomPolicy(0))
+    metrics, _ = score_rollouts(dataset, "val_seen", rollouts)
+    ids = [record_run(db, dataset, ModelInfo("random", revision=str(i)), "val_seen", "random", rollouts, metrics) for i in range(10)]
+    with db.read() as session, pytest.raises(UnknownIdError) as raised:
+        get_run(session, 99)
+    assert str(raised.value).endswith(f"(it holds runs {', '.join(map(str, ids[2:]))} and 2 older)")
