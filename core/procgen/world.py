@@ -106,8 +106,10 @@ def build_world(out_dir: str | Path, config: WorldConfig = WorldConfig(), progre
     """Generate a world into ``out_dir`` and return its path.
 
     ``out_dir`` must be absent, empty, or already hold the identical world (same generator
-    version and config), unless ``force`` is set; otherwise a `LangNavError` says so. An
-    identical, complete world is left as it is (no rebuild) unless ``force`` is set.
+    version and config); with ``force``, any generated world (a world.json), which is replaced.
+    Otherwise a `LangNavError` says so: a folder of other files is refused even with ``force``
+    (`check_target`). An identical, complete world is left as it is (no rebuild) unless ``force``
+    is set.
     ``progress(done, total)`` is called after each house.
     """
     out = Path(out_dir).expanduser().resolve()
