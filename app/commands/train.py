@@ -1,5 +1,5 @@
-"""``langnav train``: train the LangNav LM on demonstrations: from scratch, LoRA on a base, or a
-full finetune of a base."""
+"""``langnav train``: train the LangNav LM on demonstrations: from scratch, LoRA on a base, a
+base's PEFT adapter further (``--adapter``), or a full finetune of a base."""
 
 from __future__ import annotations
 

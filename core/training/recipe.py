@@ -1,10 +1,11 @@
 """The whole training recipe: demonstrations → tokenizer → sequences → model → fit → checkpoint.
 
 `train_from_records` is what ``langnav train`` runs. From scratch it trains a tokenizer on the
-demonstration corpus and builds a `LlamaForCausalLM` preset; with ``config.base`` and
-``config.lora_rank`` it loads that base (safely, `core.policy.checkpoint`) and trains a LoRA
-adapter (with ``config.adapter``, that adapter further: the manifest's ``continued_from`` names
-it). The output directory then holds a Hugging Face model (``config.json``, ``model.safetensors``,
+demonstration corpus and builds a `LlamaForCausalLM` preset; with ``config.base`` it loads that
+base (safely, `core.policy.checkpoint`) and, with ``config.lora_rank``, trains a new LoRA adapter
+on it, with ``config.adapter`` that adapter of it further (the manifest's ``continued_from``
+names it), with neither every weight of the base (a full finetune, its tokenizer kept). The
+output directory then holds a Hugging Face model (``config.json``, ``model.safetensors``,
 ``tokenizer.json``) or a PEFT adapter (``adapter_config.json``, ``adapter_model.safetensors``),
 plus ``manifest.json``: config, data fingerprint, seed, figures.
 """
