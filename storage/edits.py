@@ -16,7 +16,9 @@ escaping is the UI's job).
 Caption rules (`check_caption`): not empty or blank, at most `MAX_CAPTION_CHARS` characters
 (500: real BLIP captions are under 100, dense object lists under 400), one line (a line break
 would end the model's answer early, LANGNAV_FORMAT §7), no NUL characters (PostgreSQL cannot
-store them).
+store them), no bidirectional controls, and nothing that reads as Stop; a new edit
+(``matchable``) must also be a caption the greedy reading can match (no capitals, surrounding
+spaces or ``</s>``: §7) and hold none of the ``⟨U+202E⟩`` marks the studio shows for controls.
 """
 
 from __future__ import annotations

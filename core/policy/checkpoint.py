@@ -100,7 +100,7 @@ def weights_digest(model_dir: str | Path, config: str = "config.json") -> str:
     ``WEIGHTS_DIGEST_PREFIX`` and the sha256 of the name and whole content of ``config`` (an
     adapter's: adapter_config.json), of each of `BEHAVIOUR_FILES` present and of every
     safetensors file. It reads every weights file (on the 2-core dev machine: 5 ms for the
-    shipped 4.5 MB model, 0.93 s per GiB from the page cache, so about 12 s for a 13 GB
+    shipped 4.7 MB model, 0.90 s per GiB from the page cache, so about 12 s for a 13 GB
     LLaMA-2-7B), where `base_fingerprint` samples them and so cannot tell weights apart that
     differ only inside. Within one process the files are read once while their size,
     modification and change times and inode stay the same (the studio's launch and its model
