@@ -109,6 +109,7 @@ def train_from_records(records: Sequence[DemoRecord], out_dir: str | Path, confi
         raise ConfigError("--tokenizer-demos", len(tokenizer_records), "only from scratch: a base model keeps its tokenizer")
     out = Path(out_dir).expanduser()
     check_out_replaceable(out, config)
+    out = out.resolve()  # saving replaces the folder: with --out '.' there, the working directory, so '.' would be gone
     started = time.monotonic()
     torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)

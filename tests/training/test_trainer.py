@@ -127,6 +127,21 @@ def test_an_adapter_is_trained_further_from_its_own_weights_and_names_them(tmp_p
     assert again["continued_from"]["digest"] == digest != weights_digest(first, "adapter_config.json")  # in place
 
 
+def test_an_adapter_is_trained_further_into_its_own_folder_given_as_the_working_directory(tmp_path, monkeypatch):
+    """``cd ADAPTER && langnav train --base B --adapter . --out . --overwrite``: saving replaces the
+    folder, the working directory included, and the manifest was then rewritten through the
+    relative path '.' of the removed directory: FileNotFoundError after the adapter was saved."""
+    base, adapter = tmp_path / "base", tmp_path / "adapter"
+    lm_fixtures.trained().save_pretrained(base)
+    lm_fixtures.tokenizer().save_pretrained(base)
+    records = list(lm_fixtures.records())
+    train_from_records(records, adapter, TrainConfig(base=str(base), lora_rank=4, epochs=1, val_fraction=0.0))
+    monkeypatch.chdir(adapter)
+    manifest = train_from_records(records, ".", TrainConfig(base=str(base), adapter=".", epochs=1, val_fraction=0.0))
+    assert manifest["continued_from"]["adapter"] == str(adapter.resolve())
+    assert "total_wall_s" in json.loads((adapter / "manifest.json").read_text())
+
+
 def test_an_adapter_config_does_not_depend_on_the_string_hash(tmp_path):
     """PEFT expands ``all-linear`` to a set and writes it as ``list(set)``: in PYTHONHASHSEED's
     order, so one training gave another adapter_config.json (and weights digest) each process.
