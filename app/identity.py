@@ -19,15 +19,24 @@ def policy_identity(policy: Any, adapter: Path | None = None, seed: int = 0) -> 
     model_dir = getattr(policy, "model_dir", None)
     if not model_dir:
         return ModelInfo(policy.name, revision=f"seed={seed}" if policy.name == "random" else "")
-    from core.policy.checkpoint import WEIGHTS_DIGEST_PREFIX, base_fingerprint, weights_digest
+    from core.policy.checkpoint import base_fingerprint
 
     root = Path(model_dir)
-    revision = weights_digest(root)
+    revision = weights_revision(root, adapter)
+    older = "" if adapter else base_fingerprint(root)  # the sampled fingerprint never covered an adapter's weights
+    return ModelInfo(root.name or "model", str(root.resolve()), str(adapter.resolve()) if adapter else "", revision, older)
+
+
+def weights_revision(model_dir: Path, adapter: Path | None = None) -> str:
+    """The revision `policy_identity` stores for the model in ``model_dir`` (+ ``adapter``): the
+    `weights_digest` of its weights, with an adapter a digest of both."""
+    from core.policy.checkpoint import WEIGHTS_DIGEST_PREFIX, weights_digest
+
+    revision = weights_digest(model_dir)
     if adapter:
         both = f"{revision}+{weights_digest(adapter, 'adapter_config.json')}"
         revision = WEIGHTS_DIGEST_PREFIX + hashlib.sha256(both.encode()).hexdigest()
-    older = "" if adapter else base_fingerprint(root)  # the sampled fingerprint never covered an adapter's weights
-    return ModelInfo(root.name or "model", str(root.resolve()), str(adapter.resolve()) if adapter else "", revision, older)
+    return revision
 
 
 SIM_TO_REAL_NOTE = ("note: the shipped model knows only the procedural world; on real data it fails almost every episode "

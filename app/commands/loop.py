@@ -29,7 +29,7 @@ from typing import Any
 from app.data import require_empty_dir
 from app.databases import open_db
 from app.errors import settings_as_flags
-from app.identity import policy_identity
+from app.identity import policy_identity, weights_revision
 from app.output import emit, progress, training_reporter
 from core.errors import ConfigError, LangNavError
 from core.eval import run_rollouts, score_rollouts
@@ -134,6 +134,27 @@ def _export(db, args: argparse.Namespace, dataset: Dataset, source: RunSource) -
     return manifest, records, replayed
 
 
+def check_run_weights(source: RunSource) -> None:
+    """A `LangNavError` when run A's model folders (model, adapter) no longer hold the weights that
+    made it (a run that stored a weights digest): retrained in place since (``train --adapter A
+    --out A --overwrite``), the loop would train that other model further and compare it, as
+    "run A's model", with run A: a model change mixed with the corrections' effect."""
+    from core.policy.checkpoint import WEIGHTS_DIGEST_PREFIX
+
+    if not source.model_revision.startswith(WEIGHTS_DIGEST_PREFIX):
+        return
+    adapter = Path(source.adapter) if source.adapter else None
+    try:
+        now = weights_revision(Path(source.model_path), adapter)
+    except OSError:
+        now = ""
+    if now != source.model_revision:
+        model = f"{source.model_path}{' + adapter ' + source.adapter if source.adapter else ''}"
+        raise LangNavError(f"run {source.run_id} was made by {model} with other weights than those there now (retrained in "
+                           f"place, replaced or removed since): the loop would train and compare another model as run "
+                           f"{source.run_id}'s; evaluate the model there now (eval --record) and loop that run")
+
+
 def _train_config(config: TrainConfig, args: argparse.Namespace, source: RunSource) -> TrainConfig:
     """The finetune over run A's model: a new LoRA of ``--lora``'s rank, or, when run A was made
     with an adapter, that adapter trained further (so every arm keeps it: a new adapter over the
@@ -164,6 +185,7 @@ def run(args: argparse.Namespace) -> int:
         check_run_dataset(db, args.run, dataset)
         if not Path(source.model_path).is_dir():
             raise LangNavError(f"run {args.run} was made by {source.model_path!r}, not a model directory: the loop finetunes an LM run")
+        check_run_weights(source)
         config = _train_config(config, args, source)
         if args.disjoint_split == source.split:
             raise ConfigError("--disjoint-split", args.disjoint_split, f"a split other than run {args.run}'s ({source.split})")

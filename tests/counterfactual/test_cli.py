@@ -355,6 +355,47 @@ def test_the_loop_trains_a_run_s_adapter_further_and_keeps_it_in_every_arm(setup
     assert f"(run {run}'s adapter {adapter}, trained further)" in loop_text(result, "val_unseen", "val_seen")
 
 
+def test_the_loop_refuses_a_run_whose_adapter_was_retrained_in_place_since(setup, capsys, tmp_path):
+    """Found running eval --record --adapter A, then train --adapter A --out A --overwrite, then loop
+    on the run: the loop trained the new A further and stored its corrected-captions and disjoint
+    arms with the new A as "run N's model" (another weights digest than run N's), silently
+    comparing another model with run N. A run whose weights digest no longer matches is refused."""
+    import shutil
+
+    from core.training.demonstrations import demonstrations
+    from core.training.recipe import train_from_records
+    from core.training.trainer import TrainConfig
+    from core.world.simulator import Simulator
+    from storage import add_items, create_set, record_edit, review_item, submit_set
+
+    url = f"sqlite:///{tmp_path / 'studio.db'}"
+    shutil.copy(setup["root"] / "studio.db", tmp_path / "studio.db")
+    dataset, model, adapter = Dataset(setup["root"] / "world"), setup["root"] / "model", tmp_path / "adapter"
+    records = list(demonstrations(dataset, "train", rho=0.0))
+    train_from_records(records, adapter, TrainConfig(base=str(model), lora_rank=2, epochs=1, lr=1e-2, val_fraction=0.0))
+    assert main(["eval", "--data", str(dataset.root), "--split", "val_unseen", "--policy", "lm", "--model", str(model),
+                 "--adapter", str(adapter), "--decode", "score", "--record", "--db", url, "--json"]) == 0
+    run = str(json.loads(capsys.readouterr().out)["run"])
+    simulator = Simulator(dataset)
+    state = simulator.reset(dataset.episodes("train")[0])
+    db = open_database(url)
+    try:
+        edit = record_edit(db, dataset, state.scan, state.viewpoint, simulator.candidates()[0].view, "a red kitchen with a stove",
+                           scope="correction", author="ann")
+        create_set(db, "fix", "ann")
+        add_items(db, "fix", [edit.id])
+        submit_set(db, "fix")
+        review_item(db, "fix", edit.id, "accepted", "bob")
+    finally:
+        db.close()
+    train_from_records(records, adapter, TrainConfig(base=str(model), adapter=str(adapter), epochs=1, lr=1e-2, val_fraction=0.0))
+    out = tmp_path / "loop"
+    assert main(["loop", "--set", "fix", "--run", run, "--out", str(out), "--db", url, "--epochs", "1"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: run {run} was made by {model} + adapter {adapter} with other weights than those there now")
+    assert not out.exists()
+
+
 def test_the_held_out_warning_points_at_the_disjoint_split_when_one_was_given():
     from app.commands.loop import loop_warnings
 
