@@ -177,6 +177,10 @@ def is_built(root: Path, config: WorldConfig) -> bool:
     return (root / "ledger").is_dir() and existing.get("fingerprint") == dataset_fingerprint(root)
 
 
+#: what `build_world` writes into a world folder: with only these, the folder may be replaced whole
+WORLD_ENTRIES = frozenset({"annotations", "captions", "connectivity", "ledger", "world.json"})
+
+
 def check_target(out: Path, config: WorldConfig, force: bool) -> None:
     """Refuse (`LangNavError`) an ``out`` that holds anything but nothing or this very world;
     with ``force``, anything but nothing or a generated world (a world.json): building replaces
@@ -193,6 +197,11 @@ def check_target(out: Path, config: WorldConfig, force: bool) -> None:
         listed = ", ".join(held[:4]) + (", …" if len(held) > 4 else "")
         raise LangNavError(f"{out} already holds other files ({listed}), not a generated world: --force replaces only a "
                            "world; choose another --out path, or empty that folder yourself")
+    others = [name for name in held if name not in WORLD_ENTRIES]
+    if others:  # a world.json beside other files (a home directory that holds one): building would remove them
+        listed = ", ".join(others[:4]) + (", …" if len(others) > 4 else "")
+        raise LangNavError(f"{out} holds a world.json but also other files ({listed}), which building the world there "
+                           "would remove: choose another --out path, or move them out yourself")
     if force or (existing and existing.get("version") == GENERATOR_VERSION and existing.get("config") == config.to_json()):
         return
     what = "a different generated world" if existing else "a world whose world.json cannot be read"

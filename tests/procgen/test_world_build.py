@@ -116,6 +116,11 @@ def test_existing_other_world_is_never_silently_overwritten(small_world, tmp_pat
         assert (foreign / "notes.txt").read_text() == "mine"
     build_world(target, WorldConfig(seed=6, scans=2, train_paths=1, val_seen_paths=1, val_unseen_paths=1), force=True)
     assert read_manifest(target)["config"]["seed"] == 6  # a different world is replaced with --force
+    (foreign / "world.json").write_text("{}")  # a world.json beside other files (e.g. a home directory's .ssh)
+    (foreign / ".ssh").mkdir()
+    with pytest.raises(LangNavError, match=f"{foreign} holds a world.json but also other files \\(.ssh, notes.txt\\)"):
+        build_world(foreign, tiny, force=True)
+    assert (foreign / "notes.txt").read_text() == "mine" and (foreign / ".ssh").is_dir()
 
 
 def test_cli_refuses_and_validates(tmp_path, capsys):
