@@ -157,7 +157,7 @@ CHECKPOINT_MARKERS = ("config.json", "adapter_config.json", "manifest.json")
 def check_out_replaceable(out: Path, config: TrainConfig) -> None:
     """A `ConfigError` naming ``--out`` unless saving may replace it (`save_checkpoint` replaces
     ``out`` and whatever it holds): it must be missing, empty or a checkpoint (one of
-    `CHECKPOINT_MARKERS` in it), and neither be nor hold ``config.base``, nor hold
+    `CHECKPOINT_MARKERS` in it, no folder), and neither be nor hold ``config.base``, nor hold
     ``config.adapter`` (it may be the adapter's own folder: the adapter is read before saving)."""
     target = out.expanduser().resolve()
     for flag, folder, itself in (("--base", config.base, True), ("--adapter", config.adapter, False)):
@@ -170,6 +170,11 @@ def check_out_replaceable(out: Path, config: TrainConfig) -> None:
         raise ConfigError("--out", str(out), f"a new, empty or model folder: saving replaces what it holds, and it holds "
                                              f"{', '.join(held[:4])}{', …' if len(held) > 4 else ''} but no "
                                              f"{' or '.join(CHECKPOINT_MARKERS)}")
+    folders = sorted(p.name for p in target.iterdir() if p.is_dir()) if target.is_dir() else []
+    if folders:  # a checkpoint is files only: a repository or home directory with a config.json in it is not one
+        raise ConfigError("--out", str(out), f"a new, empty or model folder: saving replaces what it holds, and it holds "
+                                             f"folders ({', '.join(folders[:4])}{', …' if len(folders) > 4 else ''}), "
+                                             "which no model or adapter checkpoint has")
 
 
 def save_checkpoint(model: Any, tokenizer: Any, out: Path, manifest: dict[str, Any], config: TrainConfig) -> None:

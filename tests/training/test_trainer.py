@@ -186,6 +186,11 @@ def test_retraining_into_a_folder_replaces_what_it_held(tmp_path):
     with pytest.raises(ConfigError, match=r"it holds todo.txt but no config.json or adapter_config.json or manifest.json"):
         train_from_records(list(lm_fixtures.records()), tmp_path / "notes", config)  # not a model folder: not replaced
     assert (tmp_path / "notes" / "todo.txt").read_text() == "mine"
+    (tmp_path / "repo" / "src").mkdir(parents=True)  # a repository whose own config.json looks like a marker
+    (tmp_path / "repo" / "config.json").write_text('{"name": "my app"}')
+    with pytest.raises(ConfigError, match=r"it holds folders \(src\), which no model or adapter checkpoint has"):
+        train_from_records(list(lm_fixtures.records()), tmp_path / "repo", config)
+    assert (tmp_path / "repo" / "src").is_dir() and (tmp_path / "repo" / "config.json").is_file()
 
 
 def test_a_full_finetune_of_a_base_changes_every_layer_and_keeps_its_tokenizer(tmp_path):
