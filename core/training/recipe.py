@@ -93,6 +93,16 @@ def _continued_from(config: TrainConfig) -> dict[str, str] | None:
     return {"adapter": str(adapter.resolve()), "digest": weights_digest(adapter, "adapter_config.json")}
 
 
+def _config_record(config: TrainConfig, model: Any) -> dict[str, Any]:
+    """The manifest's ``config``: `config_dict`, with an adapter trained further the rank and alpha
+    it kept (its own, not `TrainConfig`'s unused defaults)."""
+    record = config_dict(config)
+    if config.adapter:
+        adapter = next(iter(model.peft_config.values()))
+        record.update(lora_rank=adapter.r, lora_alpha=adapter.lora_alpha)
+    return record
+
+
 def train_from_records(records: Sequence[DemoRecord], out_dir: str | Path, config: TrainConfig,
                        data: dict[str, Any] | None = None, progress: Progress | None = None,
                        command: str | None = None, tokenizer_records: Sequence[DemoRecord] = ()) -> dict[str, Any]:
@@ -128,7 +138,7 @@ def train_from_records(records: Sequence[DemoRecord], out_dir: str | Path, confi
     manifest = {
         "format": MANIFEST_FORMAT, "kind": "lora" if config.trains_adapter else "finetune" if config.base else "scratch",
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"), "command": command,
-        "seed": config.seed, "config": config_dict(config),
+        "seed": config.seed, "config": _config_record(config, model),
         "model": {"architecture": type(model).__name__, "parameters": sum(p.numel() for p in model.parameters()),
                   "trainable": sum(p.numel() for p in model.parameters() if p.requires_grad),
                   "preset": None if config.base else PRESETS[config.preset], "context": context,

@@ -116,6 +116,12 @@ def test_an_adapter_is_trained_further_from_its_own_weights_and_names_them(tmp_p
                                   TrainConfig(base=str(base), adapter=str(first), epochs=1, lr=1e-5, val_fraction=0.0))
     assert manifest["kind"] == "lora" and manifest["continued_from"] == {"adapter": str(first.resolve()), "digest": digest}
     assert json.loads((tmp_path / "further" / "adapter_config.json").read_text())["r"] == 4
+    assert (manifest["config"]["lora_rank"], manifest["config"]["lora_alpha"]) == (4, 16.0)  # the adapter's own
+    manifest = train_from_records(records, tmp_path / "alpha", TrainConfig(base=str(base), lora_rank=2, lora_alpha=4.0,
+                                                                           epochs=1, val_fraction=0.0))
+    manifest = train_from_records(records, tmp_path / "alpha", TrainConfig(base=str(base), adapter=str(tmp_path / "alpha"),
+                                                                           epochs=1, val_fraction=0.0))
+    assert (manifest["config"]["lora_rank"], manifest["config"]["lora_alpha"]) == (2, 4.0)  # not TrainConfig's 16
     after = load_file(tmp_path / "further" / "adapter_model.safetensors")
     assert after.keys() == before.keys()
     moved = [float((after[k] - before[k]).abs().max()) for k in before]
