@@ -326,16 +326,24 @@ def apply_adapter(model: Any, base_dir: Path, adapter_dir: str | Path, merge: bo
 
     from safetensors import SafetensorError
 
-    adapter = check_adapter_dir(adapter_dir)
-    expected = read_manifest(adapter).get("base_fingerprint")
-    if expected and expected != base_fingerprint(base_dir):
-        raise CheckpointError(adapter, f"adapter was trained for another base model, not {base_dir} (manifest base_fingerprint differs)")
-    _check_named_base(adapter, base_dir)
+    adapter = check_adapter_base(adapter_dir, base_dir)
     try:
         model = PeftModel.from_pretrained(model, str(adapter), is_trainable=trainable, local_files_only=True)
     except (RuntimeError, ValueError, KeyError, SafetensorError) as exc:
         raise CheckpointError(adapter, f"adapter does not fit the base model {base_dir}: {_load_failure(exc)}") from None
     return model.merge_and_unload() if merge else model
+
+
+def check_adapter_base(adapter_dir: str | Path, base_dir: str | Path) -> Path:
+    """The adapter directory, checked to be an adapter made for ``base_dir`` as far as its files
+    tell without loading it (its manifest's base fingerprint, or the base its adapter_config.json
+    names); a `CheckpointError` otherwise."""
+    adapter = check_adapter_dir(adapter_dir)
+    expected = read_manifest(adapter).get("base_fingerprint")
+    if expected and expected != base_fingerprint(base_dir):
+        raise CheckpointError(adapter, f"adapter was trained for another base model, not {base_dir} (manifest base_fingerprint differs)")
+    _check_named_base(adapter, Path(base_dir))
+    return adapter
 
 
 def _check_named_base(adapter: Path, base_dir: Path) -> None:

@@ -377,4 +377,10 @@ def test_a_bad_base_is_refused_before_the_demonstrations_are_made(tmp_path, synt
     assert main(["train", "--data", str(synthetic_world.root), "--out", str(tmp_path / "out"), "--base", str(model),
                  "--adapter", str(model)]) == 2
     assert capsys.readouterr().err.strip() == f"error: {model}: no adapter_config.json: not a PEFT adapter directory"
+    (adapter / "manifest.json").write_text('{"base_fingerprint": "another model"}', encoding="utf-8")
+    (adapter / "adapter_model.safetensors").write_bytes(b"")
+    assert main(["train", "--data", str(synthetic_world.root), "--out", str(tmp_path / "out"), "--base", str(model),
+                 "--adapter", str(adapter)]) == 2  # an adapter of another base: before the demonstrations, too
+    assert capsys.readouterr().err.strip() == (f"error: {adapter}: adapter was trained for another base model, not {model} "
+                                               "(manifest base_fingerprint differs)")
     assert not (tmp_path / "out").exists()
