@@ -299,12 +299,10 @@ def test_ledger_lines_follow_what_the_views_read():
     assert "blame cannot be scored against it" in text and "precision" not in text
 
 
-def test_the_loop_trains_a_run_s_adapter_further_and_keeps_it_in_every_arm(setup, capsys, tmp_path):
-    """Found running train --lora -> eval --adapter -> loop: on a run of BASE + ADAPTER the loop
-    trained a fresh adapter over the bare BASE and compared run A (with ADAPTER) against BASE +
-    the new adapter (and, with --corrected-captions, against the bare BASE), silently dropping
-    ADAPTER from every arm; then it refused such runs. Now it trains ADAPTER further (its rank
-    kept, so --lora is refused) and run A's model is BASE + ADAPTER in every arm."""
+def _adapter_run_with_an_accepted_fix(setup, tmp_path, capsys) -> tuple[str, Path, Path, str]:
+    """A copy of the setup's database with a run of its model + a LoRA adapter trained on the
+    world's train split (``tmp_path/adapter``), and set "fix" holding one submitted and accepted
+    correction of a view on a train path: (url, model, adapter, run id)."""
     import shutil
 
     from core.training.demonstrations import demonstrations
@@ -333,6 +331,16 @@ def test_the_loop_trains_a_run_s_adapter_further_and_keeps_it_in_every_arm(setup
         review_item(db, "fix", edit.id, "accepted", "bob")
     finally:
         db.close()
+    return url, model, adapter, run
+
+
+def test_the_loop_trains_a_run_s_adapter_further_and_keeps_it_in_every_arm(setup, capsys, tmp_path):
+    """Found running train --lora -> eval --adapter -> loop: on a run of BASE + ADAPTER the loop
+    trained a fresh adapter over the bare BASE and compared run A (with ADAPTER) against BASE +
+    the new adapter (and, with --corrected-captions, against the bare BASE), silently dropping
+    ADAPTER from every arm; then it refused such runs. Now it trains ADAPTER further (its rank
+    kept, so --lora is refused) and run A's model is BASE + ADAPTER in every arm."""
+    url, model, adapter, run = _adapter_run_with_an_accepted_fix(setup, tmp_path, capsys)
     out = tmp_path / "loop"
     assert main(["loop", "--set", "fix", "--run", run, "--out", str(out), "--db", url, "--epochs", "0"]) == 2
     assert capsys.readouterr().err.startswith("error: --epochs=0.0: a positive number")
@@ -360,34 +368,12 @@ def test_the_loop_refuses_a_run_whose_adapter_was_retrained_in_place_since(setup
     on the run: the loop trained the new A further and stored its corrected-captions and disjoint
     arms with the new A as "run N's model" (another weights digest than run N's), silently
     comparing another model with run N. A run whose weights digest no longer matches is refused."""
-    import shutil
-
+    url, model, adapter, run = _adapter_run_with_an_accepted_fix(setup, tmp_path, capsys)
     from core.training.demonstrations import demonstrations
     from core.training.recipe import train_from_records
     from core.training.trainer import TrainConfig
-    from core.world.simulator import Simulator
-    from storage import add_items, create_set, record_edit, review_item, submit_set
 
-    url = f"sqlite:///{tmp_path / 'studio.db'}"
-    shutil.copy(setup["root"] / "studio.db", tmp_path / "studio.db")
-    dataset, model, adapter = Dataset(setup["root"] / "world"), setup["root"] / "model", tmp_path / "adapter"
-    records = list(demonstrations(dataset, "train", rho=0.0))
-    train_from_records(records, adapter, TrainConfig(base=str(model), lora_rank=2, epochs=1, lr=1e-2, val_fraction=0.0))
-    assert main(["eval", "--data", str(dataset.root), "--split", "val_unseen", "--policy", "lm", "--model", str(model),
-                 "--adapter", str(adapter), "--decode", "score", "--record", "--db", url, "--json"]) == 0
-    run = str(json.loads(capsys.readouterr().out)["run"])
-    simulator = Simulator(dataset)
-    state = simulator.reset(dataset.episodes("train")[0])
-    db = open_database(url)
-    try:
-        edit = record_edit(db, dataset, state.scan, state.viewpoint, simulator.candidates()[0].view, "a red kitchen with a stove",
-                           scope="correction", author="ann")
-        create_set(db, "fix", "ann")
-        add_items(db, "fix", [edit.id])
-        submit_set(db, "fix")
-        review_item(db, "fix", edit.id, "accepted", "bob")
-    finally:
-        db.close()
+    records = list(demonstrations(Dataset(setup["root"] / "world"), "train", rho=0.0))
     train_from_records(records, adapter, TrainConfig(base=str(model), adapter=str(adapter), epochs=1, lr=1e-2, val_fraction=0.0))
     out = tmp_path / "loop"
     assert main(["loop", "--set", "fix", "--run", run, "--out", str(out), "--db", url, "--epochs", "1"]) == 2
