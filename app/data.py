@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Iterable
 
 from app.settings import DATA, embedded_world_dir
-from core.errors import ConfigError, LangNavError
+from core.errors import ConfigError, LangNavError, first_few
 from core.world import Dataset
 
 
@@ -37,8 +37,7 @@ def default_world() -> Path:
 
 def scan_list(scans: list[str], shown: int = 3) -> str:
     """``"2 scans: a, b"`` / ``"36 scans: a, b, c, …"``: what a dataset has, for error messages."""
-    more = ", …" if len(scans) > shown else ""
-    return f"{len(scans)} scan(s): {', '.join(scans[:shown])}{more}"
+    return f"{len(scans)} scan(s): {first_few(scans, shown)}"
 
 
 def check_scans(dataset: Dataset, scans: set[str], flag: str) -> None:
@@ -57,8 +56,7 @@ def require_empty_dir(path: Path, flag: str, hint: str, overwrite: bool = False)
         raise ConfigError(flag, str(path), "a directory (this is a file)")
     held = sorted(p.name for p in path.iterdir()) if path.is_dir() and not overwrite else []
     if held:
-        raise ConfigError(flag, str(path), f"a new or empty directory (it holds {', '.join(held[:4])}"
-                          f"{', …' if len(held) > 4 else ''}); {hint}")
+        raise ConfigError(flag, str(path), f"a new or empty directory (it holds {first_few(held)}); {hint}")
 
 
 def warn_unmatchable(dataset: Dataset, scans: Iterable[str], prefix: str = "") -> int:

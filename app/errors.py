@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import sys
 from contextlib import contextmanager
-from typing import Callable, Iterator, Mapping
+from typing import Callable, Iterator
 
 from core.errors import ConfigError, LangNavError
 
@@ -51,14 +51,13 @@ def _silence_stdout() -> None:
 
 
 @contextmanager
-def settings_as_flags(flags: Mapping[str, str] | None = None) -> Iterator[None]:
+def settings_as_flags() -> Iterator[None]:
     """Within, a `ConfigError` naming a settings field (``max_minutes``, as the library's
-    `TrainConfig` does) names the command-line option instead (``--max-minutes``); ``flags``
-    maps the fields whose option is spelled otherwise. One naming an option already is kept."""
+    `TrainConfig` does) names the command-line option instead (``--max-minutes``). One naming
+    an option already is kept."""
     try:
         yield
     except ConfigError as exc:
         if exc.field.startswith("-"):
             raise
-        flag = (flags or {}).get(exc.field, "--" + exc.field.replace("_", "-"))
-        raise ConfigError(flag, exc.value, exc.expected) from None
+        raise ConfigError("--" + exc.field.replace("_", "-"), exc.value, exc.expected) from None

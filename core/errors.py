@@ -9,6 +9,11 @@ from __future__ import annotations
 from pathlib import Path
 
 
+def first_few(names: list[str], shown: int = 4) -> str:
+    """``"a, b, c, d, …"``: the first ``shown`` of ``names`` for a message, "…" when there are more."""
+    return ", ".join(names[:shown]) + (", …" if len(names) > shown else "")
+
+
 class LangNavError(Exception):
     """Base of every user-facing error: bad files, unknown ids, bad settings, bad edits."""
 

@@ -78,13 +78,15 @@ def _export_files(out: Path) -> list[str]:
     return [name for name in (*FILES, "captions", IMAGES_DIR) if (out / name).exists()]
 
 
-def check_export_out(out: str | Path, overwrite: bool) -> None:
-    """An `ExportError` when ``out`` holds an earlier export and ``overwrite`` is not set (the
-    export checks this itself; a caller may check first, e.g. before showing a progress bar)."""
+def check_export_out(out: str | Path, overwrite: bool) -> list[str]:
+    """The files of an earlier export in ``out`` (`_export_files`); an `ExportError` when there
+    are any and ``overwrite`` is not set (the export checks this itself; a caller may check
+    first, e.g. before showing a progress bar)."""
     out = Path(out).expanduser()
     clashes = _export_files(out) if out.is_dir() else []
     if clashes and not overwrite:
         raise ExportError(f"{out}: already holds {', '.join(clashes)} (choose an empty directory, or replace that export with --overwrite)")
+    return clashes
 
 
 def _remove_abandoned_stages(out: Path) -> None:
@@ -123,8 +125,7 @@ def _staged(out: Path, overwrite: bool) -> Iterator[Path]:
     is exactly as it was (removed again if this export created it): a failed export, even one
     asked to overwrite, loses nothing."""
     out = Path(out).expanduser()
-    check_export_out(out, overwrite)
-    clashes = _export_files(out) if out.is_dir() else []
+    clashes = check_export_out(out, overwrite)
     created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
     _remove_abandoned_stages(out)

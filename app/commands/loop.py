@@ -4,15 +4,16 @@
    ``OUT/export`` — its ``train.jsonl`` holds teacher demonstrations rebuilt with the corrected
    captions;
 2. train a LoRA adapter on it over run A's model (`core.training.recipe.train_from_records`)
-   into ``OUT/adapter`` (run A made with an adapter: that adapter, trained further) — with ``--replay N``, on the corrected records plus N teacher
-   demonstrations of other training-split instructions (the export's ``replay.jsonl``) so the
-   finetune rehearses what the model already did rather than only the corrected paths;
+   into ``OUT/adapter`` (run A made with an adapter: that adapter, trained further) — with
+   ``--replay N``, on the corrected records plus N teacher demonstrations of other
+   training-split instructions (the export's ``replay.jsonl``) so the finetune rehearses what
+   the model already did rather than only the corrected paths;
 3. re-evaluate run A's instructions with base + adapter (run A's decode mode) and store run B;
 4. compare A vs B (sorted by difference); with ``--corrected-captions``, also run A's
    instructions read through the set's accepted corrections — what a fixed captioner would show —
    with run A's model (run C) and with the adapter (run D), each compared with A; with
-   ``--disjoint-split``, evaluate run A's model and the adapter on that split too (first ``--limit``
-   instructions), store both runs and compare them.
+   ``--disjoint-split``, evaluate run A's model and the adapter on that split too (first
+   ``--limit`` instructions), store both runs and compare them.
 
 With ``--allow-eval-splits`` the demonstrations may come from evaluation splits: then the same-split
 figure measures training on those very paths, and only the disjoint split is held out.

@@ -15,7 +15,7 @@ from app.data import add_data_arguments, open_dataset, require_empty_dir
 from app.errors import settings_as_flags
 from app.output import emit, progress, training_reporter
 from core.errors import ConfigError
-from core.policy.checkpoint import CheckpointError, check_adapter_base, check_adapter_dir, check_model_dir
+from core.policy.checkpoint import CheckpointError, check_adapter_base, check_model_dir
 from core.training.demonstrations import read_demos
 from core.training.presets import PRESETS
 from core.training.trainer import TrainConfig
@@ -110,10 +110,8 @@ def _check_starting_points(args: argparse.Namespace) -> None:
             raise CheckpointError(args.base, "a PEFT adapter, not a model directory: --base takes a Hugging Face model "
                                              "directory (e.g. the model this adapter was trained on)")
         check_model_dir(base)
-    if args.adapter:
-        check_adapter_dir(args.adapter)
-        if args.base:  # an adapter of another base: refused now, not once the demonstrations are made
-            check_adapter_base(args.adapter.expanduser(), args.base.expanduser())
+    if args.adapter:  # not an adapter, or one of another base (`_config` made sure --base is given)
+        check_adapter_base(args.adapter.expanduser(), args.base.expanduser())
 
 
 def run(args: argparse.Namespace) -> int:

@@ -20,7 +20,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
 
-from core.errors import ConfigError, LangNavError
+from core.errors import ConfigError, LangNavError, first_few
 from core.procgen.episodes import sample_paths
 from core.procgen.houses import House, make_house
 from core.procgen.scan_files import scan_files
@@ -194,13 +194,11 @@ def check_target(out: Path, config: WorldConfig, force: bool) -> None:
         return
     existing = read_manifest(out)
     if not existing and not (out / "world.json").is_file():
-        listed = ", ".join(held[:4]) + (", …" if len(held) > 4 else "")
-        raise LangNavError(f"{out} already holds other files ({listed}), not a generated world: --force replaces only a "
+        raise LangNavError(f"{out} already holds other files ({first_few(held)}), not a generated world: --force replaces only a "
                            "world; choose another --out path, or empty that folder yourself")
     others = [name for name in held if name not in WORLD_ENTRIES]
     if others:  # a world.json beside other files (a home directory that holds one): building would remove them
-        listed = ", ".join(others[:4]) + (", …" if len(others) > 4 else "")
-        raise LangNavError(f"{out} holds a world.json but also other files ({listed}), which building the world there "
+        raise LangNavError(f"{out} holds a world.json but also other files ({first_few(others)}), which building the world there "
                            "would remove: choose another --out path, or move them out yourself")
     if force or (existing and existing.get("version") == GENERATOR_VERSION and existing.get("config") == config.to_json()):
         return

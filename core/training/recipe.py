@@ -21,7 +21,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Sequence
 
-from core.errors import ConfigError, LangNavError
+from core.errors import ConfigError, LangNavError, first_few
 from core.training.augmentation import augment_runs
 from core.training.demonstrations import DemoRecord
 from core.training.presets import CONTEXT, PRESETS, build_model
@@ -175,16 +175,14 @@ def check_out_replaceable(out: Path, config: TrainConfig) -> None:
         if inside is not None and ((itself and inside == target) or target in inside.parents):
             raise ConfigError("--out", str(out), f"a directory that does not hold {flag} {folder} (the new "
                                                  "checkpoint replaces what --out holds)")
-    if target.is_dir() and any(target.iterdir()) and not any((target / name).is_file() for name in CHECKPOINT_MARKERS):
-        held = sorted(p.name for p in target.iterdir())
+    held = sorted(target.iterdir()) if target.is_dir() else []
+    if held and not any((target / name).is_file() for name in CHECKPOINT_MARKERS):
         raise ConfigError("--out", str(out), f"a new, empty or model folder: saving replaces what it holds, and it holds "
-                                             f"{', '.join(held[:4])}{', …' if len(held) > 4 else ''} but no "
-                                             f"{' or '.join(CHECKPOINT_MARKERS)}")
-    folders = sorted(p.name for p in target.iterdir() if p.is_dir()) if target.is_dir() else []
+                                             f"{first_few([p.name for p in held])} but no {' or '.join(CHECKPOINT_MARKERS)}")
+    folders = [p.name for p in held if p.is_dir()]
     if folders:  # a checkpoint is files only: a repository or home directory with a config.json in it is not one
         raise ConfigError("--out", str(out), f"a new, empty or model folder: saving replaces what it holds, and it holds "
-                                             f"folders ({', '.join(folders[:4])}{', …' if len(folders) > 4 else ''}), "
-                                             "which no model or adapter checkpoint has")
+                                             f"folders ({first_few(folders)}), which no model or adapter checkpoint has")
 
 
 def save_checkpoint(model: Any, tokenizer: Any, out: Path, manifest: dict[str, Any], config: TrainConfig) -> None:
