@@ -31,7 +31,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                              "e.g. the domain you will finetune on; repeatable")
     parser.add_argument("--out", type=Path, required=True, help="model (or adapter) directory to write (new or empty)")
     parser.add_argument("--overwrite", action="store_true", help="replace the model or adapter folder --out, all its files (default: refuse a non-empty --out; a "
-                             "folder holding no config.json, adapter_config.json or manifest.json is always refused)")
+                             "folder without a checkpoint's mark (a config.json with a model_type, an adapter_config.json or a langnav "
+                             "manifest.json) is always refused)")
     parser.add_argument("--preset", default="small", choices=sorted(PRESETS), help="model size when training from scratch (default small)")
     parser.add_argument("--vocab-size", type=int, default=TrainConfig.vocab_size, help=f"tokenizer size from scratch (default {TrainConfig.vocab_size})")
     parser.add_argument("--max-token-length", type=int, default=TrainConfig.max_token_length,

@@ -166,9 +166,10 @@ CHECKPOINT_MARKERS = ("config.json", "adapter_config.json", "manifest.json")
 
 def check_out_replaceable(out: Path, config: TrainConfig) -> None:
     """A `ConfigError` naming ``--out`` unless saving may replace it (`save_checkpoint` replaces
-    ``out`` and whatever it holds): it must be missing, empty or a checkpoint (one of
-    `CHECKPOINT_MARKERS` in it, no folder), and neither be nor hold ``config.base``, nor hold
-    ``config.adapter`` (it may be the adapter's own folder: the adapter is read before saving)."""
+    ``out`` and whatever it holds): it must be missing, empty or a checkpoint (`not_a_checkpoint`
+    finds nothing against it, and it holds no folder), and neither be nor hold ``config.base``,
+    nor hold ``config.adapter`` (it may be the adapter's own folder: the adapter is read before
+    saving)."""
     target = out.expanduser().resolve()
     for flag, folder, itself in (("--base", config.base, True), ("--adapter", config.adapter, False)):
         inside = Path(folder).expanduser().resolve() if folder else None
@@ -176,13 +177,43 @@ def check_out_replaceable(out: Path, config: TrainConfig) -> None:
             raise ConfigError("--out", str(out), f"a directory that does not hold {flag} {folder} (the new "
                                                  "checkpoint replaces what --out holds)")
     held = sorted(target.iterdir()) if target.is_dir() else []
-    if held and not any((target / name).is_file() for name in CHECKPOINT_MARKERS):
-        raise ConfigError("--out", str(out), f"a new, empty or model folder: saving replaces what it holds, and it holds "
-                                             f"{first_few([p.name for p in held])} but no {' or '.join(CHECKPOINT_MARKERS)}")
     folders = [p.name for p in held if p.is_dir()]
     if folders:  # a checkpoint is files only: a repository or home directory with a config.json in it is not one
         raise ConfigError("--out", str(out), f"a new, empty or model folder: saving replaces what it holds, and it holds "
                                              f"folders ({first_few(folders)}), which no model or adapter checkpoint has")
+    doubt = not_a_checkpoint(target) if held else None
+    if doubt:
+        raise ConfigError("--out", str(out), f"a new, empty or model folder: saving replaces what it holds, and it holds "
+                                             f"{first_few([p.name for p in held])} but {doubt}")
+
+
+def not_a_checkpoint(folder: Path) -> str | None:
+    """None when ``folder`` holds a model or adapter checkpoint's mark: a config.json with a
+    ``model_type`` (a Hugging Face model config), an adapter_config.json, or a manifest.json of
+    `MANIFEST_FORMAT`; otherwise what its `CHECKPOINT_MARKERS` lack, e.g. "no config.json or …"
+    or "its config.json has no model_type (not a Hugging Face model config)". A project's own
+    config.json is no sign of a model."""
+    present = [name for name in CHECKPOINT_MARKERS if (folder / name).is_file()]
+    if not present:
+        return f"no {' or '.join(CHECKPOINT_MARKERS)}"
+    doubts = [_marker_doubt(folder / name) for name in present]
+    return None if None in doubts else "; ".join(doubts)
+
+
+def _marker_doubt(file: Path) -> str | None:
+    """Why ``file`` (one of `CHECKPOINT_MARKERS`) does not mark a checkpoint, or None when it does."""
+    if file.name == "adapter_config.json":
+        return None
+    try:
+        data = json.loads(file.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+        return f"its {file.name} cannot be read as JSON ({getattr(exc, 'msg', exc)})"
+    if not isinstance(data, dict):
+        return f"its {file.name} is not a JSON object"
+    if file.name == "config.json":
+        return None if "model_type" in data else "its config.json has no model_type (not a Hugging Face model config)"
+    found = data.get("format")
+    return None if found == MANIFEST_FORMAT else f"its manifest.json has format {found!r}, not {MANIFEST_FORMAT!r}"
 
 
 def save_checkpoint(model: Any, tokenizer: Any, out: Path, manifest: dict[str, Any], config: TrainConfig) -> None:

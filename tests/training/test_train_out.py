@@ -1,0 +1,53 @@
+"""What ``langnav train --overwrite`` may replace: only a folder that is a checkpoint. Every
+refusal comes before any work and leaves the folder as it was."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("torch")
+
+from app.cli import main  # noqa: E402
+from core.training.recipe import MANIFEST_FORMAT, check_out_replaceable  # noqa: E402
+from core.training.trainer import TrainConfig  # noqa: E402
+
+
+def _tree(root: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in sorted(root.iterdir())}
+
+
+def _folder(root: Path, files: dict[str, str]) -> Path:
+    root.mkdir(parents=True)
+    for name, text in files.items():
+        (root / name).write_text(text, encoding="utf-8")
+    return root
+
+
+def test_only_a_checkpoint_is_replaced(tmp_path, synthetic_world, capsys, monkeypatch):
+    """A project's own config.json (no ``model_type``) beside its notes is no model: ``--overwrite``
+    replaced it whole all the same. The error names the folder and what it lacks."""
+    import app.commands.train as train_command
+
+    monkeypatch.setattr(train_command, "_data_info", lambda args: pytest.fail("demonstrations made before --out was checked"))
+    notes = "notes.txt"
+    refused = {
+        "project": ({"config.json": '{"name": "my app"}', notes: "mine"},
+                    "its config.json has no model_type (not a Hugging Face model config)"),
+        "broken": ({"config.json": "{not json", notes: "mine"}, "its config.json cannot be read as JSON (Expecting"),
+        "export": ({"manifest.json": '{"format": "langnav-export/1"}', notes: "mine"},
+                   f"its manifest.json has format 'langnav-export/1', not '{MANIFEST_FORMAT}'"),
+    }
+    for name, (files, problem) in refused.items():
+        out = _folder(tmp_path / name, files)
+        before = _tree(out)
+        assert main(["train", "--data", str(synthetic_world.root), "--out", str(out), "--overwrite", "--preset", "tiny"]) == 2
+        err = capsys.readouterr().err
+        assert f"error: --out='{out}': a new, empty or model folder" in err and problem in err, (name, err)
+        assert _tree(out) == before, name  # untouched
+    marked = ({"config.json": '{"model_type": "llama"}'}, {"adapter_config.json": "{}"},
+              {"manifest.json": json.dumps({"format": MANIFEST_FORMAT}), "config.json": '{"name": "x"}'})
+    for number, files in enumerate(marked):  # a checkpoint, with a stray file of an earlier one: replaceable
+        check_out_replaceable(_folder(tmp_path / f"checkpoint{number}", {**files, notes: "old"}), TrainConfig())
