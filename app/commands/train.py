@@ -32,7 +32,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--out", type=Path, required=True, help="model (or adapter) directory to write (new or empty)")
     parser.add_argument("--overwrite", action="store_true", help="replace the model or adapter folder --out, all its files (default: refuse a non-empty --out; a "
                              "folder without a checkpoint's mark (a config.json with a model_type, an adapter_config.json or a langnav "
-                             "manifest.json) is always refused)")
+                             "manifest.json) is always refused, as is one holding --demos or --tokenizer-demos)")
     parser.add_argument("--preset", default="small", choices=sorted(PRESETS), help="model size when training from scratch (default small)")
     parser.add_argument("--vocab-size", type=int, default=TrainConfig.vocab_size, help=f"tokenizer size from scratch (default {TrainConfig.vocab_size})")
     parser.add_argument("--max-token-length", type=int, default=TrainConfig.max_token_length,
@@ -115,12 +115,25 @@ def _check_starting_points(args: argparse.Namespace) -> None:
         check_adapter_base(args.adapter.expanduser(), args.base.expanduser())
 
 
+def _check_demos_outside(args: argparse.Namespace) -> None:
+    """A `ConfigError` naming ``--demos`` or ``--tokenizer-demos`` for a file inside ``--out``:
+    saving the new checkpoint replaces that folder and all its files, the user's demonstrations
+    too. A link there to a file elsewhere is fine (only the link goes)."""
+    out = args.out.expanduser().resolve()
+    named = [("--demos", args.demos)] if args.demos else []
+    for flag, path in named + [("--tokenizer-demos", p) for p in args.tokenizer_demos]:
+        if out in path.expanduser().resolve().parents:
+            raise ConfigError(flag, str(path), f"a file outside --out {args.out}: saving the new checkpoint replaces that "
+                                               "folder and every file in it, this one too; move the file out of it first")
+
+
 def run(args: argparse.Namespace) -> int:
     from core.training.recipe import check_out_replaceable, train_from_records
 
     config = _config(args)
     require_empty_dir(args.out, "--out", "pass --overwrite to replace the model there", args.overwrite)
     check_out_replaceable(args.out, config)
+    _check_demos_outside(args)
     if args.tokenizer_demos and config.base:
         raise ConfigError("--tokenizer-demos", [str(p) for p in args.tokenizer_demos],
                           "only when training from scratch: --base keeps the base model's tokenizer")

@@ -1,5 +1,6 @@
-"""What ``langnav train --overwrite`` may replace: only a folder that is a checkpoint. Every
-refusal comes before any work and leaves the folder as it was."""
+"""What ``langnav train --overwrite`` may replace: only a folder that is a checkpoint, and never
+one that holds the demonstrations it is given. Every refusal comes before any work and leaves
+the folder as it was."""
 
 from __future__ import annotations
 
@@ -11,8 +12,11 @@ import pytest
 pytest.importorskip("torch")
 
 from app.cli import main  # noqa: E402
+from core.errors import ConfigError  # noqa: E402
+from core.training.demonstrations import write_demos  # noqa: E402
 from core.training.recipe import MANIFEST_FORMAT, check_out_replaceable  # noqa: E402
 from core.training.trainer import TrainConfig  # noqa: E402
+from tests import lm_fixtures  # noqa: E402
 
 
 def _tree(root: Path) -> dict[str, bytes]:
@@ -51,3 +55,35 @@ def test_only_a_checkpoint_is_replaced(tmp_path, synthetic_world, capsys, monkey
               {"manifest.json": json.dumps({"format": MANIFEST_FORMAT}), "config.json": '{"name": "x"}'})
     for number, files in enumerate(marked):  # a checkpoint, with a stray file of an earlier one: replaceable
         check_out_replaceable(_folder(tmp_path / f"checkpoint{number}", {**files, notes: "old"}), TrainConfig())
+
+
+def test_the_demonstrations_trained_on_are_not_deleted_with_the_old_checkpoint(tmp_path, capsys):
+    """``train --demos DIR/demos.jsonl --out DIR --overwrite`` read the file, then saving replaced
+    DIR and the user's demonstrations with it; ``--tokenizer-demos`` the same."""
+    out = _folder(tmp_path / "model", {"config.json": '{"model_type": "llama"}'})
+    inside, outside = out / "demos.jsonl", tmp_path / "demos.jsonl"
+    for path in (inside, outside):
+        write_demos(path, lm_fixtures.records())
+    before = _tree(out)
+    train = ["train", "--out", str(out), "--overwrite", "--preset", "tiny", "--vocab-size", "300", "--epochs", "1"]
+    for flags, flag in ((["--demos", str(inside)], "--demos"),
+                        (["--demos", str(outside), "--tokenizer-demos", str(inside)], "--tokenizer-demos")):
+        assert main([*train, *flags]) == 2
+        err = capsys.readouterr().err
+        assert err.strip() == (f"error: {flag}='{inside}': a file outside --out {out}: saving the new checkpoint replaces "
+                               "that folder and every file in it, this one too; move the file out of it first")
+        assert _tree(out) == before
+
+
+def test_a_link_in_the_checkpoint_to_demonstrations_elsewhere_is_fine(tmp_path):
+    """Only the link is removed with the folder, not the file it points to."""
+    import argparse
+
+    from app.commands.train import _check_demos_outside
+
+    out = _folder(tmp_path / "model", {"config.json": '{"model_type": "llama"}'})
+    (tmp_path / "demos.jsonl").write_text("", encoding="utf-8")
+    (out / "demos.jsonl").symlink_to(tmp_path / "demos.jsonl")
+    _check_demos_outside(argparse.Namespace(out=out, demos=out / "demos.jsonl", tokenizer_demos=[out / "demos.jsonl"]))
+    with pytest.raises(ConfigError, match="--demos"):
+        _check_demos_outside(argparse.Namespace(out=tmp_path, demos=out / "demos.jsonl", tokenizer_demos=[]))
