@@ -26,7 +26,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     build.add_argument("--scans", type=str, default=defaults.scans, help=f"number of houses (default {defaults.scans})")
     build.add_argument("--caption-error-rate", type=str, default=defaults.caption_error_rate,
                        help=f"probability that a view's caption is wrong (default {defaults.caption_error_rate})")
-    build.add_argument("--force", action="store_true", help="replace the generated world --out holds (a folder of other files is always refused)")
+    build.add_argument("--force", action="store_true", help="replace the generated world --out holds (a folder of other files, "
+                       "or one whose world.json is not this generator's, is always refused)")
     build.add_argument("--json", action="store_true", help="print one JSON object")
     build.set_defaults(func=run_build)
     render = actions.add_parser("render", help="write the picture of one view (or a viewpoint's panorama strip) as PNG")

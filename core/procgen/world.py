@@ -106,10 +106,10 @@ def build_world(out_dir: str | Path, config: WorldConfig = WorldConfig(), progre
     """Generate a world into ``out_dir`` and return its path.
 
     ``out_dir`` must be absent, empty, or already hold the identical world (same generator
-    version and config); with ``force``, any generated world (a world.json), which is replaced.
-    Otherwise a `LangNavError` says so: a folder of other files is refused even with ``force``
-    (`check_target`). An identical, complete world is left as it is (no rebuild) unless ``force``
-    is set.
+    version and config); with ``force``, any generated world (a world.json of this generator),
+    which is replaced. Otherwise a `LangNavError` says so: a folder of other files, or one whose
+    world.json is not this generator's, is refused even with ``force`` (`check_target`). An
+    identical, complete world is left as it is (no rebuild) unless ``force`` is set.
     ``progress(done, total)`` is called after each house.
     """
     out = Path(out_dir).expanduser().resolve()
@@ -183,8 +183,9 @@ WORLD_ENTRIES = frozenset({"annotations", "captions", "connectivity", "ledger", 
 
 def check_target(out: Path, config: WorldConfig, force: bool) -> None:
     """Refuse (`LangNavError`) an ``out`` that holds anything but nothing or this very world;
-    with ``force``, anything but nothing or a generated world (a world.json): building replaces
-    ``out`` whole, so a folder of other files (a home directory, a repository) is never removed."""
+    with ``force``, anything but nothing or a generated world (a world.json of this generator, that
+    `read_manifest` reads): building replaces ``out`` whole, so a folder of other files (a home
+    directory, a repository), or one whose world.json we cannot confirm we wrote, is never removed."""
     if not out.exists():
         return
     if not out.is_dir():
@@ -200,10 +201,26 @@ def check_target(out: Path, config: WorldConfig, force: bool) -> None:
     if others:  # a world.json beside other files (a home directory that holds one): building would remove them
         raise LangNavError(f"{out} holds a world.json but also other files ({first_few(others)}), which building the world there "
                            "would remove: choose another --out path, or move them out yourself")
-    if force or (existing and existing.get("version") == GENERATOR_VERSION and existing.get("config") == config.to_json()):
+    if not existing:  # a world.json we cannot confirm we wrote: the folder may be anyone's
+        raise LangNavError(f"{out / 'world.json'}: {manifest_problem(out / 'world.json')}, so {out} is not known to be a generated "
+                           "world and is not replaced, even with --force: choose another --out path, or remove that folder yourself")
+    if force or (existing.get("version") == GENERATOR_VERSION and existing.get("config") == config.to_json()):
         return
-    what = "a different generated world" if existing else "a world whose world.json cannot be read"
-    raise LangNavError(f"{out} already holds {what}: pass --force to replace it, or choose another --out path")
+    raise LangNavError(f"{out} already holds a different generated world: pass --force to replace it, or choose another --out path")
+
+
+def manifest_problem(path: Path) -> str:
+    """Why the ``world.json`` at ``path``, which `read_manifest` would not take, is not one of this
+    generator's: not readable, not JSON, not an object, or another ``generator``."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        return f"cannot be read ({exc.strerror or exc})"
+    except ValueError as exc:  # JSONDecodeError, UnicodeDecodeError
+        return f"not valid JSON ({getattr(exc, 'msg', exc)})"
+    if not isinstance(data, dict):
+        return "not a JSON object"
+    return f"generator is {data.get('generator')!r}, not {GENERATOR!r}"
 
 
 def _write_json(path: Path, payload) -> None:

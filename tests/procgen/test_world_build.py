@@ -123,6 +123,26 @@ def test_existing_other_world_is_never_silently_overwritten(small_world, tmp_pat
     assert (foreign / "notes.txt").read_text() == "mine" and (foreign / ".ssh").is_dir()
 
 
+def test_a_folder_whose_world_json_is_not_ours_is_not_replaced_even_with_force(tmp_path, capsys):
+    """A world.json that is not JSON, or not this generator's, does not show the folder is a
+    world we built: ``--force`` replaced it whole all the same."""
+    tiny = WorldConfig(seed=5, scans=2, train_paths=1, val_seen_paths=1, val_unseen_paths=1)
+    for text, problem in (("{not json", "not valid JSON (Expecting property name enclosed in double quotes)"),
+                          ("[1, 2]", "not a JSON object"), ('{"generator": "mine"}', "generator is 'mine', not 'langnav-procgen'")):
+        out = tmp_path / "w"
+        (out / "captions").mkdir(parents=True, exist_ok=True)
+        (out / "world.json").write_text(text, encoding="utf-8")
+        before = _tree(out)
+        for force in (False, True):
+            with pytest.raises(LangNavError) as caught:
+                build_world(out, tiny, force=force)
+            assert str(caught.value).startswith(f"{out / 'world.json'}: {problem}, so {out} is not known to be a generated world")
+            assert _tree(out) == before and (out / "captions").is_dir()
+    assert main(["world", "build", "--out", str(out), "--scans", "2", "--force"]) == 2
+    assert capsys.readouterr().err.startswith(f"error: {out / 'world.json'}: generator is 'mine'")
+    assert _tree(out) == before
+
+
 def test_cli_refuses_and_validates(tmp_path, capsys):
     out = tmp_path / "cli"
     assert main(["world", "build", "--out", str(out), "--scans", "2", "--seed", "9", "--json"]) == 0
