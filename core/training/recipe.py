@@ -94,9 +94,14 @@ def _continued_from(config: TrainConfig) -> dict[str, str] | None:
 
 
 def _config_record(config: TrainConfig, model: Any) -> dict[str, Any]:
-    """The manifest's ``config``: `config_dict`, with an adapter trained further the rank and alpha
-    it kept (its own, not `TrainConfig`'s unused defaults)."""
+    """The manifest's ``config``: `config_dict`, its ``base`` and ``adapter`` absolute paths (as the
+    manifest's ``base`` and ``continued_from`` are, not as typed: '.' or 'runs/a1' name nothing
+    once read from elsewhere), with an adapter trained further the rank and alpha it kept (its
+    own, not `TrainConfig`'s unused defaults)."""
     record = config_dict(config)
+    for key in ("base", "adapter"):
+        if record[key]:
+            record[key] = str(Path(record[key]).expanduser().resolve())
     if config.adapter:
         adapter = next(iter(model.peft_config.values()))
         record.update(lora_rank=adapter.r, lora_alpha=adapter.lora_alpha)

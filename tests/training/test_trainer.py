@@ -148,6 +148,22 @@ def test_an_adapter_is_trained_further_into_its_own_folder_given_as_the_working_
     assert "total_wall_s" in json.loads((adapter / "manifest.json").read_text())
 
 
+def test_the_manifest_records_the_base_and_adapter_as_absolute_paths(tmp_path, monkeypatch):
+    """``train --base base --adapter first`` recorded ``config.adapter`` (and ``config.base``) as
+    typed, relative to where it ran, beside the absolute ``base`` and ``continued_from``."""
+    monkeypatch.chdir(tmp_path)
+    lm_fixtures.untrained().save_pretrained("base")
+    lm_fixtures.tokenizer().save_pretrained("base")
+    records = list(lm_fixtures.records())
+    first = train_from_records(records, "first", TrainConfig(base="base", lora_rank=2, epochs=1, val_fraction=0.0))
+    assert first["config"]["base"] == first["base"] == str(tmp_path.resolve() / "base") and first["config"]["adapter"] is None
+    manifest = train_from_records(records, "further", TrainConfig(base="./base", adapter="first", epochs=1, val_fraction=0.0))
+    adapter = str(tmp_path.resolve() / "first")
+    assert manifest["config"]["adapter"] == manifest["continued_from"]["adapter"] == adapter
+    assert manifest["config"]["base"] == manifest["base"] == first["base"]
+    assert json.loads((tmp_path / "further" / "manifest.json").read_text())["config"]["adapter"] == adapter
+
+
 def test_an_adapter_config_does_not_depend_on_the_string_hash(tmp_path):
     """PEFT expands ``all-linear`` to a set and writes it as ``list(set)``: in PYTHONHASHSEED's
     order, so one training gave another adapter_config.json (and weights digest) each process.
