@@ -24,7 +24,12 @@ oldest trajectory tokens are dropped — the tokens up to and including ``### Tr
 and instruction) are kept, then the most recent tokens that fit. The number dropped is reported
 as ``truncated_tokens`` in every `Decision`. If even the head does not fit, `ContextError`.
 
-Scores equal those of plain full-sequence forward passes (tests check 1e-4).
+Sliding-window attention (Mistral; some layers of Qwen2 or Gemma 2) is kept by the masks, not by
+the cache: `core.policy.attention.AttentionLayout` keeps every token cached so the cache can be
+cropped back, and applies each layer type's window to the tree mask as a plain pass would.
+
+Scores equal those of plain full-sequence forward passes (tests check 1e-4, for Llama and the
+other architectures of tests/policy/test_architectures.py).
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 from core.errors import LangNavError
+from core.policy.attention import AttentionLayout
 from core.prompting.template import ANSWER_TAIL
 
 TRAJECTORY_MARK = "### Trajectory:\n"
@@ -106,6 +112,7 @@ class DecisionEngine:
         self.eos_id = int(tokenizer.eos_token_id)
         self.max_new_tokens = max_new_tokens
         self.context = context_length(model, tokenizer)
+        self.layout = AttentionLayout.of(model.config, _config_file(model))
         self._ids: list[int] = []
         self._cache: Any = None
         self._last_logits: Any = None
@@ -154,8 +161,6 @@ class DecisionEngine:
     def _reuse(self, ids: list[int]) -> int:
         """Crop the cache to the longest prefix it shares with ``ids`` (at most all but the last
         token, whose logits are needed); returns that prefix length."""
-        from transformers import DynamicCache
-
         common = 0
         for a, b in zip(self._ids, ids):
             if a != b:
@@ -163,7 +168,7 @@ class DecisionEngine:
             common += 1
         keep = min(common, len(ids) - 1)
         if self._cache is None or keep == 0:
-            self._cache, keep = DynamicCache(config=self.model.config), 0
+            self._cache, keep = self.layout.cache(self.model.config), 0
         self._crop(keep)
         self._ids = list(ids[:keep])
         return keep
@@ -262,10 +267,12 @@ class DecisionEngine:
                 ancestor = trie.parents[ancestor]
         if queries:  # one indexed write instead of one per (node, ancestor) pair
             mask[torch.tensor(queries), torch.tensor(keys)] = 0.0
-        positions = list(range(keep, length)) + [length + trie.depths[node] - 1 for node in inner]
+        positions = torch.tensor(list(range(keep, length)) + [length + trie.depths[node] - 1 for node in inner])
+        key_positions = torch.cat([torch.arange(length), positions[new:]])
+        masks = self.layout.masks(mask, positions, key_positions, low)
         with torch.inference_mode():
-            out = self._forward(ids[keep:] + [trie.tokens[node] for node in inner], attention_mask=mask[None, None],
-                                position_ids=torch.tensor([positions]), logits_to_keep=n + 1)
+            out = self._forward(ids[keep:] + [trie.tokens[node] for node in inner], attention_mask=masks,
+                                position_ids=positions[None], logits_to_keep=n + 1)
         self._crop(length)
         self._ids = list(ids)
         logits = out.logits[0].float()  # (n + 1, vocab): the last prompt token, then the nodes
@@ -367,6 +374,12 @@ class DecisionEngine:
             out = self._forward(feed, logits_to_keep=len(draft) + 1)
         self._ids = self._ids[:length] + list(generated) + list(draft)
         return out.logits[0].float()
+
+
+def _config_file(model: Any) -> str:
+    """Where the model's config came from, for error messages."""
+    source = getattr(model.config, "_name_or_path", "") or ""
+    return f"{source}/config.json" if source else "config.json"
 
 
 def context_length(model: Any, tokenizer: Any) -> int:

@@ -1,0 +1,86 @@
+"""How a model's layers attend, so that the decision engine's own masks and cache reproduce it.
+
+The engine passes its tree attention mask explicitly (`DecisionEngine._score_trie`), and
+transformers then uses that mask as it is for every layer: a model whose layers attend only to
+the last ``sliding_window`` tokens (Mistral, Qwen2 with ``use_sliding_window``, Gemma 2's
+alternate layers) would read the whole prompt instead. `AttentionLayout` says which layers slide
+and how far, and builds the masks (one, or one per layer type) that a plain forward pass would
+have used. Its cache keeps every token in every layer: a sliding layer's usual cache forgets what
+left the window and cannot be cropped back to an earlier prompt, which the engine does at every
+step; the masks, not the cache, keep the window.
+
+Layer types other than full and sliding-window attention (chunked, linear or recurrent layers,
+compressed caches) are refused with the config key that names them: their state cannot be
+cropped back, so the engine could not be exact.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from core.errors import LangNavError
+
+FULL, SLIDING = "full_attention", "sliding_attention"
+
+
+@dataclass(frozen=True)
+class AttentionLayout:
+    """``window``: how many positions a sliding layer sees (its own included), None when no layer
+    slides; ``mixed``: some layers slide and others attend to everything, so masks are given per
+    layer type (the mapping transformers' hybrid models accept as ``attention_mask``)."""
+
+    window: int | None = None
+    mixed: bool = False
+
+    @classmethod
+    def of(cls, config: Any, where: str = "config.json") -> "AttentionLayout":
+        """The layout a model's config describes; `LangNavError` naming ``where`` and the key
+        for a layout the engine cannot reproduce exactly."""
+        text = config.get_text_config(decoder=True) if hasattr(config, "get_text_config") else config
+        window = getattr(text, "sliding_window", None)
+        types = getattr(text, "layer_types", None)
+        if types is None:
+            if getattr(text, "attention_chunk_size", None) is not None:
+                raise LangNavError(f"{where}: attention_chunk_size: chunked attention is not supported by the decision "
+                                   "engine (only full and sliding-window attention)")
+            return cls(window=_checked_window(window, where)) if window is not None else cls()
+        unknown = sorted(set(types) - {FULL, SLIDING})
+        if unknown:
+            raise LangNavError(f"{where}: layer_types: {', '.join(map(repr, unknown))} layers are not supported by the "
+                               "decision engine (only 'full_attention' and 'sliding_attention')")
+        if SLIDING not in types:
+            return cls()
+        return cls(window=_checked_window(window, where), mixed=FULL in types)
+
+    def cache(self, config: Any) -> Any:
+        """An empty key/value cache for the model that keeps every token in every layer."""
+        from transformers import DynamicCache
+        from transformers.cache_utils import DynamicLayer
+
+        cache = DynamicCache(config=config)
+        for index, layer in enumerate(cache.layers):
+            if getattr(layer, "is_sliding", False):
+                cache.layers[index] = DynamicLayer()
+        return cache
+
+    def masks(self, mask: Any, query_index: Any, key_index: Any, low: float) -> Any:
+        """The attention mask(s) for one forward pass: ``mask`` is the additive (queries, keys)
+        mask of full attention; ``query_index`` / ``key_index`` give each query's and key's index
+        in the plain sequence it stands for (a trie node's: prompt length + depth − 1). Returns
+        the 4-D mask, or {layer type: mask} for a mixed model."""
+        full = mask[None, None]
+        if self.window is None:
+            return full
+        distance = query_index[:, None] - key_index[None, :]
+        sliding = mask.masked_fill(distance >= self.window, low)[None, None]
+        return {FULL: full, SLIDING: sliding} if self.mixed else sliding
+
+
+def _checked_window(window: Any, where: str) -> int:
+    if not isinstance(window, int) or isinstance(window, bool) or window < 1:
+        raise LangNavError(f"{where}: sliding_window: expected a positive whole number of tokens, got {window!r}")
+    return window
+
+
+__all__ = ["AttentionLayout"]

@@ -1,0 +1,109 @@
+"""The decision engine on causal LMs other than Llama: the same exactness against plain passes.
+
+"Any Hugging Face causal LM" loads as the agent, so the engine's cache reuse and its tree mask
+must reproduce what each architecture's own forward pass computes: absolute position
+embeddings (GPT-2, OPT), parallel blocks (GPT-NeoX, Phi), and sliding-window attention in every
+layer (Mistral) or in some (Qwen2, Gemma 2), where a plain pass reads only the last
+``sliding_window`` tokens. The windows here (16 tokens) are far shorter than the prompts, so
+every step reaches them. Tiny models built from configs share the tokenizer of tests/lm_fixtures.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from core.errors import LangNavError  # noqa: E402
+from core.policy.attention import AttentionLayout  # noqa: E402
+from core.policy.engine import DecisionEngine  # noqa: E402
+from tests import lm_fixtures  # noqa: E402
+from tests.policy.test_engine import ANSWERS, TOLERANCE, episode_prompts, plain_greedy, plain_logp  # noqa: E402
+
+WINDOW = 16
+LAYERS = dict(hidden_size=32, intermediate_size=64, num_hidden_layers=2, num_attention_heads=4, num_key_value_heads=2,
+              max_position_embeddings=4096)
+
+
+def _ids() -> dict:
+    tokenizer = lm_fixtures.tokenizer()
+    return dict(vocab_size=len(tokenizer), bos_token_id=tokenizer.bos_token_id, eos_token_id=tokenizer.eos_token_id,
+                pad_token_id=tokenizer.pad_token_id)
+
+
+def _build(name: str):
+    import transformers as tf
+
+    ids = _ids()
+    configs = {
+        "gpt2": lambda: tf.GPT2LMHeadModel(tf.GPT2Config(n_layer=2, n_embd=32, n_head=4, n_positions=4096, **ids)),
+        "opt": lambda: tf.OPTForCausalLM(tf.OPTConfig(hidden_size=32, ffn_dim=64, num_hidden_layers=2, num_attention_heads=4,
+                                                      max_position_embeddings=4096, word_embed_proj_dim=32, **ids)),
+        "gpt_neox": lambda: tf.GPTNeoXForCausalLM(tf.GPTNeoXConfig(hidden_size=32, intermediate_size=64, num_hidden_layers=2,
+                                                                   num_attention_heads=4, max_position_embeddings=4096, **ids)),
+        "phi": lambda: tf.PhiForCausalLM(tf.PhiConfig(hidden_size=32, intermediate_size=64, num_hidden_layers=2,
+                                                      num_attention_heads=4, max_position_embeddings=4096, **ids)),
+        "mistral, every layer sliding": lambda: tf.MistralForCausalLM(tf.MistralConfig(**LAYERS, sliding_window=WINDOW, **ids)),
+        "qwen2, the second layer sliding": lambda: tf.Qwen2ForCausalLM(tf.Qwen2Config(
+            **LAYERS, use_sliding_window=True, sliding_window=WINDOW, max_window_layers=1, **ids)),
+        "gemma2, alternate layers sliding": lambda: tf.Gemma2ForCausalLM(tf.Gemma2Config(
+            **LAYERS, head_dim=8, sliding_window=WINDOW, **ids)),
+    }
+    torch.manual_seed(0)
+    return configs[name]().eval()
+
+
+ARCHITECTURES = ["gpt2", "opt", "gpt_neox", "phi", "mistral, every layer sliding", "qwen2, the second layer sliding",
+                 "gemma2, alternate layers sliding"]
+
+
+@pytest.mark.parametrize("name", ARCHITECTURES)
+def test_scores_and_greedy_text_equal_plain_passes_and_generate(name):
+    model, tokenizer = _build(name), lm_fixtures.tokenizer()
+    engine = DecisionEngine(model, tokenizer)
+    steps = 0
+    for run in episode_prompts()[:2]:
+        for record in run:  # the prompt grows step by step: each step reuses the cache of the last
+            answers = ANSWERS + [record.answer]
+            result = engine.evaluate(record.prompt, answers)
+            ids = engine.encode_prompt(record.prompt)
+            assert len(ids) > 2 * WINDOW
+            for answer, (logp, n) in zip(answers, result.logps):
+                expected, count = plain_logp(model, engine, ids, answer)
+                assert n == count
+                assert abs(logp - expected) < TOLERANCE, (name, answer, logp, expected)
+            assert result.greedy_text == plain_greedy(model, tokenizer, ids)
+            steps += 1
+    assert steps >= 4
+
+
+def test_a_sliding_window_layout_is_read_from_the_config():
+    assert AttentionLayout.of(_build("gpt2").config) == AttentionLayout()
+    assert AttentionLayout.of(_build("mistral, every layer sliding").config) == AttentionLayout(window=WINDOW)
+    assert AttentionLayout.of(_build("qwen2, the second layer sliding").config) == AttentionLayout(window=WINDOW, mixed=True)
+    from transformers import Qwen2Config
+
+    assert AttentionLayout.of(Qwen2Config(**LAYERS, use_sliding_window=False, sliding_window=WINDOW)) == AttentionLayout()
+
+
+def test_layers_the_engine_cannot_reproduce_are_refused_naming_the_key():
+    from transformers import Llama4TextConfig, MistralConfig, Qwen3NextConfig
+
+    with pytest.raises(LangNavError, match=r"m/config.json: layer_types: 'linear_attention' layers are not supported"):
+        AttentionLayout.of(Qwen3NextConfig(num_hidden_layers=4), "m/config.json")
+    with pytest.raises(LangNavError, match=r"layer_types: 'chunked_attention' layers are not supported"):
+        AttentionLayout.of(Llama4TextConfig(num_hidden_layers=4))
+    with pytest.raises(LangNavError, match=r"sliding_window: expected a positive whole number of tokens, got 0"):
+        AttentionLayout.of(MistralConfig(**LAYERS, sliding_window=0))
+
+
+def test_the_engine_refuses_such_a_model_when_it_is_built(tmp_path):
+    from transformers import Qwen2Config, Qwen2ForCausalLM
+
+    config = Qwen2Config(**LAYERS, **_ids())
+    config.layer_types = ["full_attention", "linear_attention"]
+    model = Qwen2ForCausalLM(Qwen2Config(**LAYERS, **_ids()))
+    model.config = config
+    model.config._name_or_path = str(tmp_path / "hybrid")
+    with pytest.raises(LangNavError, match=r"hybrid/config.json: layer_types: 'linear_attention'"):
+        DecisionEngine(model, lm_fixtures.tokenizer())
