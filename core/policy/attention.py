@@ -11,7 +11,9 @@ step; the masks, not the cache, keep the window.
 
 Layer types other than full and sliding-window attention (chunked, linear or recurrent layers,
 compressed caches) are refused with the config key that names them: their state cannot be
-cropped back, so the engine could not be exact.
+cropped back, so the engine could not be exact; so is RWKV. So are ALiBi models (Bloom, MPT,
+Falcon with ``alibi``), which build their position biases from a 2-D mask and cannot take the
+tree mask.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from typing import Any
 from core.errors import LangNavError
 
 FULL, SLIDING = "full_attention", "sliding_attention"
+RECURRENT = frozenset({"rwkv"})  # recurrent models whose configs name no layer_types
 
 
 @dataclass(frozen=True)
@@ -38,6 +41,13 @@ class AttentionLayout:
         """The layout a model's config describes; `LangNavError` naming ``where`` and the key
         for a layout the engine cannot reproduce exactly."""
         text = config.get_text_config(decoder=True) if hasattr(config, "get_text_config") else config
+        alibi = _alibi_key(text)
+        if alibi:
+            raise LangNavError(f"{where}: {alibi}: ALiBi position biases are not supported by the decision engine (its "
+                               "tree attention mask needs a model that takes a 4-D attention mask)")
+        if getattr(text, "model_type", None) in RECURRENT:
+            raise LangNavError(f"{where}: model_type: {text.model_type!r} is a recurrent model, not supported by the "
+                               "decision engine (its state cannot be cropped back to an earlier prompt)")
         window = getattr(text, "sliding_window", None)
         types = getattr(text, "layer_types", None)
         if types is None:
@@ -75,6 +85,18 @@ class AttentionLayout:
         distance = query_index[:, None] - key_index[None, :]
         sliding = mask.masked_fill(distance >= self.window, low)[None, None]
         return {FULL: full, SLIDING: sliding} if self.mixed else sliding
+
+
+def _alibi_key(text: Any) -> str | None:
+    """The config key that says the model uses ALiBi (Bloom always, Falcon's ``alibi``, MPT's
+    ``attn_config.alibi``), or None."""
+    if getattr(text, "model_type", None) == "bloom":
+        return "model_type"
+    if getattr(text, "alibi", False) is True:
+        return "alibi"
+    if getattr(getattr(text, "attn_config", None), "alibi", False) is True:
+        return "attn_config.alibi"
+    return None
 
 
 def _checked_window(window: Any, where: str) -> int:

@@ -111,8 +111,8 @@ class DecisionEngine:
         self.tokenizer = tokenizer
         self.eos_id = int(tokenizer.eos_token_id)
         self.max_new_tokens = max_new_tokens
-        self.context = context_length(model, tokenizer)
         self.layout = AttentionLayout.of(model.config, _config_file(model))
+        self.context = context_length(model, tokenizer)
         self._ids: list[int] = []
         self._cache: Any = None
         self._last_logits: Any = None
@@ -393,7 +393,9 @@ def context_length(model: Any, tokenizer: Any) -> int:
     limit = getattr(tokenizer, "model_max_length", None)
     if isinstance(limit, int) and 0 < limit < 10**9:
         return limit
-    raise LangNavError("cannot tell the model's context length: its config has no max_position_embeddings")
+    raise LangNavError(f"{_config_file(model)}: cannot tell the model's context length: it has no max_position_embeddings, "
+                       "n_positions or max_sequence_length, nor does tokenizer_config.json give a model_max_length: set one to the length the model was "
+                       "trained for, so that prompts are cut by the documented rule instead of running past it")
 
 
 def log_softmax_sum(logits: Any, targets: Sequence[int]) -> float:

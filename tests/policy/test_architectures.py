@@ -107,3 +107,35 @@ def test_the_engine_refuses_such_a_model_when_it_is_built(tmp_path):
     model.config._name_or_path = str(tmp_path / "hybrid")
     with pytest.raises(LangNavError, match=r"hybrid/config.json: layer_types: 'linear_attention'"):
         DecisionEngine(model, lm_fixtures.tokenizer())
+
+
+
+def test_a_model_without_a_position_limit_is_refused_until_one_is_set(tmp_path):
+    import copy
+
+    model = lm_fixtures.untrained(seed=0)
+    model.config.__dict__["max_position_embeddings"] = None  # as a config without the key reads (RWKV-like, MPT)
+    model.config._name_or_path = str(tmp_path / "unbounded")
+    tokenizer = copy.deepcopy(lm_fixtures.tokenizer())
+    tokenizer.model_max_length = int(1e30)  # transformers' "not set"
+    with pytest.raises(LangNavError, match=r"unbounded/config.json: cannot tell the model's context length: it has no "
+                                           r"max_position_embeddings, n_positions or max_sequence_length, nor does "
+                                           r"tokenizer_config.json give a model_max_length: set one"):
+        DecisionEngine(model, tokenizer)
+    tokenizer.model_max_length = 2048  # what it was trained for, as the message asks
+    assert DecisionEngine(model, tokenizer).context == 2048
+
+
+def test_alibi_and_recurrent_models_are_refused_naming_why(tmp_path):
+    from transformers import BloomConfig, BloomForCausalLM, FalconConfig, MptConfig, RwkvConfig
+
+    model = BloomForCausalLM(BloomConfig(hidden_size=32, n_layer=2, n_head=4, **_ids())).eval()
+    model.config._name_or_path = str(tmp_path / "bloom")
+    with pytest.raises(LangNavError, match=r"bloom/config.json: model_type: ALiBi position biases are not supported"):
+        DecisionEngine(model, lm_fixtures.tokenizer())  # a 4-D mask crashed its forward pass ("too many values to unpack")
+    with pytest.raises(LangNavError, match=r"config.json: alibi: ALiBi position biases"):
+        AttentionLayout.of(FalconConfig(alibi=True))
+    with pytest.raises(LangNavError, match=r"config.json: attn_config.alibi: ALiBi position biases"):
+        AttentionLayout.of(MptConfig())
+    with pytest.raises(LangNavError, match=r"config.json: model_type: 'rwkv' is a recurrent model"):
+        AttentionLayout.of(RwkvConfig())
