@@ -55,3 +55,42 @@ def trained():
     config = TrainConfig(preset="tiny", epochs=40, lr=2e-2, warmup=0.05, val_fraction=0.0, batch_tokens=8192)
     fit(model, sequences, [], tokenizer().pad_token_id, config)
     return model.eval()
+
+
+#: tiny configs of other architectures than Llama (hidden 32, 2 layers), as ``(config class, kwargs)`` names
+OTHER_ARCHITECTURES = {
+    "gpt2": ("GPT2Config", {"n_embd": 32, "n_layer": 2, "n_head": 2, "n_positions": 1024}),
+    "gpt_neox": ("GPTNeoXConfig", {"hidden_size": 32, "num_hidden_layers": 2, "num_attention_heads": 2, "intermediate_size": 64}),
+    "qwen2": ("Qwen2Config", {"hidden_size": 32, "num_hidden_layers": 2, "num_attention_heads": 2, "num_key_value_heads": 1,
+                              "intermediate_size": 64}),
+    "phi": ("PhiConfig", {"hidden_size": 32, "num_hidden_layers": 2, "num_attention_heads": 2, "intermediate_size": 64}),
+    "opt": ("OPTConfig", {"hidden_size": 32, "num_hidden_layers": 2, "num_attention_heads": 2, "ffn_dim": 64,
+                          "word_embed_proj_dim": 32}),
+    "cohere": ("CohereConfig", {"hidden_size": 32, "num_hidden_layers": 2, "num_attention_heads": 2, "intermediate_size": 64,
+                                "logit_scale": 0.5}),
+    "granite": ("GraniteConfig", {"hidden_size": 32, "num_hidden_layers": 2, "num_attention_heads": 2, "intermediate_size": 64,
+                                  "logits_scaling": 4.0}),
+}
+
+
+def other_architecture(name: str, seed: int = 0, **overrides):
+    """A random tiny model of `OTHER_ARCHITECTURES` ``name`` (a real transformers class built from
+    its config) sized for `tokenizer`, with its special token ids."""
+    import torch
+    import transformers
+    from transformers import AutoModelForCausalLM
+
+    config_class, kwargs = OTHER_ARCHITECTURES[name]
+    tok = tokenizer()
+    config = getattr(transformers, config_class)(vocab_size=len(tok), bos_token_id=tok.bos_token_id,
+                                                 eos_token_id=tok.eos_token_id, pad_token_id=tok.pad_token_id,
+                                                 **{**kwargs, **overrides})
+    torch.manual_seed(seed)
+    return AutoModelForCausalLM.from_config(config).eval()
+
+
+def save_other_architecture(name: str, root: Path, **overrides) -> Path:
+    """`other_architecture` saved with save_pretrained (safetensors) and `tokenizer` in ``root``."""
+    other_architecture(name, **overrides).save_pretrained(root)
+    tokenizer().save_pretrained(root)
+    return root

@@ -169,18 +169,43 @@ def trained_prompt_options(model_dir: str | Path, adapter_dir: str | Path | None
     return None if objects is None else PromptOptions(object_details=objects)
 
 
-def load_tokenizer(model_dir: str | Path) -> Any:
-    """The directory's tokenizer (fast when available), with a pad token set."""
-    from transformers import AutoTokenizer
+#: ``tokenizer_class`` values meaning "tokenizer.json as it is", with no model-specific rules
+GENERIC_TOKENIZERS = ("TokenizersBackend", "PreTrainedTokenizerFast")
 
+
+def load_tokenizer(model_dir: str | Path) -> Any:
+    """The directory's tokenizer (fast when available), with a pad token set (its end-of-sequence
+    token when it has none); a tokenizer without an end-of-sequence token is a `CheckpointError`
+    (an answer could not end). A ``tokenizer.json`` whose ``tokenizer_config.json`` declares a
+    generic class (`GENERIC_TOKENIZERS`) is loaded as that class: transformers' AutoTokenizer
+    replaces it by the model type's own class for some types (qwen2, phi3, …), whose rules would
+    split text otherwise than the file says, and add tokens."""
     root = check_model_dir(model_dir)
     try:
-        tokenizer = AutoTokenizer.from_pretrained(str(root), local_files_only=True, trust_remote_code=False)
+        tokenizer = _tokenizer_class(root).from_pretrained(str(root), local_files_only=True, trust_remote_code=False)
     except (OSError, ValueError) as exc:
         raise CheckpointError(root, f"cannot load the tokenizer: {exc}") from None
-    if tokenizer.pad_token is None and tokenizer.eos_token is not None:
+    if tokenizer.eos_token is None:
+        raise CheckpointError(root / "tokenizer_config.json", "key 'eos_token': the tokenizer defines no end-of-sequence "
+                                                               "token, which ends every answer: name one of its tokens")
+    if tokenizer.pad_token is None:
         tokenizer.pad_token = tokenizer.eos_token
     return tokenizer
+
+
+def _tokenizer_class(root: Path) -> Any:
+    """The class that loads ``root``'s tokenizer: the generic fast tokenizer when
+    ``tokenizer_config.json`` declares one of `GENERIC_TOKENIZERS` beside a ``tokenizer.json``,
+    else AutoTokenizer (which picks by the declared class and the model type)."""
+    from transformers import AutoTokenizer, PreTrainedTokenizerFast
+
+    config = root / "tokenizer_config.json"
+    try:
+        declared = json.loads(config.read_text(encoding="utf-8")).get("tokenizer_class") if config.is_file() else None
+    except (json.JSONDecodeError, UnicodeDecodeError, AttributeError) as exc:
+        raise CheckpointError(config, f"not a JSON object ({exc})") from None
+    generic = declared in GENERIC_TOKENIZERS and (root / "tokenizer.json").is_file()
+    return PreTrainedTokenizerFast if generic else AutoTokenizer
 
 
 def load_model(model_dir: str | Path, adapter_dir: str | Path | None = None, merge: bool = True,

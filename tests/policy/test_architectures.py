@@ -6,9 +6,12 @@ embeddings (GPT-2, OPT), parallel blocks (GPT-NeoX, Phi), and sliding-window att
 layer (Mistral) or in some (Qwen2, Gemma 2), where a plain pass reads only the last
 ``sliding_window`` tokens. The windows here (16 tokens) are far shorter than the prompts, so
 every step reaches them. Tiny models built from configs share the tokenizer of tests/lm_fixtures.
+Saved as model folders, they load with the tokenizer saved beside them.
 """
 
 from __future__ import annotations
+
+import json
 
 import pytest
 
@@ -16,7 +19,9 @@ torch = pytest.importorskip("torch")
 
 from core.errors import LangNavError  # noqa: E402
 from core.policy.attention import AttentionLayout  # noqa: E402
+from core.policy.checkpoint import CheckpointError  # noqa: E402
 from core.policy.engine import DecisionEngine  # noqa: E402
+from core.policy.lm import load_lm_policy  # noqa: E402
 from tests import lm_fixtures  # noqa: E402
 from tests.policy.test_engine import ANSWERS, TOLERANCE, episode_prompts, plain_greedy, plain_logp  # noqa: E402
 
@@ -139,3 +144,26 @@ def test_alibi_and_recurrent_models_are_refused_naming_why(tmp_path):
         AttentionLayout.of(MptConfig())
     with pytest.raises(LangNavError, match=r"config.json: model_type: 'rwkv' is a recurrent model"):
         AttentionLayout.of(RwkvConfig())
+
+
+PROMPT = "### Trajectory:\nStep 1:\n\nTo your back is, \na kitchen with a sofa\n\nYou chose:\n"
+
+
+@pytest.mark.parametrize("name", ["qwen2", "gpt2"])
+def test_a_model_reads_the_tokenizer_json_saved_beside_it(name, tmp_path):
+    """A Qwen2 model saved with a generic tokenizer.json: AutoTokenizer would load Qwen2's own
+    tokenizer class instead, which splits text by Qwen's rules (other ids) and adds a token."""
+    root = lm_fixtures.save_other_architecture(name, tmp_path / name)
+    policy = load_lm_policy(root)
+    ours = lm_fixtures.tokenizer()
+    assert len(policy.tokenizer) == len(ours)
+    assert policy.tokenizer(PROMPT)["input_ids"] == ours(PROMPT)["input_ids"]
+
+
+def test_a_tokenizer_without_an_end_of_sequence_token_is_refused_naming_the_key(tmp_path):
+    root = lm_fixtures.save_other_architecture("gpt2", tmp_path / "gpt2")
+    config = json.loads((root / "tokenizer_config.json").read_text())
+    (root / "tokenizer_config.json").write_text(json.dumps({k: v for k, v in config.items() if k != "eos_token"}))
+    with pytest.raises(CheckpointError, match=r"gpt2/tokenizer_config.json: key 'eos_token': the tokenizer defines no "
+                                              r"end-of-sequence token"):
+        load_lm_policy(root)
