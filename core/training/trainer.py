@@ -120,27 +120,52 @@ def collate(sequences: Sequence[TrainingSequence], pad_id: int) -> tuple[Any, An
     return ids, labels
 
 
-def answer_logits(model: Any, ids: Any, labels: Any) -> tuple[Any, Any]:
+def answer_logits(model: Any, ids: Any, labels: Any, head_only: bool = True) -> tuple[Any, Any]:
     """(logits at supervised positions (N, vocab), their targets (N,)): the LM head is applied
-    only where ``labels != -100``."""
-    hidden = model.get_decoder()(input_ids=ids).last_hidden_state  # (B, T, H)
+    only where ``labels != -100``; with ``head_only`` off (a model whose logits are not its
+    output embedding's, `head_gives_logits`), the model's own forward, then those positions."""
     keep = labels != IGNORE
+    if not head_only:
+        return model(input_ids=ids).logits[keep], labels[keep]
+    hidden = model.get_decoder()(input_ids=ids).last_hidden_state  # (B, T, H)
     return model.get_output_embeddings()(hidden[keep]), labels[keep]
 
 
-def evaluate(model: Any, sequences: Sequence[TrainingSequence], pad_id: int, batch_tokens: int) -> dict[str, float]:
+def head_gives_logits(model: Any) -> bool:
+    """Whether the decoder's hidden states through the output embedding are the model's logits,
+    as `answer_logits` assumes: not so for a head that scales or caps them (Cohere's
+    ``logit_scale``, Granite's ``logits_scaling``, Gemma 2's softcapping), which would otherwise
+    train another distribution than the one the engine reads. Checked on one short input."""
+    import torch
+
+    rows = model.get_input_embeddings().num_embeddings
+    ids = torch.arange(1, 7).remainder(rows)[None]
+    labels = torch.zeros_like(ids)
+    training = model.training
+    model.eval()
+    with torch.no_grad():
+        fast, _ = answer_logits(model, ids, labels)
+        full = model(input_ids=ids).logits[0]
+    model.train(training)
+    return bool(torch.allclose(fast.float(), full.float(), atol=1e-4, rtol=1e-4))
+
+
+def evaluate(model: Any, sequences: Sequence[TrainingSequence], pad_id: int, batch_tokens: int,
+             head_only: bool | None = None) -> dict[str, float]:
     """Validation loss per supervised token and answer accuracy (share of steps whose answer
-    tokens and end of answer are all the argmax)."""
+    tokens and end of answer are all the argmax); ``head_only`` as `answer_logits` (None: as
+    `head_gives_logits` finds)."""
     import torch
 
     if not sequences:
         return {}
+    head_only = head_gives_logits(model) if head_only is None else head_only
     model.eval()
     total, count, steps, exact = 0.0, 0, 0, 0
     with torch.inference_mode():
         for group in batches(sequences, batch_tokens):
             ids, labels = collate([sequences[i] for i in group], pad_id)
-            logits, targets = answer_logits(model, ids, labels)
+            logits, targets = answer_logits(model, ids, labels, head_only)
             total += float(torch.nn.functional.cross_entropy(logits.float(), targets, reduction="sum"))
             count += len(targets)
             correct = (logits.argmax(-1) == targets).tolist()
@@ -188,6 +213,7 @@ def fit(model: Any, train: Sequence[TrainingSequence], val: Sequence[TrainingSeq
     total = max(1, round(len(groups) * config.epochs))
     params = [p for p in model.parameters() if p.requires_grad]
     optimiser = torch.optim.AdamW(params, lr=config.lr, weight_decay=config.weight_decay, betas=(0.9, 0.95))
+    head_only = head_gives_logits(model)
     model.train()
     started, tokens, running, done, stopped_early = time.monotonic(), 0, None, 0, False
     order: list[list[int]] = []
@@ -199,7 +225,7 @@ def fit(model: Any, train: Sequence[TrainingSequence], val: Sequence[TrainingSeq
         ids, labels = collate(rows, pad_id)
         for group in optimiser.param_groups:
             group["lr"] = learning_rate(done, total, config)
-        logits, targets = answer_logits(model, ids, labels)
+        logits, targets = answer_logits(model, ids, labels, head_only)
         loss = torch.nn.functional.cross_entropy(logits.float(), targets)
         optimiser.zero_grad(set_to_none=True)
         loss.backward()
@@ -215,7 +241,7 @@ def fit(model: Any, train: Sequence[TrainingSequence], val: Sequence[TrainingSeq
             stopped_early = True
             break
     wall = time.monotonic() - started
-    metrics = {"train_loss": running, **evaluate(model, val, pad_id, config.batch_tokens)}
+    metrics = {"train_loss": running, **evaluate(model, val, pad_id, config.batch_tokens, head_only)}
     return {"steps": done, "planned_steps": total, "stopped_early": stopped_early, "wall_s": wall,
             "tokens": tokens, "tokens_per_s": tokens / wall if wall else 0.0, "metrics": metrics}
 
