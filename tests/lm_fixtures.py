@@ -94,3 +94,4 @@ def save_other_architecture(name: str, root: Path, **overrides) -> Path:
     other_architecture(name, **overrides).save_pretrained(root)
     tokenizer().save_pretrained(root)
     return root
+OTHER_ARCHITECTURES["mpt"] = ("MptConfig", {"d_model": 32, "n_layers": 2, "n_heads": 2, "max_seq_len": 1024})

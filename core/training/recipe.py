@@ -24,7 +24,7 @@ from typing import Any, Sequence
 from core.errors import ConfigError, LangNavError, first_few
 from core.training.augmentation import augment_runs
 from core.training.demonstrations import DemoRecord
-from core.training.presets import CONTEXT, PRESETS, build_model
+from core.training.presets import PRESETS, build_model
 from core.training.sequences import build_sequences
 from core.training.trainer import Progress, TrainConfig, config_dict, fit, sequence_stats, split_validation
 
@@ -118,6 +118,8 @@ def train_from_records(records: Sequence[DemoRecord], out_dir: str | Path, confi
     trained on one corpus and finetuned on another reads both with one compact vocabulary."""
     import torch
 
+    from core.policy.engine import context_length
+
     if not records:
         raise LangNavError("no demonstration records to train on")
     if tokenizer_records and config.base:
@@ -134,7 +136,7 @@ def train_from_records(records: Sequence[DemoRecord], out_dir: str | Path, confi
     continued = _continued_from(config)  # read before anything is saved: --out may be the adapter's own folder
     model, tokenizer = _model_for(train_records, config, tokenizer_records)
     train_records = augment_runs(train_records, config.augment, config.seed)  # validation stays as is
-    context = getattr(model.config, "max_position_embeddings", CONTEXT)
+    context = context_length(model, tokenizer)  # the engine's: a step kept here fits when the model is evaluated
     train, train_counts = build_sequences(train_records, tokenizer, config.pack, context)
     val, _ = build_sequences(val_records, tokenizer, config.pack, context)
     if not train:

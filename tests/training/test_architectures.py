@@ -65,3 +65,15 @@ def test_a_base_whose_tokenizer_has_no_end_of_sequence_token_is_refused_before_t
     (base / "tokenizer_config.json").write_text(json.dumps({k: v for k, v in config.items() if k not in ("eos_token", "pad_token")}))
     with pytest.raises(CheckpointError, match=r"tokenizer_config.json: key 'eos_token'"):
         train_from_records(list(lm_fixtures.records()[:4]), tmp_path / "out", TrainConfig(base=str(base), val_fraction=0.0))
+
+
+def test_training_keeps_the_steps_that_fit_the_context_the_engine_reads(tmp_path):
+    """MPT's config names its length max_seq_len (ALiBi: no longer input runs): the engine reads the
+    tokenizer's model_max_length, training assumed 4096 tokens and crashed on a longer step."""
+    base = lm_fixtures.save_other_architecture("mpt", tmp_path / "mpt", max_seq_len=200)
+    config = json.loads((base / "tokenizer_config.json").read_text())
+    (base / "tokenizer_config.json").write_text(json.dumps({**config, "model_max_length": 200}))
+    assert load_lm_policy(base).engine.context == 200
+    manifest = train_from_records(list(lm_fixtures.records()), tmp_path / "out", TrainConfig(base=str(base), epochs=1, val_fraction=0.0))
+    assert manifest["model"]["context"] == 200 and manifest["data"]["packing"]["dropped"] > 0
+    assert manifest["data"]["train"]["rows"] > 0
