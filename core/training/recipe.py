@@ -78,8 +78,9 @@ def _lora(config: TrainConfig) -> tuple[Any, Any]:
 
     torch.manual_seed(config.seed)
     model, tokenizer = load_model(config.base)
+    conv1d = any(type(module).__name__ == "Conv1D" for module in model.modules())  # GPT-2's (in, out) weights
     lora = LoraConfig(r=config.lora_rank, lora_alpha=config.lora_alpha, lora_dropout=0.0,
-                      target_modules="all-linear", task_type="CAUSAL_LM")
+                      target_modules="all-linear", task_type="CAUSAL_LM", fan_in_fan_out=conv1d)
     return get_peft_model(model, lora), tokenizer
 
 

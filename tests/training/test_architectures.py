@@ -77,3 +77,17 @@ def test_training_keeps_the_steps_that_fit_the_context_the_engine_reads(tmp_path
     manifest = train_from_records(list(lm_fixtures.records()), tmp_path / "out", TrainConfig(base=str(base), epochs=1, val_fraction=0.0))
     assert manifest["model"]["context"] == 200 and manifest["data"]["packing"]["dropped"] > 0
     assert manifest["data"]["train"]["rows"] > 0
+
+
+def test_a_lora_on_gpt2s_conv1d_layers_says_nothing_on_stderr(tmp_path):
+    """PEFT warned 'fan_in_fan_out is set to False but the target module is Conv1D' on every
+    ``langnav train --lora`` of a GPT-2 base (and corrected it itself): the config now says so."""
+    import warnings
+
+    base = lm_fixtures.save_other_architecture("gpt2", tmp_path / "gpt2")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        train_from_records(list(lm_fixtures.records()[:4]), tmp_path / "lora",
+                           TrainConfig(base=str(base), lora_rank=4, epochs=1, val_fraction=0.0))
+    assert not [w for w in caught if "fan_in_fan_out" in str(w.message)]
+    assert json.loads((tmp_path / "lora" / "adapter_config.json").read_text())["fan_in_fan_out"] is True
