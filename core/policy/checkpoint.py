@@ -215,6 +215,7 @@ def load_model(model_dir: str | Path, adapter_dir: str | Path | None = None, mer
     ``trainable`` and not ``merge``, its weights require gradients, to train it further)."""
     root = check_model_dir(model_dir)
     check_architecture(root)
+    check_attention(root)
     with quiet_transformers():
         tokenizer = load_tokenizer(root)
         model = _load_weights(root)
@@ -224,6 +225,20 @@ def load_model(model_dir: str | Path, adapter_dir: str | Path | None = None, mer
         with quiet_transformers():
             model = apply_adapter(model, root, adapter_dir, merge, trainable)
     return model.eval(), tokenizer
+
+
+def check_attention(root: Path) -> None:
+    """The model's attention must be one the decision engine reproduces exactly (full or
+    sliding-window, no ALiBi, nothing recurrent: `core.policy.attention.AttentionLayout`): a
+    `LangNavError` naming config.json and the key, before any weights are read (eval, the
+    studio and ``train --base`` alike)."""
+    from transformers import AutoConfig
+
+    from core.policy.attention import AttentionLayout
+
+    with quiet_transformers():
+        config = AutoConfig.from_pretrained(str(root), local_files_only=True, trust_remote_code=False)
+    AttentionLayout.of(config, str(root / "config.json"))
 
 
 def check_vocabulary(root: Path, model: Any, tokenizer: Any) -> None:

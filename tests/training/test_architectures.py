@@ -8,6 +8,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+from core.errors import LangNavError  # noqa: E402
 from core.policy.checkpoint import CheckpointError  # noqa: E402
 from core.policy.lm import load_lm_policy  # noqa: E402
 from core.prompting import STOP_ANSWER  # noqa: E402
@@ -67,16 +68,13 @@ def test_a_base_whose_tokenizer_has_no_end_of_sequence_token_is_refused_before_t
         train_from_records(list(lm_fixtures.records()[:4]), tmp_path / "out", TrainConfig(base=str(base), val_fraction=0.0))
 
 
-def test_training_keeps_the_steps_that_fit_the_context_the_engine_reads(tmp_path):
-    """MPT's config names its length max_seq_len (ALiBi: no longer input runs): the engine reads the
-    tokenizer's model_max_length, training assumed 4096 tokens and crashed on a longer step."""
+def test_a_base_the_engine_cannot_evaluate_exactly_is_refused_before_training(tmp_path):
+    """MPT (ALiBi) scored 0.015 off plain passes through the engine's tree mask, and trained
+    before failing (or, with a model_max_length set, evaluating inexactly): refused at load."""
     base = lm_fixtures.save_other_architecture("mpt", tmp_path / "mpt", max_seq_len=200)
-    config = json.loads((base / "tokenizer_config.json").read_text())
-    (base / "tokenizer_config.json").write_text(json.dumps({**config, "model_max_length": 200}))
-    assert load_lm_policy(base).engine.context == 200
-    manifest = train_from_records(list(lm_fixtures.records()), tmp_path / "out", TrainConfig(base=str(base), epochs=1, val_fraction=0.0))
-    assert manifest["model"]["context"] == 200 and manifest["data"]["packing"]["dropped"] > 0
-    assert manifest["data"]["train"]["rows"] > 0
+    with pytest.raises(LangNavError, match=r"mpt/config.json: attn_config.alibi: ALiBi position biases are not supported"):
+        train_from_records(list(lm_fixtures.records()), tmp_path / "out", TrainConfig(base=str(base), epochs=1, val_fraction=0.0))
+    assert not (tmp_path / "out").exists()
 
 
 def test_a_lora_on_gpt2s_conv1d_layers_says_nothing_on_stderr(tmp_path):
