@@ -7,7 +7,7 @@ any `Policy`; its identity is the `ModelInfo` passed in (checkpoint path, adapte
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from typing import Any, Callable, Mapping, Sequence
 
 from sqlalchemy import and_, or_, select
 
@@ -47,11 +47,28 @@ def find_run(db: Database, dataset: Dataset, model: ModelInfo, split: str, decod
 
 def _evaluates(config: dict[str, Any], limit: int | None) -> bool:
     """Whether a run of this ``config`` is the evaluation of the split's first ``limit``
-    instructions (all: None) under the dataset's captions: not a run under other captions, an
-    imported copy (only the imported records' episodes), a run of some scans or another step cap
-    (``eval --scans/--max-steps``) or a loop arm (it stores no limit)."""
+    instructions (all: None) under the dataset's captions: not a run under other captions (``eval
+    --true-captions``, a loop's corrected-captions arms), an imported copy (only the imported
+    records' episodes), a run of some scans or another step cap (``eval --scans/--max-steps``), or
+    a run that stores no limit (a loop arm of other instructions than a split's first N, or one
+    an earlier langnav stored: see `limit_config`)."""
     return ("limit" in config and config["limit"] == limit and "caption_overrides" not in config
             and "imported_from" not in config and not config.get("scans") and config.get("max_steps", MAX_STEPS) == MAX_STEPS)
+
+
+def limit_config(dataset: Dataset, split: str, instr_ids: Sequence[str], like: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """``{"limit": L}`` when ``instr_ids`` (a run's instructions, in any order) are exactly the
+    first L instructions of ``split`` (all of them: L None), else ``{}``: what a run evaluated on
+    them keeps in its config so that `find_run` finds it as the split's evaluation, as it finds
+    ``eval --record``'s (`_evaluates`). ``like``'s limit (the config of the run they were taken
+    from) is preferred when it names the same instructions, so that a call asking for that limit
+    (e.g. 50 of a split of 40: all of them) finds it too."""
+    wanted = sorted(instr_ids)
+    first = [episode.instr_id(k) for episode, k in dataset.instructions(split)]
+    stated = (like or {}).get("limit", 0)  # 0: none stated
+    limits = [stated] if stated is None or (type(stated) is int and stated > 0) else []
+    limits.append(None if len(wanted) >= len(first) else len(wanted))
+    return next(({"limit": n} for n in limits if wanted and sorted(first[:n]) == wanted), {})
 
 
 def _same_weights(model: ModelInfo) -> Any:

@@ -41,6 +41,7 @@ from core.world import Dataset
 from core.world.captions import CaptionSource
 from storage import RunSource, accepted_overlay, check_run_dataset, record_run, run_source, set_items
 from storage.browse import compare_stored_runs, run_episodes
+from storage.evaluated import limit_config
 from storage.export import export_set
 
 
@@ -74,10 +75,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _evaluate(db, dataset: Dataset, split: str, instructions, source: RunSource, adapter: str | None, label: str,
-              captions: CaptionSource | None = None, trained_paths: int = 0) -> int:
+              captions: CaptionSource | None = None, trained_paths: int = 0, like: dict[str, Any] | None = None) -> int:
     """Evaluate run A's model (+ ``adapter``) as run A was made (decode mode, prompt layout); store
-    it, its config saying which arm it is (``loop``) and, for an adapter, how many of ``split``'s
-    paths it was trained on (``trained_on_split``: not a held-out result there)."""
+    it, its config saying which arm it is (``loop``), for an adapter how many of ``split``'s
+    paths it was trained on (``trained_on_split``: not a held-out result there) and, for an arm
+    on the dataset's own captions of a split's first N instructions, that ``limit`` (preferring
+    ``like``'s, `storage.evaluated.limit_config`), so that the studio opening that model finds
+    this run (`storage.evaluated.find_run`) instead of evaluating it again."""
     from core.policy.lm import load_lm_policy
 
     policy = load_lm_policy(source.model_path, adapter, decode=source.decode)
@@ -87,6 +91,8 @@ def _evaluate(db, dataset: Dataset, split: str, instructions, source: RunSource,
     metrics, _ = score_rollouts(dataset, split, rollouts)
     identity = policy_identity(policy, Path(adapter) if adapter else None)
     config: dict[str, Any] = {"loop": label, **({"trained_on_split": trained_paths} if adapter and trained_paths else {})}
+    if captions is None:  # a corrected-captions arm read other captions: never a plain run of its model
+        config |= limit_config(dataset, split, [r.instr_id for r in rollouts], like)
     return record_run(db, dataset, identity, split, source.decode, rollouts, metrics, captions=captions, options=options,
                       config=config)
 
@@ -109,11 +115,13 @@ def _caption_arms(db, dataset: Dataset, source, instructions, adapter: str, set_
             "captions_fixed_adapter": compare_stored_runs(db, run_a, run_d)[0].as_dict(10)}
 
 
-def _disjoint_arm(db, dataset: Dataset, split: str, instructions, source, adapter: str, trained_paths: int = 0) -> dict[str, Any]:
+def _disjoint_arm(db, dataset: Dataset, split: str, instructions, source, adapter: str, trained_paths: int = 0,
+                  like: dict[str, Any] | None = None) -> dict[str, Any]:
     """Run A's model vs the new adapter on another split (both stored); ``trained_paths`` says
-    how many of its paths the training examples came from all the same (0 for a held-out split)."""
-    base = _evaluate(db, dataset, split, instructions, source, source.adapter or None, "base disjoint")
-    tuned = _evaluate(db, dataset, split, instructions, source, adapter, "loop disjoint", trained_paths=trained_paths)
+    how many of its paths the training examples came from all the same (0 for a held-out split);
+    ``like`` holds the ``limit`` its instructions were cut to (`_evaluate`)."""
+    base = _evaluate(db, dataset, split, instructions, source, source.adapter or None, "base disjoint", like=like)
+    tuned = _evaluate(db, dataset, split, instructions, source, adapter, "loop disjoint", trained_paths=trained_paths, like=like)
     return {"disjoint_runs": [base, tuned], "disjoint": compare_stored_runs(db, base, tuned)[0].as_dict(10)}
 
 
@@ -201,7 +209,7 @@ def run(args: argparse.Namespace) -> int:
         instructions = [dataset.episode(source.split, e.instr_id) for e in run_episodes(db, args.run)]
         paths_on = {s: trained_paths_on([*records, *replayed], s) for s in {source.split, args.disjoint_split} if s}
         run_b = _evaluate(db, dataset, source.split, instructions, source, adapter, f"loop {source.split}",
-                          trained_paths=paths_on[source.split])
+                          trained_paths=paths_on[source.split], like=source.config)
         result: dict[str, Any] = {"set": args.set_name, "train_examples": len(records), "adapter": adapter,
                                   "trained_further": source.adapter or None,
                                   "train_steps": trained["training"]["steps"], "trained_paths_on": paths_on,
@@ -214,7 +222,7 @@ def run(args: argparse.Namespace) -> int:
                                     paths_on[source.split])
         if disjoint:
             result |= _disjoint_arm(db, dataset, args.disjoint_split, disjoint, source, adapter,
-                                    paths_on[args.disjoint_split])
+                                    paths_on[args.disjoint_split], {"limit": args.limit})
     except LangNavError:
         if created_out and args.out.is_dir() and not any(args.out.iterdir()):
             args.out.rmdir()  # a refused loop leaves no empty --out behind

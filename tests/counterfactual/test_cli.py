@@ -363,6 +363,52 @@ def test_the_loop_trains_a_run_s_adapter_further_and_keeps_it_in_every_arm(setup
     assert f"(run {run}'s adapter {adapter}, trained further)" in loop_text(result, "val_unseen", "val_seen")
 
 
+def test_the_studio_opens_the_loop_s_run_of_its_model_instead_of_evaluating_it_again(setup, capsys, tmp_path, monkeypatch):
+    """Found running loop --out DIR, then studio --adapter DIR/adapter (the loop's base): the studio
+    evaluated base + the loop's adapter on run A's split again and stored a duplicate of run B, as
+    `find_run` skipped every loop arm (they stored no limit). Now an arm of a split's first N
+    instructions on the dataset's captions is found for the same split, decode, limit and prompt
+    layout; the corrected-captions arms (runs C, D: other captions) never are."""
+    from app.cli import build_parser
+    from app.commands.studio import prepare
+    from app.identity import policy_identity
+    from core.policy.lm import load_lm_policy
+    from core.prompting.template import PromptOptions
+    from storage import list_runs
+    from storage.evaluated import find_run
+
+    monkeypatch.setenv("LANGNAV_HOME", str(tmp_path / "home"))
+    url, model, adapter, run = _adapter_run_with_an_accepted_fix(setup, tmp_path, capsys)
+    out, dataset = tmp_path / "loop", Dataset(setup["root"] / "world")
+    assert main(["loop", "--set", "fix", "--run", run, "--out", str(out), "--db", url, "--epochs", "1", "--corrected-captions",
+                 "--disjoint-split", "val_seen", "--limit", "1", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    db = open_database(url)
+    try:
+        stored = len(list_runs(db))
+        identity = {a: policy_identity(load_lm_policy(model, a), a) for a in (adapter, out / "adapter")}
+
+        def found(a, split, limit, decode="score", options=PromptOptions()):
+            return find_run(db, dataset, identity[a], split, decode, limit, options)
+
+        assert found(adapter, "val_unseen", None) == int(run)  # run A, not run C (newer, other captions)
+        assert found(out / "adapter", "val_unseen", None) == result["run_b"]  # not run D (newer, other captions)
+        assert [found(a, "val_seen", 1) for a in identity] == result["disjoint_runs"]
+        assert found(out / "adapter", "val_seen", None) is None and found(out / "adapter", "val_seen", 2) is None
+        assert found(out / "adapter", "val_unseen", None, "greedy") is None
+        assert found(out / "adapter", "val_unseen", None, options=PromptOptions(object_details=True)) is None
+    finally:
+        db.close()
+    args = build_parser().parse_args(["studio", "--data", str(dataset.root), "--model", str(model), "--adapter",
+                                      str(out / "adapter"), "--split", "val_unseen", "--decode", "score", "--db", url])
+    config, _ = prepare(args)
+    try:
+        assert config.launch_run == result["run_b"] and len(list_runs(config.database)) == stored  # reused, none added
+    finally:
+        config.database.close()
+    assert f"run {result['run_b']} (reused;" in capsys.readouterr().err
+
+
 def test_the_loop_refuses_a_run_whose_adapter_was_retrained_in_place_since(setup, capsys, tmp_path):
     """Found running eval --record --adapter A, then train --adapter A --out A --overwrite, then loop
     on the run: the loop trained the new A further and stored its corrected-captions and disjoint

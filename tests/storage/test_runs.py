@@ -308,6 +308,23 @@ def test_a_run_of_some_scans_another_step_cap_or_a_loop_arm_is_not_the_split_s_e
     assert find_run(db, dataset, model, "val_seen", "greedy", None) == eval_run  # a whole-split eval --record is reused
 
 
+def test_limit_config_says_which_first_instructions_a_run_evaluated(synthetic_world):
+    """What a loop arm stores so that `find_run` finds it as the split's evaluation: the limit its
+    instructions are the first of (any order; all of them: None; the source run's own limit
+    preferred when it names the same instructions), nothing for any other set."""
+    from storage.evaluated import limit_config
+
+    dataset = synthetic_world.dataset()
+    ids = [episode.instr_id(k) for episode, k in dataset.instructions("val_seen")]
+    assert len(ids) >= 3
+    assert limit_config(dataset, "val_seen", ids[1::-1]) == {"limit": 2}
+    assert limit_config(dataset, "val_seen", ids[:2], {"limit": 5}) == {"limit": 2}  # 5 names other instructions
+    assert limit_config(dataset, "val_seen", ids) == limit_config(dataset, "val_seen", ids, {"limit": None}) == {"limit": None}
+    assert limit_config(dataset, "val_seen", ids, {"limit": len(ids) + 9}) == {"limit": len(ids) + 9}  # eval --limit past the end
+    assert limit_config(dataset, "val_seen", ids, {"limit": True}) == {"limit": None}  # not a limit: ignored
+    assert limit_config(dataset, "val_seen", ids[1:2]) == limit_config(dataset, "val_seen", []) == {}
+
+
 def test_another_tokenizer_beside_the_same_weights_is_another_model(tmp_path):
     """The digest covers the files that change what the weights are fed and how they generate
     (`BEHAVIOUR_FILES`), not only the weights: a swapped tokenizer is another model."""
