@@ -119,8 +119,10 @@ def _disjoint_arm(db, dataset: Dataset, split: str, instructions, source, adapte
                   like: dict[str, Any] | None = None) -> dict[str, Any]:
     """Run A's model vs the new adapter on another split (both stored); ``trained_paths`` says
     how many of its paths the training examples came from all the same (0 for a held-out split);
-    ``like`` holds the ``limit`` its instructions were cut to (`_evaluate`)."""
-    base = _evaluate(db, dataset, split, instructions, source, source.adapter or None, "base disjoint", like=like)
+    ``like`` holds the ``limit`` its instructions were cut to (`_evaluate`). Run A's model's arm is
+    labelled "base disjoint", or "base + run N's adapter disjoint" when run A was made with one."""
+    model = f"base + run {source.run_id}'s adapter" if source.adapter else "base"
+    base = _evaluate(db, dataset, split, instructions, source, source.adapter or None, f"{model} disjoint", like=like)
     tuned = _evaluate(db, dataset, split, instructions, source, adapter, "loop disjoint", trained_paths=trained_paths, like=like)
     return {"disjoint_runs": [base, tuned], "disjoint": compare_stored_runs(db, base, tuned)[0].as_dict(10)}
 

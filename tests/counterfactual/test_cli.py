@@ -215,6 +215,7 @@ def test_propose_then_the_loop_finetunes_re_evaluates_and_compares(setup, capsys
     from app.studio.callbacks import run_label
 
     assert run_label(runs[result["run_b"]]).endswith(f"· loop val_unseen · adapter trained on {paths['val_unseen']} of its paths")
+    assert [runs[r].config["loop"] for r in result["disjoint_runs"]] == ["base disjoint", "loop disjoint"]
     _assert_runs_read_the_corrections(url, Dataset(setup["root"] / "world"), result)
 
 
@@ -360,6 +361,12 @@ def test_the_loop_trains_a_run_s_adapter_further_and_keeps_it_in_every_arm(setup
     finally:
         db.close()
     assert kept == [str(adapter)] * 2 and tuned == [str(out / "adapter")] * 3
+    db = open_database(url)
+    try:  # found by a verifier: the disjoint arm of base + ADAPTER was labelled "base disjoint", as if it held the bare base
+        labels = [run_source(db, r).config["loop"] for r in result["disjoint_runs"]]
+    finally:
+        db.close()
+    assert labels == [f"base + run {run}'s adapter disjoint", "loop disjoint"]
     assert f"(run {run}'s adapter {adapter}, trained further)" in loop_text(result, "val_unseen", "val_seen")
 
 
