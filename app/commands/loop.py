@@ -74,7 +74,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def _evaluate(db, dataset: Dataset, split: str, instructions, source: RunSource, adapter: str | None, label: str,
+class _Models:
+    """The models the loop's arms evaluate — run A's (its base, + its adapter if any) and its base +
+    the new adapter —, each loaded once per loop: `policy` hands out a policy over the loaded weights
+    with a new engine (`LMPolicy.fresh`), so each arm decides exactly as over a freshly loaded model."""
+
+    def __init__(self, source: RunSource):
+        self.source, self._loaded = source, {}
+
+    def policy(self, adapter: str | None) -> Any:
+        """Run A's base + ``adapter`` (None: none) as run A decoded, loaded on first use."""
+        from core.policy.lm import load_lm_policy
+
+        if adapter not in self._loaded:
+            self._loaded[adapter] = load_lm_policy(self.source.model_path, adapter, decode=self.source.decode)
+        return self._loaded[adapter].fresh()
+
+
+def _evaluate(db, dataset: Dataset, split: str, instructions, models: _Models, adapter: str | None, label: str,
               captions: CaptionSource | None = None, trained_paths: int = 0, like: dict[str, Any] | None = None) -> int:
     """Evaluate run A's model (+ ``adapter``) as run A was made (decode mode, prompt layout); store
     it, its config saying which arm it is (``loop``), for an adapter how many of ``split``'s
@@ -82,9 +99,7 @@ def _evaluate(db, dataset: Dataset, split: str, instructions, source: RunSource,
     on the dataset's own captions of a split's first N instructions, that ``limit`` (preferring
     ``like``'s, `storage.evaluated.limit_config`), so that the studio opening that model finds
     this run (`storage.evaluated.find_run`) instead of evaluating it again."""
-    from core.policy.lm import load_lm_policy
-
-    policy = load_lm_policy(source.model_path, adapter, decode=source.decode)
+    source, policy = models.source, models.policy(adapter)
     options = source.options()
     with progress(len(instructions), label) as bar:
         rollouts = run_rollouts(dataset, instructions, policy, captions, options=options, on_done=lambda _: bar.update())
@@ -102,28 +117,29 @@ def trained_paths_on(records, split: str) -> int:
     return len({path_of(r.instr_id) for r in records if r.split == split})
 
 
-def _caption_arms(db, dataset: Dataset, source, instructions, adapter: str, set_name: str, run_a: int,
+def _caption_arms(db, dataset: Dataset, models: _Models, instructions, adapter: str, set_name: str, run_a: int,
                   trained_paths: int = 0) -> dict[str, Any]:
     """Run A's instructions read through the set's accepted corrections (what a fixed captioner
     would show): run A's model (run C) and the new adapter (run D), each compared with run A."""
-    overlay = accepted_overlay(db, dataset, set_names=[set_name])
-    run_c = _evaluate(db, dataset, source.split, instructions, source, source.adapter or None, "captions fixed", overlay)
-    run_d = _evaluate(db, dataset, source.split, instructions, source, adapter, "captions fixed + adapter", overlay,
+    overlay, source = accepted_overlay(db, dataset, set_names=[set_name]), models.source
+    run_c = _evaluate(db, dataset, source.split, instructions, models, source.adapter or None, "captions fixed", overlay)
+    run_d = _evaluate(db, dataset, source.split, instructions, models, adapter, "captions fixed + adapter", overlay,
                       trained_paths)
     return {"corrected_captions_runs": [run_c, run_d],
             "captions_fixed": compare_stored_runs(db, run_a, run_c)[0].as_dict(10),
             "captions_fixed_adapter": compare_stored_runs(db, run_a, run_d)[0].as_dict(10)}
 
 
-def _disjoint_arm(db, dataset: Dataset, split: str, instructions, source, adapter: str, trained_paths: int = 0,
+def _disjoint_arm(db, dataset: Dataset, split: str, instructions, models: _Models, adapter: str, trained_paths: int = 0,
                   like: dict[str, Any] | None = None) -> dict[str, Any]:
     """Run A's model vs the new adapter on another split (both stored); ``trained_paths`` says
     how many of its paths the training examples came from all the same (0 for a held-out split);
     ``like`` holds the ``limit`` its instructions were cut to (`_evaluate`). Run A's model's arm is
     labelled "base disjoint", or "base + run N's adapter disjoint" when run A was made with one."""
+    source = models.source
     model = f"base + run {source.run_id}'s adapter" if source.adapter else "base"
-    base = _evaluate(db, dataset, split, instructions, source, source.adapter or None, f"{model} disjoint", like=like)
-    tuned = _evaluate(db, dataset, split, instructions, source, adapter, "loop disjoint", trained_paths=trained_paths, like=like)
+    base = _evaluate(db, dataset, split, instructions, models, source.adapter or None, f"{model} disjoint", like=like)
+    tuned = _evaluate(db, dataset, split, instructions, models, adapter, "loop disjoint", trained_paths=trained_paths, like=like)
     return {"disjoint_runs": [base, tuned], "disjoint": compare_stored_runs(db, base, tuned)[0].as_dict(10)}
 
 
@@ -210,7 +226,8 @@ def run(args: argparse.Namespace) -> int:
         adapter = str(args.out / "adapter")
         instructions = [dataset.episode(source.split, e.instr_id) for e in run_episodes(db, args.run)]
         paths_on = {s: trained_paths_on([*records, *replayed], s) for s in {source.split, args.disjoint_split} if s}
-        run_b = _evaluate(db, dataset, source.split, instructions, source, adapter, f"loop {source.split}",
+        models = _Models(source)  # each model loaded once, for every arm that evaluates it
+        run_b = _evaluate(db, dataset, source.split, instructions, models, adapter, f"loop {source.split}",
                           trained_paths=paths_on[source.split], like=source.config)
         result: dict[str, Any] = {"set": args.set_name, "train_examples": len(records), "adapter": adapter,
                                   "trained_further": source.adapter or None,
@@ -220,10 +237,10 @@ def run(args: argparse.Namespace) -> int:
                                   "train_metrics": trained.get("metrics"), "run_a": args.run, "run_b": run_b,
                                   "same_split": compare_stored_runs(db, args.run, run_b)[0].as_dict(10)}
         if args.corrected_captions:
-            result |= _caption_arms(db, dataset, source, instructions, adapter, args.set_name, args.run,
+            result |= _caption_arms(db, dataset, models, instructions, adapter, args.set_name, args.run,
                                     paths_on[source.split])
         if disjoint:
-            result |= _disjoint_arm(db, dataset, args.disjoint_split, disjoint, source, adapter,
+            result |= _disjoint_arm(db, dataset, args.disjoint_split, disjoint, models, adapter,
                                     paths_on[args.disjoint_split], {"limit": args.limit})
     except LangNavError:
         if created_out and args.out.is_dir() and not any(args.out.iterdir()):

@@ -79,6 +79,17 @@ class LMPolicy:
         twin.decode = decode
         return twin
 
+    def fresh(self) -> "LMPolicy":
+        """This policy over the same loaded model and tokenizer with a new `DecisionEngine` (no
+        cached prompt, no remembered answers): it decides exactly as the policy freshly loaded from
+        the same folders would, whatever this one decided before — a model loaded once serves
+        several evaluations, each as if alone. This policy is left as it was."""
+        from core.policy.engine import DecisionEngine
+
+        twin = copy.copy(self)
+        twin.engine = DecisionEngine(self.model, self.tokenizer, self.engine.max_new_tokens)
+        return twin
+
     def reset(self, episode: Episode, instruction_index: int) -> None:
         """Nothing to forget: the engine's cache is keyed by tokens, not by episode."""
 

@@ -335,7 +335,7 @@ def _adapter_run_with_an_accepted_fix(setup, tmp_path, capsys) -> tuple[str, Pat
     return url, model, adapter, run
 
 
-def test_the_loop_trains_a_run_s_adapter_further_and_keeps_it_in_every_arm(setup, capsys, tmp_path):
+def test_the_loop_trains_a_run_s_adapter_further_and_keeps_it_in_every_arm(setup, capsys, tmp_path, monkeypatch):
     """Found running train --lora -> eval --adapter -> loop: on a run of BASE + ADAPTER the loop
     trained a fresh adapter over the bare BASE and compared run A (with ADAPTER) against BASE +
     the new adapter (and, with --corrected-captions, against the bare BASE), silently dropping
@@ -348,10 +348,16 @@ def test_the_loop_trains_a_run_s_adapter_further_and_keeps_it_in_every_arm(setup
     assert main(["loop", "--set", "fix", "--run", run, "--out", str(out), "--db", url, "--lora", "4"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: --lora") and "trains further at its own rank" in err and not out.exists()
+    import core.policy.lm
+
+    loads, load = [], core.policy.lm.load_lm_policy
+    monkeypatch.setattr(core.policy.lm, "load_lm_policy", lambda m, a=None, **kw: loads.append((m, a)) or load(m, a, **kw))
     assert main(["loop", "--set", "fix", "--run", run, "--out", str(out), "--db", url, "--epochs", "1", "--corrected-captions",
                  "--disjoint-split", "val_seen", "--limit", "1", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["trained_further"] == str(adapter) and result["train_examples"] > 0
+    # five arms (B, C, D and both disjoint runs), two models, each loaded once (it was once per arm)
+    assert sorted(loads) == [(str(model), str(adapter)), (str(model), str(out / "adapter"))]
     assert json.loads((out / "adapter" / "manifest.json").read_text())["continued_from"]["adapter"] == str(adapter.resolve())
     assert json.loads((out / "adapter" / "adapter_config.json").read_text())["r"] == 2
     db = open_database(url)

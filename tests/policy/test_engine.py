@@ -188,6 +188,25 @@ def test_decision_readings_probabilities_and_json():
             json.dumps(decision.as_dict())
 
 
+def test_a_fresh_policy_decides_as_a_newly_made_one_whatever_its_source_decided_before():
+    """`LMPolicy.fresh` (the loop loads each model once and evaluates several arms with it): the
+    same model and tokenizer, a new engine, so its decisions equal, exactly, those of a policy made
+    anew over them — not those of an engine warmed by other prompts and answers."""
+    model, tokenizer = lm_fixtures.trained(), lm_fixtures.tokenizer()
+    warm = LMPolicy(model, tokenizer, decode="greedy", max_new_tokens=20)
+    first, *others = episode_prompts()
+    for record in first:
+        warm.decide(record.prompt, _panorama_of(record))
+    held = list(warm.engine._ids)
+    fresh = warm.fresh()
+    assert fresh.model is warm.model and fresh.engine is not warm.engine and not fresh.engine._ids
+    assert warm.engine._ids == held and fresh.decode == "greedy" and fresh.engine.max_new_tokens == 20
+    new = LMPolicy(model, tokenizer, decode="greedy", max_new_tokens=20)
+    for record in [r for run in others for r in run]:
+        panorama = _panorama_of(record)
+        assert fresh.decide(record.prompt, panorama).as_dict() == new.decide(record.prompt, panorama).as_dict()
+
+
 def plain_next_logits(model, ids):
     with torch.no_grad():
         return torch.log_softmax(model(input_ids=torch.tensor([list(ids)])).logits[0].float(), dim=-1)
