@@ -13,6 +13,7 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any, Iterable, Mapping, Sequence
 
 from core.errors import ConfigError
+from core.textfiles import reveal_controls
 from core.world.episodes import split_instr_id
 
 OUTCOMES = ("all", "success", "failure")
@@ -42,9 +43,19 @@ class EpisodeRow:
         return asdict(self)
 
 
+def searchable(text: str) -> str:
+    """``text`` as the browse search compares it: lower case, each bidirectional control as the
+    ``⟨U+202E⟩`` mark the studio displays (`core.textfiles.reveal_controls`), so text copied from
+    the screen finds what the data holds raw, and the raw character finds it too."""
+    return reveal_controls(text).lower()
+
+
 @dataclass(frozen=True)
 class RowFilter:
     """Which rows to show: outcome, a case-insensitive instruction search, a scan, edits only.
+
+    The search compares text as the studio shows it (`searchable`): a bidirectional control
+    matches whether it is typed raw or as the ``⟨U+202E⟩`` mark a table cell displays for it.
 
     A `RowFilter` with a name is a saved slice; it round-trips through ``as_dict``/``from_dict``.
     """
@@ -68,8 +79,8 @@ class RowFilter:
             return False
         if self.outcome == "failure" and row.success:
             return False
-        needle = self.text.strip().lower() if self.text else ""
-        if needle and needle not in row.instruction.lower() and needle not in row.instr_id.lower():
+        needle = searchable(self.text.strip()) if self.text else ""
+        if needle and needle not in searchable(row.instruction) and needle not in searchable(row.instr_id):
             return False
         if self.scan and row.scan != self.scan:
             return False

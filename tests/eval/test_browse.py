@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 
 from core.errors import ConfigError
@@ -58,3 +60,12 @@ def test_bad_filter_and_sort_values_name_the_field():
         sort_rows([], "colour")
     with pytest.raises(ConfigError, match="slice"):
         RowFilter.from_dict({"outcome": "all", "bogus": 1})
+
+
+def test_the_search_finds_a_bidi_control_typed_raw_or_as_the_mark_the_studio_shows():
+    """An instruction holding U+202E shows as ``⟨U+202E⟩`` in the Browse table: text copied from
+    there found nothing, the search read the raw character only; typed raw it still matches."""
+    row = dataclasses.replace(_row("1_0", False, 2), instruction="Walk \u202eyaw siht\u202c past the sofa.")
+    others = [_row("2_0", True, None), _row("1_1", False, 1)]
+    for typed in ("\u202eyaw siht", "⟨U+202E⟩yaw siht⟨U+202C⟩ past", "⟨u+202e⟩YAW", "walk \u202e"):
+        assert [r.instr_id for r in filter_rows(others + [row], RowFilter(text=typed))] == ["1_0"], typed
