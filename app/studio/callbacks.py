@@ -216,7 +216,7 @@ class Studio:
     def screen(self, session: Session, occlusion_deltas: dict[int, float] | None = None,
                figures: bool = True) -> StepScreen:
         """What the replay view shows for the session's episode and step (``figures=False``:
-        without the probability chart and the map, for updates that do not change them)."""
+        without the map, for updates that do not change it)."""
         context, stored = self._context(session)
         paths = {"reference": context.episode.path, "predicted": stored.rollout.path}
         if session.rerollout_path:
@@ -368,7 +368,8 @@ class Studio:
         read, edited = [c.answer for c in context.panorama.candidates], shown_captions(context, session.overrides())
         badge = flip_badge(result.flipped, choice_text(read, result.before.choice), choice_text(edited, result.after.choice))
         badge += rerun_greedy_line(result.after.as_dict()) + note_html(self.model_note(stored.run_id))
-        figure = comparison_figure(edited, before, after, f"Step {session.step}: before / after the edit")
+        changed = [i for i, (old, new) in enumerate(zip(read, edited)) if old != new]
+        figure = comparison_figure(edited, before, after, f"Step {session.step}: before / after the edit", changed)
         return announced(badge), figure, {"flipped": result.flipped, "before": before, "after": after,
                                "choice_before": result.before.choice, "choice_after": result.after.choice}
 

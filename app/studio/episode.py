@@ -74,13 +74,25 @@ def _object_details(context: StepContext, index: int) -> str | None:
     return "\n".join(object_lines(context.panorama.candidates[index].candidate.caption, context.options))
 
 
+def _probability_chart(context: StepContext, probabilities: list[float] | None, edited: set[int]) -> go.Figure | None:
+    """The recorded decision's bars (None without scores), labelled with the captions it read; with
+    pending edits on the step the title says so and each edited option's label is marked: the
+    bars are not the edited panorama's (a re-run's are on the before/after chart)."""
+    if not probabilities:
+        return None
+    title = f"Step {context.step}: " + ("recorded probabilities, before the pending edits" if edited else "scored probabilities")
+    return probability_figure([c.answer for c in context.panorama.candidates], probabilities, context.recorded_choice,
+                              context.teacher_choice, title, edited)
+
+
 def step_screen(context: StepContext, steps: int, world_map: TopDownMap, paths: Mapping[str, Sequence[str]],
                 edits: Sequence[PendingEdit], images: Any = None, occlusion: Mapping[int, float] | None = None,
                 figures: bool = True, truth: CaptionTruth | None = None) -> StepScreen:
     """The screen of ``context``'s step: cards show pending edits (old text struck through), the
     recorded choice and the teacher's, ambiguity flags, stored probabilities, occlusion deltas,
     and with ``truth`` (a generated world's ledger) which captions are truly corrupted and their
-    true text. With ``figures=False`` the probability chart and the map are left out (None)."""
+    true text. With ``figures=False`` the map is left out (None); the probability chart is cheap
+    and its labels follow the pending edits, so it is always there (None only without scores)."""
     recorded = context.recorded
     details = recorded.details if recorded else {}
     probabilities = stored_probabilities(details)
@@ -107,10 +119,7 @@ def step_screen(context: StepContext, steps: int, world_map: TopDownMap, paths: 
         labels.append((candidate_label(i, item.direction, edited if edited is not None else item.answer), i))
     cards_html = candidate_cards(cards, stop_chosen=choice is None, stop_teacher=context.teacher_choice is None,
                                  stop_probability=probabilities[-1] if probabilities else None)
-    figure = None
-    if probabilities and figures:
-        figure = probability_figure([c.answer for c in context.panorama.candidates], probabilities, choice,
-                                    context.teacher_choice, f"Step {context.step}: scored probabilities")
+    figure = _probability_chart(context, probabilities, {i for i, card in enumerate(cards) if card.original_caption is not None})
     greedy = details.get("greedy_text")
     scored = details.get("scored_choice", "missing")
     agree = None if scored == "missing" or greedy is None else details.get("greedy_choice") == scored

@@ -7,7 +7,7 @@ viewpoint ids) is HTML-escaped first (`plot_text`), because Plotly interprets a 
 
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+from typing import Collection, Mapping, Sequence
 
 import plotly.graph_objects as go
 
@@ -48,18 +48,27 @@ def _layout(fig: go.Figure, title: str, height: int) -> go.Figure:
     return fig
 
 
-def option_labels(captions: Sequence[str]) -> list[str]:
-    """Bar labels ``#i caption`` for candidates in order, then ``Stop`` (unique and escaped)."""
-    return [f"#{i} {short_label(c)}" for i, c in enumerate(captions)] + ["Stop"]
+#: what marks an option with a pending edit on the chart of the recorded decision: its bar and
+#: label are the caption the run read, not the edited one the card shows
+RECORDED_MARK = " (as recorded; edited since)"
+#: what marks an option the edit changed on the before/after chart: "before" was its old caption's
+EDITED_MARK = " (edited)"
+
+
+def option_labels(captions: Sequence[str], marked: Collection[int] = (), mark: str = "") -> list[str]:
+    """Bar labels ``#i caption`` for candidates in order, then ``Stop`` (unique and escaped);
+    candidates in ``marked`` get ``mark`` after the (cut) caption."""
+    return [f"#{i} {short_label(c)}{mark if i in marked else ''}" for i, c in enumerate(captions)] + ["Stop"]
 
 
 def probability_figure(captions: Sequence[str], probabilities: Sequence[float], chosen: int | None,
-                       teacher: int | None, title: str = "Scored probabilities") -> go.Figure:
+                       teacher: int | None, title: str = "Scored probabilities", edited: Collection[int] = ()) -> go.Figure:
     """Horizontal bars, one per candidate then Stop; the model's choice red, the teacher's green.
 
-    ``chosen``/``teacher`` are candidate indices, or None for Stop.
+    ``chosen``/``teacher`` are candidate indices, or None for Stop. ``edited``: candidates whose
+    caption has a pending edit (their labels say the bar is the recorded caption's, `RECORDED_MARK`).
     """
-    labels = option_labels(captions)
+    labels = option_labels(captions, edited, RECORDED_MARK)
     stop = len(captions)
     colours = []
     for i in range(len(labels)):
@@ -78,9 +87,10 @@ def probability_figure(captions: Sequence[str], probabilities: Sequence[float], 
 
 
 def comparison_figure(captions: Sequence[str], before: Sequence[float], after: Sequence[float],
-                      title: str = "Before / after the edit") -> go.Figure:
-    """Grouped bars of the probabilities before and after an edit (labels: the captions after the edit)."""
-    labels = option_labels(captions)
+                      title: str = "Before / after the edit", edited: Collection[int] = ()) -> go.Figure:
+    """Grouped bars of the probabilities before and after an edit (labels: the captions after the
+    edit; ``edited``: the candidates it changed, marked `EDITED_MARK`: their "before" bar is the old caption's)."""
+    labels = option_labels(captions, edited, EDITED_MARK)
     fig = go.Figure([
         go.Bar(name="before", x=list(before), y=labels, orientation="h", marker_color=OTHER,
                hovertemplate="before %{y}: %{x:.4f}<extra></extra>"),

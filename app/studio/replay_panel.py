@@ -75,8 +75,9 @@ def wire_edits(studio: Studio, config: StudioConfig, session: gr.State, r: dict[
     """Edits, re-runs, undo, explanations and blame; model work shares one concurrency id."""
     handlers = EditHandlers(studio, config, screen)
     model = {"concurrency_id": MODEL, "concurrency_limit": 1}
-    # only the parts an edit changes are sent back (fewer outputs render faster)
-    edit_outputs = [session, r["cards"], r["candidate"], r["pending"], r["history"]]
+    # only the parts an edit changes are sent back (fewer outputs render faster); the probability
+    # chart is one: its labels mark the options whose captions have pending edits
+    edit_outputs = [session, r["cards"], r["candidate"], r["pending"], r["history"], r["probabilities"]]
     edit_inputs = [session, r["candidate"], r["new_text"], r["scope"]]
     stale = [r["rerollout_metrics"], r["map"]]  # a re-rollout shown is for the edits before an apply or undo
     r["apply"].click(handlers.do_apply, edit_inputs, edit_outputs + [r["new_text"], r["badge"], r["comparison"]] + stale,
@@ -105,11 +106,11 @@ class EditHandlers:
 
     def render_edits(self, state: Session, deltas: dict[int, float] | None = None, picked: int | None = None,
                      view: Any = None) -> list[Any]:
-        """Cards, candidate choices (``picked`` stays chosen), pending list and edit history (what an
-        edit changes), from ``view`` when the caller built the screen already."""
+        """Cards, candidate choices (``picked`` stays chosen), pending list, edit history and the
+        probability chart (what an edit changes), from ``view`` when the caller built the screen already."""
         view = view if view is not None else self.studio.screen(state, deltas, figures=False)
         return [view.cards_html, gr.update(choices=view.candidate_labels, value=picked), pending_html(state),
-                self.studio.history(state)]
+                self.studio.history(state), view.probabilities]
 
     def author(self, request: gr.Request | None) -> str:
         return author_of(request, self.config.author)
@@ -159,7 +160,7 @@ class EditHandlers:
     @shown_as_warning
     def do_show_ledger(self, state: Session, shown: bool, request: gr.Request):
         state = self.studio.show_ledger(state, shown)
-        return [state] + (self.render_edits(state) if state.instr_id is not None else [gr.update()] * 4)
+        return [state] + (self.render_edits(state) if state.instr_id is not None else [gr.update()] * 5)
 
     @shown_as_warning
     def do_restore(self, state: Session, request: gr.Request):

@@ -421,14 +421,19 @@ def test_plot_labels_show_a_caption_s_quotes_as_typed(awkward_text_studio):
     url, run_id = awkward_text_studio
     with chromium() as browser:
         page = new_page(browser, f"{url}?run={run_id}&episode=2_0&step=1", ready="#cards .ln-card")
-        labels = _tick_labels(page, "probabilities")
+        labels_before = labels = _tick_labels(page, "probabilities")
         assert any(QUOTED in label for label in labels) and not any("&quot;" in label for label in labels)
         choose(page, "edit-candidate", "#0")
         page.locator("#new-caption textarea").fill('a door marked "exit" <b>here</b>')
         page.locator("#rerun-decision").click()
         page.get_by_test_id("flip-badge").wait_for()
         labels = _tick_labels(page, "comparison")
-        assert '#0 a door marked "exit" <b>here</b>' in labels and not any("&quot;" in label for label in labels)
+        assert '#0 a door marked "exit" <b>here</b> (edited)' in labels and not any("&quot;" in label for label in labels)
+        # the chart of the recorded decision keeps the caption it read, marked: not the edited panorama's bars
+        page.wait_for_function("() => document.querySelector('#probabilities').textContent.includes('edited since')")
+        recorded = _tick_labels(page, "probabilities")
+        read = next(label for label in labels_before if label.startswith("#0 "))
+        assert read + " (as recorded; edited since)" in recorded
 
 
 def test_a_long_word_in_an_instruction_or_an_edit_wraps_inside_its_box(awkward_text_studio):

@@ -78,6 +78,28 @@ def test_screen_marks_choices_and_escapes_captions(studio, studio_config):
     assert {trace.name for trace in screen.map.data} >= {"reference", "predicted", "start", "goal", "current"}
 
 
+def test_the_probability_chart_stays_the_recorded_decision_s_and_marks_the_options_edited_since(studio, studio_config):
+    """With a pending edit the cards show the edited caption, and the chart (the recorded
+    decision's bars) kept the recorded labels unmarked, as if it were the edited panorama's: its
+    title and the edited option's label now say so; applying and undoing refresh it."""
+    from app.studio.replay_panel import EditHandlers
+
+    handlers = EditHandlers(studio, studio_config, screen=None)
+    session = studio.open(Session(), studio_config.run_id, "1_0")
+    recorded = studio.screen(session).probabilities
+    labels = list(recorded.data[0].y)
+    assert recorded.layout.title.text == "Step 1: scored probabilities"
+    outputs = handlers.do_apply(session, 0, "a staircase going up", "probe", None)
+    session, chart = outputs[0], outputs[5]
+    assert "a staircase going up" in outputs[1]  # the card shows the edit
+    assert list(chart.data[0].x) == list(recorded.data[0].x)  # the bars are still the recorded decision's
+    assert list(chart.data[0].y) == [labels[0] + " (as recorded; edited since)", *labels[1:]]  # its recorded caption, marked
+    assert chart.layout.title.text == "Step 1: recorded probabilities, before the pending edits"
+    assert studio.screen(session, figures=False).probabilities.to_dict() == chart.to_dict()
+    chart = handlers.do_undo(session, None)[5]
+    assert list(chart.data[0].y) == labels and chart.layout.title.text == "Step 1: scored probabilities"
+
+
 def test_the_identical_caption_tag_follows_the_pending_edits(studio, studio_config, studio_world):
     """At ``a`` views 14 and 18 share "a hallway with a door": an edit that makes one unique
     takes the tag off both cards; an edit that copies another caption puts it on."""
@@ -124,7 +146,8 @@ def test_rerun_decision_equals_the_lm_on_the_edited_prompt(studio, studio_config
     assert result["flipped"] == (direct.choice != before.choice)
     assert ("FLIPPED" in badge) == result["flipped"] and ("unchanged" in badge) != result["flipped"]
     assert [trace.name for trace in figure.data] == ["before", "after"]
-    assert figure.data[1].y[0] == "#0 a staircase going up"  # the bars are labelled with what the re-run read
+    assert figure.data[1].y[0] == "#0 a staircase going up (edited)"  # labelled with what the re-run read, marked edited
+    assert not any(label.endswith("(edited)") for label in figure.data[1].y[1:])  # the options the edit left alone
     if direct.choice == 0:
         assert "after: <b>#0 a staircase going up</b>" in badge
     assert 'data-testid="rerun-greedy">after the edit, greedy text:' in badge  # the text that decides a greedy run

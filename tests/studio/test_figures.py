@@ -20,6 +20,10 @@ def test_comparison_has_before_and_after_traces():
     fig = comparison_figure(["a", "b"], [0.1, 0.6, 0.3], [0.7, 0.1, 0.2])
     assert [t.name for t in fig.data] == ["before", "after"]
     assert list(fig.data[1].x) == [0.7, 0.1, 0.2] and fig.layout.barmode == "group"
+    marked = comparison_figure(["a", "b"], [0.1, 0.6, 0.3], [0.7, 0.1, 0.2], edited=[1])
+    assert list(marked.data[0].y) == ["#0 a", "#1 b (edited)", "Stop"]
+    recorded = probability_figure(["a", "b"], [0.1, 0.6, 0.3], chosen=0, teacher=1, edited={0})
+    assert list(recorded.data[0].y) == ["#0 a (as recorded; edited since)", "#1 b", "Stop"]
 
 
 def test_map_has_one_group_per_floor_a_floor_menu_and_the_paths(synthetic_world):
