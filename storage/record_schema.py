@@ -142,12 +142,21 @@ class Record(_Part):
 
 class DecisionRecord(Record):
     """A record about one stored step decision: what the importer needs to rebuild its run,
-    episode, decision and counterfactual."""
+    episode, decision and counterfactual.
+
+    ``viewpoint`` and ``view`` (top level) are where the agent stood and which way it faced at
+    that step: ``view`` is the agent's own view index (0..35) at ``viewpoint``, the one it entered
+    through (the episode's start view at step 1), which the prompt's direction phrases ("To your
+    150 degree right") are relative to; the importer stores it as the decision's view. It is not
+    a corrected view: those are ``edits[].view`` (with ``edits[].viewpoint``), and the views the
+    decision offered are ``candidates[].view`` (each candidate's caption is that view's).
+    A record of an edit made outside a decision has ``view`` null, like its other decision keys.
+    """
 
     split: str
     instr_id: str
     step: int
-    view: int
+    view: int  # the agent's heading view at the decision, not an edited view (see the docstring)
     template_revision: str
     run: RunPart
     model: ModelPart

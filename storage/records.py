@@ -349,6 +349,8 @@ class RecordBuilder:
         after = _after(cfs, own_ids, self.corrections.edit_ids)
         teacher = decision.teacher_choice
         return {
+            # "view": the way the agent faced at this step (its view index at the viewpoint), not an
+            # edited view (those are edits[].view): storage.record_schema.DecisionRecord
             "split": run.split, "instr_id": episode.instr_id, "step": number, "view": decision.view,
             "instruction": history.instruction,
             "candidates": [{"index": i, "viewpoint": c["viewpoint"], "view": c["view"], "direction": c["direction"],

@@ -34,6 +34,9 @@ def test_export_writes_records_demonstrations_captions_and_manifest(curated, tmp
     assert verify_manifest(out) == json.loads((out / "manifest.json").read_text())
     fix, probe = _records(out)
     assert (fix["edit_type"], fix["instr_id"], fix["step"], fix["viewpoint"], fix["split"]) == ("caption_fix", "1_1", 2, "a", "val_seen")
+    # the top-level view is the way the agent faced at the decision (as documented), not the corrected view
+    assert fix["view"] == probe["view"] == decision["view"] == 12  # at a the agent faces view 12 (b and f's)
+    assert [e["view"] for e in probe["edits"]] == [14]  # the probe's edited view is c's: another key
     assert fix["instruction"] == "Go up." and fix["author"] == "ann" and fix["edits"][0]["reason"] == "wrong room"
     edited = [c for c in fix["candidates"] if c["edited"]]
     assert [c["viewpoint"] for c in edited] == ["b", "f"] and all(c["edited_caption"] == FIX_TEXT for c in edited)
