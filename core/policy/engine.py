@@ -310,7 +310,8 @@ class DecisionEngine:
             if draft and draft[0] == token:  # the draft's next token was right: its logits are known
                 draft, logits, rows = draft[1:], rows[0], rows[1:]
                 continue
-            draft = self._draft(generated, length)
+            room = self.context - length - len(generated)  # a draft may not run past the context (GPT-2's
+            draft = self._draft(generated, length, min(DRAFT_TOKENS, room))  # position table ends there)
             verified = self._verify(generated, length, draft)
             logits, rows = verified[0], verified[1:]
         if not level and generated:  # it left the options: remember it as a draft source

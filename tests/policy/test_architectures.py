@@ -82,6 +82,26 @@ def test_scores_and_greedy_text_equal_plain_passes_and_generate(name):
     assert steps >= 4
 
 
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_greedy_drafts_stay_inside_a_context_of_absolute_positions(seed):
+    """A prompt that leaves exactly the 100 tokens greedy decoding may use: the speculative
+    drafts verified after the generated tokens used to run up to 24 positions past a GPT-2's
+    position table (IndexError: index out of range); greedy text equals `generate`'s."""
+    import transformers as tf
+
+    tokenizer, records = lm_fixtures.tokenizer(), [r for run in episode_prompts()[:3] for r in run]
+    longest = max(len(tokenizer(r.prompt)["input_ids"]) for r in records)
+    torch.manual_seed(seed)  # seeds whose untrained model generates long off-option answers from some prompt
+    model = tf.GPT2LMHeadModel(tf.GPT2Config(n_layer=1, n_embd=16, n_head=2, n_positions=longest + 100, **_ids())).eval()
+    engine = DecisionEngine(model, tokenizer)
+    for record in records:
+        ids = engine.encode_prompt(record.prompt)
+        result = engine.evaluate(record.prompt, ANSWERS)
+        assert result.truncated_tokens == 0
+        assert result.greedy_text == plain_greedy(model, tokenizer, ids)
+
+
 def test_a_sliding_window_layout_is_read_from_the_config():
     assert AttentionLayout.of(_build("gpt2").config) == AttentionLayout()
     assert AttentionLayout.of(_build("mistral, every layer sliding").config) == AttentionLayout(window=WINDOW)
