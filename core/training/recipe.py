@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import platform
 import shutil
 import time
@@ -248,9 +249,23 @@ def save_checkpoint(model: Any, tokenizer: Any, out: Path, manifest: dict[str, A
     if not config.trains_adapter:  # an adapter reads its base's tokenizer
         tokenizer.save_pretrained(str(staging))
     write_manifest(staging, manifest)
+    _as_umask_allows(staging)
     if out.exists():
         shutil.rmtree(out)
     staging.rename(out)
+
+
+def _as_umask_allows(folder: Path) -> None:
+    """Give every file in ``folder`` the permissions a newly created file gets (0666 less the
+    umask): transformers writes weights through a temporary file, mode 0600, so a checkpoint
+    on a shared disk could be read by its trainer alone (a teammate's studio: permission denied)."""
+    probe = folder / ".mode"  # os.umask() would change the whole process's mask, however briefly
+    os.close(os.open(probe, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666))
+    mode = probe.stat().st_mode & 0o777
+    probe.unlink()
+    for path in folder.iterdir():
+        if path.is_file() and not path.is_symlink():
+            path.chmod(mode)
 
 
 def sort_adapter_sets(model: Any) -> None:

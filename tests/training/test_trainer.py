@@ -98,6 +98,29 @@ def test_lora_on_a_base_writes_an_adapter_that_loads(tmp_path):
     assert load_lm_policy(base, tmp_path / "adapter").name == "lm"
 
 
+
+@pytest.mark.parametrize("umask", [0o022, 0o027])
+def test_every_checkpoint_file_gets_the_mode_the_umask_gives_new_files(tmp_path, umask):
+    """transformers writes the weights through a temporary file (mode 0600): a model trained for
+    a team on a shared disk could be read by its trainer alone."""
+    import os
+
+    base = tmp_path / "base"
+    lm_fixtures.trained().save_pretrained(base)
+    lm_fixtures.tokenizer().save_pretrained(base)
+    previous = os.umask(umask)
+    try:
+        train_from_records(list(lm_fixtures.records())[:20], tmp_path / "adapter",
+                           TrainConfig(base=str(base), lora_rank=2, epochs=1, val_fraction=0.0))
+        train_from_records(list(lm_fixtures.records())[:20], tmp_path / "full",
+                           TrainConfig(base=str(base), epochs=1, val_fraction=0.0))
+    finally:
+        os.umask(previous)
+    for folder in ("adapter", "full"):
+        modes = {p.name: p.stat().st_mode & 0o777 for p in (tmp_path / folder).iterdir()}
+        assert "model.safetensors" in modes or "adapter_model.safetensors" in modes
+        assert modes == dict.fromkeys(modes, 0o666 & ~umask), (folder, {k: oct(v) for k, v in modes.items()})
+
 def test_an_adapter_is_trained_further_from_its_own_weights_and_names_them(tmp_path):
     """``adapter=`` continues that LoRA (its rank kept) instead of starting a new one from zero;
     the manifest's ``continued_from`` is the adapter as it was, even when --out is its folder."""
