@@ -23,7 +23,7 @@ from sqlalchemy.dialects.postgresql import JSONB
 from sqlalchemy.orm import Mapped, Session, mapped_column
 
 from core.errors import DataError, UnknownIdError
-from core.eval.rollout import EpisodeRollout, StepResult
+from core.eval.rollout import MAX_STEPS, EpisodeRollout, StepResult
 from core.prompting.template import PromptOptions
 from core.world.captions import CaptionOverlay
 from core.world.dataset import Dataset
@@ -96,6 +96,11 @@ class RunSource:
         """The prompt layout the run was made with (`record_run`'s ``prompt_options``; the
         default, no object details, for runs that stored none)."""
         return stored_prompt_options(self.config)
+
+    def max_steps(self) -> int:
+        """The step cap the run was made with (``eval --max-steps``, kept as ``max_steps``; the
+        default, `MAX_STEPS`, for runs that stored none: the studio's, and a loop's before it kept one)."""
+        return int(self.config.get("max_steps") or MAX_STEPS)
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,8 @@
    ``--replay N``, on the corrected records plus N teacher demonstrations of other
    training-split instructions (the export's ``replay.jsonl``) so the finetune rehearses what
    the model already did rather than only the corrected paths;
-3. re-evaluate run A's instructions with base + adapter (run A's decode mode) and store run B;
+3. re-evaluate run A's instructions with base + adapter and store run B — every arm as run A was
+   made: its decode mode, prompt layout and step cap (``eval --max-steps``);
 4. compare A vs B (sorted by difference); with ``--corrected-captions``, also run A's
    instructions read through the set's accepted corrections — what a fixed captioner would show —
    with run A's model (run C) and with the adapter (run D), each compared with A; with
@@ -33,7 +34,7 @@ from app.errors import settings_as_flags
 from app.identity import policy_identity, weights_revision
 from app.output import emit, progress, training_reporter
 from core.errors import ConfigError, LangNavError
-from core.eval import run_rollouts, score_rollouts
+from core.eval import MAX_STEPS, run_rollouts, score_rollouts
 from core.eval.significance import SCOPE_NOTE, PairedDifference, path_of
 from core.training.demonstrations import read_demos
 from core.training.trainer import TrainConfig
@@ -93,19 +94,23 @@ class _Models:
 
 def _evaluate(db, dataset: Dataset, split: str, instructions, models: _Models, adapter: str | None, label: str,
               captions: CaptionSource | None = None, trained_paths: int = 0, like: dict[str, Any] | None = None) -> int:
-    """Evaluate run A's model (+ ``adapter``) as run A was made (decode mode, prompt layout); store
+    """Evaluate run A's model (+ ``adapter``) as run A was made (decode mode, prompt layout, step
+    cap: `RunSource.max_steps`, kept as ``max_steps``, so an arm of a run A of ``eval --max-steps 5``
+    is no default-cap run, nor found as one); store
     it, its config saying which arm it is (``loop``), for an adapter how many of ``split``'s
     paths it was trained on (``trained_on_split``: not a held-out result there) and, for an arm
     on the dataset's own captions of a split's first N instructions, that ``limit`` (preferring
     ``like``'s, `storage.evaluated.limit_config`), so that the studio opening that model finds
     this run (`storage.evaluated.find_run`) instead of evaluating it again."""
     source, policy = models.source, models.policy(adapter)
-    options = source.options()
+    options, max_steps = source.options(), source.max_steps()
     with progress(len(instructions), label) as bar:
-        rollouts = run_rollouts(dataset, instructions, policy, captions, options=options, on_done=lambda _: bar.update())
+        rollouts = run_rollouts(dataset, instructions, policy, captions, max_steps=max_steps, options=options,
+                                on_done=lambda _: bar.update())
     metrics, _ = score_rollouts(dataset, split, rollouts)
     identity = policy_identity(policy, Path(adapter) if adapter else None)
-    config: dict[str, Any] = {"loop": label, **({"trained_on_split": trained_paths} if adapter and trained_paths else {})}
+    config: dict[str, Any] = {"loop": label, "max_steps": max_steps,
+                              **({"trained_on_split": trained_paths} if adapter and trained_paths else {})}
     if captions is None:  # a corrected-captions arm read other captions: never a plain run of its model
         config |= limit_config(dataset, split, [r.instr_id for r in rollouts], like)
     return record_run(db, dataset, identity, split, source.decode, rollouts, metrics, captions=captions, options=options,
@@ -235,6 +240,7 @@ def run(args: argparse.Namespace) -> int:
                                   "replay_examples": len(replayed), "replay_requested": args.replay,
                                   "replay_splits": manifest["filters"]["replay"]["splits"],
                                   "train_metrics": trained.get("metrics"), "run_a": args.run, "run_b": run_b,
+                                  "max_steps": source.max_steps(),
                                   "same_split": compare_stored_runs(db, args.run, run_b)[0].as_dict(10)}
         if args.corrected_captions:
             result |= _caption_arms(db, dataset, models, instructions, adapter, args.set_name, args.run,
@@ -277,7 +283,7 @@ def summary_text(result: dict[str, Any], split: str, disjoint: str | None) -> st
     if disjoint and "disjoint" in result:
         a, b = result["disjoint_runs"]
         lines.append(comparison_line(f"run {a} vs run {b} ({disjoint}, disjoint)", result["disjoint"]))
-    lines.append(f"  ({SCOPE_NOTE}; the adapter is one training run)")
+    lines += [f"  ({SCOPE_NOTE}; the adapter is one training run)", *_made_like_text(result)]
     return "\n".join(lines + loop_warnings(result, split, disjoint))
 
 
@@ -305,6 +311,15 @@ def loop_warnings(result: dict[str, Any], split: str, disjoint: str | None) -> l
         warnings.append(f"warning: only {steps} optimizer step(s): the adapter has barely moved from where it started, "
                         "so the comparisons say little; raise --epochs")
     return warnings
+
+
+def _made_like_text(result: dict[str, Any]) -> list[str]:
+    """The line saying how run A was made, when every arm was made so too (a step cap other than
+    the default); none for a run A of the defaults."""
+    steps = result.get("max_steps", MAX_STEPS)
+    if steps == MAX_STEPS:
+        return []
+    return [f"  (every arm evaluated as run {result['run_a']} was made: at most {steps} steps per episode)"]
 
 
 def _further_text(result: dict[str, Any]) -> str:

@@ -11,6 +11,7 @@ import pytest
 
 from app.cli import main
 from app.commands.loop import summary_text as loop_text
+from app.identity import policy_identity
 from core.eval import run_rollouts, score_rollouts
 from core.eval.significance import SHORT_NAMES, format_p
 from core.policy import ShortestPathPolicy
@@ -453,3 +454,75 @@ def test_the_held_out_warning_points_at_the_disjoint_split_when_one_was_given():
     touched = {"trained_paths_on": {"val_unseen": 2, "val_seen": 1}, "train_steps": 50}
     assert loop_warnings(touched, "val_unseen", "val_seen")[1].endswith(
         "(choose a --disjoint-split whose paths the corrections do not touch)")
+
+
+def _run_with_accepted_fixes(setup, tmp_path, capsys, *eval_flags: str) -> tuple[str, str, tuple]:
+    """A copy of the setup's database with run A: the setup's model (score decode) on val_unseen's
+    first 3 instructions, made with ``eval_flags``; set "fix" holds two accepted corrections, one of
+    a view on a train path and one of the first view run A showed: (url, run id, that view)."""
+    import shutil
+
+    from core.world.simulator import Simulator
+    from storage import add_items, create_set, episode_steps, record_edit, review_item, submit_set
+    from storage.browse import run_episodes
+
+    url = f"sqlite:///{tmp_path / 'studio.db'}"
+    shutil.copy(setup["root"] / "studio.db", tmp_path / "studio.db")
+    dataset = Dataset(setup["root"] / "world")
+    assert main(["eval", "--data", str(dataset.root), "--split", "val_unseen", "--policy", "lm", "--model",
+                 str(setup["root"] / "model"), "--decode", "score", "--limit", "3", *eval_flags, "--record", "--db", url,
+                 "--json"]) == 0
+    run = json.loads(capsys.readouterr().out)["run"]
+    simulator = Simulator(dataset)
+    state = simulator.reset(dataset.episodes("train")[0])
+    db = open_database(url)
+    try:
+        first = run_episodes(db, run)[0]
+        step = episode_steps(db, run, first.instr_id)[0]
+        shown = (dataset.episode("val_unseen", first.instr_id)[0].scan, step["viewpoint"], step["candidates"][0]["view"])
+        edits = [record_edit(db, dataset, state.scan, state.viewpoint, simulator.candidates()[0].view,
+                             "a red kitchen with a stove", scope="correction", author="ann"),
+                 record_edit(db, dataset, *shown, "a blue bathroom with a tub", scope="correction", author="ann")]
+        create_set(db, "fix", "ann")
+        add_items(db, "fix", [e.id for e in edits])
+        submit_set(db, "fix")
+        for e in edits:
+            review_item(db, "fix", e.id, "accepted", "bob")
+    finally:
+        db.close()
+    return url, str(run), shown
+
+
+_LOOP_ARMS = ["--epochs", "1", "--allow-eval-splits", "--corrected-captions", "--disjoint-split", "val_seen", "--limit", "1",
+              "--json"]
+
+
+def _arms(result) -> list[int]:
+    return [result["run_b"], *result["corrected_captions_runs"], *result["disjoint_runs"]]
+
+
+def test_the_loop_evaluates_every_arm_with_run_a_s_step_cap(setup, capsys, tmp_path):
+    """Found reading the loop: a run A of `eval --record --max-steps 2` was compared with arms run
+    under the default cap (15), which stored no cap, so run B was even taken by the studio for a
+    plain run of its model. Every arm now runs and stores run A's cap, and is no default-cap run."""
+    from core.policy.lm import load_lm_policy
+    from storage.browse import run_episodes
+    from storage.evaluated import find_run
+
+    url, run, _ = _run_with_accepted_fixes(setup, tmp_path, capsys, "--max-steps", "2")
+    out, dataset = tmp_path / "loop", Dataset(setup["root"] / "world")
+    assert main(["loop", "--set", "fix", "--run", run, "--out", str(out), "--db", url, *_LOOP_ARMS]) == 0
+    result = json.loads(capsys.readouterr().out)
+    adapter = out / "adapter"
+    db = open_database(url)
+    try:
+        assert [run_source(db, r).config["max_steps"] for r in _arms(result)] == [2] * 5
+        assert all(e.n_steps <= 2 for r in _arms(result) for e in run_episodes(db, r))
+        identity = policy_identity(load_lm_policy(setup["root"] / "model", adapter), adapter)
+        assert find_run(db, dataset, identity, "val_unseen", "score", 3) is None  # run B: capped at 2, no plain run
+        assert find_run(db, dataset, identity, "val_seen", "score", 1) is None
+    finally:
+        db.close()
+    assert result["max_steps"] == 2
+    assert (f"  (every arm evaluated as run {run} was made: at most 2 steps per episode)"
+            in loop_text(result, "val_unseen", "val_seen").splitlines())
