@@ -9,7 +9,7 @@
    training-split instructions (the export's ``replay.jsonl``) so the finetune rehearses what
    the model already did rather than only the corrected paths;
 3. re-evaluate run A's instructions with base + adapter and store run B — every arm as run A was
-   made: its decode mode, prompt layout and step cap (``eval --max-steps``);
+   made: its decode mode, prompt layout, step cap (``eval --max-steps``) and captions (`app.loop_captions`);
 4. compare A vs B (sorted by difference); with ``--corrected-captions``, also run A's
    instructions read through the set's accepted corrections — what a fixed captioner would show —
    with run A's model (run C) and with the adapter (run D), each compared with A; with
@@ -32,6 +32,7 @@ from app.data import require_empty_dir
 from app.databases import open_db
 from app.errors import settings_as_flags
 from app.identity import policy_identity, weights_revision
+from app.loop_captions import arm_captions, arm_config, captions_read, check_run_captions
 from app.output import emit, progress, training_reporter
 from core.errors import ConfigError, LangNavError
 from core.eval import MAX_STEPS, run_rollouts, score_rollouts
@@ -39,7 +40,6 @@ from core.eval.significance import SCOPE_NOTE, PairedDifference, path_of
 from core.training.demonstrations import read_demos
 from core.training.trainer import TrainConfig
 from core.world import Dataset
-from core.world.captions import CaptionSource
 from storage import RunSource, accepted_overlay, check_run_dataset, record_run, run_source, set_items
 from storage.browse import compare_stored_runs, run_episodes
 from storage.evaluated import limit_config
@@ -93,10 +93,12 @@ class _Models:
 
 
 def _evaluate(db, dataset: Dataset, split: str, instructions, models: _Models, adapter: str | None, label: str,
-              captions: CaptionSource | None = None, trained_paths: int = 0, like: dict[str, Any] | None = None) -> int:
+              correction_set: str | None = None, trained_paths: int = 0, like: dict[str, Any] | None = None) -> int:
     """Evaluate run A's model (+ ``adapter``) as run A was made (decode mode, prompt layout, step
     cap: `RunSource.max_steps`, kept as ``max_steps``, so an arm of a run A of ``eval --max-steps 5``
-    is no default-cap run, nor found as one); store
+    is no default-cap run, nor found as one) on the captions run A read (`app.loop_captions.arm_captions`:
+    the dataset's, or ``eval --true-captions``' over these instructions) with, given ``correction_set``,
+    its accepted corrections on top (kept as ``true_captions`` / ``correction_set``); store
     it, its config saying which arm it is (``loop``), for an adapter how many of ``split``'s
     paths it was trained on (``trained_on_split``: not a held-out result there) and, for an arm
     on the dataset's own captions of a split's first N instructions, that ``limit`` (preferring
@@ -104,14 +106,17 @@ def _evaluate(db, dataset: Dataset, split: str, instructions, models: _Models, a
     this run (`storage.evaluated.find_run`) instead of evaluating it again."""
     source, policy = models.source, models.policy(adapter)
     options, max_steps = source.options(), source.max_steps()
+    captions = arm_captions(dataset, source, instructions)
+    if correction_set:
+        captions = accepted_overlay(db, dataset, captions, set_names=[correction_set])
     with progress(len(instructions), label) as bar:
         rollouts = run_rollouts(dataset, instructions, policy, captions, max_steps=max_steps, options=options,
                                 on_done=lambda _: bar.update())
     metrics, _ = score_rollouts(dataset, split, rollouts)
     identity = policy_identity(policy, Path(adapter) if adapter else None)
-    config: dict[str, Any] = {"loop": label, "max_steps": max_steps,
+    config: dict[str, Any] = {"loop": label, "max_steps": max_steps, **arm_config(source, correction_set),
                               **({"trained_on_split": trained_paths} if adapter and trained_paths else {})}
-    if captions is None:  # a corrected-captions arm read other captions: never a plain run of its model
+    if captions is None:  # an arm that read other captions (corrected, true): never a plain run of its model
         config |= limit_config(dataset, split, [r.instr_id for r in rollouts], like)
     return record_run(db, dataset, identity, split, source.decode, rollouts, metrics, captions=captions, options=options,
                       config=config)
@@ -124,11 +129,12 @@ def trained_paths_on(records, split: str) -> int:
 
 def _caption_arms(db, dataset: Dataset, models: _Models, instructions, adapter: str, set_name: str, run_a: int,
                   trained_paths: int = 0) -> dict[str, Any]:
-    """Run A's instructions read through the set's accepted corrections (what a fixed captioner
-    would show): run A's model (run C) and the new adapter (run D), each compared with run A."""
-    overlay, source = accepted_overlay(db, dataset, set_names=[set_name]), models.source
-    run_c = _evaluate(db, dataset, source.split, instructions, models, source.adapter or None, "captions fixed", overlay)
-    run_d = _evaluate(db, dataset, source.split, instructions, models, adapter, "captions fixed + adapter", overlay,
+    """Run A's instructions read through the set's accepted corrections on top of what run A read
+    (what a fixed captioner would show): run A's model (run C) and the new adapter (run D), each
+    compared with run A."""
+    source = models.source
+    run_c = _evaluate(db, dataset, source.split, instructions, models, source.adapter or None, "captions fixed", set_name)
+    run_d = _evaluate(db, dataset, source.split, instructions, models, adapter, "captions fixed + adapter", set_name,
                       trained_paths)
     return {"corrected_captions_runs": [run_c, run_d],
             "captions_fixed": compare_stored_runs(db, run_a, run_c)[0].as_dict(10),
@@ -218,6 +224,7 @@ def run(args: argparse.Namespace) -> int:
         if not Path(source.model_path).is_dir():
             raise LangNavError(f"run {args.run} was made by {source.model_path!r}, not a model directory: the loop finetunes an LM run")
         check_run_weights(source)
+        check_run_captions(dataset, source)
         config = _train_config(config, args, source)
         if args.disjoint_split == source.split:
             raise ConfigError("--disjoint-split", args.disjoint_split, f"a split other than run {args.run}'s ({source.split})")
@@ -240,7 +247,7 @@ def run(args: argparse.Namespace) -> int:
                                   "replay_examples": len(replayed), "replay_requested": args.replay,
                                   "replay_splits": manifest["filters"]["replay"]["splits"],
                                   "train_metrics": trained.get("metrics"), "run_a": args.run, "run_b": run_b,
-                                  "max_steps": source.max_steps(),
+                                  "max_steps": source.max_steps(), "captions": captions_read(source),
                                   "same_split": compare_stored_runs(db, args.run, run_b)[0].as_dict(10)}
         if args.corrected_captions:
             result |= _caption_arms(db, dataset, models, instructions, adapter, args.set_name, args.run,
@@ -270,19 +277,21 @@ def comparison_line(label: str, c: dict[str, Any]) -> str:
 def summary_text(result: dict[str, Any], split: str, disjoint: str | None) -> str:
     """What `langnav loop` prints without --json: one comparison line per evaluated arm, then
     what the paired tests do not cover."""
-    replay = _replay_text(result)
+    replay, true = _replay_text(result), result.get("captions") == "true"
+    read = ", true captions" if true else ""
     steps = f", {result['train_steps']} optimizer step(s)" if "train_steps" in result else ""
     lines = [f"loop on set {result['set']!r}: {result['train_examples']} training example(s){replay}{steps}, "
              f"adapter {result['adapter']}{_further_text(result)}",
-             comparison_line(f"run {result['run_a']} vs run {result['run_b']} ({split})", result["same_split"])]
+             comparison_line(f"run {result['run_a']} vs run {result['run_b']} ({split}{read})", result["same_split"])]
     if "captions_fixed" in result:
         c, d = result["corrected_captions_runs"]
-        lines += [comparison_line(f"run {result['run_a']} vs run {c} ({split}, corrected captions, run {result['run_a']}'s model)", result["captions_fixed"]),
-                  comparison_line(f"run {result['run_a']} vs run {d} ({split}, corrected captions + adapter)",
+        fixed = f"{'true + ' if true else ''}corrected captions"
+        lines += [comparison_line(f"run {result['run_a']} vs run {c} ({split}, {fixed}, run {result['run_a']}'s model)", result["captions_fixed"]),
+                  comparison_line(f"run {result['run_a']} vs run {d} ({split}, {fixed} + adapter)",
                                   result["captions_fixed_adapter"])]
     if disjoint and "disjoint" in result:
         a, b = result["disjoint_runs"]
-        lines.append(comparison_line(f"run {a} vs run {b} ({disjoint}, disjoint)", result["disjoint"]))
+        lines.append(comparison_line(f"run {a} vs run {b} ({disjoint}, disjoint{read})", result["disjoint"]))
     lines += [f"  ({SCOPE_NOTE}; the adapter is one training run)", *_made_like_text(result)]
     return "\n".join(lines + loop_warnings(result, split, disjoint))
 
@@ -314,12 +323,15 @@ def loop_warnings(result: dict[str, Any], split: str, disjoint: str | None) -> l
 
 
 def _made_like_text(result: dict[str, Any]) -> list[str]:
-    """The line saying how run A was made, when every arm was made so too (a step cap other than
-    the default); none for a run A of the defaults."""
-    steps = result.get("max_steps", MAX_STEPS)
-    if steps == MAX_STEPS:
-        return []
-    return [f"  (every arm evaluated as run {result['run_a']} was made: at most {steps} steps per episode)"]
+    """The line saying how run A was made, and so every arm (a step cap other than the default,
+    true captions); none for a run A of the defaults."""
+    steps, made = result.get("max_steps", MAX_STEPS), []
+    if steps != MAX_STEPS:
+        made.append(f"at most {steps} steps per episode")
+    if result.get("captions") == "true":
+        made.append("on true captions (eval --true-captions: every caption the ledger marks as corrupted restored; "
+                    "the corrected-captions arms apply the set's corrections on top)")
+    return [f"  (every arm evaluated as run {result['run_a']} was made: {', '.join(made)})"] if made else []
 
 
 def _further_text(result: dict[str, Any]) -> str:

@@ -526,3 +526,91 @@ def test_the_loop_evaluates_every_arm_with_run_a_s_step_cap(setup, capsys, tmp_p
     assert result["max_steps"] == 2
     assert (f"  (every arm evaluated as run {run} was made: at most 2 steps per episode)"
             in loop_text(result, "val_unseen", "val_seen").splitlines())
+
+
+def _shown_captions(db, run, split) -> list[tuple[tuple, str]]:
+    """((scan, viewpoint, view), caption) of every candidate every stored step of ``run`` showed."""
+    from storage import episode_steps
+    from storage.browse import run_episodes
+
+    dataset = Dataset(run_source(db, run).dataset_path)
+    shown = []
+    for episode in run_episodes(db, run):
+        scan = dataset.episode(split, episode.instr_id)[0].scan
+        shown += [((scan, s["viewpoint"], c["view"]), c["caption"]) for s in episode_steps(db, run, episode.instr_id)
+                  for c in s["candidates"]]
+    return shown
+
+
+def test_the_loop_s_arms_read_what_a_true_captions_run_a_read(setup, capsys, tmp_path):
+    """Found reading the loop: on a run A of `eval --record --true-captions` (every corrupted caption
+    restored), run B and both disjoint runs read the dataset's corrupted captions and runs C, D the
+    set's corrections over them — each compared with a run A that read none of those. Now every arm
+    reads the perfect captioner rebuilt over its instructions (true captions where it walks), runs C
+    and D the set's corrections on top, and each stores so (``true_captions``, ``correction_set``);
+    none is taken for a plain run, and a loop of run C (a set's corrections) is refused."""
+    from core.counterfactual.ledger_truth import truth_for
+    from core.policy.lm import load_lm_policy
+    from storage import set_items
+    from storage.evaluated import find_run
+
+    url, run, shown = _run_with_accepted_fixes(setup, tmp_path, capsys, "--true-captions", "--limit", "18")
+    out, dataset = tmp_path / "loop", Dataset(setup["root"] / "world")
+    assert main(["loop", "--set", "fix", "--run", run, "--out", str(out), "--db", url, *_LOOP_ARMS]) == 0
+    result = json.loads(capsys.readouterr().out)
+    truth, c, d = truth_for(dataset), *result["corrected_captions_runs"]
+    db = open_database(url)
+    try:
+        fixes = {(i.edit.scan, i.edit.viewpoint, i.edit.view): i.edit.new_text for i in set_items(db, "fix")}
+        read = {r: _shown_captions(db, r, "val_seen" if r in result["disjoint_runs"] else "val_unseen") for r in _arms(result)}
+        configs = {r: run_source(db, r).config for r in _arms(result)}
+        identity = policy_identity(load_lm_policy(setup["root"] / "model", out / "adapter"), out / "adapter")
+        assert find_run(db, dataset, identity, "val_unseen", "score", None) is None
+        assert find_run(db, dataset, identity, "val_seen", "score", 1) is None
+    finally:
+        db.close()
+
+    def expected(key, corrected):
+        corruption = next((k for k in truth.corruptions(key[0]) if k.key == key), None)
+        return fixes[key] if corrected and key in fixes else corruption.true_text if corruption else \
+            dataset.captions.caption(*key).global_cap
+
+    corrupted = {k.key for scan in dataset.scans() for k in truth.corruptions(scan)}
+    assert any(key in corrupted for key, _ in read[result["run_b"]])  # the arm walked past corrupted views
+    for r, captions in read.items():
+        assert all(text == expected(key, r in (c, d)) for key, text in captions), r
+    assert all(dict(read[r]).get(shown) == fixes[shown] for r in (c, d))  # the set's correction on top
+    assert [configs[r].get("true_captions") for r in _arms(result)] == [True] * 5
+    assert [configs[r].get("correction_set") for r in _arms(result)] == [None, "fix", "fix", None, None]
+    assert result["captions"] == "true"
+    text = loop_text(result, "val_unseen", "val_seen")
+    assert f"run {run} vs run {result['run_b']} (val_unseen, true captions): " in text
+    assert f"(val_unseen, true + corrected captions, run {run}'s model)" in text and "(val_seen, disjoint, true captions)" in text
+    assert main(["loop", "--set", "fix", "--run", str(c), "--out", str(tmp_path / "again"), "--db", url]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"error: run {c} (the loop arm 'captions fixed') read captions other than the dataset's and not "
+                          "eval --true-captions'") and not (tmp_path / "again").exists()
+
+
+def test_the_loop_refuses_a_true_captions_run_whose_ledger_changed_since(setup, capsys, tmp_path):
+    """A run of `eval --true-captions` on a world whose ledger was edited since (the dataset's
+    fingerprint does not cover it): its arms would read other true captions than it read."""
+    import shutil
+
+    url, run, _ = _run_with_accepted_fixes(setup, tmp_path, capsys, "--true-captions", "--limit", "18")
+    db = open_database(url)
+    try:
+        assert run_source(db, int(run)).config["caption_overrides"]  # it showed corrupted views, read restored
+    finally:
+        db.close()
+    world = tmp_path / "world"
+    shutil.copytree(setup["root"] / "world", world)
+    for ledger in (world / "ledger").glob("*.json"):
+        data = json.loads(ledger.read_text())
+        for corruption in data["corruptions"]:
+            corruption["true_text"] = "a plain white wall"
+        ledger.write_text(json.dumps(data))
+    out = tmp_path / "loop"
+    assert main(["loop", "--set", "fix", "--run", run, "--out", str(out), "--db", url, "--data", str(world)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"error: run {run} was made with eval --true-captions, but the world's ledger now gives") and not out.exists()
