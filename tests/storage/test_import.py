@@ -211,3 +211,30 @@ def test_an_imported_copy_of_a_run_is_never_the_run_a_launch_reuses(curated, tmp
     run_id, evaluated = ensure_run(other, dataset, RandomPolicy(3), ModelInfo("random"), "val_seen", "greedy")
     assert evaluated and find_run(other, dataset, ModelInfo("random"), "val_seen", "greedy", None) == run_id
     other.close()
+
+
+def test_an_imported_decision_keeps_the_record_s_top_level_view(curated, tmp_path, request):
+    """A record's top-level ``view`` is the agent's own view index at the decision (the way it
+    faced, `storage.record_schema.DecisionRecord`); import stores it as the decision's view — not
+    a corrected view (``edits[].view``) nor an offered one (``candidates[].view``). In the curated
+    export those are all 12, so the records are given another facing (7) to tell them apart."""
+    from storage import episode_steps
+
+    db, _, decision, _ = curated
+    export_set(db, "fixes", tmp_path / "a")
+    records = _records(tmp_path / "a")
+    assert {r["view"] for r in records} == {decision["view"]} == {12}
+    (tmp_path / "b").mkdir()  # no manifest beside it: a hand-made records file
+    faced = [{**r, "view": 7} for r in records]
+    (tmp_path / "b" / "records.jsonl").write_text("".join(json.dumps(r) + "\n" for r in faced), encoding="utf-8")
+    assert all(7 not in {e["view"] for e in r["edits"]} | {c["view"] for c in r["candidates"]} for r in faced)
+    target_url = (request.getfixturevalue("pg_server").create_database() if db.dialect == "postgresql"
+                  else f"sqlite:///{tmp_path / 'other.db'}")
+    other = open_database(target_url)
+    try:
+        import_records(other, tmp_path / "b" / "records.jsonl")
+        (run,) = list_runs(other)
+        steps = episode_steps(other, run.id, records[0]["instr_id"])  # only the records' decision
+        assert [(s["step"], s["viewpoint"], s["view"]) for s in steps] == [(records[0]["step"], records[0]["viewpoint"], 7)]
+    finally:
+        other.close()
