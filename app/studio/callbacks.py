@@ -10,12 +10,12 @@ the layout wraps them with `shown_as_gr_error`.
 from __future__ import annotations
 
 import functools
-from pathlib import Path
 from typing import Any, Sequence
 
 from app.studio.config import StudioConfig
 from app.studio.episode import StepScreen, shown_captions, step_screen
 from app.studio.model_notes import model_note, policy_digest
+from app.studio.run_labels import run_label
 from app.studio.figures import comparison_figure, map_figure
 from app.studio.session import EditError, PendingEdit, Session, check_caption, checked_replacements
 from app.studio.views import (
@@ -32,7 +32,6 @@ from core.counterfactual.occlusion import occlusion
 from core.counterfactual.redecision import edited_context, redecide, rerollout_from
 from core.counterfactual.truth import CaptionTruth
 from core.errors import ConfigError, LangNavError, UnknownIdError
-from core.policy.factory import BASELINES
 from core.eval.browse import (
     EpisodeRow, RowFilter, filter_rows, saved_slice, slice_metrics, slice_sr_interval, sort_rows,
 )
@@ -57,19 +56,6 @@ BROWSE_WIDTHS = ("90px", "85px", "70px", "60px", "85px", "65px", "95px", "90px",
 NO_DECISIONS = DecisionStats(None, 0)  # an episode without stored decisions
 HISTORY_COLUMNS = ("edit", "time (UTC)", "action", "scope", "view", "old caption", "new caption", "author")
 HISTORY_WIDTHS = ("55px", "150px", "65px", "85px", "200px", "300px", "300px", "90px")
-
-
-def run_label(run: RunSummary) -> str:
-    """``run 3 · MODEL [+ ADAPTER] · split · decode · SR x% [· loop arm] [· trained on N of its
-    paths]``: enough to tell runs apart in a list, and to see a result that is not held out."""
-    sr = run.metrics.get("sr")
-    score = f" · SR {100 * sr:.1f}%" if isinstance(sr, (int, float)) else ""
-    adapter = f" + {Path(run.adapter).name}" if run.adapter else ""
-    arm = f" · {run.config['loop']}" if run.config.get("loop") else ""
-    trained = run.config.get("trained_on_split")
-    leak = f" · adapter trained on {trained} of its paths" if trained else ""
-    decode = "" if run.model in BASELINES else f" · {run.decode}"  # a baseline has no reading to name
-    return f"run {run.id} · {run.model}{adapter} · {run.split}{decode}{score}{arm}{leak}"
 
 
 def browse_table(rows: Sequence[EpisodeRow]) -> list[list[Any]]:

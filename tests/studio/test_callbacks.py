@@ -433,3 +433,25 @@ def test_cards_of_a_run_with_object_details_show_the_details_it_read(studio, stu
     assert "a wooden table" in cards and "a small cup" not in cards  # the prompt's rule: small and unconfident dropped
     plain = studio.screen(studio.goto(studio.open(Session(), record_lm_run(db, dataset, OraclePolicy(dataset)), "1_0"), 2))
     assert 'data-testid="details"' not in plain.cards_html and "no picture: the model reads the caption" in plain.cards_html
+
+def test_run_labels_say_how_a_run_was_made_when_not_as_a_default_evaluation(studio, studio_config, tiny_lm):
+    """Runs of one model and split made with eval --true-captions, --max-steps, --scans, object
+    details, a loop's corrected captions or an import read alike in the run menus before."""
+    from core.eval import run_rollouts, score_rollouts
+    from storage.provenance import ModelInfo
+    from storage.runs import record_run
+
+    dataset = studio_config.dataset
+    rollouts = run_rollouts(dataset, dataset.instructions("val_seen")[:1], tiny_lm)
+    metrics, _ = score_rollouts(dataset, "val_seen", rollouts)
+    made = {"true": {"true_captions": True, "max_steps": 15}, "capped": {"max_steps": 5, "scans": "scanA,scanB"},
+            "fixed": {"loop": "captions fixed", "true_captions": True, "correction_set": "stairs"},
+            "objects": {"prompt_options": {"object_details": True}, "imported_from": "abc"}, "plain": {"max_steps": 15}}
+    ids = {name: record_run(studio_config.database, dataset, ModelInfo("tiny-lm", "/models/tiny", "", "test"), "val_seen",
+                            "greedy", rollouts, metrics, config=config) for name, config in made.items()}
+    labels = dict((run_id, label) for label, run_id in studio.runs())
+    assert labels[ids["true"]].endswith("· true captions")
+    assert labels[ids["capped"]].endswith("· at most 5 steps · scans scanA,scanB")
+    assert labels[ids["fixed"]].endswith("· true captions · corrections of stairs · captions fixed")
+    assert labels[ids["objects"]].endswith("· object details · imported")
+    assert labels[ids["plain"]].endswith("%")  # a default evaluation: SR last, nothing more
