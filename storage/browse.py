@@ -1,5 +1,5 @@
 """Queries the studio's browse and replay views need: every episode of a run, which episodes
-have edits, and a stored episode back as a core `EpisodeRollout` (what the counterfactual tools
+have edits, the captions each episode's decisions offered, and a stored episode back as a core `EpisodeRollout` (what the counterfactual tools
 replay). Read-only; depends on core's plain types only.
 """
 
@@ -12,6 +12,7 @@ from sqlalchemy.orm import Session
 
 from core.counterfactual.comparison import RunComparison, compare_runs
 from core.errors import LangNavError
+from core.eval.browse import OfferedCaptions
 from core.eval.rollout import EpisodeRollout, StepResult
 from storage.database import Database
 from storage.runs import EpisodeSummary, episode_row, get_run
@@ -73,6 +74,36 @@ def decision_stats(db: Database, run_id: int) -> dict[str, DecisionStats]:
     with db.read() as session:
         return {instr_id: DecisionStats(None if low is None else float(low), int(count or 0))
                 for instr_id, low, count in session.execute(query)}
+
+
+def decisions_key(db: Database, run_id: int) -> tuple[int, int]:
+    """(how many stored decisions the run has, the newest one's id): what `offered_captions`
+    read, so a caller may keep its answer until this changes (an import can add decisions to an
+    imported run; nothing changes a stored decision's candidates)."""
+    query = (select(func.count(StepDecisionRow.id), func.max(StepDecisionRow.id))
+             .join(EpisodeResultRow, StepDecisionRow.episode_id == EpisodeResultRow.id)
+             .where(EpisodeResultRow.run_id == run_id))
+    with db.read() as session:
+        count, newest = session.execute(query).one()
+    return int(count or 0), int(newest or 0)
+
+
+def offered_captions(db: Database, run_id: int) -> dict[str, OfferedCaptions]:
+    """The distinct captions each episode's stored decisions offered (the candidates' ``caption``:
+    the text the run read, e.g. the true captions of an ``eval --true-captions`` run), by
+    instr_id, in step and candidate order; one query. Episodes without decisions are absent."""
+    query = (select(EpisodeResultRow.instr_id, StepDecisionRow.candidates)
+             .join(StepDecisionRow, StepDecisionRow.episode_id == EpisodeResultRow.id)
+             .where(EpisodeResultRow.run_id == run_id).order_by(EpisodeResultRow.id, StepDecisionRow.step))
+    found: dict[str, dict[str, None]] = {}
+    with db.read() as session:
+        for instr_id, candidates in session.execute(query):
+            seen = found.setdefault(instr_id, {})
+            for candidate in candidates or ():
+                text = candidate.get("caption") if isinstance(candidate, dict) else None
+                if isinstance(text, str):
+                    seen.setdefault(text, None)
+    return {instr_id: OfferedCaptions(tuple(texts)) for instr_id, texts in found.items()}
 
 
 @dataclass(frozen=True)

@@ -2,14 +2,15 @@
 
 An `EpisodeRow` holds what the studio's Browse table shows of one stored episode (its metrics
 as the run stored them; the smallest decision margin and the unmatched greedy answers from its
-stored decisions, `storage.browse.decision_stats`); filtering, sorting and slice metrics are
-defined here once, so the studio and any script agree. Torch-free and storage-free.
+stored decisions, `storage.browse.decision_stats`; the captions they offered,
+`storage.browse.offered_captions`); filtering, sorting and slice metrics are defined here once,
+so the studio and any script agree. Torch-free and storage-free.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Iterable, Mapping, Sequence
 
 from core.errors import ConfigError
@@ -18,6 +19,34 @@ from core.world.episodes import split_instr_id
 
 OUTCOMES = ("all", "success", "failure")
 SORT_COLUMNS = ("instr_id", "success", "ne", "spl", "first_wrong_step", "steps", "scan", "min_margin", "unmatched", "has_edits")
+
+
+def searchable(text: str) -> str:
+    """``text`` as the browse search compares it: lower case, each bidirectional control as the
+    ``⟨U+202E⟩`` mark the studio displays (`core.textfiles.reveal_controls`), so text copied from
+    the screen finds what the data holds raw, and the raw character finds it too."""
+    return reveal_controls(text).lower()
+
+
+@dataclass(frozen=True)
+class OfferedCaptions:
+    """The distinct captions an episode's stored decisions offered (their candidates' captions, as
+    the run read them: a run under other captions, e.g. ``eval --true-captions``, stored those), in
+    the order first offered, with their `searchable` forms computed once, when this is made: the
+    search compares each keystroke's text with these, never normalising a caption again."""
+
+    shown: tuple[str, ...] = ()
+    searched: tuple[str, ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "searched", tuple(searchable(text) for text in self.shown))
+
+    def find(self, needle: str) -> str | None:
+        """The first caption holding ``needle`` (already `searchable`), or None."""
+        return next((self.shown[i] for i, text in enumerate(self.searched) if needle in text), None)
+
+
+NO_CAPTIONS = OfferedCaptions()  # an episode without stored decisions
 
 
 @dataclass(frozen=True)
@@ -38,23 +67,19 @@ class EpisodeRow:
     min_margin: float | None = None  # smallest probability margin of the choice over the runner-up (None: no scores)
     unmatched: int = 0  # greedy answers that matched no offered caption (executed as stops)
     corrected_view: bool = False  # it offers a view corrected elsewhere (the correction is in effect)
+    offered: OfferedCaptions = NO_CAPTIONS  # the captions its stored decisions offered (the text search reads them)
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
 
 
-def searchable(text: str) -> str:
-    """``text`` as the browse search compares it: lower case, each bidirectional control as the
-    ``⟨U+202E⟩`` mark the studio displays (`core.textfiles.reveal_controls`), so text copied from
-    the screen finds what the data holds raw, and the raw character finds it too."""
-    return reveal_controls(text).lower()
-
-
 @dataclass(frozen=True)
 class RowFilter:
-    """Which rows to show: outcome, a case-insensitive instruction search, a scan, edits only.
+    """Which rows to show: outcome, a case-insensitive text search, a scan, edits only.
 
-    The search compares text as the studio shows it (`searchable`): a bidirectional control
+    The search finds the text in an episode's instruction, its instr_id, or a caption its stored
+    decisions offered (`EpisodeRow.offered`; `caption_hit` names the caption when only a caption
+    matched). It compares text as the studio shows it (`searchable`): a bidirectional control
     matches whether it is typed raw or as the ``⟨U+202E⟩`` mark a table cell displays for it.
 
     A `RowFilter` with a name is a saved slice; it round-trips through ``as_dict``/``from_dict``.
@@ -79,12 +104,25 @@ class RowFilter:
             return False
         if self.outcome == "failure" and row.success:
             return False
-        needle = searchable(self.text.strip()) if self.text else ""
-        if needle and needle not in searchable(row.instruction) and needle not in searchable(row.instr_id):
+        needle = self._needle()
+        if needle and not self._in_text(row, needle) and row.offered.find(needle) is None:
             return False
         if self.scan and row.scan != self.scan:
             return False
         return not self.edited_only or row.has_edits or row.corrected_view
+
+    def caption_hit(self, row: EpisodeRow) -> str | None:
+        """The offered caption the search text was found in when the row's instruction and
+        instr_id do not hold it (what the table names as why the row matched); None otherwise."""
+        needle = self._needle()
+        return None if not needle or self._in_text(row, needle) else row.offered.find(needle)
+
+    def _needle(self) -> str:
+        return searchable(self.text.strip()) if self.text else ""
+
+    @staticmethod
+    def _in_text(row: EpisodeRow, needle: str) -> bool:
+        return needle in searchable(row.instruction) or needle in searchable(row.instr_id)
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -69,3 +69,21 @@ def test_the_search_finds_a_bidi_control_typed_raw_or_as_the_mark_the_studio_sho
     others = [_row("2_0", True, None), _row("1_1", False, 1)]
     for typed in ("\u202eyaw siht", "⟨U+202E⟩yaw siht⟨U+202C⟩ past", "⟨u+202e⟩YAW", "walk \u202e"):
         assert [r.instr_id for r in filter_rows(others + [row], RowFilter(text=typed))] == ["1_0"], typed
+
+
+def test_the_search_also_reads_the_captions_the_stored_decisions_offered():
+    """A word only an offered caption holds finds its episode, and `caption_hit` names that
+    caption; a bidirectional control in a caption is found typed raw or as the mark; a word in no
+    caption and no instruction finds nothing."""
+    from core.eval.browse import OfferedCaptions
+
+    shown = OfferedCaptions(("a hallway with a rug", "a spiral Staircase by the \u202eroolf\u202c window"))
+    row = dataclasses.replace(_row("2_0", True, None), offered=shown)
+    others = [_row("1_1", False, 1), _row("1_0", False, 2)]
+    rows = others + [row]
+    for typed in ("staircase", "STAIRCASE by", "\u202eroolf", "⟨U+202E⟩roolf⟨U+202C⟩ window", "⟨u+202e⟩ROOLF"):
+        assert [r.instr_id for r in filter_rows(rows, RowFilter(text=typed))] == ["2_0"], typed
+        assert RowFilter(text=typed).caption_hit(row) == shown.shown[1], typed
+    assert filter_rows(rows, RowFilter(text="trampoline")) == []
+    assert RowFilter(text="go east").caption_hit(row) is None  # the instruction holds it: no caption to name
+    assert RowFilter(text="").caption_hit(row) is None and RowFilter(text="rug").caption_hit(others[0]) is None
