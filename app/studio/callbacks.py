@@ -33,14 +33,14 @@ from core.counterfactual.redecision import edited_context, redecide, rerollout_f
 from core.counterfactual.truth import CaptionTruth
 from core.errors import ConfigError, LangNavError, UnknownIdError
 from core.eval.browse import (
-    EpisodeRow, RowFilter, filter_rows, saved_slice, slice_metrics, slice_sr_interval, sort_rows,
+    NO_CAPTIONS, EpisodeRow, RowFilter, filter_rows, saved_slice, slice_metrics, slice_sr_interval, sort_rows,
 )
 from core.textfiles import reveal_controls
 from core.world.captions import CaptionSource
 from core.world.topdown import TopDownMap, topdown_map
 from storage.blames import episode_blame, other_dataset, run_source
 from storage.browse import (
-    DecisionStats, StoredEpisode, decision_stats, edit_marks, run_episodes, stored_episode,
+    DecisionStats, StoredEpisode, decision_stats, decisions_key, edit_marks, offered_captions, run_episodes, stored_episode,
 )
 from storage.counterfactuals import record_counterfactual
 from storage.edits import (
@@ -58,12 +58,26 @@ HISTORY_COLUMNS = ("edit", "time (UTC)", "action", "scope", "view", "old caption
 HISTORY_WIDTHS = ("55px", "150px", "65px", "85px", "200px", "300px", "300px", "90px")
 
 
-def browse_table(rows: Sequence[EpisodeRow]) -> list[list[Any]]:
-    """Rows of the browse table (plain values; Gradio escapes cell text)."""
+def browse_table(rows: Sequence[EpisodeRow], row_filter: RowFilter | None = None) -> list[list[Any]]:
+    """Rows of the browse table (plain values; Gradio escapes cell text). A row the filter's text
+    search found in an offered caption only says so in its instruction cell (`instruction_cell`)."""
     return shown_cells([[r.instr_id, "success" if r.success else "failure", round(r.ne, 2), round(r.spl, 3),
                          r.first_wrong_step if r.first_wrong_step is not None else "", r.steps,
                          round(r.min_margin, 3) if r.min_margin is not None else "", r.unmatched, r.scan, r.split,
-                         edits_cell(r), r.instruction] for r in rows])
+                         edits_cell(r), instruction_cell(r, row_filter)] for r in rows])
+
+
+CAPTION_HINT = 60  # characters of the matching caption the instruction cell shows
+
+
+def instruction_cell(row: EpisodeRow, row_filter: RowFilter | None = None) -> str:
+    """The instruction, led by ``caption: "…" — `` naming the offered caption the search text was
+    found in when only a caption held it (shortened to `CAPTION_HINT` characters)."""
+    hit = row_filter.caption_hit(row) if row_filter is not None else None
+    if hit is None:
+        return row.instruction
+    shown = hit if len(hit) <= CAPTION_HINT else hit[:CAPTION_HINT - 1].rstrip() + "…"
+    return f'caption: "{shown}" — {row.instruction}'
 
 
 def edits_cell(row: EpisodeRow) -> str:
@@ -90,6 +104,7 @@ class Studio:
         self._run_source = functools.lru_cache(maxsize=16)(functools.partial(run_source, self.db))
         self._run_captions = functools.lru_cache(maxsize=16)(self._captions_of_run)
         self._policy_weights = functools.cache(functools.partial(policy_digest, self.policy))
+        self._offered = functools.lru_cache(maxsize=16)(self._offered_of_run)
 
     # ------------------------------------------------------------------ browse
     def runs(self) -> list[tuple[str, int]]:
@@ -107,12 +122,14 @@ class Studio:
 
     def episode_rows(self, run_id: int | None) -> list[EpisodeRow]:
         """Every episode of a run as a browse row (instruction text, "has edits", and the smallest
-        decision margin and unmatched greedy answers of its stored decisions added)."""
+        decision margin, unmatched greedy answers and offered captions of its stored decisions
+        added; the captions are read and normalised once per run, `_offered_of_run`)."""
         if run_id is None:
             return []
         split = self._run(run_id).split
         marks = edit_marks(self.db, run_id)
         stats = decision_stats(self.db, run_id)
+        offered = self._offered(int(run_id), decisions_key(self.db, int(run_id)))
         rows = []
         for summary in run_episodes(self.db, run_id):
             episode, index = self.dataset.episode(split, summary.instr_id)
@@ -120,8 +137,15 @@ class Studio:
             rows.append(EpisodeRow(summary.instr_id, split, summary.scan, summary.success, summary.ne, summary.spl,
                                    summary.first_wrong_step, summary.n_steps, episode.instructions[index],
                                    summary.instr_id in marks.edited, min_margin=decided.min_margin, unmatched=decided.unmatched,
-                                   corrected_view=summary.instr_id in marks.corrected, edits_undone=summary.instr_id in marks.undone))
+                                   corrected_view=summary.instr_id in marks.corrected, edits_undone=summary.instr_id in marks.undone,
+                                   offered=offered.get(summary.instr_id, NO_CAPTIONS)))
         return rows
+
+    def _offered_of_run(self, run_id: int, key: tuple[int, int]) -> dict:
+        """`storage.browse.offered_captions` of a run; cached by (run, `decisions_key`): a stored
+        decision's candidates never change, so a search reads and normalises them once per run,
+        not per keystroke (≈0.2 s on a 1,000-episode run), and again only when decisions are added."""
+        return offered_captions(self.db, run_id)
 
     def browse(self, run_id: int | None, outcome: str, text: str, scan: str, edited_only: bool,
                sort: str, descending: bool, rows: Sequence[EpisodeRow] | None = None) -> tuple[list[list[Any]], str, list[str]]:
@@ -132,7 +156,7 @@ class Studio:
         shown = sort_rows(filter_rows(rows, row_filter), sort or "instr_id", bool(descending))
         scans = sorted({r.scan for r in rows})
         summary = metrics_table_of_slice(slice_metrics(shown), len(rows), slice_sr_interval(shown))
-        return browse_table(shown), summary, scans
+        return browse_table(shown, row_filter), summary, scans
 
     def slice_table(self, run_id: int | None, slices: Sequence[dict[str, Any]],
                     rows: Sequence[EpisodeRow] | None = None) -> list[list[Any]]:

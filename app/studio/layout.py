@@ -83,7 +83,7 @@ def _browse_tab(studio: Studio) -> dict[str, Any]:
         c["outcome"] = gr.Radio(list(OUTCOMES), value="all", label="outcome", scale=2, elem_id="outcome")
         c["scan"] = gr.Dropdown([""], value="", label="scan", scale=2, allow_custom_value=True)
     with gr.Row():
-        c["text"] = gr.Textbox(label="instruction contains", scale=3, elem_id="search")
+        c["text"] = gr.Textbox(label="text contains (instruction, id, offered caption)", scale=3, elem_id="search")
         c["edited"] = gr.Checkbox(label="has edits only", value=False, scale=1)
         c["sort"] = gr.Dropdown(list(SORT_COLUMNS), value="instr_id", label="sort by", scale=1, elem_id="sort-by")
         c["descending"] = gr.Checkbox(label="descending", value=False, scale=1, elem_id="descending")

@@ -50,6 +50,45 @@ def test_browse_filters_failures_and_search(studio, studio_config, studio_world)
     assert [row[0] for row in found] == ["1_0"]
 
 
+def test_the_search_finds_a_caption_an_episodes_stored_decisions_offered(studio_config, tmp_path):
+    """Browse's text search also reads the captions the run's stored decisions offered (as the run
+    read them): a word only such a caption holds lists exactly the episodes offered it, each
+    instruction cell naming the caption; its bidirectional control is found raw or as the
+    ``⟨U+202E⟩`` mark; a word in no caption and no instruction lists nothing."""
+    from sqlalchemy import select
+
+    from app.studio import StudioConfig
+    from storage.schema import EpisodeResultRow, StepDecisionRow
+
+    world = SyntheticWorld(tmp_path / "captioned" / "r2r").write()
+    captions = world.load(world.captions_file)
+    caption = "a spiral staircase by the \u202eroolf\u202c window"
+    captions["e"]["12"]["global_cap"] = caption  # offered at e (a is straight ahead)
+    world.save(world.captions_file, captions)
+    dataset = world.dataset()
+    db = studio_config.database
+    run_id = record_lm_run(db, dataset, OraclePolicy(dataset))
+    studio = Studio(StudioConfig(dataset=dataset, database=db, policy_factory=studio_config.policy_factory,
+                                 export_dir=tmp_path / "exports"))
+    with db.read() as session:
+        stored = session.execute(select(EpisodeResultRow.instr_id, StepDecisionRow.candidates)
+                                 .join(StepDecisionRow, StepDecisionRow.episode_id == EpisodeResultRow.id)
+                                 .where(EpisodeResultRow.run_id == run_id)).all()
+    offered = sorted({instr_id for instr_id, candidates in stored if any(c["caption"] == caption for c in candidates)},
+                     key=lambda i: tuple(map(int, i.split("_"))))
+    assert offered, "the edited caption is offered by some stored decision"
+    rows = {r.instr_id: r for r in studio.episode_rows(run_id)}
+    assert not any("staircase" in r.instruction.lower() for r in rows.values())  # found by the caption only
+    for typed in ("Staircase", "\u202eroolf", "⟨U+202E⟩roolf⟨U+202C⟩ window"):
+        table, _, _ = studio.browse(run_id, "all", typed, "", False, "instr_id", False)
+        assert [row[0] for row in table] == offered, typed
+        for row in table:
+            assert row[RUN_COLUMNS["instruction"]] == f'caption: "a spiral staircase by the ⟨U+202E⟩roolf⟨U+202C⟩ window" — {rows[row[0]].instruction}'
+    assert studio.browse(run_id, "all", "trampoline", "", False, "instr_id", False)[0] == []
+    by_instruction, _, _ = studio.browse(run_id, "all", "stairs", "", False, "instr_id", False)
+    assert [row[0] for row in by_instruction] == ["1_0"] and by_instruction[0][RUN_COLUMNS["instruction"]] == rows["1_0"].instruction
+
+
 def test_open_unknown_episode_is_a_user_error(studio, studio_config):
     with pytest.raises(UnknownIdError, match="9_9"):
         studio.open(Session(), studio_config.run_id, "9_9")
