@@ -53,11 +53,17 @@ def rebuilds(config: dict[str, Any]) -> bool:
     return bool(config.get("true_captions")) and not config.get("correction_set")
 
 
+def _read_true_captions(source: RunSource) -> bool:
+    """Whether run A read other captions than the dataset's: after `check_run_captions`, the
+    perfect captioner of ``eval --true-captions``."""
+    return "caption_overrides" in source.config
+
+
 def arm_captions(dataset: Dataset, source: RunSource, instructions) -> CaptionOverlay | None:
     """What run A read, over ``instructions`` (episode, index pairs, of any split): None, the
     dataset's own captions, for a run A on them; for a true-captions run A, every ledger corruption
     of their houses restored (checked by `check_run_captions` first)."""
-    if "caption_overrides" not in source.config:
+    if not _read_true_captions(source):
         return None
     from core.counterfactual.ledger_truth import true_captions
 
@@ -68,10 +74,10 @@ def arm_config(source: RunSource, correction_set: str | None = None) -> dict[str
     """What an arm read, kept in its config: ``true_captions`` when it read run A's perfect
     captioner, ``correction_set`` when it read that set's corrections on top (so a loop of that arm
     refuses it, `rebuilds`, and `storage.evaluated.find_run` never takes it: it stores overrides)."""
-    return ({"true_captions": True} if "caption_overrides" in source.config else {}) | (
+    return ({"true_captions": True} if _read_true_captions(source) else {}) | (
         {"correction_set": correction_set} if correction_set else {})
 
 
 def captions_read(source: RunSource) -> str:
     """What the loop's result says its arms read as run A's captions: ``dataset`` or ``true``."""
-    return "true" if "caption_overrides" in source.config else "dataset"
+    return "true" if _read_true_captions(source) else "dataset"

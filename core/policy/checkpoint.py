@@ -133,8 +133,12 @@ def _digest_of(root: Path, signature: tuple) -> str:
 def read_manifest(path: str | Path) -> dict[str, Any]:
     """The ``manifest.json`` of a checkpoint or adapter directory ({} when there is none)."""
     file = Path(path) / MANIFEST
-    if not file.is_file():
-        return {}
+    return read_json_object(file) if file.is_file() else {}
+
+
+def read_json_object(file: Path) -> dict[str, Any]:
+    """A checkpoint's JSON file that must hold an object (a manifest, tokenizer_config.json); a
+    `CheckpointError` naming it for invalid JSON, bytes that are not UTF-8 or another JSON value."""
     try:
         data = json.loads(file.read_text(encoding="utf-8"))
     except json.JSONDecodeError as exc:
@@ -200,10 +204,7 @@ def _tokenizer_class(root: Path) -> Any:
     from transformers import AutoTokenizer, PreTrainedTokenizerFast
 
     config = root / "tokenizer_config.json"
-    try:
-        declared = json.loads(config.read_text(encoding="utf-8")).get("tokenizer_class") if config.is_file() else None
-    except (json.JSONDecodeError, UnicodeDecodeError, AttributeError) as exc:
-        raise CheckpointError(config, f"not a JSON object ({exc})") from None
+    declared = read_json_object(config).get("tokenizer_class") if config.is_file() else None
     generic = declared in GENERIC_TOKENIZERS and (root / "tokenizer.json").is_file()
     return PreTrainedTokenizerFast if generic else AutoTokenizer
 
