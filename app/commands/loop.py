@@ -3,7 +3,7 @@
 1. export the correction set (`storage.export.export_set`: submitted + accepted items) to
    ``OUT/export`` — its ``train.jsonl`` holds teacher demonstrations rebuilt with the corrected
    captions;
-2. train a LoRA adapter on it over run A's model (`core.training.recipe.train_from_records`)
+2. train a LoRA adapter on it over run A's model, loaded in its precision (`core.training.recipe.train_from_records`)
    into ``OUT/adapter`` (run A made with an adapter: that adapter, trained further) — with
    ``--replay N``, on the corrected records plus N teacher demonstrations of other
    training-split instructions (the export's ``replay.jsonl``) so the finetune rehearses what
@@ -195,15 +195,17 @@ def check_run_weights(source: RunSource) -> None:
 
 
 def _train_config(config: TrainConfig, args: argparse.Namespace, source: RunSource) -> TrainConfig:
-    """The finetune over run A's model: a new LoRA of ``--lora``'s rank, or, when run A was made
+    """The finetune over run A's model, its base loaded as run A had it (`RunSource.dtype`; a run
+    stored without one: as saved): a new LoRA of ``--lora``'s rank, or, when run A was made
     with an adapter, that adapter trained further (so every arm keeps it: a new adapter over the
     bare base would drop it, mixing that loss with the corrections' effect)."""
+    dtype = source.dtype() or "auto"
     if not source.adapter:
-        return replace(config, base=source.model_path)
+        return replace(config, base=source.model_path, dtype=dtype)
     if args.lora is not None:
         raise ConfigError("--lora", args.lora, f"no rank for run {args.run}: it was made with adapter {source.adapter}, "
                                                "which the loop trains further at its own rank")
-    return replace(config, base=source.model_path, adapter=source.adapter, lora_rank=None)
+    return replace(config, base=source.model_path, adapter=source.adapter, lora_rank=None, dtype=dtype)
 
 
 def run(args: argparse.Namespace) -> int:

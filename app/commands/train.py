@@ -13,6 +13,7 @@ from typing import Any
 from app.commands.demos import add_demo_arguments, generate
 from app.data import add_data_arguments, open_dataset, require_empty_dir
 from app.errors import settings_as_flags
+from app.model_settings import add_dtype_argument
 from app.output import emit, progress, training_reporter
 from core.errors import ConfigError
 from core.policy.checkpoint import CheckpointError, check_adapter_base, check_model_dir
@@ -54,6 +55,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--adapter", type=Path, default=None, metavar="ADAPTER_DIR",
                         help="with --base: train this PEFT adapter of the base further (its rank and alpha kept; "
                              "--out gets the new adapter)")
+    add_dtype_argument(parser, "auto: the --base as its weights were saved",
+                       "bfloat16 or float16 only with --lora or --adapter: the base stays frozen, the adapter "
+                       "trains in float32")
     parser.add_argument("--lora-alpha", type=float, default=None, help=f"LoRA: alpha (default {TrainConfig.lora_alpha:g})")
     parser.add_argument("--threads", type=int, default=1, help="CPU threads for torch (default 1: fastest for small models on a shared CPU)")
     parser.add_argument("--json", action="store_true", help="print the manifest as one JSON object")
@@ -70,7 +74,7 @@ def _config(args: argparse.Namespace) -> TrainConfig:
             val_seed=args.val_seed, max_minutes=args.max_minutes, pack=not args.no_pack,
             base=str(args.base) if args.base else None, lora_rank=args.lora,
             lora_alpha=TrainConfig.lora_alpha if args.lora_alpha is None else args.lora_alpha, threads=args.threads,
-            augment=args.augment, adapter=str(args.adapter) if args.adapter else None,
+            augment=args.augment, adapter=str(args.adapter) if args.adapter else None, dtype=args.dtype or "auto",
         )
 
 
@@ -102,17 +106,31 @@ def dropped_text(manifest: dict) -> str:
             f"({manifest['model']['context']} tokens); manifest data.packing counts them")
 
 
-def _check_starting_points(args: argparse.Namespace) -> None:
-    """`CheckpointError` for a ``--base`` that is no model directory (an adapter named so) or an
-    ``--adapter`` that is no adapter directory: before the demonstrations are made, not after."""
+def _check_starting_points(args: argparse.Namespace, config: TrainConfig) -> None:
+    """`CheckpointError` for a ``--base`` that is no model directory (an adapter named so), one
+    whose training would not fit in memory (`check_training_memory`) or an ``--adapter`` that is
+    no adapter directory: before the demonstrations are made, not after."""
     if args.base:
         base = args.base.expanduser()
         if (base / "adapter_config.json").is_file() and not (base / "config.json").is_file():
             raise CheckpointError(args.base, "a PEFT adapter, not a model directory: --base takes a Hugging Face model "
                                              "directory (e.g. the model this adapter was trained on)")
-        check_model_dir(base)
+        check_training_memory(check_model_dir(base), config)
     if args.adapter:  # not an adapter, or one of another base (`_config` made sure --base is given)
         check_adapter_base(args.adapter.expanduser(), args.base.expanduser())
+
+
+def check_training_memory(base: Path, config: TrainConfig) -> None:
+    """A `CheckpointError` naming ``base`` when training on it would not fit in this machine's
+    available memory: its weights in ``config.dtype`` for an adapter (the frozen base:
+    `core.policy.precision.memory_problem`, which loading asks again), four times that for a full
+    finetune (`core.policy.precision.finetune_memory_problem`)."""
+    from core.policy.precision import available_memory, finetune_memory_problem, memory_problem
+
+    check = memory_problem if config.trains_adapter else finetune_memory_problem
+    problem = check(base, config.dtype, available_memory())
+    if problem:
+        raise CheckpointError(base, problem)
 
 
 def _check_demos_outside(args: argparse.Namespace) -> None:
@@ -137,7 +155,7 @@ def run(args: argparse.Namespace) -> int:
     if args.tokenizer_demos and config.base:
         raise ConfigError("--tokenizer-demos", [str(p) for p in args.tokenizer_demos],
                           "only when training from scratch: --base keeps the base model's tokenizer")
-    _check_starting_points(args)
+    _check_starting_points(args, config)
     tokenizer_records = [record for path in args.tokenizer_demos for record in read_demos(path)]
     records, info = _data_info(args)
     if args.tokenizer_demos:

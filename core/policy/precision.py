@@ -158,5 +158,27 @@ def memory_problem(root: Path, dtype: str | None, available: int | None) -> str 
             f"has {available / _GIB:.1f} GiB available (MemAvailable + SwapFree, /proc/meminfo): {advice}")
 
 
-__all__ = ["DTYPES", "available_memory", "check_dtype", "loading_dtype", "memory_problem", "run_precision", "saved_dtype",
-           "weight_files", "weights_bytes"]
+#: what a full finetune holds per weight: the weight, its gradient and AdamW's two moments
+FULL_FINETUNE_COPIES = 4
+
+
+def finetune_memory_problem(root: Path, dtype: str | None, available: int | None) -> str | None:
+    """Why every weight of ``root`` cannot be finetuned in ``dtype`` with ``available`` bytes free:
+    the weights, their gradients and AdamW's two moments (`FULL_FINETUNE_COPIES` × the weights,
+    activations not counted) would not fit; the sentence names both sizes and, when it fits, a
+    LoRA adapter over the base frozen in bfloat16. None when they fit or ``available`` is unknown."""
+    if available is None:
+        return None
+    need = FULL_FINETUNE_COPIES * weights_bytes(root, dtype)
+    if need <= available:
+        return None
+    half = weights_bytes(root, "bfloat16")
+    advice = (f"train a LoRA adapter instead (--lora 8 --dtype bfloat16: the base frozen, {half / _GIB:.1f} GiB)"
+              if half <= available else "use a machine with more memory")
+    return (f"a full finetune holds its weights, their gradients and AdamW's two moments ({FULL_FINETUNE_COPIES} x "
+            f"{need / FULL_FINETUNE_COPIES / _GIB:.1f} GiB = {need / _GIB:.1f} GiB, activations aside) but this machine has "
+            f"{available / _GIB:.1f} GiB available (MemAvailable + SwapFree, /proc/meminfo): {advice}")
+
+
+__all__ = ["DTYPES", "available_memory", "check_dtype", "finetune_memory_problem", "loading_dtype", "memory_problem",
+           "run_precision", "saved_dtype", "weight_files", "weights_bytes"]

@@ -61,14 +61,15 @@ def _scratch(records: Sequence[DemoRecord], config: TrainConfig, tokenizer_recor
 def _model_for(records: Sequence[DemoRecord], config: TrainConfig, tokenizer_records: Sequence[DemoRecord]) -> tuple[Any, Any]:
     """LoRA on the base, an adapter of the base trained further, the base itself (a full
     finetune: all its weights train, its tokenizer kept), or a fresh model and a tokenizer
-    learnt from the training records (+ ``tokenizer_records``)."""
+    learnt from the training records (+ ``tokenizer_records``). A base loads in ``config.dtype``;
+    an adapter's own weights train in float32 whatever the base's (PEFT's ``autocast_adapter_dtype``)."""
     from core.policy.checkpoint import load_model
 
     if config.adapter:
-        return load_model(config.base, config.adapter, merge=False, trainable=True)
+        return load_model(config.base, config.adapter, merge=False, trainable=True, dtype=config.dtype)
     if config.lora_rank:
         return _lora(config)
-    return load_model(config.base) if config.base else _scratch(records, config, tokenizer_records)
+    return load_model(config.base, dtype=config.dtype) if config.base else _scratch(records, config, tokenizer_records)
 
 
 def _lora(config: TrainConfig) -> tuple[Any, Any]:
@@ -78,7 +79,7 @@ def _lora(config: TrainConfig) -> tuple[Any, Any]:
     from core.policy.checkpoint import load_model
 
     torch.manual_seed(config.seed)
-    model, tokenizer = load_model(config.base)
+    model, tokenizer = load_model(config.base, dtype=config.dtype)
     conv1d = any(type(module).__name__ == "Conv1D" for module in model.modules())  # GPT-2's (in, out) weights
     lora = LoraConfig(r=config.lora_rank, lora_alpha=config.lora_alpha, lora_dropout=0.0,
                       target_modules="all-linear", task_type="CAUSAL_LM", fan_in_fan_out=conv1d)

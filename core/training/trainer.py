@@ -16,6 +16,7 @@ from dataclasses import asdict, dataclass
 from typing import Any, Callable, Sequence
 
 from core.errors import ConfigError
+from core.policy.precision import check_dtype
 from core.training.demonstrations import DemoRecord
 from core.training.sequences import IGNORE, TrainingSequence, build_sequences
 
@@ -48,6 +49,7 @@ class TrainConfig:
     adapter: str | None = None  # an adapter of ``base`` to train further
     threads: int = 1
     augment: int = 0  # renamed copies of every training run (core.training.augmentation)
+    dtype: str = "auto"  # the precision ``base`` is loaded in (core.policy.precision.DTYPES); half only when frozen
 
     def __post_init__(self) -> None:
         if self.epochs <= 0:
@@ -72,6 +74,20 @@ class TrainConfig:
             raise ConfigError("threads", self.threads, "at least 1 CPU thread")
         if self.max_minutes is not None and self.max_minutes <= 0:
             raise ConfigError("max_minutes", self.max_minutes, "a positive number of minutes")
+        self._check_dtype()
+
+    def _check_dtype(self) -> None:
+        """``dtype`` is one of `core.policy.precision.DTYPES`; other than ``auto`` only with a
+        ``base`` (a model from scratch is built in float32), and half precision only for a base
+        that stays frozen (LoRA or an adapter trained further): AdamW updates kept in bfloat16 lose
+        most small steps (its 8-bit mantissa), so a full finetune trains float32 weights."""
+        check_dtype(self.dtype)
+        if self.dtype != "auto" and self.base is None:
+            raise ConfigError("dtype", self.dtype, "only with --base: a model trained from scratch is built in float32")
+        if self.dtype in ("bfloat16", "float16") and not self.trains_adapter:
+            raise ConfigError("dtype", self.dtype, "half precision only for a frozen base, with --lora RANK or --adapter: "
+                                                   "a full finetune updates every weight, which half precision would "
+                                                   "round away; use float32 (or auto) here, or train a LoRA adapter")
 
     @property
     def trains_adapter(self) -> bool:

@@ -62,7 +62,7 @@ def test_a_baseline_given_a_precision_is_refused(setup, capsys):
     assert "--model, --adapter, --decode and --dtype apply to --policy lm only" in capsys.readouterr().err
 
 
-def test_the_loop_evaluates_every_arm_in_run_a_s_precision(setup, capsys, tmp_path):
+def test_the_loop_trains_and_evaluates_every_arm_in_run_a_s_precision(setup, capsys, tmp_path):
     url, run, _ = _run_with_accepted_fixes(setup, tmp_path, capsys, "--dtype", "bfloat16")
     assert main(["loop", "--set", "fix", "--run", run, "--out", str(tmp_path / "loop"), "--db", url, *_LOOP_ARMS]) == 0
     result = json.loads(capsys.readouterr().out)
@@ -71,3 +71,5 @@ def test_the_loop_evaluates_every_arm_in_run_a_s_precision(setup, capsys, tmp_pa
         assert [run_source(db, r).config.get("dtype") for r in [int(run), *_arms(result)]] == ["bfloat16"] * 6
     finally:
         db.close()
+    manifest = json.loads((tmp_path / "loop" / "adapter" / "manifest.json").read_text(encoding="utf-8"))
+    assert manifest["config"]["dtype"] == "bfloat16"  # the adapter trained over the base as run A loaded it

@@ -1,0 +1,127 @@
+"""``train --dtype``: a LoRA adapter trained over a base loaded in half precision (the only way the
+public LangNav LLaMA-2-7B, 27 GB in float32, trains on a 24 GiB machine), the adapter itself in
+float32; half precision refused where it would be trained; training that cannot fit in memory
+refused before the demonstrations are made. Tiny `LlamaForCausalLM`s saved to real folders."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from safetensors import safe_open  # noqa: E402
+
+from app.cli import main  # noqa: E402
+from core.errors import ConfigError  # noqa: E402
+from core.policy.lm import load_lm_policy  # noqa: E402
+from core.policy.precision import finetune_memory_problem, weights_bytes  # noqa: E402
+from core.training.recipe import train_from_records  # noqa: E402
+from core.training.trainer import TrainConfig  # noqa: E402
+from tests import lm_fixtures  # noqa: E402
+
+GIB = 1024 ** 3
+
+
+@pytest.fixture(scope="module")
+def base(tmp_path_factory):
+    root = tmp_path_factory.mktemp("base")
+    lm_fixtures.trained().save_pretrained(root, safe_serialization=True)
+    lm_fixtures.tokenizer().save_pretrained(root)
+    return root
+
+
+def _saved_dtypes(path) -> set:
+    with safe_open(str(path), "pt") as weights:
+        return {weights.get_tensor(key).dtype for key in weights.keys()}
+
+
+def test_half_precision_is_refused_where_weights_would_train_in_it(base):
+    with pytest.raises(ConfigError, match=r"dtype='bfloat16': half precision only for a frozen base, with --lora"):
+        TrainConfig(base=str(base), dtype="bfloat16")  # a full finetune
+    with pytest.raises(ConfigError, match=r"dtype='float32': only with --base: a model trained from scratch"):
+        TrainConfig(dtype="float32")
+    with pytest.raises(ConfigError, match=r"--dtype='half': one of auto, float32"):
+        TrainConfig(base=str(base), lora_rank=4, dtype="half")
+    assert TrainConfig(base=str(base), dtype="float32").dtype == "float32"  # a full finetune in float32: fine
+    assert TrainConfig(base=str(base), lora_rank=4, dtype="float16").trains_adapter
+
+
+def test_a_lora_over_a_bfloat16_base_trains_a_float32_adapter_that_loads(base, tmp_path):
+    records = list(lm_fixtures.records())
+    config = TrainConfig(base=str(base), lora_rank=4, epochs=2, lr=1e-2, val_fraction=0.2, dtype="bfloat16")
+    manifest = train_from_records(records, tmp_path / "adapter", config)
+    assert manifest["config"]["dtype"] == "bfloat16" and manifest["kind"] == "lora"
+    assert 0 < manifest["metrics"]["val_loss"] < 5 and manifest["training"]["steps"] >= 2
+    assert _saved_dtypes(tmp_path / "adapter" / "adapter_model.safetensors") == {torch.float32}
+    policy = load_lm_policy(base, tmp_path / "adapter", dtype="bfloat16")
+    assert policy.dtype == "bfloat16"
+    further = train_from_records(records, tmp_path / "further", TrainConfig(
+        base=str(base), adapter=str(tmp_path / "adapter"), epochs=1, lr=1e-2, val_fraction=0.0, dtype="bfloat16"))
+    assert further["config"]["dtype"] == "bfloat16" and further["continued_from"]
+    assert _saved_dtypes(tmp_path / "further" / "adapter_model.safetensors") == {torch.float32}
+
+
+def test_the_bfloat16_base_is_what_trains_under_the_adapter(base, tmp_path, monkeypatch):
+    """The base's frozen weights reach the optimiser's forward pass in bfloat16 (not float32
+    silently): the training forward sees bfloat16 base layers and float32 LoRA layers."""
+    import core.training.trainer as trainer
+
+    seen = {}
+    real_fit = trainer.fit
+
+    def watching_fit(model, *args, **kwargs):
+        seen["frozen"] = {p.dtype for p in model.parameters() if not p.requires_grad}
+        seen["trained"] = {p.dtype for p in model.parameters() if p.requires_grad}
+        return real_fit(model, *args, **kwargs)
+
+    import core.training.recipe as recipe
+
+    monkeypatch.setattr(recipe, "fit", watching_fit)
+    train_from_records(list(lm_fixtures.records())[:20], tmp_path / "adapter",
+                       TrainConfig(base=str(base), lora_rank=4, epochs=1, val_fraction=0.0, dtype="bfloat16"))
+    assert seen == {"frozen": {torch.bfloat16}, "trained": {torch.float32}}
+
+
+def test_train_takes_dtype_and_refuses_a_half_precision_full_finetune(base, tmp_path, capsys):
+    demos = tmp_path / "demos.jsonl"
+    demos.write_text("".join(json.dumps(r.as_dict()) + "\n" for r in list(lm_fixtures.records())[:20]), encoding="utf-8")
+    argv = ["train", "--demos", str(demos), "--base", str(base), "--epochs", "1", "--val-fraction", "0"]
+    assert main([*argv, "--out", str(tmp_path / "full"), "--dtype", "bfloat16"]) == 2
+    assert "error: --dtype='bfloat16': half precision only for a frozen base" in capsys.readouterr().err
+    assert not (tmp_path / "full").exists()
+    assert main([*argv, "--out", str(tmp_path / "lora"), "--lora", "4", "--dtype", "bfloat16", "--json"]) == 0
+    manifest = json.loads(capsys.readouterr().out)
+    assert manifest["config"]["dtype"] == "bfloat16"
+    assert json.loads((tmp_path / "lora" / "manifest.json").read_text(encoding="utf-8"))["config"]["dtype"] == "bfloat16"
+
+
+def test_a_full_finetune_counts_gradients_and_adam_moments(base):
+    weights = weights_bytes(base, "float32")
+    assert finetune_memory_problem(base, "auto", 4 * weights) is None
+    assert finetune_memory_problem(base, "auto", None) is None  # unknown: not refused
+    problem = finetune_memory_problem(base, "auto", 4 * weights - 1)
+    assert problem.startswith(f"a full finetune holds its weights, their gradients and AdamW's two moments (4 x "
+                              f"{weights / GIB:.1f} GiB = {4 * weights / GIB:.1f} GiB, activations aside)")
+    assert problem.endswith(f"train a LoRA adapter instead (--lora 8 --dtype bfloat16: the base frozen, "
+                            f"{weights / 2 / GIB:.1f} GiB)")
+    assert finetune_memory_problem(base, "auto", weights // 4).endswith("use a machine with more memory")
+
+
+def test_training_that_cannot_fit_is_refused_before_the_demonstrations(base, tmp_path, synthetic_world, capsys,
+                                                                        monkeypatch):
+    import app.commands.train as train_command
+    import core.policy.precision as precision
+
+    monkeypatch.setattr(train_command, "_data_info", lambda args: pytest.fail("demonstrations made before memory was checked"))
+    weights = weights_bytes(base, "float32")
+    monkeypatch.setattr(precision, "available_memory", lambda: 3 * weights)  # the base fits, a full finetune does not
+    argv = ["train", "--data", str(synthetic_world.root), "--base", str(base), "--out", str(tmp_path / "out")]
+    assert main(argv) == 2
+    assert f"error: {base}: a full finetune holds its weights" in capsys.readouterr().err
+    monkeypatch.setattr(precision, "available_memory", lambda: weights - 1)  # float32 no longer fits, bfloat16 does
+    assert main([*argv, "--lora", "4"]) == 2
+    err = capsys.readouterr().err
+    assert f"error: {base}: its weights need" in err and "with --dtype bfloat16" in err
+    assert not (tmp_path / "out").exists()
