@@ -19,6 +19,7 @@ from core.errors import ConfigError
 from core.eval import read_results, score_entries
 from core.eval.significance import CONFIDENCE, SCOPE_NOTE
 from storage.browse import compare_stored_runs
+from storage.run_differences import RunDifference, differences_text, how_runs_differ
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -36,23 +37,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    differences: list[RunDifference] = []
     if args.results is not None:
         comparison, split, labels = _compare_results(args)
         names = {"results_a": str(args.results[0]), "results_b": str(args.results[1])}
     else:
-        comparison, split = _compare_stored(args)
+        comparison, split, differences = _compare_stored(args)
         labels, names = (f"run {args.run[0]}", f"run {args.run[1]}"), {"run_a": args.run[0], "run_b": args.run[1]}
+        names["made_differently"] = [d.as_dict() for d in differences]
     data = comparison.as_dict(args.limit) | names | {"split": split}
-    emit(data, args.json, _text(comparison, data, labels, split, args))
+    emit(data, args.json, _text(comparison, data, labels, split, args, differences))
     return 0
 
 
-def _compare_stored(args: argparse.Namespace) -> tuple[RunComparison, str]:
+def _compare_stored(args: argparse.Namespace) -> tuple[RunComparison, str, list[RunDifference]]:
+    """The comparison of stored runs A and B, their split, and how they were made differently."""
     if len(args.run) != 2:
         raise ConfigError("--run", args.run, "exactly two runs: --run A --run B")
     db = open_db(args.db, must_exist=True)
     try:
-        return compare_stored_runs(db, args.run[0], args.run[1], args.metric)
+        comparison, split = compare_stored_runs(db, args.run[0], args.run[1], args.metric)
+        return comparison, split, how_runs_differ(db, args.run[0], args.run[1])
     finally:
         db.close()
 
@@ -74,10 +79,13 @@ def metric_line(name: str, comparison: RunComparison) -> str:
             f"{change_text(name, comparison.means_a[name], comparison.means_b[name], comparison.differences[name])}")
 
 
-def _text(comparison: RunComparison, data: dict, labels: tuple[str, str], split: str, args: argparse.Namespace) -> str:
+def _text(comparison: RunComparison, data: dict, labels: tuple[str, str], split: str, args: argparse.Namespace,
+          differences: list[RunDifference]) -> str:
     unshared = (f" ({data['only_a']} only in A, {data['only_b']} only in B, left out)"
                 if data["only_a"] or data["only_b"] else "")
+    made = differences_text(differences)
     lines = [f"{labels[0]} (A) vs {labels[1]} (B) on {split}: {data['shared']} shared episode(s){unshared}",
+             *([f"  {made}"] if made else []),
              f"  metric  A -> B, B - A, paired {100 * CONFIDENCE:.0f} % CI and two-sided p (is the difference more than noise?);"
              " rates in % (differences in points), NE in metres, as `langnav eval` prints them",
              *(metric_line(m, comparison) for m in COMPARED),

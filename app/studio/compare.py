@@ -21,6 +21,7 @@ from core.counterfactual.comparison import COMPARED, RunComparison
 from core.errors import LangNavError, UnknownIdError
 from core.eval.significance import SCOPE_NOTE
 from storage.browse import compare_stored_runs
+from storage.run_differences import RunDifference, differences_text, how_runs_differ
 from storage.runs import RunSummary, list_runs
 
 COMPARE_COLUMNS = ("instr_id", "A", "B", "Δ", "SR A", "SR B", "SPL A", "SPL B", "NE A (m)", "NE B (m)")
@@ -30,12 +31,14 @@ SHOWN_ROWS = 500
 
 @dataclass(frozen=True)
 class CompareView:
-    """What the tab shows for one comparison."""
+    """What the tab shows for one comparison: the runs, their split, the comparison and how the
+    runs were made differently (`storage.run_differences.how_runs_differ`)."""
 
     run_a: int
     run_b: int
     split: str
     comparison: RunComparison
+    differences: tuple[RunDifference, ...] = ()
 
     def summary_html(self) -> str:
         data = self.comparison.as_dict(0)
@@ -45,8 +48,10 @@ class CompareView:
                         for m in COMPARED)
         unshared = (f"; {data['only_a']} episode(s) only in A, {data['only_b']} only in B"
                     if data["only_a"] or data["only_b"] else "")
+        made = differences_text(list(self.differences), "→")
         return (f"<p>run {self.run_a} (A) vs run {self.run_b} (B) on <code>{esc(self.split)}</code>: "
                 f"{data['shared']} shared episode(s){unshared}</p>"
+                + (f"<p class='compare-made'>{esc(made[0].upper() + made[1:])}</p>" if made else "") +
                 f"<p>B − A per metric, with its paired 95 % confidence interval and two-sided p-value:</p>"
                 f"<ul class='compare-means'>{means}</ul>"
                 f"<p><b>{data['improved']}</b> improved, <b>{data['worsened']}</b> worsened by {esc(metric.upper())}</p>"
@@ -89,7 +94,8 @@ class Compare:
         if run_a in (None, "") or run_b in (None, ""):
             raise UnknownIdError("choose two runs to compare (A and B)")
         comparison, split = compare_stored_runs(self.db, int(run_a), int(run_b), metric or "sr")
-        return CompareView(int(run_a), int(run_b), split, comparison)
+        return CompareView(int(run_a), int(run_b), split, comparison,
+                           tuple(how_runs_differ(self.db, int(run_a), int(run_b))))
 
 
 def build_compare_tab(studio: Any) -> dict[str, Any]:

@@ -73,3 +73,22 @@ def test_the_loop_trains_and_evaluates_every_arm_in_run_a_s_precision(setup, cap
         db.close()
     manifest = json.loads((tmp_path / "loop" / "adapter" / "manifest.json").read_text(encoding="utf-8"))
     assert manifest["config"]["dtype"] == "bfloat16"  # the adapter trained over the base as run A loaded it
+
+
+def test_compare_says_how_two_runs_were_made_differently(setup, capsys, tmp_path):
+    from core.eval.rollout import MAX_STEPS
+
+    url = f"sqlite:///{tmp_path / 'runs.db'}"
+    full, again = _eval(setup, url, capsys), _eval(setup, url, capsys)
+    half = _eval(setup, url, capsys, "--dtype", "bfloat16", "--max-steps", "3")
+    compared = ["compare", "--run", str(full["run"]), "--db", url, "--run"]
+    assert main([*compared, str(half["run"]), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["made_differently"] == [
+        {"aspect": "precision", "a": "float32", "b": "bfloat16"}, {"aspect": "step cap", "a": str(MAX_STEPS), "b": "3"}]
+    assert main([*compared, str(half["run"])]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[1] == f"  made differently: precision float32 -> bfloat16; step cap {MAX_STEPS} -> 3"
+    assert main([*compared, str(again["run"]), "--json"]) == 0  # the same model, made alike: nothing said
+    assert json.loads(capsys.readouterr().out)["made_differently"] == []
+    assert main([*compared, str(again["run"])]) == 0
+    assert "made differently" not in capsys.readouterr().out

@@ -71,3 +71,42 @@ def test_the_proposed_pair_is_the_newest_run_and_its_predecessor_on_the_same_spl
     assert compare.choices()[1:] == (studio_config.run_id, oracle_run)
     newest = record_lm_run(studio_config.database, studio_config.dataset, OraclePolicy(studio_config.dataset), split="train")
     assert compare.choices()[1:] == (None, newest)  # no earlier run on train
+
+
+
+def test_the_summary_says_how_the_runs_were_made_differently_escaped(compare, studio_config):
+    """A run of the same model made in bfloat16, with a step cap, over a correction set whose
+    name is markup: the summary names those three aspects, the name shown as text."""
+    from core.eval import run_rollouts, score_rollouts
+    from storage.provenance import ModelInfo
+    from storage.runs import record_run
+
+    dataset, db = studio_config.dataset, studio_config.database
+    rollouts = run_rollouts(dataset, dataset.instructions("val_seen"), OraclePolicy(dataset))
+    metrics, _ = score_rollouts(dataset, "val_seen", rollouts)
+    made = record_run(db, dataset, ModelInfo("tiny-lm", revision="test"), "val_seen", "score", rollouts, metrics,
+                      config={"dtype": "bfloat16", "max_steps": 4, "correction_set": "<img src=x onerror=alert(1)>"})
+    view = compare.compare(studio_config.run_id, made, "sr")
+    assert [d.aspect for d in view.differences] == ["precision", "step cap", "captions"]
+    html = view.summary_html()
+    assert ("<p class='compare-made'>Made differently: precision float32 → bfloat16; step cap 15 → 4; captions the "
+            "dataset&#x27;s → corrections of &lt;img src=x onerror=alert(1)&gt;</p>") in html
+    assert "<img" not in html
+    alike = record_run(db, dataset, ModelInfo("tiny-lm", revision="test"), "val_seen", "score", rollouts, metrics)
+    view = compare.compare(studio_config.run_id, alike, "sr")
+    assert view.differences == () and "compare-made" not in view.summary_html()
+
+
+def test_one_model_path_retrained_in_place_is_named_by_its_weights_digests(compare, studio_config):
+    from core.eval import run_rollouts, score_rollouts
+    from storage.provenance import ModelInfo
+    from storage.runs import record_run
+
+    dataset, db = studio_config.dataset, studio_config.database
+    rollouts = run_rollouts(dataset, dataset.instructions("val_seen"), OraclePolicy(dataset))
+    metrics, _ = score_rollouts(dataset, "val_seen", rollouts)
+    first, second = (record_run(db, dataset, ModelInfo("tiny-lm", revision="sha256:" + digit * 64), "val_seen", "score",
+                                rollouts, metrics) for digit in "ab")
+    assert [d.as_dict() for d in compare.compare(first, second, "sr").differences] == [
+        {"aspect": "weights", "a": "sha256:" + "a" * 12, "b": "sha256:" + "b" * 12}]
+    assert compare.compare(studio_config.run_id, first, "sr").differences == ()  # "test" is no digest: not compared
