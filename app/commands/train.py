@@ -122,13 +122,13 @@ def _check_starting_points(args: argparse.Namespace, config: TrainConfig) -> Non
 
 def check_training_memory(base: Path, config: TrainConfig) -> None:
     """A `CheckpointError` naming ``base`` when training on it would not fit in this machine's
-    available memory: its weights in ``config.dtype`` for an adapter (the frozen base:
+    available memory: its weights in ``config.base_dtype`` for an adapter (the frozen base:
     `core.policy.precision.memory_problem`, which loading asks again), four times that for a full
     finetune (`core.policy.precision.finetune_memory_problem`)."""
     from core.policy.precision import available_memory, finetune_memory_problem, memory_problem
 
     check = memory_problem if config.trains_adapter else finetune_memory_problem
-    problem = check(base, config.dtype, available_memory())
+    problem = check(base, config.base_dtype, available_memory())
     if problem:
         raise CheckpointError(base, problem)
 

@@ -61,15 +61,16 @@ def _scratch(records: Sequence[DemoRecord], config: TrainConfig, tokenizer_recor
 def _model_for(records: Sequence[DemoRecord], config: TrainConfig, tokenizer_records: Sequence[DemoRecord]) -> tuple[Any, Any]:
     """LoRA on the base, an adapter of the base trained further, the base itself (a full
     finetune: all its weights train, its tokenizer kept), or a fresh model and a tokenizer
-    learnt from the training records (+ ``tokenizer_records``). A base loads in ``config.dtype``;
-    an adapter's own weights train in float32 whatever the base's (PEFT's ``autocast_adapter_dtype``)."""
+    learnt from the training records (+ ``tokenizer_records``). A base loads in
+    ``config.base_dtype`` (a full finetune: float32 unless told); an adapter's own weights train
+    in float32 whatever the base's (PEFT's ``autocast_adapter_dtype``)."""
     from core.policy.checkpoint import load_model
 
     if config.adapter:
-        return load_model(config.base, config.adapter, merge=False, trainable=True, dtype=config.dtype)
+        return load_model(config.base, config.adapter, merge=False, trainable=True, dtype=config.base_dtype)
     if config.lora_rank:
         return _lora(config)
-    return load_model(config.base, dtype=config.dtype) if config.base else _scratch(records, config, tokenizer_records)
+    return load_model(config.base, dtype=config.base_dtype) if config.base else _scratch(records, config, tokenizer_records)
 
 
 def _lora(config: TrainConfig) -> tuple[Any, Any]:
@@ -79,11 +80,17 @@ def _lora(config: TrainConfig) -> tuple[Any, Any]:
     from core.policy.checkpoint import load_model
 
     torch.manual_seed(config.seed)
-    model, tokenizer = load_model(config.base, dtype=config.dtype)
+    model, tokenizer = load_model(config.base, dtype=config.base_dtype)
     conv1d = any(type(module).__name__ == "Conv1D" for module in model.modules())  # GPT-2's (in, out) weights
     lora = LoraConfig(r=config.lora_rank, lora_alpha=config.lora_alpha, lora_dropout=0.0,
                       target_modules="all-linear", task_type="CAUSAL_LM", fan_in_fan_out=conv1d)
     return get_peft_model(model, lora), tokenizer
+
+
+def _weights_dtype(model: Any) -> str:
+    """The precision of the model's (for an adapter: its frozen base's) weights, e.g. ``bfloat16``:
+    its input embedding's, as the manifest's ``model.dtype`` records it."""
+    return str(model.get_input_embeddings().weight.dtype).removeprefix("torch.")
 
 
 def _continued_from(config: TrainConfig) -> dict[str, str] | None:
@@ -152,7 +159,7 @@ def train_from_records(records: Sequence[DemoRecord], out_dir: str | Path, confi
         "model": {"architecture": type(model).__name__, "parameters": sum(p.numel() for p in model.parameters()),
                   "trainable": sum(p.numel() for p in model.parameters() if p.requires_grad),
                   "preset": None if config.base else PRESETS[config.preset], "context": context,
-                  "vocab_size": len(tokenizer)},
+                  "vocab_size": len(tokenizer), "dtype": _weights_dtype(model)},
         "data": {**(data or {}), "records": len(records), "fingerprint": records_fingerprint(records),
                  "train_records": len(train_records), "val_records": len(val_records),
                  "val_fingerprint": records_fingerprint(val_records),

@@ -90,6 +90,12 @@ class TrainConfig:
                                                    "round away; use float32 (or auto) here, or train a LoRA adapter")
 
     @property
+    def base_dtype(self) -> str:
+        """The precision ``base`` loads in: ``dtype``, except that a full finetune's ``auto`` is
+        float32 (a base saved in half precision is trained in float32: `_check_dtype`'s reason)."""
+        return "float32" if self.dtype == "auto" and self.base and not self.trains_adapter else self.dtype
+
+    @property
     def trains_adapter(self) -> bool:
         """Whether the result is a PEFT adapter (a new LoRA, or ``adapter`` trained further)."""
         return self.lora_rank is not None or self.adapter is not None

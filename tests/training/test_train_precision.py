@@ -125,3 +125,17 @@ def test_training_that_cannot_fit_is_refused_before_the_demonstrations(base, tmp
     err = capsys.readouterr().err
     assert f"error: {base}: its weights need" in err and "with --dtype bfloat16" in err
     assert not (tmp_path / "out").exists()
+
+
+def test_a_full_finetune_of_a_half_precision_base_trains_in_float32(tmp_path):
+    saved_half = tmp_path / "bf16-base"
+    lm_fixtures.trained().to(torch.bfloat16).save_pretrained(saved_half, safe_serialization=True)
+    lm_fixtures.tokenizer().save_pretrained(saved_half)
+    config = TrainConfig(base=str(saved_half), epochs=1, val_fraction=0.0)
+    assert config.base_dtype == "float32" and TrainConfig(base=str(saved_half), lora_rank=4).base_dtype == "auto"
+    manifest = train_from_records(list(lm_fixtures.records())[:20], tmp_path / "tuned", config)
+    assert manifest["model"]["dtype"] == "float32"  # AdamW's updates not rounded to bfloat16
+    assert _saved_dtypes(tmp_path / "tuned" / "model.safetensors") == {torch.float32}
+    lora = train_from_records(list(lm_fixtures.records())[:20], tmp_path / "lora",
+                              TrainConfig(base=str(saved_half), lora_rank=4, epochs=1, val_fraction=0.0))
+    assert lora["model"]["dtype"] == "bfloat16"  # a frozen base stays as saved
