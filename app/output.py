@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 from typing import Any, Callable, Mapping
 
 from tqdm import tqdm
@@ -68,3 +69,22 @@ def training_reporter(bar: tqdm) -> Callable[[int, int, float], None]:
         bar.set_postfix(loss=f"{loss:.3f}", refresh=False)
         bar.update(done - bar.n)
     return report
+
+
+class DecisionReporter:
+    """A rollout's ``on_step`` callback showing on ``bar`` (a bar of instructions) the step of
+    the instruction being decided and the decisions made so far: with a large model one
+    instruction takes many minutes, and a bar that moves per instruction looked stuck. The bar
+    is redrawn on the first decision and then at most once every ``every`` seconds."""
+
+    def __init__(self, bar: tqdm, every: float = 1.0):
+        self.bar, self.every, self.decisions, self.drawn = bar, every, 0, None
+
+    def __call__(self, step: Any) -> None:
+        self.decisions += 1
+        self.bar.set_postfix_str(f"step {step.step}, {self.decisions} decision{'' if self.decisions == 1 else 's'}",
+                                 refresh=False)
+        now = time.monotonic()
+        if self.drawn is None or now - self.drawn >= self.every:
+            self.bar.refresh()
+            self.drawn = now

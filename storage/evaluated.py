@@ -12,7 +12,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 from sqlalchemy import and_, or_, select
 
-from core.eval.rollout import MAX_STEPS, EpisodeRollout, run_rollouts
+from core.eval.rollout import MAX_STEPS, EpisodeRollout, StepResult, run_rollouts
 from core.eval.results import score_rollouts
 from core.policy.checkpoint import WEIGHTS_DIGEST_PREFIX
 from core.policy.precision import run_precision
@@ -102,17 +102,19 @@ def _same_weights(model: ModelInfo) -> Any:
 def ensure_run(db: Database, dataset: Dataset, policy: Any, model: ModelInfo, split: str, decode: str,
                limit: int | None = None, on_done: Callable[[EpisodeRollout], None] | None = None,
                config: dict[str, Any] | None = None, options: PromptOptions = PromptOptions(),
-               max_steps: int = MAX_STEPS) -> tuple[int, bool]:
+               max_steps: int = MAX_STEPS, on_step: Callable[[StepResult], None] | None = None) -> tuple[int, bool]:
     """(run id, whether it was evaluated now). Evaluates ``policy`` on the first ``limit``
     instructions of ``split`` (all when None), prompts laid out with ``options``, at most
     ``max_steps`` decisions per episode (kept as ``max_steps``), only when no matching run is
-    stored (`find_run`, in the precision ``policy`` computes in)."""
+    stored (`find_run`, in the precision ``policy`` computes in); ``on_done`` and ``on_step``
+    as `core.eval.run_rollouts` takes them (after each episode, after each decision)."""
     precision = dtype_config(policy)
     found = find_run(db, dataset, model, split, decode, limit, options, precision.get("dtype", "float32"), max_steps)
     if found is not None:
         return found, False
     instructions = dataset.instructions(split)[:limit]
-    rollouts = run_rollouts(dataset, instructions, policy, options=options, on_done=on_done, max_steps=max_steps)
+    rollouts = run_rollouts(dataset, instructions, policy, options=options, on_done=on_done, max_steps=max_steps,
+                            on_step=on_step)
     metrics, _ = score_rollouts(dataset, split, rollouts)
     settings = {**(config or {}), **precision, "limit": limit, "max_steps": max_steps}
     return record_run(db, dataset, model, split, decode, rollouts, metrics, options=options, config=settings), True

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from app.data import add_data_arguments, check_scans, open_dataset, require_instructions, warn_unmatchable
-from app.output import emit, metric_intervals, metrics_table, progress
+from app.output import DecisionReporter, emit, metric_intervals, metrics_table, progress
 from app.model_settings import add_dtype_argument
 from app.prompt_settings import add_objects_argument, prompt_options
 from core.errors import ConfigError
@@ -85,7 +85,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     # the bar only on a terminal: a log or a pipe then gets just the result or one error line
     with progress(len(instructions), f"eval {policy.name}", enabled=sys.stderr.isatty()) as bar:
         rollouts = run_rollouts(dataset, instructions, policy, captions, max_steps=args.max_steps, options=options,
-                                on_done=lambda _: bar.update())
+                                on_done=lambda _: bar.update(), on_step=DecisionReporter(bar))
     metrics, per_episode = score_rollouts(dataset, args.split, rollouts) if goals else (None, {})
     intervals = metric_intervals(per_episode) if goals else None
     if args.out:

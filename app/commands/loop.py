@@ -33,7 +33,7 @@ from app.databases import open_db
 from app.errors import settings_as_flags
 from app.identity import policy_identity, weights_revision
 from app.loop_captions import arm_captions, arm_config, captions_read, check_run_captions
-from app.output import emit, progress, training_reporter
+from app.output import DecisionReporter, emit, progress, training_reporter
 from core.errors import ConfigError, LangNavError
 from core.eval import MAX_STEPS, run_rollouts, score_rollouts
 from core.eval.significance import SCOPE_NOTE, PairedDifference, path_of
@@ -112,7 +112,7 @@ def _evaluate(db, dataset: Dataset, split: str, instructions, models: _Models, a
         captions = accepted_overlay(db, dataset, captions, set_names=[correction_set])
     with progress(len(instructions), label) as bar:
         rollouts = run_rollouts(dataset, instructions, policy, captions, max_steps=max_steps, options=options,
-                                on_done=lambda _: bar.update())
+                                on_done=lambda _: bar.update(), on_step=DecisionReporter(bar))
     metrics, _ = score_rollouts(dataset, split, rollouts)
     identity = policy_identity(policy, Path(adapter) if adapter else None)
     config: dict[str, Any] = {"loop": label, "max_steps": max_steps, **arm_config(source, correction_set), **dtype_config(policy),

@@ -17,7 +17,7 @@ from typing import Any
 from app.data import DATA, require_instructions, warn_unmatchable
 from app.errors import settings_as_flags
 from app.model_settings import add_dtype_argument
-from app.output import progress
+from app.output import DecisionReporter, progress
 from app.prompt_settings import add_objects_argument, prompt_options
 from app.settings import embedded_world_dir, home_dir
 from core.errors import ConfigError, LangNavError
@@ -191,7 +191,7 @@ def _config_over(database: Any, choices: tuple[Dataset, Any, str], args: argpars
     with progress(len(shown), f"evaluating on {split} (once)", delay=1.0) as bar:
         run_id, created = ensure_run(database, dataset, policy, policy_identity(policy, args.adapter), split, args.decode,
                                      args.limit, on_done=lambda _: bar.update(), config={"source": "studio"}, options=options,
-                                     max_steps=args.max_steps)
+                                     max_steps=args.max_steps, on_step=DecisionReporter(bar))
     if created:  # the evaluation has just read these captions (a reused run's launch would read them all again)
         warn_unmatchable(dataset, {e.scan for e, _ in shown}, prefix="studio: ")
     print(f"studio: run {run_id} ({'evaluated now' if created else 'reused'}; object details "

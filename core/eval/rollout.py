@@ -74,9 +74,11 @@ def policy_prompt_options(policy: Policy, options: PromptOptions | None = None) 
 def rollout(
     simulator: Simulator, policy: Policy, episode: Episode, instruction_index: int,
     max_steps: int = MAX_STEPS, options: PromptOptions | None = None,
+    on_step: Callable[[StepResult], None] | None = None,
 ) -> EpisodeRollout:
-    """Run one instruction to a stop (or the step cap) and record every decision. Prompts are
-    laid out by ``options``, or when None by the policy's own layout (`policy_prompt_options`)."""
+    """Run one instruction to a stop (or the step cap) and record every decision; ``on_step`` is
+    called after each (progress: a 7B model takes minutes per decision). Prompts are laid out by
+    ``options``, or when None by the policy's own layout (`policy_prompt_options`)."""
     options = policy_prompt_options(policy, options)
     state = simulator.reset(episode, instruction_index)
     policy.reset(episode, instruction_index)
@@ -96,6 +98,8 @@ def rollout(
         answer = answer_text(panorama, action.choice)
         steps.append(StepResult(step, state.viewpoint, state.view, tuple(c.viewpoint for c in candidates),
                                 action.choice, teacher, answer, dict(action.details), episode.has_goal))
+        if on_step:
+            on_step(steps[-1])
         if action.is_stop:
             break
         history.commit(panorama, answer)
@@ -114,13 +118,15 @@ def run_rollouts(
     dataset: Dataset, instructions: Iterable[tuple[Episode, int]], policy: Policy,
     captions: CaptionSource | None = None, max_steps: int = MAX_STEPS,
     options: PromptOptions | None = None, on_done: Callable[[EpisodeRollout], None] | None = None,
+    on_step: Callable[[StepResult], None] | None = None,
 ) -> list[EpisodeRollout]:
-    """Roll out every (episode, instruction index); ``on_done`` is called after each (progress).
-    ``options`` None: the policy's own prompt layout (`policy_prompt_options`)."""
+    """Roll out every (episode, instruction index); ``on_done`` is called after each, ``on_step``
+    after each decision (progress). ``options`` None: the policy's own prompt layout
+    (`policy_prompt_options`)."""
     simulator = Simulator(dataset, captions)
     results = []
     for episode, index in instructions:
-        result = rollout(simulator, policy, episode, index, max_steps, options)
+        result = rollout(simulator, policy, episode, index, max_steps, options, on_step)
         results.append(result)
         if on_done:
             on_done(result)
