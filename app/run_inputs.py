@@ -108,6 +108,14 @@ def load_policy(source: RunSource, args: argparse.Namespace) -> Any:
     return policy
 
 
+def redecision_config(args: argparse.Namespace, source: RunSource, policy: Any) -> dict[str, Any]:
+    """How a blame or sweep of run ``source`` re-decides, as its stored report keeps it: the
+    model and adapter (``--model``/``--adapter``, else the run's), the precision ``policy``
+    computes in, the episode ``--limit`` and the run's step cap its re-rollouts keep."""
+    return {"model": str(args.model or source.model_path), "adapter": str(args.adapter or source.adapter),
+            "dtype": policy.dtype, "limit": args.limit, "max_steps": source.max_steps()}
+
+
 def precision_warning(source: RunSource, dtype: str, requested: str | None = None) -> str | None:
     """Why re-deciding run ``source`` with a model computing in ``dtype`` (``requested`` by
     ``--dtype``, or None) mixes the precision into every difference from the run (it computed in

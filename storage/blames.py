@@ -13,12 +13,13 @@ Rows are written once and never updated. Torch-free; depends on core's plain typ
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from sqlalchemy import JSON, Boolean, ForeignKey, Integer, String, select
+from sqlalchemy import text as sql_text
 from sqlalchemy.dialects.postgresql import JSONB
 from sqlalchemy.orm import Mapped, Session, mapped_column
 
@@ -66,6 +67,8 @@ class SweepReportRow(Base):
     slices: Mapped[dict[str, Any]] = mapped_column(JsonType)
     episodes: Mapped[list[dict[str, Any]]] = mapped_column(JsonType)
     created_at: Mapped[datetime] = mapped_column(UtcDateTime, default=utcnow)
+    #: how the sweep re-decided (`record_sweep`); {} for one stored before it kept this (migration 0006)
+    config: Mapped[dict[str, Any]] = mapped_column(JsonType, default=dict, server_default=sql_text("'{}'"))
 
 
 @dataclass(frozen=True)
@@ -134,6 +137,7 @@ class StoredSweep:
     slices: dict[str, Any]
     episodes: tuple[dict[str, Any], ...]
     created_at: datetime
+    config: dict[str, Any] = field(default_factory=dict)  # how it re-decided (`record_sweep`); {}: not recorded
 
 
 def run_source(db: Database, run_id: int) -> RunSource:
@@ -255,11 +259,13 @@ def episode_blame(db: Database, run_id: int, instr_id: str) -> dict[str, Any] | 
 
 
 def record_sweep(db: Database, run_id: int, rules: Sequence[str], slices: Mapping[str, Any],
-                 episodes: Sequence[Mapping[str, Any]]) -> int:
-    """Store a sweep (``SweepReport.as_dict()`` parts); returns its id."""
+                 episodes: Sequence[Mapping[str, Any]], config: Mapping[str, Any] | None = None) -> int:
+    """Store a sweep (``SweepReport.as_dict()`` parts) and ``config``, how it re-decided (the
+    model, adapter and precision that made its "after", whether it re-rolled); returns its id."""
     def write(session: Session) -> int:
         get_run(session, run_id)
-        row = SweepReportRow(run_id=run_id, rules=list(rules), slices=dict(slices), episodes=[dict(e) for e in episodes])
+        row = SweepReportRow(run_id=run_id, rules=list(rules), slices=dict(slices), episodes=[dict(e) for e in episodes],
+                             config=dict(config or {}))
         session.add(row)
         session.flush()
         return row.id
@@ -273,7 +279,8 @@ def sweep_reports(db: Database, run_id: int | None = None) -> list[StoredSweep]:
     if run_id is not None:
         query = query.where(SweepReportRow.run_id == run_id)
     with db.read() as session:
-        return [StoredSweep(r.id, r.run_id, tuple(r.rules), dict(r.slices), tuple(r.episodes), r.created_at)
+        return [StoredSweep(r.id, r.run_id, tuple(r.rules), dict(r.slices), tuple(r.episodes), r.created_at,
+                            dict(r.config or {}))
                 for r in session.scalars(query)]
 
 

@@ -7,7 +7,7 @@ from typing import Any, Mapping
 
 from app.databases import open_db
 from app.output import emit, progress
-from app.run_inputs import add_run_arguments, load_policy, open_run, parse_rule_arguments
+from app.run_inputs import add_run_arguments, load_policy, open_run, parse_rule_arguments, redecision_config
 from core.counterfactual import EDIT_KINDS, NEUTRAL_CAPTION, blame_run, truth_for
 from core.counterfactual.truth import shown_corruption
 from core.errors import ConfigError
@@ -50,8 +50,8 @@ def run(args: argparse.Namespace) -> int:
                                rules, inputs.captions, inputs.options, limit=args.limit, kinds=kinds, neutral=args.neutral,
                                on_done=lambda _: bar.update(), max_steps=inputs.source.max_steps())
         summary = report.summary()
-        config = {"rules": [r.text for r in rules], "kinds": kinds, "neutral": args.neutral, "limit": args.limit,
-                  "model": str(args.model or inputs.source.model_path), "adapter": str(args.adapter or inputs.source.adapter), "dtype": policy.dtype}
+        config = {"rules": [r.text for r in rules], "kinds": kinds, "neutral": args.neutral,
+                  **redecision_config(args, inputs.source, policy)}
         report_id = record_blame(db, args.run, summary, [b.as_dict() for b in report.blames], config)
         fixes = _fixes(report.blames)
         proposed = propose_fixes(db, inputs.dataset, fixes, args.propose, args.author) if args.propose else []

@@ -7,7 +7,7 @@ from typing import Any, Mapping
 
 from app.databases import open_db
 from app.output import emit, progress
-from app.run_inputs import add_run_arguments, load_policy, open_run, parse_rule_arguments
+from app.run_inputs import add_run_arguments, load_policy, open_run, parse_rule_arguments, redecision_config
 from core.counterfactual import sweep_run
 from core.counterfactual.rules import RuleError
 from storage import record_sweep
@@ -36,7 +36,8 @@ def run(args: argparse.Namespace) -> int:
                                None if args.no_rerollout else policy, inputs.captions, inputs.options,
                                on_done=lambda _: bar.update(), max_steps=inputs.source.max_steps())
         data = report.as_dict()
-        sweep_id = record_sweep(db, args.run, data["rules"], data["slices"], data["episodes"])
+        config = {**redecision_config(args, inputs.source, policy), "rerollout": not args.no_rerollout}
+        sweep_id = record_sweep(db, args.run, data["rules"], data["slices"], data["episodes"], config)
     finally:
         db.close()
     emit({"run": args.run, "sweep": sweep_id, "rules": data["rules"], "slices": data["slices"]}, args.json,

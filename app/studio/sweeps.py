@@ -11,7 +11,7 @@ from `sweep_reports`. Nothing here computes a metric: the tables only format ``s
 from __future__ import annotations
 
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
 
 import gradio as gr
@@ -74,6 +74,7 @@ class SweepView:
     slices: dict[str, Any]
     episodes: tuple[dict[str, Any], ...]
     note: str = ""
+    config: dict[str, Any] = field(default_factory=dict)  # how it re-decided (`studio_sweep_config`); {}: not recorded
 
     @property
     def rerolled(self) -> bool:
@@ -94,17 +95,40 @@ class SweepView:
         flips = f"{overall.get('flips', 0)} of {overall.get('decisions', 0)} decisions flipped"
         mode = "re-rolled out under the rules" if self.rerolled else "decisions only (no re-rollout)"
         return (f"<p><b>sweep {self.sweep_id}</b> of run {self.run_id} · {len(self.episodes)} episode(s) · "
-                f"{esc(flips)} · {esc(mode)}</p><ul>{rules}</ul>{note_html(self.note)}")
+                f"{esc(flips)} · {esc(mode)}</p>{decided_by_html(self.config)}<ul>{rules}</ul>{note_html(self.note)}")
+
+
+def decided_by_html(config: dict[str, Any]) -> str:
+    """``<p class='sweep-decided-by'>re-decided by <code>MODEL</code> + adapter <code>A</code> in
+    bfloat16</p>`` from a stored sweep's config (paths escaped); "" for a sweep stored before
+    sweeps kept it."""
+    if not config.get("model"):
+        return ""
+    adapter = f" + adapter <code>{esc(config['adapter'])}</code>" if config.get("adapter") else ""
+    precision = f" in {esc(config['dtype'])}" if config.get("dtype") else ""
+    return f"<p class='sweep-decided-by'>re-decided by <code>{esc(config['model'])}</code>{adapter}{precision}</p>"
 
 
 def _view(stored: StoredSweep, note: str = "") -> SweepView:
-    return SweepView(stored.id, stored.run_id, tuple(stored.rules), dict(stored.slices), tuple(stored.episodes), note)
+    return SweepView(stored.id, stored.run_id, tuple(stored.rules), dict(stored.slices), tuple(stored.episodes), note,
+                     dict(stored.config))
 
 
 def sweep_label(stored: StoredSweep) -> str:
-    """Dropdown label of a stored sweep: id, time, rules, episodes."""
+    """Dropdown label of a stored sweep: id, time, rules, episodes[, a precision other than float32]."""
     when = stored.created_at.strftime("%Y-%m-%d %H:%M")
-    return f"sweep {stored.id} · {when} · {'; '.join(stored.rules)} · {len(stored.episodes)} episode(s)"
+    dtype = stored.config.get("dtype")
+    precision = f" · {dtype}" if dtype and dtype != "float32" else ""
+    return f"sweep {stored.id} · {when} · {'; '.join(stored.rules)} · {len(stored.episodes)} episode(s){precision}"
+
+
+def studio_sweep_config(decider: Any, limit: int | None, max_steps: int, rerollout: bool) -> dict[str, Any]:
+    """How a studio sweep re-decided, as `storage.blames.record_sweep` keeps it (the keys
+    ``langnav sweep`` stores: `app.run_inputs.redecision_config` and ``rerollout``): the studio's
+    model, adapter and precision, the episode limit, the run's step cap, and ``source``."""
+    return {"model": str(getattr(decider, "model_dir", None) or ""), "adapter": str(getattr(decider, "adapter_dir", None) or ""),
+            "dtype": getattr(decider, "dtype", None), "limit": limit, "max_steps": max_steps, "rerollout": rerollout,
+            "source": "studio"}
 
 
 def parse_limit(value: float | int | str | None) -> int | None:
@@ -243,9 +267,10 @@ class Sweeps:
                            decider if rerollout else None, source.captions(self.dataset),
                            options=source.options(), on_done=step, max_steps=source.max_steps())
         data = report.as_dict()
-        sweep_id = record_sweep(self.db, int(run_id), data["rules"], data["slices"], data["episodes"])
+        config = studio_sweep_config(decider, count, source.max_steps(), bool(rerollout))
+        sweep_id = record_sweep(self.db, int(run_id), data["rules"], data["slices"], data["episodes"], config)
         return SweepView(sweep_id, int(run_id), tuple(data["rules"]), data["slices"], tuple(data["episodes"]),
-                         self.studio.model_note(int(run_id), "this sweep", f"langnav sweep --run {run_id}"))
+                         self.studio.model_note(int(run_id), "this sweep", f"langnav sweep --run {run_id}"), config)
 
 
 def build_sweeps_tab(studio: Any, model_queue: str) -> dict[str, Any]:

@@ -92,3 +92,21 @@ def test_compare_says_how_two_runs_were_made_differently(setup, capsys, tmp_path
     assert json.loads(capsys.readouterr().out)["made_differently"] == []
     assert main([*compared, str(again["run"])]) == 0
     assert "made differently" not in capsys.readouterr().out
+
+
+def test_a_stored_sweep_keeps_the_model_and_precision_that_re_decided_it(setup, capsys, tmp_path):
+    from core.eval.rollout import MAX_STEPS
+    from storage import sweep_reports
+
+    url = f"sqlite:///{tmp_path / 'runs.db'}"
+    half = _eval(setup, url, capsys, "--dtype", "bfloat16")
+    assert main(["sweep", "--run", str(half["run"]), "--db", url, "--rule", "drop-details", "--limit", "1",
+                 "--dtype", "float16", "--no-rerollout", "--json"]) == 0
+    swept = json.loads(capsys.readouterr().out)["sweep"]
+    db = open_database(url)
+    try:
+        [stored] = [s for s in sweep_reports(db, half["run"]) if s.id == swept]
+    finally:
+        db.close()
+    assert stored.config == {"model": str(setup["root"] / "model"), "adapter": "", "dtype": "float16", "limit": 1,
+                             "max_steps": MAX_STEPS, "rerollout": False}

@@ -342,3 +342,18 @@ def test_the_alembic_command_line_works_on_the_database_its_x_url_names(tmp_path
     database = open_database(f"sqlite:///{target}", migrate=False)
     assert current_revision(database) == head_revision()
     database.close()
+
+
+def test_upgrading_a_populated_database_gives_earlier_sweeps_an_empty_config(recorded):
+    """0006 adds ``sweep_reports.config`` (how a sweep re-decided): a sweep stored before it keeps
+    its rows and reads back with ``{}``; one stored after keeps what it was given."""
+    from storage import record_sweep, sweep_reports
+
+    db, _, run_id = recorded
+    earlier = record_sweep(db, run_id, ["drop-details"], {"all": {"episodes": 1}}, [{"instr_id": "x"}])
+    _downgrade_then_upgrade(db, "0005_model_revision_digest")
+    later = record_sweep(db, run_id, ["truncate"], {"all": {"episodes": 2}}, [], {"model": "/m", "dtype": "bfloat16"})
+    stored = {s.id: s for s in sweep_reports(db, run_id)}
+    assert stored[earlier].config == {} and stored[earlier].rules == ("drop-details",)
+    assert stored[earlier].episodes == ({"instr_id": "x"},)
+    assert stored[later].config == {"model": "/m", "dtype": "bfloat16"}

@@ -17,6 +17,7 @@ from app.studio.sweeps import (SWEEP_COLUMNS, RunningSweeps, SweepControl, Sweep
                                parse_limit)
 from core.counterfactual import parse_rules, sweep_run
 from core.errors import ConfigError, LangNavError
+from core.eval.rollout import MAX_STEPS
 from core.policy import ShortestPathPolicy
 from storage.blames import run_rollouts, sweep_reports
 from storage.provenance import ModelInfo
@@ -67,6 +68,23 @@ def test_sweep_shown_equals_core_sweep_and_is_stored(sweeps, studio_config, tiny
     assert sweeps.stored(studio_config.run_id) == [(sweeps.stored(studio_config.run_id)[0][0], view.sweep_id)]
     reopened = sweeps.reopen(view.sweep_id)
     assert reopened.slices == view.slices and reopened.table() == table and reopened.episode_table() == view.episode_table()
+    # the studio's model (built in memory here: no folder), precision and settings re-decided it
+    assert stored[0].config == {"model": "", "adapter": "", "dtype": "float32", "limit": None, "max_steps": MAX_STEPS,
+                                "rerollout": True, "source": "studio"} == reopened.config
+
+
+def test_a_stored_sweep_says_which_model_re_decided_it_escaped(sweeps, studio_config):
+    from app.studio.sweeps import decided_by_html, sweep_label
+
+    config = {"model": f"/models/{HOSTILE}", "adapter": "/a/<b>", "dtype": "bfloat16"}
+    html = decided_by_html(config)
+    assert html.startswith("<p class='sweep-decided-by'>re-decided by <code>/models/") and "+ adapter <code>/a/&lt;b&gt;</code>" in html
+    assert html.endswith(" in bfloat16</p>") and "<b>" not in html and "<script" not in html.lower()
+    assert decided_by_html({}) == ""  # a sweep stored before sweeps kept their config
+    view = sweeps.run(studio_config.run_id, "drop-details", False, 1)
+    stored = next(s for s in sweep_reports(studio_config.database, studio_config.run_id) if s.id == view.sweep_id)
+    assert sweep_label(stored).endswith("1 episode(s)")  # float32: no tag
+    assert sweep_label(replace(stored, config={"dtype": "bfloat16"})).endswith("1 episode(s) · bfloat16")
 
 
 def test_sweep_without_rerollout_and_with_a_limit(sweeps, studio_config, tiny_lm):
