@@ -227,8 +227,12 @@ def learning_rate(step: int, total: int, config: TrainConfig) -> float:
 
 def fit(model: Any, train: Sequence[TrainingSequence], val: Sequence[TrainingSequence], pad_id: int,
         config: TrainConfig, progress: Progress | None = None) -> dict[str, Any]:
-    """Optimise ``model`` on ``train`` (AdamW, clipped gradients); returns training figures."""
+    """Optimise ``model`` on ``train`` (AdamW, clipped gradients); returns training figures. The
+    input gradients of a frozen half-precision base on the CPU are computed in float32
+    (`core.training.frozen_linear`: its bfloat16 kernel ran a 7B backward at 0.3 GFLOP/s)."""
     import torch
+
+    from core.training.frozen_linear import float32_input_gradients
 
     rng = random.Random(config.seed)
     groups = batches(train, config.batch_tokens)
@@ -239,29 +243,30 @@ def fit(model: Any, train: Sequence[TrainingSequence], val: Sequence[TrainingSeq
     model.train()
     started, tokens, running, done, stopped_early = time.monotonic(), 0, None, 0, False
     order: list[list[int]] = []
-    while done < total:
-        if not order:
-            order = groups[:]
-            rng.shuffle(order)
-        rows = [train[i] for i in order.pop()]
-        ids, labels = collate(rows, pad_id)
-        for group in optimiser.param_groups:
-            group["lr"] = learning_rate(done, total, config)
-        logits, targets = answer_logits(model, ids, labels, head_only)
-        loss = torch.nn.functional.cross_entropy(logits.float(), targets)
-        optimiser.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(params, 1.0)
-        optimiser.step()
-        done += 1
-        tokens += sum(len(r.ids) for r in rows)
-        value = loss.item()
-        running = value if running is None else 0.95 * running + 0.05 * value
-        if progress:
-            progress(done, total, running)
-        if config.max_minutes and time.monotonic() - started > 60 * config.max_minutes:
-            stopped_early = True
-            break
+    with float32_input_gradients(model):  # a frozen half-precision base on the CPU: its backward in float32
+        while done < total:
+            if not order:
+                order = groups[:]
+                rng.shuffle(order)
+            rows = [train[i] for i in order.pop()]
+            ids, labels = collate(rows, pad_id)
+            for group in optimiser.param_groups:
+                group["lr"] = learning_rate(done, total, config)
+            logits, targets = answer_logits(model, ids, labels, head_only)
+            loss = torch.nn.functional.cross_entropy(logits.float(), targets)
+            optimiser.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(params, 1.0)
+            optimiser.step()
+            done += 1
+            tokens += sum(len(r.ids) for r in rows)
+            value = loss.item()
+            running = value if running is None else 0.95 * running + 0.05 * value
+            if progress:
+                progress(done, total, running)
+            if config.max_minutes and time.monotonic() - started > 60 * config.max_minutes:
+                stopped_early = True
+                break
     wall = time.monotonic() - started
     metrics = {"train_loss": running, **evaluate(model, val, pad_id, config.batch_tokens, head_only)}
     return {"steps": done, "planned_steps": total, "stopped_early": stopped_early, "wall_s": wall,

@@ -139,3 +139,74 @@ def test_a_full_finetune_of_a_half_precision_base_trains_in_float32(tmp_path):
     lora = train_from_records(list(lm_fixtures.records())[:20], tmp_path / "lora",
                               TrainConfig(base=str(saved_half), lora_rank=4, epochs=1, val_fraction=0.0))
     assert lora["model"]["dtype"] == "bfloat16"  # a frozen base stays as saved
+
+
+def _frozen_half_weights(model) -> dict:
+    return {p.data_ptr(): name for name, p in model.named_parameters()
+            if not p.requires_grad and p.dtype in (torch.bfloat16, torch.float16) and p.dim() == 2}
+
+
+def test_the_backward_over_a_bfloat16_base_runs_no_bfloat16_matmul_against_a_frozen_weight(base, tmp_path, monkeypatch):
+    """Autograd's input gradient of a frozen linear layer is ``grad @ W``, W in its stored layout: in
+    bfloat16 on a CPU without native bfloat16 (AVX2) PyTorch's reference kernel runs it at 0.3
+    GFLOP/s (36 in float32), so one LoRA step over the LLaMA-2-7B shape spent well over ten minutes
+    in its backward. Training must run no such matmul: every matmul reading a frozen half-precision
+    weight in its stored (out, in) layout is recorded while `fit` runs."""
+    from torch.utils._python_dispatch import TorchDispatchMode
+
+    import core.training.recipe as recipe
+
+    class Matmuls(TorchDispatchMode):
+        def __init__(self, frozen):
+            super().__init__()
+            self.frozen, self.slow, self.count = frozen, [], 0
+
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            operand = {torch.ops.aten.mm.default: 1, torch.ops.aten.addmm.default: 2}.get(func)
+            if operand is not None:
+                self.count += 1
+                second = args[operand]
+                if second.dtype in (torch.bfloat16, torch.float16) and second.is_contiguous() \
+                        and second.data_ptr() in self.frozen:
+                    self.slow.append(self.frozen[second.data_ptr()])
+            return func(*args, **(kwargs or {}))
+
+    seen = {}
+    real_fit = recipe.fit
+
+    def watching_fit(model, *args, **kwargs):
+        with Matmuls(_frozen_half_weights(model)) as matmuls:
+            figures = real_fit(model, *args, **kwargs)
+        seen.update(slow=matmuls.slow, count=matmuls.count, frozen=len(matmuls.frozen))
+        return figures
+
+    monkeypatch.setattr(recipe, "fit", watching_fit)
+    manifest = train_from_records(list(lm_fixtures.records())[:4], tmp_path / "adapter",
+                                  TrainConfig(base=str(base), lora_rank=4, epochs=1, val_fraction=0.0, dtype="bfloat16"))
+    assert manifest["training"]["steps"] >= 1 and seen["count"] > 0 and seen["frozen"] > 0
+    assert seen["slow"] == []
+
+
+def test_a_frozen_half_precision_linear_gets_its_input_gradient_in_float32():
+    from core.training.frozen_linear import float32_input_gradients, slow_frozen_linears
+
+    torch.manual_seed(0)
+    frozen = torch.nn.Linear(48, 40, bias=True).to(torch.bfloat16).requires_grad_(False)
+    trained = torch.nn.Linear(40, 8)  # float32 and trained: left alone
+    model = torch.nn.Sequential(frozen, trained)
+    assert slow_frozen_linears(model) == [frozen]
+    x = torch.randn(3, 48, dtype=torch.bfloat16, requires_grad=True)
+    before = frozen(x)
+    with float32_input_gradients(model) as layers:
+        out = frozen(x)
+        out.float().sum().backward()
+    assert layers == 1 and torch.equal(out, before)  # the forward unchanged
+    expected = (torch.ones(3, 40) @ frozen.weight.float()).to(torch.bfloat16)
+    assert x.grad.dtype == torch.bfloat16 and torch.equal(x.grad, expected)
+    assert "forward" not in vars(frozen)  # its own forward again
+    assert slow_frozen_linears(torch.nn.Linear(4, 4).to(torch.bfloat16)) == []  # trainable: not frozen
+    hooked = torch.nn.Linear(4, 4).to(torch.bfloat16).requires_grad_(False)
+    hooked.forward = lambda x: x  # a hook's forward on the layer itself (accelerate's): left alone
+    with float32_input_gradients(hooked) as layers:
+        assert layers == 0
+    assert "forward" in vars(hooked)
