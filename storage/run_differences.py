@@ -63,16 +63,20 @@ def _aspects(source: RunSource) -> dict[str, str]:
 def how_runs_differ(db: Database, run_a: int, run_b: int) -> list[RunDifference]:
     """The aspects (model, its weights' digest, adapter, decode mode, precision, step cap,
     captions read, object details, scans) in which runs ``run_a`` and ``run_b`` were made
-    differently, in that order; empty when they were made alike. ``weights`` is listed only for
-    one model path whose two recorded ``sha256:`` digests differ (retrained in place), not beside
-    a model change nor for a revision of another kind (an earlier langnav's sampled
-    fingerprint, a baseline's seed). `UnknownIdError` for an unknown run."""
+    differently, in that order; empty when they were made alike. Two runs whose recorded
+    ``sha256:`` digests (of the weights, an adapter's included: `app.identity.weights_revision`)
+    agree had the same weights wherever they were loaded from: their paths are no difference.
+    ``weights`` is listed only for one model (and adapter) path whose two digests differ
+    (retrained in place), not beside a change of path nor for a revision of another kind (an
+    earlier langnav's sampled fingerprint, a baseline's seed). `UnknownIdError` for an unknown run."""
     a, b = _aspects(run_source(db, run_a)), _aspects(run_source(db, run_b))
-    differences = [RunDifference(aspect, a[aspect], b[aspect]) for aspect in a if a[aspect] != b[aspect]]
     digests = all(run["weights"].startswith("sha256:") for run in (a, b))  # not an earlier langnav's sampled fingerprint
-    if a["model"] != b["model"] or not digests:
-        differences = [d for d in differences if d.aspect != "weights"]
-    return [_shortened(d) for d in differences]
+    same_weights = digests and a["weights"] == b["weights"]
+    skipped = {"model", "adapter", "weights"} if same_weights else set()
+    if not digests or a["model"] != b["model"] or a["adapter"] != b["adapter"]:
+        skipped.add("weights")
+    return [_shortened(RunDifference(aspect, a[aspect], b[aspect])) for aspect in a
+            if a[aspect] != b[aspect] and aspect not in skipped]
 
 
 def _shortened(difference: RunDifference) -> RunDifference:

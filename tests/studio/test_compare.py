@@ -110,3 +110,9 @@ def test_one_model_path_retrained_in_place_is_named_by_its_weights_digests(compa
     assert [d.as_dict() for d in compare.compare(first, second, "sr").differences] == [
         {"aspect": "weights", "a": "sha256:" + "a" * 12, "b": "sha256:" + "b" * 12}]
     assert compare.compare(studio_config.run_id, first, "sr").differences == ()  # "test" is no digest: not compared
+    copy = record_run(db, dataset, ModelInfo("copy", "/elsewhere/tiny-lm", revision="sha256:" + "a" * 64), "val_seen",
+                      "score", rollouts, metrics)  # the same weights loaded from another folder: no difference
+    assert compare.compare(first, copy, "sr").differences == ()
+    moved = record_run(db, dataset, ModelInfo("moved", "/elsewhere/tiny-lm", revision="sha256:" + "c" * 64), "val_seen",
+                       "score", rollouts, metrics)  # other weights in another folder: the model, not a digest, is named
+    assert [d.aspect for d in compare.compare(first, moved, "sr").differences] == ["model"]
