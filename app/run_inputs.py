@@ -108,12 +108,19 @@ def load_policy(source: RunSource, args: argparse.Namespace) -> Any:
     return policy
 
 
+def redecision_record(model: Any, adapter: Any, dtype: str | None, limit: int | None, max_steps: int) -> dict[str, Any]:
+    """How a blame or sweep re-decides, as its stored report keeps it (the CLI's and the
+    studio's alike): model and adapter folders as text ("" for none), precision, episode limit
+    and the step cap its re-rollouts keep."""
+    return {"model": str(model or ""), "adapter": str(adapter or ""), "dtype": dtype, "limit": limit, "max_steps": max_steps}
+
+
 def redecision_config(args: argparse.Namespace, source: RunSource, policy: Any) -> dict[str, Any]:
-    """How a blame or sweep of run ``source`` re-decides, as its stored report keeps it: the
-    model and adapter (``--model``/``--adapter``, else the run's), the precision ``policy``
-    computes in, the episode ``--limit`` and the run's step cap its re-rollouts keep."""
-    return {"model": str(args.model or source.model_path), "adapter": str(args.adapter or source.adapter),
-            "dtype": policy.dtype, "limit": args.limit, "max_steps": source.max_steps()}
+    """`redecision_record` of a blame or sweep of run ``source``: the model and adapter
+    (``--model``/``--adapter``, else the run's), the precision ``policy`` computes in, the
+    episode ``--limit`` and the run's step cap."""
+    return redecision_record(args.model or source.model_path, args.adapter or source.adapter, policy.dtype, args.limit,
+                             source.max_steps())
 
 
 def precision_warning(source: RunSource, dtype: str, requested: str | None = None) -> str | None:

@@ -16,7 +16,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import gradio as gr
 
-from app.run_inputs import BASELINE_NAMES
+from app.run_inputs import BASELINE_NAMES, redecision_record
 from app.studio.errors import shown_as_gr_error, shown_as_warning
 from app.studio.figures import sweep_figure
 from app.studio.views import esc, note_html, shown_cells
@@ -123,12 +123,11 @@ def sweep_label(stored: StoredSweep) -> str:
 
 
 def studio_sweep_config(decider: Any, limit: int | None, max_steps: int, rerollout: bool) -> dict[str, Any]:
-    """How a studio sweep re-decided, as `storage.blames.record_sweep` keeps it (the keys
-    ``langnav sweep`` stores: `app.run_inputs.redecision_config` and ``rerollout``): the studio's
-    model, adapter and precision, the episode limit, the run's step cap, and ``source``."""
-    return {"model": str(getattr(decider, "model_dir", None) or ""), "adapter": str(getattr(decider, "adapter_dir", None) or ""),
-            "dtype": getattr(decider, "dtype", None), "limit": limit, "max_steps": max_steps, "rerollout": rerollout,
-            "source": "studio"}
+    """How a studio sweep re-decided, as `storage.blames.record_sweep` keeps it (what ``langnav
+    sweep`` stores: `app.run_inputs.redecision_record` and ``rerollout``): the studio's model,
+    adapter and precision, the episode limit, the run's step cap, and ``source``."""
+    return {**redecision_record(getattr(decider, "model_dir", None), getattr(decider, "adapter_dir", None),
+                                getattr(decider, "dtype", None), limit, max_steps), "rerollout": rerollout, "source": "studio"}
 
 
 def parse_limit(value: float | int | str | None) -> int | None:
