@@ -10,12 +10,14 @@ through one KV-cached `DecisionEngine`. Torch is imported lazily (inside functio
 from __future__ import annotations
 
 import copy
+import math
 from pathlib import Path
 from typing import Any
 
 from core.errors import ConfigError, LangNavError
 from core.policy.base import Action, Observation
 from core.policy.decision import Decision, check_decode, option_scores
+from core.policy.precision import nonfinite_advice
 from core.prompting.answers import parse_panorama_answer
 from core.prompting.template import STOP_ANSWER, Panorama, PromptOptions
 from core.world.episodes import Episode
@@ -103,8 +105,8 @@ class LMPolicy:
 
         try:
             decision = self.decide(observation.prompt, observation.panorama)
-        except ContextError as exc:  # say which model and which step
-            raise ContextError(f"{self.model_dir or 'model'}: {observation.instr_id} step {observation.step}: {exc}") from None
+        except (ContextError, ScoreError) as exc:  # say which model and which step
+            raise type(exc)(f"{self.model_dir or 'model'}: {observation.instr_id} step {observation.step}: {exc}") from None
         return Action(decision.choice, decision.as_dict())
 
     def decide(self, prompt: str, panorama: Panorama, mode: str | None = None) -> Decision:
@@ -112,11 +114,25 @@ class LMPolicy:
         ``mode`` overrides the policy's decode mode for this decision only."""
         options = [(i, c.answer) for i, c in enumerate(panorama.candidates)] + [(None, STOP_ANSWER)]
         result = self.engine.evaluate(prompt, [text for _, text in options])
+        check_finite(options, result.logps, self.dtype)
         return Decision(
             mode=check_decode(mode or self.decode), scores=option_scores(options, result.logps),
             greedy_text=result.greedy_text, greedy_parse=parse_panorama_answer(result.greedy_text, panorama),
             prompt_tokens=result.prompt_tokens, truncated_tokens=result.truncated_tokens,
         )
+
+
+class ScoreError(LangNavError):
+    """A decision's log-probabilities came out infinite or NaN (`check_finite`)."""
+
+
+def check_finite(options: list[tuple[int | None, str]], logps: list[tuple[float, int]], dtype: str) -> None:
+    """A `ScoreError` when any option's log-probability is infinite or NaN: probabilities over
+    them are NaN, and the agent would move by a choice nothing supports, with nothing said."""
+    bad = [text for (_, text), (logp, _) in zip(options, logps) if not math.isfinite(logp)]
+    if bad:
+        raise ScoreError(f"the log-probabilities of {len(bad)} of {len(options)} options are not finite (the first: "
+                         f"{bad[0]!r}): {nonfinite_advice(dtype)}")
 
 
 SMALL_MODEL = 100_000_000  # parameters: below this, one CPU thread is fastest

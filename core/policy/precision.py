@@ -158,6 +158,17 @@ def memory_problem(root: Path, dtype: str | None, available: int | None) -> str 
             f"has {available / _GIB:.1f} GiB available (MemAvailable + SwapFree, /proc/meminfo): {advice}")
 
 
+def nonfinite_advice(dtype: str | None) -> str:
+    """What to do about a model whose logits (or a training loss) came out infinite or NaN,
+    computing in ``dtype``: in float16, values past its range (65504) overflow, so load it in
+    bfloat16 (float32's range) or float32; in another precision the weights themselves hold
+    infinities or NaNs (a diverged training)."""
+    if dtype == "float16":
+        return ("in float16 the model's values passed its range (65504) and overflowed: load it in bfloat16 "
+                "(--dtype bfloat16, float32's range) or float32")
+    return f"in {dtype or 'its precision'} that means its weights hold inf or NaN (a diverged training?)"
+
+
 #: what a full finetune holds per weight: the weight, its gradient and AdamW's two moments
 FULL_FINETUNE_COPIES = 4
 
@@ -181,4 +192,4 @@ def finetune_memory_problem(root: Path, dtype: str | None, available: int | None
 
 
 __all__ = ["DTYPES", "available_memory", "check_dtype", "finetune_memory_problem", "loading_dtype", "memory_problem",
-           "run_precision", "saved_dtype", "weight_files", "weights_bytes"]
+           "nonfinite_advice", "run_precision", "saved_dtype", "weight_files", "weights_bytes"]

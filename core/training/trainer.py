@@ -15,8 +15,8 @@ import time
 from dataclasses import asdict, dataclass
 from typing import Any, Callable, Sequence
 
-from core.errors import ConfigError
-from core.policy.precision import check_dtype
+from core.errors import ConfigError, LangNavError
+from core.policy.precision import check_dtype, nonfinite_advice
 from core.training.demonstrations import DemoRecord
 from core.training.sequences import IGNORE, TrainingSequence, build_sequences
 
@@ -225,6 +225,37 @@ def learning_rate(step: int, total: int, config: TrainConfig) -> float:
     return config.lr * (0.1 + 0.9 * 0.5 * (1 + math.cos(math.pi * min(1.0, progress))))
 
 
+def _step(model: Any, optimiser: Any, params: list, ids: Any, labels: Any, head_only: bool, where: str) -> float:
+    """One optimiser step on a batch; returns its loss. A loss or gradient that is not finite
+    (a float16 base overflowing past 65504, a learning rate that diverged) is a `LangNavError`
+    naming ``where`` before the step is taken: the weights would turn to NaN, and the saved
+    checkpoint with them, with nothing said."""
+    import torch
+
+    logits, targets = answer_logits(model, ids, labels, head_only)
+    loss = torch.nn.functional.cross_entropy(logits.float(), targets)
+    optimiser.zero_grad(set_to_none=True)
+    value = loss.item()
+    if not math.isfinite(value):
+        raise LangNavError(f"training {where}: the loss is {value}: {_divergence_advice(model, optimiser)}")
+    loss.backward()
+    norm = float(torch.nn.utils.clip_grad_norm_(params, 1.0))
+    if not math.isfinite(norm):
+        raise LangNavError(f"training {where}: the gradient norm is {norm}: {_divergence_advice(model, optimiser)}")
+    optimiser.step()
+    return value
+
+
+def _divergence_advice(model: Any, optimiser: Any) -> str:
+    """What to change after a non-finite loss or gradient, by the model's precision."""
+    import torch
+
+    lr = optimiser.param_groups[0]["lr"]
+    if any(p.dtype == torch.float16 for p in model.parameters()):
+        return f"nothing was saved; {nonfinite_advice('float16')}"
+    return f"nothing was saved; lower --lr (the step's learning rate was {lr:g})"
+
+
 def fit(model: Any, train: Sequence[TrainingSequence], val: Sequence[TrainingSequence], pad_id: int,
         config: TrainConfig, progress: Progress | None = None) -> dict[str, Any]:
     """Optimise ``model`` on ``train`` (AdamW, clipped gradients); returns training figures. The
@@ -252,15 +283,9 @@ def fit(model: Any, train: Sequence[TrainingSequence], val: Sequence[TrainingSeq
             ids, labels = collate(rows, pad_id)
             for group in optimiser.param_groups:
                 group["lr"] = learning_rate(done, total, config)
-            logits, targets = answer_logits(model, ids, labels, head_only)
-            loss = torch.nn.functional.cross_entropy(logits.float(), targets)
-            optimiser.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(params, 1.0)
-            optimiser.step()
+            value = _step(model, optimiser, params, ids, labels, head_only, f"step {done + 1} of {total}")
             done += 1
             tokens += sum(len(r.ids) for r in rows)
-            value = loss.item()
             running = value if running is None else 0.95 * running + 0.05 * value
             if progress:
                 progress(done, total, running)

@@ -3,6 +3,8 @@ cannot fit in memory before any is read. Tiny `LlamaForCausalLM`s saved to real 
 
 from __future__ import annotations
 
+import copy
+
 import pytest
 
 torch = pytest.importorskip("torch")
@@ -116,3 +118,22 @@ def test_a_run_s_precision_is_its_stored_one_else_the_one_its_weights_were_saved
     assert run_precision("float16", tmp_path) == "float16"
     assert run_precision(None, tmp_path) == "bfloat16"  # stored before runs kept one: loaded as saved
     assert run_precision(None, tmp_path / "gone") == "float32" and run_precision(None, "") == "float32"
+
+
+def test_a_decision_whose_scores_overflowed_is_an_error_naming_the_step_not_a_nan_choice():
+    """A float16 model whose values pass 65504 gives infinite or NaN log-probabilities: the
+    decision is refused naming the instruction, the step and what to do, where before the agent
+    moved by an argmax over NaNs and the run stored NaN probabilities."""
+    from core.eval import run_rollouts
+    from core.policy.lm import LMPolicy, ScoreError
+
+    model = copy.deepcopy(lm_fixtures.trained())  # the shared fixture stays as it is: .to and mul_ work in place
+    with torch.no_grad():
+        model.model.norm.weight.mul_(1e5)
+    policy = LMPolicy(model.to(torch.float16), lm_fixtures.tokenizer(), decode="score", model_dir="loud-model")
+    dataset = lm_fixtures.world().dataset()
+    episode, index = dataset.instructions("val_seen")[0]
+    with pytest.raises(ScoreError, match=rf"^loud-model: {episode.instr_id(index)} step 1: the log-probabilities of \d+ "
+                                         r"of \d+ options are not finite \(the first: '.+'\): in float16 the model's "
+                                         r"values passed its range \(65504\)"):
+        run_rollouts(dataset, [(episode, index)], policy)

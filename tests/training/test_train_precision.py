@@ -5,6 +5,7 @@ refused before the demonstrations are made. Tiny `LlamaForCausalLM`s saved to re
 
 from __future__ import annotations
 
+import copy
 import json
 
 import pytest
@@ -129,7 +130,7 @@ def test_training_that_cannot_fit_is_refused_before_the_demonstrations(base, tmp
 
 def test_a_full_finetune_of_a_half_precision_base_trains_in_float32(tmp_path):
     saved_half = tmp_path / "bf16-base"
-    lm_fixtures.trained().to(torch.bfloat16).save_pretrained(saved_half, safe_serialization=True)
+    copy.deepcopy(lm_fixtures.trained()).to(torch.bfloat16).save_pretrained(saved_half, safe_serialization=True)
     lm_fixtures.tokenizer().save_pretrained(saved_half)
     config = TrainConfig(base=str(saved_half), epochs=1, val_fraction=0.0)
     assert config.base_dtype == "float32" and TrainConfig(base=str(saved_half), lora_rank=4).base_dtype == "auto"
@@ -210,3 +211,49 @@ def test_a_frozen_half_precision_linear_gets_its_input_gradient_in_float32():
     with float32_input_gradients(hooked) as layers:
         assert layers == 0
     assert "forward" in vars(hooked)
+
+
+def test_a_float16_base_that_overflows_stops_training_saying_why_and_saves_nothing(tmp_path):
+    """A float16 base whose values pass 65504 (its range) gives an infinite loss: training stops
+    at that step with an error naming float16 and bfloat16, instead of training NaN weights and
+    saving them; in bfloat16 (float32's range) the same base trains."""
+    from core.errors import LangNavError
+
+    loud = tmp_path / "loud"
+    model = copy.deepcopy(lm_fixtures.trained())  # the shared fixture stays as it is: .to and mul_ work in place
+    with torch.no_grad():
+        model.model.norm.weight.mul_(1e5)  # hidden states, and so logits, far beyond float16's range
+    model.save_pretrained(loud, safe_serialization=True)
+    lm_fixtures.tokenizer().save_pretrained(loud)
+    records = list(lm_fixtures.records())[:8]
+    from core.policy.checkpoint import CheckpointError
+
+    with pytest.raises(CheckpointError, match=r"its logits on a 4-token input are not finite: in float16 the model's "
+                                              r"values passed its range \(65504\) and overflowed: load it in bfloat16"):
+        train_from_records(records, tmp_path / "half", TrainConfig(base=str(loud), lora_rank=4, epochs=1, val_fraction=0.0,
+                                                                   dtype="float16"))  # refused as it loads: not "an encoder"
+    assert not (tmp_path / "half").exists()
+    from core.training.sequences import build_sequences
+    from core.training.trainer import _step, collate
+
+    half = copy.deepcopy(lm_fixtures.trained())  # the same overflow met mid-training (a prompt longer than the load check's)
+    with torch.no_grad():
+        half.model.norm.weight.mul_(1e5)
+    half = half.to(torch.float16)
+    sequences, _ = build_sequences(records, lm_fixtures.tokenizer())
+    ids, labels = collate(sequences[:1], lm_fixtures.tokenizer().pad_token_id)
+    lora = [p for p in half.parameters()][:1]
+    with pytest.raises(LangNavError, match=r"training step 3 of 9: the loss is (nan|inf): nothing was saved; in float16 "
+                                           r"the model's values passed its range"):
+        _step(half, torch.optim.AdamW(lora, lr=1e-3), lora, ids, labels, True, "step 3 of 9")
+    manifest = train_from_records(records, tmp_path / "bf16", TrainConfig(base=str(loud), lora_rank=4, epochs=1,
+                                                                          val_fraction=0.0, dtype="bfloat16"))
+    assert manifest["training"]["steps"] >= 1
+
+
+def test_a_diverged_float32_step_names_the_learning_rate():
+    from core.training.trainer import _divergence_advice
+
+    model = lm_fixtures.untrained()
+    optimiser = torch.optim.AdamW(model.parameters(), lr=0.5)
+    assert _divergence_advice(model, optimiser) == "nothing was saved; lower --lr (the step's learning rate was 0.5)"
