@@ -75,7 +75,10 @@ class DecisionReporter:
     """A rollout's ``on_step`` callback showing on ``bar`` (a bar of instructions) the step of
     the instruction being decided and the decisions made so far: with a large model one
     instruction takes many minutes, and a bar that moves per instruction looked stuck. The bar
-    is redrawn on the first decision and then at most once every ``every`` seconds."""
+    is redrawn on the first decision and then at most once every ``every`` seconds, never before
+    the bar's own ``delay`` has passed: tqdm does not close a bar it has not shown by then, so one
+    drawn earlier (the studio's reused or quick first run) stayed half-drawn in a log, and the next
+    line was written onto it."""
 
     def __init__(self, bar: tqdm, every: float = 1.0):
         self.bar, self.every, self.decisions, self.drawn = bar, every, 0, None
@@ -84,6 +87,8 @@ class DecisionReporter:
         self.decisions += 1
         self.bar.set_postfix_str(f"step {step.step}, {self.decisions} decision{'' if self.decisions == 1 else 's'}",
                                  refresh=False)
+        if time.time() < getattr(self.bar, "start_t", 0.0) + getattr(self.bar, "delay", 0.0):
+            return  # the bar is not shown yet (`progress`'s delay); its first draw after that carries the count
         now = time.monotonic()
         if self.drawn is None or now - self.drawn >= self.every:
             self.bar.refresh()

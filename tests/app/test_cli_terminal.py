@@ -74,3 +74,24 @@ def test_the_decision_count_redraws_on_the_first_decision_then_at_most_once_a_se
     bar.refresh()  # the next redraw (the bar's own, at an instruction's end) carries the count so far
     assert "step 3, 3 decisions" in stream.getvalue()
     bar.close()
+
+
+def test_the_decision_count_draws_nothing_before_the_bars_delay():
+    """The studio's first-run bar waits a second (a reused run is no work): a decision drawn
+    before then left a bar tqdm never closed, half-drawn in a log, the next line written onto it."""
+    import io
+
+    from tqdm import tqdm
+
+    from app.output import DecisionReporter
+
+    class Step:
+        step = 1
+
+    stream = io.StringIO()
+    bar = tqdm(total=2, file=stream, ncols=100, delay=3600, leave=True)
+    report = DecisionReporter(bar)
+    report(Step())
+    bar.update(2)
+    bar.close()
+    assert stream.getvalue() == ""  # not shown, so nothing left unfinished
