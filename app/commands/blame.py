@@ -59,7 +59,8 @@ def run(args: argparse.Namespace) -> int:
         set_exists = bool(args.propose) and args.propose in set_names(db)
     finally:
         db.close()
-    payload = {"run": args.run, "report": report_id, "summary": summary, "skipped": report.skipped, "proposed": proposed}
+    payload = {"run": args.run, "report": report_id, "summary": summary, "skipped": report.skipped, "proposed": proposed,
+               "config": config}
     text = summary_text(args.run, report_id, summary)
     if args.propose:
         text += "\n" + proposal_text(args.propose, events, len({key for key, _, _ in fixes}), set_exists,

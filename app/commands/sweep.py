@@ -40,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
         sweep_id = record_sweep(db, args.run, data["rules"], data["slices"], data["episodes"], config)
     finally:
         db.close()
-    emit({"run": args.run, "sweep": sweep_id, "rules": data["rules"], "slices": data["slices"]}, args.json,
+    emit({"run": args.run, "sweep": sweep_id, "rules": data["rules"], "slices": data["slices"], "config": config}, args.json,
          slices_text(args.run, sweep_id, data["rules"], data["slices"]))
     return 0
 

@@ -42,7 +42,9 @@ def test_a_run_keeps_its_precision_and_re_decisions_load_the_model_in_it(setup, 
             in captured.err)
     db = open_database(url)
     try:  # the report says which precision re-decided the run
-        assert blame_report(db, json.loads(captured.out)["report"]).config["dtype"] == "float16"
+        blamed = json.loads(captured.out)
+        assert blame_report(db, blamed["report"]).config["dtype"] == "float16"
+        assert blamed["config"] == blame_report(db, blamed["report"]).config  # --json says so too
     finally:
         db.close()
 
@@ -102,7 +104,8 @@ def test_a_stored_sweep_keeps_the_model_and_precision_that_re_decided_it(setup, 
     half = _eval(setup, url, capsys, "--dtype", "bfloat16")
     assert main(["sweep", "--run", str(half["run"]), "--db", url, "--rule", "drop-details", "--limit", "1",
                  "--dtype", "float16", "--no-rerollout", "--json"]) == 0
-    swept = json.loads(capsys.readouterr().out)["sweep"]
+    printed = json.loads(capsys.readouterr().out)
+    swept = printed["sweep"]
     db = open_database(url)
     try:
         [stored] = [s for s in sweep_reports(db, half["run"]) if s.id == swept]
@@ -110,3 +113,4 @@ def test_a_stored_sweep_keeps_the_model_and_precision_that_re_decided_it(setup, 
         db.close()
     assert stored.config == {"model": str(setup["root"] / "model"), "adapter": "", "dtype": "float16", "limit": 1,
                              "max_steps": MAX_STEPS, "rerollout": False}
+    assert printed["config"] == stored.config  # --json says how it re-decided, as the stored sweep keeps it
