@@ -17,7 +17,7 @@ from core.procgen.world import WorldConfig, build_world, check_target, is_built,
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("world", help="build the embedded procedural world")
+    parser = subparsers.add_parser("world", help="build a procedural world, or render one of its views (build, render)")
     actions = parser.add_subparsers(dest="world_command", required=True, metavar="ACTION")
     build = actions.add_parser("build", help="generate a world in the R2R layout (plus world.json and ledger/)")
     defaults = WorldConfig()
