@@ -23,7 +23,7 @@ from core.errors import UnknownIdError
 from storage.database import Database
 from storage.edits import EditError, EditEvent, check_name, event_of
 from storage.schema import (
-    ITEM_STATUSES, REVIEWS, CaptionEditRow, CorrectionItemRow, CorrectionSetRow, ReviewEventRow, utcnow,
+    ITEM_STATUSES, REVIEWS, CaptionEditRow, CorrectionItemRow, CorrectionSetRow, DatasetRow, ReviewEventRow, utcnow,
 )
 from storage.undos import Undo, undone_among
 
@@ -263,6 +263,16 @@ def set_items(db: Database, name: str, statuses: Iterable[str] | None = None,
         rows = session.execute(query.order_by(CaptionEditRow.id)).all()
         undone = undone_among(session, [edit.id for _, edit in rows]) if rows else {}
         return [_item_of(name, event_of(edit), item, undone) for item, edit in rows]
+
+
+def items_datasets(db: Database, items: Iterable[CorrectionItem]) -> dict[str, str]:
+    """{fingerprint: path} of the datasets ``items``' edits were made on (one query)."""
+    ids = sorted({item.edit.dataset_id for item in items})
+    if not ids:
+        return {}
+    with db.read() as session:
+        rows = session.execute(select(DatasetRow.fingerprint, DatasetRow.path).where(DatasetRow.id.in_(ids))).all()
+    return {fingerprint: path for fingerprint, path in rows}
 
 
 def _item_of(set_name: str, edit: EditEvent, item: Any, undone: dict[int, Undo]) -> CorrectionItem:

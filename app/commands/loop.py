@@ -34,7 +34,7 @@ from app.errors import settings_as_flags
 from app.identity import policy_identity, weights_revision
 from app.loop_captions import arm_captions, arm_config, captions_read, check_run_captions
 from app.output import DecisionReporter, emit, progress, training_reporter
-from core.errors import ConfigError, LangNavError
+from core.errors import ConfigError, LangNavError, first_few
 from core.eval import MAX_STEPS, run_rollouts, score_rollouts
 from core.eval.significance import SCOPE_NOTE, PairedDifference, path_of
 from core.training.demonstrations import read_demos
@@ -42,6 +42,7 @@ from core.training.trainer import TrainConfig
 from core.world import Dataset
 from storage import RunSource, accepted_overlay, check_run_dataset, record_run, run_source, set_items
 from storage.browse import compare_stored_runs, run_episodes
+from storage.corrections import items_datasets
 from storage.evaluated import dtype_config, limit_config
 from storage.export import export_set
 
@@ -157,10 +158,13 @@ def _disjoint_arm(db, dataset: Dataset, split: str, instructions, models: _Model
 
 def _export(db, args: argparse.Namespace, dataset: Dataset, source: RunSource) -> tuple[dict[str, Any], list, list]:
     """Export the set into ``OUT/export``: (manifest, corrected records, replay records). Refuses a
-    set with nothing accepted (before writing anything) and one whose corrections feed no record."""
-    if not set_items(db, args.set_name, ["submitted"], ["accepted"]):
+    set with nothing accepted or with corrections of another dataset than run A's (before
+    writing anything) and one whose corrections feed no record."""
+    accepted = set_items(db, args.set_name, ["submitted"], ["accepted"])
+    if not accepted:
         raise LangNavError(f"correction set {args.set_name!r} has no submitted and accepted items to learn from "
                            "(submit the set and accept its items in the studio's Corrections view)")
+    check_set_dataset(db, args.set_name, accepted, source)
     manifest = export_set(db, args.set_name, args.out / "export", allow_eval_splits=args.allow_eval_splits, data=dataset,
                           replay=args.replay, options=source.options())
     if not manifest["counts"]["train_examples"]:
@@ -171,6 +175,19 @@ def _export(db, args: argparse.Namespace, dataset: Dataset, source: RunSource) -
     records = read_demos(args.out / "export" / "train.jsonl")
     replayed = read_demos(args.out / "export" / "replay.jsonl") if manifest["counts"]["replay_examples"] else []
     return manifest, records, replayed
+
+
+def check_set_dataset(db, set_name: str, accepted: list, source: RunSource) -> None:
+    """A `LangNavError` when any of the set's ``accepted`` items corrects a view of another
+    dataset than run A's: the loop would train on that dataset's paths and evaluate run A's,
+    and call what it measured the corrections' effect (and a result on trained paths)."""
+    others = {fingerprint: path for fingerprint, path in items_datasets(db, accepted).items()
+              if fingerprint != source.dataset_fingerprint}
+    if others:
+        raise LangNavError(f"correction set {set_name!r} corrects views of {first_few(sorted(others.values()))}, not of run "
+                           f"{source.run_id}'s dataset ({source.dataset_path}): the loop trains on the set's paths and "
+                           "re-evaluates the run's, so both must be one dataset's; correct that dataset's views in a set of "
+                           "their own, or loop over a run made on the set's dataset")
 
 
 def check_run_weights(source: RunSource) -> None:

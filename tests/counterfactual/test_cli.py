@@ -580,3 +580,21 @@ def test_the_loop_refuses_a_true_captions_run_whose_ledger_changed_since(setup, 
     assert main(["loop", "--set", "fix", "--run", run, "--out", str(out), "--db", url, "--data", str(world)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith(f"error: run {run} was made with eval --true-captions, but the world's ledger now gives") and not out.exists()
+
+
+def test_the_loop_refuses_a_set_that_corrects_another_dataset_than_run_a_s(setup, capsys, tmp_path):
+    """Set "fix" corrects views of the setup's world; a run made on another world cannot be
+    looped over it: the loop would train on the set's paths, evaluate the run's, and report a
+    corrections' effect (and training on the compared split) that was neither."""
+    from core.procgen.world import WorldConfig, build_world
+
+    url, _, _ = _run_with_accepted_fixes(setup, tmp_path, capsys)
+    other = tmp_path / "other-world"
+    build_world(other, WorldConfig(seed=7, scans=2, train_paths=2, val_seen_paths=1, val_unseen_paths=2))
+    assert main(["eval", "--data", str(other), "--split", "val_unseen", "--policy", "lm", "--model", str(setup["root"] / "model"),
+                 "--decode", "score", "--limit", "1", "--record", "--db", url, "--json"]) == 0
+    run_b = json.loads(capsys.readouterr().out)["run"]
+    assert main(["loop", "--set", "fix", "--run", str(run_b), "--out", str(tmp_path / "loop"), "--db", url, *_LOOP_ARMS]) == 2
+    err = capsys.readouterr().err
+    assert f"correction set 'fix' corrects views of {setup['root'] / 'world'}, not of run {run_b}'s dataset ({other})" in err
+    assert "both must be one dataset's" in err and not (tmp_path / "loop").exists()
