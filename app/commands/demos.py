@@ -25,10 +25,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def add_demo_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options shared by ``demos`` and ``train``."""
+def add_demo_arguments(parser: argparse.ArgumentParser, training: bool = False) -> None:
+    """Options shared by ``demos`` and ``train`` (``training``: the seed also seeds training)."""
     parser.add_argument("--rho", type=float, default=0.0, help="probability of a random action per step (default 0)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the random actions (and of training)")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seed of the random actions" + (" and of training (default 0)" if training else " (default 0)"))
     parser.add_argument("--limit", type=int, default=None, help="only the first N instructions")
     parser.add_argument("--max-steps", type=int, default=MAX_STEPS, help=f"step cap per episode (default {MAX_STEPS})")
     parser.add_argument("--objects", action="store_true", help="include object details in view descriptions")

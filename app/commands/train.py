@@ -25,7 +25,7 @@ from core.training.trainer import TrainConfig
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("train", help="train the LM policy on teacher demonstrations")
     add_data_arguments(parser, split_default="train")
-    add_demo_arguments(parser)
+    add_demo_arguments(parser, training=True)
     parser.add_argument("--demos", type=Path, default=None, help="train on this JSONL file instead of generating demonstrations")
     parser.add_argument("--tokenizer-demos", type=Path, action="append", default=[], metavar="JSONL",
                         help="from scratch: the tokenizer also learns from these demonstrations' text (not trained on), "
@@ -92,8 +92,12 @@ def _data_info(args: argparse.Namespace) -> tuple[list, dict[str, Any]]:
 
 
 def _command_line() -> str | None:
-    """The command as typed, when run as the ``langnav`` program (not from tests)."""
-    return shlex.join(["langnav"] + sys.argv[1:]) if Path(sys.argv[0]).name == "langnav" else None
+    """The command as typed, when run as the ``langnav`` program or as ``python -m app.cli``
+    (the same program: written as ``langnav …``); None when ``main`` was called otherwise
+    (tests), where ``sys.argv`` is another program's."""
+    program = Path(sys.argv[0])
+    is_langnav = program.name == "langnav" or (program.name == "cli.py" and program.parent.name == "app")
+    return shlex.join(["langnav"] + sys.argv[1:]) if is_langnav else None
 
 
 def dropped_text(manifest: dict) -> str:

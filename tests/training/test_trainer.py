@@ -423,3 +423,13 @@ def test_a_bad_base_is_refused_before_the_demonstrations_are_made(tmp_path, synt
     assert capsys.readouterr().err.strip() == (f"error: {adapter}: adapter was trained for another base model, not {model} "
                                                "(manifest base_fingerprint differs)")
     assert not (tmp_path / "out").exists()
+
+
+def test_the_manifest_records_the_command_as_langnav_or_python_m_app_cli_typed_it(monkeypatch):
+    from app.commands.train import _command_line
+
+    for program in ("/usr/local/bin/langnav", "/home/me/langnav-studio/app/cli.py"):  # `python -m app.cli` is langnav
+        monkeypatch.setattr("sys.argv", [program, "train", "--data", "my data", "--out", "m"])
+        assert _command_line() == "langnav train --data 'my data' --out m"
+    monkeypatch.setattr("sys.argv", ["/usr/bin/pytest", "-q"])  # main() called by another program: its argv is not ours
+    assert _command_line() is None
