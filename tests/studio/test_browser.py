@@ -255,7 +255,7 @@ def test_sweeps_tab_runs_reopens_and_reports_a_malformed_rule(launched_studio):
         page.locator("#run-sweep").click()
         page.locator("#sweep-summary b").first.wait_for()
         stored = sweep_reports(config.database, config.run_id)
-        assert len(stored) == 1 and len(stored[0].episodes) == 2
+        assert len(stored) == 1 and len(stored[0].episodes) == 2 and stored[0].config["source"] == "studio"
         assert table_column(page, "sweep-slices", 0) == list(stored[0].slices)
         assert table_column(page, "sweep-slices", 3) == [str(s["flips"]) for s in stored[0].slices.values()]
         bars = plot_series(page, "sweep-chart")[0]
@@ -281,6 +281,7 @@ def test_compare_tab_lists_the_episodes_that_changed_between_two_runs(oracle_run
         page.locator("#run-compare").click()  # defaults: A = the older run (the LM), B = the newest (the oracle)
         page.locator("#compare-summary b").first.wait_for()
         assert f"run {config.run_id} (A) vs run {oracle_run} (B)" in page.locator("#compare-summary").inner_text()
+        assert page.locator("#compare-summary .compare-made").inner_text() == "Made differently: decode score → oracle"
         assert sorted(table_column(page, "compare-rows", 0)[: len(failed)]) == failed
         assert set(table_column(page, "compare-rows", 3)[: len(failed)]) == {"1"}
         choose(page, "compare-b", f"run {config.run_id} ")  # the same run twice: refused, and the old result goes
