@@ -201,7 +201,7 @@ CASES = [
              _first_caption, _prompt, CAPTIONS, "a.12.dense_cap[0]", ("are not 'x1 y1 x2 y2'",)),
     BadInput("unknown instr_id (no such path)", lambda w: None,
              lambda w: w.dataset().episode("val_seen", "9_0"), lambda w: _prompt(w, "9_0"),
-             VAL_SEEN, "'9_0'", ("unknown instr_id", "no path_id 9")),
+             VAL_SEEN, "'9_0'", ("unknown instr_id", "no path_id 9 (it holds 2 paths, path_ids from 1 to 2, e.g. 1_0)")),
     BadInput("unknown instr_id (no such instruction)", lambda w: None,
              lambda w: w.dataset().episode("val_seen", "1_3"), lambda w: _prompt(w, "1_3"),
              VAL_SEEN, "'1_3'", ("unknown instr_id", "only 3 instructions")),

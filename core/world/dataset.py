@@ -97,7 +97,10 @@ class Dataset:
         episode = self._by_path_id[split].get(path_id)
         file = self.root / "annotations" / f"R2R_{split}.json"
         if episode is None:
-            raise UnknownIdError(f"unknown instr_id {instr_id!r}: {file} has no path_id {path_id}")
+            ids = sorted(self._by_path_id[split])
+            held = (f"path_id {ids[0]}" if len(ids) == 1 else f"{len(ids)} paths, path_ids from {ids[0]} to {ids[-1]}") if ids else "no path"
+            example = f", e.g. {ids[0]}_0" if ids else ""
+            raise UnknownIdError(f"unknown instr_id {instr_id!r}: {file} has no path_id {path_id} (it holds {held}{example})")
         if index >= len(episode.instructions):
             raise UnknownIdError(
                 f"unknown instr_id {instr_id!r}: path_id {path_id} in {file} has only "
