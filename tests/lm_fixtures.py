@@ -57,6 +57,14 @@ def trained():
     return model.eval()
 
 
+def save_trained(root: Path) -> Path:
+    """`trained` saved with save_pretrained (safetensors) and `tokenizer` in ``root`` (the shared
+    model itself is not changed: save it, never convert it in place)."""
+    trained().save_pretrained(root, safe_serialization=True)
+    tokenizer().save_pretrained(root)
+    return root
+
+
 #: tiny configs of other architectures than Llama (hidden 32, 2 layers), as ``(config class, kwargs)`` names
 OTHER_ARCHITECTURES = {
     "gpt2": ("GPT2Config", {"n_embd": 32, "n_layer": 2, "n_head": 2, "n_positions": 1024}),

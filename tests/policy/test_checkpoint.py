@@ -22,10 +22,7 @@ from tests import lm_fixtures  # noqa: E402
 @pytest.fixture(scope="module")
 def saved(tmp_path_factory):
     """The trained tiny model saved in HF format (safetensors + tokenizer.json)."""
-    root = tmp_path_factory.mktemp("model")
-    lm_fixtures.trained().save_pretrained(root, safe_serialization=True)
-    lm_fixtures.tokenizer().save_pretrained(root)
-    return root
+    return lm_fixtures.save_trained(tmp_path_factory.mktemp("model"))
 
 
 def _scores(policy, record):

@@ -27,10 +27,7 @@ GIB = 1024 ** 3
 
 @pytest.fixture(scope="module")
 def base(tmp_path_factory):
-    root = tmp_path_factory.mktemp("base")
-    lm_fixtures.trained().save_pretrained(root, safe_serialization=True)
-    lm_fixtures.tokenizer().save_pretrained(root)
-    return root
+    return lm_fixtures.save_trained(tmp_path_factory.mktemp("base"))
 
 
 def _saved_dtypes(path) -> set:
