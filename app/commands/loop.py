@@ -64,6 +64,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--epochs", type=float, default=2.0, help="passes over the corrected demonstrations (default 2)")
     parser.add_argument("--lr", type=float, default=1e-3, help="learning rate (default 0.001)")
     parser.add_argument("--max-minutes", type=float, default=None, help="stop training after this many minutes")
+    parser.add_argument("--threads", type=int, default=None, metavar="T",
+                        help="CPU threads for torch, training and evaluating (default: training on 1, as train; evaluating "
+                             "as eval does: 1 for a small model, torch's default for a larger one)")
     parser.add_argument("--replay", type=int, default=0, metavar="N",
                         help="also train on N teacher demonstrations of other training-split instructions (rehearsal; default 0)")
     parser.add_argument("--corrected-captions", action="store_true",
@@ -81,16 +84,17 @@ class _Models:
     the new adapter —, each loaded once per loop: `policy` hands out a policy over the loaded weights
     with a new engine (`LMPolicy.fresh`), so each arm decides exactly as over a freshly loaded model."""
 
-    def __init__(self, source: RunSource):
-        self.source, self._loaded = source, {}
+    def __init__(self, source: RunSource, threads: int | None = None):
+        self.source, self.threads, self._loaded = source, threads, {}
 
     def policy(self, adapter: str | None) -> Any:
-        """Run A's base + ``adapter`` (None: none) as run A decoded, in its precision, loaded on first use."""
+        """Run A's base + ``adapter`` (None: none) as run A decoded, in its precision, loaded on
+        first use, on ``threads`` CPU threads (None: `core.policy.lm.set_threads`' choice)."""
         from core.policy.lm import load_lm_policy
 
         if adapter not in self._loaded:
             self._loaded[adapter] = load_lm_policy(self.source.model_path, adapter, decode=self.source.decode,
-                                                   dtype=self.source.dtype())
+                                                   threads=self.threads, dtype=self.source.dtype())
         return self._loaded[adapter].fresh()
 
 
@@ -234,7 +238,7 @@ def run(args: argparse.Namespace) -> int:
     require_empty_dir(args.out, "--out", "the loop writes export/ and adapter/ into it")
     with settings_as_flags():  # validated before any work
         config = TrainConfig(epochs=args.epochs, lr=args.lr, base="?", lora_rank=args.lora or DEFAULT_RANK, val_fraction=0.0,
-                             max_minutes=args.max_minutes)
+                             max_minutes=args.max_minutes, threads=TrainConfig.threads if args.threads is None else args.threads)
     db = open_db(args.db, must_exist=True)
     created_out = not args.out.exists()
     try:
@@ -258,7 +262,7 @@ def run(args: argparse.Namespace) -> int:
         adapter = str(args.out / "adapter")
         instructions = [dataset.episode(source.split, e.instr_id) for e in run_episodes(db, args.run)]
         paths_on = {s: trained_paths_on([*records, *replayed], s) for s in {source.split, args.disjoint_split} if s}
-        models = _Models(source)  # each model loaded once, for every arm that evaluates it
+        models = _Models(source, args.threads)  # each model loaded once, for every arm that evaluates it
         run_b = _evaluate(db, dataset, source.split, instructions, models, adapter, f"loop {source.split}",
                           trained_paths=paths_on[source.split], like=source.config)
         result: dict[str, Any] = {"set": args.set_name, "train_examples": len(records), "adapter": adapter,

@@ -125,7 +125,22 @@ def train_from_records(records: Sequence[DemoRecord], out_dir: str | Path, confi
 
     ``tokenizer_records`` (from scratch only) are demonstrations whose text the new tokenizer also
     learns from, but the model never trains on: e.g. the target domain's, so that a model
-    trained on one corpus and finetuned on another reads both with one compact vocabulary."""
+    trained on one corpus and finetuned on another reads both with one compact vocabulary.
+    Torch runs with ``config.threads`` threads meanwhile, and the process gets its own number
+    back afterwards (a loop evaluates after its finetune: a large model had gone on with one)."""
+    import torch
+
+    previous = torch.get_num_threads()
+    torch.set_num_threads(config.threads)
+    try:
+        return _train_and_save(records, out_dir, config, data, progress, command, tokenizer_records)
+    finally:
+        torch.set_num_threads(previous)
+
+
+def _train_and_save(records: Sequence[DemoRecord], out_dir: str | Path, config: TrainConfig, data: dict[str, Any] | None,
+                    progress: Progress | None, command: str | None, tokenizer_records: Sequence[DemoRecord]) -> dict[str, Any]:
+    """`train_from_records`' work, in the threads it set."""
     import torch
 
     from core.policy.engine import context_length
@@ -138,7 +153,6 @@ def train_from_records(records: Sequence[DemoRecord], out_dir: str | Path, confi
     check_out_replaceable(out, config)
     out = out.resolve()  # saving replaces the folder: with --out '.' there, the working directory, so '.' would be gone
     started = time.monotonic()
-    torch.set_num_threads(config.threads)
     torch.manual_seed(config.seed)
     train_records, val_records = split_validation(records, config.val_fraction, config.validation_seed)
     if not train_records:

@@ -114,3 +114,15 @@ def test_a_stored_sweep_keeps_the_model_and_precision_that_re_decided_it(setup, 
     assert stored.config == {"model": str(setup["root"] / "model"), "adapter": "", "dtype": "float16", "limit": 1,
                              "max_steps": MAX_STEPS, "rerollout": False}
     assert printed["config"] == stored.config  # --json says how it re-decided, as the stored sweep keeps it
+
+
+def test_the_loop_trains_and_evaluates_on_the_threads_asked(setup, capsys, tmp_path):
+    url, run, _ = _run_with_accepted_fixes(setup, tmp_path, capsys)
+    assert main(["loop", "--set", "fix", "--run", run, "--out", str(tmp_path / "zero"), "--db", url, "--threads", "0",
+                 *_LOOP_ARMS]) == 2
+    assert "--threads=0: at least 1 CPU thread" in capsys.readouterr().err
+    assert main(["loop", "--set", "fix", "--run", run, "--out", str(tmp_path / "loop"), "--db", url, "--threads", "2",
+                 *_LOOP_ARMS]) == 0
+    capsys.readouterr()
+    manifest = json.loads((tmp_path / "loop" / "adapter" / "manifest.json").read_text(encoding="utf-8"))
+    assert manifest["config"]["threads"] == 2 and manifest["machine"]["threads"] == 2

@@ -433,3 +433,18 @@ def test_the_manifest_records_the_command_as_langnav_or_python_m_app_cli_typed_i
         assert _command_line() == "langnav train --data 'my data' --out m"
     monkeypatch.setattr("sys.argv", ["/usr/bin/pytest", "-q"])  # main() called by another program: its argv is not ours
     assert _command_line() is None
+
+
+def test_training_gives_the_process_its_torch_threads_back(tmp_path):
+    """Training sets torch's threads (``--threads``, default 1) process-wide; a loop evaluating a
+    large model after its finetune went on with one thread. They are restored afterwards."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        manifest = train_from_records(list(lm_fixtures.records())[:8], tmp_path / "m",
+                                      TrainConfig(preset="tiny", epochs=1, val_fraction=0.0, threads=1))
+        assert manifest["machine"]["threads"] == 1 and torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
