@@ -18,11 +18,12 @@ from core.counterfactual import NoFailuresError, Rule, RuleError, failed_rollout
 from core.errors import ConfigError, LangNavError
 from core.eval.rollout import EpisodeRollout
 from core.prompting.template import PromptOptions
+from core.policy.factory import BASELINES
 from core.world import Dataset
 from core.world.captions import CaptionSource
 from storage import Database, RunSource, check_run_dataset, run_rollouts, run_source
 
-BASELINE_NAMES = ("random", "shortest")
+BASELINE_NAMES = BASELINES  # the policies that are no model: one list, the policy factory's
 
 
 def add_run_arguments(parser: argparse.ArgumentParser, rules: bool = True, limited: str = "episodes") -> None:

@@ -329,15 +329,14 @@ def check_causal(root: Path, model: Any) -> None:
     finite (a float16 model that overflows is told so, not called an encoder)."""
     import torch
 
-    from core.policy.precision import nonfinite_advice
+    from core.policy.precision import dtype_name, nonfinite_advice
 
     rows = model.get_input_embeddings().num_embeddings
     ids = torch.tensor([[1, 2, 3, 4], [1, 2, 3, 5]]) % rows
     with torch.no_grad():
         logits = model(input_ids=ids).logits
     if not torch.isfinite(logits).all():  # NaN is never close to itself: not a sign of attending ahead
-        dtype = str(logits.dtype).removeprefix("torch.")
-        raise CheckpointError(root, f"its logits on a 4-token input are not finite: {nonfinite_advice(dtype)}")
+        raise CheckpointError(root, f"its logits on a 4-token input are not finite: {nonfinite_advice(dtype_name(logits.dtype))}")
     if not torch.allclose(logits[0, :3], logits[1, :3], atol=1e-4):
         raise CheckpointError(root / "config.json", "the model attends to later tokens: it is not a causal LM (an "
                                                     "encoder such as BERT, without is_decoder), so it cannot write answers")

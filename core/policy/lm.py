@@ -17,7 +17,7 @@ from typing import Any
 from core.errors import ConfigError, LangNavError
 from core.policy.base import Action, Observation
 from core.policy.decision import Decision, check_decode, option_scores
-from core.policy.precision import nonfinite_advice
+from core.policy.precision import dtype_name, nonfinite_advice
 from core.prompting.answers import parse_panorama_answer
 from core.prompting.template import STOP_ANSWER, Panorama, PromptOptions
 from core.world.episodes import Episode
@@ -69,7 +69,7 @@ class LMPolicy:
     @property
     def dtype(self) -> str:
         """The precision the model computes in (``float32``, ``bfloat16``, …: its weights' torch dtype)."""
-        return str(next(self.model.parameters()).dtype).removeprefix("torch.")
+        return dtype_name(next(self.model.parameters()).dtype)
 
     def describe(self) -> dict[str, Any]:
         """Provenance for results and runs: model, adapter, decode mode, context, precision, and

@@ -29,6 +29,11 @@ _DTYPE_BYTES = {"float32": 4, "bfloat16": 2, "float16": 2}
 _GIB = 1024 ** 3
 
 
+def dtype_name(dtype: object) -> str:
+    """A torch dtype's name as `DTYPES` and stored runs spell it: ``torch.bfloat16`` → ``bfloat16``."""
+    return str(dtype).removeprefix("torch.")
+
+
 def check_dtype(dtype: str | None) -> str:
     """``dtype`` (None: ``auto``) when it is one of `DTYPES`; else a `ConfigError` naming ``--dtype``."""
     if dtype is None:
@@ -191,5 +196,5 @@ def finetune_memory_problem(root: Path, dtype: str | None, available: int | None
             f"{available / _GIB:.1f} GiB available (MemAvailable + SwapFree, /proc/meminfo): {advice}")
 
 
-__all__ = ["DTYPES", "available_memory", "check_dtype", "finetune_memory_problem", "loading_dtype", "memory_problem",
+__all__ = ["DTYPES", "available_memory", "check_dtype", "dtype_name", "finetune_memory_problem", "loading_dtype", "memory_problem",
            "nonfinite_advice", "run_precision", "saved_dtype", "weight_files", "weights_bytes"]

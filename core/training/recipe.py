@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from core.errors import ConfigError, LangNavError, first_few
+from core.policy.precision import dtype_name
 from core.training.augmentation import augment_runs
 from core.training.demonstrations import DemoRecord
 from core.training.presets import PRESETS, build_model
@@ -90,7 +91,7 @@ def _lora(config: TrainConfig) -> tuple[Any, Any]:
 def _weights_dtype(model: Any) -> str:
     """The precision of the model's (for an adapter: its frozen base's) weights, e.g. ``bfloat16``:
     its input embedding's, as the manifest's ``model.dtype`` records it."""
-    return str(model.get_input_embeddings().weight.dtype).removeprefix("torch.")
+    return dtype_name(model.get_input_embeddings().weight.dtype)
 
 
 def _continued_from(config: TrainConfig) -> dict[str, str] | None:
