@@ -137,8 +137,8 @@ BEHAVIOUR_FILES = ("generation_config.json", "special_tokens_map.json", "tokeniz
 def weights_digest(model_dir: str | Path, config: str = "config.json") -> str:
     """The identity stored runs are matched by wherever the model was loaded from:
     ``WEIGHTS_DIGEST_PREFIX`` and the sha256 of the name and whole content of ``config`` (an
-    adapter's: adapter_config.json), of each of `BEHAVIOUR_FILES` present and of every
-    safetensors file. It reads every weights file (on the 2-core dev machine: 5 ms for the
+    adapter's: adapter_config.json), of each of `BEHAVIOUR_FILES` present and of the safetensors
+    files that load (`digested_weights`). It reads every weights file (on the 2-core dev machine: 5 ms for the
     shipped 4.7 MB model, 0.90 s per GiB from the page cache, so about 12 s for a 13 GB
     LLaMA-2-7B), where `base_fingerprint` samples them and so cannot tell weights apart that
     differ only inside. Within one process the files are read once while their size,
@@ -146,8 +146,20 @@ def weights_digest(model_dir: str | Path, config: str = "config.json") -> str:
     notes ask for the same digest)."""
     root = Path(model_dir).resolve()
     beside = [root / name for name in BEHAVIOUR_FILES if (root / name).is_file()]
-    files = [root / config, *beside, *sorted(root.glob("*.safetensors"))]
+    files = [root / config, *beside, *digested_weights(root)]
     return _digest_of(root, tuple(_signature(f) for f in files))
+
+
+def digested_weights(root: Path) -> list[Path]:
+    """The safetensors files `weights_digest` reads, sorted by name: in a sharded checkpoint
+    (``model.safetensors.index.json`` and no ``model.safetensors``) the shards its index names
+    (`check_shard_index`, which refuses a broken index), so a stale shard of an earlier save
+    beside them, which never loads, does not change the digest; else every ``*.safetensors``
+    file. The index itself is not read: digests stored before stale shards were left out did not
+    cover it, and a checkpoint without stale shards keeps that digest (its shards hold every tensor)."""
+    if (root / SAFE_WEIGHTS[1]).is_file() and not (root / SAFE_WEIGHTS[0]).is_file():
+        return sorted((root / name for name in check_shard_index(root / SAFE_WEIGHTS[1])), key=lambda p: p.name)
+    return sorted(root.glob("*.safetensors"))
 
 
 def _signature(path: Path) -> tuple:

@@ -83,3 +83,36 @@ def test_a_stale_shard_beside_the_index_is_not_counted_as_weights(sharded, copy)
     assert weights_bytes(copy, "float32") == weights_bytes(sharded, "float32")
     assert "model-00001-of-00099.safetensors" not in {p.name for p in weight_files(copy)}
     assert load_lm_policy(copy).dtype == "float32"
+
+
+def _digest_before_stale_shards(root):
+    """`weights_digest` as it was computed before it read only the shards the index names: config.json,
+    the behaviour files present, then every *.safetensors file, each as ``\\0name\\0`` and its bytes."""
+    import hashlib
+
+    from core.policy.checkpoint import BEHAVIOUR_FILES, WEIGHTS_DIGEST_PREFIX
+
+    root = root.resolve()
+    files = [root / "config.json", *(root / n for n in BEHAVIOUR_FILES if (root / n).is_file()),
+             *sorted(root.glob("*.safetensors"))]
+    digest = hashlib.sha256()
+    for file in files:
+        digest.update(f"\0{file.name}\0".encode() + file.read_bytes())
+    return WEIGHTS_DIGEST_PREFIX + digest.hexdigest()
+
+
+def test_a_stale_shard_beside_the_index_does_not_change_the_weights_digest(sharded, copy):
+    """The digest stored runs are matched by covered every *.safetensors file, so a shard left from an
+    earlier save beside the index (never loaded) made the same weights another model; a checkpoint
+    without stale shards keeps the digest it had (its stored runs still match)."""
+    from core.policy.checkpoint import weights_digest
+
+    single = copy.parent / "single"
+    lm_fixtures.trained().save_pretrained(single)
+    assert weights_digest(single) == _digest_before_stale_shards(single)  # not sharded: as before
+    assert weights_digest(sharded) == weights_digest(copy) == _digest_before_stale_shards(sharded)
+    shutil.copy(sorted(copy.glob("model-*-of-*.safetensors"))[0], copy / "model-00001-of-00099.safetensors")
+    assert weights_digest(copy) == weights_digest(sharded)
+    shard = copy / sorted(json.loads((copy / INDEX).read_text())["weight_map"].values())[-1]
+    shard.write_bytes(shard.read_bytes()[:-1] + b" ")  # a named shard's content still counts
+    assert weights_digest(copy) != weights_digest(sharded)
