@@ -15,13 +15,13 @@ from pathlib import Path
 from typing import Any
 
 from app.data import DATA, require_instructions, warn_unmatchable
-from app.errors import settings_as_flags
 from app.model_settings import add_dtype_argument
 from app.output import DecisionReporter, progress
 from app.prompt_settings import add_objects_argument, prompt_options
 from app.settings import embedded_world_dir, home_dir
 from core.errors import ConfigError, LangNavError
 from core.eval.rollout import MAX_STEPS
+from core.policy.decision import DECODE_MODES
 from core.world.dataset import Dataset
 
 DEFAULT_SPLIT = "val_unseen"
@@ -49,7 +49,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="view pictures as DIR/{scan}/{viewpoint}_{view}.jpg|png (e.g. Matterport skybox crops for real R2R; "
                              "default: rendered views in a generated world, else caption cards)")
     add_objects_argument(parser)
-    parser.add_argument("--decode", default="greedy", help="greedy (default; LangNav: generate and parse) or score (most probable option)")
+    parser.add_argument("--decode", choices=DECODE_MODES, default="greedy",
+                        help="greedy (default; LangNav: generate and parse the caption) or score (most probable option)")
     add_dtype_argument(parser)
     parser.set_defaults(func=run)
 
@@ -143,12 +144,9 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     if not args.author.strip():
         raise ConfigError("--author", args.author, "a name to log edits under")
     from core.policy.checkpoint import check_adapter_dir, check_model_dir
-    from core.policy.decision import check_decode
     from app.databases import open_db
     from storage.database import new_sqlite_file_removed_on_error
 
-    with settings_as_flags():
-        check_decode(args.decode)  # before minutes of model loading
     if args.model is not None:
         check_model_dir(args.model)  # its files, before a database is made (the weights load later)
     if args.adapter is not None:

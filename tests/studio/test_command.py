@@ -144,8 +144,15 @@ def test_bad_arguments_are_one_error_line(studio_world, model_dir, tmp_path, cap
         assert main(argv) == 2, argv
         assert expected in capsys.readouterr().err.strip().splitlines()[-1], argv
     assert not (tmp_path / "bad.db").exists()  # every refusal left no database behind
-    assert main(["studio", "--data", str(studio_world.root), "--db", db, "--decode", "bogus"]) == 2
-    assert "error: --decode='bogus'" in capsys.readouterr().err  # before the model loads
+    with pytest.raises(SystemExit) as refused:  # by argparse, naming the choices (as eval's), before the model loads
+        main(["studio", "--data", str(studio_world.root), "--db", db, "--decode", "bogus"])
+    assert refused.value.code == 2 and "--decode: invalid choice: 'bogus'" in capsys.readouterr().err
+
+
+def test_studio_help_lists_the_decode_modes(capsys):
+    with pytest.raises(SystemExit):
+        main(["studio", "--help"])
+    assert "--decode {greedy,score}" in capsys.readouterr().out
 
 
 def test_a_bad_database_is_refused_before_the_embedded_world_is_built(tmp_path, capsys, monkeypatch):
