@@ -172,12 +172,31 @@ def get_run(session: Session, run_id: int) -> RunRow:
 
 
 def _runs_held(session: Session, shown: int = 8) -> str:
-    """``"it holds runs 1, 2, 5"`` (the newest ``shown``, then how many more), or that it holds none."""
+    """Which runs the database holds, for an unknown run's message: ``"it holds runs 1, 2, 5"``,
+    ``"it holds runs 4–11 and 3 older ones (1–3)"`` (the newest ``shown`` ids, consecutive ones as
+    a range, then how many lower ids there are and which: `_id_ranges`, or only the lowest and
+    highest when that is long), ``"it holds run 5"``, or ``"it holds no runs"``."""
     ids = session.scalars(select(RunRow.id).order_by(RunRow.id.desc())).all()
     if not ids:
         return "it holds no runs"
-    listed = ", ".join(str(i) for i in sorted(ids[:shown]))
-    return f"it holds runs {listed}" + (f" and {len(ids) - shown} older" if len(ids) > shown else "")
+    text = f"it holds run{'s' if len(ids) > 1 else ''} {_id_ranges(sorted(ids[:shown]))}"
+    older = sorted(ids[shown:])
+    if older:
+        ranges = _id_ranges(older)
+        which = ranges if ranges.count(",") < 3 else f"{older[0]} to {older[-1]}, with gaps"
+        text += f" and {len(older)} older one{'s' if len(older) > 1 else ''} ({which})"
+    return text
+
+
+def _id_ranges(ids: list[int]) -> str:
+    """Ascending ``ids`` as text, three or more consecutive ones as a range: ``"1, 2, 4–7, 9"``."""
+    pieces, start = [], 0
+    for end in range(len(ids)):
+        if end + 1 == len(ids) or ids[end + 1] != ids[end] + 1:
+            run = ids[start:end + 1]
+            pieces.extend([f"{run[0]}–{run[-1]}"] if len(run) > 2 else map(str, run))
+            start = end + 1
+    return ", ".join(pieces)
 
 
 _SUMMARY_COLUMNS = (EpisodeResultRow.id, EpisodeResultRow.run_id, EpisodeResultRow.instr_id, EpisodeResultRow.scan,

@@ -76,7 +76,7 @@ def test_failures_by_scan_and_pages(recorded):
     assert failures(db, run_id, scan="synth01") == failed
     assert failures(db, run_id, scan="other") == []
     assert failures(db, run_id, limit=1, offset=1) == failed[1:2]
-    with pytest.raises(UnknownIdError, match=rf"unknown run {run_id + 100} in this database \(it holds runs (\d+, )*{run_id}\)"):
+    with pytest.raises(UnknownIdError, match=rf"unknown run {run_id + 100} in this database \(it holds runs? [\d, –]*{run_id}\)"):
         failures(db, run_id + 100)
 
 
@@ -379,7 +379,29 @@ def test_an_unknown_run_says_which_runs_the_database_holds(db, synthetic_world):
     ids = [record_run(db, dataset, ModelInfo("random", revision=str(i)), "val_seen", "random", rollouts, metrics) for i in range(10)]
     with db.read() as session, pytest.raises(UnknownIdError) as raised:
         get_run(session, 99)
-    assert str(raised.value).endswith(f"(it holds runs {', '.join(map(str, ids[2:]))} and 2 older)")
+    assert str(raised.value).endswith(f"(it holds runs {ids[2]}–{ids[-1]} and 2 older ones ({ids[0]}, {ids[1]}))")
+
+
+def test_the_runs_an_unknown_run_names_read_as_ranges_and_counted_older_ones():
+    """Not "it holds runs 4, 5, 6, 7, 8, 9, 10, 11 and 3 older" (older what? which?)."""
+    from storage.runs import _id_ranges, _runs_held
+
+    class Held:  # a session whose run table holds ``ids``
+        def __init__(self, ids):
+            self.ids = sorted(ids, reverse=True)
+
+        def scalars(self, _query):
+            return self
+
+        def all(self):
+            return self.ids
+
+    assert _id_ranges([1, 2, 4, 5, 6, 7, 9]) == "1, 2, 4–7, 9" and _id_ranges([3]) == "3"
+    assert _runs_held(Held(range(1, 12))) == "it holds runs 4–11 and 3 older ones (1–3)"
+    assert _runs_held(Held([2, 5, 6, 9])) == "it holds runs 2, 5, 6, 9"
+    assert _runs_held(Held([5])) == "it holds run 5"
+    assert _runs_held(Held([1, 3, *range(9, 18)])) == "it holds runs 10–17 and 3 older ones (1, 3, 9)"
+    assert _runs_held(Held([1, 3, 5, 7, *range(50, 58)])) == "it holds runs 50–57 and 4 older ones (1 to 7, with gaps)"
 
 
 def test_a_run_stored_without_a_precision_computed_in_the_one_its_weights_were_saved_in(db, synthetic_world, tmp_path):
