@@ -41,7 +41,7 @@ from storage.captioner import CAPTIONER_FILE, IMAGES_DIR, captioner_pairs
 from storage.database import Database, head_revision
 from storage.demonstrations import corrected_demonstrations, replay_demonstrations, training_splits
 from storage.provenance import fingerprints
-from storage.record_parts import Selection, Tally, WorkerPool, pool_size, survey, use_workers, write_records
+from storage.record_parts import Selection, Tally, WorkerPool, pool_size, record_total, survey, use_workers, write_records
 from storage.records import SCHEMA_VERSION, ExportError, RecordBuilder, paused_gc, write_jsonl
 from storage.runs import stored_prompt_options
 from storage.schema import CaptionEditRow, DatasetRow, EpisodeResultRow, RunRow, StepDecisionRow
@@ -154,7 +154,7 @@ def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool 
                data: Dataset | None = None, overwrite: bool = False, options: PromptOptions | None = None,
                progress: Callable[[int], None] | None = None, workers: int | None = None,
                replay: int = 0, replay_seed: int = 0, captioner: bool = False,
-               images: ImageSource | None = None) -> dict[str, Any]:
+               images: ImageSource | None = None, on_total: Callable[[int], None] | None = None) -> dict[str, Any]:
     """Write the export of ``set_name`` into ``out`` and return its manifest. With ``replay`` > 0
     it also writes ``replay.jsonl``: that many teacher demonstrations of other training-split
     instructions, seen through the corrections (`storage.demonstrations.replay_demonstrations`),
@@ -165,7 +165,9 @@ def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool 
     set's decisions come from were made; a set mixing runs with and without object details is an
     `ExportError` naming them, before anything is written). ``records.jsonl`` is
     written by ``workers`` processes (None: automatic, see `storage.record_parts`), always with
-    the same bytes; ``progress(n)`` is called as the first n records reach it. Python's cyclic
+    the same bytes; ``progress(n)`` is called as the first n records reach it, and
+    ``on_total(n)``, when given, once before with the number of records it will hold (a count
+    over the selection, `storage.record_parts.record_total`). Python's cyclic
     garbage collector is paused meanwhile (`storage.records.paused_gc`)."""
     if replay < 0:
         raise ConfigError("replay", replay, "a number of records, 0 or more")
@@ -177,6 +179,8 @@ def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool 
             stage = staging.enter_context(_staged(out, overwrite))  # after every check: a refused export writes nothing
             with WorkerPool(pool_size(db, workers)) as pool:  # started first: the workers import while the survey runs
                 found = survey(session, selection)
+                if on_total:
+                    on_total(record_total(session, selection))
                 corrections = selection.corrections(session)  # the fixes records, caption files and train.jsonl show
                 builder = RecordBuilder(session, _dataset_opener(data), db.instance_id, options, corrections)
                 used = use_workers(found, workers, pool.size)

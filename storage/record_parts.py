@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO, Callable, Iterable, Iterator
 
-from sqlalchemy import func
+from sqlalchemy import case, func, select
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session
 
@@ -150,6 +150,16 @@ def _survey_rows(session: Session, selection: Selection, sample: int) -> list[An
     if sample > 1:
         query = query.where(items.edit_id % sample == 0)
     return session.execute(query).all()
+
+
+def record_total(session: Session, selection: Selection) -> int:
+    """How many records ``selection`` makes (`storage.records.load_groups`: one per decision and
+    edit scope, one per edit on no decision), counted by the database in one query over the
+    selected items, without reading them."""
+    edits = CaptionEditRow.__table__.c
+    own_record = case((edits.decision_id.is_(None), edits.id), else_=None)
+    keys = selection.query([edits.decision_id, edits.scope, own_record]).distinct().subquery()
+    return session.scalar(select(func.count()).select_from(keys))
 
 
 def plan_parts(found: Survey, workers: int, lead: float = FIRST_PART_LEAD) -> list[Part]:

@@ -51,7 +51,8 @@ def run(args: argparse.Namespace) -> int:
         with progress(0, f"export {args.set_name}") as bar:
             manifest = export_set(db, args.set_name, args.out, include_pending=args.include_pending,
                                   allow_eval_splits=args.allow_eval_splits, data=data, overwrite=args.overwrite,
-                                  progress=lambda n: bar.update(n - bar.n), workers=args.workers,
+                                  progress=lambda n: bar.update(n - bar.n), on_total=lambda n: bar.reset(total=n),
+                                  workers=args.workers,
                                   replay=args.replay, replay_seed=args.replay_seed, captioner=args.captioner,
                                   images=DirectoryImages(args.images_dir) if args.images_dir else None)
         left_out = left_out_text(items, args.include_pending)  # an export changes no item

@@ -237,6 +237,25 @@ def test_cli_export_and_import(curated, tmp_path, capsys):
         assert not (tmp_path / "new.db").exists()  # no empty database left behind either
 
 
+def test_an_export_says_first_how_many_records_it_will_write(curated, tmp_path, capsys):
+    """`langnav export` drew a bar of records without a total ("2it"): a count of the selection
+    (one per decision and scope, one per edit on no decision) gives it one."""
+    db, dataset, decision, _ = curated
+    again = record_edit(db, dataset, "synth01", "a", 18, "a hallway", scope="correction", author="ann", decision_id=decision["id"])
+    loose = [record_edit(db, dataset, "synth01", "c", view, f"view {view}", scope="correction", author="cat") for view in (2, 3)]
+    add_items(db, "fixes", [again.id, *(e.id for e in loose)])
+    submit_set(db, "fixes")  # the curated draft too: pending
+    for edit in (again, loose[0]):
+        review_item(db, "fixes", edit.id, "accepted", "rev")
+    for pending, name in ((False, "accepted"), (True, "pending")):
+        totals = []
+        manifest = export_set(db, "fixes", tmp_path / name, include_pending=pending, on_total=totals.append)
+        assert totals == [manifest["counts"]["records"]] == [[3], [6]][pending], name
+    url = db.url if db.dialect == "sqlite" else db.engine.url.render_as_string(hide_password=False)
+    assert main(["export", "--db", url, "--set", "fixes", "--out", str(tmp_path / "cli")]) == 0
+    assert "| 3/3 [" in capsys.readouterr().err
+
+
 def test_export_lays_prompts_out_as_the_sets_runs_did_and_refuses_a_mix(recorded, tmp_path):
     from core.eval import run_rollouts, score_rollouts
     from core.policy import RandomPolicy
