@@ -43,6 +43,7 @@ class RunSummary:
     config: dict[str, Any]
     dataset_fingerprint: str = ""
     adapter: str = ""  # the PEFT adapter directory applied to the model ("" for none)
+    model_path: str = ""  # the model's checkpoint directory ("" for a baseline)
 
 
 @dataclass(frozen=True)
@@ -158,7 +159,7 @@ def list_runs(db: Database) -> list[RunSummary]:
     with db.read() as session:
         runs = session.scalars(select(RunRow).order_by(RunRow.id.desc())).all()
         return [RunSummary(r.id, r.split, r.decode, r.model.name, r.dataset.path, r.created_at, dict(r.metrics), dict(r.config),
-                           r.dataset.fingerprint, r.model.adapter or "")
+                           r.dataset.fingerprint, r.model.adapter or "", r.model.path or "")
                 for r in runs]
 
 

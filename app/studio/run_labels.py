@@ -7,6 +7,7 @@ from typing import Any
 
 from core.eval.rollout import MAX_STEPS
 from core.policy.factory import BASELINES
+from core.policy.precision import run_precision
 from storage.runs import RunSummary
 
 
@@ -17,7 +18,7 @@ def run_label(run: RunSummary) -> str:
     sr = run.metrics.get("sr")
     score = f" · SR {100 * sr:.1f}%" if isinstance(sr, (int, float)) else ""
     adapter = f" + {Path(run.adapter).name}" if run.adapter else ""
-    made = "".join(f" · {tag}" for tag in made_with(run.config))
+    made = "".join(f" · {tag}" for tag in made_with(run.config, run_precision(run.config.get("dtype"), run.model_path)))
     arm = f" · {run.config['loop']}" if run.config.get("loop") else ""
     trained = run.config.get("trained_on_split")
     leak = f" · adapter trained on {trained} of its paths" if trained else ""
@@ -25,12 +26,15 @@ def run_label(run: RunSummary) -> str:
     return f"run {run.id} · {run.model}{adapter} · {run.split}{decode}{score}{made}{arm}{leak}"
 
 
-def made_with(config: dict[str, Any]) -> list[str]:
+def made_with(config: dict[str, Any], precision: str | None = None) -> list[str]:
     """What made a run other than a default evaluation of its split, as short tags: ``true
     captions`` (``eval --true-captions``, or a loop arm of such a run), ``corrections of SET``, an
     ``at most N steps`` cap (``eval --max-steps``), ``scans A,B`` (``eval --scans``), ``object
-    details`` in the prompts, ``imported``, a precision other than float32 (``bfloat16``: ``--dtype``). Two runs whose SR differ for one of these reasons are
-    told apart in the list before anyone compares them."""
+    details`` in the prompts, ``imported``, a ``precision`` other than float32 (``bfloat16``:
+    ``--dtype``; None: the config's ``dtype``, else float32; `run_label` passes
+    `core.policy.precision.run_precision`, so a run stored before runs kept one is tagged with the
+    precision its model's weights were saved in, as Compare names it). Two runs whose SR differ
+    for one of these reasons are told apart in the list before anyone compares them."""
     tags = ["true captions"] if config.get("true_captions") else []
     if config.get("correction_set"):
         tags.append(f"corrections of {config['correction_set']}")
@@ -43,8 +47,9 @@ def made_with(config: dict[str, Any]) -> list[str]:
         tags.append("object details")
     if config.get("imported_from"):
         tags.append("imported")
-    if config.get("dtype", "float32") != "float32":
-        tags.append(str(config["dtype"]))
+    precision = precision or config.get("dtype") or "float32"
+    if precision != "float32":
+        tags.append(str(precision))
     return tags
 
 

@@ -496,3 +496,26 @@ def test_run_labels_say_how_a_run_was_made_when_not_as_a_default_evaluation(stud
     assert labels[ids["objects"]].endswith("· object details · imported")
     assert labels[ids["plain"]].endswith("%")  # a default evaluation: SR last, nothing more
     assert labels[ids["half"]].endswith("% · bfloat16") and labels[ids["float32"]].endswith("%")
+
+
+def test_a_run_stored_before_runs_kept_a_precision_is_tagged_with_its_weights_saved_one(studio, studio_config, tiny_lm,
+                                                                                          tmp_path):
+    """Such a run's model loaded its weights as saved (`run_precision`), as Compare says: one of a
+    model saved in bfloat16 computed in bfloat16, and its menu label says so (it read as float32)."""
+    import json
+
+    from core.eval import run_rollouts, score_rollouts
+    from storage.provenance import ModelInfo
+    from storage.runs import record_run
+
+    dataset = studio_config.dataset
+    rollouts = run_rollouts(dataset, dataset.instructions("val_seen")[:1], tiny_lm)
+    metrics, _ = score_rollouts(dataset, "val_seen", rollouts)
+    ids = {}
+    for saved in ("bfloat16", "float32"):
+        (tmp_path / saved).mkdir()
+        (tmp_path / saved / "config.json").write_text(json.dumps({"model_type": "llama", "dtype": saved}))
+        ids[saved] = record_run(studio_config.database, dataset, ModelInfo("tiny-lm", str(tmp_path / saved), "", saved),
+                                "val_seen", "greedy", rollouts, metrics, config={"max_steps": 15})
+    labels = dict((run_id, label) for label, run_id in studio.runs())
+    assert labels[ids["bfloat16"]].endswith("% · bfloat16") and labels[ids["float32"]].endswith("%")
