@@ -19,7 +19,7 @@ def policy_identity(policy: Any, adapter: Path | None = None, seed: int = 0) -> 
     model_dir = getattr(policy, "model_dir", None)
     if not model_dir:
         return ModelInfo(policy.name, revision=f"seed={seed}" if policy.name == "random" else "")
-    from core.policy.checkpoint import base_fingerprint
+    from core.policy.weights_identity import base_fingerprint
 
     root = Path(model_dir)
     revision = weights_revision(root, adapter)
@@ -30,7 +30,7 @@ def policy_identity(policy: Any, adapter: Path | None = None, seed: int = 0) -> 
 def weights_revision(model_dir: Path, adapter: Path | None = None) -> str:
     """The revision `policy_identity` stores for the model in ``model_dir`` (+ ``adapter``): the
     `weights_digest` of its weights, with an adapter a digest of both."""
-    from core.policy.checkpoint import WEIGHTS_DIGEST_PREFIX, weights_digest
+    from core.policy.weights_identity import WEIGHTS_DIGEST_PREFIX, weights_digest
 
     revision = weights_digest(model_dir)
     if adapter:
@@ -49,7 +49,7 @@ def sim_to_real_note(policy: Any, adapter: Path | None, dataset: Any) -> str:
     model_dir = getattr(policy, "model_dir", None)
     if not model_dir or adapter is not None or (Path(dataset.root) / "world.json").is_file():
         return ""
-    from core.policy.checkpoint import base_fingerprint
+    from core.policy.weights_identity import base_fingerprint
     from core.policy.lm import default_model_dir
 
     try:

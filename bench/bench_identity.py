@@ -23,7 +23,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from core.policy.checkpoint import _digest_of, base_fingerprint, weights_digest  # noqa: E402
+from core.policy.weights_identity import _digest_of, base_fingerprint, weights_digest  # noqa: E402
 from core.policy.lm import default_model_dir  # noqa: E402
 
 

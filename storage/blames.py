@@ -83,7 +83,7 @@ class RunSource:
     adapter: str  # "" without an adapter
     decode: str
     config: dict[str, Any]
-    #: its model's revision: a "sha256:" weights digest (`core.policy.checkpoint.weights_digest`), an earlier
+    #: its model's revision: a "sha256:" weights digest (`core.policy.weights_identity.weights_digest`), an earlier
     #: langnav's sampled `base_fingerprint`, a random walk's seed, or ""
     model_revision: str = ""
 

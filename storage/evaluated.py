@@ -14,7 +14,7 @@ from sqlalchemy import and_, or_, select
 
 from core.eval.rollout import MAX_STEPS, EpisodeRollout, StepResult, run_rollouts
 from core.eval.results import score_rollouts
-from core.policy.checkpoint import WEIGHTS_DIGEST_PREFIX
+from core.policy.weights_identity import WEIGHTS_DIGEST_PREFIX
 from core.policy.precision import run_precision
 from core.prompting.template import PromptOptions
 from core.world.dataset import Dataset
@@ -32,7 +32,7 @@ def find_run(db: Database, dataset: Dataset, model: ModelInfo, split: str, decod
     (`_evaluates`), its model computing in ``dtype`` (`dtype_config`; a run stored without one:
     the precision the model's weights were saved in, `core.policy.precision.run_precision`), or None. A
     model whose revision is a digest of its weights' whole content (``sha256:…``,
-    `core.policy.checkpoint.weights_digest`; with an adapter, of both) is found by it wherever
+    `core.policy.weights_identity.weights_digest`; with an adapter, of both) is found by it wherever
     model and adapter were loaded from (the shipped model after a reinstall, a checkpoint copied to
     another machine of the team); any other revision, and ``older_revision`` (a run an earlier
     langnav stored under the sampled fingerprint), only at the same path (a baseline: its name)."""

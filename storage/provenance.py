@@ -32,7 +32,7 @@ _cache: "weakref.WeakKeyDictionary[Dataset, tuple[str, str]]" = weakref.WeakKeyD
 class ModelInfo:
     """A policy's identity: checkpoint directory (or a baseline's name), optional adapter, and a
     revision (any stable string; a ``sha256:`` digest of the weights' whole content,
-    `core.policy.checkpoint.weights_digest`, identifies them wherever they were loaded from).
+    `core.policy.weights_identity.weights_digest`, identifies them wherever they were loaded from).
     ``older_revision``: the revision runs of the same model stored by an earlier langnav carry
     (the sampled `base_fingerprint`), matched at the same path only; it is never stored."""
 

@@ -1,5 +1,5 @@
 """The docs name only code that exists: every backticked dotted name of this repository's packages
-(`core.policy.checkpoint.weights_digest`, `storage.browse.edit_marks`, ...) in README.md and
+(`core.policy.weights_identity.weights_digest`, `storage.browse.edit_marks`, ...) in README.md and
 docs/**/*.md resolves to a module or an attribute of one, and every relative Markdown link
 between them points at a file that is there. A rename that leaves a doc behind fails here."""
 

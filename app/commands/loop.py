@@ -199,7 +199,7 @@ def check_run_weights(source: RunSource) -> None:
     made it (a run that stored a weights digest): retrained in place since (``train --adapter A
     --out A --overwrite``), the loop would train that other model further and compare it, as
     "run A's model", with run A: a model change mixed with the corrections' effect."""
-    from core.policy.checkpoint import WEIGHTS_DIGEST_PREFIX
+    from core.policy.weights_identity import WEIGHTS_DIGEST_PREFIX
 
     if not source.model_revision.startswith(WEIGHTS_DIGEST_PREFIX):
         return

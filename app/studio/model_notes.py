@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from app.identity import policy_identity
-from core.policy.checkpoint import WEIGHTS_DIGEST_PREFIX
+from core.policy.weights_identity import WEIGHTS_DIGEST_PREFIX
 from core.policy.factory import BASELINES
 from storage.blames import RunSource
 
@@ -23,7 +23,7 @@ def policy_digest(policy: Any) -> str:
 
 def _sampled_fingerprint(model_dir: str) -> str:
     """`base_fingerprint` of ``model_dir`` (what runs of an earlier langnav stored), "" when unreadable."""
-    from core.policy.checkpoint import base_fingerprint
+    from core.policy.weights_identity import base_fingerprint
 
     try:
         return base_fingerprint(model_dir)

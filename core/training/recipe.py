@@ -98,7 +98,8 @@ def _continued_from(config: TrainConfig) -> dict[str, str] | None:
     """The adapter trained further (its absolute path and `weights_digest`), or None."""
     if not config.adapter:
         return None
-    from core.policy.checkpoint import check_adapter_dir, weights_digest
+    from core.policy.checkpoint import check_adapter_dir
+    from core.policy.weights_identity import weights_digest
 
     adapter = check_adapter_dir(config.adapter)
     return {"adapter": str(adapter.resolve()), "digest": weights_digest(adapter, "adapter_config.json")}
@@ -262,7 +263,7 @@ def save_checkpoint(model: Any, tokenizer: Any, out: Path, manifest: dict[str, A
         shutil.rmtree(staging)
     staging.mkdir(parents=True)
     if config.base:
-        from core.policy.checkpoint import base_fingerprint
+        from core.policy.weights_identity import base_fingerprint
 
         manifest["base"] = str(Path(config.base).expanduser().resolve())
         manifest["base_fingerprint"] = base_fingerprint(Path(config.base).expanduser())

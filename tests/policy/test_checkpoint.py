@@ -12,7 +12,8 @@ torch = pytest.importorskip("torch")
 
 from core.errors import LangNavError  # noqa: E402
 from core.policy import lm as lm_module  # noqa: E402
-from core.policy.checkpoint import CheckpointError, base_fingerprint, read_manifest  # noqa: E402
+from core.policy.checkpoint import CheckpointError, read_manifest  # noqa: E402
+from core.policy.weights_identity import base_fingerprint
 from core.policy.factory import make_policy  # noqa: E402
 from core.policy.lm import LMPolicy, load_lm_policy  # noqa: E402
 from core.prompting import STOP_ANSWER  # noqa: E402

@@ -90,7 +90,7 @@ def _digest_before_stale_shards(root):
     the behaviour files present, then every *.safetensors file, each as ``\\0name\\0`` and its bytes."""
     import hashlib
 
-    from core.policy.checkpoint import BEHAVIOUR_FILES, WEIGHTS_DIGEST_PREFIX
+    from core.policy.weights_identity import BEHAVIOUR_FILES, WEIGHTS_DIGEST_PREFIX
 
     root = root.resolve()
     files = [root / "config.json", *(root / n for n in BEHAVIOUR_FILES if (root / n).is_file()),
@@ -105,7 +105,7 @@ def test_a_stale_shard_beside_the_index_does_not_change_the_weights_digest(shard
     """The digest stored runs are matched by covered every *.safetensors file, so a shard left from an
     earlier save beside the index (never loaded) made the same weights another model; a checkpoint
     without stale shards keeps the digest it had (its stored runs still match)."""
-    from core.policy.checkpoint import weights_digest
+    from core.policy.weights_identity import weights_digest
 
     single = copy.parent / "single"
     lm_fixtures.trained().save_pretrained(single)

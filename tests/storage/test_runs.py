@@ -195,7 +195,7 @@ def test_weights_that_differ_only_inside_are_another_model_and_runs_of_an_earlie
     fingerprint (by an earlier langnav) is found from its own path only."""
     from app.identity import policy_identity
     from core.policy import RandomPolicy
-    from core.policy.checkpoint import base_fingerprint
+    from core.policy.weights_identity import base_fingerprint
     from storage.evaluated import ensure_run, find_run
 
     dataset = synthetic_world.dataset()
@@ -255,7 +255,7 @@ def test_a_run_of_an_earlier_langnav_is_the_model_s_only_where_find_run_reuses_i
     from app.identity import policy_identity
     from app.studio.model_notes import model_note
     from core.policy import RandomPolicy
-    from core.policy.checkpoint import base_fingerprint
+    from core.policy.weights_identity import base_fingerprint
     from storage.blames import run_source
     from storage.evaluated import ensure_run, find_run
     from storage.provenance import ModelInfo
@@ -290,7 +290,7 @@ def test_a_run_of_an_earlier_langnav_is_the_model_s_only_where_find_run_reuses_i
 def test_a_weights_digest_is_read_once_while_the_files_are_unchanged(tmp_path):
     """The studio's launch and its model notes ask for the same digest: the second read is the
     first's, and a rewritten weights file is read again."""
-    from core.policy.checkpoint import _digest_of, weights_digest
+    from core.policy.weights_identity import _digest_of, weights_digest
 
     model = _model_folder(tmp_path / "m", b"\0" * 4096)
     first = weights_digest(model.model_dir)
@@ -354,7 +354,7 @@ def test_limit_config_says_which_first_instructions_a_run_evaluated(synthetic_wo
 def test_another_tokenizer_beside_the_same_weights_is_another_model(tmp_path):
     """The digest covers the files that change what the weights are fed and how they generate
     (`BEHAVIOUR_FILES`), not only the weights: a swapped tokenizer is another model."""
-    from core.policy.checkpoint import weights_digest
+    from core.policy.weights_identity import weights_digest
 
     model = _model_folder(tmp_path / "m", b"\0" * 4096)
     (tmp_path / "m" / "tokenizer.json").write_text('{"model": {"vocab": {"a": 0}}}')

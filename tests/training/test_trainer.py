@@ -126,7 +126,7 @@ def test_an_adapter_is_trained_further_from_its_own_weights_and_names_them(tmp_p
     the manifest's ``continued_from`` is the adapter as it was, even when --out is its folder."""
     from safetensors.torch import load_file
 
-    from core.policy.checkpoint import weights_digest
+    from core.policy.weights_identity import weights_digest
 
     base = tmp_path / "base"
     lm_fixtures.trained().save_pretrained(base)
@@ -206,7 +206,7 @@ def test_retraining_into_a_folder_replaces_what_it_held(tmp_path):
     loaded or digested with it. A folder that holds the base is refused before any work."""
     import shutil
 
-    from core.policy.checkpoint import weights_digest
+    from core.policy.weights_identity import weights_digest
 
     base = tmp_path / "base"
     lm_fixtures.untrained().save_pretrained(base)

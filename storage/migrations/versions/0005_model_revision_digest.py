@@ -1,5 +1,5 @@
 """A model's revision holds a ``sha256:`` digest of its weights' whole content (71 characters;
-`core.policy.checkpoint.weights_digest`), which runs are matched by wherever the model was
+`core.policy.weights_identity.weights_digest`), which runs are matched by wherever the model was
 loaded from: ``models.revision`` widens from 64 to 128 characters. Existing rows keep their
 (sampled-fingerprint) revisions.
 
