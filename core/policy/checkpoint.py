@@ -219,7 +219,9 @@ def load_model(model_dir: str | Path, adapter_dir: str | Path | None = None, mer
     ``trainable`` and not ``merge``, its weights require gradients, to train it further), its
     weights in ``dtype`` (`core.policy.precision.DTYPES`; None or ``auto``: as saved). Weights
     that would not fit in this machine's available memory in ``dtype`` are refused before any is
-    read (`core.policy.precision.memory_problem`)."""
+    read (`core.policy.precision.memory_problem`). Large products of frozen half-precision layers
+    run in float32 where this CPU has no native half-precision matmuls (`core.policy.half_linear`)."""
+    from core.policy.half_linear import use_float32_products
     from core.policy.precision import available_memory, check_dtype, memory_problem
 
     check_dtype(dtype)
@@ -237,6 +239,7 @@ def load_model(model_dir: str | Path, adapter_dir: str | Path | None = None, mer
     if adapter_dir is not None:
         with quiet_transformers():
             model = apply_adapter(model, root, adapter_dir, merge, trainable)
+    use_float32_products(model)
     return model.eval(), tokenizer
 
 

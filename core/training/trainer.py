@@ -260,10 +260,10 @@ def fit(model: Any, train: Sequence[TrainingSequence], val: Sequence[TrainingSeq
         config: TrainConfig, progress: Progress | None = None) -> dict[str, Any]:
     """Optimise ``model`` on ``train`` (AdamW, clipped gradients); returns training figures. The
     input gradients of a frozen half-precision base on the CPU are computed in float32
-    (`core.training.frozen_linear`: its bfloat16 kernel ran a 7B backward at 0.3 GFLOP/s)."""
+    (`core.policy.half_linear`: its bfloat16 kernel ran a 7B backward at 0.3 GFLOP/s)."""
     import torch
 
-    from core.training.frozen_linear import float32_input_gradients
+    from core.policy.half_linear import float32_input_gradients
 
     rng = random.Random(config.seed)
     groups = batches(train, config.batch_tokens)

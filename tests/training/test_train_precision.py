@@ -186,13 +186,13 @@ def test_the_backward_over_a_bfloat16_base_runs_no_bfloat16_matmul_against_a_fro
 
 
 def test_a_frozen_half_precision_linear_gets_its_input_gradient_in_float32():
-    from core.training.frozen_linear import float32_input_gradients, slow_frozen_linears
+    from core.policy.half_linear import float32_input_gradients, frozen_half_linears
 
     torch.manual_seed(0)
     frozen = torch.nn.Linear(48, 40, bias=True).to(torch.bfloat16).requires_grad_(False)
     trained = torch.nn.Linear(40, 8)  # float32 and trained: left alone
     model = torch.nn.Sequential(frozen, trained)
-    assert slow_frozen_linears(model) == [frozen]
+    assert frozen_half_linears(model) == [frozen]
     x = torch.randn(3, 48, dtype=torch.bfloat16, requires_grad=True)
     before = frozen(x)
     with float32_input_gradients(model) as layers:
@@ -202,7 +202,7 @@ def test_a_frozen_half_precision_linear_gets_its_input_gradient_in_float32():
     expected = (torch.ones(3, 40) @ frozen.weight.float()).to(torch.bfloat16)
     assert x.grad.dtype == torch.bfloat16 and torch.equal(x.grad, expected)
     assert "forward" not in vars(frozen)  # its own forward again
-    assert slow_frozen_linears(torch.nn.Linear(4, 4).to(torch.bfloat16)) == []  # trainable: not frozen
+    assert frozen_half_linears(torch.nn.Linear(4, 4).to(torch.bfloat16)) == []  # trainable: not frozen
     hooked = torch.nn.Linear(4, 4).to(torch.bfloat16).requires_grad_(False)
     hooked.forward = lambda x: x  # a hook's forward on the layer itself (accelerate's): left alone
     with float32_input_gradients(hooked) as layers:
