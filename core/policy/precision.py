@@ -126,6 +126,24 @@ def weights_bytes(root: Path, dtype: str | None) -> int:
     return total
 
 
+def product_buffer_bytes(root: Path, dtype: str | None) -> int:
+    """The float32 buffer `core.policy.half_linear` holds beside ``root``'s weights loaded in
+    ``dtype`` on a CPU without native matmuls for it: 4 bytes per element of its largest floating
+    tensor (the head, or an embedding of that size: an upper bound). 0 in float32, or where the
+    CPU multiplies that precision natively."""
+    name = check_dtype(dtype)
+    name = (saved_dtype(root) or "float32") if name == "auto" else name
+    if name == "float32":
+        return 0
+    import torch
+
+    from core.policy.half_linear import slow_half_products
+
+    if not slow_half_products(getattr(torch, name)):
+        return 0
+    return 4 * max((count for stored, count, _ in tensor_sizes(root) if stored in ("F64", "F32", "BF16", "F16")), default=0)
+
+
 def available_memory() -> int | None:
     """Bytes of memory a new allocation can get without the kernel killing a process: Linux's
     MemAvailable plus free swap, from /proc/meminfo; None where that file cannot be read."""
@@ -148,18 +166,21 @@ def memory_problem(root: Path, dtype: str | None, available: int | None) -> str 
     """Why ``root``'s weights cannot be loaded in ``dtype`` with ``available`` bytes free (a
     sentence naming both sizes and the precision that would fit, if one does), or None when they
     fit or ``available`` is unknown. Only the weights are counted: a model that fits may still
-    run short while deciding, but one that does not fit would be killed mid-load."""
+    run short while deciding, but one that does not fit would be killed mid-load. Half-precision
+    weights count the float32 buffer their products use on this CPU (`product_buffer_bytes`)."""
     if available is None:
         return None
     name = check_dtype(dtype)
-    need = weights_bytes(root, name)
+    buffer = product_buffer_bytes(root, name)
+    need = weights_bytes(root, name) + buffer
     if need <= available:
         return None
-    half = weights_bytes(root, "bfloat16")  # fits only when smaller than ``need``: another precision than asked
+    half = weights_bytes(root, "bfloat16") + product_buffer_bytes(root, "bfloat16")  # fits only when smaller than ``need``
     advice = (f"load it in half precision with --dtype bfloat16 ({half / _GIB:.1f} GiB)" if half <= available
               else "use a machine with more memory")
     precision = (saved_dtype(root) or "the precision they were saved in") if name == "auto" else name
-    return (f"its weights need {need / _GIB:.1f} GiB in {precision} (--dtype {name}) but this machine "
+    products = f", {buffer / _GIB:.1f} GiB of it a float32 buffer for its products" if buffer else ""
+    return (f"its weights need {need / _GIB:.1f} GiB in {precision} (--dtype {name}{products}) but this machine "
             f"has {available / _GIB:.1f} GiB available (MemAvailable + SwapFree, /proc/meminfo): {advice}")
 
 
@@ -197,4 +218,4 @@ def finetune_memory_problem(root: Path, dtype: str | None, available: int | None
 
 
 __all__ = ["DTYPES", "available_memory", "check_dtype", "dtype_name", "finetune_memory_problem", "loading_dtype", "memory_problem",
-           "nonfinite_advice", "run_precision", "saved_dtype", "weight_files", "weights_bytes"]
+           "nonfinite_advice", "product_buffer_bytes", "run_precision", "saved_dtype", "weight_files", "weights_bytes"]

@@ -71,6 +71,19 @@ def test_weights_that_cannot_fit_are_refused_with_the_precision_that_would(float
     assert "use a machine with more memory" in memory_problem(float32_dir, "bfloat16", need // 2 - 1)
 
 
+def test_half_precision_weights_count_the_float32_buffer_of_their_products_where_this_cpu_needs_it(float32_dir):
+    from core.policy.half_linear import slow_half_products
+    from core.policy.precision import product_buffer_bytes
+
+    largest = max(p.numel() for p in load_model(float32_dir)[0].parameters())
+    assert product_buffer_bytes(float32_dir, "float32") == product_buffer_bytes(float32_dir, "auto") == 0
+    assert product_buffer_bytes(float32_dir, "bfloat16") == (4 * largest if slow_half_products(torch.bfloat16) else 0)
+    need = weights_bytes(float32_dir, "bfloat16") + product_buffer_bytes(float32_dir, "bfloat16")
+    assert memory_problem(float32_dir, "bfloat16", need) is None
+    problem = memory_problem(float32_dir, "bfloat16", need - 1)
+    assert problem and (("of it a float32 buffer for its products" in problem) == slow_half_products(torch.bfloat16))
+
+
 def test_this_machine_s_available_memory_is_read_from_proc_meminfo():
     available = available_memory()
     total = sum(int(line.split()[1]) * 1024 for line in open("/proc/meminfo")
@@ -81,7 +94,8 @@ def test_this_machine_s_available_memory_is_read_from_proc_meminfo():
 def test_loading_refuses_weights_larger_than_the_memory_left_before_reading_them(float32_dir, monkeypatch):
     import core.policy.precision as precision
 
-    monkeypatch.setattr(precision, "available_memory", lambda: weights_bytes(float32_dir, "bfloat16") + 1)
+    half = weights_bytes(float32_dir, "bfloat16") + precision.product_buffer_bytes(float32_dir, "bfloat16")
+    monkeypatch.setattr(precision, "available_memory", lambda: half + 1)
     with pytest.raises(CheckpointError, match=rf"{float32_dir}: its weights need .* GiB in float32 .*--dtype bfloat16"):
         load_lm_policy(float32_dir)
     assert load_lm_policy(float32_dir, dtype="bfloat16").dtype == "bfloat16"
