@@ -31,7 +31,7 @@ the nearer to a float32 model's (a 1.1B-parameter LLaMA's summed log p: at most 
 
 While training, `float32_input_gradients` gives those layers a float32 input gradient from the
 original half-precision weight (`_FrozenLinear` saves the weight, never the shared buffer, which
-the next layer overwrites). It does so on every CPU, whether or not their forward was sped up.
+the next layer overwrites, and copies it into the buffer again when the gradient is computed). It does so on every CPU, whether or not their forward was sped up.
 """
 
 from __future__ import annotations
@@ -112,7 +112,7 @@ class _FrozenLinear(torch.autograd.Function):
     def forward(ctx: Any, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None,
                 buffer: Float32Buffer | None) -> torch.Tensor:
         ctx.save_for_backward(weight)
-        ctx.input_dtype = x.dtype
+        ctx.input_dtype, ctx.buffer = x.dtype, buffer
         return _product(x, weight, bias, buffer)
 
     @staticmethod
@@ -120,7 +120,10 @@ class _FrozenLinear(torch.autograd.Function):
         if not ctx.needs_input_grad[0]:
             return None, None, None, None
         (weight,) = ctx.saved_tensors
-        return torch.matmul(grad.float(), weight.float()).to(ctx.input_dtype), None, None, None
+        if ctx.buffer is None:
+            return torch.matmul(grad.float(), weight.float()).to(ctx.input_dtype), None, None, None
+        with ctx.buffer.holding(weight) as weight32:  # copied from the saved weight now, not left from the forward
+            return torch.matmul(grad.float(), weight32).to(ctx.input_dtype), None, None, None
 
 
 class HalfLinearForward:
