@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/bench_half_products.py DIR [--data R2R] [--split val_seen] [--instr-id 4571_1]
         [--steps 1,3] [--dtype bfloat16] [--max-new-tokens 1] [--rounds 2] [--threads N]
-        [--float32-reference] [--json OUT]
+        [--float32-reference] [--adapter ADAPTER_DIR [--merge]] [--arrangements both|float32] [--json OUT]
 
 Loads ``DIR`` once with `core.policy.load_lm_policy(DIR, dtype=...)` (any causal LM directory:
 the LLaMA-2-7B-shaped one `bench/bench_llama7b.py` writes, a researcher's own). Then, ``--rounds``
@@ -19,7 +19,10 @@ It prints each decision's seconds and scoring-pass tokens, the median per kind a
 the ratio (native / float32 products), and how far the two arrangements' summed log-probabilities
 of the same options moved (they round differently) and whether each decision chose alike. With
 ``--float32-reference`` it then loads the model in float32 as well (where memory allows: not a 7B
-on a 24 GiB machine) and prints how far each arrangement's scores are from float32's.
+on a 24 GiB machine) and prints how far each arrangement's scores are from float32's. With
+``--adapter`` the model is loaded with that adapter, as `load_model` does (over half-precision
+weights kept apart in float32, as it trained), or merged into the weights with ``--merge`` (the
+loader's behaviour before 18 Dec); ``--arrangements float32`` times the float32 products alone.
 """
 
 from __future__ import annotations
@@ -77,14 +80,29 @@ def compare(rounds: list[dict[str, dict]]) -> dict:
     return summary
 
 
+def load_adapted(args: argparse.Namespace):
+    """(policy, figures) of ``args.model_dir`` with ``args.adapter``, merged when ``args.merge``."""
+    from core.policy.checkpoint import load_model
+    from core.policy.lm import LMPolicy
+
+    start = time.perf_counter()
+    model, tokenizer = load_model(args.model_dir, args.adapter, merge=True if args.merge else None, dtype=args.dtype)
+    seconds = time.perf_counter() - start
+    policy = LMPolicy(model, tokenizer, "greedy", args.max_new_tokens, args.model_dir, args.adapter, args.threads)
+    return policy, {"load_s": round(seconds, 1), "adapter": str(args.adapter), "merged": bool(args.merge),
+                    "model_class": type(model).__name__}
+
+
 def run(args: argparse.Namespace) -> dict:
-    policy, figures = load(args.model_dir, args.dtype, args.max_new_tokens, args.threads)
+    loaded = load_adapted(args) if args.adapter else load(args.model_dir, args.dtype, args.max_new_tokens, args.threads)
+    policy, figures = loaded
     show("load", figures)
     log = ForwardLog(policy.engine)
     found, _ = teacher_steps(Dataset(args.data), args.split, args.instr_id, args.steps)
     rounds = []
     for k in range(args.rounds):
         order = ARRANGEMENTS if k % 2 == 0 else ARRANGEMENTS[::-1]
+        order = [a for a in order if args.arrangements == "both" or a == ARRANGEMENTS[0]]
         passes = {}
         for arrangement in order:
             layers = arrange(policy.model, arrangement)
@@ -92,7 +110,9 @@ def run(args: argparse.Namespace) -> dict:
             for kind, result in passes[arrangement].items():
                 show(f"round {k + 1}, {arrangement} ({layers} layers), {kind}", result)
         rounds.append(passes)
-    figures["summary"] = compare(rounds)
+    figures["summary"] = compare(rounds) if args.arrangements == "both" else {
+        kind: {"float32 products median s": round(statistics.median(r[ARRANGEMENTS[0]][kind]["seconds"] for r in rounds), 2),
+               "best_logp_sum": rounds[0][ARRANGEMENTS[0]][kind]["best_logp_sum"]} for kind in rounds[0][ARRANGEMENTS[0]]}
     if args.float32_reference:
         del policy, log
         figures["float32_reference"] = against_float32(args, found, rounds[0])
@@ -129,6 +149,9 @@ def main() -> None:
     parser.add_argument("--threads", type=int)
     parser.add_argument("--float32-reference", action="store_true",
                         help="then load the model in float32 too (4 bytes per parameter) and compare both arrangements' scores with it")
+    parser.add_argument("--adapter", type=Path, help="a PEFT adapter directory to load over the model")
+    parser.add_argument("--merge", action="store_true", help="merge --adapter into the weights (else as load_model does)")
+    parser.add_argument("--arrangements", default="both", choices=("both", "float32"))
     parser.add_argument("--json", type=Path, help="also write every figure here")
     args = parser.parse_args()
     args.steps = sorted({int(s) for s in args.steps.split(",")})

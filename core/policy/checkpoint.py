@@ -212,16 +212,18 @@ def _tokenizer_class(root: Path) -> Any:
     return PreTrainedTokenizerFast if generic else AutoTokenizer
 
 
-def load_model(model_dir: str | Path, adapter_dir: str | Path | None = None, merge: bool = True,
+def load_model(model_dir: str | Path, adapter_dir: str | Path | None = None, merge: bool | None = None,
                trainable: bool = False, dtype: str | None = None) -> tuple[Any, Any]:
     """(model in eval mode, tokenizer) from a causal LM directory, with a PEFT adapter applied
-    when ``adapter_dir`` is given (merged into the weights when ``merge``, for speed; with
-    ``trainable`` and not ``merge``, its weights require gradients, to train it further), its
-    weights in ``dtype`` (`core.policy.precision.DTYPES`; None or ``auto``: as saved). Weights
+    when ``adapter_dir`` is given (merged into the weights when ``merge``, for speed; None decides:
+    merged into float32 weights, but beside half-precision ones kept apart, in float32, so that it
+    computes exactly what it computed while it trained: a merge would round its update into their
+    precision; with ``trainable`` and not ``merge``, its weights require gradients, to train it
+    further), its weights in ``dtype`` (`core.policy.precision.DTYPES`; None or ``auto``: as saved). Weights
     that would not fit in this machine's available memory in ``dtype`` are refused before any is
     read (`core.policy.precision.memory_problem`). Large products of frozen half-precision layers
     run in float32 where this CPU has no native half-precision matmuls (`core.policy.half_linear`)."""
-    from core.policy.half_linear import use_float32_products
+    from core.policy.half_linear import HALF, use_float32_products
     from core.policy.precision import available_memory, check_dtype, memory_problem
 
     check_dtype(dtype)
@@ -238,7 +240,8 @@ def load_model(model_dir: str | Path, adapter_dir: str | Path | None = None, mer
     check_causal(root, model.eval())
     if adapter_dir is not None:
         with quiet_transformers():
-            model = apply_adapter(model, root, adapter_dir, merge, trainable)
+            keep_apart = trainable or model.dtype in HALF
+            model = apply_adapter(model, root, adapter_dir, not keep_apart if merge is None else merge, trainable)
     use_float32_products(model)
     return model.eval(), tokenizer
 

@@ -16,6 +16,7 @@ from safetensors import safe_open  # noqa: E402
 
 from app.cli import main  # noqa: E402
 from core.errors import ConfigError  # noqa: E402
+from core.policy.checkpoint import load_model  # noqa: E402
 from core.policy.lm import load_lm_policy  # noqa: E402
 from core.policy.precision import finetune_memory_problem, weights_bytes  # noqa: E402
 from core.training.recipe import train_from_records  # noqa: E402
@@ -80,6 +81,48 @@ def test_the_bfloat16_base_is_what_trains_under_the_adapter(base, tmp_path, monk
     train_from_records(list(lm_fixtures.records())[:20], tmp_path / "adapter",
                        TrainConfig(base=str(base), lora_rank=4, epochs=1, val_fraction=0.0, dtype="bfloat16"))
     assert seen == {"frozen": {torch.bfloat16}, "trained": {torch.float32}}
+
+
+def test_an_adapter_over_a_half_precision_base_loads_unmerged_computing_what_training_ended_with(base, tmp_path,
+                                                                                                   monkeypatch):
+    """Merging a float32 adapter into bfloat16 weights would round what it learnt; over a
+    half-precision base the loader keeps it apart (as it trained), so eval's logits are the trained
+    model's, bit for bit. Over float32 weights it is merged, as before."""
+    from peft import PeftModel
+
+    import core.training.recipe as recipe
+
+    ids = torch.tensor([[1, 5, 9, 14, 20, 30, 40, 50] * 3])
+    seen = {}
+    real_fit = recipe.fit
+
+    def watching_fit(model, *args, **kwargs):
+        figures = real_fit(model, *args, **kwargs)
+        with torch.no_grad():
+            seen["logits"] = model.eval()(input_ids=ids).logits.float()
+        return figures
+
+    monkeypatch.setattr(recipe, "fit", watching_fit)
+    train_from_records(list(lm_fixtures.records())[:20], tmp_path / "adapter",
+                       TrainConfig(base=str(base), lora_rank=4, epochs=1, lr=1e-2, val_fraction=0.0, dtype="bfloat16"))
+    model, _ = load_model(base, tmp_path / "adapter", dtype="bfloat16")
+    assert isinstance(model, PeftModel)
+    assert {p.dtype for n, p in model.named_parameters() if "lora_" in n} == {torch.float32}
+    with torch.no_grad():
+        assert torch.equal(model(input_ids=ids).logits.float(), seen["logits"])
+    merged, _ = load_model(base, tmp_path / "adapter", dtype="bfloat16", merge=True)
+    with torch.no_grad():
+        assert not torch.equal(merged(input_ids=ids).logits.float(), seen["logits"])  # rounded into bfloat16
+    assert not isinstance(load_model(base, tmp_path / "adapter")[0], PeftModel)  # float32: merged
+    from core.policy.engine import DecisionEngine
+    from tests.policy.test_engine import episode_prompts, plain_logp
+
+    engine = DecisionEngine(model, lm_fixtures.tokenizer())
+    for record in episode_prompts()[0]:  # the engine's cached passes through the unmerged adapter
+        answers = [record.answer, "Stop"]
+        result, ids = engine.evaluate(record.prompt, answers), engine.encode_prompt(record.prompt)
+        assert all(abs(logp - plain_logp(model, engine, ids, answer)[0]) < 2e-2
+                   for answer, (logp, _) in zip(answers, result.logps))
 
 
 def test_train_takes_dtype_and_refuses_a_half_precision_full_finetune(base, tmp_path, capsys):
