@@ -205,8 +205,10 @@ def cpu_seconds() -> float:
 
 
 def measure_export(db, out: Path, records: int, workers: int | None = None) -> dict[str, Any]:
-    """Export the ``bench-export`` set into ``out``: wall and CPU seconds (workers included) of
-    records.jsonl alone (taken when its last record has reached the file) and of the whole export."""
+    """Export the ``bench-export`` set into ``out`` as ``langnav export`` does (its bar's total
+    counted first): wall and CPU seconds (workers included) of records.jsonl alone (taken when
+    its last record has reached the file), of the whole export, and of that count
+    (`storage.record_parts.record_total`, checked against the records written)."""
     marks: dict[str, float] = {}
     os.sync()  # what earlier steps wrote is flushed first, so its write-back does not land inside the measurement
     start, cpu_start = time.perf_counter(), cpu_seconds()
@@ -216,9 +218,26 @@ def measure_export(db, out: Path, records: int, workers: int | None = None) -> d
         marks["records_cpu"] = cpu_seconds() - cpu_start
         marks["records_load"] = os.getloadavg()[0]
 
-    manifest = export_set(db, "bench-export", out, progress=mark, workers=workers)
+    import storage.export as export_module
+
+    counted = export_module.record_total
+
+    def timed_total(session, selection) -> int:  # the count behind `langnav export`'s bar total, timed
+        begun = time.perf_counter()
+        marks["total"] = counted(session, selection)
+        marks["total_s"] = time.perf_counter() - begun
+        return marks["total"]
+
+    export_module.record_total = timed_total
+    try:
+        manifest = export_set(db, "bench-export", out, progress=mark, workers=workers, on_total=lambda n: None)
+    finally:
+        export_module.record_total = counted
     whole, whole_cpu = time.perf_counter() - start, cpu_seconds() - cpu_start
+    if marks["total"] != manifest["counts"]["records"]:
+        raise RuntimeError(f"record_total counted {marks['total']} records, the export wrote {manifest['counts']['records']}")
     return {"records": manifest["counts"]["records"], "records_jsonl_s": round(marks.get("records", whole), 2),
+            "record_total_s": round(marks["total_s"], 3),
             "records_jsonl_cpu_s": round(marks.get("records_cpu", whole_cpu), 2), "whole_export_cpu_s": round(whole_cpu, 2),
             "records_jsonl_bytes": manifest["files"]["records.jsonl"]["bytes"], "whole_export_s": round(whole, 2),
             "train_examples": manifest["counts"]["train_examples"], "caption_files": manifest["counts"]["caption_files"],
@@ -252,7 +271,8 @@ def export_only(url: str, records: int, as_json: bool, workers: int | None, repe
     print(json.dumps(result, indent=1) if as_json else
           f"export of {result['records']:,} records: records.jsonl in {result['records_jsonl_s']:.2f} s wall / "
           f"{result['records_jsonl_cpu_s']:.2f} s CPU; whole export {result['whole_export_s']:.2f} s wall / "
-          f"{result['whole_export_cpu_s']:.2f} s CPU (load average {result['load_average_1min']})"
+          f"{result['whole_export_cpu_s']:.2f} s CPU (load average {result['load_average_1min']}); "
+          f"the count for the progress bar's total {result['record_total_s']:.3f} s"
           + (f"; the median of {result['runs']} runs: {result['records_jsonl_s_all']} s" if "runs" in result else ""))
     return 0
 
@@ -314,7 +334,8 @@ def main() -> int:
         e = result["export"]
         print(f"export of {e['records']:,} records: records.jsonl in {e['records_jsonl_s']:.2f} s wall / {e['records_jsonl_cpu_s']:.2f} s CPU "
               f"({e['records_jsonl_bytes'] / 2**20:.0f} MiB); whole export (with {e['train_examples']:,} train examples, "
-              f"{e['caption_files']} caption files) in {e['whole_export_s']:.2f} s wall / {e['whole_export_cpu_s']:.2f} s CPU")
+              f"{e['caption_files']} caption files) in {e['whole_export_s']:.2f} s wall / {e['whole_export_cpu_s']:.2f} s CPU; "
+              f"the count for the progress bar's total {e['record_total_s']:.3f} s")
         print(f"machine: {result['cpus']} CPUs, 1-min load average at the end {result['load_average_1min']}")
         print("timings: " + ", ".join(f"{k} {v:.1f} s" for k, v in log.items()))
     db.close()

@@ -1,4 +1,4 @@
-"""Frozen half-precision linear layers on the CPU, multiplied in float32 where that is faster.
+"""Half-precision linear layers on the CPU, multiplied in float32 where that is faster.
 
 A model loaded with ``--dtype bfloat16`` (or ``float16``) holds its weights in half precision. On
 a CPU without oneDNN's half-precision matmuls (``torch.ops.mkldnn._is_mkldnn_bf16_supported()``
@@ -11,8 +11,9 @@ False: AVX2 only, like the project's AMD EPYC) PyTorch multiplies them through s
 * the backward's input gradient ``grad @ W`` took 42 s for 118 rows in bfloat16 (0.3 GFLOP/s, a
   reference kernel on one thread) against 0.3 s in float32.
 
-So, for a 7B model, a pass over a prompt's 100–1,000 new tokens is 3–5× faster in float32 products,
-while a one-token greedy pass is not (it is memory-bound; the conversion would double it).
+So a 7B decision's scoring pass over 80–200 new tokens is 4–5.4× faster with float32 products
+(`bench/bench_half_products.py`), while a one-token greedy pass would not be (it is memory-bound;
+the conversion would double it). The shipped model's bfloat16 decisions: 26.3 → 11.5 ms.
 
 `use_float32_products` gives every half-precision ``nn.Linear`` of a model (weights on the CPU,
 the layer's own forward: `half_linears`) a forward that, where no gradient of its own weights is
@@ -29,9 +30,10 @@ in different orders, so log-probabilities differ by about bfloat16's own roundin
 the nearer to a float32 model's (a 1.1B-parameter LLaMA's summed log p: at most 0.19 apart, and
 0.04–0.12 against 0.07–0.11 from float32's; `bench/bench_half_products.py --float32-reference`).
 
-While training, `float32_input_gradients` gives those layers a float32 input gradient from the
-original half-precision weight (`_FrozenLinear` saves the weight, never the shared buffer, which
-the next layer overwrites, and copies it into the buffer again when the gradient is computed). It does so on every CPU, whether or not their forward was sped up.
+While training, `float32_input_gradients` gives the frozen ones a float32 input gradient from the
+stored half-precision weight: `_FrozenLinear` saves the weight, never the shared buffer (which the
+next layer overwrites), and copies it into the buffer again when the gradient is computed. It does
+so on every CPU, whether or not their forward was sped up.
 """
 
 from __future__ import annotations
@@ -127,9 +129,9 @@ class _FrozenLinear(torch.autograd.Function):
 
 
 class HalfLinearForward:
-    """The forward `use_float32_products` and `float32_input_gradients` set on a frozen layer:
-    `_product` with ``buffer`` (None: in the layer's precision), through `_FrozenLinear` when
-    an input gradient is wanted."""
+    """The forward `use_float32_products` and `float32_input_gradients` set on a half-precision
+    layer: `_product` with ``buffer`` (None: in the layer's precision); through `_FrozenLinear`
+    when only the input's gradient is wanted; autograd's own product when the layer's weights train."""
 
     def __init__(self, layer: torch.nn.Linear, buffer: Float32Buffer | None) -> None:
         self.layer, self.buffer = layer, buffer
