@@ -11,7 +11,7 @@ import pytest
 from app.cli import main
 from app.run_inputs import load_policy, precision_warning
 from storage import RunSource, blame_report, open_database, run_source
-from tests.counterfactual.test_cli import _LOOP_ARMS, _arms, _run_with_accepted_fixes
+from tests.counterfactual.test_loop_cli import _LOOP_ARMS, _arms, _run_with_accepted_fixes
 
 pytest.importorskip("torch")
 
