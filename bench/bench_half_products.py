@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
 import sys
 import time
@@ -37,7 +36,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench_llama7b import ForwardLog, decide, edit_prompt_tail, edited, load, machine, show, teacher_steps  # noqa: E402
+from bench_llama7b import (ForwardLog, decide, decision_arguments, edit_prompt_tail, edited, load, machine, show,  # noqa: E402
+                           teacher_steps)
 
 from core.world import Dataset  # noqa: E402
 
@@ -136,17 +136,8 @@ def against_float32(args: argparse.Namespace, found, first_round: dict[str, dict
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("model_dir", type=Path, help="a causal LM directory (bench_llama7b.py writes a 7B-shaped one)")
-    parser.add_argument("--data", type=Path, default=Path(os.environ.get("LANGNAV_R2R_DIR") or Path(__file__).resolve().parents[2] / "shared" / "data" / "r2r"),
-                        help="real R2R (default $LANGNAV_R2R_DIR, else ../shared/data/r2r)")
-    parser.add_argument("--split", default="val_seen")
-    parser.add_argument("--instr-id", default="4571_1")
-    parser.add_argument("--steps", default="1,3", help="1-based teacher steps to decide, comma-separated")
-    parser.add_argument("--dtype", default="bfloat16", choices=("bfloat16", "float16"))
-    parser.add_argument("--max-new-tokens", type=int, default=1)
+    parser = decision_arguments(__doc__.split("\n\n")[0], "a causal LM directory (bench_llama7b.py writes a 7B-shaped one)", 1)
     parser.add_argument("--rounds", type=int, default=2)
-    parser.add_argument("--threads", type=int)
     parser.add_argument("--float32-reference", action="store_true",
                         help="then load the model in float32 too (4 bytes per parameter) and compare both arrangements' scores with it")
     parser.add_argument("--adapter", type=Path, help="a PEFT adapter directory to load over the model")

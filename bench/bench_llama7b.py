@@ -281,18 +281,25 @@ def edit_prompt_tail(step: int, panorama) -> str:
     return step_prompt("", step, panorama)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("model_dir", type=Path, help="where the checkpoint is (written there when absent)")
+def decision_arguments(description: str, model_help: str, max_new_tokens: int) -> argparse.ArgumentParser:
+    """The arguments of a benchmark deciding steps of a real R2R instruction with a model folder:
+    the folder, ``--data``, ``--split``, ``--instr-id``, ``--steps``, ``--dtype``, ``--max-new-tokens``, ``--threads``."""
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("model_dir", type=Path, help=model_help)
     parser.add_argument("--data", type=Path, default=Path(os.environ.get("LANGNAV_R2R_DIR") or Path(__file__).resolve().parents[2] / "shared" / "data" / "r2r"),
                         help="real R2R (default $LANGNAV_R2R_DIR, else ../shared/data/r2r)")
     parser.add_argument("--split", default="val_seen")
     parser.add_argument("--instr-id", default="4571_1", help="a short val_seen instruction (6 words)")
     parser.add_argument("--steps", default="1,3", help="1-based teacher steps to decide, comma-separated")
     parser.add_argument("--dtype", default="bfloat16", choices=("bfloat16", "float16"),
-                        help="float32 is not offered: 27 GB does not fit this machine")
-    parser.add_argument("--max-new-tokens", type=int, default=100)
+                        help="float32 is not offered: a 7B's 27 GB does not fit this machine")
+    parser.add_argument("--max-new-tokens", type=int, default=max_new_tokens)
     parser.add_argument("--threads", type=int)
+    return parser
+
+
+def main() -> None:
+    parser = decision_arguments(__doc__.split("\n\n")[0], "where the checkpoint is (written there when absent)", 100)
     parser.add_argument("--write-only", action="store_true", help="write the checkpoint and stop")
     parser.add_argument("--no-plain", action="store_true", help="skip the plain full-sequence pass")
     args = parser.parse_args()

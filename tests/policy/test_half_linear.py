@@ -15,7 +15,8 @@ from core.policy.engine import DecisionEngine  # noqa: E402
 from core.policy.half_linear import (HalfLinearForward, float32_input_gradients, frozen_half_linears,  # noqa: E402
                                      native_products, slow_half_products, use_float32_products)
 from tests import lm_fixtures  # noqa: E402
-from tests.policy.test_engine import episode_prompts, plain_logp  # noqa: E402
+from tests.policy.test_engine import episode_prompts  # noqa: E402
+from tests.policy.test_precision import engine_differences, half_copy  # noqa: E402
 
 
 def _frozen(rows_in: int, rows_out: int, seed: int, dtype=torch.bfloat16) -> torch.nn.Linear:
@@ -91,22 +92,9 @@ def test_an_installed_model_copies_with_a_buffer_of_its_own_and_finds_its_layers
 
 
 def test_the_engine_with_float32_products_scores_as_plain_passes_of_the_same_model():
-    model = lm_fixtures.trained()
-    half = type(model)(model.config).eval()
-    half.load_state_dict(model.state_dict())
-    half = half.to(torch.bfloat16)
+    half = half_copy(lm_fixtures.trained(), torch.bfloat16)
     native_engine = DecisionEngine(copy.deepcopy(half), lm_fixtures.tokenizer())
-    _installed(half, min_rows=4)
-    engine = DecisionEngine(half, lm_fixtures.tokenizer())
-    worst, moved = 0.0, 0.0
-    for record in episode_prompts()[0]:
-        answers = [record.answer, "Stop", "a hallway with a door"]
-        result = engine.evaluate(record.prompt, answers)
-        ids = engine.encode_prompt(record.prompt)
-        for answer, (logp, _) in zip(answers, result.logps):
-            worst = max(worst, abs(logp - plain_logp(half, engine, ids, answer)[0]))
-        native = native_engine.evaluate(record.prompt, answers)
-        moved = max(moved, max(abs(a[0] - b[0]) for a, b in zip(result.logps, native.logps)))
+    worst, moved = engine_differences(_installed(half, min_rows=4), native_engine, episode_prompts()[0])
     assert worst < 2e-2
     assert 0 < moved < 5e-2  # other roundings than the native kernels', of bfloat16's size
 

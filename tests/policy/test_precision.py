@@ -106,23 +106,34 @@ def test_the_engine_in_half_precision_scores_as_plain_passes_in_it(dtype):
     """Through the cache, step by step, the half-precision engine matches uncached passes of the
     same half-precision model (its masks in the model's dtype); both differ from float32."""
     model = lm_fixtures.trained()
-    half = type(model)(model.config).eval()
-    half.load_state_dict(model.state_dict())
-    half = half.to(dtype)
-    engine, tokenizer = DecisionEngine(half, lm_fixtures.tokenizer()), lm_fixtures.tokenizer()
-    float_engine = DecisionEngine(model, tokenizer)
-    worst, moved = 0.0, 0.0
-    for group in episode_prompts()[:2]:
-        for record in group:
-            answers = [record.answer, "Stop", "a hallway with a door"]
-            result = engine.evaluate(record.prompt, answers)
-            ids = engine.encode_prompt(record.prompt)
-            for answer, (logp, _) in zip(answers, result.logps):
-                worst = max(worst, abs(logp - plain_logp(half, engine, ids, answer)[0]))
-            full = float_engine.evaluate(record.prompt, answers)
-            moved = max(moved, max(abs(a[0] - b[0]) for a, b in zip(result.logps, full.logps)))
+    half = half_copy(model, dtype)
+    worst, moved = engine_differences(half, DecisionEngine(model, lm_fixtures.tokenizer()), [
+        record for group in episode_prompts()[:2] for record in group])
     assert worst < 2e-2
     assert moved > 0  # the model really computed in half precision
+
+
+def half_copy(model, dtype):
+    """A copy of ``model`` (never converted in place: it may be the shared cached one) in ``dtype``."""
+    half = type(model)(model.config).eval()
+    half.load_state_dict(model.state_dict())
+    return half.to(dtype)
+
+
+def engine_differences(model, other, records) -> tuple[float, float]:
+    """(largest |Δ log p| between the engine on ``model`` and uncached passes of ``model``, largest
+    between it and the engine ``other``), over three answers of each of ``records``' prompts."""
+    engine = DecisionEngine(model, lm_fixtures.tokenizer())
+    worst, moved = 0.0, 0.0
+    for record in records:
+        answers = [record.answer, "Stop", "a hallway with a door"]
+        result = engine.evaluate(record.prompt, answers)
+        ids = engine.encode_prompt(record.prompt)
+        for answer, (logp, _) in zip(answers, result.logps):
+            worst = max(worst, abs(logp - plain_logp(model, engine, ids, answer)[0]))
+        theirs = other.evaluate(record.prompt, answers)
+        moved = max(moved, max(abs(a[0] - b[0]) for a, b in zip(result.logps, theirs.logps)))
+    return worst, moved
 
 
 def test_a_run_s_precision_is_its_stored_one_else_the_one_its_weights_were_saved_in(tmp_path):
