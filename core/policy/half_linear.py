@@ -64,7 +64,8 @@ def slow_half_products(dtype: torch.dtype) -> bool:
 
 class Float32Buffer:
     """One model's float32 copy of a weight at a time, shared by its layers; a lock keeps two
-    threads (two studio requests) from writing it at once. Copied (``copy.deepcopy``) as a new, empty one."""
+    threads (two studio requests) from writing it at once. Copied (``copy.deepcopy``) and pickled
+    (``torch.save`` of a model, which cannot write a lock) as a new, empty one."""
 
     def __init__(self, min_rows: int = MIN_ROWS) -> None:
         self.min_rows = min_rows
@@ -73,6 +74,9 @@ class Float32Buffer:
 
     def __deepcopy__(self, memo: dict) -> "Float32Buffer":
         return Float32Buffer(self.min_rows)
+
+    def __reduce__(self) -> tuple:
+        return Float32Buffer, (self.min_rows,)
 
     @property
     def elements(self) -> int:

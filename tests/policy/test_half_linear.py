@@ -91,6 +91,30 @@ def test_an_installed_model_copies_with_a_buffer_of_its_own_and_finds_its_layers
     assert frozen_half_linears(hooked) == []
 
 
+def test_an_installed_model_pickles_as_a_plain_one_does_with_a_buffer_of_its_own():
+    """``torch.save(model)`` / ``pickle`` of a model loaded in bfloat16 (its buffer holds a lock,
+    which pickle cannot write): the copy multiplies as the original, sharing one new buffer."""
+    import io
+    import pickle
+
+    model = _installed(torch.nn.Sequential(_frozen(16, 16, seed=5), _frozen(16, 16, seed=6)))
+    x = torch.randn(8, 16, dtype=torch.bfloat16)
+    with torch.no_grad():
+        expected = model(x)
+    for clone in (pickle.loads(pickle.dumps(model)), _torch_save_load(model, io.BytesIO())):
+        first, second = vars(clone[0])["forward"], vars(clone[1])["forward"]
+        assert first.layer is clone[0] and first.buffer is second.buffer
+        assert first.buffer is not vars(model[0])["forward"].buffer and first.buffer.min_rows == 4
+        with torch.no_grad():
+            assert torch.equal(clone(x), expected)
+
+
+def _torch_save_load(model, file):
+    torch.save(model, file)
+    file.seek(0)
+    return torch.load(file, weights_only=False)
+
+
 def test_the_engine_with_float32_products_scores_as_plain_passes_of_the_same_model():
     half = half_copy(lm_fixtures.trained(), torch.bfloat16)
     native_engine = DecisionEngine(copy.deepcopy(half), lm_fixtures.tokenizer())
