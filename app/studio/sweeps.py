@@ -273,12 +273,14 @@ class Sweeps:
 
 
 def build_sweeps_tab(studio: Any, model_queue: str) -> dict[str, Any]:
-    """Lay out and wire the Sweeps tab; returns its components plus ``refresh_on(demo)`` (the run
-    list and stored sweeps re-read on page load; a page's running sweep stopped when the page
+    """Lay out and wire the Sweeps tab, open on the run Browse opens on (`Studio.default_run`: the
+    launch run while the database has it, not a newer loop arm); returns its components plus
+    ``refresh_on(demo)`` (the run list and stored sweeps re-read on page load; a page's running sweep stopped when the page
     goes) and ``running`` (its `RunningSweeps`). The sweep runs on ``model_queue``, the
     concurrency id every handler that runs the policy shares."""
     sweeps = Sweeps(studio)
-    c = _layout(sweeps, studio.runs())
+    runs = studio.runs()
+    c = _layout(sweeps, runs, studio.default_run(runs))
     handlers = _SweepHandlers(studio, sweeps, c)
     handlers.wire(model_queue)
     c["refresh_on"] = handlers.wire_page_events
@@ -287,11 +289,11 @@ def build_sweeps_tab(studio: Any, model_queue: str) -> dict[str, Any]:
     return c
 
 
-def _layout(sweeps: Sweeps, runs: list[tuple[str, int]]) -> dict[str, Any]:
-    """The tab's components (no wiring)."""
+def _layout(sweeps: Sweeps, runs: list[tuple[str, int]], run_id: int | None) -> dict[str, Any]:
+    """The tab's components (no wiring), showing ``run_id`` of ``runs``."""
     c: dict[str, Any] = {}
     with gr.Row():
-        c["run"] = gr.Dropdown(runs, value=runs[0][1] if runs else None, label="run", scale=3, elem_id="sweep-run")
+        c["run"] = gr.Dropdown(runs, value=run_id, label="run", scale=3, elem_id="sweep-run")
         c["rerollout"] = gr.Checkbox(label="re-roll every episode out under the rules (SR/SPL after)", value=True,
                                      scale=2, elem_id="sweep-rerollout")
         c["limit"] = gr.Number(label="episode limit (0 = all)", value=0, precision=0, minimum=0, scale=1,
@@ -302,7 +304,7 @@ def _layout(sweeps: Sweeps, runs: list[tuple[str, int]]) -> dict[str, Any]:
         c["start"] = gr.Button("run sweep", variant="primary", elem_id="run-sweep", scale=4)
         c["stop"] = gr.Button("stop", elem_id="stop-sweep", scale=1)
     with gr.Row():
-        c["stored"] = gr.Dropdown(sweeps.stored(runs[0][1]) if runs else [], label="stored sweeps of this run",
+        c["stored"] = gr.Dropdown(sweeps.stored(run_id), label="stored sweeps of this run",
                                   scale=4, elem_id="stored-sweeps")
         c["reopen"] = gr.Button("reopen", scale=1, elem_id="reopen-sweep")
     c["summary"] = gr.HTML(elem_id="sweep-summary")
@@ -374,5 +376,5 @@ class _SweepHandlers:
     def do_refresh(self, run_id):
         runs_now = self.studio.runs()
         if run_id not in [value for _, value in runs_now]:
-            run_id = runs_now[0][1] if runs_now else None
+            run_id = self.studio.default_run(runs_now)
         return gr.update(choices=runs_now, value=run_id), gr.update(choices=self.sweeps.stored(run_id), value=None)

@@ -135,6 +135,20 @@ def test_rule_text_is_escaped_in_the_summary(sweeps, studio_config):
     assert HOSTILE not in html and "&lt;img src=x onerror=alert(1)&gt;" in html
 
 
+def test_the_tab_opens_on_the_run_browse_opens_on_not_the_newest(studio_config, oracle_run):
+    """A loop stores newer runs (its arms) than the one the studio was launched on: the Sweeps tab
+    shows the launch run, as Browse does, and falls back to it on a page load whose run is gone."""
+    from app.studio.sweeps import build_sweeps_tab
+
+    studio = Studio(replace(studio_config, launch_run=studio_config.run_id))
+    assert studio.runs()[0][1] == oracle_run != studio_config.run_id  # the newest is another run
+    with gr.Blocks():
+        c = build_sweeps_tab(studio, "model")
+    assert c["run"].value == studio_config.run_id
+    handlers = c["refresh_on"].__self__
+    assert handlers.do_refresh(424242)[0]["value"] == studio_config.run_id
+
+
 def test_parse_limit():
     assert parse_limit(None) is None and parse_limit("") is None and parse_limit(3.0) == 3
     for bad in (-1, 2.5, "many"):
