@@ -111,9 +111,13 @@ def load_policy(source: RunSource, args: argparse.Namespace) -> Any:
 
 def redecision_record(model: Any, adapter: Any, dtype: str | None, limit: int | None, max_steps: int) -> dict[str, Any]:
     """How a blame or sweep re-decides, as its stored report keeps it (the CLI's and the
-    studio's alike): model and adapter folders as text ("" for none), precision, episode limit
-    and the step cap its re-rollouts keep."""
-    return {"model": str(model or ""), "adapter": str(adapter or ""), "dtype": dtype, "limit": limit, "max_steps": max_steps}
+    studio's alike): model and adapter folders as absolute paths ("" for none: a folder typed
+    relative to where the command ran is read back from anywhere), precision, episode limit and
+    the step cap its re-rollouts keep."""
+    def folder(path: Any) -> str:
+        return str(Path(path).expanduser().resolve()) if path else ""
+
+    return {"model": folder(model), "adapter": folder(adapter), "dtype": dtype, "limit": limit, "max_steps": max_steps}
 
 
 def redecision_config(args: argparse.Namespace, source: RunSource, policy: Any) -> dict[str, Any]:
