@@ -1,4 +1,5 @@
-"""``--dtype``: the precision a command loads its LM in, declared once for every command that loads one."""
+"""``--dtype`` and ``--threads``: the precision a command loads its LM in and the CPU threads it
+computes on, declared once for the commands that load one."""
 
 from __future__ import annotations
 
@@ -15,3 +16,20 @@ def add_dtype_argument(parser: argparse.ArgumentParser, default_help: str = "aut
                         help=f"precision to load the LM's weights in (default {default_help}); bfloat16 halves the "
                              "memory of a float32 checkpoint (the public LangNav LLaMA-2-7B: 27 GB in float32), "
                              "at a few hundredths in log-probabilities" + (f"; {note}" if note else ""))
+
+
+def add_threads_argument(parser: argparse.ArgumentParser) -> None:
+    """``--threads T`` (default None: `core.policy.lm.set_threads`' rule), checked by `checked_threads`."""
+    parser.add_argument("--threads", type=int, default=None, metavar="T",
+                        help="CPU threads for torch while the LM decides (default: 1 for a model under 100M parameters, "
+                             "torch's default, one per core, for a larger one)")
+
+
+def checked_threads(threads: int | None) -> int | None:
+    """``--threads`` when None or ≥ 1 (`core.policy.lm.check_threads`); else a `ConfigError`
+    naming ``--threads``, for a command to raise before any work."""
+    from app.errors import settings_as_flags
+    from core.policy.lm import check_threads
+
+    with settings_as_flags():
+        return check_threads(threads)

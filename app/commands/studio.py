@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from app.data import DATA, require_instructions, warn_unmatchable
-from app.model_settings import add_dtype_argument
+from app.model_settings import add_dtype_argument, add_threads_argument, checked_threads
 from app.output import DecisionReporter, progress
 from app.prompt_settings import add_objects_argument, prompt_options
 from app.settings import embedded_world_dir, home_dir
@@ -52,6 +52,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--decode", choices=DECODE_MODES, default="greedy",
                         help="greedy (default; LangNav: generate and parse the caption) or score (most probable option)")
     add_dtype_argument(parser)
+    add_threads_argument(parser)
     parser.set_defaults(func=run)
 
 
@@ -139,6 +140,7 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
         raise ConfigError("--max-steps", args.max_steps, "at least 1")
     if not 0 < args.port < 65536:
         raise ConfigError("--port", args.port, "a port number from 1 to 65535")
+    checked_threads(args.threads)
     check_port_free(args.host, args.port)  # before minutes of world building and evaluation
     auth = parse_logins(args.auth)
     if not args.author.strip():
@@ -180,7 +182,7 @@ def _config_over(database: Any, choices: tuple[Dataset, Any, str], args: argpars
         print(f"studio: warning: {exc}: browsing works, edits, re-runs and sets will be refused", file=sys.stderr)
     print(f"studio: loading the model{' ' + str(args.model) if args.model else ' (default)'}"
           f"{' + adapter ' + str(args.adapter) if args.adapter else ''}", file=sys.stderr)
-    policy = load_lm_policy(args.model, args.adapter, args.decode, dtype=args.dtype)
+    policy = load_lm_policy(args.model, args.adapter, args.decode, threads=args.threads, dtype=args.dtype)
     note = sim_to_real_note(policy, args.adapter, dataset)
     if note:
         print(f"studio: {note}", file=sys.stderr)

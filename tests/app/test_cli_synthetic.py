@@ -53,10 +53,10 @@ def test_sweep_without_rules_says_none_was_given(capsys, tmp_path):
 def test_an_unknown_option_is_reported_with_the_commands_usage(capsys):
     import pytest
 
-    for argv, usage in ((["eval", "--threads", "1"], "usage: langnav eval "),
+    for argv, usage in ((["eval", "--seeds", "1"], "usage: langnav eval "),
                         (["world", "build", "--out", "w", "--bogus"], "usage: langnav world build ")):
         with pytest.raises(SystemExit) as exit_:
             main(argv)
         err = capsys.readouterr().err
         assert exit_.value.code == 2 and err.startswith(usage), err
-        assert f"error: unrecognized arguments: {argv[-1] if argv[0] == 'world' else '--threads 1'}" in err
+        assert f"error: unrecognized arguments: {argv[-1] if argv[0] == 'world' else '--seeds 1'}" in err

@@ -46,7 +46,7 @@ def _home(tmp_path, monkeypatch):
 def _args(**overrides) -> argparse.Namespace:
     values = dict(data=None, model=None, adapter=None, db=None, host="127.0.0.1", port=7860, auth=None,
                   split=None, limit=None, decode="score", images_dir=None, author="local", dtype=None,
-                  max_steps=15)
+                  max_steps=15, threads=None)
     values.update(overrides)
     return argparse.Namespace(**values)
 
@@ -113,6 +113,7 @@ def test_bad_arguments_are_one_error_line(studio_world, model_dir, tmp_path, cap
          "--split='val_unseen'"),
         (["studio", "--data", str(studio_world.root), "--db", db, "--model", str(tmp_path)], "config.json"),
         (["studio", "--data", str(studio_world.root), "--db", db, "--limit", "0"], "--limit"),
+        (["studio", "--data", str(studio_world.root), "--db", db, "--threads", "0"], "--threads=0: at least 1 CPU thread"),
         (["studio", "--data", str(studio_world.root), "--db", db, "--images-dir", str(tmp_path / "no-pics")],
          "image directory not found"),
     ]
