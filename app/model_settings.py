@@ -18,11 +18,15 @@ def add_dtype_argument(parser: argparse.ArgumentParser, default_help: str = "aut
                              "at a few hundredths in log-probabilities" + (f"; {note}" if note else ""))
 
 
-def add_threads_argument(parser: argparse.ArgumentParser) -> None:
-    """``--threads T`` (default None: `core.policy.lm.set_threads`' rule), checked by `checked_threads`."""
-    parser.add_argument("--threads", type=int, default=None, metavar="T",
-                        help="CPU threads for torch while the LM decides (default: 1 for a model under 100M parameters, "
-                             "torch's default, one per core, for a larger one)")
+#: what ``--threads`` defaults to while an LM decides (`core.policy.lm.set_threads`)
+DECIDING_THREADS = "1 for a model under 100M parameters, torch's default, one per core, for a larger one"
+
+
+def add_threads_argument(parser: argparse.ArgumentParser,
+                         default_help: str = f"while the LM decides (default: {DECIDING_THREADS})") -> None:
+    """``--threads T`` (default None: `core.policy.lm.set_threads`' rule; ``default_help`` ends
+    the help), checked by `checked_threads`."""
+    parser.add_argument("--threads", type=int, default=None, metavar="T", help=f"CPU threads for torch {default_help}")
 
 
 def checked_threads(threads: int | None) -> int | None:

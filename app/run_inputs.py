@@ -23,9 +23,6 @@ from core.world import Dataset
 from core.world.captions import CaptionSource
 from storage import Database, RunSource, check_run_dataset, run_rollouts, run_source
 
-BASELINE_NAMES = BASELINES  # the policies that are no model: one list, the policy factory's
-
-
 def add_run_arguments(parser: argparse.ArgumentParser, rules: bool = True, limited: str = "episodes") -> None:
     parser.add_argument("--run", type=int, required=True, help="id of a stored run (see the studio's run list)")
     parser.add_argument("--db", default=None, help="SQLAlchemy database URL (default sqlite:///$LANGNAV_HOME/studio.db)")
@@ -96,7 +93,7 @@ def load_policy(source: RunSource, args: argparse.Namespace) -> Any:
     from core.policy.lm import load_lm_policy
 
     model = args.model or source.model_path
-    if args.model is None and (source.model_path in BASELINE_NAMES or not Path(source.model_path).is_dir()):
+    if args.model is None and (source.model_path in BASELINES or not Path(source.model_path).is_dir()):
         raise LangNavError(f"run {source.run_id} was made by {source.model_path!r}, which cannot re-decide a step; "
                            "pass --model DIR (a causal LM directory) or blame an LM run")
     adapter = args.adapter or (source.adapter or None)

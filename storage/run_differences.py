@@ -7,6 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from core.policy.factory import BASELINES
+from core.policy.weights_identity import WEIGHTS_DIGEST_PREFIX
 from storage.blames import RunSource, run_source
 from storage.database import Database
 
@@ -70,7 +71,7 @@ def how_runs_differ(db: Database, run_a: int, run_b: int) -> list[RunDifference]
     (retrained in place), not beside a change of path nor for a revision of another kind (an
     earlier langnav's sampled fingerprint, a baseline's seed). `UnknownIdError` for an unknown run."""
     a, b = _aspects(run_source(db, run_a)), _aspects(run_source(db, run_b))
-    digests = all(run["weights"].startswith("sha256:") for run in (a, b))  # not an earlier langnav's sampled fingerprint
+    digests = all(run["weights"].startswith(WEIGHTS_DIGEST_PREFIX) for run in (a, b))  # not an earlier langnav's sampled fingerprint
     same_weights = digests and a["weights"] == b["weights"]
     skipped = {"model", "adapter", "weights"} if same_weights else set()
     if not digests or a["model"] != b["model"] or a["adapter"] != b["adapter"]:
@@ -83,8 +84,12 @@ def _shortened(difference: RunDifference) -> RunDifference:
     """A weights digest cut to 12 hex digits (as git shows a commit), a path kept whole."""
     if difference.aspect != "weights":
         return difference
-    cut = lambda digest: digest[: len("sha256:") + 12] if digest.startswith("sha256:") else digest  # noqa: E731
-    return RunDifference(difference.aspect, cut(difference.a), cut(difference.b))
+    return RunDifference(difference.aspect, _short_digest(difference.a), _short_digest(difference.b))
+
+
+def _short_digest(revision: str) -> str:
+    """A ``sha256:`` digest cut to its first 12 hex digits; another revision as it is."""
+    return revision[: len(WEIGHTS_DIGEST_PREFIX) + 12] if revision.startswith(WEIGHTS_DIGEST_PREFIX) else revision
 
 
 def differences_text(differences: list[RunDifference], arrow: str = "->") -> str:

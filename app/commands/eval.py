@@ -14,6 +14,7 @@ from app.model_settings import add_dtype_argument, add_threads_argument, checked
 from app.prompt_settings import add_objects_argument, prompt_options
 from core.errors import ConfigError
 from core.eval import MAX_STEPS, rollout_entries, run_rollouts, score_rollouts, write_results
+from core.policy.decision import DECODE_MODES
 from core.policy.factory import POLICIES, make_policy
 from core.world.dataset import Dataset
 
@@ -24,7 +25,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--policy", default="shortest", help=f"{' | '.join(POLICIES)} (default shortest)")
     parser.add_argument("--model", type=Path, default=None, help="--policy lm: a Hugging Face causal LM directory (default: the shipped model, assets/default_model of the installed package)")
     parser.add_argument("--adapter", type=Path, default=None, help="--policy lm: a PEFT adapter directory for --model")
-    parser.add_argument("--decode", choices=("greedy", "score"), default=None,
+    parser.add_argument("--decode", choices=DECODE_MODES, default=None,
                         help="--policy lm (default greedy): greedy = generate and parse the caption (LangNav); score = most probable option")
     add_dtype_argument(parser, "auto, --policy lm only: as its weights were saved")
     add_threads_argument(parser)

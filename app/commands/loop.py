@@ -33,6 +33,7 @@ from app.databases import open_db
 from app.errors import settings_as_flags
 from app.identity import policy_identity, weights_revision
 from app.loop_captions import arm_captions, arm_config, captions_read, check_run_captions
+from app.model_settings import DECIDING_THREADS, add_threads_argument
 from app.output import DecisionReporter, emit, progress, training_reporter
 from core.errors import ConfigError, LangNavError, first_few
 from core.eval import MAX_STEPS, run_rollouts, score_rollouts
@@ -64,9 +65,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--epochs", type=float, default=2.0, help="passes over the corrected demonstrations (default 2)")
     parser.add_argument("--lr", type=float, default=1e-3, help="learning rate (default 0.001)")
     parser.add_argument("--max-minutes", type=float, default=None, help="stop training after this many minutes")
-    parser.add_argument("--threads", type=int, default=None, metavar="T",
-                        help="CPU threads for torch, training and evaluating (default: training on 1, as train; evaluating "
-                             "as eval does: 1 for a small model, torch's default for a larger one)")
+    add_threads_argument(parser, "while training and evaluating (default: training on 1, as train; evaluating as eval does: "
+                                 f"{DECIDING_THREADS})")
     parser.add_argument("--replay", type=int, default=0, metavar="N",
                         help="also train on N teacher demonstrations of other training-split instructions (rehearsal; default 0)")
     parser.add_argument("--corrected-captions", action="store_true",

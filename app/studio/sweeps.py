@@ -16,12 +16,13 @@ from typing import Any, Callable, Mapping, Sequence
 
 import gradio as gr
 
-from app.run_inputs import BASELINE_NAMES, redecision_record
+from app.run_inputs import redecision_record
 from app.studio.errors import shown_as_gr_error, shown_as_warning
 from app.studio.figures import sweep_figure
 from app.studio.views import esc, note_html, shown_cells
 from core.counterfactual import parse_rules, sweep_run
 from core.errors import ConfigError, LangNavError, UnknownIdError
+from core.policy.factory import BASELINES
 from storage.blames import StoredSweep, check_run_dataset, record_sweep, run_rollouts, sweep_reports
 
 SWEEP_COLUMNS = ("slice", "episodes", "decisions", "flips", "flip %", "episodes w/ flips",
@@ -248,7 +249,7 @@ class Sweeps:
             raise ConfigError("rules", (rules_text or "").strip(), f"at least one rule; {RULES_HELP}")
         count = parse_limit(limit)
         source = check_run_dataset(self.db, int(run_id), self.dataset)
-        if source.model_path in BASELINE_NAMES:
+        if source.model_path in BASELINES:
             raise LangNavError(f"run {run_id} was made by the {source.model_path!r} baseline, not a model: "
                                "sweep a run of a language model")
         decider = self.studio.decider(int(run_id))  # the studio's one "can this policy score?" check

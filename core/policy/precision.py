@@ -26,6 +26,7 @@ DTYPES = ("auto", "float32", "bfloat16", "float16")
 _ITEM_BYTES = {"F64": 8, "F32": 4, "BF16": 2, "F16": 2, "I64": 8, "I32": 4, "I16": 2, "I8": 1, "U8": 1, "BOOL": 1,
                "F8_E4M3": 1, "F8_E5M2": 1}
 _DTYPE_BYTES = {"float32": 4, "bfloat16": 2, "float16": 2}
+_FLOATING = ("F64", "F32", "BF16", "F16")  # safetensors' floating-point dtypes
 _GIB = 1024 ** 3
 
 
@@ -121,7 +122,7 @@ def weights_bytes(root: Path, dtype: str | None) -> int:
     name = (saved_dtype(root) or "auto") if name == "auto" else name
     total = 0
     for stored, count, size in tensor_sizes(root):
-        floating = stored in ("F64", "F32", "BF16", "F16")
+        floating = stored in _FLOATING
         total += count * _DTYPE_BYTES[name] if floating and name != "auto" else size
     return total
 
@@ -141,7 +142,7 @@ def product_buffer_bytes(root: Path, dtype: str | None) -> int:
 
     if not slow_half_products(getattr(torch, name)):
         return 0
-    return 4 * max((count for stored, count, _ in tensor_sizes(root) if stored in ("F64", "F32", "BF16", "F16")), default=0)
+    return 4 * max((count for stored, count, _ in tensor_sizes(root) if stored in _FLOATING), default=0)
 
 
 def available_memory() -> int | None:

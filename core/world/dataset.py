@@ -97,10 +97,8 @@ class Dataset:
         episode = self._by_path_id[split].get(path_id)
         file = self.root / "annotations" / f"R2R_{split}.json"
         if episode is None:
-            ids = sorted(self._by_path_id[split])
-            held = (f"path_id {ids[0]}" if len(ids) == 1 else f"{len(ids)} paths, path_ids from {ids[0]} to {ids[-1]}") if ids else "no path"
-            example = f", e.g. {ids[0]}_0" if ids else ""
-            raise UnknownIdError(f"unknown instr_id {instr_id!r}: {file} has no path_id {path_id} (it holds {held}{example})")
+            raise UnknownIdError(f"unknown instr_id {instr_id!r}: {file} has no path_id {path_id} "
+                                 f"({_paths_held(sorted(self._by_path_id[split]))})")
         if index >= len(episode.instructions):
             raise UnknownIdError(
                 f"unknown instr_id {instr_id!r}: path_id {path_id} in {file} has only "
@@ -129,3 +127,12 @@ def _check_goals_all_or_none(path: Path, episodes: list[Episode]) -> None:
         index = with_goal.index(False)
         raise DataError(path, "the path holds only the start viewpoint while other entries of this file have goals "
                         "(a split has goals for all its episodes, or for none like R2R's test split)", f"[{index}].path")
+
+
+def _paths_held(ids: list) -> str:
+    """What a split holds, for an unknown instr_id's message: ``it holds 340 paths, path_ids from
+    37 to 7303, e.g. 37_0`` (``ids`` ascending), one path, or none."""
+    if not ids:
+        return "it holds no path"
+    held = f"path_id {ids[0]}" if len(ids) == 1 else f"{len(ids)} paths, path_ids from {ids[0]} to {ids[-1]}"
+    return f"it holds {held}, e.g. {ids[0]}_0"
