@@ -1,10 +1,11 @@
-"""``--dtype`` and ``--threads``: the precision a command loads its LM in and the CPU threads it
-computes on, declared once for the commands that load one."""
+"""``--dtype``, ``--threads`` and ``--device``: the precision a command loads its LM in, the CPU
+threads and the device it computes on, declared once for the commands that load one."""
 
 from __future__ import annotations
 
 import argparse
 
+from core.policy.device import DEVICE_FORMS
 from core.policy.precision import DTYPES
 
 
@@ -37,3 +38,11 @@ def checked_threads(threads: int | None) -> int | None:
 
     with settings_as_flags():
         return check_threads(threads)
+
+
+def add_device_argument(parser: argparse.ArgumentParser, what: str = "decides") -> None:
+    """``--device DEVICE`` (default None: the CPU), checked by `core.policy.device.check_device`
+    before any work; ``what`` the LM does there (help text)."""
+    parser.add_argument("--device", default=None, metavar="DEVICE",
+                        help=f"where the LM {what}: {DEVICE_FORMS} (default cpu); the model loads on the CPU, "
+                             "then moves there")

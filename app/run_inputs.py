@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from app.model_settings import add_dtype_argument
+from app.model_settings import add_device_argument, add_dtype_argument
 from core.counterfactual import NoFailuresError, Rule, RuleError, failed_rollouts, parse_rules, read_rules
 from core.errors import ConfigError, LangNavError
 from core.eval.rollout import EpisodeRollout
@@ -30,6 +30,7 @@ def add_run_arguments(parser: argparse.ArgumentParser, rules: bool = True, limit
     parser.add_argument("--model", type=Path, default=None, help="model directory (default: the run's model)")
     parser.add_argument("--adapter", type=Path, default=None, help="PEFT adapter directory (default: the run's adapter)")
     add_dtype_argument(parser, "the run's: the precision its model computed in")
+    add_device_argument(parser)
     parser.add_argument("--limit", type=int, default=None, help=f"only the first N {limited} of the run")
     if rules:
         parser.add_argument("--rule", action="append", default=[], metavar="RULE",
@@ -89,7 +90,7 @@ def open_run(db: Database, args: argparse.Namespace, need_failures: bool = False
 
 def load_policy(source: RunSource, args: argparse.Namespace) -> Any:
     """The run's LM policy (or ``--model``/``--adapter``/``--dtype``), decoding as the run did,
-    in the precision its model computed in (`RunSource.dtype`)."""
+    in the precision its model computed in (`RunSource.dtype`), on ``--device`` (default cpu)."""
     from core.policy.lm import load_lm_policy
 
     model = args.model or source.model_path
@@ -99,7 +100,8 @@ def load_policy(source: RunSource, args: argparse.Namespace) -> Any:
     adapter = args.adapter or (source.adapter or None)
     decode = source.decode if source.decode in ("greedy", "score") else "greedy"
     requested = getattr(args, "dtype", None)
-    policy = load_lm_policy(model, adapter, decode=decode, dtype=requested or source.dtype())
+    policy = load_lm_policy(model, adapter, decode=decode, dtype=requested or source.dtype(),
+                            device=getattr(args, "device", None))
     warning = precision_warning(source, policy.dtype, requested)
     if warning:
         print(f"warning: {warning}", file=sys.stderr)

@@ -8,6 +8,7 @@ the synthetic world's demonstrations and `LlamaForCausalLM` models built from a 
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from functools import lru_cache
 from pathlib import Path
 import tempfile
@@ -103,3 +104,18 @@ def save_other_architecture(name: str, root: Path, **overrides) -> Path:
     tokenizer().save_pretrained(root)
     return root
 OTHER_ARCHITECTURES["mpt"] = ("MptConfig", {"d_model": 32, "n_layers": 2, "n_heads": 2, "max_seq_len": 1024})
+
+
+@contextmanager
+def tensors_default_to(device: str = "meta"):
+    """Within: torch's default device is ``device`` (``meta``: tensors without data). Code that
+    creates an input without naming the model's device then makes it there, and the model's
+    forward fails on mixed devices: what a model on a GPU would meet, checked on a CPU."""
+    import torch
+
+    previous = torch.get_default_device()
+    torch.set_default_device(device)
+    try:
+        yield
+    finally:
+        torch.set_default_device(previous)

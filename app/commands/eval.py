@@ -10,11 +10,12 @@ from typing import Any
 
 from app.data import add_data_arguments, check_scans, open_dataset, require_instructions, warn_unmatchable
 from app.output import DecisionReporter, emit, metric_intervals, metrics_table, progress
-from app.model_settings import add_dtype_argument, add_threads_argument, checked_threads
+from app.model_settings import add_device_argument, add_dtype_argument, add_threads_argument, checked_threads
 from app.prompt_settings import add_objects_argument, prompt_options
 from core.errors import ConfigError
 from core.eval import MAX_STEPS, rollout_entries, run_rollouts, score_rollouts, write_results
 from core.policy.decision import DECODE_MODES
+from core.policy.device import check_device
 from core.policy.factory import POLICIES, make_policy
 from core.world.dataset import Dataset
 
@@ -29,6 +30,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="--policy lm (default greedy): greedy = generate and parse the caption (LangNav); score = most probable option")
     add_dtype_argument(parser, "auto, --policy lm only: as its weights were saved")
     add_threads_argument(parser)
+    add_device_argument(parser)
     parser.add_argument("--seed", type=int, default=0, help="seed of the random policy")
     parser.add_argument("--limit", type=int, default=None, help="only the first N instructions")
     parser.add_argument("--scans", default="", help="only instructions in these comma-separated scans (e.g. your held-out houses)")
@@ -59,6 +61,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.max_steps < 1:
         raise ConfigError("--max-steps", args.max_steps, "at least 1")
     checked_threads(args.threads)
+    check_device(args.device)
     if args.out is not None and args.out.is_dir():
         raise ConfigError("--out", str(args.out), "a results file path, not a directory")
     if args.out is not None:
@@ -78,7 +81,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.policy == "lm" and sys.stderr.isatty():  # a large model loads for a minute: say what is happening
         print(f"eval: loading the model {args.model or '(default)'}{' + adapter ' + str(args.adapter) if args.adapter else ''}"
               f"{' in ' + args.dtype if args.dtype else ''}", file=sys.stderr)
-    policy = make_policy(args.policy, dataset, args.seed, args.model, args.adapter, args.decode, args.dtype, args.threads)
+    policy = make_policy(args.policy, dataset, args.seed, args.model, args.adapter, args.decode, args.dtype, args.threads,
+                         args.device)
     from app.identity import sim_to_real_note
 
     note = sim_to_real_note(policy, args.adapter, dataset)

@@ -33,11 +33,12 @@ from app.databases import open_db
 from app.errors import settings_as_flags
 from app.identity import policy_identity, weights_revision
 from app.loop_captions import arm_captions, arm_config, captions_read, check_run_captions
-from app.model_settings import DECIDING_THREADS, add_threads_argument
+from app.model_settings import DECIDING_THREADS, add_device_argument, add_threads_argument
 from app.output import DecisionReporter, emit, progress, training_reporter
 from core.errors import ConfigError, LangNavError, first_few
 from core.eval import MAX_STEPS, run_rollouts, score_rollouts
 from core.eval.significance import SCOPE_NOTE, PairedDifference, path_of
+from core.policy.device import check_device
 from core.training.demonstrations import read_demos
 from core.training.trainer import TrainConfig
 from core.world import Dataset
@@ -67,6 +68,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--max-minutes", type=float, default=None, help="stop training after this many minutes")
     add_threads_argument(parser, "while training and evaluating (default: training on 1, as train; evaluating as eval does: "
                                  f"{DECIDING_THREADS})")
+    add_device_argument(parser, "trains and decides")
     parser.add_argument("--replay", type=int, default=0, metavar="N",
                         help="also train on N teacher demonstrations of other training-split instructions (rehearsal; default 0)")
     parser.add_argument("--corrected-captions", action="store_true",
@@ -84,17 +86,19 @@ class _Models:
     the new adapter —, each loaded once per loop: `policy` hands out a policy over the loaded weights
     with a new engine (`LMPolicy.fresh`), so each arm decides exactly as over a freshly loaded model."""
 
-    def __init__(self, source: RunSource, threads: int | None = None):
-        self.source, self.threads, self._loaded = source, threads, {}
+    def __init__(self, source: RunSource, threads: int | None = None, device: str | None = None):
+        self.source, self.threads, self.device, self._loaded = source, threads, device, {}
 
     def policy(self, adapter: str | None) -> Any:
         """Run A's base + ``adapter`` (None: none) as run A decoded, in its precision, loaded on
-        first use, on ``threads`` CPU threads (None: `core.policy.lm.set_threads`' choice)."""
+        first use, on ``threads`` CPU threads (None: `core.policy.lm.set_threads`' choice), on
+        ``device`` (None: the CPU)."""
         from core.policy.lm import load_lm_policy
 
         if adapter not in self._loaded:
             self._loaded[adapter] = load_lm_policy(self.source.model_path, adapter, decode=self.source.decode,
-                                                   threads=self.threads, dtype=self.source.dtype())
+                                                   threads=self.threads, dtype=self.source.dtype(),
+                                                   device=self.device)
         return self._loaded[adapter].fresh()
 
 
@@ -238,7 +242,8 @@ def run(args: argparse.Namespace) -> int:
     require_empty_dir(args.out, "--out", "the loop writes export/ and adapter/ into it")
     with settings_as_flags():  # validated before any work
         config = TrainConfig(epochs=args.epochs, lr=args.lr, base="?", lora_rank=args.lora or DEFAULT_RANK, val_fraction=0.0,
-                             max_minutes=args.max_minutes, threads=TrainConfig.threads if args.threads is None else args.threads)
+                             max_minutes=args.max_minutes, threads=TrainConfig.threads if args.threads is None else args.threads,
+                             device=check_device(args.device))
     db = open_db(args.db, must_exist=True)
     created_out = not args.out.exists()
     try:
@@ -262,7 +267,7 @@ def run(args: argparse.Namespace) -> int:
         adapter = str(args.out / "adapter")
         instructions = [dataset.episode(source.split, e.instr_id) for e in run_episodes(db, args.run)]
         paths_on = {s: trained_paths_on([*records, *replayed], s) for s in {source.split, args.disjoint_split} if s}
-        models = _Models(source, args.threads)  # each model loaded once, for every arm that evaluates it
+        models = _Models(source, args.threads, args.device)  # each model loaded once, for every arm that evaluates it
         run_b = _evaluate(db, dataset, source.split, instructions, models, adapter, f"loop {source.split}",
                           trained_paths=paths_on[source.split], like=source.config)
         result: dict[str, Any] = {"set": args.set_name, "train_examples": len(records), "adapter": adapter,

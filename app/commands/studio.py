@@ -15,13 +15,14 @@ from pathlib import Path
 from typing import Any
 
 from app.data import DATA, require_instructions, warn_unmatchable
-from app.model_settings import add_dtype_argument, add_threads_argument, checked_threads
+from app.model_settings import add_device_argument, add_dtype_argument, add_threads_argument, checked_threads
 from app.output import DecisionReporter, progress
 from app.prompt_settings import add_objects_argument, prompt_options
 from app.settings import embedded_world_dir, home_dir
 from core.errors import ConfigError, LangNavError
 from core.eval.rollout import MAX_STEPS
 from core.policy.decision import DECODE_MODES
+from core.policy.device import check_device
 from core.world.dataset import Dataset
 
 DEFAULT_SPLIT = "val_unseen"
@@ -53,6 +54,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="greedy (default; LangNav: generate and parse the caption) or score (most probable option)")
     add_dtype_argument(parser)
     add_threads_argument(parser)
+    add_device_argument(parser)
     parser.set_defaults(func=run)
 
 
@@ -141,6 +143,7 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     if not 0 < args.port < 65536:
         raise ConfigError("--port", args.port, "a port number from 1 to 65535")
     checked_threads(args.threads)
+    check_device(args.device)
     check_port_free(args.host, args.port)  # before minutes of world building and evaluation
     auth = parse_logins(args.auth)
     if not args.author.strip():
@@ -182,7 +185,8 @@ def _config_over(database: Any, choices: tuple[Dataset, Any, str], args: argpars
         print(f"studio: warning: {exc}: browsing works, edits, re-runs and sets will be refused", file=sys.stderr)
     print(f"studio: loading the model{' ' + str(args.model) if args.model else ' (default)'}"
           f"{' + adapter ' + str(args.adapter) if args.adapter else ''}", file=sys.stderr)
-    policy = load_lm_policy(args.model, args.adapter, args.decode, threads=args.threads, dtype=args.dtype)
+    policy = load_lm_policy(args.model, args.adapter, args.decode, threads=args.threads, dtype=args.dtype,
+                            device=args.device)
     note = sim_to_real_note(policy, args.adapter, dataset)
     if note:
         print(f"studio: {note}", file=sys.stderr)

@@ -13,10 +13,11 @@ from typing import Any
 from app.commands.demos import add_demo_arguments, generate
 from app.data import add_data_arguments, open_dataset, require_empty_dir
 from app.errors import settings_as_flags
-from app.model_settings import add_dtype_argument
+from app.model_settings import add_device_argument, add_dtype_argument
 from app.output import emit, progress, training_reporter
 from core.errors import ConfigError
 from core.policy.checkpoint import CheckpointError, check_adapter_base, check_model_dir
+from core.policy.device import check_device
 from core.training.demonstrations import read_demos
 from core.training.presets import PRESETS
 from core.training.trainer import TrainConfig
@@ -60,6 +61,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                        "trains in float32")
     parser.add_argument("--lora-alpha", type=float, default=None, help=f"LoRA: alpha (default {TrainConfig.lora_alpha:g})")
     parser.add_argument("--threads", type=int, default=1, help="CPU threads for torch (default 1: fastest for small models on a shared CPU)")
+    add_device_argument(parser, "trains")
     parser.add_argument("--json", action="store_true", help="print the manifest as one JSON object")
     parser.set_defaults(func=run)
 
@@ -75,6 +77,7 @@ def _config(args: argparse.Namespace) -> TrainConfig:
             base=str(args.base) if args.base else None, lora_rank=args.lora,
             lora_alpha=TrainConfig.lora_alpha if args.lora_alpha is None else args.lora_alpha, threads=args.threads,
             augment=args.augment, adapter=str(args.adapter) if args.adapter else None, dtype=args.dtype or "auto",
+            device=check_device(args.device),
         )
 
 

@@ -99,8 +99,10 @@ def _integrated(model: Any, ids: list[int], answer_ids: list[int], method: str, 
     so the model's parameters gather no ``.grad`` (the studio's shared model stays as loaded)."""
     import torch
 
+    from core.policy.device import model_device
+
     with torch.no_grad():
-        embeds = model.get_input_embeddings()(torch.tensor([ids + answer_ids]))  # [1, T, H]
+        embeds = model.get_input_embeddings()(torch.tensor([ids + answer_ids], device=model_device(model)))  # [1, T, H]
     n = len(ids)
     alphas = [1.0] if method == "input_x_gradient" else [(i + 0.5) / steps for i in range(steps)]
     prompt_part, answer_part = embeds[:, :n], embeds[:, n:]  # only the prompt is attributed; answers stay

@@ -213,7 +213,7 @@ def _tokenizer_class(root: Path) -> Any:
 
 
 def load_model(model_dir: str | Path, adapter_dir: str | Path | None = None, merge: bool | None = None,
-               trainable: bool = False, dtype: str | None = None) -> tuple[Any, Any]:
+               trainable: bool = False, dtype: str | None = None, device: str | None = None) -> tuple[Any, Any]:
     """(model in eval mode, tokenizer) from a causal LM directory, with a PEFT adapter applied
     when ``adapter_dir`` is given (merged into the weights when ``merge``, for speed; None decides:
     merged into float32 weights, but beside half-precision ones kept apart, in float32, so that it
@@ -222,17 +222,20 @@ def load_model(model_dir: str | Path, adapter_dir: str | Path | None = None, mer
     further), its weights in ``dtype`` (`core.policy.precision.DTYPES`; None or ``auto``: as saved). Weights
     that would not fit in this machine's available memory in ``dtype`` are refused before any is
     read (`core.policy.precision.memory_problem`). Large products of frozen half-precision layers
-    run in float32 where this CPU has no native half-precision matmuls (`core.policy.half_linear`)."""
+    run in float32 where this CPU has no native half-precision matmuls (`core.policy.half_linear`).
+    The model is loaded and checked on the CPU, then moved with its adapter to ``device``
+    (`core.policy.device.check_device`; None: it stays on the CPU), whose free memory must hold
+    the weights too (`core.policy.device.device_memory_problem`)."""
+    from core.policy.device import check_device
     from core.policy.half_linear import HALF, use_float32_products
-    from core.policy.precision import available_memory, check_dtype, memory_problem
+    from core.policy.precision import check_dtype
 
     check_dtype(dtype)
+    device = check_device(device)
     root = check_model_dir(model_dir)
     check_architecture(root)
     check_attention(root)
-    problem = memory_problem(root, dtype, available_memory())
-    if problem:
-        raise CheckpointError(root, problem)
+    _check_memory(root, dtype, device)
     with quiet_transformers():
         tokenizer = load_tokenizer(root)
         model = _load_weights(root, dtype)
@@ -242,8 +245,23 @@ def load_model(model_dir: str | Path, adapter_dir: str | Path | None = None, mer
         with quiet_transformers():
             keep_apart = trainable or model.dtype in HALF
             model = apply_adapter(model, root, adapter_dir, not keep_apart if merge is None else merge, trainable)
-    use_float32_products(model)
+    if device != "cpu":
+        model = model.to(device)
+    use_float32_products(model)  # only weights on the CPU
     return model.eval(), tokenizer
+
+
+def _check_memory(root: Path, dtype: str | None, device: str) -> None:
+    """A `CheckpointError` when ``root``'s weights in ``dtype`` fit neither this machine's
+    available memory (they load here first) nor, for a GPU ``device``, its free memory."""
+    from core.policy.device import device_free_memory, device_memory_problem
+    from core.policy.precision import available_memory, memory_problem, weights_bytes
+
+    problem = memory_problem(root, dtype, available_memory(), computes_on_cpu=device == "cpu")
+    if problem is None and device != "cpu":
+        problem = device_memory_problem(weights_bytes(root, dtype), device, device_free_memory(device))
+    if problem:
+        raise CheckpointError(root, problem)
 
 
 def check_attention(root: Path) -> None:
@@ -276,10 +294,11 @@ def check_causal(root: Path, model: Any) -> None:
     finite (a float16 model that overflows is told so, not called an encoder)."""
     import torch
 
+    from core.policy.device import model_device
     from core.policy.precision import dtype_name, nonfinite_advice
 
     rows = model.get_input_embeddings().num_embeddings
-    ids = torch.tensor([[1, 2, 3, 4], [1, 2, 3, 5]]) % rows
+    ids = torch.tensor([[1, 2, 3, 4], [1, 2, 3, 5]], device=model_device(model)) % rows
     with torch.no_grad():
         logits = model(input_ids=ids).logits
     if not torch.isfinite(logits).all():  # NaN is never close to itself: not a sign of attending ahead

@@ -39,6 +39,7 @@ from typing import Any, Sequence
 
 from core.errors import LangNavError
 from core.policy.attention import AttentionLayout
+from core.policy.device import model_device
 from core.prompting.template import ANSWER_TAIL
 
 TRAJECTORY_MARK = "### Trajectory:\n"
@@ -108,6 +109,7 @@ class DecisionEngine:
             raise LangNavError("the tokenizer defines no end-of-sequence token (eos_token); set one in its tokenizer_config.json")
         self.torch = torch
         self.model = model.eval()
+        self.device = model_device(model)  # every input is created there (a GPU's, or the CPU)
         self.tokenizer = tokenizer
         self.eos_id = int(tokenizer.eos_token_id)
         self.max_new_tokens = max_new_tokens
@@ -150,7 +152,7 @@ class DecisionEngine:
 
     def _forward(self, ids: Sequence[int], **kwargs: Any) -> Any:
         torch = self.torch
-        tensor = torch.tensor([list(ids)], dtype=torch.long)
+        tensor = torch.tensor([list(ids)], dtype=torch.long, device=self.device)
         return self.model(input_ids=tensor, cache=self._cache, use_cache=True, **kwargs)
 
     def _crop(self, length: int) -> None:
@@ -254,9 +256,10 @@ class DecisionEngine:
         length, new, n = len(ids), len(ids) - keep, len(inner)
         dtype = next(self.model.parameters()).dtype
         low = torch.finfo(dtype).min
-        mask = torch.full((new + n, length + n), low, dtype=dtype)  # (queries, keys)
+        device = self.device
+        mask = torch.full((new + n, length + n), low, dtype=dtype, device=device)  # (queries, keys)
         mask[:, :keep] = 0.0
-        mask[:new, keep:length] = torch.triu(torch.full((new, new), low, dtype=dtype), diagonal=1)
+        mask[:new, keep:length] = torch.triu(torch.full((new, new), low, dtype=dtype, device=device), diagonal=1)
         mask[new:, keep:length] = 0.0
         queries, keys = [], []
         for r, node in enumerate(inner):
@@ -266,16 +269,16 @@ class DecisionEngine:
                 keys.append(length + row[ancestor])
                 ancestor = trie.parents[ancestor]
         if queries:  # one indexed write instead of one per (node, ancestor) pair
-            mask[torch.tensor(queries), torch.tensor(keys)] = 0.0
-        positions = torch.tensor(list(range(keep, length)) + [length + trie.depths[node] - 1 for node in inner])
-        key_positions = torch.cat([torch.arange(length), positions[new:]])
+            mask[torch.tensor(queries, device=device), torch.tensor(keys, device=device)] = 0.0
+        positions = torch.tensor(list(range(keep, length)) + [length + trie.depths[node] - 1 for node in inner], device=device)
+        key_positions = torch.cat([torch.arange(length, device=device), positions[new:]])
         masks = self.layout.masks(mask, positions, key_positions, low)
         with torch.inference_mode():
             out = self._forward(ids[keep:] + [trie.tokens[node] for node in inner], attention_mask=masks,
                                 position_ids=positions[None], logits_to_keep=n + 1)
         self._crop(length)
         self._ids = list(ids)
-        logits = out.logits[0].float()  # (n + 1, vocab): the last prompt token, then the nodes
+        logits = out.logits[0].float().cpu()  # (n + 1, vocab): the last prompt token, then the nodes; read here
         self._last_logits = logits[0]
         self._node_logits, self._node_row = torch.log_softmax(logits[1:], dim=-1), row
         first = torch.log_softmax(self._last_logits, dim=-1)
@@ -374,7 +377,7 @@ class DecisionEngine:
         with self.torch.inference_mode():
             out = self._forward(feed, logits_to_keep=len(draft) + 1)
         self._ids = self._ids[:length] + list(generated) + list(draft)
-        return out.logits[0].float()
+        return out.logits[0].float().cpu()
 
 
 def _config_file(model: Any) -> str:

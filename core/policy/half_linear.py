@@ -94,7 +94,7 @@ class Float32Buffer:
             if self._data is None or self._data.numel() < weight.numel():
                 self._data = None  # free the smaller one first
                 with torch.inference_mode(False):  # a normal tensor: usable inside inference mode and out
-                    self._data = torch.empty(weight.numel(), dtype=torch.float32)
+                    self._data = torch.empty(weight.numel(), dtype=torch.float32, device="cpu")
             with torch.no_grad():
                 yield self._data[:weight.numel()].view(weight.shape).copy_(weight)
 

@@ -72,10 +72,11 @@ class LMPolicy:
         return dtype_name(next(self.model.parameters()).dtype)
 
     def describe(self) -> dict[str, Any]:
-        """Provenance for results and runs: model, adapter, decode mode, context, precision, and
-        the prompt layout it was trained with (``prompt_options``)."""
+        """Provenance for results and runs: model, adapter, decode mode, context, precision, the
+        device it computes on, and the prompt layout it was trained with (``prompt_options``)."""
         return {"policy": self.name, "model": self.model_dir, "adapter": self.adapter_dir, "decode": self.decode,
-                "context": self.engine.context, "dtype": self.dtype, "prompt_options": self.prompt_options.as_dict()}
+                "context": self.engine.context, "dtype": self.dtype, "device": str(self.engine.device),
+                "prompt_options": self.prompt_options.as_dict()}
 
     def with_decode(self, decode: str) -> "LMPolicy":
         """This policy moving the agent by the ``decode`` reading instead: the same model,
@@ -162,23 +163,26 @@ def check_threads(threads: int | None) -> int | None:
 
 def load_lm_policy(model_dir: str | Path | None = None, adapter_dir: str | Path | None = None,
                    decode: str = "greedy", max_new_tokens: int = 100, threads: int | None = None,
-                   dtype: str | None = None) -> LMPolicy:
+                   dtype: str | None = None, device: str | None = None) -> LMPolicy:
     """Load a causal LM directory (default: the shipped checkpoint) and optional PEFT adapter,
-    its weights in ``dtype`` (`core.policy.precision.DTYPES`; None: as saved).
+    its weights in ``dtype`` (`core.policy.precision.DTYPES`; None: as saved), deciding on
+    ``device`` (`core.policy.device.check_device`; None: the CPU).
 
     Loads with ``local_files_only=True, use_safetensors=True, trust_remote_code=False``; raises
     `core.policy.checkpoint.CheckpointError` (a `LangNavError`) for unusable directories and a
-    `ConfigError` for a bad ``decode``, ``threads`` (see `set_threads`) or ``dtype``. The
+    `ConfigError` for a bad ``decode``, ``threads`` (see `set_threads`), ``dtype`` or ``device``. The
     policy's ``prompt_options`` are those its manifest (the adapter's first) says it was trained
     with (`core.policy.checkpoint.trained_prompt_options`), else the default.
     """
     from core.policy.checkpoint import load_model, trained_prompt_options
+    from core.policy.device import check_device
     from core.policy.precision import check_dtype
 
     check_decode(decode)
     check_threads(threads)  # before the weights load
     check_dtype(dtype)
+    check_device(device)
     root = resolve_model_dir(model_dir)
-    model, tokenizer = load_model(root, adapter_dir, dtype=dtype)
+    model, tokenizer = load_model(root, adapter_dir, dtype=dtype, device=device)
     return LMPolicy(model, tokenizer, decode, max_new_tokens, root, adapter_dir, threads,
                     trained_prompt_options(root, adapter_dir))

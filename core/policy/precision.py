@@ -163,20 +163,21 @@ def available_memory() -> int | None:
     return fields["MemAvailable"] + fields.get("SwapFree", 0)
 
 
-def memory_problem(root: Path, dtype: str | None, available: int | None) -> str | None:
+def memory_problem(root: Path, dtype: str | None, available: int | None, computes_on_cpu: bool = True) -> str | None:
     """Why ``root``'s weights cannot be loaded in ``dtype`` with ``available`` bytes free (a
     sentence naming both sizes and the precision that would fit, if one does), or None when they
     fit or ``available`` is unknown. Only the weights are counted: a model that fits may still
     run short while deciding, but one that does not fit would be killed mid-load. Half-precision
-    weights count the float32 buffer their products use on this CPU (`product_buffer_bytes`)."""
+    weights that compute on this CPU (``computes_on_cpu``; not so for a model loaded here and
+    moved to a GPU) count the float32 buffer their products use (`product_buffer_bytes`)."""
     if available is None:
         return None
     name = check_dtype(dtype)
-    buffer = product_buffer_bytes(root, name)
+    buffer = product_buffer_bytes(root, name) if computes_on_cpu else 0
     need = weights_bytes(root, name) + buffer
     if need <= available:
         return None
-    half = weights_bytes(root, "bfloat16") + product_buffer_bytes(root, "bfloat16")  # fits only when smaller than ``need``
+    half = weights_bytes(root, "bfloat16") + (product_buffer_bytes(root, "bfloat16") if computes_on_cpu else 0)  # < ``need``
     advice = (f"load it in half precision with --dtype bfloat16 ({half / _GIB:.1f} GiB)" if half <= available
               else "use a machine with more memory")
     precision = (saved_dtype(root) or "the precision they were saved in") if name == "auto" else name

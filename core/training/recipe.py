@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from core.errors import ConfigError, LangNavError, first_few
+from core.policy.device import check_device, model_device
 from core.policy.precision import dtype_name
 from core.training.augmentation import augment_runs
 from core.training.demonstrations import DemoRecord
@@ -64,14 +65,19 @@ def _model_for(records: Sequence[DemoRecord], config: TrainConfig, tokenizer_rec
     finetune: all its weights train, its tokenizer kept), or a fresh model and a tokenizer
     learnt from the training records (+ ``tokenizer_records``). A base loads in
     ``config.base_dtype`` (a full finetune: float32 unless told); an adapter's own weights train
-    in float32 whatever the base's (PEFT's ``autocast_adapter_dtype``)."""
+    in float32 whatever the base's (PEFT's ``autocast_adapter_dtype``). The model is returned on
+    ``config.device``."""
     from core.policy.checkpoint import load_model
 
     if config.adapter:
-        return load_model(config.base, config.adapter, merge=False, trainable=True, dtype=config.base_dtype)
+        return load_model(config.base, config.adapter, merge=False, trainable=True, dtype=config.base_dtype,
+                          device=config.device)
     if config.lora_rank:
         return _lora(config)
-    return load_model(config.base, dtype=config.base_dtype) if config.base else _scratch(records, config, tokenizer_records)
+    if config.base:
+        return load_model(config.base, dtype=config.base_dtype, device=config.device)
+    model, tokenizer = _scratch(records, config, tokenizer_records)
+    return model.to(config.device), tokenizer
 
 
 def _lora(config: TrainConfig) -> tuple[Any, Any]:
@@ -81,7 +87,7 @@ def _lora(config: TrainConfig) -> tuple[Any, Any]:
     from core.policy.checkpoint import load_model
 
     torch.manual_seed(config.seed)
-    model, tokenizer = load_model(config.base, dtype=config.base_dtype)
+    model, tokenizer = load_model(config.base, dtype=config.base_dtype, device=config.device)
     conv1d = any(type(module).__name__ == "Conv1D" for module in model.modules())  # GPT-2's (in, out) weights
     lora = LoraConfig(r=config.lora_rank, lora_alpha=config.lora_alpha, lora_dropout=0.0,
                       target_modules="all-linear", task_type="CAUSAL_LM", fan_in_fan_out=conv1d)
@@ -151,6 +157,7 @@ def _train_and_save(records: Sequence[DemoRecord], out_dir: str | Path, config: 
         raise LangNavError("no demonstration records to train on")
     if tokenizer_records and config.base:
         raise ConfigError("--tokenizer-demos", len(tokenizer_records), "only from scratch: a base model keeps its tokenizer")
+    check_device(config.device)
     out = Path(out_dir).expanduser()
     check_out_replaceable(out, config)
     out = out.resolve()  # saving replaces the folder: with --out '.' there, the working directory, so '.' would be gone
@@ -185,7 +192,8 @@ def _train_and_save(records: Sequence[DemoRecord], out_dir: str | Path, config: 
         **({"continued_from": continued} if continued else {}),
         "training": {k: v for k, v in figures.items() if k != "metrics"},
         "metrics": figures["metrics"],
-        "machine": {"python": platform.python_version(), "torch": torch.__version__, "threads": torch.get_num_threads()},
+        "machine": {"python": platform.python_version(), "torch": torch.__version__, "threads": torch.get_num_threads(),
+                    "device": str(model_device(model))},
     }
     save_checkpoint(model, tokenizer, out, manifest, config)
     manifest["total_wall_s"] = time.monotonic() - started

@@ -16,6 +16,7 @@ from dataclasses import asdict, dataclass
 from typing import Any, Callable, Sequence
 
 from core.errors import ConfigError, LangNavError
+from core.policy.device import model_device
 from core.policy.precision import check_dtype, nonfinite_advice
 from core.training.demonstrations import DemoRecord
 from core.training.sequences import IGNORE, TrainingSequence, build_sequences
@@ -50,6 +51,7 @@ class TrainConfig:
     threads: int = 1
     augment: int = 0  # renamed copies of every training run (core.training.augmentation)
     dtype: str = "auto"  # the precision ``base`` is loaded in (core.policy.precision.DTYPES); half only when frozen
+    device: str = "cpu"  # where the model trains (core.policy.device.check_device checks it before any work)
 
     def __post_init__(self) -> None:
         if self.epochs <= 0:
@@ -129,17 +131,16 @@ def batches(sequences: Sequence[TrainingSequence], batch_tokens: int) -> list[li
     return groups
 
 
-def collate(sequences: Sequence[TrainingSequence], pad_id: int) -> tuple[Any, Any]:
-    """(ids, labels) tensors, right-padded (causal attention never looks right, so no mask)."""
+def collate(sequences: Sequence[TrainingSequence], pad_id: int, device: Any = "cpu") -> tuple[Any, Any]:
+    """(ids, labels) tensors on ``device`` (the model's), right-padded (causal attention never
+    looks right, so no mask)."""
     import torch
 
     width = max(len(s.ids) for s in sequences)
-    ids = torch.full((len(sequences), width), pad_id, dtype=torch.long)
-    labels = torch.full((len(sequences), width), IGNORE, dtype=torch.long)
-    for row, s in enumerate(sequences):
-        ids[row, : len(s.ids)] = torch.tensor(s.ids)
-        labels[row, : len(s.labels)] = torch.tensor(s.labels)
-    return ids, labels
+    ids = [list(s.ids) + [pad_id] * (width - len(s.ids)) for s in sequences]
+    labels = [list(s.labels) + [IGNORE] * (width - len(s.labels)) for s in sequences]
+    return (torch.tensor(ids, dtype=torch.long, device=device),
+            torch.tensor(labels, dtype=torch.long, device=device))
 
 
 def answer_logits(model: Any, ids: Any, labels: Any, head_only: bool = True) -> tuple[Any, Any]:
@@ -161,7 +162,7 @@ def head_gives_logits(model: Any) -> bool:
     import torch
 
     rows = model.get_input_embeddings().num_embeddings
-    ids = torch.arange(1, 7).remainder(rows)[None]
+    ids = torch.arange(1, 7, device=model_device(model)).remainder(rows)[None]
     labels = torch.zeros_like(ids)
     training = model.training
     model.eval()
@@ -186,7 +187,7 @@ def evaluate(model: Any, sequences: Sequence[TrainingSequence], pad_id: int, bat
     total, count, steps, exact = 0.0, 0, 0, 0
     with torch.inference_mode():
         for group in batches(sequences, batch_tokens):
-            ids, labels = collate([sequences[i] for i in group], pad_id)
+            ids, labels = collate([sequences[i] for i in group], pad_id, model_device(model))
             logits, targets = answer_logits(model, ids, labels, head_only)
             total += float(torch.nn.functional.cross_entropy(logits.float(), targets, reduction="sum"))
             count += len(targets)
@@ -270,7 +271,7 @@ def fit(model: Any, train: Sequence[TrainingSequence], val: Sequence[TrainingSeq
     total = max(1, round(len(groups) * config.epochs))
     params = [p for p in model.parameters() if p.requires_grad]
     optimiser = torch.optim.AdamW(params, lr=config.lr, weight_decay=config.weight_decay, betas=(0.9, 0.95))
-    head_only = head_gives_logits(model)
+    head_only, device = head_gives_logits(model), model_device(model)
     model.train()
     started, tokens, running, done, stopped_early = time.monotonic(), 0, None, 0, False
     order: list[list[int]] = []
@@ -280,7 +281,7 @@ def fit(model: Any, train: Sequence[TrainingSequence], val: Sequence[TrainingSeq
                 order = groups[:]
                 rng.shuffle(order)
             rows = [train[i] for i in order.pop()]
-            ids, labels = collate(rows, pad_id)
+            ids, labels = collate(rows, pad_id, device)
             for group in optimiser.param_groups:
                 group["lr"] = learning_rate(done, total, config)
             value = _step(model, optimiser, params, ids, labels, head_only, f"step {done + 1} of {total}")

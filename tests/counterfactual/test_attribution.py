@@ -47,3 +47,14 @@ def test_pieces_cover_the_step_and_captions_get_their_own_tokens(context, lm_fac
     assert len(shared) == 2 and result.captions[shared[0]] == result.captions[shared[1]]  # one text, one score
     with pytest.raises(ConfigError, match="method"):
         token_attributions(lm, ctx, method="saliency")
+
+
+def test_attributions_create_their_inputs_on_the_models_device(context, lm_factory):  # noqa: F811
+    from tests.lm_fixtures import tensors_default_to
+
+    world, ctx = context
+    lm = lm_factory(world.dataset)
+    expected = token_attributions(lm, ctx, candidate=1, method="input_x_gradient")
+    with tensors_default_to("meta"):  # an input made without the model's device would land there
+        result = token_attributions(lm, ctx, candidate=1, method="input_x_gradient")
+    assert result.pieces == expected.pieces and result.target == expected.target

@@ -61,7 +61,7 @@ def test_a_re_decision_in_the_run_s_own_precision_warns_of_nothing(setup):
 def test_a_baseline_given_a_precision_is_refused(setup, capsys):
     assert main(["eval", "--data", str(setup["root"] / "world"), "--split", "val_unseen", "--policy", "random",
                  "--dtype", "bfloat16"]) == 2
-    assert "--model, --adapter, --decode, --dtype and --threads apply to --policy lm only" in capsys.readouterr().err
+    assert "--model, --adapter, --decode, --dtype, --threads and --device apply to --policy lm only" in capsys.readouterr().err
 
 
 def test_eval_decides_on_the_threads_asked_and_refuses_none_before_any_work(setup, capsys):
@@ -80,7 +80,7 @@ def test_eval_decides_on_the_threads_asked_and_refuses_none_before_any_work(setu
     assert main(["eval", "--data", str(setup["root"] / "nowhere"), "--policy", "lm", "--threads", "0"]) == 2
     assert "error: --threads=0: at least 1 CPU thread" in capsys.readouterr().err  # before the missing folder
     assert main(["eval", "--data", world, "--split", "val_unseen", "--policy", "random", "--threads", "2"]) == 2
-    assert "--threads apply to --policy lm only" in capsys.readouterr().err
+    assert "--threads and --device apply to --policy lm only" in capsys.readouterr().err
 
 
 def test_the_loop_trains_and_evaluates_every_arm_in_run_a_s_precision(setup, capsys, tmp_path):

@@ -46,7 +46,7 @@ def _home(tmp_path, monkeypatch):
 def _args(**overrides) -> argparse.Namespace:
     values = dict(data=None, model=None, adapter=None, db=None, host="127.0.0.1", port=7860, auth=None,
                   split=None, limit=None, decode="score", images_dir=None, author="local", dtype=None,
-                  max_steps=15, threads=None)
+                  max_steps=15, threads=None, device=None)
     values.update(overrides)
     return argparse.Namespace(**values)
 
