@@ -82,6 +82,8 @@ def test_half_precision_weights_count_the_float32_buffer_of_their_products_where
     assert memory_problem(float32_dir, "bfloat16", need) is None
     problem = memory_problem(float32_dir, "bfloat16", need - 1)
     assert problem and (("of it a float32 buffer for its products" in problem) == slow_half_products(torch.bfloat16))
+    # weights moved to a GPU (--device) compute there: no buffer on this CPU
+    assert memory_problem(float32_dir, "bfloat16", weights_bytes(float32_dir, "bfloat16"), computes_on_cpu=False) is None
 
 
 def test_this_machine_s_available_memory_is_read_from_proc_meminfo():
