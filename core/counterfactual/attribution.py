@@ -75,7 +75,8 @@ def token_attributions(lm: Any, context: StepContext, candidate: int | None | st
         candidate = lm.decide(context.prompt, context.panorama).choice
     answer = answer_text(context.panorama, candidate)  # type: ignore[arg-type]
     encoded = lm.tokenizer(context.prompt, return_offsets_mapping=True)
-    full, offsets = list(encoded["input_ids"]), list(encoded["offset_mapping"])
+    kept = len(encoded["input_ids"]) - lm.engine.appended  # the prompt as the engine reads it (`core.policy.tokens`)
+    full, offsets = list(encoded["input_ids"])[:kept], list(encoded["offset_mapping"])[:kept]
     answer_ids = lm.engine.answer_ids(answer)
     ids, dropped = lm.engine.fit(context.prompt, full, len(answer_ids))
     if dropped:

@@ -40,6 +40,7 @@ from typing import Any, Sequence
 from core.errors import LangNavError
 from core.policy.attention import AttentionLayout
 from core.policy.device import model_device
+from core.policy.tokens import appended_specials, prompt_ids
 from core.prompting.template import ANSWER_TAIL
 
 TRAJECTORY_MARK = "### Trajectory:\n"
@@ -120,6 +121,7 @@ class DecisionEngine:
         self._last_logits: Any = None
         self._answers: dict[str, list[int]] = {}
         self._tail = self._encode(ANSWER_TAIL)
+        self.appended = appended_specials(tokenizer)  # special tokens the tokenizer closes a text with
         self._head_cache: tuple[str, int] = ("", 0)
         self._newline: dict[int, bool] = {}
         self._answer_ngrams: dict[tuple[int, ...], list[int]] = {}  # draft source, never affects results
@@ -133,8 +135,9 @@ class DecisionEngine:
         return list(self.tokenizer(text, add_special_tokens=special)["input_ids"])
 
     def encode_prompt(self, prompt: str) -> list[int]:
-        """The prompt's token ids, with the tokenizer's special tokens (e.g. BOS)."""
-        return self._encode(prompt, special=True)
+        """The prompt's token ids, with the special tokens the tokenizer writes before a text (e.g.
+        BOS) but not those it appends, such as an end-of-sequence token (`core.policy.tokens`)."""
+        return prompt_ids(self.tokenizer, [prompt], self.appended)[0]
 
     def answer_ids(self, answer: str) -> list[int]:
         """Token ids of ``answer`` as it follows a prompt (tokenised after ``You chose:\\n``), plus

@@ -2,8 +2,9 @@
 
 ``labels[i]`` is the token to predict *at* position ``i`` (already shifted), ``-100`` elsewhere:
 the answer's tokens and then the end-of-sequence token are supervised, the prompt is not. The
-tokens are exactly those the decision engine scores at inference: ``encode(prompt)`` (with BOS)
-followed by `answer_ids` (answer tokenised after ``You chose:\\n``).
+tokens are exactly those the decision engine scores at inference: the prompt's ids (with BOS,
+without an end-of-sequence token the tokenizer appends: `core.policy.tokens`) followed by
+`answer_ids` (answer tokenised after ``You chose:\\n``).
 
 Packing (LANGNAV_FORMAT §8): when a step's prompt + answer is a prefix of the next step's prompt
 (always so with ρ = 0, and along every run of teacher actions with ρ > 0), the steps of that run
@@ -18,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Sequence
 
+from core.policy.tokens import appended_specials, prompt_ids
 from core.prompting.template import ANSWER_TAIL
 from core.training.demonstrations import DemoRecord
 
@@ -73,11 +75,11 @@ def build_sequences(records: Sequence[DemoRecord], tokenizer: Any, pack: bool = 
     """Training sequences of ``records`` and counts (``sequences``, ``steps``, ``unpacked``
     — steps that could not be packed —, ``dropped`` — steps longer than ``max_length``)."""
     answers = AnswerTokens(tokenizer)
-    eos = tokenizer.eos_token_id
+    eos, appended = tokenizer.eos_token_id, appended_specials(tokenizer)
     stats = {"sequences": 0, "steps": 0, "unpacked": 0, "dropped": 0}
     out: list[TrainingSequence] = []
     for run in chains(records) if pack else [[r] for r in records]:
-        prompts = tokenizer([r.prompt for r in run], add_special_tokens=True)["input_ids"]
+        prompts = prompt_ids(tokenizer, [r.prompt for r in run], appended)
         packed = _packed(run, prompts, answers, eos) if len(run) > 1 else None
         if packed is None:
             stats["unpacked"] += len(run) if len(run) > 1 else 0

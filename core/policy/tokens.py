@@ -1,0 +1,38 @@
+"""A prompt's token ids: one rule for the decision engine, training and token attributions.
+
+A prompt is read with the special tokens its tokenizer writes *before* a text (LLaMA's BOS), but
+never with one it writes *after* it: a tokenizer that closes every text with its end-of-sequence
+token (``add_eos_token`` true in a LLaMA tokenizer_config.json, as some finetuning recipes save
+it, or a tokenizer.json post-processor such as ``<s> $A </s>``) would put ``</s>`` between
+``You chose:\\n`` and the answer, so every option would be scored, and the answer generated, after
+the end of the text. The answer itself ends with the end-of-sequence token (the engine adds it).
+Torch-free.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+PROBE = "a"  # any text: the special tokens a tokenizer adds do not depend on it
+
+
+def appended_specials(tokenizer: Any) -> int:
+    """How many special tokens ``tokenizer`` writes after a text's own tokens when it adds its
+    special tokens (0 for most tokenizers; 1 for one that appends its end-of-sequence token)."""
+    marked = list(tokenizer(PROBE, add_special_tokens=True)["input_ids"])
+    plain = list(tokenizer(PROBE, add_special_tokens=False)["input_ids"])
+    for start in range(len(marked) - len(plain) + 1):
+        if marked[start:start + len(plain)] == plain:
+            return len(marked) - start - len(plain)
+    return 0
+
+
+def prompt_ids(tokenizer: Any, prompts: Sequence[str], appended: int | None = None) -> list[list[int]]:
+    """Each prompt's token ids with the tokenizer's leading special tokens and without the ones it
+    appends (``appended``: `appended_specials`, computed when None)."""
+    appended = appended_specials(tokenizer) if appended is None else appended
+    encoded = tokenizer(list(prompts), add_special_tokens=True)["input_ids"]
+    return [list(ids[: len(ids) - appended]) for ids in encoded]
+
+
+__all__ = ["appended_specials", "prompt_ids"]
