@@ -310,14 +310,31 @@ def check_causal(root: Path, model: Any) -> None:
 
 def check_architecture(root: Path) -> None:
     """``config.json``'s ``model_type`` must be a causal LM this transformers knows (no remote
-    code is run, so an unknown one cannot load): a one-line `CheckpointError` naming it."""
+    code is run, so an unknown one cannot load): a one-line `CheckpointError` naming it, and,
+    when the config's ``auto_map`` names the model's own code (``trust_remote_code`` models), that
+    code as what the model needs."""
     import transformers
     from transformers.models.auto.modeling_auto import MODEL_FOR_CAUSAL_LM_MAPPING_NAMES
 
-    model_type = json.loads((root / "config.json").read_text(encoding="utf-8")).get("model_type")
+    config = json.loads((root / "config.json").read_text(encoding="utf-8"))
+    model_type = config.get("model_type")
     if model_type not in MODEL_FOR_CAUSAL_LM_MAPPING_NAMES:
+        code = remote_model_code(config)
+        needs = (f": key 'auto_map' names the model's own code ({code}), which would need trust_remote_code, and "
+                 "langnav runs no code a checkpoint ships" if code else " (e.g. llama, mistral, qwen2, gpt2)")
         raise CheckpointError(root / "config.json", f"model_type {model_type!r} is not a causal LM architecture "
-                              f"transformers {transformers.__version__} knows (e.g. llama, mistral, qwen2, gpt2)")
+                              f"transformers {transformers.__version__} knows{needs}")
+
+
+def remote_model_code(config: dict[str, Any]) -> str | None:
+    """The class a config's ``auto_map`` names for a causal LM (``AutoModelForCausalLM``, else
+    ``AutoModel``: ``module.Class``, the code a trust_remote_code model ships), or None."""
+    auto_map = config.get("auto_map")
+    if not isinstance(auto_map, dict):
+        return None
+    code = auto_map.get("AutoModelForCausalLM") or auto_map.get("AutoModel")
+    code = code[0] if isinstance(code, list) and code else code
+    return code if isinstance(code, str) and code else None
 
 
 @contextmanager

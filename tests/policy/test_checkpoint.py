@@ -82,6 +82,12 @@ def test_corrupt_weights_a_config_that_does_not_fit_and_broken_json_are_clear_er
                                               r"transformers [0-9.]+ knows") as unknown:
         load_lm_policy(truncated)
     assert "\n" not in str(unknown.value) and "pip install" not in str(unknown.value)  # one line, no upgrade advice
+    remote = {"AutoConfig": "configuration_foobar.FooBarConfig", "AutoModelForCausalLM": "modeling_foobar.FooBarForCausalLM"}
+    (truncated / "config.json").write_text(json.dumps({**config, "model_type": "foobar", "auto_map": remote}))
+    with pytest.raises(CheckpointError, match=r"broken/config.json: model_type 'foobar' is not a causal LM architecture "
+                                              r"transformers [0-9.]+ knows: key 'auto_map' names the model's own code "
+                                              r"\(modeling_foobar.FooBarForCausalLM\), which would need trust_remote_code"):
+        load_lm_policy(truncated)  # a trust_remote_code model: what it needs, not a list of architectures
     (truncated / "config.json").write_text(json.dumps({**config, "model_type": "gpt2", "architectures": ["GPT2LMHeadModel"],
                                                       "n_embd": config["hidden_size"], "n_layer": 1, "n_head": 2}))
     with pytest.raises(CheckpointError, match=r"config.json \(model_type 'gpt2'\) does not match the weights: \d+ tensor\(s\) "
