@@ -14,7 +14,8 @@ directories fail with a `CheckpointError` that names the directory and what is w
 * no tokenizer files;
 * a tokenizer with more tokens than the model's embedding has rows (another model's), or a
   model that is not causal (an encoder such as BERT loaded through a causal-LM head);
-* an adapter directory without ``adapter_config.json`` or without safetensors weights, or one
+* an adapter directory without ``adapter_config.json`` or without safetensors weights, a
+  prompt-learning adapter (prefix or prompt tuning: virtual tokens, not weights), or one
   trained for another base (shape mismatch, or our manifest's base fingerprint differs).
 """
 
@@ -420,7 +421,27 @@ def check_adapter_dir(adapter_dir: str | Path) -> Path:
         pickled = (adapter / "adapter_model.bin").is_file()
         raise CheckpointError(adapter, "only pickle weights (adapter_model.bin): pickle files can run code, so only "
                                        f"{ADAPTER_WEIGHTS} is loaded" if pickled else f"no adapter weights ({ADAPTER_WEIGHTS})")
+    peft_type = adapter_config(adapter).get("peft_type")
+    if peft_type in PROMPT_LEARNING:
+        raise CheckpointError(adapter / "adapter_config.json", f"key 'peft_type': {peft_type} learns virtual prompt tokens, "
+                              "which cannot be merged into the weights nor read by the decision engine's cached prompts: "
+                              "use an adapter of the model's weights (LoRA, IA3, LoHa, …)")
     return adapter
+
+
+#: PEFT types that prepend learnt virtual tokens instead of changing weights (peft's prompt learning)
+PROMPT_LEARNING = ("PROMPT_TUNING", "MULTITASK_PROMPT_TUNING", "P_TUNING", "PREFIX_TUNING", "ADAPTION_PROMPT", "CPT")
+
+
+def adapter_config(adapter: Path) -> dict[str, Any]:
+    """``adapter/adapter_config.json`` as an object; a `CheckpointError` naming it otherwise."""
+    try:
+        config = json.loads((adapter / "adapter_config.json").read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise CheckpointError(adapter / "adapter_config.json", f"not a JSON object ({exc})") from None
+    if not isinstance(config, dict):
+        raise CheckpointError(adapter / "adapter_config.json", "not a JSON object")
+    return config
 
 
 def apply_adapter(model: Any, base_dir: Path, adapter_dir: str | Path, merge: bool = True, trainable: bool = False) -> Any:
@@ -457,10 +478,7 @@ def _check_named_base(adapter: Path, base_dir: Path) -> None:
     ``adapter_config.json`` (``base_model_name_or_path``): when that is a local model directory
     whose weights differ from ``base_dir``'s, the adapter was made for another model, an error.
     A hub name, or a directory not on this machine, cannot be checked and is accepted."""
-    try:
-        named = json.loads((adapter / "adapter_config.json").read_text(encoding="utf-8")).get("base_model_name_or_path")
-    except (json.JSONDecodeError, UnicodeDecodeError, AttributeError) as exc:
-        raise CheckpointError(adapter / "adapter_config.json", f"not a JSON object ({exc})") from None
+    named = adapter_config(adapter).get("base_model_name_or_path")
     if not named or not (Path(named).expanduser() / "config.json").is_file():
         return
     other = Path(named).expanduser()
