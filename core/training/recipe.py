@@ -114,15 +114,18 @@ def _continued_from(config: TrainConfig) -> dict[str, str] | None:
 def _config_record(config: TrainConfig, model: Any) -> dict[str, Any]:
     """The manifest's ``config``: `config_dict`, its ``base`` and ``adapter`` absolute paths (as the
     manifest's ``base`` and ``continued_from`` are, not as typed: '.' or 'runs/a1' name nothing
-    once read from elsewhere), with an adapter trained further the rank and alpha it kept (its
-    own, not `TrainConfig`'s unused defaults)."""
+    once read from elsewhere), with an adapter trained further its PEFT type (``adapter_type``)
+    and the rank and alpha it kept (its own, not `TrainConfig`'s unused defaults; null for a kind
+    that has none, such as IA3)."""
     record = config_dict(config)
     for key in ("base", "adapter"):
         if record[key]:
             record[key] = str(Path(record[key]).expanduser().resolve())
     if config.adapter:
         adapter = next(iter(model.peft_config.values()))
-        record.update(lora_rank=adapter.r, lora_alpha=adapter.lora_alpha)
+        alpha = getattr(adapter, "lora_alpha", getattr(adapter, "alpha", None))  # LoHa and LoKr call it alpha
+        record.update(lora_rank=getattr(adapter, "r", None), lora_alpha=alpha,
+                      adapter_type=getattr(adapter.peft_type, "value", str(adapter.peft_type)))
     return record
 
 

@@ -156,6 +156,27 @@ def test_an_adapter_is_trained_further_from_its_own_weights_and_names_them(tmp_p
     assert again["continued_from"]["digest"] == digest != weights_digest(first, "adapter_config.json")  # in place
 
 
+@pytest.mark.parametrize("kind", ["IA3", "LOHA"])
+def test_an_adapter_made_by_peft_of_another_kind_than_lora_is_trained_further(tmp_path, kind):
+    """An IA3 or LoHa adapter (peft's own save) trained further: the manifest read the adapter's
+    ``r`` and ``lora_alpha``, which those kinds do not have, and failed with AttributeError
+    after the whole training, saving nothing; it now names the kind and what it keeps."""
+    from peft import IA3Config, LoHaConfig, get_peft_model
+    from transformers import AutoModelForCausalLM
+
+    base, first = tmp_path / "base", tmp_path / "first"
+    lm_fixtures.trained().save_pretrained(base)
+    lm_fixtures.tokenizer().save_pretrained(base)
+    config = (IA3Config(task_type="CAUSAL_LM", target_modules=["k_proj", "v_proj", "down_proj"], feedforward_modules=["down_proj"])
+              if kind == "IA3" else LoHaConfig(task_type="CAUSAL_LM", r=4, alpha=8, target_modules=["q_proj", "v_proj"]))
+    get_peft_model(AutoModelForCausalLM.from_pretrained(base), config).save_pretrained(first)
+    manifest = train_from_records(list(lm_fixtures.records()), tmp_path / "further",
+                                  TrainConfig(base=str(base), adapter=str(first), epochs=1, lr=1e-3, val_fraction=0.0))
+    kept = (manifest["config"]["adapter_type"], manifest["config"]["lora_rank"], manifest["config"]["lora_alpha"])
+    assert kept == (("IA3", None, None) if kind == "IA3" else ("LOHA", 4, 8))
+    assert load_lm_policy(base, tmp_path / "further").name == "lm"
+
+
 def test_an_adapter_is_trained_further_into_its_own_folder_given_as_the_working_directory(tmp_path, monkeypatch):
     """``cd ADAPTER && langnav train --base B --adapter . --out . --overwrite``: saving replaces the
     folder, the working directory included, and the manifest was then rewritten through the
