@@ -74,7 +74,7 @@ def token_attributions(lm: Any, context: StepContext, candidate: int | None | st
     if candidate == "choice":
         candidate = lm.decide(context.prompt, context.panorama).choice
     answer = answer_text(context.panorama, candidate)  # type: ignore[arg-type]
-    encoded = lm.tokenizer(context.prompt, return_offsets_mapping=True)
+    encoded = lm.tokenizer(context.prompt, return_offsets_mapping=True, verbose=False)
     kept = len(encoded["input_ids"]) - lm.engine.appended  # the prompt as the engine reads it (`core.policy.tokens`)
     full, offsets = list(encoded["input_ids"])[:kept], list(encoded["offset_mapping"])[:kept]
     answer_ids = lm.engine.answer_ids(answer)

@@ -132,7 +132,7 @@ class DecisionEngine:
     # -- tokenisation -------------------------------------------------------------------------
 
     def _encode(self, text: str, special: bool = False) -> list[int]:
-        return list(self.tokenizer(text, add_special_tokens=special)["input_ids"])
+        return list(self.tokenizer(text, add_special_tokens=special, verbose=False)["input_ids"])
 
     def encode_prompt(self, prompt: str) -> list[int]:
         """The prompt's token ids, with the special tokens the tokenizer writes before a text (e.g.

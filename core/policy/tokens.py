@@ -6,7 +6,9 @@ token (``add_eos_token`` true in a LLaMA tokenizer_config.json, as some finetuni
 it, or a tokenizer.json post-processor such as ``<s> $A </s>``) would put ``</s>`` between
 ``You chose:\\n`` and the answer, so every option would be scored, and the answer generated, after
 the end of the text. The answer itself ends with the end-of-sequence token (the engine adds it).
-Torch-free.
+A prompt longer than the tokenizer's ``model_max_length`` raises no transformers warning ("will
+result in indexing errors"): the model's context (`core.policy.engine.context_length`, its
+config's before the tokenizer's) and the engine's truncation rule decide what fits. Torch-free.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ def prompt_ids(tokenizer: Any, prompts: Sequence[str], appended: int | None = No
     """Each prompt's token ids with the tokenizer's leading special tokens and without the ones it
     appends (``appended``: `appended_specials`, computed when None)."""
     appended = appended_specials(tokenizer) if appended is None else appended
-    encoded = tokenizer(list(prompts), add_special_tokens=True)["input_ids"]
+    encoded = tokenizer(list(prompts), add_special_tokens=True, verbose=False)["input_ids"]
     return [list(ids[: len(ids) - appended]) for ids in encoded]
 
 

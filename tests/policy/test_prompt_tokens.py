@@ -78,3 +78,36 @@ def test_token_attributions_read_the_prompt_without_the_appended_end(context, tm
     a, b = (token_attributions(p, ctx, candidate=0, method="input_x_gradient") for p in (ours, theirs))
     assert b.target == pytest.approx(a.target, abs=1e-5)
     assert b.pieces == a.pieces
+
+
+def test_a_tokenizer_s_shorter_model_max_length_raises_no_indexing_error_warning(tmp_path):
+    """The model's config gives the context (4096 here); a tokenizer_config.json whose
+    ``model_max_length`` is shorter made transformers print, on every first long prompt, that
+    running it "will result in indexing errors", which the engine's context rule contradicts."""
+    import logging
+
+    from transformers import PreTrainedTokenizerFast
+    from transformers.utils import logging as hf_logging
+
+    lm_fixtures.tokenizer().save_pretrained(tmp_path)
+    config = json.loads((tmp_path / "tokenizer_config.json").read_text(encoding="utf-8"))
+    (tmp_path / "tokenizer_config.json").write_text(json.dumps({**config, "model_max_length": 16}), encoding="utf-8")
+    short = PreTrainedTokenizerFast.from_pretrained(str(tmp_path))
+    engine = DecisionEngine(lm_fixtures.untrained(), short)
+    record = lm_fixtures.records()[1]
+    heard: list[str] = []
+    handler = logging.Handler()
+    handler.emit = lambda entry: heard.append(entry.getMessage())
+    logger, verbosity = logging.getLogger("transformers"), hf_logging.get_verbosity()
+    logger.addHandler(handler)
+    hf_logging.set_verbosity_warning()  # as a command runs (other tests may have left it quieter)
+    try:
+        assert engine.context == 4096 and len(engine.encode_prompt(record.prompt)) > 16
+        engine.evaluate(record.prompt, [record.answer])
+        build_sequences(lm_fixtures.records()[:3], short)
+        assert not [m for m in heard if "indexing errors" in m]
+        short(record.prompt)  # the tokenizer on its own does warn
+        assert [m for m in heard if "indexing errors" in m]
+    finally:
+        logger.removeHandler(handler)
+        hf_logging.set_verbosity(verbosity)
