@@ -175,10 +175,22 @@ def load_tokenizer(model_dir: str | Path) -> Any:
         raise CheckpointError(root, f"cannot load the tokenizer: {exc}") from None
     if tokenizer.eos_token is None:
         raise CheckpointError(root / "tokenizer_config.json", "key 'eos_token': the tokenizer defines no end-of-sequence "
-                                                               "token, which ends every answer: name one of its tokens")
+                                                               f"token, which ends every answer: {_eos_advice(root, tokenizer)}")
     if tokenizer.pad_token is None:
         tokenizer.pad_token = tokenizer.eos_token
     return tokenizer
+
+
+def _eos_advice(root: Path, tokenizer: Any) -> str:
+    """How to name the end-of-sequence token: the tokenizer's special tokens to pick from and, for
+    a folder with no tokenizer_config.json (a tokenizer.json saved by the tokenizers library
+    alone), that the file must be written."""
+    special = [str(token) for token in tokenizer.added_tokens_decoder.values() if token.special]
+    example = next((t for t in special if any(w in t.lower() for w in ("eos", "end", "</s>"))), special[0] if special else "</s>")
+    listed = f" (its special tokens: {', '.join(special[:6])})" if special else ""
+    if (root / "tokenizer_config.json").is_file():
+        return f"name one of its tokens{listed}"
+    return f"there is no tokenizer_config.json: write one naming one of its tokens{listed}, e.g. {json.dumps({'eos_token': example})}"
 
 
 def _check_sentencepiece(root: Path) -> None:

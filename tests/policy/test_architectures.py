@@ -12,6 +12,7 @@ Saved as model folders, they load with the tokenizer saved beside them.
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 
@@ -186,4 +187,17 @@ def test_a_tokenizer_without_an_end_of_sequence_token_is_refused_naming_the_key(
     (root / "tokenizer_config.json").write_text(json.dumps({k: v for k, v in config.items() if k != "eos_token"}))
     with pytest.raises(CheckpointError, match=r"gpt2/tokenizer_config.json: key 'eos_token': the tokenizer defines no "
                                               r"end-of-sequence token"):
+        load_lm_policy(root)
+
+
+def test_a_tokenizer_json_saved_alone_is_refused_saying_which_file_to_write_and_with_what(tmp_path):
+    """A tokenizer.json saved by the tokenizers library (``Tokenizer.save``), with no
+    tokenizer_config.json: the error named a file that does not exist and asked to edit it."""
+    root = lm_fixtures.save_trained(tmp_path / "llama")
+    for name in ("tokenizer_config.json", "special_tokens_map.json"):
+        (root / name).unlink(missing_ok=True)
+    eos = lm_fixtures.tokenizer().eos_token
+    with pytest.raises(CheckpointError, match=r"llama/tokenizer_config.json: key 'eos_token': .*there is no "
+                                              r"tokenizer_config.json: write one naming one of its tokens \(its special "
+                                              rf"tokens: .*{re.escape(eos)}.*\), e.g. {{\"eos_token\": \"{re.escape(eos)}\"}}"):
         load_lm_policy(root)
