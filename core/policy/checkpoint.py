@@ -496,7 +496,9 @@ def _check_named_base(adapter: Path, base_dir: Path) -> None:
     other = Path(named).expanduser()
     if other.resolve() != Path(base_dir).resolve() and base_fingerprint(other) != base_fingerprint(base_dir):
         raise CheckpointError(adapter, f"adapter_config.json names its base model {named}, whose weights differ from "
-                                       f"{base_dir}'s: the adapter was made for another model")
+                                       f"{base_dir}'s: the adapter was made for another model (if {base_dir} holds that "
+                                       "model saved again, in another precision or other shards, set key "
+                                       f"'base_model_name_or_path' to {str(Path(base_dir).expanduser().resolve())!r})")
 
 
 def _load_failure(exc: BaseException) -> str:

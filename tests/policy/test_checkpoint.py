@@ -181,6 +181,26 @@ def test_adapter_for_another_base_is_refused(saved, tmp_path):
     assert load_lm_policy(tmp_path / "twin", tmp_path / "twins").name == "lm"  # on its own base it loads
 
 
+def test_an_adapter_named_for_its_base_saved_again_in_bfloat16_says_how_to_point_it_there(saved, tmp_path):
+    """A base saved again in another precision (the conversion recipe's bfloat16 copy) has other
+    weights files: the adapter is refused, and the message says which key to set if it is the
+    same model; set so, it loads."""
+    from transformers import AutoModelForCausalLM
+
+    _adapter(AutoModelForCausalLM.from_pretrained(saved), tmp_path / "adapter")
+    copy = tmp_path / "bf16"
+    AutoModelForCausalLM.from_pretrained(saved, dtype=torch.bfloat16).save_pretrained(copy)
+    for name in ("tokenizer.json", "tokenizer_config.json", "special_tokens_map.json"):
+        if (saved / name).is_file():
+            shutil.copy(saved / name, copy / name)
+    with pytest.raises(CheckpointError, match=rf"the adapter was made for another model \(if .*bf16 holds that model saved "
+                                              rf"again, .* set key 'base_model_name_or_path' to '{copy.resolve()}'\)"):
+        load_lm_policy(copy, tmp_path / "adapter")
+    config = json.loads((tmp_path / "adapter" / "adapter_config.json").read_text())
+    (tmp_path / "adapter" / "adapter_config.json").write_text(json.dumps({**config, "base_model_name_or_path": str(copy.resolve())}))
+    assert load_lm_policy(copy, tmp_path / "adapter").dtype == "bfloat16"
+
+
 def test_a_tokenizer_of_another_model_an_encoder_and_an_adapter_without_weights_are_refused(saved, tmp_path):
     from transformers import BertConfig, BertLMHeadModel, GPT2Config, GPT2LMHeadModel
 
