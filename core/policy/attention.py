@@ -13,7 +13,8 @@ Layer types other than full and sliding-window attention (chunked, linear or rec
 compressed caches) are refused with the config key that names them: their state cannot be
 cropped back, so the engine could not be exact; so is RWKV. So are ALiBi models (Bloom, MPT,
 Falcon with ``alibi``), which build their position biases from a 2-D mask and cannot take the
-tree mask.
+tree mask, and GPT-Neo's ``local`` layers, whose window is a buffer indexed by sequence position
+(a trie node far down the options' list would see a shifted window).
 """
 
 from __future__ import annotations
@@ -45,6 +46,10 @@ class AttentionLayout:
         if alibi:
             raise LangNavError(f"{where}: {alibi}: ALiBi position biases are not supported by the decision engine (its "
                                "tree attention mask needs a model that takes a 4-D attention mask)")
+        if "local" in (getattr(text, "attention_layers", None) or ()):  # GPT-Neo's local layers
+            raise LangNavError(f"{where}: attention_types: GPT-Neo's 'local' layers are not supported by the decision "
+                               "engine (their window is built into the model by sequence index, which its tree of options "
+                               "does not follow, so scores would differ from a plain pass): only 'global' layers")
         if getattr(text, "model_type", None) in RECURRENT:
             raise LangNavError(f"{where}: model_type: {text.model_type!r} is a recurrent model, not supported by the "
                                "decision engine (its state cannot be cropped back to an earlier prompt)")

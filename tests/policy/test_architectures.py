@@ -181,6 +181,32 @@ def test_a_model_reads_the_tokenizer_json_saved_beside_it(name, tmp_path):
     assert policy.tokenizer(PROMPT)["input_ids"] == ours(PROMPT)["input_ids"]
 
 
+def _gpt_neo(attention_types):
+    import transformers as tf
+
+    torch.manual_seed(0)
+    return tf.GPTNeoForCausalLM(tf.GPTNeoConfig(hidden_size=32, num_layers=2, num_heads=4, max_position_embeddings=4096,
+                                                attention_types=attention_types, window_size=WINDOW, **_ids())).eval()
+
+
+def test_gpt_neo_s_global_layers_equal_plain_passes_and_its_local_layers_are_refused(tmp_path):
+    """GPT-Neo masks inside the model, from a causal buffer indexed by sequence position: global
+    layers agree with the engine's tree, but a local layer's window, counted along the flattened
+    options, shifted for every trie node after the first path: scores differed from a plain pass
+    by 0.02 with nothing said."""
+    model, tokenizer = _gpt_neo([[["global"], 2]]), lm_fixtures.tokenizer()
+    engine = DecisionEngine(model, tokenizer)
+    record = episode_prompts()[0][-1]
+    answers = ANSWERS + [record.answer]
+    ids = engine.encode_prompt(record.prompt)
+    for answer, (logp, _) in zip(answers, engine.evaluate(record.prompt, answers).logps):
+        assert abs(logp - plain_logp(model, engine, ids, answer)[0]) < TOLERANCE
+    _gpt_neo([[["global", "local"], 1]]).save_pretrained(tmp_path / "neo")
+    tokenizer.save_pretrained(tmp_path / "neo")
+    with pytest.raises(LangNavError, match=r"neo/config.json: attention_types: GPT-Neo's 'local' layers are not supported"):
+        load_lm_policy(tmp_path / "neo")
+
+
 def test_a_tokenizer_without_an_end_of_sequence_token_is_refused_naming_the_key(tmp_path):
     root = lm_fixtures.save_other_architecture("gpt2", tmp_path / "gpt2")
     config = json.loads((root / "tokenizer_config.json").read_text())
