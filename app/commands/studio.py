@@ -148,7 +148,8 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     auth = parse_logins(args.auth)
     if not args.author.strip():
         raise ConfigError("--author", args.author, "a name to log edits under")
-    from core.policy.checkpoint import check_adapter_dir, check_model_dir
+    from core.policy.adapters import check_adapter_dir
+    from core.policy.checkpoint import check_model_dir
     from app.databases import open_db
     from storage.database import new_sqlite_file_removed_on_error
 

@@ -16,7 +16,8 @@ from app.errors import settings_as_flags
 from app.model_settings import add_device_argument, add_dtype_argument
 from app.output import emit, progress, training_reporter
 from core.errors import ConfigError
-from core.policy.checkpoint import CheckpointError, check_adapter_base, check_model_dir
+from core.policy.adapters import check_adapter_base
+from core.policy.checkpoint import CheckpointError, check_model_dir
 from core.policy.device import check_device
 from core.training.demonstrations import read_demos
 from core.training.presets import PRESETS

@@ -27,11 +27,9 @@ from pathlib import Path
 from typing import Any, Iterator
 
 from core.errors import LangNavError
-from core.policy.weights_identity import base_fingerprint
 from core.prompting.template import PromptOptions
 
 SAFE_WEIGHTS = ("model.safetensors", "model.safetensors.index.json")
-ADAPTER_WEIGHTS = "adapter_model.safetensors"
 PICKLE_SUFFIXES = (".bin", ".pt", ".pth", ".ckpt", ".pkl")
 TOKENIZER_FILES = ("tokenizer.json", "tokenizer.model", "vocab.json", "spiece.model", "sentencepiece.bpe.model")
 MANIFEST = "manifest.json"
@@ -239,6 +237,7 @@ def load_model(model_dir: str | Path, adapter_dir: str | Path | None = None, mer
     The model is loaded and checked on the CPU, then moved with its adapter to ``device``
     (`core.policy.device.check_device`; None: it stays on the CPU), whose free memory must hold
     the weights too (`core.policy.device.device_memory_problem`)."""
+    from core.policy.adapters import apply_adapter
     from core.policy.device import check_device
     from core.policy.half_linear import HALF, use_float32_products
     from core.policy.precision import check_dtype
@@ -388,7 +387,7 @@ def _load_weights(root: Path, dtype: str | None = None) -> Any:
         raise CheckpointError(root, f"config.json does not match the weights: {mismatch}" if mismatch
                               else f"cannot load the model: {str(exc).strip().splitlines()[0]}") from None
     except (OSError, ValueError, KeyError) as exc:
-        raise CheckpointError(root, f"cannot load the model: {_load_failure(exc)}") from None
+        raise CheckpointError(root, f"cannot load the model: {load_failure(exc)}") from None
     missing, unexpected = sorted(info.get("missing_keys") or ()), sorted(info.get("unexpected_keys") or ())
     if missing or unexpected:
         found = [f"{len(missing)} tensor(s) of the architecture missing (e.g. {missing[0]})" if missing else "",
@@ -420,88 +419,7 @@ def weight_shape_mismatch(root: Path) -> str | None:
     return None
 
 
-def check_adapter_dir(adapter_dir: str | Path) -> Path:
-    """Validate a PEFT adapter directory's files before any loading; returns its path."""
-    adapter = Path(adapter_dir).expanduser()
-    if adapter.is_file():
-        raise CheckpointError(adapter, "a file, not an adapter directory (pass the folder that holds adapter_config.json)")
-    if not adapter.is_dir():
-        raise CheckpointError(adapter, "adapter directory not found")
-    if not (adapter / "adapter_config.json").is_file():
-        raise CheckpointError(adapter, "no adapter_config.json: not a PEFT adapter directory")
-    if not (adapter / ADAPTER_WEIGHTS).is_file():
-        pickled = (adapter / "adapter_model.bin").is_file()
-        raise CheckpointError(adapter, "only pickle weights (adapter_model.bin): pickle files can run code, so only "
-                                       f"{ADAPTER_WEIGHTS} is loaded" if pickled else f"no adapter weights ({ADAPTER_WEIGHTS})")
-    peft_type = adapter_config(adapter).get("peft_type")
-    if peft_type in PROMPT_LEARNING:
-        raise CheckpointError(adapter / "adapter_config.json", f"key 'peft_type': {peft_type} learns virtual prompt tokens, "
-                              "which cannot be merged into the weights nor read by the decision engine's cached prompts: "
-                              "use an adapter of the model's weights (LoRA, IA3, LoHa, …)")
-    return adapter
-
-
-#: PEFT types that prepend learnt virtual tokens instead of changing weights (peft's prompt learning)
-PROMPT_LEARNING = ("PROMPT_TUNING", "MULTITASK_PROMPT_TUNING", "P_TUNING", "PREFIX_TUNING", "ADAPTION_PROMPT", "CPT")
-
-
-def adapter_config(adapter: Path) -> dict[str, Any]:
-    """``adapter/adapter_config.json`` as an object; a `CheckpointError` naming it otherwise."""
-    try:
-        config = json.loads((adapter / "adapter_config.json").read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise CheckpointError(adapter / "adapter_config.json", f"not a JSON object ({exc})") from None
-    if not isinstance(config, dict):
-        raise CheckpointError(adapter / "adapter_config.json", "not a JSON object")
-    return config
-
-
-def apply_adapter(model: Any, base_dir: Path, adapter_dir: str | Path, merge: bool = True, trainable: bool = False) -> Any:
-    """Load a PEFT adapter onto ``model``; refuses an adapter made for another base. With
-    ``trainable`` its weights require gradients (``merge`` must then be off)."""
-    if trainable and merge:
-        raise ValueError("a merged adapter cannot be trained further: pass merge=False")
-    from peft import PeftModel
-
-    from safetensors import SafetensorError
-
-    adapter = check_adapter_base(adapter_dir, base_dir)
-    try:
-        model = PeftModel.from_pretrained(model, str(adapter), is_trainable=trainable, local_files_only=True)
-    except (RuntimeError, ValueError, KeyError, SafetensorError) as exc:
-        raise CheckpointError(adapter, f"adapter does not fit the base model {base_dir}: {_load_failure(exc)}") from None
-    return model.merge_and_unload() if merge else model
-
-
-def check_adapter_base(adapter_dir: str | Path, base_dir: str | Path) -> Path:
-    """The adapter directory, checked to be an adapter made for ``base_dir`` as far as its files
-    tell without loading it (its manifest's base fingerprint, or the base its adapter_config.json
-    names); a `CheckpointError` otherwise."""
-    adapter = check_adapter_dir(adapter_dir)
-    expected = read_manifest(adapter).get("base_fingerprint")
-    if expected and expected != base_fingerprint(base_dir):
-        raise CheckpointError(adapter, f"adapter was trained for another base model, not {base_dir} (manifest base_fingerprint differs)")
-    _check_named_base(adapter, Path(base_dir))
-    return adapter
-
-
-def _check_named_base(adapter: Path, base_dir: Path) -> None:
-    """An adapter without our manifest (made by another tool) names its base in
-    ``adapter_config.json`` (``base_model_name_or_path``): when that is a local model directory
-    whose weights differ from ``base_dir``'s, the adapter was made for another model, an error.
-    A hub name, or a directory not on this machine, cannot be checked and is accepted."""
-    named = adapter_config(adapter).get("base_model_name_or_path")
-    if not named or not (Path(named).expanduser() / "config.json").is_file():
-        return
-    other = Path(named).expanduser()
-    if other.resolve() != Path(base_dir).resolve() and base_fingerprint(other) != base_fingerprint(base_dir):
-        raise CheckpointError(adapter, f"adapter_config.json names its base model {named}, whose weights differ from "
-                                       f"{base_dir}'s: the adapter was made for another model (if {base_dir} holds that "
-                                       "model saved again, in another precision or other shards, set key "
-                                       f"'base_model_name_or_path' to {str(Path(base_dir).expanduser().resolve())!r})")
-
-
-def _load_failure(exc: BaseException) -> str:
+def load_failure(exc: BaseException) -> str:
     """What a failed state-dict load says, in one line: its first line plus the first size
     mismatch it lists (the part that names a tensor and both shapes)."""
     lines = [line.strip() for line in str(exc).strip().splitlines() if line.strip()]

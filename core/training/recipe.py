@@ -104,7 +104,7 @@ def _continued_from(config: TrainConfig) -> dict[str, str] | None:
     """The adapter trained further (its absolute path and `weights_digest`), or None."""
     if not config.adapter:
         return None
-    from core.policy.checkpoint import check_adapter_dir
+    from core.policy.adapters import check_adapter_dir
     from core.policy.weights_identity import weights_digest
 
     adapter = check_adapter_dir(config.adapter)

@@ -10,7 +10,8 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from core.policy.checkpoint import CheckpointError, check_adapter_dir  # noqa: E402
+from core.policy.adapters import check_adapter_dir  # noqa: E402
+from core.policy.checkpoint import CheckpointError  # noqa: E402
 from core.policy.lm import LMPolicy, load_lm_policy  # noqa: E402
 from core.prompting import STOP_ANSWER  # noqa: E402
 from tests import lm_fixtures  # noqa: E402
