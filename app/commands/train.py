@@ -187,7 +187,19 @@ def trained_text(out: Path, manifest: dict[str, Any]) -> str:
     return (f"wrote {out}{further} ({sizes['parameters']:,} parameters{trained}, {steps}, {training['tokens_per_s']:.0f} tokens/s, "
             f"{training['wall_s']:.0f} s of optimisation, {manifest['total_wall_s']:.0f} s with loading, validation and saving)\n"
             + "  ".join(f"{k}={v:.4f}" if isinstance(v, float) else f"{k}={v}" for k, v in manifest["metrics"].items())
-            + no_validation_text(manifest) + dropped_text(manifest))
+            + no_validation_text(manifest) + dropped_text(manifest) + stopped_early_text(manifest))
+
+
+def stopped_early_text(manifest: dict[str, Any]) -> str:
+    """A warning line when ``--max-minutes`` ended the optimisation before its planned steps (the
+    manifest's ``training.stopped_early``): the weights are not those the full schedule gives."""
+    training = manifest["training"]
+    if not training.get("stopped_early"):
+        return ""
+    minutes = manifest.get("config", {}).get("max_minutes")
+    cap = f"--max-minutes {minutes:g}" if minutes else "--max-minutes"
+    return (f"\nwarning: stopped early at {cap}: {training['steps']} of {training['planned_steps']} planned steps "
+            "(manifest training.stopped_early); raise --max-minutes for the whole schedule")
 
 
 def no_validation_text(manifest: dict[str, Any]) -> str:

@@ -418,6 +418,22 @@ def test_the_train_line_tells_the_optimisation_from_the_whole_call():
     assert trained_text(Path("/m"), manifest).endswith("train_loss=7.0000")
 
 
+def test_the_train_line_says_when_max_minutes_stopped_the_training():
+    """A run cut by --max-minutes (2,645 of 2,888 steps) printed the same line as a finished one: only
+    its manifest said stopped_early."""
+    from app.commands.train import trained_text
+
+    manifest = {"model": {"parameters": 1000, "trainable": 1000, "context": 512}, "total_wall_s": 385.0,
+                "config": {"max_minutes": 6.0, "val_fraction": 0.05}, "metrics": {"train_loss": 0.315},
+                "training": {"steps": 2645, "planned_steps": 2888, "stopped_early": True, "tokens_per_s": 9.0,
+                             "wall_s": 360.1}, "data": {"packing": {"dropped": 0, "steps": 8}}}
+    assert trained_text(Path("/m"), manifest).endswith(
+        "train_loss=0.3150\nwarning: stopped early at --max-minutes 6: 2645 of 2888 planned steps "
+        "(manifest training.stopped_early); raise --max-minutes for the whole schedule")
+    manifest["training"]["stopped_early"] = False
+    assert "stopped early" not in trained_text(Path("/m"), manifest)
+
+
 def test_a_bad_base_is_refused_before_the_demonstrations_are_made(tmp_path, synthetic_world, capsys, monkeypatch):
     import app.commands.train as train_command
 
