@@ -38,7 +38,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_objects_argument(parser)
     parser.add_argument("--true-captions", action="store_true",
                         help="generated worlds only: restore every caption the ledger marks as corrupted (a perfect captioner)")
-    parser.add_argument("--out", type=Path, default=None, help="write the results file here")
+    parser.add_argument("--out", type=Path, default=None, help="write the results file here (a new file)")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     parser.add_argument("--record", action="store_true", help="store the run (every step's decision) in the database, for the studio and `langnav blame`")
     parser.add_argument("--db", default=None, help="--record: SQLAlchemy database URL (default sqlite:///$LANGNAV_HOME/studio.db)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -65,7 +66,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.out is not None and args.out.is_dir():
         raise ConfigError("--out", str(args.out), "a results file path, not a directory")
     if args.out is not None:
-        _check_out_writable(args.out)  # before the evaluation, not after it
+        _check_out_writable(args.out, args.overwrite)  # before the evaluation, not after it
     dataset = open_dataset(args)
     instructions = _selected_instructions(args, dataset)
     captions = _true_captions(dataset, instructions) if args.true_captions else None
@@ -169,8 +170,11 @@ def _open_record_database(url: str | None):
     return database
 
 
-def _check_out_writable(out: Path) -> None:
-    """`ConfigError` naming ``--out`` before the evaluation when its folder cannot take the file."""
+def _check_out_writable(out: Path, overwrite: bool = False) -> None:
+    """`ConfigError` naming ``--out`` before the evaluation when its folder cannot take the file, or
+    when it names an existing file and ``overwrite`` is not given (an earlier run's results)."""
+    if out.expanduser().exists() and not overwrite:
+        raise ConfigError("--out", str(out), "a new file (it exists: an earlier results file? pass --overwrite to replace it)")
     folder = out.expanduser().absolute().parent
     existing = next(f for f in (folder, *folder.parents) if f.exists())
     if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK) or (out.exists() and not os.access(out, os.W_OK)):

@@ -120,6 +120,21 @@ def test_an_out_path_that_cannot_be_written_fails_before_the_evaluation(syntheti
         in capsys.readouterr().err
 
 
+def test_an_existing_results_file_is_kept_unless_overwrite(synthetic_world, capsys, tmp_path):
+    """``eval --out`` over an earlier results file replaced it silently (a long LM run's results lost to
+    a re-used name); now it is refused before the evaluation, the file untouched, and --overwrite
+    replaces it."""
+    out = tmp_path / "results.json"
+    out.write_text("[]", encoding="utf-8")
+    argv = ["eval", "--data", str(synthetic_world.root), "--policy", "random", "--out", str(out)]
+    assert main(argv) == 2
+    assert f"--out='{out}': a new file (it exists: an earlier results file? pass --overwrite to replace it)" \
+        in capsys.readouterr().err
+    assert out.read_text(encoding="utf-8") == "[]"
+    assert main([*argv, "--overwrite"]) == 0
+    assert out.read_text(encoding="utf-8") != "[]"
+
+
 def test_an_evaluation_that_fails_leaves_no_new_database_behind(synthetic_world, capsys, tmp_path):
     """A caption file found broken half-way through ``eval --record``: the new, empty database it
     made before the evaluation is removed again (an existing one is kept)."""

@@ -33,7 +33,7 @@ def test_eval_on_a_test_split_writes_trajectories_and_no_metrics(synthetic_world
     assert [e["instr_id"] for e in entries] == ["1_0", "1_1", "1_2", "2_0", "2_1", "2_2"]
     assert all(e["trajectory"][0][0] == {"1": "e", "2": "b"}[e["instr_id"][0]] for e in entries)
     assert all("teacher_choice" not in s for e in entries for s in e["steps"])  # no goal, no teacher (not "stop")
-    assert main(argv) == 0
+    assert main([*argv, "--overwrite"]) == 0
     text = capsys.readouterr().out
     assert "no metrics: test has no goals" in text and "leaderboard submission" in text and "SR" not in text
 
