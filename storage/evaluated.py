@@ -46,8 +46,15 @@ def find_run(db: Database, dataset: Dataset, model: ModelInfo, split: str, decod
                 RunRow.template_revision == template_revision(options),
                 _same_weights(model),
             ).order_by(RunRow.id.desc())).all()
-        return next((run.id for run in runs if _evaluates(run.config or {}, limit, max_steps)
+        count = len(dataset.instructions(split))
+        return next((run.id for run in runs if _evaluates(run.config or {}, whole_split(limit, count), count, max_steps)
                      and run_precision((run.config or {}).get("dtype"), model.path) == dtype), None)
+
+
+def whole_split(limit: Any, count: int) -> Any:
+    """``limit`` as `find_run` compares it: None (the whole split) for an int limit that reaches the
+    split's ``count`` instructions or past them (``eval --limit 5000`` of 1,021), else as given."""
+    return None if type(limit) is int and limit >= count else limit
 
 
 def dtype_config(policy: Any) -> dict[str, str]:
@@ -61,15 +68,16 @@ def dtype_config(policy: Any) -> dict[str, str]:
     return {"dtype": dtype} if isinstance(dtype, str) else {}
 
 
-def _evaluates(config: dict[str, Any], limit: int | None, max_steps: int = MAX_STEPS) -> bool:
+def _evaluates(config: dict[str, Any], limit: int | None, count: int, max_steps: int = MAX_STEPS) -> bool:
     """Whether a run of this ``config`` is the evaluation of the split's first ``limit``
-    instructions (all: None) under the dataset's captions, capped at ``max_steps``: not a run under
+    instructions (all: None; a stored limit of ``count`` or more, the split's size, is all of them:
+    `whole_split`) under the dataset's captions, capped at ``max_steps``: not a run under
     other captions (``eval --true-captions``, a loop's corrected-captions arms), an imported copy
     (only the imported records' episodes), a run of some scans or another step cap (``eval
     --scans/--max-steps``), or
     a run that stores no limit (a loop arm of other instructions than a split's first N, or one
     an earlier langnav stored: see `limit_config`)."""
-    return ("limit" in config and config["limit"] == limit and "caption_overrides" not in config
+    return ("limit" in config and whole_split(config["limit"], count) == limit and "caption_overrides" not in config
             and "imported_from" not in config and not config.get("scans") and config.get("max_steps", MAX_STEPS) == max_steps)
 
 

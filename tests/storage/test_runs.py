@@ -334,6 +334,24 @@ def test_a_run_of_some_scans_another_step_cap_or_a_loop_arm_is_not_the_split_s_e
     assert find_run(db, dataset, model, "val_seen", "greedy", None) == eval_run  # a whole-split eval --record is reused
 
 
+def test_a_limit_past_the_end_of_the_split_is_the_whole_split(db, synthetic_world):
+    """`eval --limit 5000 --record` of a 1,021-instruction split evaluates all of it, but the studio
+    launched without --limit (or with another limit past the end) did not find that run and
+    evaluated the whole split again (hours for a 7B); a limit short of the end is still another run."""
+    from core.policy import RandomPolicy
+    from storage.evaluated import ensure_run, find_run
+
+    dataset = synthetic_world.dataset()
+    count = len(dataset.instructions("val_seen"))
+    model = ModelInfo("m", "/m", "", "sha256:aaaa")
+    run_id, evaluated = ensure_run(db, dataset, RandomPolicy(0), model, "val_seen", "greedy", limit=count + 5)
+    assert evaluated
+    for limit in (None, count, count + 1, count + 5):
+        assert find_run(db, dataset, model, "val_seen", "greedy", limit) == run_id, limit
+    assert find_run(db, dataset, model, "val_seen", "greedy", count - 1) is None
+    assert ensure_run(db, dataset, RandomPolicy(0), model, "val_seen", "greedy") == (run_id, False)
+
+
 def test_limit_config_says_which_first_instructions_a_run_evaluated(synthetic_world):
     """What a loop arm stores so that `find_run` finds it as the split's evaluation: the limit its
     instructions are the first of (any order; all of them: None; the source run's own limit
