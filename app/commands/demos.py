@@ -7,11 +7,12 @@ from pathlib import Path
 from typing import Iterator
 
 from app.data import add_data_arguments, check_scans, open_dataset, require_instructions, warn_unmatchable
+from app.errors import settings_as_flags
 from app.output import emit, progress
 from core.errors import ConfigError
 from core.eval import MAX_STEPS
 from core.prompting import PromptOptions
-from core.training.demonstrations import DemoRecord, check_rho, demonstrations, write_demos
+from core.training.demonstrations import DemoRecord, check_max_steps, check_rho, demonstrations, write_demos
 from core.world import Dataset
 
 
@@ -38,7 +39,9 @@ def add_demo_arguments(parser: argparse.ArgumentParser, training: bool = False) 
 
 def generate(dataset: Dataset, args: argparse.Namespace, show: bool = True) -> Iterator[DemoRecord]:
     """Records of ``args.split`` per the shared options, with a progress bar per instruction."""
-    check_rho(args.rho)
+    with settings_as_flags():  # named as typed (--rho, --max-steps), not as the library's fields
+        check_rho(args.rho)
+        check_max_steps(args.max_steps)
     if args.limit is not None and args.limit < 1:
         raise ConfigError("--limit", args.limit, "a positive number of instructions")
     excluded = {s.strip() for s in args.exclude_scans.split(",") if s.strip()}

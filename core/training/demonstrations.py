@@ -50,6 +50,13 @@ def check_rho(rho: float) -> float:
     return float(rho)
 
 
+def check_max_steps(max_steps: int) -> int:
+    """``max_steps`` when it allows at least one decision per episode, else a `ConfigError`."""
+    if max_steps < 1:
+        raise ConfigError("max_steps", max_steps, "at least 1")
+    return max_steps
+
+
 def demonstrations(
     dataset: Dataset, split: str, rho: float = 0.0, seed: int = 0, max_steps: int = MAX_STEPS,
     options: PromptOptions = PromptOptions(), instructions: Iterable[tuple[Episode, int]] | None = None,
@@ -58,8 +65,7 @@ def demonstrations(
     """Yield the records of every instruction of ``split`` (or of ``instructions``), in order,
     with the captions of ``captions`` (default: the dataset's own)."""
     check_rho(rho)
-    if max_steps < 1:
-        raise ConfigError("max_steps", max_steps, "at least 1")
+    check_max_steps(max_steps)
     simulator = Simulator(dataset, captions)
     for episode, index in dataset.instructions(split) if instructions is None else instructions:
         yield from _episode_records(simulator, episode, index, split, rho, seed, max_steps, options)

@@ -21,13 +21,21 @@ PAD, BOS, EOS = "<pad>", "<s>", "</s>"
 SPECIAL_TOKENS = (PAD, BOS, EOS)
 
 
+def check_tokenizer_settings(vocab_size: int, max_token_length: int) -> None:
+    """`ConfigError` for a vocabulary smaller than the 256 bytes + special tokens, or a longest
+    token under one character (``tokenizers`` takes 0 silently and still merges byte pairs)."""
+    if vocab_size < 256 + len(SPECIAL_TOKENS):
+        raise ConfigError("vocab_size", vocab_size, f"at least {256 + len(SPECIAL_TOKENS)} (the 256 bytes + special tokens)")
+    if max_token_length < 1:
+        raise ConfigError("max_token_length", max_token_length, "at least 1 character")
+
+
 def train_tokenizer(texts: Iterable[str], vocab_size: int = 4096, min_frequency: int = 2, max_token_length: int = 16) -> Any:
     """Train a byte-level BPE on ``texts`` (merges within lines); returns a transformers fast
     tokenizer. The vocabulary may come out smaller than ``vocab_size`` on a small corpus."""
     from tokenizers import Tokenizer, decoders, models, pre_tokenizers, processors, trainers
 
-    if vocab_size < 256 + len(SPECIAL_TOKENS):
-        raise ConfigError("vocab_size", vocab_size, f"at least {256 + len(SPECIAL_TOKENS)} (the 256 bytes + special tokens)")
+    check_tokenizer_settings(vocab_size, max_token_length)
     tokenizer = Tokenizer(models.BPE())
     tokenizer.pre_tokenizer = pre_tokenizers.Sequence([
         pre_tokenizers.Split("\n", "isolated"), pre_tokenizers.ByteLevel(add_prefix_space=False, use_regex=False)])

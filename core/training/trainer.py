@@ -20,6 +20,7 @@ from core.policy.device import model_device
 from core.policy.precision import check_dtype, nonfinite_advice
 from core.training.demonstrations import DemoRecord
 from core.training.sequences import IGNORE, TrainingSequence, build_sequences
+from core.training.tokenizer import check_tokenizer_settings
 
 Progress = Callable[[int, int, float], None]  # (batches done, total batches, running loss)
 
@@ -76,6 +77,8 @@ class TrainConfig:
             raise ConfigError("threads", self.threads, "at least 1 CPU thread")
         if self.max_minutes is not None and self.max_minutes <= 0:
             raise ConfigError("max_minutes", self.max_minutes, "a positive number of minutes")
+        if self.base is None:  # from scratch: the tokenizer's settings, before the demonstrations are made
+            check_tokenizer_settings(self.vocab_size, self.max_token_length)
         self._check_dtype()
 
     def _check_dtype(self) -> None:

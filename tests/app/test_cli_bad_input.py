@@ -41,6 +41,24 @@ def test_bad_arguments_exit_2(synthetic_world, capsys, argv, problem):
     assert err.count("\n") == 1 and err.startswith("error: ") and problem in err, err
 
 
+@pytest.mark.parametrize("argv, problem", [
+    (["demos", "--rho", "1.5"], "--rho=1.5: a probability in [0, 1]"),
+    (["demos", "--max-steps", "0"], "--max-steps=0: at least 1"),
+    (["train", "--rho", "1.5"], "--rho=1.5: a probability in [0, 1]"),
+    (["train", "--vocab-size", "10"], "--vocab-size=10: at least 259"),
+    (["train", "--max-token-length", "0"], "--max-token-length=0: at least 1 character"),
+])
+def test_demo_and_tokenizer_settings_are_named_as_typed(synthetic_world, capsys, tmp_path, argv, problem):
+    """``demos --rho 1.5`` said ``rho=1.5`` and ``train --vocab-size 10`` ``vocab_size=10`` (the
+    library's field names, the latter after the demonstrations were made), and ``--max-token-length
+    0`` (a longest token of no characters) trained a model; each is now an error naming the option,
+    before any file is written."""
+    out = tmp_path / ("d.jsonl" if argv[0] == "demos" else "model")
+    code, stdout, err = run_cli([argv[0], "--data", str(synthetic_world.root), *argv[1:], "--out", str(out)], capsys)
+    assert code == 2 and stdout == "" and not out.exists()
+    assert err.count("\n") == 1 and err.startswith(f"error: {problem}"), err
+
+
 @pytest.mark.parametrize("command", [["eval", "--policy", "random"], ["demos", "--out", "OUT"]])
 def test_a_split_without_instructions_is_refused(synthetic_world, capsys, tmp_path, command):
     """An episodes file holding ``[]`` evaluated to "instructions 0" and wrote 0 records, exit 0."""
