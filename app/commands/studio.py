@@ -133,6 +133,17 @@ def image_source(dataset: Dataset, images_dir: Path | None = None) -> Any:
     return open_image_source(dataset.root, home_dir() / "cache" / "images", images_dir)
 
 
+def warn_without_pictures(images: Any, scans: set[str]) -> None:
+    """A warning on stderr when ``--images-dir`` holds no picture of any of the ``scans`` shown (a
+    folder of another layout or naming): every view would show as a caption card, unexplained."""
+    holds = getattr(images, "holds_scan", None)
+    if holds is None or not scans or any(holds(scan) for scan in scans):
+        return
+    example = images.root / sorted(scans)[0]
+    print(f"studio: warning: --images-dir {images.root} holds no picture of the {len(scans)} scan(s) shown (looked for "
+          f"{example}/VIEWPOINT_VIEW.jpg or .png, VIEW 0..35): every view shows as a caption card", file=sys.stderr)
+
+
 def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     """Everything before serving: dataset, database, model, the evaluated run. Returns the
     `StudioConfig` and the keyword arguments of ``launch``."""
@@ -193,6 +204,7 @@ def _config_over(database: Any, choices: tuple[Dataset, Any, str], args: argpars
         print(f"studio: {note}", file=sys.stderr)
     options, options_from = prompt_options(getattr(args, "objects", None), args.model, args.adapter)
     shown = dataset.instructions(split)[: args.limit]
+    warn_without_pictures(images, {e.scan for e, _ in shown})
     with progress(len(shown), f"evaluating on {split} (once)", delay=1.0) as bar:
         run_id, created = ensure_run(database, dataset, policy, policy_identity(policy, args.adapter), split, args.decode,
                                      args.limit, on_done=lambda _: bar.update(), config={"source": "studio"}, options=options,

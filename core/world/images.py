@@ -73,6 +73,12 @@ class DirectoryImages:
                 return candidate
         return None
 
+    def holds_scan(self, scan: str) -> bool:
+        """Whether ``{root}/{scan}/`` holds at least one file `path` would find (any viewpoint):
+        False for a folder of another layout or naming (e.g. Matterport's skybox files)."""
+        folder = self.root / scan
+        return folder.is_dir() and any(_is_view_file(entry.name) for entry in folder.iterdir())
+
     def view_image(self, scan: str, viewpoint: str, view: int) -> Image.Image | None:
         path = self.path(scan, viewpoint, view)
         if path is None:
@@ -88,6 +94,14 @@ class DirectoryImages:
         if any(v is None for v in views):
             return None
         return join_strip(views)  # type: ignore[arg-type]
+
+
+def _is_view_file(name: str) -> bool:
+    """Whether a file name is ``{viewpoint}_{view}{suffix}`` as `DirectoryImages.path` builds it."""
+    stem, suffix = name[: -len(Path(name).suffix) or None], Path(name).suffix
+    viewpoint, _, view = stem.rpartition("_")
+    return (suffix in IMAGE_SUFFIXES and bool(viewpoint) and view.isdigit() and str(int(view)) == view
+            and int(view) < VIEWS_PER_VIEWPOINT)
 
 
 def join_strip(images: list[Image.Image]) -> Image.Image:

@@ -272,3 +272,27 @@ def test_images_dir_puts_pictures_on_the_cards(studio_world, model_dir, tmp_path
         assert html.count('src="data:image/jpeg;base64,') == len(context.panorama.candidates) > 0
     finally:
         config.database.close()
+
+
+def test_an_images_dir_of_another_layout_is_warned_about(studio_world, model_dir, tmp_path, capsys):
+    """``--images-dir`` pointing at pictures named otherwise (Matterport's skybox files, another
+    scan's folder) launched without a word, every view a caption card; now a warning names the
+    folder and the layout looked for, and a folder of the right layout gets none."""
+    from PIL import Image
+
+    pictures = tmp_path / "pics"
+    (pictures / studio_world.SCAN).mkdir(parents=True)
+    (pictures / "other").mkdir()
+    Image.new("RGB", (8, 8)).save(pictures / studio_world.SCAN / "e_skybox0_sami.jpg")
+    Image.new("RGB", (8, 8)).save(pictures / "other" / "e_0.png")
+    args = _args(data=str(studio_world.root), model=model_dir, db=f"sqlite:///{tmp_path / 'cli.db'}", split="val_seen",
+                 images_dir=pictures)
+    config, _ = prepare(args)
+    config.database.close()
+    err = capsys.readouterr().err
+    assert (f"studio: warning: --images-dir {pictures} holds no picture of the 1 scan(s) shown (looked for "
+            f"{pictures / studio_world.SCAN}/VIEWPOINT_VIEW.jpg or .png, VIEW 0..35)") in err, err
+    Image.new("RGB", (8, 8)).save(pictures / studio_world.SCAN / "e_35.jpg")
+    config, _ = prepare(args)
+    config.database.close()
+    assert "--images-dir" not in capsys.readouterr().err
