@@ -88,15 +88,27 @@ def open_run(db: Database, args: argparse.Namespace, need_failures: bool = False
     return inputs
 
 
+def model_problem(source: RunSource) -> str | None:
+    """Why run ``source``'s own model cannot re-decide its steps, as a phrase after "run N": a
+    baseline's run (no model), or a model folder no longer there (moved or deleted); None when
+    the folder is there."""
+    if source.model_path in BASELINES:
+        return f"was made by {source.model_path!r}, which cannot re-decide a step"
+    if not Path(source.model_path).is_dir():
+        return f"was made by the model in {source.model_path}, a folder that is no longer there (moved or deleted?)"
+    return None
+
+
 def load_policy(source: RunSource, args: argparse.Namespace) -> Any:
     """The run's LM policy (or ``--model``/``--adapter``/``--dtype``), decoding as the run did,
     in the precision its model computed in (`RunSource.dtype`), on ``--device`` (default cpu)."""
     from core.policy.lm import load_lm_policy
 
     model = args.model or source.model_path
-    if args.model is None and (source.model_path in BASELINES or not Path(source.model_path).is_dir()):
-        raise LangNavError(f"run {source.run_id} was made by {source.model_path!r}, which cannot re-decide a step; "
-                           "pass --model DIR (a causal LM directory) or blame an LM run")
+    problem = None if args.model else model_problem(source)
+    if problem:
+        raise LangNavError(f"run {source.run_id} {problem}; pass --model DIR (a causal LM directory"
+                           + (": the run's weights where they are now)" if source.model_path not in BASELINES else ") or blame an LM run"))
     adapter = args.adapter or (source.adapter or None)
     decode = source.decode if source.decode in ("greedy", "score") else "greedy"
     requested = getattr(args, "dtype", None)

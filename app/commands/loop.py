@@ -35,6 +35,7 @@ from app.identity import policy_identity, weights_revision
 from app.loop_captions import arm_captions, arm_config, captions_read, check_run_captions
 from app.model_settings import DECIDING_THREADS, add_device_argument, add_threads_argument
 from app.output import DecisionReporter, emit, progress, training_reporter
+from app.run_inputs import model_problem
 from core.errors import ConfigError, LangNavError, first_few
 from core.eval import MAX_STEPS, run_rollouts, score_rollouts
 from core.eval.significance import SCOPE_NOTE, PairedDifference, path_of
@@ -250,8 +251,9 @@ def run(args: argparse.Namespace) -> int:
         source = run_source(db, args.run)
         dataset = Dataset(args.data or source.dataset_path)
         check_run_dataset(db, args.run, dataset)
-        if not Path(source.model_path).is_dir():
-            raise LangNavError(f"run {args.run} was made by {source.model_path!r}, not a model directory: the loop finetunes an LM run")
+        problem = model_problem(source)
+        if problem:
+            raise LangNavError(f"run {args.run} {problem}: the loop finetunes run A's own model, where it was made")
         check_run_weights(source)
         check_run_captions(dataset, source)
         config = _train_config(config, args, source)

@@ -101,6 +101,35 @@ def test_runs_without_failures_other_datasets_and_unknown_runs(setup, capsys, r2
     assert len(_reports(setup["url"])[0]) == before
 
 
+def test_a_run_whose_model_folder_is_gone_is_said_so(setup, capsys, tmp_path):
+    """A run of a model since moved or deleted: blame and sweep said it "cannot re-decide a step;
+    ... or blame an LM run" and the loop "not a model directory: the loop finetunes an LM run",
+    as if it were a baseline's; each now says the folder is no longer there."""
+    from core.eval import score_rollouts
+    from storage import ModelInfo, record_run, run_rollouts
+
+    gone = tmp_path / "moved-model"
+    db = open_database(setup["url"])
+    try:
+        dataset = Dataset(setup["root"] / "world")
+        rollouts = run_rollouts(db, setup["lm_run"])
+        run = record_run(db, dataset, ModelInfo("tiny", str(gone)), "val_unseen", "score", rollouts,
+                         score_rollouts(dataset, "val_unseen", rollouts)[0])
+    finally:
+        db.close()
+    folder = f"run {run} was made by the model in {gone}, a folder that is no longer there (moved or deleted?)"
+    for argv, then in ((["blame", "--run", str(run)], "; pass --model DIR (a causal LM directory: the run's weights"),
+                       (["sweep", "--run", str(run), "--rule", "truncate"], "; pass --model DIR"),
+                       (["loop", "--set", "any", "--run", str(run), "--out", str(tmp_path / "loop")],
+                        ": the loop finetunes run A's own model")):
+        assert main([*argv, "--db", setup["url"]]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith(f"error: {folder}{then}") and err.count("\n") == 0, err
+    assert main(["sweep", "--run", str(setup["oracle_run"]), "--rule", "truncate", "--db", setup["url"]]) == 2
+    assert "was made by 'shortest', which cannot re-decide a step; pass --model DIR (a causal LM directory) or blame an LM run" \
+        in capsys.readouterr().err
+
+
 def test_propose_then_the_loop_finetunes_re_evaluates_and_compares(setup, capsys, tmp_path, monkeypatch):
     from storage import create_set, list_runs, review_item, set_items, submit_set
 
