@@ -4,13 +4,29 @@ export`` (text and ``--json``) and the studio's Corrections tab."""
 from __future__ import annotations
 
 
+PROBES_ONLY = ("its records are probes only: a probe changes one decision's panorama, not the view's caption, so no "
+               "demonstration is read through it; train on corrections (an edit with scope 'correction', or "
+               "`langnav blame --propose`)")
+
+
+def probes_only(manifest: dict) -> bool:
+    """Whether an export's records are all probes (edit type ``counterfactual_probe``): no view's
+    caption is corrected, so no training example can come of it, whatever the splits."""
+    counts = manifest["counts"]
+    return bool(counts["records"]) and set(counts.get("by_edit_type", {})) == {"counterfactual_probe"}
+
+
 def no_training_text(manifest: dict, hint: str) -> str:
     """Why an export of records holds no training example ("" when it holds some, or has no
-    records): no path of the training splits passes a corrected view, e.g. corrections made on
-    val_unseen, whose houses no training path enters; ``hint`` names the option that also takes
-    the evaluation splits' paths."""
+    records): its records are probes only (`PROBES_ONLY`), or no path of the training splits
+    passes a corrected view, e.g. corrections made on val_unseen, whose houses no training path
+    enters; ``hint`` names the option that also takes the evaluation splits' paths."""
     counts, filters = manifest["counts"], manifest["filters"]
-    if not counts["records"] or counts["train_examples"] or filters["allow_eval_splits"]:
+    if not counts["records"] or counts["train_examples"]:
+        return ""
+    if probes_only(manifest):
+        return f"; no training example: {PROBES_ONLY}"
+    if filters["allow_eval_splits"]:
         return ""
     splits = ", ".join(filters["train_splits"]) or "none"
     known = sorted(str(split) for split in counts.get("by_split", {}) if split not in (None, "None", ""))

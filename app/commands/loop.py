@@ -31,6 +31,7 @@ from typing import Any
 from app.data import require_empty_dir
 from app.databases import open_db
 from app.errors import settings_as_flags
+from app.export_notes import PROBES_ONLY, probes_only
 from app.identity import policy_identity, weights_revision
 from app.loop_captions import arm_captions, arm_config, captions_read, check_run_captions
 from app.model_settings import DECIDING_THREADS, add_device_argument, add_threads_argument
@@ -178,6 +179,8 @@ def _export(db, args: argparse.Namespace, dataset: Dataset, source: RunSource) -
                           replay=args.replay, options=source.options())
     if not manifest["counts"]["train_examples"]:
         shutil.rmtree(args.out / "export")  # nothing to learn from: leave --out as it was, so a retry can use it
+        if probes_only(manifest):
+            raise LangNavError(f"correction set {args.set_name!r} gives no training examples: {PROBES_ONLY}")
         hint = "" if args.allow_eval_splits else "; pass --allow-eval-splits to use val/test paths"
         raise LangNavError(f"correction set {args.set_name!r} gives no training examples (its corrected views lie on no path of "
                            f"the splits {manifest['filters']['train_splits']}){hint}")

@@ -373,6 +373,28 @@ def test_an_export_without_training_examples_says_why(curated, tmp_path):
     assert no_training_text(wider, "--allow-eval-splits") == ""
 
 
+def test_an_export_of_probes_only_says_a_probe_teaches_nothing(curated, tmp_path):
+    """A set of probes only (the studio's default scope) exported, or looped, with no training
+    example "because no path of the training split passes a corrected view; --allow-eval-splits
+    also takes ...": that option changed nothing and the line still blamed the paths. Now it says
+    the records are probes, whatever the splits."""
+    from app.export_notes import no_training_text
+    from storage import add_items, create_set, review_item, submit_set
+
+    db, _, _, edits = curated
+    create_set(db, "probes", "ann")
+    add_items(db, "probes", [edits["probe"].id])
+    submit_set(db, "probes")
+    review_item(db, "probes", edits["probe"].id, "accepted", "rev")
+    for wider in (False, True):
+        manifest = export_set(db, "probes", tmp_path / str(wider), allow_eval_splits=wider)
+        assert manifest["counts"]["records"] == 1 and manifest["counts"]["train_examples"] == 0
+        assert no_training_text(manifest, "--allow-eval-splits") == (
+            "; no training example: its records are probes only: a probe changes one decision's panorama, not the "
+            "view's caption, so no demonstration is read through it; train on corrections (an edit with scope "
+            "'correction', or `langnav blame --propose`)")
+
+
 @pytest.mark.parametrize("db_url", ["sqlite"], indirect=True)  # a file backup is SQLite's
 def test_an_export_restores_edits_into_a_backup_of_its_own_database_made_before_them(curated, tmp_path):
     """A backup keeps the database's identity; the edits made after it come back from an export."""
