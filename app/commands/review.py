@@ -97,7 +97,8 @@ def _undone_mark(item: dict[str, Any]) -> str:
 
 
 def review_text(result: dict[str, Any]) -> str:
-    """The set's items, one line each, under a line saying what this call changed."""
+    """The set's items, one line each (with the edit's reason, e.g. blame's "(unverified)"), under a
+    line saying what this call changed."""
     items = result["items"]
     changed = [f"{verb} {result[key]}" for verb, key in (("submitted", "submitted_now"), ("accepted", "accepted_now"),
                                                          ("rejected", "rejected_now")) if result[key]]
@@ -118,5 +119,5 @@ def review_text(result: dict[str, Any]) -> str:
     lines += [f"  edit {i['edit']} verdicts: {i['verdicts']}" for i in items if len(i["history"]) > 1]
     lines += [f"  edit {i['edit']:>5} · {i['status']:<9} · {i['review']:<8}{' by ' + i['reviewer'] if i['reviewer'] else ''}"
               f"{_undone_mark(i)} · {i['viewpoint']} view {i['view']}: {i['old_text']!r} -> {i['new_text']!r}"
-              for i in result["items"]]
+              f"{' · reason: ' + i['reason'] if i['reason'] else ''}" for i in result["items"]]
     return "\n".join(lines)

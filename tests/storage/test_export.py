@@ -373,6 +373,17 @@ def test_an_export_without_training_examples_says_why(curated, tmp_path):
     assert no_training_text(wider, "--allow-eval-splits") == ""
 
 
+def test_review_lists_each_item_s_reason(curated, capsys):
+    """blame --propose asks to check the items whose reason ends "(unverified)" before accepting
+    them, but `review`'s listing showed no reason (only --json did); each line now ends with it."""
+    db, _, _, edits = curated
+    url = db.url if db.dialect == "sqlite" else db.engine.url.render_as_string(hide_password=False)
+    assert main(["review", "--db", url, "--set", "fixes"]) == 0
+    lines = {line.split(" · ")[0].split()[-1]: line for line in capsys.readouterr().out.splitlines() if line.startswith("  edit ")}
+    assert lines[str(edits["fix"].id)].endswith(" -> 'a dining table <b>with</b> chairs — café' · reason: wrong room")
+    assert "reason:" not in lines[str(edits["probe"].id)]
+
+
 def test_an_export_of_probes_only_says_a_probe_teaches_nothing(curated, tmp_path):
     """A set of probes only (the studio's default scope) exported, or looped, with no training
     example "because no path of the training split passes a corrected view; --allow-eval-splits
