@@ -301,10 +301,14 @@ class Studio:
         """Go to the blamed step and make the best fix's caption replacements pending edits there:
         corrections for a fix that could be the view's caption (restored, rule, rewrite), probes for a
         neutral or swapped caption — as blame re-rolled it. All are checked first: a refused fix logs
-        nothing and leaves the session where it was."""
-        best = (blame or {}).get("best_edit")
+        nothing and leaves the session where it was. `EditError` before any blame, and for a blame
+        that found no fixing edit (saying so, not asking for a blame again)."""
+        if not blame:
+            raise EditError("no blame yet: click 'blame this failure' first")
+        best = blame.get("best_edit")
         if not best:
-            raise EditError("no blame with a fixing edit yet: click 'blame this failure' first")
+            raise EditError(f"this failure's blame found no fixing edit at step {blame.get('step')} (no single caption edit "
+                            "tried there makes the teacher's choice win): nothing to apply")
         previous = session.step
         session = self.goto(session, int(blame["step"]))
         try:

@@ -40,6 +40,20 @@ def test_an_altered_saved_slice_is_one_unreadable_row_and_the_others_still_show(
     assert table[-1][:2] == ["failures", "failure"]
 
 
+def test_applying_a_blame_that_found_no_fix_says_so(studio_config):
+    """After a blame that found no fixing edit ("no single caption edit tried here makes the
+    teacher's choice win"), 'apply the best fix' said "no blame with a fixing edit yet: click
+    'blame this failure' first", asking for the blame just shown; now it says the blame found none."""
+    studio = Studio(studio_config)
+    session = studio.open(Session(), studio_config.run_id, "1_0")
+    with pytest.raises(EditError, match=r"^no blame yet: click 'blame this failure' first$"):
+        studio.apply_blame_fix(session, None, "tester")
+    with pytest.raises(EditError, match=r"^this failure's blame found no fixing edit at step 2 \(no single caption edit "
+                                        r"tried there makes the teacher's choice win\): nothing to apply$"):
+        studio.apply_blame_fix(session, {"step": 2, "best_edit": None}, "tester")
+    assert session.step == 1 and session.edits == []
+
+
 def test_a_fix_with_one_bad_replacement_logs_none_of_them(studio_config):
     """Applying a blame fix checks every replacement before it logs the first: one view the step
     does not show (or a text no caption may hold) leaves no half-applied fix behind."""

@@ -320,7 +320,7 @@ def test_blame_of_a_failure_and_applying_its_fix(studio, studio_config):
     stored = studio._stored(studio_config.run_id, failed.instr_id).rollout.steps[blame["step"] - 1]  # noqa: SLF001
     assert (blame["choice"], blame["teacher_choice"]) == (stored.choice, stored.teacher_choice)
     if blame["best_edit"] is None:
-        with pytest.raises(EditError, match="no blame with a fixing edit"):
+        with pytest.raises(EditError, match="blame found no fixing edit at step"):
             studio.apply_blame_fix(session, blame, "tester")
         return
     session = studio.apply_blame_fix(session, blame, "tester")
