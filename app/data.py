@@ -48,6 +48,17 @@ def check_scans(dataset: Dataset, scans: set[str], flag: str) -> None:
                           f"scans of {dataset.root}, which has no such scan ({scan_list(dataset.scans())})")
 
 
+def scans_option(dataset: Dataset, text: str, flag: str) -> set[str]:
+    """The scans a comma-separated option value names (``--scans``, ``--exclude-scans``; empty
+    for ""), each checked to be one of ``dataset``'s (`check_scans`); a `ConfigError` naming
+    ``flag`` for a value of commas and spaces only."""
+    scans = {s.strip() for s in text.split(",") if s.strip()}
+    if text.strip() and not scans:
+        raise ConfigError(flag, text, "scan names separated by commas")
+    check_scans(dataset, scans, flag)
+    return scans
+
+
 def require_empty_dir(path: Path, flag: str, hint: str, overwrite: bool = False) -> None:
     """`ConfigError` naming ``flag`` unless ``path`` is missing or an empty directory (with
     ``overwrite``: any directory); checked before any work, ``hint`` says what to do instead."""

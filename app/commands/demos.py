@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Iterator
 
-from app.data import add_data_arguments, check_scans, open_dataset, require_instructions, warn_unmatchable
+from app.data import add_data_arguments, open_dataset, require_instructions, scans_option, warn_unmatchable
 from app.errors import settings_as_flags
 from app.output import emit, progress
 from core.errors import ConfigError
@@ -34,7 +34,9 @@ def add_demo_arguments(parser: argparse.ArgumentParser, training: bool = False) 
     parser.add_argument("--limit", type=int, default=None, help="only the first N instructions")
     parser.add_argument("--max-steps", type=int, default=MAX_STEPS, help=f"step cap per episode (default {MAX_STEPS})")
     parser.add_argument("--objects", action="store_true", help="include object details in view descriptions")
-    parser.add_argument("--exclude-scans", default="", help="comma-separated scans to leave out (your own unseen split)")
+    parser.add_argument("--scans", default="", help="only these comma-separated scans (e.g. a few houses to train on)")
+    parser.add_argument("--exclude-scans", default="", help="comma-separated scans to leave out (your own unseen split); "
+                                                            "not with --scans, which names every scan used")
 
 
 def generate(dataset: Dataset, args: argparse.Namespace, show: bool = True) -> Iterator[DemoRecord]:
@@ -44,10 +46,7 @@ def generate(dataset: Dataset, args: argparse.Namespace, show: bool = True) -> I
         check_max_steps(args.max_steps)
     if args.limit is not None and args.limit < 1:
         raise ConfigError("--limit", args.limit, "a positive number of instructions")
-    excluded = {s.strip() for s in args.exclude_scans.split(",") if s.strip()}
-    check_scans(dataset, excluded, "--exclude-scans")
-    instructions = [(e, k) for e, k in dataset.instructions(args.split) if e.scan not in excluded][: args.limit]
-    require_instructions(args.split, instructions, dataset, " outside --exclude-scans" if excluded else "")
+    instructions = _selected_instructions(dataset, args)
     if not dataset.has_goals(args.split):
         file = dataset.root / "annotations" / f"R2R_{args.split}.json"
         raise ConfigError("--split", args.split, f"a split with goals: demonstrations follow the teacher to the goal, and {file} "
@@ -58,6 +57,26 @@ def generate(dataset: Dataset, args: argparse.Namespace, show: bool = True) -> I
         for item in instructions:
             yield from demonstrations(dataset, args.split, args.rho, args.seed, args.max_steps, options, [item])
             bar.update()
+
+
+def _selected_instructions(dataset: Dataset, args: argparse.Namespace) -> list:
+    """The split's (episode, instruction index) pairs in ``--scans`` (all scans when empty) and
+    outside ``--exclude-scans``, the first ``--limit`` of them. Each flag's scans must be the
+    dataset's (`app.data.scans_option`), and the two are one or the other: with ``--scans`` every
+    scan used is named, so a scan to leave out is one not listed there (named in both, it would
+    be asked for and refused at once; named only in ``--exclude-scans``, it is out already). A
+    `ConfigError` names the flag, also when no instruction is left."""
+    scans = scans_option(dataset, args.scans, "--scans")
+    excluded = scans_option(dataset, args.exclude_scans, "--exclude-scans")
+    if scans and excluded:
+        raise ConfigError("--exclude-scans", args.exclude_scans,
+                          f"no scans to leave out with --scans {args.scans}: it names every scan used, so leave a scan "
+                          "out by not listing it there")
+    instructions = [(e, k) for e, k in dataset.instructions(args.split)
+                    if (e.scan in scans if scans else e.scan not in excluded)]
+    narrowed_by = " in --scans" if scans else " outside --exclude-scans" if excluded else ""
+    require_instructions(args.split, instructions, dataset, narrowed_by)
+    return instructions[: args.limit]
 
 
 def run(args: argparse.Namespace) -> int:

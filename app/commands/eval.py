@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from app.data import add_data_arguments, check_scans, open_dataset, require_instructions, warn_unmatchable
+from app.data import add_data_arguments, open_dataset, require_instructions, scans_option, warn_unmatchable
 from app.output import DecisionReporter, emit, metric_intervals, metrics_table, progress
 from app.model_settings import add_device_argument, add_dtype_argument, add_threads_argument, checked_threads
 from app.prompt_settings import add_objects_argument, prompt_options
@@ -114,11 +114,8 @@ def _selected_instructions(args: argparse.Namespace, dataset: Dataset) -> list:
     """The split's (episode, instruction index) pairs in ``--scans`` (all scans when empty), the
     first ``--limit`` of them; a `ConfigError` names the flag when none are left."""
     instructions = dataset.instructions(args.split)
-    scans = {s.strip() for s in args.scans.split(",") if s.strip()}
-    if args.scans.strip() and not scans:
-        raise ConfigError("--scans", args.scans, "scan names separated by commas")
+    scans = scans_option(dataset, args.scans, "--scans")
     if scans:
-        check_scans(dataset, scans, "--scans")
         instructions = [(e, k) for e, k in instructions if e.scan in scans]
     require_instructions(args.split, instructions, dataset, " in --scans" if scans else "")
     return instructions[: args.limit]

@@ -88,7 +88,8 @@ def _data_info(args: argparse.Namespace) -> tuple[list, dict[str, Any]]:
     dataset = open_dataset(args)
     records = list(generate(dataset, args))
     info: dict[str, Any] = {"root": str(dataset.root), "split": args.split, "rho": args.rho, "limit": args.limit,
-                            "max_steps": args.max_steps, "objects": args.objects, "exclude_scans": args.exclude_scans}
+                            "max_steps": args.max_steps, "objects": args.objects, "scans": args.scans,
+                            "exclude_scans": args.exclude_scans}
     world = dataset.root / "world.json"
     if world.is_file():
         info["world"] = json.loads(world.read_text(encoding="utf-8"))

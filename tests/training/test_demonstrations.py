@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -107,6 +108,37 @@ def test_cli_demos_writes_the_same_records(tmp_path, synthetic_world, capsys):
     assert "it exists; pass --overwrite" in capsys.readouterr().err and out.read_bytes() == written
     assert main(["demos", "--data", str(synthetic_world.root), "--split", "val_seen", "--out", str(out), "--overwrite"]) == 0
     assert read_demos(out) == list(demonstrations(synthetic_world.dataset(), "val_seen"))
+
+
+def test_cli_demos_takes_only_the_scans_named(tmp_path, r2r_dataset, capsys):
+    """Asked by a researcher: training on 6 of R2R's 61 houses took --exclude-scans naming the
+    other 55. ``--scans A,B`` takes only A and B's instructions — the records --exclude-scans of
+    every other scan gives —, refuses a scan the dataset lacks naming the flag and what it has, and
+    is refused together with --exclude-scans (it names every scan used: one or the other)."""
+    from app.data import scan_list
+
+    data, split = str(r2r_dataset.root), "train"
+    scans = list(dict.fromkeys(e.scan for e, _ in r2r_dataset.instructions(split)[:40]))[:2]
+    others = sorted(set(r2r_dataset.scans()) - set(scans))
+
+    def demos(*flags: str) -> list:
+        out = tmp_path / "demos.jsonl"
+        assert main(["demos", "--data", data, "--split", split, "--limit", "3", "--out", str(out), "--overwrite",
+                     *flags]) == 0, capsys.readouterr().err
+        return read_demos(out)
+
+    only = demos("--scans", ",".join(scans))
+    assert only and {r.scan for r in only} <= set(scans) and len({r.instr_id for r in only}) == 3
+    assert only == demos("--exclude-scans", ",".join(others))
+    out = str(tmp_path / "refused.jsonl")
+    assert main(["demos", "--data", data, "--scans", f"{scans[0]},elsewhere", "--out", out]) == 2
+    assert (f"error: --scans='elsewhere': scans of {r2r_dataset.root}, which has no such scan "
+            f"({scan_list(r2r_dataset.scans())})") in capsys.readouterr().err
+    assert main(["demos", "--data", data, "--scans", scans[0], "--exclude-scans", others[0], "--out", out]) == 2
+    assert (f"error: --exclude-scans='{others[0]}': no scans to leave out with --scans {scans[0]}: it names every scan "
+            "used") in capsys.readouterr().err
+    assert main(["demos", "--data", data, "--scans", " , ", "--out", out]) == 2
+    assert "--scans=' , ': scan names separated by commas" in capsys.readouterr().err and not Path(out).exists()
 
 
 def test_captions_no_reading_can_match_are_noted_with_file_and_key(tmp_path, synthetic_world, capsys):

@@ -289,6 +289,20 @@ def _readme_step_fields() -> set[str]:
     return fields
 
 
+def test_cli_train_keeps_the_scans_it_took_in_the_manifest(tmp_path, synthetic_world, capsys):
+    """``train --scans`` trains on those houses only (`app.commands.demos`) and its manifest's
+    ``data`` says so, as it says ``exclude_scans``; a scan the world lacks is refused before any training."""
+    data, out = str(synthetic_world.root), tmp_path / "model"
+    assert main(["train", "--data", data, "--split", "val_seen", "--out", str(out), "--preset", "tiny", "--vocab-size", "300",
+                 "--epochs", "1", "--limit", "2", "--scans", "synth01", "--threads", "1", "--json"]) == 0
+    manifest = json.loads(capsys.readouterr().out)
+    assert (manifest["data"]["scans"], manifest["data"]["exclude_scans"]) == ("synth01", "")
+    assert json.loads((out / "manifest.json").read_text())["data"]["scans"] == "synth01"
+    assert main(["train", "--data", data, "--split", "val_seen", "--out", str(tmp_path / "other"), "--preset", "tiny",
+                 "--scans", "elsewhere"]) == 2
+    assert "error: --scans='elsewhere': scans of" in capsys.readouterr().err and not (tmp_path / "other").exists()
+
+
 def test_cli_train_then_eval_with_the_lm(tmp_path, synthetic_world, capsys):
     out = tmp_path / "model"
     data = str(synthetic_world.root)
