@@ -4,7 +4,8 @@
    ``OUT/export`` — its ``train.jsonl`` holds teacher demonstrations rebuilt with the corrected
    captions;
 2. train a LoRA adapter on it over run A's model, loaded in its precision (`core.training.recipe.train_from_records`)
-   into ``OUT/adapter`` (run A made with an adapter: that adapter, trained further) — with
+   into ``OUT/adapter`` (run A made with an adapter: that adapter, trained further; its folders
+   where they are now, ``--model`` / ``--adapter``, holding run A's weights: `app.loop_model`) — with
    ``--replay N``, on the corrected records plus N teacher demonstrations of other
    training-split instructions (the export's ``replay.jsonl``) so the finetune rehearses what
    the model already did rather than only the corrected paths;
@@ -32,11 +33,11 @@ from app.data import require_empty_dir
 from app.databases import open_db
 from app.errors import settings_as_flags
 from app.export_notes import PROBES_ONLY, probes_only
-from app.identity import policy_identity, weights_revision
+from app.identity import policy_identity
 from app.loop_captions import arm_captions, arm_config, captions_read, check_run_captions
+from app.loop_model import add_model_arguments, located_source
 from app.model_settings import DECIDING_THREADS, add_device_argument, add_threads_argument
 from app.output import DecisionReporter, emit, progress, training_reporter
-from app.run_inputs import model_problem
 from core.errors import ConfigError, LangNavError, first_few
 from core.eval import MAX_STEPS, run_rollouts, score_rollouts
 from core.eval.significance import SCOPE_NOTE, PairedDifference, path_of
@@ -62,6 +63,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--out", type=Path, required=True, help="directory for the export and the adapter (must be new or empty)")
     parser.add_argument("--db", default=None, help="SQLAlchemy database URL (default sqlite:///$LANGNAV_HOME/studio.db)")
     parser.add_argument("--data", default=None, help="run A's dataset directory, if it moved")
+    add_model_arguments(parser)
     parser.add_argument("--lora", type=int, default=None, metavar="RANK",
                         help=f"LoRA rank of the new adapter (default {DEFAULT_RANK}); a run made with an adapter trains "
                              "that adapter further, at its own rank")
@@ -202,27 +204,6 @@ def check_set_dataset(db, set_name: str, accepted: list, source: RunSource) -> N
                            "their own, or loop over a run made on the set's dataset")
 
 
-def check_run_weights(source: RunSource) -> None:
-    """A `LangNavError` when run A's model folders (model, adapter) no longer hold the weights that
-    made it (a run that stored a weights digest): retrained in place since (``train --adapter A
-    --out A --overwrite``), the loop would train that other model further and compare it, as
-    "run A's model", with run A: a model change mixed with the corrections' effect."""
-    from core.policy.weights_identity import WEIGHTS_DIGEST_PREFIX
-
-    if not source.model_revision.startswith(WEIGHTS_DIGEST_PREFIX):
-        return
-    adapter = Path(source.adapter) if source.adapter else None
-    try:
-        now = weights_revision(Path(source.model_path), adapter)
-    except OSError:
-        now = ""
-    if now != source.model_revision:
-        model = f"{source.model_path}{' + adapter ' + source.adapter if source.adapter else ''}"
-        raise LangNavError(f"run {source.run_id} was made by {model} with other weights than those there now (retrained in "
-                           f"place, replaced or removed since): the loop would train and compare another model as run "
-                           f"{source.run_id}'s; evaluate the model there now (eval --record) and loop that run")
-
-
 def _train_config(config: TrainConfig, args: argparse.Namespace, source: RunSource) -> TrainConfig:
     """The finetune over run A's model, its base loaded as run A had it (`RunSource.dtype`; a run
     stored without one: as saved): a new LoRA of ``--lora``'s rank, or, when run A was made
@@ -254,10 +235,7 @@ def run(args: argparse.Namespace) -> int:
         source = run_source(db, args.run)
         dataset = Dataset(args.data or source.dataset_path)
         check_run_dataset(db, args.run, dataset)
-        problem = model_problem(source)
-        if problem:
-            raise LangNavError(f"run {args.run} {problem}: the loop finetunes run A's own model, where it was made")
-        check_run_weights(source)
+        source = located_source(source, args)  # its model where it is now (--model, --adapter), the run's weights
         check_run_captions(dataset, source)
         config = _train_config(config, args, source)
         if args.disjoint_split == source.split:

@@ -174,10 +174,11 @@ def test_the_held_out_warning_points_at_the_disjoint_split_when_one_was_given():
         "(choose a --disjoint-split whose paths the corrections do not touch)")
 
 
-def _run_with_accepted_fixes(setup, tmp_path, capsys, *eval_flags: str) -> tuple[str, str, tuple]:
-    """A copy of the setup's database with run A: the setup's model (score decode) on val_unseen's
-    first 3 instructions, made with ``eval_flags``; set "fix" holds two accepted corrections, one of
-    a view on a train path and one of the first view run A showed: (url, run id, that view)."""
+def _run_with_accepted_fixes(setup, tmp_path, capsys, *eval_flags: str, model: Path | None = None) -> tuple[str, str, tuple]:
+    """A copy of the setup's database with run A: the setup's model (or ``model``; score decode) on
+    val_unseen's first 3 instructions, made with ``eval_flags``; set "fix" holds two accepted
+    corrections, one of a view on a train path and one of the first view run A showed: (url, run
+    id, that view)."""
     import shutil
 
     from core.world.simulator import Simulator
@@ -188,7 +189,7 @@ def _run_with_accepted_fixes(setup, tmp_path, capsys, *eval_flags: str) -> tuple
     shutil.copy(setup["root"] / "studio.db", tmp_path / "studio.db")
     dataset = Dataset(setup["root"] / "world")
     assert main(["eval", "--data", str(dataset.root), "--split", "val_unseen", "--policy", "lm", "--model",
-                 str(setup["root"] / "model"), "--decode", "score", "--limit", "3", *eval_flags, "--record", "--db", url,
+                 str(model or setup["root"] / "model"), "--decode", "score", "--limit", "3", *eval_flags, "--record", "--db", url,
                  "--json"]) == 0
     run = json.loads(capsys.readouterr().out)["run"]
     simulator = Simulator(dataset)
@@ -350,3 +351,66 @@ def test_the_loop_refuses_a_set_that_corrects_another_dataset_than_run_a_s(setup
     err = capsys.readouterr().err
     assert f"correction set 'fix' corrects views of {setup['root'] / 'world'}, not of run {run_b}'s dataset ({other})" in err
     assert "both must be one dataset's" in err and not (tmp_path / "loop").exists()
+
+
+def test_the_loop_takes_a_moved_run_s_model_where_it_is_now_and_only_its_weights(setup, capsys, tmp_path):
+    """Asked by a researcher: a run whose model folder moved since could not be looped (blame and
+    sweep take --model DIR, the loop had none). ``loop --model DIR`` trains over and evaluates the
+    model there, every arm storing it, when it holds the run's weights (its digest); a folder of
+    other weights is refused naming both, and so is an --adapter for a run made without one."""
+    import shutil
+
+    from safetensors.torch import load_file, save_file
+
+    made = tmp_path / "model"
+    shutil.copytree(setup["root"] / "model", made)
+    url, run, _ = _run_with_accepted_fixes(setup, tmp_path, capsys, model=made)
+    moved = tmp_path / "elsewhere" / "model"
+    moved.parent.mkdir()
+    made.rename(moved)
+    loop = ["loop", "--set", "fix", "--run", run, "--db", url, "--epochs", "1", "--allow-eval-splits"]
+    assert main([*loop, "--out", str(tmp_path / "gone")]) == 2
+    assert (f"a folder that is no longer there (moved or deleted?): the loop finetunes run A's own model; pass --model DIR"
+            in capsys.readouterr().err) and not (tmp_path / "gone").exists()
+    other = tmp_path / "other"
+    shutil.copytree(moved, other)
+    tensors = load_file(other / "model.safetensors")
+    name = sorted(tensors)[0]
+    save_file({**tensors, name: tensors[name] + 1}, other / "model.safetensors", metadata={"format": "pt"})
+    assert main([*loop, "--out", str(tmp_path / "refused"), "--model", str(other)]) == 2
+    assert capsys.readouterr().err.strip() == (
+        f"error: {other} holds other weights than {made}, which made run {run}: the loop finetunes and compares run A's own "
+        f"model; pass --model (and --adapter) folders holding run {run}'s weights")
+    assert main([*loop, "--out", str(tmp_path / "refused"), "--model", str(moved), "--adapter", str(other)]) == 2
+    assert capsys.readouterr().err.startswith(f"error: --adapter='{other}': no adapter for run {run}: it was made without one")
+    assert main([*loop, "--out", str(tmp_path / "refused"), "--run", str(setup["lm_run"]), "--model", str(moved)]) == 2
+    assert (f"error: run {setup['lm_run']} stored no weights digest (it was stored before runs kept one), so {moved} cannot "
+            "be checked") in capsys.readouterr().err
+    assert not (tmp_path / "refused").exists()
+    out = tmp_path / "loop"
+    assert main([*loop, "--out", str(out), "--model", str(moved), "--disjoint-split", "val_seen", "--limit", "1", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert json.loads((out / "adapter" / "manifest.json").read_text())["config"]["base"] == str(moved)
+    db = open_database(url)
+    try:
+        assert {run_source(db, r).model_path for r in (result["run_b"], *result["disjoint_runs"])} == {str(moved)}
+    finally:
+        db.close()
+
+
+def test_the_loop_trains_a_moved_run_s_adapter_further_where_it_is_now(setup, capsys, tmp_path):
+    """A run of BASE + ADAPTER whose adapter folder moved: the loop said its weights were "retrained
+    in place, replaced or removed since"; it now says the adapter folder is gone, and with
+    ``--adapter DIR`` trains the adapter there further (checked to be the run's by its digest)."""
+    url, model, adapter, run = _adapter_run_with_an_accepted_fix(setup, tmp_path, capsys)
+    moved = tmp_path / "moved-adapter"
+    adapter.rename(moved)
+    loop = ["loop", "--set", "fix", "--run", run, "--db", url, "--epochs", "1"]
+    assert main([*loop, "--out", str(tmp_path / "gone")]) == 2
+    assert capsys.readouterr().err.startswith(f"error: run {run} was made with the adapter in {adapter}, a folder that is "
+                                              "no longer there (moved or deleted?)")
+    out = tmp_path / "loop"
+    assert main([*loop, "--out", str(out), "--adapter", str(moved), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["trained_further"] == str(moved)
+    assert json.loads((out / "adapter" / "manifest.json").read_text())["continued_from"]["adapter"] == str(moved)
