@@ -64,7 +64,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--threads", type=int, default=1, help="CPU threads for torch (default 1: fastest for small models on a shared CPU)")
     add_device_argument(parser, "trains")
     parser.add_argument("--json", action="store_true", help="print the manifest as one JSON object")
-    parser.set_defaults(func=run)
+    parser.set_defaults(func=run, demo_defaults={name: parser.get_default(name) for _, name in DEMO_OPTIONS})
 
 
 def _config(args: argparse.Namespace) -> TrainConfig:
@@ -142,6 +142,24 @@ def check_training_memory(base: Path, config: TrainConfig) -> None:
         raise CheckpointError(base, problem)
 
 
+#: the options that shape the demonstrations ``train`` makes (flag, attribute): a ``--demos`` file
+#: holds demonstrations made already, so with it they would change nothing
+DEMO_OPTIONS = (("--data", "data"), ("--split", "split"), ("--rho", "rho"), ("--limit", "limit"),
+                ("--max-steps", "max_steps"), ("--objects", "objects"), ("--scans", "scans"), ("--exclude-scans", "exclude_scans"))
+
+
+def _check_demo_options_unused(args: argparse.Namespace) -> None:
+    """With ``--demos``, a `ConfigError` naming the first of `DEMO_OPTIONS` given another value
+    than its default (``args.demo_defaults``, set by `register`): it would be ignored silently.
+    ``--seed`` also seeds training, so it stays."""
+    defaults = getattr(args, "demo_defaults", {})
+    given = [(flag, getattr(args, name)) for flag, name in DEMO_OPTIONS if name in defaults and getattr(args, name) != defaults[name]]
+    if args.demos and given:
+        flags = ", ".join(flag for flag, _ in given)
+        raise ConfigError(given[0][0], given[0][1], f"no {flags} with --demos {args.demos}: the file holds demonstrations "
+                                                    "made already (make them with 'langnav demos' and these options, or drop --demos)")
+
+
 def _check_demos_outside(args: argparse.Namespace) -> None:
     """A `ConfigError` naming ``--demos`` or ``--tokenizer-demos`` for a file inside ``--out``:
     saving the new checkpoint replaces that folder and all its files, the user's demonstrations
@@ -161,6 +179,7 @@ def run(args: argparse.Namespace) -> int:
     require_empty_dir(args.out, "--out", "pass --overwrite to replace the model there", args.overwrite)
     check_out_replaceable(args.out, config)
     _check_demos_outside(args)
+    _check_demo_options_unused(args)
     if args.tokenizer_demos and config.base:
         raise ConfigError("--tokenizer-demos", [str(p) for p in args.tokenizer_demos],
                           "only when training from scratch: --base keeps the base model's tokenizer")

@@ -3,7 +3,7 @@
 An adapter loads from ``adapter_model.safetensors`` beside its ``adapter_config.json`` (never a
 pickle), only over the base it was made for (our manifest's base fingerprint, or the local base
 its config names), and only when it changes weights: a prompt-learning adapter (prefix or prompt
-tuning: learnt virtual tokens) is refused. Failures are `core.policy.checkpoint.CheckpointError`\s
+tuning: learnt virtual tokens) is refused. Failures raise `core.policy.checkpoint.CheckpointError`,
 naming the directory or file and the fix.
 """
 

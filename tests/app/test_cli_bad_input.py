@@ -59,6 +59,25 @@ def test_demo_and_tokenizer_settings_are_named_as_typed(synthetic_world, capsys,
     assert err.count("\n") == 1 and err.startswith(f"error: {problem}"), err
 
 
+@pytest.mark.parametrize("options, problem", [
+    (["--rho", "0.2"], "--rho=0.2: no --rho with --demos"),
+    (["--scans", "a", "--limit", "3"], "--limit=3: no --limit, --scans with --demos"),
+    (["--data", "DATA", "--objects"], "--data='DATA': no --data, --objects with --demos"),
+    (["--split", "val_seen"], "--split='val_seen': no --split with --demos"),
+])
+def test_options_that_shape_demonstrations_are_refused_with_a_demos_file(synthetic_world, capsys, tmp_path, options, problem):
+    """``train --demos FILE`` trained on FILE and silently ignored ``--rho``, ``--scans`` and the
+    other options that shape the demonstrations ``train`` makes itself; each is now an error
+    naming them, before anything is trained or written."""
+    demos, out = tmp_path / "demos.jsonl", tmp_path / "model"
+    demos.write_text("", encoding="utf-8")
+    options = [str(synthetic_world.root) if a == "DATA" else a for a in options]
+    code, stdout, err = run_cli(["train", "--demos", str(demos), *options, "--out", str(out)], capsys)
+    assert code == 2 and stdout == "" and not out.exists()
+    assert err.count("\n") == 1 and err.startswith("error: " + problem.replace("DATA", str(synthetic_world.root))), err
+    assert f"with --demos {demos}: the file holds demonstrations made already" in err
+
+
 @pytest.mark.parametrize("command", [["eval", "--policy", "random"], ["demos", "--out", "OUT"]])
 def test_a_split_without_instructions_is_refused(synthetic_world, capsys, tmp_path, command):
     """An episodes file holding ``[]`` evaluated to "instructions 0" and wrote 0 records, exit 0."""
