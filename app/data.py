@@ -87,3 +87,13 @@ def require_instructions(split: str, instructions: list, dataset: Dataset, narro
     file holding ``[]``, or every instruction filtered out by ``narrowed_by``'s option)."""
     if not instructions:
         raise ConfigError("--split", split, f"a split with instructions{narrowed_by} ({dataset.root} has none)")
+
+
+def first_instructions(instructions: list, limit: int | None, split: str, narrowed_by: str = "", prefix: str = "") -> list:
+    """The first ``limit`` of ``instructions`` (all of them when None). A ``limit`` past their
+    number takes all of them and says so in one line on stderr (``"--limit 100000 is past
+    val_seen's 1021 instructions: all of them"``), so a clipped run is not taken for the size asked."""
+    if limit is not None and limit > len(instructions):
+        print(f"{prefix}note: --limit {limit} is past {split}'s {len(instructions)} instruction"
+              f"{'s' if len(instructions) > 1 else ''}{narrowed_by}: all of them", file=sys.stderr)
+    return instructions[:limit]

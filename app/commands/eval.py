@@ -8,7 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from app.data import add_data_arguments, open_dataset, require_instructions, scans_option, warn_unmatchable
+from app.data import (add_data_arguments, first_instructions, open_dataset, require_instructions, scans_option,
+                      warn_unmatchable)
 from app.output import DecisionReporter, emit, metric_intervals, metrics_table, progress
 from app.model_settings import add_device_argument, add_dtype_argument, add_threads_argument, checked_threads
 from app.prompt_settings import add_objects_argument, prompt_options
@@ -112,13 +113,15 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 def _selected_instructions(args: argparse.Namespace, dataset: Dataset) -> list:
     """The split's (episode, instruction index) pairs in ``--scans`` (all scans when empty), the
-    first ``--limit`` of them; a `ConfigError` names the flag when none are left."""
+    first ``--limit`` of them (`first_instructions`: a limit past them says so); a `ConfigError`
+    names the flag when none are left."""
     instructions = dataset.instructions(args.split)
     scans = scans_option(dataset, args.scans, "--scans")
     if scans:
         instructions = [(e, k) for e, k in instructions if e.scan in scans]
-    require_instructions(args.split, instructions, dataset, " in --scans" if scans else "")
-    return instructions[: args.limit]
+    narrowed_by = " in --scans" if scans else ""
+    require_instructions(args.split, instructions, dataset, narrowed_by)
+    return first_instructions(instructions, args.limit, args.split, narrowed_by, prefix="eval: ")
 
 
 def _summary_text(args: argparse.Namespace, policy, payload: dict[str, Any], captions, options) -> str:

@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from app.data import DATA, require_instructions, warn_unmatchable
+from app.data import DATA, first_instructions, require_instructions, warn_unmatchable
 from app.model_settings import add_device_argument, add_dtype_argument, add_threads_argument, checked_threads
 from app.output import DecisionReporter, progress
 from app.prompt_settings import add_objects_argument, prompt_options
@@ -203,7 +203,7 @@ def _config_over(database: Any, choices: tuple[Dataset, Any, str], args: argpars
     if note:
         print(f"studio: {note}", file=sys.stderr)
     options, options_from = prompt_options(getattr(args, "objects", None), args.model, args.adapter)
-    shown = dataset.instructions(split)[: args.limit]
+    shown = first_instructions(dataset.instructions(split), args.limit, split, prefix="studio: ")
     warn_without_pictures(images, {e.scan for e, _ in shown})
     with progress(len(shown), f"evaluating on {split} (once)", delay=1.0) as bar:
         run_id, created = ensure_run(database, dataset, policy, policy_identity(policy, args.adapter), split, args.decode,

@@ -60,3 +60,15 @@ def test_an_unknown_option_is_reported_with_the_commands_usage(capsys):
         err = capsys.readouterr().err
         assert exit_.value.code == 2 and err.startswith(usage), err
         assert f"error: unrecognized arguments: {argv[-1] if argv[0] == 'world' else '--seeds 1'}" in err
+
+
+def test_a_limit_past_the_split_says_it_takes_all_of_it(synthetic_world, capsys):
+    """``--limit 100000`` on a split of 6 instructions evaluated the 6 without a word."""
+    assert main(["eval", "--data", str(synthetic_world.root), "--limit", "100000"]) == 0
+    captured = capsys.readouterr()
+    assert "instructions  6" in captured.out
+    assert captured.err == "eval: note: --limit 100000 is past val_seen's 6 instructions: all of them\n"
+    assert main(["eval", "--data", str(synthetic_world.root), "--limit", "6", "--scans", "synth01"]) == 0
+    assert capsys.readouterr().err == ""  # a limit the split reaches says nothing
+    assert main(["eval", "--data", str(synthetic_world.root), "--limit", "7", "--scans", "synth01", "--json"]) == 0
+    assert capsys.readouterr().err.endswith("past val_seen's 6 instructions in --scans: all of them\n")

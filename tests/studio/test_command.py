@@ -70,6 +70,14 @@ def test_prepare_evaluates_once_then_reuses_the_run(studio_world, model_dir, tmp
         built.database.close()
 
 
+def test_a_limit_past_the_split_says_the_studio_shows_all_of_it(studio_world, model_dir, tmp_path, capsys):
+    url = f"sqlite:///{tmp_path / 'cli.db'}"
+    count = len(studio_world.dataset().instructions("val_seen"))
+    config, _ = prepare(_args(data=str(studio_world.root), model=model_dir, db=url, split="val_seen", limit=count + 90))
+    assert f"studio: note: --limit {count + 90} is past val_seen's {count} instructions: all of them\n" in capsys.readouterr().err
+    config.database.close()
+
+
 def test_a_launch_with_max_steps_opens_the_capped_run_eval_stored(studio_world, model_dir, tmp_path, capsys):
     """helper-50's find with a 7B model (minutes per decision): the studio re-evaluated the split
     under the default 15 steps although `eval --max-steps 2 --record` had stored that run, and had
