@@ -174,19 +174,30 @@ def get_run(session: Session, run_id: int) -> RunRow:
 
 def _runs_held(session: Session, shown: int = 8) -> str:
     """Which runs the database holds, for an unknown run's message: ``"it holds runs 1, 2, 5"``,
-    ``"it holds runs 4–11 and 3 older ones (1–3)"`` (the newest ``shown`` ids, consecutive ones as
-    a range, then how many lower ids there are and which: `_id_ranges`, or only the lowest and
-    highest when that is long), ``"it holds run 5"``, or ``"it holds no runs"``."""
+    ``"it holds runs 1–11"``, ``"it holds runs 9–17 and 2 older ones (1, 3)"`` (the newest ``shown``
+    ids and the rest of a consecutive stretch they end in, consecutive ones as a range, then how
+    many lower ids there are and which: `_id_ranges`, or only the lowest and highest when that is
+    long), ``"it holds run 5"``, or ``"it holds no runs"``."""
     ids = session.scalars(select(RunRow.id).order_by(RunRow.id.desc())).all()
     if not ids:
         return "it holds no runs"
-    text = f"it holds run{'s' if len(ids) > 1 else ''} {_id_ranges(sorted(ids[:shown]))}"
-    older = sorted(ids[shown:])
+    cut = _newest_cut(ids, shown)
+    text = f"it holds run{'s' if len(ids) > 1 else ''} {_id_ranges(sorted(ids[:cut]))}"
+    older = sorted(ids[cut:])
     if older:
         ranges = _id_ranges(older)
         which = ranges if ranges.count(",") < 3 else f"{older[0]} to {older[-1]}, with gaps"
         text += f" and {len(older)} older one{'s' if len(older) > 1 else ''} ({which})"
     return text
+
+
+def _newest_cut(ids: list[int], shown: int) -> int:
+    """How many of the descending ``ids`` to name one by one: ``shown``, or more where the
+    ``shown``-th continues a consecutive stretch (runs 1–9 read "1–9", not "2–9 and 1 older one")."""
+    cut = min(shown, len(ids))
+    while cut < len(ids) and ids[cut] == ids[cut - 1] - 1:
+        cut += 1
+    return cut
 
 
 def _id_ranges(ids: list[int]) -> str:

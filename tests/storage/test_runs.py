@@ -397,7 +397,7 @@ def test_an_unknown_run_says_which_runs_the_database_holds(db, synthetic_world):
     ids = [record_run(db, dataset, ModelInfo("random", revision=str(i)), "val_seen", "random", rollouts, metrics) for i in range(10)]
     with db.read() as session, pytest.raises(UnknownIdError) as raised:
         get_run(session, 99)
-    assert str(raised.value).endswith(f"(it holds runs {ids[2]}–{ids[-1]} and 2 older ones ({ids[0]}, {ids[1]}))")
+    assert str(raised.value).endswith(f"(it holds runs {ids[0]}–{ids[-1]})")  # not "{ids[2]}–{ids[-1]} and 2 older ones"
 
 
 def test_the_runs_an_unknown_run_names_read_as_ranges_and_counted_older_ones():
@@ -415,10 +415,13 @@ def test_the_runs_an_unknown_run_names_read_as_ranges_and_counted_older_ones():
             return self.ids
 
     assert _id_ranges([1, 2, 4, 5, 6, 7, 9]) == "1, 2, 4–7, 9" and _id_ranges([3]) == "3"
-    assert _runs_held(Held(range(1, 12))) == "it holds runs 4–11 and 3 older ones (1–3)"
+    assert _runs_held(Held(range(1, 12))) == "it holds runs 1–11"  # not "4–11 and 3 older ones (1–3)"
+    assert _runs_held(Held(range(1, 10))) == "it holds runs 1–9"  # not "2–9 and 1 older one (1)"
     assert _runs_held(Held([2, 5, 6, 9])) == "it holds runs 2, 5, 6, 9"
     assert _runs_held(Held([5])) == "it holds run 5"
-    assert _runs_held(Held([1, 3, *range(9, 18)])) == "it holds runs 10–17 and 3 older ones (1, 3, 9)"
+    assert _runs_held(Held([1, 3, *range(9, 18)])) == "it holds runs 9–17 and 2 older ones (1, 3)"
+    assert _runs_held(Held([1, 2, *range(4, 18, 2)])) == "it holds runs 1, 2, 4, 6, 8, 10, 12, 14, 16"
+    assert _runs_held(Held([1, *range(3, 19, 2)])) == "it holds runs 3, 5, 7, 9, 11, 13, 15, 17 and 1 older one (1)"
     assert _runs_held(Held([1, 3, 5, 7, *range(50, 58)])) == "it holds runs 50–57 and 4 older ones (1 to 7, with gaps)"
 
 
