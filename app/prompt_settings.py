@@ -9,6 +9,8 @@ a run reads what it read.
 from __future__ import annotations
 
 import argparse
+import json
+import sys
 from pathlib import Path
 
 from core.prompting.template import PromptOptions
@@ -21,10 +23,14 @@ def add_objects_argument(parser: argparse.ArgumentParser) -> None:
 
 
 def prompt_options(objects: bool | None, model_dir: Path | str | None = None, adapter_dir: Path | str | None = None,
-                   lm: bool = True) -> tuple[PromptOptions, str]:
+                   lm: bool = True, prefix: str = "") -> tuple[PromptOptions, str]:
     """The prompt layout to evaluate with and where it came from (``"--objects"``, ``"model
-    manifest"`` or ``"default"``): the flag when given, else the LM's manifest, else off."""
+    manifest"`` or ``"default"``): the flag when given, else the LM's manifest, else off. A flag
+    an LM's manifest contradicts is still followed, with `layout_warning` on stderr (after ``prefix``)."""
     if objects is not None:
+        warning = layout_warning(objects, model_dir, adapter_dir) if lm else None
+        if warning:
+            print(prefix + warning, file=sys.stderr)
         return PromptOptions(object_details=objects), "--objects" if objects else "--no-objects"
     if lm:  # the layout `load_lm_policy` gives the policy (`LMPolicy.prompt_options`), read without loading it
         from core.policy.checkpoint import trained_prompt_options
@@ -34,3 +40,18 @@ def prompt_options(objects: bool | None, model_dir: Path | str | None = None, ad
         if trained is not None:
             return trained, "model manifest"
     return PromptOptions(), "default"
+
+
+def layout_warning(objects: bool, model_dir: Path | str | None = None, adapter_dir: Path | str | None = None) -> str | None:
+    """The warning for ``--objects`` (``objects`` True) or ``--no-objects`` given for an LM whose
+    manifest says it was trained the other way, naming that manifest; None when none says or it agrees."""
+    from core.policy.checkpoint import object_details_manifest
+    from core.policy.lm import resolve_model_dir
+
+    said = object_details_manifest(resolve_model_dir(model_dir), adapter_dir)
+    if said is None or said[0] == objects:
+        return None
+    trained, manifest = said
+    return (f"warning: --{'' if objects else 'no-'}objects, but {manifest} says the model was trained "
+            f"{'with' if trained else 'without'} object details (data.objects: {json.dumps(trained)}): it reads a prompt "
+            "layout it was not trained on")

@@ -71,7 +71,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     dataset = open_dataset(args)
     instructions = _selected_instructions(args, dataset)
     captions = _true_captions(dataset, instructions) if args.true_captions else None
-    options, options_from = prompt_options(args.objects, args.model, args.adapter, lm=args.policy == "lm")
+    options, options_from = prompt_options(args.objects, args.model, args.adapter, lm=args.policy == "lm", prefix="eval: ")
     goals = dataset.has_goals(args.split)
     if not goals and args.record:
         raise ConfigError("--split", args.split, "a split with goals to --record a run (this one has none, LANGNAV_FORMAT §1; "

@@ -202,7 +202,7 @@ def _config_over(database: Any, choices: tuple[Dataset, Any, str], args: argpars
     note = sim_to_real_note(policy, args.adapter, dataset)
     if note:
         print(f"studio: {note}", file=sys.stderr)
-    options, options_from = prompt_options(getattr(args, "objects", None), args.model, args.adapter)
+    options, options_from = prompt_options(getattr(args, "objects", None), args.model, args.adapter, prefix="studio: ")
     shown = first_instructions(dataset.instructions(split), args.limit, split, prefix="studio: ")
     warn_without_pictures(images, {e.scan for e, _ in shown})
     with progress(len(shown), f"evaluating on {split} (once)", delay=1.0) as bar:

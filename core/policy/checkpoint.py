@@ -133,6 +133,13 @@ def trained_object_details(model_dir: str | Path, adapter_dir: str | Path | None
     """Whether the checkpoint was trained on prompts with object details (its manifest's
     ``data.objects``; an adapter's manifest first, then its base's), or None when no manifest says
     (a checkpoint from elsewhere, or one trained on a ``--demos`` file)."""
+    said = object_details_manifest(model_dir, adapter_dir)
+    return None if said is None else said[0]
+
+
+def object_details_manifest(model_dir: str | Path, adapter_dir: str | Path | None = None) -> tuple[bool, Path] | None:
+    """`trained_object_details` and the ``manifest.json`` that says it, or None when none does; a
+    ``data`` or ``data.objects`` of the wrong type is a `CheckpointError` naming the file."""
     for root in ([adapter_dir] if adapter_dir else []) + [model_dir]:
         data = read_manifest(root).get("data", {})
         if not isinstance(data, dict):
@@ -141,7 +148,7 @@ def trained_object_details(model_dir: str | Path, adapter_dir: str | Path | None
         if objects is not None and not isinstance(objects, bool):
             raise CheckpointError(Path(root) / MANIFEST, f"key 'data.objects': expected true or false, got {json.dumps(objects)}")
         if objects is not None:
-            return objects
+            return objects, Path(root) / MANIFEST
     return None
 
 

@@ -388,8 +388,11 @@ def test_a_model_trained_with_object_details_is_evaluated_with_them(tmp_path, sy
     assert run_source(db, payload["run"]).options().object_details is True
     db.close()
     assert main([*evaluate, "--no-objects", "--json"]) == 0
-    payload = json.loads(capsys.readouterr().out)
+    captured = capsys.readouterr()
+    payload = json.loads(captured.out)
     assert payload["prompt_options"]["object_details"] is False and payload["prompt_options_from"] == "--no-objects"
+    assert (f"eval: warning: --no-objects, but {out / 'manifest.json'} says the model was trained with object details "
+            "(data.objects: true): it reads a prompt layout it was not trained on\n") in captured.err
     assert main(evaluate) == 0
     assert "object details on (model manifest)" in capsys.readouterr().out
     assert main(["eval", "--data", data, "--split", "val_seen", "--limit", "2"]) == 0  # a baseline: the default layout
