@@ -362,13 +362,26 @@ def quiet_transformers() -> Iterator[None]:
     progress and errors say what matters), restored afterwards."""
     from transformers.utils import logging as hf_logging
 
-    verbosity, bars = hf_logging.get_verbosity(), hf_logging.is_progress_bar_enabled()
+    verbosity = hf_logging.get_verbosity()
     hf_logging.set_verbosity_error()
+    try:
+        with no_transformers_bars():
+            yield
+    finally:
+        hf_logging.set_verbosity(verbosity)
+
+
+@contextmanager
+def no_transformers_bars() -> Iterator[None]:
+    """transformers' own progress bars off (its "Writing model shards" while a model saves: the
+    command's bars say what is happening), then back as they were."""
+    from transformers.utils import logging as hf_logging
+
+    bars = hf_logging.is_progress_bar_enabled()
     hf_logging.disable_progress_bar()
     try:
         yield
     finally:
-        hf_logging.set_verbosity(verbosity)
         if bars:
             hf_logging.enable_progress_bar()
 

@@ -262,7 +262,8 @@ def _marker_doubt(file: Path) -> str | None:
 
 def save_checkpoint(model: Any, tokenizer: Any, out: Path, manifest: dict[str, Any], config: TrainConfig) -> None:
     """HF format with safetensors: the full model and tokenizer, or only the LoRA adapter; a model
-    made from a base (LoRA or finetune) records the base and its fingerprint.
+    made from a base (LoRA or finetune) records the base and its fingerprint. transformers' own
+    progress bar stays off while it is written (`no_transformers_bars`), then as it was.
 
     ``out`` ends up holding this checkpoint alone: it is written to a sibling folder that then
     replaces ``out`` and whatever it held, since files left from an earlier model there (weights,
@@ -280,7 +281,10 @@ def save_checkpoint(model: Any, tokenizer: Any, out: Path, manifest: dict[str, A
         manifest["base_fingerprint"] = base_fingerprint(Path(config.base).expanduser())
     if config.trains_adapter:
         sort_adapter_sets(model)
-    model.save_pretrained(str(staging), safe_serialization=True)
+    from core.policy.checkpoint import no_transformers_bars
+
+    with no_transformers_bars():  # not transformers' "Writing model shards" after langnav's own bars
+        model.save_pretrained(str(staging), safe_serialization=True)
     if not config.trains_adapter:  # an adapter reads its base's tokenizer
         tokenizer.save_pretrained(str(staging))
     write_manifest(staging, manifest)

@@ -401,6 +401,21 @@ def test_a_model_trained_with_object_details_is_evaluated_with_them(tmp_path, sy
     assert json.loads(capsys.readouterr().out)["prompt_options_from"] == "--objects"
 
 
+def test_saving_prints_no_progress_bar_of_transformers_and_leaves_its_bars_as_they_were(tmp_path, synthetic_world, capsys):
+    """``train`` printed transformers' "Writing model shards" bar on stderr after its own."""
+    from transformers.utils import logging as hf_logging
+
+    was = hf_logging.is_progress_bar_enabled()
+    hf_logging.enable_progress_bar()
+    try:
+        assert main(["train", "--data", str(synthetic_world.root), "--split", "val_seen", "--out", str(tmp_path / "m"),
+                     "--preset", "tiny", "--vocab-size", "300", "--epochs", "1", "--threads", "1"]) == 0
+        assert "Writing model shards" not in capsys.readouterr().err and (tmp_path / "m" / "model.safetensors").is_file()
+        assert hf_logging.is_progress_bar_enabled()
+    finally:
+        (hf_logging.enable_progress_bar if was else hf_logging.disable_progress_bar)()
+
+
 def test_train_warns_when_steps_did_not_fit_the_context():
     from app.commands.train import dropped_text
 
