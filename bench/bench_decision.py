@@ -61,12 +61,16 @@ class NaivePolicy:
         pass
 
     def generate(self, ids):
-        """``model.generate`` greedily from the (1, n) prompt ids: prompt + new token ids."""
+        """``model.generate`` greedily from the (1, n) prompt ids: prompt + new token ids, ending at
+        the tokens the engine ends an answer at (`core.policy.engine.stop_tokens`)."""
         import torch
 
+        from core.policy.engine import stop_tokens
+
+        stops = sorted(stop_tokens(self.model, self.tokenizer.eos_token_id))
         with torch.inference_mode():
             return self.model.generate(ids, max_new_tokens=self.max_new_tokens, do_sample=False,
-                                       eos_token_id=self.tokenizer.eos_token_id, pad_token_id=self.tokenizer.pad_token_id)
+                                       eos_token_id=stops, pad_token_id=self.tokenizer.pad_token_id)
 
     def act(self, observation):
         started = time.perf_counter()

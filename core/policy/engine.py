@@ -113,6 +113,7 @@ class DecisionEngine:
         self.device = model_device(model)  # every input is created there (a GPU's, or the CPU)
         self.tokenizer = tokenizer
         self.eos_id = int(tokenizer.eos_token_id)
+        self.stop_ids = stop_tokens(model, self.eos_id)  # where a greedy answer ends, as `generate` ends it
         self.max_new_tokens = max_new_tokens
         self.layout = AttentionLayout.of(model.config, _config_file(model))
         self.context = context_length(model, tokenizer)
@@ -295,7 +296,8 @@ class DecisionEngine:
     def _greedy(self, trie: _Trie, length: int) -> str:
         """Greedy decoding: along the trie from the known logits; off the trie, speculatively
         (a draft copied from the prompt, verified in one forward pass, see `_verify`).
-        Stops at EOS, at a newline (§7 reads the first line only) or after ``max_new_tokens``."""
+        Stops at an end token (`stop_tokens`), at a newline (§7 reads the first line only) or after
+        ``max_new_tokens``."""
         torch = self.torch
         generated: list[int] = []
         logits, level = self._last_logits, trie.root
@@ -303,7 +305,7 @@ class DecisionEngine:
         rows: Any = None  # logits after each draft token, from the last verification pass
         while len(generated) < self.max_new_tokens:
             token = int(torch.argmax(logits))
-            if token == self.eos_id:
+            if token in self.stop_ids:
                 break
             generated.append(token)
             if self._is_newline(token):
@@ -389,6 +391,16 @@ def _config_file(model: Any) -> str:
     return f"{source}/config.json" if source else "config.json"
 
 
+def stop_tokens(model: Any, eos_id: int) -> frozenset[int]:
+    """The tokens a greedy answer ends at: the tokenizer's end-of-sequence token ``eos_id`` and
+    those the model's generation config names (``eos_token_id``, an id or a list: an instruct
+    model's end of turn and end of text), where HF ``generate`` stops too. A scored answer always
+    ends with ``eos_id``."""
+    named = getattr(getattr(model, "generation_config", None), "eos_token_id", None)
+    named = [named] if isinstance(named, int) else list(named or ())
+    return frozenset([eos_id, *(int(token) for token in named if isinstance(token, int))])
+
+
 def context_length(model: Any, tokenizer: Any) -> int:
     """The model's context in tokens: ``max_position_embeddings`` (or ``n_positions``), else the
     tokenizer's ``model_max_length`` when that is a real number."""
@@ -413,4 +425,4 @@ def log_softmax_sum(logits: Any, targets: Sequence[int]) -> float:
     return float(sum(logp[i, t] for i, t in enumerate(targets)))
 
 
-__all__ = ["ContextError", "DecisionEngine", "EngineResult", "context_length", "log_softmax_sum"]
+__all__ = ["ContextError", "DecisionEngine", "EngineResult", "context_length", "log_softmax_sum", "stop_tokens"]

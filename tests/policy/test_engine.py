@@ -252,3 +252,25 @@ def test_drafts_prefer_earlier_off_option_answers():
     assert engine._draft([6], len(prompt)) == [41, 42, engine.eos_id]  # the earlier answer, not the prompt's 6 → 7
     assert engine._draft([40, 6, 41], len(prompt)) == [42, engine.eos_id]
     assert engine._draft([7], len(prompt)) == [8, 9]  # unknown to the answers: the prompt
+
+
+def test_a_greedy_answer_ends_at_every_end_token_the_generation_config_names():
+    """An instruct model's generation_config.json names several end tokens (end of turn, end of
+    text): ``generate`` stops at any of them, and so must the engine's greedy reading."""
+    import copy
+
+    model, tokenizer = copy.deepcopy(lm_fixtures.trained()), lm_fixtures.tokenizer()  # the shared model stays as it is
+    eos, record = tokenizer.eos_token_id, lm_fixtures.records()[0]
+    ids = DecisionEngine(model, tokenizer).encode_prompt(record.prompt)
+
+    def generated(**stop):
+        with torch.no_grad():
+            out = model.generate(torch.tensor([ids]), max_new_tokens=4, do_sample=False, pad_token_id=tokenizer.pad_token_id, **stop)
+        return out[0, len(ids):].tolist()
+
+    free = generated(eos_token_id=eos)
+    assert len(free) >= 3 and eos not in free[:2] and "\n" not in tokenizer.decode(free[:2])  # two plain tokens first
+    model.generation_config.eos_token_id = [eos, free[1]]  # its second token ends an answer now
+    assert generated() == free[:2]  # generate stops there (writing the end token)
+    result = DecisionEngine(model, tokenizer).evaluate(record.prompt, [record.answer])
+    assert result.greedy_text == tokenizer.decode(free[:1], skip_special_tokens=True) != plain_greedy(lm_fixtures.trained(), tokenizer, ids)
