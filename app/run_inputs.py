@@ -107,8 +107,9 @@ def load_policy(source: RunSource, args: argparse.Namespace) -> Any:
     model = args.model or source.model_path
     problem = None if args.model else model_problem(source)
     if problem:
-        raise LangNavError(f"run {source.run_id} {problem}; pass --model DIR (a causal LM directory"
-                           + (": the run's weights where they are now)" if source.model_path not in BASELINES else ") or blame an LM run"))
+        hint = ("(a causal LM directory) or blame an LM run" if source.model_path in BASELINES
+                else "(a causal LM directory: the run's weights where they are now)")
+        raise LangNavError(f"run {source.run_id} {problem}; pass --model DIR {hint}")
     adapter = args.adapter or (source.adapter or None)
     decode = source.decode if source.decode in ("greedy", "score") else "greedy"
     requested = getattr(args, "dtype", None)

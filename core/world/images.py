@@ -96,12 +96,15 @@ class DirectoryImages:
         return join_strip(views)  # type: ignore[arg-type]
 
 
+#: the ``{view}`` parts of the file names `DirectoryImages.path` builds: "0" to "35", unpadded
+_VIEW_NAMES = frozenset(str(view) for view in range(VIEWS_PER_VIEWPOINT))
+
+
 def _is_view_file(name: str) -> bool:
     """Whether a file name is ``{viewpoint}_{view}{suffix}`` as `DirectoryImages.path` builds it."""
-    stem, suffix = name[: -len(Path(name).suffix) or None], Path(name).suffix
-    viewpoint, _, view = stem.rpartition("_")
-    return (suffix in IMAGE_SUFFIXES and bool(viewpoint) and view.isdigit() and str(int(view)) == view
-            and int(view) < VIEWS_PER_VIEWPOINT)
+    path = Path(name)
+    viewpoint, _, view = path.stem.rpartition("_")
+    return path.suffix in IMAGE_SUFFIXES and bool(viewpoint) and view in _VIEW_NAMES
 
 
 def join_strip(images: list[Image.Image]) -> Image.Image:
