@@ -4,7 +4,8 @@
 A model is loaded on the CPU (where its files are checked and `core.policy.checkpoint.load_model`
 proves it causal), then moved to the device with its adapter. The decision engine, the trainer and
 token attributions create every tensor on the device of the model's weights (`model_device`), so a
-model moved to a GPU by hand before its `LMPolicy` (its engine) is built works the same way. A
+model moved to a GPU by hand works the same way, before or after its `LMPolicy` (its engine) is
+built: the engine looks at each decision and drops a cache left on the old device. A
 device this torch cannot use is refused before any weights are read (`check_device`), and so are
 weights that would not fit in its free memory (`device_memory_problem`).
 

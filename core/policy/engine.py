@@ -110,7 +110,7 @@ class DecisionEngine:
             raise LangNavError("the tokenizer defines no end-of-sequence token (eos_token); set one in its tokenizer_config.json")
         self.torch = torch
         self.model = model.eval()
-        self.device = model_device(model)  # every input is created there (a GPU's, or the CPU)
+        self.device = model_device(model)  # every input is created there (a GPU's, or the CPU); see _follow_model
         self.tokenizer = tokenizer
         self.eos_id = int(tokenizer.eos_token_id)
         self.stop_ids = stop_tokens(model, self.eos_id)  # where a greedy answer ends, as `generate` ends it
@@ -220,9 +220,18 @@ class DecisionEngine:
             self.reset()
             raise
 
+    def _follow_model(self) -> None:
+        """Create inputs where the model's weights are now: a model moved (``model.to("cuda")``)
+        after this engine was built is followed, and the cache, left on the old device, dropped."""
+        device = model_device(self.model)
+        if device != self.device:
+            self.reset()
+            self.device = device
+
     def _evaluate(self, prompt: str, answers: Sequence[str], greedy: bool) -> EngineResult:
         if not answers:
             raise LangNavError("nothing to score: a decision needs at least one answer")
+        self._follow_model()
         unique = list(dict.fromkeys(answers))
         continuations = [self.answer_ids(a) for a in unique]
         ids, dropped = self.fit(prompt, self.encode_prompt(prompt), *self._reserve(unique, continuations, greedy))

@@ -75,7 +75,7 @@ class LMPolicy:
         """Provenance for results and runs: model, adapter, decode mode, context, precision, the
         device it computes on, and the prompt layout it was trained with (``prompt_options``)."""
         return {"policy": self.name, "model": self.model_dir, "adapter": self.adapter_dir, "decode": self.decode,
-                "context": self.engine.context, "dtype": self.dtype, "device": str(self.engine.device),
+                "context": self.engine.context, "dtype": self.dtype, "device": str(next(self.model.parameters()).device),
                 "prompt_options": self.prompt_options.as_dict()}
 
     def with_decode(self, decode: str) -> "LMPolicy":

@@ -51,6 +51,20 @@ def test_the_engine_creates_every_input_on_the_models_device(which):
         assert _decisions(engine) == expected
 
 
+def test_a_model_moved_after_its_engine_was_built_is_followed():
+    """``policy.model.to(device)`` in a notebook: the next decision runs where the weights now are
+    (here ``meta``, where the passes run and only reading the logits back to the CPU cannot),
+    and the cache, on the old device, is dropped (old engine: inputs still made on the CPU)."""
+    model = lm_fixtures.untrained(seed=2)
+    engine = DecisionEngine(model, lm_fixtures.tokenizer())
+    record = episode_prompts()[0][0]
+    engine.evaluate(record.prompt, [record.answer, STOP_ANSWER])
+    model.to("meta")
+    with pytest.raises(NotImplementedError, match="meta tensor"):
+        engine.evaluate(record.prompt, [record.answer, STOP_ANSWER])
+    assert engine.device == torch.device("meta") and engine._cache is None
+
+
 def test_training_batches_are_made_on_the_models_device():
     sequences, _ = build_sequences(lm_fixtures.records(), lm_fixtures.tokenizer())
     config = TrainConfig(preset="tiny", epochs=1.0, lr=1e-2, val_fraction=0.0, batch_tokens=2048)
