@@ -6,7 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Iterator
 
-from app.data import add_data_arguments, open_dataset, require_instructions, scans_option, warn_unmatchable
+from app.data import add_data_arguments, first_instructions, open_dataset, require_instructions, scans_option, warn_unmatchable
 from app.errors import settings_as_flags
 from app.output import emit, progress
 from core.errors import ConfigError
@@ -39,14 +39,15 @@ def add_demo_arguments(parser: argparse.ArgumentParser, training: bool = False) 
                                                             "not with --scans, which names every scan used")
 
 
-def generate(dataset: Dataset, args: argparse.Namespace, show: bool = True) -> Iterator[DemoRecord]:
-    """Records of ``args.split`` per the shared options, with a progress bar per instruction."""
+def generate(dataset: Dataset, args: argparse.Namespace, show: bool = True, prefix: str = "demos: ") -> Iterator[DemoRecord]:
+    """Records of ``args.split`` per the shared options, with a progress bar per instruction;
+    notes on stderr start with ``prefix`` (the command's name)."""
     with settings_as_flags():  # named as typed (--rho, --max-steps), not as the library's fields
         check_rho(args.rho)
         check_max_steps(args.max_steps)
     if args.limit is not None and args.limit < 1:
         raise ConfigError("--limit", args.limit, "a positive number of instructions")
-    instructions = _selected_instructions(dataset, args)
+    instructions = _selected_instructions(dataset, args, prefix)
     if not dataset.has_goals(args.split):
         file = dataset.root / "annotations" / f"R2R_{args.split}.json"
         raise ConfigError("--split", args.split, f"a split with goals: demonstrations follow the teacher to the goal, and {file} "
@@ -59,9 +60,10 @@ def generate(dataset: Dataset, args: argparse.Namespace, show: bool = True) -> I
             bar.update()
 
 
-def _selected_instructions(dataset: Dataset, args: argparse.Namespace) -> list:
+def _selected_instructions(dataset: Dataset, args: argparse.Namespace, prefix: str) -> list:
     """The split's (episode, instruction index) pairs in ``--scans`` (all scans when empty) and
-    outside ``--exclude-scans``, the first ``--limit`` of them. Each flag's scans must be the
+    outside ``--exclude-scans``, the first ``--limit`` of them (`app.data.first_instructions`: a
+    limit past them says so, after ``prefix``). Each flag's scans must be the
     dataset's (`app.data.scans_option`), and the two are one or the other: with ``--scans`` every
     scan used is named, so a scan to leave out is one not listed there (named in both, it would
     be asked for and refused at once; named only in ``--exclude-scans``, it is out already). A
@@ -76,7 +78,7 @@ def _selected_instructions(dataset: Dataset, args: argparse.Namespace) -> list:
                     if (e.scan in scans if scans else e.scan not in excluded)]
     narrowed_by = " in --scans" if scans else " outside --exclude-scans" if excluded else ""
     require_instructions(args.split, instructions, dataset, narrowed_by)
-    return instructions[: args.limit]
+    return first_instructions(instructions, args.limit, args.split, narrowed_by, prefix)
 
 
 def run(args: argparse.Namespace) -> int:

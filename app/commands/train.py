@@ -86,7 +86,7 @@ def _data_info(args: argparse.Namespace) -> tuple[list, dict[str, Any]]:
     if args.demos:
         return read_demos(args.demos), {"demos": str(args.demos)}
     dataset = open_dataset(args)
-    records = list(generate(dataset, args))
+    records = list(generate(dataset, args, prefix="train: "))
     info: dict[str, Any] = {"root": str(dataset.root), "split": args.split, "rho": args.rho, "limit": args.limit,
                             "max_steps": args.max_steps, "objects": args.objects, "scans": args.scans,
                             "exclude_scans": args.exclude_scans}

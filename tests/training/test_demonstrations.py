@@ -110,6 +110,16 @@ def test_cli_demos_writes_the_same_records(tmp_path, synthetic_world, capsys):
     assert read_demos(out) == list(demonstrations(synthetic_world.dataset(), "val_seen"))
 
 
+def test_cli_demos_says_when_limit_is_past_the_split(tmp_path, synthetic_world, capsys):
+    """``demos --limit 50`` on a split of 3 instructions wrote the 3 without a word (eval and the
+    studio said so); a limit the split reaches says nothing."""
+    out, data = tmp_path / "demos.jsonl", str(synthetic_world.root)
+    assert main(["demos", "--data", data, "--split", "train", "--limit", "50", "--out", str(out), "--json"]) == 0
+    assert "demos: note: --limit 50 is past train's 3 instructions: all of them\n" in capsys.readouterr().err
+    assert main(["demos", "--data", data, "--split", "train", "--limit", "3", "--out", str(out), "--overwrite", "--json"]) == 0
+    assert "note:" not in capsys.readouterr().err
+
+
 def test_cli_demos_takes_only_the_scans_named(tmp_path, r2r_dataset, capsys):
     """Asked by a researcher: training on 6 of R2R's 61 houses took --exclude-scans naming the
     other 55. ``--scans A,B`` takes only A and B's instructions — the records --exclude-scans of

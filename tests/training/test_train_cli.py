@@ -40,6 +40,14 @@ def test_cli_train_keeps_the_scans_it_took_in_the_manifest(tmp_path, synthetic_w
     assert "error: --scans='elsewhere': scans of" in capsys.readouterr().err and not (tmp_path / "other").exists()
 
 
+def test_cli_train_says_when_limit_is_past_the_split(tmp_path, synthetic_world, capsys):
+    """``train --limit 50`` on 3 instructions trained on the 3 without a word."""
+    assert main(["train", "--data", str(synthetic_world.root), "--split", "train", "--out", str(tmp_path / "model"),
+                 "--preset", "tiny", "--vocab-size", "300", "--epochs", "1", "--limit", "50", "--threads", "1",
+                 "--json"]) == 0
+    assert "train: note: --limit 50 is past train's 3 instructions: all of them\n" in capsys.readouterr().err
+
+
 def test_cli_train_then_eval_with_the_lm(tmp_path, synthetic_world, capsys):
     out = tmp_path / "model"
     data = str(synthetic_world.root)
