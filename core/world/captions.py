@@ -20,6 +20,7 @@ ViewKey = tuple[str, str, int]  # (scan, viewpoint, view)
 _BOX = re.compile(r"^\s*-?\d+(\.\d+)?(\s+-?\d+(\.\d+)?){3}\s*$")
 _NUMBER = re.compile(r"^\s*\d+(\.\d*)?([eE][-+]?\d+)?\s*$")
 _OBJECT_KEYS = {"obj_class", "coordinates", "confidence", "caption"}
+_VIEW_KEYS = {"global_cap", "dense_cap"}
 _FIELD_EXAMPLES = {"obj_class": "'chair'", "coordinates": "'10 20 110 220'", "confidence": "'0.87'",
                    "caption": "'a wooden chair'"}
 
@@ -105,7 +106,8 @@ class CaptionStore:
 
 def parse_caption_file(path: Path, data: Any) -> dict[str, tuple[ViewCaption, ...]]:
     """Validate a caption file: every viewpoint has views "0".."35", each with a string
-    ``global_cap`` and a list ``dense_cap`` of well-formed regions."""
+    ``global_cap`` and a list ``dense_cap`` of well-formed regions (optional: none when absent),
+    and no other key (a misspelt ``dense_cap`` is an error, not a view without objects)."""
     if not isinstance(data, dict):
         raise DataError(path, f"expected an object keyed by viewpoint, got {type(data).__name__}")
     return {vp: _viewpoint_views(path, vp, views) for vp, views in data.items()}
@@ -131,6 +133,9 @@ def _view(path: Path, where: str, entry: Any) -> ViewCaption:
         raise DataError(path, f"expected an object with a string global_cap, got {type(entry).__name__}", where)
     if "global_cap" not in entry:
         raise DataError(path, "missing key (every view needs a string global_cap)", f"{where}.global_cap")
+    unknown = sorted(set(entry) - _VIEW_KEYS)
+    if unknown:  # e.g. a misspelt dense_cap, whose objects would otherwise be dropped unseen
+        raise DataError(path, f"unknown key(s) {unknown} (a view holds global_cap and dense_cap only)", where)
     if not isinstance(entry["global_cap"], str):
         raise DataError(path, f"wrong type {type(entry['global_cap']).__name__} (expected a string)",
                         f"{where}.global_cap")
