@@ -25,11 +25,32 @@ def not_utf8(path: str | Path, exc: UnicodeDecodeError, after_line: int | None =
                            "save the file as UTF-8")
 
 
+class _DuplicateKey(Exception):
+    """A key met twice in one JSON object (raised by `_unique_keys`, turned into a `DataError`)."""
+
+
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """``json.load``'s object hook: the object as a dict, or `_DuplicateKey` for a key met twice
+    (plain ``json`` keeps the last value and drops the others unseen)."""
+    result = dict(pairs)
+    if len(result) != len(pairs):
+        seen: set[str] = set()
+        for key, _ in pairs:
+            if key in seen:
+                raise _DuplicateKey(key)
+            seen.add(key)
+    return result
+
+
 def read_json(path: Path) -> Any:
-    """Parse a JSON file, turning a missing file, non-UTF-8 bytes or bad JSON into a `DataError`."""
+    """Parse a JSON file, turning a missing file, non-UTF-8 bytes, bad JSON or a key written twice
+    in one object (e.g. a viewpoint of two concatenated caption files) into a `DataError`."""
     try:
         with open(path, encoding=ENCODING) as handle:
-            return json.load(handle)
+            return json.load(handle, object_pairs_hook=_unique_keys)
+    except _DuplicateKey as exc:
+        raise DataError(path, f"the key {exc.args[0]!r} appears twice in one object (JSON keeps only the last, "
+                              "dropping the other unseen): merge or rename them") from None
     except FileNotFoundError:
         raise DataError(path, "file not found") from None
     except UnicodeDecodeError as exc:

@@ -66,6 +66,18 @@ def _latin1(relative: str) -> Callable[[Any], None]:
     return breaks
 
 
+def _viewpoint_twice(relative: str) -> Callable[[Any], None]:
+    """Re-save a caption file with viewpoint "b" written a second time, as concatenated files hold
+    it (JSON allows it; a plain reader keeps the last and drops the first unseen)."""
+    def breaks(world: Any) -> None:
+        import json
+
+        captions = world.load(relative)
+        second = json.dumps({"b": captions["b"]})[1:]
+        (world.root / relative).write_text(json.dumps(captions)[:-1] + ", " + second, encoding="utf-8")
+    return breaks
+
+
 def _set_episode(index: int, **fields: Any) -> Callable[[Any], None]:
     return _edit(VAL_SEEN, lambda episodes: episodes[index].update(fields))
 
@@ -181,6 +193,8 @@ CASES = [
              CAPTIONS, "a.0.global_cap", ("an empty caption",)),
     BadInput("a caption of two lines", _edit(CAPTIONS, lambda caps: caps["a"]["0"].update(global_cap="a hall\nway")),
              _first_caption, _prompt, CAPTIONS, "a.0.global_cap", ("a caption is one line",)),
+    BadInput("caption file with a viewpoint twice", _viewpoint_twice(CAPTIONS), _first_caption, _prompt,
+             CAPTIONS, "'b'", ("appears twice in one object", "keeps only the last")),
     BadInput("caption file that is not UTF-8", _latin1(CAPTIONS), _first_caption, _prompt,
              CAPTIONS, None, ("not UTF-8 text (byte 0xe9", "save the file as UTF-8")),
     BadInput("caption view with an unknown key (a misspelt dense_cap)",
