@@ -40,11 +40,16 @@ class Dataset:
         return f"Dataset({str(self.root)!r})"
 
     def scans(self) -> list[str]:
-        """Scan ids: ``connectivity/scans.txt`` when present, else the connectivity file names."""
-        listing = self.root / "connectivity" / "scans.txt"
-        if listing.is_file():
-            return [line.strip() for _, line in text_lines(listing) if line.strip()]
-        return sorted(p.name.removesuffix("_connectivity.json") for p in (self.root / "connectivity").glob("*_connectivity.json"))
+        """Scan ids: the scans with a navigation graph (``connectivity/{scan}_connectivity.json``), as
+        for episodes; in the order of ``connectivity/scans.txt`` when present (a scan it lists without
+        a graph file left out, as R2R's full 90-scan list beside some of the graphs), then the graphs
+        it does not list, sorted."""
+        folder = self.root / "connectivity"
+        graphs = {p.name.removesuffix("_connectivity.json") for p in folder.glob("*_connectivity.json")}
+        listing = folder / "scans.txt"
+        listed = [line.strip() for _, line in text_lines(listing)] if listing.is_file() else []
+        ordered = list(dict.fromkeys(scan for scan in listed if scan in graphs))
+        return ordered + sorted(graphs - set(ordered))
 
     def splits(self) -> list[str]:
         """Splits that have an annotation file, in the conventional order."""

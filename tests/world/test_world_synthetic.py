@@ -27,6 +27,19 @@ def test_scans_and_splits(dataset):
     assert [(e.path_id, k) for e, k in dataset.instructions("val_seen")] == [(1, 0), (1, 1), (1, 2), (2, 0), (2, 1), (2, 2)]
 
 
+def test_scans_are_the_scans_with_a_graph_in_the_order_scans_txt_gives(synthetic_world):
+    """A scans.txt that lists a scan with no graph file (R2R's full 90-scan list beside some of the
+    graphs) or leaves out one that has a graph does not decide which scans the dataset has: the
+    graph files do, as they do for its episodes; scans.txt gives their order."""
+    connectivity = synthetic_world.root / "connectivity"
+    other = connectivity / "synth02_connectivity.json"
+    other.write_text((connectivity / f"{SCAN}_connectivity.json").read_text(encoding="utf-8"), encoding="utf-8")
+    (connectivity / "scans.txt").write_text("nosuchscan\nsynth01\n", encoding="utf-8")
+    assert synthetic_world.dataset().scans() == [SCAN, "synth02"]
+    (connectivity / "scans.txt").write_text("synth02\nsynth01\n", encoding="utf-8")
+    assert synthetic_world.dataset().scans() == ["synth02", SCAN]
+
+
 def test_graph_positions_edges_and_distances(dataset):
     graph = dataset.graph(SCAN)
     assert len(graph) == 6 and "x" not in graph  # the excluded viewpoint is not part of the graph
