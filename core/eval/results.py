@@ -108,7 +108,8 @@ def _entry(path: Path, index: int, raw: Any, dataset: Dataset, split: str) -> Re
                 and all(is_finite_number(v) for v in point[1:])):
             raise DataError(path, "expected [viewpoint, heading, elevation]", key)
         if point[0] not in graph:
-            raise DataError(path, f"viewpoint {point[0]!r} is not in scan {episode.scan}", key)
+            excluded = " (it is excluded: included: false in its connectivity file)" if graph.is_excluded(point[0]) else ""
+            raise DataError(path, f"viewpoint {point[0]!r} is not in scan {episode.scan}{excluded}", key)
         if j == 0 and point[0] != episode.start:
             raise DataError(path, f"trajectory starts at {point[0]} but episode {instr_id} starts at {episode.start}", key)
         if j and point[0] != points[-1][0] and not graph.is_edge(points[-1][0], point[0]):

@@ -119,7 +119,10 @@ class Dataset:
         graph = self.graph(episode.scan)  # a malformed graph file reports its own file and key
         for j, viewpoint in enumerate(episode.path):
             if viewpoint not in graph:
-                raise DataError(path, f"viewpoint {viewpoint!r} is not in the graph of scan {episode.scan}", f"{where}.path[{j}]")
+                excluded = (f": it is excluded (included: false in {self._graph_path(episode.scan).relative_to(self.root)})"
+                            if graph.is_excluded(viewpoint) else "")
+                raise DataError(path, f"viewpoint {viewpoint!r} is not in the graph of scan {episode.scan}{excluded}",
+                                f"{where}.path[{j}]")
             if j and not graph.is_edge(episode.path[j - 1], viewpoint):
                 raise DataError(path, f"{episode.path[j - 1]} -> {viewpoint} is not an edge of scan {episode.scan}", f"{where}.path[{j}]")
 

@@ -47,6 +47,7 @@ class NavGraph:
     def __init__(self, scan: str, records: list[ViewpointRecord]):
         self.scan = scan
         self._graph = nx.Graph()
+        self._excluded = frozenset(record.image_id for record in records if not record.included)
         self._positions: dict[str, Position] = {}
         self._heights: dict[str, float] = {}
         for record in records:
@@ -71,6 +72,10 @@ class NavGraph:
 
     def __len__(self) -> int:
         return len(self._positions)
+
+    def is_excluded(self, viewpoint: str) -> bool:
+        """Whether the connectivity file holds ``viewpoint`` with ``included: false`` (so it is not in the graph)."""
+        return viewpoint in self._excluded
 
     def viewpoints(self) -> Iterator[str]:
         """Included viewpoint ids, in file order."""
