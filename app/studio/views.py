@@ -34,6 +34,7 @@ STYLE = """
 .ln-badge{display:inline-block;padding:6px 14px;border-radius:6px;font-weight:700;font-size:16px;color:#fff}
 .ln-flipped{background:#d62728}.ln-unchanged{background:#57606a}
 .ln-instruction{font-size:15px;padding:8px;border-left:4px solid #0969da;background:#f6f8fa}
+.ln-instruction-text{white-space:pre-line}
 .ln-metrics td,.ln-metrics th{padding:2px 10px;text-align:right}
 code.ln-greedy{overflow-wrap:anywhere;white-space:pre-wrap}
 .ln-instruction,#pending,#badge,#blame-summary,#sweep-summary,#curation-status{overflow-wrap:anywhere}
@@ -162,9 +163,10 @@ def candidate_cards(cards: Sequence[CandidateCard], stop_chosen: bool, stop_teac
 
 
 def instruction_block(instr_id: str, instruction: str, step: int, steps: int, viewpoint: str) -> str:
-    """The open episode's heading (focusable, so opening an episode can move the focus to it)."""
+    """The open episode's heading (focusable, so opening an episode can move the focus to it); the
+    instruction keeps its line breaks, as the prompt does."""
     return (f'<div class="ln-instruction" tabindex="-1"><b>{esc(instr_id)}</b> · step {step} of {steps} · at '
-            f'<code>{esc(viewpoint)}</code><br>{esc(instruction)}</div>')
+            f'<code>{esc(viewpoint)}</code><br><span class="ln-instruction-text">{esc(instruction)}</span></div>')
 
 
 def greedy_line(text: str | None, kind: str | None, matched_choice: bool | None, truncated_tokens: int = 0,

@@ -383,12 +383,13 @@ def test_a_sweep_stops_on_the_button_and_when_its_tab_is_closed(slow_studio):
 
 QUOTED = 'a "quoted" hallway'
 LONG_WORD = "z" * 300
+LINES = "walk to the stairs\r\ngo down one floor\r\nstop by the door. "  # as R2R writes 56 of its instructions
 
 
 @pytest.fixture
 def awkward_text_studio(tmp_path, tiny_lm):
     """The studio on a synthetic world whose viewpoint b reads QUOTED in every view and whose
-    instruction 2_0 holds a 300-letter word (episode 2 starts at b); yields (url, run id)."""
+    instruction 2_0 holds a 300-letter word and 2_1 three lines (episode 2 starts at b); yields (url, run id)."""
     from app.studio import StudioConfig
     from storage.database import open_database
     from tests.conftest import SyntheticWorld
@@ -401,6 +402,7 @@ def awkward_text_studio(tmp_path, tiny_lm):
     world.save(world.captions_file, captions)
     episodes = world.load("annotations/R2R_val_seen.json")
     episodes[1]["instructions"][0] = f"Turn {LONG_WORD} right and stop."
+    episodes[1]["instructions"][1] = LINES
     world.save("annotations/R2R_val_seen.json", episodes)
     dataset = world.dataset()
     db = open_database(f"sqlite:///{tmp_path / 'awkward.db'}")
@@ -449,3 +451,13 @@ def test_a_long_word_in_an_instruction_or_an_edit_wraps_inside_its_box(awkward_t
         page.locator("#apply-edit").click()
         page.wait_for_function(f"() => document.querySelector('#pending').innerText.includes('{LONG_WORD}')")
         assert page.evaluate(overflow, "#pending li") <= 1
+
+
+def test_an_instruction_s_line_breaks_show_as_the_model_reads_them(awkward_text_studio):
+    """The prompt holds an instruction raw, line breaks included (LANGNAV_FORMAT §6): Replay showed
+    them as spaces, one run-on line."""
+    url, run_id = awkward_text_studio
+    with chromium() as browser:
+        page = new_page(browser, f"{url}?run={run_id}&episode=2_1&step=1", ready="#cards .ln-card")
+        shown = page.locator("#instruction .ln-instruction").inner_text()
+        assert "walk to the stairs\ngo down one floor\nstop by the door." in shown
