@@ -42,12 +42,33 @@ def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
     return result
 
 
+_SURROGATE_ESCAPE = re.compile(r"\\u[dD][89a-fA-F]")  # JSON's escape of a UTF-16 surrogate, \ud83d
+
+
+def _lone_surrogate(data: Any, where: str = "") -> tuple[str, str] | None:
+    """(key path, the surrogate) of the first string of ``data`` (a key or a value) holding a lone
+    UTF-16 surrogate, or None. JSON decodes an escaped pair into one character, so a surrogate left
+    is half of one: no UTF-8 text can hold it, and printing, writing or tokenizing it fails."""
+    if isinstance(data, str):
+        lone = next((c for c in data if "\ud800" <= c <= "\udfff"), None)
+        return (where, lone) if lone else None
+    items = data.items() if isinstance(data, dict) else enumerate(data) if isinstance(data, list) else ()
+    for key, value in items:
+        inner = f"{where}[{key}]" if isinstance(key, int) else f"{where}.{key}" if where else key
+        found = _lone_surrogate(key, inner) or _lone_surrogate(value, inner)
+        if found:
+            return found
+    return None
+
+
 def read_json(path: Path) -> Any:
-    """Parse a JSON file, turning a missing file, non-UTF-8 bytes, bad JSON or a key written twice
-    in one object (e.g. a viewpoint of two concatenated caption files) into a `DataError`."""
+    """Parse a JSON file, turning a missing file, non-UTF-8 bytes, bad JSON, a key written twice
+    in one object (e.g. a viewpoint of two concatenated caption files) or a string escaping half a
+    UTF-16 surrogate pair (``\\ud83d`` alone: text cut inside an emoji) into a `DataError`."""
     try:
         with open(path, encoding=ENCODING) as handle:
-            return json.load(handle, object_pairs_hook=_unique_keys)
+            text = handle.read()
+        data = json.loads(text, object_pairs_hook=_unique_keys)
     except _DuplicateKey as exc:
         raise DataError(path, f"the key {exc.args[0]!r} appears twice in one object (JSON keeps only the last, "
                               "dropping the other unseen): merge or rename them") from None
@@ -57,6 +78,11 @@ def read_json(path: Path) -> Any:
         raise not_utf8(path, exc) from None
     except json.JSONDecodeError as exc:
         raise DataError(path, f"invalid JSON ({exc.msg}: line {exc.lineno} column {exc.colno})") from None
+    lone = _lone_surrogate(data) if _SURROGATE_ESCAPE.search(text) else None  # the walk only when an escape is there
+    if lone:
+        raise DataError(path, f"{ascii(lone[1])[1:-1]} is a lone UTF-16 surrogate (half of an escaped pair: the text "
+                              "was cut inside a character such as an emoji); fix or remove it", lone[0] or None)
+    return data
 
 
 def text_lines(path: Path, missing: str = "file not found") -> Iterator[tuple[int, str]]:
