@@ -61,28 +61,39 @@ def _lone_surrogate(data: Any, where: str = "") -> tuple[str, str] | None:
     return None
 
 
-def read_json(path: Path) -> Any:
-    """Parse a JSON file, turning a missing file, non-UTF-8 bytes, bad JSON, a key written twice
-    in one object (e.g. a viewpoint of two concatenated caption files) or a string escaping half a
-    UTF-16 surrogate pair (``\\ud83d`` alone: text cut inside an emoji) into a `DataError`."""
+def parse_json(path: str | Path, text: str, where: str | None = None) -> Any:
+    """``text`` parsed as JSON, with what plain ``json`` lets through made a `DataError` naming
+    ``path`` and ``where`` (e.g. ``line 7`` of a JSON-lines file) with the key: a key written twice
+    in one object (``json`` keeps the last, dropping the other unseen) and a string escaping half a
+    UTF-16 surrogate pair (``\\ud83d`` alone: text cut inside an emoji, which no UTF-8 output can
+    hold). Invalid JSON raises ``json.JSONDecodeError``, for the caller to word."""
     try:
-        with open(path, encoding=ENCODING) as handle:
-            text = handle.read()
         data = json.loads(text, object_pairs_hook=_unique_keys)
     except _DuplicateKey as exc:
         raise DataError(path, f"the key {exc.args[0]!r} appears twice in one object (JSON keeps only the last, "
-                              "dropping the other unseen): merge or rename them") from None
+                              "dropping the other unseen): merge or rename them", where) from None
+    lone = _lone_surrogate(data) if _SURROGATE_ESCAPE.search(text) else None  # the walk only when an escape is there
+    if lone:
+        key = ".".join(part for part in (where, lone[0]) if part).replace(".[", "[")
+        raise DataError(path, f"{ascii(lone[1])[1:-1]} is a lone UTF-16 surrogate (half of an escaped pair: the text "
+                              "was cut inside a character such as an emoji); fix or remove it", key or None)
+    return data
+
+
+def read_json(path: Path) -> Any:
+    """Parse a JSON file (`parse_json`), turning a missing file, non-UTF-8 bytes, bad JSON, a key
+    written twice in one object (e.g. a viewpoint of two concatenated caption files) or half a
+    surrogate pair into a `DataError`."""
+    try:
+        with open(path, encoding=ENCODING) as handle:
+            text = handle.read()
+        return parse_json(path, text)
     except FileNotFoundError:
         raise DataError(path, "file not found") from None
     except UnicodeDecodeError as exc:
         raise not_utf8(path, exc) from None
     except json.JSONDecodeError as exc:
         raise DataError(path, f"invalid JSON ({exc.msg}: line {exc.lineno} column {exc.colno})") from None
-    lone = _lone_surrogate(data) if _SURROGATE_ESCAPE.search(text) else None  # the walk only when an escape is there
-    if lone:
-        raise DataError(path, f"{ascii(lone[1])[1:-1]} is a lone UTF-16 surrogate (half of an escaped pair: the text "
-                              "was cut inside a character such as an emoji); fix or remove it", lone[0] or None)
-    return data
 
 
 def text_lines(path: Path, missing: str = "file not found") -> Iterator[tuple[int, str]]:

@@ -25,7 +25,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from core.errors import DataError, LangNavError
-from core.textfiles import read_json, text_lines
+from core.textfiles import parse_json, read_json, text_lines
 from core.world.dataset import Dataset
 from storage.database import Database
 from storage.edits import chain_head, check_caption, check_name, check_view
@@ -50,7 +50,7 @@ def read_records(path: Path) -> list[dict[str, Any]]:
             continue
         where = f"line {number}"
         try:
-            record = json.loads(line)
+            record = parse_json(path, line, where)
         except json.JSONDecodeError as exc:
             raise DataError(path, f"invalid JSON: {exc.msg} column {exc.colno}", where) from None
         version = record.get("schema_version") if isinstance(record, dict) else None

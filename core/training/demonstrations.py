@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any, Iterable, Iterator
 
 from core.errors import ConfigError, DataError
-from core.textfiles import text_lines
+from core.textfiles import parse_json, text_lines
 from core.eval.rollout import MAX_STEPS
 from core.prompting.template import PromptHistory, PromptOptions, answer_text, build_panorama
 from core.world.captions import CaptionSource
@@ -128,7 +128,7 @@ def read_demos(path: str | Path) -> list[DemoRecord]:
 def _record(path: Path, number: int, line: str) -> DemoRecord:
     where = f"line {number}"
     try:
-        raw = json.loads(line)
+        raw = parse_json(path, line, where)
     except json.JSONDecodeError as exc:
         raise DataError(path, f"invalid JSON ({exc.msg} column {exc.colno})", where) from None
     if not isinstance(raw, dict):

@@ -76,6 +76,11 @@ def test_jsonl_round_trip(tmp_path, synthetic_world):
     ('{"instr_id": "1_0", "step": 1, "prompt": "p", "answer": "a", "scan": "s"}', "line 2.split", "missing key"),
     ('{"instr_id": "1_0", "step": "1", "prompt": "p", "answer": "a", "scan": "s", "split": "t"}', "line 2.step", "expected int"),
     ('{"instr_id": "1_0", "step": 0, "prompt": "p", "answer": "a", "scan": "s", "split": "t"}', "line 2.step", "steps are 1-based"),
+    # half an escaped emoji: read as text, then the tokenizer failed with a TypeError traceback
+    ('{"instr_id": "1_0", "step": 1, "prompt": "p \\ud83d", "answer": "a", "scan": "s", "split": "t"}', "line 2.prompt",
+     r"\\ud83d is a lone UTF-16 surrogate"),
+    ('{"instr_id": "1_0", "step": 1, "step": 2, "prompt": "p", "answer": "a", "scan": "s", "split": "t"}', "line 2",
+     "the key 'step' appears twice"),
 ])
 def test_bad_records_name_file_line_and_key(tmp_path, line, key, problem):
     good = json.dumps(DemoRecord("1_0", 1, "p", "a", "s", "t").as_dict())
