@@ -105,6 +105,9 @@ def check_caption(text: Any, field: str = "caption", matchable: bool = True) -> 
         raise EditError(f"{field}: a caption is one line (the model's answer ends at a line break)")
     if "\x00" in text:
         raise EditError(f"{field}: contains a NUL character")
+    lone = next((c for c in text if "\ud800" <= c <= "\udfff"), None)
+    if lone:  # a browser's JSON (or a script) can carry one; no UTF-8 database or file can store it
+        raise EditError(f"{field}: contains half of a UTF-16 surrogate pair ({ascii(lone)[1:-1]}), which is not text")
     controls = bidi_controls_in(text)
     if controls:
         raise EditError(f"{field}: contains an invisible bidirectional control ({', '.join(controls)}) that reorders "
