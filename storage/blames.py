@@ -16,7 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping, NamedTuple, Sequence
 
 from sqlalchemy import JSON, Boolean, ForeignKey, Integer, String, select
 from sqlalchemy import text as sql_text
@@ -284,27 +284,43 @@ def sweep_reports(db: Database, run_id: int | None = None) -> list[StoredSweep]:
                 for r in session.scalars(query)]
 
 
-def propose_fixes(db: Database, dataset: Dataset, fixes: Sequence[tuple[tuple[str, str, int], str, str]],
-                  set_name: str, author: str) -> list[int]:
+class ProposedFix(NamedTuple):
+    """One suggested caption fix: the view, its new text, why; and where it was found (the blamed
+    episode and step of a run; None for a fix found at no decision)."""
+
+    key: tuple[str, str, int]
+    text: str
+    reason: str
+    instr_id: str | None = None
+    step: int | None = None
+
+
+def propose_fixes(db: Database, dataset: Dataset, fixes: Sequence[ProposedFix | tuple],
+                  set_name: str, author: str, run_id: int | None = None) -> list[int]:
     """Record suggested caption fixes as *correction* edit events and add them, as drafts, to the
-    correction set ``set_name`` (created if new) for review. ``fixes`` = (view key, new text,
-    reason). A view whose current corrected text already equals the fix is skipped; a view fixed
-    twice keeps the first; no set is created when nothing is proposed. Returns the new edit ids."""
+    correction set ``set_name`` (created if new) for review. ``fixes`` = `ProposedFix` or plain
+    (view key, new text, reason) tuples. With ``run_id``, a fix that names its episode and step
+    is recorded at that decision of the run, as the studio records an edit made there (an export
+    record then carries the decision's context; `UnknownIdError` for a step the run lacks). A view
+    whose current corrected text already equals the fix is skipped; a view fixed twice keeps the
+    first; no set is created when nothing is proposed. Returns the new edit ids."""
     from storage.corrections import add_items, ensure_set
     from storage.edits import record_edit, view_history
+    from storage.runs import decision_id
 
     ids: list[int] = []
     seen: set[tuple[str, str, int]] = set()
-    for key, text, reason in fixes:
-        if key in seen:
+    for fix in (ProposedFix(*f) for f in fixes):
+        if fix.key in seen:
             continue
-        seen.add(key)
-        chain = view_history(db, dataset, *key, scope="correction")
-        current = chain[-1].new_text if chain else dataset.captions.caption(*key).global_cap
-        if current == text:
+        seen.add(fix.key)
+        chain = view_history(db, dataset, *fix.key, scope="correction")
+        current = chain[-1].new_text if chain else dataset.captions.caption(*fix.key).global_cap
+        if current == fix.text:
             continue
-        event = record_edit(db, dataset, *key, text, scope="correction", author=author, reason=reason[:200],
-                            parent_id=chain[-1].id if chain else None)
+        at = decision_id(db, run_id, fix.instr_id, fix.step) if run_id is not None and fix.instr_id is not None else None
+        event = record_edit(db, dataset, *fix.key, fix.text, scope="correction", author=author, reason=fix.reason[:200],
+                            parent_id=chain[-1].id if chain else None, decision_id=at)
         ids.append(event.id)
     if ids:  # no set is made for nothing to review
         ensure_set(db, set_name, author, notes="suggested by langnav blame")

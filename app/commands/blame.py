@@ -12,6 +12,7 @@ from core.counterfactual import EDIT_KINDS, NEUTRAL_CAPTION, blame_run, truth_fo
 from core.counterfactual.truth import shown_corruption
 from core.errors import ConfigError
 from storage import get_edit, propose_fixes, record_blame
+from storage.blames import ProposedFix
 from storage.browse import set_names
 
 
@@ -54,7 +55,8 @@ def run(args: argparse.Namespace) -> int:
                   **redecision_config(args, inputs.source, policy)}
         report_id = record_blame(db, args.run, summary, [b.as_dict() for b in report.blames], config)
         fixes = _fixes(report.blames)
-        proposed = propose_fixes(db, inputs.dataset, fixes, args.propose, args.author) if args.propose else []
+        proposed = (propose_fixes(db, inputs.dataset, fixes, args.propose, args.author, run_id=args.run)
+                    if args.propose else [])
         events = [get_edit(db, edit_id) for edit_id in proposed]
         set_exists = bool(args.propose) and args.propose in set_names(db)
     finally:
@@ -63,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
                "config": config}
     text = summary_text(args.run, report_id, summary)
     if args.propose:
-        text += "\n" + proposal_text(args.propose, events, len({key for key, _, _ in fixes}), set_exists,
+        text += "\n" + proposal_text(args.propose, events, len({fix.key for fix in fixes}), set_exists,
                                       fixable=summary["fixable"])
         contradicted = _contradicted(truth, {(e.scan, e.viewpoint, e.view): e.old_text for e in events}) if events else None
         if contradicted is not None:
@@ -97,8 +99,8 @@ def proposal_text(set_name: str, events: list[Any], views: int, set_exists: bool
 UNVERIFIED = " (unverified)"
 
 
-def _fixes(blames) -> list[tuple[tuple[str, str, int], str, str]]:
-    """(view, new text, reason) of every failure's best fix among those that can be a caption
+def _fixes(blames) -> list[ProposedFix]:
+    """(view, new text, reason, episode, step) of every failure's best fix among those that can be a caption
     correction (`CandidateEdit.is_correction`: a swap or a neutral caption fixes a decision without
     saying what the view shows, so it is never proposed as "this view everywhere"). A fix that is
     not a restored true caption has `UNVERIFIED` at the end of its reason."""
@@ -108,7 +110,7 @@ def _fixes(blames) -> list[tuple[tuple[str, str, int], str, str]]:
         if best is not None:
             checked = "" if best.edit.kind == "restore" else UNVERIFIED
             reason = f"blame {blame.instr_id} step {blame.step}: {best.edit.kind}{checked}"
-            fixes += [(key, text, reason) for key, text in best.edit.overrides]
+            fixes += [ProposedFix(key, text, reason, blame.instr_id, blame.step) for key, text in best.edit.overrides]
     return fixes
 
 

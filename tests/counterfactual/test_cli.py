@@ -249,9 +249,9 @@ def test_propose_skips_swaps_and_neutral_captions_for_the_best_correction_like_f
     ranked = [outcome("swap", "the other view's caption"), outcome("neutralise", "a view"), outcome("rewrite", "a kitchen")]
     blames = [NS(instr_id="1_0", step=2, search=NS(fixes=ranked)),
               NS(instr_id="2_0", step=1, search=NS(fixes=ranked[:2]))]  # only probes fix it: nothing proposed
-    assert _fixes(blames) == [(("s", "v", 3), "a kitchen", "blame 1_0 step 2: rewrite (unverified)")]
+    assert _fixes(blames) == [(("s", "v", 3), "a kitchen", "blame 1_0 step 2: rewrite (unverified)", "1_0", 2)]
     restored = [NS(instr_id="3_0", step=1, search=NS(fixes=[outcome("restore", "the true caption")]))]
-    assert _fixes(restored) == [(("s", "v", 3), "the true caption", "blame 3_0 step 1: restore")]  # the ledger's truth
+    assert _fixes(restored) == [(("s", "v", 3), "the true caption", "blame 3_0 step 1: restore", "3_0", 1)]  # the ledger's truth
 
 
 def test_the_proposal_line_counts_the_drafts_made_and_says_when_no_set_was_made():

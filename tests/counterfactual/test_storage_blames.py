@@ -94,3 +94,29 @@ def test_proposing_nothing_creates_no_set(tmp_path, synthetic_world):
         assert "empty-proposal" not in set_names(db)
     finally:
         db.close()
+
+
+def test_a_proposed_fix_is_recorded_at_the_blamed_decision_and_exported_with_its_context(stored, tmp_path):
+    """`blame --propose` logs each fix at the decision it was found at, as the studio logs an edit
+    made there: the export's record then carries that decision (instruction, step, prompts), and
+    the studio's history of that episode lists it, instead of an edit of nowhere."""
+    from app.commands.blame import _fixes
+    from storage import get_edit, propose_fixes, review_item, submit_set
+    from storage.export import export_set
+    from storage.runs import decision_id
+
+    world, _, db, run = stored
+    decider = OverlapDecider()
+    report = blame_run(world.dataset, "val_seen", stored_rollouts(db, run), decider, decider, world.truth,
+                       captions=world.captions)
+    fixes = _fixes(report.blames)
+    assert fixes and fixes[0].instr_id == "1_0"
+    (first, *_) = propose_fixes(db, world.dataset, fixes, "proposed", "tester", run_id=run)
+    blamed = report.blames[0]
+    assert get_edit(db, first).decision_id == decision_id(db, run, "1_0", blamed.step)
+    submit_set(db, "proposed")
+    review_item(db, "proposed", first, "accepted", "tester")
+    export_set(db, "proposed", tmp_path / "export")
+    records = [json.loads(line) for line in (tmp_path / "export" / "records.jsonl").read_text().splitlines()]
+    (record,) = [r for r in records if first in [e["id"] for e in r["edits"]]]
+    assert (record["instr_id"], record["step"]) == ("1_0", blamed.step) and record["prompt_before"]
