@@ -143,6 +143,17 @@ def rule_edits(context: StepContext, rules: Sequence[Rule]) -> list[CandidateEdi
     return edits
 
 
+def with_article(text: str, word: str) -> str:
+    """``text`` with each indefinite article right before ``word`` made the one ``word`` takes
+    ("an" before a vowel, else "a"), as the world's captions write them: "a office" -> "an office"."""
+    article = "an" if word[:1].lower() in "aeiou" else "a"
+
+    def put(match: re.Match) -> str:
+        return (article.capitalize() if match.group(0)[0].isupper() else article) + match.group(1)
+
+    return re.sub(rf"(?<!\w)an?(\s+)(?={re.escape(word)}(?!\w))", put, text, flags=re.IGNORECASE)
+
+
 def rewrite_edits(context: StepContext) -> list[CandidateEdit]:
     """Generic rewrites of one caption (module docstring): ``truncate``, ``room``, ``object``."""
     edits = []
@@ -159,13 +170,13 @@ def rewrite_edits(context: StepContext) -> list[CandidateEdit]:
         for room in rooms:
             if room in named:
                 continue
-            new = ReplacementRule(named[0], room).rewrite(old) if named else f"a {room}"
+            new = with_article(ReplacementRule(named[0], room).rewrite(old) if named else f"a {room}", room)
             label = f"{named[0]} -> {room}" if named else f"name {room}"
             edits.append(CandidateEdit("rewrite", ((key, new),), f"room '{label}' on view {view}: {old!r} -> {new!r}"))
         present = object_mentions(old)
         for thing in objects:
             if thing not in present:
-                new = f"{head} with a {thing}"
+                new = with_article(f"{head} with a {thing}", thing)
                 edits.append(CandidateEdit("rewrite", ((key, new),), f"object '+{thing}' on view {view}: {old!r} -> {new!r}"))
     return edits
 

@@ -245,3 +245,21 @@ def test_flip_search_decides_a_probe_kind_on_the_prompt_blame_re_rolls_at_a_revi
         _rerolled(context, policy, edit)
         assert decider.prompts[-1] == policy.seen[0].prompt, kind
         assert ("a fixed view" in policy.seen[0].prompt.split("Step 3:", 1)[0]) is (kind == "rule")
+
+
+def test_a_rewrite_puts_the_article_its_new_word_takes(synthetic_world):
+    """A room or object the instruction names written into a caption takes "an" before a vowel: the
+    rewrite made "a office with a sink" and "a kitchen with a oven" (a blame fix proposed as a
+    caption correction carried that into the corrected captions), where the world writes "an office"."""
+    episodes = synthetic_world.load("annotations/R2R_val_seen.json")
+    episodes[0]["instructions"][0] = "Walk into the office and stop by the oven."
+    synthetic_world.save("annotations/R2R_val_seen.json", episodes)
+    dataset = synthetic_world.dataset()
+    episode, k = dataset.episode("val_seen", "1_0")
+    key = ("synth01", "e", view_towards(dataset, "synth01", "e", "a"))
+    captions = CaptionOverlay(dataset.captions, {key: "a kitchen with a sink"})
+    oracle = rollout(Simulator(dataset, captions), ShortestPathPolicy(dataset), episode, k)
+    context = step_context(dataset, episode, k, oracle, 1, captions)
+    texts = {e.mapping()[key] for e in candidate_edits(context, kinds=["rewrite"]) if key in e.mapping()}
+    assert {"an office with a sink", "a kitchen with an oven"} <= texts
+    assert not any(" a office" in f" {t}" or " a oven" in f" {t}" for t in texts)
