@@ -17,7 +17,7 @@ from app.studio.episode import StepScreen, shown_captions, step_screen
 from app.studio.model_notes import model_note, policy_digest
 from app.studio.run_labels import run_label
 from app.studio.figures import comparison_figure, map_figure
-from app.studio.session import EditError, PendingEdit, Session, check_caption, checked_replacements
+from app.studio.session import EditError, PendingEdit, Session, check_caption, checked_replacements, log_note
 from app.studio.views import (
     announced, choice_text, describe_filter, flip_badge, interval_text, metrics_table, metrics_table_of_slice, note_html,
     rerun_greedy_line, shown_cells,
@@ -208,7 +208,7 @@ class Studio:
             if e.new_text != read:
                 original = e.old_text if e.action == "edit" else read  # what undoing it goes back to
                 pending.append(PendingEdit(*e.key, original, e.new_text, e.scope, item.step, e.id, logged=True,
-                                           action=e.action))
+                                           action=e.action, note=log_note(e)))
         return pending
 
     def step_count(self, session: Session) -> int:
@@ -367,7 +367,7 @@ class Studio:
         read = self._read_text(run_id, edit.key)
         if event.new_text != read and all(e.key != edit.key for e in session.edits):
             session.add(PendingEdit(*edit.key, read, event.new_text, edit.scope, edit.step, event.id, logged=True,
-                                    action=event.action))
+                                    action=event.action, note=log_note(event)))
         return session
 
     def rerun_decision(self, session: Session) -> tuple[str, Any, dict[str, Any]]:

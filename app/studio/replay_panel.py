@@ -12,7 +12,7 @@ import gradio as gr
 from app.studio.callbacks import Studio
 from app.studio.config import StudioConfig
 from app.studio.errors import shown_as_gr_error, shown_as_warning
-from app.studio.session import Session
+from app.studio.session import PendingEdit, Session
 from app.studio.views import announced, blame_summary, esc, note_html
 
 MODEL = "model"  # concurrency id of every handler that runs the policy
@@ -32,7 +32,7 @@ def author_of(request: gr.Request | None, default: str) -> str:
 
 def pending_html(session: Session) -> str:
     """The pending-edits list: each view's newest edit (old text → new, escaped), marked when it
-    came from the edit log or stacks on earlier edits of that view."""
+    came from the edit log (with whose it is and why) or stacks on earlier edits of that view."""
     if not session.edits:
         return "<p><i>no pending edits</i></p>"
     counts: dict[tuple[str, str, int], int] = {}
@@ -40,10 +40,17 @@ def pending_html(session: Session) -> str:
         counts[edit.key] = counts.get(edit.key, 0) + 1
     items = "".join(f"<li>step {e.step} · {esc(e.viewpoint)} view {e.view} · {esc(e.scope)}: "
                     f"<span class='ln-old'>{esc(e.original)}</span> → <b>{esc(e.text)}</b>"
-                    f"{' <i>(from the edit log)</i>' if e.logged else ''}"
+                    f"{_logged_mark(e)}"
                     f"{f' <i>(newest of {counts[e.key]} edits; undo steps back)</i>' if counts[e.key] > 1 else ''}</li>"
                     for e in session.effective())
     return f"<ul>{items}</ul>"
+
+
+def _logged_mark(edit: PendingEdit) -> str:
+    """`` (from the edit log: whose, why)`` after a pending edit restored from the log, else ""."""
+    if not edit.logged:
+        return ""
+    return f" <i>(from the edit log{': ' + esc(edit.note) if edit.note else ''})</i>"
 
 
 class ReplayScreen:

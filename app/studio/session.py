@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from typing import Sequence
 
 from core.counterfactual.context import StepContext
-from storage.edits import EditError, check_caption as check_stored_caption
+from storage.edits import EditError, EditEvent, check_caption as check_stored_caption
 
 SCOPE_LABELS = {"probe": "probe: this decision only", "correction": "correction: this view everywhere"}
 
@@ -31,7 +31,8 @@ class PendingEdit:
 
     ``original`` is the text the edit replaced (the event's old text); ``event_id`` is the id of
     the edit event in the database's log (None if not logged); ``logged`` marks an edit restored
-    from the log when the episode was opened (made earlier, or by someone else).
+    from the log when the episode was opened (made earlier, or by someone else), ``note`` says
+    whose it is and why (``"edit 7 by langnav-blame, blame 3_0 step 1: rewrite (unverified)"``).
     """
 
     scan: str
@@ -44,10 +45,16 @@ class PendingEdit:
     event_id: int | None = None
     logged: bool = False
     action: str = "edit"  # the logged event's action: an "undo" head restored from the log is never undone again
+    note: str = ""
 
     @property
     def key(self) -> tuple[str, str, int]:
         return (self.scan, self.viewpoint, self.view)
+
+
+def log_note(event: EditEvent) -> str:
+    """Whose a logged edit event is and why, for `PendingEdit.note`: ``"edit 7 by NAME, REASON"``."""
+    return f"edit {event.id} by {event.author}" + (f", {event.reason}" if event.reason else "")
 
 
 @dataclass

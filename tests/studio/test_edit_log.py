@@ -64,7 +64,7 @@ def test_a_reopened_episode_shows_the_logged_edits_and_edits_from_what_it_shows(
     reopened = studio.open(Session(), run_id, "1_0")
     assert [(e.text, e.scope, e.logged, e.original) for e in reopened.edits] == [
         ("a wooden staircase", "correction", True, HOSTILE), ("a red door", "probe", True, before.edits[1].original)]
-    assert "a wooden staircase" in studio.screen(reopened).cards_html and "(from the edit log)" in pending_html(reopened)
+    assert "a wooden staircase" in studio.screen(reopened).cards_html and "(from the edit log: edit " in pending_html(reopened)
     with pytest.raises(EditError, match="equals the current one"):
         studio.apply_edit(reopened, 0, "a wooden staircase", "correction", "tester")
     studio.apply_edit(reopened, 0, HOSTILE, "correction", "tester")
@@ -145,3 +145,18 @@ def test_the_edit_box_starts_from_the_caption_the_card_shows(studio, studio_conf
     handlers = EditHandlers(studio, studio_config, screen=None)
     unchanged = handlers.with_typed_edit(session, 0, "a kitchen with a sink", "probe", None)  # picked, not retyped
     assert [e.text for e in unchanged.edits] == ["a kitchen with a sink"]  # no second edit, no "equals" error
+
+
+def test_a_pending_edit_from_the_log_says_whose_it_is_and_why(studio, studio_config, studio_world):
+    """An episode opened after `blame --propose` shows its drafts as pending edits that every re-run
+    applies; "(from the edit log)" alone did not tell an unverified rewrite nobody reviewed from the
+    reviewer's own correction. The line names the edit, its author and its reason (escaped)."""
+    from storage.edits import record_edit
+
+    session = studio.open(Session(), studio_config.run_id, "1_0")
+    key = studio._context(session)[0].view_key(0)  # noqa: SLF001
+    event = record_edit(studio_config.database, studio_world.dataset(), *key, "a kitchen", scope="correction",
+                        author="langnav-blame", reason="blame 1_0 step 1: rewrite <i>(unverified)</i>")
+    html = pending_html(studio.open(Session(), studio_config.run_id, "1_0"))
+    assert (f"(from the edit log: edit {event.id} by langnav-blame, blame 1_0 step 1: rewrite "
+            "&lt;i&gt;(unverified)&lt;/i&gt;)") in html
