@@ -112,6 +112,8 @@ def test_generated_world_shows_its_ledger_on_request(tmp_path, tiny_lm):
     assert {(e.key, e.text, e.scope) for e in session.edits} == {(c.key, c.true_text, "probe") for c in wrong}
     badge, _, _ = studio.rerun_decision(session)
     assert "flip-badge" in badge
+    while session.edits:  # the probes undone: a reopened episode shows what the run read
+        session = studio.undo(session, "tester")
     studio.ledger = MappingTruth()  # a ledger that has every caption as true
     with pytest.raises(EditError, match="nothing to restore"):
         studio.apply_true_captions(session, "tester")
@@ -200,4 +202,33 @@ def test_a_run_made_with_object_details_is_replayed_and_blamed_with_them(tmp_pat
     assert studio.blame(studio.open(Session(), run_id, failed))["reproduced"]
     assert find_run(db, dataset, model, "val_unseen", tiny_lm.decode, None) is None  # not the run of plain prompts
     assert find_run(db, dataset, model, "val_unseen", tiny_lm.decode, None, objects) == run_id
+    db.close()
+
+
+def test_the_ledger_judges_the_caption_a_card_shows_pending_edits_included(tmp_path, tiny_lm):
+    """With edits pending, a card shows the edited text, but the ledger tag judged the text the run
+    read: a wrong edit of a true caption (a blame rewrite from the log) was tagged "ledger:
+    correct", and a corrupted view edited to its true text still "ledger: vague", true text beside
+    it. The tag now judges the text shown against the view's true caption."""
+    from core.procgen.world import WorldConfig, build_world
+
+    root = build_world(tmp_path / "world", WorldConfig(seed=3, scans=2, train_paths=1, val_seen_paths=1, val_unseen_paths=3,
+                                                       caption_error_rate=0.5))
+    dataset = Dataset(root)
+    db = open_database(f"sqlite:///{tmp_path / 'studio.db'}")
+    run_id = record_lm_run(db, dataset, OraclePolicy(dataset), split="val_unseen")
+    studio = Studio(StudioConfig(dataset, db, lambda: tiny_lm, export_dir=tmp_path / "exports"))
+    instr_id = studio.browse(run_id, "all", "", "", False, "instr_id", False)[0][0][0]
+    session = studio.show_ledger(studio.open(Session(), run_id, instr_id), True)
+    context, _ = studio._context(session)  # noqa: SLF001
+    found = [(i, studio.ledger.corruption(context.view_key(i))) for i in range(len(context.panorama.candidates))]
+    (bad, corruption) = next((i, c) for i, c in found if c is not None)
+    good = next(i for i, c in found if c is None)
+    true_good = context.panorama.candidates[good].answer
+    session = studio.apply_edit(session, bad, corruption.true_text, "probe", "tester")
+    session = studio.apply_edit(session, good, "a wrong text", "correction", "tester")
+    cards = studio.screen(session).cards_html
+    card = {i: cards.split(f'data-candidate="{i}"')[1].split("data-candidate=")[0] for i in (bad, good)}
+    assert "ledger: correct" in card[bad] and "true: " not in card[bad]
+    assert 'data-testid="ledger-wrong"' in card[good] and f"true: {html.escape(true_good)}" in card[good]
     db.close()
