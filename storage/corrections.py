@@ -86,8 +86,13 @@ class CorrectionSet:
     created_at: datetime
 
 
-def _set_row(session: Session, name: str) -> CorrectionSetRow:
-    row = session.scalar(select(CorrectionSetRow).where(CorrectionSetRow.name == name))
+def _set_row(session: Session, name: str, lock: bool = False) -> CorrectionSetRow:
+    """The set called ``name`` (`UnknownIdError` naming the known ones). With ``lock`` (every write
+    to a set's items) its row is locked until the transaction ends, so on PostgreSQL two writers of
+    one set take turns, each reading what the other committed (SQLite's ``BEGIN IMMEDIATE``
+    serialises every writer already)."""
+    query = select(CorrectionSetRow).where(CorrectionSetRow.name == name)
+    row = session.scalar(query.with_for_update(key_share=True) if lock else query)  # NO KEY UPDATE: items may point at it
     if row is None:
         known = ", ".join(session.scalars(select(CorrectionSetRow.name).order_by(CorrectionSetRow.name).limit(20))) or "none"
         raise UnknownIdError(f"unknown correction set {name!r} (known: {known})")
@@ -135,7 +140,7 @@ def add_items(db: Database, name: str, edit_ids: Iterable[int], status: str = "d
     ids = list(dict.fromkeys(edit_ids))
 
     def write(session: Session) -> int:
-        row = _set_row(session, name)
+        row = _set_row(session, name, lock=True)
         known = dict(session.execute(select(CaptionEditRow.id, CaptionEditRow.author).where(CaptionEditRow.id.in_(ids))).all())
         missing = [i for i in ids if i not in known]
         if missing:
@@ -155,7 +160,8 @@ def _check_value(field: str, value: str, allowed: tuple[str, ...]) -> None:
 
 
 def _item(session: Session, name: str, edit_id: int) -> CorrectionItemRow:
-    set_row = _set_row(session, name)
+    """The item of ``edit_id`` in set ``name``, to change: the set's row is locked (`_set_row`)."""
+    set_row = _set_row(session, name, lock=True)
     item = session.scalar(select(CorrectionItemRow).where(CorrectionItemRow.set_id == set_row.id, CorrectionItemRow.edit_id == edit_id))
     if item is None:
         raise UnknownIdError(f"correction set {name!r} has no edit {edit_id}")
@@ -185,7 +191,7 @@ def set_status(db: Database, name: str, edit_id: int, status: str) -> None:
 def submit_set(db: Database, name: str) -> int:
     """Submit every draft item of a set; returns how many were submitted."""
     def write(session: Session) -> int:
-        set_row = _set_row(session, name)
+        set_row = _set_row(session, name, lock=True)
         items = session.scalars(select(CorrectionItemRow).where(
             CorrectionItemRow.set_id == set_row.id, CorrectionItemRow.status == "draft")).all()
         for item in items:
@@ -215,15 +221,15 @@ def review_item(db: Database, name: str, edit_id: int, review: str, reviewer: st
 def review_pending(db: Database, name: str, review: str, reviewer: str, notes: str = "") -> int:
     """Record ``review`` on every submitted item still pending review, in one transaction (a
     verdict another reviewer gives meanwhile stands: only items pending when it writes are
-    reviewed; on PostgreSQL their rows are locked until it commits); returns how many."""
+    reviewed: the set is locked, `_set_row`); returns how many."""
     _check_value("review", review, REVIEWS)
     check_name(reviewer, "reviewer")
 
     def write(session: Session) -> int:
-        set_row = _set_row(session, name)
+        set_row = _set_row(session, name, lock=True)
         items = session.scalars(select(CorrectionItemRow).where(
             CorrectionItemRow.set_id == set_row.id, CorrectionItemRow.status == "submitted",
-            CorrectionItemRow.review == "pending").order_by(CorrectionItemRow.edit_id).with_for_update()).all()
+            CorrectionItemRow.review == "pending").order_by(CorrectionItemRow.edit_id)).all()
         now = utcnow()
         for item in items:
             item.review, item.reviewer, item.updated_at = review, reviewer, now

@@ -1,4 +1,5 @@
-"""Concurrent writers and a killed writer on one SQLite file (real processes, real files)."""
+"""Concurrent writers and a killed writer on one SQLite file (real processes, real files), and
+writers of one correction set racing on PostgreSQL."""
 
 from __future__ import annotations
 
@@ -100,3 +101,72 @@ def test_two_first_writers_of_one_dataset_row_both_succeed_on_postgresql(pg_serv
         rows = [(r.id, r.path) for r in session.scalars(select(DatasetRow))]
     assert rows == [(row_id, str(dataset.root.resolve()))]  # their row, its path updated to this copy
     mine.close(), other.close()
+
+
+def _race_after_select(mine, table: str, theirs) -> list:
+    """Run ``theirs()`` in another thread right after ``mine``'s first SELECT from ``table``,
+    giving it half a second to finish before ``mine`` goes on; returns [the thread] once it ran."""
+    import threading
+
+    from sqlalchemy import event
+
+    started: list = []
+
+    def run_theirs(connection, cursor, statement, *_):
+        if not started and statement.lstrip().upper().startswith("SELECT") and f"FROM {table}" in statement:
+            started.append(threading.Thread(target=theirs))
+            started[0].start()
+            started[0].join(0.5)  # without a lock it commits now, between this writer's read and its write
+
+    event.listen(mine.engine, "after_cursor_execute", run_theirs)
+    return started
+
+
+def _one_edit_set(url, dataset, name, submitted):
+    from storage import add_items, create_set, record_edit, submit_set
+
+    db = open_database(url)
+    edit = record_edit(db, dataset, "synth01", "a", 12, "a dining table", scope="correction", author="ann")
+    create_set(db, name, "ann")
+    if submitted:
+        add_items(db, name, [edit.id])
+        submit_set(db, name)
+    return db, edit.id
+
+
+def test_a_verdict_racing_a_withdrawal_on_postgresql_never_leaves_a_draft_accepted(pg_server, synthetic_world):
+    """Bob withdraws an item to draft while Ann's accept of it is between its read and its write:
+    the set's writes are serialised (its row locked), so the accept lands first and the withdrawal
+    resets it, instead of a draft item holding an accept (which a resubmit would export unreviewed)."""
+    from storage import review_histories, review_item, set_items, set_status, submit_set
+    from storage.corrections import verdict_trail
+
+    url = pg_server.create_database()
+    ann, edit_id = _one_edit_set(url, synthetic_world.dataset(), "race", submitted=True)
+    bob = open_database(url)
+    raced = _race_after_select(ann, "correction_items", lambda: set_status(bob, "race", edit_id, "draft"))
+    review_item(ann, "race", edit_id, "accepted", "ann")
+    raced[0].join(30)
+    item = set_items(ann, "race")[0]
+    assert (item.status, item.review, item.reviewer) == ("draft", "pending", None)
+    assert verdict_trail(review_histories(ann, "race")[edit_id]) == "accepted by ann → reset (item draft)"
+    submit_set(bob, "race")
+    assert set_items(ann, "race")[0].review == "pending"  # resubmitted, it waits for a review again
+    ann.close(), bob.close()
+
+
+def test_two_adds_of_one_edit_racing_on_postgresql_add_it_once_without_an_error(pg_server, synthetic_world):
+    """Ann and Bob build one set from the same edit at once: one adds it, the other finds it there
+    (a unique violation reached the studio as a crash)."""
+    from storage import add_items, set_items
+
+    url = pg_server.create_database()
+    ann, edit_id = _one_edit_set(url, synthetic_world.dataset(), "race", submitted=False)
+    bob = open_database(url)
+    added = []
+    raced = _race_after_select(ann, "correction_items", lambda: added.append(add_items(bob, "race", [edit_id])))
+    added.append(add_items(ann, "race", [edit_id]))
+    raced[0].join(30)
+    assert sorted(added) == [0, 1]
+    assert [item.edit.id for item in set_items(ann, "race")] == [edit_id]
+    ann.close(), bob.close()
