@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import re
 import time
 import uuid
 from contextlib import closing, contextmanager
@@ -255,8 +256,8 @@ def make_engine(url: str, must_exist: bool = False) -> Engine:
     ``must_exist``, a SQLite file that is not there is a `StorageError` (nothing is created)."""
     try:
         parsed = make_url(url)
-    except ArgumentError as exc:
-        raise DatabaseUrlError(url, _url_expected(url, exc)) from None
+    except (ArgumentError, ValueError) as exc:  # ValueError: a port that is no number (a password's stray ':' too)
+        raise DatabaseUrlError(hide_password(url), _url_expected(url, exc)) from None
     if parsed.drivername in ("postgres", "postgresql"):  # psql's and DATABASE_URL's spelling: psycopg 3
         parsed = parsed.set(drivername="postgresql+psycopg")
     if parsed.get_backend_name() != "sqlite":
@@ -281,13 +282,30 @@ def make_engine(url: str, must_exist: bool = False) -> Engine:
     return engine
 
 
-def _url_expected(url: str, exc: ArgumentError) -> str:
-    """What to give instead of ``url``, which is not a SQLAlchemy URL: for a plain path, its
-    ``sqlite:///`` URL (a SQLite file at an absolute path takes four slashes)."""
+def _url_expected(url: str, exc: Exception) -> str:
+    """What to give instead of ``url``, which does not parse as a SQLAlchemy URL: for a plain
+    path, its ``sqlite:///`` URL (a SQLite file at an absolute path takes four slashes); for one
+    with credentials, how to write a password's special characters (the parser's own message,
+    which can quote a piece of the password, is left out)."""
     path = url.strip()
+    if ":" in path.rpartition("@")[0]:  # user:password@… (a file path may hold an "@" too)
+        return ("a SQLAlchemy URL, dialect+driver://user:password@host[:port]/database, with the port a number and "
+                "the password's special characters percent-encoded ('@' as %40, ':' as %3A, '/' as %2F, '%' as %25)")
     if "://" not in path and ("/" in path or path.endswith((".db", ".sqlite", ".sqlite3"))):
         return f"a SQLAlchemy URL, not a file path; give sqlite:///{Path(path).expanduser().absolute()}"
     return f"a SQLAlchemy database URL, e.g. sqlite:////abs/path.db ({exc})"
+
+
+def hide_password(url: str) -> str:
+    """``url`` as text with its password shown as ``***``, also when it does not parse: what
+    lies between the user's ':' and the last '@' (a stray '@' or ':' of the password included)."""
+    head, at, host = url.rpartition("@")
+    if not at:
+        return url
+    scheme = re.match(r"[A-Za-z][A-Za-z0-9+.\-]*:/*", head)
+    start = scheme.end() if scheme else 0
+    user, colon, _ = head[start:].partition(":")
+    return f"{head[:start]}{user}:***@{host}" if colon else url
 
 
 def _sqlite_connect(dbapi_connection: Any, _record: Any) -> None:

@@ -72,6 +72,23 @@ def test_a_malformed_url_names_the_argument_not_a_cli_flag(tmp_path):
     assert not (tmp_path / "x.db").exists()
 
 
+
+@pytest.mark.parametrize("url, shown", [
+    ("postgresql+psycopg://team:p@ss:wo/rd@db.example:5432/langnav", "postgresql+psycopg://team:***@db.example:5432/langnav"),
+    ("postgresql+psycopg://team:s3cret@db.example:port/langnav", "postgresql+psycopg://team:***@db.example:port/langnav"),
+    ("postgresql+psycopg//team:s3cret@db.example/langnav", "postgresql+psycopg//team:***@db.example/langnav"),
+])
+def test_a_url_that_does_not_parse_is_a_config_error_that_hides_its_password(url, shown):
+    """A password holding '@', ':' or '/' unescaped, or a port that is no number, made
+    SQLAlchemy raise a ValueError (a traceback quoting a piece of the password); a URL with no
+    '://' was echoed whole, password included, and answered as if it were a file path."""
+    with pytest.raises(ConfigError) as caught:
+        open_database(url)
+    message = str(caught.value)
+    assert message.startswith(f"database URL {shown!r}: ") and caught.value.value == shown
+    assert not [secret for secret in ("s3cret", "p@ss", "ss:wo", "wo/rd") if secret in message]
+    assert "percent-encode" in message and "not a file path" not in message
+
 def test_a_database_is_a_context_manager_that_closes_it(tmp_path):
     closed = []
     with open_database(f"sqlite:///{tmp_path / 'ctx.db'}") as db:
