@@ -112,9 +112,14 @@ class Database:
 
     @contextmanager
     def read(self) -> Iterator[Session]:
-        """A session for queries (rolled back at the end; nothing is written)."""
+        """A session for queries (rolled back at the end; nothing is written). A database that
+        cannot be read any more (the server gone or restarted without it, the file unreadable) is
+        a `StorageError` naming it, as `write` says of one that cannot be written."""
         with self._sessions() as session:
-            yield session
+            try:
+                yield session
+            except OperationalError as exc:
+                raise StorageError(f"{self.url}: cannot read the database ({_reason(exc)})") from None
             session.rollback()
 
     def write(self, fn: Callable[[Session], T]) -> T:

@@ -325,6 +325,27 @@ def test_a_database_that_cannot_be_written_is_one_line_naming_it(tmp_path):
     database.close()
 
 
+
+def test_a_read_once_the_server_is_gone_is_one_line_naming_the_database(pg_server):
+    """A studio or command whose PostgreSQL went away after it opened the database (a restart, a
+    dropped database) reads no more: that is a `StorageError` naming the database, as a failed
+    write is, not psycopg's OperationalError with SQLAlchemy's background link (the studio showed
+    it raw, without saying which database)."""
+    import psycopg
+
+    from storage.edits import list_edits
+
+    url = pg_server.create_database()
+    database = open_database(url)
+    with psycopg.connect(pg_server.admin_url, autocommit=True) as admin:
+        admin.execute(f'DROP DATABASE "{database.engine.url.database}" WITH (FORCE)')
+    with pytest.raises(StorageError) as error:
+        list_edits(database)
+    message = str(error.value)
+    assert message.startswith(f"{database.url}: cannot read the database (") and "does not exist" in message
+    assert "\n" not in message and "sqlalche.me" not in message
+    database.close()
+
 def test_a_sqlite_uri_opens_read_only_and_its_writes_are_one_line(tmp_path):
     """``sqlite:///file:PATH?mode=ro&uri=true`` (SQLite's own read-only form) is a database path
     like any other: its folder is checked as the file's, and a write names the database."""
