@@ -45,6 +45,8 @@ BUSY_TIMEOUT_MS = 30_000
 WRITE_ATTEMPTS = 8
 CACHE_KIB = 65_536  # SQLite page cache per connection (64 MiB; the default 2 MiB thrashes on a 1M-edit log)
 MIGRATIONS_DIR = Path(__file__).resolve().parent / "migrations"
+#: PostgreSQL's "this login may not write here": insufficient privilege (a read-only role), a read-only transaction (a standby)
+NOT_WRITABLE = ("42501", "25006")
 
 
 class StorageError(LangNavError):
@@ -135,7 +137,8 @@ class Database:
                 if _is_transient(exc) and attempt < WRITE_ATTEMPTS - 1:
                     time.sleep(min(2.0, 0.02 * 2 ** attempt) * (0.5 + random.random()))
                     continue
-                if isinstance(exc, OperationalError):  # read-only file, full disk, server gone: one line, no SQL
+                # a read-only file or role, a full disk, the server gone: one line, no SQL
+                if isinstance(exc, OperationalError) or _sqlstate(exc) in NOT_WRITABLE:
                     raise StorageError(f"{self.url}: cannot write to the database ({_reason(exc)}); nothing was saved") from None
                 raise
         raise AssertionError("unreachable")
@@ -233,10 +236,14 @@ def _reason(exc: DBAPIError) -> str:
     return " ".join(str(exc.orig).split())
 
 
+def _sqlstate(exc: DBAPIError) -> str | None:
+    """The SQLSTATE code of a PostgreSQL error (None for SQLite's)."""
+    return getattr(exc.orig, "sqlstate", None) or getattr(exc.orig, "pgcode", None)
+
+
 def _is_transient(exc: DBAPIError) -> bool:
     text = str(exc.orig).lower() if exc.orig is not None else str(exc).lower()
-    code = getattr(exc.orig, "sqlstate", None) or getattr(exc.orig, "pgcode", None)
-    return "locked" in text or "busy" in text or code in ("40001", "40P01")
+    return "locked" in text or "busy" in text or _sqlstate(exc) in ("40001", "40P01")
 
 
 def json_loads(text: str | bytes) -> Any:

@@ -346,6 +346,38 @@ def test_a_read_once_the_server_is_gone_is_one_line_naming_the_database(pg_serve
     assert "\n" not in message and "sqlalche.me" not in message
     database.close()
 
+
+def test_a_read_only_postgresql_role_browses_and_its_writes_are_one_line(pg_server, synthetic_world):
+    """A teammate given a login that may only SELECT (a read-only role) opens the database; a
+    write is the one-line `StorageError` `check_writable` promises (the studio then warns that
+    edits will be refused), not psycopg's InsufficientPrivilege traceback."""
+    import os
+
+    from sqlalchemy.engine import make_url
+
+    from storage import list_edits, record_edit
+
+    url, role = pg_server.create_database(), f"langnav_reader_{os.getpid()}"
+    owner = open_database(url)
+    with owner.engine.begin() as connection:
+        connection.exec_driver_sql(f"CREATE ROLE {role} LOGIN PASSWORD 'reader'")
+        connection.exec_driver_sql(f"GRANT SELECT ON ALL TABLES IN SCHEMA public TO {role}")
+    reader = open_database(make_url(url).set(username=role, password="reader").render_as_string(hide_password=False))
+    try:
+        assert list_edits(reader) == []
+        with pytest.raises(StorageError, match=r": cannot write to the database \(permission denied for table storage_meta\); "
+                                               r"nothing was saved$"):
+            reader.check_writable()
+        with pytest.raises(StorageError, match=r"cannot write to the database \(permission denied for table \w+\)"):
+            record_edit(reader, synthetic_world.dataset(), "synth01", "a", 12, "a dining table", scope="correction",
+                        author="ann")
+    finally:
+        reader.close()
+        with owner.engine.begin() as connection:
+            connection.exec_driver_sql(f"DROP OWNED BY {role}")
+            connection.exec_driver_sql(f"DROP ROLE {role}")
+        owner.close()
+
 def test_a_sqlite_uri_opens_read_only_and_its_writes_are_one_line(tmp_path):
     """``sqlite:///file:PATH?mode=ro&uri=true`` (SQLite's own read-only form) is a database path
     like any other: its folder is checked as the file's, and a write names the database."""
