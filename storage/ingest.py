@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from sqlalchemy import select
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from core.errors import DataError, LangNavError
@@ -38,6 +39,7 @@ from storage.schema import (
 )
 
 _SCOPES = {v: k for k, v in EDIT_TYPES.items()}
+RECORD_ATTEMPTS = 4  # a record's write, read again after a concurrent writer committed the same rows first
 
 
 def read_records(path: Path) -> list[dict[str, Any]]:
@@ -88,7 +90,7 @@ class Importer:
         for number, record in enumerate(records, start=1):
             try:
                 dataset = self.datasets[record["dataset"].get("fingerprint", "")]
-                added, skipped = self.db.write(lambda session: self._record(session, dataset, record))
+                added, skipped = self._write_record(dataset, record)
             except LangNavError as exc:  # with the file's location, and what is in the database already
                 done = (f"; the {totals['records']} records before it were imported (importing the file again skips them)"
                         if totals["records"] else "; nothing was imported")
@@ -99,6 +101,19 @@ class Importer:
             totals["edits"] += added
             totals["skipped_edits"] += skipped
         return totals
+
+    def _write_record(self, dataset: Dataset, record: dict[str, Any]) -> tuple[int, int]:
+        """Write one record in one transaction: (edits added, edits already present). A unique
+        violation means a concurrent writer committed one of its rows first (on PostgreSQL another
+        import of the same file, or an edit of the same view in a studio, can: SQLite serialises
+        writers): the record is then read and written again against what that writer committed."""
+        for attempt in range(RECORD_ATTEMPTS):
+            try:
+                return self.db.write(lambda session: self._record(session, dataset, record))
+            except IntegrityError:
+                if attempt == RECORD_ATTEMPTS - 1:
+                    raise
+        raise AssertionError("unreachable")
 
     def _check_same_edits(self, session: Session, path: Path, records: list[dict[str, Any]]) -> None:
         """A `DataError` naming the line and key when an edit is already in the database (or

@@ -241,3 +241,43 @@ def test_an_imported_decision_keeps_the_record_s_top_level_view(curated, tmp_pat
         assert [(s["step"], s["viewpoint"], s["view"]) for s in steps] == [(records[0]["step"], records[0]["viewpoint"], 7)]
     finally:
         other.close()
+
+
+
+def test_two_imports_of_one_file_racing_on_postgresql_import_it_once_without_an_error(curated, tmp_path, pg_server):
+    """Two teammates import one export into a PostgreSQL database (which knows its dataset, model
+    and set already) at once: the import whose edit row meets the other's, just committed with the
+    same origin, reads the record again and finds it present, instead of stopping with a unique
+    violation's traceback; the run is copied once."""
+    import threading
+
+    from sqlalchemy import event
+
+    from storage import ModelInfo, create_set
+    from storage.provenance import ensure_dataset, ensure_model
+
+    db, dataset, _, _ = curated
+    export_set(db, "fixes", tmp_path / "a", include_pending=True)
+    path = tmp_path / "a" / "records.jsonl"
+    model = next(r["model"] for r in _records(tmp_path / "a") if r["decision"])
+    url = pg_server.create_database()
+    mine, theirs = open_database(url), open_database(url)
+    mine.write(lambda session: (ensure_dataset(session, dataset),
+                                ensure_model(session, ModelInfo(model["name"], model["path"], model["adapter"], model["revision"]))))
+    create_set(mine, "fixes", "ann")
+    results = {}
+
+    def import_theirs_before_my_first_edit_row(connection, cursor, statement, *_):
+        if "theirs" not in results and statement.lstrip().upper().startswith("INSERT INTO CAPTION_EDITS"):
+            results["theirs"] = None
+            thread = threading.Thread(target=lambda: results.update(theirs=import_records(theirs, path)))
+            thread.start()
+            thread.join(30)  # nothing of this import's blocks theirs: it commits every record first
+
+    event.listen(mine.engine, "before_cursor_execute", import_theirs_before_my_first_edit_row)
+    results["mine"] = import_records(mine, path)
+    assert results["theirs"] == {"records": 3, "edits": 3, "skipped_edits": 0}
+    assert results["mine"] == {"records": 3, "edits": 0, "skipped_edits": 3}
+    assert len(list_edits(mine)) == 3
+    assert len([run for run in list_runs(mine) if run.config.get("imported_from")]) == 1
+    mine.close(), theirs.close()
