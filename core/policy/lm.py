@@ -112,12 +112,14 @@ class LMPolicy:
 
     def decide(self, prompt: str, panorama: Panorama, mode: str | None = None) -> Decision:
         """Both readings for ``prompt`` with ``panorama``'s (current, possibly edited) captions.
-        ``mode`` overrides the policy's decode mode for this decision only."""
+        ``mode`` overrides the policy's decode mode for this decision only; one that is no decode
+        mode is a `ConfigError` before the model runs (a decision of a 7B model takes minutes)."""
+        mode = check_decode(self.decode if mode is None else mode)
         options = [(i, c.answer) for i, c in enumerate(panorama.candidates)] + [(None, STOP_ANSWER)]
         result = self.engine.evaluate(prompt, [text for _, text in options])
         check_finite(options, result.logps, self.dtype)
         return Decision(
-            mode=check_decode(mode or self.decode), scores=option_scores(options, result.logps),
+            mode=mode, scores=option_scores(options, result.logps),
             greedy_text=result.greedy_text, greedy_parse=parse_panorama_answer(result.greedy_text, panorama),
             prompt_tokens=result.prompt_tokens, truncated_tokens=result.truncated_tokens,
         )

@@ -188,6 +188,28 @@ def test_decision_readings_probabilities_and_json():
             json.dumps(decision.as_dict())
 
 
+def test_a_mode_that_is_no_decode_mode_is_refused_before_the_model_runs():
+    """`decide(mode=...)` checks the mode first: a typo cost a whole decision (minutes on a 7B
+    model) before its refusal. No forward pass runs before the `ConfigError`; an empty mode is a
+    typo too, not the policy's own mode."""
+    from core.errors import ConfigError
+
+    model = lm_fixtures.untrained(seed=1)
+    policy = LMPolicy(model, lm_fixtures.tokenizer(), max_new_tokens=4)
+    record = episode_prompts()[0][0]
+    panorama = _panorama_of(record)
+    passes = []
+    hook = model.register_forward_hook(lambda *_: passes.append(1))
+    try:
+        for typo in ("scored", ""):
+            with pytest.raises(ConfigError, match="decode"):
+                policy.decide(record.prompt, panorama, mode=typo)
+            assert passes == [], typo
+        assert policy.decide(record.prompt, panorama, mode="score").mode == "score" and passes
+    finally:
+        hook.remove()
+
+
 def test_a_fresh_policy_decides_as_a_newly_made_one_whatever_its_source_decided_before():
     """`LMPolicy.fresh` (the loop loads each model once and evaluates several arms with it): the
     same model and tokenizer, a new engine, so its decisions equal, exactly, those of a policy made
