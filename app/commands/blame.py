@@ -53,7 +53,8 @@ def run(args: argparse.Namespace) -> int:
         summary = report.summary()
         config = {"rules": [r.text for r in rules], "kinds": kinds, "neutral": args.neutral,
                   **redecision_config(args, inputs.source, policy)}
-        report_id = record_blame(db, args.run, summary, [b.as_dict() for b in report.blames], config)
+        episodes = [b.as_dict() for b in report.blames]
+        report_id = record_blame(db, args.run, summary, episodes, config)
         fixes = _fixes(report.blames)
         proposed = (propose_fixes(db, inputs.dataset, fixes, args.propose, args.author, run_id=args.run)
                     if args.propose else [])
@@ -62,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         db.close()
     payload = {"run": args.run, "report": report_id, "summary": summary, "skipped": report.skipped, "proposed": proposed,
-               "config": config}
+               "config": config, "episodes": episodes}
     text = summary_text(args.run, report_id, summary)
     if args.propose:
         text += "\n" + proposal_text(args.propose, events, len({fix.key for fix in fixes}), set_exists,

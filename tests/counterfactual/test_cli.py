@@ -13,7 +13,7 @@ from app.cli import main
 from app.commands.loop import summary_text as loop_text
 from core.eval.significance import SHORT_NAMES, format_p
 from core.world import Dataset
-from storage import blame_reports, open_database, run_source, sweep_reports
+from storage import blame_report, blame_reports, open_database, run_source, sweep_reports
 
 pytest.importorskip("torch")
 
@@ -40,6 +40,13 @@ def test_blame_stores_a_report_and_prints_the_summary(setup, capsys):
     assert "ledger" in summary  # a generated world: blame is scored against the ledger
     (report,), _ = _reports(setup["url"])
     assert report.id == out["report"] and report.config["rules"] == ["hallway -> staircase"]
+    db = open_database(setup["url"])
+    try:  # each blamed episode's result, as stored (what the studio shows), not the summary alone
+        assert out["episodes"] == list(blame_report(db, report.id).episodes) and len(out["episodes"]) == summary["blamed"]
+    finally:
+        db.close()
+    for episode in out["episodes"]:
+        assert {"instr_id", "step", "blamed", "fixable", "best_edit", "rerollout_success", "search"} <= set(episode)
     assert main(["blame", "--run", str(setup["lm_run"]), "--db", setup["url"]]) == 0  # every failure
     printed = capsys.readouterr().out
     assert "fixable by one caption edit" in printed and "ledger precision by what chose the blamed views: " in printed
