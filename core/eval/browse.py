@@ -10,6 +10,7 @@ so the studio and any script agree. Torch-free and storage-free.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any, Iterable, Mapping, Sequence
 
@@ -24,8 +25,18 @@ SORT_COLUMNS = ("instr_id", "success", "ne", "spl", "first_wrong_step", "steps",
 def searchable(text: str) -> str:
     """``text`` as the browse search compares it: lower case, each bidirectional control as the
     ``⟨U+202E⟩`` mark the studio displays (`core.textfiles.reveal_controls`), so text copied from
-    the screen finds what the data holds raw, and the raw character finds it too."""
-    return reveal_controls(text).lower()
+    the screen finds what the data holds raw, and the raw character finds it too; every run of
+    whitespace one space, none at either end, so "turn left and go" finds an instruction that
+    breaks its line there ("turn left\\r\\nand go") or holds two spaces."""
+    return " ".join(reveal_controls(text).lower().split())
+
+
+def _match_span(shown: str, needle: str) -> tuple[int, int]:
+    """(start, length) of the first place displayed text ``shown`` holds the `searchable`
+    ``needle`` (its spaces matching any run of whitespace, letters in any case); (0, 0) if none."""
+    pattern = r"\s+".join(re.escape(word) for word in needle.split(" "))
+    found = re.search(pattern, shown, re.IGNORECASE) if needle else None
+    return (found.start(), found.end() - found.start()) if found else (0, 0)
 
 
 @dataclass(frozen=True)
@@ -127,9 +138,9 @@ class RowFilter:
         shown, needle = reveal_controls(caption), self._needle()
         if len(shown) <= width:
             return shown
-        at = max(searchable(shown).find(needle), 0) if needle else 0
+        at, length = _match_span(shown, needle)
         room = width - 2  # an ellipsis at each end at most
-        start = max(0, min(at - max(room - len(needle), 0) // 2, len(shown) - room))
+        start = max(0, min(at - max(room - length, 0) // 2, len(shown) - room))
         end = min(len(shown), start + room)
         return ("…" if start else "") + shown[start:end].strip() + ("…" if end < len(shown) else "")
 

@@ -102,3 +102,21 @@ def test_a_long_caption_s_excerpt_shows_the_match_wherever_it_lies():
     assert RowFilter(text="a long").excerpt(caption, 60).startswith("a long hallway")
     assert RowFilter(text="window").excerpt(caption, 60).endswith("⟨U+202C⟩ window")
     assert RowFilter(text="rug").excerpt("a hallway with a rug", 60) == "a hallway with a rug"
+
+
+def test_the_search_reads_any_run_of_whitespace_as_one_space():
+    """An instruction may break its line ("turn left\\r\\nand go"): the words pasted with a space
+    found nothing. Any run of whitespace, in the text searched or typed, is one space; an
+    offered caption's excerpt still shows where the match lies."""
+    from core.eval.browse import OfferedCaptions
+
+    row = dataclasses.replace(_row("1_0", False, 2), instruction="Turn left\r\nand go  up the\tstairs.\n")
+    others = [_row("2_0", True, None), _row("1_1", False, 1)]
+    for typed in ("turn left and go", "left\nand", "LEFT   AND GO  UP", "up the stairs", " the\r\nstairs. "):
+        assert [r.instr_id for r in filter_rows(others + [row], RowFilter(text=typed))] == ["1_0"], typed
+    assert filter_rows(others + [row], RowFilter(text="leftand")) == []
+    caption = "a long hallway with wooden floors and white walls that leads on to a spiral  staircase with a brass railing"
+    shown = dataclasses.replace(_row("2_0", True, None), offered=OfferedCaptions((caption,)))
+    hit = RowFilter(text="spiral staircase")
+    assert filter_rows([shown], hit) == [shown] and hit.caption_hit(shown) == caption
+    assert "spiral  staircase" in hit.excerpt(caption, 40)
