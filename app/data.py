@@ -25,7 +25,7 @@ def open_dataset(args: argparse.Namespace) -> Dataset:
     world = embedded_world_dir()
     if (world / "connectivity").is_dir():
         return Dataset(world)
-    raise LangNavError(f"no dataset: pass --data DIR (R2R layout) or build the embedded world with 'langnav world build --out {world}'")
+    raise LangNavError(f"no dataset: pass --data DIR (R2R layout) or build the embedded world ({world}) with 'langnav world build'")
 
 
 def default_world() -> Path:

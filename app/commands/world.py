@@ -9,7 +9,7 @@ from pathlib import Path
 
 from app.data import add_data_arguments, open_dataset
 from app.output import emit, progress
-from app.settings import home_dir
+from app.settings import embedded_world_dir, home_dir
 from core.errors import ConfigError, LangNavError
 from core.world.images import PANORAMA_ROW, open_image_source
 from core.world.views import HEADING_BINS
@@ -21,7 +21,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     actions = parser.add_subparsers(dest="world_command", required=True, metavar="ACTION")
     build = actions.add_parser("build", help="generate a world in the R2R layout (plus world.json and ledger/)")
     defaults = WorldConfig()
-    build.add_argument("--out", type=Path, required=True, help="output directory (must be new, empty, or hold the same world)")
+    build.add_argument("--out", type=Path, default=None,
+                       help="output directory (must be new, empty, or hold the same world; default: the embedded world's "
+                            "place, $LANGNAV_HOME/world, for the default settings only)")
     build.add_argument("--seed", type=str, default=defaults.seed, help=f"random seed (default {defaults.seed})")
     build.add_argument("--scans", type=str, default=defaults.scans, help=f"number of houses (default {defaults.scans})")
     build.add_argument("--caption-error-rate", type=str, default=defaults.caption_error_rate,
@@ -98,12 +100,13 @@ def _number(flag: str, text: str) -> float:
 
 def run_build(args: argparse.Namespace) -> int:
     config = _config(args)
-    out = args.out.expanduser().resolve()
+    out = _out(args.out, config)
     check_target(out, config, args.force)
     reused = not args.force and is_built(out, config)
     started = time.perf_counter()
     with progress(config.scans, "world build", enabled=not reused) as bar:
-        build_world(out, config, progress=lambda done, total: bar.update(done - bar.n), force=args.force)
+        build_world(out, config, progress=lambda done, total: bar.update(done - bar.n), force=args.force,
+                    default=is_default_world(out, config))
     seconds = time.perf_counter() - started
     manifest = read_manifest(out) or {}
     splits = manifest.get("splits", {})
@@ -114,6 +117,27 @@ def run_build(args: argparse.Namespace) -> int:
     lines += [f"{split:>12}  {count} paths ({3 * count} instructions)" for split, count in splits.items()]
     emit(payload, args.json, "\n".join(lines))
     return 0
+
+
+def _out(out: Path | None, config: WorldConfig) -> Path:
+    """Where to build: ``--out``, else the embedded world's place (`embedded_world_dir`), which
+    holds the default world only (the studio and every command without ``--data`` open it as
+    that): other settings without ``--out`` are a `ConfigError`, before anything is written."""
+    if out is not None:
+        return out.expanduser().resolve()
+    if config != WorldConfig():
+        d = WorldConfig()
+        raise ConfigError("--out", None, f"a directory for a world of other settings than the default: without --out the world "
+                          f"goes to {embedded_world_dir()}, the embedded world's place, which holds the default world (seed "
+                          f"{d.seed}, {d.scans} scans, caption error rate {d.caption_error_rate})")
+    return embedded_world_dir().resolve()
+
+
+def is_default_world(out: Path, config: WorldConfig) -> bool:
+    """Whether a world built at ``out`` with ``config`` is the embedded default world (its
+    manifest's ``default``, so `ensure_default_world`, which the studio builds it with, rebuilds it
+    when a later langnav makes it outdated): the default settings at the embedded world's place."""
+    return config == WorldConfig() and out == embedded_world_dir().resolve()
 
 
 def _config(args: argparse.Namespace) -> WorldConfig:

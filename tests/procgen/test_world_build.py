@@ -186,3 +186,37 @@ def test_ensure_default_world_reuses_and_protects(tmp_path, monkeypatch):
     with pytest.raises(LangNavError, match="different generated world"):
         ensure_default_world(custom)
     assert read_manifest(custom)["seed"] == 8
+
+
+def test_world_build_without_out_is_the_embedded_default_world_and_only_that(tmp_path, capsys, monkeypatch):
+    """`--out` was required, even for the default world, and a default world built by hand at the
+    embedded world's place was marked not-default (so the studio, which reuses it, would refuse it
+    once outdated instead of rebuilding it). Without `--out` other settings are refused, nothing
+    written; settings of one's own at that place, named with `--out`, are not the default world."""
+    from app.commands.world import is_default_world
+
+    monkeypatch.setenv("LANGNAV_HOME", str(tmp_path / "home"))
+    place = (tmp_path / "home" / "world").resolve()
+    assert main(["world", "build", "--scans", "2"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: --out=None: a directory for a world of other settings than the default") and str(place) in err
+    assert not place.exists()
+    assert main(["world", "build", "--out", str(place), "--scans", "2", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["out"] == str(place) and read_manifest(place)["default"] is False
+    assert is_default_world(place, WorldConfig()) and not is_default_world(tmp_path / "elsewhere", WorldConfig())
+
+
+@pytest.mark.slow
+def test_world_build_builds_the_default_world_the_studio_opens(tmp_path, capsys, monkeypatch):
+    """`langnav world build` alone builds the embedded world (README: the studio opens it) under
+    $LANGNAV_HOME, marked as the default world, and `ensure_default_world` takes it as it is."""
+    monkeypatch.setenv("LANGNAV_HOME", str(tmp_path / "home"))
+    place = (tmp_path / "home" / "world").resolve()
+    assert main(["world", "build", "--json"]) == 0
+    payload = json.loads(capsys.readouterr().out)
+    assert payload["out"] == str(place) and payload["reused"] is False
+    manifest = read_manifest(place)
+    assert manifest["default"] is True and manifest["config"] == WorldConfig().to_json()
+    stamp = (place / "world.json").stat().st_mtime_ns
+    assert ensure_default_world(place) == place and (place / "world.json").stat().st_mtime_ns == stamp
+    assert main(["world", "build", "--out", str(place), "--json"]) == 0 and json.loads(capsys.readouterr().out)["reused"]
