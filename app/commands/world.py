@@ -122,14 +122,14 @@ def run_build(args: argparse.Namespace) -> int:
 def _out(out: Path | None, config: WorldConfig) -> Path:
     """Where to build: ``--out``, else the embedded world's place (`embedded_world_dir`), which
     holds the default world only (the studio and every command without ``--data`` open it as
-    that): other settings without ``--out`` are a `ConfigError`, before anything is written."""
+    that): other settings without ``--out`` are a `LangNavError`, before anything is written."""
     if out is not None:
         return out.expanduser().resolve()
     if config != WorldConfig():
         d = WorldConfig()
-        raise ConfigError("--out", None, f"a directory for a world of other settings than the default: without --out the world "
-                          f"goes to {embedded_world_dir()}, the embedded world's place, which holds the default world (seed "
-                          f"{d.seed}, {d.scans} scans, caption error rate {d.caption_error_rate})")
+        raise LangNavError(f"--out DIR is needed for a world of other settings than the default (seed {d.seed}, {d.scans} "
+                           f"scans, caption error rate {d.caption_error_rate}): without it the world goes to "
+                           f"{embedded_world_dir()}, the embedded world's place, which holds the default world only")
     return embedded_world_dir().resolve()
 
 

@@ -199,7 +199,7 @@ def test_world_build_without_out_is_the_embedded_default_world_and_only_that(tmp
     place = (tmp_path / "home" / "world").resolve()
     assert main(["world", "build", "--scans", "2"]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("error: --out=None: a directory for a world of other settings than the default") and str(place) in err
+    assert err.startswith("error: --out DIR is needed for a world of other settings than the default") and str(place) in err
     assert not place.exists()
     assert main(["world", "build", "--out", str(place), "--scans", "2", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["out"] == str(place) and read_manifest(place)["default"] is False
