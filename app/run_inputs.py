@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from app.model_settings import add_device_argument, add_dtype_argument
+from app.model_settings import add_device_argument, add_dtype_argument, add_threads_argument, checked_threads
 from core.counterfactual import NoFailuresError, Rule, RuleError, failed_rollouts, parse_rules, read_rules
 from core.errors import ConfigError, LangNavError
 from core.eval.rollout import EpisodeRollout
@@ -30,6 +30,7 @@ def add_run_arguments(parser: argparse.ArgumentParser, rules: bool = True, limit
     parser.add_argument("--model", type=Path, default=None, help="model directory (default: the run's model)")
     parser.add_argument("--adapter", type=Path, default=None, help="PEFT adapter directory (default: the run's adapter)")
     add_dtype_argument(parser, "the run's: the precision its model computed in")
+    add_threads_argument(parser)
     add_device_argument(parser)
     parser.add_argument("--limit", type=int, default=None, help=f"only the first N {limited} of the run")
     if rules:
@@ -101,9 +102,11 @@ def model_problem(source: RunSource) -> str | None:
 
 def load_policy(source: RunSource, args: argparse.Namespace) -> Any:
     """The run's LM policy (or ``--model``/``--adapter``/``--dtype``), decoding as the run did,
-    in the precision its model computed in (`RunSource.dtype`), on ``--device`` (default cpu)."""
+    in the precision its model computed in (`RunSource.dtype`), on ``--threads`` CPU threads
+    (default: `core.policy.lm.set_threads`' rule) and ``--device`` (default cpu)."""
     from core.policy.lm import load_lm_policy
 
+    threads = checked_threads(getattr(args, "threads", None))  # named as typed, before any weights load
     model = args.model or source.model_path
     problem = None if args.model else model_problem(source)
     if problem:
@@ -113,7 +116,7 @@ def load_policy(source: RunSource, args: argparse.Namespace) -> Any:
     adapter = args.adapter or (source.adapter or None)
     decode = source.decode if source.decode in ("greedy", "score") else "greedy"
     requested = getattr(args, "dtype", None)
-    policy = load_lm_policy(model, adapter, decode=decode, dtype=requested or source.dtype(),
+    policy = load_lm_policy(model, adapter, decode=decode, dtype=requested or source.dtype(), threads=threads,
                             device=getattr(args, "device", None))
     warning = precision_warning(source, policy.dtype, requested)
     if warning:

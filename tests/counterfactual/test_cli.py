@@ -54,8 +54,15 @@ def test_blame_stores_a_report_and_prints_the_summary(setup, capsys):
 
 
 def test_sweep_and_compare(setup, capsys):
-    assert main(["sweep", "--run", str(setup["lm_run"]), "--db", setup["url"], "--rule", "truncate", "--limit", "4",
-                 "--json"]) == 0
+    import torch
+
+    previous = torch.get_num_threads()
+    try:  # --threads as eval's (blame and sweep had none: a large model decided on torch's default)
+        assert main(["sweep", "--run", str(setup["lm_run"]), "--db", setup["url"], "--rule", "truncate", "--limit", "4",
+                     "--threads", "2", "--json"]) == 0
+        assert torch.get_num_threads() == 2  # the tiny model's own rule would be 1
+    finally:
+        torch.set_num_threads(previous)
     out = json.loads(capsys.readouterr().out)
     assert out["slices"]["all"]["episodes"] == 4 and "after" in out["slices"]["all"]
     assert any(s.id == out["sweep"] for s in _reports(setup["url"])[1])
@@ -81,6 +88,7 @@ def test_sweep_and_compare(setup, capsys):
     (["--rule", "drop-details", "--rule", " "], "rule 2 '': an empty --rule"),
     (["--kinds", "restore,teleport"], "--kinds"),
     (["--limit", "0"], "--limit"),
+    (["--threads", "0"], "--threads=0: at least 1 CPU thread"),
 ])
 def test_bad_blame_input_is_one_error_line_and_writes_nothing(setup, capsys, extra, message):
     before = len(_reports(setup["url"])[0])
