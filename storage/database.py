@@ -45,6 +45,9 @@ BUSY_TIMEOUT_MS = 30_000
 WRITE_ATTEMPTS = 8
 CACHE_KIB = 65_536  # SQLite page cache per connection (64 MiB; the default 2 MiB thrashes on a 1M-edit log)
 MIGRATIONS_DIR = Path(__file__).resolve().parent / "migrations"
+#: seconds a PostgreSQL connection may take to open (libpq's connect_timeout; a ``connect_timeout``
+#: in the URL's query wins): a server behind a firewall that drops packets would hang every command
+CONNECT_TIMEOUT_S = 15
 #: PostgreSQL's "this login may not write here": insufficient privilege (a read-only role), a read-only transaction (a standby)
 NOT_WRITABLE = ("42501", "25006")
 
@@ -264,8 +267,8 @@ def json_value(value: Any) -> Any:
 
 
 def make_engine(url: str, must_exist: bool = False) -> Engine:
-    """An engine for ``url`` with the SQLite settings above (other backends as given). With
-    ``must_exist``, a SQLite file that is not there is a `StorageError` (nothing is created)."""
+    """An engine for ``url`` with the SQLite settings above (other backends as given; PostgreSQL
+    with `CONNECT_TIMEOUT_S`). With ``must_exist``, a SQLite file that is not there is a `StorageError` (nothing is created)."""
     try:
         parsed = make_url(url)
     except (ArgumentError, ValueError) as exc:  # ValueError: a port that is no number (a password's stray ':' too)
@@ -273,11 +276,13 @@ def make_engine(url: str, must_exist: bool = False) -> Engine:
     if parsed.drivername in ("postgres", "postgresql"):  # psql's and DATABASE_URL's spelling: psycopg 3
         parsed = parsed.set(drivername="postgresql+psycopg")
     if parsed.get_backend_name() != "sqlite":
+        timeout = ({"connect_timeout": CONNECT_TIMEOUT_S}
+                   if parsed.get_backend_name() == "postgresql" and "connect_timeout" not in parsed.query else {})
         try:
-            return create_engine(parsed, pool_pre_ping=True, json_deserializer=json_loads)
+            return create_engine(parsed, pool_pre_ping=True, json_deserializer=json_loads, connect_args=timeout)
         except (NoSuchModuleError, ImportError) as exc:
             raise DatabaseUrlError(parsed.render_as_string(), f"a database this install can reach ({exc}; for PostgreSQL: "
-                                   "pip install 'psycopg[binary]' and use postgresql+psycopg://user@host/db)") from None
+                                   "pip install -e \".[postgresql]\" (psycopg) and use postgresql+psycopg://user@host/db)") from None
     file = _sqlite_path(parsed)
     if file is not None:
         folder = file.parent

@@ -107,6 +107,36 @@ def test_an_unreachable_database_is_a_clear_error(tmp_path):
     assert not (tmp_path / "typo").exists()  # nothing made on the way
 
 
+def test_a_postgresql_server_that_never_answers_is_an_error_after_the_connect_timeout(monkeypatch):
+    """A server behind a firewall that drops packets: the connection opens at the TCP level (here a
+    socket that listens and never speaks) and libpq waited for its answer for ever, so every
+    command hung. Now it gives up after `CONNECT_TIMEOUT_S` with one line naming the database."""
+    import socket
+    import threading
+
+    import storage.database
+
+    pytest.importorskip("psycopg")
+    monkeypatch.setattr(storage.database, "CONNECT_TIMEOUT_S", 2)
+    with socket.socket() as silent:
+        silent.bind(("127.0.0.1", 0))
+        silent.listen(8)  # the kernel completes each handshake; nothing ever replies
+        url = f"postgresql+psycopg://who:secret@127.0.0.1:{silent.getsockname()[1]}/db"
+        outcome: list = []
+
+        def connect() -> None:
+            try:
+                open_database(url)
+            except StorageError as exc:
+                outcome.append(str(exc))
+
+        worker = threading.Thread(target=connect, daemon=True)
+        worker.start()
+        worker.join(timeout=30)
+        assert not worker.is_alive(), "still connecting after 30 s"
+    assert outcome and outcome[0].startswith("postgresql+psycopg://who:***@127.0.0.1:") and "cannot open" in outcome[0]
+
+
 def test_a_file_that_is_not_a_database_is_a_clear_error_and_stays_as_it_was(tmp_path):
     path = tmp_path / "notes.db"
     path.write_text("my notes, not a database\n" * 100, encoding="utf-8")
