@@ -120,3 +120,22 @@ def test_the_search_reads_any_run_of_whitespace_as_one_space():
     hit = RowFilter(text="spiral staircase")
     assert filter_rows([shown], hit) == [shown] and hit.caption_hit(shown) == caption
     assert "spiral  staircase" in hit.excerpt(caption, 40)
+
+
+def test_a_slice_s_sr_interval_does_not_depend_on_the_table_s_sort_and_equals_score_s():
+    """The bootstrap draws paths by position, so the interval of one slice followed the order the
+    rows came in: sorted by NE, a 24-episode slice of real val_seen read 0.0–25.0 and sorted by
+    instr_id 4.2–25.0. The slice is resampled in instr_id order, as `eval` and `score` do
+    (`app.output.metric_intervals`), so a whole run's interval in Browse is theirs."""
+    from core.eval.significance import mean_interval, path_of
+
+    outcomes = [True, False, False, True, False, False, False, True, False, False, False, False,
+                False, True, True, False, False, False, False, False, True, False, False, False]
+    rows = [EpisodeRow(f"{p}_{k}", "val_seen", "synth01", outcomes[3 * i + k], float(i + k), 0.0, None, 2, "Go.")
+            for i, p in enumerate((3, 12, 7, 100, 1, 45, 9, 21)) for k in range(3)]
+    ids = sorted(r.instr_id for r in rows)
+    by_id = {r.instr_id: r for r in rows}
+    scored = mean_interval([float(by_id[i].success) for i in ids], [path_of(i) for i in ids])
+    shown = {slice_sr_interval(sort_rows(rows, column, descending))
+             for column in ("instr_id", "ne", "success", "scan") for descending in (False, True)}
+    assert shown == {scored}
