@@ -46,11 +46,12 @@ def change_text(name: str, a: float, b: float, difference: Any, arrow: str = "->
 
 
 def metric_intervals(per_episode: Mapping[str, Any], names: tuple[str, ...] = ("sr", "spl")) -> dict[str, tuple[float, float] | None]:
-    """95 % intervals of the means of ``names`` over the episodes of ``{instr_id: EpisodeMetrics}``,
-    paths resampled whole (`core.eval.significance.mean_interval`)."""
+    """95 % intervals of the means of ``names`` (rates: SR, SPL, …) over the episodes of
+    ``{instr_id: EpisodeMetrics}``, paths resampled whole (`core.eval.significance.mean_interval`;
+    a rate of 0 or 1 on every path: its exact interval)."""
     ids = sorted(per_episode)
     paths = [path_of(i) for i in ids]
-    return {name: mean_interval([getattr(per_episode[i], name) for i in ids], paths) for name in names}
+    return {name: mean_interval([getattr(per_episode[i], name) for i in ids], paths, rate=True) for name in names}
 
 
 def progress(total: int, description: str, enabled: bool = True, delay: float = 0.0) -> tqdm:

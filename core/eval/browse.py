@@ -205,13 +205,16 @@ def slice_metrics(rows: Sequence[EpisodeRow]) -> dict[str, float]:
     return summary
 
 
-def slice_sr_interval(rows: Sequence[EpisodeRow]) -> tuple[float, float] | None:
+def slice_sr_interval(rows: Sequence[EpisodeRow], chosen_by_outcome: bool = False) -> tuple[float, float] | None:
     """The 95 % interval of a slice's SR, resampled by path (`core.eval.significance.mean_interval`):
     how far the same agent's SR on such a slice could lie on another draw of paths. None when
     the slice spans fewer than two paths. The rows are resampled in instr_id order whatever order
     they come in (the table's sort), as `eval` and `score` resample theirs, so a slice shows one
-    interval however it is sorted, and a whole run the one `score` prints."""
+    interval however it is sorted, and a whole run the one `score` prints. An SR of 0 or 1 on
+    every path gets the exact interval over paths, unless the slice was ``chosen_by_outcome``
+    (only failures, only successes), whose SR the choice fixes: then 0–0 (or 1–1)."""
     from core.eval.significance import mean_interval, path_of
 
     ordered = sorted(rows, key=lambda r: r.instr_id)
-    return mean_interval([float(r.success) for r in ordered], [path_of(r.instr_id) for r in ordered])
+    return mean_interval([float(r.success) for r in ordered], [path_of(r.instr_id) for r in ordered],
+                         rate=not chosen_by_outcome)

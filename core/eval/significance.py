@@ -20,7 +20,8 @@ p-value is **McNemar's exact test** for 0/1 metrics (SR, OSR: only the episodes 
 changed count, each a fair coin under the null; `scipy.stats.binomtest`) and the sign-flip
 permutation test for the others (exact when 2ⁿ ≤ 9,999). It matters: on R2R val_seen a 4-point
 SR gain with p < 0.001 per instruction has p = 0.021 per path (docs/benchmarks/lm.md).
-`mean_interval` gives one run's figure the same path-resampled interval.
+`mean_interval` gives one run's figure the same path-resampled interval (a rate of 0 or 1 on
+every path, which no resample can spread, the exact Clopper–Pearson interval over paths instead).
 
 Everything is seeded, so the same two runs always print the same interval and p-value. scipy is
 imported on first use (``scipy.stats`` takes about a second to import; every CLI command imports
@@ -93,12 +94,31 @@ def path_of(instr_id: str) -> str:
     return head if sep and tail.isdigit() else instr_id
 
 
-def mean_interval(values: Sequence[float], clusters: Sequence[Hashable] | None = None, seed: int = SEED) -> tuple[float, float] | None:
+def mean_interval(values: Sequence[float], clusters: Sequence[Hashable] | None = None, seed: int = SEED,
+                  rate: bool = False) -> tuple[float, float] | None:
     """The 95 % bootstrap interval of a metric's mean over episodes (``clusters[i]``: episode i's
     path, resampled whole): how far the same agent's figure could lie on another draw of paths.
-    None for fewer than two clusters."""
+    None for fewer than two clusters.
+
+    A ``rate`` (values in [0, 1]: SR, SPL) of 0 or 1 on every path has no spread to resample, and
+    the bootstrap's 0–0 would claim a certainty no sample gives: it gets the exact (Clopper–Pearson)
+    95 % interval of 0 (or n) successes in n paths instead, [0, 1 − 0.025^(1/n)] (mirrored for 1),
+    a path counted as one trial, conservative for its instructions (`exact_rate_interval`)."""
     sums, sizes = _cluster_sums(np.asarray(values, dtype=float), clusters)
-    return _interval(sums, sizes, seed) if sizes.size > 1 else None
+    if sizes.size < 2:
+        return None
+    means = sums / sizes
+    if rate and np.all(means == means[0]) and means[0] in (0.0, 1.0):
+        return exact_rate_interval(int(sizes.size), all_succeed=bool(means[0] == 1.0))
+    return _interval(sums, sizes, seed)
+
+
+def exact_rate_interval(paths: int, all_succeed: bool = False) -> tuple[float, float]:
+    """The exact two-sided 95 % (Clopper–Pearson) interval of a rate seen as 0 in ``paths`` trials
+    (``all_succeed``: as 1): [0, 1 − (α/2)^(1/n)], the largest rate under which all n failing still
+    has probability α/2 = 0.025 (``paths`` = 100: [0, 0.036])."""
+    bound = 1.0 - ((1.0 - CONFIDENCE) / 2) ** (1.0 / paths)
+    return (1.0 - bound, 1.0) if all_succeed else (0.0, bound)
 
 
 def format_p(p: float) -> str:

@@ -59,7 +59,7 @@ def test_score_prints_a_table(shortest_run, r2r_dir, capsys, tmp_path):
     head.write_text(json.dumps(json.loads(out.read_text())[:9]))
     assert main(["score", "--data", str(r2r_dir), "--split", "val_seen", str(head)]) == 0
     text = capsys.readouterr().out
-    assert "instructions  9" in text and "SR  100.0  (95 % CI 100.0-100.0)" in text and "NE  0.00 m" in text
+    assert "instructions  9" in text and "SR  100.0  (95 % CI 29.2-100.0)" in text and "NE  0.00 m" in text
 
 
 def test_random_is_reproducible_per_seed(r2r_dir, r2r_dataset, tmp_path, capsys):

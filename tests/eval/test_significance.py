@@ -171,3 +171,20 @@ def test_the_intervals_of_a_comparison_do_not_depend_on_the_sort_metric():
     first = by_metric["sr"].as_dict()["significance"]
     assert all(c.as_dict()["significance"] == first for c in by_metric.values())  # the sort is only the rows' order
     assert [r.instr_id for r in by_metric["ne"].rows] != [r.instr_id for r in by_metric["spl"].rows]
+
+
+def test_a_rate_of_0_or_1_on_every_path_gets_its_exact_interval_not_0_to_0():
+    """The shipped model fails all 300 of real val_seen's first instructions (100 paths): the
+    bootstrap printed "SR 0.0 (95 % CI 0.0-0.0)", a certainty no sample of 100 paths gives. A
+    rate (SR, SPL) with no spread gets Clopper–Pearson's exact interval over paths: the largest
+    rate under which all n paths fail with probability 0.025, 1 − 0.025^(1/n) (computed here from
+    the binomial itself); another metric with no spread keeps its point."""
+    paths = [f"{i}" for i in range(100) for _ in range(3)]
+    low, high = mean_interval([0.0] * 300, paths, rate=True)
+    assert low == 0.0 and (1 - high) ** 100 == pytest.approx(0.025) and 0.036 < high < 0.037
+    low, high = mean_interval([1.0] * 300, paths, rate=True)
+    assert high == 1.0 and low ** 100 == pytest.approx(0.025)
+    assert mean_interval([0.0] * 300, paths) == (0.0, 0.0)  # not a rate (NE 0 m everywhere): no spread, no interval width
+    assert mean_interval([0.5] * 300, paths, rate=True) == (0.5, 0.5)  # no spread, but not 0 or 1: a binomial says nothing
+    spread = [float(i % 7 == 0) for i in range(300)]
+    assert mean_interval(spread, paths, rate=True) == mean_interval(spread, paths)  # with spread: the bootstrap as before
