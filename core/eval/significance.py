@@ -18,8 +18,9 @@ both are computed over paths:
 Without clusters (every episode its own), the interval is the plain paired bootstrap, and the
 p-value is **McNemar's exact test** for 0/1 metrics (SR, OSR: only the episodes whose outcome
 changed count, each a fair coin under the null; `scipy.stats.binomtest`) and the sign-flip
-permutation test for the others (exact when 2ⁿ ≤ 9,999). It matters: on R2R val_seen a 4-point
-SR gain with p < 0.001 per instruction has p = 0.021 per path (docs/benchmarks/lm.md).
+permutation test for the others (exact when 2ⁿ ≤ 9,999, n the episodes or paths whose difference
+is not 0). It matters: on R2R val_seen a 4-point SR gain with p < 0.001 per instruction has
+p = 0.021 per path (docs/benchmarks/lm.md).
 `mean_interval` gives one run's figure the same path-resampled interval (a rate of 0 or 1 on
 every path, which no resample can spread, the exact Clopper–Pearson interval over paths instead).
 
@@ -183,7 +184,8 @@ def _ratio(sums: np.ndarray, sizes: np.ndarray, axis: int = -1) -> np.ndarray:
 def _sign_flip_p(sums: np.ndarray, episodes: float, seed: int) -> float:
     from scipy import stats
 
-    if not np.any(sums) or sums.size < 2:  # one cluster: both of its two sign patterns are as extreme
+    sums = sums[sums != 0]  # a path A and B did alike flips to itself: leaving it out changes no p, and makes the
+    if sums.size < 2:       # test exact whenever 2^(paths that differ) <= RESAMPLES; one: both signs are as extreme
         return 1.0
     result = stats.permutation_test((sums,), lambda x, axis=-1: np.sum(x, axis=axis) / episodes, permutation_type="samples",
                                     vectorized=True, n_resamples=RESAMPLES, batch=BATCH, rng=np.random.default_rng(seed))

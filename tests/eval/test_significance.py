@@ -188,3 +188,19 @@ def test_a_rate_of_0_or_1_on_every_path_gets_its_exact_interval_not_0_to_0():
     assert mean_interval([0.5] * 300, paths, rate=True) == (0.5, 0.5)  # no spread, but not 0 or 1: a binomial says nothing
     spread = [float(i % 7 == 0) for i in range(300)]
     assert mean_interval(spread, paths, rate=True) == mean_interval(spread, paths)  # with spread: the bootstrap as before
+
+
+def test_the_sign_flip_test_is_exact_when_few_paths_differ():
+    """20 paths of which 5 differ: flipping the other 15 changes nothing, so the p-value is the
+    exact one over the 2⁵ sign patterns of the five (enumerated here); it was sampled (9,999
+    resamples of 2²⁰ patterns, about ±0.005 off)."""
+    import itertools
+
+    diffs = [0.31, -0.12, 0.27, 0.44, 0.05]  # per differing path, each path's three instructions alike
+    paths = [f"{i}" for i in range(20) for _ in range(3)]
+    b = [diffs[i] if i < 5 else 0.0 for i in range(20) for _ in range(3)]
+    observed = abs(sum(diffs))
+    patterns = list(itertools.product((1, -1), repeat=5))
+    exact = sum(abs(sum(s * d for s, d in zip(signs, diffs))) >= observed - 1e-12 for signs in patterns) / len(patterns)
+    result = paired_difference("spl", [0.0] * 60, b, paths)
+    assert result.test == CLUSTERED and result.p_value == pytest.approx(exact, abs=1e-12)
