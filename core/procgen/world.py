@@ -230,11 +230,17 @@ def _write_json(path: Path, payload) -> None:
 def ensure_default_world(path: str | Path, progress: Progress | None = None) -> Path:
     """The default world at ``path``: reused when present with the current version and default
     config, rebuilt when ``path`` holds an outdated default world, built when absent. A folder
-    holding anything else is left alone (`LangNavError`)."""
+    holding anything else is left alone (`LangNavError`; for a world of other settings, one naming
+    ``--data`` and ``world build --force``, the ways on)."""
     root = Path(path).expanduser()
     existing = read_manifest(root)
     config = WorldConfig()
     if existing and existing.get("version") == GENERATOR_VERSION and existing.get("config") == config.to_json():
         return root
     outdated_default = bool(existing and existing.get("default"))
+    if existing and not outdated_default:  # a world of one's own there (world build --out): left as it is, said how to go on
+        raise LangNavError(f"{root} holds a generated world that is not the default one (seed {existing.get('seed')}, "
+                           f"{len(existing.get('scans') or ()) or '?'} scans; built with world build --out), where the "
+                           f"embedded world goes: open it with --data {root}, or replace it with the default world by "
+                           "`langnav world build --force`")
     return build_world(root, config, progress, force=outdated_default, default=True)

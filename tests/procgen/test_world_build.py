@@ -183,8 +183,11 @@ def test_ensure_default_world_reuses_and_protects(tmp_path, monkeypatch):
     stamp = (root / "world.json").stat().st_mtime_ns
     assert ensure_default_world(root) == root and (root / "world.json").stat().st_mtime_ns == stamp
     custom = build_world(tmp_path / "custom", WorldConfig(seed=8, scans=2, train_paths=1, val_seen_paths=1, val_unseen_paths=1))
-    with pytest.raises(LangNavError, match="different generated world"):
+    with pytest.raises(LangNavError) as refused:  # the studio has no --force: the message says what does
         ensure_default_world(custom)
+    assert (f"{custom} holds a generated world that is not the default one (seed 8, 2 scans;" in str(refused.value)
+            and f"open it with --data {custom}, or replace it with the default world by `langnav world build --force`"
+            in str(refused.value))
     assert read_manifest(custom)["seed"] == 8
 
 
