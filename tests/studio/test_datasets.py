@@ -83,7 +83,9 @@ def test_real_r2r_layout_shows_caption_cards(r2r_dir, tmp_path, tiny_lm):
     db.close()
 
 
-def test_generated_world_shows_its_ledger_on_request(tmp_path, tiny_lm):
+def _ledger_studio(tmp_path, tiny_lm):
+    """(database, run id, studio) of an oracle's run on a small generated world whose captions are
+    half corrupted (so its ledger has much to say)."""
     from core.procgen.world import WorldConfig, build_world
 
     root = build_world(tmp_path / "world", WorldConfig(seed=3, scans=2, train_paths=1, val_seen_paths=1, val_unseen_paths=3,
@@ -91,7 +93,11 @@ def test_generated_world_shows_its_ledger_on_request(tmp_path, tiny_lm):
     dataset = Dataset(root)
     db = open_database(f"sqlite:///{tmp_path / 'studio.db'}")
     run_id = record_lm_run(db, dataset, OraclePolicy(dataset), split="val_unseen")
-    studio = Studio(StudioConfig(dataset, db, lambda: tiny_lm, export_dir=tmp_path / "exports"))
+    return db, run_id, Studio(StudioConfig(dataset, db, lambda: tiny_lm, export_dir=tmp_path / "exports"))
+
+
+def test_generated_world_shows_its_ledger_on_request(tmp_path, tiny_lm):
+    db, run_id, studio = _ledger_studio(tmp_path, tiny_lm)
     assert studio.ledger is not None
     instr_id = studio.browse(run_id, "all", "", "", False, "instr_id", False)[0][0][0]
     session = studio.open(Session(), run_id, instr_id)
@@ -210,14 +216,7 @@ def test_the_ledger_judges_the_caption_a_card_shows_pending_edits_included(tmp_p
     read: a wrong edit of a true caption (a blame rewrite from the log) was tagged "ledger:
     correct", and a corrupted view edited to its true text still "ledger: vague", true text beside
     it. The tag now judges the text shown against the view's true caption."""
-    from core.procgen.world import WorldConfig, build_world
-
-    root = build_world(tmp_path / "world", WorldConfig(seed=3, scans=2, train_paths=1, val_seen_paths=1, val_unseen_paths=3,
-                                                       caption_error_rate=0.5))
-    dataset = Dataset(root)
-    db = open_database(f"sqlite:///{tmp_path / 'studio.db'}")
-    run_id = record_lm_run(db, dataset, OraclePolicy(dataset), split="val_unseen")
-    studio = Studio(StudioConfig(dataset, db, lambda: tiny_lm, export_dir=tmp_path / "exports"))
+    db, run_id, studio = _ledger_studio(tmp_path, tiny_lm)
     instr_id = studio.browse(run_id, "all", "", "", False, "instr_id", False)[0][0][0]
     session = studio.show_ledger(studio.open(Session(), run_id, instr_id), True)
     context, _ = studio._context(session)  # noqa: SLF001
