@@ -133,7 +133,8 @@ def summary_text(run: int, report_id: int, summary: Mapping[str, Any]) -> str:
     lines = [f"blame of run {run} (report {report_id}): {summary['blamed']} of {summary['failures']} failure(s) blamed",
              f"  fixable by one caption edit at the first wrong step: {summary['fixable']} ({share_text(summary['fixable_share'])})"
              f"; without ground truth: {summary['fixable_without_truth']} ({share_text(summary['fixable_without_truth_share'])})",
-             f"  re-rollout with the edit succeeds: {summary['rerollout_success']} ({share_text(summary['rerollout_success_share'])})",
+             f"  re-rollout with that edit succeeds: {summary['rerollout_success']} ({share_text(summary['rerollout_success_share'])}; "
+             "only an edit that gives the teacher's choice is re-rolled)",
              f"  edits tried: {summary['edits_tried']} in {summary['search_seconds']:.1f} s of flip search; "
              f"fixes by kind: {summary['fix_kinds'] or 'none'}",
              "  most blamed words: " + (", ".join(f"{w} ({n})" for w, n in summary["top_words"]) or "none"),
