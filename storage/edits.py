@@ -25,7 +25,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from datetime import datetime
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
@@ -168,6 +168,24 @@ def _current_text(session: Session, dataset_id: int, scan: str, viewpoint: str, 
     return head.new_text if head is not None else base
 
 
+@dataclass(frozen=True)
+class NewEdit:
+    """One edit of a `record_edits` batch: `record_edit`'s arguments but the author."""
+
+    scan: str
+    viewpoint: str
+    view: int
+    new_text: str
+    scope: str
+    parent_id: int | None = None
+    reason: str | None = None
+    decision_id: int | None = None
+
+    @property
+    def chain_key(self) -> tuple[str, str, str, int]:
+        return (chain_name(self.scope, self.decision_id), self.scan, self.viewpoint, self.view)
+
+
 def record_edit(db: Database, dataset: Dataset, scan: str, viewpoint: str, view: int, new_text: str, *,
                 scope: str, author: str, parent_id: int | None = None, reason: str | None = None,
                 decision_id: int | None = None) -> EditEvent:
@@ -178,35 +196,59 @@ def record_edit(db: Database, dataset: Dataset, scan: str, viewpoint: str, view:
     base caption). Raises `EditError` (bad text, scope or decision), `UnknownIdError` (unknown
     scan/viewpoint/view/decision) and `StaleEditError` (parent is not the head).
     """
-    if scope not in SCOPES:
-        raise EditError(f"scope {scope!r}: expected one of {', '.join(SCOPES)}")
-    if scope == "probe" and decision_id is None:
-        raise EditError("a probe edit applies to one decision: decision_id is required")
-    check_caption(new_text, "new caption")
+    edit = NewEdit(scan, viewpoint, view, new_text, scope, parent_id, reason, decision_id)
+    return record_edits(db, dataset, [edit], author=author)[0]
+
+
+def record_edits(db: Database, dataset: Dataset, edits: Sequence[NewEdit], *, author: str) -> list[EditEvent]:
+    """Append several edit events in one transaction, all or none (a blame fix that edits two
+    views): each is checked as `record_edit` checks it, and one refused (a stale parent: a
+    teammate edited that view meanwhile) leaves none of the others logged. Two edits of one chain
+    in a batch are an `EditError` (the second's parent would be the first)."""
     check_name(author, "author")
-    if reason is not None:
-        check_name(reason, "reason")
-    base = check_view(dataset, scan, viewpoint, view)
-    chain = chain_name(scope, decision_id)
+    bases = [_checked_edit(dataset, edit) for edit in edits]
+    keys = [edit.chain_key for edit in edits]
+    twice = next((key for i, key in enumerate(keys) if key in keys[:i]), None)
+    if twice is not None:
+        raise EditError(f"{twice[1]}/{twice[2]} view {twice[3]}: edited twice in one batch of edits")
     fingerprints(dataset)  # hash the files before taking the write lock
 
-    def write(session: Session) -> EditEvent:
+    def write(session: Session) -> list[EditEvent]:
         dataset_id = ensure_dataset(session, dataset).id
-        if decision_id is not None:
-            _check_decision(session, dataset_id, decision_id, scan, viewpoint, view)
-        head = chain_head(session, dataset_id, scan, viewpoint, view, chain)
-        _check_parent(head, parent_id, scan, viewpoint, view)
-        old = head.new_text if head is not None else _current_text(session, dataset_id, scan, viewpoint, view, base)
-        if old == new_text:
-            raise EditError(f"{scan}/{viewpoint} view {view}: the new caption equals the current one; nothing to record")
-        row = CaptionEditRow(dataset_id=dataset_id, scan=scan, viewpoint=viewpoint, view=view, scope=scope, chain=chain,
-                             action="edit", old_text=old, new_text=new_text, author=author, reason=reason,
-                             parent_id=parent_id, decision_id=decision_id)
-        session.add(row)
-        session.flush()
-        return event_of(row)
+        return [_append_edit(session, dataset_id, edit, base, author) for edit, base in zip(edits, bases)]
 
-    return _appending(db, write, scan, viewpoint, view)
+    where = ", ".join(f"{e.scan}/{e.viewpoint} view {e.view}" for e in edits)
+    return _appending(db, write, where)
+
+
+def _checked_edit(dataset: Dataset, edit: NewEdit) -> str:
+    """The base caption of the edit's view, once its scope, text and reason are checked."""
+    if edit.scope not in SCOPES:
+        raise EditError(f"scope {edit.scope!r}: expected one of {', '.join(SCOPES)}")
+    if edit.scope == "probe" and edit.decision_id is None:
+        raise EditError("a probe edit applies to one decision: decision_id is required")
+    check_caption(edit.new_text, "new caption")
+    if edit.reason is not None:
+        check_name(edit.reason, "reason")
+    return check_view(dataset, edit.scan, edit.viewpoint, edit.view)
+
+
+def _append_edit(session: Session, dataset_id: int, edit: NewEdit, base: str, author: str) -> EditEvent:
+    """Add one checked edit's row to the session's transaction (`StaleEditError` for a stale parent)."""
+    scan, viewpoint, view, chain = edit.scan, edit.viewpoint, edit.view, edit.chain_key[0]
+    if edit.decision_id is not None:
+        _check_decision(session, dataset_id, edit.decision_id, scan, viewpoint, view)
+    head = chain_head(session, dataset_id, scan, viewpoint, view, chain)
+    _check_parent(head, edit.parent_id, scan, viewpoint, view)
+    old = head.new_text if head is not None else _current_text(session, dataset_id, scan, viewpoint, view, base)
+    if old == edit.new_text:
+        raise EditError(f"{scan}/{viewpoint} view {view}: the new caption equals the current one; nothing to record")
+    row = CaptionEditRow(dataset_id=dataset_id, scan=scan, viewpoint=viewpoint, view=view, scope=edit.scope, chain=chain,
+                         action="edit", old_text=old, new_text=edit.new_text, author=author, reason=edit.reason,
+                         parent_id=edit.parent_id, decision_id=edit.decision_id)
+    session.add(row)
+    session.flush()
+    return event_of(row)
 
 
 def undo_edit(db: Database, edit_id: int, *, author: str, reason: str | None = "undo") -> EditEvent:
@@ -231,7 +273,7 @@ def undo_edit(db: Database, edit_id: int, *, author: str, reason: str | None = "
     with db.read() as session:
         target = session.get(CaptionEditRow, edit_id)
         where = (target.scan, target.viewpoint, target.view) if target else ("?", "?", -1)
-    return _appending(db, write, *where)
+    return _appending(db, write, f"{where[0]}/{where[1]} view {where[2]}")
 
 
 def _check_parent(head: CaptionEditRow | None, parent_id: int | None, scan: str, viewpoint: str, view: int) -> None:
@@ -257,12 +299,13 @@ def check_heads_unmoved(db: Database, dataset: Dataset, seen: Mapping[tuple[str,
                                      f"event is now {latest}): reload the episode to re-run with what the log holds")
 
 
-def _appending(db: Database, write: Any, scan: str, viewpoint: str, view: int) -> EditEvent:
+def _appending(db: Database, write: Any, where: str) -> Any:
+    """``db.write(write)``; a concurrent append to a chain of the views ``where`` names is a `StaleEditError`."""
     try:
         return db.write(write)
     except IntegrityError as exc:  # a concurrent writer appended to the same chain first
         if "caption_edits" in str(exc.orig):
-            raise StaleEditError(f"{scan}/{viewpoint} view {view}: another edit was recorded at the same time; reload and edit again") from None
+            raise StaleEditError(f"{where}: another edit was recorded at the same time; reload and edit again") from None
         raise
 
 

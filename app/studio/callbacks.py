@@ -44,7 +44,8 @@ from storage.browse import (
 )
 from storage.counterfactuals import record_counterfactual
 from storage.edits import (
-    EditEvent, EditInEffect, check_heads_unmoved, edits_in_effect, episode_edits, record_edit, undo_edit,
+    EditEvent, EditInEffect, NewEdit, check_heads_unmoved, edits_in_effect, episode_edits, record_edit, record_edits,
+    undo_edit,
 )
 from storage.schema import chain_name
 from storage.provenance import fingerprints
@@ -267,19 +268,21 @@ class Studio:
         context, stored = self._context(session)
         if not 0 <= int(candidate) < len(context.panorama.candidates):
             raise EditError(f"candidate {candidate} is not offered at step {session.step}")
-        return self._edit_view(session, context, stored, context.view_key(int(candidate)), check_caption(text), scope, author)
+        return self._edit_views(session, stored, [(context.view_key(int(candidate)), check_caption(text))], scope, author)
 
-    def _edit_view(self, session: Session, context: StepContext, stored: StoredEpisode, key: tuple[str, str, int],
-                   new_text: str, scope: str, author: str) -> Session:
-        """Log an edit of one view at the current step (parent = the view's chain head); make it pending."""
-        scan, viewpoint, view = key
+    def _edit_views(self, session: Session, stored: StoredEpisode, pairs: Sequence[tuple[tuple[str, str, int], str]],
+                    scope: str, author: str) -> Session:
+        """Log edits of views at the current step (each one's parent = its chain's head as the
+        session saw it) in one transaction, all or none: a `StaleEditError` for one view someone
+        edited since logs none of them; make them pending."""
         kind = "probe" if scope == "probe" else "correction"
         decision = stored.decision_id(session.step)
-        chain = (chain_name(kind, decision), scan, viewpoint, view)
-        event = record_edit(self.db, self.dataset, scan, viewpoint, view, new_text, scope=kind, author=author,
-                            parent_id=session.heads.get(chain), decision_id=decision)  # stale if someone edited since
-        session.heads[chain] = event.id
-        session.add(PendingEdit(scan, viewpoint, view, event.old_text, new_text, kind, session.step, event.id))
+        edits = [NewEdit(*key, text, kind, session.heads.get((chain_name(kind, decision), *key)), decision_id=decision)
+                 for key, text in pairs]  # stale if someone edited since
+        for edit, event in zip(edits, record_edits(self.db, self.dataset, edits, author=author)):
+            session.heads[edit.chain_key] = event.id
+            session.add(PendingEdit(edit.scan, edit.viewpoint, edit.view, event.old_text, edit.new_text, kind,
+                                    session.step, event.id))
         return session
 
     # ------------------------------------------------------------------ blame
@@ -301,8 +304,9 @@ class Studio:
     def apply_blame_fix(self, session: Session, blame: dict[str, Any], author: str) -> Session:
         """Go to the blamed step and make the best fix's caption replacements pending edits there:
         corrections for a fix that could be the view's caption (restored, rule, rewrite), probes for a
-        neutral or swapped caption — as blame re-rolled it. All are checked first: a refused fix logs
-        nothing and leaves the session where it was. `EditError` before any blame, and for a blame
+        neutral or swapped caption — as blame re-rolled it. All are checked first and logged in one
+        transaction: a refused fix (one view someone else edited since included) logs nothing and
+        leaves the session where it was. `EditError` before any blame, and for a blame
         that found no fixing edit (saying so, not asking for a blame again)."""
         if not blame:
             raise EditError("no blame yet: click 'blame this failure' first")
@@ -316,13 +320,10 @@ class Studio:
             context, stored = self._context(session)
             pairs = checked_replacements(session, context, [((item["scan"], item["viewpoint"], int(item["view"])), item["text"])
                                                          for item in best["overrides"]])
+            return self._edit_views(session, stored, pairs, edit_scope(best.get("kind", "")), author)
         except LangNavError:
             session.step = previous
             raise
-        scope = edit_scope(best.get("kind", ""))
-        for key, text in pairs:
-            self._edit_view(session, context, stored, key, text, scope, author)
-        return session
 
     def apply_true_captions(self, session: Session, author: str) -> Session:
         """Make the ledger's true caption of every corrupted view of the current step a pending
@@ -333,9 +334,8 @@ class Studio:
         fixes = restore_edits(context, self._require_ledger())
         if not fixes:
             raise EditError(f"the ledger has every caption of step {session.step} as correct: nothing to restore")
-        for key, text in checked_replacements(session, context, [pair for edit in fixes for pair in edit.overrides]):
-            self._edit_view(session, context, stored, key, text, "probe", author)
-        return session
+        pairs = checked_replacements(session, context, [pair for edit in fixes for pair in edit.overrides])
+        return self._edit_views(session, stored, pairs, "probe", author)
 
     def _require_ledger(self) -> CaptionTruth:
         """The world's ledger; `EditError` on a dataset without one (real R2R)."""

@@ -7,8 +7,8 @@ from sqlalchemy import select
 
 from core.errors import UnknownIdError
 from storage import (
-    MAX_CAPTION_CHARS, EditError, StaleEditError, decision_id, edits_in_effect, episode_edits, episode_steps, get_edit,
-    list_edits, record_edit, undo_edit, view_history,
+    MAX_CAPTION_CHARS, EditError, NewEdit, StaleEditError, decision_id, edits_in_effect, episode_edits, episode_steps, get_edit,
+    list_edits, record_edit, record_edits, undo_edit, view_history,
 )
 from storage.schema import CaptionEditRow
 
@@ -36,6 +36,22 @@ def test_a_stale_parent_is_rejected_with_the_latest_edit_named(recorded):
         record_edit(db, dataset, "synth01", "a", 12, "three", scope="correction", author="cat", parent_id=first.id)
     with pytest.raises(StaleEditError, match="stale"):
         record_edit(db, dataset, "synth01", "a", 12, "root again", scope="correction", author="cat")
+
+
+def test_a_batch_of_edits_is_logged_all_or_none(recorded):
+    """`record_edits` writes its edits in one transaction: a stale parent of the last one (a
+    teammate edited that view meanwhile) leaves the ones before it unlogged, on both backends."""
+    db, dataset, _ = recorded
+    teammate = record_edit(db, dataset, "synth01", "a", 14, "a red door", scope="correction", author="bob")
+    batch = [NewEdit("synth01", "a", 12, "a wooden table", "correction"), NewEdit("synth01", "a", 14, "a staircase", "correction")]
+    with pytest.raises(StaleEditError, match=r"a view 14: parent edit None is stale \(its latest edit is \d+ by bob\)"):
+        record_edits(db, dataset, batch, author="ann")
+    assert list_edits(db) == [teammate]
+    with pytest.raises(EditError, match="a view 12: edited twice in one batch"):
+        record_edits(db, dataset, [batch[0], batch[0]], author="ann")
+    done = record_edits(db, dataset, [batch[0], NewEdit("synth01", "a", 14, "a staircase", "correction", teammate.id)],
+                        author="ann")
+    assert [(e.view, e.old_text, e.parent_id) for e in done] == [(12, "a view 12", None), (14, "a red door", teammate.id)]
 
 
 def test_undo_is_a_new_event_and_rows_are_never_rewritten(recorded):

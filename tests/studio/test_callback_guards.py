@@ -126,3 +126,25 @@ def test_a_blame_fix_is_pending_as_blame_re_rolled_it(studio_config, studio_worl
     item = {"scan": key[0], "viewpoint": key[1], "view": key[2], "text": "a staircase going up"}
     session = studio.apply_blame_fix(session, {"step": 1, "best_edit": {"kind": kind, "overrides": [item]}}, "tester")
     assert [(e.scope, e.text) for e in session.edits] == [(scope, "a staircase going up")]
+
+
+def test_a_fix_of_two_views_one_edited_meanwhile_by_a_teammate_logs_neither(studio_config, studio_world):
+    """The fix's edits are logged in one transaction: when a teammate edited the second view after
+    this page loaded it, the fix is refused as stale and the first view's edit is not left logged
+    (it was: half a fix, in the log and on every teammate's page, while this page showed none)."""
+    from storage.edits import StaleEditError, list_edits, record_edit
+
+    studio = Studio(studio_config)
+    dataset = studio_world.dataset()
+    run_id = record_lm_run(studio_config.database, dataset, OraclePolicy(dataset))
+    session = studio.open(Session(), run_id, "1_0")
+    step = next(s for s in range(1, studio.step_count(session) + 1)
+                if len(set(studio._context(studio.goto(session, s))[0].view_keys())) > 1)  # noqa: SLF001
+    first, second = list(dict.fromkeys(studio._context(session)[0].view_keys()))[:2]  # noqa: SLF001
+    session = studio.goto(session, 1)
+    record_edit(studio_config.database, dataset, *second, "a room with a red door", scope="correction", author="teammate")
+    items = [{"scan": k[0], "viewpoint": k[1], "view": k[2], "text": "a staircase going up"} for k in (first, second)]
+    with pytest.raises(StaleEditError, match=f"{second[1]} view {second[2]}: parent edit None is stale"):
+        studio.apply_blame_fix(session, {"step": step, "best_edit": {"kind": "rule", "overrides": items}}, "tester")
+    assert [(e.author, e.key) for e in list_edits(studio_config.database)] == [("teammate", second)]
+    assert session.edits == [] and session.step == 1
