@@ -63,12 +63,17 @@ def read_records(path: Path) -> list[dict[str, Any]]:
             raise DataError(path, f"expected one of {sorted(_SCOPES)}", f"{where}.edit_type")
         if not record["edits"]:
             raise DataError(path, "a record needs at least one edit", f"{where}.edits")
+        try:
+            check_name(record["set"], "set")
+        except LangNavError as exc:
+            raise DataError(path, str(exc), f"{where}.set") from None
         for k, edit in enumerate(record["edits"]):  # checked for every line before the first is written
             try:
                 check_caption(edit["new_text"], "new_text", matchable=False)  # logged before today's rules: kept
                 check_name(edit["author"], "author")
             except LangNavError as exc:
                 raise DataError(path, str(exc), f"{where}.edits[{k}]") from None
+            _check_origin(path, f"{where}.edits[{k}]", record, edit)
         records.append(record)
     if not records:
         raise DataError(path, "no records (an empty file): nothing to import")
@@ -265,6 +270,19 @@ def _origin(record: dict[str, Any], edit: dict[str, Any]) -> str:
     return edit.get("origin") or f"{record['record_id'].split(':', 1)[0]}:{edit['id']}"
 
 
+ORIGIN_CHARS = CaptionEditRow.origin.type.length
+
+
+def _check_origin(path: Path, where: str, record: dict[str, Any], edit: dict[str, Any]) -> None:
+    """A `DataError` when the edit's origin (its own, else made of the record id) is longer than
+    the database column holding it."""
+    origin = _origin(record, edit)
+    if len(origin) > ORIGIN_CHARS:
+        key = f"{where}.origin" if edit.get("origin") else f"{where.split('.', 1)[0]}.record_id"
+        raise DataError(path, f"the edit's origin {origin[:40]!r}… is {len(origin)} characters: at most {ORIGIN_CHARS} "
+                        "characters (the source database's id and the edit's id there)", key)
+
+
 def check_copies_agree(path: Path, records: list[dict[str, Any]]) -> None:
     """A `DataError` naming line and key when two copies of one edit in the file disagree."""
     seen: dict[str, tuple[str, dict[str, Any]]] = {}
@@ -340,6 +358,8 @@ def import_records(db: Database, path: Path | PreparedImport, *, data: Dataset |
     dataset path (which must hold byte-identical files): `record_datasets` finds them all, so a
     missing or changed dataset is an error before anything is written.
     """
+    if set_name is not None:
+        check_name(set_name, "--set")
     prepared = path if isinstance(path, PreparedImport) else prepare_import(path, data)
     return Importer(db, prepared.datasets, set_name).run(prepared.path, prepared.records)
 

@@ -84,11 +84,21 @@ def find_dataset(session: Session, dataset: Dataset) -> DatasetRow | None:
     return session.scalar(select(DatasetRow).where(DatasetRow.fingerprint == fingerprints(dataset)[0]))
 
 
+MODEL_NAME_CHARS = ModelRow.name.type.length
+
+
+def model_label(name: str) -> str:
+    """A model's name as stored: a label (its folder's name, up to 255 bytes on Linux) of at most
+    `MODEL_NAME_CHARS` characters, a longer one cut to its first 199 and "…" (the same on every
+    backend: PostgreSQL refuses a longer value, SQLite would keep it whole)."""
+    return name if len(name) <= MODEL_NAME_CHARS else name[:MODEL_NAME_CHARS - 1] + "…"
+
+
 def ensure_model(session: Session, model: ModelInfo) -> ModelRow:
-    """The row of ``model`` keyed by (path, adapter, revision)."""
+    """The row of ``model`` keyed by (path, adapter, revision); its name is `model_label`'s."""
     path = model.path or model.name
     query = select(ModelRow).where(ModelRow.path == path, ModelRow.adapter == model.adapter, ModelRow.revision == model.revision)
-    return get_or_create(session, query, lambda: ModelRow(name=model.name, path=path, adapter=model.adapter,
+    return get_or_create(session, query, lambda: ModelRow(name=model_label(model.name), path=path, adapter=model.adapter,
                                                           revision=model.revision))
 
 

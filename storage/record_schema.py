@@ -4,7 +4,10 @@
 written: every key the importer reads, nested ones included (the run, model, episode, decision
 and teacher parts of a record about a decision; every edit), with strict types (no ``"1"`` for 1,
 no ``true`` for 1), timestamps that `datetime.fromisoformat` reads, statuses and reviews the
-database allows, and the ``*_json`` fields holding JSON objects. The first problem becomes a
+database allows, the ``*_json`` fields holding JSON objects, and no text longer than the
+database column it is stored in (`Fits`: PostgreSQL refuses a varchar(200) value of 201
+characters where SQLite keeps it, so both refuse it here; a model's name is only a label and is
+shortened instead, `storage.provenance.ensure_model`). The first problem becomes a
 `DataError` naming the file, ``line N.key.path`` and what was wrong. Keys the importer does not
 read are ignored (records carry more for people and training, e.g. prompts).
 """
@@ -16,10 +19,12 @@ from datetime import datetime
 from pathlib import Path
 from typing import Annotated, Any, Literal, Optional
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, ValidationError
+from pydantic import AfterValidator, BaseModel, ConfigDict, StringConstraints, ValidationError
 
 from core.errors import DataError
-from storage.schema import ITEM_STATUSES, REVIEWS
+from storage.schema import (
+    ITEM_STATUSES, REVIEWS, CaptionEditRow, CorrectionItemRow, CorrectionSetRow, EpisodeResultRow, ModelRow, RunRow, StepDecisionRow,
+)
 
 
 def _iso_time(text: str) -> str:
@@ -37,6 +42,11 @@ def _json_object(text: str) -> str:
     return text
 
 
+def Fits(column: Any) -> Any:  # noqa: N802 (a type)
+    """Text of at most the length of ``column`` (a mapped String(N) column of `storage.schema`)."""
+    return Annotated[str, StringConstraints(max_length=column.type.length)]
+
+
 IsoTime = Annotated[str, AfterValidator(_iso_time)]
 JsonObject = Annotated[str, AfterValidator(_json_object)]
 
@@ -47,20 +57,20 @@ class _Part(BaseModel):
 
 class EditPart(_Part):
     id: int
-    scan: str
-    viewpoint: str
+    scan: Fits(CaptionEditRow.scan)
+    viewpoint: Fits(CaptionEditRow.viewpoint)
     view: int
     scope: Literal["correction", "probe"]
     action: Literal["edit", "undo"]
     old_text: str
     new_text: str
-    author: str
+    author: Fits(CaptionEditRow.author)
     created_at: IsoTime
     status: Literal[ITEM_STATUSES]  # type: ignore[valid-type]
     review: Literal[REVIEWS]  # type: ignore[valid-type]
     updated_at: IsoTime
-    reason: Optional[str] = None
-    reviewer: Optional[str] = None
+    reason: Optional[Fits(CaptionEditRow.reason)] = None
+    reviewer: Optional[Fits(CorrectionItemRow.reviewer)] = None
     notes: Optional[str] = None
     origin: Optional[str] = None
 
@@ -78,8 +88,8 @@ class Point(_Part):
 
 class RunPart(_Part):
     id: int
-    split: str
-    decode: str
+    split: Fits(RunRow.split)
+    decode: Fits(RunRow.decode)
     created_at: IsoTime
     config_json: JsonObject
     metrics_json: JsonObject
@@ -89,7 +99,7 @@ class ModelPart(_Part):
     name: str
     path: str
     adapter: Optional[str]
-    revision: str
+    revision: Fits(ModelRow.revision)
 
 
 class EpisodePart(_Part):
@@ -130,11 +140,11 @@ class Record(_Part):
 
     schema_version: int
     record_id: str
-    set: str
+    set: Fits(CorrectionSetRow.name)
     edit_type: str
-    scan: str
-    viewpoint: str
-    author: str
+    scan: Fits(EpisodeResultRow.scan)
+    viewpoint: Fits(StepDecisionRow.viewpoint)
+    author: Fits(CorrectionSetRow.author)
     edits: list[EditPart]
     dataset: DatasetPart
     candidates: list[Any]
@@ -154,10 +164,10 @@ class DecisionRecord(Record):
     """
 
     split: str
-    instr_id: str
+    instr_id: Fits(EpisodeResultRow.instr_id)
     step: int
     view: int  # the agent's heading view at the decision, not an edited view (see the docstring)
-    template_revision: str
+    template_revision: Fits(RunRow.template_revision)
     run: RunPart
     model: ModelPart
     episode: EpisodePart
@@ -168,7 +178,7 @@ class DecisionRecord(Record):
     choice_before: Optional[int]
     generated_text_before: Optional[str]
     answer_before: str
-    prompt_hash: str
+    prompt_hash: Fits(StepDecisionRow.prompt_hash)
     flipped: Optional[bool] = None
     probabilities_after: Optional[list[float]] = None
     choice_after: Optional[int] = None

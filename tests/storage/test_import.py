@@ -281,3 +281,60 @@ def test_two_imports_of_one_file_racing_on_postgresql_import_it_once_without_an_
     assert len(list_edits(mine)) == 3
     assert len([run for run in list_runs(mine) if run.config.get("imported_from")]) == 1
     mine.close(), theirs.close()
+
+
+OVERLONG = [
+    ("a record author of 201 characters", lambda r: r.update(author="a" * 201), "line 3.author: String should have at most 200"),
+    ("a reviewer of 201 characters", lambda r: r["edits"][0].update(reviewer="r" * 201),
+     "line 3.edits[0].reviewer: String should have at most 200"),
+    ("a reason of 201 characters", lambda r: r["edits"][0].update(reason="r" * 201),
+     "line 3.edits[0].reason: String should have at most 200"),
+    ("a set name of 201 characters", lambda r: r.update(set="s" * 201), "line 3.set: String should have at most 200"),
+    ("an instr_id of 65 characters", lambda r: r.update(instr_id="1" * 65), "line 3.instr_id: String should have at most 64"),
+    ("a model revision of 129 characters", lambda r: r["model"].update(revision="v" * 129),
+     "line 3.model.revision: String should have at most 128"),
+    ("an edit origin of 101 characters", lambda r: r["edits"][0].update(origin="o" * 101),
+     "line 3.edits[0].origin: the edit's origin 'ooo"),
+]
+
+
+@pytest.mark.parametrize(("damage", "change", "message"), OVERLONG, ids=[case[0] for case in OVERLONG])
+def test_a_value_longer_than_its_column_is_refused_on_both_backends_before_anything_is_written(
+        curated, tmp_path, request, damage, change, message):
+    """SQLite stores any length in a varchar(200) and PostgreSQL refuses it: an over-long value on
+    the last line imported the lines before it and then failed with PostgreSQL's raw error (or, on
+    SQLite, imported it). Both now refuse it, naming the line and key, before the first write."""
+    db, dataset, _, _ = curated
+    export_set(db, "fixes", tmp_path / "out", include_pending=True)
+    records = _records(tmp_path / "out")
+    last = max(i for i, r in enumerate(records) if r.get("decision") is not None)
+    records.append(records.pop(last))  # the damaged line is the last of three
+    change(records[-1])
+    path = tmp_path / "damaged.jsonl"
+    path.write_text("".join(json.dumps(r) + "\n" for r in records), encoding="utf-8")
+    target = open_database(request.getfixturevalue("pg_server").create_database() if db.dialect == "postgresql"
+                           else f"sqlite:///{tmp_path / 'target.db'}")
+    with pytest.raises(DataError) as error:
+        import_records(target, path, data=dataset)
+    assert str(error.value).startswith(f"{path}: ") and message in str(error.value)
+    assert list_edits(target) == [] and list_runs(target) == []
+    target.close()
+
+
+def test_a_model_folder_name_longer_than_its_column_is_stored_shortened_on_both_backends(curated, tmp_path, request):
+    """A model's name is its folder's (up to 255 bytes on Linux) and only a label (its path and
+    revision identify it): one longer than the 200 characters of ``models.name`` is stored as its
+    first 199 and "…" on both backends (PostgreSQL refused the import, SQLite kept it whole)."""
+    db, dataset, _, _ = curated
+    export_set(db, "fixes", tmp_path / "out", include_pending=True)
+    records = _records(tmp_path / "out")
+    for record in records:
+        if record.get("decision") is not None:
+            record["model"]["name"] = "m" * 230
+    path = tmp_path / "long.jsonl"
+    path.write_text("".join(json.dumps(r) + "\n" for r in records), encoding="utf-8")
+    target = open_database(request.getfixturevalue("pg_server").create_database() if db.dialect == "postgresql"
+                           else f"sqlite:///{tmp_path / 'target.db'}")
+    assert import_records(target, path, data=dataset)["records"] == 3
+    assert [r.model for r in list_runs(target)] == ["m" * 199 + "…"]
+    target.close()
