@@ -73,7 +73,12 @@ def parse_logins(texts: list[str] | None) -> list[tuple[str, str]] | None:
     if not texts:
         return None
     logins = [parse_auth(text) for text in texts]
+    from storage.edits import MAX_NAME_CHARS
+
     users = [user for user, _ in logins]  # type: ignore[misc]
+    long = next((user for user in users if len(user) > MAX_NAME_CHARS), None)
+    if long is not None:
+        raise ConfigError("--auth", long, f"a user name of at most {MAX_NAME_CHARS} characters (edits are logged under it)")
     repeated = sorted({user for user in users if users.count(user) > 1})
     if repeated:
         raise ConfigError("--auth", ", ".join(repeated), "each user once")
@@ -159,6 +164,10 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     auth = parse_logins(args.auth)
     if not args.author.strip():
         raise ConfigError("--author", args.author, "a name to log edits under")
+    from storage.edits import MAX_NAME_CHARS
+
+    if len(args.author.strip()) > MAX_NAME_CHARS:
+        raise ConfigError("--author", args.author, f"a name of at most {MAX_NAME_CHARS} characters (the edit log's)")
     from core.policy.adapters import check_adapter_dir
     from core.policy.checkpoint import check_model_dir
     from app.databases import open_db
