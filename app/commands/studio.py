@@ -25,6 +25,8 @@ from core.policy.decision import DECODE_MODES
 from core.policy.device import check_device
 from core.world.dataset import Dataset
 
+DEFAULT_AUTHOR = "local"  # without --auth and --author: the name edits are logged under
+
 DEFAULT_SPLIT = "val_unseen"
 
 
@@ -39,8 +41,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--auth", action="append", default=None,
                         help="require a login, given as USER:PASS; repeat for each member of a team (edits are logged "
                              "under the user who made them)")
-    parser.add_argument("--author", default="local",
-                        help="without --auth: the name edits are logged under (default 'local')")
+    parser.add_argument("--author", default=None,
+                        help=f"without --auth: the name edits are logged under (default {DEFAULT_AUTHOR!r})")
     parser.add_argument("--split", default=None, help=f"split to evaluate on launch (default {DEFAULT_SPLIT}, else the dataset's last split)")
     parser.add_argument("--limit", type=int, default=None, help="evaluate only the first N instructions of the split")
     parser.add_argument("--max-steps", type=int, default=MAX_STEPS,
@@ -56,6 +58,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_threads_argument(parser)
     add_device_argument(parser)
     parser.set_defaults(func=run)
+
+
+def edit_author(args: argparse.Namespace) -> str:
+    """The name edits are logged under without logins: ``--author`` stripped, else `DEFAULT_AUTHOR`."""
+    return DEFAULT_AUTHOR if args.author is None else args.author.strip()
+
+
+def warn_default_author(database: Any, args: argparse.Namespace, auth: Any) -> None:
+    """A warning on stderr when a database others can share (any but SQLite) gets its edits logged
+    under the default name: without ``--auth`` and ``--author``, every teammate's studio logs as
+    `DEFAULT_AUTHOR`, and the log could not tell their edits apart."""
+    if auth or args.author is not None or database.dialect == "sqlite":
+        return
+    print(f"studio: warning: no --auth and no --author: edits on this shared {database.dialect} database are logged as "
+          f"{DEFAULT_AUTHOR!r}, as every other studio started so logs them; name yourself with --author NAME "
+          "(or give logins with --auth USER:PASS)", file=sys.stderr)
 
 
 def parse_auth(text: str | None) -> tuple[str, str] | None:
@@ -162,11 +180,11 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     check_device(args.device)
     check_port_free(args.host, args.port)  # before minutes of world building and evaluation
     auth = parse_logins(args.auth)
-    if not args.author.strip():
+    if not edit_author(args):
         raise ConfigError("--author", args.author, "a name to log edits under")
     from storage.edits import MAX_NAME_CHARS
 
-    if len(args.author.strip()) > MAX_NAME_CHARS:
+    if len(edit_author(args)) > MAX_NAME_CHARS:
         raise ConfigError("--author", args.author, f"a name of at most {MAX_NAME_CHARS} characters (the edit log's)")
     from core.policy.adapters import check_adapter_dir
     from core.policy.checkpoint import check_model_dir
@@ -204,6 +222,7 @@ def _config_over(database: Any, choices: tuple[Dataset, Any, str], args: argpars
         database.check_writable()
     except StorageError as exc:  # browsing a read-only copy is fine; say so before the first edit is refused
         print(f"studio: warning: {exc}: browsing works, edits, re-runs and sets will be refused", file=sys.stderr)
+    warn_default_author(database, args, auth)
     print(f"studio: loading the model{' ' + str(args.model) if args.model else ' (default)'}"
           f"{' + adapter ' + str(args.adapter) if args.adapter else ''}", file=sys.stderr)
     policy = load_lm_policy(args.model, args.adapter, args.decode, threads=args.threads, dtype=args.dtype,
@@ -223,7 +242,7 @@ def _config_over(database: Any, choices: tuple[Dataset, Any, str], args: argpars
     print(f"studio: run {run_id} ({'evaluated now' if created else 'reused'}; object details "
           f"{'on' if options.object_details else 'off'}, {options_from}) · database {database.url}", file=sys.stderr)
     return StudioConfig(dataset=dataset, database=database, policy_factory=lambda: policy, images=images,
-                        author=auth[0][0] if auth else args.author.strip(), launch_run=run_id, export_dir=home_dir() / "exports")
+                        author=auth[0][0] if auth else edit_author(args), launch_run=run_id, export_dir=home_dir() / "exports")
 
 
 def check_port_free(host: str, port: int) -> None:

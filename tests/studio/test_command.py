@@ -22,6 +22,7 @@ from app.commands.studio import parse_auth, parse_logins, prepare
 from core.errors import ConfigError
 from storage.database import open_database
 from storage.runs import list_runs
+from tests.storage.conftest import pg_server  # noqa: F401  (the throwaway PostgreSQL server; skips without one)
 from tests.studio.conftest import free_port
 
 REPO = Path(__file__).resolve().parents[2]
@@ -68,6 +69,24 @@ def test_prepare_evaluates_once_then_reuses_the_run(studio_world, model_dir, tmp
     assert len(list_runs(open_database(url))) == 2  # another limit is another run
     for built in (config, again, limited):
         built.database.close()
+
+
+def test_a_studio_on_postgresql_without_auth_or_author_warns_whose_name_its_edits_get(studio_world, model_dir, pg_server,
+                                                                                    tmp_path, capsys):
+    """Two studios started without --auth and --author on one shared database both logged every
+    edit as 'local', unannounced: on a database others can share (not SQLite) the launch says so
+    and how to name yourself; with --author or logins, or on SQLite, it says nothing."""
+    url = pg_server.create_database()
+    config, _ = prepare(_args(data=str(studio_world.root), model=model_dir, db=url, split="val_seen", author=None))
+    warning = ("studio: warning: no --auth and no --author: edits on this shared postgresql database are logged as 'local', "
+               "as every other studio started so logs them; name yourself with --author NAME (or give logins with --auth USER:PASS)")
+    assert warning in capsys.readouterr().err.splitlines() and config.author == "local"
+    config.database.close()
+    sqlite = f"sqlite:///{tmp_path / 'own.db'}"
+    for named in ({"author": "ann"}, {"author": None, "auth": ["ann:pw"]}, {"author": None, "db": sqlite}):
+        again, _ = prepare(_args(data=str(studio_world.root), model=model_dir, split="val_seen", **{"db": url, **named}))
+        assert "no --auth and no --author" not in capsys.readouterr().err
+        again.database.close()
 
 
 def test_a_limit_past_the_split_says_the_studio_shows_all_of_it(studio_world, model_dir, tmp_path, capsys):
