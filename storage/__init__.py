@@ -15,8 +15,8 @@ from storage.corrections import (
 from storage.counterfactuals import CounterfactualResult, decision_counterfactuals, record_counterfactual
 from storage.database import Database, StorageError, default_url, open_database
 from storage.edits import (
-    MAX_CAPTION_CHARS, EditError, EditEvent, EditInEffect, NewEdit, StaleEditError, check_caption, edits_in_effect,
-    episode_edits, get_edit, list_edits, record_edit, record_edits, undo_edit, view_history,
+    MAX_CAPTION_CHARS, EditError, EditEvent, EditInEffect, EpisodeEdit, NewEdit, StaleEditError, check_caption,
+    edits_in_effect, episode_edits, episode_history, get_edit, list_edits, record_edit, record_edits, undo_edit, view_history,
 )
 from storage.overlay import accepted_overlay
 from storage.provenance import ModelInfo, fingerprints
@@ -28,9 +28,9 @@ __all__ = [
     "RunSource", "StoredBlameReport", "StoredSweep", "blame_report", "blame_reports", "check_run_dataset",
     "episode_blame", "propose_fixes", "record_blame", "record_sweep", "run_rollouts", "run_source", "sweep_reports",
     "MAX_CAPTION_CHARS", "CorrectionItem", "CorrectionSet", "CounterfactualResult", "Database", "EditError",
-    "EditEvent", "EditInEffect", "EpisodeSummary", "NewEdit", "ModelInfo", "RunSummary", "StaleEditError", "StorageError", "accepted_overlay",
+    "EditEvent", "EditInEffect", "EpisodeEdit", "EpisodeSummary", "NewEdit", "ModelInfo", "RunSummary", "StaleEditError", "StorageError", "accepted_overlay",
     "add_items", "check_caption", "create_set", "decision_counterfactuals", "decision_id", "default_url",
-    "SetExistsError", "edits_in_effect", "ensure_set", "episode_edits", "episode_steps", "failures", "fingerprints", "get_edit", "list_edits",
+    "SetExistsError", "edits_in_effect", "ensure_set", "episode_edits", "episode_history", "episode_steps", "failures", "fingerprints", "get_edit", "list_edits",
     "list_items", "list_runs", "open_database", "record_counterfactual", "record_edit", "record_edits", "record_run",
     "ReviewEvent", "review_histories", "review_item", "set_items", "set_status", "submit_set", "undo_edit", "view_history",
 ]

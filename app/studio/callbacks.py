@@ -44,7 +44,7 @@ from storage.browse import (
 )
 from storage.counterfactuals import record_counterfactual
 from storage.edits import (
-    EditEvent, EditInEffect, NewEdit, check_heads_unmoved, edits_in_effect, episode_edits, record_edit, record_edits,
+    EditEvent, EditInEffect, NewEdit, check_heads_unmoved, edits_in_effect, episode_history, record_edit, record_edits,
     undo_edit,
 )
 from storage.schema import chain_name
@@ -55,8 +55,8 @@ BROWSE_COLUMNS = ("instr_id", "outcome", "NE m", "SPL", "1st wrong", "steps", "m
                   "edits", "instruction")
 BROWSE_WIDTHS = ("90px", "85px", "70px", "60px", "85px", "65px", "95px", "90px", "130px", "95px", "60px", "800px")
 NO_DECISIONS = DecisionStats(None, 0)  # an episode without stored decisions
-HISTORY_COLUMNS = ("edit", "time (UTC)", "action", "scope", "view", "old caption", "new caption", "author")
-HISTORY_WIDTHS = ("55px", "150px", "65px", "85px", "200px", "300px", "300px", "90px")
+HISTORY_COLUMNS = ("edit", "time (UTC)", "action", "scope", "view", "old caption", "new caption", "author", "made at")
+HISTORY_WIDTHS = ("55px", "150px", "65px", "85px", "200px", "300px", "300px", "90px", "110px")
 
 
 def browse_table(rows: Sequence[EpisodeRow], row_filter: RowFilter | None = None) -> list[list[Any]]:
@@ -87,9 +87,11 @@ def edits_cell(row: EpisodeRow) -> str:
     return "yes" if row.has_edits else "view" if row.corrected_view else "undone" if row.edits_undone else ""
 
 
-def history_table(events: Sequence[EditEvent]) -> list[list[Any]]:
+def history_table(events: Sequence[EditEvent], made_at: Sequence[str] | None = None) -> list[list[Any]]:
+    """Rows of the edit-history table; ``made_at``: where each event was made (`EpisodeEdit.made_at`)."""
+    places = made_at if made_at is not None else [""] * len(events)
     return shown_cells([[e.id, e.created_at.strftime("%Y-%m-%d %H:%M:%S"), e.action, e.scope, f"{e.viewpoint} view {e.view}",
-                         e.old_text, e.new_text, e.author] for e in events])
+                         e.old_text, e.new_text, e.author, place] for e, place in zip(events, places)])
 
 
 class Studio:
@@ -254,10 +256,13 @@ class Studio:
         return session
 
     def history(self, session: Session) -> list[list[Any]]:
-        """The open episode's edit events, oldest first."""
+        """The edit events of the views the open episode's steps show, oldest first, each with where
+        it was made (`storage.edits.episode_history`: a teammate's correction made from a sibling
+        episode included, so the history explains every pending edit the log restored)."""
         if session.instr_id is None or session.run_id is None:
             return []
-        return history_table(episode_edits(self.db, session.run_id, session.instr_id))
+        entries = episode_history(self.db, session.run_id, session.instr_id)
+        return history_table([entry.event for entry in entries], [entry.made_at for entry in entries])
 
     # ------------------------------------------------------------------ edits
     def apply_edit(self, session: Session, candidate: int | None, text: str, scope: str, author: str) -> Session:

@@ -195,3 +195,32 @@ def test_edits_in_effect_are_the_chain_heads_on_the_episodes_views(recorded):
     found = {e.event.id: e.step for e in edits_in_effect(db, run_id, "1_1")}
     assert found == {better.id: offered[("a", views[1])], probe.id: decision["step"], back.id: offered[("a", views[2])]}
     assert [e.event.id for e in edits_in_effect(db, run_id, "1_1")] == sorted(found)
+
+
+def test_an_episode_s_history_is_every_edit_of_its_views_with_where_each_was_made(recorded):
+    """`episode_history`: the corrections of every view the episode's steps offer, made at no
+    decision, at its own or at another run's decision, and its own decisions' probes; not a view it
+    never offers, nor a probe of another decision."""
+    from core.eval import run_rollouts, score_rollouts
+    from core.policy import RandomPolicy
+    from storage import ModelInfo, record_run
+    from storage.edits import episode_history
+
+    db, dataset, run_id = recorded
+    decision = _first_decision(db, run_id)
+    views = [c["view"] for c in decision["candidates"]]
+    rollouts = run_rollouts(dataset, dataset.instructions("val_seen"), RandomPolicy(3))
+    other_run = record_run(db, dataset, ModelInfo("random", revision="again"), "val_seen", "greedy", rollouts,
+                           score_rollouts(dataset, "val_seen", rollouts)[0])
+    elsewhere_decision = decision_id(db, other_run, "1_1", 2)
+    outside = record_edit(db, dataset, "synth01", "a", views[1], "a corridor", scope="correction", author="ann")
+    probe = record_edit(db, dataset, "synth01", "a", views[0], "a staircase", scope="probe", author="ann",
+                        decision_id=decision["id"])
+    there = record_edit(db, dataset, "synth01", "a", views[1], "a long corridor", scope="correction", author="bob",
+                        parent_id=outside.id, decision_id=elsewhere_decision)
+    record_edit(db, dataset, "synth01", "a", views[0], "a kitchen", scope="probe", author="bob", decision_id=elsewhere_decision)
+    offered = {(s["viewpoint"], c["view"]) for s in episode_steps(db, run_id, "1_1") for c in s["candidates"]}
+    record_edit(db, dataset, "synth01", "a", next(v for v in range(36) if ("a", v) not in offered), "not offered",
+                scope="correction", author="ann")
+    assert [(e.event.id, e.made_at) for e in episode_history(db, run_id, "1_1")] == [
+        (outside.id, ""), (probe.id, f"step {decision['step']}"), (there.id, f"1_1 step 2 (run {other_run})")]

@@ -160,3 +160,30 @@ def test_a_pending_edit_from_the_log_says_whose_it_is_and_why(studio, studio_con
     html = pending_html(studio.open(Session(), studio_config.run_id, "1_0"))
     assert (f"(from the edit log: edit {event.id} by langnav-blame, blame 1_0 step 1: rewrite "
             "&lt;i&gt;(unverified)&lt;/i&gt;)") in html
+
+
+def test_the_history_lists_every_edit_of_the_views_the_episode_shows_and_where_each_was_made(studio, studio_config, studio_world):
+    """A teammate's correction of a view this episode shows, made from a sibling episode (same
+    start), showed in the pending list but not in the history, which listed only edits made from
+    this episode's own decisions; now the history lists it too, saying where it was made. A probe
+    made on another episode's decision edits only that decision, and is not listed."""
+    from tests.studio.conftest import OraclePolicy, record_lm_run
+
+    dataset = studio_world.dataset()
+    run_id = record_lm_run(studio_config.database, dataset, OraclePolicy(dataset))  # 1_0 and 1_1: e -> a -> c -> d
+    sibling = studio.open(Session(), run_id, "1_0")
+    sibling = studio.apply_edit(sibling, 0, "a wooden staircase", "correction", "teammate")
+    studio.apply_edit(sibling, 0, "a small red kitchen", "probe", "teammate")
+    mine = studio.open(Session(), run_id, "1_1")
+    assert [e.text for e in mine.edits] == ["a wooden staircase"]  # pending: the correction in effect here
+    mine = studio.apply_edit(studio.goto(mine, 2), 0, "a long hallway", "probe", "tester")
+    history = studio.history(mine)
+    columns = studio_history_columns()
+    assert [(row[columns.index("new caption")], row[columns.index("author")], row[columns.index("made at")]) for row in history] == [
+        ("a wooden staircase", "teammate", "1_0 step 1"), ("a long hallway", "tester", "step 2")]
+
+
+def studio_history_columns():
+    from app.studio.callbacks import HISTORY_COLUMNS
+
+    return list(HISTORY_COLUMNS)
