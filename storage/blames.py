@@ -303,12 +303,15 @@ def propose_fixes(db: Database, dataset: Dataset, fixes: Sequence[ProposedFix | 
     is recorded at that decision of the run, as the studio records an edit made there (an export
     record then carries the decision's context; `UnknownIdError` for a step the run lacks). A view
     whose current corrected text already equals the fix is skipped; a view fixed twice keeps the
-    first; no set is created when nothing is proposed. Returns the new edit ids."""
+    first; no set is created when nothing is proposed. Every fix's decision and the set's name are
+    checked first and the fixes logged in one transaction: a refused proposal logs none of them.
+    Returns the new edit ids."""
     from storage.corrections import add_items, ensure_set
-    from storage.edits import record_edit, view_history
+    from storage.edits import NewEdit, check_name, record_edits, view_history
     from storage.runs import decision_id
 
-    ids: list[int] = []
+    check_name(set_name, "set name")  # before any fix is logged: a fix in no set is one no one reviews
+    edits: list[NewEdit] = []
     seen: set[tuple[str, str, int]] = set()
     for fix in (ProposedFix(*f) for f in fixes):
         if fix.key in seen:
@@ -319,9 +322,8 @@ def propose_fixes(db: Database, dataset: Dataset, fixes: Sequence[ProposedFix | 
         if current == fix.text:
             continue
         at = decision_id(db, run_id, fix.instr_id, fix.step) if run_id is not None and fix.instr_id is not None else None
-        event = record_edit(db, dataset, *fix.key, fix.text, scope="correction", author=author, reason=fix.reason[:200],
-                            parent_id=chain[-1].id if chain else None, decision_id=at)
-        ids.append(event.id)
+        edits.append(NewEdit(*fix.key, fix.text, "correction", chain[-1].id if chain else None, fix.reason[:200], at))
+    ids = [event.id for event in record_edits(db, dataset, edits, author=author)] if edits else []
     if ids:  # no set is made for nothing to review
         ensure_set(db, set_name, author, notes="suggested by langnav blame")
         add_items(db, set_name, ids)

@@ -120,3 +120,23 @@ def test_a_proposed_fix_is_recorded_at_the_blamed_decision_and_exported_with_its
     records = [json.loads(line) for line in (tmp_path / "export" / "records.jsonl").read_text().splitlines()]
     (record,) = [r for r in records if first in [e["id"] for e in r["edits"]]]
     assert (record["instr_id"], record["step"]) == ("1_0", blamed.step) and record["prompt_before"]
+
+
+def test_a_proposal_refused_half_way_logs_none_of_its_fixes(stored):
+    """`propose_fixes` finds every fix's decision and checks the set's name before it logs the
+    first, and logs them in one transaction: a fix at a step the run lacks (or a set name the log
+    cannot hold) logged the fixes before it and left them in no set, for no one to review."""
+    from core.errors import UnknownIdError
+    from storage import EditError, episode_steps, list_edits, propose_fixes
+    from storage.blames import ProposedFix
+
+    world, _, db, run = stored
+    scan = world.dataset.episode("val_seen", "1_0")[0].scan
+    keys = [(scan, s["viewpoint"], c["view"]) for s in episode_steps(db, run, "1_0") for c in s["candidates"]]
+    good = ProposedFix(keys[0], "a staircase going up", "rule", "1_0", 1)
+    other = (scan, keys[0][1], (keys[0][2] + 1) % 36)
+    with pytest.raises(UnknownIdError, match="no step 99"):
+        propose_fixes(db, world.dataset, [good, good._replace(key=other, step=99)], "proposed", "tester", run_id=run)
+    with pytest.raises(EditError, match="set name: expected a non-empty name of at most 200 characters"):
+        propose_fixes(db, world.dataset, [good], "s" * 201, "tester", run_id=run)
+    assert list_edits(db) == []
