@@ -15,7 +15,7 @@ from typing import Any
 
 import gradio as gr
 
-from app.studio.callbacks import BROWSE_COLUMNS, BROWSE_WIDTHS, HISTORY_COLUMNS, HISTORY_WIDTHS, Studio
+from app.studio.callbacks import Studio
 from app.studio.compare import build_compare_tab
 from app.studio.config import StudioConfig
 from app.studio.curation import build_curation_tab
@@ -23,6 +23,7 @@ from app.studio.errors import shown_as_gr_error, warn
 from app.studio.replay_panel import MODEL, ReplayScreen, author_of, wire_edits
 from app.studio.session import SCOPE_LABELS, Session
 from app.studio.sweeps import build_sweeps_tab
+from app.studio.tables import BROWSE_COLUMNS, BROWSE_WIDTHS, HISTORY_COLUMNS, HISTORY_WIDTHS
 from app.studio.views import esc
 from core.errors import ConfigError, LangNavError
 from core.eval.browse import OUTCOMES, SORT_COLUMNS, RowFilter

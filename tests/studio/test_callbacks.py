@@ -13,7 +13,8 @@ import html
 import gradio as gr
 import pytest
 
-from app.studio.callbacks import BROWSE_COLUMNS, Studio
+from app.studio.callbacks import Studio
+from app.studio.tables import BROWSE_COLUMNS
 from app.studio.errors import shown_as_gr_error
 from app.studio.layout import SLICE_COLUMNS
 from app.studio.session import EditError, Session

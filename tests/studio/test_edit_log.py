@@ -184,6 +184,6 @@ def test_the_history_lists_every_edit_of_the_views_the_episode_shows_and_where_e
 
 
 def studio_history_columns():
-    from app.studio.callbacks import HISTORY_COLUMNS
+    from app.studio.tables import HISTORY_COLUMNS
 
     return list(HISTORY_COLUMNS)

@@ -73,7 +73,7 @@ def test_bidirectional_controls_in_untrusted_text_are_shown_not_obeyed():
     assert "\u202e" not in html and "⟨U+202E⟩a kitchen" in html
     assert "\u202e" not in toast_text(f"caption {spoof!r}: refused")
     assert list(probability_figure([spoof], [0.5, 0.5], chosen=0, teacher=None).data[0].y)[0] == "#0 ⟨U+202E⟩a kitchen"
-    from app.studio.callbacks import browse_table, history_table
+    from app.studio.tables import browse_table, history_table
     from app.studio.episode import candidate_label
     from core.eval.browse import EpisodeRow
     from storage.edits import EditEvent
