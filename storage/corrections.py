@@ -25,7 +25,7 @@ from storage.edits import EditError, EditEvent, check_name, event_of
 from storage.schema import (
     ITEM_STATUSES, REVIEWS, CaptionEditRow, CorrectionItemRow, CorrectionSetRow, DatasetRow, ReviewEventRow, utcnow,
 )
-from storage.undos import Undo, undone_among
+from storage.undos import CHUNK, Undo, undone_among
 
 _STATUS_MOVES = {("draft", "submitted"), ("draft", "discarded"), ("submitted", "draft"), ("submitted", "discarded"),
                  ("discarded", "draft")}
@@ -269,6 +269,23 @@ def set_items(db: Database, name: str, statuses: Iterable[str] | None = None,
         rows = session.execute(query.order_by(CaptionEditRow.id)).all()
         undone = undone_among(session, [edit.id for _, edit in rows]) if rows else {}
         return [_item_of(name, event_of(edit), item, undone) for item, edit in rows]
+
+
+def memberships(db: Database, edit_ids: Iterable[int]) -> dict[int, list[tuple[str, str, str]]]:
+    """Edit id → (set name, status, review) of every set holding that edit, sets in name order,
+    for the given edits only (one query over the items' ``edit_id`` index, in chunks: a page of
+    the edit log costs its own items, not every set's); edits in no set are absent."""
+    ids = sorted(set(edit_ids))
+    found: dict[int, list[tuple[str, str, str]]] = {}
+    with db.read() as session:
+        for start in range(0, len(ids), CHUNK):
+            rows = session.execute(
+                select(CorrectionItemRow.edit_id, CorrectionSetRow.name, CorrectionItemRow.status, CorrectionItemRow.review)
+                .join(CorrectionSetRow, CorrectionSetRow.id == CorrectionItemRow.set_id)
+                .where(CorrectionItemRow.edit_id.in_(ids[start:start + CHUNK])).order_by(CorrectionSetRow.name))
+            for edit_id, name, status, review in rows:
+                found.setdefault(edit_id, []).append((name, status, review))
+    return found
 
 
 def items_datasets(db: Database, items: Iterable[CorrectionItem]) -> dict[str, str]:

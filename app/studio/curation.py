@@ -25,7 +25,7 @@ from app.studio.views import esc, shown_cells
 from core.errors import LangNavError, UnknownIdError
 from storage.browse import live_edit_ids, probes_among, set_names
 from storage.corrections import (
-    CorrectionItem, ReviewEvent, add_items, ensure_set, review_histories, review_item, review_pending, set_items, set_status,
+    CorrectionItem, ReviewEvent, add_items, ensure_set, memberships, review_histories, review_item, review_pending, set_items, set_status,
     submit_set, verdict_trail,
 )
 from storage.edits import check_name, list_edits
@@ -73,13 +73,12 @@ class Curation:
 
     def log_table(self, limit: int = 500) -> list[list[Any]]:
         """Every edit event (newest first) with the sets it is in and its status/review there."""
-        memberships: dict[int, list[str]] = {}
-        for name in set_names(self.db):
-            for item in set_items(self.db, name):
-                memberships.setdefault(item.edit.id, []).append(f"{name}: {item.status}/{item.review}")
+        events = list_edits(self.db, limit=limit)
+        sets = memberships(self.db, [e.id for e in events])  # the page's items only, not every set's
         return shown_cells([[e.id, e.created_at.strftime("%Y-%m-%d %H:%M:%S"), e.action, e.scope, f"{e.viewpoint} view {e.view}",
-                             e.old_text, e.new_text, e.author, "; ".join(memberships.get(e.id, []))]
-                            for e in list_edits(self.db, limit=limit)])
+                             e.old_text, e.new_text, e.author,
+                             "; ".join(f"{name}: {status}/{review}" for name, status, review in sets.get(e.id, []))]
+                            for e in events])
 
     def sets(self) -> list[str]:
         return set_names(self.db)

@@ -136,3 +136,17 @@ def test_an_item_undone_since_is_marked_and_not_exported(studio_config):
     _, manifest = curation.export("fixes", False)
     assert manifest["skipped"] == {"undone": [row[0]]} and manifest["counts"]["records"] == 0
     assert f"1 undone since, no longer in effect (edit(s) {row[0]})" in curation.export_summary("fixes", manifest, False)
+
+
+def test_the_log_names_every_set_of_an_edit_in_name_order(studio_config):
+    """The "in sets" cell lists each set holding the edit (status/review there), sets by name,
+    and says nothing of edits in no set."""
+    studio, _ = _edited(studio_config, ["a flight of stairs", "a flight of wooden stairs"])
+    curation = Curation(studio_config)
+    newest, older = [row[0] for row in curation.log_table()]
+    curation.build_set("z-set", f"{older}, {newest}", "tester")
+    curation.build_set("a-set", str(older), "tester")
+    curation.submit("a-set")
+    cells = {row[0]: row[8] for row in curation.log_table()}
+    assert cells == {older: "a-set: submitted/pending; z-set: draft/pending", newest: "z-set: draft/pending"}
+    assert curation.log_table(limit=1)[0][8] == "z-set: draft/pending"
