@@ -41,7 +41,8 @@ from core.world.captions import CaptionSource
 from core.world.topdown import TopDownMap, topdown_map
 from storage.blames import episode_blame, other_dataset, run_source
 from storage.browse import (
-    DecisionStats, StoredEpisode, decision_stats, decisions_key, edit_marks, offered_captions, run_episodes, stored_episode,
+    DecisionStats, StoredEpisode, decision_stats, decisions_key, edit_marks, offered_captions, rows_key, run_episodes,
+    stored_episode,
 )
 from storage.counterfactuals import record_counterfactual
 from storage.edits import (
@@ -69,6 +70,7 @@ class Studio:
         self._run_captions = functools.lru_cache(maxsize=16)(self._captions_of_run)
         self._policy_weights = functools.cache(functools.partial(policy_digest, self.policy))
         self._offered = functools.lru_cache(maxsize=16)(self._offered_of_run)
+        self._rows = functools.lru_cache(maxsize=8)(self._rows_of_run)
 
     # ------------------------------------------------------------------ browse
     def runs(self) -> list[tuple[str, int]]:
@@ -91,6 +93,13 @@ class Studio:
         if run_id is None:
             return []
         split = self._run(run_id).split
+        return list(self._rows(int(run_id), split, rows_key(self.db, int(run_id))))
+
+    def _rows_of_run(self, run_id: int, split: str, key: tuple[int, ...]) -> tuple[EpisodeRow, ...]:
+        """`episode_rows` built afresh; cached by (run, split, `storage.browse.rows_key`): what they
+        are read from only grows, so while the key is unchanged (a sort, a filter, a keystroke)
+        they are what they were, and the edit marks, which read the whole edit log (≈2 s on
+        100,000 edits), are not read again; any edit, undo or import changes the key."""
         marks = edit_marks(self.db, run_id)
         stats = decision_stats(self.db, run_id)
         offered = self._offered(int(run_id), decisions_key(self.db, int(run_id)))
@@ -103,7 +112,7 @@ class Studio:
                                    summary.instr_id in marks.edited, min_margin=decided.min_margin, unmatched=decided.unmatched,
                                    corrected_view=summary.instr_id in marks.corrected, edits_undone=summary.instr_id in marks.undone,
                                    offered=offered.get(summary.instr_id, NO_CAPTIONS)))
-        return rows
+        return tuple(rows)
 
     def _offered_of_run(self, run_id: int, key: tuple[int, int]) -> dict:
         """`storage.browse.offered_captions` of a run; cached by (run, `decisions_key`): a stored

@@ -398,6 +398,20 @@ def test_browse_marks_episodes_offering_a_view_corrected_elsewhere(studio, studi
     assert cells["1_1"] == "yes" and cells["1_0"] == "view"  # the view's correction in effect was made on 1_1
 
 
+def test_browse_rows_kept_between_filters_follow_edits_made_elsewhere(studio, studio_config):
+    """The rows Browse keeps between filter changes are read again once the log grows, also when
+    another page (another studio on the database) made the edit or undid it."""
+    run_id = studio_config.run_id
+    before = {row[0]: row[RUN_COLUMNS["edits"]] for row in studio.browse(run_id, "all", "", "", False, "instr_id", False)[0]}
+    assert before["1_0"] == ""
+    other = Studio(studio_config)
+    session = other.apply_edit(other.open(Session(), run_id, "1_0"), 0, "a marble staircase", "probe", "someone else")
+    assert studio.browse(run_id, "all", "", "", True, "ne", True)[0][0][0] == "1_0"  # another sort: the edit shows
+    other.undo(session, "someone else")
+    cells = {row[0]: row[RUN_COLUMNS["edits"]] for row in studio.browse(run_id, "all", "", "", False, "instr_id", False)[0]}
+    assert cells["1_0"] == "undone" and studio.episode_rows(run_id) is not studio.episode_rows(run_id)  # a fresh list each call
+
+
 def test_replay_re_runs_say_when_the_studio_model_is_not_the_runs(studio, studio_config, tiny_lm, tmp_path, monkeypatch):
     monkeypatch.setattr(tiny_lm, "model_dir", "tiny-lm")  # the path the fixture's run records
     session = studio.apply_edit(studio.open(Session(), studio_config.run_id, "1_0"), 0, "a kitchen", "probe", "tester")
