@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from datetime import datetime
 from typing import Any, Iterable
 
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -255,9 +255,18 @@ def review_histories(db: Database, name: str) -> dict[int, list[ReviewEvent]]:
         return histories
 
 
+def set_size(db: Database, name: str) -> int:
+    """How many items set ``name`` holds (`UnknownIdError` for no such set)."""
+    with db.read() as session:
+        set_row = _set_row(session, name)
+        return int(session.scalar(select(func.count()).select_from(CorrectionItemRow)
+                                  .where(CorrectionItemRow.set_id == set_row.id)) or 0)
+
+
 def set_items(db: Database, name: str, statuses: Iterable[str] | None = None,
-              reviews: Iterable[str] | None = None) -> list[CorrectionItem]:
-    """Items of a set (optionally filtered by status and review), in edit order."""
+              reviews: Iterable[str] | None = None, limit: int | None = None) -> list[CorrectionItem]:
+    """Items of a set (optionally filtered by status and review), in edit order; with ``limit``
+    the first ``limit`` of them only (what a page shows of a set of tens of thousands)."""
     with db.read() as session:
         set_row = _set_row(session, name)
         query = (select(CorrectionItemRow, CaptionEditRow).join(CaptionEditRow, CorrectionItemRow.edit_id == CaptionEditRow.id)
@@ -266,7 +275,7 @@ def set_items(db: Database, name: str, statuses: Iterable[str] | None = None,
             query = query.where(CorrectionItemRow.status.in_(list(statuses)))
         if reviews is not None:
             query = query.where(CorrectionItemRow.review.in_(list(reviews)))
-        rows = session.execute(query.order_by(CaptionEditRow.id)).all()
+        rows = session.execute(query.order_by(CaptionEditRow.id).limit(limit)).all()
         undone = undone_among(session, [edit.id for _, edit in rows]) if rows else {}
         return [_item_of(name, event_of(edit), item, undone) for item, edit in rows]
 

@@ -25,8 +25,8 @@ from app.studio.views import esc, shown_cells
 from core.errors import LangNavError, UnknownIdError
 from storage.browse import live_edit_ids, probes_among, set_names
 from storage.corrections import (
-    CorrectionItem, ReviewEvent, add_items, ensure_set, memberships, review_histories, review_item, review_pending, set_items, set_status,
-    submit_set, verdict_trail,
+    CorrectionItem, ReviewEvent, add_items, ensure_set, memberships, review_histories, review_item, review_pending, set_items,
+    set_size, set_status, submit_set, verdict_trail,
 )
 from storage.edits import check_name, list_edits
 from storage.export import export_set
@@ -37,6 +37,7 @@ from storage.schema import ITEM_STATUSES, REVIEWS
 CURATION_COLUMNS = ("edit", "time (UTC)", "action", "scope", "view", "old caption", "new caption", "author", "in sets")
 SET_COLUMNS = ("edit", "status", "review", "reviewer", "earlier verdicts", "scope", "view", "old caption", "new caption",
                "author")
+ITEMS_SHOWN = 500  # rows of a set's items table (the log shows its newest 500 events)
 LOG_WIDTHS = ("55px", "150px", "65px", "85px", "200px", "260px", "260px", "90px", "200px")
 SET_WIDTHS = ("55px", "90px", "85px", "90px", "160px", "85px", "200px", "260px", "260px", "90px")
 
@@ -66,6 +67,8 @@ def _earlier(item: CorrectionItem, history: Sequence[ReviewEvent]) -> str:
 
 class Curation:
     """Callbacks of the Corrections tab over the config's database and dataset."""
+
+    items_shown = ITEMS_SHOWN
 
     def __init__(self, config: StudioConfig):
         self.config = config
@@ -104,13 +107,22 @@ class Curation:
         return f"<p>added {added} edit(s) to <b>{esc(name)}</b>{esc(note)}</p>"
 
     def items(self, name: str | None) -> list[list[Any]]:
-        return items_table(set_items(self.db, name), review_histories(self.db, name)) if name else []
+        """The items table of set ``name``: its first `items_shown` items in edit order (a set of
+        12,000 items sent whole kept the page loading, and the tab opening, for 20 s)."""
+        if not name:
+            return []
+        return items_table(set_items(self.db, name, limit=self.items_shown), review_histories(self.db, name))
 
     def show_set(self, name: str | None) -> tuple[list[list[Any]], str]:
         """(items table, status line) for the set chosen or typed in the set box: a name that is no
-        set gives an empty table and a line saying so, not an error."""
+        set gives an empty table and a line saying so, not an error; a set larger than the table
+        shows gets a line saying how much of it is shown (submit, accept and export take it all)."""
         try:
-            return self.items(name), ""
+            rows, size = self.items(name), set_size(self.db, name) if name else 0
+            if size > len(rows):
+                return rows, (f"<p>showing the first {len(rows):,} of the {size:,} items of <b>{esc(name or '')}</b> "
+                              "(in edit order); submit, accept all and export take every item</p>")
+            return rows, ""
         except UnknownIdError:
             return [], (f"<p>no correction set is named <b>{esc(name or '')}</b>: build one under that name above "
                         "(or <i>refresh</i> for sets made elsewhere)</p>")
@@ -210,7 +222,7 @@ def _layout(curation: Curation) -> dict[str, Any]:
         c["chosen"] = gr.Dropdown(curation.sets(), label="set", scale=2, elem_id="chosen-set", allow_custom_value=True)
         c["submit"] = gr.Button("submit all drafts", scale=1, elem_id="submit-set")
     c["items"] = gr.Dataframe(headers=list(SET_COLUMNS), interactive=False, wrap=True, column_widths=list(SET_WIDTHS), max_height=360,
-                              label="items of the set", elem_id="set-items")
+                              label=f"items of the set (the first {ITEMS_SHOWN}, in edit order)", elem_id="set-items")
     with gr.Row():
         c["edit_id"] = gr.Number(label="edit id", precision=0, scale=1, elem_id="item-edit-id")
         c["status"] = gr.Dropdown([""] + list(ITEM_STATUSES), value="", label="status", scale=1)

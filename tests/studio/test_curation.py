@@ -150,3 +150,20 @@ def test_the_log_names_every_set_of_an_edit_in_name_order(studio_config):
     cells = {row[0]: row[8] for row in curation.log_table()}
     assert cells == {older: "a-set: submitted/pending; z-set: draft/pending", newest: "z-set: draft/pending"}
     assert curation.log_table(limit=1)[0][8] == "z-set: draft/pending"
+
+
+def test_a_large_set_shows_its_first_items_and_says_how_many_it_holds(studio_config):
+    """The items table holds a set's first `items_shown` items (in edit order), not all of them
+    (12,000 rows kept the page loading for 20 s); the status line says how many the set holds,
+    and submit takes every item."""
+    _edited(studio_config, ["a flight of stairs", "a flight of wooden stairs", "a flight of stone stairs"])
+    curation = Curation(studio_config)
+    curation.items_shown = 2
+    ids = sorted(row[0] for row in curation.log_table())
+    curation.build_set("big", ", ".join(map(str, ids)), "tester")
+    rows, note = curation.show_set("big")
+    assert [row[0] for row in rows] == ids[:2] == [row[0] for row in curation.items("big")]
+    assert note == "<p>showing the first 2 of the 3 items of <b>big</b> (in edit order); submit, accept all and export take every item</p>"
+    assert curation.submit("big") == 3
+    curation.items_shown = 3
+    assert curation.show_set("big") == (curation.items("big"), "") and len(curation.items("big")) == 3
