@@ -18,11 +18,12 @@ import platform
 import statistics
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from timing import times_ms  # noqa: E402
 from app.studio import StudioConfig  # noqa: E402
 from app.studio.callbacks import Studio  # noqa: E402
 from core.eval import run_rollouts, score_rollouts  # noqa: E402
@@ -36,12 +37,7 @@ SEARCHES = ("", "staircase", "zzqx")  # everything, a word in some captions and 
 
 def _ms(function, repeats: int) -> tuple[float, float]:
     """(median, fastest) wall time of ``function()`` in ms over ``repeats`` calls, after one warm-up."""
-    function()
-    times = []
-    for _ in range(repeats):
-        started = time.perf_counter()
-        function()
-        times.append((time.perf_counter() - started) * 1000)
+    times = times_ms(function, repeats)
     return statistics.median(times), min(times)
 
 

@@ -18,23 +18,19 @@ import platform
 import statistics
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from timing import times_ms  # noqa: E402
 from core.policy.weights_identity import _digest_of, base_fingerprint, weights_digest  # noqa: E402
 from core.policy.lm import default_model_dir  # noqa: E402
 
 
 def _ms(function, repeats: int) -> float:
     """Median wall time of ``function()`` in milliseconds over ``repeats`` calls."""
-    times = []
-    for _ in range(repeats):
-        started = time.perf_counter()
-        function()
-        times.append((time.perf_counter() - started) * 1000)
-    return statistics.median(times)
+    return statistics.median(times_ms(function, repeats, warm=False))
 
 
 def _uncached_digest(folder: Path) -> str:

@@ -31,7 +31,6 @@ import random
 import statistics
 import sys
 import tempfile
-import time
 from pathlib import Path
 from typing import Any, Callable
 
@@ -42,6 +41,7 @@ sys.path.insert(0, str(REPO / "bench"))
 from sqlalchemy import select  # noqa: E402
 
 from bench_storage import decisions, insert_curation, insert_edits  # noqa: E402
+from timing import times_ms  # noqa: E402
 from app.studio import StudioConfig  # noqa: E402
 from app.studio.callbacks import Studio  # noqa: E402
 from app.studio.curation import Curation, items_table  # noqa: E402
@@ -59,14 +59,7 @@ from storage.schema import RunRow  # noqa: E402
 
 def _ms(function: Callable[[], Any], repeats: int, warm: bool = True) -> float:
     """Median wall time of ``function()`` in ms over ``repeats`` calls (after one warm-up call)."""
-    if warm:
-        function()
-    times = []
-    for _ in range(repeats):
-        started = time.perf_counter()
-        function()
-        times.append((time.perf_counter() - started) * 1000)
-    return statistics.median(times)
+    return statistics.median(times_ms(function, repeats, warm))
 
 
 def log_table_before(curation: Curation, limit: int = 500) -> list[list[Any]]:
