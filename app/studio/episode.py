@@ -17,7 +17,7 @@ from app.studio.session import PendingEdit
 from app.studio.views import CandidateCard, candidate_cards, greedy_line, image_bytes, instruction_block
 from core.counterfactual.context import StepContext
 from core.errors import DataError
-from core.counterfactual.truth import CaptionTruth, Corruption
+from core.counterfactual.truth import CaptionTruth, judged_caption
 from core.prompting.template import identical_captions, object_lines
 from core.textfiles import reveal_controls
 from core.world.topdown import TopDownMap
@@ -85,26 +85,6 @@ def _probability_chart(context: StepContext, probabilities: list[float] | None, 
                               context.teacher_choice, title, edited)
 
 
-#: the ledger's kind for a shown text that is neither the view's true caption nor the world's own (an edit)
-NOT_TRUE = "not the true caption"
-
-
-def ledger_verdict(truth: CaptionTruth | None, context: StepContext, key: tuple[str, str, int], shown: str) -> Corruption | None:
-    """What the ledger says of the text a card shows (a pending edit's, else what the run read):
-    None when it is the view's true caption (a corrupted view's true text, else the dataset's
-    caption) or there is no ledger; else a `Corruption` with the true text and the kind: the
-    world's corruption where the card shows the world's caption, `NOT_TRUE` for any other text."""
-    if truth is None:
-        return None
-    corruption = truth.corruption(key)
-    base = context.dataset.captions.caption(*key).global_cap
-    true_text = corruption.true_text if corruption is not None else base
-    if shown == true_text:
-        return None
-    kind = corruption.kind if corruption is not None and shown == base else NOT_TRUE
-    return Corruption(key, kind, true_text, shown)
-
-
 def step_screen(context: StepContext, steps: int, world_map: TopDownMap, paths: Mapping[str, Sequence[str]],
                 edits: Sequence[PendingEdit], images: Any = None, occlusion: Mapping[int, float] | None = None,
                 figures: bool = True, truth: CaptionTruth | None = None) -> StepScreen:
@@ -125,7 +105,8 @@ def step_screen(context: StepContext, steps: int, world_map: TopDownMap, paths: 
         key = context.view_key(i)
         image, picture_problem = _picture(images, obs.scan, obs.viewpoint, item.candidate.view)
         edited = pending.get(key)
-        corruption = ledger_verdict(truth, context, key, edited if edited is not None else item.answer)
+        corruption = judged_caption(truth, key, edited if edited is not None else item.answer,
+                                    context.dataset.captions.caption(*key).global_cap)  # the text the card shows
         cards.append(CandidateCard(
             index=i, direction=item.direction, caption=edited if edited is not None else item.answer,
             original_caption=item.answer if edited is not None else None, image_png=image_bytes(image),

@@ -52,3 +52,22 @@ def shown_corruption(truth: CaptionTruth | None, key: ViewKey, shown: str) -> Co
     its true text (a run under restored captions, ``eval --true-captions``, or a correction)."""
     corruption = truth.corruption(key) if truth is not None else None
     return corruption if corruption is not None and corruption.true_text != shown else None
+
+
+#: the ledger's kind for a shown text that is neither the view's true caption nor the world's own (an edit)
+NOT_TRUE = "not the true caption"
+
+
+def judged_caption(truth: CaptionTruth | None, key: ViewKey, shown: str, base: str) -> Corruption | None:
+    """What the ledger says of the text a view shows (``base``: the dataset's caption of it): None
+    when ``shown`` is the view's true caption (a corrupted view's true text, else ``base``) or
+    there is no truth; else a `Corruption` with the true text and the kind: the world's corruption
+    where ``shown`` is the world's caption, `NOT_TRUE` for any other text (an edit)."""
+    if truth is None:
+        return None
+    corruption = truth.corruption(key)
+    true_text = corruption.true_text if corruption is not None else base
+    if shown == true_text:
+        return None
+    kind = corruption.kind if corruption is not None and shown == base else NOT_TRUE
+    return Corruption(key, kind, true_text, shown)
