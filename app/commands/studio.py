@@ -65,6 +65,18 @@ def edit_author(args: argparse.Namespace) -> str:
     return DEFAULT_AUTHOR if args.author is None else args.author.strip()
 
 
+def check_author(args: argparse.Namespace) -> None:
+    """``--author`` (`edit_author`) must be a name the edit log holds: not blank, at most
+    ``MAX_NAME_CHARS`` characters; else a `ConfigError` naming ``--author``."""
+    from storage.edits import MAX_NAME_CHARS
+
+    author = edit_author(args)
+    if not author:
+        raise ConfigError("--author", args.author, "a name to log edits under")
+    if len(author) > MAX_NAME_CHARS:
+        raise ConfigError("--author", args.author, f"a name of at most {MAX_NAME_CHARS} characters (the edit log's)")
+
+
 def warn_default_author(database: Any, args: argparse.Namespace, auth: Any) -> None:
     """A warning on stderr when a database others can share (any but SQLite) gets its edits logged
     under the default name: without ``--auth`` and ``--author``, every teammate's studio logs as
@@ -90,9 +102,9 @@ def parse_logins(texts: list[str] | None) -> list[tuple[str, str]] | None:
     """Every ``--auth USER:PASS`` (None: no login); a user named twice is a `ConfigError`."""
     if not texts:
         return None
-    logins = [parse_auth(text) for text in texts]
     from storage.edits import MAX_NAME_CHARS
 
+    logins = [parse_auth(text) for text in texts]
     users = [user for user, _ in logins]  # type: ignore[misc]
     long = next((user for user in users if len(user) > MAX_NAME_CHARS), None)
     if long is not None:
@@ -180,12 +192,7 @@ def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:
     check_device(args.device)
     check_port_free(args.host, args.port)  # before minutes of world building and evaluation
     auth = parse_logins(args.auth)
-    if not edit_author(args):
-        raise ConfigError("--author", args.author, "a name to log edits under")
-    from storage.edits import MAX_NAME_CHARS
-
-    if len(edit_author(args)) > MAX_NAME_CHARS:
-        raise ConfigError("--author", args.author, f"a name of at most {MAX_NAME_CHARS} characters (the edit log's)")
+    check_author(args)
     from core.policy.adapters import check_adapter_dir
     from core.policy.checkpoint import check_model_dir
     from app.databases import open_db
