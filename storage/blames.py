@@ -304,10 +304,11 @@ def propose_fixes(db: Database, dataset: Dataset, fixes: Sequence[ProposedFix | 
     record then carries the decision's context; `UnknownIdError` for a step the run lacks). A view
     whose current corrected text already equals the fix is skipped; a view fixed twice keeps the
     first; no set is created when nothing is proposed. Every fix's decision and the set's name are
-    checked first and the fixes logged in one transaction: a refused proposal logs none of them.
+    checked first, and the fixes and the set's items written in one transaction: a refused (or
+    interrupted) proposal logs none of them.
     Returns the new edit ids."""
-    from storage.corrections import add_items, ensure_set
-    from storage.edits import NewEdit, check_name, record_edits, view_history
+    from storage.corrections import add_items_in, ensure_set_in
+    from storage.edits import NewEdit, appending, check_name, edits_writer, view_history
     from storage.runs import decision_id
 
     check_name(set_name, "set name")  # before any fix is logged: a fix in no set is one no one reviews
@@ -323,8 +324,14 @@ def propose_fixes(db: Database, dataset: Dataset, fixes: Sequence[ProposedFix | 
             continue
         at = decision_id(db, run_id, fix.instr_id, fix.step) if run_id is not None and fix.instr_id is not None else None
         edits.append(NewEdit(*fix.key, fix.text, "correction", chain[-1].id if chain else None, fix.reason[:200], at))
-    ids = [event.id for event in record_edits(db, dataset, edits, author=author)] if edits else []
-    if ids:  # no set is made for nothing to review
-        ensure_set(db, set_name, author, notes="suggested by langnav blame")
-        add_items(db, set_name, ids)
-    return ids
+    if not edits:  # no set is made for nothing to review
+        return []
+    write_edits, where = edits_writer(dataset, edits, author=author)
+
+    def write(session: Session) -> list[int]:
+        ids = [event.id for event in write_edits(session)]
+        ensure_set_in(session, set_name, author, notes="suggested by langnav blame")
+        add_items_in(session, set_name, ids)
+        return ids
+
+    return appending(db, write, where)

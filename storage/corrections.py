@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from datetime import datetime
-from typing import Any, Iterable
+from typing import Any, Iterable, Sequence
 
 from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
@@ -134,24 +134,38 @@ def ensure_set(db: Database, name: str, author: str, notes: str = "") -> Correct
             return CorrectionSet(row.id, row.name, row.author, row.notes, row.created_at)
 
 
+def ensure_set_in(session: Session, name: str, author: str, notes: str = "") -> None:
+    """`ensure_set` within the caller's write transaction (``name`` and ``author`` checked by the
+    caller): the set is inserted in a savepoint, so a set a concurrent writer made first is used."""
+    if session.scalar(select(CorrectionSetRow.id).where(CorrectionSetRow.name == name)) is not None:
+        return
+    try:
+        with session.begin_nested():
+            session.add(CorrectionSetRow(name=name, author=author, notes=notes))
+    except IntegrityError:  # made meanwhile by another writer: it is the set asked for
+        _set_row(session, name)
+
+
 def add_items(db: Database, name: str, edit_ids: Iterable[int], status: str = "draft") -> int:
     """Add edits to a set (edits already in it are left as they are); returns how many were added."""
     _check_value("status", status, ITEM_STATUSES)
+    ids = list(edit_ids)  # once: a retried write runs again
+    return db.write(lambda session: add_items_in(session, name, ids, status))
+
+
+def add_items_in(session: Session, name: str, edit_ids: Sequence[int], status: str = "draft") -> int:
+    """`add_items` within the caller's write transaction (``status`` checked by the caller)."""
+    row = _set_row(session, name, lock=True)
     ids = list(dict.fromkeys(edit_ids))
-
-    def write(session: Session) -> int:
-        row = _set_row(session, name, lock=True)
-        known = dict(session.execute(select(CaptionEditRow.id, CaptionEditRow.author).where(CaptionEditRow.id.in_(ids))).all())
-        missing = [i for i in ids if i not in known]
-        if missing:
-            raise UnknownIdError(f"unknown caption edit(s) {missing[:10]}")
-        present = set(session.scalars(select(CorrectionItemRow.edit_id).where(
-            CorrectionItemRow.set_id == row.id, CorrectionItemRow.edit_id.in_(ids))))
-        new = [i for i in ids if i not in present]
-        session.add_all(CorrectionItemRow(set_id=row.id, edit_id=i, author=known[i], status=status) for i in new)
-        return len(new)
-
-    return db.write(write)
+    known = dict(session.execute(select(CaptionEditRow.id, CaptionEditRow.author).where(CaptionEditRow.id.in_(ids))).all())
+    missing = [i for i in ids if i not in known]
+    if missing:
+        raise UnknownIdError(f"unknown caption edit(s) {missing[:10]}")
+    present = set(session.scalars(select(CorrectionItemRow.edit_id).where(
+        CorrectionItemRow.set_id == row.id, CorrectionItemRow.edit_id.in_(ids))))
+    new = [i for i in ids if i not in present]
+    session.add_all(CorrectionItemRow(set_id=row.id, edit_id=i, author=known[i], status=status) for i in new)
+    return len(new)
 
 
 def _check_value(field: str, value: str, allowed: tuple[str, ...]) -> None:

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from datetime import datetime
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
@@ -205,6 +205,15 @@ def record_edits(db: Database, dataset: Dataset, edits: Sequence[NewEdit], *, au
     views): each is checked as `record_edit` checks it, and one refused (a stale parent: a
     teammate edited that view meanwhile) leaves none of the others logged. Two edits of one chain
     in a batch are an `EditError` (the second's parent would be the first)."""
+    write, where = edits_writer(dataset, edits, author=author)
+    return appending(db, write, where)
+
+
+def edits_writer(dataset: Dataset, edits: Sequence[NewEdit], *, author: str
+                 ) -> tuple[Callable[[Session], list[EditEvent]], str]:
+    """`record_edits`' checks, done now, and its write, to run in a caller's transaction with more
+    writes (`propose_fixes`: the fixes and their set's items, all or none): ``(write, where)``,
+    ``write(session)`` appending the events and ``where`` naming the views for a stale-edit error."""
     check_name(author, "author")
     bases = [_checked_edit(dataset, edit) for edit in edits]
     keys = [edit.chain_key for edit in edits]
@@ -217,8 +226,7 @@ def record_edits(db: Database, dataset: Dataset, edits: Sequence[NewEdit], *, au
         dataset_id = ensure_dataset(session, dataset).id
         return [_append_edit(session, dataset_id, edit, base, author) for edit, base in zip(edits, bases)]
 
-    where = ", ".join(f"{e.scan}/{e.viewpoint} view {e.view}" for e in edits)
-    return _appending(db, write, where)
+    return write, ", ".join(f"{e.scan}/{e.viewpoint} view {e.view}" for e in edits)
 
 
 def _checked_edit(dataset: Dataset, edit: NewEdit) -> str:
@@ -273,7 +281,7 @@ def undo_edit(db: Database, edit_id: int, *, author: str, reason: str | None = "
     with db.read() as session:
         target = session.get(CaptionEditRow, edit_id)
         where = (target.scan, target.viewpoint, target.view) if target else ("?", "?", -1)
-    return _appending(db, write, f"{where[0]}/{where[1]} view {where[2]}")
+    return appending(db, write, f"{where[0]}/{where[1]} view {where[2]}")
 
 
 def _check_parent(head: CaptionEditRow | None, parent_id: int | None, scan: str, viewpoint: str, view: int) -> None:
@@ -299,7 +307,7 @@ def check_heads_unmoved(db: Database, dataset: Dataset, seen: Mapping[tuple[str,
                                      f"event is now {latest}): reload the episode to re-run with what the log holds")
 
 
-def _appending(db: Database, write: Any, where: str) -> Any:
+def appending(db: Database, write: Any, where: str) -> Any:
     """``db.write(write)``; a concurrent append to a chain of the views ``where`` names is a `StaleEditError`."""
     try:
         return db.write(write)

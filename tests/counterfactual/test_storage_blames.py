@@ -140,3 +140,24 @@ def test_a_proposal_refused_half_way_logs_none_of_its_fixes(stored):
     with pytest.raises(EditError, match="set name: expected a non-empty name of at most 200 characters"):
         propose_fixes(db, world.dataset, [good], "s" * 201, "tester", run_id=run)
     assert list_edits(db) == []
+
+
+def test_a_proposal_is_one_transaction_its_fixes_and_their_set_items(stored):
+    """`propose_fixes` commits once: the fixes, the new set and its items. It logged the fixes in
+    one transaction and made the set and added them in two more, so a proposal interrupted
+    between them (Ctrl-C, the server gone) left logged fixes in no set, for no one to review."""
+    from sqlalchemy import event
+    from storage import episode_steps, list_edits, propose_fixes, set_items
+    from storage.blames import ProposedFix
+
+    world, _, db, run = stored
+    scan = world.dataset.episode("val_seen", "1_0")[0].scan
+    keys = [(scan, s["viewpoint"], c["view"]) for s in episode_steps(db, run, "1_0") for c in s["candidates"]][:2]
+    fixes = [ProposedFix(key, f"a staircase going up {i}", "rule", "1_0", 1) for i, key in enumerate(keys)]
+    commits: list[int] = []
+    event.listen(db.engine, "commit", lambda connection: commits.append(1))
+    ids = propose_fixes(db, world.dataset, fixes, "proposed", "tester", run_id=run)
+    assert len(commits) == 1
+    assert sorted(item.edit.id for item in set_items(db, "proposed")) == sorted(ids) == [e.id for e in list_edits(db)]
+    again = propose_fixes(db, world.dataset, [fixes[0]._replace(text="a red door")], "proposed", "tester", run_id=run)
+    assert len(commits) == 2 and again and again[0] in [e.id for e in list_edits(db)]

@@ -178,3 +178,17 @@ def test_counterfactual_results_keep_the_edit_set_and_flip(recorded):
     assert stored.probabilities[-1] == 0.6 and stored.metrics == {"sr": 1.0}
     with pytest.raises(UnknownIdError):
         record_counterfactual(db, decision["id"], [999999], after)
+
+
+def test_proposed_fixes_go_into_a_new_or_an_existing_set_in_their_one_transaction(recorded):
+    """`propose_fixes` makes the set (or finds it) inside the transaction that logs the fixes, on
+    both backends: a new set holds the fixes as drafts, an existing one gains the next ones."""
+    from storage import propose_fixes
+
+    db, dataset, _ = recorded
+    first = propose_fixes(db, dataset, [(("synth01", "a", 12), "a dining table", "rule")], "proposed", "ann")
+    create_set(db, "mine", "bob")
+    second = propose_fixes(db, dataset, [(("synth01", "c", 0), "a blue sofa", "rule")], "mine", "ann")
+    third = propose_fixes(db, dataset, [(("synth01", "c", 1), "a red door", "rule")], "proposed", "ann")
+    assert [(i.edit.id, i.status) for i in set_items(db, "proposed")] == [(first[0], "draft"), (third[0], "draft")]
+    assert [i.edit.id for i in set_items(db, "mine")] == second
