@@ -129,7 +129,7 @@ class Studio:
         shown = sort_rows(filter_rows(rows, row_filter), sort or "instr_id", bool(descending))
         scans = sorted({r.scan for r in rows})
         summary = metrics_table_of_slice(slice_metrics(shown), len(rows),
-                                         slice_sr_interval(shown, row_filter.outcome != "all"))
+                                         slice_sr_interval(shown, row_filter.chooses_outcome))
         return browse_table(shown, row_filter), summary, scans
 
     def slice_table(self, run_id: int | None, slices: Sequence[dict[str, Any]],
@@ -147,7 +147,7 @@ class Studio:
             chosen = filter_rows(rows, row_filter)
             m = slice_metrics(chosen)
             table.append([name, describe_filter(row_filter.as_dict()), int(m["count"]),
-                          round(100 * m.get("sr", 0.0), 1), interval_text(slice_sr_interval(chosen, row_filter.outcome != "all")),
+                          round(100 * m.get("sr", 0.0), 1), interval_text(slice_sr_interval(chosen, row_filter.chooses_outcome)),
                           round(100 * m.get("spl", 0.0), 1), round(m.get("ne", 0.0), 2)])
         return shown_cells(table)
 

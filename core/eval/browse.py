@@ -110,6 +110,12 @@ class RowFilter:
         if not isinstance(self.edited_only, bool):
             raise ConfigError("edited_only", self.edited_only, "true or false")
 
+    @property
+    def chooses_outcome(self) -> bool:
+        """Whether the filter keeps only successes or only failures (its slice's SR is then fixed
+        by the choice: `slice_sr_interval`'s ``chosen_by_outcome``)."""
+        return self.outcome != "all"
+
     def matches(self, row: EpisodeRow) -> bool:
         if self.outcome == "success" and not row.success:
             return False
