@@ -13,11 +13,14 @@ from pathlib import Path
 
 
 def base_fingerprint(model_dir: str | Path) -> str:
-    """A cheap identity of a model's weights: sha256 over config.json and, per safetensors file,
-    its size and first and last MiB (distinguishes retrained weights without reading 27 GB)."""
+    """A cheap identity of a model's weights: sha256 over config.json and, per safetensors file
+    that loads (`digested_weights`: in a sharded checkpoint the shards its index names, so a stale
+    shard of an earlier save beside them changes nothing; a checkpoint without one keeps the
+    fingerprint it had), its size and first and last MiB (distinguishes retrained weights without
+    reading 27 GB)."""
     root = Path(model_dir)
     digest = hashlib.sha256((root / "config.json").read_bytes())
-    for weights in sorted(root.glob("*.safetensors")):
+    for weights in digested_weights(root):
         size = weights.stat().st_size
         digest.update(f"{weights.name}:{size}".encode())
         with weights.open("rb") as handle:

@@ -116,3 +116,37 @@ def test_a_stale_shard_beside_the_index_does_not_change_the_weights_digest(shard
     shard = copy / sorted(json.loads((copy / INDEX).read_text())["weight_map"].values())[-1]
     shard.write_bytes(shard.read_bytes()[:-1] + b" ")  # a named shard's content still counts
     assert weights_digest(copy) != weights_digest(sharded)
+
+
+def _fingerprint_before_stale_shards(root):
+    """`base_fingerprint` as it was computed before it read only the shards the index names:
+    config.json, then per *.safetensors file its name, size and first and last MiB."""
+    import hashlib
+
+    digest = hashlib.sha256((root / "config.json").read_bytes())
+    for weights in sorted(root.glob("*.safetensors")):
+        data = weights.read_bytes()
+        digest.update(f"{weights.name}:{len(data)}".encode() + data[:1 << 20] + data[max(0, len(data) - (1 << 20)):])
+    return digest.hexdigest()
+
+
+def test_a_stale_shard_beside_the_index_does_not_change_the_base_fingerprint(sharded, copy, tmp_path):
+    """`base_fingerprint` (what an adapter's manifest names its base by, and runs stored before
+    digests were matched by) sampled every *.safetensors file: a shard left from an earlier save
+    beside the index made the same base another model, and its own adapters were refused as
+    "trained for another base model". A checkpoint without stale shards keeps its fingerprint."""
+    from peft import LoraConfig, get_peft_model
+    from transformers import AutoModelForCausalLM
+
+    from core.policy.weights_identity import base_fingerprint
+
+    assert base_fingerprint(sharded) == base_fingerprint(copy) == _fingerprint_before_stale_shards(sharded)
+    shutil.copy(sorted(copy.glob("model-*-of-*.safetensors"))[0], copy / "model-00001-of-00099.safetensors")
+    assert base_fingerprint(copy) == base_fingerprint(sharded)
+    adapter = tmp_path / "adapter"
+    get_peft_model(AutoModelForCausalLM.from_pretrained(sharded), LoraConfig(r=2, target_modules=["q_proj"])).save_pretrained(adapter)
+    (adapter / "manifest.json").write_text(json.dumps({"base_fingerprint": base_fingerprint(sharded)}), encoding="utf-8")
+    assert load_lm_policy(copy, adapter, threads=1).adapter_dir == str(adapter)  # its base, a stale shard beside it
+    shard = copy / sorted(json.loads((copy / INDEX).read_text())["weight_map"].values())[-1]
+    shard.write_bytes(shard.read_bytes()[:-1] + b" ")  # a named shard's content still counts
+    assert base_fingerprint(copy) != base_fingerprint(sharded)
