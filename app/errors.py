@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import json
 import sys
+import warnings
 from contextlib import contextmanager
 from typing import Callable, Iterator
 
-from core.errors import ConfigError, LangNavError
+from core.errors import ConfigError, LangNavError, LangNavNote
 
 EXIT_USER_ERROR = 2
 
@@ -15,9 +16,11 @@ EXIT_USER_ERROR = 2
 def run_reporting_errors(command: Callable[[], int], as_json: bool = False) -> int:
     """Run a command; a `LangNavError` (or an operating-system error: a missing file, a full disk) prints ``error: …`` on stderr and
     exits 2. With ``as_json`` (the command's ``--json``) stdout also gets ``{"error": …}``, so a
-    script reading stdout sees one JSON object either way."""
+    script reading stdout sees one JSON object either way. A `LangNavNote` the command raises is
+    one ``note: …`` line on stderr (`notes_on_stderr`)."""
     try:
-        return command()
+        with notes_on_stderr():
+            return command()
     except BrokenPipeError:  # the reader went away (``langnav review … | head``): nothing to say to it
         _silence_stdout()
         return 0
@@ -31,6 +34,25 @@ def run_reporting_errors(command: Callable[[], int], as_json: bool = False) -> i
     if as_json:
         print(json.dumps({"error": message, "exit": EXIT_USER_ERROR}, ensure_ascii=False))
     return EXIT_USER_ERROR
+
+
+@contextmanager
+def notes_on_stderr() -> Iterator[None]:
+    """Within, a `LangNavNote` (`warnings.warn`) prints as ``note: …`` on stderr, each distinct one
+    once; other warnings show as Python shows them. The warning filters and display are restored
+    afterwards."""
+    with warnings.catch_warnings():
+        shown = warnings.showwarning
+
+        def show(message, category, filename, lineno, file=None, line=None):  # noqa: ANN001 (warnings' signature)
+            if issubclass(category, LangNavNote):
+                print(f"note: {message}", file=sys.stderr)
+            else:
+                shown(message, category, filename, lineno, file, line)
+
+        warnings.simplefilter("default", LangNavNote)
+        warnings.showwarning = show
+        yield
 
 
 def os_error_text(exc: OSError) -> str:

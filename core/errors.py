@@ -50,3 +50,11 @@ class ConfigError(LangNavError):
         self.value = value
         self.expected = expected
         super().__init__(f"{field}={value!r}: {expected}")
+
+
+class LangNavNote(UserWarning):
+    """Something a user should know that is no failure (a checkpoint's remote code not run, an
+    adapter whose base cannot be checked offline), raised with `warnings.warn` so that the library
+    never goes silent about it: the CLI shows it as one ``note: …`` line on stderr
+    (`app.errors.run_reporting_errors`); elsewhere Python shows it as a warning. The message
+    names the file and key it is about."""

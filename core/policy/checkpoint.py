@@ -22,11 +22,12 @@ directories fail with a `CheckpointError` that names the directory and what is w
 from __future__ import annotations
 
 import json
+import warnings
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Iterator
 
-from core.errors import LangNavError
+from core.errors import LangNavError, LangNavNote
 from core.prompting.template import PromptOptions
 
 SAFE_WEIGHTS = ("model.safetensors", "model.safetensors.index.json")
@@ -331,14 +332,22 @@ def check_architecture(root: Path) -> None:
     """``config.json``'s ``model_type`` must be a causal LM this transformers knows (no remote
     code is run, so an unknown one cannot load): a one-line `CheckpointError` naming it, and,
     when the config's ``auto_map`` names the model's own code (``trust_remote_code`` models), that
-    code as what the model needs."""
+    code as what the model needs. A known ``model_type`` beside such an ``auto_map`` loads as
+    transformers' built-in class, and a `LangNavNote` says so (the shipped code is not run, and
+    the model computes what that code does only where it is the stock architecture)."""
     import transformers
     from transformers.models.auto.modeling_auto import MODEL_FOR_CAUSAL_LM_MAPPING_NAMES
 
     config = json.loads((root / "config.json").read_text(encoding="utf-8"))
     model_type = config.get("model_type")
+    code = remote_model_code(config)
+    if model_type in MODEL_FOR_CAUSAL_LM_MAPPING_NAMES and code:
+        warnings.warn(LangNavNote(
+            f"{root / 'config.json'}: key 'auto_map' names the model's own code ({code}), which is not run "
+            f"(trust_remote_code=False): it loads as transformers' built-in {MODEL_FOR_CAUSAL_LM_MAPPING_NAMES[model_type]} "
+            f"(model_type {model_type!r}), which computes what that code does only if it is the stock architecture"),
+            stacklevel=2)
     if model_type not in MODEL_FOR_CAUSAL_LM_MAPPING_NAMES:
-        code = remote_model_code(config)
         needs = (f": key 'auto_map' names the model's own code ({code}), which would need trust_remote_code, and "
                  "langnav runs no code a checkpoint ships" if code else " (e.g. llama, mistral, qwen2, gpt2)")
         raise CheckpointError(root / "config.json", f"model_type {model_type!r} is not a causal LM architecture "

@@ -100,6 +100,26 @@ def test_corrupt_weights_a_config_that_does_not_fit_and_broken_json_are_clear_er
         load_lm_policy(saved, tmp_path / "no-adapter")
 
 
+def test_a_known_model_type_with_an_auto_map_says_its_code_is_not_run_and_which_class_loads(saved, tmp_path, capsys):
+    """A config.json of a known model_type that also names its own code in ``auto_map`` (remote
+    code, never run) loaded as transformers' built-in class without a word; now a `LangNavNote`
+    says so, and the CLI shows it as one ``note:`` line."""
+    from app.errors import run_reporting_errors
+    from core.errors import LangNavNote
+
+    remote = _copy_without(saved, tmp_path)
+    config = json.loads((remote / "config.json").read_text())
+    auto_map = {"AutoConfig": "configuration_mine.MyConfig", "AutoModelForCausalLM": "modeling_mine.MyLlamaForCausalLM"}
+    (remote / "config.json").write_text(json.dumps({**config, "auto_map": auto_map}))
+    said = (r"broken/config.json: key 'auto_map' names the model's own code \(modeling_mine.MyLlamaForCausalLM\), which is "
+            r"not run \(trust_remote_code=False\): it loads as transformers' built-in LlamaForCausalLM \(model_type 'llama'\)")
+    with pytest.warns(LangNavNote, match=said):
+        assert load_lm_policy(remote, threads=1).model.__class__.__name__ == "LlamaForCausalLM"
+    assert run_reporting_errors(lambda: load_lm_policy(remote, threads=1) and 0) == 0
+    notes = [line for line in capsys.readouterr().err.splitlines() if line.startswith("note: ")]
+    assert len(notes) == 1 and "modeling_mine.MyLlamaForCausalLM" in notes[0]
+
+
 def test_pickle_only_checkpoint_is_refused_with_the_conversion_recipe(saved, tmp_path):
     target = _copy_without(saved, tmp_path, "model.safetensors")
     torch.save(lm_fixtures.trained().state_dict(), target / "pytorch_model.bin")
