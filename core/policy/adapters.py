@@ -10,9 +10,11 @@ naming the directory or file and the fix.
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 from typing import Any
 
+from core.errors import LangNavNote
 from core.policy.checkpoint import CheckpointError, load_failure, read_manifest
 from core.policy.weights_identity import base_fingerprint
 
@@ -66,10 +68,53 @@ def apply_adapter(model: Any, base_dir: Path, adapter_dir: str | Path, merge: bo
 
     adapter = check_adapter_base(adapter_dir, base_dir)
     try:
-        model = PeftModel.from_pretrained(model, str(adapter), is_trainable=trainable, local_files_only=True)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            model = PeftModel.from_pretrained(model, str(adapter), is_trainable=trainable, local_files_only=True)
     except (RuntimeError, ValueError, KeyError, SafetensorError) as exc:
         raise CheckpointError(adapter, f"adapter does not fit the base model {base_dir}: {load_failure(exc)}") from None
+    unfit = _unfit_keys(adapter, caught)
+    if unfit:
+        raise CheckpointError(adapter, f"adapter does not fit the base model {base_dir}: {unfit}")
+    note = unverified_base_note(adapter, Path(base_dir))
+    if note:
+        warnings.warn(LangNavNote(note), stacklevel=2)
     return model.merge_and_unload() if merge else model
+
+
+def _unfit_keys(adapter: Path, caught: list[Any]) -> str:
+    """What peft's warnings while loading ``adapter`` (``caught``, recorded) say of tensors that do
+    not fit the base, as a sentence ("" when none): tensors naming a module the base lacks (an
+    adapter made for a deeper model of the same width) and modules its config targets that get
+    no weights (renamed keys) — peft only warns, and the adapter then computes something else than
+    it learnt. A ``….modules_to_save.weight`` beside the same tensor saved as ``….weight`` (peft
+    saves a resized embedding both ways, and calls one unexpected) is no misfit. Other warnings
+    are shown again as they came."""
+    import re
+
+    found: dict[str, list[str]] = {"missing": [], "unexpected": []}
+    for warning in caught:
+        said = re.findall(r"(missing|unexpected) adapter keys(?: while loading the checkpoint)?: \[([^\]]*)\]", str(warning.message))
+        for kind, listed in said:
+            found[kind] += re.findall(r"'([^']*)'", listed)
+        if not said:
+            warnings.warn_explicit(warning.message, warning.category, warning.filename, warning.lineno)
+    if found["unexpected"]:
+        saved = _weight_names(adapter)
+        found["unexpected"] = [k for k in found["unexpected"]
+                               if ".modules_to_save." not in k or k.replace(".modules_to_save.", ".") not in saved]
+    said = {"missing": f"tensor(s) the base's targeted modules expect are not in {ADAPTER_WEIGHTS}",
+            "unexpected": f"tensor(s) in {ADAPTER_WEIGHTS} have no module of that name in the base"}
+    parts = [f"{len(keys)} {said[kind]} (e.g. {keys[0]})" for kind, keys in found.items() if keys]
+    return "; ".join(parts) + ": it was made for another model" if parts else ""
+
+
+def _weight_names(adapter: Path) -> set[str]:
+    """The tensor names in ``adapter``'s weights file (its header only)."""
+    from safetensors import safe_open
+
+    with safe_open(str(adapter / ADAPTER_WEIGHTS), "pt") as handle:
+        return set(handle.keys())
 
 
 def check_adapter_base(adapter_dir: str | Path, base_dir: str | Path) -> Path:
@@ -88,9 +133,11 @@ def _check_named_base(adapter: Path, base_dir: Path) -> None:
     """An adapter without our manifest (made by another tool) names its base in
     ``adapter_config.json`` (``base_model_name_or_path``): when that is a local model directory
     whose weights differ from ``base_dir``'s, the adapter was made for another model, an error.
-    A hub name, or a directory not on this machine, cannot be checked and is accepted."""
+    A hub name, or a directory not on this machine, cannot be compared with weights: it is
+    accepted (its tensors' names and shapes must still fit the base when it loads, and
+    `apply_adapter` then says what was not checked: `unverified_base_note`)."""
     named = adapter_config(adapter).get("base_model_name_or_path")
-    if not named or not (Path(named).expanduser() / "config.json").is_file():
+    if not isinstance(named, str) or not named or not (Path(named).expanduser() / "config.json").is_file():
         return
     other = Path(named).expanduser()
     if other.resolve() != Path(base_dir).resolve() and base_fingerprint(other) != base_fingerprint(base_dir):
@@ -101,4 +148,36 @@ def _check_named_base(adapter: Path, base_dir: Path) -> None:
 
 
 
-__all__ = ["ADAPTER_WEIGHTS", "PROMPT_LEARNING", "adapter_config", "apply_adapter", "check_adapter_base", "check_adapter_dir"]
+def unverified_base_note(adapter: Path, base_dir: Path) -> str:
+    """What to say of an adapter loaded over ``base_dir`` whose config names its base (key
+    ``base_model_name_or_path``) by a hub id such as ``meta-llama/Llama-2-7b-hf``, or a folder not
+    on this machine: "" when it names none, a local model folder (`check_adapter_base` compared
+    its weights), or when the base bears that name's last part (``Llama-2-7b-hf``; any case) as the name its
+    config.json says it was saved from (``_name_or_path``, which older transformers wrote) or,
+    when it says none, as its folder's name; else a note that the name cannot be checked, what
+    the base says it is (when config.json says), and how to have it checked."""
+    from core.policy.checkpoint import read_json_object
+
+    named = adapter_config(adapter).get("base_model_name_or_path")
+    if not isinstance(named, str) or not named or (Path(named).expanduser() / "config.json").is_file():
+        return ""
+    saved_from = read_json_object(base_dir / "config.json").get("_name_or_path")
+    saved_from = saved_from if isinstance(saved_from, str) and saved_from.strip("/") else None
+    own = _last_part(saved_from) if saved_from else Path(base_dir).expanduser().resolve().name.lower()
+    if own == _last_part(named):
+        return ""
+    says = (f", and {base_dir / 'config.json'} says that base was saved from {saved_from!r} (key '_name_or_path')"
+            if saved_from else "")
+    return (f"{adapter / 'adapter_config.json'}: key 'base_model_name_or_path' names {named!r}, which is not a model "
+            f"folder on this machine, so the adapter cannot be checked to be made for {base_dir}'s weights{says}: only "
+            "that its tensors fit the base's modules and shapes is; if it is that model, set the key to "
+            f"{str(Path(base_dir).expanduser().resolve())!r} and it is checked")
+
+
+def _last_part(name: str) -> str:
+    """``meta-llama/Llama-2-7b-hf`` → ``llama-2-7b-hf``: a hub id's or a path's last part, lower case."""
+    return name.rstrip("/").rsplit("/", 1)[-1].lower()
+
+
+__all__ = ["ADAPTER_WEIGHTS", "PROMPT_LEARNING", "adapter_config", "apply_adapter", "check_adapter_base", "check_adapter_dir",
+           "unverified_base_note"]
