@@ -67,6 +67,7 @@ def apply_adapter(model: Any, base_dir: Path, adapter_dir: str | Path, merge: bo
     from safetensors import SafetensorError
 
     adapter = check_adapter_base(adapter_dir, base_dir)
+    _grow_embeddings(model, adapter)
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
@@ -80,6 +81,47 @@ def apply_adapter(model: Any, base_dir: Path, adapter_dir: str | Path, merge: bo
     if note:
         warnings.warn(LangNavNote(note), stacklevel=2)
     return model.merge_and_unload() if merge else model
+
+
+def _grow_embeddings(model: Any, adapter: Path) -> None:
+    """Resize ``model``'s token embeddings (and its head) to the rows the adapter's weights hold
+    for them, when more than the base's: an adapter trained after tokens were added to the
+    tokenizer (``resize_token_embeddings``) saves the grown embedding (``modules_to_save``, or
+    peft's ``save_embedding_layers``), which did not fit the base's shape. The new rows are then
+    loaded from the adapter."""
+    rows = adapter_embedding_rows(adapter, model)
+    if rows is not None and rows > model.get_input_embeddings().weight.shape[0]:
+        model.resize_token_embeddings(rows, mean_resizing=False)
+
+
+def adapter_embedding_rows(adapter: Path, model: Any) -> int | None:
+    """The number of rows (tokens) of ``model``'s input embedding as ``adapter``'s weights file
+    holds it (read from its header), or None when the adapter saves no embedding."""
+    from safetensors import SafetensorError, safe_open
+
+    embedding = model.get_input_embeddings()
+    name = next((n for n, module in model.named_modules() if module is embedding), None)
+    if not name:
+        return None
+    rows = None
+    try:
+        with safe_open(str(adapter / ADAPTER_WEIGHTS), "pt") as handle:
+            for key in handle.keys():
+                inner = key.removeprefix("base_model.model.")
+                if inner.startswith(name + ".") and inner.endswith("weight"):
+                    rows = max(rows or 0, int(handle.get_slice(key).get_shape()[0]))
+    except SafetensorError:
+        return None  # unreadable: peft names the file when it loads it
+    return rows
+
+
+def adapter_tokenizer_dir(adapter_dir: str | Path) -> Path | None:
+    """The adapter's folder when it holds a tokenizer (one of `core.policy.checkpoint.TOKENIZER_FILES`,
+    saved beside an adapter trained with tokens added), else None: it reads its base's."""
+    from core.policy.checkpoint import TOKENIZER_FILES
+
+    adapter = Path(adapter_dir).expanduser()
+    return adapter if any((adapter / name).is_file() for name in TOKENIZER_FILES) else None
 
 
 def _unfit_keys(adapter: Path, caught: list[Any]) -> str:
@@ -179,5 +221,5 @@ def _last_part(name: str) -> str:
     return name.rstrip("/").rsplit("/", 1)[-1].lower()
 
 
-__all__ = ["ADAPTER_WEIGHTS", "PROMPT_LEARNING", "adapter_config", "apply_adapter", "check_adapter_base", "check_adapter_dir",
+__all__ = ["ADAPTER_WEIGHTS", "PROMPT_LEARNING", "adapter_config", "adapter_embedding_rows", "adapter_tokenizer_dir", "apply_adapter", "check_adapter_base", "check_adapter_dir",
            "unverified_base_note"]

@@ -173,12 +173,23 @@ def load_tokenizer(model_dir: str | Path) -> Any:
     split text otherwise than the file says, and add tokens. A SentencePiece ``tokenizer.model``
     alone (LLaMA's, as the public LangNav checkpoint's Alpaca-style save has it) needs the
     sentencepiece and protobuf packages to be read (`_check_sentencepiece`)."""
-    root = check_model_dir(model_dir)
+    return read_tokenizer(check_model_dir(model_dir))
+
+
+def read_tokenizer(root: Path, model_dir: Path | None = None) -> Any:
+    """`load_tokenizer` of the tokenizer files in ``root``, a model folder or (with its base's
+    ``model_dir``, whose config.json tells the model type) an adapter's."""
     _check_sentencepiece(root)
+    config = {}
+    if model_dir is not None:
+        from transformers import AutoConfig
+
+        config = {"config": AutoConfig.from_pretrained(str(model_dir), local_files_only=True, trust_remote_code=False)}
     try:
-        tokenizer = _tokenizer_class(root).from_pretrained(str(root), local_files_only=True, trust_remote_code=False)
+        tokenizer = _tokenizer_class(root).from_pretrained(str(root), local_files_only=True, trust_remote_code=False, **config)
     except (OSError, ValueError) as exc:
         raise CheckpointError(root, f"cannot load the tokenizer: {exc}") from None
+    tokenizer.init_kwargs.pop("config", None)  # what saving it writes: not the model's config
     if tokenizer.eos_token is None:
         raise CheckpointError(root / "tokenizer_config.json", "key 'eos_token': the tokenizer defines no end-of-sequence "
                                                                f"token, which ends every answer: {_eos_advice(root, tokenizer)}")
@@ -262,13 +273,38 @@ def load_model(model_dir: str | Path, adapter_dir: str | Path | None = None, mer
     check_vocabulary(root, model, tokenizer)
     check_causal(root, model.eval())
     if adapter_dir is not None:
+        rows = model.get_input_embeddings().weight.shape[0]
         with quiet_transformers():
             keep_apart = trainable or model.dtype in HALF
             model = apply_adapter(model, root, adapter_dir, not keep_apart if merge is None else merge, trainable)
+        tokenizer = _adapter_tokenizer(Path(adapter_dir).expanduser(), root, model, tokenizer, rows)
     if device != "cpu":
         model = model.to(device)
     use_float32_products(model)  # only weights on the CPU
     return model.eval(), tokenizer
+
+
+def _adapter_tokenizer(adapter: Path, root: Path, model: Any, tokenizer: Any, base_rows: int) -> Any:
+    """The tokenizer prompts are read with under ``adapter`` over the base ``root``: the one in its
+    folder when it has one (an adapter trained with tokens added saves it there), checked to fit the adapted
+    embedding (`check_vocabulary`); else the base's ``tokenizer``, with a `LangNavNote` when the
+    adapter grew the embedding past the base's ``base_rows`` (its new tokens are then never read)."""
+    from core.policy.adapters import ADAPTER_WEIGHTS, adapter_tokenizer_dir
+
+    own = adapter_tokenizer_dir(adapter)
+    if own is not None:
+        with quiet_transformers():
+            tokenizer = read_tokenizer(own, root)
+        check_vocabulary(own, model, tokenizer)
+        return tokenizer
+    rows = model.get_input_embeddings().weight.shape[0]
+    if rows > base_rows:
+        warnings.warn(LangNavNote(
+            f"{adapter / ADAPTER_WEIGHTS}: its embedding has {rows} rows, its base's {base_rows}, so tokens were added to the "
+            f"tokenizer it was trained with; that tokenizer is not in {adapter}, so prompts are read with the base's "
+            f"({len(tokenizer)} tokens) and the added ones never occur: copy its files (tokenizer.json, "
+            f"tokenizer_config.json) into {adapter}"), stacklevel=3)
+    return tokenizer
 
 
 def _check_memory(root: Path, dtype: str | None, device: str) -> None:

@@ -260,6 +260,15 @@ def _marker_doubt(file: Path) -> str | None:
     return None if found == MANIFEST_FORMAT else f"its manifest.json has format {found!r}, not {MANIFEST_FORMAT!r}"
 
 
+def _own_tokenizer(config: TrainConfig) -> bool:
+    """Whether the adapter trained further (``config.adapter``) has a tokenizer of its own in its
+    folder (tokens were added: `core.policy.adapters.adapter_tokenizer_dir`), which it was read
+    with and the new adapter keeps."""
+    from core.policy.adapters import adapter_tokenizer_dir
+
+    return bool(config.adapter) and adapter_tokenizer_dir(config.adapter) is not None
+
+
 def save_checkpoint(model: Any, tokenizer: Any, out: Path, manifest: dict[str, Any], config: TrainConfig) -> None:
     """HF format with safetensors: the full model and tokenizer, or only the LoRA adapter; a model
     made from a base (LoRA or finetune) records the base and its fingerprint. transformers' own
@@ -285,7 +294,7 @@ def save_checkpoint(model: Any, tokenizer: Any, out: Path, manifest: dict[str, A
 
     with no_transformers_bars():  # not transformers' "Writing model shards" after langnav's own bars
         model.save_pretrained(str(staging), safe_serialization=True)
-    if not config.trains_adapter:  # an adapter reads its base's tokenizer
+    if not config.trains_adapter or _own_tokenizer(config):  # an adapter reads its base's tokenizer, or its own
         tokenizer.save_pretrained(str(staging))
     write_manifest(staging, manifest)
     _as_umask_allows(staging)
