@@ -309,13 +309,15 @@ def _adapter_tokenizer(adapter: Path, root: Path, model: Any, tokenizer: Any, ba
 
 def _check_memory(root: Path, dtype: str | None, device: str) -> None:
     """A `CheckpointError` when ``root``'s weights in ``dtype`` fit neither this machine's
-    available memory (they load here first) nor, for a GPU ``device``, its free memory."""
+    available memory (they load here first) nor, for a GPU ``device``, its free memory, where the
+    model decides counting the decision engine's KV cache of a long prompt beside them
+    (`core.policy.precision.kv_cache`; a model loaded to train holds activations at least as large)."""
     from core.policy.device import device_free_memory, device_memory_problem
-    from core.policy.precision import available_memory, memory_problem, weights_bytes
+    from core.policy.precision import available_memory, kv_cache, memory_problem, weights_bytes
 
-    problem = memory_problem(root, dtype, available_memory(), computes_on_cpu=device == "cpu")
+    problem = memory_problem(root, dtype, available_memory(), computes_on_cpu=device == "cpu", decides=True)
     if problem is None and device != "cpu":
-        problem = device_memory_problem(weights_bytes(root, dtype), device, device_free_memory(device))
+        problem = device_memory_problem(weights_bytes(root, dtype), device, device_free_memory(device), kv_cache(root, dtype))
     if problem:
         raise CheckpointError(root, problem)
 

@@ -79,13 +79,16 @@ def device_free_memory(device: str) -> int | None:
     return int(free)
 
 
-def device_memory_problem(weights: int, device: str, free: int | None) -> str | None:
-    """Why ``weights`` bytes cannot be moved to ``device`` with ``free`` bytes free there (a
-    sentence naming both sizes), or None when they fit or ``free`` is unknown. Only the weights
-    are counted, as for the CPU (`core.policy.precision.memory_problem`)."""
-    if free is None or weights <= free:
+def device_memory_problem(weights: int, device: str, free: int | None, cache: Any = None) -> str | None:
+    """Why ``weights`` bytes, and the decision engine's KV cache ``cache`` (a
+    `core.policy.precision.KVCache`, or None), cannot be held on ``device`` with ``free`` bytes
+    free there (a sentence naming the sizes), or None when they fit or ``free`` is unknown.
+    Activations are not counted, as for the CPU (`core.policy.precision.memory_problem`)."""
+    need = weights + (cache.bytes if cache is not None else 0)
+    if free is None or need <= free:
         return None
-    return (f"its weights need {weights / _GIB:.1f} GiB but {device} has {free / _GIB:.1f} GiB free "
+    also = f" and {cache.describe()}, {need / _GIB:.1f} GiB in all," if cache is not None else ""
+    return (f"its weights need {weights / _GIB:.1f} GiB{also} but {device} has {free / _GIB:.1f} GiB free "
             "(torch.cuda.mem_get_info): load it in half precision with --dtype bfloat16, or use --device cpu")
 
 

@@ -4,8 +4,10 @@
 does; ``float32``, ``bfloat16`` or ``float16`` converts them while loading, tensor by tensor. The
 public LangNav checkpoint is a LLaMA-2-7B saved in float32 (about 27 GB, LANGNAV_FORMAT §11): on a
 machine with 24 GiB of memory it loads only as ``--dtype bfloat16`` (half of it). A model whose
-weights alone need more memory than the machine has available is refused before anything is read
+weights need more memory than the machine has available is refused before anything is read
 (`memory_problem`, which `core.policy.checkpoint.load_model` asks), naming the precision that would fit, instead of being killed mid-load.
+Loading counts, beside the weights, the key/value cache the decision engine keeps of a long prompt
+(`KVCache`: a LLaMA-2-7B's of 4096 tokens is 2 GiB in bfloat16, 4 GiB in float32).
 
 Probabilities in half precision differ from float32 ones (the shipped model in bfloat16: median
 |Δ log p| 0.023, at most 0.27, one choice in about 500 changed; bench/bench_precision.py); the engine computes log-probabilities in float32 from whatever the model
@@ -16,6 +18,7 @@ from __future__ import annotations
 
 import json
 import struct
+from dataclasses import dataclass
 from pathlib import Path
 
 from core.errors import ConfigError
@@ -163,27 +166,93 @@ def available_memory() -> int | None:
     return fields["MemAvailable"] + fields.get("SwapFree", 0)
 
 
-def memory_problem(root: Path, dtype: str | None, available: int | None, computes_on_cpu: bool = True) -> str | None:
+#: prompt tokens the memory check counts the decision engine's KV cache for (at most the model's
+#: context): the longest real R2R prompt of val_seen's first 300 instructions is 4,891 characters
+#: (936 tokens of the shipped tokenizer, about 1,200 of LLaMA's); this leaves room for longer
+#: instructions and episodes, and is LLaMA-2's whole context
+KV_TOKENS = 4096
+
+
+@dataclass(frozen=True)
+class KVCache:
+    """The key/value cache the decision engine keeps of a prompt (`core.policy.engine`): per
+    layer a key and a value of ``kv_heads`` × ``head_dim`` per token, ``item`` bytes each."""
+
+    layers: int
+    kv_heads: int
+    head_dim: int
+    tokens: int
+    item: int
+
+    @property
+    def bytes(self) -> int:
+        return self.layers * 2 * self.kv_heads * self.head_dim * self.tokens * self.item
+
+    def describe(self) -> str:
+        """``the KV cache of a 4096-token prompt 2.0 GiB (32 layers x 2 x 32 KV heads x 128 x 4096 tokens x 2 bytes)``."""
+        return (f"the KV cache of a {self.tokens}-token prompt {self.bytes / _GIB:.1f} GiB ({self.layers} layers x 2 x "
+                f"{self.kv_heads} KV heads x {self.head_dim} x {self.tokens} tokens x {self.item} bytes)")
+
+
+def kv_cache(root: Path, dtype: str | None) -> KVCache | None:
+    """The `KVCache` of `KV_TOKENS` tokens (fewer where the model's context, config.json's
+    ``max_position_embeddings``, ``n_positions`` or ``max_sequence_length``, is shorter: the
+    engine cuts prompts to it) of ``root``'s model computing in ``dtype`` (``auto``: as its
+    config.json says, else float32), read from config.json; None when it does not say its layers,
+    heads and width."""
+    from transformers import AutoConfig
+
+    from core.policy.checkpoint import quiet_transformers  # it imports this module
+
+    try:
+        with quiet_transformers():
+            config = AutoConfig.from_pretrained(str(root), local_files_only=True, trust_remote_code=False)
+    except (OSError, ValueError, KeyError):
+        return None
+    config = config.get_text_config() if hasattr(config, "get_text_config") else config
+    layers, heads = getattr(config, "num_hidden_layers", None), getattr(config, "num_attention_heads", None)
+    if not isinstance(layers, int) or not isinstance(heads, int) or heads < 1:
+        return None
+    kv_heads = getattr(config, "num_key_value_heads", None) or heads
+    head_dim = getattr(config, "head_dim", None) or (getattr(config, "hidden_size", 0) or 0) // heads
+    context = next((v for v in (getattr(config, n, None) for n in ("max_position_embeddings", "n_positions",
+                                                                     "max_sequence_length")) if isinstance(v, int) and v > 0),
+                   KV_TOKENS)
+    if not head_dim:
+        return None
+    name = check_dtype(dtype)
+    name = (saved_dtype(root) or "float32") if name == "auto" else name
+    return KVCache(layers, int(kv_heads), int(head_dim), min(KV_TOKENS, context), _DTYPE_BYTES[name])
+
+
+def memory_problem(root: Path, dtype: str | None, available: int | None, computes_on_cpu: bool = True,
+                   decides: bool = False) -> str | None:
     """Why ``root``'s weights cannot be loaded in ``dtype`` with ``available`` bytes free (a
-    sentence naming both sizes and the precision that would fit, if one does), or None when they
-    fit or ``available`` is unknown. Only the weights are counted: a model that fits may still
-    run short while deciding, but one that does not fit would be killed mid-load. Half-precision
-    weights that compute on this CPU (``computes_on_cpu``; not so for a model loaded here and
-    moved to a GPU) count the float32 buffer their products use (`product_buffer_bytes`)."""
+    sentence naming the sizes and the precision that would fit, if one does), or None when they
+    fit or ``available`` is unknown. A model that ``decides`` here (``computes_on_cpu``) counts
+    the decision engine's KV cache of a long prompt too (`kv_cache`; activations are not
+    counted). Half-precision weights that compute on this CPU (``computes_on_cpu``; not so for a
+    model loaded here and moved to a GPU) count the float32 buffer their products use
+    (`product_buffer_bytes`)."""
     if available is None:
         return None
     name = check_dtype(dtype)
+    cache = kv_cache(root, name) if decides and computes_on_cpu else None
     buffer = product_buffer_bytes(root, name) if computes_on_cpu else 0
-    need = weights_bytes(root, name) + buffer
+    need = weights_bytes(root, name) + buffer + (cache.bytes if cache else 0)
     if need <= available:
         return None
-    half = weights_bytes(root, "bfloat16") + (product_buffer_bytes(root, "bfloat16") if computes_on_cpu else 0)  # < ``need``
+    half_cache = kv_cache(root, "bfloat16") if cache else None
+    half = (weights_bytes(root, "bfloat16") + (product_buffer_bytes(root, "bfloat16") if computes_on_cpu else 0)
+            + (half_cache.bytes if half_cache else 0))  # < ``need``
     advice = (f"load it in half precision with --dtype bfloat16 ({half / _GIB:.1f} GiB)" if half <= available
               else "use a machine with more memory")
     precision = (saved_dtype(root) or "the precision they were saved in") if name == "auto" else name
     products = f", {buffer / _GIB:.1f} GiB of it a float32 buffer for its products" if buffer else ""
-    return (f"its weights need {need / _GIB:.1f} GiB in {precision} (--dtype {name}{products}) but this machine "
-            f"has {available / _GIB:.1f} GiB available (MemAvailable + SwapFree, /proc/meminfo): {advice}")
+    weights = f"its weights need {(need - (cache.bytes if cache else 0)) / _GIB:.1f} GiB in {precision} (--dtype {name}{products})"
+    total = f"{weights} and {cache.describe()}, {need / _GIB:.1f} GiB in all," if cache else weights
+    return (f"{total} but this machine has {available / _GIB:.1f} GiB available (MemAvailable + SwapFree, "
+            f"/proc/meminfo): {advice}")
 
 
 def nonfinite_advice(dtype: str | None) -> str:
@@ -219,5 +288,5 @@ def finetune_memory_problem(root: Path, dtype: str | None, available: int | None
             f"{available / _GIB:.1f} GiB available (MemAvailable + SwapFree, /proc/meminfo): {advice}")
 
 
-__all__ = ["DTYPES", "available_memory", "check_dtype", "dtype_name", "finetune_memory_problem", "loading_dtype", "memory_problem",
+__all__ = ["DTYPES", "KVCache", "KV_TOKENS", "available_memory", "check_dtype", "dtype_name", "finetune_memory_problem", "kv_cache", "loading_dtype", "memory_problem",
            "nonfinite_advice", "product_buffer_bytes", "run_precision", "saved_dtype", "weight_files", "weights_bytes"]

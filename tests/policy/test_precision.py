@@ -96,11 +96,46 @@ def test_this_machine_s_available_memory_is_read_from_proc_meminfo():
 def test_loading_refuses_weights_larger_than_the_memory_left_before_reading_them(float32_dir, monkeypatch):
     import core.policy.precision as precision
 
-    half = weights_bytes(float32_dir, "bfloat16") + precision.product_buffer_bytes(float32_dir, "bfloat16")
+    half = (weights_bytes(float32_dir, "bfloat16") + precision.product_buffer_bytes(float32_dir, "bfloat16")
+            + precision.kv_cache(float32_dir, "bfloat16").bytes)
     monkeypatch.setattr(precision, "available_memory", lambda: half + 1)
     with pytest.raises(CheckpointError, match=rf"{float32_dir}: its weights need .* GiB in float32 .*--dtype bfloat16"):
         load_lm_policy(float32_dir)
     assert load_lm_policy(float32_dir, dtype="bfloat16").dtype == "bfloat16"
+
+
+def test_loading_counts_the_kv_cache_of_a_long_prompt_beside_the_weights(float32_dir, monkeypatch):
+    """The check counted the weights alone, while the engine also keeps the keys and values of
+    the prompt it read (a LLaMA-2-7B's of 4096 tokens: 2 GiB in bfloat16): a model that fitted
+    only just was killed while it decided. Now layers x 2 x KV heads x head dim x tokens x bytes
+    of a `KV_TOKENS`-token prompt (at most the context) is counted, and named, beside them."""
+    import core.policy.precision as precision
+    from core.policy.precision import KV_TOKENS, KVCache, kv_cache
+
+    config = lm_fixtures.untrained(seed=3).config
+    cache = kv_cache(float32_dir, "auto")
+    head_dim = config.hidden_size // config.num_attention_heads
+    assert cache == KVCache(config.num_hidden_layers, config.num_key_value_heads, head_dim,
+                            min(KV_TOKENS, config.max_position_embeddings), 4)
+    assert cache.bytes == config.num_hidden_layers * 2 * config.num_key_value_heads * head_dim * cache.tokens * 4
+    assert kv_cache(float32_dir, "bfloat16").bytes == cache.bytes // 2
+    llama_7b = KVCache(32, 32, 128, 4096, 2)  # LLaMA-2-7B in bfloat16
+    assert llama_7b.bytes == 2 * GIB and llama_7b.describe() == (
+        "the KV cache of a 4096-token prompt 2.0 GiB (32 layers x 2 x 32 KV heads x 128 x 4096 tokens x 2 bytes)")
+    weights = weights_bytes(float32_dir, "float32")
+    assert memory_problem(float32_dir, "float32", weights) is None  # not deciding (a training's check): the weights
+    problem = memory_problem(float32_dir, "float32", weights + cache.bytes - 1, decides=True)
+    assert problem.startswith(f"its weights need 0.0 GiB in float32 (--dtype float32) and the KV cache of a {cache.tokens}"
+                              f"-token prompt 0.0 GiB ({config.num_hidden_layers} layers x 2 x ")
+    monkeypatch.setattr(precision, "available_memory", lambda: weights + cache.bytes - 1)
+    with pytest.raises(CheckpointError, match=rf"{float32_dir}: its weights need .* and the KV cache of a {cache.tokens}-token"):
+        load_lm_policy(float32_dir, threads=1)
+    monkeypatch.setattr(precision, "available_memory", lambda: weights + cache.bytes)
+    assert load_lm_policy(float32_dir, threads=1).dtype == "float32"
+    from core.policy.device import device_memory_problem
+
+    assert device_memory_problem(weights, "cuda:0", weights + cache.bytes, cache) is None
+    assert f"and the KV cache of a {cache.tokens}-token prompt" in device_memory_problem(weights, "cuda:0", weights, cache)
 
 
 @pytest.mark.parametrize("dtype", [torch.bfloat16, torch.float16])
