@@ -72,8 +72,9 @@ def parse_instr_id(instr_id: str) -> tuple[int, int]:
 def parse_episodes(path: Path, data: Any) -> list[Episode]:
     """Validate the content of ``annotations/R2R_{split}.json``.
 
-    Required keys are checked for presence and type; extra keys (as in R4R/RxR variants) are
-    ignored. Raises `DataError` naming the file, the entry and the problem.
+    Required keys are checked for presence and type, the heading for a finite angle in radians and
+    the optional ``distance`` for a finite length of at least 0 m; extra keys (as in R4R/RxR
+    variants) are ignored. Raises `DataError` naming the file, the entry and the problem.
     """
     if not isinstance(data, list):
         raise DataError(path, f"expected a list of episodes, got {type(data).__name__}")
@@ -111,6 +112,9 @@ def _episode(path: Path, index: int, entry: Any) -> Episode:
     distance = entry.get("distance")
     if distance is not None and (not isinstance(distance, (int, float)) or isinstance(distance, bool)):
         raise DataError(path, f"wrong type {type(distance).__name__}", f"{where}.distance")
+    if distance is not None and not (math.isfinite(distance) and distance >= 0):
+        raise DataError(path, f"{distance} is not a length: expected a finite number of metres, 0 or more",
+                        f"{where}.distance")
     return Episode(
         entry["path_id"], entry["scan"], tuple(entry["path"]), float(entry["heading"]),
         tuple(entry["instructions"]), None if distance is None else float(distance),

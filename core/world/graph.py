@@ -148,7 +148,8 @@ def load_connectivity(path: Path, scan: str) -> NavGraph:
     """Load and validate ``connectivity/{scan}_connectivity.json``.
 
     Raises `DataError` naming the file, the entry and the problem for: unreadable JSON, a
-    non-list top level, unknown or missing keys, a pose that is not 16 finite numbers, flag lists
+    non-list top level, unknown or missing keys, a pose that is not 16 finite numbers, a camera
+    height that is not a finite number of metres at least 0, flag lists
     of the wrong length, duplicate ids and an asymmetric ``unobstructed`` relation.
     """
     entries = read_json(path)
@@ -186,8 +187,11 @@ def _record(path: Path, index: int, entry: Any, count: int) -> ViewpointRecord:
         flags = entry[key]
         if not (isinstance(flags, list) and len(flags) == count and all(isinstance(f, bool) for f in flags)):
             raise DataError(path, f"expected a list of {count} booleans (one per entry)", f"{where}.{key}")
-    if not is_finite_number(entry["height"]):
-        raise DataError(path, "expected a number", f"{where}.height")
+    height = entry["height"]
+    if not is_finite_number(height) or height < 0:
+        got = repr(height) if isinstance(height, (int, float)) and not isinstance(height, bool) else type(height).__name__
+        raise DataError(path, f"expected a finite number of metres, 0 or more (the camera's height above the floor), "
+                              f"got {got}", f"{where}.height")
     return ViewpointRecord(
         entry["image_id"], tuple(float(v) for v in pose), entry["included"],
         tuple(entry["unobstructed"]), tuple(entry["visible"]), float(entry["height"]),

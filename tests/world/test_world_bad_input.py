@@ -36,3 +36,15 @@ def test_intact_world_loads(synthetic_world):
     dataset = synthetic_world.dataset()
     assert len(dataset.episodes("val_seen")) == 2
     assert dataset.captions.caption(SCAN, "a", 0).global_cap == "a view 0"
+
+
+@pytest.mark.parametrize("distance", [math.nan, math.inf, -0.5])
+def test_episode_distance_must_be_a_length(tmp_path, distance):
+    """A distance handed over as data (not only read from a file, where NaN and Infinity are not
+    JSON) that is NaN, infinite or negative is refused, naming the entry."""
+    from core.world.episodes import parse_episodes
+
+    entry = {"path_id": 1, "scan": "s", "path": ["a", "b"], "heading": 0.0, "instructions": ["Go."], "distance": distance}
+    with pytest.raises(DataError) as caught:
+        parse_episodes(tmp_path / "R2R_x.json", [entry])
+    assert caught.value.key == "[0].distance" and "is not a length" in caught.value.problem
