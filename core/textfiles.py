@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import re
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 from core.errors import DataError
 
@@ -45,38 +45,60 @@ def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
 _SURROGATE_ESCAPE = re.compile(r"\\u[dD][89a-fA-F]")  # JSON's escape of a UTF-16 surrogate, \ud83d
 
 
-def _lone_surrogate(data: Any, where: str = "") -> tuple[str, str] | None:
-    """(key path, the surrogate) of the first string of ``data`` (a key or a value) holding a lone
-    UTF-16 surrogate, or None. JSON decodes an escaped pair into one character, so a surrogate left
-    is half of one: no UTF-8 text can hold it, and printing, writing or tokenizing it fails."""
-    if isinstance(data, str):
-        lone = next((c for c in data if "\ud800" <= c <= "\udfff"), None)
-        return (where, lone) if lone else None
+class _Constant(str):
+    """What ``json`` reads for ``NaN``, ``Infinity`` or ``-Infinity`` (`parse_json` refuses it)."""
+
+
+def _lone_surrogate(value: Any) -> str | None:
+    """The lone UTF-16 surrogate of a string, or None. JSON decodes an escaped pair into one
+    character, so a surrogate left is half of one: no UTF-8 text can hold it, and printing,
+    writing or tokenizing it fails."""
+    return next((c for c in value if "\ud800" <= c <= "\udfff"), None) if isinstance(value, str) else None
+
+
+def _first(data: Any, found: Callable[[Any], Any], where: str = "") -> tuple[str, Any] | None:
+    """(key path, what ``found`` said) of the first key or value of ``data`` for which ``found``
+    says something other than None, depth first, or None."""
+    hit = found(data)
+    if hit is not None:
+        return where, hit
     items = data.items() if isinstance(data, dict) else enumerate(data) if isinstance(data, list) else ()
     for key, value in items:
         inner = f"{where}[{key}]" if isinstance(key, int) else f"{where}.{key}" if where else key
-        found = _lone_surrogate(key, inner) or _lone_surrogate(value, inner)
-        if found:
-            return found
+        hit = found(key)
+        result = (inner, hit) if hit is not None else _first(value, found, inner)
+        if result:
+            return result
     return None
+
+
+def _key(where: str | None, inner: str) -> str | None:
+    return ".".join(part for part in (where, inner) if part).replace(".[", "[") or None
 
 
 def parse_json(path: str | Path, text: str, where: str | None = None) -> Any:
     """``text`` parsed as JSON, with what plain ``json`` lets through made a `DataError` naming
     ``path`` and ``where`` (e.g. ``line 7`` of a JSON-lines file) with the key: a key written twice
-    in one object (``json`` keeps the last, dropping the other unseen) and a string escaping half a
+    in one object (``json`` keeps the last, dropping the other unseen), a string escaping half a
     UTF-16 surrogate pair (``\\ud83d`` alone: text cut inside an emoji, which no UTF-8 output can
-    hold). Invalid JSON raises ``json.JSONDecodeError``, for the caller to word."""
+    hold), and the constants ``NaN``, ``Infinity`` and ``-Infinity`` (not JSON, RFC 8259 §6: no
+    count, length, angle or score of a file is one, and other tools refuse the file). Invalid
+    JSON raises ``json.JSONDecodeError``, for the caller to word."""
+    constants: list[str] = []
     try:
-        data = json.loads(text, object_pairs_hook=_unique_keys)
+        data = json.loads(text, object_pairs_hook=_unique_keys,
+                          parse_constant=lambda name: constants.append(name) or _Constant(name))
     except _DuplicateKey as exc:
         raise DataError(path, f"the key {exc.args[0]!r} appears twice in one object (JSON keeps only the last, "
                               "dropping the other unseen): merge or rename them", where) from None
-    lone = _lone_surrogate(data) if _SURROGATE_ESCAPE.search(text) else None  # the walk only when an escape is there
+    if constants:  # the walk only when one was read
+        inner, name = _first(data, lambda v: v if type(v) is _Constant else None) or ("", constants[0])
+        raise DataError(path, f"{name} is not a JSON number (JSON has no NaN or infinity): write a finite number, "
+                              "or leave the key out where it is optional", _key(where, inner))
+    lone = _first(data, _lone_surrogate) if _SURROGATE_ESCAPE.search(text) else None  # the walk only when an escape is there
     if lone:
-        key = ".".join(part for part in (where, lone[0]) if part).replace(".[", "[")
         raise DataError(path, f"{ascii(lone[1])[1:-1]} is a lone UTF-16 surrogate (half of an escaped pair: the text "
-                              "was cut inside a character such as an emoji); fix or remove it", key or None)
+                              "was cut inside a character such as an emoji); fix or remove it", _key(where, lone[0]))
     return data
 
 

@@ -80,6 +80,10 @@ NESTED_DAMAGE = [
      "line 1.run.metrics_json: JSON text of a list, expected an object"),
     ("an episode point without a heading", lambda r: r["episode"]["trajectory"][0].pop("heading"),
      "line 1.episode.trajectory[0].heading: missing key"),
+    ("an NE of NaN (pydantic's float takes it, SQLite stores it as NULL)", lambda r: r["episode"].update(ne=float("nan")),
+     "line 1.episode.ne: NaN is not a JSON number"),
+    ("a heading of -Infinity", lambda r: r["episode"]["trajectory"][0].update(heading=float("-inf")),
+     "line 1.episode.trajectory[0].heading: -Infinity is not a JSON number"),
     ("a candidate without its caption", lambda r: r["candidates"][0].pop("original_caption"),
      "line 1.candidates[0].original_caption: missing key"),
 ]

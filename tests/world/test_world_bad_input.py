@@ -22,13 +22,13 @@ def test_bad_input_raises_a_clear_error(synthetic_world, case):
 
 def test_data_error_carries_its_parts(synthetic_world):
     entries = synthetic_world.load(CONNECTIVITY)
-    entries[4]["pose"][7] = math.nan  # JSON NaN: a number, but not a finite one
+    entries[4]["pose"][7] = math.nan  # written as NaN, which Python's json reads but JSON has not
     synthetic_world.save(CONNECTIVITY, entries)
     with pytest.raises(DataError) as caught:
         synthetic_world.dataset().graph(SCAN)
     error = caught.value
-    assert error.file.endswith(CONNECTIVITY) and error.key == "[4].pose"
-    assert "finite" in error.problem
+    assert error.file.endswith(CONNECTIVITY) and error.key == "[4].pose[7]"
+    assert "NaN is not a JSON number" in error.problem
 
 
 def test_intact_world_loads(synthetic_world):
@@ -48,3 +48,18 @@ def test_episode_distance_must_be_a_length(tmp_path, distance):
     with pytest.raises(DataError) as caught:
         parse_episodes(tmp_path / "R2R_x.json", [entry])
     assert caught.value.key == "[0].distance" and "is not a length" in caught.value.problem
+
+
+@pytest.mark.parametrize(("text", "key", "name"), [
+    ('{"a": [1, NaN]}', "a[1]", "NaN"), ('[{"b": {"c": -Infinity}}]', "[0].b.c", "-Infinity"),
+    ("Infinity", None, "Infinity"),
+])
+def test_json_constants_outside_json_are_refused_naming_the_key(text, key, name):
+    from core.textfiles import parse_json
+
+    with pytest.raises(DataError) as caught:
+        parse_json("f.json", text)
+    assert caught.value.key == key and caught.value.problem.startswith(f"{name} is not a JSON number")
+    with pytest.raises(DataError) as caught:  # a JSON-lines file's line number goes first
+        parse_json("f.jsonl", text, "line 3")
+    assert caught.value.key == ("line 3" if key is None else f"line 3.{key}".replace(".[", "["))
