@@ -10,11 +10,14 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping, Protocol
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Protocol
 
-from core.errors import DataError, UnknownIdError
+from core.errors import DataError, UnknownIdError, first_few
 from core.textfiles import read_json
 from core.world.views import VIEWS_PER_VIEWPOINT
+
+if TYPE_CHECKING:
+    from core.world.graph import NavGraph
 
 ViewKey = tuple[str, str, int]  # (scan, viewpoint, view)
 _BOX = re.compile(r"^\s*-?\d+(\.\d+)?(\s+-?\d+(\.\d+)?){3}\s*$")
@@ -73,10 +76,11 @@ class CaptionSource(Protocol):
 class CaptionStore:
     """Caption files of a dataset, ``{root}/{scan}.json``, validated and cached per scan."""
 
-    def __init__(self, root: Path, expected_viewpoints: Callable[[str], Iterable[str]] | None = None):
-        """``expected_viewpoints(scan)``, when given, lists the viewpoints a scan's file must cover."""
+    def __init__(self, root: Path, graph_of: Callable[[str], "NavGraph"] | None = None):
+        """``graph_of(scan)``, when given, is the scan's navigation graph: a scan's file must then
+        cover its included viewpoints and hold no viewpoint its connectivity file lacks."""
         self.root = Path(root)
-        self._expected = expected_viewpoints
+        self._graph_of = graph_of
         self._scans: dict[str, dict[str, tuple[ViewCaption, ...]]] = {}
 
     def caption(self, scan: str, viewpoint: str, view: int) -> ViewCaption:
@@ -97,11 +101,24 @@ class CaptionStore:
         if scan not in self._scans:
             path = self.root / f"{scan}.json"
             captions = parse_caption_file(path, read_json(path))
-            for viewpoint in self._expected(scan) if self._expected else ():
-                if viewpoint not in captions:
-                    raise DataError(path, "missing viewpoint (every included viewpoint needs captions)", viewpoint)
+            if self._graph_of:
+                _check_against_graph(path, captions, self._graph_of(scan))
             self._scans[scan] = captions
         return self._scans[scan]
+
+
+def _check_against_graph(path: Path, captions: Mapping[str, Any], graph: "NavGraph") -> None:
+    """Every included viewpoint of ``graph`` has captions, and every viewpoint captioned is one of
+    the scan's connectivity file (an excluded one is a real panorama, its captions unused): one it
+    lacks is a typo or another scan's, whose captions no episode would ever read."""
+    for viewpoint in graph.viewpoints():
+        if viewpoint not in captions:
+            raise DataError(path, "missing viewpoint (every included viewpoint needs captions)", viewpoint)
+    unknown = [vp for vp in captions if vp not in graph and not graph.is_excluded(vp)]
+    if unknown:
+        more = f" ({len(unknown)} such viewpoints: {first_few(unknown)})" if len(unknown) > 1 else ""
+        raise DataError(path, f"viewpoint not in scan {graph.scan}'s connectivity file{more}: its captions would never "
+                              "be read (a mistyped id, or another scan's captions?); fix or remove it", unknown[0] or "''")
 
 
 def parse_caption_file(path: Path, data: Any) -> dict[str, tuple[ViewCaption, ...]]:

@@ -31,7 +31,7 @@ class Dataset:
         for folder in ("connectivity", "annotations", "captions"):
             if not (self.root / folder).is_dir():
                 raise DataError(self.root / folder, "missing folder (expected the R2R layout: connectivity/, annotations/, captions/)")
-        self.captions = CaptionStore(self.root / "captions", lambda scan: self.graph(scan).viewpoints())
+        self.captions = CaptionStore(self.root / "captions", self.graph)
         self._graphs: dict[str, NavGraph] = {}
         self._episodes: dict[str, list[Episode]] = {}
         self._by_path_id: dict[str, dict[int, Episode]] = {}

@@ -63,3 +63,12 @@ def test_json_constants_outside_json_are_refused_naming_the_key(text, key, name)
     with pytest.raises(DataError) as caught:  # a JSON-lines file's line number goes first
         parse_json("f.jsonl", text, "line 3")
     assert caught.value.key == ("line 3" if key is None else f"line 3.{key}".replace(".[", "["))
+
+
+def test_captions_of_an_excluded_viewpoint_are_allowed(synthetic_world):
+    """An excluded viewpoint (``included: false``) is a real panorama a captioner may have
+    captioned: its captions are kept, unused, where a viewpoint the scan lacks is an error."""
+    captions = synthetic_world.load(f"captions/{SCAN}.json")
+    captions["x"] = captions["a"]
+    synthetic_world.save(f"captions/{SCAN}.json", captions)
+    assert synthetic_world.dataset().captions.caption(SCAN, "x", 3).global_cap == "a view 3"
