@@ -12,7 +12,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Mapping, Protocol
 
-from core.errors import DataError, UnknownIdError, first_few
+from core.errors import DataError, LangNavError, UnknownIdError, first_few
 from core.textfiles import read_json
 from core.world.views import VIEWS_PER_VIEWPOINT
 
@@ -187,18 +187,34 @@ def _view(path: Path, where: str, entry: Any) -> ViewCaption:
     return ViewCaption(entry["global_cap"], tuple(objects))
 
 
+class OverrideError(LangNavError):
+    """A caption overlay's replacement that names no real view, or holds no usable text; the
+    message names the (scan, viewpoint, view) key and the problem."""
+
+
 class CaptionOverlay:
     """A caption source with some global captions replaced, the base left untouched.
 
     ``overrides`` maps (scan, viewpoint, view) to replacement text; lookups of other views fall
     through to ``base``. Overlays stack: an overlay's base may be another overlay.
+
+    Every replacement is checked when the overlay is built (`OverrideError`): the key is a
+    (scan, viewpoint, view) triple of non-empty ids and a view 0..35, the text a non-blank string
+    of one line (a caption, as the files hold them). That the viewpoint is one ``base`` has
+    captions for is checked the first time the overlay answers for the key's scan (asking the base
+    reads that scan's caption file, which building an overlay of many scans' corrections should not).
     """
 
     def __init__(self, base: CaptionSource, overrides: Mapping[ViewKey, str] | None = None):
         self.base = base
         self.overrides: dict[ViewKey, str] = dict(overrides or {})
+        for key, text in self.overrides.items():
+            _check_override(key, text)
+        self._checked_scans: set[str] = set()
 
     def caption(self, scan: str, viewpoint: str, view: int) -> ViewCaption:
+        if scan not in self._checked_scans:
+            self._check_scan(scan)
         original = self.base.caption(scan, viewpoint, view)
         text = self.overrides.get((scan, viewpoint, view))
         return original if text is None else original.with_text(text)
@@ -206,3 +222,31 @@ class CaptionOverlay:
     def with_overrides(self, overrides: Mapping[ViewKey, str]) -> "CaptionOverlay":
         """A new overlay with more replacements on top of this one's (this one unchanged)."""
         return CaptionOverlay(self.base, {**self.overrides, **overrides})
+
+    def _check_scan(self, scan: str) -> None:
+        """Each replacement of ``scan`` names a view the base has (its error, e.g. a caption file's,
+        said as the override's)."""
+        for key in [k for k in self.overrides if k[0] == scan]:
+            try:
+                self.base.caption(*key)
+            except LangNavError as exc:
+                raise OverrideError(f"caption override {key!r}: names no view the captions hold ({exc})") from None
+        self._checked_scans.add(scan)
+
+
+def _check_override(key: Any, text: Any) -> None:
+    """`OverrideError` unless ``key`` is (scan, viewpoint, view 0..35) and ``text`` one non-blank line."""
+    where = f"caption override {key!r}"
+    if not (isinstance(key, tuple) and len(key) == 3):
+        raise OverrideError(f"{where}: expected a (scan, viewpoint, view) key")
+    scan, viewpoint, view = key
+    if not (isinstance(scan, str) and scan and isinstance(viewpoint, str) and viewpoint):
+        raise OverrideError(f"{where}: the scan and the viewpoint are non-empty ids (strings)")
+    if not isinstance(view, int) or isinstance(view, bool) or not 0 <= view < VIEWS_PER_VIEWPOINT:
+        raise OverrideError(f"{where}: the view is a number 0..{VIEWS_PER_VIEWPOINT - 1}, got {view!r}")
+    if not isinstance(text, str):
+        raise OverrideError(f"{where}: the replacement is text, got {type(text).__name__}")
+    if not text.strip():
+        raise OverrideError(f"{where}: an empty caption (the agent answers with a view's caption)")
+    if "\n" in text or "\r" in text:
+        raise OverrideError(f"{where}: a caption is one line (the prompt lists one view per line)")

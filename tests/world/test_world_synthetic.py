@@ -10,6 +10,7 @@ import pytest
 
 from core.errors import LangNavError, UnknownIdError
 from core.world import CaptionOverlay, Simulator
+from core.world.captions import OverrideError
 from core.world.views import view_elevation, view_heading
 
 SCAN = "synth01"
@@ -93,6 +94,38 @@ def test_captions_and_overlay(dataset, synthetic_world):
     assert synthetic_world.load(synthetic_world.captions_file)["a"]["12"]["global_cap"] == "a view 12"
     with pytest.raises(UnknownIdError, match="out of range"):
         dataset.captions.caption(SCAN, "a", 36)
+
+
+BAD_OVERRIDES = [
+    ({(SCAN, "a", 36): "a hall"}, "view is a number 0..35, got 36"),
+    ({(SCAN, "a", "12"): "a hall"}, "view is a number 0..35, got '12'"),
+    ({(SCAN, "a", True): "a hall"}, "view is a number 0..35, got True"),
+    ({(SCAN, "a"): "a hall"}, "expected a (scan, viewpoint, view) key"),
+    ({"a": "a hall"}, "expected a (scan, viewpoint, view) key"),
+    ({(SCAN, "", 3): "a hall"}, "non-empty ids"),
+    ({(SCAN, "a", 12): None}, "the replacement is text, got NoneType"),
+    ({(SCAN, "a", 12): 7}, "the replacement is text, got int"),
+    ({(SCAN, "a", 12): "  "}, "an empty caption"),
+    ({(SCAN, "a", 12): "a hall\nway"}, "a caption is one line"),
+]
+
+
+@pytest.mark.parametrize(("overrides", "problem"), BAD_OVERRIDES, ids=[p for _, p in BAD_OVERRIDES])
+def test_a_bad_override_is_refused_where_the_overlay_is_built(dataset, overrides, problem):
+    """A key that is no view, or text that is no caption, was taken and then never used (a view
+    36, a view given as "12"), dropped (None) or failed in the templater far away (7)."""
+    with pytest.raises(OverrideError) as caught:
+        CaptionOverlay(dataset.captions, overrides)
+    assert str(caption_key := next(iter(overrides))) in str(caught.value) and problem in str(caught.value), caption_key
+    with pytest.raises(OverrideError, match="caption override"):
+        CaptionOverlay(dataset.captions).with_overrides(overrides)
+
+
+def test_an_override_of_a_viewpoint_without_captions_is_refused_on_the_scans_first_read(dataset):
+    overlay = CaptionOverlay(dataset.captions, {(SCAN, "a0", 4): "a hall", (SCAN, "a", 4): "a room"})
+    with pytest.raises(OverrideError, match=r"caption override \('synth01', 'a0', 4\): names no view the captions hold "
+                                            r"\(.*synth01.json: a0: viewpoint has no captions\)"):
+        overlay.caption(SCAN, "a", 4)
 
 
 def test_simulator_reset_step_stop(dataset):
