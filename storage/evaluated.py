@@ -19,6 +19,7 @@ from core.policy.precision import run_precision
 from core.prompting.template import PromptOptions
 from core.world.dataset import Dataset
 from storage.database import Database
+from storage.id_lengths import check_ids_fit
 from storage.provenance import ModelInfo, find_dataset, template_revision
 from storage.runs import record_run
 from storage.schema import ModelRow, RunRow
@@ -121,6 +122,7 @@ def ensure_run(db: Database, dataset: Dataset, policy: Any, model: ModelInfo, sp
     if found is not None:
         return found, False
     instructions = dataset.instructions(split)[:limit]
+    check_ids_fit(dataset, split, instructions)  # before the evaluation, not after it
     rollouts = run_rollouts(dataset, instructions, policy, options=options, on_done=on_done, max_steps=max_steps,
                             on_step=on_step)
     metrics, _ = score_rollouts(dataset, split, rollouts)

@@ -24,6 +24,7 @@ from core.prompting.template import PromptOptions
 from core.world.captions import CaptionSource
 from core.world.dataset import Dataset
 from storage.database import Database
+from storage.id_lengths import check_ids_fit
 from storage.provenance import ModelInfo, ensure_dataset, ensure_model, fingerprints, template_revision
 from storage.replay import prompt_hash, replay
 from storage.schema import EpisodeResultRow, RunRow, StepDecisionRow
@@ -82,8 +83,9 @@ def record_run(db: Database, dataset: Dataset, model: ModelInfo, split: str, dec
     blame and sweeps read what the run read). ``options`` (the prompt layout) other than the
     default are kept as ``prompt_options`` (`RunSource.options`). Raises `UnknownIdError` for an
     instr_id not in ``split`` and `DataError` when a rollout's stored candidates disagree with
-    the dataset.
+    the dataset or an id of the dataset is longer than its column (`storage.id_lengths`).
     """
+    check_ids_fit(dataset, split, [dataset.episode(split, r.instr_id) for r in rollouts])  # before any row
     episodes, steps = _rows(dataset, split, rollouts, captions, options)
     config = dict(config or {})
     if captions is not None:

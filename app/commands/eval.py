@@ -79,6 +79,10 @@ def _evaluate(args: argparse.Namespace) -> int:
     if not goals and args.policy == "shortest":
         raise ConfigError("--policy", args.policy, f"a policy that needs no goal on split {args.split} (it has none, "
                           "LANGNAV_FORMAT §1; the shortest path runs to the goal): lm or random write a submission")
+    if args.record:  # an id longer than its database column fails before the evaluation, not half way through the write
+        from storage.id_lengths import check_ids_fit
+
+        check_ids_fit(dataset, args.split, instructions)
     database = _open_record_database(args.db) if args.record else None  # a bad --db fails before the evaluation
     if args.policy == "lm" and sys.stderr.isatty():  # a large model loads for a minute: say what is happening
         print(f"eval: loading the model {args.model or '(default)'}{' + adapter ' + str(args.adapter) if args.adapter else ''}"

@@ -164,3 +164,20 @@ def test_a_db_that_is_a_plain_path_names_the_flag_and_the_url_to_give(synthetic_
         err = capsys.readouterr().err
         assert err == f"error: --db='{plain}': a SQLAlchemy URL, not a file path; give sqlite:///{plain}\n", (argv, err)
     assert not (tmp_path / "x.db").exists()
+
+
+def test_an_instr_id_longer_than_its_column_fails_before_the_evaluation(synthetic_world, capsys, tmp_path):
+    """A 300-character instr_id (path_id of 298 digits) was stored by SQLite and refused by
+    PostgreSQL half way through the write, after the whole evaluation; now it is one error line
+    naming the file and the entry, before any rollout, and no database file is left."""
+    episodes = synthetic_world.load("annotations/R2R_val_seen.json")
+    episodes[0]["path_id"] = int("9" * 298)
+    synthetic_world.save("annotations/R2R_val_seen.json", episodes)
+    out, db = tmp_path / "results.json", tmp_path / "studio.db"
+    argv = ["eval", "--data", str(synthetic_world.root), "--policy", "shortest", "--out", str(out), "--record",
+            "--db", f"sqlite:///{db}"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: {synthetic_world.root / 'annotations' / 'R2R_val_seen.json'}: [0].path_id: the instr_id ")
+    assert "is 300 characters, longer than the 64 the database's episode_results.instr_id holds" in err
+    assert not out.exists() and not db.exists()

@@ -442,3 +442,42 @@ def test_a_run_stored_without_a_precision_computed_in_the_one_its_weights_were_s
     legacy = record_run(db, dataset, half, "val_seen", "greedy", rollouts, metrics, config={"limit": None})
     assert find_run(db, dataset, half, "val_seen", "greedy", None, dtype="bfloat16") == legacy
     assert find_run(db, dataset, half, "val_seen", "greedy", None) is None
+
+
+def _long_path_id(world) -> str:
+    """Path 2 of val_seen renumbered so that its instr_ids are 72 characters (the column holds 64)."""
+    episodes = world.load("annotations/R2R_val_seen.json")
+    episodes[1]["path_id"] = 10 ** 69
+    world.save("annotations/R2R_val_seen.json", episodes)
+    return f"{10 ** 69}_0"
+
+
+def _long_viewpoint(world) -> str:
+    """Viewpoint f (a neighbour of a, on no val_seen path) renamed to 130 characters (the column holds 128)."""
+    long = "f" * 130
+    connectivity = world.load(f"connectivity/{world.SCAN}_connectivity.json")
+    next(e for e in connectivity if e["image_id"] == "f")["image_id"] = long
+    world.save(f"connectivity/{world.SCAN}_connectivity.json", connectivity)
+    captions = world.load(world.captions_file)
+    captions[long] = captions.pop("f")
+    world.save(world.captions_file, captions)
+    return long
+
+
+@pytest.mark.parametrize(("damage", "file", "key", "problem"), [
+    (_long_path_id, "annotations/R2R_val_seen.json", "[1].path_id",
+     "the instr_id it makes '100000000000000000000000'… is 72 characters, longer than the 64 the database's "
+     "episode_results.instr_id holds"),
+    (_long_viewpoint, "connectivity/synth01_connectivity.json", "image_id 'ffffffffffffffffffffffff'…",
+     "is 130 characters, longer than the 128 the database's step_decisions.viewpoint holds"),
+])
+def test_a_dataset_id_longer_than_its_column_is_refused_before_anything_is_written(db, synthetic_world, damage, file, key, problem):
+    """PostgreSQL refused such a run half way through the write (StringDataRightTruncation), SQLite
+    kept it (and its records then failed to import elsewhere): both now refuse it, naming the file."""
+    damage(synthetic_world)
+    dataset = synthetic_world.dataset()
+    rollouts = run_rollouts(dataset, dataset.instructions("val_seen"), ShortestPathPolicy(dataset))
+    with pytest.raises(DataError) as caught:
+        record_run(db, dataset, ModelInfo("shortest", "", "", "0"), "val_seen", "greedy", rollouts)
+    assert caught.value.file.endswith(file) and caught.value.key == key and problem in caught.value.problem
+    assert list_runs(db) == []
