@@ -45,6 +45,13 @@ def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
 _SURROGATE_ESCAPE = re.compile(r"\\u[dD][89a-fA-F]")  # JSON's escape of a UTF-16 surrogate, \ud83d
 
 
+_NUL_ESCAPE = re.compile(r"\\u0000")  # JSON's escape of U+0000 (a raw one is invalid JSON)
+
+
+def _nul(value: Any) -> bool | None:
+    return True if isinstance(value, str) and "\0" in value else None
+
+
 class _Constant(str):
     """What ``json`` reads for ``NaN``, ``Infinity`` or ``-Infinity`` (`parse_json` refuses it)."""
 
@@ -81,9 +88,10 @@ def parse_json(path: str | Path, text: str, where: str | None = None) -> Any:
     ``path`` and ``where`` (e.g. ``line 7`` of a JSON-lines file) with the key: a key written twice
     in one object (``json`` keeps the last, dropping the other unseen), a string escaping half a
     UTF-16 surrogate pair (``\\ud83d`` alone: text cut inside an emoji, which no UTF-8 output can
-    hold), and the constants ``NaN``, ``Infinity`` and ``-Infinity`` (not JSON, RFC 8259 §6: no
-    count, length, angle or score of a file is one, and other tools refuse the file). Invalid
-    JSON raises ``json.JSONDecodeError``, for the caller to word."""
+    hold), a string holding U+0000 (which PostgreSQL cannot store), and the constants ``NaN``,
+    ``Infinity`` and ``-Infinity`` (not JSON, RFC 8259 §6: no count, length, angle or score of a
+    file is one, and other tools refuse the file). Invalid JSON raises ``json.JSONDecodeError``,
+    for the caller to word."""
     constants: list[str] = []
     try:
         data = json.loads(text, object_pairs_hook=_unique_keys,
@@ -99,6 +107,10 @@ def parse_json(path: str | Path, text: str, where: str | None = None) -> Any:
     if lone:
         raise DataError(path, f"{ascii(lone[1])[1:-1]} is a lone UTF-16 surrogate (half of an escaped pair: the text "
                               "was cut inside a character such as an emoji); fix or remove it", _key(where, lone[0]))
+    nul = _first(data, _nul) if _NUL_ESCAPE.search(text) else None
+    if nul:
+        raise DataError(path, "holds a NUL character (\\u0000, often a C string's end written out): no caption, "
+                              "instruction or id needs one, and PostgreSQL cannot store it; remove it", _key(where, nul[0]))
     return data
 
 

@@ -84,6 +84,8 @@ NESTED_DAMAGE = [
      "line 1.episode.ne: NaN is not a JSON number"),
     ("a heading of -Infinity", lambda r: r["episode"]["trajectory"][0].update(heading=float("-inf")),
      "line 1.episode.trajectory[0].heading: -Infinity is not a JSON number"),
+    ("an edit's text holding a NUL character (PostgreSQL cannot store it)", lambda r: r["edits"][0].update(new_text="a\u0000hall"),
+     "line 1.edits[0].new_text: holds a NUL character"),
     ("a candidate without its caption", lambda r: r["candidates"][0].pop("original_caption"),
      "line 1.candidates[0].original_caption: missing key"),
 ]

@@ -481,3 +481,16 @@ def test_a_dataset_id_longer_than_its_column_is_refused_before_anything_is_writt
         record_run(db, dataset, ModelInfo("shortest", "", "", "0"), "val_seen", "greedy", rollouts)
     assert caught.value.file.endswith(file) and caught.value.key == key and problem in caught.value.problem
     assert list_runs(db) == []
+
+
+def test_a_caption_file_holding_a_nul_character_is_refused_before_a_run_is_recorded(db, synthetic_world):
+    """A caption with U+0000 was read, evaluated and then refused by PostgreSQL half way through
+    recording the run ("text fields cannot contain NUL"); now its file is refused when read."""
+    captions = synthetic_world.load(synthetic_world.captions_file)
+    captions["a"]["12"]["global_cap"] = "a hall\u0000way"
+    synthetic_world.save(synthetic_world.captions_file, captions)
+    dataset = synthetic_world.dataset()
+    with pytest.raises(DataError, match=r"synth01.json: a.12.global_cap: holds a NUL character"):
+        rollouts = run_rollouts(dataset, dataset.instructions("val_seen"), ShortestPathPolicy(dataset))
+        record_run(db, dataset, ModelInfo("shortest", "", "", "0"), "val_seen", "greedy", rollouts)
+    assert list_runs(db) == []
