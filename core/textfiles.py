@@ -90,8 +90,9 @@ def parse_json(path: str | Path, text: str, where: str | None = None) -> Any:
     UTF-16 surrogate pair (``\\ud83d`` alone: text cut inside an emoji, which no UTF-8 output can
     hold), a string holding U+0000 (which PostgreSQL cannot store), and the constants ``NaN``,
     ``Infinity`` and ``-Infinity`` (not JSON, RFC 8259 §6: no count, length, angle or score of a
-    file is one, and other tools refuse the file). Invalid JSON raises ``json.JSONDecodeError``,
-    for the caller to word."""
+    file is one, and other tools refuse the file). So are an integer of more than 4300 digits and
+    nesting too deep for Python's parser (a ``ValueError`` and a ``RecursionError`` from ``json``).
+    Invalid JSON raises ``json.JSONDecodeError``, for the caller to word."""
     constants: list[str] = []
     try:
         data = json.loads(text, object_pairs_hook=_unique_keys,
@@ -99,6 +100,14 @@ def parse_json(path: str | Path, text: str, where: str | None = None) -> Any:
     except _DuplicateKey as exc:
         raise DataError(path, f"the key {exc.args[0]!r} appears twice in one object (JSON keeps only the last, "
                               "dropping the other unseen): merge or rename them", where) from None
+    except RecursionError:
+        raise DataError(path, "arrays or objects nested too deeply to read (thousands of levels; no file of a dataset "
+                              "nests more than a few)", where) from None
+    except ValueError as exc:
+        if isinstance(exc, json.JSONDecodeError):
+            raise
+        reason = str(exc).split(";")[0]  # Python's: "Exceeds the limit (4300 digits) for integer string conversion: ..."
+        raise DataError(path, f"a number too long to read ({reason}): no id, count or length needs one", where) from None
     if constants:  # the walk only when one was read
         inner, name = _first(data, lambda v: v if type(v) is _Constant else None) or ("", constants[0])
         raise DataError(path, f"{name} is not a JSON number (JSON has no NaN or infinity): write a finite number, "
