@@ -124,15 +124,17 @@ def parse_json(path: str | Path, text: str, where: str | None = None) -> Any:
 
 
 def read_json(path: Path) -> Any:
-    """Parse a JSON file (`parse_json`), turning a missing file, non-UTF-8 bytes, bad JSON, a key
-    written twice in one object (e.g. a viewpoint of two concatenated caption files) or half a
-    surrogate pair into a `DataError`."""
+    """Parse a JSON file (`parse_json`), turning a missing file, a directory, non-UTF-8 bytes, bad
+    JSON and what `parse_json` refuses (e.g. a viewpoint of two concatenated caption files) into a
+    `DataError`."""
     try:
         with open(path, encoding=ENCODING) as handle:
             text = handle.read()
         return parse_json(path, text)
     except FileNotFoundError:
         raise DataError(path, "file not found") from None
+    except IsADirectoryError:
+        raise DataError(path, "is a directory, not a file") from None
     except UnicodeDecodeError as exc:
         raise not_utf8(path, exc) from None
     except json.JSONDecodeError as exc:

@@ -76,6 +76,8 @@ class Dataset:
             if "/" in split or "\\" in split:
                 raise UnknownIdError(f"unknown split {split!r} in {self.root}: a split is a name such as val_seen (its "
                                      f"file is annotations/R2R_{{split}}.json), not a path; available: {known}")
+            if path.is_dir():  # splits() lists it by name: "unknown split ... available: <this split>" contradicted itself
+                raise DataError(path, "a directory, not an annotation file (a split is the JSON list R2R_{split}.json)")
             if not path.is_file():
                 raise UnknownIdError(f"unknown split {split!r} in {self.root} (no {path.name}; available: {known})")
             episodes = parse_episodes(path, read_json(path))
