@@ -183,6 +183,9 @@ def _view(path: Path, where: str, entry: Any) -> ViewCaption:
             raise DataError(path, f"coordinates {obj['coordinates']!r} are not 'x1 y1 x2 y2'", key)
         if not _NUMBER.match(obj["confidence"]):
             raise DataError(path, f"confidence {obj['confidence']!r} is not a number such as '0.87'", f"{key}.confidence")
+        if float(obj["confidence"]) > 1:  # in percent, every object would pass the 0.5 cut the prompt applies
+            raise DataError(path, f"confidence {obj['confidence']!r} is above 1: a detector's probability, 0..1 such as "
+                                  "'0.87' (was it written in percent?)", f"{key}.confidence")
         objects.append(DetectedObject(obj["obj_class"], obj["coordinates"], obj["confidence"], obj["caption"]))
     return ViewCaption(entry["global_cap"], tuple(objects))
 
