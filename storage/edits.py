@@ -34,6 +34,7 @@ from sqlalchemy.orm import Session
 from core.errors import DataError, LangNavError, UnknownIdError
 from core.prompting.answers import reads_as_stop, unmatchable
 from core.textfiles import bidi_controls_in, revealed_controls_in
+from core.world.captions import CAPTION_CONTROL
 from core.world.dataset import Dataset
 from core.world.views import VIEWS_PER_VIEWPOINT
 from storage.database import Database
@@ -105,6 +106,9 @@ def check_caption(text: Any, field: str = "caption", matchable: bool = True) -> 
         raise EditError(f"{field}: a caption is one line (the model's answer ends at a line break)")
     if "\x00" in text:
         raise EditError(f"{field}: contains a NUL character")
+    control = CAPTION_CONTROL.search(text)
+    if control:  # as a caption file may not hold one (`core.world.captions`): an export of it would not load
+        raise EditError(f"{field}: contains the control character U+{ord(control.group()):04X}")
     lone = next((c for c in text if "\ud800" <= c <= "\udfff"), None)
     if lone:  # a browser's JSON (or a script) can carry one; no UTF-8 database or file can store it
         raise EditError(f"{field}: contains half of a UTF-16 surrogate pair ({ascii(lone)[1:-1]}), which is not text")

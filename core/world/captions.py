@@ -22,6 +22,7 @@ if TYPE_CHECKING:
 ViewKey = tuple[str, str, int]  # (scan, viewpoint, view)
 _BOX = re.compile(r"^\s*-?\d+(\.\d+)?(\s+-?\d+(\.\d+)?){3}\s*$")
 _NUMBER = re.compile(r"^\s*\d+(\.\d*)?([eE][-+]?\d+)?\s*$")
+CAPTION_CONTROL = re.compile("[\x00-\x08\x0b-\x1f\x7f-\x9f]")  # C0 but a tab, DEL, C1: no caption holds one
 _OBJECT_KEYS = {"obj_class", "coordinates", "confidence", "caption"}
 _VIEW_KEYS = {"global_cap", "dense_cap"}
 _FIELD_EXAMPLES = {"obj_class": "'chair'", "coordinates": "'10 20 110 220'", "confidence": "'0.87'",
@@ -162,6 +163,10 @@ def _view(path: Path, where: str, entry: Any) -> ViewCaption:
     if "\n" in entry["global_cap"] or "\r" in entry["global_cap"]:
         raise DataError(path, "a caption is one line (the prompt lists one view per line and the model's answer ends "
                               "at a line break)", f"{where}.global_cap")
+    control = CAPTION_CONTROL.search(entry["global_cap"])
+    if control:  # ESC starts a terminal escape sequence: `langnav prompt` prints captions as they are
+        raise DataError(path, f"holds the control character U+{ord(control.group()):04X} (no captioner writes one; "
+                              "printed, an ESC drives the terminal): remove it", f"{where}.global_cap")
     dense = entry.get("dense_cap", [])
     if not isinstance(dense, list):
         raise DataError(path, "expected a list", f"{where}.dense_cap")
@@ -253,3 +258,6 @@ def _check_override(key: Any, text: Any) -> None:
         raise OverrideError(f"{where}: an empty caption (the agent answers with a view's caption)")
     if "\n" in text or "\r" in text:
         raise OverrideError(f"{where}: a caption is one line (the prompt lists one view per line)")
+    control = CAPTION_CONTROL.search(text)
+    if control:
+        raise OverrideError(f"{where}: holds the control character U+{ord(control.group()):04X}")

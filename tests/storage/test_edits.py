@@ -97,6 +97,7 @@ def test_probe_edits_belong_to_one_decision_and_need_it(recorded):
 @pytest.mark.parametrize("text, problem", [
     ("", "cannot be empty"), ("   ", "cannot be empty"), ("x" * (MAX_CAPTION_CHARS + 1), "over the limit of 500"),
     ("two\nlines", "one line"), ("two\rlines", "one line"), ("nul\x00", "NUL"), (None, "expected text"),
+    ("a hall\x1b[2J", r"the control character U\+001B"),
     ("a \udc00 hall", r"half of a UTF-16 surrogate pair \(\\udc00\)"),  # a browser's JSON can carry one
     ("\u202ea kitchen", r"invisible bidirectional control \(U\+202E\)"),
     ("a door ⟨U+202E⟩ylno⟨U+202C⟩ hall", r"holds ⟨U\+202E⟩, ⟨U\+202C⟩, the mark the studio shows in place of an invisible"),

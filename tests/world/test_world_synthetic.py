@@ -107,6 +107,7 @@ BAD_OVERRIDES = [
     ({(SCAN, "a", 12): 7}, "the replacement is text, got int"),
     ({(SCAN, "a", 12): "  "}, "an empty caption"),
     ({(SCAN, "a", 12): "a hall\nway"}, "a caption is one line"),
+    ({(SCAN, "a", 12): "a hall\x1bway"}, "holds the control character U+001B"),
 ]
 
 
