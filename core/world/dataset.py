@@ -115,6 +115,9 @@ class Dataset:
 
     def _check_episode(self, path: Path, index: int, episode: Episode) -> None:
         where = f"[{index}]"
+        if "/" in episode.scan or "\\" in episode.scan or episode.scan in ("", ".", ".."):
+            raise DataError(path, f"{episode.scan!r} is not a scan id (a name such as 7y3sRwLe3Va, its files "
+                                  "connectivity/{scan}_connectivity.json and captions/{scan}.json; not a path)", f"{where}.scan")
         if not self._graph_path(episode.scan).is_file():
             missing = self._graph_path(episode.scan).relative_to(self.root)
             raise DataError(path, f"scan {episode.scan!r} has no navigation graph (no {missing})", f"{where}.scan")
