@@ -11,8 +11,10 @@ three times as many items spread over ten others), then times, each median of ``
 
 * a Browse filter change (`Studio.browse`): *before*, the run's episode rows rebuilt on every
   call, the edit marks reading the whole edit log (`Studio._rows_of_run`, what `episode_rows` did);
-  *after*, the rows kept while `storage.browse.rows_key` is unchanged; and the first change after
-  one more edit (the rows rebuilt once);
+  *after*, the rows kept while `storage.browse.rows_key` is unchanged;
+* the first Browse change after one more edit (the rows rebuilt once): *before*, the edit marks
+  folding the whole edit log; *after*, the studio's kept fold (`storage.chains.ChainLog`) folding
+  only the events since its last rebuild; and whether the rows equal a fresh studio's;
 * the Corrections tab's edit log (`Curation.log_table`, its newest 500 events): *before*, every
   item of every set read for the "in sets" column (the loop reproduced here); *after*, the
   items of the shown edits only (`storage.corrections.memberships`);
@@ -52,6 +54,7 @@ from core.policy import RandomPolicy  # noqa: E402
 from core.world import Dataset  # noqa: E402
 from storage import ModelInfo, open_database, record_run  # noqa: E402
 from storage.browse import rows_key, set_names  # noqa: E402
+from storage.chains import ChainLog  # noqa: E402
 from storage.corrections import review_histories, set_items  # noqa: E402
 from storage.edits import list_edits  # noqa: E402
 from storage.schema import RunRow  # noqa: E402
@@ -115,9 +118,17 @@ def main() -> int:
             print(f"  Browse sort {sort!r:10} search {text!r:10}  before {before:8.1f} ms   after {after:7.1f} ms")
         session = studio.open(Session(), run_id, studio.episode_rows(run_id)[0].instr_id)
         texts = iter(f"a wooden door number {k}" for k in range(10 * args.repeats))
-        first = _ms(lambda: (studio.apply_edit(session, 0, next(texts), "probe", "bench"),
-                             studio.browse(run_id, "all", "", "", False, "instr_id", False)), args.repeats, warm=False)
-        print(f"  Browse right after an edit (edit + rows rebuilt once): {first:8.1f} ms")
+
+        def edit_and_browse(fresh_fold: bool) -> None:
+            studio.apply_edit(session, 0, next(texts), "probe", "bench")
+            if fresh_fold:  # before: the whole edit log folded again (what edit_marks did)
+                studio._chains = ChainLog()  # noqa: SLF001
+            studio.browse(run_id, "all", "", "", False, "instr_id", False)
+        before = _ms(lambda: edit_and_browse(True), args.repeats, warm=False)
+        after = _ms(lambda: edit_and_browse(False), args.repeats, warm=False)
+        same = studio.episode_rows(run_id) == Studio(config).episode_rows(run_id)
+        print(f"  Browse right after an edit (edit + rows rebuilt once)  before {before:8.1f} ms   after {after:7.1f} ms   "
+              f"same rows: {same}")
         before = _ms(lambda: log_table_before(curation), args.repeats)
         after = _ms(curation.log_table, args.repeats)
         same = log_table_before(curation) == curation.log_table()

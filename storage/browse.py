@@ -14,6 +14,7 @@ from core.counterfactual.comparison import RunComparison, compare_runs
 from core.errors import LangNavError
 from core.eval.browse import OfferedCaptions
 from core.eval.rollout import EpisodeRollout, StepResult
+from storage.chains import ChainLog
 from storage.database import Database
 from storage.runs import EpisodeSummary, episode_row, get_run
 from storage.schema import CORRECTION_CHAIN, CaptionEditRow, CorrectionSetRow, EpisodeResultRow, StepDecisionRow
@@ -133,12 +134,13 @@ class EditMarks:
     corrected: set[str]
 
 
-def edit_marks(db: Database, run_id: int) -> EditMarks:
-    """`EditMarks` of a run: one pass over the dataset's edit log (`_chains_in_effect`), one
-    query for the episodes edits were made on, one for the steps offering a corrected view."""
+def edit_marks(db: Database, run_id: int, chains: ChainLog | None = None) -> EditMarks:
+    """`EditMarks` of a run: the dataset's caption chains in effect (``chains``' fold, brought
+    up to date; a fresh one, i.e. one pass over the whole edit log, when None), one query for the
+    episodes edits were made on, one for the steps offering a corrected view."""
     with db.read() as session:
         run = get_run(session, run_id)
-        chains = _chains_in_effect(session, run.dataset_id)
+        chains = (chains or ChainLog()).in_effect(session, run.dataset_id)
         live = {decision for _, decision in chains.values() if decision is not None}
         made = session.execute(select(EpisodeResultRow.instr_id, StepDecisionRow.id)
                                .join(StepDecisionRow, StepDecisionRow.episode_id == EpisodeResultRow.id)
@@ -160,27 +162,6 @@ def _offering(session: Session, run_id: int, views: set[tuple[str, str, int]]) -
                StepDecisionRow.viewpoint.in_({k[1] for k in views}))).all()
     return {instr_id for instr_id, scan, viewpoint, candidates in decisions
             if any((scan, viewpoint, int(c["view"])) in views for c in candidates)}
-
-
-def _chains_in_effect(session: Session, dataset_id: int) -> dict[tuple[str, str, int, str], tuple[str, int | None]]:
-    """The dataset's caption chains ((scan, viewpoint, view, chain): a view's corrections, or its
-    probes at one decision) whose latest event leaves other text than the chain's first old
-    text, each with that text and the decision of the newest edit that wrote it (the edit in
-    effect: None when it was made outside a decision)."""
-    rows = session.execute(select(CaptionEditRow.scan, CaptionEditRow.viewpoint, CaptionEditRow.view, CaptionEditRow.chain,
-                                  CaptionEditRow.action, CaptionEditRow.old_text, CaptionEditRow.new_text,
-                                  CaptionEditRow.decision_id)
-                           .where(CaptionEditRow.dataset_id == dataset_id).order_by(CaptionEditRow.id)).all()
-    first_old: dict[tuple[str, str, int, str], str] = {}
-    head: dict[tuple[str, str, int, str], str] = {}
-    wrote: dict[tuple[tuple[str, str, int, str], str], int | None] = {}  # (chain, text) → decision of its newest edit
-    for scan, viewpoint, view, chain, action, old, new, decision_id in rows:
-        key = (scan, viewpoint, view, chain)
-        first_old.setdefault(key, old)
-        head[key] = new
-        if action == "edit":
-            wrote[(key, new)] = decision_id
-    return {key: (text, wrote.get((key, text))) for key, text in head.items() if text != first_old[key]}
 
 
 def live_edit_ids(db: Database) -> list[int]:

@@ -40,6 +40,7 @@ from core.textfiles import reveal_controls
 from core.world.captions import CaptionSource
 from core.world.topdown import TopDownMap, topdown_map
 from storage.blames import episode_blame, other_dataset, run_source
+from storage.chains import ChainLog
 from storage.browse import (
     DecisionStats, StoredEpisode, decision_stats, decisions_key, edit_marks, offered_captions, rows_key, run_episodes,
     stored_episode,
@@ -71,6 +72,7 @@ class Studio:
         self._policy_weights = functools.cache(functools.partial(policy_digest, self.policy))
         self._offered = functools.lru_cache(maxsize=16)(self._offered_of_run)
         self._rows = functools.lru_cache(maxsize=8)(self._rows_of_run)
+        self._chains = ChainLog()  # the edit log's fold, brought up to date by each rebuild of the rows
 
     # ------------------------------------------------------------------ browse
     def runs(self) -> list[tuple[str, int]]:
@@ -98,9 +100,10 @@ class Studio:
     def _rows_of_run(self, run_id: int, split: str, key: tuple[int, ...]) -> tuple[EpisodeRow, ...]:
         """`episode_rows` built afresh; cached by (run, split, `storage.browse.rows_key`): what they
         are read from only grows, so while the key is unchanged (a sort, a filter, a keystroke)
-        they are what they were, and the edit marks, which read the whole edit log (≈2 s on
-        100,000 edits), are not read again; any edit, undo or import changes the key."""
-        marks = edit_marks(self.db, run_id)
+        they are what they were; any edit, undo or import changes the key. The edit marks fold
+        only the events logged since the last rebuild (`storage.chains.ChainLog`), not the whole
+        log again (≈1.3 s on 100,000 edits)."""
+        marks = edit_marks(self.db, run_id, self._chains)
         stats = decision_stats(self.db, run_id)
         offered = self._offered(int(run_id), decisions_key(self.db, int(run_id)))
         rows = []

@@ -412,6 +412,26 @@ def test_browse_rows_kept_between_filters_follow_edits_made_elsewhere(studio, st
     assert cells["1_0"] == "undone" and studio.episode_rows(run_id) is not studio.episode_rows(run_id)  # a fresh list each call
 
 
+def test_rows_rebuilt_after_edits_are_what_a_fresh_studio_builds(studio, studio_config):
+    """The rows rebuilt after an edit from the kept fold of the edit log (`storage.chains.ChainLog`:
+    only the events since the last rebuild read) equal a fresh studio's, whose fold reads the
+    whole log: after a correction, a probe, an undo and an edit made by another page."""
+    run_id = studio_config.run_id
+    studio.episode_rows(run_id)  # the fold made once, before any edit
+    session = studio.open(Session(), run_id, "1_0")
+    other = Studio(studio_config)
+    changes = [lambda s: studio.apply_edit(s, 0, "a wooden staircase", "correction", "tester"),
+               lambda s: studio.apply_edit(s, 0, "a marble hall", "probe", "tester"),
+               lambda s: studio.undo(s, "tester"),
+               lambda s: (other.apply_edit(other.open(Session(), run_id, "1_1"), 0, "a stone staircase", "correction",
+                                           "someone else"), s)[1]]
+    for change in changes:
+        session = change(session)
+        assert studio.episode_rows(run_id) == Studio(studio_config).episode_rows(run_id)
+    cells = {row[0]: row[RUN_COLUMNS["edits"]] for row in studio.browse(run_id, "all", "", "", False, "instr_id", False)[0]}
+    assert cells["1_1"] == "yes" and cells["1_0"] in ("yes", "view")
+
+
 def test_replay_re_runs_say_when_the_studio_model_is_not_the_runs(studio, studio_config, tiny_lm, tmp_path, monkeypatch):
     monkeypatch.setattr(tiny_lm, "model_dir", "tiny-lm")  # the path the fixture's run records
     session = studio.apply_edit(studio.open(Session(), studio_config.run_id, "1_0"), 0, "a kitchen", "probe", "tester")

@@ -1,0 +1,88 @@
+"""A dataset's caption chains folded from its edit log, kept between calls: the first fold reads
+the whole log, later ones only the events appended since (what the studio's Browse needs after
+each edit, where reading 100,000 events again took over a second). Read-only; depends on the
+schema only.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from storage.schema import CaptionEditRow
+
+ChainKey = tuple[str, str, int, str]  # (scan, viewpoint, view, chain): a view's corrections, or its probes at one decision
+EVENT_COLUMNS = (CaptionEditRow.id, CaptionEditRow.scan, CaptionEditRow.viewpoint, CaptionEditRow.view, CaptionEditRow.chain,
+                 CaptionEditRow.action, CaptionEditRow.old_text, CaptionEditRow.new_text, CaptionEditRow.decision_id)
+
+
+@dataclass
+class ChainFold:
+    """The events of one dataset's log folded in id order: each chain's first old text, per
+    (chain, text) the decision of the newest edit that wrote it, and ``effect``, the chains in
+    effect so far (`in_effect`); ``count`` events folded, the newest of id ``newest``."""
+
+    first_old: dict[ChainKey, str] = field(default_factory=dict)
+    wrote: dict[tuple[ChainKey, str], int | None] = field(default_factory=dict)
+    effect: dict[ChainKey, tuple[str, int | None]] = field(default_factory=dict)
+    count: int = 0
+    newest: int = 0
+
+    def add(self, rows) -> None:
+        """Fold ``rows`` (`EVENT_COLUMNS`, ids ascending and above `newest`)."""
+        for event_id, scan, viewpoint, view, chain, action, old, new, decision_id in rows:
+            key = (scan, viewpoint, view, chain)
+            self.first_old.setdefault(key, old)
+            if action == "edit":
+                self.wrote[(key, new)] = decision_id
+            if new != self.first_old[key]:
+                self.effect[key] = (new, self.wrote.get((key, new)))
+            else:
+                self.effect.pop(key, None)
+            self.count += 1
+            self.newest = event_id
+
+    def in_effect(self) -> dict[ChainKey, tuple[str, int | None]]:
+        """The chains whose latest text is not their first old text, each with that text and the
+        decision of the newest edit that wrote it (None: made outside a decision); a copy."""
+        return dict(self.effect)
+
+
+class ChainLog:
+    """Caption chains in effect per dataset of one database, brought up to date on each call.
+
+    The edit log only grows (an edit, an undo or an import appends; no event is updated or
+    deleted), so a call folds the events above the newest one folded. An event that turns up
+    below it (PostgreSQL hands out ids before commit, so a transaction can commit a lower id
+    after a higher one was read) shows as a count that does not add up, and the fold starts
+    over from the whole log: the answer is always the whole log's fold in id order. Safe to
+    share between threads (one fold at a time)."""
+
+    def __init__(self):
+        self._folds: dict[int, ChainFold] = {}
+        self._lock = threading.Lock()
+
+    def in_effect(self, session: Session, dataset_id: int) -> dict[ChainKey, tuple[str, int | None]]:
+        """`ChainFold.in_effect` of the dataset's whole edit log as ``session`` reads it."""
+        with self._lock:
+            fold = self._folds.get(dataset_id, ChainFold())
+            fold = _brought_up_to_date(session, dataset_id, fold)
+            self._folds[dataset_id] = fold
+            return fold.in_effect()
+
+
+def _brought_up_to_date(session: Session, dataset_id: int, fold: ChainFold) -> ChainFold:
+    """``fold`` with the dataset's events above its newest added, or a fresh fold of the whole
+    log when the log holds events at or below that id that ``fold`` has not seen."""
+    mine = CaptionEditRow.dataset_id == dataset_id
+    rows = session.execute(select(*EVENT_COLUMNS).where(mine, CaptionEditRow.id > fold.newest).order_by(CaptionEditRow.id)).all()
+    bound = rows[-1][0] if rows else fold.newest
+    total = session.scalar(select(func.count()).select_from(CaptionEditRow).where(mine, CaptionEditRow.id <= bound))
+    if total != fold.count + len(rows):  # an event committed late below the newest folded: fold it all again
+        fold = ChainFold()
+        rows = session.execute(select(*EVENT_COLUMNS).where(mine, CaptionEditRow.id <= bound).order_by(CaptionEditRow.id)).all()
+    fold.add(rows)
+    return fold

@@ -1,0 +1,83 @@
+"""The edit log's fold kept between calls (`storage.chains.ChainLog`): brought up to date by the
+events appended since, it answers what a fold of the whole log answers, also when an event
+commits below the newest one it has folded."""
+
+from __future__ import annotations
+
+from sqlalchemy import func, select
+
+from storage import episode_steps, record_edit, undo_edit
+from storage.browse import edit_marks
+from storage.chains import ChainLog
+from storage.schema import CORRECTION_CHAIN, CaptionEditRow, RunRow, probe_chain
+
+
+def _whole_log(db, dataset_id):
+    """The chains in effect read from the whole log in id order (what `edit_marks` read before
+    the fold was kept): {chain: (latest text, decision of the newest edit that wrote it)}."""
+    with db.read() as session:
+        rows = session.execute(select(CaptionEditRow.scan, CaptionEditRow.viewpoint, CaptionEditRow.view,
+                                      CaptionEditRow.chain, CaptionEditRow.action, CaptionEditRow.old_text,
+                                      CaptionEditRow.new_text, CaptionEditRow.decision_id)
+                               .where(CaptionEditRow.dataset_id == dataset_id).order_by(CaptionEditRow.id)).all()
+    first, head, wrote = {}, {}, {}
+    for scan, viewpoint, view, chain, action, old, new, decision_id in rows:
+        key = (scan, viewpoint, view, chain)
+        first.setdefault(key, old)
+        head[key] = new
+        if action == "edit":
+            wrote[(key, new)] = decision_id
+    return {key: (text, wrote.get((key, text))) for key, text in head.items() if text != first[key]}
+
+
+def _kept_fold(db, log, dataset_id):
+    with db.read() as session:
+        return log.in_effect(session, dataset_id)
+
+
+def _dataset_id(db, run_id):
+    with db.read() as session:
+        return session.scalar(select(RunRow.dataset_id).where(RunRow.id == run_id))
+
+
+def test_a_kept_fold_answers_what_the_whole_log_answers_after_each_edit_and_undo(recorded):
+    db, dataset, run_id = recorded
+    dataset_id, log = _dataset_id(db, run_id), ChainLog()
+    decision = episode_steps(db, run_id, "1_1")[1]
+    views = [c["view"] for c in decision["candidates"]]
+    assert _kept_fold(db, log, dataset_id) == {} and edit_marks(db, run_id, log).edited == set()
+    fix = record_edit(db, dataset, "synth01", "a", views[1], "a corridor", scope="correction", author="ann")
+    steps = [lambda: record_edit(db, dataset, "synth01", "a", views[1], "a long corridor", scope="correction",
+                                 author="bob", parent_id=fix.id),
+             lambda: record_edit(db, dataset, "synth01", "a", views[0], "a staircase", scope="probe", author="ann",
+                                 decision_id=decision["id"]),
+             lambda: undo_edit(db, fix.id + 2, author="ann"),  # the probe undone: its chain reads its original again
+             lambda: undo_edit(db, fix.id + 3, author="ann"),  # ... and redone
+             lambda: record_edit(db, dataset, "synth01", "a", views[2], "a lamp", scope="correction", author="ann")]
+    for step in steps:
+        assert _kept_fold(db, log, dataset_id) == _whole_log(db, dataset_id)
+        step()
+        assert edit_marks(db, run_id, log) == edit_marks(db, run_id)  # the kept fold's marks, a fresh fold's
+    assert _kept_fold(db, log, dataset_id) == _whole_log(db, dataset_id)
+    assert _kept_fold(db, log, dataset_id)[("synth01", "a", views[0], probe_chain(decision["id"]))][1] == decision["id"]
+
+
+def test_an_event_committed_below_the_newest_folded_makes_the_fold_start_over(recorded):
+    """PostgreSQL hands out ids before commit: an edit begun earlier can commit a lower id after a
+    higher one was folded. The fold sees the count not add up and reads the whole log again."""
+    db, dataset, run_id = recorded
+    dataset_id, log = _dataset_id(db, run_id), ChainLog()
+    first = record_edit(db, dataset, "synth01", "a", 12, "a wooden table", scope="correction", author="ann")
+
+    def insert(event_id, view, text):
+        db.write(lambda s: s.add(CaptionEditRow(id=event_id, dataset_id=dataset_id, scan="synth01", viewpoint="a", view=view,
+                                                scope="correction", chain=CORRECTION_CHAIN, action="edit",
+                                                old_text=f"a view {view}", new_text=text, author="bob")))
+
+    insert(first.id + 10, 13, "a red door")
+    assert set(_kept_fold(db, log, dataset_id)) == {("synth01", "a", 12, CORRECTION_CHAIN), ("synth01", "a", 13, CORRECTION_CHAIN)}
+    insert(first.id + 5, 14, "a late staircase")  # committed after id first.id + 10 was read
+    with db.read() as session:
+        assert session.scalar(select(func.count()).select_from(CaptionEditRow)) == 3
+    assert _kept_fold(db, log, dataset_id) == _whole_log(db, dataset_id)
+    assert _kept_fold(db, log, dataset_id)[("synth01", "a", 14, CORRECTION_CHAIN)] == ("a late staircase", None)
