@@ -123,6 +123,9 @@ def offered_captions(db: Database, run_id: int) -> dict[str, OfferedCaptions]:
     return {instr_id: OfferedCaptions(tuple(texts)) for instr_id, texts in found.items()}
 
 
+ViewKey = tuple[str, str, int]  # (scan, viewpoint, view)
+
+
 @dataclass(frozen=True)
 class EditMarks:
     """Which of a run's episodes Browse marks: ``edited`` (an edit made on one of its decisions
@@ -134,10 +137,13 @@ class EditMarks:
     corrected: set[str]
 
 
-def edit_marks(db: Database, run_id: int, chains: ChainLog | None = None) -> EditMarks:
+def edit_marks(db: Database, run_id: int, chains: ChainLog | None = None,
+               offerings: dict[ViewKey, frozenset[str]] | None = None) -> EditMarks:
     """`EditMarks` of a run: the dataset's caption chains in effect (``chains``' fold, brought
     up to date; a fresh one, i.e. one pass over the whole edit log, when None), one query for the
-    episodes edits were made on, one for the steps offering a corrected view."""
+    episodes edits were made on, and the episodes offering a corrected view: from ``offerings``
+    (the run's `view_offerings`, when the caller keeps them), else one query for the steps at the
+    corrected views' viewpoints."""
     with db.read() as session:
         run = get_run(session, run_id)
         chains = (chains or ChainLog()).in_effect(session, run.dataset_id)
@@ -147,11 +153,30 @@ def edit_marks(db: Database, run_id: int, chains: ChainLog | None = None) -> Edi
                                .join(CaptionEditRow, CaptionEditRow.decision_id == StepDecisionRow.id)
                                .where(EpisodeResultRow.run_id == run_id).distinct()).all()
         edited = {instr_id for instr_id, decision_id in made if decision_id in live}
-        corrected = _offering(session, run_id, {key[:3] for key in chains if key[3] == CORRECTION_CHAIN})
+        views = {key[:3] for key in chains if key[3] == CORRECTION_CHAIN}
+        if offerings is None:
+            corrected = _offering(session, run_id, views)
+        else:
+            corrected = set().union(*(offerings[view] for view in views if view in offerings))
     return EditMarks(edited, {instr_id for instr_id, _ in made} - edited, corrected)
 
 
-def _offering(session: Session, run_id: int, views: set[tuple[str, str, int]]) -> set[str]:
+def view_offerings(db: Database, run_id: int) -> dict[ViewKey, frozenset[str]]:
+    """The run's episodes offering each view at some step (its stored decisions' candidates), by
+    (scan, viewpoint, view); one query. A stored decision's candidates never change, so a caller
+    may keep this while `decisions_key` is unchanged."""
+    query = (select(EpisodeResultRow.instr_id, EpisodeResultRow.scan, StepDecisionRow.viewpoint, StepDecisionRow.candidates)
+             .join(StepDecisionRow, StepDecisionRow.episode_id == EpisodeResultRow.id)
+             .where(EpisodeResultRow.run_id == run_id))
+    found: dict[ViewKey, set[str]] = {}
+    with db.read() as session:
+        for instr_id, scan, viewpoint, candidates in session.execute(query):
+            for candidate in candidates or ():
+                found.setdefault((scan, viewpoint, int(candidate["view"])), set()).add(instr_id)
+    return {view: frozenset(ids) for view, ids in found.items()}
+
+
+def _offering(session: Session, run_id: int, views: set[ViewKey]) -> set[str]:
     """instr_ids of the run's episodes that offer one of ``views`` at some step."""
     if not views:
         return set()

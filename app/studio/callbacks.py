@@ -43,7 +43,7 @@ from storage.blames import episode_blame, other_dataset, run_source
 from storage.chains import ChainLog
 from storage.browse import (
     DecisionStats, StoredEpisode, decision_stats, decisions_key, edit_marks, offered_captions, rows_key, run_episodes,
-    stored_episode,
+    stored_episode, view_offerings,
 )
 from storage.counterfactuals import record_counterfactual
 from storage.edits import (
@@ -72,6 +72,7 @@ class Studio:
         self._policy_weights = functools.cache(functools.partial(policy_digest, self.policy))
         self._offered = functools.lru_cache(maxsize=16)(self._offered_of_run)
         self._rows = functools.lru_cache(maxsize=8)(self._rows_of_run)
+        self._offerings = functools.lru_cache(maxsize=8)(self._offerings_of_run)
         self._chains = ChainLog()  # the edit log's fold, brought up to date by each rebuild of the rows
 
     # ------------------------------------------------------------------ browse
@@ -102,10 +103,12 @@ class Studio:
         are read from only grows, so while the key is unchanged (a sort, a filter, a keystroke)
         they are what they were; any edit, undo or import changes the key. The edit marks fold
         only the events logged since the last rebuild (`storage.chains.ChainLog`), not the whole
-        log again (≈1.3 s on 100,000 edits)."""
-        marks = edit_marks(self.db, run_id, self._chains)
+        log again (≈1.3 s on 100,000 edits), and find the episodes offering a corrected view in
+        the run's `view_offerings`, read once per run (its decisions never change)."""
+        decided_key = decisions_key(self.db, int(run_id))
+        marks = edit_marks(self.db, run_id, self._chains, self._offerings(int(run_id), decided_key))
         stats = decision_stats(self.db, run_id)
-        offered = self._offered(int(run_id), decisions_key(self.db, int(run_id)))
+        offered = self._offered(int(run_id), decided_key)
         rows = []
         for summary in run_episodes(self.db, run_id):
             episode, index = self.dataset.episode(split, summary.instr_id)
@@ -122,6 +125,10 @@ class Studio:
         decision's candidates never change, so a search reads and normalises them once per run,
         not per keystroke (≈0.2 s on a 1,000-episode run), and again only when decisions are added."""
         return offered_captions(self.db, run_id)
+
+    def _offerings_of_run(self, run_id: int, key: tuple[int, int]) -> dict:
+        """`storage.browse.view_offerings` of a run; cached by (run, `decisions_key`), as `_offered_of_run`."""
+        return view_offerings(self.db, run_id)
 
     def browse(self, run_id: int | None, outcome: str, text: str, scan: str, edited_only: bool,
                sort: str, descending: bool, rows: Sequence[EpisodeRow] | None = None) -> tuple[list[list[Any]], str, list[str]]:

@@ -7,7 +7,7 @@ from __future__ import annotations
 from sqlalchemy import func, select
 
 from storage import episode_steps, record_edit, undo_edit
-from storage.browse import edit_marks
+from storage.browse import edit_marks, run_episodes, view_offerings
 from storage.chains import ChainLog
 from storage.schema import CORRECTION_CHAIN, CaptionEditRow, RunRow, probe_chain
 
@@ -47,19 +47,22 @@ def test_a_kept_fold_answers_what_the_whole_log_answers_after_each_edit_and_undo
     views = [c["view"] for c in decision["candidates"]]
     assert _kept_fold(db, log, dataset_id) == {} and edit_marks(db, run_id, log).edited == set()
     fix = record_edit(db, dataset, "synth01", "a", views[1], "a corridor", scope="correction", author="ann")
+    last = {}  # the newest event logged by the steps so far
     steps = [lambda: record_edit(db, dataset, "synth01", "a", views[1], "a long corridor", scope="correction",
                                  author="bob", parent_id=fix.id),
              lambda: record_edit(db, dataset, "synth01", "a", views[0], "a staircase", scope="probe", author="ann",
                                  decision_id=decision["id"]),
-             lambda: undo_edit(db, fix.id + 2, author="ann"),  # the probe undone: its chain reads its original again
-             lambda: undo_edit(db, fix.id + 3, author="ann"),  # ... and redone
+             lambda: undo_edit(db, last["event"].id, author="ann"),  # the probe undone: its chain reads its original again
+             lambda: undo_edit(db, last["event"].id, author="ann"),  # ... and redone
              lambda: record_edit(db, dataset, "synth01", "a", views[2], "a lamp", scope="correction", author="ann")]
+    offerings = view_offerings(db, run_id)
     for step in steps:
         assert _kept_fold(db, log, dataset_id) == _whole_log(db, dataset_id)
-        step()
-        assert edit_marks(db, run_id, log) == edit_marks(db, run_id)  # the kept fold's marks, a fresh fold's
+        last["event"] = step()
+        assert edit_marks(db, run_id, log, offerings) == edit_marks(db, run_id)  # kept fold and offerings, fresh queries
     assert _kept_fold(db, log, dataset_id) == _whole_log(db, dataset_id)
     assert _kept_fold(db, log, dataset_id)[("synth01", "a", views[0], probe_chain(decision["id"]))][1] == decision["id"]
+    assert "1_1" in edit_marks(db, run_id, log, offerings).corrected  # it offers the corrected views
 
 
 def test_an_event_committed_below_the_newest_folded_makes_the_fold_start_over(recorded):
@@ -81,3 +84,13 @@ def test_an_event_committed_below_the_newest_folded_makes_the_fold_start_over(re
         assert session.scalar(select(func.count()).select_from(CaptionEditRow)) == 3
     assert _kept_fold(db, log, dataset_id) == _whole_log(db, dataset_id)
     assert _kept_fold(db, log, dataset_id)[("synth01", "a", 14, CORRECTION_CHAIN)] == ("a late staircase", None)
+
+
+def test_view_offerings_are_the_episodes_whose_steps_offer_each_view(recorded):
+    db, _, run_id = recorded
+    expected: dict = {}
+    for episode in run_episodes(db, run_id):
+        for step in episode_steps(db, run_id, episode.instr_id):
+            for candidate in step["candidates"]:
+                expected.setdefault((episode.scan, step["viewpoint"], candidate["view"]), set()).add(episode.instr_id)
+    assert view_offerings(db, run_id) == {view: frozenset(ids) for view, ids in expected.items()} and expected
