@@ -25,6 +25,8 @@ _NUMBER = re.compile(r"^\s*\d+(\.\d*)?([eE][-+]?\d+)?\s*$")
 CAPTION_CONTROL = re.compile("[\x00-\x08\x0b-\x1f\x7f-\x9f]")  # C0 but a tab, DEL, C1: no caption holds one
 _OBJECT_KEYS = {"obj_class", "coordinates", "confidence", "caption"}
 _VIEW_KEYS = {"global_cap", "dense_cap"}
+_VIEW_ORDER = tuple(str(view) for view in range(VIEWS_PER_VIEWPOINT))  # a viewpoint's view keys, "0".."35"
+_VIEW_NAMES = frozenset(_VIEW_ORDER)
 _FIELD_EXAMPLES = {"obj_class": "'chair'", "coordinates": "'10 20 110 220'", "confidence": "'0.87'",
                    "caption": "'a wooden chair'"}
 
@@ -134,6 +136,8 @@ def parse_caption_file(path: Path, data: Any) -> dict[str, tuple[ViewCaption, ..
 def _viewpoint_views(path: Path, vp: str, views: Any) -> tuple[ViewCaption, ...]:
     if not isinstance(views, dict):
         raise DataError(path, "expected an object keyed by view index", vp)
+    if views.keys() == _VIEW_NAMES:  # the usual viewpoint: each view checked before any message is built
+        return tuple(_well_formed(views[key]) or _view(path, f"{vp}.{key}", views[key]) for key in _VIEW_ORDER)
     result = []
     for view in range(VIEWS_PER_VIEWPOINT):
         key = str(view)
@@ -144,6 +148,31 @@ def _viewpoint_views(path: Path, vp: str, views: Any) -> tuple[ViewCaption, ...]
     if extra:
         raise DataError(path, f"unknown view key(s) {sorted(extra)}", vp)
     return tuple(result)
+
+
+def _well_formed(entry: Any) -> ViewCaption | None:
+    """The view's caption when ``entry`` passes every check `_view` makes, else None (for `_view`
+    to say what is wrong): `_view`'s answer on a good view, reached without the key names, key
+    sets and sorted lists `_view` builds for its messages (a real R2R split's caption files hold
+    275,000 views and 450,000 objects)."""
+    if type(entry) is not dict or not (len(entry) == 1 or (len(entry) == 2 and "dense_cap" in entry)):
+        return None
+    text, dense = entry.get("global_cap"), entry.get("dense_cap", [])
+    if type(text) is not str or not text.strip() or "\n" in text or "\r" in text or type(dense) is not list:
+        return None
+    objects = []
+    for obj in dense:
+        if type(obj) is not dict or len(obj) != 4:
+            return None
+        try:
+            fields = obj["obj_class"], obj["coordinates"], obj["confidence"], obj["caption"]
+        except KeyError:
+            return None
+        if (type(fields[0]) is not str or type(fields[1]) is not str or type(fields[2]) is not str
+                or type(fields[3]) is not str or _BOX.match(fields[1]) is None or _NUMBER.match(fields[2]) is None):
+            return None
+        objects.append(DetectedObject(*fields))
+    return ViewCaption(text, tuple(objects))
 
 
 def _view(path: Path, where: str, entry: Any) -> ViewCaption:

@@ -62,3 +62,18 @@ def test_after_climbing_stairs_level_neighbours_read_as_down(r2r_dataset):
                 assert direction_phrase(move.view, b.view).endswith(" and 30 degree down is, ")
             climbs += bool(level)
     assert climbs > 20
+
+
+def test_caption_files_read_as_every_views_checks_read_them(r2r_dataset):
+    """A good view is read by `_well_formed` without `_view`'s messages being built; the captions
+    must be exactly what `_view`'s checks give, view by view, on real caption files (five scans:
+    about 25,000 views and their detected objects)."""
+    from core.textfiles import read_json
+    from core.world.captions import _view, parse_caption_file  # noqa: PLC2701
+
+    for scan in sorted({e.scan for e in r2r_dataset.episodes("val_seen")})[:5]:
+        path = r2r_dataset.root / "captions" / f"{scan}.json"
+        data = read_json(path)
+        checked = {vp: tuple(_view(path, f"{vp}.{v}", views[str(v)]) for v in range(36)) for vp, views in data.items()}
+        assert parse_caption_file(path, data) == checked
+        assert any(view.dense_cap for views in checked.values() for view in views)
