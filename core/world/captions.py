@@ -158,7 +158,8 @@ def _well_formed(entry: Any) -> ViewCaption | None:
     if type(entry) is not dict or not (len(entry) == 1 or (len(entry) == 2 and "dense_cap" in entry)):
         return None
     text, dense = entry.get("global_cap"), entry.get("dense_cap", [])
-    if type(text) is not str or not text.strip() or "\n" in text or "\r" in text or type(dense) is not list:
+    if (type(text) is not str or not text.strip() or "\n" in text or "\r" in text or CAPTION_CONTROL.search(text)
+            or type(dense) is not list):
         return None
     objects = []
     for obj in dense:
@@ -169,7 +170,8 @@ def _well_formed(entry: Any) -> ViewCaption | None:
         except KeyError:
             return None
         if (type(fields[0]) is not str or type(fields[1]) is not str or type(fields[2]) is not str
-                or type(fields[3]) is not str or _BOX.match(fields[1]) is None or _NUMBER.match(fields[2]) is None):
+                or type(fields[3]) is not str or _BOX.match(fields[1]) is None or _NUMBER.match(fields[2]) is None
+                or float(fields[2]) > 1):
             return None
         objects.append(DetectedObject(*fields))
     return ViewCaption(text, tuple(objects))
