@@ -2,7 +2,7 @@
 side by side: a real R2R split's run with a large edit log and many correction sets.
 
     .venv/bin/python bench/bench_studio_scale.py [--data ../shared/data/r2r] [--split val_seen]
-        [--edits 100000] [--records 10000] [--repeats 5]
+        [--edits 100000] [--records 10000] [--repeats 5] [--export]
 
 Records a random walk of every instruction of the split into a temporary SQLite database (its
 decisions offer real captions; no model is needed), appends ``--edits`` edit events and 11
@@ -13,13 +13,20 @@ three times as many items spread over ten others), then times, each median of ``
   call, the edit marks reading the whole edit log (`Studio._rows_of_run`, what `episode_rows` did);
   *after*, the rows kept while `storage.browse.rows_key` is unchanged;
 * the first Browse change after one more edit (the rows rebuilt once): *before*, the edit marks
-  folding the whole edit log; *after*, the studio's kept fold (`storage.chains.ChainLog`) folding
-  only the events since its last rebuild; and whether the rows equal a fresh studio's;
+  folding the whole edit log and reading the steps at every corrected view's viewpoint; *after*,
+  the studio's kept fold (`storage.chains.ChainLog`) folding only the events since its last
+  rebuild, and the run's `storage.browse.view_offerings` read once; and whether the rows equal a
+  fresh studio's;
 * the Corrections tab's edit log (`Curation.log_table`, its newest 500 events): *before*, every
   item of every set read for the "in sets" column (the loop reproduced here); *after*, the
   items of the shown edits only (`storage.corrections.memberships`);
 * a set's items table (`Curation.items`): *before*, every item of the largest set; *after*,
-  its first `app.studio.curation.ITEMS_SHOWN`.
+  its first `app.studio.curation.ITEMS_SHOWN`;
+* the Compare tab (`Compare.compare`) of the run against a second random run of the split:
+  *before*, every drawn sign-flip test by `scipy.stats.permutation_test`; *after*,
+  `core.eval.significance._drawn_sign_flip_p`; and whether the comparisons are equal;
+* with ``--export``, `storage.export.export_set` of the largest set once (what ``langnav export``
+  runs; one process), wall time.
 
 Prints the figures with the machine.
 """
@@ -27,12 +34,14 @@ Prints the figures with the machine.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import platform
 import random
 import statistics
 import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Any, Callable
 
@@ -46,10 +55,11 @@ from bench_storage import decisions, insert_curation, insert_edits  # noqa: E402
 from timing import times_ms  # noqa: E402
 from app.studio import StudioConfig  # noqa: E402
 from app.studio.callbacks import Studio  # noqa: E402
+from app.studio.compare import Compare  # noqa: E402
 from app.studio.curation import Curation, items_table  # noqa: E402
 from app.studio.session import Session  # noqa: E402
 from app.studio.views import shown_cells  # noqa: E402
-from core.eval import run_rollouts, score_rollouts  # noqa: E402
+from core.eval import run_rollouts, score_rollouts, significance  # noqa: E402
 from core.policy import RandomPolicy  # noqa: E402
 from core.world import Dataset  # noqa: E402
 from storage import ModelInfo, open_database, record_run  # noqa: E402
@@ -57,6 +67,7 @@ from storage.browse import rows_key, set_names  # noqa: E402
 from storage.chains import ChainLog  # noqa: E402
 from storage.corrections import review_histories, set_items  # noqa: E402
 from storage.edits import list_edits  # noqa: E402
+from storage.export import export_set  # noqa: E402
 from storage.schema import RunRow  # noqa: E402
 
 
@@ -74,6 +85,34 @@ def log_table_before(curation: Curation, limit: int = 500) -> list[list[Any]]:
     return shown_cells([[e.id, e.created_at.strftime("%Y-%m-%d %H:%M:%S"), e.action, e.scope, f"{e.viewpoint} view {e.view}",
                          e.old_text, e.new_text, e.author, "; ".join(memberships.get(e.id, []))]
                         for e in list_edits(curation.db, limit=limit)])
+
+
+def scipy_sign_flip_p(sums: Any, statistic: Callable, seed: int) -> float:
+    """A drawn sign-flip test as `core.eval.significance._sign_flip_p` ran it before 18 Dec: scipy's own loop."""
+    import numpy as np
+    from scipy import stats
+
+    return float(stats.permutation_test((sums,), statistic, permutation_type="samples", vectorized=True,
+                                        n_resamples=significance.RESAMPLES, batch=significance.BATCH,
+                                        rng=np.random.default_rng(seed)).pvalue)
+
+
+@contextlib.contextmanager
+def sign_flips_by_scipy():
+    """Within the block, drawn sign-flip tests go to `scipy_sign_flip_p` (the code before)."""
+    kept = significance._drawn_sign_flip_p  # noqa: SLF001
+    significance._drawn_sign_flip_p = scipy_sign_flip_p  # noqa: SLF001
+    try:
+        yield
+    finally:
+        significance._drawn_sign_flip_p = kept  # noqa: SLF001
+
+
+def second_run(db: Any, dataset: Dataset, split: str) -> int:
+    """Another random run of ``split`` (seed 2), for Compare."""
+    rollouts = run_rollouts(dataset, dataset.instructions(split), RandomPolicy(2))
+    metrics, _ = score_rollouts(dataset, split, rollouts)
+    return record_run(db, dataset, ModelInfo("random", revision="seed=2"), split, "greedy", rollouts, metrics)
 
 
 def grown_database(dataset: Dataset, split: str, url: str, edits: int, records: int) -> tuple[Any, int]:
@@ -97,6 +136,7 @@ def main() -> int:
     parser.add_argument("--edits", type=int, default=100_000)
     parser.add_argument("--records", type=int, default=10_000)
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--export", action="store_true", help="also time an export of the largest set (tens of seconds)")
     args = parser.parse_args()
     dataset = Dataset(args.data)
     with tempfile.TemporaryDirectory() as folder:
@@ -119,13 +159,16 @@ def main() -> int:
         session = studio.open(Session(), run_id, studio.episode_rows(run_id)[0].instr_id)
         texts = iter(f"a wooden door number {k}" for k in range(10 * args.repeats))
 
-        def edit_and_browse(fresh_fold: bool) -> None:
-            studio.apply_edit(session, 0, next(texts), "probe", "bench")
-            if fresh_fold:  # before: the whole edit log folded again (what edit_marks did)
-                studio._chains = ChainLog()  # noqa: SLF001
-            studio.browse(run_id, "all", "", "", False, "instr_id", False)
-        before = _ms(lambda: edit_and_browse(True), args.repeats, warm=False)
-        after = _ms(lambda: edit_and_browse(False), args.repeats, warm=False)
+        old = Studio(config)  # before: the whole edit log folded and the corrected views' steps read on each rebuild
+        old._offerings = lambda run, key: None  # noqa: SLF001
+
+        def edit_and_browse(on: Studio) -> None:
+            on.apply_edit(session, 0, next(texts), "probe", "bench")
+            if on is old:
+                old._chains = ChainLog()  # noqa: SLF001
+            on.browse(run_id, "all", "", "", False, "instr_id", False)
+        before = _ms(lambda: edit_and_browse(old), args.repeats, warm=False)
+        after = _ms(lambda: edit_and_browse(studio), args.repeats, warm=False)
         same = studio.episode_rows(run_id) == Studio(config).episode_rows(run_id)
         print(f"  Browse right after an edit (edit + rows rebuilt once)  before {before:8.1f} ms   after {after:7.1f} ms   "
               f"same rows: {same}")
@@ -137,6 +180,18 @@ def main() -> int:
         after = _ms(lambda: curation.items(largest), args.repeats)
         print(f"  items of {largest!r}  before {before:8.1f} ms ({sets[largest]:,} rows)   "
               f"after {after:7.1f} ms ({len(curation.items(largest))} rows)")
+        other, compare = second_run(db, dataset, split), Compare(studio)
+        with sign_flips_by_scipy():
+            before = _ms(lambda: compare.compare(run_id, other, "sr"), args.repeats)
+            old_view = compare.compare(run_id, other, "sr")
+        after = _ms(lambda: compare.compare(run_id, other, "sr"), args.repeats)
+        same = compare.compare(run_id, other, "sr").comparison == old_view.comparison
+        print(f"  Compare run {run_id} vs run {other}  before {before:8.1f} ms   after {after:7.1f} ms   same numbers: {same}")
+        if args.export:
+            started = time.perf_counter()
+            manifest = export_set(db, largest, Path(folder) / "export", workers=1)
+            print(f"  export of {largest!r}: {time.perf_counter() - started:.1f} s ({manifest['counts']['records']:,} records, "
+                  f"{manifest['counts']['train_examples']:,} training examples, {manifest['counts']['caption_files']} caption files)")
         db.close()
     return 0
 
