@@ -10,7 +10,9 @@ correction sets as bench/bench_storage.py makes them (``--records`` accepted ite
 three times as many items spread over ten others), then times, each median of ``--repeats``:
 
 * a Browse filter change (`Studio.browse`): *before*, the run's episode rows rebuilt on every
-  call, the edit marks reading the whole edit log (`Studio._rows_of_run`, what `episode_rows` did);
+  call, the edit marks reading the whole edit log and the steps at the corrected viewpoints
+  (`Studio._rows_of_run` with a fresh `storage.chains.ChainLog` and no view offerings: what
+  `episode_rows` did);
   *after*, the rows kept while `storage.browse.rows_key` is unchanged;
 * the first Browse change after one more edit (the rows rebuilt once): *before*, the edit marks
   folding the whole edit log and reading the steps at every corrected view's viewpoint; *after*,
@@ -150,23 +152,22 @@ def main() -> int:
               f"{len(sets)} sets of {sum(sets.values()):,} items (largest {largest!r}: {sets[largest]:,}); "
               f"{platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, "
               f"1-min load {os.getloadavg()[0]:.2f}")
+        old = Studio(config)  # before: the whole edit log folded and the corrected views' steps read on each rebuild
+        old._offerings = lambda run, key: None  # noqa: SLF001
+
+        def old_rows() -> list:
+            old._chains = ChainLog()  # noqa: SLF001
+            return list(old._rows_of_run(run_id, split, rows_key(db, run_id)))  # noqa: SLF001
         for sort, text in (("instr_id", ""), ("ne", "kitchen")):
-            before = _ms(lambda: studio.browse(run_id, "all", text, "", False, sort, True,
-                                               rows=list(studio._rows_of_run(run_id, split, rows_key(db, run_id)))),  # noqa: SLF001
-                         args.repeats)
+            before = _ms(lambda: studio.browse(run_id, "all", text, "", False, sort, True, rows=old_rows()), args.repeats)
             after = _ms(lambda: studio.browse(run_id, "all", text, "", False, sort, True), args.repeats)
             print(f"  Browse sort {sort!r:10} search {text!r:10}  before {before:8.1f} ms   after {after:7.1f} ms")
         session = studio.open(Session(), run_id, studio.episode_rows(run_id)[0].instr_id)
         texts = iter(f"a wooden door number {k}" for k in range(10 * args.repeats))
 
-        old = Studio(config)  # before: the whole edit log folded and the corrected views' steps read on each rebuild
-        old._offerings = lambda run, key: None  # noqa: SLF001
-
         def edit_and_browse(on: Studio) -> None:
             on.apply_edit(session, 0, next(texts), "probe", "bench")
-            if on is old:
-                old._chains = ChainLog()  # noqa: SLF001
-            on.browse(run_id, "all", "", "", False, "instr_id", False)
+            on.browse(run_id, "all", "", "", False, "instr_id", False, rows=old_rows() if on is old else None)
         before = _ms(lambda: edit_and_browse(old), args.repeats, warm=False)
         after = _ms(lambda: edit_and_browse(studio), args.repeats, warm=False)
         same = studio.episode_rows(run_id) == Studio(config).episode_rows(run_id)
