@@ -24,9 +24,7 @@ three times as many items spread over ten others), then times, each median of ``
   items of the shown edits only (`storage.corrections.memberships`);
 * a set's items table (`Curation.items`): *before*, every item of the largest set; *after*,
   its first `app.studio.curation.ITEMS_SHOWN`;
-* the Compare tab (`Compare.compare`) of the run against a second random run of the split:
-  *before*, every drawn sign-flip test by `scipy.stats.permutation_test`; *after*,
-  `core.eval.significance._drawn_sign_flip_p`; and whether the comparisons are equal;
+* the Compare tab (`Compare.compare`) of the run against a second random run of the split;
 * with ``--export``, `storage.export.export_set` of the largest set once (what ``langnav export``
   runs; one process), wall time.
 
@@ -36,7 +34,6 @@ Prints the figures with the machine.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
 import platform
 import random
@@ -61,7 +58,7 @@ from app.studio.compare import Compare  # noqa: E402
 from app.studio.curation import Curation, items_table  # noqa: E402
 from app.studio.session import Session  # noqa: E402
 from app.studio.views import shown_cells  # noqa: E402
-from core.eval import run_rollouts, score_rollouts, significance  # noqa: E402
+from core.eval import run_rollouts, score_rollouts  # noqa: E402
 from core.policy import RandomPolicy  # noqa: E402
 from core.world import Dataset  # noqa: E402
 from storage import ModelInfo, open_database, record_run  # noqa: E402
@@ -87,27 +84,6 @@ def log_table_before(curation: Curation, limit: int = 500) -> list[list[Any]]:
     return shown_cells([[e.id, e.created_at.strftime("%Y-%m-%d %H:%M:%S"), e.action, e.scope, f"{e.viewpoint} view {e.view}",
                          e.old_text, e.new_text, e.author, "; ".join(memberships.get(e.id, []))]
                         for e in list_edits(curation.db, limit=limit)])
-
-
-def scipy_sign_flip_p(sums: Any, statistic: Callable, seed: int) -> float:
-    """A drawn sign-flip test as `core.eval.significance._sign_flip_p` ran it before 18 Dec: scipy's own loop."""
-    import numpy as np
-    from scipy import stats
-
-    return float(stats.permutation_test((sums,), statistic, permutation_type="samples", vectorized=True,
-                                        n_resamples=significance.RESAMPLES, batch=significance.BATCH,
-                                        rng=np.random.default_rng(seed)).pvalue)
-
-
-@contextlib.contextmanager
-def sign_flips_by_scipy():
-    """Within the block, drawn sign-flip tests go to `scipy_sign_flip_p` (the code before)."""
-    kept = significance._drawn_sign_flip_p  # noqa: SLF001
-    significance._drawn_sign_flip_p = scipy_sign_flip_p  # noqa: SLF001
-    try:
-        yield
-    finally:
-        significance._drawn_sign_flip_p = kept  # noqa: SLF001
 
 
 def second_run(db: Any, dataset: Dataset, split: str) -> int:
@@ -182,12 +158,8 @@ def main() -> int:
         print(f"  items of {largest!r}  before {before:8.1f} ms ({sets[largest]:,} rows)   "
               f"after {after:7.1f} ms ({len(curation.items(largest))} rows)")
         other, compare = second_run(db, dataset, split), Compare(studio)
-        with sign_flips_by_scipy():
-            before = _ms(lambda: compare.compare(run_id, other, "sr"), args.repeats)
-            old_view = compare.compare(run_id, other, "sr")
-        after = _ms(lambda: compare.compare(run_id, other, "sr"), args.repeats)
-        same = compare.compare(run_id, other, "sr").comparison == old_view.comparison
-        print(f"  Compare run {run_id} vs run {other}  before {before:8.1f} ms   after {after:7.1f} ms   same numbers: {same}")
+        took = _ms(lambda: compare.compare(run_id, other, "sr"), args.repeats)
+        print(f"  Compare run {run_id} vs run {other}  {took:8.1f} ms")
         if args.export:
             started = time.perf_counter()
             manifest = export_set(db, largest, Path(folder) / "export", workers=1)
