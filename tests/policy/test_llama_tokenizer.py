@@ -15,7 +15,7 @@ import pytest
 torch = pytest.importorskip("torch")
 import sentencepiece  # noqa: E402  (a dependency: LLaMA's tokenizer.model cannot be read without it)
 
-from core.policy.checkpoint import load_tokenizer  # noqa: E402
+from core.policy.tokenizer_files import load_tokenizer  # noqa: E402
 from core.policy.lm import load_lm_policy  # noqa: E402
 from tests import lm_fixtures  # noqa: E402
 from tests.policy.test_engine import plain_greedy, plain_logp  # noqa: E402
@@ -103,7 +103,7 @@ def test_without_sentencepiece_the_error_names_the_file_and_the_packages(llama_d
     """Without the packages, transformers fell back to reading tokenizer.model as a tiktoken file
     and asked for tiktoken, which is not what is missing."""
     code = ("import sys; sys.modules['sentencepiece'] = None\n"
-            "from core.policy.checkpoint import load_tokenizer\n"
+            "from core.policy.tokenizer_files import load_tokenizer\n"
             f"load_tokenizer({str(llama_dir)!r})")
     result = subprocess.run([sys.executable, "-c", code], cwd=REPO_ROOT, capture_output=True, text=True, timeout=120)
     assert result.returncode != 0
