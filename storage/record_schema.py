@@ -5,7 +5,9 @@ written: every key the importer reads, nested ones included (the run, model, epi
 and teacher parts of a record about a decision; every edit), with strict types (no ``"1"`` for 1,
 no ``true`` for 1), timestamps that `datetime.fromisoformat` reads, statuses and reviews the
 database allows, the ``*_json`` fields holding JSON objects, and no text longer than the
-database column it is stored in (`Fits`: PostgreSQL refuses a varchar(200) value of 201
+database column it is stored in, and no metric outside the range the scorer gives it
+(`core.eval.metrics`: NE and TL finite and at least 0, SR, OSR, SPL, nDTW and SDTW from 0 to 1;
+an episode's and, where they hold one, a run's and a re-rollout's ``metrics_json``) (`Fits`: PostgreSQL refuses a varchar(200) value of 201
 characters where SQLite keeps it, so both refuse it here; a model's name is only a label and is
 shortened instead, `storage.provenance.ensure_model`). The first problem becomes a
 `DataError` naming the file, ``line N.key.path`` and what was wrong. Keys the importer does not
@@ -15,11 +17,12 @@ read are ignored (records carry more for people and training, e.g. prompts).
 from __future__ import annotations
 
 import json
+import math
 from datetime import datetime
 from pathlib import Path
 from typing import Annotated, Any, Literal, Optional
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, StringConstraints, ValidationError
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StringConstraints, ValidationError
 
 from core.errors import DataError
 from storage.schema import (
@@ -42,6 +45,44 @@ def _json_object(text: str) -> str:
     return text
 
 
+METRIC_RANGES = {"ne": (0.0, math.inf), "tl": (0.0, math.inf), "sr": (0.0, 1.0), "osr": (0.0, 1.0), "spl": (0.0, 1.0),
+                 "ndtw": (0.0, 1.0), "sdtw": (0.0, 1.0)}
+"""What `core.eval.metrics` can give each metric, one episode's or a mean (NE and TL in metres)."""
+
+
+def _in_range(name: str, value: Any) -> str | None:
+    """Why ``value`` cannot be metric ``name`` (`METRIC_RANGES`), or None."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return f"{name} {value!r} is not a number"
+    low, high = METRIC_RANGES[name]
+    if not math.isfinite(value):
+        return f"{name} {value!r} is not a finite number (a number too large for a float reads as infinity)"
+    if not low <= value <= high:
+        bounds = f"at least {low:g} (metres)" if high == math.inf else f"from {low:g} to {high:g}"
+        return f"{name} {value!r} is out of range: the scorer gives {bounds} (LANGNAV_FORMAT §9)"
+    return None
+
+
+def Metric(name: str) -> Any:  # noqa: N802 (a type)
+    """A float in the range `core.eval.metrics` gives metric ``name``."""
+    def check(value: float) -> float:
+        problem = _in_range(name, value)
+        if problem:
+            raise ValueError(problem)
+        return value
+    return Annotated[float, AfterValidator(check)]
+
+
+def _metrics_object(text: str) -> str:
+    """A JSON object whose metric keys (`METRIC_RANGES`, when present) are in range; other keys
+    (``count``, a run's notes) are left alone."""
+    for name, value in json.loads(_json_object(text)).items():
+        problem = _in_range(name, value) if name in METRIC_RANGES else None
+        if problem:
+            raise ValueError(problem)
+    return text
+
+
 def Fits(column: Any) -> Any:  # noqa: N802 (a type)
     """Text of at most the length of ``column`` (a mapped String(N) column of `storage.schema`)."""
     return Annotated[str, StringConstraints(max_length=column.type.length)]
@@ -49,6 +90,7 @@ def Fits(column: Any) -> Any:  # noqa: N802 (a type)
 
 IsoTime = Annotated[str, AfterValidator(_iso_time)]
 JsonObject = Annotated[str, AfterValidator(_json_object)]
+MetricsObject = Annotated[str, AfterValidator(_metrics_object)]
 
 
 class _Part(BaseModel):
@@ -92,7 +134,7 @@ class RunPart(_Part):
     decode: Fits(RunRow.decode)
     created_at: IsoTime
     config_json: JsonObject
-    metrics_json: JsonObject
+    metrics_json: MetricsObject
 
 
 class ModelPart(_Part):
@@ -104,15 +146,15 @@ class ModelPart(_Part):
 
 class EpisodePart(_Part):
     trajectory: list[Point]
-    ne: float
+    ne: Metric("ne")
     success: bool
     oracle_success: bool
-    spl: float
-    tl: float
-    ndtw: float
-    sdtw: float
-    first_wrong_step: Optional[int]
-    n_steps: int
+    spl: Metric("spl")
+    tl: Metric("tl")
+    ndtw: Metric("ndtw")
+    sdtw: Metric("sdtw")
+    first_wrong_step: Optional[Annotated[int, Field(ge=1)]]
+    n_steps: Annotated[int, Field(ge=0)]
 
 
 class CandidatePart(_Part):
@@ -132,7 +174,7 @@ class DecisionRef(_Part):
 
 class RerolloutPart(_Part):
     trajectory: list[Point]
-    metrics_json: JsonObject
+    metrics_json: MetricsObject
 
 
 class Record(_Part):
