@@ -8,6 +8,7 @@ A UTF-8 byte-order mark (as Windows editors write) is accepted and dropped.
 from __future__ import annotations
 
 import json
+import math
 import re
 from pathlib import Path
 from typing import Any, Callable, Iterator
@@ -46,6 +47,21 @@ _SURROGATE_ESCAPE = re.compile(r"\\u[dD][89a-fA-F]")  # JSON's escape of a UTF-1
 
 
 _NUL_ESCAPE = re.compile(r"\\u0000")  # JSON's escape of U+0000 (a raw one is invalid JSON)
+
+
+
+
+def _float(digits: str, overflowed: list[str]) -> float:
+    """``float(digits)``, noting in ``overflowed`` a number too large for one (read as an infinity)."""
+    value = float(digits)
+    if value in (math.inf, -math.inf):
+        overflowed.append(digits)
+    return value
+
+
+def _overflowed(value: Any) -> bool | None:
+    """True for a float ``json`` read as an infinity from a number too large for one (``1e400``)."""
+    return True if type(value) is float and not math.isfinite(value) else None
 
 
 def _nul(value: Any) -> bool | None:
@@ -90,12 +106,14 @@ def parse_json(path: str | Path, text: str, where: str | None = None) -> Any:
     UTF-16 surrogate pair (``\\ud83d`` alone: text cut inside an emoji, which no UTF-8 output can
     hold), a string holding U+0000 (which PostgreSQL cannot store), and the constants ``NaN``,
     ``Infinity`` and ``-Infinity`` (not JSON, RFC 8259 §6: no count, length, angle or score of a
-    file is one, and other tools refuse the file). So are an integer of more than 4300 digits and
+    file is one, and other tools refuse the file), and a number too large for a float (``1e400``,
+    which ``json`` reads as an infinity without a word). So are an integer of more than 4300 digits and
     nesting too deep for Python's parser (a ``ValueError`` and a ``RecursionError`` from ``json``).
     Invalid JSON raises ``json.JSONDecodeError``, for the caller to word."""
     constants: list[str] = []
+    overflowed: list[str] = []
     try:
-        data = json.loads(text, object_pairs_hook=_unique_keys,
+        data = json.loads(text, object_pairs_hook=_unique_keys, parse_float=lambda digits: _float(digits, overflowed),
                           parse_constant=lambda name: constants.append(name) or _Constant(name))
     except _DuplicateKey as exc:
         raise DataError(path, f"the key {exc.args[0]!r} appears twice in one object (JSON keeps only the last, "
@@ -112,6 +130,10 @@ def parse_json(path: str | Path, text: str, where: str | None = None) -> Any:
         inner, name = _first(data, lambda v: v if type(v) is _Constant else None) or ("", constants[0])
         raise DataError(path, f"{name} is not a JSON number (JSON has no NaN or infinity): write a finite number, "
                               "or leave the key out where it is optional", _key(where, inner))
+    if overflowed:  # the walk only when one was read
+        huge = _first(data, _overflowed) or ("", True)
+        raise DataError(path, "a number too large for a float (past 1.8e308, which json reads as infinity): write a finite "
+                              "number", _key(where, huge[0]))
     lone = _first(data, _lone_surrogate) if _SURROGATE_ESCAPE.search(text) else None  # the walk only when an escape is there
     if lone:
         raise DataError(path, f"{ascii(lone[1])[1:-1]} is a lone UTF-16 surrogate (half of an escaped pair: the text "

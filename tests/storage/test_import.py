@@ -60,6 +60,9 @@ def test_import_rejects_malformed_records_naming_line_and_key(db, tmp_path):
     path.write_text('{"record_id": "r", "edits": [{"new_text": "a \\udc00 hall"}]}\n', encoding="utf-8")  # half a pair
     with pytest.raises(DataError, match=r"line 1.edits\[0\].new_text: \\udc00 is a lone UTF-16 surrogate"):
         import_records(db, path)
+    path.write_text('{"record_id": "r", "episode": {"ne": 1e400}}\n', encoding="utf-8")  # json reads it as infinity
+    with pytest.raises(DataError, match=r"line 1.episode.ne: a number too large for a float"):
+        import_records(db, path)
 
 
 NESTED_DAMAGE = [

@@ -65,6 +65,20 @@ def test_json_constants_outside_json_are_refused_naming_the_key(text, key, name)
     assert caught.value.key == ("line 3" if key is None else f"line 3.{key}".replace(".[", "["))
 
 
+@pytest.mark.parametrize(("text", "key"), [
+    ('{"a": [1, 1e400]}', "a[1]"), ('[{"b": {"c": -2.5E+0309}}]', "[0].b.c"), ("1" + "0" * 400 + ".0", None),
+])
+def test_a_number_too_large_for_a_float_is_refused_naming_the_key(text, key):
+    """``json`` reads ``1e400`` as an infinity without a word (no NaN or Infinity constant to
+    catch): a distance, NE or pose of it passed every finite-number check but the reader's."""
+    from core.textfiles import parse_json
+
+    with pytest.raises(DataError) as caught:
+        parse_json("f.json", text)
+    assert caught.value.key == key and caught.value.problem.startswith("a number too large for a float")
+    assert parse_json("f.json", '{"a": 1e300, "e100": "suite100", "b": 1e-400}') == {"a": 1e300, "e100": "suite100", "b": 0.0}
+
+
 def test_captions_of_an_excluded_viewpoint_are_allowed(synthetic_world):
     """An excluded viewpoint (``included: false``) is a real panorama a captioner may have
     captioned: its captions are kept, unused, where a viewpoint the scan lacks is an error."""
