@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from typing import Any, Callable, Mapping
@@ -10,11 +9,12 @@ from typing import Any, Callable, Mapping
 from tqdm import tqdm
 
 from core.eval.significance import mean_interval, path_of
+from core.textfiles import json_text
 
 
 def emit(payload: Mapping[str, Any], as_json: bool, text: str) -> None:
     """Print ``payload`` as one JSON line (scripts) or ``text`` (people)."""
-    print(json.dumps(payload, sort_keys=True) if as_json else text)
+    print(json_text(payload, "--json output", sort_keys=True) if as_json else text)
 
 
 def metrics_table(metrics: Mapping[str, float], intervals: Mapping[str, tuple[float, float] | None] | None = None) -> str:

@@ -145,6 +145,29 @@ def parse_json(path: str | Path, text: str, where: str | None = None) -> Any:
     return data
 
 
+def _non_finite(value: Any) -> str | None:
+    """``NaN``, ``Infinity`` or ``-Infinity`` for a float that is one (what ``json`` would write), else None."""
+    if type(value) is not float or math.isfinite(value):
+        return None
+    return "NaN" if value != value else "Infinity" if value > 0 else "-Infinity"
+
+
+def json_text(value: Any, target: str | Path, **options: Any) -> str:
+    """``json.dumps(value, **options)`` with ``allow_nan=False``: every reader of this project
+    refuses NaN and infinities (`parse_json`), so a writer handed one raises a `DataError`
+    naming ``target`` (the file, or e.g. ``--json output``) and the key of the first, instead of
+    writing what cannot be read back. No writer of the project should meet one: it is a bug."""
+    try:
+        return json.dumps(value, allow_nan=False, **options)
+    except ValueError:
+        found = _first(value, _non_finite)
+        if found is None:
+            raise
+        inner, name = found
+        raise DataError(target, f"{name} is not a JSON number: not written (no reader accepts it; a bug, "
+                                "please report it)", inner or None) from None
+
+
 def read_json(path: Path) -> Any:
     """Parse a JSON file (`parse_json`), turning a missing file, a directory, non-UTF-8 bytes, bad
     JSON and what `parse_json` refuses (e.g. a viewpoint of two concatenated caption files) into a

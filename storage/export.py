@@ -35,7 +35,7 @@ from core.errors import ConfigError, DataError
 from core.prompting.template import PromptOptions
 from core.world.captions import ViewKey
 from core.world.dataset import Dataset
-from core.textfiles import read_json
+from core.textfiles import json_text, read_json
 from core.world.images import ImageSource, open_image_source
 from storage.captioner import CAPTIONER_FILE, IMAGES_DIR, captioner_pairs
 from storage.database import Database, head_revision
@@ -204,7 +204,7 @@ def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool 
             "captioner_images": len(pictures), "caption_files": len(caption_files), "corrected_views": len(overrides),
             "undone_skipped": len(selection.skip)})
         _atomic(confined(stage, "manifest.json"),
-                lambda path: path.write_text(json.dumps(manifest, indent=1, ensure_ascii=False) + "\n", encoding="utf-8"))
+                lambda path: path.write_text(json_text(manifest, path, indent=1, ensure_ascii=False) + "\n", encoding="utf-8"))
     return manifest
 
 
@@ -313,7 +313,7 @@ def write_caption_files(dataset: Dataset, overrides: dict[ViewKey, str], out: Pa
             except (KeyError, TypeError):
                 raise DataError(source, "the corrected view is not in the base caption file", f"{viewpoint}.{view}") from None
         target.parent.mkdir(parents=True, exist_ok=True)
-        _atomic(target, lambda path: path.write_text(json.dumps(data, ensure_ascii=False), encoding="utf-8"))
+        _atomic(target, lambda path: path.write_text(json_text(data, path, ensure_ascii=False), encoding="utf-8"))
         written.append(relative)
     return written
 

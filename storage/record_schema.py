@@ -35,9 +35,22 @@ def _iso_time(text: str) -> str:
     return text
 
 
+def _no_constant(name: str) -> None:
+    raise ValueError(f"{name} is not a JSON number (JSON has no NaN or infinity)")
+
+
+def _finite(digits: str) -> float:
+    value = float(digits)
+    if not math.isfinite(value):
+        raise ValueError(f"{digits} is a number too large for a float (read as infinity)")
+    return value
+
+
 def _json_object(text: str) -> str:
+    """JSON text of an object, read as strictly as the line around it (`core.textfiles.parse_json`):
+    no NaN or infinity, which the database would keep and an export write as null."""
     try:
-        value = json.loads(text)
+        value = json.loads(text, parse_constant=_no_constant, parse_float=_finite)
     except json.JSONDecodeError as exc:
         raise ValueError(f"not JSON text ({exc.msg} at column {exc.colno})") from None
     if not isinstance(value, dict):

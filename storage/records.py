@@ -18,7 +18,6 @@ objects, free-form dicts are JSON strings) so `datasets` can read the file.
 from __future__ import annotations
 
 import gc
-import json
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,7 +32,7 @@ from core.prompting.template import PromptOptions
 from core.world.captions import ViewKey
 from core.world.dataset import Dataset
 from core.world.episodes import parse_episodes, parse_instr_id
-from core.textfiles import read_json
+from core.textfiles import json_text, read_json
 from storage.counterfactuals import outcomes_of
 from storage.database import json_value
 from storage.histories import EpisodeHistory, answer_of
@@ -209,8 +208,8 @@ class RecordBuilder:
         """The record's ``run`` object (one per run, shared by its records: never mutated)."""
         if run.id not in self._runs:
             self._runs[run.id] = {"id": run.id, "split": run.split, "decode": run.decode, "created_at": run.created_at.isoformat(),
-                                  "config_json": json.dumps(run.config, sort_keys=True),
-                                  "metrics_json": json.dumps(run.metrics, sort_keys=True)}
+                                  "config_json": json_text(run.config, f"run {run.id}'s config", sort_keys=True),
+                                  "metrics_json": json_text(run.metrics, f"run {run.id}'s metrics", sort_keys=True)}
         return self._runs[run.id]
 
     def _context(self, episode: Any, run: RunRow, model: ModelRow) -> tuple:
@@ -431,7 +430,7 @@ def _points(trajectory: list[Any] | None) -> list[dict[str, Any]] | None:
 def _rerollout(after: Any) -> dict[str, Any] | None:
     if after is None or after.trajectory is None:
         return None
-    return {"trajectory": _points(after.trajectory), "metrics_json": json.dumps(after.metrics or {}, sort_keys=True)}
+    return {"trajectory": _points(after.trajectory), "metrics_json": json_text(after.metrics or {}, "a re-rollout's metrics", sort_keys=True)}
 
 
 def _empty_decision() -> dict[str, Any]:
@@ -459,8 +458,11 @@ def paused_gc() -> Iterator[None]:
 
 
 def write_jsonl(path: Path, records: Iterator[dict[str, Any]]) -> int:
-    """Write records one per line (compact JSON by orjson, UTF-8, unicode kept verbatim,
-    non-finite floats as null); returns how many."""
+    """Write records one per line (compact JSON by orjson, UTF-8, unicode kept verbatim); returns
+    how many. orjson would write a non-finite float as null, but none reaches a record: its floats
+    come from the scorer and the decision engine (finite: `core.eval.metrics`,
+    `core.policy.lm.check_finite`) or from an import, which refuses NaN and infinities in the line
+    and in its ``*_json`` texts (`storage.record_schema`)."""
     with open(path, "wb", buffering=WRITE_BUFFER) as handle:
         return write_lines(handle, records)
 

@@ -6,7 +6,6 @@ elevation], ...]}``. We may add ``"steps"`` (per-step decisions); readers ignore
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Sequence
@@ -16,7 +15,7 @@ from core.eval.metrics import EpisodeMetrics, aggregate, score_path
 from core.eval.rollout import EpisodeRollout
 from core.world.dataset import Dataset
 from core.world.graph import is_finite_number
-from core.textfiles import read_json
+from core.textfiles import json_text, read_json
 
 
 @dataclass(frozen=True)
@@ -49,7 +48,7 @@ def write_results(path: Path, entries: Sequence[dict[str, Any]]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     temporary = path.with_name(path.name + ".tmp")
     try:
-        temporary.write_text(json.dumps(list(entries), indent=1) + "\n", encoding="utf-8")
+        temporary.write_text(json_text(list(entries), path, indent=1) + "\n", encoding="utf-8")
         temporary.replace(path)
     except OSError as exc:
         temporary.unlink(missing_ok=True)  # a full disk leaves no half file beside it

@@ -25,6 +25,7 @@ from core.procgen.episodes import sample_paths
 from core.procgen.houses import House, make_house
 from core.procgen.scan_files import scan_files
 from core.procgen.corruption import DEFAULT_RATE
+from core.textfiles import json_text
 
 GENERATOR = "langnav-procgen"
 GENERATOR_VERSION = 1
@@ -224,7 +225,7 @@ def manifest_problem(path: Path) -> str:
 
 
 def _write_json(path: Path, payload) -> None:
-    path.write_text(json.dumps(payload, sort_keys=True, separators=(",", ":"), ensure_ascii=False) + "\n", encoding="utf-8")
+    path.write_text(json_text(payload, path, sort_keys=True, separators=(",", ":"), ensure_ascii=False) + "\n", encoding="utf-8")
 
 
 def ensure_default_world(path: str | Path, progress: Progress | None = None) -> Path:

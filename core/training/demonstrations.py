@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any, Iterable, Iterator
 
 from core.errors import ConfigError, DataError
-from core.textfiles import parse_json, text_lines
+from core.textfiles import json_text, parse_json, text_lines
 from core.eval.rollout import MAX_STEPS
 from core.prompting.template import PromptHistory, PromptOptions, answer_text, build_panorama
 from core.world.captions import CaptionSource
@@ -102,7 +102,7 @@ def write_demos(path: str | Path, records: Iterable[DemoRecord]) -> int:
     try:
         with temporary.open("w", encoding="utf-8") as handle:
             for record in records:
-                handle.write(json.dumps(record.as_dict(), ensure_ascii=False) + "\n")
+                handle.write(json_text(record.as_dict(), path, ensure_ascii=False) + "\n")
                 count += 1
     except BaseException:
         temporary.unlink(missing_ok=True)

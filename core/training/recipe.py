@@ -29,6 +29,7 @@ from core.training.augmentation import augment_runs
 from core.training.demonstrations import DemoRecord
 from core.training.presets import PRESETS, build_model
 from core.training.sequences import build_sequences
+from core.textfiles import json_text
 from core.training.trainer import Progress, TrainConfig, config_dict, fit, sequence_stats, split_validation
 
 MANIFEST_FORMAT = "langnav-checkpoint/1"
@@ -329,4 +330,4 @@ def sort_adapter_sets(model: Any) -> None:
 
 
 def write_manifest(out: Path, manifest: dict[str, Any]) -> None:
-    (out / "manifest.json").write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    (out / "manifest.json").write_text(json_text(manifest, out / "manifest.json", indent=1, sort_keys=True) + "\n", encoding="utf-8")

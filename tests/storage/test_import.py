@@ -102,6 +102,10 @@ NESTED_DAMAGE = [
     ("a run's SR below 0", lambda r: r["run"].update(metrics_json=json.dumps({"sr": -0.2})), "line 1.run.metrics_json: sr -0.2 is out of range"),
     ("a run's NE given as text", lambda r: r["run"].update(metrics_json=json.dumps({"ne": "4.2"})),
      "line 1.run.metrics_json: ne '4.2' is not a number"),
+    ("a decision's details holding NaN (stored, then exported as null)",
+     lambda r: r["decision"].update(details_json='{"margin": NaN}'), "line 1.decision.details_json: NaN is not a JSON number"),
+    ("a run's count of 1e400 (read as infinity)", lambda r: r["run"].update(metrics_json='{"count": 1e400}'),
+     "line 1.run.metrics_json: 1e400 is a number too large for a float"),
     ("a candidate without its caption", lambda r: r["candidates"][0].pop("original_caption"),
      "line 1.candidates[0].original_caption: missing key"),
 ]
