@@ -83,8 +83,9 @@ def warn_unmatchable(dataset: Dataset, scans: Iterable[str], prefix: str = "") -
 
 
 def require_instructions(split: str, instructions: list, dataset: Dataset, narrowed_by: str = "") -> None:
-    """A `ConfigError` naming ``--split`` when no instruction is left to work on (an episodes
-    file holding ``[]``, or every instruction filtered out by ``narrowed_by``'s option)."""
+    """A `ConfigError` naming ``--split`` when no instruction is left to work on (every
+    instruction filtered out by ``narrowed_by``'s option; an episodes file holding ``[]`` is
+    `Dataset.episodes`' `DataError`, naming the file)."""
     if not instructions:
         raise ConfigError("--split", split, f"a split with instructions{narrowed_by} ({dataset.root} has none)")
 

@@ -69,7 +69,8 @@ class Dataset:
         return self.root / "connectivity" / f"{scan}_connectivity.json"
 
     def episodes(self, split: str) -> list[Episode]:
-        """All episodes of a split, validated against the graphs."""
+        """All episodes of a split, validated against the graphs; a file holding none (``[]``) is
+        a `DataError` naming it, as for every other command and caller."""
         if split not in self._episodes:
             path = self.root / "annotations" / f"R2R_{split}.json"
             known = ", ".join(self.splits()) or "none"
@@ -81,6 +82,9 @@ class Dataset:
             if not path.is_file():
                 raise UnknownIdError(f"unknown split {split!r} in {self.root} (no {path.name}; available: {known})")
             episodes = parse_episodes(path, read_json(path))
+            if not episodes:  # eval scored "instructions 0", demos wrote an empty file, and a split of nothing "had goals"
+                raise DataError(path, "no episodes: an annotation file lists at least one path (LANGNAV_FORMAT §10); "
+                                      "remove the file if the split has none")
             for i, episode in enumerate(episodes):
                 self._check_episode(path, i, episode)
             _check_goals_all_or_none(path, episodes)

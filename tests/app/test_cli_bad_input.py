@@ -6,6 +6,7 @@ from __future__ import annotations
 import pytest
 
 from app.cli import main
+from core.errors import DataError
 from tests.bad_inputs import CASES, assert_names
 
 
@@ -80,11 +81,18 @@ def test_options_that_shape_demonstrations_are_refused_with_a_demos_file(synthet
 
 @pytest.mark.parametrize("command", [["eval", "--policy", "random"], ["demos", "--out", "OUT"]])
 def test_a_split_without_instructions_is_refused(synthetic_world, capsys, tmp_path, command):
-    """An episodes file holding ``[]`` evaluated to "instructions 0" and wrote 0 records, exit 0."""
-    (synthetic_world.root / "annotations" / "R2R_empty.json").write_text("[]", encoding="utf-8")
+    """An episodes file holding ``[]`` evaluated to "instructions 0" and wrote 0 records, exit 0;
+    it is the same error, naming the file, as `Dataset.episodes` raises from Python."""
+    path = synthetic_world.root / "annotations" / "R2R_empty.json"
+    path.write_text("[]", encoding="utf-8")
     argv = [str(tmp_path / "d.jsonl") if a == "OUT" else a for a in command]
     code, out, err = run_cli([argv[0], "--data", str(synthetic_world.root), "--split", "empty", *argv[1:]], capsys)
-    assert code == 2 and out == "" and "error: --split='empty': a split with instructions" in err, err
+    assert code == 2 and out == "" and err == f"error: {path}: no episodes: an annotation file lists at least one path " \
+        "(LANGNAV_FORMAT §10); remove the file if the split has none\n", err
+    assert not (tmp_path / "d.jsonl").exists()
+    with pytest.raises(DataError) as caught:
+        synthetic_world.dataset().instructions("empty")
+    assert f"error: {caught.value}\n" == err
 
 
 def test_no_dataset_is_a_clear_error(tmp_path, capsys, monkeypatch):

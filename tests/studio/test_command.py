@@ -165,7 +165,7 @@ def test_bad_arguments_are_one_error_line(studio_world, model_dir, tmp_path, cap
     config = json.loads((bigger / "config.json").read_text())
     (bigger / "config.json").write_text(json.dumps({**config, "vocab_size": 8}))
     for argv, expected in [
-        (["studio", "--data", str(empty), "--db", db, "--split", "val_seen"], "--split='val_seen': a split with instructions"),
+        (["studio", "--data", str(empty), "--db", db, "--split", "val_seen"], "R2R_val_seen.json: no episodes"),
         (["studio", "--data", str(studio_world.root), "--db", db, "--adapter", str(no_weights)], "no adapter weights"),
         (["studio", "--data", str(studio_world.root), "--db", db, "--model", str(bigger)], "does not match the weights"),
     ]:  # the last is found only when the weights load: the database made for it is removed again
