@@ -14,7 +14,8 @@ restores the undone event's old text. Texts are stored verbatim (unicode and HTM
 escaping is the UI's job).
 
 Caption rules (`check_caption`): not empty or blank, at most `MAX_CAPTION_CHARS` characters
-(500: real BLIP captions are under 100, dense object lists under 400), one line (a line break
+(500: real BLIP captions are under 100, dense object lists under 400; caption files hold the
+same limit, `core.world.captions`, so a view's own caption can always be edited back), one line (a line break
 would end the model's answer early, LANGNAV_FORMAT §7), no NUL characters (PostgreSQL cannot
 store them), no bidirectional controls, and nothing that reads as Stop; a new edit
 (``matchable``) must also be a caption the greedy reading can match (no capitals, surrounding
@@ -34,7 +35,7 @@ from sqlalchemy.orm import Session
 from core.errors import DataError, LangNavError, UnknownIdError
 from core.prompting.answers import reads_as_stop, unmatchable
 from core.textfiles import bidi_controls_in, revealed_controls_in
-from core.world.captions import CAPTION_CONTROL
+from core.world.captions import CAPTION_CONTROL, MAX_CAPTION_CHARS
 from core.world.dataset import Dataset
 from core.world.views import VIEWS_PER_VIEWPOINT
 from storage.database import Database
@@ -43,7 +44,6 @@ from storage.schema import (
     CORRECTION_CHAIN, SCOPES, CaptionEditRow, EpisodeResultRow, RunRow, StepDecisionRow, chain_name, probe_chain,
 )
 
-MAX_CAPTION_CHARS = 500
 MAX_NAME_CHARS = 200
 
 

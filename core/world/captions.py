@@ -22,6 +22,7 @@ if TYPE_CHECKING:
 ViewKey = tuple[str, str, int]  # (scan, viewpoint, view)
 _BOX = re.compile(r"^\s*-?\d+(\.\d+)?(\s+-?\d+(\.\d+)?){3}\s*$")
 _NUMBER = re.compile(r"^\s*\d+(\.\d*)?([eE][-+]?\d+)?\s*$")
+MAX_CAPTION_CHARS = 500  # a view's global_cap in a file, as in an edit (storage.edits): real R2R's longest is 154
 CAPTION_CONTROL = re.compile("[\x00-\x08\x0b-\x1f\x7f-\x9f]")  # C0 but a tab, DEL, C1: no caption holds one
 _OBJECT_KEYS = {"obj_class", "coordinates", "confidence", "caption"}
 _VIEW_KEYS = {"global_cap", "dense_cap"}
@@ -158,8 +159,8 @@ def _well_formed(entry: Any) -> ViewCaption | None:
     if type(entry) is not dict or not (len(entry) == 1 or (len(entry) == 2 and "dense_cap" in entry)):
         return None
     text, dense = entry.get("global_cap"), entry.get("dense_cap", [])
-    if (type(text) is not str or not text.strip() or "\n" in text or "\r" in text or CAPTION_CONTROL.search(text)
-            or type(dense) is not list):
+    if (type(text) is not str or not text.strip() or len(text) > MAX_CAPTION_CHARS or "\n" in text or "\r" in text
+            or CAPTION_CONTROL.search(text) or type(dense) is not list):
         return None
     objects = []
     for obj in dense:
@@ -191,6 +192,9 @@ def _view(path: Path, where: str, entry: Any) -> ViewCaption:
     if not entry["global_cap"].strip():
         raise DataError(path, "an empty caption (the agent answers with a view's caption, so every view needs one)",
                         f"{where}.global_cap")
+    if len(entry["global_cap"]) > MAX_CAPTION_CHARS:  # a studio edit could not restore it, an export not import it
+        raise DataError(path, f"a caption of {len(entry['global_cap'])} characters, over the limit of {MAX_CAPTION_CHARS} "
+                              "that an edit of it has (real R2R captions are at most 154): shorten it", f"{where}.global_cap")
     if "\n" in entry["global_cap"] or "\r" in entry["global_cap"]:
         raise DataError(path, "a caption is one line (the prompt lists one view per line and the model's answer ends "
                               "at a line break)", f"{where}.global_cap")

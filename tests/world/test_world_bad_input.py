@@ -79,6 +79,17 @@ def test_a_number_too_large_for_a_float_is_refused_naming_the_key(text, key):
     assert parse_json("f.json", '{"a": 1e300, "e100": "suite100", "b": 1e-400}') == {"a": 1e300, "e100": "suite100", "b": 0.0}
 
 
+def test_a_caption_as_long_as_an_edit_may_be_loads(synthetic_world):
+    """The file limit is the edit limit (`storage.edits.check_caption`): a caption of 500
+    characters loads, so the studio can write it back after an edit of its view."""
+    from core.world.captions import MAX_CAPTION_CHARS
+
+    captions = synthetic_world.load(f"captions/{SCAN}.json")
+    captions["a"]["0"]["global_cap"] = "é" * MAX_CAPTION_CHARS
+    synthetic_world.save(f"captions/{SCAN}.json", captions)
+    assert synthetic_world.dataset().captions.caption(SCAN, "a", 0).global_cap == "é" * 500
+
+
 def test_captions_of_an_excluded_viewpoint_are_allowed(synthetic_world):
     """An excluded viewpoint (``included: false``) is a real panorama a captioner may have
     captioned: its captions are kept, unused, where a viewpoint the scan lacks is an error."""
