@@ -18,7 +18,7 @@ from storage.chains import ChainLog
 from storage.database import Database
 from storage.runs import EpisodeSummary, episode_row, get_run
 from storage.schema import CORRECTION_CHAIN, CaptionEditRow, CorrectionSetRow, EpisodeResultRow, StepDecisionRow
-from storage.undos import undoing
+from storage.undos import CHUNK, undoing
 
 
 def run_episodes(db: Database, run_id: int) -> list[EpisodeSummary]:
@@ -177,16 +177,21 @@ def view_offerings(db: Database, run_id: int) -> dict[ViewKey, frozenset[str]]:
 
 
 def _offering(session: Session, run_id: int, views: set[ViewKey]) -> set[str]:
-    """instr_ids of the run's episodes that offer one of ``views`` at some step."""
-    if not views:
-        return set()
-    decisions = session.execute(
-        select(EpisodeResultRow.instr_id, EpisodeResultRow.scan, StepDecisionRow.viewpoint, StepDecisionRow.candidates)
-        .join(StepDecisionRow, StepDecisionRow.episode_id == EpisodeResultRow.id)
-        .where(EpisodeResultRow.run_id == run_id, EpisodeResultRow.scan.in_({k[0] for k in views}),
-               StepDecisionRow.viewpoint.in_({k[1] for k in views}))).all()
-    return {instr_id for instr_id, scan, viewpoint, candidates in decisions
-            if any((scan, viewpoint, int(c["view"])) in views for c in candidates)}
+    """instr_ids of the run's episodes that offer one of ``views`` at some step (the viewpoints
+    asked about `CHUNK` at a time: one bound parameter each, and a log can correct more than a
+    database binds in one query)."""
+    scans = sorted({k[0] for k in views})  # a dataset's houses: few
+    viewpoints = sorted({k[1] for k in views})
+    found: set[str] = set()
+    for start in range(0, len(viewpoints), CHUNK):
+        decisions = session.execute(
+            select(EpisodeResultRow.instr_id, EpisodeResultRow.scan, StepDecisionRow.viewpoint, StepDecisionRow.candidates)
+            .join(StepDecisionRow, StepDecisionRow.episode_id == EpisodeResultRow.id)
+            .where(EpisodeResultRow.run_id == run_id, EpisodeResultRow.scan.in_(scans),
+                   StepDecisionRow.viewpoint.in_(viewpoints[start:start + CHUNK]))).all()
+        found.update(instr_id for instr_id, scan, viewpoint, candidates in decisions
+                     if any((scan, viewpoint, int(c["view"])) in views for c in candidates))
+    return found
 
 
 def live_edit_ids(db: Database) -> list[int]:
@@ -215,12 +220,13 @@ def live_edit_ids(db: Database) -> list[int]:
 
 
 def probes_among(db: Database, edit_ids: list[int]) -> int:
-    """How many of ``edit_ids`` are probes (edits of one decision, not corrections of a view)."""
-    if not edit_ids:
-        return 0
+    """How many of ``edit_ids`` are probes (edits of one decision, not corrections of a view);
+    the ids are counted `CHUNK` at a time (every edit in effect can be more than a query binds)."""
+    ids = sorted(set(edit_ids))
     with db.read() as session:
-        return int(session.scalar(select(func.count()).select_from(CaptionEditRow)
-                                  .where(CaptionEditRow.id.in_(edit_ids), CaptionEditRow.scope == "probe")) or 0)
+        return sum(int(session.scalar(select(func.count()).select_from(CaptionEditRow).where(
+            CaptionEditRow.id.in_(ids[start:start + CHUNK]), CaptionEditRow.scope == "probe")) or 0)
+            for start in range(0, len(ids), CHUNK))
 
 
 def set_names(db: Database) -> list[str]:

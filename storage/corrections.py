@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from datetime import datetime
 from typing import Any, Iterable, Sequence
 
-from sqlalchemy import func, select
+from sqlalchemy import func, insert, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -154,17 +154,22 @@ def add_items(db: Database, name: str, edit_ids: Iterable[int], status: str = "d
 
 
 def add_items_in(session: Session, name: str, edit_ids: Sequence[int], status: str = "draft") -> int:
-    """`add_items` within the caller's write transaction (``status`` checked by the caller)."""
+    """`add_items` within the caller's write transaction (``status`` checked by the caller); the
+    ids are looked up `CHUNK` at a time (a set of every edit in effect can hold more than a query binds)."""
     row = _set_row(session, name, lock=True)
     ids = list(dict.fromkeys(edit_ids))
-    known = dict(session.execute(select(CaptionEditRow.id, CaptionEditRow.author).where(CaptionEditRow.id.in_(ids))).all())
+    chunks = [ids[start:start + CHUNK] for start in range(0, len(ids), CHUNK)]
+    known = {edit_id: author for chunk in chunks for edit_id, author in session.execute(
+        select(CaptionEditRow.id, CaptionEditRow.author).where(CaptionEditRow.id.in_(chunk))).all()}
     missing = [i for i in ids if i not in known]
     if missing:
         raise UnknownIdError(f"unknown caption edit(s) {missing[:10]}")
-    present = set(session.scalars(select(CorrectionItemRow.edit_id).where(
-        CorrectionItemRow.set_id == row.id, CorrectionItemRow.edit_id.in_(ids))))
+    present = {edit_id for chunk in chunks for edit_id in session.scalars(select(CorrectionItemRow.edit_id).where(
+        CorrectionItemRow.set_id == row.id, CorrectionItemRow.edit_id.in_(chunk)))}
     new = [i for i in ids if i not in present]
-    session.add_all(CorrectionItemRow(set_id=row.id, edit_id=i, author=known[i], status=status) for i in new)
+    if new:  # one executemany (the ORM's unit of work took 20 s for 70,000 items)
+        session.execute(insert(CorrectionItemRow), [{"set_id": row.id, "edit_id": i, "author": known[i], "status": status}
+                                                    for i in new])
     return len(new)
 
 
