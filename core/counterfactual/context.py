@@ -9,8 +9,8 @@ read (LANGNAV_FORMAT §6).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
-from typing import Any
+from dataclasses import dataclass, field, replace
+from typing import Any, Mapping
 
 from core.errors import DataError, UnknownIdError
 from core.eval.rollout import MAX_STEPS, EpisodeRollout, StepResult, rollout
@@ -28,7 +28,10 @@ class StepContext:
 
     ``observation`` is what the policy read (prompt, panorama, position); ``teacher_choice`` the
     shortest-path teacher's candidate (None = stop); ``recorded`` the original step, if any;
-    ``max_steps`` the step cap the run was made with (a re-rollout from here keeps it).
+    ``max_steps`` the step cap the run was made with (a re-rollout from here keeps it);
+    ``probes`` the replacements this step's panorama alone shows over ``captions`` (a probe or a
+    decision-scope edit: `core.counterfactual.redecision.edited_context`), so that an edit of an
+    edited context keeps them.
     """
 
     dataset: Dataset
@@ -40,6 +43,7 @@ class StepContext:
     observation: Observation
     teacher_choice: int | None
     max_steps: int = MAX_STEPS
+    probes: Mapping[ViewKey, str] = field(default_factory=dict)
 
     @property
     def step(self) -> int:
@@ -91,8 +95,10 @@ class StepContext:
         return [i for i in range(len(self.panorama.candidates)) if self.view_key(i) == key]
 
     def caption_text(self, key: ViewKey) -> str:
-        """The current global caption of a view at this step."""
-        return self.captions.caption(*key).global_cap
+        """The current global caption of a view at this step (what its panorama shows): its probe,
+        else the caption ``captions`` gives."""
+        probe = self.probes.get(key)
+        return probe if probe is not None else self.captions.caption(*key).global_cap
 
     def with_panorama(self, panorama: Panorama) -> "StepContext":
         """This step with only its own panorama replaced (history untouched): a one-decision probe."""

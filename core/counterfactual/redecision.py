@@ -53,32 +53,42 @@ def edited_context(context: StepContext, overrides: Mapping[ViewKey, str], scope
     this step's panorama changes (a probe). ``probes``: more overrides for this step's panorama
     only, on top of ``overrides`` (a studio session's probes beside its corrections: the history
     shows the corrections, the panorama both).
+
+    The result's ``captions`` hold the episode-wide edits and its ``probes`` the panorama-only
+    ones, so an edited context edited again (an occlusion of the step as the studio shows it)
+    keeps every earlier edit; a later edit of a view replaces an earlier one.
     """
     if scope not in SCOPES:
         raise ConfigError("scope", scope, f"one of {', '.join(SCOPES)}")
-    edited = _applied(context, overrides, scope) if overrides else context
+    if overrides:
+        check_overrides(context, overrides)
     if probes:
         check_overrides(context, probes)
-        edited = _recaptioned(edited, CaptionOverlay(edited.captions, {**overrides, **probes}))
-    return edited
+    if scope == "decision":  # a decision-scope edit is a probe
+        overrides, probes = {}, {**overrides, **(probes or {})}
+    edited = _corrected(context, overrides) if overrides else context
+    shown = {**{key: text for key, text in context.probes.items() if key not in overrides}, **(probes or {})}
+    return _probed(edited, shown) if shown != edited.probes else edited
 
 
-def _applied(context: StepContext, overrides: Mapping[ViewKey, str], scope: Scope) -> StepContext:
-    check_overrides(context, overrides)
+def _corrected(context: StepContext, overrides: Mapping[ViewKey, str]) -> StepContext:
+    """The context under ``overrides`` episode-wide (no probes): replayed when an edited view lies
+    at an earlier viewpoint (the history may show it), else only the panorama re-read."""
     overlay = CaptionOverlay(context.captions, overrides)
     earlier = set(context.observation.path[:-1])
-    if scope == "episode" and any(key[1] in earlier for key in overrides):
+    if any(key[1] in earlier for key in overrides):
         return step_context(context.dataset, context.episode, context.instruction_index, context.rollout,
                             context.step, overlay, context.options, context.max_steps)
-    return _recaptioned(context, overlay)
+    return _probed(replace(context, captions=overlay), {})
 
 
-def _recaptioned(context: StepContext, overlay: CaptionOverlay) -> StepContext:
-    """The context with this step's panorama re-read from ``overlay`` (the history unchanged)."""
-    obs = context.observation
-    recaptioned = [replace(c.candidate, caption=overlay.caption(obs.scan, obs.viewpoint, c.candidate.view))
+def _probed(context: StepContext, probes: Mapping[ViewKey, str]) -> StepContext:
+    """The context with this step's panorama re-read from its captions with ``probes`` on top
+    (the history unchanged)."""
+    obs, shown = context.observation, CaptionOverlay(context.captions, probes)
+    recaptioned = [replace(c.candidate, caption=shown.caption(obs.scan, obs.viewpoint, c.candidate.view))
                    for c in obs.panorama.candidates]
-    return context.with_panorama(build_panorama(obs.view, recaptioned, context.options))
+    return replace(context.with_panorama(build_panorama(obs.view, recaptioned, context.options)), probes=dict(probes))
 
 
 def check_overrides(context: StepContext, overrides: Mapping[ViewKey, str]) -> None:
@@ -189,13 +199,15 @@ def rerollout_from(
     (the re-rolled step decides what ``redecide(..., probes=probes)`` decides there, and the
     history of later steps remembers what the agent saw at it); a visit to that viewpoint at
     any other step shows the captions without them. A `ConfigError` for malformed overrides or
-    probes, or a probe of a view the step does not offer (it could change nothing).
+    probes, or a probe of a view the step does not offer (it could change nothing). A context
+    from `edited_context` re-rolls with its edits: its corrections everywhere, its probes at its step.
 
     The kept steps are re-rendered under the overlay (their ``details`` carry ``replayed``);
     the returned rollout is a complete `EpisodeRollout`, scored against the episode's path.
     """
     if overrides:
         check_overrides(context, overrides)
+    probes = {**context.probes, **(probes or {})}  # an edited context's probes show at its step too
     source = CaptionOverlay(context.captions, overrides or {})
     simulator = Simulator(context.dataset, source)
     if probes:

@@ -160,6 +160,26 @@ def test_occlusion_costs_n_plus_one_decisions_and_measures_support(synthetic_wor
         occlusion(decider, context, neutral="  ")
 
 
+def test_occlusion_of_an_edited_step_keeps_its_edits_in_every_occluded_decision(synthetic_world):
+    """The studio explains a step as its cards show it (`edited_context` with the pending edits):
+    every occluded re-decision must keep the edits of the views it does not occlude. They were
+    re-read from the unedited captions, so occluding an unrelated caption undid the edit too and
+    seemed to remove the edit's support, and the influences named the caption before the edit."""
+    dataset = synthetic_world.dataset()
+    episode, k = dataset.episode("val_seen", "1_0")
+    recorded = rollout(Simulator(dataset), ShortestPathPolicy(dataset), episode, k)  # e, a, c, d
+    context = step_context(dataset, episode, k, recorded, 3)  # at c
+    edited, other = context.view_keys()[:2]
+    for edits in (({edited: "climb the stairs"}, None), ({}, {edited: "climb the stairs"})):  # a correction, a probe
+        shown = edited_context(context, edits[0], probes=edits[1])
+        result = occlusion(OverlapDecider(), shown)
+        assert result.choice == 0 and result.of_candidate(0).caption == "climb the stairs"
+        rival = next(i for i in result.influences if i.key == other)  # shares no word with the instruction, as "a view"
+        assert (rival.delta_logp, rival.choice_after) == (pytest.approx(0.0), 0)
+        again, fresh = rerollout_from(shown, OverlapDecider()), rerollout_from(context, OverlapDecider(), edits[0], probes=edits[1])
+        assert again.rollout == fresh.rollout  # a re-rollout from it keeps them too
+
+
 def test_a_probe_in_a_rerollout_shows_on_its_own_step_alone(synthetic_world):
     """The episode e → a → e → stop: a probe of e's view of a at step 3 shows there (and so in
     what step 4's history remembers of step 3), not at step 1's visit to e, whose history text
