@@ -90,11 +90,13 @@ class Session:
         self.edits.append(edit)
 
     def effective(self) -> list[PendingEdit]:
-        """The newest pending edit of each view, ordered by when each view was last edited."""
-        newest: dict[tuple[str, str, int], PendingEdit] = {}
+        """The newest pending edit of each view and scope (a view's correction and its probe are
+        both in effect: the probe on its step, the correction everywhere else), ordered by when
+        each was last edited."""
+        newest: dict[tuple[str, tuple[str, str, int]], PendingEdit] = {}
         for edit in self.edits:
-            newest.pop(edit.key, None)
-            newest[edit.key] = edit
+            newest.pop((edit.scope, edit.key), None)
+            newest[(edit.scope, edit.key)] = edit
         return list(newest.values())
 
     def undo(self) -> PendingEdit:
@@ -108,13 +110,16 @@ class Session:
 
     def corrections(self) -> dict[tuple[str, str, int], str]:
         """The pending corrections (newest per view): a re-run applies them to every step that
-        shows their views, the history included (``episode`` scope)."""
+        shows their views, the history included (``episode`` scope), a newer probe of the view
+        notwithstanding (it edits its own step's panorama only)."""
         return {edit.key: edit.text for edit in self.effective() if edit.scope != "probe"}
 
     def probes(self) -> dict[tuple[str, str, int], str]:
-        """The pending probes (newest per view): a re-run applies them to its own step's panorama
-        only, the history untouched (``decision`` scope)."""
-        return {edit.key: edit.text for edit in self.effective() if edit.scope == "probe"}
+        """The pending probes (newest per view, unless a newer correction of the view replaced
+        it): a re-run applies them to its own step's panorama only, the history untouched
+        (``decision`` scope)."""
+        newest = {edit.key: edit for edit in self.effective()}  # by when last edited: the view's newest wins
+        return {key: edit.text for key, edit in newest.items() if edit.scope == "probe"}
 
     def probes_at(self, context: StepContext) -> dict[tuple[str, str, int], str]:
         """The pending probes of the views ``context``'s step offers: what a re-run there (or a
@@ -125,9 +130,9 @@ class Session:
     def applied_ids(self, context: StepContext) -> list[int]:
         """The logged event ids of the pending edits a re-run at ``context``'s step applies:
         every correction, and the probes of views that step offers."""
-        offered = set(context.view_keys())
-        return [e.event_id for e in self.effective()
-                if e.event_id is not None and (e.scope != "probe" or e.key in offered)]
+        offered, newest = set(context.view_keys()), {edit.key: edit for edit in self.effective()}
+        return [e.event_id for e in self.effective() if e.event_id is not None
+                and (e.scope != "probe" or (e.key in offered and newest[e.key] is e))]
 
 
 def checked_replacements(session: Session, context: StepContext,

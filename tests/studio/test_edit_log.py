@@ -187,3 +187,23 @@ def studio_history_columns():
     from app.studio.tables import HISTORY_COLUMNS
 
     return list(HISTORY_COLUMNS)
+
+
+def test_a_probe_of_a_corrected_view_keeps_the_correction_on_every_other_step(studio, oracle_run):
+    """A correction of a view, then a probe of it at the same step: the probe shows on that step's
+    panorama and the correction everywhere else (the later steps' history included), live and
+    after a reload. The view's newest pending edit hid the older whatever its scope, so the
+    correction the log holds left the history; once the probe was undone, a reload (whose log
+    restores both chains' heads) and the live page re-ran different prompts."""
+    session = studio.open(Session(), oracle_run, "1_0")  # e -> a -> c -> d
+    studio.apply_edit(session, 0, "a red door", "correction", "tester")
+    studio.apply_edit(session, 0, "a wooden staircase", "probe", "tester")
+    key = session.edits[0].key
+    assert (session.corrections(), session.probes()) == ({key: "a red door"}, {key: "a wooden staircase"})
+    assert "a wooden staircase" in studio._shown_context(session).prompt  # noqa: SLF001
+    history = studio._shown_context(studio.goto(session, 2)).prompt.rsplit("Step 2:", 1)[0]  # noqa: SLF001
+    assert "a red door" in history and "a wooden staircase" not in history
+    studio.undo(session, "tester")  # the probe
+    for step in (1, 2):
+        reopened = studio.open(Session(), oracle_run, "1_0", step)
+        assert studio._shown_context(reopened).prompt == studio._shown_context(studio.goto(session, step)).prompt  # noqa: SLF001
