@@ -374,24 +374,36 @@ def episode_edits(db: Database, run_id: int, instr_id: str) -> list[EditEvent]:
 
 @dataclass(frozen=True)
 class EditInEffect:
-    """The head of one caption chain that bears on a stored episode, and the first step of the
-    episode that offers its view (`edits_in_effect`)."""
+    """The head of one caption chain that bears on a stored episode, the first step of the
+    episode that offers its view (`edits_in_effect`), and ``start``, the text the chain's first
+    event replaced."""
 
     step: int
     event: EditEvent
+    start: str = ""
+
+    @property
+    def holds_a_probe(self) -> bool:
+        """Whether this is a probe chain with a probe in effect: one whose head reads its ``start``
+        again (every probe undone) holds none, as `storage.browse` counts chains — that text was
+        the view's corrected caption then, which a later correction or its undo may have replaced."""
+        return self.event.scope == "probe" and self.event.new_text != self.start
 
 
 def edits_in_effect(db: Database, run_id: int, instr_id: str) -> list[EditInEffect]:
     """What the log says the views of one stored episode read now, oldest event first: the head of
     the correction chain of every view a step of the episode offers as a candidate, and the head
     of every probe chain of its decisions (each with the first step offering its view; a head that
-    undid its chain's last edit is included too: compare its text with what the run read)."""
+    undid its chain's last edit is included too: compare a correction's text with what the run
+    read, and see `EditInEffect.holds_a_probe` for a probe's)."""
     with db.read() as session:
         found, first_step, step_of_chain = _episode_view_events(session, run_id, instr_id)
     heads: dict[tuple[str, str, int], EditEvent] = {}
+    start: dict[tuple[str, str, int], str] = {}
     for event in found:  # ascending ids: the last event of a chain and view is its head
         heads[(event.chain, event.viewpoint, event.view)] = event
-    found = [EditInEffect(step_of_chain.get(e.chain, first_step[(e.viewpoint, e.view)]), e) for e in heads.values()]
+        start.setdefault((event.chain, event.viewpoint, event.view), event.old_text)
+    found = [EditInEffect(step_of_chain.get(e.chain, first_step[(e.viewpoint, e.view)]), e, start[key]) for key, e in heads.items()]
     return sorted(found, key=lambda e: e.event.id)
 
 

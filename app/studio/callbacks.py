@@ -189,7 +189,7 @@ class Studio:
         for item in found:
             e = item.event
             read = self._read_text(run_id, e.key)
-            if e.new_text != read:
+            if e.new_text != read and (e.scope != "probe" or item.holds_a_probe):  # a probe chain back at its start holds none
                 original = e.old_text if e.action == "edit" else read  # what undoing it goes back to
                 pending.append(PendingEdit(*e.key, original, e.new_text, e.scope, item.step, e.id, logged=True,
                                            action=e.action, note=log_note(e)))

@@ -207,3 +207,17 @@ def test_a_probe_of_a_corrected_view_keeps_the_correction_on_every_other_step(st
     for step in (1, 2):
         reopened = studio.open(Session(), oracle_run, "1_0", step)
         assert studio._shown_context(reopened).prompt == studio._shown_context(studio.goto(session, step)).prompt  # noqa: SLF001
+
+
+def test_undoing_a_probe_of_a_corrected_view_and_then_the_correction_leaves_nothing_pending(studio, oracle_run):
+    """Undoing a probe gives its chain back the text the probe replaced, the view's correction of
+    then; once the correction was undone too, a reload took that probe chain for a probe still in
+    effect, showing a caption no edit holds any more. A probe chain back at its first text holds
+    no probe (as the browse marks count it)."""
+    session = studio.open(Session(), oracle_run, "1_0")
+    studio.apply_edit(session, 0, "a wooden staircase", "correction", "tester")
+    studio.apply_edit(session, 0, "a red door", "probe", "tester")
+    studio.undo(studio.undo(session, "tester"), "tester")
+    reopened = studio.open(Session(), oracle_run, "1_0")
+    assert session.edits == [] and reopened.edits == []
+    studio.apply_edit(reopened, 0, "a red door", "probe", "tester")  # the reload knows the chain's head: not stale
