@@ -384,10 +384,13 @@ class EditInEffect:
 
     @property
     def holds_a_probe(self) -> bool:
-        """Whether this is a probe chain with a probe in effect: one whose head reads its ``start``
-        again (every probe undone) holds none, as `storage.browse` counts chains — that text was
-        the view's corrected caption then, which a later correction or its undo may have replaced."""
-        return self.event.scope == "probe" and self.event.new_text != self.start
+        """Whether this is a probe chain with a probe in effect: one whose head is an undo (an undo
+        event, or an edit logged as one: reason ``undo``) back to its ``start`` holds none — that
+        text was the view's corrected caption then, which a later correction or its undo may have
+        replaced —, while a probe made to read that text again is one."""
+        event = self.event
+        undone = event.action == "undo" or event.reason == "undo"
+        return event.scope == "probe" and not (undone and event.new_text == self.start)
 
 
 def edits_in_effect(db: Database, run_id: int, instr_id: str) -> list[EditInEffect]:

@@ -48,7 +48,7 @@ from storage.browse import (
 from storage.counterfactuals import record_counterfactual
 from storage.edits import (
     EditInEffect, NewEdit, check_heads_unmoved, edits_in_effect, episode_history, record_edit, record_edits,
-    undo_edit,
+    undo_edit, view_history,
 )
 from storage.schema import chain_name
 from storage.provenance import fingerprints
@@ -332,8 +332,9 @@ class Studio:
         """Take back the newest pending edit, so its view reads what the edit replaced: an undo
         event when the edit is its chain's latest event, else (a later undo sits on top) a new edit
         back to that text; `StaleEditError` when someone else edited the view meanwhile. When the
-        view then still differs from what the run read and no pending edit of it is left, the
-        log's state of the view comes back as a pending edit (what Replay shows is what the log holds)."""
+        view then still differs from what the run read and no pending edit of it in that scope is
+        left, the log's state of the chain comes back as a pending edit, unless it is a probe chain
+        back at its start (`EditInEffect.holds_a_probe`): what Replay shows is what the log holds."""
         run_id, instr_id = session.require_episode()
         edit = session.edits[-1] if session.edits else session.undo()
         if edit.event_id is None:
@@ -351,7 +352,9 @@ class Studio:
         session.undo()
         session.heads[chain] = event.id
         read = self._read_text(run_id, edit.key)
-        if event.new_text != read and all(e.key != edit.key for e in session.edits):
+        start = view_history(self.db, self.dataset, *edit.key, "probe", decision)[0].old_text if edit.scope == "probe" else None
+        back = event.new_text == start  # a probe chain back at its start holds no probe
+        if event.new_text != read and not back and all((e.key, e.scope) != (edit.key, edit.scope) for e in session.edits):
             session.add(PendingEdit(*edit.key, read, event.new_text, edit.scope, edit.step, event.id, logged=True,
                                     action=event.action, note=log_note(event)))
         return session

@@ -86,7 +86,8 @@ class Session:
         self.run_id, self.instr_id, self.step = run_id, instr_id, step
 
     def add(self, edit: PendingEdit) -> None:
-        """Add an edit on top of the stack (a newer edit of a view wins over older ones)."""
+        """Add an edit on top of the stack (a newer edit of a view in the same scope wins over older
+        ones; on its own step a probe shows over the view's correction, whichever came first)."""
         self.edits.append(edit)
 
     def effective(self) -> list[PendingEdit]:
@@ -105,8 +106,9 @@ class Session:
         return self.edits.pop()
 
     def overrides(self) -> dict[tuple[str, str, int], str]:
-        """The caption replacements the next re-run applies (later edits of a view win)."""
-        return {edit.key: edit.text for edit in self.effective()}
+        """The caption replacements the next re-run applies at the step its probes were made on:
+        the corrections, and the probes over them (as the edit log's probe overlay applies them)."""
+        return {**self.corrections(), **self.probes()}
 
     def corrections(self) -> dict[tuple[str, str, int], str]:
         """The pending corrections (newest per view): a re-run applies them to every step that
@@ -115,11 +117,9 @@ class Session:
         return {edit.key: edit.text for edit in self.effective() if edit.scope != "probe"}
 
     def probes(self) -> dict[tuple[str, str, int], str]:
-        """The pending probes (newest per view, unless a newer correction of the view replaced
-        it): a re-run applies them to its own step's panorama only, the history untouched
-        (``decision`` scope)."""
-        newest = {edit.key: edit for edit in self.effective()}  # by when last edited: the view's newest wins
-        return {key: edit.text for key, edit in newest.items() if edit.scope == "probe"}
+        """The pending probes (newest per view): a re-run applies them to its own step's panorama
+        only, over the view's correction, the history untouched (``decision`` scope)."""
+        return {edit.key: edit.text for edit in self.effective() if edit.scope == "probe"}
 
     def probes_at(self, context: StepContext) -> dict[tuple[str, str, int], str]:
         """The pending probes of the views ``context``'s step offers: what a re-run there (or a
@@ -130,9 +130,9 @@ class Session:
     def applied_ids(self, context: StepContext) -> list[int]:
         """The logged event ids of the pending edits a re-run at ``context``'s step applies:
         every correction, and the probes of views that step offers."""
-        offered, newest = set(context.view_keys()), {edit.key: edit for edit in self.effective()}
-        return [e.event_id for e in self.effective() if e.event_id is not None
-                and (e.scope != "probe" or (e.key in offered and newest[e.key] is e))]
+        offered = set(context.view_keys())
+        return [e.event_id for e in self.effective()
+                if e.event_id is not None and (e.scope != "probe" or e.key in offered)]
 
 
 def checked_replacements(session: Session, context: StepContext,

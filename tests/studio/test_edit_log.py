@@ -221,3 +221,31 @@ def test_undoing_a_probe_of_a_corrected_view_and_then_the_correction_leaves_noth
     reopened = studio.open(Session(), oracle_run, "1_0")
     assert session.edits == [] and reopened.edits == []
     studio.apply_edit(reopened, 0, "a red door", "probe", "tester")  # the reload knows the chain's head: not stale
+
+
+def test_a_probe_shows_over_its_view_s_correction_whichever_came_first_live_and_after_a_reload(studio, oracle_run):
+    """On its own step a probe shows over the view's correction. The newest edit of the view won
+    instead, and a reload orders edits by their log ids, where an undo of a later correction comes
+    after the probe: undoing it showed the probe live but the older correction after a reload (and
+    the live page lost that correction everywhere: an undo brought back the log's state of a view
+    only when no pending edit of the view was left, whatever its scope)."""
+    session = studio.open(Session(), oracle_run, "1_0")
+    for text, scope in (("a wooden staircase", "correction"), ("a red door", "probe"), ("stairs going up", "correction")):
+        studio.apply_edit(session, 0, text, scope, "tester")
+    assert "a red door" in studio._shown_context(session).prompt  # noqa: SLF001
+    session = studio.undo(studio.open(Session(), oracle_run, "1_0"), "tester")  # a reload, then undo "stairs going up"
+    for step in (1, 2):
+        shown = studio._shown_context(studio.goto(session, step)).prompt  # noqa: SLF001
+        assert shown == studio._shown_context(studio.open(Session(), oracle_run, "1_0", step)).prompt  # noqa: SLF001
+        assert ("a red door" in shown.rsplit("Step", 1)[1]) == (step == 1) and ("a wooden staircase" in shown) == (step == 2)
+
+
+def test_a_probe_that_reads_the_text_its_chain_started_from_is_a_probe(studio, oracle_run):
+    """A probe chain back at its start holds no probe only when an undo took it there: a probe made
+    to read the correction its chain started from, once that correction was undone, is one."""
+    session = studio.open(Session(), oracle_run, "1_0")
+    studio.apply_edit(session, 0, "a red door", "correction", "tester")
+    studio.apply_edit(session, 0, "a wooden staircase", "probe", "tester")
+    studio.undo(studio.open(Session(), oracle_run, "1_1"), "tester")  # from a sibling episode: the correction
+    session = studio.apply_edit(studio.open(Session(), oracle_run, "1_0"), 0, "a red door", "probe", "tester")
+    assert [(e.text, e.scope) for e in studio.open(Session(), oracle_run, "1_0").edits] == [("a red door", "probe")]

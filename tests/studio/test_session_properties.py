@@ -1,5 +1,5 @@
 """Properties of the studio's pending edits (hypothesis): after any sequence of corrections,
-probes, undos, moves and reloads on an episode, every step re-runs the same prompt on the live
+probes, undos, moves and reloads on an episode and its sibling, every step re-runs the same prompt on the live
 page as on a page that opens the episode afresh from the edit log; and undoing every pending
 edit (reloading between undos or not) gives every step back the prompt the run read, with
 nothing pending after a reload."""
@@ -21,7 +21,7 @@ TEXTS = st.sampled_from(["a red door", "a wooden staircase", "stairs going up"])
 ACTIONS = st.lists(st.one_of(
     st.tuples(st.just("goto"), st.integers(1, 4)),
     st.tuples(st.just("edit"), st.integers(0, 3), TEXTS, st.sampled_from(["probe", "correction"])),
-    st.just(("undo",)), st.just(("reload",))), max_size=6)
+    st.just(("undo",)), st.just(("reload",)), st.just(("switch",))), max_size=6)
 
 
 def act(studio, session: Session, action: tuple) -> Session:
@@ -36,6 +36,8 @@ def act(studio, session: Session, action: tuple) -> Session:
             return studio.apply_edit(session, args[0] % offered, args[1], args[2], "tester")
         if kind == "undo":
             return studio.undo(session, "tester")
+        if kind == "switch":  # to the sibling episode: the same path, so the same views at every step
+            return studio.open(Session(), session.run_id, "1_1" if session.instr_id == "1_0" else "1_0")
         return studio.open(Session(), session.run_id, session.instr_id, session.step)
     except StaleEditError:
         raise
@@ -77,7 +79,7 @@ def test_the_live_page_re_runs_what_a_reload_from_the_log_re_runs(studio_world, 
         for action in actions:
             session = act(studio, session, action)
         for step, live in enumerate(prompts(studio, session), start=1):
-            assert live == studio._shown_context(studio.open(Session(), run_id, "1_0", step)).prompt, step  # noqa: SLF001
+            assert live == studio._shown_context(studio.open(Session(), run_id, session.instr_id, step)).prompt, step  # noqa: SLF001
 
 
 @SETTINGS
