@@ -49,8 +49,6 @@ _SURROGATE_ESCAPE = re.compile(r"\\u[dD][89a-fA-F]")  # JSON's escape of a UTF-1
 _NUL_ESCAPE = re.compile(r"\\u0000")  # JSON's escape of U+0000 (a raw one is invalid JSON)
 
 
-
-
 def _float(digits: str, overflowed: list[str]) -> float:
     """``float(digits)``, noting in ``overflowed`` a number too large for one (read as an infinity)."""
     value = float(digits)
