@@ -20,8 +20,9 @@ Reuse, all exact (the same token ids go through the same model; only work is ski
 
 Context overflow rule (visible, never silent): when prompt + reserve (the longest option, or
 ``max_new_tokens`` for greedy decoding, whichever is larger) exceeds the model's context, the
-oldest trajectory tokens are dropped — the tokens up to and including ``### Trajectory:\\n`` (head
-and instruction) are kept, then the most recent tokens that fit. The number dropped is reported
+oldest trajectory tokens are dropped — the tokens up to and including the ``### Trajectory:\\n``
+the template wrote after the instruction (head and instruction, `core.prompting.template.head_length`:
+an instruction holding that text does not move it) are kept, then the most recent tokens that fit. The number dropped is reported
 as ``truncated_tokens`` in every `Decision`. If even the head does not fit, `ContextError`.
 
 Sliding-window attention (Mistral; some layers of Qwen2 or Gemma 2) is kept by the masks, not by
@@ -41,9 +42,7 @@ from core.errors import LangNavError
 from core.policy.attention import AttentionLayout
 from core.policy.device import model_device
 from core.policy.tokens import appended_specials, prompt_ids
-from core.prompting.template import ANSWER_TAIL
-
-TRAJECTORY_MARK = "### Trajectory:\n"
+from core.prompting.template import ANSWER_TAIL, head_length
 DRAFT_TOKENS = 24  # longest draft verified in one pass (captions are shorter)
 NGRAM = 6  # longest answer n-gram a draft is looked up by
 ANSWER_NGRAMS_MAX = 50_000  # n-gram index of earlier off-option answers, cleared when it grows past this
@@ -205,8 +204,7 @@ class DecisionEngine:
         return ids[:head] + ids[head + dropped:], dropped
 
     def _head_length(self, prompt: str) -> int:
-        at = prompt.find(TRAJECTORY_MARK)
-        head = prompt[: at + len(TRAJECTORY_MARK)] if at >= 0 else ""
+        head = prompt[: head_length(prompt)]
         if self._head_cache[0] != head:
             self._head_cache = (head, len(self.encode_prompt(head)) if head else 0)
         return self._head_cache[1]

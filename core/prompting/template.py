@@ -21,6 +21,7 @@ HEAD = (
 )
 STOP_ANSWER = "Stop"
 ANSWER_TAIL = "You chose:\n"  # every prompt ends with it; the model writes its answer after it
+TRAJECTORY_MARK = "### Trajectory:\n"  # the prompt's line after the instruction, before Step 1
 OBJECT_FIELDS = ("coordinates", "obj_class", "caption")
 _MIN_BOX_AREA = 50.0
 _MIN_CONFIDENCE = 0.5
@@ -161,7 +162,7 @@ class PromptHistory:
 
     def prefix(self) -> str:
         """Everything before ``Step {t}:`` of the current step."""
-        text = HEAD + "\n\n### Instruction:\n" + self.instruction + "\n\n### Trajectory:\n"
+        text = HEAD + "\n\n### Instruction:\n" + self.instruction + "\n\n" + TRAJECTORY_MARK
         return text + "".join(s + "\n\n" for s in self.finished)
 
     def prompt(self, panorama: Panorama) -> str:
@@ -169,6 +170,19 @@ class PromptHistory:
 
     def commit(self, panorama: Panorama, answer: str) -> None:
         self.finished.append(step_prompt("", self.step, panorama) + answer)
+
+
+def head_length(prompt: str) -> int:
+    """Characters of ``prompt``'s head and instruction, up to and including the
+    ``### Trajectory:\\n`` line the template wrote after the instruction (0 when there is none).
+
+    That line is the last one that follows a blank line and is followed by ``Step 1:`` and a blank
+    line: the instruction (raw user text, any characters) comes before it, and after it every line
+    that follows a blank line is the template's own (a step header, a direction phrase, ``You
+    chose:``), as captions are single non-blank lines. So an instruction holding the marker's text
+    never moves it."""
+    at = prompt.rfind("\n\n" + TRAJECTORY_MARK + step_header(1))
+    return at + 2 + len(TRAJECTORY_MARK) if at >= 0 else 0
 
 
 def answer_text(panorama: Panorama, choice: int | None) -> str:

@@ -137,6 +137,26 @@ def test_truncation_rule_keeps_head_and_recent_tokens_and_is_reported():
         DecisionEngine(model, tokenizer, max_new_tokens=20).evaluate(record.prompt, [huge, STOP_ANSWER])
 
 
+def test_an_instruction_holding_the_trajectory_marker_does_not_move_the_kept_head():
+    tokenizer = lm_fixtures.tokenizer()
+    record = max(episode_prompts(), key=len)[-1]
+    marker = "\n\n### Trajectory:\nStep 1:\n\n"  # the template's own text, written by a user
+    at = record.prompt.index("### Instruction:\n") + len("### Instruction:\n")
+    prompt = record.prompt[:at] + "Go left." + marker + "Then walk to the far door and stop." + record.prompt[at:]
+    model = lm_fixtures.untrained(seed=3)
+    full = DecisionEngine(model, tokenizer).encode_prompt(prompt)
+    head_text = prompt[: prompt.rindex("### Trajectory:\n") + 16]  # the marker after the whole instruction
+    assert "Then walk to the far door and stop." in head_text
+    head = len(DecisionEngine(model, tokenizer).encode_prompt(head_text))
+    model.config.max_position_embeddings = len(full) + 20 - 60  # 60 tokens too many with a 20-token reserve
+    engine = DecisionEngine(model, tokenizer, max_new_tokens=20)
+    result = engine.evaluate(prompt, [STOP_ANSWER])
+    kept = full[:head] + full[head + 60:]  # the whole instruction kept, the oldest trajectory tokens dropped
+    assert engine.fit(prompt, full, 20) == (kept, 60)
+    assert result.truncated_tokens == 60 and result.prompt_tokens == len(kept)
+    assert abs(result.logps[0][0] - plain_logp(model, engine, kept, STOP_ANSWER)[0]) < TOLERANCE
+
+
 def test_a_prompt_that_cannot_fit_names_the_model_and_the_step(synthetic_world):
     from core.eval import run_rollouts
 
