@@ -24,6 +24,7 @@ _BOX = re.compile(r"^\s*-?\d+(\.\d+)?(\s+-?\d+(\.\d+)?){3}\s*$")
 _NUMBER = re.compile(r"^\s*\d+(\.\d*)?([eE][-+]?\d+)?\s*$")
 MAX_CAPTION_CHARS = 500  # a view's global_cap in a file, as in an edit (storage.edits): real R2R's longest is 154
 CAPTION_CONTROL = re.compile("[\x00-\x08\x0b-\x1f\x7f-\x9f]")  # C0 but a tab, DEL, C1: no caption holds one
+_OBJECT_TEXT_BREAK = re.compile("[\n\r]|" + CAPTION_CONTROL.pattern)  # what an object's class or caption cannot hold
 _OBJECT_KEYS = {"obj_class", "coordinates", "confidence", "caption"}
 _VIEW_KEYS = {"global_cap", "dense_cap"}
 _VIEW_ORDER = tuple(str(view) for view in range(VIEWS_PER_VIEWPOINT))  # a viewpoint's view keys, "0".."35"
@@ -172,7 +173,7 @@ def _well_formed(entry: Any) -> ViewCaption | None:
             return None
         if (type(fields[0]) is not str or type(fields[1]) is not str or type(fields[2]) is not str
                 or type(fields[3]) is not str or _BOX.match(fields[1]) is None or _NUMBER.match(fields[2]) is None
-                or float(fields[2]) > 1):
+                or float(fields[2]) > 1 or _OBJECT_TEXT_BREAK.search(fields[0]) or _OBJECT_TEXT_BREAK.search(fields[3])):
             return None
         objects.append(DetectedObject(*fields))
     return ViewCaption(text, tuple(objects))
@@ -226,8 +227,23 @@ def _view(path: Path, where: str, entry: Any) -> ViewCaption:
         if float(obj["confidence"]) > 1:  # in percent, every object would pass the 0.5 cut the prompt applies
             raise DataError(path, f"confidence {obj['confidence']!r} is above 1: a detector's probability, 0..1 such as "
                                   "'0.87' (was it written in percent?)", f"{key}.confidence")
+        for field in ("obj_class", "caption"):
+            _check_object_text(path, f"{key}.{field}", obj[field])
         objects.append(DetectedObject(obj["obj_class"], obj["coordinates"], obj["confidence"], obj["caption"]))
     return ViewCaption(entry["global_cap"], tuple(objects))
+
+
+def _check_object_text(path: Path, key: str, text: str) -> None:
+    """A detected object's class or caption is one line without control characters: with object
+    details on, each object is one line of the prompt (LANGNAV_FORMAT §6), so a line break in it
+    would add lines that read as the prompt's structure."""
+    if "\n" in text or "\r" in text:
+        raise DataError(path, "a detected object's text is one line (with object details on, the prompt lists one "
+                              "object per line)", key)
+    control = CAPTION_CONTROL.search(text)
+    if control:
+        raise DataError(path, f"holds the control character U+{ord(control.group()):04X} (no captioner writes one; "
+                              "printed, an ESC drives the terminal): remove it", key)
 
 
 class OverrideError(LangNavError):

@@ -8,7 +8,7 @@ import math
 import pytest
 
 from core.errors import DataError, LangNavError
-from tests.bad_inputs import CASES, CONNECTIVITY, SCAN, assert_names
+from tests.bad_inputs import CAPTIONS, CASES, CONNECTIVITY, SCAN, assert_names
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
@@ -18,6 +18,32 @@ def test_bad_input_raises_a_clear_error(synthetic_world, case):
         case.core(synthetic_world)
     assert_names(str(caught.value), case, synthetic_world.root)
     assert "\n" not in str(caught.value)
+
+
+VIEW_CASES = [c for c in CASES if c.file == CAPTIONS and c.key and c.key[0].isalpha()]  # a view's key: "a.12…"
+
+
+@pytest.mark.parametrize("case", VIEW_CASES, ids=[c.name for c in VIEW_CASES])
+def test_a_bad_view_fails_the_fast_check_and_the_full_one(synthetic_world, case):
+    """`_well_formed` (the fast path) must refuse every view `_view` refuses, else the fast path
+    reads a bad view unchecked: each caption case the file reader lets through fails both."""
+    from core.textfiles import read_json
+    from core.world.captions import _view, _well_formed  # noqa: PLC2701
+
+    case.breaks(synthetic_world)
+    path = synthetic_world.root / CAPTIONS
+    try:
+        data = read_json(path)
+    except DataError:
+        return  # refused as a file (NaN, a lone surrogate, NUL) before any view is looked at
+    viewpoint, view = case.key.split(".")[:2]
+    if view not in data[viewpoint]:
+        return  # a missing view: the viewpoint's check, not the view's
+    entry = data[viewpoint][view]
+    assert _well_formed(entry) is None
+    with pytest.raises(DataError) as caught:
+        _view(path, f"{viewpoint}.{view}", entry)
+    assert caught.value.key == case.key
 
 
 def test_data_error_carries_its_parts(synthetic_world):
