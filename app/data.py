@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Iterable
+from typing import Any, Iterable
 
 from app.settings import DATA, embedded_world_dir
 from core.errors import ConfigError, LangNavError, first_few
@@ -70,13 +70,15 @@ def require_empty_dir(path: Path, flag: str, hint: str, overwrite: bool = False)
         raise ConfigError(flag, str(path), f"a new or empty directory (it holds {first_few(held)}); {hint}")
 
 
-def warn_unmatchable(dataset: Dataset, scans: Iterable[str], prefix: str = "") -> int:
+def warn_unmatchable(dataset: Dataset, scans: Iterable[str], prefix: str = "", tokenizer: Any = None) -> int:
     """Print, on stderr, a note about the captions of ``scans`` the greedy reading can never
-    choose (capitals, surrounding spaces, ``</s>``, "stop": `core.prompting.answers.unmatchable`),
-    naming the first file and key; returns how many there are."""
+    choose (capitals, surrounding spaces, ``</s>``, "stop", the text of one of ``tokenizer``'s
+    special tokens when a model is loaded: `core.prompting.answers.unmatchable`), naming the first
+    file and key; returns how many there are."""
+    from core.policy.tokens import special_texts
     from core.prompting.answers import unmatchable_captions, unmatchable_note
 
-    found = unmatchable_captions(dataset.captions, scans)
+    found = unmatchable_captions(dataset.captions, scans, special_texts(tokenizer))
     if found:
         print(prefix + unmatchable_note(found), file=sys.stderr)
     return len(found)

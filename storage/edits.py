@@ -19,7 +19,8 @@ same limit, `core.world.captions`, so a view's own caption can always be edited 
 would end the model's answer early, LANGNAV_FORMAT §7), no NUL characters (PostgreSQL cannot
 store them), no bidirectional controls, and nothing that reads as Stop; a new edit
 (``matchable``) must also be a caption the greedy reading can match (no capitals, surrounding
-spaces or ``</s>``: §7) and hold none of the ``⟨U+202E⟩`` marks the studio shows for controls.
+spaces or ``</s>``: §7; none of the loaded model's special tokens' texts, ``specials``, which the
+studio passes) and hold none of the ``⟨U+202E⟩`` marks the studio shows for controls.
 """
 
 from __future__ import annotations
@@ -91,10 +92,11 @@ def event_of(row: Any) -> EditEvent:
                      row.author, row.reason, row.created_at, row.parent_id, row.decision_id, row.dataset_id, row.origin)
 
 
-def check_caption(text: Any, field: str = "caption", matchable: bool = True) -> str:
+def check_caption(text: Any, field: str = "caption", matchable: bool = True, specials: Sequence[str] = ()) -> str:
     """``text`` unchanged if it is a valid caption, else an `EditError` saying why. With
     ``matchable`` (new edits) it must also be one the greedy reading can match
-    (`core.prompting.answers.unmatchable`); an import of what an older log holds (whose studio let
+    (`core.prompting.answers.unmatchable`, with ``specials``: the loaded model's special tokens'
+    texts, `core.policy.tokens.special_texts`); an import of what an older log holds (whose studio let
     capitals and spaces through) is only refused a caption that reads as Stop, as it always was."""
     if not isinstance(text, str):
         raise EditError(f"{field}: expected text, got {type(text).__name__}")
@@ -120,7 +122,7 @@ def check_caption(text: Any, field: str = "caption", matchable: bool = True) -> 
     if marks:  # the studio prefills a caption with its controls shown so; "has capital letters" misled
         raise EditError(f"{field}: {text!r} holds {', '.join(marks)}, the mark the studio shows in place of an invisible "
                         "bidirectional control of the caption it replaces: delete the mark (a caption cannot hold such a control)")
-    reason = unmatchable(text) if matchable or reads_as_stop(text) else None
+    reason = unmatchable(text, specials if matchable else ()) if matchable or reads_as_stop(text) else None
     if reason:
         raise EditError(f"{field}: {text!r} {reason}")
     return text

@@ -94,7 +94,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     note = sim_to_real_note(policy, args.adapter, dataset)
     if note and not args.json:
         print(note, file=sys.stderr)
-    unmatchable = warn_unmatchable(dataset, {e.scan for e, _ in instructions}) if args.policy == "lm" else 0
+    unmatchable = (warn_unmatchable(dataset, {e.scan for e, _ in instructions}, tokenizer=getattr(policy, "tokenizer", None))
+                   if args.policy == "lm" else 0)
     # the bar only on a terminal: a log or a pipe then gets just the result or one error line
     with progress(len(instructions), f"eval {policy.name}", enabled=sys.stderr.isatty()) as bar:
         rollouts = run_rollouts(dataset, instructions, policy, captions, max_steps=args.max_steps, options=options,

@@ -245,7 +245,7 @@ def _config_over(database: Any, choices: tuple[Dataset, Any, str], args: argpars
                                      args.limit, on_done=lambda _: bar.update(), config={"source": "studio"}, options=options,
                                      max_steps=args.max_steps, on_step=DecisionReporter(bar))
     if created:  # the evaluation has just read these captions (a reused run's launch would read them all again)
-        warn_unmatchable(dataset, {e.scan for e, _ in shown}, prefix="studio: ")
+        warn_unmatchable(dataset, {e.scan for e, _ in shown}, prefix="studio: ", tokenizer=policy.tokenizer)
     print(f"studio: run {run_id} ({'evaluated now' if created else 'reused'}; object details "
           f"{'on' if options.object_details else 'off'}, {options_from}) · database {database.url}", file=sys.stderr)
     return StudioConfig(dataset=dataset, database=database, policy_factory=lambda: policy, images=images,

@@ -33,6 +33,7 @@ from core.counterfactual.occlusion import occlusion
 from core.counterfactual.redecision import edited_context, redecide, rerollout_from
 from core.counterfactual.truth import CaptionTruth
 from core.errors import ConfigError, LangNavError, UnknownIdError
+from core.policy.tokens import special_texts
 from core.eval.browse import (
     NO_CAPTIONS, EpisodeRow, RowFilter, filter_rows, saved_slice, slice_metrics, slice_sr_interval, sort_rows,
 )
@@ -65,6 +66,7 @@ class Studio:
         self.dataset = config.dataset
         self.db = config.database
         self.policy = config.policy_factory()
+        self.specials = special_texts(getattr(self.policy, "tokenizer", None))  # an edit may hold none (`check_caption`)
         self.ledger = truth_for(self.dataset)  # None for real R2R: no ground truth to show
         self._maps = functools.lru_cache(maxsize=64)(self._map)
         self._run_source = functools.lru_cache(maxsize=16)(functools.partial(run_source, self.db))
@@ -253,7 +255,7 @@ class Studio:
         context, stored = self._context(session)
         if not 0 <= int(candidate) < len(context.panorama.candidates):
             raise EditError(f"candidate {candidate} is not offered at step {session.step}")
-        return self._edit_views(session, stored, [(context.view_key(int(candidate)), check_caption(text))], scope, author)
+        return self._edit_views(session, stored, [(context.view_key(int(candidate)), check_caption(text, self.specials))], scope, author)
 
     def _edit_views(self, session: Session, stored: StoredEpisode, pairs: Sequence[tuple[tuple[str, str, int], str]],
                     scope: str, author: str) -> Session:
@@ -304,7 +306,7 @@ class Studio:
         try:
             context, stored = self._context(session)
             pairs = checked_replacements(session, context, [((item["scan"], item["viewpoint"], int(item["view"])), item["text"])
-                                                         for item in best["overrides"]])
+                                                         for item in best["overrides"]], self.specials)
             return self._edit_views(session, stored, pairs, edit_scope(best.get("kind", "")), author)
         except LangNavError:
             session.step = previous
@@ -319,7 +321,7 @@ class Studio:
         fixes = restore_edits(context, self._require_ledger())
         if not fixes:
             raise EditError(f"the ledger has every caption of step {session.step} as correct: nothing to restore")
-        pairs = checked_replacements(session, context, [pair for edit in fixes for pair in edit.overrides])
+        pairs = checked_replacements(session, context, [pair for edit in fixes for pair in edit.overrides], self.specials)
         return self._edit_views(session, stored, pairs, "probe", author)
 
     def _require_ledger(self) -> CaptionTruth:

@@ -19,10 +19,11 @@ from storage.edits import EditError, EditEvent, check_caption as check_stored_ca
 SCOPE_LABELS = {"probe": "probe: this decision only", "correction": "correction: this view everywhere"}
 
 
-def check_caption(text: str | None) -> str:
+def check_caption(text: str | None, specials: Sequence[str] = ()) -> str:
     """A replacement caption typed in the UI: surrounding spaces stripped, then storage's rules
-    (not empty, one line, at most 500 characters); `EditError` says what is wrong."""
-    return check_stored_caption((text or "").strip(), "new caption")
+    (not empty, one line, at most 500 characters, none of the loaded model's ``specials``: its
+    special tokens' texts); `EditError` says what is wrong."""
+    return check_stored_caption((text or "").strip(), "new caption", specials=specials)
 
 
 @dataclass(frozen=True)
@@ -136,16 +137,17 @@ class Session:
 
 
 def checked_replacements(session: Session, context: StepContext,
-                         pairs: Sequence[tuple[tuple[str, str, int], str]]) -> list[tuple[tuple[str, str, int], str]]:
+                         pairs: Sequence[tuple[tuple[str, str, int], str]],
+                         specials: Sequence[str] = ()) -> list[tuple[tuple[str, str, int], str]]:
     """The (view key, text) replacements to log at the session's step, every one checked before
     any is logged: an `EditError` for a view the step does not show or a text no caption may
-    hold; a view that already shows the text (a pending edit made it so) is left out, and an
+    hold (with the loaded model's ``specials``, `check_caption`); a view that already shows the text (a pending edit made it so) is left out, and an
     `EditError` when that leaves none."""
     shown, checked = session.overrides(), []
     for key, text in pairs:
         if key not in context.view_keys():
             raise EditError(f"the fix edits {key[1]} view {key[2]}, which step {session.step} does not show")
-        checked.append((key, check_caption(text)))
+        checked.append((key, check_caption(text, specials)))
     wanted = [(key, text) for key, text in checked if shown.get(key, context.caption_text(key)) != text]
     if not wanted:
         raise EditError(f"step {session.step} already shows every one of these captions: nothing to apply")

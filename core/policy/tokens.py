@@ -37,4 +37,16 @@ def prompt_ids(tokenizer: Any, prompts: Sequence[str], appended: int | None = No
     return [list(ids[: len(ids) - appended]) for ids in encoded]
 
 
-__all__ = ["appended_specials", "prompt_ids"]
+def special_texts(tokenizer: Any) -> tuple[str, ...]:
+    """The texts of ``tokenizer``'s special tokens (``<s>``, ``</s>``, ``<pad>``, LLaMA-LangNav's
+    added ``[PAD]``, …: its named ones and every added token marked special), longest first; ()
+    for None. A caption holding one is encoded as that token, and decoding skips it."""
+    if tokenizer is None:
+        return ()
+    texts = set(getattr(tokenizer, "all_special_tokens", None) or ())
+    added = getattr(tokenizer, "added_tokens_decoder", None) or {}
+    texts.update(str(token) for token in added.values() if getattr(token, "special", False))
+    return tuple(sorted((t for t in texts if isinstance(t, str) and t.strip()), key=lambda t: (-len(t), t)))
+
+
+__all__ = ["appended_specials", "prompt_ids", "special_texts"]

@@ -35,13 +35,20 @@ def reads_as_stop(text: str) -> bool:
     return normalise_answer(text) == "stop"
 
 
-def unmatchable(caption: str) -> str | None:
+def unmatchable(caption: str, specials: Iterable[str] = ()) -> str | None:
     """Why the greedy reading could never choose a view captioned ``caption`` (None: it can).
     The answer is lower-cased, stripped and loses ``</s>`` before it is compared with the caption
-    as written (LANGNAV_FORMAT §7), so a caption must already read so, and must not read as Stop."""
+    as written (LANGNAV_FORMAT §7), so a caption must already read so, and must not read as Stop.
+    ``specials`` are the texts of the model's tokenizer's special tokens (`core.policy.tokens.special_texts`;
+    none when no model is at hand): a caption holding one is read by the model as that control
+    token, and the greedy text is decoded without special tokens, so it can never equal the caption."""
     never = "so the agent could never move to a view captioned so"
     if reads_as_stop(caption):
         return f"reads as the Stop answer (LANGNAV_FORMAT §7): {never}, and training on it would teach Stop for a move"
+    token = next((t for t in specials if t and t != "</s>" and t in caption), None)  # '</s>' has its own rule below
+    if token:
+        return (f"holds {token!r}, the text of a special token of the model's tokenizer: the model reads it as that "
+                f"control token and its answer is decoded without special tokens, {never}")
     if caption != caption.lower():
         return f"has capital letters: the model's answer is lower-cased before it is matched (LANGNAV_FORMAT §7), {never} (write it in lower case)"
     if caption != caption.strip():
@@ -61,14 +68,15 @@ class UnmatchableCaption:
     reason: str
 
 
-def unmatchable_captions(captions: Any, scans: Iterable[str]) -> list[UnmatchableCaption]:
+def unmatchable_captions(captions: Any, scans: Iterable[str], specials: Iterable[str] = ()) -> list[UnmatchableCaption]:
     """Every view caption of ``scans`` in a `CaptionStore` (``captions.scan(scan)``, files under
-    ``captions.root``) that `unmatchable` refuses, in scan, viewpoint and view order."""
-    found = []
+    ``captions.root``) that `unmatchable` refuses (with the model's ``specials``), in scan,
+    viewpoint and view order."""
+    specials, found = tuple(specials), []
     for scan in sorted(set(scans)):
         for viewpoint, views in captions.scan(scan).items():
             for view, caption in enumerate(views):
-                reason = unmatchable(caption.global_cap)
+                reason = unmatchable(caption.global_cap, specials)
                 if reason:
                     found.append(UnmatchableCaption(str(captions.root / f"{scan}.json"), f"{viewpoint}.{view}.global_cap",
                                                     caption.global_cap, reason))

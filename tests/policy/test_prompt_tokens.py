@@ -15,7 +15,7 @@ torch = pytest.importorskip("torch")
 from core.counterfactual.attribution import token_attributions  # noqa: E402
 from core.policy.engine import DecisionEngine  # noqa: E402
 from core.policy.lm import LMPolicy, load_lm_policy  # noqa: E402
-from core.policy.tokens import appended_specials  # noqa: E402
+from core.policy.tokens import appended_specials, special_texts  # noqa: E402
 from core.training.sequences import build_sequences  # noqa: E402
 from tests import lm_fixtures  # noqa: E402
 from tests.counterfactual.test_attribution import context  # noqa: E402,F401  (fixture)
@@ -111,3 +111,29 @@ def test_a_tokenizer_s_shorter_model_max_length_raises_no_indexing_error_warning
     finally:
         logger.removeHandler(handler)
         hf_logging.set_verbosity(verbosity)
+
+
+def test_special_texts_are_the_tokenizer_s_own_and_a_caption_holding_one_is_noted(llama_dir, synthetic_world, capsys):  # noqa: F811
+    """A caption holding a special token's text is read as that token and never matched (decoding
+    skips it): `warn_unmatchable` names it with the model's tokenizer; nothing without one, and
+    nothing for a token the tokenizer lacks (the tiny tokenizer has no ``<unk>`` nor ``[PAD]``)."""
+    from app.data import warn_unmatchable
+    from core.policy.tokenizer_files import load_tokenizer
+
+    tiny, llama = lm_fixtures.tokenizer(), load_tokenizer(llama_dir)
+    assert special_texts(tiny) == ("<pad>", "</s>", "<s>") and special_texts(None) == ()
+    assert {"[PAD]", "<unk>", "<s>", "</s>"} <= set(special_texts(llama))
+    ids = tiny("a <pad> chair", add_special_tokens=False)["input_ids"]
+    assert tiny.pad_token_id in ids and "<pad>" not in tiny.decode(ids, skip_special_tokens=True)
+    path = synthetic_world.root / synthetic_world.captions_file
+    captions = json.loads(path.read_text(encoding="utf-8"))
+    captions["a"]["12"]["global_cap"] = "a <pad> chair"
+    captions["c"]["0"]["global_cap"] = "a <unk> lamp"
+    path.write_text(json.dumps(captions), encoding="utf-8")
+    dataset = synthetic_world.dataset()
+    assert warn_unmatchable(dataset, ["synth01"]) == 0 and capsys.readouterr().err == ""
+    assert warn_unmatchable(dataset, ["synth01"], tokenizer=tiny) == 1
+    assert (f"{path}: a.12.global_cap: 'a <pad> chair' holds '<pad>', the text of a special token of the model's "
+            "tokenizer") in capsys.readouterr().err
+    assert warn_unmatchable(dataset, ["synth01"], tokenizer=llama) == 1  # its pad token is [PAD]: '<pad>' is plain text
+    assert f"{path}: c.0.global_cap: 'a <unk> lamp' holds '<unk>'" in capsys.readouterr().err

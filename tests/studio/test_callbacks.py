@@ -171,6 +171,22 @@ def test_empty_caption_and_missing_candidate_are_user_errors(studio, studio_conf
         studio.rerun_decision(session)
 
 
+def test_an_edit_holding_a_special_token_of_the_loaded_model_is_refused_naming_it(studio, studio_config):
+    """The studio's model reads ``<pad>`` in a caption as its padding token and never writes it
+    in an answer (decoding skips special tokens): such an edit is refused, naming the token; a
+    text only another tokenizer holds as special (``<unk>``, which this one lacks) is not."""
+    from storage.edits import check_caption
+
+    session = studio.open(Session(), studio_config.run_id, "1_0")
+    for token in ("<pad>", "<s>"):
+        with pytest.raises(EditError, match=f"holds '{token}', the text of a special token of the model's tokenizer"):
+            studio.apply_edit(session, 0, f"a {token} chair", "probe", "tester")
+    assert not session.edits
+    session = studio.apply_edit(session, 0, "a <unk> chair", "probe", "tester")
+    assert session.edits[-1].text == "a <unk> chair"
+    assert check_caption("a <pad> chair") == "a <pad> chair"  # no model loaded: nothing to refuse it by
+
+
 def test_rerun_decision_equals_the_lm_on_the_edited_prompt(studio, studio_config, studio_world, tiny_lm):
     dataset = studio_world.dataset()
     session = studio.open(Session(), studio_config.run_id, "1_0")
