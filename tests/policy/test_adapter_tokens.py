@@ -7,7 +7,6 @@ rows before it loads, prompts are read with the adapter folder's tokenizer, and 
 
 from __future__ import annotations
 
-import shutil
 import warnings
 
 import pytest
