@@ -173,7 +173,8 @@ def _well_formed(entry: Any) -> ViewCaption | None:
             return None
         if (type(fields[0]) is not str or type(fields[1]) is not str or type(fields[2]) is not str
                 or type(fields[3]) is not str or _BOX.match(fields[1]) is None or _NUMBER.match(fields[2]) is None
-                or float(fields[2]) > 1 or _OBJECT_TEXT_BREAK.search(fields[0]) or _OBJECT_TEXT_BREAK.search(fields[3])):
+                or float(fields[2]) > 1 or _OBJECT_TEXT_BREAK.search(fields[0]) or _OBJECT_TEXT_BREAK.search(fields[3])
+                or not fields[0].strip() or not fields[3].strip()):
             return None
         objects.append(DetectedObject(*fields))
     return ViewCaption(text, tuple(objects))
@@ -234,9 +235,14 @@ def _view(path: Path, where: str, entry: Any) -> ViewCaption:
 
 
 def _check_object_text(path: Path, key: str, text: str) -> None:
-    """A detected object's class or caption is one line without control characters: with object
-    details on, each object is one line of the prompt (LANGNAV_FORMAT §6), so a line break in it
-    would add lines that read as the prompt's structure."""
+    """A detected object's class or caption is one non-blank line without control characters:
+    with object details on, each object is one line of the prompt (LANGNAV_FORMAT §6), so a line
+    break in it would add lines that read as the prompt's structure, and a blank one (when the
+    chosen fields are all blank) a blank line, which only the template writes
+    (`core.prompting.template.head_length` relies on it)."""
+    if not text.strip():
+        raise DataError(path, "an empty or blank text (with object details on, it would write a blank line into the "
+                              "prompt, which only the template writes): give the object its text or remove it", key)
     if "\n" in text or "\r" in text:
         raise DataError(path, "a detected object's text is one line (with object details on, the prompt lists one "
                               "object per line)", key)
