@@ -46,6 +46,7 @@ from storage.schema import (
 )
 
 MAX_NAME_CHARS = 200
+UNDO_REASON = "undo"  # the reason of an edit that takes back another (`record_undo_edit`), which no other edit may give
 
 
 class EditError(LangNavError):
@@ -215,13 +216,25 @@ def record_edits(db: Database, dataset: Dataset, edits: Sequence[NewEdit], *, au
     return appending(db, write, where)
 
 
-def edits_writer(dataset: Dataset, edits: Sequence[NewEdit], *, author: str
+def record_undo_edit(db: Database, dataset: Dataset, scan: str, viewpoint: str, view: int, text: str, *,
+                     scope: str, author: str, parent_id: int | None, decision_id: int | None = None) -> EditEvent:
+    """Append an edit back to ``text`` that takes back an edit which is not its chain's head (the
+    studio's undo when a later undo sits on top; `undo_edit` undoes a head), checked as
+    `record_edit` checks an edit and logged with the reason `UNDO_REASON`, which only such an edit
+    has: `EditInEffect.holds_a_probe` reads a probe chain one takes back to its start as holding none."""
+    edit = NewEdit(scan, viewpoint, view, text, scope, parent_id, UNDO_REASON, decision_id)
+    write, where = edits_writer(dataset, [edit], author=author, undoing=True)
+    return appending(db, write, where)[0]
+
+
+def edits_writer(dataset: Dataset, edits: Sequence[NewEdit], *, author: str, undoing: bool = False
                  ) -> tuple[Callable[[Session], list[EditEvent]], str]:
     """`record_edits`' checks, done now, and its write, to run in a caller's transaction with more
     writes (`propose_fixes`: the fixes and their set's items, all or none): ``(write, where)``,
-    ``write(session)`` appending the events and ``where`` naming the views for a stale-edit error."""
+    ``write(session)`` appending the events and ``where`` naming the views for a stale-edit error.
+    The reason `UNDO_REASON` is refused unless ``undoing`` (`record_undo_edit`)."""
     check_name(author, "author")
-    bases = [_checked_edit(dataset, edit) for edit in edits]
+    bases = [_checked_edit(dataset, edit, undoing) for edit in edits]
     keys = [edit.chain_key for edit in edits]
     twice = next((key for i, key in enumerate(keys) if key in keys[:i]), None)
     if twice is not None:
@@ -235,8 +248,9 @@ def edits_writer(dataset: Dataset, edits: Sequence[NewEdit], *, author: str
     return write, ", ".join(f"{e.scan}/{e.viewpoint} view {e.view}" for e in edits)
 
 
-def _checked_edit(dataset: Dataset, edit: NewEdit) -> str:
-    """The base caption of the edit's view, once its scope, text and reason are checked."""
+def _checked_edit(dataset: Dataset, edit: NewEdit, undoing: bool = False) -> str:
+    """The base caption of the edit's view, once its scope, text and reason are checked (the
+    reason `UNDO_REASON` only when ``undoing``)."""
     if edit.scope not in SCOPES:
         raise EditError(f"scope {edit.scope!r}: expected one of {', '.join(SCOPES)}")
     if edit.scope == "probe" and edit.decision_id is None:
@@ -244,6 +258,9 @@ def _checked_edit(dataset: Dataset, edit: NewEdit) -> str:
     check_caption(edit.new_text, "new caption")
     if edit.reason is not None:
         check_name(edit.reason, "reason")
+        if edit.reason == UNDO_REASON and not undoing:  # else a probe it takes back to its start reads as none
+            raise EditError(f"reason: {UNDO_REASON!r} is the mark of an undo the studio logs (an edit back to its "
+                            "chain's start with it holds no probe): give another reason")
     return check_view(dataset, edit.scan, edit.viewpoint, edit.view)
 
 
@@ -387,11 +404,12 @@ class EditInEffect:
     @property
     def holds_a_probe(self) -> bool:
         """Whether this is a probe chain with a probe in effect: one whose head is an undo (an undo
-        event, or an edit logged as one: reason ``undo``) back to its ``start`` holds none — that
+        event, or an edit logged as one: reason `UNDO_REASON`, which only `record_undo_edit`, and
+        the studio's undo before it, writes) back to its ``start`` holds none — that
         text was the view's corrected caption then, which a later correction or its undo may have
         replaced —, while a probe made to read that text again is one."""
         event = self.event
-        undone = event.action == "undo" or event.reason == "undo"
+        undone = event.action == "undo" or event.reason == UNDO_REASON
         return event.scope == "probe" and not (undone and event.new_text == self.start)
 
 

@@ -48,7 +48,7 @@ from storage.browse import (
 )
 from storage.counterfactuals import record_counterfactual
 from storage.edits import (
-    EditInEffect, NewEdit, check_heads_unmoved, edits_in_effect, episode_history, record_edit, record_edits,
+    EditInEffect, NewEdit, check_heads_unmoved, edits_in_effect, episode_history, record_edits, record_undo_edit,
     undo_edit, view_history,
 )
 from storage.schema import chain_name
@@ -349,8 +349,8 @@ class Studio:
         if head == edit.event_id and edit.action == "edit":
             event = undo_edit(self.db, edit.event_id, author=author)
         else:
-            event = record_edit(self.db, self.dataset, *edit.key, edit.original, scope=edit.scope, author=author,
-                                parent_id=head, reason="undo", decision_id=decision)
+            event = record_undo_edit(self.db, self.dataset, *edit.key, edit.original, scope=edit.scope, author=author,
+                                     parent_id=head, decision_id=decision)
         session.undo()
         session.heads[chain] = event.id
         read = self._read_text(run_id, edit.key)

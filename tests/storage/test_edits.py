@@ -225,3 +225,27 @@ def test_an_episode_s_history_is_every_edit_of_its_views_with_where_each_was_mad
                 scope="correction", author="ann")
     assert [(e.event.id, e.made_at) for e in episode_history(db, run_id, "1_1")] == [
         (outside.id, ""), (probe.id, f"step {decision['step']}"), (there.id, f"1_1 step 2 (run {other_run})")]
+
+
+def test_a_reason_typed_undo_cannot_make_a_probe_read_as_none(recorded):
+    """A probe chain whose head is an edit with reason ``undo`` back to its start holds no probe
+    (`EditInEffect.holds_a_probe`: the studio's undo of an edit that is not its chain's head logs
+    one). A probe made to read that start again, once the correction it was then was undone, is a
+    probe, and was read as none when its author typed ``undo`` as its reason: that reason is now
+    refused, and only `record_undo_edit` logs it."""
+    from storage.edits import UNDO_REASON, record_undo_edit
+
+    db, dataset, run_id = recorded
+    decision = _first_decision(db, run_id)
+    view, at = decision["candidates"][0]["view"], {"scope": "probe", "author": "ann", "decision_id": decision["id"]}
+    fix = record_edit(db, dataset, "synth01", "a", view, "a red door", scope="correction", author="bob")
+    probe = record_edit(db, dataset, "synth01", "a", view, "a wooden staircase", parent_id=None, **at)
+    undo_edit(db, fix.id, author="bob")  # the probe chain's start, "a red door", is no view's text any more
+    with pytest.raises(EditError, match=r"reason: 'undo' is the mark of an undo"):
+        record_edit(db, dataset, "synth01", "a", view, "a red door", parent_id=probe.id, reason="undo", **at)
+    again = record_edit(db, dataset, "synth01", "a", view, "a red door", parent_id=probe.id, reason="Undo", **at)
+    assert [e.holds_a_probe for e in edits_in_effect(db, run_id, "1_1") if e.event.id == again.id] == [True]
+    later = record_edit(db, dataset, "synth01", "a", view, "a staircase", parent_id=again.id, **at)
+    back = record_undo_edit(db, dataset, "synth01", "a", view, "a red door", parent_id=later.id, **at)
+    assert (back.action, back.reason) == ("edit", UNDO_REASON)
+    assert [e.holds_a_probe for e in edits_in_effect(db, run_id, "1_1") if e.event.id == back.id] == [False]
