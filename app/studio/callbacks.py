@@ -218,16 +218,17 @@ class Studio:
         if session.rerollout_path:
             paths["re-rollout"] = session.rerollout_path
         return step_screen(context, len(stored.rollout.steps), self._maps(context.episode.scan), paths,
-                           session.edits, self.config.images, occlusion_deltas, figures,
+                           session.overrides(), self.config.images, occlusion_deltas, figures,
                            self.ledger if session.show_ledger else None)
 
     def shown_caption(self, session: Session, candidate: int | None) -> str:
-        """The caption a candidate of the open step shows (its pending edit, else what the run
-        read): what the edit box starts from when the candidate is picked ("" for none)."""
+        """The caption a candidate of the open step shows (its pending edit as a re-run applies it:
+        a probe over the view's correction, else what the run read): what the edit box starts from
+        when the candidate is picked ("" for none)."""
         if candidate is None or session.instr_id is None:
             return ""
         context, _ = self._context(session)
-        return shown_captions(context, {e.key: e.text for e in session.edits})[int(candidate)]
+        return shown_captions(context, session.overrides())[int(candidate)]
 
     def show_ledger(self, session: Session, shown: bool) -> Session:
         """Show (or hide) the world's ledger on the cards: which captions are truly corrupted and

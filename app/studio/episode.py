@@ -13,7 +13,6 @@ from typing import Any, Mapping, Sequence
 import plotly.graph_objects as go
 
 from app.studio.figures import map_figure, probability_figure
-from app.studio.session import PendingEdit
 from app.studio.views import CandidateCard, candidate_cards, greedy_line, image_bytes, instruction_block
 from core.counterfactual.context import StepContext
 from core.errors import DataError
@@ -86,9 +85,10 @@ def _probability_chart(context: StepContext, probabilities: list[float] | None, 
 
 
 def step_screen(context: StepContext, steps: int, world_map: TopDownMap, paths: Mapping[str, Sequence[str]],
-                edits: Sequence[PendingEdit], images: Any = None, occlusion: Mapping[int, float] | None = None,
+                pending: Mapping[tuple[str, str, int], str], images: Any = None, occlusion: Mapping[int, float] | None = None,
                 figures: bool = True, truth: CaptionTruth | None = None) -> StepScreen:
-    """The screen of ``context``'s step: cards show pending edits (old text struck through), the
+    """The screen of ``context``'s step: cards show the ``pending`` replacements (view key → text,
+    as a re-run applies them: `Session.overrides`, a probe over its view's correction; old text struck through), the
     recorded choice and the teacher's, ambiguity flags, stored probabilities, occlusion deltas,
     and with ``truth`` (a generated world's ledger) which captions are truly corrupted and their
     true text. With ``figures=False`` the map is left out (None); the probability chart is cheap
@@ -97,7 +97,6 @@ def step_screen(context: StepContext, steps: int, world_map: TopDownMap, paths: 
     details = recorded.details if recorded else {}
     probabilities = stored_probabilities(details)
     choice = context.recorded_choice
-    pending = {e.key: e.text for e in edits}
     cards, labels = [], []
     obs = context.observation
     identical = identical_captions([c.candidate.view for c in context.panorama.candidates], shown_captions(context, pending))

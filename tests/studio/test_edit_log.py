@@ -249,3 +249,18 @@ def test_a_probe_that_reads_the_text_its_chain_started_from_is_a_probe(studio, o
     studio.undo(studio.open(Session(), oracle_run, "1_1"), "tester")  # from a sibling episode: the correction
     session = studio.apply_edit(studio.open(Session(), oracle_run, "1_0"), 0, "a red door", "probe", "tester")
     assert [(e.text, e.scope) for e in studio.open(Session(), oracle_run, "1_0").edits] == [("a red door", "probe")]
+
+
+def test_the_cards_and_the_edit_box_show_a_probe_over_its_view_s_correction_whichever_came_first(studio, oracle_run):
+    """A probe, then a correction of the same view at its step: the step re-runs (and its prompt
+    reads) the probe, as the README says, so its card and the edit box show the probe too, live
+    and after a reload; the card showed the view's newest edit whatever its scope, the correction."""
+    session = studio.open(Session(), oracle_run, "1_0")
+    studio.apply_edit(session, 0, "a red door", "probe", "tester")
+    studio.apply_edit(session, 0, "a wooden staircase", "correction", "tester")
+    for shown in (session, studio.open(Session(), oracle_run, "1_0")):
+        assert "a red door" in studio._shown_context(shown).prompt.rsplit("Step 1:", 1)[1]  # noqa: SLF001
+        assert studio.shown_caption(shown, 0) == "a red door"
+        card = studio.screen(shown, figures=False).cards_html.split('data-candidate="1"')[0]
+        assert "a red door" in card and "a wooden staircase" not in card
+        assert studio.screen(shown, figures=False).candidate_labels[0][0].endswith("a red door")
