@@ -31,17 +31,18 @@ def author_of(request: gr.Request | None, default: str) -> str:
 
 
 def pending_html(session: Session) -> str:
-    """The pending-edits list: each view's newest edit (old text → new, escaped), marked when it
-    came from the edit log (with whose it is and why) or stacks on earlier edits of that view."""
+    """The pending-edits list: each view's newest edit per scope (old text → new, escaped), marked when it
+    came from the edit log (with whose it is and why) or stacks on earlier edits of that view in its
+    scope (a correction and a probe of one view are two chains, each undone on its own)."""
     if not session.edits:
         return "<p><i>no pending edits</i></p>"
-    counts: dict[tuple[str, str, int], int] = {}
+    counts: dict[tuple[tuple[str, str, int], str], int] = {}
     for edit in session.edits:
-        counts[edit.key] = counts.get(edit.key, 0) + 1
+        counts[(edit.key, edit.scope)] = counts.get((edit.key, edit.scope), 0) + 1
     items = "".join(f"<li>step {e.step} · {esc(e.viewpoint)} view {e.view} · {esc(e.scope)}: "
                     f"<span class='ln-old'>{esc(e.original)}</span> → <b>{esc(e.text)}</b>"
                     f"{_logged_mark(e)}"
-                    f"{f' <i>(newest of {counts[e.key]} edits; undo steps back)</i>' if counts[e.key] > 1 else ''}</li>"
+                    f"{f' <i>(newest of {counts[(e.key, e.scope)]} edits; undo steps back)</i>' if counts[(e.key, e.scope)] > 1 else ''}</li>"
                     for e in session.effective())
     return f"<ul>{items}</ul>"
 

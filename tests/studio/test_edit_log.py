@@ -264,3 +264,18 @@ def test_the_cards_and_the_edit_box_show_a_probe_over_its_view_s_correction_whic
         card = studio.screen(shown, figures=False).cards_html.split('data-candidate="1"')[0]
         assert "a red door" in card and "a wooden staircase" not in card
         assert studio.screen(shown, figures=False).candidate_labels[0][0].endswith("a red door")
+
+
+def test_the_pending_list_counts_a_view_s_stacked_edits_per_scope(studio, oracle_run):
+    """A correction of a view and a probe of it are two chains, each undone on its own: the
+    pending list said "newest of 2 edits; undo steps back" on both, as if one stacked on the
+    other; it says so only of edits stacked on earlier edits of the view in the same scope."""
+    from app.studio.replay_panel import pending_html
+
+    session = studio.open(Session(), oracle_run, "1_0")
+    studio.apply_edit(session, 0, "a red door", "correction", "tester")
+    studio.apply_edit(session, 0, "a wooden staircase", "probe", "tester")
+    assert "newest of" not in pending_html(session)
+    studio.apply_edit(session, 0, "a long hallway", "probe", "tester")
+    items = pending_html(session).split("<li>")[1:]
+    assert ["newest of" in item for item in items] == [False, True] and "newest of 2 edits" in items[1]
