@@ -199,8 +199,8 @@ def record_edit(db: Database, dataset: Dataset, scan: str, viewpoint: str, view:
     """Append an edit event and return it.
 
     ``parent_id`` must be the current head of the view's chain (None for its first edit); the old
-    text is the head's new text (or, for a first edit, the current corrected caption, else the
-    base caption). Raises `EditError` (bad text, scope or decision), `UnknownIdError` (unknown
+    text is the head's new text (or, for a first edit and a probe chain an undo took back to its
+    start, which holds no probe, the current corrected caption, else the base caption). Raises `EditError` (bad text, scope or decision), `UnknownIdError` (unknown
     scan/viewpoint/view/decision) and `StaleEditError` (parent is not the head).
     """
     edit = NewEdit(scan, viewpoint, view, new_text, scope, parent_id, reason, decision_id)
@@ -271,7 +271,8 @@ def _append_edit(session: Session, dataset_id: int, edit: NewEdit, base: str, au
         _check_decision(session, dataset_id, edit.decision_id, scan, viewpoint, view)
     head = chain_head(session, dataset_id, scan, viewpoint, view, chain)
     _check_parent(head, edit.parent_id, scan, viewpoint, view)
-    old = head.new_text if head is not None else _current_text(session, dataset_id, scan, viewpoint, view, base)
+    held = head is not None and not _probe_taken_back(session, head)
+    old = head.new_text if held else _current_text(session, dataset_id, scan, viewpoint, view, base)
     if old == edit.new_text:
         raise EditError(f"{scan}/{viewpoint} view {view}: the new caption equals the current one; nothing to record")
     row = CaptionEditRow(dataset_id=dataset_id, scan=scan, viewpoint=viewpoint, view=view, scope=edit.scope, chain=chain,
@@ -280,6 +281,19 @@ def _append_edit(session: Session, dataset_id: int, edit: NewEdit, base: str, au
     session.add(row)
     session.flush()
     return event_of(row)
+
+
+def _probe_taken_back(session: Session, head: CaptionEditRow) -> bool:
+    """Whether ``head`` is a probe chain's undo back to the text its first event replaced, so the
+    chain holds no probe (`EditInEffect.holds_a_probe`) and the view reads its corrected caption:
+    what a new probe there replaces, as for a chain's first edit."""
+    if head.scope != "probe":
+        return False
+    start = session.scalar(select(CaptionEditRow.old_text).where(
+        CaptionEditRow.dataset_id == head.dataset_id, CaptionEditRow.scan == head.scan,
+        CaptionEditRow.viewpoint == head.viewpoint, CaptionEditRow.view == head.view,
+        CaptionEditRow.chain == head.chain).order_by(CaptionEditRow.id).limit(1))
+    return not EditInEffect(0, event_of(head), start).holds_a_probe
 
 
 def undo_edit(db: Database, edit_id: int, *, author: str, reason: str | None = "undo") -> EditEvent:

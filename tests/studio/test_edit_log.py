@@ -279,3 +279,23 @@ def test_the_pending_list_counts_a_view_s_stacked_edits_per_scope(studio, oracle
     studio.apply_edit(session, 0, "a long hallway", "probe", "tester")
     items = pending_html(session).split("<li>")[1:]
     assert ["newest of" in item for item in items] == [False, True] and "newest of 2 edits" in items[1]
+
+
+def test_a_probe_of_the_text_an_undone_probe_had_replaced_is_made_once_nothing_shows_it(studio, oracle_run):
+    """A correction, a probe over it, the probe undone, then the correction: the card shows what
+    the run read and nothing is pending, yet a probe reading the correction's text was refused as
+    "the new caption equals the current one" (the probe chain's head, back at its start, read it).
+    A probe chain an undo took back to its start replaces the view's corrected caption, as its
+    first probe did: the probe is made, shown, re-run and restored by a reload."""
+    session = studio.open(Session(), oracle_run, "1_0")
+    studio.apply_edit(session, 0, "a red door", "correction", "tester")
+    studio.apply_edit(session, 0, "a wooden staircase", "probe", "tester")
+    studio.undo(studio.undo(session, "tester"), "tester")
+    read = studio.shown_caption(session, 0)
+    assert session.edits == [] and read != "a red door"
+    studio.apply_edit(session, 0, "a red door", "probe", "tester")
+    assert [(e.original, e.text, e.scope) for e in session.edits] == [(read, "a red door", "probe")]
+    for shown in (session, studio.open(Session(), oracle_run, "1_0")):
+        assert studio.shown_caption(shown, 0) == "a red door"
+        assert "a red door" in studio._shown_context(shown).prompt.rsplit("Step 1:", 1)[1]  # noqa: SLF001
+    assert studio.undo(session, "tester").edits == [] and studio.open(Session(), oracle_run, "1_0").edits == []
