@@ -15,9 +15,10 @@ from storage.corrections import (
 from storage.counterfactuals import CounterfactualResult, decision_counterfactuals, record_counterfactual
 from storage.database import Database, StorageError, default_url, open_database
 from storage.edits import (
-    MAX_CAPTION_CHARS, EditError, EditEvent, EditInEffect, EpisodeEdit, NewEdit, StaleEditError, check_caption,
-    edits_in_effect, episode_edits, episode_history, get_edit, list_edits, record_edit, record_edits, undo_edit, view_history,
+    MAX_CAPTION_CHARS, EditError, EditEvent, NewEdit, StaleEditError, check_caption, get_edit, list_edits, record_edit,
+    record_edits, undo_edit, view_history,
 )
+from storage.episode_edits import EditInEffect, EpisodeEdit, edits_in_effect, episode_edits, episode_history
 from storage.overlay import accepted_overlay
 from storage.provenance import ModelInfo, fingerprints
 from storage.runs import (

@@ -42,7 +42,7 @@ from core.world.views import VIEWS_PER_VIEWPOINT
 from storage.database import Database
 from storage.provenance import ensure_dataset, find_dataset, fingerprints
 from storage.schema import (
-    CORRECTION_CHAIN, SCOPES, CaptionEditRow, EpisodeResultRow, RunRow, StepDecisionRow, chain_name, probe_chain,
+    CORRECTION_CHAIN, SCOPES, CaptionEditRow, EpisodeResultRow, RunRow, StepDecisionRow, chain_name,
 )
 
 MAX_NAME_CHARS = 200
@@ -283,6 +283,16 @@ def _append_edit(session: Session, dataset_id: int, edit: NewEdit, base: str, au
     return event_of(row)
 
 
+def holds_a_probe(event: EditEvent, start: str) -> bool:
+    """Whether ``event``, the head of a chain whose first event replaced ``start``, is a probe in
+    effect: a probe chain whose head is an undo (an undo event, or an edit logged as one: reason
+    `UNDO_REASON`, which only `record_undo_edit`, and the studio's undo before it, writes) back to
+    its ``start`` holds none (that text was the view's corrected caption then, which a later
+    correction or its undo may have replaced), while a probe made to read that text again is one."""
+    undone = event.action == "undo" or event.reason == UNDO_REASON
+    return event.scope == "probe" and not (undone and event.new_text == start)
+
+
 def _probe_taken_back(session: Session, head: CaptionEditRow) -> bool:
     """Whether ``head`` is a probe chain's undo back to the text its first event replaced, so the
     chain holds no probe (`EditInEffect.holds_a_probe`) and the view reads its corrected caption:
@@ -293,7 +303,7 @@ def _probe_taken_back(session: Session, head: CaptionEditRow) -> bool:
         CaptionEditRow.dataset_id == head.dataset_id, CaptionEditRow.scan == head.scan,
         CaptionEditRow.viewpoint == head.viewpoint, CaptionEditRow.view == head.view,
         CaptionEditRow.chain == head.chain).order_by(CaptionEditRow.id).limit(1))
-    return not EditInEffect(0, event_of(head), start).holds_a_probe
+    return not holds_a_probe(event_of(head), start)
 
 
 def undo_edit(db: Database, edit_id: int, *, author: str, reason: str | None = "undo") -> EditEvent:
@@ -391,112 +401,3 @@ def list_edits(db: Database, *, author: str | None = None, scope: str | None = N
         query = query.where(edits.id < before_id)
     with db.read() as session:
         return [event_of(r) for r in session.connection().execute(query.order_by(edits.id.desc()).limit(limit))]
-
-
-def episode_edits(db: Database, run_id: int, instr_id: str) -> list[EditEvent]:
-    """Edits made on the decisions of one episode of a run, oldest first."""
-    from storage.runs import episode_row
-
-    with db.read() as session:
-        episode = episode_row(session, run_id, instr_id)
-        edits = CaptionEditRow.__table__.c
-        query = (select(*edits).join(StepDecisionRow.__table__, edits.decision_id == StepDecisionRow.__table__.c.id)
-                 .where(StepDecisionRow.__table__.c.episode_id == episode.id).order_by(edits.id))
-        return [event_of(r) for r in session.connection().execute(query)]
-
-
-@dataclass(frozen=True)
-class EditInEffect:
-    """The head of one caption chain that bears on a stored episode, the first step of the
-    episode that offers its view (`edits_in_effect`), and ``start``, the text the chain's first
-    event replaced."""
-
-    step: int
-    event: EditEvent
-    start: str = ""
-
-    @property
-    def holds_a_probe(self) -> bool:
-        """Whether this is a probe chain with a probe in effect: one whose head is an undo (an undo
-        event, or an edit logged as one: reason `UNDO_REASON`, which only `record_undo_edit`, and
-        the studio's undo before it, writes) back to its ``start`` holds none — that
-        text was the view's corrected caption then, which a later correction or its undo may have
-        replaced —, while a probe made to read that text again is one."""
-        event = self.event
-        undone = event.action == "undo" or event.reason == UNDO_REASON
-        return event.scope == "probe" and not (undone and event.new_text == self.start)
-
-
-def edits_in_effect(db: Database, run_id: int, instr_id: str) -> list[EditInEffect]:
-    """What the log says the views of one stored episode read now, oldest event first: the head of
-    the correction chain of every view a step of the episode offers as a candidate, and the head
-    of every probe chain of its decisions (each with the first step offering its view; a head that
-    undid its chain's last edit is included too: compare a correction's text with what the run
-    read, and see `EditInEffect.holds_a_probe` for a probe's)."""
-    with db.read() as session:
-        found, first_step, step_of_chain = _episode_view_events(session, run_id, instr_id)
-    heads: dict[tuple[str, str, int], EditEvent] = {}
-    start: dict[tuple[str, str, int], str] = {}
-    for event in found:  # ascending ids: the last event of a chain and view is its head
-        heads[(event.chain, event.viewpoint, event.view)] = event
-        start.setdefault((event.chain, event.viewpoint, event.view), event.old_text)
-    found = [EditInEffect(step_of_chain.get(e.chain, first_step[(e.viewpoint, e.view)]), e, start[key]) for key, e in heads.items()]
-    return sorted(found, key=lambda e: e.event.id)
-
-
-@dataclass(frozen=True)
-class EpisodeEdit:
-    """One event of an episode's edit history (`episode_history`) and where it was made:
-    ``made_at`` is ``"step 2"`` (a decision of this episode), ``"1_0 step 1"`` (another
-    episode's, ``"… (run 3)"`` of another run), or ``""`` (at no decision: a CLI or an import)."""
-
-    event: EditEvent
-    made_at: str
-
-
-def episode_history(db: Database, run_id: int, instr_id: str) -> list[EpisodeEdit]:
-    """Every event of the chains that bear on one stored episode, oldest first: the corrections of
-    every view a step of it offers, wherever they were made (a teammate's, from a sibling
-    episode at the same viewpoint, included), and the probes of its own decisions (another
-    decision's probes edit only that decision), each with where it was made."""
-    with db.read() as session:
-        found, _, step_of_chain = _episode_view_events(session, run_id, instr_id)
-        decisions = {e.decision_id for e in found if e.decision_id is not None}
-        places = {row.id: (row.step, row.instr_id, row.run_id) for row in session.execute(
-            select(StepDecisionRow.id, StepDecisionRow.step, EpisodeResultRow.instr_id, EpisodeResultRow.run_id)
-            .join(EpisodeResultRow, StepDecisionRow.episode_id == EpisodeResultRow.id)
-            .where(StepDecisionRow.id.in_(decisions)))} if decisions else {}
-    return [EpisodeEdit(e, _made_at(places.get(e.decision_id), run_id, instr_id)) for e in found]
-
-
-def _made_at(place: tuple[int, str, int] | None, run_id: int, instr_id: str) -> str:
-    if place is None:
-        return ""
-    step, where, run = place
-    if (where, run) == (instr_id, run_id):
-        return f"step {step}"
-    return f"{where} step {step}" + (f" (run {run})" if run != run_id else "")
-
-
-def _episode_view_events(session: Session, run_id: int, instr_id: str
-                         ) -> tuple[list[EditEvent], dict[tuple[str, int], int], dict[str, int]]:
-    """(the events of the correction chains of the views the episode's steps offer and of its
-    decisions' probe chains, oldest first; (viewpoint, view) → the first step offering it; probe
-    chain → its decision's step)."""
-    from storage.runs import episode_row
-
-    episode = episode_row(session, run_id, instr_id)
-    dataset_id = session.get(RunRow, run_id).dataset_id
-    decisions = session.scalars(select(StepDecisionRow).where(StepDecisionRow.episode_id == episode.id)
-                                .order_by(StepDecisionRow.step)).all()
-    first_step: dict[tuple[str, int], int] = {}
-    for d in decisions:
-        for c in d.candidates:
-            first_step.setdefault((d.viewpoint, int(c["view"])), d.step)
-    step_of_chain = {probe_chain(d.id): d.step for d in decisions}
-    rows = session.scalars(select(CaptionEditRow).where(
-        CaptionEditRow.dataset_id == dataset_id, CaptionEditRow.scan == episode.scan,
-        CaptionEditRow.viewpoint.in_({d.viewpoint for d in decisions}),
-        CaptionEditRow.chain.in_([CORRECTION_CHAIN, *step_of_chain])).order_by(CaptionEditRow.id)).all()
-    found = [event_of(row) for row in rows if (row.viewpoint, row.view) in first_step]
-    return found, first_step, step_of_chain

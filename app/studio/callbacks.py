@@ -47,10 +47,8 @@ from storage.browse import (
     stored_episode, view_offerings,
 )
 from storage.counterfactuals import record_counterfactual
-from storage.edits import (
-    EditInEffect, NewEdit, check_heads_unmoved, edits_in_effect, episode_history, record_edits, record_undo_edit,
-    undo_edit, view_history,
-)
+from storage.edits import NewEdit, check_heads_unmoved, record_edits, record_undo_edit, undo_edit, view_history
+from storage.episode_edits import EditInEffect, edits_in_effect, episode_history
 from storage.schema import chain_name
 from storage.provenance import fingerprints
 from storage.runs import RunSummary, list_runs
@@ -184,7 +182,7 @@ class Studio:
 
     def _logged_edits(self, run_id: int, found: Sequence[EditInEffect]) -> list[PendingEdit]:
         """The edits the log has in effect on an episode's views (``found``, from
-        `storage.edits.edits_in_effect`) whose text differs from what the run read, as pending
+        `storage.episode_edits.edits_in_effect`) whose text differs from what the run read, as pending
         edits: a reopened episode shows, re-runs and undoes what the log holds, so what the
         reviewer sees is what the next edit's old text will be."""
         pending = []
@@ -240,7 +238,7 @@ class Studio:
 
     def history(self, session: Session) -> list[list[Any]]:
         """The edit events of the views the open episode's steps show, oldest first, each with where
-        it was made (`storage.edits.episode_history`: a teammate's correction made from a sibling
+        it was made (`storage.episode_edits.episode_history`: a teammate's correction made from a sibling
         episode included, so the history explains every pending edit the log restored)."""
         if session.instr_id is None or session.run_id is None:
             return []

@@ -205,7 +205,7 @@ def test_an_episode_s_history_is_every_edit_of_its_views_with_where_each_was_mad
     from core.eval import run_rollouts, score_rollouts
     from core.policy import RandomPolicy
     from storage import ModelInfo, record_run
-    from storage.edits import episode_history
+    from storage.episode_edits import episode_history
 
     db, dataset, run_id = recorded
     decision = _first_decision(db, run_id)

@@ -8,7 +8,8 @@ import pytest
 
 from app.studio.replay_panel import pending_html
 from app.studio.session import EditError, Session
-from storage.edits import StaleEditError, episode_edits, list_edits
+from storage.edits import StaleEditError, list_edits
+from storage.episode_edits import episode_edits
 from tests.studio.conftest import HOSTILE, first_prompt
 
 
