@@ -355,7 +355,7 @@ class Studio:
         read = self._read_text(run_id, edit.key)
         start = view_history(self.db, self.dataset, *edit.key, "probe", decision)[0].old_text if edit.scope == "probe" else None
         back = event.new_text == start  # a probe chain back at its start holds no probe
-        if event.new_text != read and not back and all((e.key, e.scope) != (edit.key, edit.scope) for e in session.edits):
+        if event.new_text != read and not back and all(e.slot != edit.slot for e in session.edits):
             session.add(PendingEdit(*edit.key, read, event.new_text, edit.scope, edit.step, event.id, logged=True,
                                     action=event.action, note=log_note(event)))
         return session
@@ -392,7 +392,7 @@ class Studio:
         session.rerollout_path = list(result.rollout.path)
         table = metrics_table({"original": result.original_metrics.as_dict(),
                                f"re-run from step {session.step}": result.metrics.as_dict()})
-        if len(probes) < len(session.probes()):
+        if len(probes) < session.probe_count():
             table += note_html("Probes of other steps are not applied: a probe edits its own step's panorama only.")
         table += note_html(self.model_note(stored.run_id))
         paths = {"reference": context.episode.path, "predicted": stored.rollout.path, "re-rollout": result.rollout.path}

@@ -36,13 +36,13 @@ def pending_html(session: Session) -> str:
     scope (a correction and a probe of one view are two chains, each undone on its own)."""
     if not session.edits:
         return "<p><i>no pending edits</i></p>"
-    counts: dict[tuple[tuple[str, str, int], str], int] = {}
+    counts: dict[tuple, int] = {}
     for edit in session.edits:
-        counts[(edit.key, edit.scope)] = counts.get((edit.key, edit.scope), 0) + 1
+        counts[edit.slot] = counts.get(edit.slot, 0) + 1
     items = "".join(f"<li>step {e.step} · {esc(e.viewpoint)} view {e.view} · {esc(e.scope)}: "
                     f"<span class='ln-old'>{esc(e.original)}</span> → <b>{esc(e.text)}</b>"
                     f"{_logged_mark(e)}"
-                    f"{f' <i>(newest of {counts[(e.key, e.scope)]} edits; undo steps back)</i>' if counts[(e.key, e.scope)] > 1 else ''}</li>"
+                    f"{f' <i>(newest of {counts[e.slot]} edits; undo steps back)</i>' if counts[e.slot] > 1 else ''}</li>"
                     for e in session.effective())
     return f"<ul>{items}</ul>"
 

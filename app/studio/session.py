@@ -11,7 +11,7 @@ deep-copyable.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Any, Sequence
 
 from core.counterfactual.context import StepContext
 from storage.edits import EditError, EditEvent, check_caption as check_stored_caption
@@ -51,6 +51,11 @@ class PendingEdit:
     @property
     def key(self) -> tuple[str, str, int]:
         return (self.scan, self.viewpoint, self.view)
+
+    @property
+    def slot(self) -> tuple[Any, ...]:
+        """What a newer edit replaces: the same view in the same scope, and for a probe the same step."""
+        return (self.scope, self.key, self.step if self.scope == "probe" else None)
 
 
 def log_note(event: EditEvent) -> str:
@@ -92,13 +97,14 @@ class Session:
         self.edits.append(edit)
 
     def effective(self) -> list[PendingEdit]:
-        """The newest pending edit of each view and scope (a view's correction and its probe are
-        both in effect: the probe on its step, the correction everywhere else), ordered by when
-        each was last edited."""
-        newest: dict[tuple[str, tuple[str, str, int]], PendingEdit] = {}
+        """The newest pending edit of each view and scope, a probe's per step (a view's correction
+        and its probe are both in effect: the probe on its own step, the correction everywhere
+        else; two visits of one viewpoint are two decisions, each with its own probes), ordered by
+        when each was last edited."""
+        newest: dict[tuple[Any, ...], PendingEdit] = {}
         for edit in self.edits:
-            newest.pop((edit.scope, edit.key), None)
-            newest[(edit.scope, edit.key)] = edit
+            newest.pop(edit.slot, None)
+            newest[edit.slot] = edit
         return list(newest.values())
 
     def undo(self) -> PendingEdit:
@@ -106,10 +112,10 @@ class Session:
             raise EditError("there is no pending edit to undo")
         return self.edits.pop()
 
-    def overrides(self) -> dict[tuple[str, str, int], str]:
-        """The caption replacements the next re-run applies at the step its probes were made on:
-        the corrections, and the probes over them (as the edit log's probe overlay applies them)."""
-        return {**self.corrections(), **self.probes()}
+    def overrides(self, step: int | None = None) -> dict[tuple[str, str, int], str]:
+        """The caption replacements a re-run at ``step`` (None: the session's step) applies: the
+        corrections, and that step's probes over them (as the edit log's probe overlay applies them)."""
+        return {**self.corrections(), **self.probes(step)}
 
     def corrections(self) -> dict[tuple[str, str, int], str]:
         """The pending corrections (newest per view): a re-run applies them to every step that
@@ -117,23 +123,30 @@ class Session:
         notwithstanding (it edits its own step's panorama only)."""
         return {edit.key: edit.text for edit in self.effective() if edit.scope != "probe"}
 
-    def probes(self) -> dict[tuple[str, str, int], str]:
-        """The pending probes (newest per view): a re-run applies them to its own step's panorama
-        only, over the view's correction, the history untouched (``decision`` scope)."""
-        return {edit.key: edit.text for edit in self.effective() if edit.scope == "probe"}
+    def probes(self, step: int | None = None) -> dict[tuple[str, str, int], str]:
+        """The pending probes made at ``step`` (None: the session's step; newest per view): a
+        re-run there applies them to its own panorama only, over the view's correction, the
+        history untouched (``decision`` scope). A probe of another step, even one at the same
+        viewpoint (an episode that comes back to it), is another decision's."""
+        step = self.step if step is None else step
+        return {edit.key: edit.text for edit in self.effective() if edit.scope == "probe" and edit.step == step}
+
+    def probe_count(self) -> int:
+        """How many probes are pending, of every step."""
+        return sum(edit.scope == "probe" for edit in self.effective())
 
     def probes_at(self, context: StepContext) -> dict[tuple[str, str, int], str]:
         """The pending probes of the views ``context``'s step offers: what a re-run there (or a
         re-rollout from there) shows on that step's panorama; the others are other steps' probes."""
         offered = set(context.view_keys())
-        return {key: text for key, text in self.probes().items() if key in offered}
+        return {key: text for key, text in self.probes(context.step).items() if key in offered}
 
     def applied_ids(self, context: StepContext) -> list[int]:
         """The logged event ids of the pending edits a re-run at ``context``'s step applies:
-        every correction, and the probes of views that step offers."""
+        every correction, and the probes made at that step."""
         offered = set(context.view_keys())
         return [e.event_id for e in self.effective()
-                if e.event_id is not None and (e.scope != "probe" or e.key in offered)]
+                if e.event_id is not None and (e.scope != "probe" or (e.step == context.step and e.key in offered))]
 
 
 def checked_replacements(session: Session, context: StepContext,

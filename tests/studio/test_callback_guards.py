@@ -106,7 +106,7 @@ def test_corrections_keep_their_history_effect_while_probes_are_pending(studio_c
     session = studio.apply_edit(studio.open(Session(), run_id, "1_0"), 0, "a staircase going up", "correction", "tester")
     session = studio.apply_edit(studio.goto(session, 2), 0, "a small red kitchen", "probe", "tester")
     reopened = studio.goto(studio.open(Session(), run_id, "1_0"), 3)  # both come back as pending edits
-    assert reopened.corrections() and reopened.probes()
+    assert reopened.corrections() and reopened.probes(2) and not reopened.probes()  # the probe is step 2's
     shown = studio._shown_context(reopened).prompt  # noqa: SLF001
     assert "a staircase going up" in shown and "a small red kitchen" not in shown
     studio.rerun_decision(reopened)  # reaches the step through its history: runs (it was refused as unreachable)

@@ -300,3 +300,23 @@ def test_a_probe_of_the_text_an_undone_probe_had_replaced_is_made_once_nothing_s
         assert studio.shown_caption(shown, 0) == "a red door"
         assert "a red door" in studio._shown_context(shown).prompt.rsplit("Step 1:", 1)[1]  # noqa: SLF001
     assert studio.undo(session, "tester").edits == [] and studio.open(Session(), oracle_run, "1_0").edits == []
+
+
+def test_probes_of_one_view_at_two_steps_are_each_their_own_decision_s():
+    """An episode that comes back to a viewpoint offers its views at two steps, two decisions: a
+    probe made at the first visit edits that decision only. The session kept one probe per view
+    whatever its step, so the first visit's probe showed (and re-ran) at the second visit, and a
+    probe made there replaced it (failing agents often loop back to a viewpoint)."""
+    from app.studio.session import PendingEdit
+
+    key = ("synth01", "a", 12)
+    session = Session(run_id=1, instr_id="1_0", step=1)
+    session.add(PendingEdit(*key, "a chair", "a red door", "probe", 1, event_id=1))
+    session.step = 3
+    assert session.probes() == {} and session.overrides() == {} and session.probes(1) == {key: "a red door"}
+    session.add(PendingEdit(*key, "a chair", "a blue door", "probe", 3, event_id=2))
+    assert session.probes() == {key: "a blue door"} and session.probes(1) == {key: "a red door"}
+    assert session.probe_count() == 2 and [e.text for e in session.effective()] == ["a red door", "a blue door"]
+    session.add(PendingEdit(*key, "a chair", "a green door", "correction", 3, event_id=3))
+    assert session.overrides(1) == {key: "a red door"} and session.overrides(2) == {key: "a green door"}
+    assert session.overrides() == {key: "a blue door"} and "newest of" not in pending_html(session)
