@@ -306,6 +306,16 @@ def _probe_taken_back(session: Session, head: CaptionEditRow) -> bool:
     return not holds_a_probe(event_of(head), start)
 
 
+def probe_taken_back(db: Database, edit_id: int) -> bool:
+    """Whether the event ``edit_id`` (its chain's head) took a probe chain back to its start, so
+    that the chain holds no probe (`holds_a_probe`): the studio's undo then restores no probe."""
+    with db.read() as session:
+        row = session.get(CaptionEditRow, edit_id)
+        if row is None:
+            raise UnknownIdError(f"unknown caption edit {edit_id}")
+        return _probe_taken_back(session, row)
+
+
 def undo_edit(db: Database, edit_id: int, *, author: str, reason: str | None = "undo") -> EditEvent:
     """Append an event that undoes ``edit_id`` (which must be its chain's head): the view's text
     goes back to the undone event's old text. Undoing an undo redoes."""

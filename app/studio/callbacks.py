@@ -47,7 +47,7 @@ from storage.browse import (
     stored_episode, view_offerings,
 )
 from storage.counterfactuals import record_counterfactual
-from storage.edits import NewEdit, check_heads_unmoved, record_edits, record_undo_edit, undo_edit, view_history
+from storage.edits import NewEdit, check_heads_unmoved, probe_taken_back, record_edits, record_undo_edit, undo_edit
 from storage.episode_edits import EditInEffect, edits_in_effect, episode_history
 from storage.schema import chain_name
 from storage.provenance import fingerprints
@@ -353,8 +353,7 @@ class Studio:
         session.undo()
         session.heads[chain] = event.id
         read = self._read_text(run_id, edit.key)
-        start = view_history(self.db, self.dataset, *edit.key, "probe", decision)[0].old_text if edit.scope == "probe" else None
-        back = event.new_text == start  # a probe chain back at its start holds no probe
+        back = probe_taken_back(self.db, event.id)  # a probe chain back at its start holds no probe
         if event.new_text != read and not back and all(e.slot != edit.slot for e in session.edits):
             session.add(PendingEdit(*edit.key, read, event.new_text, edit.scope, edit.step, event.id, logged=True,
                                     action=event.action, note=log_note(event)))
