@@ -126,12 +126,15 @@ def create_set(db: Database, name: str, author: str, notes: str = "") -> Correct
 def ensure_set(db: Database, name: str, author: str, notes: str = "") -> CorrectionSet:
     """The set called ``name``, created if missing (an invalid name or author is `create_set`'s
     `EditError`, not "unknown set")."""
-    try:
-        return create_set(db, name, author, notes)
-    except SetExistsError:
-        with db.read() as session:
-            row = _set_row(session, name)
-            return CorrectionSet(row.id, row.name, row.author, row.notes, row.created_at)
+    check_name(name, "set name")
+    check_name(author, "author")
+
+    def write(session: Session) -> CorrectionSet:
+        ensure_set_in(session, name, author, notes)
+        row = _set_row(session, name)
+        return CorrectionSet(row.id, row.name, row.author, row.notes, row.created_at)
+
+    return db.write(write)
 
 
 def ensure_set_in(session: Session, name: str, author: str, notes: str = "") -> None:
