@@ -18,9 +18,8 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any, Mapping, NamedTuple, Sequence
 
-from sqlalchemy import JSON, Boolean, ForeignKey, Integer, String, select
+from sqlalchemy import Boolean, ForeignKey, Integer, String, select
 from sqlalchemy import text as sql_text
-from sqlalchemy.dialects.postgresql import JSONB
 from sqlalchemy.orm import Mapped, Session, mapped_column
 
 from core.errors import DataError, UnknownIdError
@@ -31,17 +30,15 @@ from core.world.dataset import Dataset
 from storage.database import Database
 from storage.provenance import fingerprints
 from storage.runs import get_run, stored_prompt_options
-from storage.schema import Base, EpisodeResultRow, StepDecisionRow, UtcDateTime, utcnow
-
-JsonType = JSON().with_variant(JSONB(), "postgresql")
+from storage.schema import Base, EpisodeResultRow, Json, StepDecisionRow, UtcDateTime, utcnow
 
 
 class BlameReportRow(Base):
     __tablename__ = "blame_reports"
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), index=True)
-    config: Mapped[dict[str, Any]] = mapped_column(JsonType, default=dict)
-    summary: Mapped[dict[str, Any]] = mapped_column(JsonType, default=dict)
+    config: Mapped[dict[str, Any]] = mapped_column(Json("blame_reports.config"), default=dict)
+    summary: Mapped[dict[str, Any]] = mapped_column(Json("blame_reports.summary"), default=dict)
     created_at: Mapped[datetime] = mapped_column(UtcDateTime, default=utcnow)
 
 
@@ -56,19 +53,19 @@ class EpisodeBlameRow(Base):
     fixable: Mapped[bool] = mapped_column(Boolean)
     rerollout_success: Mapped[bool] = mapped_column(Boolean)
     blame_source: Mapped[str] = mapped_column(String(16))
-    result: Mapped[dict[str, Any]] = mapped_column(JsonType)
+    result: Mapped[dict[str, Any]] = mapped_column(Json("episode_blames.result"))
 
 
 class SweepReportRow(Base):
     __tablename__ = "sweep_reports"
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"), index=True)
-    rules: Mapped[list[str]] = mapped_column(JsonType)
-    slices: Mapped[dict[str, Any]] = mapped_column(JsonType)
-    episodes: Mapped[list[dict[str, Any]]] = mapped_column(JsonType)
+    rules: Mapped[list[str]] = mapped_column(Json("sweep_reports.rules"))
+    slices: Mapped[dict[str, Any]] = mapped_column(Json("sweep_reports.slices"))
+    episodes: Mapped[list[dict[str, Any]]] = mapped_column(Json("sweep_reports.episodes"))
     created_at: Mapped[datetime] = mapped_column(UtcDateTime, default=utcnow)
     #: how the sweep re-decided (`record_sweep`); {} for one stored before it kept this (migration 0006)
-    config: Mapped[dict[str, Any]] = mapped_column(JsonType, default=dict, server_default=sql_text("'{}'"))
+    config: Mapped[dict[str, Any]] = mapped_column(Json("sweep_reports.config"), default=dict, server_default=sql_text("'{}'"))
 
 
 @dataclass(frozen=True)

@@ -21,16 +21,18 @@ import re
 import time
 import uuid
 from contextlib import closing, contextmanager
+from functools import partial
 from pathlib import Path
 from typing import Any, Callable, Iterator, TypeVar
 
 from sqlalchemy import create_engine, event, select, update
 from sqlalchemy.engine import Engine, make_url
-from sqlalchemy.exc import ArgumentError, DatabaseError, DBAPIError, NoSuchModuleError, OperationalError
+from sqlalchemy.exc import ArgumentError, DatabaseError, DBAPIError, DontWrapMixin, NoSuchModuleError, OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
-from core.errors import ConfigError, LangNavError
-from storage.schema import StorageMeta
+from core.errors import ConfigError, DataError, LangNavError
+from core.textfiles import json_text
+from storage.schema import JsonValue, StorageMeta
 
 try:  # optional speed-up for JSON columns
     import orjson
@@ -54,6 +56,11 @@ NOT_WRITABLE = ("42501", "25006")
 
 class StorageError(LangNavError):
     """A database could not be opened or written (the message names the database and the cause)."""
+
+
+class JsonValueError(DontWrapMixin, StorageError):
+    """A value for a JSON column that JSON cannot hold (NaN, an infinity): reads ``{database}:
+    {table.column}: {key}: {problem}``. Raised as it is bound, so nothing of its transaction is kept."""
 
 
 class DatabaseUrlError(ConfigError):
@@ -260,6 +267,22 @@ def json_loads(text: str | bytes) -> Any:
     return json.loads(text)
 
 
+def json_dumps(url: str, value: Any) -> str:
+    """The JSON text stored for ``value`` (a `storage.schema.JsonValue`, or a bare value bound
+    outside a `storage.schema.Json` column): the standard library's, as SQLAlchemy writes by
+    default, but a NaN or an infinity is a `JsonValueError` naming the database ``url``, the
+    column and the key, on every backend (PostgreSQL's JSONB refused the row with a driver
+    error; SQLite kept a text that an export wrote back as null). No value the product stores is
+    non-finite (`core.policy.lm.check_finite`, `core.eval.metrics`, an import's checks): one is a
+    bug of the code that made it."""
+    column, value = (value.column, value.value) if isinstance(value, JsonValue) else ("a JSON column", value)
+    try:
+        return json_text(value, f"{url}: {column}")
+    except DataError as exc:  # "NaN is not a JSON number: not written (…)"
+        where = f"{exc.file}: {exc.key}" if exc.key else exc.file
+        raise JsonValueError(f"{where}: {exc.problem.replace('not written', 'not stored', 1)}; nothing was saved") from None
+
+
 def json_value(value: Any) -> Any:
     """A JSON column read `storage.schema.unprocessed`: SQLite's text parsed (`json_loads`), or
     the value as the driver gave it (psycopg parses JSON and JSONB itself)."""
@@ -275,11 +298,13 @@ def make_engine(url: str, must_exist: bool = False) -> Engine:
         raise DatabaseUrlError(hide_password(url), _url_expected(url, exc)) from None
     if parsed.drivername in ("postgres", "postgresql"):  # psql's and DATABASE_URL's spelling: psycopg 3
         parsed = parsed.set(drivername="postgresql+psycopg")
+    serializer = partial(json_dumps, parsed.render_as_string(hide_password=True))
     if parsed.get_backend_name() != "sqlite":
         timeout = ({"connect_timeout": CONNECT_TIMEOUT_S}
                    if parsed.get_backend_name() == "postgresql" and "connect_timeout" not in parsed.query else {})
         try:
-            return create_engine(parsed, pool_pre_ping=True, json_deserializer=json_loads, connect_args=timeout)
+            return create_engine(parsed, pool_pre_ping=True, json_serializer=serializer, json_deserializer=json_loads,
+                                 connect_args=timeout)
         except (NoSuchModuleError, ImportError) as exc:
             raise DatabaseUrlError(parsed.render_as_string(), f"a database this install can reach ({exc}; for PostgreSQL: "
                                    "pip install -e \".[postgresql]\" (psycopg) and use postgresql+psycopg://user@host/db)") from None
@@ -293,7 +318,8 @@ def make_engine(url: str, must_exist: bool = False) -> Engine:
             problem = "is an empty file" if file.exists() else "does not exist"
             raise StorageError(f"{url}: no database there ({file} {problem}; check the path — `langnav eval --record`, "
                                "`langnav studio` and `langnav import` create one)")
-    engine = create_engine(parsed, connect_args={"timeout": BUSY_TIMEOUT_MS / 1000}, json_deserializer=json_loads)
+    engine = create_engine(parsed, connect_args={"timeout": BUSY_TIMEOUT_MS / 1000}, json_serializer=serializer,
+                           json_deserializer=json_loads)
     event.listen(engine, "connect", _sqlite_connect)
     event.listen(engine, "begin", _sqlite_begin)
     return engine

@@ -462,7 +462,8 @@ def write_jsonl(path: Path, records: Iterator[dict[str, Any]]) -> int:
     how many. orjson would write a non-finite float as null, but none reaches a record: its floats
     come from the scorer and the decision engine (finite: `core.eval.metrics`,
     `core.policy.lm.check_finite`) or from an import, which refuses NaN and infinities in the line
-    and in its ``*_json`` texts (`storage.record_schema`)."""
+    and in its ``*_json`` texts (`storage.record_schema`), and the database stores none
+    (`storage.database.json_dumps`)."""
     with open(path, "wb", buffering=WRITE_BUFFER) as handle:
         return write_lines(handle, records)
 

@@ -98,7 +98,36 @@ def utc_iso(value: str | datetime | None) -> str | None:
     return _as_utc(value).isoformat()
 
 
-JsonType = JSON().with_variant(JSONB(), "postgresql")
+class JsonValue:
+    """A value bound to a `Json` column, labelled with the column: the engine's serializer
+    (`storage.database.json_dumps`) unwraps it and names the column when the value cannot be JSON."""
+
+    __slots__ = ("column", "value")
+
+    def __init__(self, column: str, value: Any):
+        self.column = column
+        self.value = value
+
+
+class Json(TypeDecorator):
+    """JSON (JSONB on PostgreSQL) of the column ``column`` (``"table.column"``, for messages). What
+    is stored is the standard library's JSON of the value, so a NaN or an infinity (which PostgreSQL
+    refuses and no reader of this project accepts) is refused on every backend, naming the column
+    and the key (`storage.database.json_dumps`); reads are the JSON type's."""
+
+    impl = JSON
+    cache_ok = True
+    should_evaluate_none = True  #: None is JSON null, as the JSON type stores it (not SQL NULL)
+
+    def __init__(self, column: str):
+        super().__init__()
+        self.column = column
+
+    def load_dialect_impl(self, dialect: Any) -> Any:
+        return dialect.type_descriptor(JSONB() if dialect.name == "postgresql" else JSON())
+
+    def process_bind_param(self, value: Any, dialect: Any) -> Any:
+        return None if value is None else JsonValue(self.column, value)
 
 
 def _one_of(table: str, column: str, values: tuple[str, ...]) -> CheckConstraint:
@@ -146,8 +175,8 @@ class RunRow(Base):
     split: Mapped[str] = mapped_column(String(64))
     decode: Mapped[str] = mapped_column(String(32))
     template_revision: Mapped[str] = mapped_column(String(64))
-    config: Mapped[dict[str, Any]] = mapped_column(JsonType, default=dict)
-    metrics: Mapped[dict[str, Any]] = mapped_column(JsonType, default=dict)
+    config: Mapped[dict[str, Any]] = mapped_column(Json("runs.config"), default=dict)
+    metrics: Mapped[dict[str, Any]] = mapped_column(Json("runs.metrics"), default=dict)
     created_at: Mapped[datetime] = mapped_column(UtcDateTime, default=utcnow)
     dataset: Mapped[DatasetRow] = relationship()
     model: Mapped[ModelRow] = relationship()
@@ -163,7 +192,7 @@ class EpisodeResultRow(Base):
     run_id: Mapped[int] = mapped_column(ForeignKey("runs.id", ondelete="CASCADE"))
     instr_id: Mapped[str] = mapped_column(String(64))
     scan: Mapped[str] = mapped_column(String(128))
-    trajectory: Mapped[list[Any]] = mapped_column(JsonType)
+    trajectory: Mapped[list[Any]] = mapped_column(Json("episode_results.trajectory"))
     ne: Mapped[float] = mapped_column(Float)
     success: Mapped[bool] = mapped_column(Boolean)
     oracle_success: Mapped[bool] = mapped_column(Boolean)
@@ -184,15 +213,15 @@ class StepDecisionRow(Base):
     viewpoint: Mapped[str] = mapped_column(String(128))
     view: Mapped[int] = mapped_column(Integer)
     #: ``[{"viewpoint", "view", "direction", "caption"}]`` in candidate order
-    candidates: Mapped[list[dict[str, Any]]] = mapped_column(JsonType)
+    candidates: Mapped[list[dict[str, Any]]] = mapped_column(Json("step_decisions.candidates"))
     #: one per candidate, then Stop (None for policies without scores)
-    probabilities: Mapped[list[float] | None] = mapped_column(JsonType)
+    probabilities: Mapped[list[float] | None] = mapped_column(Json("step_decisions.probabilities"))
     generated_text: Mapped[str | None] = mapped_column(Text)
     choice: Mapped[int | None] = mapped_column(Integer)
     teacher_choice: Mapped[int | None] = mapped_column(Integer)
     answer: Mapped[str] = mapped_column(Text)
     prompt_hash: Mapped[str] = mapped_column(String(64))
-    details: Mapped[dict[str, Any]] = mapped_column(JsonType, default=dict)
+    details: Mapped[dict[str, Any]] = mapped_column(Json("step_decisions.details"), default=dict)
 
 
 class CaptionEditRow(Base):
@@ -234,11 +263,11 @@ class CounterfactualRow(Base):
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     decision_id: Mapped[int] = mapped_column(ForeignKey("step_decisions.id"), index=True)
     choice: Mapped[int | None] = mapped_column(Integer)
-    probabilities: Mapped[list[float] | None] = mapped_column(JsonType)
-    details: Mapped[dict[str, Any]] = mapped_column(JsonType, default=dict)
+    probabilities: Mapped[list[float] | None] = mapped_column(Json("counterfactual_results.probabilities"))
+    details: Mapped[dict[str, Any]] = mapped_column(Json("counterfactual_results.details"), default=dict)
     flipped: Mapped[bool] = mapped_column(Boolean)
-    trajectory: Mapped[list[Any] | None] = mapped_column(JsonType)
-    metrics: Mapped[dict[str, Any] | None] = mapped_column(JsonType)
+    trajectory: Mapped[list[Any] | None] = mapped_column(Json("counterfactual_results.trajectory"))
+    metrics: Mapped[dict[str, Any] | None] = mapped_column(Json("counterfactual_results.metrics"))
     created_at: Mapped[datetime] = mapped_column(UtcDateTime, default=utcnow)
 
 
