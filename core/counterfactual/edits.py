@@ -10,6 +10,10 @@ Each `CandidateEdit` is a small set of global-caption overrides at the step's vi
 * ``rewrite`` — generic rewrites of one caption: keep its head phrase (``truncate``); put a room
   named in the instruction in place of the room it names, or name that room when it names none
   (``room``); add an object the instruction names to its head phrase (``object``).
+
+An edit whose text is longer than a caption may be (`MAX_CAPTION_CHARS`: a rule replaces every
+match, so one under the rule limit can pass it) is not a candidate: no edit, caption file or
+import could hold it, so it could not be a fix anyone applies.
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ from core.counterfactual.occlusion import NEUTRAL_CAPTION
 from core.counterfactual.rules import ReplacementRule, Rule, Truncate
 from core.counterfactual.truth import CaptionTruth, shown_corruption
 from core.errors import ConfigError
-from core.world.captions import ViewKey
+from core.world.captions import MAX_CAPTION_CHARS, ViewKey
 
 EDIT_KINDS = ("restore", "neutralise", "swap", "rule", "rewrite")
 #: the kinds whose text could be a view's caption everywhere (a ledger's true text, a rule, a
@@ -185,7 +189,8 @@ def candidate_edits(
     context: StepContext, truth: CaptionTruth | None = None, rules: Sequence[Rule] = (),
     kinds: Iterable[str] = EDIT_KINDS, neutral: str = NEUTRAL_CAPTION,
 ) -> list[CandidateEdit]:
-    """All candidate edits of the step for the given kinds, in kind order, duplicates removed."""
+    """All candidate edits of the step for the given kinds, in kind order, duplicates removed and
+    those with a text over `MAX_CAPTION_CHARS` left out (module docstring)."""
     kinds = tuple(kinds)
     unknown = set(kinds) - set(EDIT_KINDS)
     if unknown:
@@ -199,7 +204,7 @@ def candidate_edits(
         if kind in kinds:
             for edit in makers[kind]():
                 signature = tuple(sorted(edit.overrides))
-                if signature not in seen:
+                if signature not in seen and all(len(text) <= MAX_CAPTION_CHARS for _, text in edit.overrides):
                     seen.add(signature)
                     edits.append(edit)
     return edits

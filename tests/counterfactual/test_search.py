@@ -263,3 +263,22 @@ def test_a_rewrite_puts_the_article_its_new_word_takes(synthetic_world):
     texts = {e.mapping()[key] for e in candidate_edits(context, kinds=["rewrite"]) if key in e.mapping()}
     assert {"an office with a sink", "a kitchen with an oven"} <= texts
     assert not any(" a office" in f" {t}" or " a oven" in f" {t}" for t in texts)
+
+
+def test_a_rewrite_longer_than_a_caption_may_be_is_no_candidate_edit(story):
+    """A rule under the rule limit can still lengthen a caption past `MAX_CAPTION_CHARS` (it
+    replaces every match): no studio edit, caption file or import can hold that text, so the flip
+    search does not offer it as a fix (before, it could be blame's best fix, which `blame
+    --propose` and the studio's apply-fix then refused whole, naming no view)."""
+    from core.world.captions import MAX_CAPTION_CHARS
+
+    world, _, rollouts = story
+    episode, k = world.dataset.episode("val_seen", "1_0")
+    captions = CaptionOverlay(world.captions, {world.corrupted_key: "a view of a view of a view"})
+    context = step_context(world.dataset, episode, k, rollouts[0], 1, captions)
+    long = "stairs " + "and more stairs " * 12  # a 199-character rule: three matches make a 611-character caption
+    rules = parse_rules([f"view -> {long.strip()}", "view -> stairs"])
+    edits = candidate_edits(context, world.truth, rules, kinds=["rule"])
+    assert [e.description for e in edits] == [
+        f"rule 'view -> stairs' on view {world.corrupted_key[2]}: 'a view of a view of a view' -> 'a stairs of a stairs of a stairs'"]
+    assert all(len(text) <= MAX_CAPTION_CHARS for e in edits for _, text in e.overrides)
