@@ -19,13 +19,14 @@ import json
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable, Sequence
 
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from core.errors import DataError, LangNavError
+from core.prompting.answers import unmatchable
 from core.textfiles import parse_json, read_json, text_lines
 from core.world.dataset import Dataset
 from storage.database import Database
@@ -347,6 +348,22 @@ def prepare_import(path: Path, data: Dataset | None = None) -> PreparedImport:
             except LangNavError as exc:
                 raise DataError(path, f"{exc}; nothing was imported", f"line {number}.edits[{k}]") from None
     return PreparedImport(path, records, datasets)
+
+
+def unmatchable_edits(records: list[dict[str, Any]], specials_of: Callable[[Any], Sequence[str]] = lambda model: ()
+                      ) -> list[tuple[str, str, str]]:
+    """``(key, text, reason)`` of every edited caption of ``records`` that the greedy reading could
+    never match (`core.prompting.answers.unmatchable`: capitals, surrounding spaces, ``</s>``, and
+    the texts of the special tokens ``specials_of(record["model"])`` gives, e.g. those of the
+    record's model's tokenizer). An import keeps them as logged (`read_records`: an older studio
+    let them through, and a log is history), where a studio edit now refuses them; the caller says so."""
+    found = []
+    for number, record in enumerate(records, start=1):
+        for k, edit in enumerate(record["edits"]):
+            reason = unmatchable(edit["new_text"], specials_of(record.get("model"))) if edit["action"] == "edit" else None
+            if reason:
+                found.append((f"line {number}.edits[{k}].new_text", edit["new_text"], reason))
+    return found
 
 
 def import_records(db: Database, path: Path | PreparedImport, *, data: Dataset | None = None,

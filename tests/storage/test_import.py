@@ -364,3 +364,32 @@ def test_a_model_folder_name_longer_than_its_column_is_stored_shortened_on_both_
     assert import_records(target, path, data=dataset)["records"] == 3
     assert [r.model for r in list_runs(target)] == ["m" * 199 + "…"]
     target.close()
+
+
+def test_an_import_notes_captions_the_greedy_reading_could_never_match(curated, tmp_path, capsys):
+    """An older log may hold what a studio edit now refuses ('</s>', capitals, the text of one of
+    the model's special tokens): such a caption imports as logged, and the import says so, naming
+    the line, the key and why (a special token's text by the tokenizer of the record's model, when
+    its folder is here), where it was imported without a word and trained on by `langnav loop`."""
+    from app.cli import main
+    from tests import lm_fixtures
+
+    db, dataset, _, _ = curated
+    export_set(db, "fixes", tmp_path / "out", include_pending=True)
+    records = _records(tmp_path / "out")
+    at_decision = next(r for r in records if r["decision"] is not None and r["edit_type"] == "caption_fix")
+    elsewhere = next(r for r in records if r["decision"] is None)
+    at_decision["edits"][0]["new_text"] = "a dining table <pad> with chairs"
+    at_decision["model"] = {**at_decision["model"], "path": str(lm_fixtures.save_trained(tmp_path / "model"))}
+    elsewhere["edits"][0]["new_text"] = "a blue sofa </s>"
+    path = tmp_path / "old.jsonl"
+    path.write_text("".join(json.dumps(r) + "\n" for r in records), encoding="utf-8")
+    target = f"sqlite:///{tmp_path / 'target.db'}"
+    assert main(["import", str(path), "--db", target, "--data", str(dataset.root), "--json"]) == 0
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["unmatchable_captions"] == 2
+    first = records.index(at_decision) + 1
+    assert (f"note: 2 imported caption(s) can never be chosen by the greedy reading (imported as logged; a studio edit "
+            f"refuses such a text), e.g. {path}: line {first}.edits[0].new_text: 'a dining table <pad> with chairs' holds "
+            f"'<pad>', the text of a special token of the model's tokenizer") in captured.err
+    assert {"a dining table <pad> with chairs", "a blue sofa </s>"} <= {e.new_text for e in list_edits(open_database(target))}
