@@ -13,6 +13,7 @@ from sqlalchemy.orm import Session
 from core.world.captions import CaptionOverlay, CaptionSource, ViewKey
 from core.world.dataset import Dataset
 from storage.database import Database
+from storage.edits import EditEvent, event_of, holds_a_probe
 from storage.provenance import find_dataset
 from storage.schema import CaptionEditRow, CorrectionItemRow, CorrectionSetRow, probe_chain
 from storage.undos import undone_among
@@ -44,10 +45,18 @@ def accepted_corrections(session: Session, dataset_id: int, include_pending: boo
 
 
 def probe_overrides(session: Session, decision_id: int) -> dict[ViewKey, str]:
-    """The heads of one decision's probe chains: its counterfactual captions."""
-    query = (select(CaptionEditRow.scan, CaptionEditRow.viewpoint, CaptionEditRow.view, CaptionEditRow.new_text)
-             .where(CaptionEditRow.chain == probe_chain(decision_id)).order_by(CaptionEditRow.id))
-    return {(scan, viewpoint, view): text for scan, viewpoint, view, text in session.execute(query)}
+    """The probes in effect of one decision, its counterfactual captions: the head of each of its
+    probe chains that holds a probe (`storage.edits.holds_a_probe`; a chain an undo took back to
+    its start holds none, and the view reads what it reads without it)."""
+    query = (select(CaptionEditRow.__table__).where(CaptionEditRow.chain == probe_chain(decision_id))
+             .order_by(CaptionEditRow.id))
+    heads: dict[ViewKey, EditEvent] = {}
+    starts: dict[ViewKey, str] = {}
+    for row in session.connection().execute(query):  # ascending ids: a view's last event is its chain's head
+        key = (row.scan, row.viewpoint, row.view)
+        heads[key] = event_of(row)
+        starts.setdefault(key, row.old_text)
+    return {key: head.new_text for key, head in heads.items() if holds_a_probe(head, starts[key])}
 
 
 def accepted_overlay(db: Database, dataset: Dataset, base: CaptionSource | None = None, *,

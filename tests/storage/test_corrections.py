@@ -12,7 +12,7 @@ from core.policy import ShortestPathPolicy
 from storage import (
     EditError, accepted_overlay, add_items, create_set, decision_counterfactuals, episode_steps, list_items,
     SetExistsError, ensure_set, record_counterfactual, record_edit, review_histories, review_item,
-    set_items, set_status, submit_set,
+    set_items, set_status, submit_set, undo_edit,
 )
 from storage.corrections import review_pending
 
@@ -192,3 +192,19 @@ def test_proposed_fixes_go_into_a_new_or_an_existing_set_in_their_one_transactio
     third = propose_fixes(db, dataset, [(("synth01", "c", 1), "a red door", "rule")], "proposed", "ann")
     assert [(i.edit.id, i.status) for i in set_items(db, "proposed")] == [(first[0], "draft"), (third[0], "draft")]
     assert [i.edit.id for i in set_items(db, "mine")] == second
+
+
+def test_a_decision_s_probe_undone_back_to_its_start_lays_no_text_on_the_overlay(recorded):
+    """A probe chain an undo took back to its start holds no probe (`storage.edits.holds_a_probe`):
+    the overlay of that decision's probes gives the view what it reads without them (its accepted
+    correction, else its base caption), where it gave the text the first probe replaced, here a
+    correction no one accepted."""
+    db, dataset, run_id = recorded
+    decision = episode_steps(db, run_id, "1_1")[1]
+    base = dataset.captions.caption("synth01", "a", 14).global_cap
+    unreviewed = record_edit(db, dataset, "synth01", "a", 14, "a blue door", scope="correction", author="ann")
+    probe = record_edit(db, dataset, "synth01", "a", 14, "stairs going up", scope="probe", author="ann", decision_id=decision["id"])
+    assert accepted_overlay(db, dataset, probe_decision=decision["id"]).caption("synth01", "a", 14).global_cap == "stairs going up"
+    undo_edit(db, probe.id, author="ann")
+    assert accepted_overlay(db, dataset, probe_decision=decision["id"]).caption("synth01", "a", 14).global_cap == base
+    assert unreviewed.new_text not in accepted_overlay(db, dataset, probe_decision=decision["id"]).overrides.values()
