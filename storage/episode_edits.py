@@ -6,12 +6,13 @@ edit history with where each event was made. Read-only; the log itself is `stora
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Mapping
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from storage.database import Database
-from storage.edits import EditEvent, event_of, holds_a_probe
+from storage.edits import EditEvent, StaleEditError, event_of, holds_a_probe
 from storage.schema import CORRECTION_CHAIN, CaptionEditRow, EpisodeResultRow, RunRow, StepDecisionRow, probe_chain
 
 
@@ -58,6 +59,29 @@ def edits_in_effect(db: Database, run_id: int, instr_id: str) -> list[EditInEffe
         start.setdefault((event.chain, event.viewpoint, event.view), event.old_text)
     found = [EditInEffect(step_of_chain.get(e.chain, first_step[(e.viewpoint, e.view)]), e, start[key]) for key, e in heads.items()]
     return sorted(found, key=lambda e: e.event.id)
+
+
+def unseen_heads(db: Database, run_id: int, instr_id: str,
+                 seen: Mapping[tuple[str, str, str, int], int | None]) -> list[EditEvent]:
+    """The heads of the chains that bear on one stored episode (`edits_in_effect`) that are not
+    the latest event ``seen`` ((chain, scan, viewpoint, view) → the id of the latest event a page
+    has seen of that chain; absent or None: none) holds, oldest first: the edits, undos and
+    imports logged since by someone else, on a chain the page saw edited or on one it never saw
+    edited (a teammate's first correction of a view the episode shows). Empty when the page
+    shows what the log holds."""
+    return [f.event for f in edits_in_effect(db, run_id, instr_id) if seen.get((f.event.chain, *f.event.key)) != f.event.id]
+
+
+def check_episode_unmoved(db: Database, run_id: int, instr_id: str,
+                          seen: Mapping[tuple[str, str, str, int], int | None]) -> None:
+    """`StaleEditError` naming the first view of one stored episode whose chain has an event
+    ``seen`` does not hold as its latest (`unseen_heads`): what a page shows is not what the log holds."""
+    newer = unseen_heads(db, run_id, instr_id, seen)
+    if newer:
+        head, more = newer[0], f" (and {len(newer) - 1} more view(s))" if len(newer) > 1 else ""
+        raise StaleEditError(f"{head.scan}/{head.viewpoint} view {head.view} changed since this page loaded it (its latest "
+                             f"event is now edit {head.id} by {head.author}, {head.action}){more}: reload the episode "
+                             "to re-run with what the log holds")
 
 
 @dataclass(frozen=True)
@@ -118,4 +142,4 @@ def _episode_view_events(session: Session, run_id: int, instr_id: str
     return found, first_step, step_of_chain
 
 
-__all__ = ["EditInEffect", "EpisodeEdit", "edits_in_effect", "episode_edits", "episode_history"]
+__all__ = ["EditInEffect", "EpisodeEdit", "check_episode_unmoved", "edits_in_effect", "episode_edits", "episode_history", "unseen_heads"]

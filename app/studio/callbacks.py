@@ -47,8 +47,8 @@ from storage.browse import (
     stored_episode, view_offerings,
 )
 from storage.counterfactuals import record_counterfactual
-from storage.edits import NewEdit, check_heads_unmoved, probe_taken_back, record_edits, record_undo_edit, undo_edit
-from storage.episode_edits import EditInEffect, edits_in_effect, episode_history
+from storage.edits import EditEvent, NewEdit, probe_taken_back, record_edits, record_undo_edit, undo_edit
+from storage.episode_edits import EditInEffect, check_episode_unmoved, edits_in_effect, episode_history, unseen_heads
 from storage.schema import chain_name
 from storage.provenance import fingerprints
 from storage.runs import RunSummary, list_runs
@@ -271,6 +271,18 @@ class Studio:
                                     session.step, event.id))
         return session
 
+    def newer_edits(self, session: Session) -> list[EditEvent]:
+        """The log's events on the open episode's views this page has not seen (`storage.episode_edits.unseen_heads`:
+        a teammate's edit, undo or import since it was opened, which a reload shows); [] with none open."""
+        if session.instr_id is None or session.run_id is None:
+            return []
+        return unseen_heads(self.db, session.run_id, session.instr_id, session.heads)
+
+    def check_log_unmoved(self, session: Session) -> None:
+        """`storage.episode_edits.check_episode_unmoved` of the open episode: a re-run must not leave out a teammate's edit."""
+        run_id, instr_id = session.require_episode()
+        check_episode_unmoved(self.db, run_id, instr_id, session.heads)
+
     # ------------------------------------------------------------------ blame
     def blame(self, session: Session) -> dict[str, Any]:
         """The blame of the open (failed) episode: the newest stored one (``langnav blame``), else
@@ -363,9 +375,9 @@ class Studio:
         """Re-decide the current step with the pending edits: (badge HTML, before/after figure, result)."""
         decider = self.decider(session.require_episode()[0])
         context, stored = self._context(session)
+        self.check_log_unmoved(session)  # another page changed a view: re-run what the log holds
         if not session.edits:
             raise EditError("there are no pending edits: edit a caption first")
-        check_heads_unmoved(self.db, self.dataset, session.heads)  # another page changed a view: re-run what the log holds
         result = redecide(decider, context, session.corrections(), "episode", probes=session.probes())
         record_counterfactual(self.db, stored.decision_id(session.step), session.applied_ids(context), result.after)
         before, after = probabilities(result.before), probabilities(result.after)
@@ -380,7 +392,7 @@ class Studio:
     def rerun_from_here(self, session: Session) -> tuple[Session, str, Any]:
         """Roll the episode out again from the current step with the pending edits (logged)."""
         context, stored = self._context(session)
-        check_heads_unmoved(self.db, self.dataset, session.heads)
+        self.check_log_unmoved(session)
         probes = session.probes_at(context)
         result = rerollout_from(context, self.run_policy(session.require_episode()[0]), session.corrections(),
                                 probes=probes)

@@ -5,7 +5,7 @@ each handler receives; model work shares the `MODEL` concurrency id, so decision
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Sequence
 
 import gradio as gr
 
@@ -14,6 +14,7 @@ from app.studio.config import StudioConfig
 from app.studio.errors import shown_as_gr_error, shown_as_warning
 from app.studio.session import PendingEdit, Session
 from app.studio.views import announced, blame_summary, esc, note_html
+from storage.edits import EditEvent
 
 MODEL = "model"  # concurrency id of every handler that runs the policy
 UNDONE_NOTE = "an edit was undone: re-run the decision to see it under the pending edits now"
@@ -30,10 +31,26 @@ def author_of(request: gr.Request | None, default: str) -> str:
     return name or default
 
 
-def pending_html(session: Session) -> str:
+def pending_html(session: Session, newer: Sequence[EditEvent] = ()) -> str:
     """The pending-edits list: each view's newest edit per scope (old text → new, escaped), marked when it
     came from the edit log (with whose it is and why) or stacks on earlier edits of that view in its
-    scope (a correction and a probe of one view are two chains, each undone on its own)."""
+    scope (a correction and a probe of one view are two chains, each undone on its own); after it,
+    a warning when the log has ``newer`` events on the episode's views than the page has seen
+    (`Studio.newer_edits`: a teammate's, which a reload shows)."""
+    return _pending_items(session) + _newer_note(newer)
+
+
+def _newer_note(newer: Sequence[EditEvent]) -> str:
+    """The warning that the log holds edits this page does not show (none: "")."""
+    if not newer:
+        return ""
+    last = newer[-1]
+    return (f"<p class='ln-newer' role='status'><b>The edit log has {len(newer)} edit(s) on this episode's views that this page "
+            f"does not show</b> (newest: edit {last.id} by {esc(last.author)}, {esc(last.scope)} of {esc(last.viewpoint)} view "
+            f"{last.view}): open the episode again (reload the page) to see them as pending edits; a re-run is refused until then.</p>")
+
+
+def _pending_items(session: Session) -> str:
     if not session.edits:
         return "<p><i>no pending edits</i></p>"
     counts: dict[tuple, int] = {}
@@ -75,7 +92,8 @@ class ReplayScreen:
                 screen.probabilities if figures else keep, screen.greedy_html, screen.map if figures else keep,
                 gr.update(minimum=1, maximum=max(2, screen.steps), value=screen.step, interactive=screen.steps > 1,
                           label="step" if screen.steps > 1 else "step (a one-step episode: nothing to scrub)"),
-                gr.update(choices=screen.candidate_labels, value=None), "", pending_html(state), self.studio.history(state)]
+                gr.update(choices=screen.candidate_labels, value=None), "", pending_html(state, self.studio.newer_edits(state)),
+                self.studio.history(state)]
 
 
 def wire_edits(studio: Studio, config: StudioConfig, session: gr.State, r: dict[str, Any],
@@ -117,7 +135,8 @@ class EditHandlers:
         """Cards, candidate choices (``picked`` stays chosen), pending list, edit history and the
         probability chart (what an edit changes), from ``view`` when the caller built the screen already."""
         view = view if view is not None else self.studio.screen(state, deltas, figures=False)
-        return [view.cards_html, gr.update(choices=view.candidate_labels, value=picked), pending_html(state),
+        return [view.cards_html, gr.update(choices=view.candidate_labels, value=picked),
+                pending_html(state, self.studio.newer_edits(state)),
                 self.studio.history(state), view.probabilities]
 
     def author(self, request: gr.Request | None) -> str:

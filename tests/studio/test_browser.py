@@ -461,3 +461,36 @@ def test_an_instruction_s_line_breaks_show_as_the_model_reads_them(awkward_text_
         page = new_page(browser, f"{url}?run={run_id}&episode=2_1&step=1", ready="#cards .ln-card")
         shown = page.locator("#instruction .ln-instruction").inner_text()
         assert "walk to the stairs\ngo down one floor\nstop by the door." in shown
+
+
+def test_a_teammate_s_correction_from_another_studio_is_flagged_until_a_reload(oracle_run, studio_config):
+    """Two studios on one SQLite file: bob's correction of a view alice's open episode shows was
+    not on her page and her re-run left it out; now stepping says the log has a newer edit, a
+    re-run is refused with a reload hint, and the reload shows bob's correction as pending."""
+    dialogs: list[str] = []
+    with serve(studio_config) as alice_url, serve(studio_config) as bob_url, chromium() as browser:
+        link = f"?run={oracle_run}&episode=1_0&step=2"
+        alice = new_page(browser, alice_url + link, dialogs, ready="#cards .ln-card")
+        bob = new_page(browser, bob_url + link, dialogs, ready="#cards .ln-card")
+        choose(bob, "edit-candidate", "#0")
+        bob.locator("#edit-scope").get_by_text("correction", exact=False).first.click()
+        bob.locator("#new-caption textarea").fill("bob's <b>bold</b> correction")
+        bob.locator("#apply-edit").click()
+        bob.wait_for_function("() => document.querySelector('#pending').innerText.includes('bold')")
+        alice.locator("#next-step").click()
+        alice.locator("#prev-step").click()  # the step is shown again: the page says what the log holds
+        alice.wait_for_function("() => document.querySelector('#pending').innerText.includes('The edit log has 1 edit(s)')")
+        assert alice.locator("#pending b b, #pending .ln-newer b:has-text('bold')").count() == 0
+        assert "bob's <b>bold</b> correction" not in alice.locator("#cards").inner_text()
+        choose(alice, "edit-candidate", "#2")
+        alice.locator("#new-caption textarea").fill("alice's probe")
+        alice.locator("#rerun-decision").click()
+        alice.get_by_text("synth01/a view 12 changed since this page loaded it").first.wait_for()
+        assert alice.get_by_test_id("flip-badge").count() == 0
+        alice.reload()
+        alice.locator("#cards .ln-card").first.wait_for()
+        alice.wait_for_function("() => document.querySelector('#pending').innerText.includes(\"bob's <b>bold</b> correction\")")
+        assert "The edit log has" not in alice.locator("#pending").inner_text()
+        alice.locator("#rerun-decision").click()
+        alice.get_by_test_id("flip-badge").wait_for()
+    assert dialogs == []

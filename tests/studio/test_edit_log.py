@@ -320,3 +320,37 @@ def test_probes_of_one_view_at_two_steps_are_each_their_own_decision_s():
     session.add(PendingEdit(*key, "a chair", "a green door", "correction", 3, event_id=3))
     assert session.overrides(1) == {key: "a red door"} and session.overrides(2) == {key: "a green door"}
     assert session.overrides() == {key: "a blue door"} and "newest of" not in pending_html(session)
+
+
+def test_a_teammate_s_edit_of_a_view_this_page_never_saw_edited_is_refused_and_shown_until_a_reload(studio_config, oracle_run):
+    """Two studios on one SQLite file: bob's correction of a view alice's open episode shows,
+    made after she opened it, was neither pending on her page nor caught by the stale check (she
+    had seen no edit of that view), so her re-run left it out and was logged as what the log
+    held, while a reload re-ran it with bob's correction. Now her re-runs are refused with a
+    reload hint and her pending list says the log has a newer edit, until she reloads."""
+    from app.studio.callbacks import Studio
+
+    alice_studio, bob_studio = Studio(studio_config), Studio(studio_config)
+    alice = alice_studio.goto(alice_studio.open(Session(), oracle_run, "1_0"), 2)
+    bob = bob_studio.goto(bob_studio.open(Session(), oracle_run, "1_0"), 2)
+    with pytest.raises(EditError, match="no pending edits"):
+        alice_studio.rerun_decision(alice)
+    assert alice_studio.newer_edits(alice) == []
+    bob_studio.apply_edit(bob, 0, "bob's correction", "correction", "bob")  # view a/12, candidates 0 and 1
+    newer = alice_studio.newer_edits(alice)
+    assert [(e.author, e.new_text) for e in newer] == [("bob", "bob's correction")]
+    assert "edit log has 1 edit" in pending_html(alice, newer) and "by bob" in pending_html(alice, newer)
+    for rerun in (alice_studio.rerun_decision, alice_studio.rerun_from_here):  # nothing of her own pending yet
+        with pytest.raises(StaleEditError, match=r"synth01/a view 12 changed since this page loaded it \(its latest event is now "
+                                                 r"edit \d+ by bob, edit\): reload the episode"):
+            rerun(alice)
+    alice_studio.apply_edit(alice, 2, "alice's probe", "probe", "alice")  # another view: logged, yet the re-run is refused
+    for rerun in (alice_studio.rerun_decision, alice_studio.rerun_from_here):
+        with pytest.raises(StaleEditError, match="synth01/a view 12 changed since this page loaded it"):
+            rerun(alice)
+    assert [e.author for e in alice_studio.newer_edits(alice)] == ["bob"]  # her own edit is no newer edit
+    alice = alice_studio.open(alice, oracle_run, "1_0", 2)  # the reload: both pending, nothing newer, re-run allowed
+    assert [(e.text, e.scope) for e in alice.edits] == [("bob's correction", "correction"), ("alice's probe", "probe")]
+    assert alice_studio.newer_edits(alice) == [] and "edit log has" not in pending_html(alice, [])
+    _, _, result = alice_studio.rerun_decision(alice)
+    assert len(result["after"]) == 5
