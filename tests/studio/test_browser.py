@@ -494,3 +494,68 @@ def test_a_teammate_s_correction_from_another_studio_is_flagged_until_a_reload(o
         alice.locator("#rerun-decision").click()
         alice.get_by_test_id("flip-badge").wait_for()
     assert dialogs == []
+
+
+HOSTILE_AUTHOR = '<script>alert("author")</script><img src=y onerror=alert(2)>'
+HOSTILE_SET = '**bold** [click](https://evil.example/s) <img src=z onerror=alert(3)>'
+HOSTILE_REASON = '<b id=injected>reason</b> [evil](https://evil.example/r) _em_'
+HOSTILE_MODEL = '</script><img src=m onerror=alert(4)> **model**'
+#: what an injection would have made: elements from the strings' markup or markdown, or a script holding their alerts
+_INJECTED = """() => [
+  ...document.querySelectorAll("img[src='x'], img[src='y'], img[src='z'], img[src='m'], #injected, a[href^='https://evil']"),
+  ...Array.from(document.querySelectorAll('strong, em')).filter(e => ['bold', 'model', 'em'].includes(e.textContent)),
+  ...Array.from(document.querySelectorAll('script')).filter(s => /alert\\((2|3|4|"author")\\)/.test(s.textContent)
+                                                           && !s.textContent.startsWith('window.gradio_config')),
+].map(e => e.outerHTML.slice(0, 120))"""
+
+
+def test_an_author_set_name_reason_and_model_name_with_markup_show_as_text_in_every_tab(studio_config):
+    """Untrusted names (a teammate's author and reason, a set's name, a run's model name) are shown
+    escaped wherever they appear — Browse's run menu, Replay's pending list and history, the edit log,
+    the set, its status line and its export manifest, Compare's summary — never as HTML or markdown."""
+    from core.eval import run_rollouts, score_rollouts
+    from storage.browse import stored_episode
+    from storage.edits import record_edit
+    from storage.provenance import ModelInfo
+    from storage.runs import record_run
+    from tests.studio.conftest import OraclePolicy
+
+    dataset, db = studio_config.dataset, studio_config.database
+    rollouts = run_rollouts(dataset, dataset.instructions("val_seen"), OraclePolicy(dataset))
+    record_run(db, dataset, ModelInfo(HOSTILE_MODEL, revision="r"), "val_seen", "oracle", rollouts,
+               score_rollouts(dataset, "val_seen", rollouts)[0])
+    record_edit(db, dataset, "synth01", "e", 12, "a corrected hall", scope="correction", author=HOSTILE_AUTHOR,
+                reason=HOSTILE_REASON, decision_id=stored_episode(db, studio_config.run_id, "1_0").decision_id(1))
+    dialogs: list[str] = []
+    with serve(dataclasses.replace(studio_config, author=HOSTILE_AUTHOR)) as url, chromium() as browser:
+        page = new_page(browser, f"{url}?run={studio_config.run_id}&episode=1_0&step=1", dialogs, ready="#cards .ln-card")
+        assert HOSTILE_AUTHOR in page.locator("#pending").inner_text() and HOSTILE_REASON in page.locator("#pending").inner_text()
+        assert HOSTILE_AUTHOR in page.locator("#history").inner_text()
+        assert page.evaluate(_INJECTED) == []
+        page.get_by_role("tab", name="Browse").click()
+        page.locator("#run-choice input").click()
+        assert any(HOSTILE_MODEL in option for option in page.get_by_role("option").all_inner_texts())
+        page.keyboard.press("Escape")
+        page.get_by_role("tab", name="Corrections").click()
+        page.wait_for_function("(a) => document.querySelector('#edit-log').innerText.includes(a)", arg=HOSTILE_AUTHOR)
+        page.locator("#set-name textarea").fill(HOSTILE_SET)
+        page.locator("#build-set").click()
+        page.wait_for_function("() => document.querySelector('#set-items').innerText.includes('draft')")
+        page.locator("#submit-set").click()
+        page.wait_for_function("() => document.querySelector('#set-items').innerText.includes('submitted')")
+        page.locator("#accept-all").click()
+        page.wait_for_function("() => document.querySelector('#set-items').innerText.includes('accepted')")
+        page.locator("#export-set").click()
+        page.locator("#export-file a").first.wait_for()
+        page.wait_for_function("(s) => document.querySelector('#export-manifest').innerText.includes(s)", arg=HOSTILE_SET)
+        assert HOSTILE_SET in page.locator("#curation-status").inner_text()
+        page.locator("#chosen-set input").click()
+        assert any(HOSTILE_SET in option for option in page.get_by_role("option").all_inner_texts())
+        page.keyboard.press("Escape")
+        assert page.evaluate(_INJECTED) == []
+        page.get_by_role("tab", name="Compare").click()
+        page.locator("#run-compare").click()
+        page.locator("#compare-summary b").first.wait_for()
+        assert HOSTILE_MODEL in page.locator("#compare-summary").inner_text()
+        assert page.evaluate(_INJECTED) == []
+    assert dialogs == []
