@@ -23,10 +23,10 @@ from app.studio.errors import shown_as_gr_error, warn
 from app.studio.replay_panel import MODEL, ReplayScreen, author_of, wire_edits
 from app.studio.session import SCOPE_LABELS, Session
 from app.studio.sweeps import build_sweeps_tab
-from app.studio.tables import BROWSE_COLUMNS, BROWSE_WIDTHS, HISTORY_COLUMNS, HISTORY_WIDTHS
+from app.studio.tables import BROWSE_COLUMNS, BROWSE_WIDTHS, HISTORY_COLUMNS, HISTORY_WIDTHS, SORT_CHOICES
 from app.studio.views import esc
 from core.errors import ConfigError, LangNavError
-from core.eval.browse import OUTCOMES, SORT_COLUMNS, RowFilter
+from core.eval.browse import OUTCOMES, RowFilter
 
 #: keeps the address bar on the open episode (?run=…&episode=…&step=…) so it can be shared or reloaded
 _URL_SYNC = """(link) => { const m = /[?]run=[^&`)]*&episode=[^&`)]*&step=[0-9]+/.exec(link || "");
@@ -86,7 +86,7 @@ def _browse_tab(studio: Studio) -> dict[str, Any]:
     with gr.Row():
         c["text"] = gr.Textbox(label="text contains (instruction, id, offered caption)", scale=3, elem_id="search")
         c["edited"] = gr.Checkbox(label="has edits only", value=False, scale=1)
-        c["sort"] = gr.Dropdown(list(SORT_COLUMNS), value="instr_id", label="sort by", scale=1, elem_id="sort-by")
+        c["sort"] = gr.Dropdown(list(SORT_CHOICES), value="instr_id", label="sort by", scale=1, elem_id="sort-by")
         c["descending"] = gr.Checkbox(label="descending", value=False, scale=1, elem_id="descending")
     with gr.Row():
         c["open_id"] = gr.Textbox(label="open an episode by instr_id", placeholder="e.g. 1_0 (PATHID_K)", scale=3, elem_id="open-id")

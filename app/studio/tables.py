@@ -13,6 +13,10 @@ from storage.edits import EditEvent
 BROWSE_COLUMNS = ("instr_id", "outcome", "NE m", "SPL", "1st wrong", "steps", "min margin", "unmatched", "scan", "split",
                   "edits", "instruction")
 BROWSE_WIDTHS = ("90px", "85px", "70px", "60px", "85px", "65px", "95px", "90px", "130px", "95px", "60px", "800px")
+#: the sort menu's choices, (the Browse column's name, its `core.eval.browse.SORT_COLUMNS` key), in that order
+SORT_CHOICES = (("instr_id", "instr_id"), ("outcome", "success"), ("NE m", "ne"), ("SPL", "spl"), ("1st wrong", "first_wrong_step"),
+                ("steps", "steps"), ("scan", "scan"), ("min margin", "min_margin"), ("unmatched", "unmatched"),
+                ("edits", "has_edits"))
 HISTORY_COLUMNS = ("edit", "time (UTC)", "action", "scope", "view", "old caption", "new caption", "author", "made at")
 HISTORY_WIDTHS = ("55px", "150px", "65px", "85px", "200px", "300px", "300px", "90px", "110px")
 

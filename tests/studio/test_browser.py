@@ -142,6 +142,15 @@ def test_two_browser_contexts_keep_separate_pending_edits(launched_studio):
     assert {"alice sees a red door", "bob sees a blue door"} <= texts
 
 
+#: whether the episodes table's "min margin" column (the 7th) reads in ascending order, blanks last
+SORTED_BY_MARGIN = """() => {
+    const cells = [...document.querySelectorAll("#episodes [data-testid^='cell-'][data-testid$='-6']")].map(c => c.innerText.trim());
+    const numbers = cells.filter(t => t !== "").map(Number);
+    return cells.length > 1 && numbers.every((x, i) => i === 0 || numbers[i - 1] <= x)
+        && cells.slice(numbers.length).every(t => t === "");
+}"""
+
+
 def test_deep_link_user_errors_and_saved_slices(launched_studio):
     url, config = launched_studio
     with chromium() as browser:
@@ -179,6 +188,8 @@ def test_deep_link_user_errors_and_saved_slices(launched_studio):
         page.get_by_role("tab", name="Browse").click()
         page.locator("#outcome").get_by_text("failure", exact=True).click()
         page.wait_for_function("() => !document.querySelector('#episodes').innerText.includes('success')")
+        choose(page, "sort-by", "min margin")  # the menu names the table's column; the key sorts
+        page.wait_for_function(SORTED_BY_MARGIN)
         page.get_by_text("saved slices").click()
         page.locator("#slice-name textarea").fill("my failures")
         page.locator("#save-slice").click()

@@ -93,3 +93,14 @@ def test_plot_labels_keep_quotes_readable():
     """Plotly decodes numeric entities but not &quot;: a quote goes in as &#34;, markup stays escaped."""
     fig = probability_figure(['a "quoted" <b>hall</b>'], [0.4, 0.6], chosen=None, teacher=0)
     assert list(fig.data[0].y)[0] == "#0 a &#34;quoted&#34; &lt;b&gt;hall&lt;/b&gt;"
+
+
+def test_the_sort_menu_names_each_sort_key_by_its_browse_column():
+    """The menu offered the keys (``min_margin``, ``first_wrong_step``) where the table says "min
+    margin" and "1st wrong": every key is offered once, labelled with a column the table shows."""
+    from app.studio.tables import BROWSE_COLUMNS, SORT_CHOICES
+    from core.eval.browse import SORT_COLUMNS
+
+    labels, keys = zip(*SORT_CHOICES)
+    assert sorted(keys) == sorted(SORT_COLUMNS) and set(labels) <= set(BROWSE_COLUMNS)
+    assert dict(SORT_CHOICES)["min margin"] == "min_margin" and dict(SORT_CHOICES)["1st wrong"] == "first_wrong_step"
