@@ -91,17 +91,20 @@ def decisions_key(db: Database, run_id: int) -> tuple[int, int]:
 
 def rows_key(db: Database, run_id: int) -> tuple[int, ...]:
     """What a run's browse rows are read from, in a few index lookups: (count, newest id) of its
-    episodes, of its decisions (`decisions_key`) and of its dataset's edit events. These tables only
-    grow (an edit, an undo, an import appends rows; none is updated or deleted), so while the key is
-    the same, `run_episodes`, `decision_stats`, `offered_captions` and `edit_marks` give what they
-    gave, and a caller may keep the rows built from them (the studio's Browse: the edit marks read
-    the whole edit log, seconds on 100,000 edits, where a sort or a keystroke changes nothing)."""
+    episodes, of its decisions (`decisions_key`) and of the whole edit log (every dataset's: a
+    table's ``count(*)`` and ``max(id)`` come from its b-trees without reading the rows). These
+    tables only grow (an edit, an undo, an import appends rows; none is updated or deleted), so
+    while the key is the same, `run_episodes`, `decision_stats`, `offered_captions` and `edit_marks`
+    give what they gave, and a caller may keep the rows built from them (the studio's Browse: the
+    edit marks read the whole edit log, seconds on 100,000 edits, where a sort or a keystroke
+    changes nothing). The count changes the key for an event committed below the newest id
+    (PostgreSQL hands ids out before commit); an edit of another dataset changes it too (the rows
+    are built again, the same)."""
     episodes = select(func.count(EpisodeResultRow.id), func.max(EpisodeResultRow.id)).where(EpisodeResultRow.run_id == run_id)
     with db.read() as session:
-        dataset_id = get_run(session, run_id).dataset_id
-        edits = (select(func.count(CaptionEditRow.id), func.max(CaptionEditRow.id))
-                 .where(CaptionEditRow.dataset_id == dataset_id))
-        counts = [*session.execute(episodes).one(), *session.execute(edits).one()]
+        get_run(session, run_id)
+        counts = [*session.execute(episodes).one(), session.scalar(select(func.count()).select_from(CaptionEditRow)),
+                  session.scalar(select(func.max(CaptionEditRow.id)))]  # two statements: together they scan the table
     return (*(int(n or 0) for n in counts), *decisions_key(db, run_id))
 
 

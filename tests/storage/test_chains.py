@@ -7,7 +7,7 @@ from __future__ import annotations
 from sqlalchemy import func, select
 
 from storage import episode_steps, record_edit, undo_edit
-from storage.browse import edit_marks, run_episodes, view_offerings
+from storage.browse import edit_marks, rows_key, run_episodes, view_offerings
 from storage.chains import ChainLog
 from storage.schema import CORRECTION_CHAIN, CaptionEditRow, RunRow, probe_chain
 
@@ -94,3 +94,27 @@ def test_view_offerings_are_the_episodes_whose_steps_offer_each_view(recorded):
             for candidate in step["candidates"]:
                 expected.setdefault((episode.scan, step["viewpoint"], candidate["view"]), set()).add(episode.instr_id)
     assert view_offerings(db, run_id) == {view: frozenset(ids) for view, ids in expected.items()} and expected
+
+
+def test_rows_key_changes_with_every_event_logged_also_one_committed_below_the_newest(recorded):
+    """`rows_key` (what the studio keeps Browse's rows by) is the same between calls while nothing
+    is logged, and changes after an edit, an undo, and an event that commits an id below the
+    newest one already read (PostgreSQL's late commit), whichever dataset it is of."""
+    db, dataset, run_id = recorded
+    keys = [rows_key(db, run_id)]
+    assert rows_key(db, run_id) == keys[-1]
+    edit = record_edit(db, dataset, "synth01", "a", 12, "a wooden table", scope="correction", author="ann")
+    keys.append(rows_key(db, run_id))
+    undo_edit(db, edit.id, author="ann")
+    keys.append(rows_key(db, run_id))
+    dataset_id = _dataset_id(db, run_id)
+
+    def insert(event_id, view):
+        db.write(lambda s: s.add(CaptionEditRow(id=event_id, dataset_id=dataset_id, scan="synth01", viewpoint="a", view=view,
+                                                scope="correction", chain=CORRECTION_CHAIN, action="edit",
+                                                old_text=f"a view {view}", new_text="a red door", author="bob")))
+    insert(edit.id + 10, 13)
+    keys.append(rows_key(db, run_id))
+    insert(edit.id + 5, 14)  # committed after id edit.id + 10 was read
+    keys.append(rows_key(db, run_id))
+    assert len(set(keys)) == len(keys) and rows_key(db, run_id) == keys[-1]
