@@ -41,7 +41,8 @@ class NavGraph:
     """Undirected navigation graph of one scan with 3-D positions and shortest paths.
 
     Edges join included viewpoints whose ``unobstructed`` flag is set; weights are Euclidean
-    distances. Shortest-path lengths from a source are computed once and cached.
+    distances. Shortest-path lengths from a source (`distance`) and the path from a to b
+    (`shortest_path`) are computed once and cached.
     """
 
     def __init__(self, scan: str, records: list[ViewpointRecord]):
@@ -64,7 +65,7 @@ class NavGraph:
                     length = math.dist(record.position, other.position)
                     self._graph.add_edge(record.image_id, other.image_id, weight=length)
         self._lengths: dict[str, dict[str, float]] = {}
-        self._paths: dict[str, dict[str, list[str]]] = {}
+        self._paths: dict[tuple[str, str], list[str] | None] = {}
         self._candidates: dict[str, list[NeighbourBearing]] = {}
 
     def __contains__(self, viewpoint: object) -> bool:
@@ -108,15 +109,22 @@ class NavGraph:
 
     def distance(self, a: str, b: str) -> float:
         """Shortest-path length from a to b (metres); ``inf`` if b is unreachable."""
-        return self._single_source(a)[0].get(b, math.inf)
+        return self._lengths_from(a).get(b, math.inf)
 
     def shortest_path(self, a: str, b: str) -> list[str]:
-        """Dijkstra shortest path from a to b (both included); raises if unreachable."""
-        paths = self._single_source(a)[1]
-        if b not in paths:
+        """Dijkstra shortest path from a to b (both included); raises if unreachable. Cached per
+        (a, b), from networkx's search from a stopped at b (the teacher asks from every viewpoint
+        it walks through: a search of the whole graph from each mostly went to waste). The search
+        visits the same nodes in the same order up to b as the whole search from a, so among
+        equally short paths it gives the same one."""
+        self._require(a)
+        if (a, b) not in self._paths:
+            self._paths[a, b] = self._search_to(a, b)
+        path = self._paths[a, b]
+        if path is None:
             self._require(b)
             raise UnknownIdError(f"scan {self.scan}: viewpoint {b} is unreachable from {a}")
-        return list(paths[b])
+        return list(path)
 
     def bearings(self, viewpoint: str) -> list[NeighbourBearing]:
         """Neighbours as seen from a viewpoint, in the simulator's candidate order (cached)."""
@@ -132,12 +140,21 @@ class NavGraph:
             self._candidates[viewpoint] = candidate_order(raw)
         return list(self._candidates[viewpoint])
 
-    def _single_source(self, source: str) -> tuple[dict[str, float], dict[str, list[str]]]:
+    def _lengths_from(self, source: str) -> dict[str, float]:
+        """Shortest-path lengths from ``source`` to every viewpoint it reaches (one whole search, no paths built; cached)."""
         self._require(source)
         if source not in self._lengths:
-            lengths, paths = nx.single_source_dijkstra(self._graph, source, weight="weight")
-            self._lengths[source], self._paths[source] = lengths, paths
-        return self._lengths[source], self._paths[source]
+            self._lengths[source] = nx.single_source_dijkstra_path_length(self._graph, source, weight="weight")
+        return self._lengths[source]
+
+    def _search_to(self, a: str, b: str) -> list[str] | None:
+        """The shortest path from a to b by a search that stops at b; None when b is not reachable."""
+        if b not in self._positions:
+            return None
+        try:
+            return nx.single_source_dijkstra(self._graph, a, target=b, weight="weight")[1]
+        except nx.NetworkXNoPath:
+            return None
 
     def _require(self, viewpoint: str) -> None:
         if viewpoint not in self._positions:
