@@ -27,7 +27,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from datetime import datetime
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Sequence
 
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
@@ -348,22 +348,6 @@ def _check_parent(head: CaptionEditRow | None, parent_id: int | None, scan: str,
         raise StaleEditError(f"{scan}/{viewpoint} view {view}: parent edit {parent_id} is stale ({latest}); reload and edit again")
 
 
-def check_heads_unmoved(db: Database, dataset: Dataset, seen: Mapping[tuple[str, str, str, int], int | None]) -> None:
-    """`StaleEditError` naming the first chain (``(chain, scan, viewpoint, view)`` → the id of
-    the latest event the caller has seen) whose latest event is another one now: someone else
-    edited or undid that view since, so the caller's pending edits are not what the log holds."""
-    with db.read() as session:
-        row = find_dataset(session, dataset)
-        if row is None:
-            return
-        for (chain, scan, viewpoint, view), seen_id in seen.items():
-            head = chain_head(session, row.id, scan, viewpoint, view, chain)
-            if (head.id if head is not None else None) != seen_id:
-                latest = f"edit {head.id} by {head.author}, {head.action}" if head is not None else "no edit"
-                raise StaleEditError(f"{scan}/{viewpoint} view {view} changed since this page loaded it (its latest "
-                                     f"event is now {latest}): reload the episode to re-run with what the log holds")
-
-
 def appending(db: Database, write: Any, where: str) -> Any:
     """``db.write(write)``; a concurrent append to a chain of the views ``where`` names is a `StaleEditError`."""
     try:
@@ -387,8 +371,6 @@ def view_history(db: Database, dataset: Dataset, scan: str, viewpoint: str, view
     """Every event of one view's chain, oldest first (the head is the last)."""
     chain = chain_name(scope, decision_id)
     with db.read() as session:
-        from storage.provenance import find_dataset
-
         row = find_dataset(session, dataset)
         if row is None:
             return []
