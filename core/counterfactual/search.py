@@ -66,10 +66,6 @@ class FlipSearch:
         """The best fix among edits that do not read ground truth (what blame can be scored on)."""
         return next((o for o in self.fixes if not o.edit.uses_truth), None)
 
-    @property
-    def edits_per_second(self) -> float:
-        return len(self.outcomes) / self.seconds if self.seconds > 0 else 0.0
-
     def as_dict(self, limit: int | None = 10) -> dict[str, Any]:
         """JSON view: the best fix, counts, and the ``limit`` best outcomes (fixes first)."""
         ordered = sorted(self.outcomes, key=lambda o: (not o.fixed, _rank(o)))
