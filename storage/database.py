@@ -167,12 +167,6 @@ class Database:
                 self._instance_id = session.scalar(select(StorageMeta.value).where(StorageMeta.key == "instance_id"))
         return self._instance_id or ""
 
-    def caption_overlay(self, dataset: Any, base: Any = None, **options: Any) -> Any:
-        """`storage.overlay.accepted_overlay` of this database (see there)."""
-        from storage.overlay import accepted_overlay
-
-        return accepted_overlay(self, dataset, base, **options)
-
     def close(self) -> None:
         """Release the engine's connections (the database stays as written)."""
         self.engine.dispose()

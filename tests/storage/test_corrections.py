@@ -135,7 +135,7 @@ def test_overlay_has_accepted_corrections_only_and_never_touches_the_files(recor
     assert set(accepted_overlay(db, dataset, include_pending=True).overrides) == {("synth01", "a", 12), ("synth01", "c", 0)}
     review_item(db, "s", fix.id, "accepted", "rev")
     review_item(db, "s", other.id, "rejected", "rev")
-    overlay = db.caption_overlay(dataset)
+    overlay = accepted_overlay(db, dataset)
     assert overlay.overrides == {("synth01", "a", 12): "a dining table"}
     assert overlay.caption("synth01", "a", 12).global_cap == "a dining table"
     assert overlay.caption("synth01", "a", 12).dense_cap == dataset.captions.caption("synth01", "a", 12).dense_cap
