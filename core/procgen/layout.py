@@ -208,7 +208,7 @@ def _room_kinds(rng: random.Random, rects: list[Rect], floor: int) -> list[str]:
     small = list(GROUND_SMALL if floor == 0 else UPPER_SMALL)
     rng.shuffle(small)
     kinds = [""] * len(rects)
-    for rank, i in enumerate(order):
+    for i in order:
         is_small = rects[i].width < 3.6
         pool = small if is_small and small else large
         kinds[i] = pool.pop(0) if pool else rng.choice(["bedroom", "office", "closet"])
