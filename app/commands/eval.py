@@ -58,6 +58,40 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
+    """The evaluation `run` makes: every flag checked, then the dataset, the policy's rollouts,
+    their metrics, the results file and the stored run, and what it prints."""
+    _check_flags(args)
+    dataset = open_dataset(args)
+    instructions = _selected_instructions(args, dataset)
+    captions = _true_captions(dataset, instructions) if args.true_captions else None
+    options, options_from = prompt_options(args.objects, args.model, args.adapter, lm=args.policy == "lm", prefix="eval: ")
+    goals = dataset.has_goals(args.split)
+    _check_goals_needed(args, goals)
+    database = _record_database(args, dataset, instructions) if args.record else None
+    policy = _loaded_policy(args, dataset)
+    unmatchable = (warn_unmatchable(dataset, {e.scan for e, _ in instructions}, tokenizer=getattr(policy, "tokenizer", None))
+                   if args.policy == "lm" else 0)
+    # the bar only on a terminal: a log or a pipe then gets just the result or one error line
+    with progress(len(instructions), f"eval {policy.name}", enabled=sys.stderr.isatty()) as bar:
+        rollouts = run_rollouts(dataset, instructions, policy, captions, max_steps=args.max_steps, options=options,
+                                on_done=lambda _: bar.update(), on_step=DecisionReporter(bar))
+    metrics, intervals = _scores(dataset, args.split, rollouts) if goals else (None, None)
+    if args.out:
+        write_results(args.out, rollout_entries(rollouts))
+    run_id = _record(args, database, dataset, policy, rollouts, metrics, captions, options) if database else None
+    payload = {"policy": policy.name, "policy_config": _described(policy), "split": args.split, "data": str(dataset.root),
+               "metrics": metrics, "intervals": intervals, "out": str(args.out) if args.out else None, "run": run_id,
+               "true_captions": len(captions.overrides) if captions else None,
+               "prompt_options": options.as_dict(), "prompt_options_from": options_from,
+               "reading": reading_summary(rollouts), "has_goals": goals, "unmatchable_captions": unmatchable}
+    emit(payload, args.json, _summary_text(args, policy, payload, captions, options))
+    return 0
+
+
+def _check_flags(args: argparse.Namespace) -> None:
+    """A `ConfigError` naming the flag for a --limit or --max-steps below 1, --threads or
+    --device this machine cannot take, or an --out that is a directory or may not be written,
+    all before the dataset is read."""
     if args.limit is not None and args.limit < 1:
         raise ConfigError("--limit", args.limit, "a positive number of instructions")
     if args.max_steps < 1:
@@ -68,22 +102,31 @@ def _evaluate(args: argparse.Namespace) -> int:
         raise ConfigError("--out", str(args.out), "a results file path, not a directory")
     if args.out is not None:
         _check_out_writable(args.out, args.overwrite)  # before the evaluation, not after it
-    dataset = open_dataset(args)
-    instructions = _selected_instructions(args, dataset)
-    captions = _true_captions(dataset, instructions) if args.true_captions else None
-    options, options_from = prompt_options(args.objects, args.model, args.adapter, lm=args.policy == "lm", prefix="eval: ")
-    goals = dataset.has_goals(args.split)
+
+
+def _check_goals_needed(args: argparse.Namespace, goals: bool) -> None:
+    """On a split without goals (LANGNAV_FORMAT §1), a `ConfigError` for --record and for the
+    shortest-path policy, which both need them."""
     if not goals and args.record:
         raise ConfigError("--split", args.split, "a split with goals to --record a run (this one has none, LANGNAV_FORMAT §1; "
                           "the studio, blame and compare judge a run against them): drop --record to write a submission")
     if not goals and args.policy == "shortest":
         raise ConfigError("--policy", args.policy, f"a policy that needs no goal on split {args.split} (it has none, "
                           "LANGNAV_FORMAT §1; the shortest path runs to the goal): lm or random write a submission")
-    if args.record:  # an id longer than its database column fails before the evaluation, not half way through the write
-        from storage.id_lengths import check_ids_fit
 
-        check_ids_fit(dataset, args.split, instructions)
-    database = _open_record_database(args.db) if args.record else None  # a bad --db fails before the evaluation
+
+def _record_database(args: argparse.Namespace, dataset: Dataset, instructions: list):
+    """The database --record stores the run in, opened after checking that every id fits its
+    column: a long id or a bad --db fails before the evaluation, not half way through the write."""
+    from storage.id_lengths import check_ids_fit
+
+    check_ids_fit(dataset, args.split, instructions)
+    return _open_record_database(args.db)
+
+
+def _loaded_policy(args: argparse.Namespace, dataset: Dataset):
+    """The policy the flags name (an LM loading says so on a terminal), and the sim-to-real note
+    on stderr when it applies and the output is not --json."""
     if args.policy == "lm" and sys.stderr.isatty():  # a large model loads for a minute: say what is happening
         print(f"eval: loading the model {args.model or '(default)'}{' + adapter ' + str(args.adapter) if args.adapter else ''}"
               f"{' in ' + args.dtype if args.dtype else ''}", file=sys.stderr)
@@ -94,26 +137,18 @@ def _evaluate(args: argparse.Namespace) -> int:
     note = sim_to_real_note(policy, args.adapter, dataset)
     if note and not args.json:
         print(note, file=sys.stderr)
-    unmatchable = (warn_unmatchable(dataset, {e.scan for e, _ in instructions}, tokenizer=getattr(policy, "tokenizer", None))
-                   if args.policy == "lm" else 0)
-    # the bar only on a terminal: a log or a pipe then gets just the result or one error line
-    with progress(len(instructions), f"eval {policy.name}", enabled=sys.stderr.isatty()) as bar:
-        rollouts = run_rollouts(dataset, instructions, policy, captions, max_steps=args.max_steps, options=options,
-                                on_done=lambda _: bar.update(), on_step=DecisionReporter(bar))
-    metrics, per_episode = score_rollouts(dataset, args.split, rollouts) if goals else (None, {})
-    intervals = metric_intervals(per_episode) if goals else None
-    if args.out:
-        write_results(args.out, rollout_entries(rollouts))
-    run_id = _record(args, database, dataset, policy, rollouts, metrics, captions, options) if database else None
-    reading = reading_summary(rollouts)
-    described = policy.describe() if hasattr(policy, "describe") else {"policy": policy.name}
-    payload = {"policy": policy.name, "policy_config": described, "split": args.split, "data": str(dataset.root),
-               "metrics": metrics, "intervals": intervals, "out": str(args.out) if args.out else None, "run": run_id,
-               "true_captions": len(captions.overrides) if captions else None,
-               "prompt_options": options.as_dict(), "prompt_options_from": options_from, "reading": reading,
-               "has_goals": goals, "unmatchable_captions": unmatchable}
-    emit(payload, args.json, _summary_text(args, policy, payload, captions, options))
-    return 0
+    return policy
+
+
+def _scores(dataset: Dataset, split: str, rollouts: list) -> tuple[dict[str, float], dict[str, Any]]:
+    """The rollouts' metrics on a split with goals and their 95 % path-bootstrap intervals."""
+    metrics, per_episode = score_rollouts(dataset, split, rollouts)
+    return metrics, metric_intervals(per_episode)
+
+
+def _described(policy) -> dict[str, Any]:
+    """The policy's own description (an LM's model, adapter, decode, dtype, device), else its name."""
+    return policy.describe() if hasattr(policy, "describe") else {"policy": policy.name}
 
 
 def _selected_instructions(args: argparse.Namespace, dataset: Dataset) -> list:
