@@ -181,7 +181,27 @@ def load_connectivity(path: Path, scan: str) -> NavGraph:
 
 
 def _record(path: Path, index: int, entry: Any, count: int) -> ViewpointRecord:
+    """Entry ``index`` of a connectivity file of ``count`` entries, checked (`DataError` naming the key)."""
     where = f"[{index}]"
+    _check_record_keys(path, where, entry)
+    if not isinstance(entry["image_id"], str) or not entry["image_id"]:
+        raise DataError(path, "expected a non-empty string", f"{where}.image_id")
+    _check_pose(path, where, entry["pose"])
+    if not isinstance(entry["included"], bool):
+        raise DataError(path, "expected true or false", f"{where}.included")
+    for key in ("unobstructed", "visible"):
+        flags = entry[key]
+        if not (isinstance(flags, list) and len(flags) == count and all(isinstance(f, bool) for f in flags)):
+            raise DataError(path, f"expected a list of {count} booleans (one per entry)", f"{where}.{key}")
+    _check_height(path, where, entry["height"])
+    return ViewpointRecord(
+        entry["image_id"], tuple(float(v) for v in entry["pose"]), entry["included"],
+        tuple(entry["unobstructed"]), tuple(entry["visible"]), float(entry["height"]),
+    )
+
+
+def _check_record_keys(path: Path, where: str, entry: Any) -> None:
+    """The entry is an object with exactly the connectivity keys."""
     if not isinstance(entry, dict):
         raise DataError(path, f"expected an object, got {type(entry).__name__}", where)
     missing = _CONNECTIVITY_KEYS - entry.keys()
@@ -190,29 +210,32 @@ def _record(path: Path, index: int, entry: Any, count: int) -> ViewpointRecord:
         raise DataError(path, f"missing key(s) {sorted(missing)}", where)
     if unknown:
         raise DataError(path, f"unknown key(s) {sorted(unknown)}", where)
-    if not isinstance(entry["image_id"], str) or not entry["image_id"]:
-        raise DataError(path, "expected a non-empty string", f"{where}.image_id")
-    pose = entry["pose"]
-    if not (isinstance(pose, list) and len(pose) == 16 and all(is_finite_number(v) for v in pose)):
-        bad = next((i for i, v in enumerate(pose) if not is_finite_number(v)), None) if isinstance(pose, list) else None
-        got = (f"{len(pose)} items" if not isinstance(pose, list) or len(pose) != 16 or bad is None
-               else f"{pose[bad]!r} at [{bad}]") if isinstance(pose, list) else type(pose).__name__
+
+
+def _check_pose(path: Path, where: str, pose: Any) -> None:
+    """The pose is 16 finite numbers (a row-major 4x4 matrix)."""
+    got = _pose_problem(pose)
+    if got is not None:
         raise DataError(path, f"expected 16 finite numbers (a row-major 4x4 matrix), got {got}", f"{where}.pose")
-    if not isinstance(entry["included"], bool):
-        raise DataError(path, "expected true or false", f"{where}.included")
-    for key in ("unobstructed", "visible"):
-        flags = entry[key]
-        if not (isinstance(flags, list) and len(flags) == count and all(isinstance(f, bool) for f in flags)):
-            raise DataError(path, f"expected a list of {count} booleans (one per entry)", f"{where}.{key}")
-    height = entry["height"]
+
+
+def _pose_problem(pose: Any) -> str | None:
+    """What a pose that is no 16 finite numbers is (its type, its length, or its first value that
+    is no finite number and where), None for a good one."""
+    if not isinstance(pose, list):
+        return type(pose).__name__
+    if len(pose) != 16:
+        return f"{len(pose)} items"
+    bad = next((i for i, v in enumerate(pose) if not is_finite_number(v)), None)
+    return None if bad is None else f"{pose[bad]!r} at [{bad}]"
+
+
+def _check_height(path: Path, where: str, height: Any) -> None:
+    """The camera's height is a finite number of metres, 0 or more."""
     if not is_finite_number(height) or height < 0:
         got = repr(height) if isinstance(height, (int, float)) and not isinstance(height, bool) else type(height).__name__
         raise DataError(path, f"expected a finite number of metres, 0 or more (the camera's height above the floor), "
                               f"got {got}", f"{where}.height")
-    return ViewpointRecord(
-        entry["image_id"], tuple(float(v) for v in pose), entry["included"],
-        tuple(entry["unobstructed"]), tuple(entry["visible"]), float(entry["height"]),
-    )
 
 
 def is_finite_number(value: Any) -> bool:
