@@ -14,7 +14,8 @@ from core.errors import DataError, LangNavError, UnknownIdError
 from core.eval.metrics import EpisodeMetrics, aggregate, score_path
 from core.eval.rollout import EpisodeRollout
 from core.world.dataset import Dataset
-from core.world.graph import is_finite_number
+from core.world.episodes import Episode
+from core.world.graph import NavGraph, is_finite_number
 from core.textfiles import json_text, read_json
 
 
@@ -83,6 +84,7 @@ def read_results(path: Path, dataset: Dataset, split: str) -> list[ResultEntry]:
 
 
 def _entry(path: Path, index: int, raw: Any, dataset: Dataset, split: str) -> ResultEntry:
+    """Entry ``index`` of a results file, checked against ``split`` (`DataError` naming the key)."""
     where = f"[{index}]"
     if not isinstance(raw, dict):
         raise DataError(path, f"expected an object with instr_id and trajectory, got {type(raw).__name__}", where)
@@ -90,32 +92,58 @@ def _entry(path: Path, index: int, raw: Any, dataset: Dataset, split: str) -> Re
         if key not in raw:
             raise DataError(path, "missing key (a result is {instr_id, trajectory})", f"{where}.{key}")
     instr_id = str(raw["instr_id"])
+    episode = _episode_of(path, where, dataset, split, instr_id)
+    points = _trajectory(path, where, raw["trajectory"], dataset, episode, instr_id)
+    steps = raw.get("steps", [])
+    return ResultEntry(instr_id, tuple(points), tuple(steps) if isinstance(steps, list) else ())
+
+
+def _episode_of(path: Path, where: str, dataset: Dataset, split: str, instr_id: str) -> Episode:
+    """The episode of ``instr_id`` in ``split``; for an id the split lacks, a `DataError` at the
+    entry's instr_id that names another split holding it, if one does."""
     try:
         episode, _ = dataset.episode(split, instr_id)
     except UnknownIdError as exc:  # re-raised with the results file's location, and the split it was checked against
         other = [s for s in dataset.splits() if s != split and _has_instruction(dataset, s, instr_id)]
         hint = f" (it is an instruction of split {other[0]})" if other else ""
         raise DataError(path, f"{exc}{hint}", f"{where}.instr_id") from None
-    trajectory = raw["trajectory"]
+    return episode
+
+
+def _trajectory(path: Path, where: str, trajectory: Any, dataset: Dataset, episode: Episode,
+                instr_id: str) -> list[tuple[str, float, float]]:
+    """The entry's ``[viewpoint, heading, elevation]`` points: a non-empty list, each a viewpoint
+    of the episode's scan, the first its start, each next one the same or joined by an edge."""
     if not isinstance(trajectory, list) or not trajectory:
         raise DataError(path, "expected a non-empty list of [viewpoint, heading, elevation]", f"{where}.trajectory")
     graph = dataset.graph(episode.scan)
-    points = []
+    points: list[tuple[str, float, float]] = []
     for j, point in enumerate(trajectory):
-        key = f"{where}.trajectory[{j}]"
-        if not (isinstance(point, list) and len(point) == 3 and isinstance(point[0], str)
-                and all(is_finite_number(v) for v in point[1:])):
-            raise DataError(path, "expected [viewpoint, heading, elevation]", key)
-        if point[0] not in graph:
-            excluded = " (it is excluded: included: false in its connectivity file)" if graph.is_excluded(point[0]) else ""
-            raise DataError(path, f"viewpoint {point[0]!r} is not in scan {episode.scan}{excluded}", key)
-        if j == 0 and point[0] != episode.start:
-            raise DataError(path, f"trajectory starts at {point[0]} but episode {instr_id} starts at {episode.start}", key)
-        if j and point[0] != points[-1][0] and not graph.is_edge(points[-1][0], point[0]):
-            raise DataError(path, f"jump from {points[-1][0]} to non-adjacent {point[0]}", key)
+        previous = points[-1][0] if points else None
+        _check_point(path, f"{where}.trajectory[{j}]", point, previous, graph, episode, instr_id)
         points.append((point[0], float(point[1]), float(point[2])))
-    steps = raw.get("steps", [])
-    return ResultEntry(instr_id, tuple(points), tuple(steps) if isinstance(steps, list) else ())
+    return points
+
+
+def _is_point(point: Any) -> bool:
+    """Whether ``point`` is ``[viewpoint id, heading, elevation]`` with finite numbers."""
+    return (isinstance(point, list) and len(point) == 3 and isinstance(point[0], str)
+            and all(is_finite_number(v) for v in point[1:]))
+
+
+def _check_point(path: Path, key: str, point: Any, previous: str | None, graph: NavGraph, episode: Episode,
+                 instr_id: str) -> None:
+    """One trajectory point is ``[viewpoint, heading, elevation]`` at a viewpoint of the scan: the
+    episode's start for the first (``previous`` None), else ``previous`` or one an edge joins to it."""
+    if not _is_point(point):
+        raise DataError(path, "expected [viewpoint, heading, elevation]", key)
+    if point[0] not in graph:
+        excluded = " (it is excluded: included: false in its connectivity file)" if graph.is_excluded(point[0]) else ""
+        raise DataError(path, f"viewpoint {point[0]!r} is not in scan {episode.scan}{excluded}", key)
+    if previous is None and point[0] != episode.start:
+        raise DataError(path, f"trajectory starts at {point[0]} but episode {instr_id} starts at {episode.start}", key)
+    if previous is not None and point[0] != previous and not graph.is_edge(previous, point[0]):
+        raise DataError(path, f"jump from {previous} to non-adjacent {point[0]}", key)
 
 
 def score_entries(dataset: Dataset, split: str, entries: Iterable[ResultEntry]) -> tuple[dict[str, float], dict[str, EpisodeMetrics]]:
