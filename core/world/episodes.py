@@ -89,7 +89,23 @@ def parse_episodes(path: Path, data: Any) -> list[Episode]:
 
 
 def _episode(path: Path, index: int, entry: Any) -> Episode:
+    """Entry ``index`` of an annotation file, checked (`DataError` naming the key)."""
     where = f"[{index}]"
+    _check_episode_keys(path, where, entry)
+    if not entry["path"] or not all(isinstance(v, str) for v in entry["path"]):
+        raise DataError(path, "expected a non-empty list of viewpoint ids", f"{where}.path")
+    _check_instructions(path, where, entry["instructions"])
+    _check_heading(path, where, entry["heading"])
+    distance = entry.get("distance")
+    _check_distance(path, where, distance)
+    return Episode(
+        entry["path_id"], entry["scan"], tuple(entry["path"]), float(entry["heading"]),
+        tuple(entry["instructions"]), None if distance is None else float(distance),
+    )
+
+
+def _check_episode_keys(path: Path, where: str, entry: Any) -> None:
+    """The entry is an object holding every key of `_EPISODE_KEYS`, each of its type (no bool for a number)."""
     if not isinstance(entry, dict):
         raise DataError(path, f"expected an object, got {type(entry).__name__}", where)
     for key, kind in _EPISODE_KEYS.items():
@@ -97,25 +113,30 @@ def _episode(path: Path, index: int, entry: Any) -> Episode:
             raise DataError(path, "missing key", f"{where}.{key}")
         if not isinstance(entry[key], kind) or isinstance(entry[key], bool):
             raise DataError(path, f"wrong type {type(entry[key]).__name__}", f"{where}.{key}")
-    if not entry["path"] or not all(isinstance(v, str) for v in entry["path"]):
-        raise DataError(path, "expected a non-empty list of viewpoint ids", f"{where}.path")
-    if not entry["instructions"] or not all(isinstance(v, str) for v in entry["instructions"]):
+
+
+def _check_instructions(path: Path, where: str, instructions: list) -> None:
+    """A non-empty list of strings, none of them blank."""
+    if not instructions or not all(isinstance(v, str) for v in instructions):
         raise DataError(path, "expected a non-empty list of strings", f"{where}.instructions")
-    empty = next((k for k, v in enumerate(entry["instructions"]) if not v.strip()), None)
+    empty = next((k for k, v in enumerate(instructions) if not v.strip()), None)
     if empty is not None:
         raise DataError(path, "an empty instruction (the agent would navigate by nothing)", f"{where}.instructions[{empty}]")
-    if not math.isfinite(entry["heading"]):
+
+
+def _check_heading(path: Path, where: str, heading: float) -> None:
+    """A finite number of radians in [-2π, 2π] (a larger one was written in degrees)."""
+    if not math.isfinite(heading):
         raise DataError(path, "expected a finite number (radians)", f"{where}.heading")
-    if abs(entry["heading"]) > 2 * math.pi + 1e-6:
-        raise DataError(path, f"{entry['heading']} is outside [-2π, 2π]: headings are radians (was it written in degrees?)",
+    if abs(heading) > 2 * math.pi + 1e-6:
+        raise DataError(path, f"{heading} is outside [-2π, 2π]: headings are radians (was it written in degrees?)",
                         f"{where}.heading")
-    distance = entry.get("distance")
+
+
+def _check_distance(path: Path, where: str, distance: Any) -> None:
+    """None (the key is optional) or a finite number of metres, 0 or more."""
     if distance is not None and (not isinstance(distance, (int, float)) or isinstance(distance, bool)):
         raise DataError(path, f"wrong type {type(distance).__name__}", f"{where}.distance")
     if distance is not None and not (math.isfinite(distance) and distance >= 0):
         raise DataError(path, f"{distance} is not a length: expected a finite number of metres, 0 or more",
                         f"{where}.distance")
-    return Episode(
-        entry["path_id"], entry["scan"], tuple(entry["path"]), float(entry["heading"]),
-        tuple(entry["instructions"]), None if distance is None else float(distance),
-    )
