@@ -181,6 +181,8 @@ def _well_formed(entry: Any) -> ViewCaption | None:
 
 
 def _view(path: Path, where: str, entry: Any) -> ViewCaption:
+    """The view's caption, every check `_well_formed` makes, with a `DataError` naming the key
+    and the problem."""
     if not isinstance(entry, dict):
         raise DataError(path, f"expected an object with a string global_cap, got {type(entry).__name__}", where)
     if "global_cap" not in entry:
@@ -188,50 +190,56 @@ def _view(path: Path, where: str, entry: Any) -> ViewCaption:
     unknown = sorted(set(entry) - _VIEW_KEYS)
     if unknown:  # e.g. a misspelt dense_cap, whose objects would otherwise be dropped unseen
         raise DataError(path, f"unknown key(s) {unknown} (a view holds global_cap and dense_cap only)", where)
-    if not isinstance(entry["global_cap"], str):
-        raise DataError(path, f"wrong type {type(entry['global_cap']).__name__} (expected a string)",
-                        f"{where}.global_cap")
-    if not entry["global_cap"].strip():
-        raise DataError(path, "an empty caption (the agent answers with a view's caption, so every view needs one)",
-                        f"{where}.global_cap")
-    if len(entry["global_cap"]) > MAX_CAPTION_CHARS:  # a studio edit could not restore it, an export not import it
-        raise DataError(path, f"a caption of {len(entry['global_cap'])} characters, over the limit of {MAX_CAPTION_CHARS} "
-                              "that an edit of it has (real R2R captions are at most 154): shorten it", f"{where}.global_cap")
-    if "\n" in entry["global_cap"] or "\r" in entry["global_cap"]:
-        raise DataError(path, "a caption is one line (the prompt lists one view per line and the model's answer ends "
-                              "at a line break)", f"{where}.global_cap")
-    control = CAPTION_CONTROL.search(entry["global_cap"])
-    if control:  # ESC starts a terminal escape sequence: `langnav prompt` prints captions as they are
-        raise DataError(path, f"holds the control character U+{ord(control.group()):04X} (no captioner writes one; "
-                              "printed, an ESC drives the terminal): remove it", f"{where}.global_cap")
+    _check_global_cap(path, f"{where}.global_cap", entry["global_cap"])
     dense = entry.get("dense_cap", [])
     if not isinstance(dense, list):
         raise DataError(path, "expected a list", f"{where}.dense_cap")
-    objects = []
-    for i, obj in enumerate(dense):
-        key = f"{where}.dense_cap[{i}]"
-        if not isinstance(obj, dict):
-            raise DataError(path, f"expected an object with string fields {sorted(_OBJECT_KEYS)}, "
-                                  f"got {type(obj).__name__}", key)
-        missing, unknown = sorted(_OBJECT_KEYS - set(obj)), sorted(set(obj) - _OBJECT_KEYS)
-        if missing or unknown:
-            found = [f"missing key(s) {missing}"] * bool(missing) + [f"unknown key(s) {unknown}"] * bool(unknown)
-            raise DataError(path, f"{'; '.join(found)} (expected exactly the string fields {sorted(_OBJECT_KEYS)})", key)
-        for field in sorted(_OBJECT_KEYS):
-            if not isinstance(obj[field], str):
-                raise DataError(path, f"wrong type {type(obj[field]).__name__} (expected a string, e.g. "
-                                      f"{_FIELD_EXAMPLES[field]})", f"{key}.{field}")
-        if not _BOX.match(obj["coordinates"]):
-            raise DataError(path, f"coordinates {obj['coordinates']!r} are not 'x1 y1 x2 y2'", key)
-        if not _NUMBER.match(obj["confidence"]):
-            raise DataError(path, f"confidence {obj['confidence']!r} is not a number such as '0.87'", f"{key}.confidence")
-        if float(obj["confidence"]) > 1:  # in percent, every object would pass the 0.5 cut the prompt applies
-            raise DataError(path, f"confidence {obj['confidence']!r} is above 1: a detector's probability, 0..1 such as "
-                                  "'0.87' (was it written in percent?)", f"{key}.confidence")
-        for field in ("obj_class", "caption"):
-            _check_object_text(path, f"{key}.{field}", obj[field])
-        objects.append(DetectedObject(obj["obj_class"], obj["coordinates"], obj["confidence"], obj["caption"]))
-    return ViewCaption(entry["global_cap"], tuple(objects))
+    objects = tuple(_detected_object(path, f"{where}.dense_cap[{i}]", obj) for i, obj in enumerate(dense))
+    return ViewCaption(entry["global_cap"], objects)
+
+
+def _check_global_cap(path: Path, key: str, text: Any) -> None:
+    """A view's caption is one non-blank line of at most MAX_CAPTION_CHARS, without control characters."""
+    if not isinstance(text, str):
+        raise DataError(path, f"wrong type {type(text).__name__} (expected a string)", key)
+    if not text.strip():
+        raise DataError(path, "an empty caption (the agent answers with a view's caption, so every view needs one)", key)
+    if len(text) > MAX_CAPTION_CHARS:  # a studio edit could not restore it, an export not import it
+        raise DataError(path, f"a caption of {len(text)} characters, over the limit of {MAX_CAPTION_CHARS} "
+                              "that an edit of it has (real R2R captions are at most 154): shorten it", key)
+    if "\n" in text or "\r" in text:
+        raise DataError(path, "a caption is one line (the prompt lists one view per line and the model's answer ends "
+                              "at a line break)", key)
+    control = CAPTION_CONTROL.search(text)
+    if control:  # ESC starts a terminal escape sequence: `langnav prompt` prints captions as they are
+        raise DataError(path, f"holds the control character U+{ord(control.group()):04X} (no captioner writes one; "
+                              "printed, an ESC drives the terminal): remove it", key)
+
+
+def _detected_object(path: Path, key: str, obj: Any) -> DetectedObject:
+    """One ``dense_cap`` entry: exactly the four string fields, a box, a confidence 0..1, and a
+    class and caption that are one non-blank line each."""
+    if not isinstance(obj, dict):
+        raise DataError(path, f"expected an object with string fields {sorted(_OBJECT_KEYS)}, "
+                              f"got {type(obj).__name__}", key)
+    missing, unknown = sorted(_OBJECT_KEYS - set(obj)), sorted(set(obj) - _OBJECT_KEYS)
+    if missing or unknown:
+        found = [f"missing key(s) {missing}"] * bool(missing) + [f"unknown key(s) {unknown}"] * bool(unknown)
+        raise DataError(path, f"{'; '.join(found)} (expected exactly the string fields {sorted(_OBJECT_KEYS)})", key)
+    for field in sorted(_OBJECT_KEYS):
+        if not isinstance(obj[field], str):
+            raise DataError(path, f"wrong type {type(obj[field]).__name__} (expected a string, e.g. "
+                                  f"{_FIELD_EXAMPLES[field]})", f"{key}.{field}")
+    if not _BOX.match(obj["coordinates"]):
+        raise DataError(path, f"coordinates {obj['coordinates']!r} are not 'x1 y1 x2 y2'", key)
+    if not _NUMBER.match(obj["confidence"]):
+        raise DataError(path, f"confidence {obj['confidence']!r} is not a number such as '0.87'", f"{key}.confidence")
+    if float(obj["confidence"]) > 1:  # in percent, every object would pass the 0.5 cut the prompt applies
+        raise DataError(path, f"confidence {obj['confidence']!r} is above 1: a detector's probability, 0..1 such as "
+                              "'0.87' (was it written in percent?)", f"{key}.confidence")
+    for field in ("obj_class", "caption"):
+        _check_object_text(path, f"{key}.{field}", obj[field])
+    return DetectedObject(obj["obj_class"], obj["coordinates"], obj["confidence"], obj["caption"])
 
 
 def _check_object_text(path: Path, key: str, text: str) -> None:
