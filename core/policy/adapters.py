@@ -74,7 +74,7 @@ def apply_adapter(model: Any, base_dir: Path, adapter_dir: str | Path, merge: bo
             model = PeftModel.from_pretrained(model, str(adapter), is_trainable=trainable, local_files_only=True)
     except (RuntimeError, ValueError, KeyError, SafetensorError) as exc:
         raise CheckpointError(adapter, f"adapter does not fit the base model {base_dir}: {load_failure(exc)}") from None
-    unfit = _unfit_keys(adapter, caught)
+    unfit = _unfit_keys(adapter, caught, model)
     if unfit:
         raise CheckpointError(adapter, f"adapter does not fit the base model {base_dir}: {unfit}")
     note = unverified_base_note(adapter, Path(base_dir))
@@ -124,14 +124,17 @@ def adapter_tokenizer_dir(adapter_dir: str | Path) -> Path | None:
     return adapter if any((adapter / name).is_file() for name in TOKENIZER_FILES) else None
 
 
-def _unfit_keys(adapter: Path, caught: list[Any]) -> str:
-    """What peft's warnings while loading ``adapter`` (``caught``, recorded) say of tensors that do
-    not fit the base, as a sentence ("" when none): tensors naming a module the base lacks (an
-    adapter made for a deeper model of the same width) and modules its config targets that get
-    no weights (renamed keys) — peft only warns, and the adapter then computes something else than
-    it learnt. A ``….modules_to_save.weight`` beside the same tensor saved as ``….weight`` (peft
-    saves a resized embedding both ways, and calls one unexpected) is no misfit. Other warnings
-    are shown again as they came."""
+def _unfit_keys(adapter: Path, caught: list[Any], model: Any) -> str:
+    """What peft's warnings while loading ``adapter`` (``caught``, recorded) onto ``model`` (the
+    loaded peft model) say of tensors that do not fit the base, as a sentence ("" when none):
+    tensors naming a module the base lacks (an adapter made for a deeper model of the same width)
+    and modules its config targets that get no weights (renamed keys) — peft only warns, and the
+    adapter then computes something else than it learnt. Two kinds of "unexpected" keys are no
+    misfit: a ``….modules_to_save.weight`` beside the same tensor saved as ``….weight`` (peft
+    saves a resized embedding both ways), and a ``….trainable_tokens_delta`` (the rows of
+    ``trainable_token_indices``) that ``model`` holds with the same values (a head tied to the
+    embedding shares the embedding's delta: peft saves it twice when the embedding was resized,
+    and loads it once). Other warnings are shown again as they came."""
     import re
 
     found: dict[str, list[str]] = {"missing": [], "unexpected": []}
@@ -144,11 +147,26 @@ def _unfit_keys(adapter: Path, caught: list[Any]) -> str:
     if found["unexpected"]:
         saved = _weight_names(adapter)
         found["unexpected"] = [k for k in found["unexpected"]
-                               if ".modules_to_save." not in k or k.replace(".modules_to_save.", ".") not in saved]
+                               if (".modules_to_save." not in k or k.replace(".modules_to_save.", ".") not in saved)
+                               and not _shared_token_rows(adapter, k, model)]
     said = {"missing": f"tensor(s) the base's targeted modules expect are not in {ADAPTER_WEIGHTS}",
             "unexpected": f"tensor(s) in {ADAPTER_WEIGHTS} have no module of that name in the base"}
     parts = [f"{len(keys)} {said[kind]} (e.g. {keys[0]})" for kind, keys in found.items() if keys]
     return "; ".join(parts) + ": it was made for another model" if parts else ""
+
+
+def _shared_token_rows(adapter: Path, key: str, model: Any) -> bool:
+    """Whether ``key`` of ``adapter``'s weights is a trainable-tokens delta that ``model`` (peft's,
+    its adapter ``default``) holds under that name with exactly the saved values."""
+    import torch
+    from safetensors import safe_open
+
+    if not key.endswith(".trainable_tokens_delta"):
+        return False
+    held = model.state_dict().get(f"{key}.default")
+    with safe_open(str(adapter / ADAPTER_WEIGHTS), "pt") as handle:
+        saved = handle.get_tensor(key) if key in handle.keys() else None
+    return held is not None and saved is not None and held.shape == saved.shape and torch.equal(held.cpu().to(saved.dtype), saved)
 
 
 def _weight_names(adapter: Path) -> set[str]:

@@ -117,3 +117,50 @@ def test_such_an_adapter_trained_further_keeps_its_tokenizer(base, tmp_path):
         policy = load_lm_policy(base, tmp_path / "further", threads=1)
     assert [w for w in caught if issubclass(w.category, LangNavNote)] == []
     assert len(policy.tokenizer) == 403 and policy.tokenizer.convert_tokens_to_ids("<nav>") == 402
+
+
+def _token_rows_adapter(base, out, grow):
+    """A LoRA adapter of ``base`` (whose head is tied to its embedding) that also trains some rows
+    of the embedding (peft's ``trainable_token_indices``): the `ADDED` tokens' rows after the
+    embedding was resized for them (``grow``), else three rows the prompt reads. Returns (the peft
+    model in memory, its tokenizer, the prompt, the answers)."""
+    from peft import LoraConfig, get_peft_model
+    from transformers import AutoModelForCausalLM, AutoTokenizer
+
+    tokenizer = AutoTokenizer.from_pretrained(base)
+    model = AutoModelForCausalLM.from_pretrained(base)
+    prompt, answers = _prompt()
+    if grow:
+        tokenizer.add_tokens(ADDED)
+        model.resize_token_embeddings(len(tokenizer), mean_resizing=False)
+        rows = tokenizer.convert_tokens_to_ids(ADDED)
+    else:
+        rows = sorted(set(tokenizer(prompt)["input_ids"]))[5:8]
+    config = LoraConfig(task_type="CAUSAL_LM", r=4, target_modules=["q_proj", "v_proj"], trainable_token_indices=rows)
+    torch.manual_seed(3)
+    peft_model = get_peft_model(model, config)
+    with torch.no_grad():
+        for parameter in peft_model.parameters():
+            if parameter.requires_grad:
+                parameter.add_(0.5 * torch.randn_like(parameter))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # peft: "Setting `save_embedding_layers` to `True`"
+        peft_model.save_pretrained(out)
+    tokenizer.save_pretrained(out)
+    return peft_model.eval(), tokenizer, prompt, answers
+
+
+@pytest.mark.parametrize("grow", [False, True], ids=["rows-of-the-base", "rows-of-added-tokens"])
+def test_a_lora_with_trainable_token_rows_loads_merged_and_scores_as_peft_s_unmerged_model(base, tmp_path, grow):
+    """With a tied head and added tokens peft saves the head's copy of the rows' delta too and, as
+    it shares the embedding's, calls it unexpected while loading: no misfit (it was refused as
+    'made for another model')."""
+    reference, tokenizer, prompt, answers = _token_rows_adapter(base, tmp_path / "rows", grow)
+    expected = LMPolicy(reference, tokenizer).engine.evaluate(prompt, answers).logps
+    policy = load_lm_policy(base, tmp_path / "rows", threads=1)
+    assert not hasattr(policy.model, "peft_config")  # merged
+    for (a, n), (b, m) in zip(policy.engine.evaluate(prompt, answers).logps, expected):
+        assert a == pytest.approx(b, abs=1e-4) and n == m
+    base_only = load_lm_policy(base, threads=1) if not grow else None
+    if base_only is not None:  # the rows' delta changes the scores: it was loaded, not dropped
+        assert abs(base_only.engine.evaluate(prompt, answers).logps[0][0] - expected[0][0]) > 1e-3
