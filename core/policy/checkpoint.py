@@ -242,7 +242,7 @@ def check_causal(root: Path, model: Any) -> None:
     from core.policy.device import model_device
     from core.policy.precision import dtype_name, nonfinite_advice
 
-    rows = model.get_input_embeddings().num_embeddings
+    rows = model.get_input_embeddings().weight.shape[0]
     ids = torch.tensor([[1, 2, 3, 4], [1, 2, 3, 5]], device=model_device(model)) % rows
     with torch.no_grad():
         logits = model(input_ids=ids).logits

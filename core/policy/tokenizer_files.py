@@ -100,7 +100,7 @@ def _tokenizer_class(root: Path) -> Any:
 def check_vocabulary(root: Path, model: Any, tokenizer: Any) -> None:
     """The tokenizer's ids must all have a row in the model's input embedding (a tokenizer of
     another model would fail mid-prompt with an index error): a `CheckpointError` naming both sizes."""
-    rows = model.get_input_embeddings().num_embeddings
+    rows = model.get_input_embeddings().weight.shape[0]
     if len(tokenizer) > rows:
         raise CheckpointError(root, f"the tokenizer has {len(tokenizer)} tokens but the model's embedding has {rows} "
                                     "(config.json vocab_size): they are not one model's")

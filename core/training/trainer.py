@@ -164,7 +164,7 @@ def head_gives_logits(model: Any) -> bool:
     train another distribution than the one the engine reads. Checked on one short input."""
     import torch
 
-    rows = model.get_input_embeddings().num_embeddings
+    rows = model.get_input_embeddings().weight.shape[0]
     ids = torch.arange(1, 7, device=model_device(model)).remainder(rows)[None]
     labels = torch.zeros_like(ids)
     training = model.training

@@ -7,6 +7,7 @@ rows before it loads, prompts are read with the adapter folder's tokenizer, and 
 
 from __future__ import annotations
 
+import math
 import warnings
 
 import pytest
@@ -164,3 +165,20 @@ def test_a_lora_with_trainable_token_rows_loads_merged_and_scores_as_peft_s_unme
     base_only = load_lm_policy(base, threads=1) if not grow else None
     if base_only is not None:  # the rows' delta changes the scores: it was loaded, not dropped
         assert abs(base_only.engine.evaluate(prompt, answers).logps[0][0] - expected[0][0]) > 1e-3
+
+
+def test_a_lora_with_trainable_token_rows_loads_unmerged_and_trains_further(base, tmp_path):
+    """Kept apart (half precision; ``train --adapter``) the input embedding is peft's
+    TrainableTokensWrapper, which has a ``weight`` but no ``num_embeddings``: the vocabulary
+    check and the trainer's head check failed with an AttributeError."""
+    from core.training.recipe import train_from_records
+    from core.training.trainer import TrainConfig
+
+    _, tokenizer, prompt, answers = _token_rows_adapter(base, tmp_path / "rows", grow=True)
+    half = load_lm_policy(base, tmp_path / "rows", threads=1, dtype="bfloat16")
+    assert hasattr(half.model, "peft_config") and len(half.tokenizer) == len(tokenizer) == 403
+    assert all(math.isfinite(logp) for logp, _ in half.engine.evaluate(prompt, answers).logps)
+    train_from_records(list(lm_fixtures.records())[:8], tmp_path / "further",
+                       TrainConfig(base=str(base), adapter=str(tmp_path / "rows"), epochs=1, val_fraction=0.0, threads=1))
+    further = load_lm_policy(base, tmp_path / "further", threads=1)
+    assert len(further.tokenizer) == 403 and further.model.get_input_embeddings().weight.shape[0] == 403
