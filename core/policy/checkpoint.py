@@ -236,17 +236,18 @@ def check_causal(root: Path, model: Any) -> None:
     """The model must be causal: a position's logits may not depend on later tokens (an encoder
     such as BERT loads as a "causal LM" head without ``is_decoder`` and attends both ways). Two
     four-token inputs that differ in the last token must give the same first three logits, all
-    finite (a float16 model that overflows is told so, not called an encoder)."""
+    finite (a float16 model that overflows is told so, not called an encoder) but for the tokens
+    a model masks (-inf: `core.policy.precision.logits_broken`)."""
     import torch
 
     from core.policy.device import model_device
-    from core.policy.precision import dtype_name, nonfinite_advice
+    from core.policy.precision import dtype_name, logits_broken, nonfinite_advice
 
     rows = model.get_input_embeddings().weight.shape[0]
     ids = torch.tensor([[1, 2, 3, 4], [1, 2, 3, 5]], device=model_device(model)) % rows
     with torch.no_grad():
         logits = model(input_ids=ids).logits
-    if not torch.isfinite(logits).all():  # NaN is never close to itself: not a sign of attending ahead
+    if logits_broken(logits):  # NaN is never close to itself: not a sign of attending ahead
         raise CheckpointError(root, f"its logits on a 4-token input are not finite: {nonfinite_advice(dtype_name(logits.dtype))}")
     if not torch.allclose(logits[0, :3], logits[1, :3], atol=1e-4):
         raise CheckpointError(root / "config.json", "the model attends to later tokens: it is not a causal LM (an "

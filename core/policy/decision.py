@@ -24,11 +24,18 @@ def check_decode(mode: str) -> str:
     return mode
 
 
+#: ``logp_sum`` and ``logp_mean`` of an option whose answer needs a token the model masks (logit
+#: -inf, so log p = log 0): a finite stand-in for -inf, which JSON cannot hold, below every log
+#: probability of finite float32 logits (≥ -6.8e38 a token); its probability is exactly 0
+MASKED_LOGP = -1e300
+
+
 @dataclass(frozen=True)
 class OptionScore:
     """One option of a step: candidate ``index`` (None = ``Stop``), the answer text that selects
     it, log p(answer tokens + end of answer | prompt) summed and per token, and its probability
-    (softmax of ``logp_sum`` over all options of the step)."""
+    (softmax of ``logp_sum`` over all options of the step). An answer that needs a masked token
+    (log p -inf) has probability 0 and both log p's `MASKED_LOGP`."""
 
     index: int | None
     answer: str
@@ -46,12 +53,15 @@ def option_scores(answers: Sequence[tuple[int | None, str]], logps: Sequence[tup
     """Options with probabilities: ``answers[i]`` = (index, text), ``logps[i]`` = (sum, n_tokens).
 
     Candidates that share a caption get equal scores and each keeps its own share of the mass.
+    A sum of -inf (the answer needs a token the model masks) is probability 0, `MASKED_LOGP`;
+    at least one option must have a finite sum (`core.policy.lm.check_finite`).
     """
     top = max(s for s, _ in logps)
-    weights = [math.exp(s - top) for s, _ in logps]
+    weights = [math.exp(s - top) if s != -math.inf else 0.0 for s, _ in logps]
     total = sum(weights)
     return tuple(
-        OptionScore(index, text, float(s), float(s) / n, n, w / total)
+        OptionScore(index, text, float(s), float(s) / n, n, w / total) if s != -math.inf
+        else OptionScore(index, text, MASKED_LOGP, MASKED_LOGP, n, 0.0)
         for (index, text), (s, n), w in zip(answers, logps, weights)
     )
 

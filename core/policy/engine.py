@@ -84,7 +84,9 @@ class EngineResult:
     """Raw result of one evaluation: per answer (sum log p, n tokens), the greedy text, how many
     prompt tokens were read, how many were dropped, how many were computed (not reused), and how
     many answer-trie nodes went through the same pass (the distinct proper prefixes of the
-    answers' continuations: the positions whose next-token logits scoring needs)."""
+    answers' continuations: the positions whose next-token logits scoring needs), and per answer
+    the first of its tokens whose logit the model masks (-inf: log p is -inf, the answer's
+    probability exactly 0), or None (``masked``)."""
 
     logps: list[tuple[float, int]]
     greedy_text: str
@@ -92,6 +94,7 @@ class EngineResult:
     truncated_tokens: int
     computed_tokens: int
     trie_nodes: int
+    masked: tuple[int | None, ...] = ()
 
 
 class DecisionEngine:
@@ -240,9 +243,12 @@ class DecisionEngine:
         node_logp = self._score_trie(trie, ids, keep)
         computed = len(ids) - keep
         sums = {a: (sum(node_logp[n] for n in path), len(path)) for a, path in zip(unique, trie.paths)}
+        masked = {a: next((trie.tokens[n] for n in path if node_logp[n] == float("-inf")), None)
+                  for a, path in zip(unique, trie.paths)}
         text = self._greedy(trie, len(ids)) if greedy else ""
         inner = len(self._node_row)  # the trie nodes `_score_trie` computed logits for
-        self.last_result = EngineResult([sums[a] for a in answers], text, len(ids), dropped, computed, inner)
+        self.last_result = EngineResult([sums[a] for a in answers], text, len(ids), dropped, computed, inner,
+                                        tuple(masked[a] for a in answers))
         return self.last_result
 
     def _reserve(self, answers: list[str], continuations: list[list[int]], greedy: bool) -> tuple[int, str]:

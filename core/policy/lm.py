@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import copy
 import math
+import warnings
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
-from core.errors import ConfigError, LangNavError
+from core.errors import ConfigError, LangNavError, LangNavNote
 from core.policy.base import Action, Observation
-from core.policy.decision import Decision, check_decode, option_scores
+from core.policy.decision import MASKED_LOGP, Decision, check_decode, option_scores
 from core.policy.precision import dtype_name, nonfinite_advice
 from core.prompting.answers import parse_panorama_answer
 from core.prompting.template import STOP_ANSWER, Panorama, PromptOptions
@@ -65,6 +66,7 @@ class LMPolicy:
         self.model_dir = str(model_dir) if model_dir else None
         self.adapter_dir = str(adapter_dir) if adapter_dir else None
         self.prompt_options = prompt_options or PromptOptions()
+        self._masked_noted: set[int] = set()  # tokens `_note_masked` has named
 
     @property
     def dtype(self) -> str:
@@ -117,7 +119,8 @@ class LMPolicy:
         mode = check_decode(self.decode if mode is None else mode)
         options = [(i, c.answer) for i, c in enumerate(panorama.candidates)] + [(None, STOP_ANSWER)]
         result = self.engine.evaluate(prompt, [text for _, text in options])
-        check_finite(options, result.logps, self.dtype)
+        check_finite(options, result.logps, self.dtype, result.masked, self.tokenizer)
+        self._note_masked(options, result.masked)
         return Decision(
             mode=mode, scores=option_scores(options, result.logps),
             greedy_text=result.greedy_text, greedy_parse=parse_panorama_answer(result.greedy_text, panorama),
@@ -125,17 +128,51 @@ class LMPolicy:
         )
 
 
+    def _note_masked(self, options: list[tuple[int | None, str]], masked: Sequence[int | None]) -> None:
+        """A `LangNavNote`, once per token for this policy, naming an option scored with probability 0
+        because its answer needs a token whose logit the model masks."""
+        for (_, text), token in zip(options, masked):
+            if token is not None and token not in self._masked_noted:
+                self._masked_noted.add(token)
+                warnings.warn(LangNavNote(
+                    f"{self.model_dir or 'model'}: the option {text!r} needs the token {masked_token(self.tokenizer, token)}, "
+                    f"whose logit the model masks (-inf; not a diverged training): it is scored with probability 0 "
+                    f"(logp_sum {MASKED_LOGP}, log 0 as JSON can hold it), as is every option that needs it"), stacklevel=3)
+
+
 class ScoreError(LangNavError):
-    """A decision's log-probabilities came out infinite or NaN (`check_finite`)."""
+    """A decision's log-probabilities came out NaN, or -inf where no option is left (`check_finite`)."""
 
 
-def check_finite(options: list[tuple[int | None, str]], logps: list[tuple[float, int]], dtype: str) -> None:
-    """A `ScoreError` when any option's log-probability is infinite or NaN: probabilities over
-    them are NaN, and the agent would move by a choice nothing supports, with nothing said."""
-    bad = [text for (_, text), (logp, _) in zip(options, logps) if not math.isfinite(logp)]
+def masked_token(tokenizer: Any, token: int) -> str:
+    """``token`` as a message names it: its text and id, e.g. ``' door' (id 17)``."""
+    return f"{tokenizer.decode([token])!r} (id {token})"
+
+
+def check_finite(options: list[tuple[int | None, str]], logps: list[tuple[float, int]], dtype: str,
+                 masked: Sequence[int | None] = (), tokenizer: Any = None) -> None:
+    """A `ScoreError` when any option's log-probability is NaN (or +inf): probabilities over them
+    are NaN, and the agent would move by a choice nothing supports, with nothing said. A -inf
+    (the option's answer needs a token whose logit the model masks, ``masked``: its probability
+    is 0, `core.policy.decision.MASKED_LOGP`) is no fault, but is one in float16, where it may be an
+    overflow, and when every option has it (no option can be chosen by score)."""
+    bad = [text for (_, text), (logp, _) in zip(options, logps) if math.isnan(logp) or logp == math.inf]
     if bad:
         raise ScoreError(f"the log-probabilities of {len(bad)} of {len(options)} options are not finite (the first: "
                          f"{bad[0]!r}): {nonfinite_advice(dtype)}")
+    tokens = list(masked) + [None] * (len(options) - len(masked))
+    zero = [(text, token) for (_, text), (logp, _), token in zip(options, logps, tokens) if logp == -math.inf]
+    if not zero:
+        return
+    text, token = zero[0]
+    at = f", at its token {masked_token(tokenizer, token)}" if token is not None and tokenizer is not None else ""
+    said = f"the log-probabilities of {len(zero)} of {len(options)} options are -inf (the first: {text!r}{at})"
+    if dtype == "float16":
+        raise ScoreError(f"{said}: {nonfinite_advice(dtype)} (a token whose logit the model masks, -inf, then scores "
+                         "with probability 0)")
+    if len(zero) == len(options):
+        raise ScoreError(f"{said}: every option needs a token whose logit the model masks (-inf, probability 0; not "
+                         "a diverged training), so no option can be chosen by score")
 
 
 SMALL_MODEL = 100_000_000  # parameters: below this, one CPU thread is fastest

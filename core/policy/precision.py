@@ -266,6 +266,16 @@ def nonfinite_advice(dtype: str | None) -> str:
     return f"in {dtype or 'its precision'} that means its weights hold inf or NaN (a diverged training?)"
 
 
+def logits_broken(logits: object) -> bool:
+    """Whether a row of ``logits`` (a tensor, the vocabulary last) holds no distribution: a NaN,
+    a +inf, or no finite value at all. A -inf beside finite values is no fault but a masked token
+    (some checkpoints mask their padded vocabulary rows so, by a -inf head bias): its probability
+    is exactly 0 (torch's log_softmax gives it -inf, and NaN for every token of a broken row)."""
+    import torch
+
+    return not bool(torch.isfinite(logits.amax(dim=-1)).all())  # type: ignore[attr-defined]
+
+
 #: what a full finetune holds per weight: the weight, its gradient and AdamW's two moments
 FULL_FINETUNE_COPIES = 4
 
@@ -288,5 +298,5 @@ def finetune_memory_problem(root: Path, dtype: str | None, available: int | None
             f"{available / _GIB:.1f} GiB available (MemAvailable + SwapFree, /proc/meminfo): {advice}")
 
 
-__all__ = ["DTYPES", "KVCache", "KV_TOKENS", "available_memory", "check_dtype", "dtype_name", "finetune_memory_problem", "kv_cache", "loading_dtype", "memory_problem",
+__all__ = ["DTYPES", "KVCache", "KV_TOKENS", "available_memory", "check_dtype", "dtype_name", "finetune_memory_problem", "kv_cache", "loading_dtype", "logits_broken", "memory_problem",
            "nonfinite_advice", "product_buffer_bytes", "run_precision", "saved_dtype", "weight_files", "weights_bytes"]
