@@ -207,7 +207,7 @@ def _check_memory(root: Path, dtype: str | None, device: str) -> None:
     """A `CheckpointError` when ``root``'s weights in ``dtype`` fit neither this machine's
     available memory (they load here first) nor, for a GPU ``device``, its free memory, where the
     model decides counting the decision engine's KV cache of a long prompt beside them
-    (`core.policy.precision.kv_cache`; a model loaded to train holds activations at least as large)."""
+    (`core.policy.precision.kv_cache`) and the activations of the pass that reads it."""
     from core.policy.device import device_free_memory, device_memory_problem
     from core.policy.precision import available_memory, kv_cache, memory_problem, weights_bytes
 

@@ -83,8 +83,8 @@ def device_memory_problem(weights: int, device: str, free: int | None, cache: An
     """Why ``weights`` bytes, and the decision engine's KV cache ``cache`` (a
     `core.policy.precision.KVCache`, or None), cannot be held on ``device`` with ``free`` bytes
     free there (a sentence naming the sizes), or None when they fit or ``free`` is unknown.
-    Activations are not counted, as for the CPU (`core.policy.precision.memory_problem`)."""
-    need = weights + (cache.bytes if cache is not None else 0)
+    The activations of its first pass over that prompt are counted too (`KVCache.activations`)."""
+    need = weights + (cache.need if cache is not None else 0)
     if free is None or need <= free:
         return None
     also = f" and {cache.describe()}, {need / _GIB:.1f} GiB in all," if cache is not None else ""

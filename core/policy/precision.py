@@ -7,7 +7,8 @@ machine with 24 GiB of memory it loads only as ``--dtype bfloat16`` (half of it)
 weights need more memory than the machine has available is refused before anything is read
 (`memory_problem`, which `core.policy.checkpoint.load_model` asks), naming the precision that would fit, instead of being killed mid-load.
 Loading counts, beside the weights, the key/value cache the decision engine keeps of a long prompt
-(`KVCache`: a LLaMA-2-7B's of 4096 tokens is 2 GiB in bfloat16, 4 GiB in float32).
+(`KVCache`: a LLaMA-2-7B's of 4096 tokens is 2 GiB in bfloat16, 4 GiB in float32) and the
+activations of the pass that reads it (`KVCache.activations`: about 0.8 GiB for a 7B or a 1B).
 
 Probabilities in half precision differ from float32 ones (the shipped model in bfloat16: median
 |Δ log p| 0.023, at most 0.27, one choice in about 500 changed; bench/bench_precision.py); the engine computes log-probabilities in float32 from whatever the model
@@ -176,22 +177,48 @@ KV_TOKENS = 4096
 @dataclass(frozen=True)
 class KVCache:
     """The key/value cache the decision engine keeps of a prompt (`core.policy.engine`): per
-    layer a key and a value of ``kv_heads`` × ``head_dim`` per token, ``item`` bytes each."""
+    layer a key and a value of ``kv_heads`` × ``head_dim`` per token, ``item`` bytes each; with
+    the model's ``hidden`` and MLP ``intermediate`` widths, also the `activations` of the pass
+    that reads the prompt (its products ``activation_item`` bytes each)."""
 
     layers: int
     kv_heads: int
     head_dim: int
     tokens: int
     item: int
+    hidden: int = 0
+    intermediate: int = 0
+    activation_item: int = 0
 
     @property
     def bytes(self) -> int:
         return self.layers * 2 * self.kv_heads * self.head_dim * self.tokens * self.item
 
+    @property
+    def activations(self) -> int:
+        """Bytes the engine's first pass over `tokens` prompt tokens holds at its peak beside the
+        weights and the cache (0 without ``hidden``): one layer's transients at a time, bounded by
+        tokens x (4 x intermediate + 4 x hidden) x ``activation_item``, and its tree attention
+        masks, 3 x tokens² x ``item``. Measured (peak RSS of one decision of a 4096-token prompt
+        over the loaded model and its KV cache; CPU, one thread, random weights): the shipped model
+        0.17 GiB (this bound: 0.22), a Llama-3.2-1B shape 0.77 (0.81), a LLaMA-2-7B shape 0.79 in
+        float32 (1.11) and 0.66 in bfloat16 (1.02: its products run in float32)."""
+        if not self.hidden:
+            return 0
+        return (self.tokens * (4 * self.intermediate + 4 * self.hidden) * self.activation_item
+                + 3 * self.tokens ** 2 * self.item)
+
+    @property
+    def need(self) -> int:
+        """`bytes` and `activations`: what a decision holds beside the weights."""
+        return self.bytes + self.activations
+
     def describe(self) -> str:
-        """``the KV cache of a 4096-token prompt 2.0 GiB (32 layers x 2 x 32 KV heads x 128 x 4096 tokens x 2 bytes)``."""
+        """``the KV cache of a 4096-token prompt 2.0 GiB (32 layers x 2 x 32 KV heads x 128 x 4096 tokens x 2 bytes)``,
+        then `` and the activations of its first pass 1.0 GiB`` where they are counted."""
+        acts = f" and the activations of its first pass {self.activations / _GIB:.1f} GiB" if self.hidden else ""
         return (f"the KV cache of a {self.tokens}-token prompt {self.bytes / _GIB:.1f} GiB ({self.layers} layers x 2 x "
-                f"{self.kv_heads} KV heads x {self.head_dim} x {self.tokens} tokens x {self.item} bytes)")
+                f"{self.kv_heads} KV heads x {self.head_dim} x {self.tokens} tokens x {self.item} bytes){acts}")
 
 
 def kv_cache(root: Path, dtype: str | None) -> KVCache | None:
@@ -222,7 +249,11 @@ def kv_cache(root: Path, dtype: str | None) -> KVCache | None:
         return None
     name = check_dtype(dtype)
     name = (saved_dtype(root) or "float32") if name == "auto" else name
-    return KVCache(layers, int(kv_heads), int(head_dim), min(KV_TOKENS, context), _DTYPE_BYTES[name])
+    hidden = getattr(config, "hidden_size", None) or heads * head_dim
+    intermediate = next((v for v in (getattr(config, n, None) for n in ("intermediate_size", "ffn_dim", "n_inner"))
+                         if isinstance(v, int) and v > 0), 4 * hidden)
+    item = _DTYPE_BYTES[name]
+    return KVCache(layers, int(kv_heads), int(head_dim), min(KV_TOKENS, context), item, int(hidden), int(intermediate), item)
 
 
 def memory_problem(root: Path, dtype: str | None, available: int | None, computes_on_cpu: bool = True,
@@ -230,29 +261,40 @@ def memory_problem(root: Path, dtype: str | None, available: int | None, compute
     """Why ``root``'s weights cannot be loaded in ``dtype`` with ``available`` bytes free (a
     sentence naming the sizes and the precision that would fit, if one does), or None when they
     fit or ``available`` is unknown. A model that ``decides`` here (``computes_on_cpu``) counts
-    the decision engine's KV cache of a long prompt too (`kv_cache`; activations are not
-    counted). Half-precision weights that compute on this CPU (``computes_on_cpu``; not so for a
+    the decision engine's KV cache of a long prompt too, and the activations of its first pass
+    over it (`kv_cache`, `KVCache.activations`). Half-precision weights that compute on this CPU (``computes_on_cpu``; not so for a
     model loaded here and moved to a GPU) count the float32 buffer their products use
     (`product_buffer_bytes`)."""
     if available is None:
         return None
     name = check_dtype(dtype)
-    cache = kv_cache(root, name) if decides and computes_on_cpu else None
+    cache = cpu_kv_cache(root, name) if decides and computes_on_cpu else None
     buffer = product_buffer_bytes(root, name) if computes_on_cpu else 0
-    need = weights_bytes(root, name) + buffer + (cache.bytes if cache else 0)
+    need = weights_bytes(root, name) + buffer + (cache.need if cache else 0)
     if need <= available:
         return None
-    half_cache = kv_cache(root, "bfloat16") if cache else None
+    half_cache = cpu_kv_cache(root, "bfloat16") if cache else None
     half = (weights_bytes(root, "bfloat16") + (product_buffer_bytes(root, "bfloat16") if computes_on_cpu else 0)
-            + (half_cache.bytes if half_cache else 0))  # < ``need``
+            + (half_cache.need if half_cache else 0))  # < ``need``
     advice = (f"load it in half precision with --dtype bfloat16 ({half / _GIB:.1f} GiB)" if half <= available
               else "use a machine with more memory")
     precision = (saved_dtype(root) or "the precision they were saved in") if name == "auto" else name
     products = f", {buffer / _GIB:.1f} GiB of it a float32 buffer for its products" if buffer else ""
-    weights = f"its weights need {(need - (cache.bytes if cache else 0)) / _GIB:.1f} GiB in {precision} (--dtype {name}{products})"
+    weights = f"its weights need {(need - (cache.need if cache else 0)) / _GIB:.1f} GiB in {precision} (--dtype {name}{products})"
     total = f"{weights} and {cache.describe()}, {need / _GIB:.1f} GiB in all," if cache else weights
     return (f"{total} but this machine has {available / _GIB:.1f} GiB available (MemAvailable + SwapFree, "
             f"/proc/meminfo): {advice}")
+
+
+def cpu_kv_cache(root: Path, dtype: str) -> KVCache | None:
+    """`kv_cache` of a model deciding on this CPU: where its half-precision products run in float32
+    (`product_buffer_bytes`), so do their activations."""
+    import dataclasses
+
+    cache = kv_cache(root, dtype)
+    if cache is not None and product_buffer_bytes(root, dtype):
+        cache = dataclasses.replace(cache, activation_item=4)
+    return cache
 
 
 def nonfinite_advice(dtype: str | None) -> str:
@@ -298,5 +340,5 @@ def finetune_memory_problem(root: Path, dtype: str | None, available: int | None
             f"{available / _GIB:.1f} GiB available (MemAvailable + SwapFree, /proc/meminfo): {advice}")
 
 
-__all__ = ["DTYPES", "KVCache", "KV_TOKENS", "available_memory", "check_dtype", "dtype_name", "finetune_memory_problem", "kv_cache", "loading_dtype", "logits_broken", "memory_problem",
+__all__ = ["DTYPES", "KVCache", "KV_TOKENS", "available_memory", "check_dtype", "dtype_name", "finetune_memory_problem", "kv_cache", "cpu_kv_cache", "loading_dtype", "logits_broken", "memory_problem",
            "nonfinite_advice", "product_buffer_bytes", "run_precision", "saved_dtype", "weight_files", "weights_bytes"]

@@ -97,7 +97,7 @@ def test_loading_refuses_weights_larger_than_the_memory_left_before_reading_them
     import core.policy.precision as precision
 
     half = (weights_bytes(float32_dir, "bfloat16") + precision.product_buffer_bytes(float32_dir, "bfloat16")
-            + precision.kv_cache(float32_dir, "bfloat16").bytes)
+            + precision.cpu_kv_cache(float32_dir, "bfloat16").need)
     monkeypatch.setattr(precision, "available_memory", lambda: half + 1)
     with pytest.raises(CheckpointError, match=rf"{float32_dir}: its weights need .* GiB in float32 .*--dtype bfloat16"):
         load_lm_policy(float32_dir)
@@ -116,7 +116,8 @@ def test_loading_counts_the_kv_cache_of_a_long_prompt_beside_the_weights(float32
     cache = kv_cache(float32_dir, "auto")
     head_dim = config.hidden_size // config.num_attention_heads
     assert cache == KVCache(config.num_hidden_layers, config.num_key_value_heads, head_dim,
-                            min(KV_TOKENS, config.max_position_embeddings), 4)
+                            min(KV_TOKENS, config.max_position_embeddings), 4, config.hidden_size,
+                            config.intermediate_size, 4)
     assert cache.bytes == config.num_hidden_layers * 2 * config.num_key_value_heads * head_dim * cache.tokens * 4
     assert kv_cache(float32_dir, "bfloat16").bytes == cache.bytes // 2
     llama_7b = KVCache(32, 32, 128, 4096, 2)  # LLaMA-2-7B in bfloat16
@@ -130,11 +131,11 @@ def test_loading_counts_the_kv_cache_of_a_long_prompt_beside_the_weights(float32
     monkeypatch.setattr(precision, "available_memory", lambda: weights + cache.bytes - 1)
     with pytest.raises(CheckpointError, match=rf"{float32_dir}: its weights need .* and the KV cache of a {cache.tokens}-token"):
         load_lm_policy(float32_dir, threads=1)
-    monkeypatch.setattr(precision, "available_memory", lambda: weights + cache.bytes)
+    monkeypatch.setattr(precision, "available_memory", lambda: weights + cache.need)
     assert load_lm_policy(float32_dir, threads=1).dtype == "float32"
     from core.policy.device import device_memory_problem
 
-    assert device_memory_problem(weights, "cuda:0", weights + cache.bytes, cache) is None
+    assert device_memory_problem(weights, "cuda:0", weights + cache.need, cache) is None
     assert f"and the KV cache of a {cache.tokens}-token prompt" in device_memory_problem(weights, "cuda:0", weights, cache)
 
 
@@ -199,3 +200,29 @@ def test_a_decision_whose_scores_overflowed_is_an_error_naming_the_step_not_a_na
                                          r"of \d+ options are not finite \(the first: '.+'\): in float16 the model's "
                                          r"values passed its range \(65504\)"):
         run_rollouts(dataset, [(episode, index)], policy)
+
+
+def test_the_memory_check_counts_the_activations_of_the_first_pass_over_a_long_prompt(float32_dir, monkeypatch):
+    """The check counted the weights and the KV cache of a 4096-token prompt, not the activations
+    of the pass that reads it: measured, one decision of such a prompt held 0.17 GiB more for the
+    shipped model, 0.77 GiB for a Llama-3.2-1B shape (a sixth of its float32 weights and cache),
+    0.79 GiB for a LLaMA-2-7B one, so a model the check passed with less to spare could be
+    killed deciding. Now tokens x (4 x intermediate + 4 x hidden) x bytes (float32 for half products
+    run so on this CPU) and 3 x tokens² x bytes of masks are counted, and named."""
+    import core.policy.precision as precision
+    from core.policy.precision import KVCache, kv_cache
+
+    config = lm_fixtures.untrained(seed=3).config
+    cache = kv_cache(float32_dir, "auto")
+    assert (cache.hidden, cache.intermediate, cache.activation_item) == (config.hidden_size, config.intermediate_size, 4)
+    assert cache.activations == cache.tokens * (4 * config.intermediate_size + 4 * config.hidden_size) * 4 + 3 * cache.tokens ** 2 * 4
+    llama_1b = KVCache(16, 8, 64, 4096, 4, 2048, 8192, 4)  # Llama-3.2-1B in float32: measured 0.77 GiB
+    assert 0.77 * GIB < llama_1b.activations < 0.85 * GIB
+    assert llama_1b.describe().endswith("4096 tokens x 4 bytes) and the activations of its first pass 0.8 GiB")
+    weights = weights_bytes(float32_dir, "float32")
+    problem = memory_problem(float32_dir, "float32", weights + cache.bytes, decides=True)
+    assert problem is not None and " and the activations of its first pass " in problem
+    assert memory_problem(float32_dir, "float32", weights + cache.need, decides=True) is None
+    monkeypatch.setattr(precision, "available_memory", lambda: weights + cache.bytes)
+    with pytest.raises(CheckpointError, match=r"and the activations of its first pass"):
+        load_lm_policy(float32_dir, threads=1)
