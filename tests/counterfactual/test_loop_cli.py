@@ -370,7 +370,7 @@ def test_the_loop_takes_a_moved_run_s_model_where_it_is_now_and_only_its_weights
     made.rename(moved)
     loop = ["loop", "--set", "fix", "--run", run, "--db", url, "--epochs", "1", "--allow-eval-splits"]
     assert main([*loop, "--out", str(tmp_path / "gone")]) == 2
-    assert (f"a folder that is no longer there (moved or deleted?): the loop finetunes run A's own model; pass --model DIR"
+    assert ("a folder that is no longer there (moved or deleted?): the loop finetunes run A's own model; pass --model DIR"
             in capsys.readouterr().err) and not (tmp_path / "gone").exists()
     other = tmp_path / "other"
     shutil.copytree(moved, other)
