@@ -255,7 +255,7 @@ def _checked_edit(dataset: Dataset, edit: NewEdit, undoing: bool = False) -> str
         raise EditError(f"scope {edit.scope!r}: expected one of {', '.join(SCOPES)}")
     if edit.scope == "probe" and edit.decision_id is None:
         raise EditError("a probe edit applies to one decision: decision_id is required")
-    check_caption(edit.new_text, "new caption")
+    check_caption(edit.new_text, f"{edit.scan}/{edit.viewpoint} view {edit.view}: new caption")  # a batch names the view
     if edit.reason is not None:
         check_name(edit.reason, "reason")
         if edit.reason == UNDO_REASON and not undoing:  # else a probe it takes back to its start reads as none

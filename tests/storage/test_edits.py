@@ -111,6 +111,19 @@ def test_bad_caption_text_is_refused(recorded, text, problem):
         record_edit(db, dataset, "synth01", "a", 12, text, scope="correction", author="ann")
 
 
+def test_a_bad_caption_in_a_batch_names_its_view(recorded):
+    """A batch (blame --propose, import, the studio's apply-fix) refusing one caption names the
+    view it was for, as its other errors do; nothing of the batch is logged."""
+    db, dataset, _ = recorded
+    long = "x" * (MAX_CAPTION_CHARS + 1)
+    batch = [NewEdit("synth01", "a", 12, "a wooden table", "correction"), NewEdit("synth01", "a", 14, long, "correction")]
+    with pytest.raises(EditError, match=r"^synth01/a view 14: new caption: 501 characters is over the limit of 500$"):
+        record_edits(db, dataset, batch, author="ann")
+    with pytest.raises(EditError, match=r"^synth01/a view 12: new caption: a caption is one line"):
+        record_edits(db, dataset, [NewEdit("synth01", "a", 12, "two\nlines", "correction")], author="ann")
+    assert list_edits(db) == []
+
+
 def test_unknown_scan_viewpoint_view_scope_and_no_change_are_refused(recorded):
     db, dataset, _ = recorded
     with pytest.raises(UnknownIdError, match="unknown scan 'nope'"):
