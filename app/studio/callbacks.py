@@ -26,7 +26,7 @@ from app.studio.views import (
 from core.counterfactual.attribution import token_attributions
 from core.counterfactual.blame import blame_episode
 from core.counterfactual.context import StepContext, step_context
-from core.counterfactual.decisions import Decider, choice_label, probabilities
+from core.counterfactual.decisions import Decider, choice_label, masked_positions, probabilities
 from core.counterfactual.edits import edit_scope, restore_edits
 from core.counterfactual.ledger_truth import truth_for
 from core.counterfactual.occlusion import occlusion
@@ -385,7 +385,8 @@ class Studio:
         badge = flip_badge(result.flipped, choice_text(read, result.before.choice), choice_text(edited, result.after.choice))
         badge += rerun_greedy_line(result.after.as_dict()) + note_html(self.model_note(stored.run_id))
         changed = [i for i, (old, new) in enumerate(zip(read, edited)) if old != new]
-        figure = comparison_figure(edited, before, after, f"Step {session.step}: before / after the edit", changed)
+        figure = comparison_figure(edited, before, after, f"Step {session.step}: before / after the edit", changed,
+                                   (masked_positions(result.before.scores), masked_positions(result.after.scores)))
         return announced(badge), figure, {"flipped": result.flipped, "before": before, "after": after,
                                "choice_before": result.before.choice, "choice_after": result.after.choice}
 

@@ -15,6 +15,7 @@ import plotly.graph_objects as go
 from app.studio.figures import map_figure, probability_figure
 from app.studio.views import CandidateCard, candidate_cards, greedy_line, image_bytes, instruction_block
 from core.counterfactual.context import StepContext
+from core.counterfactual.decisions import masked_positions
 from core.errors import DataError
 from core.counterfactual.truth import CaptionTruth, judged_caption
 from core.prompting.template import identical_captions, object_lines
@@ -73,7 +74,8 @@ def _object_details(context: StepContext, index: int) -> str | None:
     return "\n".join(object_lines(context.panorama.candidates[index].candidate.caption, context.options))
 
 
-def _probability_chart(context: StepContext, probabilities: list[float] | None, edited: set[int]) -> go.Figure | None:
+def _probability_chart(context: StepContext, probabilities: list[float] | None, edited: set[int],
+                       masked: set[int]) -> go.Figure | None:
     """The recorded decision's bars (None without scores), labelled with the captions it read; with
     pending edits on the step the title says so and each edited option's label is marked: the
     bars are not the edited panorama's (a re-run's are on the before/after chart)."""
@@ -81,7 +83,7 @@ def _probability_chart(context: StepContext, probabilities: list[float] | None, 
         return None
     title = f"Step {context.step}: " + ("recorded probabilities, before the pending edits" if edited else "scored probabilities")
     return probability_figure([c.answer for c in context.panorama.candidates], probabilities, context.recorded_choice,
-                              context.teacher_choice, title, edited)
+                              context.teacher_choice, title, edited, masked)
 
 
 def step_screen(context: StepContext, steps: int, world_map: TopDownMap, paths: Mapping[str, Sequence[str]],
@@ -96,6 +98,7 @@ def step_screen(context: StepContext, steps: int, world_map: TopDownMap, paths: 
     recorded = context.recorded
     details = recorded.details if recorded else {}
     probabilities = stored_probabilities(details)
+    masked = masked_positions(details["scores"]) if probabilities else set()  # probability 0: a masked token
     choice = context.recorded_choice
     cards, labels = [], []
     obs = context.observation
@@ -112,14 +115,16 @@ def step_screen(context: StepContext, steps: int, world_map: TopDownMap, paths: 
             picture_problem=picture_problem,
             chosen=choice == i, teacher=context.teacher_choice == i, shares_view=item.shares_view,
             identical_caption=identical[i],
-            probability=probabilities[i] if probabilities else None,
+            probability=probabilities[i] if probabilities else None, masked=i in masked,
             occlusion_delta=(occlusion or {}).get(i), ledger_shown=truth is not None,
             corruption_kind=corruption.kind if corruption else None, true_caption=corruption.true_text if corruption else None,
             details=_object_details(context, i)))
         labels.append((candidate_label(i, item.direction, edited if edited is not None else item.answer), i))
     cards_html = candidate_cards(cards, stop_chosen=choice is None, stop_teacher=context.teacher_choice is None,
-                                 stop_probability=probabilities[-1] if probabilities else None)
-    figure = _probability_chart(context, probabilities, {i for i, card in enumerate(cards) if card.original_caption is not None})
+                                 stop_probability=probabilities[-1] if probabilities else None,
+                                 stop_masked=len(cards) in masked)
+    figure = _probability_chart(context, probabilities, {i for i, card in enumerate(cards) if card.original_caption is not None},
+                                masked)
     greedy = details.get("greedy_text")
     scored = details.get("scored_choice", "missing")
     agree = None if scored == "missing" or greedy is None else details.get("greedy_choice") == scored

@@ -11,7 +11,7 @@ from typing import Collection, Mapping, Sequence
 
 import plotly.graph_objects as go
 
-from app.studio.views import esc
+from app.studio.views import MASKED_TEXT, esc
 from core.world.topdown import TopDownMap
 
 CHOSEN = "#d62728"
@@ -62,11 +62,14 @@ def option_labels(captions: Sequence[str], marked: Collection[int] = (), mark: s
 
 
 def probability_figure(captions: Sequence[str], probabilities: Sequence[float], chosen: int | None,
-                       teacher: int | None, title: str = "Scored probabilities", edited: Collection[int] = ()) -> go.Figure:
+                       teacher: int | None, title: str = "Scored probabilities", edited: Collection[int] = (),
+                       masked: Collection[int] = ()) -> go.Figure:
     """Horizontal bars, one per candidate then Stop; the model's choice red, the teacher's green.
 
     ``chosen``/``teacher`` are candidate indices, or None for Stop. ``edited``: candidates whose
     caption has a pending edit (their labels say the bar is the recorded caption's, `RECORDED_MARK`).
+    ``masked``: options (positions, Stop last) whose answer needs a token the model masks: their
+    bar reads `MASKED_TEXT`, not 0.000.
     """
     labels = option_labels(captions, edited, RECORDED_MARK)
     stop = len(captions)
@@ -79,7 +82,8 @@ def probability_figure(captions: Sequence[str], probabilities: Sequence[float], 
         else:
             colours.append(OTHER)
     fig = go.Figure(go.Bar(x=list(probabilities), y=labels, orientation="h", marker_color=colours,
-                           text=[f"{p:.3f}" for p in probabilities], textposition="auto",
+                           text=[MASKED_TEXT if i in masked else f"{p:.3f}" for i, p in enumerate(probabilities)],
+                           textposition="auto",
                            hovertemplate="%{y}: %{x:.4f}<extra></extra>"))
     fig.update_yaxes(autorange="reversed")
     fig.update_xaxes(range=[0, 1], title="probability")
@@ -87,15 +91,18 @@ def probability_figure(captions: Sequence[str], probabilities: Sequence[float], 
 
 
 def comparison_figure(captions: Sequence[str], before: Sequence[float], after: Sequence[float],
-                      title: str = "Before / after the edit", edited: Collection[int] = ()) -> go.Figure:
+                      title: str = "Before / after the edit", edited: Collection[int] = (),
+                      masked: tuple[Collection[int], Collection[int]] = ((), ())) -> go.Figure:
     """Grouped bars of the probabilities before and after an edit (labels: the captions after the
-    edit; ``edited``: the candidates it changed, marked `EDITED_MARK`: their "before" bar is the old caption's)."""
+    edit; ``edited``: the candidates it changed, marked `EDITED_MARK`: their "before" bar is the old caption's).
+    ``masked``: (before, after) positions of options whose answer needs a token the model masks:
+    such a bar (of width 0) reads `MASKED_TEXT`."""
     labels = option_labels(captions, edited, EDITED_MARK)
     fig = go.Figure([
-        go.Bar(name="before", x=list(before), y=labels, orientation="h", marker_color=OTHER,
-               hovertemplate="before %{y}: %{x:.4f}<extra></extra>"),
-        go.Bar(name="after", x=list(after), y=labels, orientation="h", marker_color=CHOSEN,
-               hovertemplate="after %{y}: %{x:.4f}<extra></extra>"),
+        go.Bar(name=name, x=list(values), y=labels, orientation="h", marker_color=colour,
+               text=[MASKED_TEXT if i in marked else "" for i in range(len(values))], textposition="outside",
+               hovertemplate=f"{name} %{{y}}: %{{x:.4f}}<extra></extra>")
+        for name, values, colour, marked in (("before", before, OTHER, masked[0]), ("after", after, CHOSEN, masked[1]))
     ])
     fig.update_layout(barmode="group", legend=dict(orientation="h", x=1.0, xanchor="right", y=1.0, yanchor="bottom"))
     fig.update_yaxes(autorange="reversed")

@@ -10,6 +10,7 @@ from __future__ import annotations
 import base64
 import html
 import io
+import math
 from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
@@ -68,6 +69,7 @@ class CandidateCard:
     shares_view: bool = False
     identical_caption: bool = False
     probability: float | None = None
+    masked: bool = False  # its answer needs a token the model masks (logit -inf): probability exactly 0
     occlusion_delta: float | None = None
     ledger_shown: bool = False  # the world's ledger is being shown (generated worlds only)
     corruption_kind: str | None = None  # set (with true_caption) when the ledger marks this caption corrupted
@@ -113,10 +115,10 @@ def candidate_card(card: CandidateCard) -> str:
     if card.picture_problem is not None:
         tags.append(f'<span class="ln-tag ln-t-wrong" title="{esc(card.picture_problem)}">picture unreadable</span>')
     if card.probability is not None:
-        tags.append(f'<span class="ln-tag ln-t-occ">p={card.probability:.3f}</span>')
+        tags.append(probability_tag(card.probability, card.masked))
     if card.occlusion_delta is not None:
         tags.append(f'<span class="ln-tag ln-t-occ" title="change of log p(choice) when this caption is '
-                    f'replaced by a neutral text">Δlog p {card.occlusion_delta:+.2f}</span>')
+                    f'replaced by a neutral text">Δlog p {_delta_text(card.occlusion_delta)}</span>')
     tags += _ledger_tags(card)
     old = f'<div class="ln-cap ln-old">{esc(card.original_caption)}</div>' if card.original_caption is not None else ""
     true = (f'<div class="ln-cap ln-true" data-testid="true-caption">true: {esc(card.true_caption)}</div>'
@@ -124,6 +126,12 @@ def candidate_card(card: CandidateCard) -> str:
     return (f'<div class="{classes}" data-candidate="{card.index}">{_crop(card)}'
             f'<div class="ln-dir">#{card.index} · {esc(card.direction.strip().rstrip(","))}</div>'
             f'{old}<div class="ln-cap">{esc(card.caption)}</div>{true}{_details(card.details)}<div>{"".join(tags)}</div></div>')
+
+
+def _delta_text(delta: float) -> str:
+    """An occlusion's Δ log p(choice): ``-0.42``, or -∞ with why when the neutral text leaves the
+    choice's answer needing a token the model masks (its probability 0)."""
+    return f"{delta:+.2f}" if math.isfinite(delta) else f"−∞: the choice is {MASKED_TEXT}"
 
 
 def _details(details: str | None) -> str:
@@ -145,9 +153,22 @@ def _ledger_tags(card: CandidateCard) -> list[str]:
             f'corrupted ({esc(card.corruption_kind)})">ledger: {esc(card.corruption_kind)}</span>']
 
 
+MASKED_TEXT = "masked (p = 0)"
+MASKED_TITLE = "its answer needs a token whose logit the model masks (-inf): probability exactly 0"
+
+
+def probability_tag(probability: float, masked: bool = False) -> str:
+    """A card's probability tag: ``p=0.123``, or `MASKED_TEXT` for an option the model masks
+    (not ``p=0.000``, which a probability under 0.0005 shows too)."""
+    if masked:
+        return f'<span class="ln-tag ln-t-occ" title="{MASKED_TITLE}">{MASKED_TEXT}</span>'
+    return f'<span class="ln-tag ln-t-occ">p={probability:.3f}</span>'
+
+
 def candidate_cards(cards: Sequence[CandidateCard], stop_chosen: bool, stop_teacher: bool,
-                    stop_probability: float | None = None) -> str:
-    """All candidate cards of a step, then the Stop option as a card of its own."""
+                    stop_probability: float | None = None, stop_masked: bool = False) -> str:
+    """All candidate cards of a step, then the Stop option as a card of its own (``stop_masked``:
+    Stop's answer needs a token the model masks)."""
     parts = [candidate_card(c) for c in cards]
     tags = ""
     if stop_chosen:
@@ -155,7 +176,7 @@ def candidate_cards(cards: Sequence[CandidateCard], stop_chosen: bool, stop_teac
     if stop_teacher:
         tags += '<span class="ln-tag ln-t-teacher">teacher</span>'
     if stop_probability is not None:
-        tags += f'<span class="ln-tag ln-t-occ">p={stop_probability:.3f}</span>'
+        tags += probability_tag(stop_probability, stop_masked)
     classes = "ln-card" + (" ln-chosen" if stop_chosen else "") + (" ln-teacher" if stop_teacher else "")
     parts.append(f'<div class="{classes}" data-candidate="stop"><div class="ln-textcard">Stop</div>'
                  f'<div class="ln-cap">Stop</div><div>{tags}</div></div>')

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from typing import Any, Protocol, Sequence, runtime_checkable
 
+from core.policy.decision import MASKED_LOGP
 from core.prompting.template import Panorama
 
 
@@ -51,6 +52,14 @@ def option_logp(decision: DecisionLike, index: int | None) -> float:
     """Normalised log-probability of an option (log of its softmax share); -inf if absent or 0."""
     probability = option_probability(decision, index)
     return math.log(probability) if probability > 0 else -math.inf
+
+
+def masked_positions(scores: Sequence[Any]) -> set[int]:
+    """Positions (score order: candidates, then Stop) of the options whose answer needs a token
+    the model masks (logit -inf: probability exactly 0, ``logp_sum`` stored as
+    `core.policy.decision.MASKED_LOGP`); ``scores`` are `OptionScore`s or their stored dicts."""
+    sums = [s.get("logp_sum") if isinstance(s, dict) else getattr(s, "logp_sum", None) for s in scores]
+    return {i for i, value in enumerate(sums) if isinstance(value, (int, float)) and value <= MASKED_LOGP}
 
 
 def probabilities(decision: DecisionLike) -> list[float]:
