@@ -37,7 +37,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from tests.studio.browser import chromium, choose, new_page, table_column  # noqa: E402
+from tests.studio.browser import chromium, choose, export_accepted_set, new_page, table_column  # noqa: E402
 
 
 def run_of(page) -> str:
@@ -135,15 +135,7 @@ def measure(url: str, reruns: int, shots: Path | None) -> dict[str, object]:
             page.locator("#map").scroll_into_view_if_needed()
             page.screenshot(path=str(shots / "studio-rerollout.png"), full_page=True)
             page.get_by_role("tab", name="Corrections").click()
-            page.locator("#set-name textarea").fill("benchmark set")
-            page.locator("#build-set").click()
-            page.wait_for_function("() => document.querySelector('#set-items').innerText.includes('draft')")
-            page.locator("#submit-set").click()
-            page.wait_for_function("() => document.querySelector('#set-items').innerText.includes('submitted')")
-            page.locator("#accept-all").click()
-            page.wait_for_function("() => document.querySelector('#set-items').innerText.includes('accepted')")
-            page.locator("#export-set").click()
-            page.locator("#export-file a").first.wait_for()
+            export_accepted_set(page, "benchmark set")
             page.screenshot(path=str(shots / "studio-corrections.png"), full_page=True)
         results.update(rerun_p50_s=statistics.median(timings), rerun_p95_s=percentile(timings, 0.95),
                        rerun_mean_s=statistics.fmean(timings), reruns=len(timings))

@@ -78,3 +78,23 @@ def plot_series(page, elem_id: str) -> list[list[float]]:
     page.locator(f"#{elem_id} .js-plotly-plot .main-svg").first.wait_for()
     return page.evaluate(
         f"() => Array.from(document.querySelector('#{elem_id} .js-plotly-plot').data, t => Array.from(t.x || []))")
+
+
+def export_accepted_set(page, name: str) -> None:
+    """On the Corrections tab: build a set ``name`` from the edit log, submit it, accept all its
+    items and export it, waiting for each step's status and for the export's file link."""
+    page.locator("#set-name textarea").fill(name)
+    page.locator("#build-set").click()
+    for button, status in (("submit-set", "draft"), ("accept-all", "submitted"), ("export-set", "accepted")):
+        page.wait_for_function("(s) => document.querySelector('#set-items').innerText.includes(s)", arg=status)
+        page.locator(f"#{button}").click()
+    page.locator("#export-file a").first.wait_for()
+
+
+def skip_without_chromium() -> None:
+    """Skip the calling test when the browser tests cannot run here (`chromium_missing` says why)."""
+    import pytest
+
+    reason = chromium_missing()
+    if reason:
+        pytest.skip(reason)

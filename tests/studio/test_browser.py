@@ -17,7 +17,7 @@ from urllib.parse import quote
 import pytest
 
 from storage.edits import list_edits
-from tests.studio.browser import chromium, chromium_missing, choose, new_page, open_episode_by_row, plot_series, table_column
+from tests.studio.browser import chromium, choose, new_page, open_episode_by_row, plot_series, skip_without_chromium, table_column
 from tests.studio.conftest import HOSTILE, serve
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
@@ -25,9 +25,7 @@ pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 @pytest.fixture(autouse=True)
 def _needs_chromium():
-    reason = chromium_missing()
-    if reason:
-        pytest.skip(reason)
+    skip_without_chromium()
 
 
 def test_full_scenario_in_chromium(launched_studio, tmp_path):

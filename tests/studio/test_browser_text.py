@@ -11,7 +11,7 @@ import dataclasses
 
 import pytest
 
-from tests.studio.browser import chromium, chromium_missing, choose, new_page
+from tests.studio.browser import chromium, choose, export_accepted_set, new_page, skip_without_chromium
 from tests.studio.conftest import serve
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
@@ -19,9 +19,7 @@ pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 @pytest.fixture(autouse=True)
 def _needs_chromium():
-    reason = chromium_missing()
-    if reason:
-        pytest.skip(reason)
+    skip_without_chromium()
 
 
 QUOTED = 'a "quoted" hallway'
@@ -148,15 +146,7 @@ def test_an_author_set_name_reason_and_model_name_with_markup_show_as_text_in_ev
         page.keyboard.press("Escape")
         page.get_by_role("tab", name="Corrections").click()
         page.wait_for_function("(a) => document.querySelector('#edit-log').innerText.includes(a)", arg=HOSTILE_AUTHOR)
-        page.locator("#set-name textarea").fill(HOSTILE_SET)
-        page.locator("#build-set").click()
-        page.wait_for_function("() => document.querySelector('#set-items').innerText.includes('draft')")
-        page.locator("#submit-set").click()
-        page.wait_for_function("() => document.querySelector('#set-items').innerText.includes('submitted')")
-        page.locator("#accept-all").click()
-        page.wait_for_function("() => document.querySelector('#set-items').innerText.includes('accepted')")
-        page.locator("#export-set").click()
-        page.locator("#export-file a").first.wait_for()
+        export_accepted_set(page, HOSTILE_SET)
         page.wait_for_function("(s) => document.querySelector('#export-manifest').innerText.includes(s)", arg=HOSTILE_SET)
         assert HOSTILE_SET in page.locator("#curation-status").inner_text()
         page.locator("#chosen-set input").click()
