@@ -113,8 +113,8 @@ def _evaluate(db, dataset: Dataset, split: str, instructions, models: _Models, a
     is no default-cap run, nor found as one) on the captions run A read (`app.loop_captions.arm_captions`:
     the dataset's, or ``eval --true-captions``' over these instructions) with, given ``correction_set``,
     its accepted corrections on top (kept as ``true_captions`` / ``correction_set``); store
-    it, its config saying which arm it is (``loop``), for an adapter how many of ``split``'s
-    paths it was trained on (``trained_on_split``: not a held-out result there) and, for an arm
+    it, its config saying which arm it is (``loop``), for an adapter how many of the
+    paths it walks it was trained on (``trained_on_split``: not a held-out result there) and, for an arm
     on the dataset's own captions of a split's first N instructions, that ``limit`` (preferring
     ``like``'s, `storage.evaluated.limit_config`), so that the studio opening that model finds
     this run (`storage.evaluated.find_run`) instead of evaluating it again."""
@@ -136,9 +136,13 @@ def _evaluate(db, dataset: Dataset, split: str, instructions, models: _Models, a
                       config=config)
 
 
-def trained_paths_on(records, split: str) -> int:
-    """How many paths of ``split`` the training examples (demonstration records) come from."""
-    return len({path_of(r.instr_id) for r in records if r.split == split})
+def trained_paths_on(records, split: str, instructions) -> int:
+    """How many of the paths of ``instructions`` (the (episode, index) pairs an arm evaluates on
+    ``split``) the training examples (demonstration records) come from: not held out there. A
+    trained path of ``split`` the arm does not walk (past a run A's or ``--limit``'s first N) is
+    not counted."""
+    compared = {path_of(episode.instr_id(index)) for episode, index in instructions}
+    return len({path_of(r.instr_id) for r in records if r.split == split} & compared)
 
 
 def _caption_arms(db, dataset: Dataset, models: _Models, instructions, adapter: str, set_name: str, run_a: int,
@@ -249,7 +253,8 @@ def run(args: argparse.Namespace) -> int:
                                                "replay_records": len(replayed), "objects": source.options().object_details})
         adapter = str(args.out / "adapter")
         instructions = [dataset.episode(source.split, e.instr_id) for e in run_episodes(db, args.run)]
-        paths_on = {s: trained_paths_on([*records, *replayed], s) for s in {source.split, args.disjoint_split} if s}
+        paths_on = {split: trained_paths_on([*records, *replayed], split, walked)
+                    for split, walked in ((source.split, instructions), (args.disjoint_split, disjoint)) if split}
         models = _Models(source, args.threads, args.device)  # each model loaded once, for every arm that evaluates it
         run_b = _evaluate(db, dataset, source.split, instructions, models, adapter, f"loop {source.split}",
                           trained_paths=paths_on[source.split], like=source.config)

@@ -414,3 +414,54 @@ def test_the_loop_trains_a_moved_run_s_adapter_further_where_it_is_now(setup, ca
     result = json.loads(capsys.readouterr().out)
     assert result["trained_further"] == str(moved)
     assert json.loads((out / "adapter" / "manifest.json").read_text())["continued_from"]["adapter"] == str(moved)
+
+
+def test_the_held_out_warning_counts_only_the_compared_paths_the_adapter_was_trained_on(setup, capsys, tmp_path):
+    """Found running loop --disjoint-split train --limit 5 on real R2R: the adapter was trained on 7
+    train paths, none of them among the 5 instructions compared (2 other paths), yet the loop warned
+    "trained on 7 path(s) of train, the split compared on: its gains there are not held-out results"
+    and stored the arm as "adapter trained on 7 of its paths" (the run held 2). It counted every
+    trained path of the split; now it counts those of the instructions the arm evaluated."""
+    import shutil
+
+    from core.prompting.template import PromptOptions
+    from core.world.simulator import Simulator
+    from storage import add_items, create_set, record_edit, review_item, submit_set
+    from core.prompting.teacher_prompts import teacher_walk
+
+    url = f"sqlite:///{tmp_path / 'studio.db'}"
+    shutil.copy(setup["root"] / "studio.db", tmp_path / "studio.db")
+    dataset = Dataset(setup["root"] / "world")
+    assert main(["eval", "--data", str(dataset.root), "--split", "val_unseen", "--policy", "lm", "--model",
+                 str(setup["root"] / "model"), "--decode", "score", "--limit", "3", "--record", "--db", url, "--json"]) == 0
+    run = str(json.loads(capsys.readouterr().out)["run"])
+    first = dataset.instructions("val_unseen")[0][0]  # run A: its 3 instructions, one path
+    simulator = Simulator(dataset)
+    scan, viewpoint, view = next((e.scan, v, p.candidate.view) for e in dataset.episodes("val_unseen")
+                                 for panorama, _, v in teacher_walk(simulator, e, PromptOptions()) if v not in first.path
+                                 for p in panorama.candidates)
+    db = open_database(url)
+    try:  # a view offered where run A's teacher path never stands
+        edit = record_edit(db, dataset, scan, viewpoint, view, "a red kitchen with a stove", scope="correction", author="ann")
+        create_set(db, "fix", "ann")
+        add_items(db, "fix", [edit.id])
+        submit_set(db, "fix")
+        review_item(db, "fix", edit.id, "accepted", "bob")
+    finally:
+        db.close()
+    out = tmp_path / "loop"
+    assert main(["loop", "--set", "fix", "--run", run, "--out", str(out), "--db", url, "--epochs", "1",
+                 "--allow-eval-splits", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    trained = {json.loads(line)["instr_id"].rpartition("_")[0]
+               for line in (out / "export" / "train.jsonl").read_text().splitlines()
+               if json.loads(line)["split"] == "val_unseen"}
+    assert trained and str(first.path_id) not in trained
+    assert result["trained_paths_on"]["val_unseen"] == 0  # it was len(trained)
+    assert not any(w.startswith("warning: the adapter was trained on")
+                   for w in loop_text(result, "val_unseen", None).splitlines())
+    db = open_database(url)
+    try:
+        assert "trained_on_split" not in run_source(db, result["run_b"]).config
+    finally:
+        db.close()
