@@ -46,7 +46,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def slices_text(run: int, sweep_id: int, rules: list[str], slices: Mapping[str, Mapping[str, Any]]) -> str:
-    """One line per slice: episodes, flipped decisions, SR/SPL before → after."""
+    """One line per slice: episodes, flipped decisions, SR/SPL before → after; a note when the
+    rules changed no decision's prompt (a slice stored before sweeps counted ``changed`` has none)."""
     lines = [f"sweep {sweep_id} of run {run} with rules: {'; '.join(rules)}",
              f"{'slice':<28} {'episodes':>8} {'flips':>11} {'SR before':>9} {'SR after':>9} {'SPL Δ':>7}"]
     for label, s in slices.items():
@@ -55,4 +56,8 @@ def slices_text(run: int, sweep_id: int, rules: list[str], slices: Mapping[str, 
         sr_after = f"{100 * after['sr']:.1f}" if after else "-"
         spl = f"{100 * s['change']['spl']:+.1f}" if after else "-"
         lines.append(f"{label:<28} {s['episodes']:>8} {rate:>11} {100 * before.get('sr', 0):>9.1f} {sr_after:>9} {spl:>7}")
+    every = slices.get("all", {})
+    if every.get("changed") == 0 and every.get("decisions"):
+        lines.append(f"note: the rules changed none of the {every['decisions']} recorded decisions' prompts (they match no "
+                     "caption these episodes read; a rule matches whole words, in any case), so nothing could flip")
     return "\n".join(lines)

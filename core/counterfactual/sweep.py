@@ -31,8 +31,8 @@ Slicer = Callable[["EpisodeSweep"], Iterable[str]]
 
 @dataclass(frozen=True)
 class EpisodeSweep:
-    """One rollout under a rule set: flipped steps and metrics before / after (after = None
-    without a policy)."""
+    """One rollout under a rule set: flipped steps, the steps whose prompt the rules changed
+    (``changed``: only those can flip) and metrics before / after (after = None without a policy)."""
 
     instr_id: str
     scan: str
@@ -41,9 +41,11 @@ class EpisodeSweep:
     metrics_before: EpisodeMetrics
     metrics_after: EpisodeMetrics | None
     path_after: tuple[str, ...] = ()
+    changed: tuple[int, ...] = ()
 
     def as_dict(self) -> dict[str, Any]:
         return {"instr_id": self.instr_id, "scan": self.scan, "decisions": self.decisions, "flips": list(self.flips),
+                "changed": list(self.changed),
                 "metrics_before": self.metrics_before.as_dict(),
                 "metrics_after": self.metrics_after.as_dict() if self.metrics_after else None,
                 "path_after": list(self.path_after)}
@@ -75,11 +77,13 @@ class SweepReport:
 
 
 def slice_summary(items: Sequence[EpisodeSweep]) -> dict[str, Any]:
-    """Counts and metric changes of a group of swept episodes."""
+    """Counts and metric changes of a group of swept episodes (``changed``: decisions whose prompt
+    the rules changed, 0 when the rules match no caption these episodes read)."""
     decisions = sum(e.decisions for e in items)
     flips = sum(len(e.flips) for e in items)
     before = aggregate(e.metrics_before for e in items)
     summary: dict[str, Any] = {"episodes": len(items), "decisions": decisions, "flips": flips,
+                               "changed": sum(len(e.changed) for e in items),
                                "flip_rate": flips / decisions if decisions else None,
                                "episodes_with_flips": sum(bool(e.flips) for e in items), "before": before}
     if all(e.metrics_after is not None for e in items) and items:
@@ -107,15 +111,17 @@ def sweep_run(
         episode, k = dataset.episode(split, recorded.instr_id)
         originals = step_contexts(dataset, episode, k, recorded, None, base, options, max_steps)
         edited = step_contexts(dataset, episode, k, recorded, None, rewritten, options, max_steps)
-        flips = tuple(a.step for a, b in zip(originals, edited) if a.prompt != b.prompt  # unchanged text: same decision
-                      and decider.decide(a.prompt, a.panorama).choice != decider.decide(b.prompt, b.panorama).choice)
+        changed = [(a, b) for a, b in zip(originals, edited) if a.prompt != b.prompt]  # unchanged text: same decision
+        flips = tuple(a.step for a, b in changed if decider.decide(a.prompt, a.panorama).choice
+                      != decider.decide(b.prompt, b.panorama).choice)
         graph = dataset.graph(episode.scan)
         before = score_path(graph, recorded.path, episode.path)
         after, path = None, ()
         if policy is not None:
             fresh = rerollout_from(edited[0], policy)
             after, path = fresh.metrics, tuple(fresh.rollout.path)
-        report.episodes.append(EpisodeSweep(recorded.instr_id, episode.scan, len(originals), flips, before, after, path))
+        report.episodes.append(EpisodeSweep(recorded.instr_id, episode.scan, len(originals), flips, before, after, path,
+                                            tuple(a.step for a, _ in changed)))
         if on_done:
             on_done(recorded.instr_id)
     return report

@@ -309,3 +309,22 @@ def test_ledger_lines_follow_what_the_views_read():
                           "blamed_views": 1, "by_basis": {}, "culprits": {}}}
     text = summary_text(1, 1, summary)
     assert "blame cannot be scored against it" in text and "precision" not in text
+
+
+def test_a_sweep_whose_rules_change_no_prompt_says_so(setup, capsys):
+    """Found running sweep --rule 'zebra -> horse' on real R2R: a table of 0/15 flips and SR
+    unchanged, every episode re-rolled, and nothing saying the rule matched no caption the run's
+    decisions read, which a researcher reads as "the rewrite makes no difference". Each slice now
+    counts the decisions whose prompt the rules changed (``changed``), and the output says when
+    none did."""
+    args = ["sweep", "--run", str(setup["lm_run"]), "--db", setup["url"], "--limit", "2", "--no-rerollout"]
+    assert main([*args, "--rule", "zebra -> horse", "--json"]) == 0
+    slices = json.loads(capsys.readouterr().out)["slices"]
+    assert slices["all"]["changed"] == 0 and slices["all"]["decisions"] > 0
+    assert main([*args, "--rule", "zebra -> horse"]) == 0
+    assert capsys.readouterr().out.splitlines()[-1] == (
+        f"note: the rules changed none of the {slices['all']['decisions']} recorded decisions' prompts (they match no caption "
+        "these episodes read; a rule matches whole words, in any case), so nothing could flip")
+    assert main([*args, "--rule", "truncate", "--json"]) == 0
+    changed = json.loads(capsys.readouterr().out)["slices"]["all"]
+    assert 0 < changed["changed"] <= changed["decisions"] and changed["flips"] <= changed["changed"]
