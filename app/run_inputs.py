@@ -83,7 +83,7 @@ def open_run(db: Database, args: argparse.Namespace, need_failures: bool = False
     source = run_source(db, args.run)
     dataset = Dataset(args.data or source.dataset_path)
     check_run_dataset(db, args.run, dataset)
-    inputs = RunInputs(source, dataset, run_rollouts(db, args.run))
+    inputs = RunInputs(source, dataset, run_rollouts(db, args.run, dataset=dataset))
     if need_failures and not inputs.failures():
         raise NoFailuresError(f"run {args.run} has no failed episode among its {len(inputs.rollouts)}: nothing to blame")
     return inputs

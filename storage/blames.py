@@ -164,11 +164,14 @@ def other_dataset(run_id: int, run_path: str, dataset: Dataset, how: str) -> str
     return f"run {run_id} was made on another dataset ({run_path}): {how} {run_path}"
 
 
-def run_rollouts(db: Database, run_id: int, failed_only: bool = False) -> list[EpisodeRollout]:
+def run_rollouts(db: Database, run_id: int, failed_only: bool = False, dataset: Dataset | None = None) -> list[EpisodeRollout]:
     """Every stored episode of a run (or only its failures) as core `EpisodeRollout`s (steps with
-    their decision details), in storage order; two queries for the whole run."""
+    their decision details), in storage order; two queries for the whole run. Given the run's
+    ``dataset``, the steps an episode does not store (an imported run keeps only its records'
+    decisions) are rebuilt from its trajectory (`_completed_steps`), so that a blame or sweep
+    numbers and re-decides each step as the run took it."""
     with db.read() as session:
-        get_run(session, run_id)
+        run = get_run(session, run_id)
         query = select(EpisodeResultRow).where(EpisodeResultRow.run_id == run_id)
         if failed_only:
             query = query.where(EpisodeResultRow.success.is_(False))
@@ -184,8 +187,36 @@ def run_rollouts(db: Database, run_id: int, failed_only: bool = False) -> list[E
         result = []
         for e in episodes:
             trajectory = [list(entry) for entry in e.trajectory]
-            result.append(EpisodeRollout(e.instr_id, e.scan, [t[0] for t in trajectory], trajectory, steps[e.id]))
+            stored = steps[e.id]
+            if dataset is not None and [s.step for s in stored] != list(range(1, e.n_steps + 1)):
+                stored = _completed_steps(dataset, run.split, e, stored)
+            result.append(EpisodeRollout(e.instr_id, e.scan, [t[0] for t in trajectory], trajectory, stored))
         return result
+
+
+def _completed_steps(dataset: Dataset, split: str, row: EpisodeResultRow, stored: list[StepResult]) -> list[StepResult]:
+    """Every step of a stored episode: its stored decisions as they are, the others rebuilt by
+    walking its trajectory's choices (`storage.records.choices_of`) through the simulator, with the
+    teacher's choice there and no answer or details (what an imported episode did not bring)."""
+    from core.world.simulator import Simulator
+    from core.world.teacher import teacher_choice
+    from storage.records import choices_of
+
+    episode, index = dataset.episode(split, row.instr_id)
+    kept = {s.step: s for s in stored}
+    graph = dataset.graph(episode.scan)
+    simulator = Simulator(dataset)
+    state = simulator.reset(episode, index)
+    steps = []
+    for number, choice in enumerate(choices_of(dataset, row), start=1):
+        candidates = tuple(c.viewpoint for c in simulator.candidates())
+        teacher = teacher_choice(graph, state.viewpoint, episode.goal, candidates) if episode.has_goal else None
+        steps.append(kept.get(number) or StepResult(number, state.viewpoint, state.view, candidates, choice, teacher, "", {},
+                                                    episode.has_goal))
+        if choice is None:
+            break
+        state = simulator.step(choice)
+    return steps
 
 
 def _episode_ids(session: Session, run_id: int) -> dict[str, int]:

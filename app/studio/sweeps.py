@@ -253,7 +253,7 @@ class Sweeps:
             raise LangNavError(f"run {run_id} was made by the {source.model_path!r} baseline, not a model: "
                                "sweep a run of a language model")
         decider = self.studio.decider(int(run_id))  # the studio's one "can this policy score?" check
-        rollouts = run_rollouts(self.db, int(run_id))[:count]
+        rollouts = run_rollouts(self.db, int(run_id), dataset=self.dataset)[:count]
         if not rollouts:
             raise LangNavError(f"run {run_id} has no stored episodes to sweep")
         done = [0]

@@ -328,3 +328,47 @@ def test_a_sweep_whose_rules_change_no_prompt_says_so(setup, capsys):
     assert main([*args, "--rule", "truncate", "--json"]) == 0
     changed = json.loads(capsys.readouterr().out)["slices"]["all"]
     assert 0 < changed["changed"] <= changed["decisions"] and changed["flips"] <= changed["changed"]
+
+
+def test_blame_and_sweep_of_an_imported_run_see_every_step_of_its_episodes(setup, capsys, tmp_path):
+    """Found running export, import into a second database, then blame and sweep of the imported
+    run on real R2R: an imported episode keeps only its records' decisions (here step 2 of 3), so
+    blame stopped with 'episode 711_1 has steps 1..1, not 2' and sweep re-decided its stored
+    step 2 as if it were step 1 (the first panorama) and counted one decision. The steps an
+    imported episode lacks are now rebuilt from its trajectory (as the export rebuilds them)."""
+    import shutil
+
+    from storage import add_items, create_set, episode_steps, list_runs, record_edit, review_item, submit_set
+    from storage.browse import run_episodes
+
+    source = f"sqlite:///{tmp_path / 'source.db'}"
+    shutil.copy(setup["root"] / "studio.db", tmp_path / "source.db")
+    dataset = Dataset(setup["root"] / "world")
+    db = open_database(source)
+    try:
+        episode = next(e for e in run_episodes(db, setup["lm_run"]) if e.n_steps >= 3 and not e.success)
+        step = episode_steps(db, setup["lm_run"], episode.instr_id)[1]
+        scan = dataset.episode("val_unseen", episode.instr_id)[0].scan
+        edit = record_edit(db, dataset, scan, step["viewpoint"], step["candidates"][0]["view"], "a red kitchen with a stove",
+                           scope="correction", author="ann", decision_id=step["id"])
+        create_set(db, "fix", "ann")
+        add_items(db, "fix", [edit.id])
+        submit_set(db, "fix")
+        review_item(db, "fix", edit.id, "accepted", "bob")
+    finally:
+        db.close()
+    assert main(["export", "--set", "fix", "--out", str(tmp_path / "export"), "--db", source]) == 0
+    target = f"sqlite:///{tmp_path / 'target.db'}"
+    assert main(["import", str(tmp_path / "export" / "records.jsonl"), "--db", target]) == 0
+    capsys.readouterr()
+    db = open_database(target)
+    try:
+        (imported,) = [r.id for r in list_runs(db)]
+        assert len(episode_steps(db, imported, episode.instr_id)) == 1  # only the record's decision is stored
+    finally:
+        db.close()
+    assert main(["sweep", "--run", str(imported), "--db", target, "--rule", "truncate", "--no-rerollout", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["slices"]["all"]["decisions"] == episode.n_steps  # it was 1
+    assert main(["blame", "--run", str(imported), "--db", target, "--json"]) == 0, capsys.readouterr().err
+    blamed = json.loads(capsys.readouterr().out)["episodes"]
+    assert [b["instr_id"] for b in blamed] == [episode.instr_id]
