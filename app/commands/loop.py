@@ -261,6 +261,8 @@ def run(args: argparse.Namespace) -> int:
         result: dict[str, Any] = {"set": args.set_name, "train_examples": len(records), "adapter": adapter,
                                   "trained_further": source.adapter or None,
                                   "train_steps": trained["training"]["steps"], "trained_paths_on": paths_on,
+                                  "train_planned_steps": trained["training"]["planned_steps"],
+                                  "stopped_early": trained["training"]["stopped_early"], "max_minutes": args.max_minutes,
                                   "replay_examples": len(replayed), "replay_requested": args.replay,
                                   "replay_splits": manifest["filters"]["replay"]["splits"],
                                   "train_metrics": trained.get("metrics"), "run_a": args.run, "run_b": run_b,
@@ -319,7 +321,8 @@ FEW_STEPS = 20
 
 def loop_warnings(result: dict[str, Any], split: str, disjoint: str | None) -> list[str]:
     """What would make the loop's comparisons misleading: an adapter trained on the evaluated
-    split's own paths (not a held-out result), or one trained for too few steps to move."""
+    split's own paths (not a held-out result), one whose training ``--max-minutes`` stopped before
+    its planned steps, or one trained for too few steps to move."""
     warnings = []
     for name in (split, disjoint):
         paths = result.get("trained_paths_on", {}).get(name) if name else 0
@@ -333,7 +336,11 @@ def loop_warnings(result: dict[str, Any], split: str, disjoint: str | None) -> l
             warnings.append(f"warning: the adapter was trained on {paths} path(s) of {name}, the split compared on: "
                             f"its gains there are not held-out results ({hint})")
     steps = result.get("train_steps")
-    if steps is not None and steps < FEW_STEPS:
+    if result.get("stopped_early"):
+        warnings.append(f"warning: training stopped at --max-minutes {result.get('max_minutes')} after {steps} of "
+                        f"{result.get('train_planned_steps')} planned optimizer step(s): the adapter is not what the loop "
+                        "was asked to train; raise --max-minutes")
+    elif steps is not None and steps < FEW_STEPS:
         warnings.append(f"warning: only {steps} optimizer step(s): the adapter has barely moved from where it started, "
                         "so the comparisons say little; raise --epochs")
     return warnings

@@ -465,3 +465,25 @@ def test_the_held_out_warning_counts_only_the_compared_paths_the_adapter_was_tra
         assert "trained_on_split" not in run_source(db, result["run_b"]).config
     finally:
         db.close()
+
+
+def test_a_loop_stopped_by_its_time_cap_says_so(setup, capsys, tmp_path):
+    """Found running loop --epochs 3 --max-minutes 0.05 on real R2R: training stopped at the cap
+    after 4 of its 9 planned optimizer steps (the adapter's manifest: stopped_early), and the loop
+    said nothing of it, its only warning "only 4 optimizer step(s) ... raise --epochs", which
+    would not help. The result now keeps the planned steps and the stop, and the warning names the
+    cap to raise."""
+    from app.commands.loop import loop_warnings
+
+    url, run, _ = _run_with_accepted_fixes(setup, tmp_path, capsys)
+    out = tmp_path / "loop"
+    assert main(["loop", "--set", "fix", "--run", run, "--out", str(out), "--db", url, "--epochs", "400",
+                 "--max-minutes", "0.002", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    training = json.loads((out / "adapter" / "manifest.json").read_text())["training"]
+    assert training["stopped_early"] and result["stopped_early"] is True
+    assert result["train_planned_steps"] == training["planned_steps"] > result["train_steps"]
+    assert loop_warnings(result, "val_unseen", None)[-1] == (
+        f"warning: training stopped at --max-minutes 0.002 after {result['train_steps']} of {training['planned_steps']} "
+        "planned optimizer step(s): the adapter is not what the loop was asked to train; raise --max-minutes")
+    assert not any("raise --epochs" in w for w in loop_warnings(result, "val_unseen", None))
