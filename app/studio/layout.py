@@ -56,7 +56,7 @@ def build_app(config: StudioConfig) -> gr.Blocks:
         session = gr.State(Session())
         # saved slices live in each browser; the secret is per database, so they survive restarts
         slices = gr.BrowserState([], storage_key="langnav-slices", secret=f"langnav-{config.database.instance_id}")
-        gr.HTML(f"<h2>{esc(config.title)}</h2>"
+        gr.HTML(f"<h1>{esc(config.title)}</h1>"
                 f"<p>dataset <code>{esc(config.dataset.root)}</code></p>")
         with gr.Tabs() as tabs:
             with gr.Tab("Browse", id="browse"):
@@ -125,7 +125,7 @@ def _replay_tab(has_ledger: bool) -> dict[str, Any]:
         with gr.Column(scale=1):
             c["map"] = gr.Plot(label="top-down map", elem_id="map")
     with gr.Group():
-        gr.Markdown("### Edit a caption and re-run")
+        gr.Markdown("## Edit a caption and re-run")
         with gr.Row():
             c["candidate"] = gr.Dropdown([], label="candidate", scale=3, elem_id="edit-candidate")
             c["scope"] = gr.Radio([(label, key) for key, label in SCOPE_LABELS.items()], value="probe",

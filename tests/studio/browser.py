@@ -4,7 +4,9 @@ benchmark). ``playwright install`` cannot download browsers here; the system Chr
 
 from __future__ import annotations
 
+import os
 import shutil
+import subprocess
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
@@ -13,6 +15,8 @@ CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = ["--no-sandbox", "--headless", "--disable-gpu", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync", "--no-first-run"]
 TIMEOUT_MS = 60_000
+AXE_ENV = "LANGNAV_AXE_JS"
+AXE_FILE = Path("axe-core") / "axe.min.js"
 
 
 def chromium_missing() -> str | None:
@@ -98,3 +102,46 @@ def skip_without_chromium() -> None:
     reason = chromium_missing()
     if reason:
         pytest.skip(reason)
+
+
+def axe_script() -> Path | None:
+    """Where axe-core's ``axe.min.js`` is, looked for at run time: the file named by
+    ``$LANGNAV_AXE_JS``, else ``node_modules/axe-core`` of the repository or of the current
+    directory, else npm's global ``node_modules``; None when none of them has it."""
+    if os.environ.get(AXE_ENV):
+        named = Path(os.environ[AXE_ENV])
+        return named if named.is_file() else None
+    roots = [Path(__file__).resolve().parents[2] / "node_modules", Path.cwd() / "node_modules"]
+    if shutil.which("npm"):
+        found = subprocess.run(["npm", "root", "-g"], capture_output=True, text=True, timeout=30, check=False)
+        if found.returncode == 0 and found.stdout.strip():
+            roots.append(Path(found.stdout.strip()))
+    return next((root / AXE_FILE for root in roots if (root / AXE_FILE).is_file()), None)
+
+
+def axe_missing() -> str | None:
+    """Why the accessibility checks cannot run here, or None when they can."""
+    if axe_script() is None:
+        return (f"axe-core is not installed (npm install axe-core@4, or set ${AXE_ENV} to its axe.min.js)")
+    return None
+
+
+def axe_violations(page, rules: list[str], within: list[str] | None = None) -> list[dict]:
+    """axe-core's violations of ``rules`` (rule ids, e.g. ``color-contrast``) on the page as it is
+    now, limited to the elements matched by the CSS selectors ``within`` when given (the studio's
+    own markup, leaving Gradio's components out). Each is ``{"id", "impact", "nodes": [{"target",
+    "html", "summary"}]}``; a selector that matches nothing is an AssertionError (a check of nothing
+    would pass). It waits for Gradio's updates to land first: an output being updated is dimmed
+    (``.pending``, opacity 0.2), which axe would read as low contrast."""
+    page.wait_for_function("() => !document.querySelector('.pending, .generating')")
+    for selector in within or []:
+        assert page.locator(selector).count(), f"axe: {selector!r} matches nothing on the page"
+    if not page.evaluate("() => typeof window.axe !== 'undefined'"):
+        page.add_script_tag(path=str(axe_script()))
+    context = {"include": [[selector] for selector in within]} if within else None
+    return page.evaluate(
+        """async ([context, rules]) => {
+             const result = await axe.run(context || document, {runOnly: {type: 'rule', values: rules}});
+             return result.violations.map(v => ({id: v.id, impact: v.impact, nodes: v.nodes.map(
+               n => ({target: n.target.join(' '), html: n.html, summary: n.failureSummary}))}));
+           }""", [context, rules])
