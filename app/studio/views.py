@@ -27,10 +27,10 @@ STYLE = """
 .ln-details summary{cursor:pointer;color:#57606a;font-size:12px}.ln-details div{font-size:12px;white-space:pre-line;
  max-height:160px;overflow-y:auto;overflow-wrap:anywhere}.ln-cap{overflow-wrap:anywhere}
 .ln-dir{color:#57606a;font-size:12px}.ln-cap{font-weight:600;margin:2px 0}
-.ln-old{text-decoration:line-through;color:#8c959f;font-weight:400}
+.ln-old{text-decoration:line-through;color:#57606a;font-weight:400}
 .ln-tag{display:inline-block;border-radius:10px;padding:0 7px;margin:2px 2px 0 0;font-size:11px;color:#fff}
-.ln-t-model{background:#d62728}.ln-t-teacher{background:#2ca02c}.ln-t-amb{background:#bf8700}
-.ln-t-edit{background:#0969da}.ln-t-occ{background:#57606a}.ln-t-wrong{background:#8250df}.ln-t-ok{background:#8c959f}
+.ln-t-model{background:#d62728}.ln-t-teacher{background:#1a7f37}.ln-t-amb{background:#9a6700}
+.ln-t-edit{background:#0969da}.ln-t-occ{background:#57606a}.ln-t-wrong{background:#8250df}.ln-t-ok{background:#656d76}
 .ln-true{font-weight:400;color:#8250df}
 .ln-badge{display:inline-block;padding:6px 14px;border-radius:6px;font-weight:700;font-size:16px;color:#fff}
 .ln-flipped{background:#d62728}.ln-unchanged{background:#57606a}

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import pytest
 
-from tests.studio.browser import axe_missing, axe_violations, chromium, chromium_missing, new_page, open_episode_by_row
+from tests.studio.browser import axe_missing, axe_violations, choose, chromium, chromium_missing, new_page, open_episode_by_row
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -29,3 +29,24 @@ def test_the_page_has_a_level_one_heading_and_its_headings_go_down_one_level_at_
         assert page.get_by_role("heading", level=1).inner_text() == "LangNav Studio"
         open_episode_by_row(page, 0)  # the Replay tab's "Edit a caption and re-run" heading is on screen
         assert axe_violations(page, ["heading-order"]) == []
+
+
+OUR_REPLAY_HTML = ["#instruction", "#cards", "#pending", "#badge"]
+
+
+def test_our_cards_tags_and_edits_on_the_replay_tab_meet_the_contrast_minimum(launched_studio):
+    """An episode open with an edit pending, re-run and explained: the cards (model / teacher /
+    edited / p= / Δlog p tags, the struck-out old caption), the pending list and the badge."""
+    url, _ = launched_studio
+    with chromium() as browser:
+        page = new_page(browser, url)
+        open_episode_by_row(page, 0)
+        choose(page, "edit-candidate", "#0")
+        page.locator("#new-caption textarea").fill("a staircase going up to the landing")
+        page.locator("#rerun-decision").click()
+        page.get_by_test_id("flip-badge").wait_for()
+        page.locator("#explain").click()
+        page.wait_for_function("() => document.querySelector('#cards').innerText.includes('Δlog p')")
+        assert page.locator("#cards .ln-t-teacher, #cards .ln-old, #pending .ln-old").count() >= 3
+        assert axe_violations(page, ["color-contrast"], within=OUR_REPLAY_HTML) == []
+

@@ -1,0 +1,69 @@
+"""The studio's own colours (app.studio.views.STYLE) against WCAG 2's contrast minimum for text
+(4.5:1, success criterion 1.4.3), computed from the stylesheet: every tag and badge, white text on
+its background, and every coloured text on white (the cards, the page) and on the background its
+own rule sets. The
+browser test (test_browser_a11y.py) checks the tags a page shows with axe-core; this one also
+covers the tags only some worlds show (shared view, identical caption, ledger: correct)."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+
+from app.studio.views import STYLE
+
+MINIMUM = 4.5
+
+
+def luminance(colour: str) -> float:
+    """WCAG 2's relative luminance of ``#rrggbb`` (or ``#rgb``)."""
+    hex_digits = colour.lstrip("#")
+    if len(hex_digits) == 3:
+        hex_digits = "".join(2 * c for c in hex_digits)
+    channels = [int(hex_digits[i:i + 2], 16) / 255 for i in (0, 2, 4)]
+    linear = [c / 12.92 if c <= 0.03928 else ((c + 0.055) / 1.055) ** 2.4 for c in channels]
+    return 0.2126 * linear[0] + 0.7152 * linear[1] + 0.0722 * linear[2]
+
+
+def contrast(a: str, b: str) -> float:
+    light, dark = sorted((luminance(a), luminance(b)), reverse=True)
+    return (light + 0.05) / (dark + 0.05)
+
+
+def rules() -> dict[str, dict[str, str]]:
+    """STYLE's rules: selector -> {property: value}."""
+    parsed = {}
+    for selector, body in re.findall(r"([^{}]+)\{([^}]*)\}", STYLE):
+        parsed[selector.strip()] = dict(d.split(":", 1) for d in body.split(";") if ":" in d)
+    return parsed
+
+
+def test_the_known_ratios():
+    assert contrast("#ffffff", "#000000") == pytest.approx(21)
+    assert contrast("#767676", "#ffffff") == pytest.approx(4.54, abs=0.01)
+
+
+WHITE_ON = [s for s in rules() if s.startswith(".ln-t-") or s in (".ln-flipped", ".ln-unchanged")]
+
+
+def test_every_tag_and_badge_has_a_background_in_the_stylesheet():
+    assert {".ln-t-model", ".ln-t-teacher", ".ln-t-amb", ".ln-t-edit", ".ln-t-occ", ".ln-t-wrong", ".ln-t-ok",
+            ".ln-flipped", ".ln-unchanged"} <= set(WHITE_ON)
+    assert rules()[".ln-tag"]["color"] == rules()[".ln-badge"]["color"] == "#fff"
+
+
+@pytest.mark.parametrize("selector", WHITE_ON)
+def test_white_text_on_each_tag_and_badge_meets_the_minimum(selector):
+    background = rules()[selector]["background"]
+    assert contrast("#ffffff", background) >= MINIMUM, f"{selector}: white on {background}"
+
+
+TEXT = [(s, d["color"]) for s, d in rules().items() if "color" in d and d["color"] != "#fff"]
+
+
+@pytest.mark.parametrize("selector, colour", TEXT)
+def test_each_coloured_text_meets_the_minimum_on_white_and_on_its_own_background(selector, colour):
+    own = rules()[selector].get("background")
+    for background in ["#ffffff"] + ([own] if own else []):
+        assert contrast(colour, background) >= MINIMUM, f"{selector}: {colour} on {background}"
