@@ -245,13 +245,14 @@ def note_html(note: str) -> str:
 
 
 def metrics_table(rows: Mapping[str, Mapping[str, float]]) -> str:
-    """A small table: one row per named trajectory (original, re-rollout…), NE/SR/SPL/steps."""
-    head = "<tr><th></th><th>success</th><th>NE (m)</th><th>SPL</th><th>nDTW</th><th>TL (m)</th></tr>"
+    """A small table: one row per named trajectory (original, re-rollout…), NE/SR/SPL/steps. Every
+    header cell has text and a scope, so a screen reader names each value's row and column."""
+    head = "".join(f"<th scope='col'>{name}</th>" for name in ("trajectory", "success", "NE (m)", "SPL", "nDTW", "TL (m)"))
     body = "".join(
-        f"<tr><th>{esc(name)}</th><td>{'yes' if m.get('sr') else 'no'}</td><td>{m.get('ne', 0):.2f}</td>"
+        f"<tr><th scope='row'>{esc(name)}</th><td>{'yes' if m.get('sr') else 'no'}</td><td>{m.get('ne', 0):.2f}</td>"
         f"<td>{m.get('spl', 0):.2f}</td><td>{m.get('ndtw', 0):.2f}</td><td>{m.get('tl', 0):.2f}</td></tr>"
         for name, m in rows.items())
-    return f'<table class="ln-metrics">{head}{body}</table>'
+    return f'<table class="ln-metrics"><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>'
 
 
 def blame_summary(blame: Mapping[str, Any]) -> str:

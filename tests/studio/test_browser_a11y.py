@@ -50,3 +50,14 @@ def test_our_cards_tags_and_edits_on_the_replay_tab_meet_the_contrast_minimum(la
         assert page.locator("#cards .ln-t-teacher, #cards .ln-old, #pending .ln-old").count() >= 3
         assert axe_violations(page, ["color-contrast"], within=OUR_REPLAY_HTML) == []
 
+
+def test_the_re_rollout_metrics_table_has_no_empty_header(launched_studio):
+    url, _ = launched_studio
+    with chromium() as browser:
+        page = new_page(browser, url)
+        open_episode_by_row(page, 0)
+        page.locator("#rerun-from-here").click()
+        page.locator("#rerollout-metrics table").wait_for()
+        assert axe_violations(page, ["empty-table-header", "th-has-data-cells", "scope-attr-valid"],
+                              within=["#rerollout-metrics"]) == []
+        assert page.locator("#rerollout-metrics th[scope=col]").first.inner_text() == "trajectory"
