@@ -41,3 +41,15 @@ def setup(tmp_path_factory):
     db.close()
     return {"url": url, "lm_run": lm_run, "oracle_run": oracle_run, "root": root, "failures": sum(m == 0 for m in
             [score_rollouts(dataset, "val_unseen", [r])[0]["sr"] for r in rollouts])}
+
+
+def accepted_set(db, name: str, edit_ids: list[int], author: str = "ann", reviewer: str = "bob") -> None:
+    """A correction set ``name`` by ``author`` holding ``edit_ids``, submitted, every item accepted
+    by ``reviewer`` (what `langnav loop` and `export` read)."""
+    from storage import add_items, create_set, review_item, submit_set
+
+    create_set(db, name, author)
+    add_items(db, name, edit_ids)
+    submit_set(db, name)
+    for edit_id in edit_ids:
+        review_item(db, name, edit_id, "accepted", reviewer)

@@ -14,6 +14,7 @@ from app.commands.loop import summary_text as loop_text
 from core.eval.significance import SHORT_NAMES, format_p
 from core.world import Dataset
 from storage import blame_report, blame_reports, open_database, run_source, sweep_reports
+from tests.counterfactual.conftest import accepted_set
 
 pytest.importorskip("torch")
 
@@ -338,7 +339,7 @@ def test_blame_and_sweep_of_an_imported_run_see_every_step_of_its_episodes(setup
     imported episode lacks are now rebuilt from its trajectory (as the export rebuilds them)."""
     import shutil
 
-    from storage import add_items, create_set, episode_steps, list_runs, record_edit, review_item, submit_set
+    from storage import episode_steps, list_runs, record_edit
     from storage.browse import run_episodes
 
     source = f"sqlite:///{tmp_path / 'source.db'}"
@@ -351,10 +352,7 @@ def test_blame_and_sweep_of_an_imported_run_see_every_step_of_its_episodes(setup
         scan = dataset.episode("val_unseen", episode.instr_id)[0].scan
         edit = record_edit(db, dataset, scan, step["viewpoint"], step["candidates"][0]["view"], "a red kitchen with a stove",
                            scope="correction", author="ann", decision_id=step["id"])
-        create_set(db, "fix", "ann")
-        add_items(db, "fix", [edit.id])
-        submit_set(db, "fix")
-        review_item(db, "fix", edit.id, "accepted", "bob")
+        accepted_set(db, "fix", [edit.id])
     finally:
         db.close()
     assert main(["export", "--set", "fix", "--out", str(tmp_path / "export"), "--db", source]) == 0

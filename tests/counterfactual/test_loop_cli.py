@@ -15,6 +15,7 @@ from app.commands.loop import summary_text as loop_text
 from app.identity import policy_identity
 from core.world import Dataset
 from storage import open_database, run_source
+from tests.counterfactual.conftest import accepted_set
 
 pytest.importorskip("torch")
 
@@ -29,7 +30,7 @@ def _adapter_run_with_an_accepted_fix(setup, tmp_path, capsys) -> tuple[str, Pat
     from core.training.recipe import train_from_records
     from core.training.trainer import TrainConfig
     from core.world.simulator import Simulator
-    from storage import add_items, create_set, record_edit, review_item, submit_set
+    from storage import record_edit
 
     url = f"sqlite:///{tmp_path / 'studio.db'}"
     shutil.copy(setup["root"] / "studio.db", tmp_path / "studio.db")
@@ -45,10 +46,7 @@ def _adapter_run_with_an_accepted_fix(setup, tmp_path, capsys) -> tuple[str, Pat
     try:
         edit = record_edit(db, dataset, state.scan, state.viewpoint, simulator.candidates()[0].view, "a red kitchen with a stove",
                            scope="correction", author="ann")
-        create_set(db, "fix", "ann")
-        add_items(db, "fix", [edit.id])
-        submit_set(db, "fix")
-        review_item(db, "fix", edit.id, "accepted", "bob")
+        accepted_set(db, "fix", [edit.id])
     finally:
         db.close()
     return url, model, adapter, run
@@ -182,7 +180,7 @@ def _run_with_accepted_fixes(setup, tmp_path, capsys, *eval_flags: str, model: P
     import shutil
 
     from core.world.simulator import Simulator
-    from storage import add_items, create_set, episode_steps, record_edit, review_item, submit_set
+    from storage import episode_steps, record_edit
     from storage.browse import run_episodes
 
     url = f"sqlite:///{tmp_path / 'studio.db'}"
@@ -202,11 +200,7 @@ def _run_with_accepted_fixes(setup, tmp_path, capsys, *eval_flags: str, model: P
         edits = [record_edit(db, dataset, state.scan, state.viewpoint, simulator.candidates()[0].view,
                              "a red kitchen with a stove", scope="correction", author="ann"),
                  record_edit(db, dataset, *shown, "a blue bathroom with a tub", scope="correction", author="ann")]
-        create_set(db, "fix", "ann")
-        add_items(db, "fix", [e.id for e in edits])
-        submit_set(db, "fix")
-        for e in edits:
-            review_item(db, "fix", e.id, "accepted", "bob")
+        accepted_set(db, "fix", [e.id for e in edits])
     finally:
         db.close()
     return url, str(run), shown
@@ -426,7 +420,7 @@ def test_the_held_out_warning_counts_only_the_compared_paths_the_adapter_was_tra
 
     from core.prompting.template import PromptOptions
     from core.world.simulator import Simulator
-    from storage import add_items, create_set, record_edit, review_item, submit_set
+    from storage import record_edit
     from core.prompting.teacher_prompts import teacher_walk
 
     url = f"sqlite:///{tmp_path / 'studio.db'}"
@@ -443,10 +437,7 @@ def test_the_held_out_warning_counts_only_the_compared_paths_the_adapter_was_tra
     db = open_database(url)
     try:  # a view offered where run A's teacher path never stands
         edit = record_edit(db, dataset, scan, viewpoint, view, "a red kitchen with a stove", scope="correction", author="ann")
-        create_set(db, "fix", "ann")
-        add_items(db, "fix", [edit.id])
-        submit_set(db, "fix")
-        review_item(db, "fix", edit.id, "accepted", "bob")
+        accepted_set(db, "fix", [edit.id])
     finally:
         db.close()
     out = tmp_path / "loop"
