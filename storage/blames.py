@@ -196,26 +196,23 @@ def run_rollouts(db: Database, run_id: int, failed_only: bool = False, dataset: 
 
 def _completed_steps(dataset: Dataset, split: str, row: EpisodeResultRow, stored: list[StepResult]) -> list[StepResult]:
     """Every step of a stored episode: its stored decisions as they are, the others rebuilt by
-    walking its trajectory's choices (`storage.records.choices_of`) through the simulator, with the
-    teacher's choice there and no answer or details (what an imported episode did not bring)."""
-    from core.world.simulator import Simulator
+    replaying its trajectory's choices (`storage.replay.replay` of `storage.records.choices_of`,
+    as the export rebuilds them), with the teacher's choice there and no answer or details (what
+    an imported episode did not bring)."""
     from core.world.teacher import teacher_choice
     from storage.records import choices_of
+    from storage.replay import replay
 
     episode, index = dataset.episode(split, row.instr_id)
     kept = {s.step: s for s in stored}
     graph = dataset.graph(episode.scan)
-    simulator = Simulator(dataset)
-    state = simulator.reset(episode, index)
+    choices = choices_of(dataset, row)
     steps = []
-    for number, choice in enumerate(choices_of(dataset, row), start=1):
-        candidates = tuple(c.viewpoint for c in simulator.candidates())
-        teacher = teacher_choice(graph, state.viewpoint, episode.goal, candidates) if episode.has_goal else None
-        steps.append(kept.get(number) or StepResult(number, state.viewpoint, state.view, candidates, choice, teacher, "", {},
-                                                    episode.has_goal))
-        if choice is None:
-            break
-        state = simulator.step(choice)
+    for replayed, choice in zip(replay(dataset, episode, index, choices), choices):
+        candidates = tuple(p.candidate.viewpoint for p in replayed.panorama.candidates)
+        teacher = teacher_choice(graph, replayed.viewpoint, episode.goal, candidates) if episode.has_goal else None
+        steps.append(kept.get(replayed.step) or StepResult(replayed.step, replayed.viewpoint, replayed.view, candidates,
+                                                           choice, teacher, "", {}, episode.has_goal))
     return steps
 
 
