@@ -43,7 +43,8 @@ def note_unmatchable(prepared: PreparedImport) -> int:
     """How many edited captions of the records the greedy reading could never match
     (`storage.ingest.unmatchable_edits`, with the special tokens of each record's model when its
     folder is on this machine), with one `LangNavNote` naming the first: they import as logged."""
-    found = unmatchable_edits(prepared.records, lambda model: _specials(str((model or {}).get("path") or "")))
+    specials = lru_cache(maxsize=None)(_specials)  # this import's: each model folder's tokenizer read once
+    found = unmatchable_edits(prepared.records, lambda model: specials(str((model or {}).get("path") or "")))
     if found:
         key, text, reason = found[0]
         warnings.warn(LangNavNote(
@@ -52,7 +53,6 @@ def note_unmatchable(prepared: PreparedImport) -> int:
     return len(found)
 
 
-@lru_cache(maxsize=None)
 def _specials(model_path: str) -> tuple[str, ...]:
     """The special tokens' texts of the tokenizer in ``model_path`` (`core.policy.tokens.special_texts`);
     () where there is no such folder or no tokenizer to read in it."""
