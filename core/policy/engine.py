@@ -25,6 +25,10 @@ the template wrote after the instruction (head and instruction, `core.prompting.
 an instruction holding that text does not move it) are kept, then the most recent tokens that fit. The number dropped is reported
 as ``truncated_tokens`` in every `Decision`. If even the head does not fit, `ContextError`.
 
+Memory rule: a pass whose cache would hold more tokens than the load-time memory check counted
+(`core.policy.precision.KV_TOKENS`, at most the context) is first checked against the memory free
+(`core.policy.precision.prompt_memory_problem`); one that would not fit is a `PromptMemoryError`.
+
 Sliding-window attention (Mistral; some layers of Qwen2 or Gemma 2) is kept by the masks, not by
 the cache: `core.policy.attention.AttentionLayout` keeps every token cached so the cache can be
 cropped back, and applies each layer type's window to the tree mask as a plain pass would.
@@ -50,6 +54,12 @@ ANSWER_NGRAMS_MAX = 50_000  # n-gram index of earlier off-option answers, cleare
 
 class ContextError(LangNavError):
     """A prompt that cannot fit the model's context even after truncation."""
+
+
+class PromptMemoryError(LangNavError):
+    """A prompt longer than the load-time memory check counted whose pass would not fit in the
+    memory free now (`core.policy.precision.prompt_memory_problem`): refused before the pass,
+    rather than the process being killed in it."""
 
 
 @dataclass
@@ -240,6 +250,7 @@ class DecisionEngine:
         trie = _Trie()
         for c in continuations:
             trie.add(c)
+        self._check_memory(ids, keep, len(trie.tokens))
         node_logp = self._score_trie(trie, ids, keep)
         computed = len(ids) - keep
         sums = {a: (sum(node_logp[n] for n in path), len(path)) for a, path in zip(unique, trie.paths)}
@@ -250,6 +261,16 @@ class DecisionEngine:
         self.last_result = EngineResult([sums[a] for a in answers], text, len(ids), dropped, computed, inner,
                                         tuple(masked[a] for a in answers))
         return self.last_result
+
+    def _check_memory(self, ids: list[int], keep: int, nodes: int) -> None:
+        """A `PromptMemoryError` when the scoring pass over ``ids`` (``keep`` of them cached) and
+        ``nodes`` trie nodes leaves more tokens in the cache than the load-time check counted and
+        would not fit in the memory free now; the greedy answer's few tokens after it are not counted."""
+        from core.policy.precision import prompt_memory_problem
+
+        problem = prompt_memory_problem(self.model, len(ids) + nodes, len(ids) - keep + nodes)
+        if problem:
+            raise PromptMemoryError(f"prompt of {len(ids)} tokens: {problem}")
 
     def _reserve(self, answers: list[str], continuations: list[list[int]], greedy: bool) -> tuple[int, str]:
         """(tokens kept free after the prompt, what takes them when it is an option rather than the
@@ -438,4 +459,4 @@ def log_softmax_sum(logits: Any, targets: Sequence[int]) -> float:
     return float(sum(logp[i, t] for i, t in enumerate(targets)))
 
 
-__all__ = ["ContextError", "DecisionEngine", "EngineResult", "context_length", "log_softmax_sum", "stop_tokens"]
+__all__ = ["ContextError", "PromptMemoryError", "DecisionEngine", "EngineResult", "context_length", "log_softmax_sum", "stop_tokens"]

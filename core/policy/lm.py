@@ -104,11 +104,11 @@ class LMPolicy:
         """Nothing to forget: the engine's cache is keyed by tokens, not by episode."""
 
     def act(self, observation: Observation) -> Action:
-        from core.policy.engine import ContextError
+        from core.policy.engine import ContextError, PromptMemoryError
 
         try:
             decision = self.decide(observation.prompt, observation.panorama)
-        except (ContextError, ScoreError) as exc:  # say which model and which step
+        except (ContextError, PromptMemoryError, ScoreError) as exc:  # say which model and which step
             raise type(exc)(f"{self.model_dir or 'model'}: {observation.instr_id} step {observation.step}: {exc}") from None
         return Action(decision.choice, decision.as_dict())
 

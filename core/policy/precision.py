@@ -9,6 +9,8 @@ weights need more memory than the machine has available is refused before anythi
 Loading counts, beside the weights, the key/value cache the decision engine keeps of a long prompt
 (`KVCache`: a LLaMA-2-7B's of 4096 tokens is 2 GiB in bfloat16, 4 GiB in float32) and the
 activations of the pass that reads it (`KVCache.activations`: about 0.8 GiB for a 7B or a 1B).
+A longer prompt, which a model with a longer context can be given, is checked by the engine before
+its pass against the memory free then (`prompt_memory_problem`), with the same estimate.
 
 Probabilities in half precision differ from float32 ones (the shipped model in bfloat16: median
 |Δ log p| 0.023, at most 0.27, one choice in about 500 changed; bench/bench_precision.py); the engine computes log-probabilities in float32 from whatever the model
@@ -19,7 +21,7 @@ from __future__ import annotations
 
 import json
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from core.errors import ConfigError
@@ -179,7 +181,8 @@ class KVCache:
     """The key/value cache the decision engine keeps of a prompt (`core.policy.engine`): per
     layer a key and a value of ``kv_heads`` × ``head_dim`` per token, ``item`` bytes each; with
     the model's ``hidden`` and MLP ``intermediate`` widths, also the `activations` of the pass
-    that reads the prompt (its products ``activation_item`` bytes each)."""
+    that reads the prompt (its products ``activation_item`` bytes each). ``context`` is the
+    model's own (0: unknown), which `tokens` is at most: `describe` says which bound it is."""
 
     layers: int
     kv_heads: int
@@ -189,6 +192,7 @@ class KVCache:
     hidden: int = 0
     intermediate: int = 0
     activation_item: int = 0
+    context: int = field(default=0, compare=False)
 
     @property
     def bytes(self) -> int:
@@ -203,10 +207,16 @@ class KVCache:
         over the loaded model and its KV cache; CPU, one thread, random weights): the shipped model
         0.17 GiB (this bound: 0.22), a Llama-3.2-1B shape 0.77 (0.81), a LLaMA-2-7B shape 0.79 in
         float32 (1.11) and 0.66 in bfloat16 (1.02: its products run in float32)."""
+        return self.pass_activations(self.tokens)
+
+    def pass_activations(self, queries: int) -> int:
+        """`activations` of a pass that computes ``queries`` of the `tokens` (the rest cached):
+        the transients scale with the tokens computed, the masks with computed x all
+        (queries x (4 x intermediate + 4 x hidden) x ``activation_item`` + 3 x queries x tokens x ``item``)."""
         if not self.hidden:
             return 0
-        return (self.tokens * (4 * self.intermediate + 4 * self.hidden) * self.activation_item
-                + 3 * self.tokens ** 2 * self.item)
+        return (queries * (4 * self.intermediate + 4 * self.hidden) * self.activation_item
+                + 3 * queries * self.tokens * self.item)
 
     @property
     def need(self) -> int:
@@ -215,9 +225,16 @@ class KVCache:
 
     def describe(self) -> str:
         """``the KV cache of a 4096-token prompt 2.0 GiB (32 layers x 2 x 32 KV heads x 128 x 4096 tokens x 2 bytes)``,
-        then `` and the activations of its first pass 1.0 GiB`` where they are counted."""
+        then `` and the activations of its first pass 1.0 GiB`` where they are counted; with a
+        ``context``, the prompt says whether it is that context or `KV_TOKENS`, shorter than it."""
         acts = f" and the activations of its first pass {self.activations / _GIB:.1f} GiB" if self.hidden else ""
-        return (f"the KV cache of a {self.tokens}-token prompt {self.bytes / _GIB:.1f} GiB ({self.layers} layers x 2 x "
+        bound = ""
+        if self.context and self.tokens >= self.context:
+            bound = " (the model's context)"
+        elif self.context:
+            bound = (f" (KV_TOKENS, shorter than the model's context of {self.context}: a longer prompt is checked "
+                     "before it is read)")
+        return (f"the KV cache of a {self.tokens}-token prompt{bound} {self.bytes / _GIB:.1f} GiB ({self.layers} layers x 2 x "
                 f"{self.kv_heads} KV heads x {self.head_dim} x {self.tokens} tokens x {self.item} bytes){acts}")
 
 
@@ -236,6 +253,15 @@ def kv_cache(root: Path, dtype: str | None) -> KVCache | None:
             config = AutoConfig.from_pretrained(str(root), local_files_only=True, trust_remote_code=False)
     except (OSError, ValueError, KeyError):
         return None
+    name = check_dtype(dtype)
+    name = (saved_dtype(root) or "float32") if name == "auto" else name
+    return config_kv_cache(config, _DTYPE_BYTES[name])
+
+
+def config_kv_cache(config: object, item: int, activation_item: int | None = None) -> KVCache | None:
+    """`kv_cache` of a model whose (transformers) ``config`` this is, computing in ``item``-byte
+    numbers (its products in ``activation_item``-byte ones; None: the same); None when the
+    config does not say its layers, heads and width."""
     config = config.get_text_config() if hasattr(config, "get_text_config") else config
     layers, heads = getattr(config, "num_hidden_layers", None), getattr(config, "num_attention_heads", None)
     if not isinstance(layers, int) or not isinstance(heads, int) or heads < 1:
@@ -244,16 +270,14 @@ def kv_cache(root: Path, dtype: str | None) -> KVCache | None:
     head_dim = getattr(config, "head_dim", None) or (getattr(config, "hidden_size", 0) or 0) // heads
     context = next((v for v in (getattr(config, n, None) for n in ("max_position_embeddings", "n_positions",
                                                                      "max_sequence_length")) if isinstance(v, int) and v > 0),
-                   KV_TOKENS)
+                   0)
     if not head_dim:
         return None
-    name = check_dtype(dtype)
-    name = (saved_dtype(root) or "float32") if name == "auto" else name
     hidden = getattr(config, "hidden_size", None) or heads * head_dim
     intermediate = next((v for v in (getattr(config, n, None) for n in ("intermediate_size", "ffn_dim", "n_inner"))
                          if isinstance(v, int) and v > 0), 4 * hidden)
-    item = _DTYPE_BYTES[name]
-    return KVCache(layers, int(kv_heads), int(head_dim), min(KV_TOKENS, context), item, int(hidden), int(intermediate), item)
+    return KVCache(layers, int(kv_heads), int(head_dim), min(KV_TOKENS, context or KV_TOKENS), item, int(hidden),
+                   int(intermediate), item if activation_item is None else activation_item, context)
 
 
 def memory_problem(root: Path, dtype: str | None, available: int | None, computes_on_cpu: bool = True,
@@ -295,6 +319,70 @@ def cpu_kv_cache(root: Path, dtype: str) -> KVCache | None:
     if cache is not None and product_buffer_bytes(root, dtype):
         cache = dataclasses.replace(cache, activation_item=4)
     return cache
+
+
+def model_kv_cache(model: object) -> KVCache | None:
+    """`config_kv_cache` of a loaded ``model``, in the precision of its weights, its products in
+    float32 where they run so on this CPU (`core.policy.half_linear.slow_half_products`, as
+    `cpu_kv_cache` counts them when it loads)."""
+    from core.policy.device import model_device
+    from core.policy.half_linear import slow_half_products
+
+    weight = next(model.parameters())  # type: ignore[attr-defined]
+    item = weight.element_size()
+    slow = model_device(model).type == "cpu" and slow_half_products(weight.dtype)
+    return config_kv_cache(model.config, item, 4 if slow else item)  # type: ignore[attr-defined]
+
+
+def memory_free_for(model: object) -> tuple[int | None, str]:
+    """(bytes a new allocation can get where ``model``'s weights are, how that was read): this
+    machine's `available_memory` for a CPU model; for a CUDA one, its GPU's free memory
+    (`core.policy.device.device_free_memory`) plus what torch's allocator holds unused; None
+    elsewhere (MPS reports none)."""
+    from core.policy.device import device_free_memory, model_device
+
+    device = model_device(model)
+    if device.type == "cpu":
+        return available_memory(), "MemAvailable + SwapFree, /proc/meminfo"
+    free = device_free_memory(str(device))
+    if free is None:
+        return None, ""
+    import torch
+
+    cached = torch.cuda.memory_reserved(device) - torch.cuda.memory_allocated(device)
+    return free + cached, "torch.cuda.mem_get_info and torch's unused cache"
+
+
+def prompt_memory_problem(model: object, tokens: int, computed: int) -> str | None:
+    """Why a pass of ``model`` that leaves ``tokens`` in its KV cache, ``computed`` of them read by
+    this pass (the rest already cached), cannot be held in the memory free now
+    (`memory_free_for`): a sentence naming the GiB needed and available. None when ``tokens`` is
+    no more than the load-time check counted (`model_kv_cache`'s ``tokens``: at most `KV_TOKENS`),
+    when it fits, or when the free memory or the model's shape is unknown. Needed: the cache's
+    growth to ``tokens`` and the pass's activations (`KVCache.pass_activations`), the cache kept
+    being held already."""
+    import dataclasses
+
+    counted = model_kv_cache(model)
+    if counted is None or tokens <= counted.tokens:
+        return None
+    available, source = memory_free_for(model)
+    if available is None:
+        return None
+    cache = dataclasses.replace(counted, tokens=tokens)
+    growth = cache.bytes - dataclasses.replace(counted, tokens=tokens - computed).bytes
+    need = growth + cache.pass_activations(computed)
+    if need <= available:
+        return None
+    return (f"longer than the {counted.tokens} tokens the memory check counted when the model loaded, reading it needs "
+            f"{_gib(need)} GiB beside what the model holds (its KV cache grows by {_gib(growth)} GiB to {tokens} tokens "
+            f"with the options', and the pass over {computed} of them holds {_gib(need - growth)} GiB of activations) but "
+            f"{_gib(available)} GiB is available ({source}): use shorter instructions or a machine with more memory")
+
+
+def _gib(size: int) -> str:
+    """``size`` bytes in GiB for a message: one decimal, two significant digits below 0.1 GiB."""
+    return f"{size / _GIB:.1f}" if size >= _GIB // 10 else f"{size / _GIB:.2g}"
 
 
 def nonfinite_advice(dtype: str | None) -> str:
@@ -340,5 +428,6 @@ def finetune_memory_problem(root: Path, dtype: str | None, available: int | None
             f"{available / _GIB:.1f} GiB available (MemAvailable + SwapFree, /proc/meminfo): {advice}")
 
 
-__all__ = ["DTYPES", "KVCache", "KV_TOKENS", "available_memory", "check_dtype", "dtype_name", "finetune_memory_problem", "kv_cache", "cpu_kv_cache", "loading_dtype", "logits_broken", "memory_problem",
+__all__ = ["DTYPES", "KVCache", "KV_TOKENS", "available_memory", "check_dtype", "dtype_name", "finetune_memory_problem", "kv_cache", "config_kv_cache", "cpu_kv_cache", "memory_free_for", "model_kv_cache",
+           "prompt_memory_problem", "loading_dtype", "logits_broken", "memory_problem",
            "nonfinite_advice", "product_buffer_bytes", "run_precision", "saved_dtype", "weight_files", "weights_bytes"]

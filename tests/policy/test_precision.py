@@ -127,7 +127,7 @@ def test_loading_counts_the_kv_cache_of_a_long_prompt_beside_the_weights(float32
     assert memory_problem(float32_dir, "float32", weights) is None  # not deciding (a training's check): the weights
     problem = memory_problem(float32_dir, "float32", weights + cache.bytes - 1, decides=True)
     assert problem.startswith(f"its weights need 0.0 GiB in float32 (--dtype float32) and the KV cache of a {cache.tokens}"
-                              f"-token prompt 0.0 GiB ({config.num_hidden_layers} layers x 2 x ")
+                              f"-token prompt (the model's context) 0.0 GiB ({config.num_hidden_layers} layers x 2 x ")
     monkeypatch.setattr(precision, "available_memory", lambda: weights + cache.bytes - 1)
     with pytest.raises(CheckpointError, match=rf"{float32_dir}: its weights need .* and the KV cache of a {cache.tokens}-token"):
         load_lm_policy(float32_dir, threads=1)
