@@ -81,9 +81,9 @@ def device_free_memory(device: str) -> int | None:
 
 def device_memory_problem(weights: int, device: str, free: int | None, cache: Any = None) -> str | None:
     """Why ``weights`` bytes, and the decision engine's KV cache ``cache`` (a
-    `core.policy.precision.KVCache`, or None), cannot be held on ``device`` with ``free`` bytes
+    `core.policy.precision.DecisionMemory`, or None), cannot be held on ``device`` with ``free`` bytes
     free there (a sentence naming the sizes), or None when they fit or ``free`` is unknown.
-    The activations of its first pass over that prompt are counted too (`KVCache.activations`)."""
+    The activations of its first pass over that prompt are counted too (`DecisionMemory.activations`)."""
     need = weights + (cache.need if cache is not None else 0)
     if free is None or need <= free:
         return None

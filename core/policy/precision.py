@@ -7,8 +7,8 @@ machine with 24 GiB of memory it loads only as ``--dtype bfloat16`` (half of it)
 weights need more memory than the machine has available is refused before anything is read
 (`memory_problem`, which `core.policy.checkpoint.load_model` asks), naming the precision that would fit, instead of being killed mid-load.
 Loading counts, beside the weights, the key/value cache the decision engine keeps of a long prompt
-(`KVCache`: a LLaMA-2-7B's of 4096 tokens is 2 GiB in bfloat16, 4 GiB in float32) and the
-activations of the pass that reads it (`KVCache.activations`: about 0.8 GiB for a 7B or a 1B).
+(`DecisionMemory`: a LLaMA-2-7B's of 4096 tokens is 2 GiB in bfloat16, 4 GiB in float32) and the
+activations of the pass that reads it (`DecisionMemory.activations`: about 0.8 GiB for a 7B or a 1B).
 A longer prompt, which a model with a longer context can be given, is checked by the engine before
 its pass against the memory free then (`prompt_memory_problem`), with the same estimate.
 
@@ -177,8 +177,9 @@ KV_TOKENS = 4096
 
 
 @dataclass(frozen=True)
-class KVCache:
-    """The key/value cache the decision engine keeps of a prompt (`core.policy.engine`): per
+class DecisionMemory:
+    """What a decision of a prompt holds beside the weights: the key/value cache the decision
+    engine keeps of it (`core.policy.engine`) and the activations of the pass that reads it. Per
     layer a key and a value of ``kv_heads`` × ``head_dim`` per token, ``item`` bytes each; with
     the model's ``hidden`` and MLP ``intermediate`` widths, also the `activations` of the pass
     that reads the prompt (its products ``activation_item`` bytes each). ``context`` is the
@@ -238,8 +239,8 @@ class KVCache:
                 f"{self.kv_heads} KV heads x {self.head_dim} x {self.tokens} tokens x {self.item} bytes){acts}")
 
 
-def kv_cache(root: Path, dtype: str | None) -> KVCache | None:
-    """The `KVCache` of `KV_TOKENS` tokens (fewer where the model's context, config.json's
+def kv_cache(root: Path, dtype: str | None) -> DecisionMemory | None:
+    """The `DecisionMemory` of `KV_TOKENS` tokens (fewer where the model's context, config.json's
     ``max_position_embeddings``, ``n_positions`` or ``max_sequence_length``, is shorter: the
     engine cuts prompts to it) of ``root``'s model computing in ``dtype`` (``auto``: as its
     config.json says, else float32), read from config.json; None when it does not say its layers,
@@ -258,7 +259,7 @@ def kv_cache(root: Path, dtype: str | None) -> KVCache | None:
     return config_kv_cache(config, _DTYPE_BYTES[name])
 
 
-def config_kv_cache(config: object, item: int, activation_item: int | None = None) -> KVCache | None:
+def config_kv_cache(config: object, item: int, activation_item: int | None = None) -> DecisionMemory | None:
     """`kv_cache` of a model whose (transformers) ``config`` this is, computing in ``item``-byte
     numbers (its products in ``activation_item``-byte ones; None: the same); None when the
     config does not say its layers, heads and width."""
@@ -276,8 +277,8 @@ def config_kv_cache(config: object, item: int, activation_item: int | None = Non
     hidden = getattr(config, "hidden_size", None) or heads * head_dim
     intermediate = next((v for v in (getattr(config, n, None) for n in ("intermediate_size", "ffn_dim", "n_inner"))
                          if isinstance(v, int) and v > 0), 4 * hidden)
-    return KVCache(layers, int(kv_heads), int(head_dim), min(KV_TOKENS, context or KV_TOKENS), item, int(hidden),
-                   int(intermediate), item if activation_item is None else activation_item, context)
+    return DecisionMemory(layers, int(kv_heads), int(head_dim), min(KV_TOKENS, context or KV_TOKENS), item,
+                          int(hidden), int(intermediate), item if activation_item is None else activation_item, context)
 
 
 def memory_problem(root: Path, dtype: str | None, available: int | None, computes_on_cpu: bool = True,
@@ -286,7 +287,7 @@ def memory_problem(root: Path, dtype: str | None, available: int | None, compute
     sentence naming the sizes and the precision that would fit, if one does), or None when they
     fit or ``available`` is unknown. A model that ``decides`` here (``computes_on_cpu``) counts
     the decision engine's KV cache of a long prompt too, and the activations of its first pass
-    over it (`kv_cache`, `KVCache.activations`). Half-precision weights that compute on this CPU (``computes_on_cpu``; not so for a
+    over it (`kv_cache`, `DecisionMemory.activations`). Half-precision weights that compute on this CPU (``computes_on_cpu``; not so for a
     model loaded here and moved to a GPU) count the float32 buffer their products use
     (`product_buffer_bytes`)."""
     if available is None:
@@ -310,7 +311,7 @@ def memory_problem(root: Path, dtype: str | None, available: int | None, compute
             f"/proc/meminfo): {advice}")
 
 
-def cpu_kv_cache(root: Path, dtype: str) -> KVCache | None:
+def cpu_kv_cache(root: Path, dtype: str) -> DecisionMemory | None:
     """`kv_cache` of a model deciding on this CPU: where its half-precision products run in float32
     (`product_buffer_bytes`), so do their activations."""
     import dataclasses
@@ -321,7 +322,7 @@ def cpu_kv_cache(root: Path, dtype: str) -> KVCache | None:
     return cache
 
 
-def model_kv_cache(model: object) -> KVCache | None:
+def model_kv_cache(model: object) -> DecisionMemory | None:
     """`config_kv_cache` of a loaded ``model``, in the precision of its weights, its products in
     float32 where they run so on this CPU (`core.policy.half_linear.slow_half_products`, as
     `cpu_kv_cache` counts them when it loads)."""
@@ -359,7 +360,7 @@ def prompt_memory_problem(model: object, tokens: int, computed: int) -> str | No
     (`memory_free_for`): a sentence naming the GiB needed and available. None when ``tokens`` is
     no more than the load-time check counted (`model_kv_cache`'s ``tokens``: at most `KV_TOKENS`),
     when it fits, or when the free memory or the model's shape is unknown. Needed: the cache's
-    growth to ``tokens`` and the pass's activations (`KVCache.pass_activations`), the cache kept
+    growth to ``tokens`` and the pass's activations (`DecisionMemory.pass_activations`), the cache kept
     being held already."""
     import dataclasses
 
@@ -428,6 +429,6 @@ def finetune_memory_problem(root: Path, dtype: str | None, available: int | None
             f"{available / _GIB:.1f} GiB available (MemAvailable + SwapFree, /proc/meminfo): {advice}")
 
 
-__all__ = ["DTYPES", "KVCache", "KV_TOKENS", "available_memory", "check_dtype", "dtype_name", "finetune_memory_problem", "kv_cache", "config_kv_cache", "cpu_kv_cache", "memory_free_for", "model_kv_cache",
+__all__ = ["DTYPES", "DecisionMemory", "KV_TOKENS", "available_memory", "check_dtype", "dtype_name", "finetune_memory_problem", "kv_cache", "config_kv_cache", "cpu_kv_cache", "memory_free_for", "model_kv_cache",
            "prompt_memory_problem", "loading_dtype", "logits_broken", "memory_problem",
            "nonfinite_advice", "product_buffer_bytes", "run_precision", "saved_dtype", "weight_files", "weights_bytes"]

@@ -110,17 +110,17 @@ def test_loading_counts_the_kv_cache_of_a_long_prompt_beside_the_weights(float32
     only just was killed while it decided. Now layers x 2 x KV heads x head dim x tokens x bytes
     of a `KV_TOKENS`-token prompt (at most the context) is counted, and named, beside them."""
     import core.policy.precision as precision
-    from core.policy.precision import KV_TOKENS, KVCache, kv_cache
+    from core.policy.precision import KV_TOKENS, DecisionMemory, kv_cache
 
     config = lm_fixtures.untrained(seed=3).config
     cache = kv_cache(float32_dir, "auto")
     head_dim = config.hidden_size // config.num_attention_heads
-    assert cache == KVCache(config.num_hidden_layers, config.num_key_value_heads, head_dim,
+    assert cache == DecisionMemory(config.num_hidden_layers, config.num_key_value_heads, head_dim,
                             min(KV_TOKENS, config.max_position_embeddings), 4, config.hidden_size,
                             config.intermediate_size, 4)
     assert cache.bytes == config.num_hidden_layers * 2 * config.num_key_value_heads * head_dim * cache.tokens * 4
     assert kv_cache(float32_dir, "bfloat16").bytes == cache.bytes // 2
-    llama_7b = KVCache(32, 32, 128, 4096, 2)  # LLaMA-2-7B in bfloat16
+    llama_7b = DecisionMemory(32, 32, 128, 4096, 2)  # LLaMA-2-7B in bfloat16
     assert llama_7b.bytes == 2 * GIB and llama_7b.describe() == (
         "the KV cache of a 4096-token prompt 2.0 GiB (32 layers x 2 x 32 KV heads x 128 x 4096 tokens x 2 bytes)")
     weights = weights_bytes(float32_dir, "float32")
@@ -210,13 +210,13 @@ def test_the_memory_check_counts_the_activations_of_the_first_pass_over_a_long_p
     killed deciding. Now tokens x (4 x intermediate + 4 x hidden) x bytes (float32 for half products
     run so on this CPU) and 3 x tokens² x bytes of masks are counted, and named."""
     import core.policy.precision as precision
-    from core.policy.precision import KVCache, kv_cache
+    from core.policy.precision import DecisionMemory, kv_cache
 
     config = lm_fixtures.untrained(seed=3).config
     cache = kv_cache(float32_dir, "auto")
     assert (cache.hidden, cache.intermediate, cache.activation_item) == (config.hidden_size, config.intermediate_size, 4)
     assert cache.activations == cache.tokens * (4 * config.intermediate_size + 4 * config.hidden_size) * 4 + 3 * cache.tokens ** 2 * 4
-    llama_1b = KVCache(16, 8, 64, 4096, 4, 2048, 8192, 4)  # Llama-3.2-1B in float32: measured 0.77 GiB
+    llama_1b = DecisionMemory(16, 8, 64, 4096, 4, 2048, 8192, 4)  # Llama-3.2-1B in float32: measured 0.77 GiB
     assert 0.77 * GIB < llama_1b.activations < 0.85 * GIB
     assert llama_1b.describe().endswith("4096 tokens x 4 bytes) and the activations of its first pass 0.8 GiB")
     weights = weights_bytes(float32_dir, "float32")
