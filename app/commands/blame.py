@@ -131,12 +131,11 @@ def share_text(value: Any) -> str:
 def summary_text(run: int, report_id: int, summary: Mapping[str, Any]) -> str:
     """The blame summary for people."""
     lines = [f"blame of run {run} (report {report_id}): {summary['blamed']} of {summary['failures']} failure(s) blamed",
-             f"  fixable by one caption edit at the first wrong step: {summary['fixable']} ({share_text(summary['fixable_share'])})"
-             f"; without ground truth: {summary['fixable_without_truth']} ({share_text(summary['fixable_without_truth_share'])})",
+             fixable_line(summary),
              f"  re-rollout with that edit succeeds: {summary['rerollout_success']} ({share_text(summary['rerollout_success_share'])}; "
              "only an edit that gives the teacher's choice is re-rolled)",
              f"  edits tried: {summary['edits_tried']} in {summary['search_seconds']:.1f} s of flip search; "
-             f"fixes by kind: {summary['fix_kinds'] or 'none'}",
+             f"best fix by kind: {kinds_text(summary['fix_kinds'])}",
              "  most blamed words: " + (", ".join(f"{w} ({n})" for w, n in summary["top_words"]) or "none"),
              "  most blamed rooms: " + (", ".join(f"{w} ({n})" for w, n in summary["top_rooms"]) or "none")]
     ledger = summary.get("ledger")
@@ -152,6 +151,25 @@ def summary_text(run: int, report_id: int, summary: Mapping[str, Any]) -> str:
             f"{basis} {share_text(v['precision'])} ({v['hits']} of {v['blamed_views']})" for basis, v in ledger["by_basis"].items()))
         lines.append(culprit_line(ledger["culprits"]))
     return "\n".join(lines)
+
+
+def fixable_line(summary: Mapping[str, Any]) -> str:
+    """How many failures one edit at the first wrong step fixes, split by what edits them: a caption
+    correction (one view, a text that could be its caption), else only a probe (a neutral caption,
+    or two views' captions swapped); and the kinds. A summary stored before the split: the total alone."""
+    line = (f"  fixable by one edit at the first wrong step (a caption correction, a neutral caption or a swap of "
+            f"two views' captions): {summary['fixable']} ({share_text(summary['fixable_share'])})")
+    if "fixable_by_correction" in summary:
+        line += (f"; by correcting one caption (restore, rule or rewrite): {summary['fixable_by_correction']} "
+                 f"({share_text(summary['fixable_by_correction_share'])}); only by a neutral caption or a swap: "
+                 f"{summary['fixable_only_by_probe']}; failures fixed by each kind: {kinds_text(summary['fixable_by_kind'])}")
+    return line + (f"; without ground truth: {summary['fixable_without_truth']} "
+                   f"({share_text(summary['fixable_without_truth_share'])})")
+
+
+def kinds_text(kinds: Mapping[str, int]) -> str:
+    """``{"restore": 2, "swap": 1}`` as ``"restore 2, swap 1"``; ``"none"`` when empty."""
+    return ", ".join(f"{kind} {n}" for kind, n in kinds.items()) or "none"
 
 
 def culprit_line(c: Mapping[str, Any]) -> str:

@@ -21,7 +21,7 @@ from typing import Any, Callable, Iterable, Sequence
 
 from core.counterfactual.blame import EpisodeBlame, blame_episode, failed_at_step
 from core.counterfactual.decisions import Decider
-from core.counterfactual.edits import EDIT_KINDS
+from core.counterfactual.edits import CORRECTION_KINDS, EDIT_KINDS
 from core.counterfactual.occlusion import NEUTRAL_CAPTION
 from core.counterfactual.rules import Rule
 from core.counterfactual.truth import CaptionTruth
@@ -112,11 +112,26 @@ def blame_summary(blames: Sequence[EpisodeBlame], failures: int, with_truth: boo
         "edits_tried": sum(len(b.search.outcomes) for b in blames),
         "search_seconds": sum(b.search.seconds for b in blames),
         "fix_kinds": dict(Counter(b.search.best.edit.kind for b in blames if b.fixable and b.search.best)),
+        **fixable_by_edit(blames, share),
         "top_words": words.most_common(top), "top_rooms": rooms.most_common(top),
     }
     if with_truth:
         summary["ledger"] = ledger_scores(blames)
     return summary
+
+
+def fixable_by_edit(blames: Sequence[EpisodeBlame], share: Callable[[int], float | None]) -> dict[str, Any]:
+    """What the fixable failures are fixable by (``fixable`` counts a fix of any kind):
+    ``fixable_by_correction`` — some fix edits one caption to a text that could be its caption
+    (`CORRECTION_KINDS`: restore, rule, rewrite); ``fixable_only_by_probe`` — only a neutral caption
+    or a swap of two views' captions fixes it (no caption text to correct); ``fixable_by_kind`` —
+    per edit kind, the failures some fix of that kind fixes (one failure counts under each kind
+    that fixes it)."""
+    fixed = [{o.edit.kind for o in b.search.fixes} for b in blames if b.fixable]
+    by_correction = sum(bool(kinds & set(CORRECTION_KINDS)) for kinds in fixed)
+    return {"fixable_by_correction": by_correction, "fixable_by_correction_share": share(by_correction),
+            "fixable_only_by_probe": len(fixed) - by_correction,
+            "fixable_by_kind": {k: n for k in EDIT_KINDS if (n := sum(k in kinds for kinds in fixed))}}
 
 
 def ledger_scores(blames: Sequence[EpisodeBlame]) -> dict[str, Any]:

@@ -50,7 +50,7 @@ def test_blame_stores_a_report_and_prints_the_summary(setup, capsys):
         assert {"instr_id", "step", "blamed", "fixable", "best_edit", "rerollout_success", "search"} <= set(episode)
     assert main(["blame", "--run", str(setup["lm_run"]), "--db", setup["url"]]) == 0  # every failure
     printed = capsys.readouterr().out
-    assert "fixable by one caption edit" in printed and "ledger precision by what chose the blamed views: " in printed
+    assert "fixable by one edit at the first wrong step (a caption correction" in printed and "ledger precision by what chose the blamed views: " in printed
     assert "only an edit that gives the teacher's choice is re-rolled)" in printed  # not a flip elsewhere that may succeed
     assert "culprits (corrupted captions whose restoration alone gives the teacher's choice): " in printed
 

@@ -282,3 +282,31 @@ def test_a_rewrite_longer_than_a_caption_may_be_is_no_candidate_edit(story):
     assert [e.description for e in edits] == [
         f"rule 'view -> stairs' on view {world.corrupted_key[2]}: 'a view of a view of a view' -> 'a stairs of a stairs of a stairs'"]
     assert all(len(text) <= MAX_CAPTION_CHARS for e in edits for _, text in e.overrides)
+
+
+def test_the_summary_splits_failures_fixed_by_a_caption_correction_from_those_only_a_probe_fixes(story):
+    """A failure only a swap (two views' captions exchanged) or a neutral caption fixes is no "one
+    caption edit" fix: the summary counts it apart, and says which kinds fix how many failures.
+    Here 1_0 goes wrong at a, where another view reads more of the instruction than the teacher's
+    (a swap or its neutral caption fixes it, no correction does); 1_2 a room rewrite fixes."""
+    from app.commands.blame import summary_text
+
+    world, _, _ = story
+    dataset = world.dataset
+    other = next(n for n in dataset.graph("synth01").neighbours("a") if n not in ("c", "e"))
+    lure = ("synth01", "a", view_towards(dataset, "synth01", "a", other))
+    captions = CaptionOverlay(world.captions, {lure: "walk north then climb stairs", world.corrupted_key: "walk somewhere"})
+    rollouts = run_rollouts(dataset, dataset.instructions("val_seen"), OverlapDecider(), captions=captions)
+    decider = OverlapDecider()
+    summary = blame_run(dataset, "val_seen", rollouts, decider, decider, world.truth, (), captions).summary()
+    assert summary["fixable"] == 2 and summary["fix_kinds"] == {"swap": 1, "rewrite": 1}
+    assert (summary["fixable_by_correction"], summary["fixable_only_by_probe"]) == (1, 1)
+    assert summary["fixable_by_correction_share"] == pytest.approx(1 / 3)
+    assert summary["fixable_by_kind"] == {"neutralise": 1, "swap": 1, "rewrite": 1}
+    text = summary_text(1, 1, summary)
+    assert "fixable by one caption edit" not in text
+    assert ("  fixable by one edit at the first wrong step (a caption correction, a neutral caption or a swap of two "
+            "views' captions): 2 (66.7%); by correcting one caption (restore, rule or rewrite): 1 (33.3%); only by a "
+            "neutral caption or a swap: 1; failures fixed by each kind: neutralise 1, swap 1, rewrite 1; without ground "
+            "truth: 2 (66.7%)") in text.split("\n")
+    assert "best fix by kind: swap 1, rewrite 1" in text
