@@ -56,6 +56,7 @@ def run(args: argparse.Namespace) -> int:
         episodes = [b.as_dict() for b in report.blames]
         report_id = record_blame(db, args.run, summary, episodes, config)
         fixes = _fixes(report.blames)
+        merges = proposal_merges(fixes, report.blames)
         proposed = (propose_fixes(db, inputs.dataset, fixes, args.propose, args.author, run_id=args.run)
                     if args.propose else [])
         events = [get_edit(db, edit_id) for edit_id in proposed]
@@ -66,8 +67,10 @@ def run(args: argparse.Namespace) -> int:
                "config": config, "episodes": episodes}
     text = summary_text(args.run, report_id, summary)
     if args.propose:
+        payload["proposal"] = merges
         text += "\n" + proposal_text(args.propose, events, len({fix.key for fix in fixes}), set_exists,
                                       fixable=summary["fixable"])
+        text += "".join("\n" + line for line in merge_lines(merges))
         contradicted = _contradicted(truth, {(e.scan, e.viewpoint, e.view): e.old_text for e in events}) if events else None
         if contradicted is not None:
             payload["ledger_contradicts"] = contradicted
@@ -113,6 +116,58 @@ def _fixes(blames) -> list[ProposedFix]:
             reason = f"blame {blame.instr_id} step {blame.step}: {best.edit.kind}{checked}"
             fixes += [ProposedFix(key, text, reason, blame.instr_id, blame.step) for key, text in best.edit.overrides]
     return fixes
+
+
+def proposal_merges(fixes: list[ProposedFix], blames) -> dict[str, Any]:
+    """How the failures' fixes (`_fixes`, in run order) become one proposal, where a view gets one
+    correction (`storage.propose_fixes` keeps a view's first fix): ``fixes``, the ``views`` they
+    touch, ``merged`` (fixes folded into an earlier failure's edit of the same view) and
+    ``conflicts``: each view two failures' fixes wanted different texts for, the ``kept`` fix and
+    the ``dropped`` ones, each saying whether the kept text fixes its step too (``kept_text_fixes``:
+    True/False where the flip search tried that very edit there, None where it did not)."""
+    by_view: dict[tuple[str, str, int], list[ProposedFix]] = {}
+    for fix in fixes:
+        by_view.setdefault(fix.key, []).append(fix)
+    searches = {(b.instr_id, b.step): b.search for b in blames}
+    conflicts = []
+    for key, group in by_view.items():
+        kept, dropped = group[0], [f for f in group[1:] if f.text != group[0].text]
+        if dropped:
+            conflicts.append({"scan": key[0], "viewpoint": key[1], "view": key[2], "kept": _fix_dict(kept),
+                              "dropped": [_fix_dict(f) | {"kept_text_fixes": _fixes_with(searches.get((f.instr_id, f.step)),
+                                                                                          key, kept.text)}
+                                          for f in dropped]})
+    return {"fixes": len(fixes), "views": len(by_view), "merged": len(fixes) - len(by_view), "conflicts": conflicts}
+
+
+def _fix_dict(fix: ProposedFix) -> dict[str, Any]:
+    return {"text": fix.text, "instr_id": fix.instr_id, "step": fix.step}
+
+
+def _fixes_with(search: Any, key: tuple[str, str, int], text: str) -> bool | None:
+    """Whether ``search`` tried the one-view edit ``key`` → ``text`` and it fixed the step (None: not tried)."""
+    tried = [o.fixed for o in (search.outcomes if search else ()) if o.edit.overrides == ((key, text),)]
+    return any(tried) if tried else None
+
+
+def merge_lines(merges: Mapping[str, Any]) -> list[str]:
+    """`proposal_merges` for people: how many fixes were merged into another's edit of the same view,
+    and each view two fixes wanted different texts for, naming it, what was kept and what was not."""
+    if not merges["merged"]:
+        return []
+    lines = [f"  {merges['fixes']} fix(es) touch {merges['views']} view(s): {merges['merged']} merged into an earlier "
+             "failure's fix of the same view (one correction per view)"]
+    for c in merges["conflicts"]:
+        kept = c["kept"]
+        lines.append(f"  view {c['scan']} {c['viewpoint']} {c['view']}: fixes disagree; proposed {kept['text']!r} "
+                     f"(blame {kept['instr_id']} step {kept['step']}); not proposed: " + "; ".join(
+                         f"{d['text']!r} (blame {d['instr_id']} step {d['step']}: the proposed text "
+                         f"{_KEPT_TEXT[d['kept_text_fixes']]})" for d in c["dropped"]))
+    return lines
+
+
+#: what `proposal_merges`' ``kept_text_fixes`` says of a dropped fix's step
+_KEPT_TEXT = {True: "fixes that step too", False: "does not fix that step", None: "was not tried there"}
 
 
 def _contradicted(truth: Any, replaced: dict[tuple[str, str, int], str]) -> int | None:

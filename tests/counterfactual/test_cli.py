@@ -153,7 +153,9 @@ def test_propose_then_the_loop_finetunes_re_evaluates_and_compares(setup, capsys
     url, run = setup["url"], str(setup["lm_run"])
     assert main(["blame", "--run", run, "--db", url, "--propose", "fixes", "--json"]) == 0
     payload = json.loads(capsys.readouterr().out)
-    proposed = payload["proposed"]
+    proposed, merges = payload["proposed"], payload["proposal"]  # how the failures' fixes became one proposal
+    assert merges["views"] == merges["fixes"] - merges["merged"] >= len(proposed)
+    assert all(c["kept"]["text"] != d["text"] for c in merges["conflicts"] for d in c["dropped"])
     if proposed:  # a generated world: the ledger says how many of the fixed views were captioned correctly
         assert 0 <= payload["ledger_contradicts"] <= len(proposed)
     if not proposed:

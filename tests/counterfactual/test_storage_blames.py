@@ -161,3 +161,37 @@ def test_a_proposal_is_one_transaction_its_fixes_and_their_set_items(stored):
     assert sorted(item.edit.id for item in set_items(db, "proposed")) == sorted(ids) == [e.id for e in list_edits(db)]
     again = propose_fixes(db, world.dataset, [fixes[0]._replace(text="a red door")], "proposed", "tester", run_id=run)
     assert len(commits) == 2 and again and again[0] in [e.id for e in list_edits(db)]
+
+
+def test_two_failures_fixing_one_view_with_different_texts_are_said_to_disagree(stored):
+    """1_0 and 1_2 go wrong at the same view: 1_0's best correction restores its true caption,
+    1_2's is a room rewrite ('a hallway'). One proposal holds one correction per view (the first
+    failure's), so 1_2's fix is not proposed, and the restored text does not fix 1_2: the merge
+    report names the view, both texts, and that; `--propose`'s lines say so rather than only
+    "proposed 1 correction edit(s)"."""
+    from app.commands.blame import _fixes, merge_lines, proposal_merges, proposal_text
+    from storage import get_edit, propose_fixes
+    from tests.counterfactual.world import TRUE_TEXT
+
+    world, _, db, run = stored
+    decider = OverlapDecider()
+    report = blame_run(world.dataset, "val_seen", stored_rollouts(db, run), decider, decider, world.truth,
+                       captions=world.captions)
+    fixes = _fixes(report.blames)
+    assert [(f.instr_id, f.key, f.text) for f in fixes] == [("1_0", world.corrupted_key, TRUE_TEXT),
+                                                             ("1_2", world.corrupted_key, "a hallway")]
+    ids = propose_fixes(db, world.dataset, fixes, "proposed", "tester", run_id=run)
+    assert [get_edit(db, i).new_text for i in ids] == [TRUE_TEXT]  # the first failure's text; 1_2's is not logged
+    merges = proposal_merges(fixes, report.blames)
+    scan, viewpoint, view = world.corrupted_key
+    assert merges == {"fixes": 2, "views": 1, "merged": 1, "conflicts": [
+        {"scan": scan, "viewpoint": viewpoint, "view": view, "kept": {"text": TRUE_TEXT, "instr_id": "1_0", "step": 1},
+         "dropped": [{"text": "a hallway", "instr_id": "1_2", "step": 1, "kept_text_fixes": False}]}]}
+    assert proposal_text("proposed", [get_edit(db, i) for i in ids], 1) == "  proposed 1 correction edit(s) as drafts in set 'proposed'"
+    assert merge_lines(merges) == [
+        "  2 fix(es) touch 1 view(s): 1 merged into an earlier failure's fix of the same view (one correction per view)",
+        f"  view {scan} {viewpoint} {view}: fixes disagree; proposed {TRUE_TEXT!r} (blame 1_0 step 1); not proposed: "
+        "'a hallway' (blame 1_2 step 1: the proposed text does not fix that step)"]
+    same = proposal_merges(fixes[:1] * 2, report.blames)
+    assert (same["merged"], same["conflicts"]) == (1, []) and len(merge_lines(same)) == 1
+    assert merge_lines(proposal_merges(fixes[:1], report.blames)) == []
