@@ -263,12 +263,11 @@ def blame_summary(blame: Mapping[str, Any]) -> str:
     source = "stored by langnav blame" if blame.get("stored") else "computed now"
     lines = [f"<b>first wrong step {esc(blame.get('step'))}</b> ({esc(source)}): the model chose "
              f"{esc(option(blame.get('choice')))}, the teacher {esc(option(blame.get('teacher_choice')))}; "
-             f"p(teacher) {float(blame.get('p_teacher_before') or 0):.3f}"]
+             f"p(teacher) {_p_teacher(blame, 'before')}"]
     best = blame.get("best_edit")
     if best:
-        after = blame.get("p_teacher_after")
         lines.append(f"best fix ({esc(best.get('kind'))}: {esc(best.get('description'))}) → p(teacher) "
-                     f"{float(after or 0):.3f}; re-rolled from there it "
+                     f"{_p_teacher(blame, 'after')}{_unmasked_note(blame)}; re-rolled from there it "
                      f"{'succeeds' if blame.get('rerollout_success') else 'still fails'}")
         for item in best.get("overrides", []):
             lines.append(f"&nbsp;&nbsp;{esc(item.get('viewpoint'))} view {esc(item.get('view'))} → "
@@ -281,6 +280,23 @@ def blame_summary(blame: Mapping[str, Any]) -> str:
     if blame.get("corrupted"):
         lines.append(f"{len(blame['corrupted'])} caption(s) of this step are corrupted in the world's ledger")
     return '<div class="ln-blame">' + "<br>".join(lines) + "</div>"
+
+
+def _p_teacher(blame: Mapping[str, Any], when: str) -> str:
+    """A blame's p(teacher) ``before`` or ``after`` its best fix: ``0.123``, or `MASKED_TEXT` where the
+    teacher's answer needs a token the model masks (``p_teacher_*_masked``; a blame stored before
+    langnav recorded it shows the number)."""
+    if blame.get(f"p_teacher_{when}_masked"):
+        return f'<span title="{MASKED_TITLE}">{MASKED_TEXT}</span>'
+    return f"{float(blame.get(f'p_teacher_{when}') or 0):.3f}"
+
+
+def _unmasked_note(blame: Mapping[str, Any]) -> str:
+    """Beside a best fix of a step whose teacher option was masked: it is the fix's text that lets
+    the teacher's answer be scored at all."""
+    if blame.get("p_teacher_before_masked") and blame.get("p_teacher_after_masked") is False:
+        return f" (from {MASKED_TEXT}: the edited answer needs no masked token)"
+    return ""
 
 
 def describe_filter(data: dict[str, Any]) -> str:

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from typing import Any, Sequence
 
 from core.counterfactual.context import StepContext, context_summary, step_context
-from core.counterfactual.decisions import Decider, option_probability
+from core.counterfactual.decisions import Decider, option_masked, option_probability
 from core.counterfactual.edits import EDIT_KINDS, CandidateEdit, candidate_edits, room_mentions
 from core.counterfactual.occlusion import NEUTRAL_CAPTION, Occlusion, occlusion
 from core.counterfactual.redecision import Rerollout, rerollout_from
@@ -107,6 +107,8 @@ class EpisodeBlame:
             "choice": self.search.before.choice, "teacher_choice": self.context.teacher_choice,
             "p_teacher_before": option_probability(self.search.before, self.context.teacher_choice),
             "p_teacher_after": best.p_teacher_after if best else None,
+            "p_teacher_before_masked": option_masked(self.search.before, self.context.teacher_choice),
+            "p_teacher_after_masked": option_masked(best.after, self.context.teacher_choice) if best else None,
             "reproduced": self.reproduced, "fixable": self.fixable, "best_edit": best.edit.as_dict() if best else None,
             "rerollout_success": self.rerollout_success,
             "rerollout": self.rerollout.as_dict() if self.rerollout else None,

@@ -62,6 +62,13 @@ def masked_positions(scores: Sequence[Any]) -> set[int]:
     return {i for i, value in enumerate(sums) if isinstance(value, (int, float)) and value <= MASKED_LOGP}
 
 
+def option_masked(decision: DecisionLike, index: int | None) -> bool:
+    """Whether the decision's option ``index`` (None = Stop) needs a token the model masks (its
+    probability exactly 0, `masked_positions`); False when it is not scored."""
+    position = next((i for i, s in enumerate(decision.scores) if s.index == index), None)
+    return position is not None and position in masked_positions(decision.scores)
+
+
 def probabilities(decision: DecisionLike) -> list[float]:
     """Probabilities in score order (candidates in candidate order, then Stop)."""
     return [float(s.probability) for s in decision.scores]

@@ -59,3 +59,41 @@ def test_a_run_of_a_model_masking_stop_shows_stop_masked_in_the_studio(tmp_path)
     assert result["before"][-1] == result["after"][-1] == 0.0
     assert [list(t.text)[-1] for t in figure.data] == [MASKED_TEXT, MASKED_TEXT]
     db.close()
+
+
+def test_a_blame_whose_teacher_option_is_masked_says_masked_not_p_0(tmp_path):
+    """A model masking a token of the teacher's answer at the first wrong step: blame's summary
+    read "p(teacher) 0.000" (what p < 0.0005 reads too). The blame records that the teacher's option
+    is masked (``p_teacher_before_masked``, ``p_teacher_after_masked``), the summary reads masked,
+    and the best fix, a truncation dropping the masked word, says it is scored from masked."""
+    pytest.importorskip("torch")
+    from app.studio.views import blame_summary
+    from core.counterfactual import blame_episode, step_context
+    from core.eval import rollout
+    from core.policy.lm import load_lm_policy
+    from core.world import Simulator
+    from tests import lm_fixtures
+    from tests.counterfactual.scripted import ScriptedPolicy
+    from tests.policy.test_masked_logits import _masking_model
+
+    dataset = lm_fixtures.world().dataset()
+    episode, k = dataset.episode("val_seen", "1_0")  # e -> a -> c -> d; this rollout goes a -> b
+    recorded = rollout(Simulator(dataset), ScriptedPolicy(["a", "b"]), episode, k)
+    context = step_context(dataset, episode, k, recorded, recorded.first_wrong_step)
+    teacher = context.panorama.candidates[context.teacher_choice].answer
+    assert teacher == "a hallway with a door"
+    tokenizer = lm_fixtures.tokenizer()
+    door = tokenizer(teacher, add_special_tokens=False)["input_ids"][-1]  # its last token: in no other option's answer, nor Stop's
+    with pytest.warns(Warning):  # the LangNavNote naming the masked token
+        policy = load_lm_policy(_masking_model(tmp_path / "masked", door), decode="score", threads=1)
+        data = blame_episode(dataset, policy, policy, episode, k, recorded).as_dict()
+    assert data["p_teacher_before"] == 0.0 and data["p_teacher_before_masked"] is True
+    assert data["best_edit"]["overrides"][0]["text"] == "a hallway" and data["p_teacher_after_masked"] is False
+    html = blame_summary(data)
+    headline, best = html.split("<br>")[:2]
+    assert MASKED_TEXT in headline and "p(teacher) 0.000" not in html
+    assert best.endswith(f" (from {MASKED_TEXT}: the edited answer needs no masked token); re-rolled from there it "
+                         + ("succeeds" if data["rerollout_success"] else "still fails"))
+    assert f"→ p(teacher) {data['p_teacher_after']:.3f} (from" in best
+    older = {k: v for k, v in data.items() if not k.endswith("_masked")}  # a blame stored before these keys
+    assert "p(teacher) 0.000" in blame_summary(older) and MASKED_TEXT not in blame_summary(older)
