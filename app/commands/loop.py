@@ -267,6 +267,7 @@ def run(args: argparse.Namespace) -> int:
                                   "replay_splits": manifest["filters"]["replay"]["splits"],
                                   "train_metrics": trained.get("metrics"), "run_a": args.run, "run_b": run_b,
                                   "max_steps": source.max_steps(), "captions": captions_read(source),
+                                  **_coverage(dataset, source, instructions),
                                   "same_split": compare_stored_runs(db, args.run, run_b)[0].as_dict(10)}
         if args.corrected_captions:
             result |= _caption_arms(db, dataset, models, instructions, adapter, args.set_name, args.run,
@@ -311,7 +312,7 @@ def summary_text(result: dict[str, Any], split: str, disjoint: str | None) -> st
     if disjoint and "disjoint" in result:
         a, b = result["disjoint_runs"]
         lines.append(comparison_line(f"run {a} vs run {b} ({disjoint}, disjoint{read})", result["disjoint"]))
-    lines += [f"  ({SCOPE_NOTE}; the adapter is one training run)", *_made_like_text(result)]
+    lines += [f"  ({SCOPE_NOTE}; the adapter is one training run)", *_made_like_text(result), *_coverage_text(result, split)]
     return "\n".join(lines + loop_warnings(result, split, disjoint))
 
 
@@ -344,6 +345,26 @@ def loop_warnings(result: dict[str, Any], split: str, disjoint: str | None) -> l
         warnings.append(f"warning: only {steps} optimizer step(s): the adapter has barely moved from where it started, "
                         "so the comparisons say little; raise --epochs")
     return warnings
+
+
+def _coverage(dataset: Dataset, source: RunSource, instructions: list) -> dict[str, Any]:
+    """How much of its split run A's comparisons cover: ``episodes_compared`` (run A's episodes, what
+    every arm on its split re-evaluates), ``split_episodes`` (the split's) and ``run_a_imported``
+    (an imported run keeps only its records' episodes, `storage.ingest`)."""
+    return {"episodes_compared": len(instructions), "split_episodes": len(dataset.instructions(source.split)),
+            "run_a_imported": "imported_from" in (source.config or {})}
+
+
+def _coverage_text(result: dict[str, Any], split: str) -> list[str]:
+    """The line saying the comparisons on run A's split cover only part of it (none: all of it, or
+    a result stored before langnav counted it)."""
+    compared, total = result.get("episodes_compared"), result.get("split_episodes")
+    if compared is None or total is None or compared >= total:
+        return []
+    why = ("an imported run keeps only its records' episodes" if result.get("run_a_imported")
+           else f"run {result['run_a']} holds only those (eval --limit or --scans)")
+    return [f"  (every {split} comparison covers run {result['run_a']}'s {compared} of the {total} episodes of {split}: "
+            f"{why}; not a result on the whole split)"]
 
 
 def _made_like_text(result: dict[str, Any]) -> list[str]:

@@ -478,3 +478,46 @@ def test_a_loop_stopped_by_its_time_cap_says_so(setup, capsys, tmp_path):
         f"warning: training stopped at --max-minutes 0.002 after {result['train_steps']} of {training['planned_steps']} "
         "planned optimizer step(s): the adapter is not what the loop was asked to train; raise --max-minutes")
     assert not any("raise --epochs" in w for w in loop_warnings(result, "val_unseen", None))
+
+
+def test_the_loop_on_an_imported_run_says_how_many_episodes_of_the_split_it_compares(setup, capsys, tmp_path):
+    """An imported run keeps only its records' episodes (`storage.ingest`): the loop re-evaluated
+    and compared that one episode of val_unseen's and printed its SR lines as if of the split. It
+    now says, and `--json` holds, how many of the split's episodes the comparisons cover."""
+    import shutil
+
+    from storage import episode_steps, list_runs, record_edit
+    from storage.browse import run_episodes
+
+    source = f"sqlite:///{tmp_path / 'source.db'}"
+    shutil.copy(setup["root"] / "studio.db", tmp_path / "source.db")
+    dataset = Dataset(setup["root"] / "world")
+    db = open_database(source)
+    try:
+        episode = run_episodes(db, setup["lm_run"])[0]
+        step = episode_steps(db, setup["lm_run"], episode.instr_id)[0]
+        scan = dataset.episode("val_unseen", episode.instr_id)[0].scan
+        edit = record_edit(db, dataset, scan, step["viewpoint"], step["candidates"][0]["view"], "a red kitchen with a stove",
+                           scope="correction", author="ann", decision_id=step["id"])
+        accepted_set(db, "fix", [edit.id])
+    finally:
+        db.close()
+    assert main(["export", "--set", "fix", "--out", str(tmp_path / "export"), "--db", source]) == 0
+    target = f"sqlite:///{tmp_path / 'target.db'}"
+    assert main(["import", str(tmp_path / "export" / "records.jsonl"), "--db", target]) == 0
+    capsys.readouterr()
+    db = open_database(target)
+    try:
+        (imported,) = [r.id for r in list_runs(db)]
+    finally:
+        db.close()
+    out, total = tmp_path / "loop", len(dataset.instructions("val_unseen"))
+    assert main(["loop", "--set", "fix", "--run", str(imported), "--out", str(out), "--db", target, "--epochs", "1",
+                 "--allow-eval-splits", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert (result["episodes_compared"], result["split_episodes"], result["run_a_imported"]) == (1, total, True)
+    assert result["same_split"]["shared"] == 1
+    assert (f"  (every val_unseen comparison covers run {imported}'s 1 of the {total} episodes of val_unseen: an imported "
+            "run keeps only its records' episodes; not a result on the whole split)") in loop_text(result, "val_unseen", None).splitlines()
+    whole = {**result, "episodes_compared": total, "run_a_imported": False}
+    assert "not a result on the whole split" not in loop_text(whole, "val_unseen", None)
