@@ -185,7 +185,8 @@ def share_text(value: Any) -> str:
 
 def summary_text(run: int, report_id: int, summary: Mapping[str, Any]) -> str:
     """The blame summary for people."""
-    lines = [f"blame of run {run} (report {report_id}): {summary['blamed']} of {summary['failures']} failure(s) blamed",
+    lines = [f"blame of run {run} (report {report_id}): {summary['blamed']} of {summary['failures']} failure(s) blamed"
+             + _unblamed_text(summary), *_not_reproduced_line(summary),
              fixable_line(summary),
              f"  re-rollout with that edit succeeds: {summary['rerollout_success']} ({share_text(summary['rerollout_success_share'])}; "
              "only an edit that gives the teacher's choice is re-rolled)",
@@ -206,6 +207,27 @@ def summary_text(run: int, report_id: int, summary: Mapping[str, Any]) -> str:
             f"{basis} {share_text(v['precision'])} ({v['hits']} of {v['blamed_views']})" for basis, v in ledger["by_basis"].items()))
         lines.append(culprit_line(ledger["culprits"]))
     return "\n".join(lines)
+
+
+def _unblamed_text(summary: Mapping[str, Any]) -> str:
+    """Why failures were not blamed (step cap, ``--limit``) and what the shares below are of."""
+    skipped = summary.get("skipped", 0)
+    rest = summary["failures"] - summary["blamed"] - skipped
+    parts = ([f"{skipped} skipped (failed without leaving the teacher's path: the step cap)"] if skipped else []) + (
+        [f"{rest} not blamed (--limit)"] if rest > 0 else [])
+    shares = f"shares below are of the {summary['blamed']} blamed"
+    return f" ({'; '.join(parts + [shares])})" if parts else f" ({shares})"
+
+
+def _not_reproduced_line(summary: Mapping[str, Any]) -> list[str]:
+    """The blamed failures whose first wrong step, re-decided unedited, takes the teacher's choice
+    (another model, decode mode or captions than the run's): no edit was tried, so not fixable."""
+    n = summary.get("not_reproduced")
+    if not n:
+        return []
+    return [f"  not reproduced: {n} of the {summary['blamed']}: re-decided unedited, the first wrong step takes the "
+            "teacher's choice (not the run's model, decode mode or captions?), so no edit was tried and each counts "
+            "as not fixable"]
 
 
 def fixable_line(summary: Mapping[str, Any]) -> str:

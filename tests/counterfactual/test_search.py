@@ -310,3 +310,22 @@ def test_the_summary_splits_failures_fixed_by_a_caption_correction_from_those_on
             "neutral caption or a swap: 1; failures fixed by each kind: neutralise 1, swap 1, rewrite 1; without ground "
             "truth: 2 (66.7%)") in text.split("\n")
     assert "best fix by kind: swap 1, rewrite 1" in text
+
+
+def test_the_summary_text_says_what_its_shares_are_of_and_which_failures_were_not_reproduced(story):
+    """Blamed under other captions than the run's (1_0's corrupted caption restored), 1_0's first
+    wrong step takes the teacher's choice: no edit is tried and it counts as not fixable. The
+    summary counted it (``not_reproduced``) but its text never said so, nor that its shares are of
+    the blamed failures, not of all failures (``--limit``)."""
+    from app.commands.blame import summary_text
+
+    world, _, rollouts = story
+    restored = CaptionOverlay(world.captions, {world.corrupted_key: TRUE_TEXT})
+    decider = OverlapDecider()
+    summary = blame_run(world.dataset, "val_seen", rollouts, decider, decider, world.truth, (), restored, limit=2).summary()
+    assert (summary["failures"], summary["blamed"], summary["not_reproduced"]) == (3, 2, 1)
+    first, second = summary_text(4, 5, summary).split("\n")[:2]
+    assert first == "blame of run 4 (report 5): 2 of 3 failure(s) blamed (1 not blamed (--limit); shares below are of the 2 blamed)"
+    assert second.startswith("  not reproduced: 1 of the 2: re-decided unedited, the first wrong step takes the teacher's choice")
+    whole = summary_text(4, 5, {**summary, "failures": 2, "not_reproduced": 0}).split("\n")
+    assert whole[0].endswith("2 of 2 failure(s) blamed (shares below are of the 2 blamed)") and "not reproduced" not in whole[1]
