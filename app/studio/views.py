@@ -264,6 +264,7 @@ def blame_summary(blame: Mapping[str, Any]) -> str:
     lines = [f"<b>first wrong step {esc(blame.get('step'))}</b> ({esc(source)}): the model chose "
              f"{esc(option(blame.get('choice')))}, the teacher {esc(option(blame.get('teacher_choice')))}; "
              f"p(teacher) {_p_teacher(blame, 'before')}"]
+    lines += _not_reproduced(blame, option)
     best = blame.get("best_edit")
     if best:
         lines.append(f"best fix ({esc(best.get('kind'))}: {esc(best.get('description'))}) → p(teacher) "
@@ -272,7 +273,7 @@ def blame_summary(blame: Mapping[str, Any]) -> str:
         for item in best.get("overrides", []):
             lines.append(f"&nbsp;&nbsp;{esc(item.get('viewpoint'))} view {esc(item.get('view'))} → "
                          f"<b>{esc(item.get('text'))}</b>")
-    else:
+    elif blame.get("choice") != blame.get("teacher_choice"):
         lines.append("no single caption edit tried here makes the teacher's choice win")
     for item in blame.get("blamed", []):
         lines.append(f"blamed caption: {esc(item.get('viewpoint'))} view {esc(item.get('view'))}: "
@@ -280,6 +281,19 @@ def blame_summary(blame: Mapping[str, Any]) -> str:
     if blame.get("corrupted"):
         lines.append(f"{len(blame['corrupted'])} caption(s) of this step are corrupted in the world's ledger")
     return '<div class="ln-blame">' + "<br>".join(lines) + "</div>"
+
+
+def _not_reproduced(blame: Mapping[str, Any], option: Any) -> list[str]:
+    """Where the model, re-deciding the step unedited, does not make the run's recorded choice: say
+    so, and, where it now takes the teacher's, that no edit was tried (the step is not wrong now)."""
+    if blame.get("reproduced") is not False:
+        return []
+    recorded = (blame.get("context") or {}).get("recorded_choice")
+    line = (f"the run recorded {esc(option(recorded))}: re-decided now the model chooses {esc(option(blame.get('choice')))} "
+            "(not the run's model, decode mode or captions?)")
+    if blame.get("choice") == blame.get("teacher_choice"):
+        line += ", the teacher's choice: the step is not wrong now, so no edit was tried"
+    return [line]
 
 
 def _p_teacher(blame: Mapping[str, Any], when: str) -> str:

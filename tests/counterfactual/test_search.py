@@ -329,3 +329,23 @@ def test_the_summary_text_says_what_its_shares_are_of_and_which_failures_were_no
     assert second.startswith("  not reproduced: 1 of the 2: re-decided unedited, the first wrong step takes the teacher's choice")
     whole = summary_text(4, 5, {**summary, "failures": 2, "not_reproduced": 0}).split("\n")
     assert whole[0].endswith("2 of 2 failure(s) blamed (shares below are of the 2 blamed)") and "not reproduced" not in whole[1]
+
+
+def test_the_studio_s_blame_of_a_step_not_reproduced_says_so_not_that_no_edit_fixes_it(story):
+    """Re-decided under other captions than the run's, 1_0's first wrong step takes the teacher's
+    choice: the studio's blame read 'the model chose #0, the teacher #0' then 'no single caption edit
+    tried here makes the teacher's choice win', though none was tried (the step is not wrong now)."""
+    from app.studio.views import blame_summary
+
+    world, _, rollouts = story
+    episode, k = world.dataset.episode("val_seen", "1_0")
+    restored = CaptionOverlay(world.captions, {world.corrupted_key: TRUE_TEXT})
+    decider = OverlapDecider()
+    data = blame_episode(world.dataset, decider, decider, episode, k, rollouts[0], world.truth, captions=restored).as_dict()
+    assert data["reproduced"] is False and data["choice"] == data["teacher_choice"] == 0
+    lines = blame_summary(data).split("<br>")
+    assert lines[1] == ("the run recorded Stop: re-decided now the model chooses #0 (not the run's model, decode mode or "
+                        "captions?), the teacher's choice: the step is not wrong now, so no edit was tried")
+    assert "no single caption edit tried here" not in blame_summary(data)
+    fixed = blame_episode(world.dataset, decider, decider, episode, k, rollouts[0], world.truth, captions=world.captions)
+    assert fixed.reproduced and "re-decided now" not in blame_summary(fixed.as_dict())
