@@ -3,7 +3,8 @@
 At the first step where the recorded choice leaves the teacher's path: occlusion of every
 caption, a flip search over candidate edits, and — for the best fix — a re-rollout from that
 step under the edit. *Blamed* captions are chosen without ground truth: the views edited by the
-best truth-free fix, else the caption whose occlusion most lowers the (wrong) choice.
+best truth-free fix, else the caption whose occlusion most lowers the (wrong) choice; none at a
+step the decider, re-run, no longer gets wrong.
 """
 
 from __future__ import annotations
@@ -176,7 +177,12 @@ def _room(context: StepContext, truth: CaptionTruth | None, key: ViewKey) -> str
 
 
 def _blamed(search: FlipSearch, occluded: Occlusion, wrong: bool) -> tuple[tuple[ViewKey, ...], str]:
-    fix = search.best_without_truth if wrong else None
+    """The views the best truth-free fix edits, else the caption whose occlusion most lowers the
+    wrong choice; none where the re-decided step is not wrong (it takes the teacher's choice: the
+    occlusion there ranks the captions that most support the right choice, no culprit)."""
+    if not wrong:
+        return (), "occlusion"
+    fix = search.best_without_truth
     if fix is not None:
         return tuple(fix.edit.keys()), "flip"
     ranked = occluded.ranked()

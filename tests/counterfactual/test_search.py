@@ -111,6 +111,9 @@ def test_blame_of_a_step_the_decider_no_longer_gets_wrong_tries_no_fix(story):
     assert blame.search.best is None and blame.rerollout is None and blame.as_dict()["best_edit"] is None
     assert decider.calls == 1 + len(blame.context.view_keys())  # the decision and its occlusions only
     assert blame.corrupted == ()  # the corrupted view reads its true text here
+    # nothing is blamed: the occlusion of the (right) choice ranks the captions that support it, and
+    # blaming its top one counted a helpful caption in the ledger's precision and the top words
+    assert blame.blamed == () and blame.blamed_rooms == () and blame.blamed_words() == []
 
 
 def test_batch_blame_summary_and_ledger_scores(story):
@@ -343,7 +346,7 @@ def test_the_studio_s_blame_of_a_step_not_reproduced_says_so_not_that_no_edit_fi
     decider = OverlapDecider()
     data = blame_episode(world.dataset, decider, decider, episode, k, rollouts[0], world.truth, captions=restored).as_dict()
     assert data["reproduced"] is False and data["choice"] == data["teacher_choice"] == 0
-    lines = blame_summary(data).split("<br>")
+    lines = blame_summary(data).removesuffix("</div>").split("<br>")
     assert lines[1] == ("the run recorded Stop: re-decided now the model chooses #0 (not the run's model, decode mode or "
                         "captions?), the teacher's choice: the step is not wrong now, so no edit was tried")
     assert "no single caption edit tried here" not in blame_summary(data)
