@@ -1,14 +1,17 @@
 """Serving a built studio: the ``launch()`` arguments every launch uses (CLI, tests, benchmark).
 
-Gradio 6 takes ``css`` at ``launch()``; the studio also never shares (no tunnel), hides the API
+Gradio 6 takes ``css`` and ``theme`` at ``launch()``; the studio also never shares (no tunnel), hides the API
 page and binds where it is told (127.0.0.1 unless the user asks otherwise).
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from app.studio.views import STYLE
+
+if TYPE_CHECKING:  # gradio is imported when a theme is built, not with this module
+    import gradio as gr
 
 #: The step scrubber by keyboard. Gradio's slider commits a step (its ``release`` event) only
 #: when the mouse lets go of the bar or the number box loses focus: here Enter in the number box
@@ -42,10 +45,26 @@ document.addEventListener("keyup", (event) => {
 </script>"""
 
 
+def studio_theme() -> gr.themes.Base:
+    """Gradio's default theme with text that meets WCAG 2's contrast minimum (4.5:1): the primary
+    buttons a darker orange of the same hue (white on the default ``primary_500`` is 2.8:1, on its
+    hover ``primary_600`` 3.6:1; on ``primary_700`` 5.2:1, hovered ``primary_800`` 7.3:1), and
+    softer text (the footer, a slider's bounds, block info) one grey darker (``neutral_500``,
+    4.8:1 on white, where the default ``neutral_400`` is 1.9:1)."""
+    import gradio as gr
+
+    return gr.themes.Default().set(
+        button_primary_background_fill="*primary_700", button_primary_background_fill_dark="*primary_700",
+        button_primary_background_fill_hover="*primary_800", button_primary_background_fill_hover_dark="*primary_800",
+        button_primary_border_color="*primary_700", button_primary_border_color_dark="*primary_700",
+        button_primary_border_color_hover="*primary_800", button_primary_border_color_hover_dark="*primary_800",
+        body_text_color_subdued="*neutral_500")
+
+
 def launch_kwargs(extra: dict[str, Any] | None = None, export_dir: Any = None) -> dict[str, Any]:
-    """Keyword arguments of ``Blocks.launch``: studio CSS, no sharing, no server-side rendering,
-    127.0.0.1 by default; ``export_dir`` is allowed for downloads."""
-    settings: dict[str, Any] = {"css": STYLE, "head": STEP_KEYS, "share": False, "server_name": "127.0.0.1", "ssr_mode": False,
-                                "footer_links": ["gradio"], "allowed_paths": [str(export_dir)] if export_dir else []}
+    """Keyword arguments of ``Blocks.launch``: studio CSS and theme (`studio_theme`), no sharing,
+    no server-side rendering, 127.0.0.1 by default; ``export_dir`` is allowed for downloads."""
+    settings: dict[str, Any] = {"css": STYLE, "theme": studio_theme(), "head": STEP_KEYS, "share": False,
+                                "server_name": "127.0.0.1", "ssr_mode": False, "footer_links": ["gradio"], "allowed_paths": [str(export_dir)] if export_dir else []}
     settings.update(extra or {})
     return settings

@@ -1,8 +1,9 @@
 """Accessibility of the studio's own markup, checked with axe-core in Debian's Chromium.
 
-Each test runs one axe rule on a page state where the studio's HTML is on screen. Gradio's own
-components are left out (their violations are Gradio's, not ours). Skipped, with the reason,
-where Chromium or axe-core (``npm install axe-core@4``) is missing.
+Each test runs one axe rule on a page state where the studio's HTML is on screen. Most leave
+Gradio's own components out (their violations are Gradio's, not ours); contrast is checked over
+the whole page, since the studio's theme (app.studio.launch.studio_theme) sets Gradio's colours.
+Skipped, with the reason, where Chromium or axe-core (``npm install axe-core@4``) is missing.
 """
 
 from __future__ import annotations
@@ -61,3 +62,25 @@ def test_the_re_rollout_metrics_table_has_no_empty_header(launched_studio):
         assert axe_violations(page, ["empty-table-header", "th-has-data-cells", "scope-attr-valid"],
                               within=["#rerollout-metrics"]) == []
         assert page.locator("#rerollout-metrics th[scope=col]").first.inner_text() == "trajectory"
+
+
+TABS_AFTER_REPLAY = ["Corrections", "Sweeps", "Compare"]
+
+
+def test_no_text_on_any_tab_falls_below_the_contrast_minimum_gradios_included(launched_studio):
+    """The whole page, Gradio's components and footer included, on Browse, on Replay with an
+    episode open (and its primary button hovered) and on each later tab."""
+    url, _ = launched_studio
+    with chromium() as browser:
+        page = new_page(browser, url)
+        found = {"Browse": axe_violations(page, ["color-contrast"])}
+        open_episode_by_row(page, 0)
+        found["Replay"] = axe_violations(page, ["color-contrast"])
+        page.locator("#rerun-decision").hover()
+        page.wait_for_timeout(400)  # past the button's colour transition
+        found["Replay, re-run hovered"] = axe_violations(page, ["color-contrast"], within=["#rerun-decision"])
+        for tab in TABS_AFTER_REPLAY:
+            page.get_by_role("tab", name=tab).click()
+            page.wait_for_timeout(500)
+            found[tab] = axe_violations(page, ["color-contrast"])
+        assert {tab: [node["target"] for v in found[tab] for node in v["nodes"]] for tab in found if found[tab]} == {}

@@ -3,7 +3,8 @@
 its background, and every coloured text on white (the cards, the page) and on the background its
 own rule sets. The
 browser test (test_browser_a11y.py) checks the tags a page shows with axe-core; this one also
-covers the tags only some worlds show (shared view, identical caption, ledger: correct)."""
+covers the tags only some worlds show (shared view, identical caption, ledger: correct). The
+theme's primary buttons (and their hover and dark fills) and its subdued text are checked too."""
 
 from __future__ import annotations
 
@@ -67,3 +68,31 @@ def test_each_coloured_text_meets_the_minimum_on_white_and_on_its_own_background
     own = rules()[selector].get("background")
     for background in ["#ffffff"] + ([own] if own else []):
         assert contrast(colour, background) >= MINIMUM, f"{selector}: {colour} on {background}"
+
+
+def theme_colour(theme, name: str) -> str:
+    """A theme variable's colour, ``*name`` references followed (``white`` as ``#ffffff``)."""
+    value = getattr(theme, name)
+    while value.startswith("*"):
+        value = getattr(theme, value[1:])
+    return {"white": "#ffffff"}.get(value, value)
+
+
+@pytest.mark.parametrize("mode", ["", "_dark"])
+def test_the_primary_buttons_text_meets_the_minimum_on_their_fill_and_their_hover_fill(mode):
+    from app.studio.launch import studio_theme
+
+    theme = studio_theme()
+    for state in ("", "_hover"):
+        text = theme_colour(theme, f"button_primary_text_color{state}{mode}")
+        fill = theme_colour(theme, f"button_primary_background_fill{state}{mode}")
+        assert contrast(text, fill) >= MINIMUM, f"primary button{state}{mode}: {text} on {fill}"
+
+
+def test_subdued_text_meets_the_minimum_on_the_page_and_block_backgrounds():
+    from app.studio.launch import studio_theme
+
+    theme = studio_theme()
+    text = theme_colour(theme, "body_text_color_subdued")
+    for background in ("body_background_fill", "background_fill_primary", "block_background_fill"):
+        assert contrast(text, theme_colour(theme, background)) >= MINIMUM, f"subdued {text} on {background}"
