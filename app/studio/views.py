@@ -39,6 +39,7 @@ STYLE = """
 .ln-metrics td,.ln-metrics th{padding:2px 10px;text-align:right}
 code.ln-greedy{overflow-wrap:anywhere;white-space:pre-wrap}
 .ln-instruction,#pending,#badge,#blame-summary,#sweep-summary,#curation-status{overflow-wrap:anywhere}
+.gradio-container input[type=range]:focus-visible{outline:2px solid #0969da;outline-offset:2px}
 """
 
 

@@ -84,3 +84,34 @@ def test_no_text_on_any_tab_falls_below_the_contrast_minimum_gradios_included(la
             page.wait_for_timeout(500)
             found[tab] = axe_violations(page, ["color-contrast"])
         assert {tab: [node["target"] for v in found[tab] for node in v["nodes"]] for tab in found if found[tab]} == {}
+
+
+def pixels_changed_by_key(page, key: str, selector: str) -> int:
+    """How many pixels of the element ``selector`` (its screenshot) change when ``key`` is
+    pressed: the focus moving onto it (or into it) from outside, 0 says that focus cannot be seen."""
+    import io
+
+    import numpy as np
+    from PIL import Image
+
+    def shot():
+        image = Image.open(io.BytesIO(page.locator(selector).first.screenshot(animations="disabled")))
+        return np.asarray(image.convert("RGB")).astype(int)
+
+    before = shot()
+    page.keyboard.press(key)
+    page.wait_for_timeout(300)
+    return int((np.abs(shot() - before).sum(axis=2) > 30).sum())
+
+
+def test_the_keyboard_focus_can_be_seen_on_the_step_bar(launched_studio):
+    """The step scrubber's bar, reached with the keyboard (Shift+Tab from "next"), which the
+    arrow keys move (app.studio.launch.STEP_KEYS): Gradio draws no focus ring on a slider's bar,
+    the studio's stylesheet does."""
+    url, _ = launched_studio
+    with chromium() as browser:
+        page = new_page(browser, url)
+        open_episode_by_row(page, 0)
+        page.locator("#next-step").focus()
+        assert pixels_changed_by_key(page, "Shift+Tab", "#step-slider") >= 100
+        assert page.evaluate("() => document.activeElement.matches('#step-slider input[type=range]')")
