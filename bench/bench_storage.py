@@ -124,6 +124,17 @@ def insert_edits(db, dataset_id: int, pool: list, count: int, rng: random.Random
     return groups, authors
 
 
+def advance_sequences(db, tables: tuple[str, ...] = ("caption_edits", "correction_sets", "counterfactual_results")) -> None:
+    """On PostgreSQL, move each table's id sequence past the ids the bulk inserts gave explicitly
+    (else the studio's next insert takes id 1 and fails as a duplicate); SQLite needs nothing."""
+    if db.dialect != "postgresql":
+        return
+    with db.engine.begin() as connection:
+        for table in tables:
+            connection.exec_driver_sql(f"SELECT setval(pg_get_serial_sequence('{table}', 'id'), "
+                                       f"(SELECT coalesce(max(id), 0) + 1 FROM {table}), false)")
+
+
 def insert_curation(db, groups: dict[tuple[int, str], int], authors: list[str], count: int, records: int,
                     rng: random.Random) -> None:
     """An export set with one accepted item per record group; other sets with mixed states."""
@@ -156,6 +167,7 @@ def insert_curation(db, groups: dict[tuple[int, str], int], authors: list[str], 
             session.connection().execute(CounterfactualEditRow.__table__.insert(), links[start:start + BATCH])
 
     db.write(write)
+    advance_sequences(db)
 
 
 def percentiles(samples: list[float]) -> dict[str, float]:
@@ -283,7 +295,7 @@ def main() -> int:
     parser.add_argument("--edits", type=int, default=1_000_000)
     parser.add_argument("--records", type=int, default=100_000)
     parser.add_argument("--repeats", type=int, default=200, help="samples per query")
-    parser.add_argument("--url", default=None, help="database URL (default: a new SQLite file in a temp dir)")
+    parser.add_argument("--url", "--db", default=None, help="database URL (default: a new SQLite file in a temp dir)")
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--keep", action="store_true", help="keep the temp dir (database and export) and print its path")
     parser.add_argument("--only", choices=("export",), help="measure only this part, on the database at --url")

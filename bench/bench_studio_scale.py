@@ -2,9 +2,10 @@
 side by side: a real R2R split's run with a large edit log and many correction sets.
 
     .venv/bin/python bench/bench_studio_scale.py [--data ../shared/data/r2r] [--split val_seen]
-        [--edits 100000] [--records 10000] [--repeats 5] [--export]
+        [--edits 100000] [--records 10000] [--repeats 5] [--export] [--db URL]
 
-Records a random walk of every instruction of the split into a temporary SQLite database (its
+Records a random walk of every instruction of the split into a temporary SQLite database (or the
+empty database at ``--db``, e.g. ``postgresql+psycopg://user@/name?host=/socket/dir``; its
 decisions offer real captions; no model is needed), appends ``--edits`` edit events and 11
 correction sets as bench/bench_storage.py makes them (``--records`` accepted items in one set,
 three times as many items spread over ten others), then times, each median of ``--repeats``:
@@ -114,11 +115,12 @@ def main() -> int:
     parser.add_argument("--edits", type=int, default=100_000)
     parser.add_argument("--records", type=int, default=10_000)
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--db", default=None, help="an empty database to fill (default: a fresh SQLite file in a temp dir)")
     parser.add_argument("--export", action="store_true", help="also time an export of the largest set (tens of seconds)")
     args = parser.parse_args()
     dataset = Dataset(args.data)
     with tempfile.TemporaryDirectory() as folder:
-        db, run_id = grown_database(dataset, args.split, f"sqlite:///{folder}/scale.db", args.edits, args.records)
+        db, run_id = grown_database(dataset, args.split, args.db or f"sqlite:///{folder}/scale.db", args.edits, args.records)
         config = StudioConfig(dataset=dataset, database=db, policy_factory=lambda: None)
         studio, curation = Studio(config), Curation(config)
         split = args.split
@@ -127,7 +129,8 @@ def main() -> int:
         print(f"{args.data} {args.split}: run of {len(studio.episode_rows(run_id))} episodes, {args.edits:,} edits, "
               f"{len(sets)} sets of {sum(sets.values()):,} items (largest {largest!r}: {sets[largest]:,}); "
               f"{platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, "
-              f"1-min load {os.getloadavg()[0]:.2f}")
+              f"1-min load {os.getloadavg()[0]:.2f}; {db.dialect}")
+        print(f"  storage.browse.rows_key  {_ms(lambda: rows_key(db, run_id), args.repeats):8.1f} ms")
         old = Studio(config)  # before: the whole edit log folded and the corrected views' steps read on each rebuild
         old._offerings = lambda run, key: None  # noqa: SLF001
 
