@@ -233,9 +233,11 @@ def probes_among(db: Database, edit_ids: list[int]) -> int:
 
 
 def set_names(db: Database) -> list[str]:
-    """Names of every correction set, alphabetically."""
+    """Names of every correction set in code-point order (``sorted``: "B" before "a"), the same on
+    SQLite and on PostgreSQL whatever the database's collation (an ICU or ``en_US`` one sorted
+    "a", "B" where SQLite's binary one sorts "B", "a")."""
     with db.read() as session:
-        return list(session.scalars(select(CorrectionSetRow.name).order_by(CorrectionSetRow.name)))
+        return sorted(session.scalars(select(CorrectionSetRow.name)))
 
 
 @dataclass(frozen=True)

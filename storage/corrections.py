@@ -303,7 +303,7 @@ def set_items(db: Database, name: str, statuses: Iterable[str] | None = None,
 
 
 def memberships(db: Database, edit_ids: Iterable[int]) -> dict[int, list[tuple[str, str, str]]]:
-    """Edit id → (set name, status, review) of every set holding that edit, sets in name order,
+    """Edit id → (set name, status, review) of every set holding that edit, sets in name (code-point) order,
     for the given edits only (one query over the items' ``edit_id`` index, in chunks: a page of
     the edit log costs its own items, not every set's); edits in no set are absent."""
     ids = sorted(set(edit_ids))
@@ -313,10 +313,10 @@ def memberships(db: Database, edit_ids: Iterable[int]) -> dict[int, list[tuple[s
             rows = session.execute(
                 select(CorrectionItemRow.edit_id, CorrectionSetRow.name, CorrectionItemRow.status, CorrectionItemRow.review)
                 .join(CorrectionSetRow, CorrectionSetRow.id == CorrectionItemRow.set_id)
-                .where(CorrectionItemRow.edit_id.in_(ids[start:start + CHUNK])).order_by(CorrectionSetRow.name))
+                .where(CorrectionItemRow.edit_id.in_(ids[start:start + CHUNK])))
             for edit_id, name, status, review in rows:
                 found.setdefault(edit_id, []).append((name, status, review))
-    return found
+    return {edit_id: sorted(sets) for edit_id, sets in found.items()}  # code-point order on every collation
 
 
 def items_datasets(db: Database, items: Iterable[CorrectionItem]) -> dict[str, str]:
