@@ -16,6 +16,10 @@ from typing import Any, Mapping, Sequence
 
 from core.textfiles import reveal_controls
 
+#: The studio's stylesheet, written for Gradio's light theme; the ``.dark`` rules (Gradio puts
+#: ``dark`` on <body> in its dark theme) give the cards, the instruction and the grey texts the
+#: theme's dark fills and subdued text. One selector per ``.dark`` rule: Gradio's CSS prefixer
+#: keeps ``.dark`` in front of only the first selector of a list (the others never match).
 STYLE = """
 .ln-cards{display:flex;flex-wrap:wrap;gap:10px}
 .ln-card{width:200px;border:2px solid #d0d7de;border-radius:8px;padding:6px;background:#fff;font-size:13px}
@@ -40,6 +44,11 @@ STYLE = """
 code.ln-greedy{overflow-wrap:anywhere;white-space:pre-wrap}
 .ln-instruction,#pending,#badge,#blame-summary,#sweep-summary,#curation-status{overflow-wrap:anywhere}
 .gradio-container input[type=range]:focus-visible{outline:2px solid #0969da;outline-offset:2px}
+.dark .ln-card{background:var(--background-fill-secondary)}.dark .ln-instruction{background:var(--background-fill-secondary)}
+.dark .ln-crop{background:var(--background-fill-primary)}
+.dark .ln-textcard{background:var(--background-fill-primary);color:var(--body-text-color-subdued)}
+.dark .ln-details summary{color:var(--body-text-color-subdued)}.dark .ln-dir{color:var(--body-text-color-subdued)}
+.dark .ln-old{color:var(--body-text-color-subdued)}.dark .ln-true{color:#d2a8ff}
 """
 
 

@@ -45,10 +45,12 @@ def chromium() -> Iterator[object]:
 
 
 def new_page(browser, url: str, dialogs: list[str] | None = None, width: int = 1400, height: int = 1000,
-             ready: str | None = "[data-testid='cell-0-0']"):
+             ready: str | None = "[data-testid='cell-0-0']", color_scheme: str = "light"):
     """A fresh context and page at ``url``, waiting for ``ready`` (default: the episodes table's
-    first cell). Any JavaScript dialog (an XSS symptom) is recorded in ``dialogs`` and dismissed."""
-    context = browser.new_context(viewport={"width": width, "height": height}, accept_downloads=True)
+    first cell). Any JavaScript dialog (an XSS symptom) is recorded in ``dialogs`` and dismissed.
+    ``color_scheme`` is the one the browser prefers: ``"dark"`` makes Gradio serve its dark theme."""
+    context = browser.new_context(viewport={"width": width, "height": height}, accept_downloads=True,
+                                  color_scheme=color_scheme)
     page = context.new_page()
     page.set_default_timeout(TIMEOUT_MS)
     if dialogs is not None:

@@ -65,25 +65,79 @@ def test_the_re_rollout_metrics_table_has_no_empty_header(launched_studio):
 
 
 TABS_AFTER_REPLAY = ["Corrections", "Sweeps", "Compare"]
+SCHEMES = ["light", "dark"]  # the colour scheme the browser prefers: Gradio's light or dark theme
 
 
-def test_no_text_on_any_tab_falls_below_the_contrast_minimum_gradios_included(launched_studio):
+def contrast_failures(found: dict[str, list[dict]]) -> dict[str, list[str]]:
+    """The page states whose axe check found something, with the elements it named."""
+    return {state: [node["target"] for v in found[state] for node in v["nodes"]] for state in found if found[state]}
+
+
+def edit_and_rerun(page) -> None:
+    """On the Replay tab: a pending edit of candidate #0, its decision re-run (the badge shown)."""
+    choose(page, "edit-candidate", "#0")
+    page.locator("#new-caption textarea").fill("a staircase going up to the landing")
+    page.locator("#rerun-decision").click()
+    page.get_by_test_id("flip-badge").wait_for()
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_no_text_on_any_tab_falls_below_the_contrast_minimum_gradios_included(launched_studio, scheme):
     """The whole page, Gradio's components and footer included, on Browse, on Replay with an
-    episode open (and its primary button hovered) and on each later tab."""
+    episode open (and its primary button hovered), after an edit and a re-run (the pending list's
+    struck-out caption, the badge), and on each later tab; in Gradio's light and dark themes."""
     url, _ = launched_studio
     with chromium() as browser:
-        page = new_page(browser, url)
+        page = new_page(browser, url, color_scheme=scheme)
+        assert page.evaluate("() => document.body.classList.contains('dark')") == (scheme == "dark")
         found = {"Browse": axe_violations(page, ["color-contrast"])}
         open_episode_by_row(page, 0)
         found["Replay"] = axe_violations(page, ["color-contrast"])
         page.locator("#rerun-decision").hover()
         page.wait_for_timeout(400)  # past the button's colour transition
         found["Replay, re-run hovered"] = axe_violations(page, ["color-contrast"], within=["#rerun-decision"])
+        edit_and_rerun(page)
+        found["Replay, after a re-run"] = axe_violations(page, ["color-contrast"])
         for tab in TABS_AFTER_REPLAY:
             page.get_by_role("tab", name=tab).click()
             page.wait_for_timeout(500)
             found[tab] = axe_violations(page, ["color-contrast"])
-        assert {tab: [node["target"] for v in found[tab] for node in v["nodes"]] for tab in found if found[tab]} == {}
+        assert contrast_failures(found) == {}
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_the_ledgers_tags_and_true_captions_meet_the_contrast_minimum(tmp_path, tiny_lm, scheme):
+    """A generated world's episode with the ledger shown ('ledger: KIND' / 'ledger: correct'
+    tags, the 'true: ...' captions), then with a true caption restored as a pending edit."""
+    from app.studio import StudioConfig
+    from app.studio.callbacks import Studio
+    from core.procgen.world import WorldConfig, build_world
+    from core.world import Dataset
+    from storage.database import open_database
+    from tests.studio.conftest import OraclePolicy, record_lm_run, serve
+
+    root = build_world(tmp_path / "world", WorldConfig(seed=3, scans=2, train_paths=1, val_seen_paths=1,
+                                                       val_unseen_paths=3, caption_error_rate=0.5))
+    dataset = Dataset(root)
+    db = open_database(f"sqlite:///{tmp_path / 'world.db'}")
+    try:
+        run_id = record_lm_run(db, dataset, OraclePolicy(dataset), split="val_unseen")
+        config = StudioConfig(dataset, db, lambda: tiny_lm, export_dir=tmp_path / "exports")
+        instr_id = Studio(config).browse(run_id, "all", "", "", False, "instr_id", False)[0][0][0]
+        with serve(config) as url, chromium() as browser:
+            page = new_page(browser, f"{url}?run={run_id}&episode={instr_id}&step=1", ready="#cards .ln-card",
+                            color_scheme=scheme)
+            page.locator("#show-ledger input").check()
+            page.get_by_test_id("ledger-wrong").first.wait_for()
+            assert page.get_by_test_id("true-caption").count() >= 1
+            found = {"ledger shown": axe_violations(page, ["color-contrast"])}
+            page.locator("#restore-true").click()
+            page.locator("#cards .ln-t-edit").first.wait_for()
+            page.wait_for_timeout(500)  # the restore's later updates (cards, pending list) land
+            found["a true caption restored"] = axe_violations(page, ["color-contrast"])
+    finally:
+        db.close()
+    assert contrast_failures(found) == {}
 
 
 def pixels_changed_by_key(page, key: str, selector: str) -> int:

@@ -60,7 +60,8 @@ def test_white_text_on_each_tag_and_badge_meets_the_minimum(selector):
     assert contrast("#ffffff", background) >= MINIMUM, f"{selector}: white on {background}"
 
 
-TEXT = [(s, d["color"]) for s, d in rules().items() if "color" in d and d["color"] != "#fff"]
+TEXT = [(s, d["color"]) for s, d in rules().items()
+        if "color" in d and d["color"] != "#fff" and not s.startswith(".dark")]
 
 
 @pytest.mark.parametrize("selector, colour", TEXT)
@@ -96,3 +97,37 @@ def test_subdued_text_meets_the_minimum_on_the_page_and_block_backgrounds():
     text = theme_colour(theme, "body_text_color_subdued")
     for background in ("body_background_fill", "background_fill_primary", "block_background_fill"):
         assert contrast(text, theme_colour(theme, background)) >= MINIMUM, f"subdued {text} on {background}"
+
+
+def dark_colour(theme, value: str) -> str:
+    """A colour of a ``.dark`` rule in Gradio's dark theme: ``var(--name)`` and ``*name``
+    references followed to the theme's ``name_dark`` (else ``name``, a palette colour)."""
+    if value.startswith("var(--"):
+        value = "*" + value[len("var(--"):-1].replace("-", "_")
+    while value.startswith("*"):
+        name = value[1:]
+        value = getattr(theme, f"{name}_dark", None) or getattr(theme, name)
+    return {"white": "#ffffff"}.get(value, value)
+
+
+DARK = [s for s in rules() if s.startswith(".dark")]
+#: where the studio's markup sits in the dark theme: the page, a block, the cards' own fill
+DARK_GROUNDS = ["background_fill_primary", "block_background_fill", "background_fill_secondary"]
+
+
+def test_the_cards_instruction_and_grey_texts_have_dark_rules():
+    assert {".dark .ln-card", ".dark .ln-instruction", ".dark .ln-textcard", ".dark .ln-dir", ".dark .ln-old",
+            ".dark .ln-details summary", ".dark .ln-true"} <= set(DARK)
+    assert all("," not in selector for selector in DARK)  # Gradio's prefixer breaks a list (see views.STYLE)
+
+
+@pytest.mark.parametrize("selector", [s for s in DARK if "color" in rules()[s]])
+def test_each_dark_text_meets_the_minimum_on_the_dark_themes_backgrounds(selector):
+    from app.studio.launch import studio_theme
+
+    theme = studio_theme()
+    colour = dark_colour(theme, rules()[selector]["color"])
+    own = rules()[selector].get("background")
+    grounds = [dark_colour(theme, "*" + name) for name in DARK_GROUNDS] + ([dark_colour(theme, own)] if own else [])
+    for background in grounds:
+        assert contrast(colour, background) >= MINIMUM, f"{selector}: {colour} on {background}"
