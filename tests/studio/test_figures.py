@@ -104,3 +104,20 @@ def test_the_sort_menu_names_each_sort_key_by_its_browse_column():
     labels, keys = zip(*SORT_CHOICES)
     assert sorted(keys) == sorted(SORT_COLUMNS) and set(labels) <= set(BROWSE_COLUMNS)
     assert dict(SORT_CHOICES)["min margin"] == "min_margin" and dict(SORT_CHOICES)["1st wrong"] == "first_wrong_step"
+
+
+def test_every_figure_brings_its_own_light_fills_and_dark_text_so_a_dark_page_leaves_it_readable(synthetic_world):
+    """Gradio's dark theme does not restyle a Plotly figure: one without its own fills would show
+    on the page's dark background, its text and axes in the figure's dark font (or Plotly's)."""
+    from app.studio.figures import sweep_figure
+    from tests.studio.test_style_contrast import MINIMUM, contrast
+
+    world_map = topdown_map(synthetic_world.dataset().graph(synthetic_world.SCAN))
+    figures = {"probability": probability_figure(["a"], [0.4, 0.6], chosen=0, teacher=1),
+               "comparison": comparison_figure(["a"], [0.4, 0.6], [0.7, 0.3]),
+               "map": map_figure(world_map, {"reference": ["e", "a"]}, "e", "a", "e"),
+               "sweep": sweep_figure({"all": {"flip_rate": 0.5}})}
+    for name, fig in figures.items():
+        layout = fig.layout
+        assert (layout.paper_bgcolor, layout.plot_bgcolor) == ("white", "white"), name
+        assert contrast(layout.font.color, "#ffffff") >= MINIMUM, name
