@@ -36,7 +36,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--overwrite", action="store_true", help="replace the model or adapter folder --out, all its files (default: refuse a non-empty --out; a "
                              "folder without a checkpoint's mark (a config.json with a model_type, an adapter_config.json or a langnav "
                              "manifest.json) is always refused, as is one holding --demos or --tokenizer-demos)")
-    parser.add_argument("--preset", default="small", choices=sorted(PRESETS), help="model size when training from scratch (default small)")
+    parser.add_argument("--preset", default="small", choices=sorted(PRESETS), help="model size when training from scratch (default small; not with --base)")
     parser.add_argument("--vocab-size", type=int, default=TrainConfig.vocab_size, help=f"tokenizer size from scratch (default {TrainConfig.vocab_size})")
     parser.add_argument("--max-token-length", type=int, default=TrainConfig.max_token_length,
                         help=f"longest token in characters, from scratch (default {TrainConfig.max_token_length})")
@@ -60,11 +60,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_dtype_argument(parser, "auto: the --base as its weights were saved",
                        "bfloat16 or float16 only with --lora or --adapter: the base stays frozen, the adapter "
                        "trains in float32")
-    parser.add_argument("--lora-alpha", type=float, default=None, help=f"LoRA: alpha (default {TrainConfig.lora_alpha:g})")
+    parser.add_argument("--lora-alpha", type=float, default=None, help=f"LoRA: alpha (default {TrainConfig.lora_alpha:g}; with --lora only)")
     parser.add_argument("--threads", type=int, default=1, help="CPU threads for torch (default 1: fastest for small models on a shared CPU)")
     add_device_argument(parser, "trains")
     parser.add_argument("--json", action="store_true", help="print the manifest as one JSON object")
-    parser.set_defaults(func=run, demo_defaults={name: parser.get_default(name) for _, name in DEMO_OPTIONS})
+    parser.set_defaults(func=run, demo_defaults={name: parser.get_default(name) for _, name in DEMO_OPTIONS},
+                        scratch_defaults={name: parser.get_default(name) for _, name in SCRATCH_OPTIONS})
 
 
 def _config(args: argparse.Namespace) -> TrainConfig:
@@ -160,6 +161,27 @@ def _check_demo_options_unused(args: argparse.Namespace) -> None:
                                                     "made already (make them with 'langnav demos' and these options, or drop --demos)")
 
 
+#: the options that shape a model trained from scratch (flag, attribute): a ``--base`` keeps its own
+#: size and tokenizer, so with it they would change nothing
+SCRATCH_OPTIONS = (("--preset", "preset"), ("--vocab-size", "vocab_size"), ("--max-token-length", "max_token_length"))
+
+
+def _check_options_apply(args: argparse.Namespace) -> None:
+    """A `ConfigError` naming an option the training would ignore silently: one of `SCRATCH_OPTIONS`
+    given another value than its default (``args.scratch_defaults``, set by `register`) with
+    ``--base``, or ``--lora-alpha`` without ``--lora`` (a full finetune or a model from scratch has
+    no adapter; ``--adapter`` keeps its own alpha, `_config` says so)."""
+    defaults = getattr(args, "scratch_defaults", {})
+    given = [(flag, getattr(args, name)) for flag, name in SCRATCH_OPTIONS if name in defaults and getattr(args, name) != defaults[name]]
+    if args.base and given:
+        flags = ", ".join(flag for flag, _ in given)
+        raise ConfigError(given[0][0], given[0][1], f"no {flags} with --base {args.base}: a model trained from scratch "
+                                                    "only; the base keeps its own size and tokenizer")
+    if args.lora_alpha is not None and args.lora is None and not args.adapter:
+        raise ConfigError("--lora-alpha", args.lora_alpha, "LoRA's alpha: only with --base MODEL_DIR --lora RANK "
+                                                           "(this trains no LoRA adapter)")
+
+
 def _check_demos_outside(args: argparse.Namespace) -> None:
     """A `ConfigError` naming ``--demos`` or ``--tokenizer-demos`` for a file inside ``--out``:
     saving the new checkpoint replaces that folder and all its files, the user's demonstrations
@@ -176,6 +198,7 @@ def run(args: argparse.Namespace) -> int:
     from core.training.recipe import check_out_replaceable, train_from_records
 
     config = _config(args)
+    _check_options_apply(args)
     require_empty_dir(args.out, "--out", "pass --overwrite to replace the model there", args.overwrite)
     check_out_replaceable(args.out, config)
     _check_demos_outside(args)

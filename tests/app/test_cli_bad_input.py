@@ -148,3 +148,24 @@ def test_a_reader_that_closes_the_pipe_early_gets_no_error_line():
     writer.stdout.close()  # the reader leaves, as head does
     _, err = writer.communicate(timeout=60)
     assert writer.returncode == 0 and err == b"", err
+
+
+@pytest.mark.parametrize("options, problem", [
+    (["--base", "BASE", "--preset", "tiny"], "--preset='tiny': no --preset with --base BASE: a model trained from scratch only"),
+    (["--base", "BASE", "--vocab-size", "512", "--max-token-length", "8"],
+     "--vocab-size=512: no --vocab-size, --max-token-length with --base BASE"),
+    (["--base", "BASE", "--lora-alpha", "32"], "--lora-alpha=32.0: LoRA's alpha: only with --base MODEL_DIR --lora RANK"),
+    (["--preset", "tiny", "--lora-alpha", "32"], "--lora-alpha=32.0: LoRA's alpha"),
+])
+def test_options_a_training_would_ignore_are_refused(synthetic_world, capsys, tmp_path, options, problem):
+    """``train --base M --preset tiny`` finetuned M, whatever its size, and wrote ``preset: tiny`` in
+    its manifest's config; ``--vocab-size``, ``--max-token-length`` with ``--base`` and ``--lora-alpha``
+    without ``--lora`` were ignored as silently. Each is now an error naming it, before anything is
+    trained or written."""
+    from core.policy.lm import default_model_dir
+
+    base, out = str(default_model_dir()), tmp_path / "model"
+    options = [base if a == "BASE" else a for a in options]
+    code, stdout, err = run_cli(["train", "--data", str(synthetic_world.root), *options, "--out", str(out)], capsys)
+    assert code == 2 and stdout == "" and not out.exists()
+    assert err.count("\n") == 1 and err.startswith("error: " + problem.replace("BASE", base)), err
