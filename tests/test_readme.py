@@ -99,3 +99,24 @@ def test_a_misspelt_flag_in_the_readme_is_found(right, wrong):
     text = README.read_text(encoding="utf-8")
     assert right in text
     assert unknown_flags(text.replace(right, wrong, 1)), wrong
+
+
+def test_every_command_but_the_studio_takes_json_as_the_readme_says():
+    """README: "Every command but `studio` (and `world`'s two actions, each) takes `--json`"."""
+    text = README.read_text(encoding="utf-8")
+    assert "Every command but `studio` (and `world`'s two actions, each) takes `--json`" in text
+    options = command_options()
+    assert [name for name, flags in options.items() if name != "world" and ("--json" in flags) == (name == "studio")] == []
+
+
+def test_the_world_build_line_gives_its_defaults():
+    """The README's ``langnav world build [--seed 0] [--scans 36] [--caption-error-rate 0.12]`` are
+    the parser's defaults (what a build without them makes: the embedded world)."""
+    from app.cli import build_parser
+
+    line = next(line for line in README.read_text(encoding="utf-8").splitlines() if line.startswith("langnav world build "))
+    given = dict(re.findall(r"\[(--[a-z-]+) ([0-9.]+)\]", line))
+    assert set(given) == {"--seed", "--scans", "--caption-error-rate"}, line
+    parsed = build_parser().parse_args(["world", "build"])
+    assert {flag: float(value) for flag, value in given.items()} == \
+        {flag: float(getattr(parsed, flag[2:].replace("-", "_"))) for flag in given}
