@@ -29,8 +29,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--submit", action="store_true", help="submit every draft item first")
     parser.add_argument("--accept", action="append", default=[], metavar="EDIT_ID|all",
                         help="accept these submitted items (repeatable; 'all': every submitted item pending review)")
-    parser.add_argument("--reject", action="append", default=[], metavar="EDIT_ID|all", help="reject these submitted items")
-    parser.add_argument("--reviewer", default="langnav-review", help="name recorded with each verdict")
+    parser.add_argument("--reject", action="append", default=[], metavar="EDIT_ID|all",
+                        help="reject these submitted items (repeatable; 'all': every submitted item pending review)")
+    parser.add_argument("--reviewer", default="langnav-review", help="name recorded with each verdict (default langnav-review)")
     parser.add_argument("--notes", default="", help="a note recorded with each verdict")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.set_defaults(func=run)
