@@ -196,10 +196,11 @@ def summary_text(run: int, report_id: int, summary: Mapping[str, Any]) -> str:
              "  most blamed rooms: " + (", ".join(f"{w} ({n})" for w, n in summary["top_rooms"]) or "none")]
     ledger = summary.get("ledger")
     if ledger and not ledger["corrupted_views"]:
-        lines.append("  ledger: no first wrong step blamed shows a caption the ledger marks wrong (e.g. a run under "
+        lines.append(f"  ledger{_left_out_text(ledger)}: no {'reproduced ' if ledger.get('left_out_not_reproduced') else ''}"
+                     "first wrong step blamed shows a caption the ledger marks wrong (e.g. a run under "
                      "--true-captions), so blame cannot be scored against it")
     elif ledger:
-        lines.append(f"  ledger: precision {share_text(ledger['precision'])} (a caption picked at random: "
+        lines.append(f"  ledger{_left_out_text(ledger)}: precision {share_text(ledger['precision'])} (a caption picked at random: "
                      f"{share_text(ledger['base_rate'])}), recall {share_text(ledger['recall'])} "
                      f"({ledger['hits']} of {ledger['blamed_views']} blamed view(s) truly corrupted; "
                      f"{ledger['corrupted_views']} corrupted view(s) at first wrong steps)")
@@ -207,6 +208,18 @@ def summary_text(run: int, report_id: int, summary: Mapping[str, Any]) -> str:
             f"{basis} {share_text(v['precision'])} ({v['hits']} of {v['blamed_views']})" for basis, v in ledger["by_basis"].items()))
         lines.append(culprit_line(ledger["culprits"]))
     return "\n".join(lines)
+
+
+def _left_out_text(ledger: Mapping[str, Any]) -> str:
+    """What the ledger scores are of when it left not-reproduced blames out (`ledger_scores`):
+    ``" (the 2 reproduced blamed failures; 1 not reproduced left out, showing 1 corrupted view)"``;
+    empty when none was left out (or for a summary stored before the ledger left any out)."""
+    left_out = ledger.get("left_out_not_reproduced")
+    if not left_out:
+        return ""
+    return (f" (the {ledger['scored_blames']} reproduced blamed failure(s); {left_out} not reproduced left out, "
+            f"showing {ledger['left_out_corrupted_views']} corrupted view(s): blame there explains another "
+            "decision than the run's)")
 
 
 def _unblamed_text(summary: Mapping[str, Any]) -> str:

@@ -6,6 +6,8 @@ captions of each first wrong step: precision = blamed ∩ corrupted / blamed, re
 corrupted / corrupted (micro-averaged over views); ``precision_where_corrupted`` counts only the
 steps that show at least one corrupted caption (elsewhere no blame can be right); ``base_rate`` is
 the precision of blaming a caption at random (corrupted / all distinct captions at those steps).
+All ledger scores (culprits included) are over the *reproduced* blames: a first wrong step the
+decider, re-run unedited, decides otherwise than the run is left out (and counted, see `ledger_scores`).
 ``by_basis`` splits precision by what chose the blamed views (a fix's kind, or occlusion).
 ``culprits`` scores blame against causal truth instead: a culprit is a corrupted view whose true
 caption alone, restored, makes the decider take the teacher's choice (`EpisodeBlame.culprits`;
@@ -135,7 +137,14 @@ def fixable_by_edit(blames: Sequence[EpisodeBlame], share: Callable[[int], float
 
 
 def ledger_scores(blames: Sequence[EpisodeBlame]) -> dict[str, Any]:
-    """Blame against truth: precision, recall, and how many first wrong steps show a corruption."""
+    """Blame against truth: precision, recall, and how many first wrong steps show a corruption,
+    over the *reproduced* blames only (``scored_blames``): at a step the decider, re-run unedited,
+    no longer decides as the run did, blame explains another decision than the run's (and names
+    nothing where that is the teacher's), so its views and corrupted views would only dilute
+    recall and the base rate. ``left_out_not_reproduced`` and ``left_out_corrupted_views`` say
+    what was left out; ``culprits`` are scored over the same blames."""
+    left_out = [b for b in blames if not b.reproduced]
+    blames = [b for b in blames if b.reproduced]
     blamed = sum(len(b.blamed) for b in blames)
     corrupted = sum(len(b.corrupted) for b in blames)
     hits = sum(len(set(b.blamed) & set(b.corrupted)) for b in blames)
@@ -149,7 +158,9 @@ def ledger_scores(blames: Sequence[EpisodeBlame]) -> dict[str, Any]:
             "fixable_where_corrupted": sum(b.fixable for b in with_corruption),
             "restore_fixes": sum(b.fixable and any(o.fixed and o.edit.kind == "restore" for o in b.search.outcomes)
                                  for b in blames),
-            "by_basis": _precision_by_basis(blames), "culprits": culprit_scores(blames)}
+            "by_basis": _precision_by_basis(blames), "culprits": culprit_scores(blames),
+            "scored_blames": len(blames), "left_out_not_reproduced": len(left_out),
+            "left_out_corrupted_views": sum(len(b.corrupted) for b in left_out)}
 
 
 def culprit_scores(blames: Sequence[EpisodeBlame]) -> dict[str, Any]:

@@ -352,3 +352,41 @@ def test_the_studio_s_blame_of_a_step_not_reproduced_says_so_not_that_no_edit_fi
     assert "no single caption edit tried here" not in blame_summary(data)
     fixed = blame_episode(world.dataset, decider, decider, episode, k, rollouts[0], world.truth, captions=world.captions)
     assert fixed.reproduced and "re-decided now" not in blame_summary(fixed.as_dict())
+
+
+def test_the_ledger_scores_only_the_reproduced_blames_and_says_how_many_it_left_out(story):
+    """Re-decided under captions where 1_0's corrupted view reads another wrong text that shares
+    the instruction's words ("walk north somewhere"), 1_0's first wrong step takes the teacher's
+    choice: not reproduced, nothing blamed, yet it still shows that corrupted view. The ledger
+    counted its views and corrupted view all the same, so recall (hits / corrupted views), the base
+    rate (corrupted / all views) and the steps with a corruption were pulled down by a step where
+    blame rightly names nothing. Now the ledger (and its culprits) scores the reproduced blames only
+    and says how many it left out."""
+    from app.commands.blame import summary_text
+
+    world, _, rollouts = story
+    lured = CaptionOverlay(world.captions, {world.corrupted_key: "walk north somewhere"})
+    decider = OverlapDecider()
+    report = blame_run(world.dataset, "val_seen", rollouts, decider, decider, world.truth, (), lured)
+    first = report.blames[0]
+    assert not first.reproduced and first.blamed == () and first.corrupted == (world.corrupted_key,)
+    kept = [b for b in report.blames if b.reproduced]
+    assert len(kept) == 2 and all(b.corrupted == (world.corrupted_key,) for b in kept)
+    ledger = report.summary()["ledger"]
+    hits = sum(len(set(b.blamed) & set(b.corrupted)) for b in kept)
+    assert hits == 2  # both reproduced steps blame the corrupted view
+    assert ledger["recall"] == 1.0  # was 2 / 3: 1_0's corrupted view counted, where nothing is blamed
+    assert ledger["base_rate"] == pytest.approx(2 / sum(len(b.context.view_keys()) for b in kept))
+    assert (ledger["corrupted_views"], ledger["steps_with_corruption"], ledger["hits"]) == (2, 2, 2)
+    assert (ledger["scored_blames"], ledger["left_out_not_reproduced"], ledger["left_out_corrupted_views"]) == (2, 1, 1)
+    lines = summary_text(1, 1, report.summary()).split("\n")
+    ledger_line = next(line for line in lines if line.startswith("  ledger"))
+    assert ledger_line.startswith("  ledger (the 2 reproduced blamed failure(s); 1 not reproduced left out, showing 1 "
+                                  "corrupted view(s): blame there explains another decision than the run's): precision "
+                                  "100.0% (a caption picked at random: ")
+    assert ", recall 100.0% (2 of 2 blamed view(s) truly corrupted" in ledger_line
+    assert "left out" not in summary_text(1, 1, {**report.summary(), "ledger": {**ledger, "left_out_not_reproduced": 0}})
+    lured_all = blame_run(world.dataset, "val_seen", rollouts, decider, decider, world.truth, (), lured, limit=1).summary()
+    assert ("  ledger (the 0 reproduced blamed failure(s); 1 not reproduced left out, showing 1 corrupted view(s): blame "
+            "there explains another decision than the run's): no reproduced first wrong step blamed shows a caption the "
+            "ledger marks wrong") in summary_text(1, 1, lured_all)
