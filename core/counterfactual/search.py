@@ -17,14 +17,17 @@ from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
 from core.counterfactual.context import StepContext
-from core.counterfactual.decisions import Decider, DecisionLike, brief, option_probability
+from core.counterfactual.decisions import Decider, DecisionLike, brief, option_masked, option_probability
 from core.counterfactual.edits import EDIT_KINDS, CandidateEdit
 from core.counterfactual.redecision import Scope, redecide
 
 
 @dataclass(frozen=True)
 class EditOutcome:
-    """One tried edit: the decision after it and the teacher's probability before and after."""
+    """One tried edit: the decision after it and the teacher's probability before and after;
+    ``p_teacher_before_masked`` / ``p_teacher_after_masked``: the teacher's option needs a token
+    the model masks in the decision before / after the edit (`option_masked`: its probability is
+    exactly 0, not merely small)."""
 
     edit: CandidateEdit
     choice_after: int | None
@@ -33,11 +36,14 @@ class EditOutcome:
     flipped: bool
     fixed: bool
     after: DecisionLike
+    p_teacher_before_masked: bool = False
+    p_teacher_after_masked: bool = False
 
     def as_dict(self) -> dict[str, Any]:
         return {"edit": self.edit.as_dict(), "choice_after": self.choice_after, "flipped": self.flipped,
                 "fixed": self.fixed, "p_teacher_before": self.p_teacher_before,
-                "p_teacher_after": self.p_teacher_after, "after": brief(self.after)}
+                "p_teacher_after": self.p_teacher_after, "p_teacher_before_masked": self.p_teacher_before_masked,
+                "p_teacher_after_masked": self.p_teacher_after_masked, "after": brief(self.after)}
 
 
 @dataclass(frozen=True)
@@ -92,13 +98,14 @@ def flip_search(
     started = time.perf_counter()
     first = before if before is not None else decider.decide(context.prompt, context.panorama)
     teacher = context.teacher_choice
-    p_before = option_probability(first, teacher)
+    p_before, masked_before = option_probability(first, teacher), option_masked(first, teacher)
     outcomes = []
     for edit in edits:
         edit_scope = scope if edit.is_correction else "decision"  # a probe: this panorama only, as `_rerolled` applies it
         after = redecide(decider, context, edit.mapping(), edit_scope, before=first).after
         outcome = EditOutcome(edit, after.choice, p_before, option_probability(after, teacher),
-                              after.choice != first.choice, after.choice == teacher, after)
+                              after.choice != first.choice, after.choice == teacher, after,
+                              masked_before, option_masked(after, teacher))
         outcomes.append(outcome)
         if on_edit:
             on_edit(outcome)

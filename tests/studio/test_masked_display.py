@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import re
+from typing import Any
 
 import pytest
 
@@ -61,13 +62,10 @@ def test_a_run_of_a_model_masking_stop_shows_stop_masked_in_the_studio(tmp_path)
     db.close()
 
 
-def test_a_blame_whose_teacher_option_is_masked_says_masked_not_p_0(tmp_path):
-    """A model masking a token of the teacher's answer at the first wrong step: blame's summary
-    read "p(teacher) 0.000" (what p < 0.0005 reads too). The blame records that the teacher's option
-    is masked (``p_teacher_before_masked``, ``p_teacher_after_masked``), the summary reads masked,
-    and the best fix, a truncation dropping the masked word, says it is scored from masked."""
-    pytest.importorskip("torch")
-    from app.studio.views import blame_summary
+def _masked_teacher_blame(tmp_path) -> tuple[dict, tuple, Any]:
+    """Blame (as stored) of a scripted rollout a -> b of 1_0 decided by a tiny Phi that masks the
+    last token of the teacher's answer 'a hallway with a door' at the first wrong step; with the
+    teacher's view and whether a text needs the masked token."""
     from core.counterfactual import blame_episode, step_context
     from core.eval import rollout
     from core.policy.lm import load_lm_policy
@@ -87,6 +85,18 @@ def test_a_blame_whose_teacher_option_is_masked_says_masked_not_p_0(tmp_path):
     with pytest.warns(Warning):  # the LangNavNote naming the masked token
         policy = load_lm_policy(_masking_model(tmp_path / "masked", door), decode="score", threads=1)
         data = blame_episode(dataset, policy, policy, episode, k, recorded).as_dict()
+    return data, context.view_key(context.teacher_choice), lambda text: door in tokenizer(text, add_special_tokens=False)["input_ids"]
+
+
+def test_a_blame_whose_teacher_option_is_masked_says_masked_not_p_0(tmp_path):
+    """A model masking a token of the teacher's answer at the first wrong step: blame's summary
+    read "p(teacher) 0.000" (what p < 0.0005 reads too). The blame records that the teacher's option
+    is masked (``p_teacher_before_masked``, ``p_teacher_after_masked``), the summary reads masked,
+    and the best fix, a truncation dropping the masked word, says it is scored from masked."""
+    pytest.importorskip("torch")
+    from app.studio.views import blame_summary
+
+    data = _masked_teacher_blame(tmp_path)[0]
     assert data["p_teacher_before"] == 0.0 and data["p_teacher_before_masked"] is True
     assert data["best_edit"]["overrides"][0]["text"] == "a hallway" and data["p_teacher_after_masked"] is False
     html = blame_summary(data)
@@ -97,3 +107,20 @@ def test_a_blame_whose_teacher_option_is_masked_says_masked_not_p_0(tmp_path):
     assert f"→ p(teacher) {data['p_teacher_after']:.3f} (from" in best
     older = {k: v for k, v in data.items() if not k.endswith("_masked")}  # a blame stored before these keys
     assert "p(teacher) 0.000" in blame_summary(older) and MASKED_TEXT not in blame_summary(older)
+
+
+def test_each_search_outcome_of_blame_says_whether_the_teacher_s_option_is_masked(tmp_path):
+    """Blame's search outcomes each carried ``p_teacher_after`` 0.0 where the edited decision still
+    masks the teacher's option, what a probability under 1e-300 reads too, with no flag saying
+    which (only the episode's best fix had one). Each outcome now says it, before and after."""
+    pytest.importorskip("torch")
+    data, teacher_view, needs_masked = _masked_teacher_blame(tmp_path)
+    search = data["search"]
+    outcomes = [search["best"], *search["outcomes"]]
+    assert all(o["p_teacher_before_masked"] is True for o in outcomes)
+    for o in outcomes:  # masked exactly where the teacher's answer, edited or not, still needs the masked token
+        texts = {(v["scan"], v["viewpoint"], v["view"]): v["text"] for v in o["edit"]["overrides"]}
+        assert o["p_teacher_after_masked"] is needs_masked(texts.get(teacher_view, "a hallway with a door")), o["edit"]
+    still = [o for o in search["outcomes"] if o["p_teacher_after_masked"]]
+    assert still and all(o["p_teacher_after"] == 0.0 and not o["fixed"] for o in still)
+    assert search["best"]["p_teacher_after_masked"] is False and search["best"]["p_teacher_after"] > 0
