@@ -233,14 +233,21 @@ def _unblamed_text(summary: Mapping[str, Any]) -> str:
 
 
 def _not_reproduced_line(summary: Mapping[str, Any]) -> list[str]:
-    """The blamed failures whose first wrong step, re-decided unedited, takes the teacher's choice
-    (another model, decode mode or captions than the run's): no edit was tried, so not fixable."""
+    """The blamed failures whose first wrong step, re-decided unedited, no longer makes the run's
+    choice (another model, decode mode or captions than the run's): those that now take the
+    teacher's choice get no edit tried, so count as not fixable; those that now make another wrong
+    choice are searched as any failure. A summary stored before ``not_reproduced_teacher``: the total alone."""
     n = summary.get("not_reproduced")
     if not n:
         return []
-    return [f"  not reproduced: {n} of the {summary['blamed']}: re-decided unedited, the first wrong step takes the "
-            "teacher's choice (not the run's model, decode mode or captions?), so no edit was tried and each counts "
-            "as not fixable"]
+    line = (f"  not reproduced: {n} of the {summary['blamed']}: re-decided unedited, the first wrong step no longer makes "
+            "the run's choice (not the run's model, decode mode or captions?)")
+    teacher = summary.get("not_reproduced_teacher")
+    if teacher is None:
+        return [line]
+    parts = ([f"{teacher} now take(s) the teacher's choice: no edit was tried, each counts as not fixable"] if teacher else []) + (
+        [f"{n - teacher} now make(s) another wrong choice, searched as any failure"] if n - teacher else [])
+    return [line + "; " + "; ".join(parts)]
 
 
 def fixable_line(summary: Mapping[str, Any]) -> str:

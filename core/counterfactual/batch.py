@@ -106,6 +106,7 @@ def blame_summary(blames: Sequence[EpisodeBlame], failures: int, with_truth: boo
     fixable = sum(b.fixable for b in blames)
     summary: dict[str, Any] = {
         "failures": failures, "blamed": n, "not_reproduced": sum(not b.reproduced for b in blames),
+        "not_reproduced_teacher": sum(not b.reproduced and b.search.before.choice == b.context.teacher_choice for b in blames),
         "fixable": fixable, "fixable_share": share(fixable),
         "fixable_without_truth": sum(b.fixable and b.search.best_without_truth is not None for b in blames),
         "fixable_without_truth_share": share(sum(b.fixable and b.search.best_without_truth is not None for b in blames)),

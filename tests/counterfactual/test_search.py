@@ -329,7 +329,15 @@ def test_the_summary_text_says_what_its_shares_are_of_and_which_failures_were_no
     assert (summary["failures"], summary["blamed"], summary["not_reproduced"]) == (3, 2, 1)
     first, second = summary_text(4, 5, summary).split("\n")[:2]
     assert first == "blame of run 4 (report 5): 2 of 3 failure(s) blamed (1 not blamed (--limit); shares below are of the 2 blamed)"
-    assert second.startswith("  not reproduced: 1 of the 2: re-decided unedited, the first wrong step takes the teacher's choice")
+    assert summary["not_reproduced_teacher"] == 1
+    assert second == ("  not reproduced: 1 of the 2: re-decided unedited, the first wrong step no longer makes the run's "
+                      "choice (not the run's model, decode mode or captions?); 1 now take(s) the teacher's choice: no edit "
+                      "was tried, each counts as not fixable")
+    other = summary_text(4, 5, {**summary, "not_reproduced": 2, "not_reproduced_teacher": 1}).split("\n")[1]
+    assert other.endswith("1 now take(s) the teacher's choice: no edit was tried, each counts as not fixable; "
+                          "1 now make(s) another wrong choice, searched as any failure")
+    stored_before = {k: v for k, v in summary.items() if k != "not_reproduced_teacher"}
+    assert summary_text(4, 5, stored_before).split("\n")[1].endswith("(not the run's model, decode mode or captions?)")
     whole = summary_text(4, 5, {**summary, "failures": 2, "not_reproduced": 0}).split("\n")
     assert whole[0].endswith("2 of 2 failure(s) blamed (shares below are of the 2 blamed)") and "not reproduced" not in whole[1]
 
