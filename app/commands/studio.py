@@ -49,7 +49,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help=f"decisions per episode of the launch's run (default {MAX_STEPS}; a run of `eval --max-steps N "
                              "--record` with the same split and --limit is opened instead of evaluated again)")
     parser.add_argument("--images-dir", type=Path, default=None,
-                        help="view pictures as DIR/{scan}/{viewpoint}_{view}.jpg|png (e.g. Matterport skybox crops for real R2R; "
+                        help="view pictures as DIR/{scan}/{viewpoint}_{view}.jpg|jpeg|png|webp, any case (e.g. Matterport skybox crops for real R2R; "
                              "default: rendered views in a generated world, else caption cards)")
     add_objects_argument(parser)
     parser.add_argument("--decode", choices=DECODE_MODES, default="greedy",
@@ -171,12 +171,14 @@ def image_source(dataset: Dataset, images_dir: Path | None = None) -> Any:
 def warn_without_pictures(images: Any, scans: set[str]) -> None:
     """A warning on stderr when ``--images-dir`` holds no picture of any of the ``scans`` shown (a
     folder of another layout or naming): every view would show as a caption card, unexplained."""
+    from core.world.images import SUFFIXES_SHOWN
+
     holds = getattr(images, "holds_scan", None)
     if holds is None or not scans or any(holds(scan) for scan in scans):
         return
     example = images.root / sorted(scans)[0]
     print(f"studio: warning: --images-dir {images.root} holds no picture of the {len(scans)} scan(s) shown (looked for "
-          f"{example}/VIEWPOINT_VIEW.jpg or .png, VIEW 0..35): every view shows as a caption card", file=sys.stderr)
+          f"{example}/VIEWPOINT_VIEW with {SUFFIXES_SHOWN}, VIEW 0..35): every view shows as a caption card", file=sys.stderr)
 
 
 def prepare(args: argparse.Namespace) -> tuple[Any, dict[str, Any]]:

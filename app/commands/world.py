@@ -11,7 +11,7 @@ from app.data import add_data_arguments, open_dataset
 from app.output import emit, progress
 from app.settings import embedded_world_dir, home_dir
 from core.errors import ConfigError, LangNavError
-from core.world.images import PANORAMA_ROW, open_image_source
+from core.world.images import PANORAMA_ROW, SUFFIXES_SHOWN, open_image_source
 from core.world.views import HEADING_BINS
 from core.procgen.world import WorldConfig, build_world, check_target, is_built, read_manifest
 
@@ -39,7 +39,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     render.add_argument("--viewpoint", default=None, help="viewpoint id (with --scan)")
     render.add_argument("--view", type=str, default=None, help="view 0..35 (default: the panorama strip)")
     render.add_argument("--images-dir", "--images", dest="images_dir", type=Path, default=None,
-                        help="a directory of per-view images, {scan}/{viewpoint}_{view}.jpg|png, instead of the renderer")
+                        help="a directory of per-view images, {scan}/{viewpoint}_{view}.jpg|jpeg|png|webp (any case), instead of the renderer")
     render.add_argument("--out", type=Path, required=True, help="picture file to write (.png, .jpg/.jpeg or .webp: the format follows)")
     render.add_argument("--json", action="store_true", help="print one JSON object")
     render.set_defaults(func=run_render)
@@ -72,10 +72,10 @@ def run_render(args: argparse.Namespace) -> int:
             where = "this dataset has no images (pass --images-dir DIR)"
         elif view is None:
             first = HEADING_BINS * PANORAMA_ROW
-            where = (f"{args.images_dir} lacks some of the strip's views {scan}/{viewpoint}_{first}..{first + HEADING_BINS - 1}.jpg|png "
+            where = (f"{args.images_dir} lacks some of the strip's views {scan}/{viewpoint}_{first}..{first + HEADING_BINS - 1} (.jpg|jpeg|png|webp) "
                      "(pass --view N for one view)")
         else:
-            where = f"{args.images_dir} has no {scan}/{viewpoint}_{view}.jpg or .png"
+            where = f"{args.images_dir} has no {scan}/{viewpoint}_{view} with {SUFFIXES_SHOWN}"
         raise LangNavError(f"no picture for scan {scan} viewpoint {viewpoint}{'' if view is None else f' view {view}'}: {where}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     (image.convert("RGB") if kind == "JPEG" else image).save(args.out, format=kind)  # JPEG has no alpha

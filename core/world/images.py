@@ -3,7 +3,8 @@
 An `ImageSource` answers ``view_image(scan, viewpoint, view)`` (one of the 36 views) and
 ``panorama(scan, viewpoint)`` (a 360° strip of the horizon views), either as a PIL image or None
 when it has no picture. Real R2R data ships without images: users with Matterport skybox crops
-plug them in as a directory ``{root}/{scan}/{viewpoint}_{view}.{jpg,png}``. Torch-free; Pillow
+plug them in as a directory ``{root}/{scan}/{viewpoint}_{view}.{jpg,jpeg,png,webp}`` (the suffix in
+any case: ``.JPG`` is found too). Torch-free; Pillow
 is imported here, the renderer only when a generated world asks for it.
 """
 
@@ -17,7 +18,7 @@ from PIL import Image
 from core.errors import DataError, UnknownIdError
 from core.world.views import HEADING_BINS, VIEWS_PER_VIEWPOINT
 
-IMAGE_SUFFIXES = (".jpg", ".png", ".jpeg")
+IMAGE_SUFFIXES = (".jpg", ".png", ".jpeg", ".webp")  # looked for in this order, lower case first, then upper
 PANORAMA_ROW = 1  # the horizon row
 
 
@@ -48,7 +49,8 @@ class NoImages:
 
 
 class DirectoryImages:
-    """Per-view image files ``{root}/{scan}/{viewpoint}_{view}.{jpg,png}``; a missing file → None.
+    """Per-view image files ``{root}/{scan}/{viewpoint}_{view}{suffix}``, one of `IMAGE_SUFFIXES`
+    in lower or upper case (``.jpg``, ``.JPG``); a missing file → None.
 
     The panorama joins the 12 horizon views side by side (heading order, left to right) when all
     of them exist, each scaled to the height of the first.
@@ -57,7 +59,7 @@ class DirectoryImages:
     def __init__(self, root: str | Path):
         self.root = Path(root).expanduser()
         if not self.root.is_dir():
-            raise DataError(self.root, "image directory not found (expected {root}/{scan}/{viewpoint}_{view}.jpg or .png)")
+            raise DataError(self.root, f"image directory not found (expected {{root}}/{{scan}}/{{viewpoint}}_{{view}}{SUFFIXES_SHOWN})")
 
     def __repr__(self) -> str:
         return f"DirectoryImages({str(self.root)!r})"
@@ -67,7 +69,7 @@ class DirectoryImages:
         check_view(view)
         if any(sep in part for part in (scan, viewpoint) for sep in ("/", "\\", "..")):
             raise UnknownIdError(f"invalid scan or viewpoint id {scan!r}/{viewpoint!r}")
-        for suffix in IMAGE_SUFFIXES:
+        for suffix in _LOOKED_FOR:
             candidate = self.root / scan / f"{viewpoint}_{view}{suffix}"
             if candidate.is_file():
                 return candidate
@@ -96,6 +98,11 @@ class DirectoryImages:
         return join_strip(views)  # type: ignore[arg-type]
 
 
+#: the suffixes `DirectoryImages.path` tries, in order: each of `IMAGE_SUFFIXES`, then in upper case
+_LOOKED_FOR = IMAGE_SUFFIXES + tuple(suffix.upper() for suffix in IMAGE_SUFFIXES)
+#: the suffixes as messages name them
+SUFFIXES_SHOWN = ".jpg, .jpeg, .png or .webp (any case)"
+
 #: the ``{view}`` parts of the file names `DirectoryImages.path` builds: "0" to "35", unpadded
 _VIEW_NAMES = frozenset(str(view) for view in range(VIEWS_PER_VIEWPOINT))
 
@@ -104,7 +111,7 @@ def _is_view_file(name: str) -> bool:
     """Whether a file name is ``{viewpoint}_{view}{suffix}`` as `DirectoryImages.path` builds it."""
     path = Path(name)
     viewpoint, _, view = path.stem.rpartition("_")
-    return path.suffix in IMAGE_SUFFIXES and bool(viewpoint) and view in _VIEW_NAMES
+    return path.suffix in _LOOKED_FOR and bool(viewpoint) and view in _VIEW_NAMES
 
 
 def join_strip(images: list[Image.Image]) -> Image.Image:

@@ -71,3 +71,20 @@ def test_open_image_source_picks_directory_renderer_or_none(tmp_path):
 def test_join_strip_scales_to_the_first_height():
     strip = join_strip([Image.new("RGB", (10, 20)), Image.new("RGB", (20, 40))])
     assert strip.size == (20, 20)
+
+
+def test_directory_images_find_upper_case_and_webp_suffixes(tmp_path):
+    """Cameras and Windows tools write ``.JPG``; ``.JPG``, ``.PNG``, ``.JPEG`` and ``.webp`` files
+    were silently no picture (every card a caption card), and a folder of them held no view
+    (`holds_scan` False); each is found now, the lower-case name first when both exist."""
+    for view, suffix in enumerate(("JPG", "PNG", "JPEG", "webp", "WEBP")):
+        _write(tmp_path, "upper", "vp", view, (200, 10, 10), suffix=suffix)
+    source = DirectoryImages(tmp_path)
+    assert [source.path("upper", "vp", view).name for view in range(5)] == ["vp_0.JPG", "vp_1.PNG", "vp_2.JPEG", "vp_3.webp",
+                                                                          "vp_4.WEBP"]
+    assert all(abs(source.view_image("upper", "vp", view).getpixel((5, 5))[0] - 200) < 8 for view in range(5))
+    assert source.holds_scan("upper")
+    _write(tmp_path, "upper", "vp", 0, (10, 10, 200), suffix="jpg")
+    assert source.path("upper", "vp", 0).name == "vp_0.jpg"
+    _write(tmp_path, "other", "vp", 0, (0, 0, 0), suffix="bmp")  # not a suffix looked for
+    assert source.view_image("other", "vp", 0) is None and not source.holds_scan("other")
