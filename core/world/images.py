@@ -82,12 +82,16 @@ class DirectoryImages:
         return folder.is_dir() and any(_is_view_file(entry.name) for entry in folder.iterdir())
 
     def view_image(self, scan: str, viewpoint: str, view: int) -> Image.Image | None:
+        """The view's picture in RGB, None without a file; a file Pillow cannot read (damaged, not an
+        image, over Pillow's decompression-bomb limit) is a `DataError` naming it."""
         path = self.path(scan, viewpoint, view)
         if path is None:
             return None
         try:
             with Image.open(path) as image:
                 return image.convert("RGB")
+        except Image.DecompressionBombError as exc:  # not an OSError: it failed the whole step
+            raise DataError(path, f"too large to read ({exc})") from None
         except OSError as exc:
             raise DataError(path, f"not a readable image ({exc})") from None
 

@@ -88,3 +88,18 @@ def test_directory_images_find_upper_case_and_webp_suffixes(tmp_path):
     assert source.path("upper", "vp", 0).name == "vp_0.jpg"
     _write(tmp_path, "other", "vp", 0, (0, 0, 0), suffix="bmp")  # not a suffix looked for
     assert source.view_image("other", "vp", 0) is None and not source.holds_scan("other")
+
+
+def test_a_picture_over_pillows_size_limit_is_a_data_error_naming_it(tmp_path, monkeypatch):
+    """Pillow refuses an image of more than twice ``MAX_IMAGE_PIXELS`` with DecompressionBombError,
+    which is not an OSError: it escaped `view_image` and failed the studio's whole step; now it
+    is a `DataError` naming the file, which the step shows as that card's reason."""
+    from app.studio.episode import _picture
+
+    _write(tmp_path, "s", "v", 0, (200, 10, 10), size=(64, 48))
+    monkeypatch.setattr(Image, "MAX_IMAGE_PIXELS", 1000)  # 3072 pixels > 2 x 1000: a real file over the limit
+    source = DirectoryImages(tmp_path)
+    with pytest.raises(DataError, match=r"v_0\.png: too large to read \(Image size \(3072 pixels\) exceeds limit"):
+        source.view_image("s", "v", 0)
+    picture, why = _picture(source, "s", "v", 0)
+    assert picture is None and "too large to read" in why
