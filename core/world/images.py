@@ -13,7 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Protocol
 
-from PIL import Image
+from PIL import Image, ImageOps
 
 from core.errors import DataError, UnknownIdError
 from core.world.views import HEADING_BINS, VIEWS_PER_VIEWPOINT
@@ -89,7 +89,7 @@ class DirectoryImages:
             return None
         try:
             with Image.open(path) as image:
-                return image.convert("RGB")
+                return as_rgb(image)
         except Image.DecompressionBombError as exc:  # not an OSError: it failed the whole step
             raise DataError(path, f"too large to read ({exc})") from None
         except OSError as exc:
@@ -116,6 +116,19 @@ def _is_view_file(name: str) -> bool:
     path = Path(name)
     viewpoint, _, view = path.stem.rpartition("_")
     return path.suffix in _LOOKED_FOR and bool(viewpoint) and view in _VIEW_NAMES
+
+
+#: modes of more than 8 bits a channel that ``convert("RGB")`` clips (a 16-bit grey 1000 of 65535 → white)
+_WIDE_GREY = frozenset({"I", "I;16", "I;16L", "I;16B", "I;16N"})
+
+
+def as_rgb(image: Image.Image) -> Image.Image:
+    """A picture as RGB, upright: turned as its EXIF orientation says (phone photos are stored
+    sideways with a tag), 16-bit grey scaled to 8 bits (``v / 256``) rather than clipped."""
+    image = ImageOps.exif_transpose(image)
+    if image.mode in _WIDE_GREY:
+        image = image.convert("I").point(lambda v: v * (1 / 256)).convert("L")
+    return image.convert("RGB")
 
 
 def join_strip(images: list[Image.Image]) -> Image.Image:

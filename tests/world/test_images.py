@@ -103,3 +103,28 @@ def test_a_picture_over_pillows_size_limit_is_a_data_error_naming_it(tmp_path, m
         source.view_image("s", "v", 0)
     picture, why = _picture(source, "s", "v", 0)
     assert picture is None and "too large to read" in why
+
+
+def test_sixteen_bit_grey_and_exif_rotated_pictures_are_shown_as_they_look(tmp_path):
+    """A 16-bit grey PNG (mode I;16) came out white (``convert("RGB")`` clips 1000 of 65535 to
+    255) and a phone photo stored sideways with an EXIF orientation tag came out sideways; now
+    the grey is scaled to 8 bits and the photo turned upright. Palette, CMYK and grey pictures
+    were right and stay so."""
+    folder = tmp_path / "s"
+    folder.mkdir()
+    Image.new("I;16", (64, 48), 64000).save(folder / "v_0.png")  # 64000 of 65535: light grey
+    Image.new("I;16", (64, 48), 1000).save(folder / "v_1.png")  # nearly black
+    sideways = Image.new("RGB", (64, 32), (200, 10, 10))
+    sideways.paste((10, 10, 200), (0, 0, 32, 32))  # blue left half as stored
+    exif = Image.Exif()
+    exif[0x0112] = 6  # "rotate 90° clockwise to view"
+    sideways.save(folder / "v_2.jpg", exif=exif)
+    Image.new("CMYK", (64, 48), (0, 255, 255, 0)).save(folder / "v_3.jpg")
+    source = DirectoryImages(tmp_path)
+    assert Image.open(folder / "v_0.png").mode.startswith("I")
+    assert source.view_image("s", "v", 0).getpixel((5, 5)) == (250, 250, 250)
+    assert source.view_image("s", "v", 1).getpixel((5, 5)) == (3, 3, 3)
+    upright = source.view_image("s", "v", 2)
+    assert upright.size == (32, 64)  # turned: blue on top
+    assert upright.getpixel((16, 5))[2] > 150 and upright.getpixel((16, 58))[0] > 150
+    assert source.view_image("s", "v", 3).getpixel((5, 5))[0] > 200
