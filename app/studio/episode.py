@@ -13,7 +13,7 @@ from typing import Any, Mapping, Sequence
 import plotly.graph_objects as go
 
 from app.studio.figures import map_figure, probability_figure
-from app.studio.views import CandidateCard, candidate_cards, greedy_line, image_bytes, instruction_block
+from app.studio.views import CARD_PICTURE_SIZE, CandidateCard, candidate_cards, greedy_line, image_bytes, instruction_block
 from core.counterfactual.context import StepContext
 from core.counterfactual.decisions import masked_positions
 from core.errors import DataError
@@ -52,10 +52,14 @@ def candidate_label(index: int, direction: str, caption: str) -> str:
 
 def _picture(images: Any, scan: str, viewpoint: str, view: int) -> tuple[Any, str | None]:
     """(picture or None, why it could not be read or None): one unreadable picture makes its card
-    a caption card saying so, not the whole step an error."""
+    a caption card saying so, not the whole step an error. A source with ``view_thumbnail``
+    (`DirectoryImages`) gives it reduced to the card's size, not decoded whole."""
     if images is None:
         return None, None
+    thumbnail = getattr(images, "view_thumbnail", None)
     try:
+        if thumbnail is not None:
+            return thumbnail(scan, viewpoint, view, CARD_PICTURE_SIZE), None
         return images.view_image(scan, viewpoint, view), None
     except DataError as exc:
         return None, str(exc)

@@ -88,7 +88,11 @@ class CandidateCard:
     details: str | None = None  # the view's object details as the prompt lists them (runs with object details)
 
 
-def image_bytes(image: Any, size: tuple[int, int] = (240, 180)) -> bytes | None:
+#: the size a card's picture is reduced to fit (cards show it at 188x135 px)
+CARD_PICTURE_SIZE = (240, 180)
+
+
+def image_bytes(image: Any, size: tuple[int, int] = CARD_PICTURE_SIZE) -> bytes | None:
     """A PIL image as JPEG bytes, downscaled to fit ``size`` (cards show 188x135 px; None passes through)."""
     if image is None:
         return None

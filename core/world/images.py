@@ -85,15 +85,14 @@ class DirectoryImages:
         """The view's picture in RGB, None without a file; a file Pillow cannot read (damaged, not an
         image, over Pillow's decompression-bomb limit) is a `DataError` naming it."""
         path = self.path(scan, viewpoint, view)
-        if path is None:
-            return None
-        try:
-            with Image.open(path) as image:
-                return as_rgb(image)
-        except Image.DecompressionBombError as exc:  # not an OSError: it failed the whole step
-            raise DataError(path, f"too large to read ({exc})") from None
-        except OSError as exc:
-            raise DataError(path, f"not a readable image ({exc})") from None
+        return None if path is None else _read(path)
+
+    def view_thumbnail(self, scan: str, viewpoint: str, view: int, size: tuple[int, int]) -> Image.Image | None:
+        """`view_image` reduced to fit ``size`` (aspect kept), for a card: a JPEG is decoded at the
+        smallest of its 1/2, 1/4, 1/8 scales that still covers ``size`` (``Image.draft``), about ten
+        times faster than decoding a 1280x1024 picture whole. None and errors as `view_image`."""
+        path = self.path(scan, viewpoint, view)
+        return None if path is None else _read(path, size)
 
     def panorama(self, scan: str, viewpoint: str) -> Image.Image | None:
         views = [self.view_image(scan, viewpoint, h + HEADING_BINS * PANORAMA_ROW) for h in range(HEADING_BINS)]
@@ -116,6 +115,23 @@ def _is_view_file(name: str) -> bool:
     path = Path(name)
     viewpoint, _, view = path.stem.rpartition("_")
     return path.suffix in _LOOKED_FOR and bool(viewpoint) and view in _VIEW_NAMES
+
+
+def _read(path: Path, fit: tuple[int, int] | None = None) -> Image.Image:
+    """The picture of ``path`` as `as_rgb` makes it, reduced to fit ``fit`` when given (a JPEG
+    decoded at a reduced scale); `DataError` naming the file when Pillow cannot read it."""
+    try:
+        with Image.open(path) as image:
+            if fit is None:
+                return as_rgb(image)
+            image.draft(None, fit)  # JPEG only: decode at 1/2, 1/4 or 1/8 scale, still covering fit
+            picture = as_rgb(image)
+            picture.thumbnail(fit)
+            return picture
+    except Image.DecompressionBombError as exc:  # not an OSError: it failed the whole step
+        raise DataError(path, f"too large to read ({exc})") from None
+    except OSError as exc:
+        raise DataError(path, f"not a readable image ({exc})") from None
 
 
 #: modes of more than 8 bits a channel that ``convert("RGB")`` clips (a 16-bit grey 1000 of 65535 → white)

@@ -128,3 +128,27 @@ def test_sixteen_bit_grey_and_exif_rotated_pictures_are_shown_as_they_look(tmp_p
     assert upright.size == (32, 64)  # turned: blue on top
     assert upright.getpixel((16, 5))[2] > 150 and upright.getpixel((16, 58))[0] > 150
     assert source.view_image("s", "v", 3).getpixel((5, 5))[0] > 200
+
+
+def test_the_studio_reads_a_cards_picture_reduced_not_whole(tmp_path):
+    """Opening a step decoded each candidate's file whole (a 1280x1024 JPEG: ~35 ms, ~10x a
+    reduced decode) only to shrink it to 240x180; `_picture` now asks `view_thumbnail`, which
+    decodes a JPEG at a reduced scale (Image.draft) and returns the card-sized picture, upright."""
+    from app.studio.episode import _picture
+
+    _write(tmp_path, "s", "v", 0, (200, 10, 10), suffix="jpg", size=(1280, 1024))
+    _write(tmp_path, "s", "v", 1, (10, 200, 10), suffix="png", size=(1280, 1024))
+    sideways = Image.new("RGB", (1280, 640), (200, 10, 10))
+    sideways.paste((10, 10, 200), (0, 0, 640, 640))
+    exif = Image.Exif()
+    exif[0x0112] = 6
+    sideways.save(tmp_path / "s" / "v_2.jpg", exif=exif)
+    source = DirectoryImages(tmp_path)
+    red, _ = _picture(source, "s", "v", 0)
+    assert red.size == (225, 180) and abs(red.getpixel((5, 5))[0] - 200) < 8
+    green, _ = _picture(source, "s", "v", 1)
+    assert green.size == (225, 180) and green.getpixel((5, 5)) == (10, 200, 10)
+    upright, _ = _picture(source, "s", "v", 2)
+    assert upright.size == (90, 180) and upright.getpixel((45, 10))[2] > 150 and upright.getpixel((45, 170))[0] > 150
+    assert source.view_thumbnail("s", "v", 3, (240, 180)) is None
+    assert source.view_image("s", "v", 0).size == (1280, 1024)  # the whole picture for export --captioner
