@@ -131,7 +131,16 @@ def _read(path: Path, fit: tuple[int, int] | None = None) -> Image.Image:
     except Image.DecompressionBombError as exc:  # not an OSError: it failed the whole step
         raise DataError(path, f"too large to read ({exc})") from None
     except OSError as exc:
-        raise DataError(path, f"not a readable image ({exc})") from None
+        raise DataError(path, f"not a readable image ({_why_unreadable(path, exc)})") from None
+
+
+def _why_unreadable(path: Path, exc: OSError) -> str:
+    """Pillow's reason, or "an empty file" for a file of 0 bytes (Pillow: "cannot identify")."""
+    try:
+        empty = path.stat().st_size == 0
+    except OSError:
+        empty = False
+    return "an empty file: 0 bytes" if empty else str(exc)
 
 
 #: modes of more than 8 bits a channel that ``convert("RGB")`` clips (a 16-bit grey 1000 of 65535 → white)

@@ -52,6 +52,9 @@ def test_directory_errors_name_the_path(tmp_path):
     (tmp_path / "s" / "v_0.png").write_bytes(b"not a png")
     with pytest.raises(DataError, match=r"v_0\.png: not a readable image"):
         DirectoryImages(tmp_path).view_image("s", "v", 0)
+    (tmp_path / "s" / "v_1.jpg").write_bytes(b"")  # an interrupted copy: Pillow says only "cannot identify image file"
+    with pytest.raises(DataError, match=r"v_1\.jpg: not a readable image \(an empty file: 0 bytes\)"):
+        DirectoryImages(tmp_path).view_thumbnail("s", "v", 1, (240, 180))
 
 
 def test_open_image_source_picks_directory_renderer_or_none(tmp_path):
