@@ -4,7 +4,7 @@ An `ImageSource` answers ``view_image(scan, viewpoint, view)`` (one of the 36 vi
 ``panorama(scan, viewpoint)`` (a 360° strip of the horizon views), either as a PIL image or None
 when it has no picture. Real R2R data ships without images: users with Matterport skybox crops
 plug them in as a directory ``{root}/{scan}/{viewpoint}_{view}.{jpg,jpeg,png,webp}`` (the suffix in
-any case: ``.JPG`` is found too). Torch-free; Pillow
+lower or upper case: ``.JPG`` is found too, ``.Jpg`` not). Torch-free; Pillow
 is imported here, the renderer only when a generated world asks for it.
 """
 
@@ -104,7 +104,7 @@ class DirectoryImages:
 #: the suffixes `DirectoryImages.path` tries, in order: each of `IMAGE_SUFFIXES`, then in upper case
 _LOOKED_FOR = IMAGE_SUFFIXES + tuple(suffix.upper() for suffix in IMAGE_SUFFIXES)
 #: the suffixes as messages name them
-SUFFIXES_SHOWN = ".jpg, .jpeg, .png or .webp (any case)"
+SUFFIXES_SHOWN = ".jpg, .jpeg, .png or .webp (lower or upper case)"
 
 #: the ``{view}`` parts of the file names `DirectoryImages.path` builds: "0" to "35", unpadded
 _VIEW_NAMES = frozenset(str(view) for view in range(VIEWS_PER_VIEWPOINT))
