@@ -149,12 +149,17 @@ DEMO_OPTIONS = (("--data", "data"), ("--split", "split"), ("--rho", "rho"), ("--
                 ("--max-steps", "max_steps"), ("--objects", "objects"), ("--scans", "scans"), ("--exclude-scans", "exclude_scans"))
 
 
+def _given(args: argparse.Namespace, options: tuple[tuple[str, str], ...], defaults: dict[str, Any]) -> list[tuple[str, Any]]:
+    """(flag, value) of each of ``options`` (flag, attribute) whose value differs from its default in
+    ``defaults`` (attribute → the parser's default), in the order of ``options``."""
+    return [(flag, getattr(args, name)) for flag, name in options if name in defaults and getattr(args, name) != defaults[name]]
+
+
 def _check_demo_options_unused(args: argparse.Namespace) -> None:
     """With ``--demos``, a `ConfigError` naming the first of `DEMO_OPTIONS` given another value
     than its default (``args.demo_defaults``, set by `register`): it would be ignored silently.
     ``--seed`` also seeds training, so it stays."""
-    defaults = getattr(args, "demo_defaults", {})
-    given = [(flag, getattr(args, name)) for flag, name in DEMO_OPTIONS if name in defaults and getattr(args, name) != defaults[name]]
+    given = _given(args, DEMO_OPTIONS, getattr(args, "demo_defaults", {}))
     if args.demos and given:
         flags = ", ".join(flag for flag, _ in given)
         raise ConfigError(given[0][0], given[0][1], f"no {flags} with --demos {args.demos}: the file holds demonstrations "
@@ -171,8 +176,7 @@ def _check_options_apply(args: argparse.Namespace) -> None:
     given another value than its default (``args.scratch_defaults``, set by `register`) with
     ``--base``, or ``--lora-alpha`` without ``--lora`` (a full finetune or a model from scratch has
     no adapter; ``--adapter`` keeps its own alpha, `_config` says so)."""
-    defaults = getattr(args, "scratch_defaults", {})
-    given = [(flag, getattr(args, name)) for flag, name in SCRATCH_OPTIONS if name in defaults and getattr(args, name) != defaults[name]]
+    given = _given(args, SCRATCH_OPTIONS, getattr(args, "scratch_defaults", {}))
     if args.base and given:
         flags = ", ".join(flag for flag, _ in given)
         raise ConfigError(given[0][0], given[0][1], f"no {flags} with --base {args.base}: a model trained from scratch "

@@ -3,6 +3,8 @@ folder, and a database holding its run and the oracle's on val_unseen."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import pytest
 
 from core.eval import run_rollouts, score_rollouts
@@ -53,3 +55,40 @@ def accepted_set(db, name: str, edit_ids: list[int], author: str = "ann", review
     submit_set(db, name)
     for edit_id in edit_ids:
         review_item(db, name, edit_id, "accepted", reviewer)
+
+
+def imported_run(setup, tmp_path, capsys, pick=lambda episodes: episodes[0], step_index: int = 0) -> tuple[str, int, Any]:
+    """A run imported into a second SQLite file: one correction of the first candidate's view at
+    step ``step_index`` of the setup's LM-run episode ``pick`` chooses (a list of
+    `storage.browse.run_episodes` rows → one), logged by ann from that decision, accepted in set
+    "fix", exported from a copy of the setup's database and imported: (target url, imported run
+    id, the picked episode row)."""
+    import shutil
+
+    from app.cli import main
+    from storage import episode_steps, list_runs, record_edit
+    from storage.browse import run_episodes
+
+    source = f"sqlite:///{tmp_path / 'source.db'}"
+    shutil.copy(setup["root"] / "studio.db", tmp_path / "source.db")
+    dataset = Dataset(setup["root"] / "world")
+    db = open_database(source)
+    try:
+        episode = pick(run_episodes(db, setup["lm_run"]))
+        step = episode_steps(db, setup["lm_run"], episode.instr_id)[step_index]
+        scan = dataset.episode("val_unseen", episode.instr_id)[0].scan
+        edit = record_edit(db, dataset, scan, step["viewpoint"], step["candidates"][0]["view"], "a red kitchen with a stove",
+                           scope="correction", author="ann", decision_id=step["id"])
+        accepted_set(db, "fix", [edit.id])
+    finally:
+        db.close()
+    assert main(["export", "--set", "fix", "--out", str(tmp_path / "export"), "--db", source]) == 0
+    target = f"sqlite:///{tmp_path / 'target.db'}"
+    assert main(["import", str(tmp_path / "export" / "records.jsonl"), "--db", target]) == 0
+    capsys.readouterr()
+    db = open_database(target)
+    try:
+        (imported,) = [r.id for r in list_runs(db)]
+    finally:
+        db.close()
+    return target, imported, episode

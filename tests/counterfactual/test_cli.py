@@ -14,7 +14,7 @@ from app.commands.loop import summary_text as loop_text
 from core.eval.significance import SHORT_NAMES, format_p
 from core.world import Dataset
 from storage import blame_report, blame_reports, open_database, run_source, sweep_reports
-from tests.counterfactual.conftest import accepted_set
+from tests.counterfactual.conftest import imported_run
 
 pytest.importorskip("torch")
 
@@ -339,31 +339,12 @@ def test_blame_and_sweep_of_an_imported_run_see_every_step_of_its_episodes(setup
     blame stopped with 'episode 711_1 has steps 1..1, not 2' and sweep re-decided its stored
     step 2 as if it were step 1 (the first panorama) and counted one decision. The steps an
     imported episode lacks are now rebuilt from its trajectory (as the export rebuilds them)."""
-    import shutil
+    from storage import episode_steps
 
-    from storage import episode_steps, list_runs, record_edit
-    from storage.browse import run_episodes
-
-    source = f"sqlite:///{tmp_path / 'source.db'}"
-    shutil.copy(setup["root"] / "studio.db", tmp_path / "source.db")
-    dataset = Dataset(setup["root"] / "world")
-    db = open_database(source)
-    try:
-        episode = next(e for e in run_episodes(db, setup["lm_run"]) if e.n_steps >= 3 and not e.success)
-        step = episode_steps(db, setup["lm_run"], episode.instr_id)[1]
-        scan = dataset.episode("val_unseen", episode.instr_id)[0].scan
-        edit = record_edit(db, dataset, scan, step["viewpoint"], step["candidates"][0]["view"], "a red kitchen with a stove",
-                           scope="correction", author="ann", decision_id=step["id"])
-        accepted_set(db, "fix", [edit.id])
-    finally:
-        db.close()
-    assert main(["export", "--set", "fix", "--out", str(tmp_path / "export"), "--db", source]) == 0
-    target = f"sqlite:///{tmp_path / 'target.db'}"
-    assert main(["import", str(tmp_path / "export" / "records.jsonl"), "--db", target]) == 0
-    capsys.readouterr()
+    target, imported, episode = imported_run(
+        setup, tmp_path, capsys, lambda episodes: next(e for e in episodes if e.n_steps >= 3 and not e.success), step_index=1)
     db = open_database(target)
     try:
-        (imported,) = [r.id for r in list_runs(db)]
         assert len(episode_steps(db, imported, episode.instr_id)) == 1  # only the record's decision is stored
     finally:
         db.close()

@@ -13,7 +13,7 @@ from app.cli import main
 from app.commands.loop import summary_text as loop_text
 from core.world import Dataset
 from storage import open_database, run_source
-from tests.counterfactual.conftest import accepted_set
+from tests.counterfactual.conftest import accepted_set, imported_run
 
 pytest.importorskip("torch")
 
@@ -84,33 +84,8 @@ def test_the_loop_on_an_imported_run_says_how_many_episodes_of_the_split_it_comp
     """An imported run keeps only its records' episodes (`storage.ingest`): the loop re-evaluated
     and compared that one episode of val_unseen's and printed its SR lines as if of the split. It
     now says, and `--json` holds, how many of the split's episodes the comparisons cover."""
-    import shutil
-
-    from storage import episode_steps, list_runs, record_edit
-    from storage.browse import run_episodes
-
-    source = f"sqlite:///{tmp_path / 'source.db'}"
-    shutil.copy(setup["root"] / "studio.db", tmp_path / "source.db")
+    target, imported, _ = imported_run(setup, tmp_path, capsys)
     dataset = Dataset(setup["root"] / "world")
-    db = open_database(source)
-    try:
-        episode = run_episodes(db, setup["lm_run"])[0]
-        step = episode_steps(db, setup["lm_run"], episode.instr_id)[0]
-        scan = dataset.episode("val_unseen", episode.instr_id)[0].scan
-        edit = record_edit(db, dataset, scan, step["viewpoint"], step["candidates"][0]["view"], "a red kitchen with a stove",
-                           scope="correction", author="ann", decision_id=step["id"])
-        accepted_set(db, "fix", [edit.id])
-    finally:
-        db.close()
-    assert main(["export", "--set", "fix", "--out", str(tmp_path / "export"), "--db", source]) == 0
-    target = f"sqlite:///{tmp_path / 'target.db'}"
-    assert main(["import", str(tmp_path / "export" / "records.jsonl"), "--db", target]) == 0
-    capsys.readouterr()
-    db = open_database(target)
-    try:
-        (imported,) = [r.id for r in list_runs(db)]
-    finally:
-        db.close()
     out, total = tmp_path / "loop", len(dataset.instructions("val_unseen"))
     assert main(["loop", "--set", "fix", "--run", str(imported), "--out", str(out), "--db", target, "--epochs", "1",
                  "--allow-eval-splits", "--json"]) == 0
