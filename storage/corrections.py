@@ -11,11 +11,12 @@ keeps the first.
 
 from __future__ import annotations
 
+import unicodedata
 from dataclasses import dataclass
 from datetime import datetime
 from typing import Any, Iterable, Sequence
 
-from sqlalchemy import func, insert, select
+from sqlalchemy import func, insert, select, text
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -103,15 +104,33 @@ class SetExistsError(EditError):
     """A correction set of that name exists already (`create_set`)."""
 
 
+def check_new_set_name(session: Session, name: str) -> None:
+    """Refuse (`SetExistsError`, naming it by its repr) a new set name whose Unicode NFC form is
+    an existing set's under another spelling ("cafe" + U+0301 beside "café": two sets that read
+    the same in every list). On PostgreSQL the sets table is locked against other writers of sets
+    until the transaction ends, so two such names created at once cannot both pass (item writes
+    are not blocked); SQLite's ``BEGIN IMMEDIATE`` serialises writers already. Sets made before
+    this check stay as they are."""
+    if session.get_bind().dialect.name == "postgresql":
+        session.execute(text("LOCK TABLE correction_sets IN SHARE ROW EXCLUSIVE MODE"))
+    normal = unicodedata.normalize("NFC", name)
+    for existing in session.scalars(select(CorrectionSetRow.name)):
+        if existing != name and unicodedata.normalize("NFC", existing) == normal:
+            raise SetExistsError(f"set name {name!r}: a correction set named {existing!r} already exists, which reads the same "
+                                 "(equal in Unicode NFC form); use that set, or choose another name")
+
+
 def create_set(db: Database, name: str, author: str, notes: str = "") -> CorrectionSet:
-    """Create an empty set; `SetExistsError` (an `EditError`) if the name is taken, `EditError`
-    for a name or author that is no valid name."""
+    """Create an empty set; `SetExistsError` (an `EditError`) if the name is taken, or differs
+    from an existing set's only in Unicode normalisation (`check_new_set_name`), `EditError` for a
+    name or author that is no valid name."""
     check_name(name, "set name")
     check_name(author, "author")
 
     def write(session: Session) -> CorrectionSet:
         if session.scalar(select(CorrectionSetRow.id).where(CorrectionSetRow.name == name)) is not None:
             raise SetExistsError(f"a correction set named {name!r} already exists")
+        check_new_set_name(session, name)
         row = CorrectionSetRow(name=name, author=author, notes=notes)
         session.add(row)
         session.flush()
@@ -139,9 +158,13 @@ def ensure_set(db: Database, name: str, author: str, notes: str = "") -> Correct
 
 def ensure_set_in(session: Session, name: str, author: str, notes: str = "") -> None:
     """`ensure_set` within the caller's write transaction (``name`` and ``author`` checked by the
-    caller): the set is inserted in a savepoint, so a set a concurrent writer made first is used."""
+    caller): the set is inserted in a savepoint, so a set a concurrent writer made first is used;
+    a new name that reads as an existing set's is `create_set`'s `SetExistsError`."""
     if session.scalar(select(CorrectionSetRow.id).where(CorrectionSetRow.name == name)) is not None:
         return
+    check_new_set_name(session, name)
+    if session.scalar(select(CorrectionSetRow.id).where(CorrectionSetRow.name == name)) is not None:
+        return  # made by a writer the lock waited for
     try:
         with session.begin_nested():
             session.add(CorrectionSetRow(name=name, author=author, notes=notes))

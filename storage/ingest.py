@@ -229,7 +229,10 @@ class Importer:
     def _set(self, session: Session, name: str, author: str) -> CorrectionSetRow:
         row = session.scalar(select(CorrectionSetRow).where(CorrectionSetRow.name == name))
         if row is None:
-            row = CorrectionSetRow(name=check_name(name, "set"), author=author, notes="imported")
+            from storage.corrections import check_new_set_name
+
+            check_new_set_name(session, check_name(name, "set"))  # not a look-alike of a set held
+            row = CorrectionSetRow(name=name, author=author, notes="imported")
             session.add(row)
             session.flush()
         return row
