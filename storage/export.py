@@ -4,7 +4,9 @@
 ``{out}/train.jsonl``     demonstrations rebuilt with the corrected captions (caption fixes only,
                           training splits only unless ``allow_eval_splits``; `storage.demonstrations`)
 ``{out}/captions/{scan}.json``  corrected caption files in LangNav format (a drop-in replacement)
-``{out}/manifest.json``   counts by type/status/review/split, sha256 and size of every file, versions
+``{out}/manifest.json``   counts by type/status/review/split, sha256 and size of every file, versions,
+                          and ``curation``: the items' authors and reviewers (items per name) and how
+                          many were accepted by their own author (`storage.corrections.Provenance`)
 
 Only submitted + accepted items by default (``include_pending`` adds submitted + pending), less
 those whose edit was undone since (the manifest lists them under ``skipped.undone``). Every
@@ -38,6 +40,7 @@ from core.world.dataset import Dataset
 from core.textfiles import json_text, read_json
 from core.world.images import ImageSource, open_image_source
 from storage.captioner import CAPTIONER_FILE, IMAGES_DIR, captioner_pairs
+from storage.corrections import provenance_in
 from storage.database import Database, head_revision
 from storage.demonstrations import corrected_demonstrations, replay_demonstrations, training_splits
 from storage.provenance import fingerprints
@@ -175,6 +178,7 @@ def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool 
     with ExitStack() as staging:  # the export is written into a staging directory, moved into out at the end
         with db.read() as session:
             selection = in_effect(session, Selection(set_name_checked(session, set_name), ("submitted",), tuple(reviews)))
+            curation = provenance_in(session, selection.set_name, reviews, selection.skip)
             options = options if options is not None else runs_prompt_options(session, selection)
             stage = staging.enter_context(_staged(out, overwrite))  # after every check: a refused export writes nothing
             with WorkerPool(pool_size(db, workers)) as pool:  # started first: the workers import while the survey runs
@@ -203,6 +207,7 @@ def export_set(db: Database, set_name: str, out: Path, *, include_pending: bool 
             "records": tally.records, "train_examples": n_train, "replay_examples": n_replay, "captioner_pairs": pairs,
             "captioner_images": len(pictures), "caption_files": len(caption_files), "corrected_views": len(overrides),
             "undone_skipped": len(selection.skip)})
+        manifest["curation"] = curation.as_json()  # who wrote and who accepted what it holds
         _atomic(confined(stage, "manifest.json"),
                 lambda path: path.write_text(json_text(manifest, path, indent=1, ensure_ascii=False) + "\n", encoding="utf-8"))
     return manifest

@@ -26,7 +26,7 @@ from core.errors import LangNavError, UnknownIdError
 from storage.browse import live_edit_ids, probes_among, set_names
 from storage.corrections import (
     CorrectionItem, ReviewEvent, add_items, ensure_set, memberships, review_histories, review_item, review_pending, set_items,
-    set_size, set_status, submit_set, verdict_trail,
+    set_provenance, set_size, set_status, submit_set, verdict_trail,
 )
 from storage.edits import check_name, list_edits
 from storage.export import export_set
@@ -127,6 +127,17 @@ class Curation:
             return [], (f"<p>no correction set is named <b>{esc(name or '')}</b>: build one under that name above "
                         "(or <i>refresh</i> for sets made elsewhere)</p>")
 
+    def provenance_line(self, name: str | None) -> str:
+        """The line under a set's items: how many of its accepted items (in effect) were accepted
+        by their own author (``1 of 12 accepted items accepted by their own author``), as its
+        export's manifest counts them (``curation``); "" for no set, a name that is none, or a set
+        with nothing accepted. Self-acceptance is allowed: the line only says it."""
+        try:
+            label = set_provenance(self.db, name).label if name else ""
+        except UnknownIdError:
+            return ""
+        return f"<p>{esc(label)}</p>" if label else ""
+
     def submit(self, name: str | None) -> int:
         if not name:
             raise EditError("choose a correction set")
@@ -223,6 +234,7 @@ def _layout(curation: Curation) -> dict[str, Any]:
         c["submit"] = gr.Button("submit all drafts", scale=1, elem_id="submit-set")
     c["items"] = gr.Dataframe(headers=list(SET_COLUMNS), interactive=False, wrap=True, column_widths=list(SET_WIDTHS), max_height=360,
                               label=f"items of the set (the first {ITEMS_SHOWN}, in edit order)", elem_id="set-items")
+    c["provenance"] = gr.HTML(elem_id="set-provenance")
     with gr.Row():
         c["edit_id"] = gr.Number(label="edit id", precision=0, scale=1, elem_id="item-edit-id")
         c["status"] = gr.Dropdown([""] + list(ITEM_STATUSES), value="", label="status", scale=1)
@@ -284,7 +296,13 @@ def _wire(c: dict[str, Any], curation: Curation, author: Callable[[gr.Request | 
         rows, note = curation.show_set(name)
         return rows, note or gr.skip()  # an existing set leaves the status line (e.g. what "build" just did) as it is
 
+    @shown_as_gr_error
+    def provenance(name):
+        return curation.provenance_line(name)
+
     tables = [c["log"], c["items"], c["status_line"]]
+    # whatever changed the items table (a set chosen, built, submitted, reviewed): its self-acceptance line anew
+    c["items"].change(provenance, [c["chosen"]], [c["provenance"]], api_visibility="private")
     c["refresh"].click(refresh, [c["chosen"]], [c["log"], c["chosen"], c["items"]])
     c["build"].click(build, [c["set_name"], c["ids"]], [c["log"], c["chosen"], c["items"], c["status_line"]],
                      api_name="build_set")

@@ -84,6 +84,8 @@ def test_full_scenario_in_chromium(launched_studio, tmp_path):
         page.wait_for_function("() => document.querySelector('#set-items').innerText.includes('submitted')")
         page.locator("#accept-all").click()
         page.wait_for_function("() => document.querySelector('#set-items').innerText.includes('accepted')")
+        page.wait_for_function("() => document.querySelector('#set-provenance').innerText.includes("
+                               "'1 of 1 accepted item accepted by their own author')")  # the studio's author accepted it
         page.locator("#export-set").click()
         link = page.locator("#export-file a").first
         link.wait_for()

@@ -167,3 +167,18 @@ def test_a_large_set_shows_its_first_items_and_says_how_many_it_holds(studio_con
     assert curation.submit("big") == 3
     curation.items_shown = 3
     assert curation.show_set("big") == (curation.items("big"), "") and len(curation.items("big")) == 3
+
+
+def test_the_set_says_how_many_items_their_own_author_accepted(studio_config):
+    _edited(studio_config, ["a flight of stairs", "a <b>lamp</b>"])
+    curation = Curation(studio_config)
+    curation.build_set("<i>mine</i>", ", ".join(str(row[0]) for row in curation.log_table()), "tester")
+    assert curation.provenance_line("<i>mine</i>") == "" == curation.provenance_line("no such set") == curation.provenance_line(None)
+    curation.submit("<i>mine</i>")
+    first, second = [row[0] for row in curation.items("<i>mine</i>")]
+    curation.update_item("<i>mine</i>", first, None, "accepted", "tester")  # the edits' own author: allowed
+    assert curation.provenance_line("<i>mine</i>") == "<p>1 of 1 accepted item accepted by their own author</p>"
+    curation.update_item("<i>mine</i>", second, None, "accepted", "<b>rev</b>")
+    assert curation.provenance_line("<i>mine</i>") == "<p>1 of 2 accepted items accepted by their own author</p>"
+    assert curation.export("<i>mine</i>", False)[1]["curation"] == {
+        "authors": {"tester": 2}, "reviewers": {"<b>rev</b>": 1, "tester": 1}, "accepted": 2, "accepted_by_own_author": 1}
