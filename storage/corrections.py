@@ -346,9 +346,9 @@ def set_provenance(db: Database, name: str) -> Provenance:
     """`Provenance` of the accepted items of set ``name`` still in effect: what its export (with
     or without pending items) says of authors, reviewers and self-acceptance."""
     with db.read() as session:
-        ids = session.scalars(select(CorrectionItemRow.edit_id).join(CorrectionSetRow)
-                              .where(CorrectionSetRow.name == name, CorrectionItemRow.review == "accepted")).all()
-        return provenance_in(session, name, ("accepted",), undone_among(session, ids) if ids else ())
+        accepted = (select(CorrectionItemRow.edit_id).join(CorrectionSetRow)
+                    .where(CorrectionSetRow.name == name, CorrectionItemRow.review == "accepted"))
+        return provenance_in(session, name, ("accepted",), undone_among(session, accepted))
 
 
 def set_size(db: Database, name: str) -> int:

@@ -7,11 +7,12 @@ from __future__ import annotations
 
 from datetime import datetime, timezone
 
-from sqlalchemy import select
+from sqlalchemy import select, update
 
 from storage import add_items, ensure_set, record_edit
 from storage.browse import edit_marks, live_edit_ids, probes_among
-from storage.schema import CaptionEditRow, EpisodeResultRow, RunRow, StepDecisionRow
+from storage.corrections import Provenance, set_provenance
+from storage.schema import CaptionEditRow, CorrectionItemRow, EpisodeResultRow, RunRow, StepDecisionRow
 
 STOCK_SQLITE_LIMIT = 32_766  # Debian builds SQLite with 250,000: the stock default is set on each connection
 MANY = {"sqlite": 33_000, "postgresql": 66_000}  # just over each backend's limit
@@ -61,4 +62,7 @@ def test_edit_marks_sets_and_probe_counts_take_more_ids_than_bound_parameters(re
     ensure_set(db, "everything", "me")
     assert add_items(db, "everything", ids) == many + 1
     assert add_items(db, "everything", ids) == 0  # all present already
+    db.write(lambda session: session.execute(update(CorrectionItemRow).values(  # as review --accept all leaves them, faster
+        status="submitted", review="accepted", reviewer="me")))
+    assert set_provenance(db, "everything") == Provenance({"bulk": many, "me": 1}, {"me": many + 1}, many + 1, 1)
     assert real.id in ids
