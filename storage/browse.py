@@ -151,10 +151,10 @@ def edit_marks(db: Database, run_id: int, chains: ChainLog | None = None,
         run = get_run(session, run_id)
         chains = (chains or ChainLog()).in_effect(session, run.dataset_id)
         live = {decision for _, decision in chains.values() if decision is not None}
-        made = session.execute(select(EpisodeResultRow.instr_id, StepDecisionRow.id)
+        edited_here = select(CaptionEditRow.id).where(CaptionEditRow.decision_id == StepDecisionRow.id).exists()
+        made = session.execute(select(EpisodeResultRow.instr_id, StepDecisionRow.id)  # a semi-join: no row per edit
                                .join(StepDecisionRow, StepDecisionRow.episode_id == EpisodeResultRow.id)
-                               .join(CaptionEditRow, CaptionEditRow.decision_id == StepDecisionRow.id)
-                               .where(EpisodeResultRow.run_id == run_id).distinct()).all()
+                               .where(EpisodeResultRow.run_id == run_id, edited_here)).all()
         edited = {instr_id for instr_id, decision_id in made if decision_id in live}
         views = {key[:3] for key in chains if key[3] == CORRECTION_CHAIN}
         if offerings is None:

@@ -118,3 +118,26 @@ def test_rows_key_changes_with_every_event_logged_also_one_committed_below_the_n
     insert(edit.id + 5, 14)  # committed after id edit.id + 10 was read
     keys.append(rows_key(db, run_id))
     assert len(set(keys)) == len(keys) and rows_key(db, run_id) == keys[-1]
+
+
+def test_edit_marks_name_the_episodes_edits_were_made_on_once_however_many_edits_each_decision_has(recorded):
+    """`edit_marks`' ``edited`` and ``undone`` against the log read back event by event: a decision
+    probed three times (one chain, each edit on the last), another episode's probe undone, and a
+    correction made outside a decision (which marks no episode as edited)."""
+    db, dataset, run_id = recorded
+    first, other = episode_steps(db, run_id, "1_1")[0], episode_steps(db, run_id, "1_0")[0]
+    head = None
+    for text in ("a red door", "a blue door", "a green door"):
+        head = record_edit(db, dataset, "synth01", first["viewpoint"], first["candidates"][0]["view"], text, scope="probe",
+                           author="ann", parent_id=head and head.id, decision_id=first["id"])
+    probe = record_edit(db, dataset, "synth01", other["viewpoint"], other["candidates"][0]["view"], "a lamp", scope="probe",
+                        author="ann", decision_id=other["id"])
+    undo_edit(db, probe.id, author="ann")
+    record_edit(db, dataset, "synth01", "a", 12, "a wooden table", scope="correction", author="bob")
+    with db.read() as session:
+        logged = set(session.scalars(select(CaptionEditRow.decision_id)))
+    made = {e.instr_id for e in run_episodes(db, run_id)
+            if any(step["id"] in logged for step in episode_steps(db, run_id, e.instr_id))}
+    marks = edit_marks(db, run_id, ChainLog(), view_offerings(db, run_id))
+    assert made == {"1_0", "1_1"} and marks.edited == {"1_1"} and marks.undone == {"1_0"}
+    assert marks == edit_marks(db, run_id)
