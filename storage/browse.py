@@ -16,19 +16,19 @@ from core.eval.browse import OfferedCaptions
 from core.eval.rollout import EpisodeRollout, StepResult
 from storage.chains import ChainLog
 from storage.database import Database
-from storage.runs import EpisodeSummary, episode_row, get_run
+from storage.runs import _SUMMARY_COLUMNS, EpisodeSummary, episode_row, get_run
 from storage.schema import CORRECTION_CHAIN, CaptionEditRow, CorrectionSetRow, EpisodeResultRow, StepDecisionRow
 from storage.undos import CHUNK, undoing
 
 
 def run_episodes(db: Database, run_id: int) -> list[EpisodeSummary]:
-    """Every episode result of a run (successes and failures), in storage order."""
+    """Every episode result of a run (successes and failures), in storage order; the summary's
+    columns only (no trajectory read, no ORM objects for the session's end to expire)."""
     with db.read() as session:
         get_run(session, run_id)
-        rows = session.scalars(select(EpisodeResultRow).where(EpisodeResultRow.run_id == run_id)
+        rows = session.execute(select(*_SUMMARY_COLUMNS).where(EpisodeResultRow.run_id == run_id)
                                .order_by(EpisodeResultRow.id)).all()
-        return [EpisodeSummary(r.id, r.run_id, r.instr_id, r.scan, r.success, r.ne, r.spl, r.ndtw,
-                               r.first_wrong_step, r.n_steps) for r in rows]
+        return [EpisodeSummary(*row) for row in rows]
 
 
 def run_metrics(db: Database, run_id: int) -> dict[str, dict[str, float]]:
@@ -81,11 +81,16 @@ def decisions_key(db: Database, run_id: int) -> tuple[int, int]:
     """(how many stored decisions the run has, the newest one's id): what `offered_captions`
     read, so a caller may keep its answer until this changes (an import can add decisions to an
     imported run; nothing changes a stored decision's candidates)."""
+    with db.read() as session:
+        return _decisions_key(session, run_id)
+
+
+def _decisions_key(session: Session, run_id: int) -> tuple[int, int]:
+    """`decisions_key` as ``session`` reads it."""
     query = (select(func.count(StepDecisionRow.id), func.max(StepDecisionRow.id))
              .join(EpisodeResultRow, StepDecisionRow.episode_id == EpisodeResultRow.id)
              .where(EpisodeResultRow.run_id == run_id))
-    with db.read() as session:
-        count, newest = session.execute(query).one()
+    count, newest = session.execute(query).one()
     return int(count or 0), int(newest or 0)
 
 
@@ -105,7 +110,7 @@ def rows_key(db: Database, run_id: int) -> tuple[int, ...]:
         get_run(session, run_id)
         counts = [*session.execute(episodes).one(), session.scalar(select(func.count()).select_from(CaptionEditRow)),
                   session.scalar(select(func.max(CaptionEditRow.id)))]  # two statements: together they scan the table
-    return (*(int(n or 0) for n in counts), *decisions_key(db, run_id))
+        return (*(int(n or 0) for n in counts), *_decisions_key(session, run_id))
 
 
 def offered_captions(db: Database, run_id: int) -> dict[str, OfferedCaptions]:

@@ -43,7 +43,7 @@ from core.world.topdown import TopDownMap, topdown_map
 from storage.blames import episode_blame, other_dataset, run_source
 from storage.chains import ChainLog
 from storage.browse import (
-    DecisionStats, StoredEpisode, decision_stats, decisions_key, edit_marks, offered_captions, rows_key, run_episodes,
+    DecisionStats, StoredEpisode, decision_stats, edit_marks, offered_captions, rows_key, run_episodes,
     stored_episode, view_offerings,
 )
 from storage.counterfactuals import record_counterfactual
@@ -105,7 +105,7 @@ class Studio:
         only the events logged since the last rebuild (`storage.chains.ChainLog`), not the whole
         log again (≈1.3 s on 100,000 edits), and find the episodes offering a corrected view in
         the run's `view_offerings`, read once per run (its decisions never change)."""
-        decided_key = decisions_key(self.db, int(run_id))
+        decided_key = key[-2:]  # `storage.browse.rows_key` ends with the run's `decisions_key`
         marks = edit_marks(self.db, run_id, self._chains, self._offerings(int(run_id), decided_key))
         stats = decision_stats(self.db, run_id)
         offered = self._offered(int(run_id), decided_key)
