@@ -106,6 +106,12 @@ class Dataset:
         path_id, index = parse_instr_id(instr_id)
         self.episodes(split)
         episode = self._by_path_id[split].get(path_id)
+        if episode is None or index >= len(episode.instructions):  # the file named only then: Browse asks per row
+            self._unknown_instr_id(split, instr_id, path_id, index, episode)
+        return episode, index
+
+    def _unknown_instr_id(self, split: str, instr_id: str, path_id: int, index: int, episode: Episode | None) -> None:
+        """The `UnknownIdError` of an ``instr_id`` the split does not hold (no such path, or too few instructions)."""
         file = self.root / "annotations" / f"R2R_{split}.json"
         if episode is None:
             raise UnknownIdError(f"unknown instr_id {instr_id!r}: {file} has no path_id {path_id} "
@@ -115,7 +121,6 @@ class Dataset:
                 f"unknown instr_id {instr_id!r}: path_id {path_id} in {file} has only "
                 f"{len(episode.instructions)} instructions (0..{len(episode.instructions) - 1})"
             )
-        return episode, index
 
     def _check_episode(self, path: Path, index: int, episode: Episode) -> None:
         where = f"[{index}]"
