@@ -1,0 +1,128 @@
+"""Submitting a whole set and giving every pending item one verdict (``langnav review --submit
+--accept all``, the Corrections tab's buttons) leave the same item rows and review events as
+doing it item by item through the public single-item functions, on SQLite and PostgreSQL, and
+take sets of more items than a query binds."""
+
+from __future__ import annotations
+
+from datetime import datetime
+
+from sqlalchemy import func, select
+
+from storage import add_items, create_set, record_edit, review_item, set_items, set_status, submit_set, undo_edit
+from storage.browse import live_edit_ids
+from storage.corrections import review_pending
+from storage.schema import CorrectionItemRow, CorrectionSetRow, ReviewEventRow, utcnow
+from tests.storage.test_many_ids import MANY, _many_corrections, _stock_limit
+
+
+def _edits(db, dataset) -> list[int]:
+    """Eight corrections by ann and bob, the seventh undone since."""
+    ids = [record_edit(db, dataset, "synth01", "a" if k < 4 else "c", 10 + k, f"a room {k}", scope="correction",
+                       author="bob" if k % 3 == 0 else "ann").id for k in range(8)]
+    undo_edit(db, ids[6], author="ann")
+    return ids
+
+
+def _prepare(db, name: str, ids: list[int]) -> None:
+    """Set ``name`` of ``ids`` in every state, made item by item: drafts (0, 1, 6, 7), one
+    accepted with notes (2), one rejected and then withdrawn to draft (3: a reset event), one
+    discarded (4), one submitted and pending (5)."""
+    create_set(db, name, "ann")
+    add_items(db, name, ids)
+    for k in (2, 3, 5):
+        set_status(db, name, ids[k], "submitted")
+    review_item(db, name, ids[2], "accepted", "rev", "fine")
+    review_item(db, name, ids[3], "rejected", "rev", "wrong room")
+    set_status(db, name, ids[3], "draft")
+    set_status(db, name, ids[4], "discarded")
+
+
+def _state(db, name: str) -> tuple[list[tuple], list[tuple], dict[int, datetime], list[datetime]]:
+    """(item rows, review events in id order, edit id → updated_at, the events' times) of set ``name``."""
+    with db.read() as session:
+        set_id = session.scalar(select(CorrectionSetRow.id).where(CorrectionSetRow.name == name))
+        items = session.execute(select(CorrectionItemRow).where(CorrectionItemRow.set_id == set_id)
+                                .order_by(CorrectionItemRow.edit_id)).scalars().all()
+        rows = [(i.edit_id, i.author, i.status, i.review, i.reviewer, i.notes) for i in items]
+        events = session.execute(select(CorrectionItemRow.edit_id, ReviewEventRow).join(
+            ReviewEventRow, ReviewEventRow.item_id == CorrectionItemRow.id).where(CorrectionItemRow.set_id == set_id)
+            .order_by(ReviewEventRow.id)).all()
+        return (rows, [(edit_id, e.review, e.reviewer, e.notes) for edit_id, e in events],
+                {i.edit_id: i.updated_at for i in items}, [e.created_at for _, e in events])
+
+
+def _one_by_one(db, name: str, review: str, reviewer: str, notes: str) -> int:
+    """What `review_pending` does, item by item through `review_item`, in edit order."""
+    pending = [i.edit.id for i in set_items(db, name, statuses=["submitted"], reviews=["pending"])]
+    for edit_id in pending:
+        review_item(db, name, edit_id, review, reviewer, notes)
+    return len(pending)
+
+
+def _submit_one_by_one(db, name: str) -> int:
+    drafts = [i.edit.id for i in set_items(db, name, statuses=["draft"])]
+    for edit_id in drafts:
+        set_status(db, name, edit_id, "submitted")
+    return len(drafts)
+
+
+def test_submit_and_review_all_leave_the_rows_and_events_that_item_by_item_does(recorded):
+    db, dataset, _ = recorded
+    ids = _edits(db, dataset)
+    for name in ("bulk", "single"):
+        _prepare(db, name, ids)
+    _, _, before, _ = _state(db, "bulk")
+    started = utcnow()
+    assert submit_set(db, "bulk") == 5 == _submit_one_by_one(db, "single")  # 0, 1, 3 (withdrawn), 6 (undone), 7
+    for name in ("bulk", "single"):  # a listed rejection first, as `review --reject ID --accept all` gives it
+        review_item(db, name, ids[5], "rejected", "cat", "no")
+    assert review_pending(db, "bulk", "accepted", "bob") == 5 == _one_by_one(db, "single", "accepted", "bob", "")
+    assert review_pending(db, "bulk", "rejected", "bob") == 0
+    first = utcnow()
+    assert _state(db, "bulk")[:2] == _state(db, "single")[:2]
+    for name in ("bulk", "single"):  # again: withdrawn, resubmitted, every pending item rejected with a note
+        set_status(db, name, ids[3], "draft")
+    assert submit_set(db, "bulk") == 1 == _submit_one_by_one(db, "single")
+    assert review_pending(db, "bulk", "rejected", "dan", "second look") == 1
+    assert _one_by_one(db, "single", "rejected", "dan", "second look") == 1
+    bulk, single = _state(db, "bulk"), _state(db, "single")
+    assert bulk[:2] == single[:2]
+    a, b = "ann", "bob"
+    assert bulk[0] == [(ids[0], b, "submitted", "accepted", b, ""),  # accepted by its own author
+                       (ids[1], a, "submitted", "accepted", b, ""),
+                       (ids[2], a, "submitted", "accepted", "rev", "fine"),  # an earlier verdict stands
+                       (ids[3], b, "submitted", "rejected", "dan", "second look"),
+                       (ids[4], a, "discarded", "pending", None, ""),
+                       (ids[5], a, "submitted", "rejected", "cat", "no"),
+                       (ids[6], b, "submitted", "accepted", b, ""),  # an undone edit's item is reviewed, as before
+                       (ids[7], a, "submitted", "accepted", b, "")]
+    reset = (ids[3], "pending", None, "reset: item draft")
+    assert bulk[1] == [(ids[2], "accepted", "rev", "fine"), (ids[3], "rejected", "rev", "wrong room"), reset,
+                       (ids[5], "rejected", "cat", "no")] + [(ids[k], "accepted", b, "") for k in (0, 1, 3, 6, 7)] + [
+                       reset, (ids[3], "rejected", "dan", "second look")]
+    updated, times = bulk[2], bulk[3]
+    assert updated[ids[2]] == before[ids[2]] and updated[ids[4]] == before[ids[4]]  # untouched items keep their time
+    assert all(started <= updated[i] <= utcnow() for i in ids if i not in (ids[2], ids[4]))
+    assert len({updated[ids[k]] for k in (0, 1, 6, 7)}) == 1  # one verdict, one time (as before)
+    assert all(started <= at for at in times[3:]) and all(at <= first for at in times[3:9])
+
+
+def test_a_set_of_more_items_than_a_query_binds_is_submitted_and_reviewed_whole(recorded):
+    db, dataset, _ = recorded
+    many = MANY[db.dialect]
+    dataset_id = record_edit(db, dataset, "synth01", "a", 12, "a hallway", scope="correction", author="me").dataset_id
+    _many_corrections(db, dataset_id, many)
+    _stock_limit(db)
+    create_set(db, "everything", "me")
+    assert add_items(db, "everything", live_edit_ids(db)) == many + 1
+    assert submit_set(db, "everything") == many + 1
+    assert review_pending(db, "everything", "accepted", "rev", "bulk") == many + 1
+    with db.read() as session:
+        states = session.execute(select(CorrectionItemRow.status, CorrectionItemRow.review, CorrectionItemRow.reviewer,
+                                        CorrectionItemRow.notes, func.count()).group_by(
+            CorrectionItemRow.status, CorrectionItemRow.review, CorrectionItemRow.reviewer, CorrectionItemRow.notes)).all()
+        events = session.execute(select(ReviewEventRow.review, ReviewEventRow.reviewer, func.count(func.distinct(
+            ReviewEventRow.item_id))).group_by(ReviewEventRow.review, ReviewEventRow.reviewer)).all()
+    assert [tuple(s) for s in states] == [("submitted", "accepted", "rev", "bulk", many + 1)]
+    assert [tuple(e) for e in events] == [("accepted", "rev", many + 1)]
