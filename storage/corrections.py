@@ -329,6 +329,15 @@ class Provenance:
         noun = "item" if self.accepted == 1 else "items"
         return f"{self.accepted_by_own_author} of {self.accepted} accepted {noun} accepted by their own author"
 
+    @property
+    def note(self) -> str:
+        """``3 of 12 accepted items were accepted by their own author (no second reviewer)``, for
+        ``langnav export`` and ``review``; "" when no accepted item was its own author's."""
+        if not self.accepted_by_own_author:
+            return ""
+        noun = "item was" if self.accepted == 1 else "items were"
+        return f"{self.accepted_by_own_author} of {self.accepted} accepted {noun} accepted by their own author (no second reviewer)"
+
 
 def provenance_in(session: Session, name: str, reviews: Sequence[str] = ("accepted",),
                   skip: Iterable[int] = ()) -> Provenance:

@@ -12,6 +12,7 @@ from core.errors import ConfigError
 from core.world import Dataset
 from core.world.images import DirectoryImages
 from storage import set_items
+from storage.corrections import Provenance
 from storage.export import check_export_out, export_set
 
 
@@ -59,12 +60,14 @@ def run(args: argparse.Namespace) -> int:
     finally:
         db.close()
     counts, no_training = manifest["counts"], no_training_text(manifest, "--allow-eval-splits")
+    self_accepted = Provenance(**manifest["curation"]).note
     text = (f"exported {counts['records']} record(s), {counts['train_examples']} training example(s) and "
             f"{counts['caption_files']} caption file(s) of set {args.set_name!r} to {args.out}"
             + _replay_text(manifest, args.replay)
             + (f"; captioner.jsonl holds {counts['captioner_pairs']} corrected view(s), {counts['captioner_images']} with "
-               "a picture" if args.captioner else "") + no_training + left_out)
-    notes = {"no_training": no_training.removeprefix("; "), "left_out": left_out.removeprefix("; ")}
+               "a picture" if args.captioner else "") + no_training + left_out
+            + (f"\nnote: {self_accepted}" if self_accepted else ""))
+    notes = {"no_training": no_training.removeprefix("; "), "left_out": left_out.removeprefix("; "), "self_accepted": self_accepted}
     emit({**manifest, "notes": {key: note for key, note in notes.items() if note}}, args.json, text)
     return 0
 

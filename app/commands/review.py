@@ -19,7 +19,7 @@ from app.databases import open_db
 from app.output import emit
 from core.errors import ConfigError
 from storage import review_histories, review_item, set_items, submit_set
-from storage.corrections import CorrectionItem, ReviewEvent, review_pending, verdict_trail
+from storage.corrections import CorrectionItem, Provenance, ReviewEvent, review_pending, set_provenance, verdict_trail
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -59,11 +59,12 @@ def run(args: argparse.Namespace) -> int:
         reviewed = {verdict: _review(db, args, ids, verdict) for verdict, ids in verdicts}
         items = set_items(db, args.set_name)
         histories = review_histories(db, args.set_name)
+        curation = set_provenance(db, args.set_name)
     finally:
         db.close()
     result = {"set": args.set_name, "submitted_now": submitted, "accepted_now": reviewed["accepted"],
               "rejected_now": reviewed["rejected"], "items": [_item_dict(i, histories.get(i.edit.id, [])) for i in items],
-              "overridden": _overridden(before, items)}
+              "overridden": _overridden(before, items), "curation": curation.as_json()}
     emit(result, args.json, review_text(result))
     return 0
 
@@ -115,6 +116,9 @@ def review_text(result: dict[str, Any]) -> str:
     if undone:
         lines.append(f"  {len(undone)} item(s) undone since, no longer in effect (edit(s) {', '.join(undone)}): "
                      "the overlay, export and loop leave them out")
+    self_accepted = Provenance(**result["curation"]).note
+    if self_accepted:
+        lines.append(f"  note: {self_accepted}")
     lines += [f"  note: edit {o['edit']} was {o['was']} by {o['by']}; now {o['now']} by {o['reviewer']}"
               for o in result["overridden"]]
     lines += [f"  edit {i['edit']} verdicts: {i['verdicts']}" for i in items if len(i["history"]) > 1]

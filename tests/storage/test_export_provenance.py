@@ -51,3 +51,28 @@ def test_a_set_without_reviews_exports_with_no_reviewers(recorded, tmp_path):
     assert export_set(db, "unreviewed", tmp_path / "pending", include_pending=True)["curation"] == {
         "authors": {"ann": 1}, "reviewers": {}, "accepted": 0, "accepted_by_own_author": 0}
     assert set_provenance(db, "unreviewed").label == ""
+
+
+def test_export_and_review_say_when_accepted_items_were_accepted_by_their_own_author(curated, tmp_path, capsys):
+    """The manifest's ``curation`` and the Corrections tab said so, but ``langnav export``'s text
+    and ``langnav review``'s listing did not: each now prints one note line, and none when every
+    accepted item had a second reviewer."""
+    import json
+
+    from app.cli import main
+
+    db, _, _, edits = curated  # ann's fix and bob's probe accepted by rev
+    url = db.url if db.dialect == "sqlite" else db.engine.url.render_as_string(hide_password=False)
+    assert main(["export", "--db", url, "--set", "fixes", "--out", str(tmp_path / "reviewed")]) == 0
+    assert main(["review", "--db", url, "--set", "fixes"]) == 0
+    assert "own author" not in capsys.readouterr().out
+    review_item(db, "fixes", edits["probe"].id, "accepted", "bob")  # bob accepts his own probe
+    note = "note: 1 of 2 accepted items were accepted by their own author (no second reviewer)"
+    assert main(["export", "--db", url, "--set", "fixes", "--out", str(tmp_path / "own")]) == 0
+    assert note in capsys.readouterr().out.splitlines()
+    assert main(["export", "--db", url, "--set", "fixes", "--out", str(tmp_path / "json"), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["notes"]["self_accepted"] == note.removeprefix("note: ")
+    assert main(["review", "--db", url, "--set", "fixes"]) == 0
+    assert f"  {note}" in capsys.readouterr().out.splitlines()
+    assert main(["review", "--db", url, "--set", "fixes", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["curation"]["accepted_by_own_author"] == 1
