@@ -13,7 +13,7 @@ from storage import add_items, create_set, record_edit, review_item, set_items, 
 from storage.browse import live_edit_ids
 from storage.corrections import review_pending
 from storage.schema import CorrectionItemRow, CorrectionSetRow, ReviewEventRow, utcnow
-from tests.storage.test_many_ids import MANY, _many_corrections, _stock_limit
+from tests.storage.many_rows import MANY, many_corrections, stock_limit
 
 
 def _edits(db, dataset) -> list[int]:
@@ -112,8 +112,8 @@ def test_a_set_of_more_items_than_a_query_binds_is_submitted_and_reviewed_whole(
     db, dataset, _ = recorded
     many = MANY[db.dialect]
     dataset_id = record_edit(db, dataset, "synth01", "a", 12, "a hallway", scope="correction", author="me").dataset_id
-    _many_corrections(db, dataset_id, many)
-    _stock_limit(db)
+    many_corrections(db, dataset_id, many)
+    stock_limit(db)
     create_set(db, "everything", "me")
     assert add_items(db, "everything", live_edit_ids(db)) == many + 1
     assert submit_set(db, "everything") == many + 1

@@ -5,41 +5,13 @@ many SQL variables" once a log held more; they are chunked (`storage.undos.CHUNK
 
 from __future__ import annotations
 
-from datetime import datetime, timezone
-
 from sqlalchemy import select, update
 
 from storage import add_items, ensure_set, record_edit
 from storage.browse import edit_marks, live_edit_ids, probes_among
 from storage.corrections import Provenance, set_provenance
-from storage.schema import CaptionEditRow, CorrectionItemRow, EpisodeResultRow, RunRow, StepDecisionRow
-
-STOCK_SQLITE_LIMIT = 32_766  # Debian builds SQLite with 250,000: the stock default is set on each connection
-MANY = {"sqlite": 33_000, "postgresql": 66_000}  # just over each backend's limit
-
-
-def _stock_limit(db) -> None:
-    """Give a SQLite database's connections stock SQLite's limit on bound parameters."""
-    if db.dialect != "sqlite":
-        return
-    import sqlite3
-
-    from sqlalchemy import event
-
-    event.listen(db.engine, "connect", lambda connection, _: connection.setlimit(sqlite3.SQLITE_LIMIT_VARIABLE_NUMBER,
-                                                                                  STOCK_SQLITE_LIMIT))
-    db.engine.dispose()
-
-
-def _many_corrections(db, dataset_id: int, many: int) -> None:
-    """``many`` corrections of views at as many made-up viewpoints (each its own chain, so every
-    one is in effect), written as raw rows in batches."""
-    now = datetime(2026, 1, 1, tzinfo=timezone.utc)
-    rows = [{"dataset_id": dataset_id, "scan": "synth01", "viewpoint": f"far{n}", "view": n % 36, "scope": "correction",
-             "chain": "correction", "action": "edit", "old_text": "a room", "new_text": f"a room {n}", "author": "bulk",
-             "created_at": now, "parent_id": None, "decision_id": None, "origin": None} for n in range(many)]
-    for start in range(0, many, 10_000):
-        db.write(lambda session, batch=rows[start:start + 10_000]: session.connection().execute(CaptionEditRow.__table__.insert(), batch))
+from storage.schema import CorrectionItemRow, EpisodeResultRow, RunRow, StepDecisionRow
+from tests.storage.many_rows import MANY, many_corrections, stock_limit
 
 
 def test_edit_marks_sets_and_probe_counts_take_more_ids_than_bound_parameters(recorded):
@@ -53,8 +25,8 @@ def test_edit_marks_sets_and_probe_counts_take_more_ids_than_bound_parameters(re
     real = record_edit(db, dataset, "synth01", viewpoint, int(candidates[0]["view"]), "a hallway with a rug",
                        scope="correction", author="me")
     many = MANY[db.dialect]
-    _many_corrections(db, dataset_id, many)
-    _stock_limit(db)
+    many_corrections(db, dataset_id, many)
+    stock_limit(db)
     ids = live_edit_ids(db)
     assert len(ids) == many + 1
     assert instr_id in edit_marks(db, run_id).corrected  # the corrected viewpoints read without a view map
