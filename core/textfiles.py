@@ -217,7 +217,13 @@ def revealed_controls_in(text: str) -> list[str]:
     return list(dict.fromkeys(m.group(0) for m in _REVEALED.finditer(text) if chr(int(m.group(1), 16)) in BIDI_CONTROLS))
 
 
+#: finds a bidirectional control (`reveal_controls` leaves text without one as it is: most text)
+_A_CONTROL = re.compile("[" + "".join(sorted(BIDI_CONTROLS)) + "]")
+_MARKS = {ord(c): f"⟨U+{ord(c):04X}⟩" for c in BIDI_CONTROLS}  # each control → its mark, for str.translate
+
+
 def reveal_controls(text: str) -> str:
     """``text`` with each bidirectional control shown as ``⟨U+202E⟩`` instead of acting on the
-    text around it (right-to-left letters themselves are kept)."""
-    return "".join(f"⟨U+{ord(c):04X}⟩" if c in BIDI_CONTROLS else c for c in text)
+    text around it (right-to-left letters themselves are kept). Text holding no control is
+    returned as it is, after one regex search (the Browse table reveals ~7,000 cells a call)."""
+    return text.translate(_MARKS) if _A_CONTROL.search(text) else text
