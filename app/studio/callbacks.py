@@ -35,7 +35,8 @@ from core.counterfactual.truth import CaptionTruth
 from core.errors import ConfigError, LangNavError, UnknownIdError
 from core.policy.tokens import special_texts
 from core.eval.browse import (
-    NO_CAPTIONS, EpisodeRow, RowFilter, filter_rows, saved_slice, slice_metrics, slice_sr_interval, sort_rows,
+    NO_CAPTIONS, EpisodeRow, RowFilter, filter_rows, saved_slice, slice_metrics, sort_rows, sr_interval_inputs,
+    sr_interval_of,
 )
 from core.textfiles import reveal_controls
 from core.world.captions import CaptionSource
@@ -73,6 +74,8 @@ class Studio:
         self._offered = functools.lru_cache(maxsize=16)(self._offered_of_run)
         self._rows = functools.lru_cache(maxsize=8)(self._rows_of_run)
         self._offerings = functools.lru_cache(maxsize=8)(self._offerings_of_run)
+        #: slices' SR intervals (a bootstrap: ~20 ms at 1,021 episodes) by what each depends on (sorts, re-renders reuse them)
+        self._sr_interval = functools.lru_cache(maxsize=64)(sr_interval_of)
         self._chains = ChainLog()  # the edit log's fold, brought up to date by each rebuild of the rows
 
     # ------------------------------------------------------------------ browse
@@ -139,7 +142,7 @@ class Studio:
         shown = sort_rows(filter_rows(rows, row_filter), sort or "instr_id", bool(descending))
         scans = sorted({r.scan for r in rows})
         summary = metrics_table_of_slice(slice_metrics(shown), len(rows),
-                                         slice_sr_interval(shown, row_filter.chooses_outcome))
+                                         self._sr_interval(sr_interval_inputs(shown, row_filter.chooses_outcome)))
         return browse_table(shown, row_filter), summary, scans
 
     def slice_table(self, run_id: int | None, slices: Sequence[dict[str, Any]],
@@ -157,7 +160,8 @@ class Studio:
             chosen = filter_rows(rows, row_filter)
             m = slice_metrics(chosen)
             table.append([name, describe_filter(row_filter.as_dict()), int(m["count"]),
-                          round(100 * m.get("sr", 0.0), 1), interval_text(slice_sr_interval(chosen, row_filter.chooses_outcome)),
+                          round(100 * m.get("sr", 0.0), 1),
+                          interval_text(self._sr_interval(sr_interval_inputs(chosen, row_filter.chooses_outcome))),
                           round(100 * m.get("spl", 0.0), 1), round(m.get("ne", 0.0), 2)])
         return shown_cells(table)
 

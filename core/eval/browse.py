@@ -219,8 +219,24 @@ def slice_sr_interval(rows: Sequence[EpisodeRow], chosen_by_outcome: bool = Fals
     interval however it is sorted, and a whole run the one `score` prints. An SR of 0 or 1 on
     every path gets the exact interval over paths, unless the slice was ``chosen_by_outcome``
     (only failures, only successes), whose SR the choice fixes: then 0–0 (or 1–1)."""
+    return sr_interval_of(sr_interval_inputs(rows, chosen_by_outcome))
+
+
+#: what `slice_sr_interval` depends on: ((instr_id, success) in instr_id order, chosen_by_outcome)
+IntervalInputs = tuple[tuple[tuple[str, bool], ...], bool]
+
+
+def sr_interval_inputs(rows: Sequence[EpisodeRow], chosen_by_outcome: bool = False) -> IntervalInputs:
+    """Everything `slice_sr_interval` of ``rows`` depends on, hashable: two slices with equal
+    inputs have the same interval (the studio keeps intervals by them: `sr_interval_of`)."""
+    ordered = sorted(rows, key=lambda r: r.instr_id)
+    return tuple((r.instr_id, r.success) for r in ordered), chosen_by_outcome
+
+
+def sr_interval_of(inputs: IntervalInputs) -> tuple[float, float] | None:
+    """`slice_sr_interval` of the rows ``inputs`` (`sr_interval_inputs`) were taken from."""
     from core.eval.significance import mean_interval, path_of
 
-    ordered = sorted(rows, key=lambda r: r.instr_id)
-    return mean_interval([float(r.success) for r in ordered], [path_of(r.instr_id) for r in ordered],
+    outcomes, chosen_by_outcome = inputs
+    return mean_interval([float(success) for _, success in outcomes], [path_of(instr_id) for instr_id, _ in outcomes],
                          rate=not chosen_by_outcome)

@@ -139,3 +139,27 @@ def test_a_slice_s_sr_interval_does_not_depend_on_the_table_s_sort_and_equals_sc
     shown = {slice_sr_interval(sort_rows(rows, column, descending))
              for column in ("instr_id", "ne", "success", "scan") for descending in (False, True)}
     assert shown == {scored}
+
+
+def test_a_slice_s_sr_interval_keeps_its_figures_and_equal_inputs_give_equal_intervals():
+    """The figures `slice_sr_interval` gave before the studio kept intervals by their inputs
+    (`sr_interval_inputs`, `sr_interval_of`; 18 Dec): same seed, same resamples, same numbers;
+    a slice sorted otherwise has the same inputs, one with another outcome does not."""
+    import random
+
+    from core.eval.browse import sr_interval_inputs, sr_interval_of
+
+    rng = random.Random(5)
+    rows = [EpisodeRow(f"{p}_{k}", "val_seen", f"scan{p % 7}", rng.random() < 0.3 + 0.4 * (p % 2), 1.0, 0.0, None, 2, "Go.")
+            for p in range(1, 121) for k in range(3)]
+    failures = filter_rows(rows, RowFilter(outcome="failure"))
+    assert slice_sr_interval(rows) == (0.42777777777777776, 0.5444444444444444)
+    assert slice_sr_interval(filter_rows(rows, RowFilter(scan="scan3"))) == (0.39215686274509803, 0.6666666666666666)
+    assert slice_sr_interval(failures, True) == (0.0, 0.0)
+    assert slice_sr_interval(failures, False) == (0.0, 0.03731563690873607)
+    assert sr_interval_inputs(sort_rows(rows, "success", True)) == sr_interval_inputs(rows)
+    assert sr_interval_of(sr_interval_inputs(sort_rows(rows, "ne"))) == slice_sr_interval(rows)
+    flipped = [rows[0].__class__(**{**rows[0].as_dict(), "success": not rows[0].success,
+                                    "offered": rows[0].offered})] + rows[1:]
+    assert sr_interval_inputs(flipped) != sr_interval_inputs(rows)
+    assert sr_interval_inputs(failures, True) != sr_interval_inputs(failures, False)

@@ -314,6 +314,17 @@ def test_browse_shows_and_sorts_by_each_episodes_smallest_margin_and_unmatched_a
     assert [row[RUN_COLUMNS["unmatched"]] for row in by_unmatched] == sorted(unmatched.values(), reverse=True)
 
 
+def test_browse_keeps_a_slice_s_sr_interval_for_another_sort_and_shows_the_same_figures(studio, studio_config):
+    """The SR interval (a 9,999-resample bootstrap) is computed once per slice: a sort change or a
+    re-render of the same rows shows the kept one, which equals a fresh `slice_sr_interval`."""
+    run_id = studio_config.run_id
+    summaries = {studio.browse(run_id, "all", "", "", False, sort, descending)[1]
+                 for sort in ("instr_id", "ne", "success") for descending in (False, True)}
+    low, high = slice_sr_interval(studio.episode_rows(run_id))
+    assert len(summaries) == 1 and f"(95 % CI {100 * low:.1f}–{100 * high:.1f})" in summaries.pop()
+    assert studio._sr_interval.cache_info().misses == 1  # noqa: SLF001 (computed once for the six sorts)
+
+
 def test_saved_slices_report_metrics_on_the_run(studio, studio_config):
     rows = studio.episode_rows(studio_config.run_id)
     slices = [{"name": "failures", "filter": {"outcome": "failure", "text": "", "scan": "", "edited_only": False}},
