@@ -68,3 +68,17 @@ def launch_kwargs(extra: dict[str, Any] | None = None, export_dir: Any = None) -
                                 "server_name": "127.0.0.1", "ssr_mode": False, "footer_links": ["gradio"], "allowed_paths": [str(export_dir)] if export_dir else []}
     settings.update(extra or {})
     return settings
+
+
+def keep_loaded_out_of_collections() -> int:
+    """Collect garbage once, then move every object alive now to the collector's permanent
+    generation (`gc.freeze`), returning how many: call it when the studio is loaded (dataset,
+    model, run, built app; ~310,000 objects on R2R val_seen), so the full collections that come
+    now and then while serving walk only the objects made since (on a 1,021-episode run one took
+    180–300 ms, ~0.1 ms after). Frozen objects are still freed when nothing refers to them; only
+    a reference cycle among them that becomes garbage later stays in memory."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
+    return gc.get_freeze_count()
