@@ -14,7 +14,7 @@ from typing import Any
 import gradio as gr
 
 from app.output import change_text
-from app.studio.callbacks import run_label
+from app.studio.run_labels import run_label
 from app.studio.errors import shown_as_gr_error, warn_or_raise
 from app.studio.views import esc, note_html
 from core.counterfactual.comparison import COMPARED, RunComparison

@@ -226,7 +226,7 @@ def test_propose_then_the_loop_finetunes_re_evaluates_and_compares(setup, capsys
     assert any(line.startswith(f"warning: the adapter was trained on {paths['val_unseen']} path(s) of val_unseen, "
                                "the split compared on") for line in text)
     assert ("warning: only" in " ".join(text)) == (result["train_steps"] < 20)
-    from app.studio.callbacks import run_label
+    from app.studio.run_labels import run_label
 
     assert run_label(runs[result["run_b"]]).endswith(f"· loop val_unseen · adapter trained on {paths['val_unseen']} of its paths")
     assert [runs[r].config["loop"] for r in result["disjoint_runs"]] == ["base disjoint", "loop disjoint"]
