@@ -126,3 +126,82 @@ def test_a_set_of_more_items_than_a_query_binds_is_submitted_and_reviewed_whole(
             ReviewEventRow.item_id))).group_by(ReviewEventRow.review, ReviewEventRow.reviewer)).all()
     assert [tuple(s) for s in states] == [("submitted", "accepted", "rev", "bulk", many + 1)]
     assert [tuple(e) for e in events] == [("accepted", "rev", many + 1)]
+
+
+def _url(db) -> str:
+    return db.url if db.dialect == "sqlite" else db.engine.url.render_as_string(hide_password=False)
+
+
+def _listed(flag: str, *edit_ids: int) -> list[str]:
+    """``--accept 3 --accept 5``: `langnav review`'s options take one edit id each."""
+    return [arg for edit_id in edit_ids for arg in (flag, str(edit_id))]
+
+
+def test_listed_verdicts_leave_the_rows_and_events_that_item_by_item_does(recorded, capsys):
+    """``langnav review --submit --accept IDS --reject IDS`` (an id twice, an id in both lists, an
+    earlier verdict replaced, an undone edit's item) against `set_status` and `review_item` id by id."""
+    from app.cli import main
+
+    db, dataset, _ = recorded
+    ids = _edits(db, dataset)
+    for name in ("bulk", "single"):
+        _prepare(db, name, ids)
+    accept, reject = [ids[k] for k in (5, 0, 2, 6, 0)], [ids[k] for k in (1, 0, 7)]
+    assert main(["review", "--db", _url(db), "--set", "bulk", "--submit", "--reviewer", "bob", "--notes", "seen",
+                 *_listed("--accept", *accept), *_listed("--reject", *reject), "--json"]) == 0
+    assert '"accepted_now": 5' in capsys.readouterr().out
+    _submit_one_by_one(db, "single")
+    for verdict, listed in (("accepted", accept), ("rejected", reject)):
+        for edit_id in listed:
+            review_item(db, "single", edit_id, verdict, "bob", "seen")
+    bulk = _state(db, "bulk")
+    assert bulk[:2] == _state(db, "single")[:2]
+    b, seen = "bob", "seen"
+    assert [row[3:] for row in bulk[0]] == [("rejected", b, seen), ("rejected", b, seen), ("accepted", b, seen),
+                                            ("pending", None, "wrong room"), ("pending", None, ""), ("accepted", b, seen),
+                                            ("accepted", b, seen), ("rejected", b, seen)]
+    assert bulk[1][3:] == [(i, "accepted", b, seen) for i in accept] + [(i, "rejected", b, seen) for i in reject]
+
+
+def test_a_listed_id_not_in_the_set_or_not_submitted_refuses_the_whole_command(recorded, capsys):
+    """Listed ids were reviewed one transaction each, so an id the set lacks, or a draft, stopped
+    the command with the ids before it already reviewed (and --submit done): now nothing is
+    written and the error names the first such id."""
+    from app.cli import main
+
+    db, dataset, _ = recorded
+    ids = _edits(db, dataset)
+    _prepare(db, "s", ids)
+    unknown = max(ids) + 100
+    before = _state(db, "s")
+    for argv, message in (
+            (_listed("--accept", ids[5], ids[2], unknown, ids[0]), f"correction set 's' has no edit {unknown}"),
+            (_listed("--accept", ids[5]) + _listed("--reject", ids[2], ids[0], ids[1]),
+             f"edit {ids[0]} in 's' is draft; only submitted items can be reviewed"),
+            (["--submit", *_listed("--accept", ids[0]), *_listed("--reject", ids[4])],
+             f"edit {ids[4]} in 's' is discarded; only submitted items can be reviewed")):
+        assert main(["review", "--db", _url(db), "--set", "s", *argv]) == 2
+        assert message in capsys.readouterr().err
+        assert _state(db, "s") == before
+
+
+def test_more_listed_ids_than_a_query_binds_are_reviewed_whole(recorded, capsys):
+    """``review --accept`` of every item of a set just over the backend's bind limit."""
+    from app.cli import main
+
+    db, dataset, _ = recorded
+    many = MANY[db.dialect]
+    dataset_id = record_edit(db, dataset, "synth01", "a", 12, "a hallway", scope="correction", author="me").dataset_id
+    many_corrections(db, dataset_id, many)
+    stock_limit(db)
+    create_set(db, "everything", "me")
+    listed = live_edit_ids(db)
+    assert add_items(db, "everything", listed) == many + 1 and submit_set(db, "everything") == many + 1
+    assert main(["review", "--db", _url(db), "--set", "everything", "--reviewer", "rev", "--json",
+                 *_listed("--reject", listed[0]), *_listed("--accept", *listed)]) == 0
+    assert f'"accepted_now": {many + 1}' in capsys.readouterr().out
+    with db.read() as session:
+        states = session.execute(select(CorrectionItemRow.review, func.count()).group_by(CorrectionItemRow.review)).all()
+        events = session.execute(select(ReviewEventRow.review, func.count()).group_by(ReviewEventRow.review)).all()
+    assert sorted(map(tuple, states)) == [("accepted", many), ("rejected", 1)]  # accepted first, as listed
+    assert sorted(map(tuple, events)) == [("accepted", many + 1), ("rejected", 1)]
