@@ -237,14 +237,16 @@ def set_status(db: Database, name: str, edit_id: int, status: str) -> None:
 def submit_set(db: Database, name: str) -> int:
     """Submit every draft item of a set (one ``UPDATE``, one time for all: a set of 33,000 items
     took 14 s row by row); returns how many were submitted."""
-    def write(session: Session) -> int:
-        set_row = _set_row(session, name, lock=True)
-        done = session.execute(update(CorrectionItemRow).where(
-            CorrectionItemRow.set_id == set_row.id, CorrectionItemRow.status == "draft")
-            .values(status="submitted", updated_at=utcnow()).execution_options(synchronize_session=False))
-        return int(done.rowcount)
+    return db.write(lambda session: submit_set_in(session, name))
 
-    return db.write(write)
+
+def submit_set_in(session: Session, name: str) -> int:
+    """`submit_set` within the caller's write transaction."""
+    set_row = _set_row(session, name, lock=True)
+    done = session.execute(update(CorrectionItemRow).where(
+        CorrectionItemRow.set_id == set_row.id, CorrectionItemRow.status == "draft")
+        .values(status="submitted", updated_at=utcnow()).execution_options(synchronize_session=False))
+    return int(done.rowcount)
 
 
 def review_item(db: Database, name: str, edit_id: int, review: str, reviewer: str, notes: str = "") -> None:
@@ -273,21 +275,65 @@ def review_pending(db: Database, name: str, review: str, reviewer: str, notes: s
     events `review_item` item by item leaves, without its 5-7 s for a set of 33,000 items."""
     _check_value("review", review, REVIEWS)
     check_name(reviewer, "reviewer")
+    return db.write(lambda session: review_pending_in(session, name, review, reviewer, notes))
 
-    def write(session: Session) -> int:
-        set_row = _set_row(session, name, lock=True)
-        values = {"review": review, "reviewer": reviewer, "updated_at": utcnow(), **({"notes": notes} if notes else {})}
-        reviewed = session.execute(update(CorrectionItemRow).where(
-            CorrectionItemRow.set_id == set_row.id, CorrectionItemRow.status == "submitted", CorrectionItemRow.review == "pending")
-            .values(**values).returning(CorrectionItemRow.id, CorrectionItemRow.edit_id)
-            .execution_options(synchronize_session=False)).all()  # exactly the rows it changed
-        item_ids = [item_id for item_id, _ in sorted(reviewed, key=lambda row: row.edit_id)]
-        if item_ids:
-            session.execute(insert(ReviewEventRow), [{"item_id": item_id, "review": review, "reviewer": reviewer,
-                                                      "notes": notes, "created_at": values["updated_at"]} for item_id in item_ids])
-        return len(item_ids)
 
-    return db.write(write)
+def review_pending_in(session: Session, name: str, review: str, reviewer: str, notes: str = "") -> int:
+    """`review_pending` within the caller's write transaction (``review`` and ``reviewer`` checked by the caller)."""
+    set_row = _set_row(session, name, lock=True)
+    values = {"review": review, "reviewer": reviewer, "updated_at": utcnow(), **({"notes": notes} if notes else {})}
+    reviewed = session.execute(update(CorrectionItemRow).where(
+        CorrectionItemRow.set_id == set_row.id, CorrectionItemRow.status == "submitted", CorrectionItemRow.review == "pending")
+        .values(**values).returning(CorrectionItemRow.id, CorrectionItemRow.edit_id)
+        .execution_options(synchronize_session=False)).all()  # exactly the rows it changed
+    item_ids = [item_id for item_id, _ in sorted(reviewed, key=lambda row: row.edit_id)]
+    _add_review_events(session, item_ids, review, reviewer, notes, values["updated_at"])
+    return len(item_ids)
+
+
+def review_items(db: Database, name: str, review: str, edit_ids: Iterable[int], reviewer: str, notes: str = "") -> int:
+    """Record ``review`` on the items of ``edit_ids`` in one transaction, all or none
+    (`review_items_in`); returns how many ids were listed."""
+    _check_value("review", review, REVIEWS)
+    check_name(reviewer, "reviewer")
+    ids = list(edit_ids)  # once: a retried write runs again
+    return db.write(lambda session: review_items_in(session, name, review, ids, reviewer, notes))
+
+
+def review_items_in(session: Session, name: str, review: str, edit_ids: Sequence[int], reviewer: str, notes: str = "") -> int:
+    """Within the caller's write transaction, what `review_item` id by id leaves (each item's
+    verdict, reviewer, ``notes`` when given; one review event per listed id, in listed order),
+    or nothing: the first id the set lacks (`UnknownIdError`) or whose item is not submitted
+    (`EditError`) refuses them all, named as `review_item` names it. Set-based: the items are read
+    and updated `CHUNK` ids at a time (a paste of ids can hold more than a query binds), one time
+    for all, and the events are one executemany; returns ``len(edit_ids)``. ``review`` and
+    ``reviewer`` are checked by the caller."""
+    set_row = _set_row(session, name, lock=True)
+    ids = list(dict.fromkeys(edit_ids))
+    items: dict[int, tuple[int, str]] = {}
+    for start in range(0, len(ids), CHUNK):
+        items.update((edit_id, (item_id, status)) for item_id, edit_id, status in session.execute(
+            select(CorrectionItemRow.id, CorrectionItemRow.edit_id, CorrectionItemRow.status).where(
+                CorrectionItemRow.set_id == set_row.id, CorrectionItemRow.edit_id.in_(ids[start:start + CHUNK]))))
+    for edit_id in ids:  # listed order: the first the one-by-one path would stop at
+        if edit_id not in items:
+            raise UnknownIdError(f"correction set {name!r} has no edit {edit_id}")
+        if items[edit_id][1] != "submitted":
+            raise EditError(f"edit {edit_id} in {name!r} is {items[edit_id][1]}; only submitted items can be reviewed")
+    values = {"review": review, "reviewer": reviewer, "updated_at": utcnow(), **({"notes": notes} if notes else {})}
+    item_ids = [items[edit_id][0] for edit_id in ids]
+    for start in range(0, len(item_ids), CHUNK):
+        session.execute(update(CorrectionItemRow).where(CorrectionItemRow.id.in_(item_ids[start:start + CHUNK]))
+                        .values(**values).execution_options(synchronize_session=False))
+    _add_review_events(session, [items[edit_id][0] for edit_id in edit_ids], review, reviewer, notes, values["updated_at"])
+    return len(edit_ids)
+
+
+def _add_review_events(session: Session, item_ids: Sequence[int], review: str, reviewer: str, notes: str, at: datetime) -> None:
+    """One review event per item id, in that order, at ``at`` (one executemany)."""
+    if item_ids:
+        session.execute(insert(ReviewEventRow), [{"item_id": item_id, "review": review, "reviewer": reviewer,
+                                                  "notes": notes, "created_at": at} for item_id in item_ids])
 
 
 def review_histories(db: Database, name: str) -> dict[int, list[ReviewEvent]]:

@@ -7,7 +7,7 @@ other verdict's listed ids); the items' states are then printed, an item whose e
 since marked ``(undone since by NAME)`` (``undone`` in ``--json``). ``export`` and ``loop`` take
 the submitted, accepted items still in effect.
 Every change goes through `storage.corrections` (submitted items only can be reviewed; unknown
-edits are errors naming them).
+edits are errors naming them), in one transaction: an error writes nothing, not even ``--submit``.
 """
 
 from __future__ import annotations
@@ -18,8 +18,12 @@ from typing import Any
 from app.databases import open_db
 from app.output import emit
 from core.errors import ConfigError
-from storage import review_histories, review_item, set_items, submit_set
-from storage.corrections import CorrectionItem, Provenance, ReviewEvent, review_pending, set_provenance, verdict_trail
+from storage import review_histories, set_items
+from storage.corrections import (
+    CorrectionItem, Provenance, ReviewEvent, review_items_in, review_pending_in, set_provenance, submit_set_in,
+    verdict_trail,
+)
+from storage.edits import check_name
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -54,9 +58,11 @@ def run(args: argparse.Namespace) -> int:
     db = open_db(args.db, must_exist=True)
     try:
         before = {i.edit.id: (i.review, i.reviewer) for i in set_items(db, args.set_name)}  # unknown set: error first
-        submitted = submit_set(db, args.set_name) if args.submit else 0
-        verdicts = sorted((("accepted", accept), ("rejected", reject)), key=lambda v: v[1] == "all")  # ids before 'all'
-        reviewed = {verdict: _review(db, args, ids, verdict) for verdict, ids in verdicts}
+        submitted, reviewed = 0, {"accepted": 0, "rejected": 0}
+        if args.submit or accept or reject:  # a listing alone writes nothing (a read-only database lists)
+            if accept or reject:
+                check_name(args.reviewer, "reviewer")
+            submitted, reviewed = db.write(lambda session: _curate(session, args, accept, reject))
         items = set_items(db, args.set_name)
         histories = review_histories(db, args.set_name)
         curation = set_provenance(db, args.set_name)
@@ -69,13 +75,15 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _review(db: Any, args: argparse.Namespace, ids: list[int] | str, verdict: str) -> int:
-    """Record ``verdict`` on the given items (``all``: every submitted item pending review)."""
-    if ids == "all":
-        return review_pending(db, args.set_name, verdict, args.reviewer, args.notes)
-    for edit_id in ids:
-        review_item(db, args.set_name, edit_id, verdict, args.reviewer, args.notes)
-    return len(ids)
+def _curate(session: Any, args: argparse.Namespace, accept: list[int] | str, reject: list[int] | str) -> tuple[int, dict[str, int]]:
+    """Within one write transaction: ``--submit``, then each verdict's listed ids (accepted, then
+    rejected; `review_items_in`: an id the set lacks or not submitted refuses all), then the
+    ``all`` verdict; returns (items submitted, verdict → items reviewed)."""
+    submitted = submit_set_in(session, args.set_name) if args.submit else 0
+    verdicts = sorted((("accepted", accept), ("rejected", reject)), key=lambda v: v[1] == "all")  # ids before 'all'
+    return submitted, {verdict: review_pending_in(session, args.set_name, verdict, args.reviewer, args.notes) if ids == "all"
+                       else review_items_in(session, args.set_name, verdict, ids, args.reviewer, args.notes)
+                       for verdict, ids in verdicts}
 
 
 def _overridden(before: dict[int, tuple[str, str | None]], items: list[CorrectionItem]) -> list[dict[str, Any]]:
