@@ -2,7 +2,7 @@
 
 What the studio's Corrections tab does, for scripts and headless machines: ``blame --propose``
 writes draft items; ``review --submit`` submits them; ``--accept``/``--reject`` record a
-reviewer's verdict on submitted items (``all``: every submitted item still pending, after the
+reviewer's verdict on submitted items (``--accept 3 5 8``: ids as pasted, the option repeatable; ``all``: every submitted item still pending, after the
 other verdict's listed ids); the items' states are then printed, an item whose edit was undone
 since marked ``(undone since by NAME)`` (``undone`` in ``--json``). ``export`` and ``loop`` take
 the submitted, accepted items still in effect.
@@ -31,10 +31,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--set", dest="set_name", required=True, help="the correction set")
     parser.add_argument("--db", default=None, help="SQLAlchemy database URL (default sqlite:///$LANGNAV_HOME/studio.db)")
     parser.add_argument("--submit", action="store_true", help="submit every draft item first")
-    parser.add_argument("--accept", action="append", default=[], metavar="EDIT_ID|all",
-                        help="accept these submitted items (repeatable; 'all': every submitted item pending review)")
-    parser.add_argument("--reject", action="append", default=[], metavar="EDIT_ID|all",
-                        help="reject these submitted items (repeatable; 'all': every submitted item pending review)")
+    parser.add_argument("--accept", action="extend", nargs="+", default=[], metavar="EDIT_ID|all",
+                        help="accept these submitted items (one or more ids, repeatable; 'all': every submitted item pending review)")
+    parser.add_argument("--reject", action="extend", nargs="+", default=[], metavar="EDIT_ID|all",
+                        help="reject these submitted items (one or more ids, repeatable; 'all': every submitted item pending review)")
     parser.add_argument("--reviewer", default="langnav-review", help="name recorded with each verdict (default langnav-review)")
     parser.add_argument("--notes", default="", help="a note recorded with each verdict")
     parser.add_argument("--json", action="store_true", help="print one JSON object")

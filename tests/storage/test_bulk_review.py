@@ -5,6 +5,7 @@ take sets of more items than a query binds."""
 
 from __future__ import annotations
 
+import json
 from datetime import datetime
 
 from sqlalchemy import func, select
@@ -198,10 +199,27 @@ def test_more_listed_ids_than_a_query_binds_are_reviewed_whole(recorded, capsys)
     listed = live_edit_ids(db)
     assert add_items(db, "everything", listed) == many + 1 and submit_set(db, "everything") == many + 1
     assert main(["review", "--db", _url(db), "--set", "everything", "--reviewer", "rev", "--json",
-                 *_listed("--reject", listed[0]), *_listed("--accept", *listed)]) == 0
+                 "--reject", str(listed[0]), "--accept", *map(str, listed)]) == 0  # argparse: 52 s for 33,000 --accept
     assert f'"accepted_now": {many + 1}' in capsys.readouterr().out
     with db.read() as session:
         states = session.execute(select(CorrectionItemRow.review, func.count()).group_by(CorrectionItemRow.review)).all()
         events = session.execute(select(ReviewEventRow.review, func.count()).group_by(ReviewEventRow.review)).all()
     assert sorted(map(tuple, states)) == [("accepted", many), ("rejected", 1)]  # accepted first, as listed
     assert sorted(map(tuple, events)) == [("accepted", many + 1), ("rejected", 1)]
+
+
+def test_one_option_takes_many_ids_as_pasted(recorded, capsys):
+    """``--accept 3 5 8 --reject 4`` (ids pasted from an export) was "unrecognized arguments: 5
+    8" (one id per option; 10,000 repeated options took argparse 7 s to parse); now an option
+    takes every id up to the next option, repeated options adding up as before."""
+    from app.cli import main
+
+    db, dataset, _ = recorded
+    ids = _edits(db, dataset)
+    _prepare(db, "s", ids)
+    assert main(["review", "--db", _url(db), "--set", "s", "--submit", "--reviewer", "bob", "--accept", str(ids[0]),
+                 str(ids[1]), "--reject", str(ids[5]), "--accept", str(ids[7]), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert (result["accepted_now"], result["rejected_now"]) == (3, 1)
+    assert [row[3] for row in _state(db, "s")[0]] == ["accepted", "accepted", "accepted", "pending", "pending",
+                                                     "rejected", "pending", "accepted"]
