@@ -14,6 +14,24 @@ def first_few(names: list[str], shown: int = 4) -> str:
     return ", ".join(names[:shown]) + (", …" if len(names) > shown else "")
 
 
+#: a value whose text is longer than this is cut in messages (`shown_value`): as long as the longest
+#: name the edit log takes, so that names and most paths show whole
+LONG_VALUE_CHARS = 200
+#: how many characters of a cut value a message shows
+SHOWN_CHARS = 60
+
+
+def shown_value(value: object) -> str:
+    """``repr(value)`` for a message, a long one cut: a string over `LONG_VALUE_CHARS` characters
+    reads ``'its first 60 characters'… (201 characters)``, any other value whose repr is longer
+    than that its repr's first `SHOWN_CHARS` characters, ``…`` and the repr's length, so that a
+    pasted paragraph given as a name is not echoed whole."""
+    if isinstance(value, str) and len(value) > LONG_VALUE_CHARS:
+        return f"{value[:SHOWN_CHARS]!r}… ({len(value)} characters)"
+    text = repr(value)
+    return text if len(text) <= LONG_VALUE_CHARS else f"{text[:SHOWN_CHARS]}… ({len(text)} characters)"
+
+
 class LangNavError(Exception):
     """Base of every user-facing error: bad files, unknown ids, bad settings, bad edits."""
 
@@ -43,13 +61,14 @@ class NoGoalError(LangNavError):
 
 
 class ConfigError(LangNavError):
-    """An invalid setting: names the field, the value given and what would be valid."""
+    """An invalid setting: names the field, the value given (a long one cut, `shown_value`) and
+    what would be valid."""
 
     def __init__(self, field: str, value: object, expected: str):
         self.field = field
         self.value = value
         self.expected = expected
-        super().__init__(f"{field}={value!r}: {expected}")
+        super().__init__(f"{field}={shown_value(value)}: {expected}")
 
 
 class LangNavNote(UserWarning):

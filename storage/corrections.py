@@ -21,7 +21,7 @@ from sqlalchemy import func, insert, select, text, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from core.errors import UnknownIdError
+from core.errors import UnknownIdError, shown_value
 from storage.database import Database
 from storage.edits import EditError, EditEvent, check_name, event_of
 from storage.schema import (
@@ -97,7 +97,7 @@ def _set_row(session: Session, name: str, lock: bool = False) -> CorrectionSetRo
     row = session.scalar(query.with_for_update(key_share=True) if lock else query)  # NO KEY UPDATE: items may point at it
     if row is None:
         known = ", ".join(session.scalars(select(CorrectionSetRow.name).order_by(CorrectionSetRow.name).limit(20))) or "none"
-        raise UnknownIdError(f"unknown correction set {name!r} (known: {known})")
+        raise UnknownIdError(f"unknown correction set {shown_value(name)} (known: {known})")
     return row
 
 

@@ -33,7 +33,7 @@ from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from core.errors import DataError, LangNavError, UnknownIdError
+from core.errors import DataError, LangNavError, UnknownIdError, shown_value
 from core.prompting.answers import reads_as_stop, unmatchable
 from core.textfiles import bidi_controls_in, revealed_controls_in
 from core.world.captions import CAPTION_CONTROL, MAX_CAPTION_CHARS
@@ -130,8 +130,10 @@ def check_caption(text: Any, field: str = "caption", matchable: bool = True, spe
 
 
 def check_name(text: Any, field: str) -> str:
+    """``text`` when it is a non-empty name of at most `MAX_NAME_CHARS` characters; else an
+    `EditError` naming ``field`` (a long value cut, `shown_value`)."""
     if not isinstance(text, str) or not text.strip() or len(text) > MAX_NAME_CHARS:
-        raise EditError(f"{field}: expected a non-empty name of at most {MAX_NAME_CHARS} characters, got {text!r}")
+        raise EditError(f"{field}: expected a non-empty name of at most {MAX_NAME_CHARS} characters, got {shown_value(text)}")
     return text
 
 

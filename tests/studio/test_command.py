@@ -206,11 +206,11 @@ def test_a_name_longer_than_the_edit_log_holds_is_refused_at_launch(tmp_path):
     """A login or --author over the 200 characters of the log's author column: every edit was
     refused later, one by one ("author: expected a non-empty name of at most 200 characters");
     now the launch is, before a database is made."""
-    with pytest.raises(ConfigError, match=r"--auth='aaa+': a user name of at most 200 characters"):
+    with pytest.raises(ConfigError, match=r"--auth='a{60}'… \(201 characters\): a user name of at most 200 characters"):
         parse_logins(["bob:b", "a" * 201 + ":pw"])
     assert parse_logins(["a" * 200 + ":pw"]) == [("a" * 200, "pw")]
     url = f"sqlite:///{tmp_path / 'cli.db'}"
-    with pytest.raises(ConfigError, match=r"--author='ann+': a name of at most 200 characters"):
+    with pytest.raises(ConfigError, match=r"--author='an{59}'… \(201 characters\): a name of at most 200 characters"):
         prepare(_args(author="a" + "n" * 200, db=url, port=free_port()))
     assert not (tmp_path / "cli.db").exists()
 
