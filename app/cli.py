@@ -12,7 +12,7 @@ import keyword
 import os
 import sys
 
-from app.errors import run_reporting_errors
+from app.errors import options_as_typed, run_reporting_errors
 
 COMMANDS = ("score", "eval", "prompt", "demos", "train", "world", "export", "import", "review", "studio", "blame", "sweep", "compare",
             "loop")
@@ -45,6 +45,18 @@ def _command_parser(parser: argparse.ArgumentParser, args: argparse.Namespace) -
     return parser
 
 
+def option_flags(parser: argparse.ArgumentParser) -> dict[str, str]:
+    """Destination → option as typed (``set_name`` → ``--set``, its longest spelling) of every
+    option of ``parser`` but ``--help``."""
+    return {action.dest: max(action.option_strings, key=len) for action in parser._actions
+            if action.option_strings and action.dest != "help"}
+
+
+def _run_command(args: argparse.Namespace, flags: dict[str, str]) -> int:
+    with options_as_typed(flags):  # `eval --policy bogus` says --policy='bogus', not the library's policy='bogus'
+        return args.func(args)
+
+
 def settings_epilog() -> str:
     """The environment settings (`app.settings.SETTINGS`) as the top-level help lists them."""
     from app.settings import SETTINGS
@@ -64,9 +76,11 @@ def main(argv: list[str] | None = None) -> int:
     _offline_environment()
     parser = build_parser()
     args, extra = parser.parse_known_args(argv)
+    command = _command_parser(parser, args)
     if extra:  # the subcommand's usage, not the top level's "langnav [-h] COMMAND ..."
-        _command_parser(parser, args).error(f"unrecognized arguments: {' '.join(extra)}")
-    return run_reporting_errors(lambda: args.func(args), as_json=bool(getattr(args, "json", False)))
+        command.error(f"unrecognized arguments: {' '.join(extra)}")
+    flags = option_flags(command)
+    return run_reporting_errors(lambda: _run_command(args, flags), as_json=bool(getattr(args, "json", False)))
 
 
 if __name__ == "__main__":

@@ -6,7 +6,7 @@ import json
 import sys
 import warnings
 from contextlib import contextmanager
-from typing import Callable, Iterator
+from typing import Callable, Iterator, Mapping
 
 from core.errors import ConfigError, LangNavError, LangNavNote
 
@@ -83,3 +83,17 @@ def settings_as_flags() -> Iterator[None]:
         if exc.field.startswith("-"):
             raise
         raise ConfigError("--" + exc.field.replace("_", "-"), exc.value, exc.expected) from None
+
+
+@contextmanager
+def options_as_typed(flags: Mapping[str, str]) -> Iterator[None]:
+    """Within, a `ConfigError` naming a command's option by its destination (``policy``, as
+    `core.policy.factory` does; ``set_name``) names it as typed instead (``--policy``, ``--set``):
+    ``flags`` maps each destination to its option (`app.cli.option_flags`). A field that is no
+    destination of the command (``--limit`` already, ``database URL``) is kept."""
+    try:
+        yield
+    except ConfigError as exc:
+        if exc.field not in flags:
+            raise
+        raise ConfigError(flags[exc.field], exc.value, exc.expected) from None

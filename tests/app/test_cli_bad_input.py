@@ -30,7 +30,7 @@ def test_bad_input_exits_2_with_one_error_line(synthetic_world, capsys, case):
 @pytest.mark.parametrize("argv, problem", [
     (["prompt", "--split", "val_seen", "--instr-id", "1_0", "--step", "9"], "the teacher stops at step 4; there is no step 9"),
     (["prompt", "--split", "val_seen", "--instr-id", "1_0", "--step", "0"], "--step=0: a step number from 1"),
-    (["eval", "--split", "val_seen", "--policy", "greedy"], "policy='greedy': one of random, shortest"),
+    (["eval", "--split", "val_seen", "--policy", "greedy"], "error: --policy='greedy': one of random, shortest"),
     (["eval", "--split", "val_seen", "--limit", "0"], "--limit=0"),
     (["score", "--split", "val_unseen", "RESULTS"], "unknown split 'val_unseen'"),
     (["eval", "--split", "val_seen", "--scans", " , "], "--scans=' , ': scan names separated by commas"),

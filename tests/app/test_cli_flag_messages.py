@@ -18,20 +18,23 @@ def run_cli(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, s
 
 
 def _argv(argv: list[str], world, tmp_path) -> list[str]:
-    """``argv`` with DATA, DB (a new, empty database) and OUT filled in."""
+    """``argv`` with DATA, DB (a new database holding one empty correction set, ``s``) and OUT filled in."""
+    from storage.corrections import create_set
     from storage.database import open_database
 
     values = {"DATA": str(world.root), "DB": f"sqlite:///{tmp_path / 'studio.db'}", "OUT": str(tmp_path / "out")}
     if "DB" in argv:
-        open_database(values["DB"]).close()
+        db = open_database(values["DB"])
+        create_set(db, "s", "tester")
+        db.close()
     return [values.get(a, a) for a in argv]
 
 
 @pytest.mark.parametrize("argv, said", [
     (["eval", "--data", "DATA", "--scans", LONG], f"error: --scans={CUT}: scans of "),
     (["eval", "--data", "DATA", "--policy", LONG], f"={CUT}: one of random, shortest, lm"),
-    (["review", "--db", "DB", "--set", LONG], f"error: unknown correction set {CUT} (known: none)"),
-    (["export", "--db", "DB", "--set", LONG, "--out", "OUT"], f"error: unknown correction set {CUT} (known: none)"),
+    (["review", "--db", "DB", "--set", LONG], f"error: unknown correction set {CUT} (known: s)"),
+    (["export", "--db", "DB", "--set", LONG, "--out", "OUT"], f"error: unknown correction set {CUT} (known: s)"),
 ])
 def test_a_long_value_is_cut_in_the_message(synthetic_world, capsys, tmp_path, argv, said):
     """A 201-character value was echoed whole (a line of 250 characters and more); the message now
@@ -39,3 +42,29 @@ def test_a_long_value_is_cut_in_the_message(synthetic_world, capsys, tmp_path, a
     code, out, err = run_cli(_argv(argv, synthetic_world, tmp_path), capsys)
     assert code == 2 and out == "" and err.count("\n") == 1, err
     assert said in err and LONG not in err, err
+
+
+@pytest.mark.parametrize("argv, said", [
+    (["eval", "--data", "DATA", "--policy", "bogus"], "error: --policy='bogus': one of random, shortest, lm"),
+    (["eval", "--data", "DATA", "--policy", "random", "--threads", "2"], "error: --policy='random': --model, --adapter, --decode"),
+    (["eval", "--data", "DATA", "--policy", "shortest", "--decode", "score"], "error: --policy='shortest': --model, --adapter"),
+    (["export", "--db", "DB", "--set", "s", "--out", "OUT", "--replay", "-1"], "error: --replay=-1: a number of records, 0 or more"),
+    (["export", "--db", "DB", "--set", "s", "--out", "OUT", "--workers", "0"], "error: --workers=0: a positive number of processes"),
+])
+def test_an_option_the_library_names_by_its_field_is_named_as_typed(synthetic_world, capsys, tmp_path, argv, said):
+    """``eval --policy bogus`` said ``policy='bogus'``: `core.policy.factory` names its argument, and
+    the CLI passed that on; a library field that is a destination of the command's options is now
+    named by the option (export's progress bar may come first on stderr)."""
+    code, out, err = run_cli(_argv(argv, synthetic_world, tmp_path), capsys)
+    assert code == 2 and out == "" and err.count("error: ") == 1, err
+    assert err.splitlines()[-1].startswith(said), err
+
+
+def test_every_destination_maps_to_the_option_as_typed():
+    """`option_flags` of ``export``: ``--set`` for ``set_name``, and no entry for ``--help``."""
+    from app.cli import _command_parser, build_parser, option_flags
+
+    parser = build_parser()
+    args, _ = parser.parse_known_args(["export", "--set", "s", "--out", "o"])
+    flags = option_flags(_command_parser(parser, args))
+    assert flags["set_name"] == "--set" and flags["images_dir"] == "--images-dir" and "help" not in flags
