@@ -97,3 +97,15 @@ def options_as_typed(flags: Mapping[str, str]) -> Iterator[None]:
         if exc.field not in flags:
             raise
         raise ConfigError(flags[exc.field], exc.value, exc.expected) from None
+
+
+def check_name_option(flag: str, value: str) -> str:
+    """``value`` when the edit log takes it as a name (`storage.edits.check_name`: not blank, at most
+    ``MAX_NAME_CHARS`` characters); else a `ConfigError` naming ``flag`` (the log's own error named
+    its column, ``set name:``, after the command's work)."""
+    from storage.edits import MAX_NAME_CHARS, EditError, check_name
+
+    try:
+        return check_name(value, flag)
+    except EditError:
+        raise ConfigError(flag, value, f"a non-empty name of at most {MAX_NAME_CHARS} characters (the edit log's)") from None

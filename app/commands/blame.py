@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from typing import Any, Mapping
 
+from app.errors import check_name_option
 from app.databases import open_db
 from app.output import emit, progress
 from app.run_inputs import add_run_arguments, load_policy, open_run, parse_rule_arguments, redecision_config
@@ -40,6 +41,9 @@ def _kinds(text: str) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     rules = parse_rule_arguments(args)
     kinds = _kinds(args.kinds)
+    if args.propose is not None:  # before the blame's work, as the flags typed
+        check_name_option("--propose", args.propose)
+        check_name_option("--author", args.author)
     db = open_db(args.db, must_exist=True)
     try:
         inputs = open_run(db, args, need_failures=True)

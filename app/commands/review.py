@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from app.errors import check_name_option
 from app.databases import open_db
 from app.output import emit
 from core.errors import ConfigError
@@ -55,6 +56,7 @@ def run(args: argparse.Namespace) -> int:
     accept, reject = verdict_ids(args.accept, "--accept"), verdict_ids(args.reject, "--reject")
     if accept == reject == "all":
         raise ConfigError("--accept/--reject", "all", "'all' for one verdict only; list the other verdict's edit ids")
+    check_name_option("--reviewer", args.reviewer)
     db = open_db(args.db, must_exist=True)
     try:
         before = {i.edit.id: (i.review, i.reviewer) for i in set_items(db, args.set_name)}  # unknown set: error first

@@ -68,3 +68,21 @@ def test_every_destination_maps_to_the_option_as_typed():
     args, _ = parser.parse_known_args(["export", "--set", "s", "--out", "o"])
     flags = option_flags(_command_parser(parser, args))
     assert flags["set_name"] == "--set" and flags["images_dir"] == "--images-dir" and "help" not in flags
+
+
+NAME = "a non-empty name of at most 200 characters (the edit log's)"
+
+
+@pytest.mark.parametrize("argv, said", [
+    (["blame", "--db", "DB", "--run", "1", "--propose", LONG], f"error: --propose={CUT}: {NAME}\n"),
+    (["blame", "--db", "DB", "--run", "1", "--propose", " "], f"error: --propose=' ': {NAME}\n"),
+    (["blame", "--db", "DB", "--run", "1", "--propose", "fixes", "--author", LONG], f"error: --author={CUT}: {NAME}\n"),
+    (["review", "--db", "DB", "--set", "s", "--reviewer", LONG], f"error: --reviewer={CUT}: {NAME}\n"),
+])
+def test_a_name_the_edit_log_cannot_take_is_refused_as_the_option(synthetic_world, capsys, tmp_path, argv, said):
+    """``blame --propose`` with a name of 201 characters (or a blank one) blamed the whole run, then
+    said ``set name: expected a non-empty name …`` (and ``--author`` ``author: …`` only once a fix
+    was found); ``review --reviewer`` said ``reviewer: …`` after the set's lookup. Each is now
+    refused first, naming the option."""
+    code, out, err = run_cli(_argv(argv, synthetic_world, tmp_path), capsys)
+    assert code == 2 and out == "" and err == said, err
