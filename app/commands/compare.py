@@ -37,6 +37,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.limit < 0:  # rows[:-1] listed every episode but the last
+        raise ConfigError("--limit", args.limit, "a number of episodes to list, 0 or more")
     differences: list[RunDifference] = []
     if args.results is not None:
         comparison, split, labels = _compare_results(args)

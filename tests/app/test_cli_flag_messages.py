@@ -3,6 +3,8 @@ characters and its length), and the option is named as typed (``--policy``, not 
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from app.cli import main
@@ -86,3 +88,18 @@ def test_a_name_the_edit_log_cannot_take_is_refused_as_the_option(synthetic_worl
     refused first, naming the option."""
     code, out, err = run_cli(_argv(argv, synthetic_world, tmp_path), capsys)
     assert code == 2 and out == "" and err == said, err
+
+
+@pytest.mark.parametrize("limit, said", [("-1", "error: --limit=-1: a number of episodes to list, 0 or more\n"), ("0", "")])
+def test_compare_refuses_a_negative_limit(synthetic_world, capsys, tmp_path, limit, said):
+    """``compare --limit -1`` listed every episode but the last (a slice ``[:-1]``), exit 0; a
+    negative --limit is now an error naming it, 0 still lists none."""
+    results = []
+    for policy in ("random", "shortest"):
+        results += ["--results", str(tmp_path / f"{policy}.json")]
+        assert main(["eval", "--data", str(synthetic_world.root), "--policy", policy, "--out", results[-1]]) == 0
+    capsys.readouterr()
+    code, out, err = run_cli(["compare", "--data", str(synthetic_world.root), "--split", "val_seen", *results,
+                              "--limit", limit, "--json"], capsys)
+    assert (code, err) == ((2, said) if said else (0, "")), err
+    assert said or json.loads(out)["rows"] == []
