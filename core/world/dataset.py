@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from core.errors import DataError, UnknownIdError
+from core.errors import LONG_VALUE_CHARS, DataError, UnknownIdError, shown_value
 from core.world.captions import CaptionStore
 from core.world.episodes import Episode, parse_episodes, parse_instr_id
 from core.textfiles import read_json, text_lines
@@ -75,12 +75,13 @@ class Dataset:
             path = self.root / "annotations" / f"R2R_{split}.json"
             known = ", ".join(self.splits()) or "none"
             if "/" in split or "\\" in split:
-                raise UnknownIdError(f"unknown split {split!r} in {self.root}: a split is a name such as val_seen (its "
+                raise UnknownIdError(f"unknown split {shown_value(split)} in {self.root}: a split is a name such as val_seen (its "
                                      f"file is annotations/R2R_{{split}}.json), not a path; available: {known}")
-            if path.is_dir():  # splits() lists it by name: "unknown split ... available: <this split>" contradicted itself
+            if _is_dir(path):  # splits() lists it by name: "unknown split ... available: <this split>" contradicted itself
                 raise DataError(path, "a directory, not an annotation file (a split is the JSON list R2R_{split}.json)")
-            if not path.is_file():
-                raise UnknownIdError(f"unknown split {split!r} in {self.root} (no {path.name}; available: {known})")
+            if not _is_file(path):
+                missing = path.name if len(split) <= LONG_VALUE_CHARS else "such annotation file"
+                raise UnknownIdError(f"unknown split {shown_value(split)} in {self.root} (no {missing}; available: {known})")
             episodes = parse_episodes(path, read_json(path))
             if not episodes:  # eval scored "instructions 0", demos wrote an empty file, and a split of nothing "had goals"
                 raise DataError(path, "no episodes: an annotation file lists at least one path (LANGNAV_FORMAT §10); "
@@ -158,3 +159,20 @@ def _paths_held(ids: list) -> str:
         return "it holds no path"
     held = f"path_id {ids[0]}" if len(ids) == 1 else f"{len(ids)} paths, path_ids from {ids[0]} to {ids[-1]}"
     return f"it holds {held}, e.g. {ids[0]}_0"
+
+
+def _is_dir(path: Path) -> bool:
+    """`Path.is_dir`, False also for a name the system cannot hold (a split of 300 characters: "File
+    name too long", which `Path.is_dir` raises)."""
+    try:
+        return path.is_dir()
+    except OSError:
+        return False
+
+
+def _is_file(path: Path) -> bool:
+    """`Path.is_file`, False also for a name the system cannot hold (as `_is_dir`)."""
+    try:
+        return path.is_file()
+    except OSError:
+        return False

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from core.errors import DataError, NoGoalError, UnknownIdError
+from core.errors import DataError, NoGoalError, UnknownIdError, shown_value
 
 _EPISODE_KEYS = {"path_id": int, "scan": str, "path": list, "heading": (int, float), "instructions": list}
 
@@ -65,7 +65,7 @@ def parse_instr_id(instr_id: str) -> tuple[int, int]:
     """Split ``"P_K"`` into (path_id, instruction index); raises `UnknownIdError` if malformed."""
     parts = split_instr_id(instr_id)
     if parts is None:
-        raise UnknownIdError(f"instr_id {instr_id!r} is not of the form PATHID_K (e.g. 6488_0)")
+        raise UnknownIdError(f"instr_id {shown_value(instr_id)} is not of the form PATHID_K (e.g. 6488_0)")
     return parts
 
 

@@ -103,3 +103,18 @@ def test_compare_refuses_a_negative_limit(synthetic_world, capsys, tmp_path, lim
                               "--limit", limit, "--json"], capsys)
     assert (code, err) == ((2, said) if said else (0, "")), err
     assert said or json.loads(out)["rows"] == []
+
+
+@pytest.mark.parametrize("argv, said", [
+    (["eval", "--data", "DATA", "--split", LONG], f"error: unknown split {CUT} in DATA (no such annotation file; available: train, val_seen)\n"),
+    (["eval", "--data", "DATA", "--split", "s" * 300],
+     f"error: unknown split {'s' * 60!r}… (300 characters) in DATA (no such annotation file; available: train, val_seen)\n"),
+    (["prompt", "--data", "DATA", "--split", "val_seen", "--instr-id", LONG],
+     f"error: instr_id {CUT} is not of the form PATHID_K (e.g. 6488_0)\n"),
+])
+def test_a_long_split_or_instruction_id_is_cut(synthetic_world, capsys, tmp_path, argv, said):
+    """``eval --split`` with 201 characters echoed the name twice (as the split and its file's name),
+    with 300 it failed as the system's "File name too long" with the whole path; ``prompt
+    --instr-id`` echoed the id whole. Each now shows the value cut."""
+    code, out, err = run_cli(_argv(argv, synthetic_world, tmp_path), capsys)
+    assert code == 2 and out == "" and err == said.replace("DATA", str(synthetic_world.root)), err
