@@ -60,8 +60,9 @@ class Dataset:
         """The navigation graph of a scan (validated on first load)."""
         if scan not in self._graphs:
             path = self._graph_path(scan)
-            if not path.is_file():
-                raise DataError(path, f"no navigation graph for scan {scan!r}")
+            if not _is_file(path):  # a long scan's file is named by its folder: the name is cut in the message
+                raise DataError(path if len(scan) <= LONG_VALUE_CHARS else path.parent,
+                                f"no navigation graph for scan {shown_value(scan)}")
             self._graphs[scan] = load_connectivity(path, scan)
         return self._graphs[scan]
 

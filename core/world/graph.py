@@ -12,7 +12,7 @@ from typing import Any, Iterator
 
 import networkx as nx
 
-from core.errors import DataError, UnknownIdError
+from core.errors import DataError, UnknownIdError, shown_value
 from core.textfiles import read_json
 from core.world.views import NeighbourBearing, candidate_order, elevation_of, heading_of
 
@@ -158,7 +158,7 @@ class NavGraph:
 
     def _require(self, viewpoint: str) -> None:
         if viewpoint not in self._positions:
-            raise UnknownIdError(f"scan {self.scan}: unknown or excluded viewpoint {viewpoint!r}")
+            raise UnknownIdError(f"scan {self.scan}: unknown or excluded viewpoint {shown_value(viewpoint)}")
 
 
 def load_connectivity(path: Path, scan: str) -> NavGraph:

@@ -118,3 +118,17 @@ def test_a_long_split_or_instruction_id_is_cut(synthetic_world, capsys, tmp_path
     --instr-id`` echoed the id whole. Each now shows the value cut."""
     code, out, err = run_cli(_argv(argv, synthetic_world, tmp_path), capsys)
     assert code == 2 and out == "" and err == said.replace("DATA", str(synthetic_world.root)), err
+
+
+@pytest.mark.parametrize("argv, said", [
+    (["world", "render", "--data", "DATA", "--scan", "synth01", "--viewpoint", LONG, "--out", "OUT.png"],
+     f"error: scan synth01: unknown or excluded viewpoint {CUT}\n"),
+    (["world", "render", "--data", "DATA", "--scan", "s" * 300, "--viewpoint", "a", "--out", "OUT.png"],
+     f"error: DATA/connectivity: no navigation graph for scan {'s' * 60!r}… (300 characters)\n"),
+])
+def test_a_long_scan_or_viewpoint_is_cut(synthetic_world, capsys, tmp_path, argv, said):
+    """``world render --viewpoint`` with 201 characters echoed it whole; ``--scan`` with 300 failed as
+    the system's "File name too long" with the whole path. Each now shows the value cut."""
+    argv = [str(tmp_path / "x.png") if a == "OUT.png" else a for a in argv]
+    code, out, err = run_cli(_argv(argv, synthetic_world, tmp_path), capsys)
+    assert code == 2 and out == "" and err == said.replace("DATA", str(synthetic_world.root)), err
