@@ -24,7 +24,6 @@ from storage.corrections import (
     CorrectionItem, Provenance, ReviewEvent, review_items_in, review_pending_in, set_provenance, submit_set_in,
     verdict_trail,
 )
-from storage.edits import check_name
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -62,8 +61,6 @@ def run(args: argparse.Namespace) -> int:
         before = {i.edit.id: (i.review, i.reviewer) for i in set_items(db, args.set_name)}  # unknown set: error first
         submitted, reviewed = 0, {"accepted": 0, "rejected": 0}
         if args.submit or accept or reject:  # a listing alone writes nothing (a read-only database lists)
-            if accept or reject:
-                check_name(args.reviewer, "reviewer")
             submitted, reviewed = db.write(lambda session: _curate(session, args, accept, reject))
         items = set_items(db, args.set_name)
         histories = review_histories(db, args.set_name)
