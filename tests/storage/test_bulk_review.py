@@ -109,14 +109,22 @@ def test_submit_and_review_all_leave_the_rows_and_events_that_item_by_item_does(
     assert all(started <= at for at in times[3:]) and all(at <= first for at in times[3:9])
 
 
-def test_a_set_of_more_items_than_a_query_binds_is_submitted_and_reviewed_whole(recorded):
-    db, dataset, _ = recorded
+def _set_over_the_bind_limit(db, dataset) -> tuple[int, list[int]]:
+    """Draft set "everything" of ``MANY`` + 1 corrections on a database with the backend's stock
+    bind limit: (``MANY`` for the backend, the items' edit ids)."""
     many = MANY[db.dialect]
     dataset_id = record_edit(db, dataset, "synth01", "a", 12, "a hallway", scope="correction", author="me").dataset_id
     many_corrections(db, dataset_id, many)
     stock_limit(db)
     create_set(db, "everything", "me")
-    assert add_items(db, "everything", live_edit_ids(db)) == many + 1
+    listed = live_edit_ids(db)
+    assert add_items(db, "everything", listed) == many + 1
+    return many, listed
+
+
+def test_a_set_of_more_items_than_a_query_binds_is_submitted_and_reviewed_whole(recorded):
+    db, dataset, _ = recorded
+    many, _ = _set_over_the_bind_limit(db, dataset)
     assert submit_set(db, "everything") == many + 1
     assert review_pending(db, "everything", "accepted", "rev", "bulk") == many + 1
     with db.read() as session:
@@ -191,13 +199,8 @@ def test_more_listed_ids_than_a_query_binds_are_reviewed_whole(recorded, capsys)
     from app.cli import main
 
     db, dataset, _ = recorded
-    many = MANY[db.dialect]
-    dataset_id = record_edit(db, dataset, "synth01", "a", 12, "a hallway", scope="correction", author="me").dataset_id
-    many_corrections(db, dataset_id, many)
-    stock_limit(db)
-    create_set(db, "everything", "me")
-    listed = live_edit_ids(db)
-    assert add_items(db, "everything", listed) == many + 1 and submit_set(db, "everything") == many + 1
+    many, listed = _set_over_the_bind_limit(db, dataset)
+    assert submit_set(db, "everything") == many + 1
     assert main(["review", "--db", _url(db), "--set", "everything", "--reviewer", "rev", "--json",
                  "--reject", str(listed[0]), "--accept", *map(str, listed)]) == 0  # argparse: 52 s for 33,000 --accept
     assert f'"accepted_now": {many + 1}' in capsys.readouterr().out
