@@ -42,8 +42,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def verdict_ids(values: list[str], flag: str) -> list[int] | str:
-    """``"all"`` or the edit ids given to ``flag`` (a `ConfigError` names a value that is neither)."""
+    """``"all"`` or the edit ids given to ``flag`` (a `ConfigError` names a value that is neither,
+    and ``all`` beside ids, which would take every pending item and drop the ids unsaid)."""
     if "all" in values:
+        if len(set(values)) > 1:
+            raise ConfigError(flag, values, "'all' goes alone (every pending item), or edit ids without it")
         return "all"
     try:
         return [int(v) for v in values]

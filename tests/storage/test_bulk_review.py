@@ -194,6 +194,21 @@ def test_a_listed_id_not_in_the_set_or_not_submitted_refuses_the_whole_command(r
         assert _state(db, "s") == before
 
 
+def test_all_beside_listed_ids_is_refused_not_taken_for_all(recorded, capsys):
+    """``--accept all 5`` reviewed every pending item and ignored the 5 without a word (one option
+    takes many ids since the set-based review): ``all`` goes alone, and the error names the option."""
+    from app.cli import main
+
+    db, dataset, _ = recorded
+    ids = _edits(db, dataset)
+    _prepare(db, "s", ids)
+    before = _state(db, "s")
+    for flag in ("--accept", "--reject"):
+        assert main(["review", "--db", _url(db), "--set", "s", "--submit", flag, "all", str(ids[0])]) == 2
+        assert f"{flag}=" in (err := capsys.readouterr().err) and "'all' goes alone" in err
+    assert _state(db, "s") == before
+
+
 def test_more_listed_ids_than_a_query_binds_are_reviewed_whole(recorded, capsys):
     """``review --accept`` of every item of a set just over the backend's bind limit."""
     from app.cli import main
