@@ -39,6 +39,7 @@ other architectures of tests/policy/test_architectures.py).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
@@ -262,13 +263,21 @@ class DecisionEngine:
                                         tuple(masked[a] for a in answers))
         return self.last_result
 
+    @functools.cached_property
+    def _counted(self) -> Any:
+        """What the load-time memory check counts for this model (`core.policy.precision.model_kv_cache`),
+        read at the first decision rather than at every one (the model's shape and precision are fixed)."""
+        from core.policy.precision import model_kv_cache
+
+        return model_kv_cache(self.model)
+
     def _check_memory(self, ids: list[int], keep: int, nodes: int) -> None:
         """A `PromptMemoryError` when the scoring pass over ``ids`` (``keep`` of them cached) and
         ``nodes`` trie nodes leaves more tokens in the cache than the load-time check counted and
         would not fit in the memory free now; the greedy answer's few tokens after it are not counted."""
         from core.policy.precision import prompt_memory_problem
 
-        problem = prompt_memory_problem(self.model, len(ids) + nodes, len(ids) - keep + nodes)
+        problem = prompt_memory_problem(self.model, len(ids) + nodes, len(ids) - keep + nodes, self._counted)
         if problem:
             raise PromptMemoryError(f"prompt of {len(ids)} tokens: {problem}")
 

@@ -354,17 +354,18 @@ def memory_free_for(model: object) -> tuple[int | None, str]:
     return free + cached, "torch.cuda.mem_get_info and torch's unused cache"
 
 
-def prompt_memory_problem(model: object, tokens: int, computed: int) -> str | None:
+def prompt_memory_problem(model: object, tokens: int, computed: int, counted: DecisionMemory | None = None) -> str | None:
     """Why a pass of ``model`` that leaves ``tokens`` in its KV cache, ``computed`` of them read by
     this pass (the rest already cached), cannot be held in the memory free now
     (`memory_free_for`): a sentence naming the GiB needed and available. None when ``tokens`` is
     no more than the load-time check counted (`model_kv_cache`'s ``tokens``: at most `KV_TOKENS`),
     when it fits, or when the free memory or the model's shape is unknown. Needed: the cache's
     growth to ``tokens`` and the pass's activations (`DecisionMemory.pass_activations`), the cache kept
-    being held already."""
+    being held already. ``counted``: the model's `model_kv_cache`, when the caller keeps it (None:
+    read from the model now)."""
     import dataclasses
 
-    counted = model_kv_cache(model)
+    counted = counted or model_kv_cache(model)
     if counted is None or tokens <= counted.tokens:
         return None
     available, source = memory_free_for(model)
