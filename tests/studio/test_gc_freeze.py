@@ -21,7 +21,10 @@ def test_what_is_alive_at_launch_is_frozen_and_garbage_is_collected_first() -> N
     del cycle
     try:
         frozen = keep_loaded_out_of_collections()
-        assert frozen == gc.get_freeze_count() >= len(alive)
+        # Frozen objects are still freed by reference counting, and in a suite other threads
+        # (servers of earlier tests) free some between the freeze and this line: the count
+        # can only have fallen since.
+        assert len(alive) <= gc.get_freeze_count() <= frozen
         tracked = {id(o) for o in gc.get_objects()}
         assert not tracked & {id(o) for o in alive}  # a full collection walks none of them
         assert gone() is None  # collected before the freeze, not kept for ever
