@@ -19,7 +19,7 @@ import gradio as gr
 
 from app.export_notes import left_out_text, no_training_text
 from app.studio.config import StudioConfig
-from app.studio.errors import shown_as_gr_error, warn_or_raise
+from app.studio.errors import shown_as_gr_error, shown_as_warning, warn_or_raise
 from app.studio.session import EditError
 from app.studio.views import esc, shown_cells
 from core.errors import LangNavError, UnknownIdError
@@ -116,12 +116,12 @@ class Curation:
     def show_set(self, name: str | None) -> tuple[list[list[Any]], str]:
         """(items table, status line) for the set chosen or typed in the set box: a name that is no
         set gives an empty table and a line saying so, not an error; a set larger than the table
-        shows gets a line saying how much of it is shown (submit, accept and export take it all)."""
+        shows gets a line saying how much of it is shown (submit, accept all, reject all and export take it all)."""
         try:
             rows, size = self.items(name), set_size(self.db, name) if name else 0
             if size > len(rows):
                 return rows, (f"<p>showing the first {len(rows):,} of the {size:,} items of <b>{esc(name or '')}</b> "
-                              "(in edit order); submit, accept all and export take every item</p>")
+                              "(in edit order); submit, accept all, reject all and export take every item</p>")
             return rows, ""
         except UnknownIdError:
             return [], (f"<p>no correction set is named <b>{esc(name or '')}</b>: build one under that name above "
@@ -148,6 +148,28 @@ class Curation:
         if not name:
             raise EditError("choose a correction set first")
         return review_pending(self.db, name, "accepted", reviewer)
+
+    def reject_pending(self, name: str | None, reviewer: str, notes: str | None) -> int:
+        """Reject every submitted item still pending review (an accepted item, or another
+        reviewer's verdict, stands), ``notes`` recorded with each verdict (on the item and its
+        review event, as ``langnav review --reject all --notes``); returns how many. A note is
+        required (an `EditError` before anything is written): the set's author learns why from
+        it, and a stray click on an empty box rejects nothing. A reviewer may reject their own
+        submissions, as the CLI and storage allow (only self-acceptance is counted, and said)."""
+        if not name:
+            raise EditError("choose a correction set first")
+        note = (notes or "").strip()
+        if not note:
+            raise EditError(f"reject all pending review of {name!r}: write a rejection note first "
+                            "(why the items are rejected; it is recorded with each verdict)")
+        return review_pending(self.db, name, "rejected", reviewer, note)
+
+    @staticmethod
+    def reject_note(name: str, count: int) -> str:
+        """The status line after "reject all": how many items of ``name`` were rejected."""
+        if not count:
+            return f"<p>no item of <b>{esc(name)}</b> is pending review: nothing rejected</p>"
+        return f"<p>rejected {count} item(s) of <b>{esc(name)}</b> pending review, with your note</p>"
 
     def update_item(self, name: str | None, edit_id: float | int | None, status: str | None, review: str | None,
                     reviewer: str) -> None:
@@ -242,6 +264,10 @@ def _layout(curation: Curation) -> dict[str, Any]:
         c["update"] = gr.Button("update item", scale=1, elem_id="update-item")
         c["accept_all"] = gr.Button("accept all pending review", scale=1, elem_id="accept-all")
     with gr.Row():
+        c["reject_notes"] = gr.Textbox(label="rejection note (required to reject all; recorded with each verdict)", scale=4,
+                                       elem_id="reject-notes")
+        c["reject_all"] = gr.Button("reject all pending review", scale=1, elem_id="reject-all")
+    with gr.Row():
         c["pending"] = gr.Checkbox(label="include submitted items still pending review", value=False)
         c["export"] = gr.Button("export set", variant="primary", elem_id="export-set")
     c["file"] = gr.File(label="export bundle (zip)", elem_id="export-file")
@@ -281,6 +307,13 @@ def _wire(c: dict[str, Any], curation: Curation, author: Callable[[gr.Request | 
         count = curation.accept_pending(name, author(request))
         return curation.log_table(), curation.items(name), f"<p>accepted {count} item(s)</p>"
 
+    @shown_as_warning
+    def reject_all(name, notes, request: gr.Request):
+        """A refusal (no set, no note) is a warning toast leaving the note as typed; a rejection
+        clears the note, so a second click (on items submitted since) needs a note anew."""
+        count = curation.reject_pending(name, author(request), notes)
+        return curation.log_table(), curation.items(name), curation.reject_note(name, count), ""
+
     def export(name, pending, request: gr.Request):
         """The bundle, its manifest and a summary; a refused export clears the earlier bundle from
         the page (it could pass for this export's) and says why in the status line too."""
@@ -310,5 +343,6 @@ def _wire(c: dict[str, Any], curation: Curation, author: Callable[[gr.Request | 
     c["submit"].click(submit, [c["chosen"]], tables, api_name="submit_set")
     c["update"].click(update, [c["chosen"], c["edit_id"], c["status"], c["review"]], tables, api_name="update_item")
     c["accept_all"].click(accept_all, [c["chosen"]], tables, api_name="accept_all")
+    c["reject_all"].click(reject_all, [c["chosen"], c["reject_notes"]], tables + [c["reject_notes"]], api_name="reject_all")
     c["export"].click(export, [c["chosen"], c["pending"]], [c["file"], c["manifest"], c["status_line"]], api_name="export_set")
     c["handlers"] = {"refresh": refresh}

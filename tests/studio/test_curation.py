@@ -163,7 +163,7 @@ def test_a_large_set_shows_its_first_items_and_says_how_many_it_holds(studio_con
     curation.build_set("big", ", ".join(map(str, ids)), "tester")
     rows, note = curation.show_set("big")
     assert [row[0] for row in rows] == ids[:2] == [row[0] for row in curation.items("big")]
-    assert note == "<p>showing the first 2 of the 3 items of <b>big</b> (in edit order); submit, accept all and export take every item</p>"
+    assert note == "<p>showing the first 2 of the 3 items of <b>big</b> (in edit order); submit, accept all, reject all and export take every item</p>"
     assert curation.submit("big") == 3
     curation.items_shown = 3
     assert curation.show_set("big") == (curation.items("big"), "") and len(curation.items("big")) == 3
@@ -182,3 +182,40 @@ def test_the_set_says_how_many_items_their_own_author_accepted(studio_config):
     assert curation.provenance_line("<i>mine</i>") == "<p>1 of 2 accepted items accepted by their own author</p>"
     assert curation.export("<i>mine</i>", False)[1]["curation"] == {
         "authors": {"tester": 2}, "reviewers": {"<b>rev</b>": 1, "tester": 1}, "accepted": 2, "accepted_by_own_author": 1}
+
+
+def test_reject_all_needs_a_note_and_rejects_only_what_is_pending_with_it(studio_config):
+    """"reject all pending review": refused without a note (nothing written); with one, every
+    submitted item pending review is rejected, the note recorded on the item and its review
+    event (as ``langnav review --reject all --notes``), an accepted item and a draft left as they
+    are; the reviewer may be the edits' own author (the CLI and storage allow self-rejection)."""
+    from storage.corrections import review_histories, set_items
+
+    _edited(studio_config, ["a flight of stairs", "a lamp", "a red door", "a blue door"])
+    curation = Curation(studio_config)
+    first, second, third, fourth = sorted(row[0] for row in curation.log_table())
+    curation.build_set("<i>bad</i>", f"{first}, {second}, {third}", "tester")
+    curation.submit("<i>bad</i>")
+    curation.build_set("<i>bad</i>", str(fourth), "tester")  # added after the submit: a draft
+    curation.update_item("<i>bad</i>", first, None, "accepted", "other")
+    for note in ("", "   ", None):
+        with pytest.raises(EditError, match="reject all pending review of '<i>bad</i>': write a rejection note first"):
+            curation.reject_pending("<i>bad</i>", "tester", note)
+    with pytest.raises(EditError, match="choose a correction set"):
+        curation.reject_pending(None, "tester", "wrong room")
+    assert {row[0]: row[2] for row in curation.items("<i>bad</i>")} == {
+        first: "accepted", second: "pending", third: "pending", fourth: "pending"}  # nothing written
+    assert curation.reject_pending("<i>bad</i>", "tester", "  the wrong room  ") == 2
+    assert {row[0]: tuple(row[1:4]) for row in curation.items("<i>bad</i>")} == {
+        first: ("submitted", "accepted", "other"), second: ("submitted", "rejected", "tester"),
+        third: ("submitted", "rejected", "tester"), fourth: ("draft", "pending", "")}
+    assert {i.edit.id: i.notes for i in set_items(studio_config.database, "<i>bad</i>", reviews=["rejected"])} == {
+        second: "the wrong room", third: "the wrong room"}
+    histories = review_histories(studio_config.database, "<i>bad</i>")
+    for edit in (second, third):
+        assert [(e.review, e.reviewer, e.notes) for e in histories[edit]] == [("rejected", "tester", "the wrong room")]
+    assert curation.provenance_line("<i>bad</i>") == "<p>0 of 1 accepted item accepted by their own author</p>"
+    assert curation.reject_note("<i>bad</i>", 2) == "<p>rejected 2 item(s) of <b>&lt;i&gt;bad&lt;/i&gt;</b> pending review, with your note</p>"
+    assert curation.reject_pending("<i>bad</i>", "tester", "again") == 0  # none pending: nothing written
+    assert curation.reject_note("<i>bad</i>", 0) == "<p>no item of <b>&lt;i&gt;bad&lt;/i&gt;</b> is pending review: nothing rejected</p>"
+    assert len(review_histories(studio_config.database, "<i>bad</i>")[second]) == 1
