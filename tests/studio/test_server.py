@@ -75,3 +75,18 @@ def test_sweep_and_reopen_through_the_api(client):
     assert again[1]["data"] == table["data"]
     with pytest.raises(Exception, match="nothing after '->'"):
         api.predict(config.run_id, "hallway ->", False, 1, api_name="/sweep")
+
+
+def test_reject_all_through_the_api_needs_a_note(client):
+    """An API client's reject all without a note is an error with the message (a browser gets a
+    warning toast), nothing written; with one, the status line counts what it rejected."""
+    api, config = client
+    api.predict(config.run_id, "1_0", api_name="/open_episode")
+    api.predict(0, "a hallway leading to stairs", "correction", api_name="/apply_edit")
+    api.predict("api set", "", api_name="/build_set")
+    api.predict("api set", api_name="/submit_set")
+    with pytest.raises(Exception, match="write a rejection note first"):
+        api.predict("api set", "  ", api_name="/reject_all")
+    _log, items, status, note = api.predict("api set", "not this room", api_name="/reject_all")
+    assert status == "<p>rejected 1 item(s) of <b>api set</b> pending review, with your note</p>" and note == ""
+    assert [row[2] for row in items["data"]] == ["rejected"]
