@@ -4,12 +4,14 @@ An `ImageSource` answers ``view_image(scan, viewpoint, view)`` (one of the 36 vi
 ``panorama(scan, viewpoint)`` (a 360° strip of the horizon views), either as a PIL image or None
 when it has no picture. Real R2R data ships without images: users with Matterport skybox crops
 plug them in as a directory ``{root}/{scan}/{viewpoint}_{view}.{jpg,jpeg,png,webp}`` (the suffix in
-lower or upper case: ``.JPG`` is found too, ``.Jpg`` not). Torch-free; Pillow
+any case: ``.JPG`` and ``.Jpg`` are found too). Torch-free; Pillow
 is imported here, the renderer only when a generated world asks for it.
 """
 
 from __future__ import annotations
 
+import itertools
+import os
 from pathlib import Path
 from typing import Protocol
 
@@ -18,7 +20,7 @@ from PIL import Image, ImageOps
 from core.errors import DataError, UnknownIdError
 from core.world.views import HEADING_BINS, VIEWS_PER_VIEWPOINT
 
-IMAGE_SUFFIXES = (".jpg", ".png", ".jpeg", ".webp")  # looked for in this order, lower case first, then upper
+IMAGE_SUFFIXES = (".jpg", ".png", ".jpeg", ".webp")  # looked for in this order, in any case (see _LOOKED_FOR)
 PANORAMA_ROW = 1  # the horizon row
 
 
@@ -50,7 +52,9 @@ class NoImages:
 
 class DirectoryImages:
     """Per-view image files ``{root}/{scan}/{viewpoint}_{view}{suffix}``, one of `IMAGE_SUFFIXES`
-    in lower or upper case (``.jpg``, ``.JPG``); a missing file → None.
+    in any case (``.jpg``, ``.JPG``, ``.Jpg``); a missing file → None. Of files that differ only in
+    the suffix, the first of `_LOOKED_FOR` is shown (``.jpg`` before ``.png``, lower case before upper,
+    upper before mixed).
 
     The panorama joins the 12 horizon views side by side (heading order, left to right) when all
     of them exist, each scaled to the height of the first.
@@ -65,14 +69,15 @@ class DirectoryImages:
         return f"DirectoryImages({str(self.root)!r})"
 
     def path(self, scan: str, viewpoint: str, view: int) -> Path | None:
-        """The file of a view, or None when there is none."""
+        """The file of a view, the first spelling of `_LOOKED_FOR` that is a file, or None when there
+        is none. No directory listing: one ``stat`` a spelling tried (a miss tries all 48, ~0.1 ms)."""
         check_view(view)
         if any(sep in part for part in (scan, viewpoint) for sep in ("/", "\\", "..")):
             raise UnknownIdError(f"invalid scan or viewpoint id {scan!r}/{viewpoint!r}")
+        stem = os.path.join(self.root, scan, f"{viewpoint}_{view}")
         for suffix in _LOOKED_FOR:
-            candidate = self.root / scan / f"{viewpoint}_{view}{suffix}"
-            if candidate.is_file():
-                return candidate
+            if os.path.isfile(stem + suffix):
+                return Path(stem + suffix)
         return None
 
     def holds_scan(self, scan: str) -> bool:
@@ -101,10 +106,19 @@ class DirectoryImages:
         return join_strip(views)  # type: ignore[arg-type]
 
 
-#: the suffixes `DirectoryImages.path` tries, in order: each of `IMAGE_SUFFIXES`, then in upper case
-_LOOKED_FOR = IMAGE_SUFFIXES + tuple(suffix.upper() for suffix in IMAGE_SUFFIXES)
+def _mixed_cases(suffix: str) -> list[str]:
+    """Every spelling of ``suffix`` in neither all lower nor all upper case, in code-point order
+    (``.JPg`` before ``.Jpg``): 6 for ``.jpg``, 14 for ``.jpeg``."""
+    spellings = {"".join(letters) for letters in itertools.product(*((c.lower(), c.upper()) for c in suffix))}
+    return sorted(spellings - {suffix.lower(), suffix.upper()})
+
+
+#: the suffixes `DirectoryImages.path` tries, in order (the first that exists is shown): each of
+#: `IMAGE_SUFFIXES`, then each in upper case, then each one's mixed-case spellings (`_mixed_cases`)
+_LOOKED_FOR = (IMAGE_SUFFIXES + tuple(suffix.upper() for suffix in IMAGE_SUFFIXES)
+               + tuple(itertools.chain.from_iterable(_mixed_cases(suffix) for suffix in IMAGE_SUFFIXES)))
 #: the suffixes as messages name them
-SUFFIXES_SHOWN = ".jpg, .jpeg, .png or .webp (lower or upper case)"
+SUFFIXES_SHOWN = ".jpg, .jpeg, .png or .webp (in any case)"
 
 #: the ``{view}`` parts of the file names `DirectoryImages.path` builds: "0" to "35", unpadded
 _VIEW_NAMES = frozenset(str(view) for view in range(VIEWS_PER_VIEWPOINT))
@@ -114,7 +128,7 @@ def _is_view_file(name: str) -> bool:
     """Whether a file name is ``{viewpoint}_{view}{suffix}`` as `DirectoryImages.path` builds it."""
     path = Path(name)
     viewpoint, _, view = path.stem.rpartition("_")
-    return path.suffix in _LOOKED_FOR and bool(viewpoint) and view in _VIEW_NAMES
+    return path.suffix.lower() in IMAGE_SUFFIXES and bool(viewpoint) and view in _VIEW_NAMES
 
 
 def _read(path: Path, fit: tuple[int, int] | None = None) -> Image.Image:

@@ -155,3 +155,39 @@ def test_the_studio_reads_a_cards_picture_reduced_not_whole(tmp_path):
     assert upright.size == (90, 180) and upright.getpixel((45, 10))[2] > 150 and upright.getpixel((45, 170))[0] > 150
     assert source.view_thumbnail("s", "v", 3, (240, 180)) is None
     assert source.view_image("s", "v", 0).size == (1280, 1024)  # the whole picture for export --captioner
+
+
+def test_mixed_case_suffixes_are_found(tmp_path):
+    """A camera export named ``.Jpg``, ``.jPeG``, ``.Png`` or ``.WebP`` was no picture (only the
+    all-lower and all-upper spellings were tried, and `holds_scan` matched only those); every
+    spelling is found now."""
+    for view, suffix in enumerate(("Jpg", "jPeG", "Png", "WebP")):
+        _write(tmp_path, "mixed", "vp", view, (200, 10, 10), suffix=suffix)
+    source = DirectoryImages(tmp_path)
+    assert [source.path("mixed", "vp", view).name for view in range(4)] == ["vp_0.Jpg", "vp_1.jPeG", "vp_2.Png",
+                                                                          "vp_3.WebP"]
+    assert all(abs(source.view_thumbnail("mixed", "vp", view, (32, 24)).getpixel((5, 5))[0] - 200) < 8
+               for view in range(4))
+    (tmp_path / "only").mkdir()
+    Image.new("RGB", (8, 8)).save(tmp_path / "only" / "vp_7.pNG")
+    assert source.holds_scan("only") and source.path("only", "vp", 6) is None
+
+
+def test_of_files_differing_only_in_the_suffixes_case_the_documented_one_wins(tmp_path):
+    """``vp_0.jpg`` beside ``vp_0.JPG`` (and mixed spellings): all lower case wins, then all upper,
+    then the mixed spellings in code-point order (``.JPg`` before ``.Jpg``), whatever order the
+    files were made in."""
+    folder = tmp_path / "both"
+    folder.mkdir()
+    (folder / "probe.jpg").write_bytes(b"")
+    if (folder / "probe.JPG").exists():
+        pytest.skip("a case-insensitive file system holds one file of each name")
+    for suffix in ("Jpg", "JPg", "JPG", "jpg", "png"):  # made last to first: the order of making does not decide
+        _write(tmp_path, "both", "vp", 0, (0, 0, 0), suffix=suffix)
+        if suffix not in ("jpg", "png"):
+            _write(tmp_path, "both", "vp", 1, (0, 0, 0), suffix=suffix)
+    source = DirectoryImages(tmp_path)
+    assert source.path("both", "vp", 0).name == "vp_0.jpg"
+    assert source.path("both", "vp", 1).name == "vp_1.JPG"
+    (folder / "vp_1.JPG").unlink()
+    assert source.path("both", "vp", 1).name == "vp_1.JPg"
