@@ -32,7 +32,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="also write captioner.jsonl and images/: each corrected view's picture with its caption "
                              "before and after (pictures: the generated world's renderer, or --images-dir)")
     parser.add_argument("--images-dir", type=Path, default=None,
-                        help="--captioner: view pictures as {DIR}/{scan}/{viewpoint}_{view}.jpg|jpeg|png|webp, suffix in any case (real R2R ships none)")
+                        help="--captioner: view pictures as {DIR}/{scan}/{viewpoint}_{view}.jpg|jpeg|png|webp|tif|tiff, suffix in any case (real R2R ships none)")
     parser.add_argument("--overwrite", action="store_true", help="replace an earlier export in --out")
     parser.add_argument("--workers", type=int, default=None,
                         help="processes writing records.jsonl (default: one per CPU, up to 4, for sets of 20,000+ items; "

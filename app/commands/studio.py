@@ -49,7 +49,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help=f"decisions per episode of the launch's run (default {MAX_STEPS}; a run of `eval --max-steps N "
                              "--record` with the same split and --limit is opened instead of evaluated again)")
     parser.add_argument("--images-dir", type=Path, default=None,
-                        help="view pictures as DIR/{scan}/{viewpoint}_{view}.jpg|jpeg|png|webp, suffix in any case (e.g. Matterport skybox crops for real R2R; "
+                        help="view pictures as DIR/{scan}/{viewpoint}_{view}.jpg|jpeg|png|webp|tif|tiff, suffix in any case (e.g. Matterport skybox crops for real R2R; "
                              "default: rendered views in a generated world, else caption cards)")
     add_objects_argument(parser)
     parser.add_argument("--decode", choices=DECODE_MODES, default="greedy",

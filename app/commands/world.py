@@ -39,7 +39,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     render.add_argument("--viewpoint", default=None, help="viewpoint id (with --scan)")
     render.add_argument("--view", type=str, default=None, help="view 0..35 (default: the panorama strip)")
     render.add_argument("--images-dir", "--images", dest="images_dir", type=Path, default=None,
-                        help="a directory of per-view images, {scan}/{viewpoint}_{view}.jpg|jpeg|png|webp (suffix in any case), instead of the renderer")
+                        help="a directory of per-view images, {scan}/{viewpoint}_{view}.jpg|jpeg|png|webp|tif|tiff (suffix in any case), instead of the renderer")
     render.add_argument("--out", type=Path, required=True, help="picture file to write (.png, .jpg/.jpeg or .webp: the format follows)")
     render.add_argument("--json", action="store_true", help="print one JSON object")
     render.set_defaults(func=run_render)
@@ -72,7 +72,7 @@ def run_render(args: argparse.Namespace) -> int:
             where = "this dataset has no images (pass --images-dir DIR)"
         elif view is None:
             first = HEADING_BINS * PANORAMA_ROW
-            where = (f"{args.images_dir} lacks some of the strip's views {scan}/{viewpoint}_{first}..{first + HEADING_BINS - 1} (.jpg|jpeg|png|webp) "
+            where = (f"{args.images_dir} lacks some of the strip's views {scan}/{viewpoint}_{first}..{first + HEADING_BINS - 1} (.jpg|jpeg|png|webp|tif|tiff) "
                      "(pass --view N for one view)")
         else:
             where = f"{args.images_dir} has no {scan}/{viewpoint}_{view} with {SUFFIXES_SHOWN}"

@@ -3,7 +3,7 @@
 An `ImageSource` answers ``view_image(scan, viewpoint, view)`` (one of the 36 views) and
 ``panorama(scan, viewpoint)`` (a 360° strip of the horizon views), either as a PIL image or None
 when it has no picture. Real R2R data ships without images: users with Matterport skybox crops
-plug them in as a directory ``{root}/{scan}/{viewpoint}_{view}.{jpg,jpeg,png,webp}`` (the suffix in
+plug them in as a directory ``{root}/{scan}/{viewpoint}_{view}.{jpg,jpeg,png,webp,tif,tiff}`` (the suffix in
 any case: ``.JPG`` and ``.Jpg`` are found too). Torch-free; Pillow
 is imported here, the renderer only when a generated world asks for it.
 """
@@ -20,7 +20,7 @@ from PIL import Image, ImageOps
 from core.errors import DataError, UnknownIdError
 from core.world.views import HEADING_BINS, VIEWS_PER_VIEWPOINT
 
-IMAGE_SUFFIXES = (".jpg", ".png", ".jpeg", ".webp")  # looked for in this order, in any case (see _LOOKED_FOR)
+IMAGE_SUFFIXES = (".jpg", ".png", ".jpeg", ".webp", ".tif", ".tiff")  # looked for in this order, in any case (see _LOOKED_FOR)
 PANORAMA_ROW = 1  # the horizon row
 
 
@@ -53,8 +53,8 @@ class NoImages:
 class DirectoryImages:
     """Per-view image files ``{root}/{scan}/{viewpoint}_{view}{suffix}``, one of `IMAGE_SUFFIXES`
     in any case (``.jpg``, ``.JPG``, ``.Jpg``); a missing file → None. Of files that differ only in
-    the suffix, the first of `_LOOKED_FOR` is shown (``.jpg`` before ``.png``, lower case before upper,
-    upper before mixed).
+    the suffix, the first of `_LOOKED_FOR` is shown (lower case before upper, upper before mixed;
+    ``.jpg`` before ``.png``).
 
     The panorama joins the 12 horizon views side by side (heading order, left to right) when all
     of them exist, each scaled to the height of the first.
@@ -70,7 +70,7 @@ class DirectoryImages:
 
     def path(self, scan: str, viewpoint: str, view: int) -> Path | None:
         """The file of a view, the first spelling of `_LOOKED_FOR` that is a file, or None when there
-        is none. No directory listing: one ``stat`` a spelling tried (a miss tries all 48, ~0.1 ms)."""
+        is none. No directory listing: one ``stat`` a spelling tried (a miss tries all 72)."""
         check_view(view)
         if any(sep in part for part in (scan, viewpoint) for sep in ("/", "\\", "..")):
             raise UnknownIdError(f"invalid scan or viewpoint id {scan!r}/{viewpoint!r}")
@@ -118,7 +118,7 @@ def _mixed_cases(suffix: str) -> list[str]:
 _LOOKED_FOR = (IMAGE_SUFFIXES + tuple(suffix.upper() for suffix in IMAGE_SUFFIXES)
                + tuple(itertools.chain.from_iterable(_mixed_cases(suffix) for suffix in IMAGE_SUFFIXES)))
 #: the suffixes as messages name them
-SUFFIXES_SHOWN = ".jpg, .jpeg, .png or .webp (in any case)"
+SUFFIXES_SHOWN = ".jpg, .jpeg, .png, .webp, .tif or .tiff (in any case)"
 
 #: the ``{view}`` parts of the file names `DirectoryImages.path` builds: "0" to "35", unpadded
 _VIEW_NAMES = frozenset(str(view) for view in range(VIEWS_PER_VIEWPOINT))

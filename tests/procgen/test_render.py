@@ -157,7 +157,7 @@ def test_world_render_cli(small_world, small_dataset, tmp_path, monkeypatch, cap
     assert main([*with_pictures, "--view", "13"]) == 0
     (tmp_path / "bad.png").unlink()
     assert main([*with_pictures, "--view", "14"]) == 2
-    assert f"pictures has no {episode.scan}/{episode.start}_14 with .jpg, .jpeg, .png or .webp (in any case)" in capsys.readouterr().err
+    assert f"pictures has no {episode.scan}/{episode.start}_14 with .jpg, .jpeg, .png, .webp, .tif or .tiff (in any case)" in capsys.readouterr().err
     assert main(with_pictures) == 2
-    assert f"lacks some of the strip's views {episode.scan}/{episode.start}_12..23 (.jpg|jpeg|png|webp)" in capsys.readouterr().err
+    assert f"lacks some of the strip's views {episode.scan}/{episode.start}_12..23 (.jpg|jpeg|png|webp|tif|tiff)" in capsys.readouterr().err
     assert not (tmp_path / "bad.png").exists()

@@ -331,7 +331,7 @@ def test_an_images_dir_of_another_layout_is_warned_about(studio_world, model_dir
     config.database.close()
     err = capsys.readouterr().err
     assert (f"studio: warning: --images-dir {pictures} holds no picture of the 1 scan(s) shown (looked for "
-            f"{pictures / studio_world.SCAN}/VIEWPOINT_VIEW with .jpg, .jpeg, .png or .webp (in any case), VIEW 0..35)") in err, err
+            f"{pictures / studio_world.SCAN}/VIEWPOINT_VIEW with .jpg, .jpeg, .png, .webp, .tif or .tiff (in any case), VIEW 0..35)") in err, err
     Image.new("RGB", (8, 8)).save(pictures / studio_world.SCAN / "e_35.jpg")
     config, _ = prepare(args)
     config.database.close()

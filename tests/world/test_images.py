@@ -191,3 +191,13 @@ def test_of_files_differing_only_in_the_suffixes_case_the_documented_one_wins(tm
     assert source.path("both", "vp", 1).name == "vp_1.JPG"
     (folder / "vp_1.JPG").unlink()
     assert source.path("both", "vp", 1).name == "vp_1.JPg"
+
+
+def test_tiff_pictures_are_found(tmp_path):
+    """A depth map or an HDR render is saved as TIFF (PNG, JPEG and WebP hold no 32-bit grey):
+    ``.tif`` and ``.tiff`` files, in any case, were no picture; they are found and shown now."""
+    for view, suffix in enumerate(("tif", "tiff", "TIF", "Tiff")):
+        _write(tmp_path, "s", "vp", view, (200, 10, 10), suffix=suffix)
+    source = DirectoryImages(tmp_path)
+    assert [source.path("s", "vp", view).name for view in range(4)] == ["vp_0.tif", "vp_1.tiff", "vp_2.TIF", "vp_3.Tiff"]
+    assert source.view_image("s", "vp", 3).getpixel((5, 5)) == (200, 10, 10)
