@@ -4,8 +4,8 @@ An `ImageSource` answers ``view_image(scan, viewpoint, view)`` (one of the 36 vi
 ``panorama(scan, viewpoint)`` (a 360° strip of the horizon views), either as a PIL image or None
 when it has no picture. Real R2R data ships without images: users with Matterport skybox crops
 plug them in as a directory ``{root}/{scan}/{viewpoint}_{view}.{jpg,jpeg,png,webp,tif,tiff}`` (the suffix in
-any case: ``.JPG`` and ``.Jpg`` are found too). Torch-free; Pillow
-is imported here, the renderer only when a generated world asks for it.
+any case: ``.JPG`` and ``.Jpg`` are found too). Torch-free; Pillow is imported here, numpy only
+for a float or 32-bit picture, the renderer only when a generated world asks for it.
 """
 
 from __future__ import annotations
@@ -159,15 +159,44 @@ def _why_unreadable(path: Path, exc: OSError) -> str:
 
 #: modes of more than 8 bits a channel that ``convert("RGB")`` clips (a 16-bit grey 1000 of 65535 → white)
 _WIDE_GREY = frozenset({"I", "I;16", "I;16L", "I;16B", "I;16N"})
+#: the grey `_stretched` shows a picture of one finite value in (no contrast to show: mid-grey, not "all dark")
+CONSTANT_GREY = 128
 
 
 def as_rgb(image: Image.Image) -> Image.Image:
     """A picture as RGB, upright: turned as its EXIF orientation says (phone photos are stored
-    sideways with a tag), 16-bit grey scaled to 8 bits (``v / 256``) rather than clipped."""
+    sideways with a tag), and grey of more than 8 bits scaled to 8 rather than clipped: 16-bit
+    grey (``I;16``, and ``I`` within 0..65535, which Pillow reads some 16-bit files as) by
+    ``v / 256``; float (``F``: a depth map, an HDR render) and ``I`` beyond 0..65535, which have no
+    full scale, to their own range (`_stretched`)."""
     image = ImageOps.exif_transpose(image)
-    if image.mode in _WIDE_GREY:
+    if image.mode == "F" or (image.mode == "I" and not _within_16_bits(image)):
+        image = _stretched(image)
+    elif image.mode in _WIDE_GREY:
         image = image.convert("I").point(lambda v: v * (1 / 256)).convert("L")
     return image.convert("RGB")
+
+
+def _within_16_bits(image: Image.Image) -> bool:
+    """Whether an ``I`` picture's values all lie in 0..65535."""
+    low, high = image.getextrema()
+    return 0 <= low and high <= 65535
+
+
+def _stretched(image: Image.Image) -> Image.Image:
+    """An ``F`` or ``I`` picture as 8-bit grey (``L``) scaled to its finite min..max: min black, max
+    white; NaN and -inf black, +inf white; a picture of one finite value `CONSTANT_GREY`, one of
+    none black (and white at +inf). Computed in float64 (max - min of float32 can overflow)."""
+    import numpy as np  # only for such pictures: the studio and the CLI start without numpy
+
+    values = np.asarray(image, dtype=np.float64)
+    finite = np.isfinite(values)
+    grey = np.where(values == np.inf, 255.0, 0.0)
+    if finite.any():
+        low, high = values[finite].min(), values[finite].max()
+        scaled = (values - low) * (255 / (high - low)) if high > low else np.full(values.shape, float(CONSTANT_GREY))
+        grey = np.where(finite, scaled, grey)
+    return Image.fromarray(np.floor(grey + 0.5).astype(np.uint8))  # 2-D uint8: mode L
 
 
 def join_strip(images: list[Image.Image]) -> Image.Image:

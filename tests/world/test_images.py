@@ -201,3 +201,48 @@ def test_tiff_pictures_are_found(tmp_path):
     source = DirectoryImages(tmp_path)
     assert [source.path("s", "vp", view).name for view in range(4)] == ["vp_0.tif", "vp_1.tiff", "vp_2.TIF", "vp_3.Tiff"]
     assert source.view_image("s", "vp", 3).getpixel((5, 5)) == (200, 10, 10)
+
+
+def _grey_tiff(path, mode, rows):
+    """A TIFF of ``mode`` ("F" or "I") whose pixel (x, y) is ``rows[y][x]``, written by Pillow."""
+    image = Image.new(mode, (len(rows[0]), len(rows)))
+    for y, row in enumerate(rows):
+        for x, value in enumerate(row):
+            image.putpixel((x, y), value)
+    image.save(path)
+    assert Image.open(path).mode == mode
+
+
+def _greys(picture):
+    """The red channel of each pixel of a grey RGB picture, row by row (and that it is grey)."""
+    rows = [[picture.getpixel((x, y)) for x in range(picture.width)] for y in range(picture.height)]
+    assert all(r == g == b for row in rows for r, g, b in row)
+    return [[r for r, _, _ in row] for row in rows]
+
+
+def test_float_and_32_bit_pictures_are_scaled_to_their_own_range_not_clipped(tmp_path):
+    """A float ("F") picture, a depth map in metres or an HDR render, was cast to 8 bits: -2.0 → 0,
+    6.0 → 6, 300.0 → 255, nearly all black. It is shown scaled to its own finite min..max as
+    grey: min black, max white; NaN black, +inf white, -inf black; a constant picture mid-grey
+    (128), one of no finite value black. A 32-bit integer ("I") picture beyond 0..65535 was
+    clipped the same way and is scaled so too; one within 0..65535 is 16-bit grey, ``v / 256``,
+    as an "I;16" picture is (Pillow reads some 16-bit files as "I")."""
+    folder = tmp_path / "s"
+    folder.mkdir()
+    nan, inf = float("nan"), float("inf")
+    _grey_tiff(folder / "v_0.tif", "F", [[-2.0, 2.0, 6.0], [nan, inf, -inf]])
+    _grey_tiff(folder / "v_1.tif", "F", [[3.5, 3.5], [3.5, nan]])
+    _grey_tiff(folder / "v_2.tif", "F", [[nan, nan], [nan, -inf]])
+    _grey_tiff(folder / "v_3.tif", "F", [[-3e38, 3e38]])  # max - min overflows float32
+    _grey_tiff(folder / "v_4.tif", "I", [[-1000, 499_500], [1_000_000, 1_000_000]])
+    _grey_tiff(folder / "v_5.tif", "I", [[64000, 1000]])
+    Image.new("I;16", (2, 1), 64000).save(folder / "v_6.tif")
+    source = DirectoryImages(tmp_path)
+    assert _greys(source.view_image("s", "v", 0)) == [[0, 128, 255], [0, 255, 0]]
+    assert _greys(source.view_image("s", "v", 1)) == [[128, 128], [128, 0]]
+    assert _greys(source.view_image("s", "v", 2)) == [[0, 0], [0, 0]]
+    assert _greys(source.view_image("s", "v", 3)) == [[0, 255]]
+    assert _greys(source.view_image("s", "v", 4)) == [[0, 128], [255, 255]]
+    assert _greys(source.view_image("s", "v", 5)) == [[250, 3]]
+    assert _greys(source.view_image("s", "v", 6)) == [[250, 250]]
+    assert _greys(source.view_thumbnail("s", "v", 0, (240, 180))) == [[0, 128, 255], [0, 255, 0]]
