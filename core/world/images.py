@@ -70,15 +70,16 @@ class DirectoryImages:
 
     def path(self, scan: str, viewpoint: str, view: int) -> Path | None:
         """The file of a view, the first spelling of `_LOOKED_FOR` that is a file, or None when there
-        is none. No directory listing: one ``stat`` a spelling tried (a miss tries all 72)."""
+        is none. No directory listing: one ``stat`` a spelling tried; a miss tries all 72 when the
+        scan's folder exists, the 12 lower- and upper-case ones (and the folder) when it does not."""
         check_view(view)
         if any(sep in part for part in (scan, viewpoint) for sep in ("/", "\\", "..")):
             raise UnknownIdError(f"invalid scan or viewpoint id {scan!r}/{viewpoint!r}")
         stem = os.path.join(self.root, scan, f"{viewpoint}_{view}")
-        for suffix in _LOOKED_FOR:
-            if os.path.isfile(stem + suffix):
-                return Path(stem + suffix)
-        return None
+        found = _first_file(stem, _ONE_CASE)
+        if found is None and os.path.isdir(os.path.dirname(stem)):
+            found = _first_file(stem, _MIXED_CASE)
+        return None if found is None else Path(found)
 
     def holds_scan(self, scan: str) -> bool:
         """Whether ``{root}/{scan}/`` holds at least one file `path` would find (any viewpoint):
@@ -113,10 +114,16 @@ def _mixed_cases(suffix: str) -> list[str]:
     return sorted(spellings - {suffix.lower(), suffix.upper()})
 
 
+def _first_file(stem: str, suffixes: tuple[str, ...]) -> str | None:
+    """``stem + suffix`` for the first of ``suffixes`` that names a file, else None."""
+    return next((stem + suffix for suffix in suffixes if os.path.isfile(stem + suffix)), None)
+
+
+_ONE_CASE = IMAGE_SUFFIXES + tuple(suffix.upper() for suffix in IMAGE_SUFFIXES)
+_MIXED_CASE = tuple(itertools.chain.from_iterable(_mixed_cases(suffix) for suffix in IMAGE_SUFFIXES))
 #: the suffixes `DirectoryImages.path` tries, in order (the first that exists is shown): each of
 #: `IMAGE_SUFFIXES`, then each in upper case, then each one's mixed-case spellings (`_mixed_cases`)
-_LOOKED_FOR = (IMAGE_SUFFIXES + tuple(suffix.upper() for suffix in IMAGE_SUFFIXES)
-               + tuple(itertools.chain.from_iterable(_mixed_cases(suffix) for suffix in IMAGE_SUFFIXES)))
+_LOOKED_FOR = _ONE_CASE + _MIXED_CASE
 #: the suffixes as messages name them
 SUFFIXES_SHOWN = ".jpg, .jpeg, .png, .webp, .tif or .tiff (in any case)"
 
