@@ -15,7 +15,7 @@ import os
 from pathlib import Path
 from typing import Protocol
 
-from PIL import Image, ImageOps
+from PIL import Image, ImageOps, UnidentifiedImageError
 
 from core.errors import DataError, UnknownIdError
 from core.world.views import HEADING_BINS, VIEWS_PER_VIEWPOINT
@@ -140,9 +140,11 @@ def _is_view_file(name: str) -> bool:
 
 def _read(path: Path, fit: tuple[int, int] | None = None) -> Image.Image:
     """The picture of ``path`` as `as_rgb` makes it, reduced to fit ``fit`` when given (a JPEG
-    decoded at a reduced scale); `DataError` naming the file when Pillow cannot read it."""
+    decoded at a reduced scale); `DataError` naming the file when Pillow cannot read it. The file
+    is opened here, not by Pillow: Pillow memory-maps an uncompressed grey TIFF it opens by path
+    and then drops its orientation tag without turning the picture (Pillow 13)."""
     try:
-        with Image.open(path) as image:
+        with open(path, "rb") as file, Image.open(file) as image:
             if fit is None:
                 return as_rgb(image)
             image.draft(None, fit)  # JPEG only: decode at 1/2, 1/4 or 1/8 scale, still covering fit
@@ -156,12 +158,15 @@ def _read(path: Path, fit: tuple[int, int] | None = None) -> Image.Image:
 
 
 def _why_unreadable(path: Path, exc: OSError) -> str:
-    """Pillow's reason, or "an empty file" for a file of 0 bytes (Pillow: "cannot identify")."""
+    """Pillow's reason, or "an empty file" for a file of 0 bytes (Pillow: "cannot identify");
+    "cannot identify image file" without Pillow's repr of the open file (the error names the path)."""
     try:
         empty = path.stat().st_size == 0
     except OSError:
         empty = False
-    return "an empty file: 0 bytes" if empty else str(exc)
+    if empty:
+        return "an empty file: 0 bytes"
+    return "cannot identify image file" if isinstance(exc, UnidentifiedImageError) else str(exc)
 
 
 #: modes of more than 8 bits a channel that ``convert("RGB")`` clips (a 16-bit grey 1000 of 65535 → white)

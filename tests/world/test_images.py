@@ -246,3 +246,23 @@ def test_float_and_32_bit_pictures_are_scaled_to_their_own_range_not_clipped(tmp
     assert _greys(source.view_image("s", "v", 5)) == [[250, 3]]
     assert _greys(source.view_image("s", "v", 6)) == [[250, 250]]
     assert _greys(source.view_thumbnail("s", "v", 0, (240, 180))) == [[0, 128, 255], [0, 255, 0]]
+
+
+def test_an_uncompressed_grey_tiff_is_turned_as_its_orientation_tag_says(tmp_path):
+    """Pillow reads an uncompressed 8- or 16-bit grey TIFF opened by path through a memory map,
+    and on that path drops its orientation tag without turning the picture: a grey scan stored
+    sideways came out sideways (an RGB or a compressed TIFF was turned). `DirectoryImages` opens
+    the file itself, so every TIFF is turned alike; an unreadable file still names the problem."""
+    folder = tmp_path / "s"
+    folder.mkdir()
+    exif = Image.Exif()
+    exif[0x0112] = 6  # "rotate 90° clockwise to view"
+    for view, mode in enumerate(("L", "I;16", "RGB", "F")):
+        Image.new(mode, (64, 32)).save(folder / f"v_{view}.tif", exif=exif)
+    Image.new("L", (64, 32)).save(folder / "v_4.tif", exif=exif, compression="tiff_deflate")
+    source = DirectoryImages(tmp_path)
+    assert [source.view_image("s", "v", view).size for view in range(5)] == [(32, 64)] * 5
+    assert source.view_thumbnail("s", "v", 1, (240, 180)).size == (32, 64)  # the card's path too
+    (folder / "v_5.tif").write_bytes(b"not a tiff")
+    with pytest.raises(DataError, match=r"v_5\.tif: not a readable image \(cannot identify image file\)$"):
+        source.view_image("s", "v", 5)
