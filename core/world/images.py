@@ -198,16 +198,22 @@ def _within_16_bits(image: Image.Image) -> bool:
 def _stretched(image: Image.Image) -> Image.Image:
     """An ``F`` or ``I`` picture as 8-bit grey (``L``) scaled to its finite min..max: min black, max
     white; NaN and -inf black, +inf white; a picture of one finite value `CONSTANT_GREY`, one of
-    none black (and white at +inf). Computed in float64 (max - min of float32 can overflow)."""
+    none black (and white at +inf). Scaled in float64: max - min of float32 can overflow it, and
+    float32 would blur a small range far from 0."""
     import numpy as np  # only for such pictures: the studio and the CLI start without numpy
 
-    values = np.asarray(image, dtype=np.float64)
+    values = np.asarray(image)  # float32 (F) or int32 (I)
     finite = np.isfinite(values)
-    grey = np.where(values == np.inf, 255.0, 0.0)
+    grey = np.zeros(values.shape)
     if finite.any():
-        low, high = values[finite].min(), values[finite].max()
-        scaled = (values - low) * (255 / (high - low)) if high > low else np.full(values.shape, float(CONSTANT_GREY))
-        grey = np.where(finite, scaled, grey)
+        counted = values if finite.all() else values[finite]  # a copy only of a picture with NaN or inf
+        low, high = float(counted.min()), float(counted.max())
+        if high > low:
+            grey = (values - np.float64(low)) * (255 / (high - low))  # float64, not float32 (NEP 50)
+        else:
+            grey.fill(CONSTANT_GREY)
+    if not finite.all():
+        grey[~finite] = np.where(values[~finite] == np.inf, 255.0, 0.0)
     return Image.fromarray(np.floor(grey + 0.5).astype(np.uint8))  # 2-D uint8: mode L
 
 

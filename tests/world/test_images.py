@@ -210,7 +210,8 @@ def _grey_tiff(path, mode, rows):
         for x, value in enumerate(row):
             image.putpixel((x, y), value)
     image.save(path)
-    assert Image.open(path).mode == mode
+    with Image.open(path) as written:
+        assert written.mode == mode
 
 
 def _greys(picture):
