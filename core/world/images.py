@@ -53,8 +53,9 @@ class NoImages:
 class DirectoryImages:
     """Per-view image files ``{root}/{scan}/{viewpoint}_{view}{suffix}``, one of `IMAGE_SUFFIXES`
     in any case (``.jpg``, ``.JPG``, ``.Jpg``); a missing file → None. Of files that differ only in
-    the suffix, the first of `_LOOKED_FOR` is shown (lower case before upper, upper before mixed;
-    ``.jpg`` before ``.png``).
+    the suffix, the first of `_LOOKED_FOR` is shown: every lower-case suffix (in `IMAGE_SUFFIXES`
+    order) before any upper-case one, and those before any mixed-case one (``v_0.png`` over
+    ``v_0.JPG``, ``v_0.JPG`` over ``v_0.JPg`` over ``v_0.Jpg``).
 
     The panorama joins the 12 horizon views side by side (heading order, left to right) when all
     of them exist, each scaled to the height of the first.
