@@ -218,20 +218,21 @@ def set_status(db: Database, name: str, edit_id: int, status: str) -> None:
     """Move an item to ``status`` (draft/submitted/discarded); back to draft, or to discarded,
     resets its review to pending (a review event records the reset when it had a verdict)."""
     _check_value("status", status, ITEM_STATUSES)
+    db.write(lambda session: set_status_in(session, name, edit_id, status))
 
-    def write(session: Session) -> None:
-        item = _item(session, name, edit_id)
-        if item.status == status:
-            return
-        if (item.status, status) not in _STATUS_MOVES:
-            raise EditError(f"edit {edit_id} in {name!r} is {item.status}; it cannot become {status}")
-        if status != "submitted" and item.review != "pending":
-            session.add(ReviewEventRow(item_id=item.id, review="pending", reviewer=None, notes=f"reset: item {status}"))
-        if status != "submitted":
-            item.review, item.reviewer = "pending", None
-        item.status, item.updated_at = status, utcnow()
 
-    db.write(write)
+def set_status_in(session: Session, name: str, edit_id: int, status: str) -> None:
+    """`set_status` within the caller's write transaction (``status`` checked by the caller)."""
+    item = _item(session, name, edit_id)
+    if item.status == status:
+        return
+    if (item.status, status) not in _STATUS_MOVES:
+        raise EditError(f"edit {edit_id} in {name!r} is {item.status}; it cannot become {status}")
+    if status != "submitted" and item.review != "pending":
+        session.add(ReviewEventRow(item_id=item.id, review="pending", reviewer=None, notes=f"reset: item {status}"))
+    if status != "submitted":
+        item.review, item.reviewer = "pending", None
+    item.status, item.updated_at = status, utcnow()
 
 
 def submit_set(db: Database, name: str) -> int:

@@ -25,8 +25,8 @@ from app.studio.views import esc, shown_cells
 from core.errors import LangNavError, UnknownIdError
 from storage.browse import live_edit_ids, probes_among, set_names
 from storage.corrections import (
-    CorrectionItem, ReviewEvent, add_items, ensure_set, memberships, review_histories, review_item, review_pending, set_items,
-    set_provenance, set_size, set_status, submit_set, verdict_trail,
+    CorrectionItem, ReviewEvent, add_items, ensure_set, memberships, review_histories, review_items_in, review_pending,
+    set_items, set_provenance, set_size, set_status_in, submit_set, verdict_trail,
 )
 from storage.edits import check_name, list_edits
 from storage.export import export_set
@@ -173,13 +173,30 @@ class Curation:
 
     def update_item(self, name: str | None, edit_id: float | int | None, status: str | None, review: str | None,
                     reviewer: str) -> None:
-        """Set an item's status and/or review (review only applies to submitted items)."""
+        """Set an item's status and/or review in one transaction, all or nothing (a review applies
+        only to submitted items). The values are checked before anything is read: the status and
+        review asked, the reviewer's name, a review beside a status other than submitted; then
+        storage's checks (the item in the set, the status move, the item submitted), each an
+        `EditError` (`UnknownIdError`) naming the edit and the set."""
         if not name or edit_id in (None, ""):
             raise EditError("choose a correction set and the edit id of one of its items")
-        if status:
-            set_status(self.db, name, int(edit_id), status)
+        edit = int(edit_id)
+        for field, value, allowed in (("status", status, ITEM_STATUSES), ("review", review, REVIEWS)):
+            if value and value not in allowed:
+                raise EditError(f"{field} {value!r}: expected one of {', '.join(allowed)}")
         if review:
-            review_item(self.db, name, int(edit_id), review, reviewer)
+            check_name(reviewer, "reviewer")
+        if review and status and status != "submitted":
+            raise EditError(f"edit {edit} in {name!r}: a review applies only to submitted items; status {status} with "
+                            f"review {review} cannot be given together (leave the review empty, or choose submitted)")
+
+        def write(session: Any) -> None:
+            if status:
+                set_status_in(session, name, edit, status)
+            if review:
+                review_items_in(session, name, review, [edit], reviewer)
+
+        self.db.write(write)
 
     def export(self, name: str | None, include_pending: bool) -> tuple[str, dict[str, Any]]:
         """Export a set (storage's bundle) and zip it; returns (zip path, manifest). Only the zip is

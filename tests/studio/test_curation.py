@@ -219,3 +219,28 @@ def test_reject_all_needs_a_note_and_rejects_only_what_is_pending_with_it(studio
     assert curation.reject_pending("<i>bad</i>", "tester", "again") == 0  # none pending: nothing written
     assert curation.reject_note("<i>bad</i>", 0) == "<p>no item of <b>&lt;i&gt;bad&lt;/i&gt;</b> is pending review: nothing rejected</p>"
     assert len(review_histories(studio_config.database, "<i>bad</i>")[second]) == 1
+
+
+def test_an_item_update_refused_in_part_writes_nothing(studio_config):
+    """"update item" writes the status and the review in one transaction: a review the item cannot
+    take (a review applies to submitted items only; a reviewer that is no name) refuses the whole
+    update, the status left as it was, with a message naming the problem; a status and a review
+    that go together (submit and accept a draft) are written together."""
+    from storage.corrections import review_histories
+
+    _edited(studio_config, ["a flight of stairs", "a lamp"])
+    curation = Curation(studio_config)
+    first, second = sorted(row[0] for row in curation.log_table())
+    curation.build_set("fixes", f"{first}, {second}", "tester")
+    curation.submit("fixes")
+    with pytest.raises(EditError, match=f"edit {first} in 'fixes': a review applies only to submitted items; "
+                                        "status draft with review accepted"):
+        curation.update_item("fixes", first, "draft", "accepted", "reviewer")
+    with pytest.raises(EditError, match="reviewer: expected a non-empty name"):
+        curation.update_item("fixes", second, "discarded", "rejected", "  ")
+    assert {row[0]: tuple(row[1:4]) for row in curation.items("fixes")} == {
+        first: ("submitted", "pending", ""), second: ("submitted", "pending", "")}  # neither status was written
+    curation.update_item("fixes", first, "draft", None, "reviewer")
+    curation.update_item("fixes", first, "submitted", "accepted", "reviewer")
+    assert curation.items("fixes")[0][1:4] == ["submitted", "accepted", "reviewer"]
+    assert [e.review for e in review_histories(studio_config.database, "fixes")[first]] == ["accepted"]
