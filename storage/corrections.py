@@ -267,26 +267,44 @@ def review_item(db: Database, name: str, edit_id: int, review: str, reviewer: st
     db.write(write)
 
 
-def review_pending(db: Database, name: str, review: str, reviewer: str, notes: str = "") -> int:
+def review_pending(db: Database, name: str, review: str, reviewer: str, notes: str = "", shown: int | None = None) -> int:
     """Record ``review`` on every submitted item still pending review, in one transaction (a
     verdict another reviewer gives meanwhile stands: only items pending when it writes are
-    reviewed: the set is locked, `_set_row`); returns how many. Set-based: one ``UPDATE ...
-    RETURNING`` of the items (``notes`` replace theirs only when given), then their review events
-    in one executemany, in edit order, at the same time as the items' ``updated_at``: the rows and
-    events `review_item` item by item leaves, without its 5-7 s for a set of 33,000 items."""
+    reviewed: the set is locked, `_set_row`); returns how many. With ``shown`` (how many were
+    pending when a person looked, e.g. the Corrections tab's table) it reviews them only while
+    exactly that many are pending, else `PendingChangedError` and nothing is written. Set-based:
+    one ``UPDATE ... RETURNING`` of the items (``notes`` replace theirs only when given), then
+    their review events in one executemany, in edit order, at the same time as the items'
+    ``updated_at``: the rows and events `review_item` item by item leaves, without its 5-7 s for
+    a set of 33,000 items."""
     _check_value("review", review, REVIEWS)
     check_name(reviewer, "reviewer")
-    return db.write(lambda session: review_pending_in(session, name, review, reviewer, notes))
+    return db.write(lambda session: review_pending_in(session, name, review, reviewer, notes, shown))
 
 
-def review_pending_in(session: Session, name: str, review: str, reviewer: str, notes: str = "") -> int:
-    """`review_pending` within the caller's write transaction (``review`` and ``reviewer`` checked by the caller)."""
+class PendingChangedError(EditError):
+    """`review_pending` refused: ``now`` items of set ``name`` are pending review, not the ``shown``."""
+
+    def __init__(self, name: str, review: str, now: int, shown: int):
+        super().__init__(f"set {name!r} has {now} item(s) pending review now, {shown} when they were shown; "
+                         f"nothing was marked {review}: look at its items again")
+        self.now, self.shown = now, shown
+
+
+def review_pending_in(session: Session, name: str, review: str, reviewer: str, notes: str = "",
+                      shown: int | None = None) -> int:
+    """`review_pending` within the caller's write transaction (``review`` and ``reviewer`` checked
+    by the caller). ``shown`` is compared with the rows the ``UPDATE`` changed, so an item any
+    writer committed first counts; a refusal raises before the events, and the caller's
+    transaction, rolled back, leaves nothing."""
     set_row = _set_row(session, name, lock=True)
     values = {"review": review, "reviewer": reviewer, "updated_at": utcnow(), **({"notes": notes} if notes else {})}
     reviewed = session.execute(update(CorrectionItemRow).where(
         CorrectionItemRow.set_id == set_row.id, CorrectionItemRow.status == "submitted", CorrectionItemRow.review == "pending")
         .values(**values).returning(CorrectionItemRow.id, CorrectionItemRow.edit_id)
         .execution_options(synchronize_session=False)).all()  # exactly the rows it changed
+    if shown is not None and len(reviewed) != shown:
+        raise PendingChangedError(name, review, len(reviewed), shown)
     item_ids = [item_id for item_id, _ in sorted(reviewed, key=lambda row: row.edit_id)]
     _add_review_events(session, item_ids, review, reviewer, notes, values["updated_at"])
     return len(item_ids)
@@ -410,12 +428,14 @@ def set_provenance(db: Database, name: str) -> Provenance:
         return provenance_in(session, name, ("accepted",), undone_among(session, accepted))
 
 
-def set_size(db: Database, name: str) -> int:
-    """How many items set ``name`` holds (`UnknownIdError` for no such set)."""
+def set_size(db: Database, name: str, statuses: Iterable[str] | None = None, reviews: Iterable[str] | None = None) -> int:
+    """How many items set ``name`` holds (`UnknownIdError` for no such set), optionally of the
+    given statuses and reviews only (``["submitted"], ["pending"]``: what `review_pending` takes)."""
     with db.read() as session:
-        set_row = _set_row(session, name)
-        return int(session.scalar(select(func.count()).select_from(CorrectionItemRow)
-                                  .where(CorrectionItemRow.set_id == set_row.id)) or 0)
+        query = select(func.count()).select_from(CorrectionItemRow).where(CorrectionItemRow.set_id == _set_row(session, name).id)
+        for column, values in ((CorrectionItemRow.status, statuses), (CorrectionItemRow.review, reviews)):
+            query = query if values is None else query.where(column.in_(list(values)))
+        return int(session.scalar(query) or 0)
 
 
 def set_items(db: Database, name: str, statuses: Iterable[str] | None = None,

@@ -19,14 +19,14 @@ import gradio as gr
 
 from app.export_notes import left_out_text, no_training_text
 from app.studio.config import StudioConfig
-from app.studio.errors import shown_as_gr_error, shown_as_warning, warn_or_raise
+from app.studio.errors import as_gr_error, from_api_client, shown_as_gr_error, shown_as_warning, warn, warn_or_raise
 from app.studio.session import EditError
 from app.studio.views import esc, shown_cells
 from core.errors import LangNavError, UnknownIdError
 from storage.browse import live_edit_ids, probes_among, set_names
 from storage.corrections import (
-    CorrectionItem, ReviewEvent, add_items, ensure_set, memberships, review_histories, review_items_in, review_pending,
-    set_items, set_provenance, set_size, set_status_in, submit_set, verdict_trail,
+    CorrectionItem, PendingChangedError, ReviewEvent, add_items, ensure_set, memberships, review_histories, review_items_in,
+    review_pending, set_items, set_provenance, set_size, set_status_in, submit_set, verdict_trail,
 )
 from storage.edits import check_name, list_edits
 from storage.export import export_set
@@ -40,6 +40,7 @@ SET_COLUMNS = ("edit", "status", "review", "reviewer", "earlier verdicts", "scop
 ITEMS_SHOWN = 500  # rows of a set's items table (the log shows its newest 500 events)
 LOG_WIDTHS = ("55px", "150px", "65px", "85px", "200px", "260px", "260px", "90px", "200px")
 SET_WIDTHS = ("55px", "90px", "85px", "90px", "160px", "85px", "200px", "260px", "260px", "90px")
+Shown = tuple[str, int]  # (set name, its items pending review when its table was shown)
 
 
 def parse_ids(text: str | None) -> list[int]:
@@ -143,16 +144,29 @@ class Curation:
             raise EditError("choose a correction set")
         return submit_set(self.db, name)
 
-    def accept_pending(self, name: str | None, reviewer: str) -> int:
-        """Accept every submitted item still pending review (a rejection stands); returns how many."""
+    def pending_shown(self, name: str | None) -> Shown | None:
+        """(``name``, how many of its items are pending review): what the tab remembers when it shows
+        the set's table, for accept all / reject all. Counted before the table's rows are read, so
+        an item submitted in between makes a click refused, never reviewed unseen; None for no set
+        or a name that is none."""
+        try:
+            return (name, set_size(self.db, name, ["submitted"], ["pending"])) if name else None
+        except UnknownIdError:
+            return None
+
+    def accept_pending(self, name: str | None, reviewer: str, shown: Shown | None) -> int:
+        """Accept every submitted item still pending review (a rejection stands), while as many are
+        pending as the table showed (``shown``, `pending_shown`; else storage's
+        `PendingChangedError`, nothing written); returns how many."""
         if not name:
             raise EditError("choose a correction set first")
-        return review_pending(self.db, name, "accepted", reviewer)
+        return review_pending(self.db, name, "accepted", reviewer, shown=_count_shown(name, shown, "accept"))
 
-    def reject_pending(self, name: str | None, reviewer: str, notes: str | None) -> int:
+    def reject_pending(self, name: str | None, reviewer: str, notes: str | None, shown: Shown | None) -> int:
         """Reject every submitted item still pending review (an accepted item, or another
         reviewer's verdict, stands), ``notes`` recorded with each verdict (on the item and its
-        review event, as ``langnav review --reject all --notes``); returns how many. A note is
+        review event, as ``langnav review --reject all --notes``), while as many are pending as
+        the table showed (as `accept_pending`); returns how many. A note is
         required (an `EditError` before anything is written): the set's author learns why from
         it, and a stray click on an empty box rejects nothing. A reviewer may reject their own
         submissions, as the CLI and storage allow (only self-acceptance is counted, and said)."""
@@ -162,7 +176,7 @@ class Curation:
         if not note:
             raise EditError(f"reject all pending review of {name!r}: write a rejection note first "
                             "(why the items are rejected; it is recorded with each verdict)")
-        return review_pending(self.db, name, "rejected", reviewer, note)
+        return review_pending(self.db, name, "rejected", reviewer, note, shown=_count_shown(name, shown, "reject"))
 
     @staticmethod
     def reject_note(name: str, count: int) -> str:
@@ -225,6 +239,15 @@ class Curation:
                 f"{esc(left_out_text(set_items(self.db, name), include_pending) + terms)}</p>")
 
 
+def _count_shown(name: str, shown: Shown | None, verb: str) -> int:
+    """How many items of ``name`` the table showed pending review; an `EditError` when the
+    remembered table is none, or another set's."""
+    if shown is None or shown[0] != name:
+        raise EditError(f"{verb} all pending review of {name!r}: its items are not shown yet; choose the set (or "
+                        f"refresh), look at them, then {verb} again")
+    return shown[1]
+
+
 def zip_folder(folder: Path) -> str:
     """``folder``.zip, written under a partial name and renamed only when whole: a full disk or an
     interrupt leaves no zip that opens cleanly with files missing (an `ExportError` naming it)."""
@@ -248,7 +271,7 @@ def build_curation_tab(studio: Any, author_of: Callable[[gr.Request | None, str]
     curation = Curation(studio.config)
     c = _layout(curation)
     _wire(c, curation, lambda request: author_of(request, studio.config.author))
-    refreshed = [c["log"], c["chosen"], c["items"]]
+    refreshed = [c["log"], c["chosen"], c["items"], c["shown"]]
     c["refresh_on"] = lambda demo: demo.load(c["handlers"]["refresh"], [c["chosen"]], refreshed)
     # edits made in Replay since: the log and the sets as they are now, whenever the tab is opened
     c["refresh_on_select"] = lambda tab: tab.select(c["handlers"]["refresh"], [c["chosen"]], refreshed,
@@ -274,6 +297,7 @@ def _layout(curation: Curation) -> dict[str, Any]:
     c["items"] = gr.Dataframe(headers=list(SET_COLUMNS), interactive=False, wrap=True, column_widths=list(SET_WIDTHS), max_height=360,
                               label=f"items of the set (the first {ITEMS_SHOWN}, in edit order)", elem_id="set-items")
     c["provenance"] = gr.HTML(elem_id="set-provenance")
+    c["shown"] = gr.State(None)  # this browser session's `Shown`: what accept all / reject all may take
     with gr.Row():
         c["edit_id"] = gr.Number(label="edit id", precision=0, scale=1, elem_id="item-edit-id")
         c["status"] = gr.Dropdown([""] + list(ITEM_STATUSES), value="", label="status", scale=1)
@@ -295,41 +319,63 @@ def _layout(curation: Curation) -> dict[str, Any]:
 
 def _wire(c: dict[str, Any], curation: Curation, author: Callable[[gr.Request | None], str]) -> None:
     """The tab's handlers; ``c["handlers"]`` keeps the page-load refresh for `build_curation_tab`."""
+    def table(name):
+        """The items table of ``name`` and its `Shown` (counted first: `Curation.pending_shown`)."""
+        shown = curation.pending_shown(name)
+        return curation.items(name), shown
+
+    def looked_again(name, exc, request):
+        """After a review-all refused as the items pending changed since the table was shown: a
+        warning toast (an API client's error), the tables and their `Shown` anew, nothing written."""
+        if request is None or from_api_client(request):
+            raise as_gr_error(exc, request)
+        message = f"{exc} (the table is refreshed)"
+        warn(message)
+        return curation.log_table(), *table(name), f"<p>{esc(message)}</p>"
+
     @shown_as_gr_error
     def refresh(chosen):
         """The log, the set choices and the chosen set's items; with no set chosen (a page just
         loaded), the first set, so its items show."""
         names = curation.sets()
         chosen = chosen or (names[0] if names else None)
-        return curation.log_table(), gr.update(choices=names, value=chosen), curation.items(chosen)
+        return curation.log_table(), gr.update(choices=names, value=chosen), *table(chosen)
 
     @shown_as_gr_error
     def build(name, ids, request: gr.Request):
         name, added, probes = curation.build_set(name, ids, author(request))
-        return (curation.log_table(), gr.update(choices=curation.sets(), value=name), curation.items(name),
+        return (curation.log_table(), gr.update(choices=curation.sets(), value=name), *table(name),
                 curation.build_note(name, added, probes))
 
     @shown_as_gr_error
     def submit(name):
         count = curation.submit(name)
-        return curation.log_table(), curation.items(name), f"<p>submitted {count} item(s)</p>"
+        return curation.log_table(), *table(name), f"<p>submitted {count} item(s)</p>"
 
     @shown_as_gr_error
     def update(name, edit_id, status, review, request: gr.Request):
         curation.update_item(name, edit_id, status or None, review or None, author(request))
-        return curation.log_table(), curation.items(name), f"<p>updated edit {int(edit_id)}</p>"
+        return curation.log_table(), *table(name), f"<p>updated edit {int(edit_id)}</p>"
 
     @shown_as_gr_error
-    def accept_all(name, request: gr.Request):
-        count = curation.accept_pending(name, author(request))
-        return curation.log_table(), curation.items(name), f"<p>accepted {count} item(s)</p>"
+    def accept_all(name, shown, request: gr.Request):
+        """Accepts as many items as the table showed pending (`Curation.accept_pending`), else `looked_again`."""
+        try:
+            count = curation.accept_pending(name, author(request), shown)
+        except PendingChangedError as exc:
+            return looked_again(name, exc, request)
+        return curation.log_table(), *table(name), f"<p>accepted {count} item(s)</p>"
 
     @shown_as_warning
-    def reject_all(name, notes, request: gr.Request):
+    def reject_all(name, notes, shown, request: gr.Request):
         """A refusal (no set, no note) is a warning toast leaving the note as typed; a rejection
-        clears the note, so a second click (on items submitted since) needs a note anew."""
-        count = curation.reject_pending(name, author(request), notes)
-        return curation.log_table(), curation.items(name), curation.reject_note(name, count), ""
+        clears the note, so a second click (on items submitted since) needs a note anew; the items
+        pending changed since shown is `looked_again`, the note kept."""
+        try:
+            count = curation.reject_pending(name, author(request), notes, shown)
+        except PendingChangedError as exc:
+            return *looked_again(name, exc, request), gr.skip()
+        return curation.log_table(), *table(name), curation.reject_note(name, count), ""
 
     def export(name, pending, request: gr.Request):
         """The bundle, its manifest and a summary; a refused export clears the earlier bundle from
@@ -343,23 +389,24 @@ def _wire(c: dict[str, Any], curation: Curation, author: Callable[[gr.Request | 
 
     @shown_as_gr_error
     def choose(name):
+        shown = curation.pending_shown(name)
         rows, note = curation.show_set(name)
-        return rows, note or gr.skip()  # an existing set leaves the status line (e.g. what "build" just did) as it is
+        return rows, shown, note or gr.skip()  # an existing set leaves the status line (e.g. what "build" just did) as it is
 
     @shown_as_gr_error
     def provenance(name):
         return curation.provenance_line(name)
 
-    tables = [c["log"], c["items"], c["status_line"]]
+    tables = [c["log"], c["items"], c["shown"], c["status_line"]]
     # whatever changed the items table (a set chosen, built, submitted, reviewed): its self-acceptance line anew
     c["items"].change(provenance, [c["chosen"]], [c["provenance"]], api_visibility="private")
-    c["refresh"].click(refresh, [c["chosen"]], [c["log"], c["chosen"], c["items"]])
-    c["build"].click(build, [c["set_name"], c["ids"]], [c["log"], c["chosen"], c["items"], c["status_line"]],
-                     api_name="build_set")
-    c["chosen"].change(choose, [c["chosen"]], [c["items"], c["status_line"]], api_visibility="private")
+    c["refresh"].click(refresh, [c["chosen"]], [c["log"], c["chosen"], c["items"], c["shown"]])
+    c["build"].click(build, [c["set_name"], c["ids"]], [c["log"], c["chosen"]] + tables[1:], api_name="build_set")
+    c["chosen"].change(choose, [c["chosen"]], tables[1:], api_visibility="private")
     c["submit"].click(submit, [c["chosen"]], tables, api_name="submit_set")
     c["update"].click(update, [c["chosen"], c["edit_id"], c["status"], c["review"]], tables, api_name="update_item")
-    c["accept_all"].click(accept_all, [c["chosen"]], tables, api_name="accept_all")
-    c["reject_all"].click(reject_all, [c["chosen"], c["reject_notes"]], tables + [c["reject_notes"]], api_name="reject_all")
+    c["accept_all"].click(accept_all, [c["chosen"], c["shown"]], tables, api_name="accept_all")
+    c["reject_all"].click(reject_all, [c["chosen"], c["reject_notes"], c["shown"]], tables + [c["reject_notes"]],
+                          api_name="reject_all")
     c["export"].click(export, [c["chosen"], c["pending"]], [c["file"], c["manifest"], c["status_line"]], api_name="export_set")
     c["handlers"] = {"refresh": refresh}

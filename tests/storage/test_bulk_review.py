@@ -109,6 +109,37 @@ def test_submit_and_review_all_leave_the_rows_and_events_that_item_by_item_does(
     assert all(started <= at for at in times[3:]) and all(at <= first for at in times[3:9])
 
 
+def test_review_all_given_the_count_shown_refuses_when_the_pending_items_changed(recorded):
+    """``review_pending(shown=N)`` (the Corrections tab's accept all / reject all, N the items pending
+    review when its table was shown) reviews only when exactly N are pending in its transaction;
+    otherwise a `PendingChangedError` saying how many are pending now against shown, and nothing
+    is written (no item, no review event). Without ``shown`` (``langnav review --accept all``) it
+    takes whatever is pending, as before."""
+    from storage.corrections import PendingChangedError, set_size
+
+    db, dataset, _ = recorded
+    ids = _edits(db, dataset)
+    _prepare(db, "seen", ids)  # 2 (accepted) and 5 (pending) submitted
+    assert set_size(db, "seen", ["submitted"], ["pending"]) == 1 and set_size(db, "seen") == 8
+    shown = set_size(db, "seen", ["submitted"], ["pending"])
+    set_status(db, "seen", ids[7], "submitted")  # a teammate's submission after the table was shown
+    before = _state(db, "seen")
+    for review, notes in (("accepted", ""), ("rejected", "wrong room")):
+        try:
+            review_pending(db, "seen", review, "bob", notes, shown=shown)
+        except PendingChangedError as exc:
+            assert str(exc) == (f"set 'seen' has 2 item(s) pending review now, 1 when they were shown; nothing was "
+                                f"marked {review}: look at its items again")
+            assert (exc.now, exc.shown) == (2, 1)
+        else:
+            raise AssertionError("not refused")
+    assert _state(db, "seen") == before  # nothing written
+    assert review_pending(db, "seen", "rejected", "bob", "wrong room", shown=2) == 2
+    assert review_pending(db, "seen", "accepted", "bob", shown=0) == 0
+    set_status(db, "seen", ids[0], "submitted")
+    assert review_pending(db, "seen", "accepted", "bob") == 1  # no count: whatever is pending
+
+
 def _set_over_the_bind_limit(db, dataset) -> tuple[int, list[int]]:
     """Draft set "everything" of ``MANY`` + 1 corrections on a database with the backend's stock
     bind limit: (``MANY`` for the backend, the items' edit ids)."""

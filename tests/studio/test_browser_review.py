@@ -1,6 +1,7 @@
-"""Real-browser test of the Corrections tab's "reject all pending review": refused with a
+"""Real-browser tests of the Corrections tab's "reject all pending review": refused with a
 warning while its note is empty (nothing rejected), then, with a note, every submitted item
-pending review rejected, the count said, the tables refreshed and the note box cleared."""
+pending review rejected, the count said, the tables refreshed and the note box cleared; and its
+"accept all" refused (a toast, the table refreshed) when items were submitted since it was shown."""
 
 from __future__ import annotations
 
@@ -58,3 +59,41 @@ def test_reject_all_needs_a_note_then_rejects_every_pending_item(launched_studio
     histories = review_histories(config.database, "bad")
     assert {edit: [(e.review, e.notes) for e in histories[edit]] for edit in ids} == {
         edit: [("rejected", "the <b>wrong</b> room")] for edit in ids}
+
+
+def test_accept_all_is_refused_when_items_were_submitted_since_the_table_was_shown(launched_studio):
+    """A teammate (a second writer on the studio's database) submits an item after the curator's
+    table was shown: "accept all pending review" accepts nothing, a warning toast says how many
+    are pending now against shown, and the table is refreshed with the new item; the next click
+    accepts both."""
+    from storage.corrections import add_items, review_histories, submit_set
+    from storage.database import open_database
+    from storage.edits import record_edit
+
+    url, config = launched_studio
+    ids = _submitted_set(config, ["a flight of stairs"])
+    dialogs: list[str] = []
+    with chromium() as browser:
+        page = new_page(browser, url, dialogs)
+        page.get_by_role("tab", name="Corrections").click()
+        page.wait_for_function("() => document.querySelector('#set-items').innerText.includes('submitted')")
+        teammate = open_database(config.database.url)
+        try:
+            edit = record_edit(teammate, config.dataset, "synth01", "a", 3, "a teammate's <b>lamp</b>", scope="correction",
+                               author="teammate")
+            add_items(teammate, "bad", [edit.id])
+            submit_set(teammate, "bad")
+        finally:
+            teammate.close()
+        page.locator("#accept-all").click()
+        page.get_by_text("set 'bad' has 2 item(s) pending review now, 1 when they were shown; nothing was marked "
+                         "accepted: look at its items again (the table is refreshed)").first.wait_for()
+        page.wait_for_function("() => document.querySelector('#set-items').innerText.includes(\"a teammate's <b>lamp</b>\")")
+        assert table_column(page, "set-items", 2) == ["pending", "pending"]
+        assert "nothing was marked accepted" in page.locator("#curation-status").inner_text()
+        assert review_histories(config.database, "bad") == {}  # nothing written
+        page.locator("#accept-all").click()
+        page.wait_for_function("() => document.querySelector('#curation-status').innerText.includes('accepted 2 item(s)')")
+        assert table_column(page, "set-items", 2) == ["accepted", "accepted"]
+    assert dialogs == []
+    assert sorted(review_histories(config.database, "bad")) == sorted(ids + [edit.id])

@@ -98,7 +98,7 @@ def test_every_edit_in_effect_is_the_newest_of_each_chain_and_accept_all_keeps_r
     curation.submit("fixes")
     rejected = next(row[0] for row in curation.items("fixes") if row[8] == "a red door")
     curation.update_item("fixes", rejected, None, "rejected", "reviewer")
-    assert curation.accept_pending("fixes", "reviewer") == 1
+    assert curation.accept_pending("fixes", "reviewer", curation.pending_shown("fixes")) == 1
     reviews = {row[8]: row[2] for row in curation.items("fixes")}
     assert reviews == {"a flight of wooden stairs": "accepted", "a red door": "rejected"}  # the rejection stands
 
@@ -200,12 +200,12 @@ def test_reject_all_needs_a_note_and_rejects_only_what_is_pending_with_it(studio
     curation.update_item("<i>bad</i>", first, None, "accepted", "other")
     for note in ("", "   ", None):
         with pytest.raises(EditError, match="reject all pending review of '<i>bad</i>': write a rejection note first"):
-            curation.reject_pending("<i>bad</i>", "tester", note)
+            curation.reject_pending("<i>bad</i>", "tester", note, curation.pending_shown("<i>bad</i>"))
     with pytest.raises(EditError, match="choose a correction set"):
-        curation.reject_pending(None, "tester", "wrong room")
+        curation.reject_pending(None, "tester", "wrong room", None)
     assert {row[0]: row[2] for row in curation.items("<i>bad</i>")} == {
         first: "accepted", second: "pending", third: "pending", fourth: "pending"}  # nothing written
-    assert curation.reject_pending("<i>bad</i>", "tester", "  the wrong room  ") == 2
+    assert curation.reject_pending("<i>bad</i>", "tester", "  the wrong room  ", curation.pending_shown("<i>bad</i>")) == 2
     assert {row[0]: tuple(row[1:4]) for row in curation.items("<i>bad</i>")} == {
         first: ("submitted", "accepted", "other"), second: ("submitted", "rejected", "tester"),
         third: ("submitted", "rejected", "tester"), fourth: ("draft", "pending", "")}
@@ -216,7 +216,7 @@ def test_reject_all_needs_a_note_and_rejects_only_what_is_pending_with_it(studio
         assert [(e.review, e.reviewer, e.notes) for e in histories[edit]] == [("rejected", "tester", "the wrong room")]
     assert curation.provenance_line("<i>bad</i>") == "<p>0 of 1 accepted item accepted by their own author</p>"
     assert curation.reject_note("<i>bad</i>", 2) == "<p>rejected 2 item(s) of <b>&lt;i&gt;bad&lt;/i&gt;</b> pending review, with your note</p>"
-    assert curation.reject_pending("<i>bad</i>", "tester", "again") == 0  # none pending: nothing written
+    assert curation.reject_pending("<i>bad</i>", "tester", "again", ("<i>bad</i>", 0)) == 0  # none pending: nothing written
     assert curation.reject_note("<i>bad</i>", 0) == "<p>no item of <b>&lt;i&gt;bad&lt;/i&gt;</b> is pending review: nothing rejected</p>"
     assert len(review_histories(studio_config.database, "<i>bad</i>")[second]) == 1
 
@@ -244,3 +244,39 @@ def test_an_item_update_refused_in_part_writes_nothing(studio_config):
     curation.update_item("fixes", first, "submitted", "accepted", "reviewer")
     assert curation.items("fixes")[0][1:4] == ["submitted", "accepted", "reviewer"]
     assert [e.review for e in review_histories(studio_config.database, "fixes")[first]] == ["accepted"]
+
+
+def test_accept_all_and_reject_all_take_only_as_many_pending_items_as_were_shown(studio_config):
+    """The tab remembers how many items were pending review when it showed a set's table
+    (`Curation.pending_shown`); accept all / reject all pass it, and when a second writer (a
+    teammate's studio on the same database) submitted an item in between, the click is refused,
+    saying how many are pending now against shown, nothing written; shown again, it takes them.
+    A click with no table of that set shown is refused too."""
+    from storage.corrections import PendingChangedError, add_items, review_histories, submit_set
+    from storage.database import open_database
+
+    _edited(studio_config, ["a flight of stairs", "a lamp", "a red door"])
+    curation = Curation(studio_config)
+    first, second, third = sorted(row[0] for row in curation.log_table())
+    curation.build_set("fixes", f"{first}, {second}", "tester")
+    curation.submit("fixes")
+    shown = curation.pending_shown("fixes")
+    assert shown == ("fixes", 2) and curation.pending_shown(None) is None
+    teammate = open_database(studio_config.database.url)
+    try:
+        add_items(teammate, "fixes", [third])
+        submit_set(teammate, "fixes")
+    finally:
+        teammate.close()
+    for click in (lambda: curation.accept_pending("fixes", "reviewer", shown),
+                  lambda: curation.reject_pending("fixes", "reviewer", "wrong room", shown)):
+        with pytest.raises(PendingChangedError, match=r"set 'fixes' has 3 item\(s\) pending review now, 2 when they were "
+                                                      r"shown; nothing was marked (accepted|rejected): look at its items again"):
+            click()
+    for stale in (None, ("other", 3)):
+        with pytest.raises(EditError, match="accept all pending review of 'fixes': its items are not shown yet"):
+            curation.accept_pending("fixes", "reviewer", stale)
+    assert {row[0]: row[2] for row in curation.items("fixes")} == dict.fromkeys((first, second, third), "pending")
+    assert review_histories(studio_config.database, "fixes") == {}  # nothing written
+    assert curation.pending_shown("fixes") == ("fixes", 3)
+    assert curation.reject_pending("fixes", "reviewer", "wrong room", curation.pending_shown("fixes")) == 3
