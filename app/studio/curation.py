@@ -188,13 +188,15 @@ class Curation:
     def update_item(self, name: str | None, edit_id: float | int | None, status: str | None, review: str | None,
                     reviewer: str) -> None:
         """Set an item's status and/or review in one transaction, all or nothing (a review applies
-        only to submitted items). The values are checked before anything is read: the status and
-        review asked, the reviewer's name, a review beside a status other than submitted; then
-        storage's checks (the item in the set, the status move, the item submitted), each an
-        `EditError` (`UnknownIdError`) naming the edit and the set."""
+        only to submitted items). The values are checked before anything is read: a status or a
+        review asked, each an allowed one, the reviewer's name, no review beside a status other
+        than submitted; then storage's checks (the item in the set, the status move, the item
+        submitted), each an `EditError` (`UnknownIdError`) naming the edit and the set."""
         if not name or edit_id in (None, ""):
             raise EditError("choose a correction set and the edit id of one of its items")
         edit = int(edit_id)
+        if not status and not review:
+            raise EditError(f"update edit {edit} in {name!r}: choose a status or a review to give it")
         for field, value, allowed in (("status", status, ITEM_STATUSES), ("review", review, REVIEWS)):
             if value and value not in allowed:
                 raise EditError(f"{field} {value!r}: expected one of {', '.join(allowed)}")

@@ -238,6 +238,8 @@ def test_an_item_update_refused_in_part_writes_nothing(studio_config):
         curation.update_item("fixes", first, "draft", "accepted", "reviewer")
     with pytest.raises(EditError, match="reviewer: expected a non-empty name"):
         curation.update_item("fixes", second, "discarded", "rejected", "  ")
+    with pytest.raises(EditError, match=f"update edit {first} in 'fixes': choose a status or a review to give it"):
+        curation.update_item("fixes", first, None, None, "reviewer")  # it said "updated edit N", writing nothing
     assert {row[0]: tuple(row[1:4]) for row in curation.items("fixes")} == {
         first: ("submitted", "pending", ""), second: ("submitted", "pending", "")}  # neither status was written
     curation.update_item("fixes", first, "draft", None, "reviewer")
