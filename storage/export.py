@@ -6,7 +6,7 @@
 ``{out}/captions/{scan}.json``  corrected caption files in LangNav format (a drop-in replacement)
 ``{out}/manifest.json``   counts by type/status/review/split, sha256 and size of every file, versions,
                           and ``curation``: the items' authors and reviewers (items per name) and how
-                          many were accepted by their own author (`storage.corrections.Provenance`)
+                          many were accepted by their own author (`storage.set_provenance.Provenance`)
 
 Only submitted + accepted items by default (``include_pending`` adds submitted + pending), less
 those whose edit was undone since (the manifest lists them under ``skipped.undone``). Every
@@ -40,7 +40,7 @@ from core.world.dataset import Dataset
 from core.textfiles import json_text, read_json
 from core.world.images import ImageSource, open_image_source
 from storage.captioner import CAPTIONER_FILE, IMAGES_DIR, captioner_pairs
-from storage.corrections import provenance_in
+from storage.set_provenance import provenance_in
 from storage.database import Database, head_revision
 from storage.demonstrations import corrected_demonstrations, replay_demonstrations, training_splits
 from storage.provenance import fingerprints

@@ -12,7 +12,7 @@ from core.errors import ConfigError
 from core.world import Dataset
 from core.world.images import DirectoryImages
 from storage import set_items
-from storage.corrections import Provenance
+from storage.set_provenance import Provenance
 from storage.export import check_export_out, export_set
 
 

@@ -20,10 +20,8 @@ from app.databases import open_db
 from app.output import emit
 from core.errors import ConfigError
 from storage import review_histories, set_items
-from storage.corrections import (
-    CorrectionItem, Provenance, ReviewEvent, review_items_in, review_pending_in, set_provenance, submit_set_in,
-    verdict_trail,
-)
+from storage.corrections import CorrectionItem, ReviewEvent, review_items_in, review_pending_in, submit_set_in, verdict_trail
+from storage.set_provenance import Provenance, set_provenance
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -26,12 +26,13 @@ from core.errors import LangNavError, UnknownIdError
 from storage.browse import live_edit_ids, probes_among, set_names
 from storage.corrections import (
     CorrectionItem, PendingChangedError, ReviewEvent, add_items, ensure_set, memberships, review_histories, review_items_in,
-    review_pending, set_items, set_provenance, set_size, set_status_in, submit_set, verdict_trail,
+    review_pending, set_items, set_size, set_status_in, submit_set, verdict_trail,
 )
 from storage.edits import check_name, list_edits
 from storage.export import export_set
 from storage.provenance import dataset_kind
 from storage.records import ExportError
+from storage.set_provenance import set_provenance
 from storage.schema import ITEM_STATUSES, REVIEWS
 
 CURATION_COLUMNS = ("edit", "time (UTC)", "action", "scope", "view", "old caption", "new caption", "author", "in sets")

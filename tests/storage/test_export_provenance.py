@@ -5,7 +5,7 @@ PostgreSQL; self-acceptance is allowed, only said. The records and demonstration
 from __future__ import annotations
 
 from storage import add_items, create_set, record_edit, review_item, submit_set, undo_edit
-from storage.corrections import set_provenance
+from storage.set_provenance import set_provenance
 from storage.export import export_set, verify_manifest
 
 

@@ -9,7 +9,7 @@ from sqlalchemy import select, update
 
 from storage import add_items, ensure_set, record_edit
 from storage.browse import edit_marks, live_edit_ids, probes_among
-from storage.corrections import Provenance, set_provenance
+from storage.set_provenance import Provenance, set_provenance
 from storage.schema import CorrectionItemRow, EpisodeResultRow, RunRow, StepDecisionRow
 from tests.storage.many_rows import MANY, many_corrections, stock_limit
 
