@@ -196,16 +196,7 @@ class Curation:
         if not name or edit_id in (None, ""):
             raise EditError("choose a correction set and the edit id of one of its items")
         edit = int(edit_id)
-        if not status and not review:
-            raise EditError(f"update edit {edit} in {name!r}: choose a status or a review to give it")
-        for field, value, allowed in (("status", status, ITEM_STATUSES), ("review", review, REVIEWS)):
-            if value and value not in allowed:
-                raise EditError(f"{field} {value!r}: expected one of {', '.join(allowed)}")
-        if review:
-            check_name(reviewer, "reviewer")
-        if review and status and status != "submitted":
-            raise EditError(f"edit {edit} in {name!r}: a review applies only to submitted items; status {status} with "
-                            f"review {review} cannot be given together (leave the review empty, or choose submitted)")
+        _check_update(name, edit, status, review, reviewer)
 
         def write(session: Any) -> None:
             if status:
@@ -240,6 +231,20 @@ class Curation:
                 f"{counts['caption_files']} caption file(s) and {counts['captioner_pairs']} captioner pair(s) of "
                 f"<b>{esc(name)}</b>{esc(no_training_text(manifest, '`langnav export --allow-eval-splits`'))}"
                 f"{esc(left_out_text(set_items(self.db, name), include_pending) + terms)}</p>")
+
+
+def _check_update(name: str, edit: int, status: str | None, review: str | None, reviewer: str) -> None:
+    """`Curation.update_item`'s checks of the values alone, in its order (an `EditError` each)."""
+    if not status and not review:
+        raise EditError(f"update edit {edit} in {name!r}: choose a status or a review to give it")
+    for field, value, allowed in (("status", status, ITEM_STATUSES), ("review", review, REVIEWS)):
+        if value and value not in allowed:
+            raise EditError(f"{field} {value!r}: expected one of {', '.join(allowed)}")
+    if review:
+        check_name(reviewer, "reviewer")
+    if review and status and status != "submitted":
+        raise EditError(f"edit {edit} in {name!r}: a review applies only to submitted items; status {status} with "
+                        f"review {review} cannot be given together (leave the review empty, or choose submitted)")
 
 
 def _count_shown(name: str, shown: Shown | None, verb: str) -> int:
