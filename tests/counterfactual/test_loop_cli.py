@@ -16,6 +16,7 @@ from app.identity import policy_identity
 from core.world import Dataset
 from storage import open_database, run_source
 from tests.counterfactual.conftest import accepted_set
+from tests.studio.conftest import free_port
 
 pytest.importorskip("torch")
 
@@ -130,7 +131,8 @@ def test_the_studio_opens_the_loop_s_run_of_its_model_instead_of_evaluating_it_a
     finally:
         db.close()
     args = build_parser().parse_args(["studio", "--data", str(dataset.root), "--model", str(model), "--adapter",
-                                      str(out / "adapter"), "--split", "val_unseen", "--decode", "score", "--db", url])
+                                      str(out / "adapter"), "--split", "val_unseen", "--decode", "score", "--db", url,
+                                      "--port", str(free_port())])  # 7860 may be another studio's
     config, _ = prepare(args)
     try:
         assert config.launch_run == result["run_b"] and len(list_runs(config.database)) == stored  # reused, none added

@@ -45,7 +45,9 @@ def _home(tmp_path, monkeypatch):
 
 
 def _args(**overrides) -> argparse.Namespace:
-    values = dict(data=None, model=None, adapter=None, db=None, host="127.0.0.1", port=7860, auth=None,
+    """`prepare`'s arguments as the parser gives them, on a free port (`prepare` refuses a port
+    another server holds, and the default 7860 may be taken by a studio running on the machine)."""
+    values = dict(data=None, model=None, adapter=None, db=None, host="127.0.0.1", port=free_port(), auth=None,
                   split=None, limit=None, decode="score", images_dir=None, author="local", dtype=None,
                   max_steps=15, threads=None, device=None)
     values.update(overrides)
@@ -133,20 +135,21 @@ def test_the_shipped_model_on_real_data_is_introduced_as_the_sim_to_real_gap(r2r
 
 def test_bad_arguments_are_one_error_line(studio_world, model_dir, tmp_path, capsys):
     db = f"sqlite:///{tmp_path / 'bad.db'}"
+    free = ["--port", str(free_port())]  # each refusal is its own, not 7860 being taken on this machine
     cases = [
-        (["studio", "--data", str(tmp_path / "nowhere"), "--db", db], "dataset directory not found"),
-        (["studio", "--data", str(studio_world.root), "--db", db, "--auth", "alice"], "--auth"),
-        (["studio", "--data", str(studio_world.root), "--db", db, "--split", "val_unseen", "--model", str(model_dir)],
+        (["studio", *free, "--data", str(tmp_path / "nowhere"), "--db", db], "dataset directory not found"),
+        (["studio", *free, "--data", str(studio_world.root), "--db", db, "--auth", "alice"], "--auth"),
+        (["studio", *free, "--data", str(studio_world.root), "--db", db, "--split", "val_unseen", "--model", str(model_dir)],
          "--split='val_unseen'"),
-        (["studio", "--data", str(studio_world.root), "--db", db, "--model", str(tmp_path)], "config.json"),
-        (["studio", "--data", str(studio_world.root), "--db", db, "--limit", "0"], "--limit"),
-        (["studio", "--data", str(studio_world.root), "--db", db, "--threads", "0"], "--threads=0: at least 1 CPU thread"),
-        (["studio", "--data", str(studio_world.root), "--db", db, "--images-dir", str(tmp_path / "no-pics")],
+        (["studio", *free, "--data", str(studio_world.root), "--db", db, "--model", str(tmp_path)], "config.json"),
+        (["studio", *free, "--data", str(studio_world.root), "--db", db, "--limit", "0"], "--limit"),
+        (["studio", *free, "--data", str(studio_world.root), "--db", db, "--threads", "0"], "--threads=0: at least 1 CPU thread"),
+        (["studio", *free, "--data", str(studio_world.root), "--db", db, "--images-dir", str(tmp_path / "no-pics")],
          "image directory not found"),
     ]
     held = socket.create_server(("127.0.0.1", 0))  # a port another server holds
     busy = held.getsockname()[1]
-    cases.append((["studio", "--data", str(studio_world.root), "--db", db, "--port", str(busy)], f"--port={busy}: a free port"))
+    cases.append((["studio", *free, "--data", str(studio_world.root), "--db", db, "--port", str(busy)], f"--port={busy}: a free port"))
     try:
         for argv, expected in cases:
             assert main(argv) == 2, argv
@@ -165,9 +168,9 @@ def test_bad_arguments_are_one_error_line(studio_world, model_dir, tmp_path, cap
     config = json.loads((bigger / "config.json").read_text())
     (bigger / "config.json").write_text(json.dumps({**config, "vocab_size": 8}))
     for argv, expected in [
-        (["studio", "--data", str(empty), "--db", db, "--split", "val_seen"], "R2R_val_seen.json: no episodes"),
-        (["studio", "--data", str(studio_world.root), "--db", db, "--adapter", str(no_weights)], "no adapter weights"),
-        (["studio", "--data", str(studio_world.root), "--db", db, "--model", str(bigger)], "does not match the weights"),
+        (["studio", *free, "--data", str(empty), "--db", db, "--split", "val_seen"], "R2R_val_seen.json: no episodes"),
+        (["studio", *free, "--data", str(studio_world.root), "--db", db, "--adapter", str(no_weights)], "no adapter weights"),
+        (["studio", *free, "--data", str(studio_world.root), "--db", db, "--model", str(bigger)], "does not match the weights"),
     ]:  # the last is found only when the weights load: the database made for it is removed again
         assert main(argv) == 2, argv
         assert expected in capsys.readouterr().err.strip().splitlines()[-1], argv
@@ -188,7 +191,7 @@ def test_a_bad_database_is_refused_before_the_embedded_world_is_built(tmp_path, 
     monkeypatch.delenv("LANGNAV_DATA", raising=False)
     notes = tmp_path / "notes.db"
     notes.write_text("not a database\n", encoding="utf-8")
-    assert main(["studio", "--db", f"sqlite:///{notes}"]) == 2
+    assert main(["studio", "--port", str(free_port()), "--db", f"sqlite:///{notes}"]) == 2
     assert "cannot open the database" in capsys.readouterr().err
     assert not (tmp_path / "home" / "world").exists()
 
@@ -211,7 +214,7 @@ def test_a_name_longer_than_the_edit_log_holds_is_refused_at_launch(tmp_path):
     assert parse_logins(["a" * 200 + ":pw"]) == [("a" * 200, "pw")]
     url = f"sqlite:///{tmp_path / 'cli.db'}"
     with pytest.raises(ConfigError, match=r"--author='an{59}'… \(201 characters\): a name of at most 200 characters"):
-        prepare(_args(author="a" + "n" * 200, db=url, port=free_port()))
+        prepare(_args(author="a" + "n" * 200, db=url))
     assert not (tmp_path / "cli.db").exists()
 
 
