@@ -159,6 +159,21 @@ def serve(config) -> Iterator[str]:
         demo.close()
 
 
+def stop_client(client, seconds: float = 30.0) -> None:
+    """End a gradio_client ``Client``'s threads (its heartbeat and its thread pools), once the
+    server it talked to is closed. Left to the garbage collector, they outlive their test and
+    stop whenever a later collection finds the client, freeing objects while other tests run
+    (what made tests/studio/test_gc_freeze.py fail in the suite)."""
+    client.close()
+    for name in ("executor", "helper_executor", "stream_executor"):
+        pool = getattr(client, name, None)
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+    if client.heartbeat.ident is not None:  # started (the app asked for heartbeats): its stream ends with the server
+        client.heartbeat.join(seconds)
+        assert not client.heartbeat.is_alive(), f"the client's heartbeat thread still runs {seconds} s after close"
+
+
 @pytest.fixture
 def launched_studio(studio_config):
     """The studio of ``studio_config`` served on a free port of 127.0.0.1; yields (url, config)."""

@@ -23,7 +23,7 @@ from core.errors import ConfigError
 from storage.database import open_database
 from storage.runs import list_runs
 from tests.storage.conftest import pg_server  # noqa: F401  (the throwaway PostgreSQL server; skips without one)
-from tests.studio.conftest import free_port
+from tests.studio.conftest import free_port, stop_client
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -244,6 +244,7 @@ def test_served_process_with_auth_on_localhost(studio_world, model_dir, tmp_path
                "--split", "val_seen", "--decode", "score", "--port", str(port), "--auth", "alice:s3cret",
                "--auth", "bob:hunter2"]
     process = subprocess.Popen(command, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    clients = []  # their threads are ended once the server has gone (`stop_client`)
     try:
         _wait_for(f"http://127.0.0.1:{port}/", process)
         assert (tmp_path / "home" / "studio.db").is_file()  # the default database lives under LANGNAV_HOME
@@ -254,6 +255,7 @@ def test_served_process_with_auth_on_localhost(studio_world, model_dir, tmp_path
         with pytest.raises(ValueError, match="Could not login"):  # a wrong password is refused
             Client(f"http://127.0.0.1:{port}/", auth=("alice", "guess"), analytics_enabled=False, verbose=False)
         api = Client(f"http://127.0.0.1:{port}/", auth=("alice", "s3cret"), analytics_enabled=False, verbose=False)
+        clients.append(api)
         table, _, _ = api.predict(None, "all", "", "", False, "instr_id", False, api_name="/browse")
         assert table["data"] == []  # no run chosen in the call: nothing listed
         run_id = list_runs(open_database(f"sqlite:///{tmp_path / 'home' / 'studio.db'}"))[0].id
@@ -264,6 +266,7 @@ def test_served_process_with_auth_on_localhost(studio_world, model_dir, tmp_path
         from storage.edits import list_edits
 
         bob = Client(f"http://127.0.0.1:{port}/", auth=("bob", "hunter2"), analytics_enabled=False, verbose=False)
+        clients.append(bob)
         bob.predict(run_id, "1_0", api_name="/open_episode")
         bob.predict(0, "bob's edit", "probe", api_name="/apply_edit")  # a probe of the same view: its own chain
         edits = list_edits(open_database(f"sqlite:///{tmp_path / 'home' / 'studio.db'}"))
@@ -271,6 +274,8 @@ def test_served_process_with_auth_on_localhost(studio_world, model_dir, tmp_path
     finally:
         process.terminate()
         process.wait(timeout=30)
+        for client in clients:
+            stop_client(client)
 
 
 @pytest.mark.slow

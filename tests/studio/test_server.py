@@ -9,7 +9,7 @@ import pytest
 from gradio_client import Client
 
 from storage.edits import list_edits
-from tests.studio.conftest import HOSTILE
+from tests.studio.conftest import HOSTILE, serve, stop_client
 
 
 def _html_with(outputs, marker):
@@ -20,9 +20,13 @@ def _html_with(outputs, marker):
 
 
 @pytest.fixture
-def client(launched_studio):
-    url, config = launched_studio
-    return Client(url, analytics_enabled=False, verbose=False), config
+def client(studio_config):
+    """A gradio_client ``Client`` of the studio of ``studio_config``; its threads are ended after
+    the server is closed (`stop_client`)."""
+    with serve(studio_config) as url:
+        api = Client(url, analytics_enabled=False, verbose=False)
+        yield api, studio_config
+    stop_client(api)
 
 
 def test_browse_open_edit_rerun_and_export_through_the_api(client):
