@@ -17,10 +17,18 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from hypothesis import settings
 
 from core.world import Dataset
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
+
+# Hypothesis' default 200 ms deadline per example failed a property test whenever one example met
+# a pause of the process (a full collection of the suite's large heap, a starved CPU): "Unreliable
+# test timings" (FlakyFailure). No property here is about speed; the tests' own `settings` keep
+# their other choices and inherit this.
+settings.register_profile("langnav", deadline=None)
+settings.load_profile("langnav")
 R2R_ENV = "LANGNAV_R2R_DIR"
 
 
