@@ -94,7 +94,8 @@ def test_no_text_on_any_tab_falls_below_the_contrast_minimum_gradios_included(la
         open_episode_by_row(page, 0)
         found["Replay"] = axe_violations(page, ["color-contrast"])
         page.locator("#rerun-decision").hover()
-        page.wait_for_timeout(400)  # past the button's colour transition
+        # past the button's colour transition (a fixed 400 ms was not, on a loaded machine)
+        page.wait_for_function("() => document.querySelector('#rerun-decision').getAnimations({subtree: true}).length === 0")
         found["Replay, re-run hovered"] = axe_violations(page, ["color-contrast"], within=["#rerun-decision"])
         edit_and_rerun(page)
         found["Replay, after a re-run"] = axe_violations(page, ["color-contrast"])
