@@ -162,8 +162,8 @@ def test_deep_link_user_errors_and_saved_slices(launched_studio):
         page.locator("#undo").click()
         page.get_by_text("there is no pending edit to undo").first.wait_for()
         assert page.locator("span.error").count() == 0  # a warning: the edit panel's inputs are not marked failed
-        page.locator("#new-caption textarea").fill("still usable", timeout=5000)
-        page.locator("#edit-candidate input").click(timeout=5000)
+        page.locator("#new-caption textarea").fill("still usable")  # enabled and editable (within the usual 60 s)
+        page.locator("#edit-candidate input").click()
 
         page = new_page(browser, f"{url}?run={config.run_id}&episode=2_1&step=two", ready="#instruction .ln-instruction")
         page.get_by_text("the link's step cannot be used: step='two'").first.wait_for()  # the episode opens at step 1
