@@ -8,11 +8,15 @@
   arbitrary but deterministic; tests compute every expectation independently).
 * ``studio_config``: a real SQLite database under ``tmp_path`` holding one evaluated run of the
   tiny LM on ``val_seen``, and a `StudioConfig` around them (policy factory = the tiny LM).
+* ``no_thread_outlives_its_test`` (autouse): a test whose threads (a served app's, a gradio
+  client's) still run after it fails; `serve` closes its app, `stop_client` ends a client.
 """
 
 from __future__ import annotations
 
 import contextlib
+import threading
+import time
 from pathlib import Path
 from typing import Iterator
 
@@ -21,6 +25,24 @@ import pytest
 from tests.conftest import SyntheticWorld
 
 HOSTILE = "<img src=x onerror=alert(1)>"
+#: threads that live as long as the process by design (tqdm's monitor of its progress bars)
+PROCESS_THREADS = ("tqdm_monitor",)
+
+
+@pytest.fixture(autouse=True)
+def no_thread_outlives_its_test() -> Iterator[None]:
+    """Every thread a studio test starts (a served app's, a client's) has ended once the test and
+    its fixtures are done, waiting up to 30 s for them: a thread left running frees objects and
+    takes the CPU while later tests run in the same process (tests/studio/test_gc_freeze.py failed
+    so). Set up before the test's other fixtures, so it checks after their teardown."""
+    before = set(threading.enumerate())
+    yield
+    started = [t for t in threading.enumerate() if t not in before and t.name not in PROCESS_THREADS]
+    deadline = time.monotonic() + 30
+    for thread in started:
+        thread.join(max(0.0, deadline - time.monotonic()))
+    alive = sorted(t.name for t in started if t.is_alive())
+    assert not alive, f"threads this test started still run 30 s after it: {alive}"
 
 
 @pytest.fixture(scope="module")
