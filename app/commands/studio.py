@@ -269,11 +269,12 @@ def check_port_free(host: str, port: int) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from app.studio import build_app
-    from app.studio.launch import keep_loaded_out_of_collections, launch_kwargs
+    from app.studio.launch import bypass_proxy_for, keep_loaded_out_of_collections, launch_kwargs
 
     config, launch = prepare(args)
     demo = build_app(config)
     keep_loaded_out_of_collections()  # the dataset, model and app live as long as the process
+    bypass_proxy_for(args.host)  # Gradio checks its own URL: never through an HTTP proxy
     print(f"studio: serving at http://{args.host}:{args.port}", file=sys.stderr)
     demo.queue(default_concurrency_limit=4).launch(**launch_kwargs(launch, config.export_dir))
     return 0

@@ -6,6 +6,7 @@ page and binds where it is told (127.0.0.1 unless the user asks otherwise).
 
 from __future__ import annotations
 
+import os
 from typing import TYPE_CHECKING, Any
 
 from app.studio.views import STYLE
@@ -82,3 +83,15 @@ def keep_loaded_out_of_collections() -> int:
     gc.collect()
     gc.freeze()
     return gc.get_freeze_count()
+
+
+def bypass_proxy_for(host: str) -> None:
+    """Add ``host``, ``localhost`` and ``127.0.0.1`` to this process's ``NO_PROXY`` and
+    ``no_proxy`` (keeping what they hold). Gradio's launch checks that the app answers at its
+    local URL with httpx, which honours ``http_proxy``/``HTTPS_PROXY``: with a proxy set and the
+    studio's host not exempted, the check went to the proxy and the launch failed ("Connection
+    refused", or the proxy's 502). Call it before ``launch``."""
+    wanted = [host, "localhost", "127.0.0.1"]
+    for key in ("NO_PROXY", "no_proxy"):
+        present = [name.strip() for name in os.environ.get(key, "").split(",") if name.strip()]
+        os.environ[key] = ",".join(present + [name for name in dict.fromkeys(wanted) if name not in present])

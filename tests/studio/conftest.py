@@ -169,10 +169,11 @@ def free_port() -> int:
 def serve(config) -> Iterator[str]:
     """The studio of ``config`` served on a free port of 127.0.0.1 while the block runs; yields its URL."""
     from app.studio import build_app
-    from app.studio.launch import launch_kwargs
+    from app.studio.launch import bypass_proxy_for, launch_kwargs
 
     demo = build_app(config)
     port = free_port()
+    bypass_proxy_for("127.0.0.1")  # as `langnav studio` does before its launch
     demo.queue(default_concurrency_limit=4).launch(
         **launch_kwargs({"server_port": port, "prevent_thread_lock": True, "quiet": True}, config.export_dir))
     try:

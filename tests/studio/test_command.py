@@ -234,9 +234,11 @@ def _wait_for(url: str, process: subprocess.Popen, seconds: float = 240.0) -> in
 
 
 @pytest.mark.slow
-def test_served_process_with_auth_on_localhost(studio_world, model_dir, tmp_path):
+def test_served_process_with_auth_on_localhost(studio_world, model_dir, tmp_path, monkeypatch):
     from gradio_client import Client
 
+    for name in ("NO_PROXY", "no_proxy"):  # this process's requests to the studio too, whatever proxy is set
+        monkeypatch.setenv(name, "localhost,127.0.0.1")
     port = free_port()
     env = {**os.environ, "LANGNAV_HOME": str(tmp_path / "home"), "GRADIO_ANALYTICS_ENABLED": "False",
            "HF_HUB_OFFLINE": "1", "NO_PROXY": "localhost,127.0.0.1"}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import zipfile
 
 import pytest
@@ -94,3 +95,25 @@ def test_reject_all_through_the_api_needs_a_note(client):
     _log, items, status, note = api.predict("api set", "not this room", api_name="/reject_all")
     assert status == "<p>rejected 1 item(s) of <b>api set</b> pending review, with your note</p>" and note == ""
     assert [row[2] for row in items["data"]] == ["rejected"]
+
+
+PROXY_VARIABLES = ("http_proxy", "https_proxy", "HTTP_PROXY", "HTTPS_PROXY", "all_proxy", "ALL_PROXY")
+
+
+def test_the_studio_launches_and_answers_with_an_http_proxy_in_the_environment(studio_config, monkeypatch):
+    """A machine whose environment names an HTTP proxy that cannot reach its loopback (port 9:
+    nothing listens): Gradio's launch checked its own URL through the proxy and failed, so no
+    studio started there (nor did any served-studio test). The launch exempts its host."""
+    for name in PROXY_VARIABLES:
+        monkeypatch.setenv(name, "http://127.0.0.1:9")
+    monkeypatch.delenv("NO_PROXY", raising=False)
+    monkeypatch.delenv("no_proxy", raising=False)
+    with serve(studio_config) as url:
+        api = Client(url, analytics_enabled=False, verbose=False)
+        try:
+            table, _, _ = api.predict(studio_config.run_id, "all", "", "", False, "instr_id", False, api_name="/browse")
+        finally:
+            api.close()
+    stop_client(api)
+    assert len(table["data"]) == len(studio_config.dataset.instructions("val_seen"))
+    assert "127.0.0.1" in os.environ["NO_PROXY"].split(",") and "localhost" in os.environ["no_proxy"].split(",")
