@@ -174,9 +174,9 @@ def serve(config) -> Iterator[str]:
     demo = build_app(config)
     port = free_port()
     bypass_proxy_for("127.0.0.1")  # as `langnav studio` does before its launch
-    demo.queue(default_concurrency_limit=4).launch(
-        **launch_kwargs({"server_port": port, "prevent_thread_lock": True, "quiet": True}, config.export_dir))
-    try:
+    try:  # a launch that fails has started its server thread already: closed too
+        demo.queue(default_concurrency_limit=4).launch(
+            **launch_kwargs({"server_port": port, "prevent_thread_lock": True, "quiet": True}, config.export_dir))
         yield f"http://127.0.0.1:{port}/"
     finally:
         demo.close()
