@@ -14,8 +14,10 @@ model, with ``$LANGNAV_HOME`` = ``--home``), waits until it serves, then measure
 3. **resident memory** of the studio process (VmRSS and VmHWM from /proc) with the model loaded,
    after the re-runs.
 
-With ``--screenshots DIR`` it also saves ``studio-browse.png``, ``studio-replay.png``,
-``studio-rerun.png``, ``studio-rerollout.png`` and ``studio-corrections.png`` there.
+With ``--screenshots DIR`` it also saves ``studio-browse.png``, ``studio-replay.png`` and
+``studio-corrections.png`` there (the last after the re-runs: their 20 edits made into an exported
+set). The README's ``studio-rerun.png`` and ``studio-rerollout.png`` are not these re-runs' (20 timing
+edits of one caption): `bench/docs_screenshots.py` writes them, a wrong caption fixed.
 Prints one line per figure and a JSON summary.
 """
 
@@ -129,11 +131,6 @@ def measure(url: str, reruns: int, shots: Path | None) -> dict[str, object]:
                 f"document.querySelector('#pending').innerText.includes({json.dumps(text)}); }}", arg=previous)
             timings.append(time.perf_counter() - started)
         if shots:
-            page.screenshot(path=str(shots / "studio-rerun.png"), full_page=True)
-            page.locator("#rerun-from-here").click()
-            page.locator("#rerollout-metrics table").wait_for()
-            page.locator("#map").scroll_into_view_if_needed()
-            page.screenshot(path=str(shots / "studio-rerollout.png"), full_page=True)
             page.get_by_role("tab", name="Corrections").click()
             export_accepted_set(page, "benchmark set")
             page.screenshot(path=str(shots / "studio-corrections.png"), full_page=True)
