@@ -11,12 +11,13 @@ keeps the first.
 
 from __future__ import annotations
 
+import hashlib
 import unicodedata
 from dataclasses import dataclass
 from datetime import datetime
-from typing import Any, Iterable, Sequence
+from typing import Any, Iterable, NamedTuple, Sequence
 
-from sqlalchemy import func, insert, select, text, update
+from sqlalchemy import Text, cast, func, insert, select, text, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -266,45 +267,78 @@ def review_item(db: Database, name: str, edit_id: int, review: str, reviewer: st
     db.write(write)
 
 
-def review_pending(db: Database, name: str, review: str, reviewer: str, notes: str = "", shown: int | None = None) -> int:
+def review_pending(db: Database, name: str, review: str, reviewer: str, notes: str = "",
+                   shown: PendingShown | None = None) -> int:
     """Record ``review`` on every submitted item still pending review, in one transaction (a
     verdict another reviewer gives meanwhile stands: only items pending when it writes are
-    reviewed: the set is locked, `_set_row`); returns how many. With ``shown`` (how many were
-    pending when a person looked, e.g. the Corrections tab's table) it reviews them only while
-    exactly that many are pending, else `PendingChangedError` and nothing is written. Set-based:
-    one ``UPDATE ... RETURNING`` of the items (``notes`` replace theirs only when given), then
-    their review events in one executemany, in edit order, at the same time as the items'
-    ``updated_at``: the rows and events `review_item` item by item leaves, without its 5-7 s for
-    a set of 33,000 items."""
+    reviewed: the set is locked, `_set_row`); returns how many. With ``shown`` (`pending_review`
+    when a person looked, e.g. the Corrections tab's table) it reviews them only while exactly
+    those items are pending (as many, of the same edit ids), else `PendingChangedError` and nothing
+    is written. Set-based: one ``UPDATE ... RETURNING`` of the items (``notes`` replace theirs only
+    when given), then their review events in one executemany, in edit order, at the same time as
+    the items' ``updated_at``: the rows and events `review_item` item by item leaves, without its
+    5-7 s for a set of 33,000 items."""
     _check_value("review", review, REVIEWS)
     check_name(reviewer, "reviewer")
     return db.write(lambda session: review_pending_in(session, name, review, reviewer, notes, shown))
 
 
+class PendingShown(NamedTuple):
+    """The items of a set pending review as a person was shown them (`pending_review`): how many,
+    and `pending_digest` of their edit ids, so other items as many differ too."""
+
+    count: int
+    digest: str
+
+
+def pending_digest(edit_ids: Iterable[int | str]) -> str:
+    """SHA-256 (hex) of ``edit_ids`` in decimal, sorted as text and comma separated: the same for
+    the same ids in any order, given as numbers or as their decimal text (what `pending_review`
+    reads; sorting the text spares parsing it)."""
+    return hashlib.sha256(",".join(sorted(map(str, edit_ids))).encode("ascii")).hexdigest()
+
+
+def pending_review(db: Database, name: str) -> PendingShown:
+    """The submitted items of set ``name`` pending review now, as `review_pending`'s ``shown``
+    (`UnknownIdError` for no such set). Their edit ids are read as one comma-separated text
+    (``group_concat`` / ``string_agg``, in no promised order: the digest sorts them), not as
+    33,000 rows."""
+    with db.read() as session:
+        joined = (func.group_concat(CorrectionItemRow.edit_id, ",") if session.get_bind().dialect.name == "sqlite"
+                  else func.string_agg(cast(CorrectionItemRow.edit_id, Text), ","))
+        listed = session.scalar(select(joined).where(
+            CorrectionItemRow.set_id == _set_row(session, name).id, CorrectionItemRow.status == "submitted",
+            CorrectionItemRow.review == "pending"))
+    edit_ids = listed.split(",") if listed else []
+    return PendingShown(len(edit_ids), pending_digest(edit_ids))
+
+
 class PendingChangedError(EditError):
-    """`review_pending` refused: ``now`` items of set ``name`` are pending review, not the ``shown``."""
+    """`review_pending` refused: ``now`` items of set ``name`` are pending review, not the
+    ``shown`` (or as many, but other items)."""
 
     def __init__(self, name: str, review: str, now: int, shown: int):
-        super().__init__(f"set {name!r} has {now} item(s) pending review now, {shown} when they were shown; "
+        other = ", but other items" if now == shown else ""
+        super().__init__(f"set {name!r} has {now} item(s) pending review now, {shown} when they were shown{other}; "
                          f"nothing was marked {review}: look at its items again")
         self.now, self.shown = now, shown
 
 
 def review_pending_in(session: Session, name: str, review: str, reviewer: str, notes: str = "",
-                      shown: int | None = None) -> int:
+                      shown: PendingShown | None = None) -> int:
     """`review_pending` within the caller's write transaction (``review`` and ``reviewer`` checked
-    by the caller). ``shown`` is compared with the rows the ``UPDATE`` changed, so an item any
-    writer committed first counts; a refusal raises before the events, and the caller's
-    transaction, rolled back, leaves nothing."""
+    by the caller). ``shown`` is compared with the rows the ``UPDATE`` changed (their count and
+    the digest of their edit ids), so an item any writer committed first counts; a refusal raises
+    before the events, and the caller's transaction, rolled back, leaves nothing."""
     set_row = _set_row(session, name, lock=True)
     values = {"review": review, "reviewer": reviewer, "updated_at": utcnow(), **({"notes": notes} if notes else {})}
-    reviewed = session.execute(update(CorrectionItemRow).where(
+    reviewed = sorted(session.execute(update(CorrectionItemRow).where(
         CorrectionItemRow.set_id == set_row.id, CorrectionItemRow.status == "submitted", CorrectionItemRow.review == "pending")
         .values(**values).returning(CorrectionItemRow.id, CorrectionItemRow.edit_id)
-        .execution_options(synchronize_session=False)).all()  # exactly the rows it changed
-    if shown is not None and len(reviewed) != shown:
-        raise PendingChangedError(name, review, len(reviewed), shown)
-    item_ids = [item_id for item_id, _ in sorted(reviewed, key=lambda row: row.edit_id)]
+        .execution_options(synchronize_session=False)).all(), key=lambda row: row.edit_id)  # exactly the rows it changed
+    if shown is not None and shown != PendingShown(len(reviewed), pending_digest(row.edit_id for row in reviewed)):
+        raise PendingChangedError(name, review, len(reviewed), shown.count)
+    item_ids = [item_id for item_id, _ in reviewed]
     _add_review_events(session, item_ids, review, reviewer, notes, values["updated_at"])
     return len(item_ids)
 

@@ -25,8 +25,8 @@ from app.studio.views import esc, shown_cells
 from core.errors import LangNavError, UnknownIdError
 from storage.browse import live_edit_ids, probes_among, set_names
 from storage.corrections import (
-    CorrectionItem, PendingChangedError, ReviewEvent, add_items, ensure_set, memberships, review_histories, review_items_in,
-    review_pending, set_items, set_size, set_status_in, submit_set, verdict_trail,
+    CorrectionItem, PendingChangedError, PendingShown, ReviewEvent, add_items, ensure_set, memberships, pending_review,
+    review_histories, review_items_in, review_pending, set_items, set_size, set_status_in, submit_set, verdict_trail,
 )
 from storage.edits import check_name, list_edits
 from storage.export import export_set
@@ -41,7 +41,7 @@ SET_COLUMNS = ("edit", "status", "review", "reviewer", "earlier verdicts", "scop
 ITEMS_SHOWN = 500  # rows of a set's items table (the log shows its newest 500 events)
 LOG_WIDTHS = ("55px", "150px", "65px", "85px", "200px", "260px", "260px", "90px", "200px")
 SET_WIDTHS = ("55px", "90px", "85px", "90px", "160px", "85px", "200px", "260px", "260px", "90px")
-Shown = tuple[str, int]  # (set name, its items pending review when its table was shown)
+Shown = tuple[str, PendingShown]  # (set name, its items pending review when its table was shown)
 
 
 def parse_ids(text: str | None) -> list[int]:
@@ -146,28 +146,28 @@ class Curation:
         return submit_set(self.db, name)
 
     def pending_shown(self, name: str | None) -> Shown | None:
-        """(``name``, how many of its items are pending review): what the tab remembers when it shows
-        the set's table, for accept all / reject all. Counted before the table's rows are read, so
-        an item submitted in between makes a click refused, never reviewed unseen; None for no set
-        or a name that is none."""
+        """(``name``, its items pending review: how many and which, storage's `pending_review`): what
+        the tab remembers when it shows the set's table, for accept all / reject all. Read before
+        the table's rows are, so an item submitted or reviewed in between makes a click refused,
+        never reviewed unseen; None for no set or a name that is none."""
         try:
-            return (name, set_size(self.db, name, ["submitted"], ["pending"])) if name else None
+            return (name, pending_review(self.db, name)) if name else None
         except UnknownIdError:
             return None
 
     def accept_pending(self, name: str | None, reviewer: str, shown: Shown | None) -> int:
-        """Accept every submitted item still pending review (a rejection stands), while as many are
-        pending as the table showed (``shown``, `pending_shown`; else storage's
+        """Accept every submitted item still pending review (a rejection stands), while the items
+        pending are those the table showed (``shown``, `pending_shown`; else storage's
         `PendingChangedError`, nothing written); returns how many."""
         if not name:
             raise EditError("choose a correction set first")
-        return review_pending(self.db, name, "accepted", reviewer, shown=_count_shown(name, shown, "accept"))
+        return review_pending(self.db, name, "accepted", reviewer, shown=_pending_shown(name, shown, "accept"))
 
     def reject_pending(self, name: str | None, reviewer: str, notes: str | None, shown: Shown | None) -> int:
         """Reject every submitted item still pending review (an accepted item, or another
         reviewer's verdict, stands), ``notes`` recorded with each verdict (on the item and its
-        review event, as ``langnav review --reject all --notes``), while as many are pending as
-        the table showed (as `accept_pending`); returns how many. A note is
+        review event, as ``langnav review --reject all --notes``), while the items pending are
+        those the table showed (as `accept_pending`); returns how many. A note is
         required (an `EditError` before anything is written): the set's author learns why from
         it, and a stray click on an empty box rejects nothing. A reviewer may reject their own
         submissions, as the CLI and storage allow (only self-acceptance is counted, and said)."""
@@ -177,7 +177,7 @@ class Curation:
         if not note:
             raise EditError(f"reject all pending review of {name!r}: write a rejection note first "
                             "(why the items are rejected; it is recorded with each verdict)")
-        return review_pending(self.db, name, "rejected", reviewer, note, shown=_count_shown(name, shown, "reject"))
+        return review_pending(self.db, name, "rejected", reviewer, note, shown=_pending_shown(name, shown, "reject"))
 
     @staticmethod
     def reject_note(name: str, count: int) -> str:
@@ -247,9 +247,9 @@ def _check_update(name: str, edit: int, status: str | None, review: str | None, 
                         f"review {review} cannot be given together (leave the review empty, or choose submitted)")
 
 
-def _count_shown(name: str, shown: Shown | None, verb: str) -> int:
-    """How many items of ``name`` the table showed pending review; an `EditError` when the
-    remembered table is none, or another set's."""
+def _pending_shown(name: str, shown: Shown | None, verb: str) -> PendingShown:
+    """The items of ``name`` the table showed pending review; an `EditError` when the remembered
+    table is none, or another set's."""
     if shown is None or shown[0] != name:
         raise EditError(f"{verb} all pending review of {name!r}: its items are not shown yet; choose the set (or "
                         f"refresh), look at them, then {verb} again")
@@ -328,7 +328,7 @@ def _layout(curation: Curation) -> dict[str, Any]:
 def _wire(c: dict[str, Any], curation: Curation, author: Callable[[gr.Request | None], str]) -> None:
     """The tab's handlers; ``c["handlers"]`` keeps the page-load refresh for `build_curation_tab`."""
     def table(name):
-        """The items table of ``name`` and its `Shown` (counted first: `Curation.pending_shown`)."""
+        """The items table of ``name`` and its `Shown` (read first: `Curation.pending_shown`)."""
         shown = curation.pending_shown(name)
         return curation.items(name), shown
 
@@ -367,7 +367,7 @@ def _wire(c: dict[str, Any], curation: Curation, author: Callable[[gr.Request | 
 
     @shown_as_gr_error
     def accept_all(name, shown, request: gr.Request):
-        """Accepts as many items as the table showed pending (`Curation.accept_pending`), else `looked_again`."""
+        """Accepts the items the table showed pending (`Curation.accept_pending`), else `looked_again`."""
         try:
             count = curation.accept_pending(name, author(request), shown)
         except PendingChangedError as exc:

@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 from datetime import datetime
 
+import pytest
 from sqlalchemy import func, select
 
 from storage import add_items, create_set, record_edit, review_item, set_items, set_status, submit_set, undo_edit
@@ -110,18 +111,19 @@ def test_submit_and_review_all_leave_the_rows_and_events_that_item_by_item_does(
 
 
 def test_review_all_given_the_count_shown_refuses_when_the_pending_items_changed(recorded):
-    """``review_pending(shown=N)`` (the Corrections tab's accept all / reject all, N the items pending
-    review when its table was shown) reviews only when exactly N are pending in its transaction;
-    otherwise a `PendingChangedError` saying how many are pending now against shown, and nothing
-    is written (no item, no review event). Without ``shown`` (``langnav review --accept all``) it
-    takes whatever is pending, as before."""
-    from storage.corrections import PendingChangedError, set_size
+    """``review_pending(shown=pending_review(...))`` (the Corrections tab's accept all / reject all,
+    what was pending review when its table was shown) reviews only when exactly those items are
+    pending in its transaction; otherwise a `PendingChangedError` saying how many are pending now
+    against shown, and nothing is written (no item, no review event). Without ``shown`` (``langnav
+    review --accept all``) it takes whatever is pending, as before."""
+    from storage.corrections import PendingChangedError, pending_review, set_size
 
     db, dataset, _ = recorded
     ids = _edits(db, dataset)
     _prepare(db, "seen", ids)  # 2 (accepted) and 5 (pending) submitted
     assert set_size(db, "seen", ["submitted"], ["pending"]) == 1 and set_size(db, "seen") == 8
-    shown = set_size(db, "seen", ["submitted"], ["pending"])
+    shown = pending_review(db, "seen")
+    assert shown.count == 1
     set_status(db, "seen", ids[7], "submitted")  # a teammate's submission after the table was shown
     before = _state(db, "seen")
     for review, notes in (("accepted", ""), ("rejected", "wrong room")):
@@ -134,10 +136,42 @@ def test_review_all_given_the_count_shown_refuses_when_the_pending_items_changed
         else:
             raise AssertionError("not refused")
     assert _state(db, "seen") == before  # nothing written
-    assert review_pending(db, "seen", "rejected", "bob", "wrong room", shown=2) == 2
-    assert review_pending(db, "seen", "accepted", "bob", shown=0) == 0
+    assert review_pending(db, "seen", "rejected", "bob", "wrong room", shown=pending_review(db, "seen")) == 2
+    assert pending_review(db, "seen").count == 0
+    assert review_pending(db, "seen", "accepted", "bob", shown=pending_review(db, "seen")) == 0
     set_status(db, "seen", ids[0], "submitted")
     assert review_pending(db, "seen", "accepted", "bob") == 1  # no count: whatever is pending
+
+
+def test_review_all_given_what_was_shown_refuses_other_items_as_many(recorded):
+    """The hole a count leaves: a teammate accepts the one item shown pending review and submits
+    another, so as many are pending as were shown, but not the item shown. Given `pending_review`'s
+    value (the count and a digest of the pending items' edit ids) `review_pending` refuses that
+    too ("1 when they were shown, but other items"), nothing written; given what is pending now,
+    it takes it. The digest is of the ids sorted: the order they are read in, or whether as numbers
+    or as text, does not matter."""
+    from storage.corrections import PendingChangedError, pending_digest, pending_review
+
+    assert pending_digest([7, 2, 30]) == pending_digest([2, 7, 30]) != pending_digest([2, 7, 31])
+    assert pending_digest([1, 23]) != pending_digest([12, 3]) and pending_digest(["30", "7", "2"]) == pending_digest([2, 7, 30])
+    db, dataset, _ = recorded
+    ids = _edits(db, dataset)
+    _prepare(db, "seen", ids)  # 5 alone pending review
+    shown = pending_review(db, "seen")
+    assert shown.count == 1 and shown == pending_review(db, "seen")
+    review_item(db, "seen", ids[5], "accepted", "cat")  # the teammate, after the table was shown
+    set_status(db, "seen", ids[7], "submitted")
+    assert pending_review(db, "seen").count == 1 and pending_review(db, "seen") != shown
+    before = _state(db, "seen")
+    for review, notes in (("accepted", ""), ("rejected", "wrong room")):
+        with pytest.raises(PendingChangedError) as refused:
+            review_pending(db, "seen", review, "bob", notes, shown=shown)
+        assert str(refused.value) == (f"set 'seen' has 1 item(s) pending review now, 1 when they were shown, but other "
+                                      f"items; nothing was marked {review}: look at its items again")
+        assert (refused.value.now, refused.value.shown) == (1, 1)
+    assert _state(db, "seen") == before  # nothing written: 7 is still pending, no event
+    assert review_pending(db, "seen", "accepted", "bob", shown=pending_review(db, "seen")) == 1
+    assert _state(db, "seen")[0][7] == (ids[7], "ann", "submitted", "accepted", "bob", "")
 
 
 def _set_over_the_bind_limit(db, dataset) -> tuple[int, list[int]]:

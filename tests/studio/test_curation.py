@@ -216,7 +216,9 @@ def test_reject_all_needs_a_note_and_rejects_only_what_is_pending_with_it(studio
         assert [(e.review, e.reviewer, e.notes) for e in histories[edit]] == [("rejected", "tester", "the wrong room")]
     assert curation.provenance_line("<i>bad</i>") == "<p>0 of 1 accepted item accepted by their own author</p>"
     assert curation.reject_note("<i>bad</i>", 2) == "<p>rejected 2 item(s) of <b>&lt;i&gt;bad&lt;/i&gt;</b> pending review, with your note</p>"
-    assert curation.reject_pending("<i>bad</i>", "tester", "again", ("<i>bad</i>", 0)) == 0  # none pending: nothing written
+    none_pending = curation.pending_shown("<i>bad</i>")
+    assert none_pending[1].count == 0
+    assert curation.reject_pending("<i>bad</i>", "tester", "again", none_pending) == 0  # none pending: nothing written
     assert curation.reject_note("<i>bad</i>", 0) == "<p>no item of <b>&lt;i&gt;bad&lt;/i&gt;</b> is pending review: nothing rejected</p>"
     assert len(review_histories(studio_config.database, "<i>bad</i>")[second]) == 1
 
@@ -263,7 +265,7 @@ def test_accept_all_and_reject_all_take_only_as_many_pending_items_as_were_shown
     curation.build_set("fixes", f"{first}, {second}", "tester")
     curation.submit("fixes")
     shown = curation.pending_shown("fixes")
-    assert shown == ("fixes", 2) and curation.pending_shown(None) is None
+    assert (shown[0], shown[1].count) == ("fixes", 2) and curation.pending_shown(None) is None
     teammate = open_database(studio_config.database.url)
     try:
         add_items(teammate, "fixes", [third])
@@ -275,10 +277,47 @@ def test_accept_all_and_reject_all_take_only_as_many_pending_items_as_were_shown
         with pytest.raises(PendingChangedError, match=r"set 'fixes' has 3 item\(s\) pending review now, 2 when they were "
                                                       r"shown; nothing was marked (accepted|rejected): look at its items again"):
             click()
-    for stale in (None, ("other", 3)):
+    for stale in (None, ("other", shown[1])):
         with pytest.raises(EditError, match="accept all pending review of 'fixes': its items are not shown yet"):
             curation.accept_pending("fixes", "reviewer", stale)
     assert {row[0]: row[2] for row in curation.items("fixes")} == dict.fromkeys((first, second, third), "pending")
     assert review_histories(studio_config.database, "fixes") == {}  # nothing written
-    assert curation.pending_shown("fixes") == ("fixes", 3)
+    assert curation.pending_shown("fixes")[1].count == 3
     assert curation.reject_pending("fixes", "reviewer", "wrong room", curation.pending_shown("fixes")) == 3
+
+
+def test_accept_all_and_reject_all_refuse_other_pending_items_as_many_as_were_shown(studio_config):
+    """What the tab remembers is which items were pending review, not only how many: a teammate
+    (a second Database on the same SQLite file) accepting the one item shown pending and
+    submitting another leaves one pending, as shown, but accept all / reject all are refused
+    ("1 when they were shown, but other items"), nothing written; shown again, the click takes
+    the item now pending, and only it."""
+    from storage.corrections import PendingChangedError, review_histories, review_item, set_status
+    from storage.database import open_database
+
+    _edited(studio_config, ["a flight of stairs", "a lamp"])
+    curation = Curation(studio_config)
+    first, second = sorted(row[0] for row in curation.log_table())
+    curation.build_set("fixes", f"{first}, {second}", "tester")
+    curation.update_item("fixes", first, "submitted", None, "tester")  # first pending review, second a draft
+    shown = curation.pending_shown("fixes")
+    teammate = open_database(studio_config.database.url)
+    try:
+        review_item(teammate, "fixes", first, "accepted", "teammate")
+        set_status(teammate, "fixes", second, "submitted")
+    finally:
+        teammate.close()
+    for click in (lambda: curation.accept_pending("fixes", "reviewer", shown),
+                  lambda: curation.reject_pending("fixes", "reviewer", "wrong room", shown)):
+        with pytest.raises(PendingChangedError, match=r"set 'fixes' has 1 item\(s\) pending review now, 1 when they were "
+                                                      r"shown, but other items; nothing was marked (accepted|rejected): "
+                                                      r"look at its items again"):
+            click()
+    assert {row[0]: tuple(row[1:4]) for row in curation.items("fixes")} == {
+        first: ("submitted", "accepted", "teammate"), second: ("submitted", "pending", "")}  # nothing written
+    assert curation.pending_shown("fixes")[1].count == shown[1].count == 1
+    assert [e.reviewer for e in review_histories(studio_config.database, "fixes")[first]] == ["teammate"]
+    assert second not in review_histories(studio_config.database, "fixes")
+    assert curation.accept_pending("fixes", "reviewer", curation.pending_shown("fixes")) == 1
+    assert {row[0]: tuple(row[2:4]) for row in curation.items("fixes")} == {
+        first: ("accepted", "teammate"), second: ("accepted", "reviewer")}
