@@ -20,6 +20,10 @@ from core.textfiles import reveal_controls
 #: ``dark`` on <body> in its dark theme) give the cards, the instruction and the grey texts the
 #: theme's dark fills and subdued text. One selector per ``.dark`` rule: Gradio's CSS prefixer
 #: keeps ``.dark`` in front of only the first selector of a list (the others never match).
+#: Gradio's light code theme (the Code component's CodeMirror, e.g. the exported manifest) colours
+#: JSON's tokens 2.0-4.1:1 on white (strings and keys #d08770, numbers #88c0d0): in the light theme
+#: each token's text is painted in its own colour mixed with 45% black (its hue kept; every colour
+#: of that theme 4.8:1 or more), and in the dark theme, whose code colours pass, in its own colour.
 STYLE = """
 .ln-cards{display:flex;flex-wrap:wrap;gap:10px}
 .ln-card{width:200px;border:2px solid #d0d7de;border-radius:8px;padding:6px;background:#fff;font-size:13px}
@@ -49,6 +53,8 @@ code.ln-greedy{overflow-wrap:anywhere;white-space:pre-wrap}
 .dark .ln-textcard{background:var(--background-fill-primary);color:var(--body-text-color-subdued)}
 .dark .ln-details summary{color:var(--body-text-color-subdued)}.dark .ln-dir{color:var(--body-text-color-subdued)}
 .dark .ln-old{color:var(--body-text-color-subdued)}.dark .ln-true{color:#d2a8ff}
+.cm-line span{-webkit-text-fill-color:color-mix(in srgb,currentColor 55%,black)}
+.dark .cm-line span{-webkit-text-fill-color:currentColor}
 """
 
 

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import pytest
 
-from tests.studio.browser import axe_missing, axe_violations, choose, chromium, chromium_missing, new_page, open_episode_by_row
+from tests.studio.browser import (axe_missing, axe_violations, choose, chromium, chromium_missing, export_accepted_set, new_page,
+                                  open_episode_by_row)
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -85,7 +86,9 @@ def edit_and_rerun(page) -> None:
 def test_no_text_on_any_tab_falls_below_the_contrast_minimum_gradios_included(launched_studio, scheme):
     """The whole page, Gradio's components and footer included, on Browse, on Replay with an
     episode open (and its primary button hovered), after an edit and a re-run (the pending list's
-    struck-out caption, the badge), and on each later tab; in Gradio's light and dark themes."""
+    struck-out caption, the badge), on each later tab, and on Corrections again with that edit's set
+    exported (the bundle's file and its manifest in a Code component, JSON in syntax colours); in
+    Gradio's light and dark themes."""
     url, _ = launched_studio
     with chromium() as browser:
         page = new_page(browser, url, color_scheme=scheme)
@@ -103,6 +106,12 @@ def test_no_text_on_any_tab_falls_below_the_contrast_minimum_gradios_included(la
             page.get_by_role("tab", name=tab).click()
             page.wait_for_timeout(500)
             found[tab] = axe_violations(page, ["color-contrast"])
+        page.get_by_role("tab", name="Corrections").click()
+        export_accepted_set(page, "contrast-check")  # the re-run's edit, as a set built, accepted and exported
+        page.wait_for_function("() => document.querySelector('#export-manifest').innerText.includes('contrast-check')")
+        # its JSON in syntax colours: the highlighter's spans come after the text (axe ran before them once)
+        page.locator("#export-manifest .cm-line span").first.wait_for()
+        found["Corrections, a set exported"] = axe_violations(page, ["color-contrast"])
         assert contrast_failures(found) == {}
 
 
