@@ -133,6 +133,7 @@ def measure(url: str, reruns: int, shots: Path | None) -> dict[str, object]:
         if shots:
             page.get_by_role("tab", name="Corrections").click()
             export_accepted_set(page, "benchmark set")
+            page.locator("#export-manifest .cm-line span").first.wait_for()  # the manifest's syntax colours shown
             page.screenshot(path=str(shots / "studio-corrections.png"), full_page=True)
         results.update(rerun_p50_s=statistics.median(timings), rerun_p95_s=percentile(timings, 0.95),
                        rerun_mean_s=statistics.fmean(timings), reruns=len(timings))
