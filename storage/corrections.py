@@ -175,7 +175,7 @@ def ensure_set_in(session: Session, name: str, author: str, notes: str = "") -> 
 
 def add_items(db: Database, name: str, edit_ids: Iterable[int], status: str = "draft") -> int:
     """Add edits to a set (edits already in it are left as they are); returns how many were added."""
-    _check_value("status", status, ITEM_STATUSES)
+    check_value("status", status, ITEM_STATUSES)
     ids = list(edit_ids)  # once: a retried write runs again
     return db.write(lambda session: add_items_in(session, name, ids, status))
 
@@ -200,7 +200,8 @@ def add_items_in(session: Session, name: str, edit_ids: Sequence[int], status: s
     return len(new)
 
 
-def _check_value(field: str, value: str, allowed: tuple[str, ...]) -> None:
+def check_value(field: str, value: str, allowed: tuple[str, ...]) -> None:
+    """An `EditError` naming ``field`` when ``value`` is not one of ``allowed``."""
     if value not in allowed:
         raise EditError(f"{field} {value!r}: expected one of {', '.join(allowed)}")
 
@@ -217,7 +218,7 @@ def _item(session: Session, name: str, edit_id: int) -> CorrectionItemRow:
 def set_status(db: Database, name: str, edit_id: int, status: str) -> None:
     """Move an item to ``status`` (draft/submitted/discarded); back to draft, or to discarded,
     resets its review to pending (a review event records the reset when it had a verdict)."""
-    _check_value("status", status, ITEM_STATUSES)
+    check_value("status", status, ITEM_STATUSES)
     db.write(lambda session: set_status_in(session, name, edit_id, status))
 
 
@@ -251,20 +252,8 @@ def submit_set_in(session: Session, name: str) -> int:
 
 
 def review_item(db: Database, name: str, edit_id: int, review: str, reviewer: str, notes: str = "") -> None:
-    """Record a reviewer's verdict (accepted/rejected/pending) on a submitted item."""
-    _check_value("review", review, REVIEWS)
-    check_name(reviewer, "reviewer")
-
-    def write(session: Session) -> None:
-        item = _item(session, name, edit_id)
-        if item.status != "submitted":
-            raise EditError(f"edit {edit_id} in {name!r} is {item.status}; only submitted items can be reviewed")
-        item.review, item.reviewer, item.updated_at = review, reviewer, utcnow()
-        if notes:
-            item.notes = notes
-        session.add(ReviewEventRow(item_id=item.id, review=review, reviewer=reviewer, notes=notes))
-
-    db.write(write)
+    """Record a reviewer's verdict (accepted/rejected/pending) on a submitted item (`review_items` of one id)."""
+    review_items(db, name, review, [edit_id], reviewer, notes)
 
 
 def review_pending(db: Database, name: str, review: str, reviewer: str, notes: str = "",
@@ -278,7 +267,7 @@ def review_pending(db: Database, name: str, review: str, reviewer: str, notes: s
     when given), then their review events in one executemany, in edit order, at the same time as
     the items' ``updated_at``: the rows and events `review_item` item by item leaves, without its
     5-7 s for a set of 33,000 items."""
-    _check_value("review", review, REVIEWS)
+    check_value("review", review, REVIEWS)
     check_name(reviewer, "reviewer")
     return db.write(lambda session: review_pending_in(session, name, review, reviewer, notes, shown))
 
@@ -304,7 +293,7 @@ def pending_review(db: Database, name: str) -> PendingShown:
     (``group_concat`` / ``string_agg``, in no promised order: the digest sorts them), not as
     33,000 rows."""
     with db.read() as session:
-        joined = (func.group_concat(CorrectionItemRow.edit_id, ",") if session.get_bind().dialect.name == "sqlite"
+        joined = (func.group_concat(CorrectionItemRow.edit_id, ",") if db.dialect == "sqlite"
                   else func.string_agg(cast(CorrectionItemRow.edit_id, Text), ","))
         listed = session.scalar(select(joined).where(
             CorrectionItemRow.set_id == _set_row(session, name).id, CorrectionItemRow.status == "submitted",
@@ -331,7 +320,7 @@ def review_pending_in(session: Session, name: str, review: str, reviewer: str, n
     the digest of their edit ids), so an item any writer committed first counts; a refusal raises
     before the events, and the caller's transaction, rolled back, leaves nothing."""
     set_row = _set_row(session, name, lock=True)
-    values = {"review": review, "reviewer": reviewer, "updated_at": utcnow(), **({"notes": notes} if notes else {})}
+    values = _verdict_values(review, reviewer, notes)
     reviewed = sorted(session.execute(update(CorrectionItemRow).where(
         CorrectionItemRow.set_id == set_row.id, CorrectionItemRow.status == "submitted", CorrectionItemRow.review == "pending")
         .values(**values).returning(CorrectionItemRow.id, CorrectionItemRow.edit_id)
@@ -346,7 +335,7 @@ def review_pending_in(session: Session, name: str, review: str, reviewer: str, n
 def review_items(db: Database, name: str, review: str, edit_ids: Iterable[int], reviewer: str, notes: str = "") -> int:
     """Record ``review`` on the items of ``edit_ids`` in one transaction, all or none
     (`review_items_in`); returns how many ids were listed."""
-    _check_value("review", review, REVIEWS)
+    check_value("review", review, REVIEWS)
     check_name(reviewer, "reviewer")
     ids = list(edit_ids)  # once: a retried write runs again
     return db.write(lambda session: review_items_in(session, name, review, ids, reviewer, notes))
@@ -372,13 +361,18 @@ def review_items_in(session: Session, name: str, review: str, edit_ids: Sequence
             raise UnknownIdError(f"correction set {name!r} has no edit {edit_id}")
         if items[edit_id][1] != "submitted":
             raise EditError(f"edit {edit_id} in {name!r} is {items[edit_id][1]}; only submitted items can be reviewed")
-    values = {"review": review, "reviewer": reviewer, "updated_at": utcnow(), **({"notes": notes} if notes else {})}
+    values = _verdict_values(review, reviewer, notes)
     item_ids = [items[edit_id][0] for edit_id in ids]
     for start in range(0, len(item_ids), CHUNK):
         session.execute(update(CorrectionItemRow).where(CorrectionItemRow.id.in_(item_ids[start:start + CHUNK]))
                         .values(**values).execution_options(synchronize_session=False))
     _add_review_events(session, [items[edit_id][0] for edit_id in edit_ids], review, reviewer, notes, values["updated_at"])
     return len(edit_ids)
+
+
+def _verdict_values(review: str, reviewer: str, notes: str) -> dict[str, Any]:
+    """The item columns a verdict sets, one time for all its items (``notes`` only when given)."""
+    return {"review": review, "reviewer": reviewer, "updated_at": utcnow(), **({"notes": notes} if notes else {})}
 
 
 def _add_review_events(session: Session, item_ids: Sequence[int], review: str, reviewer: str, notes: str, at: datetime) -> None:

@@ -25,8 +25,9 @@ from app.studio.views import esc, shown_cells
 from core.errors import LangNavError, UnknownIdError
 from storage.browse import live_edit_ids, probes_among, set_names
 from storage.corrections import (
-    CorrectionItem, PendingChangedError, PendingShown, ReviewEvent, add_items, ensure_set, memberships, pending_review,
-    review_histories, review_items_in, review_pending, set_items, set_size, set_status_in, submit_set, verdict_trail,
+    CorrectionItem, PendingChangedError, PendingShown, ReviewEvent, add_items, check_value, ensure_set, memberships,
+    pending_review, review_histories, review_items_in, review_pending, set_items, set_size, set_status_in, submit_set,
+    verdict_trail,
 )
 from storage.edits import check_name, list_edits
 from storage.export import export_set
@@ -238,8 +239,8 @@ def _check_update(name: str, edit: int, status: str | None, review: str | None, 
     if not status and not review:
         raise EditError(f"update edit {edit} in {name!r}: choose a status or a review to give it")
     for field, value, allowed in (("status", status, ITEM_STATUSES), ("review", review, REVIEWS)):
-        if value and value not in allowed:
-            raise EditError(f"{field} {value!r}: expected one of {', '.join(allowed)}")
+        if value:
+            check_value(field, value, allowed)
     if review:
         check_name(reviewer, "reviewer")
     if review and status and status != "submitted":
