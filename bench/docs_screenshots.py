@@ -41,7 +41,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from bench.bench_studio import run_of  # noqa: E402
-from tests.studio.browser import chromium, choose, new_page, table_column  # noqa: E402
+from tests.studio.browser import chromium, choose, explain_step, new_page, table_column  # noqa: E402
 
 
 def episode_step(text: str) -> tuple[str, int]:
@@ -99,11 +99,7 @@ def ledger_shot(page, out: Path) -> None:
 
 def explain_shot(page, out: Path) -> None:
     """Run occlusion, token attributions and blame on the open step; save the full page."""
-    page.locator("#explain").click()
-    page.wait_for_function("() => document.querySelector('#cards').innerText.includes('Δlog p')")
-    page.locator("#attribute").click()
-    page.wait_for_function("() => { const a = document.querySelector('#attributions'); "
-                           "return a && a.innerText.includes('chose'); }")
+    explain_step(page)
     page.get_by_text("blame: which caption caused this failure?").click()
     page.locator("#blame").click()
     page.wait_for_function("() => document.querySelector('#blame-summary').innerText.includes('first wrong step')",

@@ -79,6 +79,16 @@ def open_episode_by_row(page, row: int = 0) -> None:
     page.locator("#cards .ln-card").first.wait_for()
 
 
+def explain_step(page) -> None:
+    """On the Replay tab: "explain (caption occlusion)" then "token attributions", waiting for each
+    result (the cards' Δlog p, the attributions' chosen answer and instruction)."""
+    page.locator("#explain").click()
+    page.wait_for_function("() => document.querySelector('#cards').innerText.includes('Δlog p')")
+    page.locator("#attribute").click()
+    page.wait_for_function("() => { const a = document.querySelector('#attributions'); "
+                           "return a && a.innerText.includes('chose') && a.innerText.includes('Instruction:'); }")
+
+
 def plot_series(page, elem_id: str) -> list[list[float]]:
     """The x values of every trace of a Plotly plot (by the gr.Plot elem_id)."""
     page.locator(f"#{elem_id} .js-plotly-plot .main-svg").first.wait_for()

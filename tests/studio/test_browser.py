@@ -17,7 +17,8 @@ from urllib.parse import quote
 import pytest
 
 from storage.edits import list_edits
-from tests.studio.browser import chromium, choose, new_page, open_episode_by_row, plot_series, skip_without_chromium, table_column
+from tests.studio.browser import (chromium, choose, explain_step, new_page, open_episode_by_row, plot_series, skip_without_chromium,
+                                  table_column)
 from tests.studio.conftest import HOSTILE, serve
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
@@ -63,11 +64,7 @@ def test_full_scenario_in_chromium(launched_studio, tmp_path):
         assert "a staircase going up to the landing" in page.locator("#pending").inner_text()
         assert page.locator("#history img, #episodes img, #pending img").count() == 0
 
-        page.locator("#explain").click()
-        page.wait_for_function("() => document.querySelector('#cards').innerText.includes('Δlog p')")
-        page.locator("#attribute").click()
-        page.wait_for_function("() => { const a = document.querySelector('#attributions'); "
-                               "return a && a.innerText.includes('chose') && a.innerText.includes('Instruction:'); }")
+        explain_step(page)
 
         page.locator("#rerun-from-here").click()
         page.locator("#rerollout-metrics table").wait_for()
