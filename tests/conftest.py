@@ -16,10 +16,16 @@ import os
 from pathlib import Path
 from typing import Any
 
-import pytest
-from hypothesis import settings
+# What .ci/run exports, for the README's plain `pytest` too, set here before any test module imports
+# huggingface_hub, transformers or gradio (each reads these once, at its import; `langnav`'s `main`
+# sets them only when first called): the Hub offline, no telemetry, no analytics.
+for _key, _value in (("HF_HUB_OFFLINE", "1"), ("HF_HUB_DISABLE_TELEMETRY", "1"), ("GRADIO_ANALYTICS_ENABLED", "False")):
+    os.environ.setdefault(_key, _value)
 
-from core.world import Dataset
+import pytest  # noqa: E402
+from hypothesis import settings  # noqa: E402
+
+from core.world import Dataset  # noqa: E402
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
