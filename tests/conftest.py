@@ -32,9 +32,18 @@ REPO_ROOT = Path(__file__).resolve().parent.parent
 # Hypothesis' default 200 ms deadline per example failed a property test whenever one example met
 # a pause of the process (a full collection of the suite's large heap, a starved CPU): "Unreliable
 # test timings" (FlakyFailure). No property here is about speed; the tests' own `settings` keep
-# their other choices and inherit this.
-settings.register_profile("langnav", deadline=None)
-settings.load_profile("langnav")
+# their other choices and inherit this. In CI (`CI`, which CI services set, or `LANGNAV_CI`, which
+# .ci/run exports, set and not "false"/"0"/"no") the examples are derandomized, with no example
+# database and each failure's reproduction blob printed, so that a CI failure fails again on the
+# next run and on any machine; a local run keeps exploring new examples. Both build on Hypothesis'
+# "default" profile, not on the one it loaded itself (its "ci" whenever a CI variable exists at all,
+# CI=false too).
+_HYPOTHESIS_DEFAULT = settings.get_profile("default")
+settings.register_profile("langnav", _HYPOTHESIS_DEFAULT, deadline=None)
+settings.register_profile("langnav-ci", _HYPOTHESIS_DEFAULT, deadline=None, derandomize=True, database=None,
+                          print_blob=True)
+IN_CI = any(os.environ.get(key, "").strip().lower() not in ("", "0", "false", "no") for key in ("CI", "LANGNAV_CI"))
+settings.load_profile("langnav-ci" if IN_CI else "langnav")
 R2R_ENV = "LANGNAV_R2R_DIR"
 
 
