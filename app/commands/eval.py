@@ -68,24 +68,29 @@ def _evaluate(args: argparse.Namespace) -> int:
     goals = dataset.has_goals(args.split)
     _check_goals_needed(args, goals)
     database = _record_database(args, dataset, instructions) if args.record else None
-    policy = _loaded_policy(args, dataset)
-    unmatchable = (warn_unmatchable(dataset, {e.scan for e, _ in instructions}, tokenizer=getattr(policy, "tokenizer", None))
-                   if args.policy == "lm" else 0)
-    # the bar only on a terminal: a log or a pipe then gets just the result or one error line
-    with progress(len(instructions), f"eval {policy.name}", enabled=sys.stderr.isatty()) as bar:
-        rollouts = run_rollouts(dataset, instructions, policy, captions, max_steps=args.max_steps, options=options,
-                                on_done=lambda _: bar.update(), on_step=DecisionReporter(bar))
-    metrics, intervals = _scores(dataset, args.split, rollouts) if goals else (None, None)
-    if args.out:
-        write_results(args.out, rollout_entries(rollouts))
-    run_id = _record(args, database, dataset, policy, rollouts, metrics, captions, options) if database else None
-    payload = {"policy": policy.name, "policy_config": _described(policy), "split": args.split, "data": str(dataset.root),
-               "metrics": metrics, "intervals": intervals, "out": str(args.out) if args.out else None, "run": run_id,
-               "true_captions": len(captions.overrides) if captions else None,
-               "prompt_options": options.as_dict(), "prompt_options_from": options_from,
-               "reading": reading_summary(rollouts), "has_goals": goals, "unmatchable_captions": unmatchable}
-    emit(payload, args.json, _summary_text(args, policy, payload, captions, options))
-    return 0
+    try:  # closed whatever fails (a missing view, a model that does not load), before `run` removes a file it made
+        policy = _loaded_policy(args, dataset)
+        unmatchable = (warn_unmatchable(dataset, {e.scan for e, _ in instructions},
+                                        tokenizer=getattr(policy, "tokenizer", None)) if args.policy == "lm" else 0)
+        # the bar only on a terminal: a log or a pipe then gets just the result or one error line
+        with progress(len(instructions), f"eval {policy.name}", enabled=sys.stderr.isatty()) as bar:
+            rollouts = run_rollouts(dataset, instructions, policy, captions, max_steps=args.max_steps, options=options,
+                                    on_done=lambda _: bar.update(), on_step=DecisionReporter(bar))
+        metrics, intervals = _scores(dataset, args.split, rollouts) if goals else (None, None)
+        if args.out:
+            write_results(args.out, rollout_entries(rollouts))
+        run_id = _record(args, database, dataset, policy, rollouts, metrics, captions, options) if database else None
+        payload = {"policy": policy.name, "policy_config": _described(policy), "split": args.split,
+                   "data": str(dataset.root), "metrics": metrics, "intervals": intervals,
+                   "out": str(args.out) if args.out else None, "run": run_id,
+                   "true_captions": len(captions.overrides) if captions else None,
+                   "prompt_options": options.as_dict(), "prompt_options_from": options_from,
+                   "reading": reading_summary(rollouts), "has_goals": goals, "unmatchable_captions": unmatchable}
+        emit(payload, args.json, _summary_text(args, policy, payload, captions, options))
+        return 0
+    finally:
+        if database is not None:
+            database.close()
 
 
 def _check_flags(args: argparse.Namespace) -> None:

@@ -8,6 +8,7 @@ import json
 from app.cli import main
 from storage.database import open_database
 from storage.runs import episode_steps, list_runs
+from tests.open_files import assert_none_open_under
 
 
 def test_eval_record_stores_the_run_and_its_decisions(synthetic_world, capsys, tmp_path):
@@ -150,10 +151,12 @@ def test_an_evaluation_that_fails_leaves_no_new_database_behind(synthetic_world,
     assert main([*argv, "--db", f"sqlite:///{folder / 'new.db'}"]) == 2
     assert "b.7: missing view" in capsys.readouterr().err
     assert sorted(p.name for p in folder.iterdir()) == []  # nor its -wal and -shm
+    assert_none_open_under(folder)  # closed before it was removed, not held open as a deleted file
     kept = open_database(f"sqlite:///{folder / 'kept.db'}")
     kept.close()
     assert main([*argv, "--db", f"sqlite:///{folder / 'kept.db'}"]) == 2
     assert (folder / "kept.db").is_file()
+    assert_none_open_under(folder)  # the failed command closed the database it kept
 
 
 def test_a_db_that_is_a_plain_path_names_the_flag_and_the_url_to_give(synthetic_world, capsys, tmp_path):
