@@ -17,10 +17,10 @@ def test_eval_record_stores_the_run_and_its_decisions(synthetic_world, capsys, t
     assert main(argv) == 0
     payload = json.loads(capsys.readouterr().out)
     assert not (tmp_path / "studio.db-wal").exists()  # the database was closed: its write-ahead log folded back in
-    db = open_database(url)
-    runs = list_runs(db)
+    with open_database(url) as db:
+        runs = list_runs(db)
+        steps = episode_steps(db, payload["run"], "1_0")
     assert [r.id for r in runs] == [payload["run"]]
-    steps = episode_steps(db, payload["run"], "1_0")
     assert steps and all("teacher_choice" in s for s in steps)
 
 

@@ -22,6 +22,7 @@ from app.commands.studio import parse_auth, parse_logins, prepare
 from core.errors import ConfigError
 from storage.database import open_database
 from storage.runs import list_runs
+from tests.open_files import assert_none_open_under
 from tests.storage.conftest import pg_server  # noqa: F401  (the throwaway PostgreSQL server; skips without one)
 from tests.studio.conftest import free_port, stop_client
 
@@ -44,6 +45,29 @@ def _home(tmp_path, monkeypatch):
     monkeypatch.delenv("LANGNAV_DATA", raising=False)
 
 
+@pytest.fixture(autouse=True)
+def _no_database_outlives_its_test(tmp_path):
+    """After each test (and every other fixture's teardown) no file of its ``tmp_path`` is still
+    open: every database it opened, itself or by `prepare`, was closed."""
+    yield
+    assert_none_open_under(tmp_path)
+
+
+@pytest.fixture
+def prepared():
+    """`prepare`, whose configs' databases are closed when the test ends, passed or failed."""
+    made = []
+
+    def run(args: argparse.Namespace):
+        config, launch = prepare(args)
+        made.append(config)
+        return config, launch
+
+    yield run
+    for config in made:
+        config.database.close()
+
+
 def _args(**overrides) -> argparse.Namespace:
     """`prepare`'s arguments as the parser gives them, on a free port (`prepare` refuses a port
     another server holds, and the default 7860 may be taken by a studio running on the machine)."""
@@ -54,52 +78,49 @@ def _args(**overrides) -> argparse.Namespace:
     return argparse.Namespace(**values)
 
 
-def test_prepare_evaluates_once_then_reuses_the_run(studio_world, model_dir, tmp_path, capsys):
+def test_prepare_evaluates_once_then_reuses_the_run(prepared, studio_world, model_dir, tmp_path, capsys):
     url = f"sqlite:///{tmp_path / 'cli.db'}"
     args = _args(data=str(studio_world.root), model=model_dir, db=url, split="val_seen")
-    config, launch = prepare(args)
+    config, launch = prepared(args)
     assert "evaluated now" in capsys.readouterr().err
     assert launch["server_name"] == "127.0.0.1" and launch["auth"] is None
-    again, _ = prepare(args)
+    again, _ = prepared(args)
     assert "reused" in capsys.readouterr().err
-    runs = list_runs(open_database(url))
+    with open_database(url) as db:
+        runs = list_runs(db)
     assert len(runs) == 1 and runs[0].split == "val_seen" and runs[0].decode == "score"
     assert runs[0].metrics["count"] == len(studio_world.dataset().instructions("val_seen"))
     assert config.author == "local" and config.launch_run == runs[0].id  # Browse opens on the run the studio reported
-    limited, _ = prepare(_args(data=str(studio_world.root), model=model_dir, db=url, split="val_seen", limit=2, author=" ann "))
+    limited, _ = prepared(_args(data=str(studio_world.root), model=model_dir, db=url, split="val_seen", limit=2, author=" ann "))
     assert limited.author == "ann"  # without logins, edits are logged under --author
-    assert len(list_runs(open_database(url))) == 2  # another limit is another run
-    for built in (config, again, limited):
-        built.database.close()
+    with open_database(url) as db:
+        assert len(list_runs(db)) == 2  # another limit is another run
 
 
-def test_a_studio_on_postgresql_without_auth_or_author_warns_whose_name_its_edits_get(studio_world, model_dir, pg_server,
-                                                                                    tmp_path, capsys):
+def test_a_studio_on_postgresql_without_auth_or_author_warns_whose_name_its_edits_get(prepared, studio_world, model_dir,
+                                                                                    pg_server, tmp_path, capsys):
     """Two studios started without --auth and --author on one shared database both logged every
     edit as 'local', unannounced: on a database others can share (not SQLite) the launch says so
     and how to name yourself; with --author or logins, or on SQLite, it says nothing."""
     url = pg_server.create_database()
-    config, _ = prepare(_args(data=str(studio_world.root), model=model_dir, db=url, split="val_seen", author=None))
+    config, _ = prepared(_args(data=str(studio_world.root), model=model_dir, db=url, split="val_seen", author=None))
     warning = ("studio: warning: no --auth and no --author: edits on this shared postgresql database are logged as 'local', "
                "as every other studio started so logs them; name yourself with --author NAME (or give logins with --auth USER:PASS)")
     assert warning in capsys.readouterr().err.splitlines() and config.author == "local"
-    config.database.close()
     sqlite = f"sqlite:///{tmp_path / 'own.db'}"
     for named in ({"author": "ann"}, {"author": None, "auth": ["ann:pw"]}, {"author": None, "db": sqlite}):
-        again, _ = prepare(_args(data=str(studio_world.root), model=model_dir, split="val_seen", **{"db": url, **named}))
+        again, _ = prepared(_args(data=str(studio_world.root), model=model_dir, split="val_seen", **{"db": url, **named}))
         assert "no --auth and no --author" not in capsys.readouterr().err
-        again.database.close()
 
 
-def test_a_limit_past_the_split_says_the_studio_shows_all_of_it(studio_world, model_dir, tmp_path, capsys):
+def test_a_limit_past_the_split_says_the_studio_shows_all_of_it(prepared, studio_world, model_dir, tmp_path, capsys):
     url = f"sqlite:///{tmp_path / 'cli.db'}"
     count = len(studio_world.dataset().instructions("val_seen"))
-    config, _ = prepare(_args(data=str(studio_world.root), model=model_dir, db=url, split="val_seen", limit=count + 90))
+    config, _ = prepared(_args(data=str(studio_world.root), model=model_dir, db=url, split="val_seen", limit=count + 90))
     assert f"studio: note: --limit {count + 90} is past val_seen's {count} instructions: all of them\n" in capsys.readouterr().err
-    config.database.close()
 
 
-def test_a_launch_with_max_steps_opens_the_capped_run_eval_stored(studio_world, model_dir, tmp_path, capsys):
+def test_a_launch_with_max_steps_opens_the_capped_run_eval_stored(prepared, studio_world, model_dir, tmp_path, capsys):
     """helper-50's find with a 7B model (minutes per decision): the studio re-evaluated the split
     under the default 15 steps although `eval --max-steps 2 --record` had stored that run, and had
     no way to ask for the capped one."""
@@ -108,28 +129,26 @@ def test_a_launch_with_max_steps_opens_the_capped_run_eval_stored(studio_world, 
                  str(model_dir), "--decode", "score", "--limit", "2", "--max-steps", "2", "--record", "--db", url,
                  "--json"]) == 0
     capped = json.loads(capsys.readouterr().out)["run"]
-    config, _ = prepare(_args(data=str(studio_world.root), model=model_dir, db=url, split="val_seen", limit=2, max_steps=2))
+    config, _ = prepared(_args(data=str(studio_world.root), model=model_dir, db=url, split="val_seen", limit=2, max_steps=2))
     assert f"run {capped} (reused" in capsys.readouterr().err and config.launch_run == capped
-    plain, _ = prepare(_args(data=str(studio_world.root), model=model_dir, db=url, split="val_seen", limit=2))
+    plain, _ = prepared(_args(data=str(studio_world.root), model=model_dir, db=url, split="val_seen", limit=2))
     assert "evaluated now" in capsys.readouterr().err and plain.launch_run != capped
-    again, _ = prepare(_args(data=str(studio_world.root), model=model_dir, db=url, split="val_seen", limit=2, max_steps=2))
+    again, _ = prepared(_args(data=str(studio_world.root), model=model_dir, db=url, split="val_seen", limit=2, max_steps=2))
     assert again.launch_run == capped  # the plain run is not taken for the capped one either
     with pytest.raises(ConfigError, match="--max-steps"):
-        prepare(_args(data=str(studio_world.root), model=model_dir, db=url, max_steps=0))
-    for built in (config, plain, again):
-        built.database.close()
+        prepared(_args(data=str(studio_world.root), model=model_dir, db=url, max_steps=0))
 
 
-def test_the_shipped_model_on_real_data_is_introduced_as_the_sim_to_real_gap(r2r_dir, studio_world, model_dir, tmp_path,
-                                                                              capsys):
+def test_the_shipped_model_on_real_data_is_introduced_as_the_sim_to_real_gap(prepared, r2r_dir, studio_world, model_dir,
+                                                                              tmp_path, capsys):
     url = f"sqlite:///{tmp_path / 'cli.db'}"
-    prepare(_args(data=str(r2r_dir), db=url, split="val_seen", limit=1))
+    prepared(_args(data=str(r2r_dir), db=url, split="val_seen", limit=1))
     assert "the shipped model knows only the procedural world; on real data it fails" in capsys.readouterr().err
-    prepare(_args(data=str(studio_world.root), model=model_dir, db=url, split="val_seen"))  # a model of one's own
+    prepared(_args(data=str(studio_world.root), model=model_dir, db=url, split="val_seen"))  # a model of one's own
     assert "the shipped model" not in capsys.readouterr().err
     copy = tmp_path / "copied-model"
     shutil.copytree(REPO / "assets" / "default_model", copy)  # the shipped weights under another name: still told
-    prepare(_args(data=str(r2r_dir), model=copy, db=url, split="val_seen", limit=1))
+    prepared(_args(data=str(r2r_dir), model=copy, db=url, split="val_seen", limit=1))
     assert "the shipped model knows only the procedural world" in capsys.readouterr().err
 
 
@@ -260,7 +279,8 @@ def test_served_process_with_auth_on_localhost(studio_world, model_dir, tmp_path
         clients.append(api)
         table, _, _ = api.predict(None, "all", "", "", False, "instr_id", False, api_name="/browse")
         assert table["data"] == []  # no run chosen in the call: nothing listed
-        run_id = list_runs(open_database(f"sqlite:///{tmp_path / 'home' / 'studio.db'}"))[0].id
+        with open_database(f"sqlite:///{tmp_path / 'home' / 'studio.db'}") as db:
+            run_id = list_runs(db)[0].id
         table, _, _ = api.predict(run_id, "all", "", "", False, "instr_id", False, api_name="/browse")
         assert len(table["data"]) == len(studio_world.dataset().instructions("val_seen"))
         api.predict(run_id, "1_0", api_name="/open_episode")
@@ -271,7 +291,8 @@ def test_served_process_with_auth_on_localhost(studio_world, model_dir, tmp_path
         clients.append(bob)
         bob.predict(run_id, "1_0", api_name="/open_episode")
         bob.predict(0, "bob's edit", "probe", api_name="/apply_edit")  # a probe of the same view: its own chain
-        edits = list_edits(open_database(f"sqlite:///{tmp_path / 'home' / 'studio.db'}"))
+        with open_database(f"sqlite:///{tmp_path / 'home' / 'studio.db'}") as db:
+            edits = list_edits(db)
         assert {e.new_text: e.author for e in edits} == {"logged in edit": "alice", "bob's edit": "bob"}  # each under their login
     finally:
         process.terminate()
@@ -281,9 +302,9 @@ def test_served_process_with_auth_on_localhost(studio_world, model_dir, tmp_path
 
 
 @pytest.mark.slow
-def test_fresh_home_builds_the_embedded_world_then_reuses_it(model_dir, tmp_path, capsys):
+def test_fresh_home_builds_the_embedded_world_then_reuses_it(prepared, model_dir, tmp_path, capsys):
     args = _args(model=model_dir, limit=3)
-    config, _ = prepare(args)
+    config, _ = prepared(args)
     world = tmp_path / "home" / "world"
     assert config.dataset.root == world and (world / "world.json").is_file()
     assert "val_unseen" in config.dataset.splits()
@@ -291,14 +312,12 @@ def test_fresh_home_builds_the_embedded_world_then_reuses_it(model_dir, tmp_path
     assert [(r.split, r.metrics["count"]) for r in runs] == [("val_unseen", 3)]
     assert "evaluated now" in capsys.readouterr().err
     stamp = (world / "world.json").stat().st_mtime_ns
-    again, _ = prepare(args)
+    again, _ = prepared(args)
     assert (world / "world.json").stat().st_mtime_ns == stamp  # the world is reused, not rebuilt
     assert "reused" in capsys.readouterr().err and len(list_runs(again.database)) == 1
-    config.database.close()
-    again.database.close()
 
 
-def test_images_dir_puts_pictures_on_the_cards(studio_world, model_dir, tmp_path):
+def test_images_dir_puts_pictures_on_the_cards(prepared, studio_world, model_dir, tmp_path):
     from PIL import Image
 
     from app.studio.callbacks import Studio
@@ -309,22 +328,19 @@ def test_images_dir_puts_pictures_on_the_cards(studio_world, model_dir, tmp_path
     pictures.mkdir(parents=True)
     for view in range(36):  # every view of the start viewpoint "e" of episode 1 (step 1 shows e's candidates)
         Image.new("RGB", (64, 48), (view * 7, 90, 200)).save(pictures / f"e_{view}.png")
-    config, _ = prepare(_args(data=str(studio_world.root), model=model_dir, db=f"sqlite:///{tmp_path / 'cli.db'}",
-                              split="val_seen", images_dir=tmp_path / "pics"))
-    try:
-        assert isinstance(config.images, DirectoryImages)
-        studio = Studio(config)
-        run_id = studio.runs()[0][1]
-        session = studio.open(Session(), run_id, "1_0")
-        context, _ = studio._context(session)  # noqa: SLF001
-        html = studio.screen(session).cards_html
-        assert context.observation.viewpoint == "e"
-        assert html.count('src="data:image/jpeg;base64,') == len(context.panorama.candidates) > 0
-    finally:
-        config.database.close()
+    config, _ = prepared(_args(data=str(studio_world.root), model=model_dir, db=f"sqlite:///{tmp_path / 'cli.db'}",
+                               split="val_seen", images_dir=tmp_path / "pics"))
+    assert isinstance(config.images, DirectoryImages)
+    studio = Studio(config)
+    run_id = studio.runs()[0][1]
+    session = studio.open(Session(), run_id, "1_0")
+    context, _ = studio._context(session)  # noqa: SLF001
+    html = studio.screen(session).cards_html
+    assert context.observation.viewpoint == "e"
+    assert html.count('src="data:image/jpeg;base64,') == len(context.panorama.candidates) > 0
 
 
-def test_an_images_dir_of_another_layout_is_warned_about(studio_world, model_dir, tmp_path, capsys):
+def test_an_images_dir_of_another_layout_is_warned_about(prepared, studio_world, model_dir, tmp_path, capsys):
     """``--images-dir`` pointing at pictures named otherwise (Matterport's skybox files, another
     scan's folder) launched without a word, every view a caption card; now a warning names the
     folder and the layout looked for, and a folder of the right layout gets none."""
@@ -337,12 +353,10 @@ def test_an_images_dir_of_another_layout_is_warned_about(studio_world, model_dir
     Image.new("RGB", (8, 8)).save(pictures / "other" / "e_0.png")
     args = _args(data=str(studio_world.root), model=model_dir, db=f"sqlite:///{tmp_path / 'cli.db'}", split="val_seen",
                  images_dir=pictures)
-    config, _ = prepare(args)
-    config.database.close()
+    prepared(args)
     err = capsys.readouterr().err
     assert (f"studio: warning: --images-dir {pictures} holds no picture of the 1 scan(s) shown (looked for "
             f"{pictures / studio_world.SCAN}/VIEWPOINT_VIEW with .jpg, .jpeg, .png, .webp, .tif or .tiff (in any case), VIEW 0..35)") in err, err
     Image.new("RGB", (8, 8)).save(pictures / studio_world.SCAN / "e_35.jpg")
-    config, _ = prepare(args)
-    config.database.close()
+    prepared(args)
     assert "--images-dir" not in capsys.readouterr().err
