@@ -230,6 +230,7 @@ class CaptionEditRow(Base):
         _one_of("caption_edits", "scope", SCOPES),
         _one_of("caption_edits", "action", ACTIONS),
         Index("ix_caption_edits_view", "dataset_id", "scan", "viewpoint", "view"),
+        Index("ix_caption_edits_dataset_id", "dataset_id", "id"),  # `storage.chains.ChainLog`'s count of a dataset's events (0007)
         Index("ix_caption_edits_author_id", "author", "id"),
         Index("ix_caption_edits_decision", "decision_id"),
         Index("uq_caption_edits_parent", "parent_id", unique=True,

@@ -457,3 +457,35 @@ def test_upgrading_a_populated_database_gives_earlier_sweeps_an_empty_config(rec
     assert stored[earlier].config == {} and stored[earlier].rules == ("drop-details",)
     assert stored[earlier].episodes == ({"instr_id": "x"},)
     assert stored[later].config == {"model": "/m", "dtype": "bfloat16"}
+
+
+def test_a_database_at_0006_opened_again_gets_the_edit_logs_dataset_index_and_keeps_its_events(recorded):
+    """0007 adds ``ix_caption_edits_dataset_id`` (dataset, id: what `storage.chains.ChainLog`
+    counts a dataset's events by); going back to 0006 drops it and keeps the events, and `open_database` on that
+    database (what every command does) upgrades it to the head with the index and the same events."""
+    from alembic import command
+
+    from storage import record_edit
+    from storage.browse import rows_key
+    from storage.database import alembic_config
+
+    db, dataset, run_id = recorded
+    edit = record_edit(db, dataset, "synth01", "a", 12, "a wooden table", scope="correction", author="ann")
+    key = rows_key(db, run_id)
+
+    def indexes(database) -> set[str]:
+        return {index["name"] for index in inspect(database.engine).get_indexes("caption_edits")}
+
+    assert "ix_caption_edits_dataset_id" in indexes(db)
+    config = alembic_config(db)
+    with db.engine.execution_options(langnav_write=True).begin() as connection:
+        config.attributes["connection"] = connection
+        command.downgrade(config, "0006_sweep_config")
+    assert current_revision(db) == "0006_sweep_config" and "ix_caption_edits_dataset_id" not in indexes(db)
+    url = db.engine.url.render_as_string(hide_password=False)
+    reopened = open_database(url)
+    try:
+        assert current_revision(reopened) == head_revision() and "ix_caption_edits_dataset_id" in indexes(reopened)
+        assert rows_key(reopened, run_id) == key and key[2:4] == (1, edit.id)
+    finally:
+        reopened.close()
