@@ -104,7 +104,10 @@ def rows_key(db: Database, run_id: int) -> tuple[int, ...]:
     edit marks read the whole edit log, seconds on 100,000 edits, where a sort or a keystroke
     changes nothing). The count changes the key for an event committed below the newest id
     (PostgreSQL hands ids out before commit); an edit of another dataset changes it too (the rows
-    are built again, the same)."""
+    are built again, the same: `edit_marks` reads the run's dataset's events only). Counting only
+    the run's dataset's events (``ix_caption_edits_dataset_id``) walks as many index entries where
+    one dataset holds the log, and on SQLite it is slower than ``count(*)``'s count of b-tree
+    cells (14 against 2.4 ms for the key at 100,000 edits)."""
     episodes = select(func.count(EpisodeResultRow.id), func.max(EpisodeResultRow.id)).where(EpisodeResultRow.run_id == run_id)
     with db.read() as session:
         get_run(session, run_id)

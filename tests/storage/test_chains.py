@@ -6,10 +6,13 @@ from __future__ import annotations
 
 from sqlalchemy import func, select
 
-from storage import episode_steps, record_edit, undo_edit
+from core.eval import run_rollouts, score_rollouts
+from core.policy import RandomPolicy
+from storage import ModelInfo, episode_steps, record_edit, record_run, undo_edit
 from storage.browse import edit_marks, rows_key, run_episodes, view_offerings
 from storage.chains import ChainLog
 from storage.schema import CORRECTION_CHAIN, CaptionEditRow, RunRow, probe_chain
+from tests.conftest import SyntheticWorld
 
 
 def _whole_log(db, dataset_id):
@@ -99,7 +102,7 @@ def test_view_offerings_are_the_episodes_whose_steps_offer_each_view(recorded):
 def test_rows_key_changes_with_every_event_logged_also_one_committed_below_the_newest(recorded):
     """`rows_key` (what the studio keeps Browse's rows by) is the same between calls while nothing
     is logged, and changes after an edit, an undo, and an event that commits an id below the
-    newest one already read (PostgreSQL's late commit), whichever dataset it is of."""
+    newest one already read (PostgreSQL's late commit)."""
     db, dataset, run_id = recorded
     keys = [rows_key(db, run_id)]
     assert rows_key(db, run_id) == keys[-1]
@@ -118,6 +121,32 @@ def test_rows_key_changes_with_every_event_logged_also_one_committed_below_the_n
     insert(edit.id + 5, 14)  # committed after id edit.id + 10 was read
     keys.append(rows_key(db, run_id))
     assert len(set(keys)) == len(keys) and rows_key(db, run_id) == keys[-1]
+
+
+def test_another_datasets_edits_leave_the_runs_edit_marks_as_they_are(recorded, tmp_path):
+    """A database may hold runs of several datasets: another dataset's correction of the same
+    scan, viewpoint and view, its probe on a decision of its own run and that probe's undo leave
+    the run's `edit_marks` as they are (they read the run's dataset's chains and the edits made on
+    the run's decisions; an edit on a decision is of that decision's dataset); the same correction
+    on the run's dataset marks its episodes. `rows_key` changes for both (the whole log's count)."""
+    db, dataset, run_id = recorded
+    world = SyntheticWorld(tmp_path / "other").write()
+    annotations = world.load("annotations/R2R_val_seen.json")
+    annotations[0]["instructions"][0] = "Another dataset's words."
+    world.save("annotations/R2R_val_seen.json", annotations)
+    other = world.dataset()
+    rollouts = run_rollouts(other, other.instructions("val_seen"), RandomPolicy(3))
+    other_run = record_run(db, other, ModelInfo("random"), "val_seen", "greedy", rollouts, score_rollouts(other, "val_seen", rollouts)[0])
+    assert _dataset_id(db, other_run) != _dataset_id(db, run_id)
+    before, key = edit_marks(db, run_id, ChainLog()), rows_key(db, run_id)
+    decision = episode_steps(db, other_run, "1_1")[0]
+    record_edit(db, other, "synth01", "a", 12, "a wooden table", scope="correction", author="ann")
+    probe = record_edit(db, other, "synth01", decision["viewpoint"], decision["candidates"][0]["view"], "a lamp",
+                        scope="probe", author="ann", decision_id=decision["id"])
+    undo_edit(db, probe.id, author="ann")
+    assert edit_marks(db, run_id, ChainLog()) == before and rows_key(db, run_id) != key
+    record_edit(db, dataset, "synth01", "a", 12, "a wooden table", scope="correction", author="ann")
+    assert edit_marks(db, run_id, ChainLog()).corrected and not before.corrected
 
 
 def test_edit_marks_name_the_episodes_edits_were_made_on_once_however_many_edits_each_decision_has(recorded):
