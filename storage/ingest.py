@@ -150,7 +150,6 @@ class Importer:
     def _record(self, session: Session, dataset: Dataset, record: dict[str, Any]) -> tuple[int, int]:
         dataset_id = ensure_dataset(session, dataset).id
         decision_id = self._decision(session, dataset_id, record) if record.get("decision") else None
-        set_row = self._set(session, self.set_name or record["set"], record["author"])
         added = skipped = 0
         edit_ids = []
         for edit in record["edits"]:
@@ -162,7 +161,9 @@ class Importer:
             else:
                 skipped += 1
             edit_ids.append(existing.id)
-            self._item(session, set_row.id, existing.id, edit)
+        set_row = self._set(session, self.set_name or record["set"], record["author"])  # locked after the edits, as blame's fixes
+        for edit_id, edit in zip(edit_ids, record["edits"]):
+            self._item(session, set_row.id, edit_id, edit)
         if decision_id is not None and record.get("flipped") is not None:
             self._counterfactual(session, decision_id, edit_ids, record, added)
         return added, skipped
@@ -227,7 +228,11 @@ class Importer:
         return row
 
     def _set(self, session: Session, name: str, author: str) -> CorrectionSetRow:
-        row = session.scalar(select(CorrectionSetRow).where(CorrectionSetRow.name == name))
+        """The set called ``name``, made when there is none. Its row is locked until the record's
+        transaction ends, as every writer of a set's items locks it (`storage.corrections._set_row`):
+        on PostgreSQL an add of the same edit then waits for the import's items instead of meeting
+        them uncommitted in the unique index (a unique violation once the import commits)."""
+        row = session.scalar(select(CorrectionSetRow).where(CorrectionSetRow.name == name).with_for_update(key_share=True))
         if row is None:
             from storage.corrections import check_new_set_name
 

@@ -170,3 +170,67 @@ def test_two_adds_of_one_edit_racing_on_postgresql_add_it_once_without_an_error(
     assert sorted(added) == [0, 1]
     assert [item.edit.id for item in set_items(ann, "race")] == [edit_id]
     ann.close(), bob.close()
+
+
+def _wait_for_a_lock_wait(url: str, seconds: float = 20.0) -> bool:
+    """True once a backend of ``url``'s database waits on a lock (PostgreSQL's ``pg_stat_activity``)."""
+    import time
+
+    from sqlalchemy import text
+
+    watch = open_database(url, migrate=False)
+    try:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            with watch.read() as session:
+                if session.scalar(text("SELECT count(*) FROM pg_stat_activity WHERE wait_event_type = 'Lock' "
+                                       "AND datname = current_database()")):
+                    return True
+            time.sleep(0.02)
+        return False
+    finally:
+        watch.close()
+
+
+def test_an_import_racing_an_add_of_its_edit_to_its_set_on_postgresql_adds_it_once_without_an_error(
+        pg_server, synthetic_world, tmp_path):
+    """Bob adds an edit to a set while an import (``langnav import --set``) has inserted that
+    edit's item and not committed: the import locks the set's row as every writer of its items
+    does (`storage.corrections._set_row`), so Bob's add waits for the import's commit and finds
+    the item there, instead of meeting its uncommitted row in the unique index and failing with
+    the driver's unique violation once the import commits."""
+    import threading
+
+    from sqlalchemy import event
+
+    from storage import add_items, create_set, set_items, submit_set
+    from storage.export import export_set
+    from storage.ingest import import_records
+
+    url = pg_server.create_database()
+    ann, edit_id = _one_edit_set(url, synthetic_world.dataset(), "source", submitted=True)
+    export_set(ann, "source", tmp_path / "out", include_pending=True)
+    create_set(ann, "race", "bob")
+    bob = open_database(url)
+    outcome: list = []
+
+    def bobs_add() -> None:
+        try:
+            outcome.append(add_items(bob, "race", [edit_id]))
+        except Exception as exc:  # noqa: BLE001 (what Bob's page would have shown)
+            outcome.append(exc)
+
+    theirs = threading.Thread(target=bobs_add)
+
+    def bob_adds_before_the_import_commits(connection, cursor, statement, *_):
+        if not theirs.is_alive() and not outcome and statement.lstrip().upper().startswith("INSERT INTO CORRECTION_ITEMS"):
+            theirs.start()
+            assert _wait_for_a_lock_wait(url)  # Bob's add waits on this transaction (the set's row, or the item)
+
+    event.listen(ann.engine, "after_cursor_execute", bob_adds_before_the_import_commits)
+    assert import_records(ann, tmp_path / "out" / "records.jsonl", set_name="race")["records"] == 1
+    theirs.join(30)
+    assert outcome == [0]
+    assert [item.edit.id for item in set_items(ann, "race")] == [edit_id]
+    submit_set(bob, "race")
+    ann.close(), bob.close()
