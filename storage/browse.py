@@ -14,7 +14,7 @@ from core.counterfactual.comparison import RunComparison, compare_runs
 from core.errors import LangNavError
 from core.eval.browse import OfferedCaptions
 from core.eval.rollout import EpisodeRollout, StepResult
-from storage.chains import ChainLog
+from storage.chains import ChainLog, EditCount
 from storage.database import Database
 from storage.runs import _SUMMARY_COLUMNS, EpisodeSummary, episode_row, get_run
 from storage.schema import CORRECTION_CHAIN, CaptionEditRow, CorrectionSetRow, EpisodeResultRow, StepDecisionRow
@@ -94,7 +94,7 @@ def _decisions_key(session: Session, run_id: int) -> tuple[int, int]:
     return int(count or 0), int(newest or 0)
 
 
-def rows_key(db: Database, run_id: int) -> tuple[int, ...]:
+def rows_key(db: Database, run_id: int, edits: EditCount | None = None) -> tuple[int, ...]:
     """What a run's browse rows are read from, in a few index lookups: (count, newest id) of its
     episodes, of its decisions (`decisions_key`) and of the whole edit log (every dataset's: a
     table's ``count(*)`` and ``max(id)`` come from its b-trees without reading the rows). These
@@ -107,12 +107,16 @@ def rows_key(db: Database, run_id: int) -> tuple[int, ...]:
     are built again, the same: `edit_marks` reads the run's dataset's events only). Counting only
     the run's dataset's events (``ix_caption_edits_dataset_id``) walks as many index entries where
     one dataset holds the log, and on SQLite it is slower than ``count(*)``'s count of b-tree
-    cells (14 against 2.4 ms for the key at 100,000 edits)."""
+    cells (14 against 2.4 ms for the key at 100,000 edits). With ``edits`` (kept by the caller) the
+    edit log's two numbers are `storage.chains.EditCount`'s: the same, read from the ids logged
+    since its last call instead of a count of the whole log."""
     episodes = select(func.count(EpisodeResultRow.id), func.max(EpisodeResultRow.id)).where(EpisodeResultRow.run_id == run_id)
     with db.read() as session:
         get_run(session, run_id)
-        counts = [*session.execute(episodes).one(), session.scalar(select(func.count()).select_from(CaptionEditRow)),
-                  session.scalar(select(func.max(CaptionEditRow.id)))]  # two statements: together they scan the table
+        logged = edits.key(session) if edits is not None else (
+            session.scalar(select(func.count()).select_from(CaptionEditRow)),
+            session.scalar(select(func.max(CaptionEditRow.id))))  # two statements: together they scan the table
+        counts = [*session.execute(episodes).one(), *logged]
         return (*(int(n or 0) for n in counts), *_decisions_key(session, run_id))
 
 

@@ -86,3 +86,55 @@ def _brought_up_to_date(session: Session, dataset_id: int, fold: ChainFold) -> C
         rows = session.execute(select(*EVENT_COLUMNS).where(mine, CaptionEditRow.id <= bound).order_by(CaptionEditRow.id)).all()
     fold.add(rows)
     return fold
+
+
+class EditCount:
+    """(how many events the edit log holds, the newest one's id), kept between calls: a call reads
+    only the ids above the newest seen and the ids below it that were missing. An id turns up
+    below the newest only where it was missing: PostgreSQL hands ids out before commit (a
+    transaction commits a lower id after a higher one was read), a rolled-back id stays
+    missing, and the log only grows. So the answer is the whole log's
+    ``count(*)`` and ``max(id)`` as the reads saw them. The first call counts the log, and reads
+    its ids only when some are missing. A log with more than `MAX_GAPS` missing ids is counted
+    (``count(*)``) on every call instead. Safe to share between threads."""
+
+    MAX_GAPS = 5_000
+
+    def __init__(self):
+        self.count = self.newest = 0
+        self._started = False
+        self._gaps: set[int] | None = set()  # None: too many, counted each time
+        self._lock = threading.Lock()
+
+    def key(self, session: Session) -> tuple[int, int]:
+        """(count, newest id) of the whole edit log as ``session`` reads it."""
+        with self._lock:
+            if self._gaps is not None:
+                self._update(session)
+            if self._gaps is None:
+                return (int(session.scalar(select(func.count()).select_from(CaptionEditRow)) or 0),
+                        int(session.scalar(select(func.max(CaptionEditRow.id))) or 0))
+            return self.count, self.newest
+
+    def _update(self, session: Session) -> None:
+        from storage.undos import CHUNK
+
+        if not self._started:  # the first call: ids 1 to the newest, all present, need no read of them
+            self._started = True
+            count = int(session.scalar(select(func.count()).select_from(CaptionEditRow)) or 0)
+            newest = int(session.scalar(select(func.max(CaptionEditRow.id))) or 0)
+            if count == newest:
+                self.count = self.newest = newest
+        ids = session.scalars(select(CaptionEditRow.id).where(CaptionEditRow.id > self.newest).order_by(CaptionEditRow.id)).all()
+        gaps = sorted(self._gaps)
+        found = [i for start in range(0, len(gaps), CHUNK) for i in session.scalars(
+            select(CaptionEditRow.id).where(CaptionEditRow.id.in_(gaps[start:start + CHUNK])))]
+        top = ids[-1] if ids else self.newest
+        if len(self._gaps) + (top - self.newest - len(ids)) > self.MAX_GAPS:
+            self._gaps = None
+            return
+        present = set(ids)
+        self._gaps.difference_update(found)
+        self._gaps.update(i for i in range(self.newest + 1, top) if i not in present)
+        self.count += len(ids) + len(found)
+        self.newest = top

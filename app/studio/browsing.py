@@ -20,7 +20,7 @@ from core.eval.browse import (
     sr_interval_of,
 )
 from storage.browse import DecisionStats, decision_stats, edit_marks, offered_captions, rows_key, run_episodes, view_offerings
-from storage.chains import ChainLog
+from storage.chains import ChainLog, EditCount
 from storage.provenance import fingerprints
 from storage.runs import list_runs
 
@@ -38,6 +38,7 @@ class BrowseCallbacks:
         #: slices' SR intervals (a bootstrap: ~20 ms at 1,021 episodes) by what each depends on (sorts, re-renders reuse them)
         self._sr_interval = functools.lru_cache(maxsize=64)(sr_interval_of)
         self._chains = ChainLog()  # the edit log's fold, brought up to date by each rebuild of the rows
+        self._edit_count = EditCount()  # the edit log's count and newest id, for the rows key of every Browse call
 
     def runs(self) -> list[tuple[str, int]]:
         """Dropdown choices (label, run id) of the runs made on the studio's dataset, newest
@@ -59,7 +60,7 @@ class BrowseCallbacks:
         if run_id is None:
             return []
         split = self._run(run_id).split
-        return list(self._rows(int(run_id), split, rows_key(self.db, int(run_id))))
+        return list(self._rows(int(run_id), split, rows_key(self.db, int(run_id), self._edit_count)))
 
     def _rows_of_run(self, run_id: int, split: str, key: tuple[int, ...]) -> tuple[EpisodeRow, ...]:
         """`episode_rows` built afresh; cached by (run, split, `storage.browse.rows_key`): what they

@@ -4,13 +4,14 @@ commits below the newest one it has folded."""
 
 from __future__ import annotations
 
+import pytest
 from sqlalchemy import func, select
 
 from core.eval import run_rollouts, score_rollouts
 from core.policy import RandomPolicy
 from storage import ModelInfo, episode_steps, record_edit, record_run, undo_edit
 from storage.browse import edit_marks, rows_key, run_episodes, view_offerings
-from storage.chains import ChainLog
+from storage.chains import ChainLog, EditCount
 from storage.schema import CORRECTION_CHAIN, CaptionEditRow, RunRow, probe_chain
 from tests.conftest import SyntheticWorld
 
@@ -102,14 +103,21 @@ def test_view_offerings_are_the_episodes_whose_steps_offer_each_view(recorded):
 def test_rows_key_changes_with_every_event_logged_also_one_committed_below_the_newest(recorded):
     """`rows_key` (what the studio keeps Browse's rows by) is the same between calls while nothing
     is logged, and changes after an edit, an undo, and an event that commits an id below the
-    newest one already read (PostgreSQL's late commit)."""
+    newest one already read (PostgreSQL's late commit); a kept `EditCount` gives the same keys."""
     db, dataset, run_id = recorded
-    keys = [rows_key(db, run_id)]
-    assert rows_key(db, run_id) == keys[-1]
+    kept, few = EditCount(), EditCount()  # kept counts: the same keys, read from the ids logged since
+    few.MAX_GAPS = 3  # ... or, past that many missing ids, counted every time
+
+    def key():
+        found = rows_key(db, run_id)
+        assert rows_key(db, run_id, kept) == found and rows_key(db, run_id, few) == found
+        return found
+    keys = [key()]
+    assert key() == keys[-1]
     edit = record_edit(db, dataset, "synth01", "a", 12, "a wooden table", scope="correction", author="ann")
-    keys.append(rows_key(db, run_id))
+    keys.append(key())
     undo_edit(db, edit.id, author="ann")
-    keys.append(rows_key(db, run_id))
+    keys.append(key())
     dataset_id = _dataset_id(db, run_id)
 
     def insert(event_id, view):
@@ -117,10 +125,12 @@ def test_rows_key_changes_with_every_event_logged_also_one_committed_below_the_n
                                                 scope="correction", chain=CORRECTION_CHAIN, action="edit",
                                                 old_text=f"a view {view}", new_text="a red door", author="bob")))
     insert(edit.id + 10, 13)
-    keys.append(rows_key(db, run_id))
+    keys.append(key())
     insert(edit.id + 5, 14)  # committed after id edit.id + 10 was read
-    keys.append(rows_key(db, run_id))
-    assert len(set(keys)) == len(keys) and rows_key(db, run_id) == keys[-1]
+    keys.append(key())
+    insert(edit.id + 2, 15)  # another below the newest, where an id was missing
+    keys.append(key())
+    assert len(set(keys)) == len(keys) and key() == keys[-1] and kept.newest == edit.id + 10
 
 
 def test_another_datasets_edits_leave_the_runs_edit_marks_as_they_are(recorded, tmp_path):
@@ -170,3 +180,25 @@ def test_edit_marks_name_the_episodes_edits_were_made_on_once_however_many_edits
     marks = edit_marks(db, run_id, ChainLog(), view_offerings(db, run_id))
     assert made == {"1_0", "1_1"} and marks.edited == {"1_1"} and marks.undone == {"1_0"}
     assert marks == edit_marks(db, run_id)
+
+
+@pytest.mark.parametrize("db_url", ["postgresql"], indirect=True)  # SQLite's one writer at a time commits ids in order
+def test_a_kept_edit_count_sees_an_id_its_sequence_handed_out_before_a_higher_one_committed(recorded):
+    """PostgreSQL: one transaction inserts an event (its id from the sequence) and waits; another
+    logs an edit (a higher id) and commits; the kept count reads the log; the first commits. The
+    kept key then changes and equals the whole log's count, as every key on the way did."""
+    from sqlalchemy import insert
+
+    db, dataset, run_id = recorded
+    kept, dataset_id = EditCount(), _dataset_id(db, run_id)
+    assert rows_key(db, run_id, kept) == rows_key(db, run_id)
+    with db.engine.connect() as connection:
+        pending = connection.begin()
+        connection.execute(insert(CaptionEditRow).values(dataset_id=dataset_id, scan="synth01", viewpoint="a", view=13,
+                                                         scope="correction", chain=CORRECTION_CHAIN, action="edit",
+                                                         old_text="a view 13", new_text="a red door", author="bob"))
+        later = record_edit(db, dataset, "synth01", "a", 12, "a wooden table", scope="correction", author="ann")
+        before = rows_key(db, run_id, kept)
+        assert before == rows_key(db, run_id) and kept.newest == later.id
+        pending.commit()
+    assert rows_key(db, run_id, kept) == rows_key(db, run_id) != before

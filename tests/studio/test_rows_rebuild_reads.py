@@ -34,3 +34,18 @@ def test_a_rebuild_after_an_edit_reads_the_decisions_key_once_and_no_trajectory(
     assert sum("count(step_decisions.id)" in s for s in statements) == 1, statements
     assert not [s for s in statements if "episode_results.trajectory" in s]
     assert rows == Studio(studio_config).episode_rows(run_id) and any(r.has_edits for r in rows)
+
+
+def test_browse_calls_count_no_whole_edit_log_once_the_studio_has_read_it(studio, studio_config):
+    """Every Browse call computes `storage.browse.rows_key`; the studio keeps the edit log's count
+    (`storage.chains.EditCount`), so after its first call a call reads the ids logged since, not
+    ``count(*)`` of the whole log (85-180 ms at 1 M edits on PostgreSQL); the rows still follow an
+    edit and are a fresh studio's."""
+    db, run_id = studio_config.database, studio_config.run_id
+    studio.episode_rows(run_id)
+    _, statements = _statements_of(db, lambda: studio.episode_rows(run_id))
+    assert not [s for s in statements if "count(*)" in s and "FROM caption_edits" in s], statements
+    studio.apply_edit(studio.open(Session(), run_id, "1_0"), 0, "a wooden staircase", "probe", "tester")
+    rows, statements = _statements_of(db, lambda: studio.episode_rows(run_id))
+    assert not [s for s in statements if "count(*)" in s and "FROM caption_edits" in s and "dataset_id" not in s], statements
+    assert rows == Studio(studio_config).episode_rows(run_id) and any(r.has_edits for r in rows)
