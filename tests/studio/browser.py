@@ -144,8 +144,10 @@ def axe_violations(page, rules: list[str], within: list[str] | None = None) -> l
     own markup, leaving Gradio's components out). Each is ``{"id", "impact", "nodes": [{"target",
     "html", "summary"}]}``; a selector that matches nothing is an AssertionError (a check of nothing
     would pass). It waits for Gradio's updates to land first: an output being updated is dimmed
-    (``.pending``, opacity 0.2), which axe would read as low contrast."""
+    (``.pending``, opacity 0.2), which axe would read as low contrast, and comes back over 150 ms
+    (a CSS transition, waited out too: axe once read a tag at 4.36:1 at opacity 0.77)."""
     page.wait_for_function("() => !document.querySelector('.pending, .generating')")
+    page.wait_for_function("() => !document.getAnimations().some(a => a instanceof CSSTransition)")
     for selector in within or []:
         assert page.locator(selector).count(), f"axe: {selector!r} matches nothing on the page"
     if not page.evaluate("() => typeof window.axe !== 'undefined'"):
