@@ -13,7 +13,7 @@ from app.studio.callbacks import Studio
 from app.studio.config import StudioConfig
 from app.studio.errors import shown_as_gr_error, shown_as_warning
 from app.studio.session import PendingEdit, Session
-from app.studio.views import announced, blame_summary, esc, note_html
+from app.studio.views import announced, attribution_shades, blame_summary, esc, note_html
 from storage.edits import EditEvent
 
 MODEL = "model"  # concurrency id of every handler that runs the policy
@@ -200,7 +200,7 @@ class EditHandlers:
 
     @shown_as_gr_error
     def do_attribute(self, state: Session):
-        return gr.HighlightedText(value=self.studio.attributions(state), visible=True)
+        return gr.HighlightedText(value=attribution_shades(self.studio.attributions(state)), visible=True)
 
     @shown_as_gr_error
     def do_blame(self, state: Session):

@@ -58,6 +58,20 @@ code.ln-greedy{overflow-wrap:anywhere;white-space:pre-wrap}
 """
 
 
+#: The most opaque an attribution's colour is shown. Gradio's HighlightedText paints a score s
+#: behind the theme's body text in red (s > 0, rgba(239, 68, 60, s)) or purple (s < 0,
+#: rgba(128, 90, 213, -s)): at full opacity that text falls to 3.1:1 (purple, light theme) and
+#: 3.4:1 (red, dark theme), under WCAG 2's 4.5:1; at 0.75 the least is 4.8:1 (every shade below more).
+ATTRIBUTION_SHADE = 0.75
+
+
+def attribution_shades(pieces: Sequence[tuple[str, float | None]]) -> list[tuple[str, float | None]]:
+    """Token attributions scaled to [-1, 1] (`Studio.attributions`) as the HighlightedText shows
+    them: each score times `ATTRIBUTION_SHADE` (its sign and the proportions between tokens kept:
+    the strongest token is still the most coloured), an unscored piece (None) as it is."""
+    return [(text, None if score is None else score * ATTRIBUTION_SHADE) for text, score in pieces]
+
+
 def shown_cells(rows: list[list[Any]]) -> list[list[Any]]:
     """Table rows with every text cell's bidirectional controls shown as ``⟨U+202E⟩`` (Gradio
     escapes cell markup, but a control would still reverse the rest of its cell)."""

@@ -138,14 +138,16 @@ def axe_missing() -> str | None:
     return None
 
 
-def axe_violations(page, rules: list[str], within: list[str] | None = None) -> list[dict]:
+def axe_violations(page, rules: list[str], within: list[str] | None = None, outcome: str = "violations") -> list[dict]:
     """axe-core's violations of ``rules`` (rule ids, e.g. ``color-contrast``) on the page as it is
     now, limited to the elements matched by the CSS selectors ``within`` when given (the studio's
     own markup, leaving Gradio's components out). Each is ``{"id", "impact", "nodes": [{"target",
     "html", "summary"}]}``; a selector that matches nothing is an AssertionError (a check of nothing
     would pass). It waits for Gradio's updates to land first: an output being updated is dimmed
     (``.pending``, opacity 0.2), which axe would read as low contrast, and comes back over 150 ms
-    (a CSS transition, waited out too: axe once read a tag at 4.36:1 at opacity 0.77)."""
+    (a CSS transition, waited out too: axe once read a tag at 4.36:1 at opacity 0.77). ``outcome="incomplete"``
+    gives, in the same form, what axe could not decide instead (for contrast: text over a
+    gradient, an image or a layer it cannot see through), which passes a check of violations."""
     page.wait_for_function("() => !document.querySelector('.pending, .generating')")
     page.wait_for_function("() => !document.getAnimations().some(a => a instanceof CSSTransition)")
     for selector in within or []:
@@ -154,8 +156,8 @@ def axe_violations(page, rules: list[str], within: list[str] | None = None) -> l
         page.add_script_tag(path=str(axe_script()))
     context = {"include": [[selector] for selector in within]} if within else None
     return page.evaluate(
-        """async ([context, rules]) => {
+        """async ([context, rules, outcome]) => {
              const result = await axe.run(context || document, {runOnly: {type: 'rule', values: rules}});
-             return result.violations.map(v => ({id: v.id, impact: v.impact, nodes: v.nodes.map(
+             return result[outcome].map(v => ({id: v.id, impact: v.impact, nodes: v.nodes.map(
                n => ({target: n.target.join(' '), html: n.html, summary: n.failureSummary}))}));
-           }""", [context, rules])
+           }""", [context, rules, outcome])

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import pytest
 
-from tests.studio.browser import (axe_missing, axe_violations, choose, chromium, chromium_missing, export_accepted_set, new_page,
-                                  open_episode_by_row)
+from tests.studio.browser import (axe_missing, axe_violations, choose, chromium, chromium_missing, explain_step,
+                                  export_accepted_set, new_page, open_episode_by_row)
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -70,8 +70,10 @@ SCHEMES = ["light", "dark"]  # the colour scheme the browser prefers: Gradio's l
 
 
 def contrast_failures(found: dict[str, list[dict]]) -> dict[str, list[str]]:
-    """The page states whose axe check found something, with the elements it named."""
-    return {state: [node["target"] for v in found[state] for node in v["nodes"]] for state in found if found[state]}
+    """The page states whose axe check found something, with the elements it named and what it
+    said of each (for contrast: the ratio, the text's colour and its background's)."""
+    return {state: [f"{node['target']}: {' '.join(str(node['summary']).split())}" for v in found[state] for node in v["nodes"]]
+            for state in found if found[state]}
 
 
 def edit_and_rerun(page) -> None:
@@ -85,8 +87,9 @@ def edit_and_rerun(page) -> None:
 @pytest.mark.parametrize("scheme", SCHEMES)
 def test_no_text_on_any_tab_falls_below_the_contrast_minimum_gradios_included(launched_studio, scheme):
     """The whole page, Gradio's components and footer included, on Browse, on Replay with an
-    episode open (and its primary button hovered), after an edit and a re-run (the pending list's
-    struck-out caption, the badge), on each later tab, and on Corrections again with that edit's set
+    episode open, explained (the choice's token attributions, every token's text decided by axe:
+    none left "incomplete"), with its primary button hovered, after an edit and a re-run (the pending
+    list's struck-out caption, the badge), on each later tab, and on Corrections again with that edit's set
     exported (the bundle's file and its manifest in a Code component, JSON in syntax colours); in
     Gradio's light and dark themes."""
     url, _ = launched_studio
@@ -96,6 +99,10 @@ def test_no_text_on_any_tab_falls_below_the_contrast_minimum_gradios_included(la
         found = {"Browse": axe_violations(page, ["color-contrast"])}
         open_episode_by_row(page, 0)
         found["Replay"] = axe_violations(page, ["color-contrast"])
+        explain_step(page)  # each token of the attributions on Gradio's red or purple, as opaque as its score
+        found["Replay, token attributions"] = axe_violations(page, ["color-contrast"])
+        found["Replay, token attributions axe could not decide"] = axe_violations(
+            page, ["color-contrast"], within=["#attributions"], outcome="incomplete")
         page.locator("#rerun-decision").hover()
         # past the button's colour transition (a fixed 400 ms was not, on a loaded machine)
         page.wait_for_function("() => document.querySelector('#rerun-decision').getAnimations({subtree: true}).length === 0")

@@ -131,3 +131,40 @@ def test_each_dark_text_meets_the_minimum_on_the_dark_themes_backgrounds(selecto
     grounds = [dark_colour(theme, "*" + name) for name in DARK_GROUNDS] + ([dark_colour(theme, own)] if own else [])
     for background in grounds:
         assert contrast(colour, background) >= MINIMUM, f"{selector}: {colour} on {background}"
+
+
+#: the colours Gradio's HighlightedText paints a score on (its frontend: rgba(239, 68, 60, s) for
+#: s > 0, rgba(128, 90, 213, -s) below 0); the browser test checks the page axe-core sees
+SCORE_COLOURS = {"red (supports the choice)": (239, 68, 60), "purple (speaks against it)": (128, 90, 213)}
+
+
+def over(colour: tuple[int, int, int], opacity: float, background: str) -> str:
+    """``colour`` at ``opacity`` painted over ``background`` (``#rrggbb``), as ``#rrggbb``."""
+    under = [int(background.lstrip("#")[i:i + 2], 16) for i in (0, 2, 4)]
+    return "#" + "".join(f"{round(c * opacity + b * (1 - opacity)):02x}" for c, b in zip(colour, under))
+
+
+@pytest.mark.parametrize("mode", ["", "_dark"])
+@pytest.mark.parametrize("hue", SCORE_COLOURS)
+def test_the_text_of_the_most_coloured_attribution_token_meets_the_minimum(mode, hue):
+    """At the strongest shade the studio shows (`views.ATTRIBUTION_SHADE`, the score ±1), on the
+    block's background, under the theme's body text; every weaker shade is lighter (light theme)
+    or darker (dark theme) behind the text, so it meets the minimum by more."""
+    from app.studio.launch import studio_theme
+    from app.studio.views import ATTRIBUTION_SHADE
+
+    theme = studio_theme()
+    colour = theme_colour if not mode else (lambda t, name: dark_colour(t, "*" + name))
+    text, block = colour(theme, "body_text_color"), colour(theme, "block_background_fill")
+    background = over(SCORE_COLOURS[hue], ATTRIBUTION_SHADE, block)
+    assert contrast(text, background) >= MINIMUM, f"{hue}{mode}: {text} on {background}"
+
+
+def test_attribution_shades_keep_each_score_s_sign_and_proportion_up_to_the_strongest_shade():
+    from app.studio.views import ATTRIBUTION_SHADE, attribution_shades
+
+    pieces = [("Instruction: ", None), ("walk", 1.0), (" up", -0.5), ("\n…\n", None), ("stairs", -1.0), (" on", 0.0)]
+    shown = attribution_shades(pieces)
+    assert [text for text, _ in shown] == [text for text, _ in pieces]
+    assert [score for _, score in shown] == [None, ATTRIBUTION_SHADE, -0.5 * ATTRIBUTION_SHADE, None,
+                                            -ATTRIBUTION_SHADE, 0.0]
