@@ -1,6 +1,7 @@
 """Real-browser tests of text that could show as other than typed: a caption's quotes in the
-charts, a 300-letter word and an instruction's line breaks in Replay, and untrusted names holding
-markup or markdown (an author, a reason, a set name, a run's model name) in every tab.
+charts, a 300-letter word and an instruction's line breaks in Replay, a caption holding markup in
+the token attributions, and untrusted names holding markup or markdown (an author, a reason, a set
+name, a run's model name) in every tab.
 
 Split from test_browser.py (same markers and Chromium fixtures) to keep files under ~500 lines.
 """
@@ -11,8 +12,8 @@ import dataclasses
 
 import pytest
 
-from tests.studio.browser import chromium, choose, export_accepted_set, new_page, skip_without_chromium
-from tests.studio.conftest import serve
+from tests.studio.browser import chromium, choose, explain_step, export_accepted_set, new_page, skip_without_chromium
+from tests.studio.conftest import HOSTILE, serve
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -158,4 +159,19 @@ def test_an_author_set_name_reason_and_model_name_with_markup_show_as_text_in_ev
         page.locator("#compare-summary b").first.wait_for()
         assert HOSTILE_MODEL in page.locator("#compare-summary").inner_text()
         assert page.evaluate(_INJECTED) == []
+    assert dialogs == []
+
+
+def test_a_caption_holding_markup_shows_as_text_in_the_token_attributions(launched_studio):
+    """The hostile caption of episode 1's first view (tests/studio/conftest.py), cut into tokens,
+    each a HighlightedText span: their texts read back as the caption, no element made of it, no
+    script run (nor escaped twice: ``&lt;`` on screen)."""
+    url, config = launched_studio
+    dialogs: list[str] = []
+    with chromium() as browser:
+        page = new_page(browser, f"{url}?run={config.run_id}&episode=1_0&step=1", dialogs, ready="#cards .ln-card")
+        explain_step(page)
+        shown = page.evaluate("() => Array.from(document.querySelectorAll('#attributions .token .text'), t => t.textContent).join('')")
+        assert HOSTILE in shown and "&lt;" not in shown
+        assert page.locator("#attributions img").count() == 0
     assert dialogs == []
