@@ -139,8 +139,8 @@ def _replay_tab(has_ledger: bool) -> dict[str, Any]:
             c["explain"] = gr.Button("explain (caption occlusion)", elem_id="explain")
             c["attribute"] = gr.Button("token attributions", elem_id="attribute")
         c["pending"] = gr.HTML(elem_id="pending")
-    c["attributions"] = gr.HighlightedText(label="token attributions of the choice (integrated gradients; "
-                                           "red supports it, blue speaks against it)", combine_adjacent=False,
+    c["attributions"] = gr.HighlightedText(label="token attributions of the choice (integrated gradients; red supports it, "
+                                           "purple speaks against it; the deeper, the stronger)", combine_adjacent=False,
                                            show_legend=False, elem_id="attributions", visible=False)
     with gr.Row():
         with gr.Column(scale=1):
