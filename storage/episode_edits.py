@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Mapping
 
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from storage.database import Database
@@ -70,6 +70,23 @@ def unseen_heads(db: Database, run_id: int, instr_id: str,
     edited (a teammate's first correction of a view the episode shows). Empty when the page
     shows what the log holds."""
     return [f.event for f in edits_in_effect(db, run_id, instr_id) if seen.get((f.event.chain, *f.event.key)) != f.event.id]
+
+
+def episode_log_key(db: Database, run_id: int, instr_id: str) -> tuple[int, int]:
+    """(count, newest id) of the edit events of one stored episode's scan in its run's dataset: one
+    query, an index range of the log (``ix_caption_edits_view``), not its rows. The log only grows,
+    so while the key is the same no event was logged on a view of that scan, by anyone, and
+    `unseen_heads` of a page on the episode gives what it gave. The count changes it for an event
+    committed below the newest id (PostgreSQL hands ids out before commit). (0, 0) when the
+    database holds no such episode or no event of its scan."""
+    edits, runs, episodes = CaptionEditRow.__table__.c, RunRow.__table__.c, EpisodeResultRow.__table__.c
+    query = (select(func.count(edits.id), func.max(edits.id))
+             .select_from(RunRow.__table__.join(EpisodeResultRow.__table__, episodes.run_id == runs.id)
+                          .join(CaptionEditRow.__table__, (edits.dataset_id == runs.dataset_id) & (edits.scan == episodes.scan)))
+             .where(runs.id == run_id, episodes.instr_id == instr_id))
+    with db.read() as session:
+        count, newest = session.execute(query).one()
+    return int(count or 0), int(newest or 0)
 
 
 def check_episode_unmoved(db: Database, run_id: int, instr_id: str,
@@ -142,4 +159,5 @@ def _episode_view_events(session: Session, run_id: int, instr_id: str
     return found, first_step, step_of_chain
 
 
-__all__ = ["EditInEffect", "EpisodeEdit", "check_episode_unmoved", "edits_in_effect", "episode_edits", "episode_history", "unseen_heads"]
+__all__ = ["EditInEffect", "EpisodeEdit", "check_episode_unmoved", "edits_in_effect", "episode_log_key", "episode_edits",
+           "episode_history", "unseen_heads"]

@@ -38,7 +38,8 @@ from storage.blames import episode_blame, other_dataset, run_source
 from storage.browse import StoredEpisode, stored_episode
 from storage.counterfactuals import record_counterfactual
 from storage.edits import EditEvent, NewEdit, probe_taken_back, record_edits, record_undo_edit, undo_edit
-from storage.episode_edits import EditInEffect, check_episode_unmoved, edits_in_effect, episode_history, unseen_heads
+from storage.episode_edits import (EditInEffect, check_episode_unmoved, edits_in_effect, episode_history, episode_log_key,
+                                   unseen_heads)
 from storage.schema import chain_name
 from storage.provenance import fingerprints
 from storage.runs import RunSummary, list_runs
@@ -176,6 +177,13 @@ class Studio(BrowseCallbacks):
         if session.instr_id is None or session.run_id is None:
             return []
         return unseen_heads(self.db, session.run_id, session.instr_id, session.heads)
+
+    def log_key(self, session: Session) -> tuple[int, int]:
+        """`storage.episode_edits.episode_log_key` of the open episode: the same while no event was
+        logged on a view of its scan, by anyone (Replay's poll); (0, 0) with none open."""
+        if session.instr_id is None or session.run_id is None:
+            return 0, 0
+        return episode_log_key(self.db, session.run_id, session.instr_id)
 
     def check_log_unmoved(self, session: Session) -> None:
         """`storage.episode_edits.check_episode_unmoved` of the open episode: a re-run must not leave out a teammate's edit."""

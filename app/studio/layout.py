@@ -20,7 +20,7 @@ from app.studio.compare import build_compare_tab
 from app.studio.config import StudioConfig
 from app.studio.curation import build_curation_tab
 from app.studio.errors import shown_as_gr_error, warn
-from app.studio.replay_panel import MODEL, ReplayScreen, author_of, wire_edits
+from app.studio.replay_panel import MODEL, NEWER_POLL_S, ReplayScreen, author_of, wire_edits
 from app.studio.session import SCOPE_LABELS, Session
 from app.studio.sweeps import build_sweeps_tab
 from app.studio.tables import BROWSE_COLUMNS, BROWSE_WIDTHS, HISTORY_COLUMNS, HISTORY_WIDTHS, SORT_CHOICES
@@ -139,6 +139,9 @@ def _replay_tab(has_ledger: bool) -> dict[str, Any]:
             c["explain"] = gr.Button("explain (caption occlusion)", elem_id="explain")
             c["attribute"] = gr.Button("token attributions", elem_id="attribute")
         c["pending"] = gr.HTML(elem_id="pending")
+        c["newer"] = gr.HTML(elem_id="newer-edits")  # a teammate's edits this page does not show (polled)
+        c["poll"] = gr.Timer(NEWER_POLL_S, active=False)  # started by an open episode
+        c["poll_mark"] = gr.State(None)  # the log's key of the episode's scan when the poll last found nothing newer
     c["attributions"] = gr.HighlightedText(label="token attributions of the choice (integrated gradients; red supports it, "
                                            "purple speaks against it; the deeper, the stronger)", combine_adjacent=False,
                                            show_legend=False, elem_id="attributions", visible=False)

@@ -1,10 +1,12 @@
 """The Replay tab's screen and its edit panel: what fills the replay view for a session, and the
-handlers of edits, re-runs, undo, explanations and blame (per-person state only in the `Session`
-each handler receives; model work shares the `MODEL` concurrency id, so decisions queue).
+handlers of edits, re-runs, undo, explanations and blame, and the poll that warns of a teammate's
+newer edits (per-person state only in the `Session` each handler receives; model work shares the
+`MODEL` concurrency id, so decisions queue).
 """
 
 from __future__ import annotations
 
+import functools
 from typing import Any, Sequence
 
 import gradio as gr
@@ -14,10 +16,15 @@ from app.studio.config import StudioConfig
 from app.studio.errors import shown_as_gr_error, shown_as_warning
 from app.studio.session import PendingEdit, Session
 from app.studio.views import announced, attribution_shades, blame_summary, esc, note_html
+from core.errors import LangNavError
 from storage.edits import EditEvent
 
 MODEL = "model"  # concurrency id of every handler that runs the policy
 UNDONE_NOTE = "an edit was undone: re-run the decision to see it under the pending edits now"
+#: seconds between two checks, by a page with an episode open, of the edit log for edits on its views that
+#: it does not show (a teammate's; `wire_newer_poll`): per open page and tick, one indexed look at the log's
+#: key of the episode's scan, and one `Studio.newer_edits` read when an event was logged there since
+NEWER_POLL_S = 5.0
 EDITED_NOTE = "the pending edits changed since the last re-run: re-run the decision to see it under them"
 #: the caption the picked candidate's card shows (its pending edit, else what the run read)
 _CAPTION_OF_PICKED = """(picked) => { const card = document.querySelector(`#cards [data-candidate="${picked}"]`);
@@ -31,26 +38,11 @@ def author_of(request: gr.Request | None, default: str) -> str:
     return name or default
 
 
-def pending_html(session: Session, newer: Sequence[EditEvent] = ()) -> str:
+def pending_html(session: Session) -> str:
     """The pending-edits list: each view's newest edit per scope (old text → new, escaped), marked when it
     came from the edit log (with whose it is and why) or stacks on earlier edits of that view in its
-    scope (a correction and a probe of one view are two chains, each undone on its own); after it,
-    a warning when the log has ``newer`` events on the episode's views than the page has seen
-    (`Studio.newer_edits`: a teammate's, which a reload shows)."""
-    return _pending_items(session) + _newer_note(newer)
-
-
-def _newer_note(newer: Sequence[EditEvent]) -> str:
-    """The warning that the log holds edits this page does not show (none: "")."""
-    if not newer:
-        return ""
-    last = newer[-1]
-    return (f"<p class='ln-newer' role='status'><b>The edit log has {len(newer)} edit(s) on this episode's views that this page "
-            f"does not show</b> (newest: edit {last.id} by {esc(last.author)}, {esc(last.scope)} of {esc(last.viewpoint)} view "
-            f"{last.view}): open the episode again (reload the page) to see them as pending edits; a re-run is refused until then.</p>")
-
-
-def _pending_items(session: Session) -> str:
+    scope (a correction and a probe of one view are two chains, each undone on its own). The
+    warning that the log holds newer edits is `newer_note`, shown under it."""
     if not session.edits:
         return "<p><i>no pending edits</i></p>"
     counts: dict[tuple, int] = {}
@@ -62,6 +54,17 @@ def _pending_items(session: Session) -> str:
                     f"{f' <i>(newest of {counts[e.slot]} edits; undo steps back)</i>' if counts[e.slot] > 1 else ''}</li>"
                     for e in session.effective())
     return f"<ul>{items}</ul>"
+
+
+def newer_note(newer: Sequence[EditEvent]) -> str:
+    """The warning that the log has ``newer`` events on the open episode's views than the page has
+    seen (`Studio.newer_edits`: a teammate's, which a reload shows); "" for none."""
+    if not newer:
+        return ""
+    last = newer[-1]
+    return (f"<p class='ln-newer' role='status'><b>The edit log has {len(newer)} edit(s) on this episode's views that this page "
+            f"does not show</b> (newest: edit {last.id} by {esc(last.author)}, {esc(last.scope)} of {esc(last.viewpoint)} view "
+            f"{last.view}): open the episode again (reload the page) to see them as pending edits; a re-run is refused until then.</p>")
 
 
 def _logged_mark(edit: PendingEdit) -> str:
@@ -77,12 +80,13 @@ class ReplayScreen:
     def __init__(self, studio: Studio, r: dict[str, Any]):
         self.studio = studio
         self.outputs = [r["link"], r["instruction"], r["cards"], r["probabilities"], r["greedy"], r["map"],
-                        r["slider"], r["candidate"], r["new_text"], r["pending"], r["history"]]
+                        r["slider"], r["candidate"], r["new_text"], r["pending"], r["history"], r["newer"], r["poll"]]
 
     def render(self, state: Session, deltas: dict[int, float] | None = None, figures: bool = True) -> list[Any]:
         """Updates of the replay view; ``figures=False`` keeps the charts and the map as they are.
         No candidate is picked and the edit box is emptied: text typed at another step (or
-        episode) was for a caption that is not on screen now."""
+        episode) was for a caption that is not on screen now. With an episode open, the poll of the
+        edit log for a teammate's newer edits runs (`wire_newer_poll`)."""
         if state.instr_id is None:
             return [gr.update()] * len(self.outputs)
         screen = self.studio.screen(state, deltas, figures)
@@ -92,18 +96,51 @@ class ReplayScreen:
                 screen.probabilities if figures else keep, screen.greedy_html, screen.map if figures else keep,
                 gr.update(minimum=1, maximum=max(2, screen.steps), value=screen.step, interactive=screen.steps > 1,
                           label="step" if screen.steps > 1 else "step (a one-step episode: nothing to scrub)"),
-                gr.update(choices=screen.candidate_labels, value=None), "", pending_html(state, self.studio.newer_edits(state)),
-                self.studio.history(state)]
+                gr.update(choices=screen.candidate_labels, value=None), "", pending_html(state),
+                self.studio.history(state), newer_note(self.studio.newer_edits(state)), gr.Timer(active=True)]
+
+
+def poll_newer(studio: Studio, state: Session | None, shown: str | None, mark: Any = None) -> list[Any]:
+    """One tick of the newer-edits poll: [the warning's update, the poll timer's update, the new
+    ``mark``]. ``mark`` is the log's key of the open episode (`Studio.log_key`) when this page's
+    last tick found nothing newer: while the key is the same nothing was logged on a view of its
+    scan since, and the tick is that one indexed query. Else the warning (`newer_note` of `Studio.newer_edits`) is computed, and sent only
+    when it differs from ``shown``, the one the page shows now (else ``gr.skip()``); while one is
+    shown each tick checks in full, so a warning that no longer holds goes. Nothing else on the
+    page is touched: no focus moves, no pending edit or half-typed caption is lost. With no
+    episode open the poll stops; a user error reading the log (its run gone) stops it too,
+    quietly: the page's next click says it."""
+    stop = [gr.skip(), gr.Timer(active=False), None]
+    if state is None or state.instr_id is None:
+        return stop
+    key = studio.log_key(state)  # read first: an event logged while the check runs is checked next tick
+    if mark == key:
+        return [gr.skip(), gr.skip(), gr.skip()]
+    try:
+        html = newer_note(studio.newer_edits(state))
+    except LangNavError:
+        return stop
+    return [gr.skip() if html == (shown or "") else html, gr.skip(), None if html else key]
+
+
+def wire_newer_poll(studio: Studio, session: gr.State, r: dict[str, Any]) -> None:
+    """Every `NEWER_POLL_S` seconds while an episode is open (`ReplayScreen.render` starts the
+    timer), `poll_newer` of the page's session and its own mark (a ``gr.State`` of the page): the
+    warning of a teammate's edit shows without a click. Gradio's timer ticks in the page only while
+    it is visible: a hidden or closed tab asks nothing."""
+    r["poll"].tick(functools.partial(poll_newer, studio), [session, r["newer"], r["poll_mark"]],
+                   [r["newer"], r["poll"], r["poll_mark"]], api_visibility="private")
 
 
 def wire_edits(studio: Studio, config: StudioConfig, session: gr.State, r: dict[str, Any],
                 screen: ReplayScreen) -> None:
     """Edits, re-runs, undo, explanations and blame; model work shares one concurrency id."""
     handlers = EditHandlers(studio, config, screen)
+    wire_newer_poll(studio, session, r)
     model = {"concurrency_id": MODEL, "concurrency_limit": 1}
     # only the parts an edit changes are sent back (fewer outputs render faster); the probability
     # chart is one: its labels mark the options whose captions have pending edits
-    edit_outputs = [session, r["cards"], r["candidate"], r["pending"], r["history"], r["probabilities"]]
+    edit_outputs = [session, r["cards"], r["candidate"], r["pending"], r["history"], r["probabilities"], r["newer"]]
     edit_inputs = [session, r["candidate"], r["new_text"], r["scope"]]
     stale = [r["rerollout_metrics"], r["map"]]  # a re-rollout shown is for the edits before an apply or undo
     r["apply"].click(handlers.do_apply, edit_inputs, edit_outputs + [r["new_text"], r["badge"], r["comparison"]] + stale,
@@ -132,12 +169,13 @@ class EditHandlers:
 
     def render_edits(self, state: Session, deltas: dict[int, float] | None = None, picked: int | None = None,
                      view: Any = None) -> list[Any]:
-        """Cards, candidate choices (``picked`` stays chosen), pending list, edit history and the
-        probability chart (what an edit changes), from ``view`` when the caller built the screen already."""
+        """Cards, candidate choices (``picked`` stays chosen), pending list, edit history, the
+        probability chart (what an edit changes) and the newer-edits warning (`newer_note`), from
+        ``view`` when the caller built the screen already."""
         view = view if view is not None else self.studio.screen(state, deltas, figures=False)
         return [view.cards_html, gr.update(choices=view.candidate_labels, value=picked),
-                pending_html(state, self.studio.newer_edits(state)),
-                self.studio.history(state), view.probabilities]
+                pending_html(state), self.studio.history(state), view.probabilities,
+                newer_note(self.studio.newer_edits(state))]
 
     def author(self, request: gr.Request | None) -> str:
         return author_of(request, self.config.author)
@@ -187,7 +225,7 @@ class EditHandlers:
     @shown_as_warning
     def do_show_ledger(self, state: Session, shown: bool, request: gr.Request):
         state = self.studio.show_ledger(state, shown)
-        return [state] + (self.render_edits(state) if state.instr_id is not None else [gr.update()] * 5)
+        return [state] + (self.render_edits(state) if state.instr_id is not None else [gr.update()] * 6)
 
     @shown_as_warning
     def do_restore(self, state: Session, request: gr.Request):

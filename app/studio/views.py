@@ -46,7 +46,7 @@ STYLE = """
 .ln-instruction-text{white-space:pre-line}
 .ln-metrics td,.ln-metrics th{padding:2px 10px;text-align:right}
 code.ln-greedy{overflow-wrap:anywhere;white-space:pre-wrap}
-.ln-instruction,#pending,#badge,#blame-summary,#sweep-summary,#curation-status{overflow-wrap:anywhere}
+.ln-instruction,#pending,#newer-edits,#badge,#blame-summary,#sweep-summary,#curation-status{overflow-wrap:anywhere}
 .gradio-container input[type=range]:focus-visible{outline:2px solid #0969da;outline-offset:2px}
 .dark .ln-card{background:var(--background-fill-secondary)}.dark .ln-instruction{background:var(--background-fill-secondary)}
 .dark .ln-crop{background:var(--background-fill-primary)}

@@ -12,6 +12,7 @@ from core.policy import RandomPolicy
 from storage import ModelInfo, episode_steps, record_edit, record_run, undo_edit
 from storage.browse import edit_marks, rows_key, run_episodes, view_offerings
 from storage.chains import ChainLog, EditCount
+from storage.episode_edits import episode_log_key
 from storage.schema import CORRECTION_CHAIN, CaptionEditRow, RunRow, probe_chain
 from tests.conftest import SyntheticWorld
 
@@ -101,10 +102,12 @@ def test_view_offerings_are_the_episodes_whose_steps_offer_each_view(recorded):
 
 
 def test_rows_key_changes_with_every_event_logged_also_one_committed_below_the_newest(recorded):
-    """`rows_key` (what the studio keeps Browse's rows by) is the same between calls while nothing
-    is logged, and changes after an edit, an undo, and an event that commits an id below the
-    newest one already read (PostgreSQL's late commit); a kept `EditCount` gives the same keys."""
+    """`rows_key` (what the studio keeps Browse's rows by) and `episode_log_key` (Replay's poll's
+    mark) are the same between calls while nothing is logged, and change after an edit, an undo,
+    and an event that commits an id below the newest one already read (PostgreSQL's late commit),
+    whichever dataset it is of (an episode's: of its scan); a kept `EditCount` gives the same keys."""
     db, dataset, run_id = recorded
+    episode = run_episodes(db, run_id)[0].instr_id
     kept, few = EditCount(), EditCount()  # kept counts: the same keys, read from the ids logged since
     few.MAX_GAPS = 3  # ... or, past that many missing ids, counted every time
 
@@ -112,25 +115,37 @@ def test_rows_key_changes_with_every_event_logged_also_one_committed_below_the_n
         found = rows_key(db, run_id)
         assert rows_key(db, run_id, kept) == found and rows_key(db, run_id, few) == found
         return found
-    keys = [key()]
-    assert key() == keys[-1]
+
+    def log_key():
+        return episode_log_key(db, run_id, episode)
+    keys, log_keys = [key()], [log_key()]
+    assert key() == keys[-1] and log_key() == log_keys[-1] and log_keys[-1] == (0, 0)
     edit = record_edit(db, dataset, "synth01", "a", 12, "a wooden table", scope="correction", author="ann")
     keys.append(key())
+    log_keys.append(log_key())
     undo_edit(db, edit.id, author="ann")
     keys.append(key())
+    log_keys.append(log_key())
     dataset_id = _dataset_id(db, run_id)
 
-    def insert(event_id, view):
-        db.write(lambda s: s.add(CaptionEditRow(id=event_id, dataset_id=dataset_id, scan="synth01", viewpoint="a", view=view,
+    def insert(event_id, view, scan="synth01"):
+        db.write(lambda s: s.add(CaptionEditRow(id=event_id, dataset_id=dataset_id, scan=scan, viewpoint="a", view=view,
                                                 scope="correction", chain=CORRECTION_CHAIN, action="edit",
                                                 old_text=f"a view {view}", new_text="a red door", author="bob")))
     insert(edit.id + 10, 13)
     keys.append(key())
+    log_keys.append(log_key())
     insert(edit.id + 5, 14)  # committed after id edit.id + 10 was read
     keys.append(key())
+    log_keys.append(log_key())
     insert(edit.id + 2, 15)  # another below the newest, where an id was missing
     keys.append(key())
+    log_keys.append(log_key())
     assert len(set(keys)) == len(keys) and key() == keys[-1] and kept.newest == edit.id + 10
+    assert len(set(log_keys)) == len(log_keys) and log_key() == log_keys[-1]
+    insert(edit.id + 20, 13, scan="another_scan")  # an event of another scan: the episode's key stays
+    assert key() != keys[-1] and log_key() == log_keys[-1]
+    assert episode_log_key(db, run_id, "no such episode") == (0, 0)
 
 
 def test_another_datasets_edits_leave_the_runs_edit_marks_as_they_are(recorded, tmp_path):

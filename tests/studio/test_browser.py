@@ -405,8 +405,8 @@ def test_a_teammate_s_correction_from_another_studio_is_flagged_until_a_reload(o
         bob.wait_for_function("() => document.querySelector('#pending').innerText.includes('bold')")
         alice.locator("#next-step").click()
         alice.locator("#prev-step").click()  # the step is shown again: the page says what the log holds
-        alice.wait_for_function("() => document.querySelector('#pending').innerText.includes('The edit log has 1 edit(s)')")
-        assert alice.locator("#pending b b, #pending .ln-newer b:has-text('bold')").count() == 0
+        alice.wait_for_function("() => document.querySelector('#newer-edits').innerText.includes('The edit log has 1 edit(s)')")
+        assert alice.locator("#pending b b, #newer-edits b b, #newer-edits .ln-newer b:has-text('bold')").count() == 0
         assert "bob's <b>bold</b> correction" not in alice.locator("#cards").inner_text()
         choose(alice, "edit-candidate", "#2")
         alice.locator("#new-caption textarea").fill("alice's probe")
@@ -416,7 +416,50 @@ def test_a_teammate_s_correction_from_another_studio_is_flagged_until_a_reload(o
         alice.reload()
         alice.locator("#cards .ln-card").first.wait_for()
         alice.wait_for_function("() => document.querySelector('#pending').innerText.includes(\"bob's <b>bold</b> correction\")")
-        assert "The edit log has" not in alice.locator("#pending").inner_text()
+        assert "The edit log has" not in alice.locator("#newer-edits").inner_text()
         alice.locator("#rerun-decision").click()
         alice.get_by_test_id("flip-badge").wait_for()
+    assert dialogs == []
+
+
+def test_a_teammate_s_edit_is_warned_of_without_a_click_and_the_page_keeps_what_is_typed(oracle_run, studio_config):
+    """The warning that the log holds an edit this page does not show comes by itself (Replay polls
+    every `NEWER_POLL_S` seconds while an episode is open): a page with none open asks nothing;
+    once one is, a second writer's correction logged through storage is warned of within the poll
+    interval and a margin, without any click, and only the warning changes: the cards are not
+    rebuilt, the pending probe stays, and the caption half-typed in the edit box keeps its text and
+    the focus."""
+    from app.studio.replay_panel import NEWER_POLL_S
+    from storage.edits import record_edit
+
+    dialogs: list[str] = []
+    with serve(studio_config) as url, chromium() as browser:
+        page = new_page(browser, f"{url}?run={oracle_run}", dialogs)
+        joins: list[str] = []
+        page.on("request", lambda request: joins.append(request.url) if "/queue/join" in request.url else None)
+        page.wait_for_timeout(NEWER_POLL_S * 1000 + 1500)
+        assert joins == []  # no episode open: no poll
+        page.locator("#open-id textarea").fill("1_0")
+        page.locator("#open-episode").click()
+        page.locator("#cards .ln-card").first.wait_for()
+        choose(page, "edit-candidate", "#0")
+        page.wait_for_function("() => document.querySelector('#new-caption textarea').value !== ''")
+        page.locator("#new-caption textarea").fill("alice's probe")
+        page.locator("#apply-edit").click()
+        page.wait_for_function("() => document.querySelector('#pending').innerText.includes(\"alice's probe\")")
+        page.evaluate("() => { document.querySelector('#cards .ln-card').dataset.kept = 'yes'; }")
+        box = page.locator("#new-caption textarea")
+        box.fill("a half-typed capt")
+        record_edit(studio_config.database, studio_config.dataset, "synth01", "a", 12, "bob's correction",
+                    scope="correction", author="bob")
+        started = time.monotonic()
+        page.wait_for_function("() => document.querySelector('#newer-edits').innerText.includes('The edit log has 1 edit(s)')",
+                               timeout=(NEWER_POLL_S + 5) * 1000)
+        assert time.monotonic() - started <= NEWER_POLL_S + 5
+        assert "by bob" in page.locator("#newer-edits").inner_text()
+        assert box.input_value() == "a half-typed capt"
+        assert page.evaluate("() => document.activeElement === document.querySelector('#new-caption textarea')")
+        assert page.evaluate("() => document.querySelector('#cards .ln-card').dataset.kept") == "yes"
+        assert "alice's probe" in page.locator("#pending").inner_text()
+        assert "bob's correction" not in page.locator("#cards").inner_text()
     assert dialogs == []

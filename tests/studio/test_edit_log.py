@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from app.studio.replay_panel import pending_html
+from app.studio.replay_panel import newer_note, pending_html
 from app.studio.session import EditError, Session
 from storage.edits import StaleEditError, list_edits
 from storage.episode_edits import episode_edits
@@ -339,7 +339,7 @@ def test_a_teammate_s_edit_of_a_view_this_page_never_saw_edited_is_refused_and_s
     bob_studio.apply_edit(bob, 0, "bob's correction", "correction", "bob")  # view a/12, candidates 0 and 1
     newer = alice_studio.newer_edits(alice)
     assert [(e.author, e.new_text) for e in newer] == [("bob", "bob's correction")]
-    assert "edit log has 1 edit" in pending_html(alice, newer) and "by bob" in pending_html(alice, newer)
+    assert "edit log has 1 edit" in newer_note(newer) and "by bob" in newer_note(newer)
     for rerun in (alice_studio.rerun_decision, alice_studio.rerun_from_here):  # nothing of her own pending yet
         with pytest.raises(StaleEditError, match=r"synth01/a view 12 changed since this page loaded it \(its latest event is now "
                                                  r"edit \d+ by bob, edit\): reload the episode"):
@@ -351,6 +351,49 @@ def test_a_teammate_s_edit_of_a_view_this_page_never_saw_edited_is_refused_and_s
     assert [e.author for e in alice_studio.newer_edits(alice)] == ["bob"]  # her own edit is no newer edit
     alice = alice_studio.open(alice, oracle_run, "1_0", 2)  # the reload: both pending, nothing newer, re-run allowed
     assert [(e.text, e.scope) for e in alice.edits] == [("bob's correction", "correction"), ("alice's probe", "probe")]
-    assert alice_studio.newer_edits(alice) == [] and "edit log has" not in pending_html(alice, [])
+    assert alice_studio.newer_edits(alice) == []
     _, _, result = alice_studio.rerun_decision(alice)
     assert len(result["after"]) == 5
+
+
+def test_the_poll_tick_warns_of_a_teammate_s_edit_logged_through_storage_and_else_sends_nothing(studio, studio_config, oracle_run):
+    """Replay's poll (`poll_newer`, each tick of the page's timer): nothing is sent while the log
+    holds nothing the page does not show, and the tick keeps the log's key as its mark; a
+    teammate's correction of a view the open episode shows, logged through storage while the page
+    is open, comes back as the warning (escaped), once; the session's pending edits are left as
+    they were; after a reload the warning is taken away; with no episode open the poll stops."""
+    import gradio as gr
+
+    from app.studio.replay_panel import poll_newer
+    from storage.edits import record_edit
+
+    skip = gr.skip()
+    alice = studio.apply_edit(studio.goto(studio.open(Session(), oracle_run, "1_0"), 2), 2, "alice's probe", "probe", "alice")
+    pending, key = list(alice.edits), studio.log_key(alice)
+    assert poll_newer(studio, alice, "") == [skip, skip, key] and poll_newer(studio, alice, None, None) == [skip, skip, key]
+    event = record_edit(studio_config.database, studio_config.dataset, "synth01", "a", 12, "bob's correction",
+                        scope="correction", author="bob <b>b</b>")
+    assert studio.log_key(alice) != key
+    warning, timer, mark = poll_newer(studio, alice, "", key)
+    assert "The edit log has 1 edit(s)" in warning and f"edit {event.id} by bob &lt;b&gt;b&lt;/b&gt;" in warning
+    assert timer == skip and mark is None and alice.edits == pending  # while a warning shows, every tick checks in full
+    assert poll_newer(studio, alice, warning, mark) == [skip, skip, None]  # shown already: not sent again
+    alice = studio.open(alice, oracle_run, "1_0", 2)  # the reload: bob's correction is pending, nothing is newer
+    assert poll_newer(studio, alice, warning, mark) == ["", skip, studio.log_key(alice)]
+    warning, timer, mark = poll_newer(studio, Session(), "", key)
+    assert warning == skip and isinstance(timer, gr.Timer) and timer.active is False and mark is None
+
+
+def test_the_poll_tick_reads_only_the_log_s_key_while_nothing_was_logged_and_stops_on_a_user_error(studio, oracle_run):
+    """A tick whose mark is the log's key of the episode's scan makes no full check (of an episode
+    the database does not hold it would fail); without the mark the full check's user error stops
+    the poll quietly (no error toast every few seconds), the next click saying what is wrong."""
+    import gradio as gr
+
+    from app.studio.replay_panel import poll_newer
+
+    gone = Session(run_id=oracle_run, instr_id="424242_0")
+    key = studio.log_key(gone)
+    assert key == (0, 0) and poll_newer(studio, gone, "", key) == [gr.skip()] * 3
+    warning, timer, mark = poll_newer(studio, gone, "", None)
+    assert warning == gr.skip() and timer.active is False and mark is None
