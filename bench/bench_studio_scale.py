@@ -25,6 +25,10 @@ three times as many items spread over ten others), then times, each median of ``
   items of the shown edits only (`storage.corrections.memberships`);
 * a set's items table (`Curation.items`): *before*, every item of the largest set; *after*,
   its first `app.studio.curation.ITEMS_SHOWN`;
+* Replay's newer-edits poll (`app.studio.replay_panel.poll_newer`, one tick of one open page):
+  with nothing logged since its last tick (the log's key of the episode's scan only); checking in full, on the first
+  episode with nothing newer and with a teammate's edit of one of its views logged since, and on
+  the episode whose views the log edits most;
 * the Compare tab (`Compare.compare`) of the run against a second random run of the split;
 * with ``--export``, `storage.export.export_set` of the largest set once (what ``langnav export``
   runs; one process), wall time.
@@ -57,6 +61,7 @@ from app.studio import StudioConfig  # noqa: E402
 from app.studio.callbacks import Studio  # noqa: E402
 from app.studio.compare import Compare  # noqa: E402
 from app.studio.curation import Curation, items_table  # noqa: E402
+from app.studio.replay_panel import poll_newer  # noqa: E402
 from app.studio.session import Session  # noqa: E402
 from app.studio.views import shown_cells  # noqa: E402
 from core.eval import run_rollouts, score_rollouts  # noqa: E402
@@ -66,7 +71,8 @@ from storage import ModelInfo, open_database, record_run  # noqa: E402
 from storage.browse import rows_key, set_names  # noqa: E402
 from storage.chains import ChainLog  # noqa: E402
 from storage.corrections import review_histories, set_items  # noqa: E402
-from storage.edits import list_edits  # noqa: E402
+from storage.edits import list_edits, record_edit  # noqa: E402
+from storage.episode_edits import episode_history  # noqa: E402
 from storage.export import export_set  # noqa: E402
 from storage.schema import RunRow  # noqa: E402
 
@@ -106,6 +112,27 @@ def grown_database(dataset: Dataset, split: str, url: str, edits: int, records: 
     groups, authors = insert_edits(db, dataset_id, decisions(db), edits, rng)
     insert_curation(db, groups, authors, edits, min(records, len(groups)), rng)
     return db, run_id
+
+
+def time_poll(studio: Studio, session: Session, run_id: int, repeats: int) -> None:
+    """Print what one tick of Replay's newer-edits poll costs (see the module docstring): with its
+    mark (nothing logged since its last tick: the log's key of the episode's scan only) and without (the full check)."""
+    mark = studio.log_key(session)
+    marked = _ms(lambda: poll_newer(studio, session, "", mark), repeats)
+    quiet = _ms(lambda: poll_newer(studio, session, ""), repeats)
+    context, _ = studio._context(session)  # noqa: SLF001
+    key = context.view_key(0)
+    record_edit(studio.db, studio.dataset, *key, "a teammate's newer caption", scope="correction", author="teammate",
+                parent_id=session.heads.get(("correction", *key)))
+    newer = _ms(lambda: poll_newer(studio, session, ""), repeats)
+    ids = [row.instr_id for row in studio.episode_rows(run_id)]
+    busiest = max(ids[:200], key=lambda instr_id: len(episode_history(studio.db, run_id, instr_id)))
+    events = len(episode_history(studio.db, run_id, busiest))
+    other = studio.open(Session(), run_id, busiest)
+    most = _ms(lambda: poll_newer(studio, other, ""), repeats)
+    print(f"  Replay poll tick: {marked:6.1f} ms (nothing logged since the last tick)   full check {quiet:6.1f} ms "
+          f"(nothing newer)  {newer:6.1f} ms (a teammate's edit logged since)  {most:6.1f} ms ({busiest}, of the "
+          f"first 200 the episode with the most events on its views: {events})")
 
 
 def main() -> int:
@@ -160,6 +187,7 @@ def main() -> int:
         after = _ms(lambda: curation.items(largest), args.repeats)
         print(f"  items of {largest!r}  before {before:8.1f} ms ({sets[largest]:,} rows)   "
               f"after {after:7.1f} ms ({len(curation.items(largest))} rows)")
+        time_poll(studio, session, run_id, args.repeats)
         other, compare = second_run(db, dataset, split), Compare(studio)
         took = _ms(lambda: compare.compare(run_id, other, "sr"), args.repeats)
         print(f"  Compare run {run_id} vs run {other}  {took:8.1f} ms")
