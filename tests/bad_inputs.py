@@ -208,6 +208,13 @@ CASES = [
              _first_caption, _prompt, CAPTIONS, "a.0.global_cap", ("holds a NUL character", "PostgreSQL cannot store it")),
     BadInput("an instruction holding a NUL character", _set_episode(0, instructions=["Go.", "Go\u0000 up.", "Go."]),
              lambda w: w.dataset().episodes("val_seen"), _eval, VAL_SEEN, "[0].instructions[1]", ("holds a NUL character",)),
+    BadInput("an instruction holding an ESC (`prompt` printed it raw: a terminal escape sequence)",
+             _set_episode(0, instructions=["Go.", "Go up.", "Go\u001b[2J up."]),
+             lambda w: w.dataset().episodes("val_seen"), _prompt, VAL_SEEN, "[0].instructions[2]",
+             ("the control character U+001B", "remove it")),
+    BadInput("an instruction holding a C1 control character", _set_episode(1, instructions=["Go.", "Turn\u009b right.", "Go."]),
+             lambda w: w.dataset().episodes("val_seen"), _eval, VAL_SEEN, "[1].instructions[1]",
+             ("the control character U+009B",)),
     BadInput("a path_id of 5000 digits (a ValueError traceback from json)",
              lambda w: (w.root / VAL_SEEN).write_text((w.root / VAL_SEEN).read_text(encoding="utf-8").replace(
                  '"path_id": 1,', '"path_id": ' + "7" * 5000 + ",", 1), encoding="utf-8"),

@@ -11,6 +11,8 @@ from typing import Any
 from core.errors import DataError, NoGoalError, UnknownIdError, shown_value
 
 _EPISODE_KEYS = {"path_id": int, "scan": str, "path": list, "heading": (int, float), "instructions": list}
+#: C0 controls but a tab and the line breaks real R2R instructions hold (187 "\r\n" in train), DEL, C1
+INSTRUCTION_CONTROL = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f]")
 
 
 @dataclass(frozen=True)
@@ -116,12 +118,18 @@ def _check_episode_keys(path: Path, where: str, entry: Any) -> None:
 
 
 def _check_instructions(path: Path, where: str, instructions: list) -> None:
-    """A non-empty list of strings, none of them blank."""
+    """A non-empty list of strings, none of them blank or holding a control character other than
+    a tab or a line break (`INSTRUCTION_CONTROL`)."""
     if not instructions or not all(isinstance(v, str) for v in instructions):
         raise DataError(path, "expected a non-empty list of strings", f"{where}.instructions")
     empty = next((k for k, v in enumerate(instructions) if not v.strip()), None)
     if empty is not None:
         raise DataError(path, "an empty instruction (the agent would navigate by nothing)", f"{where}.instructions[{empty}]")
+    for k, text in enumerate(instructions):
+        control = INSTRUCTION_CONTROL.search(text)
+        if control:  # `langnav prompt` prints the instruction as it is: an ESC there drives the terminal
+            raise DataError(path, f"holds the control character U+{ord(control.group()):04X} (no annotator writes one; "
+                                  "printed, an ESC drives the terminal): remove it", f"{where}.instructions[{k}]")
 
 
 def _check_heading(path: Path, where: str, heading: float) -> None:
