@@ -16,13 +16,13 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Iterable, Iterator
 
-from core.errors import ConfigError, DataError
+from core.errors import ConfigError, DataError, shown_value
 from core.textfiles import json_text, parse_json, text_lines
 from core.eval.rollout import MAX_STEPS
 from core.prompting.template import PromptHistory, PromptOptions, answer_text, build_panorama
 from core.world.captions import CaptionSource
 from core.world.dataset import Dataset
-from core.world.episodes import Episode
+from core.world.episodes import Episode, split_instr_id
 from core.world.simulator import Simulator
 from core.world.teacher import teacher_choice
 
@@ -115,7 +115,8 @@ def read_demos(path: str | Path) -> list[DemoRecord]:
     """Read and validate a JSONL demonstrations file (ours, or storage's export ``train.jsonl``).
 
     Raises `DataError` naming the file, the line and the key for: invalid JSON, a non-object,
-    a missing key, a wrong type, a step below 1. Extra keys are ignored.
+    a missing key, a wrong type, a step below 1, an instr_id not ``PATHID_K``, a blank prompt, a
+    blank answer or one of several lines. Extra keys are ignored.
     """
     path = Path(path)
     records = [_record(path, number, line)
@@ -140,4 +141,22 @@ def _record(path: Path, number: int, line: str) -> DemoRecord:
             raise DataError(path, f"expected {kind.__name__}, got {type(raw[key]).__name__}", f"{where}.{key}")
     if raw["step"] < 1:
         raise DataError(path, f"steps are 1-based, got {raw['step']}", f"{where}.step")
+    _check_texts(path, where, raw)
     return DemoRecord(**{key: raw[key] for key in RECORD_KEYS})
+
+
+def _check_texts(path: Path, where: str, raw: dict[str, Any]) -> None:
+    """The instr_id is ``PATHID_K`` (training holds out whole paths by the PATHID part), the prompt
+    is not blank, and the answer is one non-blank line (a view's caption or ``Stop``: the model's
+    answer is read up to its first line break), else a `DataError` naming the line and key."""
+    if split_instr_id(raw["instr_id"]) is None:
+        raise DataError(path, f"{shown_value(raw['instr_id'])} is not of the form PATHID_K (e.g. 6488_0): training holds "
+                              "out whole paths for validation by the part before the last '_'", f"{where}.instr_id")
+    if not raw["prompt"].strip():
+        raise DataError(path, "an empty prompt (a demonstration is the prompt the agent read and its answer)",
+                        f"{where}.prompt")
+    if not raw["answer"].strip():
+        raise DataError(path, "an empty answer (the teacher's answer is a view's caption or Stop)", f"{where}.answer")
+    if "\n" in raw["answer"] or "\r" in raw["answer"]:
+        raise DataError(path, "an answer is one line (a view's caption or Stop: the model's answer is read up to its "
+                              "first line break, so the rest could never be chosen)", f"{where}.answer")

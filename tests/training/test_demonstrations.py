@@ -81,6 +81,16 @@ def test_jsonl_round_trip(tmp_path, synthetic_world):
      r"\\ud83d is a lone UTF-16 surrogate"),
     ('{"instr_id": "1_0", "step": 1, "step": 2, "prompt": "p", "answer": "a", "scan": "s", "split": "t"}', "line 2",
      "the key 'step' appears twice"),
+    # these trained without a word: a blank or two-line answer the model's reading can never give, every record of
+    # an id without "_" one path to the validation split, a step with nothing the agent read
+    ('{"instr_id": "1_0", "step": 1, "prompt": "p", "answer": " ", "scan": "s", "split": "t"}', "line 2.answer",
+     r"an empty answer \(the teacher's answer is a view's caption or Stop\)"),
+    ('{"instr_id": "1_0", "step": 1, "prompt": "p", "answer": "a hall\\nway", "scan": "s", "split": "t"}', "line 2.answer",
+     "an answer is one line"),
+    ('{"instr_id": "ep17", "step": 1, "prompt": "p", "answer": "a", "scan": "s", "split": "t"}', "line 2.instr_id",
+     r"'ep17' is not of the form PATHID_K \(e.g. 6488_0\)"),
+    ('{"instr_id": "1_0", "step": 1, "prompt": "", "answer": "a", "scan": "s", "split": "t"}', "line 2.prompt",
+     "an empty prompt"),
 ])
 def test_bad_records_name_file_line_and_key(tmp_path, line, key, problem):
     good = json.dumps(DemoRecord("1_0", 1, "p", "a", "s", "t").as_dict())
