@@ -60,6 +60,8 @@ class Dataset:
         """The navigation graph of a scan (validated on first load)."""
         if scan not in self._graphs:
             path = self._graph_path(scan)
+            if _is_dir(path):  # named as a missing graph, the researcher looked for a file that is there
+                raise DataError(path, "is a directory, not a connectivity file (a JSON list of the scan's viewpoints)")
             if not _is_file(path):  # a long scan's file is named by its folder: the name is cut in the message
                 raise DataError(path if len(scan) <= LONG_VALUE_CHARS else path.parent,
                                 f"no navigation graph for scan {shown_value(scan)}")
@@ -129,10 +131,10 @@ class Dataset:
         if "/" in episode.scan or "\\" in episode.scan or episode.scan in ("", ".", ".."):
             raise DataError(path, f"{episode.scan!r} is not a scan id (a name such as 7y3sRwLe3Va, its files "
                                   "connectivity/{scan}_connectivity.json and captions/{scan}.json; not a path)", f"{where}.scan")
-        if not self._graph_path(episode.scan).is_file():
+        if not self._graph_path(episode.scan).is_file() and not _is_dir(self._graph_path(episode.scan)):
             missing = self._graph_path(episode.scan).relative_to(self.root)
             raise DataError(path, f"scan {episode.scan!r} has no navigation graph (no {missing})", f"{where}.scan")
-        graph = self.graph(episode.scan)  # a malformed graph file reports its own file and key
+        graph = self.graph(episode.scan)  # a malformed graph file (or a folder so named) reports its own file and key
         for j, viewpoint in enumerate(episode.path):
             if viewpoint not in graph:
                 excluded = (f": it is excluded (included: false in {self._graph_path(episode.scan).relative_to(self.root)})"
