@@ -350,12 +350,40 @@ def prepare_import(path: Path, data: Dataset | None = None) -> PreparedImport:
     datasets = record_datasets(path, records, data)
     for number, record in enumerate(records, start=1):  # every edit's view exists, before a database is opened
         dataset = datasets[record["dataset"].get("fingerprint", "")]
+        if record.get("decision") is not None:
+            check_decision_part(path, f"line {number}", dataset, record)
         for k, edit in enumerate(record["edits"]):
             try:
                 check_view(dataset, edit["scan"], edit["viewpoint"], edit["view"])
             except LangNavError as exc:
                 raise DataError(path, f"{exc}; nothing was imported", f"line {number}.edits[{k}]") from None
     return PreparedImport(path, records, datasets)
+
+
+def check_decision_part(path: Path, where: str, dataset: Dataset, record: dict[str, Any]) -> None:
+    """A `DataError` at ``where`` unless a decision record's ``split`` holds its ``instr_id``, of
+    its ``scan``, and its ``step`` is a decision of its episode (1..``n_steps``) taken at its
+    ``viewpoint`` (the trajectory's entry ``step - 1``) facing a ``view`` 0..35: the importer
+    stores them as the run's decision, which an export, ``blame`` or the studio rebuild from the
+    dataset (a step 0 failed the set's export with a KeyError traceback)."""
+    try:
+        episode, _ = dataset.episode(record["split"], record["instr_id"])
+    except LangNavError as exc:
+        raise DataError(path, f"{exc}; nothing was imported", f"{where}.instr_id") from None
+    trajectory, steps = record["episode"]["trajectory"], record["episode"]["n_steps"]
+    problems = [
+        ("scan", episode.scan != record["scan"], f"{record['scan']!r}, but {record['instr_id']} is in scan {episode.scan}"),
+        ("step", not 1 <= record["step"] <= min(steps, len(trajectory)),
+         f"step {record['step']} is not a decision of the record's episode (1..{steps})"),
+        ("view", not 0 <= record["view"] < 36, f"view {record['view']} is out of range 0..35"),
+    ]
+    for key, wrong, problem in problems:
+        if wrong:
+            raise DataError(path, f"{problem}; nothing was imported", f"{where}.{key}")
+    stood = trajectory[record["step"] - 1]["viewpoint"]
+    if stood != record["viewpoint"]:
+        raise DataError(path, f"{record['viewpoint']!r}, but the episode's trajectory is at {stood!r} at step "
+                              f"{record['step']}; nothing was imported", f"{where}.viewpoint")
 
 
 def unmatchable_edits(records: list[dict[str, Any]], specials_of: Callable[[Any], Sequence[str]] = lambda model: ()

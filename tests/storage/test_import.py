@@ -393,3 +393,36 @@ def test_an_import_notes_captions_the_greedy_reading_could_never_match(curated, 
             f"refuses such a text), e.g. {path}: line {first}.edits[0].new_text: 'a dining table <pad> with chairs' holds "
             f"'<pad>', the text of a special token of the model's tokenizer") in captured.err
     assert {"a dining table <pad> with chairs", "a blue sofa </s>"} <= {e.new_text for e in list_edits(open_database(target))}
+
+
+@pytest.mark.parametrize("change, key, problem", [
+    (lambda r: {"step": 0}, "step", r"step 0 is not a decision of the record's episode \(1\.\.\d+\)"),
+    (lambda r: {"step": r["episode"]["n_steps"] + 1}, "step", "is not a decision of the record's episode"),
+    (lambda r: {"instr_id": "99_0"}, "instr_id", r"unknown instr_id '99_0': .*R2R_val_seen.json has no path_id 99"),
+    (lambda r: {"instr_id": "1_7"}, "instr_id", "has only 3 instructions"),
+    (lambda r: {"split": "val_unseen"}, "instr_id", "unknown split 'val_unseen'"),
+    (lambda r: {"scan": "synth02"}, "scan", "'synth02', but 1_1 is in scan synth01"),
+    (lambda r: {"view": 36}, "view", "view 36 is out of range 0..35"),
+    (lambda r: {"viewpoint": "x"}, "viewpoint", "'x', but the episode's trajectory is at 'a' at step 2"),
+])
+def test_a_decision_record_the_dataset_does_not_hold_is_refused_before_anything_is_written(curated, tmp_path, change, key, problem):
+    """A hand-edited record whose decision is not one of its episode (a step 0 or past the
+    episode's decisions, an instr_id or split the dataset lacks, another scan, a view outside
+    0..35, a viewpoint the trajectory was not at) was imported as the run's decision: the set's
+    export then failed (a step 0 with a KeyError traceback, an unknown instr_id naming the
+    annotation file), with the bad decision kept. Now the import refuses it naming the line and
+    key, and the database is left as it was."""
+    db, _, _, _ = curated
+    export_set(db, "fixes", tmp_path / "a")
+    records = _records(tmp_path / "a")
+    number = next(n for n, r in enumerate(records, start=1) if r["decision"])
+    records[number - 1] = {**records[number - 1], **change(records[number - 1])}
+    path = tmp_path / "records.jsonl"  # no manifest beside it: a hand-made records file
+    path.write_text("".join(json.dumps(r) + "\n" for r in records), encoding="utf-8")
+    other = open_database(f"sqlite:///{tmp_path / 'other.db'}")
+    try:
+        with pytest.raises(DataError, match=rf"records.jsonl: line {number}\.{key}: (.*){problem}.*; nothing was imported"):
+            import_records(other, path)
+        assert list_runs(other) == [] and list_edits(other) == []
+    finally:
+        other.close()
