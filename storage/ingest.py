@@ -419,7 +419,8 @@ def import_records(db: Database, path: Path | PreparedImport, *, data: Dataset |
 
 def record_datasets(path: Path, records: list[dict[str, Any]], data: Dataset | None = None) -> dict[str, Dataset]:
     """The dataset of every record, by fingerprint: ``data`` when it matches, else the folder the
-    record names, which must hold the same files; a `DataError` naming ``path`` otherwise."""
+    record names, which must hold the same files; a `DataError` naming ``path`` otherwise (and
+    saying that ``data``, when given, does not match either)."""
     found: dict[str, Dataset] = {}
     for record in records:
         info = record["dataset"]
@@ -430,10 +431,13 @@ def record_datasets(path: Path, records: list[dict[str, Any]], data: Dataset | N
             found[fingerprint] = data
             continue
         root = Path(str(info.get("path", "")))
+        given = "" if data is None else f"; --data {data.root} is no identical copy either (it holds other files)"
         if not root.is_dir():
-            raise DataError(path, f"dataset {root} not found; pass --data with an identical copy", "dataset.path")
+            advice = "; pass --data with an identical copy" if data is None else given
+            raise DataError(path, f"dataset {root} not found{advice}", "dataset.path")
         dataset = Dataset(root)
         if fingerprints(dataset)[0] != fingerprint:
-            raise DataError(path, f"dataset at {root} differs from the one the records were made on", "dataset.fingerprint")
+            raise DataError(path, f"dataset at {root} differs from the one the records were made on{given}",
+                            "dataset.fingerprint")
         found[fingerprint] = dataset
     return found

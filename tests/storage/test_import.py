@@ -426,3 +426,30 @@ def test_a_decision_record_the_dataset_does_not_hold_is_refused_before_anything_
         assert list_runs(other) == [] and list_edits(other) == []
     finally:
         other.close()
+
+
+def test_a_data_copy_that_differs_is_named_where_the_records_dataset_is_refused(curated, tmp_path):
+    """``--data`` given with a copy that differs (one caption changed) and the records' own
+    dataset gone or changed: the error said "pass --data with an identical copy", as if none had
+    been passed, or named only the records' path. It now says the --data folder is no copy either."""
+    import shutil
+
+    from core.world import Dataset
+
+    db, dataset, _, _ = curated
+    export_set(db, "fixes", tmp_path / "a")
+    copy = tmp_path / "copy"
+    shutil.copytree(dataset.root, copy)
+    captions = json.loads((copy / "captions" / "synth01.json").read_text(encoding="utf-8"))
+    captions["a"]["0"]["global_cap"] = "a changed caption"
+    (copy / "captions" / "synth01.json").write_text(json.dumps(captions), encoding="utf-8")
+    records = _records(tmp_path / "a")
+    for root, key, said in ((tmp_path / "gone", "dataset.path", f"dataset {tmp_path / 'gone'} not found; --data"),
+                            (copy, "dataset.fingerprint", f"dataset at {copy} differs from the one the records were made on; --data")):
+        path = tmp_path / "records.jsonl"
+        path.write_text("".join(json.dumps({**r, "dataset": {**r["dataset"], "path": str(root)}}) + "\n" for r in records),
+                        encoding="utf-8")
+        with pytest.raises(DataError, match=rf"records.jsonl: {key}: ") as raised:
+            import_records(db, path, data=Dataset(copy))
+        assert said in str(raised.value) and f"--data {copy} is no identical copy either (it holds other files)" in str(raised.value)
+        assert "pass --data" not in str(raised.value)
