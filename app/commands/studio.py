@@ -250,8 +250,26 @@ def _config_over(database: Any, choices: tuple[Dataset, Any, str], args: argpars
         warn_unmatchable(dataset, {e.scan for e, _ in shown}, prefix="studio: ", tokenizer=policy.tokenizer)
     print(f"studio: run {run_id} ({'evaluated now' if created else 'reused'}; object details "
           f"{'on' if options.object_details else 'off'}, {options_from}) · database {database.url}", file=sys.stderr)
+    note_runs_of_changed_files(database, dataset)
     return StudioConfig(dataset=dataset, database=database, policy_factory=lambda: policy, images=images,
                         author=auth[0][0] if auth else edit_author(args), launch_run=run_id, export_dir=home_dir() / "exports")
+
+
+def note_runs_of_changed_files(database: Any, dataset: Dataset) -> None:
+    """A note on stderr naming the runs stored on this dataset's folder while its files were
+    different (a caption or annotation fixed since, e.g. after a load error): the studio lists
+    only the runs of the dataset's files as they are now (by fingerprint), so those leave its run
+    list, kept in the database, without a word otherwise."""
+    from storage.provenance import fingerprints
+    from storage.runs import list_runs
+
+    own, root = fingerprints(dataset)[0], str(dataset.root.resolve())
+    older = [run.id for run in list_runs(database) if run.dataset_path == root and run.dataset_fingerprint != own]
+    if older:
+        shown = ", ".join(map(str, older[:5])) + (f" and {len(older) - 5} more" if len(older) > 5 else "")
+        print(f"studio: note: {len(older)} run(s) stored on {root} while its files were different (run {shown}) are "
+              "not listed: the studio shows the runs of its files as they are now (they are kept in the database; "
+              "put the files back as they were to browse them)", file=sys.stderr)
 
 
 def check_port_free(host: str, port: int) -> None:

@@ -360,3 +360,25 @@ def test_an_images_dir_of_another_layout_is_warned_about(prepared, studio_world,
     Image.new("RGB", (8, 8)).save(pictures / studio_world.SCAN / "e_35.jpg")
     prepared(args)
     assert "--images-dir" not in capsys.readouterr().err
+
+
+def test_runs_stored_before_the_datas_files_changed_are_named_at_launch(prepared, studio_world, model_dir, tmp_path, capsys):
+    """A researcher fixes a caption of their dataset (after a load error, say) and launches the
+    studio again: the run stored before is not listed (the studio shows runs of the files as they
+    are now), which it did without a word. The launch now names it in a note; a launch on files
+    unchanged says nothing of the kind."""
+    root = tmp_path / "data"
+    shutil.copytree(studio_world.root, root)
+    url = f"sqlite:///{tmp_path / 'cli.db'}"
+    args = _args(data=str(root), model=model_dir, db=url, split="val_seen")
+    prepared(args)
+    assert "while its files were different" not in capsys.readouterr().err
+    with open_database(url) as db:
+        (before,) = [run.id for run in list_runs(db)]
+    captions = json.loads((root / "captions" / "synth01.json").read_text(encoding="utf-8"))
+    captions["a"]["0"]["global_cap"] = "a fixed caption"
+    (root / "captions" / "synth01.json").write_text(json.dumps(captions), encoding="utf-8")
+    prepared(args)
+    err = capsys.readouterr().err
+    assert "evaluated now" in err
+    assert f"studio: note: 1 run(s) stored on {root.resolve()} while its files were different (run {before}) are not listed" in err
