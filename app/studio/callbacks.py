@@ -12,6 +12,7 @@ from __future__ import annotations
 import functools
 from typing import Any, Sequence
 
+from app.studio.attribution_view import shown_attribution, summary_html
 from app.studio.browsing import BrowseCallbacks
 from app.studio.config import StudioConfig
 from app.studio.episode import StepScreen, shown_captions, step_screen
@@ -31,7 +32,6 @@ from core.counterfactual.redecision import edited_context, redecide, rerollout_f
 from core.counterfactual.truth import CaptionTruth
 from core.errors import LangNavError, UnknownIdError
 from core.policy.tokens import special_texts
-from core.textfiles import reveal_controls
 from core.world.captions import CaptionSource
 from core.world.topdown import TopDownMap, topdown_map
 from storage.blames import episode_blame, other_dataset, run_source
@@ -326,19 +326,27 @@ class Studio(BrowseCallbacks):
         result = occlusion(decider, self._shown_context(session))
         return {i: influence.delta_logp for influence in result.influences for i in influence.candidates}
 
-    def attributions(self, session: Session) -> list[tuple[str, float]]:
-        """Integrated-gradients token attributions of the current step's choice, as the cards
-        show the step (pending edits applied, and then said first), as (token text, score scaled
-        to [-1, 1]) for a highlighted-text view: the instruction's tokens, then (after an
-        unscored "…") the current step's; one scale for both."""
+    def attributions(self, session: Session) -> list[tuple[str, float | None]]:
+        """Integrated-gradients attributions of the current step's choice, as the cards show the
+        step (pending edits applied, and then said first), as (word text, score scaled to [-1, 1])
+        for a highlighted-text view: the instruction's words, then (after an unscored "…") the
+        current step's; one scale for both (`attribution_view.shown_attribution`: sub-word tokens
+        summed into whole words)."""
+        return self.attribution_screen(session)[0]
+
+    def attribution_screen(self, session: Session) -> tuple[list[tuple[str, float | None]], str]:
+        """(`attributions`' pieces, `attribution_view.summary_html` of the same attributions): one
+        integrated-gradients pass of the choice the model makes on the step as shown."""
         if not hasattr(self.policy, "model") or not hasattr(self.policy, "engine"):
             raise EditError("token attributions need a language model policy (start the studio with --model DIR)")
-        found = token_attributions(self.run_policy(session.require_episode()[0]), self._shown_context(session))
-        scale = max((abs(score) for _, score in found.instruction_pieces + found.pieces), default=0.0) or 1.0
+        policy, context = self.run_policy(session.require_episode()[0]), self._shown_context(session)
+        choice = policy.decide(context.prompt, context.panorama).choice
+        found = token_attributions(policy, context, candidate=choice)
+        shown = shown_attribution(found, [c.answer for c in context.panorama.candidates], choice)
         pending = len(session.overrides())
-        told = ([(f"With your {pending} pending edit(s). ", None)] if pending else []) + [("Instruction: ", None)]
-        told += [(reveal_controls(text), score / scale) for text, score in found.instruction_pieces]
-        return told + [("\n…\n", None)] + [(reveal_controls(text), score / scale) for text, score in found.pieces]
+        told: list[tuple[str, float | None]] = [(f"With your {pending} pending edit(s). ", None)] if pending else []
+        pieces = told + [("Instruction: ", None)] + list(shown.instruction) + [("\n…\n", None)] + list(shown.step)
+        return pieces, summary_html(shown)
 
     # ------------------------------------------------------------------ helpers
     def run_policy(self, run_id: int) -> Any:

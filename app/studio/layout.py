@@ -142,9 +142,11 @@ def _replay_tab(has_ledger: bool) -> dict[str, Any]:
         c["newer"] = gr.HTML(elem_id="newer-edits")  # a teammate's edits this page does not show (polled)
         c["poll"] = gr.Timer(NEWER_POLL_S, active=False)  # started by an open episode
         c["poll_mark"] = gr.State(None)  # the log's key of the episode's scan when the poll last found nothing newer
-    c["attributions"] = gr.HighlightedText(label="token attributions of the choice (integrated gradients; red supports it, "
-                                           "purple speaks against it; the deeper, the stronger)", combine_adjacent=False,
-                                           show_legend=False, elem_id="attributions", visible=False)
+    c["attributions"] = gr.HighlightedText(label="attributions of the choice per word (integrated gradients; a word's "
+                                           "sub-word tokens summed, a token spanning words scores them together; red supports "
+                                           "it, purple speaks against it; the deeper, the stronger; in words below)",
+                                           combine_adjacent=False, show_legend=False, elem_id="attributions", visible=False)
+    c["attribution_summary"] = gr.HTML(elem_id="attribution-summary")  # the same attributions in words
     with gr.Row():
         with gr.Column(scale=1):
             c["badge"] = gr.HTML(elem_id="badge")

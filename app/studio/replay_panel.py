@@ -155,7 +155,8 @@ def wire_edits(studio: Studio, config: StudioConfig, session: gr.State, r: dict[
     r["ledger"].change(handlers.do_show_ledger, [session, r["ledger"]], edit_outputs, api_name="show_ledger")
     r["restore"].click(handlers.do_restore, [session], edit_outputs, api_name="restore_true_captions")
     r["explain"].click(handlers.do_explain, [session], edit_outputs, api_name="explain", **model)
-    r["attribute"].click(handlers.do_attribute, [session], [r["attributions"]], api_name="token_attributions", **model)
+    r["attribute"].click(handlers.do_attribute, [session], [r["attributions"], r["attribution_summary"]],
+                         api_name="token_attributions", **model)
     r["blame"].click(handlers.do_blame, [session], [r["blame_state"], r["blame_html"]], api_name="blame", **model)
     r["apply_fix"].click(handlers.do_apply_fix, [session, r["blame_state"]], [session] + screen.outputs, api_name="apply_fix")
 
@@ -238,7 +239,9 @@ class EditHandlers:
 
     @shown_as_gr_error
     def do_attribute(self, state: Session):
-        return gr.HighlightedText(value=attribution_shades(self.studio.attributions(state)), visible=True)
+        """The step's attributions per word, shaded (`attribution_shades`), and their summary in words."""
+        pieces, summary = self.studio.attribution_screen(state)
+        return gr.HighlightedText(value=attribution_shades(pieces), visible=True), summary
 
     @shown_as_gr_error
     def do_blame(self, state: Session):

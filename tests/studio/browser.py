@@ -81,12 +81,13 @@ def open_episode_by_row(page, row: int = 0) -> None:
 
 def explain_step(page) -> None:
     """On the Replay tab: "explain (caption occlusion)" then "token attributions", waiting for each
-    result (the cards' Δlog p, the attributions' chosen answer and instruction)."""
+    result (the cards' Δlog p, the attributions' chosen answer and instruction, and their summary in words)."""
     page.locator("#explain").click()
     page.wait_for_function("() => document.querySelector('#cards').innerText.includes('Δlog p')")
     page.locator("#attribute").click()
     page.wait_for_function("() => { const a = document.querySelector('#attributions'); "
                            "return a && a.innerText.includes('chose') && a.innerText.includes('Instruction:'); }")
+    page.locator("#attribution-summary li").first.wait_for()
 
 
 def plot_series(page, elem_id: str) -> list[list[float]]:

@@ -1,6 +1,6 @@
 """Real-browser tests of text that could show as other than typed: a caption's quotes in the
 charts, a 300-letter word and an instruction's line breaks in Replay, a caption holding markup in
-the token attributions, and untrusted names holding markup or markdown (an author, a reason, a set
+the token attributions and their summary, and untrusted names holding markup or markdown (an author, a reason, a set
 name, a run's model name) in every tab.
 
 Split from test_browser.py (same markers and Chromium fixtures) to keep files under ~500 lines.
@@ -165,7 +165,8 @@ def test_an_author_set_name_reason_and_model_name_with_markup_show_as_text_in_ev
 def test_a_caption_holding_markup_shows_as_text_in_the_token_attributions(launched_studio):
     """The hostile caption of episode 1's first view (tests/studio/conftest.py), cut into tokens,
     each a HighlightedText span: their texts read back as the caption, no element made of it, no
-    script run (nor escaped twice: ``&lt;`` on screen)."""
+    script run (nor escaped twice: ``&lt;`` on screen); the summary in words under it names the
+    candidate by that caption, as text too, with its summed score's sign in words."""
     url, config = launched_studio
     dialogs: list[str] = []
     with chromium() as browser:
@@ -174,4 +175,9 @@ def test_a_caption_holding_markup_shows_as_text_in_the_token_attributions(launch
         shown = page.evaluate("() => Array.from(document.querySelectorAll('#attributions .token .text'), t => t.textContent).join('')")
         assert HOSTILE in shown and "&lt;" not in shown
         assert page.locator("#attributions img").count() == 0
+        summary = page.locator("#attribution-summary").inner_text()
+        assert f"#0 “{HOSTILE}”: " in summary and "&lt;" not in summary
+        assert "for the choice" in summary or "against" in summary
+        assert page.locator("#attribution-summary li").count() == 1  # one candidate at this step
+        assert page.locator("#attribution-summary img").count() == 0
     assert dialogs == []
