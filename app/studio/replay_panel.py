@@ -80,13 +80,15 @@ class ReplayScreen:
     def __init__(self, studio: Studio, r: dict[str, Any]):
         self.studio = studio
         self.outputs = [r["link"], r["instruction"], r["cards"], r["probabilities"], r["greedy"], r["map"],
-                        r["slider"], r["candidate"], r["new_text"], r["pending"], r["history"], r["newer"], r["poll"]]
+                        r["slider"], r["candidate"], r["new_text"], r["pending"], r["history"], r["newer"], r["poll"],
+                        r["attributions"], r["attribution_summary"]]
 
     def render(self, state: Session, deltas: dict[int, float] | None = None, figures: bool = True) -> list[Any]:
         """Updates of the replay view; ``figures=False`` keeps the charts and the map as they are.
         No candidate is picked and the edit box is emptied: text typed at another step (or
-        episode) was for a caption that is not on screen now. With an episode open, the poll of the
-        edit log for a teammate's newer edits runs (`wire_newer_poll`)."""
+        episode) was for a caption that is not on screen now. The token attributions and their
+        summary are hidden: they were of the step shown before (its captions, its choice). With an
+        episode open, the poll of the edit log for a teammate's newer edits runs (`wire_newer_poll`)."""
         if state.instr_id is None:
             return [gr.update()] * len(self.outputs)
         screen = self.studio.screen(state, deltas, figures)
@@ -97,7 +99,8 @@ class ReplayScreen:
                 gr.update(minimum=1, maximum=max(2, screen.steps), value=screen.step, interactive=screen.steps > 1,
                           label="step" if screen.steps > 1 else "step (a one-step episode: nothing to scrub)"),
                 gr.update(choices=screen.candidate_labels, value=None), "", pending_html(state),
-                self.studio.history(state), newer_note(self.studio.newer_edits(state)), gr.Timer(active=True)]
+                self.studio.history(state), newer_note(self.studio.newer_edits(state)), gr.Timer(active=True),
+                gr.HighlightedText(value=None, visible=False), ""]
 
 
 def poll_newer(studio: Studio, state: Session | None, shown: str | None, mark: Any = None) -> list[Any]:

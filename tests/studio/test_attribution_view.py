@@ -98,3 +98,21 @@ def test_the_summary_names_each_candidate_by_its_caption_as_the_cards_show_it_a_
     session = studio.apply_edit(session, 0, "a staircase going up to the landing", "probe", "tester")
     _, summary = studio.attribution_screen(session)
     assert "<li>#0 “a staircase going up to the landing”: " in summary and html.escape(HOSTILE) not in summary
+
+
+def test_opening_another_step_hides_the_attributions_of_the_step_shown_before(studio, studio_config):
+    """`ReplayScreen.render` (a step or episode opened) sends the token attributions hidden and
+    their summary empty: shown, they would name the captions and the choice of another step."""
+    import gradio as gr
+
+    from app.studio.layout import _replay_tab
+    from app.studio.replay_panel import ReplayScreen
+
+    with gr.Blocks():
+        r = _replay_tab(has_ledger=False)
+    screen = ReplayScreen(studio, r)
+    session = studio.open(Session(), studio_config.run_id, "1_0")
+    sent = dict(zip((id(c) for c in screen.outputs), screen.render(session)))
+    attributions, summary = sent[id(r["attributions"])], sent[id(r["attribution_summary"])]
+    assert isinstance(attributions, gr.HighlightedText) and attributions.visible is False
+    assert summary == ""
