@@ -67,6 +67,12 @@ def newer_note(newer: Sequence[EditEvent]) -> str:
             f"{last.view}): open the episode again (reload the page) to see them as pending edits; a re-run is refused until then.</p>")
 
 
+def hidden_attributions() -> list[Any]:
+    """The token attributions hidden and their summary emptied: what a handler sends once the
+    cards' captions (or the step) are no longer those the attributions were computed for."""
+    return [gr.HighlightedText(value=None, visible=False), ""]
+
+
 def _logged_mark(edit: PendingEdit) -> str:
     """`` (from the edit log: whose, why)`` after a pending edit restored from the log, else ""."""
     if not edit.logged:
@@ -100,7 +106,7 @@ class ReplayScreen:
                           label="step" if screen.steps > 1 else "step (a one-step episode: nothing to scrub)"),
                 gr.update(choices=screen.candidate_labels, value=None), "", pending_html(state),
                 self.studio.history(state), newer_note(self.studio.newer_edits(state)), gr.Timer(active=True),
-                gr.HighlightedText(value=None, visible=False), ""]
+                *hidden_attributions()]
 
 
 def poll_newer(studio: Studio, state: Session | None, shown: str | None, mark: Any = None) -> list[Any]:
@@ -146,17 +152,19 @@ def wire_edits(studio: Studio, config: StudioConfig, session: gr.State, r: dict[
     edit_outputs = [session, r["cards"], r["candidate"], r["pending"], r["history"], r["probabilities"], r["newer"]]
     edit_inputs = [session, r["candidate"], r["new_text"], r["scope"]]
     stale = [r["rerollout_metrics"], r["map"]]  # a re-rollout shown is for the edits before an apply or undo
-    r["apply"].click(handlers.do_apply, edit_inputs, edit_outputs + [r["new_text"], r["badge"], r["comparison"]] + stale,
+    # token attributions shown are of the captions before an apply, undo, restore or typed edit (`hidden_attributions`)
+    shown = [r["attributions"], r["attribution_summary"]]
+    r["apply"].click(handlers.do_apply, edit_inputs, edit_outputs + [r["new_text"], r["badge"], r["comparison"]] + stale + shown,
                      api_name="apply_edit")
-    r["rerun"].click(handlers.do_rerun, edit_inputs, edit_outputs + [r["new_text"], r["badge"], r["comparison"]],
+    r["rerun"].click(handlers.do_rerun, edit_inputs, edit_outputs + [r["new_text"], r["badge"], r["comparison"]] + shown,
                      api_name="rerun_decision", show_progress="minimal", **model)
-    r["rerollout"].click(handlers.do_rerollout, edit_inputs, edit_outputs + [r["new_text"], r["rerollout_metrics"], r["map"]],
+    r["rerollout"].click(handlers.do_rerollout, edit_inputs, edit_outputs + [r["new_text"], r["rerollout_metrics"], r["map"]] + shown,
                          api_name="rerun_from_here", **model)
     # picking a candidate puts its caption in the box, to be corrected rather than retyped (in the page: no race with typing)
     r["candidate"].input(None, [r["candidate"]], [r["new_text"]], js=_CAPTION_OF_PICKED)
-    r["undo"].click(handlers.do_undo, [session], edit_outputs + [r["badge"], r["comparison"]] + stale, api_name="undo")
+    r["undo"].click(handlers.do_undo, [session], edit_outputs + [r["badge"], r["comparison"]] + stale + shown, api_name="undo")
     r["ledger"].change(handlers.do_show_ledger, [session, r["ledger"]], edit_outputs, api_name="show_ledger")
-    r["restore"].click(handlers.do_restore, [session], edit_outputs, api_name="restore_true_captions")
+    r["restore"].click(handlers.do_restore, [session], edit_outputs + shown, api_name="restore_true_captions")
     r["explain"].click(handlers.do_explain, [session], edit_outputs, api_name="explain", **model)
     r["attribute"].click(handlers.do_attribute, [session], [r["attributions"], r["attribution_summary"]],
                          api_name="token_attributions", **model)
@@ -166,7 +174,10 @@ def wire_edits(studio: Studio, config: StudioConfig, session: gr.State, r: dict[
 
 class EditHandlers:
     """The edit panel's handlers over the app's `Studio` (per-person state only in the `Session`
-    each receives). Each returns the session, then the parts of the screen it changed."""
+    each receives). Each returns the session, then the parts of the screen it changed. A handler
+    that changes the captions the cards show (an edit applied or typed before a re-run, an undo,
+    the true captions restored, a blame fix) hides the token attributions (`hidden_attributions`);
+    one that leaves them as they were (a re-run, a re-rollout, an explanation, the ledger shown) keeps them."""
 
     def __init__(self, studio: Studio, config: StudioConfig, screen: ReplayScreen):
         self.studio, self.config, self.screen = studio, config, screen
@@ -188,35 +199,49 @@ class EditHandlers:
         """The session with the caption typed in the box applied first, if there is one (the
         candidate's own caption, as picking it fills the box, is no edit); text typed with no
         candidate picked is refused (`Studio.apply_edit`), not dropped."""
-        if (text or "").strip() and (candidate is None or text != self.studio.shown_caption(state, candidate)):
+        if self.typed_edit(state, candidate, text):
             return self.studio.apply_edit(state, candidate, text, scope, self.author(request))
         return state
+
+    def typed_edit(self, state: Session, candidate, text) -> bool:
+        """Whether the box holds an edit `with_typed_edit` applies: text other than the picked
+        candidate's caption as shown (or text with no candidate picked, which it refuses)."""
+        return bool((text or "").strip()) and (candidate is None or text != self.studio.shown_caption(state, candidate))
+
+    def attributions_after(self, typed: bool) -> list[Any]:
+        """The token attributions' and summary's updates after a re-run: hidden when ``typed``
+        (a typed edit changed the captions), else kept as shown (``gr.skip()``)."""
+        return hidden_attributions() if typed else [gr.skip(), gr.skip()]
 
     @shown_as_warning
     def do_apply(self, state: Session, candidate, text, scope, request: gr.Request):
         state = self.studio.apply_edit(state, candidate, text, scope, self.author(request))
         view, stale = self.without_rerollout(state)
         # a verdict on screen was for the edits before this one: not shown as current; the candidate stays picked
-        return [state] + self.render_edits(state, picked=candidate, view=view) + ["", announced(note_html(EDITED_NOTE)), None] + stale
+        return ([state] + self.render_edits(state, picked=candidate, view=view) + ["", announced(note_html(EDITED_NOTE)), None]
+                + stale + hidden_attributions())
 
     @shown_as_warning
     def do_rerun(self, state: Session, candidate, text, scope, request: gr.Request):
+        typed = self.typed_edit(state, candidate, text)
         state = self.with_typed_edit(state, candidate, text, scope, request)
         badge, figure, _ = self.studio.rerun_decision(state)
-        return [state] + self.render_edits(state) + ["", badge, figure]
+        return [state] + self.render_edits(state) + ["", badge, figure] + self.attributions_after(typed)
 
     @shown_as_warning
     def do_rerollout(self, state: Session, candidate, text, scope, request: gr.Request):
+        typed = self.typed_edit(state, candidate, text)
         state = self.with_typed_edit(state, candidate, text, scope, request)
         state, table, figure = self.studio.rerun_from_here(state)
-        return [state] + self.render_edits(state) + ["", table, figure]
+        return [state] + self.render_edits(state) + ["", table, figure] + self.attributions_after(typed)
 
     @shown_as_warning
     def do_undo(self, state: Session, request: gr.Request):
         state = self.studio.undo(state, self.author(request))
         view, stale = self.without_rerollout(state)
         # the last re-run's verdict and chart were for the edits before this undo: not shown as current
-        return [state] + self.render_edits(state, view=view) + [announced(note_html(UNDONE_NOTE)), None] + stale
+        return ([state] + self.render_edits(state, view=view) + [announced(note_html(UNDONE_NOTE)), None]
+                + stale + hidden_attributions())
 
     def without_rerollout(self, state: Session) -> tuple[Any, list[Any]]:
         """The screen after the pending edits changed (built once) and the re-rollout table's and
@@ -234,7 +259,7 @@ class EditHandlers:
     @shown_as_warning
     def do_restore(self, state: Session, request: gr.Request):
         state = self.studio.apply_true_captions(state, self.author(request))
-        return [state] + self.render_edits(state)
+        return [state] + self.render_edits(state) + hidden_attributions()
 
     @shown_as_warning
     def do_explain(self, state: Session, request: gr.Request):

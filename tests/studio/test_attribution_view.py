@@ -116,3 +116,65 @@ def test_opening_another_step_hides_the_attributions_of_the_step_shown_before(st
     attributions, summary = sent[id(r["attributions"])], sent[id(r["attribution_summary"])]
     assert isinstance(attributions, gr.HighlightedText) and attributions.visible is False
     assert summary == ""
+
+
+def _wired_edit_panel(studio, studio_config):
+    """The Replay tab built in a Blocks with its edit panel wired (`wire_edits`), as the app wires
+    it: (the tab's components, each wired handler by its API name)."""
+    import gradio as gr
+
+    from app.studio.layout import _replay_tab
+    from app.studio.replay_panel import ReplayScreen, wire_edits
+
+    with gr.Blocks() as demo:
+        session = gr.State(None)
+        r = _replay_tab(has_ledger=True)
+        wire_edits(studio, studio_config, session, r, ReplayScreen(studio, r))
+    return r, {fn.api_name: fn for fn in demo.fns.values()}
+
+
+def _sent_attributions(r, wired, *args):
+    """What calling the wired handler ``wired`` sends the attributions and their summary, mapped by
+    the outputs it is wired with: "kept" for one it is not wired to or sends ``gr.skip()``,
+    "hidden" for the attributions sent hidden, else the value."""
+    import gradio as gr
+
+    sent = dict(zip((id(c) for c in wired.outputs), wired.fn(*args)))
+    said = []
+    for value in (sent.get(id(r["attributions"]), gr.skip()), sent.get(id(r["attribution_summary"]), gr.skip())):
+        if isinstance(value, dict) and value == gr.skip():
+            said.append("kept")
+        elif isinstance(value, gr.HighlightedText) and value.visible is False:
+            said.append("hidden")
+        else:
+            said.append(value)
+    return said
+
+
+def test_a_change_of_the_cards_captions_hides_the_attributions_and_a_re_run_or_explanation_keeps_them(studio, studio_config):
+    """The attributions and their summary are of the captions as the cards showed them: an applied
+    edit, an undo, "restore true captions" and a re-run with a typed edit change those captions
+    and send them hidden and empty; a re-run, a re-rollout or an explanation of the same captions,
+    and showing the ledger (marks beside the captions), keep them."""
+    from core.counterfactual.truth import Corruption, MappingTruth
+
+    r, fns = _wired_edit_panel(studio, studio_config)
+    session = studio.open(Session(), studio_config.run_id, "1_0")
+    context, _ = studio._context(session)  # noqa: SLF001
+    key = context.view_key(0)
+    studio.ledger = MappingTruth({key: Corruption(key, "room_swap", "a wooden staircase", context.panorama.candidates[0].answer)})
+    assert _sent_attributions(r, fns["token_attributions"], session)[0] != "kept"
+    gone = ["hidden", ""]
+    assert _sent_attributions(r, fns["apply_edit"], session, 0, "a staircase going up", "probe", None) == gone
+    assert _sent_attributions(r, fns["undo"], session, None) == gone
+    assert _sent_attributions(r, fns["restore_true_captions"], session, None) == gone
+    assert session.edits and session.edits[-1].text == "a wooden staircase"
+    kept = ["kept", "kept"]
+    assert _sent_attributions(r, fns["rerun_decision"], session, None, "", "probe", None) == kept
+    assert _sent_attributions(r, fns["rerun_from_here"], session, None, "", "probe", None) == kept
+    assert _sent_attributions(r, fns["explain"], session, None) == kept
+    assert _sent_attributions(r, fns["show_ledger"], session, True, None) == kept
+    shown = studio.shown_caption(session, 0)
+    assert _sent_attributions(r, fns["rerun_decision"], session, 0, shown, "probe", None) == kept  # its own caption: no edit
+    assert _sent_attributions(r, fns["rerun_decision"], session, 0, "a narrow hallway", "probe", None) == gone
+    assert _sent_attributions(r, fns["rerun_from_here"], session, 0, "a wide hallway", "probe", None) == gone
