@@ -11,6 +11,9 @@ from typing import Any
 from core.errors import DataError, NoGoalError, UnknownIdError, shown_value
 
 _EPISODE_KEYS = {"path_id": int, "scan": str, "path": list, "heading": (int, float), "instructions": list}
+#: what each required key holds (LANGNAV_FORMAT §10), said when an entry spells the key otherwise (`_missing_key`)
+_KEY_SHAPES = {"path_id": "an integer", "scan": "a scan id string", "path": "a list of viewpoint ids",
+               "heading": "a number (radians)", "instructions": "a list of strings"}
 #: C0 controls but a tab and the line breaks real R2R instructions hold (187 "\r\n" in train), DEL, C1
 INSTRUCTION_CONTROL = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f]")
 
@@ -112,9 +115,28 @@ def _check_episode_keys(path: Path, where: str, entry: Any) -> None:
         raise DataError(path, f"expected an object, got {type(entry).__name__}", where)
     for key, kind in _EPISODE_KEYS.items():
         if key not in entry:
-            raise DataError(path, "missing key", f"{where}.{key}")
+            raise DataError(path, _missing_key(entry, key), f"{where}.{key}")
         if not isinstance(entry[key], kind) or isinstance(entry[key], bool):
             raise DataError(path, f"wrong type {type(entry[key]).__name__}", f"{where}.{key}")
+
+
+def _missing_key(entry: dict, key: str) -> str:
+    """The problem of an entry without the required ``key``: "missing key", and when the entry
+    holds a near miss of it (another dataset's spelling: RxR's ``instruction``, ``scanId``,
+    ``Heading``; not another required key) which one and what R2R's layout wants there."""
+    others = [k for k in entry if k not in _EPISODE_KEYS]
+    # the same spelling first: RxR's 'instruction' before its 'instruction_id'
+    alike = [k for k in others if _spelling(k) == _spelling(key)] + [k for k in others if _spelling(k) == _spelling(key) + "id"]
+    if not alike:
+        return "missing key"
+    return (f"missing key (this entry has {shown_value(alike[0])}: R2R's layout wants '{key}', {_KEY_SHAPES[key]}; "
+            "LANGNAV_FORMAT §10)")
+
+
+def _spelling(key: str) -> str:
+    """``key`` lower-cased without ``_``, ``-`` or spaces and a trailing "s": two keys that read so alike are near misses."""
+    folded = re.sub(r"[_\- ]", "", str(key).lower())
+    return folded[:-1] if folded.endswith("s") else folded
 
 
 def _check_instructions(path: Path, where: str, instructions: list) -> None:
