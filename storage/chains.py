@@ -13,6 +13,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from storage.schema import CaptionEditRow
+from storage.undos import CHUNK
 
 ChainKey = tuple[str, str, int, str]  # (scan, viewpoint, view, chain): a view's corrections, or its probes at one decision
 EVENT_COLUMNS = (CaptionEditRow.id, CaptionEditRow.scan, CaptionEditRow.viewpoint, CaptionEditRow.view, CaptionEditRow.chain,
@@ -117,8 +118,6 @@ class EditCount:
             return self.count, self.newest
 
     def _update(self, session: Session) -> None:
-        from storage.undos import CHUNK
-
         if not self._started:  # the first call: ids 1 to the newest, all present, need no read of them
             self._started = True
             count = int(session.scalar(select(func.count()).select_from(CaptionEditRow)) or 0)

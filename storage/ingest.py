@@ -29,6 +29,7 @@ from core.errors import DataError, LangNavError
 from core.prompting.answers import unmatchable
 from core.textfiles import parse_json, read_json, text_lines
 from core.world.dataset import Dataset
+from core.world.views import VIEWS_PER_VIEWPOINT
 from storage.database import Database
 from storage.edits import chain_head, check_caption, check_name, check_view
 from storage.provenance import ModelInfo, ensure_dataset, ensure_model, fingerprints
@@ -375,7 +376,8 @@ def check_decision_part(path: Path, where: str, dataset: Dataset, record: dict[s
         ("scan", episode.scan != record["scan"], f"{record['scan']!r}, but {record['instr_id']} is in scan {episode.scan}"),
         ("step", not 1 <= record["step"] <= min(steps, len(trajectory)),
          f"step {record['step']} is not a decision of the record's episode (1..{steps})"),
-        ("view", not 0 <= record["view"] < 36, f"view {record['view']} is out of range 0..35"),
+        ("view", not 0 <= record["view"] < VIEWS_PER_VIEWPOINT,
+         f"view {record['view']} is out of range 0..{VIEWS_PER_VIEWPOINT - 1}"),
     ]
     for key, wrong, problem in problems:
         if wrong:
